@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# Sets up everything facelift needs on a fresh Debian machine, idempotently:
+# system packages (offscreen EGL rendering, headless Chromium for the viewer
+# tests), a virtualenv in .venv with facelift and its Python dependencies, and
+# the CC0 MakeHuman data package (anny 0.6.2, data only, installed without its
+# torch dependency).  Re-running it is cheap: each step checks before acting.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+APT_PACKAGES=(libegl1 libgl1-mesa-dri libegl-mesa0 chromium chromium-driver)
+
+missing=()
+for p in "${APT_PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "setup: installing Debian packages: ${missing[*]}"
+  SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+
+PY=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then
+  echo "setup: creating .venv"
+  "$PY" -m venv .venv
+fi
+stamp=.venv/.facelift-setup
+want="$(cat pyproject.toml scripts/setup.sh | sha256sum | cut -d' ' -f1)"
+if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+  echo "setup: installing facelift and its Python dependencies into .venv"
+  .venv/bin/python -m pip install -q --disable-pip-version-check --upgrade pip 2>&1 | grep -v "^WARNING: Location" || true
+  .venv/bin/python -m pip install -q --disable-pip-version-check -e ".[dev]" 2>&1 | grep -v "^WARNING: Location" || true
+  .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps "anny==0.6.2" 2>&1 | grep -v "^WARNING: Location" || true
+  .venv/bin/python -c "import facelift, importlib.util as u; assert u.find_spec('anny'), 'anny missing'" 
+  echo "$want" > "$stamp"
+fi

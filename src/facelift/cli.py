@@ -1,0 +1,244 @@
+"""The ``facelift`` command line.  Thin: parse, load, call the pipeline, save, report.
+
+Every error a user can cause ends as one line on stderr and exit code 2
+(3 for a missing system component); a traceback means a bug in facelift.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+
+from .errors import FaceliftError
+
+__all__ = ["main", "build_parser"]
+
+
+def _print_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"facelift: warning: {message}", file=sys.stderr)
+
+
+class Progress:
+    """Prints a stage line on stderr when a stage takes more than ``threshold`` seconds (or always with verbose)."""
+
+    def __init__(self, *, quiet=False, verbose=False, threshold=1.0):
+        self.quiet, self.verbose, self.threshold = quiet, verbose, threshold
+        self._t0 = {}
+        self._live = sys.stderr.isatty()
+
+    def __call__(self, stage: str, event: str, seconds: float | None = None):
+        if self.quiet:
+            return
+        if event == "start":
+            self._t0[stage] = time.perf_counter()
+            if self._live:
+                print(f"  {stage} ...", end="\r", file=sys.stderr, flush=True)
+        elif event == "end":
+            if self.verbose or (seconds or 0) >= self.threshold or self._live:
+                print(f"  {stage:<14} {seconds:7.3f} s", file=sys.stderr, flush=True)
+
+
+# ---------------------------------------------------------------- commands
+
+def cmd_run(args) -> int:
+    from .io.case import load_case
+    from .pipeline import run, save_result
+
+    t0 = time.perf_counter()
+    case = load_case(args.case)
+    res = run(case, hole_weight=args.hole_weight, refine_holes=args.refine_holes,
+              progress=Progress(quiet=args.quiet, verbose=args.verbose))
+    out = save_result(res, args.output, formats=args.format or [], report=not args.no_report)
+    if not args.quiet:
+        print(res.summary_line())
+        print(f"wrote {out} in {time.perf_counter() - t0:.2f} s")
+    return 0 if res.ok else 1
+
+
+def cmd_validate(args) -> int:
+    from .io.case import load_case
+
+    case = load_case(args.case)
+    n2 = sum(len(v) for v in case.points_2d.values())
+    print(f"{case.path}: ok — body {case.body.n_vertices} vertices / {case.body.n_faces} triangles "
+          f"({case.units}), template '{case.template.name}' ({len(case.template.cp_names)} CPs), "
+          f"{len(case.cameras)} cameras, {n2} clicks, {len(case.points_3d)} 3D points")
+    return 0
+
+
+def cmd_triangulate(args) -> int:
+    from .io.case import load_case
+    from .pipeline import triangulate_case
+
+    case = load_case(args.case)
+    tri = triangulate_case(case)
+    if args.json:
+        print(json.dumps({"views": list(tri.views), "cps": tri.table(), "warnings": tri.warnings}, indent=2))
+        return 0
+    views = list(tri.views)
+    head = f"{'CP':<22}{'views':>6}{'angle':>8}{'rms px':>8}  " + "  ".join(f"{v[:10]:>10}" for v in views)
+    print(head)
+    for row in tri.table():
+        errs = "  ".join(f"{'-' if row['errors_px'][v] is None else format(row['errors_px'][v], '.2f'):>10}" for v in views)
+        print(f"{row['cp']:<22}{row['n_views']:>6}{row['angle_deg']:>8.1f}{row['rms_px']:>8.2f}  {errs}")
+    for w in tri.warnings:
+        print(f"warning: {w}")
+    return 0
+
+
+def cmd_template(args) -> int:
+    from .template import builtin_templates, export_template, load_template, template_summary
+
+    if args.template_cmd == "list":
+        for n in builtin_templates():
+            t = load_template(n)
+            print(f"{n:<16}{len(t.cp_names):>4} CPs {len(t.pyramids):>4} pyramids {t.mesh.n_vertices:>7} vertices")
+        return 0
+    if args.template_cmd == "show":
+        t = load_template(args.name)
+        s = template_summary(t)
+        if args.json:
+            print(json.dumps(s, indent=2))
+        else:
+            print(f"template {s['name']}: {t.mesh.n_vertices} vertices, {t.mesh.n_faces} triangles")
+            print(f"{'CP':<22}{'external':>9}   x, y, z (m)")
+            for name, ext, xyz in zip(t.cp_names, t.cp_external, t.cp_positions()):
+                print(f"{name:<22}{'yes' if ext else '':>9}   {xyz[0]:+.4f} {xyz[1]:+.4f} {xyz[2]:+.4f}")
+            print(f"{len(t.pyramids)} pyramids; barycenter = " +
+                  " + ".join(f"{w:g}*{n}" for n, w in zip(t.cp_names, t.bary_weights) if w != 0))
+        return 0
+    if args.template_cmd == "export":
+        dest = export_template(args.name, args.dir)
+        print(f"exported template '{args.name}' to {dest}")
+        return 0
+    raise AssertionError(args.template_cmd)
+
+
+def cmd_synth(args) -> int:
+    from .synth import synthesize, synthesize_many
+
+    kw = dict(voxel=args.voxel, noise=args.noise, units=args.units)
+    if args.views:
+        kw["views"] = [float(v) for v in args.views.split(",")]
+    if args.subject:
+        from .subjects import load_params
+
+        kw["params"] = load_params(args.subject)
+    if args.count and args.count > 1:
+        synthesize_many(args.outdir, args.count, first_seed=args.seed, **kw)
+        print(f"wrote {args.count} cases under {args.outdir}")
+    else:
+        s = synthesize(args.outdir, seed=args.seed, **kw)
+        print(f"wrote case {Path(args.outdir) / 'case.json'}" + (f" ({s.get('summary', '')})" if isinstance(s, dict) and s.get("summary") else ""))
+    return 0
+
+
+def cmd_eval(args) -> int:
+    from .evaluate import evaluate_run
+
+    rep = evaluate_run(args.outdir, args.ground_truth, write=not args.no_write)
+    if args.json:
+        print(json.dumps(rep, indent=2))
+    else:
+        for k in ("input", "result"):
+            e = rep[k]
+            print(f"{k:<7} face error: mean {e['mean_mm']:.2f} mm, p95 {e['p95_mm']:.2f} mm, max {e['max_mm']:.2f} mm")
+    return 0
+
+
+def cmd_view(args) -> int:
+    from .viewer import open_viewer
+
+    p = open_viewer(args.outdir, browser=not args.no_browser)
+    print(p)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    p = argparse.ArgumentParser(prog="facelift", description=(
+        "Give a low-resolution reconstructed body a high-definition face: reshape a neutral head to "
+        "control points clicked in calibrated photos, sew it in, close every hole."))
+    p.add_argument("--version", action="version", version=f"facelift {__version__}")
+    sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+
+    r = sub.add_parser("run", help="run the whole pipeline on a case", description="Run the face-lift surgery on CASE and write OUTDIR/result.ply, landmarks.json, report.json (+ report.html, viewer.html).")
+    r.add_argument("case", help="case.json (or a folder holding one)")
+    r.add_argument("-o", "--output", required=True, help="output folder (replaced atomically)")
+    r.add_argument("--format", action="append", choices=["obj", "glb"], help="also write result.obj / result.glb (repeatable)")
+    r.add_argument("--no-report", action="store_true", help="skip report.html, figures and viewer.html")
+    r.add_argument("--hole-weight", choices=["equilateral", "liepa"], default="equilateral", help="hole triangulation weight (default: %(default)s)")
+    r.add_argument("--refine-holes", action="store_true", help="refine and fair the hole patches (Liepa 2003)")
+    r.add_argument("-q", "--quiet", action="store_true")
+    r.add_argument("-v", "--verbose", action="store_true", help="print every stage's time")
+    r.set_defaults(func=cmd_run)
+
+    v = sub.add_parser("validate", help="check a case without running it")
+    v.add_argument("case")
+    v.set_defaults(func=cmd_validate)
+
+    t = sub.add_parser("triangulate", help="triangulate the CPs of a case and print reprojection errors")
+    t.add_argument("case")
+    t.add_argument("--json", action="store_true")
+    t.set_defaults(func=cmd_triangulate)
+
+    tp = sub.add_parser("template", help="list, show or export templates")
+    tsub = tp.add_subparsers(dest="template_cmd", required=True, metavar="SUBCOMMAND")
+    tsub.add_parser("list", help="built-in templates")
+    ts = tsub.add_parser("show", help="CPs, pyramids and barycenter of a template")
+    ts.add_argument("name", help="built-in name or path to template.json")
+    ts.add_argument("--json", action="store_true")
+    te = tsub.add_parser("export", help="copy a template pack to DIR to start your own")
+    te.add_argument("name")
+    te.add_argument("dir")
+    tp.set_defaults(func=cmd_template)
+
+    s = sub.add_parser("synth", help="synthesise a capture (visual-hull body, photos, clicks, ground truth)")
+    s.add_argument("outdir")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--subject", help="subject parameter JSON (overrides the seed's random subject)")
+    s.add_argument("--voxel", type=float, default=0.008, help="voxel size in metres (default %(default)s)")
+    s.add_argument("--views", help="comma-separated photo azimuths in degrees, e.g. -30,30")
+    s.add_argument("--noise", type=float, default=1.0, help="click noise sigma in pixels (default %(default)s)")
+    s.add_argument("--units", choices=["m", "dm", "cm", "mm"], default="m")
+    s.add_argument("--count", type=int, default=1, help="write COUNT subjects (seeds SEED..SEED+COUNT-1)")
+    s.set_defaults(func=cmd_synth)
+
+    e = sub.add_parser("eval", help="face accuracy of a run against ground truth")
+    e.add_argument("outdir", help="output folder of `facelift run`")
+    e.add_argument("ground_truth", help="ground_truth/ folder of a synthetic case")
+    e.add_argument("--json", action="store_true")
+    e.add_argument("--no-write", action="store_true", help="do not write OUTDIR/eval.json and heat maps")
+    e.set_defaults(func=cmd_eval)
+
+    w = sub.add_parser("view", help="open the interactive viewer of a run")
+    w.add_argument("outdir")
+    w.add_argument("--no-browser", action="store_true", help="only print the viewer's path")
+    w.set_defaults(func=cmd_view)
+    return p
+
+
+def main(argv=None) -> int:
+    warnings.showwarning = _print_warning
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except FaceliftError as e:
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        print(f"facelift: error: {msg}", file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt:
+        print("facelift: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,149 @@
+"""Face accuracy against ground truth (``facelift eval OUTDIR GROUND_TRUTH``).
+
+The true face surface is the template's mask region carried onto the
+ground-truth subject through the template's ``source.vertex`` (the true mesh
+keeps the MakeHuman topology).  Points sampled uniformly on it, restricted to
+those visible from the case's photographs (the part a viewer judges; the
+inner cavity pockets are excluded), are measured against the result and
+against the input body: point-to-surface distance, mean / p95 / max in mm.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .mesh import Mesh, face_areas
+
+__all__ = ["true_face_region", "surface_distance", "face_errors", "evaluate_run", "sample_surface"]
+
+
+def true_face_region(template, gt_vertices: np.ndarray, gt_faces: np.ndarray) -> np.ndarray:
+    """(m_gt,) bool: ground-truth faces whose three vertices map to template mask vertices.
+
+    Parameters
+    ----------
+    template : Template with ``source_vertex`` (indices into the ground-truth mesh)
+    gt_vertices : (n_gt, 3), gt_faces : (m_gt, 3) the true mesh (source topology)
+    """
+    from .surgery import template_mask
+
+    if template.source_vertex is None:
+        raise InputError(f"template '{template.name}' has no source.vertex: cannot map it onto ground truth")
+    tcp = template.cp_positions()
+    inside, _ = template_mask(template.mesh.V, template.mesh.F, template.barycenter(), tcp[template.pyramids])
+    src = template.source_vertex[inside]
+    if src.max() >= len(gt_vertices):
+        raise InputError(f"ground truth has {len(gt_vertices)} vertices, the template maps to index {int(src.max())}")
+    in_gt = np.zeros(len(gt_vertices), bool)
+    in_gt[src] = True
+    return in_gt[gt_faces].all(axis=1)
+
+
+def sample_surface(V, F, n: int, *, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` points uniform by area on (V, F): ``(points (n,3), face (n,))`` (deterministic)."""
+    rng = np.random.default_rng(seed)
+    a = face_areas(V, F)
+    f = rng.choice(len(F), size=n, p=a / a.sum())
+    r1, r2 = rng.random(n), rng.random(n)
+    s = np.sqrt(r1)
+    w = np.stack([1 - s, s * (1 - r2), s * r2], axis=1)
+    return np.einsum("nk,nkj->nj", w, V[F[f]]), f
+
+
+def surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(n,) distance from each point to the triangle mesh (V, F) (libigl AABB tree)."""
+    import igl
+
+    d2, _, _ = igl.point_mesh_squared_distance(np.ascontiguousarray(P, dtype=np.float64),
+                                               np.ascontiguousarray(V, dtype=np.float64),
+                                               np.ascontiguousarray(F, dtype=np.int64))
+    return np.sqrt(np.maximum(d2, 0))
+
+
+def visible_from(P: np.ndarray, V, F, cameras, *, tol: float) -> np.ndarray:
+    """(n,) bool: points of the surface (V, F) seen by at least one camera (depth test)."""
+    from .render import render
+
+    vis = np.zeros(len(P), bool)
+    for cam in cameras:
+        _, depth = render(V, F, cam)
+        uv = cam.project(P)
+        z = cam.depth(P)
+        iu = np.rint(uv[:, 0]).astype(int)
+        iv = np.rint(uv[:, 1]).astype(int)
+        ok = (iu >= 0) & (iu < cam.width) & (iv >= 0) & (iv < cam.height) & (z > 0)
+        d = np.full(len(P), np.inf)
+        d[ok] = depth[iv[ok], iu[ok]]
+        vis |= ok & (z <= d + tol)
+    return vis
+
+
+def _stats(d_m: np.ndarray) -> dict:
+    mm = d_m * 1000.0
+    return {"mean_mm": float(mm.mean()), "median_mm": float(np.median(mm)),
+            "p95_mm": float(np.percentile(mm, 95)), "max_mm": float(mm.max()), "n": int(len(mm))}
+
+
+def face_errors(template, gt: Mesh, result: Mesh, body: Mesh, *, cameras=(), n_samples: int = 20000,
+                seed: int = 0) -> dict:
+    """Distances from the true face surface to the result and to the input body.
+
+    Returns a JSON-able dict with ``input`` and ``result`` statistics (mm), the
+    sample count, and per-GT-vertex errors for heat maps under ``_maps``.
+    """
+    region = true_face_region(template, gt.V, gt.F)
+    Fr = gt.F[region]
+    P, _ = sample_surface(gt.V, Fr, n_samples, seed=seed)
+    used_visibility = False
+    if cameras:
+        tol = 1e-3 * gt.bbox_diagonal()  # ~2 mm on a person: depth-buffer tolerance
+        vis = visible_from(P, gt.V, gt.F, cameras, tol=tol)
+        if vis.sum() > 0.2 * len(P):
+            P = P[vis]
+            used_visibility = True
+    d_res = surface_distance(P, result.V, result.F)
+    d_in = surface_distance(P, body.V, body.F)
+    used = np.unique(Fr)
+    maps = {"vertices": used, "result_mm": surface_distance(gt.V[used], result.V, result.F) * 1000,
+            "input_mm": surface_distance(gt.V[used], body.V, body.F) * 1000}
+    return {"result": _stats(d_res), "input": _stats(d_in),
+            "ratio_mean": float(d_res.mean() / max(d_in.mean(), 1e-12)),
+            "samples": int(len(P)), "visible_only": used_visibility,
+            "region_faces": int(region.sum()), "_maps": maps}
+
+
+def evaluate_run(outdir, ground_truth, *, write: bool = True) -> dict:
+    """Evaluate the output folder of ``facelift run`` against a synthetic case's ``ground_truth/``."""
+    from .io.atomic import atomic_write_json
+    from .io.case import UNITS, load_case
+    from .io.meshes import read_mesh
+
+    outdir, gtdir = Path(outdir), Path(ground_truth)
+    rep_path = outdir / "report.json"
+    if not rep_path.is_file():
+        raise InputError(f"{outdir}: no report.json (is this the output folder of `facelift run`?)")
+    rep = json.loads(rep_path.read_text())
+    if not (gtdir / "mesh.ply").is_file():
+        raise InputError(f"{gtdir}: no mesh.ply (is this the ground_truth folder of a synthetic case?)")
+    case = load_case(rep["case"])
+    scale = UNITS[rep.get("units", "m")]
+    result = read_mesh(outdir / "result.ply")
+    result = result.with_(V=result.V * scale)
+    gt = read_mesh(gtdir / "mesh.ply", drop_unreferenced=False)
+    gt = gt.with_(V=gt.V * case.scale)
+    cams = [c for c in case.cameras.values()]
+    out = face_errors(case.template, gt, result, case.body, cameras=cams)
+    maps = out.pop("_maps")
+    if write:
+        atomic_write_json(outdir / "eval.json", out)
+        try:
+            from .report import error_heatmap_figure
+
+            error_heatmap_figure(outdir / "fig_error_heatmap.png", gt=gt, maps=maps, up=case.up)
+        except ImportError:
+            pass
+    return out

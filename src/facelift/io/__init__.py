@@ -1,0 +1,1 @@
+"""Everything that touches disk: meshes, cases, JSON and atomic writes."""

@@ -1,0 +1,240 @@
+"""Case files, format v1 (see ``docs/formats.md``).
+
+A case is one JSON file naming the body mesh, the template, the calibrated
+cameras and the CP clicks.  Paths inside it are relative to the file.
+Loading checks everything a run needs and raises :class:`CaseError` with a
+one-line message naming the field at fault; nothing is half-loaded.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ..cameras import Camera
+from ..errors import CaseError, FaceliftError
+from ..mesh import Mesh, validate
+
+__all__ = ["Case", "load_case", "case_schema", "UNITS", "check_case_json"]
+
+UNITS = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001}
+
+# A reconstructed person is between these heights (metres); used to catch a wrong "units".
+PLAUSIBLE_HEIGHT_M = (0.3, 3.0)
+# A click may lie at most this fraction of the image size outside the image.
+IMAGE_MARGIN = 0.1
+
+
+@dataclass(frozen=True)
+class Case:
+    """A loaded, checked case.  Lengths are metres.
+
+    Attributes
+    ----------
+    path : the case file
+    units : the unit declared in the file; ``scale`` converts it to metres
+    body : the low-resolution body mesh (metres)
+    template : :class:`facelift.template.Template`
+    cameras : name -> :class:`Camera` (t in metres)
+    points_2d : camera name -> {CP name -> (2,) pixels}
+    points_3d : CP name -> (3,) metres (given positions skip triangulation)
+    up : (3,) world up override, or None
+    """
+
+    path: Path
+    units: str
+    scale: float
+    body: Mesh
+    body_path: Path
+    template: object
+    cameras: dict
+    points_2d: dict
+    points_3d: dict
+    up: np.ndarray | None = None
+    raw: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def dir(self) -> Path:
+        return self.path.parent
+
+
+def case_schema() -> dict:
+    return json.loads(resources.files("facelift").joinpath("schemas/case.schema.json").read_text())
+
+
+def _field(path_parts) -> str:
+    out = ""
+    for p in path_parts:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+    return out or "(top level)"
+
+
+def check_case_json(doc, *, label: str = "case") -> None:
+    """Validate the JSON document against the v1 schema; raise CaseError naming the field."""
+    import jsonschema
+
+    if not isinstance(doc, dict):
+        raise CaseError(f"{label}: the top level must be a JSON object")
+    if "facelift_case" not in doc:
+        raise CaseError(f"{label}: missing field 'facelift_case' (is this a facelift case file?)")
+    if doc.get("facelift_case") != 1:
+        raise CaseError(f"{label}: facelift_case: unsupported format version {doc.get('facelift_case')!r} (this facelift reads 1)")
+    validator = jsonschema.Draft202012Validator(case_schema())
+    errors = sorted(validator.iter_errors(doc), key=lambda e: (len(e.path), list(map(str, e.path))))
+    if errors:
+        e = errors[0]
+        where = _field(list(e.path))
+        if e.validator == "required":
+            missing = e.message.split("'")[1] if "'" in e.message else e.message
+            raise CaseError(f"{label}: {where}: missing field '{missing}'")
+        if e.validator == "additionalProperties":
+            raise CaseError(f"{label}: {where}: {e.message}")
+        if e.validator == "enum":
+            raise CaseError(f"{label}: {where}: {e.instance!r} is not one of {e.validator_value}")
+        raise CaseError(f"{label}: {where}: {e.message}")
+
+
+def _check_camera(name, cam: dict, label: str, scale: float) -> Camera:
+    where = f"{label}: cameras.{name}"
+    K = np.asarray(cam["K"], float)
+    R = np.asarray(cam["R"], float)
+    t = np.asarray(cam["t"], float) * scale
+    if not np.all(np.isfinite(K)) or not np.all(np.isfinite(R)) or not np.all(np.isfinite(t)):
+        raise CaseError(f"{where}: K, R and t must be finite numbers")
+    if K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise CaseError(f"{where}.K: focal lengths must be positive (fx={K[0, 0]:g}, fy={K[1, 1]:g})")
+    if not np.allclose(K[2], [0, 0, 1]) or abs(K[1, 0]) > 0 or abs(K[2, 0]) > 0:
+        raise CaseError(f"{where}.K: must be upper triangular with last row [0, 0, 1]")
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-5 or np.linalg.det(R) < 0:
+        raise CaseError(f"{where}.R: not a rotation matrix (R^T R != I or det(R) = {np.linalg.det(R):.3f})")
+    # re-orthonormalise the tiny residual so downstream math is exact
+    U, _, Vt = np.linalg.svd(R)
+    R = U @ Vt
+    dist = cam.get("dist")
+    image = cam.get("image")
+    return Camera(name=name, K=K, R=R, t=t, width=int(cam["width"]), height=int(cam["height"]),
+                  dist=None if dist is None else np.asarray(dist, float), image=image)
+
+
+def load_case(path, *, check_body: bool = True) -> Case:
+    """Read and check a case file.
+
+    Raises
+    ------
+    CaseError
+        For every malformed or inconsistent field (the message names it).
+    """
+    from ..io.meshes import read_mesh
+    from ..template import load_template
+
+    path = Path(path)
+    label = path.name
+    if path.is_dir():
+        cand = path / "case.json"
+        if not cand.is_file():
+            raise CaseError(f"{path}: a folder without case.json")
+        path, label = cand, str(cand)
+    if not path.is_file():
+        raise CaseError(f"{path}: no such case file")
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise CaseError(f"{label}:{e.lineno}:{e.colno}: invalid JSON: {e.msg}") from None
+    except UnicodeDecodeError:
+        raise CaseError(f"{label}: not a text (UTF-8) file") from None
+    check_case_json(doc, label=label)
+    units = doc["units"]
+    scale = UNITS[units]
+    base = path.parent
+
+    # template
+    tref = doc["template"]
+    tpath = (base / tref) if ("/" in tref or tref.endswith(".json")) else tref
+    try:
+        template = load_template(tpath)
+    except FaceliftError as e:
+        raise CaseError(f"{label}: template: {e}") from None
+    cp_names = set(template.cp_names)
+
+    # cameras
+    cams = {n: _check_camera(n, c, label, scale) for n, c in doc["cameras"].items()}
+    for n, c in doc["cameras"].items():
+        if "image" in c and not (base / c["image"]).is_file():
+            raise CaseError(f"{label}: cameras.{n}.image: no such file '{c['image']}'")
+    cams = {n: (Camera(name=c.name, K=c.K, R=c.R, t=c.t, width=c.width, height=c.height, dist=c.dist,
+                       image=str(base / c.image)) if c.image else c) for n, c in cams.items()}
+
+    # clicks
+    p2 = {}
+    for cam_name, clicks in doc["points_2d"].items():
+        if cam_name not in cams:
+            raise CaseError(f"{label}: points_2d.{cam_name}: unknown camera '{cam_name}' (cameras: {', '.join(sorted(cams))})")
+        cam = cams[cam_name]
+        out = {}
+        for cp, uv in clicks.items():
+            if cp not in cp_names:
+                raise CaseError(f"{label}: points_2d.{cam_name}.{cp}: unknown CP '{cp}' (template '{template.name}')")
+            uv = np.asarray(uv, float)
+            if not np.all(np.isfinite(uv)):
+                raise CaseError(f"{label}: points_2d.{cam_name}.{cp}: not a finite pixel position")
+            m = IMAGE_MARGIN * max(cam.width, cam.height)
+            if not cam.in_image(uv[None], margin=m)[0]:
+                raise CaseError(f"{label}: points_2d.{cam_name}.{cp}: ({uv[0]:g}, {uv[1]:g}) is far outside the "
+                                f"{cam.width}x{cam.height} image")
+            out[cp] = uv
+        p2[cam_name] = out
+    p3 = {}
+    for cp, xyz in doc.get("points_3d", {}).items():
+        if cp not in cp_names:
+            raise CaseError(f"{label}: points_3d.{cp}: unknown CP '{cp}' (template '{template.name}')")
+        p3[cp] = np.asarray(xyz, float) * scale
+    nviews = {cp: sum(cp in c for c in p2.values()) for cp in template.cp_names}
+    missing = [cp for cp in template.cp_names if cp not in p3 and nviews[cp] < 2]
+    if missing:
+        few = [c for c in p2 if p2[c]]
+        if len(few) < 2 and not p3:
+            raise CaseError(f"{label}: points_2d: clicks in {len(few)} view(s); at least two calibrated views are needed")
+        raise CaseError(f"{label}: points_2d: CP '{missing[0]}' is clicked in {nviews[missing[0]]} view(s) and not in "
+                        f"points_3d; every CP needs 2 views or a 3D position ({len(missing)} such CPs)")
+    up = None
+    if "up" in doc:
+        up = np.asarray(doc["up"], float)
+        if np.linalg.norm(up) == 0:
+            raise CaseError(f"{label}: up: must be a non-zero vector")
+        up = up / np.linalg.norm(up)
+
+    # body
+    body_path = base / doc["body"]
+    try:
+        body = read_mesh(body_path, name=f"{label}: body '{doc['body']}'")
+    except FaceliftError as e:
+        raise CaseError(str(e)) from None
+    body = body.with_(V=body.V * scale)
+    if check_body:
+        try:
+            validate(body, require=("nonempty", "manifold"), name=f"{label}: body '{doc['body']}'")
+        except FaceliftError as e:
+            raise CaseError(str(e)) from None
+    ext = body.V.max(0) - body.V.min(0)
+    height = float(ext.max())
+    lo, hi = PLAUSIBLE_HEIGHT_M
+    if not lo <= height <= hi:
+        guess = [u for u, s in UNITS.items() if lo <= height / scale * s <= hi]
+        hint = f"; did you mean \"{guess[0]}\"?" if guess else ""
+        raise CaseError(f"{label}: units: with units \"{units}\" the body is {height:.3g} m tall, not a person{hint}")
+    # cameras must be at a human distance from the body (catches t in other units)
+    centre = 0.5 * (body.V.max(0) + body.V.min(0))
+    for n, c in cams.items():
+        d = float(np.linalg.norm(c.center - centre))
+        if not 0.05 * height <= d <= 100 * height:
+            raise CaseError(f"{label}: cameras.{n}.t: the camera is {d:.3g} m from a {height:.2f} m body; "
+                            f"is t in \"{units}\"?")
+    for cp, X in p3.items():
+        if np.any(X < body.V.min(0) - 0.5 * height) or np.any(X > body.V.max(0) + 0.5 * height):
+            raise CaseError(f"{label}: points_3d.{cp}: lies far outside the body; is it in \"{units}\"?")
+    return Case(path=path, units=units, scale=scale, body=body, body_path=body_path, template=template,
+                cameras=cams, points_2d=p2, points_3d=p3, up=up, raw=doc)

@@ -1,0 +1,100 @@
+"""Mesh files in and out (PLY, OBJ, GLB) through trimesh; never a hand-written parser.
+
+Vertex order is kept exactly as in the file (``process=False``,
+``maintain_order=True``) so that indices stay meaningful.
+"""
+
+from __future__ import annotations
+
+import io
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError, MeshError
+from ..mesh import Mesh
+from .atomic import atomic_write_bytes
+
+__all__ = ["read_mesh", "write_mesh", "MESH_FORMATS"]
+
+MESH_FORMATS = {".ply": "ply", ".obj": "obj", ".glb": "glb", ".gltf": "gltf", ".off": "off", ".stl": "stl"}
+
+
+def read_mesh(path, *, name: str | None = None, drop_unreferenced: bool = True) -> Mesh:
+    """Read a triangle mesh; polygons are triangulated by trimesh.
+
+    Parameters
+    ----------
+    path : file path (.ply, .obj, .glb, .gltf, .off, .stl)
+    name : how to name the file in error messages (default: the path)
+    drop_unreferenced : drop vertices no face uses (with a warning); the
+        remaining vertices keep their relative order.
+
+    Raises
+    ------
+    InputError
+        Missing file, unknown extension, unreadable content, no faces.
+    """
+    import trimesh
+
+    path = Path(path)
+    label = name or str(path)
+    if not path.is_file():
+        raise InputError(f"{label}: no such file")
+    ext = path.suffix.lower()
+    if ext not in MESH_FORMATS:
+        raise InputError(f"{label}: unsupported mesh format '{ext}' (use .ply, .obj or .glb)")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            loaded = trimesh.load(str(path), process=False, maintain_order=True, skip_materials=True)
+    except Exception as e:  # trimesh raises many types on bad content
+        raise InputError(f"{label}: cannot read mesh ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else 'bad content'})") from None
+    if isinstance(loaded, trimesh.Scene):
+        geoms = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)] if loaded.geometry else []
+        if not geoms:
+            raise InputError(f"{label}: the file holds no triangle mesh")
+        loaded = trimesh.util.concatenate(geoms) if len(geoms) > 1 else geoms[0]
+    if not isinstance(loaded, trimesh.Trimesh):
+        raise InputError(f"{label}: the file holds no triangle mesh (found {type(loaded).__name__})")
+    V = np.asarray(loaded.vertices, dtype=np.float64)
+    F = np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
+    if len(F) == 0 or len(V) == 0:
+        raise MeshError(f"{label}: the mesh is empty (no faces)")
+    if not np.all(np.isfinite(V)):
+        raise MeshError(f"{label}: vertex {int(np.argmin(np.isfinite(V).all(1)))} has a non-finite coordinate")
+    if drop_unreferenced:
+        used = np.zeros(len(V), bool)
+        used[F.ravel()] = True
+        if not used.all():
+            warnings.warn(f"{label}: dropped {int((~used).sum())} unreferenced vertices", stacklevel=2)
+            remap = np.cumsum(used) - 1
+            V = V[used]
+            F = remap[F]
+    return Mesh(V, F)
+
+
+def write_mesh(path, mesh: Mesh, *, vertex_colors: np.ndarray | None = None) -> Path:
+    """Write ``mesh`` atomically; the format follows the extension (binary PLY, OBJ, GLB).
+
+    ``vertex_colors`` : optional (n, 3) or (n, 4) uint8.
+    """
+    import trimesh
+
+    path = Path(path)
+    ext = path.suffix.lower()
+    if ext not in (".ply", ".obj", ".glb", ".off", ".stl"):
+        raise InputError(f"{path}: unsupported output format '{ext}'")
+    tm = trimesh.Trimesh(np.asarray(mesh.V), np.asarray(mesh.F), process=False, validate=False)
+    if vertex_colors is not None:
+        tm.visual.vertex_colors = np.asarray(vertex_colors)
+    if ext == ".ply":
+        data = tm.export(file_type="ply", encoding="binary")
+    elif ext == ".obj":
+        data = tm.export(file_type="obj", include_normals=False, include_color=False, include_texture=False)
+    else:
+        data = tm.export(file_type=ext[1:])
+    if isinstance(data, str):
+        data = data.encode("utf-8")
+    return atomic_write_bytes(path, data)

@@ -1,0 +1,293 @@
+"""The face-lift surgery, stage by stage.  The only module that knows the stage order.
+
+Paper: Pages, Arnaldo, Moran, *Face Lift Surgery for Reconstructed Virtual
+Humans*.  Stages (paper section):
+
+1. triangulate   CPs from >= 2 calibrated views (III-A)
+2. place         template CPs, pyramids and barycenter; the rigid part of the
+                 CP correspondence carries the template's ``up`` (III-A)
+3. refine        guillotine plane through the lowest CP; butterfly subdivision
+                 of the head triangles only (III-B)
+4. snap          external CPs to the closest point of the refined body (III-B)
+5. transform     template vertices inside the mask volume through their
+                 pyramid coordinates (u, v, delta) (III-B, Fig. 3)
+6. cut           template triangles with a vertex outside the mask; body
+                 triangles with a vertex inside the person's pyramids (III-B)
+7. bridge        CPs to the shore they are not connected to (III-C, Fig. 4)
+8. adapt         mask-shore vertices onto the body shore (III-C)
+9. fill          each hole triangulated without new vertices (III-C, Liepa)
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import SurgeryError, TriangulationError
+from .mesh import Mesh, mean_edge_length
+
+__all__ = ["Result", "run", "save_result", "triangulate_case", "person_cps", "FACE_KIND"]
+
+#: face kinds in :attr:`Result.face_kind`
+FACE_KIND = {"body": 0, "mask": 1, "bridge": 2, "fill": 3}
+
+
+@dataclass(frozen=True)
+class Result:
+    """Output of :func:`run`.
+
+    Attributes
+    ----------
+    mesh : the final mesh (metres, the case's world frame)
+    face_kind : (m,) int8, see :data:`FACE_KIND`
+    landmarks : CP name -> vertex index in ``mesh``
+    cp_xyz : (c, 3) the CP positions used (after snapping), template CP order
+    report : JSON-able dict (inputs, stage times, counts, checks)
+    """
+
+    mesh: Mesh
+    face_kind: np.ndarray
+    landmarks: dict
+    cp_xyz: np.ndarray
+    report: dict
+    case: object = field(repr=False, default=None)
+    triangulation: object = field(repr=False, default=None)
+
+    @property
+    def ok(self) -> bool:
+        return bool(self.report.get("checks", {}).get("valid", False))
+
+    def summary_line(self) -> str:
+        c = self.report.get("checks", {})
+        t = self.report.get("timings_s", {}).get("total", float("nan"))
+        return (f"result: {self.mesh.n_vertices} vertices, {self.mesh.n_faces} triangles; "
+                f"{'valid' if self.ok else 'INVALID'} (closed={c.get('closed')}, manifold={c.get('edge_manifold')}, "
+                f"self-intersections={c.get('self_intersections')}); surgery {t:.2f} s")
+
+
+class _Timer:
+    def __init__(self, progress):
+        self.times: dict[str, float] = {}
+        self.progress = progress
+
+    @contextmanager
+    def stage(self, name):
+        if self.progress:
+            self.progress(name, "start")
+        t0 = time.perf_counter()
+        yield
+        dt = time.perf_counter() - t0
+        self.times[name] = self.times.get(name, 0.0) + dt
+        if self.progress:
+            self.progress(name, "end", dt)
+
+
+def triangulate_case(case):
+    """Triangulate the CPs of ``case`` that have no ``points_3d`` (paper III-A)."""
+    from .triangulate import triangulate_cps
+
+    names = [n for n in case.template.cp_names if n not in case.points_3d]
+    return triangulate_cps(case.cameras, case.points_2d, names)
+
+
+def person_cps(case, tri) -> np.ndarray:
+    """(c, 3) CP positions in template CP order: ``points_3d`` first, then triangulated."""
+    T = case.template
+    X = np.zeros((len(T.cp_names), 3))
+    idx = {n: i for i, n in enumerate(tri.names)}
+    for i, n in enumerate(T.cp_names):
+        if n in case.points_3d:
+            X[i] = case.points_3d[n]
+        elif n in idx:
+            X[i] = tri.X[idx[n]]
+        else:  # load_case guarantees this cannot happen
+            raise TriangulationError(f"CP '{n}' has no 3D position")
+    return X
+
+
+def run(case, *, hole_weight: str = "equilateral", refine_holes: bool = False,
+        max_subdivision_levels: int = 3, check_intersections: bool = True, progress=None) -> Result:
+    """Run the whole face-lift surgery on a case.
+
+    Parameters
+    ----------
+    case : :class:`facelift.io.case.Case` or a path to a case file
+    hole_weight : ``"equilateral"`` (the paper's criterion) or ``"liepa"``
+    refine_holes : refine and fair hole patches (Liepa 2003)
+    progress : optional callable ``(stage, "start"|"end", seconds)``
+    """
+    from . import bridge as bridge_mod
+    from . import holes, pyramids, subdivide, surgery
+    from .checks import mesh_checks
+    from .io.case import load_case
+
+    if not hasattr(case, "template"):
+        case = load_case(case)
+    T = case.template
+    timer = _Timer(progress)
+    t_start = time.perf_counter()
+    body = case.body
+
+    with timer.stage("triangulate"):
+        tri = triangulate_case(case)
+        cp = person_cps(case, tri)
+
+    with timer.stage("place"):
+        tcp = T.cp_positions()
+        s, R, t = pyramids.similarity_from_points(tcp, cp)
+        up = case.up if case.up is not None else R @ np.asarray(T.up, float)
+        up = up / np.linalg.norm(up)
+        B_src = T.barycenter()
+        bases_src = tcp[T.pyramids]
+        t_inside, t_keep = surgery.template_mask(T.mesh.V, T.mesh.F, B_src, bases_src)
+        if not t_keep.any():
+            raise SurgeryError(f"template '{T.name}': no template triangle lies inside the pyramids")
+        sub_F = T.mesh.F[t_keep]
+        target_edge = s * mean_edge_length(T.mesh.V, sub_F)
+
+    with timer.stage("refine"):
+        lowest = cp[np.argmin(cp @ up)]
+        head = surgery.guillotine(body.V, body.F, lowest, up)
+        head = surgery.head_region(body.V, body.F, head, cp)
+        if not head.any():
+            raise SurgeryError("body: no body triangle lies above the guillotine plane near the CPs "
+                               "(are the CPs and the body in the same frame and units?)")
+        V1, F1, head1, _parent = subdivide.refine_to_edge_length(
+            body.V, body.F, head, target_edge, max_levels=max_subdivision_levels)
+
+    with timer.stage("snap"):
+        cp_final = surgery.snap_external(cp, T.cp_external, V1, F1, face_mask=head1)
+
+    with timer.stage("transform"):
+        B_dst = T.barycenter(cp_final)
+        bases_dst = cp_final[T.pyramids]
+        TV_new, _inside = pyramids.transform_points(T.mesh.V, B_src, bases_src, B_dst, bases_dst)
+
+    with timer.stage("cut"):
+        b_inside, b_keep = surgery.body_cut(V1, F1, head1, B_dst, bases_dst)
+        n1 = len(V1)
+        V = np.vstack([V1, TV_new])
+        F_body = F1[b_keep]
+        F_mask = T.mesh.F[t_keep] + n1
+        F = np.vstack([F_body, F_mask])
+        face_side = np.concatenate([np.zeros(len(F_body), np.int8), np.ones(len(F_mask), np.int8)])
+        cp_vertex = T.cp_vertex + n1
+        V[cp_vertex] = cp_final  # exact: pyramid corners map to the CPs themselves
+        ext = cp_vertex[T.cp_external]
+        loop = T.external_loop()
+        ext_loop = cp_vertex[loop]
+
+    with timer.stage("bridge"):
+        F_br, cp_status = bridge_mod.bridge(V, F, face_side, ext_loop)
+        F = np.vstack([F, F_br])
+        face_side = np.concatenate([face_side, np.full(len(F_br), 2, np.int8)])
+
+    with timer.stage("adapt"):
+        V, F, vmap, _moved = holes.adapt_shores(V, F, face_side, ext_loop)
+        cp_vertex = vmap[cp_vertex]
+
+    with timer.stage("fill"):
+        V, F2, filled = holes.fill_holes(V, F, weight=hole_weight, refine=refine_holes)
+        face_kind = np.concatenate([face_side, np.full(len(F2) - len(F), 3, np.int8)]) if len(F2) >= len(F) else None
+        if face_kind is None or not np.array_equal(F2[: len(F)], F):
+            face_kind = np.where(filled, 3, -1).astype(np.int8)
+            face_kind[: len(face_side)] = np.where(filled[: len(face_side)], 3, face_side)
+        F = F2
+
+    with timer.stage("compact"):
+        used = np.zeros(len(V), bool)
+        used[F.ravel()] = True
+        used[cp_vertex] = True
+        remap = np.cumsum(used) - 1
+        V = V[used]
+        F = remap[F]
+        cp_vertex = remap[cp_vertex]
+        mesh = Mesh(V, F)
+
+    with timer.stage("checks"):
+        checks = mesh_checks(mesh.V, mesh.F, self_intersections=check_intersections)
+
+    total = time.perf_counter() - t_start
+    timings = dict(timer.times)
+    timings["total"] = total
+    landmarks = {n: int(i) for n, i in zip(T.cp_names, cp_vertex)}
+    kinds, counts = np.unique(face_kind, return_counts=True)
+    inv = {v: k for k, v in FACE_KIND.items()}
+    report = {
+        "facelift_report": 1,
+        "case": str(case.path),
+        "units": case.units,
+        "template": T.name,
+        "inputs": {
+            "body": {"path": str(case.body_path), "vertices": body.n_vertices, "faces": body.n_faces},
+            "cameras": sorted(case.cameras),
+            "clicks": {v: len(c) for v, c in case.points_2d.items()},
+            "points_3d": sorted(case.points_3d),
+        },
+        "triangulation": {"views": list(tri.views), "cps": tri.table(), "warnings": list(tri.warnings)},
+        "place": {"scale": float(s), "up": up.tolist(), "target_edge_m": float(target_edge),
+                  "barycenter": B_dst.tolist()},
+        "counts": {
+            "body_head_faces": int(head.sum()),
+            "refined_vertices": int(len(V1)), "refined_faces": int(len(F1)),
+            "refined_head_faces": int(head1.sum()),
+            "template_mask_vertices": int(t_inside.sum()), "template_mask_faces": int(t_keep.sum()),
+            "body_faces_cut": int((~b_keep).sum()),
+            "bridges": int(len(F_br)),
+            "faces_by_kind": {inv.get(int(k), str(k)): int(c) for k, c in zip(kinds, counts)},
+        },
+        "cp_status": cp_status,
+        "timings_s": timings,
+        "checks": checks,
+    }
+    return Result(mesh=mesh, face_kind=face_kind, landmarks=landmarks, cp_xyz=cp_final, report=report,
+                  case=case, triangulation=tri)
+
+
+def save_result(res: Result, outdir, *, formats=(), report: bool = True) -> Path:
+    """Write ``res`` into ``outdir`` atomically (a staged folder renamed at the end).
+
+    Meshes and landmark positions are written in the case's units.
+    Files: ``result.ply`` (binary), ``landmarks.json``, ``report.json``,
+    ``input_body.ply`` (the body as read, for before/after views), optional
+    ``result.obj`` / ``result.glb``, and unless ``report=False``:
+    ``report.html``, ``viewer.html`` and ``fig_*.png``.
+    """
+    from .io.atomic import atomic_write_json, staged_dir
+    from .io.meshes import write_mesh
+
+    outdir = Path(outdir)
+    T = res.case.template if res.case is not None else None
+    scale = res.case.scale if res.case is not None else 1.0
+    units = res.case.units if res.case is not None else "m"
+    out_mesh = res.mesh.with_(V=res.mesh.V / scale)
+    with staged_dir(outdir) as tmp:
+        write_mesh(tmp / "result.ply", out_mesh)
+        for f in formats:
+            write_mesh(tmp / f"result.{f}", out_mesh)
+        if res.case is not None:
+            write_mesh(tmp / "input_body.ply", res.case.body.with_(V=res.case.body.V / scale))
+        np.save(tmp / "face_kind.npy", res.face_kind)
+        lm = {
+            "facelift_landmarks": 1,
+            "units": units,
+            "template": T.name if T is not None else None,
+            "landmarks": {n: {"vertex": int(i), "xyz": out_mesh.V[i].tolist(),
+                              "external": bool(T.cp_external[T.cp_index(n)]) if T is not None else None}
+                          for n, i in res.landmarks.items()},
+        }
+        atomic_write_json(tmp / "landmarks.json", lm)
+        rep = dict(res.report)
+        if report:
+            try:
+                from .report import build_report
+
+                rep["figures"] = build_report(tmp, res)
+            except ImportError:
+                rep["figures"] = {}
+        atomic_write_json(tmp / "report.json", rep)
+    return outdir

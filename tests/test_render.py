@@ -1,0 +1,178 @@
+"""Offscreen renderer: exact OpenCV intrinsics, exact depth, silhouettes, PNG writing."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.ndimage import map_coordinates
+
+from facelift.cameras import Camera, look_at
+from facelift.render import Renderer, render, save_png, silhouette, view_camera
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    m = trimesh.creation.icosphere(subdivisions=5, radius=0.2)
+    return np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64)
+
+
+def odd_camera(width=640, height=480):
+    """A camera with unequal focal lengths, an off-centre principal point and skew."""
+    cam = look_at("c", [0.15, -1.1, 0.2], [0.01, 0.0, -0.02], [0, 0, 1], f=900.0, width=width, height=height)
+    K = np.array([[900.0, 0.7, 333.3], [0.0, 930.0, 228.6], [0.0, 0.0, 1.0]])
+    return Camera("odd", K, cam.R, cam.t, width, height)
+
+
+def test_projected_vertices_match_rendered_depth(sphere):
+    """Visible vertices project onto pixels whose rendered depth is the vertex depth."""
+    V, F = sphere
+    cam = odd_camera()
+    _, z = render(V, F, cam)
+    uv = cam.project(V)
+    d = cam.depth(V)
+    n = V / np.linalg.norm(V, axis=1, keepdims=True)
+    view = cam.center - V
+    view /= np.linalg.norm(view, axis=1, keepdims=True)
+    facing = (n * view).sum(1) > 0.5  # well inside the visible cap, away from the rim
+    assert facing.sum() > 500
+    zi = map_coordinates(z.astype(np.float64), [uv[facing, 1], uv[facing, 0]], order=1, mode="nearest")
+    assert np.all(np.isfinite(zi))
+    # bilinear interpolation of a smooth depth map: error is second order in the pixel size
+    assert np.max(np.abs(zi - d[facing])) < 2e-4
+    # and at the nearest pixel centre the depth is within the local slope * half a pixel
+    ui = np.round(uv[facing]).astype(int)
+    zn = z[ui[:, 1], ui[:, 0]]
+    assert np.max(np.abs(zn - d[facing])) < 2e-3
+
+
+def test_plane_depth_is_exact_at_pixel_centres():
+    """A tilted plane: every pixel's depth equals the ray/plane intersection through its centre."""
+    cam = odd_camera()
+    # plane through p0 with normal nrm, spanning the whole view
+    p0 = np.array([0.0, 0.0, 0.0])
+    nrm = np.array([0.3, -1.0, 0.4])
+    nrm /= np.linalg.norm(nrm)
+    a = np.cross(nrm, [0, 0, 1.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(nrm, a)
+    s = 3.0
+    V = np.array([p0 + s * (x * a + y * b) for x, y in [(-1, -1), (1, -1), (1, 1), (-1, 1)]])
+    F = np.array([[0, 1, 2], [0, 2, 3]])
+    _, z = render(V, F, cam)
+    assert np.isfinite(z).all()
+    jj, ii = np.mgrid[0:cam.height, 0:cam.width]
+    rays = cam.normalized(np.stack([ii.ravel(), jj.ravel()], 1).astype(float))
+    rays = np.hstack([rays, np.ones((len(rays), 1))])  # camera frame, z = 1
+    # plane in camera frame: n_c . x = d_c
+    n_c = cam.R @ nrm
+    d_c = n_c @ (cam.R @ p0 + cam.t)
+    z_true = (d_c / (rays @ n_c)).reshape(cam.height, cam.width)
+    rel = np.abs(z - z_true) / z_true
+    assert rel.max() < 2e-6  # float32 precision, no half-pixel shift
+
+
+def test_silhouette_of_triangle_is_exact():
+    """Pixel centres inside the projected triangle are covered, those clearly outside are not."""
+    cam = odd_camera()
+    # a triangle 1 m in front of the camera, in world coordinates
+    pts_c = np.array([[-0.11, -0.07, 1.0], [0.13, -0.05, 1.2], [0.01, 0.12, 0.9]])
+    V = (pts_c - cam.t) @ cam.R  # camera -> world
+    F = np.array([[0, 1, 2]])
+    sil = silhouette(V, F, cam)
+    uv = cam.project(V)
+    jj, ii = np.mgrid[0:cam.height, 0:cam.width]
+    P = np.stack([ii.ravel(), jj.ravel()], 1).astype(float)
+
+    def edge(a, b):
+        return (b[0] - a[0]) * (P[:, 1] - a[1]) - (b[1] - a[1]) * (P[:, 0] - a[0])
+
+    e = np.stack([edge(uv[0], uv[1]), edge(uv[1], uv[2]), edge(uv[2], uv[0])], 1)
+    sign = np.sign(e.sum(1, keepdims=True))
+    e = e * sign
+    lens = np.array([np.linalg.norm(uv[1] - uv[0]), np.linalg.norm(uv[2] - uv[1]), np.linalg.norm(uv[0] - uv[2])])
+    dist = e / lens  # signed distance in pixels to each edge line, positive inside
+    inside = (dist > 1e-3).all(1).reshape(sil.shape)
+    outside = (dist < -1e-3).any(1).reshape(sil.shape)
+    assert inside.sum() > 1000
+    assert sil[inside].all()
+    assert not sil[outside].any()
+
+
+def test_colors_background_and_shapes(sphere):
+    V, F = sphere
+    cam = look_at("c", [0, -1.5, 0], [0, 0, 0], [0, 0, 1], f=800, width=200, height=150)
+    rgb, z = render(V, F, cam, colors=(1.0, 0.0, 0.0), background=(0.0, 0.0, 1.0), shaded=False)
+    assert rgb.shape == (150, 200, 3) and rgb.dtype == np.uint8
+    assert z.shape == (150, 200) and z.dtype == np.float32
+    assert np.all(rgb[0, 0] == [0, 0, 255]) and np.isinf(z[0, 0])
+    c = rgb[75, 100]
+    assert c[0] == 255 and c[1] == 0 and c[2] == 0
+    assert abs(z[75, 100] - 1.3) < 1e-4
+    # per-vertex colours, shaded: still reddish and darker at the rim
+    C = np.tile([0.9, 0.2, 0.2], (len(V), 1))
+    rgb2, _ = render(V, F, cam, colors=C)
+    assert rgb2[75, 100, 0] > rgb2[75, 100, 1]
+    with pytest.raises(ValueError):
+        render(V, F, cam, colors=np.zeros((3, 3)))
+
+
+def test_wireframe_draws_edges(sphere):
+    V, F = sphere
+    cam = look_at("c", [0, -1.5, 0], [0, 0, 0], [0, 0, 1], f=800, width=200, height=150)
+    a, _ = render(V, F, cam, shaded=False, colors=(1, 1, 1), background=(1, 1, 1))
+    b, _ = render(V, F, cam, shaded=False, colors=(1, 1, 1), background=(1, 1, 1), wireframe=True)
+    assert (a < 128).sum() == 0
+    assert (b[..., 0] < 128).sum() > 500
+
+
+def test_empty_and_behind_camera(sphere):
+    V, F = sphere
+    cam = look_at("c", [0, -1.5, 0], [0, 0, 0], [0, 0, 1], f=800, width=64, height=48)
+    rgb, z = render(V + [0, -5.0, 0], F, cam)  # all behind the camera
+    assert np.isinf(z).all() and (rgb == 255).all()
+    rgb, z = render(np.zeros((0, 3)), np.zeros((0, 3), np.int64), cam)
+    assert np.isinf(z).all()
+
+
+def test_view_camera_frames_points(sphere):
+    V, F = sphere
+    V = V * [1.0, 1.0, 4.0] + [3.0, 2.0, 1.0]
+    for az in (0, 90, 200):
+        cam = view_camera(V, azimuth_deg=az, elevation_deg=20, size=(300, 400))
+        uv = cam.project(V)
+        assert np.all(cam.depth(V) > 0)
+        assert np.all(uv >= -0.5) and np.all(uv[:, 0] <= 299.5) and np.all(uv[:, 1] <= 399.5)
+        # tight: the extent fills most of the image in one direction
+        ext = np.ptp(uv, axis=0) / [300, 400]
+        assert ext.max() > 0.8
+        # image-up is world-up: the top of the object is at small v
+        top = V[:, 2].argmax()
+        bottom = V[:, 2].argmin()
+        assert uv[top, 1] < uv[bottom, 1]
+
+
+def test_save_png_roundtrip_and_determinism(tmp_path):
+    from PIL import Image
+
+    rgb = (np.arange(32 * 48 * 3) % 251).astype(np.uint8).reshape(32, 48, 3)
+    p1, p2 = tmp_path / "a.png", tmp_path / "sub" / "b.png"
+    save_png(p1, rgb)
+    save_png(p2, rgb)
+    assert np.array_equal(np.asarray(Image.open(p1)), rgb)
+    assert p1.read_bytes() == p2.read_bytes()
+    assert not [p for p in tmp_path.rglob(".tmp-*")]
+    with pytest.raises(ValueError):
+        save_png(p1, rgb.astype(np.float32))
+
+
+def test_renderer_is_cached_and_timing(sphere):
+    assert Renderer.get() is Renderer.get()
+    V, F = sphere
+    cam = look_at("c", [0, -1.5, 0], [0, 0, 0], [0, 0, 1], f=1500, width=1024, height=1024)
+    render(V, F, cam)
+    t = time.perf_counter()
+    render(V, F, cam)
+    print(f"render {len(F)} triangles at 1024x1024: {1e3 * (time.perf_counter() - t):.1f} ms")
