@@ -245,3 +245,18 @@ def test_similarity_degenerate_inputs_raise():
         similarity_from_points(line, line)
     with pytest.raises(SurgeryError, match="at least 3"):
         similarity_from_points(np.eye(3)[:2], np.eye(3)[:2])
+
+
+def test_base_corners_are_inside_and_map_onto_the_new_corners(ico):
+    """The pipeline relies on template CP vertices (pyramid corners) landing on the person's CPs."""
+    B, bases, V, F = ico
+    rng = np.random.default_rng(7)
+    Vn = V + rng.normal(scale=0.01, size=V.shape)
+    B_new = np.array([0.002, 0.001, -0.003])
+    P2, inside = transform_points(V, B, bases, B_new, Vn[F])
+    assert inside.all()
+    np.testing.assert_allclose(P2, Vn, atol=1e-15)
+    # also the corners of an open fan (CPs on the outer border of the mask)
+    B1, cap = _cap()
+    pyr = pyramid_coordinates(cap[0], B1, cap)[0]
+    np.testing.assert_array_equal(pyr, [0, 0, 0])

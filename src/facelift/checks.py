@@ -257,13 +257,39 @@ def _shared_vertex_overlap(v, a, b, c, d, eps):
         return False
     if (dc > 0 and dd > 0) or (dc < 0 and dd < 0):
         return False
+    if da == 0.0 and db == 0.0:
+        # T1 lies in plane 2: does T2's cut of plane 1 point into T1's wedge?
+        p2 = _far_point(c, d, dc, dd)
+        return _dir_in_wedge3(v, a, b, _sub(p2, v), n1, eps)
+    if dc == 0.0 and dd == 0.0:
+        p1 = _far_point(a, b, da, db)
+        return _dir_in_wedge3(v, c, d, _sub(p1, v), n2, eps)
     p1 = _far_point(a, b, da, db)
     p2 = _far_point(c, d, dc, dd)
     s1 = _sub(p1, v)
     s2 = _sub(p2, v)
-    return _dot(s1, s2) > eps * math.sqrt(_dot(s1, s1) + _dot(s2, s2)) * 0.5 and (
-        math.sqrt(_dot(s1, s1)) > eps and math.sqrt(_dot(s2, s2)) > eps
-    )
+    l1 = math.sqrt(_dot(s1, s1))
+    l2 = math.sqrt(_dot(s2, s2))
+    if l1 <= eps or l2 <= eps:
+        return False
+    return _dot(s1, s2) > 0.5 * l1 * l2
+
+
+@nb.njit(cache=True)
+def _dir_in_wedge3(v, a, b, s, n, eps):
+    """Direction s (from v) inside or on the closed wedge of triangle (v, a, b), unit normal n."""
+    ls = math.sqrt(_dot(s, s))
+    if ls <= eps:
+        return False
+    ua = _sub(a, v)
+    ub = _sub(b, v)
+    la = math.sqrt(_dot(ua, ua))
+    lb = math.sqrt(_dot(ub, ub))
+    tol = 1e-9 * ls
+    c1 = _dot(_cross(ua, s), n) / la
+    c2 = _dot(_cross(s, ub), n) / lb
+    # for a wedge narrower than pi the two half-planes meet exactly in the wedge
+    return c1 >= -tol and c2 >= -tol
 
 
 @nb.njit(cache=True)
@@ -382,7 +408,7 @@ def _pair_intersects(V, F, f, g, eps):
 
 
 @nb.njit(cache=True)
-def _grid_pairs(V, F, lo, hi, cmin, h, order, keys, starts, counts, cell_ijk, subset, eps, max_out):
+def _grid_pairs(V, F, lo, hi, cmin, h, order, starts, counts, cell_ijk, subset, eps, max_out, stop):
     """Walk the grid cells; test every pair of faces sharing a cell, once.
 
     A pair is tested in the cell containing the low corner of the overlap of
@@ -427,7 +453,7 @@ def _grid_pairs(V, F, lo, hi, cmin, h, order, keys, starts, counts, cell_ijk, su
                         out[n_out, 1] = max(f, g)
                         n_out += 1
                     n_found += 1
-                    if max_out > 0 and n_out >= max_out:
+                    if stop and n_out >= max_out:
                         return out[:n_out], n_found
     return out[:n_out], n_found
 
@@ -539,8 +565,8 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
     cap = 1024 if max_pairs is None else int(max_pairs)
     while True:
         out, n_found = _grid_pairs(
-            V, F, lo, hi, cmin.astype(np.float64), h, order, key_s, starts.astype(np.int64),
-            counts.astype(np.int64), ijk.astype(np.int64), subset, float(eps), cap,
+            V, F, lo, hi, cmin.astype(np.float64), h, order, starts.astype(np.int64),
+            counts.astype(np.int64), ijk.astype(np.int64), subset, float(eps), cap, max_pairs is not None,
         )
         if max_pairs is not None or n_found <= cap:
             break

@@ -107,16 +107,24 @@ def edges_of(F: np.ndarray) -> np.ndarray:
     return np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=0)
 
 
+def _edge_keys(E: np.ndarray) -> tuple[np.ndarray, int]:
+    """1-D int64 keys of (k, 2) vertex pairs (fast unique/sort instead of ``axis=0``)."""
+    n = int(E.max()) + 1 if E.size else 1
+    return E[:, 0].astype(np.int64) * n + E[:, 1], n
+
+
 def unique_edges(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Undirected edges.
 
     Returns
     -------
-    E : (k, 2) int64, sorted per row (E[:,0] < E[:,1])
+    E : (k, 2) int64, sorted per row (E[:,0] < E[:,1]) and lexicographically
     he_to_edge : (3m,) int64, index into E for each half-edge of :func:`edges_of`.
     """
     he = np.sort(edges_of(F), axis=1)
-    E, inv = np.unique(he, axis=0, return_inverse=True)
+    key, n = _edge_keys(he)
+    u, inv = np.unique(key, return_inverse=True)
+    E = np.stack([u // n, u % n], axis=1)
     return E, inv.ravel()
 
 
@@ -133,8 +141,8 @@ def boundary_edges(F: np.ndarray) -> np.ndarray:
     left (counter-clockwise faces give clockwise holes seen from outside).
     """
     he = edges_of(F)
-    key = np.sort(he, axis=1)
-    _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    key, _ = _edge_keys(np.sort(he, axis=1))
+    _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
     return he[counts[inv.ravel()] == 1]
 
 
@@ -214,8 +222,8 @@ def is_edge_manifold(F: np.ndarray) -> bool:
 def is_consistently_oriented(F: np.ndarray) -> bool:
     """No directed half-edge appears twice (neighbours traverse shared edges oppositely)."""
     he = edges_of(F)
-    u = np.unique(he, axis=0)
-    return len(u) == len(he)
+    key, _ = _edge_keys(he)
+    return len(np.unique(key)) == len(he)
 
 
 def connected_components(F: np.ndarray, n_vertices: int) -> tuple[int, np.ndarray]:
@@ -255,9 +263,10 @@ def non_manifold_vertices(F: np.ndarray, n_vertices: int) -> np.ndarray:
     k0 = np.repeat(np.arange(3), m)
     k1 = (k0 + 1) % 3
     key = np.sort(he, axis=1)
-    order = np.lexsort((key[:, 1], key[:, 0]))
-    ks = key[order]
-    same = np.all(ks[1:] == ks[:-1], axis=1)
+    k1d, _ = _edge_keys(key)
+    order = np.argsort(k1d, kind="stable")
+    ks = k1d[order]
+    same = ks[1:] == ks[:-1]
     i, j = order[:-1][same], order[1:][same]  # half-edge pairs on the same undirected edge
     # corner ids: face * 3 + local index
     def corner(r, k):
@@ -271,8 +280,9 @@ def non_manifold_vertices(F: np.ndarray, n_vertices: int) -> np.ndarray:
     A = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * m, 3 * m))
     _, lab = cc(A, directed=False)
     cv = F.ravel()  # corner id f*3+k -> vertex F[f,k]
-    pairs = np.unique(np.stack([cv, lab], axis=1), axis=0)
-    fans = np.bincount(pairs[:, 0], minlength=n_vertices)
+    pk = cv.astype(np.int64) * (3 * m) + lab
+    pv = np.unique(pk) // (3 * m)
+    fans = np.bincount(pv, minlength=n_vertices)
     return np.flatnonzero(fans > 1)
 
 

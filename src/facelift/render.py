@@ -211,6 +211,14 @@ class Renderer:
         depth : (h, w) float32
             Camera ``z`` of the surface seen at each pixel centre, ``inf`` where empty.
         """
+        rgb, z, _ = self._draw(V, F, camera, colors=colors, light=light, ambient=ambient,
+                               background=background, wireframe=wireframe, wire_color=wire_color,
+                               shaded=shaded, coverage_only=False)
+        return rgb, z
+
+    def _draw(self, V, F, camera, *, colors, light, ambient, background, wireframe, wire_color, shaded,
+              coverage_only):
+        """Shared body of :meth:`render` and :meth:`silhouette`: ``(rgb or None, z or None, covered)``."""
         V = np.asarray(V, dtype=np.float64)
         F = np.asarray(F, dtype=np.int64)
         W, H = int(camera.width), int(camera.height)
@@ -223,17 +231,12 @@ class Renderer:
         if C.shape != (n, 3):
             raise ValueError(f"colors must be (3,) or ({n}, 3), got {C.shape}")
         bg = np.asarray(background, dtype=np.float64).reshape(3)
-        if len(F) == 0 or n == 0:
+        Xc = camera.to_camera(V) if n else np.zeros((0, 3))
+        if len(F) == 0 or n == 0 or float(Xc[:, 2].max()) <= 0:
             rgb = np.empty((H, W, 3), np.uint8)
             rgb[:] = np.round(np.clip(bg, 0, 1) * 255).astype(np.uint8)
-            return rgb, np.full((H, W), np.inf, np.float32)
-
-        Xc = camera.to_camera(V)
+            return rgb, np.full((H, W), np.inf, np.float32), np.zeros((H, W), bool)
         zmax = float(Xc[:, 2].max())
-        if zmax <= 0:
-            rgb = np.empty((H, W, 3), np.uint8)
-            rgb[:] = np.round(np.clip(bg, 0, 1) * 255).astype(np.uint8)
-            return rgb, np.full((H, W), np.inf, np.float32)
         zpos = Xc[:, 2][Xc[:, 2] > 0]
         # near plane: in front of every vertex when possible (else a small fraction of far)
         near = max(float(zpos.min()) * 0.5, zmax * 1e-4)
@@ -247,7 +250,8 @@ class Renderer:
             ldir = np.array([-0.35, -0.45, -1.0])
         else:
             ldir = camera.R @ np.asarray(light, dtype=np.float64).reshape(3)
-        Nrm = vertex_normals(V, F)
+        Nrm = np.zeros_like(V) if coverage_only else vertex_normals(V, F)
+        data = np.hstack([V, Nrm, C]).astype("f4")
 
         with self._lock:
             ctx = self.ctx
@@ -259,7 +263,6 @@ class Renderer:
             ctx.disable(mgl.CULL_FACE | mgl.BLEND)
             ctx.enable(mgl.DEPTH_TEST)
             ctx.depth_func = "<"
-            data = np.hstack([V, Nrm, C]).astype("f4")
             vbo = ctx.buffer(data.tobytes())
             ibo = ctx.buffer(F.astype("i4").tobytes())
             prog = self.prog
@@ -290,24 +293,28 @@ class Renderer:
                     lvao.release()
                     ebo.release()
                 ctx.finish()
-                raw = fbo.read(components=3, attachment=0, dtype="f1")
-                zraw = fbo.read(components=1, attachment=1, dtype="f4")
-                # which pixels were covered: the depth buffer is < 1 there
+                # covered pixels: the depth buffer is < 1 there
                 dbuf = fbo.read(components=1, dtype="f4", attachment=-1)
+                raw = zraw = None
+                if not coverage_only:
+                    raw = fbo.read(components=3, attachment=0, dtype="f1")
+                    zraw = fbo.read(components=1, attachment=1, dtype="f4")
             finally:
                 vao.release()
                 vbo.release()
                 ibo.release()
+        covered = np.frombuffer(dbuf, dtype=np.float32).reshape(H, W) < 1.0
+        if coverage_only:
+            return None, None, covered
         rgb = np.frombuffer(raw, dtype=np.uint8).reshape(H, W, 3).copy()
         z = np.frombuffer(zraw, dtype=np.float32).reshape(H, W).copy()
-        d = np.frombuffer(dbuf, dtype=np.float32).reshape(H, W)
-        z[d >= 1.0] = np.inf
-        return rgb, z
+        z[~covered] = np.inf
+        return rgb, z, covered
 
     def silhouette(self, V: np.ndarray, F: np.ndarray, camera: Camera) -> np.ndarray:
-        """``(h, w) bool``: pixels whose centre sees the mesh."""
-        _, z = self.render(V, F, camera, shaded=False)
-        return np.isfinite(z)
+        """``(h, w) bool``: pixels whose centre sees the mesh (exact coverage, no antialiasing)."""
+        return self._draw(V, F, camera, colors=None, light=None, ambient=1.0, background=(1, 1, 1),
+                          wireframe=False, wire_color=(0, 0, 0), shaded=False, coverage_only=True)[2]
 
 
 def render(V, F, camera, **kw):

@@ -400,7 +400,7 @@ def _check_pyramids(where, X, P, external, w, names, raw) -> None:
     if len(bad):
         k = int(bad[0])
         raise TemplateError(f"{where}: pyramids[{k}]: base {raw[k]} is not counter-clockwise seen from outside "
-                            f"(det[CP1-B, CP2-B, CP3-B] = {det[k]:.3g} on unit directions; {len(bad)} such bases)")
+                            f"(det[CP1-B, CP2-B, CP3-B] = {det[k]:.3g} on unit directions; {len(bad)} of {len(P)} bases are not)")
     # 2. combinatorial disk
     E, cnt = edge_face_counts(P)
     if np.any(cnt > 2):
@@ -417,7 +417,7 @@ def _check_pyramids(where, X, P, external, w, names, raw) -> None:
         raise TemplateError(f"{where}: pyramids: control point {names[int(missing[0])]!r} is in no base")
     nm = non_manifold_vertices(P, len(names))
     if len(nm):
-        raise TemplateError(f"{where}: pyramids: the bases around {names[int(nm[0])]!r} do not form a single fan")
+        raise TemplateError(f"{where}: pyramids: the bases around {names[int(nm[0])]!r} do not form a single fan (overlap or gap)")
     loops = boundary_loops(P)
     if len(loops) != 1:
         raise TemplateError(f"{where}: pyramids: the bases must form one disk with one outer loop, found "

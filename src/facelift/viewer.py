@@ -1,38 +1,43 @@
 """The interactive viewer: one self-contained ``viewer.html`` per run.
 
 The page shows the result (the body with the new face) in the browser:
-orbit (drag), zoom (wheel), pan (right drag), a before/after toggle (result
-or input body), a wireframe toggle, control-point markers whose names show
-on hover, region colours (body, mask, bridge, hole fill) and, when ground
-truth was given, the error heat map in millimetres.
+orbit (drag), zoom (wheel), pan (right or shift drag), a before/after toggle
+(result or input body), a wireframe toggle, control-point markers whose names
+show on hover, region colours (body, mask, bridge, hole fill) and, when
+ground truth was given, the error heat map in millimetres with a colour bar.
 
-It works offline and from disk: the JavaScript library is plotly.js, taken
-at write time from the ``plotly`` wheel installed with facelift
-(:func:`plotly.offline.get_plotlyjs`) and inlined, never fetched from a CDN.
+It works offline and from disk, with no JavaScript library at all: the page
+carries its own small WebGL 2 renderer (about 20 kB of script, written here),
+so nothing is fetched at view time and nothing has to be vendored at install
+time.  A general plotting library was tried first (plotly.js, 4.8 MB inlined):
+at 150k triangles in Chromium's software WebGL (SwiftShader) it needed 9 s to
+open and 2-45 s per toggle, because every toggle re-converts every trace; the
+hand-written renderer uploads each mesh once and a toggle only re-draws.
+
 Mesh arrays are embedded as base64 little-endian typed arrays (float32
-positions, uint16/uint32 indices, int8 face kinds, float32 errors), so a
-150k-triangle result plus its body is a few megabytes on top of plotly.js
-(about 4.8 MB).
+positions, uint16/uint32 indices, int8 face kinds, float32 errors) in a
+``<script type="application/json">`` element: about 27 bytes per triangle
+for a closed mesh, so a 150k-triangle result is about 4 MB.
 
 The region colours and the error colour map are shared with
-:mod:`facelift.report` (:data:`KIND_COLORS`, :func:`error_colormap`), so the
-viewer and the PNG figures agree.
+:mod:`facelift.report` (:data:`KIND_COLORS`, :func:`error_colormap`,
+:func:`error_range`), so the viewer and the PNG figures agree.
 """
 
 from __future__ import annotations
 
 import base64
+import html as _html
 import json
 import os
-import shutil
 import sys
 import webbrowser
 from pathlib import Path
 
 import numpy as np
 
-from .errors import EnvironmentProblem, InputError
-from .mesh import Mesh, face_areas, face_normals, mean_edge_length, vertex_normals
+from .errors import InputError
+from .mesh import Mesh, face_normals, vertex_normals
 
 __all__ = [
     "write_viewer",
@@ -41,9 +46,11 @@ __all__ = [
     "KIND_NAMES",
     "KIND_COLORS",
     "ERROR_CMAP",
+    "NO_ERROR_COLOR",
     "error_colormap",
     "error_range",
     "default_front",
+    "hex_to_rgb",
 ]
 
 #: Face kinds of a result mesh, in code order (0 body, 1 mask, 2 bridge, 3 hole fill).
@@ -54,8 +61,8 @@ KIND_COLORS = ("#c5c9cf", "#efb36c", "#2f7fc1", "#2ca25f")
 ERROR_CMAP = "turbo"
 #: Colour of vertices without an error value (NaN), e.g. outside the face region.
 NO_ERROR_COLOR = "#9aa0a6"
-
-
+#: Vertical field of view of the viewer's perspective camera (degrees).
+VIEWER_FOV_DEG = 35.0
 def hex_to_rgb(h: str) -> np.ndarray:
     """``"#rrggbb"`` -> ``(3,)`` float in ``[0, 1]``."""
     h = h.lstrip("#")
@@ -115,20 +122,27 @@ def default_front(mesh: Mesh, face_kind: np.ndarray | None, up) -> np.ndarray:
 # ---------------------------------------------------------------- payload
 
 def _b64(a: np.ndarray, dtype: str) -> dict:
-    a = np.ascontiguousarray(a, dtype=np.dtype(dtype).newbyteorder("<"))
-    return {"dtype": {"<f4": "f4", "<u4": "u4", "<u2": "u2", "|i1": "i1"}[a.dtype.str], "b64": base64.b64encode(a.tobytes()).decode("ascii")}
+    a = np.ascontiguousarray(a, dtype=np.dtype(dtype))
+    code = {"<f4": "f4", "<u4": "u4", "<u2": "u2", "|i1": "i1"}[a.dtype.str]
+    return {"dtype": code, "b64": base64.b64encode(a.tobytes()).decode("ascii")}
+
+
+def _edge_scale(mesh: Mesh) -> float:
+    """Mean half-edge length (the mean edge length on a closed mesh; no sort, so fast)."""
+    V, F = mesh.V, mesh.F
+    if len(F) == 0:
+        return 0.0
+    return float(np.mean([np.linalg.norm(V[F[:, a]] - V[F[:, b]], axis=1).mean() for a, b in ((0, 1), (1, 2), (2, 0))]))
 
 
 def _mesh_block(mesh: Mesh, *, kind=None, error=None) -> dict:
     n, m = mesh.n_vertices, mesh.n_faces
-    idx = "<u2" if n <= 65535 else "<u4"
     block = {
         "n": n,
         "m": m,
-        # component-major: x..., y..., z... (and i..., j..., k...), ready for plotly
+        # component-major: x..., y..., z... and i..., j..., k...
         "V": _b64(mesh.V.T.ravel(), "<f4"),
-        "F": _b64(mesh.F.T.ravel(), idx),
-        "mean_edge": mean_edge_length(mesh.V, mesh.F),
+        "F": _b64(mesh.F.T.ravel(), "<u2" if n <= 65535 else "<u4"),
     }
     if kind is not None:
         block["kind"] = _b64(kind, "i1")
@@ -136,9 +150,9 @@ def _mesh_block(mesh: Mesh, *, kind=None, error=None) -> dict:
     if error is not None:
         e = np.asarray(error, dtype=np.float64)
         fin = e[np.isfinite(e)]
-        block["err"] = _b64(e, "<f4")
-        block["err_stats"] = ({"mean": float(fin.mean()), "p95": float(np.percentile(fin, 95)), "max": float(fin.max())}
-                              if fin.size else None)
+        block["err"] = _b64(np.where(np.isfinite(e), e, np.nan), "<f4")
+        block["err_stats"] = ({"mean": float(fin.mean()), "p95": float(np.percentile(fin, 95)),
+                               "max": float(fin.max()), "n": int(fin.size)} if fin.size else None)
     return block
 
 
@@ -149,6 +163,8 @@ def _check_inputs(after, before, face_kind, landmarks, error_after, error_before
         raise InputError("write_viewer: the result mesh 'after' has no faces")
     if before is not None and not isinstance(before, Mesh):
         raise TypeError("write_viewer: before must be a facelift.mesh.Mesh or None")
+    if before is not None and before.n_faces == 0:
+        raise InputError("write_viewer: the input mesh 'before' has no faces")
     if face_kind is not None:
         k = np.asarray(face_kind)
         if k.shape != (after.n_faces,):
@@ -168,14 +184,28 @@ def _check_inputs(after, before, face_kind, landmarks, error_after, error_before
             raise InputError(f"write_viewer: landmark '{name}' must be a finite (3,) position, got {p!r}")
 
 
+def _frame(points: np.ndarray, *, margin: float) -> tuple[np.ndarray, float]:
+    """Target (bounding-box centre) and camera distance that frame ``points``."""
+    lo, hi = points.min(0), points.max(0)
+    c = 0.5 * (lo + hi)
+    r = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-9)
+    return c, margin * r / np.sin(np.radians(VIEWER_FOV_DEG) / 2)
+
+
+def _hex(rgb) -> str:
+    return "%02x%02x%02x" % tuple(int(round(255 * float(np.clip(v, 0, 1)))) for v in rgb)
+
+
 def viewer_payload(*, after: Mesh, before: Mesh | None = None, face_kind=None, landmarks=None,
                    error_after=None, error_before=None, title: str = "facelift", up=None, front=None) -> dict:
     """The JSON document embedded in ``viewer.html`` (see :func:`write_viewer`).
 
-    Holds the meshes (base64 typed arrays), the control points (offset a
-    little along the surface normal so that their markers sit on the skin
-    rather than half inside it), the scene bounds and the initial cameras
-    (``face`` and ``body``) in plotly's normalised scene units.
+    Holds the meshes (base64 typed arrays), the control points (lifted by
+    0.6 mean edge along the nearest vertex normal, so that their markers sit
+    on the skin rather than half inside it, with that normal for the
+    facing test of labels and hover), the world ``up`` and ``front``, and the
+    two initial cameras ``face`` and ``body`` (target, distance, azimuth,
+    elevation).
     """
     _check_inputs(after, before, face_kind, landmarks, error_after, error_before)
     up = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, dtype=np.float64)
@@ -183,78 +213,58 @@ def viewer_payload(*, after: Mesh, before: Mesh | None = None, face_kind=None, l
     kind = None if face_kind is None else np.asarray(face_kind).astype(np.int8)
     front = default_front(after, kind, up) if front is None else np.asarray(front, dtype=np.float64)
     front = front - up * (front @ up)
+    if np.linalg.norm(front) < 1e-12:
+        raise InputError("write_viewer: front is parallel to up")
     front = front / np.linalg.norm(front)
 
     meshes = [after] + ([before] if before is not None else [])
     allV = np.concatenate([m.V for m in meshes])
-    lo, hi = allV.min(0), allV.max(0)
-    ext = float((hi - lo).max())
-    pad = 0.02 * ext
-    rng_lo, rng_hi = lo - pad, hi + pad
-    R = float((rng_hi - rng_lo).max())
-    mid = 0.5 * (rng_lo + rng_hi)
+    scene_c, _ = _frame(allV, margin=1.0)
+    scene_r = 0.5 * float(np.linalg.norm(allV.max(0) - allV.min(0)))
 
-    def scene(x):  # world -> plotly scene units (the box spans aspect * [-0.5, 0.5])
-        return (np.asarray(x, float) - mid) / R
-
-    # framing: fovy of gl-plot3d is pi/4; keep a margin
-    tan_half = np.tan(np.pi / 8)
-
-    def cam(points, *, azimuth=25.0, elevation=8.0, margin=1.15):
-        c = 0.5 * (points.min(0) + points.max(0))
-        r = 0.5 * float(np.linalg.norm(points.max(0) - points.min(0)))
-        side = np.cross(up, front)
-        a, e = np.radians(azimuth), np.radians(elevation)
-        d = np.cos(e) * (np.cos(a) * front + np.sin(a) * side) + np.sin(e) * up
-        dist = margin * r / tan_half
-        eye = c + d * dist
-        ce, ee = scene(c), scene(eye)
-        return {"center": dict(zip("xyz", map(float, ce))), "eye": dict(zip("xyz", map(float, ee))),
-                "up": dict(zip("xyz", map(float, up)))}
-
-    cams = {"body": cam(after.V, azimuth=20.0, elevation=5.0, margin=0.8)}
+    t, d = _frame(after.V, margin=0.62)
+    cams = {"body": {"target": t.tolist(), "dist": d, "azimuth": 20.0, "elevation": 6.0}}
     if kind is not None and np.any(kind > 0):
-        fv = np.unique(after.F[kind > 0])
-        P = after.V[fv]
+        P = after.V[np.unique(after.F[kind > 0])]
         c = 0.5 * (P.min(0) + P.max(0))
         r = 0.5 * float(np.linalg.norm(P.max(0) - P.min(0)))
-        near = after.V[np.linalg.norm(after.V - c, axis=1) < 1.6 * r]  # the head around the face
-        cams["face"] = cam(near, margin=0.75)
+        head = after.V[np.linalg.norm(after.V - c, axis=1) < 1.3 * r]  # the face and the head around it
+        t, d = _frame(head, margin=0.72)
+        cams["face"] = {"target": t.tolist(), "dist": d, "azimuth": 25.0, "elevation": 6.0}
     else:
-        cams["face"] = cams["body"]
+        cams["face"] = dict(cams["body"])
 
     cps = None
     if landmarks:
-        names = [str(k) for k in landmarks]
-        X = np.array([np.asarray(landmarks[k], float) for k in landmarks])
         from scipy.spatial import cKDTree
 
+        names = [str(k) for k in landmarks]
+        X = np.array([np.asarray(landmarks[k], float) for k in landmarks])
         vn = vertex_normals(after.V, after.F)
         _, nearest = cKDTree(after.V).query(X)
-        lift = 0.6 * mean_edge_length(after.V, after.F)
-        Xs = X + lift * vn[nearest]
-        cps = {"names": names, "X": _b64(Xs.T.ravel(), "<f4"), "xyz_mm": np.round(X * 1000.0, 1).tolist()}
+        N = vn[nearest]
+        Xs = X + 0.6 * _edge_scale(after) * N
+        cps = {"names": names, "X": _b64(Xs.T.ravel(), "<f4"), "N": _b64(N.T.ravel(), "<f4"),
+               "xyz_mm": np.round(X * 1000.0, 1).tolist()}
 
-    emax = error_range(error_after, error_before) if (error_after is not None or error_before is not None) else None
-    lut = error_colormap(256)
+    has_err = error_after is not None or error_before is not None
+    lut = error_colormap(64)
     return {
         "title": str(title),
         "after": _mesh_block(after, kind=kind, error=error_after),
         "before": None if before is None else _mesh_block(before, error=error_before),
         "cps": cps,
         "kinds": {"names": list(KIND_NAMES), "colors": list(KIND_COLORS)},
-        "error": None if emax is None else {
-            "max_mm": emax,
-            "colorscale": [[float(t), "#%02x%02x%02x" % tuple(int(round(255 * v)) for v in c)]
-                           for t, c in zip(np.linspace(0, 1, 11), lut[np.linspace(0, 255, 11).astype(int)])],
-            "lut": "".join("%02x%02x%02x" % tuple(int(round(255 * v)) for v in c) for c in lut),
+        "error": None if not has_err else {
+            "max_mm": error_range(error_after, error_before),
+            "lut": "".join(_hex(c) for c in lut),
             "none_color": NO_ERROR_COLOR,
         },
-        "ranges": {"x": [float(rng_lo[0]), float(rng_hi[0])], "y": [float(rng_lo[1]), float(rng_hi[1])],
-                   "z": [float(rng_lo[2]), float(rng_hi[2])]},
-        "aspect": dict(zip("xyz", map(float, (rng_hi - rng_lo) / R))),
+        "up": up.tolist(),
+        "front": front.tolist(),
+        "scene": {"center": scene_c.tolist(), "radius": scene_r},
+        "fov_deg": VIEWER_FOV_DEG,
         "cameras": cams,
-        "light": dict(zip("xyz", map(float, 1e5 * (front + 0.6 * up + 0.4 * np.cross(up, front))))),
     }
 
 
@@ -266,44 +276,61 @@ _PAGE = r"""<!DOCTYPE html>
 <meta charset="utf-8">
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <meta name="generator" content="facelift __VERSION__">
-<title>__TITLE__ — facelift viewer</title>
+<title>__TITLE__ · facelift viewer</title>
 <link rel="icon" href="data:,">
 <style>
-:root { --bg:#eef0f3; --panel:#ffffff; --ink:#1f2328; --muted:#656d76; --line:#d0d7de; --accent:#1f6feb; }
+:root { --panel:#ffffff; --ink:#1f2328; --muted:#656d76; --line:#d0d7de; --accent:#1f6feb; }
 * { box-sizing: border-box; }
-html, body { margin:0; height:100%; background:var(--bg); color:var(--ink);
+html, body { margin:0; height:100%; color:var(--ink); background:#e9ecf0;
   font: 14px/1.4 system-ui, -apple-system, "Segoe UI", Roboto, "Helvetica Neue", Arial, sans-serif; }
 body { display:flex; flex-direction:column; }
-header { display:flex; align-items:baseline; gap:16px; padding:10px 16px; background:var(--panel);
+header { display:flex; align-items:baseline; gap:14px; padding:10px 16px; background:var(--panel);
   border-bottom:1px solid var(--line); }
 header h1 { font-size:17px; margin:0; font-weight:600; }
 header .brand { color:var(--accent); font-weight:700; letter-spacing:.02em; }
-header .stats { color:var(--muted); font-size:13px; }
-#toolbar { display:flex; flex-wrap:wrap; gap:10px 18px; align-items:center; padding:8px 16px;
+header .stats { color:var(--muted); font-size:13px; margin-left:auto; }
+#toolbar { display:flex; flex-wrap:wrap; gap:8px 20px; align-items:center; padding:7px 16px;
   background:var(--panel); border-bottom:1px solid var(--line); }
 .group { display:flex; align-items:center; gap:6px; }
-.group > .label { color:var(--muted); font-size:12px; text-transform:uppercase; letter-spacing:.05em; margin-right:2px; }
+.group > .label { color:var(--muted); font-size:11px; text-transform:uppercase; letter-spacing:.06em; margin-right:3px; }
 .seg { display:inline-flex; border:1px solid var(--line); border-radius:6px; overflow:hidden; }
 .seg button, button.toggle { font:inherit; font-size:13px; padding:4px 11px; border:0; background:#f6f8fa;
   color:var(--ink); cursor:pointer; }
 .seg button + button { border-left:1px solid var(--line); }
 button.toggle { border:1px solid var(--line); border-radius:6px; }
-.seg button[aria-pressed="true"], button.toggle[aria-pressed="true"] { background:var(--accent); color:#fff; }
-button:disabled { color:#aaa; cursor:default; }
+button[aria-pressed="true"] { background:var(--accent) !important; color:#fff !important; }
+button:hover:not(:disabled) { background:#eaeef2; }
+button:disabled { color:#a8aeb5; cursor:not-allowed; }
 button:focus-visible { outline:2px solid var(--accent); outline-offset:1px; }
-#main { position:relative; flex:1; min-height:0; }
-#plot { position:absolute; inset:0; }
-#legend { position:absolute; left:14px; bottom:14px; background:rgba(255,255,255,.92); border:1px solid var(--line);
-  border-radius:8px; padding:8px 10px; font-size:13px; pointer-events:none; }
+kbd { font: 11px ui-monospace, monospace; border:1px solid var(--line); border-bottom-width:2px; border-radius:3px; padding:0 3px; background:#f6f8fa; }
+#main { position:relative; flex:1; min-height:0; overflow:hidden;
+  background: radial-gradient(ellipse at 50% 40%, #fbfcfd 0%, #eceff3 55%, #d9dee4 100%); }
+#gl { position:absolute; inset:0; width:100%; height:100%; display:block; touch-action:none; cursor:grab; }
+#gl.dragging { cursor:grabbing; }
+.overlay { position:absolute; pointer-events:none; }
+#legend { left:14px; bottom:14px; background:rgba(255,255,255,.92); border:1px solid var(--line);
+  border-radius:8px; padding:8px 11px; font-size:13px; }
 #legend .item { display:flex; align-items:center; gap:7px; }
-#legend .sw { width:14px; height:14px; border-radius:3px; border:1px solid rgba(0,0,0,.25); }
+#legend .sw { width:13px; height:13px; border-radius:3px; border:1px solid rgba(0,0,0,.25); }
 #legend .title { font-weight:600; margin-bottom:3px; }
-#hint { position:absolute; right:14px; bottom:10px; color:var(--muted); font-size:12px; pointer-events:none; }
-#status { position:absolute; left:50%; top:45%; transform:translate(-50%,-50%); color:var(--muted); font-size:15px; }
+#legend .n { color:var(--muted); }
+#colorbar { right:18px; top:50%; transform:translateY(-50%); display:none; align-items:stretch; gap:6px;
+  background:rgba(255,255,255,.92); border:1px solid var(--line); border-radius:8px; padding:10px 10px 10px 12px; }
+#colorbar .bar { width:16px; height:240px; border:1px solid rgba(0,0,0,.3); }
+#colorbar .ticks { position:relative; width:34px; font-size:12px; }
+#colorbar .ticks span { position:absolute; left:0; transform:translateY(-50%); white-space:nowrap; }
+#colorbar .cbtitle { writing-mode:vertical-rl; transform:rotate(180deg); font-size:12px; color:var(--muted); text-align:center; }
+#hint { right:14px; bottom:10px; color:var(--muted); font-size:12px; text-align:right; }
+#tip { display:none; background:#fff; border:1px solid #e8384f; border-radius:6px; padding:4px 8px; font-size:13px;
+  box-shadow:0 2px 8px rgba(0,0,0,.15); white-space:nowrap; z-index:5; }
+#tip.surface { border-color:var(--line); }
+#tip .sub { color:var(--muted); font-size:12px; }
+#labels { inset:0; }
+#labels span { position:absolute; transform:translate(-50%, -135%); font-size:11px; white-space:nowrap; color:#1f2328;
+  background:rgba(255,255,255,.8); border-radius:3px; padding:0 3px; }
+#status { left:50%; top:45%; transform:translate(-50%,-50%); color:var(--muted); font-size:15px; }
+#status.error { color:#b42318; font-weight:600; }
 </style>
-<script>
-__PLOTLY__
-</script>
 </head>
 <body>
 <header>
@@ -314,36 +341,57 @@ __PLOTLY__
 <div id="toolbar">
   <div class="group"><span class="label">Mesh</span>
     <div class="seg" role="group" aria-label="mesh">
-      <button id="btn-after" aria-pressed="true" title="the result: body with the new face">Result</button>
-      <button id="btn-before" aria-pressed="false" title="the input visual-hull body">Input body</button>
+      <button id="btn-after" aria-pressed="true" title="the result: body with the new face (B)">Result</button>
+      <button id="btn-before" aria-pressed="false" title="the input visual-hull body (B)">Input body</button>
     </div></div>
   <div class="group"><span class="label">Colour</span>
     <div class="seg" role="group" aria-label="colour">
-      <button id="btn-regions" aria-pressed="true" title="body, mask, bridge and hole fill in distinct colours">Regions</button>
-      <button id="btn-error" aria-pressed="false" title="distance to the ground truth (mm)">Error (mm)</button>
+      <button id="btn-regions" aria-pressed="true" title="body, mask, bridge and hole fill in distinct colours (E)">Regions</button>
+      <button id="btn-error" aria-pressed="false" title="distance to the ground truth in mm (E)">Error (mm)</button>
     </div></div>
   <div class="group"><span class="label">Show</span>
-    <button class="toggle" id="btn-wire" aria-pressed="false" title="draw the triangle edges">Wireframe</button>
-    <button class="toggle" id="btn-cps" aria-pressed="true" title="control-point markers (hover for names)">Control points</button>
-    <button class="toggle" id="btn-labels" aria-pressed="false" title="write the control-point names">Names</button>
+    <button class="toggle" id="btn-wire" aria-pressed="false" title="draw the triangle edges (W)">Wireframe</button>
+    <button class="toggle" id="btn-cps" aria-pressed="true" title="control-point markers; hover one for its name (C)">Control points</button>
+    <button class="toggle" id="btn-labels" aria-pressed="false" title="write every control point's name (N)">Names</button>
   </div>
   <div class="group"><span class="label">View</span>
     <div class="seg" role="group" aria-label="view">
-      <button id="btn-view-face" title="frame the face">Face</button>
-      <button id="btn-view-body" title="frame the whole body">Whole body</button>
+      <button id="btn-view-face" title="frame the face (F)">Face</button>
+      <button id="btn-view-body" title="frame the whole body (A)">Whole body</button>
     </div></div>
 </div>
 <div id="main">
-  <div id="plot"></div>
-  <div id="status">loading…</div>
-  <div id="legend"></div>
-  <div id="hint">drag: orbit · wheel: zoom · right-drag: pan · hover a marker for its name</div>
+  <canvas id="gl" aria-label="3D view of the mesh"></canvas>
+  <div id="labels" class="overlay"></div>
+  <div id="status" class="overlay">loading…</div>
+  <div id="legend" class="overlay"></div>
+  <div id="colorbar" class="overlay"><div class="cbtitle">error to ground truth (mm)</div><div class="bar"></div><div class="ticks"></div></div>
+  <div id="tip" class="overlay"></div>
+  <div id="hint" class="overlay">drag: orbit · wheel: zoom · right or shift drag: pan · double-click: centre here<br>
+    <kbd>B</kbd> before/after · <kbd>W</kbd> wireframe · <kbd>E</kbd> error · <kbd>C</kbd> points · <kbd>N</kbd> names · <kbd>F</kbd>/<kbd>A</kbd> face/body</div>
 </div>
 <script id="facelift-data" type="application/json">__DATA__</script>
 <script>
+__SCRIPT__
+</script>
+</body>
+</html>
+"""
+
+_SCRIPT = r"""
 (function () {
 "use strict";
-var D = JSON.parse(document.getElementById("facelift-data").textContent);
+function $(id) { return document.getElementById(id); }
+function fail(msg) {
+  var s = $("status"); s.textContent = msg; s.className = "overlay error"; s.style.display = "";
+  console.error("facelift viewer: " + msg);
+}
+var D = JSON.parse($("facelift-data").textContent);
+var canvas = $("gl");
+var gl = canvas.getContext("webgl2", { antialias: true, alpha: true, premultipliedAlpha: true });
+if (!gl) { fail("this viewer needs WebGL 2: enable hardware acceleration or use a current browser"); return; }
+
+// ------------------------------------------------------------------ data
 var TYPES = { f4: Float32Array, u4: Uint32Array, u2: Uint16Array, i1: Int8Array };
 function decode(o) {
   if (!o) return null;
@@ -351,242 +399,440 @@ function decode(o) {
   for (var i = 0; i < n; i++) u[i] = s.charCodeAt(i);
   return new TYPES[o.dtype](u.buffer);
 }
-function load(b) {
+function hexRGB(h) { h = h.replace("#", ""); return [parseInt(h.substr(0, 2), 16), parseInt(h.substr(2, 2), 16), parseInt(h.substr(4, 2), 16)]; }
+var KIND_RGB = D.kinds.colors.map(hexRGB);
+var LUT = [];
+if (D.error) for (var t = 0; t < D.error.lut.length; t += 6) LUT.push(hexRGB(D.error.lut.substr(t, 6)));
+var NONE_RGB = D.error ? hexRGB(D.error.none_color) : [154, 160, 166];
+
+function loadMesh(b) {
   if (!b) return null;
-  var n = b.n, m = b.m, V = decode(b.V), F = decode(b.F);
-  return { n: n, m: m, x: V.subarray(0, n), y: V.subarray(n, 2 * n), z: V.subarray(2 * n, 3 * n),
-           i: F.subarray(0, m), j: F.subarray(m, 2 * m), k: F.subarray(2 * m, 3 * m),
-           kind: decode(b.kind), err: decode(b.err), meanEdge: b.mean_edge, errStats: b.err_stats || null,
-           kindCounts: b.kind_counts || null };
-}
-var M = { after: load(D.after), before: load(D.before) };
-var hasError = !!(D.error && ((M.after && M.after.err) || (M.before && M.before.err)));
-var state = { mesh: "after", color: "regions", wire: false, cps: !!D.cps, labels: false };
-
-// ---- colours
-function faceColors(mesh) {
-  var out = new Array(mesh.m), cols = D.kinds.colors, k = mesh.kind;
-  for (var f = 0; f < mesh.m; f++) out[f] = cols[k[f]];
-  return out;
-}
-function errorColors(mesh) {
-  var lut = [], s = D.error.lut;
-  for (var t = 0; t < s.length; t += 6) lut.push("#" + s.substr(t, 6));
-  var out = new Array(mesh.n), e = mesh.err, hi = D.error.max_mm, L = lut.length - 1;
-  for (var v = 0; v < mesh.n; v++) {
-    var x = e[v];
-    if (!(x === x)) { out[v] = D.error.none_color; continue; }
-    var q = Math.round(Math.max(0, Math.min(1, x / hi)) * L);
-    out[v] = lut[q];
-  }
-  return out;
-}
-var LIGHTING = { ambient: 0.42, diffuse: 0.72, specular: 0.12, roughness: 0.55, fresnel: 0.05 };
-function meshTrace(mesh, role, colorMode) {
-  var t = { type: "mesh3d", name: role, x: mesh.x, y: mesh.y, z: mesh.z, i: mesh.i, j: mesh.j, k: mesh.k,
-            flatshading: false, lighting: LIGHTING, lightposition: D.light, showscale: false,
-            hoverinfo: "skip", visible: false, meta: role };
-  if (colorMode === "regions" && mesh.kind) t.facecolor = faceColors(mesh);
-  else if (colorMode === "error") {
-    t.vertexcolor = errorColors(mesh);
-    var txt = new Array(mesh.n);
-    for (var v = 0; v < mesh.n; v++) txt[v] = mesh.err[v] === mesh.err[v] ? mesh.err[v].toFixed(2) + " mm" : "no value";
-    t.text = txt; t.hovertemplate = "error %{text}<extra></extra>"; t.hoverinfo = undefined;
-  } else t.color = D.kinds.colors[0];
-  return t;
-}
-// ---- wireframe: unique edges, lifted a little along the vertex normals so that they win the depth test
-function wireTrace(mesh, role) {
-  var n = mesh.n, m = mesh.m, X = mesh.x, Y = mesh.y, Z = mesh.z, I = mesh.i, J = mesh.j, K = mesh.k;
-  var nx = new Float32Array(n), ny = new Float32Array(n), nz = new Float32Array(n);
+  var n = b.n, m = b.m, V = decode(b.V), F = decode(b.F), kind = decode(b.kind), err = decode(b.err);
+  var X = V.subarray(0, n), Y = V.subarray(n, 2 * n), Z = V.subarray(2 * n, 3 * n);
+  var I = F.subarray(0, m), J = F.subarray(m, 2 * m), K = F.subarray(2 * m, 3 * m);
+  // area-weighted vertex normals
+  var N = new Float32Array(3 * n);
   for (var f = 0; f < m; f++) {
-    var a = I[f], b = J[f], c = K[f];
-    var ux = X[b] - X[a], uy = Y[b] - Y[a], uz = Z[b] - Z[a], vx = X[c] - X[a], vy = Y[c] - Y[a], vz = Z[c] - Z[a];
+    var a = I[f], bb = J[f], c = K[f];
+    var ux = X[bb] - X[a], uy = Y[bb] - Y[a], uz = Z[bb] - Z[a], vx = X[c] - X[a], vy = Y[c] - Y[a], vz = Z[c] - Z[a];
     var cx = uy * vz - uz * vy, cy = uz * vx - ux * vz, cz = ux * vy - uy * vx;
-    nx[a] += cx; ny[a] += cy; nz[a] += cz; nx[b] += cx; ny[b] += cy; nz[b] += cz; nx[c] += cx; ny[c] += cy; nz[c] += cz;
+    N[3 * a] += cx; N[3 * a + 1] += cy; N[3 * a + 2] += cz;
+    N[3 * bb] += cx; N[3 * bb + 1] += cy; N[3 * bb + 2] += cz;
+    N[3 * c] += cx; N[3 * c + 1] += cy; N[3 * c + 2] += cz;
   }
-  var lift = 0.08 * mesh.meanEdge;
-  var px = new Float32Array(n), py = new Float32Array(n), pz = new Float32Array(n);
-  for (var v = 0; v < n; v++) {
-    var l = Math.sqrt(nx[v] * nx[v] + ny[v] * ny[v] + nz[v] * nz[v]) || 1;
-    px[v] = X[v] + lift * nx[v] / l; py[v] = Y[v] + lift * ny[v] / l; pz[v] = Z[v] + lift * nz[v] / l;
-  }
-  var seen = new Set(), E = [];
-  function edge(p, q) {
-    var key = p < q ? p * n + q : q * n + p;
-    if (!seen.has(key)) { seen.add(key); E.push(p, q); }
-  }
-  for (var g = 0; g < m; g++) { edge(I[g], J[g]); edge(J[g], K[g]); edge(K[g], I[g]); }
-  var ne = E.length / 2, lx = new Float32Array(3 * ne), ly = new Float32Array(3 * ne), lz = new Float32Array(3 * ne);
-  for (var e = 0; e < ne; e++) {
-    var p = E[2 * e], q = E[2 * e + 1], o = 3 * e;
-    lx[o] = px[p]; ly[o] = py[p]; lz[o] = pz[p];
-    lx[o + 1] = px[q]; ly[o + 1] = py[q]; lz[o + 1] = pz[q];
-    lx[o + 2] = NaN; ly[o + 2] = NaN; lz[o + 2] = NaN;
-  }
-  return { type: "scatter3d", mode: "lines", name: role, x: lx, y: ly, z: lz, connectgaps: false,
-           line: { color: "rgb(45,50,58)", width: 1 }, hoverinfo: "skip", showlegend: false, visible: false, meta: role };
-}
-function cpTrace() {
-  var c = D.cps, X = decode(c.X), n = c.names.length;
-  var custom = c.xyz_mm.map(function (p) { return p[0].toFixed(1) + ", " + p[1].toFixed(1) + ", " + p[2].toFixed(1); });
-  return { type: "scatter3d", mode: "markers", name: "control points", meta: "cps",
-           x: X.subarray(0, n), y: X.subarray(n, 2 * n), z: X.subarray(2 * n, 3 * n),
-           text: c.names, customdata: custom, textposition: "top center",
-           textfont: { size: 11, color: "#1f2328" },
-           marker: { size: 4.5, color: "#e8384f", line: { color: "#ffffff", width: 1 } },
-           hovertemplate: "<b>%{text}</b><br>%{customdata} mm<extra></extra>",
-           hoverlabel: { bgcolor: "#ffffff", bordercolor: "#e8384f", font: { color: "#1f2328" } },
-           showlegend: false, visible: state.cps };
-}
-function colorbarTrace() {
-  var c = D.ranges;
-  return { type: "scatter3d", mode: "markers", meta: "colorbar", name: "error",
-           x: [0.5 * (c.x[0] + c.x[1])], y: [0.5 * (c.y[0] + c.y[1])], z: [0.5 * (c.z[0] + c.z[1])],
-           marker: { size: 0.1, opacity: 0, color: [0], cmin: 0, cmax: D.error.max_mm, colorscale: D.error.colorscale,
-                     showscale: true, colorbar: { title: { text: "error (mm)", side: "right" }, thickness: 16, len: 0.55,
-                                                  x: 0.98, xanchor: "right", y: 0.5, outlinewidth: 0, ticks: "outside" } },
-           hoverinfo: "skip", showlegend: false, visible: false };
-}
-
-// ---- traces: built on first need, then shown/hidden
-var gd = document.getElementById("plot");
-var built = {};  // role -> trace index
-var roleOf = [];
-function available(mesh, mode) {
-  var m = M[mesh];
-  if (!m) return false;
-  if (mode === "regions") return true;
-  if (mode === "error") return !!(m.err && D.error);
-  return true;
-}
-function surfaceRole() {
-  var mode = state.color === "error" && available(state.mesh, "error") ? "error" : "regions";
-  return state.mesh + ":" + mode;
-}
-function wantedRoles() {
-  var r = [surfaceRole()];
-  if (state.wire) r.push(state.mesh + ":wire");
-  if (state.cps && D.cps) r.push("cps");
-  if (r[0].split(":")[1] === "error") r.push("colorbar");
-  return r;
-}
-function makeTrace(role) {
-  if (role === "cps") return cpTrace();
-  if (role === "colorbar") return colorbarTrace();
-  var p = role.split(":"), mesh = M[p[0]];
-  if (p[1] === "wire") return wireTrace(mesh, role);
-  return meshTrace(mesh, role, p[1]);
-}
-function layout() {
-  var ax = { visible: false, showspikes: false, autorange: false };
-  var c = D.cameras.face;
-  return {
-    margin: { l: 0, r: 0, t: 0, b: 0 }, paper_bgcolor: "#eef0f3", showlegend: false,
-    hoverlabel: { font: { family: "system-ui, sans-serif" } },
-    scene: { bgcolor: "#eef0f3", dragmode: "turntable", aspectmode: "manual", aspectratio: D.aspect,
-             xaxis: Object.assign({ range: D.ranges.x }, ax), yaxis: Object.assign({ range: D.ranges.y }, ax),
-             zaxis: Object.assign({ range: D.ranges.z }, ax),
-             camera: { center: c.center, eye: c.eye, up: c.up, projection: { type: "perspective" } } },
-    uirevision: "keep"
-  };
-}
-var busy = Promise.resolve();
-function apply() {
-  busy = busy.then(function () {
-    var want = wantedRoles(), add = want.filter(function (r) { return !(r in built); });
-    var p = Promise.resolve();
-    if (add.length) {
-      var traces = add.map(makeTrace);
-      p = Plotly.addTraces(gd, traces).then(function () {
-        add.forEach(function (r) { built[r] = roleOf.length; roleOf.push(r); });
-      });
-    }
-    return p.then(function () {
-      var vis = roleOf.map(function (r) {
-        if (r === "cps") return want.indexOf(r) >= 0;
-        return want.indexOf(r) >= 0;
-      });
-      var upd = { visible: vis };
-      if (D.cps && "cps" in built) {
-        upd.mode = roleOf.map(function (r) { return r === "cps" ? (state.labels ? "markers+text" : "markers") : (r.split(":")[1] === "wire" ? "lines" : (r === "colorbar" ? "markers" : undefined)); });
+  // unshared corners: per-face colours and barycentrics need them
+  var pos = new Float32Array(9 * m), nrm = new Float32Array(9 * m), bary = new Uint8Array(9 * m);
+  var colR = new Uint8Array(9 * m), colE = err ? new Uint8Array(9 * m) : null;
+  var L = LUT.length - 1, hi = D.error ? D.error.max_mm : 1;
+  for (var g = 0; g < m; g++) {
+    var kc = kind ? KIND_RGB[kind[g]] : KIND_RGB[0];
+    var corners = [I[g], J[g], K[g]];
+    for (var q = 0; q < 3; q++) {
+      var v = corners[q], o = 9 * g + 3 * q;
+      pos[o] = X[v]; pos[o + 1] = Y[v]; pos[o + 2] = Z[v];
+      var nx = N[3 * v], ny = N[3 * v + 1], nz = N[3 * v + 2], l = Math.sqrt(nx * nx + ny * ny + nz * nz) || 1;
+      nrm[o] = nx / l; nrm[o + 1] = ny / l; nrm[o + 2] = nz / l;
+      bary[o + q] = 255;
+      colR[o] = kc[0]; colR[o + 1] = kc[1]; colR[o + 2] = kc[2];
+      if (colE) {
+        var e = err[v], ec = (e === e) ? LUT[Math.round(Math.max(0, Math.min(1, e / hi)) * L)] : NONE_RGB;
+        colE[o] = ec[0]; colE[o + 1] = ec[1]; colE[o + 2] = ec[2];
       }
-      return Plotly.restyle(gd, { visible: vis }).then(function () {
-        if ("cps" in built) return Plotly.restyle(gd, { mode: state.labels ? "markers+text" : "markers" }, [built.cps]);
-      });
-    }).then(function () { sync(); });
-  }).catch(function (err) { console.error("facelift viewer: " + err); });
-  return busy;
+    }
+  }
+  return { n: n, m: m, I: I, J: J, K: K, kind: kind, err: err, kindCounts: b.kind_counts || null,
+           errStats: b.err_stats || null, pos: pos, nrm: nrm, bary: bary, colR: colR, colE: colE };
+}
+var M = { after: loadMesh(D.after), before: loadMesh(D.before) };
+var CP = null;
+if (D.cps) {
+  var cx_ = decode(D.cps.X), cn_ = decode(D.cps.N), nc = D.cps.names.length;
+  CP = { names: D.cps.names, mm: D.cps.xyz_mm, n: nc, X: [], N: [], pos: new Float32Array(3 * nc) };
+  for (var p = 0; p < nc; p++) {
+    CP.X.push([cx_[p], cx_[nc + p], cx_[2 * nc + p]]); CP.N.push([cn_[p], cn_[nc + p], cn_[2 * nc + p]]);
+    CP.pos[3 * p] = cx_[p]; CP.pos[3 * p + 1] = cx_[nc + p]; CP.pos[3 * p + 2] = cx_[2 * nc + p];
+  }
+}
+var hasError = !!(D.error && ((M.after && M.after.err) || (M.before && M.before.err)));
+var state = { mesh: "after", color: "regions", wire: false, cps: !!CP, labels: false };
+
+// ------------------------------------------------------------------ GL
+function shader(type, src) {
+  var s = gl.createShader(type); gl.shaderSource(s, src); gl.compileShader(s);
+  if (!gl.getShaderParameter(s, gl.COMPILE_STATUS)) throw new Error(gl.getShaderInfoLog(s));
+  return s;
+}
+function program(vs, fs, attribs) {
+  var p = gl.createProgram();
+  gl.attachShader(p, shader(gl.VERTEX_SHADER, vs)); gl.attachShader(p, shader(gl.FRAGMENT_SHADER, fs));
+  attribs.forEach(function (a, i) { gl.bindAttribLocation(p, i, a); });
+  gl.linkProgram(p);
+  if (!gl.getProgramParameter(p, gl.LINK_STATUS)) throw new Error(gl.getProgramInfoLog(p));
+  var u = {}, nu = gl.getProgramParameter(p, gl.ACTIVE_UNIFORMS);
+  for (var i = 0; i < nu; i++) { var info = gl.getActiveUniform(p, i); u[info.name] = gl.getUniformLocation(p, info.name); }
+  return { p: p, u: u };
+}
+var MESH_VS = "#version 300 es\n" +
+  "uniform mat4 uView, uProj;\n" +
+  "in vec3 aPos; in vec3 aNrm; in vec3 aCol; in vec3 aBary;\n" +
+  "out vec3 vNrm; out vec3 vCol; out vec3 vBary; out vec3 vEye;\n" +
+  "void main() { vec4 e = uView * vec4(aPos, 1.0); vEye = e.xyz; vNrm = mat3(uView) * aNrm;\n" +
+  "  vCol = aCol; vBary = aBary; gl_Position = uProj * e; }\n";
+var MESH_FS = "#version 300 es\nprecision highp float;\n" +
+  "uniform int uWire; uniform vec3 uWireCol;\n" +
+  "in vec3 vNrm; in vec3 vCol; in vec3 vBary; in vec3 vEye; out vec4 o;\n" +
+  "void main() {\n" +
+  "  vec3 n = normalize(vNrm), v = normalize(-vEye);\n" +
+  "  if (dot(n, v) < 0.0) n = -n;\n" +
+  "  vec3 L1 = normalize(vec3(-0.45, 0.6, 1.0)), L2 = normalize(vec3(0.7, -0.15, 0.5));\n" +
+  "  float d = 0.68 * max(dot(n, L1), 0.0) + 0.22 * max(dot(n, L2), 0.0);\n" +
+  "  float s = 0.10 * pow(max(dot(n, normalize(L1 + v)), 0.0), 48.0);\n" +
+  "  vec3 c = vCol * (0.30 + d) + vec3(s);\n" +
+  "  if (uWire == 1) {\n" +
+  "    vec3 w = fwidth(vBary); vec3 a = smoothstep(vec3(0.0), 1.3 * w, vBary);\n" +
+  "    float edge = 1.0 - min(min(a.x, a.y), a.z);\n" +
+  "    c = mix(c, uWireCol, 0.8 * edge);\n" +
+  "  }\n" +
+  "  o = vec4(clamp(c, 0.0, 1.0), 1.0);\n" +
+  "}\n";
+var PICK_VS = "#version 300 es\nuniform mat4 uView, uProj; in vec3 aPos; flat out int vId;\n" +
+  "void main() { vId = gl_VertexID / 3; gl_Position = uProj * uView * vec4(aPos, 1.0); }\n";
+var PICK_FS = "#version 300 es\nprecision highp float; flat in int vId; out vec4 o;\n" +
+  "void main() { o = vec4(float(vId & 255), float((vId >> 8) & 255), float((vId >> 16) & 255), 255.0) / 255.0; }\n";
+var CP_VS = "#version 300 es\nuniform mat4 uView, uProj; uniform float uSize; uniform int uHot; in vec3 aPos; flat out int vHot;\n" +
+  "void main() { vHot = gl_VertexID == uHot ? 1 : 0; gl_Position = uProj * uView * vec4(aPos, 1.0);\n" +
+  "  gl_Position.z -= 0.0005 * gl_Position.w; gl_PointSize = uSize * (vHot == 1 ? 1.5 : 1.0); }\n";
+var CP_FS = "#version 300 es\nprecision highp float; flat in int vHot; out vec4 o;\n" +
+  "void main() { vec2 q = 2.0 * gl_PointCoord - 1.0; float r = length(q); if (r > 1.0) discard;\n" +
+  "  vec3 red = vHot == 1 ? vec3(1.0, 0.78, 0.1) : vec3(0.91, 0.22, 0.31);\n" +
+  "  o = vec4(r > 0.62 ? vec3(1.0) : red, 1.0); }\n";
+
+var progMesh, progPick, progCP;
+try {
+  progMesh = program(MESH_VS, MESH_FS, ["aPos", "aNrm", "aCol", "aBary"]);
+  progPick = program(PICK_VS, PICK_FS, ["aPos"]);
+  progCP = program(CP_VS, CP_FS, ["aPos"]);
+} catch (e) { fail("cannot compile the shaders: " + e.message); return; }
+
+function buffer(data) { var b = gl.createBuffer(); gl.bindBuffer(gl.ARRAY_BUFFER, b); gl.bufferData(gl.ARRAY_BUFFER, data, gl.STATIC_DRAW); return b; }
+function vao(attrs) {
+  var a = gl.createVertexArray(); gl.bindVertexArray(a);
+  attrs.forEach(function (s, i) {
+    if (!s) return;
+    gl.bindBuffer(gl.ARRAY_BUFFER, s.buf); gl.enableVertexAttribArray(i);
+    gl.vertexAttribPointer(i, 3, s.type, s.norm, 0, 0);
+  });
+  gl.bindVertexArray(null);
+  return a;
+}
+["after", "before"].forEach(function (key) {
+  var m = M[key];
+  if (!m) return;
+  var P = { buf: buffer(m.pos), type: gl.FLOAT, norm: false }, Nn = { buf: buffer(m.nrm), type: gl.FLOAT, norm: false };
+  var B = { buf: buffer(m.bary), type: gl.UNSIGNED_BYTE, norm: true };
+  m.vaoR = vao([P, Nn, { buf: buffer(m.colR), type: gl.UNSIGNED_BYTE, norm: true }, B]);
+  m.vaoE = m.colE ? vao([P, Nn, { buf: buffer(m.colE), type: gl.UNSIGNED_BYTE, norm: true }, B]) : null;
+  m.vaoP = vao([P]);
+  m.pos = m.nrm = m.bary = m.colR = m.colE = null;  // on the GPU now
+});
+var cpVao = CP ? vao([{ buf: buffer(CP.pos), type: gl.FLOAT, norm: false }]) : null;
+
+// ------------------------------------------------------------------ camera (turntable about "up")
+function sub3(a, b) { return [a[0] - b[0], a[1] - b[1], a[2] - b[2]]; }
+function add3(a, b) { return [a[0] + b[0], a[1] + b[1], a[2] + b[2]]; }
+function scale3(a, s) { return [a[0] * s, a[1] * s, a[2] * s]; }
+function dot3(a, b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+function cross3(a, b) { return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]; }
+function unit3(a) { var l = Math.sqrt(dot3(a, a)) || 1; return scale3(a, 1 / l); }
+var UP = unit3(D.up), FRONT = unit3(D.front), SIDE = cross3(UP, FRONT);
+var FOV = D.fov_deg * Math.PI / 180, R = D.scene.radius;
+var cam = {};
+function setCamera(which) {
+  var c = D.cameras[which];
+  cam = { target: c.target.slice(), dist: c.dist, az: c.azimuth * Math.PI / 180, el: c.elevation * Math.PI / 180 };
+  redraw();
+}
+function camDir() {
+  var ce = Math.cos(cam.el);
+  return add3(add3(scale3(FRONT, ce * Math.cos(cam.az)), scale3(SIDE, ce * Math.sin(cam.az))), scale3(UP, Math.sin(cam.el)));
+}
+function eyePos() { return add3(cam.target, scale3(camDir(), cam.dist)); }
+function basis() {  // camera right, up, back (world)
+  var z = camDir(), x = unit3(cross3(UP, z)), y = cross3(z, x);
+  return [x, y, z];
+}
+function matrices(w, h) {
+  var b = basis(), x = b[0], y = b[1], z = b[2], e = eyePos();
+  var view = new Float32Array([x[0], y[0], z[0], 0, x[1], y[1], z[1], 0, x[2], y[2], z[2], 0,
+                               -dot3(x, e), -dot3(y, e), -dot3(z, e), 1]);
+  var dc = dot3(sub3(D.scene.center, e), scale3(z, -1));  // depth of the scene centre
+  var near = Math.max(1e-4 * R, Math.min(cam.dist * 0.05, dc - 1.5 * R)), far = dc + 1.5 * R;
+  var f = 1 / Math.tan(FOV / 2), a = w / h, nf = 1 / (near - far);
+  var proj = new Float32Array([f / a, 0, 0, 0, 0, f, 0, 0, 0, 0, (far + near) * nf, -1, 0, 0, 2 * far * near * nf, 0]);
+  return { view: view, proj: proj, eye: e };
+}
+function project(mx, p) {  // world -> CSS pixels in the canvas, or null behind the camera
+  var v = mx.view, P = mx.proj;
+  var ex = v[0] * p[0] + v[4] * p[1] + v[8] * p[2] + v[12], ey = v[1] * p[0] + v[5] * p[1] + v[9] * p[2] + v[13],
+      ez = v[2] * p[0] + v[6] * p[1] + v[10] * p[2] + v[14];
+  if (ez >= 0) return null;
+  var cx = P[0] * ex, cy = P[5] * ey, w = -ez;
+  return [(cx / w * 0.5 + 0.5) * canvas.clientWidth, (0.5 - cy / w * 0.5) * canvas.clientHeight];
 }
 
-// ---- chrome: buttons, legend, stats
-function $(id) { return document.getElementById(id); }
+// ------------------------------------------------------------------ drawing
+var frames = 0, pending = false, hot = -1, lastMx = null;
+function redraw() { if (!pending) { pending = true; requestAnimationFrame(draw); } }
+function resize() {
+  var dpr = Math.min(window.devicePixelRatio || 1, 2);
+  var w = Math.max(1, Math.round(canvas.clientWidth * dpr)), h = Math.max(1, Math.round(canvas.clientHeight * dpr));
+  if (canvas.width !== w || canvas.height !== h) { canvas.width = w; canvas.height = h; }
+  return dpr;
+}
+function surfaceMode() { return state.color === "error" && M[state.mesh].vaoE ? "error" : "regions"; }
+function draw() {
+  pending = false;
+  var dpr = resize(), W = canvas.width, H = canvas.height, mesh = M[state.mesh];
+  var mx = matrices(W, H); lastMx = mx;
+  gl.viewport(0, 0, W, H);
+  gl.clearColor(0, 0, 0, 0); gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
+  gl.enable(gl.DEPTH_TEST); gl.depthFunc(gl.LEQUAL); gl.disable(gl.CULL_FACE);
+  gl.useProgram(progMesh.p);
+  gl.uniformMatrix4fv(progMesh.u.uView, false, mx.view); gl.uniformMatrix4fv(progMesh.u.uProj, false, mx.proj);
+  gl.uniform1i(progMesh.u.uWire, state.wire ? 1 : 0); gl.uniform3f(progMesh.u.uWireCol, 0.12, 0.14, 0.17);
+  gl.bindVertexArray(surfaceMode() === "error" ? mesh.vaoE : mesh.vaoR);
+  gl.drawArrays(gl.TRIANGLES, 0, 3 * mesh.m);
+  if (CP && state.cps) {
+    gl.useProgram(progCP.p);
+    gl.uniformMatrix4fv(progCP.u.uView, false, mx.view); gl.uniformMatrix4fv(progCP.u.uProj, false, mx.proj);
+    gl.uniform1f(progCP.u.uSize, 10 * dpr); gl.uniform1i(progCP.u.uHot, hot);
+    gl.bindVertexArray(cpVao); gl.drawArrays(gl.POINTS, 0, CP.n);
+  }
+  gl.bindVertexArray(null);
+  placeLabels(mx);
+  frames++;
+  document.body.dataset.frame = String(frames);
+}
+function facing(mx, i) { return dot3(CP.N[i], sub3(mx.eye, CP.X[i])) > 0; }
+var labelEls = [];
+function placeLabels(mx) {
+  var box = $("labels");
+  if (!CP) return;
+  if (!labelEls.length) CP.names.forEach(function (n) { var s = document.createElement("span"); s.textContent = n; box.appendChild(s); labelEls.push(s); });
+  var on = state.labels && state.cps;
+  for (var i = 0; i < CP.n; i++) {
+    var s = labelEls[i], p = on && facing(mx, i) ? project(mx, CP.X[i]) : null;
+    if (!p) { s.style.display = "none"; continue; }
+    s.style.display = ""; s.style.left = p[0] + "px"; s.style.top = p[1] + "px";
+  }
+}
+
+// picking: the triangle under a pixel (ids in an offscreen colour buffer, one scissored pixel)
+var pickFbo = null, pickW = 0, pickH = 0;
+function pickTriangle(xCss, yCss) {
+  var W = canvas.width, H = canvas.height, mesh = M[state.mesh], dpr = W / canvas.clientWidth;
+  if (!pickFbo || pickW !== W || pickH !== H) {
+    if (pickFbo) gl.deleteFramebuffer(pickFbo);
+    pickFbo = gl.createFramebuffer(); gl.bindFramebuffer(gl.FRAMEBUFFER, pickFbo);
+    var c = gl.createRenderbuffer(); gl.bindRenderbuffer(gl.RENDERBUFFER, c); gl.renderbufferStorage(gl.RENDERBUFFER, gl.RGBA8, W, H);
+    gl.framebufferRenderbuffer(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.RENDERBUFFER, c);
+    var d = gl.createRenderbuffer(); gl.bindRenderbuffer(gl.RENDERBUFFER, d); gl.renderbufferStorage(gl.RENDERBUFFER, gl.DEPTH_COMPONENT24, W, H);
+    gl.framebufferRenderbuffer(gl.FRAMEBUFFER, gl.DEPTH_ATTACHMENT, gl.RENDERBUFFER, d);
+    pickW = W; pickH = H;
+  }
+  var px = Math.floor(xCss * dpr), py = Math.floor(H - 1 - yCss * dpr);
+  if (px < 0 || py < 0 || px >= W || py >= H) return -1;
+  var mx = matrices(W, H);
+  gl.bindFramebuffer(gl.FRAMEBUFFER, pickFbo); gl.viewport(0, 0, W, H);
+  gl.enable(gl.SCISSOR_TEST); gl.scissor(px, py, 1, 1);
+  gl.clearColor(0, 0, 0, 0); gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
+  gl.enable(gl.DEPTH_TEST);
+  gl.useProgram(progPick.p);
+  gl.uniformMatrix4fv(progPick.u.uView, false, mx.view); gl.uniformMatrix4fv(progPick.u.uProj, false, mx.proj);
+  gl.bindVertexArray(mesh.vaoP); gl.drawArrays(gl.TRIANGLES, 0, 3 * mesh.m); gl.bindVertexArray(null);
+  var px4 = new Uint8Array(4); gl.readPixels(px, py, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px4);
+  gl.disable(gl.SCISSOR_TEST); gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+  return px4[3] ? px4[0] + (px4[1] << 8) + (px4[2] << 16) : -1;
+}
+
+// ------------------------------------------------------------------ interaction
+var drag = null;
+canvas.addEventListener("contextmenu", function (e) { e.preventDefault(); });
+canvas.addEventListener("pointerdown", function (e) {
+  drag = { x: e.clientX, y: e.clientY, pan: e.button === 2 || e.button === 1 || e.shiftKey, moved: false };
+  canvas.setPointerCapture(e.pointerId); canvas.classList.add("dragging"); hideTip();
+});
+canvas.addEventListener("pointerup", function (e) { drag = null; canvas.classList.remove("dragging"); });
+canvas.addEventListener("pointermove", function (e) {
+  var r = canvas.getBoundingClientRect(), x = e.clientX - r.left, y = e.clientY - r.top;
+  if (!drag) { hover(x, y); return; }
+  var dx = e.clientX - drag.x, dy = e.clientY - drag.y;
+  drag.x = e.clientX; drag.y = e.clientY; drag.moved = true;
+  if (drag.pan) {
+    var b = basis(), s = 2 * cam.dist * Math.tan(FOV / 2) / canvas.clientHeight;
+    cam.target = add3(cam.target, add3(scale3(b[0], -dx * s), scale3(b[1], dy * s)));
+  } else {
+    cam.az -= dx * 0.008;
+    cam.el = Math.max(-1.5, Math.min(1.5, cam.el + dy * 0.008));
+  }
+  redraw();
+});
+canvas.addEventListener("wheel", function (e) {
+  e.preventDefault();
+  var k = e.deltaMode === 1 ? 0.05 : 0.0015;
+  cam.dist = Math.max(0.005 * R, Math.min(20 * R, cam.dist * Math.exp(e.deltaY * k)));
+  hideTip(); redraw();
+}, { passive: false });
+canvas.addEventListener("dblclick", function (e) {
+  var r = canvas.getBoundingClientRect(), x = e.clientX - r.left, y = e.clientY - r.top, t = pickTriangle(x, y);
+  if (t < 0) return;
+  var m = M[state.mesh];  // centre on the picked triangle's centroid (positions are on the GPU: use the CPU copy)
+  var c = centroid(m, t); if (c) { cam.target = c; redraw(); }
+});
+canvas.addEventListener("pointerleave", hideTip);
+function centroid(m, t) {
+  if (!m.X) return null;
+  var a = m.I[t], b = m.J[t], c = m.K[t];
+  return [(m.X[a] + m.X[b] + m.X[c]) / 3, (m.Y[a] + m.Y[b] + m.Y[c]) / 3, (m.Z[a] + m.Z[b] + m.Z[c]) / 3];
+}
+var tip = $("tip"), hoverTimer = null;
+function hideTip() { tip.style.display = "none"; if (hot !== -1) { hot = -1; redraw(); } }
+function showTip(x, y, html, cls) {
+  tip.innerHTML = html; tip.className = "overlay " + (cls || ""); tip.style.display = "block";
+  var w = canvas.clientWidth, tw = tip.offsetWidth;
+  tip.style.left = Math.min(x + 14, w - tw - 6) + "px"; tip.style.top = Math.max(y - 34, 4) + "px";
+}
+function nearestCP(x, y) {
+  if (!CP || !state.cps || !lastMx) return -1;
+  var best = -1, bd = 11 * 11;
+  for (var i = 0; i < CP.n; i++) {
+    if (!facing(lastMx, i)) continue;
+    var p = project(lastMx, CP.X[i]); if (!p) continue;
+    var d = (p[0] - x) * (p[0] - x) + (p[1] - y) * (p[1] - y);
+    if (d < bd) { bd = d; best = i; }
+  }
+  return best;
+}
+function hover(x, y) {
+  var i = nearestCP(x, y);
+  if (i >= 0) {
+    var mm = CP.mm[i];
+    showTip(x, y, "<b>" + CP.names[i] + "</b><div class='sub'>" + mm[0].toFixed(1) + ", " + mm[1].toFixed(1) + ", " + mm[2].toFixed(1) + " mm</div>", "cp");
+    if (hot !== i) { hot = i; redraw(); }
+    return;
+  }
+  if (hot !== -1) { hot = -1; redraw(); }
+  tip.style.display = "none";
+  clearTimeout(hoverTimer);
+  hoverTimer = setTimeout(function () { surfaceTip(x, y); }, 120);  // pick only once the pointer rests
+}
+function surfaceTip(x, y) {
+  if (drag) return;
+  var t = pickTriangle(x, y), m = M[state.mesh];
+  if (t < 0 || t >= m.m) return;
+  var parts = [];
+  if (m.kind) parts.push(D.kinds.names[m.kind[t]]);
+  if (surfaceMode() === "error") {
+    var s = 0, c = 0, vs = [m.I[t], m.J[t], m.K[t]];
+    vs.forEach(function (v) { var e = m.err[v]; if (e === e) { s += e; c++; } });
+    parts.push(c ? "error " + (s / c).toFixed(2) + " mm" : "no error value");
+  }
+  if (!parts.length) return;
+  showTip(x, y, parts[0] + (parts[1] ? "<div class='sub'>" + parts[1] + "</div>" : "") + "<div class='sub'>triangle " + t + "</div>", "surface");
+}
+["after", "before"].forEach(function (k) {  // keep CPU positions for double-click centring
+  var b = D[k]; if (!b) return;
+  var V = decode(b.V), n = b.n; M[k].X = V.subarray(0, n); M[k].Y = V.subarray(n, 2 * n); M[k].Z = V.subarray(2 * n, 3 * n);
+});
+
+// ------------------------------------------------------------------ chrome
 function press(id, on) { var b = $(id); if (b) b.setAttribute("aria-pressed", on ? "true" : "false"); }
 function sync() {
   press("btn-after", state.mesh === "after"); press("btn-before", state.mesh === "before");
   press("btn-regions", state.color === "regions"); press("btn-error", state.color === "error");
   press("btn-wire", state.wire); press("btn-cps", state.cps); press("btn-labels", state.labels);
-  var m = M[state.mesh], shownMode = surfaceRole().split(":")[1], html = "";
-  if (shownMode === "regions" && m.kind) {
+  var m = M[state.mesh], mode = surfaceMode(), html = "";
+  if (mode === "regions" && m.kind) {
     html = '<div class="title">Regions</div>';
     D.kinds.names.forEach(function (name, k) {
       var cnt = m.kindCounts ? m.kindCounts[k] : 0;
-      if (!cnt && k > 0) return;
       html += '<div class="item"><span class="sw" style="background:' + D.kinds.colors[k] + '"></span>' + name +
-              ' <span style="color:#656d76">(' + cnt.toLocaleString() + ' tri)</span></div>';
+              ' <span class="n">' + cnt.toLocaleString("en-US") + ' tri</span></div>';
     });
-  } else if (shownMode === "error" && m.errStats) {
+  } else if (mode === "error" && m.errStats) {
     var s = m.errStats;
-    html = '<div class="title">Error to ground truth</div><div>mean ' + s.mean.toFixed(2) + ' mm · p95 ' + s.p95.toFixed(2) +
-           ' mm · max ' + s.max.toFixed(2) + ' mm</div>';
+    html = '<div class="title">' + (state.mesh === "before" ? "Input body" : "Result") + ': error to ground truth</div>' +
+           '<div>mean ' + s.mean.toFixed(2) + ' mm · p95 ' + s.p95.toFixed(2) + ' mm · max ' + s.max.toFixed(2) + ' mm</div>';
   } else {
-    html = '<div class="title">' + (state.mesh === "before" ? "Input body" : "Result") + '</div>';
+    html = '<div class="title">' + (state.mesh === "before" ? "Input body" : "Result") + '</div>' +
+           (state.color === "error" ? '<div class="n">no error values for this mesh</div>' : "");
   }
   $("legend").innerHTML = html;
-  $("stats").textContent = (state.mesh === "before" ? "input body: " : "result: ") + m.n.toLocaleString() + " vertices · " +
-                           m.m.toLocaleString() + " triangles" + (D.cps ? " · " + D.cps.names.length + " control points" : "");
+  $("colorbar").style.display = mode === "error" ? "flex" : "none";
+  $("stats").textContent = (state.mesh === "before" ? "input body: " : "result: ") + m.n.toLocaleString("en-US") + " vertices · " +
+    m.m.toLocaleString("en-US") + " triangles" + (CP ? " · " + CP.n + " control points" : "");
   document.body.dataset.state = JSON.stringify(state);
 }
-function setView(which) {
-  var c = D.cameras[which];
-  return Plotly.relayout(gd, { "scene.camera": { center: c.center, eye: c.eye, up: c.up, projection: { type: "perspective" } } });
+function set(changes) {
+  Object.keys(changes).forEach(function (k) { state[k] = changes[k]; });
+  if (state.mesh === "before" && !M.before) state.mesh = "after";
+  if (!CP) { state.cps = false; state.labels = false; }
+  if (state.labels) state.cps = true;
+  hideTip(); sync(); redraw();
 }
-function bind(id, fn) { var b = $(id); if (b) b.addEventListener("click", function () { fn(); apply(); }); }
-bind("btn-after", function () { state.mesh = "after"; });
-bind("btn-before", function () { state.mesh = "before"; });
-bind("btn-regions", function () { state.color = "regions"; });
-bind("btn-error", function () { state.color = "error"; });
-bind("btn-wire", function () { state.wire = !state.wire; });
-bind("btn-cps", function () { state.cps = !state.cps; });
-bind("btn-labels", function () { state.labels = !state.labels; if (state.labels) state.cps = true; });
-$("btn-view-face").addEventListener("click", function () { setView("face"); });
-$("btn-view-body").addEventListener("click", function () { setView("body"); });
+function bind(id, fn) { var b = $(id); b.addEventListener("click", function () { if (!b.disabled) set(fn()); }); }
+bind("btn-after", function () { return { mesh: "after" }; });
+bind("btn-before", function () { return { mesh: "before" }; });
+bind("btn-regions", function () { return { color: "regions" }; });
+bind("btn-error", function () { return { color: "error" }; });
+bind("btn-wire", function () { return { wire: !state.wire }; });
+bind("btn-cps", function () { return { cps: !state.cps, labels: state.cps ? false : state.labels }; });
+bind("btn-labels", function () { return { labels: !state.labels }; });
+$("btn-view-face").addEventListener("click", function () { setCamera("face"); });
+$("btn-view-body").addEventListener("click", function () { setCamera("body"); });
+window.addEventListener("keydown", function (e) {
+  if (e.ctrlKey || e.metaKey || e.altKey) return;
+  var k = e.key.toLowerCase();
+  if (k === "b" && M.before) set({ mesh: state.mesh === "after" ? "before" : "after" });
+  else if (k === "w") set({ wire: !state.wire });
+  else if (k === "e" && hasError) set({ color: state.color === "error" ? "regions" : "error" });
+  else if (k === "c" && CP) set({ cps: !state.cps, labels: false });
+  else if (k === "n" && CP) set({ labels: !state.labels });
+  else if (k === "f") setCamera("face");
+  else if (k === "a") setCamera("body");
+});
 if (!M.before) { $("btn-before").disabled = true; $("btn-before").title = "no input body in this run"; }
-if (!hasError) { $("btn-error").disabled = true; $("btn-error").title = "no ground truth: run `facelift eval`"; }
-if (!D.cps) { ["btn-cps", "btn-labels"].forEach(function (id) { $(id).disabled = true; }); }
+if (!hasError) { $("btn-error").disabled = true; $("btn-error").title = "no ground truth: run `facelift eval` to get error maps"; }
+if (!CP) { $("btn-cps").disabled = true; $("btn-labels").disabled = true; }
+if (D.error) {
+  var stops = LUT.map(function (c, i) { return "rgb(" + c.join(",") + ") " + (100 * i / (LUT.length - 1)).toFixed(1) + "%"; });
+  document.querySelector("#colorbar .bar").style.background = "linear-gradient(to top, " + stops.join(", ") + ")";
+  var ticks = document.querySelector("#colorbar .ticks"), hi = D.error.max_mm;
+  for (var q = 0; q <= 4; q++) {
+    var s = document.createElement("span"); s.style.top = (100 - 25 * q) + "%";
+    var val = hi * q / 4; s.textContent = (Math.abs(val - Math.round(val)) < 1e-9 ? val.toFixed(0) : val.toFixed(hi < 2 ? 2 : 1)) + (q === 4 ? "+" : "");
+    ticks.appendChild(s);
+  }
+}
+if (window.ResizeObserver) new ResizeObserver(redraw).observe(canvas); else window.addEventListener("resize", redraw);
 
-var config = { displaylogo: false, responsive: true, scrollZoom: true,
-               modeBarButtonsToRemove: ["toImage", "resetCameraLastSave3d", "hoverClosest3d"] };
-Plotly.newPlot(gd, [], layout(), config).then(function () { return apply(); }).then(function () {
-  $("status").remove();
-  window.faceliftViewer = { gd: gd, state: state, apply: apply, setView: setView, data: D, roles: roleOf };
-  document.body.dataset.ready = "1";
-}).catch(function (err) { console.error("facelift viewer: " + err); $("status").textContent = "could not draw: " + err; });
+// test and scripting hooks
+window.faceliftViewer = {
+  state: state, set: set, setCamera: setCamera, camera: function () { return cam; },
+  frames: function () { return frames; },
+  controlPoints: CP ? CP.names.slice() : [],
+  screenOf: function (name) {  // CSS pixels in the canvas of a control point, and whether it faces the viewer
+    var i = CP ? CP.names.indexOf(name) : -1; if (i < 0 || !lastMx) return null;
+    var p = project(lastMx, CP.X[i]); return p ? { x: p[0], y: p[1], facing: facing(lastMx, i) } : null;
+  },
+  pick: pickTriangle
+};
+$("status").style.display = "none";
+setCamera("face");
+sync();
+requestAnimationFrame(function () { document.body.dataset.ready = "1"; });
 })();
-</script>
-</body>
-</html>
 """
-
-
-def _plotly_js() -> str:
-    try:
-        from plotly.offline import get_plotlyjs
-    except ImportError as e:
-        raise EnvironmentProblem(f"the viewer needs the plotly package ({e}): pip install plotly") from e
-    js = get_plotlyjs()
-    # never let the inlined library close the <script> element early
-    return js.replace("</script", "<\\/script")
 
 
 def write_viewer(path, *, after: Mesh, before: Mesh | None = None, face_kind=None, landmarks=None,
@@ -622,23 +868,20 @@ def write_viewer(path, *, after: Mesh, before: Mesh | None = None, face_kind=Non
 
     Notes
     -----
-    plotly.js (from the installed ``plotly`` wheel) is inlined; mesh arrays
-    are base64 typed arrays inside a ``<script type="application/json">``
-    element.  The page exposes ``window.faceliftViewer`` (plot element,
-    state, trace roles) and sets ``document.body.dataset.ready`` once drawn,
-    for tests and scripting.
+    The page needs WebGL 2 and nothing else.  It exposes
+    ``window.faceliftViewer`` (``state``, ``set({...})``, ``setCamera``,
+    ``controlPoints``, ``screenOf(name)``, ``frames()``) and sets
+    ``document.body.dataset.ready`` once the first frame is drawn and
+    ``document.body.dataset.state`` (JSON) after every toggle.
     """
     from . import __version__
     from .io.atomic import atomic_write_text
 
     payload = viewer_payload(after=after, before=before, face_kind=face_kind, landmarks=landmarks,
                              error_after=error_after, error_before=error_before, title=title, up=up, front=front)
-    data = json.dumps(payload, separators=(",", ":"), allow_nan=False)
-    data = data.replace("</", "<\\/")  # a title cannot close the data element
-    import html as _html
-
-    page = (_PAGE.replace("__PLOTLY__", _plotly_js(), 1)
-            .replace("__VERSION__", __version__)
+    data = json.dumps(payload, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+    page = (_PAGE.replace("__SCRIPT__", _SCRIPT, 1)
+            .replace("__VERSION__", _html.escape(__version__))
             .replace("__TITLE__", _html.escape(str(title)))
             .replace("__DATA__", data, 1))
     return atomic_write_text(path, page)

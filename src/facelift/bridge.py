@@ -1,0 +1,398 @@
+"""Bridges between the body shore and the mask shore (paper III-C, Fig. 4).
+
+After the cut, the merged vertex array holds the body (one boundary loop,
+the *body shore*) and the reshaped template mask (one outer boundary loop,
+the *mask shore*) with a gap between them.  The external CPs are mask
+vertices snapped onto the body surface.  Paper III-C:
+
+    "If a CP is contained in both the mask and the original mesh, it will not
+    need to undergo the bridging process.  For all the rest, we will have to
+    add one triangle per shore they are not connected to.  The vertices that
+    define a bridge triangle are the CP and those contained in the closest
+    edge to the CP in the corresponding shore."
+
+Each bridged CP then touches both shores, and the bridges cut the gap (an
+annulus) into one hole per pair of consecutive CPs, which
+:mod:`facelift.holes` closes.
+
+Face-side codes shared by the sewing stages: ``BODY = 0``, ``MASK = 1``,
+``BRIDGE = 2``, ``FILL = 3``.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from .errors import SurgeryError
+from .mesh import boundary_loops, face_normals
+
+__all__ = ["BODY", "MASK", "BRIDGE", "FILL", "shore_loops", "bridge"]
+
+log = logging.getLogger(__name__)
+
+BODY, MASK, BRIDGE, FILL = 0, 1, 2, 3
+
+
+def _single_loop(F, what):
+    loops = boundary_loops(F) if len(F) else []
+    if len(loops) != 1:
+        sizes = sorted((len(l) for l in loops), reverse=True)
+        raise SurgeryError(f"the {what} has {len(loops)} boundary loops (sizes {sizes[:6]}), expected exactly one shore")
+    return loops[0]
+
+
+def shore_loops(F, vertex_side) -> tuple[np.ndarray, np.ndarray]:
+    """The body shore and the mask shore.
+
+    Parameters
+    ----------
+    F : (m, 3) int
+        Body and mask faces together.
+    vertex_side : (n,) int8
+        0 body, 1 mask, -1 unused.  A face belongs to the side of the
+        majority of its vertices (so a CP of either side in a face of the
+        other side does not move the face).
+
+    Returns
+    -------
+    body_loop, mask_loop : (Lb,) int64, (Lm,) int64
+        Each in boundary half-edge order (its own part on the left, seen from
+        outside): the body shore runs clockwise around the hole, the mask
+        shore counter-clockwise around the mask.
+
+    Raises
+    ------
+    SurgeryError
+        If a side does not have exactly one boundary loop.
+    """
+    F = np.asarray(F, dtype=np.int64)
+    s = np.asarray(vertex_side)[F]
+    side = np.where((s == 1).sum(axis=1) >= 2, MASK, np.where((s == 0).sum(axis=1) >= 2, BODY, -1))
+    return _single_loop(F[side == BODY], "body"), _single_loop(F[side == MASK], "mask")
+
+
+# --------------------------------------------------------------------------
+# helpers
+
+
+def _point_segment(P, A, B):
+    """Distances (k, L) from points P (k,3) to segments A[j]B[j], and parameters t."""
+    ab = B - A
+    ap = P[:, None, :] - A[None, :, :]
+    t = np.einsum("klj,lj->kl", ap, ab) / np.maximum(np.einsum("lj,lj->l", ab, ab), 1e-300)[None, :]
+    t = np.clip(t, 0.0, 1.0)
+    X = A[None] + t[..., None] * ab[None]
+    return np.linalg.norm(P[:, None, :] - X, axis=2), t
+
+
+def _loop_param(P, loop, V):
+    """Arc-length parameter in [0, 1) of the closest point of the polyline ``loop`` to each point."""
+    A = V[loop]
+    B = V[np.roll(loop, -1)]
+    seg = np.linalg.norm(B - A, axis=1)
+    s0 = np.concatenate([[0.0], np.cumsum(seg)[:-1]])
+    d, t = _point_segment(P, A, B)
+    j = np.argmin(d, axis=1)
+    r = np.arange(len(P))
+    return (s0[j] + t[r, j] * seg[j]) / seg.sum()
+
+
+def _min_angle(a, b, c):
+    """Smallest angle (radians) of triangles with corners a, b, c (k, 3) each."""
+    def ang(p, q, r):
+        u = q - p
+        v = r - p
+        return np.arctan2(np.linalg.norm(np.cross(u, v), axis=-1), np.einsum("...j,...j->...", u, v))
+
+    return np.minimum(np.minimum(ang(a, b, c), ang(b, c, a)), ang(c, a, b))
+
+
+def _candidates(V, p, loop, face_normal, k, min_angle):
+    """Candidate shore edges for a bridge from CP ``p``: (positions, costs), best first.
+
+    Position ``2t + 1`` stands for loop edge ``t`` (``loop[t] -> loop[t+1]``).
+    The bridge is ``(loop[t+1], loop[t], p)``; it is valid if it faces the
+    same way as the shore face on that edge (it does not fold over the
+    shore) and its smallest angle is at least ``min_angle``.  Invalid edges
+    are kept as a last resort with a large penalty.
+    """
+    A = V[loop]
+    B = V[np.roll(loop, -1)]
+    d, _ = _point_segment(V[p][None], A, B)
+    d = d[0]
+    nb = np.cross(A - B, V[p] - B)  # (B, A, p): (A - B) x (p - B)
+    ok = np.einsum("ij,ij->i", nb, face_normal) > 0
+    ok &= _min_angle(B, A, np.broadcast_to(V[p], A.shape)) >= min_angle
+    scale = max(float(d.max()), 1e-300)
+    cost = d + np.where(ok, 0.0, 10.0 * scale)
+    order = np.argsort(cost)[:k]
+    return 2 * order + 1, cost[order], ok[order]
+
+
+def _cyclic_assign(items, period):
+    """Pick one candidate per item so positions strictly increase around the cycle.
+
+    Parameters
+    ----------
+    items : list of (positions (k,) int, costs (k,) float), in cyclic order.
+    period : int
+
+    Returns
+    -------
+    choice : list of int (index into each item's candidates), or None if infeasible.
+
+    Notes
+    -----
+    Anchor item 0 at each of its candidates ``a``; unroll the others to
+    ``u = (pos - a) mod period`` and require ``0 < u_1 < u_2 < ...``; a
+    dynamic programme over items finds the cheapest choice.  O(K^3 e).
+    """
+    e = len(items)
+    best_total, best_choice = np.inf, None
+    p0, c0 = items[0]
+    for ai in range(len(p0)):
+        a = p0[ai]
+        cost = np.array([c0[ai]])
+        upos = np.array([0])
+        back = []
+        feasible = True
+        for k in range(1, e):
+            pk, ck = items[k]
+            uk = (pk - a) % period
+            # allowed: uk > upos_prev (strict), and uk > 0
+            allowed = (uk[:, None] > upos[None, :]) & (uk[:, None] > 0)
+            tot = np.where(allowed, cost[None, :], np.inf)
+            arg = np.argmin(tot, axis=1)
+            mn = tot[np.arange(len(pk)), arg] + ck
+            if not np.isfinite(mn).any():
+                feasible = False
+                break
+            back.append(arg)
+            cost, upos = mn, uk
+        if not feasible:
+            continue
+        j = int(np.argmin(cost))
+        if cost[j] < best_total:
+            best_total = float(cost[j])
+            ch = [0] * e
+            ch[e - 1] = j
+            for k in range(e - 1, 0, -1):
+                ch[k - 1] = int(back[k - 1][ch[k]])
+            ch[0] = ai
+            best_choice = ch
+    return best_choice
+
+
+def _shore_faces_normals(V, F, loop):
+    """Unit normal of the face holding each loop edge ``loop[t] -> loop[t+1]``."""
+    m = len(F)
+    n = int(max(F.max(), loop.max())) + 1
+    he = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    hk = he[:, 0] * np.int64(n) + he[:, 1]
+    o = np.argsort(hk)
+    q = loop * np.int64(n) + np.roll(loop, -1)
+    pos = np.minimum(np.searchsorted(hk[o], q), len(hk) - 1)
+    if not np.all(hk[o][pos] == q):
+        raise SurgeryError("shore edge without its face (inconsistent loop)")
+    return face_normals(V, F[o[pos] % m])
+
+
+# --------------------------------------------------------------------------
+# the stage
+
+
+def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, check_intersections=True):
+    """Bridge triangles joining each external CP to the shore(s) it is not connected to.
+
+    Paper III-C, Fig. 4.
+
+    Parameters
+    ----------
+    V : (n, 3) float
+        Merged vertices (metres).
+    F : (m, 3) int
+        Body and mask faces, CCW seen from outside.
+    face_side : (m,) int8
+        0 body, 1 mask.
+    cps : (e,) int
+        External CP vertex indices (mask vertices snapped onto the body surface).
+    candidates : int
+        Shore edges considered per CP (nearest first).
+    min_angle_deg : float
+        A bridge with a smaller angle is a last resort (it is nearly degenerate).
+    check_intersections : bool
+        Reject bridges that intersect the mesh or each other and choose again.
+
+    Returns
+    -------
+    F_bridges : (b, 3) int64
+        New faces, oriented consistently with the shores.
+    cp_status : dict of (e,) arrays
+        ``cp`` (index), ``in_mask`` / ``in_body`` (used by a face of that side
+        before bridging), ``on_mask_shore`` / ``on_body_shore``,
+        ``mask_edge`` / ``body_edge`` ((e, 2), the shore edge bridged to, -1 if
+        none), ``order`` (rank around the mask shore), ``spoke`` (connects both
+        shores afterwards, i.e. delimits holes), ``bridge_min_angle_deg``.
+
+    Notes
+    -----
+    A CP used by faces of a side but not on that side's shore (inside the
+    mask) cannot be bridged and is not a spoke (a warning is logged).
+
+    Bridge to edge ``(s_t, s_{t+1})`` of a shore loop (its part on the left):
+    triangle ``(s_{t+1}, s_t, p)``, which holds the half-edge ``s_{t+1} -> s_t``
+    opposite the shore's, so orientation is consistent.
+
+    *No crossings.*  Going around the gap counter-clockwise, the CPs, their
+    mask-shore positions and their body-shore positions must all come in the
+    same cyclic order, and no two CPs may use the same edge, otherwise
+    bridges cross or an edge gets three faces.  CPs are ordered by the arc
+    parameter of their closest point on the mask shore; on each shore, each
+    CP gets one of its ``candidates`` nearest valid edges (cost: point-edge
+    distance) by a cyclic dynamic programme that keeps positions strictly
+    increasing (mask shore forward, body shore backward, since the body shore
+    runs the other way).  A bridge that still intersects the mesh (checked
+    with :func:`facelift.checks.self_intersections`) is excluded and the
+    assignment repeated.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    face_side = np.asarray(face_side)
+    cps = np.asarray(cps, dtype=np.int64).ravel()
+    e = len(cps)
+    if len(face_side) != len(F):
+        raise ValueError(f"face_side has {len(face_side)} entries for {len(F)} faces")
+    if len(np.unique(cps)) != e:
+        raise SurgeryError("external CP indices repeat")
+    if e and (cps.min() < 0 or cps.max() >= len(V)):
+        raise SurgeryError(f"external CP index out of range 0..{len(V) - 1}")
+    Fb = F[face_side == BODY]
+    Fm = F[face_side == MASK]
+    body_loop = _single_loop(Fb, "body")
+    mask_loop = _single_loop(Fm, "mask")
+    Lb, Lm = len(body_loop), len(mask_loop)
+    n = len(V)
+    in_body = np.isin(cps, Fb)
+    in_mask = np.isin(cps, Fm)
+    pos_b = -np.ones(n, np.int64)
+    pos_b[body_loop] = np.arange(Lb)
+    pos_m = -np.ones(n, np.int64)
+    pos_m[mask_loop] = np.arange(Lm)
+    on_b = pos_b[cps] >= 0
+    on_m = pos_m[cps] >= 0
+    interior = (in_mask & ~on_m) | (in_body & ~on_b)
+    for c in cps[interior]:
+        log.warning("bridge: CP vertex %d is inside a part, not on its shore; it cannot be bridged", int(c))
+    use = ~interior
+    # order around the mask shore
+    t = _loop_param(V[cps], mask_loop, V)
+    seg = np.linalg.norm(V[np.roll(mask_loop, -1)] - V[mask_loop], axis=1)
+    t_vertex = np.concatenate([[0.0], np.cumsum(seg)[:-1]]) / seg.sum()
+    t[on_m] = t_vertex[pos_m[cps[on_m]]]
+    order_idx = np.flatnonzero(use)[np.argsort(t[use], kind="stable")]
+    if len(order_idx) < 2:
+        raise SurgeryError(f"only {len(order_idx)} external CP(s) can be bridged; at least 2 are needed to split the gap into holes")
+    nfb = _shore_faces_normals(V, Fb, body_loop)
+    nfm = _shore_faces_normals(V, Fm, mask_loop)
+    min_angle = np.radians(min_angle_deg)
+    # orientation sanity check: body positions of the nearest edges must run backwards
+    if len(order_idx) >= 3:
+        nb_pos = np.array([pos_b[c] if on_b[i] else int(np.argmin(_point_segment(V[c][None], V[body_loop], V[np.roll(body_loop, -1)])[0][0]))
+                           for i, c in zip(order_idx, cps[order_idx])])
+        fwd = np.sum(np.diff(np.r_[nb_pos, nb_pos[:1]]) % Lb > Lb // 2)
+        bwd = np.sum(np.diff(np.r_[nb_pos, nb_pos[:1]]) % Lb < Lb // 2)
+        if bwd > fwd + 1 and len(order_idx) >= 4:
+            raise SurgeryError("the body shore runs the same way as the mask shore: body and mask orientations disagree")
+    banned_b: set[int] = set()
+    banned_m: set[int] = set()
+    stats = {}
+    for attempt in range(6):
+        choice_m, choice_b = {}, {}
+        # mask side
+        items = []
+        for i in order_idx:
+            c = cps[i]
+            if in_mask[i]:
+                items.append((np.array([2 * pos_m[c]]), np.array([0.0])))
+            else:
+                pos, cost, ok = _candidates(V, c, mask_loop, nfm, candidates, min_angle)
+                cost = cost + np.array([1e6 if int(p) in banned_m else 0.0 for p in pos])
+                items.append((pos, cost))
+        ch = _cyclic_assign(items, 2 * Lm)
+        if ch is None:
+            raise SurgeryError("no non-crossing assignment of CPs to mask-shore edges (CPs out of order around the mask?)")
+        for i, (pos, _), k in zip(order_idx, items, ch):
+            if not in_mask[i]:
+                choice_m[i] = int(pos[k])
+        # body side: body positions run backwards, so use the mirrored position (-pos) mod 2Lb
+        items = []
+        for i in order_idx:
+            c = cps[i]
+            if in_body[i]:
+                items.append((np.array([(-2 * pos_b[c]) % (2 * Lb)]), np.array([0.0])))
+            else:
+                pos, cost, ok = _candidates(V, c, body_loop, nfb, candidates, min_angle)
+                cost = cost + np.array([1e6 if int(p) in banned_b else 0.0 for p in pos])
+                items.append(((-pos) % (2 * Lb), cost))
+        ch = _cyclic_assign(items, 2 * Lb)
+        if ch is None:
+            raise SurgeryError("no non-crossing assignment of CPs to body-shore edges (CPs out of order around the hole?)")
+        for i, (pos, _), k in zip(order_idx, items, ch):
+            if not in_body[i]:
+                choice_b[i] = int((-pos[k]) % (2 * Lb))
+        tris, owner = [], []
+        for i, p2 in choice_m.items():
+            tt = (p2 - 1) // 2
+            tris.append((mask_loop[(tt + 1) % Lm], mask_loop[tt], cps[i]))
+            owner.append(("m", i, p2))
+        for i, p2 in choice_b.items():
+            tt = (p2 - 1) // 2
+            tris.append((body_loop[(tt + 1) % Lb], body_loop[tt], cps[i]))
+            owner.append(("b", i, p2))
+        FB = np.array(tris, dtype=np.int64).reshape(-1, 3)
+        if not check_intersections or len(FB) == 0:
+            break
+        from .checks import self_intersections
+
+        allF = np.concatenate([F, FB])
+        sub = np.zeros(len(allF), bool)
+        sub[len(F):] = True
+        pairs = self_intersections(V, allF, faces=sub)
+        bad = np.unique(pairs[pairs >= len(F)] - len(F)) if len(pairs) else np.zeros(0, np.int64)
+        # a pair of two bridges: blame both
+        if len(bad) == 0:
+            break
+        for b in bad.tolist():
+            side, i, p2 = owner[b]
+            (banned_m if side == "m" else banned_b).add(p2)
+        log.info("bridge: %d bridge(s) intersect the mesh; choosing other edges (attempt %d)", len(bad), attempt + 1)
+        stats["intersecting"] = int(len(bad))
+    else:
+        raise SurgeryError(f"bridges still intersect the mesh after 6 attempts ({stats.get('intersecting', 0)} bridges)")
+    mask_edge = -np.ones((e, 2), np.int64)
+    body_edge = -np.ones((e, 2), np.int64)
+    angle = np.full(e, np.nan)
+    for (side, i, p2), tri in zip(owner, FB):
+        (mask_edge if side == "m" else body_edge)[i] = (tri[1], tri[0])
+        a = _min_angle(V[tri[0]][None], V[tri[1]][None], V[tri[2]][None])[0]
+        angle[i] = np.degrees(a) if np.isnan(angle[i]) else min(angle[i], np.degrees(a))
+    order = -np.ones(e, np.int64)
+    order[order_idx] = np.arange(len(order_idx))
+    spoke = use.copy()
+    cp_status = {
+        "cp": cps.copy(),
+        "in_mask": in_mask,
+        "in_body": in_body,
+        "on_mask_shore": on_m,
+        "on_body_shore": on_b,
+        "mask_edge": mask_edge,
+        "body_edge": body_edge,
+        "order": order,
+        "spoke": spoke,
+        "bridge_min_angle_deg": angle,
+    }
+    if np.nanmin(angle, initial=np.inf) < min_angle_deg:
+        log.warning("bridge: a bridge triangle has a %.2f deg angle (CP too close to a shore edge)", np.nanmin(angle))
+    return FB, cp_status

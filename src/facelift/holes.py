@@ -1,0 +1,1122 @@
+"""Shore adaptation and hole filling (paper III-C, after the bridges).
+
+After :func:`facelift.bridge.bridge`, the gap between the body shore and the
+mask shore is cut by the bridge triangles into one hole per pair of
+consecutive external CPs.  This module
+
+1. moves the mask shore onto the level of the body surface
+   (:func:`adapt_shores`: removes the "step" in the normal direction),
+2. finds the holes (:func:`hole_loops`, which copes with the bow-tie vertices
+   that the bridges create at the CPs), and
+3. triangulates each hole without new vertices by a minimum-weight
+   triangulation (Liepa 2003 without refinement), optionally followed by
+   Liepa's refinement and fairing (:func:`refine_and_fair`).
+
+Face-side codes used across the sewing stages: 0 body, 1 mask, 2 bridge,
+3 fill (see :mod:`facelift.bridge`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numba as nb
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components as _cc
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
+
+from .errors import MeshError, SurgeryError
+from .mesh import boundary_loops, edges_of, face_normals, vertex_normals
+
+__all__ = [
+    "hole_loops",
+    "adapt_shores",
+    "surviving_faces",
+    "triangulate_hole",
+    "fill_holes",
+    "refine_and_fair",
+    "MAX_HOLE_BOUNDARY",
+]
+
+log = logging.getLogger(__name__)
+
+#: Default largest hole boundary (vertices) that :func:`triangulate_hole` accepts.
+MAX_HOLE_BOUNDARY = 1000
+
+BODY, MASK, BRIDGE, FILL = 0, 1, 2, 3
+
+
+# --------------------------------------------------------------------------
+# hole loops (bow-tie aware)
+
+
+def _edge_keys(E: np.ndarray, n: int) -> np.ndarray:
+    a = np.minimum(E[:, 0], E[:, 1])
+    b = np.maximum(E[:, 0], E[:, 1])
+    return a * np.int64(n) + b
+
+
+def hole_loops(F, *, V=None) -> list[np.ndarray]:
+    """Boundary loops of a mesh whose boundary may pass twice through a vertex.
+
+    Parameters
+    ----------
+    F : (m, 3) int
+    V : (n, 3) float, optional
+        Needed only where three or more face fans meet at one boundary vertex
+        (the loops are then paired by angle around the vertex normal).
+
+    Returns
+    -------
+    loops : list of (L,) int64
+        Vertex indices in boundary half-edge order (the surface on the left,
+        seen from outside); a vertex may appear in several loops, and twice in
+        one loop.
+
+    Notes
+    -----
+    :func:`facelift.mesh.boundary_loops` refuses a vertex with two outgoing
+    boundary edges.  After bridging, every CP is such a vertex: the mask fan
+    and the bridge triangle (or the two bridge triangles) meet only there.
+    Each fan around a boundary vertex has one incoming boundary half-edge
+    ``p -> v`` and one outgoing ``v -> a``; a hole leaves ``v`` through the
+    *next* fan.  With two fans that is simply the other one; with more, the
+    fans are ordered counter-clockwise about the vertex normal and the hole
+    after a fan's incoming edge leaves through the outgoing edge that comes
+    next counter-clockwise.
+    """
+    F = np.asarray(F, dtype=np.int64)
+    m = len(F)
+    if m == 0:
+        return []
+    n = int(F.max()) + 1
+    he = edges_of(F)  # row k*m + f is (F[f,k], F[f,(k+1)%3])
+    key = _edge_keys(he, n)
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    uniq, start, cnt = np.unique(ks, return_index=True, return_counts=True)
+    if np.any(cnt > 2):
+        bad = uniq[np.argmax(cnt > 2)]
+        raise MeshError(f"non-manifold edge ({int(bad // n)}, {int(bad % n)}) shared by {int(cnt.max())} faces")
+    bnd = order[start[cnt == 1]]  # boundary half-edge rows
+    if len(bnd) == 0:
+        return []
+    # if no boundary vertex has two outgoing boundary edges, the plain tracer works
+    if len(np.unique(he[bnd, 0])) == len(bnd):
+        return boundary_loops(F)
+    # fans: corners (row r = k*m + f is the corner of vertex F[f, k]) joined across interior edges
+    pair_start = start[cnt == 2]
+    r1 = order[pair_start]
+    r2 = order[pair_start + 1]
+    corner_vertex = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])
+
+    def end_corner(r):
+        k, f = np.divmod(r, m)
+        return ((k + 1) % 3) * m + f
+
+    a1 = r1  # start corner of r1, vertex he[r1, 0]
+    b1 = end_corner(r1)
+    # in r2, the corner holding the same vertex as a1
+    same = corner_vertex[r2] == corner_vertex[a1]
+    a2 = np.where(same, r2, end_corner(r2))
+    b2 = np.where(same, end_corner(r2), r2)
+    rows = np.concatenate([a1, b1])
+    cols = np.concatenate([a2, b2])
+    G = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * m, 3 * m))
+    _, fan = _cc(G, directed=False)
+    out_v = he[bnd, 0]
+    in_v = he[bnd, 1]
+    out_fan = fan[bnd]
+    in_fan = fan[end_corner(bnd)]
+    # map (vertex, fan) -> outgoing boundary half-edge (position in bnd)
+    out_key = {(int(v), int(fa)): i for i, (v, fa) in enumerate(zip(out_v.tolist(), out_fan.tolist()))}
+    by_vertex: dict[int, list[int]] = {}
+    for i, v in enumerate(out_v.tolist()):
+        by_vertex.setdefault(v, []).append(i)
+    nxt = np.full(len(bnd), -1, np.int64)
+    multi = {v: lst for v, lst in by_vertex.items() if len(lst) > 1}
+    vn = None
+    for i in range(len(bnd)):
+        v = int(in_v[i])
+        outs = by_vertex.get(v)
+        if outs is None:
+            raise MeshError(f"boundary does not close at vertex {v}")
+        if len(outs) == 1:
+            nxt[i] = outs[0]
+            continue
+        own = out_key.get((v, int(in_fan[i])))
+        others = [o for o in outs if o != own]
+        if len(outs) == 2 and own is not None and len(others) == 1:
+            nxt[i] = others[0]
+            continue
+        # three or more fans: order by angle around the vertex normal
+        if V is None:
+            raise MeshError(f"boundary vertex {v} joins {len(outs)} fans; pass V to order them")
+        if vn is None:
+            vn = vertex_normals(np.asarray(V, dtype=np.float64), F)
+        V_ = np.asarray(V, dtype=np.float64)
+        nrm = vn[v]
+        t1 = np.cross(nrm, [1.0, 0.0, 0.0])
+        if np.linalg.norm(t1) < 0.5:
+            t1 = np.cross(nrm, [0.0, 1.0, 0.0])
+        t1 /= np.linalg.norm(t1)
+        t2 = np.cross(nrm, t1)
+
+        def angle(p):
+            d = V_[p] - V_[v]
+            return math.atan2(float(d @ t2), float(d @ t1))
+
+        a_in = angle(int(he[bnd[i], 0]))
+        best, best_da = None, None
+        for o in outs:
+            if o == own:
+                continue
+            da = (angle(int(he[bnd[o], 1])) - a_in) % (2 * math.pi)
+            if best_da is None or da < best_da:
+                best, best_da = o, da
+        nxt[i] = best
+    del multi
+    if len(np.unique(nxt)) != len(nxt):
+        raise MeshError("boundary loops are ambiguous (a boundary vertex is entered twice through one fan)")
+    seen = np.zeros(len(bnd), bool)
+    loops = []
+    for s in range(len(bnd)):
+        if seen[s]:
+            continue
+        loop = []
+        h = s
+        while not seen[h]:
+            seen[h] = True
+            loop.append(int(out_v[h]))
+            h = int(nxt[h])
+        if h != s:
+            raise MeshError(f"boundary does not close at vertex {int(out_v[h])}")
+        loops.append(np.array(loop, dtype=np.int64))
+    return loops
+
+
+# --------------------------------------------------------------------------
+# minimum-weight triangulation (numba DP)
+
+
+@nb.njit(cache=True)
+def _tri_normal_area(a, b, c):
+    ux = b[0] - a[0]
+    uy = b[1] - a[1]
+    uz = b[2] - a[2]
+    vx = c[0] - a[0]
+    vy = c[1] - a[1]
+    vz = c[2] - a[2]
+    nx = uy * vz - uz * vy
+    ny = uz * vx - ux * vz
+    nz = ux * vy - uy * vx
+    ln = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if ln == 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    return nx / ln, ny / ln, nz / ln, 0.5 * ln
+
+
+@nb.njit(cache=True)
+def _angle_between(ax, ay, az, bx, by, bz):
+    d = ax * bx + ay * by + az * bz
+    if d > 1.0:
+        d = 1.0
+    if d < -1.0:
+        d = -1.0
+    return math.acos(d)
+
+
+@nb.njit(cache=True)
+def _quality(a, b, c, area):
+    s = 0.0
+    for k in range(3):
+        s += (a[k] - b[k]) ** 2 + (b[k] - c[k]) ** 2 + (c[k] - a[k]) ** 2
+    if s == 0.0:
+        return 0.0
+    return 4.0 * math.sqrt(3.0) * area / s
+
+
+@nb.njit(cache=True)
+def _mwt_dp(P, ON, has_on, forbid, mode, fold_angle):
+    """Liepa's dynamic programme over a polygon P[0..n-1] (edges i -> i+1 and n-1 -> 0).
+
+    Output orientation of DP triple (i, m, j), i < m < j, is (j, m, i).
+    mode 0: weight (max(1 - q) [+ fold penalty], sum(1 - q)); mode 1: (max dihedral, sum area).
+    Returns lam (n, n) (-1 where unsolved) and the two weights of the root.
+    """
+    n = P.shape[0]
+    INF = 1e300
+    K1 = np.full((n, n), INF)
+    K2 = np.full((n, n), INF)
+    lam = np.full((n, n), -1, np.int64)
+    NT = np.zeros((n, n, 3))  # normal of the chosen triangle on chord (i, j)
+    for i in range(n - 1):
+        K1[i, i + 1] = 0.0
+        K2[i, i + 1] = 0.0
+    for gap in range(2, n):
+        for i in range(0, n - gap):
+            j = i + gap
+            root = i == 0 and j == n - 1
+            if forbid[i, j] and not root:
+                continue
+            b1 = INF
+            b2 = INF
+            bm = -1
+            bnx = 0.0
+            bny = 0.0
+            bnz = 0.0
+            for m in range(i + 1, j):
+                if K1[i, m] >= INF or K1[m, j] >= INF:
+                    continue
+                nx, ny, nz, area = _tri_normal_area(P[j], P[m], P[i])
+                if area == 0.0:
+                    ang = math.pi
+                else:
+                    ang = 0.0
+                    # neighbour across (i, m)
+                    if m == i + 1:
+                        if has_on[i]:
+                            ang = max(ang, _angle_between(nx, ny, nz, ON[i, 0], ON[i, 1], ON[i, 2]))
+                    else:
+                        ang = max(ang, _angle_between(nx, ny, nz, NT[i, m, 0], NT[i, m, 1], NT[i, m, 2]))
+                    # neighbour across (m, j)
+                    if j == m + 1:
+                        if has_on[m]:
+                            ang = max(ang, _angle_between(nx, ny, nz, ON[m, 0], ON[m, 1], ON[m, 2]))
+                    else:
+                        ang = max(ang, _angle_between(nx, ny, nz, NT[m, j, 0], NT[m, j, 1], NT[m, j, 2]))
+                    if root and has_on[n - 1]:
+                        ang = max(ang, _angle_between(nx, ny, nz, ON[n - 1, 0], ON[n - 1, 1], ON[n - 1, 2]))
+                if mode == 1:
+                    w1 = max(max(K1[i, m], K1[m, j]), ang)
+                    w2 = K2[i, m] + K2[m, j] + area
+                else:
+                    q = _quality(P[i], P[m], P[j], area)
+                    t = 1.0 - q
+                    if ang > fold_angle:
+                        t = 2.0 + ang  # worse than any unfolded triangle; smaller folds preferred
+                    w1 = max(max(K1[i, m], K1[m, j]), t)
+                    w2 = K2[i, m] + K2[m, j] + t
+                if w1 < b1 - 1e-12 or (w1 <= b1 + 1e-12 and w2 < b2):
+                    b1 = w1
+                    b2 = w2
+                    bm = m
+                    bnx = nx
+                    bny = ny
+                    bnz = nz
+            if bm >= 0:
+                K1[i, j] = b1
+                K2[i, j] = b2
+                lam[i, j] = bm
+                NT[i, j, 0] = bnx
+                NT[i, j, 1] = bny
+                NT[i, j, 2] = bnz
+    return lam, K1[0, n - 1], K2[0, n - 1]
+
+
+@nb.njit(cache=True)
+def _collect(lam, n):
+    out = np.empty((n - 2, 3), np.int64)
+    stack = np.empty((n, 2), np.int64)
+    sp_ = 0
+    stack[0, 0] = 0
+    stack[0, 1] = n - 1
+    sp_ = 1
+    k = 0
+    while sp_ > 0:
+        sp_ -= 1
+        i = stack[sp_, 0]
+        j = stack[sp_, 1]
+        if j - i < 2:
+            continue
+        m = lam[i, j]
+        out[k, 0] = j
+        out[k, 1] = m
+        out[k, 2] = i
+        k += 1
+        stack[sp_, 0] = i
+        stack[sp_, 1] = m
+        sp_ += 1
+        stack[sp_, 0] = m
+        stack[sp_, 1] = j
+        sp_ += 1
+    return out[:k]
+
+
+class _EdgeIndex:
+    """Sorted undirected edge keys and directed half-edge keys (with their faces) of a mesh."""
+
+    def __init__(self, V, F, n):
+        self.n = int(n)
+        self.V = V
+        F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
+        self.F = F
+        he = edges_of(F)
+        self.keys = np.unique(_edge_keys(he, self.n))
+        hk = he[:, 0] * np.int64(self.n) + he[:, 1]
+        o = np.argsort(hk)
+        self.hkeys = hk[o]
+        self.hface = o % max(len(F), 1)
+        self.normals = face_normals(V, F) if len(F) else np.zeros((0, 3))
+
+    def add(self, T):
+        """Add faces ``T`` (new keys and normals)."""
+        T = np.asarray(T, dtype=np.int64).reshape(-1, 3)
+        m0 = len(self.F)
+        self.F = np.concatenate([self.F, T])
+        he = edges_of(T)
+        self.keys = np.union1d(self.keys, _edge_keys(he, self.n))
+        hk = he[:, 0] * np.int64(self.n) + he[:, 1]
+        allk = np.concatenate([self.hkeys, hk])
+        allf = np.concatenate([self.hface, m0 + (np.arange(len(hk)) % max(len(T), 1))])
+        o = np.argsort(allk, kind="stable")
+        self.hkeys, self.hface = allk[o], allf[o]
+        self.normals = np.concatenate([self.normals, face_normals(self.V, T)])
+
+    def forbid(self, loop):
+        """(L, L) bool: chords of ``loop`` that are mesh edges (not loop edges) or join a vertex to itself."""
+        L = len(loop)
+        forbid = loop[:, None] == loop[None, :]
+        if len(self.keys) == 0 or L < 4:
+            return forbid
+        ii, jj = np.triu_indices(L, 1)
+        k = np.minimum(loop[ii], loop[jj]) * np.int64(self.n) + np.maximum(loop[ii], loop[jj])
+        pos = np.minimum(np.searchsorted(self.keys, k), len(self.keys) - 1)
+        exists = self.keys[pos] == k
+        consecutive = (jj - ii == 1) | ((ii == 0) & (jj == L - 1))
+        bad = exists & ~consecutive
+        forbid[ii[bad], jj[bad]] = True
+        forbid[jj[bad], ii[bad]] = True
+        return forbid
+
+    def outer_normals(self, loop):
+        """(L, 3) unit normal of the face on each loop edge ``loop[i] -> loop[i+1]``, and a found mask."""
+        L = len(loop)
+        ON = np.zeros((L, 3))
+        has = np.zeros(L, bool)
+        if len(self.hkeys) == 0:
+            return ON, has
+        q = loop * np.int64(self.n) + np.roll(loop, -1)
+        pos = np.minimum(np.searchsorted(self.hkeys, q), len(self.hkeys) - 1)
+        ok = self.hkeys[pos] == q
+        ON[ok] = self.normals[self.hface[pos[ok]]]
+        has[ok] = True
+        return ON, has
+
+
+def triangulate_hole(V, loop, *, weight="equilateral", F=None, max_boundary=MAX_HOLE_BOUNDARY,
+                     fold_angle_deg=90.0, forbid=None) -> np.ndarray:
+    """Triangulate one hole without new vertices (paper III-C; Liepa 2003, section 3).
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    loop : (L,) int
+        The hole boundary in boundary half-edge order (as from :func:`hole_loops`).
+    weight : {"equilateral", "liepa"}
+        ``"equilateral"``: the paper's maximum equilaterality; lexicographically
+        minimise ``(max_t (1 - q_t), sum_t (1 - q_t))`` with
+        ``q = 4 sqrt(3) A / (a^2 + b^2 + c^2)`` (1 for equilateral), a triangle
+        folding more than ``fold_angle_deg`` against a neighbour counting as
+        worse than any unfolded one.  ``"liepa"``: Liepa's weight, minimise
+        the largest dihedral angle between neighbouring triangles (including
+        the existing faces around the hole), then the total area.
+    F : (m, 3) int, optional
+        The mesh around the hole.  Gives the dihedral angles with the faces
+        on the loop, and forbids chords that are already mesh edges (they
+        would become non-manifold).
+    max_boundary : int
+        Largest accepted ``L``; above it :class:`SurgeryError`.
+    forbid : (L, L) bool, optional
+        Extra forbidden chords (``forbid[i, j]``: no edge between ``loop[i]`` and ``loop[j]``).
+
+    Returns
+    -------
+    T : (L - 2, 3) int64
+        Triangles (vertex indices), oriented to match the surrounding faces.
+
+    Notes
+    -----
+    Dynamic programme over chords ``(i, j)`` of the boundary polygon:
+    ``W(i, j) = min_{i<m<j} W(i, m) (+) W(m, j) (+) w(i, m, j)``, ``W(i, i+1) = 0``,
+    where ``(+)`` takes the max of the first component and sums the second;
+    the dihedral angle of ``(i, m, j)`` is measured against the optimal
+    triangles of the two sub-chords (Liepa's approximation).  O(L^3) time,
+    O(L^2) memory, compiled with numba (L = 200 in about 10 ms).
+    """
+    V = np.asarray(V, dtype=np.float64)
+    loop = np.asarray(loop, dtype=np.int64)
+    L = len(loop)
+    if L < 3:
+        raise SurgeryError(f"hole with {L} boundary vertices cannot be triangulated (loop starts at vertex {int(loop[0]) if L else -1})")
+    if L > max_boundary:
+        raise SurgeryError(
+            f"hole boundary has {L} vertices (from vertex {int(loop[0])}), more than max_boundary={max_boundary}; "
+            "add external CPs or split the hole"
+        )
+    if weight not in ("equilateral", "liepa"):
+        raise ValueError(f"weight must be 'equilateral' or 'liepa', got {weight!r}")
+    if F is not None and len(F):
+        n = max(len(V), int(np.max(F)) + 1)
+        ctx = _EdgeIndex(V, F, n)
+    else:
+        ctx = _EdgeIndex(V, np.zeros((0, 3), np.int64), len(V))
+    return _triangulate(V, loop, ctx, weight=weight, fold_angle_deg=fold_angle_deg, forbid=forbid)
+
+
+def _triangulate(V, loop, ctx, *, weight, fold_angle_deg, forbid=None):
+    L = len(loop)
+    fb = ctx.forbid(loop)
+    ON, has = ctx.outer_normals(loop)
+    if forbid is not None:
+        fb = fb | np.asarray(forbid, bool)
+    if L == 3:
+        if len(np.unique(loop)) < 3:
+            raise SurgeryError(f"hole {loop.tolist()} repeats a vertex")
+        return loop[[2, 1, 0]][None, :].copy()
+    P = np.ascontiguousarray(V[loop])
+    lam, k1, _ = _mwt_dp(P, ON, has, fb, 1 if weight == "liepa" else 0, math.radians(fold_angle_deg))
+    if lam[0, L - 1] < 0:
+        raise SurgeryError(
+            f"hole of {L} boundary vertices (from vertex {int(loop[0])}) has no triangulation without non-manifold edges"
+        )
+    T = _collect(lam, L)
+    return loop[T]
+
+
+# --------------------------------------------------------------------------
+# splitting large holes
+
+
+def _split_loop(V, loop, forbid, limit):
+    """Split a loop by chords until every piece has at most ``limit`` vertices.
+
+    The chord (a, b) minimises ``|V_a - V_b| / min(arc(a, b), arc(b, a))`` (a
+    short bridge between far-apart parts of the loop, e.g. across the gap
+    between the two shores), with both pieces at least a quarter of the loop.
+    """
+    L = len(loop)
+    if L <= limit:
+        return [np.arange(L)]
+    P = V[loop]
+    seg = np.linalg.norm(np.roll(P, -1, axis=0) - P, axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)[:-1]])
+    total = seg.sum()
+    ii, jj = np.triu_indices(L, 1)
+    cnt = jj - ii
+    ok = (cnt >= L // 4) & (L - cnt >= L // 4) & ~forbid[ii, jj]
+    if not ok.any():
+        return [np.arange(L)]
+    arc = s[jj] - s[ii]
+    arc = np.minimum(arc, total - arc)
+    d = np.linalg.norm(P[ii] - P[jj], axis=1)
+    score = np.where(ok, d / np.maximum(arc, 1e-300), np.inf)
+    k = int(np.argmin(score))
+    a, b = int(ii[k]), int(jj[k])
+    left = np.arange(a, b + 1)
+    right = np.concatenate([np.arange(b, L), np.arange(0, a + 1)])
+    out = []
+    for piece in (left, right):
+        sub = _split_loop(V, loop[piece], forbid[np.ix_(piece, piece)], limit)
+        out.extend(piece[p] for p in sub)
+    return out
+
+
+# --------------------------------------------------------------------------
+# fill all holes
+
+
+def _fill_one(V, loop, ctx, weight, fold_angle_deg, split_above):
+    """Triangles closing one hole (split first if it is large); they are added to ``ctx``."""
+    if len(loop) > split_above:
+        pieces = _split_loop(V, loop, ctx.forbid(loop), split_above)
+        log.info("hole of %d vertices split into %s", len(loop), [len(p) for p in pieces])
+    else:
+        pieces = [np.arange(len(loop))]
+    out = []
+    for piece in pieces:
+        sub = loop[piece]
+        if len(sub) < 3:
+            raise SurgeryError(f"hole piece with {len(sub)} vertices at vertex {int(sub[0])}")
+        T = _triangulate(V, sub, ctx, weight=weight, fold_angle_deg=fold_angle_deg)
+        out.append(T)
+        ctx.add(T)
+    return np.concatenate(out)
+
+
+#: Re-triangulation strategies tried, in order, for a patch that intersects the mesh.
+_FALLBACKS = (("liepa", 90.0), ("equilateral", 45.0), ("equilateral", 20.0), ("liepa", 45.0))
+
+
+def _repair_intersections(V, F, loops, patches, weight, fold_angle_deg, split_above):
+    """Re-triangulate patches whose triangles intersect the mesh, trying other weights."""
+    from .checks import self_intersections
+
+    def bad_holes(patches):
+        Fall = np.concatenate([F] + patches)
+        owner = np.concatenate([np.full(len(F), -1)] + [np.full(len(p), k) for k, p in enumerate(patches)])
+        pairs = self_intersections(V, Fall, faces=owner >= 0)
+        if len(pairs) == 0:
+            return set()
+        own = owner[pairs]
+        return set(int(h) for h in np.unique(own[own >= 0]))
+
+    bad = bad_holes(patches)
+    tried = {k: [(weight, fold_angle_deg)] for k in bad}
+    while bad:
+        progress = False
+        for k in sorted(bad):
+            options = [o for o in _FALLBACKS if o not in tried[k]]
+            if not options:
+                continue
+            w, fa = options[0]
+            tried[k].append(options[0])
+            others = [p for j, p in enumerate(patches) if j != k]
+            ctx = _EdgeIndex(V, np.concatenate([F] + others), len(V))
+            try:
+                patches[k] = _fill_one(V, loops[k], ctx, w, fa, split_above)
+                progress = True
+            except SurgeryError:
+                continue
+            log.info("hole %d (%d vertices) re-triangulated with weight=%s, fold=%g deg", k, len(loops[k]), w, fa)
+        bad_new = bad_holes(patches)
+        if not progress:
+            break
+        for k in bad_new - set(tried):
+            tried[k] = [(weight, fold_angle_deg)]
+        bad = bad_new
+    if bad:
+        log.warning("fill_holes: %d patch(es) still intersect the mesh (holes %s)", len(bad), sorted(bad))
+    return patches
+
+
+def fill_holes(V, F, *, weight="equilateral", refine=False, max_boundary=MAX_HOLE_BOUNDARY,
+               split_above=200, fold_angle_deg=90.0, refine_options=None, check_intersections=True):
+    """Close every hole of a mesh (paper III-C, last step).
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    F : (m, 3) int
+    weight : {"equilateral", "liepa"}
+        See :func:`triangulate_hole`.
+    refine : bool
+        Also refine and fair each patch (:func:`refine_and_fair`, Liepa 2003
+        sections 4-5); adds vertices after the original ones.
+    max_boundary : int
+        A hole with more boundary vertices raises :class:`SurgeryError`.
+    split_above : int
+        Holes with more boundary vertices are first split by short chords
+        into pieces of at most this size (keeps the O(L^3) DP small).
+    refine_options : dict, optional
+        Keyword options for :func:`refine_and_fair`.
+    check_intersections : bool
+        Test the new triangles against the whole mesh
+        (:func:`facelift.checks.self_intersections`) and re-triangulate an
+        intersecting hole with other weights (Liepa's, then smaller fold
+        angles) until it is clean or the options run out (then a warning).
+
+    Returns
+    -------
+    V2 : (n2, 3) float64
+        ``V`` followed by any vertices added by refinement (``n2 == n`` when
+        ``refine=False``).
+    F2 : (m2, 3) int64
+        ``F`` followed by the new faces.
+    filled_faces : (m2,) bool
+        True for the new faces.
+
+    Notes
+    -----
+    Holes are processed one after another, and a chord that is already an
+    edge of the mesh (including the patches of earlier holes) is never used,
+    so the result stays edge-manifold.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    n = len(V)
+    loops = hole_loops(F, V=V)
+    for loop in loops:
+        if len(loop) > max_boundary:
+            raise SurgeryError(
+                f"hole boundary has {len(loop)} vertices (from vertex {int(loop[0])}), more than max_boundary={max_boundary}"
+            )
+    ctx = _EdgeIndex(V, F, n)
+    patches = []
+    for loop in loops:
+        patches.append(_fill_one(V, loop, ctx, weight, fold_angle_deg, split_above))
+    if check_intersections and patches:
+        patches = _repair_intersections(V, F, loops, patches, weight, fold_angle_deg, split_above)
+    Fn = np.concatenate(patches) if patches else np.zeros((0, 3), np.int64)
+    V2, F2 = V.copy(), np.concatenate([F, Fn])
+    filled = np.zeros(len(F2), bool)
+    filled[len(F):] = True
+    if refine and len(Fn):
+        V2, F2, filled = refine_and_fair(V2, F2, filled, **(refine_options or {}))
+    return V2, F2, filled
+
+
+# --------------------------------------------------------------------------
+# Liepa refinement and fairing
+
+
+def refine_and_fair(V, F, patch, *, density=np.sqrt(2.0), max_rounds=10, fair=True, ring_fixed=True):
+    """Refine hole patches to the surrounding edge density, then fair them (Liepa 2003, 4-5).
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    F : (m, 3) int
+    patch : (m,) bool
+        The faces added by the triangulation.
+    density : float
+        Liepa's ``alpha``: a patch triangle with centroid ``c`` is split when
+        ``alpha * |c - v| > max(sigma_c, sigma_v)`` for each of its vertices.
+    max_rounds : int
+        Split-and-relax rounds.
+    fair : bool
+        Solve the umbrella (bi-Laplacian) system for the new vertices.
+
+    Returns
+    -------
+    V2 : (n2, 3) float64
+        ``V`` followed by the new vertices.
+    F2 : (m2, 3) int64
+        The non-patch faces of ``F`` in their order, then the refined patch faces.
+    patch2 : (m2,) bool
+
+    Notes
+    -----
+    Scale attribute ``sigma_v`` (boundary vertices): mean length of the
+    non-patch edges at ``v``; new centroid vertices get the mean of their
+    triangle's corners.  After each round of centroid splits, patch edges are
+    relaxed by flipping edges whose opposite vertices lie inside the
+    circumsphere of the other triangle (Liepa's relaxation).  Fairing solves
+    ``L^2 x = 0`` (uniform umbrella operator ``L``) for the new vertices with
+    every original vertex fixed (``scipy.sparse.linalg.spsolve``).
+    Patches are small (tens to hundreds of faces); the edge relaxation loop
+    is plain Python over patch edges.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    patch = np.asarray(patch, bool)
+    n0 = len(V)
+    rest = F[~patch]
+    P = F[patch].copy()
+    if len(P) == 0:
+        return V.copy(), F.copy(), patch.copy()
+    # sigma on patch-boundary vertices: mean length of non-patch edges
+    E = np.concatenate([rest[:, [0, 1]], rest[:, [1, 2]], rest[:, [2, 0]]])
+    le = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
+    ssum = np.bincount(E.ravel(), weights=np.repeat(le, 2), minlength=n0)
+    scnt = np.bincount(E.ravel(), minlength=n0)
+    sigma = np.where(scnt > 0, ssum / np.maximum(scnt, 1), 0.0)
+    pv = np.unique(P)
+    # vertices of the patch without non-patch edges (should not happen): use patch edges
+    miss = pv[scnt[pv] == 0]
+    if len(miss):
+        PE = np.concatenate([P[:, [0, 1]], P[:, [1, 2]], P[:, [2, 0]]])
+        pl = np.linalg.norm(V[PE[:, 0]] - V[PE[:, 1]], axis=1)
+        ps = np.bincount(PE.ravel(), weights=np.repeat(pl, 2), minlength=n0)
+        pc = np.bincount(PE.ravel(), minlength=n0)
+        sigma[miss] = ps[miss] / np.maximum(pc[miss], 1)
+    pv_mask = np.zeros(n0, bool)
+    pv_mask[pv] = True
+    Er = np.sort(E[pv_mask[E].all(axis=1)], axis=1)
+    fixed = frozenset(map(tuple, np.unique(Er, axis=0).tolist())) if len(Er) else frozenset()
+    Vc = V
+    sigc = sigma
+    for _ in range(max_rounds):
+        T = Vc[P]
+        c = T.mean(axis=1)
+        sc = sigc[P].mean(axis=1)
+        d = np.linalg.norm(T - c[:, None, :], axis=2)
+        split = np.all(density * d > np.maximum(sc[:, None], sigc[P]), axis=1)
+        if not split.any():
+            break
+        k = int(split.sum())
+        newidx = len(Vc) + np.arange(k)
+        S = P[split]
+        A, B, C = S[:, 0], S[:, 1], S[:, 2]
+        P = np.concatenate([P[~split], np.stack([A, B, newidx], 1), np.stack([B, C, newidx], 1), np.stack([C, A, newidx], 1)])
+        Vc = np.concatenate([Vc, c[split]])
+        sigc = np.concatenate([sigc, sc[split]])
+        P = _relax_edges(Vc, P, fixed)
+    P = _relax_edges(Vc, P, fixed)
+    if fair and len(Vc) > n0:
+        Vc = _fair(Vc, np.concatenate([rest, P]), n0)
+    F2 = np.concatenate([rest, P])
+    patch2 = np.zeros(len(F2), bool)
+    patch2[len(rest):] = True
+    return Vc, F2, patch2
+
+
+def _relax_edges(V, P, fixed_edges=frozenset(), max_sweeps=20):
+    """Flip interior patch edges that fail the circumsphere test (Liepa's relaxation).
+
+    ``fixed_edges``: undirected ``(min, max)`` pairs that exist outside the
+    patch; a flip never creates one of them (it would be non-manifold).
+    """
+    P = P.copy()
+    for _ in range(max_sweeps):
+        flipped = 0
+        he = {}
+        for f in range(len(P)):
+            for k in range(3):
+                he[(int(P[f, k]), int(P[f, (k + 1) % 3]))] = (f, k)
+        done = set()
+        for (a, b), (f, k) in list(he.items()):
+            if (b, a) not in he or (min(a, b), max(a, b)) in done:
+                continue
+            g, kg = he[(b, a)]
+            # faces may have changed during this sweep: re-validate
+            if not (P[f, k] == a and P[f, (k + 1) % 3] == b and P[g, kg] == b and P[g, (kg + 1) % 3] == a):
+                continue
+            done.add((min(a, b), max(a, b)))
+            c = int(P[f, (k + 2) % 3])
+            d = int(P[g, (kg + 2) % 3])
+            if c == d or (c, d) in he or (d, c) in he or (min(c, d), max(c, d)) in fixed_edges:
+                continue
+            if _in_circumsphere(V[a], V[b], V[c], V[d]) and _flip_ok(V[a], V[b], V[c], V[d]):
+                P[f] = (c, a, d)
+                P[g] = (d, b, c)
+                # keep the half-edge map valid for subsequent checks
+                for key in ((a, b), (b, a)):
+                    he.pop(key, None)
+                he[(c, a)] = (f, 0)
+                he[(a, d)] = (f, 1)
+                he[(d, c)] = (f, 2)
+                he[(d, b)] = (g, 0)
+                he[(b, c)] = (g, 1)
+                he[(c, d)] = (g, 2)
+                flipped += 1
+        if flipped == 0:
+            break
+    return P
+
+
+def _in_circumsphere(a, b, c, d):
+    """d lies strictly inside the smallest sphere through a, b, c (centre in their plane)."""
+    ab = b - a
+    ac = c - a
+    n = np.cross(ab, ac)
+    nn = n @ n
+    if nn == 0:
+        return True
+    centre = a + (np.cross(n, ab) * (ac @ ac) + np.cross(ac, n) * (ab @ ab)) / (2 * nn)
+    r2 = (a - centre) @ (a - centre)
+    return (d - centre) @ (d - centre) < r2 * (1 - 1e-9)
+
+
+def _flip_ok(a, b, c, d):
+    """Flipping edge ab to cd keeps both new triangles facing the old side (no fold)."""
+    n_old = np.cross(b - a, c - a) + np.cross(a - b, d - b)
+    n1 = np.cross(a - c, d - c)
+    n2 = np.cross(b - d, c - d)
+    return n1 @ n_old > 0 and n2 @ n_old > 0
+
+
+def _fair(V, F, n_fixed):
+    """Solve L^2 x = 0 for vertices >= n_fixed (uniform umbrella), others fixed."""
+    from scipy.sparse.linalg import spsolve
+
+    n = len(V)
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    E = np.unique(np.sort(E, axis=1), axis=0)
+    A = sp.coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
+    deg = np.asarray(A.sum(axis=1)).ravel()
+    Lm = sp.diags(np.where(deg > 0, 1.0 / np.maximum(deg, 1), 0.0)) @ A - sp.eye(n)
+    L2 = (Lm @ Lm).tocsr()
+    free = np.arange(n_fixed, n)
+    fixed = np.arange(n_fixed)
+    Aff = L2[free][:, free].tocsc()
+    rhs = -(L2[free][:, fixed] @ V[:n_fixed])
+    X = spsolve(Aff, rhs)
+    V2 = V.copy()
+    V2[free] = np.asarray(X).reshape(-1, 3)
+    return V2
+
+
+# --------------------------------------------------------------------------
+# shore adaptation
+
+
+def surviving_faces(F, vertex_map) -> np.ndarray:
+    """Which rows of ``F`` survive a vertex merge (as :func:`adapt_shores` applies it).
+
+    A face is dropped when two of its corners merge (it becomes degenerate),
+    or when it becomes a copy of an earlier face (the first copy is kept;
+    two copies with opposite orientation are both dropped).
+
+    Returns
+    -------
+    keep : (m,) bool
+    """
+    F = np.asarray(F, dtype=np.int64)
+    G = np.asarray(vertex_map, dtype=np.int64)[F]
+    keep = (G[:, 0] != G[:, 1]) & (G[:, 1] != G[:, 2]) & (G[:, 2] != G[:, 0])
+    S = np.sort(G, axis=1)
+    idx = np.flatnonzero(keep)
+    if len(idx) == 0:
+        return keep
+    _, first, inv, cnt = np.unique(S[idx], axis=0, return_index=True, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    dup = cnt[inv] > 1
+    if dup.any():
+        # orientation parity of each copy: rotate so the smallest index is first
+        g = G[idx]
+        r = np.argmin(g, axis=1)
+        rot = np.stack([g[np.arange(len(g)), r], g[np.arange(len(g)), (r + 1) % 3]], 1)
+        second = rot[:, 1]
+        # same orientation <-> same second vertex after rotation
+        grp_first_second = second[first][inv]
+        same = second == grp_first_second
+        is_first = np.zeros(len(idx), bool)
+        is_first[first] = True
+        # drop every later copy; if a later copy has the opposite orientation, drop the first too
+        drop = dup & ~is_first
+        opp_groups = np.unique(inv[dup & ~same])
+        drop |= np.isin(inv, opp_groups) & dup
+        keep[idx[drop]] = False
+    return keep
+
+
+def _closest_on_segments(P, A, B):
+    """For points P (k,3), closest point on each segment (A[j], B[j]); returns (dist, j, t)."""
+    tree = cKDTree(0.5 * (A + B))
+    L = np.linalg.norm(B - A, axis=1)
+    kq = min(len(A), 8)
+    _, cand = tree.query(P, k=kq)
+    cand = cand.reshape(len(P), kq)
+    a = A[cand]
+    ab = B[cand] - a
+    t = np.einsum("pkj,pkj->pk", P[:, None, :] - a, ab) / np.maximum(np.einsum("pkj,pkj->pk", ab, ab), 1e-300)
+    t = np.clip(t, 0.0, 1.0)
+    X = a + t[..., None] * ab
+    d = np.linalg.norm(X - P[:, None, :], axis=2)
+    best = np.argmin(d, axis=1)
+    r = np.arange(len(P))
+    return d[r, best], cand[r, best], t[r, best], L
+
+
+def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, max_halvings=6, check_intersections=True):
+    """Move the mask shore onto the level of the body surface (paper III-C, shore adaptation).
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    F : (m, 3) int
+        Body, mask and bridge faces.
+    face_side : (m,) int
+        0 body, 1 mask, 2 bridge (3 fill is treated like 2).
+    cps : (e,) int
+        External CP vertex indices; they never move and are never merged away.
+    falloff : float
+        Width of the blend into the mask interior, in mean mask-shore edge
+        lengths (graph distance); 0 moves the shore vertices alone (a hard step).
+    merge_tol : float
+        After the move, a mask-shore vertex closer than ``merge_tol`` times the
+        mean body-shore edge length to a body-shore vertex (mutual nearest
+        neighbours) is merged into it (it moves onto it first); 0 disables.
+    max_halvings : int
+        A move that creates a triangle intersection is halved for the
+        vertices involved, at most this many times, then dropped.
+    check_intersections : bool
+        Run the intersection guard (it costs a local self-intersection test).
+
+    Returns
+    -------
+    V_new : (n, 3) float64
+        Same length as ``V`` (merged-away vertices stay, unreferenced).
+    F_new : (m2, 3) int64
+        ``vertex_map[F]`` without the faces that became degenerate or
+        duplicated; :func:`surviving_faces` (F, vertex_map) says which rows survived.
+    vertex_map : (n,) int64
+        Old index -> new index (identity except for merged-away mask-shore
+        vertices, and body vertices merged into a coinciding CP).
+    moved : (n,) bool
+        Vertices whose position changed.
+
+    Notes
+    -----
+    The paper moves each mask-shore edge onto its closest body-shore edge.
+    Moving the shore tangentially as well would fold the fill, so only the
+    *step* is removed: for a mask-shore vertex ``m`` with closest point ``c``
+    on the body shore (body normal ``n_c`` interpolated along the edge),
+
+    ``d(m) = -((m - c) . n_c) n_c``,
+
+    which puts ``m`` on the tangent plane of the body at ``c``.  CPs have
+    ``d = 0``.  Interior mask vertices within graph distance ``R`` of the
+    shore follow with a smooth profile: ``h`` and ``u`` are the harmonic
+    extensions (uniform Laplacian) of ``d`` and of 1 from the shore to the
+    band edge (where both are 0), and ``d(v) = h(v) / u(v) * s(u(v))`` with
+    ``s(u) = 3u^2 - 2u^3``, so the displacement is flat at the shore and
+    vanishes with zero slope at distance ``R``.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    face_side = np.asarray(face_side)
+    cps = np.asarray(cps, dtype=np.int64)
+    n = len(V)
+    if len(face_side) != len(F):
+        raise ValueError(f"face_side has {len(face_side)} entries for {len(F)} faces")
+    Fb = F[face_side == BODY]
+    Fm = F[face_side == MASK]
+    bl = boundary_loops(Fb)
+    ml = boundary_loops(Fm)
+    if len(bl) != 1 or len(ml) != 1:
+        raise SurgeryError(f"adapt_shores: expected one body shore and one mask shore, got {len(bl)} and {len(ml)} boundary loops")
+    body_loop, mask_loop = bl[0], ml[0]
+    is_cp = np.zeros(n, bool)
+    is_cp[cps] = True
+    # closest points on the body shore
+    A = V[body_loop]
+    B = V[np.roll(body_loop, -1)]
+    mv = mask_loop[~is_cp[mask_loop]]
+    vn_b = vertex_normals(V, Fb)
+    dist, j, t, seglen = _closest_on_segments(V[mv], A, B)
+    c = A[j] + t[:, None] * (B[j] - A[j])
+    nc = (1 - t)[:, None] * vn_b[body_loop[j]] + t[:, None] * vn_b[np.roll(body_loop, -1)[j]]
+    nc /= np.maximum(np.linalg.norm(nc, axis=1, keepdims=True), 1e-300)
+    step = np.einsum("ij,ij->i", V[mv] - c, nc)
+    d_shore = -step[:, None] * nc
+    mean_body_edge = float(seglen.mean())
+    mask_edges = np.linalg.norm(V[mask_loop] - V[np.roll(mask_loop, -1)], axis=1)
+    mean_mask_edge = float(mask_edges.mean())
+    log.info("shore step: mean %.3g m, max %.3g m over %d mask-shore vertices", np.abs(step).mean() if len(step) else 0,
+             np.abs(step).max() if len(step) else 0, len(step))
+    D = np.zeros((n, 3))
+    D[mv] = d_shore
+    # smooth falloff into the mask interior
+    if falloff > 0 and len(Fm):
+        D = _falloff(V, Fm, mask_loop, is_cp, D, falloff * mean_mask_edge)
+    D[is_cp] = 0.0
+    moving = np.flatnonzero(np.linalg.norm(D, axis=1) > 0)
+    scale = np.ones(n)
+    if check_intersections and len(moving):
+        from .checks import self_intersections
+
+        touched = np.isin(F, moving).any(axis=1)
+        before = {tuple(p) for p in self_intersections(V, F, faces=touched).tolist()}
+        for it in range(max_halvings + 1):
+            Vt = V + scale[:, None] * D
+            pairs = self_intersections(Vt, F, faces=touched)
+            new_pairs = [p for p in pairs.tolist() if tuple(p) not in before]
+            if not new_pairs:
+                break
+            bad_v = np.unique(F[np.unique(np.array(new_pairs).ravel())])
+            bad_v = bad_v[np.isin(bad_v, moving)]
+            if it == max_halvings:
+                scale[bad_v] = 0.0
+            else:
+                scale[bad_v] *= 0.5
+            log.info("adapt_shores: %d new intersecting pairs, halving the move of %d vertices", len(new_pairs), len(bad_v))
+        else:
+            pass
+    V_new = V + scale[:, None] * D
+    vertex_map = np.arange(n, dtype=np.int64)
+    if merge_tol > 0:
+        vertex_map = _merge_close(V_new, F, body_loop, mask_loop, is_cp, merge_tol * mean_body_edge)
+        tgt = vertex_map != np.arange(n)
+        V_new[tgt] = V_new[vertex_map[tgt]]
+    keep = surviving_faces(F, vertex_map)
+    F_new = vertex_map[F[keep]]
+    moved = np.any(V_new != V, axis=1)
+    return V_new, F_new, vertex_map, moved
+
+
+def _falloff(V, Fm, mask_loop, is_cp, D, radius):
+    """Blend shore displacements into the mask interior (see :func:`adapt_shores`)."""
+    n = len(V)
+    E = np.concatenate([Fm[:, [0, 1]], Fm[:, [1, 2]], Fm[:, [2, 0]]])
+    E = np.unique(np.sort(E, axis=1), axis=0)
+    w = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
+    G = sp.coo_matrix((np.r_[w, w], (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
+    dist = dijkstra(G, directed=False, indices=mask_loop, min_only=True, limit=radius * 1.0001)
+    band = np.flatnonzero(np.isfinite(dist) & (dist > 0))
+    band = band[~is_cp[band]]
+    if len(band) == 0:
+        return D
+    shore = np.zeros(n, bool)
+    shore[mask_loop] = True
+    # unknowns: band vertices; Dirichlet: shore (D, u=1), everything else 0
+    idx = -np.ones(n, np.int64)
+    idx[band] = np.arange(len(band))
+    A = sp.coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
+    deg = np.asarray(A.sum(axis=1)).ravel()
+    Abb = A[band][:, band]
+    M = (sp.diags(deg[band]) - Abb).tocsc()
+    ub = np.zeros(n)
+    ub[mask_loop] = 1.0
+    ub[is_cp] = 1.0  # CPs are shore points with zero displacement
+    Ab_all = A[band]
+    rhs = np.column_stack([Ab_all @ ub, Ab_all @ D])
+    from scipy.sparse.linalg import splu
+
+    X = splu(M).solve(rhs)
+    u = np.clip(X[:, 0], 1e-12, 1.0)
+    h = X[:, 1:]
+    s = 3 * u**2 - 2 * u**3
+    D = D.copy()
+    D[band] = h / u[:, None] * s[:, None]
+    return D
+
+
+def _merge_close(V, F, body_loop, mask_loop, is_cp, tol):
+    """Vertex map merging mask-shore vertices into coinciding body-shore vertices.
+
+    Mutual nearest pairs closer than ``tol``.  A CP is never merged away: a
+    body vertex coinciding with a CP is merged into the CP instead.  Merges
+    that would make an edge non-manifold or break orientation are undone.
+    """
+    n = len(V)
+    vm = np.arange(n, dtype=np.int64)
+    if len(body_loop) == 0 or len(mask_loop) == 0:
+        return vm
+    tb = cKDTree(V[body_loop])
+    tm = cKDTree(V[mask_loop])
+    d1, i1 = tb.query(V[mask_loop])
+    _, i2 = tm.query(V[body_loop])
+    mutual = i2[i1] == np.arange(len(mask_loop))
+    sel = np.flatnonzero(mutual & (d1 < tol))
+    if len(sel) == 0:
+        return vm
+    src = mask_loop[sel]
+    dst = body_loop[i1[sel]]
+    cp = is_cp[src]
+    # CP stays: the body vertex merges into the CP
+    a = np.where(cp, dst, src)
+    b = np.where(cp, src, dst)
+    active = np.ones(len(a), bool)
+    from .mesh import edge_face_counts, is_consistently_oriented
+
+    for _ in range(len(a) + 1):
+        vm = np.arange(n, dtype=np.int64)
+        vm[a[active]] = b[active]
+        keep = surviving_faces(F, vm)
+        G = vm[F[keep]]
+        E, cnt = edge_face_counts(G)
+        he = np.concatenate([G[:, [0, 1]], G[:, [1, 2]], G[:, [2, 0]]])
+        _, hc = np.unique(he, axis=0, return_counts=True)
+        bad_edges = E[cnt > 2]
+        if len(bad_edges) == 0 and hc.max() <= 1:
+            break
+        if len(bad_edges):
+            bad_v = np.unique(bad_edges)
+        else:
+            uh, hc2 = np.unique(he, axis=0, return_counts=True)
+            bad_v = np.unique(uh[hc2 > 1])
+        culprit = active & (np.isin(b, bad_v) | np.isin(a, bad_v))
+        if not culprit.any():
+            active[:] = False
+            break
+        active &= ~culprit
+    vm = np.arange(n, dtype=np.int64)
+    vm[a[active]] = b[active]
+    if active.any():
+        log.info("adapt_shores: merged %d mask-shore vertices into the body shore", int(active.sum()))
+    return vm

@@ -1,0 +1,295 @@
+"""Guillotine, snapping and cutting (Paper III-B).
+
+* :func:`guillotine` -- the head triangles of the body: all three vertices
+  above the plane through the lowest CP;
+* :func:`head_region` -- only the connected part of them that holds the
+  face (a raised hand above the plane is never touched);
+* :func:`closest_points`, :func:`snap_external` -- external CPs move to the
+  closest point of the refined body (point-to-triangle);
+* :func:`template_mask` -- template vertices inside the mask volume (the
+  union of the transformation pyramids) and the template faces kept;
+* :func:`body_cut` -- the body faces dropped to make room for the mask.
+
+All functions are pure: they return masks and new positions, never edit
+their inputs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from .errors import SurgeryError
+from .pyramids import pyramid_coordinates
+
+__all__ = [
+    "guillotine",
+    "head_region",
+    "closest_points",
+    "snap_external",
+    "template_mask",
+    "body_cut",
+]
+
+
+def _faces(F):
+    F = np.asarray(F, dtype=np.int64)
+    if F.size == 0:
+        F = F.reshape(0, 3)
+    if F.ndim != 2 or F.shape[1] != 3:
+        raise ValueError(f"faces must have shape (m, 3), got {F.shape}")
+    return F
+
+
+def _face_mask(face_mask, m, name="face_mask"):
+    if face_mask is None:
+        return np.ones(m, dtype=bool)
+    face_mask = np.asarray(face_mask, dtype=bool)
+    if face_mask.shape != (m,):
+        raise ValueError(f"{name} must have shape ({m},), got {face_mask.shape}")
+    return face_mask
+
+
+def guillotine(V, F, point, up):
+    """Head triangles: those with all three vertices strictly above the guillotine plane.
+
+    Paper III-B: "we can define a 'guillotine' plane, by means of the
+    (temporary) position of the lowest CP: the triangles corresponding to the
+    head are those whose three vertices are above the guillotine plane."
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    F : (m, 3) int
+    point : (3,) float
+        A point of the plane (the lowest CP, lowest along ``up``).
+    up : (3,) float
+        The plane normal pointing to the head (any length but zero).
+
+    Returns
+    -------
+    head_faces : (m,) bool
+
+    Notes
+    -----
+    Vertex ``x`` is above iff ``(x - point) . up > 0``.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = _faces(F)
+    up = np.asarray(up, dtype=np.float64).reshape(3)
+    nu = np.linalg.norm(up)
+    if not nu > 0 or not np.isfinite(nu):
+        raise SurgeryError(f"guillotine: the up vector {up.tolist()} has no direction")
+    point = np.asarray(point, dtype=np.float64).reshape(3)
+    above = (V - point) @ (up / nu) > 0
+    return above[F].all(axis=1)
+
+
+def head_region(V, F, head_faces, seed_points):
+    """The connected part(s) of the head faces that hold the seed points.
+
+    Paper III-B (the head triangles), restricted so that a hand or anything
+    else above the guillotine plane but not connected to the face is never
+    refined nor cut.
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    F : (m, 3) int
+    head_faces : (m,) bool
+        From :func:`guillotine`.
+    seed_points : (c, 3) float
+        Points on or near the face (the CPs).
+
+    Returns
+    -------
+    head_faces_connected : (m,) bool
+        Head faces in an edge-connected component of ``head_faces`` that
+        contains the head face closest to some seed point.
+
+    Raises
+    ------
+    SurgeryError
+        If there is no head face at all, or no seed point.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = _faces(F)
+    head_faces = _face_mask(head_faces, len(F), "head_faces")
+    seed_points = np.asarray(seed_points, dtype=np.float64).reshape(-1, 3)
+    hf = np.flatnonzero(head_faces)
+    if len(hf) == 0:
+        raise SurgeryError("head_region: no body triangle lies above the guillotine plane")
+    if len(seed_points) == 0:
+        raise SurgeryError("head_region: no seed point (control point) given")
+    # face adjacency through shared edges, among head faces only (1-D edge keys)
+    Fh = F[hf]
+    k = len(hf)
+    he = np.concatenate([Fh[:, [0, 1]], Fh[:, [1, 2]], Fh[:, [2, 0]]])
+    he.sort(axis=1)
+    key = he[:, 0] * np.int64(len(V)) + he[:, 1]
+    owner = np.tile(np.arange(k), 3)
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    same = np.flatnonzero(ks[1:] == ks[:-1])
+    a, b = owner[order[same]], owner[order[same + 1]]
+    A = coo_matrix((np.ones(len(a)), (a, b)), shape=(k, k))
+    _, label = connected_components(A, directed=False)
+    _, face, _ = closest_points(seed_points, V, Fh)
+    keep_labels = np.unique(label[face])
+    out = np.zeros(len(F), dtype=bool)
+    out[hf[np.isin(label, keep_labels)]] = True
+    return out
+
+
+def closest_points(points, V, F, *, face_mask=None):
+    """Closest points on a triangle mesh (point-to-triangle, not nearest vertex).
+
+    Paper III-B ("the closest point in the original mesh").
+
+    Parameters
+    ----------
+    points : (k, 3) float
+    V : (n, 3) float
+    F : (m, 3) int
+    face_mask : (m,) bool, optional, keyword-only
+        Search only these faces.
+
+    Returns
+    -------
+    Q : (k, 3) float
+        Closest surface points.
+    face : (k,) int64
+        Face of ``F`` (original indexing) each ``Q`` lies on.
+    dist : (k,) float
+        ``|points - Q|``.
+
+    Notes
+    -----
+    ``Q_i = argmin_{q in T_f, f in mask} |p_i - q|`` over the triangles
+    ``T_f``; computed with libigl's AABB tree (``igl.point_mesh_squared_distance``).
+    """
+    import igl
+
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = _faces(F)
+    mask = _face_mask(face_mask, len(F))
+    points = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+    ids = np.flatnonzero(mask)
+    if len(ids) == 0:
+        raise SurgeryError("closest_points: no face to project onto (empty face mask)")
+    if len(points) == 0:
+        return np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros(0)
+    sqr, I, C = igl.point_mesh_squared_distance(points, V, np.ascontiguousarray(F[ids]))
+    return np.asarray(C, dtype=np.float64), ids[np.asarray(I, dtype=np.int64)], np.sqrt(np.maximum(sqr, 0.0))
+
+
+def snap_external(cp_xyz, external, V, F, *, face_mask=None):
+    """Move the external CPs to the closest point of the (refined) body.
+
+    Paper III-B: "the position of the internal ones is kept, while the
+    position of the external ones is adjusted to the position of the closest
+    point in the original mesh, so as to favor an eventual continuity between
+    the mask and the original mesh".
+
+    Parameters
+    ----------
+    cp_xyz : (c, 3) float
+        Triangulated CPs.
+    external : (c,) bool
+        Which CPs are external (on the mask border).
+    V : (n, 3) float
+    F : (m, 3) int
+        The body after :func:`~facelift.subdivide.refine_to_edge_length`.
+    face_mask : (m,) bool, optional, keyword-only
+        Snap onto these faces only (e.g. the head region).
+
+    Returns
+    -------
+    cp_xyz_new : (c, 3) float
+        External CPs on the surface, internal CPs unchanged.
+    """
+    cp = np.array(cp_xyz, dtype=np.float64).reshape(-1, 3)
+    external = np.asarray(external, dtype=bool)
+    if external.shape != (len(cp),):
+        raise ValueError(f"external must have shape ({len(cp)},), got {external.shape}")
+    if external.any():
+        Q, _, _ = closest_points(cp[external], V, F, face_mask=face_mask)
+        cp[external] = Q
+    return cp
+
+
+def template_mask(T_V, T_F, B, bases, *, allowed_vertices=None):
+    """The template's mask: vertices inside the pyramids, faces with all three inside.
+
+    Paper III-B: "A triangle belongs to the mask if all its vertices belong
+    to the mask volume.  A vertex belongs to the mask volume if it belongs
+    to one of the control pyramids."  The other template triangles are
+    dropped.
+
+    Parameters
+    ----------
+    T_V : (n, 3) float
+        Template vertices.
+    T_F : (m, 3) int
+    B : (3,) float
+        Template barycenter.
+    bases : (k, 3, 3) float
+        Template pyramid bases.
+    allowed_vertices : (n,) bool, optional, keyword-only
+        Vertices that may belong to the mask at all (e.g. the template's
+        head or face part), since the pyramids are infinite outward.
+
+    Returns
+    -------
+    inside_vertex : (n,) bool
+    keep_faces : (m,) bool
+    """
+    T_V = np.asarray(T_V, dtype=np.float64)
+    T_F = _faces(T_F)
+    inside = pyramid_coordinates(T_V, B, bases)[0] >= 0
+    if allowed_vertices is not None:
+        allowed = np.asarray(allowed_vertices, dtype=bool)
+        if allowed.shape != (len(T_V),):
+            raise ValueError(f"allowed_vertices must have shape ({len(T_V)},), got {allowed.shape}")
+        inside &= allowed
+    return inside, inside[T_F].all(axis=1)
+
+
+def body_cut(V, F, head_faces, B, bases):
+    """Body faces to drop: head faces with a vertex inside the person's pyramids.
+
+    Paper III-B: "For the original mesh ... the triangles with at least one
+    vertex inside the control pyramids are deleted, so that they can be
+    replaced by the transformed synthetic ones."  The pyramids are infinite
+    outward, so only the head region is considered (never the shoulders or
+    a raised hand).
+
+    Parameters
+    ----------
+    V : (n, 3) float
+        The (refined) body.
+    F : (m, 3) int
+    head_faces : (m,) bool
+        From :func:`head_region` (carried through the refinement).
+    B : (3,) float
+        The person's barycenter.
+    bases : (k, 3, 3) float
+        The person's pyramid bases (snapped CPs).
+
+    Returns
+    -------
+    inside_vertex : (n,) bool
+        Vertices of head faces inside some pyramid (False elsewhere).
+    keep_faces : (m,) bool
+        ``~(head_faces & any vertex inside)``.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = _faces(F)
+    head_faces = _face_mask(head_faces, len(F), "head_faces")
+    cand = np.unique(F[head_faces])
+    inside = np.zeros(len(V), dtype=bool)
+    if len(cand):
+        inside[cand] = pyramid_coordinates(V[cand], B, bases)[0] >= 0
+    drop = head_faces & inside[F].any(axis=1)
+    return inside, ~drop

@@ -1,0 +1,565 @@
+"""Synthetic captures with ground truth: ``facelift synth``.
+
+The paper's input is a visual-hull (VH) body from a multi-camera studio plus
+calibrated photographs of the face with clicked control points (Paper I,
+III-A, Fig. 1(a), 1(c)).  We have no studio, so we build one around a
+MakeHuman person whose true shape we know (:mod:`facelift.subjects`):
+
+1. the person (macro and local face targets) is placed in a studio frame
+   (z up, floor at z = 0, random position and heading from the seed);
+2. a ring of calibrated cameras renders exact silhouettes, which are carved
+   and meshed into the VH body (:func:`facelift.vh.visual_hull`): closed,
+   manifold, no eye sockets, smooth face;
+3. two (or more) face cameras take shaded photographs of the true mesh, with
+   skin colour, darker lips and brows, and eyeballs in the sockets;
+4. the template's CPs, at their true positions (template ``source_vertex``
+   -> MakeHuman vertex), are projected into every photograph where the depth
+   test sees them, plus Gaussian click noise.
+
+A case directory holds ``case.json`` (format v1), ``body.ply`` (the VH),
+``photos/*.png`` and ``ground_truth/`` (``mesh.ply``: the true body in the
+studio frame; ``cps.json``: true 3D CPs and noise-free projections;
+``params.json``: the subject; ``studio.json``: frame transform, the ring
+cameras, VH measurements).  Every length is in the case's units.  Output is
+deterministic byte for byte for a seed, and written atomically (a temporary
+folder beside the target is renamed over it).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import makehuman as mh
+from . import subjects
+from .cameras import Camera, look_at
+from .errors import InputError
+from .mesh import Mesh, vertex_normals
+
+__all__ = [
+    "DEFAULT_VIEWS",
+    "UNITS",
+    "studio_placement",
+    "face_cameras",
+    "photo_scene",
+    "click_points",
+    "synthesize",
+    "synthesize_many",
+]
+
+UNITS = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001}
+#: Azimuths (degrees) of the face photographs, positive towards the subject's left.
+DEFAULT_VIEWS = (-30.0, 30.0)
+
+# seed streams (numpy SeedSequence entropy [seed, stream])
+_PLACEMENT, _CAMERAS, _CLICKS, _LOOK = 1, 2, 3, 4
+
+# MakeHuman frame (y up, +z front) -> studio frame (z up, front -y before the heading)
+_MH_TO_ZUP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
+# --------------------------------------------------------------------------
+# studio frame
+
+
+def studio_placement(seed: int, body_V_mh: np.ndarray, *, radius: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
+    """Rigid map from the MakeHuman frame (metres) to the studio frame.
+
+    The person stands on the floor (z = 0) at a random point within
+    ``radius`` of the studio centre, facing a random heading.
+
+    Parameters
+    ----------
+    seed : int
+    body_V_mh : (n, 3) float
+        The body in the MakeHuman frame, metres (for the floor height).
+
+    Returns
+    -------
+    R : (3, 3) float
+        Rotation; ``x_studio = R @ x_mh + t``.
+    t : (3,) float
+    """
+    rng = np.random.default_rng([int(seed), _PLACEMENT])
+    heading = rng.uniform(0.0, 2 * np.pi)
+    r = radius * np.sqrt(rng.uniform())
+    a = rng.uniform(0.0, 2 * np.pi)
+    c, s = np.cos(heading), np.sin(heading)
+    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    R = Rz @ _MH_TO_ZUP
+    z0 = float((np.asarray(body_V_mh) @ R.T)[:, 2].min())
+    t = np.array([r * np.cos(a), r * np.sin(a), -z0])
+    return R, t
+
+
+# --------------------------------------------------------------------------
+# photographs
+
+
+def face_cameras(center: np.ndarray, front: np.ndarray, left: np.ndarray, up: np.ndarray, *, views,
+                 head_height: float, image_size: int = 1024, seed: int = 0, elevation_deg: float = 5.0,
+                 fill: float = 0.6) -> list[Camera]:
+    """Calibrated face cameras around the face, about 0.6 to 1.0 m away.
+
+    Parameters
+    ----------
+    center : (3,) float
+        Point the cameras look at (the middle of the face).
+    front, left, up : (3,) float
+        The face's forward direction, the subject's left and world up (unit).
+    views : sequence of float
+        Azimuths in degrees about ``up``, 0 = frontal, positive towards the subject's left.
+    head_height : float
+        Height of the head (metres); the focal length makes it fill ``fill`` of the image.
+    seed : int
+        Jitters the distance (0.6..1.0 m) and the principal point (+-8 px).
+
+    Returns
+    -------
+    list of Camera
+        Square ``image_size`` images, zero distortion, named ``face_left`` /
+        ``face_right`` / ``face_front`` (with the angle appended when two
+        views share a side).
+    """
+    rng = np.random.default_rng([int(seed), _CAMERAS])
+    views = [float(v) for v in views]
+    sides = ["front" if v == 0 else ("left" if v > 0 else "right") for v in views]
+    names = [f"face_{s}" for s in sides]
+    if len(set(names)) < len(names):
+        names = [f"face_{s}" if v == 0 else f"face_{s}_{abs(v):g}" for s, v in zip(sides, views)]
+    if len(set(names)) < len(names):
+        raise InputError(f"synth: --views repeats an angle ({views})")
+    cams = []
+    e = np.radians(elevation_deg)
+    for name, az in zip(names, views):
+        a = np.radians(az)
+        d = np.cos(a) * front + np.sin(a) * left
+        d = np.cos(e) * d + np.sin(e) * up
+        dist = rng.uniform(0.6, 1.0)
+        f = fill * image_size * dist / head_height
+        cx = (image_size - 1) / 2.0 + rng.uniform(-8.0, 8.0)
+        cy = (image_size - 1) / 2.0 + rng.uniform(-8.0, 8.0)
+        cams.append(look_at(name, center + dist * d, center, up, f=float(f), width=image_size,
+                            height=image_size, cx=float(cx), cy=float(cy)))
+    return cams
+
+
+@functools.lru_cache(maxsize=1)
+def _uv_per_vertex() -> np.ndarray:
+    """``(19158, 2)`` one UV per vertex (the last quad corner that names it)."""
+    base = mh.load_base()
+    uv = np.zeros((mh.N_VERTICES, 2))
+    uv[base.quads.ravel()] = base.uv.reshape(-1, 2)
+    return uv
+
+
+@functools.lru_cache(maxsize=4)
+def _uv_mask(name: str) -> np.ndarray:
+    """A MakeHuman UV mask (``textures/mpfb_{name}.jpg``) sampled at every body vertex, in [0, 1]."""
+    from PIL import Image
+    from scipy.ndimage import map_coordinates
+
+    path = mh.data_dir() / "mpfb2" / "textures" / f"mpfb_{name}.jpg"
+    img = np.asarray(Image.open(path).convert("L"), dtype=np.float64) / 255.0
+    h, w = img.shape
+    uv = _uv_per_vertex()[: mh.BODY_VERTICES]
+    return np.clip(map_coordinates(img, [(1.0 - uv[:, 1]) * h - 0.5, uv[:, 0] * w - 0.5], order=1, mode="nearest"), 0, 1)
+
+
+# hm08 vertices along each eyebrow (inner end, above the lid apex, outer part), left then right
+_BROW_POINTS = ((6956, 6996, 11868), (180, 222, 5260))
+
+
+@functools.lru_cache(maxsize=1)
+def _brow_mask() -> np.ndarray:
+    """Soft eyebrow mask on body vertices (base-mesh geometry, so it follows the subject).
+
+    A band around the polyline through three brow-ridge vertices per side,
+    extended 8 mm past the outer point, 10 mm wide at the inner end tapering
+    to 5 mm, with a 2 mm soft edge; only the front of the head takes it.
+    """
+    V = mh.load_base().V[: mh.BODY_VERTICES] * 0.1  # metres
+    m = np.zeros(len(V))
+    for pts in _BROW_POINTS:
+        P = V[list(pts)]
+        ext = P[2] + 0.008 * (P[2] - P[1]) / np.linalg.norm(P[2] - P[1])
+        P = np.vstack([P, ext])
+        half = np.array([0.005, 0.0045, 0.0035, 0.0025])
+        for k in range(len(P) - 1):
+            a, b = P[k], P[k + 1]
+            ab = b - a
+            tt = np.clip(((V - a) @ ab) / (ab @ ab), 0, 1)
+            d = np.linalg.norm(V - (a + tt[:, None] * ab), axis=1)
+            hw = half[k] * (1 - tt) + half[k + 1] * tt
+            m = np.maximum(m, np.clip((hw + 0.002 - d) / 0.002, 0, 1))
+    front = V[:, 2] > V[[p for pts in _BROW_POINTS for p in pts], 2].min() - 0.02
+    return m * front
+
+
+@functools.lru_cache(maxsize=1)
+def _surface_triangles() -> np.ndarray:
+    """Body triangles without the eye and mouth cavities (for normals of the visible skin)."""
+    base = mh.load_base()
+    labels = mh.quad_part_labels()[base.groups["body"]]
+    keep = ~np.isin(labels, mh.HEAD_CAVITY_LABELS)
+    return mh.body_triangles()[np.repeat(keep, 2)]
+
+
+@functools.lru_cache(maxsize=1)
+def _cavity_vertices() -> tuple[np.ndarray, np.ndarray]:
+    """Body vertices of the eye cavities and of the mouth cavity (UV segmentation)."""
+    labels = mh.quad_part_labels()
+    quads = mh.load_base().quads
+    eye = np.isin(labels, ("eye_cavity.L", "eye_cavity.R"))
+    mouth = labels == "mouth_cavity"
+    body = np.zeros(len(labels), bool)
+    body[mh.load_base().groups["body"]] = True
+    return np.unique(quads[eye & body]), np.unique(quads[mouth & body])
+
+
+_SKIN = {"african": (0.40, 0.26, 0.18), "asian": (0.86, 0.69, 0.55), "caucasian": (0.93, 0.76, 0.66)}
+_IRIS = ((0.33, 0.20, 0.10), (0.25, 0.40, 0.60), (0.30, 0.42, 0.25), (0.45, 0.32, 0.16))
+
+
+def photo_scene(V_full_mh: np.ndarray, params: dict, *, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The photographed person: body plus eyeballs, with albedo (MakeHuman frame, metres).
+
+    Skin colour follows the race mix (with a small per-seed jitter); the lips
+    (MakeHuman's lips UV mask) are darker and redder, the brows (where the
+    eyebrow targets act) dark brown, the eye and mouth cavities dark; each
+    eye is a sphere fitted to MakeHuman's eye helper, white with a coloured
+    iris and a black pupil looking forward.
+
+    Parameters
+    ----------
+    V_full_mh : (19158, 3) float
+        :func:`facelift.subjects.subject_vertices` (decimetres).
+
+    Returns
+    -------
+    V : (n, 3) float, metres; vertices ``0..13379`` are the body's
+    F : (m, 3) int
+    colors : (n, 3) float in [0, 1]
+    """
+    import trimesh
+
+    rng = np.random.default_rng([int(seed), _LOOK])
+    macros = subjects.validate_params(params)["macros"]
+    race = np.array([macros[r] for r in subjects.RACES], dtype=np.float64)
+    race = race / race.sum()
+    skin = sum(w * np.array(_SKIN[r]) for w, r in zip(race, subjects.RACES))
+    skin = np.clip(skin * rng.uniform(0.95, 1.05) + rng.normal(0, 0.01, 3), 0, 1)
+    Vb = np.asarray(V_full_mh[: mh.BODY_VERTICES], dtype=np.float64) * 0.1
+    Fb = mh.body_triangles()
+    col = np.tile(skin, (len(Vb), 1))
+    lips = _uv_mask("lips")[:, None]
+    col = col * (1 - lips) + lips * (skin * np.array([0.72, 0.45, 0.45]))
+    lids = _uv_mask("eyelids")[:, None]
+    col = col * (1 - 0.25 * lids)
+    brow = _brow_mask()[:, None]
+    brow_col = np.array([0.16, 0.11, 0.07]) * rng.uniform(0.8, 1.6)
+    col = col * (1 - 0.85 * brow) + 0.85 * brow * brow_col
+    eye_v, mouth_v = _cavity_vertices()
+    col[eye_v] = 0.08
+    col[mouth_v] = np.array([0.30, 0.10, 0.10])
+
+    ico = trimesh.creation.icosphere(subdivisions=3)
+    iris = np.array(_IRIS[int(rng.integers(len(_IRIS)))])
+    base = mh.load_base()
+    Vs, Fs, Cs = [Vb], [Fb], [col]
+    off = len(Vb)
+    for g in ("helper-l-eye", "helper-r-eye"):
+        P = np.asarray(V_full_mh)[np.unique(base.quads[base.groups[g]])] * 0.1
+        c = P.mean(0)
+        r = float(np.linalg.norm(P - c, axis=1).mean())
+        U = np.asarray(ico.vertices)
+        ang = np.degrees(np.arccos(np.clip(U[:, 2], -1, 1)))  # from +z (gaze)
+        ec = np.tile([0.92, 0.91, 0.88], (len(U), 1))
+        ec[ang < 32] = iris
+        ec[ang < 13] = 0.03
+        Vs.append(c + r * U)
+        Fs.append(np.asarray(ico.faces, np.int64) + off)
+        Cs.append(ec)
+        off += len(U)
+    return np.concatenate(Vs), np.concatenate(Fs), np.concatenate(Cs)
+
+
+def click_points(cameras: list[Camera], cp_xyz: np.ndarray, cp_normals: np.ndarray, depth_maps: list[np.ndarray],
+                 *, noise: float, seed: int, max_angle_deg: float = 80.0,
+                 depth_tol: float = 0.005) -> tuple[dict, dict]:
+    """Simulated CP clicks: projections plus ``N(0, noise^2)`` pixels, where visible.
+
+    A CP is clicked in a view when its projection falls inside the image, the
+    rendered depth at that pixel is not nearer than the CP by more than
+    ``depth_tol * z`` (a relative tolerance, so it scales with the distance),
+    and the surface there faces the camera within ``max_angle_deg``.
+
+    Parameters
+    ----------
+    cameras : list of Camera
+    cp_xyz : (c, 3) float
+        True CP positions (same frame and units as the cameras).
+    cp_normals : (c, 3) float
+        Surface normals at the CPs.
+    depth_maps : list of (h, w) float
+        Rendered depth of each photograph.
+
+    Returns
+    -------
+    clicks : dict camera -> (c,) list of (2,) arrays or None (hidden)
+    exact : dict camera -> (c, 2) float, the noise-free projections
+    """
+    rng = np.random.default_rng([int(seed), _CLICKS])
+    clicks, exact = {}, {}
+    cos_max = np.cos(np.radians(max_angle_deg))
+    for cam, z in zip(cameras, depth_maps):
+        uv = cam.project(cp_xyz)
+        d = cam.depth(cp_xyz)
+        noise_uv = rng.normal(0.0, noise, size=uv.shape) if noise > 0 else np.zeros_like(uv)
+        ui = np.round(uv).astype(np.int64)
+        inside = (ui[:, 0] >= 0) & (ui[:, 0] < cam.width) & (ui[:, 1] >= 0) & (ui[:, 1] < cam.height) & (d > 0)
+        zr = np.full(len(uv), -np.inf)
+        zr[inside] = z[ui[inside, 1], ui[inside, 0]]
+        view = cam.center - cp_xyz
+        view /= np.linalg.norm(view, axis=1, keepdims=True)
+        facing = (cp_normals * view).sum(1) > cos_max
+        visible = inside & (zr >= d * (1 - depth_tol)) & facing
+        noisy = uv + noise_uv
+        visible &= cam.in_image(noisy)
+        clicks[cam.name] = [noisy[i] if visible[i] else None for i in range(len(uv))]
+        exact[cam.name] = uv
+    return clicks, exact
+
+
+# --------------------------------------------------------------------------
+# the whole case
+
+
+def _cam_json(cam: Camera, scale: float, image: str | None) -> dict:
+    out = {"width": int(cam.width), "height": int(cam.height), "K": cam.K.tolist(),
+           "dist": [0.0, 0.0, 0.0, 0.0, 0.0], "R": cam.R.tolist(), "t": (cam.t * scale).tolist()}
+    if image is not None:
+        out["image"] = image
+    return out
+
+
+def _dump(path: Path, obj) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n")
+
+
+def _r(x, nd=6):
+    """Round floats in nested lists for compact, stable JSON."""
+    if isinstance(x, (list, tuple)):
+        return [_r(v, nd) for v in x]
+    return round(float(x), nd)
+
+
+def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: float = 0.008, views=None,
+               noise: float = 1.0, units: str = "m", image_size: int = 1024, n_ring: int = 12,
+               smooth_iterations: int = 10, template: str = "makehuman") -> dict:
+    """Write one synthetic case with ground truth to ``outdir``.
+
+    Parameters
+    ----------
+    outdir : path
+        The case folder (replaced atomically if it exists).
+    seed : int
+        Drives the subject (unless ``params``), placement, cameras, colours, click noise.
+    params : dict, optional
+        Subject parameters (:func:`facelift.subjects.load_params`); default
+        :func:`facelift.subjects.random_params` of ``seed``.
+    voxel : float
+        VH voxel size, metres.
+    views : sequence of float, optional
+        Face photograph azimuths in degrees (default ``[-30, 30]``).
+    noise : float
+        Click noise sigma, pixels.
+    units : {"m", "dm", "cm", "mm"}
+        Units of everything written.
+    image_size : int
+        Side of the square photographs.
+    n_ring : int
+        Number of studio cameras for the VH.
+
+    Returns
+    -------
+    dict
+        Summary: paths, counts, VH metrics (mm), per-stage timings (s).
+
+    Raises
+    ------
+    InputError
+        Bad units, views or parameters, or a CP seen in fewer than two photographs.
+    """
+    from .io.atomic import staged_dir
+    from .io.meshes import write_mesh
+    from .render import Renderer, save_png
+    from .template import load_template
+    from .vh import studio_ring, surface_distance, visual_hull
+
+    if units not in UNITS:
+        raise InputError(f"synth: units must be one of {', '.join(UNITS)}, got {units!r}")
+    if noise < 0:
+        raise InputError(f"synth: noise must be >= 0, got {noise}")
+    if voxel <= 0:
+        raise InputError(f"synth: voxel must be > 0, got {voxel}")
+    views = list(DEFAULT_VIEWS if views is None else views)
+    if not views:
+        raise InputError("synth: need at least one face view")
+    scale = 1.0 / UNITS[units]
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+
+    def lap(name):
+        nonlocal t0
+        t1 = time.perf_counter()
+        timings[name] = round(t1 - t0, 3)
+        t0 = t1
+
+    # 1. the person
+    params = subjects.random_params(seed) if params is None else subjects.validate_params(params)
+    V_full = subjects.subject_vertices(params)
+    body_mh = subjects.subject_body(params, vertices=V_full)
+    tpl = load_template(template)
+    if tpl.source_vertex is None:
+        raise InputError(f"synth: template {template!r} has no source vertices (cannot place true CPs)")
+    cp_src = np.asarray(tpl.source_vertex)[np.asarray(tpl.cp_vertex)]
+    if cp_src.max() >= mh.BODY_VERTICES:
+        raise InputError(f"synth: template {template!r} has a CP off the MakeHuman body")
+    lap("subject")
+
+    # 2. studio frame
+    R, t = studio_placement(seed, body_mh.V)
+    Vs = body_mh.V @ R.T + t
+    body = Mesh(Vs, body_mh.F)
+    cps = Vs[cp_src]
+    cp_n = vertex_normals(Vs, _surface_triangles())[cp_src]
+    up = np.array([0.0, 0.0, 1.0])
+    front = R @ np.array([0.0, 0.0, 1.0])
+    left = R @ np.array([1.0, 0.0, 0.0])
+
+    # 3. VH from a ring of cameras
+    renderer = Renderer.get()
+    ring = studio_ring(n_ring)
+    vh = visual_hull(Vs, body.F, ring, voxel=voxel, smooth_iterations=smooth_iterations)
+    lap("visual_hull")
+    d_true = surface_distance(Vs, vh)
+    d_vh = surface_distance(vh.V, body)
+    lap("vh_metrics")
+
+    # 4. photographs
+    Vp, Fp, Cp = photo_scene(V_full, params, seed=seed)
+    Vp = Vp @ R.T + t
+    head_v = mh.head_quads(with_cavities=False)
+    head_pts = Vs[np.unique(mh.load_base().quads[head_v])]
+    head_h = float(np.ptp(head_pts @ up))
+    center = cps.mean(0)
+    cams = face_cameras(center, front, left, up, views=views, head_height=head_h, image_size=image_size, seed=seed)
+    light = front + 0.5 * up + 0.3 * left
+    photos, depths = {}, []
+    for cam in cams:
+        rgb, z = renderer.render(Vp, Fp, cam, colors=Cp, light=light, ambient=0.35,
+                                 background=(0.82, 0.83, 0.85))
+        photos[cam.name] = rgb
+        depths.append(z)
+    lap("photos")
+
+    # 5. clicks
+    clicks, exact = click_points(cams, cps, cp_n, depths, noise=noise, seed=seed)
+    seen = np.zeros(len(cps), int)
+    for cam in cams:
+        seen += np.array([c is not None for c in clicks[cam.name]])
+    if np.any(seen < 2):
+        bad = [f"{tpl.cp_names[i]} ({seen[i]})" for i in np.flatnonzero(seen < 2)]
+        raise InputError(f"synth: control points seen in fewer than two photographs with views {views}: "
+                         f"{', '.join(bad)}; add views (e.g. --views -60 -30 30 60)")
+    lap("clicks")
+
+    # 6. write the case atomically
+    outdir = Path(outdir)
+    case = {
+        "facelift_case": 1,
+        "units": units,
+        "body": "body.ply",
+        "template": template,
+        "cameras": {c.name: _cam_json(c, scale, f"photos/{c.name}.png") for c in cams},
+        "points_2d": {c.name: {tpl.cp_names[i]: _r(clicks[c.name][i].tolist(), 4)
+                               for i in range(len(cps)) if clicks[c.name][i] is not None} for c in cams},
+    }
+    gt_cps = {
+        "units": units,
+        "frame": "studio (z up, floor z = 0)",
+        "template": template,
+        "points": {n: (cps[i] * scale).tolist() for i, n in enumerate(tpl.cp_names)},
+        "source_vertex": {n: int(cp_src[i]) for i, n in enumerate(tpl.cp_names)},
+        "projections": {c.name: {n: exact[c.name][i].tolist() for i, n in enumerate(tpl.cp_names)} for c in cams},
+        "hidden": {c.name: [tpl.cp_names[i] for i in range(len(cps)) if clicks[c.name][i] is None] for c in cams},
+        "noise_px": float(noise),
+    }
+    metrics = {
+        "vh_triangles": int(vh.n_faces),
+        "vh_vertices": int(vh.n_vertices),
+        "true_to_vh_mm": {"mean": _r(d_true.mean() * 1e3, 3), "p95": _r(np.percentile(d_true, 95) * 1e3, 3),
+                          "max": _r(d_true.max() * 1e3, 3)},
+        "vh_to_true_mm": {"mean": _r(d_vh.mean() * 1e3, 3), "p95": _r(np.percentile(d_vh, 95) * 1e3, 3),
+                          "max": _r(d_vh.max() * 1e3, 3)},
+    }
+    studio = {
+        "units": units,
+        "seed": int(seed),
+        "makehuman_to_studio": {"note": "x_studio = s * (R @ x_makehuman_dm * 0.1 + t_m), s = 1 / metres per unit",
+                                "R": R.tolist(), "t_m": t.tolist(), "s": scale},
+        "ring": {c.name: _cam_json(c, scale, None) for c in ring},
+        "voxel_m": float(voxel),
+        "smooth_iterations": int(smooth_iterations),
+        "views_deg": [float(v) for v in views],
+        "image_size": int(image_size),
+        "metrics": metrics,
+    }
+    with staged_dir(outdir) as tmp:
+        write_mesh(tmp / "body.ply", Mesh(vh.V * scale, vh.F))
+        for name, rgb in photos.items():
+            save_png(tmp / "photos" / f"{name}.png", rgb)
+        _dump(tmp / "case.json", case)
+        write_mesh(tmp / "ground_truth" / "mesh.ply", Mesh(Vs * scale, body.F))
+        _dump(tmp / "ground_truth" / "cps.json", gt_cps)
+        _dump(tmp / "ground_truth" / "params.json", params)
+        _dump(tmp / "ground_truth" / "studio.json", studio)
+    lap("write")
+    return {
+        "case": str(outdir / "case.json"),
+        "seed": int(seed),
+        "units": units,
+        "cameras": [c.name for c in cams],
+        "clicks": {c.name: len(case["points_2d"][c.name]) for c in cams},
+        "n_cps": len(cps),
+        **metrics,
+        "timings_s": timings,
+        "total_s": round(sum(timings.values()), 3),
+    }
+
+
+def synthesize_many(outdir, count: int, *, first_seed: int = 0, **kw) -> list[dict]:
+    """``count`` cases ``outdir/subject_000`` ... with seeds ``first_seed, first_seed + 1, ...``.
+
+    Keyword arguments go to :func:`synthesize` (``params`` is not allowed:
+    every subject is drawn from its seed).  Also writes ``outdir/index.json``.
+    """
+    if "params" in kw:
+        raise InputError("synth --count: subjects come from seeds; do not give --subject")
+    if count < 1:
+        raise InputError(f"synth: --count must be >= 1, got {count}")
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    out = []
+    for k in range(int(count)):
+        s = int(first_seed) + k
+        out.append(synthesize(outdir / f"subject_{k:03d}", seed=s, **kw))
+    _dump(outdir / "index.json", {"cases": [{"dir": f"subject_{k:03d}", "seed": int(first_seed) + k}
+                                            for k in range(int(count))]})
+    return out

@@ -1,0 +1,63 @@
+"""Shared fixtures: a small, fully valid case written to a temporary folder."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from facelift.cameras import look_at
+
+
+def _camera_json(c):
+    return {"width": c.width, "height": c.height, "K": c.K.tolist(), "dist": c.dist.tolist(),
+            "R": c.R.tolist(), "t": c.t.tolist()}
+
+
+def write_mini_case(folder: Path, *, units: str = "m", mutate=None) -> Path:
+    """A case whose CPs are the makehuman template's own CPs, seen by two cameras.
+
+    The body is an ellipsoid of human height (it only has to pass the case checks).
+    ``mutate(doc)`` may edit the JSON document before it is written.
+    """
+    from facelift.template import load_template
+
+    t = load_template("makehuman")
+    scale = {"m": 1.0, "dm": 10.0, "cm": 100.0, "mm": 1000.0}[units]
+    X = t.cp_positions()
+    centre = X.mean(0)
+    cams = {}
+    for name, az in (("face_left", -30.0), ("face_right", 30.0)):
+        a = np.radians(az)
+        eye = centre + 0.8 * np.array([np.sin(a), 0.0, np.cos(a)])
+        cams[name] = look_at(name, eye, centre, [0, 1, 0], f=2000, width=1024, height=1024)
+    s = trimesh.creation.icosphere(3)
+    V = s.vertices * [0.25, 0.85, 0.15] + [0, centre[1] - 0.75, 0]
+    folder.mkdir(parents=True, exist_ok=True)
+    trimesh.Trimesh(V * scale, s.faces, process=False).export(folder / "body.ply")
+    doc = {
+        "facelift_case": 1,
+        "units": units,
+        "body": "body.ply",
+        "template": "makehuman",
+        "cameras": {},
+        "points_2d": {},
+    }
+    for n, c in cams.items():
+        cj = _camera_json(c)
+        cj["t"] = (np.asarray(cj["t"]) * scale).tolist()
+        doc["cameras"][n] = cj
+        doc["points_2d"][n] = {cp: c.project(X[i:i + 1])[0].tolist() for i, cp in enumerate(t.cp_names)}
+    if mutate is not None:
+        mutate(doc)
+    p = folder / "case.json"
+    p.write_text(json.dumps(doc, indent=1))
+    return p
+
+
+@pytest.fixture
+def mini_case(tmp_path):
+    return write_mini_case(tmp_path / "case")
