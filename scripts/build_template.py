@@ -32,7 +32,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import shutil
 import sys
 import tempfile
 import time
@@ -471,9 +470,6 @@ def build():
     j = mirror_map()
     ear = np.isin(keep, np.concatenate([extra["ear"], j[extra["ear"]]]))
     tri_in = inside[F].all(1)
-    import trimesh
-
-    closed = trimesh.Trimesh(V[keep], F, process=False)
     # is B inside the head? (winding number of the open-at-the-neck surface, capped)
     loop_n = boundary_loops(F)[0]
     cap_c = V[keep][loop_n].mean(0)
@@ -482,7 +478,6 @@ def build():
     import igl
 
     wn = float(igl.winding_number(Wc, np.vstack([F, cap]), B[None, :])[0])
-    del closed
     ang = spherical_min_angles(U, tri)
     report = {
         "n_vertices": int(len(keep)),

@@ -470,3 +470,56 @@ def test_builtin_bases_well_shaped(mk):
     ang = np.degrees(_spherical_corner_angles(U, mk.pyramids))
     assert ang.min() > 9.0
     np.testing.assert_allclose(ang.sum(1), 180.0, atol=40.0)  # small spherical excess
+
+
+# --------------------------------------------------------------------------
+# properties
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+def _rotation(q):
+    q = np.asarray(q, float)
+    q = q / np.linalg.norm(q)
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+quats = st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(lambda q: np.linalg.norm(q) > 0.1)
+
+
+@settings(max_examples=25, deadline=None)
+@given(q=quats, s=st.floats(0.01, 100.0), t=st.lists(st.floats(-10, 10), min_size=3, max_size=3))
+def test_pyramid_checks_invariant_under_similarity(mk, q, s, t):
+    from facelift.template import _check_pyramids
+
+    X = s * mk.cp_positions() @ _rotation(q).T + np.asarray(t)
+    raw = [[mk.cp_names[i] for i in p] for p in mk.pyramids]
+    _check_pyramids("t.json", X, mk.pyramids, mk.cp_external, mk.bary_weights, mk.cp_names, raw)
+    # a mirror image reverses every base
+    with pytest.raises(TemplateError, match="not counter-clockwise"):
+        _check_pyramids("t.json", X * [-1, 1, 1], mk.pyramids, mk.cp_external, mk.bary_weights, mk.cp_names, raw)
+
+
+@settings(max_examples=25, deadline=None)
+@given(p=st.lists(st.floats(-0.5, 0.5), min_size=3, max_size=3))
+def test_solid_angles_of_closed_surface(p):
+    ico = trimesh.creation.icosphere(subdivisions=1)
+    V = np.asarray(ico.vertices) - np.asarray(p)
+    F = np.asarray(ico.faces)
+    assert solid_angles(V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]).sum() == pytest.approx(4 * np.pi, abs=1e-9)
+    # seen from outside, a closed surface subtends nothing
+    W = V + [3.0, 0, 0]
+    assert solid_angles(W[F[:, 0]], W[F[:, 1]], W[F[:, 2]]).sum() == pytest.approx(0.0, abs=1e-9)
+
+
+def test_mesh_not_oriented(tmp_path):
+    d = copy_pack(tmp_path)
+    m = trimesh.load(d / "head.ply", process=False)
+    F = np.asarray(m.faces).copy()
+    F[10] = F[10, [0, 2, 1]]
+    trimesh.Trimesh(np.asarray(m.vertices), F, process=False).export(d / "head.ply")
+    _expect(d, "mesh: head.ply: faces are not consistently oriented")

@@ -185,6 +185,38 @@ def _cyclic_assign(items, period):
     return best_choice
 
 
+def _cps_on_faces(V, Fb, cps, tol):
+    """CPs lying on (the interior of) a body face: ``(cp index, face)`` pairs.
+
+    The cut must have removed the body faces under the external CPs; a CP on
+    a surviving face would make every bridge overlap the body.
+    """
+    from scipy.spatial import cKDTree
+
+    if len(Fb) == 0 or len(cps) == 0:
+        return []
+    C = V[Fb].mean(axis=1)
+    k = min(8, len(Fb))
+    _, cand = cKDTree(C).query(V[cps], k=k)
+    cand = cand.reshape(len(cps), k)
+    T = V[Fb[cand]]  # (e, k, 3, 3)
+    P = V[cps][:, None, :]
+    e0 = T[:, :, 1] - T[:, :, 0]
+    e1 = T[:, :, 2] - T[:, :, 0]
+    w = P - T[:, :, 0]
+    nrm = np.cross(e0, e1)
+    nn = np.einsum("ekj,ekj->ek", nrm, nrm)
+    dist = np.abs(np.einsum("ekj,ekj->ek", w, nrm)) / np.sqrt(np.maximum(nn, 1e-300))
+    b1 = np.einsum("ekj,ekj->ek", np.cross(w, e1), nrm) / np.maximum(nn, 1e-300)
+    b2 = np.einsum("ekj,ekj->ek", np.cross(e0, w), nrm) / np.maximum(nn, 1e-300)
+    b0 = 1 - b1 - b2
+    inside = (b0 > 1e-3) & (b1 > 1e-3) & (b2 > 1e-3) & (dist < tol)
+    out = []
+    for i, kk in zip(*np.nonzero(inside)):
+        out.append((int(i), int(cand[i, kk])))
+    return out
+
+
 def _shore_faces_normals(V, F, loop):
     """Unit normal of the face holding each loop edge ``loop[t] -> loop[t+1]``."""
     m = len(F)
@@ -274,6 +306,15 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, check_inter
     mask_loop = _single_loop(Fm, "mask")
     Lb, Lm = len(body_loop), len(mask_loop)
     n = len(V)
+    mean_body_edge = float(np.linalg.norm(V[body_loop] - V[np.roll(body_loop, -1)], axis=1).mean())
+    on_face = _cps_on_faces(V, Fb, cps[~np.isin(cps, Fb)], 0.05 * mean_body_edge)
+    if on_face:
+        i, f = on_face[0]
+        c = int(cps[~np.isin(cps, Fb)][i])
+        raise SurgeryError(
+            f"external CP vertex {c} lies on a surviving body face ({len(on_face)} CP(s) in all): "
+            "the cut must remove the body faces under the CPs (the shores overlap)"
+        )
     in_body = np.isin(cps, Fb)
     in_mask = np.isin(cps, Fm)
     pos_b = -np.ones(n, np.int64)
@@ -367,10 +408,14 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, check_inter
         for b in bad.tolist():
             side, i, p2 = owner[b]
             (banned_m if side == "m" else banned_b).add(p2)
+        stats["cps"] = sorted({int(cps[owner[b][1]]) for b in bad.tolist()})
         log.info("bridge: %d bridge(s) intersect the mesh; choosing other edges (attempt %d)", len(bad), attempt + 1)
         stats["intersecting"] = int(len(bad))
     else:
-        raise SurgeryError(f"bridges still intersect the mesh after 6 attempts ({stats.get('intersecting', 0)} bridges)")
+        raise SurgeryError(
+            f"bridges of CP vertices {stats.get('cps')} still intersect the mesh after 6 attempts "
+            "(do the shores overlap there?)"
+        )
     mask_edge = -np.ones((e, 2), np.int64)
     body_edge = -np.ones((e, 2), np.int64)
     angle = np.full(e, np.nan)

@@ -902,7 +902,8 @@ def _closest_on_segments(P, A, B):
     return d[r, best], cand[r, best], t[r, best], L
 
 
-def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, max_halvings=6, check_intersections=True):
+def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2, max_halvings=6,
+                 check_intersections=True):
     """Move the mask shore onto the level of the body surface (paper III-C, shore adaptation).
 
     Parameters
@@ -921,6 +922,12 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, max_halvin
         After the move, a mask-shore vertex closer than ``merge_tol`` times the
         mean body-shore edge length to a body-shore vertex (mutual nearest
         neighbours) is merged into it (it moves onto it first); 0 disables.
+    pinch : float
+        Where the shores touch (a vertex of one closer than ``pinch`` mean
+        mask-shore edge lengths to an edge of the other), the mask vertex
+        nearest the contact moves onto the body vertex there and merges
+        (moving at most 0.6 mask edges).  Without it the hole is pinched
+        and its triangulation has a near-zero angle; 0 disables.
     max_halvings : int
         A move that creates a triangle intersection is halved for the
         vertices involved, at most this many times, then dropped.
@@ -1019,8 +1026,11 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, max_halvin
             pass
     V_new = V + scale[:, None] * D
     vertex_map = np.arange(n, dtype=np.int64)
-    if merge_tol > 0:
-        vertex_map = _merge_close(V_new, F, body_loop, mask_loop, is_cp, merge_tol * mean_body_edge)
+    if merge_tol > 0 or pinch > 0:
+        vertex_map = _merge_close(
+            V_new, F, body_loop, mask_loop, is_cp, merge_tol * mean_body_edge, pinch * mean_mask_edge,
+            0.6 * mean_mask_edge, check_intersections,
+        )
         tgt = vertex_map != np.arange(n)
         V_new[tgt] = V_new[vertex_map[tgt]]
     keep = surviving_faces(F, vertex_map)
@@ -1066,51 +1076,114 @@ def _falloff(V, Fm, mask_loop, is_cp, D, radius):
     return D
 
 
-def _merge_close(V, F, body_loop, mask_loop, is_cp, tol):
-    """Vertex map merging mask-shore vertices into coinciding body-shore vertices.
+def _merge_candidates(V, body_loop, mask_loop, is_cp, vertex_tol, pinch_tol, max_move):
+    """Candidate merges (mask vertex, body vertex, distance) where the shores touch.
 
-    Mutual nearest pairs closer than ``tol``.  A CP is never merged away: a
-    body vertex coinciding with a CP is merged into the CP instead.  Merges
-    that would make an edge non-manifold or break orientation are undone.
+    (a) mutual nearest shore vertices closer than ``vertex_tol``;
+    (b) a mask-shore vertex closer than ``pinch_tol`` to a body-shore edge:
+        it merges into the nearer end of that edge;
+    (c) a body-shore vertex closer than ``pinch_tol`` to a mask-shore edge:
+        the nearer end of that edge merges into it.
+    (b) and (c) move a mask vertex tangentially by at most ``max_move``.
+    CPs never move: a body vertex coinciding (a) with a CP merges into the CP.
     """
-    n = len(V)
-    vm = np.arange(n, dtype=np.int64)
-    if len(body_loop) == 0 or len(mask_loop) == 0:
-        return vm
+    out = []
+    Lb, Lm = len(body_loop), len(mask_loop)
+    if Lb < 2 or Lm < 2:
+        return out
     tb = cKDTree(V[body_loop])
     tm = cKDTree(V[mask_loop])
     d1, i1 = tb.query(V[mask_loop])
     _, i2 = tm.query(V[body_loop])
-    mutual = i2[i1] == np.arange(len(mask_loop))
-    sel = np.flatnonzero(mutual & (d1 < tol))
-    if len(sel) == 0:
-        return vm
-    src = mask_loop[sel]
-    dst = body_loop[i1[sel]]
-    cp = is_cp[src]
-    # CP stays: the body vertex merges into the CP
-    a = np.where(cp, dst, src)
-    b = np.where(cp, src, dst)
-    active = np.ones(len(a), bool)
-    from .mesh import edge_face_counts, is_consistently_oriented
+    mutual = np.flatnonzero((i2[i1] == np.arange(Lm)) & (d1 < vertex_tol))
+    for k in mutual.tolist():
+        m, b = int(mask_loop[k]), int(body_loop[i1[k]])
+        out.append((b, m, d1[k]) if is_cp[m] else (m, b, d1[k]))
+    if pinch_tol > 0:
+        mv = np.flatnonzero(~is_cp[mask_loop])
+        if len(mv):
+            d, j, t, _ = _closest_on_segments(V[mask_loop[mv]], V[body_loop], V[np.roll(body_loop, -1)])
+            near = np.where(t < 0.5, body_loop[j], np.roll(body_loop, -1)[j])
+            for k in np.flatnonzero(d < pinch_tol).tolist():
+                m, b = int(mask_loop[mv[k]]), int(near[k])
+                dd = float(np.linalg.norm(V[m] - V[b]))
+                if dd < max_move:
+                    out.append((m, b, dd))
+        d, j, t, _ = _closest_on_segments(V[body_loop], V[mask_loop], V[np.roll(mask_loop, -1)])
+        e0 = mask_loop[j]
+        e1 = np.roll(mask_loop, -1)[j]
+        near = np.where(t < 0.5, e0, e1)
+        other = np.where(t < 0.5, e1, e0)
+        near = np.where(is_cp[near], other, near)
+        for k in np.flatnonzero(d < pinch_tol).tolist():
+            m, b = int(near[k]), int(body_loop[k])
+            if is_cp[m]:
+                continue
+            dd = float(np.linalg.norm(V[m] - V[b]))
+            if dd < max_move:
+                out.append((m, b, dd))
+    return out
 
-    for _ in range(len(a) + 1):
+
+def _merge_close(V, F, body_loop, mask_loop, is_cp, vertex_tol, pinch_tol, max_move, check_intersections):
+    """Vertex map merging mask-shore vertices into the body shore where the shores touch.
+
+    Candidates from :func:`_merge_candidates`, taken greedily by distance,
+    each vertex at most once.  Merges that flip a face (normal turning by
+    more than 90 degrees), make an edge non-manifold, break orientation or
+    create a triangle intersection are undone.
+    """
+    n = len(V)
+    vm = np.arange(n, dtype=np.int64)
+    cand = _merge_candidates(V, body_loop, mask_loop, is_cp, vertex_tol, pinch_tol, max_move)
+    if not cand:
+        return vm
+    cand.sort(key=lambda c: c[2])
+    used = set()
+    a, b = [], []
+    for src, dst, _ in cand:
+        if src in used or dst in used:
+            continue
+        used.add(src)
+        used.add(dst)
+        a.append(src)
+        b.append(dst)
+    a = np.array(a, np.int64)
+    b = np.array(b, np.int64)
+    active = np.ones(len(a), bool)
+    N0 = face_normals(V, F)
+    from .mesh import edge_face_counts
+
+    for _ in range(len(a) + 2):
         vm = np.arange(n, dtype=np.int64)
         vm[a[active]] = b[active]
+        Vt = V.copy()
+        Vt[a[active]] = V[b[active]]
         keep = surviving_faces(F, vm)
         G = vm[F[keep]]
         E, cnt = edge_face_counts(G)
+        bad_v = set(np.unique(E[cnt > 2]).tolist())
         he = np.concatenate([G[:, [0, 1]], G[:, [1, 2]], G[:, [2, 0]]])
-        _, hc = np.unique(he, axis=0, return_counts=True)
-        bad_edges = E[cnt > 2]
-        if len(bad_edges) == 0 and hc.max() <= 1:
+        uh, hc = np.unique(he, axis=0, return_counts=True)
+        bad_v |= set(np.unique(uh[hc > 1]).tolist())
+        touched = np.isin(G, b[active]).any(axis=1)
+        N1 = face_normals(Vt, G)
+        flip = touched & (np.einsum("ij,ij->i", N1, N0[keep]) <= 0.0)
+        bad_v |= set(np.unique(G[flip]).tolist())
+        if not bad_v and check_intersections and touched.any():
+            from .checks import self_intersections
+
+            before = {tuple(p) for p in self_intersections(V, F, faces=np.isin(F, np.r_[a, b]).any(axis=1)).tolist()}
+            pairs = self_intersections(Vt, G, faces=touched)
+            # compare in original face numbering
+            orig = np.flatnonzero(keep)
+            new_pairs = [p for p in pairs.tolist() if (orig[p[0]], orig[p[1]]) not in before]
+            if new_pairs:
+                bad_v |= set(np.unique(G[np.unique(np.array(new_pairs).ravel())]).tolist())
+        if not bad_v:
             break
-        if len(bad_edges):
-            bad_v = np.unique(bad_edges)
-        else:
-            uh, hc2 = np.unique(he, axis=0, return_counts=True)
-            bad_v = np.unique(uh[hc2 > 1])
-        culprit = active & (np.isin(b, bad_v) | np.isin(a, bad_v))
+        bad_arr = np.array(sorted(bad_v), np.int64)
+        culprit = active & (np.isin(b, bad_arr) | np.isin(a, bad_arr))
         if not culprit.any():
             active[:] = False
             break

@@ -22,7 +22,6 @@ from __future__ import annotations
 import functools
 import gzip
 import importlib.util
-import json
 from dataclasses import dataclass
 from pathlib import Path
 

@@ -144,6 +144,7 @@ def run(case, *, hole_weight: str = "equilateral", refine_holes: bool = False,
         B_src = T.barycenter()
         bases_src = tcp[T.pyramids]
         t_inside, t_keep = surgery.template_mask(T.mesh.V, T.mesh.F, B_src, bases_src)
+        t_keep = surgery.regularize_region(T.mesh.F, t_keep)
         if not t_keep.any():
             raise SurgeryError(f"template '{T.name}': no template triangle lies inside the pyramids")
         sub_F = T.mesh.F[t_keep]
@@ -165,10 +166,20 @@ def run(case, *, hole_weight: str = "equilateral", refine_holes: bool = False,
     with timer.stage("transform"):
         B_dst = T.barycenter(cp_final)
         bases_dst = cp_final[T.pyramids]
-        TV_new, _inside = pyramids.transform_points(T.mesh.V, B_src, bases_src, B_dst, bases_dst)
+        t_used = np.unique(T.mesh.F[t_keep])
+        TV_new = np.array(T.mesh.V, dtype=float, copy=True)
+        TV_new[t_used], _inside = pyramids.transform_points(T.mesh.V[t_used], B_src, bases_src, B_dst, bases_dst,
+                                                            extend=True)
+        if not _inside.all():
+            raise SurgeryError(f"template '{T.name}': {int((~_inside).sum())} mask vertices lie behind the barycenter")
 
     with timer.stage("cut"):
         b_inside, b_keep = surgery.body_cut(V1, F1, head1, B_dst, bases_dst)
+        # the body faces under the snapped external CPs go too: the CPs become
+        # the bridges' apexes and must not sit on a surviving body face
+        _, under, _ = surgery.closest_points(cp_final[T.cp_external], V1, F1, face_mask=head1)
+        b_keep[under] = False
+        b_keep = surgery.regularize_region(F1, b_keep)
         n1 = len(V1)
         V = np.vstack([V1, TV_new])
         F_body = F1[b_keep]

@@ -58,7 +58,7 @@ def _cone_inverses(B, bases):
     return np.linalg.inv(M)
 
 
-def pyramid_coordinates(P, B, bases, *, tol: float = 1e-9):
+def pyramid_coordinates(P, B, bases, *, tol: float = 1e-9, extend: bool = False):
     """Pyramid containing each point and its pyramid coordinates ``(u, v, delta)``.
 
     Paper III-B, Fig. 3.
@@ -80,6 +80,12 @@ def pyramid_coordinates(P, B, bases, *, tol: float = 1e-9):
         ``C`` is deepest (largest minimum barycentric coordinate); scores
         within ``tol`` of the best count as ties, won by the lower pyramid
         index.  A point's answer never depends on the other points passed.
+    extend : bool, keyword-only
+        If True, a point outside every pyramid (but in front of ``B`` for
+        some base) is attached to the pyramid whose cone is nearest (largest
+        minimum barycentric coordinate) with extrapolated ``(u, v)``: the
+        linear map of that cone continued beyond its sides.  Used for mask
+        pockets (e.g. the back of a mouth cavity) that the cones miss.
 
     Returns
     -------
@@ -128,6 +134,8 @@ def pyramid_coordinates(P, B, bases, *, tol: float = 1e-9):
         s = a0 + a1 + a2  # delta = 1 / lambda
         amin = np.minimum(np.minimum(a0, a1), a2)
         ok = (s > 0) & (amin >= -tol * s)  # every barycentric alpha_i / s >= -tol
+        if extend:
+            ok = ok | ((s > 0) & ~ok.any(axis=1, keepdims=True))
         with np.errstate(divide="ignore", invalid="ignore"):
             score = np.where(ok, amin / s, -np.inf)
         best = score.max(axis=1, keepdims=True)
@@ -192,7 +200,7 @@ def apply_pyramid_coordinates(pyr, u, v, delta, B_new, bases_new):
     return out
 
 
-def transform_points(P, B, bases, B_new, bases_new, *, tol: float = 1e-9):
+def transform_points(P, B, bases, B_new, bases_new, *, tol: float = 1e-9, extend: bool = False):
     """Move points inside the pyramids from ``(B, bases)`` to ``(B_new, bases_new)``.
 
     Paper III-B.  Convenience for :func:`pyramid_coordinates` followed by
@@ -205,7 +213,7 @@ def transform_points(P, B, bases, B_new, bases_new, *, tol: float = 1e-9):
         Template and person barycenters.
     bases, bases_new : (k, 3, 3) float
         Template and person pyramid bases.
-    tol : float, keyword-only
+    tol, extend : keyword-only
         See :func:`pyramid_coordinates`.
 
     Returns
@@ -224,7 +232,7 @@ def transform_points(P, B, bases, B_new, bases_new, *, tol: float = 1e-9):
     _, bases_new = _check_pyramids(B_new, bases_new, name="bases_new")
     if bases.shape != bases_new.shape:
         raise ValueError(f"bases {bases.shape} and bases_new {bases_new.shape} differ in shape")
-    pyr, u, v, delta = pyramid_coordinates(P, B, bases, tol=tol)
+    pyr, u, v, delta = pyramid_coordinates(P, B, bases, tol=tol, extend=extend)
     inside = pyr >= 0
     out = P.copy()
     out[inside] = apply_pyramid_coordinates(pyr[inside], u[inside], v[inside], delta[inside], B_new, bases_new)

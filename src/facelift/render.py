@@ -327,7 +327,7 @@ def silhouette(V, F, camera) -> np.ndarray:
     return Renderer.get().silhouette(V, F, camera)
 
 
-def save_png(path, rgb: np.ndarray, *, compress_level: int = 9) -> None:
+def save_png(path, rgb: np.ndarray, *, compress_level: int = 6) -> None:
     """Write an RGB (or grey) uint8 image as PNG, atomically and deterministically.
 
     The file is written to a temporary name in the same folder and renamed
@@ -345,6 +345,9 @@ def save_png(path, rgb: np.ndarray, *, compress_level: int = 9) -> None:
     try:
         with os.fdopen(fd, "wb") as fh:
             Image.fromarray(a).save(fh, format="PNG", compress_level=compress_level)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual file mode
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -73,6 +73,8 @@ __all__ = [
     "save_params",
     "subject_vertices",
     "subject_body",
+    "face_vertices",
+    "face_displacement",
 ]
 
 FORMAT = 1
@@ -431,3 +433,53 @@ def subject_body(params: dict, *, vertices: np.ndarray | None = None) -> Mesh:
     """
     V = subject_vertices(params) if vertices is None else np.asarray(vertices, dtype=np.float64)
     return Mesh(V[: mh.BODY_VERTICES] * 0.1, mh.body_triangles())
+
+
+@functools.lru_cache(maxsize=1)
+def _face_vertices() -> np.ndarray:
+    labels = mh.quad_part_labels()
+    base = mh.load_base()
+    body = np.zeros(len(labels), bool)
+    body[base.groups["body"]] = True
+    head = np.unique(base.quads[body & (labels == "head")])
+    V = base.V[head]
+    # the face: the front part of the head (in front of the ears), MakeHuman frame
+    ears_z = V[:, 2].min() + 0.55 * np.ptp(V[:, 2])
+    keep = head[(V[:, 2] > ears_z) & (V[:, 1] < V[:, 1].max() - 0.25 * np.ptp(V[:, 1]))]
+    keep.setflags(write=False)
+    return keep
+
+
+def face_vertices() -> np.ndarray:
+    """``(k,) int64``: MakeHuman body vertices of the face (front of the head label, no cavities, no scalp)."""
+    return _face_vertices()
+
+
+def face_displacement(Va: np.ndarray, Vb: np.ndarray, *, similarity: bool = False) -> dict:
+    """How different two subjects' faces are, after the best rigid (or similarity) alignment.
+
+    Parameters
+    ----------
+    Va, Vb : (19158, 3) or (13380, 3) float
+        Subject vertices (any one unit; results are in that unit).
+    similarity : bool
+        Also fit a uniform scale (removes plain head-size differences).
+
+    Returns
+    -------
+    dict
+        ``mean``, ``p95``, ``max`` distance between corresponding face vertices
+        after aligning ``Va``'s face onto ``Vb``'s (Kabsch / Umeyama least squares).
+    """
+    idx = face_vertices()
+    A = np.asarray(Va, dtype=np.float64)[idx]
+    B = np.asarray(Vb, dtype=np.float64)[idx]
+    ca, cb = A.mean(0), B.mean(0)
+    A0, B0 = A - ca, B - cb
+    U, S, Wt = np.linalg.svd(A0.T @ B0)
+    d = np.sign(np.linalg.det(U @ Wt))
+    D = np.diag([1.0, 1.0, d])
+    R = (U @ D @ Wt).T
+    s = float((S * np.diag(D)).sum() / (A0 ** 2).sum()) if similarity else 1.0
+    r = np.linalg.norm(s * A0 @ R.T - B0, axis=1)
+    return {"mean": float(r.mean()), "p95": float(np.percentile(r, 95)), "max": float(r.max())}

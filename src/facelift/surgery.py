@@ -22,6 +22,7 @@ from scipy.sparse.csgraph import connected_components
 
 from .errors import SurgeryError
 from .pyramids import pyramid_coordinates
+from .mesh import boundary_edges
 
 __all__ = [
     "guillotine",
@@ -293,3 +294,78 @@ def body_cut(V, F, head_faces, B, bases):
         inside[cand] = pyramid_coordinates(V[cand], B, bases)[0] >= 0
     drop = head_faces & inside[F].any(axis=1)
     return inside, ~drop
+
+
+def _face_adjacency(F):
+    """(m, m) sparse face adjacency through shared edges."""
+    import scipy.sparse as sp
+
+    from .mesh import unique_edges
+
+    m = len(F)
+    _, he2e = unique_edges(F)
+    face = np.tile(np.arange(m), 3)
+    order = np.argsort(he2e, kind="stable")
+    e_sorted = he2e[order]
+    same = e_sorted[1:] == e_sorted[:-1]
+    a, b = face[order[:-1][same]], face[order[1:][same]]
+    return sp.coo_matrix((np.ones(len(a)), (a, b)), shape=(m, m)).tocsr()
+
+
+def regularize_region(F, keep, *, max_rounds: int = 50):
+    """Make a cut leave one connected part with exactly one simple hole.
+
+    Paper III-B deletes the body triangles with a vertex inside the pyramids;
+    on real meshes that can leave small islands of kept triangles inside the
+    hole, small extra holes outside it, and "pinch" vertices where the hole
+    touches itself.  Those would make the shores ill-defined (III-C), so:
+
+    1. of the dropped faces only the largest edge-connected component is the
+       hole; smaller dropped components are restored;
+    2. of the kept faces only the largest component is kept;
+    3. every kept face at a pinch vertex (a boundary vertex with more than one
+       outgoing boundary edge) is dropped; repeat until stable.
+
+    Parameters
+    ----------
+    F : (m, 3) int, the body (or the template)
+    keep : (m,) bool, faces kept by :func:`body_cut` (or the mask faces of
+        :func:`template_mask`: there the "hole" is the dropped skull, and
+        enclosed pockets the cones miss are restored to the mask)
+
+    Returns
+    -------
+    keep : (m,) bool, a superset/subset adjustment of the input mask
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    F = _faces(F)
+    keep = np.asarray(keep, bool).copy()
+    A = _face_adjacency(F)
+
+    def largest(mask):
+        idx = np.flatnonzero(mask)
+        if len(idx) == 0:
+            return mask
+        n, lab = connected_components(A[idx][:, idx], directed=False)
+        if n <= 1:
+            return mask
+        big = np.argmax(np.bincount(lab))
+        out = np.zeros_like(mask)
+        out[idx[lab == big]] = True
+        return out
+
+    for _ in range(max_rounds):
+        before = keep.copy()
+        hole = largest(~keep)
+        keep = ~hole
+        keep = largest(keep)
+        be = boundary_edges(F[keep])
+        if len(be):
+            starts, counts = np.unique(be[:, 0], return_counts=True)
+            pinch = starts[counts > 1]
+            if len(pinch):
+                keep &= ~np.isin(F, pinch).any(axis=1)
+        if np.array_equal(keep, before):
+            break
+    return keep

@@ -38,7 +38,7 @@ from . import makehuman as mh
 from . import subjects
 from .cameras import Camera, look_at
 from .errors import InputError
-from .mesh import Mesh, vertex_normals
+from .mesh import Mesh
 
 __all__ = [
     "DEFAULT_VIEWS",
@@ -53,7 +53,10 @@ __all__ = [
 
 UNITS = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001}
 #: Azimuths (degrees) of the face photographs, positive towards the subject's left.
-DEFAULT_VIEWS = (-30.0, 30.0)
+#: Two views at +-30 degrees see each lateral CP (tragus, temple, jaw angle) once
+#: only, and the far nose wing or mouth corner is often hidden, so the default
+#: adds a second view on each side.
+DEFAULT_VIEWS = (-60.0, -30.0, 30.0, 60.0)
 
 # seed streams (numpy SeedSequence entropy [seed, stream])
 _PLACEMENT, _CAMERAS, _CLICKS, _LOOK = 1, 2, 3, 4
@@ -101,7 +104,7 @@ def studio_placement(seed: int, body_V_mh: np.ndarray, *, radius: float = 0.2) -
 
 
 def face_cameras(center: np.ndarray, front: np.ndarray, left: np.ndarray, up: np.ndarray, *, views,
-                 head_height: float, image_size: int = 1024, seed: int = 0, elevation_deg: float = 5.0,
+                 head_height: float, image_size: int = 1024, seed: int = 0, elevation_deg: float = 0.0,
                  fill: float = 0.6) -> list[Camera]:
     """Calibrated face cameras around the face, about 0.6 to 1.0 m away.
 
@@ -290,13 +293,16 @@ def photo_scene(V_full_mh: np.ndarray, params: dict, *, seed: int = 0) -> tuple[
 
 def click_points(cameras: list[Camera], cp_xyz: np.ndarray, cp_normals: np.ndarray, depth_maps: list[np.ndarray],
                  *, noise: float, seed: int, max_angle_deg: float = 80.0,
-                 depth_tol: float = 0.005) -> tuple[dict, dict]:
+                 depth_tol: float = 0.02) -> tuple[dict, dict]:
     """Simulated CP clicks: projections plus ``N(0, noise^2)`` pixels, where visible.
 
     A CP is clicked in a view when its projection falls inside the image, the
     rendered depth at that pixel is not nearer than the CP by more than
-    ``depth_tol * z`` (a relative tolerance, so it scales with the distance),
-    and the surface there faces the camera within ``max_angle_deg``.
+    ``depth_tol * z`` (relative, so it scales with the distance: 13 mm at
+    0.65 m; creases such as the lid fold over the lid margin or the lips over
+    the mouth corner are 1 to 10 mm, real occluders such as the nose in front
+    of the far nose wing 20 mm and more), and the skin around it (``cp_normals``,
+    smoothed) faces the camera within ``max_angle_deg``.
 
     Parameters
     ----------
@@ -333,6 +339,25 @@ def click_points(cameras: list[Camera], cp_xyz: np.ndarray, cp_normals: np.ndarr
         clicks[cam.name] = [noisy[i] if visible[i] else None for i in range(len(uv))]
         exact[cam.name] = uv
     return clicks, exact
+
+
+def _smooth_normals(V: np.ndarray, P: np.ndarray, *, radius: float) -> np.ndarray:
+    """``(p, 3)`` unit normals of the skin around points ``P``: area-weighted face
+    normals of the non-cavity body triangles whose centroid is within ``radius``.
+
+    Vertex normals at a lid margin or a mouth corner point into the fold; the
+    neighbourhood normal says which way that part of the face looks.
+    """
+    from .mesh import face_normals
+
+    T = _surface_triangles()
+    fn = face_normals(V, T, unit=False)
+    fc = V[T].mean(1)
+    out = np.empty((len(P), 3))
+    for i, p in enumerate(P):  # one row per CP (tens), vectorised over faces
+        n = fn[np.einsum("ij,ij->i", fc - p, fc - p) < radius * radius].sum(0)
+        out[i] = n / max(np.linalg.norm(n), 1e-300)
+    return out
 
 
 # --------------------------------------------------------------------------
@@ -376,7 +401,8 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     voxel : float
         VH voxel size, metres.
     views : sequence of float, optional
-        Face photograph azimuths in degrees (default ``[-30, 30]``).
+        Face photograph azimuths in degrees, positive towards the subject's
+        left (default :data:`DEFAULT_VIEWS`, ``[-60, -30, 30, 60]``).
     noise : float
         Click noise sigma, pixels.
     units : {"m", "dm", "cm", "mm"}
@@ -438,7 +464,6 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     Vs = body_mh.V @ R.T + t
     body = Mesh(Vs, body_mh.F)
     cps = Vs[cp_src]
-    cp_n = vertex_normals(Vs, _surface_triangles())[cp_src]
     up = np.array([0.0, 0.0, 1.0])
     front = R @ np.array([0.0, 0.0, 1.0])
     left = R @ np.array([1.0, 0.0, 0.0])
@@ -458,11 +483,14 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     head_v = mh.head_quads(with_cavities=False)
     head_pts = Vs[np.unique(mh.load_base().quads[head_v])]
     head_h = float(np.ptp(head_pts @ up))
+    cp_n = _smooth_normals(Vs, cps, radius=0.06 * head_h)
     center = cps.mean(0)
     cams = face_cameras(center, front, left, up, views=views, head_height=head_h, image_size=image_size, seed=seed)
-    light = front + 0.5 * up + 0.3 * left
     photos, depths = {}, []
     for cam in cams:
+        # a key light beside each camera, a little above it (evenly lit studio portraits)
+        to_cam = (cam.center - center) / np.linalg.norm(cam.center - center)
+        light = to_cam + 0.5 * up + 0.25 * np.cross(up, to_cam)
         rgb, z = renderer.render(Vp, Fp, cam, colors=Cp, light=light, ambient=0.35,
                                  background=(0.82, 0.83, 0.85))
         photos[cam.name] = rgb
@@ -477,7 +505,7 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     if np.any(seen < 2):
         bad = [f"{tpl.cp_names[i]} ({seen[i]})" for i in np.flatnonzero(seen < 2)]
         raise InputError(f"synth: control points seen in fewer than two photographs with views {views}: "
-                         f"{', '.join(bad)}; add views (e.g. --views -60 -30 30 60)")
+                         f"{', '.join(bad)}; add views (e.g. --views -60 -30 0 30 60)")
     lap("clicks")
 
     # 6. write the case atomically

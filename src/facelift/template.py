@@ -31,8 +31,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import TemplateError
-from .mesh import Mesh, boundary_loops, edge_face_counts, is_consistently_oriented, non_manifold_vertices
+from .errors import MeshError, TemplateError
+from .mesh import (
+    Mesh,
+    boundary_loops,
+    edge_face_counts,
+    is_consistently_oriented,
+    non_manifold_vertices,
+    validate,
+)
 
 __all__ = [
     "FORMAT_VERSION",
@@ -326,6 +333,10 @@ def load_template(name_or_path) -> Template:
     V, F = _read_mesh(path.parent / doc["mesh"], f"{where}: mesh")
     n = len(V)
     V = V * scale
+    try:
+        mesh = validate(Mesh(V, F), require=("nonempty", "manifold", "oriented"), name=doc["mesh"])
+    except MeshError as e:
+        raise TemplateError(f"{where}: mesh: {e}") from None
 
     cps = doc["control_points"]
     cp_names = tuple(cps)
@@ -379,7 +390,7 @@ def load_template(name_or_path) -> Template:
     X = V[cp_vertex]
     _check_pyramids(where, X, P, cp_external, w, cp_names, doc["pyramids"])
 
-    return Template(name=doc["name"], mesh=Mesh(V, F), cp_names=cp_names, cp_vertex=cp_vertex,
+    return Template(name=doc["name"], mesh=mesh, cp_names=cp_names, cp_vertex=cp_vertex,
                     cp_external=cp_external, pyramids=P, bary_weights=w, up=up, front=front,
                     source_mesh=source_mesh, source_vertex=source_vertex, path=path, units=units)
 

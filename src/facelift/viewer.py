@@ -388,7 +388,7 @@ function fail(msg) {
 }
 var D = JSON.parse($("facelift-data").textContent);
 var canvas = $("gl");
-var gl = canvas.getContext("webgl2", { antialias: true, alpha: true, premultipliedAlpha: true });
+var gl = canvas.getContext("webgl2", { antialias: false, alpha: true, premultipliedAlpha: true });
 if (!gl) { fail("this viewer needs WebGL 2: enable hardware acceleration or use a current browser"); return; }
 
 // ------------------------------------------------------------------ data
@@ -581,20 +581,60 @@ function project(mx, p) {  // world -> CSS pixels in the canvas, or null behind 
 }
 
 // ------------------------------------------------------------------ drawing
-var frames = 0, pending = false, hot = -1, lastMx = null;
+// Frames are drawn on demand into an offscreen target, then blitted to the canvas.  On a software
+// renderer (SwiftShader, llvmpipe) a frame while the user drags is drawn at half resolution without
+// multisampling (a few fps instead of one), and the full-quality frame (4x MSAA) follows when the
+// pointer rests.
+var dbg = gl.getExtension("WEBGL_debug_renderer_info");
+var RENDERER = String(gl.getParameter(dbg ? dbg.UNMASKED_RENDERER_WEBGL : gl.RENDERER));
+var SOFTWARE = /swiftshader|llvmpipe|softpipe|software|basic render/i.test(RENDERER);
+var SAMPLES = Math.min(4, gl.getParameter(gl.MAX_SAMPLES) || 0);
+var frames = 0, pending = false, hot = -1, lastMx = null, lastInput = 0, settleTimer = null;
 function redraw() { if (!pending) { pending = true; requestAnimationFrame(draw); } }
+function touched() {  // called on every orbit / pan / zoom step and toggle
+  lastInput = performance.now();
+  redraw();
+}
 function resize() {
   var dpr = Math.min(window.devicePixelRatio || 1, 2);
   var w = Math.max(1, Math.round(canvas.clientWidth * dpr)), h = Math.max(1, Math.round(canvas.clientHeight * dpr));
   if (canvas.width !== w || canvas.height !== h) { canvas.width = w; canvas.height = h; }
   return dpr;
 }
+var targets = {};
+function target(key, w, h, samples) {
+  var t = targets[key];
+  if (t && t.w === w && t.h === h) return t;
+  if (t) { gl.deleteFramebuffer(t.fbo); gl.deleteRenderbuffer(t.c); gl.deleteRenderbuffer(t.d); }
+  var fbo = gl.createFramebuffer(); gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);
+  function rb(fmt, att) {
+    var r = gl.createRenderbuffer(); gl.bindRenderbuffer(gl.RENDERBUFFER, r);
+    if (samples > 1) gl.renderbufferStorageMultisample(gl.RENDERBUFFER, samples, fmt, w, h);
+    else gl.renderbufferStorage(gl.RENDERBUFFER, fmt, w, h);
+    gl.framebufferRenderbuffer(gl.FRAMEBUFFER, att, gl.RENDERBUFFER, r);
+    return r;
+  }
+  t = targets[key] = { fbo: fbo, c: rb(gl.RGBA8, gl.COLOR_ATTACHMENT0), d: rb(gl.DEPTH_COMPONENT24, gl.DEPTH_ATTACHMENT), w: w, h: h };
+  gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+  return t;
+}
 function surfaceMode() { return state.color === "error" && M[state.mesh].vaoE ? "error" : "regions"; }
 function draw() {
   pending = false;
   var dpr = resize(), W = canvas.width, H = canvas.height, mesh = M[state.mesh];
+  // quality: 0 half resolution (dragging), 1 full resolution, 2 full resolution with multisampling
+  var since = performance.now() - lastInput, level = 2;
+  if (SOFTWARE) {
+    level = drag || since < 200 ? 0 : since < 700 ? 1 : 2;
+    clearTimeout(settleTimer);
+    if (level < 2) settleTimer = setTimeout(redraw, (level === 0 ? 220 : 720) - since);
+  }
+  var fast = level === 0;
+  var w = fast ? Math.max(1, Math.round(W / (2 * dpr))) : W, h = fast ? Math.max(1, Math.round(H / (2 * dpr))) : H;
+  var tg = target("q" + level, w, h, level === 2 ? SAMPLES : 0);
   var mx = matrices(W, H); lastMx = mx;
-  gl.viewport(0, 0, W, H);
+  gl.bindFramebuffer(gl.FRAMEBUFFER, tg.fbo);
+  gl.viewport(0, 0, w, h);
   gl.clearColor(0, 0, 0, 0); gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
   gl.enable(gl.DEPTH_TEST); gl.depthFunc(gl.LEQUAL); gl.disable(gl.CULL_FACE);
   gl.useProgram(progMesh.p);
@@ -605,13 +645,18 @@ function draw() {
   if (CP && state.cps) {
     gl.useProgram(progCP.p);
     gl.uniformMatrix4fv(progCP.u.uView, false, mx.view); gl.uniformMatrix4fv(progCP.u.uProj, false, mx.proj);
-    gl.uniform1f(progCP.u.uSize, 10 * dpr); gl.uniform1i(progCP.u.uHot, hot);
+    gl.uniform1f(progCP.u.uSize, 10 * dpr * w / W); gl.uniform1i(progCP.u.uHot, hot);
     gl.bindVertexArray(cpVao); gl.drawArrays(gl.POINTS, 0, CP.n);
   }
   gl.bindVertexArray(null);
+  gl.bindFramebuffer(gl.READ_FRAMEBUFFER, tg.fbo); gl.bindFramebuffer(gl.DRAW_FRAMEBUFFER, null);
+  gl.clearColor(0, 0, 0, 0); gl.clear(gl.COLOR_BUFFER_BIT);
+  gl.blitFramebuffer(0, 0, w, h, 0, 0, W, H, gl.COLOR_BUFFER_BIT, fast ? gl.LINEAR : gl.NEAREST);
+  gl.bindFramebuffer(gl.READ_FRAMEBUFFER, null);
   placeLabels(mx);
   frames++;
   document.body.dataset.frame = String(frames);
+  document.body.dataset.quality = ["fast", "preview", "full"][level];
 }
 function facing(mx, i) { return dot3(CP.N[i], sub3(mx.eye, CP.X[i])) > 0; }
 var labelEls = [];
@@ -662,7 +707,7 @@ canvas.addEventListener("pointerdown", function (e) {
   drag = { x: e.clientX, y: e.clientY, pan: e.button === 2 || e.button === 1 || e.shiftKey, moved: false };
   canvas.setPointerCapture(e.pointerId); canvas.classList.add("dragging"); hideTip();
 });
-canvas.addEventListener("pointerup", function (e) { drag = null; canvas.classList.remove("dragging"); });
+canvas.addEventListener("pointerup", function (e) { drag = null; canvas.classList.remove("dragging"); touched(); });
 canvas.addEventListener("pointermove", function (e) {
   var r = canvas.getBoundingClientRect(), x = e.clientX - r.left, y = e.clientY - r.top;
   if (!drag) { hover(x, y); return; }
@@ -675,13 +720,13 @@ canvas.addEventListener("pointermove", function (e) {
     cam.az -= dx * 0.008;
     cam.el = Math.max(-1.5, Math.min(1.5, cam.el + dy * 0.008));
   }
-  redraw();
+  touched();
 });
 canvas.addEventListener("wheel", function (e) {
   e.preventDefault();
   var k = e.deltaMode === 1 ? 0.05 : 0.0015;
   cam.dist = Math.max(0.005 * R, Math.min(20 * R, cam.dist * Math.exp(e.deltaY * k)));
-  hideTip(); redraw();
+  hideTip(); touched();
 }, { passive: false });
 canvas.addEventListener("dblclick", function (e) {
   var r = canvas.getBoundingClientRect(), x = e.clientX - r.left, y = e.clientY - r.top, t = pickTriangle(x, y);
@@ -778,7 +823,7 @@ function set(changes) {
   if (state.mesh === "before" && !M.before) state.mesh = "after";
   if (!CP) { state.cps = false; state.labels = false; }
   if (state.labels) state.cps = true;
-  hideTip(); sync(); redraw();
+  hideTip(); sync(); touched();
 }
 function bind(id, fn) { var b = $(id); b.addEventListener("click", function () { if (!b.disabled) set(fn()); }); }
 bind("btn-after", function () { return { mesh: "after" }; });
@@ -825,7 +870,8 @@ window.faceliftViewer = {
     var i = CP ? CP.names.indexOf(name) : -1; if (i < 0 || !lastMx) return null;
     var p = project(lastMx, CP.X[i]); return p ? { x: p[0], y: p[1], facing: facing(lastMx, i) } : null;
   },
-  pick: pickTriangle
+  orbit: function (dAz, dEl) { cam.az += dAz; cam.el = Math.max(-1.5, Math.min(1.5, cam.el + dEl)); touched(); },
+  pick: pickTriangle, renderer: RENDERER, software: SOFTWARE
 };
 $("status").style.display = "none";
 setCamera("face");
