@@ -33,7 +33,7 @@ def sizes(folder: Path) -> int:
     return total
 
 
-def _mark(rgb: np.ndarray, uv: np.ndarray, color=(0, 200, 0), r: int = 4) -> np.ndarray:
+def _mark(rgb: np.ndarray, uv: np.ndarray, color=(255, 0, 200), r: int = 5) -> np.ndarray:
     out = rgb.copy()
     h, w = out.shape[:2]
     for u, v in np.round(uv).astype(int):
@@ -129,8 +129,17 @@ def main(argv=None) -> int:
                 rows.append(r)
                 print(f"seed {s}: total {r['total_s']:.1f} s  {r['timings_s']}  VH {r['vh_triangles']} tris, "
                       f"true->VH mean {r['true_to_vh_mm']['mean']:.1f} p95 {r['true_to_vh_mm']['p95']:.1f} "
-                      f"max {r['true_to_vh_mm']['max']:.1f} mm, clicks {r['clicks']}")
-        print("mean total s:", np.mean([r["total_s"] for r in rows]))
+                      f"max {r['true_to_vh_mm']['max']:.1f} mm, face mean {r['face_true_to_vh_mm']['mean']:.1f} "
+                      f"p95 {r['face_true_to_vh_mm']['p95']:.1f} max {r['face_true_to_vh_mm']['max']:.1f} mm, "
+                      f"clicks {r['clicks']}")
+        print("mean over seeds:")
+        for key in ("true_to_vh_mm", "vh_to_true_mm", "face_true_to_vh_mm"):
+            print(f"  {key}: " + ", ".join(f"{k} {np.mean([r[key][k] for r in rows]):.1f}" for k in ("mean", "p95", "max")))
+        print(f"  triangles {np.mean([r['vh_triangles'] for r in rows]):.0f} "
+              f"(min {min(r['vh_triangles'] for r in rows)}, max {max(r['vh_triangles'] for r in rows)})")
+        for k in rows[0]["timings_s"]:
+            print(f"  {k}: {np.mean([r['timings_s'][k] for r in rows]):.2f} s")
+        print(f"  total: {np.mean([r['total_s'] for r in rows]):.2f} s")
     return 0
 
 

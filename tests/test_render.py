@@ -176,3 +176,19 @@ def test_renderer_is_cached_and_timing(sphere):
     t = time.perf_counter()
     render(V, F, cam)
     print(f"render {len(F)} triangles at 1024x1024: {1e3 * (time.perf_counter() - t):.1f} ms")
+
+
+def test_missing_egl_says_what_to_install(monkeypatch):
+    import moderngl
+
+    from facelift.errors import EnvironmentProblem
+
+    def boom(*a, **k):
+        raise Exception("libEGL.so.1: cannot open shared object file")
+
+    monkeypatch.setattr(moderngl, "create_standalone_context", boom)
+    with pytest.raises(EnvironmentProblem) as e:
+        Renderer()
+    msg = str(e.value)
+    assert "libegl1" in msg and "libgl1-mesa-dri" in msg and "libegl-mesa0" in msg
+    assert "\n" not in msg

@@ -26,7 +26,7 @@ import logging
 import numpy as np
 
 from .errors import SurgeryError
-from .mesh import boundary_loops, face_normals
+from .mesh import boundary_loops, face_normals, vertex_normals
 
 __all__ = ["BODY", "MASK", "BRIDGE", "FILL", "shore_loops", "bridge"]
 
@@ -109,24 +109,120 @@ def _min_angle(a, b, c):
     return np.minimum(np.minimum(ang(a, b, c), ang(b, c, a)), ang(c, a, b))
 
 
-def _candidates(V, p, loop, face_normal, k, min_angle):
+def _hole_angles(V, p, sector, S, E, normal):
+    """Angles (radians) of the two holes a bridge leaves at CP ``p``.
+
+    ``sector = (s0, s1)``: the part already at ``p`` spans counter-clockwise
+    (about ``normal``, seen from outside) from the ray to vertex ``s0`` to the
+    ray to ``s1``.  A candidate bridge spans from ``S[j]`` to ``E[j]``.  The
+    holes are ``a1 = angle(s1 -> S)`` and ``a2 = angle(E -> s0)``; if the
+    four spans add up to more than a full turn the bridge overlaps the part.
+
+    Returns
+    -------
+    a1, a2 : (k,) float
+        Hole angles; where ``overlap``, signed in (-pi, pi] (negative: the
+        bridge reaches that far into the part on that side).
+    overlap : (k,) bool
+    """
+    n = normal / max(np.linalg.norm(normal), 1e-300)
+    t1 = np.cross(n, [1.0, 0.0, 0.0])
+    if np.linalg.norm(t1) < 0.5:
+        t1 = np.cross(n, [0.0, 1.0, 0.0])
+    t1 /= np.linalg.norm(t1)
+    t2 = np.cross(n, t1)
+
+    def ang(X):
+        d = np.atleast_2d(X) - V[p]
+        return np.arctan2(d @ t2, d @ t1)
+
+    two_pi = 2 * np.pi
+    g0, g1 = ang(V[sector[0]])[0], ang(V[sector[1]])[0]
+    aS, aE = ang(S), ang(E)
+    mu = (g1 - g0) % two_pi
+    beta = (aE - aS) % two_pi
+    a1 = (aS - g1) % two_pi
+    a2 = (g0 - aE) % two_pi
+    overlap = (mu + beta + a1 + a2) > two_pi + 1e-6
+    # on overlap, report by how much each side overlaps (negative angles)
+    a1 = np.where(overlap, (a1 + np.pi) % two_pi - np.pi, a1)
+    a2 = np.where(overlap, (a2 + np.pi) % two_pi - np.pi, a2)
+    return a1, a2, overlap
+
+
+def _point_triangle_distance(P, A, B, C):
+    """Distances (q, t) from points P (q, 3) to triangles (A[j], B[j], C[j])."""
+    P = P[:, None, :]
+    e0 = B - A
+    e1 = C - A
+    n = np.cross(e0, e1)
+    nn = np.maximum(np.einsum("ij,ij->i", n, n), 1e-300)
+    w = P - A[None]
+    b1 = np.einsum("qtj,tj->qt", np.cross(w, e1[None]), n) / nn
+    b2 = np.einsum("qtj,tj->qt", np.cross(e0[None], w), n) / nn
+    inside = (b1 >= 0) & (b2 >= 0) & (b1 + b2 <= 1)
+    dplane = np.abs(np.einsum("qtj,tj->qt", w, n)) / np.sqrt(nn)
+
+    def seg(X, Y):
+        xy = Y - X
+        t = np.clip(np.einsum("qtj,tj->qt", P - X[None], xy) / np.maximum(np.einsum("tj,tj->t", xy, xy), 1e-300), 0, 1)
+        return np.linalg.norm(P - (X[None] + t[..., None] * xy[None]), axis=2)
+
+    dedge = np.minimum(np.minimum(seg(A, B), seg(B, C)), seg(C, A))
+    return np.where(inside, np.minimum(dplane, dedge), dedge)
+
+
+def _candidates(V, p, loop, face_normal, k, min_angle, sector=None, sector_normal=None, hole_angle=np.radians(30.0),
+                other=None, slight=0.0):
     """Candidate shore edges for a bridge from CP ``p``: (positions, costs), best first.
 
     Position ``2t + 1`` stands for loop edge ``t`` (``loop[t] -> loop[t+1]``).
     The bridge is ``(loop[t+1], loop[t], p)``; it is valid if it faces the
     same way as the shore face on that edge (it does not fold over the
-    shore) and its smallest angle is at least ``min_angle``.  Invalid edges
-    are kept as a last resort with a large penalty.
+    shore), its smallest angle is at least ``min_angle`` and, when the CP
+    already has a part around it (``sector``, see :func:`_hole_angles`),
+    it does not overlap that part by more than ``slight`` radians (a slight
+    overlap is resolved by :func:`_split_bridge`).  Cost: point-edge distance, plus up to
+    one mean shore edge when a hole left at the CP is narrower than
+    ``hole_angle`` (a needle-thin hole forces a sliver or a fold there),
+    plus up to two when a vertex of the other shore (``other``) comes
+    closer than 0.3 edges to the bridge (the bridge would graze that shore).
+    Invalid edges are kept as a last resort with a large penalty.
     """
     A = V[loop]
     B = V[np.roll(loop, -1)]
     d, _ = _point_segment(V[p][None], A, B)
     d = d[0]
-    nb = np.cross(A - B, V[p] - B)  # (B, A, p): (A - B) x (p - B)
+    nb = np.cross(A - B, V[p] - B)  # normal of (B, A, p): (A - B) x (p - B)
     ok = np.einsum("ij,ij->i", nb, face_normal) > 0
     ok &= _min_angle(B, A, np.broadcast_to(V[p], A.shape)) >= min_angle
-    scale = max(float(d.max()), 1e-300)
-    cost = d + np.where(ok, 0.0, 10.0 * scale)
+    edge = float(np.linalg.norm(B - A, axis=1).mean())
+    penalty = np.zeros(len(A))
+    if sector is not None:
+        a1, a2, overlap = _hole_angles(V, p, sector, B, A, sector_normal)
+        # a bridge reaching slightly (< slight) into the part is kept: it gets split at the part's vertex
+        ok &= ~overlap | (np.minimum(a1, a2) > -slight)
+        narrow = np.clip((hole_angle - np.minimum(a1, a2)) / hole_angle, 0.0, 1.0)
+        penalty = edge * narrow
+    if other is not None and len(other):
+        from scipy.spatial import cKDTree
+
+        kk = min(16, len(other))
+        _, nn = cKDTree(V[other]).query(V[p], k=kk)
+        near = np.atleast_1d(other[nn])
+        near = near[near != p]
+        if len(near):
+            # measured in the tangent plane at the CP: the other shore may still be a step away
+            nrm = sector_normal if sector_normal is not None else face_normal.mean(axis=0)
+            nrm = nrm / max(np.linalg.norm(nrm), 1e-300)
+
+            def flat(X):
+                return X - np.outer((X - V[p]) @ nrm, nrm)
+
+            clear = _point_triangle_distance(flat(V[near]), flat(B), flat(A), np.broadcast_to(V[p], A.shape)).min(axis=0)
+            penalty = penalty + 2.0 * edge * np.clip((0.3 * edge - clear) / (0.3 * edge), 0.0, 1.0)
+    scale = max(float(d.max()), edge, 1e-300)
+    cost = d + penalty + np.where(ok, 0.0, 10.0 * scale)
     order = np.argsort(cost)[:k]
     return 2 * order + 1, cost[order], ok[order]
 
@@ -235,7 +331,69 @@ def _shore_faces_normals(V, F, loop):
 # the stage
 
 
-def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, check_intersections=True):
+def _split_bridge(V, c, b1, b0, sector, normal, max_angle, shore):
+    """Split the bridge ``(b1, b0, c)`` at a mask-shore vertex lying almost on one of its edges at ``c``.
+
+    If a vertex ``m`` of the mask shore (``shore``) lies within ``max_angle``
+    of the bridge edge ``c -> b1`` (or ``c -> b0``) as seen from ``c``, on
+    either side, and nearer than ``b1`` (``b0``), the hole next to it would
+    need a needle-thin triangle that folds in 3D (or the bridge overlaps
+    the mask there).  The bridge is
+    then split at ``m`` (``m`` becomes a spoke like a CP):
+    ``(b1, b0, m), (m, b0, c)`` along ``c -> b1``, or
+    ``(b1, b0, m), (b1, m, c)`` along ``c -> b0``.
+    Angles are measured in the tangent plane (``normal``) at ``c``; the
+    sector ``(s0, s1)`` is the part already at ``c`` (see :func:`_hole_angles`).
+    Returns the two triangles, or None.
+    """
+    from scipy.spatial import cKDTree
+
+    n = normal / max(np.linalg.norm(normal), 1e-300)
+    t1 = np.cross(n, [1.0, 0.0, 0.0])
+    if np.linalg.norm(t1) < 0.5:
+        t1 = np.cross(n, [0.0, 1.0, 0.0])
+    t1 /= np.linalg.norm(t1)
+    t2 = np.cross(n, t1)
+
+    def flat(x):
+        d = V[x] - V[c]
+        return np.array([d @ t1, d @ t2])
+
+    def ang(x):
+        f = flat(x)
+        return np.arctan2(f[1], f[0])
+
+    def ok(tri):
+        p, q, r = (flat(t) for t in tri)
+        u, v = q - p, r - p
+        return float(u[0] * v[1] - u[1] * v[0]) > 0
+
+    two_pi = 2 * np.pi
+    kk = min(12, len(shore))
+    _, nn = cKDTree(V[shore]).query(V[c], k=kk)
+    cand = set(np.atleast_1d(shore[nn]).tolist()) | {int(sector[0]), int(sector[1])}
+    cand.discard(int(c))
+    aB1, aB0 = ang(b1), ang(b0)
+    best = None
+    for m in cand:
+        if m in (b1, b0):
+            continue
+        am = ang(m)
+        rm = np.linalg.norm(flat(m))
+        d1 = abs((am - aB1 + np.pi) % two_pi - np.pi)  # angle between rays c->m and c->b1
+        d0 = abs((am - aB0 + np.pi) % two_pi - np.pi)
+        options = []
+        if d1 < max_angle and rm < np.linalg.norm(flat(b1)):
+            options.append((d1, [(b1, b0, m), (m, b0, c)]))
+        if d0 < max_angle and rm < np.linalg.norm(flat(b0)):
+            options.append((d0, [(b1, b0, m), (b1, m, c)]))
+        for score, tris in options:
+            if all(ok(t) for t in tris) and (best is None or score < best[0]):
+                best = (score, tris)
+    return None if best is None else best[1]
+
+
+def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, split_angle_deg=12.0, check_intersections=True):
     """Bridge triangles joining each external CP to the shore(s) it is not connected to.
 
     Paper III-C, Fig. 4.
@@ -254,6 +412,11 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, check_inter
         Shore edges considered per CP (nearest first).
     min_angle_deg : float
         A bridge with a smaller angle is a last resort (it is nearly degenerate).
+    split_angle_deg : float
+        A body bridge with a mask-shore vertex within this angle of one of
+        its edges at the CP (seen from the CP, in a hole, nearer than the
+        body vertex) is split at that vertex into two triangles
+        (:func:`_split_bridge`); 0 disables.
     check_intersections : bool
         Reject bridges that intersect the mesh or each other and choose again.
 
@@ -265,7 +428,8 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, check_inter
         ``cp`` (index), ``in_mask`` / ``in_body`` (used by a face of that side
         before bridging), ``on_mask_shore`` / ``on_body_shore``,
         ``mask_edge`` / ``body_edge`` ((e, 2), the shore edge bridged to, -1 if
-        none), ``order`` (rank around the mask shore), ``spoke`` (connects both
+        none), ``split`` (the body bridge was split at a mask vertex),
+        ``order`` (rank around the mask shore), ``spoke`` (connects both
         shores afterwards, i.e. delimits holes), ``bridge_min_angle_deg``.
 
     Notes
@@ -336,6 +500,18 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, check_inter
     if len(order_idx) < 2:
         raise SurgeryError(f"only {len(order_idx)} external CP(s) can be bridged; at least 2 are needed to split the gap into holes")
     nfb = _shore_faces_normals(V, Fb, body_loop)
+    # the tangent plane at a CP is the body's (the CPs lie on the body surface):
+    # mean normal of the three nearest body-shore vertices
+    from scipy.spatial import cKDTree
+
+    vnb = vertex_normals(V, Fb)[body_loop]
+    shore_tree = cKDTree(V[body_loop])
+
+    def local_normal(c):
+        _, kk = shore_tree.query(V[c], k=min(3, Lb))
+        nn = vnb[np.atleast_1d(kk)].sum(axis=0)
+        return nn / max(np.linalg.norm(nn), 1e-300)
+
     nfm = _shore_faces_normals(V, Fm, mask_loop)
     min_angle = np.radians(min_angle_deg)
     # orientation sanity check: body positions of the nearest edges must run backwards
@@ -358,7 +534,12 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, check_inter
             if in_mask[i]:
                 items.append((np.array([2 * pos_m[c]]), np.array([0.0])))
             else:
-                pos, cost, ok = _candidates(V, c, mask_loop, nfm, candidates, min_angle)
+                sec, sn = None, None
+                if in_body[i]:
+                    k = pos_b[c]
+                    sec = (body_loop[(k + 1) % Lb], body_loop[k - 1])
+                    sn = local_normal(c)
+                pos, cost, ok = _candidates(V, c, mask_loop, nfm, candidates, min_angle, sec, sn, other=body_loop)
                 cost = cost + np.array([1e6 if int(p) in banned_m else 0.0 for p in pos])
                 items.append((pos, cost))
         ch = _cyclic_assign(items, 2 * Lm)
@@ -369,12 +550,23 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, check_inter
                 choice_m[i] = int(pos[k])
         # body side: body positions run backwards, so use the mirrored position (-pos) mod 2Lb
         items = []
+        sectors = {}
         for i in order_idx:
             c = cps[i]
             if in_body[i]:
                 items.append((np.array([(-2 * pos_b[c]) % (2 * Lb)]), np.array([0.0])))
             else:
-                pos, cost, ok = _candidates(V, c, body_loop, nfb, candidates, min_angle)
+                if in_mask[i]:
+                    k = pos_m[c]
+                    sec = (mask_loop[(k + 1) % Lm], mask_loop[k - 1])
+                    sn = local_normal(c)
+                else:  # the mask bridge chosen above
+                    tt = (choice_m[i] - 1) // 2
+                    sec = (mask_loop[(tt + 1) % Lm], mask_loop[tt])
+                    sn = local_normal(c)
+                sectors[i] = (sec, sn)
+                pos, cost, ok = _candidates(V, c, body_loop, nfb, candidates, min_angle, sec, sn, other=mask_loop,
+                                            slight=np.radians(split_angle_deg))
                 cost = cost + np.array([1e6 if int(p) in banned_b else 0.0 for p in pos])
                 items.append(((-pos) % (2 * Lb), cost))
         ch = _cyclic_assign(items, 2 * Lb)
@@ -388,10 +580,20 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, check_inter
             tt = (p2 - 1) // 2
             tris.append((mask_loop[(tt + 1) % Lm], mask_loop[tt], cps[i]))
             owner.append(("m", i, p2))
+        split = np.zeros(e, bool)
         for i, p2 in choice_b.items():
             tt = (p2 - 1) // 2
-            tris.append((body_loop[(tt + 1) % Lb], body_loop[tt], cps[i]))
-            owner.append(("b", i, p2))
+            b1, b0, c = body_loop[(tt + 1) % Lb], body_loop[tt], cps[i]
+            sp = (_split_bridge(V, c, b1, b0, *sectors[i], np.radians(split_angle_deg), mask_loop)
+                  if split_angle_deg > 0 else None)
+            if sp is None:
+                tris.append((b1, b0, c))
+                owner.append(("b", i, p2))
+            else:
+                split[i] = True
+                for tri in sp:
+                    tris.append(tri)
+                    owner.append(("b", i, p2))
         FB = np.array(tris, dtype=np.int64).reshape(-1, 3)
         if not check_intersections or len(FB) == 0:
             break
@@ -420,7 +622,9 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, check_inter
     body_edge = -np.ones((e, 2), np.int64)
     angle = np.full(e, np.nan)
     for (side, i, p2), tri in zip(owner, FB):
-        (mask_edge if side == "m" else body_edge)[i] = (tri[1], tri[0])
+        loop, L = (mask_loop, Lm) if side == "m" else (body_loop, Lb)
+        tt = (p2 - 1) // 2
+        (mask_edge if side == "m" else body_edge)[i] = (loop[tt], loop[(tt + 1) % L])
         a = _min_angle(V[tri[0]][None], V[tri[1]][None], V[tri[2]][None])[0]
         angle[i] = np.degrees(a) if np.isnan(angle[i]) else min(angle[i], np.degrees(a))
     order = -np.ones(e, np.int64)
@@ -434,6 +638,7 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, check_inter
         "on_body_shore": on_b,
         "mask_edge": mask_edge,
         "body_edge": body_edge,
+        "split": split,
         "order": order,
         "spoke": spoke,
         "bridge_min_angle_deg": angle,

@@ -203,7 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--subject", help="subject parameter JSON (overrides the seed's random subject)")
     s.add_argument("--voxel", type=float, default=0.008, help="voxel size in metres (default %(default)s)")
-    s.add_argument("--views", help="comma-separated photo azimuths in degrees, e.g. -30,30")
+    s.add_argument("--views", help="comma-separated photo azimuths in degrees (default -60,-30,30,60)")
     s.add_argument("--noise", type=float, default=1.0, help="click noise sigma in pixels (default %(default)s)")
     s.add_argument("--units", choices=["m", "dm", "cm", "mm"], default="m")
     s.add_argument("--count", type=int, default=1, help="write COUNT subjects (seeds SEED..SEED+COUNT-1)")

@@ -902,8 +902,8 @@ def _closest_on_segments(P, A, B):
     return d[r, best], cand[r, best], t[r, best], L
 
 
-def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2, max_halvings=6,
-                 check_intersections=True):
+def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2, surface="quadric",
+                 fit_neighbours=24, max_halvings=6, check_intersections=True):
     """Move the mask shore onto the level of the body surface (paper III-C, shore adaptation).
 
     Parameters
@@ -928,6 +928,14 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
         nearest the contact moves onto the body vertex there and merges
         (moving at most 0.6 mask edges).  Without it the hole is pinched
         and its triangulation has a near-zero angle; 0 disables.
+    surface : {"quadric", "plane"}
+        The body surface continued into the gap: a least-squares quadric
+        height field over the ``fit_neighbours`` body vertices (shore and
+        two rings) and CPs nearest to each mask-shore vertex (default), or
+        the tangent plane at the closest body-shore point (overshoots by
+        ``g^2 / 2R`` at distance ``g`` on a surface of radius ``R``).
+    fit_neighbours : int
+        Points per quadric fit.
     max_halvings : int
         A move that creates a triangle intersection is halved for the
         vertices involved, at most this many times, then dropped.
@@ -952,11 +960,15 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
     The paper moves each mask-shore edge onto its closest body-shore edge.
     Moving the shore tangentially as well would fold the fill, so only the
     *step* is removed: for a mask-shore vertex ``m`` with closest point ``c``
-    on the body shore (body normal ``n_c`` interpolated along the edge),
+    on the body shore, body normal ``n_c`` (interpolated along the edge)
+    and tangent coordinates ``(x, y)`` of ``m - c``,
 
-    ``d(m) = -((m - c) . n_c) n_c``,
+    ``d(m) = -((m - c) . n_c - h(x, y)) n_c``,
 
-    which puts ``m`` on the tangent plane of the body at ``c``.  CPs have
+    where ``h`` is the body surface continued into the gap as a height over
+    the tangent plane at ``c`` (``h = 0`` for ``surface="plane"``; a
+    Gaussian-weighted least-squares quadric ``h = a + bx + cy + dx^2 + exy +
+    fy^2`` through nearby body vertices and CPs otherwise).  CPs have
     ``d = 0``.  Interior mask vertices within graph distance ``R`` of the
     shore follow with a smooth profile: ``h`` and ``u`` are the harmonic
     extensions (uniform Laplacian) of ``d`` and of 1 from the shore to the
@@ -989,7 +1001,13 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
     c = A[j] + t[:, None] * (B[j] - A[j])
     nc = (1 - t)[:, None] * vn_b[body_loop[j]] + t[:, None] * vn_b[np.roll(body_loop, -1)[j]]
     nc /= np.maximum(np.linalg.norm(nc, axis=1, keepdims=True), 1e-300)
-    step = np.einsum("ij,ij->i", V[mv] - c, nc)
+    if surface == "quadric":
+        fit_pts = _body_fit_points(V, Fb, body_loop, cps)
+        step = _quadric_step(V[mv], c, nc, fit_pts, k=fit_neighbours)
+    elif surface == "plane":
+        step = np.einsum("ij,ij->i", V[mv] - c, nc)
+    else:
+        raise ValueError(f"surface must be 'quadric' or 'plane', got {surface!r}")
     d_shore = -step[:, None] * nc
     mean_body_edge = float(seglen.mean())
     mask_edges = np.linalg.norm(V[mask_loop] - V[np.roll(mask_loop, -1)], axis=1)
@@ -1037,6 +1055,54 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
     F_new = vertex_map[F[keep]]
     moved = np.any(V_new != V, axis=1)
     return V_new, F_new, vertex_map, moved
+
+
+def _body_fit_points(V, Fb, body_loop, cps):
+    """Body vertices within two rings of the body shore, plus the CPs (which lie on the body)."""
+    near = np.zeros(len(V), bool)
+    near[body_loop] = True
+    for _ in range(2):
+        near[np.unique(Fb[near[Fb].any(axis=1)])] = True
+    return np.concatenate([V[near], V[np.asarray(cps, np.int64)]])
+
+
+def _quadric_step(P, C, N, Q, k=24):
+    """Height of each point P[i] above the quadric fitted to points Q near it, in the frame (C[i], N[i]).
+
+    Weighted least squares (Gaussian weights, width the median neighbour
+    distance) with a small ridge on the quadratic terms; batched over points.
+    """
+    k = min(k, len(Q))
+    _, idx = cKDTree(Q).query(P, k=k)
+    idx = idx.reshape(len(P), k)
+    t1 = np.cross(N, np.array([1.0, 0.0, 0.0]))
+    bad = np.linalg.norm(t1, axis=1) < 0.5
+    t1[bad] = np.cross(N[bad], np.array([0.0, 1.0, 0.0]))
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(N, t1)
+    R = Q[idx] - C[:, None, :]  # (p, k, 3)
+    x = np.einsum("pkj,pj->pk", R, t1)
+    y = np.einsum("pkj,pj->pk", R, t2)
+    z = np.einsum("pkj,pj->pk", R, N)
+    dist = np.sqrt(x * x + y * y)
+    h = np.median(dist, axis=1, keepdims=True) + 1e-300
+    w = np.exp(-((dist / h) ** 2))
+    A = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=2)  # (p, k, 6)
+    s = h[:, 0]
+    # scale columns for conditioning
+    S = np.stack([np.ones_like(s), s, s, s * s, s * s, s * s], axis=1)  # (p, 6)
+    An = A / S[:, None, :]
+    M = np.einsum("pki,pk,pkj->pij", An, w, An)
+    M[:, 3:, 3:] += 1e-3 * np.eye(3) * w.sum(axis=1)[:, None, None]
+    M[:, :, :] += 1e-9 * np.eye(6)
+    b = np.einsum("pki,pk,pk->pi", An, w, z)
+    coef = np.linalg.solve(M, b[..., None])[..., 0] / S
+    r = P - C
+    px = np.einsum("pj,pj->p", r, t1)
+    py = np.einsum("pj,pj->p", r, t2)
+    pz = np.einsum("pj,pj->p", r, N)
+    hq = coef[:, 0] + coef[:, 1] * px + coef[:, 2] * py + coef[:, 3] * px * px + coef[:, 4] * px * py + coef[:, 5] * py * py
+    return pz - hq
 
 
 def _falloff(V, Fm, mask_loop, is_cp, D, radius):

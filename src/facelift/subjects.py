@@ -263,10 +263,14 @@ def default_params() -> dict:
 
 # modifiers pushed far in some subjects (big or small noses and chins)
 _EXTREME = ("nose/nose-scale-vert-decr|incr", "nose/nose-scale-horiz-decr|incr", "nose/nose-scale-depth-decr|incr",
-            "nose/nose-hump-decr|incr", "nose/nose-point-down|up", "nose/nose-trans-backward|forward",
-            "nose/nose-volume-decr|incr", "nose/nose-width1-decr|incr", "chin/chin-prominent-decr|incr",
+            "nose/nose-hump-decr|incr", "nose/nose-point-down|up", "nose/nose-volume-decr|incr", "nose/nose-width1-decr|incr", "chin/chin-prominent-decr|incr",
             "chin/chin-prognathism-decr|incr", "chin/chin-height-decr|incr", "chin/chin-width-decr|incr",
             "chin/chin-jaw-drop-decr|incr")
+
+
+# random values of these modifiers stay in a narrower range: further, the true mesh
+# self-intersects (moving the nose back pushes it through the mouth cavity)
+_RANDOM_LIMITS = {"nose/nose-trans-backward|forward": (-0.1, 0.6)}
 
 
 def random_params(seed: int) -> dict:
@@ -275,10 +279,12 @@ def random_params(seed: int) -> dict:
     Macros: gender uniform, age 0.45..0.95 (about 22 to 80 years), muscle and
     weight 0.25..0.85, height 0.3..0.7 (about 1.45 to 2.0 m), proportions 0.3..1, races from a
     Dirichlet(0.7) draw.  Local modifiers: each ``[-1, 1]`` modifier is set
-    with probability 0.5 to ``N(0, 0.3)`` (ears 0.2), left and right sides
-    sharing one value plus ``N(0, 0.04)`` asymmetry; each one-sided head shape
-    with probability 0.15 to ``U(0, 0.6)``; with probability 0.35 one or two
-    nose/chin modifiers are pushed to ``+-U(0.7, 1)`` (extreme features).
+    with probability 0.5 to ``N(0, 0.3)`` clipped to ``+-0.6`` (ears 0.2),
+    left and right sides sharing one value plus ``N(0, 0.04)`` asymmetry;
+    each one-sided head shape with probability 0.15 to ``U(0, 0.6)``; with
+    probability 0.35 one or two nose/chin modifiers are pushed to
+    ``+-U(0.7, 1)`` (extreme features).  Moving the whole nose back is kept
+    above -0.1: beyond, the nose goes through the mouth cavity.
     """
     rng = np.random.default_rng([int(seed), 0xFACE])
     r4 = lambda x: round(float(x), 4)  # noqa: E731
@@ -315,7 +321,8 @@ def random_params(seed: int) -> dict:
         if base == 0.0:
             continue
         val = base + (0.04 * a if sided else 0.0)
-        mods[name] = r4(np.clip(val, -1.0, 1.0))
+        lo, hi = _RANDOM_LIMITS.get(name, (-0.6, 0.6))
+        mods[name] = r4(np.clip(val, lo, hi))
     if rng.uniform() < 0.35:
         k = 1 + int(rng.uniform() < 0.5)
         for name in rng.choice(_EXTREME, size=k, replace=False):

@@ -104,14 +104,14 @@ def studio_placement(seed: int, body_V_mh: np.ndarray, *, radius: float = 0.2) -
 
 
 def face_cameras(center: np.ndarray, front: np.ndarray, left: np.ndarray, up: np.ndarray, *, views,
-                 head_height: float, image_size: int = 1024, seed: int = 0, elevation_deg: float = 0.0,
+                 head_height: float, image_size: int = 1024, seed: int = 0, elevation_deg: float = -5.0,
                  fill: float = 0.6) -> list[Camera]:
     """Calibrated face cameras around the face, about 0.6 to 1.0 m away.
 
     Parameters
     ----------
     center : (3,) float
-        Point the cameras look at (the middle of the face).
+        Point the cameras look at (the middle of the head).
     front, left, up : (3,) float
         The face's forward direction, the subject's left and world up (unit).
     views : sequence of float
@@ -120,6 +120,10 @@ def face_cameras(center: np.ndarray, front: np.ndarray, left: np.ndarray, up: np
         Height of the head (metres); the focal length makes it fill ``fill`` of the image.
     seed : int
         Jitters the distance (0.6..1.0 m) and the principal point (+-8 px).
+    elevation_deg : float
+        Angle above the face's horizontal plane; slightly below the face
+        (-5) by default, so that the underside of the chin and the jaw line,
+        where external CPs lie, are seen from two sides.
 
     Returns
     -------
@@ -177,13 +181,14 @@ def _uv_mask(name: str) -> np.ndarray:
 _BROW_POINTS = ((6956, 6996, 11868), (180, 222, 5260))
 
 
-@functools.lru_cache(maxsize=1)
-def _brow_mask() -> np.ndarray:
+@functools.lru_cache(maxsize=8)
+def _brow_mask(width: float = 1.0) -> np.ndarray:
     """Soft eyebrow mask on body vertices (base-mesh geometry, so it follows the subject).
 
     A band around the polyline through three brow-ridge vertices per side,
-    extended 8 mm past the outer point, 10 mm wide at the inner end tapering
-    to 5 mm, with a 2 mm soft edge; only the front of the head takes it.
+    extended 8 mm past the outer point, ``width`` x 10 mm wide at the inner end
+    tapering to ``width`` x 5 mm, with a 2 mm soft edge; only the front of the
+    head takes it.
     """
     V = mh.load_base().V[: mh.BODY_VERTICES] * 0.1  # metres
     m = np.zeros(len(V))
@@ -191,7 +196,7 @@ def _brow_mask() -> np.ndarray:
         P = V[list(pts)]
         ext = P[2] + 0.008 * (P[2] - P[1]) / np.linalg.norm(P[2] - P[1])
         P = np.vstack([P, ext])
-        half = np.array([0.005, 0.0045, 0.0035, 0.0025])
+        half = width * np.array([0.005, 0.0045, 0.0035, 0.0025])
         for k in range(len(P) - 1):
             a, b = P[k], P[k + 1]
             ab = b - a
@@ -263,7 +268,7 @@ def photo_scene(V_full_mh: np.ndarray, params: dict, *, seed: int = 0) -> tuple[
     col = col * (1 - lips) + lips * (skin * np.array([0.72, 0.45, 0.45]))
     lids = _uv_mask("eyelids")[:, None]
     col = col * (1 - 0.25 * lids)
-    brow = _brow_mask()[:, None]
+    brow = _brow_mask(round(float(rng.uniform(0.7, 1.1)), 2))[:, None]
     brow_col = np.array([0.16, 0.11, 0.07]) * rng.uniform(0.8, 1.6)
     col = col * (1 - 0.85 * brow) + 0.85 * brow * brow_col
     eye_v, mouth_v = _cavity_vertices()
@@ -292,7 +297,7 @@ def photo_scene(V_full_mh: np.ndarray, params: dict, *, seed: int = 0) -> tuple[
 
 
 def click_points(cameras: list[Camera], cp_xyz: np.ndarray, cp_normals: np.ndarray, depth_maps: list[np.ndarray],
-                 *, noise: float, seed: int, max_angle_deg: float = 80.0,
+                 *, noise: float, seed: int, max_angle_deg: float = 84.0,
                  depth_tol: float = 0.02) -> tuple[dict, dict]:
     """Simulated CP clicks: projections plus ``N(0, noise^2)`` pixels, where visible.
 
@@ -377,6 +382,16 @@ def _dump(path: Path, obj) -> None:
     path.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 
+def _default_modes(folder: Path) -> None:
+    """Give a staged case the usual file modes (temporary files and folders are created 0600 / 0700)."""
+    import os
+
+    umask = os.umask(0)
+    os.umask(umask)
+    for p in [folder, *folder.rglob("*")]:
+        os.chmod(p, (0o777 if p.is_dir() else 0o666) & ~umask)
+
+
 def _r(x, nd=6):
     """Round floats in nested lists for compact, stable JSON."""
     if isinstance(x, (list, tuple)):
@@ -421,6 +436,13 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     ------
     InputError
         Bad units, views or parameters, or a CP seen in fewer than two photographs.
+
+    Notes
+    -----
+    Builds the paper's inputs (Paper I: the VH body; III-A: photographs with
+    CPs).  Studio frame: ``x_studio = R x_mh + t`` (:func:`studio_placement`);
+    clicks ``q = pi(X_cp) + n``, ``n ~ N(0, noise^2 I)``, kept where visible
+    (:func:`click_points`).
     """
     from .io.atomic import staged_dir
     from .io.meshes import write_mesh
@@ -434,9 +456,13 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
         raise InputError(f"synth: noise must be >= 0, got {noise}")
     if voxel <= 0:
         raise InputError(f"synth: voxel must be > 0, got {voxel}")
-    views = list(DEFAULT_VIEWS if views is None else views)
+    views = [float(v) for v in (DEFAULT_VIEWS if views is None else views)]
     if not views:
         raise InputError("synth: need at least one face view")
+    if len(set(views)) < len(views):
+        raise InputError(f"synth: --views repeats an angle ({views})")
+    if any(not -180.0 < v < 180.0 for v in views):
+        raise InputError(f"synth: view azimuths must be in (-180, 180) degrees, got {views}")
     scale = 1.0 / UNITS[units]
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -473,7 +499,8 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     ring = studio_ring(n_ring)
     vh = visual_hull(Vs, body.F, ring, voxel=voxel, smooth_iterations=smooth_iterations)
     lap("visual_hull")
-    d_true = surface_distance(Vs, vh)
+    skin = np.unique(_surface_triangles())  # the outer skin: the eye and mouth pockets left out
+    d_true = surface_distance(Vs[skin], vh)
     d_vh = surface_distance(vh.V, body)
     lap("vh_metrics")
 
@@ -484,7 +511,7 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     head_pts = Vs[np.unique(mh.load_base().quads[head_v])]
     head_h = float(np.ptp(head_pts @ up))
     cp_n = _smooth_normals(Vs, cps, radius=0.06 * head_h)
-    center = cps.mean(0)
+    center = 0.5 * (head_pts.min(0) + head_pts.max(0))  # the head in the middle of every photograph
     cams = face_cameras(center, front, left, up, views=views, head_height=head_h, image_size=image_size, seed=seed)
     photos, depths = {}, []
     for cam in cams:
@@ -529,6 +556,7 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
         "hidden": {c.name: [tpl.cp_names[i] for i in range(len(cps)) if clicks[c.name][i] is None] for c in cams},
         "noise_px": float(noise),
     }
+    d_face = surface_distance(Vs[subjects.face_vertices()], vh)
     metrics = {
         "vh_triangles": int(vh.n_faces),
         "vh_vertices": int(vh.n_vertices),
@@ -536,6 +564,8 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
                           "max": _r(d_true.max() * 1e3, 3)},
         "vh_to_true_mm": {"mean": _r(d_vh.mean() * 1e3, 3), "p95": _r(np.percentile(d_vh, 95) * 1e3, 3),
                           "max": _r(d_vh.max() * 1e3, 3)},
+        "face_true_to_vh_mm": {"mean": _r(d_face.mean() * 1e3, 3), "p95": _r(np.percentile(d_face, 95) * 1e3, 3),
+                               "max": _r(d_face.max() * 1e3, 3)},
     }
     studio = {
         "units": units,
@@ -558,8 +588,13 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
         _dump(tmp / "ground_truth" / "cps.json", gt_cps)
         _dump(tmp / "ground_truth" / "params.json", params)
         _dump(tmp / "ground_truth" / "studio.json", studio)
+        _default_modes(tmp)
     lap("write")
+    n_clicks = sum(len(v) for v in case["points_2d"].values())
+    total = round(sum(timings.values()), 3)
     return {
+        "summary": (f"VH {vh.n_faces} triangles, true surface to VH mean {metrics['true_to_vh_mm']['mean']:.1f} mm; "
+                    f"{len(cams)} photos, {n_clicks} clicks of {len(cps)} CPs; {total:.1f} s"),
         "case": str(outdir / "case.json"),
         "seed": int(seed),
         "units": units,
@@ -568,7 +603,7 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
         "n_cps": len(cps),
         **metrics,
         "timings_s": timings,
-        "total_s": round(sum(timings.values()), 3),
+        "total_s": total,
     }
 
 

@@ -264,8 +264,22 @@ def _largest_component(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.nda
 
 
 def _check_closed_manifold(F: np.ndarray, n: int, name: str) -> None:
-    """Raise MeshError unless every edge has exactly two faces, traversed oppositely,
-    and every vertex has a single fan (closed, oriented 2-manifold)."""
+    """Raise :class:`MeshError` unless ``F`` is a closed, oriented 2-manifold.
+
+    Every undirected edge must have exactly two faces traversing it in
+    opposite directions, and the faces around every vertex must form one fan.
+    (A fast 1-D-key version of ``validate(..., ("manifold", "closed",
+    "oriented"))`` for meshes of 10^5 triangles.)
+
+    Notes
+    -----
+    Fans: the corner of face ``f`` at vertex ``v`` is linked to the corner at
+    ``v`` of the face across the edge leaving ``v`` in ``f``; a vertex is
+    manifold iff its corners form a single linked component.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components as cc
+
     directed, undirected = _edge_keys(F, n)
     ud, cnt = np.unique(undirected, return_counts=True)
     if np.any(cnt != 2):
@@ -273,33 +287,21 @@ def _check_closed_manifold(F: np.ndarray, n: int, name: str) -> None:
         raise MeshError(f"{name}: edge ({k // n}, {k % n}) has {cnt[cnt != 2][0]} faces (need 2: closed, manifold)")
     if len(np.unique(directed)) != len(directed):
         raise MeshError(f"{name}: faces are not consistently oriented")
-    # closed and edge-manifold: a vertex is a single fan iff its faces are edge-connected
-    # around it; with E = 3F/2 this holds everywhere iff V - E + F matches per component.
-    # Check fans directly: number of faces at v equals number of edges at v, and the
-    # corner graph (faces around v linked through shared edges) has one cycle.
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components as cc
-
     m = len(F)
-    corners = np.arange(3 * m)  # corner c = face c // 3, slot c % 3
-    fv = F.ravel()
-    # the corner at the start of half-edge (a -> b) and the corner at b of the same face
-    # both touch edge (a, b); pair corners at the same vertex across the opposite half-edge
-    nxt = F[:, [1, 2, 0]].ravel()
-    prv = F[:, [2, 0, 1]].ravel()
-    key_out = fv * n + nxt       # half-edge leaving v in this face
-    key_in_opp = fv * n + prv     # the opposite of the half-edge entering v: (v -> prv)
+    fv = F.ravel()                      # corner c = 3 f + k sits at vertex fv[c]
+    nxt = F[:, [1, 2, 0]].ravel()       # the half-edge leaving fv[c] in face f goes to nxt[c]
+    prv = F[:, [2, 0, 1]].ravel()       # the half-edge entering fv[c] comes from prv[c]
+    key_out = fv * n + nxt
+    key_opp = fv * n + prv              # the twin of the entering half-edge leaves fv[c] in the next face
     order = np.argsort(key_out)
-    pos = np.searchsorted(key_out[order], key_in_opp)
-    pos = np.clip(pos, 0, len(order) - 1)
+    pos = np.clip(np.searchsorted(key_out[order], key_opp), 0, len(order) - 1)
     match = order[pos]
-    ok = key_out[match] == key_in_opp
+    ok = key_out[match] == key_opp      # always true on a closed, oriented mesh
+    corners = np.arange(3 * m)
     A = sp.coo_matrix((np.ones(int(ok.sum())), (corners[ok], match[ok])), shape=(3 * m, 3 * m))
     _, lab = cc(A, directed=False)
-    fans = np.zeros(n, np.int64)
-    # count distinct fan labels per vertex
     pairs = np.unique(fv.astype(np.int64) * (3 * m) + lab)
-    np.add.at(fans, pairs // (3 * m), 1)
+    fans = np.bincount(pairs // (3 * m), minlength=n)
     if np.any(fans > 1):
         v = int(np.argmax(fans > 1))
         raise MeshError(f"{name}: non-manifold vertex {v} ({int((fans > 1).sum())} in all)")
@@ -313,7 +315,7 @@ def _signed_volume(V: np.ndarray, F: np.ndarray) -> float:
 def visual_hull(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, voxel: float = 0.008,
                 smooth_iterations: int = 10, bounds=None, silhouettes=None,
                 offset: float = 0.25) -> Mesh:
-    """The visual-hull mesh of a closed mesh seen by calibrated cameras.
+    """The visual-hull mesh of a closed mesh seen by calibrated cameras (Paper I, Fig. 1(a)).
 
     Silhouettes are rendered exactly (:func:`facelift.render.silhouette`),
     carved on a grid (:func:`carve`, coarse-to-fine: a pass at four times the
@@ -350,6 +352,14 @@ def visual_hull(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, voxel: f
     ------
     MeshError
         If the carved hull is empty or marching cubes gives a non-manifold mesh.
+
+    Notes
+    -----
+    The surface is the level set ``D(x) = -offset * voxel`` of
+    ``D(x) = min_c s_c(pi_c(x)) z_c(x) / f_c`` (module docstring), then
+    ``smooth_iterations`` Taubin steps alternating ``x += lambda L(x)`` and
+    ``x -= nu L(x)`` (``lambda = 0.5``, ``nu = 0.53``, ``L`` the umbrella
+    Laplacian; ``trimesh.smoothing.filter_taubin``).
     """
     from skimage.measure import marching_cubes
 

@@ -16,8 +16,10 @@ hand-written renderer uploads each mesh once and a toggle only re-draws.
 
 Mesh arrays are embedded as base64 little-endian typed arrays (float32
 positions, uint16/uint32 indices, int8 face kinds, float32 errors) in a
-``<script type="application/json">`` element: about 27 bytes per triangle
-for a closed mesh, so a 150k-triangle result is about 4 MB.
+``<script type="application/json">`` element: for a closed mesh about 17
+bytes per triangle with 16-bit indices (up to 65535 vertices) and 25 with
+32-bit ones, so a 150k-triangle result is about 3.8 MB (and its input body
+comes on top).
 
 The region colours and the error colour map are shared with
 :mod:`facelift.report` (:data:`KIND_COLORS`, :func:`error_colormap`,
@@ -42,6 +44,7 @@ from .mesh import Mesh, face_normals, vertex_normals
 __all__ = [
     "write_viewer",
     "open_viewer",
+    "rebuild_viewer",
     "viewer_payload",
     "KIND_NAMES",
     "KIND_COLORS",
@@ -49,6 +52,7 @@ __all__ = [
     "NO_ERROR_COLOR",
     "error_colormap",
     "error_range",
+    "error_ticks",
     "default_front",
     "hex_to_rgb",
 ]
@@ -80,8 +84,8 @@ def error_range(*errors) -> float:
     """Upper end of the error colour scale (mm) shared by several error arrays.
 
     The 99th percentile of all finite values, rounded up to a "nice" number
-    (1, 2, 2.5 or 5 times a power of ten), so that a few outliers do not wash
-    out the map.  Returns 1.0 when there is no finite value.
+    (1, 1.5, 2, 2.5, 3, 4, 5, 6 or 8 times a power of ten), so that a few
+    outliers do not wash out the map.  Returns 1.0 when there is no finite value.
     """
     vals = [np.asarray(e, dtype=np.float64).ravel() for e in errors if e is not None]
     vals = np.concatenate(vals) if vals else np.zeros(0)
@@ -92,10 +96,21 @@ def error_range(*errors) -> float:
     if hi <= 0:
         return 1.0
     p = 10.0 ** np.floor(np.log10(hi))
-    for m in (1.0, 2.0, 2.5, 5.0, 10.0):
+    for m in (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0):
         if hi <= m * p * (1 + 1e-9):
             return float(m * p)
     return float(10 * p)  # pragma: no cover
+
+
+def error_ticks(max_mm: float) -> list[float]:
+    """Colour-bar ticks from 0 to ``max_mm`` (a value of :func:`error_range`): at most 6 intervals of 1, 2, 2.5 or 5 x 10^k."""
+    p = 10.0 ** np.floor(np.log10(max_mm)) / 10
+    for m in (1.0, 2.0, 2.5, 5.0, 10.0, 20.0, 25.0, 50.0, 100.0):
+        step = m * p
+        if max_mm / step <= 6 + 1e-9:
+            break
+    n = int(round(max_mm / step))
+    return [float(round(i * step, 10)) for i in range(n + 1)]
 
 
 def default_front(mesh: Mesh, face_kind: np.ndarray | None, up) -> np.ndarray:
@@ -184,12 +199,35 @@ def _check_inputs(after, before, face_kind, landmarks, error_after, error_before
             raise InputError(f"write_viewer: landmark '{name}' must be a finite (3,) position, got {p!r}")
 
 
-def _frame(points: np.ndarray, *, margin: float) -> tuple[np.ndarray, float]:
-    """Target (bounding-box centre) and camera distance that frame ``points``."""
-    lo, hi = points.min(0), points.max(0)
-    c = 0.5 * (lo + hi)
-    r = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-9)
-    return c, margin * r / np.sin(np.radians(VIEWER_FOV_DEG) / 2)
+def _view_dir(up, front, azimuth_deg: float, elevation_deg: float) -> np.ndarray:
+    """Unit direction from the target towards the camera (the turntable of the page)."""
+    side = np.cross(up, front)
+    a, e = np.radians(azimuth_deg), np.radians(elevation_deg)
+    return np.cos(e) * (np.cos(a) * front + np.sin(a) * side) + np.sin(e) * up
+
+
+def _frame(points: np.ndarray, *, up, front, azimuth: float, elevation: float, margin: float = 0.06,
+           aspect: float = 1.6) -> dict:
+    """A camera of the page (target, distance, azimuth, elevation) that frames ``points``.
+
+    The target is the bounding-box centre; the distance is the smallest at
+    which every point projects inside the image shrunk by ``margin`` on each
+    side, for the page's vertical field of view and a typical ``aspect``
+    (width / height) of the browser window.
+    """
+    c = 0.5 * (points.min(0) + points.max(0))
+    d = _view_dir(up, front, azimuth, elevation)
+    z = -d
+    x = np.cross(z, up)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    Q = points - c
+    qx, qy, qz = Q @ x, Q @ y, Q @ z
+    half_h = (1.0 - 2 * margin) * np.tan(np.radians(VIEWER_FOV_DEG) / 2)
+    half_w = half_h * aspect
+    dist = max(float(np.max(np.abs(qx) / half_w - qz)), float(np.max(np.abs(qy) / half_h - qz)),
+               float(np.max(-qz)) + 1e-9, 1e-9)
+    return {"target": c.tolist(), "dist": dist, "azimuth": float(azimuth), "elevation": float(elevation)}
 
 
 def _hex(rgb) -> str:
@@ -219,18 +257,11 @@ def viewer_payload(*, after: Mesh, before: Mesh | None = None, face_kind=None, l
 
     meshes = [after] + ([before] if before is not None else [])
     allV = np.concatenate([m.V for m in meshes])
-    scene_c, _ = _frame(allV, margin=1.0)
-    scene_r = 0.5 * float(np.linalg.norm(allV.max(0) - allV.min(0)))
-
-    t, d = _frame(after.V, margin=0.62)
-    cams = {"body": {"target": t.tolist(), "dist": d, "azimuth": 20.0, "elevation": 6.0}}
+    lo, hi = allV.min(0), allV.max(0)
+    cams = {"body": _frame(after.V, up=up, front=front, azimuth=20.0, elevation=5.0)}
     if kind is not None and np.any(kind > 0):
         P = after.V[np.unique(after.F[kind > 0])]
-        c = 0.5 * (P.min(0) + P.max(0))
-        r = 0.5 * float(np.linalg.norm(P.max(0) - P.min(0)))
-        head = after.V[np.linalg.norm(after.V - c, axis=1) < 1.3 * r]  # the face and the head around it
-        t, d = _frame(head, margin=0.72)
-        cams["face"] = {"target": t.tolist(), "dist": d, "azimuth": 25.0, "elevation": 6.0}
+        cams["face"] = _frame(P, up=up, front=front, azimuth=25.0, elevation=6.0, margin=0.12, aspect=1.0)
     else:
         cams["face"] = dict(cams["body"])
 
@@ -248,6 +279,7 @@ def viewer_payload(*, after: Mesh, before: Mesh | None = None, face_kind=None, l
                "xyz_mm": np.round(X * 1000.0, 1).tolist()}
 
     has_err = error_after is not None or error_before is not None
+    emax = error_range(error_after, error_before)
     lut = error_colormap(64)
     return {
         "title": str(title),
@@ -256,13 +288,14 @@ def viewer_payload(*, after: Mesh, before: Mesh | None = None, face_kind=None, l
         "cps": cps,
         "kinds": {"names": list(KIND_NAMES), "colors": list(KIND_COLORS)},
         "error": None if not has_err else {
-            "max_mm": error_range(error_after, error_before),
+            "max_mm": emax,
+            "ticks": error_ticks(emax),
             "lut": "".join(_hex(c) for c in lut),
             "none_color": NO_ERROR_COLOR,
         },
         "up": up.tolist(),
         "front": front.tolist(),
-        "scene": {"center": scene_c.tolist(), "radius": scene_r},
+        "scene": {"center": (0.5 * (lo + hi)).tolist(), "radius": 0.5 * float(np.linalg.norm(hi - lo))},
         "fov_deg": VIEWER_FOV_DEG,
         "cameras": cams,
     }
@@ -852,12 +885,12 @@ if (!CP) { $("btn-cps").disabled = true; $("btn-labels").disabled = true; }
 if (D.error) {
   var stops = LUT.map(function (c, i) { return "rgb(" + c.join(",") + ") " + (100 * i / (LUT.length - 1)).toFixed(1) + "%"; });
   document.querySelector("#colorbar .bar").style.background = "linear-gradient(to top, " + stops.join(", ") + ")";
-  var ticks = document.querySelector("#colorbar .ticks"), hi = D.error.max_mm;
-  for (var q = 0; q <= 4; q++) {
-    var s = document.createElement("span"); s.style.top = (100 - 25 * q) + "%";
-    var val = hi * q / 4; s.textContent = (Math.abs(val - Math.round(val)) < 1e-9 ? val.toFixed(0) : val.toFixed(hi < 2 ? 2 : 1)) + (q === 4 ? "+" : "");
+  var ticks = document.querySelector("#colorbar .ticks"), hi = D.error.max_mm, tv = D.error.ticks;
+  tv.forEach(function (val, q) {
+    var s = document.createElement("span"); s.style.top = (100 * (1 - val / hi)) + "%";
+    s.textContent = String(+val.toFixed(3)) + (q === tv.length - 1 ? "+" : "");
     ticks.appendChild(s);
-  }
+  });
 }
 if (window.ResizeObserver) new ResizeObserver(redraw).observe(canvas); else window.addEventListener("resize", redraw);
 
@@ -978,34 +1011,70 @@ def _first(outdir: Path, names) -> Path | None:
     return None
 
 
-def _build_from_outdir(outdir: Path) -> Path:
+def _read_json(path: Path) -> dict:
+    if not path.is_file():
+        return {}
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise InputError(f"{path}: cannot read JSON ({e})") from None
+    return doc if isinstance(doc, dict) else {}
+
+
+def rebuild_viewer(outdir, *, error_after=None, error_before=None, title: str | None = None) -> Path:
+    """(Re)write ``outdir/viewer.html`` from the files of a ``facelift run`` output folder.
+
+    Reads ``result.ply`` (required), ``landmarks.json``, ``input_body.ply``,
+    ``face_kind.npy`` and ``report.json`` (units, ``place.up``); meshes and
+    landmark positions are converted from the run's units to metres.  Use it
+    from ``facelift eval`` to add the error heat maps.
+
+    Parameters
+    ----------
+    outdir : the output folder
+    error_after : (n,) float mm per ``result.ply`` vertex, optional (NaN: no value)
+    error_before : (n_body,) float mm per ``input_body.ply`` vertex, optional
+    title : page title (default: the case folder's name, else the output folder's)
+
+    Returns
+    -------
+    Path of ``viewer.html``.
+    """
+    from .io.case import UNITS
     from .io.meshes import read_mesh
 
+    outdir = Path(outdir)
     res = _first(outdir, ("result.ply", "result.obj", "result.glb"))
     if res is None:
         raise InputError(f"{outdir}: no viewer.html and no result.ply to build one from (is this a `facelift run` output folder?)")
+    rep = _read_json(outdir / "report.json")
+    lm_doc = _read_json(outdir / "landmarks.json")
+    units = rep.get("units") or lm_doc.get("units") or "m"
+    if units not in UNITS:
+        raise InputError(f"{outdir / 'report.json'}: unknown units '{units}' (use {', '.join(UNITS)})")
+    scale = UNITS[units]
     after = read_mesh(res, drop_unreferenced=False)
-    lm = outdir / "landmarks.json"
-    landmarks = _load_landmarks(lm, after.V) if lm.is_file() else None
+    after = after.with_(V=after.V * scale)
+    landmarks = None
+    if (outdir / "landmarks.json").is_file():
+        landmarks = {n: np.asarray(x) * scale for n, x in _load_landmarks(outdir / "landmarks.json", after.V / scale).items()}
     before_p = _first(outdir, ("input_body.ply", "body.ply", "before.ply"))
     before = read_mesh(before_p, drop_unreferenced=False) if before_p else None
+    if before is not None:
+        before = before.with_(V=before.V * scale)
     kind = None
-    kp = _first(outdir, ("face_kind.npy",))
-    if kp is not None:
+    kp = outdir / "face_kind.npy"
+    if kp.is_file():
         k = np.load(kp)
         kind = k if k.shape == (after.n_faces,) else None
-    up = None
-    rp = outdir / "report.json"
-    if rp.is_file():
-        try:
-            rep = json.loads(rp.read_text())
-            u = rep.get("up") or (rep.get("inputs") or {}).get("up")
-            if u is not None and np.shape(u) == (3,):
-                up = np.asarray(u, dtype=np.float64)
-        except (OSError, ValueError, AttributeError):
-            pass
-    return write_viewer(outdir / "viewer.html", after=after, before=before, face_kind=kind,
-                        landmarks=landmarks, title=outdir.name, up=up)
+    up = (rep.get("place") or {}).get("up") if isinstance(rep.get("place"), dict) else None
+    up = np.asarray(up, dtype=np.float64) if up is not None and np.shape(up) == (3,) else None
+    if title is None:
+        case = str(rep.get("case") or "")
+        title = Path(case).parent.name if case else outdir.resolve().name
+    return write_viewer(outdir / "viewer.html", after=after, before=before, face_kind=kind, landmarks=landmarks,
+                        error_after=error_after, error_before=error_before if before is not None else None,
+                        title=title, up=up)
 
 
 def _has_browser() -> bool:
@@ -1044,7 +1113,7 @@ def open_viewer(outdir_or_html, *, browser: bool = True) -> Path:
     if p.is_dir():
         html = p / "viewer.html"
         if not html.is_file():
-            html = _build_from_outdir(p)
+            html = rebuild_viewer(p)
     elif p.is_file():
         html = p
     else:

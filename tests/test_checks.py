@@ -1,0 +1,153 @@
+"""Tests for facelift.checks: the self-intersection finder and the mesh report."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import igl
+import numpy as np
+import pytest
+import trimesh
+
+from facelift.checks import mesh_checks, self_intersections, triangle_quality
+
+
+def two(P, Q):
+    V = np.vstack([P, Q]).astype(float)
+    return V, np.array([[0, 1, 2], [3, 4, 5]])
+
+
+def test_two_crossing_triangles_give_one_pair():
+    V, F = two([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0.2, 0.2, -1], [0.2, 0.2, 1], [2, 2, 0]])
+    assert self_intersections(V, F).tolist() == [[0, 1]]
+
+
+def test_separate_triangles_give_none():
+    V, F = two([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 0, 1], [1, 0, 1], [0, 1, 1]])
+    assert len(self_intersections(V, F)) == 0
+
+
+def test_coplanar_overlap_and_touching():
+    # coplanar, overlapping
+    V, F = two([[0, 0, 0], [2, 0, 0], [0, 2, 0]], [[0.5, 0.5, 0], [3, 0.5, 0], [0.5, 3, 0]])
+    assert len(self_intersections(V, F)) == 1
+    # coplanar, apart
+    V, F = two([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[2, 2, 0], [3, 2, 0], [2, 3, 0]])
+    assert len(self_intersections(V, F)) == 0
+    # a vertex of one touching the inside of the other (not shared): counts
+    V, F = two([[0, 0, 0], [2, 0, 0], [0, 2, 0]], [[0.5, 0.5, 0], [0.5, 0.5, 1], [1.5, 0.5, 1]])
+    assert len(self_intersections(V, F)) == 1
+
+
+def test_icosphere_has_none_and_a_pushed_vertex_has_some():
+    s = trimesh.creation.icosphere(4)
+    V, F = np.asarray(s.vertices), np.asarray(s.faces)
+    assert len(self_intersections(V, F)) == 0
+    V2 = V.copy()
+    V2[0] *= -1.1  # through the opposite side
+    assert len(self_intersections(V2, F)) > 0
+    # only the faces around vertex 0 and the faces they pierce are involved
+    pairs = self_intersections(V2, F)
+    ring = np.flatnonzero(np.any(F == 0, axis=1))
+    assert np.all(np.isin(pairs, ring).any(axis=1))
+
+
+def test_shared_vertex_rules():
+    # a flat fan around vertex 0: neighbours share a vertex or an edge, nothing crosses
+    a = np.linspace(0, 2 * np.pi, 7)[:-1]
+    V = np.vstack([[0, 0, 0], np.c_[np.cos(a), np.sin(a), np.zeros(6)]])
+    F = np.array([[0, 1 + k, 1 + (k + 1) % 6] for k in range(6)])
+    assert len(self_intersections(V, F)) == 0
+    # two triangles sharing vertex 0, one passing through the other
+    V = np.array([[0, 0, 0], [2, 0, 0], [0, 2, 0], [0.5, 0.5, -1], [0.5, 0.5, 1.0]])
+    F = np.array([[0, 1, 2], [0, 3, 4]])
+    assert len(self_intersections(V, F)) == 1
+    # sharing vertex 0, crossing the plane only away from the other triangle
+    V = np.array([[0, 0, 0], [2, 0, 0], [0, 2, 0], [-1, -1, -1], [-1, -1, 1.0]])
+    assert len(self_intersections(V, F)) == 0
+    # coplanar wedges at a shared vertex that overlap
+    V = np.array([[0, 0, 0], [2, 0, 0], [0, 2, 0], [2, 1, 0], [1, 2, 0.0]])
+    assert len(self_intersections(V, F)) == 1
+
+
+def test_shared_edge_rules():
+    V = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1, 0], [0.5, -1, 0.2], [0.5, 0.8, 0.0]])
+    # proper neighbours (opposite sides of the edge)
+    assert len(self_intersections(V, np.array([[0, 1, 2], [1, 0, 3]]))) == 0
+    # folded flat onto each other
+    assert len(self_intersections(V, np.array([[0, 1, 2], [1, 0, 4]]))) == 1
+    # the same face twice
+    assert len(self_intersections(V, np.array([[0, 1, 2], [2, 0, 1]]))) == 1
+
+
+def test_agrees_with_libigl_pairwise_test():
+    rng = np.random.default_rng(7)
+    mismatches = 0
+    hits = 0
+    for _ in range(400):
+        P = rng.normal(size=(3, 3))
+        Q = rng.normal(size=(3, 3)) + rng.normal(size=3) * 0.5
+        V, F = two(P, Q)
+        mine = len(self_intersections(V, F)) > 0
+        ref = igl.tri_tri_intersection_test_3d(P[[0]], P[[1]], P[[2]], Q[[0]], Q[[1]], Q[[2]])[0]
+        hits += ref
+        mismatches += mine != ref
+    assert hits > 40
+    assert mismatches == 0
+
+
+def test_faces_subset_and_max_pairs():
+    s = trimesh.creation.icosphere(3)
+    V, F = np.asarray(s.vertices).copy(), np.asarray(s.faces)
+    V[0] *= -1.1
+    allp = self_intersections(V, F)
+    ring = np.any(F == 0, axis=1)
+    sub = self_intersections(V, F, faces=ring)
+    assert len(sub) == len(allp)  # every pair involves the ring
+    far = np.flatnonzero(~np.isin(np.arange(len(F)), np.unique(allp)))[:50]
+    assert len(self_intersections(V, F, faces=far)) == 0
+    assert len(self_intersections(V, F, max_pairs=2)) == 2
+
+
+def test_speed_on_a_large_mesh():
+    s = trimesh.creation.icosphere(6)  # 81920 faces
+    V, F = np.asarray(s.vertices), np.asarray(s.faces)
+    self_intersections(V[:100], F[np.all(F < 100, axis=1)])  # compile outside the timing
+    t = time.perf_counter()
+    assert len(self_intersections(V, F)) == 0
+    assert time.perf_counter() - t < 5.0
+
+
+def test_triangle_quality_known_values():
+    V = np.array([[0, 0, 0], [1, 0, 0], [0.5, np.sqrt(3) / 2, 0], [0, 1, 0]])
+    q = triangle_quality(V, np.array([[0, 1, 2], [0, 1, 3]]))
+    assert q["q"][0] == pytest.approx(1.0)
+    assert q["aspect"][0] == pytest.approx(1.0)
+    assert np.degrees(q["min_angle"][0]) == pytest.approx(60.0)
+    assert np.degrees(q["min_angle"][1]) == pytest.approx(45.0)
+    assert np.degrees(q["max_angle"][1]) == pytest.approx(90.0)
+
+
+def test_mesh_checks_sphere_cylinder_torus():
+    s = trimesh.creation.icosphere(3)
+    c = mesh_checks(s.vertices, s.faces)
+    json.dumps(c)
+    assert c["closed"] and c["edge_manifold"] and c["vertex_manifold"] and c["oriented"]
+    assert c["euler_characteristic"] == 2 and c["genus"] == 0 and c["components"] == 1
+    assert c["self_intersections"] == 0 and c["degenerate_faces_area"] == 0 and c["degenerate_faces_angle"] == 0
+    assert c["min_angle_deg"] > 40
+    cyl = trimesh.creation.cylinder(radius=1, height=2, sections=24)
+    F = np.asarray(cyl.faces)
+    # open cylinder: drop the cap faces (those with a vertex on the axis)
+    ax = np.flatnonzero(np.linalg.norm(np.asarray(cyl.vertices)[:, :2], axis=1) < 1e-9)
+    F = F[~np.isin(F, ax).any(axis=1)]
+    c = mesh_checks(cyl.vertices, F)
+    assert not c["closed"] and c["boundary_loops"] == 2 and c["euler_characteristic"] == 0 and c["genus"] is None
+    tor = trimesh.creation.torus(major_radius=1.0, minor_radius=0.3)
+    c = mesh_checks(tor.vertices, tor.faces)
+    assert c["closed"] and c["genus"] == 1 and c["euler_characteristic"] == 0
+    # a flipped face breaks orientation
+    F = np.asarray(s.faces).copy()
+    F[0] = F[0, ::-1]
+    assert not mesh_checks(s.vertices, F)["oriented"]

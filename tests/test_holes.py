@@ -1,0 +1,262 @@
+"""Tests for facelift.holes: hole loops, the minimum-weight triangulation, hole filling, shore adaptation."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+import trimesh
+
+from facelift.bridge import BRIDGE, bridge
+from facelift.checks import mesh_checks, self_intersections, triangle_quality
+from facelift.errors import MeshError, SurgeryError
+from facelift.holes import adapt_shores, fill_holes, hole_loops, refine_and_fair, triangulate_hole
+from facelift.mesh import boundary_loops, face_normals, is_consistently_oriented, is_edge_manifold
+
+from test_bridge import sew_fixture
+
+WEIGHTS = ("equilateral", "liepa")
+
+
+def polygon(n, r=1.0):
+    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return np.c_[r * np.cos(a), r * np.sin(a), np.zeros(n)]
+
+
+def as_disk_ok(T, loop):
+    """T triangulates the polygon ``loop``: L-2 triangles, loop edges once, diagonals twice (opposite)."""
+    L = len(loop)
+    assert T.shape == (L - 2, 3)
+    assert set(np.unique(T)) == set(loop.tolist())
+    assert is_edge_manifold(T) and is_consistently_oriented(T)
+    # the boundary of the patch is the loop, traversed the other way
+    bl = boundary_loops(T)
+    assert len(bl) == 1 and len(bl[0]) == L
+
+
+@pytest.mark.parametrize("weight", WEIGHTS)
+def test_square_gives_two_triangles(weight):
+    V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0.0]])
+    loop = np.arange(4)
+    T = triangulate_hole(V, loop, weight=weight)
+    as_disk_ok(T, loop)
+    # the loop runs counter-clockwise about +z, so the surface is on its left and the patch faces -z
+    assert np.allclose(face_normals(V, T), [0, 0, -1])
+    assert triangle_quality(V, T)["area"].sum() == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("weight", WEIGHTS)
+@pytest.mark.parametrize("n", [5, 12, 40])
+def test_regular_polygon(weight, n):
+    V = polygon(n)
+    loop = np.arange(n)
+    T = triangulate_hole(V, loop, weight=weight)
+    as_disk_ok(T, loop)
+    N = face_normals(V, T)
+    assert np.all(N[:, 2] < -0.999)  # flat, nothing folded
+    area = 0.5 * n * np.sin(2 * np.pi / n)
+    assert triangle_quality(V, T)["area"].sum() == pytest.approx(area)
+
+
+def test_equilateral_beats_liepa_on_flat_collinear_boundaries():
+    # a long rectangle with many collinear boundary vertices: Liepa's area weight
+    # cannot tell a sliver from a good triangle on a flat hole
+    x = np.linspace(0, 10, 11)
+    V = np.vstack([np.c_[x, np.zeros(11), np.zeros(11)], np.c_[x[::-1], np.ones(11), np.zeros(11)]])
+    loop = np.arange(22)
+    qe = triangle_quality(V, triangulate_hole(V, loop, weight="equilateral"))
+    ql = triangle_quality(V, triangulate_hole(V, loop, weight="liepa"))
+    assert qe["min_angle"].min() > np.radians(40)
+    assert qe["q"].mean() >= ql["q"].mean()
+
+
+def test_saddle_loop():
+    # boundary of a square patch of z = x^2 - y^2, sampled 6 points a side
+    t = np.linspace(-1, 1, 7)[:-1]
+    xy = np.vstack([np.c_[t, -np.ones(6)], np.c_[np.ones(6), t], np.c_[-t, np.ones(6)], np.c_[-np.ones(6), -t]])
+    V = np.c_[xy, xy[:, 0] ** 2 - xy[:, 1] ** 2]
+    loop = np.arange(len(V))
+    for weight in WEIGHTS:
+        T = triangulate_hole(V, loop, weight=weight)
+        as_disk_ok(T, loop)
+        assert len(self_intersections(V, T)) == 0
+        # the patch faces -z overall (loop counter-clockwise seen from +z)
+        assert face_normals(V, T, unit=False)[:, 2].sum() < 0
+
+
+def test_forbidden_chords_are_avoided():
+    V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0.0], [0.5, 0.5, 1.0]])
+    loop = np.arange(4)
+    # the diagonal 0-2 would be chosen freely; forbid it
+    forbid = np.zeros((4, 4), bool)
+    forbid[0, 2] = forbid[2, 0] = True
+    T = triangulate_hole(V, loop, forbid=forbid)
+    assert sorted(map(sorted, T.tolist())) == [[0, 1, 3], [1, 2, 3]]
+    # an existing mesh edge 0-2 (through vertex 4, away from the hole) forbids it too
+    F = np.array([[0, 2, 4]])
+    T = triangulate_hole(V, loop, F=F)
+    assert not any({0, 2} <= set(t) for t in T.tolist())
+    # both diagonals taken: no manifold triangulation
+    F = np.array([[0, 2, 4], [1, 4, 3]])
+    with pytest.raises(SurgeryError, match="no triangulation"):
+        triangulate_hole(V, loop, F=F)
+
+
+def test_too_large_hole_is_refused_with_its_size():
+    V = polygon(60)
+    with pytest.raises(SurgeryError, match="60 vertices"):
+        triangulate_hole(V, np.arange(60), max_boundary=50)
+
+
+def test_dp_speed():
+    V = polygon(200) + np.random.default_rng(0).normal(scale=0.01, size=(200, 3))
+    triangulate_hole(V[:10], np.arange(10))  # compile
+    t = time.perf_counter()
+    T = triangulate_hole(V, np.arange(200))
+    assert time.perf_counter() - t < 1.0
+    assert T.shape == (198, 3)
+
+
+def punched_sphere(sub=3, centers=(0, 40, 100, 400), rings=2):
+    s = trimesh.creation.icosphere(sub)
+    V, F = np.asarray(s.vertices), np.asarray(s.faces)
+    rm = np.zeros(len(F), bool)
+    for c in centers:
+        vs = np.array([c])
+        for _ in range(rings):
+            vs = np.unique(F[np.isin(F, vs).any(axis=1)])
+        rm |= np.isin(F, vs[:1]).any(axis=1) | (np.isin(F, vs).sum(axis=1) >= 3)
+    return V, F[~rm]
+
+
+@pytest.mark.parametrize("weight", WEIGHTS)
+@pytest.mark.parametrize("refine", [False, True])
+def test_punched_sphere_is_restored(weight, refine):
+    V, F = punched_sphere()
+    loops = hole_loops(F)
+    assert len(loops) == 4 and mesh_checks(V, F)["euler_characteristic"] == 2 - 4
+    V2, F2, filled = fill_holes(V, F, weight=weight, refine=refine)
+    c = mesh_checks(V2, F2)
+    assert c["closed"] and c["edge_manifold"] and c["vertex_manifold"] and c["oriented"]
+    assert c["euler_characteristic"] == 2 and c["self_intersections"] == 0 and c["degenerate_faces_angle"] == 0
+    assert filled.sum() == len(F2) - (~filled).sum()
+    assert np.array_equal(F2[~filled], F) and np.array_equal(V2[: len(V)], V)
+    q = triangle_quality(V2, F2[filled])
+    if refine:
+        assert len(V2) > len(V)
+        # refinement matches the surrounding density and lies near the sphere
+        assert q["q"].mean() > 0.85
+        assert np.abs(np.linalg.norm(V2[len(V):], axis=1) - 1).max() < 0.02
+    else:
+        assert len(V2) == len(V)
+        assert q["min_angle"].min() > np.radians(10)
+
+
+def test_hole_loops_through_a_bow_tie_vertex():
+    s = trimesh.creation.icosphere(2)
+    V, F = np.asarray(s.vertices), np.asarray(s.faces)
+    # two faces touching only at vertex v
+    v = 0
+    ring = np.flatnonzero(np.any(F == v, axis=1))
+    f0 = ring[0]
+    f1 = next(f for f in ring[1:] if len(set(F[f]) & set(F[f0])) == 1)
+    G = np.delete(F, [f0, f1], axis=0)
+    with pytest.raises(MeshError):
+        boundary_loops(G)
+    loops = hole_loops(G)
+    assert sorted(len(l) for l in loops) == [3, 3]
+    assert all(v in l for l in loops)
+    V2, F2, _ = fill_holes(V, G)
+    c = mesh_checks(V2, F2)
+    assert c["closed"] and c["vertex_manifold"] and c["euler_characteristic"] == 2
+
+
+def test_split_large_holes():
+    # a thin annulus-like hole: a band around the equator, closed into one hole by a bridge strip
+    s = trimesh.creation.icosphere(4)
+    V, F = np.asarray(s.vertices), np.asarray(s.faces)
+    z = V[F].mean(axis=1)[:, 2]
+    x = V[F].mean(axis=1)[:, 0]
+    y = V[F].mean(axis=1)[:, 1]
+    band = (np.abs(z) < 0.12) & ~((x > 0.9) & (np.abs(y) < 0.15))
+    G = F[~band]
+    loops = hole_loops(G)
+    assert len(loops) == 1 and len(loops[0]) > 100
+    V2, F2, filled = fill_holes(V, G, split_above=40)
+    c = mesh_checks(V2, F2)
+    assert c["closed"] and c["edge_manifold"] and c["oriented"] and c["euler_characteristic"] == 2
+    assert c["self_intersections"] == 0
+
+
+def test_refine_and_fair_keeps_the_rest():
+    V, F = punched_sphere(centers=(5,))
+    V1, F1, filled = fill_holes(V, F)
+    V2, F2, patch = refine_and_fair(V1, F1, filled)
+    assert np.array_equal(F2[~patch], F1[~filled])
+    assert np.array_equal(V2[: len(V1)], V1)
+    assert mesh_checks(V2, F2)["closed"]
+
+
+# ---------------------------------------------------------------------- shore adaptation
+
+
+def bridged(**kw):
+    V, F, side, cps = sew_fixture(**kw)
+    FB, _ = bridge(V, F, side, cps)
+    F1 = np.vstack([F, FB])
+    s1 = np.r_[side, np.full(len(FB), BRIDGE, np.int8)]
+    return V, F1, s1, cps
+
+
+def test_adapt_shores_removes_the_step():
+    V, F, side, cps = bridged(step=0.02, gap=0.5)
+    V0 = V.copy()
+    V2, F2, vmap, moved = adapt_shores(V, F, side, cps)
+    assert np.array_equal(V, V0)
+    assert np.array_equal(V2[cps], V[cps]) and np.array_equal(vmap[cps], cps)
+    body = np.unique(F[side == 0])
+    assert not moved[body].any()
+    mask_loop = boundary_loops(F[side == 1])[0]
+    shore = mask_loop[~np.isin(mask_loop, cps)]
+    before = np.linalg.norm(V[shore], axis=1) - 0.1
+    after = np.linalg.norm(V2[shore], axis=1) - 0.1
+    assert np.abs(before).min() > 1.9e-3  # a 2 mm step
+    assert np.abs(after).max() < 0.15e-3  # onto the body sphere (chord sag of the body ~0.1 mm)
+    assert moved[shore].all()
+    # the tangent-plane variant overshoots on a curved body
+    V3, *_ = adapt_shores(V, F, side, cps, surface="plane")
+    assert np.abs(np.linalg.norm(V3[shore], axis=1) - 0.1).max() > np.abs(after).max()
+
+
+def test_adapt_shores_falloff():
+    V, F, side, cps = bridged(step=0.02, gap=0.5)
+    mask_v = np.unique(F[side == 1])
+    mask_loop = boundary_loops(F[side == 1])[0]
+    interior = np.setdiff1d(mask_v, mask_loop)
+    edge = 3.9e-3
+    d_shore = np.min(np.linalg.norm(V[interior][:, None] - V[mask_loop][None], axis=2), axis=1)
+    V2, _, _, moved = adapt_shores(V, F, side, cps, falloff=4.0)
+    disp = np.linalg.norm(V2[interior] - V[interior], axis=1)
+    assert np.all(disp[d_shore > 5 * edge] == 0)  # nothing beyond the falloff band (graph distance >= Euclidean)
+    near = d_shore < 1.2 * edge
+    assert disp[near].min() > 0.5 * np.linalg.norm(V2[mask_loop] - V[mask_loop], axis=1)[~np.isin(mask_loop, cps)].mean() * 0.3
+    # monotone on average: displacement shrinks with distance from the shore
+    bins = np.digitize(d_shore, edge * np.array([1, 2, 3, 4]))
+    means = [disp[bins == b].mean() for b in range(4) if np.any(bins == b)]
+    assert all(a >= b for a, b in zip(means, means[1:]))
+    # hard step: only the shore moves
+    V3, _, _, moved3 = adapt_shores(V, F, side, cps, falloff=0.0)
+    assert not moved3[interior].any()
+
+
+def test_adapt_shores_merges_touching_shores():
+    # overlapping caps (negative gap): several mask-shore vertices land on body vertices
+    V, F, side, cps = bridged(gap=-0.2, n_cp=12)
+    V2, F2, vmap, moved = adapt_shores(V, F, side, cps)
+    merged = np.flatnonzero(vmap != np.arange(len(V)))
+    assert len(merged) > 0
+    assert np.array_equal(V2[merged], V2[vmap[merged]])
+    assert not np.isin(merged, cps).any()
+    assert is_edge_manifold(F2) and is_consistently_oriented(F2)
+    assert not np.isin(F2, merged).any()

@@ -1,0 +1,230 @@
+"""Report figures (offscreen renders) and the self-contained report.html."""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import re
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import trimesh
+from PIL import Image
+
+from facelift.cameras import look_at
+from facelift.mesh import Mesh
+from facelift.report import (VIEWS, _camera, _face_frame_points, _render_colored, build_report, figures,
+                             rebuild_report, write_report)
+from facelift.viewer import KIND_COLORS, error_colormap, hex_to_rgb
+
+UP = np.array([0.0, 0.0, 1.0])
+
+
+def _meshes():
+    s = trimesh.creation.icosphere(subdivisions=3, radius=0.1)
+    V, F = np.asarray(s.vertices), np.asarray(s.faces)
+    before = Mesh(V * 0.97, F)
+    d = np.linalg.norm(V - [0, -0.1, 0], axis=1)
+    after = Mesh(V + (V / 0.1) * 0.02 * np.exp(-(d / 0.03) ** 2)[:, None], F)
+    c = V[F].mean(1)
+    kind = np.zeros(len(F), np.int8)
+    kind[c[:, 1] < -0.05] = 1
+    kind[(c[:, 1] < -0.05) & (np.abs(c[:, 2] + 0.06) < 0.01)] = 2
+    kind[(c[:, 1] < -0.05) & (c[:, 0] > 0.05)] = 3
+    return before, after, kind
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """A small run: figures for two photos and per-mesh error maps, and report.html."""
+    out = tmp_path_factory.mktemp("run")
+    before, after, kind = _meshes()
+    lm = {"nose_tip": after.V[np.argmin(after.V[:, 1])], "eye_l": after.V[np.argmin(np.linalg.norm(after.V - [0.04, -0.09, 0.03], axis=1))]}
+    photos = []
+    from facelift.render import render, save_png
+
+    for name, az in (("cam left", 30.0), ("cam_right", -30.0)):
+        a = np.radians(az)
+        cam = look_at(name, 0.6 * np.array([np.sin(a), -np.cos(a), 0.0]), [0, 0, 0], UP, f=1200, width=640, height=480)
+        rgb, _ = render(after.V, after.F, cam, background=(0.3, 0.3, 0.35))
+        save_png(out / f"photo_{az:+.0f}.png", rgb)
+        uv = {n: tuple(cam.project(x[None])[0]) for n, x in lm.items()}
+        photos.append({"name": name, "image_path": out / f"photo_{az:+.0f}.png", "camera": cam,
+                       "clicked": {n: (u + 1.5, v - 1.0) for n, (u, v) in uv.items()}, "reprojected": uv})
+    err_after = np.where(after.V[:, 1] < 0, 1.0 + 20 * np.abs(after.V[:, 0]), np.nan)
+    err_before = np.where(after.V[:, 1] < 0, 6.0 - 30 * np.abs(after.V[:, 2]), np.nan)
+    figs = figures(out, before=before, after=after, face_kind=kind, up=UP, photos=photos,
+                   error_maps={"input_mm": err_before, "result_mm": err_after})
+    report = {
+        "facelift_report": 1, "case": "/cases/subject <b>7</b>/case.json", "units": "m", "template": "makehuman",
+        "inputs": {"body": {"path": "body.ply", "vertices": before.n_vertices, "faces": before.n_faces},
+                   "cameras": ["cam left", "cam_right"], "clicks": {"cam left": 2, "cam_right": 2}, "points_3d": []},
+        "triangulation": {"views": ["cam left", "cam_right"], "warnings": ["CP eye_l: small ray angle"],
+                          "cps": [{"cp": "nose_tip", "n_views": 2, "angle_deg": 60.0, "rms_px": 1.8,
+                                   "errors_px": {"cam left": 1.8, "cam_right": 1.8}},
+                                  {"cp": "eye_l", "n_views": 1, "angle_deg": 0.0, "rms_px": 7.5,
+                                   "errors_px": {"cam left": 7.5, "cam_right": None}}]},
+        "timings_s": {"triangulate": 0.01, "cut": 0.25, "fill": 0.5, "total": 0.8},
+        "counts": {"bridges": 12, "faces_by_kind": {"body": 900, "mask": 300}},
+        "checks": {"n_vertices": 642, "n_faces": 1280, "closed": True, "boundary_edges": 0, "edge_manifold": True,
+                   "vertex_manifold": True, "oriented": True, "self_intersections": 3, "components": 1,
+                   "euler_characteristic": 2, "genus": 0, "min_angle_deg": 31.2, "valid": False},
+        "cp_status": {"cp": [1, 2]},
+    }
+    html_path = write_report(out, report=report, figures=figs)
+    return SimpleNamespace(out=out, figs=figs, html=html_path, report=report, before=before, after=after, kind=kind)
+
+
+def _png(path) -> np.ndarray:
+    with Image.open(path) as im:
+        assert im.format == "PNG"
+        return np.asarray(im.convert("RGB"), dtype=np.float64)
+
+
+def test_figures_are_written_and_not_trivial(run):
+    names = [f"before_after_{v}" for v in VIEWS] + ["photo_cam_left", "photo_cam_right", "error_heatmap"]
+    assert list(run.figs) == names
+    for k, p in run.figs.items():
+        assert p.parent == run.out and p.name == f"fig_{k}.png"
+        assert p.stat().st_size > 20_000, k
+        img = _png(p)
+        assert img.shape[0] > 300 and img.shape[1] > 600, (k, img.shape)
+        assert img.std(axis=(0, 1)).mean() > 15, k  # not a blank page
+        assert len(np.unique(img.reshape(-1, 3)[::7], axis=0)) > 500, k  # shaded renders, not flat fills
+    assert not list(run.out.glob(".*tmp*")), "temporary files left"
+
+
+def _fraction_near(img, hexcolor, tol=0.05):
+    """Fraction of pixels whose chromaticity is within ``tol`` of ``hexcolor``'s (shading-invariant)."""
+    c = hex_to_rgb(hexcolor)
+    px = img.reshape(-1, 3)
+    px = px[(px.sum(1) > 60) & (px.min(1) < 245)]  # neither black text nor the white page
+    chrom = px / px.sum(1, keepdims=True)
+    return float((np.abs(chrom - c / c.sum()).sum(1) < tol).mean())
+
+
+def test_region_colours_in_before_after(run):
+    img = _png(run.figs["before_after_front"])
+    assert _fraction_near(img, KIND_COLORS[1]) > 0.02  # the mask
+    assert _fraction_near(img, KIND_COLORS[2], 0.04) > 0.001  # a bridge band
+    # the input body is grey: no mask colour in the left quarter (its shaded panel)
+    left = img[:, : img.shape[1] // 4]
+    assert _fraction_near(left, KIND_COLORS[1]) < 0.002
+
+
+def test_heatmap_uses_the_error_colours(run):
+    """Most coloured (non-grey) pixels have the chromaticity of some error-map colour."""
+    img = _png(run.figs["error_heatmap"]).reshape(-1, 3)
+    px = img[(img.sum(1) > 90) & (img.max(1) - img.min(1) > 40)][::5]  # saturated pixels
+    assert len(px) > 5000  # a good part of the picture is coloured
+    lut = error_colormap(256)
+    chrom = px / px.sum(1, keepdims=True)
+    lchrom = lut / lut.sum(1, keepdims=True)
+    d = np.abs(chrom[:, None, :] - lchrom[None, :, :]).sum(-1).min(1)
+    assert np.mean(d < 0.04) > 0.9
+
+
+def test_composited_colours_follow_faces_with_an_exact_camera(run):
+    """A mask face seen head-on gets the mask colour at its projected pixel; silhouettes match the grey render."""
+    from facelift.render import render
+
+    after, kind = run.after, run.kind
+    cam = _camera(_face_frame_points(after, kind, UP, np.array([0, -1.0, 0])), view="front", up=UP,
+                  front=np.array([0, -1.0, 0]), size=(200, 200))
+    rgb = _render_colored(after.V, after.F, cam, face_rgb=np.array([hex_to_rgb(c) for c in KIND_COLORS])[kind])
+    grey, depth = render(after.V, after.F, cam)
+    hit = np.isfinite(depth).reshape(200, 2, 200, 2).any(axis=(1, 3))
+    nonwhite = (rgb < 250).any(-1)
+    assert np.mean(hit != nonwhite) < 0.01
+    # the mask face whose centroid is closest to the camera axis
+    c = after.V[after.F].mean(1)
+    cand = np.flatnonzero(kind == 1)
+    f = cand[np.argmin(np.linalg.norm(c[cand][:, [0, 2]], axis=1))]
+    u, v = np.round(cam.project(c[f][None])[0] / 2).astype(int)
+    px = rgb[v, u].astype(float)
+    want = hex_to_rgb(KIND_COLORS[1])
+    assert np.abs(px / px.sum() - want / want.sum()).sum() < 0.03
+
+
+def test_report_is_self_contained(run):
+    text = run.html.read_text()
+    assert not re.search(r"""(src|href)\s*=\s*["']?\s*(https?:)?//""", text, re.I), "external URL"
+    assert "http://" not in text and "https://" not in text
+    assert "<script" not in text.lower()
+    assert "@import" not in text and "url(" not in text
+    imgs = re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', text)
+    assert len(imgs) == len(run.figs)
+    for b in imgs:
+        with Image.open(io.BytesIO(base64.b64decode(b))) as im:
+            assert im.format == "PNG" and im.size[0] > 300
+    # relative links only (the PNG files and the viewer beside the report)
+    for href in re.findall(r'href="([^"]+)"', text):
+        assert href.startswith(("#", "fig_", "viewer.html", "data:")), href
+
+
+def test_report_tables_and_checks(run):
+    text = run.html.read_text()
+    for sid in ("result", "accuracy", "cps", "inputs", "stages", "checks"):
+        assert f"id='{sid}'" in text, sid
+    assert text.count("<table") >= 6
+    # the failed check is marked, the passed ones too
+    assert re.search(r'<tr class="fail"><td>self intersections</td><td class="num">3</td>', text)
+    assert text.count('<tr class="pass">') == 6
+    assert "INVALID" in text
+    # reprojection table: rows per CP, a column per view, colour classes, a missing view as a dash
+    q = "[\"']"
+    assert re.search(f"<th class={q}num{q}>cam left</th>", text) and re.search(f"<th class={q}num{q}>cam_right</th>", text)
+    assert re.search(f"<td>eye_l</td>.*?class={q}num poor{q}>7.50<.*?>–</td>", text, re.S)
+    assert re.search(f"class={q}num good{q}>1.80<", text)
+    assert "small ray angle" in text
+    # timings with their share
+    assert re.search(f"<td>fill</td><td class={q}num{q}>0.500</td><td class={q}num{q}>62.5%</td>", text)
+    # the case name is escaped
+    assert "subject &lt;b&gt;7&lt;/b&gt;" in text and "<b>7</b>" not in text
+    assert "cp_status" in text  # unknown keys land under "More details"
+
+
+def test_report_written_atomically_and_rewritten(run, tmp_path):
+    p = write_report(tmp_path, report={"checks": {"closed": True, "valid": True}}, figures={})
+    assert p == tmp_path / "report.html"
+    assert [q.name for q in tmp_path.iterdir()] == ["report.html"]
+    t = p.read_text()
+    assert "valid" in t and "INVALID" not in t and "1/1 checks passed" in t
+
+
+def test_rebuild_report_adds_the_evaluation(run, tmp_path):
+    import shutil
+
+    for p in run.figs.values():
+        shutil.copy(p, tmp_path / p.name)
+    (tmp_path / "report.json").write_text(json.dumps(run.report))
+    (tmp_path / "eval.json").write_text(json.dumps({"input": {"mean_mm": 4.5, "median_mm": 4.0, "p95_mm": 8.0, "max_mm": 9.0},
+                                                    "result": {"mean_mm": 1.25, "median_mm": 1.0, "p95_mm": 2.5, "max_mm": 3.0},
+                                                    "samples": 5000, "ratio_mean": 0.28}))
+    text = rebuild_report(tmp_path).read_text()
+    assert "1.25 mm" in text  # the summary card
+    assert re.search("<td>result</td><td class=[\"']num[\"']>1.25</td>", text)
+    assert text.index("fig_before_after_front") < text.index("fig_before_after_threequarter") < text.index("fig_before_after_side")
+    assert len(re.findall(r'src="data:image/png', text)) == len(run.figs)
+
+
+def test_build_report_from_a_pipeline_result(tmp_path):
+    before, after, kind = _meshes()
+    cam = look_at("front", [0, -0.6, 0.0], [0, 0, 0], UP, f=1000, width=400, height=300)
+    nose = int(np.argmin(after.V[:, 1]))
+    case = SimpleNamespace(body=before, cameras={"front": cam}, points_2d={"front": {"nose_tip": (200.0, 150.0)}},
+                           points_3d={}, up=None, dir=tmp_path)
+    tri = SimpleNamespace(names=("nose_tip",), X=np.array([after.V[nose]]))
+    res = SimpleNamespace(mesh=after, face_kind=kind, landmarks={"nose_tip": nose}, case=case, triangulation=tri,
+                          report={"case": str(tmp_path / "subj" / "case.json"), "place": {"up": [0, 0, 1]},
+                                  "checks": {"closed": True, "valid": True}})
+    out = build_report(tmp_path, res)
+    assert out["report"] == "report.html" and out["viewer"] == "viewer.html"
+    assert out["photo_front"] == "fig_photo_front.png"  # no image file: drawn on a blank canvas
+    for name in out.values():
+        assert (tmp_path / name).is_file(), name
+    json.dumps(out)
+    assert "nose_tip" in (tmp_path / "viewer.html").read_text()
