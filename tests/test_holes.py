@@ -118,15 +118,16 @@ def test_dp_speed():
     assert T.shape == (198, 3)
 
 
-def punched_sphere(sub=3, centers=(0, 40, 100, 400), rings=2):
+def punched_sphere(sub=3, directions=((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, 0, 1)), rings=2):
+    """Icosphere minus the faces within ``rings`` rings of the vertices nearest to ``directions``."""
     s = trimesh.creation.icosphere(sub)
     V, F = np.asarray(s.vertices), np.asarray(s.faces)
     rm = np.zeros(len(F), bool)
-    for c in centers:
-        vs = np.array([c])
-        for _ in range(rings):
+    for d in directions:
+        vs = np.array([int(np.argmax(V @ np.asarray(d, float)))])
+        for _ in range(rings - 1):
             vs = np.unique(F[np.isin(F, vs).any(axis=1)])
-        rm |= np.isin(F, vs[:1]).any(axis=1) | (np.isin(F, vs).sum(axis=1) >= 3)
+        rm |= np.isin(F, vs).any(axis=1)
     return V, F[~rm]
 
 
@@ -172,7 +173,29 @@ def test_hole_loops_through_a_bow_tie_vertex():
     assert c["closed"] and c["vertex_manifold"] and c["euler_characteristic"] == 2
 
 
-def test_split_large_holes():
+def test_hole_loops_with_three_fans_at_a_vertex():
+    s = trimesh.creation.icosphere(2)
+    V, F = np.asarray(s.vertices), np.asarray(s.faces)
+    deg = np.bincount(F.ravel())
+    v = int(np.flatnonzero(deg == 6)[0])
+    ring = np.flatnonzero(np.any(F == v, axis=1))
+    # order the ring faces around v, then drop every second one
+    order = [ring[0]]
+    while len(order) < 6:
+        f = order[-1]
+        a = F[f][(list(F[f]).index(v) + 2) % 3]  # the vertex before v in f
+        order.append(next(g for g in ring if g not in order and F[g][(list(F[g]).index(v) + 1) % 3] == a))
+    G = np.delete(F, order[::2], axis=0)
+    with pytest.raises(MeshError, match="pass V"):
+        hole_loops(G)
+    loops = hole_loops(G, V=V)
+    assert sorted(len(l) for l in loops) == [3, 3, 3]
+    V2, F2, _ = fill_holes(V, G)
+    c = mesh_checks(V2, F2)
+    assert c["closed"] and c["vertex_manifold"] and c["euler_characteristic"] == 2
+
+
+def test_split_large_holes(caplog):
     # a thin annulus-like hole: a band around the equator, closed into one hole by a bridge strip
     s = trimesh.creation.icosphere(4)
     V, F = np.asarray(s.vertices), np.asarray(s.faces)
@@ -183,14 +206,16 @@ def test_split_large_holes():
     G = F[~band]
     loops = hole_loops(G)
     assert len(loops) == 1 and len(loops[0]) > 100
-    V2, F2, filled = fill_holes(V, G, split_above=40)
+    with caplog.at_level("INFO", logger="facelift.holes"):
+        V2, F2, filled = fill_holes(V, G, split_above=40)
+    assert "split into" in caplog.text
     c = mesh_checks(V2, F2)
     assert c["closed"] and c["edge_manifold"] and c["oriented"] and c["euler_characteristic"] == 2
     assert c["self_intersections"] == 0
 
 
 def test_refine_and_fair_keeps_the_rest():
-    V, F = punched_sphere(centers=(5,))
+    V, F = punched_sphere(directions=((0, 0, 1),))
     V1, F1, filled = fill_holes(V, F)
     V2, F2, patch = refine_and_fair(V1, F1, filled)
     assert np.array_equal(F2[~patch], F1[~filled])
@@ -240,7 +265,8 @@ def test_adapt_shores_falloff():
     disp = np.linalg.norm(V2[interior] - V[interior], axis=1)
     assert np.all(disp[d_shore > 5 * edge] == 0)  # nothing beyond the falloff band (graph distance >= Euclidean)
     near = d_shore < 1.2 * edge
-    assert disp[near].min() > 0.5 * np.linalg.norm(V2[mask_loop] - V[mask_loop], axis=1)[~np.isin(mask_loop, cps)].mean() * 0.3
+    shore_move = np.linalg.norm(V2[mask_loop] - V[mask_loop], axis=1)[~np.isin(mask_loop, cps)].mean()
+    assert disp[near].min() > 0.2 * shore_move
     # monotone on average: displacement shrinks with distance from the shore
     bins = np.digitize(d_shore, edge * np.array([1, 2, 3, 4]))
     means = [disp[bins == b].mean() for b in range(4) if np.any(bins == b)]

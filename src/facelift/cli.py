@@ -50,7 +50,7 @@ def cmd_run(args) -> int:
 
     t0 = time.perf_counter()
     case = load_case(args.case)
-    res = run(case, hole_weight=args.hole_weight, refine_holes=args.refine_holes,
+    res = run(case, deform=args.deform, hole_weight=args.hole_weight, refine_holes=args.refine_holes,
               progress=Progress(quiet=args.quiet, verbose=args.verbose))
     out = save_result(res, args.output, formats=args.format or [], report=not args.no_report)
     if not args.quiet:
@@ -172,6 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("-o", "--output", required=True, help="output folder (replaced atomically)")
     r.add_argument("--format", action="append", choices=["obj", "glb"], help="also write result.obj / result.glb (repeatable)")
     r.add_argument("--no-report", action="store_true", help="skip report.html, figures and viewer.html")
+    r.add_argument("--deform", choices=["pyramids", "tps", "nricp"], default="pyramids",
+                   help="how the template is reshaped: the paper's pyramids (default) or an alternative for comparison")
     r.add_argument("--hole-weight", choices=["equilateral", "liepa"], default="equilateral", help="hole triangulation weight (default: %(default)s)")
     r.add_argument("--refine-holes", action="store_true", help="refine and fair the hole patches (Liepa 2003)")
     r.add_argument("-q", "--quiet", action="store_true")

@@ -109,18 +109,22 @@ def person_cps(case, tri) -> np.ndarray:
     return X
 
 
-def run(case, *, hole_weight: str = "equilateral", refine_holes: bool = False,
+def run(case, *, deform: str = "pyramids", hole_weight: str = "equilateral", refine_holes: bool = False,
         max_subdivision_levels: int = 3, check_intersections: bool = True, progress=None) -> Result:
     """Run the whole face-lift surgery on a case.
 
     Parameters
     ----------
     case : :class:`facelift.io.case.Case` or a path to a case file
+    deform : how the mask is reshaped: ``"pyramids"`` (the paper, III-B), or
+        the alternatives ``"tps"`` and ``"nricp"`` of :mod:`facelift.deform`
+        run through the same surgery
     hole_weight : ``"equilateral"`` (the paper's criterion) or ``"liepa"``
     refine_holes : refine and fair hole patches (Liepa 2003)
     progress : optional callable ``(stage, "start"|"end", seconds)``
     """
     from . import bridge as bridge_mod
+    from . import deform as deform_mod
     from . import holes, pyramids, subdivide, surgery
     from .checks import mesh_checks
     from .io.case import load_case
@@ -168,10 +172,19 @@ def run(case, *, hole_weight: str = "equilateral", refine_holes: bool = False,
         bases_dst = cp_final[T.pyramids]
         t_used = np.unique(T.mesh.F[t_keep])
         TV_new = np.array(T.mesh.V, dtype=float, copy=True)
-        TV_new[t_used], _inside = pyramids.transform_points(T.mesh.V[t_used], B_src, bases_src, B_dst, bases_dst,
-                                                            extend=True)
-        if not _inside.all():
-            raise SurgeryError(f"template '{T.name}': {int((~_inside).sum())} mask vertices lie behind the barycenter")
+        if deform == "pyramids":
+            TV_new[t_used], inside = deform_mod.pyramid_warp(T.mesh.V[t_used], B_src, bases_src, B_dst, bases_dst)
+            if not inside.all():
+                raise SurgeryError(f"template '{T.name}': {int((~inside).sum())} mask vertices lie behind the barycenter")
+        elif deform == "tps":
+            TV_new[t_used] = deform_mod.tps_warp(T.mesh.V[t_used], np.vstack([tcp, B_src]), np.vstack([cp_final, B_dst]))
+        elif deform == "nricp":
+            local = np.searchsorted(t_used, T.mesh.F[t_keep])
+            TV_new[t_used] = deform_mod.nricp_warp(
+                T.mesh.V[t_used], local, np.vstack([tcp, B_src]), np.vstack([cp_final, B_dst]),
+                np.searchsorted(t_used, T.cp_vertex), V1, F1[head1])
+        else:
+            raise ValueError(f"unknown deform {deform!r} (one of {deform_mod.DEFORMERS})")
 
     with timer.stage("cut"):
         b_inside, b_keep = surgery.body_cut(V1, F1, head1, B_dst, bases_dst)
@@ -240,6 +253,7 @@ def run(case, *, hole_weight: str = "equilateral", refine_holes: bool = False,
             "points_3d": sorted(case.points_3d),
         },
         "triangulation": {"views": list(tri.views), "cps": tri.table(), "warnings": list(tri.warnings)},
+        "deform": deform,
         "place": {"scale": float(s), "up": up.tolist(), "target_edge_m": float(target_edge),
                   "barycenter": B_dst.tolist()},
         "counts": {

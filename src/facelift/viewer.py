@@ -353,7 +353,8 @@ kbd { font: 11px ui-monospace, monospace; border:1px solid var(--line); border-b
 #colorbar .ticks { position:relative; width:34px; font-size:12px; }
 #colorbar .ticks span { position:absolute; left:0; transform:translateY(-50%); white-space:nowrap; }
 #colorbar .cbtitle { writing-mode:vertical-rl; transform:rotate(180deg); font-size:12px; color:var(--muted); text-align:center; }
-#hint { right:14px; bottom:10px; color:var(--muted); font-size:12px; text-align:right; }
+#hint { right:12px; bottom:10px; color:var(--muted); font-size:12px; text-align:right; background:rgba(255,255,255,.72);
+  border-radius:6px; padding:3px 8px; }
 #tip { display:none; background:#fff; border:1px solid #e8384f; border-radius:6px; padding:4px 8px; font-size:13px;
   box-shadow:0 2px 8px rgba(0,0,0,.15); white-space:nowrap; z-index:5; }
 #tip.surface { border-color:var(--line); }
