@@ -6,7 +6,6 @@ import base64
 import io
 import json
 import re
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -228,3 +227,26 @@ def test_build_report_from_a_pipeline_result(tmp_path):
         assert (tmp_path / name).is_file(), name
     json.dumps(out)
     assert "nose_tip" in (tmp_path / "viewer.html").read_text()
+
+
+def test_minimal_figures_and_ground_truth_heatmap(tmp_path):
+    """No input body, no regions, no photos; heat maps on the ground-truth surface (facelift eval's form)."""
+    from facelift.report import error_heatmap_figure
+
+    _, after, _ = _meshes()
+    figs = figures(tmp_path, before=None, after=after, up=UP)
+    assert list(figs) == [f"before_after_{v}" for v in VIEWS]
+    img = _png(figs["before_after_front"])
+    assert img.shape[1] < 1000  # two panels (shaded, wireframe) instead of four
+    gt = Mesh(after.V * 1.01, after.F)
+    idx = np.flatnonzero(gt.V[:, 1] < -0.03)
+    p = error_heatmap_figure(tmp_path / "heat.png", gt=gt, up=UP,
+                             maps={"vertices": idx, "input_mm": np.full(len(idx), 5.0), "result_mm": np.linspace(0, 2, len(idx))})
+    img = _png(p)
+    # left panel (input body, 5 mm everywhere) is one colour; right panel varies
+    h, w, _ = img.shape
+    left, right = img[h // 8: h // 2, : w // 2 - 60], img[h // 8: h // 2, w // 2: w - 160]
+    sat = lambda a: a[(a.max(-1) - a.min(-1)) > 40]
+    assert len(sat(left)) > 2000 and len(sat(right)) > 2000
+    chrom = lambda a: a / a.sum(-1, keepdims=True)
+    assert chrom(sat(left)).std(0).mean() < 0.5 * chrom(sat(right)).std(0).mean()

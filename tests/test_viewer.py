@@ -21,7 +21,8 @@ import trimesh
 
 from facelift.errors import InputError
 from facelift.mesh import Mesh
-from facelift.viewer import (KIND_COLORS, error_range, error_ticks, open_viewer, viewer_payload,
+from facelift.viewer import CHROMIUM_FLAGS as VIEWER_FLAGS
+from facelift.viewer import (KIND_COLORS, error_range, error_ticks, open_viewer, screenshot, viewer_payload,
                              write_viewer)
 
 CP_NAMES = ("nose_tip", "eye_l_outer", "eye_r_outer", "mouth_l")
@@ -203,8 +204,7 @@ def test_rebuild_viewer_adds_error_maps(fx, tmp_path):
 
 # ---------------------------------------------------------------- the page in headless Chromium
 
-CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                  "--disable-component-update", "--disable-sync", "--no-first-run",
+CHROMIUM_FLAGS = [*VIEWER_FLAGS,
                   "--proxy-server=127.0.0.1:9",  # no network: any request fails loudly
                   "--window-size=1000,720", "--force-device-scale-factor=1"]
 
@@ -388,3 +388,37 @@ def test_minimal_viewer(browser, bare_html):
     assert base.std(axis=(0, 1)).mean() > 5
     wire = _click(browser, "btn-wire")
     assert np.abs(wire - base).mean() > 1.0
+
+
+def test_orbit_and_zoom_with_the_mouse(browser, viewer_html):
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.actions.wheel_input import ScrollOrigin
+
+    _open(browser, viewer_html)
+    canvas = browser.find_element("id", "gl")
+    cam0 = browser.execute_script("return Object.assign({}, window.faceliftViewer.camera())")
+    base = _canvas_image(browser)
+    f = _frame(browser)
+    ActionChains(browser).move_to_element(canvas).click_and_hold().move_by_offset(60, 0).move_by_offset(60, 20).release().perform()
+    f = _settle(browser, f)
+    cam1 = browser.execute_script("return Object.assign({}, window.faceliftViewer.camera())")
+    assert cam1["az"] < cam0["az"] - 0.5 and cam1["el"] > cam0["el"]  # dragging right turns the model to the right
+    assert np.abs(_canvas_image(browser) - base).mean() > 1.0
+    ActionChains(browser).scroll_from_origin(ScrollOrigin.from_element(canvas), 0, 300).perform()
+    _settle(browser, f)
+    cam2 = browser.execute_script("return Object.assign({}, window.faceliftViewer.camera())")
+    assert cam2["dist"] > 1.3 * cam1["dist"]  # wheel down zooms out
+    assert not _severe(browser.get_log("browser"))
+
+
+def test_screenshot_helper(browser, viewer_html, tmp_path):
+    """facelift.viewer.screenshot: the window's inner size and the applied state."""
+    from PIL import Image
+
+    p = screenshot(viewer_html, tmp_path / "shot.png", size=(900, 600), state={"wire": True}, hover="nose_tip")
+    with Image.open(p) as im:
+        assert im.size == (900, 600)
+        a = np.asarray(im.convert("RGB"), dtype=np.float64)
+    assert a.std(axis=(0, 1)).mean() > 10
+    # the wireframe is on: many dark edge pixels on the mesh
+    assert (a.max(-1) < 70).mean() > 0.006  # 0.019 with, 0.002 without (measured)

@@ -514,14 +514,19 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, split_angle
 
     nfm = _shore_faces_normals(V, Fm, mask_loop)
     min_angle = np.radians(min_angle_deg)
-    # orientation sanity check: body positions of the nearest edges must run backwards
-    if len(order_idx) >= 3:
-        nb_pos = np.array([pos_b[c] if on_b[i] else int(np.argmin(_point_segment(V[c][None], V[body_loop], V[np.roll(body_loop, -1)])[0][0]))
-                           for i, c in zip(order_idx, cps[order_idx])])
-        fwd = np.sum(np.diff(np.r_[nb_pos, nb_pos[:1]]) % Lb > Lb // 2)
-        bwd = np.sum(np.diff(np.r_[nb_pos, nb_pos[:1]]) % Lb < Lb // 2)
-        if bwd > fwd + 1 and len(order_idx) >= 4:
-            raise SurgeryError("the body shore runs the same way as the mask shore: body and mask orientations disagree")
+    # orientation sanity check: going around the mask shore, the nearest body-shore
+    # edges must run backwards along the body loop
+    if len(order_idx) >= 4:
+        A, B = V[body_loop], V[np.roll(body_loop, -1)]
+        nearest = np.argmin(_point_segment(V[cps[order_idx]], A, B)[0], axis=1)
+        steps = np.diff(np.r_[nearest, nearest[:1]]) % Lb
+        n_forward = int(np.sum((steps > 0) & (steps < Lb // 2)))
+        n_backward = int(np.sum(steps > Lb // 2))
+        if n_forward > n_backward + 1:
+            raise SurgeryError(
+                "the body shore runs the same way as the mask shore around the gap: "
+                "the body and mask faces are not oriented alike (both must be CCW seen from outside)"
+            )
     banned_b: set[int] = set()
     banned_m: set[int] = set()
     stats = {}

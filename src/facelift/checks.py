@@ -26,7 +26,6 @@ from .mesh import (
     connected_components,
     edge_face_counts,
     euler_characteristic,
-    face_areas,
     is_consistently_oriented,
     non_manifold_vertices,
 )
@@ -543,14 +542,6 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
         if ncell.sum() <= 64 * m:
             break
         h *= 2.0
-    rows = _cells_of_boxes(ilo, ihi)
-    dims = rows[:, 1:].max(axis=0) + 1
-    key = (rows[:, 1] * dims[1] + rows[:, 2]) * dims[2] + rows[:, 3]
-    order_idx = np.argsort(key, kind="stable")
-    key_s = key[order_idx]
-    order = rows[order_idx, 0]
-    ukeys, starts, counts = np.unique(key_s, return_index=True, return_counts=True)
-    ijk = rows[order_idx[starts], 1:]
     if faces is None:
         subset = np.zeros(0, dtype=np.bool_)
     else:
@@ -562,6 +553,19 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
             subset[faces.astype(np.int64)] = True
         if not subset.any():
             return np.zeros((0, 2), np.int64)
+    rows = _cells_of_boxes(ilo, ihi)
+    dims = rows[:, 1:].max(axis=0) + 1
+    key = (rows[:, 1] * dims[1] + rows[:, 2]) * dims[2] + rows[:, 3]
+    if len(subset):
+        # only the cells that hold a face of the subset matter
+        hot = np.unique(key[subset[rows[:, 0]]])
+        keep = np.isin(key, hot)
+        rows, key = rows[keep], key[keep]
+    order_idx = np.argsort(key, kind="stable")
+    key_s = key[order_idx]
+    order = rows[order_idx, 0]
+    ukeys, starts, counts = np.unique(key_s, return_index=True, return_counts=True)
+    ijk = rows[order_idx[starts], 1:]
     cap = 1024 if max_pairs is None else int(max_pairs)
     while True:
         out, n_found = _grid_pairs(

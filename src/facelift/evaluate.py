@@ -139,11 +139,25 @@ def evaluate_run(outdir, ground_truth, *, write: bool = True) -> dict:
     out = face_errors(case.template, gt, result, case.body, cameras=cams)
     maps = out.pop("_maps")
     if write:
-        atomic_write_json(outdir / "eval.json", out)
-        try:
-            from .report import error_heatmap_figure
+        from .report import error_heatmap_figure, rebuild_report
+        from .viewer import rebuild_viewer
 
-            error_heatmap_figure(outdir / "fig_error_heatmap.png", gt=gt, maps=maps, up=case.up)
-        except ImportError:
-            pass
+        up = rep.get("place", {}).get("up")
+        atomic_write_json(outdir / "eval.json", out)
+        error_heatmap_figure(outdir / "fig_error_heatmap.png", gt=gt, maps=maps, up=up)
+        region = true_face_region(case.template, gt.V, gt.F)
+        err_after = _vertex_errors(result.V, gt, region)
+        err_before = _vertex_errors(case.body.V, gt, region)
+        rebuild_viewer(outdir, error_after=err_after, error_before=err_before)
+        rebuild_report(outdir)
     return out
+
+
+def _vertex_errors(P, gt: Mesh, region: np.ndarray, *, radius: float = 0.01) -> np.ndarray:
+    """(n,) mm distance from each point to the true surface; NaN away from the true face region."""
+    import trimesh
+
+    _, d, tri = trimesh.proximity.closest_point(gt.to_trimesh(), np.asarray(P, float))
+    err = d * 1000.0
+    err[~region[tri] | (d > radius * 5)] = np.nan
+    return err

@@ -44,7 +44,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 #: Default largest hole boundary (vertices) that :func:`triangulate_hole` accepts.
-MAX_HOLE_BOUNDARY = 1000
+MAX_HOLE_BOUNDARY = 800
 
 BODY, MASK, BRIDGE, FILL = 0, 1, 2, 3
 
@@ -137,7 +137,6 @@ def hole_loops(F, *, V=None) -> list[np.ndarray]:
     for i, v in enumerate(out_v.tolist()):
         by_vertex.setdefault(v, []).append(i)
     nxt = np.full(len(bnd), -1, np.int64)
-    multi = {v: lst for v, lst in by_vertex.items() if len(lst) > 1}
     vn = None
     for i in range(len(bnd)):
         v = int(in_v[i])
@@ -178,7 +177,6 @@ def hole_loops(F, *, V=None) -> list[np.ndarray]:
             if best_da is None or da < best_da:
                 best, best_da = o, da
         nxt[i] = best
-    del multi
     if len(np.unique(nxt)) != len(nxt):
         raise MeshError("boundary loops are ambiguous (a boundary vertex is entered twice through one fan)")
     seen = np.zeros(len(bnd), bool)
@@ -221,12 +219,13 @@ def _tri_normal_area(a, b, c):
 
 @nb.njit(cache=True)
 def _angle_between(ax, ay, az, bx, by, bz):
+    """``1 - cos`` of the angle between two unit normals: in [0, 2], increasing with the angle."""
     d = ax * bx + ay * by + az * bz
     if d > 1.0:
         d = 1.0
     if d < -1.0:
         d = -1.0
-    return math.acos(d)
+    return 1.0 - d
 
 
 @nb.njit(cache=True)
@@ -244,18 +243,25 @@ def _mwt_dp(P, ON, has_on, forbid, mode, fold_angle):
     """Liepa's dynamic programme over a polygon P[0..n-1] (edges i -> i+1 and n-1 -> 0).
 
     Output orientation of DP triple (i, m, j), i < m < j, is (j, m, i).
-    mode 0: weight (max(1 - q) [+ fold penalty], sum(1 - q)); mode 1: (max dihedral, sum area).
+    mode 0: weight (max(1 - q) [+ fold penalty], sum of the same); mode 1: (max dihedral, sum area).
+    Dihedral angles are compared through ``1 - cos`` (same order, no arccos);
+    ``fold_angle`` is passed as ``1 - cos(fold angle)``.
     Returns lam (n, n) (-1 where unsolved) and the two weights of the root.
     """
     n = P.shape[0]
     INF = 1e300
     K1 = np.full((n, n), INF)
     K2 = np.full((n, n), INF)
+    K1T = np.full((n, n), INF)  # transposed copies: K1T[j, m] = K1[m, j], so the inner loop reads rows
+    K2T = np.full((n, n), INF)
     lam = np.full((n, n), -1, np.int64)
     NT = np.zeros((n, n, 3))  # normal of the chosen triangle on chord (i, j)
+    NTT = np.zeros((n, n, 3))  # NTT[j, i] = NT[i, j]
     for i in range(n - 1):
         K1[i, i + 1] = 0.0
         K2[i, i + 1] = 0.0
+        K1T[i + 1, i] = 0.0
+        K2T[i + 1, i] = 0.0
     for gap in range(2, n):
         for i in range(0, n - gap):
             j = i + gap
@@ -269,11 +275,11 @@ def _mwt_dp(P, ON, has_on, forbid, mode, fold_angle):
             bny = 0.0
             bnz = 0.0
             for m in range(i + 1, j):
-                if K1[i, m] >= INF or K1[m, j] >= INF:
+                if K1[i, m] >= INF or K1T[j, m] >= INF:
                     continue
                 nx, ny, nz, area = _tri_normal_area(P[j], P[m], P[i])
                 if area == 0.0:
-                    ang = math.pi
+                    ang = 2.0  # 1 - cos(pi)
                 else:
                     ang = 0.0
                     # neighbour across (i, m)
@@ -287,19 +293,19 @@ def _mwt_dp(P, ON, has_on, forbid, mode, fold_angle):
                         if has_on[m]:
                             ang = max(ang, _angle_between(nx, ny, nz, ON[m, 0], ON[m, 1], ON[m, 2]))
                     else:
-                        ang = max(ang, _angle_between(nx, ny, nz, NT[m, j, 0], NT[m, j, 1], NT[m, j, 2]))
+                        ang = max(ang, _angle_between(nx, ny, nz, NTT[j, m, 0], NTT[j, m, 1], NTT[j, m, 2]))
                     if root and has_on[n - 1]:
                         ang = max(ang, _angle_between(nx, ny, nz, ON[n - 1, 0], ON[n - 1, 1], ON[n - 1, 2]))
                 if mode == 1:
-                    w1 = max(max(K1[i, m], K1[m, j]), ang)
-                    w2 = K2[i, m] + K2[m, j] + area
+                    w1 = max(max(K1[i, m], K1T[j, m]), ang)
+                    w2 = K2[i, m] + K2T[j, m] + area
                 else:
                     q = _quality(P[i], P[m], P[j], area)
                     t = 1.0 - q
                     if ang > fold_angle:
                         t = 2.0 + ang  # worse than any unfolded triangle; smaller folds preferred
-                    w1 = max(max(K1[i, m], K1[m, j]), t)
-                    w2 = K2[i, m] + K2[m, j] + t
+                    w1 = max(max(K1[i, m], K1T[j, m]), t)
+                    w2 = K2[i, m] + K2T[j, m] + t
                 if w1 < b1 - 1e-12 or (w1 <= b1 + 1e-12 and w2 < b2):
                     b1 = w1
                     b2 = w2
@@ -310,10 +316,15 @@ def _mwt_dp(P, ON, has_on, forbid, mode, fold_angle):
             if bm >= 0:
                 K1[i, j] = b1
                 K2[i, j] = b2
+                K1T[j, i] = b1
+                K2T[j, i] = b2
                 lam[i, j] = bm
                 NT[i, j, 0] = bnx
                 NT[i, j, 1] = bny
                 NT[i, j, 2] = bnz
+                NTT[j, i, 0] = bnx
+                NTT[j, i, 1] = bny
+                NTT[j, i, 2] = bnz
     return lam, K1[0, n - 1], K2[0, n - 1]
 
 
@@ -478,7 +489,7 @@ def _triangulate(V, loop, ctx, *, weight, fold_angle_deg, forbid=None):
             raise SurgeryError(f"hole {loop.tolist()} repeats a vertex")
         return loop[[2, 1, 0]][None, :].copy()
     P = np.ascontiguousarray(V[loop])
-    lam, k1, _ = _mwt_dp(P, ON, has, fb, 1 if weight == "liepa" else 0, math.radians(fold_angle_deg))
+    lam, k1, _ = _mwt_dp(P, ON, has, fb, 1 if weight == "liepa" else 0, 1.0 - math.cos(math.radians(fold_angle_deg)))
     if lam[0, L - 1] < 0:
         raise SurgeryError(
             f"hole of {L} boundary vertices (from vertex {int(loop[0])}) has no triangulation without non-manifold edges"
@@ -1040,8 +1051,6 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
             else:
                 scale[bad_v] *= 0.5
             log.info("adapt_shores: %d new intersecting pairs, halving the move of %d vertices", len(new_pairs), len(bad_v))
-        else:
-            pass
     V_new = V + scale[:, None] * D
     vertex_map = np.arange(n, dtype=np.int64)
     if merge_tol > 0 or pinch > 0:
@@ -1220,22 +1229,24 @@ def _merge_close(V, F, body_loop, mask_loop, is_cp, vertex_tol, pinch_tol, max_m
     N0 = face_normals(V, F)
     from .mesh import edge_face_counts
 
-    for _ in range(len(a) + 2):
+    for _ in range(8):
         vm = np.arange(n, dtype=np.int64)
         vm[a[active]] = b[active]
         Vt = V.copy()
         Vt[a[active]] = V[b[active]]
         keep = surviving_faces(F, vm)
         G = vm[F[keep]]
-        E, cnt = edge_face_counts(G)
-        bad_v = set(np.unique(E[cnt > 2]).tolist())
-        he = np.concatenate([G[:, [0, 1]], G[:, [1, 2]], G[:, [2, 0]]])
-        uh, hc = np.unique(he, axis=0, return_counts=True)
-        bad_v |= set(np.unique(uh[hc > 1]).tolist())
         touched = np.isin(G, b[active]).any(axis=1)
-        N1 = face_normals(Vt, G)
-        flip = touched & (np.einsum("ij,ij->i", N1, N0[keep]) <= 0.0)
-        bad_v |= set(np.unique(G[flip]).tolist())
+        # every face at a merged vertex is in `touched`, so its edges are counted fully there
+        Gt = G[touched]
+        E, cnt = edge_face_counts(Gt) if len(Gt) else (np.zeros((0, 2), np.int64), np.zeros(0, np.int64))
+        bad_v = set(np.unique(E[cnt > 2]).tolist())
+        he = np.concatenate([Gt[:, [0, 1]], Gt[:, [1, 2]], Gt[:, [2, 0]]])
+        uh, hc = np.unique(he, axis=0, return_counts=True) if len(he) else (he, np.zeros(0, np.int64))
+        bad_v |= set(np.unique(uh[hc > 1]).tolist())
+        N1 = face_normals(Vt, Gt)
+        flip = np.einsum("ij,ij->i", N1, N0[keep][touched]) <= 0.0
+        bad_v |= set(np.unique(Gt[flip]).tolist())
         if not bad_v and check_intersections and touched.any():
             from .checks import self_intersections
 
@@ -1254,6 +1265,8 @@ def _merge_close(V, F, body_loop, mask_loop, is_cp, vertex_tol, pinch_tol, max_m
             active[:] = False
             break
         active &= ~culprit
+    else:
+        active[:] = False  # could not settle: merge nothing
     vm = np.arange(n, dtype=np.int64)
     vm[a[active]] = b[active]
     if active.any():

@@ -533,7 +533,7 @@ def _img_uri(path: Path) -> str:
     return "data:image/png;base64," + base64.b64encode(Path(path).read_bytes()).decode("ascii")
 
 
-def _kv_table(d: dict, *, head=("", "")) -> str:
+def _kv_table(d: dict) -> str:
     rows = "".join(f"<tr><th>{_e(k.replace('_', ' '))}</th><td>{_e(_fmt(v))}</td></tr>" for k, v in d.items())
     return f"<table>{rows}</table>"
 
@@ -649,8 +649,7 @@ def write_report(outdir, *, report: dict, figures: dict) -> Path:
     Path of ``report.html`` (written atomically).
     """
     from . import __version__
-    from .io.atomic import atomic_write_text
-    from .io.atomic import to_jsonable
+    from .io.atomic import atomic_write_text, to_jsonable
 
     outdir = Path(outdir)
     rep = to_jsonable(dict(report))

@@ -7,7 +7,7 @@ show on hover, region colours (body, mask, bridge, hole fill) and, when
 ground truth was given, the error heat map in millimetres with a colour bar.
 
 It works offline and from disk, with no JavaScript library at all: the page
-carries its own small WebGL 2 renderer (about 20 kB of script, written here),
+carries its own small WebGL 2 renderer (about 27 kB of script, written here),
 so nothing is fetched at view time and nothing has to be vendored at install
 time.  A general plotting library was tried first (plotly.js, 4.8 MB inlined):
 at 150k triangles in Chromium's software WebGL (SwiftShader) it needed 9 s to
@@ -45,6 +45,7 @@ __all__ = [
     "write_viewer",
     "open_viewer",
     "rebuild_viewer",
+    "screenshot",
     "viewer_payload",
     "KIND_NAMES",
     "KIND_COLORS",
@@ -67,6 +68,8 @@ ERROR_CMAP = "turbo"
 NO_ERROR_COLOR = "#9aa0a6"
 #: Vertical field of view of the viewer's perspective camera (degrees).
 VIEWER_FOV_DEG = 35.0
+
+
 def hex_to_rgb(h: str) -> np.ndarray:
     """``"#rrggbb"`` -> ``(3,)`` float in ``[0, 1]``."""
     h = h.lstrip("#")
@@ -103,7 +106,10 @@ def error_range(*errors) -> float:
 
 
 def error_ticks(max_mm: float) -> list[float]:
-    """Colour-bar ticks from 0 to ``max_mm`` (a value of :func:`error_range`): at most 6 intervals of 1, 2, 2.5 or 5 x 10^k."""
+    """Colour-bar ticks from 0 to ``max_mm`` (a value of :func:`error_range`).
+
+    At most 6 intervals of 1, 2, 2.5 or 5 times a power of ten.
+    """
     p = 10.0 ** np.floor(np.log10(max_mm)) / 10
     for m in (1.0, 2.0, 2.5, 5.0, 10.0, 20.0, 25.0, 50.0, 100.0):
         step = m * p
@@ -474,7 +480,7 @@ function loadMesh(b) {
       }
     }
   }
-  return { n: n, m: m, I: I, J: J, K: K, kind: kind, err: err, kindCounts: b.kind_counts || null,
+  return { n: n, m: m, X: X, Y: Y, Z: Z, I: I, J: J, K: K, kind: kind, err: err, kindCounts: b.kind_counts || null,
            errStats: b.err_stats || null, pos: pos, nrm: nrm, bary: bary, colR: colR, colE: colE };
 }
 var M = { after: loadMesh(D.after), before: loadMesh(D.before) };
@@ -765,12 +771,11 @@ canvas.addEventListener("wheel", function (e) {
 canvas.addEventListener("dblclick", function (e) {
   var r = canvas.getBoundingClientRect(), x = e.clientX - r.left, y = e.clientY - r.top, t = pickTriangle(x, y);
   if (t < 0) return;
-  var m = M[state.mesh];  // centre on the picked triangle's centroid (positions are on the GPU: use the CPU copy)
-  var c = centroid(m, t); if (c) { cam.target = c; redraw(); }
+  var c = centroid(M[state.mesh], t);  // centre the orbit on the picked triangle
+  cam.target = c; touched();
 });
 canvas.addEventListener("pointerleave", hideTip);
 function centroid(m, t) {
-  if (!m.X) return null;
   var a = m.I[t], b = m.J[t], c = m.K[t];
   return [(m.X[a] + m.X[b] + m.X[c]) / 3, (m.Y[a] + m.Y[b] + m.Y[c]) / 3, (m.Z[a] + m.Z[b] + m.Z[c]) / 3];
 }
@@ -819,10 +824,6 @@ function surfaceTip(x, y) {
   if (!parts.length) return;
   showTip(x, y, parts[0] + (parts[1] ? "<div class='sub'>" + parts[1] + "</div>" : "") + "<div class='sub'>triangle " + t + "</div>", "surface");
 }
-["after", "before"].forEach(function (k) {  // keep CPU positions for double-click centring
-  var b = D[k]; if (!b) return;
-  var V = decode(b.V), n = b.n; M[k].X = V.subarray(0, n); M[k].Y = V.subarray(n, 2 * n); M[k].Z = V.subarray(2 * n, 3 * n);
-});
 
 // ------------------------------------------------------------------ chrome
 function press(id, on) { var b = $(id); if (b) b.setAttribute("aria-pressed", on ? "true" : "false"); }
@@ -1076,6 +1077,95 @@ def rebuild_viewer(outdir, *, error_after=None, error_before=None, title: str | 
     return write_viewer(outdir / "viewer.html", after=after, before=before, face_kind=kind, landmarks=landmarks,
                         error_after=error_after, error_before=error_before if before is not None else None,
                         title=title, up=up)
+
+
+#: Flags for headless Chromium (measured: WebGL 2 through SwiftShader, no GPU, no network, no profile state).
+CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync", "--no-first-run")
+
+
+def _chromium() -> tuple[str, str]:
+    import shutil
+
+    chrome = next((p for p in (shutil.which("chromium"), shutil.which("chromium-browser"), "/usr/bin/chromium")
+                   if p and Path(p).is_file()), None)
+    driver = next((p for p in (shutil.which("chromedriver"), "/usr/bin/chromedriver") if p and Path(p).is_file()), None)
+    if chrome is None or driver is None:
+        from .errors import EnvironmentProblem
+
+        raise EnvironmentProblem("screenshots of the viewer need headless Chromium: apt-get install chromium chromium-driver")
+    return chrome, driver
+
+
+def screenshot(html, png, *, size=(1280, 800), state: dict | None = None, hover: str | None = None,
+               scale: float = 1.0, timeout: float = 30.0) -> Path:
+    """Save a PNG of a viewer page as headless Chromium draws it (for docs and reports).
+
+    Parameters
+    ----------
+    html : a ``viewer.html``
+    png : output PNG (written atomically)
+    size : browser window (w, h) in CSS pixels
+    state : toggles to apply first, e.g. ``{"wire": True, "mesh": "before", "color": "error", "labels": True}``
+    hover : a control-point name to hover (shows its tooltip)
+    scale : device pixel ratio (2 gives a sharper picture)
+
+    Needs the Debian packages ``chromium`` and ``chromium-driver`` and the
+    PyPI package ``selenium`` (raises :class:`facelift.errors.EnvironmentProblem`).
+    """
+    import tempfile
+    import time
+
+    from .errors import EnvironmentProblem
+    from .io.atomic import atomic_write_bytes
+
+    try:
+        from selenium import webdriver
+        from selenium.webdriver.chrome.service import Service
+        from selenium.webdriver.common.action_chains import ActionChains
+    except ImportError as e:
+        raise EnvironmentProblem(f"screenshots of the viewer need selenium ({e}): pip install selenium") from e
+    chrome, driver = _chromium()
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = chrome
+    for a in CHROMIUM_FLAGS + (f"--window-size={int(size[0])},{int(size[1])}", f"--force-device-scale-factor={scale}"):
+        opts.add_argument(a)
+    with tempfile.TemporaryDirectory(prefix="facelift-chromium-") as profile:
+        opts.add_argument(f"--user-data-dir={profile}")
+        d = webdriver.Chrome(service=Service(driver), options=opts)
+        try:
+            d.get(Path(html).resolve().as_uri())
+            iw, ih = d.execute_script("return [window.innerWidth, window.innerHeight]")
+            if (iw, ih) != (int(size[0]), int(size[1])):  # the window size counts the (invisible) browser frame
+                d.set_window_size(2 * int(size[0]) - iw, 2 * int(size[1]) - ih)
+
+            def settle(after):
+                t0 = time.monotonic()
+                while time.monotonic() - t0 < timeout:
+                    st = d.execute_script("var b = document.body; return b ? [b.dataset.ready || '', +(b.dataset.frame || 0), b.dataset.quality || ''] : null")
+                    if st and st[0] == "1" and st[1] > after and st[2] == "full":
+                        return st[1]
+                    time.sleep(0.05)
+                raise EnvironmentProblem(f"{html}: the viewer drew no frame within {timeout} s in headless Chromium")
+
+            f = settle(0)
+            if state:
+                d.execute_script("window.faceliftViewer.set(arguments[0])", state)
+                f = settle(f)
+            if hover:
+                p = d.execute_script("return window.faceliftViewer.screenOf(arguments[0])", hover)
+                if p is None:
+                    raise InputError(f"{html}: no control point named '{hover}'")
+                c = d.find_element("id", "gl")
+                sz = c.size
+                ActionChains(d).move_to_element_with_offset(c, int(p["x"] - sz["width"] / 2),
+                                                            int(p["y"] - sz["height"] / 2)).perform()
+                time.sleep(0.3)
+                settle(f - 1)
+            data = d.get_screenshot_as_png()
+        finally:
+            d.quit()
+    return atomic_write_bytes(png, data)
 
 
 def _has_browser() -> bool:
