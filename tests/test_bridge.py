@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from facelift.bridge import BRIDGE, bridge, shore_loops
+from facelift.bridge import BRIDGE, attach_cps, bridge, shore_loops
 from facelift.checks import mesh_checks
 from facelift.errors import SurgeryError
 from facelift.holes import adapt_shores, fill_holes, surviving_faces
@@ -177,3 +177,35 @@ def test_surviving_faces_helper():
     vm = np.arange(7)
     vm[1] = 2  # faces 0 and 1 collapse
     assert surviving_faces(F, vm).tolist() == [False, False, True, True]
+
+
+def test_attach_cps_on_the_body_shore():
+    V, F, side, cps = sew_fixture(gap=0.0, drop=(5,))
+    body_loop = boundary_loops(F[side == 0])[0]
+    V = V.copy()
+    # CP 0 exactly on a body-shore vertex, CP 5 (no mask faces) on a shore vertex, CP 2 on a shore edge
+    d = np.linalg.norm(V[body_loop][None] - V[cps][:, None], axis=2)
+    k0, k5 = int(np.argmin(d[0])), int(np.argmin(d[5]))
+    V[cps[0]] = V[body_loop[k0]]
+    V[cps[5]] = V[body_loop[k5]]
+    k2 = int(np.argmin(d[2]))
+    V[cps[2]] = 0.5 * (V[body_loop[k2]] + V[body_loop[(k2 + 1) % len(body_loop)]])
+    # without attaching, a bridge there would be degenerate
+    with pytest.raises(SurgeryError, match="attach_cps"):
+        bridge(V, F, side, cps)
+    F0, s0, vmap = attach_cps(V, F, side, cps)
+    assert vmap[body_loop[k0]] == cps[0] and vmap[body_loop[k5]] == cps[5]
+    assert (vmap != np.arange(len(V))).sum() == 2
+    assert len(F0) == len(F) + 1 and np.all(s0[len(F):] == 0)  # one split face
+    assert np.all(np.isin(cps[[0, 2, 5]], F0[s0 == 0]))
+    assert is_edge_manifold(F0) and is_consistently_oriented(F0)
+    FB, st = bridge(V, F0, s0, cps)
+    assert st["in_body"][[0, 2, 5]].all() and not st["in_body"][[1, 3, 4]].any()
+    assert np.all(st["body_edge"][[0, 2, 5]] == -1)  # no body bridge for them
+    assert np.all(st["mask_edge"][5] >= 0)  # the one without mask faces still needs a mask bridge
+    r_V2, r_F2, _, _ = adapt_shores(V, np.vstack([F0, FB]), np.r_[s0, np.full(len(FB), BRIDGE, np.int8)], cps)
+    V3, F3, _ = fill_holes(r_V2, r_F2)
+    c = mesh_checks(V3, F3)
+    assert c["closed"] and c["edge_manifold"] and c["vertex_manifold"] and c["oriented"], c
+    assert c["euler_characteristic"] == 2 and c["self_intersections"] == 0 and c["degenerate_faces_angle"] == 0, c
+    assert np.array_equal(V3[cps], V[cps])

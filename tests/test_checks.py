@@ -147,6 +147,7 @@ def test_mesh_checks_sphere_cylinder_torus():
     tor = trimesh.creation.torus(major_radius=1.0, minor_radius=0.3)
     c = mesh_checks(tor.vertices, tor.faces)
     assert c["closed"] and c["genus"] == 1 and c["euler_characteristic"] == 0
+    assert mesh_checks(s.vertices, s.faces, self_intersections=False)["self_intersections"] is None
     # a flipped face breaks orientation
     F = np.asarray(s.faces).copy()
     F[0] = F[0, ::-1]

@@ -13,7 +13,9 @@ vertices snapped onto the body surface.  Paper III-C:
 
 Each bridged CP then touches both shores, and the bridges cut the gap (an
 annulus) into one hole per pair of consecutive CPs, which
-:mod:`facelift.holes` closes.
+:mod:`facelift.holes` closes.  :func:`attach_cps` (run first) makes CPs that
+snapping put on the body shore part of the body, where no bridge can be
+built.
 
 Face-side codes shared by the sewing stages: ``BODY = 0``, ``MASK = 1``,
 ``BRIDGE = 2``, ``FILL = 3``.
@@ -28,7 +30,7 @@ import numpy as np
 from .errors import SurgeryError
 from .mesh import boundary_loops, face_normals, vertex_normals
 
-__all__ = ["BODY", "MASK", "BRIDGE", "FILL", "shore_loops", "bridge"]
+__all__ = ["BODY", "MASK", "BRIDGE", "FILL", "shore_loops", "attach_cps", "bridge"]
 
 log = logging.getLogger(__name__)
 
@@ -328,6 +330,115 @@ def _shore_faces_normals(V, F, loop):
 
 
 # --------------------------------------------------------------------------
+# CPs on the body shore
+
+
+def _shore_contacts(V, body_loop, points):
+    """Closest point of each point on the body-shore polyline: (distance, edge index, t along it)."""
+    A = V[body_loop]
+    B = V[np.roll(body_loop, -1)]
+    d, t = _point_segment(points, A, B)
+    j = np.argmin(d, axis=1)
+    r = np.arange(len(points))
+    return d[r, j], j, t[r, j]
+
+
+def attach_cps(V, F, face_side, cps, *, tol=0.2):
+    """Make external CPs that lie on the body shore part of the body (before :func:`bridge`).
+
+    Paper III-C: "A CP is contained in the original mesh if it belongs to at
+    least one triangle whose other two vertices do not belong to the
+    transformed mask volume."  Snapping puts an external CP on the closest
+    point of the body, which is often a vertex or an edge; when the cut
+    leaves that vertex or edge on the body shore, no bridge triangle can be
+    built there (it would be degenerate), so the CP joins the body instead:
+
+    * within ``tol`` mean body-shore edges of a shore *vertex*: that vertex
+      is merged into the CP (it moves by at most that much);
+    * within ``tol`` of the interior of a shore *edge*: the body face on that
+      edge is split at the CP, ``(a, b, x) -> (a, cp, x), (cp, b, x)`` (a fan
+      if several CPs lie on one edge).
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    F : (m, 3) int
+        Body and mask faces.
+    face_side : (m,) int8
+        0 body, 1 mask.
+    cps : (e,) int
+        External CP vertex indices.
+    tol : float
+        Contact distance, in mean body-shore edge lengths.
+
+    Returns
+    -------
+    F_new : (m2, 3) int64
+        ``F`` with merged vertices renamed; a split face keeps its row (first
+        piece), the other pieces are appended at the end.
+    face_side_new : (m2,) int8
+        Sides of ``F_new`` (appended pieces are body).
+    vertex_map : (n,) int64
+        Old -> new vertex index (identity except body-shore vertices merged
+        into a CP; ``V`` itself is unchanged and those vertices become
+        unreferenced).
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    face_side = np.asarray(face_side)
+    cps = np.asarray(cps, dtype=np.int64).ravel()
+    n = len(V)
+    vertex_map = np.arange(n, dtype=np.int64)
+    Fb = F[face_side == BODY]
+    body_loop = _single_loop(Fb, "body")
+    Lb = len(body_loop)
+    seg = np.linalg.norm(V[np.roll(body_loop, -1)] - V[body_loop], axis=1)
+    tol_d = tol * float(seg.mean())
+    free = cps[~np.isin(cps, Fb)]
+    if len(free) == 0:
+        return F.copy(), face_side.copy(), vertex_map
+    dist, j, t = _shore_contacts(V, body_loop, V[free])
+    hit = dist < tol_d
+    splits: dict[int, list] = {}
+    for c, jj, tt in zip(free[hit].tolist(), j[hit].tolist(), t[hit].tolist()):
+        a, b = body_loop[jj], body_loop[(jj + 1) % Lb]
+        if tt * seg[jj] < tol_d or (1 - tt) * seg[jj] < tol_d:
+            v = a if tt * seg[jj] <= (1 - tt) * seg[jj] else b
+            if vertex_map[v] != v:
+                raise SurgeryError(f"external CPs {int(vertex_map[v])} and {c} both lie on body vertex {int(v)}")
+            vertex_map[v] = c
+        else:
+            splits.setdefault(jj, []).append((tt, c))
+    F_new = F.copy()
+    side_new = face_side.copy()
+    extra, extra_side = [], []
+    if splits:
+        he = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+        m = len(F)
+        hk = he[:, 0] * np.int64(n) + he[:, 1]
+        o = np.argsort(hk)
+        for jj, lst in splits.items():
+            a, b = int(body_loop[jj]), int(body_loop[(jj + 1) % Lb])
+            k = np.searchsorted(hk[o], a * n + b)
+            row = int(o[k])
+            f = row % m
+            x = int(F[f][(row // m + 2) % 3])
+            chain = [a] + [c for _, c in sorted(lst)] + [b]
+            pieces = [(chain[i], chain[i + 1], x) for i in range(len(chain) - 1)]
+            F_new[f] = pieces[0]
+            extra.extend(pieces[1:])
+            extra_side.extend([BODY] * (len(pieces) - 1))
+    if (vertex_map != np.arange(n)).any() or splits:
+        log.info("attach_cps: %d CP(s) merged with a body-shore vertex, %d on a split shore edge",
+                 int((vertex_map != np.arange(n)).sum()), sum(len(v) for v in splits.values()))
+    F_new = vertex_map[F_new]
+    if extra:
+        F_new = np.concatenate([F_new, vertex_map[np.array(extra, dtype=np.int64)]])
+        side_new = np.concatenate([side_new, np.array(extra_side, dtype=side_new.dtype)])
+    return F_new, side_new, vertex_map
+
+
+# --------------------------------------------------------------------------
 # the stage
 
 
@@ -434,8 +545,11 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, split_angle
 
     Notes
     -----
-    A CP used by faces of a side but not on that side's shore (inside the
-    mask) cannot be bridged and is not a spoke (a warning is logged).
+    Call :func:`attach_cps` first: a CP lying on the body shore (at a
+    vertex or on an edge) is refused here, as its bridge would be
+    degenerate.  A CP used by faces of a side but not on that side's shore
+    (inside the mask) cannot be bridged and is not a spoke (a warning is
+    logged).
 
     Bridge to edge ``(s_t, s_{t+1})`` of a shore loop (its part on the left):
     triangle ``(s_{t+1}, s_t, p)``, which holds the half-edge ``s_{t+1} -> s_t``
@@ -479,6 +593,15 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, split_angle
             f"external CP vertex {c} lies on a surviving body face ({len(on_face)} CP(s) in all): "
             "the cut must remove the body faces under the CPs (the shores overlap)"
         )
+    free = cps[~np.isin(cps, Fb)]
+    if len(free):
+        dist, _, _ = _shore_contacts(V, body_loop, V[free])
+        close = dist < 0.02 * mean_body_edge
+        if close.any():
+            raise SurgeryError(
+                f"external CP vertex {int(free[np.argmax(close)])} lies on the body shore ({int(close.sum())} CP(s) in all): "
+                "a bridge there would be degenerate; call facelift.bridge.attach_cps first"
+            )
     in_body = np.isin(cps, Fb)
     in_mask = np.isin(cps, Fm)
     pos_b = -np.ones(n, np.int64)

@@ -579,6 +579,9 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
     return out.astype(np.int64)
 
 
+_find_self_intersections = self_intersections  # mesh_checks has a flag of that name
+
+
 # --------------------------------------------------------------------------
 # quality report
 
@@ -623,13 +626,16 @@ def triangle_quality(V, F) -> dict:
     return {"min_angle": angles.min(1), "max_angle": angles.max(1), "q": q, "aspect": aspect, "area": A}
 
 
-def mesh_checks(V, F, *, self_intersection_limit=None, area_tol=1e-12, angle_tol=1e-3) -> dict:
+def mesh_checks(V, F, *, self_intersections=True, self_intersection_limit=None, area_tol=1e-12, angle_tol=1e-3) -> dict:
     """A JSON-able report of the topology and quality of a mesh.
 
     Parameters
     ----------
     V : (n, 3) float
     F : (m, 3) int
+    self_intersections : bool
+        Run the self-intersection test (the costliest check); ``False``
+        reports ``None`` for it.
     self_intersection_limit : int, optional
         Passed to :func:`self_intersections` as ``max_pairs``.
     area_tol : float
@@ -672,7 +678,7 @@ def mesh_checks(V, F, *, self_intersection_limit=None, area_tol=1e-12, angle_tol
     qual = triangle_quality(V, F)
     deg_area = int(np.sum(qual["area"] < area_tol * diag * diag))
     deg_angle = int(np.sum(qual["min_angle"] < angle_tol))
-    si = self_intersections(V, F, max_pairs=self_intersection_limit)
+    si = _find_self_intersections(V, F, max_pairs=self_intersection_limit) if self_intersections else None
     closed = len(be) == 0
     edge_manifold = bool(np.all(cnt <= 2))
     # boundary loop count via vertex-edge graph of boundary edges
@@ -705,7 +711,7 @@ def mesh_checks(V, F, *, self_intersection_limit=None, area_tol=1e-12, angle_tol
         "oriented": oriented,
         "degenerate_faces_area": deg_area,
         "degenerate_faces_angle": deg_angle,
-        "self_intersections": int(len(si)),
+        "self_intersections": None if si is None else int(len(si)),
         "euler_characteristic": int(chi),
         "components": comps,
         "genus": genus,

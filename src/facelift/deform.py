@@ -95,3 +95,134 @@ def nricp_warp(V, F, src, dst, cp_vertex, target_V, target_F, *, steps=None):
                        target_positions=np.asarray(dst, float), steps=steps,
                        distance_threshold=0.1 * diag)
     return np.asarray(out, float)
+
+
+def _smoothstep(x):
+    """``3 x^2 - 2 x^3`` on ``[0, 1]`` (clipped): 0 at 0, 1 at 1, flat at both ends."""
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _outer_band_distance(P, F):
+    """(n,) shortest edge-path length from each vertex of (P, F) to its longest boundary loop."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import dijkstra
+
+    from .mesh import boundary_loops, unique_edges
+
+    loops = boundary_loops(F)
+    if not loops:
+        return np.full(len(P), np.inf)
+    outer = max(loops, key=len)
+    E, _ = unique_edges(F)
+    w = np.linalg.norm(P[E[:, 0]] - P[E[:, 1]], axis=1)
+    G = sp.coo_matrix((np.concatenate([w, w]), (np.concatenate([E[:, 0], E[:, 1]]), np.concatenate([E[:, 1], E[:, 0]]))),
+                      shape=(len(P), len(P))).tocsr()
+    return dijkstra(G, indices=np.asarray(outer), min_only=True)
+
+
+def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body_faces=None, offset=0.0,
+                       clamp=True, band=0.0, cp_falloff=0.04):
+    """Paper III-B pyramids, then the visual-hull constraint: no part of the face outside the hull.
+
+    An improvement of ours (not in the paper).  A visual hull contains the
+    person: every silhouette cone contains the body, so their intersection
+    does (up to the carving's own tolerance).  The pyramids carry the
+    template's generic shape between the CPs; where that shape sticks out of
+    the hull (fuller cheeks, a wider jaw or forehead than the person's) it
+    is certainly wrong, while inside the hull it may be right (the hull
+    cannot see concavities: eye sockets, the sides of the nose, the mouth).
+    So the mask is pulled *inwards only*, onto the hull, where it lies
+    outside it; the CPs, measured in the photographs, keep their positions.
+
+    Parameters
+    ----------
+    V : (n, 3) float
+        Template mask vertices (the template's frame).
+    F : (m, 3) int
+        Mask faces indexing ``V`` (used only when ``band > 0``).
+    B, bases : (3,), (k, 3, 3) float
+        Template barycenter and pyramid bases (as :func:`pyramid_warp`).
+    B_new, bases_new : (3,), (k, 3, 3) float
+        The person's barycenter and bases (snapped CPs).
+    body_V, body_F : (N, 3) float, (M, 3) int
+        The (refined) visual-hull body, closed and outward oriented.
+    body_faces : (M,) bool, optional
+        Faces to project onto (the head region); default all.
+    offset : float
+        How far the hull is known to lie outside the true surface (metres;
+        conservative carving, e.g. a quarter voxel).  Points less than
+        ``offset`` inside the hull are moved to depth ``offset``.  0: onto
+        the hull surface itself (no assumption about the carving).
+    clamp : bool
+        Apply the inward-only hull constraint (the method).  False leaves
+        only the band pull (for comparison).
+    band : float
+        Width of an outer band of the mask, as a fraction of the mask's
+        bounding-box diagonal, pulled onto the hull in *both* directions
+        with a weight falling smoothly from 1 at the mask border to 0 at
+        ``band``; 0 (default) disables it.  Measured not to help on
+        synthetic captures (``benchmarks/README.md``).
+    cp_falloff : float
+        Radius, as a fraction of the mask diagonal, over which the
+        correction fades to zero at every CP (the CPs are measured; a CP
+        triangulated a millimetre outside the hull must not get a dimple
+        around it).
+
+    Returns
+    -------
+    P_new : (n, 3) float
+
+    Raises
+    ------
+    SurgeryError
+        A mask vertex lies behind the barycenter (as for ``pyramids``).
+
+    Notes
+    -----
+    With ``P`` the pyramid transform of a vertex (paper III-B, Fig. 3),
+    ``c(P)`` its closest point on the hull, ``n`` the hull's outward
+    (pseudo)normal there, ``s(P) = (P - c) . n`` the signed distance
+    (positive outside) and ``S(x) = 3x^2 - 2x^3``::
+
+        D_clamp = [s > -offset] (c - offset n - P)          (inward only)
+        w_band  = S(1 - g(P) / (band * diag))               (g: path length to the mask border)
+        D       = S(d_cp / (cp_falloff * diag)) (w_band (c - P) + (1 - w_band) D_clamp)
+        P'      = P + D
+
+    ``D`` is continuous (``D_clamp`` vanishes where ``s = -offset``), zero at
+    every CP, and zero wherever the pyramids already put the face inside
+    the hull (deeper than ``offset``).
+    """
+    import igl
+
+    from .pyramids import transform_points
+
+    P, inside = transform_points(V, B, bases, B_new, bases_new, extend=True)  # = pyramid_warp
+    if not inside.all():
+        raise SurgeryError(f"{int((~inside).sum())} mask vertices lie behind the barycenter")
+    body_V = np.ascontiguousarray(body_V, dtype=np.float64)
+    body_F = np.asarray(body_F, dtype=np.int64)
+    if body_faces is not None:
+        body_F = body_F[np.asarray(body_faces, dtype=bool)]
+    if len(body_F) == 0:
+        raise SurgeryError("pyramids_hull: no body face to project onto")
+    S, _, C, N = igl.signed_distance(np.ascontiguousarray(P), body_V, np.ascontiguousarray(body_F),
+                                     sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
+    N = N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
+    diag = float(np.linalg.norm(P.max(0) - P.min(0)))
+    D = np.zeros_like(P)
+    if clamp:
+        move = S > -offset
+        D[move] = C[move] - offset * N[move] - P[move]
+    if band > 0:
+        g = _outer_band_distance(P, np.asarray(F, dtype=np.int64))
+        wb = _smoothstep(1.0 - g / (band * diag))[:, None]
+        D = wb * (C - P) + (1.0 - wb) * D
+    if cp_falloff > 0:
+        from scipy.spatial import cKDTree
+
+        cps = np.unique(np.asarray(bases_new, dtype=np.float64).reshape(-1, 3), axis=0)
+        d_cp, _ = cKDTree(cps).query(P)
+        D *= _smoothstep(d_cp / (cp_falloff * diag))[:, None]
+    return P + D

@@ -153,11 +153,18 @@ def evaluate_run(outdir, ground_truth, *, write: bool = True) -> dict:
     return out
 
 
-def _vertex_errors(P, gt: Mesh, region: np.ndarray, *, radius: float = 0.01) -> np.ndarray:
+def _vertex_errors(P, gt: Mesh, region: np.ndarray, *, margin: float = 0.02) -> np.ndarray:
     """(n,) mm distance from each point to the true surface; NaN away from the true face region."""
-    import trimesh
+    import igl
 
-    _, d, tri = trimesh.proximity.closest_point(gt.to_trimesh(), np.asarray(P, float))
-    err = d * 1000.0
-    err[~region[tri] | (d > radius * 5)] = np.nan
+    P = np.asarray(P, float)
+    err = np.full(len(P), np.nan)
+    Vr = gt.V[np.unique(gt.F[region])]
+    near = np.all((P >= Vr.min(0) - margin) & (P <= Vr.max(0) + margin), axis=1)
+    if near.any():
+        d2, tri, _ = igl.point_mesh_squared_distance(np.ascontiguousarray(P[near]), np.ascontiguousarray(gt.V),
+                                                     np.ascontiguousarray(gt.F, dtype=np.int64))
+        e = np.sqrt(np.maximum(d2, 0)) * 1000.0
+        e[~region[np.asarray(tri, np.int64)]] = np.nan
+        err[near] = e
     return err

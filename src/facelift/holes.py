@@ -962,7 +962,7 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
         duplicated; :func:`surviving_faces` (F, vertex_map) says which rows survived.
     vertex_map : (n,) int64
         Old index -> new index (identity except for merged-away mask-shore
-        vertices, and body vertices merged into a coinciding CP).
+        vertices; CPs and body vertices are never merged away here).
     moved : (n,) bool
         Vertices whose position changed.
 
@@ -1031,37 +1031,45 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
     if falloff > 0 and len(Fm):
         D = _falloff(V, Fm, mask_loop, is_cp, D, falloff * mean_mask_edge)
     D[is_cp] = 0.0
-    moving = np.flatnonzero(np.linalg.norm(D, axis=1) > 0)
+    # merges where the shores touch, judged at the step-free positions (the step
+    # would otherwise hide a contact, and the intersection guard would fight it)
+    V_free = V + D
+    vertex_map = np.arange(n, dtype=np.int64)
+    if merge_tol > 0 or pinch > 0:
+        vertex_map = _merge_close(
+            V_free, F, body_loop, mask_loop, is_cp, merge_tol * mean_body_edge, pinch * mean_mask_edge,
+            0.6 * mean_mask_edge, check_intersections,
+        )
+    merged = vertex_map != np.arange(n)
+    D[merged] = V[vertex_map[merged]] - V[merged]
+    keep = surviving_faces(F, vertex_map)
+    F_new = vertex_map[F[keep]]
+    # intersection guard: halve the moves that create new intersections (merged vertices stay put)
+    moving = np.flatnonzero((np.linalg.norm(D, axis=1) > 0) & ~merged)
     scale = np.ones(n)
     if check_intersections and len(moving):
         from .checks import self_intersections
 
-        touched = np.isin(F, moving).any(axis=1)
-        before = {tuple(p) for p in self_intersections(V, F, faces=touched).tolist()}
+        orig = np.flatnonzero(keep)  # F_new row -> F row
+        touched_old = np.isin(F, np.flatnonzero(np.linalg.norm(D, axis=1) > 0)).any(axis=1)
+        before = {tuple(p) for p in self_intersections(V, F, faces=touched_old).tolist()}
+        touched = touched_old[keep]
         for it in range(max_halvings + 1):
             Vt = V + scale[:, None] * D
-            pairs = self_intersections(Vt, F, faces=touched)
-            new_pairs = [p for p in pairs.tolist() if tuple(p) not in before]
+            pairs = self_intersections(Vt, F_new, faces=touched)
+            new_pairs = [p for p in pairs.tolist() if (orig[p[0]], orig[p[1]]) not in before]
             if not new_pairs:
                 break
-            bad_v = np.unique(F[np.unique(np.array(new_pairs).ravel())])
+            bad_v = np.unique(F_new[np.unique(np.array(new_pairs).ravel())])
             bad_v = bad_v[np.isin(bad_v, moving)]
+            if len(bad_v) == 0:
+                break
             if it == max_halvings:
                 scale[bad_v] = 0.0
             else:
                 scale[bad_v] *= 0.5
             log.info("adapt_shores: %d new intersecting pairs, halving the move of %d vertices", len(new_pairs), len(bad_v))
     V_new = V + scale[:, None] * D
-    vertex_map = np.arange(n, dtype=np.int64)
-    if merge_tol > 0 or pinch > 0:
-        vertex_map = _merge_close(
-            V_new, F, body_loop, mask_loop, is_cp, merge_tol * mean_body_edge, pinch * mean_mask_edge,
-            0.6 * mean_mask_edge, check_intersections,
-        )
-        tgt = vertex_map != np.arange(n)
-        V_new[tgt] = V_new[vertex_map[tgt]]
-    keep = surviving_faces(F, vertex_map)
-    F_new = vertex_map[F[keep]]
     moved = np.any(V_new != V, axis=1)
     return V_new, F_new, vertex_map, moved
 
@@ -1160,7 +1168,7 @@ def _merge_candidates(V, body_loop, mask_loop, is_cp, vertex_tol, pinch_tol, max
     (c) a body-shore vertex closer than ``pinch_tol`` to a mask-shore edge:
         the nearer end of that edge merges into it.
     (b) and (c) move a mask vertex tangentially by at most ``max_move``.
-    CPs never move: a body vertex coinciding (a) with a CP merges into the CP.
+    CPs are never merged here (see :func:`facelift.bridge.attach_cps`).
     """
     out = []
     Lb, Lm = len(body_loop), len(mask_loop)
@@ -1173,7 +1181,8 @@ def _merge_candidates(V, body_loop, mask_loop, is_cp, vertex_tol, pinch_tol, max
     mutual = np.flatnonzero((i2[i1] == np.arange(Lm)) & (d1 < vertex_tol))
     for k in mutual.tolist():
         m, b = int(mask_loop[k]), int(body_loop[i1[k]])
-        out.append((b, m, d1[k]) if is_cp[m] else (m, b, d1[k]))
+        if not is_cp[m]:  # a CP touching the body shore is facelift.bridge.attach_cps's business
+            out.append((m, b, d1[k]))
     if pinch_tol > 0:
         mv = np.flatnonzero(~is_cp[mask_loop])
         if len(mv):
@@ -1213,14 +1222,42 @@ def _merge_close(V, F, body_loop, mask_loop, is_cp, vertex_tol, pinch_tol, max_m
     cand = _merge_candidates(V, body_loop, mask_loop, is_cp, vertex_tol, pinch_tol, max_move)
     if not cand:
         return vm
+    cand = [c for c in cand if c[0] != c[1]]  # a CP already on both shores
+    if not cand:
+        return vm
     cand.sort(key=lambda c: c[2])
+    # a merge must not lay a mask-shore edge across another body-shore vertex
+    # (that vertex would then sit on the edge: a T-junction the fill can only close with a sliver)
+    Lm = len(mask_loop)
+    pos_m = {int(v): k for k, v in enumerate(mask_loop.tolist())}
+    btree = cKDTree(V[body_loop])
+
+    def grazes(m, b_, cur):
+        k = pos_m[m]
+        for nb in (int(mask_loop[(k - 1) % Lm]), int(mask_loop[(k + 1) % Lm])):
+            p, q = V[b_], V[cur.get(nb, nb)]
+            mid, half = 0.5 * (p + q), 0.5 * np.linalg.norm(q - p)
+            for j in btree.query_ball_point(mid, half + pinch_tol):
+                w = int(body_loop[j])
+                if w in (b_, cur.get(nb, nb)):
+                    continue
+                pq = q - p
+                t = np.clip((V[w] - p) @ pq / max(pq @ pq, 1e-300), 0.0, 1.0)
+                if 0.0 < t < 1.0 and np.linalg.norm(V[w] - (p + t * pq)) < pinch_tol:
+                    return True
+        return False
+
     used = set()
+    cur: dict[int, int] = {}
     a, b = [], []
     for src, dst, _ in cand:
         if src in used or dst in used:
             continue
+        if pinch_tol > 0 and src in pos_m and grazes(src, dst, cur):
+            continue
         used.add(src)
         used.add(dst)
+        cur[src] = dst
         a.append(src)
         b.append(dst)
     a = np.array(a, np.int64)
@@ -1272,3 +1309,57 @@ def _merge_close(V, F, body_loop, mask_loop, is_cp, vertex_tol, pinch_tol, max_m
     if active.any():
         log.info("adapt_shores: merged %d mask-shore vertices into the body shore", int(active.sum()))
     return vm
+
+
+def repair_intersections(V, F, face_kind, *, rounds=4, weight="equilateral", protect_kinds=(0,)):
+    """Remove self-intersections left by sewing: cut them out and fill again.
+
+    Paper III-C: "We take great care in avoiding triangle intersections".
+    Where bridges, shore moves and fills still cross (typically a needle-thin
+    hole where the mask shore runs along the body shore at a grazing angle),
+    the intersecting faces that are not of a protected kind (the body by
+    default), grown by ``r`` vertex rings in round ``r``, are removed and the
+    holes they leave are filled with :func:`fill_holes` (no new vertices).
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    F : (m, 3) int
+    face_kind : (m,) int8, 0 body, 1 mask, 2 bridge, 3 fill
+    rounds : at most this many remove-and-fill rounds
+    protect_kinds : kinds never removed unless a round finds nothing else to remove
+
+    Returns
+    -------
+    F2 : (m2, 3) int64
+    face_kind2 : (m2,) int8 (refilled faces are kind 3)
+    remaining : int, self-intersecting pairs left
+    """
+    from .checks import self_intersections
+
+    F = np.asarray(F, np.int64)
+    kind = np.asarray(face_kind, np.int8)
+    pairs = self_intersections(V, F)
+    for r in range(1, rounds + 1):
+        if len(pairs) == 0:
+            break
+        bad = np.zeros(len(F), bool)
+        bad[np.unique(pairs)] = True
+        cand = bad & ~np.isin(kind, protect_kinds)
+        if not cand.any():
+            cand = bad
+        verts = np.zeros(len(V), bool)
+        verts[F[cand].ravel()] = True
+        remove = cand.copy()
+        for _ in range(r):
+            grow = verts[F].any(axis=1) & ~np.isin(kind, protect_kinds)
+            remove |= grow
+            verts[F[remove].ravel()] = True
+        F_keep, k_keep = F[~remove], kind[~remove]
+        try:
+            _, F2, filled = fill_holes(V, F_keep, weight=weight, check_intersections=True)
+        except SurgeryError:
+            continue
+        F, kind = F2, np.concatenate([k_keep, np.full(len(F2) - len(F_keep), 3, np.int8)])
+        pairs = self_intersections(V, F)
+    return F, kind, int(len(pairs))

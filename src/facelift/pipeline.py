@@ -86,6 +86,26 @@ class _Timer:
             self.progress(name, "end", dt)
 
 
+def _cap_inner_holes(V, F, external_vertices):
+    """Triangulate every boundary loop of the mask but the outer one (paper III-C's hole filling).
+
+    The outer loop is the one nearest the external CPs; the others are pockets
+    the pyramids' cones do not reach (e.g. the throat end of a mouth cavity).
+    Returns the cap faces ``(k, 3)``.
+    """
+    from .holes import triangulate_hole
+    from .mesh import boundary_loops
+
+    loops = boundary_loops(F)
+    if len(loops) <= 1:
+        return np.zeros((0, 3), np.int64)
+    E = V[np.asarray(external_vertices)]
+    score = [np.min(np.linalg.norm(V[l][:, None] - E[None], axis=2)) for l in loops]
+    outer = int(np.argmin(score))
+    caps = [triangulate_hole(V, l) for i, l in enumerate(loops) if i != outer]
+    return np.vstack(caps).astype(np.int64)
+
+
 def triangulate_case(case):
     """Triangulate the CPs of ``case`` that have no ``points_3d`` (paper III-A)."""
     from .triangulate import triangulate_cps
@@ -148,7 +168,11 @@ def run(case, *, deform: str = "pyramids", hole_weight: str = "equilateral", ref
         B_src = T.barycenter()
         bases_src = tcp[T.pyramids]
         t_inside, t_keep = surgery.template_mask(T.mesh.V, T.mesh.F, B_src, bases_src)
-        t_keep = surgery.regularize_region(T.mesh.F, t_keep)
+        # the mask is the part of the template inside the cones; pockets the
+        # cones miss (the throat end of the mouth cavity) are capped after the
+        # transform rather than carried by extrapolated coordinates, which fold
+        # when the shore is adapted next to them
+        t_keep = surgery.largest_component(T.mesh.F, t_keep)
         if not t_keep.any():
             raise SurgeryError(f"template '{T.name}': no template triangle lies inside the pyramids")
         sub_F = T.mesh.F[t_keep]
@@ -196,9 +220,13 @@ def run(case, *, deform: str = "pyramids", hole_weight: str = "equilateral", ref
         n1 = len(V1)
         V = np.vstack([V1, TV_new])
         F_body = F1[b_keep]
-        F_mask = T.mesh.F[t_keep] + n1
+        F_mask = T.mesh.F[t_keep]
+        caps = _cap_inner_holes(TV_new, F_mask, T.cp_vertex[T.cp_external])
+        F_mask = np.vstack([F_mask, caps]) + n1
         F = np.vstack([F_body, F_mask])
-        face_side = np.concatenate([np.zeros(len(F_body), np.int8), np.ones(len(F_mask), np.int8)])
+        face_side = np.concatenate([np.zeros(len(F_body), np.int8), np.ones(len(F_mask) - len(caps), np.int8),
+                                    np.full(len(caps), 1, np.int8)])  # pocket caps belong to the mask
+        n_caps = len(caps)
         cp_vertex = T.cp_vertex + n1
         V[cp_vertex] = cp_final  # exact: pyramid corners map to the CPs themselves
         ext = cp_vertex[T.cp_external]
@@ -206,12 +234,16 @@ def run(case, *, deform: str = "pyramids", hole_weight: str = "equilateral", ref
         ext_loop = cp_vertex[loop]
 
     with timer.stage("bridge"):
+        F, face_side, _ = bridge_mod.attach_cps(V, F, face_side, ext_loop)
         F_br, cp_status = bridge_mod.bridge(V, F, face_side, ext_loop)
+        cp_status = {k: (np.asarray(v).tolist()) for k, v in cp_status.items()}
         F = np.vstack([F, F_br])
         face_side = np.concatenate([face_side, np.full(len(F_br), 2, np.int8)])
 
     with timer.stage("adapt"):
+        F_before = F
         V, F, vmap, _moved = holes.adapt_shores(V, F, face_side, ext_loop)
+        face_side = face_side[holes.surviving_faces(F_before, vmap)]
         cp_vertex = vmap[cp_vertex]
 
     with timer.stage("fill"):
@@ -221,6 +253,11 @@ def run(case, *, deform: str = "pyramids", hole_weight: str = "equilateral", ref
             face_kind = np.where(filled, 3, -1).astype(np.int8)
             face_kind[: len(face_side)] = np.where(filled[: len(face_side)], 3, face_side)
         F = F2
+
+    with timer.stage("repair"):
+        repaired_from = None
+        if check_intersections:
+            F, face_kind, left = holes.repair_intersections(V, F, face_kind, weight=hole_weight)
 
     with timer.stage("compact"):
         used = np.zeros(len(V), bool)
@@ -234,6 +271,19 @@ def run(case, *, deform: str = "pyramids", hole_weight: str = "equilateral", ref
 
     with timer.stage("checks"):
         checks = mesh_checks(mesh.V, mesh.F, self_intersections=check_intersections)
+        from .mesh import euler_characteristic
+
+        checks["expected_euler_characteristic"] = euler_characteristic(body.F)
+        checks["landmarks_valid"] = bool(np.all((cp_vertex >= 0) & (cp_vertex < len(mesh.V)))
+                                         and len(np.unique(cp_vertex)) == len(cp_vertex))
+        # shore adaptation may move CPs near the shore a little; say how much
+        checks["cp_max_shift_mm"] = float(np.linalg.norm(mesh.V[cp_vertex] - cp_final, axis=1).max() * 1000)
+        checks["valid"] = bool(
+            checks["closed"] and checks["edge_manifold"] and checks["vertex_manifold"] and checks["oriented"]
+            and checks["degenerate_faces_area"] == 0
+            and (checks["self_intersections"] == 0 or not check_intersections)
+            and checks["euler_characteristic"] == checks["expected_euler_characteristic"]
+            and checks["landmarks_valid"])
 
     total = time.perf_counter() - t_start
     timings = dict(timer.times)

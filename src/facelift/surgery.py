@@ -312,6 +312,22 @@ def _face_adjacency(F):
     return sp.coo_matrix((np.ones(len(a)), (a, b)), shape=(m, m)).tocsr()
 
 
+def largest_component(F, keep):
+    """(m,) bool: of the faces in ``keep``, only the largest edge-connected component."""
+    from scipy.sparse.csgraph import connected_components
+
+    F = _faces(F)
+    keep = np.asarray(keep, bool)
+    idx = np.flatnonzero(keep)
+    if len(idx) == 0:
+        return keep.copy()
+    A = _face_adjacency(F[idx])
+    n, lab = connected_components(A, directed=False)
+    out = np.zeros_like(keep)
+    out[idx[lab == np.argmax(np.bincount(lab))]] = True
+    return out
+
+
 def regularize_region(F, keep, *, max_rounds: int = 50):
     """Make a cut leave one connected part with exactly one simple hole.
 
