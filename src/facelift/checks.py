@@ -529,6 +529,19 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
     T = V[F]
     lo = T.min(axis=1)
     hi = T.max(axis=1)
+    if faces is not None:
+        # local check: only faces whose boxes meet the subset's box can pair with it
+        sel = np.asarray(faces)
+        sel_mask = sel.astype(bool) if sel.dtype == bool else np.isin(np.arange(m), sel.astype(np.int64))
+        if not sel_mask.any():
+            return np.zeros((0, 2), np.int64)
+        blo, bhi = lo[sel_mask].min(axis=0) - eps, hi[sel_mask].max(axis=0) + eps
+        near = np.all((hi >= blo) & (lo <= bhi), axis=1)
+        if near.sum() < 0.7 * m:
+            idx = np.flatnonzero(near)
+            sub = self_intersections(V, F[idx], max_pairs=max_pairs, faces=sel_mask[idx], eps=eps)
+            out = np.sort(idx[sub], axis=1) if len(sub) else np.zeros((0, 2), np.int64)
+            return out[np.lexsort((out[:, 1], out[:, 0]))] if len(out) else out
     ext = (hi - lo).max(axis=1)
     h = float(np.median(ext))
     if not h > 0:

@@ -600,7 +600,7 @@ def _repair_intersections(V, F, loops, patches, weight, fold_angle_deg, split_ab
             tried[k] = [(weight, fold_angle_deg)]
         bad = bad_new
     if bad:
-        log.warning("fill_holes: %d patch(es) still intersect the mesh (holes %s)", len(bad), sorted(bad))
+        log.info("fill_holes: %d patch(es) still intersect the mesh (holes %s)", len(bad), sorted(bad))
     return patches
 
 
@@ -1339,7 +1339,8 @@ def repair_intersections(V, F, face_kind, *, rounds=4, weight="equilateral", pro
 
     F = np.asarray(F, np.int64)
     kind = np.asarray(face_kind, np.int8)
-    pairs = self_intersections(V, F)
+    # the input body is taken as clean: only pairs with a sewn face can be new
+    pairs = self_intersections(V, F, faces=kind != 0)
     for r in range(1, rounds + 1):
         if len(pairs) == 0:
             break
@@ -1361,5 +1362,5 @@ def repair_intersections(V, F, face_kind, *, rounds=4, weight="equilateral", pro
         except SurgeryError:
             continue
         F, kind = F2, np.concatenate([k_keep, np.full(len(F2) - len(F_keep), 3, np.int8)])
-        pairs = self_intersections(V, F)
+        pairs = self_intersections(V, F, faces=kind != 0)
     return F, kind, int(len(pairs))

@@ -1,0 +1,590 @@
+"""Face accuracy of facelift against the alternatives on synthetic captures (``facelift bench``).
+
+Issue 5 section 3 and issue 4: on the same synthetic captures (default
+settings: 8 mm voxels, four photographs, 1 px click noise; seeds fixed), side
+by side in one run, the face error (mean and p95, mm; true face surface ->
+mesh, :func:`facelift.evaluate.face_errors`), the validity of the result
+(:func:`facelift.checks.mesh_checks`: closed, manifold, oriented, no
+self-intersection) and the wall time of every method:
+
+``input``            the visual-hull body alone (what the user has without us)
+``pyramids``         facelift as in the paper (III-B pyramids)
+``tps``              thin-plate-spline warp through the same CPs, same surgery
+``nricp``            non-rigid ICP (Amberg 2007) onto the body, CPs as landmarks, same surgery
+``pyramids_band``    pyramids, then the outer band of the mask pulled onto the hull
+``pyramids_hull``    pyramids, then the hull constraint (nothing outside the hull)
+``pyramids_hull_q``  the same with the hull known to be a quarter voxel too big
+
+(:mod:`facelift.deform`).  Every method runs through :func:`facelift.pipeline.run`;
+only the deformation differs.  Synthesised cases are cached under the work
+folder, keyed by their settings.
+
+    facelift bench [--subjects 10] [--first-seed 1] [--methods pyramids,tps] [--out benchmarks/results]
+
+writes ``accuracy.md`` (tables), ``accuracy.json`` (every number) and
+``accuracy.png`` (plot) into ``--out``, plus pictures of the worst subject.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import functools
+import inspect
+import json
+import statistics
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import FaceliftError, InputError
+
+__all__ = ["CaseSpec", "Method", "METHODS", "ensure_case", "load_ground_truth", "run_method", "subject_info",
+           "accuracy_benchmark", "write_accuracy", "main"]
+
+
+# --------------------------------------------------------------------------
+# cases
+
+
+@dataclass(frozen=True)
+class CaseSpec:
+    """Settings of one synthetic capture (:func:`facelift.synth.synthesize`)."""
+
+    seed: int
+    voxel: float = 0.008
+    views: tuple | None = None  # None: synth's default (-60, -30, 30, 60)
+    noise: float = 1.0
+    name: str | None = None  # label of a hand-made subject (then ``params`` is used)
+    params_json: str | None = field(default=None, repr=False)  # subject parameters, JSON text
+
+    def key(self) -> str:
+        views = "default" if self.views is None else ",".join(f"{v:g}" for v in self.views)
+        subj = self.name or f"seed{self.seed:03d}"
+        return f"{subj}_v{self.voxel * 1000:g}mm_n{self.noise:g}px_views{views}"
+
+    def as_json(self) -> dict:
+        return {"seed": self.seed, "voxel": self.voxel, "views": None if self.views is None else list(self.views),
+                "noise": self.noise, "name": self.name,
+                "params": None if self.params_json is None else json.loads(self.params_json)}
+
+
+def ensure_case(work, spec: CaseSpec) -> Path:
+    """The case folder for ``spec`` under ``work``, synthesised unless already cached.
+
+    Raises the synthesiser's :class:`~facelift.errors.InputError` (also when a
+    cached attempt failed with these settings: the error is cached too).
+    """
+    from .synth import synthesize
+
+    work = Path(work)
+    d = work / spec.key()
+    want = spec.as_json()
+    stamp = d / "bench_spec.json"
+    if (d / "case.json").is_file() and stamp.is_file() and json.loads(stamp.read_text()) == want:
+        return d
+    err = work / f"{spec.key()}.error.json"
+    if err.is_file():
+        doc = json.loads(err.read_text())
+        if doc.get("spec") == want:
+            raise InputError(doc["error"])
+    work.mkdir(parents=True, exist_ok=True)
+    try:
+        synthesize(d, seed=spec.seed, params=want["params"], voxel=spec.voxel, views=spec.views,
+                   noise=spec.noise)
+    except FaceliftError as e:
+        err.write_text(json.dumps({"spec": want, "error": str(e).splitlines()[0]}, indent=1))
+        raise
+    stamp.write_text(json.dumps(want, indent=1, sort_keys=True))
+    return d
+
+
+def load_ground_truth(case_dir, case):
+    """The true body of a synthetic case (metres)."""
+    from .io.meshes import read_mesh
+
+    gt = read_mesh(Path(case_dir) / "ground_truth" / "mesh.ply", drop_unreferenced=False)
+    return gt.with_(V=gt.V * case.scale)
+
+
+def subject_info(case_dir) -> dict:
+    """Who the subject is (from ``ground_truth/params.json``): sex, age, weight, main ancestry, extremes."""
+    p = json.loads((Path(case_dir) / "ground_truth" / "params.json").read_text())
+    m = p["macros"]
+    races = {r: m.get(r, 0.0) for r in ("african", "asian", "caucasian")}
+    extreme = sorted(k.split("/")[1] for k, v in p.get("modifiers", {}).items() if abs(v) >= 0.7)
+    ext_vals = {k.split("/")[1]: v for k, v in p.get("modifiers", {}).items() if abs(v) >= 0.7}
+    return {"gender": m.get("gender"), "age": m.get("age"), "weight": m.get("weight"), "muscle": m.get("muscle"),
+            "ancestry": max(races, key=races.get), "races": races, "extremes": ext_vals,
+            "label": (f"{'m' if m.get('gender', 0.5) >= 0.5 else 'f'} age {m.get('age', 0.5):.2f} "
+                      f"wt {m.get('weight', 0.5):.2f} {max(races, key=races.get)[:3]}"
+                      + (f" +{','.join(extreme)}" if extreme else ""))}
+
+
+# --------------------------------------------------------------------------
+# methods
+
+
+@dataclass(frozen=True)
+class Method:
+    """One way to get a face: ``deform`` of :func:`facelift.pipeline.run`, or None for the input body."""
+
+    key: str
+    label: str
+    deform: str | None
+    hull: tuple = ()  # keyword arguments of deform.pyramids_hull_warp; "voxel/4" resolves per case
+
+    def hull_kwargs(self, spec: CaseSpec | None) -> dict:
+        kw = dict(self.hull)
+        if kw.get("offset") == "voxel/4":
+            kw["offset"] = 0.25 * (spec.voxel if spec is not None else 0.008)
+        return kw
+
+
+METHODS = (
+    Method("input", "input body (visual hull) alone", None),
+    Method("pyramids", "facelift as in the paper (pyramids)", "pyramids"),
+    Method("tps", "TPS warp through the CPs + same surgery", "tps"),
+    Method("nricp", "non-rigid ICP onto the body + same surgery", "nricp"),
+    Method("pyramids_band", "ours: pyramids + outer band pulled onto the hull", "pyramids_hull",
+           (("clamp", False), ("band", 0.1))),
+    Method("pyramids_hull", "ours: pyramids + hull constraint", "pyramids_hull"),
+    Method("pyramids_hull_q", "ours: pyramids + hull constraint, hull a quarter voxel too big", "pyramids_hull",
+           (("offset", "voxel/4"),)),
+)
+METHOD_KEYS = tuple(m.key for m in METHODS)
+
+#: set when the nricp landmark workaround was needed (see :func:`_nricp_landmarks_fixed`)
+WORKAROUNDS: set = set()
+
+
+def _pipeline_knows(deform: str) -> bool:
+    from . import pipeline
+
+    return f'"{deform}"' in inspect.getsource(pipeline.run)
+
+
+def _nricp_landmarks_fixed(V, F, src, dst, cp_vertex, target_V, target_F, *, steps=None):
+    """:func:`facelift.deform.nricp_warp` with one landmark target per landmark.
+
+    ``nricp_warp`` gives ``nricp_amberg`` the TPS targets (the CPs *and* the
+    barycenter, c + 1 rows) as landmark targets for the c CP vertices, which
+    fails in ``scipy.sparse`` with a dimension mismatch.  Same code otherwise.
+    """
+    import trimesh
+    from trimesh.registration import nricp_amberg
+
+    from .deform import tps_warp
+
+    V0 = tps_warp(V, src, dst)
+    src_mesh = trimesh.Trimesh(V0, F, process=False, validate=False)
+    tgt = trimesh.Trimesh(target_V, target_F, process=False, validate=False)
+    if steps is None:
+        steps = [[0.02, 10, 0.5, 10], [0.007, 5, 0.5, 10], [0.002, 2.5, 0.5, 10]]
+    diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
+    cp_vertex = np.asarray(cp_vertex, np.int64)
+    out = nricp_amberg(src_mesh, tgt, source_landmarks=cp_vertex,
+                       target_positions=np.asarray(dst, float)[: len(cp_vertex)], steps=steps,
+                       distance_threshold=0.1 * diag)
+    return np.asarray(out, float)
+
+
+@contextlib.contextmanager
+def _deform_hooks(case, method: Method, spec: CaseSpec | None):
+    """Yield the ``deform`` name to pass to :func:`facelift.pipeline.run`, with temporary hooks.
+
+    * ``pyramids_hull`` variants: their keyword arguments are bound onto
+      :func:`facelift.deform.pyramids_hull_warp`.  If the pipeline has no
+      ``pyramids_hull`` branch yet, the ``pyramids`` branch is used with
+      ``pyramid_warp`` replaced by the hull warp; the refined body it needs is
+      taken from the snapping stage's arguments, the mask faces are the
+      template's (recomputed exactly as the pipeline does).
+    * ``nricp``: if :func:`facelift.deform.nricp_warp` fails on its landmark
+      count, :func:`_nricp_landmarks_fixed` is used (recorded in ``WORKAROUNDS``).
+    """
+    from . import deform, surgery
+
+    if method.deform == "nricp":
+        orig = deform.nricp_warp
+
+        def nricp(*a, **k):
+            try:
+                return orig(*a, **k)
+            except ValueError as e:
+                if "dimension mismatch" not in str(e):
+                    raise
+                WORKAROUNDS.add("nricp_landmarks")
+                return _nricp_landmarks_fixed(*a, **k)
+
+        deform.nricp_warp = nricp
+        try:
+            yield "nricp"
+        finally:
+            deform.nricp_warp = orig
+        return
+    if method.deform != "pyramids_hull":
+        yield method.deform
+        return
+    kw = method.hull_kwargs(spec)
+    orig_hull = deform.pyramids_hull_warp
+    if _pipeline_knows("pyramids_hull"):
+        deform.pyramids_hull_warp = functools.partial(orig_hull, **kw)
+        try:
+            yield "pyramids_hull"
+        finally:
+            deform.pyramids_hull_warp = orig_hull
+        return
+    WORKAROUNDS.add("pyramids_hull_hook")
+    T = case.template
+    tcp = T.cp_positions()
+    _, t_keep = surgery.template_mask(T.mesh.V, T.mesh.F, T.barycenter(), tcp[T.pyramids])
+    t_keep = surgery.regularize_region(T.mesh.F, t_keep)
+    t_used = np.unique(T.mesh.F[t_keep])
+    local_F = np.searchsorted(t_used, T.mesh.F[t_keep])
+    seen = {}
+    orig_snap, orig_warp = surgery.snap_external, deform.pyramid_warp
+
+    def snap(cp_xyz, external, V, F, *, face_mask=None):
+        seen.update(V=V, F=F, head=face_mask)
+        return orig_snap(cp_xyz, external, V, F, face_mask=face_mask)
+
+    def warp(P, B, bases, B_new, bases_new):
+        if len(P) != len(t_used) or "V" not in seen:
+            raise RuntimeError("bench: the pipeline's transform stage changed; update facelift.bench._deform_hooks")
+        out = orig_hull(P, local_F, B, bases, B_new, bases_new, seen["V"], seen["F"], body_faces=seen["head"], **kw)
+        return out, np.ones(len(P), bool)
+
+    surgery.snap_external, deform.pyramid_warp = snap, warp
+    try:
+        yield "pyramids"
+    finally:
+        surgery.snap_external, deform.pyramid_warp = orig_snap, orig_warp
+
+
+_CHECK_KEYS = ("valid", "closed", "boundary_edges", "edge_manifold", "vertex_manifold", "oriented",
+               "self_intersections", "degenerate_faces_area", "components", "euler_characteristic")
+
+
+def run_method(case, method: Method, *, spec: CaseSpec | None = None, gt=None, evaluate: bool = True):
+    """Run one method on a loaded case; return ``(Result or None, row dict)``.
+
+    The row holds ``valid``, ``error`` (one line, or None), ``time_s`` (wall
+    time of :func:`facelift.pipeline.run`), ``checks`` and, with ``gt``,
+    ``face`` (result mean / p95 / max mm) and ``input`` (the body's).
+    """
+    from .checks import mesh_checks
+    from .evaluate import face_errors
+    from .pipeline import run
+
+    row = {"method": method.key, "valid": False, "error": None, "time_s": None, "checks": None,
+           "face": None, "input": None}
+    cams = list(case.cameras.values())
+    if method.deform is None:
+        t0 = time.perf_counter()
+        c = mesh_checks(case.body.V, case.body.F)
+        row.update(valid=bool(c.get("valid")), checks={k: c.get(k) for k in _CHECK_KEYS},
+                   check_time_s=time.perf_counter() - t0)
+        if gt is not None and evaluate:
+            ev = face_errors(case.template, gt, case.body, case.body, cameras=cams)
+            row["face"], row["input"] = _short(ev["result"]), _short(ev["input"])
+        return None, row
+    res = None
+    t0 = time.perf_counter()
+    try:
+        with _deform_hooks(case, method, spec) as deform:
+            res = run(case, deform=deform)
+    except FaceliftError as e:
+        row["error"] = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+    row["time_s"] = time.perf_counter() - t0
+    if res is None:
+        return None, row
+    c = res.report.get("checks", {})
+    row.update(valid=bool(res.ok), checks={k: c.get(k) for k in _CHECK_KEYS},
+               stages_s={k: round(v, 4) for k, v in res.report.get("timings_s", {}).items()},
+               result_faces=int(res.mesh.n_faces))
+    if gt is not None and evaluate:
+        ev = face_errors(case.template, gt, res.mesh, case.body, cameras=cams)
+        row["face"], row["input"] = _short(ev["result"]), _short(ev["input"])
+        row["ratio_mean"] = ev["ratio_mean"]
+    return res, row
+
+
+def _short(stats: dict) -> dict:
+    return {k: round(float(stats[k]), 4) for k in ("mean_mm", "median_mm", "p95_mm", "max_mm")}
+
+
+# --------------------------------------------------------------------------
+# the accuracy benchmark
+
+
+def accuracy_benchmark(*, seeds, methods=METHOD_KEYS, work, voxel=0.008, views=None, noise=1.0,
+                       log=print) -> dict:
+    """Run every method on every subject; return the JSON-able results (no files written)."""
+    from .io.case import load_case
+
+    chosen = [m for m in METHODS if m.key in methods]
+    unknown = set(methods) - set(METHOD_KEYS)
+    if unknown:
+        raise InputError(f"bench: unknown method(s) {sorted(unknown)} (known: {', '.join(METHOD_KEYS)})")
+    subjects = []
+    warmed = False
+    for seed in seeds:
+        spec = CaseSpec(seed=int(seed), voxel=voxel, views=None if views is None else tuple(views), noise=noise)
+        t0 = time.perf_counter()
+        entry = {"seed": int(seed), "key": spec.key(), "rows": {}}
+        try:
+            d = ensure_case(work, spec)
+        except FaceliftError as e:
+            entry["synth_error"] = str(e).splitlines()[0]
+            log(f"seed {seed}: synth failed: {entry['synth_error']}")
+            subjects.append(entry)
+            continue
+        entry["synth_s"] = round(time.perf_counter() - t0, 2)
+        entry["subject"] = subject_info(d)
+        case = load_case(d / "case.json")
+        gt = load_ground_truth(d, case)
+        if not warmed:  # imports, numba compilation, EGL context: not part of anyone's time
+            run_method(case, METHODS[1], spec=spec, gt=gt, evaluate=False)
+            warmed = True
+        for m in chosen:
+            _, row = run_method(case, m, spec=spec, gt=gt)
+            entry["rows"][m.key] = row
+            f = row["face"]
+            log(f"seed {seed:3d} {m.key:16s} "
+                + (f"mean {f['mean_mm']:6.2f} p95 {f['p95_mm']:6.2f} mm " if f else "")
+                + (f"{row['time_s']:6.2f} s " if row["time_s"] is not None else "")
+                + ("valid" if row["valid"] else f"INVALID {row['error'] or row['checks']}"))
+        subjects.append(entry)
+    return {"facelift_bench": 1, "benchmark": "accuracy",
+            "settings": {"seeds": [int(s) for s in seeds], "voxel_m": voxel,
+                         "views_deg": None if views is None else list(views), "noise_px": noise},
+            "methods": [{"key": m.key, "label": m.label, "deform": m.deform, "hull_kwargs": m.hull_kwargs(None)}
+                        for m in chosen],
+            "workarounds": sorted(WORKAROUNDS), "subjects": subjects, "summary": summarize(subjects, chosen)}
+
+
+def summarize(subjects, methods) -> dict:
+    out = {}
+    for m in methods:
+        rows = [s["rows"][m.key] for s in subjects if m.key in s.get("rows", {})]
+        ok = [r for r in rows if r["face"] is not None]
+        means = [r["face"]["mean_mm"] for r in ok]
+        p95 = [r["face"]["p95_mm"] for r in ok]
+        ratios = [r["face"]["mean_mm"] / r["input"]["mean_mm"] for r in ok]
+        times = [r["time_s"] for r in rows if r["time_s"] is not None]
+        out[m.key] = {
+            "n": len(rows), "results": len(ok), "valid": sum(bool(r["valid"]) for r in rows),
+            "errors": [r["error"] for r in rows if r["error"]],
+            "median_mean_mm": _med(means), "mean_mean_mm": float(np.mean(means)) if means else None,
+            "median_p95_mm": _med(p95), "worst_mean_mm": max(means) if means else None,
+            "median_ratio": _med(ratios), "worst_ratio": max(ratios) if ratios else None,
+            "at_most_half": sum(r <= 0.5 for r in ratios),
+            "median_time_s": _med(times), "max_time_s": max(times) if times else None,
+        }
+    return out
+
+
+def _med(x):
+    return float(statistics.median(x)) if len(x) else None
+
+
+def _f(x, nd=2, dash="—"):
+    return dash if x is None else f"{x:.{nd}f}"
+
+
+def accuracy_tables(doc: dict) -> str:
+    """The markdown of ``accuracy.md``: summary, per-subject errors, per-subject time and validity."""
+    methods = doc["methods"]
+    S = doc["summary"]
+    subs = [s for s in doc["subjects"] if s.get("rows")]
+    st = doc["settings"]
+    lines = [f"Synthetic captures, seeds {st['seeds'][0]}..{st['seeds'][-1]} ({len(subs)} subjects), "
+             f"{st['voxel_m'] * 1000:g} mm voxels, views {st['views_deg'] or 'default (-60, -30, 30, 60)'}, "
+             f"{st['noise_px']:g} px click noise. Face error: true face surface (visible in the photographs) "
+             "to the mesh, mm. Time: wall time of `facelift.pipeline.run` (all stages incl. checks), s.", "",
+             "| method | median mean (mm) | median p95 (mm) | worst mean (mm) | median ratio to input | "
+             "worst ratio | ratio <= 0.5 | valid | median time (s) | max time (s) |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for m in methods:
+        s = S[m["key"]]
+        inp = m["deform"] is None
+        lines.append(f"| `{m['key']}`: {m['label']} | {_f(s['median_mean_mm'])} | {_f(s['median_p95_mm'])} | "
+                     f"{_f(s['worst_mean_mm'])} | {'1' if inp else _f(s['median_ratio'])} | "
+                     f"{'1' if inp else _f(s['worst_ratio'])} | {'—' if inp else str(s['at_most_half']) + '/' + str(s['results'])} | "
+                     f"{s['valid']}/{s['n']} | {'—' if inp else _f(s['median_time_s'])} | {'—' if inp else _f(s['max_time_s'])} |")
+    lines += ["", "Per subject: face error mean / p95 (mm); `!` marks an invalid result, `x` a failed run.", "",
+              "| seed | subject | " + " | ".join(f"`{m['key']}`" for m in methods) + " |",
+              "|---|---|" + "---:|" * len(methods)]
+    for s in subs:
+        cells = []
+        for m in methods:
+            r = s["rows"].get(m["key"])
+            if r is None:
+                cells.append("")
+            elif r["face"] is None:
+                cells.append("x")
+            else:
+                cells.append(f"{r['face']['mean_mm']:.2f} / {r['face']['p95_mm']:.1f}" + ("" if r["valid"] else " !"))
+        lines.append(f"| {s['seed']} | {s['subject']['label']} | " + " | ".join(cells) + " |")
+    med = []
+    for m in methods:
+        s = S[m["key"]]
+        med.append(f"**{_f(s['median_mean_mm'])} / {_f(s['median_p95_mm'], 1)}**")
+    lines.append("| median | | " + " | ".join(med) + " |")
+    runs = [m for m in methods if m["deform"] is not None]
+    lines += ["", "Per subject: wall time (s) and validity (closed, edge- and vertex-manifold, oriented, "
+              "no self-intersection, no degenerate face).", "",
+              "| seed | " + " | ".join(f"`{m['key']}`" for m in runs) + " |", "|---|" + "---:|" * len(runs)]
+    for s in subs:
+        cells = []
+        for m in runs:
+            r = s["rows"].get(m["key"])
+            if r is None:
+                cells.append("")
+                continue
+            t = _f(r["time_s"])
+            if r["error"]:
+                cells.append(f"{t} failed: {r['error']}")
+            elif r["valid"]:
+                cells.append(f"{t} valid")
+            else:
+                c = r["checks"] or {}
+                bad = [k for k in ("closed", "edge_manifold", "vertex_manifold", "oriented") if not c.get(k)]
+                if c.get("self_intersections"):
+                    bad.append(f"{c['self_intersections']} self-intersections")
+                if c.get("degenerate_faces_area"):
+                    bad.append(f"{c['degenerate_faces_area']} degenerate")
+                cells.append(f"{t} INVALID ({', '.join(str(b) for b in bad) or 'see json'})")
+        lines.append(f"| {s['seed']} | " + " | ".join(cells) + " |")
+    fails = [s for s in doc["subjects"] if s.get("synth_error")]
+    for s in fails:
+        lines.append(f"\nseed {s['seed']}: synthesis failed: {s['synth_error']}")
+    if doc.get("workarounds"):
+        lines += ["", "Workarounds used in this run: " + ", ".join(doc["workarounds"])
+                  + " (see `benchmarks/README.md`)."]
+    return "\n".join(lines) + "\n"
+
+
+def accuracy_plot(doc: dict, path) -> Path:
+    """Per-subject mean and p95 face error per method, and time per method (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    from matplotlib.figure import Figure
+
+    methods = doc["methods"]
+    subs = [s for s in doc["subjects"] if s.get("rows")]
+    seeds = [s["seed"] for s in subs]
+    x = np.arange(len(subs))
+    fig = Figure(figsize=(13, 8.5))
+    axes = [fig.add_subplot(2, 2, 1), fig.add_subplot(2, 2, 2)]
+    ax_t = fig.add_subplot(2, 1, 2)
+    wbar = 0.8 / max(len(methods), 1)
+    colors = ["#7f7f7f", "#1f77b4", "#ff7f0e", "#2ca02c", "#bcbd22", "#d62728", "#9467bd", "#8c564b"]
+    for ax, stat, title in ((axes[0], "mean_mm", "mean face error (mm)"), (axes[1], "p95_mm", "p95 face error (mm)")):
+        for k, m in enumerate(methods):
+            vals = [s["rows"][m["key"]]["face"][stat] if s["rows"].get(m["key"], {}).get("face") else np.nan
+                    for s in subs]
+            ax.bar(x + (k - (len(methods) - 1) / 2) * wbar, vals, wbar, label=m["key"], color=colors[k % len(colors)])
+        ax.set_xticks(x, [str(s) for s in seeds])
+        ax.set_xlabel("subject (seed)")
+        ax.set_title(title)
+        ax.grid(True, axis="y", alpha=0.3)
+    axes[0].legend(fontsize=8, ncol=2)
+    runs = [m for m in methods if m["deform"] is not None]
+    data = [[s["rows"][m["key"]]["time_s"] for s in subs if s["rows"].get(m["key"], {}).get("time_s") is not None]
+            for m in runs]
+    ax_t.boxplot(data, tick_labels=[m["key"] for m in runs], vert=False)
+    ax_t.set_xscale("log")
+    ax_t.set_xlabel("wall time per subject (s, log)")
+    ax_t.grid(True, axis="x", alpha=0.3, which="both")
+    fig.suptitle("facelift vs alternatives on synthetic captures "
+                 f"({doc['settings']['voxel_m'] * 1000:g} mm voxels, {doc['settings']['noise_px']:g} px noise)")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=80)
+    return path
+
+
+def worst_subject_figures(doc: dict, work, out, *, method: str = "pyramids") -> dict:
+    """Render the subject with the worst error ratio of ``method``: heat maps and the result's face kinds."""
+    from .evaluate import face_errors
+    from .io.case import load_case
+    from .report import before_after_figure, error_heatmap_figure
+
+    subs = [s for s in doc["subjects"] if s.get("rows", {}).get(method, {}).get("face")]
+    if not subs:
+        return {}
+    worst = max(subs, key=lambda s: s["rows"][method]["face"]["mean_mm"] / s["rows"][method]["input"]["mean_mm"])
+    d = Path(work) / worst["key"]
+    case = load_case(d / "case.json")
+    gt = load_ground_truth(d, case)
+    m = next(mm for mm in METHODS if mm.key == method)
+    spec = CaseSpec(seed=worst["seed"], voxel=doc["settings"]["voxel_m"], noise=doc["settings"]["noise_px"],
+                    views=None if doc["settings"]["views_deg"] is None else tuple(doc["settings"]["views_deg"]))
+    res, _ = run_method(case, m, spec=spec, gt=None, evaluate=False)
+    if res is None:
+        return {}
+    ev = face_errors(case.template, gt, res.mesh, case.body, cameras=list(case.cameras.values()))
+    up = res.report["place"]["up"]
+    out = Path(out)
+    a = error_heatmap_figure(out / f"accuracy_worst_{method}_heatmap.png", maps=ev["_maps"], gt=gt, up=up,
+                             panel=(300, 330))
+    b = before_after_figure(out / f"accuracy_worst_{method}_result.png", before=case.body, after=res.mesh,
+                            face_kind=res.face_kind, up=up, panel=(300, 330))
+    return {"seed": worst["seed"], "method": method, "heatmap": str(a), "result": str(b)}
+
+
+def write_accuracy(doc: dict, out, *, plot: bool = True) -> dict:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"md": out / "accuracy.md", "json": out / "accuracy.json"}
+    paths["md"].write_text("# Face accuracy: facelift vs alternatives\n\n" + accuracy_tables(doc))
+    paths["json"].write_text(json.dumps(doc, indent=1))
+    if plot:
+        paths["png"] = accuracy_plot(doc, out / "accuracy.png")
+    return paths
+
+
+def main(argv=None) -> int:
+    """``facelift bench``: the accuracy benchmark (see the module docstring)."""
+    ap = argparse.ArgumentParser(prog="facelift bench", description=(
+        "Face accuracy, validity and time of facelift and the alternatives on synthetic captures."))
+    ap.add_argument("--subjects", type=int, default=10, help="number of subjects (default %(default)s)")
+    ap.add_argument("--first-seed", type=int, default=1, help="seed of the first subject (default %(default)s)")
+    ap.add_argument("--methods", default=",".join(METHOD_KEYS),
+                    help=f"comma-separated, of {', '.join(METHOD_KEYS)} (default: all)")
+    ap.add_argument("--voxel", type=float, default=0.008, help="VH voxel size, m (default %(default)s)")
+    ap.add_argument("--views", help="photo azimuths, comma-separated degrees (default -60,-30,30,60)")
+    ap.add_argument("--noise", type=float, default=1.0, help="click noise sigma, px (default %(default)s)")
+    ap.add_argument("--work", default="benchmarks/work/cases", help="cache of synthesised cases (default %(default)s)")
+    ap.add_argument("--out", default="benchmarks/results", help="output folder (default %(default)s)")
+    ap.add_argument("--no-plot", action="store_true", help="skip accuracy.png and the worst-case pictures")
+    ap.add_argument("-q", "--quiet", action="store_true")
+    a = ap.parse_args(argv)
+    if a.subjects < 1:
+        ap.error("--subjects must be >= 1")
+    views = None if not a.views else [float(v) for v in a.views.split(",")]
+    methods = tuple(m.strip() for m in a.methods.split(",") if m.strip())
+    log = (lambda *x: None) if a.quiet else (lambda *x: print(*x, file=sys.stderr, flush=True))
+    t0 = time.perf_counter()
+    doc = accuracy_benchmark(seeds=range(a.first_seed, a.first_seed + a.subjects), methods=methods, work=a.work,
+                             voxel=a.voxel, views=views, noise=a.noise, log=log)
+    Path(a.out).mkdir(parents=True, exist_ok=True)
+    if not a.no_plot:
+        try:
+            doc["worst"] = worst_subject_figures(doc, a.work, a.out)
+        except FaceliftError as e:
+            doc["worst"] = {"error": str(e)}
+    doc["total_s"] = round(time.perf_counter() - t0, 1)
+    paths = write_accuracy(doc, a.out, plot=not a.no_plot)
+    print(accuracy_tables(doc))
+    print("wrote " + ", ".join(str(p) for p in paths.values()), file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
