@@ -239,11 +239,6 @@ def _deform_hooks(case, method: Method, spec: CaseSpec | None):
         return
     WORKAROUNDS.add("pyramids_hull_hook")
     T = case.template
-    tcp = T.cp_positions()
-    _, t_keep = surgery.template_mask(T.mesh.V, T.mesh.F, T.barycenter(), tcp[T.pyramids])
-    t_keep = surgery.regularize_region(T.mesh.F, t_keep)
-    t_used = np.unique(T.mesh.F[t_keep])
-    local_F = np.searchsorted(t_used, T.mesh.F[t_keep])
     seen = {}
     orig_snap, orig_warp = surgery.snap_external, deform.pyramid_warp
 
@@ -252,8 +247,17 @@ def _deform_hooks(case, method: Method, spec: CaseSpec | None):
         return orig_snap(cp_xyz, external, V, F, face_mask=face_mask)
 
     def warp(P, B, bases, B_new, bases_new):
-        if len(P) != len(t_used) or "V" not in seen:
+        # P is T.mesh.V[t_used]: find t_used by matching rows; the mask faces are
+        # the template faces on those vertices (used only by the band option)
+        TV = np.ascontiguousarray(T.mesh.V)
+        key = TV.view(np.dtype((np.void, TV.dtype.itemsize * 3))).ravel()
+        Pk = np.ascontiguousarray(P).view(np.dtype((np.void, TV.dtype.itemsize * 3))).ravel()
+        t_used = np.flatnonzero(np.isin(key, Pk))
+        if len(t_used) != len(P) or not np.array_equal(TV[t_used], P) or "V" not in seen:
             raise RuntimeError("bench: the pipeline's transform stage changed; update facelift.bench._deform_hooks")
+        on = np.zeros(len(TV), bool)
+        on[t_used] = True
+        local_F = np.searchsorted(t_used, T.mesh.F[on[T.mesh.F].all(1)])
         out = orig_hull(P, local_F, B, bases, B_new, bases_new, seen["V"], seen["F"], body_faces=seen["head"], **kw)
         return out, np.ones(len(P), bool)
 
@@ -285,7 +289,9 @@ def run_method(case, method: Method, *, spec: CaseSpec | None = None, gt=None, e
     if method.deform is None:
         t0 = time.perf_counter()
         c = mesh_checks(case.body.V, case.body.F)
-        row.update(valid=bool(c.get("valid")), checks={k: c.get(k) for k in _CHECK_KEYS},
+        c["valid"] = bool(c["closed"] and c["edge_manifold"] and c["vertex_manifold"] and c["oriented"]
+                          and c["degenerate_faces_area"] == 0 and c["self_intersections"] == 0)
+        row.update(valid=c["valid"], checks={k: c.get(k) for k in _CHECK_KEYS},
                    check_time_s=time.perf_counter() - t0)
         if gt is not None and evaluate:
             ev = face_errors(case.template, gt, case.body, case.body, cameras=cams)
@@ -497,7 +503,7 @@ def accuracy_plot(doc: dict, path) -> Path:
     runs = [m for m in methods if m["deform"] is not None]
     data = [[s["rows"][m["key"]]["time_s"] for s in subs if s["rows"].get(m["key"], {}).get("time_s") is not None]
             for m in runs]
-    ax_t.boxplot(data, tick_labels=[m["key"] for m in runs], vert=False)
+    ax_t.boxplot(data, tick_labels=[m["key"] for m in runs], orientation="horizontal")
     ax_t.set_xscale("log")
     ax_t.set_xlabel("wall time per subject (s, log)")
     ax_t.grid(True, axis="x", alpha=0.3, which="both")

@@ -235,6 +235,10 @@ def main(argv=None) -> int:
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         print(f"facelift: error: {msg}", file=sys.stderr)
         return e.exit_code
+    except OSError as e:  # disk full, permission denied, ...: nothing half-written is left behind
+        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
+        print(f"facelift: error: {where}{e.strerror or e}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("facelift: interrupted", file=sys.stderr)
         return 130

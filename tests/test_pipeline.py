@@ -1,0 +1,112 @@
+"""End-to-end: the pipeline on the bundled demo case (a synthetic capture with ground truth)."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from facelift.cli import main
+from facelift.io.case import load_case
+from facelift.pipeline import run
+
+ROOT = Path(__file__).resolve().parents[1]
+DEMO = ROOT / "examples" / "demo" / "case.json"
+
+
+@pytest.fixture(scope="module")
+def demo_result():
+    return run(load_case(DEMO))
+
+
+def test_demo_result_is_valid(demo_result):
+    c = demo_result.report["checks"]
+    assert c["closed"] and c["edge_manifold"] and c["vertex_manifold"] and c["oriented"]
+    assert c["self_intersections"] == 0
+    assert c["degenerate_faces_area"] == 0
+    assert c["euler_characteristic"] == c["expected_euler_characteristic"]
+    assert c["components"] == 1
+    assert demo_result.ok
+
+
+def test_landmarks_map_every_cp(demo_result):
+    T = demo_result.case.template
+    assert set(demo_result.landmarks) == set(T.cp_names)
+    idx = np.array([demo_result.landmarks[n] for n in T.cp_names])
+    assert len(np.unique(idx)) == len(idx)
+    # external CPs sit exactly where the surgery put them; internal ones within a few mm
+    d = np.linalg.norm(demo_result.mesh.V[idx] - demo_result.cp_xyz, axis=1)
+    assert d[T.cp_external].max() < 1e-9
+    assert d.max() < 3e-3
+
+
+def test_face_kinds_and_counts(demo_result):
+    k = demo_result.face_kind
+    assert len(k) == demo_result.mesh.n_faces
+    assert set(np.unique(k)) <= {0, 1, 2, 3}
+    assert (k == 1).sum() > 4000  # the high-definition face is in
+    assert demo_result.mesh.n_faces > demo_result.case.body.n_faces  # more detail than the input
+
+
+def test_face_error_halved(demo_result):
+    from facelift.evaluate import face_errors
+    from facelift.io.meshes import read_mesh
+
+    case = demo_result.case
+    gt = read_mesh(DEMO.parent / "ground_truth" / "mesh.ply", drop_unreferenced=False)
+    gt = gt.with_(V=gt.V * case.scale)
+    e = face_errors(case.template, gt, demo_result.mesh, case.body, cameras=list(case.cameras.values()),
+                    n_samples=5000)
+    assert e["result"]["mean_mm"] <= 0.5 * e["input"]["mean_mm"], e
+
+
+def test_cli_run_writes_outputs_atomically(tmp_path, capsys):
+    out = tmp_path / "out"
+    rc = main(["run", str(DEMO), "-o", str(out), "--no-report", "-q", "--format", "obj"])
+    assert rc == 0
+    for f in ("result.ply", "result.obj", "landmarks.json", "report.json", "face_kind.npy", "input_body.ply"):
+        assert (out / f).is_file(), f
+    lm = json.loads((out / "landmarks.json").read_text())
+    assert lm["facelift_landmarks"] == 1 and len(lm["landmarks"]) == 40
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["checks"]["valid"] is True
+    assert set(rep["timings_s"]) >= {"triangulate", "refine", "snap", "transform", "cut", "bridge", "adapt", "fill", "total"}
+    # no stray temporary folders beside the output
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]
+
+    # a failing second run leaves the first result untouched and no partial folder
+    from facelift.io import meshes
+
+    def boom(*a, **k):
+        raise OSError(28, "No space left on device (simulated)")
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(meshes, "atomic_write_bytes", boom)
+    before = (out / "result.ply").read_bytes()
+    rc = main(["run", str(DEMO), "-o", str(out), "--no-report", "-q"])
+    mp.undo()
+    assert rc == 1
+    assert "No space left on device" in capsys.readouterr().err
+    assert (out / "result.ply").read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]
+
+
+def test_result_in_case_units(tmp_path):
+    """A case in millimetres gives a result in millimetres."""
+    import shutil
+
+    import trimesh
+
+    d = tmp_path / "mm"
+    shutil.copytree(DEMO.parent, d, ignore=shutil.ignore_patterns("ground_truth"))
+    doc = json.loads((d / "case.json").read_text())
+    doc["units"] = "mm"
+    for c in doc["cameras"].values():
+        c["t"] = [x * 1000 for x in c["t"]]
+    (d / "case.json").write_text(json.dumps(doc))
+    m = trimesh.load(d / "body.ply", process=False)
+    trimesh.Trimesh(m.vertices * 1000, m.faces, process=False).export(d / "body.ply")
+    out = tmp_path / "out"
+    assert main(["run", str(d / "case.json"), "-o", str(out), "--no-report", "-q"]) == 0
+    r = trimesh.load(out / "result.ply", process=False)
+    assert 1000 < np.ptp(r.vertices, axis=0).max() < 2500  # a person in mm
