@@ -154,9 +154,10 @@ def test_property_snapping_lands_on_the_surface(seed):
     if external.any():
         _, d, _ = trimesh.proximity.closest_point(sub, out[external])
         assert d.max() < 1e-12 * 0.1
-        # and it is the closest surface point of the original position
+        # and it is the closest surface point of the original position: never farther than
+        # trimesh's answer (which is sometimes a little farther: seed 38204359 gave 2.9e-6 more)
         _, d0, _ = trimesh.proximity.closest_point(sub, cps[external])
-        np.testing.assert_allclose(np.linalg.norm(out[external] - cps[external], axis=1), d0, atol=1e-12)
+        assert np.all(np.linalg.norm(out[external] - cps[external], axis=1) <= d0 + 1e-12)
 
 
 def test_snap_does_not_mutate_inputs():

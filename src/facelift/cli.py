@@ -158,6 +158,12 @@ def cmd_view(args) -> int:
     return 0
 
 
+def cmd_bench(args) -> int:
+    from .bench import main as bench_main
+
+    return int(bench_main(args.bench_args) or 0)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -217,6 +223,11 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true")
     e.add_argument("--no-write", action="store_true", help="do not write OUTDIR/eval.json and heat maps")
     e.set_defaults(func=cmd_eval)
+
+    b = sub.add_parser("bench", help="accuracy benchmark against the alternatives (see benchmarks/README.md)",
+                       add_help=False)
+    b.add_argument("bench_args", nargs=argparse.REMAINDER, help="options of the benchmark (--help for them)")
+    b.set_defaults(func=cmd_bench)
 
     w = sub.add_parser("view", help="open the interactive viewer of a run")
     w.add_argument("outdir")
