@@ -17,7 +17,7 @@ photographs at -60, -30, 30, 60 degrees, 1 px noise):
 * ``subjects``: seeds 1..20 (random adults) and 7 hand-made extremes (sex,
   age, weight, ancestry, very large / small noses, prominent / receding chins);
 * ``noise``: 0, 0.5, 2, 3 px on seeds 1-3;
-* ``views``: 2 photographs at +-30, +-45, +-60 degrees, 3 (-45, 0, 45), 5, 6 on
+* ``views``: 2 photographs at +-15, +-30, +-45, +-60 degrees, 3 (-45, 0, 45 and -60, 0, 60), 5, 6 on
   seeds 1-3; where the synthesiser refuses 2 photographs (a CP seen once), the
   same two cameras are cut out of the 4-view capture and facelift itself is
   given the case, to show its own error;
@@ -54,7 +54,8 @@ EXTREMES = {
                                                                     "chin/chin-height-decr|incr": -1.0}),
 }
 
-VIEW_SETS = ((-30.0, 30.0), (-45.0, 45.0), (-60.0, 60.0), (-45.0, 0.0, 45.0), (-60.0, -30.0, 0.0, 30.0, 60.0),
+VIEW_SETS = ((-15.0, 15.0), (-30.0, 30.0), (-45.0, 45.0), (-60.0, 60.0), (-45.0, 0.0, 45.0), (-60.0, 0.0, 60.0),
+             (-60.0, -30.0, 0.0, 30.0, 60.0),
              (-75.0, -45.0, -15.0, 15.0, 45.0, 75.0))
 
 

@@ -110,3 +110,15 @@ def test_result_in_case_units(tmp_path):
     assert main(["run", str(d / "case.json"), "-o", str(out), "--no-report", "-q"]) == 0
     r = trimesh.load(out / "result.ply", process=False)
     assert 1000 < np.ptp(r.vertices, axis=0).max() < 2500  # a person in mm
+
+
+def test_cli_report_with_relative_output(tmp_path, monkeypatch):
+    """report.html inlines every figure, also when -o is a relative path."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(DEMO), "-o", "out", "-q"]) == 0
+    html = (tmp_path / "out" / "report.html").read_text()
+    figs = sorted(p.name for p in (tmp_path / "out").glob("fig_*.png"))
+    assert len(figs) >= 3
+    assert html.count("data:image/png;base64,") >= len(figs)
+    assert (tmp_path / "out" / "viewer.html").is_file()
+    assert "http://" not in html and "https://" not in html

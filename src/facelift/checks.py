@@ -478,6 +478,38 @@ def _cells_of_boxes(ilo, ihi):
     return rows
 
 
+@nb.njit(cache=True)
+def _face_boxes(V, F):
+    """Axis-aligned box of every face: ``lo, hi`` (m, 3) (the same numbers as ``V[F].min(axis=1)``)."""
+    m = F.shape[0]
+    lo = np.empty((m, 3))
+    hi = np.empty((m, 3))
+    for f in range(m):
+        a = F[f, 0]
+        b = F[f, 1]
+        c = F[f, 2]
+        for k in range(3):
+            x = V[a, k]
+            y = V[b, k]
+            z = V[c, k]
+            lo[f, k] = min(x, min(y, z))
+            hi[f, k] = max(x, max(y, z))
+    return lo, hi
+
+
+@nb.njit(cache=True)
+def _boxes_meet(lo, hi, blo, bhi):
+    """(m,) bool: face box ``f`` meets the box ``[blo, bhi]`` (closed)."""
+    m = lo.shape[0]
+    out = np.empty(m, np.bool_)
+    for f in range(m):
+        out[f] = (
+            hi[f, 0] >= blo[0] and hi[f, 1] >= blo[1] and hi[f, 2] >= blo[2]
+            and lo[f, 0] <= bhi[0] and lo[f, 1] <= bhi[1] and lo[f, 2] <= bhi[2]
+        )
+    return out
+
+
 def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndarray:
     """Face pairs that really intersect.
 
@@ -523,25 +555,40 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
     m = len(F)
     if m < 2:
         return np.zeros((0, 2), np.int64)
-    diag = float(np.linalg.norm(V[F].reshape(-1, 3).max(0) - V[F].reshape(-1, 3).min(0)))
+    lo, hi = _face_boxes(V, F)
+    diag = float(np.linalg.norm(hi.max(axis=0) - lo.min(axis=0)))
     if eps is None:
         eps = 1e-9 * max(diag, 1e-300)
-    T = V[F]
-    lo = T.min(axis=1)
-    hi = T.max(axis=1)
-    if faces is not None:
-        # local check: only faces whose boxes meet the subset's box can pair with it
-        sel = np.asarray(faces)
-        sel_mask = sel.astype(bool) if sel.dtype == bool else np.isin(np.arange(m), sel.astype(np.int64))
-        if not sel_mask.any():
-            return np.zeros((0, 2), np.int64)
-        blo, bhi = lo[sel_mask].min(axis=0) - eps, hi[sel_mask].max(axis=0) + eps
-        near = np.all((hi >= blo) & (lo <= bhi), axis=1)
-        if near.sum() < 0.7 * m:
-            idx = np.flatnonzero(near)
-            sub = self_intersections(V, F[idx], max_pairs=max_pairs, faces=sel_mask[idx], eps=eps)
-            out = np.sort(idx[sub], axis=1) if len(sub) else np.zeros((0, 2), np.int64)
-            return out[np.lexsort((out[:, 1], out[:, 0]))] if len(out) else out
+    if faces is None:
+        return _grid_self_intersections(V, F, lo, hi, diag, float(eps), None, max_pairs)
+    sel = np.asarray(faces)
+    if sel.dtype == bool:
+        subset = sel.astype(np.bool_)
+    else:
+        subset = np.zeros(m, dtype=np.bool_)
+        subset[sel.astype(np.int64)] = True
+    if not subset.any():
+        return np.zeros((0, 2), np.int64)
+    # local check: only faces whose boxes meet the subset's box can pair with it
+    blo = lo[subset].min(axis=0) - eps
+    bhi = hi[subset].max(axis=0) + eps
+    near = _boxes_meet(lo, hi, blo, bhi)
+    k = int(near.sum())
+    if k >= 0.7 * m:
+        return _grid_self_intersections(V, F, lo, hi, diag, float(eps), subset, max_pairs)
+    if k < 2:
+        return np.zeros((0, 2), np.int64)
+    idx = np.flatnonzero(near)
+    loi, hii = lo[idx], hi[idx]
+    diag_i = float(np.linalg.norm(hii.max(axis=0) - loi.min(axis=0)))
+    sub = _grid_self_intersections(V, F[idx], loi, hii, diag_i, float(eps), subset[idx], max_pairs)
+    # idx increases, so the pairs stay ordered (row-wise and lexicographically)
+    return idx[sub]
+
+
+def _grid_self_intersections(V, F, lo, hi, diag, eps, subset, max_pairs):
+    """The grid broadphase and narrowphase of :func:`self_intersections` on face boxes ``lo, hi`` (m, 3)."""
+    m = len(F)
     ext = (hi - lo).max(axis=1)
     h = float(np.median(ext))
     if not h > 0:
@@ -555,41 +602,42 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
         if ncell.sum() <= 64 * m:
             break
         h *= 2.0
-    if faces is None:
-        subset = np.zeros(0, dtype=np.bool_)
-    else:
-        faces = np.asarray(faces)
-        if faces.dtype == bool:
-            subset = faces.astype(np.bool_)
-        else:
-            subset = np.zeros(m, dtype=np.bool_)
-            subset[faces.astype(np.int64)] = True
-        if not subset.any():
-            return np.zeros((0, 2), np.int64)
     rows = _cells_of_boxes(ilo, ihi)
     dims = rows[:, 1:].max(axis=0) + 1
     key = (rows[:, 1] * dims[1] + rows[:, 2]) * dims[2] + rows[:, 3]
-    if len(subset):
-        # only the cells that hold a face of the subset matter
-        hot = np.unique(key[subset[rows[:, 0]]])
-        keep = np.isin(key, hot)
-        rows, key = rows[keep], key[keep]
+    # cells in increasing key order, faces in increasing index within a cell
     order_idx = np.argsort(key, kind="stable")
     key_s = key[order_idx]
     order = rows[order_idx, 0]
-    ukeys, starts, counts = np.unique(key_s, return_index=True, return_counts=True)
-    ijk = rows[order_idx[starts], 1:]
+    new_cell = np.empty(len(key_s), bool)
+    new_cell[0] = True
+    np.not_equal(key_s[1:], key_s[:-1], out=new_cell[1:])
+    starts = np.flatnonzero(new_cell)
+    counts = np.diff(np.append(starts, len(key_s)))
+    use = counts >= 2  # a cell with one face holds no pair
+    if subset is not None:
+        # only the cells that hold a face of the subset matter
+        use &= np.add.reduceat(subset[order].astype(np.int64), starts) > 0
+        subset_arg = subset
+    else:
+        subset_arg = np.zeros(0, dtype=np.bool_)
+    starts, counts = starts[use], counts[use]
+    if len(starts) == 0:
+        return np.zeros((0, 2), np.int64)
+    ijk = np.ascontiguousarray(rows[order_idx[starts], 1:])
     cap = 1024 if max_pairs is None else int(max_pairs)
     while True:
         out, n_found = _grid_pairs(
             V, F, lo, hi, cmin.astype(np.float64), h, order, starts.astype(np.int64),
-            counts.astype(np.int64), ijk.astype(np.int64), subset, float(eps), cap, max_pairs is not None,
+            counts.astype(np.int64), ijk.astype(np.int64), subset_arg, float(eps), cap, max_pairs is not None,
         )
         if max_pairs is not None or n_found <= cap:
             break
         cap = int(n_found)
-    out = np.unique(out, axis=0) if len(out) else out.reshape(0, 2)
-    return out.astype(np.int64)
+    if len(out) == 0:
+        return np.zeros((0, 2), np.int64)
+    pk = np.unique(out[:, 0] * np.int64(m) + out[:, 1])
+    return np.stack([pk // m, pk % m], axis=1).astype(np.int64)
 
 
 _find_self_intersections = self_intersections  # mesh_checks has a flag of that name

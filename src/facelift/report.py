@@ -653,7 +653,8 @@ def write_report(outdir, *, report: dict, figures: dict) -> Path:
 
     outdir = Path(outdir)
     rep = to_jsonable(dict(report))
-    figs = {k: Path(v) if Path(v).is_absolute() else outdir / v for k, v in (figures or {}).items()}
+    figs = {k: Path(v) if (Path(v).is_absolute() or Path(v).is_file()) else outdir / v
+            for k, v in (figures or {}).items()}
     figs = {k: p for k, p in figs.items() if p.is_file()}
     checks = rep.get("checks") or {}
     case = rep.get("case") or ""
