@@ -128,3 +128,25 @@ def test_points_3d_skip_triangulation(tmp_path):
         doc["points_2d"]["face_right"].pop("nose_tip")
     c = load_case(write_mini_case(tmp_path / "p3", mutate=m))
     assert np.allclose(c.points_3d["nose_tip"], X[t.cp_index("nose_tip")])
+
+
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+_json = st.recursive(st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats(allow_nan=False, width=32)
+                     | st.text(max_size=6), lambda c: st.lists(c, max_size=4) | st.dictionaries(st.text(max_size=6), c, max_size=4),
+                     max_leaves=8)
+_paths = st.sampled_from([["units"], ["body"], ["template"], ["cameras", "face_left"], ["cameras", "face_left", "K"],
+                          ["cameras", "face_left", "R"], ["cameras", "face_left", "t"], ["cameras", "face_left", "dist"],
+                          ["points_2d"], ["points_2d", "face_left"], ["points_2d", "face_left", "nose_tip"],
+                          ["points_3d"], ["up"], ["facelift_case"]])
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(path=_paths, value=_json)
+def test_any_malformed_field_is_a_case_error(tmp_path_factory, path, value):
+    """Whatever a field holds, loading ends in success or a one-line CaseError, never another exception."""
+    p = write_mini_case(tmp_path_factory.mktemp("h"), mutate=_set(path, value))
+    try:
+        load_case(p)
+    except CaseError as e:
+        assert "\n" not in str(e)

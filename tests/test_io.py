@@ -1,0 +1,74 @@
+import json
+import os
+
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import given, settings, strategies as st
+
+from facelift.errors import InputError, MeshError
+from facelift.io.atomic import atomic_write_json, staged_dir
+from facelift.io.meshes import read_mesh, write_mesh
+from facelift.mesh import Mesh
+
+
+def test_roundtrip_formats_keep_order(tmp_path):
+    s = trimesh.creation.icosphere(2)
+    m = Mesh(s.vertices, s.faces)
+    for ext in ("ply", "obj", "glb"):
+        r = read_mesh(write_mesh(tmp_path / f"m.{ext}", m))
+        assert np.allclose(r.V, m.V, atol=1e-6) and np.array_equal(r.F, m.F), ext
+
+
+def test_quads_triangulated_and_unreferenced_dropped(tmp_path):
+    p = tmp_path / "q.obj"
+    p.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 5 5 5\nf 1 2 3 4\n")
+    with pytest.warns(UserWarning, match="dropped 1 unreferenced"):
+        m = read_mesh(p)
+    assert m.F.shape == (2, 3) and m.n_vertices == 4
+
+
+@pytest.mark.parametrize("content,match", [
+    (b"", "cannot read mesh|no triangle mesh|empty"),
+    (b"ply\nformat binary_little_endian 1.0\nelement vertex 3\n", "cannot read mesh|empty|no triangle"),
+    (b"v 0 0 0\nv 1 0 0\n", "empty|no triangle|cannot read"),
+])
+def test_bad_mesh_files(tmp_path, content, match):
+    ext = ".obj" if content.startswith(b"v") or content == b"" else ".ply"
+    p = tmp_path / f"bad{ext}"
+    p.write_bytes(content)
+    with pytest.raises((InputError, MeshError), match=match):
+        read_mesh(p)
+
+
+def test_missing_and_unsupported(tmp_path):
+    with pytest.raises(InputError, match="no such file"):
+        read_mesh(tmp_path / "none.ply")
+    (tmp_path / "a.xyz").write_text("1 2 3\n")
+    with pytest.raises(InputError, match="unsupported mesh format '.xyz'"):
+        read_mesh(tmp_path / "a.xyz")
+
+
+def test_staged_dir_is_all_or_nothing(tmp_path):
+    final = tmp_path / "out"
+    with staged_dir(final) as d:
+        atomic_write_json(d / "a.json", {"x": 1})
+    assert json.loads((final / "a.json").read_text()) == {"x": 1}
+    with pytest.raises(RuntimeError):
+        with staged_dir(final) as d:
+            atomic_write_json(d / "a.json", {"x": 2})
+            raise RuntimeError("boom")
+    assert json.loads((final / "a.json").read_text()) == {"x": 1}
+    assert sorted(os.listdir(tmp_path)) == ["out"]
+    assert oct(os.stat(final / "a.json").st_mode & 0o777) != "0o600"
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.dictionaries(st.text(min_size=1, max_size=8),
+                       st.one_of(st.integers(), st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=5)),
+                       max_size=6))
+def test_json_writer_always_writes_valid_json(tmp_path_factory, doc):
+    p = tmp_path_factory.mktemp("j") / "d.json"
+    atomic_write_json(p, doc)
+    back = json.loads(p.read_text())  # NaN/inf become null: still strict JSON
+    assert set(back) == {str(k) for k in doc}
