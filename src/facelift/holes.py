@@ -358,45 +358,81 @@ def _collect(lam, n):
 
 
 class _EdgeIndex:
-    """Sorted undirected edge keys and directed half-edge keys (with their faces) of a mesh."""
+    """Undirected edge keys and directed half-edge keys (with their faces' normals) of a mesh.
 
-    def __init__(self, V, F, n):
+    Parameters
+    ----------
+    V : (n, 3) float
+    F : (m, 3) int
+    n : int
+        Key base (more than the largest vertex index).
+    verts : (k,) int, optional
+        Index only the faces with a corner in ``verts``.  :meth:`forbid` and
+        :meth:`outer_normals` ask about edges between vertices of a loop,
+        and every face holding such an edge has a corner on the loop, so for
+        loops within ``verts`` the answers are those of the whole mesh (the
+        rest of a large body is never sorted).
+
+    Notes
+    -----
+    Faces added later (hole patches, :meth:`add`) go into a second, small
+    sorted index, so an addition re-sorts the patches only.  A half-edge
+    found in both is answered from the first faces (``F`` before the
+    patches, the patches in the order added).
+    """
+
+    def __init__(self, V, F, n, verts=None):
         self.n = int(n)
         self.V = V
         F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
-        self.F = F
+        if verts is not None and len(F):
+            mark = np.zeros(self.n, bool)
+            mark[np.asarray(verts, np.int64)] = True
+            F = F[mark[F].any(axis=1)]
+        self._base = self._index(F)
+        self._patches: list[np.ndarray] = []
+        self._extra = self._index(np.zeros((0, 3), np.int64))
+
+    def _index(self, F):
+        """(sorted undirected keys, sorted half-edge keys, normal of each sorted half-edge's face)."""
+        m = len(F)
         he = edges_of(F)
-        self.keys = np.unique(_edge_keys(he, self.n))
+        keys = np.sort(_edge_keys(he, self.n))
         hk = he[:, 0] * np.int64(self.n) + he[:, 1]
-        o = np.argsort(hk)
-        self.hkeys = hk[o]
-        self.hface = o % max(len(F), 1)
-        self.normals = face_normals(V, F) if len(F) else np.zeros((0, 3))
+        o = np.argsort(hk, kind="stable")
+        normals = face_normals(self.V, F)[o % m] if m else np.zeros((0, 3))
+        return keys, hk[o], normals
 
     def add(self, T):
         """Add faces ``T`` (new keys and normals)."""
         T = np.asarray(T, dtype=np.int64).reshape(-1, 3)
-        m0 = len(self.F)
-        self.F = np.concatenate([self.F, T])
-        he = edges_of(T)
-        self.keys = np.union1d(self.keys, _edge_keys(he, self.n))
-        hk = he[:, 0] * np.int64(self.n) + he[:, 1]
-        allk = np.concatenate([self.hkeys, hk])
-        allf = np.concatenate([self.hface, m0 + (np.arange(len(hk)) % max(len(T), 1))])
-        o = np.argsort(allk, kind="stable")
-        self.hkeys, self.hface = allk[o], allf[o]
-        self.normals = np.concatenate([self.normals, face_normals(self.V, T)])
+        self._patches.append(T)
+        self._extra = self._index(np.concatenate(self._patches))
+
+    def fork(self, patches):
+        """A copy of this index with only ``patches`` (list of (k, 3) int) added to its base faces."""
+        new = object.__new__(_EdgeIndex)
+        new.n, new.V, new._base = self.n, self.V, self._base
+        new._patches = [np.asarray(T, dtype=np.int64).reshape(-1, 3) for T in patches]
+        new._extra = self._index(np.concatenate(new._patches)) if new._patches else self._index(np.zeros((0, 3), np.int64))
+        return new
+
+    @staticmethod
+    def _member(sorted_keys, q):
+        if len(sorted_keys) == 0:
+            return np.zeros(len(q), bool), np.zeros(len(q), np.int64)
+        pos = np.minimum(np.searchsorted(sorted_keys, q), len(sorted_keys) - 1)
+        return sorted_keys[pos] == q, pos
 
     def forbid(self, loop):
         """(L, L) bool: chords of ``loop`` that are mesh edges (not loop edges) or join a vertex to itself."""
         L = len(loop)
         forbid = loop[:, None] == loop[None, :]
-        if len(self.keys) == 0 or L < 4:
+        if (len(self._base[0]) == 0 and len(self._extra[0]) == 0) or L < 4:
             return forbid
         ii, jj = np.triu_indices(L, 1)
         k = np.minimum(loop[ii], loop[jj]) * np.int64(self.n) + np.maximum(loop[ii], loop[jj])
-        pos = np.minimum(np.searchsorted(self.keys, k), len(self.keys) - 1)
-        exists = self.keys[pos] == k
+        exists = self._member(self._base[0], k)[0] | self._member(self._extra[0], k)[0]
         consecutive = (jj - ii == 1) | ((ii == 0) & (jj == L - 1))
         bad = exists & ~consecutive
         forbid[ii[bad], jj[bad]] = True
@@ -408,13 +444,12 @@ class _EdgeIndex:
         L = len(loop)
         ON = np.zeros((L, 3))
         has = np.zeros(L, bool)
-        if len(self.hkeys) == 0:
-            return ON, has
         q = loop * np.int64(self.n) + np.roll(loop, -1)
-        pos = np.minimum(np.searchsorted(self.hkeys, q), len(self.hkeys) - 1)
-        ok = self.hkeys[pos] == q
-        ON[ok] = self.normals[self.hface[pos[ok]]]
-        has[ok] = True
+        for _, hkeys, normals in (self._base, self._extra):
+            ok, pos = self._member(hkeys, q)
+            ok &= ~has
+            ON[ok] = normals[pos[ok]]
+            has |= ok
         return ON, has
 
 
@@ -472,7 +507,7 @@ def triangulate_hole(V, loop, *, weight="equilateral", F=None, max_boundary=MAX_
         raise ValueError(f"weight must be 'equilateral' or 'liepa', got {weight!r}")
     if F is not None and len(F):
         n = max(len(V), int(np.max(F)) + 1)
-        ctx = _EdgeIndex(V, F, n)
+        ctx = _EdgeIndex(V, F, n, verts=loop)
     else:
         ctx = _EdgeIndex(V, np.zeros((0, 3), np.int64), len(V))
     return _triangulate(V, loop, ctx, weight=weight, fold_angle_deg=fold_angle_deg, forbid=forbid)
@@ -562,8 +597,11 @@ def _fill_one(V, loop, ctx, weight, fold_angle_deg, split_above):
 _FALLBACKS = (("liepa", 90.0), ("equilateral", 45.0), ("equilateral", 20.0), ("liepa", 45.0))
 
 
-def _repair_intersections(V, F, loops, patches, weight, fold_angle_deg, split_above):
-    """Re-triangulate patches whose triangles intersect the mesh, trying other weights."""
+def _repair_intersections(V, F, loops, patches, weight, fold_angle_deg, split_above, base):
+    """Re-triangulate patches whose triangles intersect the mesh, trying other weights.
+
+    ``base``: the :class:`_EdgeIndex` of ``F`` (without patches) at the loops' vertices.
+    """
     from .checks import self_intersections
 
     def bad_holes(patches):
@@ -586,7 +624,7 @@ def _repair_intersections(V, F, loops, patches, weight, fold_angle_deg, split_ab
             w, fa = options[0]
             tried[k].append(options[0])
             others = [p for j, p in enumerate(patches) if j != k]
-            ctx = _EdgeIndex(V, np.concatenate([F] + others), len(V))
+            ctx = base.fork(others)
             try:
                 patches[k] = _fill_one(V, loops[k], ctx, w, fa, split_above)
                 progress = True
@@ -655,12 +693,14 @@ def fill_holes(V, F, *, weight="equilateral", refine=False, max_boundary=MAX_HOL
             raise SurgeryError(
                 f"hole boundary has {len(loop)} vertices (from vertex {int(loop[0])}), more than max_boundary={max_boundary}"
             )
-    ctx = _EdgeIndex(V, F, n)
+    # only edges between hole-boundary vertices are ever looked up
+    base = _EdgeIndex(V, F, n, verts=np.concatenate(loops) if loops else np.zeros(0, np.int64))
+    ctx = base.fork([])
     patches = []
     for loop in loops:
         patches.append(_fill_one(V, loop, ctx, weight, fold_angle_deg, split_above))
     if check_intersections and patches:
-        patches = _repair_intersections(V, F, loops, patches, weight, fold_angle_deg, split_above)
+        patches = _repair_intersections(V, F, loops, patches, weight, fold_angle_deg, split_above, base)
     Fn = np.concatenate(patches) if patches else np.zeros((0, 3), np.int64)
     V2, F2 = V.copy(), np.concatenate([F, Fn])
     filled = np.zeros(len(F2), bool)

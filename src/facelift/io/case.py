@@ -140,6 +140,7 @@ def load_case(path, *, check_body: bool = True) -> Case:
         path, label = cand, str(cand)
     if not path.is_file():
         raise CaseError(f"{path}: no such case file")
+    path = path.resolve()  # paths inside the case (body, photos) become absolute: no cwd surprises
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as e:
