@@ -21,6 +21,7 @@ Humans*.  Stages (paper section):
 from __future__ import annotations
 
 import time
+import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -270,7 +271,18 @@ def run(case, *, deform: str = "pyramids", hole_weight: str = "equilateral", ref
         mesh = Mesh(V, F)
 
     with timer.stage("checks"):
-        checks = mesh_checks(mesh.V, mesh.F, self_intersections=check_intersections)
+        checks = mesh_checks(mesh.V, mesh.F, self_intersections=False)
+        if check_intersections:
+            from .checks import self_intersections
+
+            pairs = self_intersections(mesh.V, mesh.F)
+            inherited = int(np.sum((face_kind[pairs] == FACE_KIND["body"]).all(axis=1))) if len(pairs) else 0
+            checks["self_intersections"] = int(len(pairs))
+            checks["self_intersections_from_input"] = inherited
+            checks["self_intersections_new"] = int(len(pairs)) - inherited
+            if inherited:
+                warnings.warn(f"body: the input mesh has self-intersecting triangles ({inherited} pairs, "
+                              f"left as they are outside the face)")
         from .mesh import euler_characteristic
 
         checks["expected_euler_characteristic"] = euler_characteristic(body.F)
@@ -281,7 +293,7 @@ def run(case, *, deform: str = "pyramids", hole_weight: str = "equilateral", ref
         checks["valid"] = bool(
             checks["closed"] and checks["edge_manifold"] and checks["vertex_manifold"] and checks["oriented"]
             and checks["degenerate_faces_area"] == 0
-            and (checks["self_intersections"] == 0 or not check_intersections)
+            and (not check_intersections or checks["self_intersections_new"] == 0)
             and checks["euler_characteristic"] == checks["expected_euler_characteristic"]
             and checks["landmarks_valid"])
 

@@ -492,11 +492,11 @@ _CHECK_EXPECT = [
     ("vertex_manifold", True, "every vertex has one fan of faces"),
     ("non_manifold_vertices", 0, ""),
     ("oriented", True, "neighbouring faces agree on orientation"),
-    ("self_intersections", 0, "triangle pairs that intersect"),
+    ("self_intersections_new", 0, "triangle pairs that intersect, made by the surgery"),
     ("degenerate_faces_area", 0, "faces of (nearly) zero area"),
     ("components", 1, "connected pieces"),
 ]
-_CHECK_INFO = ["n_vertices", "n_faces", "euler_characteristic", "genus", "boundary_loops", "degenerate_faces_angle",
+_CHECK_INFO = ["self_intersections_from_input", "n_vertices", "n_faces", "euler_characteristic", "genus", "boundary_loops", "degenerate_faces_angle",
                "min_angle_deg", "quality_mean", "quality_min", "aspect_mean", "aspect_p95", "aspect_max"]
 
 
