@@ -21,6 +21,8 @@ photographs at -60, -30, 30, 60 degrees, 1 px noise):
   seeds 1-3; where the synthesiser refuses 2 photographs (a CP seen once), the
   same two cameras are cut out of the 4-view capture and facelift itself is
   given the case, to show its own error;
+* a subject the synthesiser refuses with the default views (a CP seen once)
+  is tried again with five views (-60, -30, 0, 30, 60), as its message says;
 * ``voxel``: 5, 10, 12, 15 mm on seeds 1-3.
 """
 
@@ -153,7 +155,8 @@ def run_config(work: Path, group, label, spec, methods, log):
         if m.key not in methods:
             continue
         res, r = run_method(case, m, spec=spec, gt=gt)
-        if res is not None and r["checks"] and r["checks"].get("self_intersections"):
+        if res is not None and r["checks"] and r["checks"].get("self_intersections") \
+                and r["checks"].get("self_intersections_new") is None:
             r["new_self_intersections"] = new_self_intersections(res)
         row["runs"][m.key] = r
         f = r["face"]
@@ -176,15 +179,9 @@ def new_self_intersections(res) -> int:
 
 
 def _bad(r) -> str:
-    c = r.get("checks") or {}
-    bad = [k for k in ("closed", "edge_manifold", "vertex_manifold", "oriented") if c.get(k) is False]
-    if c.get("self_intersections"):
-        n_new = r.get("new_self_intersections")
-        bad.append(f"{c['self_intersections']} self-intersections"
-                   + (f" ({n_new} made by the surgery, the rest in the input body)" if n_new is not None else ""))
-    if c.get("degenerate_faces_area"):
-        bad.append(f"{c['degenerate_faces_area']} degenerate faces")
-    return "(" + (", ".join(bad) or "see json") + ")"
+    from facelift.bench import invalid_reasons
+
+    return "(" + invalid_reasons(r) + ")"
 
 
 def tables(doc) -> str:
@@ -200,9 +197,13 @@ def tables(doc) -> str:
         inherited = sum(1 for r in invalid if r.get("new_self_intersections") == 0
                         and all((r["checks"] or {}).get(k) for k in ("closed", "edge_manifold", "vertex_manifold",
                                                                       "oriented")))
+        carried = [r for r in runs if r["valid"] and (r["checks"] or {}).get("self_intersections_from_input")]
         lines.append(f"- `{m}`: {len(runs)} runs: {valid} valid, {failed} refused with an error, "
-                     f"{len(invalid)} invalid ({inherited} of them only through self-intersections already in the "
-                     "input body)")
+                     f"{len(invalid)} invalid" + (f" ({inherited} of them only through self-intersections already "
+                                                  "in the input body)" if invalid else "")
+                     + (f"; {len(carried)} valid results keep self-intersecting face pairs of their input body "
+                        "(away from the face; counted in `self_intersections_from_input`, none made by the surgery)"
+                        if carried else ""))
     no_run = [r for r in rows if not r["runs"]]
     lines.append(f"- {len(no_run)} of {n} configurations stopped before the surgery with an error naming the input "
                  "(listed below)")
@@ -244,7 +245,7 @@ def tables(doc) -> str:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--methods", default="pyramids,pyramids_hull")
+    ap.add_argument("--methods", default="pyramids,pyramids_hull0,pyramids_hull")
     ap.add_argument("--work", default=str(ROOT / "benchmarks" / "work" / "cases"))
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"))
     ap.add_argument("--quick", action="store_true", help="a few configurations only (smoke test)")
@@ -264,8 +265,17 @@ def main(argv=None):
         print(msg, file=sys.stderr, flush=True)
 
     t0 = time.perf_counter()
-    rows = [run_config(work, g, lab, spec, methods, log)
-            for g, lab, spec in configurations(quick=a.quick) if g in groups]
+    rows = []
+    for g, lab, spec in configurations(quick=a.quick):
+        if g not in groups:
+            continue
+        rows.append(run_config(work, g, lab, spec, methods, log))
+        if g == "subjects" and not rows[-1]["runs"] and spec.views is None:
+            # the synthesiser's message says to add views: do so (a frontal one)
+            from dataclasses import replace
+
+            rows.append(run_config(work, g, f"{lab}, 5 views", replace(spec, views=(-60.0, -30.0, 0.0, 30.0, 60.0)),
+                                   methods, log))
     doc = {"facelift_bench": 1, "benchmark": "robustness", "methods": methods, "rows": rows,
            "workarounds": sorted(WORKAROUNDS), "total_s": round(time.perf_counter() - t0, 1)}
     md = ("# Robustness sweep\n\nOne axis varied at a time around the defaults (8 mm voxels, photographs at "

@@ -209,3 +209,17 @@ def test_attach_cps_on_the_body_shore():
     assert c["closed"] and c["edge_manifold"] and c["vertex_manifold"] and c["oriented"], c
     assert c["euler_characteristic"] == 2 and c["self_intersections"] == 0 and c["degenerate_faces_angle"] == 0, c
     assert np.array_equal(V3[cps], V[cps])
+
+
+def test_nearest_centroids_match_a_kd_tree():
+    from scipy.spatial import cKDTree
+
+    from facelift.bridge import _nearest_centroids
+
+    rng = np.random.default_rng(4)
+    V = rng.random((300, 3))
+    F = rng.integers(0, 300, (500, 3))
+    Q = rng.random((7, 3))
+    got = _nearest_centroids(V, F, Q, 8)
+    _, ref = cKDTree(V[F].mean(axis=1)).query(Q, k=8)
+    assert np.array_equal(got, ref)

@@ -152,3 +152,107 @@ def test_mesh_checks_sphere_cylinder_torus():
     F = np.asarray(s.faces).copy()
     F[0] = F[0, ::-1]
     assert not mesh_checks(s.vertices, F)["oriented"]
+
+
+# --------------------------------------------------------------------------
+# the fast paths agree with the plain definitions
+
+
+def _reference_report(V, F):
+    """The topology numbers of mesh_checks, each from its facelift.mesh helper."""
+    from facelift.mesh import (boundary_edges, connected_components, edge_face_counts, euler_characteristic,
+                               is_consistently_oriented, non_manifold_vertices)
+
+    _, cnt = edge_face_counts(F)
+    used = np.unique(F)
+    _, lab = connected_components(F, len(V))
+    return {
+        "n_vertices": len(used), "boundary_edges": len(boundary_edges(F)), "edge_manifold": bool(np.all(cnt <= 2)),
+        "non_manifold_edges": int(np.sum(cnt > 2)), "non_manifold_vertices": len(non_manifold_vertices(F, len(V))),
+        "oriented": bool(is_consistently_oriented(F)), "euler_characteristic": euler_characteristic(F),
+        "components": len(np.unique(lab[used])),
+    }
+
+
+def _odd_meshes():
+    s = trimesh.creation.icosphere(2)
+    V, F = np.asarray(s.vertices), np.asarray(s.faces)
+    yield "sphere", V, F
+    yield "flipped face", V, np.vstack([F[:1, ::-1], F[1:]])
+    yield "repeated face", V, np.vstack([F, F[:1]])
+    yield "repeated face, opposite", V, np.vstack([F, F[:1, ::-1]])
+    yield "punched", V, F[~np.isin(F, [0, 7]).any(axis=1)]
+    # two spheres, one sharing vertex 0 of the other (a bow-tie vertex), plus unused vertices
+    V2 = np.vstack([V, V[1:] + [3.0, 0, 0], np.zeros((4, 3))])
+    G = F + len(V) - 1
+    G[F == 0] = 0
+    yield "bow tie", V2, np.vstack([F, G])
+    # a fin: a third face on an edge
+    a, b = F[0, 0], F[0, 1]
+    yield "fin", np.vstack([V, [[2.0, 2.0, 2.0]]]), np.vstack([F, [[a, b, len(V)]]])
+    # degenerate faces with a repeated vertex
+    yield "degenerate", V, np.vstack([F, [[0, 0, 1], [2, 2, 2]]])
+    yield "two spheres", np.vstack([V, V + [3.0, 0, 0]]), np.vstack([F, F + len(V)])
+
+
+@pytest.mark.parametrize("name,V,F", list(_odd_meshes()), ids=lambda x: x if isinstance(x, str) else "")
+def test_mesh_checks_topology_matches_the_mesh_helpers(name, V, F):
+    c = mesh_checks(V, F, self_intersections=False)
+    ref = _reference_report(np.asarray(V, float), np.asarray(F, np.int64))
+    got = {k: c[k] for k in ref}
+    got["non_manifold_vertices"] = c["non_manifold_vertices"]
+    assert got == ref, name
+
+
+def test_stable_argsort_matches_numpy():
+    from facelift.checks import _stable_argsort
+
+    rng = np.random.default_rng(3)
+    for hi in (5, 1000, 2**40):
+        k = rng.integers(0, hi, 5000)
+        assert np.array_equal(_stable_argsort(k), np.argsort(k, kind="stable"))
+    k = rng.integers(0, 2**60, 100)  # packed keys would overflow: the fallback
+    assert np.array_equal(_stable_argsort(k), np.argsort(k, kind="stable"))
+    assert len(_stable_argsort(np.zeros(0, np.int64))) == 0
+
+
+def _crumpled(seed, level=2, noise=0.2):
+    s = trimesh.creation.icosphere(level)
+    rng = np.random.default_rng(seed)
+    V = np.asarray(s.vertices) + rng.normal(scale=noise, size=s.vertices.shape)
+    return V, np.asarray(s.faces)
+
+
+def test_self_intersections_against_all_pairs():
+    """The grid finds exactly the pairs that the narrowphase accepts among all pairs."""
+    from facelift.checks import _pair_intersects
+
+    V, F = _crumpled(1)
+    eps = 1e-9 * float(np.linalg.norm(V.max(0) - V.min(0)))
+    got = self_intersections(V, F)
+    ii, jj = np.triu_indices(len(F), 1)
+    ref = [(i, j) for i, j in zip(ii.tolist(), jj.tolist()) if _pair_intersects(V, F, i, j, eps)]
+    assert len(ref) > 20
+    assert got.tolist() == [list(p) for p in ref]
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_local_and_threaded_self_intersections_agree_with_the_full_test(seed, monkeypatch):
+    import facelift.checks as ch
+
+    V, F = _crumpled(seed, level=3)
+    full = self_intersections(V, F)
+    assert len(full) > 20
+    rng = np.random.default_rng(seed)
+    for frac in (0.01, 0.2, 0.9):
+        sub = rng.random(len(F)) < frac
+        want = full[sub[full].any(axis=1)]
+        assert np.array_equal(self_intersections(V, F, faces=sub), want)
+        assert np.array_equal(self_intersections(V, F, faces=np.flatnonzero(sub)), want)
+    monkeypatch.setattr(ch, "_THREADED_FACES", 10)
+    monkeypatch.setattr(ch, "_N_THREADS", 2)
+    assert np.array_equal(self_intersections(V, F), full)
+    monkeypatch.setattr(ch, "_N_THREADS", 1)
+    assert np.array_equal(self_intersections(V, F), full)
+    first = self_intersections(V, F, max_pairs=5)
+    assert len(first) == 5 and set(map(tuple, first.tolist())) <= set(map(tuple, full.tolist()))

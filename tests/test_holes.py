@@ -286,3 +286,114 @@ def test_adapt_shores_merges_touching_shores():
     assert not np.isin(merged, cps).any()
     assert is_edge_manifold(F2) and is_consistently_oriented(F2)
     assert not np.isin(F2, merged).any()
+
+
+# --------------------------------------------------------------------------
+# the fast paths agree with the plain definitions
+
+
+def _punched_sphere(level=3, holes=(0, 40, 41, 200)):
+    s = trimesh.creation.icosphere(level)
+    V, F = np.asarray(s.vertices), np.asarray(s.faces)
+    return V, F[~np.isin(F, holes).any(axis=1)]
+
+
+def test_boundary_loops_fast_path_matches_the_mesh_helper():
+    from facelift.holes import _boundary_loops
+
+    V, F = _punched_sphere()
+    rng = np.random.default_rng(0)
+    for G in (F, F[rng.permutation(len(F))], F[:, [1, 2, 0]], np.zeros((0, 3), np.int64)):
+        ref, got = boundary_loops(G), _boundary_loops(G)
+        assert len(ref) == len(got) and all(np.array_equal(a, b) for a, b in zip(ref, got))
+    assert len(_boundary_loops(F)) >= 3  # several holes: the loop order is compared too
+    # hole_loops takes the same tracer where no vertex has two outgoing boundary edges
+    assert all(np.array_equal(a, b) for a, b in zip(hole_loops(F), boundary_loops(F)))
+    # a bow-tie boundary vertex: the same refusal
+    ring = np.flatnonzero(np.any(F == 100, axis=1))
+    f0 = ring[0]
+    f1 = next(f for f in ring[1:] if len(set(F[f]) & set(F[f0])) == 1)
+    G = np.delete(F, [f0, f1], axis=0)
+    with pytest.raises(MeshError, match="non-manifold boundary at vertex 100"):
+        boundary_loops(G)
+    with pytest.raises(MeshError, match="non-manifold boundary at vertex 100"):
+        _boundary_loops(G)
+
+
+def _surviving_faces_reference(F, vertex_map):
+    """The rule of surviving_faces written plainly (a loop over faces)."""
+    G = np.asarray(vertex_map)[F]
+    keep = np.zeros(len(F), bool)
+    groups: dict[tuple, list[int]] = {}
+    for f, g in enumerate(G.tolist()):
+        if len(set(g)) == 3:
+            groups.setdefault(tuple(sorted(g)), []).append(f)
+    for fs in groups.values():
+        if len(fs) == 1:
+            keep[fs[0]] = True
+            continue
+
+        def parity(f):
+            g = G[f].tolist()
+            r = g.index(min(g))
+            return g[(r + 1) % 3]
+
+        # the first copy survives unless some later copy has the opposite orientation
+        keep[fs[0]] = all(parity(f) == parity(fs[0]) for f in fs[1:])
+    return keep
+
+
+def test_surviving_faces_against_the_plain_rule():
+    from facelift.holes import surviving_faces
+
+    s = trimesh.creation.icosphere(2)
+    F0 = np.asarray(s.faces)
+    rng = np.random.default_rng(5)
+    n = F0.max() + 1
+    for trial in range(30):
+        F = F0.copy()
+        if trial % 3 == 0:  # copies already in F, both orientations
+            extra = F[rng.integers(0, len(F), 4)]
+            extra[::2] = extra[::2, ::-1]
+            F = np.vstack([F, extra])
+        vm = np.arange(n)
+        src = rng.choice(n, size=trial % 7 + 1, replace=False)
+        vm[src] = rng.integers(0, n, len(src))
+        assert np.array_equal(surviving_faces(F, vm), _surviving_faces_reference(F, vm)), trial
+
+
+def test_edge_index_restricted_to_the_loops_answers_like_the_whole_mesh():
+    from facelift.holes import _EdgeIndex
+
+    V, F = _punched_sphere()
+    loops = hole_loops(F)
+    full = _EdgeIndex(V, F, len(V))
+    near = _EdgeIndex(V, F, len(V), verts=np.concatenate(loops))
+    patch = triangulate_hole(V, loops[0], F=F)
+    full.add(patch)
+    near_f = near.fork([patch])
+    edges = {frozenset(e) for e in np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]], patch[:, [0, 1]],
+                                                    patch[:, [1, 2]], patch[:, [2, 0]]]).tolist()}
+    for loop in loops:
+        fb = near_f.forbid(loop)
+        assert np.array_equal(fb, full.forbid(loop))
+        L = len(loop)
+        for i in range(L):
+            for j in range(L):
+                cons = abs(i - j) == 1 or {i, j} == {0, L - 1}
+                want = loop[i] == loop[j] or (L >= 4 and not cons and frozenset((loop[i], loop[j])) in edges)
+                assert fb[i, j] == want
+        ON, has = near_f.outer_normals(loop)
+        ON2, has2 = full.outer_normals(loop)
+        assert np.array_equal(ON, ON2) and np.array_equal(has, has2)
+    # the first loop's edges now have the patch on their other side; the boundary faces are found
+    assert near_f.outer_normals(loops[1])[1].all()
+
+
+def test_vertex_normals_at_some_vertices_are_bit_identical():
+    from facelift.holes import _vertex_normals_at
+    from facelift.mesh import vertex_normals
+
+    V, F = _punched_sphere()
+    verts = np.array([3, 17, 50, 99])
+    assert np.array_equal(_vertex_normals_at(V, F, verts)[verts], vertex_normals(V, F)[verts])

@@ -11,9 +11,11 @@ self-intersection) and the wall time of every method:
 ``pyramids``         facelift as in the paper (III-B pyramids)
 ``tps``              thin-plate-spline warp through the same CPs, same surgery
 ``nricp``            non-rigid ICP (Amberg 2007) onto the body, CPs as landmarks, same surgery
-``pyramids_band``    pyramids, then the outer band of the mask pulled onto the hull
-``pyramids_hull``    pyramids, then the hull constraint (nothing outside the hull)
-``pyramids_hull_q``  the same with the hull known to be a quarter voxel too big
+``pyramids_band``    pyramids, then the outer band of the mask pulled onto the hull (no gain)
+``pyramids_hull0``   pyramids, then the hull constraint: no part of the face outside the hull
+``pyramids_hull``    the same, with the hull's excess size estimated from the CPs (the default
+                     of ``deform="pyramids_hull"``)
+``pyramids_hull_q``  the same, with that excess told: a quarter voxel (how synth carves)
 
 (:mod:`facelift.deform`).  Every method runs through :func:`facelift.pipeline.run`;
 only the deformation differs.  Synthesised cases are cached under the work
@@ -110,18 +112,32 @@ def load_ground_truth(case_dir, case):
     return gt.with_(V=gt.V * case.scale)
 
 
+def _age_years(a: float) -> float:
+    """MakeHuman's age slider in years (0 -> 1, 0.1875 -> 11, 0.5 -> 25, 1 -> 90)."""
+    return float(np.interp(a, [0.0, 0.1875, 0.5, 1.0], [1.0, 11.0, 25.0, 90.0]))
+
+
+def _modifier_name(name: str, value: float) -> str:
+    """``chin/chin-height-decr|incr`` at -0.8 -> ``chin-height-decr``."""
+    mod = name.split("/", 1)[-1]
+    if "|" not in mod:
+        return mod
+    left, right = mod.split("|", 1)
+    return left if value < 0 else left.rsplit("-", 1)[0] + "-" + right
+
+
 def subject_info(case_dir) -> dict:
     """Who the subject is (from ``ground_truth/params.json``): sex, age, weight, main ancestry, extremes."""
     p = json.loads((Path(case_dir) / "ground_truth" / "params.json").read_text())
     m = p["macros"]
     races = {r: m.get(r, 0.0) for r in ("african", "asian", "caucasian")}
-    extreme = sorted(k.split("/")[1] for k, v in p.get("modifiers", {}).items() if abs(v) >= 0.7)
-    ext_vals = {k.split("/")[1]: v for k, v in p.get("modifiers", {}).items() if abs(v) >= 0.7}
+    extremes = {_modifier_name(k, v): v for k, v in p.get("modifiers", {}).items() if abs(v) >= 0.7}
+    anc = max(races, key=races.get)
     return {"gender": m.get("gender"), "age": m.get("age"), "weight": m.get("weight"), "muscle": m.get("muscle"),
-            "ancestry": max(races, key=races.get), "races": races, "extremes": ext_vals,
-            "label": (f"{'m' if m.get('gender', 0.5) >= 0.5 else 'f'} age {m.get('age', 0.5):.2f} "
-                      f"wt {m.get('weight', 0.5):.2f} {max(races, key=races.get)[:3]}"
-                      + (f" +{','.join(extreme)}" if extreme else ""))}
+            "ancestry": anc, "races": races, "extremes": extremes,
+            "label": (f"{'m' if m.get('gender', 0.5) >= 0.5 else 'f'} {_age_years(m.get('age', 0.5)):.0f} y, "
+                      f"weight {m.get('weight', 0.5):.2f}, {anc} {races[anc]:.0%}"
+                      + ("".join(f", {k}" for k in sorted(extremes))))}
 
 
 # --------------------------------------------------------------------------
@@ -149,11 +165,13 @@ METHODS = (
     Method("pyramids", "facelift as in the paper (pyramids)", "pyramids"),
     Method("tps", "TPS warp through the CPs + same surgery", "tps"),
     Method("nricp", "non-rigid ICP onto the body + same surgery", "nricp"),
-    Method("pyramids_band", "ours: pyramids + outer band pulled onto the hull", "pyramids_hull",
-           (("clamp", False), ("band", 0.1))),
-    Method("pyramids_hull", "ours: pyramids + hull constraint", "pyramids_hull"),
-    Method("pyramids_hull_q", "ours: pyramids + hull constraint, hull a quarter voxel too big", "pyramids_hull",
-           (("offset", "voxel/4"),)),
+    Method("pyramids_band", "ours (negative): pyramids + outer band pulled onto the hull", "pyramids_hull",
+           (("clamp", False), ("band", 0.1), ("offset", 0.0))),
+    Method("pyramids_hull0", "ours: pyramids + hull constraint, onto the hull itself", "pyramids_hull",
+           (("offset", 0.0),)),
+    Method("pyramids_hull", "ours: pyramids + hull constraint, hull offset estimated from the CPs", "pyramids_hull"),
+    Method("pyramids_hull_q", "ours: pyramids + hull constraint, offset = voxel/4 (told by the studio)",
+           "pyramids_hull", (("offset", "voxel/4"),)),
 )
 METHOD_KEYS = tuple(m.key for m in METHODS)
 
@@ -269,7 +287,9 @@ def _deform_hooks(case, method: Method, spec: CaseSpec | None):
 
 
 _CHECK_KEYS = ("valid", "closed", "boundary_edges", "edge_manifold", "vertex_manifold", "oriented",
-               "self_intersections", "degenerate_faces_area", "components", "euler_characteristic")
+               "self_intersections", "degenerate_faces_area", "components", "euler_characteristic",
+               "expected_euler_characteristic", "landmarks_valid", "cp_max_shift_mm", "self_intersections_new",
+               "self_intersections_from_input")
 
 
 def run_method(case, method: Method, *, spec: CaseSpec | None = None, gt=None, evaluate: bool = True):
@@ -315,7 +335,62 @@ def run_method(case, method: Method, *, spec: CaseSpec | None = None, gt=None, e
         ev = face_errors(case.template, gt, res.mesh, case.body, cameras=cams)
         row["face"], row["input"] = _short(ev["result"]), _short(ev["input"])
         row["ratio_mean"] = ev["ratio_mean"]
+        row["error_by_kind"] = error_by_kind(case, gt, res)
     return res, row
+
+
+def error_by_kind(case, gt, res, *, n_samples: int = 20000, seed: int = 0) -> dict:
+    """Where the face error is: the true-face samples grouped by the kind of their closest result face.
+
+    The samples are those of :func:`facelift.evaluate.face_errors` (same
+    region, sampling and visibility).  Returns ``{kind: {"share": fraction of
+    samples, "mean_mm": their mean error, "p95_mm": ...}}`` for the kinds of
+    :data:`facelift.pipeline.FACE_KIND` (body, mask, bridge, fill).
+    """
+    import igl
+
+    from .evaluate import sample_surface, true_face_region, visible_from
+    from .pipeline import FACE_KIND
+
+    region = true_face_region(case.template, gt.V, gt.F)
+    P, _ = sample_surface(gt.V, gt.F[region], n_samples, seed=seed)
+    cams = list(case.cameras.values())
+    if cams:
+        vis = visible_from(P, gt.V, gt.F, cams, tol=1e-3 * gt.bbox_diagonal())
+        if vis.sum() > 0.2 * len(P):
+            P = P[vis]
+    d2, face, _ = igl.point_mesh_squared_distance(np.ascontiguousarray(P), np.ascontiguousarray(res.mesh.V),
+                                                  np.ascontiguousarray(res.mesh.F, dtype=np.int64))
+    d = np.sqrt(np.maximum(d2, 0)) * 1000
+    kind = np.asarray(res.face_kind)[np.asarray(face, np.int64)]
+    out = {}
+    for name, k in FACE_KIND.items():
+        m = kind == k
+        if m.any():
+            out[name] = {"share": round(float(m.mean()), 4), "mean_mm": round(float(d[m].mean()), 3),
+                         "p95_mm": round(float(np.percentile(d[m], 95)), 3)}
+    return out
+
+
+def invalid_reasons(row: dict) -> str:
+    """Why a result is not valid, from its row's ``checks`` (and ``new_self_intersections`` if computed)."""
+    c = row.get("checks") or {}
+    bad = [f"not {k.replace('_', '-')}" for k in ("closed", "edge_manifold", "vertex_manifold", "oriented")
+           if c.get(k) is False]
+    if c.get("self_intersections"):
+        n_new = c.get("self_intersections_new", row.get("new_self_intersections"))
+        if n_new is None:
+            bad.append(f"{c['self_intersections']} self-intersecting face pairs")
+        elif n_new:
+            bad.append(f"{n_new} self-intersecting face pairs made by the surgery")
+    if c.get("degenerate_faces_area"):
+        bad.append(f"{c['degenerate_faces_area']} degenerate faces")
+    if c.get("expected_euler_characteristic") is not None and c.get("euler_characteristic") != c["expected_euler_characteristic"]:
+        bad.append(f"Euler characteristic {c.get('euler_characteristic')} (body: {c['expected_euler_characteristic']}), "
+                   f"{c.get('components')} components")
+    if c.get("landmarks_valid") is False:
+        bad.append("landmark indices invalid")
+    return ", ".join(bad) or "see the json"
 
 
 def _short(stats: dict) -> dict:
@@ -457,13 +532,7 @@ def accuracy_tables(doc: dict) -> str:
             elif r["valid"]:
                 cells.append(f"{t} valid")
             else:
-                c = r["checks"] or {}
-                bad = [k for k in ("closed", "edge_manifold", "vertex_manifold", "oriented") if not c.get(k)]
-                if c.get("self_intersections"):
-                    bad.append(f"{c['self_intersections']} self-intersections")
-                if c.get("degenerate_faces_area"):
-                    bad.append(f"{c['degenerate_faces_area']} degenerate")
-                cells.append(f"{t} INVALID ({', '.join(str(b) for b in bad) or 'see json'})")
+                cells.append(f"{t} INVALID ({invalid_reasons(r)})")
         lines.append(f"| {s['seed']} | " + " | ".join(cells) + " |")
     fails = [s for s in doc["subjects"] if s.get("synth_error")]
     for s in fails:
@@ -495,11 +564,14 @@ def accuracy_plot(doc: dict, path) -> Path:
             vals = [s["rows"][m["key"]]["face"][stat] if s["rows"].get(m["key"], {}).get("face") else np.nan
                     for s in subs]
             ax.bar(x + (k - (len(methods) - 1) / 2) * wbar, vals, wbar, label=m["key"], color=colors[k % len(colors)])
+        top = np.nanmax([s["rows"][m["key"]]["face"][stat] for s in subs for m in methods
+                         if s["rows"].get(m["key"], {}).get("face")] or [1.0])
+        ax.set_ylim(0, 1.45 * top)  # room for the legend
         ax.set_xticks(x, [str(s) for s in seeds])
         ax.set_xlabel("subject (seed)")
         ax.set_title(title)
         ax.grid(True, axis="y", alpha=0.3)
-    axes[0].legend(fontsize=8, ncol=2)
+    axes[0].legend(fontsize=8, ncol=4, loc="upper center")
     runs = [m for m in methods if m["deform"] is not None]
     data = [[s["rows"][m["key"]]["time_s"] for s in subs if s["rows"].get(m["key"], {}).get("time_s") is not None]
             for m in runs]
@@ -515,8 +587,13 @@ def accuracy_plot(doc: dict, path) -> Path:
     return path
 
 
-def worst_subject_figures(doc: dict, work, out, *, method: str = "pyramids") -> dict:
-    """Render the subject with the worst error ratio of ``method``: heat maps and the result's face kinds."""
+def worst_subject_figures(doc: dict, work, out, *, method: str = "pyramids", also=("pyramids_hull",)) -> dict:
+    """Pictures of the subject with the worst error ratio of ``method`` (and of ``also`` on the same subject).
+
+    Per method: ``accuracy_worst_<method>_heatmap.png`` (error on the true
+    face, input body and result, 0..12 mm) and, for ``method``,
+    ``accuracy_worst_<method>_result.png`` (face kinds: body, mask, bridge, fill).
+    """
     from .evaluate import face_errors
     from .io.case import load_case
     from .report import before_after_figure, error_heatmap_figure
@@ -528,20 +605,38 @@ def worst_subject_figures(doc: dict, work, out, *, method: str = "pyramids") -> 
     d = Path(work) / worst["key"]
     case = load_case(d / "case.json")
     gt = load_ground_truth(d, case)
-    m = next(mm for mm in METHODS if mm.key == method)
-    spec = CaseSpec(seed=worst["seed"], voxel=doc["settings"]["voxel_m"], noise=doc["settings"]["noise_px"],
-                    views=None if doc["settings"]["views_deg"] is None else tuple(doc["settings"]["views_deg"]))
-    res, _ = run_method(case, m, spec=spec, gt=None, evaluate=False)
-    if res is None:
-        return {}
-    ev = face_errors(case.template, gt, res.mesh, case.body, cameras=list(case.cameras.values()))
-    up = res.report["place"]["up"]
+    st = doc["settings"]
+    spec = CaseSpec(seed=worst["seed"], voxel=st["voxel_m"], noise=st["noise_px"],
+                    views=None if st["views_deg"] is None else tuple(st["views_deg"]))
     out = Path(out)
-    a = error_heatmap_figure(out / f"accuracy_worst_{method}_heatmap.png", maps=ev["_maps"], gt=gt, up=up,
-                             panel=(300, 330))
-    b = before_after_figure(out / f"accuracy_worst_{method}_result.png", before=case.body, after=res.mesh,
-                            face_kind=res.face_kind, up=up, panel=(300, 330))
-    return {"seed": worst["seed"], "method": method, "heatmap": str(a), "result": str(b)}
+    made = {"seed": worst["seed"], "method": method, "ratio": worst["rows"][method]["face"]["mean_mm"]
+            / worst["rows"][method]["input"]["mean_mm"], "files": []}
+    for key in (method, *[a for a in also if a in worst["rows"]]):
+        m = next(mm for mm in METHODS if mm.key == key)
+        res, _ = run_method(case, m, spec=spec, gt=None, evaluate=False)
+        if res is None:
+            continue
+        ev = face_errors(case.template, gt, res.mesh, case.body, cameras=list(case.cameras.values()))
+        ev["_maps"]["max_mm"] = 12.0
+        up = res.report["place"]["up"]
+        made["files"].append(str(error_heatmap_figure(out / f"accuracy_worst_{key}_heatmap.png", maps=ev["_maps"],
+                                                      gt=gt, up=up, panel=(400, 440))))
+        if key == method:
+            made["files"].append(str(before_after_figure(out / f"accuracy_worst_{key}_result.png", before=case.body,
+                                                         after=res.mesh, face_kind=res.face_kind, up=up,
+                                                         panel=(340, 370))))
+    for f in made["files"]:
+        _shrink_png(f)
+    made["files"] = [Path(f).name for f in made["files"]]
+    return made
+
+
+def _shrink_png(path) -> None:
+    """Re-save a PNG with a 256-colour palette (benchmark results stay small in the repository)."""
+    from PIL import Image
+
+    img = Image.open(path).convert("RGB")
+    img.quantize(colors=256, method=Image.Quantize.FASTOCTREE).save(path, optimize=True)
 
 
 def write_accuracy(doc: dict, out, *, plot: bool = True) -> dict:
@@ -552,6 +647,7 @@ def write_accuracy(doc: dict, out, *, plot: bool = True) -> dict:
     paths["json"].write_text(json.dumps(doc, indent=1))
     if plot:
         paths["png"] = accuracy_plot(doc, out / "accuracy.png")
+        _shrink_png(paths["png"])
     return paths
 
 

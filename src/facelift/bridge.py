@@ -25,10 +25,12 @@ from __future__ import annotations
 
 import logging
 
+import numba as nb
 import numpy as np
 
 from .errors import SurgeryError
-from .mesh import boundary_loops, face_normals, vertex_normals
+from .holes import _boundary_loops, _vertex_normals_at
+from .mesh import face_normals
 
 __all__ = ["BODY", "MASK", "BRIDGE", "FILL", "shore_loops", "attach_cps", "bridge"]
 
@@ -38,7 +40,7 @@ BODY, MASK, BRIDGE, FILL = 0, 1, 2, 3
 
 
 def _single_loop(F, what):
-    loops = boundary_loops(F) if len(F) else []
+    loops = _boundary_loops(F) if len(F) else []
     if len(loops) != 1:
         sizes = sorted((len(l) for l in loops), reverse=True)
         raise SurgeryError(f"the {what} has {len(loops)} boundary loops (sizes {sizes[:6]}), expected exactly one shore")
@@ -175,7 +177,7 @@ def _point_triangle_distance(P, A, B, C):
 
 
 def _candidates(V, p, loop, face_normal, k, min_angle, sector=None, sector_normal=None, hole_angle=np.radians(30.0),
-                other=None, slight=0.0):
+                other=None, slight=0.0, other_tree=None):
     """Candidate shore edges for a bridge from CP ``p``: (positions, costs), best first.
 
     Position ``2t + 1`` stands for loop edge ``t`` (``loop[t] -> loop[t+1]``).
@@ -190,6 +192,7 @@ def _candidates(V, p, loop, face_normal, k, min_angle, sector=None, sector_norma
     plus up to two when a vertex of the other shore (``other``) comes
     closer than 0.3 edges to the bridge (the bridge would graze that shore).
     Invalid edges are kept as a last resort with a large penalty.
+    ``other_tree``: a k-d tree of ``V[other]``, if the caller has one.
     """
     A = V[loop]
     B = V[np.roll(loop, -1)]
@@ -210,7 +213,7 @@ def _candidates(V, p, loop, face_normal, k, min_angle, sector=None, sector_norma
         from scipy.spatial import cKDTree
 
         kk = min(16, len(other))
-        _, nn = cKDTree(V[other]).query(V[p], k=kk)
+        _, nn = (other_tree if other_tree is not None else cKDTree(V[other])).query(V[p], k=kk)
         near = np.atleast_1d(other[nn])
         near = near[near != p]
         if len(near):
@@ -283,20 +286,51 @@ def _cyclic_assign(items, period):
     return best_choice
 
 
+@nb.njit(cache=True)
+def _nearest_centroids(V, F, Q, k):
+    """Indices (q, k) of the ``k`` faces whose centroids are nearest each point ``Q[i]``, nearest first.
+
+    A brute-force pass (a handful of query points against all faces is
+    cheaper than building a k-d tree over the faces); ties keep the lower index.
+    """
+    e = Q.shape[0]
+    best_d = np.full((e, k), np.inf)
+    best_i = np.full((e, k), -1, np.int64)
+    for f in range(F.shape[0]):
+        a = F[f, 0]
+        b = F[f, 1]
+        c = F[f, 2]
+        cx = (V[a, 0] + V[b, 0] + V[c, 0]) / 3.0
+        cy = (V[a, 1] + V[b, 1] + V[c, 1]) / 3.0
+        cz = (V[a, 2] + V[b, 2] + V[c, 2]) / 3.0
+        for q in range(e):
+            dx = cx - Q[q, 0]
+            dy = cy - Q[q, 1]
+            dz = cz - Q[q, 2]
+            d = dx * dx + dy * dy + dz * dz
+            if d < best_d[q, k - 1]:
+                j = k - 1
+                while j > 0 and best_d[q, j - 1] > d:
+                    best_d[q, j] = best_d[q, j - 1]
+                    best_i[q, j] = best_i[q, j - 1]
+                    j -= 1
+                best_d[q, j] = d
+                best_i[q, j] = f
+    return best_i
+
+
 def _cps_on_faces(V, Fb, cps, tol):
     """CPs lying on (the interior of) a body face: ``(cp index, face)`` pairs.
 
     The cut must have removed the body faces under the external CPs; a CP on
-    a surviving face would make every bridge overlap the body.
+    a surviving face would make every bridge overlap the body.  Each CP is
+    tested against the 8 faces whose centroids are nearest.
     """
-    from scipy.spatial import cKDTree
-
     if len(Fb) == 0 or len(cps) == 0:
         return []
-    C = V[Fb].mean(axis=1)
     k = min(8, len(Fb))
-    _, cand = cKDTree(C).query(V[cps], k=k)
-    cand = cand.reshape(len(cps), k)
+    cand = _nearest_centroids(np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(Fb, dtype=np.int64),
+                              np.ascontiguousarray(V[cps]), k)
     T = V[Fb[cand]]  # (e, k, 3, 3)
     P = V[cps][:, None, :]
     e0 = T[:, :, 1] - T[:, :, 0]
@@ -317,8 +351,12 @@ def _cps_on_faces(V, Fb, cps, tol):
 
 def _shore_faces_normals(V, F, loop):
     """Unit normal of the face holding each loop edge ``loop[t] -> loop[t+1]``."""
-    m = len(F)
     n = int(max(F.max(), loop.max())) + 1
+    # a loop edge's face has a corner on the loop: the rest of the part is never sorted
+    mark = np.zeros(n, bool)
+    mark[loop] = True
+    F = F[mark[F].any(axis=1)]
+    m = len(F)
     he = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
     hk = he[:, 0] * np.int64(n) + he[:, 1]
     o = np.argsort(hk)
@@ -442,7 +480,7 @@ def attach_cps(V, F, face_side, cps, *, tol=0.2):
 # the stage
 
 
-def _split_bridge(V, c, b1, b0, sector, normal, max_angle, shore):
+def _split_bridge(V, c, b1, b0, sector, normal, max_angle, shore, shore_tree=None):
     """Split the bridge ``(b1, b0, c)`` at a mask-shore vertex lying almost on one of its edges at ``c``.
 
     If a vertex ``m`` of the mask shore (``shore``) lies within ``max_angle``
@@ -455,7 +493,8 @@ def _split_bridge(V, c, b1, b0, sector, normal, max_angle, shore):
     ``(b1, b0, m), (b1, m, c)`` along ``c -> b0``.
     Angles are measured in the tangent plane (``normal``) at ``c``; the
     sector ``(s0, s1)`` is the part already at ``c`` (see :func:`_hole_angles`).
-    Returns the two triangles, or None.
+    Returns the two triangles, or None.  ``shore_tree``: a k-d tree of
+    ``V[shore]``, if the caller has one.
     """
     from scipy.spatial import cKDTree
 
@@ -481,7 +520,7 @@ def _split_bridge(V, c, b1, b0, sector, normal, max_angle, shore):
 
     two_pi = 2 * np.pi
     kk = min(12, len(shore))
-    _, nn = cKDTree(V[shore]).query(V[c], k=kk)
+    _, nn = (shore_tree if shore_tree is not None else cKDTree(V[shore])).query(V[c], k=kk)
     cand = set(np.atleast_1d(shore[nn]).tolist()) | {int(sector[0]), int(sector[1])}
     cand.discard(int(c))
     aB1, aB0 = ang(b1), ang(b0)
@@ -627,8 +666,9 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, split_angle
     # mean normal of the three nearest body-shore vertices
     from scipy.spatial import cKDTree
 
-    vnb = vertex_normals(V, Fb)[body_loop]
+    vnb = _vertex_normals_at(V, Fb, body_loop)[body_loop]
     shore_tree = cKDTree(V[body_loop])
+    mask_tree = cKDTree(V[mask_loop])
 
     def local_normal(c):
         _, kk = shore_tree.query(V[c], k=min(3, Lb))
@@ -667,7 +707,8 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, split_angle
                     k = pos_b[c]
                     sec = (body_loop[(k + 1) % Lb], body_loop[k - 1])
                     sn = local_normal(c)
-                pos, cost, ok = _candidates(V, c, mask_loop, nfm, candidates, min_angle, sec, sn, other=body_loop)
+                pos, cost, ok = _candidates(V, c, mask_loop, nfm, candidates, min_angle, sec, sn, other=body_loop,
+                                            other_tree=shore_tree)
                 cost = cost + np.array([1e6 if int(p) in banned_m else 0.0 for p in pos])
                 items.append((pos, cost))
         ch = _cyclic_assign(items, 2 * Lm)
@@ -694,6 +735,7 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, split_angle
                     sn = local_normal(c)
                 sectors[i] = (sec, sn)
                 pos, cost, ok = _candidates(V, c, body_loop, nfb, candidates, min_angle, sec, sn, other=mask_loop,
+                                            other_tree=mask_tree,
                                             slight=np.radians(split_angle_deg))
                 cost = cost + np.array([1e6 if int(p) in banned_b else 0.0 for p in pos])
                 items.append(((-pos) % (2 * Lb), cost))
@@ -712,7 +754,7 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, split_angle
         for i, p2 in choice_b.items():
             tt = (p2 - 1) // 2
             b1, b0, c = body_loop[(tt + 1) % Lb], body_loop[tt], cps[i]
-            sp = (_split_bridge(V, c, b1, b0, *sectors[i], np.radians(split_angle_deg), mask_loop)
+            sp = (_split_bridge(V, c, b1, b0, *sectors[i], np.radians(split_angle_deg), mask_loop, mask_tree)
                   if split_angle_deg > 0 else None)
             if sp is None:
                 tris.append((b1, b0, c))

@@ -17,20 +17,33 @@ cross-check it against the libigl pairwise test.
 from __future__ import annotations
 
 import math
+import os
 
 import numba as nb
 import numpy as np
 
-from .mesh import (
-    boundary_edges,
-    connected_components,
-    edge_face_counts,
-    euler_characteristic,
-    is_consistently_oriented,
-    non_manifold_vertices,
-)
 
 __all__ = ["self_intersections", "triangle_quality", "mesh_checks"]
+
+
+def _stable_argsort(key, kmax=None):
+    """``np.argsort(key, kind="stable")`` for non-negative int64 keys, by a plain sort where it can.
+
+    Key ``k`` at position ``i`` is packed as ``k * len(key) + i`` (ties are
+    then broken by position, which is what a stable sort does); a plain
+    sort of int64 is several times faster than a stable argsort.  Falls
+    back to the stable argsort when the packed keys would overflow.
+    """
+    key = np.asarray(key, dtype=np.int64)
+    L = len(key)
+    if L == 0:
+        return np.zeros(0, np.int64)
+    if kmax is None:
+        kmax = int(key.max())
+    if key.min() < 0 or (int(kmax) + 1) * L >= 2**62:
+        return np.argsort(key, kind="stable")
+    return np.sort(key * np.int64(L) + np.arange(L, dtype=np.int64)) % np.int64(L)
+
 
 
 # --------------------------------------------------------------------------
@@ -406,14 +419,17 @@ def _pair_intersects(V, F, f, g, eps):
 # broadphase (uniform grid over face bounding boxes) + narrowphase
 
 
-@nb.njit(cache=True)
-def _grid_pairs(V, F, lo, hi, cmin, h, order, starts, counts, cell_ijk, subset, eps, max_out, stop):
+@nb.njit(cache=True, nogil=True)
+def _grid_pairs(V, F, lo, hi, low_cell, order, starts, counts, cell_ijk, subset, eps, max_out, stop):
     """Walk the grid cells; test every pair of faces sharing a cell, once.
 
     A pair is tested in the cell containing the low corner of the overlap of
-    the two face boxes, so no pair is tested twice.
+    the two face boxes (``low_cell``: the cell of each face box's low corner),
+    so no pair is tested twice.  ``max_out < 0``: keep
+    every pair (the output grows); otherwise keep the first ``max_out``.
     """
-    out = np.empty((max(max_out, 1), 2), np.int64)
+    grow = max_out < 0
+    out = np.empty((1024 if grow else max(max_out, 1), 2), np.int64)
     n_out = 0
     n_found = 0
     for c in range(len(starts)):
@@ -440,14 +456,20 @@ def _grid_pairs(V, F, lo, hi, cmin, h, order, starts, counts, cell_ijk, subset, 
                     or lo[g, 2] > hi[f, 2] + eps
                 ):
                     continue
-                # owner cell of this pair
-                ox = int(math.floor((max(lo[f, 0], lo[g, 0]) - cmin[0]) / h))
-                oy = int(math.floor((max(lo[f, 1], lo[g, 1]) - cmin[1]) / h))
-                oz = int(math.floor((max(lo[f, 2], lo[g, 2]) - cmin[2]) / h))
-                if ox != ci or oy != cj or oz != ck:
+                # owner cell of this pair: floor((max(lo_f, lo_g) - cmin) / h), which is
+                # max(low_cell_f, low_cell_g) as rounding and floor are monotonic
+                if (
+                    max(low_cell[f, 0], low_cell[g, 0]) != ci
+                    or max(low_cell[f, 1], low_cell[g, 1]) != cj
+                    or max(low_cell[f, 2], low_cell[g, 2]) != ck
+                ):
                     continue
                 if _pair_intersects(V, F, f, g, eps):
-                    if n_out < max_out:
+                    if grow and n_out == out.shape[0]:
+                        bigger = np.empty((2 * n_out, 2), np.int64)
+                        bigger[:n_out] = out
+                        out = bigger
+                    if grow or n_out < max_out:
                         out[n_out, 0] = min(f, g)
                         out[n_out, 1] = max(f, g)
                         n_out += 1
@@ -458,24 +480,85 @@ def _grid_pairs(V, F, lo, hi, cmin, h, order, starts, counts, cell_ijk, subset, 
 
 
 @nb.njit(cache=True)
-def _cells_of_boxes(ilo, ihi):
-    """Expand face boxes (integer cell ranges) into (face, ix, iy, iz) rows."""
-    m = ilo.shape[0]
-    total = 0
+def _grid_cells(lo, hi, cmin, h, eps):
+    """Grid cells covered by face boxes ``lo, hi`` (m, 3), cell size ``h`` (doubled until <= 64 m cells).
+
+    Returns ``h``, the cell keys ``(i d1 + j) d2 + k`` of every (face, cell)
+    pair face by face (``cells``), the face of each (``face``), ``dims``
+    and the cell of each box's low corner ``floor((lo - cmin) / h)`` (m, 3).
+    """
+    m = lo.shape[0]
+    ilo = np.empty((m, 3), np.int64)
+    ihi = np.empty((m, 3), np.int64)
+    while True:
+        total = 0
+        for f in range(m):
+            c = 1
+            for k in range(3):
+                a = np.int64(np.floor((lo[f, k] - eps - cmin[k]) / h))
+                b = np.int64(np.floor((hi[f, k] + eps - cmin[k]) / h))
+                ilo[f, k] = a
+                ihi[f, k] = b
+                c *= b - a + 1
+            total += c
+        if total <= 64 * m:
+            break
+        h *= 2.0
+    dims = np.zeros(3, np.int64)
     for f in range(m):
-        total += (ihi[f, 0] - ilo[f, 0] + 1) * (ihi[f, 1] - ilo[f, 1] + 1) * (ihi[f, 2] - ilo[f, 2] + 1)
-    rows = np.empty((total, 4), np.int64)
+        for k in range(3):
+            dims[k] = max(dims[k], ihi[f, k] + 1)
+    cells = np.empty(total, np.int64)
+    face = np.empty(total, np.int64)
     r = 0
     for f in range(m):
         for i in range(ilo[f, 0], ihi[f, 0] + 1):
             for j in range(ilo[f, 1], ihi[f, 1] + 1):
                 for k in range(ilo[f, 2], ihi[f, 2] + 1):
-                    rows[r, 0] = f
-                    rows[r, 1] = i
-                    rows[r, 2] = j
-                    rows[r, 3] = k
+                    cells[r] = (i * dims[1] + j) * dims[2] + k
+                    face[r] = f
                     r += 1
-    return rows
+    low_cell = np.empty((m, 3), np.int64)
+    for f in range(m):
+        for k in range(3):
+            low_cell[f, k] = np.int64(np.floor((lo[f, k] - cmin[k]) / h))
+    return h, cells, face, dims, low_cell
+
+
+@nb.njit(cache=True)
+def _grid_groups(key, order, dims, subset):
+    """Cells (runs of equal ``key``, sorted) holding at least two faces, and a face of ``subset`` if given.
+
+    Returns ``starts``, ``counts`` and ``ijk`` (integer cell coordinates).
+    """
+    total = key.shape[0]
+    use_subset = subset.shape[0] > 0
+    starts = np.empty(total, np.int64)
+    counts = np.empty(total, np.int64)
+    ijk = np.empty((total, 3), np.int64)
+    nc = 0
+    p = 0
+    while p < total:
+        q = p + 1
+        while q < total and key[q] == key[p]:
+            q += 1
+        hot = q - p >= 2
+        if hot and use_subset:
+            hot = False
+            for t in range(p, q):
+                if subset[order[t]]:
+                    hot = True
+                    break
+        if hot:
+            kk = key[p]
+            starts[nc] = p
+            counts[nc] = q - p
+            ijk[nc, 0] = kk // (dims[1] * dims[2])
+            ijk[nc, 1] = (kk // dims[2]) % dims[1]
+            ijk[nc, 2] = kk % dims[2]
+            nc += 1
+        p = q
+    return starts[:nc], counts[:nc], ijk[:nc]
 
 
 @nb.njit(cache=True)
@@ -495,6 +578,20 @@ def _face_boxes(V, F):
             lo[f, k] = min(x, min(y, z))
             hi[f, k] = max(x, max(y, z))
     return lo, hi
+
+
+@nb.njit(cache=True)
+def _boxes_extent(lo, hi):
+    """Box around face boxes: ``(lo.min(axis=0), hi.max(axis=0))``, in one pass."""
+    a = np.full(3, np.inf)
+    b = np.full(3, -np.inf)
+    for f in range(lo.shape[0]):
+        for k in range(3):
+            if lo[f, k] < a[k]:
+                a[k] = lo[f, k]
+            if hi[f, k] > b[k]:
+                b[k] = hi[f, k]
+    return a, b
 
 
 @nb.njit(cache=True)
@@ -535,7 +632,12 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
     -----
     Broadphase: a uniform grid whose cell is the median face-box extent;
     each pair is tested once, in the cell holding the low corner of the
-    overlap of the two boxes.  Narrowphase (Möller 1997): triangle ``T2`` is
+    overlap of the two boxes.  With ``faces``, only the faces whose boxes
+    meet the box around the subset enter the grid, and only the cells
+    holding a subset face are walked (a local re-check costs little more
+    than the subset).  Large meshes without ``max_pairs`` are walked in two
+    threads (the compiled kernel releases the GIL); the pairs are the same.
+    Narrowphase (Möller 1997): triangle ``T2`` is
     rejected if its signed distances ``d_i = n_1 . (q_i - p_0)`` to the plane
     of ``T1`` share a strict sign (and vice versa); otherwise both triangles'
     intervals on the line ``D = n_1 x n_2`` are compared; coplanar pairs use
@@ -556,7 +658,8 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
     if m < 2:
         return np.zeros((0, 2), np.int64)
     lo, hi = _face_boxes(V, F)
-    diag = float(np.linalg.norm(hi.max(axis=0) - lo.min(axis=0)))
+    a, b = _boxes_extent(lo, hi)
+    diag = float(np.linalg.norm(b - a))
     if eps is None:
         eps = 1e-9 * max(diag, 1e-300)
     if faces is None:
@@ -580,10 +683,16 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
         return np.zeros((0, 2), np.int64)
     idx = np.flatnonzero(near)
     loi, hii = lo[idx], hi[idx]
-    diag_i = float(np.linalg.norm(hii.max(axis=0) - loi.min(axis=0)))
+    a, b = _boxes_extent(loi, hii)
+    diag_i = float(np.linalg.norm(b - a))
     sub = _grid_self_intersections(V, F[idx], loi, hii, diag_i, float(eps), subset[idx], max_pairs)
     # idx increases, so the pairs stay ordered (row-wise and lexicographically)
     return idx[sub]
+
+
+#: Meshes with at least this many faces (in the tested part) are tested in threads, without ``max_pairs``.
+_THREADED_FACES = 20000
+_N_THREADS = min(2, os.cpu_count() or 1)
 
 
 def _grid_self_intersections(V, F, lo, hi, diag, eps, subset, max_pairs):
@@ -593,47 +702,33 @@ def _grid_self_intersections(V, F, lo, hi, diag, eps, subset, max_pairs):
     h = float(np.median(ext))
     if not h > 0:
         h = max(diag, 1.0) * 1e-3
-    # cap the number of cells a huge face may cover: grow h if needed
-    cmin = lo.min(axis=0) - eps
-    while True:
-        ilo = np.floor((lo - eps - cmin) / h).astype(np.int64)
-        ihi = np.floor((hi + eps - cmin) / h).astype(np.int64)
-        ncell = np.prod(ihi - ilo + 1, axis=1)
-        if ncell.sum() <= 64 * m:
-            break
-        h *= 2.0
-    rows = _cells_of_boxes(ilo, ihi)
-    dims = rows[:, 1:].max(axis=0) + 1
-    key = (rows[:, 1] * dims[1] + rows[:, 2]) * dims[2] + rows[:, 3]
     # cells in increasing key order, faces in increasing index within a cell
-    order_idx = np.argsort(key, kind="stable")
-    key_s = key[order_idx]
-    order = rows[order_idx, 0]
-    new_cell = np.empty(len(key_s), bool)
-    new_cell[0] = True
-    np.not_equal(key_s[1:], key_s[:-1], out=new_cell[1:])
-    starts = np.flatnonzero(new_cell)
-    counts = np.diff(np.append(starts, len(key_s)))
-    use = counts >= 2  # a cell with one face holds no pair
-    if subset is not None:
-        # only the cells that hold a face of the subset matter
-        use &= np.add.reduceat(subset[order].astype(np.int64), starts) > 0
-        subset_arg = subset
-    else:
-        subset_arg = np.zeros(0, dtype=np.bool_)
-    starts, counts = starts[use], counts[use]
+    # (h grows if huge faces would cover too many cells)
+    cmin = _boxes_extent(lo, hi)[0] - eps
+    subset_arg = np.zeros(0, dtype=np.bool_) if subset is None else np.ascontiguousarray(subset, dtype=np.bool_)
+    h, cells, face, dims, low_cell = _grid_cells(lo, hi, cmin, h, float(eps))
+    o = _stable_argsort(cells, int(np.prod(dims)) - 1)  # faces are in increasing order within a cell
+    order = face[o]
+    starts, counts, ijk = _grid_groups(cells[o], order, dims, subset_arg)
     if len(starts) == 0:
         return np.zeros((0, 2), np.int64)
-    ijk = np.ascontiguousarray(rows[order_idx[starts], 1:])
-    cap = 1024 if max_pairs is None else int(max_pairs)
-    while True:
-        out, n_found = _grid_pairs(
-            V, F, lo, hi, cmin.astype(np.float64), h, order, starts.astype(np.int64),
-            counts.astype(np.int64), ijk.astype(np.int64), subset_arg, float(eps), cap, max_pairs is not None,
-        )
-        if max_pairs is not None or n_found <= cap:
-            break
-        cap = int(n_found)
+    if max_pairs is None and len(F) >= _THREADED_FACES and _N_THREADS > 1:
+        # the cells split into runs of about equal work, tested in threads (the kernel releases the GIL)
+        work = np.cumsum(counts * (counts - 1))
+        cuts = np.searchsorted(work, work[-1] * np.arange(1, _N_THREADS) / _N_THREADS)
+        bounds = np.concatenate([[0], cuts, [len(starts)]])
+        from concurrent.futures import ThreadPoolExecutor
+
+        def part(i):
+            a, b = bounds[i], bounds[i + 1]
+            return _grid_pairs(V, F, lo, hi, low_cell, order, starts[a:b], counts[a:b], ijk[a:b], subset_arg,
+                               float(eps), -1, False)[0]
+
+        with ThreadPoolExecutor(_N_THREADS) as ex:
+            out = np.concatenate(list(ex.map(part, range(_N_THREADS))))
+    else:
+        out, _ = _grid_pairs(V, F, lo, hi, low_cell, order, starts, counts, ijk, subset_arg, float(eps),
+                             -1 if max_pairs is None else int(max_pairs), max_pairs is not None)
     if len(out) == 0:
         return np.zeros((0, 2), np.int64)
     pk = np.unique(out[:, 0] * np.int64(m) + out[:, 1])
@@ -641,6 +736,140 @@ def _grid_self_intersections(V, F, lo, hi, diag, eps, subset, max_pairs):
 
 
 _find_self_intersections = self_intersections  # mesh_checks has a flag of that name
+
+
+# --------------------------------------------------------------------------
+# topology in one pass (mesh_checks)
+
+
+@nb.njit(cache=True)
+def _find(parent, x):
+    root = x
+    while parent[root] != root:
+        root = parent[root]
+    while parent[x] != root:
+        nxt = parent[x]
+        parent[x] = root
+        x = nxt
+    return root
+
+
+@nb.njit(cache=True)
+def _union(parent, a, b):
+    ra = _find(parent, a)
+    rb = _find(parent, b)
+    if ra < rb:
+        parent[rb] = ra
+    elif rb < ra:
+        parent[ra] = rb
+
+
+@nb.njit(cache=True)
+def _pair_components(n, rows, cols):
+    """Component label (its smallest member) of each of ``n`` nodes joined by the pairs ``rows[i], cols[i]``."""
+    parent = np.arange(n)
+    for i in range(rows.shape[0]):
+        _union(parent, rows[i], cols[i])
+    for x in range(n):
+        parent[x] = _find(parent, x)
+    return parent
+
+
+@nb.njit(cache=True)
+def _fans_per_vertex(F, order, new_edge, n):
+    """Number of face fans at each vertex (as :func:`facelift.mesh.non_manifold_vertices` counts them).
+
+    ``order``: half-edge rows (:func:`facelift.mesh.edges_of` order) sorted
+    by undirected edge; ``new_edge[p]``: position ``p`` starts an edge.
+    Corners ``3 f + k`` of the same vertex are joined across every edge
+    their faces share at that vertex (consecutive half-edges of one edge).
+    """
+    m = F.shape[0]
+    parent = np.arange(3 * m)
+    for p in range(1, order.shape[0]):
+        if new_edge[p]:
+            continue
+        i = order[p - 1]
+        j = order[p]
+        ki = i // m
+        fi = i - ki * m
+        kj = j // m
+        fj = j - kj * m
+        si = F[fi, ki]
+        ti = F[fi, (ki + 1) % 3]
+        sj = F[fj, kj]
+        tj = F[fj, (kj + 1) % 3]
+        ci0 = fi * 3 + ki
+        ci1 = fi * 3 + (ki + 1) % 3
+        cj0 = fj * 3 + kj
+        cj1 = fj * 3 + (kj + 1) % 3
+        lo = min(si, ti)
+        hi = max(si, ti)
+        # the corner of the smaller vertex in both faces, then of the larger one
+        _union(parent, ci0 if si == lo else ci1, cj0 if sj == lo else cj1)
+        _union(parent, ci0 if si == hi else ci1, cj0 if sj == hi else cj1)
+    fans = np.zeros(n, np.int64)
+    for c in range(3 * m):
+        if _find(parent, c) == c:
+            fans[F[c // 3, c % 3]] += 1
+    return fans
+
+
+@nb.njit(cache=True)
+def _count_components(F, n, used):
+    """Connected components (through face edges) among the ``used`` vertices."""
+    parent = np.arange(n)
+    for f in range(F.shape[0]):
+        _union(parent, F[f, 0], F[f, 1])
+        _union(parent, F[f, 1], F[f, 2])
+    c = 0
+    for v in range(n):
+        if used[v] and _find(parent, v) == v:
+            c += 1
+    return c
+
+
+def _topology(F, n):
+    """Edge, orientation, manifoldness and component facts of ``F`` from one sort of its half-edges.
+
+    The same numbers as :func:`facelift.mesh.edge_face_counts`,
+    :func:`~facelift.mesh.boundary_edges`, :func:`~facelift.mesh.is_consistently_oriented`,
+    :func:`~facelift.mesh.non_manifold_vertices`, :func:`~facelift.mesh.euler_characteristic`
+    and :func:`~facelift.mesh.connected_components` (each of which sorts the
+    whole mesh again); the tests check that they agree.
+
+    Notes
+    -----
+    Half-edge ``s -> t`` gets the key ``2 (min n + max) + [s > t]``: equal
+    keys are equal directed half-edges (the mesh is consistently oriented
+    iff all keys differ), and ``key >> 1`` is the undirected edge.
+    """
+    m = len(F)
+    he = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=0)  # facelift.mesh.edges_of order
+    s, t = he[:, 0], he[:, 1]
+    key = (np.minimum(s, t) * np.int64(n) + np.maximum(s, t)) * 2 + (s > t)
+    order = _stable_argsort(key, 2 * n * n)
+    ks = key[order]
+    oriented = not bool(np.any(ks[1:] == ks[:-1]))
+    uk = ks >> 1
+    new_edge = np.empty(len(uk), bool)
+    new_edge[0] = True
+    np.not_equal(uk[1:], uk[:-1], out=new_edge[1:])
+    starts = np.flatnonzero(new_edge)
+    cnt = np.diff(np.append(starts, len(uk)))
+    used = np.zeros(n, bool)
+    used[F.ravel()] = True
+    fans = _fans_per_vertex(F, order, new_edge, n)
+    return {
+        "used": used,
+        "n_edges": int(len(starts)),
+        "edge_counts": cnt,
+        "boundary_halfedges": he[np.sort(order[starts[cnt == 1]])],
+        "oriented": oriented,
+        "non_manifold_vertices": np.flatnonzero(fans > 1),
+        "components": int(_count_components(F, n, used)),
+    }
+
 
 
 # --------------------------------------------------------------------------
@@ -666,17 +895,19 @@ def triangle_quality(V, F) -> dict:
     a = np.linalg.norm(e0, axis=1)
     b = np.linalg.norm(e1, axis=1)
     c = np.linalg.norm(e2, axis=1)
-    A = 0.5 * np.linalg.norm(np.cross(e2, -e1), axis=1)
+    me1 = -e1
+    twice_area = np.linalg.norm(np.cross(e2, me1), axis=1)
+    A = 0.5 * twice_area
 
-    def ang(u, v):
-        num = np.linalg.norm(np.cross(u, v), axis=1)
+    def ang(u, v, num=None):
+        if num is None:
+            num = np.linalg.norm(np.cross(u, v), axis=1)
         den = np.einsum("ij,ij->i", u, v)
         return np.arctan2(num, den)
 
-    a0 = ang(e2, -e1)
+    a0 = ang(e2, me1, twice_area)
     a1 = ang(e0, -e2)
     a2 = np.pi - a0 - a1
-    angles = np.stack([a0, a1, a2], axis=1)
     s2 = a * a + b * b + c * c
     with np.errstate(divide="ignore", invalid="ignore"):
         q = np.where(s2 > 0, 4.0 * np.sqrt(3.0) * A / s2, 0.0)
@@ -684,7 +915,8 @@ def triangle_quality(V, F) -> dict:
         r_in = np.where(s > 0, A / s, 0.0)
         R = np.where(A > 0, a * b * c / (4.0 * A), np.inf)
         aspect = np.where(r_in > 0, R / (2.0 * r_in), np.inf)
-    return {"min_angle": angles.min(1), "max_angle": angles.max(1), "q": q, "aspect": aspect, "area": A}
+    return {"min_angle": np.minimum(np.minimum(a0, a1), a2), "max_angle": np.maximum(np.maximum(a0, a1), a2), "q": q,
+            "aspect": aspect, "area": A}
 
 
 def mesh_checks(V, F, *, self_intersections=True, self_intersection_limit=None, area_tol=1e-12, angle_tol=1e-3) -> dict:
@@ -720,20 +952,31 @@ def mesh_checks(V, F, *, self_intersections=True, self_intersection_limit=None, 
     -----
     For a closed orientable surface with ``c`` components,
     ``chi = V - E + F = 2c - 2g``, so ``g = c - chi / 2``.
+
+    Every number is computed on the whole mesh.  The edge, orientation,
+    manifoldness and component facts come from one sort of the half-edges
+    (:func:`_topology`); they are the numbers of the :mod:`facelift.mesh`
+    helpers, each of which would sort the mesh again.
     """
     V = np.asarray(V, dtype=np.float64)
-    F = np.asarray(F, dtype=np.int64)
+    F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
     n_total = len(V)
-    used = np.unique(F) if len(F) else np.zeros(0, np.int64)
-    E, cnt = edge_face_counts(F) if len(F) else (np.zeros((0, 2), np.int64), np.zeros(0, np.int64))
-    be = boundary_edges(F) if len(F) else np.zeros((0, 2), np.int64)
-    nmv = non_manifold_vertices(F, n_total) if len(F) else np.zeros(0, np.int64)
-    oriented = bool(is_consistently_oriented(F)) if len(F) else True
-    chi = euler_characteristic(F) if len(F) else 0
     if len(F):
-        _, lab = connected_components(F, n_total)
-        comps = int(len(np.unique(lab[used])))
+        topo = _topology(F, n_total)
+        used = np.flatnonzero(topo["used"])
+        cnt = topo["edge_counts"]
+        be = topo["boundary_halfedges"]
+        nmv = topo["non_manifold_vertices"]
+        oriented = topo["oriented"]
+        chi = int(len(used) - topo["n_edges"] + len(F))
+        comps = topo["components"]
     else:
+        used = np.zeros(0, np.int64)
+        cnt = np.zeros(0, np.int64)
+        be = np.zeros((0, 2), np.int64)
+        nmv = np.zeros(0, np.int64)
+        oriented = True
+        chi = 0
         comps = 0
     diag = float(np.linalg.norm(V[used].max(0) - V[used].min(0))) if len(used) else 0.0
     qual = triangle_quality(V, F)

@@ -24,12 +24,12 @@ import math
 import numba as nb
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components as _cc
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
+from .checks import _pair_components, _stable_argsort
 from .errors import MeshError, SurgeryError
-from .mesh import boundary_loops, edges_of, face_normals, vertex_normals
+from .mesh import edges_of, face_normals, unique_edges, vertex_normals
 
 __all__ = [
     "hole_loops",
@@ -57,6 +57,86 @@ def _edge_keys(E: np.ndarray, n: int) -> np.ndarray:
     a = np.minimum(E[:, 0], E[:, 1])
     b = np.maximum(E[:, 0], E[:, 1])
     return a * np.int64(n) + b
+
+
+def _edge_groups(F, n):
+    """Half-edges of ``F`` grouped by undirected edge.
+
+    Returns ``he`` (3m, 2) (:func:`facelift.mesh.edges_of` order), ``order``
+    (rows sorted by undirected key, stable), ``start`` (first position of
+    each edge in ``order``), ``cnt`` (faces per edge) and ``uniq`` (the edge keys
+    ``min * n + max``, increasing).  One sort of ``3m`` int64 keys.
+    """
+    he = edges_of(F)
+    key = _edge_keys(he, n)
+    order = _stable_argsort(key, n * n)
+    ks = key[order]
+    first = np.empty(len(ks), bool)
+    if len(ks):
+        first[0] = True
+        np.not_equal(ks[1:], ks[:-1], out=first[1:])
+    start = np.flatnonzero(first)
+    cnt = np.diff(np.append(start, len(ks)))
+    return he, order, start, cnt, ks[start]
+
+
+def _boundary_loops(F) -> list[np.ndarray]:
+    """:func:`facelift.mesh.boundary_loops` (same loops, order and errors) with one sort instead of three."""
+    F = np.asarray(F, dtype=np.int64)
+    if len(F) == 0:
+        return []
+    he, order, start, cnt, _ = _edge_groups(F, int(F.max()) + 1)
+    be = he[np.sort(order[start[cnt == 1]])]
+    if len(be) == 0:
+        return []
+    u, c = np.unique(be[:, 0], return_counts=True)
+    if len(u) != len(be):
+        raise MeshError(f"non-manifold boundary at vertex {int(u[c > 1][0])}")
+    return _trace_boundary(be)
+
+
+def _vertex_normals_at(V, F, verts):
+    """:func:`facelift.mesh.vertex_normals` (the same numbers), right only at ``verts``.
+
+    Only the faces with a corner in ``verts`` are summed (in their order, so
+    the sums at ``verts`` are bit-for-bit those over all of ``F``).
+    """
+    mark = np.zeros(len(V), bool)
+    mark[np.asarray(verts, np.int64)] = True
+    return vertex_normals(V, F[mark[F].any(axis=1)])
+
+
+def _touching(F, verts, n):
+    """(m,) bool: faces with a corner in ``verts`` (``np.isin(F, verts).any(axis=1)`` by a lookup table)."""
+    mark = np.zeros(n, bool)
+    mark[np.asarray(verts, np.int64)] = True
+    return mark[F].any(axis=1)
+
+
+def _trace_boundary(be):
+    """Loops of boundary half-edges ``be`` (b, 2) given in :func:`facelift.mesh.boundary_edges` order.
+
+    The same loops, with the same first vertices, in the same order, as
+    :func:`facelift.mesh.boundary_loops` (which finds ``be`` itself, by a
+    second sort of the whole mesh); every start vertex must be unique.
+    """
+    nxt = dict(zip(be[:, 0].tolist(), be[:, 1].tolist()))
+    loops = []
+    seen = set()
+    for s in be[:, 0].tolist():
+        if s in seen:
+            continue
+        loop = [s]
+        seen.add(s)
+        v = nxt[s]
+        while v != s:
+            if v in seen or v not in nxt:
+                raise MeshError(f"boundary does not close at vertex {v}")
+            loop.append(v)
+            seen.add(v)
+            v = nxt[v]
+        loops.append(np.array(loop, dtype=np.int64))
+    return loops
 
 
 def hole_loops(F, *, V=None) -> list[np.ndarray]:
@@ -93,11 +173,8 @@ def hole_loops(F, *, V=None) -> list[np.ndarray]:
     if m == 0:
         return []
     n = int(F.max()) + 1
-    he = edges_of(F)  # row k*m + f is (F[f,k], F[f,(k+1)%3])
-    key = _edge_keys(he, n)
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    uniq, start, cnt = np.unique(ks, return_index=True, return_counts=True)
+    # he row k*m + f is (F[f,k], F[f,(k+1)%3]); order/start/cnt group the rows by undirected edge
+    he, order, start, cnt, uniq = _edge_groups(F, n)
     if np.any(cnt > 2):
         bad = uniq[np.argmax(cnt > 2)]
         raise MeshError(f"non-manifold edge ({int(bad // n)}, {int(bad % n)}) shared by {int(cnt.max())} faces")
@@ -106,7 +183,7 @@ def hole_loops(F, *, V=None) -> list[np.ndarray]:
         return []
     # if no boundary vertex has two outgoing boundary edges, the plain tracer works
     if len(np.unique(he[bnd, 0])) == len(bnd):
-        return boundary_loops(F)
+        return _trace_boundary(he[np.sort(bnd)])
     # fans: corners (row r = k*m + f is the corner of vertex F[f, k]) joined across interior edges
     pair_start = start[cnt == 2]
     r1 = order[pair_start]
@@ -125,8 +202,7 @@ def hole_loops(F, *, V=None) -> list[np.ndarray]:
     b2 = np.where(same, end_corner(r2), r2)
     rows = np.concatenate([a1, b1])
     cols = np.concatenate([a2, b2])
-    G = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * m, 3 * m))
-    _, fan = _cc(G, directed=False)
+    fan = _pair_components(3 * m, rows, cols)  # a label per fan (union-find, no graph matrix)
     out_v = he[bnd, 0]
     in_v = he[bnd, 1]
     out_fan = fan[bnd]
@@ -906,32 +982,52 @@ def surviving_faces(F, vertex_map) -> np.ndarray:
     -------
     keep : (m,) bool
     """
-    F = np.asarray(F, dtype=np.int64)
+    F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
     G = np.asarray(vertex_map, dtype=np.int64)[F]
     keep = (G[:, 0] != G[:, 1]) & (G[:, 1] != G[:, 2]) & (G[:, 2] != G[:, 0])
-    S = np.sort(G, axis=1)
     idx = np.flatnonzero(keep)
     if len(idx) == 0:
         return keep
-    _, first, inv, cnt = np.unique(S[idx], axis=0, return_index=True, return_inverse=True, return_counts=True)
-    inv = inv.ravel()
+    g = G[idx]
+    lo = np.minimum(np.minimum(g[:, 0], g[:, 1]), g[:, 2])
+    hi = np.maximum(np.maximum(g[:, 0], g[:, 1]), g[:, 2])
+    S = np.stack([lo, g.sum(axis=1) - lo - hi, hi], axis=1)  # each row sorted
+    # copies: equal sorted rows, grouped by a sort of 1-D keys
+    n = int(hi.max()) + 1
+    if n < 2_000_000:  # n^3 fits in int64
+        key = (S[:, 0] * n + S[:, 1]) * n + S[:, 2]
+        ks = np.sort(key)
+        if not np.any(ks[1:] == ks[:-1]):
+            return keep  # no copies (the usual case)
+        order = np.argsort(key, kind="stable")
+    else:
+        order = np.lexsort((S[:, 2], S[:, 1], S[:, 0]))
+    Ss = S[order]
+    new_group = np.empty(len(Ss), bool)
+    new_group[0] = True
+    new_group[1:] = np.any(Ss[1:] != Ss[:-1], axis=1)
+    if new_group.all():
+        return keep
+    gid = np.cumsum(new_group) - 1
+    inv = np.empty(len(idx), np.int64)
+    inv[order] = gid  # group of each row of idx
+    starts = np.flatnonzero(new_group)
+    cnt = np.diff(np.append(starts, len(Ss)))
+    first = order[starts]  # first copy (lowest row) of each group: the sort is stable
     dup = cnt[inv] > 1
-    if dup.any():
-        # orientation parity of each copy: rotate so the smallest index is first
-        g = G[idx]
-        r = np.argmin(g, axis=1)
-        rot = np.stack([g[np.arange(len(g)), r], g[np.arange(len(g)), (r + 1) % 3]], 1)
-        second = rot[:, 1]
-        # same orientation <-> same second vertex after rotation
-        grp_first_second = second[first][inv]
-        same = second == grp_first_second
-        is_first = np.zeros(len(idx), bool)
-        is_first[first] = True
-        # drop every later copy; if a later copy has the opposite orientation, drop the first too
-        drop = dup & ~is_first
-        opp_groups = np.unique(inv[dup & ~same])
-        drop |= np.isin(inv, opp_groups) & dup
-        keep[idx[drop]] = False
+    # orientation parity of each copy: rotate so the smallest index is first
+    r = np.argmin(g, axis=1)
+    second = g[np.arange(len(g)), (r + 1) % 3]
+    # same orientation <-> same second vertex after rotation
+    same = second == second[first][inv]
+    is_first = np.zeros(len(idx), bool)
+    is_first[first] = True
+    # drop every later copy; if a later copy has the opposite orientation, drop the first too
+    drop = dup & ~is_first
+    opp = np.zeros(len(starts), bool)
+    opp[inv[dup & ~same]] = True
+    drop |= opp[inv] & dup
+    keep[idx[drop]] = False
     return keep
 
 
@@ -1036,8 +1132,8 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
         raise ValueError(f"face_side has {len(face_side)} entries for {len(F)} faces")
     Fb = F[face_side == BODY]
     Fm = F[face_side == MASK]
-    bl = boundary_loops(Fb)
-    ml = boundary_loops(Fm)
+    bl = _boundary_loops(Fb)
+    ml = _boundary_loops(Fm)
     if len(bl) != 1 or len(ml) != 1:
         raise SurgeryError(f"adapt_shores: expected one body shore and one mask shore, got {len(bl)} and {len(ml)} boundary loops")
     body_loop, mask_loop = bl[0], ml[0]
@@ -1047,7 +1143,7 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
     A = V[body_loop]
     B = V[np.roll(body_loop, -1)]
     mv = mask_loop[~is_cp[mask_loop]]
-    vn_b = vertex_normals(V, Fb)
+    vn_b = _vertex_normals_at(V, Fb, body_loop)  # read at body-shore vertices only
     dist, j, t, seglen = _closest_on_segments(V[mv], A, B)
     c = A[j] + t[:, None] * (B[j] - A[j])
     nc = (1 - t)[:, None] * vn_b[body_loop[j]] + t[:, None] * vn_b[np.roll(body_loop, -1)[j]]
@@ -1091,7 +1187,7 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
         from .checks import self_intersections
 
         orig = np.flatnonzero(keep)  # F_new row -> F row
-        touched_old = np.isin(F, np.flatnonzero(np.linalg.norm(D, axis=1) > 0)).any(axis=1)
+        touched_old = _touching(F, np.flatnonzero(np.linalg.norm(D, axis=1) > 0), n)
         before = {tuple(p) for p in self_intersections(V, F, faces=touched_old).tolist()}
         touched = touched_old[keep]
         for it in range(max_halvings + 1):
@@ -1119,7 +1215,7 @@ def _body_fit_points(V, Fb, body_loop, cps):
     near = np.zeros(len(V), bool)
     near[body_loop] = True
     for _ in range(2):
-        near[np.unique(Fb[near[Fb].any(axis=1)])] = True
+        near[Fb[near[Fb].any(axis=1)].ravel()] = True
     return np.concatenate([V[near], V[np.asarray(cps, np.int64)]])
 
 
@@ -1165,8 +1261,7 @@ def _quadric_step(P, C, N, Q, k=24):
 def _falloff(V, Fm, mask_loop, is_cp, D, radius):
     """Blend shore displacements into the mask interior (see :func:`adapt_shores`)."""
     n = len(V)
-    E = np.concatenate([Fm[:, [0, 1]], Fm[:, [1, 2]], Fm[:, [2, 0]]])
-    E = np.unique(np.sort(E, axis=1), axis=0)
+    E, _ = unique_edges(Fm)
     w = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
     G = sp.coo_matrix((np.r_[w, w], (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
     dist = dijkstra(G, directed=False, indices=mask_loop, min_only=True, limit=radius * 1.0001)
@@ -1303,7 +1398,7 @@ def _merge_close(V, F, body_loop, mask_loop, is_cp, vertex_tol, pinch_tol, max_m
     a = np.array(a, np.int64)
     b = np.array(b, np.int64)
     active = np.ones(len(a), bool)
-    N0 = face_normals(V, F)
+    before = None  # intersections of the faces at the merged vertices before merging (computed once)
     from .mesh import edge_face_counts
 
     for _ in range(8):
@@ -1313,7 +1408,7 @@ def _merge_close(V, F, body_loop, mask_loop, is_cp, vertex_tol, pinch_tol, max_m
         Vt[a[active]] = V[b[active]]
         keep = surviving_faces(F, vm)
         G = vm[F[keep]]
-        touched = np.isin(G, b[active]).any(axis=1)
+        touched = _touching(G, b[active], n)
         # every face at a merged vertex is in `touched`, so its edges are counted fully there
         Gt = G[touched]
         E, cnt = edge_face_counts(Gt) if len(Gt) else (np.zeros((0, 2), np.int64), np.zeros(0, np.int64))
@@ -1322,12 +1417,14 @@ def _merge_close(V, F, body_loop, mask_loop, is_cp, vertex_tol, pinch_tol, max_m
         uh, hc = np.unique(he, axis=0, return_counts=True) if len(he) else (he, np.zeros(0, np.int64))
         bad_v |= set(np.unique(uh[hc > 1]).tolist())
         N1 = face_normals(Vt, Gt)
-        flip = np.einsum("ij,ij->i", N1, N0[keep][touched]) <= 0.0
+        N0 = face_normals(V, F[np.flatnonzero(keep)[touched]])  # the same rows of face_normals(V, F)
+        flip = np.einsum("ij,ij->i", N1, N0) <= 0.0
         bad_v |= set(np.unique(Gt[flip]).tolist())
         if not bad_v and check_intersections and touched.any():
             from .checks import self_intersections
 
-            before = {tuple(p) for p in self_intersections(V, F, faces=np.isin(F, np.r_[a, b]).any(axis=1)).tolist()}
+            if before is None:
+                before = {tuple(p) for p in self_intersections(V, F, faces=_touching(F, np.r_[a, b], n)).tolist()}
             pairs = self_intersections(Vt, G, faces=touched)
             # compare in original face numbering
             orig = np.flatnonzero(keep)
