@@ -69,7 +69,7 @@ def run(tmp_path_factory):
         "timings_s": {"triangulate": 0.01, "cut": 0.25, "fill": 0.5, "total": 0.8},
         "counts": {"bridges": 12, "faces_by_kind": {"body": 900, "mask": 300}},
         "checks": {"n_vertices": 642, "n_faces": 1280, "closed": True, "boundary_edges": 0, "edge_manifold": True,
-                   "vertex_manifold": True, "oriented": True, "self_intersections": 3, "components": 1,
+                   "vertex_manifold": True, "oriented": True, "self_intersections_new": 3, "components": 1,
                    "euler_characteristic": 2, "genus": 0, "min_angle_deg": 31.2, "valid": False},
         "cp_status": {"cp": [1, 2]},
     }
@@ -170,7 +170,7 @@ def test_report_tables_and_checks(run):
         assert f"id='{sid}'" in text, sid
     assert text.count("<table") >= 6
     # the failed check is marked, the passed ones too
-    assert re.search(r'<tr class="fail"><td>self intersections</td><td class="num">3</td>', text)
+    assert re.search(r'<tr class="fail"><td>self intersections new</td><td class="num">3</td>', text)
     assert text.count('<tr class="pass">') == 6
     assert "INVALID" in text
     # reprojection table: rows per CP, a column per view, colour classes, a missing view as a dash

@@ -23,6 +23,10 @@ class FaceliftError(Exception):
 
     exit_code = 2
 
+    def __init__(self, message: str = "", *args):
+        # one line, always: a name taken from user input may hold a newline
+        super().__init__(str(message).replace("\r", "\\r").replace("\n", "\\n"), *args)
+
 
 class InputError(FaceliftError):
     """A file that cannot be read or has the wrong kind of content."""
