@@ -178,8 +178,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("-o", "--output", required=True, help="output folder (replaced atomically)")
     r.add_argument("--format", action="append", choices=["obj", "glb"], help="also write result.obj / result.glb (repeatable)")
     r.add_argument("--no-report", action="store_true", help="skip report.html, figures and viewer.html")
-    r.add_argument("--deform", choices=["pyramids", "tps", "nricp"], default="pyramids",
-                   help="how the template is reshaped: the paper's pyramids (default) or an alternative for comparison")
+    r.add_argument("--deform", choices=["pyramids_hull", "pyramids", "tps", "nricp"], default="pyramids_hull",
+                   help="how the template is reshaped: pyramids_hull (default: the paper's pyramids, then nothing left "
+                        "outside the visual hull), pyramids (exactly the paper), or tps / nricp for comparison")
     r.add_argument("--hole-weight", choices=["equilateral", "liepa"], default="equilateral", help="hole triangulation weight (default: %(default)s)")
     r.add_argument("--refine-holes", action="store_true", help="refine and fair the hole patches (Liepa 2003)")
     r.add_argument("-q", "--quiet", action="store_true")

@@ -25,9 +25,9 @@ import numpy as np
 
 from .errors import SurgeryError
 
-__all__ = ["DEFORMERS", "pyramid_warp", "tps_warp", "nricp_warp"]
+__all__ = ["DEFORMERS", "pyramid_warp", "pyramids_hull_warp", "hull_offset_from_cps", "tps_warp", "nricp_warp"]
 
-DEFORMERS = ("pyramids", "tps", "nricp")
+DEFORMERS = ("pyramids_hull", "pyramids", "tps", "nricp")
 
 
 def pyramid_warp(P, B, bases, B_new, bases_new):

@@ -130,16 +130,18 @@ def person_cps(case, tri) -> np.ndarray:
     return X
 
 
-def run(case, *, deform: str = "pyramids", hole_weight: str = "equilateral", refine_holes: bool = False,
+def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral", refine_holes: bool = False,
         max_subdivision_levels: int = 3, check_intersections: bool = True, progress=None) -> Result:
     """Run the whole face-lift surgery on a case.
 
     Parameters
     ----------
     case : :class:`facelift.io.case.Case` or a path to a case file
-    deform : how the mask is reshaped: ``"pyramids"`` (the paper, III-B), or
-        the alternatives ``"tps"`` and ``"nricp"`` of :mod:`facelift.deform`
-        run through the same surgery
+    deform : how the mask is reshaped: ``"pyramids_hull"`` (default: the
+        paper's pyramids, then no part of the face left outside the visual
+        hull, :func:`facelift.deform.pyramids_hull_warp`), ``"pyramids"``
+        (exactly the paper, III-B), or the alternatives ``"tps"`` and
+        ``"nricp"`` of :mod:`facelift.deform`, all run through the same surgery
     hole_weight : ``"equilateral"`` (the paper's criterion) or ``"liepa"``
     refine_holes : refine and fair hole patches (Liepa 2003)
     progress : optional callable ``(stage, "start"|"end", seconds)``
@@ -201,6 +203,10 @@ def run(case, *, deform: str = "pyramids", hole_weight: str = "equilateral", ref
             TV_new[t_used], inside = deform_mod.pyramid_warp(T.mesh.V[t_used], B_src, bases_src, B_dst, bases_dst)
             if not inside.all():
                 raise SurgeryError(f"template '{T.name}': {int((~inside).sum())} mask vertices lie behind the barycenter")
+        elif deform == "pyramids_hull":
+            local = np.searchsorted(t_used, T.mesh.F[t_keep])
+            TV_new[t_used] = deform_mod.pyramids_hull_warp(T.mesh.V[t_used], local, B_src, bases_src, B_dst, bases_dst,
+                                                           V1, F1, body_faces=head1)
         elif deform == "tps":
             TV_new[t_used] = deform_mod.tps_warp(T.mesh.V[t_used], np.vstack([tcp, B_src]), np.vstack([cp_final, B_dst]))
         elif deform == "nricp":
