@@ -92,7 +92,7 @@ def nricp_warp(V, F, src, dst, cp_vertex, target_V, target_F, *, steps=None):
         steps = [[0.02, 10, 0.5, 10], [0.007, 5, 0.5, 10], [0.002, 2.5, 0.5, 10]]
     diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
     out = nricp_amberg(src_mesh, tgt, source_landmarks=np.asarray(cp_vertex, np.int64),
-                       target_positions=np.asarray(dst, float), steps=steps,
+                       target_positions=np.asarray(dst, float)[:len(cp_vertex)], steps=steps,
                        distance_threshold=0.1 * diag)
     return np.asarray(out, float)
 
@@ -259,7 +259,8 @@ def hull_offset_from_cps(cps, body_V, body_F, *, tol):
     """
     import igl
 
-    S, _, _, _ = igl.signed_distance(np.ascontiguousarray(cps, dtype=np.float64), np.ascontiguousarray(body_V, dtype=np.float64),
+    S, _, _, _ = igl.signed_distance(np.ascontiguousarray(cps, dtype=np.float64),
+                                     np.ascontiguousarray(body_V, dtype=np.float64),
                                      np.ascontiguousarray(body_F, dtype=np.int64),
                                      sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
     off = np.abs(S) > tol
