@@ -122,3 +122,21 @@ def test_cli_report_with_relative_output(tmp_path, monkeypatch):
     assert html.count("data:image/png;base64,") >= len(figs)
     assert (tmp_path / "out" / "viewer.html").is_file()
     assert "http://" not in html and "https://" not in html
+
+
+@pytest.mark.parametrize("seed", [3, 8])
+def test_other_subjects_give_valid_results(tmp_path, seed):
+    """Two more synthetic subjects (a 59-year-old woman with a wide chin, a 73-year-old woman), end to end."""
+    from facelift.evaluate import face_errors
+    from facelift.io.meshes import read_mesh
+    from facelift.synth import synthesize
+
+    synthesize(tmp_path / "c", seed=seed)
+    case = load_case(tmp_path / "c" / "case.json")
+    res = run(case)
+    assert res.ok, res.report["checks"]
+    assert res.report["checks"]["self_intersections_new"] == 0
+    gt = read_mesh(tmp_path / "c" / "ground_truth" / "mesh.ply", drop_unreferenced=False)
+    e = face_errors(case.template, gt.with_(V=gt.V * case.scale), res.mesh, case.body,
+                    cameras=list(case.cameras.values()), n_samples=4000)
+    assert e["result"]["mean_mm"] <= 0.5 * e["input"]["mean_mm"], e
