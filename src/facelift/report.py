@@ -383,7 +383,7 @@ def error_heatmap_figure(path, *, maps: dict, gt: Mesh | None = None, before: Me
     cb = fig.colorbar(sm, cax=cax, ticks=error_ticks(vmax), extend="max")
     cb.set_label("distance to the ground truth (mm)", fontsize=10.5)
     cb.ax.tick_params(labelsize=9.5)
-    fig.suptitle("Face error to the ground truth", fontsize=13, fontweight="bold", y=1 - 0.12 / H_in, va="top")
+    fig.suptitle("Face error to the ground truth (every true face vertex, eye and mouth pockets included;\neval.json counts only the surface the photographs see)", fontsize=13, fontweight="bold", y=1 - 0.12 / H_in, va="top")
     return _save_fig(fig, Path(path))
 
 
