@@ -7,8 +7,9 @@ must pay) and the smallest body size (each stage's growth factor is relative to 
     .venv/bin/python benchmarks/bench_speed.py [--repeats 5] [--out benchmarks/results]
 
 Bodies of different sizes are the same synthetic capture (seed 0) carved at 16 mm and
-8 mm voxels, and the 8 mm and 5.6 mm bodies split 1-to-4 (flat midpoint subdivision, the
-same surface with 4x the triangles); the clicks and cameras are shared.
+8 mm voxels, and the 8 mm and 5.6 mm bodies split 1-to-4 once (and the 8 mm body twice:
+1.1M triangles) by flat midpoint subdivision, the same surface with 4x (16x) the
+triangles; the clicks and cameras are shared.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ def make_cases(work: Path):
     from facelift.synth import synthesize
 
     cases = []
-    for voxel, subdiv in ((0.016, 0), (0.008, 0), (0.008, 1), (0.0056, 1)):
+    for voxel, subdiv in ((0.016, 0), (0.008, 0), (0.008, 1), (0.0056, 1), (0.008, 2)):
         base = work / f"v{voxel * 1000:.1f}mm"
         if not (base / "case.json").is_file():
             synthesize(base, seed=0, voxel=voxel)
@@ -86,6 +87,7 @@ def main(argv=None):
     results = [time_case(demo, a.repeats)]
     for c in make_cases(work):
         results.append(time_case(c, a.repeats))
+    results[1:] = sorted(results[1:], key=lambda r: r["faces"])
     base = results[1]
     stages = [s for s in results[0]["stages_s"] if s != "total"] + ["total"]
     lines = ["| body | triangles | read body (baseline) | " + " | ".join(stages) + " | valid |",

@@ -33,5 +33,10 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   .venv/bin/python -m pip install -q --disable-pip-version-check -e ".[dev]" 2>&1 | grep -v "^WARNING: Location" || true
   .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps "anny==0.6.2" 2>&1 | grep -v "^WARNING: Location" || true
   .venv/bin/python -c "import facelift, importlib.util as u; assert u.find_spec('anny'), 'anny missing'" 
+  # numba compiles the sewing kernels on first use (about 20 s) and caches them:
+  # pay that once here, not in the first `facelift run`
+  echo "setup: compiling the numba kernels once (about 20 s)"
+  .venv/bin/facelift run examples/demo/case.json -o .venv/warmup --no-report -q || true
+  rm -rf .venv/warmup
   echo "$want" > "$stamp"
 fi
