@@ -32,7 +32,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import functools
-import inspect
 import json
 import statistics
 import sys
@@ -175,115 +174,29 @@ METHODS = (
 )
 METHOD_KEYS = tuple(m.key for m in METHODS)
 
-#: set when the nricp landmark workaround was needed (see :func:`_nricp_landmarks_fixed`)
+#: names of workarounds a run needed (none since the pipeline has the pyramids_hull hook)
 WORKAROUNDS: set = set()
-
-
-def _pipeline_knows(deform: str) -> bool:
-    from . import pipeline
-
-    return f'"{deform}"' in inspect.getsource(pipeline.run)
-
-
-def _nricp_landmarks_fixed(V, F, src, dst, cp_vertex, target_V, target_F, *, steps=None):
-    """:func:`facelift.deform.nricp_warp` with one landmark target per landmark.
-
-    ``nricp_warp`` gives ``nricp_amberg`` the TPS targets (the CPs *and* the
-    barycenter, c + 1 rows) as landmark targets for the c CP vertices, which
-    fails in ``scipy.sparse`` with a dimension mismatch.  Same code otherwise.
-    """
-    import trimesh
-    from trimesh.registration import nricp_amberg
-
-    from .deform import tps_warp
-
-    V0 = tps_warp(V, src, dst)
-    src_mesh = trimesh.Trimesh(V0, F, process=False, validate=False)
-    tgt = trimesh.Trimesh(target_V, target_F, process=False, validate=False)
-    if steps is None:
-        steps = [[0.02, 10, 0.5, 10], [0.007, 5, 0.5, 10], [0.002, 2.5, 0.5, 10]]
-    diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
-    cp_vertex = np.asarray(cp_vertex, np.int64)
-    out = nricp_amberg(src_mesh, tgt, source_landmarks=cp_vertex,
-                       target_positions=np.asarray(dst, float)[: len(cp_vertex)], steps=steps,
-                       distance_threshold=0.1 * diag)
-    return np.asarray(out, float)
 
 
 @contextlib.contextmanager
 def _deform_hooks(case, method: Method, spec: CaseSpec | None):
-    """Yield the ``deform`` name to pass to :func:`facelift.pipeline.run`, with temporary hooks.
+    """Yield the ``deform`` name to pass to :func:`facelift.pipeline.run`.
 
-    * ``pyramids_hull`` variants: their keyword arguments are bound onto
-      :func:`facelift.deform.pyramids_hull_warp`.  If the pipeline has no
-      ``pyramids_hull`` branch yet, the ``pyramids`` branch is used with
-      ``pyramid_warp`` replaced by the hull warp; the refined body it needs is
-      taken from the snapping stage's arguments, the mask faces are the
-      template's (recomputed exactly as the pipeline does).
-    * ``nricp``: if :func:`facelift.deform.nricp_warp` fails on its landmark
-      count, :func:`_nricp_landmarks_fixed` is used (recorded in ``WORKAROUNDS``).
+    ``pyramids_hull`` variants bind their keyword arguments onto
+    :func:`facelift.deform.pyramids_hull_warp` for the duration of the run.
     """
-    from . import deform, surgery
+    from . import deform
 
-    if method.deform == "nricp":
-        orig = deform.nricp_warp
-
-        def nricp(*a, **k):
-            try:
-                return orig(*a, **k)
-            except ValueError as e:
-                if "dimension mismatch" not in str(e):
-                    raise
-                WORKAROUNDS.add("nricp_landmarks")
-                return _nricp_landmarks_fixed(*a, **k)
-
-        deform.nricp_warp = nricp
-        try:
-            yield "nricp"
-        finally:
-            deform.nricp_warp = orig
-        return
     if method.deform != "pyramids_hull":
         yield method.deform
         return
     kw = method.hull_kwargs(spec)
     orig_hull = deform.pyramids_hull_warp
-    if _pipeline_knows("pyramids_hull"):
-        deform.pyramids_hull_warp = functools.partial(orig_hull, **kw)
-        try:
-            yield "pyramids_hull"
-        finally:
-            deform.pyramids_hull_warp = orig_hull
-        return
-    WORKAROUNDS.add("pyramids_hull_hook")
-    T = case.template
-    seen = {}
-    orig_snap, orig_warp = surgery.snap_external, deform.pyramid_warp
-
-    def snap(cp_xyz, external, V, F, *, face_mask=None):
-        seen.update(V=V, F=F, head=face_mask)
-        return orig_snap(cp_xyz, external, V, F, face_mask=face_mask)
-
-    def warp(P, B, bases, B_new, bases_new):
-        # P is T.mesh.V[t_used]: find t_used by matching rows; the mask faces are
-        # the template faces on those vertices (used only by the band option)
-        TV = np.ascontiguousarray(T.mesh.V)
-        key = TV.view(np.dtype((np.void, TV.dtype.itemsize * 3))).ravel()
-        Pk = np.ascontiguousarray(P).view(np.dtype((np.void, TV.dtype.itemsize * 3))).ravel()
-        t_used = np.flatnonzero(np.isin(key, Pk))
-        if len(t_used) != len(P) or not np.array_equal(TV[t_used], P) or "V" not in seen:
-            raise RuntimeError("bench: the pipeline's transform stage changed; update facelift.bench._deform_hooks")
-        on = np.zeros(len(TV), bool)
-        on[t_used] = True
-        local_F = np.searchsorted(t_used, T.mesh.F[on[T.mesh.F].all(1)])
-        out = orig_hull(P, local_F, B, bases, B_new, bases_new, seen["V"], seen["F"], body_faces=seen["head"], **kw)
-        return out, np.ones(len(P), bool)
-
-    surgery.snap_external, deform.pyramid_warp = snap, warp
+    deform.pyramids_hull_warp = functools.partial(orig_hull, **kw)
     try:
-        yield "pyramids"
+        yield "pyramids_hull"
     finally:
-        surgery.snap_external, deform.pyramid_warp = orig_snap, orig_warp
+        deform.pyramids_hull_warp = orig_hull
 
 
 _CHECK_KEYS = ("valid", "closed", "boundary_edges", "edge_manifold", "vertex_manifold", "oriented",

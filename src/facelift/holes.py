@@ -120,23 +120,9 @@ def _trace_boundary(be):
     :func:`facelift.mesh.boundary_loops` (which finds ``be`` itself, by a
     second sort of the whole mesh); every start vertex must be unique.
     """
-    nxt = dict(zip(be[:, 0].tolist(), be[:, 1].tolist()))
-    loops = []
-    seen = set()
-    for s in be[:, 0].tolist():
-        if s in seen:
-            continue
-        loop = [s]
-        seen.add(s)
-        v = nxt[s]
-        while v != s:
-            if v in seen or v not in nxt:
-                raise MeshError(f"boundary does not close at vertex {v}")
-            loop.append(v)
-            seen.add(v)
-            v = nxt[v]
-        loops.append(np.array(loop, dtype=np.int64))
-    return loops
+    from .mesh import trace_boundary
+
+    return trace_boundary(be)
 
 
 def hole_loops(F, *, V=None) -> list[np.ndarray]:

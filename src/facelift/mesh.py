@@ -23,6 +23,7 @@ __all__ = [
     "edge_face_counts",
     "boundary_edges",
     "boundary_loops",
+    "trace_boundary",
     "face_normals",
     "face_areas",
     "vertex_normals",
@@ -160,6 +161,11 @@ def boundary_loops(F: np.ndarray) -> list[np.ndarray]:
     if len(np.unique(starts)) != len(starts):
         u, c = np.unique(starts, return_counts=True)
         raise MeshError(f"non-manifold boundary at vertex {int(u[c > 1][0])}")
+    return trace_boundary(be)
+
+
+def trace_boundary(be: np.ndarray) -> list[np.ndarray]:
+    """Loops of directed boundary half-edges ``be (b, 2)`` (each start vertex unique), in half-edge order."""
     nxt = dict(zip(be[:, 0].tolist(), be[:, 1].tolist()))
     loops = []
     seen = set()
