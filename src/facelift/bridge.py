@@ -129,12 +129,9 @@ def _hole_angles(V, p, sector, S, E, normal):
         bridge reaches that far into the part on that side).
     overlap : (k,) bool
     """
-    n = normal / max(np.linalg.norm(normal), 1e-300)
-    t1 = np.cross(n, [1.0, 0.0, 0.0])
-    if np.linalg.norm(t1) < 0.5:
-        t1 = np.cross(n, [0.0, 1.0, 0.0])
-    t1 /= np.linalg.norm(t1)
-    t2 = np.cross(n, t1)
+    from .mesh import tangent_frame
+
+    t1, t2 = tangent_frame(normal)
 
     def ang(X):
         d = np.atleast_2d(X) - V[p]
@@ -498,12 +495,9 @@ def _split_bridge(V, c, b1, b0, sector, normal, max_angle, shore, shore_tree=Non
     """
     from scipy.spatial import cKDTree
 
-    n = normal / max(np.linalg.norm(normal), 1e-300)
-    t1 = np.cross(n, [1.0, 0.0, 0.0])
-    if np.linalg.norm(t1) < 0.5:
-        t1 = np.cross(n, [0.0, 1.0, 0.0])
-    t1 /= np.linalg.norm(t1)
-    t2 = np.cross(n, t1)
+    from .mesh import tangent_frame
+
+    t1, t2 = tangent_frame(normal)
 
     def flat(x):
         d = V[x] - V[c]

@@ -29,7 +29,7 @@ from scipy.spatial import cKDTree
 
 from .checks import _pair_components, _stable_argsort
 from .errors import MeshError, SurgeryError
-from .mesh import edges_of, face_normals, unique_edges, vertex_normals
+from .mesh import edges_of, face_normals, tangent_frame, unique_edges, vertex_normals
 
 __all__ = [
     "hole_loops",
@@ -219,12 +219,7 @@ def hole_loops(F, *, V=None) -> list[np.ndarray]:
         if vn is None:
             vn = vertex_normals(np.asarray(V, dtype=np.float64), F)
         V_ = np.asarray(V, dtype=np.float64)
-        nrm = vn[v]
-        t1 = np.cross(nrm, [1.0, 0.0, 0.0])
-        if np.linalg.norm(t1) < 0.5:
-            t1 = np.cross(nrm, [0.0, 1.0, 0.0])
-        t1 /= np.linalg.norm(t1)
-        t2 = np.cross(nrm, t1)
+        t1, t2 = tangent_frame(vn[v])
 
         def angle(p):
             d = V_[p] - V_[v]

@@ -24,6 +24,7 @@ __all__ = [
     "boundary_edges",
     "boundary_loops",
     "trace_boundary",
+    "tangent_frame",
     "face_normals",
     "face_areas",
     "vertex_normals",
@@ -183,6 +184,17 @@ def trace_boundary(be: np.ndarray) -> list[np.ndarray]:
             v = nxt[v]
         loops.append(np.array(loop, dtype=np.int64))
     return loops
+
+
+def tangent_frame(normal) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors ``(t1, t2)`` with ``(t1, t2, n)`` a right-handed orthonormal frame, ``n = normal / |normal|``."""
+    n = np.asarray(normal, dtype=np.float64)
+    n = n / max(float(np.linalg.norm(n)), 1e-300)
+    t1 = np.cross(n, [1.0, 0.0, 0.0])
+    if np.linalg.norm(t1) < 0.5:
+        t1 = np.cross(n, [0.0, 1.0, 0.0])
+    t1 /= np.linalg.norm(t1)
+    return t1, np.cross(n, t1)
 
 
 def face_normals(V: np.ndarray, F: np.ndarray, *, unit: bool = True) -> np.ndarray:
