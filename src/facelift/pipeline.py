@@ -231,14 +231,11 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
         caps = _cap_inner_holes(TV_new, F_mask, T.cp_vertex[T.cp_external])
         F_mask = np.vstack([F_mask, caps]) + n1
         F = np.vstack([F_body, F_mask])
-        face_side = np.concatenate([np.zeros(len(F_body), np.int8), np.ones(len(F_mask) - len(caps), np.int8),
-                                    np.full(len(caps), 1, np.int8)])  # pocket caps belong to the mask
-        n_caps = len(caps)
+        # pocket caps belong to the mask
+        face_side = np.concatenate([np.zeros(len(F_body), np.int8), np.ones(len(F_mask), np.int8)])
         cp_vertex = T.cp_vertex + n1
         V[cp_vertex] = cp_final  # exact: pyramid corners map to the CPs themselves
-        ext = cp_vertex[T.cp_external]
-        loop = T.external_loop()
-        ext_loop = cp_vertex[loop]
+        ext_loop = cp_vertex[T.external_loop()]
 
     with timer.stage("bridge"):
         F, face_side, _ = bridge_mod.attach_cps(V, F, face_side, ext_loop)
@@ -255,16 +252,14 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
 
     with timer.stage("fill"):
         V, F2, filled = holes.fill_holes(V, F, weight=hole_weight, refine=refine_holes)
-        face_kind = np.concatenate([face_side, np.full(len(F2) - len(F), 3, np.int8)]) if len(F2) >= len(F) else None
-        if face_kind is None or not np.array_equal(F2[: len(F)], F):
-            face_kind = np.where(filled, 3, -1).astype(np.int8)
-            face_kind[: len(face_side)] = np.where(filled[: len(face_side)], 3, face_side)
+        # fill_holes keeps F's faces, in order, and flags the faces it adds (or refines)
+        face_kind = np.full(len(F2), FACE_KIND["fill"], np.int8)
+        face_kind[~filled] = face_side[: int((~filled).sum())]
         F = F2
 
     with timer.stage("repair"):
-        repaired_from = None
         if check_intersections:
-            F, face_kind, left = holes.repair_intersections(V, F, face_kind, weight=hole_weight)
+            F, face_kind, _ = holes.repair_intersections(V, F, face_kind, weight=hole_weight)
 
     with timer.stage("compact"):
         used = np.zeros(len(V), bool)
