@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_accuracy.py [--subjects 10] [--first-seed 1] [--methods ...]
 
-The same as ``facelift bench`` (:mod:`facelift.bench`), with the repository's
+The same as ``facelift bench`` (:mod:`facelift.evaluation.bench`), with the repository's
 folders as defaults: cases cached in ``benchmarks/work/cases``, results in
 ``benchmarks/results/accuracy.{md,json,png}`` and pictures of the worst
 subject (``accuracy_worst_pyramids_*.png``).  Options: ``facelift bench --help``.
@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def main(argv=None):
-    from facelift.bench import main as bench_main
+    from facelift.evaluation.bench import main as bench_main
 
     argv = list(sys.argv[1:] if argv is None else argv)
     if not any(a == "--work" or a.startswith("--work=") for a in argv):

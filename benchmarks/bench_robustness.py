@@ -62,7 +62,7 @@ VIEW_SETS = ((-15.0, 15.0), (-30.0, 30.0), (-45.0, 45.0), (-60.0, 60.0), (-45.0,
 
 
 def extreme_params(name):
-    from facelift.subjects import default_params, validate_params
+    from facelift.capture.subjects import default_params, validate_params
 
     macros, mods = EXTREMES[name]
     p = default_params()
@@ -72,7 +72,7 @@ def extreme_params(name):
 
 
 def configurations(quick=False):
-    from facelift.bench import CaseSpec
+    from facelift.evaluation.bench import CaseSpec
 
     out = []
     seeds = range(1, 6) if quick else range(1, 21)
@@ -110,7 +110,7 @@ def subset_case(src_dir: Path, dst_dir: Path, keep_views) -> Path:
 
 
 def run_config(work: Path, group, label, spec, methods, log):
-    from facelift.bench import METHODS, ensure_case, load_ground_truth, run_method, subject_info
+    from facelift.evaluation.bench import METHODS, ensure_case, load_ground_truth, run_method, subject_info
     from facelift.errors import FaceliftError
     from facelift.io.case import load_case
 
@@ -126,7 +126,7 @@ def run_config(work: Path, group, label, spec, methods, log):
     source = "synth"
     if case_dir is None and spec.views is not None and len(spec.views) == 2:
         # the synthesiser refused: give facelift the same two cameras cut out of the 4-view capture
-        from facelift.bench import CaseSpec
+        from facelift.evaluation.bench import CaseSpec
 
         try:
             base = ensure_case(work, CaseSpec(seed=spec.seed, voxel=spec.voxel, noise=spec.noise))
@@ -169,7 +169,7 @@ def run_config(work: Path, group, label, spec, methods, log):
 
 def new_self_intersections(res) -> int:
     """Intersecting face pairs of a result that involve a face the surgery made (not body/body pairs)."""
-    from facelift.checks import self_intersections
+    from facelift.geometry.checks import self_intersections
 
     pairs = self_intersections(res.mesh.V, res.mesh.F)
     if len(pairs) == 0:
@@ -179,7 +179,7 @@ def new_self_intersections(res) -> int:
 
 
 def _bad(r) -> str:
-    from facelift.bench import invalid_reasons
+    from facelift.evaluation.bench import invalid_reasons
 
     return "(" + invalid_reasons(r) + ")"
 
@@ -251,7 +251,7 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="a few configurations only (smoke test)")
     ap.add_argument("--groups", default="subjects,noise,views,voxel")
     a = ap.parse_args(argv)
-    from facelift.bench import METHODS, WORKAROUNDS
+    from facelift.evaluation.bench import METHODS, WORKAROUNDS
 
     methods = [m.strip() for m in a.methods.split(",") if m.strip()]
     known = {m.key for m in METHODS}
@@ -281,7 +281,7 @@ def main(argv=None):
     md = ("# Robustness sweep\n\nOne axis varied at a time around the defaults (8 mm voxels, photographs at "
           "-60, -30, 30, 60 degrees, 1 px click noise). Each cell: validity of the result (closed, edge- and "
           "vertex-manifold, oriented, no self-intersection, no degenerate face, Euler characteristic of the "
-          "body), wall time of `facelift.pipeline.run`, face error mean / p95 in mm (the input body's mean in "
+          "body), wall time of `facelift.surgery.pipeline.run`, face error mean / p95 in mm (the input body's mean in "
           f"brackets). Total {doc['total_s']:.0f} s.\n\n" + tables(doc))
     (out / "robustness.md").write_text(md)
     (out / "robustness.json").write_text(json.dumps(doc, indent=1))

@@ -1,6 +1,6 @@
 """Speed of the sewing stages (paper III-C): each sewing function timed alone on the demo case.
 
-One run of :func:`facelift.pipeline.run` on ``examples/demo/case.json``
+One run of :func:`facelift.surgery.pipeline.run` on ``examples/demo/case.json``
 records the arguments that each sewing function receives from the pipeline
 (``bridge.attach_cps``, ``bridge.bridge``, ``holes.adapt_shores``,
 ``holes.fill_holes``, ``holes.repair_intersections`` and

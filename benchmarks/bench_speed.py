@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def make_cases(work: Path):
     import trimesh
 
-    from facelift.synth import synthesize
+    from facelift.capture.synth import synthesize
 
     cases = []
     for voxel, subdiv in ((0.016, 0), (0.008, 0), (0.008, 1), (0.0056, 1), (0.008, 2)):
@@ -52,7 +52,7 @@ def make_cases(work: Path):
 def time_case(path: Path, repeats: int):
     from facelift.io.case import load_case
     from facelift.io.meshes import read_mesh
-    from facelift.pipeline import run
+    from facelift.surgery.pipeline import run
 
     rows = []
     read_t = []
@@ -80,7 +80,7 @@ def main(argv=None):
     work.mkdir(parents=True, exist_ok=True)
     out.mkdir(parents=True, exist_ok=True)
     # warm-up: imports, numba compilation, EGL context
-    from facelift.pipeline import run
+    from facelift.surgery.pipeline import run
 
     demo = ROOT / "examples" / "demo" / "case.json"
     run(demo)

@@ -24,7 +24,7 @@ What it does (Paper III-A: CPs on the neutral head, the mask, the pyramids):
 4. **Pyramids.**  Delaunay triangulation of the CP directions seen from the
    barycenter, stereographically projected about the mean direction of the
    external CPs, restricted to the inside of the external loop; checked by
-   :func:`facelift.template.load_template`.
+   :func:`facelift.surgery.template.load_template`.
 """
 
 from __future__ import annotations
@@ -42,8 +42,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from facelift import makehuman as mh  # noqa: E402
-from facelift.mesh import (  # noqa: E402
+from facelift.capture import makehuman as mh  # noqa: E402
+from facelift.geometry.mesh import (  # noqa: E402
     Mesh,
     boundary_loops,
     face_normals,
@@ -154,7 +154,7 @@ def pick_control_points(V, F_hm):
       cheek_l                     front-facing vertex nearest (in a front view) to the point below the outer
                                   eye corner, halfway down to the nose wing (malar point)
 
-    External CPs (the loop bounding the mask; see the module docstring of facelift.template)
+    External CPs (the loop bounding the mask; see the module docstring of facelift.surgery.template)
       forehead                    midline vertex nearest the height
                                   y_glabella + 0.6 (y_glabella - y_subnasale) (about 2/3 up to the hairline)
       forehead_l                  front-facing vertex nearest (x of brow_outer_l, y of forehead) in a front view
@@ -401,7 +401,7 @@ CP_ORDER = (
 
 def spherical_min_angles(U, tri):
     """Smallest corner angle (degrees) of each base as a spherical triangle seen from B."""
-    from facelift.template import _spherical_corner_angles
+    from facelift.surgery.template import _spherical_corner_angles
 
     return np.degrees(_spherical_corner_angles(U, tri).min(1))
 
@@ -685,7 +685,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-pictures", action="store_true")
     args = ap.parse_args(argv)
 
-    from facelift.template import load_template
+    from facelift.surgery.template import load_template
 
     t0 = time.perf_counter()
     doc, mesh, report, aux = build()

@@ -49,7 +49,7 @@ def docs_pictures(case_dir: Path, out_dir: Path) -> dict:
     from PIL import Image
 
     from facelift.io.meshes import read_mesh
-    from facelift.render import render, save_png, view_camera
+    from facelift.viz.render import render, save_png, view_camera
 
     case = json.loads((case_dir / "case.json").read_text())
     gt = json.loads((case_dir / "ground_truth" / "cps.json").read_text())
@@ -86,7 +86,7 @@ def docs_pictures(case_dir: Path, out_dir: Path) -> dict:
 
 
 def measure(case_summary: dict, n_pairs: int = 8) -> dict:
-    from facelift import subjects
+    from facelift.capture import subjects
 
     Vs = [subjects.subject_vertices(subjects.random_params(s)) * 100.0 for s in range(n_pairs)]  # dm -> mm
     rig = [subjects.face_displacement(Vs[a], Vs[b]) for a, b in itertools.combinations(range(n_pairs), 2)]
@@ -109,7 +109,7 @@ def main(argv=None) -> int:
     ap.add_argument("--bench", type=int, default=0, metavar="K", help="also time K more subjects (seeds 1..K)")
     args = ap.parse_args(argv)
 
-    from facelift.synth import synthesize
+    from facelift.capture.synth import synthesize
 
     t = time.perf_counter()
     summary = synthesize(args.out, seed=args.seed)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from facelift.cameras import look_at
+from facelift.geometry.cameras import look_at
 
 
 def _camera_json(c):
@@ -23,7 +23,7 @@ def write_mini_case(folder: Path, *, units: str = "m", mutate=None) -> Path:
     The body is an ellipsoid of human height (it only has to pass the case checks).
     ``mutate(doc)`` may edit the JSON document before it is written.
     """
-    from facelift.template import load_template
+    from facelift.surgery.template import load_template
 
     t = load_template("makehuman")
     scale = {"m": 1.0, "dm": 10.0, "cm": 100.0, "mm": 1000.0}[units]

@@ -1,4 +1,4 @@
-"""Tests for facelift.bridge, and the whole sewing chain bridge -> adapt_shores -> fill_holes.
+"""Tests for facelift.surgery.bridge, and the whole sewing chain bridge -> adapt_shores -> fill_holes.
 
 Fixture (``sew_fixture``): an icosphere (4 subdivisions, radius 0.1 m, edges
 about 7.8 mm) as the closed "body" with a polar cap cut away, and a finer
@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from facelift.bridge import BRIDGE, attach_cps, bridge, shore_loops
-from facelift.checks import mesh_checks
+from facelift.surgery.bridge import BRIDGE, attach_cps, bridge, shore_loops
+from facelift.geometry.checks import mesh_checks
 from facelift.errors import SurgeryError
-from facelift.holes import adapt_shores, fill_holes, surviving_faces
-from facelift.mesh import boundary_loops, is_consistently_oriented, is_edge_manifold
+from facelift.surgery.holes import adapt_shores, fill_holes, surviving_faces
+from facelift.geometry.mesh import boundary_loops, is_consistently_oriented, is_edge_manifold
 
 
 def sew_fixture(*, step=0.01, gap=0.3, n_cp=10, drop=(2, 5, 8), theta_b=0.6, radius=0.1, body_sub=4, mask_sub=5):
@@ -214,7 +214,7 @@ def test_attach_cps_on_the_body_shore():
 def test_nearest_centroids_match_a_kd_tree():
     from scipy.spatial import cKDTree
 
-    from facelift.bridge import _nearest_centroids
+    from facelift.surgery.bridge import _nearest_centroids
 
     rng = np.random.default_rng(4)
     V = rng.random((300, 3))

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from facelift.cameras import Camera, look_at
+from facelift.geometry.cameras import Camera, look_at
 
 
 def cam(dist=None):

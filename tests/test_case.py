@@ -118,7 +118,7 @@ def test_non_manifold_body(tmp_path):
 
 
 def test_points_3d_skip_triangulation(tmp_path):
-    from facelift.template import load_template
+    from facelift.surgery.template import load_template
 
     t = load_template("makehuman")
     X = t.cp_positions()

@@ -1,4 +1,4 @@
-"""Tests for facelift.checks: the self-intersection finder and the mesh report."""
+"""Tests for facelift.geometry.checks: the self-intersection finder and the mesh report."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from facelift.checks import mesh_checks, self_intersections, triangle_quality
+from facelift.geometry.checks import mesh_checks, self_intersections, triangle_quality
 
 
 def two(P, Q):
@@ -159,8 +159,8 @@ def test_mesh_checks_sphere_cylinder_torus():
 
 
 def _reference_report(V, F):
-    """The topology numbers of mesh_checks, each from its facelift.mesh helper."""
-    from facelift.mesh import (boundary_edges, connected_components, edge_face_counts, euler_characteristic,
+    """The topology numbers of mesh_checks, each from its facelift.geometry.mesh helper."""
+    from facelift.geometry.mesh import (boundary_edges, connected_components, edge_face_counts, euler_characteristic,
                                is_consistently_oriented, non_manifold_vertices)
 
     _, cnt = edge_face_counts(F)
@@ -205,7 +205,7 @@ def test_mesh_checks_topology_matches_the_mesh_helpers(name, V, F):
 
 
 def test_stable_argsort_matches_numpy():
-    from facelift.checks import _stable_argsort
+    from facelift.geometry.checks import _stable_argsort
 
     rng = np.random.default_rng(3)
     for hi in (5, 1000, 2**40):
@@ -225,7 +225,7 @@ def _crumpled(seed, level=2, noise=0.2):
 
 def test_self_intersections_against_all_pairs():
     """The grid finds exactly the pairs that the narrowphase accepts among all pairs."""
-    from facelift.checks import _pair_intersects
+    from facelift.geometry.checks import _pair_intersects
 
     V, F = _crumpled(1)
     eps = 1e-9 * float(np.linalg.norm(V.max(0) - V.min(0)))
@@ -238,7 +238,7 @@ def test_self_intersections_against_all_pairs():
 
 @pytest.mark.parametrize("seed", [2, 3])
 def test_local_and_threaded_self_intersections_agree_with_the_full_test(seed, monkeypatch):
-    import facelift.checks as ch
+    import facelift.geometry.checks as ch
 
     V, F = _crumpled(seed, level=3)
     full = self_intersections(V, F)

@@ -1,4 +1,4 @@
-"""Tests for facelift.holes: hole loops, the minimum-weight triangulation, hole filling, shore adaptation."""
+"""Tests for facelift.surgery.holes: hole loops, the minimum-weight triangulation, hole filling, shore adaptation."""
 
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from facelift.bridge import BRIDGE, bridge
-from facelift.checks import mesh_checks, self_intersections, triangle_quality
+from facelift.surgery.bridge import BRIDGE, bridge
+from facelift.geometry.checks import mesh_checks, self_intersections, triangle_quality
 from facelift.errors import MeshError, SurgeryError
-from facelift.holes import adapt_shores, fill_holes, hole_loops, refine_and_fair, triangulate_hole
-from facelift.mesh import boundary_loops, face_normals, is_consistently_oriented, is_edge_manifold
+from facelift.surgery.holes import adapt_shores, fill_holes, hole_loops, refine_and_fair, triangulate_hole
+from facelift.geometry.mesh import boundary_loops, face_normals, is_consistently_oriented, is_edge_manifold
 
 from test_bridge import sew_fixture
 
@@ -206,7 +206,7 @@ def test_split_large_holes(caplog):
     G = F[~band]
     loops = hole_loops(G)
     assert len(loops) == 1 and len(loops[0]) > 100
-    with caplog.at_level("INFO", logger="facelift.holes"):
+    with caplog.at_level("INFO", logger="facelift.surgery.holes"):
         V2, F2, filled = fill_holes(V, G, split_above=40)
     assert "split into" in caplog.text
     c = mesh_checks(V2, F2)
@@ -299,7 +299,7 @@ def _punched_sphere(level=3, holes=(0, 40, 41, 200)):
 
 
 def test_boundary_loops_fast_path_matches_the_mesh_helper():
-    from facelift.holes import _boundary_loops
+    from facelift.surgery.holes import _boundary_loops
 
     V, F = _punched_sphere()
     rng = np.random.default_rng(0)
@@ -344,7 +344,7 @@ def _surviving_faces_reference(F, vertex_map):
 
 
 def test_surviving_faces_against_the_plain_rule():
-    from facelift.holes import surviving_faces
+    from facelift.surgery.holes import surviving_faces
 
     s = trimesh.creation.icosphere(2)
     F0 = np.asarray(s.faces)
@@ -363,7 +363,7 @@ def test_surviving_faces_against_the_plain_rule():
 
 
 def test_edge_index_restricted_to_the_loops_answers_like_the_whole_mesh():
-    from facelift.holes import _EdgeIndex
+    from facelift.surgery.holes import _EdgeIndex
 
     V, F = _punched_sphere()
     loops = hole_loops(F)
@@ -391,8 +391,8 @@ def test_edge_index_restricted_to_the_loops_answers_like_the_whole_mesh():
 
 
 def test_vertex_normals_at_some_vertices_are_bit_identical():
-    from facelift.holes import _vertex_normals_at
-    from facelift.mesh import vertex_normals
+    from facelift.surgery.holes import _vertex_normals_at
+    from facelift.geometry.mesh import vertex_normals
 
     V, F = _punched_sphere()
     verts = np.array([3, 17, 50, 99])

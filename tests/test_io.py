@@ -9,7 +9,7 @@ from hypothesis import given, settings, strategies as st
 from facelift.errors import InputError, MeshError
 from facelift.io.atomic import atomic_write_json, staged_dir
 from facelift.io.meshes import read_mesh, write_mesh
-from facelift.mesh import Mesh
+from facelift.geometry.mesh import Mesh
 
 
 def test_roundtrip_formats_keep_order(tmp_path):

@@ -1,4 +1,4 @@
-"""Tests of the MakeHuman data reader (facelift.makehuman)."""
+"""Tests of the MakeHuman data reader (facelift.capture.makehuman)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import gzip
 import numpy as np
 import pytest
 
-from facelift import makehuman as mh
+from facelift.capture import makehuman as mh
 from facelift.errors import EnvironmentProblem, InputError
-from facelift.mesh import (
+from facelift.geometry.mesh import (
     boundary_loops,
     connected_components,
     edge_face_counts,

@@ -3,7 +3,7 @@ import pytest
 import trimesh
 
 from facelift.errors import MeshError
-from facelift.mesh import (Mesh, boundary_edges, boundary_loops, connected_components, euler_characteristic,
+from facelift.geometry.mesh import (Mesh, boundary_edges, boundary_loops, connected_components, euler_characteristic,
                            face_areas, is_consistently_oriented, is_edge_manifold, non_manifold_vertices, validate)
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from facelift.cli import main
 from facelift.io.case import load_case
-from facelift.pipeline import run
+from facelift.surgery.pipeline import run
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / "examples" / "demo" / "case.json"
@@ -49,7 +49,7 @@ def test_face_kinds_and_counts(demo_result):
 
 
 def test_face_error_halved(demo_result):
-    from facelift.evaluate import face_errors
+    from facelift.evaluation.evaluate import face_errors
     from facelift.io.meshes import read_mesh
 
     case = demo_result.case
@@ -127,9 +127,9 @@ def test_cli_report_with_relative_output(tmp_path, monkeypatch):
 @pytest.mark.parametrize("seed", [3, 8])
 def test_other_subjects_give_valid_results(tmp_path, seed):
     """Two more synthetic subjects (a 59-year-old woman with a wide chin, a 73-year-old woman), end to end."""
-    from facelift.evaluate import face_errors
+    from facelift.evaluation.evaluate import face_errors
     from facelift.io.meshes import read_mesh
-    from facelift.synth import synthesize
+    from facelift.capture.synth import synthesize
 
     synthesize(tmp_path / "c", seed=seed)
     case = load_case(tmp_path / "c" / "case.json")

@@ -4,9 +4,9 @@ import trimesh
 from hypothesis import given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 
-from facelift import pyramids as pm
+from facelift.surgery import pyramids as pm
 from facelift.errors import SurgeryError
-from facelift.pyramids import (
+from facelift.surgery.pyramids import (
     apply_pyramid_coordinates,
     pyramid_coordinates,
     similarity_from_points,

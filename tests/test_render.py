@@ -9,8 +9,8 @@ import pytest
 import trimesh
 from scipy.ndimage import map_coordinates
 
-from facelift.cameras import Camera, look_at
-from facelift.render import Renderer, render, save_png, silhouette, view_camera
+from facelift.geometry.cameras import Camera, look_at
+from facelift.viz.render import Renderer, render, save_png, silhouette, view_camera
 
 
 @pytest.fixture(scope="module")

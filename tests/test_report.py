@@ -13,11 +13,11 @@ import pytest
 import trimesh
 from PIL import Image
 
-from facelift.cameras import look_at
-from facelift.mesh import Mesh
-from facelift.report import (VIEWS, _camera, _face_frame_points, _render_colored, build_report, figures,
+from facelift.geometry.cameras import look_at
+from facelift.geometry.mesh import Mesh
+from facelift.viz.report import (VIEWS, _camera, _face_frame_points, _render_colored, build_report, figures,
                              rebuild_report, write_report)
-from facelift.viewer import KIND_COLORS, error_colormap, hex_to_rgb
+from facelift.viz.viewer import KIND_COLORS, error_colormap, hex_to_rgb
 
 UP = np.array([0.0, 0.0, 1.0])
 
@@ -43,7 +43,7 @@ def run(tmp_path_factory):
     before, after, kind = _meshes()
     lm = {"nose_tip": after.V[np.argmin(after.V[:, 1])], "eye_l": after.V[np.argmin(np.linalg.norm(after.V - [0.04, -0.09, 0.03], axis=1))]}
     photos = []
-    from facelift.render import render, save_png
+    from facelift.viz.render import render, save_png
 
     for name, az in (("cam left", 30.0), ("cam_right", -30.0)):
         a = np.radians(az)
@@ -128,7 +128,7 @@ def test_heatmap_uses_the_error_colours(run):
 
 def test_composited_colours_follow_faces_with_an_exact_camera(run):
     """A mask face seen head-on gets the mask colour at its projected pixel; silhouettes match the grey render."""
-    from facelift.render import render
+    from facelift.viz.render import render
 
     after, kind = run.after, run.kind
     cam = _camera(_face_frame_points(after, kind, UP, np.array([0, -1.0, 0])), view="front", up=UP,
@@ -231,7 +231,7 @@ def test_build_report_from_a_pipeline_result(tmp_path):
 
 def test_minimal_figures_and_ground_truth_heatmap(tmp_path):
     """No input body, no regions, no photos; heat maps on the ground-truth surface (facelift eval's form)."""
-    from facelift.report import error_heatmap_figure
+    from facelift.viz.report import error_heatmap_figure
 
     _, after, _ = _meshes()
     figs = figures(tmp_path, before=None, after=after, up=UP)

@@ -6,9 +6,9 @@ import trimesh
 from hypothesis import given, settings, strategies as st
 from skimage.measure import marching_cubes
 
-from facelift import mesh
+from facelift.geometry import mesh
 from facelift.errors import MeshError
-from facelift.subdivide import butterfly_subdivide, refine_to_edge_length
+from facelift.surgery.subdivide import butterfly_subdivide, refine_to_edge_length
 
 
 # --------------------------------------------------------------------------

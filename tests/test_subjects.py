@@ -9,10 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from facelift import makehuman as mh
-from facelift import subjects as S
+from facelift.capture import makehuman as mh
+from facelift.capture import subjects as S
 from facelift.errors import InputError
-from facelift.mesh import validate
+from facelift.geometry.mesh import validate
 
 
 def test_default_person_uses_eight_macro_files():

@@ -6,10 +6,10 @@ import trimesh
 from hypothesis import given, settings, strategies as st
 from skimage.measure import marching_cubes
 
-from facelift import mesh
+from facelift.geometry import mesh
 from facelift.errors import SurgeryError
-from facelift.subdivide import refine_to_edge_length
-from facelift.surgery import (
+from facelift.surgery.subdivide import refine_to_edge_length
+from facelift.surgery.cut import (
     body_cut,
     closest_points,
     guillotine,

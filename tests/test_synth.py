@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from facelift.cameras import Camera
+from facelift.geometry.cameras import Camera
 from facelift.errors import InputError
 from facelift.io.meshes import read_mesh
-from facelift.mesh import validate
-from facelift.render import render
-from facelift.synth import DEFAULT_VIEWS, synthesize, synthesize_many
+from facelift.geometry.mesh import validate
+from facelift.viz.render import render
+from facelift.capture.synth import DEFAULT_VIEWS, synthesize, synthesize_many
 
 pytestmark = pytest.mark.slow
 
@@ -166,7 +166,7 @@ def test_ground_truth_content(case0):
     d, _ = case0
     params = json.loads((d / "ground_truth" / "params.json").read_text())
     studio = json.loads((d / "ground_truth" / "studio.json").read_text())
-    from facelift.subjects import random_params
+    from facelift.capture.subjects import random_params
 
     assert params == random_params(0)
     assert len(studio["ring"]) == 12 and studio["voxel_m"] == 0.008
@@ -209,7 +209,7 @@ def test_units_other_seed_and_many(tmp_path, case0):
 
 
 def test_explicit_subject_and_failures_leave_nothing(tmp_path):
-    from facelift.subjects import default_params
+    from facelift.capture.subjects import default_params
 
     small = dict(voxel=0.02, image_size=512, n_ring=8)
     s = synthesize(tmp_path / "default_person", seed=3, params=default_params(), **small)

@@ -1,4 +1,4 @@
-"""Tests of template packs (facelift.template) and of the built-in ``makehuman`` pack."""
+"""Tests of template packs (facelift.surgery.template) and of the built-in ``makehuman`` pack."""
 
 from __future__ import annotations
 
@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from facelift import makehuman as mh
+from facelift.capture import makehuman as mh
 from facelift.errors import TemplateError
-from facelift.mesh import boundary_loops, is_consistently_oriented, validate
-from facelift.template import (
+from facelift.geometry.mesh import boundary_loops, is_consistently_oriented, validate
+from facelift.surgery.template import (
     Template,
     _arcs_cross,
     builtin_templates,
@@ -462,7 +462,7 @@ def test_builtin_pyramids_mirror_symmetric(mk):
 
 
 def test_builtin_bases_well_shaped(mk):
-    from facelift.template import _spherical_corner_angles
+    from facelift.surgery.template import _spherical_corner_angles
 
     B = mk.barycenter()
     D = mk.cp_positions() - B
@@ -494,7 +494,7 @@ quats = st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(lambda q: np.l
 @settings(max_examples=25, deadline=None)
 @given(q=quats, s=st.floats(0.01, 100.0), t=st.lists(st.floats(-10, 10), min_size=3, max_size=3))
 def test_pyramid_checks_invariant_under_similarity(mk, q, s, t):
-    from facelift.template import _check_pyramids
+    from facelift.surgery.template import _check_pyramids
 
     X = s * mk.cp_positions() @ _rotation(q).T + np.asarray(t)
     raw = [[mk.cp_names[i] for i in p] for p in mk.pyramids]

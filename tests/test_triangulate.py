@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from facelift.cameras import look_at
+from facelift.geometry.cameras import look_at
 from facelift.errors import TriangulationError
-from facelift.triangulate import triangulate_cps
+from facelift.surgery.triangulate import triangulate_cps
 
 
 def rig(n, *, dist=False, radius=1.0):

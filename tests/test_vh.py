@@ -7,9 +7,9 @@ import pytest
 import trimesh
 
 from facelift.errors import MeshError
-from facelift.mesh import Mesh, validate
-from facelift.render import silhouette
-from facelift.vh import (_check_closed_manifold, carve, signed_silhouette_distance, studio_ring,
+from facelift.geometry.mesh import Mesh, validate
+from facelift.viz.render import silhouette
+from facelift.capture.vh import (_check_closed_manifold, carve, signed_silhouette_distance, studio_ring,
                          surface_distance, visual_hull)
 
 

@@ -20,9 +20,9 @@ import pytest
 import trimesh
 
 from facelift.errors import InputError
-from facelift.mesh import Mesh
-from facelift.viewer import CHROMIUM_FLAGS as VIEWER_FLAGS
-from facelift.viewer import (KIND_COLORS, error_range, error_ticks, open_viewer, screenshot, viewer_payload,
+from facelift.geometry.mesh import Mesh
+from facelift.viz.viewer import CHROMIUM_FLAGS as VIEWER_FLAGS
+from facelift.viz.viewer import (KIND_COLORS, error_range, error_ticks, open_viewer, screenshot, viewer_payload,
                              write_viewer)
 
 CP_NAMES = ("nose_tip", "eye_l_outer", "eye_r_outer", "mouth_l")
@@ -193,7 +193,7 @@ def test_open_viewer_builds_from_outdir(fx, tmp_path):
 
 def test_rebuild_viewer_adds_error_maps(fx, tmp_path):
     from facelift.io.meshes import write_mesh
-    from facelift.viewer import rebuild_viewer
+    from facelift.viz.viewer import rebuild_viewer
 
     write_mesh(tmp_path / "result.ply", fx["after"])
     write_mesh(tmp_path / "input_body.ply", fx["before"])
@@ -412,7 +412,7 @@ def test_orbit_and_zoom_with_the_mouse(browser, viewer_html):
 
 
 def test_screenshot_helper(browser, viewer_html, tmp_path):
-    """facelift.viewer.screenshot: the window's inner size and the applied state."""
+    """facelift.viz.viewer.screenshot: the window's inner size and the applied state."""
     from PIL import Image
 
     p = screenshot(viewer_html, tmp_path / "shot.png", size=(900, 600), state={"wire": True}, hover="nose_tip")

@@ -13,7 +13,7 @@ import time
 import warnings
 from pathlib import Path
 
-from .errors import FaceliftError
+from facelift.errors import FaceliftError
 
 __all__ = ["main", "build_parser"]
 
@@ -45,8 +45,8 @@ class Progress:
 # ---------------------------------------------------------------- commands
 
 def cmd_run(args) -> int:
-    from .io.case import load_case
-    from .pipeline import run, save_result
+    from facelift.io.case import load_case
+    from facelift.api import run, save_result
 
     t0 = time.perf_counter()
     case = load_case(args.case)
@@ -60,7 +60,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_validate(args) -> int:
-    from .io.case import load_case
+    from facelift.io.case import load_case
 
     case = load_case(args.case)
     n2 = sum(len(v) for v in case.points_2d.values())
@@ -71,8 +71,8 @@ def cmd_validate(args) -> int:
 
 
 def cmd_triangulate(args) -> int:
-    from .io.case import load_case
-    from .pipeline import triangulate_case
+    from facelift.io.case import load_case
+    from facelift.surgery.pipeline import triangulate_case
 
     case = load_case(args.case)
     tri = triangulate_case(case)
@@ -91,7 +91,7 @@ def cmd_triangulate(args) -> int:
 
 
 def cmd_template(args) -> int:
-    from .template import builtin_templates, export_template, load_template, template_summary
+    from facelift.surgery.template import builtin_templates, export_template, load_template, template_summary
 
     if args.template_cmd == "list":
         for n in builtin_templates():
@@ -119,13 +119,13 @@ def cmd_template(args) -> int:
 
 
 def cmd_synth(args) -> int:
-    from .synth import synthesize, synthesize_many
+    from facelift.capture.synth import synthesize, synthesize_many
 
     kw = dict(voxel=args.voxel, noise=args.noise, units=args.units)
     if args.views:
         kw["views"] = [float(v) for v in args.views.split(",")]
     if args.subject:
-        from .subjects import load_params
+        from facelift.capture.subjects import load_params
 
         kw["params"] = load_params(args.subject)
     if args.count and args.count > 1:
@@ -138,7 +138,7 @@ def cmd_synth(args) -> int:
 
 
 def cmd_eval(args) -> int:
-    from .evaluate import evaluate_run
+    from facelift.evaluation.evaluate import evaluate_run
 
     rep = evaluate_run(args.outdir, args.ground_truth, write=not args.no_write)
     if args.json:
@@ -151,7 +151,7 @@ def cmd_eval(args) -> int:
 
 
 def cmd_view(args) -> int:
-    from .viewer import open_viewer
+    from facelift.viz.viewer import open_viewer
 
     p = open_viewer(args.outdir, browser=not args.no_browser)
     print(p)
@@ -159,13 +159,13 @@ def cmd_view(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import main as bench_main
+    from facelift.evaluation.bench import main as bench_main
 
     return int(bench_main(args.bench_args) or 0)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from facelift import __version__
 
     p = argparse.ArgumentParser(prog="facelift", description=(
         "Give a low-resolution reconstructed body a high-definition face: reshape a neutral head to "

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cameras import Camera
-from ..errors import CaseError, FaceliftError
-from ..mesh import Mesh, validate
+from facelift.geometry.cameras import Camera
+from facelift.errors import CaseError, FaceliftError
+from facelift.geometry.mesh import Mesh, validate
 
 __all__ = ["Case", "load_case", "case_schema", "UNITS", "check_case_json"]
 
@@ -38,7 +38,7 @@ class Case:
     path : the case file
     units : the unit declared in the file; ``scale`` converts it to metres
     body : the low-resolution body mesh (metres)
-    template : :class:`facelift.template.Template`
+    template : :class:`facelift.surgery.template.Template`
     cameras : name -> :class:`Camera` (t in metres)
     points_2d : camera name -> {CP name -> (2,) pixels}
     points_3d : CP name -> (3,) metres (given positions skip triangulation)
@@ -128,8 +128,8 @@ def load_case(path, *, check_body: bool = True) -> Case:
     CaseError
         For every malformed or inconsistent field (the message names it).
     """
-    from ..io.meshes import read_mesh
-    from ..template import load_template
+    from facelift.io.meshes import read_mesh
+    from facelift.surgery.template import load_template
 
     path = Path(path)
     label = path.name

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, MeshError
-from ..mesh import Mesh
-from .atomic import atomic_write_bytes
+from facelift.errors import InputError, MeshError
+from facelift.geometry.mesh import Mesh
+from facelift.io.atomic import atomic_write_bytes
 
 __all__ = ["read_mesh", "write_mesh", "MESH_FORMATS"]
 

@@ -22,7 +22,7 @@ bytes per triangle with 16-bit indices (up to 65535 vertices) and 25 with
 comes on top).
 
 The region colours and the error colour map are shared with
-:mod:`facelift.report` (:data:`KIND_COLORS`, :func:`error_colormap`,
+:mod:`facelift.viz.report` (:data:`KIND_COLORS`, :func:`error_colormap`,
 :func:`error_range`), so the viewer and the PNG figures agree.
 """
 
@@ -38,8 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
-from .mesh import Mesh, face_normals, vertex_normals
+from facelift.errors import InputError
+from facelift.geometry.mesh import Mesh, face_normals, vertex_normals
 
 __all__ = [
     "write_viewer",
@@ -124,7 +124,7 @@ def default_front(mesh: Mesh, face_kind: np.ndarray | None, up) -> np.ndarray:
 
     The area-weighted mean normal of the non-body faces (mask, bridge, fill)
     when ``face_kind`` marks any, else world ``-y`` (``+z`` for a y-up frame),
-    the default of :func:`facelift.render.view_camera`.
+    the default of :func:`facelift.viz.render.view_camera`.
     """
     up = np.asarray(up, dtype=np.float64)
     up = up / np.linalg.norm(up)
@@ -179,11 +179,11 @@ def _mesh_block(mesh: Mesh, *, kind=None, error=None) -> dict:
 
 def _check_inputs(after, before, face_kind, landmarks, error_after, error_before):
     if not isinstance(after, Mesh):
-        raise TypeError("write_viewer: after must be a facelift.mesh.Mesh")
+        raise TypeError("write_viewer: after must be a facelift.geometry.mesh.Mesh")
     if after.n_faces == 0:
         raise InputError("write_viewer: the result mesh 'after' has no faces")
     if before is not None and not isinstance(before, Mesh):
-        raise TypeError("write_viewer: before must be a facelift.mesh.Mesh or None")
+        raise TypeError("write_viewer: before must be a facelift.geometry.mesh.Mesh or None")
     if before is not None and before.n_faces == 0:
         raise InputError("write_viewer: the input mesh 'before' has no faces")
     if face_kind is not None:
@@ -955,8 +955,8 @@ def write_viewer(path, *, after: Mesh, before: Mesh | None = None, face_kind=Non
     ``document.body.dataset.ready`` once the first frame is drawn and
     ``document.body.dataset.state`` (JSON) after every toggle.
     """
-    from . import __version__
-    from .io.atomic import atomic_write_text
+    from facelift import __version__
+    from facelift.io.atomic import atomic_write_text
 
     payload = viewer_payload(after=after, before=before, face_kind=face_kind, landmarks=landmarks,
                              error_after=error_after, error_before=error_before, title=title, up=up, front=front)
@@ -1042,8 +1042,8 @@ def rebuild_viewer(outdir, *, error_after=None, error_before=None, title: str | 
     -------
     Path of ``viewer.html``.
     """
-    from .io.case import UNITS
-    from .io.meshes import read_mesh
+    from facelift.io.case import UNITS
+    from facelift.io.meshes import read_mesh
 
     outdir = Path(outdir)
     res = _first(outdir, ("result.ply", "result.obj", "result.glb"))
@@ -1091,7 +1091,7 @@ def _chromium() -> tuple[str, str]:
                    if p and Path(p).is_file()), None)
     driver = next((p for p in (shutil.which("chromedriver"), "/usr/bin/chromedriver") if p and Path(p).is_file()), None)
     if chrome is None or driver is None:
-        from .errors import EnvironmentProblem
+        from facelift.errors import EnvironmentProblem
 
         raise EnvironmentProblem("screenshots of the viewer need headless Chromium: apt-get install chromium chromium-driver")
     return chrome, driver
@@ -1116,8 +1116,8 @@ def screenshot(html, png, *, size=(1280, 800), state: dict | None = None, hover:
     import tempfile
     import time
 
-    from .errors import EnvironmentProblem
-    from .io.atomic import atomic_write_bytes
+    from facelift.errors import EnvironmentProblem
+    from facelift.io.atomic import atomic_write_bytes
 
     try:
         from selenium import webdriver

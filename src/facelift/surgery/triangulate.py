@@ -15,8 +15,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .cameras import Camera
-from .errors import TriangulationError
+from facelift.geometry.cameras import Camera
+from facelift.errors import TriangulationError
 
 __all__ = ["Triangulation", "triangulate_dlt", "refine_points", "triangulate_cps", "triangulation_angles"]
 

@@ -13,7 +13,7 @@ vertices snapped onto the body surface.  Paper III-C:
 
 Each bridged CP then touches both shores, and the bridges cut the gap (an
 annulus) into one hole per pair of consecutive CPs, which
-:mod:`facelift.holes` closes.  :func:`attach_cps` (run first) makes CPs that
+:mod:`facelift.surgery.holes` closes.  :func:`attach_cps` (run first) makes CPs that
 snapping put on the body shore part of the body, where no bridge can be
 built.
 
@@ -28,9 +28,9 @@ import logging
 import numba as nb
 import numpy as np
 
-from .errors import SurgeryError
-from .holes import _boundary_loops, _vertex_normals_at
-from .mesh import face_normals
+from facelift.errors import SurgeryError
+from facelift.surgery.holes import _boundary_loops, _vertex_normals_at
+from facelift.geometry.mesh import face_normals
 
 __all__ = ["BODY", "MASK", "BRIDGE", "FILL", "shore_loops", "attach_cps", "bridge"]
 
@@ -129,7 +129,7 @@ def _hole_angles(V, p, sector, S, E, normal):
         bridge reaches that far into the part on that side).
     overlap : (k,) bool
     """
-    from .mesh import tangent_frame
+    from facelift.geometry.mesh import tangent_frame
 
     t1, t2 = tangent_frame(normal)
 
@@ -495,7 +495,7 @@ def _split_bridge(V, c, b1, b0, sector, normal, max_angle, shore, shore_tree=Non
     """
     from scipy.spatial import cKDTree
 
-    from .mesh import tangent_frame
+    from facelift.geometry.mesh import tangent_frame
 
     t1, t2 = tangent_frame(normal)
 
@@ -597,7 +597,7 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, split_angle
     distance) by a cyclic dynamic programme that keeps positions strictly
     increasing (mask shore forward, body shore backward, since the body shore
     runs the other way).  A bridge that still intersects the mesh (checked
-    with :func:`facelift.checks.self_intersections`) is excluded and the
+    with :func:`facelift.geometry.checks.self_intersections`) is excluded and the
     assignment repeated.
     """
     V = np.asarray(V, dtype=np.float64)
@@ -633,7 +633,7 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, split_angle
         if close.any():
             raise SurgeryError(
                 f"external CP vertex {int(free[np.argmax(close)])} lies on the body shore ({int(close.sum())} CP(s) in all): "
-                "a bridge there would be degenerate; call facelift.bridge.attach_cps first"
+                "a bridge there would be degenerate; call facelift.surgery.bridge.attach_cps first"
             )
     in_body = np.isin(cps, Fb)
     in_mask = np.isin(cps, Fm)
@@ -761,7 +761,7 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, split_angle
         FB = np.array(tris, dtype=np.int64).reshape(-1, 3)
         if not check_intersections or len(FB) == 0:
             break
-        from .checks import self_intersections
+        from facelift.geometry.checks import self_intersections
 
         allF = np.concatenate([F, FB])
         sub = np.zeros(len(allF), bool)

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import MeshError
+from facelift.errors import MeshError
 
 __all__ = ["butterfly_subdivide", "refine_to_edge_length"]
 
@@ -48,7 +48,7 @@ _W = 1.0 / 16.0
 # half-edge connectivity on plain arrays
 #
 # Half-edge h = i * m + f runs from F[f, i] to F[f, (i + 1) % 3] (the row order
-# of facelift.mesh.edges_of); next(h) = ((i + 1) % 3) * m + f.
+# of facelift.geometry.mesh.edges_of); next(h) = ((i + 1) % 3) * m + f.
 
 
 class _HalfEdges:

@@ -15,7 +15,7 @@ loop once (no overlap, no gap).
 
 Example
 -------
->>> from facelift.template import load_template
+>>> from facelift.surgery.template import load_template
 >>> t = load_template("makehuman")
 >>> t.cp_positions().shape[1]
 3
@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import MeshError, TemplateError
-from .mesh import (
+from facelift.errors import MeshError, TemplateError
+from facelift.geometry.mesh import (
     Mesh,
     boundary_loops,
     edge_face_counts,

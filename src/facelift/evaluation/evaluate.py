@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
-from .mesh import Mesh, face_areas
+from facelift.errors import InputError
+from facelift.geometry.mesh import Mesh, face_areas
 
 __all__ = ["true_face_region", "surface_distance", "face_errors", "evaluate_run", "sample_surface"]
 
@@ -29,7 +29,7 @@ def true_face_region(template, gt_vertices: np.ndarray, gt_faces: np.ndarray) ->
     template : Template with ``source_vertex`` (indices into the ground-truth mesh)
     gt_vertices : (n_gt, 3), gt_faces : (m_gt, 3) the true mesh (source topology)
     """
-    from .surgery import template_mask
+    from facelift.surgery.cut import template_mask
 
     if template.source_vertex is None:
         raise InputError(f"template '{template.name}' has no source.vertex: cannot map it onto ground truth")
@@ -66,7 +66,7 @@ def surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray:
 
 def visible_from(P: np.ndarray, V, F, cameras, *, tol: float) -> np.ndarray:
     """(n,) bool: points of the surface (V, F) seen by at least one camera (depth test)."""
-    from .render import render
+    from facelift.viz.render import render
 
     vis = np.zeros(len(P), bool)
     for cam in cameras:
@@ -118,9 +118,9 @@ def face_errors(template, gt: Mesh, result: Mesh, body: Mesh, *, cameras=(), n_s
 
 def evaluate_run(outdir, ground_truth, *, write: bool = True) -> dict:
     """Evaluate the output folder of ``facelift run`` against a synthetic case's ``ground_truth/``."""
-    from .io.atomic import atomic_write_json
-    from .io.case import UNITS, load_case
-    from .io.meshes import read_mesh
+    from facelift.io.atomic import atomic_write_json
+    from facelift.io.case import UNITS, load_case
+    from facelift.io.meshes import read_mesh
 
     outdir, gtdir = Path(outdir), Path(ground_truth)
     rep_path = outdir / "report.json"
@@ -139,8 +139,8 @@ def evaluate_run(outdir, ground_truth, *, write: bool = True) -> dict:
     out = face_errors(case.template, gt, result, case.body, cameras=cams)
     maps = out.pop("_maps")
     if write:
-        from .report import error_heatmap_figure, rebuild_report
-        from .viewer import rebuild_viewer
+        from facelift.viz.report import error_heatmap_figure, rebuild_report
+        from facelift.viz.viewer import rebuild_viewer
 
         up = rep.get("place", {}).get("up")
         atomic_write_json(outdir / "eval.json", out)

@@ -2,7 +2,7 @@
 
 One EGL OpenGL context (moderngl on Mesa llvmpipe; no display, no GPU) is
 created on first use and reused (:meth:`Renderer.get`).  Images follow the
-OpenCV conventions of :class:`facelift.cameras.Camera`: pixel ``(0, 0)`` is
+OpenCV conventions of :class:`facelift.geometry.cameras.Camera`: pixel ``(0, 0)`` is
 the centre of the top-left pixel, and a world point ``X`` covers the pixel
 ``round(camera.project(X))``.  Distortion is ignored: the image is the ideal
 pinhole image with the camera's ``K`` (synthetic cameras have zero
@@ -38,9 +38,9 @@ import threading
 
 import numpy as np
 
-from .cameras import Camera, look_at
-from .errors import EnvironmentProblem
-from .mesh import vertex_normals
+from facelift.geometry.cameras import Camera, look_at
+from facelift.errors import EnvironmentProblem
+from facelift.geometry.mesh import vertex_normals
 
 __all__ = ["Renderer", "render", "silhouette", "save_png", "view_camera", "DEFAULT_COLOR"]
 
@@ -278,7 +278,7 @@ class Renderer:
                 vao.render(mgl.TRIANGLES)
                 ctx.polygon_offset = (0.0, 0.0)
                 if wireframe:
-                    from .mesh import unique_edges
+                    from facelift.geometry.mesh import unique_edges
 
                     E, _ = unique_edges(F)
                     lprog = self.line_prog

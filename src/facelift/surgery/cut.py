@@ -20,9 +20,9 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .errors import SurgeryError
-from .pyramids import pyramid_coordinates
-from .mesh import boundary_edges
+from facelift.errors import SurgeryError
+from facelift.surgery.pyramids import pyramid_coordinates
+from facelift.geometry.mesh import boundary_edges
 
 __all__ = [
     "guillotine",
@@ -201,7 +201,7 @@ def snap_external(cp_xyz, external, V, F, *, face_mask=None):
         Which CPs are external (on the mask border).
     V : (n, 3) float
     F : (m, 3) int
-        The body after :func:`~facelift.subdivide.refine_to_edge_length`.
+        The body after :func:`~facelift.surgery.subdivide.refine_to_edge_length`.
     face_mask : (m,) bool, optional, keyword-only
         Snap onto these faces only (e.g. the head region).
 
@@ -300,7 +300,7 @@ def _face_adjacency(F):
     """(m, m) sparse face adjacency through shared edges."""
     import scipy.sparse as sp
 
-    from .mesh import unique_edges
+    from facelift.geometry.mesh import unique_edges
 
     m = len(F)
     _, he2e = unique_edges(F)

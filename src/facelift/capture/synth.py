@@ -3,12 +3,12 @@
 The paper's input is a visual-hull (VH) body from a multi-camera studio plus
 calibrated photographs of the face with clicked control points (Paper I,
 III-A, Fig. 1(a), 1(c)).  We have no studio, so we build one around a
-MakeHuman person whose true shape we know (:mod:`facelift.subjects`):
+MakeHuman person whose true shape we know (:mod:`facelift.capture.subjects`):
 
 1. the person (macro and local face targets) is placed in a studio frame
    (z up, floor at z = 0, random position and heading from the seed);
 2. a ring of calibrated cameras renders exact silhouettes, which are carved
-   and meshed into the VH body (:func:`facelift.vh.visual_hull`): closed,
+   and meshed into the VH body (:func:`facelift.capture.vh.visual_hull`): closed,
    manifold, no eye sockets, smooth face;
 3. two (or more) face cameras take shaded photographs of the true mesh, with
    skin colour, darker lips and brows, and eyeballs in the sockets;
@@ -34,11 +34,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import makehuman as mh
-from . import subjects
-from .cameras import Camera, look_at
-from .errors import InputError
-from .mesh import Mesh
+from facelift.capture import makehuman as mh
+from facelift.capture import subjects
+from facelift.geometry.cameras import Camera, look_at
+from facelift.errors import InputError
+from facelift.geometry.mesh import Mesh
 
 __all__ = [
     "DEFAULT_VIEWS",
@@ -245,7 +245,7 @@ def photo_scene(V_full_mh: np.ndarray, params: dict, *, seed: int = 0) -> tuple[
     Parameters
     ----------
     V_full_mh : (19158, 3) float
-        :func:`facelift.subjects.subject_vertices` (decimetres).
+        :func:`facelift.capture.subjects.subject_vertices` (decimetres).
 
     Returns
     -------
@@ -353,7 +353,7 @@ def _smooth_normals(V: np.ndarray, P: np.ndarray, *, radius: float) -> np.ndarra
     Vertex normals at a lid margin or a mouth corner point into the fold; the
     neighbourhood normal says which way that part of the face looks.
     """
-    from .mesh import face_normals
+    from facelift.geometry.mesh import face_normals
 
     T = _surface_triangles()
     fn = face_normals(V, T, unit=False)
@@ -411,8 +411,8 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     seed : int
         Drives the subject (unless ``params``), placement, cameras, colours, click noise.
     params : dict, optional
-        Subject parameters (:func:`facelift.subjects.load_params`); default
-        :func:`facelift.subjects.random_params` of ``seed``.
+        Subject parameters (:func:`facelift.capture.subjects.load_params`); default
+        :func:`facelift.capture.subjects.random_params` of ``seed``.
     voxel : float
         VH voxel size, metres.
     views : sequence of float, optional
@@ -444,11 +444,11 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     clicks ``q = pi(X_cp) + n``, ``n ~ N(0, noise^2 I)``, kept where visible
     (:func:`click_points`).
     """
-    from .io.atomic import staged_dir
-    from .io.meshes import write_mesh
-    from .render import Renderer, save_png
-    from .template import load_template
-    from .vh import studio_ring, surface_distance, visual_hull
+    from facelift.io.atomic import staged_dir
+    from facelift.io.meshes import write_mesh
+    from facelift.viz.render import Renderer, save_png
+    from facelift.surgery.template import load_template
+    from facelift.capture.vh import studio_ring, surface_distance, visual_hull
 
     if units not in UNITS:
         raise InputError(f"synth: units must be one of {', '.join(UNITS)}, got {units!r}")

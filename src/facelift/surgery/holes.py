@@ -1,6 +1,6 @@
 """Shore adaptation and hole filling (paper III-C, after the bridges).
 
-After :func:`facelift.bridge.bridge`, the gap between the body shore and the
+After :func:`facelift.surgery.bridge.bridge`, the gap between the body shore and the
 mask shore is cut by the bridge triangles into one hole per pair of
 consecutive external CPs.  This module
 
@@ -13,7 +13,7 @@ consecutive external CPs.  This module
    Liepa's refinement and fairing (:func:`refine_and_fair`).
 
 Face-side codes used across the sewing stages: 0 body, 1 mask, 2 bridge,
-3 fill (see :mod:`facelift.bridge`).
+3 fill (see :mod:`facelift.surgery.bridge`).
 """
 
 from __future__ import annotations
@@ -27,9 +27,9 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
-from .checks import _pair_components, _stable_argsort
-from .errors import MeshError, SurgeryError
-from .mesh import edges_of, face_normals, tangent_frame, unique_edges, vertex_normals
+from facelift.geometry.checks import _pair_components, _stable_argsort
+from facelift.errors import MeshError, SurgeryError
+from facelift.geometry.mesh import edges_of, face_normals, tangent_frame, unique_edges, vertex_normals
 
 __all__ = [
     "hole_loops",
@@ -62,7 +62,7 @@ def _edge_keys(E: np.ndarray, n: int) -> np.ndarray:
 def _edge_groups(F, n):
     """Half-edges of ``F`` grouped by undirected edge.
 
-    Returns ``he`` (3m, 2) (:func:`facelift.mesh.edges_of` order), ``order``
+    Returns ``he`` (3m, 2) (:func:`facelift.geometry.mesh.edges_of` order), ``order``
     (rows sorted by undirected key, stable), ``start`` (first position of
     each edge in ``order``), ``cnt`` (faces per edge) and ``uniq`` (the edge keys
     ``min * n + max``, increasing).  One sort of ``3m`` int64 keys.
@@ -81,7 +81,7 @@ def _edge_groups(F, n):
 
 
 def _boundary_loops(F) -> list[np.ndarray]:
-    """:func:`facelift.mesh.boundary_loops` (same loops, order and errors) with one sort instead of three."""
+    """:func:`facelift.geometry.mesh.boundary_loops` (same loops, order and errors) with one sort instead of three."""
     F = np.asarray(F, dtype=np.int64)
     if len(F) == 0:
         return []
@@ -96,7 +96,7 @@ def _boundary_loops(F) -> list[np.ndarray]:
 
 
 def _vertex_normals_at(V, F, verts):
-    """:func:`facelift.mesh.vertex_normals` (the same numbers), right only at ``verts``.
+    """:func:`facelift.geometry.mesh.vertex_normals` (the same numbers), right only at ``verts``.
 
     Only the faces with a corner in ``verts`` are summed (in their order, so
     the sums at ``verts`` are bit-for-bit those over all of ``F``).
@@ -114,13 +114,13 @@ def _touching(F, verts, n):
 
 
 def _trace_boundary(be):
-    """Loops of boundary half-edges ``be`` (b, 2) given in :func:`facelift.mesh.boundary_edges` order.
+    """Loops of boundary half-edges ``be`` (b, 2) given in :func:`facelift.geometry.mesh.boundary_edges` order.
 
     The same loops, with the same first vertices, in the same order, as
-    :func:`facelift.mesh.boundary_loops` (which finds ``be`` itself, by a
+    :func:`facelift.geometry.mesh.boundary_loops` (which finds ``be`` itself, by a
     second sort of the whole mesh); every start vertex must be unique.
     """
-    from .mesh import trace_boundary
+    from facelift.geometry.mesh import trace_boundary
 
     return trace_boundary(be)
 
@@ -144,7 +144,7 @@ def hole_loops(F, *, V=None) -> list[np.ndarray]:
 
     Notes
     -----
-    :func:`facelift.mesh.boundary_loops` refuses a vertex with two outgoing
+    :func:`facelift.geometry.mesh.boundary_loops` refuses a vertex with two outgoing
     boundary edges.  After bridging, every CP is such a vertex: the mask fan
     and the bridge triangle (or the two bridge triangles) meet only there.
     Each fan around a boundary vertex has one incoming boundary half-edge
@@ -659,7 +659,7 @@ def _repair_intersections(V, F, loops, patches, weight, fold_angle_deg, split_ab
 
     ``base``: the :class:`_EdgeIndex` of ``F`` (without patches) at the loops' vertices.
     """
-    from .checks import self_intersections
+    from facelift.geometry.checks import self_intersections
 
     def bad_holes(patches):
         Fall = np.concatenate([F] + patches)
@@ -721,7 +721,7 @@ def fill_holes(V, F, *, weight="equilateral", refine=False, max_boundary=MAX_HOL
         Keyword options for :func:`refine_and_fair`.
     check_intersections : bool
         Test the new triangles against the whole mesh
-        (:func:`facelift.checks.self_intersections`) and re-triangulate an
+        (:func:`facelift.geometry.checks.self_intersections`) and re-triangulate an
         intersecting hole with other weights (Liepa's, then smaller fold
         angles) until it is clean or the options run out (then a warning).
 
@@ -1165,7 +1165,7 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
     moving = np.flatnonzero((np.linalg.norm(D, axis=1) > 0) & ~merged)
     scale = np.ones(n)
     if check_intersections and len(moving):
-        from .checks import self_intersections
+        from facelift.geometry.checks import self_intersections
 
         orig = np.flatnonzero(keep)  # F_new row -> F row
         touched_old = _touching(F, np.flatnonzero(np.linalg.norm(D, axis=1) > 0), n)
@@ -1284,7 +1284,7 @@ def _merge_candidates(V, body_loop, mask_loop, is_cp, vertex_tol, pinch_tol, max
     (c) a body-shore vertex closer than ``pinch_tol`` to a mask-shore edge:
         the nearer end of that edge merges into it.
     (b) and (c) move a mask vertex tangentially by at most ``max_move``.
-    CPs are never merged here (see :func:`facelift.bridge.attach_cps`).
+    CPs are never merged here (see :func:`facelift.surgery.bridge.attach_cps`).
     """
     out = []
     Lb, Lm = len(body_loop), len(mask_loop)
@@ -1297,7 +1297,7 @@ def _merge_candidates(V, body_loop, mask_loop, is_cp, vertex_tol, pinch_tol, max
     mutual = np.flatnonzero((i2[i1] == np.arange(Lm)) & (d1 < vertex_tol))
     for k in mutual.tolist():
         m, b = int(mask_loop[k]), int(body_loop[i1[k]])
-        if not is_cp[m]:  # a CP touching the body shore is facelift.bridge.attach_cps's business
+        if not is_cp[m]:  # a CP touching the body shore is facelift.surgery.bridge.attach_cps's business
             out.append((m, b, d1[k]))
     if pinch_tol > 0:
         mv = np.flatnonzero(~is_cp[mask_loop])
@@ -1380,7 +1380,7 @@ def _merge_close(V, F, body_loop, mask_loop, is_cp, vertex_tol, pinch_tol, max_m
     b = np.array(b, np.int64)
     active = np.ones(len(a), bool)
     before = None  # intersections of the faces at the merged vertices before merging (computed once)
-    from .mesh import edge_face_counts
+    from facelift.geometry.mesh import edge_face_counts
 
     for _ in range(8):
         vm = np.arange(n, dtype=np.int64)
@@ -1402,7 +1402,7 @@ def _merge_close(V, F, body_loop, mask_loop, is_cp, vertex_tol, pinch_tol, max_m
         flip = np.einsum("ij,ij->i", N1, N0) <= 0.0
         bad_v |= set(np.unique(Gt[flip]).tolist())
         if not bad_v and check_intersections and touched.any():
-            from .checks import self_intersections
+            from facelift.geometry.checks import self_intersections
 
             if before is None:
                 before = {tuple(p) for p in self_intersections(V, F, faces=_touching(F, np.r_[a, b], n)).tolist()}
@@ -1453,7 +1453,7 @@ def repair_intersections(V, F, face_kind, *, rounds=4, weight="equilateral", pro
     face_kind2 : (m2,) int8 (refilled faces are kind 3)
     remaining : int, self-intersecting pairs left
     """
-    from .checks import self_intersections
+    from facelift.geometry.checks import self_intersections
 
     F = np.asarray(F, np.int64)
     kind = np.asarray(face_kind, np.int8)

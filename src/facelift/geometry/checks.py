@@ -777,9 +777,9 @@ def _pair_components(n, rows, cols):
 
 @nb.njit(cache=True)
 def _fans_per_vertex(F, order, new_edge, n):
-    """Number of face fans at each vertex (as :func:`facelift.mesh.non_manifold_vertices` counts them).
+    """Number of face fans at each vertex (as :func:`facelift.geometry.mesh.non_manifold_vertices` counts them).
 
-    ``order``: half-edge rows (:func:`facelift.mesh.edges_of` order) sorted
+    ``order``: half-edge rows (:func:`facelift.geometry.mesh.edges_of` order) sorted
     by undirected edge; ``new_edge[p]``: position ``p`` starts an edge.
     Corners ``3 f + k`` of the same vertex are joined across every edge
     their faces share at that vertex (consecutive half-edges of one edge).
@@ -832,10 +832,10 @@ def _count_components(F, n, used):
 def _topology(F, n):
     """Edge, orientation, manifoldness and component facts of ``F`` from one sort of its half-edges.
 
-    The same numbers as :func:`facelift.mesh.edge_face_counts`,
-    :func:`~facelift.mesh.boundary_edges`, :func:`~facelift.mesh.is_consistently_oriented`,
-    :func:`~facelift.mesh.non_manifold_vertices`, :func:`~facelift.mesh.euler_characteristic`
-    and :func:`~facelift.mesh.connected_components` (each of which sorts the
+    The same numbers as :func:`facelift.geometry.mesh.edge_face_counts`,
+    :func:`~facelift.geometry.mesh.boundary_edges`, :func:`~facelift.geometry.mesh.is_consistently_oriented`,
+    :func:`~facelift.geometry.mesh.non_manifold_vertices`, :func:`~facelift.geometry.mesh.euler_characteristic`
+    and :func:`~facelift.geometry.mesh.connected_components` (each of which sorts the
     whole mesh again); the tests check that they agree.
 
     Notes
@@ -845,7 +845,7 @@ def _topology(F, n):
     iff all keys differ), and ``key >> 1`` is the undirected edge.
     """
     m = len(F)
-    he = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=0)  # facelift.mesh.edges_of order
+    he = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=0)  # facelift.geometry.mesh.edges_of order
     s, t = he[:, 0], he[:, 1]
     key = (np.minimum(s, t) * np.int64(n) + np.maximum(s, t)) * 2 + (s > t)
     order = _stable_argsort(key, 2 * n * n)
@@ -955,7 +955,7 @@ def mesh_checks(V, F, *, self_intersections=True, self_intersection_limit=None, 
 
     Every number is computed on the whole mesh.  The edge, orientation,
     manifoldness and component facts come from one sort of the half-edges
-    (:func:`_topology`); they are the numbers of the :mod:`facelift.mesh`
+    (:func:`_topology`); they are the numbers of the :mod:`facelift.geometry.mesh`
     helpers, each of which would sort the mesh again.
     """
     V = np.asarray(V, dtype=np.float64)

@@ -14,7 +14,7 @@ from typing import Iterable
 import numpy as np
 import scipy.sparse as sp
 
-from .errors import MeshError
+from facelift.errors import MeshError
 
 __all__ = [
     "Mesh",

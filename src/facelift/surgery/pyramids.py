@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import SurgeryError
+from facelift.errors import SurgeryError
 
 __all__ = [
     "pyramid_coordinates",

@@ -1,6 +1,6 @@
 """Ways to reshape the template's mask onto the person.
 
-The paper's way is the pyramid transform (:mod:`facelift.pyramids`, paper
+The paper's way is the pyramid transform (:mod:`facelift.surgery.pyramids`, paper
 III-B).  The alternatives here are what a user could otherwise reach for; the
 pipeline runs them through the *same* surgery (same mask, same cut, bridge,
 shore adaptation and hole filling) so that only the deformation differs
@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import SurgeryError
+from facelift.errors import SurgeryError
 
 __all__ = ["DEFORMERS", "pyramid_warp", "pyramids_hull_warp", "hull_offset_from_cps", "tps_warp", "nricp_warp"]
 
@@ -33,9 +33,9 @@ DEFORMERS = ("pyramids_hull", "pyramids", "tps", "nricp")
 def pyramid_warp(P, B, bases, B_new, bases_new):
     """Paper III-B pyramid transform with extension into pockets the cones miss.
 
-    Returns ``(P' (n, 3), inside (n,) bool)``; see :func:`facelift.pyramids.transform_points`.
+    Returns ``(P' (n, 3), inside (n,) bool)``; see :func:`facelift.surgery.pyramids.transform_points`.
     """
-    from .pyramids import transform_points
+    from facelift.surgery.pyramids import transform_points
 
     return transform_points(P, B, bases, B_new, bases_new, extend=True)
 
@@ -108,7 +108,7 @@ def _outer_band_distance(P, F):
     import scipy.sparse as sp
     from scipy.sparse.csgraph import dijkstra
 
-    from .mesh import boundary_loops, unique_edges
+    from facelift.geometry.mesh import boundary_loops, unique_edges
 
     loops = boundary_loops(F)
     if not loops:
@@ -206,7 +206,7 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
     """
     import igl
 
-    from .pyramids import transform_points
+    from facelift.surgery.pyramids import transform_points
 
     P, inside = transform_points(V, B, bases, B_new, bases_new, extend=True)  # = pyramid_warp
     if not inside.all():

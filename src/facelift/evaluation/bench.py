@@ -3,8 +3,8 @@
 Issue 5 section 3 and issue 4: on the same synthetic captures (default
 settings: 8 mm voxels, four photographs, 1 px click noise; seeds fixed), side
 by side in one run, the face error (mean and p95, mm; true face surface ->
-mesh, :func:`facelift.evaluate.face_errors`), the validity of the result
-(:func:`facelift.checks.mesh_checks`: closed, manifold, oriented, no
+mesh, :func:`facelift.evaluation.evaluate.face_errors`), the validity of the result
+(:func:`facelift.geometry.checks.mesh_checks`: closed, manifold, oriented, no
 self-intersection) and the wall time of every method:
 
 ``input``            the visual-hull body alone (what the user has without us)
@@ -17,7 +17,7 @@ self-intersection) and the wall time of every method:
                      of ``deform="pyramids_hull"``)
 ``pyramids_hull_q``  the same, with that excess told: a quarter voxel (how synth carves)
 
-(:mod:`facelift.deform`).  Every method runs through :func:`facelift.pipeline.run`;
+(:mod:`facelift.surgery.deform`).  Every method runs through :func:`facelift.surgery.pipeline.run`;
 only the deformation differs.  Synthesised cases are cached under the work
 folder, keyed by their settings.
 
@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import FaceliftError, InputError
+from facelift.errors import FaceliftError, InputError
 
 __all__ = ["CaseSpec", "Method", "METHODS", "ensure_case", "load_ground_truth", "run_method", "subject_info",
            "accuracy_benchmark", "write_accuracy", "main"]
@@ -53,7 +53,7 @@ __all__ = ["CaseSpec", "Method", "METHODS", "ensure_case", "load_ground_truth", 
 
 @dataclass(frozen=True)
 class CaseSpec:
-    """Settings of one synthetic capture (:func:`facelift.synth.synthesize`)."""
+    """Settings of one synthetic capture (:func:`facelift.capture.synth.synthesize`)."""
 
     seed: int
     voxel: float = 0.008
@@ -79,7 +79,7 @@ def ensure_case(work, spec: CaseSpec) -> Path:
     Raises the synthesiser's :class:`~facelift.errors.InputError` (also when a
     cached attempt failed with these settings: the error is cached too).
     """
-    from .synth import synthesize
+    from facelift.capture.synth import synthesize
 
     work = Path(work)
     d = work / spec.key()
@@ -105,7 +105,7 @@ def ensure_case(work, spec: CaseSpec) -> Path:
 
 def load_ground_truth(case_dir, case):
     """The true body of a synthetic case (metres)."""
-    from .io.meshes import read_mesh
+    from facelift.io.meshes import read_mesh
 
     gt = read_mesh(Path(case_dir) / "ground_truth" / "mesh.ply", drop_unreferenced=False)
     return gt.with_(V=gt.V * case.scale)
@@ -145,7 +145,7 @@ def subject_info(case_dir) -> dict:
 
 @dataclass(frozen=True)
 class Method:
-    """One way to get a face: ``deform`` of :func:`facelift.pipeline.run`, or None for the input body."""
+    """One way to get a face: ``deform`` of :func:`facelift.surgery.pipeline.run`, or None for the input body."""
 
     key: str
     label: str
@@ -180,12 +180,12 @@ WORKAROUNDS: set = set()
 
 @contextlib.contextmanager
 def _deform_hooks(case, method: Method, spec: CaseSpec | None):
-    """Yield the ``deform`` name to pass to :func:`facelift.pipeline.run`.
+    """Yield the ``deform`` name to pass to :func:`facelift.surgery.pipeline.run`.
 
     ``pyramids_hull`` variants bind their keyword arguments onto
-    :func:`facelift.deform.pyramids_hull_warp` for the duration of the run.
+    :func:`facelift.surgery.deform.pyramids_hull_warp` for the duration of the run.
     """
-    from . import deform
+    from facelift.surgery import deform
 
     if method.deform != "pyramids_hull":
         yield method.deform
@@ -209,12 +209,12 @@ def run_method(case, method: Method, *, spec: CaseSpec | None = None, gt=None, e
     """Run one method on a loaded case; return ``(Result or None, row dict)``.
 
     The row holds ``valid``, ``error`` (one line, or None), ``time_s`` (wall
-    time of :func:`facelift.pipeline.run`), ``checks`` and, with ``gt``,
+    time of :func:`facelift.surgery.pipeline.run`), ``checks`` and, with ``gt``,
     ``face`` (result mean / p95 / max mm) and ``input`` (the body's).
     """
-    from .checks import mesh_checks
-    from .evaluate import face_errors
-    from .pipeline import run
+    from facelift.geometry.checks import mesh_checks
+    from facelift.evaluation.evaluate import face_errors
+    from facelift.surgery.pipeline import run
 
     row = {"method": method.key, "valid": False, "error": None, "time_s": None, "checks": None,
            "face": None, "input": None}
@@ -255,15 +255,15 @@ def run_method(case, method: Method, *, spec: CaseSpec | None = None, gt=None, e
 def error_by_kind(case, gt, res, *, n_samples: int = 20000, seed: int = 0) -> dict:
     """Where the face error is: the true-face samples grouped by the kind of their closest result face.
 
-    The samples are those of :func:`facelift.evaluate.face_errors` (same
+    The samples are those of :func:`facelift.evaluation.evaluate.face_errors` (same
     region, sampling and visibility).  Returns ``{kind: {"share": fraction of
     samples, "mean_mm": their mean error, "p95_mm": ...}}`` for the kinds of
-    :data:`facelift.pipeline.FACE_KIND` (body, mask, bridge, fill).
+    :data:`facelift.surgery.pipeline.FACE_KIND` (body, mask, bridge, fill).
     """
     import igl
 
-    from .evaluate import sample_surface, true_face_region, visible_from
-    from .pipeline import FACE_KIND
+    from facelift.evaluation.evaluate import sample_surface, true_face_region, visible_from
+    from facelift.surgery.pipeline import FACE_KIND
 
     region = true_face_region(case.template, gt.V, gt.F)
     P, _ = sample_surface(gt.V, gt.F[region], n_samples, seed=seed)
@@ -317,7 +317,7 @@ def _short(stats: dict) -> dict:
 def accuracy_benchmark(*, seeds, methods=METHOD_KEYS, work, voxel=0.008, views=None, noise=1.0,
                        log=print) -> dict:
     """Run every method on every subject; return the JSON-able results (no files written)."""
-    from .io.case import load_case
+    from facelift.io.case import load_case
 
     chosen = [m for m in METHODS if m.key in methods]
     unknown = set(methods) - set(METHOD_KEYS)
@@ -398,7 +398,7 @@ def accuracy_tables(doc: dict) -> str:
     lines = [f"Synthetic captures, seeds {st['seeds'][0]}..{st['seeds'][-1]} ({len(subs)} subjects), "
              f"{st['voxel_m'] * 1000:g} mm voxels, views {st['views_deg'] or 'default (-60, -30, 30, 60)'}, "
              f"{st['noise_px']:g} px click noise. Face error: true face surface (visible in the photographs) "
-             "to the mesh, mm. Time: wall time of `facelift.pipeline.run` (all stages incl. checks), s.", "",
+             "to the mesh, mm. Time: wall time of `facelift.surgery.pipeline.run` (all stages incl. checks), s.", "",
              "| method | median mean (mm) | median p95 (mm) | worst mean (mm) | median ratio to input | "
              "worst ratio | ratio <= 0.5 | valid | median time (s) | max time (s) |",
              "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
@@ -507,9 +507,9 @@ def worst_subject_figures(doc: dict, work, out, *, method: str = "pyramids", als
     face, input body and result, 0..12 mm) and, for ``method``,
     ``accuracy_worst_<method>_result.png`` (face kinds: body, mask, bridge, fill).
     """
-    from .evaluate import face_errors
-    from .io.case import load_case
-    from .report import before_after_figure, error_heatmap_figure
+    from facelift.evaluation.evaluate import face_errors
+    from facelift.io.case import load_case
+    from facelift.viz.report import before_after_figure, error_heatmap_figure
 
     subs = [s for s in doc["subjects"] if s.get("rows", {}).get(method, {}).get("face")]
     if not subs:

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cameras import Camera, look_at
-from .errors import MeshError
-from .mesh import Mesh
+from facelift.geometry.cameras import Camera, look_at
+from facelift.errors import MeshError
+from facelift.geometry.mesh import Mesh
 
 __all__ = ["VoxelGrid", "studio_ring", "signed_silhouette_distance", "carve", "visual_hull", "surface_distance"]
 
@@ -317,7 +317,7 @@ def visual_hull(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, voxel: f
                 offset: float = 0.25) -> Mesh:
     """The visual-hull mesh of a closed mesh seen by calibrated cameras (Paper I, Fig. 1(a)).
 
-    Silhouettes are rendered exactly (:func:`facelift.render.silhouette`),
+    Silhouettes are rendered exactly (:func:`facelift.viz.render.silhouette`),
     carved on a grid (:func:`carve`, coarse-to-fine: a pass at four times the
     voxel finds the hull's box), meshed by marching cubes (scikit-image,
     Lewiner), reduced to its largest component and lightly smoothed (Taubin
@@ -365,7 +365,7 @@ def visual_hull(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, voxel: f
 
     V = np.asarray(V, dtype=np.float64)
     if silhouettes is None:
-        from .render import Renderer
+        from facelift.viz.render import Renderer
 
         r = Renderer.get()
         silhouettes = [r.silhouette(V, F, c) for c in cameras]

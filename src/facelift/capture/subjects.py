@@ -54,9 +54,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import makehuman as mh
-from .errors import InputError
-from .mesh import Mesh
+from facelift.capture import makehuman as mh
+from facelift.errors import InputError
+from facelift.geometry.mesh import Mesh
 
 __all__ = [
     "FORMAT",
@@ -147,7 +147,7 @@ def macro_target_weights(macros: dict) -> dict[str, float]:
     Returns
     -------
     dict[str, float]
-        Target path relative to :func:`facelift.makehuman.targets_dir` (without
+        Target path relative to :func:`facelift.capture.makehuman.targets_dir` (without
         ``.target.gz``) -> weight, only files that exist and have a weight > 0.
 
     Notes

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import EnvironmentProblem, InputError
+from facelift.errors import EnvironmentProblem, InputError
 
 __all__ = [
     "N_VERTICES",

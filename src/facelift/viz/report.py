@@ -1,11 +1,11 @@
 """Pictures and a self-contained HTML report for every run.
 
 ``facelift run`` writes, beside the result, PNG figures rendered offscreen on
-the CPU with exact cameras (:mod:`facelift.render`):
+the CPU with exact cameras (:mod:`facelift.viz.render`):
 
 * ``fig_before_after_{front,threequarter,side}.png``: the input body and the
   result, shaded and wireframe, the mask, bridges and hole fills in their
-  region colours (:data:`facelift.viewer.KIND_COLORS`);
+  region colours (:data:`facelift.viz.viewer.KIND_COLORS`);
 * ``fig_photo_<camera>.png``: each photograph with the clicked control
   points and their reprojections from the triangulated 3D points;
 * ``fig_error_heatmap.png`` (``facelift eval``): the distance to the ground
@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .mesh import Mesh
-from .viewer import (KIND_COLORS, KIND_NAMES, NO_ERROR_COLOR, default_front, error_colormap, error_range,
+from facelift.geometry.mesh import Mesh
+from facelift.viz.viewer import (KIND_COLORS, KIND_NAMES, NO_ERROR_COLOR, default_front, error_colormap, error_range,
                      error_ticks, hex_to_rgb)
 
 __all__ = ["figures", "write_report", "build_report", "rebuild_report", "error_heatmap_figure",
@@ -61,7 +61,7 @@ def _downsample(img: np.ndarray, k: int) -> np.ndarray:
 
 
 def _camera(points, *, view: str, up, front, size):
-    from .render import view_camera
+    from facelift.viz.render import view_camera
 
     az, el = VIEWS[view]
     return view_camera(points, azimuth_deg=az, elevation_deg=el, up=up, front=front,
@@ -70,7 +70,7 @@ def _camera(points, *, view: str, up, front, size):
 
 def _render_colored(V, F, cam, *, face_rgb=None, vertex_rgb=None, wireframe=False) -> np.ndarray:
     """Smooth-shaded render with exact per-face (or per-vertex) colours; ``(h, w, 3) uint8`` at camera size / _SS."""
-    from .render import render
+    from facelift.viz.render import render
 
     grey, depth = render(V, F, cam, colors=(_GREY, _GREY, _GREY), background=_BG, wireframe=wireframe,
                          wire_color=(0.16, 0.17, 0.19))
@@ -117,7 +117,7 @@ def _mpl():
 
 
 def _save_fig(fig, path: Path, *, dpi=100) -> Path:
-    from .io.atomic import atomic_write_bytes
+    from facelift.io.atomic import atomic_write_bytes
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, facecolor="white")
@@ -145,11 +145,11 @@ def before_after_figure(path, *, before: Mesh | None, after: Mesh, face_kind=Non
     path : PNG to write (atomically)
     before : the input body (None: only the result panels)
     after : the result; ``face_kind`` (m,) colours its regions
-    up, front : world up and the direction the face looks to (default :func:`facelift.viewer.default_front`)
+    up, front : world up and the direction the face looks to (default :func:`facelift.viz.viewer.default_front`)
     view : one of :data:`VIEWS`
     panel : (w, h) pixels of one panel
 
-    Every panel uses the same exact camera (:func:`facelift.render.view_camera`
+    Every panel uses the same exact camera (:func:`facelift.viz.render.view_camera`
     framing the face region), so they can be compared pixel for pixel.
     """
     up = _norm(up)
@@ -315,7 +315,7 @@ def error_heatmap_figure(path, *, maps: dict, gt: Mesh | None = None, before: Me
 
     Two forms of ``maps``:
 
-    * on the ground-truth surface (as :func:`facelift.evaluate.face_errors`
+    * on the ground-truth surface (as :func:`facelift.evaluation.evaluate.face_errors`
       computes them): ``gt`` is the true mesh, ``maps["vertices"]`` the face
       vertices of ``gt`` and ``maps["input_mm"]`` / ``maps["result_mm"]``
       their distances to the input body and to the result; both panels show
@@ -324,7 +324,7 @@ def error_heatmap_figure(path, *, maps: dict, gt: Mesh | None = None, before: Me
       ``maps["input_mm"]`` (n_before,) and ``maps["result_mm"]`` (n_after,)
       (NaN: no value, drawn grey).
 
-    Both panels share one colour scale, 0 to :func:`facelift.viewer.error_range`.
+    Both panels share one colour scale, 0 to :func:`facelift.viz.viewer.error_range`.
     Rows: front and three-quarter views.
     """
     up = _norm((0, 0, 1) if up is None else up)
@@ -398,7 +398,7 @@ def figures(outdir, *, before: Mesh | None, after: Mesh, face_kind=None, up=(0, 
     after : the result (metres); ``face_kind`` (m,) int: 0 body, 1 mask, 2 bridge, 3 hole fill
     up : (3,) world up; front : (3,) direction the face looks to (default from the mask normals)
     photos : list of dicts ``name``, ``image_path`` (or None), ``camera``
-        (:class:`facelift.cameras.Camera`), ``clicked`` {cp: (u, v)},
+        (:class:`facelift.geometry.cameras.Camera`), ``clicked`` {cp: (u, v)},
         ``reprojected`` {cp: (u, v)}
     error_maps : optional, see :func:`error_heatmap_figure` (keys ``input_mm``,
         ``result_mm`` and either ``gt`` + ``vertices`` or per-mesh arrays)
@@ -638,8 +638,8 @@ def write_report(outdir, *, report: dict, figures: dict) -> Path:
         ``triangulation`` (``views``, ``cps`` rows with ``cp``, ``n_views``,
         ``angle_deg``, ``rms_px``, ``errors_px`` {view: px}, ``warnings``),
         ``timings_s`` (stage -> s, ``total``), ``counts``, ``checks``
-        (:func:`facelift.checks.mesh_checks` plus ``valid``), ``eval``
-        (:func:`facelift.evaluate.evaluate_run` output); other keys are
+        (:func:`facelift.geometry.checks.mesh_checks` plus ``valid``), ``eval``
+        (:func:`facelift.evaluation.evaluate.evaluate_run` output); other keys are
         listed under "More details".
     figures : {name: path} as returned by :func:`figures` (``before_after_*``,
         ``photo_*``, ``error_heatmap``); missing files are skipped.
@@ -648,8 +648,8 @@ def write_report(outdir, *, report: dict, figures: dict) -> Path:
     -------
     Path of ``report.html`` (written atomically).
     """
-    from . import __version__
-    from .io.atomic import atomic_write_text, to_jsonable
+    from facelift import __version__
+    from facelift.io.atomic import atomic_write_text, to_jsonable
 
     outdir = Path(outdir)
     rep = to_jsonable(dict(report))
@@ -790,13 +790,13 @@ def _photos_of(res) -> list[dict]:
 
 
 def build_report(outdir, res) -> dict:
-    """Figures, ``viewer.html`` and ``report.html`` of a :class:`facelift.pipeline.Result` into ``outdir``.
+    """Figures, ``viewer.html`` and ``report.html`` of a :class:`facelift.surgery.pipeline.Result` into ``outdir``.
 
-    Called by :func:`facelift.pipeline.save_result`.  Returns the JSON-able
+    Called by :func:`facelift.surgery.pipeline.save_result`.  Returns the JSON-able
     ``figures`` entry of ``report.json``: {figure name: file name}, plus
     ``report`` and ``viewer``.
     """
-    from .viewer import write_viewer
+    from facelift.viz.viewer import write_viewer
 
     outdir = Path(outdir)
     case = res.case
@@ -824,7 +824,7 @@ def rebuild_report(outdir) -> Path:
     For ``facelift eval``: after it writes ``eval.json`` and
     ``fig_error_heatmap.png``, this puts the accuracy section into the report.
     """
-    from .errors import InputError
+    from facelift.errors import InputError
 
     outdir = Path(outdir)
     rp = outdir / "report.json"

@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import SurgeryError, TriangulationError
-from .mesh import Mesh, mean_edge_length
+from facelift.errors import SurgeryError, TriangulationError
+from facelift.geometry.mesh import Mesh, mean_edge_length
 
 __all__ = ["Result", "run", "save_result", "triangulate_case", "person_cps", "FACE_KIND"]
 
@@ -94,8 +94,8 @@ def _cap_inner_holes(V, F, external_vertices):
     the pyramids' cones do not reach (e.g. the throat end of a mouth cavity).
     Returns the cap faces ``(k, 3)``.
     """
-    from .holes import triangulate_hole
-    from .mesh import boundary_loops
+    from facelift.surgery.holes import triangulate_hole
+    from facelift.geometry.mesh import boundary_loops
 
     loops = boundary_loops(F)
     if len(loops) <= 1:
@@ -109,7 +109,7 @@ def _cap_inner_holes(V, F, external_vertices):
 
 def triangulate_case(case):
     """Triangulate the CPs of ``case`` that have no ``points_3d`` (paper III-A)."""
-    from .triangulate import triangulate_cps
+    from facelift.surgery.triangulate import triangulate_cps
 
     names = [n for n in case.template.cp_names if n not in case.points_3d]
     return triangulate_cps(case.cameras, case.points_2d, names)
@@ -139,18 +139,21 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
     case : :class:`facelift.io.case.Case` or a path to a case file
     deform : how the mask is reshaped: ``"pyramids_hull"`` (default: the
         paper's pyramids, then no part of the face left outside the visual
-        hull, :func:`facelift.deform.pyramids_hull_warp`), ``"pyramids"``
+        hull, :func:`facelift.surgery.deform.pyramids_hull_warp`), ``"pyramids"``
         (exactly the paper, III-B), or the alternatives ``"tps"`` and
-        ``"nricp"`` of :mod:`facelift.deform`, all run through the same surgery
+        ``"nricp"`` of :mod:`facelift.surgery.deform`, all run through the same surgery
     hole_weight : ``"equilateral"`` (the paper's criterion) or ``"liepa"``
     refine_holes : refine and fair hole patches (Liepa 2003)
     progress : optional callable ``(stage, "start"|"end", seconds)``
     """
-    from . import bridge as bridge_mod
-    from . import deform as deform_mod
-    from . import holes, pyramids, subdivide, surgery
-    from .checks import mesh_checks
-    from .io.case import load_case
+    from facelift.surgery import bridge as bridge_mod
+    from facelift.surgery import deform as deform_mod
+    from facelift.surgery import holes
+    from facelift.surgery import pyramids
+    from facelift.surgery import subdivide
+    from facelift.surgery import cut as surgery
+    from facelift.geometry.checks import mesh_checks
+    from facelift.io.case import load_case
 
     if not hasattr(case, "template"):
         case = load_case(case)
@@ -274,7 +277,7 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
     with timer.stage("checks"):
         checks = mesh_checks(mesh.V, mesh.F, self_intersections=False)
         if check_intersections:
-            from .checks import self_intersections
+            from facelift.geometry.checks import self_intersections
 
             pairs = self_intersections(mesh.V, mesh.F)
             inherited = int(np.sum((face_kind[pairs] == FACE_KIND["body"]).all(axis=1))) if len(pairs) else 0
@@ -284,7 +287,7 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
             if inherited:
                 warnings.warn(f"body: the input mesh has self-intersecting triangles ({inherited} pairs, "
                               f"left as they are outside the face)")
-        from .mesh import euler_characteristic
+        from facelift.geometry.mesh import euler_characteristic
 
         checks["expected_euler_characteristic"] = euler_characteristic(body.F)
         checks["landmarks_valid"] = bool(np.all((cp_vertex >= 0) & (cp_vertex < len(mesh.V)))
@@ -334,48 +337,3 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
     }
     return Result(mesh=mesh, face_kind=face_kind, landmarks=landmarks, cp_xyz=cp_final, report=report,
                   case=case, triangulation=tri)
-
-
-def save_result(res: Result, outdir, *, formats=(), report: bool = True) -> Path:
-    """Write ``res`` into ``outdir`` atomically (a staged folder renamed at the end).
-
-    Meshes and landmark positions are written in the case's units.
-    Files: ``result.ply`` (binary), ``landmarks.json``, ``report.json``,
-    ``input_body.ply`` (the body as read, for before/after views), optional
-    ``result.obj`` / ``result.glb``, and unless ``report=False``:
-    ``report.html``, ``viewer.html`` and ``fig_*.png``.
-    """
-    from .io.atomic import atomic_write_json, staged_dir
-    from .io.meshes import write_mesh
-
-    outdir = Path(outdir)
-    T = res.case.template if res.case is not None else None
-    scale = res.case.scale if res.case is not None else 1.0
-    units = res.case.units if res.case is not None else "m"
-    out_mesh = res.mesh.with_(V=res.mesh.V / scale)
-    with staged_dir(outdir) as tmp:
-        write_mesh(tmp / "result.ply", out_mesh)
-        for f in formats:
-            write_mesh(tmp / f"result.{f}", out_mesh)
-        if res.case is not None:
-            write_mesh(tmp / "input_body.ply", res.case.body.with_(V=res.case.body.V / scale))
-        np.save(tmp / "face_kind.npy", res.face_kind)
-        lm = {
-            "facelift_landmarks": 1,
-            "units": units,
-            "template": T.name if T is not None else None,
-            "landmarks": {n: {"vertex": int(i), "xyz": out_mesh.V[i].tolist(),
-                              "external": bool(T.cp_external[T.cp_index(n)]) if T is not None else None}
-                          for n, i in res.landmarks.items()},
-        }
-        atomic_write_json(tmp / "landmarks.json", lm)
-        rep = dict(res.report)
-        if report:
-            try:
-                from .report import build_report
-
-                rep["figures"] = build_report(tmp, res)
-            except ImportError:
-                rep["figures"] = {}
-        atomic_write_json(tmp / "report.json", rep)
-    return outdir
