@@ -31,7 +31,7 @@ import numpy as np
 from facelift.errors import SurgeryError, TriangulationError
 from facelift.geometry.mesh import Mesh, mean_edge_length
 
-__all__ = ["Result", "run", "save_result", "triangulate_case", "person_cps", "FACE_KIND"]
+__all__ = ["Result", "run", "triangulate_case", "person_cps", "FACE_KIND"]
 
 #: face kinds in :attr:`Result.face_kind`
 FACE_KIND = {"body": 0, "mask": 1, "bridge": 2, "fill": 3}
