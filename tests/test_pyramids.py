@@ -171,17 +171,40 @@ def test_chunking_gives_the_same_answer(ico, monkeypatch):
         np.testing.assert_array_equal(a, b)
 
 
-def test_speed_template_scale(ico):
-    """8k template vertices x 40 pyramids (print only)."""
-    import time
+def test_template_scale_agrees_with_a_direct_solve():
+    """8000 points x 40 overlapping pyramids (template scale) against ``np.linalg.solve`` per pyramid.
 
+    The reference solves ``P - B = sum_i alpha_i (CP_i - B)`` for every (point,
+    pyramid) pair, independently of the code's inverses and chunking; inside iff
+    every ``alpha_i >= 0`` and ``delta = sum alpha_i > 0``.  (Its speed is
+    measured in ``benchmarks/bench_kernels.py``.)
+    """
     rng = np.random.default_rng(5)
     B = np.zeros(3)
     bases = rng.normal(size=(40, 3, 3)) + np.array([0, 0, 3.0])
     P = rng.normal(size=(8000, 3))
-    t = time.perf_counter()
-    pyramid_coordinates(P, B, bases)
-    print(f"pyramid_coordinates 8000 x 40: {1e3 * (time.perf_counter() - t):.1f} ms")
+    pyr, u, v, delta = pyramid_coordinates(P, B, bases)
+    M = np.transpose(bases - B, (0, 2, 1))  # (k, 3, 3), columns CP_i - B
+    alpha = np.linalg.solve(M[None], (P - B)[:, None, :, None])[..., 0]  # (n, k, 3)
+    s = alpha.sum(axis=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        margin = np.where(s > 0, alpha.min(axis=2) / s, -np.inf)  # min barycentric coordinate of C in each base
+    best = margin.max(axis=1)
+    found = pyr >= 0
+    assert 0.05 * len(P) < found.sum() < 0.95 * len(P)  # the test exercises both answers
+    # found iff inside some cone, away from a thin band around the cones' sides
+    clear = np.abs(best) > 1e-7
+    assert np.array_equal(found[clear], best[clear] > 0)
+    inside = margin >= -1e-9
+    # the chosen pyramid contains the point and is the deepest one (largest minimum barycentric coordinate)
+    i = np.flatnonzero(found)
+    assert inside[i, pyr[i]].all()
+    np.testing.assert_allclose(margin[i, pyr[i]], best[i], atol=1e-9)
+    # (u, v, delta) are the reference's alpha_2 / delta, alpha_3 / delta, sum alpha
+    np.testing.assert_allclose(delta[i], s[i, pyr[i]], rtol=1e-9)
+    np.testing.assert_allclose(u[i], alpha[i, pyr[i], 1] / s[i, pyr[i]], atol=1e-9)
+    np.testing.assert_allclose(v[i], alpha[i, pyr[i], 2] / s[i, pyr[i]], atol=1e-9)
+    assert np.isnan(u[~found]).all() and np.isnan(delta[~found]).all()
 
 
 finite = st.floats(-1.0, 1.0, allow_nan=False)

@@ -1,5 +1,3 @@
-import time
-
 import numpy as np
 import pytest
 import trimesh
@@ -246,22 +244,32 @@ def test_refine_then_cut_pipeline_on_a_sphere_body():
     mesh.validate(mesh.Mesh(V2, F2), require=("manifold", "closed", "oriented"))
 
 
-def test_speed_at_body_scale():
-    """guillotine + head_region + closest_points + body_cut on ~80k faces (print only)."""
+def test_body_scale_known_answers():
+    """guillotine, head_region, snap, body_cut and closest_points on an 82k-face sphere (a body's size).
+
+    A sphere of radius 0.1 and a fan of 40 pyramids whose base vertices lie on it
+    at 35 degrees from the pole; the answers are known in closed form.  (Their
+    speed is measured in ``benchmarks/bench_kernels.py``.)
+    """
     V, F = _ico(6, r=0.1)
     B, bases = _cap_pyramids(r=0.1, polar_deg=35, n_ring=40)
     cps = np.unique(bases.reshape(-1, 3), axis=0)
-    t0 = time.perf_counter()
     head = guillotine(V, F, [0, 0, 0.07], [0, 0, 1])
-    t1 = time.perf_counter()
-    head = head_region(V, F, head, cps)
-    t2 = time.perf_counter()
-    snap_external(cps, np.ones(len(cps), bool), V, F, face_mask=head)
-    t3 = time.perf_counter()
-    body_cut(V, F, head, B, bases)
-    t4 = time.perf_counter()
-    closest_points(cps, V, F)
-    t5 = time.perf_counter()
-    print(f"\n{len(F)} faces, {head.sum()} head: guillotine {1e3 * (t1 - t0):.1f} ms, head_region "
-          f"{1e3 * (t2 - t1):.1f} ms, snap (masked) {1e3 * (t3 - t2):.1f} ms, body_cut "
-          f"{1e3 * (t4 - t3):.1f} ms, closest_points (all faces) {1e3 * (t5 - t4):.1f} ms")
+    np.testing.assert_array_equal(head, (V[F][:, :, 2] > 0.07).all(axis=1))
+    assert head_region(V, F, head, cps).tolist() == head.tolist()  # a cap is one piece
+    snapped = snap_external(cps, np.ones(len(cps), bool), V, F, face_mask=head)
+    Q, face, dist = closest_points(cps, V, F)
+    np.testing.assert_array_equal(snapped, Q)  # the cap holds every CP's closest face
+    assert head[face].all()
+    # on the surface: within the sphere's sagitta (edge^2 / 8r) inside the true radius
+    sag = mesh.mean_edge_length(V, F) ** 2 / (8 * 0.1)
+    r = np.linalg.norm(Q, axis=1)
+    assert np.all(r <= 0.1 + 1e-12) and np.all(r >= 0.1 - 1.5 * sag)
+    np.testing.assert_allclose(dist, np.linalg.norm(cps - Q, axis=1), atol=1e-15)
+    inside, keep = body_cut(V, F, head, B, bases)
+    # the union of the cones is a 40-sided pyramid: its edges at 35 degrees, its faces' middles at 34.92
+    polar = np.degrees(np.arccos(np.clip(V[:, 2] / np.linalg.norm(V, axis=1), -1, 1)))
+    assert inside[polar < 34.9].all() and not inside[polar > 35.0 + 1e-6].any()
+    np.testing.assert_array_equal(~keep, head & inside[F].any(axis=1))
+    loops = mesh.boundary_loops(F[keep])
+    assert len(loops) == 1 and mesh.euler_characteristic(F[keep]) == 1
