@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 import igl
 import numpy as np
@@ -110,13 +109,11 @@ def test_faces_subset_and_max_pairs():
     assert len(self_intersections(V, F, max_pairs=2)) == 2
 
 
-def test_speed_on_a_large_mesh():
+def test_no_false_positive_on_a_large_mesh():
+    """(Its speed is measured in benchmarks/bench_kernels.py.)"""
     s = trimesh.creation.icosphere(6)  # 81920 faces
     V, F = np.asarray(s.vertices), np.asarray(s.faces)
-    self_intersections(V[:100], F[np.all(F < 100, axis=1)])  # compile outside the timing
-    t = time.perf_counter()
     assert len(self_intersections(V, F)) == 0
-    assert time.perf_counter() - t < 5.0
 
 
 def test_triangle_quality_known_values():

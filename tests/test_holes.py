@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 import trimesh
@@ -109,12 +107,10 @@ def test_too_large_hole_is_refused_with_its_size():
         triangulate_hole(V, np.arange(60), max_boundary=50)
 
 
-def test_dp_speed():
+def test_dp_on_a_200_gon():
+    """(Its speed is measured in benchmarks/bench_kernels.py.)"""
     V = polygon(200) + np.random.default_rng(0).normal(scale=0.01, size=(200, 3))
-    triangulate_hole(V[:10], np.arange(10))  # compile
-    t = time.perf_counter()
     T = triangulate_hole(V, np.arange(200))
-    assert time.perf_counter() - t < 1.0
     assert T.shape == (198, 3)
 
 
