@@ -30,8 +30,6 @@ writes ``accuracy.md`` (tables), ``accuracy.json`` (every number) and
 from __future__ import annotations
 
 import argparse
-import contextlib
-import functools
 import json
 import statistics
 import sys
@@ -150,9 +148,10 @@ class Method:
     key: str
     label: str
     deform: str | None
-    hull: tuple = ()  # keyword arguments of deform.pyramids_hull_warp; "voxel/4" resolves per case
+    hull: tuple = ()  # deform_options of run() (pyramids_hull_warp's keywords); "voxel/4" resolves per case
 
     def hull_kwargs(self, spec: CaseSpec | None) -> dict:
+        """The ``deform_options`` of :func:`facelift.surgery.pipeline.run` for a case of ``spec``."""
         kw = dict(self.hull)
         if kw.get("offset") == "voxel/4":
             kw["offset"] = 0.25 * (spec.voxel if spec is not None else 0.008)
@@ -176,27 +175,6 @@ METHOD_KEYS = tuple(m.key for m in METHODS)
 
 #: names of workarounds a run needed (none since the pipeline has the pyramids_hull hook)
 WORKAROUNDS: set = set()
-
-
-@contextlib.contextmanager
-def _deform_hooks(case, method: Method, spec: CaseSpec | None):
-    """Yield the ``deform`` name to pass to :func:`facelift.surgery.pipeline.run`.
-
-    ``pyramids_hull`` variants bind their keyword arguments onto
-    :func:`facelift.surgery.deform.pyramids_hull_warp` for the duration of the run.
-    """
-    from facelift.surgery import deform
-
-    if method.deform != "pyramids_hull":
-        yield method.deform
-        return
-    kw = method.hull_kwargs(spec)
-    orig_hull = deform.pyramids_hull_warp
-    deform.pyramids_hull_warp = functools.partial(orig_hull, **kw)
-    try:
-        yield "pyramids_hull"
-    finally:
-        deform.pyramids_hull_warp = orig_hull
 
 
 _CHECK_KEYS = ("valid", "closed", "boundary_edges", "edge_manifold", "vertex_manifold", "oriented",
@@ -233,8 +211,7 @@ def run_method(case, method: Method, *, spec: CaseSpec | None = None, gt=None, e
     res = None
     t0 = time.perf_counter()
     try:
-        with _deform_hooks(case, method, spec) as deform:
-            res = run(case, deform=deform)
+        res = run(case, deform=method.deform, deform_options=method.hull_kwargs(spec))
     except FaceliftError as e:
         row["error"] = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
     row["time_s"] = time.perf_counter() - t0

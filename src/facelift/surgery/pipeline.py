@@ -130,8 +130,9 @@ def person_cps(case, tri) -> np.ndarray:
     return X
 
 
-def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral", refine_holes: bool = False,
-        max_subdivision_levels: int = 3, check_intersections: bool = True, progress=None) -> Result:
+def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = None, hole_weight: str = "equilateral",
+        refine_holes: bool = False, max_subdivision_levels: int = 3, check_intersections: bool = True,
+        progress=None) -> Result:
     """Run the whole face-lift surgery on a case.
 
     Parameters
@@ -142,6 +143,9 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
         hull, :func:`facelift.surgery.deform.pyramids_hull_warp`), ``"pyramids"``
         (exactly the paper, III-B), or the alternatives ``"tps"`` and
         ``"nricp"`` of :mod:`facelift.surgery.deform`, all run through the same surgery
+    deform_options : keyword arguments of the chosen deformer (e.g. ``{"offset": 0.002}``
+        for :func:`~facelift.surgery.deform.pyramids_hull_warp`, ``{"smoothing": 0.1}``
+        for :func:`~facelift.surgery.deform.tps_warp`); default none
     hole_weight : ``"equilateral"`` (the paper's criterion) or ``"liepa"``
     refine_holes : refine and fair hole patches (Liepa 2003)
     progress : optional callable ``(stage, "start"|"end", seconds)``
@@ -203,20 +207,22 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
         t_used = np.unique(T.mesh.F[t_keep])
         TV_new = np.array(T.mesh.V, dtype=float, copy=True)
         if deform == "pyramids":
-            TV_new[t_used], inside = deform_mod.pyramid_warp(T.mesh.V[t_used], B_src, bases_src, B_dst, bases_dst)
+            TV_new[t_used], inside = deform_mod.pyramid_warp(T.mesh.V[t_used], B_src, bases_src, B_dst, bases_dst,
+                                                             **(deform_options or {}))
             if not inside.all():
                 raise SurgeryError(f"template '{T.name}': {int((~inside).sum())} mask vertices lie behind the barycenter")
         elif deform == "pyramids_hull":
             local = np.searchsorted(t_used, T.mesh.F[t_keep])
             TV_new[t_used] = deform_mod.pyramids_hull_warp(T.mesh.V[t_used], local, B_src, bases_src, B_dst, bases_dst,
-                                                           V1, F1, body_faces=head1)
+                                                           V1, F1, body_faces=head1, **(deform_options or {}))
         elif deform == "tps":
-            TV_new[t_used] = deform_mod.tps_warp(T.mesh.V[t_used], np.vstack([tcp, B_src]), np.vstack([cp_final, B_dst]))
+            TV_new[t_used] = deform_mod.tps_warp(T.mesh.V[t_used], np.vstack([tcp, B_src]), np.vstack([cp_final, B_dst]),
+                                                 **(deform_options or {}))
         elif deform == "nricp":
             local = np.searchsorted(t_used, T.mesh.F[t_keep])
             TV_new[t_used] = deform_mod.nricp_warp(
                 T.mesh.V[t_used], local, np.vstack([tcp, B_src]), np.vstack([cp_final, B_dst]),
-                np.searchsorted(t_used, T.cp_vertex), V1, F1[head1])
+                np.searchsorted(t_used, T.cp_vertex), V1, F1[head1], **(deform_options or {}))
         else:
             raise ValueError(f"unknown deform {deform!r} (one of {deform_mod.DEFORMERS})")
 
