@@ -1,15 +1,19 @@
-"""Shared fixtures: a small, fully valid case written to a temporary folder."""
+"""Shared fixtures: a small, fully valid case written to a temporary folder; the demo's result, run once."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import trimesh
 
 from facelift.geometry.cameras import look_at
+
+ROOT = Path(__file__).resolve().parents[1]
+DEMO = ROOT / "examples" / "demo" / "case.json"
 
 
 def _camera_json(c):
@@ -61,3 +65,58 @@ def write_mini_case(folder: Path, *, units: str = "m", mutate=None) -> Path:
 @pytest.fixture
 def mini_case(tmp_path):
     return write_mini_case(tmp_path / "case")
+
+
+@pytest.fixture(scope="session")
+def demo_result():
+    """The pipeline's result on the demo case (default options), computed once per session.
+
+    Read only: its arrays are made read-only here; copy the report before changing it.
+    """
+    from facelift.io.case import load_case
+    from facelift.surgery.pipeline import run
+
+    res = run(load_case(DEMO))
+    for a in (res.face_kind, res.cp_xyz):
+        a.flags.writeable = False
+    return res
+
+
+@pytest.fixture(scope="session")
+def demo_output(demo_result, tmp_path_factory):
+    """One saved output folder of the demo: ``facelift run DEMO -o out --format obj -q`` from its parent folder.
+
+    The command line runs for real (parsing, loading, saving with the report,
+    viewer and figures, a relative ``-o``) except the surgery itself, which is
+    :func:`demo_result`'s (the same function on the same case with the same
+    options; ``calls`` records what the command passed).  Read only: tests
+    that write into it copy it first (``shutil.copytree``).
+
+    Returns ``SimpleNamespace(dir, parent, rc, stdout, calls)``.
+    """
+    import contextlib
+    import io
+    import os
+
+    from facelift import api
+    from facelift.cli import main
+
+    calls = []
+
+    def surgery_done_once(case, **options):
+        calls.append((case, options))
+        return demo_result
+
+    parent = tmp_path_factory.mktemp("demo_run")
+    mp = pytest.MonkeyPatch()
+    mp.setattr(api, "run", surgery_done_once)
+    cwd = os.getcwd()
+    os.chdir(parent)
+    out = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(out):
+            rc = main(["run", str(DEMO), "-o", "out", "--format", "obj"])
+    finally:
+        os.chdir(cwd)
+        mp.undo()
+    return SimpleNamespace(dir=parent / "out", parent=parent, rc=rc, stdout=out.getvalue(), calls=calls)

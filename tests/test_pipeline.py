@@ -1,7 +1,6 @@
 """End-to-end: the pipeline on the bundled demo case (a synthetic capture with ground truth)."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,13 +9,7 @@ from facelift.cli import main
 from facelift.io.case import load_case
 from facelift.surgery.pipeline import run
 
-ROOT = Path(__file__).resolve().parents[1]
-DEMO = ROOT / "examples" / "demo" / "case.json"
-
-
-@pytest.fixture(scope="module")
-def demo_result():
-    return run(load_case(DEMO))
+from conftest import DEMO
 
 
 def test_demo_result_is_valid(demo_result):
@@ -60,34 +53,56 @@ def test_face_error_halved(demo_result):
     assert e["result"]["mean_mm"] <= 0.5 * e["input"]["mean_mm"], e
 
 
-def test_cli_run_writes_outputs_atomically(tmp_path, capsys):
-    out = tmp_path / "out"
-    rc = main(["run", str(DEMO), "-o", str(out), "--no-report", "-q", "--format", "obj"])
-    assert rc == 0
-    for f in ("result.ply", "result.obj", "landmarks.json", "report.json", "face_kind.npy", "input_body.ply"):
+def test_cli_run_writes_every_output(demo_output, demo_result):
+    """``facelift run DEMO -o out --format obj``: the files, in the case's units, and nothing beside them."""
+    assert demo_output.rc == 0
+    (case, options), = demo_output.calls
+    assert case.path == DEMO.resolve()
+    assert {k: options[k] for k in ("deform", "hole_weight", "refine_holes")} == {
+        "deform": "pyramids_hull", "hole_weight": "equilateral", "refine_holes": False}
+    out = demo_output.dir
+    for f in ("result.ply", "result.obj", "landmarks.json", "report.json", "face_kind.npy", "input_body.ply",
+              "report.html", "viewer.html"):
         assert (out / f).is_file(), f
+    assert demo_result.summary_line() in demo_output.stdout
     lm = json.loads((out / "landmarks.json").read_text())
     assert lm["facelift_landmarks"] == 1 and len(lm["landmarks"]) == 40
     rep = json.loads((out / "report.json").read_text())
     assert rep["checks"]["valid"] is True
     assert set(rep["timings_s"]) >= {"triangulate", "refine", "snap", "transform", "cut", "bridge", "adapt", "fill", "total"}
-    # no stray temporary folders beside the output
-    assert [p.name for p in tmp_path.iterdir()] == ["out"]
+    # what was written is the result (the demo is in metres)
+    from facelift.io.meshes import read_mesh
 
-    # a failing second run leaves the first result untouched and no partial folder
+    m = read_mesh(out / "result.ply")
+    np.testing.assert_allclose(m.V, demo_result.mesh.V, rtol=0, atol=1e-6)  # float32 in the PLY
+    assert np.array_equal(m.F, demo_result.mesh.F)
+    assert np.array_equal(np.load(out / "face_kind.npy"), demo_result.face_kind)
+    for name, entry in lm["landmarks"].items():
+        assert entry["vertex"] == demo_result.landmarks[name]
+    # no stray temporary folders beside the output
+    assert [p.name for p in demo_output.parent.iterdir()] == ["out"]
+
+
+def test_failed_run_leaves_the_previous_result_untouched(demo_output, demo_result, tmp_path, capsys, monkeypatch):
+    """A run that fails while writing (disk full) leaves the earlier result as it was and no partial folder."""
+    import shutil
+
+    from facelift import api
     from facelift.io import meshes
+
+    out = tmp_path / "out"
+    shutil.copytree(demo_output.dir, out)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
 
     def boom(*a, **k):
         raise OSError(28, "No space left on device (simulated)")
 
-    mp = pytest.MonkeyPatch()
-    mp.setattr(meshes, "atomic_write_bytes", boom)
-    before = (out / "result.ply").read_bytes()
+    monkeypatch.setattr(api, "run", lambda case, **kw: demo_result)  # the surgery is not what is tested
+    monkeypatch.setattr(meshes, "atomic_write_bytes", boom)
     rc = main(["run", str(DEMO), "-o", str(out), "--no-report", "-q"])
-    mp.undo()
     assert rc == 1
     assert "No space left on device" in capsys.readouterr().err
-    assert (out / "result.ply").read_bytes() == before
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert [p.name for p in tmp_path.iterdir()] == ["out"]
 
 
@@ -112,15 +127,14 @@ def test_result_in_case_units(tmp_path):
     assert 1000 < np.ptp(r.vertices, axis=0).max() < 2500  # a person in mm
 
 
-def test_cli_report_with_relative_output(tmp_path, monkeypatch):
-    """report.html inlines every figure, also when -o is a relative path."""
-    monkeypatch.chdir(tmp_path)
-    assert main(["run", str(DEMO), "-o", "out", "-q"]) == 0
-    html = (tmp_path / "out" / "report.html").read_text()
-    figs = sorted(p.name for p in (tmp_path / "out").glob("fig_*.png"))
+def test_cli_report_with_relative_output(demo_output):
+    """report.html inlines every figure, also when -o is a relative path (the shared output used ``-o out``)."""
+    out = demo_output.dir
+    html = (out / "report.html").read_text()
+    figs = sorted(p.name for p in out.glob("fig_*.png"))
     assert len(figs) >= 3
     assert html.count("data:image/png;base64,") >= len(figs)
-    assert (tmp_path / "out" / "viewer.html").is_file()
+    assert (out / "viewer.html").is_file()
     assert "http://" not in html and "https://" not in html
 
 

@@ -1,0 +1,71 @@
+"""facelift.evaluation.evaluate.evaluate_run: known answers on the demo's ground truth."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from facelift.errors import InputError
+from facelift.evaluation.evaluate import evaluate_run
+from facelift.io.meshes import read_mesh, write_mesh
+
+from conftest import DEMO
+
+GT = DEMO.parent / "ground_truth"
+
+
+def _run_folder(path, *, result, units="m"):
+    """A minimal output folder of ``facelift run``: report.json naming the demo case, and ``result``."""
+    path.mkdir()
+    (path / "report.json").write_text(json.dumps({"case": str(DEMO), "units": units}))
+    result(path / "result.ply")
+    return path
+
+
+def test_the_truth_itself_has_no_error(tmp_path):
+    """Result = the true mesh, written in millimetres: every distance is the PLY's float32 rounding."""
+    gt = read_mesh(GT / "mesh.ply", drop_unreferenced=False)
+    assert json.loads(DEMO.read_text())["units"] == "m"
+    out = _run_folder(tmp_path / "run", units="mm",
+                      result=lambda p: write_mesh(p, gt.with_(V=gt.V * 1000.0)))
+    ev = evaluate_run(out, GT, write=False)
+    assert ev["result"]["max_mm"] < 1e-3  # float32 millimetres at 2 m: 1e-4 mm
+    assert ev["input"]["mean_mm"] > 2.0  # the visual hull is millimetres off
+    assert ev["ratio_mean"] < 1e-3
+    assert ev["visible_only"] and ev["samples"] > 5000 and ev["region_faces"] > 1000
+    assert sorted(p.name for p in out.iterdir()) == ["report.json", "result.ply"]  # write=False writes nothing
+
+
+def test_the_input_body_has_the_input_error(tmp_path):
+    """Result = the input body: the same points measured against the same surface, so equal statistics."""
+    out = _run_folder(tmp_path / "run", result=lambda p: shutil.copyfile(DEMO.parent / "body.ply", p))
+    ev = evaluate_run(out, GT, write=False)
+    assert ev["result"] == ev["input"]
+    assert ev["ratio_mean"] == pytest.approx(1.0, abs=1e-12)
+
+
+def test_agrees_with_the_pipeline_result_in_memory(demo_output, demo_result):
+    """On the demo's saved output, the numbers of face_errors on the in-memory result (float32 rounding apart)."""
+    from facelift.evaluation.evaluate import face_errors
+
+    ev = evaluate_run(demo_output.dir, GT, write=False)
+    case = demo_result.case
+    gt = read_mesh(GT / "mesh.ply", drop_unreferenced=False)
+    ref = face_errors(case.template, gt.with_(V=gt.V * case.scale), demo_result.mesh, case.body,
+                      cameras=list(case.cameras.values()))
+    for k in ("mean_mm", "median_mm", "p95_mm", "max_mm"):
+        assert ev["result"][k] == pytest.approx(ref["result"][k], abs=1e-3)
+        assert ev["input"][k] == ref["input"][k]
+    assert ev["result"]["mean_mm"] <= 0.5 * ev["input"]["mean_mm"]
+
+
+def test_missing_files_are_named(tmp_path):
+    with pytest.raises(InputError, match="no report.json"):
+        evaluate_run(tmp_path, GT)
+    out = _run_folder(tmp_path / "run", result=lambda p: shutil.copyfile(DEMO.parent / "body.ply", p))
+    with pytest.raises(InputError, match="no mesh.ply"):
+        evaluate_run(out, tmp_path)
+    assert np.all([p.name != "eval.json" for p in out.iterdir()])
