@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
@@ -137,6 +138,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"))
     a = ap.parse_args(argv)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     rows = []
     for name, f, bname, bf, budget in cases():
         t, tb = median_time(f, a.repeats), median_time(bf, a.repeats)
@@ -144,7 +146,8 @@ def main(argv=None) -> int:
                      "ratio": t / max(tb, 1e-12), "budget_s": budget})
         print(f"{name:<44} {1e3 * t:9.2f} ms   {bname:<34} {1e3 * tb:9.2f} ms   x{t / max(tb, 1e-12):6.2f}",
               flush=True)
-    lines = [f"Median of {a.repeats} runs after a warm-up; baseline measured in the same run on the same input.", "",
+    lines = [f"Median of {a.repeats} runs after a warm-up; baseline measured in the same run on the same input "
+             f"({os.cpu_count()} cores, load average {load:.1f} at the start).", "",
              "| kernel | median (ms) | baseline | baseline median (ms) | ratio | former test budget (s) |",
              "|---|---:|---|---:|---:|---:|"]
     for r in rows:
@@ -154,7 +157,7 @@ def main(argv=None) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "kernels.md").write_text("# Kernel speed\n\n" + "\n".join(lines) + "\n")
-    (out / "kernels.json").write_text(json.dumps({"repeats": a.repeats, "rows": rows}, indent=1))
+    (out / "kernels.json").write_text(json.dumps({"repeats": a.repeats, "cores": os.cpu_count(), "load_average": load, "rows": rows}, indent=1))
     print("\n".join(lines))
     over = [r["kernel"] for r in rows if r["budget_s"] is not None and r["median_s"] > r["budget_s"]]
     if over:
