@@ -121,11 +121,28 @@ def imports_of(mod: str, source: str, modules) -> list[Import]:
                     aliases[a.asname or a.name] = sub
                 else:
                     found.append(Import(mod, base, a.name, node.lineno))
-    for node in ast.walk(tree):  # ``deform_mod._helper`` on an imported facelift module
-        if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in aliases
-                and _private(node.attr)):
-            found.append(Import(mod, aliases[node.value.id], node.attr, node.lineno))
+    if any(i.name is None and "." in i.target for i in found):
+        aliases.setdefault("facelift", "facelift")  # ``import facelift.x.y`` binds ``facelift``
+    for node in ast.walk(tree):  # ``deform_mod._helper`` or ``facelift.x.y._helper`` on an imported module
+        if isinstance(node, ast.Attribute) and _private(node.attr):
+            base = _dotted(node.value)
+            if base is not None and base.split(".")[0] in aliases:
+                root, _, rest = base.partition(".")
+                target = aliases[root] + ("." + rest if rest else "")
+                if target in modules:
+                    found.append(Import(mod, target, node.attr, node.lineno))
     return found
+
+
+def _dotted(node) -> str | None:
+    """``a.b.c`` for a chain of attributes on a name, else None."""
+    parts = []
+    while isinstance(node, ast.Attribute):
+        parts.append(node.attr)
+        node = node.value
+    if not isinstance(node, ast.Name):
+        return None
+    return ".".join([node.id, *reversed(parts)])
 
 
 def violations(sources: dict[str, str]) -> list[Violation]:
@@ -236,6 +253,9 @@ def _fake(mod: str, source: str) -> dict[str, str]:
      "facelift.surgery.holes:_boundary_loops", "private name"),
     ("facelift.surgery.bridge", "from . import holes as h\n\ndef f(F):\n    return h._boundary_loops(F)\n",
      "facelift.surgery.holes:_boundary_loops", "private name"),
+    ("facelift.surgery.bridge", "import facelift.surgery.holes\n\ndef f(F):\n"
+                                "    return facelift.surgery.holes._boundary_loops(F)\n",
+     "facelift.surgery.holes:_boundary_loops", "private name"),
     ("facelift.viz.report", "from facelift.geometry._kernels import fast\n", "facelift.geometry._kernels:fast",
      "private module"),
 ])
@@ -253,6 +273,8 @@ def test_checker_catches_a_violating_source(mod, source, imported, rule):
     ("facelift.geometry.mesh", "import numpy._core as c\nfrom numpy.linalg import _umath_linalg\n"),
     ("facelift.geometry._kernels", "from facelift.geometry._kernels import _fast\n"),
     ("facelift.geometry.checks", "from facelift.geometry._kernels import fast\n"),
+    ("facelift.surgery.holes", "import numpy as np\nfrom facelift.surgery import cut\n\ndef f(x, new):\n"
+                               "    new._patches = np._core\n    return cut.body_cut, x._private\n"),
 ])
 def test_checker_accepts_allowed_imports(mod, source):
     src = _fake(mod, source)
