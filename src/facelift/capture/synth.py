@@ -39,6 +39,7 @@ from facelift.capture import subjects
 from facelift.geometry.cameras import Camera, look_at
 from facelift.errors import InputError
 from facelift.geometry.mesh import Mesh
+from facelift.geometry.units import UNITS
 
 __all__ = [
     "DEFAULT_VIEWS",
@@ -51,7 +52,6 @@ __all__ = [
     "synthesize_many",
 ]
 
-UNITS = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001}
 #: Azimuths (degrees) of the face photographs, positive towards the subject's left.
 #: Two views at +-30 degrees see each lateral CP (tragus, temple, jaw angle) once
 #: only, and the far nose wing or mouth corner is often hidden, so the default

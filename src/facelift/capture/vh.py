@@ -24,11 +24,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
+import igl
 import numpy as np
+import trimesh
+import trimesh.smoothing
+from skimage.measure import marching_cubes
 
-from facelift.geometry.cameras import Camera, look_at
 from facelift.errors import MeshError
+from facelift.geometry.cameras import Camera, look_at
 from facelift.geometry.mesh import Mesh
+from facelift.geometry.topology import connected_components, edge_groups, fans_per_vertex, is_consistently_oriented
 
 __all__ = ["VoxelGrid", "studio_ring", "signed_silhouette_distance", "carve", "visual_hull", "surface_distance"]
 
@@ -135,8 +141,6 @@ def signed_silhouette_distance(sil: np.ndarray) -> np.ndarray:
     Positive inside, negative outside; the boundary is taken half-way between
     a silhouette pixel and its nearest background pixel.
     """
-    import cv2
-
     s = np.ascontiguousarray(sil, dtype=np.uint8)
     din = cv2.distanceTransform(s, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
     dout = cv2.distanceTransform(1 - s, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
@@ -145,8 +149,6 @@ def signed_silhouette_distance(sil: np.ndarray) -> np.ndarray:
 
 def _sample_bilinear(img: np.ndarray, u: np.ndarray, v: np.ndarray, outside: float) -> np.ndarray:
     """Bilinear lookup at pixel coordinates (centres at integers); ``outside`` beyond the image."""
-    import cv2
-
     h, w = img.shape
     n = len(u)
     # cv2.remap handles at most 32767 columns; fold the points into a 2-D map
@@ -239,21 +241,10 @@ def _cropped_distance(sil: np.ndarray, margin: int) -> tuple[np.ndarray, tuple[i
     return signed_silhouette_distance(sil[y0:y1, x0:x1]), (int(x0), int(y0))
 
 
-def _edge_keys(F: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Directed half-edge keys ``a * n + b`` and undirected keys ``min * n + max`` (1-D, fast to sort)."""
-    a = F.ravel()
-    b = F[:, [1, 2, 0]].ravel()
-    return a * n + b, np.minimum(a, b) * n + np.maximum(a, b)
-
-
 def _largest_component(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Keep the faces of the largest vertex-connected component; drop unused vertices."""
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components as cc
-
     n = len(V)
-    A = sp.coo_matrix((np.ones(2 * len(F)), (F[:, [0, 1]].ravel(), F[:, [1, 2]].ravel())), shape=(n, n))
-    ncomp, lab = cc(A, directed=False)
+    ncomp, lab = connected_components(F, n)
     if ncomp > 1:
         flab = lab[F[:, 0]]
         F = F[flab == np.bincount(flab, minlength=ncomp).argmax()]
@@ -267,41 +258,18 @@ def _check_closed_manifold(F: np.ndarray, n: int, name: str) -> None:
     """Raise :class:`MeshError` unless ``F`` is a closed, oriented 2-manifold.
 
     Every undirected edge must have exactly two faces traversing it in
-    opposite directions, and the faces around every vertex must form one fan.
-    (A fast 1-D-key version of ``validate(..., ("manifold", "closed",
-    "oriented"))`` for meshes of 10^5 triangles.)
-
-    Notes
-    -----
-    Fans: the corner of face ``f`` at vertex ``v`` is linked to the corner at
-    ``v`` of the face across the edge leaving ``v`` in ``f``; a vertex is
-    manifold iff its corners form a single linked component.
+    opposite directions, and the faces around every vertex must form one fan
+    (``validate(..., ("manifold", "closed", "oriented"))`` from one sort of
+    the half-edges, for meshes of 10^5 triangles).
     """
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components as cc
-
-    directed, undirected = _edge_keys(F, n)
-    ud, cnt = np.unique(undirected, return_counts=True)
-    if np.any(cnt != 2):
-        k = ud[np.argmax(cnt != 2)]
-        raise MeshError(f"{name}: edge ({k // n}, {k % n}) has {cnt[cnt != 2][0]} faces (need 2: closed, manifold)")
-    if len(np.unique(directed)) != len(directed):
+    groups = edge_groups(F, n)
+    bad = groups.count != 2
+    if np.any(bad):
+        k = groups.keys[np.argmax(bad)]
+        raise MeshError(f"{name}: edge ({k // n}, {k % n}) has {groups.count[bad][0]} faces (need 2: closed, manifold)")
+    if not is_consistently_oriented(F):
         raise MeshError(f"{name}: faces are not consistently oriented")
-    m = len(F)
-    fv = F.ravel()                      # corner c = 3 f + k sits at vertex fv[c]
-    nxt = F[:, [1, 2, 0]].ravel()       # the half-edge leaving fv[c] in face f goes to nxt[c]
-    prv = F[:, [2, 0, 1]].ravel()       # the half-edge entering fv[c] comes from prv[c]
-    key_out = fv * n + nxt
-    key_opp = fv * n + prv              # the twin of the entering half-edge leaves fv[c] in the next face
-    order = np.argsort(key_out)
-    pos = np.clip(np.searchsorted(key_out[order], key_opp), 0, len(order) - 1)
-    match = order[pos]
-    ok = key_out[match] == key_opp      # always true on a closed, oriented mesh
-    corners = np.arange(3 * m)
-    A = sp.coo_matrix((np.ones(int(ok.sum())), (corners[ok], match[ok])), shape=(3 * m, 3 * m))
-    _, lab = cc(A, directed=False)
-    pairs = np.unique(fv.astype(np.int64) * (3 * m) + lab)
-    fans = np.bincount(pairs // (3 * m), minlength=n)
+    fans = fans_per_vertex(F, n, groups)
     if np.any(fans > 1):
         v = int(np.argmax(fans > 1))
         raise MeshError(f"{name}: non-manifold vertex {v} ({int((fans > 1).sum())} in all)")
@@ -361,8 +329,6 @@ def visual_hull(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, voxel: f
     ``x -= nu L(x)`` (``lambda = 0.5``, ``nu = 0.53``, ``L`` the umbrella
     Laplacian; ``trimesh.smoothing.filter_taubin``).
     """
-    from skimage.measure import marching_cubes
-
     V = np.asarray(V, dtype=np.float64)
     if silhouettes is None:
         from facelift.viz.render import Renderer
@@ -401,9 +367,6 @@ def visual_hull(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, voxel: f
     if _signed_volume(Vh, Fh) < 0:
         Fh = Fh[:, ::-1].copy()
     if smooth_iterations > 0:
-        import trimesh
-        import trimesh.smoothing
-
         tm = trimesh.Trimesh(Vh, Fh, process=False, validate=False)
         trimesh.smoothing.filter_taubin(tm, lamb=0.5, nu=0.53, iterations=int(smooth_iterations))
         Vh = np.asarray(tm.vertices, dtype=np.float64)
@@ -413,7 +376,5 @@ def visual_hull(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, voxel: f
 
 def surface_distance(P: np.ndarray, mesh: Mesh) -> np.ndarray:
     """``(p,) float``: unsigned distance of points ``P`` to the surface of ``mesh``."""
-    import igl
-
     d2, _, _ = igl.point_mesh_squared_distance(np.asarray(P, dtype=np.float64), mesh.V, mesh.F)
     return np.sqrt(d2)

@@ -4,7 +4,7 @@ Issue 5 section 3 and issue 4: on the same synthetic captures (default
 settings: 8 mm voxels, four photographs, 1 px click noise; seeds fixed), side
 by side in one run, the face error (mean and p95, mm; true face surface ->
 mesh, :func:`facelift.evaluation.evaluate.face_errors`), the validity of the result
-(:func:`facelift.geometry.checks.mesh_checks`: closed, manifold, oriented, no
+(:func:`facelift.geometry.quality.mesh_checks`: closed, manifold, oriented, no
 self-intersection) and the wall time of every method:
 
 ``input``            the visual-hull body alone (what the user has without us)
@@ -212,7 +212,7 @@ def run_method(case, method: Method, *, spec: CaseSpec | None = None, gt=None, e
     time of :func:`facelift.surgery.pipeline.run`), ``checks`` and, with ``gt``,
     ``face`` (result mean / p95 / max mm) and ``input`` (the body's).
     """
-    from facelift.geometry.checks import mesh_checks
+    from facelift.geometry.quality import mesh_checks
     from facelift.evaluation.evaluate import face_errors
     from facelift.surgery.pipeline import run
 

@@ -119,7 +119,8 @@ def face_errors(template, gt: Mesh, result: Mesh, body: Mesh, *, cameras=(), n_s
 def evaluate_run(outdir, ground_truth, *, write: bool = True) -> dict:
     """Evaluate the output folder of ``facelift run`` against a synthetic case's ``ground_truth/``."""
     from facelift.io.atomic import atomic_write_json
-    from facelift.io.case import UNITS, load_case
+    from facelift.geometry.units import UNITS
+    from facelift.io.case import load_case
     from facelift.io.meshes import read_mesh
 
     outdir, gtdir = Path(outdir), Path(ground_truth)

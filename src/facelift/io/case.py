@@ -18,10 +18,9 @@ import numpy as np
 from facelift.geometry.cameras import Camera
 from facelift.errors import CaseError, FaceliftError
 from facelift.geometry.mesh import Mesh, validate
+from facelift.geometry.units import UNITS
 
 __all__ = ["Case", "load_case", "case_schema", "UNITS", "check_case_json"]
-
-UNITS = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001}
 
 # A reconstructed person is between these heights (metres); used to catch a wrong "units".
 PLAUSIBLE_HEIGHT_M = (0.3, 3.0)

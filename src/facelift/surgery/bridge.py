@@ -17,30 +17,31 @@ annulus) into one hole per pair of consecutive CPs, which
 snapping put on the body shore part of the body, where no bridge can be
 built.
 
-Face-side codes shared by the sewing stages: ``BODY = 0``, ``MASK = 1``,
-``BRIDGE = 2``, ``FILL = 3``.
+Faces are told apart by :class:`facelift.surgery.kinds.FaceKind`.
 """
 
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
+from scipy.spatial import cKDTree
 
 from facelift.errors import SurgeryError
-from facelift.surgery.holes import _boundary_loops, _vertex_normals_at
-from facelift.geometry.mesh import face_normals
+from facelift.geometry.intersections import NewIntersections, undo_until_clean
+from facelift.geometry.mesh import face_normals, tangent_frame, vertex_normals
+from facelift.geometry.topology import boundary_loops, faces_with_vertices, find_halfedges, key_base
+from facelift.surgery.kinds import FaceKind
 
-__all__ = ["BODY", "MASK", "BRIDGE", "FILL", "shore_loops", "attach_cps", "bridge"]
+__all__ = ["shore_loops", "attach_cps", "bridge"]
 
 log = logging.getLogger(__name__)
 
-BODY, MASK, BRIDGE, FILL = 0, 1, 2, 3
-
 
 def _single_loop(F, what):
-    loops = _boundary_loops(F) if len(F) else []
+    loops = boundary_loops(F) if len(F) else []
     if len(loops) != 1:
         sizes = sorted((len(l) for l in loops), reverse=True)
         raise SurgeryError(f"the {what} has {len(loops)} boundary loops (sizes {sizes[:6]}), expected exactly one shore")
@@ -55,7 +56,7 @@ def shore_loops(F, vertex_side) -> tuple[np.ndarray, np.ndarray]:
     F : (m, 3) int
         Body and mask faces together.
     vertex_side : (n,) int8
-        0 body, 1 mask, -1 unused.  A face belongs to the side of the
+        ``FaceKind.BODY``, ``FaceKind.MASK``, or -1 unused.  A face belongs to the side of the
         majority of its vertices (so a CP of either side in a face of the
         other side does not move the face).
 
@@ -73,8 +74,9 @@ def shore_loops(F, vertex_side) -> tuple[np.ndarray, np.ndarray]:
     """
     F = np.asarray(F, dtype=np.int64)
     s = np.asarray(vertex_side)[F]
-    side = np.where((s == 1).sum(axis=1) >= 2, MASK, np.where((s == 0).sum(axis=1) >= 2, BODY, -1))
-    return _single_loop(F[side == BODY], "body"), _single_loop(F[side == MASK], "mask")
+    side = np.where((s == FaceKind.MASK).sum(axis=1) >= 2, FaceKind.MASK,
+                    np.where((s == FaceKind.BODY).sum(axis=1) >= 2, FaceKind.BODY, -1))
+    return _single_loop(F[side == FaceKind.BODY], "body"), _single_loop(F[side == FaceKind.MASK], "mask")
 
 
 # --------------------------------------------------------------------------
@@ -129,8 +131,6 @@ def _hole_angles(V, p, sector, S, E, normal):
         bridge reaches that far into the part on that side).
     overlap : (k,) bool
     """
-    from facelift.geometry.mesh import tangent_frame
-
     t1, t2 = tangent_frame(normal)
 
     def ang(X):
@@ -207,8 +207,6 @@ def _candidates(V, p, loop, face_normal, k, min_angle, sector=None, sector_norma
         narrow = np.clip((hole_angle - np.minimum(a1, a2)) / hole_angle, 0.0, 1.0)
         penalty = edge * narrow
     if other is not None and len(other):
-        from scipy.spatial import cKDTree
-
         kk = min(16, len(other))
         _, nn = (other_tree if other_tree is not None else cKDTree(V[other])).query(V[p], k=kk)
         near = np.atleast_1d(other[nn])
@@ -348,20 +346,13 @@ def _cps_on_faces(V, Fb, cps, tol):
 
 def _shore_faces_normals(V, F, loop):
     """Unit normal of the face holding each loop edge ``loop[t] -> loop[t+1]``."""
-    n = int(max(F.max(), loop.max())) + 1
+    n = key_base(F, loop)
     # a loop edge's face has a corner on the loop: the rest of the part is never sorted
-    mark = np.zeros(n, bool)
-    mark[loop] = True
-    F = F[mark[F].any(axis=1)]
-    m = len(F)
-    he = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    hk = he[:, 0] * np.int64(n) + he[:, 1]
-    o = np.argsort(hk)
-    q = loop * np.int64(n) + np.roll(loop, -1)
-    pos = np.minimum(np.searchsorted(hk[o], q), len(hk) - 1)
-    if not np.all(hk[o][pos] == q):
+    F = F[faces_with_vertices(F, loop, n)]
+    rows = find_halfedges(F, np.stack([loop, np.roll(loop, -1)], axis=1), n)
+    if np.any(rows < 0):
         raise SurgeryError("shore edge without its face (inconsistent loop)")
-    return face_normals(V, F[o[pos] % m])
+    return face_normals(V, F[rows % len(F)])
 
 
 # --------------------------------------------------------------------------
@@ -400,7 +391,7 @@ def attach_cps(V, F, face_side, cps, *, tol=0.2):
     F : (m, 3) int
         Body and mask faces.
     face_side : (m,) int8
-        0 body, 1 mask.
+        :class:`~facelift.surgery.kinds.FaceKind` of each face (``BODY`` or ``MASK``).
     cps : (e,) int
         External CP vertex indices.
     tol : float
@@ -424,7 +415,7 @@ def attach_cps(V, F, face_side, cps, *, tol=0.2):
     cps = np.asarray(cps, dtype=np.int64).ravel()
     n = len(V)
     vertex_map = np.arange(n, dtype=np.int64)
-    Fb = F[face_side == BODY]
+    Fb = F[face_side == FaceKind.BODY]
     body_loop = _single_loop(Fb, "body")
     Lb = len(body_loop)
     seg = np.linalg.norm(V[np.roll(body_loop, -1)] - V[body_loop], axis=1)
@@ -448,21 +439,19 @@ def attach_cps(V, F, face_side, cps, *, tol=0.2):
     side_new = face_side.copy()
     extra, extra_side = [], []
     if splits:
-        he = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
         m = len(F)
-        hk = he[:, 0] * np.int64(n) + he[:, 1]
-        o = np.argsort(hk)
-        for jj, lst in splits.items():
+        rows = find_halfedges(F, [(body_loop[jj], body_loop[(jj + 1) % Lb]) for jj in splits], n)
+        for (jj, lst), row in zip(splits.items(), rows.tolist()):
             a, b = int(body_loop[jj]), int(body_loop[(jj + 1) % Lb])
-            k = np.searchsorted(hk[o], a * n + b)
-            row = int(o[k])
+            if row < 0:
+                raise SurgeryError(f"body-shore edge ({a}, {b}) without its face (inconsistent shore)")
             f = row % m
             x = int(F[f][(row // m + 2) % 3])
             chain = [a] + [c for _, c in sorted(lst)] + [b]
             pieces = [(chain[i], chain[i + 1], x) for i in range(len(chain) - 1)]
             F_new[f] = pieces[0]
             extra.extend(pieces[1:])
-            extra_side.extend([BODY] * (len(pieces) - 1))
+            extra_side.extend([FaceKind.BODY] * (len(pieces) - 1))
     if (vertex_map != np.arange(n)).any() or splits:
         log.info("attach_cps: %d CP(s) merged with a body-shore vertex, %d on a split shore edge",
                  int((vertex_map != np.arange(n)).sum()), sum(len(v) for v in splits.values()))
@@ -493,10 +482,6 @@ def _split_bridge(V, c, b1, b0, sector, normal, max_angle, shore, shore_tree=Non
     Returns the two triangles, or None.  ``shore_tree``: a k-d tree of
     ``V[shore]``, if the caller has one.
     """
-    from scipy.spatial import cKDTree
-
-    from facelift.geometry.mesh import tangent_frame
-
     t1, t2 = tangent_frame(normal)
 
     def flat(x):
@@ -549,7 +534,7 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, split_angle
     F : (m, 3) int
         Body and mask faces, CCW seen from outside.
     face_side : (m,) int8
-        0 body, 1 mask.
+        :class:`~facelift.surgery.kinds.FaceKind` of each face (``BODY`` or ``MASK``).
     cps : (e,) int
         External CP vertex indices (mask vertices snapped onto the body surface).
     candidates : int
@@ -597,36 +582,141 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, split_angle
     distance) by a cyclic dynamic programme that keeps positions strictly
     increasing (mask shore forward, body shore backward, since the body shore
     runs the other way).  A bridge that still intersects the mesh (checked
-    with :func:`facelift.geometry.checks.self_intersections`) is excluded and the
+    with :func:`facelift.geometry.intersections.self_intersections`) is excluded and the
     assignment repeated.
     """
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     face_side = np.asarray(face_side)
     cps = np.asarray(cps, dtype=np.int64).ravel()
-    e = len(cps)
+    _check_bridge_input(V, F, face_side, cps)
+    Fb = F[face_side == FaceKind.BODY]
+    Fm = F[face_side == FaceKind.MASK]
+    sh = _Shores.of(V, Fb, Fm)
+    _refuse_cps_on_body(V, Fb, sh, cps)
+    where = _CpPlaces.of(Fb, Fm, sh, cps)
+    order_idx = _order_around_mask(V, cps, where, sh)
+    _check_orientation(V, cps, order_idx, sh)
+    min_angle = np.radians(min_angle_deg)
+    banned = {"m": set(), "b": set()}
+    trial: dict = {}
+    stats: dict = {}
+
+    def check(_attempt):
+        choice_m = _assign_shore(V, cps, order_idx, sh.mask, sh.body, where.in_mask, _sectors_for_mask(V, cps, order_idx, where, sh),
+                                 banned["m"], candidates=candidates, min_angle=min_angle, slight=0.0, mirror=False)
+        if choice_m is None:
+            raise SurgeryError("no non-crossing assignment of CPs to mask-shore edges (CPs out of order around the mask?)")
+        sectors = _sectors_for_body(V, cps, order_idx, where, sh, choice_m)
+        choice_b = _assign_shore(V, cps, order_idx, sh.body, sh.mask, where.in_body, sectors, banned["b"],
+                                 candidates=candidates, min_angle=min_angle, slight=np.radians(split_angle_deg), mirror=True)
+        if choice_b is None:
+            raise SurgeryError("no non-crossing assignment of CPs to body-shore edges (CPs out of order around the hole?)")
+        trial["FB"], trial["owner"], trial["split"] = _bridge_triangles(V, cps, choice_m, choice_b, sectors, sh,
+                                                                         split_angle_deg)
+        FB = trial["FB"]
+        if not check_intersections or len(FB) == 0:
+            return ()
+        allF = np.concatenate([F, FB])
+        sub = np.zeros(len(allF), bool)
+        sub[len(F):] = True
+        pairs = NewIntersections().pairs(V, allF, faces=sub)  # every pair has a bridge: all are new
+        # a pair of two bridges: blame both
+        return np.unique(pairs[pairs >= len(F)] - len(F)) if len(pairs) else ()
+
+    def undo(bad, attempt):
+        owner = trial["owner"]
+        for b in bad.tolist():
+            side, _, p2 = owner[b]
+            banned[side].add(p2)
+        stats["cps"] = sorted({int(cps[owner[b][1]]) for b in bad.tolist()})
+        log.info("bridge: %d bridge(s) intersect the mesh; choosing other edges (attempt %d)", len(bad), attempt + 1)
+        return True
+
+    if not undo_until_clean(check, undo, max_rounds=6):
+        raise SurgeryError(
+            f"bridges of CP vertices {stats.get('cps')} still intersect the mesh after 6 attempts "
+            "(do the shores overlap there?)"
+        )
+    cp_status = _cp_status(V, cps, trial["FB"], trial["owner"], trial["split"], where, order_idx, sh)
+    angle = cp_status["bridge_min_angle_deg"]
+    if np.nanmin(angle, initial=np.inf) < min_angle_deg:
+        log.warning("bridge: a bridge triangle has a %.2f deg angle (CP too close to a shore edge)", np.nanmin(angle))
+    return trial["FB"], cp_status
+
+
+# --------------------------------------------------------------------------
+# the steps of bridge()
+
+
+def _check_bridge_input(V, F, face_side, cps):
+    """Raise unless ``face_side`` matches ``F`` and the CP indices are distinct vertices of ``V``."""
     if len(face_side) != len(F):
         raise ValueError(f"face_side has {len(face_side)} entries for {len(F)} faces")
-    if len(np.unique(cps)) != e:
+    if len(np.unique(cps)) != len(cps):
         raise SurgeryError("external CP indices repeat")
-    if e and (cps.min() < 0 or cps.max() >= len(V)):
+    if len(cps) and (cps.min() < 0 or cps.max() >= len(V)):
         raise SurgeryError(f"external CP index out of range 0..{len(V) - 1}")
-    Fb = F[face_side == BODY]
-    Fm = F[face_side == MASK]
-    body_loop = _single_loop(Fb, "body")
-    mask_loop = _single_loop(Fm, "mask")
-    Lb, Lm = len(body_loop), len(mask_loop)
-    n = len(V)
+
+
+@dataclass(frozen=True)
+class _Shore:
+    """One shore: its loop, the position of each vertex on it (-1 off it), the normal of the face on each loop edge, a k-d tree of its vertices."""
+
+    loop: np.ndarray
+    pos: np.ndarray
+    face_normals: np.ndarray
+    tree: cKDTree
+
+    @classmethod
+    def of(cls, V, F_side, what):
+        loop = _single_loop(F_side, what)
+        pos = -np.ones(len(V), np.int64)
+        pos[loop] = np.arange(len(loop))
+        return cls(loop, pos, _shore_faces_normals(V, F_side, loop), cKDTree(V[loop]))
+
+    def sector_at_vertex(self, k):
+        """The part around the shore vertex at position ``k``: (next vertex, previous vertex), see :func:`_hole_angles`."""
+        return (self.loop[(k + 1) % len(self.loop)], self.loop[k - 1])
+
+    def sector_of_edge(self, t):
+        """The part a bridge to loop edge ``t`` puts at its apex: (loop[t+1], loop[t])."""
+        return (self.loop[(t + 1) % len(self.loop)], self.loop[t])
+
+
+@dataclass(frozen=True)
+class _Shores:
+    """The body shore, the mask shore, and the unit normals of the body at its shore vertices (loop order)."""
+
+    body: _Shore
+    mask: _Shore
+    body_vertex_normals: np.ndarray
+
+    @classmethod
+    def of(cls, V, Fb, Fm):
+        body = _Shore.of(V, Fb, "body")
+        mask = _Shore.of(V, Fm, "mask")
+        return cls(body, mask, vertex_normals(V, Fb, at=body.loop)[body.loop])
+
+    def local_normal(self, V, c):
+        """The body's normal at CP ``c`` (CPs lie on the body surface): mean of the three nearest body-shore vertex normals."""
+        _, kk = self.body.tree.query(V[c], k=min(3, len(self.body.loop)))
+        nn = self.body_vertex_normals[np.atleast_1d(kk)].sum(axis=0)
+        return nn / max(np.linalg.norm(nn), 1e-300)
+
+
+def _refuse_cps_on_body(V, Fb, sh, cps):
+    """Raise if a CP not used by the body lies on a surviving body face or on the body shore."""
+    body_loop = sh.body.loop
     mean_body_edge = float(np.linalg.norm(V[body_loop] - V[np.roll(body_loop, -1)], axis=1).mean())
-    on_face = _cps_on_faces(V, Fb, cps[~np.isin(cps, Fb)], 0.05 * mean_body_edge)
+    free = cps[~np.isin(cps, Fb)]
+    on_face = _cps_on_faces(V, Fb, free, 0.05 * mean_body_edge)
     if on_face:
-        i, f = on_face[0]
-        c = int(cps[~np.isin(cps, Fb)][i])
+        i, _ = on_face[0]
         raise SurgeryError(
-            f"external CP vertex {c} lies on a surviving body face ({len(on_face)} CP(s) in all): "
+            f"external CP vertex {int(free[i])} lies on a surviving body face ({len(on_face)} CP(s) in all): "
             "the cut must remove the body faces under the CPs (the shores overlap)"
         )
-    free = cps[~np.isin(cps, Fb)]
     if len(free):
         dist, _, _ = _shore_contacts(V, body_loop, V[free])
         close = dist < 0.02 * mean_body_edge
@@ -635,178 +725,174 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, split_angle
                 f"external CP vertex {int(free[np.argmax(close)])} lies on the body shore ({int(close.sum())} CP(s) in all): "
                 "a bridge there would be degenerate; call facelift.surgery.bridge.attach_cps first"
             )
-    in_body = np.isin(cps, Fb)
-    in_mask = np.isin(cps, Fm)
-    pos_b = -np.ones(n, np.int64)
-    pos_b[body_loop] = np.arange(Lb)
-    pos_m = -np.ones(n, np.int64)
-    pos_m[mask_loop] = np.arange(Lm)
-    on_b = pos_b[cps] >= 0
-    on_m = pos_m[cps] >= 0
-    interior = (in_mask & ~on_m) | (in_body & ~on_b)
-    for c in cps[interior]:
-        log.warning("bridge: CP vertex %d is inside a part, not on its shore; it cannot be bridged", int(c))
-    use = ~interior
-    # order around the mask shore
+
+
+@dataclass(frozen=True)
+class _CpPlaces:
+    """Where each CP is: used by a body / mask face (``in_*``), on the body / mask shore (``on_*``), bridgeable (``use``)."""
+
+    in_body: np.ndarray
+    in_mask: np.ndarray
+    on_body: np.ndarray
+    on_mask: np.ndarray
+    use: np.ndarray
+
+    @classmethod
+    def of(cls, Fb, Fm, sh, cps):
+        in_body = np.isin(cps, Fb)
+        in_mask = np.isin(cps, Fm)
+        on_b = sh.body.pos[cps] >= 0
+        on_m = sh.mask.pos[cps] >= 0
+        interior = (in_mask & ~on_m) | (in_body & ~on_b)
+        for c in cps[interior]:
+            log.warning("bridge: CP vertex %d is inside a part, not on its shore; it cannot be bridged", int(c))
+        return cls(in_body, in_mask, on_b, on_m, ~interior)
+
+
+def _order_around_mask(V, cps, where, sh):
+    """Indices of the bridgeable CPs in order of the arc parameter of their closest point on the mask shore."""
+    mask_loop = sh.mask.loop
     t = _loop_param(V[cps], mask_loop, V)
     seg = np.linalg.norm(V[np.roll(mask_loop, -1)] - V[mask_loop], axis=1)
     t_vertex = np.concatenate([[0.0], np.cumsum(seg)[:-1]]) / seg.sum()
-    t[on_m] = t_vertex[pos_m[cps[on_m]]]
+    t[where.on_mask] = t_vertex[sh.mask.pos[cps[where.on_mask]]]
+    use = where.use
     order_idx = np.flatnonzero(use)[np.argsort(t[use], kind="stable")]
     if len(order_idx) < 2:
         raise SurgeryError(f"only {len(order_idx)} external CP(s) can be bridged; at least 2 are needed to split the gap into holes")
-    nfb = _shore_faces_normals(V, Fb, body_loop)
-    # the tangent plane at a CP is the body's (the CPs lie on the body surface):
-    # mean normal of the three nearest body-shore vertices
-    from scipy.spatial import cKDTree
+    return order_idx
 
-    vnb = _vertex_normals_at(V, Fb, body_loop)[body_loop]
-    shore_tree = cKDTree(V[body_loop])
-    mask_tree = cKDTree(V[mask_loop])
 
-    def local_normal(c):
-        _, kk = shore_tree.query(V[c], k=min(3, Lb))
-        nn = vnb[np.atleast_1d(kk)].sum(axis=0)
-        return nn / max(np.linalg.norm(nn), 1e-300)
-
-    nfm = _shore_faces_normals(V, Fm, mask_loop)
-    min_angle = np.radians(min_angle_deg)
-    # orientation sanity check: going around the mask shore, the nearest body-shore
-    # edges must run backwards along the body loop
-    if len(order_idx) >= 4:
-        A, B = V[body_loop], V[np.roll(body_loop, -1)]
-        nearest = np.argmin(_point_segment(V[cps[order_idx]], A, B)[0], axis=1)
-        steps = np.diff(np.r_[nearest, nearest[:1]]) % Lb
-        n_forward = int(np.sum((steps > 0) & (steps < Lb // 2)))
-        n_backward = int(np.sum(steps > Lb // 2))
-        if n_forward > n_backward + 1:
-            raise SurgeryError(
-                "the body shore runs the same way as the mask shore around the gap: "
-                "the body and mask faces are not oriented alike (both must be CCW seen from outside)"
-            )
-    banned_b: set[int] = set()
-    banned_m: set[int] = set()
-    stats = {}
-    for attempt in range(6):
-        choice_m, choice_b = {}, {}
-        # mask side
-        items = []
-        for i in order_idx:
-            c = cps[i]
-            if in_mask[i]:
-                items.append((np.array([2 * pos_m[c]]), np.array([0.0])))
-            else:
-                sec, sn = None, None
-                if in_body[i]:
-                    k = pos_b[c]
-                    sec = (body_loop[(k + 1) % Lb], body_loop[k - 1])
-                    sn = local_normal(c)
-                pos, cost, ok = _candidates(V, c, mask_loop, nfm, candidates, min_angle, sec, sn, other=body_loop,
-                                            other_tree=shore_tree)
-                cost = cost + np.array([1e6 if int(p) in banned_m else 0.0 for p in pos])
-                items.append((pos, cost))
-        ch = _cyclic_assign(items, 2 * Lm)
-        if ch is None:
-            raise SurgeryError("no non-crossing assignment of CPs to mask-shore edges (CPs out of order around the mask?)")
-        for i, (pos, _), k in zip(order_idx, items, ch):
-            if not in_mask[i]:
-                choice_m[i] = int(pos[k])
-        # body side: body positions run backwards, so use the mirrored position (-pos) mod 2Lb
-        items = []
-        sectors = {}
-        for i in order_idx:
-            c = cps[i]
-            if in_body[i]:
-                items.append((np.array([(-2 * pos_b[c]) % (2 * Lb)]), np.array([0.0])))
-            else:
-                if in_mask[i]:
-                    k = pos_m[c]
-                    sec = (mask_loop[(k + 1) % Lm], mask_loop[k - 1])
-                    sn = local_normal(c)
-                else:  # the mask bridge chosen above
-                    tt = (choice_m[i] - 1) // 2
-                    sec = (mask_loop[(tt + 1) % Lm], mask_loop[tt])
-                    sn = local_normal(c)
-                sectors[i] = (sec, sn)
-                pos, cost, ok = _candidates(V, c, body_loop, nfb, candidates, min_angle, sec, sn, other=mask_loop,
-                                            other_tree=mask_tree,
-                                            slight=np.radians(split_angle_deg))
-                cost = cost + np.array([1e6 if int(p) in banned_b else 0.0 for p in pos])
-                items.append(((-pos) % (2 * Lb), cost))
-        ch = _cyclic_assign(items, 2 * Lb)
-        if ch is None:
-            raise SurgeryError("no non-crossing assignment of CPs to body-shore edges (CPs out of order around the hole?)")
-        for i, (pos, _), k in zip(order_idx, items, ch):
-            if not in_body[i]:
-                choice_b[i] = int((-pos[k]) % (2 * Lb))
-        tris, owner = [], []
-        for i, p2 in choice_m.items():
-            tt = (p2 - 1) // 2
-            tris.append((mask_loop[(tt + 1) % Lm], mask_loop[tt], cps[i]))
-            owner.append(("m", i, p2))
-        split = np.zeros(e, bool)
-        for i, p2 in choice_b.items():
-            tt = (p2 - 1) // 2
-            b1, b0, c = body_loop[(tt + 1) % Lb], body_loop[tt], cps[i]
-            sp = (_split_bridge(V, c, b1, b0, *sectors[i], np.radians(split_angle_deg), mask_loop, mask_tree)
-                  if split_angle_deg > 0 else None)
-            if sp is None:
-                tris.append((b1, b0, c))
-                owner.append(("b", i, p2))
-            else:
-                split[i] = True
-                for tri in sp:
-                    tris.append(tri)
-                    owner.append(("b", i, p2))
-        FB = np.array(tris, dtype=np.int64).reshape(-1, 3)
-        if not check_intersections or len(FB) == 0:
-            break
-        from facelift.geometry.checks import self_intersections
-
-        allF = np.concatenate([F, FB])
-        sub = np.zeros(len(allF), bool)
-        sub[len(F):] = True
-        pairs = self_intersections(V, allF, faces=sub)
-        bad = np.unique(pairs[pairs >= len(F)] - len(F)) if len(pairs) else np.zeros(0, np.int64)
-        # a pair of two bridges: blame both
-        if len(bad) == 0:
-            break
-        for b in bad.tolist():
-            side, i, p2 = owner[b]
-            (banned_m if side == "m" else banned_b).add(p2)
-        stats["cps"] = sorted({int(cps[owner[b][1]]) for b in bad.tolist()})
-        log.info("bridge: %d bridge(s) intersect the mesh; choosing other edges (attempt %d)", len(bad), attempt + 1)
-        stats["intersecting"] = int(len(bad))
-    else:
+def _check_orientation(V, cps, order_idx, sh):
+    """Going around the mask shore, the nearest body-shore edges must run backwards along the body loop."""
+    if len(order_idx) < 4:
+        return
+    body_loop = sh.body.loop
+    Lb = len(body_loop)
+    A, B = V[body_loop], V[np.roll(body_loop, -1)]
+    nearest = np.argmin(_point_segment(V[cps[order_idx]], A, B)[0], axis=1)
+    steps = np.diff(np.r_[nearest, nearest[:1]]) % Lb
+    n_forward = int(np.sum((steps > 0) & (steps < Lb // 2)))
+    n_backward = int(np.sum(steps > Lb // 2))
+    if n_forward > n_backward + 1:
         raise SurgeryError(
-            f"bridges of CP vertices {stats.get('cps')} still intersect the mesh after 6 attempts "
-            "(do the shores overlap there?)"
+            "the body shore runs the same way as the mask shore around the gap: "
+            "the body and mask faces are not oriented alike (both must be CCW seen from outside)"
         )
+
+
+def _sectors_for_mask(V, cps, order_idx, where, sh):
+    """The part already at each CP to be bridged to the mask shore: the body around it, if it is on the body shore."""
+    out = {}
+    for i in order_idx:
+        if not where.in_mask[i] and where.in_body[i]:
+            c = cps[i]
+            out[i] = (sh.body.sector_at_vertex(sh.body.pos[c]), sh.local_normal(V, c))
+    return out
+
+
+def _sectors_for_body(V, cps, order_idx, where, sh, choice_m):
+    """The part already at each CP to be bridged to the body shore: the mask around it, or its mask bridge."""
+    out = {}
+    for i in order_idx:
+        if where.in_body[i]:
+            continue
+        c = cps[i]
+        if where.in_mask[i]:
+            sec = sh.mask.sector_at_vertex(sh.mask.pos[c])
+        else:  # the mask bridge chosen before
+            sec = sh.mask.sector_of_edge((choice_m[i] - 1) // 2)
+        out[i] = (sec, sh.local_normal(V, c))
+    return out
+
+
+def _assign_shore(V, cps, order_idx, shore, other, on_shore, sectors, banned, *, candidates, min_angle, slight, mirror):
+    """One edge of ``shore`` for each CP not already on it, such that no two bridges cross.
+
+    A CP used by the shore's part (``on_shore``) keeps its vertex there; the
+    others get one of their :func:`_candidates`, ``banned`` positions (earlier
+    bridges that intersected the mesh) at a large cost, by the cyclic
+    programme of :func:`_cyclic_assign`.  ``mirror``: the shore runs the
+    other way around the gap (the body shore), so positions are mirrored.
+
+    Returns
+    -------
+    choice : dict CP index -> position ``2 t + 1`` of loop edge ``t``, or None if no assignment exists.
+    """
+    period = 2 * len(shore.loop)
+    items = []
+    for i in order_idx:
+        c = cps[i]
+        if on_shore[i]:
+            p0 = 2 * shore.pos[c]
+            items.append((np.array([(-p0) % period if mirror else p0]), np.array([0.0])))
+            continue
+        sec, sn = sectors.get(i, (None, None))
+        pos, cost, _ = _candidates(V, c, shore.loop, shore.face_normals, candidates, min_angle, sec, sn,
+                                   other=other.loop, other_tree=other.tree, slight=slight)
+        cost = cost + np.array([1e6 if int(p) in banned else 0.0 for p in pos])
+        items.append((((-pos) % period) if mirror else pos, cost))
+    ch = _cyclic_assign(items, period)
+    if ch is None:
+        return None
+    return {i: int((-pos[k]) % period if mirror else pos[k]) for i, (pos, _), k in zip(order_idx, items, ch)
+            if not on_shore[i]}
+
+
+def _bridge_triangles(V, cps, choice_m, choice_b, sectors, sh, split_angle_deg):
+    """The bridge triangles of the chosen edges: mask bridges first, then body bridges (split where needed).
+
+    Returns ``FB`` (b, 3), ``owner`` (per triangle: side ``"m"``/``"b"``, CP
+    index, position) and ``split`` (e,) bool.
+    """
+    mask_loop, body_loop = sh.mask.loop, sh.body.loop
+    Lm, Lb = len(mask_loop), len(body_loop)
+    tris, owner = [], []
+    for i, p2 in choice_m.items():
+        tt = (p2 - 1) // 2
+        tris.append((mask_loop[(tt + 1) % Lm], mask_loop[tt], cps[i]))
+        owner.append(("m", i, p2))
+    split = np.zeros(len(cps), bool)
+    for i, p2 in choice_b.items():
+        tt = (p2 - 1) // 2
+        b1, b0, c = body_loop[(tt + 1) % Lb], body_loop[tt], cps[i]
+        sp = (_split_bridge(V, c, b1, b0, *sectors[i], np.radians(split_angle_deg), mask_loop, sh.mask.tree)
+              if split_angle_deg > 0 else None)
+        if sp is None:
+            tris.append((b1, b0, c))
+            owner.append(("b", i, p2))
+        else:
+            split[i] = True
+            for tri in sp:
+                tris.append(tri)
+                owner.append(("b", i, p2))
+    return np.array(tris, dtype=np.int64).reshape(-1, 3), owner, split
+
+
+def _cp_status(V, cps, FB, owner, split, where, order_idx, sh):
+    """The ``cp_status`` table of :func:`bridge`."""
+    e = len(cps)
     mask_edge = -np.ones((e, 2), np.int64)
     body_edge = -np.ones((e, 2), np.int64)
     angle = np.full(e, np.nan)
     for (side, i, p2), tri in zip(owner, FB):
-        loop, L = (mask_loop, Lm) if side == "m" else (body_loop, Lb)
+        loop = sh.mask.loop if side == "m" else sh.body.loop
         tt = (p2 - 1) // 2
-        (mask_edge if side == "m" else body_edge)[i] = (loop[tt], loop[(tt + 1) % L])
+        (mask_edge if side == "m" else body_edge)[i] = (loop[tt], loop[(tt + 1) % len(loop)])
         a = _min_angle(V[tri[0]][None], V[tri[1]][None], V[tri[2]][None])[0]
         angle[i] = np.degrees(a) if np.isnan(angle[i]) else min(angle[i], np.degrees(a))
     order = -np.ones(e, np.int64)
     order[order_idx] = np.arange(len(order_idx))
-    spoke = use.copy()
-    cp_status = {
+    return {
         "cp": cps.copy(),
-        "in_mask": in_mask,
-        "in_body": in_body,
-        "on_mask_shore": on_m,
-        "on_body_shore": on_b,
+        "in_mask": where.in_mask,
+        "in_body": where.in_body,
+        "on_mask_shore": where.on_mask,
+        "on_body_shore": where.on_body,
         "mask_edge": mask_edge,
         "body_edge": body_edge,
         "split": split,
         "order": order,
-        "spoke": spoke,
+        "spoke": where.use.copy(),
         "bridge_min_angle_deg": angle,
     }
-    if np.nanmin(angle, initial=np.inf) < min_angle_deg:
-        log.warning("bridge: a bridge triangle has a %.2f deg angle (CP too close to a shore edge)", np.nanmin(angle))
-    return FB, cp_status

@@ -16,13 +16,13 @@ their inputs.
 
 from __future__ import annotations
 
+import igl
 import numpy as np
-from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from facelift.errors import SurgeryError
+from facelift.geometry.topology import boundary_edges, boundary_pinches, face_adjacency, face_components
 from facelift.surgery.pyramids import pyramid_coordinates
-from facelift.geometry.mesh import boundary_edges
 
 __all__ = [
     "guillotine",
@@ -123,19 +123,9 @@ def head_region(V, F, head_faces, seed_points):
         raise SurgeryError("head_region: no body triangle lies above the guillotine plane")
     if len(seed_points) == 0:
         raise SurgeryError("head_region: no seed point (control point) given")
-    # face adjacency through shared edges, among head faces only (1-D edge keys)
+    # edge-connected components among the head faces only
     Fh = F[hf]
-    k = len(hf)
-    he = np.concatenate([Fh[:, [0, 1]], Fh[:, [1, 2]], Fh[:, [2, 0]]])
-    he.sort(axis=1)
-    key = he[:, 0] * np.int64(len(V)) + he[:, 1]
-    owner = np.tile(np.arange(k), 3)
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    same = np.flatnonzero(ks[1:] == ks[:-1])
-    a, b = owner[order[same]], owner[order[same + 1]]
-    A = coo_matrix((np.ones(len(a)), (a, b)), shape=(k, k))
-    _, label = connected_components(A, directed=False)
+    _, label = face_components(Fh)
     _, face, _ = closest_points(seed_points, V, Fh)
     keep_labels = np.unique(label[face])
     out = np.zeros(len(F), dtype=bool)
@@ -170,8 +160,6 @@ def closest_points(points, V, F, *, face_mask=None):
     ``Q_i = argmin_{q in T_f, f in mask} |p_i - q|`` over the triangles
     ``T_f``; computed with libigl's AABB tree (``igl.point_mesh_squared_distance``).
     """
-    import igl
-
     V = np.ascontiguousarray(V, dtype=np.float64)
     F = _faces(F)
     mask = _face_mask(face_mask, len(F))
@@ -296,33 +284,14 @@ def body_cut(V, F, head_faces, B, bases):
     return inside, ~drop
 
 
-def _face_adjacency(F):
-    """(m, m) sparse face adjacency through shared edges."""
-    import scipy.sparse as sp
-
-    from facelift.geometry.mesh import unique_edges
-
-    m = len(F)
-    _, he2e = unique_edges(F)
-    face = np.tile(np.arange(m), 3)
-    order = np.argsort(he2e, kind="stable")
-    e_sorted = he2e[order]
-    same = e_sorted[1:] == e_sorted[:-1]
-    a, b = face[order[:-1][same]], face[order[1:][same]]
-    return sp.coo_matrix((np.ones(len(a)), (a, b)), shape=(m, m)).tocsr()
-
-
 def largest_component(F, keep):
     """(m,) bool: of the faces in ``keep``, only the largest edge-connected component."""
-    from scipy.sparse.csgraph import connected_components
-
     F = _faces(F)
     keep = np.asarray(keep, bool)
     idx = np.flatnonzero(keep)
     if len(idx) == 0:
         return keep.copy()
-    A = _face_adjacency(F[idx])
-    n, lab = connected_components(A, directed=False)
+    _, lab = face_components(F[idx])
     out = np.zeros_like(keep)
     out[idx[lab == np.argmax(np.bincount(lab))]] = True
     return out
@@ -353,11 +322,9 @@ def regularize_region(F, keep, *, max_rounds: int = 50):
     -------
     keep : (m,) bool, a superset/subset adjustment of the input mask
     """
-    from scipy.sparse.csgraph import connected_components
-
     F = _faces(F)
     keep = np.asarray(keep, bool).copy()
-    A = _face_adjacency(F)
+    A = face_adjacency(F)
 
     def largest(mask):
         idx = np.flatnonzero(mask)
@@ -376,12 +343,9 @@ def regularize_region(F, keep, *, max_rounds: int = 50):
         hole = largest(~keep)
         keep = ~hole
         keep = largest(keep)
-        be = boundary_edges(F[keep])
-        if len(be):
-            starts, counts = np.unique(be[:, 0], return_counts=True)
-            pinch = starts[counts > 1]
-            if len(pinch):
-                keep &= ~np.isin(F, pinch).any(axis=1)
+        pinch = boundary_pinches(boundary_edges(F[keep]))
+        if len(pinch):
+            keep &= ~np.isin(F, pinch).any(axis=1)
         if np.array_equal(keep, before):
             break
     return keep

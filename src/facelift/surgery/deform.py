@@ -4,7 +4,7 @@ The paper's way is the pyramid transform (:mod:`facelift.surgery.pyramids`, pape
 III-B).  The alternatives here are what a user could otherwise reach for; the
 pipeline runs them through the *same* surgery (same mask, same cut, bridge,
 shore adaptation and hole filling) so that only the deformation differs
-(issue 5, benchmark against the alternatives):
+(the benchmark against the alternatives, ``benchmarks/bench_accuracy.py``):
 
 ``pyramids``  paper III-B: per-pyramid coordinates (u, v, delta) re-evaluated
               with the person's CPs and barycenter.
@@ -21,9 +21,18 @@ All functions are pure: ``(P (n, 3), ...) -> P' (n, 3)``.
 
 from __future__ import annotations
 
+import igl
 import numpy as np
+import scipy.sparse as sp
+import trimesh
+from scipy.interpolate import RBFInterpolator
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
+from trimesh.registration import nricp_amberg
 
 from facelift.errors import SurgeryError
+from facelift.geometry.topology import boundary_loops, unique_edges
+from facelift.surgery.pyramids import transform_points
 
 __all__ = ["DEFORMERS", "pyramid_warp", "pyramids_hull_warp", "hull_offset_from_cps", "tps_warp", "nricp_warp"]
 
@@ -31,12 +40,22 @@ DEFORMERS = ("pyramids_hull", "pyramids", "tps", "nricp")
 
 
 def pyramid_warp(P, B, bases, B_new, bases_new):
-    """Paper III-B pyramid transform with extension into pockets the cones miss.
+    """The paper's pyramid transform (III-B, Fig. 3), continued to the points the cones miss.
 
-    Returns ``(P' (n, 3), inside (n,) bool)``; see :func:`facelift.surgery.pyramids.transform_points`.
+    A point inside a pyramid of ``(B, bases)`` keeps its pyramid coordinates
+    ``(u, v, delta)``, re-evaluated with ``(B_new, bases_new)``.  A point
+    outside every cone but in front of ``B`` for some base (a mask pocket,
+    e.g. the back of a mouth cavity) is not in the paper: here it follows the
+    linear map of the nearest cone, continued beyond its sides
+    (``extend=True`` of :func:`facelift.surgery.pyramids.pyramid_coordinates`).
+
+    Returns
+    -------
+    P_new : (n, 3) float
+    attached : (n,) bool
+        Whether each point was given a pyramid; False only for points behind
+        ``B`` for every base (or on it), which are returned unchanged.
     """
-    from facelift.surgery.pyramids import transform_points
-
     return transform_points(P, B, bases, B_new, bases_new, extend=True)
 
 
@@ -54,8 +73,6 @@ def tps_warp(P, src, dst, *, smoothing: float = 0.0):
     kernel ``phi(r) = r^2 log r`` and an affine part, minimising bending
     energy (Bookstein 1989).  ``RBFInterpolator`` solves for ``w, A, b``.
     """
-    from scipy.interpolate import RBFInterpolator
-
     src = np.asarray(src, float)
     dst = np.asarray(dst, float)
     if len(src) < 4:
@@ -81,9 +98,6 @@ def nricp_warp(V, F, src, dst, cp_vertex, target_V, target_F, *, steps=None):
     Registration*, CVPR 2007: per-vertex affine transforms, stiffness
     ``ws`` decreasing over steps, landmark weight ``wl``.
     """
-    import trimesh
-    from trimesh.registration import nricp_amberg
-
     V0 = tps_warp(V, src, dst)
     src_mesh = trimesh.Trimesh(V0, F, process=False, validate=False)
     tgt = trimesh.Trimesh(target_V, target_F, process=False, validate=False)
@@ -105,11 +119,6 @@ def _smoothstep(x):
 
 def _outer_band_distance(P, F):
     """(n,) shortest edge-path length from each vertex of (P, F) to its longest boundary loop."""
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import dijkstra
-
-    from facelift.geometry.mesh import boundary_loops, unique_edges
-
     loops = boundary_loops(F)
     if not loops:
         return np.full(len(P), np.inf)
@@ -204,10 +213,6 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
     its carving allows, so their depth measures how much too big it is.
     It is capped at 3 % of the mask diagonal (about 7 mm on a face).
     """
-    import igl
-
-    from facelift.surgery.pyramids import transform_points
-
     P, inside = transform_points(V, B, bases, B_new, bases_new, extend=True)  # = pyramid_warp
     if not inside.all():
         raise SurgeryError(f"{int((~inside).sum())} mask vertices lie behind the barycenter")
@@ -235,8 +240,6 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         wb = _smoothstep(1.0 - g / (band * diag))[:, None]
         D = wb * (C - P) + (1.0 - wb) * D
     if cp_falloff > 0:
-        from scipy.spatial import cKDTree
-
         d_cp, _ = cKDTree(cps).query(P)
         D *= _smoothstep(d_cp / (cp_falloff * diag))[:, None]
     return P + D
@@ -257,8 +260,6 @@ def hull_offset_from_cps(cps, body_V, body_F, *, tol):
     -------
     float, metres (0 if no CP is off the hull)
     """
-    import igl
-
     S, _, _, _ = igl.signed_distance(np.ascontiguousarray(cps, dtype=np.float64),
                                      np.ascontiguousarray(body_V, dtype=np.float64),
                                      np.ascontiguousarray(body_F, dtype=np.int64),

@@ -12,8 +12,8 @@ consecutive external CPs.  This module
    triangulation (Liepa 2003 without refinement), optionally followed by
    Liepa's refinement and fairing (:func:`refine_and_fair`).
 
-Face-side codes used across the sewing stages: 0 body, 1 mask, 2 bridge,
-3 fill (see :mod:`facelift.surgery.bridge`).
+Faces are told apart by :class:`facelift.surgery.kinds.FaceKind` (body,
+mask, bridge, fill).
 """
 
 from __future__ import annotations
@@ -25,11 +25,27 @@ import numba as nb
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.linalg import splu, spsolve
 from scipy.spatial import cKDTree
 
-from facelift.geometry.checks import _pair_components, _stable_argsort
 from facelift.errors import MeshError, SurgeryError
-from facelift.geometry.mesh import edges_of, face_normals, tangent_frame, unique_edges, vertex_normals
+from facelift.geometry.intersections import NewIntersections, self_intersections, undo_until_clean
+from facelift.geometry.mesh import face_normals, tangent_frame, vertex_normals
+from facelift.geometry.topology import (
+    boundary_loops,
+    corner_fans,
+    edge_face_counts,
+    edge_groups,
+    edge_keys,
+    edges_of,
+    faces_with_vertices,
+    halfedge_keys,
+    repeated_halfedges,
+    trace_boundary,
+    trace_cycles,
+    unique_edges,
+)
+from facelift.surgery.kinds import FaceKind
 
 __all__ = [
     "hole_loops",
@@ -46,83 +62,8 @@ log = logging.getLogger(__name__)
 #: Default largest hole boundary (vertices) that :func:`triangulate_hole` accepts.
 MAX_HOLE_BOUNDARY = 800
 
-BODY, MASK, BRIDGE, FILL = 0, 1, 2, 3
-
-
 # --------------------------------------------------------------------------
 # hole loops (bow-tie aware)
-
-
-def _edge_keys(E: np.ndarray, n: int) -> np.ndarray:
-    a = np.minimum(E[:, 0], E[:, 1])
-    b = np.maximum(E[:, 0], E[:, 1])
-    return a * np.int64(n) + b
-
-
-def _edge_groups(F, n):
-    """Half-edges of ``F`` grouped by undirected edge.
-
-    Returns ``he`` (3m, 2) (:func:`facelift.geometry.mesh.edges_of` order), ``order``
-    (rows sorted by undirected key, stable), ``start`` (first position of
-    each edge in ``order``), ``cnt`` (faces per edge) and ``uniq`` (the edge keys
-    ``min * n + max``, increasing).  One sort of ``3m`` int64 keys.
-    """
-    he = edges_of(F)
-    key = _edge_keys(he, n)
-    order = _stable_argsort(key, n * n)
-    ks = key[order]
-    first = np.empty(len(ks), bool)
-    if len(ks):
-        first[0] = True
-        np.not_equal(ks[1:], ks[:-1], out=first[1:])
-    start = np.flatnonzero(first)
-    cnt = np.diff(np.append(start, len(ks)))
-    return he, order, start, cnt, ks[start]
-
-
-def _boundary_loops(F) -> list[np.ndarray]:
-    """:func:`facelift.geometry.mesh.boundary_loops` (same loops, order and errors) with one sort instead of three."""
-    F = np.asarray(F, dtype=np.int64)
-    if len(F) == 0:
-        return []
-    he, order, start, cnt, _ = _edge_groups(F, int(F.max()) + 1)
-    be = he[np.sort(order[start[cnt == 1]])]
-    if len(be) == 0:
-        return []
-    u, c = np.unique(be[:, 0], return_counts=True)
-    if len(u) != len(be):
-        raise MeshError(f"non-manifold boundary at vertex {int(u[c > 1][0])}")
-    return _trace_boundary(be)
-
-
-def _vertex_normals_at(V, F, verts):
-    """:func:`facelift.geometry.mesh.vertex_normals` (the same numbers), right only at ``verts``.
-
-    Only the faces with a corner in ``verts`` are summed (in their order, so
-    the sums at ``verts`` are bit-for-bit those over all of ``F``).
-    """
-    mark = np.zeros(len(V), bool)
-    mark[np.asarray(verts, np.int64)] = True
-    return vertex_normals(V, F[mark[F].any(axis=1)])
-
-
-def _touching(F, verts, n):
-    """(m,) bool: faces with a corner in ``verts`` (``np.isin(F, verts).any(axis=1)`` by a lookup table)."""
-    mark = np.zeros(n, bool)
-    mark[np.asarray(verts, np.int64)] = True
-    return mark[F].any(axis=1)
-
-
-def _trace_boundary(be):
-    """Loops of boundary half-edges ``be`` (b, 2) given in :func:`facelift.geometry.mesh.boundary_edges` order.
-
-    The same loops, with the same first vertices, in the same order, as
-    :func:`facelift.geometry.mesh.boundary_loops` (which finds ``be`` itself, by a
-    second sort of the whole mesh); every start vertex must be unique.
-    """
-    from facelift.geometry.mesh import trace_boundary
-
-    return trace_boundary(be)
 
 
 def hole_loops(F, *, V=None) -> list[np.ndarray]:
@@ -144,7 +85,7 @@ def hole_loops(F, *, V=None) -> list[np.ndarray]:
 
     Notes
     -----
-    :func:`facelift.geometry.mesh.boundary_loops` refuses a vertex with two outgoing
+    :func:`facelift.geometry.topology.boundary_loops` refuses a vertex with two outgoing
     boundary edges.  After bridging, every CP is such a vertex: the mask fan
     and the bridge triangle (or the two bridge triangles) meet only there.
     Each fan around a boundary vertex has one incoming boundary half-edge
@@ -158,41 +99,36 @@ def hole_loops(F, *, V=None) -> list[np.ndarray]:
     m = len(F)
     if m == 0:
         return []
-    n = int(F.max()) + 1
-    # he row k*m + f is (F[f,k], F[f,(k+1)%3]); order/start/cnt group the rows by undirected edge
-    he, order, start, cnt, uniq = _edge_groups(F, n)
-    if np.any(cnt > 2):
-        bad = uniq[np.argmax(cnt > 2)]
-        raise MeshError(f"non-manifold edge ({int(bad // n)}, {int(bad % n)}) shared by {int(cnt.max())} faces")
-    bnd = order[start[cnt == 1]]  # boundary half-edge rows
+    g = edge_groups(F)
+    if np.any(g.count > 2):
+        bad = g.keys[np.argmax(g.count > 2)]
+        raise MeshError(f"non-manifold edge ({int(bad // g.n)}, {int(bad % g.n)}) shared by {int(g.count.max())} faces")
+    bnd = g.order[g.start[g.count == 1]]  # boundary half-edge rows
     if len(bnd) == 0:
         return []
+    out_v = g.he[bnd, 0]
+    in_v = g.he[bnd, 1]
     # if no boundary vertex has two outgoing boundary edges, the plain tracer works
-    if len(np.unique(he[bnd, 0])) == len(bnd):
-        return _trace_boundary(he[np.sort(bnd)])
-    # fans: corners (row r = k*m + f is the corner of vertex F[f, k]) joined across interior edges
-    pair_start = start[cnt == 2]
-    r1 = order[pair_start]
-    r2 = order[pair_start + 1]
-    corner_vertex = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])
+    if len(np.unique(out_v)) == len(bnd):
+        return trace_boundary(g.he[np.sort(bnd)])
+    fan = corner_fans(F, g)  # a label per fan; row r = k*m + f is the corner of vertex F[f, k]
+    in_fan = fan[((bnd // m + 1) % 3) * m + bnd % m]  # the fan of the end corner of each boundary half-edge
+    nxt = _next_boundary_halfedge(F, V, g.he, bnd, fan[bnd], in_fan)
+    if len(np.unique(nxt)) != len(nxt):
+        raise MeshError("boundary loops are ambiguous (a boundary vertex is entered twice through one fan)")
+    return trace_cycles(out_v, in_v, nxt)
 
-    def end_corner(r):
-        k, f = np.divmod(r, m)
-        return ((k + 1) % 3) * m + f
 
-    a1 = r1  # start corner of r1, vertex he[r1, 0]
-    b1 = end_corner(r1)
-    # in r2, the corner holding the same vertex as a1
-    same = corner_vertex[r2] == corner_vertex[a1]
-    a2 = np.where(same, r2, end_corner(r2))
-    b2 = np.where(same, end_corner(r2), r2)
-    rows = np.concatenate([a1, b1])
-    cols = np.concatenate([a2, b2])
-    fan = _pair_components(3 * m, rows, cols)  # a label per fan (union-find, no graph matrix)
+def _next_boundary_halfedge(F, V, he, bnd, out_fan, in_fan) -> np.ndarray:
+    """For each boundary half-edge ``bnd[i]`` (rows of ``he``), the position in ``bnd`` of the one the hole continues with.
+
+    ``out_fan`` / ``in_fan``: the fan of each half-edge's start / end corner.
+    At the head ``v`` the hole leaves through the next fan: the only other
+    outgoing boundary half-edge if ``v`` has two fans, else the first one
+    counter-clockwise about the vertex normal (see :func:`hole_loops`).
+    """
     out_v = he[bnd, 0]
     in_v = he[bnd, 1]
-    out_fan = fan[bnd]
-    in_fan = fan[end_corner(bnd)]
     # map (vertex, fan) -> outgoing boundary half-edge (position in bnd)
     out_key = {(int(v), int(fa)): i for i, (v, fa) in enumerate(zip(out_v.tolist(), out_fan.tolist()))}
     by_vertex: dict[int, list[int]] = {}
@@ -216,9 +152,9 @@ def hole_loops(F, *, V=None) -> list[np.ndarray]:
         # three or more fans: order by angle around the vertex normal
         if V is None:
             raise MeshError(f"boundary vertex {v} joins {len(outs)} fans; pass V to order them")
-        if vn is None:
-            vn = vertex_normals(np.asarray(V, dtype=np.float64), F)
         V_ = np.asarray(V, dtype=np.float64)
+        if vn is None:
+            vn = vertex_normals(V_, F)
         t1, t2 = tangent_frame(vn[v])
 
         def angle(p):
@@ -234,23 +170,7 @@ def hole_loops(F, *, V=None) -> list[np.ndarray]:
             if best_da is None or da < best_da:
                 best, best_da = o, da
         nxt[i] = best
-    if len(np.unique(nxt)) != len(nxt):
-        raise MeshError("boundary loops are ambiguous (a boundary vertex is entered twice through one fan)")
-    seen = np.zeros(len(bnd), bool)
-    loops = []
-    for s in range(len(bnd)):
-        if seen[s]:
-            continue
-        loop = []
-        h = s
-        while not seen[h]:
-            seen[h] = True
-            loop.append(int(out_v[h]))
-            h = int(nxt[h])
-        if h != s:
-            raise MeshError(f"boundary does not close at vertex {int(out_v[h])}")
-        loops.append(np.array(loop, dtype=np.int64))
-    return loops
+    return nxt
 
 
 # --------------------------------------------------------------------------
@@ -443,9 +363,7 @@ class _EdgeIndex:
         self.V = V
         F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
         if verts is not None and len(F):
-            mark = np.zeros(self.n, bool)
-            mark[np.asarray(verts, np.int64)] = True
-            F = F[mark[F].any(axis=1)]
+            F = F[faces_with_vertices(F, verts, self.n)]
         self._base = self._index(F)
         self._patches: list[np.ndarray] = []
         self._extra = self._index(np.zeros((0, 3), np.int64))
@@ -454,8 +372,8 @@ class _EdgeIndex:
         """(sorted undirected keys, sorted half-edge keys, normal of each sorted half-edge's face)."""
         m = len(F)
         he = edges_of(F)
-        keys = np.sort(_edge_keys(he, self.n))
-        hk = he[:, 0] * np.int64(self.n) + he[:, 1]
+        keys = np.sort(edge_keys(he, self.n))
+        hk = halfedge_keys(he, self.n)
         o = np.argsort(hk, kind="stable")
         normals = face_normals(self.V, F)[o % m] if m else np.zeros((0, 3))
         return keys, hk[o], normals
@@ -488,7 +406,7 @@ class _EdgeIndex:
         if (len(self._base[0]) == 0 and len(self._extra[0]) == 0) or L < 4:
             return forbid
         ii, jj = np.triu_indices(L, 1)
-        k = np.minimum(loop[ii], loop[jj]) * np.int64(self.n) + np.maximum(loop[ii], loop[jj])
+        k = edge_keys(np.stack([loop[ii], loop[jj]], axis=1), self.n)
         exists = self._member(self._base[0], k)[0] | self._member(self._extra[0], k)[0]
         consecutive = (jj - ii == 1) | ((ii == 0) & (jj == L - 1))
         bad = exists & ~consecutive
@@ -501,7 +419,7 @@ class _EdgeIndex:
         L = len(loop)
         ON = np.zeros((L, 3))
         has = np.zeros(L, bool)
-        q = loop * np.int64(self.n) + np.roll(loop, -1)
+        q = halfedge_keys(np.stack([loop, np.roll(loop, -1)], axis=1), self.n)
         for _, hkeys, normals in (self._base, self._extra):
             ok, pos = self._member(hkeys, q)
             ok &= ~has
@@ -659,8 +577,6 @@ def _repair_intersections(V, F, loops, patches, weight, fold_angle_deg, split_ab
 
     ``base``: the :class:`_EdgeIndex` of ``F`` (without patches) at the loops' vertices.
     """
-    from facelift.geometry.checks import self_intersections
-
     def bad_holes(patches):
         Fall = np.concatenate([F] + patches)
         owner = np.concatenate([np.full(len(F), -1)] + [np.full(len(p), k) for k, p in enumerate(patches)])
@@ -721,7 +637,7 @@ def fill_holes(V, F, *, weight="equilateral", refine=False, max_boundary=MAX_HOL
         Keyword options for :func:`refine_and_fair`.
     check_intersections : bool
         Test the new triangles against the whole mesh
-        (:func:`facelift.geometry.checks.self_intersections`) and re-triangulate an
+        (:func:`facelift.geometry.intersections.self_intersections`) and re-triangulate an
         intersecting hole with other weights (Liepa's, then smaller fold
         angles) until it is clean or the options run out (then a warning).
 
@@ -817,7 +733,7 @@ def refine_and_fair(V, F, patch, *, density=np.sqrt(2.0), max_rounds=10, fair=Tr
     if len(P) == 0:
         return V.copy(), F.copy(), patch.copy()
     # sigma on patch-boundary vertices: mean length of non-patch edges
-    E = np.concatenate([rest[:, [0, 1]], rest[:, [1, 2]], rest[:, [2, 0]]])
+    E = edges_of(rest)
     le = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
     ssum = np.bincount(E.ravel(), weights=np.repeat(le, 2), minlength=n0)
     scnt = np.bincount(E.ravel(), minlength=n0)
@@ -826,7 +742,7 @@ def refine_and_fair(V, F, patch, *, density=np.sqrt(2.0), max_rounds=10, fair=Tr
     # vertices of the patch without non-patch edges (should not happen): use patch edges
     miss = pv[scnt[pv] == 0]
     if len(miss):
-        PE = np.concatenate([P[:, [0, 1]], P[:, [1, 2]], P[:, [2, 0]]])
+        PE = edges_of(P)
         pl = np.linalg.norm(V[PE[:, 0]] - V[PE[:, 1]], axis=1)
         ps = np.bincount(PE.ravel(), weights=np.repeat(pl, 2), minlength=n0)
         pc = np.bincount(PE.ravel(), minlength=n0)
@@ -929,11 +845,8 @@ def _flip_ok(a, b, c, d):
 
 def _fair(V, F, n_fixed):
     """Solve L^2 x = 0 for vertices >= n_fixed (uniform umbrella), others fixed."""
-    from scipy.sparse.linalg import spsolve
-
     n = len(V)
-    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    E = np.unique(np.sort(E, axis=1), axis=0)
+    E, _ = unique_edges(F)
     A = sp.coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
     deg = np.asarray(A.sum(axis=1)).ravel()
     Lm = sp.diags(np.where(deg > 0, 1.0 / np.maximum(deg, 1), 0.0)) @ A - sp.eye(n)
@@ -1040,7 +953,8 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
     F : (m, 3) int
         Body, mask and bridge faces.
     face_side : (m,) int
-        0 body, 1 mask, 2 bridge (3 fill is treated like 2).
+        :class:`~facelift.surgery.kinds.FaceKind` of each face: ``BODY``,
+        ``MASK`` or ``BRIDGE`` (``FILL`` is treated like ``BRIDGE``).
     cps : (e,) int
         External CP vertex indices; they never move and are never merged away.
     falloff : float
@@ -1111,21 +1025,59 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
     n = len(V)
     if len(face_side) != len(F):
         raise ValueError(f"face_side has {len(face_side)} entries for {len(F)} faces")
-    Fb = F[face_side == BODY]
-    Fm = F[face_side == MASK]
-    bl = _boundary_loops(Fb)
-    ml = _boundary_loops(Fm)
-    if len(bl) != 1 or len(ml) != 1:
-        raise SurgeryError(f"adapt_shores: expected one body shore and one mask shore, got {len(bl)} and {len(ml)} boundary loops")
-    body_loop, mask_loop = bl[0], ml[0]
+    Fb = F[face_side == FaceKind.BODY]
+    Fm = F[face_side == FaceKind.MASK]
+    body_loop, mask_loop = _one_shore_each(Fb, Fm)
     is_cp = np.zeros(n, bool)
     is_cp[cps] = True
-    # closest points on the body shore
+    mv, d_shore, mean_body_edge = _shore_steps(V, Fb, body_loop, mask_loop, is_cp, cps, surface, fit_neighbours)
+    mean_mask_edge = float(np.linalg.norm(V[mask_loop] - V[np.roll(mask_loop, -1)], axis=1).mean())
+    D = np.zeros((n, 3))
+    D[mv] = d_shore
+    # smooth falloff into the mask interior
+    if falloff > 0 and len(Fm):
+        D = _falloff(V, Fm, mask_loop, is_cp, D, falloff * mean_mask_edge)
+    D[is_cp] = 0.0
+    # merges where the shores touch, judged at the step-free positions (the step
+    # would otherwise hide a contact, and the intersection guard would fight it)
+    vertex_map = np.arange(n, dtype=np.int64)
+    if merge_tol > 0 or pinch > 0:
+        vertex_map = _merge_close(
+            V + D, F, body_loop, mask_loop, is_cp, merge_tol * mean_body_edge, pinch * mean_mask_edge,
+            0.6 * mean_mask_edge, check_intersections,
+        )
+    merged = vertex_map != np.arange(n)
+    D[merged] = V[vertex_map[merged]] - V[merged]
+    keep = surviving_faces(F, vertex_map)
+    F_new = vertex_map[F[keep]]
+    scale = np.ones(n)
+    if check_intersections:
+        scale = _intersection_guard(V, F, D, merged, keep, F_new, max_halvings)
+    V_new = V + scale[:, None] * D
+    moved = np.any(V_new != V, axis=1)
+    return V_new, F_new, vertex_map, moved
+
+
+def _one_shore_each(Fb, Fm):
+    """The body shore and the mask shore: the one boundary loop of each side (else :class:`SurgeryError`)."""
+    bl = boundary_loops(Fb)
+    ml = boundary_loops(Fm)
+    if len(bl) != 1 or len(ml) != 1:
+        raise SurgeryError(f"adapt_shores: expected one body shore and one mask shore, got {len(bl)} and {len(ml)} boundary loops")
+    return bl[0], ml[0]
+
+
+def _shore_steps(V, Fb, body_loop, mask_loop, is_cp, cps, surface, fit_neighbours):
+    """The step of each mask-shore vertex that is not a CP over the body surface continued into the gap.
+
+    Returns ``mv`` (those vertices), ``d_shore`` (their displacements,
+    ``-step * n_c``, see :func:`adapt_shores`) and the mean body-shore edge length.
+    """
     A = V[body_loop]
     B = V[np.roll(body_loop, -1)]
     mv = mask_loop[~is_cp[mask_loop]]
-    vn_b = _vertex_normals_at(V, Fb, body_loop)  # read at body-shore vertices only
-    dist, j, t, seglen = _closest_on_segments(V[mv], A, B)
+    vn_b = vertex_normals(V, Fb, at=body_loop)  # read at body-shore vertices only
+    _, j, t, seglen = _closest_on_segments(V[mv], A, B)
     c = A[j] + t[:, None] * (B[j] - A[j])
     nc = (1 - t)[:, None] * vn_b[body_loop[j]] + t[:, None] * vn_b[np.roll(body_loop, -1)[j]]
     nc /= np.maximum(np.linalg.norm(nc, axis=1, keepdims=True), 1e-300)
@@ -1136,59 +1088,46 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
         step = np.einsum("ij,ij->i", V[mv] - c, nc)
     else:
         raise ValueError(f"surface must be 'quadric' or 'plane', got {surface!r}")
-    d_shore = -step[:, None] * nc
-    mean_body_edge = float(seglen.mean())
-    mask_edges = np.linalg.norm(V[mask_loop] - V[np.roll(mask_loop, -1)], axis=1)
-    mean_mask_edge = float(mask_edges.mean())
     log.info("shore step: mean %.3g m, max %.3g m over %d mask-shore vertices", np.abs(step).mean() if len(step) else 0,
              np.abs(step).max() if len(step) else 0, len(step))
-    D = np.zeros((n, 3))
-    D[mv] = d_shore
-    # smooth falloff into the mask interior
-    if falloff > 0 and len(Fm):
-        D = _falloff(V, Fm, mask_loop, is_cp, D, falloff * mean_mask_edge)
-    D[is_cp] = 0.0
-    # merges where the shores touch, judged at the step-free positions (the step
-    # would otherwise hide a contact, and the intersection guard would fight it)
-    V_free = V + D
-    vertex_map = np.arange(n, dtype=np.int64)
-    if merge_tol > 0 or pinch > 0:
-        vertex_map = _merge_close(
-            V_free, F, body_loop, mask_loop, is_cp, merge_tol * mean_body_edge, pinch * mean_mask_edge,
-            0.6 * mean_mask_edge, check_intersections,
-        )
-    merged = vertex_map != np.arange(n)
-    D[merged] = V[vertex_map[merged]] - V[merged]
-    keep = surviving_faces(F, vertex_map)
-    F_new = vertex_map[F[keep]]
-    # intersection guard: halve the moves that create new intersections (merged vertices stay put)
-    moving = np.flatnonzero((np.linalg.norm(D, axis=1) > 0) & ~merged)
-    scale = np.ones(n)
-    if check_intersections and len(moving):
-        from facelift.geometry.checks import self_intersections
+    return mv, -step[:, None] * nc, float(seglen.mean())
 
-        orig = np.flatnonzero(keep)  # F_new row -> F row
-        touched_old = _touching(F, np.flatnonzero(np.linalg.norm(D, axis=1) > 0), n)
-        before = {tuple(p) for p in self_intersections(V, F, faces=touched_old).tolist()}
-        touched = touched_old[keep]
-        for it in range(max_halvings + 1):
-            Vt = V + scale[:, None] * D
-            pairs = self_intersections(Vt, F_new, faces=touched)
-            new_pairs = [p for p in pairs.tolist() if (orig[p[0]], orig[p[1]]) not in before]
-            if not new_pairs:
-                break
-            bad_v = np.unique(F_new[np.unique(np.array(new_pairs).ravel())])
-            bad_v = bad_v[np.isin(bad_v, moving)]
-            if len(bad_v) == 0:
-                break
-            if it == max_halvings:
-                scale[bad_v] = 0.0
-            else:
-                scale[bad_v] *= 0.5
-            log.info("adapt_shores: %d new intersecting pairs, halving the move of %d vertices", len(new_pairs), len(bad_v))
-    V_new = V + scale[:, None] * D
-    moved = np.any(V_new != V, axis=1)
-    return V_new, F_new, vertex_map, moved
+
+def _intersection_guard(V, F, D, merged, keep, F_new, max_halvings):
+    """Scale (n,) of each vertex's move ``D``: halved where the moves make new intersections, then dropped.
+
+    The moves of the vertices of faces that intersect after the move but did
+    not before are halved, at most ``max_halvings`` times, then set to 0.
+    Merged vertices (``merged``) stay where the merge put them.  ``keep`` and
+    ``F_new``: the faces that survive the merges, and them renamed.
+    """
+    n = len(V)
+    scale = np.ones(n)
+    moving = np.flatnonzero((np.linalg.norm(D, axis=1) > 0) & ~merged)
+    if len(moving) == 0:
+        return scale
+    touched_old = faces_with_vertices(F, np.flatnonzero(np.linalg.norm(D, axis=1) > 0), n)
+    guard = NewIntersections(V, F, faces=touched_old)
+    touched = touched_old[keep]
+    origin = np.flatnonzero(keep)  # F_new row -> F row
+
+    def check(_round):
+        return guard.pairs(V + scale[:, None] * D, F_new, faces=touched, origin=origin)
+
+    def undo(new_pairs, it):
+        bad_v = np.unique(F_new[np.unique(new_pairs.ravel())])
+        bad_v = bad_v[np.isin(bad_v, moving)]
+        if len(bad_v) == 0:
+            return False
+        if it == max_halvings:
+            scale[bad_v] = 0.0
+        else:
+            scale[bad_v] *= 0.5
+        log.info("adapt_shores: %d new intersecting pairs, halving the move of %d vertices", len(new_pairs), len(bad_v))
+        return True
+
+    undo_until_clean(check, undo, max_rounds=max_halvings + 1)
+    return scale
 
 
 def _body_fit_points(V, Fb, body_loop, cps):
@@ -1264,8 +1203,6 @@ def _falloff(V, Fm, mask_loop, is_cp, D, radius):
     ub[is_cp] = 1.0  # CPs are shore points with zero displacement
     Ab_all = A[band]
     rhs = np.column_stack([Ab_all @ ub, Ab_all @ D])
-    from scipy.sparse.linalg import splu
-
     X = splu(M).solve(rhs)
     u = np.clip(X[:, 0], 1e-12, 1.0)
     h = X[:, 1:]
@@ -1341,6 +1278,33 @@ def _merge_close(V, F, body_loop, mask_loop, is_cp, vertex_tol, pinch_tol, max_m
     cand = [c for c in cand if c[0] != c[1]]  # a CP already on both shores
     if not cand:
         return vm
+    a, b = _pick_merges(V, cand, body_loop, mask_loop, pinch_tol)
+    active = np.ones(len(a), bool)
+    # intersections of the faces at the merge candidates before merging are not blamed (looked up once, if needed)
+    guard = NewIntersections(V, F, faces=faces_with_vertices(F, np.r_[a, b], n)) if check_intersections else None
+
+    def undo(bad, _round):
+        culprit = active & (np.isin(b, bad) | np.isin(a, bad))
+        if not culprit.any():
+            return False
+        active[culprit] = False
+        return True
+
+    if not undo_until_clean(lambda _round: _merge_problems(V, F, a[active], b[active], guard), undo, max_rounds=8):
+        active[:] = False  # could not settle: merge nothing
+    vm = np.arange(n, dtype=np.int64)
+    vm[a[active]] = b[active]
+    if active.any():
+        log.info("adapt_shores: merged %d mask-shore vertices into the body shore", int(active.sum()))
+    return vm
+
+
+def _pick_merges(V, cand, body_loop, mask_loop, pinch_tol):
+    """Merges ``(a, b)`` (mask vertex ``a[i]`` into body vertex ``b[i]``) taken greedily by distance from ``cand``.
+
+    Each vertex is used at most once, and a merge must not lay a mask-shore
+    edge across another body-shore vertex (within ``pinch_tol``).
+    """
     cand.sort(key=lambda c: c[2])
     # a merge must not lay a mask-shore edge across another body-shore vertex
     # (that vertex would then sit on the edge: a T-junction the fill can only close with a sliver)
@@ -1376,60 +1340,43 @@ def _merge_close(V, F, body_loop, mask_loop, is_cp, vertex_tol, pinch_tol, max_m
         cur[src] = dst
         a.append(src)
         b.append(dst)
-    a = np.array(a, np.int64)
-    b = np.array(b, np.int64)
-    active = np.ones(len(a), bool)
-    before = None  # intersections of the faces at the merged vertices before merging (computed once)
-    from facelift.geometry.mesh import edge_face_counts
+    return np.array(a, np.int64), np.array(b, np.int64)
 
-    for _ in range(8):
-        vm = np.arange(n, dtype=np.int64)
-        vm[a[active]] = b[active]
-        Vt = V.copy()
-        Vt[a[active]] = V[b[active]]
-        keep = surviving_faces(F, vm)
-        G = vm[F[keep]]
-        touched = _touching(G, b[active], n)
-        # every face at a merged vertex is in `touched`, so its edges are counted fully there
-        Gt = G[touched]
-        E, cnt = edge_face_counts(Gt) if len(Gt) else (np.zeros((0, 2), np.int64), np.zeros(0, np.int64))
-        bad_v = set(np.unique(E[cnt > 2]).tolist())
-        he = np.concatenate([Gt[:, [0, 1]], Gt[:, [1, 2]], Gt[:, [2, 0]]])
-        uh, hc = np.unique(he, axis=0, return_counts=True) if len(he) else (he, np.zeros(0, np.int64))
-        bad_v |= set(np.unique(uh[hc > 1]).tolist())
-        N1 = face_normals(Vt, Gt)
-        N0 = face_normals(V, F[np.flatnonzero(keep)[touched]])  # the same rows of face_normals(V, F)
-        flip = np.einsum("ij,ij->i", N1, N0) <= 0.0
-        bad_v |= set(np.unique(Gt[flip]).tolist())
-        if not bad_v and check_intersections and touched.any():
-            from facelift.geometry.checks import self_intersections
 
-            if before is None:
-                before = {tuple(p) for p in self_intersections(V, F, faces=_touching(F, np.r_[a, b], n)).tolist()}
-            pairs = self_intersections(Vt, G, faces=touched)
-            # compare in original face numbering
-            orig = np.flatnonzero(keep)
-            new_pairs = [p for p in pairs.tolist() if (orig[p[0]], orig[p[1]]) not in before]
-            if new_pairs:
-                bad_v |= set(np.unique(G[np.unique(np.array(new_pairs).ravel())]).tolist())
-        if not bad_v:
-            break
-        bad_arr = np.array(sorted(bad_v), np.int64)
-        culprit = active & (np.isin(b, bad_arr) | np.isin(a, bad_arr))
-        if not culprit.any():
-            active[:] = False
-            break
-        active &= ~culprit
-    else:
-        active[:] = False  # could not settle: merge nothing
+def _merge_problems(V, F, a, b, guard):
+    """Vertices where merging ``a[i]`` into ``b[i]`` (moving it there) breaks the mesh: sorted (k,) int64.
+
+    A merge may not make an edge non-manifold, repeat a half-edge (break the
+    orientation), turn a face by more than 90 degrees, or (with ``guard``, a
+    :class:`~facelift.geometry.intersections.NewIntersections` of ``V, F``)
+    create a triangle intersection; the last is tested only when the others
+    pass.
+    """
+    n = len(V)
     vm = np.arange(n, dtype=np.int64)
-    vm[a[active]] = b[active]
-    if active.any():
-        log.info("adapt_shores: merged %d mask-shore vertices into the body shore", int(active.sum()))
-    return vm
+    vm[a] = b
+    Vt = V.copy()
+    Vt[a] = V[b]
+    keep = surviving_faces(F, vm)
+    G = vm[F[keep]]
+    touched = faces_with_vertices(G, b, n)
+    # every face at a merged vertex is in `touched`, so its edges are counted fully there
+    Gt = G[touched]
+    E, cnt = edge_face_counts(Gt)
+    bad_v = set(np.unique(E[cnt > 2]).tolist())
+    bad_v |= set(np.unique(repeated_halfedges(Gt)).tolist())
+    N1 = face_normals(Vt, Gt)
+    N0 = face_normals(V, F[np.flatnonzero(keep)[touched]])  # the same rows of face_normals(V, F)
+    flip = np.einsum("ij,ij->i", N1, N0) <= 0.0
+    bad_v |= set(np.unique(Gt[flip]).tolist())
+    if not bad_v and guard is not None and touched.any():
+        new_pairs = guard.pairs(Vt, G, faces=touched, origin=np.flatnonzero(keep))
+        if len(new_pairs):
+            bad_v |= set(np.unique(G[np.unique(new_pairs.ravel())]).tolist())
+    return np.array(sorted(bad_v), np.int64)
 
 
-def repair_intersections(V, F, face_kind, *, rounds=4, weight="equilateral", protect_kinds=(0,)):
+def repair_intersections(V, F, face_kind, *, rounds=4, weight="equilateral", protect_kinds=(FaceKind.BODY,)):
     """Remove self-intersections left by sewing: cut them out and fill again.
 
     Paper III-C: "We take great care in avoiding triangle intersections".
@@ -1443,22 +1390,20 @@ def repair_intersections(V, F, face_kind, *, rounds=4, weight="equilateral", pro
     ----------
     V : (n, 3) float
     F : (m, 3) int
-    face_kind : (m,) int8, 0 body, 1 mask, 2 bridge, 3 fill
+    face_kind : (m,) int8, :class:`~facelift.surgery.kinds.FaceKind` values
     rounds : at most this many remove-and-fill rounds
     protect_kinds : kinds never removed unless a round finds nothing else to remove
 
     Returns
     -------
     F2 : (m2, 3) int64
-    face_kind2 : (m2,) int8 (refilled faces are kind 3)
+    face_kind2 : (m2,) int8 (refilled faces are ``FaceKind.FILL``)
     remaining : int, self-intersecting pairs left
     """
-    from facelift.geometry.checks import self_intersections
-
     F = np.asarray(F, np.int64)
     kind = np.asarray(face_kind, np.int8)
     # the input body is taken as clean: only pairs with a sewn face can be new
-    pairs = self_intersections(V, F, faces=kind != 0)
+    pairs = self_intersections(V, F, faces=kind != FaceKind.BODY)
     for r in range(1, rounds + 1):
         if len(pairs) == 0:
             break
@@ -1479,6 +1424,6 @@ def repair_intersections(V, F, face_kind, *, rounds=4, weight="equilateral", pro
             _, F2, filled = fill_holes(V, F_keep, weight=weight, check_intersections=True)
         except SurgeryError:
             continue
-        F, kind = F2, np.concatenate([k_keep, np.full(len(F2) - len(F_keep), 3, np.int8)])
-        pairs = self_intersections(V, F, faces=kind != 0)
+        F, kind = F2, np.concatenate([k_keep, np.full(len(F2) - len(F_keep), FaceKind.FILL, np.int8)])
+        pairs = self_intersections(V, F, faces=kind != FaceKind.BODY)
     return F, kind, int(len(pairs))

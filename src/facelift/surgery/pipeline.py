@@ -30,11 +30,15 @@ import numpy as np
 
 from facelift.errors import SurgeryError, TriangulationError
 from facelift.geometry.mesh import Mesh, mean_edge_length
+from facelift.geometry.topology import boundary_loops
+from facelift.surgery.holes import triangulate_hole
+from facelift.surgery.kinds import FaceKind
+from facelift.surgery.triangulate import triangulate_cps
 
 __all__ = ["Result", "run", "triangulate_case", "person_cps", "FACE_KIND"]
 
-#: face kinds in :attr:`Result.face_kind`
-FACE_KIND = {"body": 0, "mask": 1, "bridge": 2, "fill": 3}
+#: face kind names and values in :attr:`Result.face_kind` (:class:`~facelift.surgery.kinds.FaceKind`)
+FACE_KIND = {k.name.lower(): int(k) for k in FaceKind}
 
 
 @dataclass(frozen=True)
@@ -94,9 +98,6 @@ def _cap_inner_holes(V, F, external_vertices):
     the pyramids' cones do not reach (e.g. the throat end of a mouth cavity).
     Returns the cap faces ``(k, 3)``.
     """
-    from facelift.surgery.holes import triangulate_hole
-    from facelift.geometry.mesh import boundary_loops
-
     loops = boundary_loops(F)
     if len(loops) <= 1:
         return np.zeros((0, 3), np.int64)
@@ -109,8 +110,6 @@ def _cap_inner_holes(V, F, external_vertices):
 
 def triangulate_case(case):
     """Triangulate the CPs of ``case`` that have no ``points_3d`` (paper III-A)."""
-    from facelift.surgery.triangulate import triangulate_cps
-
     names = [n for n in case.template.cp_names if n not in case.points_3d]
     return triangulate_cps(case.cameras, case.points_2d, names)
 
@@ -152,7 +151,7 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
     from facelift.surgery import pyramids
     from facelift.surgery import subdivide
     from facelift.surgery import cut as surgery
-    from facelift.geometry.checks import mesh_checks
+    from facelift.geometry.quality import mesh_checks
     from facelift.io.case import load_case
 
     if not hasattr(case, "template"):
@@ -235,7 +234,7 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
         F_mask = np.vstack([F_mask, caps]) + n1
         F = np.vstack([F_body, F_mask])
         # pocket caps belong to the mask
-        face_side = np.concatenate([np.zeros(len(F_body), np.int8), np.ones(len(F_mask), np.int8)])
+        face_side = np.concatenate([np.full(len(F_body), FaceKind.BODY, np.int8), np.full(len(F_mask), FaceKind.MASK, np.int8)])
         cp_vertex = T.cp_vertex + n1
         V[cp_vertex] = cp_final  # exact: pyramid corners map to the CPs themselves
         ext_loop = cp_vertex[T.external_loop()]
@@ -245,7 +244,7 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
         F_br, cp_status = bridge_mod.bridge(V, F, face_side, ext_loop)
         cp_status = {k: (np.asarray(v).tolist()) for k, v in cp_status.items()}
         F = np.vstack([F, F_br])
-        face_side = np.concatenate([face_side, np.full(len(F_br), 2, np.int8)])
+        face_side = np.concatenate([face_side, np.full(len(F_br), FaceKind.BRIDGE, np.int8)])
 
     with timer.stage("adapt"):
         F_before = F
@@ -256,7 +255,7 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
     with timer.stage("fill"):
         V, F2, filled = holes.fill_holes(V, F, weight=hole_weight, refine=refine_holes)
         # fill_holes keeps F's faces, in order, and flags the faces it adds (or refines)
-        face_kind = np.full(len(F2), FACE_KIND["fill"], np.int8)
+        face_kind = np.full(len(F2), FaceKind.FILL, np.int8)
         face_kind[~filled] = face_side[: int((~filled).sum())]
         F = F2
 
@@ -277,17 +276,17 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
     with timer.stage("checks"):
         checks = mesh_checks(mesh.V, mesh.F, self_intersections=False)
         if check_intersections:
-            from facelift.geometry.checks import self_intersections
+            from facelift.geometry.intersections import self_intersections
 
             pairs = self_intersections(mesh.V, mesh.F)
-            inherited = int(np.sum((face_kind[pairs] == FACE_KIND["body"]).all(axis=1))) if len(pairs) else 0
+            inherited = int(np.sum((face_kind[pairs] == FaceKind.BODY).all(axis=1))) if len(pairs) else 0
             checks["self_intersections"] = int(len(pairs))
             checks["self_intersections_from_input"] = inherited
             checks["self_intersections_new"] = int(len(pairs)) - inherited
             if inherited:
                 warnings.warn(f"body: the input mesh has self-intersecting triangles ({inherited} pairs, "
                               f"left as they are outside the face)")
-        from facelift.geometry.mesh import euler_characteristic
+        from facelift.geometry.topology import euler_characteristic
 
         checks["expected_euler_characteristic"] = euler_characteristic(body.F)
         checks["landmarks_valid"] = bool(np.all((cp_vertex >= 0) & (cp_vertex < len(mesh.V)))

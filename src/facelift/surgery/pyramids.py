@@ -219,9 +219,10 @@ def transform_points(P, B, bases, B_new, bases_new, *, tol: float = 1e-9, extend
     Returns
     -------
     P_new : (n, 3) float
-        Transformed points; points outside all pyramids are returned unchanged.
+        Transformed points; points given no pyramid are returned unchanged.
     inside : (n,) bool
-        Whether each point was inside a pyramid.
+        Whether each point was given a pyramid: inside one, or (with
+        ``extend``) in front of ``B`` for some base.
 
     Notes
     -----

@@ -38,6 +38,8 @@ from __future__ import annotations
 import numpy as np
 
 from facelift.errors import MeshError
+from facelift.geometry.mesh import mean_edge_length
+from facelift.geometry.topology import edge_groups
 
 __all__ = ["butterfly_subdivide", "refine_to_edge_length"]
 
@@ -48,7 +50,7 @@ _W = 1.0 / 16.0
 # half-edge connectivity on plain arrays
 #
 # Half-edge h = i * m + f runs from F[f, i] to F[f, (i + 1) % 3] (the row order
-# of facelift.geometry.mesh.edges_of); next(h) = ((i + 1) % 3) * m + f.
+# of facelift.geometry.topology.edges_of); next(h) = ((i + 1) % 3) * m + f.
 
 
 class _HalfEdges:
@@ -57,32 +59,20 @@ class _HalfEdges:
     def __init__(self, F: np.ndarray, n: int):
         m = len(F)
         self.m, self.n = m, n
-        tail = F.T.ravel()
-        head = F[:, [1, 2, 0]].T.ravel()
+        groups = edge_groups(F, n)  # half-edges grouped by undirected edge, lexicographic edge order
+        tail, head = groups.he[:, 0], groups.he[:, 1]
         self.tail, self.head = tail, head
-        lo = np.minimum(tail, head)
-        hi = np.maximum(tail, head)
-        key = lo * np.int64(n) + hi
-        order = np.argsort(key)
-        ks = key[order]
-        new = np.empty(len(ks), dtype=bool)
-        if len(ks):
-            new[0] = True
-            new[1:] = ks[1:] != ks[:-1]
-        gid = np.cumsum(new) - 1  # edge id in sorted (lexicographic) order
-        count = np.bincount(gid)
+        order, new, count = groups.order, groups.new_edge, groups.count
         if np.any(count > 2):
             g = int(np.flatnonzero(count > 2)[0])
-            h = order[np.flatnonzero(gid == g)[0]]
+            h = order[groups.start[g]]
             raise MeshError(
-                f"non-manifold edge ({int(lo[h])}, {int(hi[h])}) shared by {int(count[g])} faces"
+                f"non-manifold edge ({int(min(tail[h], head[h]))}, {int(max(tail[h], head[h]))}) shared by {int(count[g])} faces"
             )
-        edge = np.empty(len(key), dtype=np.int64)
-        edge[order] = gid
-        self.edge = edge
+        self.edge = groups.halfedge_edge
         first = order[new]  # one half-edge per edge
-        self.E = np.stack([lo[first], hi[first]], axis=1)
-        twin = np.full(len(key), -1, dtype=np.int64)
+        self.E = groups.edges
+        twin = np.full(len(tail), -1, dtype=np.int64)
         pair = np.flatnonzero(~new)  # sorted positions whose predecessor has the same key
         h1, h0 = order[pair], order[pair - 1]
         same = tail[h1] == tail[h0]
@@ -352,17 +342,6 @@ def butterfly_subdivide(V, F, face_mask):
     return V2, F2, face_parent, he.E[split_ids].copy()
 
 
-def _mean_edge_length(V, F) -> float:
-    """Mean length of the undirected edges of ``F`` (1-D keys: fast)."""
-    if len(F) == 0:
-        return 0.0
-    he = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    he.sort(axis=1)
-    key = np.unique(he[:, 0] * np.int64(len(V)) + he[:, 1])
-    a, b = key // len(V), key % len(V)
-    return float(np.linalg.norm(V[a] - V[b], axis=1).mean())
-
-
 def refine_to_edge_length(V, F, face_mask, target_edge: float, *, max_levels: int = 3,
                           tolerance: float = 1.2):
     """Butterfly-subdivide a region until its mean edge length matches a target.
@@ -411,7 +390,7 @@ def refine_to_edge_length(V, F, face_mask, target_edge: float, *, max_levels: in
     parent = np.arange(len(F), dtype=np.int64)
     sel = region.copy()
     for _level in range(max_levels):
-        if not sel.any() or _mean_edge_length(V, F[region]) <= tolerance * target_edge:
+        if not sel.any() or mean_edge_length(V, F[region]) <= tolerance * target_edge:
             break
         V, F2, fp, _ = butterfly_subdivide(V, F, sel)
         nchild = np.bincount(fp, minlength=len(F))

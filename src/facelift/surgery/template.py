@@ -32,14 +32,9 @@ from pathlib import Path
 import numpy as np
 
 from facelift.errors import MeshError, TemplateError
-from facelift.geometry.mesh import (
-    Mesh,
-    boundary_loops,
-    edge_face_counts,
-    is_consistently_oriented,
-    non_manifold_vertices,
-    validate,
-)
+from facelift.geometry.mesh import Mesh, validate
+from facelift.geometry.topology import boundary_loops, edge_face_counts, is_consistently_oriented, non_manifold_vertices
+from facelift.geometry.units import UNITS
 
 __all__ = [
     "FORMAT_VERSION",
@@ -53,8 +48,6 @@ __all__ = [
 ]
 
 FORMAT_VERSION = 1
-#: Length of one unit in metres.
-UNITS = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001}
 
 _TEMPLATE_FILE = "template.json"
 

@@ -278,7 +278,7 @@ class Renderer:
                 vao.render(mgl.TRIANGLES)
                 ctx.polygon_offset = (0.0, 0.0)
                 if wireframe:
-                    from facelift.geometry.mesh import unique_edges
+                    from facelift.geometry.topology import unique_edges
 
                     E, _ = unique_edges(F)
                     lprog = self.line_prog

@@ -638,7 +638,7 @@ def write_report(outdir, *, report: dict, figures: dict) -> Path:
         ``triangulation`` (``views``, ``cps`` rows with ``cp``, ``n_views``,
         ``angle_deg``, ``rms_px``, ``errors_px`` {view: px}, ``warnings``),
         ``timings_s`` (stage -> s, ``total``), ``counts``, ``checks``
-        (:func:`facelift.geometry.checks.mesh_checks` plus ``valid``), ``eval``
+        (:func:`facelift.geometry.quality.mesh_checks` plus ``valid``), ``eval``
         (:func:`facelift.evaluation.evaluate.evaluate_run` output); other keys are
         listed under "More details".
     figures : {name: path} as returned by :func:`figures` (``before_after_*``,

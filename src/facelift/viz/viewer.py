@@ -40,6 +40,7 @@ import numpy as np
 
 from facelift.errors import InputError
 from facelift.geometry.mesh import Mesh, face_normals, vertex_normals
+from facelift.surgery.kinds import FaceKind
 
 __all__ = [
     "write_viewer",
@@ -58,8 +59,8 @@ __all__ = [
     "hex_to_rgb",
 ]
 
-#: Face kinds of a result mesh, in code order (0 body, 1 mask, 2 bridge, 3 hole fill).
-KIND_NAMES = ("body", "mask", "bridge", "hole fill")
+#: Face kinds of a result mesh, in :class:`~facelift.surgery.kinds.FaceKind` order (body, mask, bridge, hole fill).
+KIND_NAMES = tuple("hole fill" if k is FaceKind.FILL else k.name.lower() for k in FaceKind)
 #: Region colours (sRGB hex) for the face kinds, shared by the viewer and the report.
 KIND_COLORS = ("#c5c9cf", "#efb36c", "#2f7fc1", "#2ca25f")
 #: The colour map of error heat maps (a matplotlib name; sampled into the viewer).
@@ -1042,7 +1043,7 @@ def rebuild_viewer(outdir, *, error_after=None, error_before=None, title: str | 
     -------
     Path of ``viewer.html``.
     """
-    from facelift.io.case import UNITS
+    from facelift.geometry.units import UNITS
     from facelift.io.meshes import read_mesh
 
     outdir = Path(outdir)

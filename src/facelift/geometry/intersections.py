@@ -1,49 +1,37 @@
-"""Mesh quality checks: a real triangle-triangle self-intersection finder and a report.
+"""A triangle-triangle self-intersection finder (numba): which face pairs of a mesh really meet.
 
-These are checks, not repairs: nothing here changes a mesh.  They are used
-after the sewing stages (paper III-C) to prove that the result is one closed,
-edge-manifold, consistently oriented surface without self-intersections, and
-by the stages themselves to reject moves or triangles that would create one.
+A check, not a repair: nothing here changes a mesh.  It is used after the
+sewing stages (paper III-C) to prove that the result has no
+self-intersections, and by the stages themselves to reject moves or
+triangles that would create one.
 
-libigl 2.6 as installed here has only a *pairwise* triangle test
-(``igl.tri_tri_intersection_test_3d``, one pair per Python call) and no
-self-intersection finder, so the finder is written here in numba: a uniform
-grid broadphase over face bounding boxes and Möller's interval test
-(Möller 1997, "A fast triangle-triangle intersection test") as narrowphase,
-with explicit rules for triangles that share a vertex or an edge.  The tests
-cross-check it against the libigl pairwise test.
+libigl (2.6) has an exact finder, ``igl.predicates.find_self_intersections``
+(AABB tree, exact predicates); this one is kept because it is about 2.4
+times faster on the sewn meshes and has a *subset* mode (only pairs with a
+face of a given set: the local re-check after a stage moved a few
+vertices, which costs little more than the subset), which libigl's has not.
+The tests use libigl's finder as the oracle.
+
+Method: a uniform grid broadphase over face bounding boxes and Möller's
+interval test (Möller 1997, "A fast triangle-triangle intersection test") as
+narrowphase, with explicit rules for triangles that share a vertex or an
+edge; every pair the narrowphase accepts is confirmed by the distance
+between the two triangles, computed in a frame local to the pair (see
+:func:`self_intersections`).
 """
 
 from __future__ import annotations
 
 import math
 import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numba as nb
 import numpy as np
 
+from facelift.geometry.topology import stable_argsort
 
-__all__ = ["self_intersections", "triangle_quality", "mesh_checks"]
-
-
-def _stable_argsort(key, kmax=None):
-    """``np.argsort(key, kind="stable")`` for non-negative int64 keys, by a plain sort where it can.
-
-    Key ``k`` at position ``i`` is packed as ``k * len(key) + i`` (ties are
-    then broken by position, which is what a stable sort does); a plain
-    sort of int64 is several times faster than a stable argsort.  Falls
-    back to the stable argsort when the packed keys would overflow.
-    """
-    key = np.asarray(key, dtype=np.int64)
-    L = len(key)
-    if L == 0:
-        return np.zeros(0, np.int64)
-    if kmax is None:
-        kmax = int(key.max())
-    if key.min() < 0 or (int(kmax) + 1) * L >= 2**62:
-        return np.argsort(key, kind="stable")
-    return np.sort(key * np.int64(L) + np.arange(L, dtype=np.int64)) % np.int64(L)
-
+__all__ = ["self_intersections", "NewIntersections", "undo_until_clean"]
 
 
 # --------------------------------------------------------------------------
@@ -707,7 +695,7 @@ def _grid_self_intersections(V, F, lo, hi, diag, eps, subset, max_pairs):
     cmin = _boxes_extent(lo, hi)[0] - eps
     subset_arg = np.zeros(0, dtype=np.bool_) if subset is None else np.ascontiguousarray(subset, dtype=np.bool_)
     h, cells, face, dims, low_cell = _grid_cells(lo, hi, cmin, h, float(eps))
-    o = _stable_argsort(cells, int(np.prod(dims)) - 1)  # faces are in increasing order within a cell
+    o = stable_argsort(cells, int(np.prod(dims)) - 1)  # faces are in increasing order within a cell
     order = face[o]
     starts, counts, ijk = _grid_groups(cells[o], order, dims, subset_arg)
     if len(starts) == 0:
@@ -717,7 +705,6 @@ def _grid_self_intersections(V, F, lo, hi, diag, eps, subset, max_pairs):
         work = np.cumsum(counts * (counts - 1))
         cuts = np.searchsorted(work, work[-1] * np.arange(1, _N_THREADS) / _N_THREADS)
         bounds = np.concatenate([[0], cuts, [len(starts)]])
-        from concurrent.futures import ThreadPoolExecutor
 
         def part(i):
             a, b = bounds[i], bounds[i + 1]
@@ -735,294 +722,80 @@ def _grid_self_intersections(V, F, lo, hi, diag, eps, subset, max_pairs):
     return np.stack([pk // m, pk % m], axis=1).astype(np.int64)
 
 
-_find_self_intersections = self_intersections  # mesh_checks has a flag of that name
-
-
 # --------------------------------------------------------------------------
-# topology in one pass (mesh_checks)
+# undoing the changes that make new intersections
 
 
-@nb.njit(cache=True)
-def _find(parent, x):
-    root = x
-    while parent[root] != root:
-        root = parent[root]
-    while parent[x] != root:
-        nxt = parent[x]
-        parent[x] = root
-        x = nxt
-    return root
-
-
-@nb.njit(cache=True)
-def _union(parent, a, b):
-    ra = _find(parent, a)
-    rb = _find(parent, b)
-    if ra < rb:
-        parent[rb] = ra
-    elif rb < ra:
-        parent[ra] = rb
-
-
-@nb.njit(cache=True)
-def _pair_components(n, rows, cols):
-    """Component label (its smallest member) of each of ``n`` nodes joined by the pairs ``rows[i], cols[i]``."""
-    parent = np.arange(n)
-    for i in range(rows.shape[0]):
-        _union(parent, rows[i], cols[i])
-    for x in range(n):
-        parent[x] = _find(parent, x)
-    return parent
-
-
-@nb.njit(cache=True)
-def _fans_per_vertex(F, order, new_edge, n):
-    """Number of face fans at each vertex (as :func:`facelift.geometry.mesh.non_manifold_vertices` counts them).
-
-    ``order``: half-edge rows (:func:`facelift.geometry.mesh.edges_of` order) sorted
-    by undirected edge; ``new_edge[p]``: position ``p`` starts an edge.
-    Corners ``3 f + k`` of the same vertex are joined across every edge
-    their faces share at that vertex (consecutive half-edges of one edge).
-    """
-    m = F.shape[0]
-    parent = np.arange(3 * m)
-    for p in range(1, order.shape[0]):
-        if new_edge[p]:
-            continue
-        i = order[p - 1]
-        j = order[p]
-        ki = i // m
-        fi = i - ki * m
-        kj = j // m
-        fj = j - kj * m
-        si = F[fi, ki]
-        ti = F[fi, (ki + 1) % 3]
-        sj = F[fj, kj]
-        tj = F[fj, (kj + 1) % 3]
-        ci0 = fi * 3 + ki
-        ci1 = fi * 3 + (ki + 1) % 3
-        cj0 = fj * 3 + kj
-        cj1 = fj * 3 + (kj + 1) % 3
-        lo = min(si, ti)
-        hi = max(si, ti)
-        # the corner of the smaller vertex in both faces, then of the larger one
-        _union(parent, ci0 if si == lo else ci1, cj0 if sj == lo else cj1)
-        _union(parent, ci0 if si == hi else ci1, cj0 if sj == hi else cj1)
-    fans = np.zeros(n, np.int64)
-    for c in range(3 * m):
-        if _find(parent, c) == c:
-            fans[F[c // 3, c % 3]] += 1
-    return fans
-
-
-@nb.njit(cache=True)
-def _count_components(F, n, used):
-    """Connected components (through face edges) among the ``used`` vertices."""
-    parent = np.arange(n)
-    for f in range(F.shape[0]):
-        _union(parent, F[f, 0], F[f, 1])
-        _union(parent, F[f, 1], F[f, 2])
-    c = 0
-    for v in range(n):
-        if used[v] and _find(parent, v) == v:
-            c += 1
-    return c
-
-
-def _topology(F, n):
-    """Edge, orientation, manifoldness and component facts of ``F`` from one sort of its half-edges.
-
-    The same numbers as :func:`facelift.geometry.mesh.edge_face_counts`,
-    :func:`~facelift.geometry.mesh.boundary_edges`, :func:`~facelift.geometry.mesh.is_consistently_oriented`,
-    :func:`~facelift.geometry.mesh.non_manifold_vertices`, :func:`~facelift.geometry.mesh.euler_characteristic`
-    and :func:`~facelift.geometry.mesh.connected_components` (each of which sorts the
-    whole mesh again); the tests check that they agree.
-
-    Notes
-    -----
-    Half-edge ``s -> t`` gets the key ``2 (min n + max) + [s > t]``: equal
-    keys are equal directed half-edges (the mesh is consistently oriented
-    iff all keys differ), and ``key >> 1`` is the undirected edge.
-    """
-    m = len(F)
-    he = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=0)  # facelift.geometry.mesh.edges_of order
-    s, t = he[:, 0], he[:, 1]
-    key = (np.minimum(s, t) * np.int64(n) + np.maximum(s, t)) * 2 + (s > t)
-    order = _stable_argsort(key, 2 * n * n)
-    ks = key[order]
-    oriented = not bool(np.any(ks[1:] == ks[:-1]))
-    uk = ks >> 1
-    new_edge = np.empty(len(uk), bool)
-    new_edge[0] = True
-    np.not_equal(uk[1:], uk[:-1], out=new_edge[1:])
-    starts = np.flatnonzero(new_edge)
-    cnt = np.diff(np.append(starts, len(uk)))
-    used = np.zeros(n, bool)
-    used[F.ravel()] = True
-    fans = _fans_per_vertex(F, order, new_edge, n)
-    return {
-        "used": used,
-        "n_edges": int(len(starts)),
-        "edge_counts": cnt,
-        "boundary_halfedges": he[np.sort(order[starts[cnt == 1]])],
-        "oriented": oriented,
-        "non_manifold_vertices": np.flatnonzero(fans > 1),
-        "components": int(_count_components(F, n, used)),
-    }
-
-
-
-# --------------------------------------------------------------------------
-# quality report
-
-
-def triangle_quality(V, F) -> dict:
-    """Per-triangle shape numbers.
-
-    Returns
-    -------
-    dict of (m,) arrays:
-        ``min_angle`` (radians), ``max_angle``, ``q`` (``4 sqrt(3) A / (a^2+b^2+c^2)``,
-        1 for an equilateral triangle, 0 for a degenerate one) and ``aspect``
-        (circumradius over twice the inradius, ``R / 2r``, 1 for equilateral).
-    """
-    V = np.asarray(V, dtype=np.float64)
-    F = np.asarray(F, dtype=np.int64)
-    P = V[F]
-    e0 = P[:, 2] - P[:, 1]  # opposite vertex 0
-    e1 = P[:, 0] - P[:, 2]
-    e2 = P[:, 1] - P[:, 0]
-    a = np.linalg.norm(e0, axis=1)
-    b = np.linalg.norm(e1, axis=1)
-    c = np.linalg.norm(e2, axis=1)
-    me1 = -e1
-    twice_area = np.linalg.norm(np.cross(e2, me1), axis=1)
-    A = 0.5 * twice_area
-
-    def ang(u, v, num=None):
-        if num is None:
-            num = np.linalg.norm(np.cross(u, v), axis=1)
-        den = np.einsum("ij,ij->i", u, v)
-        return np.arctan2(num, den)
-
-    a0 = ang(e2, me1, twice_area)
-    a1 = ang(e0, -e2)
-    a2 = np.pi - a0 - a1
-    s2 = a * a + b * b + c * c
-    with np.errstate(divide="ignore", invalid="ignore"):
-        q = np.where(s2 > 0, 4.0 * np.sqrt(3.0) * A / s2, 0.0)
-        s = 0.5 * (a + b + c)
-        r_in = np.where(s > 0, A / s, 0.0)
-        R = np.where(A > 0, a * b * c / (4.0 * A), np.inf)
-        aspect = np.where(r_in > 0, R / (2.0 * r_in), np.inf)
-    return {"min_angle": np.minimum(np.minimum(a0, a1), a2), "max_angle": np.maximum(np.maximum(a0, a1), a2), "q": q,
-            "aspect": aspect, "area": A}
-
-
-def mesh_checks(V, F, *, self_intersections=True, self_intersection_limit=None, area_tol=1e-12, angle_tol=1e-3) -> dict:
-    """A JSON-able report of the topology and quality of a mesh.
+class NewIntersections:
+    """The self-intersections a change of a mesh creates, not counting those the mesh had before.
 
     Parameters
     ----------
-    V : (n, 3) float
-    F : (m, 3) int
-    self_intersections : bool
-        Run the self-intersection test (the costliest check); ``False``
-        reports ``None`` for it.
-    self_intersection_limit : int, optional
-        Passed to :func:`self_intersections` as ``max_pairs``.
-    area_tol : float
-        A face is degenerate by area if ``A < area_tol * diag^2``.
-    angle_tol : float
-        A face is degenerate by angle if its smallest angle is below this (radians).
+    V, F : the mesh before the change (``None``: it had no pairs to ignore,
+        e.g. when only new faces are tested).
+    faces : (m,) bool or (k,) int, optional
+        The faces of ``F`` that the change can touch: only the pairs among
+        them are looked up, once, on first need.
+    """
+
+    def __init__(self, V=None, F=None, faces=None):
+        self._mesh = None if V is None else (V, F, faces)
+        self._before = None if V is not None else set()
+
+    @property
+    def before(self) -> set:
+        """Pairs ``(f, g)`` (rows of the unchanged ``F``) that intersected before the change."""
+        if self._before is None:
+            V, F, faces = self._mesh
+            self._before = {tuple(p) for p in self_intersections(V, F, faces=faces).tolist()}
+        return self._before
+
+    def pairs(self, V, F, *, faces=None, origin=None) -> np.ndarray:
+        """Intersecting pairs ``(k, 2)`` of the changed mesh ``(V, F)`` (its numbering) that are new.
+
+        ``faces``: test only pairs with a face in this set (see
+        :func:`self_intersections`).  ``origin[i]``: the row of the unchanged
+        ``F`` that row ``i`` of the changed one was (increasing; default: the
+        same row); rows past the unchanged mesh are new faces.
+        """
+        pairs = self_intersections(V, F, faces=faces)
+        if len(pairs) == 0:
+            return pairs
+        before = self.before
+        if not before:
+            return pairs
+        org = np.arange(len(F)) if origin is None else np.asarray(origin)
+        old = np.array([(int(org[a]), int(org[b])) in before for a, b in pairs.tolist()], bool)
+        return pairs[~old]
+
+
+def undo_until_clean(check, undo, *, max_rounds: int) -> bool:
+    """The loop "make the changes; take back those that broke something; try again".
+
+    The sewing stages change a mesh (move vertices, merge them, add bridge
+    triangles) and must not create intersections; this is their one retry loop.
+
+    Parameters
+    ----------
+    check : callable ``(round) -> blamed``
+        Make round ``round``'s changes and say what they broke (e.g. the new
+        pairs of a :class:`NewIntersections`); empty means clean.
+    undo : callable ``(blamed, round) -> bool``
+        Take back (part of) the changes blamed; ``False`` when nothing is
+        left to take back (the loop stops).
+    max_rounds : int
+        At most this many calls of ``check``.
 
     Returns
     -------
-    dict
-        ``n_vertices`` (referenced), ``n_vertices_total``, ``n_faces``,
-        ``closed``, ``boundary_edges``, ``boundary_loops``, ``edge_manifold``,
-        ``non_manifold_edges``, ``vertex_manifold``, ``non_manifold_vertices``,
-        ``oriented``, ``degenerate_faces_area``, ``degenerate_faces_angle``,
-        ``self_intersections``, ``euler_characteristic``, ``components``,
-        ``genus`` (``None`` unless closed, manifold and oriented), ``min_angle_deg``,
-        ``quality_mean``, ``quality_min``, ``aspect_mean``, ``aspect_p95``,
-        ``aspect_max``.
-
-    Notes
-    -----
-    For a closed orientable surface with ``c`` components,
-    ``chi = V - E + F = 2c - 2g``, so ``g = c - chi / 2``.
-
-    Every number is computed on the whole mesh.  The edge, orientation,
-    manifoldness and component facts come from one sort of the half-edges
-    (:func:`_topology`); they are the numbers of the :mod:`facelift.geometry.mesh`
-    helpers, each of which would sort the mesh again.
+    clean : bool
+        True if a round's changes broke nothing; False if ``undo`` gave up or
+        every round broke something (the last ``undo`` is then not checked).
     """
-    V = np.asarray(V, dtype=np.float64)
-    F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
-    n_total = len(V)
-    if len(F):
-        topo = _topology(F, n_total)
-        used = np.flatnonzero(topo["used"])
-        cnt = topo["edge_counts"]
-        be = topo["boundary_halfedges"]
-        nmv = topo["non_manifold_vertices"]
-        oriented = topo["oriented"]
-        chi = int(len(used) - topo["n_edges"] + len(F))
-        comps = topo["components"]
-    else:
-        used = np.zeros(0, np.int64)
-        cnt = np.zeros(0, np.int64)
-        be = np.zeros((0, 2), np.int64)
-        nmv = np.zeros(0, np.int64)
-        oriented = True
-        chi = 0
-        comps = 0
-    diag = float(np.linalg.norm(V[used].max(0) - V[used].min(0))) if len(used) else 0.0
-    qual = triangle_quality(V, F)
-    deg_area = int(np.sum(qual["area"] < area_tol * diag * diag))
-    deg_angle = int(np.sum(qual["min_angle"] < angle_tol))
-    si = _find_self_intersections(V, F, max_pairs=self_intersection_limit) if self_intersections else None
-    closed = len(be) == 0
-    edge_manifold = bool(np.all(cnt <= 2))
-    # boundary loop count via vertex-edge graph of boundary edges
-    if len(be):
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import connected_components as cc
-
-        bv, inv = np.unique(be, return_inverse=True)
-        inv = inv.reshape(-1, 2)
-        A = coo_matrix((np.ones(len(inv)), (inv[:, 0], inv[:, 1])), shape=(len(bv), len(bv)))
-        n_loops = int(cc(A, directed=False)[0])
-    else:
-        n_loops = 0
-    genus = None
-    if closed and edge_manifold and oriented and len(nmv) == 0 and comps > 0:
-        genus = int(comps - chi // 2)
-    fin = np.isfinite(qual["aspect"])
-    asp = qual["aspect"][fin] if fin.any() else np.array([np.inf])
-    return {
-        "n_vertices": int(len(used)),
-        "n_vertices_total": int(n_total),
-        "n_faces": int(len(F)),
-        "closed": bool(closed),
-        "boundary_edges": int(len(be)),
-        "boundary_loops": n_loops,
-        "edge_manifold": edge_manifold,
-        "non_manifold_edges": int(np.sum(cnt > 2)),
-        "vertex_manifold": bool(len(nmv) == 0),
-        "non_manifold_vertices": int(len(nmv)),
-        "oriented": oriented,
-        "degenerate_faces_area": deg_area,
-        "degenerate_faces_angle": deg_angle,
-        "self_intersections": None if si is None else int(len(si)),
-        "euler_characteristic": int(chi),
-        "components": comps,
-        "genus": genus,
-        "min_angle_deg": float(np.degrees(qual["min_angle"].min())) if len(F) else None,
-        "quality_mean": float(qual["q"].mean()) if len(F) else None,
-        "quality_min": float(qual["q"].min()) if len(F) else None,
-        "aspect_mean": float(asp.mean()),
-        "aspect_p95": float(np.percentile(asp, 95)),
-        "aspect_max": float(qual["aspect"].max()) if len(F) else None,
-    }
+    for r in range(max_rounds):
+        blamed = check(r)
+        if len(blamed) == 0:
+            return True
+        if not undo(blamed, r):
+            return False
+    return False

@@ -1,0 +1,581 @@
+"""Topology of triangle meshes on plain arrays: edges, boundaries, fans, adjacency, manifoldness, components.
+
+Every stage asks its topology questions here; nothing here looks at vertex
+positions, merges or reorders vertices (CP indices stay valid).
+
+Conventions
+-----------
+``F : (m, 3) int64``.  Half-edge row ``r = k m + f`` runs from ``F[f, k]`` to
+``F[f, (k + 1) % 3]`` (:func:`edges_of`); row ``r`` is also the *corner* of
+vertex ``F[f, k]`` in face ``f``.  Edges are named by 1-D int64 keys,
+``min * n + max`` undirected (:func:`edge_keys`) and ``tail * n + head``
+directed (:func:`halfedge_keys`), with ``n`` more than the largest vertex
+index: sorting 1-D keys is several times faster than
+``np.unique(..., axis=0)``.  :func:`edge_groups` sorts the half-edges by
+undirected edge once; most questions are answered from that one sort.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numba as nb
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components as _csgraph_components
+
+from facelift.errors import MeshError
+
+__all__ = [
+    "key_base",
+    "edges_of",
+    "edge_keys",
+    "halfedge_keys",
+    "stable_argsort",
+    "EdgeGroups",
+    "edge_groups",
+    "unique_edges",
+    "edge_face_counts",
+    "boundary_edges",
+    "boundary_pinches",
+    "boundary_loops",
+    "trace_boundary",
+    "trace_cycles",
+    "count_boundary_loops",
+    "find_halfedges",
+    "repeated_halfedges",
+    "faces_with_vertices",
+    "union_labels",
+    "corner_fans",
+    "fans_per_vertex",
+    "non_manifold_vertices",
+    "face_adjacency",
+    "face_components",
+    "connected_components",
+    "euler_characteristic",
+    "is_edge_manifold",
+    "is_consistently_oriented",
+    "TopologyFacts",
+    "topology_facts",
+]
+
+
+def _faces(F) -> np.ndarray:
+    return np.asarray(F, dtype=np.int64).reshape(-1, 3)
+
+
+def key_base(*arrays) -> int:
+    """A key base ``n`` for vertex indices in ``arrays``: one more than the largest (1 if all are empty)."""
+    return max([int(np.max(a)) + 1 for a in arrays if np.size(a)] + [1])
+
+
+# --------------------------------------------------------------------------
+# edges and their keys
+
+
+def edges_of(F) -> np.ndarray:
+    """Directed half-edges of every face: ``(3m, 2)``, face ``f`` gives rows ``f, m+f, 2m+f``.
+
+    Row order: all edges (0,1), then all (1,2), then all (2,0).
+    """
+    F = np.asarray(F)
+    return np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=0)
+
+
+def edge_keys(E, n: int) -> np.ndarray:
+    """Undirected keys ``min * n + max`` (int64) of vertex pairs ``E (k, 2)``."""
+    E = np.asarray(E)
+    return np.minimum(E[:, 0], E[:, 1]).astype(np.int64) * np.int64(n) + np.maximum(E[:, 0], E[:, 1])
+
+
+def halfedge_keys(E, n: int) -> np.ndarray:
+    """Directed keys ``tail * n + head`` (int64) of half-edges ``E (k, 2)``."""
+    E = np.asarray(E)
+    return E[:, 0].astype(np.int64) * np.int64(n) + E[:, 1]
+
+
+def stable_argsort(key, kmax=None) -> np.ndarray:
+    """``np.argsort(key, kind="stable")`` for non-negative int64 keys, by a plain sort where it can.
+
+    Key ``k`` at position ``i`` is packed as ``k * len(key) + i`` (ties are
+    then broken by position, which is what a stable sort does); a plain
+    sort of int64 is several times faster than a stable argsort.  Falls
+    back to the stable argsort when the packed keys would overflow.
+    ``kmax``: an upper bound of the keys, if known.
+    """
+    key = np.asarray(key, dtype=np.int64)
+    L = len(key)
+    if L == 0:
+        return np.zeros(0, np.int64)
+    if kmax is None:
+        kmax = int(key.max())
+    if key.min() < 0 or (int(kmax) + 1) * L >= 2**62:
+        return np.argsort(key, kind="stable")
+    return np.sort(key * np.int64(L) + np.arange(L, dtype=np.int64)) % np.int64(L)
+
+
+class EdgeGroups(NamedTuple):
+    """The half-edges of a mesh grouped by undirected edge (from :func:`edge_groups`).
+
+    Attributes
+    ----------
+    he : (3m, 2) int64
+        Half-edges in :func:`edges_of` order.
+    order : (3m,) int64
+        Half-edge rows sorted by undirected key (stable: rows of one edge in increasing order).
+    start : (k,) int64
+        First position in ``order`` of each undirected edge.
+    count : (k,) int64
+        Half-edges (faces) per edge.
+    keys : (k,) int64
+        Undirected keys ``min * n + max``, increasing.
+    n : int
+        The key base.
+    """
+
+    he: np.ndarray
+    order: np.ndarray
+    start: np.ndarray
+    count: np.ndarray
+    keys: np.ndarray
+    n: int
+
+    @property
+    def edges(self) -> np.ndarray:
+        """(k, 2) int64: the undirected edges, ``E[:, 0] < E[:, 1]``, lexicographically sorted."""
+        return np.stack([self.keys // self.n, self.keys % self.n], axis=1)
+
+    @property
+    def halfedge_edge(self) -> np.ndarray:
+        """(3m,) int64: index into :attr:`edges` of each half-edge row."""
+        inv = np.empty(len(self.order), np.int64)
+        inv[self.order] = np.repeat(np.arange(len(self.start), dtype=np.int64), self.count)
+        return inv
+
+    @property
+    def boundary_rows(self) -> np.ndarray:
+        """Rows of the boundary half-edges (edges with one face), increasing."""
+        return np.sort(self.order[self.start[self.count == 1]])
+
+    @property
+    def new_edge(self) -> np.ndarray:
+        """(3m,) bool: position ``p`` of ``order`` starts an edge."""
+        out = np.zeros(len(self.order), bool)
+        out[self.start] = True
+        return out
+
+    @property
+    def pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(r1, r2)``: consecutive half-edge rows of the same edge (one pair per interior edge)."""
+        p = np.flatnonzero(~self.new_edge)
+        return self.order[p - 1], self.order[p]
+
+
+def edge_groups(F, n: int | None = None) -> EdgeGroups:
+    """Group the half-edges of ``F`` by undirected edge: one sort of ``3m`` int64 keys.
+
+    ``n``: the key base (default :func:`key_base` of ``F``).
+    """
+    F = _faces(F)
+    n = key_base(F) if n is None else int(n)
+    he = edges_of(F)
+    key = edge_keys(he, n)
+    order = stable_argsort(key, n * n)
+    ks = key[order]
+    first = np.empty(len(ks), bool)
+    if len(ks):
+        first[0] = True
+        np.not_equal(ks[1:], ks[:-1], out=first[1:])
+    start = np.flatnonzero(first)
+    count = np.diff(np.append(start, len(ks)))
+    return EdgeGroups(he, order, start, count, ks[start], n)
+
+
+def unique_edges(F) -> tuple[np.ndarray, np.ndarray]:
+    """Undirected edges.
+
+    Returns
+    -------
+    E : (k, 2) int64, sorted per row (E[:,0] < E[:,1]) and lexicographically
+    he_to_edge : (3m,) int64, index into E for each half-edge of :func:`edges_of`.
+    """
+    g = edge_groups(F)
+    return g.edges, g.halfedge_edge
+
+
+def edge_face_counts(F) -> tuple[np.ndarray, np.ndarray]:
+    """Undirected edges and how many faces use each: ``(E, counts)``."""
+    g = edge_groups(F)
+    return g.edges, g.count
+
+
+def is_edge_manifold(F) -> bool:
+    """Every undirected edge has one or two faces."""
+    return bool(np.all(edge_groups(F).count <= 2))
+
+
+def is_consistently_oriented(F) -> bool:
+    """No directed half-edge appears twice (neighbours traverse shared edges oppositely)."""
+    return len(repeated_halfedges(F)) == 0
+
+
+def repeated_halfedges(F) -> np.ndarray:
+    """Directed half-edges ``(k, 2)`` used by more than one face (each listed once, sorted by key).
+
+    A consistently oriented mesh without duplicated faces has none.
+    """
+    F = _faces(F)
+    he = edges_of(F)
+    n = key_base(F)
+    ks = np.sort(halfedge_keys(he, n))
+    dup = np.unique(ks[1:][ks[1:] == ks[:-1]])
+    return np.stack([dup // n, dup % n], axis=1)
+
+
+def find_halfedges(F, E, n: int | None = None) -> np.ndarray:
+    """Row (in :func:`edges_of` order) of the half-edge ``E[i, 0] -> E[i, 1]`` in ``F``, or -1.
+
+    The face is ``row % m``, the local index of its tail ``row // m``.  If a
+    half-edge occurs in several faces, the lowest row is given.
+    """
+    F = _faces(F)
+    E = np.asarray(E, dtype=np.int64).reshape(-1, 2)
+    n = key_base(F, E) if n is None else int(n)
+    hk = halfedge_keys(edges_of(F), n)
+    if len(hk) == 0:
+        return np.full(len(E), -1, np.int64)
+    o = stable_argsort(hk, n * n)
+    s = hk[o]
+    q = halfedge_keys(E, n)
+    pos = np.minimum(np.searchsorted(s, q), len(s) - 1)
+    return np.where(s[pos] == q, o[pos], -1)
+
+
+def faces_with_vertices(F, verts, n_vertices: int) -> np.ndarray:
+    """(m,) bool: faces with a corner in ``verts`` (by a lookup table of ``n_vertices`` entries)."""
+    mark = np.zeros(int(n_vertices), bool)
+    mark[np.asarray(verts, np.int64)] = True
+    return mark[np.asarray(F, np.int64)].any(axis=1) if np.size(F) else np.zeros(len(F), bool)
+
+
+# --------------------------------------------------------------------------
+# boundaries
+
+
+def boundary_edges(F) -> np.ndarray:
+    """Directed boundary half-edges ``(b, 2)``, oriented as in their one face, in row order.
+
+    Walking them head-to-tail goes around each hole with the surface on the
+    left (counter-clockwise faces give clockwise holes seen from outside).
+    """
+    g = edge_groups(F)
+    return g.he[g.boundary_rows]
+
+
+def boundary_pinches(be) -> np.ndarray:
+    """Vertices with more than one outgoing boundary half-edge in ``be (b, 2)`` (the boundary touches itself there)."""
+    be = np.asarray(be, dtype=np.int64).reshape(-1, 2)
+    u, c = np.unique(be[:, 0], return_counts=True)
+    return u[c > 1]
+
+
+def boundary_loops(F) -> list[np.ndarray]:
+    """Boundary loops as vertex-index arrays, each in half-edge order.
+
+    Raises :class:`MeshError` if a boundary vertex has more than one outgoing
+    boundary edge (a non-manifold boundary vertex), since loops are then
+    ambiguous (see :func:`facelift.surgery.holes.hole_loops` for such meshes).
+    """
+    be = boundary_edges(F)
+    if len(be) == 0:
+        return []
+    pinch = boundary_pinches(be)
+    if len(pinch):
+        raise MeshError(f"non-manifold boundary at vertex {int(pinch[0])}")
+    return trace_boundary(be)
+
+
+def trace_boundary(be) -> list[np.ndarray]:
+    """Loops of directed boundary half-edges ``be (b, 2)`` (each start vertex unique), in half-edge order.
+
+    Loops come in the order of their first half-edge in ``be`` and start there.
+    """
+    be = np.asarray(be, dtype=np.int64).reshape(-1, 2)
+    if len(be) == 0:
+        return []
+    pos = np.full(key_base(be), -1, np.int64)
+    pos[be[:, 0]] = np.arange(len(be))
+    return trace_cycles(be[:, 0], be[:, 1], pos[be[:, 1]])
+
+
+def trace_cycles(tails, heads, nxt) -> list[np.ndarray]:
+    """Walk half-edges ``tails[i] -> heads[i]`` along their successors ``nxt[i]`` (-1: none) into closed loops.
+
+    Each loop lists the tails in walking order, starting at its lowest
+    half-edge; loops come in the order of those.  Raises :class:`MeshError`
+    naming the vertex where a walk does not close (no successor, or it runs
+    into another loop).
+    """
+    tails = np.asarray(tails).tolist()
+    heads = np.asarray(heads).tolist()
+    nxt = np.asarray(nxt).tolist()
+    seen = bytearray(len(nxt))
+    loops = []
+    for s in range(len(nxt)):
+        if seen[s]:
+            continue
+        loop = []
+        h = s
+        while True:
+            seen[h] = 1
+            loop.append(tails[h])
+            g = nxt[h]
+            if g == s:
+                break
+            if g < 0:
+                raise MeshError(f"boundary does not close at vertex {heads[h]}")
+            if seen[g]:
+                raise MeshError(f"boundary does not close at vertex {tails[g]}")
+            h = g
+        loops.append(np.array(loop, dtype=np.int64))
+    return loops
+
+
+def count_boundary_loops(be) -> int:
+    """Connected components of the graph of boundary half-edges ``be (b, 2)`` (pinched loops count once)."""
+    be = np.asarray(be, dtype=np.int64).reshape(-1, 2)
+    if len(be) == 0:
+        return 0
+    bv, inv = np.unique(be, return_inverse=True)
+    inv = inv.reshape(-1, 2)
+    A = sp.coo_matrix((np.ones(len(inv)), (inv[:, 0], inv[:, 1])), shape=(len(bv), len(bv)))
+    return int(_csgraph_components(A, directed=False)[0])
+
+
+# --------------------------------------------------------------------------
+# fans (corners joined across shared edges)
+
+
+@nb.njit(cache=True)
+def _find(parent, x):
+    root = x
+    while parent[root] != root:
+        root = parent[root]
+    while parent[x] != root:
+        nxt = parent[x]
+        parent[x] = root
+        x = nxt
+    return root
+
+
+@nb.njit(cache=True)
+def _union(parent, a, b):
+    ra = _find(parent, a)
+    rb = _find(parent, b)
+    if ra < rb:
+        parent[rb] = ra
+    elif rb < ra:
+        parent[ra] = rb
+
+
+@nb.njit(cache=True)
+def _union_labels(n, rows, cols):
+    parent = np.arange(n)
+    for i in range(rows.shape[0]):
+        _union(parent, rows[i], cols[i])
+    for x in range(n):
+        parent[x] = _find(parent, x)
+    return parent
+
+
+def union_labels(n: int, rows, cols) -> np.ndarray:
+    """Component label (its smallest member) of each of ``n`` nodes joined by the pairs ``rows[i], cols[i]``.
+
+    Union-find, compiled: no graph matrix is built.
+    """
+    return _union_labels(int(n), np.ascontiguousarray(rows, dtype=np.int64), np.ascontiguousarray(cols, dtype=np.int64))
+
+
+@nb.njit(cache=True)
+def _fan_labels(F, order, new_edge):
+    """Fan label (smallest corner) of each corner row ``k m + f``; corners joined across every shared edge."""
+    m = F.shape[0]
+    parent = np.arange(3 * m)
+    for p in range(1, order.shape[0]):
+        if new_edge[p]:
+            continue
+        i = order[p - 1]
+        j = order[p]
+        ki = i // m
+        fi = i - ki * m
+        kj = j // m
+        fj = j - kj * m
+        si = F[fi, ki]
+        ti = F[fi, (ki + 1) % 3]
+        sj = F[fj, kj]
+        ci1 = ((ki + 1) % 3) * m + fi  # end corner of half-edge i
+        cj1 = ((kj + 1) % 3) * m + fj
+        lo = min(si, ti)
+        hi = max(si, ti)
+        # the corners of the smaller vertex in both faces, then of the larger one
+        _union(parent, i if si == lo else ci1, j if sj == lo else cj1)
+        _union(parent, i if si == hi else ci1, j if sj == hi else cj1)
+    for c in range(3 * m):
+        parent[c] = _find(parent, c)
+    return parent
+
+
+def corner_fans(F, groups: EdgeGroups | None = None) -> np.ndarray:
+    """(3m,) int64: the fan of each corner, labelled by its smallest corner row.
+
+    Corner row ``k m + f`` is the corner of vertex ``F[f, k]``.  Corners of
+    one vertex are joined when their faces share an edge at that vertex
+    (across every edge, whatever its face count); a manifold vertex has one
+    fan, a bow-tie (hourglass) vertex more.  ``groups``: the
+    :func:`edge_groups` of ``F``, if the caller has them.
+    """
+    F = _faces(F)
+    g = edge_groups(F) if groups is None else groups
+    return _fan_labels(F, g.order, g.new_edge)
+
+
+def fans_per_vertex(F, n_vertices: int, groups: EdgeGroups | None = None) -> np.ndarray:
+    """(n,) int64: number of face fans at each vertex (0 for unused vertices)."""
+    F = _faces(F)
+    lab = corner_fans(F, groups)
+    roots = lab == np.arange(len(lab))
+    return np.bincount(F.T.ravel()[roots], minlength=int(n_vertices))
+
+
+def non_manifold_vertices(F, n_vertices: int) -> np.ndarray:
+    """Vertices whose faces form more than one fan (bow-tie / hourglass vertices).
+
+    Edges with more than two faces are reported by :func:`edge_face_counts`.
+    """
+    F = _faces(F)
+    if len(F) == 0:
+        return np.zeros(0, np.int64)
+    return np.flatnonzero(fans_per_vertex(F, n_vertices) > 1)
+
+
+# --------------------------------------------------------------------------
+# adjacency and components
+
+
+def face_adjacency(F, groups: EdgeGroups | None = None) -> sp.csr_matrix:
+    """(m, m) sparse face adjacency through shared edges (consecutive faces of each edge are joined)."""
+    F = _faces(F)
+    m = len(F)
+    g = edge_groups(F) if groups is None else groups
+    r1, r2 = g.pairs
+    return sp.coo_matrix((np.ones(len(r1)), (r1 % m, r2 % m)), shape=(m, m)).tocsr()
+
+
+def face_components(F) -> tuple[int, np.ndarray]:
+    """Edge-connected components of the faces: ``(count, label per face)``."""
+    return _csgraph_components(face_adjacency(F), directed=False)
+
+
+def connected_components(F, n_vertices: int) -> tuple[int, np.ndarray]:
+    """Vertex connectivity components: ``(count, label per vertex)``.
+
+    Unreferenced vertices are their own components.
+    """
+    F = _faces(F)
+    E = edge_groups(F).edges
+    A = sp.coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(n_vertices, n_vertices))
+    return _csgraph_components(A, directed=False)
+
+
+@nb.njit(cache=True)
+def _count_components(F, n, used):
+    """Connected components (through face edges) among the ``used`` vertices."""
+    parent = np.arange(n)
+    for f in range(F.shape[0]):
+        _union(parent, F[f, 0], F[f, 1])
+        _union(parent, F[f, 1], F[f, 2])
+    c = 0
+    for v in range(n):
+        if used[v] and _find(parent, v) == v:
+            c += 1
+    return c
+
+
+def euler_characteristic(F, n_vertices: int | None = None) -> int:
+    """``V - E + F`` counting only vertices referenced by faces (unless ``n_vertices``)."""
+    F = _faces(F)
+    nv = len(np.unique(F)) if n_vertices is None else n_vertices
+    return int(nv - len(edge_groups(F).start) + len(F))
+
+
+# --------------------------------------------------------------------------
+# everything in one pass
+
+
+@dataclass(frozen=True)
+class TopologyFacts:
+    """Edge, orientation, manifoldness and component facts of a mesh (from :func:`topology_facts`).
+
+    Attributes
+    ----------
+    used : (n,) bool, vertices referenced by a face
+    n_edges : int, undirected edges
+    edge_counts : (n_edges,) int64, faces per edge (edges in key order)
+    boundary_halfedges : (b, 2) int64, as :func:`boundary_edges` gives them
+    oriented : bool, as :func:`is_consistently_oriented`
+    non_manifold_vertices : (k,) int64, as :func:`non_manifold_vertices`
+    components : int, vertex-connected components among the used vertices
+    """
+
+    used: np.ndarray
+    n_edges: int
+    edge_counts: np.ndarray
+    boundary_halfedges: np.ndarray
+    oriented: bool
+    non_manifold_vertices: np.ndarray
+    components: int
+
+    @property
+    def euler_characteristic(self) -> int:
+        """``V - E + F`` over the used vertices."""
+        return int(self.used.sum()) - self.n_edges + int(np.sum(self.edge_counts)) // 3
+
+
+def topology_facts(F, n_vertices: int) -> TopologyFacts:
+    """All of :class:`TopologyFacts` from one sort of the half-edges (each helper above would sort again).
+
+    Notes
+    -----
+    Half-edge ``s -> t`` gets the key ``2 (min n + max) + [s > t]``: equal
+    keys are equal directed half-edges (the mesh is consistently oriented
+    iff all keys differ), and ``key >> 1`` is the undirected edge.
+    """
+    F = _faces(F)
+    n = int(n_vertices)
+    he = edges_of(F)
+    s, t = he[:, 0], he[:, 1]
+    key = (np.minimum(s, t) * np.int64(n) + np.maximum(s, t)) * 2 + (s > t)
+    order = stable_argsort(key, 2 * n * n)
+    ks = key[order]
+    oriented = not bool(np.any(ks[1:] == ks[:-1]))
+    uk = ks >> 1
+    new_edge = np.empty(len(uk), bool)
+    if len(uk):
+        new_edge[0] = True
+        np.not_equal(uk[1:], uk[:-1], out=new_edge[1:])
+    starts = np.flatnonzero(new_edge)
+    cnt = np.diff(np.append(starts, len(uk)))
+    used = np.zeros(n, bool)
+    used[F.ravel()] = True
+    lab = _fan_labels(F, order, new_edge)
+    fans = np.bincount(F.T.ravel()[lab == np.arange(len(lab))], minlength=n)
+    return TopologyFacts(
+        used=used,
+        n_edges=int(len(starts)),
+        edge_counts=cnt,
+        boundary_halfedges=he[np.sort(order[starts[cnt == 1]])],
+        oriented=oriented,
+        non_manifold_vertices=np.flatnonzero(fans > 1),
+        components=int(_count_components(F, n, used)),
+    )
