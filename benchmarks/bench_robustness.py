@@ -169,7 +169,7 @@ def run_config(work: Path, group, label, spec, methods, log):
 
 def new_self_intersections(res) -> int:
     """Intersecting face pairs of a result that involve a face the surgery made (not body/body pairs)."""
-    from facelift.geometry.checks import self_intersections
+    from facelift.geometry.intersections import self_intersections
 
     pairs = self_intersections(res.mesh.V, res.mesh.F)
     if len(pairs) == 0:

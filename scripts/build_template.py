@@ -43,14 +43,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 from facelift.capture import makehuman as mh  # noqa: E402
-from facelift.geometry.mesh import (  # noqa: E402
-    Mesh,
-    boundary_loops,
-    face_normals,
-    unique_edges,
-    validate,
-    vertex_normals,
-)
+from facelift.geometry.mesh import Mesh, face_normals, validate, vertex_normals  # noqa: E402
+from facelift.geometry.topology import boundary_loops, unique_edges  # noqa: E402
 
 PACK = ROOT / "src" / "facelift" / "data" / "templates" / "makehuman"
 IMG = ROOT / "docs" / "img"

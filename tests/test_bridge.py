@@ -14,11 +14,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from facelift.surgery.bridge import BRIDGE, attach_cps, bridge, shore_loops
-from facelift.geometry.checks import mesh_checks
+from facelift.geometry.quality import mesh_checks
+from facelift.surgery.bridge import attach_cps, bridge, shore_loops
+from facelift.surgery.kinds import FaceKind
 from facelift.errors import SurgeryError
 from facelift.surgery.holes import adapt_shores, fill_holes, surviving_faces
-from facelift.geometry.mesh import boundary_loops, is_consistently_oriented, is_edge_manifold
+from facelift.geometry.topology import boundary_loops, is_consistently_oriented, is_edge_manifold
 
 
 def sew_fixture(*, step=0.01, gap=0.3, n_cp=10, drop=(2, 5, 8), theta_b=0.6, radius=0.1, body_sub=4, mask_sub=5):
@@ -52,14 +53,14 @@ def sew_fixture(*, step=0.01, gap=0.3, n_cp=10, drop=(2, 5, 8), theta_b=0.6, rad
     drop_cp = cps[list(drop)] if len(drop) else np.zeros(0, np.int64)
     Fm = Fm[~np.isin(Fm, drop_cp).any(1)]
     F = np.vstack([Fb, Fm])
-    side = np.r_[np.zeros(len(Fb), np.int8), np.ones(len(Fm), np.int8)]
+    side = np.r_[np.full(len(Fb), FaceKind.BODY, np.int8), np.full(len(Fm), FaceKind.MASK, np.int8)]
     return V, F, side, cps
 
 
 def sew(V, F, side, cps, **fill):
     FB, status = bridge(V, F, side, cps)
     F1 = np.vstack([F, FB])
-    s1 = np.r_[side, np.full(len(FB), BRIDGE, np.int8)]
+    s1 = np.r_[side, np.full(len(FB), FaceKind.BRIDGE, np.int8)]
     V2, F2, vmap, moved = adapt_shores(V, F1, s1, cps)
     V3, F3, filled = fill_holes(V2, F2, **fill)
     return dict(FB=FB, status=status, F1=F1, s1=s1, V2=V2, F2=F2, vmap=vmap, moved=moved, V3=V3, F3=F3, filled=filled)
@@ -73,8 +74,8 @@ def signed_area_xy(V, loop):
 def test_shore_loops_orientation():
     V, F, side, cps = sew_fixture()
     vs = -np.ones(len(V), np.int8)
-    vs[np.unique(F[side == 0])] = 0
-    vs[np.unique(F[side == 1])] = 1
+    vs[np.unique(F[side == FaceKind.BODY])] = 0
+    vs[np.unique(F[side == FaceKind.MASK])] = 1
     vs[cps] = 1
     body_loop, mask_loop = shore_loops(F, vs)
     assert np.all(vs[body_loop] == 0) and np.all(vs[mask_loop] == 1)
@@ -131,10 +132,10 @@ def test_sewing_closes_the_surface(kw):
     assert np.array_equal(V3[cps], V[cps])
     assert np.all(np.isin(cps, F3))
     # the body is untouched
-    body_v = np.unique(F[side == 0])
+    body_v = np.unique(F[side == FaceKind.BODY])
     assert np.array_equal(V3[body_v], V[body_v])
     # the step is gone: the mask shore lies on the body sphere within the body's chord sag
-    mask_loop = boundary_loops(F[side == 1])[0]
+    mask_loop = boundary_loops(F[side == FaceKind.MASK])[0]
     mask_loop = mask_loop[~np.isin(mask_loop, cps)]
     dev = np.abs(np.linalg.norm(V3[r["vmap"][mask_loop]], axis=1) - 0.1)
     assert dev.max() < 0.15e-3 < kw.get("step", 0.01) * 0.1
@@ -161,7 +162,7 @@ def test_too_few_cps_and_bad_shores():
     with pytest.raises(SurgeryError, match="at least 2"):
         bridge(V, F, side, cps[:1])
     # a second hole in the body: two body loops
-    fb = np.flatnonzero(side == 0)
+    fb = np.flatnonzero(side == FaceKind.BODY)
     keep = np.ones(len(F), bool)
     keep[fb[len(fb) // 2]] = False
     with pytest.raises(SurgeryError, match="body has 2 boundary loops"):
@@ -181,7 +182,7 @@ def test_surviving_faces_helper():
 
 def test_attach_cps_on_the_body_shore():
     V, F, side, cps = sew_fixture(gap=0.0, drop=(5,))
-    body_loop = boundary_loops(F[side == 0])[0]
+    body_loop = boundary_loops(F[side == FaceKind.BODY])[0]
     V = V.copy()
     # CP 0 exactly on a body-shore vertex, CP 5 (no mask faces) on a shore vertex, CP 2 on a shore edge
     d = np.linalg.norm(V[body_loop][None] - V[cps][:, None], axis=2)
@@ -203,7 +204,7 @@ def test_attach_cps_on_the_body_shore():
     assert st["in_body"][[0, 2, 5]].all() and not st["in_body"][[1, 3, 4]].any()
     assert np.all(st["body_edge"][[0, 2, 5]] == -1)  # no body bridge for them
     assert np.all(st["mask_edge"][5] >= 0)  # the one without mask faces still needs a mask bridge
-    r_V2, r_F2, _, _ = adapt_shores(V, np.vstack([F0, FB]), np.r_[s0, np.full(len(FB), BRIDGE, np.int8)], cps)
+    r_V2, r_F2, _, _ = adapt_shores(V, np.vstack([F0, FB]), np.r_[s0, np.full(len(FB), FaceKind.BRIDGE, np.int8)], cps)
     V3, F3, _ = fill_holes(r_V2, r_F2)
     c = mesh_checks(V3, F3)
     assert c["closed"] and c["edge_manifold"] and c["vertex_manifold"] and c["oriented"], c

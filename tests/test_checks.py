@@ -1,4 +1,7 @@
-"""Tests for facelift.geometry.checks: the self-intersection finder and the mesh report."""
+"""Tests for facelift.geometry.intersections (the self-intersection finder) and facelift.geometry.quality (the mesh report).
+
+More finder tests, against libigl's exact finder, are in test_intersections.py.
+"""
 
 from __future__ import annotations
 
@@ -10,7 +13,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from facelift.geometry.checks import mesh_checks, self_intersections, triangle_quality
+import facelift.geometry.intersections as intersections
+from facelift.geometry import topology
+from facelift.geometry.intersections import self_intersections
+from facelift.geometry.quality import mesh_checks, triangle_quality
 
 
 def two(P, Q):
@@ -159,17 +165,15 @@ def test_mesh_checks_sphere_cylinder_torus():
 
 
 def _reference_report(V, F):
-    """The topology numbers of mesh_checks, each from its facelift.geometry.mesh helper."""
-    from facelift.geometry.mesh import (boundary_edges, connected_components, edge_face_counts, euler_characteristic,
-                               is_consistently_oriented, non_manifold_vertices)
-
-    _, cnt = edge_face_counts(F)
+    """The topology numbers of mesh_checks, each from its facelift.geometry.topology helper."""
+    _, cnt = topology.edge_face_counts(F)
     used = np.unique(F)
-    _, lab = connected_components(F, len(V))
+    _, lab = topology.connected_components(F, len(V))
     return {
-        "n_vertices": len(used), "boundary_edges": len(boundary_edges(F)), "edge_manifold": bool(np.all(cnt <= 2)),
-        "non_manifold_edges": int(np.sum(cnt > 2)), "non_manifold_vertices": len(non_manifold_vertices(F, len(V))),
-        "oriented": bool(is_consistently_oriented(F)), "euler_characteristic": euler_characteristic(F),
+        "n_vertices": len(used), "boundary_edges": len(topology.boundary_edges(F)),
+        "edge_manifold": bool(np.all(cnt <= 2)), "non_manifold_edges": int(np.sum(cnt > 2)),
+        "non_manifold_vertices": len(topology.non_manifold_vertices(F, len(V))),
+        "oriented": bool(topology.is_consistently_oriented(F)), "euler_characteristic": topology.euler_characteristic(F),
         "components": len(np.unique(lab[used])),
     }
 
@@ -205,8 +209,7 @@ def test_mesh_checks_topology_matches_the_mesh_helpers(name, V, F):
 
 
 def test_stable_argsort_matches_numpy():
-    from facelift.geometry.checks import _stable_argsort
-
+    _stable_argsort = topology.stable_argsort
     rng = np.random.default_rng(3)
     for hi in (5, 1000, 2**40):
         k = rng.integers(0, hi, 5000)
@@ -225,8 +228,7 @@ def _crumpled(seed, level=2, noise=0.2):
 
 def test_self_intersections_against_all_pairs():
     """The grid finds exactly the pairs that the narrowphase accepts among all pairs."""
-    from facelift.geometry.checks import _pair_intersects
-
+    _pair_intersects = intersections._pair_intersects
     V, F = _crumpled(1)
     eps = 1e-9 * float(np.linalg.norm(V.max(0) - V.min(0)))
     got = self_intersections(V, F)
@@ -238,8 +240,7 @@ def test_self_intersections_against_all_pairs():
 
 @pytest.mark.parametrize("seed", [2, 3])
 def test_local_and_threaded_self_intersections_agree_with_the_full_test(seed, monkeypatch):
-    import facelift.geometry.checks as ch
-
+    ch = intersections
     V, F = _crumpled(seed, level=3)
     full = self_intersections(V, F)
     assert len(full) > 20

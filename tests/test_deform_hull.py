@@ -113,7 +113,7 @@ def test_band_pulls_the_border_both_ways_and_leaves_the_middle(ico_pyramids):
     ref = pyramid_warp(P, B, bases, B, bases)[0]
     np.testing.assert_array_equal(only_clamp, ref)
     out = pyramids_hull_warp(P, Fl, B, bases, B, bases, bV, bF, offset=0.0, clamp=False, band=0.15, cp_falloff=0.0)
-    from facelift.geometry.mesh import boundary_loops
+    from facelift.geometry.topology import boundary_loops
 
     border = np.asarray(boundary_loops(Fl)[0])
     r = np.linalg.norm(out, axis=1)

@@ -8,11 +8,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from facelift.surgery.bridge import BRIDGE, bridge
-from facelift.geometry.checks import mesh_checks, self_intersections, triangle_quality
+from facelift.geometry.intersections import self_intersections
+from facelift.geometry.quality import mesh_checks, triangle_quality
+from facelift.surgery.bridge import bridge
+from facelift.surgery.kinds import FaceKind
 from facelift.errors import MeshError, SurgeryError
 from facelift.surgery.holes import adapt_shores, fill_holes, hole_loops, refine_and_fair, triangulate_hole
-from facelift.geometry.mesh import boundary_loops, face_normals, is_consistently_oriented, is_edge_manifold
+from facelift.geometry.mesh import face_normals
+from facelift.geometry.topology import boundary_loops, is_consistently_oriented, is_edge_manifold
 
 from test_bridge import sew_fixture
 
@@ -230,7 +233,7 @@ def bridged(**kw):
     V, F, side, cps = sew_fixture(**kw)
     FB, _ = bridge(V, F, side, cps)
     F1 = np.vstack([F, FB])
-    s1 = np.r_[side, np.full(len(FB), BRIDGE, np.int8)]
+    s1 = np.r_[side, np.full(len(FB), FaceKind.BRIDGE, np.int8)]
     return V, F1, s1, cps
 
 
@@ -240,9 +243,9 @@ def test_adapt_shores_removes_the_step():
     V2, F2, vmap, moved = adapt_shores(V, F, side, cps)
     assert np.array_equal(V, V0)
     assert np.array_equal(V2[cps], V[cps]) and np.array_equal(vmap[cps], cps)
-    body = np.unique(F[side == 0])
+    body = np.unique(F[side == FaceKind.BODY])
     assert not moved[body].any()
-    mask_loop = boundary_loops(F[side == 1])[0]
+    mask_loop = boundary_loops(F[side == FaceKind.MASK])[0]
     shore = mask_loop[~np.isin(mask_loop, cps)]
     before = np.linalg.norm(V[shore], axis=1) - 0.1
     after = np.linalg.norm(V2[shore], axis=1) - 0.1
@@ -256,8 +259,8 @@ def test_adapt_shores_removes_the_step():
 
 def test_adapt_shores_falloff():
     V, F, side, cps = bridged(step=0.02, gap=0.5)
-    mask_v = np.unique(F[side == 1])
-    mask_loop = boundary_loops(F[side == 1])[0]
+    mask_v = np.unique(F[side == FaceKind.MASK])
+    mask_loop = boundary_loops(F[side == FaceKind.MASK])[0]
     interior = np.setdiff1d(mask_v, mask_loop)
     edge = 3.9e-3
     d_shore = np.min(np.linalg.norm(V[interior][:, None] - V[mask_loop][None], axis=2), axis=1)
@@ -298,26 +301,11 @@ def _punched_sphere(level=3, holes=(0, 40, 41, 200)):
     return V, F[~np.isin(F, holes).any(axis=1)]
 
 
-def test_boundary_loops_fast_path_matches_the_mesh_helper():
-    from facelift.surgery.holes import _boundary_loops
-
+def test_hole_loops_takes_the_plain_tracer_without_pinched_vertices():
     V, F = _punched_sphere()
-    rng = np.random.default_rng(0)
-    for G in (F, F[rng.permutation(len(F))], F[:, [1, 2, 0]], np.zeros((0, 3), np.int64)):
-        ref, got = boundary_loops(G), _boundary_loops(G)
-        assert len(ref) == len(got) and all(np.array_equal(a, b) for a, b in zip(ref, got))
-    assert len(_boundary_loops(F)) >= 3  # several holes: the loop order is compared too
-    # hole_loops takes the same tracer where no vertex has two outgoing boundary edges
+    assert len(boundary_loops(F)) >= 3  # several holes: the loop order is compared too
     assert all(np.array_equal(a, b) for a, b in zip(hole_loops(F), boundary_loops(F)))
-    # a bow-tie boundary vertex: the same refusal
-    ring = np.flatnonzero(np.any(F == 100, axis=1))
-    f0 = ring[0]
-    f1 = next(f for f in ring[1:] if len(set(F[f]) & set(F[f0])) == 1)
-    G = np.delete(F, [f0, f1], axis=0)
-    with pytest.raises(MeshError, match="non-manifold boundary at vertex 100"):
-        boundary_loops(G)
-    with pytest.raises(MeshError, match="non-manifold boundary at vertex 100"):
-        _boundary_loops(G)
+    assert len(hole_loops(F)) == len(boundary_loops(F))
 
 
 def _surviving_faces_reference(F, vertex_map):
@@ -388,12 +376,3 @@ def test_edge_index_restricted_to_the_loops_answers_like_the_whole_mesh():
         assert np.array_equal(ON, ON2) and np.array_equal(has, has2)
     # the first loop's edges now have the patch on their other side; the boundary faces are found
     assert near_f.outer_normals(loops[1])[1].all()
-
-
-def test_vertex_normals_at_some_vertices_are_bit_identical():
-    from facelift.surgery.holes import _vertex_normals_at
-    from facelift.geometry.mesh import vertex_normals
-
-    V, F = _punched_sphere()
-    verts = np.array([3, 17, 50, 99])
-    assert np.array_equal(_vertex_normals_at(V, F, verts)[verts], vertex_normals(V, F)[verts])

@@ -9,7 +9,7 @@ import pytest
 
 from facelift.capture import makehuman as mh
 from facelift.errors import EnvironmentProblem, InputError
-from facelift.geometry.mesh import (
+from facelift.geometry.topology import (
     boundary_loops,
     connected_components,
     edge_face_counts,

@@ -3,8 +3,9 @@ import pytest
 import trimesh
 
 from facelift.errors import MeshError
-from facelift.geometry.mesh import (Mesh, boundary_edges, boundary_loops, connected_components, euler_characteristic,
-                           face_areas, is_consistently_oriented, is_edge_manifold, non_manifold_vertices, validate)
+from facelift.geometry.mesh import Mesh, face_areas, validate, vertex_normals
+from facelift.geometry.topology import (boundary_edges, boundary_loops, connected_components, euler_characteristic,
+                                        is_consistently_oriented, is_edge_manifold, non_manifold_vertices)
 
 
 def tetra():
@@ -90,3 +91,11 @@ def test_degenerate_and_empty():
     with pytest.raises(MeshError, match="empty"):
         validate(Mesh(np.zeros((0, 3)), np.zeros((0, 3), int)))
     assert face_areas(V, np.array([[0, 1, 3]]))[0] == pytest.approx(0.5)
+
+
+def test_vertex_normals_at_some_vertices_are_bit_identical():
+    s = trimesh.creation.icosphere(3)
+    V, F = np.asarray(s.vertices), np.asarray(s.faces)
+    F = F[~np.isin(F, [0, 40]).any(axis=1)]
+    verts = np.array([3, 17, 50, 99])
+    assert np.array_equal(vertex_normals(V, F, at=verts)[verts], vertex_normals(V, F)[verts])

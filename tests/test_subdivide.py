@@ -6,7 +6,7 @@ import trimesh
 from hypothesis import given, settings, strategies as st
 from skimage.measure import marching_cubes
 
-from facelift.geometry import mesh
+from facelift.geometry import mesh, topology
 from facelift.errors import MeshError
 from facelift.surgery.subdivide import butterfly_subdivide, refine_to_edge_length
 
@@ -130,9 +130,9 @@ def test_partial_subdivision_of_icosphere_stays_closed_manifold_oriented(level):
     V2, F2, fp, ne = butterfly_subdivide(V, F, mask)
     m2 = mesh.Mesh(V2, F2)
     mesh.validate(m2, require=("nonempty", "manifold", "closed", "oriented", "no_degenerate", "single_component"))
-    _, counts = mesh.edge_face_counts(F2)
+    _, counts = topology.edge_face_counts(F2)
     assert np.all(counts == 2)  # no T-junction, no crack on a closed input
-    assert mesh.euler_characteristic(F2) == 2
+    assert topology.euler_characteristic(F2) == 2
     # every split edge is really gone (split in both its faces)
     assert not (set(map(tuple, ne.tolist())) & _edge_set(F2))
     # every new vertex is used, and the counts add up
@@ -182,7 +182,7 @@ def test_area_change_is_bounded_and_points_stay_on_the_sphere():
 def test_closure_promotes_faces_with_two_split_edges():
     V, F = _ico(2)
     # pick a face and select two of its three edge neighbours
-    E, inv = mesh.unique_edges(F)
+    E, inv = topology.unique_edges(F)
     he_face = np.tile(np.arange(len(F)), 3)
     f0 = 10
     nbrs = []
@@ -195,7 +195,7 @@ def test_closure_promotes_faces_with_two_split_edges():
     assert nchild[f0] == 4  # promoted to red
     assert np.all(nchild[mask] == 4)
     assert (nchild == 2).sum() > 0  # some green closure
-    _, counts = mesh.edge_face_counts(F2)
+    _, counts = topology.edge_face_counts(F2)
     assert np.all(counts == 2)
 
 
@@ -205,11 +205,11 @@ def test_property_random_selection_is_conforming(seed, frac):
     V, F = _mc_sphere(12)
     mask = np.random.default_rng(seed).random(len(F)) < frac
     V2, F2, fp, ne = butterfly_subdivide(V, F, mask)
-    _, counts = mesh.edge_face_counts(F2)
+    _, counts = topology.edge_face_counts(F2)
     assert np.all(counts == 2)
-    assert mesh.is_consistently_oriented(F2)
-    assert len(mesh.non_manifold_vertices(F2, len(V2))) == 0
-    assert mesh.euler_characteristic(F2) == 2
+    assert topology.is_consistently_oriented(F2)
+    assert len(topology.non_manifold_vertices(F2, len(V2))) == 0
+    assert topology.euler_characteristic(F2) == 2
     assert np.array_equal(V2[: len(V)], V)
     assert not (set(map(tuple, ne.tolist())) & _edge_set(F2))
 
@@ -250,8 +250,8 @@ def test_stencils_match_the_reference(which):
     ref = _reference_points(V, F, ne)
     np.testing.assert_allclose(V2[len(V):], ref, rtol=0, atol=1e-12)
     if which == "open_partial":
-        assert len(mesh.boundary_loops(F2)) == 1
-        assert mesh.is_edge_manifold(F2) and mesh.is_consistently_oriented(F2)
+        assert len(topology.boundary_loops(F2)) == 1
+        assert topology.is_edge_manifold(F2) and topology.is_consistently_oriented(F2)
 
 
 def test_butterfly_reproduces_cubics_on_a_regular_lattice():

@@ -6,7 +6,7 @@ import trimesh
 from hypothesis import given, settings, strategies as st
 from skimage.measure import marching_cubes
 
-from facelift.geometry import mesh
+from facelift.geometry import mesh, topology
 from facelift.errors import SurgeryError
 from facelift.surgery.subdivide import refine_to_edge_length
 from facelift.surgery.cut import (
@@ -187,10 +187,10 @@ def test_body_cut_removes_a_cap_only_and_leaves_one_boundary_loop():
     assert dropped.sum() > 50
     assert (V[F[dropped]][:, :, 2] > 0.07).all()  # a cap near +z only
     Fk = F[keep]
-    loops = mesh.boundary_loops(Fk)
+    loops = topology.boundary_loops(Fk)
     assert len(loops) == 1
-    assert mesh.is_edge_manifold(Fk) and mesh.euler_characteristic(Fk) == 1
-    n, lab = mesh.connected_components(Fk, len(V))
+    assert topology.is_edge_manifold(Fk) and topology.euler_characteristic(Fk) == 1
+    n, lab = topology.connected_components(Fk, len(V))
     assert len(np.unique(lab[np.unique(Fk)])) == 1
 
 
@@ -212,7 +212,7 @@ def test_template_mask_keeps_faces_with_all_vertices_inside():
     inside, keep = template_mask(V, F, B, bases)
     np.testing.assert_array_equal(keep, inside[F].all(axis=1))
     assert keep.sum() > 10 and (~keep).sum() > 10
-    assert len(mesh.boundary_loops(F[keep])) == 1
+    assert len(topology.boundary_loops(F[keep])) == 1
     allowed = V[:, 0] > 0
     inside2, keep2 = template_mask(V, F, B, bases, allowed_vertices=allowed)
     np.testing.assert_array_equal(inside2, inside & allowed)
@@ -242,7 +242,7 @@ def test_refine_then_cut_pipeline_on_a_sphere_body():
     sub = trimesh.Trimesh(V2, F2, process=False)
     assert trimesh.proximity.closest_point(sub, snapped[external])[1].max() < 1e-12
     _, keep = body_cut(V2, F2, head2, B, bases)
-    assert len(mesh.boundary_loops(F2[keep])) == 1
+    assert len(topology.boundary_loops(F2[keep])) == 1
     mesh.validate(mesh.Mesh(V2, F2), require=("manifold", "closed", "oriented"))
 
 

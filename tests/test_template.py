@@ -11,7 +11,8 @@ import trimesh
 
 from facelift.capture import makehuman as mh
 from facelift.errors import TemplateError
-from facelift.geometry.mesh import boundary_loops, is_consistently_oriented, validate
+from facelift.geometry.mesh import validate
+from facelift.geometry.topology import boundary_loops, is_consistently_oriented
 from facelift.surgery.template import (
     Template,
     _arcs_cross,

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
 from facelift.errors import EnvironmentProblem, InputError
 
@@ -338,8 +339,6 @@ def part_colors() -> dict:
 
 @functools.lru_cache(maxsize=1)
 def _quad_part_labels() -> np.ndarray:
-    from PIL import Image
-
     path = data_dir() / "segmentation" / "body_parts_segmentation.png"
     img = np.asarray(Image.open(path).convert("RGB"), dtype=np.float64)
     h, w = img.shape[:2]

@@ -29,17 +29,26 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 import time
 from pathlib import Path
 
 import numpy as np
+import trimesh
+from PIL import Image
+from scipy.ndimage import map_coordinates
 
 from facelift.capture import makehuman as mh
 from facelift.capture import subjects
+from facelift.capture.vh import studio_ring, surface_distance, visual_hull
 from facelift.geometry.cameras import Camera, look_at
 from facelift.errors import InputError
-from facelift.geometry.mesh import Mesh
+from facelift.geometry.mesh import Mesh, face_normals
 from facelift.geometry.units import UNITS
+from facelift.io.atomic import staged_dir
+from facelift.io.meshes import write_mesh
+from facelift.surgery.template import load_template
+from facelift.viz.render import Renderer, save_png
 
 __all__ = [
     "DEFAULT_VIEWS",
@@ -167,9 +176,6 @@ def _uv_per_vertex() -> np.ndarray:
 @functools.lru_cache(maxsize=4)
 def _uv_mask(name: str) -> np.ndarray:
     """A MakeHuman UV mask (``textures/mpfb_{name}.jpg``) sampled at every body vertex, in [0, 1]."""
-    from PIL import Image
-    from scipy.ndimage import map_coordinates
-
     path = mh.data_dir() / "mpfb2" / "textures" / f"mpfb_{name}.jpg"
     img = np.asarray(Image.open(path).convert("L"), dtype=np.float64) / 255.0
     h, w = img.shape
@@ -253,8 +259,6 @@ def photo_scene(V_full_mh: np.ndarray, params: dict, *, seed: int = 0) -> tuple[
     F : (m, 3) int
     colors : (n, 3) float in [0, 1]
     """
-    import trimesh
-
     rng = np.random.default_rng([int(seed), _LOOK])
     macros = subjects.validate_params(params)["macros"]
     race = np.array([macros[r] for r in subjects.RACES], dtype=np.float64)
@@ -353,8 +357,6 @@ def _smooth_normals(V: np.ndarray, P: np.ndarray, *, radius: float) -> np.ndarra
     Vertex normals at a lid margin or a mouth corner point into the fold; the
     neighbourhood normal says which way that part of the face looks.
     """
-    from facelift.geometry.mesh import face_normals
-
     T = _surface_triangles()
     fn = face_normals(V, T, unit=False)
     fc = V[T].mean(1)
@@ -384,8 +386,6 @@ def _dump(path: Path, obj) -> None:
 
 def _default_modes(folder: Path) -> None:
     """Give a staged case the usual file modes (temporary files and folders are created 0600 / 0700)."""
-    import os
-
     umask = os.umask(0)
     os.umask(umask)
     for p in [folder, *folder.rglob("*")]:
@@ -444,12 +444,6 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     clicks ``q = pi(X_cp) + n``, ``n ~ N(0, noise^2 I)``, kept where visible
     (:func:`click_points`).
     """
-    from facelift.io.atomic import staged_dir
-    from facelift.io.meshes import write_mesh
-    from facelift.viz.render import Renderer, save_png
-    from facelift.surgery.template import load_template
-    from facelift.capture.vh import studio_ring, surface_distance, visual_hull
-
     if units not in UNITS:
         raise InputError(f"synth: units must be one of {', '.join(UNITS)}, got {units!r}")
     if noise < 0:

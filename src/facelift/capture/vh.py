@@ -35,6 +35,7 @@ from facelift.errors import MeshError
 from facelift.geometry.cameras import Camera, look_at
 from facelift.geometry.mesh import Mesh
 from facelift.geometry.topology import connected_components, edge_groups, fans_per_vertex, is_consistently_oriented
+from facelift.viz.render import Renderer
 
 __all__ = ["VoxelGrid", "studio_ring", "signed_silhouette_distance", "carve", "visual_hull", "surface_distance"]
 
@@ -331,8 +332,6 @@ def visual_hull(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, voxel: f
     """
     V = np.asarray(V, dtype=np.float64)
     if silhouettes is None:
-        from facelift.viz.render import Renderer
-
         r = Renderer.get()
         silhouettes = [r.silhouette(V, F, c) for c in cameras]
     if bounds is None:

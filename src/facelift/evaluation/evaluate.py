@@ -13,10 +13,19 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import igl
 import numpy as np
 
 from facelift.errors import InputError
 from facelift.geometry.mesh import Mesh, face_areas
+from facelift.geometry.units import UNITS
+from facelift.io.atomic import atomic_write_json
+from facelift.io.case import load_case
+from facelift.io.meshes import read_mesh
+from facelift.surgery.cut import template_mask
+from facelift.viz.render import render
+from facelift.viz.report import error_heatmap_figure, rebuild_report
+from facelift.viz.viewer import rebuild_viewer
 
 __all__ = ["true_face_region", "surface_distance", "face_errors", "evaluate_run", "sample_surface"]
 
@@ -29,8 +38,6 @@ def true_face_region(template, gt_vertices: np.ndarray, gt_faces: np.ndarray) ->
     template : Template with ``source_vertex`` (indices into the ground-truth mesh)
     gt_vertices : (n_gt, 3), gt_faces : (m_gt, 3) the true mesh (source topology)
     """
-    from facelift.surgery.cut import template_mask
-
     if template.source_vertex is None:
         raise InputError(f"template '{template.name}' has no source.vertex: cannot map it onto ground truth")
     tcp = template.cp_positions()
@@ -56,8 +63,6 @@ def sample_surface(V, F, n: int, *, seed: int = 0) -> tuple[np.ndarray, np.ndarr
 
 def surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """(n,) distance from each point to the triangle mesh (V, F) (libigl AABB tree)."""
-    import igl
-
     d2, _, _ = igl.point_mesh_squared_distance(np.ascontiguousarray(P, dtype=np.float64),
                                                np.ascontiguousarray(V, dtype=np.float64),
                                                np.ascontiguousarray(F, dtype=np.int64))
@@ -66,8 +71,6 @@ def surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray:
 
 def visible_from(P: np.ndarray, V, F, cameras, *, tol: float) -> np.ndarray:
     """(n,) bool: points of the surface (V, F) seen by at least one camera (depth test)."""
-    from facelift.viz.render import render
-
     vis = np.zeros(len(P), bool)
     for cam in cameras:
         _, depth = render(V, F, cam)
@@ -118,11 +121,6 @@ def face_errors(template, gt: Mesh, result: Mesh, body: Mesh, *, cameras=(), n_s
 
 def evaluate_run(outdir, ground_truth, *, write: bool = True) -> dict:
     """Evaluate the output folder of ``facelift run`` against a synthetic case's ``ground_truth/``."""
-    from facelift.io.atomic import atomic_write_json
-    from facelift.geometry.units import UNITS
-    from facelift.io.case import load_case
-    from facelift.io.meshes import read_mesh
-
     outdir, gtdir = Path(outdir), Path(ground_truth)
     rep_path = outdir / "report.json"
     if not rep_path.is_file():
@@ -140,9 +138,6 @@ def evaluate_run(outdir, ground_truth, *, write: bool = True) -> dict:
     out = face_errors(case.template, gt, result, case.body, cameras=cams)
     maps = out.pop("_maps")
     if write:
-        from facelift.viz.report import error_heatmap_figure, rebuild_report
-        from facelift.viz.viewer import rebuild_viewer
-
         up = rep.get("place", {}).get("up")
         atomic_write_json(outdir / "eval.json", out)
         error_heatmap_figure(outdir / "fig_error_heatmap.png", gt=gt, maps=maps, up=up)
@@ -156,8 +151,6 @@ def evaluate_run(outdir, ground_truth, *, write: bool = True) -> dict:
 
 def _vertex_errors(P, gt: Mesh, region: np.ndarray, *, margin: float = 0.02) -> np.ndarray:
     """(n,) mm distance from each point to the true surface; NaN away from the true face region."""
-    import igl
-
     P = np.asarray(P, float)
     err = np.full(len(P), np.nan)
     Vr = gt.V[np.unique(gt.F[region])]

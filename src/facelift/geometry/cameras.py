@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 __all__ = ["Camera", "look_at"]
@@ -108,7 +109,6 @@ class Camera:
             y = (uv[:, 1] - K[1, 2]) / K[1, 1]
             x = (uv[:, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
             return np.stack([x, y], axis=1)
-        import cv2
 
         out = cv2.undistortPoints(
             uv.reshape(-1, 1, 2), np.ascontiguousarray(self.K), np.ascontiguousarray(self.dist),

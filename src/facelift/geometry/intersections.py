@@ -356,7 +356,8 @@ def _shared_edge_overlap(u, w, a, c, eps):
 
 
 @nb.njit(cache=True)
-def _pair_intersects(V, F, f, g, eps):
+def _pair_rule(V, F, f, g, eps):
+    """The narrowphase rules for faces ``f`` and ``g`` (Möller, shared vertex, shared edge), before confirmation."""
     a0 = F[f, 0]
     a1 = F[f, 1]
     a2 = F[f, 2]
@@ -401,6 +402,177 @@ def _pair_intersects(V, F, f, g, eps):
         ob = 3 - ib - jb
         return _shared_edge_overlap(P[ia], P[ja], P[oa], Q[ob], eps)
     return True  # the same three vertices twice
+
+
+# --------------------------------------------------------------------------
+# confirmation: the distance between the two triangles, in a frame local to the pair
+
+
+@nb.njit(cache=True, inline="always")
+def _add(a, b):
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+@nb.njit(cache=True, inline="always")
+def _scale(a, s):
+    return (a[0] * s, a[1] * s, a[2] * s)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _point_triangle_dist2(p, a, b, c):
+    """Squared distance from point ``p`` to the closed triangle ``abc`` (Ericson, *Real-Time Collision Detection* 5.1.5)."""
+    ab = _sub(b, a)
+    ac = _sub(c, a)
+    ap = _sub(p, a)
+    d1 = _dot(ab, ap)
+    d2 = _dot(ac, ap)
+    if d1 <= 0.0 and d2 <= 0.0:
+        x = a
+    else:
+        bp = _sub(p, b)
+        d3 = _dot(ab, bp)
+        d4 = _dot(ac, bp)
+        vc = d1 * d4 - d3 * d2
+        cp = _sub(p, c)
+        d5 = _dot(ab, cp)
+        d6 = _dot(ac, cp)
+        vb = d5 * d2 - d1 * d6
+        va = d3 * d6 - d5 * d4
+        if d3 >= 0.0 and d4 <= d3:
+            x = b
+        elif vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+            x = _add(a, _scale(ab, d1 / (d1 - d3)))
+        elif d6 >= 0.0 and d5 <= d6:
+            x = c
+        elif vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+            x = _add(a, _scale(ac, d2 / (d2 - d6)))
+        elif va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+            x = _add(b, _scale(_sub(c, b), (d4 - d3) / ((d4 - d3) + (d5 - d6))))
+        else:
+            den = 1.0 / (va + vb + vc)
+            x = _add(a, _add(_scale(ab, vb * den), _scale(ac, vc * den)))
+    d = _sub(p, x)
+    return _dot(d, d)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _segment_segment_dist2(p1, q1, p2, q2):
+    """Squared distance between the segments ``p1 q1`` and ``p2 q2`` (Ericson 5.1.9)."""
+    d1 = _sub(q1, p1)
+    d2 = _sub(q2, p2)
+    r = _sub(p1, p2)
+    a = _dot(d1, d1)
+    e = _dot(d2, d2)
+    f = _dot(d2, r)
+    if a == 0.0 and e == 0.0:
+        return _dot(r, r)
+    if a == 0.0:
+        s = 0.0
+        t = min(max(f / e, 0.0), 1.0)
+    else:
+        c = _dot(d1, r)
+        if e == 0.0:
+            t = 0.0
+            s = min(max(-c / a, 0.0), 1.0)
+        else:
+            b = _dot(d1, d2)
+            den = a * e - b * b
+            s = min(max((b * f - c * e) / den, 0.0), 1.0) if den > 0.0 else 0.0
+            t = (b * s + f) / e
+            if t < 0.0:
+                t = 0.0
+                s = min(max(-c / a, 0.0), 1.0)
+            elif t > 1.0:
+                t = 1.0
+                s = min(max((b - c) / a, 0.0), 1.0)
+    x = _sub(_add(p1, _scale(d1, s)), _add(p2, _scale(d2, t)))
+    return _dot(x, x)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _segment_triangle_dist2(p, q, a, b, c):
+    """Squared distance between the segment ``pq`` and the closed triangle ``abc`` (0 where it pierces it)."""
+    n = _cross(_sub(b, a), _sub(c, a))
+    dp = _dot(n, _sub(p, a))
+    dq = _dot(n, _sub(q, a))
+    if ((dp <= 0.0 and dq >= 0.0) or (dp >= 0.0 and dq <= 0.0)) and dp != dq:
+        x = _add(p, _scale(_sub(q, p), dp / (dp - dq)))
+        s1 = _dot(_cross(_sub(b, a), _sub(x, a)), n)
+        s2 = _dot(_cross(_sub(c, b), _sub(x, b)), n)
+        s3 = _dot(_cross(_sub(a, c), _sub(x, c)), n)
+        if s1 >= 0.0 and s2 >= 0.0 and s3 >= 0.0:
+            return 0.0
+    d = min(_point_triangle_dist2(p, a, b, c), _point_triangle_dist2(q, a, b, c))
+    d = min(d, _segment_segment_dist2(p, q, a, b))
+    d = min(d, _segment_segment_dist2(p, q, b, c))
+    return min(d, _segment_segment_dist2(p, q, c, a))
+
+
+@nb.njit(cache=True)
+def _pair_distance(V, F, f, g):
+    """How far apart faces ``f`` and ``g`` are, beyond what they share (0: they meet).
+
+    No shared vertex: the distance between the two triangles (the least
+    distance of an edge of one to the other triangle).  One shared vertex
+    ``v``: the least distance of the edge opposite ``v`` in either triangle
+    to the other triangle (two triangles meet beyond ``v`` iff one of those
+    edges meets the other triangle).  Shared edge or all three vertices: 0
+    (the rule of :func:`_shared_edge_overlap` is final).  Computed with the
+    coordinates relative to the first vertex of ``f`` (a frame local to the
+    pair), so that the rounding is that of the triangles' size, not of their
+    distance from the origin.
+    """
+    o0 = V[F[f, 0], 0]
+    o1 = V[F[f, 0], 1]
+    o2 = V[F[f, 0], 2]
+    A = (F[f, 0], F[f, 1], F[f, 2])
+    B = (F[g, 0], F[g, 1], F[g, 2])
+    P = (
+        (V[A[0], 0] - o0, V[A[0], 1] - o1, V[A[0], 2] - o2),
+        (V[A[1], 0] - o0, V[A[1], 1] - o1, V[A[1], 2] - o2),
+        (V[A[2], 0] - o0, V[A[2], 1] - o1, V[A[2], 2] - o2),
+    )
+    Q = (
+        (V[B[0], 0] - o0, V[B[0], 1] - o1, V[B[0], 2] - o2),
+        (V[B[1], 0] - o0, V[B[1], 1] - o1, V[B[1], 2] - o2),
+        (V[B[2], 0] - o0, V[B[2], 1] - o1, V[B[2], 2] - o2),
+    )
+    nshared = 0
+    ia = -1
+    ib = -1
+    for i in range(3):
+        for j in range(3):
+            if A[i] == B[j]:
+                nshared += 1
+                ia = i
+                ib = j
+    if nshared >= 2:
+        return 0.0
+    if nshared == 1:
+        d = min(_segment_triangle_dist2(P[(ia + 1) % 3], P[(ia + 2) % 3], Q[0], Q[1], Q[2]),
+                _segment_triangle_dist2(Q[(ib + 1) % 3], Q[(ib + 2) % 3], P[0], P[1], P[2]))
+        return math.sqrt(d)
+    d = 1e300
+    for i in range(3):
+        d = min(d, _segment_triangle_dist2(P[i], P[(i + 1) % 3], Q[0], Q[1], Q[2]))
+        d = min(d, _segment_triangle_dist2(Q[i], Q[(i + 1) % 3], P[0], P[1], P[2]))
+    return math.sqrt(d)
+
+
+@nb.njit(cache=True)
+def _pair_intersects(V, F, f, g, eps):
+    """The narrowphase: faces ``f`` and ``g`` meet (touching within ``eps`` counts).
+
+    The rules of :func:`_pair_rule`, each acceptance confirmed by
+    :func:`_pair_distance` (at most ``eps``; a distance that is not a number,
+    from a nearly degenerate triangle, confirms).  The rules decide on signed
+    distances rounded to zero within ``eps``; for nearly coplanar triangles
+    (a flat region after float32 rounding, or far from the origin) that can
+    accept two triangles a whole triangle apart, which the distance refutes.
+    """
+    if not _pair_rule(V, F, f, g, eps):
+        return False
+    return not (_pair_distance(V, F, f, g) > eps)
 
 
 # --------------------------------------------------------------------------
@@ -609,7 +781,8 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
         re-check after a stage moved a few vertices).
     eps : float, optional
         Distance below which points count as touching; default ``1e-9`` times
-        the bounding-box diagonal.
+        the bounding-box diagonal, but at least 64 units in the last place of
+        the largest coordinate (a mesh far from the origin).
 
     Returns
     -------
@@ -630,6 +803,13 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
     of ``T1`` share a strict sign (and vice versa); otherwise both triangles'
     intervals on the line ``D = n_1 x n_2`` are compared; coplanar pairs use
     2D edge-crossing and containment tests.  Touching counts as intersecting.
+    Every pair these rules accept is confirmed by the distance between the
+    two triangles (for triangles sharing a vertex, of the edge opposite it in
+    either one to the other), at most ``eps``, computed with coordinates
+    relative to a vertex of the pair: the rules round small signed
+    distances to zero one vertex at a time, which for nearly coplanar
+    triangles (a flat region rounded to float32, or a mesh far from the
+    origin) can accept pairs a whole triangle apart.
 
     Triangles sharing one vertex ``v`` intersect only if they meet beyond
     ``v``: the segments ``T1 ∩ P2`` and ``T2 ∩ P1`` (both start at ``v``)
@@ -649,7 +829,8 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
     a, b = _boxes_extent(lo, hi)
     diag = float(np.linalg.norm(b - a))
     if eps is None:
-        eps = 1e-9 * max(diag, 1e-300)
+        # relative to the mesh's size, and never below the rounding of its coordinates
+        eps = max(1e-9 * diag, 64.0 * float(np.spacing(max(np.abs(a).max(), np.abs(b).max()))), 1e-300)
     if faces is None:
         return _grid_self_intersections(V, F, lo, hi, diag, float(eps), None, max_pairs)
     sel = np.asarray(faces)

@@ -193,7 +193,7 @@ def validate(mesh: Mesh, require: Iterable[str] = ("nonempty", "manifold"), *, n
             raise MeshError(f"{name}: degenerate triangle {int(np.argmax(a <= tol))} ({int((a <= tol).sum())} in all)")
     if "single_component" in require:
         used = np.unique(F)
-        n, lab = connected_components(F, mesh.n_vertices)
+        _, lab = connected_components(F, mesh.n_vertices)
         if len(np.unique(lab[used])) > 1:
             raise MeshError(f"{name}: the mesh has {len(np.unique(lab[used]))} connected components")
     return mesh

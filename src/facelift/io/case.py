@@ -13,12 +13,15 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
+import jsonschema
 import numpy as np
 
 from facelift.geometry.cameras import Camera
 from facelift.errors import CaseError, FaceliftError
 from facelift.geometry.mesh import Mesh, validate
 from facelift.geometry.units import UNITS
+from facelift.io.meshes import read_mesh
+from facelift.surgery.template import load_template
 
 __all__ = ["Case", "load_case", "case_schema", "UNITS", "check_case_json"]
 
@@ -74,8 +77,6 @@ def _field(path_parts) -> str:
 
 def check_case_json(doc, *, label: str = "case") -> None:
     """Validate the JSON document against the v1 schema; raise CaseError naming the field."""
-    import jsonschema
-
     if not isinstance(doc, dict):
         raise CaseError(f"{label}: the top level must be a JSON object")
     if "facelift_case" not in doc:
@@ -127,9 +128,6 @@ def load_case(path, *, check_body: bool = True) -> Case:
     CaseError
         For every malformed or inconsistent field (the message names it).
     """
-    from facelift.io.meshes import read_mesh
-    from facelift.surgery.template import load_template
-
     path = Path(path)
     label = path.name
     if path.is_dir():

@@ -6,7 +6,6 @@ Vertex order is kept exactly as in the file (``process=False``,
 
 from __future__ import annotations
 
-import io
 import warnings
 from pathlib import Path
 

@@ -499,7 +499,7 @@ def _triangulate(V, loop, ctx, *, weight, fold_angle_deg, forbid=None):
             raise SurgeryError(f"hole {loop.tolist()} repeats a vertex")
         return loop[[2, 1, 0]][None, :].copy()
     P = np.ascontiguousarray(V[loop])
-    lam, k1, _ = _mwt_dp(P, ON, has, fb, 1 if weight == "liepa" else 0, 1.0 - math.cos(math.radians(fold_angle_deg)))
+    lam, _, _ = _mwt_dp(P, ON, has, fb, 1 if weight == "liepa" else 0, 1.0 - math.cos(math.radians(fold_angle_deg)))
     if lam[0, L - 1] < 0:
         raise SurgeryError(
             f"hole of {L} boundary vertices (from vertex {int(loop[0])}) has no triangulation without non-manifold edges"
@@ -1314,12 +1314,12 @@ def _pick_merges(V, cand, body_loop, mask_loop, pinch_tol):
 
     def grazes(m, b_, cur):
         k = pos_m[m]
-        for nb in (int(mask_loop[(k - 1) % Lm]), int(mask_loop[(k + 1) % Lm])):
-            p, q = V[b_], V[cur.get(nb, nb)]
+        for nbr in (int(mask_loop[(k - 1) % Lm]), int(mask_loop[(k + 1) % Lm])):
+            p, q = V[b_], V[cur.get(nbr, nbr)]
             mid, half = 0.5 * (p + q), 0.5 * np.linalg.norm(q - p)
             for j in btree.query_ball_point(mid, half + pinch_tol):
                 w = int(body_loop[j])
-                if w in (b_, cur.get(nb, nb)):
+                if w in (b_, cur.get(nbr, nbr)):
                     continue
                 pq = q - p
                 t = np.clip((V[w] - p) @ pq / max(pq @ pq, 1e-300), 0.0, 1.0)
@@ -1421,7 +1421,7 @@ def repair_intersections(V, F, face_kind, *, rounds=4, weight="equilateral", pro
             verts[F[remove].ravel()] = True
         F_keep, k_keep = F[~remove], kind[~remove]
         try:
-            _, F2, filled = fill_holes(V, F_keep, weight=weight, check_intersections=True)
+            _, F2, _ = fill_holes(V, F_keep, weight=weight, check_intersections=True)
         except SurgeryError:
             continue
         F, kind = F2, np.concatenate([k_keep, np.full(len(F2) - len(F_keep), FaceKind.FILL, np.int8)])

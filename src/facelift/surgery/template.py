@@ -29,7 +29,9 @@ import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import jsonschema
 import numpy as np
+import trimesh
 
 from facelift.errors import MeshError, TemplateError
 from facelift.geometry.mesh import Mesh, validate
@@ -250,8 +252,6 @@ def _resolve(name_or_path) -> Path:
 
 
 def _read_mesh(path: Path, where: str) -> tuple[np.ndarray, np.ndarray]:
-    import trimesh
-
     if not path.is_file():
         raise TemplateError(f"{where}: mesh file {path.name!r} not found next to template.json")
     try:
@@ -313,8 +313,6 @@ def load_template(name_or_path) -> Template:
     units = doc.get("units")
     if units not in UNITS:
         raise TemplateError(f"{where}: units: unknown unit {units!r} (expected one of {', '.join(UNITS)})")
-
-    import jsonschema
 
     validator = jsonschema.Draft202012Validator(_schema())
     errors = sorted(validator.iter_errors(doc), key=lambda e: (len(e.absolute_path), list(map(str, e.absolute_path))))
