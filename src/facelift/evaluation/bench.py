@@ -1,6 +1,6 @@
 """Face accuracy of facelift against the alternatives on synthetic captures (``facelift bench``).
 
-Issue 5 section 3 and issue 4: on the same synthetic captures (default
+On the same synthetic captures (default
 settings: 8 mm voxels, four photographs, 1 px click noise; seeds fixed), side
 by side in one run, the face error (mean and p95, mm; true face surface ->
 mesh, :func:`facelift.evaluation.evaluate.face_errors`), the validity of the result

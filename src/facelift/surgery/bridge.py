@@ -603,15 +603,8 @@ def bridge(V, F, face_side, cps, *, candidates=8, min_angle_deg=2.0, split_angle
     stats: dict = {}
 
     def check(_attempt):
-        choice_m = _assign_shore(V, cps, order_idx, sh.mask, sh.body, where.in_mask, _sectors_for_mask(V, cps, order_idx, where, sh),
-                                 banned["m"], candidates=candidates, min_angle=min_angle, slight=0.0, mirror=False)
-        if choice_m is None:
-            raise SurgeryError("no non-crossing assignment of CPs to mask-shore edges (CPs out of order around the mask?)")
-        sectors = _sectors_for_body(V, cps, order_idx, where, sh, choice_m)
-        choice_b = _assign_shore(V, cps, order_idx, sh.body, sh.mask, where.in_body, sectors, banned["b"],
-                                 candidates=candidates, min_angle=min_angle, slight=np.radians(split_angle_deg), mirror=True)
-        if choice_b is None:
-            raise SurgeryError("no non-crossing assignment of CPs to body-shore edges (CPs out of order around the hole?)")
+        choice_m, choice_b, sectors = _choose_edges(V, cps, order_idx, where, sh, banned, candidates=candidates,
+                                                    min_angle=min_angle, split_angle_deg=split_angle_deg)
         trial["FB"], trial["owner"], trial["split"] = _bridge_triangles(V, cps, choice_m, choice_b, sectors, sh,
                                                                          split_angle_deg)
         FB = trial["FB"]
@@ -837,6 +830,24 @@ def _assign_shore(V, cps, order_idx, shore, other, on_shore, sectors, banned, *,
         return None
     return {i: int((-pos[k]) % period if mirror else pos[k]) for i, (pos, _), k in zip(order_idx, items, ch)
             if not on_shore[i]}
+
+
+def _choose_edges(V, cps, order_idx, where, sh, banned, *, candidates, min_angle, split_angle_deg):
+    """The shore edge of every bridge: the mask shore first, then the body shore (which sees the mask bridges).
+
+    Returns ``choice_m``, ``choice_b`` (CP index -> edge position, see
+    :func:`_assign_shore`) and the body-side ``sectors``.
+    """
+    choice_m = _assign_shore(V, cps, order_idx, sh.mask, sh.body, where.in_mask, _sectors_for_mask(V, cps, order_idx, where, sh),
+                             banned["m"], candidates=candidates, min_angle=min_angle, slight=0.0, mirror=False)
+    if choice_m is None:
+        raise SurgeryError("no non-crossing assignment of CPs to mask-shore edges (CPs out of order around the mask?)")
+    sectors = _sectors_for_body(V, cps, order_idx, where, sh, choice_m)
+    choice_b = _assign_shore(V, cps, order_idx, sh.body, sh.mask, where.in_body, sectors, banned["b"],
+                             candidates=candidates, min_angle=min_angle, slight=np.radians(split_angle_deg), mirror=True)
+    if choice_b is None:
+        raise SurgeryError("no non-crossing assignment of CPs to body-shore edges (CPs out of order around the hole?)")
+    return choice_m, choice_b, sectors
 
 
 def _bridge_triangles(V, cps, choice_m, choice_b, sectors, sh, split_angle_deg):
