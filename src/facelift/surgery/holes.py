@@ -466,7 +466,8 @@ def triangulate_hole(V, loop, *, weight="equilateral", F=None, max_boundary=MAX_
     where ``(+)`` takes the max of the first component and sums the second;
     the dihedral angle of ``(i, m, j)`` is measured against the optimal
     triangles of the two sub-chords (Liepa's approximation).  O(L^3) time,
-    O(L^2) memory, compiled with numba (L = 200 in about 10 ms).
+    O(L^2) memory, compiled with numba: L = 200 takes about 0.05 s, L = 400
+    about 0.5 s (one core; :func:`fill_holes` splits holes above 200 vertices).
     """
     V = np.asarray(V, dtype=np.float64)
     loop = np.asarray(loop, dtype=np.int64)
