@@ -29,17 +29,14 @@ import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import jsonschema
 import numpy as np
+import trimesh
 
 from facelift.errors import MeshError, TemplateError
-from facelift.geometry.mesh import (
-    Mesh,
-    boundary_loops,
-    edge_face_counts,
-    is_consistently_oriented,
-    non_manifold_vertices,
-    validate,
-)
+from facelift.geometry.mesh import Mesh, validate
+from facelift.geometry.topology import boundary_loops, edge_face_counts, is_consistently_oriented, non_manifold_vertices
+from facelift.geometry.units import UNITS
 
 __all__ = [
     "FORMAT_VERSION",
@@ -53,8 +50,6 @@ __all__ = [
 ]
 
 FORMAT_VERSION = 1
-#: Length of one unit in metres.
-UNITS = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001}
 
 _TEMPLATE_FILE = "template.json"
 
@@ -257,8 +252,6 @@ def _resolve(name_or_path) -> Path:
 
 
 def _read_mesh(path: Path, where: str) -> tuple[np.ndarray, np.ndarray]:
-    import trimesh
-
     if not path.is_file():
         raise TemplateError(f"{where}: mesh file {path.name!r} not found next to template.json")
     try:
@@ -320,8 +313,6 @@ def load_template(name_or_path) -> Template:
     units = doc.get("units")
     if units not in UNITS:
         raise TemplateError(f"{where}: units: unknown unit {units!r} (expected one of {', '.join(UNITS)})")
-
-    import jsonschema
 
     validator = jsonschema.Draft202012Validator(_schema())
     errors = sorted(validator.iter_errors(doc), key=lambda e: (len(e.absolute_path), list(map(str, e.absolute_path))))
