@@ -168,15 +168,10 @@ def violations(sources: dict[str, str]) -> list[Violation]:
     return sorted(out)
 
 
-#: violations in today's tree, each fixed on another branch; remove an entry when its fix lands
+#: violations in today's tree, each a strict xfail; remove an entry when its fix lands
 KNOWN = {
     Violation("facelift.io.case", "facelift.surgery.template:load_template",
               "io reads and writes files; it sits below the surgery"),
-    Violation("facelift.surgery.bridge", "facelift.surgery.holes:_boundary_loops", "private name of another module"),
-    Violation("facelift.surgery.bridge", "facelift.surgery.holes:_vertex_normals_at",
-              "private name of another module"),
-    Violation("facelift.surgery.holes", "facelift.geometry.checks:_pair_components", "private name of another module"),
-    Violation("facelift.surgery.holes", "facelift.geometry.checks:_stable_argsort", "private name of another module"),
 }
 
 
