@@ -66,7 +66,7 @@ def _cap_pyramids(r=0.1, polar_deg=35.0, n_ring=40):
 
 def cases():
     """(name, kernel, baseline name, baseline, budget seconds or None) for every measured kernel."""
-    from facelift.geometry.checks import self_intersections
+    from facelift.geometry.intersections import self_intersections
     from facelift.geometry.mesh import face_normals
     from facelift.surgery.cut import body_cut, closest_points, guillotine, head_region, snap_external
     from facelift.surgery.holes import triangulate_hole
