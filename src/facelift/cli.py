@@ -121,7 +121,8 @@ def cmd_template(args) -> int:
 def cmd_synth(args) -> int:
     from facelift.capture.synth import synthesize, synthesize_many
 
-    kw = dict(voxel=args.voxel, noise=args.noise, units=args.units)
+    kw = dict(voxel=args.voxel, noise=args.noise, units=args.units, hull=args.hull, mc_method=args.mc_method,
+              bumps=args.bumps * 1e-3, min_views=args.min_views)
     if args.views:
         kw["views"] = [float(v) for v in args.views.split(",")]
     if args.subject:
@@ -216,6 +217,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--noise", type=float, default=1.0, help="click noise sigma in pixels (default %(default)s)")
     s.add_argument("--units", choices=["m", "dm", "cm", "mm"], default="m")
     s.add_argument("--count", type=int, default=1, help="write COUNT subjects (seeds SEED..SEED+COUNT-1)")
+    s.add_argument("--hull", choices=["taubin", "raw", "blur", "laplacian", "decimated"], default="taubin",
+                   help="how the visual hull is meshed: taubin (default: signed distance, Taubin-smoothed), raw "
+                        "(binary voxels, marching cubes, nothing else), blur (binary voxels, light Gaussian blur), "
+                        "laplacian (raw, then Laplacian smoothing), decimated (taubin, then quadric decimation)")
+    s.add_argument("--mc-method", choices=["lewiner", "lorensen"], default="lewiner",
+                   help="scikit-image marching-cubes method (default %(default)s)")
+    s.add_argument("--bumps", type=float, default=0.0, metavar="MM",
+                   help="add smooth random bumps up to MM millimetres to the head before the capture "
+                        "(the ground truth has them; default 0: none)")
+    s.add_argument("--min-views", type=int, default=2, metavar="N",
+                   help="refuse when a CP is clicked in fewer than N photographs (default 2; 0 or 1 write the case "
+                        "anyway)")
     s.set_defaults(func=cmd_synth)
 
     e = sub.add_parser("eval", help="face accuracy of a run against ground truth")

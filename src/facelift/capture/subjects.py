@@ -75,6 +75,7 @@ __all__ = [
     "subject_body",
     "face_vertices",
     "face_displacement",
+    "head_bumps",
 ]
 
 FORMAT = 1
@@ -490,3 +491,56 @@ def face_displacement(Va: np.ndarray, Vb: np.ndarray, *, similarity: bool = Fals
     s = float((S * np.diag(D)).sum() / (A0 ** 2).sum()) if similarity else 1.0
     r = np.linalg.norm(s * A0 @ R.T - B0, axis=1)
     return {"mean": float(r.mean()), "p95": float(np.percentile(r, 95)), "max": float(r.max())}
+
+
+def head_bumps(vertices: np.ndarray, seed: int, amplitude: float, *, count: int = 14,
+               radius: tuple[float, float] = (0.012, 0.025)) -> np.ndarray:
+    """Smooth random bumps on the head, so that the face is no MakeHuman morph.
+
+    A sum of ``count`` Gaussian bumps, each centred on a random head vertex
+    (half of them on the face), pushing along the outward normal there::
+
+        d(x) = sum_k a_k exp(-|x - c_k|^2 / (2 r_k^2)) n_k,
+        a_k ~ U(-amplitude, amplitude),  r_k ~ U(radius)
+
+    The field is smooth in space and applied to every vertex (helpers such as
+    the eyes move with the lids around them); its gradient stays below
+    ``amplitude / r_min * exp(-1/2)``, so for bumps of a few mm on radii of
+    1-2.5 cm the map ``x -> x + d(x)`` folds nothing.
+
+    Parameters
+    ----------
+    vertices : (19158, 3) float
+        :func:`subject_vertices` (decimetres, MakeHuman frame).
+    seed : int
+    amplitude : float
+        Largest bump height, metres (0: no bumps).
+    count : int
+    radius : (2,) float
+        Range of the bump radii, metres.
+
+    Returns
+    -------
+    (19158, 3) float
+        The displacement, decimetres (add it to ``vertices``).
+    """
+    from facelift.geometry.mesh import vertex_normals
+
+    V = np.asarray(vertices, dtype=np.float64)
+    out = np.zeros_like(V)
+    if amplitude <= 0 or count <= 0:
+        return out
+    rng = np.random.default_rng([int(seed), 5])
+    base = mh.load_base()
+    head = np.unique(base.quads[mh.head_quads(with_cavities=False)])
+    face = np.intersect1d(head, face_vertices())
+    n_face = count // 2
+    centres = np.concatenate([rng.choice(face, n_face, replace=False), rng.choice(head, count - n_face, replace=False)])
+    Vb = V[: mh.BODY_VERTICES]
+    N = vertex_normals(Vb, mh.body_triangles())[centres]
+    a = rng.uniform(-amplitude, amplitude, count) * 10.0  # metres -> decimetres
+    r = rng.uniform(radius[0], radius[1], count) * 10.0
+    for c, n, ak, rk in zip(Vb[centres], N, a, r):  # a few bumps, vectorised over vertices
+        d2 = np.einsum("ij,ij->i", V - c, V - c)
+        out += (ak * np.exp(-d2 / (2.0 * rk * rk)))[:, None] * n
+    return out

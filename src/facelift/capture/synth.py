@@ -401,7 +401,8 @@ def _r(x, nd=6):
 
 def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: float = 0.008, views=None,
                noise: float = 1.0, units: str = "m", image_size: int = 1024, n_ring: int = 12,
-               smooth_iterations: int = 10, template: str = "makehuman") -> dict:
+               smooth_iterations: int = 10, template: str = "makehuman", hull: str = "taubin",
+               mc_method: str = "lewiner", bumps: float = 0.0, min_views: int = 2) -> dict:
     """Write one synthetic case with ground truth to ``outdir``.
 
     Parameters
@@ -426,6 +427,22 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
         Side of the square photographs.
     n_ring : int
         Number of studio cameras for the VH.
+    hull : str
+        How the VH is meshed, one of :data:`facelift.capture.vh.HULL_FLAVOURS`
+        (default ``"taubin"``: signed distance, Taubin-smoothed; ``"raw"``,
+        ``"blur"``, ``"laplacian"``, ``"decimated"``: see
+        :func:`facelift.capture.vh.mesh_grid`).
+    mc_method : {"lewiner", "lorensen"}
+        scikit-image's marching-cubes variant.
+    bumps : float
+        Largest height (metres) of smooth random bumps added to the head
+        before anything is carved or photographed
+        (:func:`facelift.capture.subjects.head_bumps`): the true face is then
+        no MakeHuman morph.  The ground truth includes them.  0: none.
+    min_views : int
+        Refuse (InputError) when a CP is clicked in fewer photographs than
+        this (default 2: the paper's minimum; 0 or 1 write the case anyway,
+        to test how facelift itself handles CPs seen once or never).
 
     Returns
     -------
@@ -435,7 +452,7 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     Raises
     ------
     InputError
-        Bad units, views or parameters, or a CP seen in fewer than two photographs.
+        Bad units, views, hull or parameters, or a CP seen in fewer than ``min_views`` photographs.
 
     Notes
     -----
@@ -456,6 +473,14 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
         raise InputError(f"synth: noise must be >= 0, got {noise}")
     if voxel <= 0:
         raise InputError(f"synth: voxel must be > 0, got {voxel}")
+    from facelift.capture.vh import HULL_FLAVOURS, MC_METHODS
+
+    if hull not in HULL_FLAVOURS:
+        raise InputError(f"synth: hull must be one of {', '.join(HULL_FLAVOURS)}, got {hull!r}")
+    if mc_method not in MC_METHODS:
+        raise InputError(f"synth: marching-cubes method must be one of {', '.join(MC_METHODS)}, got {mc_method!r}")
+    if not bumps >= 0:
+        raise InputError(f"synth: bumps must be >= 0, got {bumps}")
     views = [float(v) for v in (DEFAULT_VIEWS if views is None else views)]
     if not views:
         raise InputError("synth: need at least one face view")
@@ -476,6 +501,8 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     # 1. the person
     params = subjects.random_params(seed) if params is None else subjects.validate_params(params)
     V_full = subjects.subject_vertices(params)
+    if bumps > 0:
+        V_full = V_full + subjects.head_bumps(V_full, seed, bumps)
     body_mh = subjects.subject_body(params, vertices=V_full)
     tpl = load_template(template)
     if tpl.source_vertex is None:
@@ -497,7 +524,8 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     # 3. VH from a ring of cameras
     renderer = Renderer.get()
     ring = studio_ring(n_ring)
-    vh = visual_hull(Vs, body.F, ring, voxel=voxel, smooth_iterations=smooth_iterations)
+    vh = visual_hull(Vs, body.F, ring, voxel=voxel, smooth_iterations=smooth_iterations, hull=hull,
+                     mc_method=mc_method)
     lap("visual_hull")
     skin = np.unique(_surface_triangles())  # the outer skin: the eye and mouth pockets left out
     d_true = surface_distance(Vs[skin], vh)
@@ -529,9 +557,10 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     seen = np.zeros(len(cps), int)
     for cam in cams:
         seen += np.array([c is not None for c in clicks[cam.name]])
-    if np.any(seen < 2):
-        bad = [f"{tpl.cp_names[i]} ({seen[i]})" for i in np.flatnonzero(seen < 2)]
-        raise InputError(f"synth: control points seen in fewer than two photographs with views {views}: "
+    if np.any(seen < min_views):
+        bad = [f"{tpl.cp_names[i]} ({seen[i]})" for i in np.flatnonzero(seen < min_views)]
+        need = {1: "one photograph", 2: "two photographs"}.get(min_views, f"{min_views} photographs")
+        raise InputError(f"synth: control points seen in fewer than {need} with views {views}: "
                          f"{', '.join(bad)}; add views (e.g. --views -60 -30 0 30 60)")
     lap("clicks")
 
@@ -579,6 +608,13 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
         "image_size": int(image_size),
         "metrics": metrics,
     }
+    # non-default capture kinds only, so that default cases keep their bytes
+    if hull != "taubin":
+        studio["hull"] = hull
+    if mc_method != "lewiner":
+        studio["marching_cubes"] = mc_method
+    if bumps > 0:
+        studio["bumps_m"] = float(bumps)
     with staged_dir(outdir) as tmp:
         write_mesh(tmp / "body.ply", Mesh(vh.V * scale, vh.F))
         for name, rgb in photos.items():

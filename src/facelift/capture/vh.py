@@ -7,8 +7,10 @@ in it, and light smoothing softens the face further, as in the paper's
 Figure 1(a).
 
 Carving samples a signed distance to the silhouettes rather than a 0/1
-occupancy, so that marching cubes puts the surface where the cones really
-cross between grid points instead of on voxel steps::
+occupancy, so that marching cubes can put the surface where the cones really
+cross between grid points instead of on voxel steps (the default, Taubin-
+smoothed hull; :func:`mesh_grid` also makes the rougher kinds studios ship:
+binary occupancy, blurred, Laplacian-smoothed, decimated)::
 
     d_c(x) = s_c(pi_c(x)) * z_c(x) / f_c          (metres, > 0 inside silhouette c)
     D(x)   = min_c d_c(x)                          (> 0 inside the visual hull)
@@ -30,7 +32,13 @@ from facelift.geometry.cameras import Camera, look_at
 from facelift.errors import MeshError
 from facelift.geometry.mesh import Mesh
 
-__all__ = ["VoxelGrid", "studio_ring", "signed_silhouette_distance", "carve", "visual_hull", "surface_distance"]
+__all__ = ["HULL_FLAVOURS", "MC_METHODS", "VoxelGrid", "studio_ring", "signed_silhouette_distance", "carve",
+           "visual_hull", "mesh_grid", "surface_distance"]
+
+#: How a visual hull is meshed (:func:`mesh_grid`); studios ship all of these kinds.
+HULL_FLAVOURS = ("taubin", "raw", "blur", "laplacian", "decimated")
+#: scikit-image marching-cubes variants.
+MC_METHODS = ("lewiner", "lorensen")
 
 
 @dataclass(frozen=True, eq=False)
@@ -314,14 +322,16 @@ def _signed_volume(V: np.ndarray, F: np.ndarray) -> float:
 
 def visual_hull(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, voxel: float = 0.008,
                 smooth_iterations: int = 10, bounds=None, silhouettes=None,
-                offset: float = 0.25) -> Mesh:
+                offset: float = 0.25, hull: str = "taubin", mc_method: str = "lewiner",
+                blur_sigma: float = 0.8, decimate: float = 0.5) -> Mesh:
     """The visual-hull mesh of a closed mesh seen by calibrated cameras (Paper I, Fig. 1(a)).
 
     Silhouettes are rendered exactly (:func:`facelift.viz.render.silhouette`),
     carved on a grid (:func:`carve`, coarse-to-fine: a pass at four times the
-    voxel finds the hull's box), meshed by marching cubes (scikit-image,
-    Lewiner), reduced to its largest component and lightly smoothed (Taubin
-    lambda/mu, which does not shrink).
+    voxel finds the hull's box) and meshed by :func:`mesh_grid` in one of the
+    :data:`HULL_FLAVOURS` (default ``"taubin"``: marching cubes on the signed
+    distance, largest component, lightly smoothed with Taubin lambda/mu, which
+    does not shrink).
 
     Parameters
     ----------
@@ -332,7 +342,7 @@ def visual_hull(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, voxel: f
     voxel : float
         Grid spacing (metres); the triangles come out about this size.
     smooth_iterations : int
-        Taubin iterations (0: none).
+        Taubin (or, for ``hull="laplacian"``, Laplacian) iterations (0: none).
     bounds : (2, 3) float, optional
         Volume to carve; default the box of ``V`` grown by half its size.
     silhouettes : list of (h, w) bool, optional
@@ -341,6 +351,8 @@ def visual_hull(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, voxel: f
         Conservative carving, in voxels: the surface is put at ``D = -offset * voxel``,
         slightly outside the exact hull, so that parts thinner than a voxel
         (fingers) are not lost between grid points.
+    hull, mc_method, blur_sigma, decimate
+        How the grid is meshed: see :func:`mesh_grid`.
 
     Returns
     -------
@@ -355,15 +367,14 @@ def visual_hull(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, voxel: f
 
     Notes
     -----
-    The surface is the level set ``D(x) = -offset * voxel`` of
-    ``D(x) = min_c s_c(pi_c(x)) z_c(x) / f_c`` (module docstring), then
-    ``smooth_iterations`` Taubin steps alternating ``x += lambda L(x)`` and
-    ``x -= nu L(x)`` (``lambda = 0.5``, ``nu = 0.53``, ``L`` the umbrella
-    Laplacian; ``trimesh.smoothing.filter_taubin``).
+    The carved field is ``D(x) = min_c s_c(pi_c(x)) z_c(x) / f_c`` (module
+    docstring); the inside is ``D(x) >= -offset * voxel``.
     """
-    from skimage.measure import marching_cubes
-
     V = np.asarray(V, dtype=np.float64)
+    if hull not in HULL_FLAVOURS:
+        raise ValueError(f"visual_hull: hull must be one of {', '.join(HULL_FLAVOURS)}, got {hull!r}")
+    if mc_method not in MC_METHODS:
+        raise ValueError(f"visual_hull: mc_method must be one of {', '.join(MC_METHODS)}, got {mc_method!r}")
     if silhouettes is None:
         from facelift.viz.render import Renderer
 
@@ -389,26 +400,126 @@ def visual_hull(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, voxel: f
     lo = coarse.origin + coarse.voxel * (occ.min(0) - 1.5)
     hi = coarse.origin + coarse.voxel * (occ.max(0) + 1.5)
     grid = carve(cameras, silhouettes, np.stack([lo, hi]), voxel, clip_voxels=clip_voxels, _distances=dists)
-    D = np.pad(grid.sdf, 1, constant_values=-grid.voxel * clip_voxels)
+    return mesh_grid(grid, hull=hull, offset=offset, smooth_iterations=smooth_iterations, mc_method=mc_method,
+                     blur_sigma=blur_sigma, decimate=decimate, clip_voxels=clip_voxels)
+
+
+def mesh_grid(grid: VoxelGrid, *, hull: str = "taubin", offset: float = 0.25, smooth_iterations: int = 10,
+              mc_method: str = "lewiner", blur_sigma: float = 0.8, decimate: float = 0.5,
+              clip_voxels: float = 3.0) -> Mesh:
+    """Mesh a carved grid as one of the kinds of visual hull studios ship.
+
+    Parameters
+    ----------
+    grid : VoxelGrid
+    hull : {"taubin", "raw", "blur", "laplacian", "decimated"}
+        ``taubin``: marching cubes on the signed distance ``D`` at
+        ``-offset * voxel``, then ``smooth_iterations`` Taubin steps (the
+        default: smooth, no voxel steps).
+        ``raw``: binary occupancy ``D >= -offset * voxel`` meshed at 0.5,
+        nothing else -- voxel steps, slivers and whatever degenerate
+        triangles marching cubes makes are kept.
+        ``blur``: the binary occupancy blurred by a Gaussian of
+        ``blur_sigma`` voxels, meshed at 0.5, no smoothing.
+        ``laplacian``: the raw hull after ``smooth_iterations`` plain
+        (shrinking) Laplacian steps, ``lambda = 0.5``.
+        ``decimated``: the Taubin hull reduced by quadric edge collapse
+        (fast-simplification, Garland-Heckbert) by the fraction ``decimate``
+        of its triangles.
+    offset : float
+        The inside is ``D >= -offset * voxel``.
+    smooth_iterations : int
+        Taubin / Laplacian iterations.
+    mc_method : {"lewiner", "lorensen"}
+        scikit-image's marching-cubes variant.
+    blur_sigma : float
+        Gaussian sigma in voxels (``hull="blur"``).
+    decimate : float
+        Fraction of the triangles removed (``hull="decimated"``), in ``[0, 1)``.
+    clip_voxels : float
+        The clip of ``grid.sdf`` (:func:`carve`), in voxels: the value the grid is padded with.
+
+    Returns
+    -------
+    Mesh
+        Largest component, oriented outwards (counter-clockwise seen from outside).
+
+    Raises
+    ------
+    MeshError
+        If the mesh is not a closed, oriented 2-manifold (``lorensen`` can
+        leave cracks at ambiguous cube faces).
+
+    Notes
+    -----
+    Taubin: ``x += lambda L(x)`` then ``x -= nu L(x)`` (``lambda = 0.5``,
+    ``nu = 0.53``, ``L`` the umbrella Laplacian; ``trimesh.smoothing``).
+    Laplacian: ``x += lambda L(x)`` only.
+    """
+    from skimage.measure import marching_cubes
+
+    if hull not in HULL_FLAVOURS:
+        raise ValueError(f"mesh_grid: hull must be one of {', '.join(HULL_FLAVOURS)}, got {hull!r}")
+    if mc_method not in MC_METHODS:
+        raise ValueError(f"mesh_grid: mc_method must be one of {', '.join(MC_METHODS)}, got {mc_method!r}")
+    if hull == "decimated" and not 0.0 <= decimate < 1.0:
+        raise ValueError(f"mesh_grid: decimate must be in [0, 1), got {decimate}")
     level = np.float32(-offset * grid.voxel)
-    # a grid value exactly on the level gives degenerate triangles: nudge it
-    D = np.where(D == level, level - np.float32(1e-7), D)
-    verts, faces, _, _ = marching_cubes(D, level=float(level), spacing=(grid.voxel,) * 3, method="lewiner",
+    if hull in ("taubin", "decimated"):
+        field = np.pad(grid.sdf, 1, constant_values=-grid.voxel * clip_voxels)
+        # a grid value exactly on the level gives degenerate triangles: nudge it
+        field = np.where(field == level, level - np.float32(1e-7), field)
+        iso = float(level)
+    else:
+        field = np.pad((grid.sdf >= level).astype(np.float32), 1, constant_values=0.0)
+        if hull == "blur":
+            from scipy.ndimage import gaussian_filter
+
+            field = gaussian_filter(field, sigma=float(blur_sigma), mode="constant", cval=0.0)
+        iso = 0.5
+    verts, faces, _, _ = marching_cubes(field, level=iso, spacing=(grid.voxel,) * 3, method=mc_method,
                                         allow_degenerate=False)
     Vh = verts.astype(np.float64) + grid.origin - grid.voxel
     Fh = faces.astype(np.int64)
     Vh, Fh = _largest_component(Vh, Fh)
     if _signed_volume(Vh, Fh) < 0:
         Fh = Fh[:, ::-1].copy()
-    if smooth_iterations > 0:
+    if smooth_iterations > 0 and hull in ("taubin", "decimated", "laplacian"):
         import trimesh
         import trimesh.smoothing
 
         tm = trimesh.Trimesh(Vh, Fh, process=False, validate=False)
-        trimesh.smoothing.filter_taubin(tm, lamb=0.5, nu=0.53, iterations=int(smooth_iterations))
+        if hull == "laplacian":
+            trimesh.smoothing.filter_laplacian(tm, lamb=0.5, iterations=int(smooth_iterations),
+                                               volume_constraint=False)
+        else:
+            trimesh.smoothing.filter_taubin(tm, lamb=0.5, nu=0.53, iterations=int(smooth_iterations))
         Vh = np.asarray(tm.vertices, dtype=np.float64)
     _check_closed_manifold(Fh, len(Vh), "visual hull")
+    if hull == "decimated" and decimate > 0:
+        Vh, Fh = _decimate(Vh, Fh, decimate)
     return Mesh(Vh, Fh)
+
+
+def _decimate(V: np.ndarray, F: np.ndarray, fraction: float) -> tuple[np.ndarray, np.ndarray]:
+    """Quadric edge collapse (fast-simplification) removing ``fraction`` of the triangles.
+
+    The result is reduced to its largest closed-manifold component; if the
+    decimator breaks manifoldness, :class:`MeshError` names it.
+    """
+    import fast_simplification
+
+    # agg 3 (of 0..10): the default 7 leaves pairs of duplicated faces (4 faces on an edge) on hulls
+    Vd, Fd = fast_simplification.simplify(np.array(V, dtype=np.float64), np.array(F, dtype=np.int32),
+                                          target_reduction=float(fraction), agg=3.0)
+    Vd = np.asarray(Vd, dtype=np.float64)
+    Fd = np.asarray(Fd, dtype=np.int64)
+    Fd = Fd[(Fd[:, 0] != Fd[:, 1]) & (Fd[:, 1] != Fd[:, 2]) & (Fd[:, 2] != Fd[:, 0])]
+    Vd, Fd = _largest_component(Vd, Fd)
+    if _signed_volume(Vd, Fd) < 0:
+        Fd = Fd[:, ::-1].copy()
+    _check_closed_manifold(Fd, len(Vd), "visual hull (decimated)")
+    return Vd, Fd
 
 
 def surface_distance(P: np.ndarray, mesh: Mesh) -> np.ndarray:

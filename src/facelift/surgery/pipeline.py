@@ -130,6 +130,185 @@ def person_cps(case, tri) -> np.ndarray:
     return X
 
 
+#: The result may keep no self-intersection, inherited or not, this close to the face (metres).
+NEAR_FACE = 0.03
+
+
+def _verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=True, near_face=NEAR_FACE) -> dict:
+    """The checks of the result and its validity, compared with the input body itself.
+
+    Valid: closed, edge- and vertex-manifold, oriented, the body's Euler
+    characteristic, the landmarks in place, and
+
+    * no self-intersecting pair of faces that the input body lacks: a pair is
+      *inherited* only if both faces lie on the faces of an intersecting pair
+      of the input (geometry, not face labels: :func:`_inherited_pairs`);
+      pairs are found by :func:`facelift.geometry.checks.self_intersections`
+      and confirmed with exact predicates (:func:`_confirmed_pairs`), in the
+      input as in the result;
+    * no self-intersection at all, inherited or not, within ``near_face`` of
+      the face (the mask);
+    * no zero-area face, except copies of the input's own (same corners)
+      farther than ``near_face`` from the face.
+    """
+    from facelift.geometry.checks import mesh_checks, self_intersections
+    from facelift.geometry.mesh import euler_characteristic
+
+    checks = mesh_checks(mesh.V, mesh.F, self_intersections=False)
+    near = _near_face(mesh, face_kind, near_face)
+    checks["near_face_m"] = float(near_face)
+    deg = _zero_area(mesh.V, mesh.F)
+    deg_inherited = deg & _copied_faces(mesh, body, deg) & ~near
+    checks["degenerate_faces_inherited"] = int(deg_inherited.sum())
+    checks["degenerate_faces_near_face"] = int((deg & near).sum())
+    ok_si = True
+    if check_intersections:
+        pin, _ = _confirmed_pairs(body.V, body.F, self_intersections(body.V, body.F))
+        pairs, touching = _confirmed_pairs(mesh.V, mesh.F, self_intersections(mesh.V, mesh.F))
+        checks["self_intersections_touching"] = touching
+        inherited = _inherited_pairs(mesh, body, pairs, pin)
+        near_pairs = near[pairs].any(axis=1) if len(pairs) else np.zeros(0, bool)
+        body_near = _near_points(body.V[body.F].mean(axis=1), mesh, face_kind, near_face)
+        checks["self_intersections"] = int(len(pairs))
+        checks["self_intersections_input"] = int(len(pin))
+        checks["self_intersections_input_near_face"] = int(body_near[pin].any(axis=1).sum()) if len(pin) else 0
+        checks["self_intersections_inherited"] = int((inherited & ~near_pairs).sum())
+        checks["self_intersections_from_input"] = checks["self_intersections_inherited"]  # older name
+        checks["self_intersections_new"] = int((~inherited).sum())
+        checks["self_intersections_near_face"] = int(near_pairs.sum())
+        ok_si = checks["self_intersections_new"] == 0 and checks["self_intersections_near_face"] == 0
+    else:
+        checks["self_intersections"] = None
+    checks["expected_euler_characteristic"] = euler_characteristic(body.F)
+    checks["landmarks_valid"] = bool(np.all((cp_vertex >= 0) & (cp_vertex < len(mesh.V)))
+                                     and len(np.unique(cp_vertex)) == len(cp_vertex))
+    # shore adaptation may move CPs near the shore a little; say how much
+    checks["cp_max_shift_mm"] = float(np.linalg.norm(mesh.V[cp_vertex] - cp_final, axis=1).max() * 1000)
+    checks["valid"] = bool(
+        checks["closed"] and checks["edge_manifold"] and checks["vertex_manifold"] and checks["oriented"]
+        and checks["degenerate_faces_area"] == checks["degenerate_faces_inherited"]
+        and ok_si
+        and checks["euler_characteristic"] == checks["expected_euler_characteristic"]
+        and checks["landmarks_valid"])
+    return checks
+
+
+def _confirmed_pairs(V, F, pairs) -> tuple[np.ndarray, int]:
+    """The pairs of ``pairs`` that exact predicates confirm, and how many they do not.
+
+    :func:`facelift.geometry.checks.self_intersections` counts faces closer
+    than ``1e-9`` of the diagonal as touching (conservative, fast); each pair
+    it reports is re-tested with libigl's exact predicates
+    (``igl.predicates.find_self_intersections`` on the sub-mesh of the
+    reported faces, shared corners kept shared).  Pairs only within the
+    tolerance (a hole patch lying flat on a body face, a nanometre apart)
+    are returned as a count.
+    """
+    if len(pairs) == 0:
+        return pairs, 0
+    import igl.predicates
+
+    faces = np.unique(pairs)
+    sub = np.ascontiguousarray(F[faces], dtype=np.int64)
+    verts, local = np.unique(sub, return_inverse=True)
+    _, hits, _ = igl.predicates.find_self_intersections(np.ascontiguousarray(V[verts], dtype=np.float64),
+                                                        np.ascontiguousarray(local.reshape(-1, 3)), False)
+    hits = np.sort(faces[np.asarray(hits, np.int64).reshape(-1, 2)], axis=1)
+    m = np.int64(len(F))
+    ok = np.isin(pairs[:, 0] * m + pairs[:, 1], hits[:, 0] * m + hits[:, 1])
+    return pairs[ok], int((~ok).sum())
+
+
+def _zero_area(V, F, area_tol=1e-12) -> np.ndarray:
+    """``(m,) bool``: faces of area below ``area_tol * diag^2`` (as :func:`mesh_checks` counts them)."""
+    used = np.unique(F)
+    diag = float(np.linalg.norm(V[used].max(0) - V[used].min(0))) if len(used) else 0.0
+    a = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    return a < area_tol * diag * diag
+
+
+def _near_points(P, mesh, face_kind, radius) -> np.ndarray:
+    """``(p,) bool``: points within ``radius`` of a vertex of the mask (the face)."""
+    from scipy.spatial import cKDTree
+
+    mask_v = np.unique(mesh.F[face_kind == FACE_KIND["mask"]])
+    if len(mask_v) == 0 or len(P) == 0:
+        return np.zeros(len(P), bool)
+    d, _ = cKDTree(mesh.V[mask_v]).query(P, distance_upper_bound=radius)
+    return np.isfinite(d)
+
+
+def _near_face(mesh, face_kind, radius) -> np.ndarray:
+    """``(m,) bool``: faces of ``mesh`` with a corner within ``radius`` of the face (the mask)."""
+    near_v = _near_points(mesh.V, mesh, face_kind, radius)
+    return near_v[mesh.F].any(axis=1)
+
+
+def _copied_faces(mesh, body, which) -> np.ndarray:
+    """``(m,) bool``: faces (among ``which``) whose three corners are exactly those of a face of the input body."""
+    out = np.zeros(mesh.n_faces, bool)
+    idx = np.flatnonzero(which)
+    if len(idx) == 0:
+        return out
+
+    def keys(V, F):
+        c = np.sort(np.ascontiguousarray(V[F]).view(np.dtype((np.void, 24))).reshape(len(F), 3), axis=1)
+        return np.ascontiguousarray(c).view(np.dtype((np.void, 72))).ravel()
+
+    out[idx] = np.isin(keys(mesh.V, mesh.F[idx]), keys(body.V, body.F))
+    return out
+
+
+def _inherited_pairs(mesh, body, pairs, input_pairs, rel_tol=1e-9) -> np.ndarray:
+    """``(k,) bool``: result pairs whose two faces lie on the two faces of one intersecting input pair.
+
+    A result face *lies on* an input face when its three corners are within
+    ``rel_tol`` times the bounding-box diagonal of that face's plane and
+    inside it (barycentric coordinates ``>= -rel_tol``): a body face kept as
+    it was, or a child of one split without moving (linear subdivision).
+    Each result face is matched to the input face of ``input_pairs``
+    nearest to its centroid.
+    """
+    if len(pairs) == 0 or len(input_pairs) == 0:
+        return np.zeros(len(pairs), bool)
+    import igl
+
+    cand = np.unique(input_pairs)
+    tol = rel_tol * max(mesh.bbox_diagonal(), 1e-300)
+    faces = np.unique(pairs)
+    C = mesh.V[mesh.F[faces]].mean(axis=1)
+    _, hit, _ = igl.point_mesh_squared_distance(C, body.V, np.ascontiguousarray(body.F[cand]))
+    owner = cand[np.asarray(hit, np.int64)]
+    A, B, Cc = (body.V[body.F[owner, k]] for k in range(3))
+    on = np.ones(len(faces), bool)
+    for k in range(3):
+        on &= _on_triangle(mesh.V[mesh.F[faces, k]], A, B, Cc, tol)
+    lut = np.full(mesh.n_faces, -1, np.int64)
+    lut[faces[on]] = owner[on]
+    o = np.sort(lut[pairs], axis=1)
+    m = np.int64(body.n_faces)
+    known = np.unique(np.sort(input_pairs, axis=1) @ np.array([m, 1]))
+    return (o[:, 0] >= 0) & np.isin(o[:, 0] * m + o[:, 1], known)
+
+
+def _on_triangle(P, A, B, C, tol) -> np.ndarray:
+    """``(p,) bool``: point ``P[i]`` within ``tol`` of the plane of triangle ``(A[i], B[i], C[i])`` and inside it."""
+    n = np.cross(B - A, C - A)
+    ln = np.linalg.norm(n, axis=1)
+    ok = ln > 0
+    nu = n / np.where(ok, ln, 1.0)[:, None]
+    close = np.abs(np.einsum("ij,ij->i", P - A, nu)) <= tol
+    # barycentric coordinates of the projection
+    v0, v1, v2 = B - A, C - A, P - A
+    d00, d01, d11 = (np.einsum("ij,ij->i", x, y) for x, y in ((v0, v0), (v0, v1), (v1, v1)))
+    d20, d21 = np.einsum("ij,ij->i", v2, v0), np.einsum("ij,ij->i", v2, v1)
+    den = np.where(ok, d00 * d11 - d01 * d01, 1.0)
+    v = (d11 * d20 - d01 * d21) / den
+    w = (d00 * d21 - d01 * d20) / den
+    eb = tol / np.sqrt(np.maximum(np.minimum(d00, d11), 1e-300))
+    return ok & close & (v >= -eb) & (w >= -eb) & (v + w <= 1 + eb)
+
+
 def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral", refine_holes: bool = False,
         max_subdivision_levels: int = 3, check_intersections: bool = True, progress=None) -> Result:
     """Run the whole face-lift surgery on a case.
@@ -152,7 +331,6 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
     from facelift.surgery import pyramids
     from facelift.surgery import subdivide
     from facelift.surgery import cut as surgery
-    from facelift.geometry.checks import mesh_checks
     from facelift.io.case import load_case
 
     if not hasattr(case, "template"):
@@ -191,8 +369,10 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
         if not head.any():
             raise SurgeryError("body: no body triangle lies above the guillotine plane near the CPs "
                                "(are the CPs and the body in the same frame and units?)")
-        V1, F1, head1, _parent = subdivide.refine_to_edge_length(
-            body.V, body.F, head, target_edge, max_levels=max_subdivision_levels)
+        # the hull's slivers and zero-area faces in the head are repaired, not refined into more of them
+        Vb, Fb, head, slivers = subdivide.repair_slivers(body.V, body.F, head)
+        refined = subdivide.refine_region(Vb, Fb, head, target_edge, max_levels=max_subdivision_levels)
+        V1, F1, head1 = refined.V, refined.F, refined.region
 
     with timer.stage("snap"):
         cp_final = surgery.snap_external(cp, T.cp_external, V1, F1, face_mask=head1)
@@ -275,31 +455,11 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
         mesh = Mesh(V, F)
 
     with timer.stage("checks"):
-        checks = mesh_checks(mesh.V, mesh.F, self_intersections=False)
-        if check_intersections:
-            from facelift.geometry.checks import self_intersections
-
-            pairs = self_intersections(mesh.V, mesh.F)
-            inherited = int(np.sum((face_kind[pairs] == FACE_KIND["body"]).all(axis=1))) if len(pairs) else 0
-            checks["self_intersections"] = int(len(pairs))
-            checks["self_intersections_from_input"] = inherited
-            checks["self_intersections_new"] = int(len(pairs)) - inherited
-            if inherited:
-                warnings.warn(f"body: the input mesh has self-intersecting triangles ({inherited} pairs, "
-                              f"left as they are outside the face)")
-        from facelift.geometry.mesh import euler_characteristic
-
-        checks["expected_euler_characteristic"] = euler_characteristic(body.F)
-        checks["landmarks_valid"] = bool(np.all((cp_vertex >= 0) & (cp_vertex < len(mesh.V)))
-                                         and len(np.unique(cp_vertex)) == len(cp_vertex))
-        # shore adaptation may move CPs near the shore a little; say how much
-        checks["cp_max_shift_mm"] = float(np.linalg.norm(mesh.V[cp_vertex] - cp_final, axis=1).max() * 1000)
-        checks["valid"] = bool(
-            checks["closed"] and checks["edge_manifold"] and checks["vertex_manifold"] and checks["oriented"]
-            and checks["degenerate_faces_area"] == 0
-            and (not check_intersections or checks["self_intersections_new"] == 0)
-            and checks["euler_characteristic"] == checks["expected_euler_characteristic"]
-            and checks["landmarks_valid"])
+        checks = _verdict(body, mesh, face_kind, cp_vertex, cp_final, check_intersections=check_intersections)
+        if checks.get("self_intersections_inherited"):
+            warnings.warn(f"body: the input mesh has {checks['self_intersections_input']} self-intersecting triangle "
+                          f"pairs; {checks['self_intersections_inherited']} of them are in the result as they were, "
+                          f"all farther than {checks['near_face_m'] * 100:g} cm from the face")
 
     total = time.perf_counter() - t_start
     timings = dict(timer.times)
@@ -326,6 +486,8 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
             "body_head_faces": int(head.sum()),
             "refined_vertices": int(len(V1)), "refined_faces": int(len(F1)),
             "refined_head_faces": int(head1.sum()),
+            "subdivision": refined.summary(),
+            "head_slivers_repaired": slivers,
             "template_mask_vertices": int(t_inside.sum()), "template_mask_faces": int(t_keep.sum()),
             "body_faces_cut": int((~b_keep).sum()),
             "bridges": int(len(F_br)),

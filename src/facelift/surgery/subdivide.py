@@ -31,15 +31,42 @@ New vertex rules (edge ``(a, b)``, faces ``(a, b, c)`` and ``(b, a, d)``):
 * an interior edge whose regular-valence stencil needs a wing across a
   boundary edge ``(x, y)`` of a face ``(x, y, o)`` uses the regular-lattice
   reflection ``x + y - o`` for it (exact on planar regular grids).
+
+Safe rule (:func:`safe_butterfly_subdivide`, what :func:`refine_to_edge_length`
+does).  Interpolating schemes overshoot where the surface is not smooth at
+the scale of its triangles: the voxel steps, slivers and irregular valences
+of a raw or blurred marching-cubes hull make the butterfly point of an edge
+land beyond a neighbouring sheet of the surface, and the refined head folds
+through itself.  The butterfly point is kept where it is safe; elsewhere it
+falls back, per new vertex, in two stages:
+
+1. *limited*: the displacement from the edge midpoint is capped at
+   ``max_displacement`` times the edge length, ``p = m + d min(1, c |ab| / |d|)``;
+2. *linear*: the new vertex is the edge midpoint ``m = (a + b) / 2``, for
+   every split edge of a parent face whose children turn more than
+   ``max_normal_turn_deg`` from the parent's normal, or whose children
+   intersect a face they did not intersect before (the parents did not:
+   exact test, :func:`facelift.geometry.checks.self_intersections`),
+   repeated until no such face is left.
+
+Linear insertion keeps every child inside its parent, so the refined mesh
+has no self-intersection its input lacked.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from facelift.errors import MeshError
 
-__all__ = ["butterfly_subdivide", "refine_to_edge_length"]
+__all__ = ["butterfly_subdivide", "safe_butterfly_subdivide", "refine_to_edge_length", "refine_region", "Refinement",
+           "repair_slivers",
+           "FALLBACK"]
+
+#: codes of :func:`safe_butterfly_subdivide`'s per-vertex rule
+FALLBACK = {"butterfly": 0, "limited": 1, "linear": 2}
 
 _W = 1.0 / 16.0
 
@@ -290,6 +317,30 @@ def butterfly_subdivide(V, F, face_mask):
         On a non-manifold edge, inconsistent orientation, or a non-manifold
         vertex where a stencil needs its one-ring.
     """
+    plan = _plan(V, F, face_mask)
+    if plan is None:  # nothing to split (empty mesh or empty selection)
+        V = np.asarray(V, dtype=np.float64)
+        F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
+        return V.copy(), F.copy(), np.arange(len(F), dtype=np.int64), np.zeros((0, 2), dtype=np.int64)
+    return np.concatenate([plan.V, plan.butterfly], axis=0), plan.F2, plan.face_parent, plan.edges.copy()
+
+
+@dataclass(frozen=True, eq=False)
+class _Plan:
+    """One level of red-green subdivision: the topology, and the butterfly points."""
+
+    V: np.ndarray            # (n, 3) input positions
+    F: np.ndarray            # (m, 3) input faces
+    F2: np.ndarray           # (m2, 3) children, grouped by parent
+    face_parent: np.ndarray  # (m2,)
+    split_faces: np.ndarray  # (m,) bool: red or green parents (those with children that moved)
+    face_new: np.ndarray     # (m, 3) new vertex (local index 0..k-1) on each edge of each face, -1 if not split
+    edges: np.ndarray        # (k, 2) endpoints of each split edge
+    butterfly: np.ndarray    # (k, 3) butterfly positions of the new vertices
+
+
+def _plan(V, F, face_mask) -> _Plan | None:
+    """The red-green closure of ``face_mask`` and the butterfly points (None if nothing is split)."""
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     face_mask = np.asarray(face_mask, dtype=bool)
@@ -301,7 +352,7 @@ def butterfly_subdivide(V, F, face_mask):
     if face_mask.shape != (m,):
         raise ValueError(f"face_mask must have shape ({m},), got {face_mask.shape}")
     if m == 0 or not face_mask.any():
-        return V.copy(), F.copy(), np.arange(m, dtype=np.int64), np.zeros((0, 2), dtype=np.int64)
+        return None
 
     he = _HalfEdges(F, n)
     he_edge = he.edge.reshape(3, m)  # he_edge[i, f]: edge of half-edge i of face f
@@ -348,8 +399,118 @@ def butterfly_subdivide(V, F, face_mask):
     F2[off[g]] = np.stack([p, pq, rr], 1)
     F2[off[g] + 1] = np.stack([pq, q, rr], 1)
     face_parent = np.repeat(np.arange(m, dtype=np.int64), nchild)
-    V2 = np.concatenate([V, newV], axis=0)
-    return V2, F2, face_parent, he.E[split_ids].copy()
+    face_new = np.where(mid[he_edge.T] >= 0, mid[he_edge.T] - n, -1)
+    return _Plan(V=V, F=F, F2=F2, face_parent=face_parent, split_faces=red | green, face_new=face_new,
+                 edges=he.E[split_ids], butterfly=newV)
+
+
+def safe_butterfly_subdivide(V, F, face_mask, *, max_displacement: float = 0.25,
+                             max_normal_turn_deg: float = 60.0, check_intersections: bool = True,
+                             max_rounds: int = 12):
+    """One level of selective butterfly subdivision that never folds the surface.
+
+    Paper III-B ("Dyn's butterfly scheme [6]", head triangles only), with the
+    safe rule of the module docstring where the butterfly point is not safe.
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    F : (m, 3) int
+    face_mask : (m,) bool
+        Faces to refine 1-to-4 (red-green closure as :func:`butterfly_subdivide`).
+    max_displacement : float, keyword-only
+        Cap of ``|p - m|`` as a fraction of the edge length ``|ab|``.
+    max_normal_turn_deg : float, keyword-only
+        A parent whose children turn more than this from its normal gets
+        midpoints on all its split edges.
+    check_intersections : bool, keyword-only
+        Also fall back where children intersect faces their parents did not.
+    max_rounds : int, keyword-only
+        Rounds of the fold and intersection tests; after them every new
+        vertex of a parent still involved is linear (always safe).
+
+    Returns
+    -------
+    V2 : (n2, 3) float
+        ``V2[:n] == V``.
+    F2 : (m2, 3) int64
+        As :func:`butterfly_subdivide` (the same topology).
+    face_parent : (m2,) int64
+    new_vertex_edges : (n2 - n, 2) int64
+    rule : (n2 - n,) int8
+        Per new vertex, :data:`FALLBACK` code: 0 butterfly, 1 limited, 2 linear.
+
+    Notes
+    -----
+    ``p = m + d min(1, c |ab| / |d|)`` with ``m = (a + b) / 2``, ``d`` the
+    butterfly point minus ``m``, ``c = max_displacement``; ``p = m`` where
+    linear.  A child ``t`` of parent ``P`` folds if
+    ``n_t . n_P < cos(max_normal_turn_deg)``.
+    """
+    plan = _plan(V, F, face_mask)
+    if plan is None:
+        V0, F0, fp, ne = butterfly_subdivide(V, F, face_mask)
+        return V0, F0, fp, ne, np.zeros(0, np.int8)
+    Va, Fa = plan.V, plan.F
+    n = len(Va)
+    a, b = Va[plan.edges[:, 0]], Va[plan.edges[:, 1]]
+    mid = 0.5 * (a + b)
+    d = plan.butterfly - mid
+    lim = max_displacement * np.linalg.norm(b - a, axis=1)
+    dn = np.linalg.norm(d, axis=1)
+    scale = np.where(dn > lim, lim / np.maximum(dn, 1e-300), 1.0)
+    rule = np.where(scale < 1.0, FALLBACK["limited"], FALLBACK["butterfly"]).astype(np.int8)
+    safe = mid + d * scale[:, None]
+    linear = np.zeros(len(mid), bool)
+    cos_max = np.cos(np.radians(max_normal_turn_deg))
+    children = np.flatnonzero(plan.split_faces[plan.face_parent])
+    old_pairs = None
+    if check_intersections:
+        from facelift.geometry.checks import self_intersections
+
+        op = self_intersections(Va, Fa, faces=plan.split_faces)
+        old_pairs = np.unique(op[:, 0] * np.int64(len(Fa)) + op[:, 1])
+    n_parent = _unit_normals(Va, Fa)
+    for _round in range(max_rounds + 1):
+        P = np.where(linear[:, None], mid, safe)
+        V2 = np.concatenate([Va, P], axis=0)
+        bad = np.zeros(len(Fa), bool)
+        nc = _unit_normals(V2, plan.F2[children])
+        par = plan.face_parent[children]
+        fold = np.einsum("ij,ij->i", nc, n_parent[par]) < cos_max
+        # degenerate parents (no normal) fold nothing: their children stay on them when linear
+        fold &= np.linalg.norm(n_parent[par], axis=1) > 0
+        bad[par[fold]] = True
+        if check_intersections:
+            pairs = self_intersections(V2, plan.F2, faces=children)
+            if len(pairs):
+                pp = np.sort(plan.face_parent[pairs], axis=1)
+                key = pp[:, 0] * np.int64(len(Fa)) + pp[:, 1]
+                new = (pp[:, 0] == pp[:, 1]) | ~np.isin(key, old_pairs)
+                bad[pp[new].ravel()] = True
+        bad &= plan.split_faces
+        fresh = plan.face_new[bad]
+        fresh = np.unique(fresh[fresh >= 0])
+        fresh = fresh[~linear[fresh]]
+        if len(fresh) == 0:
+            break
+        if _round == max_rounds:  # give up on the butterfly around the rest: midpoints are always safe
+            ring = np.zeros(n, bool)
+            ring[Fa[bad].ravel()] = True
+            near = plan.split_faces & ring[Fa].any(axis=1)
+            fresh = plan.face_new[near]
+            fresh = np.unique(fresh[fresh >= 0])
+        linear[fresh] = True
+    P = np.where(linear[:, None], mid, safe)
+    rule[linear] = FALLBACK["linear"]
+    return np.concatenate([Va, P], axis=0), plan.F2, plan.face_parent, plan.edges.copy(), rule
+
+
+def _unit_normals(V, F) -> np.ndarray:
+    """``(m, 3)`` unit face normals, zero for degenerate faces."""
+    nrm = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    ln = np.linalg.norm(nrm, axis=1, keepdims=True)
+    return np.where(ln > 0, nrm / np.where(ln > 0, ln, 1.0), 0.0)
 
 
 def _mean_edge_length(V, F) -> float:
@@ -363,12 +524,52 @@ def _mean_edge_length(V, F) -> float:
     return float(np.linalg.norm(V[a] - V[b], axis=1).mean())
 
 
-def refine_to_edge_length(V, F, face_mask, target_edge: float, *, max_levels: int = 3,
-                          tolerance: float = 1.2):
+@dataclass(frozen=True, eq=False)
+class Refinement:
+    """Output of :func:`refine_region`.
+
+    Attributes
+    ----------
+    V : (n2, 3) float
+        ``V[:n] ==`` the input vertices.
+    F : (m2, 3) int64
+    region : (m2,) bool
+        The refined region: the descendants of the input ``face_mask``.
+    face_parent : (m2,) int64
+        The face of the input each face descends from.
+    levels : int
+        Levels done.
+    new_vertices : int
+        Vertices added.
+    limited, linear : int
+        New vertices whose butterfly displacement was capped / that were put
+        at the edge midpoint (:func:`safe_butterfly_subdivide`), over all levels.
+    """
+
+    V: np.ndarray
+    F: np.ndarray
+    region: np.ndarray
+    face_parent: np.ndarray
+    levels: int = 0
+    new_vertices: int = 0
+    limited: int = 0
+    linear: int = 0
+    per_level: list = field(default_factory=list)
+
+    def summary(self) -> dict:
+        """JSON-able counts (for the pipeline report)."""
+        return {"levels": self.levels, "new_vertices": self.new_vertices, "butterfly":
+                self.new_vertices - self.limited - self.linear, "fallback_limited": self.limited,
+                "fallback_linear": self.linear, "per_level": list(self.per_level)}
+
+
+def refine_region(V, F, face_mask, target_edge: float, *, max_levels: int = 3, tolerance: float = 1.2,
+                  safe: bool = True, max_displacement: float = 0.25, max_normal_turn_deg: float = 60.0) -> Refinement:
     """Butterfly-subdivide a region until its mean edge length matches a target.
 
     Paper III-B: "the triangles of the original mesh are subdivided so that
-    their resolution matches better that of the neutral head mesh".
+    their resolution matches better that of the neutral head mesh" (Dyn's
+    butterfly scheme [6]).
 
     Parameters
     ----------
@@ -382,16 +583,16 @@ def refine_to_edge_length(V, F, face_mask, target_edge: float, *, max_levels: in
         At most this many levels.
     tolerance : float, keyword-only
         Stop when the region's mean edge length is ``<= tolerance * target_edge``.
+    safe : bool, keyword-only
+        Each level by :func:`safe_butterfly_subdivide` (default: the refined
+        mesh has no self-intersection the input lacked); ``False``: the plain
+        scheme, :func:`butterfly_subdivide`, which folds on rough hulls.
+    max_displacement, max_normal_turn_deg : float, keyword-only
+        Passed to :func:`safe_butterfly_subdivide`.
 
     Returns
     -------
-    V2 : (n2, 3) float
-        ``V2[:n] == V``.
-    F2 : (m2, 3) int64
-    face_mask2 : (m2,) bool
-        The refined region: the descendants of ``face_mask``.
-    face_parent : (m2,) int64
-        The face of the *input* ``F`` each face of ``F2`` descends from.
+    Refinement
 
     Notes
     -----
@@ -410,10 +611,23 @@ def refine_to_edge_length(V, F, face_mask, target_edge: float, *, max_levels: in
         raise ValueError(f"target_edge must be positive, got {target_edge}")
     parent = np.arange(len(F), dtype=np.int64)
     sel = region.copy()
+    levels, added, limited, linear, per_level = 0, 0, 0, 0, []
     for _level in range(max_levels):
         if not sel.any() or _mean_edge_length(V, F[region]) <= tolerance * target_edge:
             break
-        V, F2, fp, _ = butterfly_subdivide(V, F, sel)
+        n0 = len(V)
+        if safe:
+            V, F2, fp, _, rule = safe_butterfly_subdivide(V, F, sel, max_displacement=max_displacement,
+                                                          max_normal_turn_deg=max_normal_turn_deg)
+        else:
+            V, F2, fp, _ = butterfly_subdivide(V, F, sel)
+            rule = np.zeros(len(V) - n0, np.int8)
+        levels += 1
+        added += len(V) - n0
+        nl, nn = int(np.sum(rule == FALLBACK["limited"])), int(np.sum(rule == FALLBACK["linear"]))
+        limited += nl
+        linear += nn
+        per_level.append({"new_vertices": len(V) - n0, "fallback_limited": nl, "fallback_linear": nn})
         nchild = np.bincount(fp, minlength=len(F))
         red_child = nchild[fp] == 4
         region = region[fp]
@@ -423,4 +637,238 @@ def refine_to_edge_length(V, F, face_mask, target_edge: float, *, max_levels: in
         bad_v = np.zeros(len(V), dtype=bool)
         bad_v[F[~red_child].ravel()] = True
         sel = region & red_child & ~bad_v[F].any(axis=1)
-    return V, F, region, parent
+    return Refinement(V=V, F=F, region=region, face_parent=parent, levels=levels, new_vertices=added,
+                      limited=limited, linear=linear, per_level=per_level)
+
+
+def refine_to_edge_length(V, F, face_mask, target_edge: float, *, max_levels: int = 3,
+                          tolerance: float = 1.2, safe: bool = True):
+    """:func:`refine_region` as a tuple ``(V2, F2, face_mask2, face_parent)`` (paper III-B).
+
+    ``V2[:n] == V``; ``face_mask2`` marks the descendants of ``face_mask``;
+    ``face_parent`` is the input face each face of ``F2`` descends from.
+    """
+    r = refine_region(V, F, face_mask, target_edge, max_levels=max_levels, tolerance=tolerance, safe=safe)
+    return r.V, r.F, r.region, r.face_parent
+
+
+# --------------------------------------------------------------------------
+# slivers and zero-area faces of the input, before it is refined
+
+
+def repair_slivers(V, F, face_mask, *, min_angle_deg: float = 5.0, max_passes: int = 6):
+    """Remove the zero-area and sliver triangles of a region by edge collapse or edge flip.
+
+    Marching cubes on binary or blurred occupancy makes needles (a vertex
+    close to a grid point: one very short edge) and caps (a vertex close to
+    the opposite edge: one angle near 180 degrees).  Subdividing them only
+    makes four more of the same (paper III-B refines the head), so they are
+    repaired first: a needle's shortest edge is collapsed to its midpoint, a
+    cap's longest edge is flipped.
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    F : (m, 3) int
+        Closed or open, edge-manifold, consistently oriented.
+    face_mask : (m,) bool
+        The region to repair (the head).
+    min_angle_deg : float, keyword-only
+        A face whose smallest angle is below this is a sliver.
+    max_passes : int, keyword-only
+
+    Returns
+    -------
+    V2 : (n, 3) float
+        ``V`` with collapsed edges' kept vertices moved to the midpoints;
+        indices unchanged (a collapsed edge's other vertex is left
+        unreferenced).
+    F2 : (m2, 3) int64
+        Faces in their order, minus the two faces of each collapsed edge;
+        a flip rewrites its two faces in place.
+    face_mask2 : (m2,) bool
+    counts : dict
+        ``collapsed``, ``flipped``, ``slivers_before``, ``slivers_after`` (in the region).
+
+    Notes
+    -----
+    An edge ``(u, v)`` collapses only if it is interior, the link condition
+    holds (``u`` and ``v`` share exactly the two opposite vertices), and no
+    face around the new vertex turns by more than 90 degrees, and the
+    smallest angle around improves.  An edge ``(a, b)`` between faces ``(a, b, c)`` and ``(b, a, d)``
+    flips to ``(a, d, c), (b, c, d)`` only if ``(c, d)`` is not an edge yet,
+    neither new face turns by more than 90 degrees from the old pair's normal,
+    and the smaller angle improves.  A Python loop over the slivers (tens to
+    hundreds on a head), vectorised around them.
+    """
+    V = np.array(V, dtype=np.float64, copy=True)
+    F = np.array(F, dtype=np.int64, copy=True).reshape(-1, 3)
+    region = np.asarray(face_mask, dtype=bool).copy()
+    alive = np.ones(len(F), bool)
+    thr = np.radians(min_angle_deg)
+    before = int(np.sum(region & (_min_angles(V, F) < thr)))
+    collapsed = flipped = 0
+    for _ in range(max_passes):
+        ma = _min_angles(V, F)
+        cand = np.flatnonzero(region & alive & (ma < thr))
+        if len(cand) == 0:
+            break
+        vf = _VertexFaces(F, alive, np.unique(F[region]))
+        changed = 0
+        for t in cand[np.argsort(ma[cand])]:
+            if not alive[t] or _min_angles(V, F[t:t + 1])[0] >= thr:
+                continue
+            a, b, c = F[t]
+            P = V[[a, b, c]]
+            L = np.linalg.norm(P[[1, 2, 0]] - P, axis=1)  # edges ab, bc, ca
+            short, long_ = int(np.argmin(L)), int(np.argmax(L))
+            tri = (a, b, c)
+            # a needle: collapse its short edge first; a cap: flip its long edge first;
+            # then the other edges, the kept vertex at the midpoint or at either end
+            collapses = [("collapse", tri[e], tri[(e + 1) % 3], w) for e in np.argsort(L) for w in (0.5, 0.0, 1.0)]
+            flip = [("flip", tri[long_], tri[(long_ + 1) % 3], None)]
+            ops = collapses + flip if L[short] < 0.35 * L[long_] else flip + collapses
+            for op, u, v, w in ops:
+                if op == "collapse":
+                    ok = _try_collapse(V, F, alive, vf, u, v, w)
+                    collapsed += ok
+                else:
+                    ok = _try_flip(V, F, vf, u, v)
+                    flipped += ok
+                if ok:
+                    changed += 1
+                    break
+        if not changed:
+            break
+    F2, region2 = F[alive], region[alive]
+    after = int(np.sum(region2 & (_min_angles(V, F2) < thr)))
+    return V, F2, region2, {"collapsed": collapsed, "flipped": flipped, "slivers_before": before,
+                            "slivers_after": after}
+
+
+def _min_angles(V, F) -> np.ndarray:
+    """``(m,)`` smallest angle of each face, radians (0 for a degenerate face)."""
+    P = V[F]
+    out = np.full(len(F), np.pi)
+    for i in range(3):
+        u = P[:, (i + 1) % 3] - P[:, i]
+        w = P[:, (i + 2) % 3] - P[:, i]
+        nu, nw = np.linalg.norm(u, axis=1), np.linalg.norm(w, axis=1)
+        c = np.einsum("ij,ij->i", u, w) / np.maximum(nu * nw, 1e-300)
+        ang = np.where((nu > 0) & (nw > 0), np.arccos(np.clip(c, -1, 1)), 0.0)
+        out = np.minimum(out, ang)
+    return out
+
+
+class _VertexFaces:
+    """Faces around the vertices of a region (dict of sets), kept up to date by the edits."""
+
+    def __init__(self, F, alive, verts):
+        want = np.zeros(int(F.max()) + 1 if len(F) else 0, bool)
+        want[verts] = True
+        self.of = {int(v): set() for v in verts}
+        rows = np.flatnonzero(alive & want[F].any(axis=1))
+        for f in rows.tolist():
+            for v in F[f].tolist():
+                self.of.setdefault(v, set()).add(f)
+
+    def faces(self, v):
+        return self.of.get(int(v), set())
+
+    def edge_faces(self, u, v):
+        return self.faces(u) & self.faces(v)
+
+
+def _normal(V, f):
+    n = np.cross(V[f[1]] - V[f[0]], V[f[2]] - V[f[0]])
+    ln = np.linalg.norm(n)
+    return n / ln if ln > 0 else n
+
+
+def _try_collapse(V, F, alive, vf, u, v, w) -> bool:
+    """Collapse edge ``(u, v)`` into ``u`` at ``(1 - w) u + w v``, if safe (see :func:`repair_slivers`)."""
+    both = vf.edge_faces(u, v)
+    if len(both) != 2:
+        return False
+    opp = {int(x) for f in both for x in F[f] if x != u and x != v}
+    nu = {int(x) for f in vf.faces(u) for x in F[f]} - {u}
+    nv = {int(x) for f in vf.faces(v) for x in F[f]} - {v}
+    if (nu & nv) != opp or len(opp) != 2:
+        return False
+    for o in opp:  # the opposite vertices keep at least three faces
+        if len(vf.faces(o)) <= 3:
+            return False
+    ring = (vf.faces(u) | vf.faces(v)) - both
+    p = (1.0 - w) * V[u] + w * V[v]
+    old_min = _min_angles(V, F[list(ring | both)]).min()
+    new_F = {f: np.where(F[f] == v, u, F[f]) for f in ring}
+    saved = V[u].copy()
+    V[u] = p
+    try:
+        for f, nf in new_F.items():
+            n_old = _normal_at(V, F[f], u, v, saved)
+            n_new = _normal(V, nf)
+            if not np.any(n_new) or float(n_new @ n_old) < 0.0:
+                raise ValueError
+        new_min = _min_angles(V, np.array(list(new_F.values()))).min() if new_F else np.pi
+        if new_min <= old_min:  # the worst angle around must improve
+            raise ValueError
+    except ValueError:
+        V[u] = saved
+        return False
+    for f, nf in new_F.items():
+        F[f] = nf
+        vf.of.setdefault(int(u), set()).add(f)
+    for f in both:
+        alive[f] = False
+        for x in F[f]:
+            vf.faces(x).discard(f)
+    vf.of[int(u)] = {f for f in vf.faces(u) | vf.faces(v) if alive[f]}
+    vf.of[int(v)] = set()
+    return True
+
+
+def _normal_at(V, f, u, v, u_old):
+    """The normal of face ``f`` before the collapse moved ``u`` (``u_old``)."""
+    P = V[f].copy()
+    P[f == u] = u_old
+    n = np.cross(P[1] - P[0], P[2] - P[0])
+    ln = np.linalg.norm(n)
+    return n / ln if ln > 0 else n
+
+
+def _try_flip(V, F, vf, a, b) -> bool:
+    """Flip edge ``(a, b)`` if safe and it improves the smaller angle (see :func:`repair_slivers`)."""
+    both = list(vf.edge_faces(a, b))
+    if len(both) != 2:
+        return False
+    f1, f2 = both
+    if not ({a, b} <= set(F[f1].tolist()) and {a, b} <= set(F[f2].tolist())):
+        return False
+    # orient: f1 = (a, b, c) in cyclic order, f2 = (b, a, d)
+    r1 = np.roll(F[f1], -int(np.flatnonzero(F[f1] == a)[0]))
+    if r1[1] != b:
+        f1, f2 = f2, f1
+        r1 = np.roll(F[f1], -int(np.flatnonzero(F[f1] == a)[0]))
+        if r1[1] != b:
+            return False
+    c = int(r1[2])
+    d = int(next(x for x in F[f2] if x != a and x != b))
+    if c == d or vf.edge_faces(c, d):
+        return False
+    old = np.array([r1, [b, a, d]])
+    new = np.array([[a, d, c], [b, c, d]])
+    n_old = _normal(V, old[0]) + _normal(V, old[1])
+    n_old = n_old / max(np.linalg.norm(n_old), 1e-300)
+    for t in new:
+        nn = _normal(V, t)
+        if not np.any(nn) or float(nn @ n_old) < 0.0:
+            return False
+    if _min_angles(V, new).min() <= _min_angles(V, old).min():
+        return False
+    F[f1], F[f2] = new[0], new[1]
+    vf.faces(b).discard(f1)
+    vf.faces(a).discard(f2)
+    vf.of.setdefault(d, set()).add(f1)
+    vf.of.setdefault(c, set()).add(f2)
+    return True
