@@ -1482,3 +1482,76 @@ def repair_intersections(V, F, face_kind, *, rounds=4, weight="equilateral", pro
         F, kind = F2, np.concatenate([k_keep, np.full(len(F2) - len(F_keep), 3, np.int8)])
         pairs = self_intersections(V, F, faces=kind != 0)
     return F, kind, int(len(pairs))
+
+
+def untangle_mask(V, F, face_kind, fixed, *, rounds=8, step=0.5, kinds=(1,)):
+    """Resolve self-intersections among mask faces by moving their vertices, never removing faces.
+
+    The reshaped template can fold onto itself where the pyramids squeeze it
+    (eyelids, the corners of the eyes and mouth); :func:`repair_intersections`
+    would cut such faces out and fill the hole, leaving a coarse patch inside
+    the face.  Instead, the free vertices of the intersecting mask faces take
+    umbrella-Laplacian steps ``x += step (mean(N(x)) - x)``, their region
+    growing by one vertex ring per round, until no pair of faces of ``kinds``
+    intersects (or ``rounds`` are spent).  Paper III-C: "We take great care
+    in avoiding triangle intersections".
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    F : (m, 3) int
+    face_kind : (m,) int8
+    fixed : (k,) int
+        Vertices that must not move (the CPs).
+    kinds : kinds of faces whose mutual intersections are resolved (the mask).
+
+    Returns
+    -------
+    V2 : (n, 3) float
+        ``V`` with the moved vertices.
+    moved : int
+        Vertices moved.
+    remaining : int
+        Intersecting pairs among faces of ``kinds`` left.
+    """
+    from facelift.geometry.checks import self_intersections
+
+    V = np.array(V, dtype=np.float64, copy=True)
+    F = np.asarray(F, np.int64)
+    sel = np.isin(face_kind, kinds)
+    pin = np.zeros(len(V), bool)
+    pin[np.asarray(fixed, np.int64)] = True
+
+    def tangled():
+        p = self_intersections(V, F, faces=sel)
+        return p[sel[p].all(axis=1)] if len(p) else p
+
+    pairs = tangled()
+    if len(pairs) == 0:
+        return V, 0, 0
+    # umbrella neighbours of every vertex (sparse adjacency)
+    import scipy.sparse as sp
+
+    e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    A = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(len(V), len(V))).tocsr()
+    A = ((A + A.T) > 0).astype(np.float64)
+    deg = np.asarray(A.sum(axis=1)).ravel()
+    in_sel = np.zeros(len(V), bool)
+    in_sel[F[sel].ravel()] = True
+    region = np.zeros(len(V), bool)
+    region[F[np.unique(pairs)].ravel()] = True
+    moved = np.zeros(len(V), bool)
+    for _ in range(rounds):
+        free = region & in_sel & ~pin
+        idx = np.flatnonzero(free)
+        if len(idx) == 0:
+            break
+        avg = (A[idx] @ V) / np.maximum(deg[idx], 1)[:, None]
+        V[idx] += step * (avg - V[idx])
+        moved[idx] = True
+        pairs = tangled()
+        if len(pairs) == 0:
+            break
+        region |= (A @ region.astype(np.float64)) > 0  # one more ring
+        region[F[np.unique(pairs)].ravel()] = True
+    return V, int(moved.sum()), int(len(pairs))

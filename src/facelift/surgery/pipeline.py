@@ -179,6 +179,7 @@ def _verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=
         ok_si = checks["self_intersections_new"] == 0 and checks["self_intersections_near_face"] == 0
     else:
         checks["self_intersections"] = None
+    checks["fill_patches_in_mask"] = _fill_patches_in_mask(mesh.F, face_kind)
     checks["expected_euler_characteristic"] = euler_characteristic(body.F)
     checks["landmarks_valid"] = bool(np.all((cp_vertex >= 0) & (cp_vertex < len(mesh.V)))
                                      and len(np.unique(cp_vertex)) == len(cp_vertex))
@@ -217,6 +218,57 @@ def _confirmed_pairs(V, F, pairs) -> tuple[np.ndarray, int]:
     m = np.int64(len(F))
     ok = np.isin(pairs[:, 0] * m + pairs[:, 1], hits[:, 0] * m + hits[:, 1])
     return pairs[ok], int((~ok).sum())
+
+
+def _fill_patches_in_mask(F, face_kind) -> list:
+    """Sizes of the hole-filling patches that lie inside the mask (bordered by mask faces only).
+
+    Fill faces are grouped by shared edges; a group none of whose other
+    neighbours is a body or bridge face is an island in the face.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    fill = np.flatnonzero(face_kind == FACE_KIND["fill"])
+    if len(fill) == 0:
+        return []
+    m = len(F)
+    e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    key = e[:, 0] * np.int64(F.max() + 1) + e[:, 1]
+    fid = np.tile(np.arange(m), 3)
+    o = np.argsort(key, kind="stable")
+    same = key[o][1:] == key[o][:-1]
+    a, b = fid[o][:-1][same], fid[o][1:][same]
+    A = sp.coo_matrix((np.ones(len(a)), (a, b)), shape=(m, m)).tocsr()
+    A = A + A.T
+    is_fill = face_kind == FACE_KIND["fill"]
+    n, lab = connected_components(A[fill][:, fill], directed=False)
+    out = []
+    for c in range(n):
+        faces = fill[lab == c]
+        nb = np.unique(A[faces].indices)
+        nb = nb[~is_fill[nb]]
+        if len(nb) and np.all(face_kind[nb] == FACE_KIND["mask"]):
+            out.append(int(len(faces)))
+    return out
+
+
+def _removed_mask_faces(V, F_before, kind_before, F_after) -> dict:
+    """Mask faces a repair removed: how many, and where (centroids, metres), for the report."""
+    def keys(F):
+        S = np.sort(F, axis=1)
+        return S[:, 0] * np.int64(len(V)) ** 2 + S[:, 1] * np.int64(len(V)) + S[:, 2]
+
+    mask = np.flatnonzero(kind_before == FACE_KIND["mask"])
+    gone = mask[~np.isin(keys(F_before[mask]), keys(F_after))]
+    out = {"mask_faces_removed": int(len(gone))}
+    if len(gone):
+        out["mask_faces_removed_at"] = np.round(V[F_before[gone]].mean(axis=1), 4).tolist()
+        out["mask_faces_removed_why"] = ("they intersected other mask or body faces after relaxing the mask: "
+                                         "cut out and the hole filled")
+        warnings.warn(f"mask: {len(gone)} face(s) intersected after relaxing and were cut out and filled "
+                      f"(near {out['mask_faces_removed_at'][0]}); see report.json counts.mask_repair")
+    return out
 
 
 def _zero_area(V, F, area_tol=1e-12) -> np.ndarray:
@@ -441,8 +493,16 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
         F = F2
 
     with timer.stage("repair"):
+        mask_repair = {"untangled_vertices": 0, "tangled_pairs_left": 0, "mask_faces_removed": 0}
         if check_intersections:
-            F, face_kind, _ = holes.repair_intersections(V, F, face_kind, weight=hole_weight)
+            # where the reshaped mask folds onto itself its vertices are relaxed; its faces are cut
+            # out (and the hole filled) only where that is not enough, and the report says where
+            V, n_moved, n_left = holes.untangle_mask(V, F, face_kind, cp_vertex)
+            F_rep, kind_rep, _ = holes.repair_intersections(V, F, face_kind, weight=hole_weight,
+                                                            protect_kinds=(FACE_KIND["body"], FACE_KIND["mask"]))
+            mask_repair = {"untangled_vertices": n_moved, "tangled_pairs_left": n_left,
+                           **_removed_mask_faces(V, F, face_kind, F_rep)}
+            F, face_kind = F_rep, kind_rep
 
     with timer.stage("compact"):
         used = np.zeros(len(V), bool)
@@ -487,6 +547,7 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
             "refined_vertices": int(len(V1)), "refined_faces": int(len(F1)),
             "refined_head_faces": int(head1.sum()),
             "subdivision": refined.summary(),
+            "mask_repair": mask_repair,
             "head_slivers_repaired": slivers,
             "template_mask_vertices": int(t_inside.sum()), "template_mask_faces": int(t_keep.sum()),
             "body_faces_cut": int((~b_keep).sum()),
