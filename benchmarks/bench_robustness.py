@@ -1,29 +1,35 @@
-"""Robustness sweep (issue 4): click noise 0-3 px, 2-6 photographs, voxels 5-15 mm, 20+ varied subjects.
+"""Robustness sweep (issue 9, item 5): every kind of visual hull, 2-6 photographs, clicks only.
 
-Every configuration must give a valid result (closed, edge- and vertex-manifold,
-oriented, no self-intersection, no degenerate face, the body's Euler
-characteristic) or a clear error that names the input at fault.  One row per
-configuration: the synthesis outcome, then for each method valid / INVALID /
-the error line, the wall time and the face error (mean / p95 mm).
+At least 100 configurations over the hull flavours of ``facelift synth --hull``
+(raw binary voxels, blurred, Taubin, Laplacian, quadric-decimated; Lewiner or
+Lorensen marching cubes), voxels of 5-15 mm, 2-6 photographs with clicks only
+(no ``points_3d``), 0-3 px click noise, random and extreme subjects, and faces
+that are not MakeHuman morphs (``--bumps``: smooth random bumps of a few mm on
+the head before the capture).
 
-    .venv/bin/python benchmarks/bench_robustness.py [--methods pyramids,pyramids_hull] [--quick]
+Each *capture* (subject, hull flavour, voxel, bumps) is synthesised once with
+seven photographs (-60, -45, -30, 0, 30, 45, 60 degrees) and zero noise; each
+*configuration* takes a subset of those photographs and draws fresh click
+noise from the ground-truth projections (:func:`facelift.capture.synth.derive_case`),
+so the photograph count and the noise vary on the same body.
 
-Writes ``benchmarks/results/robustness.md`` and ``robustness.json``.  Cases
-are cached in ``benchmarks/work/cases`` (shared with the accuracy benchmark).
+Every configuration gives either a result or a one-line error.  A result is
+judged by an **independent** check, not by facelift's own verdict:
 
-Groups (one axis varied at a time around the defaults: 8 mm voxels, four
-photographs at -60, -30, 30, 60 degrees, 1 px noise):
+* closed, edge-manifold, consistently oriented (trimesh);
+* libigl's exact self-intersection finder (``igl.predicates``) on the result
+  and on the input body: the result may have no more intersecting pairs than
+  its input, and none whose faces lie within 3 cm of the face (the mask);
+* no hole-filling patch inside the mask;
 
-* ``subjects``: seeds 1..20 (random adults) and 7 hand-made extremes (sex,
-  age, weight, ancestry, very large / small noses, prominent / receding chins);
-* ``noise``: 0, 0.5, 2, 3 px on seeds 1-3;
-* ``views``: 2 photographs at +-15, +-30, +-45, +-60 degrees, 3 (-45, 0, 45 and -60, 0, 60), 5, 6 on
-  seeds 1-3; where the synthesiser refuses 2 photographs (a CP seen once), the
-  same two cameras are cut out of the 4-view capture and facelift itself is
-  given the case, to show its own error;
-* a subject the synthesiser refuses with the default views (a CP seen once)
-  is tried again with five views (-60, -30, 0, 30, 60), as its message says;
-* ``voxel``: 5, 10, 12, 15 mm on seeds 1-3.
+and the face error (true face -> mesh, mm) of the result and of the input body.
+
+    PYTHONPATH=src taskset -c 1 .venv/bin/python benchmarks/bench_robustness.py [--limit N] [--quick]
+
+Results are appended to ``benchmarks/results/robustness.jsonl`` one
+configuration at a time (a rerun skips the ones already there) and
+``benchmarks/results/robustness.md`` is rewritten after each.  Captures are
+cached in ``benchmarks/work/robustness``.
 """
 
 from __future__ import annotations
@@ -34,31 +40,51 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 
+#: the photographs of every capture; configurations use subsets
+CAPTURE_VIEWS = (-60.0, -45.0, -30.0, 0.0, 30.0, 45.0, 60.0)
+VIEW_SUBSETS = {
+    2: (-30.0, 30.0),
+    3: (-45.0, 0.0, 45.0),
+    4: (-60.0, -30.0, 30.0, 60.0),
+    5: (-60.0, -30.0, 0.0, 30.0, 60.0),
+    6: (-60.0, -45.0, -30.0, 30.0, 45.0, 60.0),
+}
+
 EXTREMES = {
-    # name: (macros, modifiers); unspecified macros are 0.5, races default equal
+    # name: (macros, modifiers); unspecified macros are 0.5
     "f_young_thin_asian": ({"gender": 0.0, "age": 0.5, "weight": 0.0, "muscle": 0.3, "height": 0.4,
                             "african": 0.0, "asian": 1.0, "caucasian": 0.0}, {}),
     "m_old_heavy_african": ({"gender": 1.0, "age": 1.0, "weight": 1.0, "muscle": 0.5, "height": 0.6,
                              "african": 1.0, "asian": 0.0, "caucasian": 0.0}, {}),
     "m_muscular_caucasian": ({"gender": 1.0, "age": 0.6, "weight": 0.5, "muscle": 1.0,
                               "african": 0.0, "asian": 0.0, "caucasian": 1.0}, {}),
-    "big_nose": ({"gender": 0.7, "age": 0.7}, {"nose/nose-scale-vert-decr|incr": 1.0, "nose/nose-scale-horiz-decr|incr": 1.0,
+    "child": ({"gender": 0.3, "age": 0.2, "weight": 0.5}, {}),
+    "big_nose": ({"gender": 0.7, "age": 0.7}, {"nose/nose-scale-vert-decr|incr": 1.0,
+                                               "nose/nose-scale-horiz-decr|incr": 1.0,
                                                "nose/nose-scale-depth-decr|incr": 1.0, "nose/nose-hump-decr|incr": 1.0,
                                                "nose/nose-volume-decr|incr": 1.0}),
-    "small_nose": ({"gender": 0.2, "age": 0.55}, {"nose/nose-scale-vert-decr|incr": -1.0, "nose/nose-scale-horiz-decr|incr": -1.0,
-                                                  "nose/nose-scale-depth-decr|incr": -1.0, "nose/nose-volume-decr|incr": -1.0}),
-    "prominent_chin": ({"gender": 0.9, "age": 0.6}, {"chin/chin-prominent-decr|incr": 1.0, "chin/chin-prognathism-decr|incr": 1.0,
+    "small_nose": ({"gender": 0.2, "age": 0.55}, {"nose/nose-scale-vert-decr|incr": -1.0,
+                                                  "nose/nose-scale-horiz-decr|incr": -1.0,
+                                                  "nose/nose-scale-depth-decr|incr": -1.0,
+                                                  "nose/nose-volume-decr|incr": -1.0}),
+    "prominent_chin": ({"gender": 0.9, "age": 0.6}, {"chin/chin-prominent-decr|incr": 1.0,
+                                                     "chin/chin-prognathism-decr|incr": 1.0,
                                                      "chin/chin-jaw-drop-decr|incr": 1.0, "chin/chin-width-decr|incr": 1.0}),
     "receding_chin": ({"gender": 0.4, "age": 0.8, "weight": 0.7}, {"chin/chin-prominent-decr|incr": -1.0,
                                                                     "chin/chin-prognathism-decr|incr": -1.0,
                                                                     "chin/chin-height-decr|incr": -1.0}),
 }
 
-VIEW_SETS = ((-15.0, 15.0), (-30.0, 30.0), (-45.0, 45.0), (-60.0, 60.0), (-45.0, 0.0, 45.0), (-60.0, 0.0, 60.0),
-             (-60.0, -30.0, 0.0, 30.0, 60.0),
-             (-75.0, -45.0, -15.0, 15.0, 45.0, 75.0))
+FLAVOURS = (("raw", "lewiner"), ("blur", "lewiner"), ("taubin", "lewiner"), ("laplacian", "lewiner"),
+            ("decimated", "lewiner"), ("raw", "lorensen"), ("blur", "lorensen"))
+VOXELS_MM = (6, 8, 10, 12, 5, 15, 7, 9, 11, 14)
+BUMPS_MM = (0, 3, 0, 5, 2, 0, 4)
+#: (photographs, noise px) of the configurations of one capture, cycled with an offset per capture
+PHOTO_NOISE = ((3, 1.0), (2, 1.0), (4, 0.0), (5, 2.0), (6, 3.0), (3, 2.0), (4, 1.0), (2, 0.5), (5, 0.0), (3, 3.0))
 
 
 def extreme_params(name):
@@ -71,221 +97,218 @@ def extreme_params(name):
     return validate_params(p, source=f"robustness subject {name}")
 
 
-def configurations(quick=False):
-    from facelift.evaluation.bench import CaseSpec
-
+def captures(n: int):
+    """``n`` capture settings: subjects, hull flavours, voxels and bumps cycled against each other."""
+    names = list(EXTREMES)
     out = []
-    seeds = range(1, 6) if quick else range(1, 21)
-    for s in seeds:
-        out.append(("subjects", f"seed {s}", CaseSpec(seed=s)))
-    for k, name in enumerate(EXTREMES if not quick else list(EXTREMES)[:2]):
-        out.append(("subjects", name, CaseSpec(seed=1000 + k, name=name,
-                                              params_json=json.dumps(extreme_params(name), sort_keys=True))))
-    few = (1,) if quick else (1, 2, 3)
-    for s in few:
-        for n in (0.0, 0.5, 2.0, 3.0):
-            out.append(("noise", f"seed {s}, {n:g} px", CaseSpec(seed=s, noise=n)))
-    for s in few:
-        for v in VIEW_SETS:
-            out.append(("views", f"seed {s}, {len(v)} views {','.join(f'{a:g}' for a in v)}", CaseSpec(seed=s, views=v)))
-    for s in few:
-        for vx in (0.005, 0.010, 0.012, 0.015):
-            out.append(("voxel", f"seed {s}, {vx * 1000:g} mm", CaseSpec(seed=s, voxel=vx)))
+    for k in range(n):
+        subj = names[k // 3] if k % 3 == 2 and k // 3 < len(names) else None
+        hull, mc = FLAVOURS[k % len(FLAVOURS)]
+        out.append({"key": f"c{k:03d}", "seed": 100 + k, "subject": subj or f"seed {100 + k}",
+                    "hull": hull, "mc": mc, "voxel_mm": VOXELS_MM[k % len(VOXELS_MM)],
+                    "bumps_mm": BUMPS_MM[k % len(BUMPS_MM)]})
     return out
 
 
-def subset_case(src_dir: Path, dst_dir: Path, keep_views) -> Path:
-    """A copy of ``src_dir/case.json`` with only the cameras ``keep_views`` (paths point back into ``src_dir``)."""
-    import os
-
-    doc = json.loads((src_dir / "case.json").read_text())
-    rel = os.path.relpath(src_dir, dst_dir)
-    doc["body"] = f"{rel}/{doc['body']}"
-    doc["cameras"] = {k: {**c, **({"image": f"{rel}/{c['image']}"} if "image" in c else {})}
-                      for k, c in doc["cameras"].items() if k in keep_views}
-    doc["points_2d"] = {k: v for k, v in doc["points_2d"].items() if k in keep_views}
-    dst_dir.mkdir(parents=True, exist_ok=True)
-    (dst_dir / "case.json").write_text(json.dumps(doc, indent=1, sort_keys=True))
-    return dst_dir / "case.json"
+def configurations(n_captures: int, per_capture: int):
+    rows = []
+    for k, cap in enumerate(captures(n_captures)):
+        for j in range(per_capture):
+            photos, noise = PHOTO_NOISE[(k + 3 * j) % len(PHOTO_NOISE)]
+            rows.append({**cap, "config": f"{cap['key']}_p{photos}_n{noise:g}", "photos": photos, "noise": noise})
+    return rows
 
 
-def run_config(work: Path, group, label, spec, methods, log):
-    from facelift.evaluation.bench import METHODS, ensure_case, load_ground_truth, run_method, subject_info
+def ensure_capture(work: Path, cap: dict):
+    """The capture's folder (synthesised once), or the synthesiser's one-line error."""
+    from facelift.capture.synth import synthesize
     from facelift.errors import FaceliftError
+
+    d = work / cap["key"]
+    stamp = d / "bench_capture.json"
+    want = {k: cap[k] for k in ("seed", "subject", "hull", "mc", "voxel_mm", "bumps_mm")}
+    if stamp.is_file() and json.loads(stamp.read_text()) == want:
+        return d, None
+    err = work / f"{cap['key']}.error.json"
+    if err.is_file() and json.loads(err.read_text()).get("capture") == want:
+        return None, json.loads(err.read_text())["error"]
+    params = extreme_params(cap["subject"]) if cap["subject"] in EXTREMES else None
+    work.mkdir(parents=True, exist_ok=True)
+    try:
+        synthesize(d, seed=cap["seed"], params=params, voxel=cap["voxel_mm"] * 1e-3, views=CAPTURE_VIEWS,
+                   noise=0.0, hull=cap["hull"], mc_method=cap["mc"], bumps=cap["bumps_mm"] * 1e-3, min_views=0)
+    except FaceliftError as e:
+        msg = f"{type(e).__name__}: {str(e).splitlines()[0]}"
+        err.write_text(json.dumps({"capture": want, "error": msg}))
+        return None, msg
+    stamp.write_text(json.dumps(want, sort_keys=True))
+    return d, None
+
+
+def exact_pairs(V, F) -> np.ndarray:
+    import igl.predicates
+
+    _, p, _ = igl.predicates.find_self_intersections(np.ascontiguousarray(V, dtype=np.float64),
+                                                     np.ascontiguousarray(F, dtype=np.int64), False)
+    return np.asarray(p, np.int64).reshape(-1, 2)
+
+
+def independent_check(res, body, near_m: float = 0.03) -> dict:
+    """The result judged without facelift's verdict (trimesh topology, libigl exact predicates)."""
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    from facelift.surgery.pipeline import FACE_KIND, _fill_patches_in_mask
+
+    m = res.mesh
+    tm = trimesh.Trimesh(m.V, m.F, process=False, validate=False)
+    pr, pb = exact_pairs(m.V, m.F), exact_pairs(body.V, body.F)
+    mask_v = np.unique(m.F[res.face_kind == FACE_KIND["mask"]])
+    near = 0
+    if len(pr) and len(mask_v):
+        d, _ = cKDTree(m.V[mask_v]).query(m.V[m.F[np.unique(pr)]].reshape(-1, 3))
+        near_faces = set(np.unique(pr)[(d.reshape(-1, 3) <= near_m).any(axis=1)].tolist())
+        near = int(sum(1 for f, g in pr.tolist() if f in near_faces or g in near_faces))
+    islands = _fill_patches_in_mask(m.F, res.face_kind)
+    ok = bool(tm.is_watertight and tm.is_winding_consistent and len(pr) <= len(pb) and near == 0 and not islands)
+    return {"ok": ok, "watertight": bool(tm.is_watertight), "oriented": bool(tm.is_winding_consistent),
+            "exact_pairs_result": int(len(pr)), "exact_pairs_input": int(len(pb)), "exact_pairs_near_face": near,
+            "fill_patches_in_mask": islands}
+
+
+def run_config(work: Path, row: dict) -> dict:
+    from facelift.capture.synth import derive_case
+    from facelift.errors import FaceliftError
+    from facelift.evaluation.bench import load_ground_truth
+    from facelift.evaluation.evaluate import face_errors
     from facelift.io.case import load_case
+    from facelift.surgery.pipeline import run
 
-    row = {"group": group, "label": label, "spec": spec.as_json() | {"params": None}, "key": spec.key(),
-           "synth": "ok", "runs": {}}
+    out = dict(row)
     t0 = time.perf_counter()
-    case_dir = None
+    d, err = ensure_capture(work / "captures", row)
+    out["synth_s"] = round(time.perf_counter() - t0, 1)
+    if d is None:
+        out["outcome"] = "synth error"
+        out["error"] = err
+        return out
+    names = json.loads((d / "case.json").read_text())["cameras"]
+    by_az = {}
+    for n in names:  # face_front, face_left_30, face_right_45 ...
+        side, _, ang = n.partition("face_")[2].partition("_")
+        az = 0.0 if side == "front" else float(ang) * (1 if side == "left" else -1)
+        by_az[az] = n
+    views = [by_az[a] for a in VIEW_SUBSETS[row["photos"]]]
+    case_path = derive_case(d, work / "configs" / row["config"], views=views, noise=row["noise"],
+                            seed=row["seed"] * 10 + row["photos"])
     try:
-        case_dir = ensure_case(work, spec)
+        case = load_case(case_path)
+        t1 = time.perf_counter()
+        res = run(case)
+        out["time_s"] = round(time.perf_counter() - t1, 2)
     except FaceliftError as e:
-        row["synth"] = f"{type(e).__name__}: {str(e).splitlines()[0]}"
-    row["synth_s"] = round(time.perf_counter() - t0, 2)
-    source = "synth"
-    if case_dir is None and spec.views is not None and len(spec.views) == 2:
-        # the synthesiser refused: give facelift the same two cameras cut out of the 4-view capture
-        from facelift.evaluation.bench import CaseSpec
+        out["outcome"] = "refused"
+        out["error"] = f"{type(e).__name__}: {str(e).splitlines()[0]}"
+        return out
+    chk = independent_check(res, case.body)
+    out["independent"] = chk
+    c = res.report["checks"]
+    out["facelift_valid"] = bool(res.ok)
+    out["facelift_checks"] = {k: c.get(k) for k in ("self_intersections", "self_intersections_new",
+                                                    "self_intersections_near_face", "self_intersections_input",
+                                                    "degenerate_faces_area", "fill_patches_in_mask")}
+    sub = res.report["counts"].get("subdivision", {})
+    out["fallback"] = {k: sub.get(k) for k in ("new_vertices", "fallback_limited", "fallback_linear")}
+    out["mask_repair"] = res.report["counts"].get("mask_repair")
+    gt = load_ground_truth(d, case)
+    ev = face_errors(case.template, gt, res.mesh, case.body, cameras=list(case.cameras.values()))
+    out["face_mm"] = {"mean": round(ev["result"]["mean_mm"], 3), "p95": round(ev["result"]["p95_mm"], 2)}
+    out["input_mm"] = {"mean": round(ev["input"]["mean_mm"], 3), "p95": round(ev["input"]["p95_mm"], 2)}
+    out["outcome"] = "valid" if chk["ok"] and res.ok else ("INVALID" if not chk["ok"] else "facelift says invalid")
+    return out
 
-        try:
-            base = ensure_case(work, CaseSpec(seed=spec.seed, voxel=spec.voxel, noise=spec.noise))
-            names = [n for n in json.loads((base / "case.json").read_text())["cameras"]
-                     if n.endswith(f"_{abs(spec.views[0]):g}")]
-            if len(names) == 2:
-                sub = subset_case(base, work / f"{spec.key()}_subset", names)
-                case_dir, source = sub.parent, f"cameras {', '.join(names)} of the 4-view capture"
-                row["gt_dir"] = str(base)
-        except FaceliftError as e:
-            row["subset_error"] = str(e).splitlines()[0]
-    if case_dir is None:
-        log(f"{group:8s} {label:40s} synth: {row['synth']}")
-        return row
-    row["source"] = source
-    try:
-        case = load_case(case_dir / "case.json")
-    except FaceliftError as e:
-        row["load_error"] = f"{type(e).__name__}: {str(e).splitlines()[0]}"
-        log(f"{group:8s} {label:40s} facelift: {row['load_error']}")
-        return row
-    gt_dir = Path(row.get("gt_dir", case_dir))
-    gt = load_ground_truth(gt_dir, case)
-    row["subject"] = subject_info(gt_dir)["label"]
-    for m in METHODS:
-        if m.key not in methods:
+
+def table(rows: list, planned: int, elapsed: float) -> str:
+    done = len(rows)
+    by = {}
+    for r in rows:
+        by[r["outcome"]] = by.get(r["outcome"], 0) + 1
+    results = [r for r in rows if "independent" in r]
+    halved = sum(1 for r in results if r["face_mm"]["mean"] <= 0.5 * r["input_mm"]["mean"])
+    lines = [
+        "# Robustness sweep (issue 9)",
+        "",
+        "Hull flavours of `facelift synth --hull` (and `--mc-method lorensen`), voxels 5-15 mm, 2-6 photographs with "
+        "clicks only (no `points_3d`), 0-3 px click noise, random and extreme subjects, smooth random head bumps "
+        "(`--bumps`, the true face outside the template's family). Each capture is synthesised once with 7 "
+        "photographs and noise-free projections; each configuration takes a subset of the photographs and fresh "
+        "noise (`facelift.capture.synth.derive_case`). A result is judged independently: watertight and oriented "
+        "(trimesh), libigl's exact self-intersection finder on the result and on the input (no more pairs than the "
+        "input, none within 3 cm of the face), no hole-filling patch inside the mask. Produced by "
+        "`benchmarks/bench_robustness.py` on one core; rows are written as they finish.",
+        "",
+        f"**{done} of {planned} configurations done** in {elapsed / 60:.0f} min: "
+        + ", ".join(f"{v} {k}" for k, v in sorted(by.items()))
+        + (f"; {halved} of {len(results)} results have a mean face error at most half the input body's" if results else "")
+        + ".",
+        "",
+        "`refused`: facelift stopped with a one-line error naming the input (until two-photograph support lands, "
+        "CPs clicked in one photograph only are refused by the case reader). Fallback: new vertices of the safe "
+        "butterfly that were capped / put at the edge midpoint, of all new vertices.",
+        "",
+        "| config | subject | hull | voxel | bumps | photos | noise | outcome | exact pairs result / input | "
+        "fallback capped / linear / new | face mean / p95 mm (input) | time s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        hull = r["hull"] + (" (lorensen)" if r["mc"] == "lorensen" else "")
+        head = (f"| {r['config']} | {r['subject']} | {hull} | {r['voxel_mm']} mm | {r['bumps_mm']} mm | "
+                f"{r['photos']} | {r['noise']:g} px | ")
+        if "independent" not in r:
+            lines.append(head + f"{r['outcome']}: {r.get('error', '')} | | | | |")
             continue
-        res, r = run_method(case, m, spec=spec, gt=gt)
-        if res is not None and r["checks"] and r["checks"].get("self_intersections") \
-                and r["checks"].get("self_intersections_new") is None:
-            r["new_self_intersections"] = new_self_intersections(res)
-        row["runs"][m.key] = r
-        f = r["face"]
-        log(f"{group:8s} {label:40s} {m.key:14s} "
-            + ("valid" if r["valid"] else (r["error"] or "INVALID " + _bad(r)))
-            + (f"  {r['time_s']:.2f} s" if r["time_s"] is not None else "")
-            + (f"  face {f['mean_mm']:.2f} / {f['p95_mm']:.1f} mm (input {r['input']['mean_mm']:.2f})" if f else ""))
-    return row
-
-
-def new_self_intersections(res) -> int:
-    """Intersecting face pairs of a result that involve a face the surgery made (not body/body pairs)."""
-    from facelift.geometry.checks import self_intersections
-
-    pairs = self_intersections(res.mesh.V, res.mesh.F)
-    if len(pairs) == 0:
-        return 0
-    k = res.face_kind[pairs]
-    return int(((k[:, 0] != 0) | (k[:, 1] != 0)).sum())
-
-
-def _bad(r) -> str:
-    from facelift.evaluation.bench import invalid_reasons
-
-    return "(" + invalid_reasons(r) + ")"
-
-
-def tables(doc) -> str:
-    methods = doc["methods"]
-    rows = doc["rows"]
-    lines = []
-    n = len(rows)
-    for m in methods:
-        runs = [r["runs"][m] for r in rows if m in r["runs"]]
-        valid = sum(r["valid"] for r in runs)
-        failed = sum(1 for r in runs if r["error"])
-        invalid = [r for r in runs if not r["valid"] and not r["error"]]
-        inherited = sum(1 for r in invalid if r.get("new_self_intersections") == 0
-                        and all((r["checks"] or {}).get(k) for k in ("closed", "edge_manifold", "vertex_manifold",
-                                                                      "oriented")))
-        carried = [r for r in runs if r["valid"] and (r["checks"] or {}).get("self_intersections_from_input")]
-        lines.append(f"- `{m}`: {len(runs)} runs: {valid} valid, {failed} refused with an error, "
-                     f"{len(invalid)} invalid" + (f" ({inherited} of them only through self-intersections already "
-                                                  "in the input body)" if invalid else "")
-                     + (f"; {len(carried)} valid results keep self-intersecting face pairs of their input body "
-                        "(away from the face; counted in `self_intersections_from_input`, none made by the surgery)"
-                        if carried else ""))
-    no_run = [r for r in rows if not r["runs"]]
-    lines.append(f"- {len(no_run)} of {n} configurations stopped before the surgery with an error naming the input "
-                 "(listed below)")
-    head = "| group | configuration | subject | " + " | ".join(f"`{m}`" for m in methods) + " |"
-    out = ["\n".join(lines), ""]
-    for g in ("subjects", "noise", "views", "voxel"):
-        grp = [r for r in rows if r["group"] == g]
-        if not grp:
-            continue
-        out += [f"## {g}", "", head, "|---|---|---|" + "---|" * len(methods)]
-        for r in grp:
-            cells = []
-            if not r["runs"]:
-                msg = r.get("load_error") or r["synth"]
-                where = "facelift" if r.get("load_error") else "synth"
-                extra = ""
-                if r.get("load_error"):
-                    extra = f" (synth: {r['synth']}; facelift given {r['source']})"
-                cells = [f"{where}: {msg}{extra}"] + [""] * (len(methods) - 1)
-            else:
-                for m in methods:
-                    x = r["runs"].get(m)
-                    if x is None:
-                        cells.append("")
-                        continue
-                    t = f"{x['time_s']:.1f} s" if x["time_s"] is not None else ""
-                    if x["error"]:
-                        cells.append(f"error: {x['error']} ({t})")
-                        continue
-                    f = x["face"]
-                    fe = f", face {f['mean_mm']:.2f} / {f['p95_mm']:.1f} mm (input {x['input']['mean_mm']:.2f})" if f else ""
-                    cells.append(("valid" if x["valid"] else "**INVALID** " + _bad(x)) + f", {t}{fe}")
-                if r.get("source", "synth") != "synth":
-                    cells[0] += f" [synth: {r['synth']}; facelift given {r['source']}]"
-            out.append(f"| {g} | {r['label']} | {r.get('subject', '')} | " + " | ".join(cells) + " |")
-        out.append("")
-    return "\n".join(out)
+        c, fb = r["independent"], r["fallback"]
+        lines.append(head + f"{r['outcome']} | {c['exact_pairs_result']} / {c['exact_pairs_input']} | "
+                     f"{fb['fallback_limited']} / {fb['fallback_linear']} / {fb['new_vertices']} | "
+                     f"{r['face_mm']['mean']:.2f} / {r['face_mm']['p95']:.1f} ({r['input_mm']['mean']:.2f}) | "
+                     f"{r['time_s']:.1f} |")
+    return "\n".join(lines) + "\n"
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--methods", default="pyramids,pyramids_hull0,pyramids_hull")
-    ap.add_argument("--work", default=str(ROOT / "benchmarks" / "work" / "cases"))
+    ap.add_argument("--captures", type=int, default=26, help="captures (default 26)")
+    ap.add_argument("--per-capture", type=int, default=4, help="configurations per capture (default 4)")
+    ap.add_argument("--limit", type=int, default=None, help="stop after this many new configurations")
+    ap.add_argument("--work", default=str(ROOT / "benchmarks" / "work" / "robustness"))
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"))
-    ap.add_argument("--quick", action="store_true", help="a few configurations only (smoke test)")
-    ap.add_argument("--groups", default="subjects,noise,views,voxel")
+    ap.add_argument("--quick", action="store_true", help="4 captures x 2 configurations (smoke test)")
     a = ap.parse_args(argv)
-    from facelift.evaluation.bench import METHODS, WORKAROUNDS
-
-    methods = [m.strip() for m in a.methods.split(",") if m.strip()]
-    known = {m.key for m in METHODS}
-    if set(methods) - known:
-        ap.error(f"unknown methods {sorted(set(methods) - known)}")
-    groups = set(a.groups.split(","))
+    if a.quick:
+        a.captures, a.per_capture = 4, 2
     work, out = Path(a.work), Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-
-    def log(msg):
-        print(msg, file=sys.stderr, flush=True)
-
+    log_path = out / "robustness.jsonl"
+    rows = [json.loads(l) for l in log_path.read_text().splitlines() if l.strip()] if log_path.is_file() else []
+    done = {r["config"] for r in rows}
+    plan = configurations(a.captures, a.per_capture)
     t0 = time.perf_counter()
-    rows = []
-    for g, lab, spec in configurations(quick=a.quick):
-        if g not in groups:
+    elapsed0 = sum(r.get("synth_s", 0) + r.get("time_s", 0) for r in rows)
+    new = 0
+    for row in plan:
+        if row["config"] in done:
             continue
-        rows.append(run_config(work, g, lab, spec, methods, log))
-        if g == "subjects" and not rows[-1]["runs"] and spec.views is None:
-            # the synthesiser's message says to add views: do so (a frontal one)
-            from dataclasses import replace
-
-            rows.append(run_config(work, g, f"{lab}, 5 views", replace(spec, views=(-60.0, -30.0, 0.0, 30.0, 60.0)),
-                                   methods, log))
-    doc = {"facelift_bench": 1, "benchmark": "robustness", "methods": methods, "rows": rows,
-           "workarounds": sorted(WORKAROUNDS), "total_s": round(time.perf_counter() - t0, 1)}
-    md = ("# Robustness sweep\n\nOne axis varied at a time around the defaults (8 mm voxels, photographs at "
-          "-60, -30, 30, 60 degrees, 1 px click noise). Each cell: validity of the result (closed, edge- and "
-          "vertex-manifold, oriented, no self-intersection, no degenerate face, Euler characteristic of the "
-          "body), wall time of `facelift.surgery.pipeline.run`, face error mean / p95 in mm (the input body's mean in "
-          f"brackets). Total {doc['total_s']:.0f} s.\n\n" + tables(doc))
-    (out / "robustness.md").write_text(md)
-    (out / "robustness.json").write_text(json.dumps(doc, indent=1))
-    print(md)
+        if a.limit is not None and new >= a.limit:
+            break
+        r = run_config(work, row)
+        rows.append(r)
+        new += 1
+        with log_path.open("a") as fh:
+            fh.write(json.dumps(r) + "\n")
+        (out / "robustness.md").write_text(table(rows, len(plan), elapsed0 + time.perf_counter() - t0))
+        print(f"{r['config']:22s} {r['hull']:9s} {r['outcome']:10s} {r.get('error', '')[:100]}", file=sys.stderr,
+              flush=True)
+    (out / "robustness.md").write_text(table(rows, len(plan), elapsed0 + time.perf_counter() - t0))
     return 0
 
 

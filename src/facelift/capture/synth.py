@@ -49,6 +49,7 @@ __all__ = [
     "click_points",
     "synthesize",
     "synthesize_many",
+    "derive_case",
 ]
 
 UNITS = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001}
@@ -662,3 +663,64 @@ def synthesize_many(outdir, count: int, *, first_seed: int = 0, **kw) -> list[di
     _dump(outdir / "index.json", {"cases": [{"dir": f"subject_{k:03d}", "seed": int(first_seed) + k}
                                             for k in range(int(count))]})
     return out
+
+
+def derive_case(src, dst, *, views, noise: float, seed: int = 0) -> Path:
+    """A case with a subset of another synthetic case's photographs and fresh click noise.
+
+    Clicks are the ground truth's noise-free projections (``ground_truth/cps.json``)
+    plus ``N(0, noise^2)`` pixels, in the cameras named ``views`` only, for
+    the CPs visible there (not in ``hidden``) whose noisy click stays in the
+    image -- the same rule as :func:`click_points`.  The body, photographs
+    and ground truth are referenced, not copied (``ground_truth`` is a
+    symbolic link).  No ``points_3d``: clicks only.
+
+    Parameters
+    ----------
+    src : path
+        Folder of a case written by :func:`synthesize`.
+    dst : path
+        Folder of the new case (created; ``case.json`` is overwritten).
+    views : sequence of str
+        Camera names of ``src`` to keep.
+    noise : float
+        Click noise sigma, pixels.
+    seed : int
+        Noise stream.
+
+    Returns
+    -------
+    Path
+        ``dst / "case.json"``.
+    """
+    import os
+
+    src, dst = Path(src), Path(dst)
+    doc = json.loads((src / "case.json").read_text())
+    gt = json.loads((src / "ground_truth" / "cps.json").read_text())
+    missing = [v for v in views if v not in doc["cameras"]]
+    if missing:
+        raise InputError(f"derive_case: {src / 'case.json'} has no camera {missing[0]!r}")
+    dst.mkdir(parents=True, exist_ok=True)
+    rel = os.path.relpath(src, dst)
+    rng = np.random.default_rng([int(seed), _CLICKS, 7])
+    cams = {}
+    clicks = {}
+    for v in views:
+        c = dict(doc["cameras"][v])
+        if "image" in c:
+            c["image"] = f"{rel}/{c['image']}"
+        cams[v] = c
+        hidden = set(gt["hidden"][v])
+        pts = {}
+        for name, uv in gt["projections"][v].items():
+            q = np.asarray(uv, float) + (rng.normal(0.0, noise, 2) if noise > 0 else 0.0)
+            if name not in hidden and -0.5 <= q[0] <= c["width"] - 0.5 and -0.5 <= q[1] <= c["height"] - 0.5:
+                pts[name] = _r(q.tolist(), 4)
+        clicks[v] = pts
+    out = {**doc, "body": f"{rel}/{doc['body']}", "cameras": cams, "points_2d": clicks}
+    _dump(dst / "case.json", out)
+    link = dst / "ground_truth"
+    if not link.exists():
+        link.symlink_to(Path(rel) / "ground_truth")
+    return dst / "case.json"

@@ -264,10 +264,12 @@ def _removed_mask_faces(V, F_before, kind_before, F_after) -> dict:
     out = {"mask_faces_removed": int(len(gone))}
     if len(gone):
         out["mask_faces_removed_at"] = np.round(V[F_before[gone]].mean(axis=1), 4).tolist()
-        out["mask_faces_removed_why"] = ("they intersected other mask or body faces after relaxing the mask: "
-                                         "cut out and the hole filled")
-        warnings.warn(f"mask: {len(gone)} face(s) intersected after relaxing and were cut out and filled "
-                      f"(near {out['mask_faces_removed_at'][0]}); see report.json counts.mask_repair")
+        out["mask_faces_removed_why"] = ("hole patches next to them still intersected after re-filling the holes "
+                                         "with the mask kept whole (or they intersected the mask after relaxing "
+                                         "it): cut out with the patches and the hole filled again")
+        warnings.warn(f"mask: {len(gone)} face(s) at its edge were cut out with the hole patches beside them, "
+                      f"which intersected, and the hole filled again (near {out['mask_faces_removed_at'][0]} m); "
+                      f"see report.json counts.mask_repair")
     return out
 
 
@@ -498,8 +500,10 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
             # where the reshaped mask folds onto itself its vertices are relaxed; its faces are cut
             # out (and the hole filled) only where that is not enough, and the report says where
             V, n_moved, n_left = holes.untangle_mask(V, F, face_kind, cp_vertex)
-            F_rep, kind_rep, _ = holes.repair_intersections(V, F, face_kind, weight=hole_weight,
-                                                            protect_kinds=(FACE_KIND["body"], FACE_KIND["mask"]))
+            F_rep, kind_rep, left = holes.repair_intersections(V, F, face_kind, weight=hole_weight,
+                                                               protect_kinds=(FACE_KIND["body"], FACE_KIND["mask"]))
+            if left:  # the patches alone cannot be made clean: the mask's edge may be cut back too
+                F_rep, kind_rep, left = holes.repair_intersections(V, F_rep, kind_rep, weight=hole_weight)
             mask_repair = {"untangled_vertices": n_moved, "tangled_pairs_left": n_left,
                            **_removed_mask_faces(V, F, face_kind, F_rep)}
             F, face_kind = F_rep, kind_rep

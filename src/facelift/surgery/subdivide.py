@@ -471,6 +471,7 @@ def safe_butterfly_subdivide(V, F, face_mask, *, max_displacement: float = 0.25,
         op = self_intersections(Va, Fa, faces=plan.split_faces)
         old_pairs = np.unique(op[:, 0] * np.int64(len(Fa)) + op[:, 1])
     n_parent = _unit_normals(Va, Fa)
+    recheck = children  # children whose intersections are (re)tested this round
     for _round in range(max_rounds + 1):
         P = np.where(linear[:, None], mid, safe)
         V2 = np.concatenate([Va, P], axis=0)
@@ -481,8 +482,8 @@ def safe_butterfly_subdivide(V, F, face_mask, *, max_displacement: float = 0.25,
         # degenerate parents (no normal) fold nothing: their children stay on them when linear
         fold &= np.linalg.norm(n_parent[par], axis=1) > 0
         bad[par[fold]] = True
-        if check_intersections:
-            pairs = self_intersections(V2, plan.F2, faces=children)
+        if check_intersections and len(recheck):
+            pairs = self_intersections(V2, plan.F2, faces=recheck)
             if len(pairs):
                 pp = np.sort(plan.face_parent[pairs], axis=1)
                 key = pp[:, 0] * np.int64(len(Fa)) + pp[:, 1]
@@ -501,6 +502,11 @@ def safe_butterfly_subdivide(V, F, face_mask, *, max_displacement: float = 0.25,
             fresh = plan.face_new[near]
             fresh = np.unique(fresh[fresh >= 0])
         linear[fresh] = True
+        # only the children of parents with a vertex just moved can meet anything new
+        changed = np.zeros(len(mid) + 1, bool)
+        changed[fresh] = True
+        touched = changed[plan.face_new].any(axis=1) & plan.split_faces  # face_new -1 reads the spare slot
+        recheck = children[touched[plan.face_parent[children]]]
     P = np.where(linear[:, None], mid, safe)
     rule[linear] = FALLBACK["linear"]
     return np.concatenate([Va, P], axis=0), plan.F2, plan.face_parent, plan.edges.copy(), rule
