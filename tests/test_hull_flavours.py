@@ -248,3 +248,94 @@ def test_fill_patches_in_mask_are_detected():
     kind2 = kind.copy()
     kind2[shore] = FACE_KIND["fill"]  # a fill on the shore touches the body: not an island
     assert _fill_patches_in_mask(F, kind2) == [len(island)]
+
+
+# --------------------------------------------------------------------------
+# end to end: the sweep's subset (two hull flavours, one with bumps, clicks only)
+
+
+def _fill_islands(F, kind):
+    """Independent of the pipeline's helper: fill faces whose edge-neighbourhood (flood fill) meets only mask."""
+    from collections import defaultdict
+
+    by_edge = defaultdict(list)
+    for f, (a, b, c) in enumerate(F.tolist()):
+        for u, v in ((a, b), (b, c), (c, a)):
+            by_edge[(min(u, v), max(u, v))].append(f)
+    nb = defaultdict(set)
+    for fs in by_edge.values():
+        for f in fs:
+            nb[f].update(g for g in fs if g != f)
+    seen, out = set(), []
+    for f0 in np.flatnonzero(kind == 3).tolist():
+        if f0 in seen:
+            continue
+        comp, stack, border = [], [f0], set()
+        seen.add(f0)
+        while stack:
+            f = stack.pop()
+            comp.append(f)
+            for g in nb[f]:
+                if kind[g] == 3 and g not in seen:
+                    seen.add(g)
+                    stack.append(g)
+                elif kind[g] != 3:
+                    border.add(int(kind[g]))
+        if border == {1}:
+            out.append(len(comp))
+    return out
+
+
+@pytest.fixture(scope="module")
+def rough_captures(tmp_path_factory):
+    from facelift.capture.synth import synthesize
+
+    root = tmp_path_factory.mktemp("rough")
+    out = {}
+    for name, kw in (("raw_12mm", dict(seed=3, voxel=0.012, hull="raw")),
+                     ("blur_10mm_bumps", dict(seed=4, voxel=0.010, hull="blur", bumps=0.003))):
+        synthesize(root / name, min_views=0, **kw)
+        out[name] = root / name
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["raw_12mm", "blur_10mm_bumps"])
+def test_rough_hull_gives_a_valid_result_no_worse_than_its_input(rough_captures, name):
+    from facelift.evaluation.bench import load_ground_truth
+    from facelift.evaluation.evaluate import face_errors
+    from facelift.io.case import load_case
+    from facelift.surgery.pipeline import run
+
+    case = load_case(rough_captures[name] / "case.json")
+    res = run(case)
+    assert res.ok, res.report["checks"]
+    m = res.mesh
+    c = mesh_checks(m.V, m.F, self_intersections=False)
+    assert c["closed"] and c["edge_manifold"] and c["vertex_manifold"] and c["oriented"]
+    assert len(_exact_pairs(m.V, m.F)) <= len(_exact_pairs(case.body.V, case.body.F))
+    assert _fill_islands(m.F, res.face_kind) == []
+    assert res.report["counts"]["mask_repair"]["tangled_pairs_left"] == 0
+    sub = res.report["counts"]["subdivision"]
+    assert sub["fallback_limited"] + sub["fallback_linear"] > 0  # a rough hull needs the safe rule
+    gt = load_ground_truth(rough_captures[name], case)
+    ev = face_errors(case.template, gt, m, case.body, cameras=list(case.cameras.values()))
+    assert ev["result"]["mean_mm"] < 0.6 * ev["input"]["mean_mm"]
+
+
+@pytest.mark.slow
+def test_two_photographs_clicks_only_are_refused_in_one_line_or_valid(rough_captures, tmp_path):
+    from facelift.capture.synth import derive_case
+    from facelift.errors import FaceliftError
+    from facelift.io.case import load_case
+    from facelift.surgery.pipeline import run
+
+    p = derive_case(rough_captures["blur_10mm_bumps"], tmp_path / "two", views=["face_left_30", "face_right_30"],
+                    noise=1.0, seed=1)
+    try:
+        res = run(load_case(p))
+    except FaceliftError as e:  # until one-view CPs are placed (issue 9, item 4): the CPs at fault are named
+        msg = str(e)
+        assert "\n" not in msg and "clicked in 1 view" in msg
+    else:
+        assert res.ok and len(_exact_pairs(res.mesh.V, res.mesh.F)) == 0

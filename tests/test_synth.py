@@ -224,3 +224,68 @@ def test_explicit_subject_and_failures_leave_nothing(tmp_path):
     for kw in ({"units": "inch"}, {"noise": -1}, {"voxel": 0}, {"views": []}, {"views": [30, 30]}):
         with pytest.raises(InputError):
             synthesize(tmp_path / "bad", seed=3, **{**small, **kw})
+
+
+def test_default_capture_records_no_new_options(case0):
+    d, _ = case0
+    studio = json.loads((d / "ground_truth" / "studio.json").read_text())
+    assert not {"hull", "marching_cubes", "bumps_m"} & set(studio)
+
+
+def test_head_bumps_are_smooth_bounded_and_on_the_head():
+    from facelift.capture import makehuman as mh
+    from facelift.capture.subjects import head_bumps, random_params, subject_vertices
+
+    V = subject_vertices(random_params(5))
+    assert not head_bumps(V, 5, 0.0).any()
+    d = head_bumps(V, 5, 0.004) * 0.1  # metres
+    assert np.array_equal(d, head_bumps(V, 5, 0.004) * 0.1)  # deterministic
+    n = np.linalg.norm(d, axis=1)
+    head = np.unique(mh.load_base().quads[mh.head_quads(with_cavities=False)])
+    assert 0.001 < n[head].max() < 3 * 0.004  # a few mm (bumps may overlap)
+    feet = V[:, 1] < V[:, 1].min() + 0.5 * np.ptp(V[:, 1])  # the lower half of the body (decimetres)
+    assert n[feet].max() < 1e-6
+    assert not np.array_equal(d, head_bumps(V, 6, 0.004) * 0.1)
+
+
+def test_hull_flavour_bumps_and_cps_seen_once(tmp_path):
+    from facelift.capture.synth import derive_case
+    from facelift.geometry.checks import self_intersections
+    from facelift.io.case import load_case
+
+    small = dict(voxel=0.02, image_size=512, n_ring=8)
+    with pytest.raises(InputError, match="fewer than two photographs"):
+        synthesize(tmp_path / "two", seed=3, views=[-30, 30], **small)
+    with pytest.raises(InputError, match="hull"):
+        synthesize(tmp_path / "bad", seed=3, hull="smooth", **small)
+    s = synthesize(tmp_path / "two", seed=3, views=[-30, 30], hull="blur", bumps=0.004, min_views=1, **small)
+    d = tmp_path / "two"
+    studio = json.loads((d / "ground_truth" / "studio.json").read_text())
+    assert studio["hull"] == "blur" and studio["bumps_m"] == 0.004 and "marching_cubes" not in studio
+    case = json.loads((d / "case.json").read_text())
+    assert "points_3d" not in case  # clicks only
+    seen = {}
+    for cam in case["points_2d"].values():
+        for n in cam:
+            seen[n] = seen.get(n, 0) + 1
+    assert min(seen.values()) == 1 and s["n_cps"] == 40
+    # the bumps fold nothing: the bumped truth intersects itself no more than the MakeHuman body does
+    from facelift.capture.subjects import random_params, subject_body
+
+    gt = read_mesh(d / "ground_truth" / "mesh.ply")
+    plain = subject_body(random_params(3))
+    assert not np.allclose(np.sort(gt.V[:, 2]) - gt.V[:, 2].min(), np.sort(plain.V[:, 1]) - plain.V[:, 1].min(),
+                           atol=1e-4)
+    assert len(self_intersections(gt.V, gt.F)) <= len(self_intersections(plain.V, plain.F))
+    # a subset of the photographs with fresh noise: clicks from the true projections
+    p = derive_case(d, tmp_path / "one", views=["face_left"], noise=0.0)
+    doc = json.loads(p.read_text())
+    proj = json.loads((d / "ground_truth" / "cps.json").read_text())["projections"]["face_left"]
+    assert list(doc["cameras"]) == ["face_left"] and doc["points_2d"]["face_left"]
+    for n, uv in doc["points_2d"]["face_left"].items():
+        assert np.allclose(uv, proj[n], atol=1e-4)
+    assert set(doc["points_2d"]["face_left"]) == set(case["points_2d"]["face_left"])
+    from facelift.errors import CaseError
+
+    with pytest.raises(CaseError, match="view"):  # one photograph: facelift refuses the case, in one line
+        load_case(p)
