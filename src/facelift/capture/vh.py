@@ -504,22 +504,37 @@ def mesh_grid(grid: VoxelGrid, *, hull: str = "taubin", offset: float = 0.25, sm
 def _decimate(V: np.ndarray, F: np.ndarray, fraction: float) -> tuple[np.ndarray, np.ndarray]:
     """Quadric edge collapse (fast-simplification) removing ``fraction`` of the triangles.
 
-    The result is reduced to its largest closed-manifold component; if the
-    decimator breaks manifoldness, :class:`MeshError` names it.
+    fast-simplification does not check the link condition: at times it
+    leaves a pair of coincident faces (a fin, four faces on an edge).  Such
+    pairs are dropped; if the mesh is still not a closed 2-manifold the
+    decimation is redone less aggressively (``agg`` 3, then 1, then 0).
+
+    Raises
+    ------
+    MeshError
+        If no attempt gives a closed, oriented 2-manifold.
     """
     import fast_simplification
 
-    # agg 3 (of 0..10): the default 7 leaves pairs of duplicated faces (4 faces on an edge) on hulls
-    Vd, Fd = fast_simplification.simplify(np.array(V, dtype=np.float64), np.array(F, dtype=np.int32),
-                                          target_reduction=float(fraction), agg=3.0)
-    Vd = np.asarray(Vd, dtype=np.float64)
-    Fd = np.asarray(Fd, dtype=np.int64)
-    Fd = Fd[(Fd[:, 0] != Fd[:, 1]) & (Fd[:, 1] != Fd[:, 2]) & (Fd[:, 2] != Fd[:, 0])]
-    Vd, Fd = _largest_component(Vd, Fd)
-    if _signed_volume(Vd, Fd) < 0:
-        Fd = Fd[:, ::-1].copy()
-    _check_closed_manifold(Fd, len(Vd), "visual hull (decimated)")
-    return Vd, Fd
+    err = None
+    for agg in (3.0, 1.0, 0.0):
+        Vd, Fd = fast_simplification.simplify(np.array(V, dtype=np.float64), np.array(F, dtype=np.int32),
+                                              target_reduction=float(fraction), agg=agg)
+        Vd = np.asarray(Vd, dtype=np.float64)
+        Fd = np.asarray(Fd, dtype=np.int64)
+        Fd = Fd[(Fd[:, 0] != Fd[:, 1]) & (Fd[:, 1] != Fd[:, 2]) & (Fd[:, 2] != Fd[:, 0])]
+        _, inv, cnt = np.unique(np.sort(Fd, axis=1), axis=0, return_inverse=True, return_counts=True)
+        Fd = Fd[cnt[inv.ravel()] == 1]  # coincident faces come in pairs: drop both
+        Vd, Fd = _largest_component(Vd, Fd)
+        if _signed_volume(Vd, Fd) < 0:
+            Fd = Fd[:, ::-1].copy()
+        try:
+            _check_closed_manifold(Fd, len(Vd), "visual hull (decimated)")
+        except MeshError as e:
+            err = e
+            continue
+        return Vd, Fd
+    raise err
 
 
 def surface_distance(P: np.ndarray, mesh: Mesh) -> np.ndarray:
