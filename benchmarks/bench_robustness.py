@@ -275,6 +275,64 @@ def table(rows: list, planned: int, elapsed: float) -> str:
     return "\n".join(lines) + "\n"
 
 
+def fold_causes(case_json) -> dict:
+    """Why plain butterfly folds a hull: properties of the edges around the faces it makes intersect.
+
+    One level of :func:`facelift.surgery.subdivide.butterfly_subdivide` on the
+    head region the pipeline refines; the new intersecting pairs (libigl's
+    finder agrees, see the tests) point at their parent faces, and the split
+    edges of those parents are compared with all split edges: an endpoint of
+    irregular valence, a sliver beside the edge (smallest angle < 10 deg), a
+    sharp crease (dihedral angle > 30 deg: voxel steps), a butterfly
+    displacement above a quarter of the edge length.
+    """
+    from facelift.geometry.checks import self_intersections, triangle_quality
+    from facelift.geometry.mesh import mean_edge_length
+    from facelift.io.case import load_case
+    from facelift.surgery import cut, pipeline, pyramids
+    from facelift.surgery import subdivide as sd
+
+    case = load_case(case_json)
+    T = case.template
+    tri = pipeline.triangulate_case(case)
+    cp = pipeline.person_cps(case, tri)
+    tcp = T.cp_positions()
+    s_, R, _ = pyramids.similarity_from_points(tcp, cp)
+    up = case.up if case.up is not None else R @ np.asarray(T.up, float)
+    up = up / np.linalg.norm(up)
+    body = case.body
+    head = cut.head_region(body.V, body.F, cut.guillotine(body.V, body.F, cp[np.argmin(cp @ up)], up), cp)
+    V, F = body.V, body.F
+    plan = sd._plan(V, F, head)
+    V2 = np.concatenate([V, plan.butterfly])
+    children = np.flatnonzero(plan.split_faces[plan.face_parent])
+    pairs = self_intersections(V2, plan.F2, faces=children)
+    par = np.unique(plan.face_parent[pairs]) if len(pairs) else np.zeros(0, np.int64)
+    E = plan.edges
+    val = np.bincount(F.ravel(), minlength=len(V))
+    a, b = V[E[:, 0]], V[E[:, 1]]
+    ratio = np.linalg.norm(plan.butterfly - 0.5 * (a + b), axis=1) / np.linalg.norm(b - a, axis=1)
+    ma = np.degrees(triangle_quality(V, F)["min_angle"])
+    fn = sd._unit_normals(V, F)
+    rows, cols = np.nonzero(plan.face_new >= 0)
+    ids = plan.face_new[rows, cols]
+    o = np.argsort(ids, kind="stable")
+    first = np.searchsorted(ids[o], np.arange(len(E)))
+    f1, f2 = rows[o][first], rows[o][np.minimum(first + 1, len(o) - 1)]
+    dih = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", fn[f1], fn[f2]), -1, 1)))
+    inv = np.zeros(len(E), bool)
+    e_in = plan.face_new[par]
+    inv[e_in[e_in >= 0]] = True
+    props = {"irregular valence": (val[E[:, 0]] != 6) | (val[E[:, 1]] != 6),
+             "sliver beside (< 10 deg)": np.minimum(ma[f1], ma[f2]) < 10,
+             "crease > 30 deg": dih > 30, "displacement > |ab| / 4": ratio > 0.25}
+    return {"case": str(case_json), "new_pairs": int(len(pairs)), "parents": int(len(par)),
+            "edges_involved": int(inv.sum()), "edges": int(len(E)),
+            "share_involved": {k: float(v[inv].mean()) if inv.any() else None for k, v in props.items()},
+            "share_all": {k: float(v.mean()) for k, v in props.items()},
+            "target_edge_mm": float(s_ * mean_edge_length(T.mesh.V, T.mesh.F) * 1e3)}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--captures", type=int, default=26, help="captures (default 26)")
@@ -283,7 +341,19 @@ def main(argv=None):
     ap.add_argument("--work", default=str(ROOT / "benchmarks" / "work" / "robustness"))
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"))
     ap.add_argument("--quick", action="store_true", help="4 captures x 2 configurations (smoke test)")
+    ap.add_argument("--folds", nargs="+", metavar="CASE", help="only measure why plain butterfly folds these cases")
     a = ap.parse_args(argv)
+    if a.folds:
+        print("| case | intersecting pairs after one plain level | split edges of their parents | " + " | ".join(
+            ["irregular valence", "sliver beside (< 10 deg)", "crease > 30 deg", "displacement > |ab| / 4"])
+              + " |\n|---|---|---|---|---|---|---|")
+        for c in a.folds:
+            r = fold_causes(c)
+            cells = [("-" if r["share_involved"][k] is None else f"{r['share_involved'][k]:.0%}")
+                     + f" (all {r['share_all'][k]:.0%})" for k in r["share_all"]]
+            print(f"| {Path(c).parent.name} | {r['new_pairs']} | {r['edges_involved']} / {r['edges']} | "
+                  + " | ".join(cells) + " |")
+        return 0
     if a.quick:
         a.captures, a.per_capture = 4, 2
     work, out = Path(a.work), Path(a.out)
