@@ -339,3 +339,34 @@ def test_two_photographs_clicks_only_are_refused_in_one_line_or_valid(rough_capt
         assert "\n" not in msg and "clicked in 1 view" in msg
     else:
         assert res.ok and len(_exact_pairs(res.mesh.V, res.mesh.F)) == 0
+
+
+def test_verdict_allows_inherited_defects_only_away_from_the_face():
+    from facelift.surgery.pipeline import FACE_KIND, _verdict
+
+    m = trimesh.creation.icosphere(3, radius=0.1)
+    V, F = np.array(m.vertices), np.asarray(m.faces, np.int64)
+    c = V[F].mean(axis=1)
+
+    def flatten(f):  # a zero-area face: one corner moved onto the opposite edge's midpoint
+        W = V.copy()
+        W[F[f, 0]] = 0.5 * (W[F[f, 1]] + W[F[f, 2]])
+        return W
+
+    kind = np.where(c[:, 2] > 0.07, FACE_KIND["mask"], FACE_KIND["body"]).astype(np.int8)
+    cps = np.unique(F[kind == FACE_KIND["mask"]])[:3]
+    south = int(np.argmin(c[:, 2]))
+    body = Mesh(flatten(south), F)
+    ok = _verdict(body, body, kind, cps, body.V[cps], near_face=0.03)
+    assert ok["degenerate_faces_area"] >= 1 and ok["degenerate_faces_inherited"] == ok["degenerate_faces_area"]
+    assert ok["valid"] and ok["self_intersections_new"] == 0
+    # the same defect next to the face is not let through
+    north = int(np.flatnonzero((kind == FACE_KIND["body"]) & (c[:, 2] > 0.05))[0])
+    body2 = Mesh(flatten(north), F)
+    bad = _verdict(body2, body2, kind, cps, body2.V[cps], near_face=0.03)
+    assert bad["degenerate_faces_near_face"] >= 1 and not bad["valid"]
+    # a result that folds a face through another, where the input did not: new, invalid
+    W = V.copy()
+    W[F[south, 0]] = -1.3 * W[F[south, 0]]  # through the sphere and out at the other pole
+    folded = _verdict(Mesh(V, F), Mesh(W, F), kind, cps, V[cps], near_face=0.03)
+    assert folded["self_intersections_new"] > 0 and not folded["valid"]
