@@ -247,10 +247,15 @@ def table(rows: list, planned: int, elapsed: float) -> str:
         "input, none within 3 cm of the face), no hole-filling patch inside the mask. Produced by "
         "`benchmarks/bench_robustness.py` on one core; rows are written as they finish.",
         "",
-        f"**{done} of {planned} configurations done** in {elapsed / 60:.0f} min: "
+        f"**{done} of {planned} configurations done** (synthesis and surgery {elapsed / 60:.0f} min in all): "
         + ", ".join(f"{v} {k}" for k, v in sorted(by.items()))
         + (f"; {halved} of {len(results)} results have a mean face error at most half the input body's" if results else "")
         + ".",
+        "",
+        "By photographs: " + "; ".join(
+            f"{n}: " + ", ".join(f"{c} {k}" for k, c in sorted(
+                {o: sum(1 for r in rows if r["photos"] == n and r["outcome"] == o) for o in by}.items()) if c)
+            for n in sorted({r["photos"] for r in rows})) + ".",
         "",
         "`refused`: facelift stopped with a one-line error naming the input (until two-photograph support lands, "
         "CPs clicked in one photograph only are refused by the case reader). Fallback: new vertices of the safe "
@@ -260,7 +265,7 @@ def table(rows: list, planned: int, elapsed: float) -> str:
         "fallback capped / linear / new | face mean / p95 mm (input) | time s |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in rows:
+    for r in sorted(rows, key=lambda r: r["config"]):
         hull = r["hull"] + (" (lorensen)" if r["mc"] == "lorensen" else "")
         head = (f"| {r['config']} | {r['subject']} | {hull} | {r['voxel_mm']} mm | {r['bumps_mm']} mm | "
                 f"{r['photos']} | {r['noise']:g} px | ")
