@@ -228,6 +228,22 @@ def run_config(work: Path, row: dict) -> dict:
     return out
 
 
+def _error_key(e: str) -> str:
+    """An error's kind: the exception type and the start of the message."""
+    if "clicked in" in e:
+        return e.split(":")[0] + ": a CP clicked in one view"
+    return " ".join(e.split()[:3]).rstrip(":")
+
+
+def _error_kinds(rows) -> dict:
+    out = {}
+    for r in rows:
+        if r.get("error"):
+            k = _error_key(r["error"])
+            out.setdefault(k, []).append(r["config"])
+    return out
+
+
 def table(rows: list, planned: int, elapsed: float) -> str:
     done = len(rows)
     by = {}
@@ -256,6 +272,10 @@ def table(rows: list, planned: int, elapsed: float) -> str:
             f"{n}: " + ", ".join(f"{c} {k}" for k, c in sorted(
                 {o: sum(1 for r in rows if r["photos"] == n and r["outcome"] == o) for o in by}.items()) if c)
             for n in sorted({r["photos"] for r in rows})) + ".",
+        "",
+        "Errors by kind: " + "; ".join(
+            f"{k}: {len(v)} ({', '.join(sorted(v)[:6])}" + (", ..." if len(v) > 6 else "") + ")"
+            for k, v in sorted(_error_kinds(rows).items())) + ".",
         "",
         "`refused`: facelift stopped with a one-line error naming the input (until two-photograph support lands, "
         "CPs clicked in one photograph only are refused by the case reader). Fallback: new vertices of the safe "
