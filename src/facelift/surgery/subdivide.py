@@ -34,10 +34,10 @@ New vertex rules (edge ``(a, b)``, faces ``(a, b, c)`` and ``(b, a, d)``):
 
 Safe rule (:func:`safe_butterfly_subdivide`, what :func:`refine_to_edge_length`
 does).  Interpolating schemes overshoot where the surface is not smooth at
-the scale of its triangles: the voxel steps, slivers and irregular valences
-of a raw or blurred marching-cubes hull make the butterfly point of an edge
-land beyond a neighbouring sheet of the surface, and the refined head folds
-through itself.  The butterfly point is kept where it is safe; elsewhere it
+the scale of its triangles.  On hulls meshed from blurred binary voxels the
+folds sit next to slivers (a vertex near a grid point) and where the
+butterfly point moves far from the edge midpoint; irregular valence and voxel
+creases matter little (measured: ``benchmarks/bench_robustness.py --folds``).  The butterfly point is kept where it is safe; elsewhere it
 falls back, per new vertex, in two stages:
 
 1. *limited*: the displacement from the edge midpoint is capped at
@@ -45,9 +45,9 @@ falls back, per new vertex, in two stages:
 2. *linear*: the new vertex is the edge midpoint ``m = (a + b) / 2``, for
    every split edge of a parent face whose children turn more than
    ``max_normal_turn_deg`` from the parent's normal, or whose children
-   intersect a face they did not intersect before (the parents did not:
-   exact test, :func:`facelift.geometry.checks.self_intersections`),
-   repeated until no such face is left.
+   intersect a face they did not intersect before (their parents did not;
+   :func:`facelift.geometry.checks.self_intersections`, only the faces
+   around moved vertices re-tested), repeated until no such face is left.
 
 Linear insertion keeps every child inside its parent, so the refined mesh
 has no self-intersection its input lacked.
