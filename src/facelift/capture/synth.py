@@ -59,6 +59,7 @@ __all__ = [
     "click_points",
     "synthesize",
     "synthesize_many",
+    "derive_case",
 ]
 
 #: Azimuths (degrees) of the face photographs, positive towards the subject's left.
@@ -401,7 +402,8 @@ def _r(x, nd=6):
 
 def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: float = 0.008, views=None,
                noise: float = 1.0, units: str = "m", image_size: int = 1024, n_ring: int = 12,
-               smooth_iterations: int = 10, template: str = "makehuman") -> dict:
+               smooth_iterations: int = 10, template: str = "makehuman", hull: str = "taubin",
+               mc_method: str = "lewiner", bumps: float = 0.0, min_views: int = 2) -> dict:
     """Write one synthetic case with ground truth to ``outdir``.
 
     Parameters
@@ -426,6 +428,22 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
         Side of the square photographs.
     n_ring : int
         Number of studio cameras for the VH.
+    hull : str
+        How the VH is meshed, one of :data:`facelift.capture.vh.HULL_FLAVOURS`
+        (default ``"taubin"``: signed distance, Taubin-smoothed; ``"raw"``,
+        ``"blur"``, ``"laplacian"``, ``"decimated"``: see
+        :func:`facelift.capture.vh.mesh_grid`).
+    mc_method : {"lewiner", "lorensen"}
+        scikit-image's marching-cubes variant.
+    bumps : float
+        Largest height (metres) of smooth random bumps added to the head
+        before anything is carved or photographed
+        (:func:`facelift.capture.subjects.head_bumps`): the true face is then
+        no MakeHuman morph.  The ground truth includes them.  0: none.
+    min_views : int
+        Refuse (InputError) when a CP is clicked in fewer photographs than
+        this (default 2: the paper's minimum; 0 or 1 write the case anyway,
+        to test how facelift itself handles CPs seen once or never).
 
     Returns
     -------
@@ -435,7 +453,7 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     Raises
     ------
     InputError
-        Bad units, views or parameters, or a CP seen in fewer than two photographs.
+        Bad units, views, hull or parameters, or a CP seen in fewer than ``min_views`` photographs.
 
     Notes
     -----
@@ -450,6 +468,14 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
         raise InputError(f"synth: noise must be >= 0, got {noise}")
     if voxel <= 0:
         raise InputError(f"synth: voxel must be > 0, got {voxel}")
+    from facelift.capture.vh import HULL_FLAVOURS, MC_METHODS
+
+    if hull not in HULL_FLAVOURS:
+        raise InputError(f"synth: hull must be one of {', '.join(HULL_FLAVOURS)}, got {hull!r}")
+    if mc_method not in MC_METHODS:
+        raise InputError(f"synth: marching-cubes method must be one of {', '.join(MC_METHODS)}, got {mc_method!r}")
+    if not bumps >= 0:
+        raise InputError(f"synth: bumps must be >= 0, got {bumps}")
     views = [float(v) for v in (DEFAULT_VIEWS if views is None else views)]
     if not views:
         raise InputError("synth: need at least one face view")
@@ -470,6 +496,8 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     # 1. the person
     params = subjects.random_params(seed) if params is None else subjects.validate_params(params)
     V_full = subjects.subject_vertices(params)
+    if bumps > 0:
+        V_full = V_full + subjects.head_bumps(V_full, seed, bumps)
     body_mh = subjects.subject_body(params, vertices=V_full)
     tpl = load_template(template)
     if tpl.source_vertex is None:
@@ -491,7 +519,8 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     # 3. VH from a ring of cameras
     renderer = Renderer.get()
     ring = studio_ring(n_ring)
-    vh = visual_hull(Vs, body.F, ring, voxel=voxel, smooth_iterations=smooth_iterations)
+    vh = visual_hull(Vs, body.F, ring, voxel=voxel, smooth_iterations=smooth_iterations, hull=hull,
+                     mc_method=mc_method)
     lap("visual_hull")
     skin = np.unique(_surface_triangles())  # the outer skin: the eye and mouth pockets left out
     d_true = surface_distance(Vs[skin], vh)
@@ -523,9 +552,10 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     seen = np.zeros(len(cps), int)
     for cam in cams:
         seen += np.array([c is not None for c in clicks[cam.name]])
-    if np.any(seen < 2):
-        bad = [f"{tpl.cp_names[i]} ({seen[i]})" for i in np.flatnonzero(seen < 2)]
-        raise InputError(f"synth: control points seen in fewer than two photographs with views {views}: "
+    if np.any(seen < min_views):
+        bad = [f"{tpl.cp_names[i]} ({seen[i]})" for i in np.flatnonzero(seen < min_views)]
+        need = {1: "one photograph", 2: "two photographs"}.get(min_views, f"{min_views} photographs")
+        raise InputError(f"synth: control points seen in fewer than {need} with views {views}: "
                          f"{', '.join(bad)}; add views (e.g. --views -60 -30 0 30 60)")
     lap("clicks")
 
@@ -573,6 +603,13 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
         "image_size": int(image_size),
         "metrics": metrics,
     }
+    # non-default capture kinds only, so that default cases keep their bytes
+    if hull != "taubin":
+        studio["hull"] = hull
+    if mc_method != "lewiner":
+        studio["marching_cubes"] = mc_method
+    if bumps > 0:
+        studio["bumps_m"] = float(bumps)
     with staged_dir(outdir) as tmp:
         write_mesh(tmp / "body.ply", Mesh(vh.V * scale, vh.F))
         for name, rgb in photos.items():
@@ -620,3 +657,64 @@ def synthesize_many(outdir, count: int, *, first_seed: int = 0, **kw) -> list[di
     _dump(outdir / "index.json", {"cases": [{"dir": f"subject_{k:03d}", "seed": int(first_seed) + k}
                                             for k in range(int(count))]})
     return out
+
+
+def derive_case(src, dst, *, views, noise: float, seed: int = 0) -> Path:
+    """A case with a subset of another synthetic case's photographs and fresh click noise.
+
+    Clicks are the ground truth's noise-free projections (``ground_truth/cps.json``)
+    plus ``N(0, noise^2)`` pixels, in the cameras named ``views`` only, for
+    the CPs visible there (not in ``hidden``) whose noisy click stays in the
+    image -- the same rule as :func:`click_points`.  The body, photographs
+    and ground truth are referenced, not copied (``ground_truth`` is a
+    symbolic link).  No ``points_3d``: clicks only.
+
+    Parameters
+    ----------
+    src : path
+        Folder of a case written by :func:`synthesize`.
+    dst : path
+        Folder of the new case (created; ``case.json`` is overwritten).
+    views : sequence of str
+        Camera names of ``src`` to keep.
+    noise : float
+        Click noise sigma, pixels.
+    seed : int
+        Noise stream.
+
+    Returns
+    -------
+    Path
+        ``dst / "case.json"``.
+    """
+    import os
+
+    src, dst = Path(src), Path(dst)
+    doc = json.loads((src / "case.json").read_text())
+    gt = json.loads((src / "ground_truth" / "cps.json").read_text())
+    missing = [v for v in views if v not in doc["cameras"]]
+    if missing:
+        raise InputError(f"derive_case: {src / 'case.json'} has no camera {missing[0]!r}")
+    dst.mkdir(parents=True, exist_ok=True)
+    rel = os.path.relpath(src, dst)
+    rng = np.random.default_rng([int(seed), _CLICKS, 7])
+    cams = {}
+    clicks = {}
+    for v in views:
+        c = dict(doc["cameras"][v])
+        if "image" in c:
+            c["image"] = f"{rel}/{c['image']}"
+        cams[v] = c
+        hidden = set(gt["hidden"][v])
+        pts = {}
+        for name, uv in gt["projections"][v].items():
+            q = np.asarray(uv, float) + (rng.normal(0.0, noise, 2) if noise > 0 else 0.0)
+            if name not in hidden and -0.5 <= q[0] <= c["width"] - 0.5 and -0.5 <= q[1] <= c["height"] - 0.5:
+                pts[name] = _r(q.tolist(), 4)
+        clicks[v] = pts
+    out = {**doc, "body": f"{rel}/{doc['body']}", "cameras": cams, "points_2d": clicks}
+    _dump(dst / "case.json", out)
+    link = dst / "ground_truth"
+    if not link.exists():
+        link.symlink_to(Path(rel) / "ground_truth")
+    return dst / "case.json"
