@@ -7,7 +7,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES=(libegl1 libgl1-mesa-dri libegl-mesa0 chromium chromium-driver)
+APT_PACKAGES=(libegl1 libgl1-mesa-dri libegl-mesa0 chromium chromium-driver fonts-dejavu-core)
 
 missing=()
 for p in "${APT_PACKAGES[@]}"; do

@@ -15,7 +15,8 @@ from PIL import Image
 
 from facelift.geometry.cameras import look_at
 from facelift.geometry.mesh import Mesh
-from facelift.viz.report import (VIEWS, _camera, _face_frame_points, _render_colored, build_report, figures,
+from facelift.viz.figures import _camera, _face_frame_points, _render_colored
+from facelift.viz.report import (VIEWS, build_report, figures,
                              rebuild_report, write_report)
 from facelift.viz.viewer import KIND_COLORS, error_colormap, hex_to_rgb
 
@@ -127,14 +128,20 @@ def test_heatmap_uses_the_error_colours(run):
 
 
 def test_composited_colours_follow_faces_with_an_exact_camera(run):
-    """A mask face seen head-on gets the mask colour at its projected pixel; silhouettes match the grey render."""
-    from facelift.viz.render import render
+    """A mask face seen head-on gets the mask colour at its projected pixel; silhouettes match the exact render.
+
+    The picture is drawn at the panel camera's size from 2x2 samples per pixel
+    (:func:`facelift.viz.render.scaled_camera`): a pixel is coloured where any
+    of its samples sees the mesh in the exact (unfiltered) render at 2x.
+    """
+    from facelift.viz.render import render, scaled_camera
 
     after, kind = run.after, run.kind
     cam = _camera(_face_frame_points(after, kind, UP, np.array([0, -1.0, 0])), view="front", up=UP,
                   front=np.array([0, -1.0, 0]), size=(200, 200))
     rgb = _render_colored(after.V, after.F, cam, face_rgb=np.array([hex_to_rgb(c) for c in KIND_COLORS])[kind])
-    grey, depth = render(after.V, after.F, cam)
+    assert rgb.shape == (200, 200, 3)  # at the size shown
+    grey, depth = render(after.V, after.F, scaled_camera(cam, 2))
     hit = np.isfinite(depth).reshape(200, 2, 200, 2).any(axis=(1, 3))
     nonwhite = (rgb < 250).any(-1)
     assert np.mean(hit != nonwhite) < 0.01
@@ -142,7 +149,7 @@ def test_composited_colours_follow_faces_with_an_exact_camera(run):
     c = after.V[after.F].mean(1)
     cand = np.flatnonzero(kind == 1)
     f = cand[np.argmin(np.linalg.norm(c[cand][:, [0, 2]], axis=1))]
-    u, v = np.round(cam.project(c[f][None])[0] / 2).astype(int)
+    u, v = np.round(cam.project(c[f][None])[0]).astype(int)
     px = rgb[v, u].astype(float)
     want = hex_to_rgb(KIND_COLORS[1])
     assert np.abs(px / px.sum() - want / want.sum()).sum() < 0.03
@@ -154,27 +161,30 @@ def test_report_is_self_contained(run):
     assert "http://" not in text and "https://" not in text
     assert "<script" not in text.lower()
     assert "@import" not in text and "url(" not in text
-    imgs = re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', text)
+    imgs = re.findall(r"""src=["']data:image/png;base64,([A-Za-z0-9+/=]+)["']""", text)
     assert len(imgs) == len(run.figs)
     for b in imgs:
         with Image.open(io.BytesIO(base64.b64decode(b))) as im:
             assert im.format == "PNG" and im.size[0] > 300
-    # relative links only (the PNG files and the viewer beside the report)
-    for href in re.findall(r'href="([^"]+)"', text):
+    # relative links only (the PNG files and the viewer beside the report), in either quote style
+    hrefs = re.findall(r"""href\s*=\s*["']([^"']+)["']""", text)
+    assert len(hrefs) > len(run.figs)
+    for href in hrefs:
         assert href.startswith(("#", "fig_", "viewer.html", "data:")), href
 
 
 def test_report_tables_and_checks(run):
     text = run.html.read_text()
+    q = "[\"']"  # either quote style
     for sid in ("result", "accuracy", "cps", "inputs", "stages", "checks"):
-        assert f"id='{sid}'" in text, sid
+        assert re.search(f"<section id={q}{sid}{q}>", text), sid
+        assert re.search(f"<a href={q}#{sid}{q}>", text), sid  # in the table of contents
     assert text.count("<table") >= 6
     # the failed check is marked, the passed ones too
-    assert re.search(r'<tr class="fail"><td>self intersections new</td><td class="num">3</td>', text)
-    assert text.count('<tr class="pass">') == 6
+    assert re.search(f'<tr class={q}fail{q}><td>self intersections new</td><td class={q}num{q}>3</td>', text)
+    assert len(re.findall(f"<tr class={q}pass{q}>", text)) == 6
     assert "INVALID" in text
     # reprojection table: rows per CP, a column per view, colour classes, a missing view as a dash
-    q = "[\"']"
     assert re.search(f"<th class={q}num{q}>cam left</th>", text) and re.search(f"<th class={q}num{q}>cam_right</th>", text)
     assert re.search(f"<td>eye_l</td>.*?class={q}num poor{q}>7.50<.*?>–</td>", text, re.S)
     assert re.search(f"class={q}num good{q}>1.80<", text)

@@ -42,7 +42,8 @@ from facelift.geometry.cameras import Camera, look_at
 from facelift.errors import EnvironmentProblem
 from facelift.geometry.mesh import vertex_normals
 
-__all__ = ["Renderer", "render", "silhouette", "save_png", "view_camera", "DEFAULT_COLOR"]
+__all__ = ["Renderer", "GpuMesh", "render", "silhouette", "save_png", "view_camera", "scaled_camera",
+           "DEFAULT_COLOR"]
 
 DEFAULT_COLOR = (0.80, 0.80, 0.82)
 
@@ -104,6 +105,82 @@ void main() {
 """
 
 
+# Pictures (report figures): albedo per vertex or per face (a texture indexed
+# by gl_PrimitiveID, so shared vertices need no splitting), one colour output.
+_PIC_VERT = """
+#version 330
+uniform mat4 M;
+uniform mat4 P;
+in vec3 in_pos;
+in vec3 in_nrm;
+in vec3 in_col;
+out vec3 v_nrm;
+out vec3 v_col;
+out vec3 v_cam;
+void main() {
+    vec4 pc = M * vec4(in_pos, 1.0);
+    v_cam = pc.xyz;
+    v_nrm = mat3(M) * in_nrm;
+    v_col = in_col;
+    gl_Position = P * pc;
+}
+"""
+
+_PIC_FRAG = """
+#version 330
+uniform vec3 light_dir;
+uniform float ambient;
+uniform int per_face;       // 1: albedo from prim_col at gl_PrimitiveID
+uniform int lines;          // 1: an edge pass, colour = line_col * albedo / tint_ref
+uniform vec3 line_col;
+uniform float tint_ref;     // <= 0: lines in plain line_col
+uniform sampler2D prim_col; // (4096, rows) RGBA8, primitive i at (i % 4096, i / 4096)
+in vec3 v_nrm;
+in vec3 v_col;
+in vec3 v_cam;
+out vec4 f_col;
+void main() {
+    vec3 albedo = v_col;
+    if (per_face == 1) {
+        int i = gl_PrimitiveID;
+        albedo = texelFetch(prim_col, ivec2(i % 4096, i / 4096), 0).rgb;
+    }
+    if (lines == 1) {
+        f_col = vec4(tint_ref > 0.0 ? clamp(line_col * albedo / tint_ref, 0.0, 1.0) : line_col, 1.0);
+        return;
+    }
+    vec3 n = normalize(v_nrm);
+    if (dot(n, v_cam) > 0.0) n = -n;
+    float lam = max(dot(n, normalize(light_dir)), 0.0);
+    f_col = vec4(clamp(albedo * (ambient + (1.0 - ambient) * lam), 0.0, 1.0), 1.0);
+}
+"""
+
+# k x k box filter of a supersampled picture: one output pixel per k x k block.
+_BOX_VERT = """
+#version 330
+in vec2 in_xy;
+void main() { gl_Position = vec4(in_xy, 0.0, 1.0); }
+"""
+
+_BOX_FRAG = """
+#version 330
+uniform sampler2D src;
+uniform int k;
+out vec4 f_col;
+void main() {
+    ivec2 p = ivec2(gl_FragCoord.xy) * k;
+    vec4 s = vec4(0.0);
+    for (int j = 0; j < k; j++)
+        for (int i = 0; i < k; i++)
+            s += texelFetch(src, p + ivec2(i, j), 0);
+    f_col = s / float(k * k);
+}
+"""
+
+_TEX_WIDTH = 4096
+
+
 def _projection(K: np.ndarray, width: int, height: int, near: float, far: float) -> np.ndarray:
     """``(4, 4)`` OpenCV camera frame -> GL clip matrix (see the module docstring)."""
     fx, s, cx = K[0]
@@ -145,8 +222,10 @@ class Renderer:
         self._mgl = moderngl
         self.prog = self.ctx.program(vertex_shader=_VERT, fragment_shader=_FRAG)
         self.line_prog = self.ctx.program(vertex_shader=_VERT, fragment_shader=_LINE_FRAG)
+        self._pic_prog = None  # the picture programs are compiled on first use
         self._fbos: dict[tuple[int, int], object] = {}
-        self._lock = threading.Lock()
+        self._pic_fbos: dict[tuple, object] = {}
+        self._lock = threading.RLock()
 
     @classmethod
     def get(cls) -> "Renderer":
@@ -311,10 +390,250 @@ class Renderer:
         z[~covered] = np.inf
         return rgb, z, covered
 
+    # ------------------------------------------------------------ pictures
+
+    def upload(self, V: np.ndarray, F: np.ndarray, *, colors=None, face_colors=None) -> "GpuMesh":
+        """Put a mesh into this context once, to draw it with :meth:`picture` from many cameras.
+
+        Parameters
+        ----------
+        V : (n, 3) float
+        F : (m, 3) int
+        colors : (n, 3) or (3,) float in [0, 1], optional
+            Per-vertex or uniform albedo (default :data:`DEFAULT_COLOR`).
+        face_colors : (m, 3) float in [0, 1], optional
+            Per-face albedo (exact: no interpolation across a face's edges);
+            overrides ``colors``.
+
+        Returns
+        -------
+        GpuMesh
+            Release it (or use it as a context manager) when done.
+        """
+        return GpuMesh(self, V, F, colors=colors, face_colors=face_colors)
+
+    def _picture_programs(self):
+        if self._pic_prog is None:
+            ctx = self.ctx
+            self._pic_prog = ctx.program(vertex_shader=_PIC_VERT, fragment_shader=_PIC_FRAG)
+            self._box_prog = ctx.program(vertex_shader=_BOX_VERT, fragment_shader=_BOX_FRAG)
+            tri = ctx.buffer(np.array([-1, -1, 3, -1, -1, 3], "f4").tobytes())  # one triangle covers the view
+            self._box_vao = ctx.vertex_array(self._box_prog, [(tri, "2f", "in_xy")])
+        return self._pic_prog, self._box_prog, self._box_vao
+
+    def _picture_fbos(self, W: int, H: int, k: int):
+        key = (W, H, k)
+        pair = self._pic_fbos.get(key)
+        if pair is None:
+            ctx = self.ctx
+            big = ctx.texture((W * k, H * k), 4, dtype="f1")
+            big.filter = (self._mgl.NEAREST, self._mgl.NEAREST)
+            fbig = ctx.framebuffer(color_attachments=[big], depth_attachment=ctx.depth_renderbuffer((W * k, H * k)))
+            fsmall = ctx.framebuffer(color_attachments=[ctx.renderbuffer((W, H), components=4, dtype="f1")])
+            if len(self._pic_fbos) > 8:  # keep memory bounded
+                for fb, fs, tex in self._pic_fbos.values():
+                    fb.release(), fs.release(), tex.release()
+                self._pic_fbos.clear()
+            pair = self._pic_fbos[key] = (fbig, fsmall, big)
+        return pair
+
+    def picture(self, mesh: "GpuMesh", camera: Camera, *, supersample: int = 2, light=None, ambient: float = 0.3,
+                background=(1.0, 1.0, 1.0), wireframe: bool = False, wire_color=(0.1, 0.1, 0.1),
+                wire_tint: float | None = None) -> np.ndarray:
+        """A shaded, antialiased picture of an uploaded mesh at the camera's own size.
+
+        The mesh is drawn at ``supersample`` times the camera's resolution
+        (:func:`scaled_camera`: the same view, exact to the pixel centre) and
+        box-filtered on the GPU, so pixel ``(u, v)`` of the result is the mean
+        of the ``supersample**2`` samples around the centre the camera gives
+        it.  Shading as :meth:`render`: ``albedo * (ambient + (1 - ambient) *
+        max(n.l, 0))``, two-sided.
+
+        Parameters
+        ----------
+        mesh : GpuMesh from :meth:`upload` of this renderer
+        camera : Camera (distortion ignored)
+        supersample : int >= 1
+        light, ambient, background : as in :meth:`render`
+        wireframe : draw the edges on top (depth tested)
+        wire_color : (3,) float
+        wire_tint : float, optional
+            If given, an edge is drawn in ``wire_color * albedo / wire_tint``
+            (its face's albedo): edges keep the hue of their region.
+
+        Returns
+        -------
+        rgb : (camera.height, camera.width, 3) uint8
+        """
+        if mesh.renderer is not self:
+            raise ValueError("picture: the mesh was uploaded to another renderer")
+        k = int(supersample)
+        if k < 1:
+            raise ValueError(f"picture: supersample must be >= 1, got {supersample}")
+        W, H = int(camera.width), int(camera.height)
+        bg = np.asarray(background, dtype=np.float64).reshape(3)
+        Xc = camera.to_camera(mesh.V)
+        if mesh.m == 0 or float(Xc[:, 2].max()) <= 0:
+            out = np.empty((H, W, 3), np.uint8)
+            out[:] = np.round(np.clip(bg, 0, 1) * 255).astype(np.uint8)
+            return out
+        zmax = float(Xc[:, 2].max())
+        near = max(float(Xc[:, 2][Xc[:, 2] > 0].min()) * 0.5, zmax * 1e-4)
+        big_cam = scaled_camera(camera, k)
+        P = _projection(big_cam.K, W * k, H * k, near, zmax * 1.5 + 1e-9)
+        Mv = np.eye(4)
+        Mv[:3, :3] = camera.R
+        Mv[:3, 3] = camera.t
+        ldir = np.array([-0.35, -0.45, -1.0]) if light is None else camera.R @ np.asarray(light, float).reshape(3)
+        with self._lock:
+            ctx, mgl = self.ctx, self._mgl
+            prog, box, box_vao = self._picture_programs()
+            fbig, fsmall, big = self._picture_fbos(W, H, k)
+            fbig.use()
+            ctx.viewport = (0, 0, W * k, H * k)
+            fbig.clear(red=float(bg[0]), green=float(bg[1]), blue=float(bg[2]), alpha=1.0, depth=1.0)
+            ctx.disable(mgl.CULL_FACE | mgl.BLEND)
+            ctx.enable(mgl.DEPTH_TEST)
+            ctx.depth_func = "<"
+            prog["M"].write(Mv.T.astype("f4").tobytes())
+            prog["P"].write(P.T.astype("f4").tobytes())
+            prog["light_dir"].value = tuple(float(x) for x in ldir)
+            prog["ambient"].value = float(ambient)
+            prog["line_col"].value = tuple(float(x) for x in wire_color)
+            prog["tint_ref"].value = float(wire_tint) if wire_tint else 0.0
+            prog["prim_col"].value = 0
+            prog["lines"].value = 0
+            prog["per_face"].value = int(mesh.face_tex is not None)
+            if mesh.face_tex is not None:
+                mesh.face_tex.use(0)
+            ctx.polygon_offset = (1.0, 1.0) if wireframe else (0.0, 0.0)
+            mesh.vao.render(mgl.TRIANGLES)
+            ctx.polygon_offset = (0.0, 0.0)
+            if wireframe:
+                lvao, etex = mesh.edges()
+                prog["lines"].value = 1
+                prog["per_face"].value = int(etex is not None)
+                if etex is not None:
+                    etex.use(0)
+                ctx.depth_func = "<="
+                lvao.render(mgl.LINES)
+                ctx.depth_func = "<"
+            fsmall.use()
+            ctx.viewport = (0, 0, W, H)
+            ctx.disable(mgl.DEPTH_TEST)
+            big.use(0)
+            box["src"].value = 0
+            box["k"].value = k
+            box_vao.render(mgl.TRIANGLES)
+            raw = fsmall.read(components=3, dtype="f1")
+        return np.frombuffer(raw, dtype=np.uint8).reshape(H, W, 3).copy()
+
     def silhouette(self, V: np.ndarray, F: np.ndarray, camera: Camera) -> np.ndarray:
         """``(h, w) bool``: pixels whose centre sees the mesh (exact coverage, no antialiasing)."""
         return self._draw(V, F, camera, colors=None, light=None, ambient=1.0, background=(1, 1, 1),
                           wireframe=False, wire_color=(0, 0, 0), shaded=False, coverage_only=True)[2]
+
+
+def _colour_texture(ctx, rgb: np.ndarray):
+    """(k, 3) float colours in [0, 1] -> an RGBA8 texture, colour ``i`` at texel ``(i % 4096, i // 4096)``."""
+    k = len(rgb)
+    rows = max(1, -(-k // _TEX_WIDTH))
+    a = np.zeros((rows * _TEX_WIDTH, 4), np.uint8)
+    a[:k, :3] = np.round(np.clip(rgb, 0.0, 1.0) * 255)
+    a[:k, 3] = 255
+    tex = ctx.texture((_TEX_WIDTH, rows), 4, a.tobytes(), dtype="f1")
+    tex.filter = (0x2600, 0x2600)  # GL_NEAREST
+    return tex
+
+
+class GpuMesh:
+    """A mesh uploaded once into a :class:`Renderer`'s context (:meth:`Renderer.upload`).
+
+    Holds the positions and smooth vertex normals, the albedo (per vertex, or
+    per face as a texture read at ``gl_PrimitiveID``), and, once a wireframe
+    is asked for, the unique edges with the albedo of one of their faces.
+    ``V`` stays on the CPU for the near/far planes of each view.
+    """
+
+    def __init__(self, renderer: Renderer, V, F, *, colors=None, face_colors=None):
+        from facelift.geometry.mesh import vertex_normals
+
+        V = np.ascontiguousarray(V, dtype=np.float64)
+        F = np.ascontiguousarray(F, dtype=np.int64)
+        self.renderer, self.V, self.F = renderer, V, F
+        self.n, self.m = len(V), len(F)
+        C = np.asarray(DEFAULT_COLOR if colors is None else colors, dtype=np.float64)
+        if C.ndim == 1:
+            C = np.broadcast_to(C.reshape(1, 3), (self.n, 3))
+        if C.shape != (self.n, 3):
+            raise ValueError(f"colors must be (3,) or ({self.n}, 3), got {C.shape}")
+        self.face_rgb = None
+        if face_colors is not None:
+            self.face_rgb = np.asarray(face_colors, dtype=np.float64)
+            if self.face_rgb.shape != (self.m, 3):
+                raise ValueError(f"face_colors must be ({self.m}, 3), got {self.face_rgb.shape}")
+        ctx = renderer.ctx
+        prog = renderer._picture_programs()[0]
+        with renderer._lock:
+            nrm = vertex_normals(V, F) if self.m else np.zeros_like(V)
+            self._geom = ctx.buffer(np.hstack([V, nrm]).astype("f4").tobytes())
+            self._col = ctx.buffer(C.astype("f4").tobytes())
+            self._ibo = ctx.buffer(F.astype("i4").tobytes())
+            self.vao = ctx.vertex_array(prog, [(self._geom, "3f 3f", "in_pos", "in_nrm"), (self._col, "3f", "in_col")],
+                                        self._ibo)
+            self.face_tex = None if self.face_rgb is None else _colour_texture(ctx, self.face_rgb)
+        self._edges = None
+
+    def edges(self):
+        """``(vao, texture or None)`` of the unique edges (made on first use)."""
+        if self._edges is None:
+            from facelift.geometry.mesh import unique_edges
+
+            r = self.renderer
+            E, he_to_edge = unique_edges(self.F)
+            with r._lock:
+                ebo = r.ctx.buffer(E.astype("i4").tobytes())
+                vao = r.ctx.vertex_array(r._picture_programs()[0],
+                                         [(self._geom, "3f 3f", "in_pos", "in_nrm"), (self._col, "3f", "in_col")], ebo)
+                tex = None
+                if self.face_rgb is not None:
+                    edge_face = np.empty(len(E), np.int64)
+                    edge_face[he_to_edge] = np.arange(3 * self.m) % self.m  # one face of each edge
+                    tex = _colour_texture(r.ctx, self.face_rgb[edge_face])
+            self._edges = (vao, tex, ebo)
+        return self._edges[:2]
+
+    def release(self) -> None:
+        """Free the GPU buffers (the object cannot be drawn afterwards)."""
+        with self.renderer._lock:
+            parts = [self.vao, self._geom, self._col, self._ibo, self.face_tex]
+            if self._edges is not None:
+                parts += list(self._edges)
+            for p in parts:
+                if p is not None:
+                    p.release()
+        self._edges = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.release()
+
+
+def scaled_camera(camera: Camera, k: int) -> Camera:
+    """The same view at ``k`` times the resolution (OpenCV pixel centres kept).
+
+    Pixel ``(u, v)`` of ``camera`` is covered by the ``k x k`` block of
+    pixels ``k u .. k u + k - 1`` of the result, whose mean centre is the
+    original pixel's centre: ``K' = diag(k, k, 1) K`` with ``c' = k c + (k - 1) / 2``.
+    """
+    K = np.array(camera.K, dtype=np.float64)
+    K[0, :2] *= k
+    K[1, 1] *= k
+    K[0, 2] = k * K[0, 2] + (k - 1) / 2.0
+    K[1, 2] = k * K[1, 2] + (k - 1) / 2.0
+    return Camera(camera.name, K, camera.R, camera.t, int(camera.width) * k, int(camera.height) * k)
 
 
 def render(V, F, camera, **kw):

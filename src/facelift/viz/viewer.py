@@ -291,7 +291,6 @@ def viewer_payload(*, after: Mesh, before: Mesh | None = None, face_kind=None, l
 
     has_err = error_after is not None or error_before is not None
     emax = error_range(error_after, error_before)
-    lut = error_colormap(64)
     return {
         "title": str(title),
         "after": _mesh_block(after, kind=kind, error=error_after),
@@ -301,7 +300,7 @@ def viewer_payload(*, after: Mesh, before: Mesh | None = None, face_kind=None, l
         "error": None if not has_err else {
             "max_mm": emax,
             "ticks": error_ticks(emax),
-            "lut": "".join(_hex(c) for c in lut),
+            "lut": "".join(_hex(c) for c in error_colormap(64)),
             "none_color": NO_ERROR_COLOR,
         },
         "up": up.tolist(),

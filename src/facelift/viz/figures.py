@@ -1,0 +1,585 @@
+"""The report's PNG figures, composed from exact offscreen renders with Pillow.
+
+* ``fig_before_after_{front,threequarter,side}.png``: the input body and the
+  result, shaded and wireframe, the mask, bridges and hole fills in their
+  region colours (:data:`facelift.viz.viewer.KIND_COLORS`), one exact camera
+  for every panel;
+* ``fig_photo_<camera>.png``: each photograph with the clicked control
+  points (hollow green circles), their reprojections from the triangulated
+  3D points (red crosses) and their names;
+* ``fig_error_heatmap.png`` (``facelift eval``): the distance to the ground
+  truth on the face, in mm with a colour bar, input body and result side by
+  side.
+
+Every mesh is uploaded once into the one OpenGL context
+(:meth:`facelift.viz.render.Renderer.upload`) and drawn at the size it is
+shown, 2x supersampled and box-filtered on the GPU
+(:meth:`~facelift.viz.render.Renderer.picture`): region colours are exact
+per face (read at ``gl_PrimitiveID``), shading is ``albedo * (ambient + (1 -
+ambient) max(n.l, 0))``, and wireframe edges take the wire colour times their
+region's albedo relative to the neutral grey.  Text and marks are drawn by
+:mod:`facelift.viz.canvas` at 100 pixels per inch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from facelift.geometry.mesh import Mesh
+from facelift.viz.canvas import Canvas, px
+from facelift.viz.viewer import (KIND_COLORS, KIND_NAMES, NO_ERROR_COLOR, default_front, error_colormap, error_range,
+                                 error_ticks, hex_to_rgb)
+
+__all__ = ["figures", "before_after_figure", "photo_figure", "error_heatmap_figure", "VIEWS"]
+
+#: The report's three views: name -> (azimuth, elevation) in degrees about ``up`` from ``front``.
+VIEWS = {"front": (0.0, 0.0), "threequarter": (40.0, 5.0), "side": (90.0, 0.0)}
+_VIEW_TITLES = {"front": "front", "threequarter": "three-quarter", "side": "side"}
+_BG = (1.0, 1.0, 1.0)
+_GREY = 0.82  # albedo of a mesh without regions; wireframe tints are relative to it
+_WIRE = (0.16, 0.17, 0.19)
+_SS = 2  # supersampling factor
+_INK = "#111111"
+#: zlib level of the figures' PNGs: 1 writes about 2x faster than 6, for files 5-15% larger.
+PNG_LEVEL = 1
+
+
+# ---------------------------------------------------------------- cameras and colours
+
+def _norm(v) -> np.ndarray:
+    v = np.asarray(v, dtype=np.float64)
+    return v / np.linalg.norm(v)
+
+
+def _camera(points, *, view: str, up, front, size):
+    """The exact camera of a panel of ``size`` (w, h) pixels framing ``points`` from one of :data:`VIEWS`."""
+    from facelift.viz.render import view_camera
+
+    az, el = VIEWS[view]
+    return view_camera(points, azimuth_deg=az, elevation_deg=el, up=up, front=front, size=size, fov_deg=25.0,
+                       margin=0.04)
+
+
+def _face_frame_points(after: Mesh, face_kind, up, front) -> np.ndarray:
+    """Points to frame for head close-ups: a cube around the non-body region, pushed back a little.
+
+    The cube (half-size the half-extent of the mask region, its centre
+    moved back by 0.3 of that) keeps the framing identical for every view
+    and includes the head behind the face in the side view.  Without regions,
+    the whole mesh.
+    """
+    if face_kind is None or not np.any(np.asarray(face_kind) > 0):
+        return np.asarray(after.V)
+    P = after.V[np.unique(after.F[np.asarray(face_kind) > 0])]
+    lo, hi = P.min(0), P.max(0)
+    h = 0.5 * float((hi - lo).max())
+    c = 0.5 * (lo + hi) - 0.3 * h * np.asarray(front)
+    return c + h * _CUBE
+
+
+_CUBE = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+
+
+def _kind_rgb(face_kind) -> np.ndarray:
+    lut = np.array([hex_to_rgb(c) for c in KIND_COLORS])
+    return lut[np.asarray(face_kind, dtype=np.int64)]
+
+
+def _error_rgb(err_mm: np.ndarray, vmax: float) -> np.ndarray:
+    lut = error_colormap(256)
+    e = np.asarray(err_mm, float)
+    out = np.tile(hex_to_rgb(NO_ERROR_COLOR), (len(e), 1))
+    ok = np.isfinite(e)
+    out[ok] = lut[np.clip(np.round(e[ok] / vmax * 255), 0, 255).astype(int)]
+    return out
+
+
+def _render_colored(V, F, cam, *, face_rgb=None, vertex_rgb=None, wireframe=False) -> np.ndarray:
+    """One picture at the camera's size: grey, or per-face / per-vertex albedo, shaded; ``(h, w, 3) uint8``.
+
+    Uploads the mesh for this one picture; the figures upload each mesh once
+    and draw it from all their cameras instead.
+    """
+    from facelift.viz.render import Renderer
+
+    r = Renderer.get()
+    colors = (_GREY,) * 3 if vertex_rgb is None else vertex_rgb
+    with r.upload(V, F, colors=colors, face_colors=face_rgb) as g:
+        return _picture(r, g, cam, wireframe=wireframe, tinted=face_rgb is not None or vertex_rgb is not None)
+
+
+def _picture(r, g, cam, *, wireframe: bool, tinted: bool) -> np.ndarray:
+    return r.picture(g, cam, supersample=_SS, background=_BG, wireframe=wireframe, wire_color=_WIRE,
+                     wire_tint=_GREY if tinted else None)
+
+
+# ---------------------------------------------------------------- before / after
+
+@dataclass
+class _Shown:
+    """A mesh of the before/after figure, uploaded: its caption, size, and whether it has region colours."""
+
+    title: str
+    n_faces: int
+    gpu: object
+    regions: bool
+
+
+def _upload_before_after(before: Mesh | None, after: Mesh, face_kind) -> list[_Shown]:
+    from facelift.viz.render import Renderer
+
+    r = Renderer.get()
+    out = []
+    if before is not None:
+        out.append(_Shown("Input body", before.n_faces, r.upload(before.V, before.F, colors=(_GREY,) * 3), False))
+    rgb = _kind_rgb(face_kind) if face_kind is not None else None
+    out.append(_Shown("Result", after.n_faces, r.upload(after.V, after.F, colors=(_GREY,) * 3, face_colors=rgb),
+                      rgb is not None))
+    return out
+
+
+def _before_after_panels(shown: list[_Shown], cam) -> list[tuple[list[str], np.ndarray]]:
+    """Shaded panels, then wireframe panels: ``[(caption lines, (h, w, 3) uint8)]``."""
+    from facelift.viz.render import Renderer
+
+    r = Renderer.get()
+    return [([f"{s.title}, {'wireframe' if wire else 'shaded'}", f"{s.n_faces:,} triangles"],
+             _picture(r, s.gpu, cam, wireframe=wire, tinted=s.regions))
+            for wire in (False, True) for s in shown]
+
+
+def _kind_legend(face_kind) -> list[tuple[str, str]]:
+    counts = np.bincount(np.asarray(face_kind, np.int64), minlength=len(KIND_NAMES))
+    return [(KIND_COLORS[k], f"{KIND_NAMES[k]} ({counts[k]:,} triangles)") for k in range(len(KIND_NAMES))]
+
+
+def _draw_legend_row(cv: Canvas, cy: float, items, points: float) -> None:
+    """Colour swatches with labels in one centred row, vertical centre ``cy``."""
+    sw, gap, col = px(points) * 1.2, px(points) * 0.6, px(points) * 1.6
+    widths = [sw + gap + cv.text_size(label, points)[0] for _, label in items]
+    x = (cv.size[0] - (sum(widths) + col * (len(items) - 1))) / 2
+    for (color, label), w in zip(items, widths):
+        h = px(points) * 0.7
+        cv.rect(round(x), round(cy - h / 2), round(x + sw), round(cy + h / 2), fill=color, outline="#555555")
+        cv.text(x + sw + gap, cy, label, points, color=_INK, anchor="lm")
+        x += w + col
+
+
+def _compose_before_after(panels, *, view: str, panel, legend) -> Canvas:
+    """Panels in one row under their captions, the view's name top-left, the region legend below."""
+    w, h = int(panel[0]), int(panel[1])
+    top, bottom = 72, 53
+    cv = Canvas(w * len(panels), top + h + bottom)
+    cv.text(10, 8, f"{_VIEW_TITLES[view]} view", 13.5, bold=True, anchor="la")
+    for j, (caption, img) in enumerate(panels):
+        cv.paste(img, j * w, top)
+        cv.lines(j * w + w / 2, top - 5, caption, 11.5, color=_INK, bottom=True)
+    if legend:
+        _draw_legend_row(cv, top + h + bottom / 2, legend, 11.0)
+    return cv
+
+
+def _write_before_after(path, shown: list[_Shown], *, after: Mesh, face_kind, up, front, view: str, panel) -> Path:
+    cam = _camera(_face_frame_points(after, face_kind, up, front), view=view, up=up, front=front, size=panel)
+    cv = _compose_before_after(_before_after_panels(shown, cam), view=view, panel=panel,
+                               legend=_kind_legend(face_kind) if face_kind is not None else None)
+    return cv.png(path, compress_level=PNG_LEVEL)
+
+
+def before_after_figure(path, *, before: Mesh | None, after: Mesh, face_kind=None, up=(0, 0, 1), front=None,
+                        view: str = "front", panel=(440, 480)) -> Path:
+    """One view of the input body and the result, shaded and wireframe, side by side (one row).
+
+    Parameters
+    ----------
+    path : PNG to write (atomically)
+    before : the input body (None: only the result panels)
+    after : the result; ``face_kind`` (m,) colours its regions
+    up, front : world up and the direction the face looks to (default :func:`facelift.viz.viewer.default_front`)
+    view : one of :data:`VIEWS`
+    panel : (w, h) pixels of one panel
+
+    Every panel uses the same exact camera (:func:`facelift.viz.render.view_camera`
+    framing the face region), so they can be compared pixel for pixel.
+    """
+    up = _norm(up)
+    front = _norm(default_front(after, face_kind, up) if front is None else front)
+    shown = _upload_before_after(before, after, face_kind)
+    try:
+        return _write_before_after(Path(path), shown, after=after, face_kind=face_kind, up=up, front=front,
+                                   view=view, panel=panel)
+    finally:
+        for s in shown:
+            s.gpu.release()
+
+
+# ---------------------------------------------------------------- photographs
+
+_CLICK, _REPROJ, _JOIN = "#22c55e", "#e11d48", "#ffd33d"
+
+
+def _photo_pixels(image_path, camera) -> np.ndarray:
+    """The photograph as ``(H, W, 3) uint8``, or a light grey page of the camera's size when there is none."""
+    if image_path is not None and Path(image_path).is_file():
+        from PIL import Image
+
+        with Image.open(image_path) as im:
+            return np.asarray(im.convert("RGB"))
+    W = int(camera.width) if camera is not None else 1000
+    H = int(camera.height) if camera is not None else 1000
+    return np.full((H, W, 3), 235, np.uint8)
+
+
+def _photo_crop(pts: np.ndarray, W: int, H: int) -> tuple[tuple[float, float, float, float], bool]:
+    """The box ``(x0, x1, y0, y1)`` (pixel edges) to show around the CPs, and whether it is a crop."""
+    lo, hi = (pts.min(0), pts.max(0)) if len(pts) else (np.zeros(2), np.array([W - 1, H - 1.0]))
+    span = max(float((hi - lo).max()), 0.05 * max(W, H))
+    c = 0.5 * (lo + hi)
+    half = 0.5 * span * 1.35 + 0.04 * max(W, H)
+    x0, x1 = max(-0.5, c[0] - half), min(W - 0.5, c[0] + half)
+    y0, y1 = max(-0.5, c[1] - half), min(H - 0.5, c[1] + half)
+    crop = (x1 - x0) * (y1 - y0) < 0.8 * W * H
+    return ((x0, x1, y0, y1) if crop else (-0.5, W - 0.5, -0.5, H - 0.5)), crop
+
+
+def _resample(img: np.ndarray, box, size) -> np.ndarray:
+    """``box`` (x0, x1, y0, y1 in OpenCV pixel edges) of ``img`` resampled to ``size`` (w, h), Lanczos.
+
+    Shrinking by more than 3x first box-reduces by an integer factor (Pillow's
+    ``reducing_gap``), which is much faster and indistinguishable at that scale.
+    """
+    from PIL import Image
+
+    x0, x1, y0, y1 = box
+    im = Image.fromarray(img).resize((int(size[0]), int(size[1])), Image.Resampling.LANCZOS,
+                                     box=(x0 + 0.5, y0 + 0.5, x1 + 0.5, y1 + 0.5), reducing_gap=3.0)
+    return np.asarray(im)
+
+
+def _label_offsets(names, P: np.ndarray, sizes, *, marker_r: float) -> list[tuple[float, float]]:
+    """Greedy label placement in display pixels (y down).
+
+    For each CP the first of eight offsets whose text box overlaps no marker
+    and no label placed before; else the least crowded one.  ``sizes`` are
+    the labels' (w, h) in pixels.
+    """
+    cands = [(px(dx), -px(dy)) for dx, dy in ((6, 0), (6, 7), (6, -7), (-6, 0), (-6, 7), (-6, -7), (6, 13), (6, -13))]
+    markers = [(q[0] - marker_r, q[1] - marker_r, q[0] + marker_r, q[1] + marker_r) for q in P]
+    boxes: list[tuple[float, float, float, float]] = []
+
+    def box(p, d, wh):
+        x0 = p[0] + d[0] if d[0] > 0 else p[0] + d[0] - wh[0]
+        return (x0, p[1] + d[1] - wh[1] / 2, x0 + wh[0], p[1] + d[1] + wh[1] / 2)
+
+    def overlap(b, c):
+        return max(0.0, min(b[2], c[2]) - max(b[0], c[0])) * max(0.0, min(b[3], c[3]) - max(b[1], c[1]))
+
+    out = []
+    for p, wh in zip(P, sizes):
+        best, best_cost = cands[0], np.inf
+        for d in cands:
+            b = box(p, d, wh)
+            cost = sum(overlap(b, c) for c in boxes) + sum(overlap(b, m) for m in markers)
+            if cost < best_cost:
+                best, best_cost = d, cost
+            if cost == 0:
+                break
+        boxes.append(box(p, best, wh))
+        out.append(best)
+    return out
+
+
+def _draw_photo_marks(cv: Canvas, clicked: dict, reprojected: dict, to_px, *, crop: bool) -> None:
+    """Join lines, clicked circles, reprojected crosses and the CP names (with a white halo)."""
+    names = list(clicked)
+    C = np.array([to_px(clicked[n]) for n in names], float).reshape(-1, 2)
+    Rn = [n for n in names if n in reprojected]
+    w, h = cv.size
+    mk = cv.marks(0, 0, w, h)
+    for n in Rn:
+        mk.line(to_px(clicked[n]), to_px(reprojected[n]), _JOIN, px(1.2))
+    ms = 9 if crop else 6  # marker size, points
+    for c in C:
+        mk.circle(c, px(ms) / 2, _CLICK, px(1.8))
+    for n in Rn:
+        mk.cross(to_px(reprojected[n]), px(ms * np.sqrt(0.9)) / 2, _REPROJ, px(1.8))  # area 0.9 of the circle's
+    mk.done()
+    fs = 8.0 if len(names) <= 20 else 7.0
+    sizes = [(cv.text_size(n, fs)[0], px(1.1 * fs)) for n in names]
+    for n, p, (dx, dy) in zip(names, C, _label_offsets(names, C, sizes, marker_r=px(3.5))):
+        cv.text(p[0] + dx, p[1] + dy, n, fs, color=_INK, anchor="lm" if dx > 0 else "rm", halo=px(1.3))
+
+
+def _draw_marker_legend(cv: Canvas, *, with_reprojected: bool, ms: float) -> None:
+    """The lower-left legend of the photo: a hollow circle "clicked", a cross "reprojected"."""
+    fs = 9.0
+    rows = [("clicked", "circle")] + ([("reprojected", "cross")] if with_reprojected else [])
+    line = px(fs) * 1.45
+    bw = 20 + px(fs) * 1.6 + max(cv.text_size(t, fs)[0] for t, _ in rows)
+    bh = line * len(rows) + 10
+    x0, y1 = 7, cv.size[1] - 7
+    y0 = y1 - bh
+    cv.blend_rect(x0, y0, x0 + bw, y1, fill="#ffffff", alpha=0.9, outline="#d0d0d0")
+    mk = cv.marks(0, 0, *cv.size)
+    for i, (_, kind) in enumerate(rows):
+        c = (x0 + 8 + px(fs) * 0.8, y0 + 5 + line * (i + 0.5))
+        if kind == "circle":
+            mk.circle(c, px(ms) / 2, _CLICK, px(1.8))
+        else:
+            mk.cross(c, px(ms * np.sqrt(0.9)) / 2, _REPROJ, px(1.8))
+    mk.done()
+    for i, (text, _) in enumerate(rows):
+        cv.text(x0 + 12 + px(fs) * 1.6, y0 + 5 + line * (i + 0.5), text, fs, color=_INK, anchor="lm")
+
+
+def _photo_title(name: str, n_clicked: int, err: np.ndarray) -> str:
+    title = f"{name}: {n_clicked} clicked CPs"
+    if len(err):
+        rms = float(np.sqrt(np.mean(err ** 2)))
+        title += f", reprojection error RMS {rms:.2f} px, max {err.max():.2f} px"
+    return title
+
+
+def _compose_photo(img: np.ndarray, box, crop: bool, *, name: str, clicked: dict, reprojected: dict,
+                   width_px: int) -> Canvas:
+    """The photo (or its crop) with the marks at 86% of the width, a thumbnail at the right, the title below."""
+    H, W = img.shape[:2]
+    x0, x1, y0, y1 = box
+    aspect = (y1 - y0) / (x1 - x0)
+    main_w = int(round(0.86 * width_px))
+    main_h = int(round(main_w * aspect))
+    top, bottom = 20, 55
+    cv = Canvas(width_px, top + main_h + bottom)
+    main = Canvas(main_w, main_h)
+    main.paste(_resample(img, box, (main_w, main_h)), 0, 0)
+    s = main_w / (x1 - x0)
+
+    def to_px(uv):  # photo pixel (centre convention) -> display pixel centre
+        return ((uv[0] - x0) * s - 0.5, (uv[1] - y0) * s - 0.5)
+
+    _draw_photo_marks(main, clicked, reprojected, to_px, crop=crop)
+    _draw_marker_legend(main, with_reprojected=any(n in reprojected for n in clicked), ms=9 if crop else 6)
+    cv.paste(main.image, 0, top)
+    cv.rect(0, top, main_w - 1, top + main_h - 1, outline="#000000")
+    Rn = [n for n in clicked if n in reprojected]
+    err = np.array([np.linalg.norm(np.subtract(reprojected[n], clicked[n])) for n in Rn]) if Rn else np.zeros(0)
+    cv.text(10, cv.size[1] - 30, _photo_title(name, len(clicked), err), 11, color=_INK, anchor="ls")
+    _draw_thumbnail(cv, img, box if crop else None, x=int(round(0.865 * width_px)), w=int(round(0.13 * width_px)),
+                    bottom=cv.size[1] - bottom, height=0.3 * cv.size[1])
+    return cv
+
+
+def _draw_thumbnail(cv: Canvas, img: np.ndarray, box, *, x: int, w: int, bottom: int, height: float) -> None:
+    """The whole photo small, centred in its box, with the crop drawn on it and its size above."""
+    H, W = img.shape[:2]
+    tw = w
+    th = int(round(w * H / W))
+    if th > height:
+        th = int(round(height))
+        tw = int(round(th * W / H))
+    tx = x + (w - tw) // 2
+    ty = int(round(bottom - height / 2 - th / 2))
+    cv.paste(_resample(img, (-0.5, W - 0.5, -0.5, H - 0.5), (tw, th)), tx, ty)
+    cv.rect(tx - 1, ty - 1, tx + tw, ty + th, outline="#000000")
+    if box is not None:
+        s = tw / W
+        mk = cv.marks(tx, ty, tw, th)
+        bx0, bx1, by0, by1 = ((box[0] + 0.5) * s - 0.5, (box[1] + 0.5) * s - 0.5,
+                              (box[2] + 0.5) * s - 0.5, (box[3] + 0.5) * s - 0.5)
+        for p, q in (((bx0, by0), (bx1, by0)), ((bx1, by0), (bx1, by1)), ((bx1, by1), (bx0, by1)), ((bx0, by1), (bx0, by0))):
+            mk.line(p, q, _REPROJ, px(1.2))
+        mk.done()
+    cv.text(tx + tw / 2, ty - 5, f"{W}x{H} px", 8, color=_INK, anchor="md")
+
+
+def photo_figure(path, *, name: str, image_path=None, camera=None, clicked: dict, reprojected: dict,
+                 width_px: int = 960) -> Path:
+    """A photograph with its clicked CPs (hollow green circles) and their reprojections (red crosses).
+
+    ``clicked`` / ``reprojected``: CP name -> (u, v) pixels (OpenCV: (0, 0) is
+    the centre of the top-left pixel).  A thin line joins each click to its
+    reprojection; each CP is named beside its marker.  When the CPs cover a
+    small part of the photo, the figure is a crop around them (Lanczos
+    resampled; the crop box is drawn on a thumbnail of the whole photo).
+    """
+    img = _photo_pixels(image_path, camera)
+    H, W = img.shape[:2]
+    names = list(clicked)
+    pts = np.array([clicked[n] for n in names] + [reprojected[n] for n in names if n in reprojected],
+                   float).reshape(-1, 2)
+    box, crop = _photo_crop(pts, W, H)
+    cv = _compose_photo(img, box, crop, name=name, clicked=clicked, reprojected=reprojected, width_px=width_px)
+    return cv.png(Path(path), compress_level=PNG_LEVEL)
+
+
+# ---------------------------------------------------------------- error heat map
+
+def _heatmap_panels(maps: dict, gt, before, after):
+    """``([(title, mesh, err_mm)], focus points, region mesh, region faces)`` for the two forms of ``maps``."""
+    if gt is not None:
+        idx = np.asarray(maps["vertices"], dtype=np.int64)
+        e_in = np.full(gt.n_vertices, np.nan)
+        e_res = np.full(gt.n_vertices, np.nan)
+        e_in[idx] = np.asarray(maps["input_mm"], float)
+        e_res[idx] = np.asarray(maps["result_mm"], float)
+        return [("Input body", gt, e_in), ("Result", gt, e_res)], gt.V[idx], gt, np.isfinite(e_in)[gt.F].all(1)
+    if before is None or after is None:
+        raise ValueError("error_heatmap_figure: give gt, or both before and after")
+    panels = [("Input body", before, np.asarray(maps["input_mm"], float)),
+              ("Result", after, np.asarray(maps["result_mm"], float))]
+    ok = np.isfinite(panels[1][2])
+    focus = after.V[ok] if ok.any() else after.V
+    return panels, focus, after, np.isfinite(panels[1][2])[after.F].all(1)
+
+
+def _stats_line(e: np.ndarray) -> str:
+    f = e[np.isfinite(e)]
+    return f"mean {f.mean():.2f}, p95 {np.percentile(f, 95):.2f}, max {f.max():.2f} mm" if f.size else "no values"
+
+
+def _colour_bar(cv: Canvas, x: int, y: int, w: int, h: int, *, vmax: float, ticks, label: str) -> None:
+    """A vertical colour bar of :func:`error_colormap` from 0 (bottom) to ``vmax`` in the box ``(x, y, w, h)``.
+
+    The top 5% of the box is an "extend max" arrow: values above ``vmax`` get the top colour.
+    """
+    lut = np.round(error_colormap(256) * 255).astype(np.uint8)
+    tip = int(round(0.05 * h))
+    y, h = y + tip, h - tip
+    rows = lut[np.clip(((h - 1 - np.arange(h)) + 0.5) / h * 256, 0, 255).astype(int)]
+    cv.paste(np.repeat(rows[:, None, :], w, axis=1), x, y)
+    cols = np.arange(w, dtype=np.float64)
+    for i in range(tip):
+        half = (w / 2) * (i + 0.5) / tip  # triangle half-width at row i from the apex
+        cover = np.clip(half + 0.5 - np.abs(cols - (w - 1) / 2), 0, 1)[:, None]
+        row = np.asarray(cv.image)[y - tip + i, x:x + w].astype(np.float64)
+        cv.paste(np.round(row + cover * (lut[-1] - row)).astype(np.uint8)[None], x, y - tip + i)
+    mk = cv.marks(x - 2, y - tip - 2, w + 4, tip + 3)
+    mk.line((1.5, tip + 1.5), ((w + 3) / 2, 1.5), "#000000", 1.0)
+    mk.line(((w + 3) / 2, 1.5), (w + 1.5, tip + 1.5), "#000000", 1.0)
+    mk.done()
+    cv.rect(x, y, x + w - 1, y + h - 1, outline="#000000")
+    for t in ticks:
+        ty = y + (h - 1) * (1 - t / vmax)
+        cv.rect(x + w, round(ty), x + w + 4, round(ty), fill="#000000")
+        cv.text(x + w + 7, ty, f"{t:g}", 9.5, color=_INK, anchor="lm")
+    tw = max(cv.text_size(f"{t:g}", 9.5)[0] for t in ticks)
+    cv.vertical_text(x + w + 12 + tw + px(10.5) * 0.7, y + h / 2, label, 10.5, color=_INK)
+
+
+def _compose_heatmap(images, titles, *, panel, vmax: float) -> Canvas:
+    """2 x 2 panels (rows front and three-quarter; columns input body and result), titles, colour bar."""
+    w, h = int(panel[0]), int(panel[1])
+    left, top = 35, 100
+    cv = Canvas(2 * w + 130, 2 * h + 130)
+    cv.lines(cv.size[0] / 2, 12, ["Face error to the ground truth (every true face vertex, eye and mouth pockets "
+                                  "included;", "eval.json counts only the surface the photographs see)"], 13,
+             bold=True, color=_INK)
+    for i, view in enumerate(("front", "threequarter")):
+        for j in range(2):
+            cv.paste(images[i][j], left + j * w, top + i * h)
+        cv.vertical_text(left - px(11) * 0.9, top + i * h + h / 2, _VIEW_TITLES[view], 11, color=_INK)
+    for j, t in enumerate(titles):
+        cv.lines(left + j * w + w / 2, top - 8, t, 11.5, color=_INK, bottom=True)
+    _colour_bar(cv, 2 * w + 55, int(0.25 * cv.size[1]), 22, int(0.5 * cv.size[1]), vmax=vmax, ticks=error_ticks(vmax),
+                label="distance to the ground truth (mm)")
+    return cv
+
+
+def error_heatmap_figure(path, *, maps: dict, gt: Mesh | None = None, before: Mesh | None = None,
+                         after: Mesh | None = None, up=None, front=None, panel=(440, 480)) -> Path:
+    """Error heat maps on the face, input body and result side by side, in mm with a colour bar.
+
+    Two forms of ``maps``:
+
+    * on the ground-truth surface (as :func:`facelift.evaluation.evaluate.face_errors`
+      computes them): ``gt`` is the true mesh, ``maps["vertices"]`` the face
+      vertices of ``gt`` and ``maps["input_mm"]`` / ``maps["result_mm"]``
+      their distances to the input body and to the result; both panels show
+      the true face, coloured by each distance;
+    * on the meshes themselves: ``before`` and ``after`` with
+      ``maps["input_mm"]`` (n_before,) and ``maps["result_mm"]`` (n_after,)
+      (NaN: no value, drawn grey).
+
+    Both panels share one colour scale, 0 to :func:`facelift.viz.viewer.error_range`.
+    Rows: front and three-quarter views.
+    """
+    from facelift.viz.render import Renderer
+
+    up = _norm((0, 0, 1) if up is None else up)
+    panels, focus, region_mesh, region = _heatmap_panels(maps, gt, before, after)
+    front = _norm(default_front(region_mesh, region.astype(np.int8), up) if front is None else front)
+    vmax = float(maps.get("max_mm") or error_range(panels[0][2], panels[1][2]))
+    lo, hi = focus.min(0), focus.max(0)
+    hh = 0.62 * float((hi - lo).max())
+    corners = 0.5 * (lo + hi) - 0.15 * hh * front + hh * _CUBE
+    r = Renderer.get()
+    gpus = [r.upload(m.V, m.F, colors=_error_rgb(e, vmax)) for _, m, e in panels]
+    try:
+        images = [[_picture(r, g, _camera(corners, view=view, up=up, front=front, size=panel), wireframe=False,
+                            tinted=True) for g in gpus] for view in ("front", "threequarter")]
+    finally:
+        for g in gpus:
+            g.release()
+    titles = [[t, _stats_line(e)] for t, _, e in panels]
+    return _compose_heatmap(images, titles, panel=panel, vmax=vmax).png(Path(path), compress_level=PNG_LEVEL)
+
+
+# ---------------------------------------------------------------- all figures of a run
+
+def _safe_name(name) -> str:
+    return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in str(name))
+
+
+def figures(outdir, *, before: Mesh | None, after: Mesh, face_kind=None, up=(0, 0, 1), front=None,
+            photos=(), error_maps: dict | None = None) -> dict[str, Path]:
+    """Write the report's PNG figures into ``outdir``; return {figure name: path}.
+
+    Parameters
+    ----------
+    outdir : folder (created if needed)
+    before : the input body (metres), or None
+    after : the result (metres); ``face_kind`` (m,) int: 0 body, 1 mask, 2 bridge, 3 hole fill
+    up : (3,) world up; front : (3,) direction the face looks to (default from the mask normals)
+    photos : list of dicts ``name``, ``image_path`` (or None), ``camera``
+        (:class:`facelift.geometry.cameras.Camera`), ``clicked`` {cp: (u, v)},
+        ``reprojected`` {cp: (u, v)}
+    error_maps : optional, see :func:`error_heatmap_figure` (keys ``input_mm``,
+        ``result_mm`` and either ``gt`` + ``vertices`` or per-mesh arrays)
+
+    Returns
+    -------
+    dict with keys ``before_after_front``, ``before_after_threequarter``,
+    ``before_after_side``, ``photo_<camera>`` and ``error_heatmap`` (when
+    ``error_maps`` is given), in that order.
+
+    The input body and the result are uploaded once for the three views.
+    """
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    up = _norm(up)
+    front = _norm(default_front(after, face_kind, up) if front is None else front)
+    out: dict[str, Path] = {}
+    shown = _upload_before_after(before, after, face_kind)
+    try:
+        for view in VIEWS:
+            out[f"before_after_{view}"] = _write_before_after(outdir / f"fig_before_after_{view}.png", shown,
+                                                              after=after, face_kind=face_kind, up=up, front=front,
+                                                              view=view, panel=(440, 480))
+    finally:
+        for s in shown:
+            s.gpu.release()
+    for ph in photos or ():
+        safe = _safe_name(ph["name"])
+        out[f"photo_{safe}"] = photo_figure(outdir / f"fig_photo_{safe}.png", name=str(ph["name"]),
+                                            image_path=ph.get("image_path"), camera=ph.get("camera"),
+                                            clicked=ph.get("clicked") or {}, reprojected=ph.get("reprojected") or {})
+    if error_maps is not None:
+        em = dict(error_maps)
+        gt = em.pop("gt", None)
+        out["error_heatmap"] = error_heatmap_figure(outdir / "fig_error_heatmap.png", maps=em, gt=gt,
+                                                    before=before, after=after, up=up,
+                                                    front=None if gt is not None else front)
+    return out
