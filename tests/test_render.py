@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 import trimesh
@@ -168,14 +166,84 @@ def test_save_png_roundtrip_and_determinism(tmp_path):
         save_png(p1, rgb.astype(np.float32))
 
 
-def test_renderer_is_cached_and_timing(sphere):
+def test_renderer_is_cached(sphere):
+    """One process-wide context: the same instance every time, and renders through it repeat exactly."""
     assert Renderer.get() is Renderer.get()
     V, F = sphere
-    cam = look_at("c", [0, -1.5, 0], [0, 0, 0], [0, 0, 1], f=1500, width=1024, height=1024)
-    render(V, F, cam)
-    t = time.perf_counter()
-    render(V, F, cam)
-    print(f"render {len(F)} triangles at 1024x1024: {1e3 * (time.perf_counter() - t):.1f} ms")
+    cam = look_at("c", [0, -1.5, 0], [0, 0, 0], [0, 0, 1], f=1500, width=256, height=256)
+    a, za = render(V, F, cam)
+    b, zb = render(V, F, cam)
+    assert np.array_equal(a, b) and np.array_equal(za, zb)
+
+
+# ---------------------------------------------------------------- pictures (upload once, draw at the size shown)
+
+def test_scaled_camera_keeps_pixel_centres(sphere):
+    """Pixel (u, v) of the camera is the mean centre of the k x k block k u .. k u + k - 1 of the scaled one."""
+    from facelift.viz.render import scaled_camera
+
+    V, _ = sphere
+    cam = odd_camera()
+    for k in (2, 3):
+        big = scaled_camera(cam, k)
+        assert (big.width, big.height) == (k * cam.width, k * cam.height)
+        np.testing.assert_allclose(big.project(V), k * cam.project(V) + (k - 1) / 2, atol=1e-9)
+
+
+def test_picture_is_the_box_filtered_supersampled_render(sphere):
+    """Renderer.picture == the 2x2 mean of render() through scaled_camera (same shading), to 8-bit rounding."""
+    from facelift.viz.render import scaled_camera
+
+    V, F = sphere
+    r = Renderer.get()
+    cam = odd_camera(160, 120)
+    C = np.clip(0.5 + V / 0.4, 0, 1)  # per-vertex colours
+    ref, _ = r.render(V, F, scaled_camera(cam, 2), colors=C, background=(0.2, 0.3, 0.4))
+    ref = ref.astype(float).reshape(120, 2, 160, 2, 3).mean(axis=(1, 3))
+    with r.upload(V, F, colors=C) as g:
+        pic = r.picture(g, cam, supersample=2, background=(0.2, 0.3, 0.4))
+        again = r.picture(g, cam, supersample=2, background=(0.2, 0.3, 0.4))
+        one = r.picture(g, cam, supersample=1, background=(0.2, 0.3, 0.4))
+    assert pic.shape == (120, 160, 3) and pic.dtype == np.uint8
+    assert np.array_equal(pic, again)  # drawing again from the uploaded mesh changes nothing
+    assert np.abs(pic - ref).max() <= 1.0
+    ref1, _ = r.render(V, F, cam, colors=C, background=(0.2, 0.3, 0.4))
+    assert np.abs(one.astype(int) - ref1).max() <= 1
+
+
+def test_picture_face_colours_are_exact_per_face():
+    """Two triangles sharing an edge and its vertices, one red and one blue: no colour bleeds across the edge."""
+    cam = look_at("c", [0, -2.0, 0], [0, 0, 0], [0, 0, 1], f=400, width=120, height=100)
+    V = np.array([[-0.5, 0, -0.4], [0.5, 0, -0.4], [0.5, 0, 0.4], [-0.5, 0, 0.4]])
+    F = np.array([[0, 1, 2], [0, 2, 3]])
+    r = Renderer.get()
+    with r.upload(V, F, face_colors=[[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]) as g:
+        pic = r.picture(g, cam, supersample=1, ambient=1.0)  # unlit: the albedo itself
+        wire = r.picture(g, cam, supersample=1, ambient=1.0, wireframe=True, wire_color=(0.5, 0.5, 0.5), wire_tint=1.0)
+    uv = cam.project(V[F].mean(axis=1))  # the two centroids
+    (u0, v0), (u1, v1) = np.round(uv).astype(int)
+    assert pic[v0, u0].tolist() == [255, 0, 0] and pic[v1, u1].tolist() == [0, 0, 255]
+    on = (pic != 255).any(-1)
+    assert set(map(tuple, pic[on].reshape(-1, 3))) <= {(255, 0, 0), (0, 0, 255)}  # exactly two colours, no mixing
+    # tinted edges: wire colour times the albedo of their face (0.5 of red or of blue), never grey
+    edge = (wire != pic).any(-1)
+    assert edge.sum() > 100
+    cols = {tuple(c) for c in wire[edge].reshape(-1, 3)}
+    assert cols <= {(128, 0, 0), (0, 0, 128)}, cols
+
+
+def test_picture_rejects_a_foreign_mesh_and_frees_it(sphere):
+    V, F = sphere
+    r = Renderer.get()
+    g = r.upload(V, F)
+    other = Renderer.__new__(Renderer)  # a different renderer object
+    with pytest.raises(ValueError, match="another renderer"):
+        other.picture(g, odd_camera())
+    with pytest.raises(ValueError, match="supersample"):
+        r.picture(g, odd_camera(), supersample=0)
+    g.release()
+    with pytest.raises(ValueError, match="face_colors"):
+        r.upload(V, F, face_colors=np.zeros((3, 3)))
 
 
 def test_missing_egl_says_what_to_install(monkeypatch):

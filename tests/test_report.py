@@ -260,3 +260,82 @@ def test_minimal_figures_and_ground_truth_heatmap(tmp_path):
     assert len(sat(left)) > 2000 and len(sat(right)) > 2000
     chrom = lambda a: a / a.sum(-1, keepdims=True)
     assert chrom(sat(left)).std(0).mean() < 0.5 * chrom(sat(right)).std(0).mean()
+
+
+HOSTILE_CAM = "<script>alert('cam')</script>"
+HOSTILE_CP = '<img src=x onerror="alert(1)">'
+
+
+def test_hostile_camera_and_cp_names_are_text(tmp_path):
+    """Names from a case file are escaped by the templates' autoescape: no markup gets into report.html."""
+    _, after, kind = _meshes()
+    cam = look_at(HOSTILE_CAM, [0, -0.6, 0.0], [0, 0, 0], UP, f=1000, width=400, height=300)
+    uv = tuple(cam.project(after.V[np.argmin(after.V[:, 1])][None])[0])
+    figs = figures(tmp_path, before=None, after=after, face_kind=kind, up=UP,
+                   photos=[{"name": HOSTILE_CAM, "image_path": None, "camera": cam, "clicked": {HOSTILE_CP: uv},
+                            "reprojected": {HOSTILE_CP: uv}}])
+    photo = [k for k in figs if k.startswith("photo_")]
+    assert len(photo) == 1 and "<" not in figs[photo[0]].name and "/" not in photo[0][len("photo_"):]
+    report = {"case": f"/x/{HOSTILE_CP}/case.json", "template": HOSTILE_CP, "units": "m",
+              "inputs": {"cameras": [HOSTILE_CAM]},
+              "triangulation": {"views": [HOSTILE_CAM], "warnings": [f"CP {HOSTILE_CP}: small ray angle"],
+                                "cps": [{"cp": HOSTILE_CP, "n_views": 1, "angle_deg": 0.0, "rms_px": 1.0,
+                                         "errors_px": {HOSTILE_CAM: 1.0}}]},
+              "counts": {HOSTILE_CP: 1}, "checks": {"closed": True, "valid": True}, HOSTILE_CAM: HOSTILE_CP}
+    text = write_report(tmp_path, report=report, figures=figs).read_text()
+    assert "<script" not in text.lower() and "<img src=x" not in text and "onerror=\"" not in text
+    assert "&lt;script&gt;alert(&#39;cam&#39;)&lt;/script&gt;" in text  # the camera name, as text
+    assert "&lt;img src=x onerror=&#34;alert(1)&#34;&gt;" in text  # the CP name, as text
+    # every place a name appears: reprojection header, inputs (cameras), more details
+    assert text.count("&lt;script&gt;alert(") >= 3
+    # title, header, template, reprojection row, warning, inputs (case, template), counts, more details
+    assert text.count("&lt;img src=x") >= 8
+    assert re.search(r"<title>&lt;img src=x", text) and re.search(r"<h1>&lt;img src=x", text)
+
+
+def test_markup_is_package_data():
+    """The templates and static files are in the package and listed in pyproject's package-data."""
+    import fnmatch
+    import tomllib
+    from importlib import resources
+    from pathlib import Path
+
+    root = resources.files("facelift.viz")
+    want = ["static/viewer.html", "static/viewer.js", "static/viewer.css", "templates/report.html",
+            "templates/report.css", "templates/report/_macros.html"]
+    want += [f"templates/report/{s}.html" for s in ("result", "accuracy", "cps", "inputs", "stages", "checks", "more")]
+    for rel in want:
+        f = root.joinpath(rel)
+        assert f.is_file(), rel
+        assert len(f.read_text(encoding="utf-8")) > 20, rel
+    assert "WebGL" in root.joinpath("static/viewer.js").read_text()  # the viewer's renderer lives in the file
+    pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+    globs = tomllib.loads(pyproject.read_text())["tool"]["setuptools"]["package-data"]["facelift.viz"]
+    pkg = Path(str(root))
+    files = [p.relative_to(pkg).as_posix() for d in ("static", "templates") for p in (pkg / d).rglob("*") if p.is_file()]
+    assert set(want) <= set(files)
+    for rel in files:
+        assert any(fnmatch.fnmatch(rel, g) for g in globs), f"{rel} is not in package-data {globs}"
+
+
+def test_templates_refuse_unsafe_inlining(tmp_path, monkeypatch):
+    """A static file that would close the element it is inlined into is refused, not written."""
+    from facelift.viz import templating
+
+    templating.inline_asset.cache_clear()
+    real = templating.resources.files
+
+    class Fake:
+        def joinpath(self, *parts):
+            return self
+
+        def read_text(self, encoding=None):
+            return "body { color: red } </STYLE><script>alert(1)</script>"
+
+    monkeypatch.setattr(templating.resources, "files", lambda pkg: Fake())
+    try:
+        with pytest.raises(ValueError, match="cannot be inlined"):
+            templating.inline_asset("templates", "report.css", closing="</style")
+    finally:
+        monkeypatch.setattr(templating.resources, "files", real)
+        templating.inline_asset.cache_clear()

@@ -422,3 +422,51 @@ def test_screenshot_helper(browser, viewer_html, tmp_path):
     assert a.std(axis=(0, 1)).mean() > 10
     # the wireframe is on: many dark edge pixels on the mesh
     assert (a.max(-1) < 70).mean() > 0.006  # 0.019 with, 0.002 without (measured)
+
+
+# ---------------------------------------------------------------- hostile names
+
+HOSTILE_CP = '<img src=x onerror="window.__pwned=1">'
+HOSTILE_TITLE = "</title><script>window.__pwned=2</script><!--"
+
+
+@pytest.fixture(scope="module")
+def hostile_html(tmp_path_factory, fx):
+    lm = {(HOSTILE_CP if n == "nose_tip" else n): x for n, x in fx["landmarks"].items()}
+    return write_viewer(tmp_path_factory.mktemp("hostile") / "viewer.html", after=fx["after"], face_kind=fx["face_kind"],
+                        landmarks=lm, title=HOSTILE_TITLE)
+
+
+def test_hostile_names_stay_data_in_the_file(hostile_html):
+    """The title is escaped by the template; names in the data cannot end the data element or open a comment."""
+    text = hostile_html.read_text()
+    assert "<script>window.__pwned" not in text and "<img src=x" not in text and "<!--" not in text
+    assert "<title>&lt;/title&gt;&lt;script&gt;window.__pwned=2&lt;/script&gt;&lt;!-- · facelift viewer</title>" in text
+    assert text.count("<script") == 2  # the data element and the viewer's own script, nothing else
+    doc = _doc(hostile_html)
+    assert doc["cps"]["names"][0] == HOSTILE_CP and doc["title"] == HOSTILE_TITLE
+
+
+def test_hostile_names_are_text_in_the_browser(browser, hostile_html):
+    """Hovering a CP named like markup shows the name as text and runs nothing."""
+    from selenium.webdriver.common.action_chains import ActionChains
+
+    _open(browser, hostile_html)
+    assert browser.title == HOSTILE_TITLE + " · facelift viewer"
+    assert browser.execute_script("return window.faceliftViewer.controlPoints")[0] == HOSTILE_CP
+    canvas = browser.find_element("id", "gl")
+    size = canvas.size
+    p = browser.execute_script("return window.faceliftViewer.screenOf(arguments[0])", HOSTILE_CP)
+    assert p and p["facing"], p
+    ActionChains(browser).move_to_element_with_offset(canvas, int(round(p["x"] - size["width"] / 2)),
+                                                      int(round(p["y"] - size["height"] / 2))).perform()
+    tip = browser.find_element("id", "tip")
+    t0 = time.monotonic()
+    while not (tip.is_displayed() and HOSTILE_CP in tip.text) and time.monotonic() - t0 < 5:
+        time.sleep(0.05)
+    assert HOSTILE_CP in tip.text, tip.text  # the literal name
+    assert not tip.find_elements("tag name", "img")
+    _click(browser, "btn-labels")
+    time.sleep(0.3)
+    assert browser.execute_script("return window.__pwned") is None
+    assert not _severe(browser.get_log("browser"))
