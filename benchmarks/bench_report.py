@@ -5,7 +5,9 @@
 The surgery runs once; then, ``--repeats`` times, every report step is timed
 alone on its result (after one warm-up pass, so the numbers are steady
 state: the OpenGL context and fonts are loaded once per process, and that
-first-use cost is printed apart).  The baseline measured in the same run is
+first-use cost is printed apart).  Wall and CPU time both: on a shared
+machine the wall time follows the load, the CPU time (every thread of the
+process, the software rasteriser's included) much less.  The baseline measured in the same run is
 the surgery itself (``facelift run --no-report``), and ``facelift run`` with
 its default report is timed end to end as a user sees it (a fresh process:
 imports, context creation and all).  Medians; seconds.
@@ -18,7 +20,9 @@ the same script measures both versions.
 from __future__ import annotations
 
 import argparse
+import os
 import re
+import resource
 import statistics
 import subprocess
 import sys
@@ -29,10 +33,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _t(fn):
-    t0 = time.perf_counter()
+def _t(fn) -> tuple[float, float]:
+    """(wall, CPU) seconds of ``fn()``; CPU counts every thread of this process (llvmpipe's too)."""
+    t0, c0 = time.perf_counter(), time.process_time()
     fn()
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
 def steps(case, res, gt_maps):
@@ -63,13 +68,17 @@ def steps(case, res, gt_maps):
     return out
 
 
-def cli_time(case_path: Path, extra: list[str], out: Path) -> tuple[float, float | None]:
+def cli_time(case_path: Path, extra: list[str], out: Path) -> tuple[float, float, float | None]:
+    """(wall, CPU of the child process, the surgery time it prints) of one `facelift run`."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     p = subprocess.run([sys.executable, "-m", "facelift", "run", str(case_path), "-o", str(out), *extra],
                        capture_output=True, text=True, check=True)
     wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     m = re.search(r"surgery ([0-9.]+) s", p.stdout + p.stderr)
-    return wall, float(m.group(1)) if m else None
+    return wall, cpu, float(m.group(1)) if m else None
 
 
 def main(argv=None) -> int:
@@ -94,7 +103,7 @@ def main(argv=None) -> int:
         gt = gt.with_(V=gt.V * case.scale)
         gt_maps = (gt, face_errors(case.template, gt, res.mesh, case.body, cameras=list(case.cameras.values()))["_maps"])
     todo = steps(case, res, gt_maps)
-    times: dict[str, list[float]] = {n: [] for n, _ in todo}
+    times: dict[str, list[tuple[float, float]]] = {n: [] for n, _ in todo}
     with tempfile.TemporaryDirectory(prefix="bench-report-") as tmp:
         tmp = Path(tmp)
         first = _t(lambda: todo[0][1](tmp))  # includes the OpenGL context and font loading
@@ -111,20 +120,24 @@ def main(argv=None) -> int:
             for k, extra in (("--no-report", ["--no-report"]), ("default", [])):
                 cli[k].append(cli_time(case_path, extra, tmp / f"cli_{k}_{r}"))
 
-    med = {n: statistics.median(v) for n, v in times.items()}
-    print(f"report steps on {case_path} ({res.mesh.n_faces:,} result triangles), median of {args.repeats}, seconds")
-    print("| step | seconds |\n|---|---:|")
-    for n, v in med.items():
-        print(f"| {n} | {v:.3f} |")
-    print(f"| sum of the figures | {sum(v for n, v in med.items() if n.startswith('fig') and 'eval' not in n):.3f} |")
-    print(f"\nfirst figure in a fresh process (context + fonts): {first:.3f} s")
+    med = {n: (statistics.median(w for w, _ in v), statistics.median(c for _, c in v)) for n, v in times.items()}
+    load = os.getloadavg()[0]
+    print(f"report steps on {case_path} ({res.mesh.n_faces:,} result triangles), median of {args.repeats}, seconds; "
+          f"load average {load:.1f} on {os.cpu_count()} CPUs")
+    print("| step | wall s | CPU s |\n|---|---:|---:|")
+    for n, (w, c) in med.items():
+        print(f"| {n} | {w:.3f} | {c:.3f} |")
+    fig = [v for n, v in med.items() if n.startswith("fig") and "eval" not in n]
+    print(f"| sum of the figures (each alone) | {sum(w for w, _ in fig):.3f} | {sum(c for _, c in fig):.3f} |")
+    print(f"\nfirst figure in a fresh process (context + fonts): {first[0]:.3f} s wall, {first[1]:.3f} s CPU")
     print("\nfile sizes: " + ", ".join(f"{k} {v / 1e6:.2f} MB" for k, v in sorted(sizes.items())))
-    print("\n`facelift run` end to end (fresh process), median of", args.repeats)
-    print("| command | wall s | surgery s (its own line) |\n|---|---:|---:|")
+    print(f"\n`facelift run` end to end (fresh process), median of {args.repeats}")
+    print("| command | wall s | CPU s | surgery s (its own line) |\n|---|---:|---:|---:|")
     for k, v in cli.items():
-        w = statistics.median(x[0] for x in v)
-        s = [x[1] for x in v if x[1] is not None]
-        print(f"| run {k} | {w:.2f} | {statistics.median(s) if s else float('nan'):.2f} |")
+        s_ = [x[2] for x in v if x[2] is not None]
+        print(f"| run {k} | {statistics.median(x[0] for x in v):.2f} | {statistics.median(x[1] for x in v):.2f} | "
+              f"{statistics.median(s_) if s_ else float('nan'):.2f} |")
+    print(f"\nload average at the end: {os.getloadavg()[0]:.1f}")
     return 0
 
 

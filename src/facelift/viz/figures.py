@@ -43,8 +43,8 @@ _GREY = 0.82  # albedo of a mesh without regions; wireframe tints are relative t
 _WIRE = (0.16, 0.17, 0.19)
 _SS = 2  # supersampling factor
 _INK = "#111111"
-#: zlib level of the figures' PNGs: 1 writes about 2x faster than 6, for files 5-15% larger.
-PNG_LEVEL = 1
+#: zlib level of the figures' PNGs: 3 costs no more CPU than 1 here and is 5% smaller; 6 costs about 2x.
+PNG_LEVEL = 3
 
 
 # ---------------------------------------------------------------- cameras and colours

@@ -106,7 +106,10 @@ def _img_uri(path: Path) -> str:
 
 def _figure(path: Path, caption: str) -> dict:
     """A figure of the page: the PNG inline (data URI), linked to its file beside the report."""
-    return {"uri": _img_uri(path), "href": Path(path).name, "caption": caption}
+    from markupsafe import Markup
+
+    # base64 and "data:image/png;base64," only: nothing to escape, and escaping megabytes costs time
+    return {"uri": Markup(_img_uri(path)), "href": Path(path).name, "caption": caption}
 
 
 def _existing_figures(outdir: Path, figures: dict) -> dict[str, Path]:
