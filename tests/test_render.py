@@ -232,6 +232,19 @@ def test_picture_face_colours_are_exact_per_face():
     assert cols <= {(128, 0, 0), (0, 0, 128)}, cols
 
 
+def test_picture_pair_is_the_two_pictures(sphere):
+    """picture_pair (one pass over the faces) gives exactly picture() without and with the wireframe."""
+    V, F = sphere
+    r = Renderer.get()
+    cam = odd_camera(200, 150)
+    kw = dict(supersample=2, wire_color=(0.2, 0.1, 0.1), wire_tint=0.8)
+    with r.upload(V, F, face_colors=np.tile([0.9, 0.6, 0.3], (len(F), 1))) as g:
+        shaded, wire = r.picture_pair(g, cam, **kw)
+        assert np.array_equal(shaded, r.picture(g, cam, **kw))
+        assert np.array_equal(wire, r.picture(g, cam, wireframe=True, **kw))
+    assert (np.abs(wire.astype(int) - shaded).max(-1) > 20).mean() > 0.05  # the edges are there
+
+
 def test_picture_rejects_a_foreign_mesh_and_frees_it(sphere):
     V, F = sphere
     r = Renderer.get()

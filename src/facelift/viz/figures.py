@@ -142,13 +142,14 @@ def _upload_before_after(before: Mesh | None, after: Mesh, face_kind) -> list[_S
 
 
 def _before_after_panels(shown: list[_Shown], cam) -> list[tuple[list[str], np.ndarray]]:
-    """Shaded panels, then wireframe panels: ``[(caption lines, (h, w, 3) uint8)]``."""
+    """Shaded panels, then wireframe panels: ``[(caption lines, (h, w, 3) uint8)]`` (one face pass per mesh)."""
     from facelift.viz.render import Renderer
 
     r = Renderer.get()
-    return [([f"{s.title}, {'wireframe' if wire else 'shaded'}", f"{s.n_faces:,} triangles"],
-             _picture(r, s.gpu, cam, wireframe=wire, tinted=s.regions))
-            for wire in (False, True) for s in shown]
+    pairs = [r.picture_pair(s.gpu, cam, supersample=_SS, background=_BG, wire_color=_WIRE,
+                            wire_tint=_GREY if s.regions else None) for s in shown]
+    return [([f"{s.title}, {'wireframe' if wire else 'shaded'}", f"{s.n_faces:,} triangles"], pair[int(wire)])
+            for wire in (False, True) for s, pair in zip(shown, pairs)]
 
 
 def _kind_legend(face_kind) -> list[tuple[str, str]]:

@@ -461,10 +461,32 @@ class Renderer:
             If given, an edge is drawn in ``wire_color * albedo / wire_tint``
             (its face's albedo): edges keep the hue of their region.
 
+        The faces are drawn with a small polygon offset (pushed back by one
+        depth unit and their slope) with or without wireframe, so the edges
+        win the depth test and the shaded picture is the same in both.
+
         Returns
         -------
         rgb : (camera.height, camera.width, 3) uint8
         """
+        shaded, wire = self._pictures(mesh, camera, supersample=supersample, light=light, ambient=ambient,
+                                      background=background, wire_color=wire_color, wire_tint=wire_tint,
+                                      shaded=not wireframe, wire=wireframe)
+        return wire if wireframe else shaded
+
+    def picture_pair(self, mesh: "GpuMesh", camera: Camera, *, supersample: int = 2, light=None,
+                     ambient: float = 0.3, background=(1.0, 1.0, 1.0), wire_color=(0.1, 0.1, 0.1),
+                     wire_tint: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(shaded, wireframe)`` pictures (as :meth:`picture`) from one pass over the faces.
+
+        The wireframe picture is the shaded one with the edges drawn on top,
+        so the faces are rasterised once for both.
+        """
+        return self._pictures(mesh, camera, supersample=supersample, light=light, ambient=ambient,
+                              background=background, wire_color=wire_color, wire_tint=wire_tint, shaded=True, wire=True)
+
+    def _pictures(self, mesh, camera, *, supersample, light, ambient, background, wire_color, wire_tint, shaded, wire):
+        """Body of :meth:`picture` and :meth:`picture_pair`: ``(shaded or None, wireframe or None)``."""
         if mesh.renderer is not self:
             raise ValueError("picture: the mesh was uploaded to another renderer")
         k = int(supersample)
@@ -476,18 +498,17 @@ class Renderer:
         if mesh.m == 0 or float(Xc[:, 2].max()) <= 0:
             out = np.empty((H, W, 3), np.uint8)
             out[:] = np.round(np.clip(bg, 0, 1) * 255).astype(np.uint8)
-            return out
+            return (out if shaded else None), (out.copy() if wire else None)
         zmax = float(Xc[:, 2].max())
         near = max(float(Xc[:, 2][Xc[:, 2] > 0].min()) * 0.5, zmax * 1e-4)
-        big_cam = scaled_camera(camera, k)
-        P = _projection(big_cam.K, W * k, H * k, near, zmax * 1.5 + 1e-9)
+        P = _projection(scaled_camera(camera, k).K, W * k, H * k, near, zmax * 1.5 + 1e-9)
         Mv = np.eye(4)
         Mv[:3, :3] = camera.R
         Mv[:3, 3] = camera.t
         ldir = np.array([-0.35, -0.45, -1.0]) if light is None else camera.R @ np.asarray(light, float).reshape(3)
         with self._lock:
             ctx, mgl = self.ctx, self._mgl
-            prog, box, box_vao = self._picture_programs()
+            prog = self._picture_programs()[0]
             fbig, fsmall, big = self._picture_fbos(W, H, k)
             fbig.use()
             ctx.viewport = (0, 0, W * k, H * k)
@@ -506,11 +527,16 @@ class Renderer:
             prog["per_face"].value = int(mesh.face_tex is not None)
             if mesh.face_tex is not None:
                 mesh.face_tex.use(0)
-            ctx.polygon_offset = (1.0, 1.0) if wireframe else (0.0, 0.0)
+            ctx.polygon_offset = (1.0, 1.0)  # faces pushed back: the edges win the depth test
             mesh.vao.render(mgl.TRIANGLES)
             ctx.polygon_offset = (0.0, 0.0)
-            if wireframe:
+            out_shaded = self._box_filtered(fsmall, big, W, H, k) if shaded else None
+            out_wire = None
+            if wire:
                 lvao, etex = mesh.edges()
+                fbig.use()
+                ctx.viewport = (0, 0, W * k, H * k)
+                ctx.enable(mgl.DEPTH_TEST)
                 prog["lines"].value = 1
                 prog["per_face"].value = int(etex is not None)
                 if etex is not None:
@@ -518,14 +544,21 @@ class Renderer:
                 ctx.depth_func = "<="
                 lvao.render(mgl.LINES)
                 ctx.depth_func = "<"
-            fsmall.use()
-            ctx.viewport = (0, 0, W, H)
-            ctx.disable(mgl.DEPTH_TEST)
-            big.use(0)
-            box["src"].value = 0
-            box["k"].value = k
-            box_vao.render(mgl.TRIANGLES)
-            raw = fsmall.read(components=3, dtype="f1")
+                out_wire = self._box_filtered(fsmall, big, W, H, k)
+        return out_shaded, out_wire
+
+    def _box_filtered(self, fsmall, big, W: int, H: int, k: int) -> np.ndarray:
+        """Mean of each ``k x k`` block of the supersampled colour texture, drawn into ``fsmall`` and read back."""
+        ctx, mgl = self.ctx, self._mgl
+        _, box, box_vao = self._picture_programs()
+        fsmall.use()
+        ctx.viewport = (0, 0, W, H)
+        ctx.disable(mgl.DEPTH_TEST)
+        big.use(0)
+        box["src"].value = 0
+        box["k"].value = k
+        box_vao.render(mgl.TRIANGLES)
+        raw = fsmall.read(components=3, dtype="f1")
         return np.frombuffer(raw, dtype=np.uint8).reshape(H, W, 3).copy()
 
     def silhouette(self, V: np.ndarray, F: np.ndarray, camera: Camera) -> np.ndarray:
