@@ -113,7 +113,7 @@ def main(argv=None) -> int:
             d = tmp / f"r{r}"
             d.mkdir()
             for n, fn in todo:
-                times[n].append(_t(lambda: fn(d)))
+                times[n].append(_t(lambda fn=fn, d=d: fn(d)))
         sizes = {p.name: p.stat().st_size for p in (tmp / "r0").iterdir()}
         cli = {"--no-report": [], "default": []}
         for r in range(args.repeats):

@@ -347,7 +347,6 @@ def _photo_title(name: str, n_clicked: int, err: np.ndarray) -> str:
 def _compose_photo(img: np.ndarray, box, crop: bool, *, name: str, clicked: dict, reprojected: dict,
                    width_px: int) -> Canvas:
     """The photo (or its crop) with the marks at 86% of the width, a thumbnail at the right, the title below."""
-    H, W = img.shape[:2]
     x0, x1, y0, y1 = box
     aspect = (y1 - y0) / (x1 - x0)
     main_w = int(round(0.86 * width_px))
