@@ -15,7 +15,8 @@ from PIL import Image
 
 from facelift.geometry.cameras import look_at
 from facelift.geometry.mesh import Mesh
-from facelift.viz.report import (VIEWS, _camera, _face_frame_points, _render_colored, build_report, figures,
+from facelift.viz.figures import _camera, _face_frame_points, _render_colored
+from facelift.viz.report import (VIEWS, build_report, figures,
                              rebuild_report, write_report)
 from facelift.viz.viewer import KIND_COLORS, error_colormap, hex_to_rgb
 
@@ -127,14 +128,20 @@ def test_heatmap_uses_the_error_colours(run):
 
 
 def test_composited_colours_follow_faces_with_an_exact_camera(run):
-    """A mask face seen head-on gets the mask colour at its projected pixel; silhouettes match the grey render."""
-    from facelift.viz.render import render
+    """A mask face seen head-on gets the mask colour at its projected pixel; silhouettes match the exact render.
+
+    The picture is drawn at the panel camera's size from 2x2 samples per pixel
+    (:func:`facelift.viz.render.scaled_camera`): a pixel is coloured where any
+    of its samples sees the mesh in the exact (unfiltered) render at 2x.
+    """
+    from facelift.viz.render import render, scaled_camera
 
     after, kind = run.after, run.kind
     cam = _camera(_face_frame_points(after, kind, UP, np.array([0, -1.0, 0])), view="front", up=UP,
                   front=np.array([0, -1.0, 0]), size=(200, 200))
     rgb = _render_colored(after.V, after.F, cam, face_rgb=np.array([hex_to_rgb(c) for c in KIND_COLORS])[kind])
-    grey, depth = render(after.V, after.F, cam)
+    assert rgb.shape == (200, 200, 3)  # at the size shown
+    grey, depth = render(after.V, after.F, scaled_camera(cam, 2))
     hit = np.isfinite(depth).reshape(200, 2, 200, 2).any(axis=(1, 3))
     nonwhite = (rgb < 250).any(-1)
     assert np.mean(hit != nonwhite) < 0.01
@@ -142,7 +149,7 @@ def test_composited_colours_follow_faces_with_an_exact_camera(run):
     c = after.V[after.F].mean(1)
     cand = np.flatnonzero(kind == 1)
     f = cand[np.argmin(np.linalg.norm(c[cand][:, [0, 2]], axis=1))]
-    u, v = np.round(cam.project(c[f][None])[0] / 2).astype(int)
+    u, v = np.round(cam.project(c[f][None])[0]).astype(int)
     px = rgb[v, u].astype(float)
     want = hex_to_rgb(KIND_COLORS[1])
     assert np.abs(px / px.sum() - want / want.sum()).sum() < 0.03
@@ -154,27 +161,30 @@ def test_report_is_self_contained(run):
     assert "http://" not in text and "https://" not in text
     assert "<script" not in text.lower()
     assert "@import" not in text and "url(" not in text
-    imgs = re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', text)
+    imgs = re.findall(r"""src=["']data:image/png;base64,([A-Za-z0-9+/=]+)["']""", text)
     assert len(imgs) == len(run.figs)
     for b in imgs:
         with Image.open(io.BytesIO(base64.b64decode(b))) as im:
             assert im.format == "PNG" and im.size[0] > 300
-    # relative links only (the PNG files and the viewer beside the report)
-    for href in re.findall(r'href="([^"]+)"', text):
+    # relative links only (the PNG files and the viewer beside the report), in either quote style
+    hrefs = re.findall(r"""href\s*=\s*["']([^"']+)["']""", text)
+    assert len(hrefs) > len(run.figs)
+    for href in hrefs:
         assert href.startswith(("#", "fig_", "viewer.html", "data:")), href
 
 
 def test_report_tables_and_checks(run):
     text = run.html.read_text()
+    q = "[\"']"  # either quote style
     for sid in ("result", "accuracy", "cps", "inputs", "stages", "checks"):
-        assert f"id='{sid}'" in text, sid
+        assert re.search(f"<section id={q}{sid}{q}>", text), sid
+        assert re.search(f"<a href={q}#{sid}{q}>", text), sid  # in the table of contents
     assert text.count("<table") >= 6
     # the failed check is marked, the passed ones too
-    assert re.search(r'<tr class="fail"><td>self intersections new</td><td class="num">3</td>', text)
-    assert text.count('<tr class="pass">') == 6
+    assert re.search(f'<tr class={q}fail{q}><td>self intersections new</td><td class={q}num{q}>3</td>', text)
+    assert len(re.findall(f"<tr class={q}pass{q}>", text)) == 6
     assert "INVALID" in text
     # reprojection table: rows per CP, a column per view, colour classes, a missing view as a dash
-    q = "[\"']"
     assert re.search(f"<th class={q}num{q}>cam left</th>", text) and re.search(f"<th class={q}num{q}>cam_right</th>", text)
     assert re.search(f"<td>eye_l</td>.*?class={q}num poor{q}>7.50<.*?>–</td>", text, re.S)
     assert re.search(f"class={q}num good{q}>1.80<", text)
@@ -250,3 +260,82 @@ def test_minimal_figures_and_ground_truth_heatmap(tmp_path):
     assert len(sat(left)) > 2000 and len(sat(right)) > 2000
     chrom = lambda a: a / a.sum(-1, keepdims=True)
     assert chrom(sat(left)).std(0).mean() < 0.5 * chrom(sat(right)).std(0).mean()
+
+
+HOSTILE_CAM = "<script>alert('cam')</script>"
+HOSTILE_CP = '<img src=x onerror="alert(1)">'
+
+
+def test_hostile_camera_and_cp_names_are_text(tmp_path):
+    """Names from a case file are escaped by the templates' autoescape: no markup gets into report.html."""
+    _, after, kind = _meshes()
+    cam = look_at(HOSTILE_CAM, [0, -0.6, 0.0], [0, 0, 0], UP, f=1000, width=400, height=300)
+    uv = tuple(cam.project(after.V[np.argmin(after.V[:, 1])][None])[0])
+    figs = figures(tmp_path, before=None, after=after, face_kind=kind, up=UP,
+                   photos=[{"name": HOSTILE_CAM, "image_path": None, "camera": cam, "clicked": {HOSTILE_CP: uv},
+                            "reprojected": {HOSTILE_CP: uv}}])
+    photo = [k for k in figs if k.startswith("photo_")]
+    assert len(photo) == 1 and "<" not in figs[photo[0]].name and "/" not in photo[0][len("photo_"):]
+    report = {"case": f"/x/{HOSTILE_CP}/case.json", "template": HOSTILE_CP, "units": "m",
+              "inputs": {"cameras": [HOSTILE_CAM]},
+              "triangulation": {"views": [HOSTILE_CAM], "warnings": [f"CP {HOSTILE_CP}: small ray angle"],
+                                "cps": [{"cp": HOSTILE_CP, "n_views": 1, "angle_deg": 0.0, "rms_px": 1.0,
+                                         "errors_px": {HOSTILE_CAM: 1.0}}]},
+              "counts": {HOSTILE_CP: 1}, "checks": {"closed": True, "valid": True}, HOSTILE_CAM: HOSTILE_CP}
+    text = write_report(tmp_path, report=report, figures=figs).read_text()
+    assert "<script" not in text.lower() and "<img src=x" not in text and "onerror=\"" not in text
+    assert "&lt;script&gt;alert(&#39;cam&#39;)&lt;/script&gt;" in text  # the camera name, as text
+    assert "&lt;img src=x onerror=&#34;alert(1)&#34;&gt;" in text  # the CP name, as text
+    # every place a name appears: reprojection header, inputs (cameras), more details
+    assert text.count("&lt;script&gt;alert(") >= 3
+    # title, header, template, reprojection row, warning, inputs (case, template), counts, more details
+    assert text.count("&lt;img src=x") >= 8
+    assert re.search(r"<title>&lt;img src=x", text) and re.search(r"<h1>&lt;img src=x", text)
+
+
+def test_markup_is_package_data():
+    """The templates and static files are in the package and listed in pyproject's package-data."""
+    import fnmatch
+    import tomllib
+    from importlib import resources
+    from pathlib import Path
+
+    root = resources.files("facelift.viz")
+    want = ["static/viewer.html", "static/viewer.js", "static/viewer.css", "templates/report.html",
+            "templates/report.css", "templates/report/_macros.html"]
+    want += [f"templates/report/{s}.html" for s in ("result", "accuracy", "cps", "inputs", "stages", "checks", "more")]
+    for rel in want:
+        f = root.joinpath(rel)
+        assert f.is_file(), rel
+        assert len(f.read_text(encoding="utf-8")) > 20, rel
+    assert "WebGL" in root.joinpath("static/viewer.js").read_text()  # the viewer's renderer lives in the file
+    pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+    globs = tomllib.loads(pyproject.read_text())["tool"]["setuptools"]["package-data"]["facelift.viz"]
+    pkg = Path(str(root))
+    files = [p.relative_to(pkg).as_posix() for d in ("static", "templates") for p in (pkg / d).rglob("*") if p.is_file()]
+    assert set(want) <= set(files)
+    for rel in files:
+        assert any(fnmatch.fnmatch(rel, g) for g in globs), f"{rel} is not in package-data {globs}"
+
+
+def test_templates_refuse_unsafe_inlining(tmp_path, monkeypatch):
+    """A static file that would close the element it is inlined into is refused, not written."""
+    from facelift.viz import templating
+
+    templating.inline_asset.cache_clear()
+    real = templating.resources.files
+
+    class Fake:
+        def joinpath(self, *parts):
+            return self
+
+        def read_text(self, encoding=None):
+            return "body { color: red } </STYLE><script>alert(1)</script>"
+
+    monkeypatch.setattr(templating.resources, "files", lambda pkg: Fake())
+    try:
+        with pytest.raises(ValueError, match="cannot be inlined"):
+            templating.inline_asset("templates", "report.css", closing="</style")
+    finally:
+        monkeypatch.setattr(templating.resources, "files", real)
+        templating.inline_asset.cache_clear()
