@@ -12,16 +12,102 @@ from pathlib import Path
 
 import numpy as np
 
-from facelift.io.atomic import atomic_write_json, staged_dir
-from facelift.io.case import load_case
+from facelift.errors import CaseError, FaceliftError
+from facelift.io.atomic import atomic_write_json, check_output_dir, staged_dir
+from facelift.io.case import case_inputs, load_case
 from facelift.io.meshes import write_mesh
-from facelift.surgery.pipeline import Result, run
+from facelift.surgery.pipeline import Result, person_cps, run, triangulate_case
 
-__all__ = ["load_case", "run", "save_result", "Result"]
+__all__ = ["load_case", "run", "save_result", "Result", "check_case", "failed_checks"]
+
+#: triangulated CPs farther than this fraction of the body's height from its bounding box are in another frame
+CP_BODY_MARGIN = 0.25
 
 
-def save_result(res: Result, outdir, *, formats=(), report: bool = True) -> Path:
-    """Write ``res`` into ``outdir`` atomically (a staged folder renamed at the end).
+def check_case(case, *, output=None):
+    """The one check ``facelift validate`` and ``facelift run`` share, before any work.
+
+    Loads ``case`` (a path or a loaded :class:`~facelift.io.case.Case`) with
+    every field checked (:func:`~facelift.io.case.load_case`), checks that
+    ``output`` (if given) may receive the result and holds none of the
+    inputs (:func:`~facelift.io.atomic.check_output_dir`), triangulates the
+    CPs (paper III-A) and checks them against the body: they lie near it
+    (same frame and units) and are not the mirror image of the template's
+    (left and right swapped).
+
+    Returns
+    -------
+    case, triangulation
+
+    Raises
+    ------
+    FaceliftError
+        One line naming the file and field at fault.
+    """
+    if not hasattr(case, "template"):
+        case = load_case(case)
+    label = case.path.name
+    if output is not None:
+        check_output_dir(output, inputs=case_inputs(case))
+    try:
+        tri = triangulate_case(case)
+    except FaceliftError as e:
+        raise CaseError(f"{label}: {e}") from None
+    cp = person_cps(case, tri)
+    _check_cps(case, cp, label)
+    return case, tri
+
+
+def _check_cps(case, cp: np.ndarray, label: str) -> None:
+    V = case.body.V
+    lo, hi = V.min(0), V.max(0)
+    height = float((hi - lo).max())
+    gap = np.maximum(np.maximum(lo - cp, cp - hi), 0).max(1)
+    if not np.all(np.isfinite(cp)):
+        raise CaseError(f"{label}: points_2d: the CPs do not triangulate to finite positions")
+    if gap.max() > CP_BODY_MARGIN * height:
+        i = int(np.argmax(gap))
+        raise CaseError(f"{label}: cameras: CP '{case.template.cp_names[i]}' triangulates {gap[i]:.3g} m away from the "
+                        f"body '{case.body_path.name}'; are the body and the cameras in the same frame and units?")
+    tcp = case.template.cp_positions()
+    A, *_ = np.linalg.lstsq(tcp - tcp.mean(0), cp - cp.mean(0), rcond=None)
+    if np.linalg.det(A) < 0:
+        raise CaseError(f"{label}: points_2d: the CPs are the mirror image of the template's (left and right "
+                        "swapped in the clicks, or a mirrored camera?)")
+
+
+def failed_checks(checks: dict) -> list[str]:
+    """The validity checks a result fails, as short phrases for the terminal (empty if valid)."""
+    c = checks
+    out = []
+    if not c.get("closed", True):
+        out.append(f"not closed ({c.get('boundary_edges')} boundary edges)")
+    if not c.get("edge_manifold", True):
+        out.append(f"{c.get('non_manifold_edges')} non-manifold edges")
+    if not c.get("vertex_manifold", True):
+        out.append(f"{c.get('non_manifold_vertices')} non-manifold vertices")
+    if not c.get("oriented", True):
+        out.append("inconsistently oriented faces")
+    if c.get("degenerate_faces_area", 0):
+        out.append(f"{c['degenerate_faces_area']} zero-area faces")
+    if c.get("self_intersections_new", 0):
+        out.append(f"{c['self_intersections_new']} self-intersecting face pairs made by the surgery")
+    if "euler_characteristic" in c and c.get("euler_characteristic") != c.get("expected_euler_characteristic"):
+        out.append(f"Euler characteristic {c['euler_characteristic']} (the body's is {c.get('expected_euler_characteristic')}; "
+                   f"{c.get('components')} components)")
+    if not c.get("landmarks_valid", True):
+        out.append("landmark vertices out of range or repeated")
+    if not out and not c.get("valid", False):
+        out.append("see checks in report.json")
+    return out
+
+
+def save_result(res: Result, outdir, *, formats=(), report: bool = True, command: str = "run") -> Path:
+    """Write ``res`` into ``outdir`` atomically (a staged folder swapped in by one rename).
+
+    ``outdir`` must be new, empty or an earlier facelift output, and must not
+    hold the case's inputs (:func:`facelift.io.atomic.staged_dir`); it
+    receives the marker ``.facelift-output`` naming ``command``.
 
     Meshes and landmark positions are written in the case's units.
     Files: ``result.ply`` (binary), ``landmarks.json``, ``report.json``,
@@ -34,7 +120,8 @@ def save_result(res: Result, outdir, *, formats=(), report: bool = True) -> Path
     scale = res.case.scale if res.case is not None else 1.0
     units = res.case.units if res.case is not None else "m"
     out_mesh = res.mesh.with_(V=res.mesh.V / scale)
-    with staged_dir(outdir) as tmp:
+    inputs = case_inputs(res.case) if res.case is not None else ()
+    with staged_dir(outdir, command=command, inputs=inputs) as tmp:
         write_mesh(tmp / "result.ply", out_mesh)
         for f in formats:
             write_mesh(tmp / f"result.{f}", out_mesh)

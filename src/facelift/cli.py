@@ -1,7 +1,10 @@
 """The ``facelift`` command line.  Thin: parse, load, call the pipeline, save, report.
 
-Every error a user can cause ends as one line on stderr and exit code 2
-(3 for a missing system component); a traceback means a bug in facelift.
+Exit codes (:mod:`facelift.errors`): 0 valid, 1 written but invalid (the
+failed checks named on stderr), 2 bad input or unusable output path (one
+line naming file and field; nothing written), 3 the environment (disk full,
+permissions, EGL), 4 an internal error (one line and a bug-report hint; set
+``FACELIFT_TRACEBACK=1`` for the traceback).
 """
 
 from __future__ import annotations
@@ -13,9 +16,19 @@ import time
 import warnings
 from pathlib import Path
 
-from facelift.errors import FaceliftError
+from facelift.errors import (EXIT_ENVIRONMENT, EXIT_INPUT, EXIT_INTERNAL, EXIT_INVALID, EXIT_OK, FaceliftError,
+                             InputError)
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "EXIT_CODES"]
+
+EXIT_CODES = f"""exit codes:
+  {EXIT_OK}  success (run: the result is written and valid; validate: the case is valid)
+  {EXIT_INVALID}  the result is written but fails a validity check (named on stderr; see report.json)
+  {EXIT_INPUT}  bad input or unusable output path: one line naming the file and field; nothing is written
+  {EXIT_ENVIRONMENT}  the environment: disk full, permission denied, a missing system component (EGL)
+  {EXIT_INTERNAL}  internal error (a bug in facelift): one line and where to report it
+"""
+BUG_HINT = "this is a bug in facelift; please report it with the command line (FACELIFT_TRACEBACK=1 shows the traceback)"
 
 
 def _print_warning(message, category, filename, lineno, file=None, line=None):
@@ -44,28 +57,52 @@ class Progress:
 
 # ---------------------------------------------------------------- commands
 
+def _warn_triangulation(tri, label: str) -> None:
+    for w in tri.warnings:
+        print(f"facelift: warning: {label}: points_2d: {w}", file=sys.stderr)
+
+
+def _surgery_context(e: FaceliftError, case) -> FaceliftError:
+    """A stage's error, prefixed with the case file when it names none."""
+    msg = str(e)
+    if case is not None and not msg.startswith(case.path.name) and str(case.path) not in msg:
+        return type(e)(f"{case.path.name}: {msg}")
+    return e
+
+
 def cmd_run(args) -> int:
-    from facelift.io.case import load_case
-    from facelift.api import run, save_result
+    from facelift.api import check_case, failed_checks, run, save_result
 
     t0 = time.perf_counter()
-    case = load_case(args.case)
-    res = run(case, deform=args.deform, hole_weight=args.hole_weight, refine_holes=args.refine_holes,
-              progress=Progress(quiet=args.quiet, verbose=args.verbose))
+    case, tri = check_case(args.case, output=args.output)  # everything, before any work
+    if not args.quiet:
+        _warn_triangulation(tri, case.path.name)
+    try:
+        res = run(case, deform=args.deform, hole_weight=args.hole_weight, refine_holes=args.refine_holes,
+                  progress=Progress(quiet=args.quiet, verbose=args.verbose))
+    except FaceliftError as e:
+        raise _surgery_context(e, case) from None
     out = save_result(res, args.output, formats=args.format or [], report=not args.no_report)
     if not args.quiet:
         print(res.summary_line())
         print(f"wrote {out} in {time.perf_counter() - t0:.2f} s")
-    return 0 if res.ok else 1
+    if not res.ok:
+        print(f"facelift: result INVALID: {'; '.join(failed_checks(res.report.get('checks', {})))} "
+              f"(written to {out}; see report.json)", file=sys.stderr)
+    return EXIT_OK if res.ok else EXIT_INVALID
 
 
 def cmd_validate(args) -> int:
-    from facelift.io.case import load_case
+    from facelift.api import check_case
+    from facelift.geometry.mesh import connected_components
 
-    case = load_case(args.case)
+    case, tri = check_case(args.case)
+    _warn_triangulation(tri, case.path.name)
     n2 = sum(len(v) for v in case.points_2d.values())
+    ncomp, _ = connected_components(case.body.F, case.body.n_vertices)
     print(f"{case.path}: ok — body {case.body.n_vertices} vertices / {case.body.n_faces} triangles "
-          f"({case.units}), template '{case.template.name}' ({len(case.template.cp_names)} CPs), "
+          f"({case.units}, {ncomp} component{'s' if ncomp != 1 else ''}), template '{case.template.name}' "
+          f"({len(case.template.cp_names)} CPs), "
           f"{len(case.cameras)} cameras, {n2} clicks, {len(case.points_3d)} 3D points")
     return 0
 
@@ -112,15 +149,47 @@ def cmd_template(args) -> int:
                   " + ".join(f"{w:g}*{n}" for n, w in zip(t.cp_names, t.bary_weights) if w != 0))
         return 0
     if args.template_cmd == "export":
-        dest = export_template(args.name, args.dir)
-        print(f"exported template '{args.name}' to {dest}")
+        import os
+
+        from facelift.io.atomic import staged_dir
+        src = load_template(args.name).path  # its template.json (raises if there is no such template)
+        inputs = [("the template", src.parent)] if src is not None else []
+        with staged_dir(args.dir, command="template export", inputs=inputs) as tmp:
+            export_template(args.name, tmp / ".pack")  # export_template wants an empty folder
+            for f in (tmp / ".pack").iterdir():
+                os.replace(f, tmp / f.name)
+            (tmp / ".pack").rmdir()
+        print(f"exported template '{args.name}' to {Path(args.dir) / 'template.json'}")
         return 0
     raise AssertionError(args.template_cmd)
+
+
+def _check_synth_args(args) -> None:
+    """Option values ``synth`` cannot work with: exit 2 naming the option, before any work."""
+    import math
+
+    from facelift.io.atomic import check_output_dir
+
+    if not (math.isfinite(args.voxel) and 0.002 <= args.voxel <= 0.1):
+        raise InputError(f"synth: --voxel {args.voxel:g}: must be between 0.002 and 0.1 m")
+    if not (math.isfinite(args.noise) and 0 <= args.noise <= 50):
+        raise InputError(f"synth: --noise {args.noise:g}: must be between 0 and 50 px")
+    if args.views:
+        try:
+            views = [float(v) for v in args.views.split(",")]
+        except ValueError:
+            raise InputError(f"synth: --views '{args.views}': comma-separated numbers (degrees) expected") from None
+        if len(views) < 2 or not all(math.isfinite(v) and -180 <= v <= 180 for v in views):
+            raise InputError(f"synth: --views '{args.views}': at least two azimuths between -180 and 180 degrees")
+    if args.count is not None and not 1 <= args.count <= 1000:
+        raise InputError(f"synth: --count {args.count}: must be between 1 and 1000")
+    check_output_dir(args.outdir, inputs=[("the subject file", args.subject)] if args.subject else ())
 
 
 def cmd_synth(args) -> int:
     from facelift.capture.synth import synthesize, synthesize_many
 
+    _check_synth_args(args)
     kw = dict(voxel=args.voxel, noise=args.noise, units=args.units)
     if args.views:
         kw["views"] = [float(v) for v in args.views.split(",")]
@@ -140,7 +209,22 @@ def cmd_synth(args) -> int:
 def cmd_eval(args) -> int:
     from facelift.evaluation.evaluate import evaluate_run
 
-    rep = evaluate_run(args.outdir, args.ground_truth, write=not args.no_write)
+    if args.no_write:
+        rep = evaluate_run(args.outdir, args.ground_truth, write=False)
+    else:  # eval adds files to the result folder: stage a copy and swap it in, like any output
+        import shutil
+
+        from facelift.io.atomic import MARKER, check_output_dir, staged_dir
+
+        outdir = Path(args.outdir)
+        if not (outdir / "report.json").is_file():
+            raise InputError(f"{outdir}: no report.json (is this the output folder of `facelift run`?)")
+        check_output_dir(outdir, inputs=[("the ground truth", args.ground_truth)], accept_legacy=True)
+        with staged_dir(outdir, command="run + eval", inputs=[("the ground truth", args.ground_truth)],
+                        accept_legacy=True) as tmp:
+            shutil.copytree(outdir, tmp, dirs_exist_ok=True, symlinks=True,
+                            ignore=lambda d, names: [MARKER] if Path(d) == outdir else [])
+            rep = evaluate_run(tmp, args.ground_truth, write=True)
     if args.json:
         print(json.dumps(rep, indent=2))
     else:
@@ -169,13 +253,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = argparse.ArgumentParser(prog="facelift", description=(
         "Give a low-resolution reconstructed body a high-definition face: reshape a neutral head to "
-        "control points clicked in calibrated photos, sew it in, close every hole."))
+        "control points clicked in calibrated photos, sew it in, close every hole."),
+        epilog=EXIT_CODES + "\nOUTDIR must be new, empty or an earlier facelift output (it holds .facelift-output), "
+               "and must not hold the case or its inputs.", formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"facelift {__version__}")
     sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
 
     r = sub.add_parser("run", help="run the whole pipeline on a case", description="Run the face-lift surgery on CASE and write OUTDIR/result.ply, landmarks.json, report.json (+ report.html, viewer.html).")
     r.add_argument("case", help="case.json (or a folder holding one)")
-    r.add_argument("-o", "--output", required=True, help="output folder (replaced atomically)")
+    r.add_argument("-o", "--output", required=True,
+                   help="output folder: new, empty or an earlier facelift output (replaced atomically in one rename)")
     r.add_argument("--format", action="append", choices=["obj", "glb"], help="also write result.obj / result.glb (repeatable)")
     r.add_argument("--no-report", action="store_true", help="skip report.html, figures and viewer.html")
     r.add_argument("--deform", choices=["pyramids_hull", "pyramids", "tps", "nricp"], default="pyramids_hull",
@@ -245,21 +332,65 @@ def main(argv=None) -> int:
         args = argparse.Namespace(func=cmd_bench, bench_args=argv[1:])
     else:
         args = parser.parse_args(argv)
+    old_term = _terminate_cleanly()
     try:
         return int(args.func(args) or 0)
     except FaceliftError as e:
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         print(f"facelift: error: {msg}", file=sys.stderr)
         return e.exit_code
-    except OSError as e:  # disk full, permission denied, ...: nothing half-written is left behind
-        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
-        print(f"facelift: error: {where}{e.strerror or e}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("facelift: interrupted", file=sys.stderr)
-        return 130
     except BrokenPipeError:
         return 0
+    except OSError as e:  # disk full, permission denied, ...: nothing half-written is left behind
+        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
+        print(f"facelift: error: {where}{e.strerror or e} (nothing was written; the previous result is untouched)",
+              file=sys.stderr)
+        return EXIT_ENVIRONMENT
+    except MemoryError:
+        print("facelift: error: out of memory (nothing was written)", file=sys.stderr)
+        return EXIT_ENVIRONMENT
+    except KeyboardInterrupt:
+        print("facelift: interrupted (nothing was written)", file=sys.stderr)
+        return 130
+    except Exception as e:  # a bug: one line, its own exit code, never 1
+        import os
+
+        if os.environ.get("FACELIFT_TRACEBACK"):
+            import traceback
+
+            traceback.print_exc()
+        first = (str(e).splitlines() or [""])[0][:200]
+        print(f"facelift: internal error: {type(e).__name__}: {first}; {BUG_HINT}", file=sys.stderr)
+        return EXIT_INTERNAL
+    finally:
+        _restore_term(old_term)
+
+
+def _terminate_cleanly():
+    """SIGTERM unwinds like Ctrl-C, so a staged output is removed instead of left behind."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        return signal.signal(signal.SIGTERM, handler)
+    except (ValueError, OSError):
+        return None
+
+
+def _restore_term(old) -> None:
+    import signal
+
+    if old is not None:
+        try:
+            signal.signal(signal.SIGTERM, old)
+        except (ValueError, OSError):
+            pass
 
 
 if __name__ == "__main__":  # pragma: no cover

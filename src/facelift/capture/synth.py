@@ -444,7 +444,9 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     clicks ``q = pi(X_cp) + n``, ``n ~ N(0, noise^2 I)``, kept where visible
     (:func:`click_points`).
     """
-    from facelift.io.atomic import staged_dir
+    from facelift.io.atomic import check_output_dir, staged_dir
+
+    check_output_dir(outdir)  # an unusable output path fails before the work
     from facelift.io.meshes import write_mesh
     from facelift.viz.render import Renderer, save_png
     from facelift.surgery.template import load_template
@@ -579,7 +581,7 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
         "image_size": int(image_size),
         "metrics": metrics,
     }
-    with staged_dir(outdir) as tmp:
+    with staged_dir(outdir, command="synth") as tmp:
         write_mesh(tmp / "body.ply", Mesh(vh.V * scale, vh.F))
         for name, rgb in photos.items():
             save_png(tmp / "photos" / f"{name}.png", rgb)
@@ -617,12 +619,16 @@ def synthesize_many(outdir, count: int, *, first_seed: int = 0, **kw) -> list[di
         raise InputError("synth --count: subjects come from seeds; do not give --subject")
     if count < 1:
         raise InputError(f"synth: --count must be >= 1, got {count}")
+    from facelift.io.atomic import staged_dir
+
     outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
     out = []
-    for k in range(int(count)):
-        s = int(first_seed) + k
-        out.append(synthesize(outdir / f"subject_{k:03d}", seed=s, **kw))
-    _dump(outdir / "index.json", {"cases": [{"dir": f"subject_{k:03d}", "seed": int(first_seed) + k}
-                                            for k in range(int(count))]})
+    with staged_dir(outdir, command="synth --count") as tmp:  # all subjects appear at once
+        for k in range(int(count)):
+            s = int(first_seed) + k
+            r = synthesize(tmp / f"subject_{k:03d}", seed=s, **kw)
+            r["case"] = str(outdir / f"subject_{k:03d}" / "case.json")
+            out.append(r)
+        _dump(tmp / "index.json", {"cases": [{"dir": f"subject_{k:03d}", "seed": int(first_seed) + k}
+                                             for k in range(int(count))]})
     return out

@@ -1,13 +1,62 @@
-"""Atomic output: a failed run never leaves a half-written file that looks good."""
+"""Atomic output: a failed or killed run never leaves a half-written result, nor destroys anything.
+
+Files are written to a temporary name beside the target and renamed over it.
+Result folders (``facelift run``, ``synth``, ``template export``, ``eval``)
+go through :func:`staged_dir`, which is safe by construction:
+
+* **Only facelift outputs are replaced.**  Every output folder holds a marker
+  file :data:`MARKER` (``.facelift-output``: format, version and command).
+  OUTDIR may be a new path, an empty folder, or a folder holding the marker;
+  anything else (a file, a symbolic link, a foreign folder, the current
+  folder or one of its ancestors, a folder holding an input of the run) is
+  refused with :class:`~facelift.errors.OutputError` (exit code 2) by
+  :func:`check_output_dir`, which commands call before any work.
+* **One atomic step.**  The result is written into ``OUTROOT/.facelift-tmp-
+  PID-XXXX/`` and then swapped with OUTDIR by ``renameat2(RENAME_EXCHANGE)``
+  (Linux >= 3.15, through ctypes), so at no instant is OUTDIR missing or
+  mixed; a new OUTDIR appears by ``renameat2(RENAME_NOREPLACE)``.  Where the
+  call is unavailable (another OS, a file system without it) the fallback is
+  two renames (OUTDIR -> ``.facelift-old-PID-XXXX``, staged -> OUTDIR): a kill
+  between them leaves OUTDIR missing for an instant, and the next run puts the
+  old result back.
+* **Leftovers are cleaned.**  A killed run leaves a ``.facelift-tmp-PID-*`` or
+  ``.facelift-old-PID-*`` folder; the next run writing into the same parent
+  removes those whose PID is dead (and restores an old result whose OUTDIR is
+  missing).
+
+Fault injection for tests: ``FACELIFT_FAULT=STEP`` ends the process with
+``os._exit(99)`` at a named step (``staged``, ``written``, ``swap``,
+``swapped``, ``between``), ``FACELIFT_FAULT=STEP:raise`` raises instead;
+``FACELIFT_NO_RENAMEAT2=1`` forces the fallback.
+"""
 
 from __future__ import annotations
 
+import ctypes
+import errno
 import json
 import os
 import shutil
+import sys
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
+
+from facelift.errors import OutputError
+
+__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "staged_dir", "to_jsonable",
+           "check_output_dir", "check_path", "clean_leftovers", "MARKER", "FAULT_EXIT"]
+
+#: the marker file every facelift output folder holds
+MARKER = ".facelift-output"
+TMP_PREFIX = ".facelift-tmp-"
+OLD_PREFIX = ".facelift-old-"
+#: exit status of a process killed by fault injection
+FAULT_EXIT = 99
+#: limits of Linux (and most Unix) file systems
+NAME_MAX = 255
+PATH_MAX = 4096
+
 
 def _umask() -> int:
     m = os.umask(0)
@@ -15,14 +64,26 @@ def _umask() -> int:
     return m
 
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "staged_dir", "to_jsonable"]
+def _fault(step: str) -> None:
+    """Fault injection: die (or raise) at ``step`` when ``FACELIFT_FAULT`` names it."""
+    spec = os.environ.get("FACELIFT_FAULT")
+    if not spec:
+        return
+    name, _, how = spec.partition(":")
+    if name != step:
+        return
+    if how == "raise":
+        raise RuntimeError(f"fault injected at step '{step}'")
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(FAULT_EXIT)
 
 
 def atomic_write_bytes(path, data: bytes) -> Path:
     """Write ``data`` to a temporary file beside ``path`` then rename it over ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name[:200]}.", suffix=".tmp", dir=path.parent)
     os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file ordinary permissions
     try:
         with os.fdopen(fd, "wb") as f:
@@ -69,26 +130,275 @@ def atomic_write_json(path, obj, *, indent: int = 2) -> Path:
     return atomic_write_text(path, json.dumps(to_jsonable(obj), indent=indent, sort_keys=False) + "\n")
 
 
-@contextmanager
-def staged_dir(final: Path):
-    """Yield a temporary directory beside ``final``; on success it replaces ``final``.
+# ---------------------------------------------------------------- paths
 
-    If ``final`` exists it is moved aside and removed only after the rename, so
-    a failure leaves the previous result (or nothing) in place, never a mix.
+def check_path(path, label: str) -> None:
+    """Raise :class:`OutputError` (an input error) if ``path`` is longer than the file system allows.
+
+    ``label`` names the path in the message (``"case.json: body"``).
     """
-    final = Path(final)
+    s = os.fsencode(os.fspath(path))
+    if len(s) >= PATH_MAX:
+        raise OutputError(f"{label}: the path is {len(s)} bytes long (the limit is {PATH_MAX - 1})")
+    for part in s.split(b"/"):
+        if len(part) > NAME_MAX:
+            raise OutputError(f"{label}: a path component is {len(part)} bytes long (the limit is {NAME_MAX}): "
+                              f"'{os.fsdecode(part[:40])}...'")
+
+
+def _is_marked(d: Path) -> bool:
+    m = d / MARKER
+    return m.is_file() and not m.is_symlink()
+
+
+def _is_legacy_result(d: Path) -> bool:
+    """A result folder of facelift <= 0.2 (before the marker): a report.json that says so."""
+    try:
+        return json.loads((d / "report.json").read_text(encoding="utf-8")).get("facelift_report") == 1
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def check_output_dir(path, *, inputs=(), label: str = "output", accept_legacy: bool = False) -> Path:
+    """Check that ``path`` may receive a facelift output folder; return it as an absolute path.
+
+    The rules (each refusal is an :class:`OutputError`, exit code 2, raised
+    before any work):
+
+    * not empty, not longer than the file system allows;
+    * not a symbolic link, not a file, not the current folder nor one of its
+      ancestors, not ``/``;
+    * a new path, an empty folder, or a folder holding :data:`MARKER`
+      (``accept_legacy``: also a pre-marker result folder with a report.json);
+    * neither ``path`` nor a folder inside it may be or hold one of ``inputs``
+      (resolved through symbolic links): the marker does not override this;
+    * its nearest existing ancestor is a writable folder.
+
+    Parameters
+    ----------
+    inputs : paths the run reads (the case file, its body, photos, template);
+        ``(label, path)`` pairs name them in the message.
+    """
+    raw = os.fspath(path)
+    if not str(raw).strip():
+        raise OutputError(f"{label}: empty output path")
+    check_path(raw, f"{label} '{str(raw)[:60]}'")
+    p = Path(os.path.abspath(raw))  # lexical; the parent is resolved below
+    shown = str(raw)
+    if Path(raw).name in ("", ".", ".."):
+        p = Path(raw).resolve()
+    try:
+        parent = p.parent.resolve()
+    except (OSError, RuntimeError) as e:
+        raise OutputError(f"{label} '{shown}': cannot resolve its folder ({e})") from None
+    final = parent / p.name if p.name else parent
+    if os.path.islink(final):
+        raise OutputError(f"{label} '{shown}': is a symbolic link (to '{os.readlink(final)}'); give the folder itself")
+    cwd = Path.cwd().resolve()
+    if final == cwd or final in cwd.parents or final == Path(final.anchor):
+        raise OutputError(f"{label} '{shown}': is the current folder or holds it; facelift replaces OUTDIR as a whole, "
+                          "so give a new folder (e.g. -o out)")
+    if final.exists() and not final.is_dir():
+        raise OutputError(f"{label} '{shown}': is a file, not a folder; refusing to replace it")
+    for item in inputs:
+        what, ip = item if isinstance(item, tuple) else ("input", item)
+        if ip is None:
+            continue
+        try:
+            r = Path(ip).resolve()
+        except (OSError, RuntimeError):
+            continue
+        if r == final or final in r.parents:
+            raise OutputError(f"{label} '{shown}': holds {what} '{ip}'; the result would replace it, write it elsewhere")
+    if final.is_dir():
+        try:
+            empty = not any(final.iterdir())
+        except OSError as e:
+            raise OutputError(f"{label} '{shown}': cannot list the folder ({e.strerror})") from None
+        if not (empty or _is_marked(final) or (accept_legacy and _is_legacy_result(final))):
+            raise OutputError(f"{label} '{shown}': exists, is not empty and holds no {MARKER} (not a facelift output); "
+                              "refusing to replace it: give a new folder")
+    anc = final.parent
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    if not anc.is_dir():
+        raise OutputError(f"{label} '{shown}': '{anc}' is a file, not a folder")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise OutputError(f"{label} '{shown}': the folder '{anc}' is not writable")
+    return final
+
+
+# ---------------------------------------------------------------- renames
+
+_AT_FDCWD = -100
+_RENAME_NOREPLACE = 1
+_RENAME_EXCHANGE = 2
+_libc = None
+
+
+def _renameat2(src: Path, dst: Path, flags: int) -> bool:
+    """``renameat2(src, dst, flags)``; False if the OS or file system lacks it (then fall back)."""
+    global _libc
+    if os.environ.get("FACELIFT_NO_RENAMEAT2") or not sys.platform.startswith("linux"):
+        return False
+    if _libc is None:
+        try:
+            _libc = ctypes.CDLL(None, use_errno=True)
+        except OSError:
+            _libc = False
+    fn = getattr(_libc, "renameat2", None) if _libc else None
+    if fn is None:
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    fn.restype = ctypes.c_int
+    if fn(_AT_FDCWD, os.fsencode(src), _AT_FDCWD, os.fsencode(dst), flags) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EOPNOTSUPP):
+        return False
+    raise OSError(err, os.strerror(err), str(dst))
+
+
+def _fsync_dir(d: Path) -> None:
+    try:
+        fd = os.open(d, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    except OSError:
+        return True
+    return True
+
+
+def clean_leftovers(parent, name: str | None = None) -> list[Path]:
+    """Remove the staging and old folders of dead facelift runs in ``parent``; return what was removed.
+
+    A leftover is a folder named ``.facelift-tmp-PID-*`` or ``.facelift-old-
+    PID-*`` whose PID is no longer alive: a partial result (the name says
+    it is one) or a replaced result the run had no time to remove.  An old result
+    (fallback renames only) whose target ``name`` is missing is put back
+    instead of removed.
+    """
+    parent = Path(parent)
+    done = []
+    try:
+        entries = list(os.scandir(parent))
+    except OSError:
+        return done
+    for e in entries:
+        if not (e.name.startswith(TMP_PREFIX) or e.name.startswith(OLD_PREFIX)):
+            continue
+        if e.is_symlink() or not e.is_dir():
+            continue
+        rest = e.name[len(TMP_PREFIX if e.name.startswith(TMP_PREFIX) else OLD_PREFIX):]
+        try:
+            pid = int(rest.split("-", 1)[0])
+        except ValueError:
+            continue
+        if pid == os.getpid() or _pid_alive(pid):
+            continue
+        d = Path(e.path)
+        if e.name.startswith(OLD_PREFIX):
+            target = _old_target(d)
+            if target and not os.path.lexists(parent / target) and _is_marked(d):
+                os.rename(d, parent / target)  # the kill fell between the fallback's two renames
+                done.append(d)
+                continue
+        shutil.rmtree(d, ignore_errors=True)
+        done.append(d)
+    return done
+
+
+def _old_target(d: Path) -> str | None:
+    try:
+        return (d / ".facelift-target").read_text(encoding="utf-8").strip() or None
+    except OSError:
+        return None
+
+
+def _marker_text(command: str | None) -> str:
+    from facelift import __version__
+
+    return json.dumps({"facelift_output": 1, "version": __version__, "command": command or "facelift"}) + "\n"
+
+
+def _swap_in(tmp: Path, final: Path, *, accept_legacy: bool) -> None:
+    """Make ``tmp`` appear as ``final`` in one rename; remove what ``final`` held."""
+    for _attempt in range(3):
+        if not os.path.lexists(final):
+            _fault("swap")
+            try:
+                if _renameat2(tmp, final, _RENAME_NOREPLACE):
+                    return
+            except FileExistsError:
+                continue  # another run made it in the meantime: replace it
+            except OSError as e:
+                if e.errno != errno.EEXIST:
+                    raise
+                continue
+            os.rename(tmp, final)  # fallback: atomic too (replaces at most an empty folder)
+            return
+        if os.path.islink(final) or not final.is_dir() or not (
+                _is_marked(final) or (accept_legacy and _is_legacy_result(final)) or not any(final.iterdir())):
+            raise OutputError(f"output '{final}': changed while facelift ran and is no longer a facelift output; "
+                              "the new result was discarded")
+        _fault("swap")
+        if _renameat2(tmp, final, _RENAME_EXCHANGE):
+            _fault("swapped")
+            _fsync_dir(final.parent)
+            shutil.rmtree(tmp, ignore_errors=True)  # tmp now holds the previous result
+            return
+        old = Path(tempfile.mkdtemp(prefix=f"{OLD_PREFIX}{os.getpid()}-", dir=final.parent))
+        os.rmdir(old)
+        os.rename(final, old)
+        try:
+            (old / ".facelift-target").write_text(final.name + "\n", encoding="utf-8")
+        except OSError:
+            pass
+        _fault("between")
+        os.rename(tmp, final)
+        _fault("swapped")
+        shutil.rmtree(old, ignore_errors=True)
+        return
+    raise OutputError(f"output '{final}': other runs keep replacing it; the new result was discarded")
+
+
+@contextmanager
+def staged_dir(final, *, command: str | None = None, inputs=(), accept_legacy: bool = False):
+    """Yield an empty staging folder beside ``final``; on success it becomes ``final`` in one rename.
+
+    ``final`` is checked by :func:`check_output_dir` (with ``inputs``); the
+    staging folder receives the marker (naming ``command``) just before the
+    swap.  On an exception the staging folder is removed and ``final`` is
+    untouched; after a kill the next run removes it (:func:`clean_leftovers`).
+    """
+    final = check_output_dir(final, inputs=inputs, accept_legacy=accept_legacy)
     final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".partial", dir=final.parent))
+    clean_leftovers(final.parent)
+    tmp = Path(tempfile.mkdtemp(prefix=f"{TMP_PREFIX}{os.getpid()}-", dir=final.parent))
     os.chmod(tmp, 0o777 & ~_umask())
     try:
+        _fault("staged")
         yield tmp
+        _fault("written")
+        atomic_write_text(tmp / MARKER, _marker_text(command))
+        _fsync_dir(tmp)
+        _swap_in(tmp, final, accept_legacy=accept_legacy)
+        _fsync_dir(final.parent)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(tmp, ignore_errors=True)  # the new result, or after the swap the old one
         raise
-    old = None
-    if final.exists():
-        old = final.with_name(f".{final.name}.old-{os.getpid()}")
-        os.replace(final, old)
-    os.replace(tmp, final)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)

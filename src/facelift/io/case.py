@@ -19,7 +19,7 @@ from facelift.geometry.cameras import Camera
 from facelift.errors import CaseError, FaceliftError
 from facelift.geometry.mesh import Mesh, validate
 
-__all__ = ["Case", "load_case", "case_schema", "UNITS", "check_case_json"]
+__all__ = ["Case", "load_case", "case_schema", "UNITS", "check_case_json", "read_json_strict", "case_inputs"]
 
 UNITS = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001}
 
@@ -27,6 +27,92 @@ UNITS = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001}
 PLAUSIBLE_HEIGHT_M = (0.3, 3.0)
 # A click may lie at most this fraction of the image size outside the image.
 IMAGE_MARGIN = 0.1
+# Sane ranges, checked before any work (a wrong number must not become a traceback or a 2.7 TiB figure).
+MAX_JSON_DEPTH = 16           # a case is 5 levels deep
+MAX_INT_DIGITS = 15           # integers beyond this are not pixel sizes
+MAX_IMAGE_SIDE = 65_536       # pixels
+MAX_IMAGE_PIXELS = 89_478_485  # PIL's decompression-bomb limit (Image.MAX_IMAGE_PIXELS), for photos and cameras
+FOCAL_RANGE = (0.01, 1000.0)  # focal length / image size (fisheye ... long telephoto)
+MAX_DIST_COEFF = 1e4          # |k1|, |k2|, |p1|, |p2|, |k3|
+MAX_COORD_M = 1e4             # |t|, |points_3d| in metres (10 km)
+
+
+class _BadNumber(str):
+    """A JSON number facelift does not take (NaN, Infinity, 1e999, a 5000-digit integer); reported with its field."""
+
+
+class _Object(dict):
+    """A JSON object that remembers the keys it saw twice (the last would silently win)."""
+
+    duplicates: tuple = ()
+
+
+def _pairs(pairs):
+    d = _Object()
+    dup = []
+    for k, v in pairs:
+        if k in d:
+            dup.append(k)
+        d[k] = v
+    d.duplicates = tuple(dup)
+    return d
+
+
+def _parse_int(s: str):
+    return int(s) if len(s.lstrip("-")) <= MAX_INT_DIGITS else _BadNumber(f"an integer of {len(s.lstrip('-'))} digits")
+
+
+def _parse_float(s: str):
+    f = float(s)
+    return f if np.isfinite(f) else _BadNumber(s[:30])
+
+
+def _scan(doc, label: str) -> None:
+    """Depth, duplicate keys and non-finite numbers, with the field named (iterative: no recursion limit)."""
+    stack = [(doc, [], 0)]
+    while stack:
+        node, where, depth = stack.pop()
+        if depth > MAX_JSON_DEPTH:
+            raise CaseError(f"{label}: {_field(where)}: nested more than {MAX_JSON_DEPTH} levels deep")
+        if isinstance(node, _BadNumber):
+            raise CaseError(f"{label}: {_field(where)}: {node} is not a finite number facelift accepts")
+        if isinstance(node, dict):
+            for k in getattr(node, "duplicates", ()):
+                raise CaseError(f"{label}: {_field(where + [k])}: the key appears twice (the first would be ignored)")
+            stack.extend((v, where + [k], depth + 1) for k, v in node.items())
+        elif isinstance(node, list):
+            stack.extend((v, where + [i], depth + 1) for i, v in enumerate(node))
+
+
+def read_json_strict(path, *, label: str | None = None) -> dict:
+    """Parse a JSON file, refusing what ``json.loads`` lets through silently.
+
+    Refused with a :class:`CaseError` naming the line or field: invalid JSON,
+    not UTF-8, a key given twice in one object, NaN / Infinity / overflowing
+    numbers, integers of more than :data:`MAX_INT_DIGITS` digits, nesting
+    deeper than :data:`MAX_JSON_DEPTH`.
+    """
+    path = Path(path)
+    label = label or path.name
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise CaseError(f"{label}: not a text (UTF-8) file") from None
+    except PermissionError:
+        raise CaseError(f"{label}: cannot be read (permission denied)") from None
+    except IsADirectoryError:
+        raise CaseError(f"{label}: is a folder, not a file") from None
+    try:
+        doc = json.loads(text, object_pairs_hook=_pairs, parse_int=_parse_int, parse_float=_parse_float,
+                         parse_constant=lambda c: _BadNumber(c))
+    except json.JSONDecodeError as e:
+        raise CaseError(f"{label}:{e.lineno}:{e.colno}: invalid JSON: {e.msg}") from None
+    except RecursionError:
+        raise CaseError(f"{label}: invalid JSON: nested more than {MAX_JSON_DEPTH} levels deep") from None
+    except ValueError as e:  # e.g. a number the parser itself refuses
+        raise CaseError(f"{label}: invalid JSON: {str(e).splitlines()[0][:120]}") from None
+    _scan(doc, label)
+    return doc
 
 
 @dataclass(frozen=True)
@@ -105,8 +191,23 @@ def _check_camera(name, cam: dict, label: str, scale: float) -> Camera:
     t = np.asarray(cam["t"], float) * scale
     if not np.all(np.isfinite(K)) or not np.all(np.isfinite(R)) or not np.all(np.isfinite(t)):
         raise CaseError(f"{where}: K, R and t must be finite numbers")
+    w, h = int(cam["width"]), int(cam["height"])
+    if max(w, h) > MAX_IMAGE_SIDE or w * h > MAX_IMAGE_PIXELS:
+        raise CaseError(f"{where}.width: a {w}x{h} image is beyond facelift's limits "
+                        f"({MAX_IMAGE_SIDE} pixels a side, {MAX_IMAGE_PIXELS / 1e6:.0f} MP)")
     if K[0, 0] <= 0 or K[1, 1] <= 0:
         raise CaseError(f"{where}.K: focal lengths must be positive (fx={K[0, 0]:g}, fy={K[1, 1]:g})")
+    size = max(w, h)
+    lo, hi = FOCAL_RANGE
+    for i, nm in ((0, "fx"), (1, "fy")):
+        if not lo * size <= K[i, i] <= hi * size:
+            raise CaseError(f"{where}.K: {nm} = {K[i, i]:g} px is not a camera's focal length for a {w}x{h} image "
+                            f"(expected {lo * size:g} .. {hi * size:g})")
+    if not (-w <= K[0, 2] <= 2 * w and -h <= K[1, 2] <= 2 * h) or abs(K[0, 1]) > K[0, 0]:
+        raise CaseError(f"{where}.K: principal point ({K[0, 2]:g}, {K[1, 2]:g}) or skew {K[0, 1]:g} is far off "
+                        f"a {w}x{h} image")
+    if np.abs(t).max() > MAX_COORD_M:
+        raise CaseError(f"{where}.t: {np.abs(t).max():.3g} m from the origin; is t in the case's units?")
     if not np.allclose(K[2], [0, 0, 1]) or abs(K[1, 0]) > 0 or abs(K[2, 0]) > 0:
         raise CaseError(f"{where}.K: must be upper triangular with last row [0, 0, 1]")
     if np.abs(R.T @ R - np.eye(3)).max() > 1e-5 or np.linalg.det(R) < 0:
@@ -115,9 +216,71 @@ def _check_camera(name, cam: dict, label: str, scale: float) -> Camera:
     U, _, Vt = np.linalg.svd(R)
     R = U @ Vt
     dist = cam.get("dist")
+    if dist is not None:
+        d = np.asarray(dist, float)
+        if not np.all(np.isfinite(d)) or np.abs(d).max() > MAX_DIST_COEFF:
+            raise CaseError(f"{where}.dist: coefficients must be finite and at most {MAX_DIST_COEFF:g} in size")
     image = cam.get("image")
     return Camera(name=name, K=K, R=R, t=t, width=int(cam["width"]), height=int(cam["height"]),
                   dist=None if dist is None else np.asarray(dist, float), image=image)
+
+
+def _check_len(path, label: str) -> None:
+    from facelift.errors import OutputError
+    from facelift.io.atomic import check_path
+
+    try:
+        check_path(path, label)
+    except OutputError as e:
+        raise CaseError(str(e)) from None
+
+
+def _check_photo(path: Path, width: int, height: int, where: str) -> None:
+    """The photo opens, is no decompression bomb and has the camera's size; only its header is read."""
+    import warnings as _w
+
+    from PIL import Image, UnidentifiedImageError
+
+    _check_len(path, where)
+    try:
+        with _w.catch_warnings():
+            _w.simplefilter("error", Image.DecompressionBombWarning)
+            with Image.open(path) as im:
+                w, h = im.size
+                if w * h > MAX_IMAGE_PIXELS:
+                    raise Image.DecompressionBombError("too many pixels")
+                im.verify()  # structure and checksums, without decoding the pixels
+    except (Image.DecompressionBombError, Image.DecompressionBombWarning):
+        raise CaseError(f"{where}: the photo claims more than {MAX_IMAGE_PIXELS} pixels (a decompression bomb?)") from None
+    except UnidentifiedImageError:
+        raise CaseError(f"{where}: '{path.name}' is not an image facelift can read") from None
+    except PermissionError:
+        raise CaseError(f"{where}: '{path.name}' cannot be read (permission denied)") from None
+    except (OSError, SyntaxError, ValueError) as e:
+        raise CaseError(f"{where}: '{path.name}' is damaged ({str(e).splitlines()[0][:80] if str(e) else type(e).__name__})") from None
+    if (w, h) != (width, height):
+        raise CaseError(f"{where}: the photo is {w}x{h} pixels but the camera says width x height = {width}x{height}")
+
+
+def _figure_name(name: str) -> str:
+    """The file-name form of a camera name (as the report's ``fig_photo_<name>.png``): collisions are refused."""
+    return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name).lower()
+
+
+def _check_body_geometry(body: Mesh, cams: dict, label: str, bref: str) -> None:
+    """The body is not inside out, and every camera looks at it."""
+    V, F = body.V, body.F
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    centre = 0.5 * (V.max(0) + V.min(0))
+    vol = float(np.einsum("ij,ij->i", a - centre, np.cross(b - centre, c - centre)).sum() / 6.0)
+    if vol < 0:
+        raise CaseError(f"{label}: body '{bref}': the mesh is inside out (its faces are wound clockwise seen from "
+                        f"outside: signed volume {vol:.3g} m^3); flip its faces")
+    for n, cam in cams.items():
+        z = (cam.R @ centre + cam.t)[2]
+        if z <= 0:
+            raise CaseError(f"{label}: cameras.{n}.R: the body lies behind the camera (depth {z:.3g} m); "
+                            "is R world-to-camera (OpenCV), not camera-to-world?")
 
 
 def load_case(path, *, check_body: bool = True) -> Case:
@@ -133,6 +296,7 @@ def load_case(path, *, check_body: bool = True) -> Case:
 
     path = Path(path)
     label = path.name
+    _check_len(path, f"case '{str(path)[:60]}...'")
     if path.is_dir():
         cand = path / "case.json"
         if not cand.is_file():
@@ -141,12 +305,7 @@ def load_case(path, *, check_body: bool = True) -> Case:
     if not path.is_file():
         raise CaseError(f"{path}: no such case file")
     path = path.resolve()  # paths inside the case (body, photos) become absolute: no cwd surprises
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise CaseError(f"{label}:{e.lineno}:{e.colno}: invalid JSON: {e.msg}") from None
-    except UnicodeDecodeError:
-        raise CaseError(f"{label}: not a text (UTF-8) file") from None
+    doc = read_json_strict(path, label=label)
     check_case_json(doc, label=label)
     units = doc["units"]
     scale = UNITS[units]
@@ -163,9 +322,18 @@ def load_case(path, *, check_body: bool = True) -> Case:
 
     # cameras
     cams = {n: _check_camera(n, c, label, scale) for n, c in doc["cameras"].items()}
+    seen = {}
+    for n in cams:
+        other = seen.setdefault(_figure_name(n), n)
+        if other != n:
+            raise CaseError(f"{label}: cameras.{n}: the name differs from camera '{other}' only by punctuation or "
+                            "case; they would share files (fig_photo_*.png): rename one")
     for n, c in doc["cameras"].items():
-        if "image" in c and not (base / c["image"]).is_file():
-            raise CaseError(f"{label}: cameras.{n}.image: no such file '{c['image']}'")
+        if "image" in c:
+            _check_len(base / c["image"], f"{label}: cameras.{n}.image")
+            if not (base / c["image"]).is_file():
+                raise CaseError(f"{label}: cameras.{n}.image: no such file '{c['image']}'")
+            _check_photo(base / c["image"], int(c["width"]), int(c["height"]), f"{label}: cameras.{n}.image")
     cams = {n: (Camera(name=c.name, K=c.K, R=c.R, t=c.t, width=c.width, height=c.height, dist=c.dist,
                        image=str(base / c.image)) if c.image else c) for n, c in cams.items()}
 
@@ -193,6 +361,8 @@ def load_case(path, *, check_body: bool = True) -> Case:
         if cp not in cp_names:
             raise CaseError(f"{label}: points_3d.{cp}: unknown CP '{cp}' (template '{template.name}')")
         p3[cp] = np.asarray(xyz, float) * scale
+        if not np.all(np.isfinite(p3[cp])) or np.abs(p3[cp]).max() > MAX_COORD_M:
+            raise CaseError(f"{label}: points_3d.{cp}: not a finite position within {MAX_COORD_M:g} m of the origin")
     nviews = {cp: sum(cp in c for c in p2.values()) for cp in template.cp_names}
     missing = [cp for cp in template.cp_names if cp not in p3 and nviews[cp] < 2]
     if missing:
@@ -204,12 +374,16 @@ def load_case(path, *, check_body: bool = True) -> Case:
     up = None
     if "up" in doc:
         up = np.asarray(doc["up"], float)
+        if not np.all(np.isfinite(up)) or np.abs(up).max() > 1e6:
+            raise CaseError(f"{label}: up: must be a finite vector")
+        up = up / np.abs(up).max() if np.abs(up).max() > 0 else up
         if np.linalg.norm(up) == 0:
             raise CaseError(f"{label}: up: must be a non-zero vector")
         up = up / np.linalg.norm(up)
 
     # body
     body_path = base / doc["body"]
+    _check_len(body_path, f"{label}: body")
     try:
         body = read_mesh(body_path, name=f"{label}: body '{doc['body']}'")
     except FaceliftError as e:
@@ -237,5 +411,16 @@ def load_case(path, *, check_body: bool = True) -> Case:
     for cp, X in p3.items():
         if np.any(X < body.V.min(0) - 0.5 * height) or np.any(X > body.V.max(0) + 0.5 * height):
             raise CaseError(f"{label}: points_3d.{cp}: lies far outside the body; is it in \"{units}\"?")
+    _check_body_geometry(body, cams, label, doc["body"])
     return Case(path=path, units=units, scale=scale, body=body, body_path=body_path, template=template,
                 cameras=cams, points_2d=p2, points_3d=p3, up=up, raw=doc)
+
+
+def case_inputs(case: Case) -> list:
+    """``(what, path)`` of every file a run of ``case`` reads: an output folder must hold none of them."""
+    out = [("the case", case.path), ("the body", case.body_path)]
+    out += [(f"the photo of camera '{n}'", c.image) for n, c in case.cameras.items() if c.image]
+    tpath = getattr(case.template, "path", None)
+    if tpath is not None:
+        out.append(("the template", tpath))
+    return out

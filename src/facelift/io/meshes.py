@@ -18,6 +18,9 @@ from facelift.io.atomic import atomic_write_bytes
 
 __all__ = ["read_mesh", "write_mesh", "MESH_FORMATS"]
 
+#: larger coordinates (in any unit) are a corrupt file, not a person
+MAX_COORDINATE = 1e7
+
 MESH_FORMATS = {".ply": "ply", ".obj": "obj", ".glb": "glb", ".gltf": "gltf", ".off": "off", ".stl": "stl"}
 
 
@@ -49,6 +52,8 @@ def read_mesh(path, *, name: str | None = None, drop_unreferenced: bool = True) 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             loaded = trimesh.load(str(path), process=False, maintain_order=True, skip_materials=True)
+    except PermissionError:
+        raise InputError(f"{label}: cannot be read (permission denied)") from None
     except Exception as e:  # trimesh raises many types on bad content
         raise InputError(f"{label}: cannot read mesh ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else 'bad content'})") from None
     if isinstance(loaded, trimesh.Scene):
@@ -62,8 +67,18 @@ def read_mesh(path, *, name: str | None = None, drop_unreferenced: bool = True) 
     F = np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
     if len(F) == 0 or len(V) == 0:
         raise MeshError(f"{label}: the mesh is empty (no faces)")
+    if F.min() < 0 or F.max() >= len(V):
+        bad = int(np.flatnonzero((F < 0).any(1) | (F >= len(V)).any(1))[0])
+        raise MeshError(f"{label}: face {bad} uses vertex {int(F[bad][(F[bad] < 0) | (F[bad] >= len(V))][0])}, "
+                        f"but the file has {len(V)} vertices")
     if not np.all(np.isfinite(V)):
         raise MeshError(f"{label}: vertex {int(np.argmin(np.isfinite(V).all(1)))} has a non-finite coordinate")
+    if np.abs(V).max() > MAX_COORDINATE:
+        raise MeshError(f"{label}: vertex {int(np.argmax(np.abs(V).max(1)))} lies {np.abs(V).max():.3g} units from "
+                        f"the origin (more than {MAX_COORDINATE:g}); a corrupt file or the wrong units?")
+    if ext == ".stl":
+        # STL stores every triangle on its own (a "triangle soup"): vertex identity is the position
+        V, F = _weld(V, F)
     if drop_unreferenced:
         used = np.zeros(len(V), bool)
         used[F.ravel()] = True
@@ -73,6 +88,15 @@ def read_mesh(path, *, name: str | None = None, drop_unreferenced: bool = True) 
             V = V[used]
             F = remap[F]
     return Mesh(V, F)
+
+
+def _weld(V, F):
+    """Merge exactly coincident vertices (first occurrence order kept); for STL, which has no shared vertices."""
+    _, first, inv = np.unique(V, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)            # new index of each unique vertex, in order of first appearance
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return V[np.sort(first)], rank[inv.reshape(-1)][F]
 
 
 def write_mesh(path, mesh: Mesh, *, vertex_colors: np.ndarray | None = None) -> Path:

@@ -107,11 +107,25 @@ def _cap_inner_holes(V, F, external_vertices):
     return np.vstack(caps).astype(np.int64)
 
 
+def _head_component(F, n_vertices, head_faces):
+    """(m,) bool: the faces of the connected component holding most head faces."""
+    from facelift.geometry.mesh import connected_components
+
+    _, lab = connected_components(F, n_vertices)
+    face_lab = lab[F[:, 0]]
+    return face_lab == np.bincount(face_lab[head_faces]).argmax()
+
+
 def triangulate_case(case):
     """Triangulate the CPs of ``case`` that have no ``points_3d`` (paper III-A)."""
     from facelift.surgery.triangulate import triangulate_cps
 
     names = [n for n in case.template.cp_names if n not in case.points_3d]
+    if not names:  # every CP is in points_3d: nothing to triangulate, possibly no clicks at all
+        from facelift.surgery.triangulate import Triangulation
+
+        views = tuple(sorted(case.points_2d))
+        return Triangulation((), views, np.zeros((0, 3)), np.zeros((0, len(views))), np.zeros(0), [])
     return triangulate_cps(case.cameras, case.points_2d, names)
 
 
@@ -226,7 +240,11 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
         # the bridges' apexes and must not sit on a surviving body face
         _, under, _ = surgery.closest_points(cp_final[T.cp_external], V1, F1, face_mask=head1)
         b_keep[under] = False
-        b_keep = surgery.regularize_region(F1, b_keep)
+        # the cut acts on the body component the head is on; any other component
+        # (a separate prop, a detached part) is carried through untouched
+        on_head = _head_component(F1, len(V1), head1)
+        b_keep[on_head] = surgery.regularize_region(F1[on_head], b_keep[on_head])
+        b_keep[~on_head] = True
         n1 = len(V1)
         V = np.vstack([V1, TV_new])
         F_body = F1[b_keep]
