@@ -70,3 +70,67 @@ def test_entry_point_help():
 def test_every_command_has_help(cmd):
     r = subprocess.run([sys.executable, "-m", "facelift", cmd, "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "usage:" in r.stdout
+
+
+# ---------------------------------------------------------------- exit codes (issue 10)
+
+def test_help_documents_the_exit_codes():
+    r = subprocess.run([sys.executable, "-m", "facelift", "--help"], capture_output=True, text=True)
+    for code in ("0  success", "1  the result is written but fails", "2  bad input", "3  the environment",
+                 "4  internal error"):
+        assert code in r.stdout, code
+
+
+def test_unexpected_exception_is_one_line_exit_4(capsys, mini_case, monkeypatch):
+    import facelift.api
+
+    def boom(*a, **k):
+        raise ZeroDivisionError("division by zero")
+    monkeypatch.setattr(facelift.api, "check_case", boom)
+    rc, out, err = run_cli(capsys, "validate", str(mini_case))
+    assert rc == 4 and err.count("\n") == 1
+    assert err.startswith("facelift: internal error: ZeroDivisionError") and "report" in err
+
+
+@pytest.mark.parametrize("errno_name", ["ENOSPC", "EACCES"])
+def test_environment_errors_exit_3(capsys, mini_case, tmp_path, monkeypatch, errno_name):
+    import errno
+    import os
+
+    import facelift.api
+
+    def full(*a, **k):
+        raise OSError(getattr(errno, errno_name), os.strerror(getattr(errno, errno_name)), str(tmp_path / "out" / "result.ply"))
+    monkeypatch.setattr(facelift.api, "run", full)
+    rc, _, err = run_cli(capsys, "run", str(mini_case), "-o", str(tmp_path / "out"))
+    assert rc == 3 and err.count("\n") == 1 and "nothing was written" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_wrong_click_warning_on_the_terminal(capsys, tmp_path):
+    def m(doc):
+        doc["points_2d"]["face_left"]["nose_tip"][1] += 40.0  # across the epipolar line
+    p = write_mini_case(tmp_path / "w", mutate=m)
+    rc, out, err = run_cli(capsys, "validate", str(p))
+    assert rc == 0 and "1 component" in out
+    assert "facelift: warning: case.json: points_2d: CP 'nose_tip'" in err and "a wrong click?" in err
+
+
+@pytest.mark.slow
+def test_invalid_result_names_the_failed_check(capsys, mini_case, tmp_path):
+    """The mini case's ellipsoid body gives a result with extra components: exit 1, and stderr says why."""
+    rc, out, err = run_cli(capsys, "run", str(mini_case), "-o", str(tmp_path / "out"), "--no-report", "-q")
+    assert rc == 1
+    assert "facelift: result INVALID: Euler characteristic" in err
+    assert (tmp_path / "out" / "result.ply").is_file()
+
+
+def test_surgery_errors_name_the_case(capsys, mini_case, tmp_path, monkeypatch):
+    import facelift.api
+    from facelift.errors import SurgeryError
+
+    def fail(*a, **k):
+        raise SurgeryError("body: no body triangle lies above the guillotine plane near the CPs")
+    monkeypatch.setattr(facelift.api, "run", fail)
+    rc, _, err = run_cli(capsys, "run", str(mini_case), "-o", str(tmp_path / "out"))
+    assert rc == 2 and err.startswith("facelift: error: case.json: body: no body triangle")

@@ -72,3 +72,47 @@ def test_json_writer_always_writes_valid_json(tmp_path_factory, doc):
     atomic_write_json(p, doc)
     back = json.loads(p.read_text())  # NaN/inf become null: still strict JSON
     assert set(back) == {str(k) for k in doc}
+
+
+def _ascii_ply(mesh) -> list:
+    return trimesh.exchange.ply.export_ply(mesh, encoding="ascii").decode().splitlines()
+
+
+@pytest.mark.parametrize("face,match", [("3 0 1 9999", "face 0 uses vertex 9999, but the file has 42 vertices"),
+                                        ("3 0 -1 2", "face 0 uses vertex -1")])
+def test_face_index_out_of_range(tmp_path, face, match):
+    s = trimesh.creation.icosphere(1)
+    lines = _ascii_ply(s)
+    lines[lines.index("end_header") + 1 + len(s.vertices)] = face
+    (tmp_path / "b.ply").write_text("\n".join(lines) + "\n")
+    with pytest.raises(MeshError, match=match):
+        read_mesh(tmp_path / "b.ply")
+
+
+def test_absurd_coordinates(tmp_path):
+    s = trimesh.creation.icosphere(1)
+    V = s.vertices.copy()
+    V[3] = [1e9, 0, 0]
+    trimesh.Trimesh(V, s.faces, process=False).export(tmp_path / "b.ply")
+    with pytest.raises(MeshError, match="vertex 3 lies 1e\\+09 units from the origin"):
+        read_mesh(tmp_path / "b.ply")
+
+
+def test_stl_soup_is_welded_in_first_appearance_order(tmp_path):
+    s = trimesh.creation.icosphere(2)
+    s.export(tmp_path / "s.stl")
+    m = read_mesh(tmp_path / "s.stl")
+    assert m.n_vertices == len(s.vertices) and m.n_faces == len(s.faces)
+    from facelift.geometry.mesh import validate
+
+    validate(m, require=("nonempty", "manifold"))  # one connected, oriented surface again
+    assert np.allclose(m.V[m.F], s.vertices[s.faces], atol=1e-6)
+
+
+def test_staged_dir_writes_the_marker(tmp_path):
+    from facelift.io.atomic import MARKER
+
+    with staged_dir(tmp_path / "o", command="unit test") as d:
+        (d / "x").write_text("1")
+    doc = json.loads((tmp_path / "o" / MARKER).read_text())
+    assert doc["facelift_output"] == 1 and doc["command"] == "unit test"
