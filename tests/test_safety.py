@@ -320,3 +320,95 @@ def test_run_replaces_its_own_output_and_marks_it(capsys, tmp_path):
     assert rc == 0, err
     assert snapshot(out).keys() == first.keys()
     assert sorted(os.listdir(tmp_path)) == ["out"]
+
+
+# ---------------------------------------------------------------- eval adds files to a result: staged too
+
+def _fake_result(folder: Path, *, marked=True):
+    folder.mkdir()
+    if marked:
+        (folder / MARKER).write_text('{"facelift_output": 1, "version": "0", "command": "run"}\n')
+    (folder / "report.json").write_text('{"facelift_report": 1}\n')
+    (folder / "result.ply").write_text("mesh")
+
+
+@pytest.mark.parametrize("marked", [True, False])
+def test_eval_writes_through_a_staged_copy(capsys, tmp_path, monkeypatch, marked):
+    import facelift.evaluation.evaluate as ev
+
+    out = tmp_path / "out"
+    _fake_result(out, marked=marked)
+    (tmp_path / "gt").mkdir()
+    seen = {}
+
+    def fake_eval(outdir, gt, *, write=True):
+        seen["dir"] = Path(outdir)
+        assert (Path(outdir) / "result.ply").read_text() == "mesh"   # a full copy of the result
+        (Path(outdir) / "eval.json").write_text("{}")
+        e = {"mean_mm": 1.0, "p95_mm": 2.0, "max_mm": 3.0}
+        return {"input": e, "result": e}
+    monkeypatch.setattr(ev, "evaluate_run", fake_eval)
+    rc, _, err = run_cli(capsys, "eval", out, tmp_path / "gt")
+    assert rc == 0, err
+    assert seen["dir"] != out and (out / "eval.json").is_file() and (out / "result.ply").read_text() == "mesh"
+    assert (out / MARKER).is_file() and sorted(os.listdir(tmp_path)) == ["gt", "out"]
+
+
+def test_eval_failure_leaves_the_result_as_it_was(capsys, tmp_path, monkeypatch):
+    import facelift.evaluation.evaluate as ev
+    from facelift.errors import InputError
+
+    out = tmp_path / "out"
+    _fake_result(out)
+    (tmp_path / "gt").mkdir()
+    before = snapshot(out)
+
+    def bad(outdir, gt, *, write=True):
+        (Path(outdir) / "eval.json").write_text("half")
+        raise InputError("gt: no mesh.ply")
+    monkeypatch.setattr(ev, "evaluate_run", bad)
+    rc, _, err = run_cli(capsys, "eval", out, tmp_path / "gt")
+    assert rc == 2 and snapshot(out) == before and sorted(os.listdir(tmp_path)) == ["gt", "out"]
+
+
+def test_eval_refuses_ground_truth_inside_the_result(capsys, tmp_path):
+    out = tmp_path / "out"
+    _fake_result(out)
+    (out / "gt").mkdir()
+    rc, _, err = run_cli(capsys, "eval", out, out / "gt")
+    assert rc == 2 and "holds the ground truth" in err
+
+
+# ---------------------------------------------------------------- no body component is dropped
+
+@pytest.mark.slow
+def test_a_second_body_component_is_carried_through(tmp_path):
+    """Before issue 10 a separate sphere next to the feet vanished and the result was 'INVALID' with no reason."""
+    import numpy as np
+    import shutil
+    import trimesh
+
+    from facelift.api import load_case, run
+
+    demo = Path(__file__).resolve().parents[1] / "examples" / "demo"
+    case_dir = tmp_path / "demo"
+    shutil.copytree(demo, case_dir, ignore=shutil.ignore_patterns("photos", "ground_truth"))
+    doc = json.loads((case_dir / "case.json").read_text())
+    for c in doc["cameras"].values():
+        c.pop("image", None)
+    (case_dir / "case.json").write_text(json.dumps(doc))
+    body = trimesh.load(case_dir / "body.ply", process=False)
+    ball = trimesh.creation.icosphere(2, radius=0.1)
+    ball.apply_translation([0.6, 0.3, 0.0])
+    trimesh.util.concatenate([body, ball]).export(case_dir / "body.ply")
+
+    res = run(load_case(case_dir / "case.json"))
+    checks = res.report["checks"]
+    assert res.ok, checks
+    assert checks["components"] == 2
+    assert checks["euler_characteristic"] == checks["expected_euler_characteristic"]  # the body's plus the ball's 2
+    # every vertex of the ball is in the result, unmoved (up to the PLY's float32)
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(res.mesh.V).query(np.asarray(ball.vertices))
+    assert d.max() < 1e-6

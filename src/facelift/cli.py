@@ -349,8 +349,11 @@ def main(argv=None) -> int:
     except MemoryError:
         print("facelift: error: out of memory (nothing was written)", file=sys.stderr)
         return EXIT_ENVIRONMENT
+    except _Terminated:
+        print("facelift: terminated (nothing was written; the previous result is untouched)", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
-        print("facelift: interrupted (nothing was written)", file=sys.stderr)
+        print("facelift: interrupted (nothing was written; the previous result is untouched)", file=sys.stderr)
         return 130
     except Exception as e:  # a bug: one line, its own exit code, never 1
         import os
@@ -366,6 +369,10 @@ def main(argv=None) -> int:
         _restore_term(old_term)
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the process is so that staged outputs are removed on the way out."""
+
+
 def _terminate_cleanly():
     """SIGTERM unwinds like Ctrl-C, so a staged output is removed instead of left behind."""
     import signal
@@ -375,7 +382,7 @@ def _terminate_cleanly():
         return None
 
     def handler(signum, frame):
-        raise KeyboardInterrupt
+        raise _Terminated
 
     try:
         return signal.signal(signal.SIGTERM, handler)
