@@ -85,7 +85,7 @@ def test_cli_run_writes_outputs_atomically(tmp_path, capsys):
     before = (out / "result.ply").read_bytes()
     rc = main(["run", str(DEMO), "-o", str(out), "--no-report", "-q"])
     mp.undo()
-    assert rc == 1
+    assert rc == 3  # the environment (issue 10: exit 1 only for a result written but invalid)
     assert "No space left on device" in capsys.readouterr().err
     assert (out / "result.ply").read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["out"]
