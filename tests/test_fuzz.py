@@ -65,7 +65,11 @@ def _run_and_check(capsys, case: Path, out: Path):
 
 @st.composite
 def json_mutation(draw, text: str):
-    kind = draw(st.sampled_from(["number", "number", "number", "duplicate", "delete", "truncate"]))
+    kind = draw(st.sampled_from(["number", "number", "number", "nudge", "duplicate", "delete", "truncate"]))
+    if kind == "nudge":  # a plausible edit: the case stays valid and the whole pipeline runs
+        spans = [m.span() for m in _NUMBER.finditer(text)]
+        a, b = spans[draw(st.integers(0, len(spans) - 1))]
+        return text[:a] + repr(float(text[a:b]) * (1 + 1e-7)) + text[b:]
     if kind == "number":
         spans = [m.span() for m in _NUMBER.finditer(text)]
         a, b = spans[draw(st.integers(0, len(spans) - 1))]

@@ -412,3 +412,31 @@ def test_a_second_body_component_is_carried_through(tmp_path):
 
     d, _ = cKDTree(res.mesh.V).query(np.asarray(ball.vertices))
     assert d.max() < 1e-6
+
+
+# ---------------------------------------------------------------- a really full disk
+
+@pytest.fixture
+def tiny_disk(tmp_path):
+    """A 96 KiB tmpfs (root only; skipped elsewhere)."""
+    d = tmp_path / "tiny"
+    d.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=96k", "tmpfs", str(d)], capture_output=True)
+    if r.returncode != 0:
+        pytest.skip("cannot mount a tmpfs here")
+    try:
+        yield d
+    finally:
+        subprocess.run(["umount", str(d)], capture_output=True)
+
+
+@pytest.mark.slow
+def test_full_disk_is_exit_3_and_keeps_the_previous_result(capsys, mini_case, tiny_disk):
+    out = tiny_disk / "out"
+    out.mkdir()
+    (out / MARKER).write_text('{"facelift_output": 1, "version": "0", "command": "run"}\n')
+    (out / "result.ply").write_text("the previous result")
+    before = snapshot(out)
+    rc, _, err = run_cli(capsys, "run", mini_case, "-o", out, "--no-report", "-q")
+    assert rc == 3 and one_line_error(err) and "No space left on device" in err
+    assert snapshot(out) == before and sorted(os.listdir(tiny_disk)) == ["out"]
