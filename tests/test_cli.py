@@ -134,3 +134,10 @@ def test_surgery_errors_name_the_case(capsys, mini_case, tmp_path, monkeypatch):
     monkeypatch.setattr(facelift.api, "run", fail)
     rc, _, err = run_cli(capsys, "run", str(mini_case), "-o", str(tmp_path / "out"))
     assert rc == 2 and err.startswith("facelift: error: case.json: body: no body triangle")
+
+
+def test_validate_checks_the_output_path_too(capsys, mini_case):
+    rc, _, err = run_cli(capsys, "validate", str(mini_case), "-o", str(mini_case.parent))
+    assert rc == 2 and "holds the case" in err
+    rc, _, _ = run_cli(capsys, "validate", str(mini_case), "-o", str(mini_case.parent / "out"))
+    assert rc == 0 and not (mini_case.parent / "out").exists()

@@ -96,7 +96,7 @@ def cmd_validate(args) -> int:
     from facelift.api import check_case
     from facelift.geometry.mesh import connected_components
 
-    case, tri = check_case(args.case)
+    case, tri = check_case(args.case, output=args.output)
     _warn_triangulation(tri, case.path.name)
     n2 = sum(len(v) for v in case.points_2d.values())
     ncomp, _ = connected_components(case.body.F, case.body.n_vertices)
@@ -274,8 +274,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("-v", "--verbose", action="store_true", help="print every stage's time")
     r.set_defaults(func=cmd_run)
 
-    v = sub.add_parser("validate", help="check a case without running it")
+    v = sub.add_parser("validate", help="check a case without running it",
+                       description="Run the checks `facelift run` makes before any work (exit 0 valid, 2 not).")
     v.add_argument("case")
+    v.add_argument("-o", "--output", help="also check that OUTDIR may receive the result")
     v.set_defaults(func=cmd_validate)
 
     t = sub.add_parser("triangulate", help="triangulate the CPs of a case and print reprojection errors")

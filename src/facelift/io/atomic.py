@@ -284,14 +284,15 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def clean_leftovers(parent, name: str | None = None) -> list[Path]:
+def clean_leftovers(parent) -> list[Path]:
     """Remove the staging and old folders of dead facelift runs in ``parent``; return what was removed.
 
-    A leftover is a folder named ``.facelift-tmp-PID-*`` or ``.facelift-old-
-    PID-*`` whose PID is no longer alive: a partial result (the name says
-    it is one) or a replaced result the run had no time to remove.  An old result
-    (fallback renames only) whose target ``name`` is missing is put back
-    instead of removed.
+    A leftover is a folder named ``.facelift-tmp-PID-*`` (a partial result,
+    or after the swap the replaced one) or ``.facelift-old-PID-*`` (fallback
+    renames only; it holds the marker and the name of its target) whose PID
+    is no longer alive.  An old result whose target is missing (the kill
+    fell between the fallback's two renames) is put back instead of removed.
+    Folders of live runs, and anything not named so, are never touched.
     """
     parent = Path(parent)
     done = []

@@ -38,7 +38,10 @@ MAX_COORD_M = 1e4             # |t|, |points_3d| in metres (10 km)
 
 
 class _BadNumber(str):
-    """A JSON number facelift does not take (NaN, Infinity, 1e999, a 5000-digit integer); reported with its field."""
+    """A JSON number facelift does not take (NaN, Infinity, 1e999, a 5000-digit integer); reported with its field.
+
+    The string is the whole complaint, e.g. ``"NaN is not a finite number"``.
+    """
 
 
 class _Object(dict):
@@ -59,12 +62,13 @@ def _pairs(pairs):
 
 
 def _parse_int(s: str):
-    return int(s) if len(s.lstrip("-")) <= MAX_INT_DIGITS else _BadNumber(f"an integer of {len(s.lstrip('-'))} digits")
+    n = len(s.lstrip("-"))
+    return int(s) if n <= MAX_INT_DIGITS else _BadNumber(f"an integer of {n} digits is too long (at most {MAX_INT_DIGITS})")
 
 
 def _parse_float(s: str):
     f = float(s)
-    return f if np.isfinite(f) else _BadNumber(s[:30])
+    return f if np.isfinite(f) else _BadNumber(f"{s[:30]} is beyond the range of a float")
 
 
 def _scan(doc, label: str) -> None:
@@ -75,7 +79,7 @@ def _scan(doc, label: str) -> None:
         if depth > MAX_JSON_DEPTH:
             raise CaseError(f"{label}: {_field(where)}: nested more than {MAX_JSON_DEPTH} levels deep")
         if isinstance(node, _BadNumber):
-            raise CaseError(f"{label}: {_field(where)}: {node} is not a finite number facelift accepts")
+            raise CaseError(f"{label}: {_field(where)}: {node}")
         if isinstance(node, dict):
             for k in getattr(node, "duplicates", ()):
                 raise CaseError(f"{label}: {_field(where + [k])}: the key appears twice (the first would be ignored)")
@@ -104,7 +108,7 @@ def read_json_strict(path, *, label: str | None = None) -> dict:
         raise CaseError(f"{label}: is a folder, not a file") from None
     try:
         doc = json.loads(text, object_pairs_hook=_pairs, parse_int=_parse_int, parse_float=_parse_float,
-                         parse_constant=lambda c: _BadNumber(c))
+                         parse_constant=lambda c: _BadNumber(f"{c} is not a finite number"))
     except json.JSONDecodeError as e:
         raise CaseError(f"{label}:{e.lineno}:{e.colno}: invalid JSON: {e.msg}") from None
     except RecursionError:
