@@ -219,11 +219,11 @@ def _prepare(tmp_path) -> Path:
 
 @pytest.mark.parametrize("mode", ["exchange", "fallback"])
 @pytest.mark.parametrize("step,expect", [("staged", "old"), ("written", "old"), ("swap", "old"), ("swapped", "new"),
-                                         ("between", None)])
+                                         ("journal", "old"), ("between", None)])
 def test_kill_at_each_step_never_mixes_nor_loses(tmp_path, mode, step, expect):
     env = {"FACELIFT_NO_RENAMEAT2": "1"} if mode == "fallback" else {}
-    if step == "between" and mode == "exchange":
-        pytest.skip("the exchange has no step between two renames")
+    if step in ("journal", "between") and mode == "exchange":
+        pytest.skip("the exchange has no journal and no step between two renames")
     out = _prepare(tmp_path)
     r = _write(out, "new", fault=step, env=env)
     assert r.returncode == FAULT_EXIT, r.stderr

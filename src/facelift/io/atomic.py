@@ -16,9 +16,9 @@ go through :func:`staged_dir`, which is safe by construction:
   (Linux >= 3.15, through ctypes), so at no instant is OUTDIR missing or
   mixed; a new OUTDIR appears by ``renameat2(RENAME_NOREPLACE)``.  Where the
   call is unavailable (another OS, a file system without it) the fallback is
-  two renames (OUTDIR -> ``.facelift-old-PID-XXXX``, staged -> OUTDIR): a kill
-  between them leaves OUTDIR missing for an instant, and the next run puts the
-  old result back.
+  a journal naming OUTDIR, then two renames (OUTDIR -> ``.facelift-old-PID-
+  XXXX``, staged -> OUTDIR): a kill between them leaves OUTDIR missing for an
+  instant, and the next run puts the old result back.
 * **Leftovers are cleaned.**  A killed run leaves a ``.facelift-tmp-PID-*`` or
   ``.facelift-old-PID-*`` folder; the next run writing into the same parent
   removes those whose PID is dead (and restores an old result whose OUTDIR is
@@ -26,7 +26,7 @@ go through :func:`staged_dir`, which is safe by construction:
 
 Fault injection for tests: ``FACELIFT_FAULT=STEP`` ends the process with
 ``os._exit(99)`` at a named step (``staged``, ``written``, ``swap``,
-``swapped``, ``between``), ``FACELIFT_FAULT=STEP:raise`` raises instead;
+``swapped``; fallback only: ``journal``, ``between``), ``FACELIFT_FAULT=STEP:raise`` raises instead;
 ``FACELIFT_NO_RENAMEAT2=1`` forces the fallback.
 """
 
@@ -314,21 +314,45 @@ def clean_leftovers(parent) -> list[Path]:
             continue
         d = Path(e.path)
         if e.name.startswith(OLD_PREFIX):
-            target = _old_target(d)
+            journal = parent / (e.name + _JOURNAL)
+            target = _journal_target(journal)
             if target and not os.path.lexists(parent / target) and _is_marked(d):
                 os.rename(d, parent / target)  # the kill fell between the fallback's two renames
-                done.append(d)
-                continue
+            else:
+                shutil.rmtree(d, ignore_errors=True)
+            _unlink(journal)
+            done.append(d)
+            continue
         shutil.rmtree(d, ignore_errors=True)
         done.append(d)
+    for e in entries:  # journals whose run died before its first rename
+        if e.name.startswith(OLD_PREFIX) and e.name.endswith(_JOURNAL) and os.path.exists(e.path):
+            try:
+                pid = int(e.name[len(OLD_PREFIX):].split("-", 1)[0])
+            except ValueError:
+                continue
+            if pid != os.getpid() and not _pid_alive(pid) and not os.path.lexists(e.path[: -len(_JOURNAL)]):
+                _unlink(Path(e.path))
+                done.append(Path(e.path))
     return done
 
 
-def _old_target(d: Path) -> str | None:
+_JOURNAL = ".target"
+
+
+def _journal_target(journal: Path) -> str | None:
     try:
-        return (d / ".facelift-target").read_text(encoding="utf-8").strip() or None
+        name = journal.read_text(encoding="utf-8").strip()
     except OSError:
         return None
+    return name if name and "/" not in name and name not in (".", "..") else None
+
+
+def _unlink(p: Path) -> None:
+    try:
+        os.unlink(p)
+    except OSError:
+        pass
 
 
 def _marker_text(command: str | None) -> str:
@@ -363,17 +387,21 @@ def _swap_in(tmp: Path, final: Path, *, accept_legacy: bool) -> None:
             _fsync_dir(final.parent)
             shutil.rmtree(tmp, ignore_errors=True)  # tmp now holds the previous result
             return
-        old = Path(tempfile.mkdtemp(prefix=f"{OLD_PREFIX}{os.getpid()}-", dir=final.parent))
-        os.rmdir(old)
+        # fallback: two renames; a journal beside them names the target first, so
+        # that a kill between them can be undone by the next run
+        fd, journal = tempfile.mkstemp(prefix=f"{OLD_PREFIX}{os.getpid()}-", suffix=_JOURNAL, dir=final.parent)
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(final.name + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        old = Path(journal[: -len(_JOURNAL)])
+        _fault("journal")
         os.rename(final, old)
-        try:
-            (old / ".facelift-target").write_text(final.name + "\n", encoding="utf-8")
-        except OSError:
-            pass
         _fault("between")
         os.rename(tmp, final)
         _fault("swapped")
         shutil.rmtree(old, ignore_errors=True)
+        os.unlink(journal)
         return
     raise OutputError(f"output '{final}': other runs keep replacing it; the new result was discarded")
 
