@@ -121,7 +121,8 @@ def test_invalid_result_names_the_failed_check(capsys, mini_case, tmp_path):
     """The mini case's ellipsoid body gives a result with extra components: exit 1, and stderr says why."""
     rc, out, err = run_cli(capsys, "run", str(mini_case), "-o", str(tmp_path / "out"), "--no-report", "-q")
     assert rc == 1
-    assert "facelift: result INVALID: Euler characteristic" in err
+    line = [l for l in err.splitlines() if l.startswith("facelift: result INVALID: ")]
+    assert len(line) == 1 and "Euler characteristic" in line[0] and "components" in line[0]
     assert (tmp_path / "out" / "result.ply").is_file()
 
 

@@ -438,5 +438,6 @@ def test_full_disk_is_exit_3_and_keeps_the_previous_result(capsys, mini_case, ti
     (out / "result.ply").write_text("the previous result")
     before = snapshot(out)
     rc, _, err = run_cli(capsys, "run", mini_case, "-o", out, "--no-report", "-q")
-    assert rc == 3 and one_line_error(err) and "No space left on device" in err
+    errors = [l for l in err.splitlines() if l.startswith("facelift: error: ")]  # stage warnings may precede
+    assert rc == 3 and len(errors) == 1 and "No space left on device" in errors[0] and "Traceback" not in err
     assert snapshot(out) == before and sorted(os.listdir(tiny_disk)) == ["out"]
