@@ -82,8 +82,6 @@ def test_synth_bad_subject_is_one_line(tmp_path, capsys):
     assert not (tmp_path / "x").exists()
 
 
-@pytest.mark.xfail(strict=True, reason="cli.cmd_synth: `if args.count and args.count > 1` sends --count 0 to "
-                                       "synthesize (one case, exit 0) instead of refusing it")
 def test_synth_count_zero_is_refused(tmp_path, capsys, monkeypatch):
     from facelift.capture import synth
 

@@ -100,7 +100,7 @@ def test_failed_run_leaves_the_previous_result_untouched(demo_output, demo_resul
     monkeypatch.setattr(api, "run", lambda case, **kw: demo_result)  # the surgery is not what is tested
     monkeypatch.setattr(meshes, "atomic_write_bytes", boom)
     rc = main(["run", str(DEMO), "-o", str(out), "--no-report", "-q"])
-    assert rc == 1
+    assert rc == 3  # the environment: exit 1 only for a result written but invalid
     assert "No space left on device" in capsys.readouterr().err
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert [p.name for p in tmp_path.iterdir()] == ["out"]
