@@ -271,5 +271,5 @@ def test_body_scale_known_answers():
     polar = np.degrees(np.arccos(np.clip(V[:, 2] / np.linalg.norm(V, axis=1), -1, 1)))
     assert inside[polar < 34.9].all() and not inside[polar > 35.0 + 1e-6].any()
     np.testing.assert_array_equal(~keep, head & inside[F].any(axis=1))
-    loops = mesh.boundary_loops(F[keep])
-    assert len(loops) == 1 and mesh.euler_characteristic(F[keep]) == 1
+    loops = topology.boundary_loops(F[keep])
+    assert len(loops) == 1 and topology.euler_characteristic(F[keep]) == 1
