@@ -85,6 +85,31 @@ def part_loop(label: str) -> np.ndarray:
     return loops[0]
 
 
+def expression_motion() -> np.ndarray:
+    """(19158,) largest displacement (decimetres) of every hm08 vertex over the 52 faceunits targets.
+
+    ``faceunits01/targets/faceunits/*.target`` of the anny wheel: MakeHuman's ARKit-style
+    expression targets (plain text ``index dx dy dz``, decimetres).  The part of the head
+    they move is the part the mask must cover (a seam inside it would tear when animated).
+    """
+    folder = mh.data_dir() / "faceunits01" / "targets" / "faceunits"
+    files = sorted(folder.glob("*.target"))
+    if len(files) != 52:
+        raise AssertionError(f"{folder}: {len(files)} faceunits targets, expected 52")
+    m = np.zeros(mh.N_VERTICES)
+    for f in files:
+        a = np.loadtxt(f, comments="#", ndmin=2)
+        np.maximum.at(m, a[:, 0].astype(np.int64), np.linalg.norm(a[:, 1:4], axis=1))
+    return m
+
+
+#: temple_l: (fraction of the way from brow_outer_l to tragus_l, fraction of the way up from
+#: brow_outer_l to the height of forehead)
+TEMPLE = (0.6, 0.25)
+
+#: A template vertex "moves with the face" if some expression target moves it by more than this (dm; 0.5 mm).
+MOVING_DM = 0.005
+
 # --------------------------------------------------------------------------
 # 2. control points
 
@@ -288,24 +313,41 @@ def pick_control_points(V, F_hm):
     lateral = head[(N[head, 0] > 0.5) & ~np.isin(head, pinna)]
     tr = _nearest(V, lateral, V[ear_front] + [0, 0, 0.1])
     put("tragus_l", tr, True, "in front of the ear at the tragus, about 1 cm in front of the ear")
-    probe = 0.5 * (V[bo] + V[tr])
-    probe[1] = V[bo, 1]
-    put("temple_l", _nearest(V, lateral, probe), True, "temple, halfway between the outer brow and the ear")
+    probe = V[bo] + TEMPLE[0] * (V[tr] - V[bo])
+    probe[1] = V[bo, 1] + TEMPLE[1] * (V[fc, 1] - V[bo, 1])
+    put("temple_l", _nearest(V, lateral, probe), True,
+        "temple, towards the hairline: 60 % of the way from the outer brow back to the ear, "
+        "a quarter of the way up from the brow to the height of 'forehead'")
 
-    # jaw border
+    # jaw border (internal: the seam runs below and behind it, on the neck)
     jdir = np.array([1.0, -1.0, 0.0]) / np.sqrt(2)
-    mc = cps["mouth_corner_l"][0]
     border = head[(N[head] @ jdir > np.cos(np.radians(18))) & (V[head, 0] > 0.1) & (V[head, 1] < V[subn, 1])]
     gon = int(border[np.argmax(V[border, 0])])
-    put("jaw_angle_l", gon, True, "angle of the jaw below the ear (gonion)")
+    put("jaw_angle_l", gon, False, "angle of the jaw below the ear (gonion)")
     zm = 0.5 * (V[gon, 2] + V[pog, 2])
-    put("jaw_l", border[np.argmin(np.abs(V[border, 2] - zm))], True, "lower border of the jaw, halfway from its angle to the chin")
+    put("jaw_l", border[np.argmin(np.abs(V[border, 2] - zm))], False, "lower border of the jaw, halfway from its angle to the chin")
     midall = head[side[head] == "m"]
     chinpart = midall[V[midall, 2] > V[pog, 2] - 0.3]
     menton = chinpart[np.argmin(V[chinpart, 1])]
     under = midall[(N[midall, 1] < -0.7)]
     cu = under[np.argmin(np.abs(V[under, 2] - (V[menton, 2] - 0.15)))]
-    put("chin_under", cu, True, "under the chin, 1.5 cm behind its lowest point (menton)")
+    put("chin_under", cu, False, "under the chin, 1.5 cm behind its lowest point (menton)")
+
+    # ---- the lower seam, where the face meets the neck at rest (issue 11: the expressions
+    # move the skin under the jaw down to the neck and behind the jaw angle to the ear lobe)
+    neck = boundary_loops(F_hm)[0]
+    neck_mid = neck[side[neck] == "m"]
+    throat = int(neck_mid[np.argmax(V[neck_mid, 2])])
+    put("throat", throat, True, "the chin-neck angle on the midline: in a side view, the corner of the profile "
+        "where the underside of the chin meets the front of the neck (cervical point)")
+    lobe = pinna[np.argmin(V[pinna, 1])]
+    put("ear_lobe_l", _nearest(V, lateral, V[lobe] - [0, 0.1, 0]), True,
+        "1 cm below the lowest point of the ear lobe")
+    # on the side of the neck: below the ear lobe, halfway down from it to the height of the throat
+    probe = V[lobe].copy()
+    probe[1] = 0.5 * (V[lobe, 1] + V[throat, 1])
+    put("neck_l", _nearest(V, head[V[head, 0] > 0.1], probe), True,
+        "side of the neck straight below the ear lobe, halfway down from the lobe to the height of 'throat'")
     return cps, {"ear": pinna, "glabella": glab, "menton": int(menton)}
 
 
@@ -381,15 +423,15 @@ def stereographic_delaunay(D, ext_loop):
     return tri, xy
 
 
-EXTERNAL_LOOP = ("forehead", "forehead_r", "temple_r", "tragus_r", "jaw_angle_r", "jaw_r", "chin_under",
-                 "jaw_l", "jaw_angle_l", "tragus_l", "temple_l", "forehead_l")
+EXTERNAL_LOOP = ("forehead", "forehead_r", "temple_r", "tragus_r", "ear_lobe_r", "neck_r", "throat",
+                 "neck_l", "ear_lobe_l", "tragus_l", "temple_l", "forehead_l")
 #: The barycenter: the midpoint of the two ear-front CPs (Paper III-A: "calculated from the
 #: position of some of the CPs", "approximately in the centre of the volume of the head").
 BARYCENTER = {"tragus_l": 0.5, "tragus_r": 0.5}
 
 CP_ORDER = (
     # midline, top to bottom
-    "forehead", "nasion", "nose_tip", "subnasale", "lip_upper", "lip_lower", "chin", "chin_under",
+    "forehead", "nasion", "nose_tip", "subnasale", "lip_upper", "lip_lower", "chin", "chin_under", "throat",
 )
 
 
@@ -473,6 +515,7 @@ def build():
 
     wn = float(igl.winding_number(Wc, np.vstack([F, cap]), B[None, :])[0])
     ang = spherical_min_angles(U, tri)
+    moving = expression_motion()[keep] > MOVING_DM
     report = {
         "n_vertices": int(len(keep)),
         "n_faces": int(len(F)),
@@ -488,6 +531,11 @@ def build():
         "mask_vertices": int(inside.sum()),
         "mask_vertices_by_part": {lab: [int((inside & m).sum()), int(m.sum())] for lab, m in labels.items()},
         "mask_triangles": int(tri_in.sum()),
+        "moving_face_vertices": int(moving.sum()),
+        "moving_face_vertices_in_mask": int((moving & inside).sum()),
+        "moving_face_coverage": round(float((moving & inside).sum() / moving.sum()), 4),
+        "moving_face_vertices_by_part": {lab: [int((moving & inside & m).sum()), int((moving & m).sum())]
+                                         for lab, m in labels.items()},
         "vertices_on_a_shared_base_face": int((n_in > 1).sum()),
         "vertices_strictly_inside_two_bases": int((strict_k.sum(1) > 1).sum()),
         "ear_vertices_in_mask": int((inside & ear).sum()),

@@ -204,6 +204,31 @@ def test_builtin_barycenter_inside_and_mask(mk):
     assert not inside[(np.abs(V[:, 0]) > 0.079)].any()  # ear rims are the widest points
 
 
+def test_builtin_mask_covers_the_moving_face(mk):
+    """Every head-surface vertex that an expression target (faceunits) moves by > 0.5 mm is in the mask.
+
+    The seam must lie where the face meets the head at rest: a seam inside a
+    moving region tears when the face is animated, and the body it is sewn to
+    there is the visual hull.  Of the inner pockets, only the throat end of the
+    mouth cavity (which the pipeline caps) may be left out.
+    """
+    from facelift.surgery.cut import template_mask
+
+    folder = mh.data_dir() / "faceunits01" / "targets" / "faceunits"
+    files = sorted(folder.glob("*.target"))
+    assert len(files) == 52
+    moved = np.zeros(mh.N_VERTICES)
+    for f in files:
+        a = np.loadtxt(f, comments="#", ndmin=2)
+        np.maximum.at(moved, a[:, 0].astype(np.int64), np.linalg.norm(a[:, 1:4], axis=1) * 0.1)  # dm -> m
+    moving = moved[mk.source_vertex] > 0.0005
+    inside, _ = template_mask(mk.mesh.V, mk.mesh.F, mk.barycenter(), mk.cp_positions()[mk.pyramids])
+    surface = np.isin(mk.source_vertex, np.unique(mh.load_base().quads[mh.head_quads(with_cavities=False)]))
+    assert moving.sum() > 2500
+    assert (moving & surface & ~inside).sum() == 0
+    assert (moving & inside).sum() >= 0.98 * moving.sum()
+
+
 def test_cp_index_unknown(mk):
     with pytest.raises(TemplateError, match="no control point 'nope'"):
         mk.cp_index("nope")

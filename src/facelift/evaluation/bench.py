@@ -229,20 +229,22 @@ def run_method(case, method: Method, *, spec: CaseSpec | None = None, gt=None, e
     return res, row
 
 
-def error_by_kind(case, gt, res, *, n_samples: int = 20000, seed: int = 0) -> dict:
+def error_by_kind(case, gt, res, *, n_samples: int = 20000, seed: int = 0, template=None) -> dict:
     """Where the face error is: the true-face samples grouped by the kind of their closest result face.
 
     The samples are those of :func:`facelift.evaluation.evaluate.face_errors` (same
     region, sampling and visibility).  Returns ``{kind: {"share": fraction of
     samples, "mean_mm": their mean error, "p95_mm": ...}}`` for the kinds of
-    :data:`facelift.surgery.pipeline.FACE_KIND` (body, mask, bridge, fill).
+    :data:`facelift.surgery.pipeline.FACE_KIND` (body, mask, bridge, fill).  ``template``
+    (default the case's) defines the true face region, so that results made with
+    different templates can be compared on the same region.
     """
     import igl
 
     from facelift.evaluation.evaluate import sample_surface, true_face_region, visible_from
     from facelift.surgery.pipeline import FACE_KIND
 
-    region = true_face_region(case.template, gt.V, gt.F)
+    region = true_face_region(case.template if template is None else template, gt.V, gt.F)
     P, _ = sample_surface(gt.V, gt.F[region], n_samples, seed=seed)
     cams = list(case.cameras.values())
     if cams:
@@ -406,6 +408,7 @@ def accuracy_tables(doc: dict) -> str:
         med.append(f"**{_f(s['median_mean_mm'])} / {_f(s['median_p95_mm'], 1)}**")
     lines.append("| median | | " + " | ".join(med) + " |")
     runs = [m for m in methods if m["deform"] is not None]
+    lines += region_table(subs, runs)
     lines += ["", "Per subject: wall time (s) and validity (closed, edge- and vertex-manifold, oriented, "
               "no self-intersection, no degenerate face).", "",
               "| seed | " + " | ".join(f"`{m['key']}`" for m in runs) + " |", "|---|" + "---:|" * len(runs)]
@@ -431,6 +434,45 @@ def accuracy_tables(doc: dict) -> str:
         lines += ["", "Workarounds used in this run: " + ", ".join(doc["workarounds"])
                   + " (see `benchmarks/README.md`)."]
     return "\n".join(lines) + "\n"
+
+
+def region_breakdown(rows) -> dict:
+    """Median over subjects of each kind's share of the true face and its mean error (``error_by_kind`` rows).
+
+    A kind absent from a result counts as share 0 there (and no error).
+    """
+    out = {}
+    for kind in ("mask", "fill", "bridge", "body"):
+        shares = [(r.get("error_by_kind") or {}).get(kind, {}).get("share", 0.0) for r in rows]
+        means = [r["error_by_kind"][kind]["mean_mm"] for r in rows if kind in (r.get("error_by_kind") or {})]
+        wmax = max(means) if means else None
+        out[kind] = {"median_share": _med(shares), "median_mean_mm": _med(means), "worst_mean_mm": wmax}
+    return out
+
+
+def region_table(subs, runs) -> list[str]:
+    """Markdown lines: where the error is, per method (share of the true face and mean error by result-face kind)."""
+    rows_by = {m["key"]: [s["rows"][m["key"]] for s in subs if m["key"] in s["rows"]
+                          and s["rows"][m["key"]].get("error_by_kind")] for m in runs}
+    if not any(rows_by.values()):
+        return []
+    kinds = ("mask", "fill", "bridge", "body")
+    lines = ["", "Where the error is: each true-face sample attributed to the kind of the result face nearest to "
+             "it (`error_by_kind`); median over subjects of the kind's share of the face, and of its mean error "
+             "(mm; worst subject in brackets).", "",
+             "| method | " + " | ".join(f"{k} share | {k} mean (mm)" for k in kinds) + " |",
+             "|---|" + "---:|---:|" * len(kinds)]
+    for m in runs:
+        if not rows_by[m["key"]]:
+            continue
+        b = region_breakdown(rows_by[m["key"]])
+        cells = []
+        for k in kinds:
+            cells.append(f"{b[k]['median_share'] * 100:.1f} %")
+            cells.append("—" if b[k]["median_mean_mm"] is None
+                         else f"{b[k]['median_mean_mm']:.2f} ({b[k]['worst_mean_mm']:.2f})")
+        lines.append(f"| `{m['key']}` | " + " | ".join(cells) + " |")
+    return lines
 
 
 def accuracy_plot(doc: dict, path) -> Path:
