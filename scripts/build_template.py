@@ -7,7 +7,7 @@ Run with the project venv::
     .venv/bin/python scripts/build_template.py --check    # build in memory, print the report only
 
 It writes ``src/facelift/data/templates/makehuman/{template.json, head.ply, LICENSE.md}``
-and ``docs/img/template_{front,side}.png``.  The build is deterministic: the
+and ``docs/img/template_{front,side,moving}.png``.  The build is deterministic: the
 same anny 0.6.2 data gives byte-identical ``template.json`` and ``head.ply``.
 
 What it does (Paper III-A: CPs on the neutral head, the mask, the pyramids):
@@ -172,22 +172,33 @@ def pick_control_points(V, F_hm):
       cheekbone_l                 the vertex moved most by ``l-cheek-bones-incr`` (zygomatic prominence)
       cheek_l                     front-facing vertex nearest (in a front view) to the point below the outer
                                   eye corner, halfway down to the nose wing (malar point)
-
-    External CPs (the loop bounding the mask; see the module docstring of facelift.surgery.template)
-      forehead                    midline vertex nearest the height
-                                  y_glabella + 0.6 (y_glabella - y_subnasale) (about 2/3 up to the hairline)
-      forehead_l                  front-facing vertex nearest (x of brow_outer_l, y of forehead) in a front view
-      temple_l                    lateral-facing vertex nearest the point halfway between brow_outer_l and
-                                  tragus_l, at the height of brow_outer_l
-      tragus_l                    1 cm in front of the ear: lateral vertex nearest the front-most ear vertex
-                                  moved 1 cm forward (+z); the ear = the finely meshed pinna (connected
-                                  component of vertices with mean edge < 3 mm on the side of the head,
-                                  plus the vertices moved by ``l-ear-flap-incr``)
       jaw_angle_l                 on the lower border of the mandible (vertex normal within 18 deg of
                                   (1, -1, 0)/sqrt 2, below subnasale), the widest vertex (max x): gonion
       jaw_l                       on that border, the vertex nearest in z to the middle of gonion and chin
       chin_under                  midline vertex under the chin (normal pointing down, n_y < -0.7)
                                   nearest in z to 1.5 cm behind the lowest point of the chin (menton)
+
+    External CPs (the loop bounding the mask; see the module docstring of facelift.surgery.template).
+    The loop is where the face meets the head at rest: every head vertex that one of the 52
+    faceunits expression targets moves by more than 0.5 mm is inside it (:func:`expression_motion`;
+    the build report's ``moving_face_*``).
+      forehead                    midline vertex nearest the height
+                                  y_glabella + 0.6 (y_glabella - y_subnasale) (about 2/3 up to the hairline)
+      forehead_l                  front-facing vertex nearest (x of brow_outer_l, y of forehead) in a front view
+      temple_l                    lateral-facing vertex nearest the point 60 % of the way from brow_outer_l
+                                  back to tragus_l, a quarter of the way up from brow_outer_l to the
+                                  height of forehead (``TEMPLE``)
+      tragus_l                    1 cm in front of the ear: lateral vertex nearest the front-most ear vertex
+                                  moved 1 cm forward (+z); the ear = the finely meshed pinna (connected
+                                  component of vertices with mean edge < 3 mm on the side of the head,
+                                  plus the vertices moved by ``l-ear-flap-incr``)
+      ear_lobe_l                  lateral vertex (not of the pinna) nearest the lowest pinna vertex moved
+                                  1 cm down: just below the ear lobe, behind the jaw angle
+      neck_l                      head vertex (x > 1 cm) nearest the point below the lowest pinna vertex,
+                                  halfway down from it to the height of throat: the side of the neck
+      throat                      the front-most midline vertex of the head's neck boundary: the
+                                  chin-neck angle (cervical point), where the underside of the chin
+                                  meets the neck
 
     Returns
     -------
@@ -687,12 +698,35 @@ def render(t, inside, view: str, path: Path, *, title: str) -> None:
     plt.close(fig)
 
 
+def render_moving(t, moving, path: Path) -> None:
+    """Front, side, three-quarter and back views of what the expressions move against the mask (PNG).
+
+    Skin colour: moving (> 0.5 mm) and in the mask; blue: in the mask, not moving; red: moving,
+    outside the mask; grey: neither.  Rendered with :func:`facelift.viz.render.render`.
+    """
+    from facelift.surgery.cut import template_mask
+    from facelift.viz.render import render as gl_render
+    from facelift.viz.render import save_png, view_camera
+
+    inside, _ = template_mask(t.mesh.V, t.mesh.F, t.barycenter(), t.cp_positions()[t.pyramids])
+    C = np.full((len(t.mesh.V), 3), 0.75)
+    C[inside & ~moving] = (0.55, 0.75, 0.95)
+    C[inside & moving] = (0.9, 0.75, 0.6)
+    C[~inside & moving] = (0.9, 0.1, 0.1)
+    ims = []
+    for az, el in ((0, -10), (90, 0), (50, 0), (180, 0)):
+        cam = view_camera(t.mesh.V, azimuth_deg=az, elevation_deg=el, up=(0, 1, 0), front=(0, 0, 1), size=(400, 400))
+        ims.append(gl_render(t.mesh.V, t.mesh.F, cam, colors=C)[0])
+    save_png(path, np.concatenate(ims, 1))
+
+
 _FRONT_LABELS = {
     # name (left side; the right side is mirrored): offset in points (dx, dy)
     "eyelid_upper": (14, 22), "eyelid_lower": (16, -24), "eye_inner": (-4, -38), "eye_outer": (30, -8),
     "brow_inner": (-2, 16), "brow_mid": (4, 24), "brow_outer": (24, 16), "nose_wing": (22, -2),
     "mouth_corner": (22, -14), "cheek": (26, 6), "cheekbone": (18, -10), "temple": (16, 8),
     "tragus": (14, 0), "jaw_angle": (14, -8), "jaw": (20, -6), "forehead": (12, 8),
+    "ear_lobe": (16, -4), "neck": (8, -18), "throat": (18, -14),
     "nasion": (16, 6), "nose_tip": (22, 8), "subnasale": (24, 2), "lip_upper": (26, 4),
     "lip_lower": (24, -4), "chin": (20, 4), "chin_under": (22, -8),
 }
@@ -750,6 +784,7 @@ def main(argv=None) -> int:
                    title=f"makehuman template: {t.n_cps} CPs ({int(t.cp_external.sum())} external), "
                          f"{len(t.pyramids)} pyramid bases")
             render(t, aux["inside"], "side", args.img / "template_side.png", title="makehuman template, seen from the subject's left")
+            render_moving(t, expression_motion()[t.source_vertex] > MOVING_DM, args.img / "template_moving.png")
             report["time_pictures_s"] = round(time.perf_counter() - t2, 2)
     report.update({"time_build_s": round(t_build, 2), "time_load_s": round(t_load, 3),
                    "pack_bytes": sizes, "pack_sha256_16": digest,
