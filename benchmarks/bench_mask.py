@@ -38,6 +38,60 @@ def fill_quality(res) -> dict:
             "fill_q_min": round(float(q["q"].min()), 4), "fill_q_median": round(float(np.median(q["q"])), 4)}
 
 
+def _med(x):
+    x = [v for v in x if v is not None]
+    return float(np.median(x)) if x else None
+
+
+def _f(x, nd=2):
+    return "—" if x is None else f"{x:.{nd}f}"
+
+
+def tables(rows) -> str:
+    """Markdown: per deformation and variant, face error on both regions, where it is, the fill, validity, time."""
+    kinds = ("mask", "fill", "bridge", "body")
+    out = ["| deform | variant | valid | mean, new region (mm) | worst | p95, new region | mean, old region | p95, old region | "
+           + " | ".join(f"{k} share / mean" for k in kinds) + " | fill mean, worst subject | fill p95 | "
+           "worst fill triangle: min angle (deg), per-subject median / worst | fill q median | time (s) | fill time (s) |",
+           "|---|---|---:|---:|---:|---:|---:|---:|" + "---:|" * len(kinds) + "---:|---:|---:|---:|---:|---:|"]
+    for d in dict.fromkeys(r["deform"] for r in rows):
+        for v in ("old", "new", "new_refine"):
+            R = [r for r in rows if r["deform"] == d and r["variant"] == v]
+            ok = [r for r in R if "error" not in r]
+            if not R:
+                continue
+            bk = {k: ([r["by_kind"].get(k, {}).get("share", 0.0) for r in ok],
+                      [r["by_kind"].get(k, {}).get("mean_mm") for r in ok]) for k in kinds}
+            fm = [r["by_kind"].get("fill", {}).get("mean_mm") for r in ok]
+            fm = [x for x in fm if x is not None]
+            cells = [f"{_med(bk[k][0]) * 100:.1f} % / {_f(_med(bk[k][1]))}" for k in kinds]
+            out.append(
+                f"| `{d}` | {v} | {sum(r.get('valid', False) for r in R)}/{len(R)} | "
+                f"{_f(_med([r['region_new']['mean_mm'] for r in ok]))} | {_f(max(r['region_new']['mean_mm'] for r in ok))} | "
+                f"{_f(_med([r['region_new']['p95_mm'] for r in ok]))} | {_f(_med([r['region_old']['mean_mm'] for r in ok]))} | "
+                f"{_f(_med([r['region_old']['p95_mm'] for r in ok]))} | " + " | ".join(cells) + " | "
+                f"{_f(max(fm) if fm else None)} | {_f(_med([r['by_kind'].get('fill', {}).get('p95_mm') for r in ok]))} | "
+                f"{_f(_med([r.get('fill_min_angle_deg') for r in ok]))} / {_f(min(r.get('fill_min_angle_deg', 180) for r in ok))} | "
+                f"{_f(_med([r.get('fill_q_median') for r in ok]))} | {_f(_med([r['time_s'] for r in ok]))} | "
+                f"{_f(_med([r['fill_time_s'] for r in ok]), 3)} |")
+    out += ["", "Per subject, face error mean / p95 on the new region (mm); `!` = invalid, `x` = failed:", "",
+            "| seed | " + " | ".join(f"`{d}` {v}" for d in dict.fromkeys(r["deform"] for r in rows)
+                                   for v in ("old", "new", "new_refine")) + " |",
+            "|---|" + "---:|" * (3 * len(set(r["deform"] for r in rows)))]
+    for seed in sorted(set(r["seed"] for r in rows)):
+        cells = []
+        for d in dict.fromkeys(r["deform"] for r in rows):
+            for v in ("old", "new", "new_refine"):
+                r = next((r for r in rows if r["seed"] == seed and r["deform"] == d and r["variant"] == v), None)
+                if r is None or "error" in r:
+                    cells.append("x")
+                else:
+                    cells.append(f"{r['region_new']['mean_mm']:.2f} / {r['region_new']['p95_mm']:.1f}"
+                                 + ("" if r["valid"] else " !"))
+        out.append(f"| {seed} | " + " | ".join(cells) + " |")
+    return "\n".join(out) + "\n"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("old_cases", type=Path)
@@ -45,8 +99,12 @@ def main(argv=None) -> int:
     ap.add_argument("old_pack", type=Path)
     ap.add_argument("--seeds", default="1-10")
     ap.add_argument("--deforms", default="pyramids_hull,pyramids")
-    ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--out", type=Path, default=None, help="JSON of every row")
+    ap.add_argument("--tables-from", type=Path, default=None, help="only print the tables of a JSON written before")
     args = ap.parse_args(argv)
+    if args.tables_from:
+        print(tables(json.loads(args.tables_from.read_text())))
+        return 0
     from facelift.evaluation.bench import error_by_kind, load_ground_truth
     from facelift.evaluation.evaluate import face_errors
     from facelift.io.case import load_case
@@ -89,6 +147,7 @@ def main(argv=None) -> int:
                 print(json.dumps(row), flush=True)
     if args.out:
         args.out.write_text(json.dumps(rows, indent=1))
+    print(tables(rows))
     return 0
 
 

@@ -18,7 +18,7 @@ def run_cli(capsys, *argv):
 def test_validate_ok(capsys, mini_case):
     rc, out, err = run_cli(capsys, "validate", str(mini_case))
     assert rc == 0
-    assert "ok" in out and "40 CPs" in out
+    assert "ok" in out and "45 CPs" in out
 
 
 def test_bad_case_is_one_line_exit_2(capsys, tmp_path):
@@ -40,7 +40,7 @@ def test_triangulate_table_and_json(capsys, mini_case):
     assert rc == 0 and "nose_tip" in out and "rms px" in out
     rc, out, _ = run_cli(capsys, "triangulate", str(mini_case), "--json")
     doc = json.loads(out)
-    assert len(doc["cps"]) == 40
+    assert len(doc["cps"]) == 45
     assert max(r["rms_px"] for r in doc["cps"]) < 1e-6
 
 

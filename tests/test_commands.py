@@ -65,7 +65,7 @@ def test_synth_writes_a_case_that_loads(synth_case, capsys):
     studio = json.loads((d / "ground_truth" / "studio.json").read_text())
     assert studio["voxel_m"] == 0.012 and studio["seed"] == 1 and studio["units"] == "m"
     case = load_case(d / "case.json")
-    assert len(case.cameras) == 4 and len(case.template.cp_names) == 40
+    assert len(case.cameras) == 4 and len(case.template.cp_names) == 45
     n = studio["metrics"]["vh_triangles"]
     assert case.body.n_faces == n
     assert f"VH {n} triangles" in stdout

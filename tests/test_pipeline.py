@@ -66,7 +66,7 @@ def test_cli_run_writes_every_output(demo_output, demo_result):
         assert (out / f).is_file(), f
     assert demo_result.summary_line() in demo_output.stdout
     lm = json.loads((out / "landmarks.json").read_text())
-    assert lm["facelift_landmarks"] == 1 and len(lm["landmarks"]) == 40
+    assert lm["facelift_landmarks"] == 1 and len(lm["landmarks"]) == 45
     rep = json.loads((out / "report.json").read_text())
     assert rep["checks"]["valid"] is True
     assert set(rep["timings_s"]) >= {"triangulate", "refine", "snap", "transform", "cut", "bridge", "adapt", "fill", "total"}

@@ -54,7 +54,7 @@ def test_case_files_and_format(case0):
         # the camera is 0.6 to 1.0 m from the face
         dist = np.linalg.norm(cams[n].center - np.mean(list(gt["points"].values()), axis=0))
         assert 0.45 < dist < 1.1
-    assert summary["n_cps"] == len(gt["points"]) == 40
+    assert summary["n_cps"] == len(gt["points"]) == 45
 
 
 def test_case_loads_with_the_case_reader(case0):
@@ -215,7 +215,7 @@ def test_explicit_subject_and_failures_leave_nothing(tmp_path):
     s = synthesize(tmp_path / "default_person", seed=3, params=default_params(), **small)
     assert json.loads((tmp_path / "default_person" / "ground_truth" / "params.json").read_text())["macros"][
         "gender"] == 0.5
-    assert s["n_cps"] == 40
+    assert s["n_cps"] == 45
     # a single frontal photograph cannot give every CP two views: clear error, nothing written
     with pytest.raises(InputError, match="fewer than two photographs"):
         synthesize(tmp_path / "bad", seed=3, views=[0], **small)
