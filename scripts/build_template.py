@@ -7,7 +7,7 @@ Run with the project venv::
     .venv/bin/python scripts/build_template.py --check    # build in memory, print the report only
 
 It writes ``src/facelift/data/templates/makehuman/{template.json, head.ply, LICENSE.md}``
-and ``docs/img/template_{front,side}.png``.  The build is deterministic: the
+and ``docs/img/template_{front,side,moving}.png``.  The build is deterministic: the
 same anny 0.6.2 data gives byte-identical ``template.json`` and ``head.ply``.
 
 What it does (Paper III-A: CPs on the neutral head, the mask, the pyramids):
@@ -85,6 +85,31 @@ def part_loop(label: str) -> np.ndarray:
     return loops[0]
 
 
+def expression_motion() -> np.ndarray:
+    """(19158,) largest displacement (decimetres) of every hm08 vertex over the 52 faceunits targets.
+
+    ``faceunits01/targets/faceunits/*.target`` of the anny wheel: MakeHuman's ARKit-style
+    expression targets (plain text ``index dx dy dz``, decimetres).  The part of the head
+    they move is the part the mask must cover (a seam inside it would tear when animated).
+    """
+    folder = mh.data_dir() / "faceunits01" / "targets" / "faceunits"
+    files = sorted(folder.glob("*.target"))
+    if len(files) != 52:
+        raise AssertionError(f"{folder}: {len(files)} faceunits targets, expected 52")
+    m = np.zeros(mh.N_VERTICES)
+    for f in files:
+        a = np.loadtxt(f, comments="#", ndmin=2)
+        np.maximum.at(m, a[:, 0].astype(np.int64), np.linalg.norm(a[:, 1:4], axis=1))
+    return m
+
+
+#: temple_l: (fraction of the way from brow_outer_l to tragus_l, fraction of the way up from
+#: brow_outer_l to the height of forehead)
+TEMPLE = (0.6, 0.25)
+
+#: A template vertex "moves with the face" if some expression target moves it by more than this (dm; 0.5 mm).
+MOVING_DM = 0.005
+
 # --------------------------------------------------------------------------
 # 2. control points
 
@@ -147,22 +172,33 @@ def pick_control_points(V, F_hm):
       cheekbone_l                 the vertex moved most by ``l-cheek-bones-incr`` (zygomatic prominence)
       cheek_l                     front-facing vertex nearest (in a front view) to the point below the outer
                                   eye corner, halfway down to the nose wing (malar point)
-
-    External CPs (the loop bounding the mask; see the module docstring of facelift.surgery.template)
-      forehead                    midline vertex nearest the height
-                                  y_glabella + 0.6 (y_glabella - y_subnasale) (about 2/3 up to the hairline)
-      forehead_l                  front-facing vertex nearest (x of brow_outer_l, y of forehead) in a front view
-      temple_l                    lateral-facing vertex nearest the point halfway between brow_outer_l and
-                                  tragus_l, at the height of brow_outer_l
-      tragus_l                    1 cm in front of the ear: lateral vertex nearest the front-most ear vertex
-                                  moved 1 cm forward (+z); the ear = the finely meshed pinna (connected
-                                  component of vertices with mean edge < 3 mm on the side of the head,
-                                  plus the vertices moved by ``l-ear-flap-incr``)
       jaw_angle_l                 on the lower border of the mandible (vertex normal within 18 deg of
                                   (1, -1, 0)/sqrt 2, below subnasale), the widest vertex (max x): gonion
       jaw_l                       on that border, the vertex nearest in z to the middle of gonion and chin
       chin_under                  midline vertex under the chin (normal pointing down, n_y < -0.7)
                                   nearest in z to 1.5 cm behind the lowest point of the chin (menton)
+
+    External CPs (the loop bounding the mask; see the module docstring of facelift.surgery.template).
+    The loop is where the face meets the head at rest: every head vertex that one of the 52
+    faceunits expression targets moves by more than 0.5 mm is inside it (:func:`expression_motion`;
+    the build report's ``moving_face_*``).
+      forehead                    midline vertex nearest the height
+                                  y_glabella + 0.6 (y_glabella - y_subnasale) (about 2/3 up to the hairline)
+      forehead_l                  front-facing vertex nearest (x of brow_outer_l, y of forehead) in a front view
+      temple_l                    lateral-facing vertex nearest the point 60 % of the way from brow_outer_l
+                                  back to tragus_l, a quarter of the way up from brow_outer_l to the
+                                  height of forehead (``TEMPLE``)
+      tragus_l                    1 cm in front of the ear: lateral vertex nearest the front-most ear vertex
+                                  moved 1 cm forward (+z); the ear = the finely meshed pinna (connected
+                                  component of vertices with mean edge < 3 mm on the side of the head,
+                                  plus the vertices moved by ``l-ear-flap-incr``)
+      ear_lobe_l                  lateral vertex (not of the pinna) nearest the lowest pinna vertex moved
+                                  1 cm down: just below the ear lobe, behind the jaw angle
+      neck_l                      head vertex (x > 1 cm) nearest the point below the lowest pinna vertex,
+                                  halfway down from it to the height of throat: the side of the neck
+      throat                      the front-most midline vertex of the head's neck boundary: the
+                                  chin-neck angle (cervical point), where the underside of the chin
+                                  meets the neck
 
     Returns
     -------
@@ -288,24 +324,41 @@ def pick_control_points(V, F_hm):
     lateral = head[(N[head, 0] > 0.5) & ~np.isin(head, pinna)]
     tr = _nearest(V, lateral, V[ear_front] + [0, 0, 0.1])
     put("tragus_l", tr, True, "in front of the ear at the tragus, about 1 cm in front of the ear")
-    probe = 0.5 * (V[bo] + V[tr])
-    probe[1] = V[bo, 1]
-    put("temple_l", _nearest(V, lateral, probe), True, "temple, halfway between the outer brow and the ear")
+    probe = V[bo] + TEMPLE[0] * (V[tr] - V[bo])
+    probe[1] = V[bo, 1] + TEMPLE[1] * (V[fc, 1] - V[bo, 1])
+    put("temple_l", _nearest(V, lateral, probe), True,
+        "temple, towards the hairline: 60 % of the way from the outer brow back to the ear, "
+        "a quarter of the way up from the brow to the height of 'forehead'")
 
-    # jaw border
+    # jaw border (internal: the seam runs below and behind it, on the neck)
     jdir = np.array([1.0, -1.0, 0.0]) / np.sqrt(2)
-    mc = cps["mouth_corner_l"][0]
     border = head[(N[head] @ jdir > np.cos(np.radians(18))) & (V[head, 0] > 0.1) & (V[head, 1] < V[subn, 1])]
     gon = int(border[np.argmax(V[border, 0])])
-    put("jaw_angle_l", gon, True, "angle of the jaw below the ear (gonion)")
+    put("jaw_angle_l", gon, False, "angle of the jaw below the ear (gonion)")
     zm = 0.5 * (V[gon, 2] + V[pog, 2])
-    put("jaw_l", border[np.argmin(np.abs(V[border, 2] - zm))], True, "lower border of the jaw, halfway from its angle to the chin")
+    put("jaw_l", border[np.argmin(np.abs(V[border, 2] - zm))], False, "lower border of the jaw, halfway from its angle to the chin")
     midall = head[side[head] == "m"]
     chinpart = midall[V[midall, 2] > V[pog, 2] - 0.3]
     menton = chinpart[np.argmin(V[chinpart, 1])]
     under = midall[(N[midall, 1] < -0.7)]
     cu = under[np.argmin(np.abs(V[under, 2] - (V[menton, 2] - 0.15)))]
-    put("chin_under", cu, True, "under the chin, 1.5 cm behind its lowest point (menton)")
+    put("chin_under", cu, False, "under the chin, 1.5 cm behind its lowest point (menton)")
+
+    # ---- the lower seam, where the face meets the neck at rest (issue 11: the expressions
+    # move the skin under the jaw down to the neck and behind the jaw angle to the ear lobe)
+    neck = boundary_loops(F_hm)[0]
+    neck_mid = neck[side[neck] == "m"]
+    throat = int(neck_mid[np.argmax(V[neck_mid, 2])])
+    put("throat", throat, True, "the chin-neck angle on the midline: in a side view, the corner of the profile "
+        "where the underside of the chin meets the front of the neck (cervical point)")
+    lobe = pinna[np.argmin(V[pinna, 1])]
+    put("ear_lobe_l", _nearest(V, lateral, V[lobe] - [0, 0.1, 0]), True,
+        "1 cm below the lowest point of the ear lobe")
+    # on the side of the neck: below the ear lobe, halfway down from it to the height of the throat
+    probe = V[lobe].copy()
+    probe[1] = 0.5 * (V[lobe, 1] + V[throat, 1])
+    put("neck_l", _nearest(V, head[V[head, 0] > 0.1], probe), True,
+        "side of the neck straight below the ear lobe, halfway down from the lobe to the height of 'throat'")
     return cps, {"ear": pinna, "glabella": glab, "menton": int(menton)}
 
 
@@ -381,15 +434,15 @@ def stereographic_delaunay(D, ext_loop):
     return tri, xy
 
 
-EXTERNAL_LOOP = ("forehead", "forehead_r", "temple_r", "tragus_r", "jaw_angle_r", "jaw_r", "chin_under",
-                 "jaw_l", "jaw_angle_l", "tragus_l", "temple_l", "forehead_l")
+EXTERNAL_LOOP = ("forehead", "forehead_r", "temple_r", "tragus_r", "ear_lobe_r", "neck_r", "throat",
+                 "neck_l", "ear_lobe_l", "tragus_l", "temple_l", "forehead_l")
 #: The barycenter: the midpoint of the two ear-front CPs (Paper III-A: "calculated from the
 #: position of some of the CPs", "approximately in the centre of the volume of the head").
 BARYCENTER = {"tragus_l": 0.5, "tragus_r": 0.5}
 
 CP_ORDER = (
     # midline, top to bottom
-    "forehead", "nasion", "nose_tip", "subnasale", "lip_upper", "lip_lower", "chin", "chin_under",
+    "forehead", "nasion", "nose_tip", "subnasale", "lip_upper", "lip_lower", "chin", "chin_under", "throat",
 )
 
 
@@ -473,6 +526,7 @@ def build():
 
     wn = float(igl.winding_number(Wc, np.vstack([F, cap]), B[None, :])[0])
     ang = spherical_min_angles(U, tri)
+    moving = expression_motion()[keep] > MOVING_DM
     report = {
         "n_vertices": int(len(keep)),
         "n_faces": int(len(F)),
@@ -488,6 +542,11 @@ def build():
         "mask_vertices": int(inside.sum()),
         "mask_vertices_by_part": {lab: [int((inside & m).sum()), int(m.sum())] for lab, m in labels.items()},
         "mask_triangles": int(tri_in.sum()),
+        "moving_face_vertices": int(moving.sum()),
+        "moving_face_vertices_in_mask": int((moving & inside).sum()),
+        "moving_face_coverage": round(float((moving & inside).sum() / moving.sum()), 4),
+        "moving_face_vertices_by_part": {lab: [int((moving & inside & m).sum()), int((moving & m).sum())]
+                                         for lab, m in labels.items()},
         "vertices_on_a_shared_base_face": int((n_in > 1).sum()),
         "vertices_strictly_inside_two_bases": int((strict_k.sum(1) > 1).sum()),
         "ear_vertices_in_mask": int((inside & ear).sum()),
@@ -639,12 +698,35 @@ def render(t, inside, view: str, path: Path, *, title: str) -> None:
     plt.close(fig)
 
 
+def render_moving(t, moving, path: Path) -> None:
+    """Front, side, three-quarter and back views of what the expressions move against the mask (PNG).
+
+    Skin colour: moving (> 0.5 mm) and in the mask; blue: in the mask, not moving; red: moving,
+    outside the mask; grey: neither.  Rendered with :func:`facelift.viz.render.render`.
+    """
+    from facelift.surgery.cut import template_mask
+    from facelift.viz.render import render as gl_render
+    from facelift.viz.render import save_png, view_camera
+
+    inside, _ = template_mask(t.mesh.V, t.mesh.F, t.barycenter(), t.cp_positions()[t.pyramids])
+    C = np.full((len(t.mesh.V), 3), 0.75)
+    C[inside & ~moving] = (0.55, 0.75, 0.95)
+    C[inside & moving] = (0.9, 0.75, 0.6)
+    C[~inside & moving] = (0.9, 0.1, 0.1)
+    ims = []
+    for az, el in ((0, -10), (90, 0), (50, 0), (180, 0)):
+        cam = view_camera(t.mesh.V, azimuth_deg=az, elevation_deg=el, up=(0, 1, 0), front=(0, 0, 1), size=(400, 400))
+        ims.append(gl_render(t.mesh.V, t.mesh.F, cam, colors=C)[0])
+    save_png(path, np.concatenate(ims, 1))
+
+
 _FRONT_LABELS = {
     # name (left side; the right side is mirrored): offset in points (dx, dy)
     "eyelid_upper": (14, 22), "eyelid_lower": (16, -24), "eye_inner": (-4, -38), "eye_outer": (30, -8),
     "brow_inner": (-2, 16), "brow_mid": (4, 24), "brow_outer": (24, 16), "nose_wing": (22, -2),
     "mouth_corner": (22, -14), "cheek": (26, 6), "cheekbone": (18, -10), "temple": (16, 8),
     "tragus": (14, 0), "jaw_angle": (14, -8), "jaw": (20, -6), "forehead": (12, 8),
+    "ear_lobe": (16, -4), "neck": (8, -18), "throat": (18, -14),
     "nasion": (16, 6), "nose_tip": (22, 8), "subnasale": (24, 2), "lip_upper": (26, 4),
     "lip_lower": (24, -4), "chin": (20, 4), "chin_under": (22, -8),
 }
@@ -702,6 +784,7 @@ def main(argv=None) -> int:
                    title=f"makehuman template: {t.n_cps} CPs ({int(t.cp_external.sum())} external), "
                          f"{len(t.pyramids)} pyramid bases")
             render(t, aux["inside"], "side", args.img / "template_side.png", title="makehuman template, seen from the subject's left")
+            render_moving(t, expression_motion()[t.source_vertex] > MOVING_DM, args.img / "template_moving.png")
             report["time_pictures_s"] = round(time.perf_counter() - t2, 2)
     report.update({"time_build_s": round(t_build, 2), "time_load_s": round(t_load, 3),
                    "pack_bytes": sizes, "pack_sha256_16": digest,
