@@ -80,11 +80,20 @@ def cmd_triangulate(args) -> int:
         print(json.dumps({"views": list(tri.views), "cps": tri.table(), "warnings": tri.warnings}, indent=2))
         return 0
     views = list(tri.views)
-    head = f"{'CP':<22}{'views':>6}{'angle':>8}{'rms px':>8}  " + "  ".join(f"{v[:10]:>10}" for v in views)
+
+    def num(x, spec):
+        return "-" if x is None else format(x, spec)
+
+    head = (f"{'CP':<22}{'source':<15}{'views':>6}{'angle':>8}{'rms px':>8}{'sd mm':>8}  "
+            + "  ".join(f"{v[:10]:>10}" for v in views))
     print(head)
     for row in tri.table():
-        errs = "  ".join(f"{'-' if row['errors_px'][v] is None else format(row['errors_px'][v], '.2f'):>10}" for v in views)
-        print(f"{row['cp']:<22}{row['n_views']:>6}{row['angle_deg']:>8.1f}{row['rms_px']:>8.2f}  {errs}")
+        errs = "  ".join(f"{num(row['errors_px'][v], '.2f'):>10}" for v in views)
+        print(f"{row['cp']:<22}{row['source']:<15}{row['n_views']:>6}{num(row['angle_deg'], '.1f'):>8}"
+              f"{num(row['rms_px'], '.2f'):>8}{num(row['sigma_mm'], '.1f'):>8}  {errs}")
+    counts = {s: tri.source.count(s) for s in dict.fromkeys(tri.source)}
+    print("sources: " + ", ".join(f"{k} {v}" for k, v in counts.items())
+          + "; sd mm: one standard deviation (along the ray for one_view_hull)")
     for w in tri.warnings:
         print(f"warning: {w}")
     return 0
@@ -191,7 +200,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("case")
     v.set_defaults(func=cmd_validate)
 
-    t = sub.add_parser("triangulate", help="triangulate the CPs of a case and print reprojection errors")
+    t = sub.add_parser("triangulate", help="3D CPs of a case: source (triangulated / one view + hull / predicted), "
+                       "uncertainty and reprojection errors")
     t.add_argument("case")
     t.add_argument("--json", action="store_true")
     t.set_defaults(func=cmd_triangulate)

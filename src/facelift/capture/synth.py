@@ -435,7 +435,8 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     Raises
     ------
     InputError
-        Bad units, views or parameters, or a CP seen in fewer than two photographs.
+        Bad units, views or parameters, or photographs from which the CPs cannot be placed
+        (:func:`facelift.surgery.triangulate.placement_shortfall`).
 
     Notes
     -----
@@ -529,10 +530,15 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     seen = np.zeros(len(cps), int)
     for cam in cams:
         seen += np.array([c is not None for c in clicks[cam.name]])
-    if np.any(seen < 2):
-        bad = [f"{tpl.cp_names[i]} ({seen[i]})" for i in np.flatnonzero(seen < 2)]
-        raise InputError(f"synth: control points seen in fewer than two photographs with views {views}: "
-                         f"{', '.join(bad)}; add views (e.g. --views -60 -30 0 30 60)")
+    # CPs seen once or never are placed by facelift (on their ray behind the hull, or predicted);
+    # refuse only a rig from which even those cannot be placed
+    from facelift.surgery.triangulate import placement_shortfall
+
+    short = placement_shortfall(tpl.cp_positions(), seen >= 2)
+    if short is not None:
+        raise InputError(f"synth: with views {views}, {short} (CPs seen in fewer than two photographs: "
+                         f"{', '.join(f'{tpl.cp_names[i]} ({seen[i]})' for i in np.flatnonzero(seen < 2))}); "
+                         f"add views (e.g. --views=-30,0,30)")
     lap("clicks")
 
     # 6. write the case atomically

@@ -120,6 +120,31 @@ def _check_camera(name, cam: dict, label: str, scale: float) -> Camera:
                   dist=None if dist is None else np.asarray(dist, float), image=image)
 
 
+def _check_enough_views(template, nviews: dict, p3: dict, p2: dict, label: str) -> None:
+    """CPs seen in fewer than two photographs are placed by the pipeline; refuse only when too few are anchored.
+
+    An anchor is a CP clicked in >= 2 photographs or given in ``points_3d``;
+    :func:`facelift.surgery.triangulate.placement_shortfall` says how many,
+    spread how widely, place the mask.  The error names the CPs to click again.
+    """
+    from facelift.surgery.triangulate import placement_shortfall
+
+    names = template.cp_names
+    anchored = np.array([cp in p3 or nviews[cp] >= 2 for cp in names])
+    short = placement_shortfall(template.cp_positions(), anchored)
+    if short is None:
+        return
+    views = [c for c in p2 if p2[c]]
+    if len(views) < 2 and not p3:
+        raise CaseError(f"{label}: points_2d: clicks in {len(views)} view(s); at least two calibrated views are needed")
+    one = [cp for cp, a in zip(names, anchored) if not a and nviews[cp] == 1]
+    none = [cp for cp, a in zip(names, anchored) if not a and nviews[cp] == 0]
+    what = "; ".join(p for p in (("clicked in one photograph: " + ", ".join(one)) if one else "",
+                                 ("clicked in none: " + ", ".join(none)) if none else "") if p)
+    raise CaseError(f"{label}: points_2d: {short} to place the mask; click these CPs in a second photograph "
+                    f"(or give them in points_3d): {what}")
+
+
 def load_case(path, *, check_body: bool = True) -> Case:
     """Read and check a case file.
 
@@ -194,13 +219,7 @@ def load_case(path, *, check_body: bool = True) -> Case:
             raise CaseError(f"{label}: points_3d.{cp}: unknown CP '{cp}' (template '{template.name}')")
         p3[cp] = np.asarray(xyz, float) * scale
     nviews = {cp: sum(cp in c for c in p2.values()) for cp in template.cp_names}
-    missing = [cp for cp in template.cp_names if cp not in p3 and nviews[cp] < 2]
-    if missing:
-        few = [c for c in p2 if p2[c]]
-        if len(few) < 2 and not p3:
-            raise CaseError(f"{label}: points_2d: clicks in {len(few)} view(s); at least two calibrated views are needed")
-        raise CaseError(f"{label}: points_2d: CP '{missing[0]}' is clicked in {nviews[missing[0]]} view(s) and not in "
-                        f"points_3d; every CP needs 2 views or a 3D position ({len(missing)} such CPs)")
+    _check_enough_views(template, nviews, p3, p2, label)
     up = None
     if "up" in doc:
         up = np.asarray(doc["up"], float)

@@ -3,7 +3,9 @@
 Paper: Pages, Arnaldo, Moran, *Face Lift Surgery for Reconstructed Virtual
 Humans*.  Stages (paper section):
 
-1. triangulate   CPs from >= 2 calibrated views (III-A)
+1. triangulate   CPs from >= 2 calibrated views (III-A); a CP seen in one
+                 photograph on its ray, at the template's predicted depth
+                 behind the visual hull; a CP seen in none predicted
 2. place         template CPs, pyramids and barycenter; the rigid part of the
                  CP correspondence carries the template's ``up`` (III-A)
 3. refine        guillotine plane through the lowest CP; butterfly subdivision
@@ -31,7 +33,7 @@ import numpy as np
 from facelift.errors import SurgeryError, TriangulationError
 from facelift.geometry.mesh import Mesh, mean_edge_length
 
-__all__ = ["Result", "run", "triangulate_case", "person_cps", "FACE_KIND"]
+__all__ = ["Result", "run", "triangulate_case", "person_cps", "cp_sources", "FACE_KIND"]
 
 #: face kinds in :attr:`Result.face_kind`
 FACE_KIND = {"body": 0, "mask": 1, "bridge": 2, "fill": 3}
@@ -107,12 +109,30 @@ def _cap_inner_holes(V, F, external_vertices):
     return np.vstack(caps).astype(np.int64)
 
 
-def triangulate_case(case):
-    """Triangulate the CPs of ``case`` that have no ``points_3d`` (paper III-A)."""
-    from facelift.surgery.triangulate import triangulate_cps
+def triangulate_case(case, *, predictor: str = "rbf"):
+    """3D positions of the CPs of ``case`` that have no ``points_3d`` (paper III-A).
 
-    names = [n for n in case.template.cp_names if n not in case.points_3d]
-    return triangulate_cps(case.cameras, case.points_2d, names)
+    CPs clicked in two photographs or more are triangulated; the others are
+    placed through the template fitted to those (and to ``points_3d``): on
+    their ray and behind the visual hull (``case.body``) when clicked once,
+    predicted when never clicked (:func:`facelift.surgery.triangulate.place_cps`).
+    Rows in template CP order; ``source`` and ``sigma_mm`` say how each came.
+    """
+    from facelift.surgery.triangulate import place_cps
+
+    T = case.template
+    names = [n for n in T.cp_names if n not in case.points_3d]
+    return place_cps(case.cameras, case.points_2d, names, T.cp_positions(), case.body,
+                     given=case.points_3d, template_names=T.cp_names, predictor=predictor)
+
+
+def cp_sources(case, tri) -> dict:
+    """Report block: CP name -> ``{"source", "sigma_mm", "n_views"}`` (``given`` for ``points_3d``)."""
+    out = {n: {"source": "given", "sigma_mm": 0.0, "n_views": sum(n in c for c in case.points_2d.values())}
+           for n in case.points_3d}
+    for row in tri.table():
+        out[row["cp"]] = {"source": row["source"], "sigma_mm": row["sigma_mm"], "n_views": row["n_views"]}
+    return {n: out[n] for n in case.template.cp_names if n in out}
 
 
 def person_cps(case, tri) -> np.ndarray:
@@ -331,6 +351,7 @@ def run(case, *, deform: str = "pyramids_hull", hole_weight: str = "equilateral"
             "bridges": int(len(F_br)),
             "faces_by_kind": {inv.get(int(k), str(k)): int(c) for k, c in zip(kinds, counts)},
         },
+        "cp_sources": cp_sources(case, tri),
         "cp_status": cp_status,
         "timings_s": timings,
         "checks": checks,

@@ -1,4 +1,4 @@
-"""N-view triangulation of control points (paper III-A, Hartley & Zisserman).
+"""3D control points from clicks (paper III-A, Hartley & Zisserman), in two photographs and up.
 
 Each CP clicked in at least two calibrated photographs gets a 3D position:
 a linear (DLT) estimate from all the views that see it, then a Gauss-Newton /
@@ -6,6 +6,22 @@ Levenberg-Marquardt minimisation of the total squared reprojection error.
 Clicks are first undistorted with each camera's distortion model, so the
 refinement works on ideal pinhole pixels.  Everything is vectorised over CPs:
 views that do not see a CP simply get zero weight.
+
+The paper clicks every CP in two photographs; with two or three photographs
+the side CPs (tragus, temple, jaw angle) are seen by one photograph only, and
+some by none.  :func:`place_cps` gives them positions too (sources in
+:data:`SOURCES`):
+
+* ``triangulated``: clicked in >= 2 photographs (above);
+* ``one_view_hull``: clicked in one photograph: on its viewing ray, at the
+  depth the template predicts (:func:`fit_template_predictor`, fitted to the
+  triangulated CPs), but not in front of the ray's first hit of the visual
+  hull: the hull contains the person (:func:`depth_on_ray`);
+* ``predicted``: clicked nowhere: the template CP carried to the person by
+  the same predictor.
+
+Each placed CP carries an uncertainty (mm, one standard deviation) measured
+from the leave-one-out residuals of the predictor at the triangulated CPs.
 """
 
 from __future__ import annotations
@@ -16,9 +32,14 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from facelift.geometry.cameras import Camera
-from facelift.errors import TriangulationError
+from facelift.errors import FaceliftError, TriangulationError
 
-__all__ = ["Triangulation", "triangulate_dlt", "refine_points", "triangulate_cps", "triangulation_angles"]
+__all__ = ["Triangulation", "SOURCES", "triangulate_dlt", "refine_points", "triangulate_cps", "triangulation_angles",
+           "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "place_cps",
+           "placement_shortfall", "MIN_ANCHORS", "MIN_SPAN"]
+
+#: Where a CP's 3D position comes from (``Triangulation.source``).
+SOURCES = ("triangulated", "one_view_hull", "predicted")
 
 
 @dataclass(frozen=True)
@@ -31,8 +52,12 @@ class Triangulation:
     views : tuple of str, camera names (column order)
     X : (c, 3) float, 3D positions (metres)
     errors : (c, N) float, reprojection error in pixels per CP and view (NaN where not clicked)
-    angle_deg : (c,) float, largest angle between two viewing rays of the CP
+    angle_deg : (c,) float, largest angle between two viewing rays of the CP (NaN if seen once or never)
     warnings : list of str
+    source : tuple of str, one of :data:`SOURCES` per CP (default all ``triangulated``)
+    sigma_mm : (c,) float, one standard deviation of the position in mm: for
+        ``one_view_hull`` along the viewing ray, for ``predicted`` per axis,
+        for ``triangulated`` from the reprojection error (NaN when unknown)
     """
 
     names: tuple
@@ -41,6 +66,14 @@ class Triangulation:
     errors: np.ndarray
     angle_deg: np.ndarray
     warnings: list = field(default_factory=list)
+    source: tuple = ()
+    sigma_mm: np.ndarray | None = None
+
+    def __post_init__(self):
+        if not self.source:
+            object.__setattr__(self, "source", ("triangulated",) * len(self.names))
+        if self.sigma_mm is None:
+            object.__setattr__(self, "sigma_mm", np.full(len(self.names), np.nan))
 
     @property
     def rms_px(self) -> np.ndarray:
@@ -56,9 +89,16 @@ class Triangulation:
                    for j, v in enumerate(self.views)}
             rows.append({"cp": n, "xyz": [float(x) for x in self.X[i]],
                          "n_views": int(np.sum(~np.isnan(self.errors[i]))),
-                         "rms_px": float(self.rms_px[i]), "angle_deg": float(self.angle_deg[i]),
+                         "rms_px": _num(self.rms_px[i]), "angle_deg": _num(self.angle_deg[i]),
+                         "source": self.source[i], "sigma_mm": _num(self.sigma_mm[i]),
                          "errors_px": per})
         return rows
+
+
+def _num(x):
+    """float, or None for NaN (JSON has no NaN)."""
+    x = float(x)
+    return None if np.isnan(x) else x
 
 
 def _stack(cameras: Sequence[Camera]):
@@ -260,3 +300,372 @@ def triangulate_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mappi
         if ang[i] < min_angle_deg:
             warnings.append(f"CP '{n}': its rays meet at {ang[i]:.1f} deg (< {min_angle_deg:g}): the depth is poorly determined")
     return Triangulation(names, views, X, err, ang, warnings)
+
+
+# --------------------------------------------------------------------------
+# CPs seen in fewer than two photographs
+
+
+def ray_mesh_hits(origins: np.ndarray, directions: np.ndarray, V: np.ndarray, F: np.ndarray) -> list[np.ndarray]:
+    """Distances along each ray to every crossing of a triangle mesh.
+
+    Parameters
+    ----------
+    origins : (r, 3) float
+    directions : (r, 3) float, unit vectors
+    V : (n, 3) float, F : (m, 3) int
+
+    Returns
+    -------
+    list of r arrays, each the sorted distances ``lam > 0`` where
+    ``origin + lam * direction`` crosses a triangle (crossings closer than
+    1e-9 of the mesh size merged: a ray through a shared edge counts once).
+
+    Notes
+    -----
+    Moller-Trumbore on the triangles whose bounding sphere the ray's line
+    meets (one vectorised pass over the faces per ray; there are tens of rays).
+    """
+    V = np.asarray(V, float)
+    F = np.asarray(F, np.int64)
+    A, B, C = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    ctr = (A + B + C) / 3.0
+    rad = np.sqrt(np.max([np.einsum("ij,ij->i", P - ctr, P - ctr) for P in (A, B, C)], axis=0))
+    e1, e2 = B - A, C - A
+    size = float(np.ptp(V, axis=0).max()) if len(V) else 1.0
+    out = []
+    for o, d in zip(np.asarray(origins, float), np.asarray(directions, float)):
+        w = ctr - o
+        along = w @ d
+        perp2 = np.einsum("ij,ij->i", w, w) - along ** 2
+        cand = np.flatnonzero((perp2 <= (rad * (1 + 1e-9) + 1e-12) ** 2) & (along + rad > 0))
+        if len(cand) == 0:
+            out.append(np.zeros(0))
+            continue
+        p = np.cross(d, e2[cand])
+        det = np.einsum("ij,ij->i", e1[cand], p)
+        ok = np.abs(det) > 1e-300
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+        s = o - A[cand]
+        u = np.einsum("ij,ij->i", s, p) * inv
+        q = np.cross(s, e1[cand])
+        v = (q @ d) * inv
+        lam = np.einsum("ij,ij->i", e2[cand], q) * inv
+        eps = 1e-12
+        hit = ok & (u >= -eps) & (v >= -eps) & (u + v <= 1 + eps) & (lam > 0)
+        lam = np.sort(lam[hit])
+        if len(lam) > 1:
+            lam = lam[np.concatenate([[True], np.diff(lam) > 1e-9 * size])]
+        out.append(lam)
+    return out
+
+
+def hull_intervals(hits: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """``(entry, exit)`` (r,) of each ray's first passage through a closed mesh (NaN: no hit / no exit)."""
+    entry = np.array([h[0] if len(h) else np.nan for h in hits])
+    exit_ = np.array([h[1] if len(h) > 1 else np.nan for h in hits])
+    return entry, exit_
+
+
+#: The fewest CPs with a 3D position from >= 2 photographs (or ``points_3d``)
+#: that place the mask, and the least spread they need: the second and third
+#: principal extents of their template positions, as fractions of those of all
+#: the template's CPs (``benchmarks/bench_views.py`` measures why).
+MIN_ANCHORS = 6
+MIN_SPAN = (0.35, 0.2)
+
+# Gaussian RBF width for the residual field, as a fraction of the RMS radius of
+# the template CPs (0.03 m on the 40-CP makehuman template), and its ridge.
+_RBF_WIDTH = 0.45
+_RBF_RIDGE = 1e-3
+
+
+def _principal_extents(P: np.ndarray) -> np.ndarray:
+    """(3,) singular values of the centred points / sqrt(n): RMS extents along the principal axes."""
+    P = np.asarray(P, float)
+    if len(P) == 0:
+        return np.zeros(3)
+    s = np.linalg.svd(P - P.mean(0), compute_uv=False) / np.sqrt(len(P))
+    return np.pad(s, (0, 3 - len(s)))
+
+
+def placement_shortfall(template_cps: np.ndarray, anchored: np.ndarray) -> str | None:
+    """Why the anchored CPs cannot place the mask, or None when they can.
+
+    Parameters
+    ----------
+    template_cps : (c, 3) float, the template's CP positions
+    anchored : (c,) bool, CPs with a 3D position from >= 2 photographs or ``points_3d``
+
+    Notes
+    -----
+    The template is placed by a similarity fitted to the anchors
+    (:func:`fit_template_predictor`); every other CP is put where it predicts.
+    That needs at least :data:`MIN_ANCHORS` anchors whose template positions
+    are spread in two directions at least (a line of CPs leaves the rotation
+    about it free), measured by :data:`MIN_SPAN`.
+    """
+    anchored = np.asarray(anchored, bool)
+    k = int(anchored.sum())
+    if k < MIN_ANCHORS:
+        return f"{k} CP(s) have a 3D position from two or more photographs; at least {MIN_ANCHORS} are needed"
+    full = _principal_extents(template_cps)
+    sub = _principal_extents(np.asarray(template_cps)[anchored])
+    ratio = sub[1:] / np.maximum(full[1:], 1e-300)
+    if ratio[0] < MIN_SPAN[0] or ratio[1] < MIN_SPAN[1]:
+        return (f"the {k} CPs seen in two or more photographs lie too close to a line or a plane "
+                f"(spread {ratio[0]:.2f} and {ratio[1]:.2f} of the face's; at least {MIN_SPAN[0]:g} and {MIN_SPAN[1]:g})")
+    return None
+
+
+def _rbf(A: np.ndarray, B: np.ndarray, width: float) -> np.ndarray:
+    d2 = np.sum((A[:, None, :] - B[None, :, :]) ** 2, axis=2)
+    return np.exp(-d2 / (width * width))
+
+
+def fit_template_predictor(template_anchor: np.ndarray, person_anchor: np.ndarray, *, method: str = "rbf",
+                           width: float | None = None):
+    """Map template CP positions to the person's, fitted to the anchored CPs.
+
+    Parameters
+    ----------
+    template_anchor : (k, 3) float, template positions of the anchored CPs
+    person_anchor : (k, 3) float, their 3D positions on the person
+    method : ``"similarity"`` (Umeyama's least-squares similarity, as used
+        to place the template, paper III-A) or ``"rbf"`` (that similarity
+        plus a smooth residual field: Gaussian radial basis functions centred
+        on the anchors, which fades back to the similarity away from them)
+    width : RBF width in template units (default 0.45 x the RMS radius of
+        ``template_anchor``)
+
+    Returns
+    -------
+    predict : callable, (q, 3) template positions -> (q, 3) person positions
+    loo : (k, 3) float, leave-one-out residuals ``person_anchor[i] - predict_without_i(template_anchor[i])``
+
+    Notes
+    -----
+    ``X ~ s R T + t`` (:func:`facelift.surgery.pyramids.similarity_from_points`);
+    with ``rbf``, ``X ~ s R T + t + sum_j w_j exp(-|T - T_j|^2 / h^2)``,
+    ``(K + 1e-3 I) w = X_j - (s R T_j + t)``.
+    """
+    from facelift.surgery.pyramids import similarity_from_points
+
+    if method not in ("similarity", "rbf"):
+        raise ValueError(f"unknown predictor {method!r} (similarity or rbf)")
+    T = np.asarray(template_anchor, float)
+    X = np.asarray(person_anchor, float)
+    if width is None:
+        width = _RBF_WIDTH * float(np.sqrt(np.mean(np.sum((T - T.mean(0)) ** 2, axis=1))))
+
+    def fit(Tk, Xk):
+        s, R, t = similarity_from_points(Tk, Xk)
+        if method == "similarity":
+            return lambda Q: s * Q @ R.T + t
+        res = Xk - (s * Tk @ R.T + t)
+        w = np.linalg.solve(_rbf(Tk, Tk, width) + _RBF_RIDGE * np.eye(len(Tk)), res)
+        return lambda Q: s * Q @ R.T + t + _rbf(np.asarray(Q, float), Tk, width) @ w
+
+    predict = fit(T, X)
+    loo = np.zeros_like(X)
+    for i in range(len(T)):  # k is tens: a loop over anchors, each fit a 3x3 SVD and a k x k solve
+        keep = np.arange(len(T)) != i
+        try:
+            loo[i] = X[i] - fit(T[keep], X[keep])(T[i:i + 1])[0]
+        except FaceliftError:  # the rest collinear: this anchor is needed, its residual unknown
+            loo[i] = np.nan
+    return predict, loo
+
+
+def depth_on_ray(lam_pred: np.ndarray, sigma: np.ndarray, entry: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Depth of a one-view CP along its ray: the prediction, bounded by the visual hull.
+
+    Parameters
+    ----------
+    lam_pred : (r,) float, the predicted depth (distance from the camera centre)
+    sigma : (r,) float, its standard deviation
+    entry : (r,) float, the ray's first hit of the hull (NaN if it misses)
+
+    Returns
+    -------
+    lam : (r,) float, ``max(entry, lam_pred)``
+    sd : (r,) float, standard deviation of the depth given the bound
+
+    Notes
+    -----
+    The hull contains the person, so the true depth ``lam >= entry``.  With
+    the prediction ``lam ~ N(lam_pred, sigma^2)`` the posterior is that
+    normal truncated to ``[entry, inf)``; its mode is ``max(entry, lam_pred)``
+    and its standard deviation, with ``a = (entry - lam_pred) / sigma``,
+    ``z = phi(a) / (1 - Phi(a))``, is ``sigma sqrt(1 + a z - z^2)``.
+    """
+    from scipy.stats import norm
+
+    lam_pred = np.asarray(lam_pred, float)
+    sigma = np.asarray(sigma, float)
+    entry = np.asarray(entry, float)
+    bounded = np.isfinite(entry)
+    lam = np.where(bounded, np.fmax(entry, lam_pred), lam_pred)
+    a = np.where(bounded, (entry - lam_pred) / np.maximum(sigma, 1e-300), -np.inf)
+    z = np.exp(norm.logpdf(a) - norm.logsf(a))
+    z = np.where(np.isfinite(a), z, 0.0)
+    aa = np.where(np.isfinite(a), a, 0.0)
+    sd = sigma * np.sqrt(np.clip(1.0 + aa * z - z * z, 0.0, 1.0))
+    return lam, sd
+
+
+def _click_rays(cameras: Mapping[str, Camera], points_2d, names, views):
+    """Camera centre, unit direction and view index of the one click of each named CP."""
+    O, D, J = [], [], []
+    for n in names:
+        j = next(j for j, v in enumerate(views) if n in points_2d[v])
+        cam = cameras[views[j]]
+        xn = cam.normalized(np.asarray(points_2d[views[j]][n], float)[None])[0]
+        d = cam.R.T @ np.array([xn[0], xn[1], 1.0])
+        O.append(cam.center)
+        D.append(d / np.linalg.norm(d))
+        J.append(j)
+    return np.reshape(O, (-1, 3)), np.reshape(D, (-1, 3)), np.asarray(J, np.int64)
+
+
+def _triangulated_sigma_mm(tri: Triangulation, cameras: Mapping[str, Camera]) -> np.ndarray:
+    """(c,) approximate 3D standard deviation (mm) of triangulated CPs.
+
+    The click noise is the pooled reprojection RMS corrected for the 3
+    fitted degrees of freedom, ``sigma_px^2 = sum e^2 / (2 n - 3 c)``; a
+    click's lateral error is ``sigma_px z / f`` and the depth error that over
+    ``sin(ray angle)``, shrunk by ``sqrt(2 / n_views)``.
+    """
+    c = len(tri.names)
+    if c == 0:
+        return np.zeros(0)
+    seen = ~np.isnan(tri.errors)
+    n_obs = int(seen.sum())
+    dof = 2 * n_obs - 3 * c
+    sigma_px = float(np.sqrt(np.nansum(tri.errors ** 2) / dof)) if dof > 0 else np.nan
+    cams = [cameras[v] for v in tri.views]
+    z = np.stack([cam.depth(tri.X) for cam in cams], axis=1)
+    f = np.array([0.5 * (cam.K[0, 0] + cam.K[1, 1]) for cam in cams])
+    lateral = np.nanmean(np.where(seen, z / f[None, :], np.nan), axis=1) * sigma_px
+    s = np.sin(np.radians(np.clip(tri.angle_deg, 1.0, 90.0)))
+    return 1e3 * lateral / s * np.sqrt(2.0 / seen.sum(axis=1))
+
+
+def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str, Sequence[float]]],
+              names: Sequence[str], template_cps: np.ndarray, hull, *, given: Mapping[str, np.ndarray] | None = None,
+              template_names: Sequence[str] | None = None, predictor: str = "rbf", warn_px: float = 3.0,
+              min_angle_deg: float = 5.0) -> Triangulation:
+    """3D positions for the named CPs, whatever the number of photographs that show them.
+
+    Paper III-A (triangulation), extended to CPs seen in fewer than two photographs.
+
+    Parameters
+    ----------
+    cameras : name -> Camera
+    points_2d : camera name -> {CP name -> (u, v) pixels}
+    names : CPs to place (those without ``given`` positions)
+    template_cps : (c_t, 3) float, the template's CP positions, rows in ``template_names`` order
+    hull : Mesh, the visual hull (the case's body), same frame as the cameras
+    given : CP name -> (3,) known 3D positions (``points_3d``): anchors, not placed
+    template_names : names of the rows of ``template_cps`` (default ``names``)
+    predictor : ``"rbf"`` or ``"similarity"``, see :func:`fit_template_predictor`
+
+    Returns
+    -------
+    Triangulation, rows in ``names`` order, with ``source`` and ``sigma_mm``.
+
+    Raises
+    ------
+    TriangulationError
+        Fewer anchors (CPs clicked in >= 2 photographs, or given) than
+        :func:`placement_shortfall` accepts, naming the CPs clicked in one
+        photograph or none; a triangulated CP behind a camera.
+
+    Notes
+    -----
+    1. CPs clicked in >= 2 photographs: :func:`triangulate_cps`.
+    2. Template -> person map fitted to the anchors, with leave-one-out
+       residuals ``r_i`` (:func:`fit_template_predictor`).
+    3. A CP clicked in one photograph lies on the ray ``C + lam d`` of its
+       click.  The predictor gives ``lam_pred = d . (X_pred - C)`` with
+       ``sigma^2 = mean_i (r_i . d)^2``; the hull (which contains the
+       person) bounds ``lam >= entry``, its first hit: :func:`depth_on_ray`.
+    4. A CP clicked nowhere: ``X_pred``, ``sigma^2 = mean_i |r_i|^2 / 3``.
+    """
+    names = tuple(names)
+    given = {k: np.asarray(v, float) for k, v in (given or {}).items()}
+    template_names = tuple(names if template_names is None else template_names)
+    row = {n: i for i, n in enumerate(template_names)}
+    template_cps = np.asarray(template_cps, float)
+    views = tuple(sorted(points_2d))
+    counts = {n: sum(n in points_2d[v] for v in views) for n in names}
+    multi = [n for n in names if counts[n] >= 2]
+    one = [n for n in names if counts[n] == 1]
+    none = [n for n in names if counts[n] == 0]
+
+    anchored = np.array([n in given or (n in counts and counts[n] >= 2) for n in template_names])
+    short = placement_shortfall(template_cps, anchored)
+    if short is not None and (one or none):
+        raise TriangulationError(_shortfall_message(short, one, none))
+    tri = triangulate_cps(cameras, points_2d, multi, warn_px=warn_px, min_angle_deg=min_angle_deg)
+    if not one and not none:
+        return _in_order(tri, names, cameras)
+
+    anchor_names = list(given) + list(tri.names)
+    T_anchor = template_cps[[row[n] for n in anchor_names]]
+    X_anchor = np.vstack([np.reshape([given[n] for n in given], (-1, 3)), tri.X])
+    predict, loo = fit_template_predictor(T_anchor, X_anchor, method=predictor)
+    loo = loo[np.all(np.isfinite(loo), axis=1)]
+    warnings = list(tri.warnings)
+
+    O, D, J = _click_rays(cameras, points_2d, one, views)
+    X_one = np.zeros((len(one), 3))
+    sd_one = np.zeros(len(one))
+    if one:
+        Xp = predict(template_cps[[row[n] for n in one]])
+        lam_pred = np.einsum("ij,ij->i", Xp - O, D)
+        sigma = np.sqrt(np.mean((loo @ D.T) ** 2, axis=0)) if len(loo) else np.full(len(one), np.nan)
+        entry, _ = hull_intervals(ray_mesh_hits(O, D, hull.V, hull.F))
+        lam, sd_one = depth_on_ray(lam_pred, sigma, entry)
+        X_one = O + lam[:, None] * D
+        for i in np.flatnonzero(~np.isfinite(entry)):
+            warnings.append(f"CP '{one[i]}': its ray in view '{views[J[i]]}' misses the visual hull "
+                            f"(a wrong click, or the body and the cameras disagree); placed at the predicted depth")
+    X_none = predict(template_cps[[row[n] for n in none]]) if none else np.zeros((0, 3))
+    sd_none = np.full(len(none), np.sqrt(np.mean(np.sum(loo ** 2, axis=1)) / 3.0) if len(loo) else np.nan)
+
+    all_names = tri.names + tuple(one) + tuple(none)
+    X = np.vstack([tri.X, X_one, X_none])
+    err = np.full((len(all_names), len(views)), np.nan)
+    err[: len(tri.names)] = tri.errors
+    if one:
+        for i, (n, j) in enumerate(zip(one, J)):
+            cam = cameras[views[j]]
+            err[len(tri.names) + i, j] = np.linalg.norm(
+                cam.project(X_one[i:i + 1])[0] - np.asarray(points_2d[views[j]][n], float))
+    ang = np.concatenate([tri.angle_deg, np.full(len(one) + len(none), np.nan)])
+    source = tri.source + ("one_view_hull",) * len(one) + ("predicted",) * len(none)
+    sig = np.concatenate([_triangulated_sigma_mm(tri, cameras), 1e3 * sd_one, 1e3 * sd_none])
+    out = Triangulation(all_names, views, X, err, ang, warnings, source, sig)
+    return _in_order(out, names, cameras, recompute_sigma=False)
+
+
+def _in_order(tri: Triangulation, names: Sequence[str], cameras, *, recompute_sigma: bool = True) -> Triangulation:
+    """The rows of ``tri`` in ``names`` order (with the triangulated CPs' sigma when asked)."""
+    if recompute_sigma:
+        tri = Triangulation(tri.names, tri.views, tri.X, tri.errors, tri.angle_deg, tri.warnings, tri.source,
+                            _triangulated_sigma_mm(tri, cameras))
+    idx = {n: i for i, n in enumerate(tri.names)}
+    order = np.array([idx[n] for n in names], np.int64)
+    return Triangulation(tuple(names), tri.views, tri.X[order], tri.errors[order], tri.angle_deg[order],
+                         tri.warnings, tuple(tri.source[i] for i in order), tri.sigma_mm[order])
+
+
+def _shortfall_message(short: str, one: Sequence[str], none: Sequence[str]) -> str:
+    """One line: what is missing to place the mask, and which CPs need another photograph."""
+    parts = []
+    if one:
+        parts.append("clicked in one photograph: " + ", ".join(one))
+    if none:
+        parts.append("clicked in none: " + ", ".join(none))
+    return f"points_2d: {short} to place the mask; click more CPs in a second photograph ({'; '.join(parts)})"
