@@ -101,3 +101,185 @@ def test_small_angle_warning_and_behind_camera():
            "b": {"p": cb.K[:2, :2] @ (cb.to_camera(Xb)[0, :2] / cb.to_camera(Xb)[0, 2]) + cb.K[:2, 2]}}
     with pytest.raises(TriangulationError, match="behind camera"):
         triangulate_cps(cams, pts)
+
+
+# ---------------------------------------------------------------- CPs seen once or never
+
+from facelift.surgery.triangulate import (depth_on_ray, fit_template_predictor, hull_intervals, place_cps,
+                                          placement_shortfall, ray_mesh_hits)
+
+
+def sphere(radius=0.1, centre=(0.0, 0.0, 0.0), subdivisions=5):
+    import trimesh
+
+    from facelift.geometry.mesh import Mesh
+
+    s = trimesh.creation.icosphere(subdivisions=subdivisions)
+    return Mesh(np.asarray(s.vertices) * radius + centre, np.asarray(s.faces))
+
+
+def test_ray_hits_a_sphere_where_the_algebra_says():
+    r, c = 0.1, np.array([0.02, -0.01, 0.03])
+    S = sphere(r, c)
+    rng = np.random.default_rng(0)
+    O = rng.normal(size=(20, 3))
+    O = c + 1.5 * O / np.linalg.norm(O, axis=1, keepdims=True)
+    w = rng.normal(size=(20, 3))
+    aim = c + 0.09 * rng.uniform(size=(20, 1)) * w / np.linalg.norm(w, axis=1, keepdims=True)  # rays through the ball
+    D = aim - O
+    D /= np.linalg.norm(D, axis=1, keepdims=True)
+    entry, exit_ = hull_intervals(ray_mesh_hits(O, D, S.V, S.F))
+    b = np.einsum("ij,ij->i", D, O - c)
+    disc = np.sqrt(b ** 2 - (np.sum((O - c) ** 2, axis=1) - r ** 2))
+    # the icosphere is inscribed in the sphere: within its sagitta (r (1 - cos(edge/2r)), < 0.1 mm here)
+    assert np.all(np.abs(entry - (-b - disc)) < 2e-4)
+    assert np.all(np.abs(exit_ - (-b + disc)) < 2e-4)
+    assert np.all(entry > -b - disc - 1e-12)  # the inscribed mesh is hit behind the true sphere, never in front
+    # a ray that passes beside the sphere, and one pointing away from it, miss
+    miss = ray_mesh_hits(np.array([[0.0, 0.5, 1.0], [0.0, 0.0, 1.0]]), np.array([[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]]),
+                         S.V, S.F)
+    assert [len(h) for h in miss] == [0, 0]
+
+
+def test_depth_on_ray_is_the_truncated_normal():
+    from scipy.stats import truncnorm
+
+    lam_pred = np.array([1.00, 1.00, 1.00, 1.00])
+    sigma = np.array([0.01, 0.01, 0.01, 0.01])
+    entry = np.array([0.90, 1.00, 1.03, np.nan])
+    lam, sd = depth_on_ray(lam_pred, sigma, entry)
+    # the bound far in front: the prediction; on it: the prediction; behind it: the bound; no hull: the prediction
+    assert np.allclose(lam, [1.00, 1.00, 1.03, 1.00])
+    for i in range(3):
+        a = (entry[i] - lam_pred[i]) / sigma[i]
+        assert sd[i] == pytest.approx(truncnorm(a, np.inf, loc=lam_pred[i], scale=sigma[i]).std(), rel=1e-6)
+    assert sd[0] == pytest.approx(0.01, rel=1e-6) and sd[3] == pytest.approx(0.01)
+    assert sd[1] == pytest.approx(0.01 * np.sqrt(1 - 2 / np.pi), rel=1e-6)
+    assert sd[2] < sd[1] < sd[0]
+
+
+def random_rotation(rng):
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    return q * np.sign(np.linalg.det(q))
+
+
+@pytest.mark.parametrize("method", ["similarity", "rbf"])
+def test_prediction_with_a_known_similarity(method):
+    rng = np.random.default_rng(3)
+    T = rng.normal(size=(30, 3)) * 0.07
+    s, R, t = 1.3, random_rotation(rng), np.array([0.4, -0.2, 1.6])
+    X = s * T @ R.T + t
+    pred, loo = fit_template_predictor(T[:20], X[:20], method=method)
+    assert np.abs(pred(T[20:]) - X[20:]).max() < 1e-9
+    assert np.abs(loo).max() < 1e-9
+    # with 1 mm noise on the anchors, held-out points come within a few mm, and the leave-one-out
+    # residuals measure that noise (their RMS per axis is about the noise, not zero and not far above)
+    Xn = X + rng.normal(scale=1e-3, size=X.shape)
+    pred, loo = fit_template_predictor(T[:20], Xn[:20], method=method)
+    assert np.abs(pred(T[20:]) - X[20:]).max() < 4e-3
+    assert 0.7e-3 < np.sqrt(np.mean(loo ** 2)) < 2e-3
+
+
+def test_rbf_corrects_a_smooth_local_deviation():
+    rng = np.random.default_rng(5)
+    T = rng.uniform(-0.08, 0.08, size=(40, 3))
+    bump = lambda P: np.array([0.0, 0.0, 0.006]) * np.exp(-np.sum((P - [0.04, 0, 0]) ** 2, axis=1) / 0.03 ** 2)[:, None]
+    X = T + bump(T)
+    q = np.array([[0.045, 0.005, 0.0]])
+    e_sim = np.linalg.norm(fit_template_predictor(T, X, method="similarity")[0](q) - (q + bump(q)))
+    e_rbf = np.linalg.norm(fit_template_predictor(T, X, method="rbf")[0](q) - (q + bump(q)))
+    assert e_rbf < 0.5 * e_sim
+
+
+def test_placement_shortfall_counts_and_spread():
+    from facelift.surgery.template import load_template
+
+    t = load_template("makehuman")
+    P = t.cp_positions()
+    assert placement_shortfall(P, np.ones(len(P), bool)) is None
+    few = np.zeros(len(P), bool)
+    few[:3] = True
+    assert "3 CP(s)" in placement_shortfall(P, few)
+    # the midline CPs (forehead ... chin_under) lie nearly in a plane: spread too small in one direction
+    mid = np.zeros(len(P), bool)
+    mid[[t.cp_index(n) for n in ("forehead", "nasion", "nose_tip", "subnasale", "lip_upper", "lip_lower",
+                                 "chin", "chin_under")]] = True
+    assert "too close to a line or a plane" in placement_shortfall(P, mid)
+
+
+def sphere_rig(rng, n_cams=3):
+    """A head-sized ball, CPs on its front half, cameras in front of it."""
+    r, c = 0.1, np.array([0.0, 0.0, 0.0])
+    u = rng.normal(size=(30, 3))
+    u[:, 2] = np.abs(u[:, 2]) + 0.5  # the front (+z)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    X = c + r * u
+    cams = {}
+    for k, az in enumerate(np.linspace(-35, 35, n_cams)):
+        a = np.radians(az)
+        cams[f"v{k}"] = look_at(f"v{k}", [0.8 * np.sin(a), 0.0, 0.8 * np.cos(a)], c, [0, 1, 0], f=1500,
+                                width=1024, height=1024)
+    return X, cams
+
+
+def test_one_view_and_unseen_cps_on_a_sphere():
+    """A similarity maps template CPs exactly onto a ball; the ball is the hull: the answer is known."""
+    rng = np.random.default_rng(11)
+    X, cams = sphere_rig(rng)
+    S = sphere(0.1, subdivisions=6)
+    s, R, t = 0.9, random_rotation(rng), np.array([0.1, 0.3, -0.2])
+    T = (X - t) @ R / s  # template positions: X = s R T + t exactly
+    names = [f"cp{i}" for i in range(len(X))]
+    pts = {v: {n: c.project(X[i:i + 1])[0] for i, n in enumerate(names)} for v, c in cams.items()}
+    one = names[20:26]
+    none = names[26:]
+    for n in one:
+        for v in ("v1", "v2"):
+            pts[v].pop(n)
+    for n in none:
+        for v in cams:
+            pts[v].pop(n)
+    tri = place_cps(cams, pts, names, T, S, predictor="similarity")
+    assert tri.names == tuple(names)
+    src = dict(zip(tri.names, tri.source))
+    assert [src[n] for n in names] == ["triangulated"] * 20 + ["one_view_hull"] * 6 + ["predicted"] * 4
+    err = np.linalg.norm(tri.X - X, axis=1)
+    assert err[:20].max() < 1e-8
+    assert err[26:].max() < 1e-8  # exact similarity: exact prediction
+    # on the ray at the predicted depth, unless the inscribed icosphere's first hit lies behind it
+    # (by its sagitta, 5 um, over the cosine of the ray's incidence)
+    assert err[20:26].max() < 1e-4
+    assert np.all(tri.sigma_mm[20:] < 1e-3)  # LOO residuals of an exact fit: no uncertainty
+    assert np.isnan(tri.errors[20, 1]) and tri.errors[20, 0] < 1e-6
+    rows = {r["cp"]: r for r in tri.table()}
+    assert rows["cp20"]["source"] == "one_view_hull" and rows["cp29"]["n_views"] == 0
+
+
+def test_hull_bound_moves_a_prediction_that_lies_in_front_of_the_hull():
+    """The template predicts the CPs 2 cm in front of the ball: the one-view CPs go back to the ball's surface."""
+    rng = np.random.default_rng(12)
+    X, cams = sphere_rig(rng)
+    S = sphere(0.1, subdivisions=6)
+    names = [f"cp{i}" for i in range(len(X))]
+    T = X.copy()
+    T[20:] = X[20:] * 1.2  # the template's version of these CPs sticks out of the person
+    pts = {v: {n: c.project(X[i:i + 1])[0] for i, n in enumerate(names)} for v, c in cams.items()}
+    for n in names[20:]:
+        for v in ("v1", "v2"):
+            pts[v].pop(n)
+    tri = place_cps(cams, pts, names, T, S, predictor="similarity")
+    r = np.linalg.norm(tri.X[20:], axis=1)
+    assert np.all(np.abs(r - 0.1) < 2e-4)  # on the hull (the icosphere is inscribed: 0.04 mm sagitta)
+    assert np.linalg.norm(tri.X[20:] - X[20:], axis=1).max() < 1e-3
+
+
+def test_too_few_anchors_names_the_cps():
+    rng = np.random.default_rng(13)
+    X, cams = sphere_rig(rng)
+    names = [f"cp{i}" for i in range(len(X))]
+    pts = {v: {n: c.project(X[i:i + 1])[0] for i, n in enumerate(names)} for v, c in cams.items()}
+    for n in names[4:]:
+        pts["v1"].pop(n)
+        pts["v2"].pop(n)
+    with pytest.raises(TriangulationError, match=r"4 CP\(s\) have a 3D position .*clicked in one photograph: cp4, cp5"):
+        place_cps(cams, pts, names, X, sphere(0.1, subdivisions=3))

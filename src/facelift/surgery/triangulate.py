@@ -78,8 +78,9 @@ class Triangulation:
     @property
     def rms_px(self) -> np.ndarray:
         """(c,) root-mean-square reprojection error of each CP over its views."""
-        with np.errstate(invalid="ignore"):
-            return np.sqrt(np.nanmean(self.errors ** 2, axis=1))
+        n = np.sum(~np.isnan(self.errors), axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.sqrt(np.nansum(self.errors ** 2, axis=1) / n)  # NaN for a CP clicked nowhere
 
     def table(self) -> list[dict]:
         """One JSON-able row per CP."""
@@ -506,7 +507,9 @@ def depth_on_ray(lam_pred: np.ndarray, sigma: np.ndarray, entry: np.ndarray) -> 
     entry = np.asarray(entry, float)
     bounded = np.isfinite(entry)
     lam = np.where(bounded, np.fmax(entry, lam_pred), lam_pred)
-    a = np.where(bounded, (entry - lam_pred) / np.maximum(sigma, 1e-300), -np.inf)
+    with np.errstate(over="ignore", invalid="ignore"):
+        a = np.where(bounded, (entry - lam_pred) / np.maximum(sigma, 1e-300), -np.inf)
+    a = np.minimum(a, 30.0)  # far behind the prediction: sd ~ sigma / a, below 3 % of sigma from here on
     z = np.exp(norm.logpdf(a) - norm.logsf(a))
     z = np.where(np.isfinite(a), z, 0.0)
     aa = np.where(np.isfinite(a), a, 0.0)
