@@ -133,3 +133,18 @@ def test_unclicked_cps_are_predicted_and_too_few_refused(few_views, tmp_path):
     msg = str(e.value)
     assert "\n" not in msg and msg.startswith("case.json: points_2d: ")
     assert "5 CP(s)" in msg and "nose_tip" in msg and "clicked in none" in msg
+
+
+def test_cli_synth_takes_negative_view_angles(monkeypatch):
+    """`facelift synth OUT --views -30,30` (argparse alone takes "-30,30" for an option)."""
+    from facelift import cli
+
+    seen = {}
+
+    def fake_synth(args):
+        seen["views"] = args.views
+        return 0
+
+    monkeypatch.setattr(cli, "cmd_synth", fake_synth)
+    assert cli.main(["synth", "out", "--views", "-30,30", "--voxel", "0.012"]) == 0
+    assert seen["views"] == "-30,30"

@@ -250,6 +250,16 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     warnings.showwarning = _print_warning
     argv = sys.argv[1:] if argv is None else list(argv)
+    # `synth --views -30,30`: argparse takes "-30,30" for an option; glue it to --views
+    glued, i = [], 0
+    while i < len(argv):
+        if argv[i] == "--views" and i + 1 < len(argv) and argv[i + 1][:1] == "-" and argv[i + 1][1:2].isdigit():
+            glued.append(f"--views={argv[i + 1]}")
+            i += 2
+        else:
+            glued.append(argv[i])
+            i += 1
+    argv = glued
     parser = build_parser()
     if argv[:1] == ["bench"]:  # the benchmark parses its own options (--help included)
         args = argparse.Namespace(func=cmd_bench, bench_args=argv[1:])

@@ -575,16 +575,22 @@ def _reprojection_table(tri: dict) -> str:
     for r in rows:
         per = r.get("errors_px") or {}
         cells = "".join(f'<td class="num {cls(per.get(v))}">{_e(_fmt(per.get(v), 2))}</td>' for v in views)
-        body.append(f"<tr><td>{_e(r.get('cp'))}</td><td class='num'>{_e(_fmt(r.get('n_views')))}</td>"
+        body.append(f"<tr><td>{_e(r.get('cp'))}</td><td>{_e(r.get('source', 'triangulated'))}</td>"
+                    f"<td class='num'>{_e(_fmt(r.get('sigma_mm'), 1))}</td><td class='num'>{_e(_fmt(r.get('n_views')))}</td>"
                     f"<td class='num'>{_e(_fmt(r.get('angle_deg'), 1))}</td>"
                     f"<td class='num {cls(r.get('rms_px'))}'>{_e(_fmt(r.get('rms_px'), 2))}</td>{cells}</tr>")
-    allpx = [p for r in rows for p in (r.get("errors_px") or {}).values() if p is not None]
-    summ = (f"<p class='note'>{len(rows)} CPs, {len(allpx)} clicks; reprojection error RMS "
+    # a CP clicked once sits on its ray (zero error by construction): only triangulated clicks measure the clicking
+    allpx = [p for r in rows if r.get("source", "triangulated") == "triangulated"
+             for p in (r.get("errors_px") or {}).values() if p is not None]
+    summ = (f"<p class='note'>{len(rows)} CPs; over the {len(allpx)} clicks of triangulated CPs, reprojection error RMS "
             f"{np.sqrt(np.mean(np.square(allpx))):.2f} px, max {max(allpx):.2f} px. "
-            "Cells: green ≤ 2 px, yellow ≤ 5 px, red above.</p>") if allpx else ""
+            "Cells: green ≤ 2 px, yellow ≤ 5 px, red above. Source: triangulated (two photographs or more), "
+            "one_view_hull (one photograph: on its ray, at the template's predicted depth, behind the visual hull), "
+            "predicted (no click); sd: one standard deviation, along the ray for one_view_hull.</p>") if allpx else ""
     warn = tri.get("warnings") or []
     warn_html = ("<ul class='warn'>" + "".join(f"<li>{_e(w)}</li>" for w in warn) + "</ul>") if warn else ""
-    return (summ + "<table><tr><th>control point</th><th class='num'>views</th><th class='num'>ray angle (°)</th>"
+    return (summ + "<table><tr><th>control point</th><th>source</th><th class='num'>sd (mm)</th>"
+            "<th class='num'>views</th><th class='num'>ray angle (°)</th>"
             f"<th class='num'>RMS (px)</th>{head}</tr>" + "".join(body) + "</table>" + warn_html)
 
 
@@ -662,7 +668,8 @@ def write_report(outdir, *, report: dict, figures: dict) -> Path:
     rows, n_pass, n_all = _check_rows(checks)
     valid = checks.get("valid", n_pass == n_all and n_all > 0)
     tri = rep.get("triangulation") or {}
-    allpx = [p for r in (tri.get("cps") or []) for p in (r.get("errors_px") or {}).values() if p is not None]
+    allpx = [p for r in (tri.get("cps") or []) if r.get("source", "triangulated") == "triangulated"
+             for p in (r.get("errors_px") or {}).values() if p is not None]
     times = rep.get("timings_s") or {}
     ev = rep.get("eval")
 
