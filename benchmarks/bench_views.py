@@ -19,8 +19,9 @@ distances and the click noise).  Per rig:
 3. **Face error** (``facelift eval``'s measure, the same visible region for
    every rig: seen from all seven photographs) and validity of ``run``.
 4. **The minimum** (``MIN_ANCHORS``, ``MIN_SPAN``): with only k CPs
-   clicked twice (random subsets; the others clicked once), CP error and
-   face error against k and the anchors' spread.
+   clicked twice (random subsets, spatial clusters, named regions; the
+   others clicked once), CP error and face error against k and the anchors'
+   spread.
 
 Writes ``benchmarks/results/views.md`` and ``views.json``.
 """
@@ -170,8 +171,42 @@ def per_rig(full, views, truth, gt, run_pipeline):
     return rec
 
 
+NAMED_PATTERNS = {
+    "midline": ("forehead", "nasion", "nose_tip", "subnasale", "lip_upper", "lip_lower", "chin", "chin_under"),
+    "eyes": ("eye_inner_l", "eye_inner_r", "eye_outer_l", "eye_outer_r", "eyelid_upper_l", "eyelid_upper_r",
+             "eyelid_lower_l", "eyelid_lower_r"),
+    "nose and mouth": ("nose_tip", "subnasale", "nose_wing_l", "nose_wing_r", "lip_upper", "lip_lower",
+                       "mouth_corner_l", "mouth_corner_r"),
+    "one side": ("eye_inner_l", "eye_outer_l", "eyelid_upper_l", "eyelid_lower_l", "mouth_corner_l", "nose_wing_l",
+                 "brow_inner_l", "brow_mid_l", "cheek_l", "cheekbone_l"),
+}
+
+
+def anchor_patterns(T, twice, rng, ks, trials):
+    """(label, k, anchor names): random subsets, spatial clusters (k nearest CPs of a random CP), named regions."""
+    tcp = T.cp_positions()
+    P = tcp[[T.cp_index(n) for n in twice]]
+    out = []
+    for k in ks:
+        for trial in range(trials):
+            if trial % 2 == 0:
+                out.append(("random", k, rng.choice(twice, size=min(k, len(twice)), replace=False).tolist()))
+            else:
+                c = P[rng.integers(len(twice))]
+                near = np.argsort(np.linalg.norm(P - c, axis=1))[:k]
+                out.append(("cluster", k, [twice[i] for i in near]))
+    for label, names in NAMED_PATTERNS.items():
+        names = [n for n in names if n in twice]
+        out.append((label, len(names), names))
+    return out
+
+
 def minimum_experiment(full, truth, gt, rng, ks, trials, run_pipeline):
-    """k random anchors (clicked in every 3-photo view that sees them), every other CP clicked once."""
+    """k anchors (clicked in every 3-photo view that sees them), every other CP clicked once.
+
+    The placement minimum is switched off while measuring (to see below it);
+    ``accepted`` records what :func:`placement_shortfall` says of each pattern.
+    """
     from facelift.errors import FaceliftError
     from facelift.surgery import triangulate as tri_mod
     from facelift.surgery.pipeline import run, triangulate_case
@@ -184,36 +219,35 @@ def minimum_experiment(full, truth, gt, rng, ks, trials, run_pipeline):
     views = sorted(case3.points_2d)
     twice = [n for n in T.cp_names if sum(n in case3.points_2d[v] for v in views) >= 2]
     rows = []
-    for k in ks:
-        for trial in range(trials):
-            anchors = set(rng.choice(twice, size=min(k, len(twice)), replace=False).tolist())
-            p2 = {v: {} for v in views}
-            for n in T.cp_names:
-                seen = [v for v in views if n in case3.points_2d[v]]
-                for v in (seen if n in anchors else seen[:1]):
-                    p2[v][n] = case3.points_2d[v][n]
-            case = dataclasses.replace(case3, points_2d=p2)
-            ext = _principal_extents(tcp[[T.cp_index(n) for n in anchors]])[1:] / full_ext[1:]
-            anchored = np.array([n in anchors for n in T.cp_names])
-            row = {"k": k, "span": ext.tolist(), "accepted": placement_shortfall(tcp, anchored) is None}
-            saved = tri_mod.MIN_ANCHORS, tri_mod.MIN_SPAN
-            tri_mod.MIN_ANCHORS, tri_mod.MIN_SPAN = 3, (0.0, 0.0)  # measure below the minimum too
-            try:
-                tri = triangulate_case(case)
-                e = 1e3 * np.linalg.norm(tri.X - truth[[T.cp_index(n) for n in tri.names]], axis=1)
-                row["cp_mean_mm"] = float(e.mean())
-                row["cp_max_mm"] = float(e.max())
-                if run_pipeline and trial < 2:
-                    res = run(case)
-                    row["valid"] = bool(res.ok)
-                    row["face_mm"] = face_error(case, res, gt, list(full.cameras.values()))[0]
-            except FaceliftError as exc:
-                row["refused"] = str(exc)
-            except Exception as exc:
-                row["error"] = f"{type(exc).__name__}: {exc}"
-            finally:
-                tri_mod.MIN_ANCHORS, tri_mod.MIN_SPAN = saved
-            rows.append(row)
+    for label, k, anchors in anchor_patterns(T, twice, rng, ks, trials):
+        anchors = set(anchors)
+        p2 = {v: {} for v in views}
+        for n in T.cp_names:
+            seen = [v for v in views if n in case3.points_2d[v]]
+            for v in (seen if n in anchors else seen[:1]):
+                p2[v][n] = case3.points_2d[v][n]
+        case = dataclasses.replace(case3, points_2d=p2)
+        ext = _principal_extents(tcp[[T.cp_index(n) for n in anchors]])[1:] / full_ext[1:]
+        anchored = np.array([n in anchors for n in T.cp_names])
+        row = {"pattern": label, "k": k, "span": ext.tolist(), "accepted": placement_shortfall(tcp, anchored) is None}
+        saved = tri_mod.MIN_ANCHORS, tri_mod.MIN_SPAN
+        tri_mod.MIN_ANCHORS, tri_mod.MIN_SPAN = 3, 0.0  # measure below the minimum too
+        try:
+            tri = triangulate_case(case)
+            e = 1e3 * np.linalg.norm(tri.X - truth[[T.cp_index(n) for n in tri.names]], axis=1)
+            row["cp_mean_mm"] = float(e.mean())
+            row["cp_max_mm"] = float(e.max())
+            if run_pipeline:
+                res = run(case)
+                row["valid"] = bool(res.ok)
+                row["face_mm"] = face_error(case, res, gt, list(full.cameras.values()))[0]
+        except FaceliftError as exc:
+            row["refused"] = str(exc)
+        except Exception as exc:
+            row["error"] = f"{type(exc).__name__}: {exc}"
+        finally:
+            tri_mod.MIN_ANCHORS, tri_mod.MIN_SPAN = saved
+        rows.append(row)
     return rows
 
 
@@ -280,26 +314,45 @@ def write_markdown(path: Path, recs: dict, mins: list, args, elapsed: float):
         if errs:
             L += ["", "Failures:", ""] + [f"- {e}" for e in errs]
     if mins:
-        L += ["", f"## The minimum (now MIN_ANCHORS = {MIN_ANCHORS}, MIN_SPAN = {MIN_SPAN})", "",
-              "Photos -45, 0, 45; k random CPs keep all their clicks (anchors), every other CP keeps one click. "
-              "CP error over all 40 CPs; face error on two runs per k and subject.", "",
-              "| k anchors | trials | refused | CP mean error (mean / median / p95 / max) | CP max error p95 | "
-              "face error (mean / max) | valid |", "|---|---|---|---|---|---|---|"]
-        for k in sorted({m["k"] for m in mins}):
-            ms = [m for m in mins if m["k"] == k]
+        inp = np.mean([r["input_face_mm"] for rs in recs.values() for r in rs if "input_face_mm" in r] or [np.nan])
+        L += ["", f"## The minimum: MIN_ANCHORS = {MIN_ANCHORS}, MIN_SPAN = {MIN_SPAN}", "",
+              "Photos -45, 0, 45; k anchors keep all their clicks, every other CP keeps one click (so it is placed "
+              "on its ray behind the hull). Anchors: random subsets, spatial clusters (the k CPs nearest a random "
+              "one) and named regions. Spread: RMS extent of the anchors' template positions along their second "
+              "principal axis, as a fraction of all 40 CPs'. CP error over all 40 CPs; face error where the "
+              f"surgery ran (the input body's is {inp:.2f} mm). The minimum is switched off while measuring.", "",
+              "| spread | patterns | k | CP mean error (mean / median / p95 / max) | face error mean | face error max | "
+              "valid |", "|---|---|---|---|---|---|---|"]
+
+        def line(label, ms):
             ok = [m for m in ms if "cp_mean_mm" in m]
             fe = [m["face_mm"] for m in ms if "face_mm" in m]
-            L.append(f"| {k} | {len(ms)} | {sum('refused' in m for m in ms)} | {_stats([m['cp_mean_mm'] for m in ok])} | "
-                     f"{np.percentile([m['cp_max_mm'] for m in ok], 95):.1f} | "
-                     + (f"{np.mean(fe):.2f} / {np.max(fe):.2f}" if fe else "–") + " | "
-                     f"{sum(bool(m.get('valid')) for m in ms)}/{sum('valid' in m for m in ms)} |" if ok else
-                     f"| {k} | {len(ms)} | {sum('refused' in m for m in ms)} | – | – | – | – |")
-        L += ["", "By the anchors' spread (second principal extent as a fraction of the face's), all k accepted "
-              "by the count:", "", "| spread | trials | CP mean error (mean / median / p95 / max) |", "|---|---|---|"]
-        acc = [m for m in mins if "cp_mean_mm" in m]
-        for lo, hi in ((0, 0.35), (0.35, 0.5), (0.5, 0.7), (0.7, 2)):
-            ms = [m for m in acc if lo <= m["span"][0] < hi]
-            L.append(f"| {lo:g}-{hi:g} | {len(ms)} | {_stats([m['cp_mean_mm'] for m in ms])} |")
+            ks = sorted({m["k"] for m in ms})
+            return (f"| {label} | {len(ms)} | {ks[0]}-{ks[-1]} | {_stats([m['cp_mean_mm'] for m in ok])} | "
+                    + (f"{np.mean(fe):.2f} | {np.max(fe):.2f}" if fe else "– | –")
+                    + f" | {sum(bool(m.get('valid')) for m in ms)}/{sum('valid' in m for m in ms)} |")
+
+        for lo, hi in ((0, 0.2), (0.2, 0.3), (0.3, 0.4), (0.4, 0.5), (0.5, 9)):
+            for kk, name in (((3,), "k = 3"), ((4, 5, 6, 8, 10, 12), "k >= 4")):
+                ms = [m for m in mins if lo <= m["span"][0] < hi and (m["k"] in kk or (kk != (3,) and m["k"] > 3))]
+                if ms:
+                    L.append(line(f"{lo:g}-{hi:g}, {name}", ms))
+        L += ["", "| accepted by the rule | patterns | CP mean error | face error mean | face error max | valid |",
+              "|---|---|---|---|---|---|"]
+        for acc in (True, False):
+            ms = [m for m in mins if m["accepted"] == acc]
+            fe = [m["face_mm"] for m in ms if "face_mm" in m]
+            L.append(f"| {'yes' if acc else 'no (refused)'} | {len(ms)} | "
+                     f"{_stats([m['cp_mean_mm'] for m in ms if 'cp_mean_mm' in m])} | "
+                     + (f"{np.mean(fe):.2f} | {np.max(fe):.2f}" if fe else "– | –")
+                     + f" | {sum(bool(m.get('valid')) for m in ms)}/{sum('valid' in m for m in ms)} |")
+        L += ["", "Named regions (spread; face error per subject):", ""]
+        for label in NAMED_PATTERNS:
+            ms = [m for m in mins if m["pattern"] == label]
+            if ms:
+                L.append(f"- {label} ({ms[0]['k']} anchors, spread {ms[0]['span'][0]:.2f}, "
+                         f"{'accepted' if ms[0]['accepted'] else 'refused'}): "
+                         + ", ".join(f"{m['face_mm']:.2f}" for m in ms if "face_mm" in m) + " mm")
     path.write_text("\n".join(L) + "\n")
 
 
@@ -313,7 +366,7 @@ def main(argv=None):
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"))
     ap.add_argument("--no-run", action="store_true", help="CP errors only, no surgery")
     ap.add_argument("--min-trials", type=int, default=6, help="random anchor subsets per k and subject")
-    ap.add_argument("--min-subjects", type=int, default=4, help="subjects in the minimum experiment")
+    ap.add_argument("--min-subjects", type=int, default=6, help="subjects in the minimum experiment")
     args = ap.parse_args(argv)
     import warnings
 
@@ -340,7 +393,7 @@ def main(argv=None):
                   + (f", face {r.get('face_mm', float('nan')):.2f} mm, valid {r.get('valid')}" if not args.no_run else ""),
                   file=sys.stderr, flush=True)
         if seed - args.first_seed < args.min_subjects:
-            mins += minimum_experiment(full, truth, gt, rng, (3, 4, 5, 6, 8, 12), args.min_trials, not args.no_run)
+            mins += minimum_experiment(full, truth, gt, rng, (3, 4, 5, 6, 8), args.min_trials, not args.no_run)
     elapsed = time.perf_counter() - t_all
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -200,11 +200,16 @@ def test_placement_shortfall_counts_and_spread():
     few = np.zeros(len(P), bool)
     few[:3] = True
     assert "3 CP(s)" in placement_shortfall(P, few)
-    # the midline CPs (forehead ... chin_under) lie nearly in a plane: spread too small in one direction
+    # the eye corners and lids: a horizontal band, too little spread to place the face
+    eyes = np.zeros(len(P), bool)
+    eyes[[t.cp_index(n) for n in ("eye_inner_l", "eye_inner_r", "eye_outer_l", "eye_outer_r", "eyelid_upper_l",
+                                  "eyelid_upper_r", "eyelid_lower_l", "eyelid_lower_r")]] = True
+    assert "too close together or along a line" in placement_shortfall(P, eyes)
+    # the midline CPs (forehead ... chin_under) lie in a plane, which is enough (bench_views.py measures it)
     mid = np.zeros(len(P), bool)
     mid[[t.cp_index(n) for n in ("forehead", "nasion", "nose_tip", "subnasale", "lip_upper", "lip_lower",
                                  "chin", "chin_under")]] = True
-    assert "too close to a line or a plane" in placement_shortfall(P, mid)
+    assert placement_shortfall(P, mid) is None
 
 
 def sphere_rig(rng, n_cams=3):
@@ -278,8 +283,8 @@ def test_too_few_anchors_names_the_cps():
     X, cams = sphere_rig(rng)
     names = [f"cp{i}" for i in range(len(X))]
     pts = {v: {n: c.project(X[i:i + 1])[0] for i, n in enumerate(names)} for v, c in cams.items()}
-    for n in names[4:]:
+    for n in names[3:]:
         pts["v1"].pop(n)
         pts["v2"].pop(n)
-    with pytest.raises(TriangulationError, match=r"4 CP\(s\) have a 3D position .*clicked in one photograph: cp4, cp5"):
+    with pytest.raises(TriangulationError, match=r"3 CP\(s\) have a 3D position .*clicked in one photograph: cp3, cp4"):
         place_cps(cams, pts, names, X, sphere(0.1, subdivisions=3))

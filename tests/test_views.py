@@ -103,7 +103,7 @@ def test_cli_triangulate_prints_sources(few_views, capsys):
 
 
 def test_unclicked_cps_are_predicted_and_too_few_refused(few_views, tmp_path):
-    """Remove every click of two CPs: predicted; keep only five CPs clicked twice: one line naming the rest."""
+    """Remove every click of two CPs: predicted; keep only three CPs clicked twice: one line naming the rest."""
     from facelift.errors import CaseError
     from facelift.io.case import load_case
     from facelift.surgery.pipeline import triangulate_case
@@ -124,7 +124,7 @@ def test_unclicked_cps_are_predicted_and_too_few_refused(few_views, tmp_path):
     e = [1e3 * np.linalg.norm(tri.X[k] - truth["points"][n]) for k, n in ((i, "nose_tip"), (j, "tragus_l"))]
     assert max(e) < 15.0, e
     twice = [n for n in case.template.cp_names if sum(n in c for c in doc["points_2d"].values()) >= 2]
-    keep = twice[:5]
+    keep = twice[:3]
     for cam in list(doc["points_2d"])[1:]:
         doc["points_2d"][cam] = {k: v for k, v in doc["points_2d"][cam].items() if k in keep}
     p.write_text(json.dumps(doc))
@@ -132,7 +132,7 @@ def test_unclicked_cps_are_predicted_and_too_few_refused(few_views, tmp_path):
         load_case(p)
     msg = str(e.value)
     assert "\n" not in msg and msg.startswith("case.json: points_2d: ")
-    assert "5 CP(s)" in msg and "nose_tip" in msg and "clicked in none" in msg
+    assert "3 CP(s)" in msg and "nose_tip" in msg and "clicked in none" in msg
 
 
 def test_cli_synth_takes_negative_view_angles(monkeypatch):

@@ -369,11 +369,15 @@ def hull_intervals(hits: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
 
 
 #: The fewest CPs with a 3D position from >= 2 photographs (or ``points_3d``)
-#: that place the mask, and the least spread they need: the second and third
-#: principal extents of their template positions, as fractions of those of all
-#: the template's CPs (``benchmarks/bench_views.py`` measures why).
-MIN_ANCHORS = 6
-MIN_SPAN = (0.35, 0.2)
+#: that place the mask, and the least spread they need: the RMS extent of
+#: their template positions along their second principal axis, as a fraction
+#: of that of all the template's CPs.  Measured in ``benchmarks/bench_views.py``
+#: (results/views.md): with fewer anchors, or anchors bunched together or
+#: along a line (only the eyes: 0.08), the mean face error can exceed half the
+#: visual hull's; 4 anchors spread >= 0.4 keep it within.  A plane of anchors
+#: (the midline CPs) is enough.
+MIN_ANCHORS = 4
+MIN_SPAN = 0.4
 
 # Gaussian RBF width for the residual field, as a fraction of the RMS radius of
 # the template CPs (0.03 m on the 40-CP makehuman template), and its ridge.
@@ -403,19 +407,19 @@ def placement_shortfall(template_cps: np.ndarray, anchored: np.ndarray) -> str |
     The template is placed by a similarity fitted to the anchors
     (:func:`fit_template_predictor`); every other CP is put where it predicts.
     That needs at least :data:`MIN_ANCHORS` anchors whose template positions
-    are spread in two directions at least (a line of CPs leaves the rotation
-    about it free), measured by :data:`MIN_SPAN`.
+    are spread in two directions (a line of CPs leaves the rotation about it
+    free; a bunch of CPs extrapolates badly): the RMS extent along their second
+    principal axis at least :data:`MIN_SPAN` times that of all the CPs.
     """
     anchored = np.asarray(anchored, bool)
     k = int(anchored.sum())
     if k < MIN_ANCHORS:
         return f"{k} CP(s) have a 3D position from two or more photographs; at least {MIN_ANCHORS} are needed"
     full = _principal_extents(template_cps)
-    sub = _principal_extents(np.asarray(template_cps)[anchored])
-    ratio = sub[1:] / np.maximum(full[1:], 1e-300)
-    if ratio[0] < MIN_SPAN[0] or ratio[1] < MIN_SPAN[1]:
-        return (f"the {k} CPs seen in two or more photographs lie too close to a line or a plane "
-                f"(spread {ratio[0]:.2f} and {ratio[1]:.2f} of the face's; at least {MIN_SPAN[0]:g} and {MIN_SPAN[1]:g})")
+    spread = _principal_extents(np.asarray(template_cps)[anchored])[1] / max(full[1], 1e-300)
+    if spread < MIN_SPAN:
+        return (f"the {k} CPs seen in two or more photographs lie too close together or along a line "
+                f"(spread {spread:.2f} of the face's, at least {MIN_SPAN:g} is needed)")
     return None
 
 
