@@ -276,6 +276,9 @@ def test_hull_bound_moves_a_prediction_that_lies_in_front_of_the_hull():
     r = np.linalg.norm(tri.X[20:], axis=1)
     assert np.all(np.abs(r - 0.1) < 2e-4)  # on the hull (the icosphere is inscribed: 0.04 mm sagitta)
     assert np.linalg.norm(tri.X[20:] - X[20:], axis=1).max() < 1e-3
+    # 2 cm out radially is more than 5 mm along the ray except at grazing incidence: most are reported, by name
+    warned = [w.split("'")[1] for w in tri.warnings if "in front of the visual hull" in w]
+    assert len(warned) >= 8 and set(warned) <= set(names[20:])
 
 
 def test_too_few_anchors_names_the_cps():

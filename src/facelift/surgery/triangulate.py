@@ -638,6 +638,12 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
         for i in np.flatnonzero(~np.isfinite(entry)):
             warnings.append(f"CP '{one[i]}': its ray in view '{views[J[i]]}' misses the visual hull "
                             f"(a wrong click, or the body and the cameras disagree); placed at the predicted depth")
+        with np.errstate(invalid="ignore"):
+            far = np.flatnonzero((entry - lam_pred > np.fmax(3 * sigma, 0.005)))
+        for i in far:
+            warnings.append(f"CP '{one[i]}': the template puts it {1e3 * (entry[i] - lam_pred[i]):.0f} mm in front of "
+                            f"the visual hull along its ray in view '{views[J[i]]}'; placed on the hull "
+                            f"(check the click, and that the body is the visual hull of the photographed person)")
     X_none = predict(template_cps[[row[n] for n in none]]) if none else np.zeros((0, 3))
     sd_none = np.full(len(none), np.sqrt(np.mean(np.sum(loo ** 2, axis=1)) / 3.0) if len(loo) else np.nan)
 
