@@ -260,6 +260,29 @@ def _stats(a, *, low=False):
     return f"{a.mean():.1f} / {np.median(a):.1f} / {np.percentile(a, 95):.1f} / {a.max():.1f}"
 
 
+def summary_lines(recs: dict) -> list[str]:
+    """The comparisons the tables support, computed from them (no number typed in)."""
+    base_rig = next(r for r in recs if r.startswith("4 photos"))
+    base = [r["face_mm"] for r in recs[base_rig] if "face_mm" in r]
+    out = ["Summary (computed from the tables below):", ""]
+    for rig, rs in recs.items():
+        if rig == base_rig:
+            continue
+        f = [r["face_mm"] for r in rs if "face_mm" in r]
+        one = [x for r in rs for x in r["by_source"]["one_view_hull"]["err_mm"]]
+        entry = [x for r in rs for x in r["alternatives"].get("hull entry", [])]
+        bits = []
+        if f and base:
+            bits.append(f"face error {np.mean(f):.2f} mm vs {np.mean(base):.2f} mm with the 4 photos "
+                        f"({100 * (np.mean(f) / np.mean(base) - 1):+.0f}%), {sum(bool(r.get('valid')) for r in rs)}/"
+                        f"{len(rs)} valid")
+        if one and entry:
+            bits.append(f"one-view CPs {np.mean(one):.1f} mm mean 3D error ({np.mean(entry):.1f} mm at the hull's "
+                        f"first hit alone)")
+        out.append(f"- {rig}: " + "; ".join(bits))
+    return out
+
+
 def write_markdown(path: Path, recs: dict, mins: list, args, elapsed: float):
     from facelift.surgery.triangulate import MIN_ANCHORS, MIN_SPAN
 
@@ -268,6 +291,7 @@ def write_markdown(path: Path, recs: dict, mins: list, args, elapsed: float):
          f"{args.subjects} synthetic subjects (seeds {args.first_seed}..{args.first_seed + args.subjects - 1}), "
          f"{args.voxel * 1000:g} mm voxels, {args.noise:g} px click noise, one 7-photo capture per subject cut "
          f"down to each rig (same person and hull for every rig). {elapsed / 60:.1f} min.", "",
+         *summary_lines(recs), "",
          "## CP error in 3D per source (mm: mean / median / p95 / max over CPs and subjects)", "",
          "| rig | triangulated | one view + hull | predicted (clicks removed) | one-view within 2 sd | "
          "predicted within 2 sd | CPs per source (tri / one / none) |",
@@ -367,8 +391,19 @@ def main(argv=None):
     ap.add_argument("--no-run", action="store_true", help="CP errors only, no surgery")
     ap.add_argument("--min-trials", type=int, default=6, help="random anchor subsets per k and subject")
     ap.add_argument("--min-subjects", type=int, default=6, help="subjects in the minimum experiment")
+    ap.add_argument("--from-json", help="rewrite views.md from a views.json of an earlier run (no computation)")
     args = ap.parse_args(argv)
     import warnings
+
+    out = Path(args.out)
+    if args.from_json:
+        doc = json.loads(Path(args.from_json).read_text())
+        meta = doc.get("meta", {})
+        for k in ("subjects", "first_seed", "voxel", "noise"):
+            setattr(args, k, meta.get(k, getattr(args, k)))
+        write_markdown(out / "views.md", doc["rigs"], doc["minimum"], args, meta.get("elapsed_s", float("nan")))
+        print((out / "views.md").read_text())
+        return 0
 
     from facelift.io.case import load_case
     from facelift.io.meshes import read_mesh
@@ -395,9 +430,10 @@ def main(argv=None):
         if seed - args.first_seed < args.min_subjects:
             mins += minimum_experiment(full, truth, gt, rng, (3, 4, 5, 6, 8), args.min_trials, not args.no_run)
     elapsed = time.perf_counter() - t_all
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "views.json").write_text(json.dumps({"rigs": recs, "minimum": mins}, indent=1))
+    meta = {"subjects": args.subjects, "first_seed": args.first_seed, "voxel": args.voxel, "noise": args.noise,
+            "elapsed_s": elapsed}
+    (out / "views.json").write_text(json.dumps({"meta": meta, "rigs": recs, "minimum": mins}, indent=1))
     write_markdown(out / "views.md", recs, mins, args, elapsed)
     print((out / "views.md").read_text())
     return 0

@@ -291,3 +291,18 @@ def test_too_few_anchors_names_the_cps():
         pts["v2"].pop(n)
     with pytest.raises(TriangulationError, match=r"3 CP\(s\) have a 3D position .*clicked in one photograph: cp3, cp4"):
         place_cps(cams, pts, names, X, sphere(0.1, subdivisions=3))
+
+
+def test_given_points_are_anchors():
+    """CPs given in 3D (points_3d) anchor the template like triangulated ones."""
+    rng = np.random.default_rng(14)
+    X, cams = sphere_rig(rng)
+    S = sphere(0.1, subdivisions=6)
+    names = [f"cp{i}" for i in range(len(X))]
+    given = {n: X[i] for i, n in enumerate(names[:10])}
+    pts = {"v0": {n: cams["v0"].project(X[i:i + 1])[0] for i, n in enumerate(names) if i >= 10}, "v1": {}, "v2": {}}
+    tri = place_cps(cams, pts, names[10:], X, S, given=given, template_names=names, predictor="similarity")
+    assert set(tri.source) == {"one_view_hull"}
+    assert np.linalg.norm(tri.X - X[10:], axis=1).max() < 1e-4
+    with pytest.raises(TriangulationError, match="3 CP"):
+        place_cps(cams, pts, names[10:], X, S, given=dict(list(given.items())[:3]), template_names=names)
