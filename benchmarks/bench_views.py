@@ -370,6 +370,20 @@ def write_markdown(path: Path, recs: dict, mins: list, args, elapsed: float):
                      f"{_stats([m['cp_mean_mm'] for m in ms if 'cp_mean_mm' in m])} | "
                      + (f"{np.mean(fe):.2f} | {np.max(fe):.2f}" if fe else "– | –")
                      + f" | {sum(bool(m.get('valid')) for m in ms)}/{sum('valid' in m for m in ms)} |")
+        fa = [m["face_mm"] for m in mins if m["accepted"] and "face_mm" in m]
+        fr = [m["face_mm"] for m in mins if not m["accepted"] and "face_mm" in m]
+        nf = sum("refused" in m or "error" in m for m in mins if not m["accepted"])
+        if fa and fr:
+            L += ["", f"Below the rule the face error reaches {max(fr):.2f} mm, worse than the visual hull itself "
+                  f"({inp:.2f} mm), and {nf} pattern(s) fail in the surgery; within it, at most {max(fa):.2f} mm "
+                  f"(mean {np.mean(fa):.2f})."]
+            by_spread = [m for m in mins if not m["accepted"] and m["k"] >= MIN_ANCHORS and "face_mm" in m]
+            if by_spread:
+                w = max(by_spread, key=lambda m: m["span"][0] if m["face_mm"] > inp else -1)
+                if w["face_mm"] > inp:
+                    L += ["", f"Refused for their spread alone, the widest pattern worse than the hull has spread "
+                          f"{w['span'][0]:.3f} ({w['face_mm']:.2f} mm): a lower threshold would admit it. The rule is "
+                          "conservative: some refused patterns measured well (below)."]
         L += ["", "Named regions (spread; face error per subject):", ""]
         for label in NAMED_PATTERNS:
             ms = [m for m in mins if m["pattern"] == label]
@@ -433,7 +447,7 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     meta = {"subjects": args.subjects, "first_seed": args.first_seed, "voxel": args.voxel, "noise": args.noise,
             "elapsed_s": elapsed}
-    (out / "views.json").write_text(json.dumps({"meta": meta, "rigs": recs, "minimum": mins}, indent=1))
+    (out / "views.json").write_text(json.dumps({"meta": meta, "rigs": recs, "minimum": mins}, separators=(",", ":")))
     write_markdown(out / "views.md", recs, mins, args, elapsed)
     print((out / "views.md").read_text())
     return 0
