@@ -101,9 +101,10 @@ def one_view_alternatives(case, tri, truth):
     return out
 
 
-def predicted_errors(case, tri, truth, method):
-    """Each CP's error (mm) when predicted from the triangulated CPs but itself, and its z-score per axis."""
-    from facelift.surgery.triangulate import fit_template_predictor
+def predicted_errors(case, tri, truth, method, *, hull=True):
+    """Each CP's error (mm) when predicted from the triangulated CPs but itself (and moved into the hull, as
+    ``place_cps`` does), and whether each coordinate is within 2 sd."""
+    from facelift.surgery.triangulate import fit_template_predictor, into_hull
 
     T = case.template
     tcp = T.cp_positions()
@@ -114,7 +115,8 @@ def predicted_errors(case, tri, truth, method):
     for n in T.cp_names:
         keep = [k for k, a in enumerate(anchors) if a != n]
         pred, loo = fit_template_predictor(tcp[[ia[k] for k in keep]], Xa[keep], method=method)
-        e = pred(tcp[[T.cp_index(n)]])[0] - truth[T.cp_index(n)]
+        p = pred(tcp[[T.cp_index(n)]])
+        e = (into_hull(p, case.body) if hull else p)[0] - truth[T.cp_index(n)]
         sigma = np.sqrt(np.nanmean(np.sum(loo ** 2, axis=1)) / 3.0)
         errs.append(1e3 * np.linalg.norm(e))
         within.append(np.mean(np.abs(e) <= 2 * sigma))
@@ -158,6 +160,7 @@ def per_rig(full, views, truth, gt, run_pipeline):
         pe, within = predicted_errors(case, tri, truth, method)
         rec[f"predicted_{method}_mm"] = pe.tolist()
         rec[f"predicted_{method}_within_2sd"] = float(np.mean(within))
+    rec["predicted_rbf_no_hull_mm"] = predicted_errors(case, tri, truth, "rbf", hull=False)[0].tolist()
     if run_pipeline:
         t0 = time.perf_counter()
         try:
@@ -309,7 +312,7 @@ def write_markdown(path: Path, recs: dict, mins: list, args, elapsed: float):
                  f"{_stats([x for r in rs for x in r['predicted_rbf_mm']])} | – | "
                  f"{100 * np.mean([r['predicted_rbf_within_2sd'] for r in rs]):.0f}% | {n[0]:.1f} / {n[1]:.1f} / {n[2]:.1f} |")
     L += ["", "Predicted: every CP in turn with its clicks removed, predicted from the other triangulated CPs "
-          "(similarity + RBF residual field, the default). Within 2 sd: share of one-view CPs whose error along "
+          "(similarity + RBF residual field, the default, then into the hull). Within 2 sd: share of one-view CPs whose error along "
           "the ray is within twice the reported `sigma_mm`, and of predicted coordinates within twice theirs.", "",
           "## Depth rule for one-view CPs (3D error, mm: mean / median / p95 / max)", "",
           "| rig | hull entry | similarity depth on ray | similarity, behind hull | rbf depth on ray | "
@@ -321,10 +324,12 @@ def write_markdown(path: Path, recs: dict, mins: list, args, elapsed: float):
             continue
         L.append(f"| {rig} | " + " | ".join(_stats([x for r in rs for x in r["alternatives"].get(k, [])],
                                                    low=k.startswith("truth")) for k in keys) + " |")
-    L += ["", "Predicted CPs (clicks removed), similarity alone vs similarity + RBF: "]
+    L += ["", "Predicted CPs (clicks removed; mean / median / p95 / max): similarity alone, similarity + RBF "
+          "(both moved into the hull where they fall outside), and similarity + RBF left where it falls:", ""]
     for rig, rs in recs.items():
-        L.append(f"- {rig}: similarity {_stats([x for r in rs for x in r['predicted_similarity_mm']])}, "
-                 f"rbf {_stats([x for r in rs for x in r['predicted_rbf_mm']])}")
+        L.append(f"- {rig}: similarity {_stats([x for r in rs for x in r['predicted_similarity_mm']])}; "
+                 f"rbf {_stats([x for r in rs for x in r['predicted_rbf_mm']])}; rbf, not moved into the hull "
+                 f"{_stats([x for r in rs for x in r.get('predicted_rbf_no_hull_mm', [])])}")
     if any("face_mm" in r or "valid" in r for rs in recs.values() for r in rs):
         L += ["", "## Face error (`facelift eval`'s measure, mm) and validity", "",
               "| rig | valid | face error mean (over subjects) | worst subject | input body | run s (median) |",

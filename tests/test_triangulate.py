@@ -250,7 +250,8 @@ def test_one_view_and_unseen_cps_on_a_sphere():
     assert [src[n] for n in names] == ["triangulated"] * 20 + ["one_view_hull"] * 6 + ["predicted"] * 4
     err = np.linalg.norm(tri.X - X, axis=1)
     assert err[:20].max() < 1e-8
-    assert err[26:].max() < 1e-8  # exact similarity: exact prediction
+    # exact similarity: exact prediction, then onto the inscribed icosphere it lies just outside of (sagitta)
+    assert err[26:].max() < 2e-5
     # on the ray at the predicted depth, unless the inscribed icosphere's first hit lies behind it
     # (by its sagitta, 5 um, over the cosine of the ray's incidence)
     assert err[20:26].max() < 1e-4
@@ -306,3 +307,14 @@ def test_given_points_are_anchors():
     assert np.linalg.norm(tri.X - X[10:], axis=1).max() < 1e-4
     with pytest.raises(TriangulationError, match="3 CP"):
         place_cps(cams, pts, names[10:], X, S, given=dict(list(given.items())[:3]), template_names=names)
+
+
+def test_predictions_outside_the_hull_come_to_its_surface():
+    from facelift.surgery.triangulate import into_hull
+
+    S = sphere(0.1, subdivisions=5)
+    P = np.array([[0.0, 0.0, 0.15], [0.0, 0.05, 0.0], [0.2, 0.0, 0.0]])
+    Q = into_hull(P, S)
+    assert np.allclose(Q[1], P[1])  # inside: unchanged
+    assert np.linalg.norm(Q[0]) == pytest.approx(0.1, abs=1e-4) and np.allclose(Q[0][:2], 0, atol=1e-3)
+    assert np.linalg.norm(Q[2]) == pytest.approx(0.1, abs=1e-4)

@@ -18,7 +18,7 @@ some by none.  :func:`place_cps` gives them positions too (sources in
   triangulated CPs), but not in front of the ray's first hit of the visual
   hull: the hull contains the person (:func:`depth_on_ray`);
 * ``predicted``: clicked nowhere: the template CP carried to the person by
-  the same predictor.
+  the same predictor, and into the hull if it falls outside (:func:`into_hull`).
 
 Each placed CP carries an uncertainty (mm, one standard deviation) measured
 from the leave-one-out residuals of the predictor at the triangulated CPs.
@@ -35,7 +35,7 @@ from facelift.geometry.cameras import Camera
 from facelift.errors import FaceliftError, TriangulationError
 
 __all__ = ["Triangulation", "SOURCES", "triangulate_dlt", "refine_points", "triangulate_cps", "triangulation_angles",
-           "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "place_cps",
+           "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "into_hull", "place_cps",
            "placement_shortfall", "MIN_ANCHORS", "MIN_SPAN"]
 
 #: Where a CP's 3D position comes from (``Triangulation.source``).
@@ -482,6 +482,34 @@ def fit_template_predictor(template_anchor: np.ndarray, person_anchor: np.ndarra
     return predict, loo
 
 
+def into_hull(points: np.ndarray, hull) -> np.ndarray:
+    """Points outside the visual hull moved to its closest point; the others unchanged.
+
+    The hull contains the person, so a predicted CP outside it is wrong by at
+    least its distance to the hull; its closest hull point is nearer the
+    truth (``benchmarks/results/views.md``: 14 % of predicted CPs are
+    outside, their mean error drops by about a third).
+
+    Parameters
+    ----------
+    points : (q, 3) float
+    hull : Mesh, closed
+
+    Returns
+    -------
+    (q, 3) float
+    """
+    import igl
+
+    P = np.ascontiguousarray(points, dtype=np.float64)
+    if len(P) == 0:
+        return P
+    S, _, C, _ = igl.signed_distance(P, np.ascontiguousarray(hull.V, dtype=np.float64),
+                                     np.ascontiguousarray(hull.F, dtype=np.int64),
+                                     sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
+    return np.where((S > 0)[:, None], C, P)
+
+
 def depth_on_ray(lam_pred: np.ndarray, sigma: np.ndarray, entry: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Depth of a one-view CP along its ray: the prediction, bounded by the visual hull.
 
@@ -597,7 +625,8 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
        click.  The predictor gives ``lam_pred = d . (X_pred - C)`` with
        ``sigma^2 = mean_i (r_i . d)^2``; the hull (which contains the
        person) bounds ``lam >= entry``, its first hit: :func:`depth_on_ray`.
-    4. A CP clicked nowhere: ``X_pred``, ``sigma^2 = mean_i |r_i|^2 / 3``.
+    4. A CP clicked nowhere: ``X_pred``, moved to the hull's closest point
+       if it lies outside (:func:`into_hull`); ``sigma^2 = mean_i |r_i|^2 / 3``.
     """
     names = tuple(names)
     given = {k: np.asarray(v, float) for k, v in (given or {}).items()}
@@ -645,6 +674,7 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
                             f"the visual hull along its ray in view '{views[J[i]]}'; placed on the hull "
                             f"(check the click, and that the body is the visual hull of the photographed person)")
     X_none = predict(template_cps[[row[n] for n in none]]) if none else np.zeros((0, 3))
+    X_none = into_hull(X_none, hull)
     sd_none = np.full(len(none), np.sqrt(np.mean(np.sum(loo ** 2, axis=1)) / 3.0) if len(loo) else np.nan)
 
     all_names = tri.names + tuple(one) + tuple(none)
