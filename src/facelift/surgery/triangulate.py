@@ -487,8 +487,8 @@ def into_hull(points: np.ndarray, hull) -> np.ndarray:
 
     The hull contains the person, so a predicted CP outside it is wrong by at
     least its distance to the hull; its closest hull point is nearer the
-    truth (``benchmarks/results/views.md``: 14 % of predicted CPs are
-    outside, their mean error drops by about a third).
+    truth (``benchmarks/results/views.md`` compares predicted CPs with and
+    without this step).
 
     Parameters
     ----------
