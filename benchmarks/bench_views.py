@@ -211,14 +211,14 @@ def minimum_experiment(full, truth, gt, rng, ks, trials, run_pipeline):
     ``accepted`` records what :func:`placement_shortfall` says of each pattern.
     """
     from facelift.errors import FaceliftError
-    from facelift.surgery import triangulate as tri_mod
+    from facelift.io import case as rule  # where the placement minimum lives (load_case and place_cps read it)
+    from facelift.io.case import placement_shortfall, principal_extents
     from facelift.surgery.pipeline import run, triangulate_case
-    from facelift.surgery.triangulate import _principal_extents, placement_shortfall
 
     case3 = rig_case(full, (-45, 0, 45))
     T = case3.template
     tcp = T.cp_positions()
-    full_ext = _principal_extents(tcp)
+    full_ext = principal_extents(tcp)
     views = sorted(case3.points_2d)
     twice = [n for n in T.cp_names if sum(n in case3.points_2d[v] for v in views) >= 2]
     rows = []
@@ -230,11 +230,11 @@ def minimum_experiment(full, truth, gt, rng, ks, trials, run_pipeline):
             for v in (seen if n in anchors else seen[:1]):
                 p2[v][n] = case3.points_2d[v][n]
         case = dataclasses.replace(case3, points_2d=p2)
-        ext = _principal_extents(tcp[[T.cp_index(n) for n in anchors]])[1:] / full_ext[1:]
+        ext = principal_extents(tcp[[T.cp_index(n) for n in anchors]])[1:] / full_ext[1:]
         anchored = np.array([n in anchors for n in T.cp_names])
         row = {"pattern": label, "k": k, "span": ext.tolist(), "accepted": placement_shortfall(tcp, anchored) is None}
-        saved = tri_mod.MIN_ANCHORS, tri_mod.MIN_SPAN
-        tri_mod.MIN_ANCHORS, tri_mod.MIN_SPAN = 3, 0.0  # measure below the minimum too
+        saved = rule.MIN_ANCHORS, rule.MIN_SPAN
+        rule.MIN_ANCHORS, rule.MIN_SPAN = 3, 0.0  # measure below the minimum too
         try:
             tri = triangulate_case(case)
             e = 1e3 * np.linalg.norm(tri.X - truth[[T.cp_index(n) for n in tri.names]], axis=1)
@@ -249,7 +249,7 @@ def minimum_experiment(full, truth, gt, rng, ks, trials, run_pipeline):
         except Exception as exc:
             row["error"] = f"{type(exc).__name__}: {exc}"
         finally:
-            tri_mod.MIN_ANCHORS, tri_mod.MIN_SPAN = saved
+            rule.MIN_ANCHORS, rule.MIN_SPAN = saved
         rows.append(row)
     return rows
 
@@ -287,7 +287,7 @@ def summary_lines(recs: dict) -> list[str]:
 
 
 def write_markdown(path: Path, recs: dict, mins: list, args, elapsed: float):
-    from facelift.surgery.triangulate import MIN_ANCHORS, MIN_SPAN
+    from facelift.io.case import MIN_ANCHORS, MIN_SPAN
 
     L = ["# CPs from two, three and four photographs (issue 9, item 4)", "",
          f"`benchmarks/bench_views.py --subjects {args.subjects} --first-seed {args.first_seed}`: "

@@ -436,7 +436,7 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     ------
     InputError
         Bad units, views or parameters, or photographs from which the CPs cannot be placed
-        (:func:`facelift.surgery.triangulate.placement_shortfall`).
+        (:func:`facelift.io.case.placement_shortfall`).
 
     Notes
     -----
@@ -532,7 +532,7 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
         seen += np.array([c is not None for c in clicks[cam.name]])
     # CPs seen once or never are placed by facelift (on their ray behind the hull, or predicted);
     # refuse only a rig from which even those cannot be placed
-    from facelift.surgery.triangulate import placement_shortfall
+    from facelift.io.case import placement_shortfall
 
     short = placement_shortfall(tpl.cp_positions(), seen >= 2)
     if short is not None:

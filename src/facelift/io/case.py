@@ -19,7 +19,8 @@ from facelift.geometry.cameras import Camera
 from facelift.errors import CaseError, FaceliftError
 from facelift.geometry.mesh import Mesh, validate
 
-__all__ = ["Case", "load_case", "case_schema", "UNITS", "check_case_json"]
+__all__ = ["Case", "load_case", "case_schema", "UNITS", "check_case_json", "placement_shortfall",
+           "principal_extents", "MIN_ANCHORS", "MIN_SPAN"]
 
 UNITS = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001}
 
@@ -27,6 +28,56 @@ UNITS = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001}
 PLAUSIBLE_HEIGHT_M = (0.3, 3.0)
 # A click may lie at most this fraction of the image size outside the image.
 IMAGE_MARGIN = 0.1
+
+#: The fewest CPs with a 3D position from >= 2 photographs (or ``points_3d``)
+#: that place the mask, and the least spread they need: the RMS extent of
+#: their template positions along their second principal axis, as a fraction
+#: of that of all the template's CPs.  Measured in ``benchmarks/bench_views.py``
+#: (results/views.md): with fewer anchors, or anchors bunched together or
+#: along a line (only the eyes: 0.08), the mean face error can exceed half the
+#: visual hull's; 4 anchors spread >= 0.4 keep it within.  A plane of anchors
+#: (the midline CPs) is enough.
+MIN_ANCHORS = 4
+MIN_SPAN = 0.4
+
+
+def principal_extents(P: np.ndarray) -> np.ndarray:
+    """(3,) singular values of the centred points / sqrt(n): RMS extents along the principal axes."""
+    P = np.asarray(P, float)
+    if len(P) == 0:
+        return np.zeros(3)
+    s = np.linalg.svd(P - P.mean(0), compute_uv=False) / np.sqrt(len(P))
+    return np.pad(s, (0, 3 - len(s)))
+
+
+def placement_shortfall(template_cps: np.ndarray, anchored: np.ndarray) -> str | None:
+    """Why the anchored CPs cannot place the mask, or None when they can.
+
+    Parameters
+    ----------
+    template_cps : (c, 3) float, the template's CP positions
+    anchored : (c,) bool, CPs with a 3D position from >= 2 photographs or ``points_3d``
+
+    Notes
+    -----
+    The template is placed by a similarity fitted to the anchors
+    (:func:`facelift.surgery.triangulate.fit_template_predictor`); every other
+    CP is put where it predicts (:func:`facelift.surgery.triangulate.place_cps`).
+    That needs at least :data:`MIN_ANCHORS` anchors whose template positions
+    are spread in two directions (a line of CPs leaves the rotation about it
+    free; a bunch of CPs extrapolates badly): the RMS extent along their second
+    principal axis at least :data:`MIN_SPAN` times that of all the CPs.
+    """
+    anchored = np.asarray(anchored, bool)
+    k = int(anchored.sum())
+    if k < MIN_ANCHORS:
+        return f"{k} CP(s) have a 3D position from two or more photographs; at least {MIN_ANCHORS} are needed"
+    full = principal_extents(template_cps)
+    spread = principal_extents(np.asarray(template_cps)[anchored])[1] / max(full[1], 1e-300)
+    if spread < MIN_SPAN:
+        return (f"the {k} CPs seen in two or more photographs lie too close together or along a line "
+                f"(spread {spread:.2f} of the face's, at least {MIN_SPAN:g} is needed)")
+    return None
 
 
 @dataclass(frozen=True)
@@ -124,11 +175,9 @@ def _check_enough_views(template, nviews: dict, p3: dict, p2: dict, label: str) 
     """CPs seen in fewer than two photographs are placed by the pipeline; refuse only when too few are anchored.
 
     An anchor is a CP clicked in >= 2 photographs or given in ``points_3d``;
-    :func:`facelift.surgery.triangulate.placement_shortfall` says how many,
+    :func:`placement_shortfall` says how many,
     spread how widely, place the mask.  The error names the CPs to click again.
     """
-    from facelift.surgery.triangulate import placement_shortfall
-
     names = template.cp_names
     anchored = np.array([cp in p3 or nviews[cp] >= 2 for cp in names])
     short = placement_shortfall(template.cp_positions(), anchored)

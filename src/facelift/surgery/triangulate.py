@@ -33,6 +33,8 @@ import numpy as np
 
 from facelift.geometry.cameras import Camera
 from facelift.errors import FaceliftError, TriangulationError
+# the placement minimum is a case rule (load_case refuses below it); re-exported here
+from facelift.io.case import MIN_ANCHORS, MIN_SPAN, placement_shortfall
 
 __all__ = ["Triangulation", "SOURCES", "triangulate_dlt", "refine_points", "triangulate_cps", "triangulation_angles",
            "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "into_hull", "place_cps",
@@ -368,59 +370,10 @@ def hull_intervals(hits: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return entry, exit_
 
 
-#: The fewest CPs with a 3D position from >= 2 photographs (or ``points_3d``)
-#: that place the mask, and the least spread they need: the RMS extent of
-#: their template positions along their second principal axis, as a fraction
-#: of that of all the template's CPs.  Measured in ``benchmarks/bench_views.py``
-#: (results/views.md): with fewer anchors, or anchors bunched together or
-#: along a line (only the eyes: 0.08), the mean face error can exceed half the
-#: visual hull's; 4 anchors spread >= 0.4 keep it within.  A plane of anchors
-#: (the midline CPs) is enough.
-MIN_ANCHORS = 4
-MIN_SPAN = 0.4
-
 # Gaussian RBF width for the residual field, as a fraction of the RMS radius of
 # the template CPs (0.03 m on the 40-CP makehuman template), and its ridge.
 _RBF_WIDTH = 0.45
 _RBF_RIDGE = 1e-3
-
-
-def _principal_extents(P: np.ndarray) -> np.ndarray:
-    """(3,) singular values of the centred points / sqrt(n): RMS extents along the principal axes."""
-    P = np.asarray(P, float)
-    if len(P) == 0:
-        return np.zeros(3)
-    s = np.linalg.svd(P - P.mean(0), compute_uv=False) / np.sqrt(len(P))
-    return np.pad(s, (0, 3 - len(s)))
-
-
-def placement_shortfall(template_cps: np.ndarray, anchored: np.ndarray) -> str | None:
-    """Why the anchored CPs cannot place the mask, or None when they can.
-
-    Parameters
-    ----------
-    template_cps : (c, 3) float, the template's CP positions
-    anchored : (c,) bool, CPs with a 3D position from >= 2 photographs or ``points_3d``
-
-    Notes
-    -----
-    The template is placed by a similarity fitted to the anchors
-    (:func:`fit_template_predictor`); every other CP is put where it predicts.
-    That needs at least :data:`MIN_ANCHORS` anchors whose template positions
-    are spread in two directions (a line of CPs leaves the rotation about it
-    free; a bunch of CPs extrapolates badly): the RMS extent along their second
-    principal axis at least :data:`MIN_SPAN` times that of all the CPs.
-    """
-    anchored = np.asarray(anchored, bool)
-    k = int(anchored.sum())
-    if k < MIN_ANCHORS:
-        return f"{k} CP(s) have a 3D position from two or more photographs; at least {MIN_ANCHORS} are needed"
-    full = _principal_extents(template_cps)
-    spread = _principal_extents(np.asarray(template_cps)[anchored])[1] / max(full[1], 1e-300)
-    if spread < MIN_SPAN:
-        return (f"the {k} CPs seen in two or more photographs lie too close together or along a line "
-                f"(spread {spread:.2f} of the face's, at least {MIN_SPAN:g} is needed)")
-    return None
 
 
 def _rbf(A: np.ndarray, B: np.ndarray, width: float) -> np.ndarray:
