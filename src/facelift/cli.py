@@ -117,11 +117,20 @@ def cmd_triangulate(args) -> int:
         print(json.dumps({"views": list(tri.views), "cps": tri.table(), "warnings": tri.warnings}, indent=2))
         return 0
     views = list(tri.views)
-    head = f"{'CP':<22}{'views':>6}{'angle':>8}{'rms px':>8}  " + "  ".join(f"{v[:10]:>10}" for v in views)
+
+    def num(x, spec):
+        return "-" if x is None else format(x, spec)
+
+    head = (f"{'CP':<22}{'source':<15}{'views':>6}{'angle':>8}{'rms px':>8}{'sd mm':>8}  "
+            + "  ".join(f"{v[:10]:>10}" for v in views))
     print(head)
     for row in tri.table():
-        errs = "  ".join(f"{'-' if row['errors_px'][v] is None else format(row['errors_px'][v], '.2f'):>10}" for v in views)
-        print(f"{row['cp']:<22}{row['n_views']:>6}{row['angle_deg']:>8.1f}{row['rms_px']:>8.2f}  {errs}")
+        errs = "  ".join(f"{num(row['errors_px'][v], '.2f'):>10}" for v in views)
+        print(f"{row['cp']:<22}{row['source']:<15}{row['n_views']:>6}{num(row['angle_deg'], '.1f'):>8}"
+              f"{num(row['rms_px'], '.2f'):>8}{num(row['sigma_mm'], '.1f'):>8}  {errs}")
+    counts = {s: tri.source.count(s) for s in dict.fromkeys(tri.source)}
+    print("sources: " + ", ".join(f"{k} {v}" for k, v in counts.items())
+          + "; sd mm: one standard deviation (along the ray for one_view_hull)")
     for w in tri.warnings:
         print(f"warning: {w}")
     return 0
@@ -281,7 +290,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("-o", "--output", help="also check that OUTDIR may receive the result")
     v.set_defaults(func=cmd_validate)
 
-    t = sub.add_parser("triangulate", help="triangulate the CPs of a case and print reprojection errors")
+    t = sub.add_parser("triangulate", help="3D CPs of a case: source (triangulated / one view + hull / predicted), "
+                       "uncertainty and reprojection errors")
     t.add_argument("case")
     t.add_argument("--json", action="store_true")
     t.set_defaults(func=cmd_triangulate)
@@ -315,9 +325,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--bumps", type=float, default=0.0, metavar="MM",
                    help="add smooth random bumps up to MM millimetres to the head before the capture "
                         "(the ground truth has them; default 0: none)")
-    s.add_argument("--min-views", type=int, default=2, metavar="N",
-                   help="refuse when a CP is clicked in fewer than N photographs (default 2; 0 or 1 write the case "
-                        "anyway)")
+    s.add_argument("--min-views", type=int, default=None, metavar="N",
+                   help="refuse when a CP is clicked in fewer than N photographs (default: write the case whenever "
+                        "facelift can place its CPs, which needs 4 CPs seen in two photographs, spread over the face)")
     s.set_defaults(func=cmd_synth)
 
     e = sub.add_parser("eval", help="face accuracy of a run against ground truth")
@@ -342,6 +352,16 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     warnings.showwarning = _print_warning
     argv = sys.argv[1:] if argv is None else list(argv)
+    # `synth --views -30,30`: argparse takes "-30,30" for an option; glue it to --views
+    glued, i = [], 0
+    while i < len(argv):
+        if argv[i] == "--views" and i + 1 < len(argv) and argv[i + 1][:1] == "-" and argv[i + 1][1:2].isdigit():
+            glued.append(f"--views={argv[i + 1]}")
+            i += 2
+        else:
+            glued.append(argv[i])
+            i += 1
+    argv = glued
     parser = build_parser()
     if argv[:1] == ["bench"]:  # the benchmark parses its own options (--help included)
         args = argparse.Namespace(func=cmd_bench, bench_args=argv[1:])

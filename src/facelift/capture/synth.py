@@ -46,6 +46,7 @@ from facelift.errors import InputError
 from facelift.geometry.mesh import Mesh, face_normals
 from facelift.geometry.units import UNITS
 from facelift.io.atomic import check_output_dir, staged_dir
+from facelift.io.case import placement_shortfall
 from facelift.io.meshes import write_mesh
 from facelift.surgery.template import load_template
 from facelift.viz.render import Renderer, save_png
@@ -403,7 +404,7 @@ def _r(x, nd=6):
 def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: float = 0.008, views=None,
                noise: float = 1.0, units: str = "m", image_size: int = 1024, n_ring: int = 12,
                smooth_iterations: int = 10, template: str = "makehuman", hull: str = "taubin",
-               mc_method: str = "lewiner", bumps: float = 0.0, min_views: int = 2) -> dict:
+               mc_method: str = "lewiner", bumps: float = 0.0, min_views: int | None = None) -> dict:
     """Write one synthetic case with ground truth to ``outdir``.
 
     Parameters
@@ -440,10 +441,11 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
         before anything is carved or photographed
         (:func:`facelift.capture.subjects.head_bumps`): the true face is then
         no MakeHuman morph.  The ground truth includes them.  0: none.
-    min_views : int
-        Refuse (InputError) when a CP is clicked in fewer photographs than
-        this (default 2: the paper's minimum; 0 or 1 write the case anyway,
-        to test how facelift itself handles CPs seen once or never).
+    min_views : int or None
+        ``None`` (default): write the case whenever facelift can place the
+        CPs from it (CPs seen once or never are placed by the pipeline;
+        :func:`facelift.io.case.placement_shortfall` is the rule).  A number:
+        refuse (InputError) when a CP is clicked in fewer photographs than that.
 
     Returns
     -------
@@ -453,7 +455,9 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     Raises
     ------
     InputError
-        Bad units, views, hull or parameters, or a CP seen in fewer than ``min_views`` photographs.
+        Bad units, views, hull or parameters; photographs from which the CPs cannot be placed
+        (:func:`facelift.io.case.placement_shortfall`), or, with ``min_views``, a CP seen in fewer
+        photographs than that.
 
     Notes
     -----
@@ -553,11 +557,19 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     seen = np.zeros(len(cps), int)
     for cam in cams:
         seen += np.array([c is not None for c in clicks[cam.name]])
-    if np.any(seen < min_views):
+    if min_views is None:
+        # CPs seen once or never are placed by facelift (on their ray behind the hull, or predicted);
+        # refuse only a rig from which even those cannot be placed
+        short = placement_shortfall(tpl.cp_positions(), seen >= 2)
+        if short is not None:
+            raise InputError(f"synth: with views {views}, {short} (CPs seen in fewer than two photographs: "
+                             f"{', '.join(f'{tpl.cp_names[i]} ({seen[i]})' for i in np.flatnonzero(seen < 2))}); "
+                             f"add views (e.g. --views=-30,0,30)")
+    elif np.any(seen < min_views):
         bad = [f"{tpl.cp_names[i]} ({seen[i]})" for i in np.flatnonzero(seen < min_views)]
         need = {1: "one photograph", 2: "two photographs"}.get(min_views, f"{min_views} photographs")
         raise InputError(f"synth: control points seen in fewer than {need} with views {views}: "
-                         f"{', '.join(bad)}; add views (e.g. --views -60 -30 0 30 60)")
+                         f"{', '.join(bad)}; add views (e.g. --views=-60,-30,0,30,60)")
     lap("clicks")
 
     # 6. write the case atomically

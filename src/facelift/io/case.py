@@ -23,7 +23,8 @@ from facelift.geometry.units import UNITS
 from facelift.io.meshes import read_mesh
 from facelift.surgery.template import load_template
 
-__all__ = ["Case", "load_case", "case_schema", "UNITS", "check_case_json", "read_json_strict", "case_inputs"]
+__all__ = ["Case", "load_case", "case_schema", "UNITS", "check_case_json", "read_json_strict", "case_inputs",
+           "placement_shortfall", "principal_extents", "MIN_ANCHORS", "MIN_SPAN"]
 
 # A reconstructed person is between these heights (metres); used to catch a wrong "units".
 PLAUSIBLE_HEIGHT_M = (0.3, 3.0)
@@ -119,6 +120,56 @@ def read_json_strict(path, *, label: str | None = None) -> dict:
         raise CaseError(f"{label}: invalid JSON: {str(e).splitlines()[0][:120]}") from None
     _scan(doc, label)
     return doc
+
+#: The fewest CPs with a 3D position from >= 2 photographs (or ``points_3d``)
+#: that place the mask, and the least spread they need: the RMS extent of
+#: their template positions along their second principal axis, as a fraction
+#: of that of all the template's CPs.  Measured in ``benchmarks/bench_views.py``
+#: (results/views.md): with fewer anchors, or anchors bunched together or
+#: along a line (only the eyes: 0.08), the mean face error can exceed half the
+#: visual hull's; 4 anchors spread >= 0.4 keep it within.  A plane of anchors
+#: (the midline CPs) is enough.
+MIN_ANCHORS = 4
+MIN_SPAN = 0.4
+
+
+def principal_extents(P: np.ndarray) -> np.ndarray:
+    """(3,) singular values of the centred points / sqrt(n): RMS extents along the principal axes."""
+    P = np.asarray(P, float)
+    if len(P) == 0:
+        return np.zeros(3)
+    s = np.linalg.svd(P - P.mean(0), compute_uv=False) / np.sqrt(len(P))
+    return np.pad(s, (0, 3 - len(s)))
+
+
+def placement_shortfall(template_cps: np.ndarray, anchored: np.ndarray) -> str | None:
+    """Why the anchored CPs cannot place the mask, or None when they can.
+
+    Parameters
+    ----------
+    template_cps : (c, 3) float, the template's CP positions
+    anchored : (c,) bool, CPs with a 3D position from >= 2 photographs or ``points_3d``
+
+    Notes
+    -----
+    The template is placed by a similarity fitted to the anchors
+    (:func:`facelift.surgery.triangulate.fit_template_predictor`); every other
+    CP is put where it predicts (:func:`facelift.surgery.triangulate.place_cps`).
+    That needs at least :data:`MIN_ANCHORS` anchors whose template positions
+    are spread in two directions (a line of CPs leaves the rotation about it
+    free; a bunch of CPs extrapolates badly): the RMS extent along their second
+    principal axis at least :data:`MIN_SPAN` times that of all the CPs.
+    """
+    anchored = np.asarray(anchored, bool)
+    k = int(anchored.sum())
+    if k < MIN_ANCHORS:
+        return f"{k} CP(s) have a 3D position from two or more photographs; at least {MIN_ANCHORS} are needed"
+    full = principal_extents(template_cps)
+    spread = principal_extents(np.asarray(template_cps)[anchored])[1] / max(full[1], 1e-300)
+    if spread < MIN_SPAN:
+        return (f"the {k} CPs seen in two or more photographs lie too close together or along a line "
+                f"(spread {spread:.2f} of the face's, at least {MIN_SPAN:g} is needed)")
+    return None
 
 
 @dataclass(frozen=True)
@@ -287,6 +338,29 @@ def _check_body_geometry(body: Mesh, cams: dict, label: str, bref: str) -> None:
                             "is R world-to-camera (OpenCV), not camera-to-world?")
 
 
+def _check_enough_views(template, nviews: dict, p3: dict, p2: dict, label: str) -> None:
+    """CPs seen in fewer than two photographs are placed by the pipeline; refuse only when too few are anchored.
+
+    An anchor is a CP clicked in >= 2 photographs or given in ``points_3d``;
+    :func:`placement_shortfall` says how many,
+    spread how widely, place the mask.  The error names the CPs to click again.
+    """
+    names = template.cp_names
+    anchored = np.array([cp in p3 or nviews[cp] >= 2 for cp in names])
+    short = placement_shortfall(template.cp_positions(), anchored)
+    if short is None:
+        return
+    views = [c for c in p2 if p2[c]]
+    if len(views) < 2 and not p3:
+        raise CaseError(f"{label}: points_2d: clicks in {len(views)} view(s); at least two calibrated views are needed")
+    one = [cp for cp, a in zip(names, anchored) if not a and nviews[cp] == 1]
+    none = [cp for cp, a in zip(names, anchored) if not a and nviews[cp] == 0]
+    what = "; ".join(p for p in (("clicked in one photograph: " + ", ".join(one)) if one else "",
+                                 ("clicked in none: " + ", ".join(none)) if none else "") if p)
+    raise CaseError(f"{label}: points_2d: {short} to place the mask; click these CPs in a second photograph "
+                    f"(or give them in points_3d): {what}")
+
+
 def load_case(path, *, check_body: bool = True) -> Case:
     """Read and check a case file.
 
@@ -365,13 +439,7 @@ def load_case(path, *, check_body: bool = True) -> Case:
         if not np.all(np.isfinite(p3[cp])) or np.abs(p3[cp]).max() > MAX_COORD_M:
             raise CaseError(f"{label}: points_3d.{cp}: not a finite position within {MAX_COORD_M:g} m of the origin")
     nviews = {cp: sum(cp in c for c in p2.values()) for cp in template.cp_names}
-    missing = [cp for cp in template.cp_names if cp not in p3 and nviews[cp] < 2]
-    if missing:
-        few = [c for c in p2 if p2[c]]
-        if len(few) < 2 and not p3:
-            raise CaseError(f"{label}: points_2d: clicks in {len(few)} view(s); at least two calibrated views are needed")
-        raise CaseError(f"{label}: points_2d: CP '{missing[0]}' is clicked in {nviews[missing[0]]} view(s) and not in "
-                        f"points_3d; every CP needs 2 views or a 3D position ({len(missing)} such CPs)")
+    _check_enough_views(template, nviews, p3, p2, label)
     up = None
     if "up" in doc:
         up = np.asarray(doc["up"], float)

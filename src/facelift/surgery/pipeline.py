@@ -3,7 +3,9 @@
 Paper: Pages, Arnaldo, Moran, *Face Lift Surgery for Reconstructed Virtual
 Humans*.  Stages (paper section):
 
-1. triangulate   CPs from >= 2 calibrated views (III-A)
+1. triangulate   CPs from >= 2 calibrated views (III-A); a CP seen in one
+                 photograph on its ray, at the template's predicted depth
+                 behind the visual hull; a CP seen in none predicted
 2. place         template CPs, pyramids and barycenter; the rigid part of the
                  CP correspondence carries the template's ``up`` (III-A)
 3. refine        guillotine plane through the lowest CP; butterfly subdivision
@@ -34,7 +36,7 @@ from facelift.surgery.holes import triangulate_hole
 from facelift.surgery.kinds import FaceKind
 from facelift.surgery.triangulate import triangulate_cps
 
-__all__ = ["Result", "run", "triangulate_case", "person_cps", "FACE_KIND"]
+__all__ = ["Result", "run", "triangulate_case", "person_cps", "cp_sources", "FACE_KIND"]
 
 #: face kind names and values in :attr:`Result.face_kind` (:class:`~facelift.surgery.kinds.FaceKind`)
 FACE_KIND = {k.name.lower(): int(k) for k in FaceKind}
@@ -109,22 +111,37 @@ def _cap_inner_holes(V, F, external_vertices):
 
 def _head_component(F, n_vertices, head_faces):
     """(m,) bool: the faces of the connected component holding most head faces."""
-    from facelift.geometry.mesh import connected_components
+    from facelift.geometry.topology import connected_components
 
     _, lab = connected_components(F, n_vertices)
     face_lab = lab[F[:, 0]]
     return face_lab == np.bincount(face_lab[head_faces]).argmax()
 
 
-def triangulate_case(case):
-    """Triangulate the CPs of ``case`` that have no ``points_3d`` (paper III-A)."""
-    names = [n for n in case.template.cp_names if n not in case.points_3d]
-    if not names:  # every CP is in points_3d: nothing to triangulate, possibly no clicks at all
-        from facelift.surgery.triangulate import Triangulation
+def triangulate_case(case, *, predictor: str = "rbf"):
+    """3D positions of the CPs of ``case`` that have no ``points_3d`` (paper III-A).
 
-        views = tuple(sorted(case.points_2d))
-        return Triangulation((), views, np.zeros((0, 3)), np.zeros((0, len(views))), np.zeros(0), [])
-    return triangulate_cps(case.cameras, case.points_2d, names)
+    CPs clicked in two photographs or more are triangulated; the others are
+    placed through the template fitted to those (and to ``points_3d``): on
+    their ray and behind the visual hull (``case.body``) when clicked once,
+    predicted when never clicked (:func:`facelift.surgery.triangulate.place_cps`).
+    Rows in template CP order; ``source`` and ``sigma_mm`` say how each came.
+    """
+    from facelift.surgery.triangulate import place_cps
+
+    T = case.template
+    names = [n for n in T.cp_names if n not in case.points_3d]
+    return place_cps(case.cameras, case.points_2d, names, T.cp_positions(), case.body,
+                     given=case.points_3d, template_names=T.cp_names, predictor=predictor)
+
+
+def cp_sources(case, tri) -> dict:
+    """Report block: CP name -> ``{"source", "sigma_mm", "n_views"}`` (``given`` for ``points_3d``)."""
+    out = {n: {"source": "given", "sigma_mm": 0.0, "n_views": sum(n in c for c in case.points_2d.values())}
+           for n in case.points_3d}
+    for row in tri.table():
+        out[row["cp"]] = {"source": row["source"], "sigma_mm": row["sigma_mm"], "n_views": row["n_views"]}
+    return {n: out[n] for n in case.template.cp_names if n in out}
 
 
 def person_cps(case, tri) -> np.ndarray:
@@ -581,6 +598,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
             "bridges": int(len(F_br)),
             "faces_by_kind": {inv.get(int(k), str(k)): int(c) for k, c in zip(kinds, counts)},
         },
+        "cp_sources": cp_sources(case, tri),
         "cp_status": cp_status,
         "timings_s": timings,
         "checks": checks,

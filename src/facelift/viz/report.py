@@ -91,7 +91,9 @@ def _px_class(px) -> str:
 
 
 def _all_click_errors(tri: dict) -> list[float]:
-    return [p for r in (tri.get("cps") or []) for p in (r.get("errors_px") or {}).values() if p is not None]
+    """Reprojection errors of the clicks of triangulated CPs (a CP clicked once sits on its ray: zero by construction)."""
+    return [p for r in (tri.get("cps") or []) if r.get("source", "triangulated") == "triangulated"
+            for p in (r.get("errors_px") or {}).values() if p is not None]
 
 
 def _surgery_seconds(times: dict) -> float:
@@ -195,12 +197,14 @@ def _reprojection_table(tri: dict) -> dict:
     out = []
     for r in rows:
         per = r.get("errors_px") or {}
-        out.append({"cp": str(r.get("cp")), "n_views": _fmt(r.get("n_views")), "angle": _fmt(r.get("angle_deg"), 1),
+        out.append({"cp": str(r.get("cp")), "source": str(r.get("source", "triangulated")),
+                    "sd": _fmt(r.get("sigma_mm"), 1),
+                    "n_views": _fmt(r.get("n_views")), "angle": _fmt(r.get("angle_deg"), 1),
                     "rms": {"text": _fmt(r.get("rms_px"), 2), "cls": _px_class(r.get("rms_px"))},
                     "cells": [{"text": _fmt(per.get(v), 2), "cls": _px_class(per.get(v))} for v in views]})
     allpx = _all_click_errors(tri)
-    summary = (f"{len(rows)} CPs, {len(allpx)} clicks; reprojection error RMS {np.sqrt(np.mean(np.square(allpx))):.2f} "
-               f"px, max {max(allpx):.2f} px.") if allpx else None
+    summary = (f"{len(rows)} CPs; over the {len(allpx)} clicks of triangulated CPs, reprojection error RMS "
+               f"{np.sqrt(np.mean(np.square(allpx))):.2f} px, max {max(allpx):.2f} px.") if allpx else None
     return {"views": views, "rows": out, "summary": summary, "warnings": list(tri.get("warnings") or [])}
 
 
