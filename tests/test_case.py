@@ -341,4 +341,4 @@ def test_every_cp_in_points_3d_and_no_clicks(tmp_path):
         doc["points_3d"] = {n: X[i].tolist() for i, n in enumerate(t.cp_names)}
         doc["points_2d"] = {}
     case, tri = check_case(write_mini_case(tmp_path / "all3d", mutate=m))
-    assert len(tri.names) == 0 and len(case.points_3d) == 40
+    assert len(tri.names) == 0 and len(case.points_3d) == len(t.cp_names)

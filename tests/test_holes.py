@@ -372,3 +372,32 @@ def test_edge_index_restricted_to_the_loops_answers_like_the_whole_mesh():
         assert np.array_equal(ON, ON2) and np.array_equal(has, has2)
     # the first loop's edges now have the patch on their other side; the boundary faces are found
     assert near_f.outer_normals(loops[1])[1].all()
+
+
+@pytest.mark.parametrize("where", ["inside", "edge"])
+def test_reattach_vertices_puts_a_stranded_vertex_back_without_changing_the_surface(where):
+    """A vertex whose faces were all cut out and refilled goes back on the surface: closed, same area, same shape."""
+    import trimesh
+
+    from facelift.geometry.mesh import face_areas
+    from facelift.geometry.topology import euler_characteristic, is_edge_manifold
+    from facelift.surgery.holes import reattach_vertices
+
+    ico = trimesh.creation.icosphere(subdivisions=2)
+    V, F = np.asarray(ico.vertices, float), np.asarray(ico.faces, np.int64)
+    v = 0
+    F_cut = F[~(F == v).any(axis=1)]
+    _, F_fill, _ = fill_holes(V, F_cut)
+    assert not np.isin(v, F_fill).any()
+    area = face_areas(V, F_fill).sum()
+    if where == "edge":  # a stranded vertex right above an edge of the fill
+        a, b = F_fill[-1, 0], F_fill[-1, 1]
+        V = V.copy()
+        V[v] = 0.5 * (V[a] + V[b]) * 1.001
+    kind = np.zeros(len(F_fill), np.int8)
+    V2, F2, k2, moved = reattach_vertices(V, F_fill, kind, [v, 5])
+    assert list(moved) == [v] and np.isin(v, F2).any()
+    assert len(k2) == len(F2) and is_edge_manifold(F2) and euler_characteristic(F2) == 2
+    assert face_areas(V2, F2).sum() == pytest.approx(area, rel=1e-9)
+    assert np.all(face_areas(V2, F2) > 0)
+    np.testing.assert_array_equal(V2[np.arange(len(V)) != v], V[np.arange(len(V)) != v])

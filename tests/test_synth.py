@@ -249,13 +249,14 @@ def test_head_bumps_are_smooth_bounded_and_on_the_head():
 
 
 def test_hull_flavour_bumps_and_cps_seen_once(tmp_path):
+    from facelift.surgery.template import load_template
     from facelift.capture.synth import derive_case
     from facelift.geometry.intersections import self_intersections
     from facelift.io.case import load_case
 
     small = dict(voxel=0.02, image_size=512, n_ring=8)
-    with pytest.raises(InputError, match="fewer than two photographs"):
-        synthesize(tmp_path / "two", seed=3, views=[-30, 30], **small)
+    with pytest.raises(InputError, match="fewer than two photographs"):  # the strict count, when asked for
+        synthesize(tmp_path / "two", seed=3, views=[-30, 30], min_views=2, **small)
     with pytest.raises(InputError, match="hull"):
         synthesize(tmp_path / "bad", seed=3, hull="smooth", **small)
     s = synthesize(tmp_path / "two", seed=3, views=[-30, 30], hull="blur", bumps=0.004, min_views=1, **small)
@@ -268,7 +269,7 @@ def test_hull_flavour_bumps_and_cps_seen_once(tmp_path):
     for cam in case["points_2d"].values():
         for n in cam:
             seen[n] = seen.get(n, 0) + 1
-    assert min(seen.values()) == 1 and s["n_cps"] == 40
+    assert min(seen.values()) == 1 and s["n_cps"] == len(load_template("makehuman").cp_names)
     # the bumps fold nothing: the bumped truth intersects itself no more than the MakeHuman body does
     from facelift.capture.subjects import random_params, subject_body
 

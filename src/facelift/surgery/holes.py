@@ -1423,11 +1423,84 @@ def repair_intersections(V, F, face_kind, *, rounds=4, weight="equilateral", pro
         F_keep, k_keep = F[~remove], kind[~remove]
         try:
             _, F2, _ = fill_holes(V, F_keep, weight=weight, check_intersections=True)
-        except SurgeryError:
+        except (SurgeryError, MeshError):  # a hole this round cannot fill (or a pinched one): grow next round
             continue
         F, kind = F2, np.concatenate([k_keep, np.full(len(F2) - len(F_keep), FaceKind.FILL, np.int8)])
         pairs = self_intersections(V, F, faces=kind != FaceKind.BODY)
     return F, kind, int(len(pairs))
+
+
+def reattach_vertices(V, F, face_kind, vertices):
+    """Put back on the surface the ``vertices`` that no face uses any more.
+
+    Hole filling adds no vertex (paper III-C), so a CP whose faces were all
+    cut out by :func:`repair_intersections` would be left off the surface.
+    Each such vertex moves to the closest point of the mesh and splits the
+    face it lands in (1 -> 3) or, on an edge, the two faces of that edge
+    (2 -> 4).  The new faces lie in the planes of the faces they replace and
+    cover exactly the same surface, so they can make no new intersection.
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    F : (m, 3) int
+    face_kind : (m,) int8
+    vertices : (k,) int, the vertices that must be on the surface
+
+    Returns
+    -------
+    V2 : (n, 3) float, the reattached vertices moved onto the surface
+    F2 : (m2, 3) int64
+    face_kind2 : (m2,) int8, new faces take the kind of the face they split
+    moved : dict, vertex -> distance moved (same units as ``V``)
+    """
+    import igl
+
+    V = np.array(V, dtype=np.float64, copy=True)
+    F = np.asarray(F, np.int64)
+    kind = np.asarray(face_kind, np.int8)
+    moved = {}
+    for v in np.asarray(vertices, np.int64):
+        if np.isin(v, F).any():
+            continue
+        d2, f, C = igl.point_mesh_squared_distance(V[v][None], V, F)
+        f, c = int(f[0]), C[0]
+        a, b, d = F[f]
+        bary = igl.barycentric_coordinates(c[None], V[a][None], V[b][None], V[d][None]).ravel()
+        small = bary < 1e-3
+        V[v] = c
+        moved[int(v)] = float(np.sqrt(d2[0]))
+        if small.sum() == 0:
+            new = np.array([[a, b, v], [b, d, v], [d, a, v]])
+            F = np.vstack([np.delete(F, f, axis=0), new])
+            kind = np.concatenate([np.delete(kind, f), np.full(3, kind[f], np.int8)])
+            continue
+        if small.sum() >= 2:  # at a corner: step a little inside the face rather than merge two vertices
+            w = np.where(small, 0.02, 0.96 / max(1, int((~small).sum())))
+            V[v] = w @ V[[a, b, d]]
+            moved[int(v)] = float(np.linalg.norm(V[v] - c) + np.sqrt(d2[0]))
+            new = np.array([[a, b, v], [b, d, v], [d, a, v]])
+            F = np.vstack([np.delete(F, f, axis=0), new])
+            kind = np.concatenate([np.delete(kind, f), np.full(3, kind[f], np.int8)])
+            continue
+        # on the edge opposite the small coordinate: split both faces of that edge
+        corners = [a, b, d]
+        k = int(np.flatnonzero(small)[0])
+        p, q = corners[(k + 1) % 3], corners[(k + 2) % 3]  # edge p -> q in face f, opposite corners[k]
+        r = corners[k]
+        g = np.flatnonzero((F[:, 0] == q) & (F[:, 1] == p) | (F[:, 1] == q) & (F[:, 2] == p) | (F[:, 2] == q) & (F[:, 0] == p))
+        new = [[p, v, r], [v, q, r]]
+        drop = [f]
+        kinds = [kind[f], kind[f]]
+        if len(g) == 1:
+            g = int(g[0])
+            s = int(np.setdiff1d(F[g], [p, q])[0])
+            new += [[q, v, s], [v, p, s]]
+            drop.append(g)
+            kinds += [kind[g], kind[g]]
+        F = np.vstack([np.delete(F, drop, axis=0), np.array(new, np.int64)])
+        kind = np.concatenate([np.delete(kind, drop), np.array(kinds, np.int8)])
+    return V, F, kind, moved
 
 
 def untangle_mask(V, F, face_kind, fixed, *, rounds=8, step=0.5, kinds=(1,)):

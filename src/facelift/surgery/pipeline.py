@@ -127,10 +127,13 @@ def triangulate_case(case, *, predictor: str = "rbf"):
     predicted when never clicked (:func:`facelift.surgery.triangulate.place_cps`).
     Rows in template CP order; ``source`` and ``sigma_mm`` say how each came.
     """
-    from facelift.surgery.triangulate import place_cps
+    from facelift.surgery.triangulate import Triangulation, place_cps
 
     T = case.template
     names = [n for n in T.cp_names if n not in case.points_3d]
+    if not names:  # every CP is in points_3d: nothing to place, possibly no clicks at all
+        views = tuple(sorted(case.points_2d))
+        return Triangulation((), views, np.zeros((0, 3)), np.zeros((0, len(views))), np.zeros(0), [])
     return place_cps(case.cameras, case.points_2d, names, T.cp_positions(), case.body,
                      given=case.points_3d, template_names=T.cp_names, predictor=predictor)
 
@@ -211,8 +214,11 @@ def _verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=
         checks["self_intersections"] = None
     checks["fill_patches_in_mask"] = _fill_patches_in_mask(mesh.F, face_kind)
     checks["expected_euler_characteristic"] = euler_characteristic(body.F)
-    checks["landmarks_valid"] = bool(np.all((cp_vertex >= 0) & (cp_vertex < len(mesh.V)))
-                                     and len(np.unique(cp_vertex)) == len(cp_vertex))
+    in_range = bool(np.all((cp_vertex >= 0) & (cp_vertex < len(mesh.V))))
+    # every landmark is a distinct vertex of the surface (one that a face uses), not a stray point
+    on_surface = in_range and bool(np.isin(cp_vertex, mesh.F.ravel()).all())
+    checks["landmarks_off_surface"] = int((~np.isin(cp_vertex, mesh.F.ravel())).sum()) if in_range else None
+    checks["landmarks_valid"] = bool(in_range and on_surface and len(np.unique(cp_vertex)) == len(cp_vertex))
     # shore adaptation may move CPs near the shore a little; say how much
     checks["cp_max_shift_mm"] = float(np.linalg.norm(mesh.V[cp_vertex] - cp_final, axis=1).max() * 1000)
     checks["valid"] = bool(
@@ -541,11 +547,15 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
             # out (and the hole filled) only where that is not enough, and the report says where
             V, n_moved, n_left = holes.untangle_mask(V, F, face_kind, cp_vertex)
             F_rep, kind_rep, left = holes.repair_intersections(V, F, face_kind, weight=hole_weight,
-                                                               protect_kinds=(FACE_KIND["body"], FACE_KIND["mask"]))
+                                                               protect_kinds=(FaceKind.BODY, FaceKind.MASK))
             if left:  # the patches alone cannot be made clean: the mask's edge may be cut back too
                 F_rep, kind_rep, left = holes.repair_intersections(V, F_rep, kind_rep, weight=hole_weight)
             mask_repair = {"untangled_vertices": n_moved, "tangled_pairs_left": n_left,
                            **_removed_mask_faces(V, F, face_kind, F_rep)}
+            # a CP whose faces were all cut out goes back on the surface (hole filling adds no vertex)
+            V, F_rep, kind_rep, reattached = holes.reattach_vertices(V, F_rep, kind_rep, cp_vertex)
+            mask_repair["cps_reattached"] = {T.cp_names[int(np.flatnonzero(cp_vertex == v)[0])]: round(d * 1000, 3)
+                                             for v, d in reattached.items()}
             F, face_kind = F_rep, kind_rep
 
     with timer.stage("compact"):
