@@ -162,7 +162,7 @@ def test_load_params_files(tmp_path):
     S.save_params(p, S.random_params(4))
     assert S.load_params(p)["macros"] == S.random_params(4)["macros"]
     (tmp_path / "bad.json").write_text("{not json")
-    with pytest.raises(InputError, match="bad.json: not valid JSON"):
+    with pytest.raises(InputError, match=r"bad.json:1:2: invalid JSON"):
         S.load_params(tmp_path / "bad.json")
     with pytest.raises(InputError, match="missing.json: cannot read"):
         S.load_params(tmp_path / "missing.json")

@@ -297,7 +297,15 @@ def test_unknown_unit(tmp_path):
 def test_not_json(tmp_path):
     d = copy_pack(tmp_path)
     (d / "template.json").write_text("{ nope")
-    _expect(d, "not valid JSON")
+    _expect(d, "template.json:1:3: invalid JSON")
+
+
+def test_duplicate_key_in_template_is_refused(tmp_path):
+    """Template files are read as strictly as case files: a key given twice is an error, not "the last wins"."""
+    d = copy_pack(tmp_path)
+    text = (d / "template.json").read_text()
+    (d / "template.json").write_text(text.replace("{", '{"units": "m", ', 1))
+    _expect(d, "units: the key appears twice")
 
 
 def test_schema_missing_field(tmp_path):

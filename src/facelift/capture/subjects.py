@@ -56,6 +56,7 @@ import numpy as np
 
 from facelift.capture import makehuman as mh
 from facelift.errors import InputError
+from facelift.io.case import read_json_strict
 from facelift.geometry.mesh import Mesh
 
 __all__ = [
@@ -389,12 +390,10 @@ def validate_params(params, *, source: str = "subject parameters") -> dict:
 def load_params(path) -> dict:
     """Read and validate a subject parameter file (JSON); errors name the file."""
     p = Path(path)
-    try:
-        data = json.loads(p.read_text())
+    try:  # strict: duplicate keys, NaN, absurd numbers or nesting are refused, as in case files
+        data = read_json_strict(p, label=str(p))
     except OSError as e:
         raise InputError(f"{p}: cannot read ({e.strerror or e})") from e
-    except ValueError as e:
-        raise InputError(f"{p}: not valid JSON ({e})") from e
     return validate_params(data, source=str(p))
 
 

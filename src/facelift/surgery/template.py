@@ -33,7 +33,7 @@ import jsonschema
 import numpy as np
 import trimesh
 
-from facelift.errors import MeshError, TemplateError
+from facelift.errors import InputError, MeshError, TemplateError
 from facelift.geometry.mesh import Mesh, validate
 from facelift.geometry.topology import boundary_loops, edge_face_counts, is_consistently_oriented, non_manifold_vertices
 from facelift.geometry.units import UNITS
@@ -297,12 +297,14 @@ def load_template(name_or_path) -> Template:
     """
     path = _resolve(name_or_path)
     where = str(path)
-    try:
-        doc = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError) as e:
+    try:  # strict: duplicate keys, NaN, absurd numbers or nesting are refused, as in case files
+        from facelift.io.case import read_json_strict
+
+        doc = read_json_strict(path, label=where)
+    except OSError as e:
         raise TemplateError(f"{where}: cannot read: {e}") from None
-    except json.JSONDecodeError as e:
-        raise TemplateError(f"{where}: not valid JSON: {e}") from None
+    except InputError as e:
+        raise TemplateError(str(e)) from None
     if not isinstance(doc, dict):
         raise TemplateError(f"{where}: top level must be a JSON object")
 
