@@ -198,7 +198,7 @@ def _two_spheres():
 
 
 def test_inherited_pairs_are_found_by_geometry_not_labels():
-    from facelift.surgery.pipeline import _confirmed_pairs, _inherited_pairs
+    from facelift.surgery.verdict import confirmed_pairs as _confirmed_pairs, inherited_pairs as _inherited_pairs
 
     body = _two_spheres()
     pin, _ = _confirmed_pairs(body.V, body.F, self_intersections(body.V, body.F))
@@ -220,7 +220,7 @@ def test_inherited_pairs_are_found_by_geometry_not_labels():
 
 
 def test_confirmed_pairs_drop_pairs_only_within_tolerance():
-    from facelift.surgery.pipeline import _confirmed_pairs
+    from facelift.surgery.verdict import confirmed_pairs as _confirmed_pairs
 
     # two triangles sharing a vertex, the second lying flat on the first's plane, 1e-12 above it
     V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 1e-12], [0, -1, 1e-12]], float)
@@ -236,7 +236,8 @@ def test_confirmed_pairs_drop_pairs_only_within_tolerance():
 
 
 def test_fill_patches_in_mask_are_detected():
-    from facelift.surgery.pipeline import FACE_KIND, _fill_patches_in_mask
+    from facelift.surgery.pipeline import FACE_KIND
+    from facelift.surgery.verdict import fill_patches_in_mask as _fill_patches_in_mask
 
     m = trimesh.creation.icosphere(2)
     F = np.asarray(m.faces, np.int64)
@@ -344,7 +345,8 @@ def test_two_photographs_clicks_only_are_refused_in_one_line_or_valid(rough_capt
 
 
 def test_verdict_allows_inherited_defects_only_away_from_the_face():
-    from facelift.surgery.pipeline import FACE_KIND, _verdict
+    from facelift.surgery.pipeline import FACE_KIND
+    from facelift.surgery.verdict import verdict as _verdict
 
     m = trimesh.creation.icosphere(3, radius=0.1)
     V, F = np.array(m.vertices), np.asarray(m.faces, np.int64)

@@ -1,0 +1,294 @@
+"""Is a result valid?  Its checks, compared with the input body it came from.
+
+:func:`verdict` is the pipeline's last stage (``checks``): the result must be
+closed, manifold, oriented, of the body's Euler characteristic, with its
+landmarks on the surface, and add no self-intersection nor zero-area face to
+what the input body already had (an input's own defects are *inherited* only
+far from the face).  The helpers below are its parts, public so that tests
+and benchmarks can call them: confirming candidate intersecting pairs with
+libigl's exact predicates (:func:`confirmed_pairs`), telling inherited pairs
+from new ones (:func:`inherited_pairs`), what lies near the face
+(:func:`points_near_face`, :func:`faces_near_face`), zero-area and copied
+faces, hole patches that are islands in the mask
+(:func:`fill_patches_in_mask`), and the mask faces a repair removed
+(:func:`removed_mask_faces`, for the report).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import igl
+import igl.predicates
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from facelift.geometry.intersections import self_intersections
+from facelift.geometry.quality import mesh_checks
+from facelift.geometry.topology import euler_characteristic
+from facelift.surgery.kinds import FaceKind
+
+__all__ = [
+    "NEAR_FACE",
+    "confirmed_pairs",
+    "copied_faces",
+    "faces_near_face",
+    "fill_patches_in_mask",
+    "inherited_pairs",
+    "points_near_face",
+    "removed_mask_faces",
+    "verdict",
+    "zero_area_faces",
+]
+
+#: The result may keep no self-intersection, inherited or not, this close to the face (metres).
+NEAR_FACE = 0.03
+
+_MASK, _FILL = int(FaceKind.MASK), int(FaceKind.FILL)
+
+def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=True, near_face=NEAR_FACE) -> dict:
+    """The checks of the result and its validity, compared with the input body itself.
+
+    Valid: closed, edge- and vertex-manifold, oriented, the body's Euler
+    characteristic, the landmarks in place, and
+
+    * no self-intersecting pair of faces that the input body lacks: a pair is
+      *inherited* only if both faces lie on the faces of an intersecting pair
+      of the input (geometry, not face labels: :func:`inherited_pairs`);
+      pairs are found by :func:`facelift.geometry.intersections.self_intersections`
+      and confirmed with exact predicates (:func:`confirmed_pairs`), in the
+      input as in the result;
+    * no self-intersection at all, inherited or not, within ``near_face`` of
+      the face (the mask);
+    * no zero-area face, except copies of the input's own (same corners)
+      farther than ``near_face`` from the face.
+
+    Parameters
+    ----------
+    body : Mesh
+        The input body.
+    mesh : Mesh
+        The result.
+    face_kind : (m,) int8
+        :class:`~facelift.surgery.kinds.FaceKind` of each face of ``mesh``.
+    cp_vertex : (c,) int
+        The landmarks: vertex of ``mesh`` of each CP, template CP order.
+    cp_final : (c, 3) float
+        Where the CPs were placed (after snapping).
+    check_intersections : bool
+        Look for self-intersections (the slow part); off: ``self_intersections`` is None.
+    near_face : float
+        Radius (metres) around the mask within which no defect is tolerated.
+
+    Returns
+    -------
+    dict
+        The report's ``checks`` block (counts, flags and ``valid``).
+    """
+    checks = mesh_checks(mesh.V, mesh.F, self_intersections=False)
+    near = faces_near_face(mesh, face_kind, near_face)
+    checks["near_face_m"] = float(near_face)
+    deg = zero_area_faces(mesh.V, mesh.F)
+    deg_inherited = deg & copied_faces(mesh, body, deg) & ~near
+    checks["degenerate_faces_inherited"] = int(deg_inherited.sum())
+    checks["degenerate_faces_near_face"] = int((deg & near).sum())
+    ok_si = True
+    if check_intersections:
+        pin, _ = confirmed_pairs(body.V, body.F, self_intersections(body.V, body.F))
+        pairs, touching = confirmed_pairs(mesh.V, mesh.F, self_intersections(mesh.V, mesh.F))
+        checks["self_intersections_touching"] = touching
+        inherited = inherited_pairs(mesh, body, pairs, pin)
+        near_pairs = near[pairs].any(axis=1) if len(pairs) else np.zeros(0, bool)
+        body_near = points_near_face(body.V[body.F].mean(axis=1), mesh, face_kind, near_face)
+        checks["self_intersections"] = int(len(pairs))
+        checks["self_intersections_input"] = int(len(pin))
+        checks["self_intersections_input_near_face"] = int(body_near[pin].any(axis=1).sum()) if len(pin) else 0
+        checks["self_intersections_inherited"] = int((inherited & ~near_pairs).sum())
+        checks["self_intersections_from_input"] = checks["self_intersections_inherited"]  # older name
+        checks["self_intersections_new"] = int((~inherited).sum())
+        checks["self_intersections_near_face"] = int(near_pairs.sum())
+        ok_si = checks["self_intersections_new"] == 0 and checks["self_intersections_near_face"] == 0
+    else:
+        checks["self_intersections"] = None
+    checks["fill_patches_in_mask"] = fill_patches_in_mask(mesh.F, face_kind)
+    checks["expected_euler_characteristic"] = euler_characteristic(body.F)
+    in_range = bool(np.all((cp_vertex >= 0) & (cp_vertex < len(mesh.V))))
+    # every landmark is a distinct vertex of the surface (one that a face uses), not a stray point
+    on_surface = in_range and bool(np.isin(cp_vertex, mesh.F.ravel()).all())
+    checks["landmarks_off_surface"] = int((~np.isin(cp_vertex, mesh.F.ravel())).sum()) if in_range else None
+    checks["landmarks_valid"] = bool(in_range and on_surface and len(np.unique(cp_vertex)) == len(cp_vertex))
+    # shore adaptation may move CPs near the shore a little; say how much
+    checks["cp_max_shift_mm"] = float(np.linalg.norm(mesh.V[cp_vertex] - cp_final, axis=1).max() * 1000)
+    checks["valid"] = bool(
+        checks["closed"] and checks["edge_manifold"] and checks["vertex_manifold"] and checks["oriented"]
+        and checks["degenerate_faces_area"] == checks["degenerate_faces_inherited"]
+        and ok_si
+        and checks["euler_characteristic"] == checks["expected_euler_characteristic"]
+        and checks["landmarks_valid"])
+    return checks
+
+
+def confirmed_pairs(V, F, pairs) -> tuple[np.ndarray, int]:
+    """The pairs of ``pairs`` that exact predicates confirm, and how many they do not.
+
+    :func:`facelift.geometry.intersections.self_intersections` counts faces closer
+    than ``1e-9`` of the diagonal as touching (conservative, fast); each pair
+    it reports is re-tested with libigl's exact predicates
+    (``igl.predicates.find_self_intersections`` on the sub-mesh of the
+    reported faces, shared corners kept shared).  Pairs only within the
+    tolerance (a hole patch lying flat on a body face, a nanometre apart)
+    are returned as a count.
+    """
+    if len(pairs) == 0:
+        return pairs, 0
+
+    faces = np.unique(pairs)
+    sub = np.ascontiguousarray(F[faces], dtype=np.int64)
+    verts, local = np.unique(sub, return_inverse=True)
+    _, hits, _ = igl.predicates.find_self_intersections(np.ascontiguousarray(V[verts], dtype=np.float64),
+                                                        np.ascontiguousarray(local.reshape(-1, 3)), False)
+    hits = np.sort(faces[np.asarray(hits, np.int64).reshape(-1, 2)], axis=1)
+    m = np.int64(len(F))
+    ok = np.isin(pairs[:, 0] * m + pairs[:, 1], hits[:, 0] * m + hits[:, 1])
+    return pairs[ok], int((~ok).sum())
+
+
+def fill_patches_in_mask(F, face_kind) -> list:
+    """Sizes of the hole-filling patches that lie inside the mask (bordered by mask faces only).
+
+    Fill faces are grouped by shared edges; a group none of whose other
+    neighbours is a body or bridge face is an island in the face.
+    """
+
+    fill = np.flatnonzero(face_kind == _FILL)
+    if len(fill) == 0:
+        return []
+    m = len(F)
+    e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    key = e[:, 0] * np.int64(F.max() + 1) + e[:, 1]
+    fid = np.tile(np.arange(m), 3)
+    o = np.argsort(key, kind="stable")
+    same = key[o][1:] == key[o][:-1]
+    a, b = fid[o][:-1][same], fid[o][1:][same]
+    A = sp.coo_matrix((np.ones(len(a)), (a, b)), shape=(m, m)).tocsr()
+    A = A + A.T
+    is_fill = face_kind == _FILL
+    n, lab = connected_components(A[fill][:, fill], directed=False)
+    out = []
+    for c in range(n):
+        faces = fill[lab == c]
+        nb = np.unique(A[faces].indices)
+        nb = nb[~is_fill[nb]]
+        if len(nb) and np.all(face_kind[nb] == _MASK):
+            out.append(int(len(faces)))
+    return out
+
+
+def removed_mask_faces(V, F_before, kind_before, F_after) -> dict:
+    """Mask faces a repair removed: how many, and where (centroids, metres), for the report."""
+    def keys(F):
+        S = np.sort(F, axis=1)
+        return S[:, 0] * np.int64(len(V)) ** 2 + S[:, 1] * np.int64(len(V)) + S[:, 2]
+
+    mask = np.flatnonzero(kind_before == _MASK)
+    gone = mask[~np.isin(keys(F_before[mask]), keys(F_after))]
+    out = {"mask_faces_removed": int(len(gone))}
+    if len(gone):
+        out["mask_faces_removed_at"] = np.round(V[F_before[gone]].mean(axis=1), 4).tolist()
+        out["mask_faces_removed_why"] = ("hole patches next to them still intersected after re-filling the holes "
+                                         "with the mask kept whole (or they intersected the mask after relaxing "
+                                         "it): cut out with the patches and the hole filled again")
+        warnings.warn(f"mask: {len(gone)} face(s) were cut out with intersecting hole patches near them and the "
+                      f"hole filled again (first near {out['mask_faces_removed_at'][0]} m); "
+                      f"see report.json counts.mask_repair")
+    return out
+
+
+def zero_area_faces(V, F, area_tol=1e-12) -> np.ndarray:
+    """``(m,) bool``: faces of area below ``area_tol * diag^2`` (as :func:`mesh_checks` counts them)."""
+    used = np.unique(F)
+    diag = float(np.linalg.norm(V[used].max(0) - V[used].min(0))) if len(used) else 0.0
+    a = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    return a < area_tol * diag * diag
+
+
+def points_near_face(P, mesh, face_kind, radius) -> np.ndarray:
+    """``(p,) bool``: points within ``radius`` of a vertex of the mask (the face)."""
+
+    mask_v = np.unique(mesh.F[face_kind == _MASK])
+    if len(mask_v) == 0 or len(P) == 0:
+        return np.zeros(len(P), bool)
+    d, _ = cKDTree(mesh.V[mask_v]).query(P, distance_upper_bound=radius)
+    return np.isfinite(d)
+
+
+def faces_near_face(mesh, face_kind, radius) -> np.ndarray:
+    """``(m,) bool``: faces of ``mesh`` with a corner within ``radius`` of the face (the mask)."""
+    near_v = points_near_face(mesh.V, mesh, face_kind, radius)
+    return near_v[mesh.F].any(axis=1)
+
+
+def copied_faces(mesh, body, which) -> np.ndarray:
+    """``(m,) bool``: faces (among ``which``) whose three corners are exactly those of a face of the input body."""
+    out = np.zeros(mesh.n_faces, bool)
+    idx = np.flatnonzero(which)
+    if len(idx) == 0:
+        return out
+
+    def keys(V, F):
+        c = np.sort(np.ascontiguousarray(V[F]).view(np.dtype((np.void, 24))).reshape(len(F), 3), axis=1)
+        return np.ascontiguousarray(c).view(np.dtype((np.void, 72))).ravel()
+
+    out[idx] = np.isin(keys(mesh.V, mesh.F[idx]), keys(body.V, body.F))
+    return out
+
+
+def inherited_pairs(mesh, body, pairs, input_pairs, rel_tol=1e-9) -> np.ndarray:
+    """``(k,) bool``: result pairs whose two faces lie on the two faces of one intersecting input pair.
+
+    A result face *lies on* an input face when its three corners are within
+    ``rel_tol`` times the bounding-box diagonal of that face's plane and
+    inside it (barycentric coordinates ``>= -rel_tol``): a body face kept as
+    it was, or a child of one split without moving (linear subdivision).
+    Each result face is matched to the input face of ``input_pairs``
+    nearest to its centroid.
+    """
+    if len(pairs) == 0 or len(input_pairs) == 0:
+        return np.zeros(len(pairs), bool)
+
+    cand = np.unique(input_pairs)
+    tol = rel_tol * max(mesh.bbox_diagonal(), 1e-300)
+    faces = np.unique(pairs)
+    C = mesh.V[mesh.F[faces]].mean(axis=1)
+    _, hit, _ = igl.point_mesh_squared_distance(C, body.V, np.ascontiguousarray(body.F[cand]))
+    owner = cand[np.asarray(hit, np.int64)]
+    A, B, Cc = (body.V[body.F[owner, k]] for k in range(3))
+    on = np.ones(len(faces), bool)
+    for k in range(3):
+        on &= _on_triangle(mesh.V[mesh.F[faces, k]], A, B, Cc, tol)
+    lut = np.full(mesh.n_faces, -1, np.int64)
+    lut[faces[on]] = owner[on]
+    o = np.sort(lut[pairs], axis=1)
+    m = np.int64(body.n_faces)
+    known = np.unique(np.sort(input_pairs, axis=1) @ np.array([m, 1]))
+    return (o[:, 0] >= 0) & np.isin(o[:, 0] * m + o[:, 1], known)
+
+
+def _on_triangle(P, A, B, C, tol) -> np.ndarray:
+    """``(p,) bool``: point ``P[i]`` within ``tol`` of the plane of triangle ``(A[i], B[i], C[i])`` and inside it."""
+    n = np.cross(B - A, C - A)
+    ln = np.linalg.norm(n, axis=1)
+    ok = ln > 0
+    nu = n / np.where(ok, ln, 1.0)[:, None]
+    close = np.abs(np.einsum("ij,ij->i", P - A, nu)) <= tol
+    # barycentric coordinates of the projection
+    v0, v1, v2 = B - A, C - A, P - A
+    d00, d01, d11 = (np.einsum("ij,ij->i", x, y) for x, y in ((v0, v0), (v0, v1), (v1, v1)))
+    d20, d21 = np.einsum("ij,ij->i", v2, v0), np.einsum("ij,ij->i", v2, v1)
+    den = np.where(ok, d00 * d11 - d01 * d01, 1.0)
+    v = (d11 * d20 - d01 * d21) / den
+    w = (d00 * d21 - d01 * d20) / den
+    eb = tol / np.sqrt(np.maximum(np.minimum(d00, d11), 1e-300))
+    return ok & close & (v >= -eb) & (w >= -eb) & (v + w <= 1 + eb)
