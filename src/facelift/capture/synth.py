@@ -31,6 +31,7 @@ import functools
 import json
 import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -40,9 +41,15 @@ from scipy.ndimage import map_coordinates
 
 from facelift.capture import makehuman as mh
 from facelift.capture import subjects
-from facelift.capture.vh import studio_ring, surface_distance, visual_hull
-from facelift.geometry.cameras import Camera, look_at
+from facelift.capture.vh import (
+    HULL_FLAVOURS,
+    MC_METHODS,
+    studio_ring,
+    surface_distance,
+    visual_hull,
+)
 from facelift.errors import InputError
+from facelift.geometry.cameras import Camera, look_at
 from facelift.geometry.mesh import Mesh, face_normals
 from facelift.geometry.units import UNITS
 from facelift.io.atomic import check_output_dir, staged_dir
@@ -58,6 +65,9 @@ __all__ = [
     "face_cameras",
     "photo_scene",
     "click_points",
+    "Capture",
+    "capture",
+    "write_capture",
     "synthesize",
     "synthesize_many",
     "derive_case",
@@ -401,6 +411,292 @@ def _r(x, nd=6):
     return round(float(x), nd)
 
 
+class _Laps:
+    """Seconds per step (rounded to ms), each lap measured from the end of the previous one."""
+
+    def __init__(self):
+        self.times: dict[str, float] = {}
+        self._t0 = time.perf_counter()
+
+    def __call__(self, name: str) -> None:
+        t1 = time.perf_counter()
+        self.times[name] = round(t1 - self._t0, 3)
+        self._t0 = t1
+
+
+def _check_options(*, units, noise, voxel, hull, mc_method, bumps, views) -> list[float]:
+    """Refuse bad options (InputError) before any work; the face view azimuths, degrees."""
+    if units not in UNITS:
+        raise InputError(f"synth: units must be one of {', '.join(UNITS)}, got {units!r}")
+    if noise < 0:
+        raise InputError(f"synth: noise must be >= 0, got {noise}")
+    if voxel <= 0:
+        raise InputError(f"synth: voxel must be > 0, got {voxel}")
+    if hull not in HULL_FLAVOURS:
+        raise InputError(f"synth: hull must be one of {', '.join(HULL_FLAVOURS)}, got {hull!r}")
+    if mc_method not in MC_METHODS:
+        raise InputError(f"synth: marching-cubes method must be one of {', '.join(MC_METHODS)}, got {mc_method!r}")
+    if not bumps >= 0:
+        raise InputError(f"synth: bumps must be >= 0, got {bumps}")
+    views = [float(v) for v in (DEFAULT_VIEWS if views is None else views)]
+    if not views:
+        raise InputError("synth: need at least one face view")
+    if len(set(views)) < len(views):
+        raise InputError(f"synth: --views repeats an angle ({views})")
+    if any(not -180.0 < v < 180.0 for v in views):
+        raise InputError(f"synth: view azimuths must be in (-180, 180) degrees, got {views}")
+    return views
+
+
+def _subject(seed, params, bumps, template):
+    """The person and the template: ``params``, all MakeHuman vertices (dm), the body mesh (MakeHuman
+    frame, metres), the template and ``(c,)`` the MakeHuman body vertex of each template CP."""
+    params = subjects.random_params(seed) if params is None else subjects.validate_params(params)
+    V_full = subjects.subject_vertices(params)
+    if bumps > 0:
+        V_full = V_full + subjects.head_bumps(V_full, seed, bumps)
+    body_mh = subjects.subject_body(params, vertices=V_full)
+    tpl = load_template(template)
+    if tpl.source_vertex is None:
+        raise InputError(f"synth: template {template!r} has no source vertices (cannot place true CPs)")
+    cp_src = np.asarray(tpl.source_vertex)[np.asarray(tpl.cp_vertex)]
+    if cp_src.max() >= mh.BODY_VERTICES:
+        raise InputError(f"synth: template {template!r} has a CP off the MakeHuman body")
+    return params, V_full, body_mh, tpl, cp_src
+
+
+@dataclass(frozen=True, eq=False)
+class _Studio:
+    """The true body placed in the studio frame (metres, z up) and its directions."""
+
+    R: np.ndarray  # (3, 3) x_studio = R @ x_mh + t
+    t: np.ndarray  # (3,)
+    body: Mesh  # the true body
+    cps: np.ndarray  # (c, 3) the true CPs
+    up: np.ndarray  # (3,) world up
+    front: np.ndarray  # (3,) the way the face looks
+    left: np.ndarray  # (3,) the subject's left
+
+
+def _place_in_studio(seed, body_mh: Mesh, cp_src) -> _Studio:
+    """The person on the studio floor (:func:`studio_placement`), with its true CPs."""
+    R, t = studio_placement(seed, body_mh.V)
+    Vs = body_mh.V @ R.T + t
+    return _Studio(R, t, Mesh(Vs, body_mh.F), Vs[cp_src], np.array([0.0, 0.0, 1.0]),
+                   R @ np.array([0.0, 0.0, 1.0]), R @ np.array([1.0, 0.0, 0.0]))
+
+
+def _vh_metrics(body: Mesh, vh: Mesh) -> dict:
+    """The VH's size and its distances (mm) to the true surface: skin to VH, VH to body, face to VH."""
+    skin = np.unique(_surface_triangles())  # the outer skin: the eye and mouth pockets left out
+    d_true = surface_distance(body.V[skin], vh)
+    d_vh = surface_distance(vh.V, body)
+    d_face = surface_distance(body.V[subjects.face_vertices()], vh)
+
+    def mm(d):
+        return {"mean": _r(d.mean() * 1e3, 3), "p95": _r(np.percentile(d, 95) * 1e3, 3), "max": _r(d.max() * 1e3, 3)}
+
+    return {"vh_triangles": int(vh.n_faces), "vh_vertices": int(vh.n_vertices), "true_to_vh_mm": mm(d_true),
+            "vh_to_true_mm": mm(d_vh), "face_true_to_vh_mm": mm(d_face)}
+
+
+def _photograph(V_full, params, studio: _Studio, *, seed, views, image_size):
+    """The face photographs: ``cams``, ``photos`` (name -> RGB), ``depths`` and ``(c, 3)`` skin normals at the CPs."""
+    up = studio.up
+    Vp, Fp, Cp = photo_scene(V_full, params, seed=seed)
+    Vp = Vp @ studio.R.T + studio.t
+    Vs = studio.body.V
+    head_v = mh.head_quads(with_cavities=False)
+    head_pts = Vs[np.unique(mh.load_base().quads[head_v])]
+    head_h = float(np.ptp(head_pts @ up))
+    cp_n = _smooth_normals(Vs, studio.cps, radius=0.06 * head_h)
+    center = 0.5 * (head_pts.min(0) + head_pts.max(0))  # the head in the middle of every photograph
+    cams = face_cameras(center, studio.front, studio.left, up, views=views, head_height=head_h,
+                        image_size=image_size, seed=seed)
+    renderer = Renderer.get()
+    photos, depths = {}, []
+    for cam in cams:
+        # a key light beside each camera, a little above it (evenly lit studio portraits)
+        to_cam = (cam.center - center) / np.linalg.norm(cam.center - center)
+        light = to_cam + 0.5 * up + 0.25 * np.cross(up, to_cam)
+        rgb, z = renderer.render(Vp, Fp, cam, colors=Cp, light=light, ambient=0.35,
+                                 background=(0.82, 0.83, 0.85))
+        photos[cam.name] = rgb
+        depths.append(z)
+    return cams, photos, depths, cp_n
+
+
+def _check_seen(clicks, cams, cp_names, cp_positions, *, views, min_views) -> None:
+    """Refuse (InputError) photographs from which the CPs cannot be placed, or CPs seen in fewer than ``min_views``."""
+    seen = np.zeros(len(cp_names), int)
+    for cam in cams:
+        seen += np.array([c is not None for c in clicks[cam.name]])
+    if min_views is None:
+        # CPs seen once or never are placed by facelift (on their ray behind the hull, or predicted);
+        # refuse only a rig from which even those cannot be placed
+        short = placement_shortfall(cp_positions, seen >= 2)
+        if short is not None:
+            raise InputError(f"synth: with views {views}, {short} (CPs seen in fewer than two photographs: "
+                             f"{', '.join(f'{cp_names[i]} ({seen[i]})' for i in np.flatnonzero(seen < 2))}); "
+                             f"add views (e.g. --views=-30,0,30)")
+    elif np.any(seen < min_views):
+        bad = [f"{cp_names[i]} ({seen[i]})" for i in np.flatnonzero(seen < min_views)]
+        need = {1: "one photograph", 2: "two photographs"}.get(min_views, f"{min_views} photographs")
+        raise InputError(f"synth: control points seen in fewer than {need} with views {views}: "
+                         f"{', '.join(bad)}; add views (e.g. --views=-60,-30,0,30,60)")
+
+
+def _case_json(cams, clicks, cp_names, *, units, template, scale) -> dict:
+    """``case.json`` (format v1): the face cameras and the visible clicks."""
+    return {
+        "facelift_case": 1,
+        "units": units,
+        "body": "body.ply",
+        "template": template,
+        "cameras": {c.name: _cam_json(c, scale, f"photos/{c.name}.png") for c in cams},
+        "points_2d": {c.name: {cp_names[i]: _r(clicks[c.name][i].tolist(), 4)
+                               for i in range(len(cp_names)) if clicks[c.name][i] is not None} for c in cams},
+    }
+
+
+def _cps_json(cams, clicks, exact, cps, cp_src, cp_names, *, units, template, scale, noise) -> dict:
+    """``ground_truth/cps.json``: true 3D CPs, their source vertices, noise-free projections, hidden CPs."""
+    return {
+        "units": units,
+        "frame": "studio (z up, floor z = 0)",
+        "template": template,
+        "points": {n: (cps[i] * scale).tolist() for i, n in enumerate(cp_names)},
+        "source_vertex": {n: int(cp_src[i]) for i, n in enumerate(cp_names)},
+        "projections": {c.name: {n: exact[c.name][i].tolist() for i, n in enumerate(cp_names)} for c in cams},
+        "hidden": {c.name: [cp_names[i] for i in range(len(cp_names)) if clicks[c.name][i] is None] for c in cams},
+        "noise_px": float(noise),
+    }
+
+
+def _studio_json(studio: _Studio, ring, metrics, *, units, seed, scale, voxel, smooth_iterations, views,
+                 image_size, hull, mc_method, bumps) -> dict:
+    """``ground_truth/studio.json``: frame transform, ring cameras, capture options, VH metrics."""
+    out = {
+        "units": units,
+        "seed": int(seed),
+        "makehuman_to_studio": {"note": "x_studio = s * (R @ x_makehuman_dm * 0.1 + t_m), s = 1 / metres per unit",
+                                "R": studio.R.tolist(), "t_m": studio.t.tolist(), "s": scale},
+        "ring": {c.name: _cam_json(c, scale, None) for c in ring},
+        "voxel_m": float(voxel),
+        "smooth_iterations": int(smooth_iterations),
+        "views_deg": [float(v) for v in views],
+        "image_size": int(image_size),
+        "metrics": metrics,
+    }
+    # non-default capture kinds only, so that default cases keep their bytes
+    if hull != "taubin":
+        out["hull"] = hull
+    if mc_method != "lewiner":
+        out["marching_cubes"] = mc_method
+    if bumps > 0:
+        out["bumps_m"] = float(bumps)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Capture:
+    """One synthetic case in memory, in the case's units: what :func:`write_capture` writes.
+
+    Attributes
+    ----------
+    body : Mesh
+        The visual hull (``body.ply``).
+    photos : dict
+        Camera name -> ``(h, w, 3)`` photograph (``photos/{name}.png``).
+    case : dict
+        ``case.json``.
+    true_mesh : Mesh
+        The true body in the studio frame (``ground_truth/mesh.ply``).
+    cps, params, studio : dict
+        ``ground_truth/cps.json``, ``params.json`` and ``studio.json``.
+    seed : int
+    units : str
+    timings_s : dict
+        Seconds per step (subject, visual_hull, vh_metrics, photos, clicks).
+    """
+
+    body: Mesh
+    photos: dict
+    case: dict
+    true_mesh: Mesh
+    cps: dict
+    params: dict
+    studio: dict
+    seed: int
+    units: str
+    timings_s: dict
+
+
+def capture(*, seed: int = 0, params: dict | None = None, voxel: float = 0.008, views=None, noise: float = 1.0,
+            units: str = "m", image_size: int = 1024, n_ring: int = 12, smooth_iterations: int = 10,
+            template: str = "makehuman", hull: str = "taubin", mc_method: str = "lewiner", bumps: float = 0.0,
+            min_views: int | None = None) -> Capture:
+    """One synthetic case with ground truth, computed and not written (:func:`write_capture` writes it).
+
+    The parameters are those of :func:`synthesize`, which is ``capture`` then
+    :func:`write_capture`; so are the errors (InputError).
+    """
+    views = _check_options(units=units, noise=noise, voxel=voxel, hull=hull, mc_method=mc_method, bumps=bumps,
+                           views=views)
+    scale = 1.0 / UNITS[units]
+    lap = _Laps()
+    # 1. the person
+    params, V_full, body_mh, tpl, cp_src = _subject(seed, params, bumps, template)
+    lap("subject")
+    # 2. studio frame, 3. VH from a ring of cameras
+    studio = _place_in_studio(seed, body_mh, cp_src)
+    ring = studio_ring(n_ring)
+    vh = visual_hull(studio.body.V, studio.body.F, ring, voxel=voxel, smooth_iterations=smooth_iterations,
+                     hull=hull, mc_method=mc_method)
+    lap("visual_hull")
+    metrics = _vh_metrics(studio.body, vh)
+    lap("vh_metrics")
+    # 4. photographs
+    cams, photos, depths, cp_n = _photograph(V_full, params, studio, seed=seed, views=views, image_size=image_size)
+    lap("photos")
+    # 5. clicks
+    clicks, exact = click_points(cams, studio.cps, cp_n, depths, noise=noise, seed=seed)
+    _check_seen(clicks, cams, tpl.cp_names, tpl.cp_positions(), views=views, min_views=min_views)
+    lap("clicks")
+    names = tpl.cp_names
+    return Capture(
+        body=Mesh(vh.V * scale, vh.F),
+        photos=photos,
+        case=_case_json(cams, clicks, names, units=units, template=template, scale=scale),
+        true_mesh=Mesh(studio.body.V * scale, studio.body.F),
+        cps=_cps_json(cams, clicks, exact, studio.cps, cp_src, names, units=units, template=template, scale=scale,
+                      noise=noise),
+        params=params,
+        studio=_studio_json(studio, ring, metrics, units=units, seed=seed, scale=scale, voxel=voxel,
+                            smooth_iterations=smooth_iterations, views=views, image_size=image_size, hull=hull,
+                            mc_method=mc_method, bumps=bumps),
+        seed=int(seed),
+        units=units,
+        timings_s=lap.times,
+    )
+
+
+def write_capture(outdir, cap: Capture) -> Path:
+    """Write ``cap`` as a case folder, atomically (a staged folder renamed over ``outdir``); ``outdir / "case.json"``."""
+    outdir = Path(outdir)
+    with staged_dir(outdir, command="synth") as tmp:
+        write_mesh(tmp / "body.ply", cap.body)
+        for name, rgb in cap.photos.items():
+            save_png(tmp / "photos" / f"{name}.png", rgb)
+        _dump(tmp / "case.json", cap.case)
+        write_mesh(tmp / "ground_truth" / "mesh.ply", cap.true_mesh)
+        _dump(tmp / "ground_truth" / "cps.json", cap.cps)
+        _dump(tmp / "ground_truth" / "params.json", cap.params)
+        _dump(tmp / "ground_truth" / "studio.json", cap.studio)
+        _default_modes(tmp)
+    return outdir / "case.json"
+
+
 def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: float = 0.008, views=None,
                noise: float = 1.0, units: str = "m", image_size: int = 1024, n_ring: int = 12,
                smooth_iterations: int = 10, template: str = "makehuman", hull: str = "taubin",
@@ -464,191 +760,40 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     Builds the paper's inputs (Paper I: the VH body; III-A: photographs with
     CPs).  Studio frame: ``x_studio = R x_mh + t`` (:func:`studio_placement`);
     clicks ``q = pi(X_cp) + n``, ``n ~ N(0, noise^2 I)``, kept where visible
-    (:func:`click_points`).
+    (:func:`click_points`).  It is :func:`capture` (computing) then
+    :func:`write_capture` (writing).
     """
     check_output_dir(outdir)  # an unusable output path fails before the work
-    if units not in UNITS:
-        raise InputError(f"synth: units must be one of {', '.join(UNITS)}, got {units!r}")
-    if noise < 0:
-        raise InputError(f"synth: noise must be >= 0, got {noise}")
-    if voxel <= 0:
-        raise InputError(f"synth: voxel must be > 0, got {voxel}")
-    from facelift.capture.vh import HULL_FLAVOURS, MC_METHODS
-
-    if hull not in HULL_FLAVOURS:
-        raise InputError(f"synth: hull must be one of {', '.join(HULL_FLAVOURS)}, got {hull!r}")
-    if mc_method not in MC_METHODS:
-        raise InputError(f"synth: marching-cubes method must be one of {', '.join(MC_METHODS)}, got {mc_method!r}")
-    if not bumps >= 0:
-        raise InputError(f"synth: bumps must be >= 0, got {bumps}")
-    views = [float(v) for v in (DEFAULT_VIEWS if views is None else views)]
-    if not views:
-        raise InputError("synth: need at least one face view")
-    if len(set(views)) < len(views):
-        raise InputError(f"synth: --views repeats an angle ({views})")
-    if any(not -180.0 < v < 180.0 for v in views):
-        raise InputError(f"synth: view azimuths must be in (-180, 180) degrees, got {views}")
-    scale = 1.0 / UNITS[units]
-    timings: dict[str, float] = {}
+    cap = capture(seed=seed, params=params, voxel=voxel, views=views, noise=noise, units=units, image_size=image_size,
+                  n_ring=n_ring, smooth_iterations=smooth_iterations, template=template, hull=hull,
+                  mc_method=mc_method, bumps=bumps, min_views=min_views)
     t0 = time.perf_counter()
+    case_path = write_capture(outdir, cap)
+    timings = {**cap.timings_s, "write": round(time.perf_counter() - t0, 3)}
+    return _summary(cap, case_path, timings)
 
-    def lap(name):
-        nonlocal t0
-        t1 = time.perf_counter()
-        timings[name] = round(t1 - t0, 3)
-        t0 = t1
 
-    # 1. the person
-    params = subjects.random_params(seed) if params is None else subjects.validate_params(params)
-    V_full = subjects.subject_vertices(params)
-    if bumps > 0:
-        V_full = V_full + subjects.head_bumps(V_full, seed, bumps)
-    body_mh = subjects.subject_body(params, vertices=V_full)
-    tpl = load_template(template)
-    if tpl.source_vertex is None:
-        raise InputError(f"synth: template {template!r} has no source vertices (cannot place true CPs)")
-    cp_src = np.asarray(tpl.source_vertex)[np.asarray(tpl.cp_vertex)]
-    if cp_src.max() >= mh.BODY_VERTICES:
-        raise InputError(f"synth: template {template!r} has a CP off the MakeHuman body")
-    lap("subject")
-
-    # 2. studio frame
-    R, t = studio_placement(seed, body_mh.V)
-    Vs = body_mh.V @ R.T + t
-    body = Mesh(Vs, body_mh.F)
-    cps = Vs[cp_src]
-    up = np.array([0.0, 0.0, 1.0])
-    front = R @ np.array([0.0, 0.0, 1.0])
-    left = R @ np.array([1.0, 0.0, 0.0])
-
-    # 3. VH from a ring of cameras
-    renderer = Renderer.get()
-    ring = studio_ring(n_ring)
-    vh = visual_hull(Vs, body.F, ring, voxel=voxel, smooth_iterations=smooth_iterations, hull=hull,
-                     mc_method=mc_method)
-    lap("visual_hull")
-    skin = np.unique(_surface_triangles())  # the outer skin: the eye and mouth pockets left out
-    d_true = surface_distance(Vs[skin], vh)
-    d_vh = surface_distance(vh.V, body)
-    lap("vh_metrics")
-
-    # 4. photographs
-    Vp, Fp, Cp = photo_scene(V_full, params, seed=seed)
-    Vp = Vp @ R.T + t
-    head_v = mh.head_quads(with_cavities=False)
-    head_pts = Vs[np.unique(mh.load_base().quads[head_v])]
-    head_h = float(np.ptp(head_pts @ up))
-    cp_n = _smooth_normals(Vs, cps, radius=0.06 * head_h)
-    center = 0.5 * (head_pts.min(0) + head_pts.max(0))  # the head in the middle of every photograph
-    cams = face_cameras(center, front, left, up, views=views, head_height=head_h, image_size=image_size, seed=seed)
-    photos, depths = {}, []
-    for cam in cams:
-        # a key light beside each camera, a little above it (evenly lit studio portraits)
-        to_cam = (cam.center - center) / np.linalg.norm(cam.center - center)
-        light = to_cam + 0.5 * up + 0.25 * np.cross(up, to_cam)
-        rgb, z = renderer.render(Vp, Fp, cam, colors=Cp, light=light, ambient=0.35,
-                                 background=(0.82, 0.83, 0.85))
-        photos[cam.name] = rgb
-        depths.append(z)
-    lap("photos")
-
-    # 5. clicks
-    clicks, exact = click_points(cams, cps, cp_n, depths, noise=noise, seed=seed)
-    seen = np.zeros(len(cps), int)
-    for cam in cams:
-        seen += np.array([c is not None for c in clicks[cam.name]])
-    if min_views is None:
-        # CPs seen once or never are placed by facelift (on their ray behind the hull, or predicted);
-        # refuse only a rig from which even those cannot be placed
-        short = placement_shortfall(tpl.cp_positions(), seen >= 2)
-        if short is not None:
-            raise InputError(f"synth: with views {views}, {short} (CPs seen in fewer than two photographs: "
-                             f"{', '.join(f'{tpl.cp_names[i]} ({seen[i]})' for i in np.flatnonzero(seen < 2))}); "
-                             f"add views (e.g. --views=-30,0,30)")
-    elif np.any(seen < min_views):
-        bad = [f"{tpl.cp_names[i]} ({seen[i]})" for i in np.flatnonzero(seen < min_views)]
-        need = {1: "one photograph", 2: "two photographs"}.get(min_views, f"{min_views} photographs")
-        raise InputError(f"synth: control points seen in fewer than {need} with views {views}: "
-                         f"{', '.join(bad)}; add views (e.g. --views=-60,-30,0,30,60)")
-    lap("clicks")
-
-    # 6. write the case atomically
-    outdir = Path(outdir)
-    case = {
-        "facelift_case": 1,
-        "units": units,
-        "body": "body.ply",
-        "template": template,
-        "cameras": {c.name: _cam_json(c, scale, f"photos/{c.name}.png") for c in cams},
-        "points_2d": {c.name: {tpl.cp_names[i]: _r(clicks[c.name][i].tolist(), 4)
-                               for i in range(len(cps)) if clicks[c.name][i] is not None} for c in cams},
-    }
-    gt_cps = {
-        "units": units,
-        "frame": "studio (z up, floor z = 0)",
-        "template": template,
-        "points": {n: (cps[i] * scale).tolist() for i, n in enumerate(tpl.cp_names)},
-        "source_vertex": {n: int(cp_src[i]) for i, n in enumerate(tpl.cp_names)},
-        "projections": {c.name: {n: exact[c.name][i].tolist() for i, n in enumerate(tpl.cp_names)} for c in cams},
-        "hidden": {c.name: [tpl.cp_names[i] for i in range(len(cps)) if clicks[c.name][i] is None] for c in cams},
-        "noise_px": float(noise),
-    }
-    d_face = surface_distance(Vs[subjects.face_vertices()], vh)
-    metrics = {
-        "vh_triangles": int(vh.n_faces),
-        "vh_vertices": int(vh.n_vertices),
-        "true_to_vh_mm": {"mean": _r(d_true.mean() * 1e3, 3), "p95": _r(np.percentile(d_true, 95) * 1e3, 3),
-                          "max": _r(d_true.max() * 1e3, 3)},
-        "vh_to_true_mm": {"mean": _r(d_vh.mean() * 1e3, 3), "p95": _r(np.percentile(d_vh, 95) * 1e3, 3),
-                          "max": _r(d_vh.max() * 1e3, 3)},
-        "face_true_to_vh_mm": {"mean": _r(d_face.mean() * 1e3, 3), "p95": _r(np.percentile(d_face, 95) * 1e3, 3),
-                               "max": _r(d_face.max() * 1e3, 3)},
-    }
-    studio = {
-        "units": units,
-        "seed": int(seed),
-        "makehuman_to_studio": {"note": "x_studio = s * (R @ x_makehuman_dm * 0.1 + t_m), s = 1 / metres per unit",
-                                "R": R.tolist(), "t_m": t.tolist(), "s": scale},
-        "ring": {c.name: _cam_json(c, scale, None) for c in ring},
-        "voxel_m": float(voxel),
-        "smooth_iterations": int(smooth_iterations),
-        "views_deg": [float(v) for v in views],
-        "image_size": int(image_size),
-        "metrics": metrics,
-    }
-    # non-default capture kinds only, so that default cases keep their bytes
-    if hull != "taubin":
-        studio["hull"] = hull
-    if mc_method != "lewiner":
-        studio["marching_cubes"] = mc_method
-    if bumps > 0:
-        studio["bumps_m"] = float(bumps)
-    with staged_dir(outdir, command="synth") as tmp:
-        write_mesh(tmp / "body.ply", Mesh(vh.V * scale, vh.F))
-        for name, rgb in photos.items():
-            save_png(tmp / "photos" / f"{name}.png", rgb)
-        _dump(tmp / "case.json", case)
-        write_mesh(tmp / "ground_truth" / "mesh.ply", Mesh(Vs * scale, body.F))
-        _dump(tmp / "ground_truth" / "cps.json", gt_cps)
-        _dump(tmp / "ground_truth" / "params.json", params)
-        _dump(tmp / "ground_truth" / "studio.json", studio)
-        _default_modes(tmp)
-    lap("write")
-    n_clicks = sum(len(v) for v in case["points_2d"].values())
+def _summary(cap: Capture, case_path: Path, timings: dict) -> dict:
+    """What :func:`synthesize` returns: a summary line, paths, counts, VH metrics (mm), timings (s)."""
+    metrics = cap.studio["metrics"]
+    clicks = {name: len(pts) for name, pts in cap.case["points_2d"].items()}
+    n_cps = len(cap.cps["points"])
     total = round(sum(timings.values()), 3)
     return {
-        "summary": (f"VH {vh.n_faces} triangles, true surface to VH mean {metrics['true_to_vh_mm']['mean']:.1f} mm; "
-                    f"{len(cams)} photos, {n_clicks} clicks of {len(cps)} CPs; {total:.1f} s"),
-        "case": str(outdir / "case.json"),
-        "seed": int(seed),
-        "units": units,
-        "cameras": [c.name for c in cams],
-        "clicks": {c.name: len(case["points_2d"][c.name]) for c in cams},
-        "n_cps": len(cps),
+        "summary": (f"VH {metrics['vh_triangles']} triangles, true surface to VH mean "
+                    f"{metrics['true_to_vh_mm']['mean']:.1f} mm; {len(clicks)} photos, {sum(clicks.values())} "
+                    f"clicks of {n_cps} CPs; {total:.1f} s"),
+        "case": str(case_path),
+        "seed": cap.seed,
+        "units": cap.units,
+        "cameras": list(clicks),
+        "clicks": clicks,
+        "n_cps": n_cps,
         **metrics,
         "timings_s": timings,
         "total_s": total,
     }
+
 
 
 def synthesize_many(outdir, count: int, *, first_seed: int = 0, **kw) -> list[dict]:
