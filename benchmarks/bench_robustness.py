@@ -158,7 +158,8 @@ def independent_check(res, body, near_m: float = 0.03) -> dict:
     import trimesh
     from scipy.spatial import cKDTree
 
-    from facelift.surgery.pipeline import FACE_KIND, _fill_patches_in_mask
+    from facelift.surgery.pipeline import FACE_KIND
+    from facelift.surgery.verdict import fill_patches_in_mask
 
     m = res.mesh
     tm = trimesh.Trimesh(m.V, m.F, process=False, validate=False)
@@ -169,7 +170,7 @@ def independent_check(res, body, near_m: float = 0.03) -> dict:
         d, _ = cKDTree(m.V[mask_v]).query(m.V[m.F[np.unique(pr)]].reshape(-1, 3))
         near_faces = set(np.unique(pr)[(d.reshape(-1, 3) <= near_m).any(axis=1)].tolist())
         near = int(sum(1 for f, g in pr.tolist() if f in near_faces or g in near_faces))
-    islands = _fill_patches_in_mask(m.F, res.face_kind)
+    islands = fill_patches_in_mask(m.F, res.face_kind)
     ok = bool(tm.is_watertight and tm.is_winding_consistent and len(pr) <= len(pb) and near == 0 and not islands)
     return {"ok": ok, "watertight": bool(tm.is_watertight), "oriented": bool(tm.is_winding_consistent),
             "exact_pairs_result": int(len(pr)), "exact_pairs_input": int(len(pb)), "exact_pairs_near_face": near,

@@ -88,15 +88,22 @@ def failed_checks(checks: dict) -> list[str]:
         out.append(f"{c.get('non_manifold_vertices')} non-manifold vertices")
     if not c.get("oriented", True):
         out.append("inconsistently oriented faces")
-    if c.get("degenerate_faces_area", 0):
-        out.append(f"{c['degenerate_faces_area']} zero-area faces")
+    if c.get("degenerate_faces_area", 0) != c.get("degenerate_faces_inherited", 0):
+        out.append(f"{c['degenerate_faces_area'] - c.get('degenerate_faces_inherited', 0)} zero-area faces "
+                   "not copied from the input")
     if c.get("self_intersections_new", 0):
         out.append(f"{c['self_intersections_new']} self-intersecting face pairs made by the surgery")
+    if c.get("self_intersections_near_face", 0):
+        out.append(f"{c['self_intersections_near_face']} self-intersecting face pairs within "
+                   f"{c.get('near_face_m', 0.03) * 100:g} cm of the face")
+    if c.get("fill_patches_in_mask"):
+        out.append(f"hole-filling patches inside the face ({', '.join(map(str, c['fill_patches_in_mask']))} triangles)")
     if "euler_characteristic" in c and c.get("euler_characteristic") != c.get("expected_euler_characteristic"):
         out.append(f"Euler characteristic {c['euler_characteristic']} (the body's is {c.get('expected_euler_characteristic')}; "
                    f"{c.get('components')} components)")
     if not c.get("landmarks_valid", True):
-        out.append("landmark vertices out of range or repeated")
+        off = c.get("landmarks_off_surface")
+        out.append(f"{off} landmarks on no face" if off else "landmark vertices out of range or repeated")
     if not out and not c.get("valid", False):
         out.append("see checks in report.json")
     return out

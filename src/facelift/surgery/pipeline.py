@@ -65,9 +65,6 @@ __all__ = ["FACE_KIND", "NEAR_FACE", "Result", "cp_sources", "person_cps", "run"
 #: face kind names and values in :attr:`Result.face_kind` (:class:`~facelift.surgery.kinds.FaceKind`)
 FACE_KIND = {k.name.lower(): int(k) for k in FaceKind}
 
-#: for ``benchmarks/bench_robustness.py``, which imports it from here; new code imports
-#: :func:`facelift.surgery.verdict.fill_patches_in_mask`
-_fill_patches_in_mask = fill_patches_in_mask
 
 @dataclass(frozen=True)
 class Result:

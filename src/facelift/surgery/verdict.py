@@ -126,7 +126,8 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
         and checks["degenerate_faces_area"] == checks["degenerate_faces_inherited"]
         and ok_si
         and checks["euler_characteristic"] == checks["expected_euler_characteristic"]
-        and checks["landmarks_valid"])
+        and checks["landmarks_valid"]
+        and not checks["fill_patches_in_mask"])  # the face arrives whole: no coarse patch inside it
     return checks
 
 
