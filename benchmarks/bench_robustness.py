@@ -278,9 +278,10 @@ def table(rows: list, planned: int, elapsed: float) -> str:
             f"{k}: {len(v)} ({', '.join(sorted(v)[:6])}" + (", ..." if len(v) > 6 else "") + ")"
             for k, v in sorted(_error_kinds(rows).items())) + ".",
         "",
-        "`refused`: facelift stopped with a one-line error naming the input (until two-photograph support lands, "
-        "CPs clicked in one photograph only are refused by the case reader). Fallback: new vertices of the safe "
-        "butterfly that were capped / put at the edge midpoint, of all new vertices.",
+        "`refused`: facelift stopped with a one-line error naming the input. `INVALID`: facelift wrote a result and "
+        "said it fails a check (exit 1). `synth error`: the capture generator itself failed (not facelift). "
+        "Fallback: new vertices of the safe butterfly that were capped / put at the edge midpoint, of all new "
+        "vertices.",
         "",
         "| config | subject | hull | voxel | bumps | photos | noise | outcome | exact pairs result / input | "
         "fallback capped / linear / new | face mean / p95 mm (input) | time s |",
