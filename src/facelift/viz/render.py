@@ -107,24 +107,7 @@ void main() {
 
 # Pictures (report figures): albedo per vertex or per face (a texture indexed
 # by gl_PrimitiveID, so shared vertices need no splitting), one colour output.
-_PIC_VERT = """
-#version 330
-uniform mat4 M;
-uniform mat4 P;
-in vec3 in_pos;
-in vec3 in_nrm;
-in vec3 in_col;
-out vec3 v_nrm;
-out vec3 v_col;
-out vec3 v_cam;
-void main() {
-    vec4 pc = M * vec4(in_pos, 1.0);
-    v_cam = pc.xyz;
-    v_nrm = mat3(M) * in_nrm;
-    v_col = in_col;
-    gl_Position = P * pc;
-}
-"""
+_PIC_VERT = _VERT  # the same transform; only the fragment stage differs
 
 _PIC_FRAG = """
 #version 330
