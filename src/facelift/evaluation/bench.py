@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from facelift.errors import FaceliftError, InputError
+from facelift.io.atomic import atomic_write_text
 
 __all__ = ["CaseSpec", "Method", "METHODS", "ensure_case", "load_ground_truth", "run_method", "subject_info",
            "accuracy_benchmark", "write_accuracy", "main"]
@@ -575,8 +576,9 @@ def write_accuracy(doc: dict, out, *, plot: bool = True) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"md": out / "accuracy.md", "json": out / "accuracy.json"}
-    paths["md"].write_text("# Face accuracy: facelift vs alternatives\n\n" + accuracy_tables(doc))
-    paths["json"].write_text(json.dumps(doc, indent=1))
+    # each file appears whole or not at all: a killed benchmark leaves the previous table
+    atomic_write_text(paths["md"], "# Face accuracy: facelift vs alternatives\n\n" + accuracy_tables(doc))
+    atomic_write_text(paths["json"], json.dumps(doc, indent=1))
     if plot:
         paths["png"] = accuracy_plot(doc, out / "accuracy.png")
         _shrink_png(paths["png"])
