@@ -125,12 +125,15 @@ def cmd_triangulate(args) -> int:
             + "  ".join(f"{v[:10]:>10}" for v in views))
     print(head)
     for row in tri.table():
-        errs = "  ".join(f"{num(row['errors_px'][v], '.2f'):>10}" for v in views)
+        # a CP clicked once sits on its ray: its reprojection error is zero by construction, not a measurement
+        measured = row["source"] == "triangulated"
+        errs = "  ".join(f"{num(row['errors_px'][v] if measured else None, '.2f'):>10}" for v in views)
         print(f"{row['cp']:<22}{row['source']:<15}{row['n_views']:>6}{num(row['angle_deg'], '.1f'):>8}"
-              f"{num(row['rms_px'], '.2f'):>8}{num(row['sigma_mm'], '.1f'):>8}  {errs}")
+              f"{num(row['rms_px'] if measured else None, '.2f'):>8}{num(row['sigma_mm'], '.1f'):>8}  {errs}")
     counts = {s: tri.source.count(s) for s in dict.fromkeys(tri.source)}
     print("sources: " + ", ".join(f"{k} {v}" for k, v in counts.items())
-          + "; sd mm: one standard deviation (along the ray for one_view_hull)")
+          + "; sd mm: one standard deviation (along the ray for one_view_hull); px errors only for "
+            "triangulated CPs (a CP clicked once lies on its ray: zero by construction)")
     for w in tri.warnings:
         print(f"warning: {w}")
     return 0

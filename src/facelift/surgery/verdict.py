@@ -201,9 +201,9 @@ def removed_mask_faces(V, F_before, kind_before, F_after) -> dict:
         out["mask_faces_removed_why"] = ("hole patches next to them still intersected after re-filling the holes "
                                          "with the mask kept whole (or they intersected the mask after relaxing "
                                          "it): cut out with the patches and the hole filled again")
-        warnings.warn(f"mask: {len(gone)} face(s) were cut out with intersecting hole patches near them and the "
-                      f"hole filled again (first near {out['mask_faces_removed_at'][0]} m); "
-                      f"see report.json counts.mask_repair")
+        warnings.warn(f"mask: {len(gone)} face triangle(s) removed at the seam, where the hole fill next to them "
+                      f"kept crossing the face, and the gap filled again (first at {out['mask_faces_removed_at'][0]} "
+                      f"m); see report.json counts.mask_repair")
     return out
 
 
