@@ -28,6 +28,7 @@ from scipy.sparse.csgraph import connected_components as _csgraph_components
 from facelift.errors import MeshError
 
 __all__ = [
+    "run_starts",
     "key_base",
     "edges_of",
     "edge_keys",
@@ -172,6 +173,17 @@ class EdgeGroups(NamedTuple):
         return self.order[p - 1], self.order[p]
 
 
+def run_starts(sorted_keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(start, count)``: where each run of equal values begins in ``sorted_keys`` (1-D, sorted) and its length."""
+    ks = np.asarray(sorted_keys)
+    first = np.empty(len(ks), bool)
+    if len(ks):
+        first[0] = True
+        np.not_equal(ks[1:], ks[:-1], out=first[1:])
+    start = np.flatnonzero(first)
+    return start, np.diff(np.append(start, len(ks)))
+
+
 def edge_groups(F, n: int | None = None) -> EdgeGroups:
     """Group the half-edges of ``F`` by undirected edge: one sort of ``3m`` int64 keys.
 
@@ -183,12 +195,7 @@ def edge_groups(F, n: int | None = None) -> EdgeGroups:
     key = edge_keys(he, n)
     order = stable_argsort(key, n * n)
     ks = key[order]
-    first = np.empty(len(ks), bool)
-    if len(ks):
-        first[0] = True
-        np.not_equal(ks[1:], ks[:-1], out=first[1:])
-    start = np.flatnonzero(first)
-    count = np.diff(np.append(start, len(ks)))
+    start, count = run_starts(ks)
     return EdgeGroups(he, order, start, count, ks[start], n)
 
 
@@ -560,12 +567,9 @@ def topology_facts(F, n_vertices: int) -> TopologyFacts:
     ks = key[order]
     oriented = not bool(np.any(ks[1:] == ks[:-1]))
     uk = ks >> 1
-    new_edge = np.empty(len(uk), bool)
-    if len(uk):
-        new_edge[0] = True
-        np.not_equal(uk[1:], uk[:-1], out=new_edge[1:])
-    starts = np.flatnonzero(new_edge)
-    cnt = np.diff(np.append(starts, len(uk)))
+    starts, cnt = run_starts(uk)
+    new_edge = np.zeros(len(uk), bool)
+    new_edge[starts] = True
     used = np.zeros(n, bool)
     used[F.ravel()] = True
     lab = _fan_labels(F, order, new_edge)
