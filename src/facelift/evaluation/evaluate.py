@@ -92,13 +92,16 @@ def _stats(d_m: np.ndarray) -> dict:
 
 
 def face_errors(template, gt: Mesh, result: Mesh, body: Mesh, *, cameras=(), n_samples: int = 20000,
-                seed: int = 0) -> dict:
+                seed: int = 0, region: np.ndarray | None = None) -> dict:
     """Distances from the true face surface to the result and to the input body.
 
     Returns a JSON-able dict with ``input`` and ``result`` statistics (mm), the
     sample count, and per-GT-vertex errors for heat maps under ``_maps``.
+    ``region`` (the :func:`true_face_region` of ``gt``, when the caller has it)
+    saves recomputing the template's mask.
     """
-    region = true_face_region(template, gt.V, gt.F)
+    if region is None:
+        region = true_face_region(template, gt.V, gt.F)
     Fr = gt.F[region]
     P, _ = sample_surface(gt.V, Fr, n_samples, seed=seed)
     used_visibility = False
@@ -134,15 +137,15 @@ def evaluate_run(outdir, ground_truth, *, write: bool = True) -> dict:
     result = result.with_(V=result.V * scale)
     gt = read_mesh(gtdir / "mesh.ply", drop_unreferenced=False)
     gt = gt.with_(V=gt.V * case.scale)
-    _check_same_person(gt, case, gtdir)
+    region = true_face_region(case.template, gt.V, gt.F)
+    _check_same_person(gt, case, gtdir, region=region)
     cams = [c for c in case.cameras.values()]
-    out = face_errors(case.template, gt, result, case.body, cameras=cams)
+    out = face_errors(case.template, gt, result, case.body, cameras=cams, region=region)
     maps = out.pop("_maps")
     if write:
         up = rep.get("place", {}).get("up")
         atomic_write_json(outdir / "eval.json", out)
         error_heatmap_figure(outdir / "fig_error_heatmap.png", gt=gt, maps=maps, up=up)
-        region = true_face_region(case.template, gt.V, gt.F)
         err_after = _vertex_errors(result.V, gt, region)
         err_before = _vertex_errors(case.body.V, gt, region)
         rebuild_viewer(outdir, error_after=err_after, error_before=err_before)
@@ -154,14 +157,15 @@ def evaluate_run(outdir, ground_truth, *, write: bool = True) -> dict:
 GT_MAX_MEDIAN_OFFSET = 0.03
 
 
-def _check_same_person(gt: Mesh, case, gtdir: Path, *, n: int = 2000) -> None:
+def _check_same_person(gt: Mesh, case, gtdir: Path, *, n: int = 2000, region: np.ndarray | None = None) -> None:
     """Refuse a ground truth that is not of this case's person: its face must lie on the case's body.
 
     The visual hull contains the person, a few voxels out at most; a true face
     whose median distance to the body exceeds :data:`GT_MAX_MEDIAN_OFFSET` is
     another subject's (or in other units), and its "errors" would be meaningless.
     """
-    region = true_face_region(case.template, gt.V, gt.F)
+    if region is None:
+        region = true_face_region(case.template, gt.V, gt.F)
     P = gt.V[np.unique(gt.F[region])]
     if len(P) == 0:
         raise InputError(f"{gtdir / 'mesh.ply'}: no face region found on the ground truth")
