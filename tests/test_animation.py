@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from facelift.animation.blendshapes import METHODS, blendshapes, carry_deltas, extend_into_band, face_band
+from facelift.animation.blendshapes import COMBOS, METHODS, blendshapes, carry_deltas, extend_into_band, face_band
 from facelift.animation.faceunits import ARKIT_NAMES, HELPERS, helper_mesh, template_deltas
 from facelift.animation.helpers import fit_sphere, rotation_between
 from facelift.animation.measure import lid_gap_mm, lip_gap_mm, new_self_intersections
@@ -132,10 +132,6 @@ def test_falloff_across_bridges_and_fills_leaves_no_step(demo_result, rig):
     assert with_band.max() < np.percentile(strain(D, mask, to_body=False), 95)
 
 
-@pytest.mark.xfail(strict=True, reason="since the seam pull (issue 11) moved the body's band onto the border CPs, "
-                   "jawForward, jawLeft, jawRight and mouthRollLower at weight 1 make 2-6 body-mask and mask-fill "
-                   "pairs under the chin on the demo (body faces 30968/34117 against mask faces 79606/82670): the "
-                   "falloff band does not yet follow the pulled seam")
 def test_no_new_self_intersection_but_the_templates_own(demo_result, rig):
     """At weight 1 of each single target: the seam and the band add no intersection; the face only those the
     MakeHuman targets make on the template itself (lids and lips pressed through each other)."""
@@ -152,6 +148,34 @@ def test_no_new_self_intersection_but_the_templates_own(demo_result, rig):
         else:
             assert len(pairs) <= 1.2 * on_t + 5, (n, len(pairs), on_t)
     assert clean_on_template >= 30
+
+
+def test_common_combinations_add_no_intersection_at_the_seam(demo_result, rig):
+    """Both eyes, both mouth corners, the jaw with the mouth (:data:`COMBOS`) at weight 1: no pair with a face
+    beyond the mask (body, bridge or fill: the falloff band's), and the seam's folds under the chin stay apart."""
+    res = demo_result
+    V, F = res.mesh.V, res.mesh.F
+    for combo in COMBOS:
+        D = sum(w * rig.blendshapes.dense(n) for n, w in combo.items())
+        pairs = new_self_intersections(V, F, D)[1.0]
+        assert (res.face_kind[pairs] == FaceKind.MASK).all(), combo
+
+
+def test_contact_ties_hold_the_folds_together(demo_result):
+    """Without the ties (contact 0, no rounds) the chin's folded fills cross the body on jawForward (the
+    defect the ties remove: the test can fail if the cause is gone or moved); with them, nothing crosses."""
+    res = demo_result
+    V, F = res.mesh.V, res.mesh.F
+    names = ("jawForward", "jawOpen")
+    loose = blendshapes(res, names=names, contact=0.0, rounds=0, combos=())
+    tied = blendshapes(res, names=names, combos=())
+    beyond = lambda P: int((res.face_kind[P] != FaceKind.MASK).any(1).sum())  # noqa: E731
+    assert beyond(new_self_intersections(V, F, loose.dense("jawForward"))[1.0]) > 0
+    for n in names:
+        assert beyond(new_self_intersections(V, F, tied.dense(n))[1.0]) == 0, n
+        # the ties change the band only: the face's own deltas are the template's, as before
+        face = np.flatnonzero(res.template_vertex >= 0)
+        assert np.allclose(tied.dense(n)[face], loose.dense(n)[face], atol=1e-12)
 
 
 def test_lids_close_on_blink_and_lips_on_mouth_close(demo_result, rig):

@@ -186,7 +186,8 @@ def save_result(res: Result, outdir, *, formats=(), report: bool = True, command
             try:
                 from facelift.viz.report import build_report
 
-                rep["figures"] = build_report(tmp, res, progress=progress)
+                rep["figures"] = build_report(tmp, res, progress=progress,
+                                              rig=the_rig if "glb" in formats else None)
             except ImportError:
                 rep["figures"] = {}
         atomic_write_json(tmp / "report.json", rep)

@@ -50,13 +50,37 @@ from facelift.errors import SurgeryError
 from facelift.geometry.topology import unique_edges
 from facelift.surgery.pyramids import pyramid_coordinates
 
-__all__ = ["METHODS", "CORRECTIVES", "Blendshapes", "carry_deltas", "cone_jacobians", "face_band", "band_solution",
+__all__ = ["METHODS", "CORRECTIVES", "COMBOS", "Blendshapes", "carry_deltas", "cone_jacobians", "face_band", "band_solution",
            "extend_into_band", "blendshapes"]
 
 METHODS = ("pyramids", "jacobian", "deformer", "similarity")
 
 #: default band radius, as a fraction of the diagonal of the face's bounding box
 BAND_FRACTION = 0.1
+
+#: the combinations checked (and untangled) beside each single target, at these weights: both eyes, both
+#: corners of the mouth, the brows together, the jaw with the mouth (visemes), the corrective pair
+COMBOS = (
+    {"eyeBlinkLeft": 1, "eyeBlinkRight": 1},
+    {"mouthSmileLeft": 1, "mouthSmileRight": 1},
+    {"mouthFrownLeft": 1, "mouthFrownRight": 1},
+    {"browInnerUp": 1, "browOuterUpLeft": 1, "browOuterUpRight": 1},
+    {"browDownLeft": 1, "browDownRight": 1},
+    {"jawOpen": 1, "mouthClose": 1},
+    {"jawOpen": 1, "mouthSmileLeft": 1, "mouthSmileRight": 1},
+    {"jawOpen": 1, "mouthFunnel": 1},
+    {"jawOpen": 1, "jawForward": 1},
+    {"jawOpen": 1, "jawLeft": 1},
+    {"jawOpen": 1, "jawRight": 1},
+    {"mouthPucker": 1, "cheekPuff": 1},
+    {"mouthRollLower": 1, "mouthRollUpper": 1},
+)
+
+#: re-solves of the band at most, each tying the faces that still cross (:func:`band_solution`)
+UNTANGLE_ROUNDS = 4
+
+#: default contact distance of the band's ties, as a fraction of the face's median edge length
+CONTACT_FRACTION = 0.25
 
 
 @dataclass(frozen=True, eq=False)
@@ -157,11 +181,29 @@ def face_band(V, F, face, radius: float) -> np.ndarray:
     return dijkstra(_edge_graph(V, F), indices=src, min_only=True, limit=radius)
 
 
-def band_solution(V, F, face, D_face, radius: float) -> tuple[np.ndarray, np.ndarray]:
+def band_solution(V, F, face, D_face, radius: float, *, contact: float = 0.0, rounds: int = 0,
+                  combos=()) -> tuple[np.ndarray, np.ndarray]:
     """The harmonic extension of :func:`extend_into_band`, sparse: ``(band (b,) int, X (b, 3, t))``.
 
-    ``D_face`` : (f, 3, t) deltas on the vertices ``np.flatnonzero(face)``, in that order.
+    Parameters
+    ----------
+    V, F, face, radius : as :func:`extend_into_band`
+    D_face : (f, 3, t) deltas on the vertices ``np.flatnonzero(face)``, in that order
+    contact : band and face vertices within this distance of a triangle they are not a corner of are tied
+        to it (:func:`facelift.animation.contacts.contact_ties`); 0 ties nothing
+    rounds : at most this many re-solves, each adding :func:`~facelift.animation.contacts.crossing_ties` for
+        the pairs of faces (one with a band vertex) that cross at weight 1 of a target or of ``combos``
+    combos : (t,) weight vectors checked as well as each single target
+
+    Notes
+    -----
+    With ties ``C x = 0`` (rows ``x_p - sum_i b_i x_{t_i}``) the band minimises the Dirichlet energy plus
+    stiff springs, ``1/2 x'Lx + 1/2 k |C x|^2`` (``k`` = :data:`TIE_STIFFNESS`), over the band's ``x``:
+    ``(L_uu + k C_u'C_u) x_u = -L_uf x_f - k C_u'C_f x_f``.  Without ties it is the harmonic
+    ``L_uu x_u = -L_uf x_f``.
     """
+    from facelift.animation.contacts import contact_ties, crossing_ties
+
     n = len(V)
     face = np.asarray(face, bool)
     f = np.flatnonzero(face)
@@ -171,16 +213,93 @@ def band_solution(V, F, face, D_face, radius: float) -> tuple[np.ndarray, np.nda
     u = np.flatnonzero(~face & (g < radius))
     if len(u) == 0:
         return u, np.zeros((0, *D_face.shape[1:]))
+    band = np.zeros(n, bool)
+    band[u] = True
     E, _ = unique_edges(F)
     A = sp.coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
     L = (sp.diags(np.asarray(A.sum(1)).ravel()) - A).tocsr()
     Lu = L[u]
-    rhs = np.asarray(-(Lu[:, f] @ D_face.reshape(len(f), -1)))
+    Df = D_face.reshape(len(f), -1)
+    ties = [np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3))]
+    if contact > 0:
+        p, t, b = contact_ties(V, F, np.flatnonzero(face | band), np.arange(len(F)), contact)
+        keep = band[p] | band[F[t]].any(1)  # face on face (the template's own contacts: lips, lids) is left alone
+        ties = [p[keep], t[keep], b[keep]]
+    X = _tied_solve(Lu, u, f, Df, F, ties)
+    anchors = np.flatnonzero(face[F].sum(1) >= 2)  # the face's triangles (a shore corner merged into the body's)
+    shape = (len(u), *D_face.shape[1:])
+    t = D_face.shape[2] if D_face.ndim == 3 else 1
+    weights = [np.eye(t)[k] for k in range(t)] + [np.asarray(c, float) for c in combos]
+    for _ in range(rounds):
+        pairs = _band_crossings(V, F, face, band, u, D_face, X.reshape(shape), weights)
+        if len(pairs) == 0:
+            break
+        ties = [np.concatenate(x) for x in zip(ties, crossing_ties(V, F, pairs, band, anchors))]
+        X_old, X = X, _tied_solve(Lu, u, f, Df, F, ties)
+        # only the weightings the new ties changed can cross anew: the others are checked already
+        change = np.abs((X - X_old).reshape(len(u), 3, t)).max((0, 1))
+        weights = [w for w in weights if (change * np.abs(w)).max() > 1e-12]
+    return u, X.reshape(shape)
+
+
+#: weight of a contact tie against the uniform Laplacian's (a vertex's degree, about 6): ties hold to 1e-3
+TIE_STIFFNESS = 1e6
+
+
+def _tied_solve(Lu, u, f, Df, F, ties):
+    """``(b, c)``: the band's deltas for the flattened face deltas ``Df`` (f, c), with the springs of ``ties``."""
+    from facelift.animation.contacts import tie_matrix
+
+    K = Lu[:, u]
+    rhs = np.asarray(-(Lu[:, f] @ Df))
+    if len(ties[0]):
+        C = tie_matrix(F, *ties, Lu.shape[1])
+        Cu = C[:, u]
+        K = K + TIE_STIFFNESS * (Cu.T @ Cu)
+        rhs = rhs - TIE_STIFFNESS * np.asarray(Cu.T @ (C[:, f] @ Df))
     X = np.zeros_like(rhs)
     cols = np.flatnonzero(np.abs(rhs).max(0) > 0)  # a target that is zero at the face's edge stays zero beyond
     if len(cols):
-        X[:, cols] = splu(Lu[:, u].tocsc()).solve(np.ascontiguousarray(rhs[:, cols]))
-    return u, X.reshape(len(u), *D_face.shape[1:])
+        X[:, cols] = splu(sp.csc_matrix(K)).solve(np.ascontiguousarray(rhs[:, cols]))
+    return X
+
+
+def _band_crossings(V, F, face, band, u, D_face, X, weights) -> np.ndarray:
+    """``(k, 2)`` faces (at least one with a band vertex) that cross at one of ``weights`` ((t,) each) and not at rest.
+
+    Checked with the project's own finder (:func:`facelift.geometry.intersections.self_intersections`) on the
+    faces that touch the face or the band, renumbered, each target's pairs among those with a moved corner
+    (a new pair has one; :func:`self_intersections`' subset mode then walks only the box around them).
+    """
+    from facelift.geometry.intersections import self_intersections
+
+    S = np.flatnonzero((face | band)[F].any(1))
+    used, FS = np.unique(F[S], return_inverse=True)
+    FS = FS.reshape(-1, 3)
+    VS = V[used]
+    free = band[F[S]].any(1)  # only pairs with a band face are looked for (the face's own are the template's)
+    pos = np.full(len(V), -1)
+    pos[used] = np.arange(len(used))
+    fi, ui = pos[np.flatnonzero(face)], pos[u]
+    t = D_face.shape[2]
+    W = np.stack(weights, 1) if weights else np.zeros((t, 0))
+    DW = np.zeros((len(used), 3, W.shape[1]))
+    DW[fi] = (D_face.reshape(-1, t) @ W).reshape(len(fi), 3, -1)  # every weighting at once (one product)
+    DW[ui] = (X.reshape(-1, t) @ W).reshape(len(ui), 3, -1)
+    found = []
+    for k in range(W.shape[1]):
+        D = np.ascontiguousarray(DW[:, :, k])
+        moved = (np.abs(D).max(1) > 0)[FS].any(1)  # a new pair has a moved face: the check's subset
+        if not moved.any():
+            continue
+        P = self_intersections(VS + D, FS, faces=moved)
+        P = P[free[P].any(1)]
+        if len(P):
+            R = self_intersections(VS, FS, faces=moved)
+            rest = {tuple(p) for p in R.tolist()}
+            P = np.array([p for p in P.tolist() if tuple(p) not in rest], np.int64).reshape(-1, 2)
+            found.append(S[P])
+    return np.unique(np.concatenate(found), axis=0) if found else np.zeros((0, 2), np.int64)
 
 
 def extend_into_band(V, F, face, D_face, radius: float) -> np.ndarray:
@@ -236,6 +355,7 @@ def _carry_correctives(dz, P, T, tv_rows, names, moved, ds, Df, method) -> None:
 
 
 def blendshapes(result, *, names=ARKIT_NAMES, method: str = "pyramids", radius: float | None = None,
+                contact: float | None = None, rounds: int = UNTANGLE_ROUNDS, combos=COMBOS,
                 tol: float = 1e-9) -> Blendshapes:
     """The faceunit targets ``names`` on ``result`` (metres, the case's world frame).
 
@@ -245,6 +365,10 @@ def blendshapes(result, *, names=ARKIT_NAMES, method: str = "pyramids", radius: 
     names : targets to carry (default all 52 ARKit names)
     method : see :func:`carry_deltas` (the module notes say what each keeps, measured)
     radius : falloff band width in metres (default :data:`BAND_FRACTION` of the face's diagonal)
+    contact : distance (metres) below which a band vertex lying on a triangle it is not a corner of is tied to
+        it (:mod:`facelift.animation.contacts`; default :data:`CONTACT_FRACTION` of the face's median edge; 0: no ties)
+    rounds, combos : the band is re-solved up to ``rounds`` times, tying the faces that cross at weight 1 of a
+        single target or of one of ``combos`` (dicts name -> weight; names not carried are ignored); 0: no check
     tol : deltas shorter than this (metres) are dropped from the sparse lists
     """
     tv, dz = result.template_vertex, result.deformation
@@ -256,6 +380,9 @@ def blendshapes(result, *, names=ARKIT_NAMES, method: str = "pyramids", radius: 
     if radius is None:
         Vf = V[face]
         radius = BAND_FRACTION * float(np.linalg.norm(Vf.max(0) - Vf.min(0)))
+    if contact is None:
+        E = F[face[F].all(1)][:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2)
+        contact = CONTACT_FRACTION * float(np.median(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1))) if len(E) else 0.0
     rows = np.flatnonzero(face)
     P = T.mesh.V[tv[rows]]
     # every target's moved points carried in one call (the map is point by point)
@@ -279,7 +406,9 @@ def blendshapes(result, *, names=ARKIT_NAMES, method: str = "pyramids", radius: 
     for k, m in enumerate(moved):
         Df[m, :, k] = carried[ends[k]:ends[k + 1]]
     _carry_correctives(dz, P, T, tv[rows], names, moved, ds, Df, method)
-    u, X = band_solution(V, F, face, Df, radius)
+    idx = {n: k for k, n in enumerate(names)}
+    wv = [np.array([c.get(n, 0.0) for n in names], float) for c in combos if set(c) <= set(idx)]
+    u, X = band_solution(V, F, face, Df, radius, contact=contact, rounds=rounds, combos=wv)
     at = np.concatenate([rows, u])
     order = np.argsort(at)
     at, D = at[order], np.concatenate([Df, X])[order]

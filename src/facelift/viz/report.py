@@ -244,6 +244,15 @@ def _texture_section(figs: dict, tex, *, viewer: bool = False) -> dict | None:
             "viewer": viewer}
 
 
+def _expressions_section(figs: dict) -> dict | None:
+    """Issue 15: the result and the template at a few expressions (:mod:`facelift.viz.expressions`), when made."""
+    if "expressions" not in figs:
+        return None
+    from facelift.viz.expressions import CAPTION
+
+    return {"id": "expressions", "title": "Expressions", "figures": [_figure(figs["expressions"], CAPTION)]}
+
+
 def _reprojection_table(tri: dict) -> dict:
     """Per CP: views, ray angle, RMS and the error in every view, with colour classes; a summary line."""
     rows = tri.get("cps") or []
@@ -346,7 +355,8 @@ def report_context(rep: dict, figs: dict[str, Path], *, viewer: bool) -> dict:
     rows, n_pass, n_all = _check_rows(checks)
     valid = checks.get("valid", n_pass == n_all and n_all > 0)
     tri = rep.get("triangulation") or {}
-    sections = [_result_section(figs, viewer=viewer), _texture_section(figs, rep.get("texture"), viewer=viewer),
+    sections = [_result_section(figs, viewer=viewer), _expressions_section(figs),
+                _texture_section(figs, rep.get("texture"), viewer=viewer),
                 _accuracy_section(figs, rep.get("eval")), _cps_section(figs, tri),
                 _inputs_section(rep), _stages_section(rep),
                 _checks_section(checks, rows, valid=valid, n_pass=n_pass, n_all=n_all), _more_section(rep)]
@@ -430,13 +440,14 @@ def _photos_of(res) -> list[dict]:
 REPORT_STAGES = ("figures", "viewer", "report")
 
 
-def build_report(outdir, res, *, progress=None) -> dict:
+def build_report(outdir, res, *, progress=None, rig=None) -> dict:
     """Figures, ``viewer.html`` and ``report.html`` of a :class:`facelift.surgery.pipeline.Result` into ``outdir``.
 
     Called by :func:`facelift.api.save_result`.  Returns the JSON-able
     ``figures`` entry of ``report.json``: {figure name: file name}, plus
     ``report`` and ``viewer``.  ``progress``: optional callable ``(stage,
-    "start"|"end", seconds)``, told of :data:`REPORT_STAGES`.
+    "start"|"end", seconds)``, told of :data:`REPORT_STAGES`.  ``rig``: the result's animation rig, to show
+    the expressions (:func:`facelift.viz.expressions.expressions_figure`; None: no such figure).
     """
 
     def tell(stage, event, t0=None):
@@ -455,6 +466,11 @@ def build_report(outdir, res, *, progress=None) -> dict:
     tell("figures", "start")
     t0 = time.perf_counter()
     figs = figures(outdir, before=before, after=res.mesh, face_kind=res.face_kind, up=up, photos=_photos_of(res))
+    if rig is not None:
+        from facelift.viz.expressions import FIGURE, expressions_figure
+
+        figs["expressions"] = expressions_figure(outdir / FIGURE, V=res.mesh.V, F=res.mesh.F, rig=rig,
+                                                 template=case.template if case is not None else None)
     tell("figures", "end", t0)
     landmarks = {n: res.mesh.V[int(i)] for n, i in (res.landmarks or {}).items()}
     title = Path(str(rep.get("case", "facelift"))).parent.name or "facelift"
