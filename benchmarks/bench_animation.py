@@ -23,6 +23,15 @@ Two numbers per target (mm; medians over subjects):
   to the reconstruction's own error).
 
 Writes ``animation.md`` and ``animation.json`` under ``--out``.
+
+``--intersections`` measures instead what issue 15 asks of the seam: the face pairs that cross at weight 1
+of each single target and of each common combination (:data:`facelift.animation.blendshapes.COMBOS`), found by
+the project's own check (:func:`facelift.animation.measure.new_self_intersections`), before the band's
+contact ties (``contact=0, rounds=0``: the falloff band as it was) and after (the default), on the demo, 3
+synthetic subjects and 3 studio-like raw-hull captures (``bench_accuracy_raw.CAPTURES`` e201, e202, e204).
+Pairs "beyond the mask" have a body, bridge or fill face (the band's); the others are mask on mask, the
+MakeHuman targets' own (lips and lids pressed through each other on the template as well).  Writes
+``animation_intersections.md`` / ``.json``; ``animation.md`` then includes its table.
 """
 
 from __future__ import annotations
@@ -208,6 +217,97 @@ def _tables(results, names) -> str:
     return "\n".join(lines)
 
 
+#: the subjects of ``--intersections``: name -> how to get the case (``demo``, a seed, or a raw capture)
+INTERSECTION_SUBJECTS = ("demo", "seed1", "seed2", "seed3", "e201", "e202", "e204")
+
+
+def _intersection_case(name, work):
+    from facelift.evaluation.bench import CaseSpec, ensure_case
+
+    if name == "demo":
+        return ROOT / "examples" / "demo"
+    if name.startswith("seed"):
+        return Path(ensure_case(work, CaseSpec(seed=int(name[4:]))))
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import bench_accuracy_raw
+
+    return bench_accuracy_raw.ensure(Path(work), name, bench_accuracy_raw.CAPTURES[name])
+
+
+def _crossings(res, bs, weights) -> dict:
+    """``{"all": pairs, "beyond": pairs with a non-mask face}`` at weight 1 of ``weights``."""
+    from facelift.animation.measure import new_self_intersections
+    from facelift.surgery.kinds import FaceKind
+
+    D = sum(w * bs.dense(n) for n, w in weights.items())
+    P = new_self_intersections(res.mesh.V, res.mesh.F, D)[1.0]
+    return {"all": int(len(P)), "beyond": int((res.face_kind[P] != FaceKind.MASK).any(1).sum()) if len(P) else 0}
+
+
+def _intersection_subject(name, work) -> dict:
+    from facelift.animation.blendshapes import COMBOS, blendshapes
+    from facelift.animation.faceunits import ARKIT_NAMES
+    from facelift.io.case import load_case
+    from facelift.surgery.pipeline import run
+
+    res = run(load_case(_intersection_case(name, work) / "case.json"))
+    weights = {n: {n: 1.0} for n in ARKIT_NAMES} | {"+".join(c): c for c in COMBOS}
+    out = {"case": name, "variants": {}}
+    for label, kw in (("before", {"contact": 0.0, "rounds": 0}), ("after", {})):
+        t0 = time.process_time()
+        bs = blendshapes(res, **kw)
+        cpu = time.process_time() - t0
+        out["variants"][label] = {"cpu_s": cpu, "pairs": {k: _crossings(res, bs, w) for k, w in weights.items()}}
+    return out
+
+
+def _intersection_table(results) -> str:
+    keys = list(results[0]["variants"]["before"]["pairs"])
+    lines = ["## Self-intersection at weight 1: before / after the band's contact ties", "",
+             f"Subjects: {', '.join(r['case'] for r in results)} (demo; synthetic seeds 1-3, 8 mm voxels; raw-hull "
+             "captures e201, e202, e204 of `bench_accuracy_raw.py`).  New crossing face pairs at weight 1 "
+             "(`new_self_intersections`), summed over the subjects: pairs *beyond the mask* (a body, bridge or "
+             "fill face: the band's) before -> after, and all pairs (mask on mask included: the template's own) "
+             "before -> after.  Only the targets and combinations with a pair in either variant are listed.", "",
+             "| target or combination | beyond the mask: before -> after | subjects with any (before -> after) | "
+             "all pairs: before -> after |", "|---|---:|---:|---:|"]
+    tb = ta = 0
+    for k in keys:
+        b = [r["variants"]["before"]["pairs"][k] for r in results]
+        a = [r["variants"]["after"]["pairs"][k] for r in results]
+        bb, ab = sum(x["beyond"] for x in b), sum(x["beyond"] for x in a)
+        tb, ta = tb + bb, ta + ab
+        if not (bb or ab or sum(x["all"] for x in b) or sum(x["all"] for x in a)):
+            continue
+        lines.append(f"| {k} | {bb} -> {ab} | {sum(x['beyond'] > 0 for x in b)} -> {sum(x['beyond'] > 0 for x in a)} | "
+                     f"{sum(x['all'] for x in b)} -> {sum(x['all'] for x in a)} |")
+    cpu = [(r["variants"]["before"]["cpu_s"], r["variants"]["after"]["cpu_s"]) for r in results]
+    lines += ["", f"Total beyond the mask, {len(keys)} targets and combinations x {len(results)} subjects: {tb} -> "
+              f"{ta}.  Carrying all 52 targets (CPU s, median over subjects): {_median([c[0] for c in cpu]):.2f} "
+              f"without the ties, {_median([c[1] for c in cpu]):.2f} with them (the contact search, the "
+              "crossing checks of 52 targets + 13 combinations, one re-solve where something crossed).", ""]
+    return "\n".join(lines)
+
+
+def _intersections_main(args) -> int:
+    from facelift.io.atomic import atomic_write_json, atomic_write_text
+
+    results = []
+    for name in args.only or INTERSECTION_SUBJECTS:
+        r = _intersection_subject(name, args.work)
+        results.append(r)
+        b = sum(x["beyond"] for x in r["variants"]["before"]["pairs"].values())
+        a = sum(x["beyond"] for x in r["variants"]["after"]["pairs"].values())
+        print(f"{name}: pairs beyond the mask {b} -> {a}", flush=True)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    md = _intersection_table(results)
+    atomic_write_json(out / "animation_intersections.json", {"subjects": results})
+    atomic_write_text(out / "animation_intersections.md", "# Seam intersections of the blendshapes (issue 15)\n\n" + md)
+    print(md)
+    return 0
+
+
 def main(argv=None):
     from facelift.animation.faceunits import ARKIT_NAMES
     from facelift.evaluation.bench import CaseSpec, ensure_case
@@ -220,7 +320,12 @@ def main(argv=None):
     ap.add_argument("--work", default=str(ROOT / "benchmarks" / "work" / "cases"))
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"))
     ap.add_argument("--tables-only", action="store_true", help="rewrite animation.md from animation.json")
+    ap.add_argument("--intersections", action="store_true",
+                    help="count the seam's crossings at weight 1 before/after the contact ties instead")
+    ap.add_argument("--only", nargs="*", help=f"--intersections: these subjects (of {', '.join(INTERSECTION_SUBJECTS)})")
     args = ap.parse_args(argv)
+    if args.intersections:
+        return _intersections_main(args)
     results = []
     if args.tables_only:
         results = json.loads((Path(args.out) / "animation.json").read_text())["subjects"]
@@ -234,6 +339,9 @@ def main(argv=None):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     md = _tables(results, ARKIT_NAMES)
+    inter = out / "animation_intersections.json"
+    if inter.is_file():
+        md += "\n" + _intersection_table(json.loads(inter.read_text())["subjects"])
     atomic_write_text(out / "animation.md", md)
     atomic_write_json(out / "animation.json", {"subjects": results})
     print(md)

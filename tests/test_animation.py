@@ -302,3 +302,46 @@ def test_mouth_close_is_carried_in_the_jaw_open_pose(demo_result, rig):
     # alone, mouthClose is not the plain re-evaluation any more
     alone = carry_deltas(res.deformation, P, template_deltas(T, "mouthClose")[tv[rows]])
     assert np.abs(rig.blendshapes.dense("mouthClose")[rows] - alone).max() > 1e-4
+
+
+# ---------------------------------------------------------------- contacts (the band's ties), known answers
+
+def test_closest_on_triangles_matches_trimesh():
+    import trimesh
+
+    from facelift.animation.contacts import closest_on_triangles
+
+    rng = np.random.default_rng(3)
+    T = rng.normal(size=(400, 3, 3))
+    T[:5, 2] = T[:5, 0]  # degenerate (a segment): no division by zero
+    P = rng.normal(size=(400, 3)) * 2
+    dist, w = closest_on_triangles(P, T[:, 0], T[:, 1], T[:, 2])
+    assert np.all(w >= -1e-12) and np.allclose(w.sum(1), 1)
+    X = np.einsum("nk,nkj->nj", w, T)
+    assert np.allclose(np.linalg.norm(P - X, axis=1), dist)
+    ref = trimesh.triangles.closest_point(T[5:], P[5:])
+    assert np.allclose(X[5:], ref, atol=1e-9)
+
+
+def test_plane_barycentric_extends_the_affine_map():
+    from facelift.animation.contacts import plane_barycentric
+
+    T = np.array([[[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]] * 3)
+    P = np.array([[0.2, 0.3, 0.5], [1.5, 0.2, -0.1], [0.0, 0.0, 0.0]])
+    b = plane_barycentric(P, T)
+    assert np.allclose(b, [[0.5, 0.2, 0.3], [-0.7, 1.5, 0.2], [1, 0, 0]])
+    # the tied point moves with the triangle's affine map, wherever it is beside it
+    A = np.array([[1.1, 0.2, 0.0], [-0.1, 0.9, 0.3], [0.0, 0.1, 1.0]])
+    assert np.allclose(np.einsum("nk,nkj->nj", b, T @ A.T), np.c_[P[:, :2], 0 * P[:, 2]] @ A.T)
+
+
+def test_contact_ties_find_a_flap_and_not_a_neighbour():
+    """A triangle folded flat over another, 0.1 mm above it: its free corner is tied to the one below; an
+    ordinary neighbour across an edge is not (it is farther than ``eps`` from the other face's inside)."""
+    from facelift.animation.contacts import contact_ties
+
+    V = np.array([[0.0, 0, 0], [0.01, 0, 0], [0, 0.01, 0], [0.003, 0.003, 1e-4], [0.01, 0.01, 0]])
+    F = np.array([[0, 1, 2], [0, 1, 3], [1, 4, 2]])
+    v, f, b = contact_ties(V, F, np.arange(5), np.arange(3), 5e-4)
+    assert list(zip(v.tolist(), f.tolist())) == [(3, 0)]
+    assert np.allclose(b[0] @ V[F[0]], [0.003, 0.003, 0])

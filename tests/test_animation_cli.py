@@ -77,3 +77,32 @@ def test_save_result_glb_is_the_animated_one(demo_result, tmp_path):
     t = read_glb_targets(tmp_path / "o" / "result.glb")
     assert t["result"]["n_targets"] == 52 and t["result"]["n_vertices"] == demo_result.mesh.n_vertices
     assert {"eye_left", "eye_right", "teeth_upper", "teeth_lower", "tongue"} <= set(t)
+
+
+def test_animate_adds_the_expressions_to_report_and_viewer(out, tmp_path, capsys):
+    """Issue 15: the first `facelift animate` of a run writes fig_expressions.png (template above the result, six
+    expressions) and puts it into report.html, and the viewer gets its sliders; a second one changes nothing."""
+    from facelift.viz.expressions import EXPRESSIONS, FIGURE
+
+    assert not (out / FIGURE).exists() and "\"morphs\"" not in (out / "viewer.html").read_text()
+    assert main(["animate", str(out), "--weights", "jawOpen=1", "-o", str(tmp_path / "s.png"), "--size", "64x64"]) == 0
+    assert "added the expressions to report.html, viewer.html" in capsys.readouterr().out
+    img = np.asarray(Image.open(out / FIGURE).convert("RGB")).astype(int)
+    h, w, _ = img.shape
+    assert w > 6 * 150 and h > 2 * 150  # 6 columns, 2 rows
+    assert len(EXPRESSIONS) == 6
+    # neutral and jawOpen columns differ in the lower half of each row (the mouth), hardly at the top (the skull)
+    pw, top, left = (w - 34) // 6, 26, 34
+    ph = (h - top) // 2
+    for r in range(2):
+        a = img[top + r * ph: top + (r + 1) * ph, left: left + pw]
+        b = img[top + r * ph: top + (r + 1) * ph, left + pw: left + 2 * pw]
+        d = np.abs(a - b).sum(2) > 40
+        assert d[ph // 2:].sum() > 200 and d[: ph // 4].sum() < 0.02 * d.sum(), r
+    html = (out / "report.html").read_text()
+    assert 'id="expressions"' in html and "fig_expressions.png" in html
+    assert '"morphs":{"names":["jawOpen"' in (out / "viewer.html").read_text()
+    before = (out / "report.html").stat().st_mtime_ns
+    assert main(["animate", str(out), "-o", str(tmp_path / "t.png"), "--size", "64x64"]) == 0
+    assert "added the expressions" not in capsys.readouterr().out
+    assert (out / "report.html").stat().st_mtime_ns == before

@@ -522,3 +522,75 @@ def test_texture_toggle_changes_the_canvas(browser, textured_html, viewer_html):
     _open(browser, viewer_html)
     btn = browser.find_element("id", "btn-texture")
     assert not btn.is_enabled() and "facelift texture" in btn.get_attribute("title")
+
+
+# ---------------------------------------------------------------- expressions (issue 15)
+
+def _morphs(after):
+    """Blendshapes on the fixture: ``jawOpen`` pulls the lower front (the chin) down and in, ``browInnerUp``
+    lifts the upper front; neither reaches the back of the sphere."""
+    from facelift.animation.blendshapes import Blendshapes
+
+    V = after.V
+    chin = np.flatnonzero((V[:, 1] < -0.05) & (V[:, 2] < -0.03))
+    brow = np.flatnonzero((V[:, 1] < -0.05) & (V[:, 2] > 0.05))
+    idx = {"jawOpen": chin, "browInnerUp": brow, "tongueOut": np.zeros(0, np.int64)}
+    delta = {"jawOpen": np.tile([0.0, 0.01, -0.03], (len(chin), 1)), "browInnerUp": np.tile([0.0, 0.0, 0.01], (len(brow), 1)),
+             "tongueOut": np.zeros((0, 3))}
+    return Blendshapes(("browInnerUp", "jawOpen", "tongueOut"), idx, delta, after.n_vertices)
+
+
+@pytest.fixture(scope="module")
+def morph_html(tmp_path_factory, fx):
+    return write_viewer(tmp_path_factory.mktemp("morphs") / "viewer.html", morphs=_morphs(fx["after"]), **fx)
+
+
+def test_morph_block_lists_key_targets_first(fx, tmp_path):
+    from facelift.viz.viewer import morph_block
+
+    bs = _morphs(fx["after"])
+    payload = viewer_payload(after=fx["after"])
+    mb = morph_block(bs, payload)
+    assert mb["names"] == ["jawOpen", "browInnerUp", "tongueOut"] and mb["key"] == ["jawOpen", "browInnerUp"]
+    assert mb["count"] == [len(bs.index["jawOpen"]), len(bs.index["browInnerUp"]), 0]
+    import base64
+
+    idx = np.frombuffer(base64.b64decode(mb["index"]["b64"]), "<u4")
+    d = np.frombuffer(base64.b64decode(mb["delta"]["b64"]), "<f4").reshape(-1, 3)
+    assert np.array_equal(idx[:mb["count"][0]], bs.index["jawOpen"])
+    assert np.allclose(d[:mb["count"][0]], bs.delta["jawOpen"])
+    # another mesh's blendshapes are refused, naming the field
+    from facelift.animation.blendshapes import Blendshapes
+
+    with pytest.raises(InputError, match="morphs"):
+        morph_block(Blendshapes(bs.names, bs.index, bs.delta, bs.n_vertices + 1), payload)
+    # a page without morphs has no Expressions data
+    assert "morphs" not in viewer_payload(after=fx["after"])
+
+
+def test_expression_slider_moves_the_face_only(browser, morph_html, viewer_html):
+    _open(browser, morph_html)
+    assert browser.execute_script("return window.faceliftViewer.morphs") == ["jawOpen", "browInnerUp", "tongueOut"]
+    base = _canvas_image(browser)
+    f = _frame(browser)
+    # the slider itself, as a user drags it: value, then an input event
+    browser.execute_script("var r = document.querySelector('#morphs input[data-morph=\"jawOpen\"]');"
+                           "r.value = '1'; r.dispatchEvent(new Event('input'));")
+    _settle(browser, f)
+    assert json.loads(browser.execute_script("return document.body.dataset.morphs")) == {"jawOpen": 1}
+    opened = _canvas_image(browser)
+    changed = np.abs(opened - base).sum(-1) > 30
+    rows = np.flatnonzero(changed.any(1))
+    h = changed.shape[0]
+    assert changed.mean() > 0.005, "the jawOpen slider did not change the picture"
+    # the chin moves (lower half of the picture); the top of the sphere, which no target reaches, does not
+    assert rows.min() > 0.4 * h, (rows.min(), h)
+    f = _frame(browser)
+    browser.find_element("id", "btn-morph-reset").click()
+    _settle(browser, f)
+    back = _canvas_image(browser)
+    assert float(np.abs(back - base).mean()) < 0.05 * float(np.abs(opened - base).mean()) + 0.05
+    assert not _severe(browser.get_log("browser"))
+    # a page without blendshapes has no panel
+    _open(browser, viewer_html)
+    assert browser.execute_script("return document.getElementById('morphs')") is None

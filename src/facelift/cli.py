@@ -530,7 +530,40 @@ def cmd_animate(args) -> int:
                                        margin=0.06), colors=C)[0] for a in views]
     save_png(out, np.hstack(imgs))
     print(f"wrote {out} ({', '.join(f'{k}={v:g}' for k, v in weights.items()) or 'neutral'})")
+    shown = _show_expressions(Path(args.outdir), V, F, rig)
+    if shown:
+        print(f"added the expressions to {', '.join(shown)} in {args.outdir}")
     return 0
+
+
+def _show_expressions(outdir: Path, V, F, rig) -> list:
+    """Issue 15: the first `facelift animate` of a run puts its expressions into the report (a row of renders,
+    ``fig_expressions.png``) and the viewer (sliders); later ones leave them.  A viewer with `facelift eval`'s
+    error maps is left as it is (rebuilding it from disk would drop them).  Returns the files rewritten."""
+    from facelift.viz.expressions import FIGURE, expressions_figure
+
+    if (outdir / FIGURE).is_file() or not (outdir / "report.json").is_file():
+        return []
+    template = None
+    try:
+        from facelift.surgery.template import load_template
+
+        template = load_template(json.loads((outdir / "report.json").read_text()).get("template") or "makehuman")
+        if template.source_vertex is None:
+            template = None
+    except (FaceliftError, OSError, ValueError):
+        template = None
+    expressions_figure(outdir / FIGURE, V=V, F=F, rig=rig, template=template)
+    from facelift.viz.report import rebuild_report
+
+    rebuild_report(outdir)
+    done = ["report.html"]
+    if (outdir / "viewer.html").is_file() and not (outdir / "eval.json").is_file():
+        from facelift.viz.viewer import rebuild_viewer
+
+        rebuild_viewer(outdir)
+        done.append("viewer.html")
+    return done
 
 
 def build_parser() -> argparse.ArgumentParser:

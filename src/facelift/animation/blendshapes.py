@@ -34,6 +34,22 @@ near them, follow through a harmonic extension over a band of graph radius
 ``radius`` around the face (uniform Laplacian, ``D`` fixed on the face and 0
 beyond the band), so nothing tears at the seam; every vertex farther than
 ``radius`` from the face has exactly zero delta.
+
+The seam can fold: under the chin a hole fill triangle folded flat back over
+its neighbour leaves a mask triangle lying on the body (0 to 0.6 mm apart,
+same orientation), the two sheets 5 to 10 mm apart *along the surface*, so the
+graph falloff gives them different deltas and the mask passes through the
+body at weight 1 (on the demo: jawForward, jawLeft, jawRight, mouthRollLower,
+2 to 6 pairs).  The band is therefore solved with contact ties
+(:mod:`facelift.animation.contacts`): a band or face vertex within
+``contact`` of a triangle it is not a corner of moves with the point it lies
+on (stiff springs in the band's energy), and the faces that still cross at
+weight 1 of a single target or of :data:`COMBOS`, checked with the project's
+own :func:`facelift.geometry.intersections.self_intersections`, tie their
+free corners to the nearest face triangle's affine map and the band is solved
+again (at most :data:`UNTANGLE_ROUNDS` times).  The face's own deltas are
+never changed; ``benchmarks/results/animation.md`` counts the pairs before and
+after on 7 subjects.
 """
 
 from __future__ import annotations

@@ -477,7 +477,7 @@ def build_report(outdir, res, *, progress=None, rig=None) -> dict:
     tell("viewer", "start")
     t0 = time.perf_counter()
     write_viewer(outdir / "viewer.html", after=res.mesh, before=before, face_kind=res.face_kind,
-                 landmarks=landmarks, title=title, up=up)
+                 landmarks=landmarks, title=title, up=up, morphs=None if rig is None else rig.blendshapes)
     tell("viewer", "end", t0)
     tell("report", "start")
     t0 = time.perf_counter()

@@ -67,6 +67,8 @@ __all__ = [
     "error_ticks",
     "default_front",
     "hex_to_rgb",
+    "morph_block",
+    "MORPH_KEY_TARGETS",
 ]
 
 #: Face kinds of a result mesh, in :class:`~facelift.surgery.kinds.FaceKind` order (body, mask, bridge, hole fill).
@@ -426,7 +428,7 @@ def render_page(payload: dict) -> str:
 
 def write_viewer(path, *, after: Mesh, before: Mesh | None = None, face_kind=None, landmarks=None,
                  error_after=None, error_before=None, title: str = "facelift", up=None, front=None,
-                 texture=None) -> Path:
+                 texture=None, morphs=None) -> Path:
     """Write a self-contained interactive ``viewer.html`` (opens from disk, no network).
 
     Parameters
@@ -456,6 +458,9 @@ def write_viewer(path, *, after: Mesh, before: Mesh | None = None, face_kind=Non
         coordinates of every result face corner (``v`` up) and the atlas
         (:func:`facelift.api.texture_output`); the page then has a
         "Texture" colour mode (key T), shown first.
+    morphs : blendshapes, optional
+        The result's expressions (:class:`facelift.animation.blendshapes.Blendshapes`, metres): the page
+        then has an "Expressions" panel of sliders (:func:`morph_block`).
 
     Returns
     -------
@@ -474,7 +479,56 @@ def write_viewer(path, *, after: Mesh, before: Mesh | None = None, face_kind=Non
     payload = viewer_payload(after=after, before=before, face_kind=face_kind, landmarks=landmarks,
                              error_after=error_after, error_before=error_before, title=title, up=up, front=front,
                              texture=texture)
+    if morphs is not None:
+        payload["morphs"] = morph_block(morphs, payload)
     return atomic_write_text(path, render_page(payload))
+
+
+# ---------------------------------------------------------------- expressions (issue 15)
+
+#: the sliders the "Expressions" panel shows first (the other ARKit targets follow, in a list)
+MORPH_KEY_TARGETS = ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "eyeBlinkLeft", "eyeBlinkRight", "browInnerUp",
+                     "mouthPucker", "mouthClose")
+
+
+def morph_block(blendshapes, payload: dict) -> dict:
+    """The payload's ``morphs``: each target's sparse deltas for the viewer's sliders.
+
+    ``{"names": [...], "key": [names shown first], "count": [k per target], "index": u4 (sum k,),
+    "delta": f4 (sum k, 3) row-major}`` (metres, the result's vertices in order); the page adds
+    ``sum_t w_t D_t`` to the result's vertices and recomputes its normals as a slider moves.  A result
+    the page shows coarsened (its vertices are new) gets ``{"dropped": reason}`` instead.
+    """
+    after = payload.get("after") or {}
+    if after.get("m_full"):
+        return {"dropped": f"the result ({after['m_full']:,} triangles) is coarsened for the viewer; "
+                           "result.glb and `facelift animate` have the expressions"}
+    if int(blendshapes.n_vertices) != int(after.get("n", -1)):
+        raise InputError(f"write_viewer: morphs: {blendshapes.n_vertices} vertices, the result has {after.get('n')}")
+    names = [str(n) for n in blendshapes.names]
+    order = [n for n in MORPH_KEY_TARGETS if n in names] + [n for n in names if n not in MORPH_KEY_TARGETS]
+    idx = [np.asarray(blendshapes.index[n], np.int64) for n in order]
+    dl = [np.asarray(blendshapes.delta[n], np.float64).reshape(-1, 3) for n in order]
+    index = np.concatenate(idx) if idx else np.zeros(0, np.int64)
+    delta = np.concatenate(dl) if dl else np.zeros((0, 3))
+    return {"names": order, "key": [n for n in MORPH_KEY_TARGETS if n in names], "count": [len(i) for i in idx],
+            "index": _b64(index, "<u4"), "delta": _b64(delta.ravel(), "<f4")}
+
+
+def _morphs_on_disk(outdir: Path, n_vertices: int):
+    """The blendshapes of a run that shows its expressions (``rig.npz`` of the same result, and ``result.glb`` or
+    ``fig_expressions.png``: ``run --format glb``, ``facelift animate``), else None."""
+    from facelift.animation.rig import RIG_FILE, read_rig
+    from facelift.viz.expressions import FIGURE
+
+    shown = (outdir / "result.glb").is_file() or (outdir / FIGURE).is_file()
+    if not (shown and (outdir / RIG_FILE).is_file()):
+        return None
+    try:
+        bs = read_rig(outdir / RIG_FILE).blendshapes
+    except InputError:
+        return None
+    return bs if bs.n_vertices == n_vertices else None
 
 
 # ---------------------------------------------------------------- open
@@ -634,7 +688,8 @@ def rebuild_viewer(outdir, *, error_after=None, error_before=None, title: str | 
     return write_viewer(outdir / "viewer.html", after=after, before=before, face_kind=kind, landmarks=landmarks,
                         error_after=error_after, error_before=error_before if before is not None else None,
                         title=title, up=up,
-                        texture=texture if texture is not None else _texture_on_disk(outdir, after.F))
+                        texture=texture if texture is not None else _texture_on_disk(outdir, after.F),
+                        morphs=_morphs_on_disk(outdir, after.n_vertices))
 
 
 #: Flags for headless Chromium (measured: WebGL 2 through SwiftShader, no GPU, no network, no profile state).

@@ -160,6 +160,7 @@ function vao(attrs) {
   m.vaoR = vao([P, Nn, { buf: buffer(m.colR), type: gl.UNSIGNED_BYTE, norm: true }, B]);
   m.vaoE = m.colE ? vao([P, Nn, { buf: buffer(m.colE), type: gl.UNSIGNED_BYTE, norm: true }, B]) : null;
   m.vaoP = vao([P]);
+  m.bufP = P.buf; m.bufN = Nn.buf;  // the expressions' sliders rewrite them
   m.vaoT = m.uv ? vao([P, Nn, null, B, { buf: buffer(m.uv), type: gl.UNSIGNED_SHORT, norm: true, size: 2 }]) : null;
   m.pos = m.nrm = m.bary = m.colR = m.colE = m.uv = null;  // on the GPU now
 });
@@ -521,6 +522,115 @@ if (D.error) {
 }
 if (window.ResizeObserver) new ResizeObserver(redraw).observe(canvas); else window.addEventListener("resize", redraw);
 
+// ------------------------------------------------------------------ expressions (issue 15): blendshape sliders
+// D.morphs (facelift.viz.viewer.morph_block): every target's sparse deltas; a slider's weight w_t poses the
+// result as V + sum_t w_t D_t, its corner positions and normals rewritten on the GPU.
+var MORPH = null;
+function setupMorphs() {
+  var mb = D.morphs, m = M.after;
+  if (!mb || !mb.names || !m) return;
+  var idx = decode(mb.index), del = decode(mb.delta), off = 0, T = {};
+  mb.names.forEach(function (name, t) {
+    var k = mb.count[t];
+    T[name] = { I: idx.subarray(off, off + k), D: del.subarray(3 * off, 3 * (off + k)), w: 0 };
+    off += k;
+  });
+  MORPH = { T: T, names: mb.names, X0: Float32Array.from(m.X), Y0: Float32Array.from(m.Y), Z0: Float32Array.from(m.Z) };
+  var box = document.createElement("div"); box.id = "morphs"; box.className = "overlay";
+  function row(name) {
+    var l = document.createElement("label"), s = document.createElement("span"), r = document.createElement("input"), v = document.createElement("output");
+    s.textContent = name; r.type = "range"; r.min = "0"; r.max = "1"; r.step = "0.01"; r.value = "0"; r.dataset.morph = name;
+    v.textContent = "0.00";
+    r.addEventListener("input", function () { v.textContent = (+r.value).toFixed(2); setMorph(name, +r.value); });
+    l.appendChild(s); l.appendChild(r); l.appendChild(v); return l;
+  }
+  var head = document.createElement("div"); head.className = "title"; head.textContent = "Expressions";
+  var reset = document.createElement("button"); reset.className = "toggle"; reset.id = "btn-morph-reset"; reset.textContent = "neutral";
+  reset.addEventListener("click", function () { resetMorphs(); });
+  head.appendChild(reset); box.appendChild(head);
+  mb.key.forEach(function (n) { box.appendChild(row(n)); });
+  var rest = mb.names.filter(function (n) { return mb.key.indexOf(n) < 0; });
+  if (rest.length) {
+    var det = document.createElement("details"), sum = document.createElement("summary");
+    sum.textContent = "all " + mb.names.length + " ARKit blend shapes"; det.appendChild(sum);
+    var list = document.createElement("div"); list.className = "list";
+    rest.forEach(function (n) { list.appendChild(row(n)); }); det.appendChild(list); box.appendChild(det);
+  }
+  $("main").appendChild(box);
+}
+function morphFrame() {  // once: the faces the targets reach and the rest pose's normals, so a pose rewrites only those
+  var m = M.after, n = m.n, I = m.I, J = m.J, K = m.K, X = m.X, Y = m.Y, Z = m.Z, hit = new Uint8Array(n), ring = new Uint8Array(n);
+  MORPH.names.forEach(function (k) { var ix = MORPH.T[k].I; for (var i = 0; i < ix.length; i++) hit[ix[i]] = 1; });
+  var A = [], R = [], f;
+  for (f = 0; f < m.m; f++) if (hit[I[f]] || hit[J[f]] || hit[K[f]]) { A.push(f); ring[I[f]] = ring[J[f]] = ring[K[f]] = 1; }
+  for (f = 0; f < m.m; f++) if (ring[I[f]] || ring[J[f]] || ring[K[f]]) R.push(f);
+  var N0 = new Float32Array(3 * n), nA = new Float32Array(3 * A.length);
+  for (f = 0; f < m.m; f++) faceNormalInto(N0, f, 1, null, 0);
+  A.forEach(function (g, q) { faceNormalInto(null, g, 1, nA, 3 * q); });
+  MORPH.A = Int32Array.from(A); MORPH.R = Int32Array.from(R); MORPH.N0 = N0; MORPH.nA = nA;
+  MORPH.hitList = Int32Array.from(Array.from(hit.keys()).filter(function (v) { return hit[v]; }));
+  MORPH.ringList = Int32Array.from(Array.from(ring.keys()).filter(function (v) { return ring[v]; }));
+  MORPH.N = Float32Array.from(N0);
+}
+function faceNormalInto(N, f, sign, out, o) {  // the (area-weighted) normal of face f, added to its corners' sums or written at out[o]
+  var m = M.after, X = m.X, Y = m.Y, Z = m.Z, a = m.I[f], b = m.J[f], c = m.K[f];
+  var ux = X[b] - X[a], uy = Y[b] - Y[a], uz = Z[b] - Z[a], vx = X[c] - X[a], vy = Y[c] - Y[a], vz = Z[c] - Z[a];
+  var cx = sign * (uy * vz - uz * vy), cy = sign * (uz * vx - ux * vz), cz = sign * (ux * vy - uy * vx);
+  if (out) { out[o] = cx; out[o + 1] = cy; out[o + 2] = cz; return; }
+  N[3 * a] += cx; N[3 * a + 1] += cy; N[3 * a + 2] += cz; N[3 * b] += cx; N[3 * b + 1] += cy; N[3 * b + 2] += cz;
+  N[3 * c] += cx; N[3 * c + 1] += cy; N[3 * c + 2] += cz;
+}
+function poseMorphs() {
+  var m = M.after, X = m.X, Y = m.Y, Z = m.Z, I = m.I, J = m.J, K = m.K, i, v;
+  if (!MORPH.A) morphFrame();
+  var H = MORPH.hitList;
+  for (i = 0; i < H.length; i++) { v = H[i]; X[v] = MORPH.X0[v]; Y[v] = MORPH.Y0[v]; Z[v] = MORPH.Z0[v]; }
+  MORPH.names.forEach(function (name) {
+    var tg = MORPH.T[name], w = tg.w; if (!w) return;
+    for (var q = 0; q < tg.I.length; q++) { var u = tg.I[q]; X[u] += w * tg.D[3 * q]; Y[u] += w * tg.D[3 * q + 1]; Z[u] += w * tg.D[3 * q + 2]; }
+  });
+  // normals: the rest sums, each reached face's rest normal replaced by its posed one
+  var N = MORPH.N, N0 = MORPH.N0, RL = MORPH.ringList, A = MORPH.A, nA = MORPH.nA;
+  for (i = 0; i < RL.length; i++) { v = RL[i]; N[3 * v] = N0[3 * v]; N[3 * v + 1] = N0[3 * v + 1]; N[3 * v + 2] = N0[3 * v + 2]; }
+  for (i = 0; i < A.length; i++) {
+    var f = A[i], cs = [I[f], J[f], K[f]];
+    for (var r = 0; r < 3; r++) { v = cs[r]; N[3 * v] -= nA[3 * i]; N[3 * v + 1] -= nA[3 * i + 1]; N[3 * v + 2] -= nA[3 * i + 2]; }
+    faceNormalInto(N, f, 1, null, 0);
+  }
+  var R = MORPH.R, lo = R.length ? R[0] : 0, hi = R.length ? R[R.length - 1] : -1;
+  var span = hi - lo + 1, P = new Float32Array(9 * Math.max(span, 0)), Nn = new Float32Array(9 * Math.max(span, 0));
+  // the corners of the faces from lo to hi: reached ones posed, the others as they are on the GPU (rest)
+  for (var g = lo; g <= hi; g++) {
+    var cg = [I[g], J[g], K[g]];
+    for (var s2 = 0; s2 < 3; s2++) {
+      var u2 = cg[s2], o = 9 * (g - lo) + 3 * s2, nx = N[3 * u2], ny = N[3 * u2 + 1], nz = N[3 * u2 + 2], l = Math.sqrt(nx * nx + ny * ny + nz * nz) || 1;
+      P[o] = X[u2]; P[o + 1] = Y[u2]; P[o + 2] = Z[u2]; Nn[o] = nx / l; Nn[o + 1] = ny / l; Nn[o + 2] = nz / l;
+    }
+  }
+  if (span > 0) {
+    gl.bindBuffer(gl.ARRAY_BUFFER, m.bufP); gl.bufferSubData(gl.ARRAY_BUFFER, 36 * lo, P);
+    gl.bindBuffer(gl.ARRAY_BUFFER, m.bufN); gl.bufferSubData(gl.ARRAY_BUFFER, 36 * lo, Nn);
+  }
+  gl.bindBuffer(gl.ARRAY_BUFFER, null);
+  var on = {}; MORPH.names.forEach(function (k) { if (MORPH.T[k].w) on[k] = MORPH.T[k].w; });
+  document.body.dataset.morphs = JSON.stringify(on);
+  touched();
+}
+function setMorph(name, w) {  // weight of one target (0..1), the result re-posed
+  if (!MORPH || !MORPH.T[name]) return false;
+  MORPH.T[name].w = Math.max(0, Math.min(1, +w || 0));
+  var r = document.querySelector('#morphs input[data-morph="' + name + '"]');
+  if (r && +r.value !== MORPH.T[name].w) { r.value = String(MORPH.T[name].w); r.nextSibling.textContent = MORPH.T[name].w.toFixed(2); }
+  poseMorphs(); return true;
+}
+function resetMorphs() {
+  if (!MORPH) return;
+  MORPH.names.forEach(function (k) { MORPH.T[k].w = 0; });
+  document.querySelectorAll("#morphs input").forEach(function (r) { r.value = "0"; r.nextSibling.textContent = "0.00"; });
+  poseMorphs();
+}
+setupMorphs();
+
 // test and scripting hooks
 window.faceliftViewer = {
   state: state, set: set, setCamera: setCamera, camera: function () { return cam; },
@@ -532,7 +642,8 @@ window.faceliftViewer = {
   },
   orbit: function (dAz, dEl) { cam.az += dAz; cam.el = Math.max(-1.5, Math.min(1.5, cam.el + dEl)); touched(); },
   pick: pickTriangle, renderer: RENDERER, software: SOFTWARE,
-  textured: !!TEX, textureReady: function () { return texReady; }
+  textured: !!TEX, textureReady: function () { return texReady; },
+  morphs: MORPH ? MORPH.names.slice() : [], setMorph: setMorph, resetMorphs: resetMorphs
 };
 $("status").style.display = "none";
 setCamera("face");
