@@ -84,7 +84,7 @@ def test_animate_adds_the_expressions_to_report_and_viewer(out, tmp_path, capsys
     expressions) and puts it into report.html, and the viewer gets its sliders; a second one changes nothing."""
     from facelift.viz.expressions import EXPRESSIONS, FIGURE
 
-    assert not (out / FIGURE).exists() and "\"morphs\"" not in (out / "viewer.html").read_text()
+    assert not (out / FIGURE).exists() and '"morphs":{' not in (out / "viewer.html").read_text()
     assert main(["animate", str(out), "--weights", "jawOpen=1", "-o", str(tmp_path / "s.png"), "--size", "64x64"]) == 0
     assert "added the expressions to report.html, viewer.html" in capsys.readouterr().out
     img = np.asarray(Image.open(out / FIGURE).convert("RGB")).astype(int)

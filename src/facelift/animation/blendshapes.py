@@ -250,7 +250,7 @@ def band_solution(V, F, face, D_face, radius: float, *, contact: float = 0.0, ro
         pairs = _band_crossings(V, F, face, band, u, D_face, X.reshape(shape), weights)
         if len(pairs) == 0:
             break
-        ties = [np.concatenate(x) for x in zip(ties, crossing_ties(V, F, pairs, band, anchors))]
+        ties = [np.concatenate(x) for x in zip(ties, crossing_ties(V, F, pairs, band, anchors, reach=radius / 2))]
         X_old, X = X, _tied_solve(Lu, u, f, Df, F, ties)
         # only the weightings the new ties changed can cross anew: the others are checked already
         change = np.abs((X - X_old).reshape(len(u), 3, t)).max((0, 1))

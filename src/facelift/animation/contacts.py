@@ -112,7 +112,7 @@ def contact_ties(V, F, vertices, faces, eps: float) -> tuple[np.ndarray, np.ndar
     return pv[near], pf[near], bary[near]
 
 
-def crossing_ties(V, F, pairs, free, anchors) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def crossing_ties(V, F, pairs, free, anchors, *, reach: float = np.inf) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Ties that stop the face pairs ``pairs`` crossing: their ``free`` corners move with the nearest anchor.
 
     A contact :func:`contact_ties` misses: a triangle that lies partly on another with a corner beyond its
@@ -129,6 +129,7 @@ def crossing_ties(V, F, pairs, free, anchors) -> tuple[np.ndarray, np.ndarray, n
     pairs : (k, 2) int, faces that cross once deformed
     free : (n,) bool, the vertices whose displacement is solved for (the others are given)
     anchors : (q,) int, the faces a corner may be tied to; their own corners are not tied
+    reach : a corner farther than this from every anchor stays free
 
     Returns
     -------
@@ -151,7 +152,7 @@ def crossing_ties(V, F, pairs, free, anchors) -> tuple[np.ndarray, np.ndarray, n
     dist, _ = closest_on_triangles(V[pv], tri[:, 0], tri[:, 1], tri[:, 2])
     dist[(F[pf] == pv[:, None]).any(1)] = np.inf
     best = np.argmin(dist.reshape(len(p), k), axis=1)
-    ok = np.isfinite(dist.reshape(len(p), k)[np.arange(len(p)), best])
+    ok = dist.reshape(len(p), k)[np.arange(len(p)), best] <= reach
     t = pf.reshape(len(p), k)[np.arange(len(p)), best]
     p, t = p[ok], t[ok]
     return p, t, plane_barycentric(V[p], V[F[t]])
