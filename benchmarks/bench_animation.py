@@ -158,7 +158,7 @@ def _helper_errors(res, R, names) -> dict:
 
 
 def _median(xs):
-    xs = [x for x in xs if x == x]  # NaN: a target that moves no face vertex (tongueOut)
+    xs = [x for x in xs if x is not None and x == x]  # NaN (None read back from json): a target that moves no face vertex (tongueOut)
     return float(statistics.median(xs)) if xs else float("nan")
 
 
@@ -218,7 +218,7 @@ def _tables(results, names) -> str:
 
 
 #: the subjects of ``--intersections``: name -> how to get the case (``demo``, a seed, or a raw capture)
-INTERSECTION_SUBJECTS = ("demo", "seed1", "seed2", "seed3", "e201", "e202", "e204")
+INTERSECTION_SUBJECTS = ("demo", "seed1", "seed2", "seed3", "e201", "e202", "e204", "e208", "e210")
 
 
 def _intersection_case(name, work):
@@ -263,9 +263,10 @@ def _intersection_subject(name, work) -> dict:
 
 def _intersection_table(results) -> str:
     keys = list(results[0]["variants"]["before"]["pairs"])
+    raw = ", ".join(r["case"] for r in results if r["case"].startswith("e"))
     lines = ["## Self-intersection at weight 1: before / after the band's contact ties", "",
-             f"Subjects: {', '.join(r['case'] for r in results)} (demo; synthetic seeds 1-3, 8 mm voxels; raw-hull "
-             "captures e201, e202, e204 of `bench_accuracy_raw.py`).  New crossing face pairs at weight 1 "
+             f"Subjects: {', '.join(r['case'] for r in results)} (demo; synthetic seeds, 8 mm voxels; raw-hull "
+             f"captures {raw} of `bench_accuracy_raw.py`).  New crossing face pairs at weight 1 "
              "(`new_self_intersections`), summed over the subjects: pairs *beyond the mask* (a body, bridge or "
              "fill face: the band's) before -> after, and all pairs (mask on mask included: the template's own) "
              "before -> after.  Only the targets and combinations with a pair in either variant are listed.", "",
@@ -293,6 +294,9 @@ def _intersections_main(args) -> int:
     from facelift.io.atomic import atomic_write_json, atomic_write_text
 
     results = []
+    prev = Path(args.out) / "animation_intersections.json"
+    if args.append and prev.is_file():  # add subjects to an earlier run's (each subject is measured whole)
+        results = [r for r in json.loads(prev.read_text())["subjects"] if r["case"] not in (args.only or ())]
     for name in args.only or INTERSECTION_SUBJECTS:
         r = _intersection_subject(name, args.work)
         results.append(r)
@@ -322,6 +326,7 @@ def main(argv=None):
     ap.add_argument("--tables-only", action="store_true", help="rewrite animation.md from animation.json")
     ap.add_argument("--intersections", action="store_true",
                     help="count the seam's crossings at weight 1 before/after the contact ties instead")
+    ap.add_argument("--append", action="store_true", help="--intersections: keep the other subjects of --out's json")
     ap.add_argument("--only", nargs="*", help=f"--intersections: these subjects (of {', '.join(INTERSECTION_SUBJECTS)})")
     args = ap.parse_args(argv)
     if args.intersections:

@@ -15,8 +15,8 @@ the face outwards against the hull.  The baseline ``method="similarity"``
 carries no local map at all: ``D = s R d`` with the least-squares similarity of
 the CPs.  ``benchmarks/bench_animation.py`` measures the four against ground
 truth (``benchmarks/results/animation.md``, 5 subjects).  Measured:
-``similarity`` is the closest to that truth (median relative delta error 0.04,
-against 0.19 for ``pyramids``, 0.21 ``jacobian``, 0.22 ``deformer``: the synthetic
+``similarity`` is the closest to that truth (median relative delta error 0.05,
+against 0.19 for ``pyramids``, 0.20 ``jacobian``, 0.22 ``deformer``: the synthetic
 truth is MakeHuman's own additive model, the same deltas on every face) and closes
 both the lids and the lips on every subject, but it ignores the person's shape:
 on the demo its ``jawOpen`` folds the hole fills at the chin seam (faces of the
