@@ -31,7 +31,7 @@ import numpy as np
 
 from facelift.geometry.topology import stable_argsort
 
-__all__ = ["self_intersections", "NewIntersections", "undo_until_clean"]
+__all__ = ["self_intersections", "NewIntersections", "undo_until_clean", "touching_eps", "faces_meeting_box"]
 
 
 # --------------------------------------------------------------------------
@@ -910,6 +910,45 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
     sub = _grid_self_intersections(V, F[idx], loi, hii, diag_i, float(eps), subset[idx], max_pairs)
     # idx increases, so the pairs stay ordered (row-wise and lexicographically)
     return idx[sub]
+
+
+def touching_eps(V, F) -> float:
+    """The default touching distance :func:`self_intersections` uses for the mesh ``(V, F)``.
+
+    Passed back as ``eps`` to a test of a part of the mesh (its faces near the
+    changes), it gives the pairs the whole mesh would: the default ``eps``
+    follows the box around every face, which a part does not see.
+    """
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    if len(F) == 0:
+        return _diag_eps(np.zeros(3), np.zeros(3), None)[1]
+    a, b, _, _ = _extent_and_subset_box(V, F, np.zeros(len(F), np.bool_))
+    return _diag_eps(a, b, None)[1]
+
+
+def extent_eps(a, b) -> float:
+    """The default touching distance of a mesh whose faces' box is ``[a, b]`` (see :func:`touching_eps`)."""
+    return _diag_eps(np.asarray(a, float), np.asarray(b, float), None)[1]
+
+
+def faces_meeting_box(V, F, lo, hi, *, V2=None) -> np.ndarray:
+    """(m,) bool: faces whose box meets the closed box ``[lo, hi]``.
+
+    With ``V2`` (same shape as ``V``), a face's box is that of its corners at
+    both ``V`` and ``V2``: it holds the face at every position ``V + s (V2 - V)``,
+    ``0 <= s <= 1`` per vertex (a move scaled down vertex by vertex).  One
+    compiled pass, no ``(m, 3, 3)`` copy.
+    """
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    lo = np.asarray(lo, dtype=np.float64)
+    hi = np.asarray(hi, dtype=np.float64)
+    if V2 is None:
+        return _faces_meeting_box(V, F, lo, hi)
+    V2 = np.ascontiguousarray(V2, dtype=np.float64)
+    low_ok = _faces_meeting_box(np.minimum(V, V2), F, np.full(3, -np.inf), hi)  # min corner <= hi
+    return low_ok & _faces_meeting_box(np.maximum(V, V2), F, lo, np.full(3, np.inf))  # max corner >= lo
 
 
 def _diag_eps(a, b, eps):

@@ -40,6 +40,16 @@ __all__ = ["shore_loops", "attach_cps", "bridge"]
 log = logging.getLogger(__name__)
 
 
+def _used_by(vertices, F) -> np.ndarray:
+    """``np.isin(vertices, F)`` by a lookup table (one pass over ``F``, no sort of it)."""
+    vertices = np.asarray(vertices, dtype=np.int64)
+    F = np.asarray(F, dtype=np.int64)
+    n = max(int(vertices.max()) + 1 if len(vertices) else 0, int(F.max()) + 1 if F.size else 0)
+    mark = np.zeros(n, bool)
+    mark[F.ravel()] = True
+    return mark[vertices]
+
+
 def _single_loop(F, what):
     loops = boundary_loops(F) if len(F) else []
     if len(loops) != 1:
@@ -420,7 +430,7 @@ def attach_cps(V, F, face_side, cps, *, tol=0.2):
     Lb = len(body_loop)
     seg = np.linalg.norm(V[np.roll(body_loop, -1)] - V[body_loop], axis=1)
     tol_d = tol * float(seg.mean())
-    free = cps[~np.isin(cps, Fb)]
+    free = cps[~_used_by(cps, Fb)]
     if len(free) == 0:
         return F.copy(), face_side.copy(), vertex_map
     dist, j, t = _shore_contacts(V, body_loop, V[free])
@@ -702,7 +712,7 @@ def _refuse_cps_on_body(V, Fb, sh, cps):
     """Raise if a CP not used by the body lies on a surviving body face or on the body shore."""
     body_loop = sh.body.loop
     mean_body_edge = float(np.linalg.norm(V[body_loop] - V[np.roll(body_loop, -1)], axis=1).mean())
-    free = cps[~np.isin(cps, Fb)]
+    free = cps[~_used_by(cps, Fb)]
     on_face = _cps_on_faces(V, Fb, free, 0.05 * mean_body_edge)
     if on_face:
         i, _ = on_face[0]
@@ -732,8 +742,8 @@ class _CpPlaces:
 
     @classmethod
     def of(cls, Fb, Fm, sh, cps):
-        in_body = np.isin(cps, Fb)
-        in_mask = np.isin(cps, Fm)
+        in_body = _used_by(cps, Fb)
+        in_mask = _used_by(cps, Fm)
         on_b = sh.body.pos[cps] >= 0
         on_m = sh.mask.pos[cps] >= 0
         interior = (in_mask & ~on_m) | (in_body & ~on_b)

@@ -362,6 +362,9 @@ def seam_pull(V, region, cp_on_body, cp_measured, *, radius):
         raise ValueError(f"radius must be positive, got {radius!r}")
     out = V.copy()
     idx = np.flatnonzero(np.asarray(region, dtype=bool))
+    # only vertices in the seam's box widened by the radius can be nearer than it to the seam (a vertex
+    # outside is farther than ``radius`` along one axis from every segment): one pass, then the polyline
+    idx = idx[np.all((V[idx] >= Q.min(axis=0) - radius) & (V[idx] <= Q.max(axis=0) + radius), axis=1)]
     if len(idx) == 0:
         return out
     dist, seg, t = polyline_closest(V[idx], Q)

@@ -29,7 +29,14 @@ from scipy.sparse.linalg import splu, spsolve
 from scipy.spatial import cKDTree
 
 from facelift.errors import MeshError, SurgeryError
-from facelift.geometry.intersections import NewIntersections, self_intersections, undo_until_clean
+from facelift.geometry.intersections import (
+    NewIntersections,
+    extent_eps,
+    faces_meeting_box,
+    self_intersections,
+    touching_eps,
+    undo_until_clean,
+)
 from facelift.geometry.mesh import face_normals, tangent_frame, vertex_normals
 from facelift.geometry.topology import (
     boundary_loops,
@@ -66,7 +73,7 @@ MAX_HOLE_BOUNDARY = 800
 # hole loops (bow-tie aware)
 
 
-def hole_loops(F, *, V=None) -> list[np.ndarray]:
+def hole_loops(F, *, V=None, verts=None) -> list[np.ndarray]:
     """Boundary loops of a mesh whose boundary may pass twice through a vertex.
 
     Parameters
@@ -75,6 +82,12 @@ def hole_loops(F, *, V=None) -> list[np.ndarray]:
     V : (n, 3) float, optional
         Needed only where three or more face fans meet at one boundary vertex
         (the loops are then paired by angle around the vertex normal).
+    verts : (n,) bool or (k,) int, optional
+        Vertices known to hold every boundary vertex of a larger mesh of which
+        ``F`` is the part with every face touching them (a head region): only
+        the edges between two of them can be boundary edges.  Their faces'
+        edge counts, fans and normals are then complete, so the loops are the
+        larger mesh's, for the cost of the part.
 
     Returns
     -------
@@ -104,6 +117,8 @@ def hole_loops(F, *, V=None) -> list[np.ndarray]:
         bad = g.keys[np.argmax(g.count > 2)]
         raise MeshError(f"non-manifold edge ({int(bad // g.n)}, {int(bad % g.n)}) shared by {int(g.count.max())} faces")
     bnd = g.order[g.start[g.count == 1]]  # boundary half-edge rows
+    if verts is not None:
+        bnd = bnd[_vertex_mask(verts, g.he)[g.he[bnd]].all(axis=1)]
     if len(bnd) == 0:
         return []
     out_v = g.he[bnd, 0]
@@ -117,6 +132,19 @@ def hole_loops(F, *, V=None) -> list[np.ndarray]:
     if len(np.unique(nxt)) != len(nxt):
         raise MeshError("boundary loops are ambiguous (a boundary vertex is entered twice through one fan)")
     return trace_cycles(out_v, in_v, nxt)
+
+
+def _vertex_mask(verts, he) -> np.ndarray:
+    """(n,) bool lookup table of ``verts`` (a bool mask or indices), long enough for the vertices of ``he``."""
+    verts = np.asarray(verts)
+    n = int(he.max()) + 1 if len(he) else 0
+    if verts.dtype == bool:
+        mark = np.zeros(max(n, len(verts)), bool)
+        mark[:len(verts)] = verts
+    else:
+        mark = np.zeros(max(n, int(verts.max()) + 1 if len(verts) else 0), bool)
+        mark[verts.astype(np.int64)] = True
+    return mark
 
 
 def _next_boundary_halfedge(F, V, he, bnd, out_fan, in_fan) -> np.ndarray:
@@ -580,15 +608,35 @@ _FALLBACKS = (("liepa", 90.0, None), ("equilateral", 45.0, None), ("equilateral"
               ("liepa", 90.0, 0.3))
 
 
-def _repair_intersections(V, F, loops, patches, weight, fold_angle_deg, split_above, base):
+def _faces_near_loops(V, F, loops, eps):
+    """``(Fnear, eps)``: the faces of ``F`` that can meet a patch of ``loops``, and the touching distance.
+
+    A patch has only loop vertices, so its box lies in the loops' box; the
+    faces meeting that box (widened by ``eps``, the whole mesh's touching
+    distance, :func:`touching_eps`) are all a patch can intersect, and the
+    patches' vertices do not widen the mesh's box.  Tested against them with
+    that ``eps``, the patches intersect what they would in the whole mesh
+    (:func:`self_intersections`' pairs do not depend on the faces that cannot
+    meet the tested ones), found in one pass instead of one per retry.
+    """
+    eps = touching_eps(V, F) if eps is None else float(eps)
+    P = V[np.concatenate(loops)]
+    near = faces_meeting_box(V, F, P.min(axis=0) - eps, P.max(axis=0) + eps)
+    return F[near], eps
+
+
+def _repair_intersections(V, F, loops, patches, weight, fold_angle_deg, split_above, base, eps=None):
     """Re-triangulate patches whose triangles intersect the mesh, trying other weights.
 
     ``base``: the :class:`_EdgeIndex` of ``F`` (without patches) at the loops' vertices.
+    ``eps``: the touching distance of the whole mesh ``F`` is part of (default: ``F``'s own).
     """
+    Fnear, eps = _faces_near_loops(V, F, loops, eps)
+
     def bad_holes(patches):
-        Fall = np.concatenate([F] + patches)
-        owner = np.concatenate([np.full(len(F), -1)] + [np.full(len(p), k) for k, p in enumerate(patches)])
-        pairs = self_intersections(V, Fall, faces=owner >= 0)
+        Fall = np.concatenate([Fnear] + patches)
+        owner = np.concatenate([np.full(len(Fnear), -1)] + [np.full(len(p), k) for k, p in enumerate(patches)])
+        pairs = self_intersections(V, Fall, faces=owner >= 0, eps=eps)
         if len(pairs) == 0:
             return set()
         own = owner[pairs]
@@ -625,7 +673,8 @@ def _repair_intersections(V, F, loops, patches, weight, fold_angle_deg, split_ab
 
 
 def fill_holes(V, F, *, weight="equilateral", refine=False, max_boundary=MAX_HOLE_BOUNDARY,
-               split_above=200, fold_angle_deg=90.0, refine_options=None, check_intersections=True):
+               split_above=200, fold_angle_deg=90.0, refine_options=None, check_intersections=True,
+               boundary_verts=None, eps=None):
     """Close every hole of a mesh (paper III-C, last step).
 
     Parameters
@@ -649,6 +698,14 @@ def fill_holes(V, F, *, weight="equilateral", refine=False, max_boundary=MAX_HOL
         (:func:`facelift.geometry.intersections.self_intersections`) and re-triangulate an
         intersecting hole with other weights (Liepa's, then smaller fold
         angles) until it is clean or the options run out (then a warning).
+    boundary_verts : (n,) bool or (k,) int, optional
+        ``F`` is the part of a larger mesh with every face touching these
+        vertices and every face a patch can meet, and they hold all of its
+        boundary vertices (see :func:`hole_loops`): the holes and patches are
+        the larger mesh's.
+    eps : float, optional
+        The touching distance of the intersection tests (default: ``F``'s,
+        :func:`facelift.geometry.intersections.touching_eps`); a part passes its whole mesh's.
 
     Returns
     -------
@@ -669,7 +726,7 @@ def fill_holes(V, F, *, weight="equilateral", refine=False, max_boundary=MAX_HOL
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     n = len(V)
-    loops = hole_loops(F, V=V)
+    loops = hole_loops(F, V=V, verts=boundary_verts)
     for loop in loops:
         if len(loop) > max_boundary:
             raise SurgeryError(
@@ -682,7 +739,7 @@ def fill_holes(V, F, *, weight="equilateral", refine=False, max_boundary=MAX_HOL
     for loop in loops:
         patches.append(_fill_one(V, loop, ctx, weight, fold_angle_deg, split_above))
     if check_intersections and patches:
-        patches = _repair_intersections(V, F, loops, patches, weight, fold_angle_deg, split_above, base)
+        patches = _repair_intersections(V, F, loops, patches, weight, fold_angle_deg, split_above, base, eps)
     Fn = np.concatenate(patches) if patches else np.zeros((0, 3), np.int64)
     V2, F2 = V.copy(), np.concatenate([F, Fn])
     filled = np.zeros(len(F2), bool)
@@ -1168,16 +1225,21 @@ def _fill_guard(V, D, scale, merged, F_new, max_halvings, radius, weight):
     were, and unmoved the shores leave no twisted hole).
     """
     moving = (np.linalg.norm(D, axis=1) > 0) & ~merged & (scale > 0)
-    if not moving.any() or not len(hole_loops(F_new, V=V)):
+    if not moving.any():
+        return scale
+    loops = hole_loops(F_new, V=V)
+    if not len(loops):
         return scale
     scale = scale.copy()
     idx = np.flatnonzero(moving)
     tree = cKDTree(V[idx])
+    part, bverts, eps_of = _fill_guard_part(V, D, F_new, loops)
 
     def check(_round):
         W = V + scale[:, None] * D
-        _, F2, filled = fill_holes(W, F_new, weight=weight, check_intersections=True)
-        pairs = self_intersections(W, F2, faces=filled)
+        eps = eps_of(W)
+        _, F2, filled = fill_holes(W, part, weight=weight, check_intersections=True, boundary_verts=bverts, eps=eps)
+        pairs = self_intersections(W, F2, faces=filled, eps=eps)
         return np.unique(F2[np.unique(pairs)]) if len(pairs) else pairs
 
     def undo(bad_v, it):
@@ -1192,6 +1254,44 @@ def _fill_guard(V, D, scale, merged, F_new, max_halvings, radius, weight):
 
     undo_until_clean(check, undo, max_rounds=max_halvings + 1)
     return scale
+
+
+def _fill_guard_part(V, D, F, loops):
+    """``(part, verts, eps_of)``: what :func:`_fill_guard`'s rounds need of ``F``, found once.
+
+    Every round fills the holes of ``F`` (whose faces do not change) at
+    ``W = V + s D`` with ``0 <= s <= 1`` per vertex, and tests the patches
+    against the mesh.  ``part``: the faces of ``F`` (in order) that touch a
+    hole vertex, or whose box at some ``W`` can meet the hole vertices' box
+    widened by the largest touching distance; ``verts``: the hole vertices;
+    ``eps_of(W)``: the whole mesh's touching distance at ``W``, from the box of
+    its unmoved vertices (once) and of its moved ones.  On ``part`` with these,
+    :func:`fill_holes` and :func:`self_intersections` give the whole mesh's loops,
+    patches and intersecting vertices (the head's faces, not the body's).
+    """
+    n = len(V)
+    used = np.zeros(n, bool)
+    used[F.ravel()] = True
+    moves = used & np.any(D != 0, axis=1)
+    still = used & ~moves
+    lo0, hi0 = (V[still].min(axis=0), V[still].max(axis=0)) if still.any() else (np.full(3, np.inf), np.full(3, -np.inf))
+    VD = V + D
+
+    def eps_of(W):
+        if not moves.any():
+            return extent_eps(lo0, hi0)
+        Wm = W[moves]
+        return extent_eps(np.minimum(lo0, Wm.min(axis=0)), np.maximum(hi0, Wm.max(axis=0)))
+
+    # the largest eps over the rounds: that of the box holding every W
+    lo_all = np.minimum(lo0, np.minimum(V[moves], VD[moves]).min(axis=0)) if moves.any() else lo0
+    hi_all = np.maximum(hi0, np.maximum(V[moves], VD[moves]).max(axis=0)) if moves.any() else hi0
+    eps_max = 2.0 * extent_eps(lo_all, hi_all)
+    bverts = np.unique(np.concatenate(loops))
+    P = np.concatenate([V[bverts], VD[bverts]])
+    near = faces_meeting_box(V, F, P.min(axis=0) - eps_max, P.max(axis=0) + eps_max, V2=VD)
+    near |= faces_with_vertices(F, bverts, n)
+    return F[near], bverts, eps_of
 
 
 def _body_fit_points(V, Fb, body_loop, cps):
@@ -1523,9 +1623,12 @@ def reattach_vertices(V, F, face_kind, vertices):
     F = np.asarray(F, np.int64)
     kind = np.asarray(face_kind, np.int8)
     moved = {}
+    used = np.zeros(len(V), bool)  # the vertices a face uses (a reattached one then is, nothing else changes)
+    used[F.ravel()] = True
     for v in np.asarray(vertices, np.int64):
-        if np.isin(v, F).any():
+        if used[v]:
             continue
+        used[v] = True  # every branch below gives it faces
         d2, f, C = igl.point_mesh_squared_distance(V[v][None], V, F)
         f, c = int(f[0]), C[0]
         a, b, d = F[f]

@@ -361,7 +361,7 @@ def _snap(T, cp, ref: _Refined, *, seam="snap", seam_radius=0.75):
     Q = snapped[loop]
     spacing = float(np.median(np.linalg.norm(Q - np.roll(Q, -1, axis=0), axis=1)))
     movable = np.zeros(len(ref.V), bool)
-    movable[np.unique(ref.F)] = True
+    movable[ref.F.ravel()] = True
     radius = seam_radius * spacing
     # a CP too far off the body to pull it there without a fold is snapped, as in the paper
     ok = deform_mod.seam_pullable(Q, cp[loop], radius)

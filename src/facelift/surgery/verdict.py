@@ -253,8 +253,9 @@ def removed_mask_faces(V, F_before, kind_before, F_after) -> dict:
 
 def zero_area_faces(V, F, area_tol=1e-12) -> np.ndarray:
     """``(m,) bool``: faces of area below ``area_tol * diag^2`` (as :func:`mesh_checks` counts them)."""
-    used = np.unique(F)
-    diag = float(np.linalg.norm(V[used].max(0) - V[used].min(0))) if len(used) else 0.0
+    used = np.zeros(len(V), bool)
+    used[np.asarray(F).ravel()] = True  # the same vertices as np.unique(F), without sorting them
+    diag = float(np.linalg.norm(V[used].max(0) - V[used].min(0))) if used.any() else 0.0
     a = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
     return a < area_tol * diag * diag
 
