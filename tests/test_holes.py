@@ -414,3 +414,53 @@ def test_split_loop_ends_on_small_limits(L, limit):
     pieces = _split_loop(V, np.arange(L), np.zeros((L, L), bool), limit)
     assert all(3 <= len(p) for p in pieces)
     assert len(pieces) == 1 or all(len(p) < L for p in pieces)
+
+
+# --------------------------------------------------------------------------
+# holes filled on a part of the mesh, as on the whole (issue 12: the cost follows the head)
+
+
+def _one_sided_punched_sphere(seed):
+    V, F = punched_sphere(sub=4, directions=((1, 0, 0), (0.8, 0.6, 0), (0.8, 0, 0.6)), rings=2)
+    rng = np.random.default_rng(seed)
+    return V + rng.normal(scale=0.01, size=V.shape), F
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_fill_holes_on_a_head_part_gives_the_whole_meshs_patches(seed):
+    from facelift.geometry.intersections import touching_eps
+    from facelift.surgery.holes import _fill_guard_part
+
+    V, F = _one_sided_punched_sphere(seed)
+    loops = hole_loops(F, V=V)
+    assert len(loops) == 3
+    _, F2, filled = fill_holes(V, F)
+    part, bverts, eps_of = _fill_guard_part(V, np.zeros_like(V), F, loops)
+    assert len(part) < 0.6 * len(F)  # the holes are on one side: the part leaves most of the sphere out
+    assert all(np.array_equal(a, b) for a, b in zip(hole_loops(part, V=V, verts=bverts), loops))
+    assert eps_of(V) == touching_eps(V, F)
+    _, P2, pfilled = fill_holes(V, part, boundary_verts=bverts, eps=eps_of(V))
+    assert np.array_equal(P2[pfilled], F2[filled])
+
+
+def test_the_fill_guard_part_holds_every_scaled_move():
+    from facelift.geometry.intersections import touching_eps
+    from facelift.surgery.holes import _fill_guard_part
+
+    V, F = _one_sided_punched_sphere(2)
+    loops = hole_loops(F, V=V)
+    rng = np.random.default_rng(5)
+    D = np.zeros_like(V)
+    shore = np.unique(np.concatenate(loops))
+    D[shore] = rng.normal(scale=0.02, size=(len(shore), 3))
+    D[int(np.argmax(V[:, 0]))] = (0.3, 0, 0)  # one vertex moves out, widening the mesh's box: eps follows
+    part, bverts, eps_of = _fill_guard_part(V, D, F, loops)
+    for s in (1.0, 0.5, rng.random(len(V))):
+        W = V + np.reshape(s, (-1, 1)) * D
+        assert eps_of(W) == touching_eps(W, F)
+        _, F2, filled = fill_holes(W, F)
+        _, P2, pfilled = fill_holes(W, part, boundary_verts=bverts, eps=eps_of(W))
+        assert np.array_equal(P2[pfilled], F2[filled])
+        want = self_intersections(W, F2, faces=filled)
+        got = self_intersections(W, P2, faces=pfilled, eps=eps_of(W))
+        assert np.array_equal(np.unique(F2[np.unique(want)]), np.unique(P2[np.unique(got)]))

@@ -139,3 +139,39 @@ def test_undo_until_clean_stops_when_clean_when_undo_gives_up_or_after_max_round
     rounds = []
     assert undo_until_clean(lambda r: rounds.append(r) or [1], lambda blamed, r: True, max_rounds=3) is False
     assert rounds == [0, 1, 2]
+
+
+# --------------------------------------------------------------------------
+# parts of a mesh tested as the whole mesh (issue 12: the cost follows the head)
+
+
+def test_faces_meeting_box_holds_every_scaled_move():
+    from facelift.geometry.intersections import faces_meeting_box
+
+    rng = np.random.default_rng(3)
+    V, F = crumpled(3)
+    V2 = V + rng.normal(scale=0.3, size=V.shape) * (rng.random((len(V), 1)) < 0.3)
+    lo, hi = np.array([-0.2, -0.3, -0.1]), np.array([0.4, 0.2, 0.5])
+    both = np.concatenate([V[F], V2[F]], axis=1)  # (m, 6, 3): the corners at both positions
+    want = np.all((both.max(axis=1) >= lo) & (both.min(axis=1) <= hi), axis=1)
+    assert np.array_equal(faces_meeting_box(V, F, lo, hi, V2=V2), want)
+    plain = np.all((V[F].max(axis=1) >= lo) & (V[F].min(axis=1) <= hi), axis=1)
+    assert np.array_equal(faces_meeting_box(V, F, lo, hi), plain)
+    assert 0 < plain.sum() < want.sum() < len(F)  # the moves widen the boxes, and the test selects
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_part_with_the_whole_meshs_eps_gives_the_whole_meshs_pairs(seed):
+    from facelift.geometry.intersections import faces_meeting_box, touching_eps
+
+    V, F = crumpled(seed, level=3, noise=0.08)
+    subset = np.zeros(len(F), bool)
+    subset[np.flatnonzero(V[F].mean(axis=1)[:, 0] > 0.5)] = True
+    want = ours(V, F, faces=subset)
+    assert want  # the crumpled sphere intersects itself there
+    eps = touching_eps(V, F)
+    P = V[F[subset].ravel()]
+    part = np.flatnonzero(faces_meeting_box(V, F, P.min(axis=0) - eps, P.max(axis=0) + eps))
+    assert len(part) < len(F)
+    got = self_intersections(V, F[part], faces=subset[part], eps=eps)
+    assert set(map(tuple, part[got].tolist())) == want
