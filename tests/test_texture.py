@@ -39,12 +39,12 @@ def _ring(n=6, dist=0.6, size=256, elev=0.3, name="c"):
     return cams
 
 
-def _scene_texture(S=256, seed=0):
+def _scene_texture(S=256, seed=0, sigma=6.0):
     """A smooth colourful texture with some detail, (S, S, 3) float."""
     from scipy.ndimage import gaussian_filter
 
     rng = np.random.default_rng(seed)
-    t = np.stack([gaussian_filter(rng.standard_normal((S, S)), 6, mode="wrap") for _ in range(3)], axis=2)
+    t = np.stack([gaussian_filter(rng.standard_normal((S, S)), sigma, mode="wrap") for _ in range(3)], axis=2)
     t = 0.5 + 0.25 * t / t.std()
     return np.clip(t, 0.05, 0.95)
 
@@ -283,3 +283,133 @@ def test_per_vertex_uv_splits_only_at_uv_seams():
     uv[1, 0] = [0.5, 0.5]  # vertex 0 gets a second UV in face 1
     vtx, F2, uv2 = atlas_mod.per_vertex_uv(F, uv)
     assert len(vtx) == 5 and np.allclose(uv2[F2], uv) and (vtx[F2] == F).all()
+
+
+# ------------------------------------------------------------------ lens distortion (issue 16)
+
+_DIST = np.array([-0.28, 0.09, 0.002, -0.0015, 0.0])  # strong barrel: ~12 px at the corners of 256 px
+
+
+def _distorted_photo(pinhole_photo_of, cam):
+    """The photograph a distorted ``cam`` takes: the ideal pinhole image rendered with a margin, then warped by
+    the inverse map (each distorted pixel's undistorted position, ``cv2.undistortPoints``) with ``cv2.remap``.
+
+    ``pinhole_photo_of(camera)`` renders an undistorted photograph through ``camera``; this helper is
+    independent of :mod:`facelift.texture.raster`'s canvas.
+    """
+    import cv2
+
+    from facelift.geometry.cameras import Camera
+
+    pad = 48
+    K = np.array(cam.K)
+    K[0, 2] += pad
+    K[1, 2] += pad
+    big = Camera("big", K, cam.R, cam.t, cam.width + 2 * pad, cam.height + 2 * pad)
+    img = pinhole_photo_of(big)
+    cc, rr = np.meshgrid(np.arange(cam.width, dtype=np.float64), np.arange(cam.height, dtype=np.float64))
+    und = cv2.undistortPoints(np.c_[cc.ravel(), rr.ravel()].reshape(-1, 1, 2), np.array(cam.K), np.array(cam.dist),
+                              P=K).reshape(cam.height, cam.width, 2).astype(np.float32)
+    return cv2.remap(img, und[..., 0], und[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+@pytest.fixture(scope="module")
+def distorted(scene):
+    """The sphere photographed off the image centre (where a lens distorts most) by pinhole cameras and by
+    the same cameras with :data:`_DIST`; a sharper texture than ``scene``'s, so misregistration shows."""
+    from facelift.geometry.cameras import Camera
+    from facelift.texture.raster import pinhole_canvas
+
+    V, F = scene["V"], scene["F"]
+    tex = _scene_texture(seed=1, sigma=2.0)
+    uv = _sphere_uv(V, F)
+    light = np.array([0.0, 0.0, 1.0])
+    pin = []
+    for i in range(6):
+        a = 2 * np.pi * i / 6 + 0.1
+        eye = 0.6 * np.array([np.cos(a), np.sin(a), 0.3 if i % 2 else -0.3])
+        side = np.cross([0, 0, 1.0], -eye)
+        side /= np.linalg.norm(side)
+        pin.append(look_at(f"c{i}", eye, 0.11 * side + np.array([0, 0, 0.08]), np.array([0, 0, 1.0]), f=410,
+                           width=256, height=256))
+    cams = [Camera(c.name, c.K, c.R, c.t, c.width, c.height, dist=_DIST) for c in pin]
+
+    def shot(cam, g):
+        return textured_photo(V, F, uv, tex, np.zeros((len(V), 3)), cam, light=light, ambient=1.0, gain=g)[0]
+
+    pin_photos = [shot(c, g) for c, g in zip(pin, scene["gains"])]
+    photos = [_distorted_photo(lambda b, g=g: shot(b, g), c) for c, g in zip(cams, scene["gains"])]
+    hphoto = shot(scene["hold"], np.ones(3))
+    assert pinhole_canvas(cams[0])[0].width > cams[0].width
+    return dict(cams=cams, photos=photos, pin=pin, pin_photos=pin_photos, hphoto=hphoto, tex=tex, uv=uv,
+                light=light)
+
+
+def test_distorted_photographs_texture_as_the_undistorted_ones(scene, distorted):
+    from facelift.geometry.cameras import Camera
+
+    V, F, hold, hphoto = scene["V"], scene["F"], scene["hold"], distorted["hphoto"]
+    region = np.ones(len(F), bool)
+    ref = pipeline.texture_mesh(V, F, distorted["pin"], distorted["pin_photos"], size=1024)
+    h_ref = pipeline.holdout(V, F, ref, distorted["pin"], distorted["pin_photos"], hold, hphoto, face_region=region)
+    t = pipeline.texture_mesh(V, F, distorted["cams"], distorted["photos"], size=1024)
+    h = pipeline.holdout(V, F, t, distorted["cams"], distorted["photos"], hold, hphoto, face_region=region)
+    assert h["holdout_psnr_db"] > 28.0 and abs(h["holdout_psnr_db"] - h_ref["holdout_psnr_db"]) < 1.0
+    assert abs(t.report["unseen_faces"] - ref.report["unseen_faces"]) <= 0.01 * len(F)
+    # the same photographs with the distortion ignored (pinhole cameras) texture visibly worse
+    flat = [Camera(c.name, c.K, c.R, c.t, c.width, c.height) for c in distorted["cams"]]
+    t0 = pipeline.texture_mesh(V, F, flat, distorted["photos"], size=1024)
+    h0 = pipeline.holdout(V, F, t0, flat, distorted["photos"], hold, hphoto, face_region=region)
+    assert h0["holdout_psnr_db"] < h["holdout_psnr_db"] - 3.0, (h0, h, h_ref)
+
+
+def test_renders_and_synthetic_photographs_follow_the_lens(scene, distorted):
+    """A distorted held-out camera: the textured render and ``textured_photo`` go through its lens."""
+    from facelift.geometry.cameras import Camera
+
+    V, F = scene["V"], scene["F"]
+    hold = scene["hold"]
+    dcam = Camera("held_d", hold.K, hold.R, hold.t, hold.width, hold.height, dist=_DIST)
+    args = (V, F, distorted["uv"], distorted["tex"], np.zeros((len(V), 3)))
+    truth = _distorted_photo(lambda b: textured_photo(*args, b, light=distorted["light"], ambient=1.0)[0], dcam)
+    mine, depth = textured_photo(*args, dcam, light=distorted["light"], ambient=1.0)
+    fg = np.isfinite(depth)
+    assert fg.sum() > 5000
+    inner = binary_erosion_(fg, 2)
+    assert np.abs(mine[inner].astype(float) - truth[inner]).mean() < 2.0
+    t = pipeline.texture_mesh(V, F, distorted["cams"], distorted["photos"], size=1024)
+    rgb, fid = evaluate.render_textured(V, F, t.uv, t.image, dcam)
+    assert ((fid >= 0) == fg)[inner].all()
+    s = evaluate.photo_scores(rgb, truth, evaluate.face_mask(fid, np.ones(len(F), bool)))
+    assert s["psnr_db"] > 30.0
+
+
+def binary_erosion_(m, k):
+    from scipy.ndimage import binary_erosion
+
+    return binary_erosion(m, iterations=k)
+
+
+def test_sub_texel_faces_get_texels_and_render_no_black(scene, monkeypatch):
+    """Faces too small for a texel centre (a coarse atlas) claim texels: no black at any face's UVs."""
+    from facelift.texture import bake as bake_mod
+
+    covered = np.zeros((8, 8), bool)
+    covered[0, 0] = True
+    uv = np.array([[[0.01, 0.99], [0.02, 0.99], [0.01, 0.98]],  # inside texel (0, 0): already covered
+                   [[0.51, 0.49], [0.52, 0.49], [0.51, 0.48]],  # texel (4, 4)
+                   [[0.9, 0.1], [0.99, 0.1], [0.9, 0.2]]])  # has its own texel
+    rr, cc, ff, bb = bake_mod.small_face_texels(uv, 8, covered, np.array([False, False, True]))
+    assert list(zip(rr, cc, ff)) == [(4, 4, 1)] and np.allclose(bb.sum(1), 1)
+    V, F, cams, photos = scene["V"], scene["F"], scene["cams"], scene["photos"]
+
+    def black_faces(t):
+        S = t.image.shape[0]
+        c = t.uv.reshape(-1, 2)
+        col = colour.sample_image(t.image.astype(np.float32), np.c_[c[:, 0] * S - 0.5, (1 - c[:, 1]) * S - 0.5])
+        return int((col.reshape(-1, 3, 3).max(axis=2) < 8).any(axis=1).sum())
+
+    t = pipeline.texture_mesh(V, F, cams, photos, size=64)
+    assert t.image.shape[0] == 64 and black_faces(t) == 0
+    monkeypatch.setattr(bake_mod, "small_face_texels", lambda *a: (np.zeros(0, int),) * 3 + (np.zeros((0, 3)),))
+    assert black_faces(pipeline.texture_mesh(V, F, cams, photos, size=64, quality=t.quality)) > 0  # without: some

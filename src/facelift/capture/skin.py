@@ -230,7 +230,19 @@ def textured_photo(V: np.ndarray, F: np.ndarray, corner_uv: np.ndarray, texture:
     -------
     rgb : (h, w, 3) uint8
     depth : (h, w) float32 (camera ``z``, ``inf`` where empty)
+
+    A camera with lens distortion photographs through it: the ideal pinhole
+    image is rendered on a canvas holding the whole distorted field of view
+    and resampled at each photograph pixel's undistorted position (bilinear;
+    depth nearest), :func:`facelift.texture.raster.to_distorted`.
     """
+    if camera.has_distortion:
+        from facelift.texture.raster import pinhole_canvas, to_distorted
+
+        pc, off = pinhole_canvas(camera)
+        rgb, depth = textured_photo(V, F, corner_uv, texture, vertex_colors, pc, light=light, ambient=ambient,
+                                    gain=gain, background=background)
+        return to_distorted(rgb, camera, off), to_distorted(depth, camera, off, nearest=True, border_value=np.inf)
     r = raster_camera(V, F, camera)
     rr, cc = np.nonzero(r.face >= 0)
     f = r.face[rr, cc]

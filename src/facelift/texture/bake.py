@@ -24,7 +24,7 @@ from facelift.texture.colour import sample_image
 from facelift.texture.raster import pixels, raster_uv
 
 
-__all__ = ["bake", "blend_weights", "dilate", "labelled_vertex_colours", "best_view_vertex_colours", "diffuse_vertex_colours"]
+__all__ = ["bake", "small_face_texels", "blend_weights", "dilate", "labelled_vertex_colours", "best_view_vertex_colours", "diffuse_vertex_colours"]
 
 
 def _as_float(images) -> list:
@@ -160,6 +160,44 @@ def dilate(img: np.ndarray, mask: np.ndarray, rings: int) -> np.ndarray:
     return out
 
 
+def small_face_texels(uv: np.ndarray, size: int, covered: np.ndarray,
+                      has_texel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Texels for the faces that cover no texel centre in the atlas raster (slivers, sub-texel triangles).
+
+    The rasterizer fills only texels whose centre is inside a triangle, so a
+    triangle of less than about a texel's area may get none, and bilinear
+    lookups at its UVs then read the empty (black) atlas unless a neighbour's
+    gutter happens to reach it.  Each such face claims the still-empty texels
+    under its three corners and its centroid (a conservative rasterisation of
+    the small ones only; the first claim of a texel wins).
+
+    Parameters
+    ----------
+    uv : (m, 3, 2) float, corner UVs in [0, 1] (``v`` up, row 0 is ``v = 1``)
+    size : int, atlas side
+    covered : (size, size) bool, texels the raster already filled
+    has_texel : (m,) bool, faces the raster gave a texel
+
+    Returns
+    -------
+    rows, cols : (k,) int, texels claimed (each once)
+    faces : (k,) int, the face of each
+    bary : (k, 3) float, barycentric coordinates of the point sampled for it (a corner or the centroid)
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    small = np.flatnonzero(~np.asarray(has_texel, bool))
+    pts = np.concatenate([uv[small], uv[small].mean(axis=1, keepdims=True)], axis=1)  # (k, 4, 2)
+    corners = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1 / 3, 1 / 3, 1 / 3]], float)
+    col = np.clip(np.floor(pts[..., 0] * size), 0, size - 1).astype(np.int64).ravel()
+    row = np.clip(np.floor((1.0 - pts[..., 1]) * size), 0, size - 1).astype(np.int64).ravel()
+    face = np.repeat(small, 4)
+    which = np.tile(np.arange(4), len(small))
+    free = np.flatnonzero(~covered[row, col])
+    _, first = np.unique(row[free] * size + col[free], return_index=True)
+    sel = free[first]
+    return row[sel], col[sel], face[sel], corners[which[sel]]
+
+
 def bake(V: np.ndarray, F: np.ndarray, atlas: Atlas, labels: np.ndarray, cameras: list[Camera], images: list,
          gains: np.ndarray, corr: np.ndarray | None, *, gutter: int | None = None,
          weights: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
@@ -209,6 +247,20 @@ def bake(V: np.ndarray, F: np.ndarray, atlas: Atlas, labels: np.ndarray, cameras
         u = ~seen
         img[rr[u], cc[u]] = np.einsum("kj,kjc->kc", w[u], vc[F[f[u]]])
     covered = r.face >= 0
+    # faces too small in the atlas to hold a texel centre get the texels under their corners and centroid
+    # (else those stay empty, and an isolated sliver renders black)
+    has = np.zeros(len(F), bool)
+    has[f] = True
+    tr, tc, tf, tw = small_face_texels(atlas.uv, S, covered, has)
+    if len(tf):
+        col = np.empty((len(tf), 3))
+        ok = labels[tf] >= 0
+        col[ok] = _face_colours(V, F, tf[ok], tw[ok], labels, cameras, images_f, gains, corr, weights)
+        if (~ok).any():  # unseen small faces: vc from the diffusion above
+            col[~ok] = np.einsum("kj,kjc->kc", tw[~ok], vc[F[tf[~ok]]])
+        img[tr, tc] = col
+        covered = covered.copy()
+        covered[tr, tc] = True
     img = dilate(img, covered, 4 if gutter is None else int(gutter))
     out = (np.clip(img, 0.0, 1.0) * np.float32(255) + np.float32(0.5)).astype(np.uint8)  # rounded
     return out, {"texels": int(covered.sum()), "unseen_faces": unseen_faces}

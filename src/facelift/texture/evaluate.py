@@ -18,37 +18,50 @@ from scipy.ndimage import binary_erosion
 
 from facelift.geometry.cameras import Camera
 from facelift.texture.colour import sample_image
-from facelift.texture.raster import raster_camera
+from facelift.texture.raster import pinhole_canvas, raster_camera, to_distorted
 
 __all__ = ["render_textured", "render_vertex_colours", "face_mask", "photo_scores", "seam_edges"]
 
 
 def render_textured(V: np.ndarray, F: np.ndarray, uv: np.ndarray, image: np.ndarray, camera: Camera, *,
                     background=(255, 255, 255)) -> tuple[np.ndarray, np.ndarray]:
-    """``(rgb (h, w, 3) uint8, face (h, w) int)``: the mesh with its texture (bilinear, unlit) through ``camera``."""
-    r = raster_camera(V, F, camera)
+    """``(rgb (h, w, 3) uint8, face (h, w) int)``: the mesh with its texture (bilinear, unlit) through ``camera``
+    (with its lens distortion: :func:`_distorted`)."""
+    pc, off = pinhole_canvas(camera)
+    r = raster_camera(V, F, pc)
     rr, cc = np.nonzero(r.face >= 0)
     f = r.face[rr, cc]
     t = np.einsum("kj,kjd->kd", r.bary[rr, cc].astype(np.float64), np.asarray(uv)[f])
     S_h, S_w = image.shape[:2]
     col = sample_image(np.asarray(image, np.float32), np.stack([t[:, 0] * S_w - 0.5, (1.0 - t[:, 1]) * S_h - 0.5], 1))
-    out = np.empty((camera.height, camera.width, 3), np.uint8)
+    out = np.empty((pc.height, pc.width, 3), np.uint8)
     out[:] = np.asarray(background, np.uint8)
     out[rr, cc] = np.round(np.clip(col, 0, 255)).astype(np.uint8)
-    return out, r.face
+    return _distorted(out, r.face, camera, off, background)
 
 
 def render_vertex_colours(V: np.ndarray, F: np.ndarray, colours: np.ndarray, camera: Camera, *,
                           background=(255, 255, 255)) -> tuple[np.ndarray, np.ndarray]:
     """``(rgb, face)``: the mesh with per-vertex colours (in [0, 1], interpolated, unlit) through ``camera``."""
-    r = raster_camera(V, F, camera)
+    pc, off = pinhole_canvas(camera)
+    r = raster_camera(V, F, pc)
     rr, cc = np.nonzero(r.face >= 0)
     f = r.face[rr, cc]
     col = np.einsum("kj,kjc->kc", r.bary[rr, cc].astype(np.float64), np.asarray(colours)[np.asarray(F)[f]])
-    out = np.empty((camera.height, camera.width, 3), np.uint8)
+    out = np.empty((pc.height, pc.width, 3), np.uint8)
     out[:] = np.asarray(background, np.uint8)
     out[rr, cc] = np.round(np.clip(col, 0, 1) * 255).astype(np.uint8)
-    return out, r.face
+    return _distorted(out, r.face, camera, off, background)
+
+
+def _distorted(rgb: np.ndarray, face: np.ndarray, camera: Camera, offset: np.ndarray, background):
+    """A pinhole-canvas rendering as ``camera`` sees it: resampled through its lens distortion
+    (:func:`facelift.texture.raster.to_distorted`; colours bilinear, face ids nearest); as is without one."""
+    if not camera.has_distortion:
+        return rgb, face
+    bg = tuple(int(b) for b in np.broadcast_to(np.asarray(background), (3,)))
+    return (to_distorted(rgb, camera, offset, border_value=bg),
+            to_distorted(face, camera, offset, nearest=True, border_value=-1))
 
 
 def face_mask(face_ids: np.ndarray, face_region: np.ndarray, *, erode: int = 3) -> np.ndarray:

@@ -13,7 +13,14 @@ Colours, shading and sampling are then plain numpy on the CPU.
 Cameras follow the OpenCV conventions of :mod:`facelift.geometry.cameras`
 exactly as :mod:`facelift.viz.render` does (pixel ``(0, 0)`` is the centre of
 the top-left pixel; the ``+ 1/2`` of the principal point and the vertical
-flip folded into the projection).  The atlas is drawn with ``u`` to the right
+flip folded into the projection).  A rasterizer draws straight edges, so a
+camera with lens distortion is rasterized as its ideal pinhole on a canvas
+large enough to hold the undistorted footprint of the whole photograph
+(:func:`pinhole_canvas`); a photograph's pixel ``u_d`` is looked up in it at
+``K (undistort(K^-1 u_d)) + offset`` (:func:`canvas_map`), and points are
+looked up at their pinhole projection, while colours are sampled from the
+photograph at the distorted projection (:func:`pixels`), as OpenCV's
+``projectPoints`` does (Brown-Conrady, :mod:`facelift.geometry.cameras`).  The atlas is drawn with ``u`` to the right
 and ``v`` up (OBJ convention): texel ``(row r, column c)`` of an ``S x S``
 atlas has its centre at ``u = (c + 1/2) / S``, ``v = 1 - (r + 1/2) / S``.
 """
@@ -26,7 +33,8 @@ import numpy as np
 
 from facelift.geometry.cameras import Camera
 
-__all__ = ["Raster", "rasterize", "to_camera", "project", "pixels", "camera_clip", "uv_clip", "raster_camera", "raster_uv"]
+__all__ = ["Raster", "rasterize", "to_camera", "project", "pixels", "camera_clip", "uv_clip", "raster_camera", "raster_uv",
+           "pinhole_canvas", "canvas_map", "to_distorted"]
 
 _VERT = """
 #version 330
@@ -227,8 +235,67 @@ def uv_clip(uv: np.ndarray) -> np.ndarray:
     return out
 
 
+def pinhole_canvas(camera: Camera, *, max_pad: float = 0.5) -> tuple[Camera, np.ndarray]:
+    """``(canvas camera, offset (2,))``: ``camera``'s ideal pinhole on a canvas holding its whole photograph.
+
+    Without distortion: the camera itself and a zero offset.  With it: the
+    border pixels of the photograph are undistorted (:meth:`Camera.undistort_pixels`),
+    and the canvas is the pinhole image grown to their bounding box (at most
+    ``max_pad`` of the image size on each side, for lenses whose corners
+    undistort towards infinity); ``offset`` is added to pinhole pixels of
+    ``camera`` to give canvas pixels.
+    """
+    if not camera.has_distortion:
+        return camera, np.zeros(2)
+    W, H = int(camera.width), int(camera.height)
+    n = 64
+    xs, ys = np.linspace(-0.5, W - 0.5, n), np.linspace(-0.5, H - 0.5, n)
+    border = np.concatenate([np.c_[xs, np.full(n, -0.5)], np.c_[xs, np.full(n, H - 0.5)],
+                             np.c_[np.full(n, -0.5), ys], np.c_[np.full(n, W - 0.5), ys]])
+    u = camera.undistort_pixels(border)
+    u = u[np.isfinite(u).all(axis=1)]
+    lo = np.minimum(u.min(axis=0) if len(u) else np.zeros(2), 0.0)
+    hi = np.maximum(u.max(axis=0) if len(u) else np.zeros(2), [W - 1, H - 1])
+    pad_lo = np.ceil(np.minimum(-lo, max_pad * np.array([W, H]))).astype(int) + 1
+    pad_hi = np.ceil(np.minimum(hi - [W - 1, H - 1], max_pad * np.array([W, H]))).astype(int) + 1
+    K = np.array(camera.K, dtype=np.float64)
+    K[0, 2] += pad_lo[0]
+    K[1, 2] += pad_lo[1]
+    c = Camera(camera.name, K, camera.R, camera.t, W + int(pad_lo[0] + pad_hi[0]), H + int(pad_lo[1] + pad_hi[1]))
+    return c, pad_lo.astype(np.float64)
+
+
+def canvas_map(camera: Camera, offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(map_x, map_y)`` (h, w) float32: where each pixel of ``camera``'s photograph is on its pinhole canvas.
+
+    For ``cv2.remap(canvas_image, map_x, map_y, ...)``: the canvas rendering as the distorted camera sees it.
+    """
+    W, H = int(camera.width), int(camera.height)
+    cc, rr = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+    u = camera.undistort_pixels(np.c_[cc.ravel(), rr.ravel()]) + np.asarray(offset, np.float64)
+    return u[:, 0].reshape(H, W).astype(np.float32), u[:, 1].reshape(H, W).astype(np.float32)
+
+
+def to_distorted(canvas_image: np.ndarray, camera: Camera, offset: np.ndarray, *, nearest: bool = False,
+                 border_value=0) -> np.ndarray:
+    """A rendering on ``camera``'s pinhole canvas (:func:`pinhole_canvas`) resampled to its distorted photograph."""
+    import cv2
+
+    mx, my = canvas_map(camera, offset)
+    a = np.asarray(canvas_image)
+    if nearest:  # ids and masks: numpy indexing (cv2.remap has no int32 / int64)
+        c, r = np.rint(mx).astype(np.int64), np.rint(my).astype(np.int64)
+        ok = (c >= 0) & (c < a.shape[1]) & (r >= 0) & (r < a.shape[0])
+        out = np.empty((camera.height, camera.width) + a.shape[2:], a.dtype)
+        out[:] = border_value
+        out[ok] = a[r[ok], c[ok]]
+        return out
+    return cv2.remap(a, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=border_value)
+
+
 def raster_camera(V: np.ndarray, F: np.ndarray, camera: Camera, *, barycentric: bool = True) -> Raster:
-    """The visibility buffer of a mesh seen through ``camera`` (depth tested; distortion ignored)."""
+    """The visibility buffer of a mesh seen through ``camera``'s ideal pinhole (``K``, no distortion: for a
+    distorted camera rasterize :func:`pinhole_canvas` and resample, :func:`to_distorted`)."""
     clip, z = camera_clip(V, camera)
     return rasterize(clip, F, camera.width, camera.height, depth=z, barycentric=barycentric)
 

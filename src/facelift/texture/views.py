@@ -22,7 +22,7 @@ import numpy as np
 
 from facelift.geometry.cameras import Camera
 from facelift.geometry.mesh import face_normals
-from facelift.texture.raster import project, raster_camera
+from facelift.texture.raster import pinhole_canvas, project, raster_camera
 
 __all__ = ["view_quality", "data_cost"]
 
@@ -35,7 +35,11 @@ def view_quality(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, max_ang
     ----------
     V : (n, 3) float
     F : (m, 3) int
-    cameras : list of Camera (distortion ignored: ideal pinhole with ``K``)
+    cameras : list of Camera
+        With lens distortion, areas and the image bounds are taken at the
+        distorted projections (the photograph's pixels), and depth and
+        silhouette tests in the rasterized pinhole canvas
+        (:func:`facelift.texture.raster.pinhole_canvas`) at the pinhole ones.
     max_angle_deg : float
         Faces seen more obliquely than this take no texture from the view.
     depth_tol : float
@@ -51,7 +55,7 @@ def view_quality(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, max_ang
     -------
     q : (m, L) float
         Projected area in pixels where visible, else 0.
-    rasters : list of :class:`~facelift.texture.raster.Raster`, one per camera
+    rasters : list of :class:`~facelift.texture.raster.Raster`, one per camera (on its pinhole canvas)
     """
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
@@ -61,20 +65,21 @@ def view_quality(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, max_ang
     rasters = []
     cos_min = np.cos(np.radians(max_angle_deg))
     for j, cam in enumerate(cameras):
-        r = raster_camera(V, F, cam, barycentric=False)
+        pc, _off = pinhole_canvas(cam)
+        r = raster_camera(V, F, pc, barycentric=False)
         rasters.append(r)
         uv, _ = project(cam, V)
         P = uv[F]  # (m, 3, 2)
         e1, e2 = P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]
         area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
-        cuv, cz = project(cam, C)
+        cuv, cz = project(pc, C)  # pinhole canvas pixels: where the raster holds the centroid
         Pf = P.reshape(-1, 2)
         inb = (Pf[:, 0] >= -0.5) & (Pf[:, 0] <= cam.width - 0.5) & (Pf[:, 1] >= -0.5) & (Pf[:, 1] <= cam.height - 0.5)
         inside = inb.reshape(-1, 3).all(axis=1) & (cz > 0)
         ci0 = np.nan_to_num(cuv)
-        ci = np.round(np.clip(ci0, -1, max(cam.width, cam.height) + 1)).astype(np.int64)
-        ci[:, 0] = np.clip(ci[:, 0], 0, cam.width - 1)
-        ci[:, 1] = np.clip(ci[:, 1], 0, cam.height - 1)
+        ci = np.round(np.clip(ci0, -1, max(pc.width, pc.height) + 1)).astype(np.int64)
+        ci[:, 0] = np.clip(ci[:, 0], 0, pc.width - 1)
+        ci[:, 1] = np.clip(ci[:, 1], 0, pc.height - 1)
         zr = r.depth[ci[:, 1], ci[:, 0]]
         seen = inside & (zr >= cz * (1.0 - depth_tol))
         zin = cz[inside]
