@@ -235,6 +235,22 @@ def _textured_glb(outdir: Path, mesh, F, uv, image, scale: float) -> str | None:
     return glb.name
 
 
+def _eye_meshes(outdir: Path) -> list:
+    """``[(V (k, 3) metres, F (j, 3))]``: the eyeballs of ``outdir``'s rig (:mod:`facelift.animation.helpers`),
+    none without a rig."""
+    from facelift.animation.helpers import EYES
+    from facelift.animation.rig import RIG_FILE, read_rig
+
+    if not (outdir / RIG_FILE).is_file():
+        return []
+    try:
+        rig = read_rig(outdir / RIG_FILE)
+    except FaceliftError:
+        return []
+    return [(np.asarray(rig.helpers[n].V, float), np.asarray(rig.helpers[n].F, np.int64)) for n in EYES
+            if n in rig.helpers]
+
+
 def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None, ply: bool = False,
                    holdout: bool = True, figures: bool = True, report: bool = True) -> dict:
     """Texture the result in ``outdir`` (a ``facelift run`` output) from its case's photographs (issue 14).
@@ -288,6 +304,16 @@ def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None,
         tuv = atlas_mod.face_template_uv(F, tv, T.mesh.F, template_corner_uv(T))
         tvF = tv[F]
         pocket = (tvF >= 0).all(axis=1) & template_pocket_vertices(T)[np.clip(tvF, 0, None)].all(axis=1)
+    # the eyeballs of the rig (facelift.animation.helpers) join the texturing: the photographs show eyes where
+    # the result has only its eye pockets, so the eyeballs take the irises (and hide the pockets, as in the photos)
+    n_body, eyes = len(F), _eye_meshes(outdir)
+    for eV, eF in eyes:
+        F = np.vstack([F, eF + len(V)])
+        V = np.vstack([V, eV])
+    if eyes:
+        pocket = np.concatenate([pocket, np.zeros(len(F) - n_body, bool)])
+        if tuv is not None:
+            tuv = np.concatenate([tuv, np.full((len(F) - n_body, 3, 2), np.nan)])
     extra, spare = read_texture_cameras(case.dir)
     cams = [c if c.image is None or Path(c.image).is_absolute() else
             Camera(c.name, c.K, c.R, c.t, c.width, c.height, dist=c.dist, image=str(case.dir / c.image))
@@ -297,16 +323,24 @@ def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None,
     kw = {} if smoothness is None else {"smoothness": float(smoothness)}
     t = tex.texture_mesh(V, F, cams, photos, template_uv=tuv, size=size, **kw)
     block = dict(t.report)
-    # the face: the template part without its eye and mouth pockets (the person's eyeballs are not in the result)
+    block["eyeball_faces"] = int(len(F) - n_body)
+    # the face: the template part without its eye and mouth pockets (the eyeballs, when there, are not template)
     face = (t.atlas.template_face & ~pocket) if t.atlas.template_face.any() else np.ones(len(F), bool)
     if holdout and spare:
         cam_h, photo_h = spare[0], read_photo(spare[0])
         base = tex.texture_mesh(V, F, cams, photos, template_uv=tuv, size=size, smoothness=0.0, quality=t.quality)
         block.update(tex.holdout(V, F, t, cams, photos, cam_h, photo_h, face_region=face, no_smoothness=base))
         block["holdout_region"] = "template faces without the eye and mouth pockets"
-    write_textured_obj(outdir / "textured.obj", mesh.V, F, t.uv, t.image)
+        if eyes:  # the whole face with its eyes: pockets (hidden behind the eyeballs where they are) and eyeballs
+            rgb, fid = tex_eval.render_textured(V, F, t.uv, t.image, cam_h)
+            whole = t.atlas.template_face.copy()
+            whole[n_body:] = True
+            s = tex_eval.photo_scores(rgb, photo_h, tex_eval.face_mask(fid, whole))
+            block.update({"holdout_psnr_db_with_eyes": s["psnr_db"], "holdout_ssim_with_eyes": s["ssim"]})
+    scale = case.scale if case.scale else 1.0
+    write_textured_obj(outdir / "textured.obj", V / scale, F, t.uv, t.image)  # the result's vertices, then eyeballs
     if ply:
-        write_mesh(outdir / "textured.ply", mesh, vertex_colors=t.vertex_colours(F, len(V)))
+        write_mesh(outdir / "textured.ply", mesh, vertex_colors=t.vertex_colours(F, len(V))[:len(mesh.V)])
     if figures:
         show = ([spare[0]] if spare else []) + cams[:3]
         show_photos = ([read_photo(spare[0])] if spare else []) + photos[:3]
@@ -316,7 +350,8 @@ def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None,
         seams = tex_eval.seam_edges(F, t.labels, pairs, face)
         atomic_write_bytes(outdir / "fig_texture_seams.png",
                            png_bytes(tex_fig.seam_picture(V, F, t.uv, t.image, seams, show[0])))
-    glb = _textured_glb(outdir, mesh, F, t.uv, t.image, case.scale)
+    F, uv_body = F[:n_body], t.uv[:n_body]  # the GLB and the viewer: the result's own faces
+    glb = _textured_glb(outdir, mesh, F, uv_body, t.image, case.scale)
     if glb:
         block["glb"] = glb
     rep["texture"] = block
@@ -326,6 +361,6 @@ def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None,
         from facelift.viz.viewer import rebuild_viewer
 
         # (`facelift eval` afterwards keeps the texture: rebuild_viewer reads textured.obj/.png back)
-        rebuild_viewer(outdir, texture={"uv": t.uv, "image": t.image})
+        rebuild_viewer(outdir, texture={"uv": uv_body, "image": t.image})
         rebuild_report(outdir)
     return block
