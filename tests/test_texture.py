@@ -413,3 +413,16 @@ def test_sub_texel_faces_get_texels_and_render_no_black(scene, monkeypatch):
     assert t.image.shape[0] == 64 and black_faces(t) == 0
     monkeypatch.setattr(bake_mod, "small_face_texels", lambda *a: (np.zeros(0, int),) * 3 + (np.zeros((0, 3)),))
     assert black_faces(pipeline.texture_mesh(V, F, cams, photos, size=64, quality=t.quality)) > 0  # without: some
+
+
+def test_region_scores_put_the_error_where_it_is():
+    fid = np.full((80, 120), -1)
+    fid[10:70, 10:50], fid[10:70, 50:80], fid[10:70, 80:110] = 0, 1, 2  # views 0, 0, 1: a seam between 1 and 2
+    photo = np.full((80, 120, 3), 120, np.uint8)
+    rendered = photo.copy()
+    rendered[30:50, 25:35] = 150  # error inside face 0, far from the border and the seam
+    r = evaluate.region_scores(rendered, photo, fid, np.ones(3, bool), np.array([0, 0, 1]),
+                               np.array([[0, 1], [1, 2]]), erode=0, band=5)
+    assert r["interior"]["error_share"] > 0.9 and r["seam"]["error_share"] < 0.05  # (the gain fit spreads a little)
+    assert r["band"]["psnr_db"] > r["all"]["psnr_db"] + 10 and r["interior"]["psnr_db"] < r["all"]["psnr_db"]
+    assert sum(r[k]["pixels"] for k in ("band", "seam", "interior")) == r["all"]["pixels"] == 60 * 100

@@ -79,6 +79,16 @@ def test_texture_command_on_the_demo_output(demo_output, tmp_path):
     t = json.loads((out / "report.json").read_text())["texture"]
     assert t["atlas_size"] <= 512 and t["seam_edges_face"] <= t["seam_edges"]
     assert "holdout_psnr_db" not in t  # the demo case has no held-out photograph
+    # the rig's eyeballs are textured too: appended after the result's vertices, which keep their order
+    from facelift.io.meshes import read_mesh
+
+    res = read_mesh(out / "result.ply", drop_unreferenced=False)
+    lines = (out / "textured.obj").read_text().splitlines()
+    v = np.array([[float(x) for x in ln.split()[1:4]] for ln in lines if ln.startswith("v ")])
+    n_f = sum(ln.startswith("f ") for ln in lines)
+    assert (out / "rig.npz").exists() and t["eyeball_faces"] > 100
+    assert n_f == res.n_faces + t["eyeball_faces"] and len(v) > res.n_vertices
+    assert np.allclose(v[:res.n_vertices], res.V, atol=1e-4)
     assert main(["texture", str(tmp_path / "nothing"), "-q"]) != 0
 
 

@@ -24,7 +24,7 @@ from facelift.texture.colour import sample_image
 from facelift.texture.raster import pixels, raster_uv
 
 
-__all__ = ["bake", "small_face_texels", "blend_weights", "dilate", "labelled_vertex_colours", "best_view_vertex_colours", "diffuse_vertex_colours"]
+__all__ = ["bake", "small_face_texels", "blend_weights", "seam_feather_weights", "dilate", "labelled_vertex_colours", "best_view_vertex_colours", "diffuse_vertex_colours"]
 
 
 def _as_float(images) -> list:
@@ -47,6 +47,46 @@ def blend_weights(q: np.ndarray, labels: np.ndarray, ratio: float) -> np.ndarray
             r = np.where(own[:, None] > 0, q / own[:, None], 0.0)
         w = np.where((r >= ratio) & ok[:, None], np.minimum(r, 1.0) ** 2, 0.0)
     w[np.flatnonzero(ok), lab[ok]] = 1.0
+    return w
+
+
+def seam_feather_weights(labels: np.ndarray, pairs: np.ndarray, q: np.ndarray, rings: int) -> np.ndarray | None:
+    """``(m, L)`` blending weights that feather each seam over ``rings`` rings of faces on both sides.
+
+    A face ``k`` rings (0: on the seam) from a seam to view ``b`` takes, beside
+    its own view (weight 1), view ``b`` with weight ``((rings - k) / rings)^2``:
+    both sides of a seam then blend 50/50 at it and fade to their own view
+    over ``rings`` faces (where ``b`` sees the face:
+    ``q > 0``), a feathering of the seams only, so that the interior keeps one
+    sharp view (blending everywhere, :func:`blend_weights`, smears the
+    misregistered views; Waechter, Moehrle and Goesele 2014 level the seam
+    colours for the same reason instead of blending).  None when ``rings`` < 1.
+    """
+    if rings < 1:
+        return None
+    lab = np.asarray(labels, dtype=np.int64)
+    p = np.asarray(pairs, dtype=np.int64)
+    m, L = q.shape
+    ring = np.full(m, -1, np.int64)
+    other = np.full(m, -1, np.int64)
+    a, b = p[:, 0], p[:, 1]
+    d = (lab[a] != lab[b]) & (lab[a] >= 0) & (lab[b] >= 0)
+    for x, y in ((a[d], b[d]), (b[d], a[d])):
+        ring[x] = 0
+        other[x] = lab[y]
+    same = lab[a] == lab[b]
+    for k in range(1, int(rings)):
+        for x, y in ((a[same], b[same]), (b[same], a[same])):
+            grow = (ring[x] == k - 1) & (ring[y] < 0)
+            ring[y[grow]] = k
+            other[y[grow]] = other[x[grow]]
+    w = np.zeros((m, L))
+    ok = lab >= 0
+    w[np.flatnonzero(ok), lab[ok]] = 1.0
+    f = np.flatnonzero((ring >= 0) & ok)
+    wb = ((rings - ring[f]) / float(rings)) ** 2
+    sees = q[f, other[f]] > 0
+    w[f[sees], other[f[sees]]] = np.maximum(w[f[sees], other[f[sees]]], wb[sees])
     return w
 
 

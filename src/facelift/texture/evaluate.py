@@ -20,7 +20,7 @@ from facelift.geometry.cameras import Camera
 from facelift.texture.colour import sample_image
 from facelift.texture.raster import pinhole_canvas, raster_camera, to_distorted
 
-__all__ = ["render_textured", "render_vertex_colours", "face_mask", "photo_scores", "seam_edges"]
+__all__ = ["render_textured", "render_vertex_colours", "face_mask", "photo_scores", "seam_edges", "region_scores"]
 
 
 def render_textured(V: np.ndarray, F: np.ndarray, uv: np.ndarray, image: np.ndarray, camera: Camera, *,
@@ -101,3 +101,48 @@ def seam_edges(F: np.ndarray, labels: np.ndarray, pairs: np.ndarray, region: np.
     if region is not None:
         d &= region[p[:, 0]] & region[p[:, 1]]
     return p[d]
+
+
+def region_scores(rendered: np.ndarray, photo: np.ndarray, face_ids: np.ndarray, face_region: np.ndarray,
+                  labels: np.ndarray, pairs: np.ndarray, *, erode: int = 3, band: int = 10, seam_px: int = 2) -> dict:
+    """Where the held-out error is: PSNR and share of the squared error per region of the face mask.
+
+    Regions (disjoint, covering :func:`face_mask`): ``band``, the pixels within
+    ``band`` pixels of the mask's border (silhouettes and the face's edge, where
+    shape errors move other surface in); ``seam``, the rest within ``seam_px``
+    pixels of a face on a seam (adjacent faces of different views); and
+    ``interior``, the rest.  The per-channel gain of :func:`photo_scores` is
+    fitted on the whole mask first.
+
+    Returns
+    -------
+    dict
+        region -> ``{"psnr_db", "error_share", "pixels"}`` (and ``"all"``).
+    """
+    from scipy.ndimage import binary_dilation
+
+    M = face_mask(face_ids, face_region, erode=erode)
+    if M.sum() < 50:
+        return {}
+    border = M & ~binary_erosion(M, iterations=int(band))
+    lab = np.asarray(labels)
+    p = np.asarray(pairs)
+    on_seam = np.zeros(len(lab), bool)
+    d = lab[p[:, 0]] != lab[p[:, 1]]
+    on_seam[p[d].ravel()] = True
+    hit = face_ids >= 0
+    sp = np.zeros(face_ids.shape, bool)
+    sp[hit] = on_seam[face_ids[hit]]
+    seam = binary_dilation(sp, iterations=int(seam_px)) & M & ~border
+    a = rendered.astype(np.float64)
+    b = photo.astype(np.float64)
+    x, y = a[M], b[M]
+    gain = (x * y).sum(0) / np.maximum((x * x).sum(0), 1e-12)
+    e = ((np.clip(a * gain, 0, 255) - b) ** 2).mean(axis=2)
+    total = float(e[M].sum())
+    out = {}
+    for name, m in (("all", M), ("band", border), ("seam", seam), ("interior", M & ~border & ~seam)):
+        mse = float(e[m].mean()) if m.any() else float("nan")
+        out[name] = {"psnr_db": round(10 * np.log10(255.0 ** 2 / max(mse, 1e-12)), 2) if m.any() else None,
+                     "error_share": round(float(e[m].sum()) / max(total, 1e-12), 3), "pixels": int(m.sum())}
+    return out

@@ -94,7 +94,7 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
                  template_uv: np.ndarray | None = None, size: int = 4096,
                  smoothness: float = DEFAULT_SMOOTHNESS, level_seams: bool = True, face_boost: float = 1.0,
                  max_sweeps: int = 1, quality: np.ndarray | None = None, blend: float = 1.0,
-                 charts: str = "views") -> Texture:
+                 charts: str = "views", feather: int = 0) -> Texture:
     """Texture a mesh from calibrated photographs (the module docstring's steps).
 
     Parameters
@@ -124,6 +124,9 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
         projected area (weights :func:`facelift.texture.bake.blend_weights`); 1 (default): no blending.
     charts : {"views", "xatlas"}
         Charts off the template part (:func:`facelift.texture.atlas.build_atlas`).
+    feather : int
+        Feather each seam over this many rings of faces (:func:`facelift.texture.bake.seam_feather_weights`);
+        0 (default): none.  Ignored when ``blend < 1``.
 
     Returns
     -------
@@ -158,7 +161,8 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
     corr, sinfo = (colour.seam_levelling(V, F, lab, cameras, blur, gains) if level_seams
                    else (None, {"seam_vertices": 0, "nodes": 0, "mean_abs_correction": 0.0}))
     lap("colour")
-    weights = bake_mod.blend_weights(q, lab, blend) if blend < 1.0 else None
+    weights = (bake_mod.blend_weights(q, lab, blend) if blend < 1.0
+               else bake_mod.seam_feather_weights(lab, pairs, q, feather))
     img, binfo = bake_mod.bake(V, F, at, lab, cameras, images, gains, corr, weights=weights)
     lap("bake")
     seams = evaluate.seam_edges(F, lab, pairs)
