@@ -54,6 +54,7 @@ def one_subject(seed: int, work: Path, size: int) -> dict:
 def table(rows: list[dict]) -> str:
     cols = [("seed", "seed", "{}"), ("faces", "triangles", "{}"), ("photos", "photos", "{}"),
             ("holdout_psnr_db", "texture PSNR dB", "{:.2f}"), ("baseline_psnr_db", "per-vertex PSNR dB", "{:.2f}"),
+            ("holdout_psnr_db_with_eyes", "texture PSNR dB, face with eyes", "{:.2f}"),
             ("no_smoothness_psnr_db", "no-smoothness PSNR dB", "{:.2f}"), ("holdout_ssim", "texture SSIM", "{:.3f}"),
             ("baseline_ssim", "per-vertex SSIM", "{:.3f}"), ("no_smoothness_ssim", "no-smoothness SSIM", "{:.3f}"),
             ("seam_edges_face", "face seam edges", "{}"), ("no_smoothness_seam_edges_face", "face seam edges, no smoothness", "{}"),
@@ -79,6 +80,22 @@ def diffs(rows: list[dict]) -> str:
             out.append(f"Texture minus {name}, PSNR per subject: {', '.join(f'{x:+.2f}' for x in d)} dB "
                        f"(median {statistics.median(d):+.2f} dB).")
     return "\n".join(out) + "\n"
+
+
+def regions(rows: list[dict]) -> str:
+    """Median PSNR and share of the squared error per region of the held-out face (texture, per-vertex colour)."""
+    lines = ["| method | " + " | ".join(f"{k} PSNR dB | {k} error share" for k in ("band", "seam", "interior")) + " |",
+             "|" + "---|" * 7]
+    for key, name in (("holdout_regions", "texture"), ("baseline_regions", "per-vertex colour")):
+        rs = [r[key] for r in rows if r.get(key)]
+        if not rs:
+            continue
+        cells = []
+        for k in ("band", "seam", "interior"):
+            cells.append(f"{statistics.median([x[k]['psnr_db'] for x in rs]):.2f}")
+            cells.append(f"{statistics.median([x[k]['error_share'] for x in rs]):.2f}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def main(argv=None) -> int:
@@ -109,7 +126,10 @@ def main(argv=None) -> int:
             f"the smoothness term.\n\n{md}\n\nMedian seconds per step: "
             + ", ".join(f"{k} {v:.2f}" for k, v in steps.items())
             + f" (load average {load} on 2 cores while measuring).\n\n"
-            + diffs(rows))
+            + diffs(rows)
+            + "\nWhere the held-out error is (medians over the subjects; band: within 10 px of the face mask's "
+              "border; seam: within 2 px of a face on a seam of the texture; interior: the rest):\n\n"
+            + regions(rows))
     atomic_write_text(out / "texture.md", text)
     atomic_write_json(out / "texture.json", {"rows": rows, "median": med, "median_steps_s": steps})
     seams = Path(rows[0]["out"]) / "fig_texture_seams.png"

@@ -202,8 +202,10 @@ def holdout(V: np.ndarray, F: np.ndarray, tex: Texture, cameras: list[Camera], i
     -------
     dict
         ``holdout_psnr_db``, ``holdout_ssim``, ``baseline_psnr_db`` (per-vertex colour),
-        ``baseline_ssim``, ``no_smoothness_psnr_db``, ``no_smoothness_ssim``, ``face_pixels``
-        and the held-out camera's name (``holdout_camera``).
+        ``baseline_ssim``, ``no_smoothness_psnr_db``, ``no_smoothness_ssim``, ``face_pixels``,
+        the held-out camera's name (``holdout_camera``), and where the error is
+        (``holdout_regions``, ``baseline_regions``: :func:`facelift.texture.evaluate.region_scores`,
+        the regions of the texture's seams for both).
     """
     if camera.name in tex.cameras:
         raise InputError(f"texture: the held-out photograph {camera.name!r} was used for texturing")
@@ -215,8 +217,11 @@ def holdout(V: np.ndarray, F: np.ndarray, tex: Texture, cameras: list[Camera], i
     vc = bake_mod.diffuse_vertex_colours(F, vc, known)
     brgb, _ = evaluate.render_vertex_colours(V, F, vc, camera)
     b = evaluate.photo_scores(brgb, photo, mask)
+    pairs = labels_mod.face_adjacency(F)
     out = {"holdout_camera": camera.name, "holdout_psnr_db": s["psnr_db"], "holdout_ssim": s["ssim"],
-           "baseline_psnr_db": b["psnr_db"], "baseline_ssim": b["ssim"], "face_pixels": s["pixels"]}
+           "baseline_psnr_db": b["psnr_db"], "baseline_ssim": b["ssim"], "face_pixels": s["pixels"],
+           "holdout_regions": evaluate.region_scores(rgb, photo, fid, face_region, tex.labels, pairs),
+           "baseline_regions": evaluate.region_scores(brgb, photo, fid, face_region, tex.labels, pairs)}
     if no_smoothness is not None:
         nrgb, _ = evaluate.render_textured(V, F, no_smoothness.uv, no_smoothness.image, camera)
         n = evaluate.photo_scores(nrgb, photo, mask)
