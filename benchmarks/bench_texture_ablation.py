@@ -2,14 +2,14 @@
 
 On the runs of ``bench_texture.py`` (run it first: it leaves ``run_NNN`` and
 ``subject_NNN`` in ``--work``), each subject's result (with the rig's
-eyeballs, as ``facelift texture``) is textured by the default pipeline and by
-variants, all from the same view qualities, and scored on the held-out
+eyeballs, as ``facelift texture``) is textured by the pipeline without seam
+feathering (``base``, the default before this benchmark) and by variants, all from the same view qualities, and scored on the held-out
 photograph per region (:func:`facelift.texture.evaluate.region_scores`):
 
 * ``blend0.7`` / ``blend0.5``: every face blends the views seeing it with at
   least that ratio of its own view's projected area (weights ``(q/q_own)^2``);
 * ``feather2`` / ``feather4``: seams feathered over 2 / 4 rings of faces
-  (:func:`facelift.texture.bake.seam_feather_weights`);
+  (:func:`facelift.texture.bake.seam_feather_weights`; 4 is now the default);
 * ``register``: one 2D shift per view from multi-view Lucas-Kanade
   (``_texture_register.py`` beside this file);
 * ``gradient``: Waechter et al.'s data term, the projected area times the
@@ -95,7 +95,7 @@ def variant(name: str, d: dict, q: np.ndarray, pairs: np.ndarray) -> dict:
     from facelift.texture import colour, evaluate, pipeline
 
     V, F, cams, photos = d["V"], d["F"], d["cams"], d["photos"]
-    kw, cc, qq, extra = {}, cams, q, {}
+    kw, cc, qq, extra = {"feather": 0}, cams, q, {}  # base: no feathering (the default before this benchmark)
     if name.startswith("blend"):
         kw["blend"] = float(name[5:])
     elif name.startswith("feather"):

@@ -426,3 +426,17 @@ def test_region_scores_put_the_error_where_it_is():
     assert r["interior"]["error_share"] > 0.9 and r["seam"]["error_share"] < 0.05  # (the gain fit spreads a little)
     assert r["band"]["psnr_db"] > r["all"]["psnr_db"] + 10 and r["interior"]["psnr_db"] < r["all"]["psnr_db"]
     assert sum(r[k]["pixels"] for k in ("band", "seam", "interior")) == r["all"]["pixels"] == 60 * 100
+
+
+def test_seam_feathering_fades_over_its_rings():
+    from facelift.texture.bake import seam_feather_weights
+
+    lab = np.array([0, 0, 0, 1, 1, 1])
+    pairs = np.array([[i, i + 1] for i in range(5)])
+    q = np.ones((6, 2))
+    q[5, 0] = 0.0  # view 0 does not see face 5
+    w = seam_feather_weights(lab, pairs, q, 2)
+    assert np.allclose(w[:, 0], [1, 1, 1, 1, 0.25, 0]) and np.allclose(w[:, 1], [0, 0.25, 1, 1, 1, 1])
+    assert seam_feather_weights(lab, pairs, q, 0) is None
+    w3 = seam_feather_weights(lab, pairs, np.ones((6, 2)), 3)
+    assert np.allclose(w3[:, 1], [1 / 9, 4 / 9, 1, 1, 1, 1])

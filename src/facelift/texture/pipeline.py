@@ -8,8 +8,9 @@
    (:mod:`facelift.texture.atlas`);
 4. **colour**: global per-camera gains, then seam levelling
    (:mod:`facelift.texture.colour`);
-5. **bake**: the atlas texels from the views, unseen faces diffused, gutters
-   filled (:mod:`facelift.texture.bake`).
+5. **bake**: the atlas texels from the views (seams feathered over a few
+   rings of faces), unseen faces diffused, gutters filled
+   (:mod:`facelift.texture.bake`).
 
 :func:`holdout` measures the result on a photograph that was not used
 (:mod:`facelift.texture.evaluate`) against the two baselines of issue 14:
@@ -30,10 +31,12 @@ from facelift.texture import atlas as atlas_mod
 from facelift.texture import bake as bake_mod
 from facelift.texture import colour, evaluate, labels as labels_mod, views
 
-__all__ = ["Texture", "texture_mesh", "holdout", "DEFAULT_SMOOTHNESS"]
+__all__ = ["Texture", "texture_mesh", "holdout", "DEFAULT_SMOOTHNESS", "DEFAULT_FEATHER"]
 
 #: Potts weight per pair of adjacent faces with different views (data costs are in [0, 1]).
 DEFAULT_SMOOTHNESS = 0.5
+#: Rings of faces each seam is feathered over (benchmarks/results/texture_ablation.md).
+DEFAULT_FEATHER = 4
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,7 +97,7 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
                  template_uv: np.ndarray | None = None, size: int = 4096,
                  smoothness: float = DEFAULT_SMOOTHNESS, level_seams: bool = True, face_boost: float = 1.0,
                  max_sweeps: int = 1, quality: np.ndarray | None = None, blend: float = 1.0,
-                 charts: str = "views", feather: int = 0) -> Texture:
+                 charts: str = "views", feather: int = DEFAULT_FEATHER) -> Texture:
     """Texture a mesh from calibrated photographs (the module docstring's steps).
 
     Parameters
@@ -125,8 +128,8 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
     charts : {"views", "xatlas"}
         Charts off the template part (:func:`facelift.texture.atlas.build_atlas`).
     feather : int
-        Feather each seam over this many rings of faces (:func:`facelift.texture.bake.seam_feather_weights`);
-        0 (default): none.  Ignored when ``blend < 1``.
+        Feather each seam over this many rings of faces (:func:`facelift.texture.bake.seam_feather_weights`;
+        default :data:`DEFAULT_FEATHER`), 0: none.  Ignored when ``blend < 1``.
 
     Returns
     -------
