@@ -95,21 +95,24 @@ def _face_colours(V, F, faces, bary, labels, cameras, images_f, gains, corr, wei
     blend of views, ``weights`` (m, L)), gain-adjusted, plus the face's seam correction."""
     X = np.einsum("kj,kjd->kd", bary, V[F[faces]])
     out = np.zeros((len(faces), 3))
-    if weights is None:
-        lab = labels[faces]
+    # points of faces with one view: that view; the others (blended, feathered): their weighted views
+    multi = np.zeros(len(faces), bool) if weights is None else ((weights > 0).sum(axis=1) > 1)[faces]
+    lab = labels[faces]
+    for j, cam in enumerate(cameras):
+        s = np.flatnonzero((lab == j) & ~multi)
+        if len(s):
+            out[s] = sample_image(images_f[j], pixels(cam, X[s])) * gains[j]
+    mi = np.flatnonzero(multi)
+    if len(mi):
+        W = weights[faces[mi]]
+        wsum = np.zeros(len(mi))
+        acc = np.zeros((len(mi), 3))
         for j, cam in enumerate(cameras):
-            s = np.flatnonzero(lab == j)
+            s = np.flatnonzero(W[:, j] > 0)
             if len(s):
-                out[s] = sample_image(images_f[j], pixels(cam, X[s])) * gains[j]
-    else:
-        wsum = np.zeros(len(faces))
-        for j, cam in enumerate(cameras):
-            wj = weights[faces, j]
-            s = np.flatnonzero(wj > 0)
-            if len(s):
-                out[s] += wj[s, None] * sample_image(images_f[j], pixels(cam, X[s])) * gains[j]
-                wsum[s] += wj[s]
-        out /= np.maximum(wsum, 1e-12)[:, None]
+                acc[s] += W[s, j, None] * sample_image(images_f[j], pixels(cam, X[mi[s]])) * gains[j]
+                wsum[s] += W[s, j]
+        out[mi] = acc / np.maximum(wsum, 1e-12)[:, None]
     if corr is not None:
         out += np.einsum("kj,kjc->kc", bary, corr[faces])
     return out
