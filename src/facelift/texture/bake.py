@@ -104,14 +104,15 @@ def _face_colours(V, F, faces, bary, labels, cameras, images_f, gains, corr, wei
             out[s] = sample_image(images_f[j], pixels(cam, X[s])) * gains[j]
     mi = np.flatnonzero(multi)
     if len(mi):
-        W = weights[faces[mi]]
+        fm = faces[mi]
         wsum = np.zeros(len(mi))
         acc = np.zeros((len(mi), 3))
         for j, cam in enumerate(cameras):
-            s = np.flatnonzero(W[:, j] > 0)
+            wj = weights[fm, j]  # one gather per view: no (points, views) array
+            s = np.flatnonzero(wj > 0)
             if len(s):
-                acc[s] += W[s, j, None] * sample_image(images_f[j], pixels(cam, X[mi[s]])) * gains[j]
-                wsum[s] += W[s, j]
+                acc[s] += wj[s, None] * sample_image(images_f[j], pixels(cam, X[mi[s]])) * gains[j]
+                wsum[s] += wj[s]
         out[mi] = acc / np.maximum(wsum, 1e-12)[:, None]
     if corr is not None:
         out += np.einsum("kj,kjc->kc", bary, corr[faces])
