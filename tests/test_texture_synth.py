@@ -89,6 +89,9 @@ def test_texture_command_on_the_demo_output(demo_output, tmp_path):
     assert (out / "rig.npz").exists() and t["eyeball_faces"] > 100
     assert n_f == res.n_faces + t["eyeball_faces"] and len(v) > res.n_vertices
     assert np.allclose(v[:res.n_vertices], res.V, atol=1e-4)
+    from facelift.viz.viewer import read_obj_corner_uv
+
+    assert read_obj_corner_uv(out / "textured.obj", res.F).shape == (res.n_faces, 3, 2)  # `eval` keeps the texture
     assert main(["texture", str(tmp_path / "nothing"), "-q"]) != 0
 
 

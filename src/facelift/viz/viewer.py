@@ -537,14 +537,16 @@ def read_obj_corner_uv(path, F: np.ndarray) -> np.ndarray | None:
 
     Reads the ``vt`` and ``f v/vt`` lines that
     :func:`facelift.io.textured.write_textured_obj` writes (one triangle per
-    ``f`` line); an OBJ of other faces (a stale texture) gives None.
+    ``f`` line); an OBJ of other faces (a stale texture) gives None; faces after ``F``'s (the eyeballs
+    of a rigged run) are ignored.
     """
     lines = Path(path).read_text().splitlines()
     vt_lines = [ln[3:] for ln in lines if ln.startswith("vt ")]
     f_lines = [ln[2:] for ln in lines if ln.startswith("f ")]
     F = np.asarray(F, dtype=np.int64)
-    if not vt_lines or len(f_lines) != len(F):
+    if not vt_lines or len(f_lines) < len(F):
         return None
+    f_lines = f_lines[:len(F)]  # faces after the result's: the rig's eyeballs `facelift texture` appends
     try:
         vt = np.array(" ".join(vt_lines).split(), dtype=np.float64).reshape(-1, 2)
         idx = np.array(" ".join(f_lines).replace("/", " ").split(), dtype=np.int64)
