@@ -172,7 +172,7 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
     region = at.template_face
     report = {
         "faces": int(len(F)), "photographs": [c.name for c in cameras], "atlas_size": int(at.size), "atlas_size_max": int(size), "texels_per_pixel": round(at.texels_per_pixel, 3),
-        "charts": at.n_charts, "smoothness": float(smoothness),
+        "charts": at.n_charts, "smoothness": float(smoothness), "feather_rings": int(feather) if blend >= 1.0 else 0,
         "faces_per_photograph": {c.name: int((lab == j).sum()) for j, c in enumerate(cameras)},
         "unseen_faces": binfo["unseen_faces"], "texels": binfo["texels"],
         "seam_edges": int(len(seams)),
