@@ -269,7 +269,8 @@ def bake(V: np.ndarray, F: np.ndarray, atlas: Atlas, labels: np.ndarray, cameras
     -------
     image : (S, S, 3) uint8
     info : dict
-        ``texels`` covered, ``unseen_faces`` (filled by diffusion).
+        ``texels`` covered, ``unseen_faces`` (filled by diffusion), ``sub_texel_faces`` (faces the raster
+        gave no texel: :func:`small_face_texels`).
     """
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
@@ -307,4 +308,5 @@ def bake(V: np.ndarray, F: np.ndarray, atlas: Atlas, labels: np.ndarray, cameras
         covered[tr, tc] = True
     img = dilate(img, covered, 4 if gutter is None else int(gutter))
     out = (np.clip(img, 0.0, 1.0) * np.float32(255) + np.float32(0.5)).astype(np.uint8)  # rounded
-    return out, {"texels": int(covered.sum()), "unseen_faces": unseen_faces}
+    return out, {"texels": int(covered.sum()), "unseen_faces": unseen_faces,
+                 "sub_texel_faces": int((~has).sum())}

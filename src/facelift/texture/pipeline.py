@@ -174,7 +174,7 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
         "faces": int(len(F)), "photographs": [c.name for c in cameras], "atlas_size": int(at.size), "atlas_size_max": int(size), "texels_per_pixel": round(at.texels_per_pixel, 3),
         "charts": at.n_charts, "smoothness": float(smoothness), "feather_rings": int(feather) if blend >= 1.0 else 0,
         "faces_per_photograph": {c.name: int((lab == j).sum()) for j, c in enumerate(cameras)},
-        "unseen_faces": binfo["unseen_faces"], "texels": binfo["texels"],
+        "unseen_faces": binfo["unseen_faces"], "texels": binfo["texels"], "sub_texel_faces": binfo["sub_texel_faces"],
         "seam_edges": int(len(seams)),
         "seam_edges_face": int(len(evaluate.seam_edges(F, lab, pairs, region))) if region.any() else None,
         "template_faces": int(region.sum()),
