@@ -76,6 +76,8 @@ def view_quality(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, max_ang
         Pf = P.reshape(-1, 2)
         inb = (Pf[:, 0] >= -0.5) & (Pf[:, 0] <= cam.width - 0.5) & (Pf[:, 1] >= -0.5) & (Pf[:, 1] <= cam.height - 0.5)
         inside = inb.reshape(-1, 3).all(axis=1) & (cz > 0)
+        # and on the canvas: far outside the field of view a lens polynomial folds points back into the image
+        inside &= (cuv[:, 0] >= -0.5) & (cuv[:, 0] <= pc.width - 0.5) & (cuv[:, 1] >= -0.5) & (cuv[:, 1] <= pc.height - 0.5)
         ci0 = np.nan_to_num(cuv)
         ci = np.round(np.clip(ci0, -1, max(pc.width, pc.height) + 1)).astype(np.int64)
         ci[:, 0] = np.clip(ci[:, 0], 0, pc.width - 1)
