@@ -24,7 +24,7 @@ from facelift.texture.colour import sample_image
 from facelift.texture.raster import pixels, raster_uv
 
 
-__all__ = ["bake", "blend_weights", "dilate", "labelled_vertex_colours", "best_view_vertex_colours", "diffuse_vertex_colours"]
+__all__ = ["bake", "small_face_texels", "blend_weights", "seam_feather_weights", "dilate", "labelled_vertex_colours", "best_view_vertex_colours", "diffuse_vertex_colours"]
 
 
 def _as_float(images) -> list:
@@ -50,26 +50,70 @@ def blend_weights(q: np.ndarray, labels: np.ndarray, ratio: float) -> np.ndarray
     return w
 
 
+def seam_feather_weights(labels: np.ndarray, pairs: np.ndarray, q: np.ndarray, rings: int) -> np.ndarray | None:
+    """``(m, L)`` blending weights that feather each seam over ``rings`` rings of faces on both sides.
+
+    A face ``k`` rings (0: on the seam) from a seam to view ``b`` takes, beside
+    its own view (weight 1), view ``b`` with weight ``((rings - k) / rings)^2``:
+    both sides of a seam then blend 50/50 at it and fade to their own view
+    over ``rings`` faces (where ``b`` sees the face:
+    ``q > 0``), a feathering of the seams only, so that the interior keeps one
+    sharp view (blending everywhere, :func:`blend_weights`, smears the
+    misregistered views; Waechter, Moehrle and Goesele 2014 level the seam
+    colours for the same reason instead of blending).  None when ``rings`` < 1.
+    """
+    if rings < 1:
+        return None
+    lab = np.asarray(labels, dtype=np.int64)
+    p = np.asarray(pairs, dtype=np.int64)
+    m, L = q.shape
+    ring = np.full(m, -1, np.int64)
+    other = np.full(m, -1, np.int64)
+    a, b = p[:, 0], p[:, 1]
+    d = (lab[a] != lab[b]) & (lab[a] >= 0) & (lab[b] >= 0)
+    for x, y in ((a[d], b[d]), (b[d], a[d])):
+        ring[x] = 0
+        other[x] = lab[y]
+    same = lab[a] == lab[b]
+    for k in range(1, int(rings)):
+        for x, y in ((a[same], b[same]), (b[same], a[same])):
+            grow = (ring[x] == k - 1) & (ring[y] < 0)
+            ring[y[grow]] = k
+            other[y[grow]] = other[x[grow]]
+    w = np.zeros((m, L))
+    ok = lab >= 0
+    w[np.flatnonzero(ok), lab[ok]] = 1.0
+    f = np.flatnonzero((ring >= 0) & ok)
+    wb = ((rings - ring[f]) / float(rings)) ** 2
+    sees = q[f, other[f]] > 0
+    w[f[sees], other[f[sees]]] = np.maximum(w[f[sees], other[f[sees]]], wb[sees])
+    return w
+
+
 def _face_colours(V, F, faces, bary, labels, cameras, images_f, gains, corr, weights=None) -> np.ndarray:
     """``(k, 3)`` colours of points ``bary`` (k, 3) on ``faces`` (k,), from their face's view (or a weighted
     blend of views, ``weights`` (m, L)), gain-adjusted, plus the face's seam correction."""
     X = np.einsum("kj,kjd->kd", bary, V[F[faces]])
     out = np.zeros((len(faces), 3))
-    if weights is None:
-        lab = labels[faces]
+    # points of faces with one view: that view; the others (blended, feathered): their weighted views
+    multi = np.zeros(len(faces), bool) if weights is None else ((weights > 0).sum(axis=1) > 1)[faces]
+    lab = labels[faces]
+    for j, cam in enumerate(cameras):
+        s = np.flatnonzero((lab == j) & ~multi)
+        if len(s):
+            out[s] = sample_image(images_f[j], pixels(cam, X[s])) * gains[j]
+    mi = np.flatnonzero(multi)
+    if len(mi):
+        fm = faces[mi]
+        wsum = np.zeros(len(mi))
+        acc = np.zeros((len(mi), 3))
         for j, cam in enumerate(cameras):
-            s = np.flatnonzero(lab == j)
-            if len(s):
-                out[s] = sample_image(images_f[j], pixels(cam, X[s])) * gains[j]
-    else:
-        wsum = np.zeros(len(faces))
-        for j, cam in enumerate(cameras):
-            wj = weights[faces, j]
+            wj = weights[fm, j]  # one gather per view: no (points, views) array
             s = np.flatnonzero(wj > 0)
             if len(s):
-                out[s] += wj[s, None] * sample_image(images_f[j], pixels(cam, X[s])) * gains[j]
+                acc[s] += wj[s, None] * sample_image(images_f[j], pixels(cam, X[mi[s]])) * gains[j]
                 wsum[s] += wj[s]
-        out /= np.maximum(wsum, 1e-12)[:, None]
+        out[mi] = acc / np.maximum(wsum, 1e-12)[:, None]
     if corr is not None:
         out += np.einsum("kj,kjc->kc", bary, corr[faces])
     return out
@@ -160,6 +204,44 @@ def dilate(img: np.ndarray, mask: np.ndarray, rings: int) -> np.ndarray:
     return out
 
 
+def small_face_texels(uv: np.ndarray, size: int, covered: np.ndarray,
+                      has_texel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Texels for the faces that cover no texel centre in the atlas raster (slivers, sub-texel triangles).
+
+    The rasterizer fills only texels whose centre is inside a triangle, so a
+    triangle of less than about a texel's area may get none, and bilinear
+    lookups at its UVs then read the empty (black) atlas unless a neighbour's
+    gutter happens to reach it.  Each such face claims the still-empty texels
+    under its three corners and its centroid (a conservative rasterisation of
+    the small ones only; the first claim of a texel wins).
+
+    Parameters
+    ----------
+    uv : (m, 3, 2) float, corner UVs in [0, 1] (``v`` up, row 0 is ``v = 1``)
+    size : int, atlas side
+    covered : (size, size) bool, texels the raster already filled
+    has_texel : (m,) bool, faces the raster gave a texel
+
+    Returns
+    -------
+    rows, cols : (k,) int, texels claimed (each once)
+    faces : (k,) int, the face of each
+    bary : (k, 3) float, barycentric coordinates of the point sampled for it (a corner or the centroid)
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    small = np.flatnonzero(~np.asarray(has_texel, bool))
+    pts = np.concatenate([uv[small], uv[small].mean(axis=1, keepdims=True)], axis=1)  # (k, 4, 2)
+    corners = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1 / 3, 1 / 3, 1 / 3]], float)
+    col = np.clip(np.floor(pts[..., 0] * size), 0, size - 1).astype(np.int64).ravel()
+    row = np.clip(np.floor((1.0 - pts[..., 1]) * size), 0, size - 1).astype(np.int64).ravel()
+    face = np.repeat(small, 4)
+    which = np.tile(np.arange(4), len(small))
+    free = np.flatnonzero(~covered[row, col])
+    _, first = np.unique(row[free] * size + col[free], return_index=True)
+    sel = free[first]
+    return row[sel], col[sel], face[sel], corners[which[sel]]
+
+
 def bake(V: np.ndarray, F: np.ndarray, atlas: Atlas, labels: np.ndarray, cameras: list[Camera], images: list,
          gains: np.ndarray, corr: np.ndarray | None, *, gutter: int | None = None,
          weights: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
@@ -187,7 +269,8 @@ def bake(V: np.ndarray, F: np.ndarray, atlas: Atlas, labels: np.ndarray, cameras
     -------
     image : (S, S, 3) uint8
     info : dict
-        ``texels`` covered, ``unseen_faces`` (filled by diffusion).
+        ``texels`` covered, ``unseen_faces`` (filled by diffusion), ``sub_texel_faces`` (faces the raster
+        gave no texel: :func:`small_face_texels`).
     """
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
@@ -209,6 +292,21 @@ def bake(V: np.ndarray, F: np.ndarray, atlas: Atlas, labels: np.ndarray, cameras
         u = ~seen
         img[rr[u], cc[u]] = np.einsum("kj,kjc->kc", w[u], vc[F[f[u]]])
     covered = r.face >= 0
+    # faces too small in the atlas to hold a texel centre get the texels under their corners and centroid
+    # (else those stay empty, and an isolated sliver renders black)
+    has = np.zeros(len(F), bool)
+    has[f] = True
+    tr, tc, tf, tw = small_face_texels(atlas.uv, S, covered, has)
+    if len(tf):
+        col = np.empty((len(tf), 3))
+        ok = labels[tf] >= 0
+        col[ok] = _face_colours(V, F, tf[ok], tw[ok], labels, cameras, images_f, gains, corr, weights)
+        if (~ok).any():  # unseen small faces: vc from the diffusion above
+            col[~ok] = np.einsum("kj,kjc->kc", tw[~ok], vc[F[tf[~ok]]])
+        img[tr, tc] = col
+        covered = covered.copy()
+        covered[tr, tc] = True
     img = dilate(img, covered, 4 if gutter is None else int(gutter))
     out = (np.clip(img, 0.0, 1.0) * np.float32(255) + np.float32(0.5)).astype(np.uint8)  # rounded
-    return out, {"texels": int(covered.sum()), "unseen_faces": unseen_faces}
+    return out, {"texels": int(covered.sum()), "unseen_faces": unseen_faces,
+                 "sub_texel_faces": int((~has).sum())}
