@@ -76,6 +76,8 @@ METHODS = {
                            {"deform": "pyramids_hull", "seam": "snap"}),
     "pyramids_hull": ("default: pyramids + hull constraint, body pulled onto the seam CPs", {}),
     "pyramids_hull_refine": ("default + --refine-holes (Liepa refinement and fairing)", {"refine_holes": True}),
+    "pyramids_hull_outward": ("default + the outward pull where the hull is tight",
+                              {"deform_options": {"outward": True}}),
 }
 
 
@@ -261,6 +263,8 @@ def main(argv=None) -> int:
     ap.add_argument("--captures", default=None, help="comma-separated capture names (default all)")
     ap.add_argument("--tuning", action="store_true", help="the tuning captures instead (written as accuracy_raw_tuning)")
     ap.add_argument("--extreme", action="store_true", help="the extreme captures instead (written as accuracy_raw_extreme)")
+    ap.add_argument("--merge", action="store_true",
+                    help="keep the other methods' rows of the existing .json (only --methods are rerun)")
     args = ap.parse_args(argv)
     pool = TUNING if args.tuning else EXTREME if args.extreme else CAPTURES
     which = "tuning" if args.tuning else "extreme" if args.extreme else "evaluation"
@@ -280,6 +284,15 @@ def main(argv=None) -> int:
            "external_groups": sorted({_base(n) for n, e in zip(T.cp_names, T.cp_external) if e})}
     stem = "accuracy_raw" if which == "evaluation" else f"accuracy_raw_{which}"
     out = Path(args.out)
+    if args.merge and (out / f"{stem}.json").is_file():
+        old = json.loads((out / f"{stem}.json").read_text())
+        keep = [m for m in old["methods"] if m not in methods]
+        for n in names:
+            if n in old["subjects"]:
+                subs[n]["rows"] = {**{k: old["subjects"][n]["rows"][k] for k in keep}, **subs[n]["rows"]}
+        doc["methods"] = [m for m in METHODS if m in set(old["methods"]) | set(methods)]
+        doc["cp_classes"] = sorted({tuple(c) for c in old["cp_classes"]} | set(classes))
+        doc["cp_classes"] = [list(c) for c in doc["cp_classes"]]
     atomic_write_text(out / f"{stem}.json", json.dumps(doc, separators=(",", ":")))  # compact: about 280 kB for 12 captures
     atomic_write_text(out / f"{stem}.md", tables(doc))
     print(f"wrote {out / stem}.md")

@@ -182,7 +182,7 @@ def independent_check(res, body, near_m: float = 0.03) -> dict:
             "fill_patches_in_mask": islands}
 
 
-def run_config(work: Path, row: dict) -> dict:
+def run_config(work: Path, row: dict, deform_options: dict | None = None) -> dict:
     from facelift.capture.synth import derive_case
     from facelift.errors import FaceliftError
     from facelift.evaluation.bench import load_ground_truth
@@ -210,7 +210,7 @@ def run_config(work: Path, row: dict) -> dict:
     try:
         case = load_case(case_path)
         t1 = time.perf_counter()
-        res = run(case)
+        res = run(case, deform_options=deform_options)
         out["time_s"] = round(time.perf_counter() - t1, 2)
     except FaceliftError as e:
         out["outcome"] = "refused"
@@ -390,7 +390,11 @@ def main(argv=None):
                          "robustness_donewhen.jsonl / .md")
     ap.add_argument("--only", nargs="+", metavar="CONFIG",
                     help="only these configurations (e.g. c020_p3_n1), appended to the .jsonl like any other run")
+    ap.add_argument("--deform-options", default=None, metavar="JSON",
+                    help='keywords of the default deformer, e.g. \'{"outward": false}\' (with --tag)')
+    ap.add_argument("--tag", default="", help="suffix of the output files' stem (e.g. _before)")
     a = ap.parse_args(argv)
+    opts = json.loads(a.deform_options) if a.deform_options else None
     if a.folds:
         print("| case | intersecting pairs after one plain level | split edges of their parents | " + " | ".join(
             ["irregular valence", "sliver beside (< 10 deg)", "crease > 30 deg", "displacement > |ab| / 4"])
@@ -414,7 +418,7 @@ def main(argv=None):
         a.captures, a.per_capture = 4, 2
     work, out = Path(a.work), Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    stem = "robustness_donewhen" if a.done_when else "robustness"
+    stem = ("robustness_donewhen" if a.done_when else "robustness") + a.tag
     log_path = out / f"{stem}.jsonl"
     rows = [json.loads(l) for l in log_path.read_text().splitlines() if l.strip()] if log_path.is_file() else []
     done = {r["config"] for r in rows}
@@ -432,7 +436,7 @@ def main(argv=None):
             continue
         if a.limit is not None and new >= a.limit:
             break
-        r = run_config(work, row)
+        r = run_config(work, row, opts)
         rows.append(r)
         new += 1
         with log_path.open("a") as fh:

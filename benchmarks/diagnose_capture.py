@@ -43,6 +43,7 @@ def main(argv=None) -> int:
     ap.add_argument("case_dir")
     ap.add_argument("--true-cps", default=None, help="oracle: replace CPs of this source (or 'all') by the truth")
     ap.add_argument("--tolerance", type=float, default=None, help="refine_region's stop tolerance (oracle)")
+    ap.add_argument("--deform-options", default=None, metavar="JSON", help='the deformer\'s keywords, e.g. \'{"outward": true}\'')
     a = ap.parse_args(argv)
     d = Path(a.case_dir)
     case = load_case(d / "case.json")
@@ -65,7 +66,7 @@ def main(argv=None) -> int:
 
         pipeline._triangulate = oracle
     P, near = B.face_samples(case, gt)
-    res = pipeline.run(case)
+    res = pipeline.run(case, deform_options=json.loads(a.deform_options) if a.deform_options else None)
     R, H = res.mesh, case.body
     e = surface_distance(P, R.V, R.F) * 1000
     ei = surface_distance(P, H.V, H.F) * 1000

@@ -27,7 +27,8 @@ import scipy.sparse as sp
 import trimesh
 from scipy.interpolate import RBFInterpolator
 from scipy.sparse.csgraph import dijkstra
-from scipy.spatial import cKDTree
+from scipy.sparse.linalg import spsolve
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 from trimesh.registration import nricp_amberg
 
 from facelift.errors import SurgeryError
@@ -35,7 +36,7 @@ from facelift.geometry.topology import boundary_loops, unique_edges
 from facelift.surgery.pyramids import transform_points
 
 __all__ = ["DEFORMERS", "SEAMS", "pyramid_warp", "pyramids_hull_warp", "hull_offset_from_cps", "tps_warp", "nricp_warp",
-           "seam_pull", "seam_pullable", "polyline_closest"]
+           "seam_pull", "seam_pullable", "polyline_closest", "slice_tightness", "outward_pull"]
 
 DEFORMERS = ("pyramids_hull", "pyramids", "tps", "nricp")
 
@@ -136,7 +137,9 @@ def _outer_band_distance(P, F):
 
 
 def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body_faces=None, offset="auto",
-                       clamp=True, band=0.0, cp_falloff=0.04):
+                       clamp=True, band=0.0, cp_falloff=0.04, tightness=None, section_radius=None, outward=False,
+                       outward_tol=0.002, outward_spread=0.008, outward_max=0.006, outward_cp_radius=0.006,
+                       outward_kappa=0.015):
     """Paper III-B pyramids, then the visual-hull constraint: no part of the face outside the hull.
 
     An improvement of ours (not in the paper).  A visual hull contains the
@@ -185,6 +188,14 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         correction fades to zero at every CP (the CPs are measured; a CP
         triangulated a millimetre outside the hull must not get a dimple
         around it).
+    tightness, section_radius : (n,) float, optional
+        :func:`slice_tightness` of each vertex of ``V`` (``outward`` needs the first).
+    outward : bool
+        Also pull the mask *outwards* where the hull is tight and the mask
+        deeper than ``offset`` inside it (:func:`outward_pull`, needs ``F``
+        and ``tightness``; ``outward_tol``, ``outward_spread``,
+        ``outward_max`` and ``outward_cp_radius`` are its lengths in metres,
+        ``outward_kappa`` the ring's looseness per unit ``section_radius``).
 
     Returns
     -------
@@ -247,6 +258,12 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
     if cp_falloff > 0:
         d_cp, _ = cKDTree(cps).query(P)
         D *= _smoothstep(d_cp / (cp_falloff * diag))[:, None]
+    if outward:
+        if tightness is None or len(F) == 0:
+            raise ValueError("pyramids_hull_warp: outward needs the mask's faces F and its tightness")
+        D += outward_pull(P, F, S, C, N, tightness, offset, cps, tol=outward_tol, spread=outward_spread,
+                          max_pull=outward_max, cp_radius=outward_cp_radius, radius=section_radius,
+                          kappa=outward_kappa)
     return P + D
 
 
@@ -273,6 +290,201 @@ def hull_offset_from_cps(cps, body_V, body_F, *, tol):
     if not off.any():
         return 0.0
     return float(np.percentile(np.maximum(-S[off], 0.0), 25))
+
+
+def slice_tightness(V, F, up, *, step: float = 0.001, arc: float = 0.01):
+    """Depth of each vertex inside the convex hull of the mesh's horizontal section at its height, and that hull's radius.
+
+    Where the visual hull is tight.  A camera whose viewing rays are (nearly)
+    orthogonal to ``up`` carves, in each horizontal section, the strip
+    between the two lines tangent to the person's section; a ring of them
+    around the vertical axis leaves the intersection of those strips, which
+    tends to the section's convex hull as the ring gets dense (Laurentini
+    1994, *The visual hull concept for silhouette-based image
+    understanding*, IEEE PAMI 16(2), per section here).  So the hull is close
+    to the skin where the section is locally convex (depth ~0: chin front
+    and underside, jaw line, cheeks' outer profile, forehead, nose ridge)
+    and loose in the section's concavities (eye sockets, the sides of the
+    nose, mouth corners).  The assumption: a ring of cameras around the
+    person's vertical, at modest elevations; cameras looking down or up
+    steeply carve other sections and are not modelled.
+
+    Parameters
+    ----------
+    V, F : (n, 3) float, (m, 3) int
+        A whole head (the template's, so that ears and the back of the head
+        close the sections).
+    up : (3,) float
+        The ring's axis (the person's vertical).
+    step : float
+        Spacing of the sections (units of ``V``); a vertex between two is
+        given the linear interpolation of its signed depths in both, so a
+        sloped surface is not mistaken for a concavity.
+    arc : float
+        Half-length of the stretch of the section's hull over which its
+        radius of curvature is measured (the circle through the hull's
+        points at -arc, 0, +arc of arc length).
+
+    Returns
+    -------
+    depth : (n,) float, >= 0, the units of ``V``
+    radius : (n,) float, > 0
+        Radius of curvature of the section's hull at the hull point nearest
+        each vertex.  A ring of ``N`` cameras carves a polygon circumscribed
+        about the section, so even where the hull is tight it stands off the
+        skin by about ``radius (1 / cos(pi / N) - 1)`` between two cameras'
+        tangents: flat stretches (the cheeks' sides) are looser than curved
+        ones (chin, jaw angle, nose).
+    """
+    V = np.asarray(V, dtype=np.float64)
+    up = np.asarray(up, dtype=np.float64)
+    up = up / np.linalg.norm(up)
+    e1 = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    X = np.stack([V @ e1, V @ np.cross(up, e1)], axis=1)
+    h = V @ up
+    E, _ = unique_edges(np.asarray(F, dtype=np.int64))
+    ha, hb = h[E[:, 0]], h[E[:, 1]]
+    lo = np.minimum(ha, hb)
+    hi = np.maximum(ha, hb)
+    levels = h.min() + step * np.arange(int(np.ceil((h.max() - h.min()) / step)) + 2)
+    k = np.clip(np.floor((h - levels[0]) / step).astype(np.int64), 0, len(levels) - 2)
+    a = (h - levels[k]) / step
+    d = np.zeros((len(V), 2))  # signed depth in the section below (0) and above (1)
+    rho = np.full((len(V), 2), np.inf)
+    for j, lev in enumerate(levels):
+        cut = (lo <= lev) & (hi > lev)
+        mine0, mine1 = np.flatnonzero(k == j), np.flatnonzero(k + 1 == j)
+        if len(mine0) + len(mine1) == 0:
+            continue
+        t = ((lev - ha[cut]) / (hb[cut] - ha[cut]))[:, None]
+        Q = (1 - t) * X[E[cut, 0]] + t * X[E[cut, 1]]
+        try:
+            H = ConvexHull(Q)
+        except (QhullError, ValueError):  # no section (above the top, below the bottom) or a degenerate one
+            continue
+        R = _polygon_radius(Q[H.vertices], arc)  # 2-D hull vertices come counter-clockwise
+        for col, mine in ((0, mine0), (1, mine1)):
+            # H.equations: n . x + c <= 0 inside, |n| = 1: signed depth = min over facets of -(n . x + c)
+            d[mine, col] = (-(X[mine] @ H.equations[:, :2].T + H.equations[:, 2])).min(axis=1)
+            near = np.argmin(((X[mine][:, None, :] - Q[H.vertices][None]) ** 2).sum(-1), axis=1)
+            rho[mine, col] = R[near]
+    r0, r1 = rho[:, 0], rho[:, 1]
+    with np.errstate(invalid="ignore"):
+        radius = np.where(np.isinf(r0), r1, np.where(np.isinf(r1), r0, (1 - a) * r0 + a * r1))
+    return np.maximum((1 - a) * d[:, 0] + a * d[:, 1], 0.0), np.where(np.isfinite(radius), radius, 1.0)
+
+
+def _polygon_radius(Q, arc):
+    """(k,) radius of the circle through the points at -arc, 0, +arc of arc length around each corner of a closed polygon."""
+    L = np.linalg.norm(np.roll(Q, -1, axis=0) - Q, axis=1)
+    s = np.concatenate([[0.0], np.cumsum(L)])
+    total = s[-1]
+    if total <= 0 or len(Q) < 3:
+        return np.full(len(Q), np.inf)
+    arc = min(arc, total / 3)
+    Qc = np.vstack([Q, Q[:1]])
+
+    def at(t):
+        t = np.mod(t, total)
+        return np.stack([np.interp(t, s, Qc[:, 0]), np.interp(t, s, Qc[:, 1])], axis=1)
+
+    A, B, C = at(s[:-1] - arc), Q, at(s[:-1] + arc)
+    a = np.linalg.norm(B - C, axis=1)
+    b = np.linalg.norm(A - C, axis=1)
+    c = np.linalg.norm(A - B, axis=1)
+    area2 = np.abs((B[:, 0] - A[:, 0]) * (C[:, 1] - A[:, 1]) - (B[:, 1] - A[:, 1]) * (C[:, 0] - A[:, 0]))
+    return np.where(area2 > 1e-18, a * b * c / np.maximum(2 * area2, 1e-300), np.inf)
+
+
+def _uniform_laplacian(F, n):
+    """(n, n) sparse ``I - D^-1 A`` of the mesh's edge graph (rows of isolated vertices 0)."""
+    E, _ = unique_edges(np.asarray(F, dtype=np.int64))
+    A = sp.coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
+    deg = np.asarray(A.sum(axis=1)).ravel()
+    inv = np.where(deg > 0, 1.0 / np.maximum(deg, 1), 0.0)
+    return (sp.diags((deg > 0).astype(float)) - sp.diags(inv) @ A).tocsr()
+
+
+def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull, cp_radius, radius=None,
+                 kappa=0.0):
+    """(n, 3) smooth outward displacement of the mask where the visual hull is tight and the mask deep inside it.
+
+    An improvement of ours (not in the paper; issue 9's c020 and issue 11).
+    The hull contains the person and, where the person's horizontal slice is
+    convex (:func:`slice_tightness`), lies within the carving's tolerance
+    ``offset`` of the skin.  A mask vertex there that is deeper than
+    ``offset`` inside the hull is too thin (the template's generic chin
+    between the chin / chin_under / lip_lower CPs inside a prominent one):
+    its target is depth ``offset + kappa radius`` (``C - depth N``; the
+    ring's polygon stands off flat stretches more than curved ones).  The targets are
+    spread to the neighbours by a screened biharmonic solve on the mask,
+    with its border and the CPs held (paper III-B keeps the CPs)::
+
+        w_i = S(1 - t_i / tol) S(d_cp,i / cp_radius) S((cos_i - 0.2) / 0.6) S(2 - e_i / max_pull)   (e_i > 0)
+        min_D  sum_i w_i |D_i - T_i|^2 + mu |D|^2 + lam |L D|^2,   D = 0 on the border and at the CPs
+
+    with ``t`` the tightness, ``e = -S - offset - kappa radius`` the excess depth, ``cos``
+    the angle between the mask's normal and ``T``'s direction (the hull in
+    front of the surface, not beside it), ``S(x) = 3x^2 - 2x^3`` clipped,
+    ``L`` the uniform Laplacian, ``mu = 0.05`` and ``lam = mu k^4`` with
+    ``k = spread / mean edge`` (the correction fades over about ``spread``).
+    A vertex ``e`` deeper than ``2 max_pull`` is left alone (more likely a
+    loose hull, e.g. too few cameras, than a template that wrong), and
+    ``|D|`` is capped at ``max_pull``.
+
+    Parameters
+    ----------
+    P : (n, 3) the mask after the pyramids; F : (m, 3) its faces
+    S, C, N : the hull's signed distance (positive outside), closest point
+        and outward unit normal at each vertex (``igl.signed_distance``)
+    tightness : (n,) :func:`slice_tightness` depth of each vertex (template units)
+    offset : the hull's estimated looseness where tight (:func:`hull_offset_from_cps`)
+    radius, kappa : the section's radius of curvature at each vertex (:func:`slice_tightness`)
+        and the ring's looseness per unit radius: the target depth is ``offset + kappa radius``
+        (``1 / cos(pi / N) - 1`` at worst, about ``(pi / N)^2 / 6`` on average, for ``N`` cameras)
+    cps : (c, 3) the CPs (held)
+    tol, spread, max_pull, cp_radius : lengths (metres), see above
+
+    Returns
+    -------
+    D : (n, 3) float
+    """
+    P = np.asarray(P, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    n = len(P)
+    D = np.zeros((n, 3))
+    if n == 0 or len(F) == 0:
+        return D
+    L = offset if radius is None else offset + kappa * np.minimum(np.asarray(radius, float), 0.2)
+    L = np.broadcast_to(L, S.shape)
+    Tg = C - L[:, None] * N - P
+    e = -S - L
+    nrm = np.linalg.norm(Tg, axis=1)
+    VN = igl.per_vertex_normals(np.ascontiguousarray(P), np.ascontiguousarray(F))
+    cos = np.einsum("ij,ij->i", VN, Tg) / np.maximum(nrm, 1e-300)
+    d_cp, _ = cKDTree(np.asarray(cps, dtype=np.float64)).query(P)
+    w = (_smoothstep(1.0 - np.asarray(tightness, float) / tol) * _smoothstep(d_cp / cp_radius)
+         * _smoothstep((cos - 0.2) / 0.6) * _smoothstep(2.0 - e / max_pull))
+    w[e <= 0] = 0.0
+    if not np.any(w > 0):
+        return D
+    held = np.zeros(n, dtype=bool)
+    for loop in boundary_loops(F):
+        held[np.asarray(loop)] = True
+    held |= d_cp < 1e-3 * cp_radius
+    E, _ = unique_edges(F)
+    h = float(np.mean(np.linalg.norm(P[E[:, 0]] - P[E[:, 1]], axis=1)))
+    mu = 0.05
+    lam = mu * (spread / h) ** 4
+    L = _uniform_laplacian(F, n)
+    A = (sp.diags(w + mu) + lam * (L.T @ L)).tocsr()
+    free = np.flatnonzero(~held)
+    Aff = A[free][:, free].tocsc()
+    rhs = (w[:, None] * Tg)[free]
+    D[free] = np.column_stack([spsolve(Aff, rhs[:, j]) for j in range(3)])
+    m = np.linalg.norm(D, axis=1, keepdims=True)
+    return D * np.minimum(1.0, max_pull / np.maximum(m, 1e-300))
 
 
 def polyline_closest(P, Q):

@@ -41,6 +41,7 @@ and then the report (inputs, placement, counts, CP sources, timings, checks).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import time
 import warnings
 from concurrent.futures import ThreadPoolExecutor
@@ -48,6 +49,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from facelift.errors import SurgeryError, TriangulationError
 from facelift.geometry.mesh import Mesh, mean_edge_length
@@ -95,6 +97,9 @@ class Deformation:
     options : the deformer's keyword options as run
     hull : ``(V, F, head)`` the refined body and its head faces (``pyramids_hull``), else None
     tps_points : ``(src, dst)`` the TPS control points (``tps``), else None
+    residual : ``(src, D)`` template mask points and what the mask-wide part of the deformer
+        (``pyramids_hull``'s ``outward`` pull, a solve over the mask's faces) added there, else None;
+        :meth:`warp` interpolates it (exact at ``src``)
     """
 
     method: str
@@ -106,6 +111,7 @@ class Deformation:
     options: dict = field(default_factory=dict)
     hull: tuple | None = field(repr=False, default=None)
     tps_points: tuple | None = field(repr=False, default=None)
+    residual: tuple | None = field(repr=False, default=None)
 
     @property
     def pointwise(self) -> bool:
@@ -124,8 +130,15 @@ class Deformation:
         P = np.asarray(P, float)
         if self.method == "pyramids_hull":
             V, F, head = self.hull
-            return deform_mod.pyramids_hull_warp(P, np.zeros((0, 3), np.int64), self.B_src, self.bases_src,
-                                                 self.B_dst, self.bases_dst, V, F, body_faces=head, **self.options)
+            opts = {k: v for k, v in self.options.items() if k not in ("outward", "tightness", "section_radius")}
+            out = deform_mod.pyramids_hull_warp(P, np.zeros((0, 3), np.int64), self.B_src, self.bases_src,
+                                                self.B_dst, self.bases_dst, V, F, body_faces=head, **opts)
+            if self.residual is not None and len(P):
+                src, D = self.residual  # inverse-distance weights of the 4 nearest mask points (exact on them)
+                dist, idx = cKDTree(src).query(P, k=4)
+                w = 1.0 / np.maximum(dist, 1e-12) ** 2
+                out = out + np.einsum("nk,nkj->nj", w / w.sum(1, keepdims=True), D[idx])
+            return out
         if self.method == "tps":
             return deform_mod.tps_warp(P, *self.tps_points, **self.options)
         return self.pyramid_map(P)
@@ -371,6 +384,18 @@ def _snap(T, cp, ref: _Refined, *, seam="snap", seam_radius=0.75):
     return cp_final, dataclasses.replace(ref, V=V, V_hull=ref.V)
 
 
+_TIGHTNESS: dict = {}
+
+
+def _tightness(T):
+    """:func:`facelift.surgery.deform.slice_tightness` of the template's vertices, cached per template geometry."""
+    key = hashlib.sha1(np.ascontiguousarray(T.mesh.V).tobytes() + np.ascontiguousarray(T.mesh.F).tobytes()
+                       + np.asarray(T.up, float).tobytes()).hexdigest()
+    if key not in _TIGHTNESS:
+        _TIGHTNESS[key] = deform_mod.slice_tightness(T.mesh.V, T.mesh.F, T.up)
+    return _TIGHTNESS[key]
+
+
 def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_options):
     """``transform``: the template's vertices with the mask's moved, and the person's pyramids (paper III-B, Fig. 3).
 
@@ -392,8 +417,12 @@ def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_optio
         # the hull constraint holds for the visual hull itself (it contains the person), not for
         # the body after the seam pull (measured: clamping onto the pulled body costs 0.1 mm mean)
         VH = ref.hull_V
+        opts = dict(deform_options or {})
+        if opts.get("outward") and opts.get("tightness") is None:  # where the hull is tight (template's slices)
+            depth, radius = _tightness(T)
+            opts["tightness"], opts["section_radius"] = depth[t_used], radius[t_used]
         TV_new[t_used] = deform_mod.pyramids_hull_warp(T.mesh.V[t_used], local, B_src, bases_src, B_dst, bases_dst,
-                                                       VH, F1, body_faces=head1, **(deform_options or {}))
+                                                       VH, F1, body_faces=head1, **opts)
     elif deform == "tps":
         TV_new[t_used] = deform_mod.tps_warp(T.mesh.V[t_used], np.vstack([tcp, B_src]), np.vstack([cp_final, B_dst]),
                                              **(deform_options or {}))
@@ -407,13 +436,18 @@ def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_optio
     return TV_new, B_dst, bases_dst
 
 
-def _deformation(placed: _Placed, ref: _Refined, cp_final, B_dst, bases_dst, deform, deform_options) -> Deformation:
+def _deformation(placed: _Placed, ref: _Refined, cp_final, B_dst, bases_dst, deform, deform_options, T=None,
+                 TV_new=None) -> Deformation:
     """The map of ``transform`` as a :class:`Deformation` (same deformer, same options)."""
     hull = (ref.hull_V, ref.F, ref.head1) if deform == "pyramids_hull" else None  # as in ``_transform``
     tps_points = ((np.vstack([placed.tcp, placed.B_src]), np.vstack([cp_final, B_dst])) if deform == "tps" else None)
     sim = pyramids.similarity_from_points(placed.tcp, cp_final)
-    return Deformation(deform, placed.B_src, placed.bases_src, B_dst, bases_dst, sim, dict(deform_options or {}),
-                       hull, tps_points)
+    d = Deformation(deform, placed.B_src, placed.bases_src, B_dst, bases_dst, sim, dict(deform_options or {}),
+                    hull, tps_points)
+    if deform == "pyramids_hull" and (deform_options or {}).get("outward") and T is not None:
+        t_used = np.unique(T.mesh.F[placed.t_keep])
+        d = dataclasses.replace(d, residual=(T.mesh.V[t_used], TV_new[t_used] - d.warp(T.mesh.V[t_used])))
+    return d
 
 
 def _template_vertex(n_body, n_template, n_vertices, F, cp_vertex) -> np.ndarray:
@@ -634,7 +668,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         cp_final, ref = _snap(T, cp, ref, seam=seam, seam_radius=seam_radius)
     with timer.stage("transform"):
         TV_new, B_dst, bases_dst = _transform(T, placed, ref, cp_final, deform, deform_options)
-        deformation = _deformation(placed, ref, cp_final, B_dst, bases_dst, deform, deform_options)
+        deformation = _deformation(placed, ref, cp_final, B_dst, bases_dst, deform, deform_options, T, TV_new)
     with timer.stage("cut"):
         cut = _cut(T, placed, ref, cp_final, TV_new, B_dst, bases_dst)
     with timer.stage("bridge"):
