@@ -73,11 +73,12 @@ METHODS = {
     "pyramids_pull": ("pyramids, body pulled onto the measured seam CPs", {"deform": "pyramids", "seam": "pull"}),
     "tps": ("TPS warp, body pulled onto the seam CPs", {"deform": "tps"}),
     "pyramids_hull_snap": ("0.2 default: pyramids + hull constraint, seam CPs snapped",
-                           {"deform": "pyramids_hull", "seam": "snap"}),
-    "pyramids_hull": ("default: pyramids + hull constraint, body pulled onto the seam CPs", {}),
+                           {"deform": "pyramids_hull", "seam": "snap", "deform_options": {"outward": False}}),
+    "pyramids_hull_in": ("0.2 default: pyramids + hull constraint inwards only, body pulled onto the seam CPs",
+                         {"deform_options": {"outward": False}}),
+    "pyramids_hull": ("default: pyramids + hull constraint (also outwards where the hull is tight), body pulled onto "
+                      "the seam CPs", {}),
     "pyramids_hull_refine": ("default + --refine-holes (Liepa refinement and fairing)", {"refine_holes": True}),
-    "pyramids_hull_outward": ("default + the outward pull where the hull is tight",
-                              {"deform_options": {"outward": True}}),
 }
 
 

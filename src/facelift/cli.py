@@ -148,7 +148,8 @@ def cmd_run(args) -> int:
     try:
         try:
             res = run(case, deform=args.deform, hole_weight=args.hole_weight, refine_holes=args.refine_holes,
-                      seam=args.seam, progress=progress, full_checks=args.full_checks)
+                      seam=args.seam, progress=progress, full_checks=args.full_checks,
+                      deform_options={"outward": False} if getattr(args, "no_outward", False) else None)
         except FaceliftError as e:
             raise _surgery_context(e, case) from None
         if det is not None:
@@ -553,6 +554,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--deform", choices=["pyramids_hull", "pyramids", "tps", "nricp"], default="pyramids_hull",
                    help="how the template is reshaped: pyramids_hull (default: the paper's pyramids, then nothing left "
                         "outside the visual hull), pyramids (exactly the paper), or tps / nricp for comparison")
+    r.add_argument("--no-outward", action="store_true",
+                   help="with --deform pyramids_hull: the hull constraint inwards only (the default before 0.3), without the "
+                        "outward pull where the visual hull is tight")
     r.add_argument("--seam", choices=["pull", "snap"], default=None,
                    help="how the face's border meets the body: pull (default, but for --deform pyramids: the body "
                         "around the seam moved onto the clicked border CPs) or snap (the paper: those CPs moved "

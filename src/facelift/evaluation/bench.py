@@ -180,7 +180,9 @@ METHODS = (
            (("offset", 0.0),)),
     Method("pyramids_hull_snap", "ours (0.2 default): pyramids + hull constraint, seam CPs snapped onto the hull",
            "pyramids_hull", seam="snap"),
-    Method("pyramids_hull", "ours (default): pyramids + hull constraint, hull offset estimated from the CPs, "
+    Method("pyramids_hull_in", "ours (default before 0.3): pyramids + hull constraint inwards only, hull offset "
+           "estimated from the CPs, body pulled onto the measured seam CPs", "pyramids_hull", (("outward", False),)),
+    Method("pyramids_hull", "ours (default): pyramids + hull constraint, also outwards where the hull is tight, "
            "body pulled onto the measured seam CPs", "pyramids_hull"),
     Method("pyramids_hull_q", "ours: pyramids + hull constraint, offset = voxel/4 (told by the studio)",
            "pyramids_hull", (("offset", "voxel/4"),)),

@@ -138,7 +138,7 @@ def _outer_band_distance(P, F):
 
 def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body_faces=None, offset="auto",
                        clamp=True, band=0.0, cp_falloff=0.04, tightness=None, section_radius=None, outward=False,
-                       outward_tol=0.002, outward_spread=0.008, outward_max=0.006, outward_cp_radius=0.006,
+                       outward_tol=0.001, outward_spread=0.008, outward_max=0.006, outward_cp_radius=0.006,
                        outward_kappa=0.015):
     """Paper III-B pyramids, then the visual-hull constraint: no part of the face outside the hull.
 

@@ -384,6 +384,10 @@ def _snap(T, cp, ref: _Refined, *, seam="snap", seam_radius=0.75):
     return cp_final, dataclasses.replace(ref, V=V, V_hull=ref.V)
 
 
+#: whether ``deform="pyramids_hull"`` also pulls the mask outwards where the hull is tight
+#: (:func:`facelift.surgery.deform.outward_pull`) unless ``deform_options`` say ``{"outward": False}``
+OUTWARD_DEFAULT = True
+
 _TIGHTNESS: dict = {}
 
 
@@ -418,7 +422,8 @@ def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_optio
         # the body after the seam pull (measured: clamping onto the pulled body costs 0.1 mm mean)
         VH = ref.hull_V
         opts = dict(deform_options or {})
-        if opts.get("outward") and opts.get("tightness") is None:  # where the hull is tight (template's slices)
+        opts.setdefault("outward", OUTWARD_DEFAULT)
+        if opts["outward"] and opts.get("tightness") is None:  # where the hull is tight (template's sections)
             depth, radius = _tightness(T)
             opts["tightness"], opts["section_radius"] = depth[t_used], radius[t_used]
         TV_new[t_used] = deform_mod.pyramids_hull_warp(T.mesh.V[t_used], local, B_src, bases_src, B_dst, bases_dst,
@@ -444,7 +449,7 @@ def _deformation(placed: _Placed, ref: _Refined, cp_final, B_dst, bases_dst, def
     sim = pyramids.similarity_from_points(placed.tcp, cp_final)
     d = Deformation(deform, placed.B_src, placed.bases_src, B_dst, bases_dst, sim, dict(deform_options or {}),
                     hull, tps_points)
-    if deform == "pyramids_hull" and (deform_options or {}).get("outward") and T is not None:
+    if deform == "pyramids_hull" and (deform_options or {}).get("outward", OUTWARD_DEFAULT) and T is not None:
         t_used = np.unique(T.mesh.F[placed.t_keep])
         d = dataclasses.replace(d, residual=(T.mesh.V[t_used], TV_new[t_used] - d.warp(T.mesh.V[t_used])))
     return d
