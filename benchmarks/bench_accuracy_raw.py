@@ -74,7 +74,7 @@ METHODS = {
     "tps": ("TPS warp, body pulled onto the seam CPs", {"deform": "tps"}),
     "pyramids_hull_snap": ("0.2 default: pyramids + hull constraint, seam CPs snapped",
                            {"deform": "pyramids_hull", "seam": "snap", "deform_options": {"outward": False}}),
-    "pyramids_hull_in": ("0.2 default: pyramids + hull constraint inwards only, body pulled onto the seam CPs",
+    "pyramids_hull_in": ("pyramids + hull constraint inwards only (the default until the outward pull), seam pulled",
                          {"deform_options": {"outward": False}}),
     "pyramids_hull": ("default: pyramids + hull constraint (also outwards where the hull is tight), body pulled onto "
                       "the seam CPs", {}),
