@@ -79,3 +79,20 @@ def test_outward_needs_faces_and_tightness(ico_pyramids):
     V, F = _sphere(0.07, 2)
     with pytest.raises(ValueError, match="outward"):
         pyramids_hull_warp(V, np.zeros((0, 3), np.int64), B, bases, B, bases, hV, hF, offset=0.0, outward=True)
+
+
+def test_the_shipped_tightness_is_the_builtin_templates():
+    """``tightness.npz`` beside the built-in template was made from its geometry (else run time recomputes it)."""
+    from pathlib import Path
+
+    from facelift.surgery import pipeline
+    from facelift.surgery.template import load_template
+
+    T = load_template("makehuman")
+    with np.load(Path(T.path).parent / pipeline.TIGHTNESS_FILE) as z:
+        assert str(z["key"]) == pipeline._tightness_key(T)
+        depth, radius = z["depth"], z["radius"]
+    assert depth.shape == radius.shape == (T.mesh.n_vertices,)
+    # the chin and nose tip are on their sections' hulls, the inner eye corners deep inside theirs
+    i = {n: T.cp_vertex[T.cp_index(n)] for n in ("chin", "nose_tip", "eye_inner_l")}
+    assert depth[i["chin"]] < 1e-4 and depth[i["nose_tip"]] < 1e-4 and depth[i["eye_inner_l"]] > 0.005

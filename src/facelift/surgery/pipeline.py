@@ -47,6 +47,7 @@ import warnings
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -391,13 +392,47 @@ OUTWARD_DEFAULT = True
 _TIGHTNESS: dict = {}
 
 
+#: precomputed :func:`_tightness` beside a template's ``template.json`` (used when its key matches)
+TIGHTNESS_FILE = "tightness.npz"
+
+
+def _tightness_key(T) -> str:
+    return hashlib.sha1(np.ascontiguousarray(T.mesh.V, dtype=np.float64).tobytes()
+                        + np.ascontiguousarray(T.mesh.F, dtype=np.int64).tobytes()
+                        + np.asarray(T.up, dtype=np.float64).tobytes()).hexdigest()
+
+
 def _tightness(T):
-    """:func:`facelift.surgery.deform.slice_tightness` of the template's vertices, cached per template geometry."""
-    key = hashlib.sha1(np.ascontiguousarray(T.mesh.V).tobytes() + np.ascontiguousarray(T.mesh.F).tobytes()
-                       + np.asarray(T.up, float).tobytes()).hexdigest()
+    """``(depth, radius)``: :func:`facelift.surgery.deform.slice_tightness` of the template's vertices.
+
+    Cached per template geometry; read from :data:`TIGHTNESS_FILE` beside the template when
+    that file was made from the same geometry (:func:`write_tightness`), else computed
+    (about a second).
+    """
+    key = _tightness_key(T)
     if key not in _TIGHTNESS:
-        _TIGHTNESS[key] = deform_mod.slice_tightness(T.mesh.V, T.mesh.F, T.up)
+        f = None if T.path is None else Path(T.path).parent / TIGHTNESS_FILE
+        got = None
+        if f is not None and f.is_file():
+            with np.load(f, allow_pickle=False) as z:
+                if str(z["key"]) == key:
+                    got = (np.array(z["depth"], dtype=np.float64), np.array(z["radius"], dtype=np.float64))
+        _TIGHTNESS[key] = got if got is not None else deform_mod.slice_tightness(T.mesh.V, T.mesh.F, T.up)
     return _TIGHTNESS[key]
+
+
+def write_tightness(T) -> Path:
+    """Write :data:`TIGHTNESS_FILE` beside template ``T``'s ``template.json`` (for :func:`_tightness`)."""
+    import io
+
+    from facelift.io.atomic import atomic_write_bytes
+
+    depth, radius = deform_mod.slice_tightness(T.mesh.V, T.mesh.F, T.up)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, key=np.array(_tightness_key(T)), depth=depth, radius=radius)
+    out = Path(T.path).parent / TIGHTNESS_FILE
+    atomic_write_bytes(out, buf.getvalue())
+    return out
 
 
 def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_options):
