@@ -139,7 +139,7 @@ def _outer_band_distance(P, F):
 def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body_faces=None, offset="auto",
                        clamp=True, band=0.0, cp_falloff=0.04, tightness=None, section_radius=None, outward=False,
                        outward_tol=0.001, outward_spread=0.008, outward_max=0.006, outward_cp_radius=0.006,
-                       outward_kappa=0.015):
+                       outward_kappa=0.015, return_outward=False):
     """Paper III-B pyramids, then the visual-hull constraint: no part of the face outside the hull.
 
     An improvement of ours (not in the paper).  A visual hull contains the
@@ -196,6 +196,8 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         and ``tightness``; ``outward_tol``, ``outward_spread``,
         ``outward_max`` and ``outward_cp_radius`` are its lengths in metres,
         ``outward_kappa`` the ring's looseness per unit ``section_radius``).
+    return_outward : bool
+        Also return the outward pull's part of the displacement (zeros without ``outward``).
 
     Returns
     -------
@@ -258,13 +260,14 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
     if cp_falloff > 0:
         d_cp, _ = cKDTree(cps).query(P)
         D *= _smoothstep(d_cp / (cp_falloff * diag))[:, None]
+    D_out = np.zeros_like(P)
     if outward:
         if tightness is None or len(F) == 0:
             raise ValueError("pyramids_hull_warp: outward needs the mask's faces F and its tightness")
-        D += outward_pull(P, F, S, C, N, tightness, offset, cps, tol=outward_tol, spread=outward_spread,
-                          max_pull=outward_max, cp_radius=outward_cp_radius, radius=section_radius,
-                          kappa=outward_kappa)
-    return P + D
+        D_out = outward_pull(P, F, S, C, N, tightness, offset, cps, tol=outward_tol, spread=outward_spread,
+                             max_pull=outward_max, cp_radius=outward_cp_radius, radius=section_radius,
+                             kappa=outward_kappa)
+    return (P + D + D_out, D_out) if return_outward else P + D + D_out
 
 
 def hull_offset_from_cps(cps, body_V, body_F, *, tol):
@@ -482,7 +485,7 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
     free = np.flatnonzero(~held)
     Aff = A[free][:, free].tocsc()
     rhs = (w[:, None] * Tg)[free]
-    D[free] = np.column_stack([spsolve(Aff, rhs[:, j]) for j in range(3)])
+    D[free] = spsolve(Aff, rhs).reshape(len(free), 3)  # one factorisation, three right-hand sides
     m = np.linalg.norm(D, axis=1, keepdims=True)
     return D * np.minimum(1.0, max_pull / np.maximum(m, 1e-300))
 

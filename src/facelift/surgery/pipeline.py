@@ -438,8 +438,10 @@ def write_tightness(T) -> Path:
 def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_options):
     """``transform``: the template's vertices with the mask's moved, and the person's pyramids (paper III-B, Fig. 3).
 
-    Returns ``TV_new (n_t, 3)``, ``B_dst (3,)`` and ``bases_dst (p, 3, 3)``.
+    Returns ``TV_new (n_t, 3)``, ``B_dst (3,)``, ``bases_dst (p, 3, 3)`` and the
+    :attr:`Deformation.residual` (``pyramids_hull``'s outward pull on the mask, else None).
     """
+    residual = None
     B_src, bases_src, t_keep, tcp = placed.B_src, placed.bases_src, placed.t_keep, placed.tcp
     V1, F1, head1 = ref.V, ref.F, ref.head1
     B_dst = T.barycenter(cp_final)
@@ -461,8 +463,11 @@ def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_optio
         if opts["outward"] and opts.get("tightness") is None:  # where the hull is tight (template's sections)
             depth, radius = _tightness(T)
             opts["tightness"], opts["section_radius"] = depth[t_used], radius[t_used]
-        TV_new[t_used] = deform_mod.pyramids_hull_warp(T.mesh.V[t_used], local, B_src, bases_src, B_dst, bases_dst,
-                                                       VH, F1, body_faces=head1, **opts)
+        TV_new[t_used], D_out = deform_mod.pyramids_hull_warp(T.mesh.V[t_used], local, B_src, bases_src, B_dst,
+                                                              bases_dst, VH, F1, body_faces=head1,
+                                                              return_outward=True, **opts)
+        if opts["outward"]:
+            residual = (T.mesh.V[t_used], D_out)
     elif deform == "tps":
         TV_new[t_used] = deform_mod.tps_warp(T.mesh.V[t_used], np.vstack([tcp, B_src]), np.vstack([cp_final, B_dst]),
                                              **(deform_options or {}))
@@ -473,21 +478,17 @@ def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_optio
             np.searchsorted(t_used, T.cp_vertex), V1, F1[head1], **(deform_options or {}))
     else:
         raise ValueError(f"unknown deform {deform!r} (one of {deform_mod.DEFORMERS})")
-    return TV_new, B_dst, bases_dst
+    return TV_new, B_dst, bases_dst, residual
 
 
-def _deformation(placed: _Placed, ref: _Refined, cp_final, B_dst, bases_dst, deform, deform_options, T=None,
-                 TV_new=None) -> Deformation:
+def _deformation(placed: _Placed, ref: _Refined, cp_final, B_dst, bases_dst, deform, deform_options,
+                 residual=None) -> Deformation:
     """The map of ``transform`` as a :class:`Deformation` (same deformer, same options)."""
     hull = (ref.hull_V, ref.F, ref.head1) if deform == "pyramids_hull" else None  # as in ``_transform``
     tps_points = ((np.vstack([placed.tcp, placed.B_src]), np.vstack([cp_final, B_dst])) if deform == "tps" else None)
     sim = pyramids.similarity_from_points(placed.tcp, cp_final)
-    d = Deformation(deform, placed.B_src, placed.bases_src, B_dst, bases_dst, sim, dict(deform_options or {}),
-                    hull, tps_points)
-    if deform == "pyramids_hull" and (deform_options or {}).get("outward", OUTWARD_DEFAULT) and T is not None:
-        t_used = np.unique(T.mesh.F[placed.t_keep])
-        d = dataclasses.replace(d, residual=(T.mesh.V[t_used], TV_new[t_used] - d.warp(T.mesh.V[t_used])))
-    return d
+    return Deformation(deform, placed.B_src, placed.bases_src, B_dst, bases_dst, sim, dict(deform_options or {}),
+                       hull, tps_points, residual)
 
 
 def _template_vertex(n_body, n_template, n_vertices, F, cp_vertex) -> np.ndarray:
@@ -707,8 +708,8 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     with timer.stage("snap"):
         cp_final, ref = _snap(T, cp, ref, seam=seam, seam_radius=seam_radius)
     with timer.stage("transform"):
-        TV_new, B_dst, bases_dst = _transform(T, placed, ref, cp_final, deform, deform_options)
-        deformation = _deformation(placed, ref, cp_final, B_dst, bases_dst, deform, deform_options, T, TV_new)
+        TV_new, B_dst, bases_dst, residual = _transform(T, placed, ref, cp_final, deform, deform_options)
+        deformation = _deformation(placed, ref, cp_final, B_dst, bases_dst, deform, deform_options, residual)
     with timer.stage("cut"):
         cut = _cut(T, placed, ref, cp_final, TV_new, B_dst, bases_dst)
     with timer.stage("bridge"):
