@@ -459,10 +459,10 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
     D = np.zeros((n, 3))
     if n == 0 or len(F) == 0:
         return D
-    L = offset if radius is None else offset + kappa * np.minimum(np.asarray(radius, float), 0.2)
-    L = np.broadcast_to(L, S.shape)
-    Tg = C - L[:, None] * N - P
-    e = -S - L
+    depth = offset if radius is None else offset + kappa * np.minimum(np.asarray(radius, float), 0.2)
+    depth = np.broadcast_to(depth, S.shape)  # the target depth inside the hull
+    Tg = C - depth[:, None] * N - P
+    e = -S - depth
     nrm = np.linalg.norm(Tg, axis=1)
     VN = igl.per_vertex_normals(np.ascontiguousarray(P), np.ascontiguousarray(F))
     cos = np.einsum("ij,ij->i", VN, Tg) / np.maximum(nrm, 1e-300)
@@ -480,8 +480,8 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
     h = float(np.mean(np.linalg.norm(P[E[:, 0]] - P[E[:, 1]], axis=1)))
     mu = 0.05
     lam = mu * (spread / h) ** 4
-    L = _uniform_laplacian(F, n)
-    A = (sp.diags(w + mu) + lam * (L.T @ L)).tocsr()
+    Lap = _uniform_laplacian(F, n)
+    A = (sp.diags(w + mu) + lam * (Lap.T @ Lap)).tocsr()
     free = np.flatnonzero(~held)
     Aff = A[free][:, free].tocsc()
     rhs = (w[:, None] * Tg)[free]
