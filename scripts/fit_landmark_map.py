@@ -39,8 +39,10 @@ def collect(seeds, cache: Path, views=VIEWS, voxel=0.03) -> None:
     rows = {k: [] for k in ("lm", "lm_mirror", "proj", "hidden", "azimuth", "seed", "width")}
     t0 = time.time()
     for s in seeds:
-        cap = capture(seed=s, voxel=voxel, views=views, noise=0.0)
+        cap = capture(seed=s, voxel=voxel, views=views, noise=0.0, ring_photos=False, holdout=False)
         for cam_name, rgb in cap.photos.items():
+            if cam_name not in cap.cps["projections"]:  # texturing cameras, if any
+                continue
             az = float(cam_name.rsplit("_", 1)[-1]) if cam_name != "face_front" else 0.0
             az = -az if "_right_" in cam_name else az
             P, M = detect_landmarks(rgb), detect_landmarks(rgb, mirrored=True)

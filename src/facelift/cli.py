@@ -384,6 +384,10 @@ def _check_synth_args(args) -> None:
             raise InputError(f"synth: --views '{args.views}': at least two azimuths between -180 and 180 degrees")
     if args.count is not None and not 1 <= args.count <= 1000:
         raise InputError(f"synth: --count {args.count}: must be between 1 and 1000")
+    if getattr(args, "distortion", None):
+        from facelift.capture.lens import parse_distortion
+
+        parse_distortion(args.distortion)
     check_output_dir(args.outdir, inputs=[("the subject file", args.subject)] if args.subject else ())
 
 
@@ -395,6 +399,8 @@ def cmd_synth(args) -> int:
               bumps=args.bumps * 1e-3, min_views=args.min_views)
     if getattr(args, "no_texture_photos", False):
         kw.update(ring_photos=False, holdout=False)
+    if getattr(args, "distortion", None):
+        kw["distortion"] = args.distortion
     if args.views:
         kw["views"] = [float(v) for v in args.views.split(",")]
     if args.subject:
@@ -658,6 +664,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "(the ground truth has them; default 0: none)")
     s.add_argument("--no-texture-photos", action="store_true",
                    help="skip the ring and held-out photographs (texture.json) that only texturing uses")
+    s.add_argument("--distortion", metavar="K1,K2,P1,P2[,K3]|PRESET",
+                   help="photograph the face through a lens with this OpenCV distortion (also written in case.json; "
+                        "clicks and ground-truth projections are distorted pixels), or a preset: mild, strong")
     s.add_argument("--min-views", type=int, default=None, metavar="N",
                    help="refuse when a CP is clicked in fewer than N photographs (default: write the case whenever "
                         "facelift can place its CPs, which needs 4 CPs seen in two photographs, spread over the face)")
@@ -736,11 +745,12 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     warnings.showwarning = _print_warning
     argv = sys.argv[1:] if argv is None else list(argv)
-    # `synth --views -30,30`: argparse takes "-30,30" for an option; glue it to --views
+    # `synth --views -30,30` / `--distortion -0.2,...`: argparse takes "-30,30" for an option; glue it on
     glued, i = [], 0
     while i < len(argv):
-        if argv[i] == "--views" and i + 1 < len(argv) and argv[i + 1][:1] == "-" and argv[i + 1][1:2].isdigit():
-            glued.append(f"--views={argv[i + 1]}")
+        if (argv[i] in ("--views", "--distortion") and i + 1 < len(argv) and argv[i + 1][:1] == "-"
+                and argv[i + 1][1:2] in "0123456789."):
+            glued.append(f"{argv[i]}={argv[i + 1]}")
             i += 2
         else:
             glued.append(argv[i])

@@ -45,6 +45,7 @@ import trimesh
 from PIL import Image
 from scipy.ndimage import map_coordinates
 
+from facelift.capture import lens
 from facelift.capture import makehuman as mh
 from facelift.capture import skin as skin_mod
 from facelift.capture import subjects
@@ -133,7 +134,7 @@ def studio_placement(seed: int, body_V_mh: np.ndarray, *, radius: float = 0.2) -
 
 def face_cameras(center: np.ndarray, front: np.ndarray, left: np.ndarray, up: np.ndarray, *, views,
                  head_height: float, image_size: int = 1024, seed: int = 0, elevation_deg: float = -5.0,
-                 fill: float = 0.6) -> list[Camera]:
+                 fill: float = 0.6, dist=None) -> list[Camera]:
     """Calibrated face cameras around the face, about 0.6 to 1.0 m away.
 
     Parameters
@@ -152,15 +153,18 @@ def face_cameras(center: np.ndarray, front: np.ndarray, left: np.ndarray, up: np
         Angle above the face's horizontal plane; slightly below the face
         (-5) by default, so that the underside of the chin and the jaw line,
         where external CPs lie, are seen from two sides.
+    dist : (5,) float, optional
+        Lens distortion ``[k1, k2, p1, p2, k3]`` of every camera (default none).
 
     Returns
     -------
     list of Camera
-        Square ``image_size`` images, zero distortion, named ``face_left`` /
+        Square ``image_size`` images with distortion ``dist``, named ``face_left`` /
         ``face_right`` / ``face_front`` (with the angle appended when two
         views share a side).
     """
     rng = np.random.default_rng([int(seed), _CAMERAS])
+    lens_dist = dist
     views = [float(v) for v in views]
     sides = ["front" if v == 0 else ("left" if v > 0 else "right") for v in views]
     names = [f"face_{s}" for s in sides]
@@ -179,7 +183,7 @@ def face_cameras(center: np.ndarray, front: np.ndarray, left: np.ndarray, up: np
         cx = (image_size - 1) / 2.0 + rng.uniform(-8.0, 8.0)
         cy = (image_size - 1) / 2.0 + rng.uniform(-8.0, 8.0)
         cams.append(look_at(name, center + dist * d, center, up, f=float(f), width=image_size,
-                            height=image_size, cx=float(cx), cy=float(cy)))
+                            height=image_size, cx=float(cx), cy=float(cy), dist=lens_dist))
     return cams
 
 
@@ -424,7 +428,7 @@ def _smooth_normals(V: np.ndarray, P: np.ndarray, *, radius: float) -> np.ndarra
 
 def _cam_json(cam: Camera, scale: float, image: str | None) -> dict:
     out = {"width": int(cam.width), "height": int(cam.height), "K": cam.K.tolist(),
-           "dist": [0.0, 0.0, 0.0, 0.0, 0.0], "R": cam.R.tolist(), "t": (cam.t * scale).tolist()}
+           "dist": [float(d) for d in cam.dist], "R": cam.R.tolist(), "t": (cam.t * scale).tolist()}
     if image is not None:
         out["image"] = image
     return out
@@ -539,14 +543,17 @@ def _vh_metrics(body: Mesh, vh: Mesh) -> dict:
             "vh_to_true_mm": mm(d_vh), "face_true_to_vh_mm": mm(d_face)}
 
 
-def _photograph(V_full, params, studio: _Studio, ring, *, seed, views, image_size, ring_photos, holdout_view):
+def _photograph(V_full, params, studio: _Studio, ring, *, seed, views, image_size, ring_photos, holdout_view,
+                distortion=None):
     """The colour photographs (:mod:`facelift.capture.skin`): face cameras, the held-out one and the ring.
 
     Returns ``cams`` (the face cameras), ``photos`` (name -> RGB, every camera
     photographed), ``depths`` (of the face cameras), ``(c, 3)`` skin normals at
     the CPs, ``extra`` (name -> Camera: the ring at the photographs' size and
     the held-out camera, ``"holdout"``) and ``gains`` (name -> (3,) exposure times
-    white balance).
+    white balance).  With ``distortion`` (``(5,)``, OpenCV's ``[k1, k2, p1, p2, k3]``) the face cameras and
+    the held-out one have that lens: their photographs and depths are rendered undistorted on a larger
+    canvas and warped (:mod:`facelift.capture.lens`); the ring (the VH's cameras) stays distortion-free.
     """
     up = studio.up
     Vp, Fp, UVp, tex, Cp = textured_scene(V_full, params, seed=seed)
@@ -558,12 +565,12 @@ def _photograph(V_full, params, studio: _Studio, ring, *, seed, views, image_siz
     cp_n = _smooth_normals(Vs, studio.cps, radius=0.06 * head_h)
     center = 0.5 * (head_pts.min(0) + head_pts.max(0))  # the head in the middle of every photograph
     cams = face_cameras(center, studio.front, studio.left, up, views=views, head_height=head_h,
-                        image_size=image_size, seed=seed)
+                        image_size=image_size, seed=seed, dist=distortion)
     extra = {}
     if holdout_view is not None:
         (h,) = face_cameras(center, studio.front, studio.left, up, views=[holdout_view], head_height=head_h,
-                            image_size=image_size, seed=seed + 7919, elevation_deg=4.0)
-        extra["holdout"] = Camera("holdout", h.K, h.R, h.t, h.width, h.height)
+                            image_size=image_size, seed=seed + 7919, elevation_deg=4.0, dist=distortion)
+        extra["holdout"] = Camera("holdout", h.K, h.R, h.t, h.width, h.height, dist=h.dist)
     if ring_photos:
         for c in ring:
             extra[c.name] = _half_size(c)
@@ -571,11 +578,23 @@ def _photograph(V_full, params, studio: _Studio, ring, *, seed, views, image_siz
     gains = skin_mod.photometric_gains([c.name for c in cams] + list(extra), seed)
     photos, depths = {}, []
     for cam in [*cams, *extra.values()]:
-        rgb, z = skin_mod.textured_photo(Vp, Fp, UVp, tex, Cp, cam, light=light, ambient=0.4, gain=gains[cam.name])
+        rgb, z = _shoot(cam, lambda c: skin_mod.textured_photo(Vp, Fp, UVp, tex, Cp, c, light=light, ambient=0.4,
+                                                               gain=gains[cam.name]))
         photos[cam.name] = rgb
         if len(depths) < len(cams):
             depths.append(z)
     return cams, photos, depths, cp_n, extra, gains
+
+
+def _shoot(cam: Camera, render):
+    """``render(cam)`` -> ``(rgb, depth)``; through the lens when ``cam`` has distortion (:mod:`facelift.capture.lens`)."""
+    if not cam.has_distortion:
+        return render(cam)
+    lens.check_distortion(cam)
+    canvas = lens.canvas_camera(cam)
+    rgb, z = render(canvas)
+    maps = lens.distortion_maps(cam, canvas)
+    return lens.distort_image(rgb, maps), lens.distort_image(np.asarray(z, np.float32), maps, nearest=True)
 
 
 def _half_size(cam: Camera) -> Camera:
@@ -634,7 +653,7 @@ def _cps_json(cams, clicks, exact, cps, cp_src, cp_names, *, units, template, sc
 
 
 def _studio_json(studio: _Studio, ring, metrics, *, units, seed, scale, voxel, smooth_iterations, views,
-                 image_size, hull, mc_method, bumps) -> dict:
+                 image_size, hull, mc_method, bumps, distortion=None) -> dict:
     """``ground_truth/studio.json``: frame transform, ring cameras, capture options, VH metrics."""
     out = {
         "units": units,
@@ -655,6 +674,8 @@ def _studio_json(studio: _Studio, ring, metrics, *, units, seed, scale, voxel, s
         out["marching_cubes"] = mc_method
     if bumps > 0:
         out["bumps_m"] = float(bumps)
+    if distortion is not None:
+        out["distortion"] = [float(d) for d in distortion]
     return out
 
 
@@ -723,7 +744,8 @@ def _texture_json(extra: dict, gains: dict, *, units, scale, holdout_view) -> di
 def capture(*, seed: int = 0, params: dict | None = None, voxel: float = 0.008, views=None, noise: float = 1.0,
             units: str = "m", image_size: int = 1024, n_ring: int = 12, smooth_iterations: int = 10,
             template: str = "makehuman", hull: str = "taubin", mc_method: str = "lewiner", bumps: float = 0.0,
-            min_views: int | None = None, ring_photos: bool = True, holdout: bool = True) -> Capture:
+            min_views: int | None = None, ring_photos: bool = True, holdout: bool = True,
+            distortion=None) -> Capture:
     """One synthetic case with ground truth, computed and not written (:func:`write_capture` writes it).
 
     The parameters are those of :func:`synthesize`, which is ``capture`` then
@@ -734,6 +756,8 @@ def capture(*, seed: int = 0, params: dict | None = None, voxel: float = 0.008, 
     """
     views = _check_options(units=units, noise=noise, voxel=voxel, hull=hull, mc_method=mc_method, bumps=bumps,
                            views=views)
+    dist = None if distortion is None else lens.parse_distortion(distortion)
+    dist = None if dist is not None and not dist.any() else dist
     scale = 1.0 / UNITS[units]
     lap = _Laps()
     # 1. the person
@@ -751,7 +775,7 @@ def capture(*, seed: int = 0, params: dict | None = None, voxel: float = 0.008, 
     holdout_view = _holdout_view(views) if holdout else None
     cams, photos, depths, cp_n, extra, gains = _photograph(V_full, params, studio, ring, seed=seed, views=views,
                                                            image_size=image_size, ring_photos=ring_photos,
-                                                           holdout_view=holdout_view)
+                                                           holdout_view=holdout_view, distortion=dist)
     lap("photos")
     # 5. clicks
     clicks, exact = click_points(cams, studio.cps, cp_n, depths, noise=noise, seed=seed)
@@ -768,7 +792,7 @@ def capture(*, seed: int = 0, params: dict | None = None, voxel: float = 0.008, 
         params=params,
         studio=_studio_json(studio, ring, metrics, units=units, seed=seed, scale=scale, voxel=voxel,
                             smooth_iterations=smooth_iterations, views=views, image_size=image_size, hull=hull,
-                            mc_method=mc_method, bumps=bumps),
+                            mc_method=mc_method, bumps=bumps, distortion=dist),
         seed=int(seed),
         units=units,
         timings_s=lap.times,
@@ -798,7 +822,7 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
                noise: float = 1.0, units: str = "m", image_size: int = 1024, n_ring: int = 12,
                smooth_iterations: int = 10, template: str = "makehuman", hull: str = "taubin",
                mc_method: str = "lewiner", bumps: float = 0.0, min_views: int | None = None, ring_photos: bool = True,
-               holdout: bool = True) -> dict:
+               holdout: bool = True, distortion=None) -> dict:
     """Write one synthetic case with ground truth to ``outdir``.
 
     Parameters
@@ -844,6 +868,11 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
         Also photograph the subject from the ring cameras (half their size) for texturing.
     holdout : bool
         Also take one spare face photograph (``holdout``) that texturing must not use.
+    distortion : str or (4,) / (5,) float, optional
+        Lens distortion of the face cameras and the held-out one, OpenCV's ``[k1, k2, p1, p2, k3]`` or a preset
+        name (:data:`facelift.capture.lens.DISTORTION_PRESETS`): their photographs are rendered through that lens,
+        ``case.json`` has it in each camera's ``dist``, and the clicks and true projections are distorted pixels.
+        Default: none (the ring, which carves the VH, never has any).
 
     Returns
     -------
@@ -868,7 +897,8 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     check_output_dir(outdir)  # an unusable output path fails before the work
     cap = capture(seed=seed, params=params, voxel=voxel, views=views, noise=noise, units=units, image_size=image_size,
                   n_ring=n_ring, smooth_iterations=smooth_iterations, template=template, hull=hull,
-                  mc_method=mc_method, bumps=bumps, min_views=min_views, ring_photos=ring_photos, holdout=holdout)
+                  mc_method=mc_method, bumps=bumps, min_views=min_views, ring_photos=ring_photos, holdout=holdout,
+                  distortion=distortion)
     t0 = time.perf_counter()
     case_path = write_capture(outdir, cap)
     timings = {**cap.timings_s, "write": round(time.perf_counter() - t0, 3)}

@@ -1,0 +1,158 @@
+"""Lens distortion for synthetic photographs (issue 16: "test with synthetic distorted photographs").
+
+A real photograph is the ideal pinhole image warped by the lens: the pixel
+``q`` of a camera with distortion ``[k1, k2, p1, p2, k3]`` (OpenCV's
+Brown-Conrady model, :func:`facelift.geometry.cameras.distort_normalized`)
+shows the scene point on the ray ``K^-1 q`` *undistorted*, i.e. the ideal
+pixel ``K undistort(K^-1 q)``.  So a distorted photograph is made by
+
+1. rendering the scene with a distortion-free camera of the same pose and
+   focal lengths on a larger canvas (:func:`canvas_camera`: every ray the
+   distorted image sees falls on it, barrel distortion looks further out
+   than the image's border),
+2. looking every pixel of the distorted image up on that canvas
+   (:func:`distortion_maps`, :func:`distort_image`: ``cv2.remap``, bilinear
+   for colours, nearest for depths),
+
+which is how OpenCV's own ``initUndistortRectifyMap`` + ``remap`` pair works,
+in the other direction (Bradski & Kaehler, *Learning OpenCV*, ch. 11).  The
+maps invert the distortion with Newton's method
+(:meth:`facelift.geometry.cameras.Camera.normalized`), so the true
+projection ``Camera.project(X)`` of a point lands on the pixel that shows it
+to well under a pixel.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from facelift.errors import InputError
+from facelift.geometry.cameras import Camera, distort_normalized
+
+__all__ = ["DISTORTION_PRESETS", "parse_distortion", "check_distortion", "canvas_camera", "distortion_maps",
+           "distort_image"]
+
+#: named distortions ``[k1, k2, p1, p2, k3]``: ``mild`` a portrait lens (under 1 px on the face of the
+#: synthetic photographs, about 8 px in the corners); ``strong`` a wide zoom at its short end (about 5 px on
+#: the face's outline, 60 px in the corners of a 1024 px photograph), with some decentring
+DISTORTION_PRESETS = {
+    "none": (0.0, 0.0, 0.0, 0.0, 0.0),
+    "mild": (-0.05, 0.01, 0.0, 0.0, 0.0),
+    "strong": (-0.35, 0.15, 0.002, -0.0015, 0.0),
+}
+#: the largest canvas side, as a multiple of the photograph's (a lens that sees further out is refused)
+MAX_CANVAS = 3.0
+
+
+def parse_distortion(spec) -> np.ndarray:
+    """``(5,)`` coefficients from ``"k1,k2,p1,p2[,k3]"``, a preset name (:data:`DISTORTION_PRESETS`) or numbers.
+
+    Raises
+    ------
+    InputError
+        Not 4 or 5 finite numbers, or an unknown preset.
+    """
+    if isinstance(spec, str):
+        s = spec.strip()
+        if s in DISTORTION_PRESETS:
+            return np.array(DISTORTION_PRESETS[s], float)
+        try:
+            vals = [float(x) for x in s.split(",")]
+        except ValueError:
+            raise InputError(f"synth: --distortion '{spec}': k1,k2,p1,p2[,k3] or one of "
+                             f"{', '.join(DISTORTION_PRESETS)} expected") from None
+    else:
+        vals = [float(x) for x in np.asarray(spec, float).ravel()]
+    if len(vals) not in (4, 5) or not all(math.isfinite(v) for v in vals):
+        raise InputError(f"synth: --distortion {spec!r}: 4 or 5 finite coefficients k1,k2,p1,p2[,k3] expected")
+    return np.array(vals + [0.0] * (5 - len(vals)), float)
+
+
+def _border(cam: Camera, step: int = 4) -> np.ndarray:
+    """(n, 2) pixels along the image's border (every ``step`` pixels, corners included)."""
+    w, h = cam.width, cam.height
+    us = np.unique(np.r_[np.arange(0, w, step), w - 1]).astype(float)
+    vs = np.unique(np.r_[np.arange(0, h, step), h - 1]).astype(float)
+    return np.concatenate([np.c_[us, np.zeros_like(us)], np.c_[us, np.full_like(us, h - 1)],
+                           np.c_[np.zeros_like(vs), vs], np.c_[np.full_like(vs, w - 1), vs]])
+
+
+def check_distortion(cam: Camera) -> None:
+    """Refuse (InputError) a distortion that is not one-to-one over ``cam``'s image.
+
+    The Brown-Conrady polynomial folds back beyond some radius (``d r_d / d r
+    <= 0``); a photograph whose corners lie beyond the fold cannot be made
+    (two rays on one pixel).  Checked along the rays of the image's diagonal
+    and border, out to 10 % past the corners.
+    """
+    K = cam.K
+    corners = np.array([[-0.5, -0.5], [cam.width - 0.5, -0.5], [-0.5, cam.height - 0.5],
+                        [cam.width - 0.5, cam.height - 0.5]])
+    y = (corners[:, 1] - K[1, 2]) / K[1, 1]
+    x = (corners[:, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    r_max = 1.1 * float(np.hypot(x, y).max())
+    # distorted radius along rays in many directions must grow with the ideal radius up to well past the corners
+    ang = np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    r = np.linspace(0, 4.0 * r_max, 800)
+    pts = (r[:, None, None] * np.stack([np.cos(ang), np.sin(ang)], axis=1)[None]).reshape(-1, 2)
+    rd = np.linalg.norm(distort_normalized(pts, cam.dist), axis=1).reshape(len(r), len(ang))
+    grows = np.diff(rd, axis=0) > 0
+    fold = np.where(grows.all(axis=0), len(r) - 1, np.argmin(grows, axis=0))  # first sample where rd stops growing
+    reach = rd[fold, np.arange(len(ang))]  # the largest distorted radius before the fold
+    if np.any(reach <= r_max):
+        k = ", ".join(f"{v:g}" for v in cam.dist)
+        raise InputError(f"synth: --distortion {k}: the lens model folds back inside camera '{cam.name}''s image "
+                         "(two rays on one pixel); use smaller coefficients")
+
+
+def canvas_camera(cam: Camera, *, pad: int = 3) -> Camera:
+    """A distortion-free camera with ``cam``'s pose and focal lengths whose image holds every ray ``cam`` sees.
+
+    Its principal point is shifted by the margin; ``pad`` pixels more on every side for the bilinear lookup.
+
+    Raises
+    ------
+    InputError
+        The canvas would be larger than :data:`MAX_CANVAS` times the photograph.
+    """
+    q = cam.undistort_pixels(_border(cam))
+    lo = np.floor(q.min(0)) - pad
+    hi = np.ceil(q.max(0)) + pad
+    lo = np.minimum(lo, [-pad, -pad])
+    hi = np.maximum(hi, [cam.width - 1 + pad, cam.height - 1 + pad])
+    size = (hi - lo + 1).astype(int)
+    if np.any(size > MAX_CANVAS * np.array([cam.width, cam.height])):
+        raise InputError(f"synth: --distortion: camera '{cam.name}' would see a {size[0]}x{size[1]} px undistorted "
+                         f"image (more than {MAX_CANVAS:g}x its own); use smaller coefficients")
+    K = np.array(cam.K, float)
+    K[0, 2] -= lo[0]
+    K[1, 2] -= lo[1]
+    return Camera(cam.name, K, cam.R, cam.t, int(size[0]), int(size[1]))
+
+
+def distortion_maps(cam: Camera, canvas: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """``(h, w)`` float32 canvas coordinates (x, y) that each pixel of ``cam``'s distorted image shows.
+
+    ``map(q) = K_canvas undistort(K^-1 q)`` (see the module docstring).
+    """
+    v, u = np.mgrid[0:cam.height, 0:cam.width]
+    q = np.stack([u.ravel(), v.ravel()], axis=1).astype(float)
+    xn = cam.normalized(q)
+    K = canvas.K
+    mx = K[0, 0] * xn[:, 0] + K[0, 1] * xn[:, 1] + K[0, 2]
+    my = K[1, 1] * xn[:, 1] + K[1, 2]
+    shape = (cam.height, cam.width)
+    return mx.reshape(shape).astype(np.float32), my.reshape(shape).astype(np.float32)
+
+
+def distort_image(img: np.ndarray, maps: tuple[np.ndarray, np.ndarray], *, nearest: bool = False) -> np.ndarray:
+    """The distorted photograph from the canvas render ``img`` (``(H, W[, 3])``, uint8 or float32).
+
+    Bilinear (colours) or nearest (``nearest=True``: depths, labels); the same dtype comes back.
+    """
+    interp = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
+    src = np.ascontiguousarray(img)
+    return cv2.remap(src, maps[0], maps[1], interp, borderMode=cv2.BORDER_REPLICATE)
