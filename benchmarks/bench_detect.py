@@ -37,12 +37,14 @@ ROOT = Path(__file__).resolve().parents[1]
 VIEWS = (-60, -30, 0, 30, 60)
 
 
-def capture(work: Path, seed: int, views=VIEWS) -> Path:
+def capture(work: Path, seed: int, views=VIEWS, distortion=None) -> Path:
+    """The cached case of ``seed`` (made once; no texture photographs: detection does not use them)."""
     from facelift.capture.synth import synthesize
 
     d = work / f"seed_{seed:03d}"
     if not (d / "case.json").is_file():
-        synthesize(d, seed=seed, views=list(views), noise=1.0)
+        synthesize(d, seed=seed, views=list(views), noise=1.0, ring_photos=False, holdout=False,
+                   distortion=distortion)
     return d
 
 

@@ -16,6 +16,15 @@ place (``detectable: false``: outside the landmark mesh) or not expected to be
 visible are not proposed: the pipeline places them from one view and the
 visual hull, or predicts them from the template (``place_cps``).
 
+Lens distortion (issue 16): the map was fitted on distortion-free
+photographs, so a photograph whose camera has distortion is first resampled
+to the ideal pinhole image of the same ``K`` (:func:`ideal_photo`,
+``cv2.remap``: the ideal pixel ``p`` shows what the photograph shows at
+``K distort(K^-1 p)``), detected there, and the proposals are carried back to
+the photograph's own (distorted) pixels (:func:`to_distorted_pixels`), the
+convention of clicks and of ``points_2d``; triangulation then undistorts them
+again (:meth:`facelift.geometry.cameras.Camera.normalized`).
+
 Multi-view consistency: the proposals are triangulated (Hartley & Zisserman
 DLT + reprojection-error minimisation, :func:`facelift.surgery.triangulate.
 triangulate_cps`); a CP whose reprojection error exceeds ``max_reprojection_px``
@@ -25,6 +34,7 @@ in a view loses its worst view (with three or more) or its less confident one
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,7 +47,7 @@ from . import mapping
 from .landmarks import detect_landmarks
 
 __all__ = ["PhotoDetection", "Detections", "detect_photo", "detect_case", "consistent_views", "merge_points",
-           "write_points", "TAU", "MAX_REPROJECTION_PX"]
+           "write_points", "ideal_photo", "to_distorted_pixels", "TAU", "MAX_REPROJECTION_PX"]
 
 #: confidence scale: an expected error of TAU face widths (about 8 px on a 400 px face) gives confidence 0.61
 TAU = 0.02
@@ -183,6 +193,57 @@ def consistent_views(cameras, points: dict, confidence: dict, *, max_reprojectio
     return pts, outliers
 
 
+def _ideal_to_normalized(uv: np.ndarray, K: np.ndarray) -> np.ndarray:
+    y = (uv[..., 1] - K[1, 2]) / K[1, 1]
+    x = (uv[..., 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    return np.stack([x, y], axis=-1)
+
+
+def _normalized_to_pixels(xn: np.ndarray, K: np.ndarray) -> np.ndarray:
+    return np.stack([K[0, 0] * xn[..., 0] + K[0, 1] * xn[..., 1] + K[0, 2], K[1, 1] * xn[..., 1] + K[1, 2]], axis=-1)
+
+
+def to_distorted_pixels(uv: np.ndarray, cam) -> np.ndarray:
+    """``(n, 2)`` ideal (distortion-free) pixels of ``cam`` -> its distorted pixels: ``K distort(K^-1 uv)``.
+
+    The inverse of :meth:`~facelift.geometry.cameras.Camera.undistort_pixels`.
+    """
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    if not cam.has_distortion:
+        return uv.copy()
+    return _normalized_to_pixels(cam.distort(_ideal_to_normalized(uv, cam.K)), cam.K)
+
+
+def ideal_photo(rgb: np.ndarray, cam) -> np.ndarray:
+    """The photograph ``rgb (h, w, 3)`` of ``cam`` as a distortion-free camera with the same ``K`` would take it.
+
+    Each ideal pixel ``p`` samples ``rgb`` bilinearly at ``K distort(K^-1 p)``
+    (OpenCV's ``initUndistortRectifyMap`` + ``remap``, written with
+    :func:`facelift.geometry.cameras.distort_normalized`); what falls outside
+    the photograph is grey.  A camera without distortion gets ``rgb`` back.
+    """
+    import cv2
+
+    if not cam.has_distortion:
+        return rgb
+    h, w = rgb.shape[:2]
+    v, u = np.mgrid[0:h, 0:w]
+    q = to_distorted_pixels(np.stack([u.ravel(), v.ravel()], axis=1).astype(float), cam)
+    mx = q[:, 0].reshape(h, w).astype(np.float32)
+    my = q[:, 1].reshape(h, w).astype(np.float32)
+    return cv2.remap(np.ascontiguousarray(rgb), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                     borderValue=(128, 128, 128))
+
+
+def _detect_through_lens(rgb, cam, lmap, *, max_expected_error) -> PhotoDetection:
+    """:func:`detect_photo` on the ideal image of a distorted camera, proposals back in distorted pixels."""
+    d = detect_photo(ideal_photo(rgb, cam), lmap, camera=cam.name, max_expected_error=max_expected_error)
+    if not d.found or not cam.has_distortion:
+        return d
+    uv = to_distorted_pixels(d.uv, cam)
+    return dataclasses.replace(d, uv=uv, proposed=d.proposed & cam.in_image(uv))
+
+
 def _read_photo(cam) -> np.ndarray:
     from PIL import Image
 
@@ -191,10 +252,14 @@ def _read_photo(cam) -> np.ndarray:
 
 
 def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float = MAX_REPROJECTION_PX,
-                max_expected_error: float = mapping.MAX_MEDIAN_ERROR, photos: dict | None = None) -> Detections:
+                max_expected_error: float = mapping.MAX_MEDIAN_ERROR, photos: dict | None = None,
+                undistort: bool = True) -> Detections:
     """Detect the CPs of ``case`` (a loaded :class:`~facelift.io.case.Case`) in every photograph it names.
 
     ``photos`` (camera -> RGB array) overrides reading ``cameras.*.image``.
+    ``undistort`` (default): photographs of cameras with lens distortion are
+    detected on their ideal image (module docstring); ``False`` runs the model
+    on the photograph as it is (measured against it in benchmarks/results/detect.md).
 
     Raises
     ------
@@ -213,7 +278,10 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
     dets, pts, conf, low = {}, {}, {}, []
     for n, cam in cams.items():
         rgb = photos[n] if photos and n in photos else _read_photo(cam)
-        d = detect_photo(rgb, lmap, camera=n, max_expected_error=max_expected_error)
+        if undistort:
+            d = _detect_through_lens(rgb, cam, lmap, max_expected_error=max_expected_error)
+        else:
+            d = detect_photo(rgb, lmap, camera=n, max_expected_error=max_expected_error)
         dets[n] = d
         pts[n], conf[n] = {}, {}
         if not d.found:
@@ -269,7 +337,8 @@ def write_points(case_path, points_2d: dict) -> tuple[Path, Path]:
 
 
 def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float = MAX_REPROJECTION_PX,
-              max_expected_error: float = mapping.MAX_MEDIAN_ERROR, photos: dict | None = None):
+              max_expected_error: float = mapping.MAX_MEDIAN_ERROR, photos: dict | None = None,
+              undistort: bool = True):
     """``case`` with its CPs detected (``facelift run --auto``): the user's clicks, plus every detection.
 
     A click the user made wins over a detection.  Returns ``(case, detections)``.
@@ -285,7 +354,7 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     from facelift.io.case import placement_shortfall
 
     det = detect_case(case, min_confidence=min_confidence, max_reprojection_px=max_reprojection_px,
-                      max_expected_error=max_expected_error, photos=photos)
+                      max_expected_error=max_expected_error, photos=photos, undistort=undistort)
     label = case.path.name
     for n in det.no_face:
         if not case.points_2d.get(n):

@@ -1,0 +1,42 @@
+"""Detection through a lens (issue 16): photographs of distorted cameras are detected on their ideal image."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from facelift.capture.lens import DISTORTION_PRESETS
+from facelift.detection.detect import ideal_photo, to_distorted_pixels
+from facelift.geometry.cameras import Camera, look_at
+
+
+def _cam(dist, size=256):
+    return look_at("c", [0.0, -1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 1.0], f=300.0, width=size, height=size,
+                   cx=size / 2 + 2.7, cy=size / 2 - 1.9, dist=dist)
+
+
+def test_to_distorted_pixels_inverts_undistort_pixels():
+    cam = _cam(DISTORTION_PRESETS["strong"])
+    q = np.random.default_rng(0).uniform(0, 255, (50, 2))
+    assert np.abs(to_distorted_pixels(cam.undistort_pixels(q), cam) - q).max() < 1e-9
+    plain = _cam(None)
+    assert np.array_equal(to_distorted_pixels(q, plain), q)
+
+
+def test_ideal_photo_moves_a_dot_from_its_distorted_to_its_ideal_projection():
+    cam = _cam(DISTORTION_PRESETS["strong"])
+    ideal = Camera("i", cam.K, cam.R, cam.t, cam.width, cam.height)
+    X = np.array([[0.35, 0.0, 0.3], [-0.35, 0.0, -0.2], [0.1, 0.0, 0.36]])
+    q, p = cam.project(X), ideal.project(X)
+    assert np.linalg.norm(q - p, axis=1).min() > 4  # the lens moves them: the test can fail
+    yy, xx = np.mgrid[0:cam.height, 0:cam.width]
+    img = np.zeros((cam.height, cam.width))
+    for u, v in q:
+        img += 255 * np.exp(-((xx - u) ** 2 + (yy - v) ** 2) / (2 * 1.5 ** 2))
+    rgb = np.repeat(np.clip(img, 0, 255).astype(np.uint8)[..., None], 3, axis=2)
+    out = ideal_photo(rgb, cam)[..., 0].astype(float)
+    out[out == 128] = 0  # the grey outside the photograph
+    for u, v in p:
+        w = out * (((xx - u) ** 2 + (yy - v) ** 2) < 6 ** 2)
+        c = np.array([(w * xx).sum(), (w * yy).sum()]) / w.sum()
+        assert np.hypot(c[0] - u, c[1] - v) < 0.15
+    assert ideal_photo(rgb, _cam(None)) is rgb
