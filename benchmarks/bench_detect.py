@@ -35,6 +35,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 VIEWS = (-60, -30, 0, 30, 60)
+REASONS = ("no face", "not detectable", "expected hidden", "gate", "outside", "multi-view check", "confidence")
 
 
 def capture(work: Path, seed: int, views=VIEWS, distortion=None) -> Path:
@@ -52,8 +53,34 @@ def angle_of(cam: str) -> int:
     return 0 if cam == "face_front" else int(cam.rsplit("_", 1)[-1])
 
 
-def pixel_errors(case, det, gt) -> list[dict]:
-    """One row per (photo, visible CP): angle, proposed, error px, confidence; plus hidden CPs proposed."""
+def _why_not(ph, i, cp, det, lmap, gate) -> str | None:
+    """Why CP ``i`` of photo ``ph`` is not among the kept proposals (None: it is)."""
+    from facelift.detection.mapping import visibility
+
+    if cp in det.points_2d.get(ph.camera, {}):
+        return None
+    if not ph.found:
+        return "no face"
+    if not lmap.detectable[i]:
+        return "not detectable"
+    if visibility(ph.yaw_deg, lmap)[i] < 0.5:
+        return "expected hidden"
+    if not (np.isfinite(ph.expected_px[i]) and ph.expected_px[i] <= gate * ph.face_width_px):
+        return "gate"
+    if not ph.proposed[i]:
+        return "outside"
+    if any(o["camera"] == ph.camera and o["cp"] == cp for o in det.outliers):
+        return "multi-view check"
+    return "confidence"
+
+
+def pixel_errors(case, det, gt, gate=None) -> list[dict]:
+    """One row per (photo, visible CP): angle, proposed, error px, confidence, why not proposed; plus hidden CPs
+    proposed."""
+    from facelift.detection.mapping import MAX_MEDIAN_ERROR, load_map
+
+    lmap = load_map(case.template)
+    gate = MAX_MEDIAN_ERROR if gate is None else gate
     rows = []
     for v, ph in det.photos.items():
         hidden = set(gt["hidden"][v])
@@ -64,7 +91,8 @@ def pixel_errors(case, det, gt) -> list[dict]:
             e_raw = float(np.linalg.norm(ph.uv[i] - gt["projections"][v][cp])) if raw else None
             rows.append({"camera": v, "angle": angle_of(v), "cp": cp, "visible": cp not in hidden,
                          "proposed": cp in kept, "error_px": e, "confidence": det.confidence.get(v, {}).get(cp),
-                         "found": ph.found, "proposed_raw": raw, "error_raw_px": e_raw})
+                         "found": ph.found, "proposed_raw": raw, "error_raw_px": e_raw,
+                         "why_not": _why_not(ph, i, cp, det, lmap, gate)})
     return rows
 
 
@@ -78,6 +106,26 @@ def run_case(case, out: Path, gt_dir: Path) -> dict:
     e = evaluate_run(out, gt_dir, write=False)
     return {"mean_mm": e["result"]["mean_mm"], "p95_mm": e["result"]["p95_mm"], "valid": res.ok,
             "seconds": round(time.perf_counter() - t, 1)}
+
+
+def variant_options(g: str) -> dict:
+    """``GATE:MIN_CONFIDENCE:MAX_REPROJECTION_PX[:key=value...]`` -> :func:`auto_case` options."""
+    parts = g.split(":")
+    gate, conf, reproj = (float(x) for x in parts[:3])
+    kw = {"max_expected_error": gate, "min_confidence": conf, "max_reprojection_px": reproj}
+    for extra in parts[3:]:
+        k, _, v = extra.partition("=")
+        kw[k] = float(v)
+    return kw
+
+
+def _add_cp3d(acc: dict, case, X_true: dict) -> None:
+    """Append each CP's 3D error (mm) as the pipeline places it (triangulated, one view + hull, or predicted)."""
+    from facelift.surgery.pipeline import triangulate_case
+
+    tri = triangulate_case(case)
+    for i, n in enumerate(tri.names):
+        acc.setdefault(n, []).append([float(np.linalg.norm(tri.X[i] - X_true[n]) * 1e3), tri.source[i]])
 
 
 def summarise(rows: list[dict]) -> dict:
@@ -96,8 +144,18 @@ def summarise(rows: list[dict]) -> dict:
                   "hidden_proposed": sum(1 for r in sel if r["proposed"] and not r["visible"]),
                   "proposed_share_before_check": float(np.mean([r["proposed_raw"] for r in vis])) if vis else None,
                   "median_px_before_check": float(np.median(raw)) if raw.size else None,
-                  "p95_px_before_check": float(np.percentile(raw, 95)) if raw.size else None}
+                  "p95_px_before_check": float(np.percentile(raw, 95)) if raw.size else None,
+                  "why_not": _counts(r["why_not"] for r in vis if not r["proposed"]),
+                  "missing": _counts(r["cp"] for r in vis if not r["proposed"])}
     return out
+
+
+def _counts(items) -> dict:
+    """item -> count, most frequent first."""
+    c: dict = {}
+    for x in items:
+        c[x] = c.get(x, 0) + 1
+    return dict(sorted(c.items(), key=lambda kv: -kv[1]))
 
 
 def per_cp(rows: list[dict]) -> dict:
@@ -136,6 +194,10 @@ def main(argv=None) -> int:
     p.add_argument("--name", default="detect", help="results/NAME.md and NAME.json (default %(default)s)")
     p.add_argument("--work", type=Path, default=None, help="case cache (default benchmarks/work/NAME)")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks/results")
+    p.add_argument("--distortion", default=None,
+                   help="make the captures with `synth --distortion` (e.g. strong); use its own --name")
+    p.add_argument("--compare", default=None, metavar="NAME",
+                   help="also tabulate this run against results/NAME.json (e.g. detect_distorted against detect)")
     a = p.parse_args(argv)
     from facelift.detection.detect import auto_case, detect_case
     from facelift.detection.mapping import MAX_MEDIAN_ERROR
@@ -151,9 +213,9 @@ def main(argv=None) -> int:
         old = {f["seed"]: f["clicked"] for f in earlier["face_error"]}
     if a.no_run and earlier:
         gates = earlier.get("variants", gates)
-    rows, faces, times = [], [], []
+    rows, faces, times, cp3d = [], [], [], {}
     for seed in range(a.first_seed, a.first_seed + a.subjects):
-        d = capture(a.work, seed, views)
+        d = capture(a.work, seed, views, distortion=a.distortion)
         case = load_case(d / "case.json")
         gt = json.loads((d / "ground_truth/cps.json").read_text())
         t = time.perf_counter()
@@ -166,10 +228,13 @@ def main(argv=None) -> int:
         f = {"seed": seed, "clicked": old.get(seed) or run_case(case, a.work / "out" / f"seed_{seed:03d}_clicked",
                                                                 d / "ground_truth")}
         bare = dataclasses.replace(case, points_2d={})
+        X_true = {n: np.asarray(v, float) * case.scale for n, v in gt["points"].items()}
+        cp3d.setdefault("clicked", {})
+        _add_cp3d(cp3d["clicked"], case, X_true)
         for g in gates:
-            gate, conf, reproj = (float(x) for x in g.split(":"))
             try:
-                auto, _ = auto_case(bare, max_expected_error=gate, min_confidence=conf, max_reprojection_px=reproj)
+                auto, _ = auto_case(bare, **variant_options(g))
+                _add_cp3d(cp3d.setdefault(f"auto_{g}", {}), auto, X_true)
                 f[f"auto_{g}"] = run_case(auto, a.work / "out" / f"seed_{seed:03d}_auto", d / "ground_truth")
             except Exception as e:  # a failed detection or surgery is a result, recorded
                 f[f"auto_{g}"] = {"error": f"{type(e).__name__}: {e}"}
@@ -179,7 +244,11 @@ def main(argv=None) -> int:
     res = {"subjects": list(range(a.first_seed, a.first_seed + a.subjects)), "views_deg": views,
            "default_gate": MAX_MEDIAN_ERROR, "by_angle": summary, "per_cp": per_cp(rows),
            "confidence": confidence_bins(rows), "seconds_per_photo_median": float(np.median(times)),
-           "variants": gates, "face_error": faces if not a.no_run else earlier.get("face_error", [])}
+           "variants": gates, "face_error": faces if not a.no_run else earlier.get("face_error", []),
+           "cp3d_mm": cp3d if not a.no_run else earlier.get("cp3d_mm", {}), "distortion": a.distortion}
+    if a.compare and (a.out / f"{a.compare}.json").is_file():
+        res["compare"] = {"name": a.compare, **{k: v for k, v in json.loads((a.out / f"{a.compare}.json").read_text())
+                                                  .items() if k in ("by_angle", "face_error", "distortion")}}
     a.out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(a.out / f"{a.name}.json", res)
     atomic_write_text(a.out / f"{a.name}.md", report(res, gates))
@@ -202,6 +271,14 @@ def report(res: dict, gates) -> str:
                  f"{s['median_px']:.1f} | {s['p95_px']:.1f} | {s['hidden_proposed']} | "
                  f"{100 * s['proposed_share_before_check']:.0f} %, {s['median_px_before_check']:.1f} / "
                  f"{s['p95_px_before_check']:.1f} |")
+    L += ["", "Why visible CPs are not proposed (counts per view angle; `expected hidden`: the map's visibility model "
+          "says the CP is hidden at that yaw; `gate`: the map's held-out error there exceeds the gate; "
+          "`multi-view check`: dropped for its reprojection error):", "",
+          "| view | " + " | ".join(REASONS) + " | most often missing |", "|---" * (len(REASONS) + 2) + "|"]
+    for ang, s in res["by_angle"].items():
+        w = s.get("why_not", {})
+        miss = ", ".join(f"{k} {v}" for k, v in list(s.get("missing", {}).items())[:6])
+        L.append(f"| {ang} deg | " + " | ".join(str(w.get(r, 0)) for r in REASONS) + f" | {miss} |")
     L += ["", "Confidence against error (visible, proposed CPs, all views):", "",
           "| confidence | n | median px | p95 px |", "|---|---|---|---|"]
     for b in res["confidence"]:
@@ -232,7 +309,68 @@ def report(res: dict, gates) -> str:
                          f"{np.mean([f['clicked']['mean_mm'] for f in ok]):.2f} mm clicked; ratio per subject "
                          f"{', '.join(f'{x:.2f}' for x in r)} (worst {max(r):.2f}); {len(ok)} / "
                          f"{len(res['face_error'])} subjects ran.")
+    L += cp3d_report(res.get("cp3d_mm", {}))
+    if res.get("compare"):
+        L += compare_report(res, res["compare"], gates)
     return "\n".join(L) + "\n"
+
+
+def cp3d_report(cp3d: dict) -> list[str]:
+    """Per-CP 3D error (mm, mean over subjects) as the pipeline places the CPs: clicked against each --auto."""
+    if not cp3d or "clicked" not in cp3d:
+        return []
+    keys = list(cp3d)
+    L = ["", "3D error of each CP as the pipeline places it (`triangulate_case`: triangulated, one view + hull, "
+         "or predicted), mm, mean over the subjects; for --auto also how often it was triangulated "
+         "(t), placed from one view (1) or predicted (p). Sorted by the first --auto setting's error:", "",
+         "| CP | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
+    first = keys[1] if len(keys) > 1 else keys[0]
+    names = sorted(cp3d["clicked"], key=lambda n: -np.mean([e for e, _ in cp3d[first].get(n, [[0, ""]])]))
+    code = {"triangulated": "t", "one_view_hull": "1", "predicted": "p"}
+    for n in names:
+        cells = []
+        for k in keys:
+            v = cp3d[k].get(n)
+            if not v:
+                cells.append("-")
+                continue
+            src = "".join(code.get(s, "?") for _, s in v)
+            cells.append(f"{np.mean([e for e, _ in v]):.1f}" + ("" if k == "clicked" else f" ({src})"))
+        L.append(f"| {n} | " + " | ".join(cells) + " |")
+    means = [f"{k} {np.mean([np.mean([e for e, _ in v]) for v in cp3d[k].values()]):.2f}" for k in keys]
+    L.append(f"\nMean over the CPs: {', '.join(means)} mm.")
+    return L
+
+
+def _face_means(faces, key):
+    ok = [f for f in faces if "mean_mm" in f.get(key, {}) and "mean_mm" in f.get("clicked", {})]
+    if not ok:
+        return "-", "-"
+    return (f"{np.mean([f[key]['mean_mm'] for f in ok]):.2f}",
+            f"{max(f[key]['mean_mm'] / f['clicked']['mean_mm'] for f in ok):.2f} ({len(ok)}/{len(faces)})")
+
+
+def compare_report(res: dict, other: dict, gates) -> list[str]:
+    """This run (e.g. distorted photographs) against ``other`` (the same subjects, e.g. undistorted)."""
+    me = f"distortion {res.get('distortion')}" if res.get("distortion") else "this run"
+    them = f"distortion {other.get('distortion')}" if other.get("distortion") else f"`{other['name']}`"
+    L = ["", f"## Against `{other['name']}` (same subjects and cameras): {them} vs {me}", "",
+         "| view | proposed | median px | p95 px | no face |", "|---|---|---|---|---|"]
+    for ang, s in res["by_angle"].items():
+        o = other["by_angle"].get(ang)
+        if not o:
+            continue
+        L.append(f"| {ang} deg | {100 * o['proposed_share']:.0f} % / {100 * s['proposed_share']:.0f} % | "
+                 f"{o['median_px']:.1f} / {s['median_px']:.1f} | {o['p95_px']:.1f} / {s['p95_px']:.1f} | "
+                 f"{o['no_face']} / {s['no_face']} |")
+    keys = ["clicked"] + [f"auto_{g}" for g in gates]
+    L += ["", "| face error, mean mm (worst ratio to clicked, subjects) | " + f"{them} | {me} |", "|---|---|---|"]
+    for k in keys:
+        a, ra = _face_means(other.get("face_error", []), k)
+        b, rb = _face_means(res.get("face_error", []), k)
+        L.append(f"| {k} | {a}" + ("" if k == "clicked" else f" (worst {ra})") + f" | {b}"
+                 + ("" if k == "clicked" else f" (worst {rb})") + " |")
+    return L
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Fit the landmark -> CP map of a template on synthetic captures (issue 13).
 
     python scripts/fit_landmark_map.py collect --seeds 1000:1040 --cache /tmp/detect_train.npz
-    python scripts/fit_landmark_map.py fit --cache /tmp/detect_train.npz
+    python scripts/fit_landmark_map.py fit --cache /tmp/detect_train.npz [MORE.npz ...]
 
 ``collect`` makes captures with ``facelift.capture.synth.capture`` (seeds
 disjoint from the benchmark's 0..9, nine views from -60 to +60 degrees, no
@@ -58,6 +58,18 @@ def collect(seeds, cache: Path, views=VIEWS, voxel=0.03) -> None:
         np.savez_compressed(cache, names=np.array(names), **{k: np.array(v) for k, v in rows.items()})
 
 
+def _merge(caches) -> dict:
+    """The rows of several caches; a seed present in a later cache replaces the earlier cache's rows."""
+    keys = ("lm", "lm_mirror", "proj", "hidden", "azimuth", "seed", "width")
+    out = {k: [] for k in keys}
+    for i, d in enumerate(caches):
+        later = {int(x) for c in caches[i + 1:] for x in c["seed"]}
+        keep = np.array([int(x) not in later for x in d["seed"]])
+        for k in keys:
+            out[k].append(d[k][keep])
+    return {"names": caches[-1]["names"], **{k: np.concatenate(v) for k, v in out.items()}}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -65,7 +77,8 @@ def main(argv=None) -> int:
     c.add_argument("--seeds", default="1000:1040")
     c.add_argument("--cache", type=Path, required=True)
     f = sub.add_parser("fit")
-    f.add_argument("--cache", type=Path, required=True)
+    f.add_argument("--cache", type=Path, required=True, nargs="+",
+                   help="one or more caches of `collect`; a subject in several is taken from the last")
     f.add_argument("--out", type=Path, default=ROOT / "src/facelift/data/templates/makehuman/landmark_map.json")
     a = p.parse_args(argv)
     if a.cmd == "collect":
@@ -73,7 +86,7 @@ def main(argv=None) -> int:
     else:
         from facelift.detection.mapping import fit_map, write_map
 
-        d = np.load(a.cache)
+        d = _merge([np.load(c) for c in a.cache])
         m = fit_map(d["lm"], d["lm_mirror"], d["proj"], d["hidden"], d["azimuth"], d["seed"],
                     [str(n) for n in d["names"]], template="makehuman")
         write_map(a.out, m)

@@ -47,7 +47,7 @@ from . import mapping
 from .landmarks import detect_landmarks
 
 __all__ = ["PhotoDetection", "Detections", "detect_photo", "detect_case", "consistent_views", "merge_points",
-           "write_points", "ideal_photo", "to_distorted_pixels", "TAU", "MAX_REPROJECTION_PX"]
+           "write_points", "best_views", "ideal_photo", "to_distorted_pixels", "TAU", "MAX_REPROJECTION_PX"]
 
 #: confidence scale: an expected error of TAU face widths (about 8 px on a 400 px face) gives confidence 0.61
 TAU = 0.02
@@ -86,8 +86,11 @@ def detect_photo(rgb: np.ndarray, lmap: mapping.LandmarkMap, *, camera: str = ""
     ``max_expected_error`` face widths.
     """
     h, w = rgb.shape[:2]
-    L = detect_landmarks(rgb)
-    Mr = detect_landmarks(rgb, mirrored=True)
+    L = detect_landmarks(rgb, fallback=False)
+    Mr = detect_landmarks(rgb, mirrored=True, fallback=False)
+    if L is None and Mr is None:  # last resort: the face detector's crop (less accurate, landmarks.py)
+        L = detect_landmarks(rgb)
+        Mr = detect_landmarks(rgb, mirrored=True) if L is None else None
     if L is None and Mr is None:
         return PhotoDetection(camera, False)
     est = []
@@ -151,13 +154,15 @@ class Detections:
 
 
 def consistent_views(cameras, points: dict, confidence: dict, *, max_reprojection_px: float = MAX_REPROJECTION_PX,
-                     max_rounds: int = 8) -> tuple[dict, list]:
+                     max_rounds: int = 8, limits: dict | None = None) -> tuple[dict, list]:
     """Drop proposals that disagree with the other views (see the module docstring).
 
     Parameters
     ----------
     cameras : name -> Camera
     points, confidence : camera -> {CP -> (u, v)} and camera -> {CP -> c}
+    limits : camera -> {CP -> px}, optional: a per-proposal threshold replacing ``max_reprojection_px``
+        (the proposal that exceeds its own the most goes first)
 
     Returns
     -------
@@ -176,15 +181,17 @@ def consistent_views(cameras, points: dict, confidence: dict, *, max_reprojectio
         if tri is None or not tri.names:
             break
         err = np.where(np.isnan(tri.errors), -1.0, tri.errors)  # (c, N)
-        worst = err.max(axis=1)
-        bad = np.flatnonzero(worst > max_reprojection_px)
+        lim = np.array([[(limits or {}).get(v, {}).get(cp, max_reprojection_px) for v in tri.views]
+                        for cp in tri.names], float).reshape(err.shape)
+        ratio = err / lim  # negative where not seen
+        bad = np.flatnonzero(ratio.max(axis=1) > 1.0)
         if bad.size == 0:
             break
         for i in bad:
             cp, row = tri.names[i], err[i]
             seen = np.flatnonzero(row >= 0)
             if seen.size >= 3:
-                j = int(seen[np.argmax(row[seen])])
+                j = int(seen[np.argmax(ratio[i, seen])])
             else:  # two views: both err alike; drop the less confident one
                 j = int(min(seen, key=lambda k: confidence[tri.views[k]].get(cp, 0.0)))
             view = tri.views[j]
@@ -244,6 +251,34 @@ def _detect_through_lens(rgb, cam, lmap, *, max_expected_error) -> PhotoDetectio
     return dataclasses.replace(d, uv=uv, proposed=d.proposed & cam.in_image(uv))
 
 
+def best_views(points: dict, confidence: dict, *, relative: float) -> tuple[dict, list]:
+    """Keep, per CP, the views whose confidence is at least ``relative`` times the CP's best (two at least).
+
+    A CP seen sharply in two photographs gains nothing from a third, far
+    worse one: triangulation weighs every view alike (the least-squares
+    estimate of H&Z 12.5 assumes equal noise), so a view with several times
+    the expected error of the others only pulls the point off.  Returns the
+    kept points (new dicts) and ``[{camera, cp, confidence}]`` of the views
+    dropped (reported with the low-confidence ones).
+    """
+    pts = {v: dict(p) for v, p in points.items()}
+    if relative <= 0:
+        return pts, []
+    by_cp: dict = {}
+    for v, p in pts.items():
+        for cp in p:
+            by_cp.setdefault(cp, []).append((confidence[v][cp], v))
+    dropped = []
+    for cp, cv in by_cp.items():
+        cv.sort(reverse=True)
+        best = cv[0][0]
+        for k, (c, v) in enumerate(cv):
+            if k >= 2 and c < relative * best:
+                del pts[v][cp]
+                dropped.append({"camera": v, "cp": cp, "confidence": c})
+    return pts, dropped
+
+
 def _read_photo(cam) -> np.ndarray:
     from PIL import Image
 
@@ -253,13 +288,19 @@ def _read_photo(cam) -> np.ndarray:
 
 def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float = MAX_REPROJECTION_PX,
                 max_expected_error: float = mapping.MAX_MEDIAN_ERROR, photos: dict | None = None,
-                undistort: bool = True) -> Detections:
+                undistort: bool = True, relative_confidence: float = 0.0,
+                reprojection_scale: float = 0.0) -> Detections:
     """Detect the CPs of ``case`` (a loaded :class:`~facelift.io.case.Case`) in every photograph it names.
 
     ``photos`` (camera -> RGB array) overrides reading ``cameras.*.image``.
     ``undistort`` (default): photographs of cameras with lens distortion are
     detected on their ideal image (module docstring); ``False`` runs the model
     on the photograph as it is (measured against it in benchmarks/results/detect.md).
+    ``relative_confidence``: see :func:`best_views` (0: every view kept).
+    ``reprojection_scale``: a proposal is dropped by the multi-view check when
+    its reprojection error exceeds ``max(max_reprojection_px, reprojection_scale
+    * expected_px)``, its own expected error (the map's held-out median at that
+    yaw) scaled; 0: the fixed ``max_reprojection_px`` for every proposal.
 
     Raises
     ------
@@ -293,8 +334,14 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
                 continue
             pts[n][names[i]] = [round(float(d.uv[i, 0]), 2), round(float(d.uv[i, 1]), 2)]
             conf[n][names[i]] = round(c, 3)
+    pts, weaker = best_views(pts, conf, relative=relative_confidence)
+    low += weaker
+    limits = None
+    if reprojection_scale > 0:  # a threshold that grows with the map's expected error of each proposal
+        limits = {v: {cp: max(max_reprojection_px, reprojection_scale * float(dets[v].expected_px[names.index(cp)]))
+                      for cp in p} for v, p in pts.items()}
     kept, outliers = consistent_views({n: case.cameras[n] for n in cams}, pts, conf,
-                                      max_reprojection_px=max_reprojection_px)
+                                      max_reprojection_px=max_reprojection_px, limits=limits)
     conf = {v: {cp: conf[v][cp] for cp in kept[v]} for v in kept}
     anywhere = {cp for p in kept.values() for cp in p}
     return Detections(points_2d=kept, confidence=conf, photos=dets,
@@ -338,7 +385,7 @@ def write_points(case_path, points_2d: dict) -> tuple[Path, Path]:
 
 def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float = MAX_REPROJECTION_PX,
               max_expected_error: float = mapping.MAX_MEDIAN_ERROR, photos: dict | None = None,
-              undistort: bool = True):
+              undistort: bool = True, relative_confidence: float = 0.0, reprojection_scale: float = 0.0):
     """``case`` with its CPs detected (``facelift run --auto``): the user's clicks, plus every detection.
 
     A click the user made wins over a detection.  Returns ``(case, detections)``.
@@ -354,7 +401,8 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     from facelift.io.case import placement_shortfall
 
     det = detect_case(case, min_confidence=min_confidence, max_reprojection_px=max_reprojection_px,
-                      max_expected_error=max_expected_error, photos=photos, undistort=undistort)
+                      max_expected_error=max_expected_error, photos=photos, undistort=undistort,
+                      relative_confidence=relative_confidence, reprojection_scale=reprojection_scale)
     label = case.path.name
     for n in det.no_face:
         if not case.points_2d.get(n):
