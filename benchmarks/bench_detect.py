@@ -357,7 +357,7 @@ def compare_report(res: dict, other: dict, gates) -> list[str]:
     L = ["", f"## Against `{other['name']}` (same subjects and cameras): {them} vs {me}", "",
          "| view | proposed | median px | p95 px | no face |", "|---|---|---|---|---|"]
     for ang, s in res["by_angle"].items():
-        o = other["by_angle"].get(ang)
+        o = other["by_angle"].get(str(ang), other["by_angle"].get(ang))  # JSON keys are strings
         if not o:
             continue
         L.append(f"| {ang} deg | {100 * o['proposed_share']:.0f} % / {100 * s['proposed_share']:.0f} % | "
