@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from facelift.detection import mapping as mp
-from facelift.detection.detect import consistent_views, merge_points, write_points
+from facelift.detection.detect import best_views, consistent_views, merge_points, write_points
 from facelift.errors import TemplateError
 from facelift.geometry.cameras import look_at
 from facelift.surgery.template import load_template
@@ -141,6 +141,48 @@ def test_two_disagreeing_views_lose_the_less_confident():
     conf["c-30"]["p0"] = 0.2
     kept, out = consistent_views(cams, two, conf, max_reprojection_px=2.0)
     assert [(o["camera"], o["cp"]) for o in out] == [("c-30", "p0")]
+
+
+def test_per_proposal_limits_keep_a_view_within_its_own_limit():
+    cams, pts, conf = _rig()
+    pts["c60"]["p1"] = [pts["c60"]["p1"][0] + 12, pts["c60"]["p1"][1]]
+    _, out = consistent_views(cams, pts, conf, max_reprojection_px=2.0)
+    assert [(o["camera"], o["cp"]) for o in out] == [("c60", "p1")]
+    limits = {v: {"p1": 30.0} for v in cams}  # a CP expected to be 15 px off: limit 2 x 15 in every view
+    kept, out = consistent_views(cams, pts, conf, max_reprojection_px=2.0, limits=limits)
+    assert out == [] and all("p1" in kept[v] for v in cams)
+    limits["c60"]["p1"] = 1.0  # now only that view's own limit is exceeded: it goes, the others stay
+    kept, out = consistent_views(cams, pts, conf, max_reprojection_px=2.0, limits=limits)
+    assert [(o["camera"], o["cp"]) for o in out] == [("c60", "p1")]
+
+
+def test_best_views_drop_weak_views_but_keep_two():
+    pts = {v: {"a": [0.0, 0.0], "b": [1.0, 1.0]} for v in ("x", "y", "z")}
+    conf = {"x": {"a": 0.9, "b": 0.2}, "y": {"a": 0.3, "b": 0.1}, "z": {"a": 0.8, "b": 0.05}}
+    kept, dropped = best_views(pts, conf, relative=0.5)
+    assert set(kept["y"]) == {"b"} and set(kept["x"]) == {"a", "b"} and set(kept["z"]) == {"a"}
+    assert sorted((d["camera"], d["cp"]) for d in dropped) == [("y", "a"), ("z", "b")]
+    assert best_views(pts, conf, relative=0.0) == (pts, []) and "a" in pts["y"]  # the input is not changed
+
+
+def test_the_crop_fallback_shifts_landmarks_back(monkeypatch):
+    from facelift.detection.landmarks import CROP_SCALE, FaceLandmarker
+
+    lm = FaceLandmarker.__new__(FaceLandmarker)  # no model: the two model calls are stubbed
+    seen = []
+
+    def mesh(rgb):
+        seen.append(rgb.shape)
+        return None if rgb.shape[:2] == (600, 800) else np.zeros((478, 3))  # the whole photo: no face
+
+    monkeypatch.setattr(lm, "_mesh_points", mesh, raising=False)
+    monkeypatch.setattr(lm, "face_box", lambda rgb: (300.0, 200.0, 100.0, 80.0), raising=False)
+    img = np.zeros((600, 800, 3), np.uint8)
+    assert lm.landmarks(img, fallback=False) is None and len(seen) == 1
+    P = lm.landmarks(img)
+    half = 0.5 * CROP_SCALE * 100
+    assert len(seen) == 3 and seen[-1] == (150, 150, 3)
+    assert np.allclose(P[0], [round(350 - half), round(240 - half), 0.0])
 
 
 # ------------------------------------------------------------------ merging and writing
