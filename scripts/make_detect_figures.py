@@ -1,12 +1,15 @@
 """Pictures of automatic CP detection for the docs (issue 13).
 
-    python scripts/make_detect_figures.py   # -> docs/img/detect_astronaut.png, docs/img/detect_demo.png
+    python scripts/make_detect_figures.py   # -> docs/img/detect_astronaut.png, detect_demo.png, detect_distorted.png
 
 1. ``skimage.data.astronaut()`` (a real photograph shipped by scikit-image):
    the landmark model's 478 points (grey) and the template's CPs it proposes
    (coloured by confidence), named.
 2. The demo's 60-degree photograph: detections (coloured by confidence)
    against the true projections (white crosses).
+3. A synthetic capture photographed through a strong lens (``synth
+   --distortion strong``, seed 1) against the same capture without it:
+   detections through the lens (``detect_case``) and the true projections.
 """
 
 from __future__ import annotations
@@ -85,7 +88,41 @@ def main() -> None:
     fig.colorbar(sc, ax=axes, fraction=0.02, pad=0.01, label="confidence")
     fig.savefig(out / "detect_demo.png", bbox_inches="tight")
     plt.close(fig)
-    print(f"wrote {out / 'detect_astronaut.png'} and {out / 'detect_demo.png'}")
+    distorted_figure(out / "detect_distorted.png", lmap)
+    print(f"wrote {out / 'detect_astronaut.png'}, {out / 'detect_demo.png'} and {out / 'detect_distorted.png'}")
+
+
+def distorted_figure(path: Path, lmap) -> None:
+    """Figure 3 (see the module docstring): 30 and 60 degrees, without and with the lens."""
+    import tempfile
+
+    from facelift.capture.synth import capture, write_capture
+    from facelift.detection.detect import detect_case
+    from facelift.io.case import load_case
+
+    names = lmap.names
+    fig, axes = plt.subplots(1, 4, figsize=(16, 4.6), dpi=110)
+    with tempfile.TemporaryDirectory() as tmp:
+        for k, dist in enumerate((None, "strong")):
+            cap = capture(seed=1, voxel=0.02, views=[-60, -30, 0, 30, 60], noise=0.0, distortion=dist,
+                          ring_photos=False, holdout=False)
+            case = load_case(write_capture(Path(tmp) / f"c{k}", cap))
+            det = detect_case(case)
+            for j, v in enumerate(("face_left_30", "face_right_60")):
+                ax = axes[2 * k + j]
+                ph = det.photos[v]
+                keep = np.array([n in det.points_2d[v] for n in names])
+                ph = type(ph)(ph.camera, ph.found, ph.yaw_deg, ph.face_width_px, ph.uv, ph.confidence,
+                              ph.proposed & keep, ph.expected_px)
+                truth = cap.cps["projections"][v]
+                sc = _draw(ax, cap.photos[v], ph, names, truth=truth, label=False, crop=((150, 870), (150, 870)))
+                e = [np.linalg.norm(np.subtract(det.points_2d[v][n], truth[n])) for n in det.points_2d[v]
+                     if n not in cap.cps["hidden"][v]]
+                ax.set_title(f"{'distortion strong' if dist else 'no distortion'}, {v}: {len(e)} CPs, "
+                             f"median {np.median(e):.1f} px", fontsize=8)
+    fig.colorbar(sc, ax=axes, fraction=0.01, pad=0.01, label="confidence")
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)
 
 
 if __name__ == "__main__":
