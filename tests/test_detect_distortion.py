@@ -40,3 +40,27 @@ def test_ideal_photo_moves_a_dot_from_its_distorted_to_its_ideal_projection():
         c = np.array([(w * xx).sum(), (w * yy).sum()]) / w.sum()
         assert np.hypot(c[0] - u, c[1] - v) < 0.15
     assert ideal_photo(rgb, _cam(None)) is rgb
+
+
+def test_a_face_found_in_the_mirror_only_keeps_the_photographs_yaw(monkeypatch):
+    """When only the mirror image gives a face, the photograph's yaw is the mirror's negated (it read
+    180 - yaw before: a 60-degree photograph came out at -120 and its CPs were mapped with the wrong bin)."""
+    import facelift.detection.detect as D
+    from facelift.detection.landmarks import mirror_landmarks
+    from facelift.detection.mapping import LEFT_CONTOUR, RIGHT_CONTOUR, estimate_yaw, load_map
+    from facelift.surgery.template import load_template
+
+    w, yaw = 640, 55.0
+    rng = np.random.default_rng(3)
+    Q = np.c_[rng.uniform(200, 400, (478, 2)), rng.uniform(-20, 20, 478)]  # the mirror image's own landmarks
+    a = np.radians(yaw)  # the mirror image shows the face turned the other way: its yaw is -55
+    Q[RIGHT_CONTOUR] = [250.0, 300.0, 0.0]
+    Q[LEFT_CONTOUR] = [250.0 + 150 * np.cos(a), 300.0, 150 * np.sin(a)]
+    assert abs(estimate_yaw(Q) + yaw) < 1e-9
+
+    def fake(rgb, *, mirrored=False, fallback=True):
+        return mirror_landmarks(Q, rgb.shape[1]) if mirrored else None
+
+    monkeypatch.setattr(D, "detect_landmarks", fake)
+    d = D.detect_photo(np.zeros((480, w, 3), np.uint8), load_map(load_template("makehuman")))
+    assert d.found and abs(d.yaw_deg - yaw) < 1e-9

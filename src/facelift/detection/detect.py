@@ -44,7 +44,7 @@ import numpy as np
 from facelift.errors import CaseError, InputError, TriangulationError
 
 from . import mapping
-from .landmarks import detect_landmarks
+from .landmarks import detect_landmarks, mirror_landmarks
 
 __all__ = ["PhotoDetection", "Detections", "detect_photo", "detect_case", "consistent_views", "merge_points",
            "write_points", "best_views", "ideal_photo", "to_distorted_pixels", "TAU", "MAX_REPROJECTION_PX"]
@@ -111,7 +111,10 @@ def detect_photo(rgb: np.ndarray, lmap: mapping.LandmarkMap, *, camera: str = ""
     err = np.mean([e[1] for e in est], axis=0)
     d = np.linalg.norm(est[0][0] - est[1][0], axis=1) if len(est) == 2 else np.full(len(uv), np.nan)
     ref = L if L is not None else Mr
-    yaw = float(mapping.estimate_yaw(ref))
+    if L is not None:
+        yaw = float(mapping.estimate_yaw(L))
+    else:  # the mirror image's own yaw, negated (Mr, flipped back, has its contour points swapped)
+        yaw = -float(mapping.estimate_yaw(mirror_landmarks(Mr, w)))
     _, s = mapping.face_frame(ref)
     s = float(s)
     vis = mapping.visibility(yaw, lmap)
