@@ -229,7 +229,7 @@ def test_explicit_subject_and_failures_leave_nothing(tmp_path):
 def test_default_capture_records_no_new_options(case0):
     d, _ = case0
     studio = json.loads((d / "ground_truth" / "studio.json").read_text())
-    assert not {"hull", "marching_cubes", "bumps_m"} & set(studio)
+    assert not {"hull", "marching_cubes", "bumps_m", "distortion"} & set(studio)
 
 
 def test_head_bumps_are_smooth_bounded_and_on_the_head():
