@@ -64,3 +64,29 @@ def test_a_face_found_in_the_mirror_only_keeps_the_photographs_yaw(monkeypatch):
     monkeypatch.setattr(D, "detect_landmarks", fake)
     d = D.detect_photo(np.zeros((480, w, 3), np.uint8), load_map(load_template("makehuman")))
     assert d.found and abs(d.yaw_deg - yaw) < 1e-9
+
+
+def test_run_auto_leaves_out_photographs_only_one_run_finds(monkeypatch):
+    """``min_runs=2`` (run --auto): a photograph whose face only the mirror run finds proposes nothing and is
+    flagged; ``min_runs=1`` (detect) keeps its proposals."""
+    import dataclasses as dc
+
+    import facelift.detection.detect as D
+    from facelift.io.case import load_case
+
+    case = load_case(__import__("pathlib").Path(__file__).parents[1] / "examples/demo/case.json")
+    photos = {n: np.zeros((c.height, c.width, 3), np.uint8) for n, c in case.cameras.items()}
+    real = D.detect_photo
+
+    def fake(rgb, lmap, *, camera="", max_expected_error=0.05):
+        names = lmap.names
+        uv = np.zeros((len(names), 2))
+        return D.PhotoDetection(camera, True, 0.0, 300.0, uv + 500, np.full(len(names), 0.9),
+                                np.ones(len(names), bool), np.full(len(names), 3.0), 1 if camera == "face_left_60" else 2)
+
+    monkeypatch.setattr(D, "detect_photo", fake)
+    two = D.detect_case(dc.replace(case, points_2d={}), photos=photos, min_runs=2, max_reprojection_px=1e9)
+    one = D.detect_case(dc.replace(case, points_2d={}), photos=photos, min_runs=1, max_reprojection_px=1e9)
+    assert two.points_2d["face_left_60"] == {} and two.one_run == ("face_left_60",)
+    assert len(one.points_2d["face_left_60"]) == len(case.template.cp_names) and one.one_run == ()
+    assert two.to_json()["flagged"]["one_run"] == ["face_left_60"]

@@ -53,6 +53,8 @@ __all__ = ["PhotoDetection", "Detections", "detect_photo", "detect_case", "consi
 TAU = 0.02
 #: a view whose reprojection error exceeds this (pixels) is dropped from that CP
 MAX_REPROJECTION_PX = 10.0
+#: ``run --auto`` uses only photographs where both model runs (photo and mirror) find the face (``min_runs``)
+AUTO_MIN_RUNS = 2
 
 
 @dataclass(frozen=True)
@@ -70,6 +72,8 @@ class PhotoDetection:
     confidence: np.ndarray = field(default_factory=lambda: np.zeros(0))
     proposed: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     expected_px: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: how many of the two model runs (the photo, its mirror) found the face (1 when only the crop fallback did)
+    runs: int = 0
 
 
 def _mirror_perm(names) -> np.ndarray:
@@ -88,9 +92,11 @@ def detect_photo(rgb: np.ndarray, lmap: mapping.LandmarkMap, *, camera: str = ""
     h, w = rgb.shape[:2]
     L = detect_landmarks(rgb, fallback=False)
     Mr = detect_landmarks(rgb, mirrored=True, fallback=False)
+    runs = int(L is not None) + int(Mr is not None)
     if L is None and Mr is None:  # last resort: the face detector's crop (less accurate, landmarks.py)
         L = detect_landmarks(rgb)
         Mr = detect_landmarks(rgb, mirrored=True) if L is None else None
+        runs = int(L is not None or Mr is not None)  # the crop counts as one run
     if L is None and Mr is None:
         return PhotoDetection(camera, False)
     est = []
@@ -124,7 +130,7 @@ def detect_photo(rgb: np.ndarray, lmap: mapping.LandmarkMap, *, camera: str = ""
     inside = (uv[:, 0] >= -0.5) & (uv[:, 0] <= w - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] <= h - 0.5)
     usable = np.isfinite(err) & (err <= max_expected_error * s)
     proposed = lmap.detectable & usable & (vis >= 0.5) & inside
-    return PhotoDetection(camera, True, yaw, s, uv, conf, proposed, np.where(np.isfinite(err), err, np.nan))
+    return PhotoDetection(camera, True, yaw, s, uv, conf, proposed, np.where(np.isfinite(err), err, np.nan), runs)
 
 
 @dataclass(frozen=True)
@@ -140,6 +146,7 @@ class Detections:
     left_to_placement : CPs proposed in no photograph (the pipeline places them: one view + hull, or predicted)
     outliers : [{camera, cp, error_px}] proposals dropped by the multi-view check
     low_confidence : [{camera, cp, confidence}] proposals under ``min_confidence``
+    one_run : cameras left out because only one model run found the face there (``min_runs=2``)
     """
 
     points_2d: dict
@@ -149,11 +156,13 @@ class Detections:
     left_to_placement: tuple
     outliers: list
     low_confidence: list
+    one_run: tuple = ()
 
     def to_json(self) -> dict:
         return {"points_2d": self.points_2d, "confidence": self.confidence,
                 "flagged": {"no_face": list(self.no_face), "left_to_placement": list(self.left_to_placement),
-                            "outliers": self.outliers, "low_confidence": self.low_confidence}}
+                            "outliers": self.outliers, "low_confidence": self.low_confidence,
+                            "one_run": list(self.one_run)}}
 
 
 def consistent_views(cameras, points: dict, confidence: dict, *, max_reprojection_px: float = MAX_REPROJECTION_PX,
@@ -292,7 +301,7 @@ def _read_photo(cam) -> np.ndarray:
 def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float = MAX_REPROJECTION_PX,
                 max_expected_error: float = mapping.MAX_MEDIAN_ERROR, photos: dict | None = None,
                 undistort: bool = True, relative_confidence: float = 0.0,
-                reprojection_scale: float = 0.0) -> Detections:
+                reprojection_scale: float = 0.0, min_runs: int = 1) -> Detections:
     """Detect the CPs of ``case`` (a loaded :class:`~facelift.io.case.Case`) in every photograph it names.
 
     ``photos`` (camera -> RGB array) overrides reading ``cameras.*.image``.
@@ -304,6 +313,10 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
     its reprojection error exceeds ``max(max_reprojection_px, reprojection_scale
     * expected_px)``, its own expected error (the map's held-out median at that
     yaw) scaled; 0: the fixed ``max_reprojection_px`` for every proposal.
+    ``min_runs`` (1 or 2): a photograph whose face only one of the two model
+    runs finds (the photo or its mirror; it happens at 60 degrees) proposes
+    nothing with ``min_runs=2`` (its proposals are 13-23 px off, median;
+    ``run --auto`` uses 2, ``detect`` and the annotation page 1).
 
     Raises
     ------
@@ -328,7 +341,7 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
             d = detect_photo(rgb, lmap, camera=n, max_expected_error=max_expected_error)
         dets[n] = d
         pts[n], conf[n] = {}, {}
-        if not d.found:
+        if not d.found or d.runs < min_runs:
             continue
         for i in np.flatnonzero(d.proposed):
             c = float(d.confidence[i])
@@ -350,7 +363,8 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
     return Detections(points_2d=kept, confidence=conf, photos=dets,
                       no_face=tuple(n for n, d in dets.items() if not d.found),
                       left_to_placement=tuple(n for n in names if n not in anywhere),
-                      outliers=outliers, low_confidence=low)
+                      outliers=outliers, low_confidence=low,
+                      one_run=tuple(n for n, d in dets.items() if d.found and d.runs < min_runs))
 
 
 def merge_points(clicks: dict, detected: dict, *, overwrite: bool = False) -> tuple[dict, int, int]:
@@ -388,10 +402,12 @@ def write_points(case_path, points_2d: dict) -> tuple[Path, Path]:
 
 def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float = MAX_REPROJECTION_PX,
               max_expected_error: float = mapping.MAX_MEDIAN_ERROR, photos: dict | None = None,
-              undistort: bool = True, relative_confidence: float = 0.0, reprojection_scale: float = 0.0):
+              undistort: bool = True, relative_confidence: float = 0.0, reprojection_scale: float = 0.0,
+              min_runs: int = AUTO_MIN_RUNS):
     """``case`` with its CPs detected (``facelift run --auto``): the user's clicks, plus every detection.
 
     A click the user made wins over a detection.  Returns ``(case, detections)``.
+    Photographs whose face only one model run finds are left out (``min_runs``, :func:`detect_case`).
 
     Raises
     ------
@@ -405,7 +421,8 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
 
     det = detect_case(case, min_confidence=min_confidence, max_reprojection_px=max_reprojection_px,
                       max_expected_error=max_expected_error, photos=photos, undistort=undistort,
-                      relative_confidence=relative_confidence, reprojection_scale=reprojection_scale)
+                      relative_confidence=relative_confidence, reprojection_scale=reprojection_scale,
+                      min_runs=min_runs)
     label = case.path.name
     for n in det.no_face:
         if not case.points_2d.get(n):
