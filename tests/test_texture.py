@@ -440,3 +440,30 @@ def test_seam_feathering_fades_over_its_rings():
     assert seam_feather_weights(lab, pairs, q, 0) is None
     w3 = seam_feather_weights(lab, pairs, np.ones((6, 2)), 3)
     assert np.allclose(w3[:, 1], [1 / 9, 4 / 9, 1, 1, 1, 1])
+
+
+def test_atlas_raster_matches_the_gl_rasterizer_texel_for_texel():
+    """raster_uv (CPU, numba) against the GL path it replaced: same coverage, same surface point per texel."""
+    from facelift.texture import raster
+
+    n = 40
+    g = np.stack(np.meshgrid(np.linspace(0.02, 0.97, n), np.linspace(0.03, 0.96, n)), -1).reshape(-1, 2)
+    g = g + np.random.default_rng(0).uniform(-0.004, 0.004, g.shape)  # irregular, not axis-aligned edges
+    i = np.arange(n * n).reshape(n, n)
+    a, b, c, d = i[:-1, :-1].ravel(), i[1:, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, 1:].ravel()
+    uvc = g[np.concatenate([np.stack([a, b, c], 1), np.stack([b, d, c], 1)])]
+    uvc = np.concatenate([uvc, uvc[:1, [0, 0, 1]]])  # a degenerate triangle covers nothing
+    S = 300
+    cpu = raster.raster_uv(uvc, S)
+    flat = uvc.reshape(-1, 2)
+    gl = raster.rasterize(raster.uv_clip(flat), np.arange(len(flat)).reshape(-1, 3), S, S, depth_test=False)
+    hit = (cpu.face >= 0) & (gl.face >= 0)
+    assert ((cpu.face >= 0) != (gl.face >= 0)).sum() <= 3  # texel centres within GL's float32 of the border
+    assert 0.8 < hit.mean() < 0.95 and not (cpu.face == len(uvc) - 1).any()
+    same = cpu.face == gl.face
+    assert same[hit].mean() > 0.98  # texel centres on shared edges may go to either triangle
+    assert np.abs(cpu.bary[same & hit] - gl.bary[same & hit]).max() < 1e-3
+    P_cpu = np.einsum("kj,kjd->kd", cpu.bary[hit], uvc[cpu.face[hit]])
+    P_gl = np.einsum("kj,kjd->kd", gl.bary[hit], uvc[gl.face[hit]])
+    assert np.abs(P_cpu - P_gl).max() < 1e-5  # the same atlas point either way
+    assert np.all(cpu.depth[cpu.face >= 0] == 0) and np.all(np.isinf(cpu.depth[cpu.face < 0]))

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from facelift.geometry.cameras import Camera
@@ -301,7 +302,55 @@ def raster_camera(V: np.ndarray, F: np.ndarray, camera: Camera, *, barycentric: 
 
 
 def raster_uv(uv_corners: np.ndarray, size: int) -> Raster:
-    """The atlas' visibility buffer: triangle ``i`` drawn at its corner UVs ``uv_corners[i]`` (m, 3, 2)."""
-    uvc = np.asarray(uv_corners, dtype=np.float64).reshape(-1, 2)
-    F = np.arange(len(uvc), dtype=np.int64).reshape(-1, 3)
-    return rasterize(uv_clip(uvc), F, size, size, depth_test=False)
+    """The atlas' visibility buffer: triangle ``i`` drawn at its corner UVs ``uv_corners[i]`` (m, 3, 2).
+
+    Drawn on the CPU (:func:`_raster_uv_kernel`, numba), not with
+    :func:`rasterize`: the atlas is flat and its charts do not overlap, so no
+    depth test or perspective is needed, and Mesa's llvmpipe spent about 7 s
+    on a 4096 x 4096 atlas of 180k triangles (fragment work and reading back
+    three full-size attachments) against about 0.2 s here.  Same texel centres
+    and barycentric convention as the GL path (module docstring); a texel
+    centre exactly on an edge shared by two triangles goes to the later one
+    (GL's top-left rule may pick the other: either sees the same surface point).
+    """
+    uvc = np.asarray(uv_corners, dtype=np.float64).reshape(-1, 3, 2)
+    S = int(size)
+    face = np.full((S, S), -1, np.int32)
+    bary = np.zeros((S, S, 3), np.float32)
+    if len(uvc):
+        _raster_uv_kernel(np.ascontiguousarray(uvc), S, face, bary)
+    depth = np.where(face >= 0, np.float32(0.0), np.float32(np.inf))
+    return Raster(face, bary, depth)
+
+
+@nb.njit(cache=True, nogil=True)
+def _raster_uv_kernel(uvc, S, face, bary):  # pragma: no cover - compiled
+    """Scan each triangle's texel bounding box; texel ``(r, c)`` has its centre at ``x = c + 1/2, y = r + 1/2``
+    in atlas pixels (``x = u S``, ``y = (1 - v) S``); barycentrics from edge functions, inside when all >= 0."""
+    for f in range(uvc.shape[0]):
+        x0 = uvc[f, 0, 0] * S
+        y0 = (1.0 - uvc[f, 0, 1]) * S
+        x1 = uvc[f, 1, 0] * S
+        y1 = (1.0 - uvc[f, 1, 1]) * S
+        x2 = uvc[f, 2, 0] * S
+        y2 = (1.0 - uvc[f, 2, 1]) * S
+        area = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
+        if not (area > 0.0 or area < 0.0):  # degenerate (or NaN): covers no texel centre
+            continue
+        inv = 1.0 / area
+        c_lo = max(int(np.ceil(min(x0, x1, x2) - 0.5)), 0)
+        c_hi = min(int(np.floor(max(x0, x1, x2) - 0.5)), S - 1)
+        r_lo = max(int(np.ceil(min(y0, y1, y2) - 0.5)), 0)
+        r_hi = min(int(np.floor(max(y0, y1, y2) - 0.5)), S - 1)
+        for r in range(r_lo, r_hi + 1):
+            y = r + 0.5
+            for c in range(c_lo, c_hi + 1):
+                x = c + 0.5
+                b0 = ((x1 - x) * (y2 - y) - (x2 - x) * (y1 - y)) * inv
+                b1 = ((x2 - x) * (y0 - y) - (x0 - x) * (y2 - y)) * inv
+                b2 = 1.0 - b0 - b1
+                if b0 >= 0.0 and b1 >= 0.0 and b2 >= 0.0:
+                    face[r, c] = f
+                    bary[r, c, 0] = b0
+                    bary[r, c, 1] = b1
+                    bary[r, c, 2] = b2
