@@ -29,9 +29,9 @@ def test_quads_triangulated_and_unreferenced_dropped(tmp_path):
 
 
 @pytest.mark.parametrize("content,match", [
-    (b"", "cannot read mesh|no triangle mesh|empty"),
-    (b"ply\nformat binary_little_endian 1.0\nelement vertex 3\n", "cannot read mesh|empty|no triangle"),
-    (b"v 0 0 0\nv 1 0 0\n", "empty|no triangle|cannot read"),
+    (b"", "empty|no triangle mesh"),
+    (b"ply\nformat binary_little_endian 1.0\nelement vertex 3\n", "truncated PLY|empty|no triangle"),
+    (b"v 0 0 0\nv 1 0 0\n", "empty|no triangle|cannot read it as OBJ"),
 ])
 def test_bad_mesh_files(tmp_path, content, match):
     ext = ".obj" if content.startswith(b"v") or content == b"" else ".ply"
@@ -116,3 +116,21 @@ def test_staged_dir_writes_the_marker(tmp_path):
         (d / "x").write_text("1")
     doc = json.loads((tmp_path / "o" / MARKER).read_text())
     assert doc["facelift_output"] == 1 and doc["command"] == "unit test"
+
+
+@pytest.mark.parametrize("cut,match", [
+    (0.5, r"truncated or damaged PLY: the header declares 42 vertices and 80 faces"),
+    (0.999, r"truncated or damaged PLY: the header declares 42 vertices and 80 faces"),
+    ("header", r"truncated PLY: the header has no 'end_header' line"),
+])
+def test_truncated_ply_says_so_in_one_line(tmp_path, cut, match):
+    """A cut-off binary PLY names the file and what is wrong, never the reader's internals (review finding)."""
+    s = trimesh.creation.icosphere(1)
+    data = write_mesh(tmp_path / "whole.ply", Mesh(s.vertices, s.faces)).read_bytes()
+    n = data.index(b"end_header") - 5 if cut == "header" else int(len(data) * cut)
+    p = tmp_path / "cut.ply"
+    p.write_bytes(data[:n])
+    with pytest.raises(InputError, match=match) as e:
+        read_mesh(p)
+    msg = str(e.value)
+    assert "\n" not in msg and msg.startswith(str(p)) and "Error" not in msg and "!" not in msg

@@ -53,8 +53,8 @@ def read_mesh(path, *, name: str | None = None, drop_unreferenced: bool = True) 
             loaded = trimesh.load(str(path), process=False, maintain_order=True, skip_materials=True)
     except PermissionError:
         raise InputError(f"{label}: cannot be read (permission denied)") from None
-    except Exception as e:  # trimesh raises many types on bad content
-        raise InputError(f"{label}: cannot read mesh ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else 'bad content'})") from None
+    except Exception:  # trimesh raises many types on bad content: say what is wrong with the file, not where it broke
+        raise InputError(f"{label}: {_unreadable(path, ext)}") from None
     if isinstance(loaded, trimesh.Scene):
         geoms = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)] if loaded.geometry else []
         if not geoms:
@@ -65,6 +65,9 @@ def read_mesh(path, *, name: str | None = None, drop_unreferenced: bool = True) 
     V = np.asarray(loaded.vertices, dtype=np.float64)
     F = np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
     if len(F) == 0 or len(V) == 0:
+        declared = _ply_declared(path) if ext == ".ply" else None
+        if declared and declared.get("face", 0) > 0:
+            raise InputError(f"{label}: {_unreadable(path, ext)}")
         raise MeshError(f"{label}: the mesh is empty (no faces)")
     if F.min() < 0 or F.max() >= len(V):
         bad = int(np.flatnonzero((F < 0).any(1) | (F >= len(V)).any(1))[0])
@@ -87,6 +90,47 @@ def read_mesh(path, *, name: str | None = None, drop_unreferenced: bool = True) 
             V = V[used]
             F = remap[F]
     return Mesh(V, F)
+
+
+def _ply_declared(path: Path) -> dict[str, int] | None:
+    """``{element: count}`` a PLY header declares (``vertex``, ``face``, ...), or None when there is no PLY header.
+
+    Reads the header only (at most 64 KiB); for error messages, not for loading.
+    """
+    with open(path, "rb") as fh:
+        head = fh.read(65536)
+    if not head.startswith(b"ply"):
+        return None
+    end = head.find(b"end_header")
+    lines = head[:end if end >= 0 else len(head)].decode("ascii", "replace").splitlines()
+    out = {}
+    for ln in lines:
+        w = ln.split()
+        if len(w) == 3 and w[0] == "element" and w[2].isdigit():
+            out[w[1]] = int(w[2])
+    return out if end >= 0 else {"_no_end_header": 1, **out}
+
+
+def _plural(element: str, n: int) -> str:
+    if n == 1:
+        return element
+    return {"vertex": "vertices"}.get(element, element + "s")
+
+
+def _unreadable(path: Path, ext: str) -> str:
+    """One line saying what is wrong with a mesh file the reader refused (no library internals)."""
+    size = path.stat().st_size
+    if size == 0:
+        return "the file is empty (0 bytes)"
+    if ext != ".ply":
+        return f"cannot read it as {ext[1:].upper()} ({size:,} bytes): damaged, truncated, or not a mesh"
+    declared = _ply_declared(path)
+    if declared is None:
+        return f"not a PLY file (it does not start with 'ply'; {size:,} bytes)"
+    if declared.pop("_no_end_header", None):
+        return f"truncated PLY: the header has no 'end_header' line ({size:,} bytes)"
+    counts = " and ".join(f"{n:,} {_plural(k, n)}" for k, n in declared.items()) or "its elements"
+    return f"truncated or damaged PLY: the header declares {counts}, but the data after it ({size:,} bytes in all) does not match"
 
 
 def _weld(V, F):
