@@ -60,6 +60,11 @@ def test_agrees_with_the_pipeline_result_in_memory(demo_output, demo_result):
         assert ev["result"][k] == pytest.approx(ref["result"][k], abs=1e-3)
         assert ev["input"][k] == ref["input"][k]
     assert ev["result"]["mean_mm"] <= 0.5 * ev["input"]["mean_mm"]
+    # the heat map reads the summary's own numbers and knows which of its vertices the summary counts
+    maps = ref["_maps"]
+    assert maps["summary"] == {"result": ref["result"], "input": ref["input"]}
+    assert maps["counted"].shape == maps["vertices"].shape and 0.3 < maps["counted"].mean() < 1.0
+    assert "pockets excluded" in maps["region"]
 
 
 def test_missing_files_are_named(tmp_path):

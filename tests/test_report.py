@@ -262,6 +262,36 @@ def test_minimal_figures_and_ground_truth_heatmap(tmp_path):
     assert chrom(sat(left)).std(0).mean() < 0.5 * chrom(sat(right)).std(0).mean()
 
 
+def test_heatmap_scale_follows_the_face_not_the_pockets(tmp_path):
+    """Review finding: pockets with cm errors set the colour scale, so the face's mm errors were one colour.
+
+    The scale's top is the result's face p95 (rounded up), uncounted vertices are grey, and the titles print the
+    summary's numbers exactly."""
+    from facelift.viz.figures import heatmap_scale
+    from facelift.viz.report import error_heatmap_figure
+
+    assert heatmap_scale({"summary": {"result": {"p95_mm": 2.42}}}, np.zeros(3))[0] == 2.5
+    assert heatmap_scale({}, np.r_[np.linspace(0, 1.0, 96), np.full(4, 40.0)])[0] == 1.0
+    assert heatmap_scale({"max_mm": 7.0}, np.zeros(3))[0] == 7.0
+    _, after, _ = _meshes()
+    gt = Mesh(after.V * 1.01, after.F)
+    idx = np.flatnonzero(gt.V[:, 1] < -0.03)
+    pocket = gt.V[idx, 2] > 0.05  # the top of the face: "pockets" with 40 mm errors, not counted
+    res = np.where(pocket, 40.0, np.linspace(0, 2, len(idx)))
+    stats = {"mean_mm": 1.0, "median_mm": 1.0, "p95_mm": 1.9, "max_mm": 2.0, "n": 999}
+    p = error_heatmap_figure(tmp_path / "heat.png", gt=gt, up=UP, maps={
+        "vertices": idx, "input_mm": np.where(pocket, 40.0, 5.0), "result_mm": res, "counted": ~pocket,
+        "summary": {"input": dict(stats, p95_mm=5.0), "result": stats}, "region": "the face (pockets excluded)"})
+    img = _png(p)
+    h, w, _ = img.shape
+    right = img[h // 8: h // 2, w // 2: w - 160]
+    sat = right[(right.max(-1) - right.min(-1)) > 40]
+    chrom = sat / sat.sum(-1, keepdims=True)
+    assert len(sat) > 2000 and chrom.std(0).mean() > 0.05  # the 0-2 mm face is many colours, not one
+    grey = hex_to_rgb(__import__("facelift.viz.viewer", fromlist=["x"]).NO_ERROR_COLOR) * 255
+    assert (np.abs(right - grey).max(-1) < 40).mean() > 0.01  # the uncounted pockets are drawn grey
+
+
 HOSTILE_CAM = "<script>alert('cam')</script>"
 HOSTILE_CP = '<img src=x onerror="alert(1)">'
 

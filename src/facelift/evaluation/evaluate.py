@@ -101,19 +101,27 @@ def face_errors(template, gt: Mesh, result: Mesh, body: Mesh, *, cameras=(), n_s
     region = true_face_region(template, gt.V, gt.F)
     Fr = gt.F[region]
     P, _ = sample_surface(gt.V, Fr, n_samples, seed=seed)
+    used = np.unique(Fr)
+    counted = np.ones(len(used), bool)  # the heat map's vertices that belong to the summary's region
     used_visibility = False
     if cameras:
         tol = 1e-3 * gt.bbox_diagonal()  # ~2 mm on a person: depth-buffer tolerance
-        vis = visible_from(P, gt.V, gt.F, cameras, tol=tol)
+        vis_all = visible_from(np.vstack([P, gt.V[used]]), gt.V, gt.F, cameras, tol=tol)
+        vis, vis_vertex = vis_all[:len(P)], vis_all[len(P):]
         if vis.sum() > 0.2 * len(P):
             P = P[vis]
+            counted = vis_vertex
             used_visibility = True
     d_res = surface_distance(P, result.V, result.F)
     d_in = surface_distance(P, body.V, body.F)
-    used = np.unique(Fr)
+    st_res, st_in = _stats(d_res), _stats(d_in)
+    # the heat map shows the summary's own numbers and names its region (review: they used to disagree)
     maps = {"vertices": used, "result_mm": surface_distance(gt.V[used], result.V, result.F) * 1000,
-            "input_mm": surface_distance(gt.V[used], body.V, body.F) * 1000}
-    return {"result": _stats(d_res), "input": _stats(d_in),
+            "input_mm": surface_distance(gt.V[used], body.V, body.F) * 1000, "counted": counted,
+            "summary": {"result": st_res, "input": st_in},
+            "region": ("the face the photographs see (eye and mouth pockets excluded)" if used_visibility
+                       else "the whole true face")}
+    return {"result": st_res, "input": st_in,
             "ratio_mean": float(d_res.mean() / max(d_in.mean(), 1e-12)),
             "samples": int(len(P)), "visible_only": used_visibility,
             "region_faces": int(region.sum()), "_maps": maps}

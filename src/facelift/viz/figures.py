@@ -33,7 +33,7 @@ from facelift.viz.canvas import Canvas, px
 from facelift.viz.viewer import (KIND_COLORS, KIND_NAMES, NO_ERROR_COLOR, default_front, error_colormap, error_range,
                                  error_ticks, hex_to_rgb)
 
-__all__ = ["figures", "before_after_figure", "photo_figure", "error_heatmap_figure", "VIEWS"]
+__all__ = ["figures", "before_after_figure", "photo_figure", "error_heatmap_figure", "heatmap_scale", "VIEWS"]
 
 #: The report's three views: name -> (azimuth, elevation) in degrees about ``up`` from ``front``.
 VIEWS = {"front": (0.0, 0.0), "threequarter": (40.0, 5.0), "side": (90.0, 0.0)}
@@ -425,6 +425,10 @@ def _heatmap_panels(maps: dict, gt, before, after):
         e_res = np.full(gt.n_vertices, np.nan)
         e_in[idx] = np.asarray(maps["input_mm"], float)
         e_res[idx] = np.asarray(maps["result_mm"], float)
+        if maps.get("counted") is not None:  # vertices outside the summary's region: no value (grey)
+            off = idx[~np.asarray(maps["counted"], bool)]
+            e_in[off] = np.nan
+            e_res[off] = np.nan
         return [("Input body", gt, e_in), ("Result", gt, e_res)], gt.V[idx], gt, np.isfinite(e_in)[gt.F].all(1)
     if before is None or after is None:
         raise ValueError("error_heatmap_figure: give gt, or both before and after")
@@ -435,9 +439,31 @@ def _heatmap_panels(maps: dict, gt, before, after):
     return panels, focus, after, np.isfinite(panels[1][2])[after.F].all(1)
 
 
-def _stats_line(e: np.ndarray) -> str:
+def _stats_line(e: np.ndarray, summary: dict | None = None) -> str:
+    """``mean, p95, max`` in mm: the summary's own numbers (eval.json's) when given, else of the finite ``e``."""
+    if summary is not None:
+        return f"mean {summary['mean_mm']:.2f}, p95 {summary['p95_mm']:.2f}, max {summary['max_mm']:.2f} mm"
     f = e[np.isfinite(e)]
     return f"mean {f.mean():.2f}, p95 {np.percentile(f, 95):.2f}, max {f.max():.2f} mm" if f.size else "no values"
+
+
+def heatmap_scale(maps: dict, result_mm: np.ndarray) -> tuple[float, str]:
+    """Top of the heat map's colour scale (mm) and how it was chosen, for the legend.
+
+    The result's face error sets it: its 95th percentile (eval.json's
+    ``result.p95_mm`` when ``maps`` carries the summary, else of the finite
+    ``result_mm``) rounded up to a nice number (:func:`facelift.viz.viewer.error_range`),
+    so that the millimetre-scale errors of the face are told apart; larger
+    values (the input body's, mostly) take the top colour.  ``maps["max_mm"]``
+    overrides it.  Review finding: a scale set by the input's eye pockets (a few cm)
+    drew the whole result face in one colour.
+    """
+    if maps.get("max_mm"):
+        return float(maps["max_mm"]), "scale set by the caller"
+    summary = (maps.get("summary") or {}).get("result")
+    p95 = float(summary["p95_mm"]) if summary else float(np.nanpercentile(result_mm, 95)) \
+        if np.isfinite(result_mm).any() else 1.0
+    return error_range(np.array([p95]), q=100.0), "the result's face p95, rounded up (larger errors: top colour)"
 
 
 def _colour_bar(cv: Canvas, x: int, y: int, w: int, h: int, *, vmax: float, ticks, label: str) -> None:
@@ -469,14 +495,13 @@ def _colour_bar(cv: Canvas, x: int, y: int, w: int, h: int, *, vmax: float, tick
     cv.vertical_text(x + w + 12 + tw + px(10.5) * 0.7, y + h / 2, label, 10.5, color=_INK)
 
 
-def _compose_heatmap(images, titles, *, panel, vmax: float) -> Canvas:
+def _compose_heatmap(images, titles, *, panel, vmax: float, heading, footnote: str) -> Canvas:
     """2 x 2 panels (rows front and three-quarter; columns input body and result), titles, colour bar."""
     w, h = int(panel[0]), int(panel[1])
-    left, top = 35, 100
-    cv = Canvas(2 * w + 130, 2 * h + 130)
-    cv.lines(cv.size[0] / 2, 12, ["Face error to the ground truth (every true face vertex, eye and mouth pockets "
-                                  "included;", "eval.json counts only the surface the photographs see)"], 13,
-             bold=True, color=_INK)
+    left, top = 35, 112
+    cv = Canvas(2 * w + 130, 2 * h + 162)
+    cv.lines(cv.size[0] / 2, 12, heading, 13, bold=True, color=_INK)
+    cv.text(10, cv.size[1] - 14, footnote, 9.5, color=_INK, anchor="ls")
     for i, view in enumerate(("front", "threequarter")):
         for j in range(2):
             cv.paste(images[i][j], left + j * w, top + i * h)
@@ -503,15 +528,20 @@ def error_heatmap_figure(path, *, maps: dict, gt: Mesh | None = None, before: Me
       ``maps["input_mm"]`` (n_before,) and ``maps["result_mm"]`` (n_after,)
       (NaN: no value, drawn grey).
 
-    Both panels share one colour scale, 0 to :func:`facelift.viz.viewer.error_range`.
-    Rows: front and three-quarter views.
+    Optional keys (as :func:`~facelift.evaluation.evaluate.face_errors` gives them):
+    ``counted`` (bool per vertex: in the summary's region; the others are
+    drawn grey), ``summary`` ({"input"|"result": stats}: the titles print these
+    numbers, the same as eval.json), ``region`` (its name, for the heading).
+
+    Both panels share one colour scale, 0 to :func:`heatmap_scale` (the
+    result's face p95, stated in the footnote).  Rows: front and three-quarter views.
     """
     from facelift.viz.render import Renderer
 
     up = _norm((0, 0, 1) if up is None else up)
     panels, focus, region_mesh, region = _heatmap_panels(maps, gt, before, after)
     front = _norm(default_front(region_mesh, region.astype(np.int8), up) if front is None else front)
-    vmax = float(maps.get("max_mm") or error_range(panels[0][2], panels[1][2]))
+    vmax, scale_note = heatmap_scale(maps, panels[1][2])
     lo, hi = focus.min(0), focus.max(0)
     hh = 0.62 * float((hi - lo).max())
     corners = 0.5 * (lo + hi) - 0.15 * hh * front + hh * _CUBE
@@ -523,8 +553,17 @@ def error_heatmap_figure(path, *, maps: dict, gt: Mesh | None = None, before: Me
     finally:
         for g in gpus:
             g.release()
-    titles = [[t, _stats_line(e)] for t, _, e in panels]
-    return _compose_heatmap(images, titles, panel=panel, vmax=vmax).png(Path(path), compress_level=PNG_LEVEL)
+    summary = maps.get("summary") or {}
+    titles = [[t, _stats_line(e, summary.get(k))] for (t, _, e), k in zip(panels, ("input", "result"))]
+    region = maps.get("region") or ("every true face vertex" if gt is not None else "the vertices with a value")
+    n = (summary.get("result") or {}).get("n")
+    heading = [f"Face error to the ground truth on {region.split(' (')[0]}",
+               ", ".join(x for x in (region.partition(" (")[2].rstrip(")"),
+                                     f"{n:,} surface samples: the numbers of eval.json" if n else "") if x)]
+    footnote = (f"Colour scale 0 to {vmax:g} mm: {scale_note}."
+                + (" Grey: not counted (unseen by the photographs)." if maps.get("counted") is not None else ""))
+    return _compose_heatmap(images, titles, panel=panel, vmax=vmax, heading=heading,
+                            footnote=footnote).png(Path(path), compress_level=PNG_LEVEL)
 
 
 # ---------------------------------------------------------------- all figures of a run

@@ -94,10 +94,10 @@ def error_colormap(n: int = 256) -> np.ndarray:
     return np.asarray(colormaps[ERROR_CMAP](np.linspace(0.0, 1.0, n)))[:, :3]
 
 
-def error_range(*errors) -> float:
+def error_range(*errors, q: float = 99.0) -> float:
     """Upper end of the error colour scale (mm) shared by several error arrays.
 
-    The 99th percentile of all finite values, rounded up to a "nice" number
+    The ``q``-th percentile (default 99) of all finite values, rounded up to a "nice" number
     (1, 1.5, 2, 2.5, 3, 4, 5, 6 or 8 times a power of ten), so that a few
     outliers do not wash out the map.  Returns 1.0 when there is no finite value.
     """
@@ -106,7 +106,7 @@ def error_range(*errors) -> float:
     vals = vals[np.isfinite(vals)]
     if vals.size == 0:
         return 1.0
-    hi = float(np.percentile(np.abs(vals), 99.0))
+    hi = float(np.percentile(np.abs(vals), q))
     if hi <= 0:
         return 1.0
     p = 10.0 ** np.floor(np.log10(hi))
