@@ -369,3 +369,24 @@ def test_templates_refuse_unsafe_inlining(tmp_path, monkeypatch):
     finally:
         monkeypatch.setattr(templating.resources, "files", real)
         templating.inline_asset.cache_clear()
+
+
+def test_photo_labels_do_not_overlap_labels_or_markers():
+    """Review finding: labels of crowded CPs (eye corners and lids) overlapped; now no two label boxes (halo
+    included) overlap, none covers a marker, and each stays near its CP (leader lines for the far ones)."""
+    from facelift.viz.figures import _label_box, _label_offsets, _overlap
+
+    rng = np.random.default_rng(3)
+    # an "eye": 6 CPs within 25 px, plus 20 scattered ones, on an 800 px page
+    P = np.vstack([[400, 300] + rng.normal(0, 9, (6, 2)), rng.uniform(50, 750, (20, 2))])
+    sizes = [(float(rng.integers(30, 80)), 11.0) for _ in P]
+    r, pad = 7.5, 1.8
+    offs = _label_offsets([str(i) for i in range(len(P))], P, sizes, marker_r=r, pad=pad, bounds=(0, 0, 800, 800))
+    boxes = [_label_box(p, d, wh, pad) for p, d, wh in zip(P, offs, sizes)]
+    marks = [(q[0] - r, q[1] - r, q[0] + r, q[1] + r) for q in P]
+    for i, b in enumerate(boxes):
+        assert all(_overlap(b, c) == 0 for j, c in enumerate(boxes) if j != i), i
+        assert all(_overlap(b, m) == 0 for m in marks), i
+        assert 0 <= b[0] and b[2] <= 800 and 0 <= b[1] and b[3] <= 800
+        assert np.hypot(*offs[i][:2]) < 60
+    assert sum(o[2] for o in offs[6:]) <= 2  # isolated CPs keep their label beside the marker

@@ -260,41 +260,81 @@ def _resample(img: np.ndarray, box, size) -> np.ndarray:
     return np.asarray(im)
 
 
-def _label_offsets(names, P: np.ndarray, sizes, *, marker_r: float) -> list[tuple[float, float]]:
-    """Greedy label placement in display pixels (y down).
+def _label_candidates(wh, marker_r: float, pad: float) -> list[tuple[float, float, bool]]:
+    """Offsets ``(dx, dy, far)`` (pixels, y down) tried for a label of size ``wh``: beside the marker, then farther out.
 
-    For each CP the first of eight offsets whose text box overlaps no marker
-    and no label placed before; else the least crowded one.  ``sizes`` are
-    the labels' (w, h) in pixels.
+    ``dx > 0`` puts the label's left end at ``dx``, ``dx < 0`` its right end, ``dx == 0`` centres it.
     """
-    cands = [(px(dx), -px(dy)) for dx, dy in ((6, 0), (6, 7), (6, -7), (-6, 0), (-6, 7), (-6, -7), (6, 13), (6, -13))]
+    g = marker_r + pad + 1.5
+    v = marker_r + pad + wh[1] / 2 + 1.0
+    near = [(g, 0.0), (g, -0.8 * marker_r), (g, 0.8 * marker_r), (-g, 0.0), (-g, -0.8 * marker_r),
+            (-g, 0.8 * marker_r), (0.0, -v), (0.0, v)]
+    far = [(2.2 * g, -1.6 * v), (2.2 * g, 1.6 * v), (-2.2 * g, -1.6 * v), (-2.2 * g, 1.6 * v), (0.0, -2.2 * v),
+           (0.0, 2.2 * v), (3.2 * g, 0.0), (-3.2 * g, 0.0)]
+    return [(dx, dy, False) for dx, dy in near] + [(dx, dy, True) for dx, dy in far]
+
+
+def _label_box(p, d, wh, pad: float) -> tuple[float, float, float, float]:
+    """The text box (x0, y0, x1, y1) of a label at offset ``d`` from ``p`` (left-anchored when ``d[0] >= 0``), padded."""
+    if d[0] > 0:
+        x0 = p[0] + d[0]
+    elif d[0] < 0:
+        x0 = p[0] + d[0] - wh[0]
+    else:
+        x0 = p[0] - wh[0] / 2
+    return (x0 - pad, p[1] + d[1] - wh[1] / 2 - pad, x0 + wh[0] + pad, p[1] + d[1] + wh[1] / 2 + pad)
+
+
+def _overlap(b, c) -> float:
+    return max(0.0, min(b[2], c[2]) - max(b[0], c[0])) * max(0.0, min(b[3], c[3]) - max(b[1], c[1]))
+
+
+def _label_offsets(names, P: np.ndarray, sizes, *, marker_r: float, pad: float = 0.0,
+                   bounds=None) -> list[tuple[float, float, bool]]:
+    """Greedy label placement in display pixels (y down): ``(dx, dy, far)`` per CP.
+
+    The most crowded CPs are placed first; each takes the first of
+    :func:`_label_candidates` (beside its marker, then farther out, ``far``)
+    whose text box, grown by ``pad`` (the halo), overlaps no marker (radius
+    ``marker_r``), no label placed before, and stays inside ``bounds``
+    (x0, y0, x1, y1); else the least bad one (label overlaps weigh 4x a
+    marker's).  ``sizes`` are the labels' (w, h) in pixels.  Review finding:
+    marker sizes and halos were left out of the test, so labels touched their
+    neighbours' markers and labels.
+    """
+    P = np.asarray(P, float).reshape(-1, 2)
     markers = [(q[0] - marker_r, q[1] - marker_r, q[0] + marker_r, q[1] + marker_r) for q in P]
+    if len(P):
+        d2 = ((P[:, None, :] - P[None, :, :]) ** 2).sum(-1)
+        order = np.lexsort((np.arange(len(P)), -(d2 < (6 * marker_r) ** 2).sum(1)))
+    else:
+        order = np.zeros(0, int)
     boxes: list[tuple[float, float, float, float]] = []
-
-    def box(p, d, wh):
-        x0 = p[0] + d[0] if d[0] > 0 else p[0] + d[0] - wh[0]
-        return (x0, p[1] + d[1] - wh[1] / 2, x0 + wh[0], p[1] + d[1] + wh[1] / 2)
-
-    def overlap(b, c):
-        return max(0.0, min(b[2], c[2]) - max(b[0], c[0])) * max(0.0, min(b[3], c[3]) - max(b[1], c[1]))
-
-    out = []
-    for p, wh in zip(P, sizes):
+    out: list[tuple[float, float, bool]] = [(0.0, 0.0, False)] * len(P)
+    for i in order:
+        p, wh = P[i], sizes[i]
+        cands = _label_candidates(wh, marker_r, pad)
         best, best_cost = cands[0], np.inf
         for d in cands:
-            b = box(p, d, wh)
-            cost = sum(overlap(b, c) for c in boxes) + sum(overlap(b, m) for m in markers)
+            b = _label_box(p, d, wh, pad)
+            cost = 4 * sum(_overlap(b, c) for c in boxes) + sum(_overlap(b, m) for m in markers)
+            if bounds is not None:
+                cost += 4 * ((b[2] - b[0]) * (b[3] - b[1]) - _overlap(b, bounds))
+            cost = cost if cost > 1e-6 else 0.0  # (rounding of the areas)
             if cost < best_cost:
                 best, best_cost = d, cost
             if cost == 0:
                 break
-        boxes.append(box(p, best, wh))
-        out.append(best)
+        boxes.append(_label_box(p, best, wh, pad))
+        out[i] = best
     return out
 
 
 def _draw_photo_marks(cv: Canvas, clicked: dict, reprojected: dict, to_px, *, crop: bool) -> None:
-    """Join lines, clicked circles, reprojected crosses and the CP names (with a white halo)."""
+    """Join lines, clicked circles, reprojected crosses and the CP names (with a white halo).
+
+    A label placed away from its marker gets a thin leader line to it.
+    """
     names = list(clicked)
     C = np.array([to_px(clicked[n]) for n in names], float).reshape(-1, 2)
     Rn = [n for n in names if n in reprojected]
@@ -307,11 +347,18 @@ def _draw_photo_marks(cv: Canvas, clicked: dict, reprojected: dict, to_px, *, cr
         mk.circle(c, px(ms) / 2, _CLICK, px(1.8))
     for n in Rn:
         mk.cross(to_px(reprojected[n]), px(ms * np.sqrt(0.9)) / 2, _REPROJ, px(1.8))  # area 0.9 of the circle's
-    mk.done()
     fs = 8.0 if len(names) <= 20 else 7.0
     sizes = [(cv.text_size(n, fs)[0], px(1.1 * fs)) for n in names]
-    for n, p, (dx, dy) in zip(names, C, _label_offsets(names, C, sizes, marker_r=px(3.5))):
-        cv.text(p[0] + dx, p[1] + dy, n, fs, color=_INK, anchor="lm" if dx > 0 else "rm", halo=px(1.3))
+    marker_r = px(ms) / 2 + px(1.8) / 2
+    offsets = _label_offsets(names, C, sizes, marker_r=marker_r, pad=px(1.3), bounds=(0, 0, w, h))
+    for p, (dx, dy, far) in zip(C, offsets):
+        if far:  # a leader from the marker's edge towards the label's near end
+            v = np.array([dx, dy])
+            mk.line(p + v / np.linalg.norm(v) * marker_r, p + v * 0.9, "#333333", px(0.7))
+    mk.done()
+    for n, p, (dx, dy, _) in zip(names, C, offsets):
+        cv.text(p[0] + dx, p[1] + dy, n, fs, color=_INK, anchor="lm" if dx > 0 else ("rm" if dx < 0 else "mm"),
+                halo=px(1.3))
 
 
 def _draw_marker_legend(cv: Canvas, *, with_reprojected: bool, ms: float) -> None:
