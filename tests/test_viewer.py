@@ -411,6 +411,32 @@ def test_orbit_and_zoom_with_the_mouse(browser, viewer_html):
     assert not _severe(browser.get_log("browser"))
 
 
+def _view(d, changes: dict, *, dist=None, az=None) -> np.ndarray:
+    """The canvas after ``set(changes)`` with the camera at ``dist`` (scene units) and azimuth ``az`` (radians)."""
+    f = _frame(d)
+    d.execute_script("var v = window.faceliftViewer, c = v.camera(); if (arguments[1] !== null) c.dist = arguments[1];"
+                     "if (arguments[2] !== null) c.az = arguments[2]; v.set(arguments[0]);", changes, dist, az)
+    _settle(d, f)
+    return _canvas_image(d)
+
+
+def test_control_points_do_not_show_through_the_head(browser, viewer_html):
+    """Review finding: CP markers drawn through the head (a depth bias of a fixed share of the depth range, with the
+    near plane a hair from the eye once the camera is inside the scene's sphere).  Seen from behind, close up, the
+    markers change no pixel; from the front they do."""
+    _open(browser, viewer_html)
+    az0 = browser.execute_script("return window.faceliftViewer.camera().az")
+    R = browser.execute_script("return window.faceliftViewer.camera().dist")
+    for dist in (0.65 * R, R):  # 0.65: the eye inside the scene's bounding sphere, yet outside the head
+        back_on = _view(browser, {"cps": True}, dist=dist, az=az0 + np.pi)
+        back_off = _view(browser, {"cps": False}, dist=dist, az=az0 + np.pi)
+        assert np.abs(back_on - back_off).max() < 1, f"markers seen through the head from behind (dist {dist:.3g})"
+        front_on = _view(browser, {"cps": True}, dist=dist, az=az0)
+        front_off = _view(browser, {"cps": False}, dist=dist, az=az0)
+        assert (np.abs(front_on - front_off).max(-1) > 40).sum() > 50, "no marker drawn from the front"
+    assert not _severe(browser.get_log("browser"))
+
+
 def test_screenshot_helper(browser, viewer_html, tmp_path):
     """facelift.viz.viewer.screenshot: the window's inner size and the applied state."""
     from PIL import Image

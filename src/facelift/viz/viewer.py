@@ -359,9 +359,11 @@ def viewer_payload(*, after: Mesh, before: Mesh | None = None, face_kind=None, l
         vn = vertex_normals(after.V, after.F)
         _, nearest = cKDTree(after.V).query(X)
         N = vn[nearest]
-        Xs = X + 0.6 * _edge_scale(after) * N
+        edge = _edge_scale(after)
+        Xs = X + 0.6 * edge * N
+        # bias_m: the markers are depth-tested against the mesh, pulled this far towards the eye (viewer.js)
         cps = {"names": names, "X": _b64(Xs.T.ravel(), "<f4"), "N": _b64(N.T.ravel(), "<f4"),
-               "xyz_mm": np.round(X * 1000.0, 1).tolist()}
+               "xyz_mm": np.round(X * 1000.0, 1).tolist(), "bias_m": float(edge)}
 
     has_err = error_after is not None or error_before is not None
     emax = error_range(error_after, error_before)

@@ -73,10 +73,10 @@ var texReady = false, texObj = null;
 var CP = null;
 if (D.cps) {
   var cx_ = decode(D.cps.X), cn_ = decode(D.cps.N), nc = D.cps.names.length;
-  CP = { names: D.cps.names, mm: D.cps.xyz_mm, n: nc, X: [], N: [], pos: new Float32Array(3 * nc) };
+  CP = { names: D.cps.names, mm: D.cps.xyz_mm, n: nc, X: [], N: [], pos: new Float32Array(3 * nc), nrm: new Float32Array(3 * nc) };
   for (var p = 0; p < nc; p++) {
     CP.X.push([cx_[p], cx_[nc + p], cx_[2 * nc + p]]); CP.N.push([cn_[p], cn_[nc + p], cn_[2 * nc + p]]);
-    CP.pos[3 * p] = cx_[p]; CP.pos[3 * p + 1] = cx_[nc + p]; CP.pos[3 * p + 2] = cx_[2 * nc + p];
+    for (var k = 0; k < 3; k++) { CP.pos[3 * p + k] = cx_[k * nc + p]; CP.nrm[3 * p + k] = cn_[k * nc + p]; }
   }
 }
 var hasError = !!(D.error && ((M.after && M.after.err) || (M.before && M.before.err)));
@@ -126,9 +126,15 @@ var PICK_VS = "#version 300 es\nuniform mat4 uView, uProj; in vec3 aPos; flat ou
   "void main() { vId = gl_VertexID / 3; gl_Position = uProj * uView * vec4(aPos, 1.0); }\n";
 var PICK_FS = "#version 300 es\nprecision highp float; flat in int vId; out vec4 o;\n" +
   "void main() { o = vec4(float(vId & 255), float((vId >> 8) & 255), float((vId >> 16) & 255), 255.0) / 255.0; }\n";
-var CP_VS = "#version 300 es\nuniform mat4 uView, uProj; uniform float uSize; uniform int uHot; in vec3 aPos; flat out int vHot;\n" +
-  "void main() { vHot = gl_VertexID == uHot ? 1 : 0; gl_Position = uProj * uView * vec4(aPos, 1.0);\n" +
-  "  gl_Position.z -= 0.0005 * gl_Position.w; gl_PointSize = uSize * (vHot == 1 ? 1.5 : 1.0); }\n";
+// CP markers: depth-tested against the mesh, pulled towards the eye by uBias metres (not a depth-buffer
+// fraction: with a near plane close to the eye that let markers show through the head), and dropped
+// (moved out of the clip volume) when their surface normal faces away from the eye
+var CP_VS = "#version 300 es\nuniform mat4 uView, uProj; uniform vec3 uEye; uniform float uSize, uBias; uniform int uHot;\n" +
+  "in vec3 aPos; in vec3 aNrm; flat out int vHot;\n" +
+  "void main() { vHot = gl_VertexID == uHot ? 1 : 0; vec4 e = uView * vec4(aPos, 1.0);\n" +
+  "  e.xyz += normalize(-e.xyz) * uBias; gl_Position = uProj * e;\n" +
+  "  if (dot(aNrm, uEye - aPos) <= 0.0) gl_Position = vec4(0.0, 0.0, 2.0, 1.0);\n" +
+  "  gl_PointSize = uSize * (vHot == 1 ? 1.5 : 1.0); }\n";
 var CP_FS = "#version 300 es\nprecision highp float; flat in int vHot; out vec4 o;\n" +
   "void main() { vec2 q = 2.0 * gl_PointCoord - 1.0; float r = length(q); if (r > 1.0) discard;\n" +
   "  vec3 red = vHot == 1 ? vec3(1.0, 0.78, 0.1) : vec3(0.91, 0.22, 0.31);\n" +
@@ -138,7 +144,7 @@ var progMesh, progPick, progCP;
 try {
   progMesh = program(MESH_VS, MESH_FS, ["aPos", "aNrm", "aCol", "aBary", "aUV"]);
   progPick = program(PICK_VS, PICK_FS, ["aPos"]);
-  progCP = program(CP_VS, CP_FS, ["aPos"]);
+  progCP = program(CP_VS, CP_FS, ["aPos", "aNrm"]);
 } catch (e) { fail("cannot compile the shaders: " + e.message); return; }
 
 function buffer(data) { var b = gl.createBuffer(); gl.bindBuffer(gl.ARRAY_BUFFER, b); gl.bufferData(gl.ARRAY_BUFFER, data, gl.STATIC_DRAW); return b; }
@@ -179,7 +185,7 @@ if (TEX) {  // the atlas: a JPEG data URI, decoded by the browser, then uploaded
   texImg.onerror = function () { document.body.dataset.texture = "error"; fail("cannot decode the texture image"); };
   texImg.src = TEX.jpeg;
 }
-var cpVao = CP ? vao([{ buf: buffer(CP.pos), type: gl.FLOAT, norm: false }]) : null;
+var cpVao = CP ? vao([{ buf: buffer(CP.pos), type: gl.FLOAT, norm: false }, { buf: buffer(CP.nrm), type: gl.FLOAT, norm: false }]) : null;
 
 // ------------------------------------------------------------------ camera (turntable about "up")
 function sub3(a, b) { return [a[0] - b[0], a[1] - b[1], a[2] - b[2]]; }
@@ -210,7 +216,9 @@ function matrices(w, h) {
   var view = new Float32Array([x[0], y[0], z[0], 0, x[1], y[1], z[1], 0, x[2], y[2], z[2], 0,
                                -dot3(x, e), -dot3(y, e), -dot3(z, e), 1]);
   var dc = dot3(sub3(D.scene.center, e), scale3(z, -1));  // depth of the scene centre
-  var near = Math.max(1e-4 * R, Math.min(cam.dist * 0.05, dc - 1.5 * R)), far = dc + 1.5 * R;
+  // near plane: the scene's front, or (eye inside the scene's sphere) a twentieth of the distance, at most 1% of
+  // the scene radius: a depth range the depth buffer resolves to well under a millimetre on a person
+  var near = Math.max(1e-4 * R, dc - 1.5 * R, Math.min(cam.dist * 0.05, 0.01 * R)), far = dc + 1.5 * R;
   var f = 1 / Math.tan(FOV / 2), a = w / h, nf = 1 / (near - far);
   var proj = new Float32Array([f / a, 0, 0, 0, 0, f, 0, 0, 0, 0, (far + near) * nf, -1, 0, 0, 2 * far * near * nf, 0]);
   return { view: view, proj: proj, eye: e };
@@ -297,6 +305,7 @@ function draw() {
     gl.useProgram(progCP.p);
     gl.uniformMatrix4fv(progCP.u.uView, false, mx.view); gl.uniformMatrix4fv(progCP.u.uProj, false, mx.proj);
     gl.uniform1f(progCP.u.uSize, 10 * dpr * w / W); gl.uniform1i(progCP.u.uHot, hot);
+    gl.uniform3f(progCP.u.uEye, mx.eye[0], mx.eye[1], mx.eye[2]); gl.uniform1f(progCP.u.uBias, D.cps.bias_m || 0.002);
     gl.bindVertexArray(cpVao); gl.drawArrays(gl.POINTS, 0, CP.n);
   }
   gl.bindVertexArray(null);
