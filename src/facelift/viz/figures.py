@@ -33,7 +33,8 @@ from facelift.viz.canvas import Canvas, px
 from facelift.viz.viewer import (KIND_COLORS, KIND_NAMES, NO_ERROR_COLOR, default_front, error_colormap, error_range,
                                  error_ticks, hex_to_rgb)
 
-__all__ = ["figures", "before_after_figure", "photo_figure", "error_heatmap_figure", "heatmap_scale", "VIEWS"]
+__all__ = ["figures", "before_after_figure", "photo_figure", "photo_canvas", "error_heatmap_figure", "heatmap_scale",
+           "faces_in_views", "VIEWS"]
 
 #: The report's three views: name -> (azimuth, elevation) in degrees about ``up`` from ``front``.
 VIEWS = {"front": (0.0, 0.0), "threequarter": (40.0, 5.0), "side": (90.0, 0.0)}
@@ -128,16 +129,56 @@ class _Shown:
     regions: bool
 
 
-def _upload_before_after(before: Mesh | None, after: Mesh, face_kind) -> list[_Shown]:
+#: faces whose projection misses every view's picture grown by this fraction of its size are not uploaded
+CULL_MARGIN = 0.15
+
+
+def faces_in_views(V: np.ndarray, F: np.ndarray, cameras, *, margin: float = CULL_MARGIN) -> np.ndarray:
+    """(m,) bool: faces that may show in at least one of ``cameras`` (the rest need not be drawn).
+
+    A face is kept when one of its corners is in front of a camera and the
+    box of its corners' projections meets that camera's picture grown by
+    ``margin`` of its size on each side.  Conservative (never drops a face
+    that covers a pixel); the margin keeps the dropped faces' effect on the
+    kept vertices' smooth normals off the picture.  The report's close-ups
+    show about a third of an 85k-triangle body: the rest was rasterised for nothing.
+    """
+    keep = np.zeros(len(F), bool)
+    for cam in cameras:
+        Xc = cam.to_camera(V)
+        z = Xc[:, 2]
+        front = z > 1e-9
+        uv = np.full((len(V), 2), np.nan)
+        uv[front] = Xc[front, :2] / z[front, None] * np.diag(cam.K)[:2] + cam.K[:2, 2]
+        tri = uv[F]                                   # (m, 3, 2), NaN behind the camera
+        infront = front[F]
+        anyfront = infront.any(1)
+        lo = np.where(infront[..., None], tri, np.inf).min(1)
+        hi = np.where(infront[..., None], tri, -np.inf).max(1)
+        mx, my = margin * cam.width, margin * cam.height
+        hit = (hi[:, 0] >= -mx) & (lo[:, 0] <= cam.width + mx) & (hi[:, 1] >= -my) & (lo[:, 1] <= cam.height + my)
+        straddle = anyfront & ~infront.all(1)         # crosses the camera plane: keep, the clipper handles it
+        keep |= anyfront & (hit | straddle)
+    return keep
+
+
+def _upload_before_after(before: Mesh | None, after: Mesh, face_kind, cameras=None) -> list[_Shown]:
+    """The input body (grey) and the result (region colours) uploaded once; with ``cameras``, only the faces
+    that may show in one of them (:func:`faces_in_views`)."""
     from facelift.viz.render import Renderer
+
+    def shown(m: Mesh):
+        return np.ones(m.n_faces, bool) if cameras is None else faces_in_views(m.V, m.F, cameras)
 
     r = Renderer.get()
     out = []
     if before is not None:
-        out.append(_Shown("Input body", before.n_faces, r.upload(before.V, before.F, colors=(_GREY,) * 3), False))
+        k = shown(before)
+        out.append(_Shown("Input body", before.n_faces, r.upload(before.V, before.F[k], colors=(_GREY,) * 3), False))
     rgb = _kind_rgb(face_kind) if face_kind is not None else None
-    out.append(_Shown("Result", after.n_faces, r.upload(after.V, after.F, colors=(_GREY,) * 3, face_colors=rgb),
-                      rgb is not None))
+    k = shown(after)
+    out.append(_Shown("Result", after.n_faces, r.upload(after.V, after.F[k], colors=(_GREY,) * 3,
+                                                        face_colors=None if rgb is None else rgb[k]), rgb is not None))
     return out
 
 
@@ -183,11 +224,15 @@ def _compose_before_after(panels, *, view: str, panel, legend) -> Canvas:
     return cv
 
 
-def _write_before_after(path, shown: list[_Shown], *, after: Mesh, face_kind, up, front, view: str, panel) -> Path:
-    cam = _camera(_face_frame_points(after, face_kind, up, front), view=view, up=up, front=front, size=panel)
-    cv = _compose_before_after(_before_after_panels(shown, cam), view=view, panel=panel,
-                               legend=_kind_legend(face_kind) if face_kind is not None else None)
-    return cv.png(path, compress_level=PNG_LEVEL)
+def _before_after_cameras(after: Mesh, face_kind, up, front, panel, views=VIEWS) -> dict:
+    """{view: the exact camera of its panels}, all framing the same face region."""
+    pts = _face_frame_points(after, face_kind, up, front)
+    return {v: _camera(pts, view=v, up=up, front=front, size=panel) for v in views}
+
+
+def _before_after_canvas(shown: list[_Shown], cam, *, face_kind, view: str, panel) -> Canvas:
+    return _compose_before_after(_before_after_panels(shown, cam), view=view, panel=panel,
+                                 legend=_kind_legend(face_kind) if face_kind is not None else None)
 
 
 def before_after_figure(path, *, before: Mesh | None, after: Mesh, face_kind=None, up=(0, 0, 1), front=None,
@@ -208,13 +253,14 @@ def before_after_figure(path, *, before: Mesh | None, after: Mesh, face_kind=Non
     """
     up = _norm(up)
     front = _norm(default_front(after, face_kind, up) if front is None else front)
-    shown = _upload_before_after(before, after, face_kind)
+    cam = _before_after_cameras(after, face_kind, up, front, panel, views=(view,))[view]
+    shown = _upload_before_after(before, after, face_kind, cameras=[cam])
     try:
-        return _write_before_after(Path(path), shown, after=after, face_kind=face_kind, up=up, front=front,
-                                   view=view, panel=panel)
+        cv = _before_after_canvas(shown, cam, face_kind=face_kind, view=view, panel=panel)
     finally:
         for s in shown:
             s.gpu.release()
+    return cv.png(Path(path), compress_level=PNG_LEVEL)
 
 
 # ---------------------------------------------------------------- photographs
@@ -452,14 +498,21 @@ def photo_figure(path, *, name: str, image_path=None, camera=None, clicked: dict
     small part of the photo, the figure is a crop around them (Lanczos
     resampled; the crop box is drawn on a thumbnail of the whole photo).
     """
+    cv = photo_canvas(name=name, image_path=image_path, camera=camera, clicked=clicked, reprojected=reprojected,
+                      width_px=width_px)
+    return cv.png(Path(path), compress_level=PNG_LEVEL)
+
+
+def photo_canvas(*, name: str, image_path=None, camera=None, clicked: dict, reprojected: dict,
+                 width_px: int = 960) -> Canvas:
+    """The :class:`~facelift.viz.canvas.Canvas` of :func:`photo_figure` (not written)."""
     img = _photo_pixels(image_path, camera)
     H, W = img.shape[:2]
     names = list(clicked)
     pts = np.array([clicked[n] for n in names] + [reprojected[n] for n in names if n in reprojected],
                    float).reshape(-1, 2)
     box, crop = _photo_crop(pts, W, H)
-    cv = _compose_photo(img, box, crop, name=name, clicked=clicked, reprojected=reprojected, width_px=width_px)
-    return cv.png(Path(path), compress_level=PNG_LEVEL)
+    return _compose_photo(img, box, crop, name=name, clicked=clicked, reprojected=reprojected, width_px=width_px)
 
 
 # ---------------------------------------------------------------- error heat map
@@ -643,25 +696,38 @@ def figures(outdir, *, before: Mesh | None, after: Mesh, face_kind=None, up=(0, 
 
     The input body and the result are uploaded once for the three views.
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     up = _norm(up)
     front = _norm(default_front(after, face_kind, up) if front is None else front)
     out: dict[str, Path] = {}
-    shown = _upload_before_after(before, after, face_kind)
-    try:
-        for view in VIEWS:
-            out[f"before_after_{view}"] = _write_before_after(outdir / f"fig_before_after_{view}.png", shown,
-                                                              after=after, face_kind=face_kind, up=up, front=front,
-                                                              view=view, panel=(440, 480))
-    finally:
-        for s in shown:
-            s.gpu.release()
-    for ph in photos or ():
-        safe = _safe_name(ph["name"])
-        out[f"photo_{safe}"] = photo_figure(outdir / f"fig_photo_{safe}.png", name=str(ph["name"]),
-                                            image_path=ph.get("image_path"), camera=ph.get("camera"),
-                                            clicked=ph.get("clicked") or {}, reprojected=ph.get("reprojected") or {})
+    panel = (440, 480)
+    cams = _before_after_cameras(after, face_kind, up, front, panel)
+    # PNG encoding (zlib, outside the GIL) runs in one background thread while the next figure is drawn
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="facelift-png") as pool:
+        pending = []
+
+        def write(key: str, cv: Canvas) -> None:
+            path = outdir / f"fig_{key}.png"
+            pending.append(pool.submit(cv.png, path, compress_level=PNG_LEVEL))
+            out[key] = path
+
+        shown = _upload_before_after(before, after, face_kind, cameras=list(cams.values()))
+        try:
+            for view, cam in cams.items():
+                write(f"before_after_{view}", _before_after_canvas(shown, cam, face_kind=face_kind, view=view,
+                                                                   panel=panel))
+        finally:
+            for s in shown:
+                s.gpu.release()
+        for ph in photos or ():
+            write(f"photo_{_safe_name(ph['name'])}",
+                  photo_canvas(name=str(ph["name"]), image_path=ph.get("image_path"), camera=ph.get("camera"),
+                               clicked=ph.get("clicked") or {}, reprojected=ph.get("reprojected") or {}))
+        for f in pending:
+            f.result()  # an error writing a figure is raised here
     if error_maps is not None:
         em = dict(error_maps)
         gt = em.pop("gt", None)
