@@ -128,6 +128,14 @@ def test_error_scale():
     assert error_range(np.array([6.2])) == 8.0
     assert error_range(None, np.array([np.nan, 0.045])) == pytest.approx(0.05)
     assert error_range(np.array([np.nan])) == 1.0
+    assert error_range(np.r_[np.linspace(0, 2.0, 96), np.full(4, 40.0)], q=95.0) == 2.0  # the face, not the pockets
+
+
+def test_error_scale_can_be_given(fx):
+    """facelift eval gives the viewer the heat map figure's scale, so the two agree."""
+    p = viewer_payload(**fx, error_max_mm=2.5)
+    assert p["error"]["max_mm"] == 2.5 and p["error"]["ticks"][-1] == 2.5
+    assert viewer_payload(**fx)["error"]["max_mm"] == error_range(fx["error_after"], fx["error_before"])
     assert error_ticks(5.0) == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
     for m in (1.5, 2.5, 3.0, 4.0, 6.0, 8.0, 0.3):
         t = error_ticks(m)

@@ -24,6 +24,7 @@ from facelift.io.case import load_case
 from facelift.io.meshes import read_mesh
 from facelift.surgery.cut import template_mask
 from facelift.viz.render import render
+from facelift.viz.figures import heatmap_scale
 from facelift.viz.report import error_heatmap_figure, rebuild_report
 from facelift.viz.viewer import rebuild_viewer
 
@@ -153,7 +154,9 @@ def evaluate_run(outdir, ground_truth, *, write: bool = True) -> dict:
         region = true_face_region(case.template, gt.V, gt.F)
         err_after = _vertex_errors(result.V, gt, region)
         err_before = _vertex_errors(case.body.V, gt, region)
-        rebuild_viewer(outdir, error_after=err_after, error_before=err_before)
+        # the viewer's colour scale is the heat map figure's (the result's face p95)
+        rebuild_viewer(outdir, error_after=err_after, error_before=err_before,
+                       error_max_mm=heatmap_scale(maps, maps["result_mm"])[0])
         rebuild_report(outdir)
     return out
 

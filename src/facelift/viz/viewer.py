@@ -300,7 +300,7 @@ def _hex(rgb) -> str:
 
 def viewer_payload(*, after: Mesh, before: Mesh | None = None, face_kind=None, landmarks=None,
                    error_after=None, error_before=None, title: str = "facelift", up=None, front=None,
-                   max_faces: int = VIEWER_MAX_FACES, texture=None) -> dict:
+                   max_faces: int = VIEWER_MAX_FACES, texture=None, error_max_mm: float | None = None) -> dict:
     """The JSON document embedded in ``viewer.html`` (see :func:`write_viewer`).
 
     A mesh of more than ``max_faces`` faces is coarsened away from the face
@@ -315,7 +315,9 @@ def viewer_payload(*, after: Mesh, before: Mesh | None = None, face_kind=None, l
     elevation), and with ``texture`` (``{"uv": (m, 3, 2), "image": (h, w, 3)
     uint8}``, the result's corner UVs and atlas) its :func:`texture_block`.
     A coarsened result has no texture in the page (its faces are new):
-    ``"texture"`` is then ``{"dropped": reason}``.
+    ``"texture"`` is then ``{"dropped": reason}``.  ``error_max_mm``: the top
+    of the error colour scale (default :func:`error_range` of the errors);
+    ``facelift eval`` gives the heat map figure's, so the two agree.
     """
     _check_inputs(after, before, face_kind, landmarks, error_after, error_before)
     tex = None if texture is None else texture_block(texture["uv"], texture["image"], after.n_faces)
@@ -366,7 +368,7 @@ def viewer_payload(*, after: Mesh, before: Mesh | None = None, face_kind=None, l
                "xyz_mm": np.round(X * 1000.0, 1).tolist(), "bias_m": float(edge)}
 
     has_err = error_after is not None or error_before is not None
-    emax = error_range(error_after, error_before)
+    emax = float(error_max_mm) if error_max_mm else error_range(error_after, error_before)
     blocks = {"after": _mesh_block(after, kind=kind, error=error_after),
               "before": None if before is None else _mesh_block(before, error=error_before)}
     for k, b in blocks.items():
@@ -428,7 +430,7 @@ def render_page(payload: dict) -> str:
 
 def write_viewer(path, *, after: Mesh, before: Mesh | None = None, face_kind=None, landmarks=None,
                  error_after=None, error_before=None, title: str = "facelift", up=None, front=None,
-                 texture=None) -> Path:
+                 texture=None, error_max_mm: float | None = None) -> Path:
     """Write a self-contained interactive ``viewer.html`` (opens from disk, no network).
 
     Parameters
@@ -458,6 +460,8 @@ def write_viewer(path, *, after: Mesh, before: Mesh | None = None, face_kind=Non
         coordinates of every result face corner (``v`` up) and the atlas
         (:func:`facelift.api.texture_output`); the page then has a
         "Texture" colour mode (key T), shown first.
+    error_max_mm : float, optional
+        Top of the error colour scale (default: :func:`error_range` of the errors).
 
     Returns
     -------
@@ -475,7 +479,7 @@ def write_viewer(path, *, after: Mesh, before: Mesh | None = None, face_kind=Non
 
     payload = viewer_payload(after=after, before=before, face_kind=face_kind, landmarks=landmarks,
                              error_after=error_after, error_before=error_before, title=title, up=up, front=front,
-                             texture=texture)
+                             texture=texture, error_max_mm=error_max_mm)
     return atomic_write_text(path, render_page(payload))
 
 
@@ -579,7 +583,7 @@ def _texture_on_disk(outdir: Path, F: np.ndarray) -> dict | None:
 
 
 def rebuild_viewer(outdir, *, error_after=None, error_before=None, title: str | None = None,
-                   texture=None) -> Path:
+                   texture=None, error_max_mm: float | None = None) -> Path:
     """(Re)write ``outdir/viewer.html`` from the files of a ``facelift run`` output folder.
 
     Reads ``result.ply`` (required), ``landmarks.json``, ``input_body.ply``,
@@ -596,6 +600,7 @@ def rebuild_viewer(outdir, *, error_after=None, error_before=None, title: str | 
     title : page title (default: the case folder's name, else the output folder's)
     texture : ``{"uv", "image"}`` as :func:`write_viewer` takes, optional
         (default: read back from ``textured.obj`` + ``textured.png`` when they fit ``result.ply``)
+    error_max_mm : top of the error colour scale, optional (:func:`write_viewer`)
 
     Returns
     -------
@@ -635,7 +640,7 @@ def rebuild_viewer(outdir, *, error_after=None, error_before=None, title: str | 
         title = Path(case).parent.name if case else outdir.resolve().name
     return write_viewer(outdir / "viewer.html", after=after, before=before, face_kind=kind, landmarks=landmarks,
                         error_after=error_after, error_before=error_before if before is not None else None,
-                        title=title, up=up,
+                        title=title, up=up, error_max_mm=error_max_mm,
                         texture=texture if texture is not None else _texture_on_disk(outdir, after.F))
 
 
