@@ -21,6 +21,9 @@ version and repeat:
   call also pays for the OpenGL context and the fonts (reported apart);
 * ``facelift run CASE -o OUT`` end to end in a fresh process, as a user sees it.
 
+One untimed ``facelift run`` per version comes first (the baseline's fresh
+copy of the sources compiles its numba kernels on first use, ~20 s or more).
+
 Wall and CPU seconds (CPU counts every thread of the process, the software
 rasteriser's included; on a loaded machine the wall time follows the load,
 the CPU time much less).  Medians over the repeats.  Uses only public
@@ -213,6 +216,8 @@ def main(argv=None) -> int:
         if args.baseline != "none":
             srcs[args.baseline] = _baseline_src(args.baseline, tmp)
         results = {v: {"child": [], "cli": []} for v in srcs}
+        for v, src in srcs.items():  # warm-up, not timed: a fresh copy of the sources compiles its numba kernels
+            _measure_cli(src, case, tmp / f"{v}-warmup")
         load0 = os.getloadavg()[0]
         for r in range(args.repeats):
             for v, src in srcs.items():  # interleaved: both versions see the same load

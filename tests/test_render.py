@@ -273,3 +273,26 @@ def test_missing_egl_says_what_to_install(monkeypatch):
     msg = str(e.value)
     assert "libegl1" in msg and "libgl1-mesa-dri" in msg and "libegl-mesa0" in msg
     assert "\n" not in msg
+
+
+def test_faces_in_views_keeps_every_face_that_shows():
+    """The report's culling (viz.figures.faces_in_views): the faces it drops change no pixel of the picture, the
+    ones far outside are dropped, and a huge triangle spanning the view with its corners outside is kept."""
+    from facelift.geometry.cameras import look_at
+    from facelift.viz.figures import faces_in_views
+    from facelift.viz.render import render
+
+    s = trimesh.creation.icosphere(subdivisions=4, radius=0.1)
+    V, F = np.asarray(s.vertices), np.asarray(s.faces)
+    V = np.vstack([V, V + [0.5, 0, 0]])  # a second sphere well out of the picture
+    F = np.vstack([F, F + len(s.vertices)])
+    cam = look_at("c", [0.0, -0.5, 0.03], [0.0, 0.0, 0.03], [0, 0, 1], f=1500, width=200, height=160)  # close-up
+    keep = faces_in_views(V, F, [cam])
+    assert keep[: len(s.faces)].any() and not keep[len(s.faces):].any()
+    assert 0.05 < keep[: len(s.faces)].mean() < 0.6  # a close-up: most of the sphere is dropped
+    full, _ = render(V, F, cam)
+    culled, _ = render(V, F[keep], cam)
+    assert np.array_equal(full, culled)
+    # one triangle far larger than the picture, corners outside it: kept
+    big = np.array([[-3.0, 0.0, -3.0], [3.0, 0.0, -3.0], [0.0, 0.0, 3.0]])
+    assert faces_in_views(big, np.array([[0, 1, 2]]), [cam]).all()

@@ -136,13 +136,43 @@ CULL_MARGIN = 0.15
 def faces_in_views(V: np.ndarray, F: np.ndarray, cameras, *, margin: float = CULL_MARGIN) -> np.ndarray:
     """(m,) bool: faces that may show in at least one of ``cameras`` (the rest need not be drawn).
 
-    A face is kept when one of its corners is in front of a camera and the
-    box of its corners' projections meets that camera's picture grown by
-    ``margin`` of its size on each side.  Conservative (never drops a face
-    that covers a pixel); the margin keeps the dropped faces' effect on the
-    kept vertices' smooth normals off the picture.  The report's close-ups
-    show about a third of an 85k-triangle body: the rest was rasterised for nothing.
+    A face is kept when one of its corners projects into a camera's picture
+    grown by ``margin`` of its size on each side.  That is conservative (never
+    drops a face that covers a pixel) for a face whose longest edge, seen at
+    the nearest depth of the mesh, is shorter than the margin; the few longer
+    ones (and every face when part of the mesh is behind a camera) take the
+    exact test of :func:`_faces_in_views_boxes`.  The margin also keeps the
+    dropped faces' effect on the kept vertices' smooth normals off the
+    picture.  The report's close-ups show about a third of an 85k-triangle
+    body: the rest was rasterised for nothing.
     """
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    if len(F) == 0:
+        return np.zeros(0, bool)
+    C = [np.take(V, F[:, k], axis=0) for k in range(3)]
+    edge = np.sqrt(np.max([np.einsum("ij,ij->i", d, d) for d in (C[0] - C[1], C[1] - C[2], C[2] - C[0])], axis=0))
+    seen = np.zeros(len(V), bool)
+    long = np.zeros(len(F), bool)
+    for cam in cameras:
+        Xc = cam.to_camera(V)
+        z = Xc[:, 2]
+        mx, my = margin * cam.width, margin * cam.height
+        if z.min() <= 1e-9:
+            return _faces_in_views_boxes(V, F, cameras, margin=margin)
+        long |= edge * float(max(cam.K[0, 0], cam.K[1, 1])) / float(z.min()) >= min(mx, my)
+        u = Xc[:, 0] / z * cam.K[0, 0] + cam.K[0, 2]
+        v = Xc[:, 1] / z * cam.K[1, 1] + cam.K[1, 2]
+        seen |= (u >= -mx) & (u <= cam.width + mx) & (v >= -my) & (v <= cam.height + my)
+    keep = seen[F].any(axis=1)
+    if long.any():
+        keep[long] = _faces_in_views_boxes(V, F[long], cameras, margin=margin)
+    return keep
+
+
+def _faces_in_views_boxes(V: np.ndarray, F: np.ndarray, cameras, *, margin: float) -> np.ndarray:
+    """The exact form of :func:`faces_in_views`: a face's corner box (of its corners in front) meets a grown
+    picture, or the face crosses the camera plane."""
     keep = np.zeros(len(F), bool)
     for cam in cameras:
         Xc = cam.to_camera(V)
@@ -157,8 +187,7 @@ def faces_in_views(V: np.ndarray, F: np.ndarray, cameras, *, margin: float = CUL
         hi = np.where(infront[..., None], tri, -np.inf).max(1)
         mx, my = margin * cam.width, margin * cam.height
         hit = (hi[:, 0] >= -mx) & (lo[:, 0] <= cam.width + mx) & (hi[:, 1] >= -my) & (lo[:, 1] <= cam.height + my)
-        straddle = anyfront & ~infront.all(1)         # crosses the camera plane: keep, the clipper handles it
-        keep |= anyfront & (hit | straddle)
+        keep |= anyfront & (hit | ~infront.all(1))     # crossing the camera plane: kept, the clipper handles it
     return keep
 
 
