@@ -725,8 +725,6 @@ def figures(outdir, *, before: Mesh | None, after: Mesh, face_kind=None, up=(0, 
 
     The input body and the result are uploaded once for the three views.
     """
-    from concurrent.futures import ThreadPoolExecutor
-
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     up = _norm(up)
@@ -734,29 +732,22 @@ def figures(outdir, *, before: Mesh | None, after: Mesh, face_kind=None, up=(0, 
     out: dict[str, Path] = {}
     panel = (440, 480)
     cams = _before_after_cameras(after, face_kind, up, front, panel)
-    # PNG encoding (zlib, outside the GIL) runs in one background thread while the next figure is drawn
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="facelift-png") as pool:
-        pending = []
 
-        def write(key: str, cv: Canvas) -> None:
-            path = outdir / f"fig_{key}.png"
-            pending.append(pool.submit(cv.png, path, compress_level=PNG_LEVEL))
-            out[key] = path
+    def write(key: str, cv: Canvas) -> None:
+        # (encoding in a background thread was measured slower on 2 cores: the rasteriser's threads use both)
+        out[key] = cv.png(outdir / f"fig_{key}.png", compress_level=PNG_LEVEL)
 
-        shown = _upload_before_after(before, after, face_kind, cameras=list(cams.values()))
-        try:
-            for view, cam in cams.items():
-                write(f"before_after_{view}", _before_after_canvas(shown, cam, face_kind=face_kind, view=view,
-                                                                   panel=panel))
-        finally:
-            for s in shown:
-                s.gpu.release()
-        for ph in photos or ():
-            write(f"photo_{_safe_name(ph['name'])}",
-                  photo_canvas(name=str(ph["name"]), image_path=ph.get("image_path"), camera=ph.get("camera"),
-                               clicked=ph.get("clicked") or {}, reprojected=ph.get("reprojected") or {}))
-        for f in pending:
-            f.result()  # an error writing a figure is raised here
+    shown = _upload_before_after(before, after, face_kind, cameras=list(cams.values()))
+    try:
+        for view, cam in cams.items():
+            write(f"before_after_{view}", _before_after_canvas(shown, cam, face_kind=face_kind, view=view, panel=panel))
+    finally:
+        for s in shown:
+            s.gpu.release()
+    for ph in photos or ():
+        write(f"photo_{_safe_name(ph['name'])}",
+              photo_canvas(name=str(ph["name"]), image_path=ph.get("image_path"), camera=ph.get("camera"),
+                           clicked=ph.get("clicked") or {}, reprojected=ph.get("reprojected") or {}))
     if error_maps is not None:
         em = dict(error_maps)
         gt = em.pop("gt", None)
