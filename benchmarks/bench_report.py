@@ -213,8 +213,11 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench-report-") as tmp:
         tmp = Path(tmp)
         srcs = {"this": ROOT / "src"}
+        ref_commit = ""
         if args.baseline != "none":
             srcs[args.baseline] = _baseline_src(args.baseline, tmp)
+            ref_commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", args.baseline],
+                                        capture_output=True, text=True).stdout.strip()
         results = {v: {"child": [], "cli": []} for v in srcs}
         for v, src in srcs.items():  # warm-up, not timed: a fresh copy of the sources compiles its numba kernels
             _measure_cli(src, case, tmp / f"{v}-warmup")
@@ -227,7 +230,7 @@ def main(argv=None) -> int:
     versions = list(srcs)
     faces = results["this"]["child"][0]["faces"]
     lines = [f"`{Path(args.case).name}` ({faces:,} result triangles), median of {args.repeats}, seconds; "
-             f"versions: this worktree and `{args.baseline}`, repeats interleaved; load average {load0:.1f} at the "
+             f"versions: this worktree and `{args.baseline}` ({ref_commit}), repeats interleaved; load average {load0:.1f} at the "
              f"start, {load1:.1f} at the end, on {os.cpu_count()} CPUs.", ""]
     lines += table(results, versions)
     lines += ["", "File sizes (MB): " + "; ".join(
