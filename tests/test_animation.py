@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from facelift.animation.blendshapes import METHODS, blendshapes, carry_deltas, extend_into_band, face_band
+from facelift.animation.blendshapes import COMBOS, METHODS, blendshapes, carry_deltas, extend_into_band, face_band
 from facelift.animation.faceunits import ARKIT_NAMES, HELPERS, helper_mesh, template_deltas
 from facelift.animation.helpers import fit_sphere, rotation_between
 from facelift.animation.measure import lid_gap_mm, lip_gap_mm, new_self_intersections
@@ -132,10 +132,6 @@ def test_falloff_across_bridges_and_fills_leaves_no_step(demo_result, rig):
     assert with_band.max() < np.percentile(strain(D, mask, to_body=False), 95)
 
 
-@pytest.mark.xfail(strict=True, reason="since the seam pull (issue 11) moved the body's band onto the border CPs, "
-                   "jawForward, jawLeft, jawRight and mouthRollLower at weight 1 make 2-6 body-mask and mask-fill "
-                   "pairs under the chin on the demo (body faces 30968/34117 against mask faces 79606/82670): the "
-                   "falloff band does not yet follow the pulled seam")
 def test_no_new_self_intersection_but_the_templates_own(demo_result, rig):
     """At weight 1 of each single target: the seam and the band add no intersection; the face only those the
     MakeHuman targets make on the template itself (lids and lips pressed through each other)."""
@@ -152,6 +148,34 @@ def test_no_new_self_intersection_but_the_templates_own(demo_result, rig):
         else:
             assert len(pairs) <= 1.2 * on_t + 5, (n, len(pairs), on_t)
     assert clean_on_template >= 30
+
+
+def test_common_combinations_add_no_intersection_at_the_seam(demo_result, rig):
+    """Both eyes, both mouth corners, the jaw with the mouth (:data:`COMBOS`) at weight 1: no pair with a face
+    beyond the mask (body, bridge or fill: the falloff band's), and the seam's folds under the chin stay apart."""
+    res = demo_result
+    V, F = res.mesh.V, res.mesh.F
+    for combo in COMBOS:
+        D = sum(w * rig.blendshapes.dense(n) for n, w in combo.items())
+        pairs = new_self_intersections(V, F, D)[1.0]
+        assert (res.face_kind[pairs] == FaceKind.MASK).all(), combo
+
+
+def test_contact_ties_hold_the_folds_together(demo_result):
+    """Without the ties (contact 0, no rounds) the chin's folded fills cross the body on jawForward (the
+    defect the ties remove: the test can fail if the cause is gone or moved); with them, nothing crosses."""
+    res = demo_result
+    V, F = res.mesh.V, res.mesh.F
+    names = ("jawForward", "jawOpen")
+    loose = blendshapes(res, names=names, contact=0.0, rounds=0, combos=())
+    tied = blendshapes(res, names=names, combos=())
+    beyond = lambda P: int((res.face_kind[P] != FaceKind.MASK).any(1).sum())  # noqa: E731
+    assert beyond(new_self_intersections(V, F, loose.dense("jawForward"))[1.0]) > 0
+    for n in names:
+        assert beyond(new_self_intersections(V, F, tied.dense(n))[1.0]) == 0, n
+        # the ties change the band only: the face's own deltas are the template's, as before
+        face = np.flatnonzero(res.template_vertex >= 0)
+        assert np.allclose(tied.dense(n)[face], loose.dense(n)[face], atol=1e-12)
 
 
 def test_lids_close_on_blink_and_lips_on_mouth_close(demo_result, rig):
@@ -278,3 +302,46 @@ def test_mouth_close_is_carried_in_the_jaw_open_pose(demo_result, rig):
     # alone, mouthClose is not the plain re-evaluation any more
     alone = carry_deltas(res.deformation, P, template_deltas(T, "mouthClose")[tv[rows]])
     assert np.abs(rig.blendshapes.dense("mouthClose")[rows] - alone).max() > 1e-4
+
+
+# ---------------------------------------------------------------- contacts (the band's ties), known answers
+
+def test_closest_on_triangles_matches_trimesh():
+    import trimesh
+
+    from facelift.animation.contacts import closest_on_triangles
+
+    rng = np.random.default_rng(3)
+    T = rng.normal(size=(400, 3, 3))
+    T[:5, 2] = T[:5, 0]  # degenerate (a segment): no division by zero
+    P = rng.normal(size=(400, 3)) * 2
+    dist, w = closest_on_triangles(P, T[:, 0], T[:, 1], T[:, 2])
+    assert np.all(w >= -1e-12) and np.allclose(w.sum(1), 1)
+    X = np.einsum("nk,nkj->nj", w, T)
+    assert np.allclose(np.linalg.norm(P - X, axis=1), dist)
+    ref = trimesh.triangles.closest_point(T[5:], P[5:])
+    assert np.allclose(X[5:], ref, atol=1e-9)
+
+
+def test_plane_barycentric_extends_the_affine_map():
+    from facelift.animation.contacts import plane_barycentric
+
+    T = np.array([[[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]] * 3)
+    P = np.array([[0.2, 0.3, 0.5], [1.5, 0.2, -0.1], [0.0, 0.0, 0.0]])
+    b = plane_barycentric(P, T)
+    assert np.allclose(b, [[0.5, 0.2, 0.3], [-0.7, 1.5, 0.2], [1, 0, 0]])
+    # the tied point moves with the triangle's affine map, wherever it is beside it
+    A = np.array([[1.1, 0.2, 0.0], [-0.1, 0.9, 0.3], [0.0, 0.1, 1.0]])
+    assert np.allclose(np.einsum("nk,nkj->nj", b, T @ A.T), np.c_[P[:, :2], 0 * P[:, 2]] @ A.T)
+
+
+def test_contact_ties_find_a_flap_and_not_a_neighbour():
+    """A triangle folded flat over another, 0.1 mm above it: its free corner is tied to the one below; an
+    ordinary neighbour across an edge is not (it is farther than ``eps`` from the other face's inside)."""
+    from facelift.animation.contacts import contact_ties
+
+    V = np.array([[0.0, 0, 0], [0.01, 0, 0], [0, 0.01, 0], [0.003, 0.003, 1e-4], [0.01, 0.01, 0]])
+    F = np.array([[0, 1, 2], [0, 1, 3], [1, 4, 2]])
+    v, f, b = contact_ties(V, F, np.arange(5), np.arange(3), 5e-4)
+    assert list(zip(v.tolist(), f.tolist())) == [(3, 0)]
+    assert np.allclose(b[0] @ V[F[0]], [0.003, 0.003, 0])

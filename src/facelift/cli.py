@@ -148,7 +148,8 @@ def cmd_run(args) -> int:
     try:
         try:
             res = run(case, deform=args.deform, hole_weight=args.hole_weight, refine_holes=args.refine_holes,
-                      seam=args.seam, progress=progress, full_checks=args.full_checks)
+                      seam=args.seam, progress=progress, full_checks=args.full_checks,
+                      deform_options={"outward": False} if getattr(args, "no_outward", False) else None)
         except FaceliftError as e:
             raise _surgery_context(e, case) from None
         if det is not None:
@@ -384,6 +385,10 @@ def _check_synth_args(args) -> None:
             raise InputError(f"synth: --views '{args.views}': at least two azimuths between -180 and 180 degrees")
     if args.count is not None and not 1 <= args.count <= 1000:
         raise InputError(f"synth: --count {args.count}: must be between 1 and 1000")
+    if getattr(args, "distortion", None):
+        from facelift.capture.lens import parse_distortion
+
+        parse_distortion(args.distortion)
     check_output_dir(args.outdir, inputs=[("the subject file", args.subject)] if args.subject else ())
 
 
@@ -395,6 +400,8 @@ def cmd_synth(args) -> int:
               bumps=args.bumps * 1e-3, min_views=args.min_views)
     if getattr(args, "no_texture_photos", False):
         kw.update(ring_photos=False, holdout=False)
+    if getattr(args, "distortion", None):
+        kw["distortion"] = args.distortion
     if args.views:
         kw["views"] = [float(v) for v in args.views.split(",")]
     if args.subject:
@@ -530,7 +537,40 @@ def cmd_animate(args) -> int:
                                        margin=0.06), colors=C)[0] for a in views]
     save_png(out, np.hstack(imgs))
     print(f"wrote {out} ({', '.join(f'{k}={v:g}' for k, v in weights.items()) or 'neutral'})")
+    shown = _show_expressions(Path(args.outdir), V, F, rig)
+    if shown:
+        print(f"added the expressions to {', '.join(shown)} in {args.outdir}")
     return 0
+
+
+def _show_expressions(outdir: Path, V, F, rig) -> list:
+    """Issue 15: the first `facelift animate` of a run puts its expressions into the report (a row of renders,
+    ``fig_expressions.png``) and the viewer (sliders); later ones leave them.  A viewer with `facelift eval`'s
+    error maps is left as it is (rebuilding it from disk would drop them).  Returns the files rewritten."""
+    from facelift.viz.expressions import FIGURE, expressions_figure
+
+    if (outdir / FIGURE).is_file() or not (outdir / "report.json").is_file():
+        return []
+    template = None
+    try:
+        from facelift.surgery.template import load_template
+
+        template = load_template(json.loads((outdir / "report.json").read_text()).get("template") or "makehuman")
+        if template.source_vertex is None:
+            template = None
+    except (FaceliftError, OSError, ValueError):
+        template = None
+    expressions_figure(outdir / FIGURE, V=V, F=F, rig=rig, template=template)
+    from facelift.viz.report import rebuild_report
+
+    rebuild_report(outdir)
+    done = ["report.html"]
+    if (outdir / "viewer.html").is_file() and not (outdir / "eval.json").is_file():
+        from facelift.viz.viewer import rebuild_viewer
+
+        rebuild_viewer(outdir)
+        done.append("viewer.html")
+    return done
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -553,6 +593,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--deform", choices=["pyramids_hull", "pyramids", "tps", "nricp"], default="pyramids_hull",
                    help="how the template is reshaped: pyramids_hull (default: the paper's pyramids, then nothing left "
                         "outside the visual hull), pyramids (exactly the paper), or tps / nricp for comparison")
+    r.add_argument("--no-outward", action="store_true",
+                   help="with --deform pyramids_hull: the hull constraint inwards only (the default before 0.3), without the "
+                        "outward pull where the visual hull is tight")
     r.add_argument("--seam", choices=["pull", "snap"], default=None,
                    help="how the face's border meets the body: pull (default, but for --deform pyramids: the body "
                         "around the seam moved onto the clicked border CPs) or snap (the paper: those CPs moved "
@@ -658,6 +701,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "(the ground truth has them; default 0: none)")
     s.add_argument("--no-texture-photos", action="store_true",
                    help="skip the ring and held-out photographs (texture.json) that only texturing uses")
+    s.add_argument("--distortion", metavar="K1,K2,P1,P2[,K3]|PRESET",
+                   help="photograph the face through a lens with this OpenCV distortion (also written in case.json; "
+                        "clicks and ground-truth projections are distorted pixels), or a preset: mild, strong")
     s.add_argument("--min-views", type=int, default=None, metavar="N",
                    help="refuse when a CP is clicked in fewer than N photographs (default: write the case whenever "
                         "facelift can place its CPs, which needs 4 CPs seen in two photographs, spread over the face)")
@@ -736,11 +782,12 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     warnings.showwarning = _print_warning
     argv = sys.argv[1:] if argv is None else list(argv)
-    # `synth --views -30,30`: argparse takes "-30,30" for an option; glue it to --views
+    # `synth --views -30,30` / `--distortion -0.2,...`: argparse takes "-30,30" for an option; glue it on
     glued, i = [], 0
     while i < len(argv):
-        if argv[i] == "--views" and i + 1 < len(argv) and argv[i + 1][:1] == "-" and argv[i + 1][1:2].isdigit():
-            glued.append(f"--views={argv[i + 1]}")
+        if (argv[i] in ("--views", "--distortion") and i + 1 < len(argv) and argv[i + 1][:1] == "-"
+                and argv[i + 1][1:2] in "0123456789."):
+            glued.append(f"{argv[i]}={argv[i + 1]}")
             i += 2
         else:
             glued.append(argv[i])

@@ -16,6 +16,15 @@ place (``detectable: false``: outside the landmark mesh) or not expected to be
 visible are not proposed: the pipeline places them from one view and the
 visual hull, or predicts them from the template (``place_cps``).
 
+Lens distortion (issue 16): the map was fitted on distortion-free
+photographs, so a photograph whose camera has distortion is first resampled
+to the ideal pinhole image of the same ``K`` (:func:`ideal_photo`,
+``cv2.remap``: the ideal pixel ``p`` shows what the photograph shows at
+``K distort(K^-1 p)``), detected there, and the proposals are carried back to
+the photograph's own (distorted) pixels (:func:`to_distorted_pixels`), the
+convention of clicks and of ``points_2d``; triangulation then undistorts them
+again (:meth:`facelift.geometry.cameras.Camera.normalized`).
+
 Multi-view consistency: the proposals are triangulated (Hartley & Zisserman
 DLT + reprojection-error minimisation, :func:`facelift.surgery.triangulate.
 triangulate_cps`); a CP whose reprojection error exceeds ``max_reprojection_px``
@@ -25,6 +34,7 @@ in a view loses its worst view (with three or more) or its less confident one
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,15 +44,17 @@ import numpy as np
 from facelift.errors import CaseError, InputError, TriangulationError
 
 from . import mapping
-from .landmarks import detect_landmarks
+from .landmarks import detect_landmarks, mirror_landmarks
 
 __all__ = ["PhotoDetection", "Detections", "detect_photo", "detect_case", "consistent_views", "merge_points",
-           "write_points", "TAU", "MAX_REPROJECTION_PX"]
+           "write_points", "best_views", "ideal_photo", "to_distorted_pixels", "TAU", "MAX_REPROJECTION_PX"]
 
 #: confidence scale: an expected error of TAU face widths (about 8 px on a 400 px face) gives confidence 0.61
 TAU = 0.02
 #: a view whose reprojection error exceeds this (pixels) is dropped from that CP
 MAX_REPROJECTION_PX = 10.0
+#: ``run --auto`` uses only photographs where both model runs (photo and mirror) find the face (``min_runs``)
+AUTO_MIN_RUNS = 2
 
 
 @dataclass(frozen=True)
@@ -60,6 +72,8 @@ class PhotoDetection:
     confidence: np.ndarray = field(default_factory=lambda: np.zeros(0))
     proposed: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     expected_px: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: how many of the two model runs (the photo, its mirror) found the face (1 when only the crop fallback did)
+    runs: int = 0
 
 
 def _mirror_perm(names) -> np.ndarray:
@@ -76,8 +90,13 @@ def detect_photo(rgb: np.ndarray, lmap: mapping.LandmarkMap, *, camera: str = ""
     ``max_expected_error`` face widths.
     """
     h, w = rgb.shape[:2]
-    L = detect_landmarks(rgb)
-    Mr = detect_landmarks(rgb, mirrored=True)
+    L = detect_landmarks(rgb, fallback=False)
+    Mr = detect_landmarks(rgb, mirrored=True, fallback=False)
+    runs = int(L is not None) + int(Mr is not None)
+    if L is None and Mr is None:  # last resort: the face detector's crop (less accurate, landmarks.py)
+        L = detect_landmarks(rgb)
+        Mr = detect_landmarks(rgb, mirrored=True) if L is None else None
+        runs = int(L is not None or Mr is not None)  # the crop counts as one run
     if L is None and Mr is None:
         return PhotoDetection(camera, False)
     est = []
@@ -98,7 +117,10 @@ def detect_photo(rgb: np.ndarray, lmap: mapping.LandmarkMap, *, camera: str = ""
     err = np.mean([e[1] for e in est], axis=0)
     d = np.linalg.norm(est[0][0] - est[1][0], axis=1) if len(est) == 2 else np.full(len(uv), np.nan)
     ref = L if L is not None else Mr
-    yaw = float(mapping.estimate_yaw(ref))
+    if L is not None:
+        yaw = float(mapping.estimate_yaw(L))
+    else:  # the mirror image's own yaw, negated (Mr, flipped back, has its contour points swapped)
+        yaw = -float(mapping.estimate_yaw(mirror_landmarks(Mr, w)))
     _, s = mapping.face_frame(ref)
     s = float(s)
     vis = mapping.visibility(yaw, lmap)
@@ -108,7 +130,7 @@ def detect_photo(rgb: np.ndarray, lmap: mapping.LandmarkMap, *, camera: str = ""
     inside = (uv[:, 0] >= -0.5) & (uv[:, 0] <= w - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] <= h - 0.5)
     usable = np.isfinite(err) & (err <= max_expected_error * s)
     proposed = lmap.detectable & usable & (vis >= 0.5) & inside
-    return PhotoDetection(camera, True, yaw, s, uv, conf, proposed, np.where(np.isfinite(err), err, np.nan))
+    return PhotoDetection(camera, True, yaw, s, uv, conf, proposed, np.where(np.isfinite(err), err, np.nan), runs)
 
 
 @dataclass(frozen=True)
@@ -124,6 +146,7 @@ class Detections:
     left_to_placement : CPs proposed in no photograph (the pipeline places them: one view + hull, or predicted)
     outliers : [{camera, cp, error_px}] proposals dropped by the multi-view check
     low_confidence : [{camera, cp, confidence}] proposals under ``min_confidence``
+    one_run : cameras left out because only one model run found the face there (``min_runs=2``)
     """
 
     points_2d: dict
@@ -133,21 +156,25 @@ class Detections:
     left_to_placement: tuple
     outliers: list
     low_confidence: list
+    one_run: tuple = ()
 
     def to_json(self) -> dict:
         return {"points_2d": self.points_2d, "confidence": self.confidence,
                 "flagged": {"no_face": list(self.no_face), "left_to_placement": list(self.left_to_placement),
-                            "outliers": self.outliers, "low_confidence": self.low_confidence}}
+                            "outliers": self.outliers, "low_confidence": self.low_confidence,
+                            "one_run": list(self.one_run)}}
 
 
 def consistent_views(cameras, points: dict, confidence: dict, *, max_reprojection_px: float = MAX_REPROJECTION_PX,
-                     max_rounds: int = 8) -> tuple[dict, list]:
+                     max_rounds: int = 8, limits: dict | None = None) -> tuple[dict, list]:
     """Drop proposals that disagree with the other views (see the module docstring).
 
     Parameters
     ----------
     cameras : name -> Camera
     points, confidence : camera -> {CP -> (u, v)} and camera -> {CP -> c}
+    limits : camera -> {CP -> px}, optional: a per-proposal threshold replacing ``max_reprojection_px``
+        (the proposal that exceeds its own the most goes first)
 
     Returns
     -------
@@ -166,21 +193,102 @@ def consistent_views(cameras, points: dict, confidence: dict, *, max_reprojectio
         if tri is None or not tri.names:
             break
         err = np.where(np.isnan(tri.errors), -1.0, tri.errors)  # (c, N)
-        worst = err.max(axis=1)
-        bad = np.flatnonzero(worst > max_reprojection_px)
+        lim = np.array([[(limits or {}).get(v, {}).get(cp, max_reprojection_px) for v in tri.views]
+                        for cp in tri.names], float).reshape(err.shape)
+        ratio = err / lim  # negative where not seen
+        bad = np.flatnonzero(ratio.max(axis=1) > 1.0)
         if bad.size == 0:
             break
         for i in bad:
             cp, row = tri.names[i], err[i]
             seen = np.flatnonzero(row >= 0)
             if seen.size >= 3:
-                j = int(seen[np.argmax(row[seen])])
+                j = int(seen[np.argmax(ratio[i, seen])])
             else:  # two views: both err alike; drop the less confident one
                 j = int(min(seen, key=lambda k: confidence[tri.views[k]].get(cp, 0.0)))
             view = tri.views[j]
             outliers.append({"camera": view, "cp": cp, "error_px": round(float(row[j]), 2)})
             del pts[view][cp]
     return pts, outliers
+
+
+def _ideal_to_normalized(uv: np.ndarray, K: np.ndarray) -> np.ndarray:
+    y = (uv[..., 1] - K[1, 2]) / K[1, 1]
+    x = (uv[..., 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    return np.stack([x, y], axis=-1)
+
+
+def _normalized_to_pixels(xn: np.ndarray, K: np.ndarray) -> np.ndarray:
+    return np.stack([K[0, 0] * xn[..., 0] + K[0, 1] * xn[..., 1] + K[0, 2], K[1, 1] * xn[..., 1] + K[1, 2]], axis=-1)
+
+
+def to_distorted_pixels(uv: np.ndarray, cam) -> np.ndarray:
+    """``(n, 2)`` ideal (distortion-free) pixels of ``cam`` -> its distorted pixels: ``K distort(K^-1 uv)``.
+
+    The inverse of :meth:`~facelift.geometry.cameras.Camera.undistort_pixels`.
+    """
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    if not cam.has_distortion:
+        return uv.copy()
+    return _normalized_to_pixels(cam.distort(_ideal_to_normalized(uv, cam.K)), cam.K)
+
+
+def ideal_photo(rgb: np.ndarray, cam) -> np.ndarray:
+    """The photograph ``rgb (h, w, 3)`` of ``cam`` as a distortion-free camera with the same ``K`` would take it.
+
+    Each ideal pixel ``p`` samples ``rgb`` bilinearly at ``K distort(K^-1 p)``
+    (OpenCV's ``initUndistortRectifyMap`` + ``remap``, written with
+    :func:`facelift.geometry.cameras.distort_normalized`); what falls outside
+    the photograph is grey.  A camera without distortion gets ``rgb`` back.
+    """
+    import cv2
+
+    if not cam.has_distortion:
+        return rgb
+    h, w = rgb.shape[:2]
+    v, u = np.mgrid[0:h, 0:w]
+    q = to_distorted_pixels(np.stack([u.ravel(), v.ravel()], axis=1).astype(float), cam)
+    mx = q[:, 0].reshape(h, w).astype(np.float32)
+    my = q[:, 1].reshape(h, w).astype(np.float32)
+    return cv2.remap(np.ascontiguousarray(rgb), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                     borderValue=(128, 128, 128))
+
+
+def _detect_through_lens(rgb, cam, lmap, *, max_expected_error) -> PhotoDetection:
+    """:func:`detect_photo` on the ideal image of a distorted camera, proposals back in distorted pixels."""
+    d = detect_photo(ideal_photo(rgb, cam), lmap, camera=cam.name, max_expected_error=max_expected_error)
+    if not d.found or not cam.has_distortion:
+        return d
+    uv = to_distorted_pixels(d.uv, cam)
+    return dataclasses.replace(d, uv=uv, proposed=d.proposed & cam.in_image(uv))
+
+
+def best_views(points: dict, confidence: dict, *, relative: float) -> tuple[dict, list]:
+    """Keep, per CP, the views whose confidence is at least ``relative`` times the CP's best (two at least).
+
+    A CP seen sharply in two photographs gains nothing from a third, far
+    worse one: triangulation weighs every view alike (the least-squares
+    estimate of H&Z 12.5 assumes equal noise), so a view with several times
+    the expected error of the others only pulls the point off.  Returns the
+    kept points (new dicts) and ``[{camera, cp, confidence}]`` of the views
+    dropped (reported with the low-confidence ones).
+    """
+    pts = {v: dict(p) for v, p in points.items()}
+    if relative <= 0:
+        return pts, []
+    by_cp: dict = {}
+    for v, p in pts.items():
+        for cp in p:
+            by_cp.setdefault(cp, []).append((confidence[v][cp], v))
+    dropped = []
+    for cp, cv in by_cp.items():
+        cv.sort(reverse=True)
+        best = cv[0][0]
+        for k, (c, v) in enumerate(cv):
+            if k >= 2 and c < relative * best:
+                del pts[v][cp]
+                dropped.append({"camera": v, "cp": cp, "confidence": c})
+    return pts, dropped
 
 
 def _read_photo(cam) -> np.ndarray:
@@ -191,10 +299,24 @@ def _read_photo(cam) -> np.ndarray:
 
 
 def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float = MAX_REPROJECTION_PX,
-                max_expected_error: float = mapping.MAX_MEDIAN_ERROR, photos: dict | None = None) -> Detections:
+                max_expected_error: float = mapping.MAX_MEDIAN_ERROR, photos: dict | None = None,
+                undistort: bool = True, relative_confidence: float = 0.0,
+                reprojection_scale: float = 0.0, min_runs: int = 1) -> Detections:
     """Detect the CPs of ``case`` (a loaded :class:`~facelift.io.case.Case`) in every photograph it names.
 
     ``photos`` (camera -> RGB array) overrides reading ``cameras.*.image``.
+    ``undistort`` (default): photographs of cameras with lens distortion are
+    detected on their ideal image (module docstring); ``False`` runs the model
+    on the photograph as it is (measured against it in benchmarks/results/detect.md).
+    ``relative_confidence``: see :func:`best_views` (0: every view kept).
+    ``reprojection_scale``: a proposal is dropped by the multi-view check when
+    its reprojection error exceeds ``max(max_reprojection_px, reprojection_scale
+    * expected_px)``, its own expected error (the map's held-out median at that
+    yaw) scaled; 0: the fixed ``max_reprojection_px`` for every proposal.
+    ``min_runs`` (1 or 2): a photograph whose face only one of the two model
+    runs finds (the photo or its mirror; it happens at 60 degrees) proposes
+    nothing with ``min_runs=2`` (its proposals are 13-23 px off, median;
+    ``run --auto`` uses 2, ``detect`` and the annotation page 1).
 
     Raises
     ------
@@ -213,10 +335,13 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
     dets, pts, conf, low = {}, {}, {}, []
     for n, cam in cams.items():
         rgb = photos[n] if photos and n in photos else _read_photo(cam)
-        d = detect_photo(rgb, lmap, camera=n, max_expected_error=max_expected_error)
+        if undistort:
+            d = _detect_through_lens(rgb, cam, lmap, max_expected_error=max_expected_error)
+        else:
+            d = detect_photo(rgb, lmap, camera=n, max_expected_error=max_expected_error)
         dets[n] = d
         pts[n], conf[n] = {}, {}
-        if not d.found:
+        if not d.found or d.runs < min_runs:
             continue
         for i in np.flatnonzero(d.proposed):
             c = float(d.confidence[i])
@@ -225,14 +350,21 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
                 continue
             pts[n][names[i]] = [round(float(d.uv[i, 0]), 2), round(float(d.uv[i, 1]), 2)]
             conf[n][names[i]] = round(c, 3)
+    pts, weaker = best_views(pts, conf, relative=relative_confidence)
+    low += weaker
+    limits = None
+    if reprojection_scale > 0:  # a threshold that grows with the map's expected error of each proposal
+        limits = {v: {cp: max(max_reprojection_px, reprojection_scale * float(dets[v].expected_px[names.index(cp)]))
+                      for cp in p} for v, p in pts.items()}
     kept, outliers = consistent_views({n: case.cameras[n] for n in cams}, pts, conf,
-                                      max_reprojection_px=max_reprojection_px)
+                                      max_reprojection_px=max_reprojection_px, limits=limits)
     conf = {v: {cp: conf[v][cp] for cp in kept[v]} for v in kept}
     anywhere = {cp for p in kept.values() for cp in p}
     return Detections(points_2d=kept, confidence=conf, photos=dets,
                       no_face=tuple(n for n, d in dets.items() if not d.found),
                       left_to_placement=tuple(n for n in names if n not in anywhere),
-                      outliers=outliers, low_confidence=low)
+                      outliers=outliers, low_confidence=low,
+                      one_run=tuple(n for n, d in dets.items() if d.found and d.runs < min_runs))
 
 
 def merge_points(clicks: dict, detected: dict, *, overwrite: bool = False) -> tuple[dict, int, int]:
@@ -269,10 +401,13 @@ def write_points(case_path, points_2d: dict) -> tuple[Path, Path]:
 
 
 def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float = MAX_REPROJECTION_PX,
-              max_expected_error: float = mapping.MAX_MEDIAN_ERROR, photos: dict | None = None):
+              max_expected_error: float = mapping.MAX_MEDIAN_ERROR, photos: dict | None = None,
+              undistort: bool = True, relative_confidence: float = 0.0, reprojection_scale: float = 0.0,
+              min_runs: int = AUTO_MIN_RUNS):
     """``case`` with its CPs detected (``facelift run --auto``): the user's clicks, plus every detection.
 
     A click the user made wins over a detection.  Returns ``(case, detections)``.
+    Photographs whose face only one model run finds are left out (``min_runs``, :func:`detect_case`).
 
     Raises
     ------
@@ -285,7 +420,9 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     from facelift.io.case import placement_shortfall
 
     det = detect_case(case, min_confidence=min_confidence, max_reprojection_px=max_reprojection_px,
-                      max_expected_error=max_expected_error, photos=photos)
+                      max_expected_error=max_expected_error, photos=photos, undistort=undistort,
+                      relative_confidence=relative_confidence, reprojection_scale=reprojection_scale,
+                      min_runs=min_runs)
     label = case.path.name
     for n in det.no_face:
         if not case.points_2d.get(n):

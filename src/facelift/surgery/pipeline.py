@@ -41,13 +41,16 @@ and then the report (inputs, placement, counts, CP sources, timings, checks).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import time
 import warnings
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from facelift.errors import SurgeryError, TriangulationError
 from facelift.geometry.mesh import Mesh, mean_edge_length
@@ -95,6 +98,9 @@ class Deformation:
     options : the deformer's keyword options as run
     hull : ``(V, F, head)`` the refined body and its head faces (``pyramids_hull``), else None
     tps_points : ``(src, dst)`` the TPS control points (``tps``), else None
+    residual : ``(src, D)`` template mask points and what the mask-wide part of the deformer
+        (``pyramids_hull``'s ``outward`` pull, a solve over the mask's faces) added there, else None;
+        :meth:`warp` interpolates it (exact at ``src``)
     """
 
     method: str
@@ -106,6 +112,7 @@ class Deformation:
     options: dict = field(default_factory=dict)
     hull: tuple | None = field(repr=False, default=None)
     tps_points: tuple | None = field(repr=False, default=None)
+    residual: tuple | None = field(repr=False, default=None)
 
     @property
     def pointwise(self) -> bool:
@@ -124,8 +131,15 @@ class Deformation:
         P = np.asarray(P, float)
         if self.method == "pyramids_hull":
             V, F, head = self.hull
-            return deform_mod.pyramids_hull_warp(P, np.zeros((0, 3), np.int64), self.B_src, self.bases_src,
-                                                 self.B_dst, self.bases_dst, V, F, body_faces=head, **self.options)
+            opts = {k: v for k, v in self.options.items() if k not in ("outward", "tightness", "section_radius")}
+            out = deform_mod.pyramids_hull_warp(P, np.zeros((0, 3), np.int64), self.B_src, self.bases_src,
+                                                self.B_dst, self.bases_dst, V, F, body_faces=head, **opts)
+            if self.residual is not None and len(P):
+                src, D = self.residual  # inverse-distance weights of the 4 nearest mask points (exact on them)
+                dist, idx = cKDTree(src).query(P, k=4)
+                w = 1.0 / np.maximum(dist, 1e-12) ** 2
+                out = out + np.einsum("nk,nkj->nj", w / w.sum(1, keepdims=True), D[idx])
+            return out
         if self.method == "tps":
             return deform_mod.tps_warp(P, *self.tps_points, **self.options)
         return self.pyramid_map(P)
@@ -361,7 +375,7 @@ def _snap(T, cp, ref: _Refined, *, seam="snap", seam_radius=0.75):
     Q = snapped[loop]
     spacing = float(np.median(np.linalg.norm(Q - np.roll(Q, -1, axis=0), axis=1)))
     movable = np.zeros(len(ref.V), bool)
-    movable[np.unique(ref.F)] = True
+    movable[ref.F.ravel()] = True
     radius = seam_radius * spacing
     # a CP too far off the body to pull it there without a fold is snapped, as in the paper
     ok = deform_mod.seam_pullable(Q, cp[loop], radius)
@@ -371,11 +385,63 @@ def _snap(T, cp, ref: _Refined, *, seam="snap", seam_radius=0.75):
     return cp_final, dataclasses.replace(ref, V=V, V_hull=ref.V)
 
 
+#: whether ``deform="pyramids_hull"`` also pulls the mask outwards where the hull is tight
+#: (:func:`facelift.surgery.deform.outward_pull`) unless ``deform_options`` say ``{"outward": False}``
+OUTWARD_DEFAULT = True
+
+_TIGHTNESS: dict = {}
+
+
+#: precomputed :func:`_tightness` beside a template's ``template.json`` (used when its key matches)
+TIGHTNESS_FILE = "tightness.npz"
+
+
+def _tightness_key(T) -> str:
+    return hashlib.sha1(np.ascontiguousarray(T.mesh.V, dtype=np.float64).tobytes()
+                        + np.ascontiguousarray(T.mesh.F, dtype=np.int64).tobytes()
+                        + np.asarray(T.up, dtype=np.float64).tobytes()).hexdigest()
+
+
+def _tightness(T):
+    """``(depth, radius)``: :func:`facelift.surgery.deform.slice_tightness` of the template's vertices.
+
+    Cached per template geometry; read from :data:`TIGHTNESS_FILE` beside the template when
+    that file was made from the same geometry (:func:`write_tightness`), else computed
+    (about a second).
+    """
+    key = _tightness_key(T)
+    if key not in _TIGHTNESS:
+        f = None if T.path is None else Path(T.path).parent / TIGHTNESS_FILE
+        got = None
+        if f is not None and f.is_file():
+            with np.load(f, allow_pickle=False) as z:
+                if str(z["key"]) == key:
+                    got = (np.array(z["depth"], dtype=np.float64), np.array(z["radius"], dtype=np.float64))
+        _TIGHTNESS[key] = got if got is not None else deform_mod.slice_tightness(T.mesh.V, T.mesh.F, T.up)
+    return _TIGHTNESS[key]
+
+
+def write_tightness(T) -> Path:
+    """Write :data:`TIGHTNESS_FILE` beside template ``T``'s ``template.json`` (for :func:`_tightness`)."""
+    import io
+
+    from facelift.io.atomic import atomic_write_bytes
+
+    depth, radius = deform_mod.slice_tightness(T.mesh.V, T.mesh.F, T.up)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, key=np.array(_tightness_key(T)), depth=depth, radius=radius)
+    out = Path(T.path).parent / TIGHTNESS_FILE
+    atomic_write_bytes(out, buf.getvalue())
+    return out
+
+
 def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_options):
     """``transform``: the template's vertices with the mask's moved, and the person's pyramids (paper III-B, Fig. 3).
 
-    Returns ``TV_new (n_t, 3)``, ``B_dst (3,)`` and ``bases_dst (p, 3, 3)``.
+    Returns ``TV_new (n_t, 3)``, ``B_dst (3,)``, ``bases_dst (p, 3, 3)`` and the
+    :attr:`Deformation.residual` (``pyramids_hull``'s outward pull on the mask, else None).
     """
+    residual = None
     B_src, bases_src, t_keep, tcp = placed.B_src, placed.bases_src, placed.t_keep, placed.tcp
     V1, F1, head1 = ref.V, ref.F, ref.head1
     B_dst = T.barycenter(cp_final)
@@ -392,8 +458,16 @@ def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_optio
         # the hull constraint holds for the visual hull itself (it contains the person), not for
         # the body after the seam pull (measured: clamping onto the pulled body costs 0.1 mm mean)
         VH = ref.hull_V
-        TV_new[t_used] = deform_mod.pyramids_hull_warp(T.mesh.V[t_used], local, B_src, bases_src, B_dst, bases_dst,
-                                                       VH, F1, body_faces=head1, **(deform_options or {}))
+        opts = dict(deform_options or {})
+        opts.setdefault("outward", OUTWARD_DEFAULT)
+        if opts["outward"] and opts.get("tightness") is None:  # where the hull is tight (template's sections)
+            depth, radius = _tightness(T)
+            opts["tightness"], opts["section_radius"] = depth[t_used], radius[t_used]
+        TV_new[t_used], D_out = deform_mod.pyramids_hull_warp(T.mesh.V[t_used], local, B_src, bases_src, B_dst,
+                                                              bases_dst, VH, F1, body_faces=head1,
+                                                              return_outward=True, **opts)
+        if opts["outward"]:
+            residual = (T.mesh.V[t_used], D_out)
     elif deform == "tps":
         TV_new[t_used] = deform_mod.tps_warp(T.mesh.V[t_used], np.vstack([tcp, B_src]), np.vstack([cp_final, B_dst]),
                                              **(deform_options or {}))
@@ -404,16 +478,17 @@ def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_optio
             np.searchsorted(t_used, T.cp_vertex), V1, F1[head1], **(deform_options or {}))
     else:
         raise ValueError(f"unknown deform {deform!r} (one of {deform_mod.DEFORMERS})")
-    return TV_new, B_dst, bases_dst
+    return TV_new, B_dst, bases_dst, residual
 
 
-def _deformation(placed: _Placed, ref: _Refined, cp_final, B_dst, bases_dst, deform, deform_options) -> Deformation:
+def _deformation(placed: _Placed, ref: _Refined, cp_final, B_dst, bases_dst, deform, deform_options,
+                 residual=None) -> Deformation:
     """The map of ``transform`` as a :class:`Deformation` (same deformer, same options)."""
     hull = (ref.hull_V, ref.F, ref.head1) if deform == "pyramids_hull" else None  # as in ``_transform``
     tps_points = ((np.vstack([placed.tcp, placed.B_src]), np.vstack([cp_final, B_dst])) if deform == "tps" else None)
     sim = pyramids.similarity_from_points(placed.tcp, cp_final)
     return Deformation(deform, placed.B_src, placed.bases_src, B_dst, bases_dst, sim, dict(deform_options or {}),
-                       hull, tps_points)
+                       hull, tps_points, residual)
 
 
 def _template_vertex(n_body, n_template, n_vertices, F, cp_vertex) -> np.ndarray:
@@ -633,8 +708,8 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     with timer.stage("snap"):
         cp_final, ref = _snap(T, cp, ref, seam=seam, seam_radius=seam_radius)
     with timer.stage("transform"):
-        TV_new, B_dst, bases_dst = _transform(T, placed, ref, cp_final, deform, deform_options)
-        deformation = _deformation(placed, ref, cp_final, B_dst, bases_dst, deform, deform_options)
+        TV_new, B_dst, bases_dst, residual = _transform(T, placed, ref, cp_final, deform, deform_options)
+        deformation = _deformation(placed, ref, cp_final, B_dst, bases_dst, deform, deform_options, residual)
     with timer.stage("cut"):
         cut = _cut(T, placed, ref, cp_final, TV_new, B_dst, bases_dst)
     with timer.stage("bridge"):

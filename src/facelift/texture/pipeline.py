@@ -8,8 +8,9 @@
    (:mod:`facelift.texture.atlas`);
 4. **colour**: global per-camera gains, then seam levelling
    (:mod:`facelift.texture.colour`);
-5. **bake**: the atlas texels from the views, unseen faces diffused, gutters
-   filled (:mod:`facelift.texture.bake`).
+5. **bake**: the atlas texels from the views (seams feathered over a few
+   rings of faces), unseen faces diffused, gutters filled
+   (:mod:`facelift.texture.bake`).
 
 :func:`holdout` measures the result on a photograph that was not used
 (:mod:`facelift.texture.evaluate`) against the two baselines of issue 14:
@@ -30,10 +31,12 @@ from facelift.texture import atlas as atlas_mod
 from facelift.texture import bake as bake_mod
 from facelift.texture import colour, evaluate, labels as labels_mod, views
 
-__all__ = ["Texture", "texture_mesh", "holdout", "DEFAULT_SMOOTHNESS"]
+__all__ = ["Texture", "texture_mesh", "holdout", "DEFAULT_SMOOTHNESS", "DEFAULT_FEATHER"]
 
 #: Potts weight per pair of adjacent faces with different views (data costs are in [0, 1]).
 DEFAULT_SMOOTHNESS = 0.5
+#: Rings of faces each seam is feathered over (benchmarks/results/texture_ablation.md).
+DEFAULT_FEATHER = 4
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,7 +97,7 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
                  template_uv: np.ndarray | None = None, size: int = 4096,
                  smoothness: float = DEFAULT_SMOOTHNESS, level_seams: bool = True, face_boost: float = 1.0,
                  max_sweeps: int = 1, quality: np.ndarray | None = None, blend: float = 1.0,
-                 charts: str = "views") -> Texture:
+                 charts: str = "views", feather: int = DEFAULT_FEATHER) -> Texture:
     """Texture a mesh from calibrated photographs (the module docstring's steps).
 
     Parameters
@@ -124,6 +127,9 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
         projected area (weights :func:`facelift.texture.bake.blend_weights`); 1 (default): no blending.
     charts : {"views", "xatlas"}
         Charts off the template part (:func:`facelift.texture.atlas.build_atlas`).
+    feather : int
+        Feather each seam over this many rings of faces (:func:`facelift.texture.bake.seam_feather_weights`;
+        default :data:`DEFAULT_FEATHER`), 0: none.  Ignored when ``blend < 1``.
 
     Returns
     -------
@@ -158,16 +164,17 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
     corr, sinfo = (colour.seam_levelling(V, F, lab, cameras, blur, gains) if level_seams
                    else (None, {"seam_vertices": 0, "nodes": 0, "mean_abs_correction": 0.0}))
     lap("colour")
-    weights = bake_mod.blend_weights(q, lab, blend) if blend < 1.0 else None
+    weights = (bake_mod.blend_weights(q, lab, blend) if blend < 1.0
+               else bake_mod.seam_feather_weights(lab, pairs, q, feather))
     img, binfo = bake_mod.bake(V, F, at, lab, cameras, images, gains, corr, weights=weights)
     lap("bake")
     seams = evaluate.seam_edges(F, lab, pairs)
     region = at.template_face
     report = {
         "faces": int(len(F)), "photographs": [c.name for c in cameras], "atlas_size": int(at.size), "atlas_size_max": int(size), "texels_per_pixel": round(at.texels_per_pixel, 3),
-        "charts": at.n_charts, "smoothness": float(smoothness),
+        "charts": at.n_charts, "smoothness": float(smoothness), "feather_rings": int(feather) if blend >= 1.0 else 0,
         "faces_per_photograph": {c.name: int((lab == j).sum()) for j, c in enumerate(cameras)},
-        "unseen_faces": binfo["unseen_faces"], "texels": binfo["texels"],
+        "unseen_faces": binfo["unseen_faces"], "texels": binfo["texels"], "sub_texel_faces": binfo["sub_texel_faces"],
         "seam_edges": int(len(seams)),
         "seam_edges_face": int(len(evaluate.seam_edges(F, lab, pairs, region))) if region.any() else None,
         "template_faces": int(region.sum()),
@@ -198,8 +205,10 @@ def holdout(V: np.ndarray, F: np.ndarray, tex: Texture, cameras: list[Camera], i
     -------
     dict
         ``holdout_psnr_db``, ``holdout_ssim``, ``baseline_psnr_db`` (per-vertex colour),
-        ``baseline_ssim``, ``no_smoothness_psnr_db``, ``no_smoothness_ssim``, ``face_pixels``
-        and the held-out camera's name (``holdout_camera``).
+        ``baseline_ssim``, ``no_smoothness_psnr_db``, ``no_smoothness_ssim``, ``face_pixels``,
+        the held-out camera's name (``holdout_camera``), and where the error is
+        (``holdout_regions``, ``baseline_regions``: :func:`facelift.texture.evaluate.region_scores`,
+        the regions of the texture's seams for both).
     """
     if camera.name in tex.cameras:
         raise InputError(f"texture: the held-out photograph {camera.name!r} was used for texturing")
@@ -211,8 +220,11 @@ def holdout(V: np.ndarray, F: np.ndarray, tex: Texture, cameras: list[Camera], i
     vc = bake_mod.diffuse_vertex_colours(F, vc, known)
     brgb, _ = evaluate.render_vertex_colours(V, F, vc, camera)
     b = evaluate.photo_scores(brgb, photo, mask)
+    pairs = labels_mod.face_adjacency(F)
     out = {"holdout_camera": camera.name, "holdout_psnr_db": s["psnr_db"], "holdout_ssim": s["ssim"],
-           "baseline_psnr_db": b["psnr_db"], "baseline_ssim": b["ssim"], "face_pixels": s["pixels"]}
+           "baseline_psnr_db": b["psnr_db"], "baseline_ssim": b["ssim"], "face_pixels": s["pixels"],
+           "holdout_regions": evaluate.region_scores(rgb, photo, fid, face_region, tex.labels, pairs),
+           "baseline_regions": evaluate.region_scores(brgb, photo, fid, face_region, tex.labels, pairs)}
     if no_smoothness is not None:
         nrgb, _ = evaluate.render_textured(V, F, no_smoothness.uv, no_smoothness.image, camera)
         n = evaluate.photo_scores(nrgb, photo, mask)
