@@ -128,6 +128,14 @@ def test_error_scale():
     assert error_range(np.array([6.2])) == 8.0
     assert error_range(None, np.array([np.nan, 0.045])) == pytest.approx(0.05)
     assert error_range(np.array([np.nan])) == 1.0
+    assert error_range(np.r_[np.linspace(0, 2.0, 96), np.full(4, 40.0)], q=95.0) == 2.0  # the face, not the pockets
+
+
+def test_error_scale_can_be_given(fx):
+    """facelift eval gives the viewer the heat map figure's scale, so the two agree."""
+    p = viewer_payload(**fx, error_max_mm=2.5)
+    assert p["error"]["max_mm"] == 2.5 and p["error"]["ticks"][-1] == 2.5
+    assert viewer_payload(**fx)["error"]["max_mm"] == error_range(fx["error_after"], fx["error_before"])
     assert error_ticks(5.0) == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
     for m in (1.5, 2.5, 3.0, 4.0, 6.0, 8.0, 0.3):
         t = error_ticks(m)
@@ -408,6 +416,32 @@ def test_orbit_and_zoom_with_the_mouse(browser, viewer_html):
     _settle(browser, f)
     cam2 = browser.execute_script("return Object.assign({}, window.faceliftViewer.camera())")
     assert cam2["dist"] > 1.3 * cam1["dist"]  # wheel down zooms out
+    assert not _severe(browser.get_log("browser"))
+
+
+def _view(d, changes: dict, *, dist=None, az=None) -> np.ndarray:
+    """The canvas after ``set(changes)`` with the camera at ``dist`` (scene units) and azimuth ``az`` (radians)."""
+    f = _frame(d)
+    d.execute_script("var v = window.faceliftViewer, c = v.camera(); if (arguments[1] !== null) c.dist = arguments[1];"
+                     "if (arguments[2] !== null) c.az = arguments[2]; v.set(arguments[0]);", changes, dist, az)
+    _settle(d, f)
+    return _canvas_image(d)
+
+
+def test_control_points_do_not_show_through_the_head(browser, viewer_html):
+    """Review finding: CP markers drawn through the head (a depth bias of a fixed share of the depth range, with the
+    near plane a hair from the eye once the camera is inside the scene's sphere).  Seen from behind, close up, the
+    markers change no pixel; from the front they do."""
+    _open(browser, viewer_html)
+    az0 = browser.execute_script("return window.faceliftViewer.camera().az")
+    R = browser.execute_script("return window.faceliftViewer.camera().dist")
+    for dist in (0.65 * R, R):  # 0.65: the eye inside the scene's bounding sphere, yet outside the head
+        back_on = _view(browser, {"cps": True}, dist=dist, az=az0 + np.pi)
+        back_off = _view(browser, {"cps": False}, dist=dist, az=az0 + np.pi)
+        assert np.abs(back_on - back_off).max() < 1, f"markers seen through the head from behind (dist {dist:.3g})"
+        front_on = _view(browser, {"cps": True}, dist=dist, az=az0)
+        front_off = _view(browser, {"cps": False}, dist=dist, az=az0)
+        assert (np.abs(front_on - front_off).max(-1) > 40).sum() > 50, "no marker drawn from the front"
     assert not _severe(browser.get_log("browser"))
 
 

@@ -33,7 +33,8 @@ from facelift.viz.canvas import Canvas, px
 from facelift.viz.viewer import (KIND_COLORS, KIND_NAMES, NO_ERROR_COLOR, default_front, error_colormap, error_range,
                                  error_ticks, hex_to_rgb)
 
-__all__ = ["figures", "before_after_figure", "photo_figure", "error_heatmap_figure", "VIEWS"]
+__all__ = ["figures", "before_after_figure", "photo_figure", "photo_canvas", "error_heatmap_figure", "heatmap_scale",
+           "faces_in_views", "VIEWS"]
 
 #: The report's three views: name -> (azimuth, elevation) in degrees about ``up`` from ``front``.
 VIEWS = {"front": (0.0, 0.0), "threequarter": (40.0, 5.0), "side": (90.0, 0.0)}
@@ -128,16 +129,85 @@ class _Shown:
     regions: bool
 
 
-def _upload_before_after(before: Mesh | None, after: Mesh, face_kind) -> list[_Shown]:
+#: faces whose projection misses every view's picture grown by this fraction of its size are not uploaded
+CULL_MARGIN = 0.15
+
+
+def faces_in_views(V: np.ndarray, F: np.ndarray, cameras, *, margin: float = CULL_MARGIN) -> np.ndarray:
+    """(m,) bool: faces that may show in at least one of ``cameras`` (the rest need not be drawn).
+
+    A face is kept when one of its corners projects into a camera's picture
+    grown by ``margin`` of its size on each side.  That is conservative (never
+    drops a face that covers a pixel) for a face whose longest edge, seen at
+    the nearest depth of the mesh, is shorter than the margin; the few longer
+    ones (and every face when part of the mesh is behind a camera) take the
+    exact test of :func:`_faces_in_views_boxes`.  The margin also keeps the
+    dropped faces' effect on the kept vertices' smooth normals off the
+    picture.  The report's close-ups show about a third of an 85k-triangle
+    body: the rest was rasterised for nothing.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    if len(F) == 0:
+        return np.zeros(0, bool)
+    C = [np.take(V, F[:, k], axis=0) for k in range(3)]
+    edge = np.sqrt(np.max([np.einsum("ij,ij->i", d, d) for d in (C[0] - C[1], C[1] - C[2], C[2] - C[0])], axis=0))
+    seen = np.zeros(len(V), bool)
+    long = np.zeros(len(F), bool)
+    for cam in cameras:
+        Xc = cam.to_camera(V)
+        z = Xc[:, 2]
+        mx, my = margin * cam.width, margin * cam.height
+        if z.min() <= 1e-9:
+            return _faces_in_views_boxes(V, F, cameras, margin=margin)
+        long |= edge * float(max(cam.K[0, 0], cam.K[1, 1])) / float(z.min()) >= min(mx, my)
+        u = Xc[:, 0] / z * cam.K[0, 0] + cam.K[0, 2]
+        v = Xc[:, 1] / z * cam.K[1, 1] + cam.K[1, 2]
+        seen |= (u >= -mx) & (u <= cam.width + mx) & (v >= -my) & (v <= cam.height + my)
+    keep = seen[F].any(axis=1)
+    if long.any():
+        keep[long] = _faces_in_views_boxes(V, F[long], cameras, margin=margin)
+    return keep
+
+
+def _faces_in_views_boxes(V: np.ndarray, F: np.ndarray, cameras, *, margin: float) -> np.ndarray:
+    """The exact form of :func:`faces_in_views`: a face's corner box (of its corners in front) meets a grown
+    picture, or the face crosses the camera plane."""
+    keep = np.zeros(len(F), bool)
+    for cam in cameras:
+        Xc = cam.to_camera(V)
+        z = Xc[:, 2]
+        front = z > 1e-9
+        uv = np.full((len(V), 2), np.nan)
+        uv[front] = Xc[front, :2] / z[front, None] * np.diag(cam.K)[:2] + cam.K[:2, 2]
+        tri = uv[F]                                   # (m, 3, 2), NaN behind the camera
+        infront = front[F]
+        anyfront = infront.any(1)
+        lo = np.where(infront[..., None], tri, np.inf).min(1)
+        hi = np.where(infront[..., None], tri, -np.inf).max(1)
+        mx, my = margin * cam.width, margin * cam.height
+        hit = (hi[:, 0] >= -mx) & (lo[:, 0] <= cam.width + mx) & (hi[:, 1] >= -my) & (lo[:, 1] <= cam.height + my)
+        keep |= anyfront & (hit | ~infront.all(1))     # crossing the camera plane: kept, the clipper handles it
+    return keep
+
+
+def _upload_before_after(before: Mesh | None, after: Mesh, face_kind, cameras=None) -> list[_Shown]:
+    """The input body (grey) and the result (region colours) uploaded once; with ``cameras``, only the faces
+    that may show in one of them (:func:`faces_in_views`)."""
     from facelift.viz.render import Renderer
+
+    def shown(m: Mesh):
+        return np.ones(m.n_faces, bool) if cameras is None else faces_in_views(m.V, m.F, cameras)
 
     r = Renderer.get()
     out = []
     if before is not None:
-        out.append(_Shown("Input body", before.n_faces, r.upload(before.V, before.F, colors=(_GREY,) * 3), False))
+        k = shown(before)
+        out.append(_Shown("Input body", before.n_faces, r.upload(before.V, before.F[k], colors=(_GREY,) * 3), False))
     rgb = _kind_rgb(face_kind) if face_kind is not None else None
-    out.append(_Shown("Result", after.n_faces, r.upload(after.V, after.F, colors=(_GREY,) * 3, face_colors=rgb),
-                      rgb is not None))
+    k = shown(after)
+    out.append(_Shown("Result", after.n_faces, r.upload(after.V, after.F[k], colors=(_GREY,) * 3,
+                                                        face_colors=None if rgb is None else rgb[k]), rgb is not None))
     return out
 
 
@@ -183,11 +253,15 @@ def _compose_before_after(panels, *, view: str, panel, legend) -> Canvas:
     return cv
 
 
-def _write_before_after(path, shown: list[_Shown], *, after: Mesh, face_kind, up, front, view: str, panel) -> Path:
-    cam = _camera(_face_frame_points(after, face_kind, up, front), view=view, up=up, front=front, size=panel)
-    cv = _compose_before_after(_before_after_panels(shown, cam), view=view, panel=panel,
-                               legend=_kind_legend(face_kind) if face_kind is not None else None)
-    return cv.png(path, compress_level=PNG_LEVEL)
+def _before_after_cameras(after: Mesh, face_kind, up, front, panel, views=VIEWS) -> dict:
+    """{view: the exact camera of its panels}, all framing the same face region."""
+    pts = _face_frame_points(after, face_kind, up, front)
+    return {v: _camera(pts, view=v, up=up, front=front, size=panel) for v in views}
+
+
+def _before_after_canvas(shown: list[_Shown], cam, *, face_kind, view: str, panel) -> Canvas:
+    return _compose_before_after(_before_after_panels(shown, cam), view=view, panel=panel,
+                                 legend=_kind_legend(face_kind) if face_kind is not None else None)
 
 
 def before_after_figure(path, *, before: Mesh | None, after: Mesh, face_kind=None, up=(0, 0, 1), front=None,
@@ -208,13 +282,14 @@ def before_after_figure(path, *, before: Mesh | None, after: Mesh, face_kind=Non
     """
     up = _norm(up)
     front = _norm(default_front(after, face_kind, up) if front is None else front)
-    shown = _upload_before_after(before, after, face_kind)
+    cam = _before_after_cameras(after, face_kind, up, front, panel, views=(view,))[view]
+    shown = _upload_before_after(before, after, face_kind, cameras=[cam])
     try:
-        return _write_before_after(Path(path), shown, after=after, face_kind=face_kind, up=up, front=front,
-                                   view=view, panel=panel)
+        cv = _before_after_canvas(shown, cam, face_kind=face_kind, view=view, panel=panel)
     finally:
         for s in shown:
             s.gpu.release()
+    return cv.png(Path(path), compress_level=PNG_LEVEL)
 
 
 # ---------------------------------------------------------------- photographs
@@ -260,41 +335,81 @@ def _resample(img: np.ndarray, box, size) -> np.ndarray:
     return np.asarray(im)
 
 
-def _label_offsets(names, P: np.ndarray, sizes, *, marker_r: float) -> list[tuple[float, float]]:
-    """Greedy label placement in display pixels (y down).
+def _label_candidates(wh, marker_r: float, pad: float) -> list[tuple[float, float, bool]]:
+    """Offsets ``(dx, dy, far)`` (pixels, y down) tried for a label of size ``wh``: beside the marker, then farther out.
 
-    For each CP the first of eight offsets whose text box overlaps no marker
-    and no label placed before; else the least crowded one.  ``sizes`` are
-    the labels' (w, h) in pixels.
+    ``dx > 0`` puts the label's left end at ``dx``, ``dx < 0`` its right end, ``dx == 0`` centres it.
     """
-    cands = [(px(dx), -px(dy)) for dx, dy in ((6, 0), (6, 7), (6, -7), (-6, 0), (-6, 7), (-6, -7), (6, 13), (6, -13))]
+    g = marker_r + pad + 1.5
+    v = marker_r + pad + wh[1] / 2 + 1.0
+    near = [(g, 0.0), (g, -0.8 * marker_r), (g, 0.8 * marker_r), (-g, 0.0), (-g, -0.8 * marker_r),
+            (-g, 0.8 * marker_r), (0.0, -v), (0.0, v)]
+    far = [(2.2 * g, -1.6 * v), (2.2 * g, 1.6 * v), (-2.2 * g, -1.6 * v), (-2.2 * g, 1.6 * v), (0.0, -2.2 * v),
+           (0.0, 2.2 * v), (3.2 * g, 0.0), (-3.2 * g, 0.0)]
+    return [(dx, dy, False) for dx, dy in near] + [(dx, dy, True) for dx, dy in far]
+
+
+def _label_box(p, d, wh, pad: float) -> tuple[float, float, float, float]:
+    """The text box (x0, y0, x1, y1) of a label at offset ``d`` from ``p`` (left-anchored when ``d[0] >= 0``), padded."""
+    if d[0] > 0:
+        x0 = p[0] + d[0]
+    elif d[0] < 0:
+        x0 = p[0] + d[0] - wh[0]
+    else:
+        x0 = p[0] - wh[0] / 2
+    return (x0 - pad, p[1] + d[1] - wh[1] / 2 - pad, x0 + wh[0] + pad, p[1] + d[1] + wh[1] / 2 + pad)
+
+
+def _overlap(b, c) -> float:
+    return max(0.0, min(b[2], c[2]) - max(b[0], c[0])) * max(0.0, min(b[3], c[3]) - max(b[1], c[1]))
+
+
+def _label_offsets(names, P: np.ndarray, sizes, *, marker_r: float, pad: float = 0.0,
+                   bounds=None) -> list[tuple[float, float, bool]]:
+    """Greedy label placement in display pixels (y down): ``(dx, dy, far)`` per CP.
+
+    The most crowded CPs are placed first; each takes the first of
+    :func:`_label_candidates` (beside its marker, then farther out, ``far``)
+    whose text box, grown by ``pad`` (the halo), overlaps no marker (radius
+    ``marker_r``), no label placed before, and stays inside ``bounds``
+    (x0, y0, x1, y1); else the least bad one (label overlaps weigh 4x a
+    marker's).  ``sizes`` are the labels' (w, h) in pixels.  Review finding:
+    marker sizes and halos were left out of the test, so labels touched their
+    neighbours' markers and labels.
+    """
+    P = np.asarray(P, float).reshape(-1, 2)
     markers = [(q[0] - marker_r, q[1] - marker_r, q[0] + marker_r, q[1] + marker_r) for q in P]
+    if len(P):
+        d2 = ((P[:, None, :] - P[None, :, :]) ** 2).sum(-1)
+        order = np.lexsort((np.arange(len(P)), -(d2 < (6 * marker_r) ** 2).sum(1)))
+    else:
+        order = np.zeros(0, int)
     boxes: list[tuple[float, float, float, float]] = []
-
-    def box(p, d, wh):
-        x0 = p[0] + d[0] if d[0] > 0 else p[0] + d[0] - wh[0]
-        return (x0, p[1] + d[1] - wh[1] / 2, x0 + wh[0], p[1] + d[1] + wh[1] / 2)
-
-    def overlap(b, c):
-        return max(0.0, min(b[2], c[2]) - max(b[0], c[0])) * max(0.0, min(b[3], c[3]) - max(b[1], c[1]))
-
-    out = []
-    for p, wh in zip(P, sizes):
+    out: list[tuple[float, float, bool]] = [(0.0, 0.0, False)] * len(P)
+    for i in order:
+        p, wh = P[i], sizes[i]
+        cands = _label_candidates(wh, marker_r, pad)
         best, best_cost = cands[0], np.inf
         for d in cands:
-            b = box(p, d, wh)
-            cost = sum(overlap(b, c) for c in boxes) + sum(overlap(b, m) for m in markers)
+            b = _label_box(p, d, wh, pad)
+            cost = 4 * sum(_overlap(b, c) for c in boxes) + sum(_overlap(b, m) for m in markers)
+            if bounds is not None:
+                cost += 4 * ((b[2] - b[0]) * (b[3] - b[1]) - _overlap(b, bounds))
+            cost = cost if cost > 1e-6 else 0.0  # (rounding of the areas)
             if cost < best_cost:
                 best, best_cost = d, cost
             if cost == 0:
                 break
-        boxes.append(box(p, best, wh))
-        out.append(best)
+        boxes.append(_label_box(p, best, wh, pad))
+        out[i] = best
     return out
 
 
 def _draw_photo_marks(cv: Canvas, clicked: dict, reprojected: dict, to_px, *, crop: bool) -> None:
-    """Join lines, clicked circles, reprojected crosses and the CP names (with a white halo)."""
+    """Join lines, clicked circles, reprojected crosses and the CP names (with a white halo).
+
+    A label placed away from its marker gets a thin leader line to it.
+    """
     names = list(clicked)
     C = np.array([to_px(clicked[n]) for n in names], float).reshape(-1, 2)
     Rn = [n for n in names if n in reprojected]
@@ -307,11 +422,18 @@ def _draw_photo_marks(cv: Canvas, clicked: dict, reprojected: dict, to_px, *, cr
         mk.circle(c, px(ms) / 2, _CLICK, px(1.8))
     for n in Rn:
         mk.cross(to_px(reprojected[n]), px(ms * np.sqrt(0.9)) / 2, _REPROJ, px(1.8))  # area 0.9 of the circle's
-    mk.done()
     fs = 8.0 if len(names) <= 20 else 7.0
     sizes = [(cv.text_size(n, fs)[0], px(1.1 * fs)) for n in names]
-    for n, p, (dx, dy) in zip(names, C, _label_offsets(names, C, sizes, marker_r=px(3.5))):
-        cv.text(p[0] + dx, p[1] + dy, n, fs, color=_INK, anchor="lm" if dx > 0 else "rm", halo=px(1.3))
+    marker_r = px(ms) / 2 + px(1.8) / 2
+    offsets = _label_offsets(names, C, sizes, marker_r=marker_r, pad=px(1.3), bounds=(0, 0, w, h))
+    for p, (dx, dy, far) in zip(C, offsets):
+        if far:  # a leader from the marker's edge towards the label's near end
+            v = np.array([dx, dy])
+            mk.line(p + v / np.linalg.norm(v) * marker_r, p + v * 0.9, "#333333", px(0.7))
+    mk.done()
+    for n, p, (dx, dy, _) in zip(names, C, offsets):
+        cv.text(p[0] + dx, p[1] + dy, n, fs, color=_INK, anchor="lm" if dx > 0 else ("rm" if dx < 0 else "mm"),
+                halo=px(1.3))
 
 
 def _draw_marker_legend(cv: Canvas, *, with_reprojected: bool, ms: float) -> None:
@@ -405,14 +527,21 @@ def photo_figure(path, *, name: str, image_path=None, camera=None, clicked: dict
     small part of the photo, the figure is a crop around them (Lanczos
     resampled; the crop box is drawn on a thumbnail of the whole photo).
     """
+    cv = photo_canvas(name=name, image_path=image_path, camera=camera, clicked=clicked, reprojected=reprojected,
+                      width_px=width_px)
+    return cv.png(Path(path), compress_level=PNG_LEVEL)
+
+
+def photo_canvas(*, name: str, image_path=None, camera=None, clicked: dict, reprojected: dict,
+                 width_px: int = 960) -> Canvas:
+    """The :class:`~facelift.viz.canvas.Canvas` of :func:`photo_figure` (not written)."""
     img = _photo_pixels(image_path, camera)
     H, W = img.shape[:2]
     names = list(clicked)
     pts = np.array([clicked[n] for n in names] + [reprojected[n] for n in names if n in reprojected],
                    float).reshape(-1, 2)
     box, crop = _photo_crop(pts, W, H)
-    cv = _compose_photo(img, box, crop, name=name, clicked=clicked, reprojected=reprojected, width_px=width_px)
-    return cv.png(Path(path), compress_level=PNG_LEVEL)
+    return _compose_photo(img, box, crop, name=name, clicked=clicked, reprojected=reprojected, width_px=width_px)
 
 
 # ---------------------------------------------------------------- error heat map
@@ -425,6 +554,10 @@ def _heatmap_panels(maps: dict, gt, before, after):
         e_res = np.full(gt.n_vertices, np.nan)
         e_in[idx] = np.asarray(maps["input_mm"], float)
         e_res[idx] = np.asarray(maps["result_mm"], float)
+        if maps.get("counted") is not None:  # vertices outside the summary's region: no value (grey)
+            off = idx[~np.asarray(maps["counted"], bool)]
+            e_in[off] = np.nan
+            e_res[off] = np.nan
         return [("Input body", gt, e_in), ("Result", gt, e_res)], gt.V[idx], gt, np.isfinite(e_in)[gt.F].all(1)
     if before is None or after is None:
         raise ValueError("error_heatmap_figure: give gt, or both before and after")
@@ -435,9 +568,31 @@ def _heatmap_panels(maps: dict, gt, before, after):
     return panels, focus, after, np.isfinite(panels[1][2])[after.F].all(1)
 
 
-def _stats_line(e: np.ndarray) -> str:
+def _stats_line(e: np.ndarray, summary: dict | None = None) -> str:
+    """``mean, p95, max`` in mm: the summary's own numbers (eval.json's) when given, else of the finite ``e``."""
+    if summary is not None:
+        return f"mean {summary['mean_mm']:.2f}, p95 {summary['p95_mm']:.2f}, max {summary['max_mm']:.2f} mm"
     f = e[np.isfinite(e)]
     return f"mean {f.mean():.2f}, p95 {np.percentile(f, 95):.2f}, max {f.max():.2f} mm" if f.size else "no values"
+
+
+def heatmap_scale(maps: dict, result_mm: np.ndarray) -> tuple[float, str]:
+    """Top of the heat map's colour scale (mm) and how it was chosen, for the legend.
+
+    The result's face error sets it: its 95th percentile (eval.json's
+    ``result.p95_mm`` when ``maps`` carries the summary, else of the finite
+    ``result_mm``) rounded up to a nice number (:func:`facelift.viz.viewer.error_range`),
+    so that the millimetre-scale errors of the face are told apart; larger
+    values (the input body's, mostly) take the top colour.  ``maps["max_mm"]``
+    overrides it.  Review finding: a scale set by the input's eye pockets (a few cm)
+    drew the whole result face in one colour.
+    """
+    if maps.get("max_mm"):
+        return float(maps["max_mm"]), "scale set by the caller"
+    summary = (maps.get("summary") or {}).get("result")
+    p95 = float(summary["p95_mm"]) if summary else float(np.nanpercentile(result_mm, 95)) \
+        if np.isfinite(result_mm).any() else 1.0
+    return error_range(np.array([p95]), q=100.0), "the result's face p95, rounded up (larger errors: top colour)"
 
 
 def _colour_bar(cv: Canvas, x: int, y: int, w: int, h: int, *, vmax: float, ticks, label: str) -> None:
@@ -469,14 +624,13 @@ def _colour_bar(cv: Canvas, x: int, y: int, w: int, h: int, *, vmax: float, tick
     cv.vertical_text(x + w + 12 + tw + px(10.5) * 0.7, y + h / 2, label, 10.5, color=_INK)
 
 
-def _compose_heatmap(images, titles, *, panel, vmax: float) -> Canvas:
+def _compose_heatmap(images, titles, *, panel, vmax: float, heading, footnote: str) -> Canvas:
     """2 x 2 panels (rows front and three-quarter; columns input body and result), titles, colour bar."""
     w, h = int(panel[0]), int(panel[1])
-    left, top = 35, 100
-    cv = Canvas(2 * w + 130, 2 * h + 130)
-    cv.lines(cv.size[0] / 2, 12, ["Face error to the ground truth (every true face vertex, eye and mouth pockets "
-                                  "included;", "eval.json counts only the surface the photographs see)"], 13,
-             bold=True, color=_INK)
+    left, top = 35, 112
+    cv = Canvas(2 * w + 130, 2 * h + 162)
+    cv.lines(cv.size[0] / 2, 12, heading, 13, bold=True, color=_INK)
+    cv.text(10, cv.size[1] - 14, footnote, 9.5, color=_INK, anchor="ls")
     for i, view in enumerate(("front", "threequarter")):
         for j in range(2):
             cv.paste(images[i][j], left + j * w, top + i * h)
@@ -503,15 +657,20 @@ def error_heatmap_figure(path, *, maps: dict, gt: Mesh | None = None, before: Me
       ``maps["input_mm"]`` (n_before,) and ``maps["result_mm"]`` (n_after,)
       (NaN: no value, drawn grey).
 
-    Both panels share one colour scale, 0 to :func:`facelift.viz.viewer.error_range`.
-    Rows: front and three-quarter views.
+    Optional keys (as :func:`~facelift.evaluation.evaluate.face_errors` gives them):
+    ``counted`` (bool per vertex: in the summary's region; the others are
+    drawn grey), ``summary`` ({"input"|"result": stats}: the titles print these
+    numbers, the same as eval.json), ``region`` (its name, for the heading).
+
+    Both panels share one colour scale, 0 to :func:`heatmap_scale` (the
+    result's face p95, stated in the footnote).  Rows: front and three-quarter views.
     """
     from facelift.viz.render import Renderer
 
     up = _norm((0, 0, 1) if up is None else up)
     panels, focus, region_mesh, region = _heatmap_panels(maps, gt, before, after)
     front = _norm(default_front(region_mesh, region.astype(np.int8), up) if front is None else front)
-    vmax = float(maps.get("max_mm") or error_range(panels[0][2], panels[1][2]))
+    vmax, scale_note = heatmap_scale(maps, panels[1][2])
     lo, hi = focus.min(0), focus.max(0)
     hh = 0.62 * float((hi - lo).max())
     corners = 0.5 * (lo + hi) - 0.15 * hh * front + hh * _CUBE
@@ -523,8 +682,17 @@ def error_heatmap_figure(path, *, maps: dict, gt: Mesh | None = None, before: Me
     finally:
         for g in gpus:
             g.release()
-    titles = [[t, _stats_line(e)] for t, _, e in panels]
-    return _compose_heatmap(images, titles, panel=panel, vmax=vmax).png(Path(path), compress_level=PNG_LEVEL)
+    summary = maps.get("summary") or {}
+    titles = [[t, _stats_line(e, summary.get(k))] for (t, _, e), k in zip(panels, ("input", "result"))]
+    region = maps.get("region") or ("every true face vertex" if gt is not None else "the vertices with a value")
+    n = (summary.get("result") or {}).get("n")
+    heading = [f"Face error to the ground truth on {region.split(' (')[0]}",
+               ", ".join(x for x in (region.partition(" (")[2].rstrip(")"),
+                                     f"{n:,} surface samples: the numbers of eval.json" if n else "") if x)]
+    footnote = (f"Colour scale 0 to {vmax:g} mm: {scale_note}."
+                + (" Grey: not counted (unseen by the photographs)." if maps.get("counted") is not None else ""))
+    return _compose_heatmap(images, titles, panel=panel, vmax=vmax, heading=heading,
+                            footnote=footnote).png(Path(path), compress_level=PNG_LEVEL)
 
 
 # ---------------------------------------------------------------- all figures of a run
@@ -562,20 +730,24 @@ def figures(outdir, *, before: Mesh | None, after: Mesh, face_kind=None, up=(0, 
     up = _norm(up)
     front = _norm(default_front(after, face_kind, up) if front is None else front)
     out: dict[str, Path] = {}
-    shown = _upload_before_after(before, after, face_kind)
+    panel = (440, 480)
+    cams = _before_after_cameras(after, face_kind, up, front, panel)
+
+    def write(key: str, cv: Canvas) -> None:
+        # (encoding in a background thread was measured slower on 2 cores: the rasteriser's threads use both)
+        out[key] = cv.png(outdir / f"fig_{key}.png", compress_level=PNG_LEVEL)
+
+    shown = _upload_before_after(before, after, face_kind, cameras=list(cams.values()))
     try:
-        for view in VIEWS:
-            out[f"before_after_{view}"] = _write_before_after(outdir / f"fig_before_after_{view}.png", shown,
-                                                              after=after, face_kind=face_kind, up=up, front=front,
-                                                              view=view, panel=(440, 480))
+        for view, cam in cams.items():
+            write(f"before_after_{view}", _before_after_canvas(shown, cam, face_kind=face_kind, view=view, panel=panel))
     finally:
         for s in shown:
             s.gpu.release()
     for ph in photos or ():
-        safe = _safe_name(ph["name"])
-        out[f"photo_{safe}"] = photo_figure(outdir / f"fig_photo_{safe}.png", name=str(ph["name"]),
-                                            image_path=ph.get("image_path"), camera=ph.get("camera"),
-                                            clicked=ph.get("clicked") or {}, reprojected=ph.get("reprojected") or {})
+        write(f"photo_{_safe_name(ph['name'])}",
+              photo_canvas(name=str(ph["name"]), image_path=ph.get("image_path"), camera=ph.get("camera"),
+                           clicked=ph.get("clicked") or {}, reprojected=ph.get("reprojected") or {}))
     if error_maps is not None:
         em = dict(error_maps)
         gt = em.pop("gt", None)
