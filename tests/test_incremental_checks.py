@@ -256,3 +256,26 @@ def test_demo_verdicts_agree(demo_result):
     assert {k: v for k, v in inc.items() if k not in ("scope", "checked_faces")} == \
         {k: v for k, v in full.items() if k != "scope"}
     assert inc["valid"] and inc["checked_faces"] < 0.5 * res.mesh.n_faces
+
+
+@pytest.mark.parametrize("radius", [0.01, 0.02, 0.1, 0.4])
+def test_centroids_near_face_is_points_near_face_of_the_centroids(radius):
+    """The outcode prefilter drops only faces that cannot be near: the same answer as forming every centroid,
+    also for faces straddling the box and centroids exactly on its edge."""
+    from facelift.surgery.verdict import centroids_near_face, points_near_face
+
+    rng = np.random.default_rng(7)
+    V = rng.uniform(-1, 1, (3000, 3))
+    F = rng.integers(0, len(V), (6000, 3))
+    kind = np.zeros(len(F), np.int8)
+    kind[:200] = FaceKind.MASK  # the "mask": 200 random faces, a box inside the cube
+    result = Mesh(V * 0.3, F)
+    # a face whose centroid sits on the grown box's edge, exactly
+    M = result.V[np.unique(F[:200])]
+    edge = M.max(0) + radius
+    V2 = np.vstack([V, [edge, edge + 0.5, edge - 0.5]])
+    F2 = np.vstack([F, [[len(V), len(V) + 1, len(V) + 2]]])
+    want = points_near_face(V2[F2].mean(axis=1), result, kind, radius)
+    got = centroids_near_face(V2, F2, result, kind, radius)
+    assert np.array_equal(got, want)
+    assert 0 < want.sum() < len(F2)  # some near, some not: the test can tell

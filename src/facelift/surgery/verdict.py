@@ -38,6 +38,7 @@ __all__ = [
     "fill_patches_in_mask",
     "inherited_pairs",
     "points_near_face",
+    "centroids_near_face",
     "removed_mask_faces",
     "verdict",
     "zero_area_faces",
@@ -125,7 +126,7 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
             region_in = np.zeros(body.n_faces, bool)
             region_in[change.removed] = True
             region_in[change.match[region & ~change.changed]] = True
-            region_in |= points_near_face(body.V[body.F].mean(axis=1), mesh, face_kind, near_face)
+            region_in |= centroids_near_face(body.V, body.F, mesh, face_kind, near_face)
             checks["checked_faces"] = int(region.sum())
             pin, _ = confirmed_pairs(body.V, body.F, self_intersections(body.V, body.F, faces=region_in))
             pairs, touching = confirmed_pairs(mesh.V, mesh.F, self_intersections(mesh.V, mesh.F, faces=region))
@@ -272,6 +273,34 @@ def points_near_face(P, mesh, face_kind, radius) -> np.ndarray:
     out = np.zeros(len(P), bool)
     d, _ = cKDTree(M).query(P[box], distance_upper_bound=radius)
     out[box] = np.isfinite(d)
+    return out
+
+
+def centroids_near_face(V, F, mesh, face_kind, radius) -> np.ndarray:
+    """``(m,) bool``: faces ``F`` of ``V`` whose centroid lies within ``radius`` of the face (the mask).
+
+    The same as ``points_near_face(V[F].mean(axis=1), ...)``, without the centroids of the faces
+    that cannot be near: a face whose three corners all lie beyond one side of the mask's box
+    (grown by ``radius`` and a margin for the centroid's rounding) has its centroid beyond it too
+    (Cohen-Sutherland outcodes, ANDed over the corners), so only the others' centroids are formed.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
+    out = np.zeros(len(F), bool)
+    mask_v = np.unique(mesh.F[face_kind == _MASK])
+    if len(mask_v) == 0 or len(F) == 0:
+        return out
+    M = mesh.V[mask_v]
+    lo, hi = M.min(0) - radius, M.max(0) + radius
+    pad = 1e-6 * (np.abs(lo) + np.abs(hi) + radius) + 1e-12
+    lo, hi = lo - pad, hi + pad
+    code = np.zeros(len(V), np.uint8)
+    for i in range(3):
+        code |= (V[:, i] < lo[i]).astype(np.uint8) << np.uint8(2 * i)
+        code |= (V[:, i] > hi[i]).astype(np.uint8) << np.uint8(2 * i + 1)
+    c = code[F]
+    cand = np.flatnonzero((c[:, 0] & c[:, 1] & c[:, 2]) == 0)
+    out[cand] = points_near_face(V[F[cand]].mean(axis=1), mesh, face_kind, radius)
     return out
 
 
