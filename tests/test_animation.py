@@ -345,3 +345,15 @@ def test_contact_ties_find_a_flap_and_not_a_neighbour():
     v, f, b = contact_ties(V, F, np.arange(5), np.arange(3), 5e-4)
     assert list(zip(v.tolist(), f.tolist())) == [(3, 0)]
     assert np.allclose(b[0] @ V[F[0]], [0.003, 0.003, 0])
+
+
+def test_plane_barycentric_never_divides_by_a_cancelled_sum():
+    """Clipping can cancel the coordinates' sum ((-1, 2, -1) at limit 1): such a point ties to the centroid, finite
+    (a fuzzed case once made the band's system singular with infinite tie weights)."""
+    from facelift.animation.contacts import plane_barycentric
+
+    T = np.array([[[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]] * 3)
+    P = np.array([[0.25, 0.25, 0.0], [-40.0, 90.0, 0.0], [3.0, -5.0, 1.0]])
+    b = plane_barycentric(P, T, limit=1.0)
+    assert np.isfinite(b).all() and np.allclose(b.sum(1), 1.0)
+    assert np.allclose(b[0], [0.5, 0.25, 0.25])

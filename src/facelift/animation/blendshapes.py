@@ -276,8 +276,19 @@ def _tied_solve(Lu, u, f, Df, F, ties):
     X = np.zeros_like(rhs)
     cols = np.flatnonzero(np.abs(rhs).max(0) > 0)  # a target that is zero at the face's edge stays zero beyond
     if len(cols):
-        X[:, cols] = splu(sp.csc_matrix(K)).solve(np.ascontiguousarray(rhs[:, cols]))
+        X[:, cols] = _factor(K).solve(np.ascontiguousarray(rhs[:, cols]))
     return X
+
+
+def _factor(K):
+    """``splu`` of the band's system; if it is singular (a band part that no face vertex reaches, e.g. vertices
+    joined to the rest by ties alone), screened by ``1e-9`` of its mean diagonal: such parts stay at rest."""
+    K = sp.csc_matrix(K)
+    try:
+        return splu(K)
+    except RuntimeError:  # "Factor is exactly singular"
+        eps = 1e-9 * max(float(np.abs(K.diagonal()).mean()), 1.0)
+        return splu(sp.csc_matrix(K + eps * sp.identity(K.shape[0], format="csc")))
 
 
 def _band_crossings(V, F, face, band, u, D_face, X, weights) -> np.ndarray:

@@ -176,7 +176,9 @@ def plane_barycentric(P, T, *, limit: float = 1.0) -> np.ndarray:
     out = np.c_[1 - v - w, v, w]
     out = np.where(np.isfinite(out).all(1, keepdims=True), out, 1.0 / 3.0)
     out = np.clip(out, -limit, 1 + limit)
-    return out / out.sum(1, keepdims=True)
+    s = out.sum(1, keepdims=True)
+    ok = np.abs(s) > 0.5  # clipping can cancel the sum (e.g. (-1, 2, -1)): such a far point ties to the centroid
+    return np.where(ok, out / np.where(ok, s, 1.0), 1.0 / 3.0)
 
 
 def tie_matrix(F, p, t, bary, n: int):
