@@ -467,3 +467,38 @@ def test_atlas_raster_matches_the_gl_rasterizer_texel_for_texel():
     P_gl = np.einsum("kj,kjd->kd", gl.bary[hit], uvc[gl.face[hit]])
     assert np.abs(P_cpu - P_gl).max() < 1e-5  # the same atlas point either way
     assert np.all(cpu.depth[cpu.face >= 0] == 0) and np.all(np.isinf(cpu.depth[cpu.face < 0]))
+
+
+def test_atlas_texels_equal_the_dense_raster_and_the_gutter_equals_dilate():
+    """raster_uv_texels: raster_uv's covered texels, faces and barycentrics, bit for bit; the compact gutter
+    (gutter_rings + slots) gives dilate's colours exactly, including at the atlas border."""
+    from facelift.texture import bake as bake_mod
+    from facelift.texture import raster
+
+    rng = np.random.default_rng(3)
+    c = rng.uniform(0.0, 1.0, (150, 1, 2))
+    uvc = np.clip(c + rng.uniform(-0.1, 0.1, (150, 3, 2)), 0.0, 1.0)  # overlapping: the later triangle wins
+    S = 97
+    dense = raster.raster_uv(uvc, S)
+    fmap, tex, bary = raster.raster_uv_texels(uvc, S)
+    assert np.array_equal(fmap, dense.face) and np.array_equal(tex, np.flatnonzero(dense.face.ravel() >= 0))
+    assert bary.dtype == np.float32 and np.array_equal(bary, dense.bary.reshape(-1, 3)[tex])
+    assert 0.2 < len(tex) / S**2 < 0.9
+    img = np.zeros((S, S, 3), np.float32)
+    img.reshape(-1, 3)[tex] = rng.uniform(0, 1, (len(tex), 3))
+    mask = dense.face >= 0
+    ref = bake_mod.dilate(img, mask, 3)
+    rings = bake_mod.gutter_rings(mask, 3)
+    assert len(rings) == 3 and not mask[np.unravel_index(np.concatenate(rings), mask.shape)].any()
+    col = np.zeros((len(tex) + sum(map(len, rings)) + 1, 3), np.float32)
+    col[:len(tex)] = img.reshape(-1, 3)[tex]
+    slot = np.full(S * S, -1, np.int32)
+    slot[tex] = np.arange(len(tex))
+    base = len(tex)
+    for ring in rings:
+        col[base:base + len(ring)] = bake_mod._gutter_colours(col, slot, ring, S)
+        slot[ring] = np.arange(base, base + len(ring))
+        base += len(ring)
+    got = np.zeros_like(img).reshape(-1, 3)
+    got[slot >= 0] = col[slot[slot >= 0]]
+    assert np.array_equal(got.reshape(img.shape), ref) and (ref.reshape(-1, 3)[slot < 0] == 0).all()

@@ -1,6 +1,6 @@
 """Filling the atlas: every texel from its face's view, colour-adjusted; unseen faces by diffusion.
 
-A texel of the atlas sees, through :func:`facelift.texture.raster.raster_uv`,
+A texel of the atlas sees, through :func:`facelift.texture.raster.raster_uv_texels`,
 a point ``X`` on one face ``f``; its colour is the photograph of ``f``'s
 view ``l`` at ``X``'s projection, times the view's global gain, plus the
 seam-levelling correction interpolated from ``f``'s corners
@@ -21,10 +21,10 @@ from scipy.sparse.linalg import spsolve
 from facelift.geometry.cameras import Camera
 from facelift.texture.atlas import Atlas
 from facelift.texture.colour import sample_image
-from facelift.texture.raster import pixels, raster_uv
+from facelift.texture.raster import pixels, raster_uv_texels
 
 
-__all__ = ["bake", "small_face_texels", "blend_weights", "seam_feather_weights", "dilate", "labelled_vertex_colours", "best_view_vertex_colours", "diffuse_vertex_colours"]
+__all__ = ["bake", "small_face_texels", "blend_weights", "seam_feather_weights", "dilate", "gutter_rings", "labelled_vertex_colours", "best_view_vertex_colours", "diffuse_vertex_colours"]
 
 
 def _as_float(images) -> list:
@@ -242,10 +242,55 @@ def small_face_texels(uv: np.ndarray, size: int, covered: np.ndarray,
     return row[sel], col[sel], face[sel], corners[which[sel]]
 
 
+def gutter_rings(mask: np.ndarray, rings: int) -> list[np.ndarray]:
+    """Flat indices (increasing) of the ``rings`` rings of texels around ``mask`` (S, S), ring by ring.
+
+    Ring ``k`` is what a 3 x 3 dilation of the mask grown by the rings before
+    it adds (the texels at chessboard distance ``k``), as :func:`dilate` finds
+    them; ``mask`` (uint8 or bool) is not changed.
+    """
+    import cv2
+
+    m = np.ascontiguousarray(mask, dtype=np.uint8).copy()
+    mf = m.ravel()
+    k3 = np.ones((3, 3), np.uint8)
+    out = []
+    for _ in range(int(rings)):
+        grown = cv2.dilate(m, k3)
+        idx = np.flatnonzero(np.greater(grown, m, out=grown.view(bool)).ravel())
+        if len(idx) == 0:
+            break
+        mf[idx] = 1
+        out.append(idx)
+    return out
+
+
+_OFF = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)])
+_CHUNK = 1 << 18  # texels per block: a block's temporaries (a few MB) are reused from the heap, not page-faulted anew
+
+
+def _gutter_colours(col: np.ndarray, slot: np.ndarray, ring: np.ndarray, S: int) -> np.ndarray:
+    """``(k, 3)`` float32 colours of the ring texels ``ring`` (flat): the mean of their 8-neighbours that have a
+    slot (``slot`` (S * S,) int32, row of ``col``, -1: none; ``col[-1]`` is zero), exactly as :func:`dilate`."""
+    rr, cc = np.divmod(ring, S)
+    nr = np.clip(rr[:, None] + _OFF[None, :, 0], 0, S - 1)
+    nc = np.clip(cc[:, None] + _OFF[None, :, 1], 0, S - 1)
+    s = slot[nr * S + nc]  # (k, 8)
+    w = (s >= 0).astype(np.float32)
+    return np.einsum("kn,knc->kc", w, col[s]) / np.maximum(w.sum(axis=1), 1.0)[:, None]
+
+
 def bake(V: np.ndarray, F: np.ndarray, atlas: Atlas, labels: np.ndarray, cameras: list[Camera], images: list,
          gains: np.ndarray, corr: np.ndarray | None, *, gutter: int | None = None,
          weights: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
     """The texture image of ``atlas``.
+
+    Works on the covered texels only (:func:`facelift.texture.raster.raster_uv_texels`):
+    their colours are computed in blocks of :data:`_CHUNK` texels into one
+    compact float32 array, the gutter's rings (:func:`gutter_rings`) are
+    appended to it from their neighbours' rows, and the uint8 image is
+    written once at the end.  The result equals the dense formulation
+    (full-atlas float images, :func:`dilate`) texel for texel.
 
     Parameters
     ----------
@@ -277,36 +322,68 @@ def bake(V: np.ndarray, F: np.ndarray, atlas: Atlas, labels: np.ndarray, cameras
     labels = np.asarray(labels, dtype=np.int64)
     S = atlas.size
     images_f = _as_float(images)
-    r = raster_uv(atlas.uv, S)
-    rr, cc = np.nonzero(r.face >= 0)
-    f = r.face[rr, cc]
-    w = r.bary[rr, cc].astype(np.float64)
-    img = np.zeros((S, S, 3), np.float32)
-    seen = labels[f] >= 0
-    img[rr[seen], cc[seen]] = _face_colours(V, F, f[seen], w[seen], labels, cameras, images_f, gains, corr,
-                                            weights)
+    fmap, tex, bary = raster_uv_texels(atlas.uv, S)
+    flat = fmap.ravel()
+    f_all = flat[tex]
+    k = len(tex)
+    has = np.zeros(len(F), bool)
+    has[f_all] = True
+    mask = np.zeros((S, S), np.uint8)
+    mask.ravel()[tex] = 1
+    # faces too small in the atlas to hold a texel centre get the texels under their corners and centroid
+    # (else those stay empty, and an isolated sliver renders black)
+    tr, tc, tf, tw = small_face_texels(atlas.uv, S, mask.view(bool), has)
+    small = tr * S + tc
+    mask.ravel()[small] = 1
+    rings = gutter_rings(mask, 4 if gutter is None else int(gutter))
+    del mask
+    ns = len(small)
+    total = k + ns + sum(len(r) for r in rings)
+    col = np.zeros((total + 1, 3), np.float32)  # row -1 stays 0: the colour gathered for "no texel"
     unseen_faces = int((labels < 0).sum())
+    vc = None
     if unseen_faces:
         vc, known = labelled_vertex_colours(V, F, labels, cameras, images_f, gains, corr)
         vc = diffuse_vertex_colours(F, vc, known)
-        u = ~seen
-        img[rr[u], cc[u]] = np.einsum("kj,kjc->kc", w[u], vc[F[f[u]]])
-    covered = r.face >= 0
-    # faces too small in the atlas to hold a texel centre get the texels under their corners and centroid
-    # (else those stay empty, and an isolated sliver renders black)
-    has = np.zeros(len(F), bool)
-    has[f] = True
-    tr, tc, tf, tw = small_face_texels(atlas.uv, S, covered, has)
-    if len(tf):
-        col = np.empty((len(tf), 3))
-        ok = labels[tf] >= 0
-        col[ok] = _face_colours(V, F, tf[ok], tw[ok], labels, cameras, images_f, gains, corr, weights)
-        if (~ok).any():  # unseen small faces: vc from the diffusion above
-            col[~ok] = np.einsum("kj,kjc->kc", tw[~ok], vc[F[tf[~ok]]])
-        img[tr, tc] = col
-        covered = covered.copy()
-        covered[tr, tc] = True
-    img = dilate(img, covered, 4 if gutter is None else int(gutter))
-    out = (np.clip(img, 0.0, 1.0) * np.float32(255) + np.float32(0.5)).astype(np.uint8)  # rounded
-    return out, {"texels": int(covered.sum()), "unseen_faces": unseen_faces,
+
+    def colours(faces, bc):
+        bc = bc.astype(np.float64)
+        out = np.empty((len(faces), 3))
+        ok = labels[faces] >= 0
+        if ok.all():
+            return _face_colours(V, F, faces, bc, labels, cameras, images_f, gains, corr, weights)
+        out[ok] = _face_colours(V, F, faces[ok], bc[ok], labels, cameras, images_f, gains, corr, weights)
+        out[~ok] = np.einsum("kj,kjc->kc", bc[~ok], vc[F[faces[~ok]]])  # unseen faces: diffused vertex colours
+        return out
+
+    for a in range(0, k, _CHUNK):
+        e = min(a + _CHUNK, k)
+        col[a:e] = colours(f_all[a:e].astype(np.int64), bary[a:e])
+    if ns:
+        col[k:k + ns] = colours(tf, tw)
+    del bary
+    # the gutter: each ring from the rows of the texels before it; fmap's buffer becomes the slot map
+    slot = flat
+    slot.fill(-1)
+    slot[tex] = np.arange(k, dtype=np.int32)
+    slot[small] = np.arange(k, k + ns, dtype=np.int32)
+    base = k + ns
+    for ring in rings:
+        n = len(ring)
+        for a in range(0, n, _CHUNK):
+            col[base + a:base + min(a + _CHUNK, n)] = _gutter_colours(col, slot, ring[a:a + _CHUNK], S)
+        slot[ring] = np.arange(base, base + n, dtype=np.int32)
+        base += n
+    del slot, flat, fmap
+    c = col[:total]
+    np.clip(c, 0.0, 1.0, out=c)
+    c *= np.float32(255)
+    c += np.float32(0.5)  # rounded
+    img = np.zeros((S, S, 3), np.uint8)
+    out = img.reshape(-1, 3)
+    base = 0
+    for idx in (tex, small, *rings):
+        out[idx] = c[base:base + len(idx)]
+        base += len(idx)
+    return img, {"texels": int(k + ns), "unseen_faces": unseen_faces,
                  "sub_texel_faces": int((~has).sum())}

@@ -35,7 +35,7 @@ import numpy as np
 from facelift.geometry.cameras import Camera
 
 __all__ = ["Raster", "rasterize", "to_camera", "project", "pixels", "camera_clip", "uv_clip", "raster_camera", "raster_uv",
-           "pinhole_canvas", "canvas_map", "to_distorted"]
+           "raster_uv_texels", "pinhole_canvas", "canvas_map", "to_distorted"]
 
 _VERT = """
 #version 330
@@ -321,6 +321,87 @@ def raster_uv(uv_corners: np.ndarray, size: int) -> Raster:
         _raster_uv_kernel(np.ascontiguousarray(uvc), S, face, bary)
     depth = np.where(face >= 0, np.float32(0.0), np.float32(np.inf))
     return Raster(face, bary, depth)
+
+
+def raster_uv_texels(uv_corners: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The atlas' visibility buffer as its covered texels only: ``(face_map, texels, bary)``.
+
+    Same coverage, faces and barycentrics as :func:`raster_uv` (the same edge
+    functions, in float64, stored as float32), without its full-atlas
+    barycentric and depth arrays (200 MB and 67 MB at 4096^2): a first pass
+    draws only the face ids, a second evaluates the barycentrics of the
+    covered texels alone, in texel order (row-major, as ``np.nonzero``).
+
+    Returns
+    -------
+    face_map : (S, S) int32, triangle per texel, -1 where none (the caller may reuse this buffer)
+    texels : (k,) int64, flat indices ``r S + c`` of the covered texels, increasing
+    bary : (k, 3) float32, barycentric coordinates of each covered texel's centre in its triangle
+    """
+    uvc = np.ascontiguousarray(np.asarray(uv_corners, dtype=np.float64).reshape(-1, 3, 2))
+    S = int(size)
+    face = np.full((S, S), -1, np.int32)
+    if len(uvc):
+        _raster_uv_ids_kernel(uvc, S, face)
+    texels = np.flatnonzero(face.ravel() >= 0)
+    bary = np.empty((len(texels), 3), np.float32)
+    if len(texels):
+        _texel_bary_kernel(uvc, S, face.ravel(), texels, bary)
+    return face, texels, bary
+
+
+@nb.njit(cache=True, nogil=True)
+def _raster_uv_ids_kernel(uvc, S, face):  # pragma: no cover - compiled
+    """:func:`_raster_uv_kernel` writing the face ids only (the same inside test, the later triangle wins)."""
+    for f in range(uvc.shape[0]):
+        x0 = uvc[f, 0, 0] * S
+        y0 = (1.0 - uvc[f, 0, 1]) * S
+        x1 = uvc[f, 1, 0] * S
+        y1 = (1.0 - uvc[f, 1, 1]) * S
+        x2 = uvc[f, 2, 0] * S
+        y2 = (1.0 - uvc[f, 2, 1]) * S
+        area = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
+        if not (area > 0.0 or area < 0.0):
+            continue
+        inv = 1.0 / area
+        c_lo = max(int(np.ceil(min(x0, x1, x2) - 0.5)), 0)
+        c_hi = min(int(np.floor(max(x0, x1, x2) - 0.5)), S - 1)
+        r_lo = max(int(np.ceil(min(y0, y1, y2) - 0.5)), 0)
+        r_hi = min(int(np.floor(max(y0, y1, y2) - 0.5)), S - 1)
+        for r in range(r_lo, r_hi + 1):
+            y = r + 0.5
+            for c in range(c_lo, c_hi + 1):
+                x = c + 0.5
+                b0 = ((x1 - x) * (y2 - y) - (x2 - x) * (y1 - y)) * inv
+                b1 = ((x2 - x) * (y0 - y) - (x0 - x) * (y2 - y)) * inv
+                b2 = 1.0 - b0 - b1
+                if b0 >= 0.0 and b1 >= 0.0 and b2 >= 0.0:
+                    face[r, c] = f
+
+
+@nb.njit(cache=True, nogil=True)
+def _texel_bary_kernel(uvc, S, face_flat, texels, bary):  # pragma: no cover - compiled
+    """Barycentrics of texel centres ``texels`` in their triangles ``face_flat[texels]`` (as :func:`_raster_uv_kernel`)."""
+    for i in range(texels.shape[0]):
+        t = texels[i]
+        f = face_flat[t]
+        r = t // S
+        c = t - r * S
+        x0 = uvc[f, 0, 0] * S
+        y0 = (1.0 - uvc[f, 0, 1]) * S
+        x1 = uvc[f, 1, 0] * S
+        y1 = (1.0 - uvc[f, 1, 1]) * S
+        x2 = uvc[f, 2, 0] * S
+        y2 = (1.0 - uvc[f, 2, 1]) * S
+        area = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
+        inv = 1.0 / area
+        y = r + 0.5
+        x = c + 0.5
+        b0 = ((x1 - x) * (y2 - y) - (x2 - x) * (y1 - y)) * inv
+        b1 = ((x2 - x) * (y0 - y) - (x0 - x) * (y2 - y)) * inv
+        bary[i, 0] = b0
+        bary[i, 1] = b1
+        bary[i, 2] = 1.0 - b0 - b1
 
 
 @nb.njit(cache=True, nogil=True)
