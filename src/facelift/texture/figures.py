@@ -41,6 +41,7 @@ def textured_views(V: np.ndarray, F: np.ndarray, uv: np.ndarray, image: np.ndarr
     With ``crop`` both are cut to the render's bounding box (the mesh fills the picture).
     """
     rows = []
+    image = np.asarray(image, np.float32)  # once, not per render (a 4096^2 atlas: 200 MB of fresh pages each)
     for cam, ph in zip(cameras, photos):
         rgb, face = render_textured(V, F, uv, image, cam)
         sl = _crop_box(face) if crop else (slice(None), slice(None))
