@@ -502,3 +502,17 @@ def test_atlas_texels_equal_the_dense_raster_and_the_gutter_equals_dilate():
     got = np.zeros_like(img).reshape(-1, 3)
     got[slot >= 0] = col[slot[slot >= 0]]
     assert np.array_equal(got.reshape(img.shape), ref) and (ref.reshape(-1, 3)[slot < 0] == 0).all()
+
+
+def test_unique_uv_equals_the_row_wise_unique():
+    """The packed-key unique of textured.obj's vt lines: np.unique(np.round(uv, 6), axis=0)'s rows and inverse."""
+    from facelift.io.textured import unique_uv
+
+    rng = np.random.default_rng(1)
+    uv = np.round(rng.uniform(-0.05, 1.05, (3000, 2)), 4)
+    uv = np.concatenate([uv, uv[::3] + 4e-7, uv[::5]])  # ties after rounding, and exact repeats
+    for x in (uv, np.c_[uv[:, 0] * 1e4, uv[:, 1]], np.r_[uv, [[np.nan, 0.5]]]):  # packed; out of range; NaN: row-wise
+        vt, inv = unique_uv(x)
+        ref, rinv = np.unique(np.round(x, 6), axis=0, return_inverse=True)
+        assert np.array_equal(vt, ref, equal_nan=True) and np.array_equal(inv, rinv.ravel())
+        assert np.array_equal(vt[inv], np.round(x, 6), equal_nan=True) or np.isnan(x).any()

@@ -29,7 +29,7 @@ from facelift.geometry.cameras import Camera
 from facelift.geometry.units import UNITS
 from facelift.io.atomic import atomic_write_bytes, atomic_write_text
 
-__all__ = ["read_texture_cameras", "read_photo", "write_textured_obj", "png_bytes"]
+__all__ = ["read_texture_cameras", "read_photo", "write_textured_obj", "png_bytes", "unique_uv"]
 
 
 def _camera(name: str, d: dict, scale: float, folder: Path, where: str) -> Camera:
@@ -101,6 +101,26 @@ def png_bytes(rgb: np.ndarray, *, compress_level: int = 3) -> bytes:
     return buf.getvalue()
 
 
+def unique_uv(uv: np.ndarray, decimals: int = 6) -> tuple[np.ndarray, np.ndarray]:
+    """``(vt (t, 2), inverse (k,))``: the distinct rows of ``uv`` (k, 2) rounded to ``decimals``, sorted, as
+    ``np.unique(np.round(uv, decimals), axis=0, return_inverse=True)``.
+
+    Texture coordinates in [0, 1] (with some margin) round to integers of at most ~2^20 at 6 decimals, so
+    each row packs into one int64 key ``u * 2^31 + v`` in the same lexicographic order and a 1-D unique
+    replaces the row-wise one (about 10x faster at 250k corners); other inputs take the row-wise path.
+    """
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    q = np.round(uv, decimals)
+    s = 10.0 ** decimals
+    lim = 2.0 ** 30
+    if len(q) and np.isfinite(q).all() and np.abs(q).max() * s < lim:
+        iq = np.rint(q * s).astype(np.int64) + (1 << 30)  # non-negative, < 2^31
+        keys, first, inv = np.unique(iq[:, 0] * (1 << 31) + iq[:, 1], return_index=True, return_inverse=True)
+        return q[first], inv.ravel()
+    vt, inv = np.unique(q, axis=0, return_inverse=True)
+    return vt, inv.ravel()
+
+
 def write_textured_obj(path, V: np.ndarray, F: np.ndarray, uv: np.ndarray, image: np.ndarray, *,
                        material: str = "facelift_skin") -> list[Path]:
     """Write ``path`` (OBJ), ``path.with_suffix('.mtl')`` and ``path.with_suffix('.png')``, each atomically.
@@ -125,9 +145,8 @@ def write_textured_obj(path, V: np.ndarray, F: np.ndarray, uv: np.ndarray, image
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
     if uv.shape[0] != 3 * len(F):
         raise InputError(f"{path}: uv has {uv.shape[0]} corners, the mesh has {3 * len(F)}")
-    q = np.round(uv, 6)
-    vt, inv = np.unique(q, axis=0, return_inverse=True)
-    inv = inv.ravel().reshape(-1, 3)
+    vt, inv = unique_uv(uv)
+    inv = inv.reshape(-1, 3)
     mtl, png = path.with_suffix(".mtl"), path.with_suffix(".png")
     lines = [f"# facelift textured result: {len(V)} vertices, {len(F)} faces", f"mtllib {mtl.name}", "o result"]
     body = io.StringIO()
