@@ -356,3 +356,52 @@ def test_clean_clicks_and_two_views_keep_every_click():
     tri = triangulate_cps(cams, two)
     assert not np.isnan(tri.errors[tri.names.index("nose_tip")]).any()  # two views: it cannot be told which
     assert any(w.startswith("CP 'nose_tip': reprojection error") for w in tri.warnings)
+
+
+def test_one_view_cps_stand_off_a_loose_hull():
+    """A hull 5 mm bigger than the person: one-view CPs end up near the person's ball, not on the hull.
+
+    The anchors (triangulated on the inner ball) measure the looseness, 5 mm; a prediction in front of
+    the hull is put ``offset / cos`` behind the ray's entry (:func:`hull_standoff`), i.e. about on the
+    inner ball; with ``hull_offset=0`` it stays on the hull, 5 mm out.
+    """
+    rng = np.random.default_rng(13)
+    X, cams = sphere_rig(rng)  # the person: radius 0.1
+    S = sphere(0.105, subdivisions=6)  # the visual hull, 5 mm loose
+    names = [f"cp{i}" for i in range(len(X))]
+    ray = X - cams["v0"].center
+    ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+    one = np.flatnonzero(np.einsum("ij,ij->i", -ray, X / 0.1) > 0.3)[-8:]  # facing v0, not grazing
+    assert len(one) >= 6
+    T = X.copy()
+    T[one] = X[one] - 0.03 * ray[one]  # predicted 3 cm in front along the ray: the bound decides
+    pts = {v: {n: c.project(X[i:i + 1])[0] for i, n in enumerate(names)} for v, c in cams.items()}
+    for i in one:
+        for v in ("v1", "v2"):
+            pts[v].pop(names[i])
+    new = place_cps(cams, pts, names, T, S, predictor="similarity")
+    old = place_cps(cams, pts, names, T, S, predictor="similarity", hull_offset=0.0)
+    assert {new.source[i] for i in one} == {"one_view_hull"}
+    r_new = np.linalg.norm(new.X[one], axis=1)
+    r_old = np.linalg.norm(old.X[one], axis=1)
+    assert np.all(np.abs(r_old - 0.105) < 2e-4)  # the hull alone: on the hull
+    assert np.all(np.abs(r_new - 0.1) < 1.5e-3), r_new  # the stand-off: near the person (plane approximation)
+    err_new = np.linalg.norm(new.X[one] - X[one], axis=1)
+    err_old = np.linalg.norm(old.X[one] - X[one], axis=1)
+    assert err_new.max() < 0.5 * err_old.min()
+
+
+def test_hull_standoff_is_offset_over_cosine_capped():
+    """Head-on ray: the offset; oblique: offset / cos; grazing: the 0.3 floor; thin passage: half of it."""
+    from facelift.surgery.triangulate import hull_standoff
+
+    S = sphere(0.1, subdivisions=6)
+    b = np.array([0.0, 0.06, 0.099])  # impact parameters: cos = sqrt(1 - (b / r)^2) = 1, 0.8, 0.14
+    O = np.stack([np.zeros(3) + [0, bi, 1.0] for bi in b])
+    D = np.tile([0.0, 0.0, -1.0], (3, 1))
+    entry, exit_ = hull_intervals(ray_mesh_hits(O, D, S.V, S.F))
+    s = hull_standoff(O, D, entry, exit_, S, 0.002)
+    assert abs(s[0] - 0.002) < 2e-5 and abs(s[1] - 0.002 / 0.8) < 5e-5
+    assert s[2] <= 0.002 / 0.3 + 1e-9 and s[2] <= 0.5 * (exit_[2] - entry[2]) + 1e-12
+    assert np.all(hull_standoff(O, D, entry, exit_, S, 0.0) == 0)
+    assert hull_standoff(O[:1] + [1.0, 0, 0], D[:1], np.array([np.nan]), np.array([np.nan]), S, 0.002)[0] == 0

@@ -37,7 +37,7 @@ from facelift.errors import FaceliftError, TriangulationError
 from facelift.io.case import MIN_ANCHORS, MIN_SPAN, placement_shortfall
 
 __all__ = ["Triangulation", "SOURCES", "triangulate_dlt", "refine_points", "triangulate_cps", "triangulation_angles",
-           "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "into_hull", "place_cps",
+           "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "hull_standoff", "into_hull", "place_cps",
            "placement_shortfall", "MIN_ANCHORS", "MIN_SPAN"]
 
 #: Where a CP's 3D position comes from (``Triangulation.source``).
@@ -522,7 +522,8 @@ def into_hull(points: np.ndarray, hull) -> np.ndarray:
     return np.where((S > 0)[:, None], C, P)
 
 
-def depth_on_ray(lam_pred: np.ndarray, sigma: np.ndarray, entry: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def depth_on_ray(lam_pred: np.ndarray, sigma: np.ndarray, entry: np.ndarray,
+                 standoff: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Depth of a one-view CP along its ray: the prediction, bounded by the visual hull.
 
     Parameters
@@ -530,25 +531,30 @@ def depth_on_ray(lam_pred: np.ndarray, sigma: np.ndarray, entry: np.ndarray) -> 
     lam_pred : (r,) float, the predicted depth (distance from the camera centre)
     sigma : (r,) float, its standard deviation
     entry : (r,) float, the ray's first hit of the hull (NaN if it misses)
+    standoff : (r,) float or float, >= 0, how far behind ``entry`` the person
+        is known to start along the ray (:func:`hull_standoff`; 0: the hull
+        alone)
 
     Returns
     -------
-    lam : (r,) float, ``max(entry, lam_pred)``
+    lam : (r,) float, ``max(entry + standoff, lam_pred)``
     sd : (r,) float, standard deviation of the depth given the bound
 
     Notes
     -----
-    The hull contains the person, so the true depth ``lam >= entry``.  With
+    The hull contains the person, so the true depth ``lam >= entry``, and
+    ``lam >= entry + standoff`` where the hull is known to be loose.  With
     the prediction ``lam ~ N(lam_pred, sigma^2)`` the posterior is that
-    normal truncated to ``[entry, inf)``; its mode is ``max(entry, lam_pred)``
-    and its standard deviation, with ``a = (entry - lam_pred) / sigma``,
+    normal truncated to the bound ``b = entry + standoff``: ``[b, inf)``; its
+    mode is ``max(b, lam_pred)`` and its standard deviation, with
+    ``a = (b - lam_pred) / sigma``,
     ``z = phi(a) / (1 - Phi(a))``, is ``sigma sqrt(1 + a z - z^2)``.
     """
     from scipy.stats import norm
 
     lam_pred = np.asarray(lam_pred, float)
     sigma = np.asarray(sigma, float)
-    entry = np.asarray(entry, float)
+    entry = np.asarray(entry, float) + np.asarray(standoff, float)
     bounded = np.isfinite(entry)
     lam = np.where(bounded, np.fmax(entry, lam_pred), lam_pred)
     with np.errstate(over="ignore", invalid="ignore"):
@@ -559,6 +565,59 @@ def depth_on_ray(lam_pred: np.ndarray, sigma: np.ndarray, entry: np.ndarray) -> 
     aa = np.where(np.isfinite(a), a, 0.0)
     sd = sigma * np.sqrt(np.clip(1.0 + aa * z - z * z, 0.0, 1.0))
     return lam, sd
+
+
+#: cosine floor of :func:`hull_standoff`: a grazing ray's stand-off is at most 1 / 0.3 ~ 3.3 x the offset
+_STANDOFF_MIN_COS = 0.3
+
+
+def hull_standoff(O: np.ndarray, D: np.ndarray, entry: np.ndarray, exit_: np.ndarray, hull,
+                  offset: float) -> np.ndarray:
+    """How far behind its first hit of the hull a ray meets the person, when the hull is ``offset`` too big.
+
+    Parameters
+    ----------
+    O, D : (r, 3) float, ray origins and unit directions
+    entry, exit_ : (r,) float, the ray's first passage through the hull (:func:`hull_intervals`; NaN: none)
+    hull : Mesh, closed, outward oriented
+    offset : float, >= 0, the hull's looseness (distance from the person's
+        skin out to the hull, :func:`facelift.surgery.deform.hull_offset_from_cps`)
+
+    Returns
+    -------
+    (r,) float, ``min(offset / max(cos, 0.3), (exit - entry) / 2)`` with
+    ``cos = |n . d|``, ``n`` the hull's normal at the entry; 0 where the ray
+    misses the hull.
+
+    Notes
+    -----
+    A visual hull contains the person (Laurentini 1994), so where it is
+    ``offset`` out from the skin along its normal a ray entering it at
+    incidence ``cos`` reaches the skin about ``offset / cos`` further on
+    (a plane ``offset`` inside the tangent plane).  The cosine is floored at
+    0.3 for grazing rays, where the plane approximation fails, and the
+    stand-off is capped at half the ray's passage so that a thin part of the
+    hull (an ear) is never crossed.  ``benchmarks/results/one_view_depth.md``
+    measures it on the tuning captures.
+    """
+    import igl
+
+    entry = np.asarray(entry, float)
+    out = np.zeros(len(entry))
+    ok = np.isfinite(entry)
+    if offset <= 0 or not ok.any():
+        return out
+    E = O[ok] + entry[ok, None] * D[ok]
+    _, _, _, N = igl.signed_distance(np.ascontiguousarray(E, dtype=np.float64),
+                                     np.ascontiguousarray(hull.V, dtype=np.float64),
+                                     np.ascontiguousarray(hull.F, dtype=np.int64),
+                                     sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
+    N = np.reshape(N, (-1, 3))
+    cos = np.abs(np.einsum("ij,ij->i", N, D[ok])) / np.maximum(np.linalg.norm(N, axis=1), 1e-300)
+    s = offset / np.maximum(cos, _STANDOFF_MIN_COS)
+    half = 0.5 * (np.asarray(exit_, float)[ok] - entry[ok])
+    out[ok] = np.where(np.isfinite(half), np.minimum(s, np.maximum(half, 0.0)), s)
+    return out
 
 
 def _click_rays(cameras: Mapping[str, Camera], points_2d, names, views):
@@ -601,7 +660,7 @@ def _triangulated_sigma_mm(tri: Triangulation, cameras: Mapping[str, Camera]) ->
 def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str, Sequence[float]]],
               names: Sequence[str], template_cps: np.ndarray, hull, *, given: Mapping[str, np.ndarray] | None = None,
               template_names: Sequence[str] | None = None, predictor: str = "rbf", warn_px: float = 3.0,
-              min_angle_deg: float = 5.0) -> Triangulation:
+              min_angle_deg: float = 5.0, hull_offset: float | str = "auto") -> Triangulation:
     """3D positions for the named CPs, whatever the number of photographs that show them.
 
     Paper III-A (triangulation), extended to CPs seen in fewer than two photographs.
@@ -616,6 +675,10 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     given : CP name -> (3,) known 3D positions (``points_3d``): anchors, not placed
     template_names : names of the rows of ``template_cps`` (default ``names``)
     predictor : ``"rbf"`` or ``"similarity"``, see :func:`fit_template_predictor`
+    hull_offset : how much too big the hull is, in metres, for the one-view
+        CPs' bound; ``"auto"`` (default): the first quartile of the anchors'
+        depths inside it (:func:`facelift.surgery.deform.hull_offset_from_cps`,
+        capped at 3 % of their bounding-box diagonal); 0: the hull alone
 
     Returns
     -------
@@ -636,7 +699,9 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     3. A CP clicked in one photograph lies on the ray ``C + lam d`` of its
        click.  The predictor gives ``lam_pred = d . (X_pred - C)`` with
        ``sigma^2 = mean_i (r_i . d)^2``; the hull (which contains the
-       person) bounds ``lam >= entry``, its first hit: :func:`depth_on_ray`.
+       person) bounds ``lam >= entry + standoff``, its first hit plus the
+       hull's looseness over the incidence cosine (:func:`hull_standoff`):
+       :func:`depth_on_ray`.
     4. A CP clicked nowhere: ``X_pred``, moved to the hull's closest point
        if it lies outside (:func:`into_hull`); ``sigma^2 = mean_i |r_i|^2 / 3``.
     """
@@ -673,8 +738,10 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
         Xp = predict(template_cps[[row[n] for n in one]])
         lam_pred = np.einsum("ij,ij->i", Xp - O, D)
         sigma = np.sqrt(np.mean((loo @ D.T) ** 2, axis=0)) if len(loo) else np.full(len(one), np.nan)
-        entry, _ = hull_intervals(ray_mesh_hits(O, D, hull.V, hull.F))
-        lam, sd_one = depth_on_ray(lam_pred, sigma, entry)
+        entry, exit_ = hull_intervals(ray_mesh_hits(O, D, hull.V, hull.F))
+        offset = _hull_offset(hull_offset, X_anchor, hull)
+        standoff = hull_standoff(O, D, entry, exit_, hull, offset)
+        lam, sd_one = depth_on_ray(lam_pred, sigma, entry, standoff)
         X_one = O + lam[:, None] * D
         for i in np.flatnonzero(~np.isfinite(entry)):
             warnings.append(f"CP '{one[i]}': its ray in view '{views[J[i]]}' misses the visual hull "
@@ -683,7 +750,8 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
             far = np.flatnonzero((entry - lam_pred > np.fmax(3 * sigma, 0.005)))
         for i in far:
             warnings.append(f"CP '{one[i]}': the template puts it {1e3 * (entry[i] - lam_pred[i]):.0f} mm in front of "
-                            f"the visual hull along its ray in view '{views[J[i]]}'; placed on the hull "
+                            f"the visual hull along its ray in view '{views[J[i]]}'; placed "
+                            f"{1e3 * standoff[i]:.1f} mm behind the hull's surface "
                             f"(check the click, and that the body is the visual hull of the photographed person)")
     X_none = predict(template_cps[[row[n] for n in none]]) if none else np.zeros((0, 3))
     X_none = into_hull(X_none, hull)
@@ -703,6 +771,23 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     sig = np.concatenate([_triangulated_sigma_mm(tri, cameras), 1e3 * sd_one, 1e3 * sd_none])
     out = Triangulation(all_names, views, X, err, ang, warnings, source, sig)
     return _in_order(out, names, cameras, recompute_sigma=False)
+
+
+def _hull_offset(hull_offset, anchors: np.ndarray, hull) -> float:
+    """The hull's looseness for :func:`place_cps`: given, or estimated from the anchors."""
+    from facelift.surgery.deform import hull_offset_from_cps
+
+    if isinstance(hull_offset, str):
+        if hull_offset != "auto":
+            raise ValueError(f"hull_offset must be a length or 'auto', got {hull_offset!r}")
+        if len(anchors) == 0:
+            return 0.0
+        diag = float(np.linalg.norm(np.ptp(anchors, axis=0)))
+        hdiag = float(np.linalg.norm(np.ptp(np.asarray(hull.V, float), axis=0)))
+        return min(hull_offset_from_cps(anchors, hull.V, hull.F, tol=1e-6 * hdiag), 0.03 * diag)
+    if not np.isfinite(hull_offset) or hull_offset < 0:
+        raise ValueError(f"hull_offset must be >= 0, got {hull_offset!r}")
+    return float(hull_offset)
 
 
 def _in_order(tri: Triangulation, names: Sequence[str], cameras, *, recompute_sigma: bool = True) -> Triangulation:
