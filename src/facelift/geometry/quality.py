@@ -14,12 +14,14 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
+from facelift.geometry.intersections import _pair_distance  # the pair distance of the self-intersection finder
+from facelift.geometry.intersections import faces_meeting_box as faces_meeting_box_
 from facelift.geometry.intersections import self_intersections as find_self_intersections
 from facelift.geometry.topology import (TopologyCounts, count_boundary_loops, count_components, faces_of_vertices,
                                         topology_counts, topology_facts, vertex_faces)
 
 __all__ = ["triangle_quality", "mesh_checks", "MeshFacts", "mesh_facts", "Change", "match_input",
-           "incremental_checks"]
+           "incremental_checks", "FOLD_COS", "FOLD_GAP", "folded_pairs"]
 
 
 def triangle_quality(V, F) -> dict:
@@ -455,3 +457,128 @@ def incremental_checks(facts: MeshFacts, V, F, *, area_tol=1e-12, angle_tol=1e-3
         qual[k] = q
     checks = _checks_dict(V, used, counts, comps, qual, area_tol=area_tol, angle_tol=angle_tol)
     return checks, Change(match, changed, removed, dirty, local, used, qual["area"])
+
+
+# --------------------------------------------------------------------------
+# folded pairs: faces lying flat back onto each other (issue 9)
+
+#: Two faces *face each other* when their unit normals' cosine is below this (about 162 degrees apart).
+FOLD_COS = -0.95
+#: A sheet: two faces facing each other closer than this (metres): 0.2 mm, under the demo body's finest edge.
+FOLD_GAP = 2e-4
+
+
+@nb.njit(cache=True)
+def _sheet_pairs(V, F, N, lo, hi, subset, cos_max, gap):
+    """Sort-and-sweep along the first axis of face boxes sorted by ``lo[:, 0]``: row pairs facing each other within ``gap``.
+
+    A pair is kept when its boxes meet grown by ``gap``, its normals' cosine is
+    below ``cos_max``, it shares no edge (those are dihedral folds) and the
+    distance between the two triangles beyond what they share
+    (:func:`facelift.geometry.intersections._pair_distance`) is at most ``gap``.
+    """
+    m = F.shape[0]
+    out = np.empty((64, 2), np.int64)
+    n = 0
+    use_subset = subset.shape[0] > 0
+    for f in range(m):
+        for g in range(f + 1, m):
+            if lo[g, 0] > hi[f, 0] + gap:
+                break
+            if use_subset and not (subset[f] or subset[g]):
+                continue
+            if (lo[f, 1] > hi[g, 1] + gap or lo[g, 1] > hi[f, 1] + gap
+                    or lo[f, 2] > hi[g, 2] + gap or lo[g, 2] > hi[f, 2] + gap):
+                continue
+            c = N[f, 0] * N[g, 0] + N[f, 1] * N[g, 1] + N[f, 2] * N[g, 2]
+            if not c < cos_max:
+                continue
+            shared = 0
+            for i in range(3):
+                for j in range(3):
+                    if F[f, i] == F[g, j]:
+                        shared += 1
+            if shared >= 2:
+                continue
+            if _pair_distance(V, F, f, g) <= gap:  # rows of F: the distance reads F[f], F[g] only
+                if n == out.shape[0]:
+                    bigger = np.empty((2 * n, 2), np.int64)
+                    bigger[:n] = out
+                    out = bigger
+                out[n, 0] = min(f, g)
+                out[n, 1] = max(f, g)
+                n += 1
+    return out[:n]
+
+
+def _unit_normals(V, F) -> np.ndarray:
+    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    ln = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, ln, out=np.zeros_like(n), where=ln > 0)
+
+
+def folded_pairs(V, F, *, faces=None, cos_max=FOLD_COS, gap=FOLD_GAP) -> tuple[np.ndarray, np.ndarray]:
+    """Faces folded flat onto each other: ``(dihedral, sheets)``, two ``(k, 2)`` int arrays of sorted face pairs.
+
+    The self-intersection test cannot see them: such faces touch or nearly
+    touch without crossing (a hole patch folded back onto the mask, issue 9).
+    On a closed, consistently oriented surface two faces whose normals are
+    nearly opposite (cosine below ``cos_max``) are
+
+    * ``dihedral``: edge-adjacent, a fold about their shared edge (dihedral
+      angle near zero: the surface turns back on itself);
+    * ``sheets``: not edge-adjacent and within ``gap`` of each other (the
+      distance between the triangles beyond a shared vertex): a
+      zero-thickness sheet, two sides of the surface touching.
+
+    ``faces`` (bool mask or indices): only pairs with a face in this set.
+    Zero-area faces (no normal) are never part of a pair.  The sweep is a
+    sort-and-sweep broadphase on face boxes grown by ``gap`` (Baraff 1992),
+    the distance Ericson's (*Real-Time Collision Detection* 5.1).
+    """
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64).reshape(-1, 3)
+    m = len(F)
+    empty = np.zeros((0, 2), np.int64)
+    if m == 0:
+        return empty, empty.copy()
+    subset = np.zeros(0, bool)
+    if faces is not None:
+        subset = np.zeros(m, bool)
+        subset[faces] = True
+        if not subset.any():
+            return empty, empty.copy()
+    N = _unit_normals(V, F)
+    # dihedral: the two faces of each interior edge
+    e = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    key = e[:, 0] * np.int64(len(V)) + e[:, 1]
+    fid = np.repeat(np.arange(m), 3)
+    o = np.argsort(key, kind="stable")
+    same = key[o][1:] == key[o][:-1]
+    a, b = fid[o][:-1][same], fid[o][1:][same]
+    keep = np.einsum("ij,ij->i", N[a], N[b]) < cos_max
+    if len(subset):
+        keep &= subset[a] | subset[b]
+    dihedral = np.unique(np.sort(np.stack([a[keep], b[keep]], axis=1), axis=1), axis=0).reshape(-1, 2)
+    # sheets: only faces whose grown box meets the subset's grown box can pair with it
+    cand = np.arange(m)
+    if len(subset):
+        S = V[F[subset]].reshape(-1, 3)
+        cand = np.flatnonzero(faces_meeting_box_(V, F, S.min(0) - gap, S.max(0) + gap))
+    lo = V[F].min(axis=1)
+    hi = V[F].max(axis=1)
+    cand = cand[np.linalg.norm(N[cand], axis=1) > 0]
+    if len(cand) == 0:
+        return dihedral.astype(np.int64), empty.copy()
+    # sweep along the candidates' longest extent (a body's height): the fewest overlapping boxes
+    ax = int(np.argmax(hi[cand].max(0) - lo[cand].min(0)))
+    perm = [ax] + [i for i in range(3) if i != ax]
+    lo, hi = np.ascontiguousarray(lo[:, perm]), np.ascontiguousarray(hi[:, perm])
+    order = cand[np.argsort(lo[cand, 0], kind="stable")]
+    sub = subset[order] if len(subset) else subset
+    # boxes, normals and faces in sweep order, contiguous (the sweep reads them in order)
+    sheets = _sheet_pairs(V, F[order], N[order], lo[order], hi[order], sub, float(cos_max), float(gap))
+    sheets = order[sheets] if len(sheets) else sheets
+    sheets = np.sort(sheets, axis=1)
+    sheets = np.unique(sheets, axis=0).reshape(-1, 2) if len(sheets) else empty.copy()
+    return dihedral.astype(np.int64), sheets

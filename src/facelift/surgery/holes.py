@@ -37,6 +37,7 @@ from facelift.geometry.intersections import (
     touching_eps,
     undo_until_clean,
 )
+from facelift.geometry.quality import folded_pairs
 from facelift.geometry.mesh import face_normals, tangent_frame, vertex_normals
 from facelift.geometry.topology import (
     boundary_loops,
@@ -1240,6 +1241,8 @@ def _fill_guard(V, D, scale, merged, F_new, max_halvings, radius, weight):
         eps = eps_of(W)
         _, F2, filled = fill_holes(W, part, weight=weight, check_intersections=True, boundary_verts=bverts, eps=eps)
         pairs = self_intersections(W, F2, faces=filled, eps=eps)
+        # and patch faces folded flat onto a neighbour or lying on the mesh facing it (issue 9)
+        pairs = np.concatenate([pairs.reshape(-1, 2), *folded_pairs(W, F2, faces=filled)])
         return np.unique(F2[np.unique(pairs)]) if len(pairs) else pairs
 
     def undo(bad_v, it):
@@ -1740,3 +1743,52 @@ def untangle_mask(V, F, face_kind, fixed, *, rounds=8, step=0.5, kinds=(1,)):
         region |= (A @ region.astype(np.float64)) > 0  # one more ring
         region[F[np.unique(pairs)].ravel()] = True
     return V, int(moved.sum()), int(len(pairs))
+
+
+def unfold_patches(V, F, filled, *, max_rounds=8) -> tuple[np.ndarray, int]:
+    """``(F, flips)``: hole-patch faces folded flat onto a neighbour unfolded by edge flips (issue 9).
+
+    A patch face ``(a, b, c)`` folded about ``ab`` onto its neighbour
+    ``(b, a, d)`` (normals nearly opposite: a dihedral fold of
+    :func:`facelift.geometry.quality.folded_pairs`, where a shore vertex ``c``
+    lies on the face across the hole) becomes ``(a, d, c), (d, b, c)``: the
+    quad's other diagonal (Lawson's flip), which lies in the neighbour's plane
+    instead of doubling back over it.  A flip is kept only if it lowers the
+    number of folded pairs at the six faces around the quad, ``cd`` is not
+    already an edge and neither new face has zero area; each row keeps its
+    place (and its kind).  ``filled``: ``(m,) bool``, the patch faces.
+    """
+    F = np.array(F, dtype=np.int64)
+    filled = np.asarray(filled, bool)
+    flips = 0
+    for _ in range(max_rounds):
+        dih, _sheets = folded_pairs(V, F, faces=filled)
+        if len(dih) == 0:
+            break
+        done = 0
+        for f, g in dih.tolist():
+            a_b = np.intersect1d(F[f], F[g])
+            if len(a_b) != 2:
+                continue
+            # orient: f = (a, b, c) with ab its shared edge in f's order
+            r = int(np.flatnonzero(~np.isin(F[f], a_b))[0])
+            c, a, b = F[f, r], F[f, (r + 1) % 3], F[f, (r + 2) % 3]
+            d = int(F[g][~np.isin(F[g], a_b)][0])
+            if np.any(np.isin(F, [c]).any(axis=1) & np.isin(F, [d]).any(axis=1)):
+                continue  # cd is already an edge
+            nb_faces = np.flatnonzero(np.isin(F, [a, b, c, d]).sum(axis=1) >= 2)
+            before = sum(len(x) for x in folded_pairs(V, F, faces=nb_faces))
+            old_f, old_g = F[f].copy(), F[g].copy()
+            F[f] = (a, d, c)
+            F[g] = (d, b, c)
+            n1 = np.cross(V[d] - V[a], V[c] - V[a])
+            n2 = np.cross(V[b] - V[d], V[c] - V[d])
+            after = sum(len(x) for x in folded_pairs(V, F, faces=nb_faces))
+            if after < before and np.linalg.norm(n1) > 0 and np.linalg.norm(n2) > 0:
+                done += 1
+            else:
+                F[f], F[g] = old_f, old_g
+        flips += done
+        if done == 0:
+            break
+    return F, flips

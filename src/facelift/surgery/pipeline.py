@@ -213,7 +213,8 @@ def _cap_inner_holes(V, F, external_vertices):
     E = V[np.asarray(external_vertices)]
     score = [np.min(np.linalg.norm(V[l][:, None] - E[None], axis=2)) for l in loops]
     outer = int(np.argmin(score))
-    caps = [triangulate_hole(V, l) for i, l in enumerate(loops) if i != outer]
+    # with the mask around each pocket, so that no cap triangle folds back onto the pocket wall (issue 9)
+    caps = [triangulate_hole(V, l, F=F) for i, l in enumerate(loops) if i != outer]
     return np.vstack(caps).astype(np.int64)
 
 
@@ -558,6 +559,7 @@ def _adapt(V, F, face_side, ext_loop, cp_vertex, *, weight="equilateral"):
 def _fill(V, F, face_side, *, weight, refine):
     """``fill``: every hole triangulated without new vertices (paper III-C); ``V, F`` and ``(m,) face_kind``."""
     V, F2, filled = holes.fill_holes(V, F, weight=weight, refine=refine)
+    F2, _ = holes.unfold_patches(V, F2, filled)  # patch faces folded onto a neighbour: the quad's other diagonal
     # fill_holes keeps F's faces, in order, and flags the faces it adds (or refines)
     face_kind = np.full(len(F2), FaceKind.FILL, np.int8)
     face_kind[~filled] = face_side[: int((~filled).sum())]

@@ -26,7 +26,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from facelift.geometry.intersections import self_intersections
-from facelift.geometry.quality import incremental_checks, mesh_checks, mesh_facts
+from facelift.geometry.quality import folded_pairs, incremental_checks, mesh_checks, mesh_facts
 from facelift.geometry.topology import euler_characteristic
 from facelift.surgery.kinds import FaceKind
 
@@ -64,6 +64,9 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
       input as in the result;
     * no self-intersection at all, inherited or not, within ``near_face`` of
       the face (the mask);
+    * no folded pair (:func:`facelift.geometry.quality.folded_pairs`: faces
+      folded flat back onto each other, which touch without crossing) that the
+      input lacks, and none near the face (issue 9);
     * no zero-area face, except copies of the input's own (same corners)
       farther than ``near_face`` from the face.
 
@@ -146,6 +149,7 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
         ok_si = checks["self_intersections_new"] == 0 and checks["self_intersections_near_face"] == 0
     else:
         checks["self_intersections"] = None
+    ok_fold = _fold_checks(checks, body, mesh, face_kind, near, None if full else (change, near_face))
     if full:
         checks["fill_patches_in_mask"] = fill_patches_in_mask(mesh.F, face_kind)
         checks["expected_euler_characteristic"] = euler_characteristic(body.F)
@@ -166,10 +170,49 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
         checks["closed"] and checks["edge_manifold"] and checks["vertex_manifold"] and checks["oriented"]
         and checks["degenerate_faces_area"] == checks["degenerate_faces_inherited"]
         and ok_si
+        and ok_fold
         and checks["euler_characteristic"] == checks["expected_euler_characteristic"]
         and checks["landmarks_valid"]
         and not checks["fill_patches_in_mask"])  # the face arrives whole: no coarse patch inside it
     return checks
+
+
+def _fold_checks(checks, body, mesh, face_kind, near, incremental) -> bool:
+    """Folded pairs (:func:`facelift.geometry.quality.folded_pairs`) of the result against the input's, into ``checks``.
+
+    As for self-intersections: a result pair is inherited only if its two
+    faces lie on the two faces of a folded pair of the input
+    (:func:`inherited_pairs`); the result is valid only with no new pair and
+    none within ``near_face`` of the face.  ``incremental``: ``(change,
+    near_face)``: only pairs with a changed face or one near the face, in the
+    result and in the input (the same region as the self-intersections).
+    Returns whether the folds pass.
+    """
+    if incremental is None:
+        region = region_in = None
+    else:
+        change, near_face = incremental
+        region = change.changed | near
+        region_in = np.zeros(body.n_faces, bool)
+        region_in[change.removed] = True
+        region_in[change.match[region & ~change.changed]] = True
+        region_in |= centroids_near_face(body.V, body.F, mesh, face_kind, near_face)
+    dih, sheet = folded_pairs(mesh.V, mesh.F, faces=region)
+    dih_in, sheet_in = folded_pairs(body.V, body.F, faces=region_in)
+    pairs = np.concatenate([dih, sheet])
+    pin = np.concatenate([dih_in, sheet_in])
+    inherited = inherited_pairs(mesh, body, pairs, pin)
+    near_pairs = near[pairs].any(axis=1) if len(pairs) else np.zeros(0, bool)
+    checks["folded_pairs"] = int(len(pairs))
+    checks["folded_pairs_dihedral"] = int(len(dih))
+    checks["folded_pairs_sheet"] = int(len(sheet))
+    checks["folded_pairs_input"] = int(len(pin))
+    checks["folded_pairs_inherited"] = int((inherited & ~near_pairs).sum())
+    checks["folded_pairs_new"] = int((~inherited).sum())
+    checks["folded_pairs_near_face"] = int(near_pairs.sum())
+    if len(pairs):
+        checks["folded_pairs_at"] = np.round(mesh.V[mesh.F[pairs[:5, 0]]].mean(axis=1), 4).tolist()
+    return checks["folded_pairs_new"] == 0 and checks["folded_pairs_near_face"] == 0
 
 
 def confirmed_pairs(V, F, pairs) -> tuple[np.ndarray, int]:
