@@ -203,6 +203,10 @@ def test_incremental_verdict_agrees(inp):
         inc = verdict(body, mesh, kind, cps, cpx, near_face=0.3, full=False)
         assert inc["valid"] == full["valid"], (inp, edit)
         same = {k for k in full if k not in ("scope", "checked_faces")}
+        # folds are looked for incrementally only at changed faces or near the face (far ones are the
+        # input's own, copied): the totals may differ, what decides validity may not
+        same -= {"folded_pairs", "folded_pairs_input", "folded_pairs_inherited", "folded_pairs_dihedral",
+                 "folded_pairs_sheet", "folded_pairs_at"}
         if not agree_all:
             same -= {"self_intersections", "self_intersections_input", "self_intersections_inherited",
                      "self_intersections_from_input"}

@@ -31,7 +31,8 @@ import numpy as np
 
 from facelift.geometry.topology import stable_argsort
 
-__all__ = ["self_intersections", "NewIntersections", "undo_until_clean", "touching_eps", "faces_meeting_box"]
+__all__ = ["self_intersections", "NewIntersections", "undo_until_clean", "touching_eps", "faces_meeting_box",
+           "pair_distance"]
 
 
 # --------------------------------------------------------------------------
@@ -557,6 +558,10 @@ def _pair_distance(V, F, f, g):
         d = min(d, _segment_triangle_dist2(P[i], P[(i + 1) % 3], Q[0], Q[1], Q[2]))
         d = min(d, _segment_triangle_dist2(Q[i], Q[(i + 1) % 3], P[0], P[1], P[2]))
     return math.sqrt(d)
+
+
+#: ``pair_distance(V, F, f, g)`` (numba, callable from compiled code): :func:`_pair_distance`, for other checks.
+pair_distance = _pair_distance
 
 
 @nb.njit(cache=True)

@@ -14,7 +14,7 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from facelift.geometry.intersections import _pair_distance  # the pair distance of the self-intersection finder
+from facelift.geometry.intersections import pair_distance as _pair_distance  # the self-intersection finder's
 from facelift.geometry.intersections import faces_meeting_box as faces_meeting_box_
 from facelift.geometry.intersections import self_intersections as find_self_intersections
 from facelift.geometry.topology import (TopologyCounts, count_boundary_loops, count_components, faces_of_vertices,
@@ -475,7 +475,7 @@ def _sheet_pairs(V, F, N, lo, hi, subset, cos_max, gap):
     A pair is kept when its boxes meet grown by ``gap``, its normals' cosine is
     below ``cos_max``, it shares no edge (those are dihedral folds) and the
     distance between the two triangles beyond what they share
-    (:func:`facelift.geometry.intersections._pair_distance`) is at most ``gap``.
+    (:data:`facelift.geometry.intersections.pair_distance`) is at most ``gap``.
     """
     m = F.shape[0]
     out = np.empty((64, 2), np.int64)
