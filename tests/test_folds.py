@@ -1,0 +1,67 @@
+"""Folded pairs (issue 9): faces folded flat onto each other, which the self-intersection check cannot see."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from facelift.geometry.mesh import Mesh
+from facelift.geometry.quality import folded_pairs
+from facelift.surgery.holes import unfold_patches
+from facelift.surgery.kinds import FaceKind
+from facelift.surgery.verdict import verdict
+
+#: A tetrahedron: base (0, 2, 1) facing -z, apex 3 above the base's centroid.
+_TET_F = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [2, 0, 3]])
+
+
+def _tet(height):
+    return np.array([[0, 0, 0], [0.01, 0, 0], [0.005, 0.0087, 0], [0.005, 0.0029, height]], float)
+
+
+def test_closed_tetrahedron_has_no_folds_and_a_flat_one_has_three():
+    d, s = folded_pairs(_tet(0.008), _TET_F)
+    assert len(d) == 0 and len(s) == 0
+    d, s = folded_pairs(_tet(1e-6), _TET_F)  # the apex 1 um above the base: every side folds onto it
+    assert sorted(map(tuple, d.tolist())) == [(0, 1), (0, 2), (0, 3)]
+    assert len(s) == 0  # those share edges: dihedral, not sheets
+
+
+def test_sheet_needs_facing_normals_and_a_tiny_gap():
+    a = np.array([[0, 0, 0], [0.01, 0, 0], [0, 0.01, 0]], float)
+    for dz, flip, want in ((1e-4, True, 1), (1e-3, True, 0), (1e-4, False, 0)):
+        V = np.vstack([a, a + [0.002, 0.002, dz]])
+        F = np.array([[0, 1, 2], [3, 5, 4] if flip else [3, 4, 5]])
+        d, s = folded_pairs(V, F)
+        assert len(d) == 0 and len(s) == want, (dz, flip)
+    # the subset: only pairs with a face in it
+    V = np.vstack([a, a + [0.002, 0.002, 1e-4]])
+    F = np.array([[0, 1, 2], [3, 5, 4]])
+    assert len(folded_pairs(V, F, faces=[1])[1]) == 1
+    assert len(folded_pairs(V, F, faces=np.zeros(2, bool))[1]) == 0
+
+
+def test_unfold_flips_a_patch_face_folded_onto_its_neighbour():
+    # neighbour g = (b, a, d) in the plane z = 0; patch face f = (a, b, c) with c lying 1 um above g
+    V = np.array([[0, 0, 0], [0.01, 0, 0], [0.004, -0.003, 1e-6], [0.005, -0.01, 0]], float)
+    a, b, c, d = 0, 1, 2, 3
+    F = np.array([[a, b, c], [b, a, d]])
+    assert len(folded_pairs(V, F)[0]) == 1
+    F2, flips = unfold_patches(V, F, np.array([True, False]))
+    assert flips == 1 and len(folded_pairs(V, F2)[0]) == 0
+    # the same boundary (a -> d -> b -> c), the other diagonal
+    assert sorted(map(tuple, np.sort(F2, axis=1).tolist())) == [(0, 2, 3), (1, 2, 3)]
+
+
+def test_verdict_fails_folds_near_the_face_and_keeps_the_inputs_far_ones():
+    body = Mesh(_tet(0.008), _TET_F)
+    flat = Mesh(_tet(1e-6), _TET_F)
+    cps = np.array([0, 1, 2, 3])
+    mask = np.full(4, FaceKind.MASK, np.int8)
+    v = verdict(body, flat, mask, cps, flat.V[cps], full=True)
+    assert v["folded_pairs"] == 3 and v["folded_pairs_new"] == 3 and v["folded_pairs_near_face"] == 3
+    assert not v["valid"]
+    # the input had the same folds and the face is nowhere near: inherited, valid
+    body_kind = np.full(4, FaceKind.BODY, np.int8)
+    v = verdict(flat, flat, body_kind, cps, flat.V[cps], full=True)
+    assert v["folded_pairs_input"] == 3 and v["folded_pairs_inherited"] == 3 and v["folded_pairs_new"] == 0
+    assert v["folded_pairs_near_face"] == 0 and v["valid"]  # the same mesh: only the folds made it invalid above
