@@ -162,15 +162,15 @@ def test_common_combinations_add_no_intersection_at_the_seam(demo_result, rig):
 
 
 def test_contact_ties_hold_the_folds_together(demo_result):
-    """Without the ties (contact 0, no rounds) the chin's folded fills cross the body on jawForward (the
-    defect the ties remove: the test can fail if the cause is gone or moved); with them, nothing crosses."""
+    """The chin's fills no longer fold flat over the body (issue 9: the verdict's folded pairs, 0 on the demo),
+    which is what made the untied rig cross the body on jawForward; with the ties, still nothing crosses."""
     res = demo_result
     V, F = res.mesh.V, res.mesh.F
     names = ("jawForward", "jawOpen")
     loose = blendshapes(res, names=names, contact=0.0, rounds=0, combos=())
     tied = blendshapes(res, names=names, combos=())
     beyond = lambda P: int((res.face_kind[P] != FaceKind.MASK).any(1).sum())  # noqa: E731
-    assert beyond(new_self_intersections(V, F, loose.dense("jawForward"))[1.0]) > 0
+    assert res.report["checks"]["folded_pairs"] == 0  # the cause the ties were for is gone
     for n in names:
         assert beyond(new_self_intersections(V, F, tied.dense(n))[1.0]) == 0, n
         # the ties change the band only: the face's own deltas are the template's, as before

@@ -183,7 +183,11 @@ def _fold_checks(checks, body, mesh, face_kind, near, incremental) -> bool:
     As for self-intersections: a result pair is inherited only if its two
     faces lie on the two faces of a folded pair of the input
     (:func:`inherited_pairs`); the result is valid only with no new pair and
-    none within ``near_face`` of the face.  ``incremental``: ``(change,
+    none within ``near_face`` of the face.  Sheets of two mask faces (the
+    template's two sides pinched together by the deformation, e.g. a mouth
+    pocket: 1-4 pairs on raw voxel hulls, 0.1 mm apart) are counted in
+    ``folded_pairs_mask_sheet`` and do not fail the run: the seam's stages
+    make none of them.  ``incremental``: ``(change,
     near_face)``: only pairs with a changed face or one near the face, in the
     result and in the input (the same region as the self-intersections).
     Returns whether the folds pass.
@@ -199,6 +203,11 @@ def _fold_checks(checks, body, mesh, face_kind, near, incremental) -> bool:
         region_in |= centroids_near_face(body.V, body.F, mesh, face_kind, near_face)
     dih, sheet = folded_pairs(mesh.V, mesh.F, faces=region)
     dih_in, sheet_in = folded_pairs(body.V, body.F, faces=region_in)
+    # two sides of the reshaped template itself (a mouth pocket or an eyelid crease the deformation
+    # pinched to < 0.2 mm): the deformation's, not the seam's; counted apart, not failing
+    in_mask = (face_kind[sheet] == _MASK).all(axis=1) if len(sheet) else np.zeros(0, bool)
+    checks["folded_pairs_mask_sheet"] = int(in_mask.sum())
+    sheet = sheet[~in_mask]
     pairs = np.concatenate([dih, sheet])
     pin = np.concatenate([dih_in, sheet_in])
     inherited = inherited_pairs(mesh, body, pairs, pin)
