@@ -1241,12 +1241,17 @@ def _fill_guard(V, D, scale, merged, F_new, max_halvings, radius, weight):
         eps = eps_of(W)
         _, F2, filled = fill_holes(W, part, weight=weight, check_intersections=True, boundary_verts=bverts, eps=eps)
         pairs = self_intersections(W, F2, faces=filled, eps=eps)
-        # and patch faces folded flat onto a neighbour or lying on the mesh facing it (issue 9)
+        # and patch faces folded flat onto a neighbour or lying on the mesh facing it (issue 9): those
+        # alone halve the moves within a quarter of the band only (the folded faces' own corners)
+        only_folds[0] = len(pairs) == 0
         pairs = np.concatenate([pairs.reshape(-1, 2), *folded_pairs(W, F2, faces=filled)])
         return np.unique(F2[np.unique(pairs)]) if len(pairs) else pairs
 
+    only_folds = [False]
+
     def undo(bad_v, it):
-        near = np.unique(np.concatenate(tree.query_ball_point(V[bad_v], r=radius))).astype(np.int64)
+        r = 0.25 * radius if only_folds[0] else radius
+        near = np.unique(np.concatenate(tree.query_ball_point(V[bad_v], r=r))).astype(np.int64)
         near = idx[near] if len(near) else near
         near = near[scale[near] > 0]
         if len(near) == 0:
