@@ -57,11 +57,12 @@ def test_verdict_fails_folds_near_the_face_and_keeps_the_inputs_far_ones():
     flat = Mesh(_tet(1e-6), _TET_F)
     cps = np.array([0, 1, 2, 3])
     mask = np.full(4, FaceKind.MASK, np.int8)
-    v = verdict(body, flat, mask, cps, flat.V[cps], full=True)
+    v = verdict(body, flat, mask, cps, flat.V[cps], full=True, folds_fail=True)
     assert v["folded_pairs"] == 3 and v["folded_pairs_new"] == 3 and v["folded_pairs_near_face"] == 3
     assert not v["valid"]
+    assert verdict(body, flat, mask, cps, flat.V[cps], full=True, folds_fail=False)["valid"]  # counted, not failing
     # the input had the same folds and the face is nowhere near: inherited, valid
     body_kind = np.full(4, FaceKind.BODY, np.int8)
-    v = verdict(flat, flat, body_kind, cps, flat.V[cps], full=True)
+    v = verdict(flat, flat, body_kind, cps, flat.V[cps], full=True, folds_fail=True)
     assert v["folded_pairs_input"] == 3 and v["folded_pairs_inherited"] == 3 and v["folded_pairs_new"] == 0
     assert v["folded_pairs_near_face"] == 0 and v["valid"]  # the same mesh: only the folds made it invalid above

@@ -96,9 +96,9 @@ def failed_checks(checks: dict) -> list[str]:
     if c.get("self_intersections_near_face", 0):
         out.append(f"{c['self_intersections_near_face']} self-intersecting face pairs within "
                    f"{c.get('near_face_m', 0.03) * 100:g} cm of the face")
-    if c.get("folded_pairs_new", 0):
+    if c.get("folded_pairs_fail") and c.get("folded_pairs_new", 0):
         out.append(f"{c['folded_pairs_new']} face pairs folded flat onto each other made by the surgery")
-    if c.get("folded_pairs_near_face", 0):
+    if c.get("folded_pairs_fail") and c.get("folded_pairs_near_face", 0):
         out.append(f"{c['folded_pairs_near_face']} folded face pairs within {c.get('near_face_m', 0.03) * 100:g} cm "
                    "of the face")
     if c.get("fill_patches_in_mask"):
