@@ -66,3 +66,26 @@ def test_verdict_fails_folds_near_the_face_and_keeps_the_inputs_far_ones():
     v = verdict(flat, flat, body_kind, cps, flat.V[cps], full=True, folds_fail=True)
     assert v["folded_pairs_input"] == 3 and v["folded_pairs_inherited"] == 3 and v["folded_pairs_new"] == 0
     assert v["folded_pairs_near_face"] == 0 and v["valid"]  # the same mesh: only the folds made it invalid above
+
+
+def test_a_subset_gives_the_whole_meshs_pairs_that_touch_it():
+    """folded_pairs(faces=S) works on S's neighbourhood only, and must equal the whole mesh's pairs with a face in S."""
+    from facelift.geometry.quality import folded_pairs
+
+    # a strip folded back onto itself (dihedral folds along the crease) next to a flat sheet 0.1 mm under it
+    n = 12
+    x = np.linspace(0, 1, n)
+    top = np.stack(np.meshgrid(x, x), -1).reshape(-1, 2)
+    V = np.vstack([np.c_[top, np.zeros(len(top))], np.c_[top, np.full(len(top), -1e-4)]])
+    i = np.arange(n * n).reshape(n, n)
+    q = np.stack([i[:-1, :-1].ravel(), i[1:, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, 1:].ravel()], 1)
+    up = np.concatenate([q[:, [0, 1, 2]], q[:, [1, 3, 2]]])
+    F = np.vstack([up, up[:, ::-1] + n * n])  # the lower sheet faces the upper one
+    F = np.vstack([F, [[0, 1, n + 1], [0, n + 1, 1]]])  # plus one face folded onto its twin
+    d_all, s_all = folded_pairs(V, F, gap=2e-4)
+    assert len(s_all) > 0
+    rng = np.random.default_rng(1)
+    for frac in (0.02, 0.2, 0.7):
+        sub = rng.random(len(F)) < frac
+        d, s = folded_pairs(V, F, faces=sub, gap=2e-4)
+        assert np.array_equal(d, d_all[sub[d_all].any(1)]) and np.array_equal(s, s_all[sub[s_all].any(1)])

@@ -548,11 +548,24 @@ def folded_pairs(V, F, *, faces=None, cos_max=FOLD_COS, gap=FOLD_GAP) -> tuple[n
         subset[faces] = True
         if not subset.any():
             return empty, empty.copy()
-    N = _unit_normals(V, F)
+    # with a subset, only the faces sharing a vertex with it (every edge neighbour does) and those in its grown
+    # box can pair with it: normals, edges and boxes of those alone (the cost follows the subset, not the mesh)
+    local = np.arange(m)
+    box_cand = None
+    if len(subset):
+        S = V[F[subset]].reshape(-1, 3)
+        box = faces_meeting_box_(V, F, S.min(0) - gap, S.max(0) + gap)
+        box_cand = np.flatnonzero(box)
+        touch = np.zeros(len(V), bool)
+        touch[F[subset].ravel()] = True
+        local = np.flatnonzero(touch[F].any(axis=1) | box)
+    N = np.zeros((m, 3))
+    N[local] = _unit_normals(V, F[local])
     # dihedral: the two faces of each interior edge
-    e = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    FL = F[local]
+    e = np.sort(FL[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
     key = e[:, 0] * np.int64(len(V)) + e[:, 1]
-    fid = np.repeat(np.arange(m), 3)
+    fid = np.repeat(local, 3)
     o = np.argsort(key, kind="stable")
     same = key[o][1:] == key[o][:-1]
     a, b = fid[o][:-1][same], fid[o][1:][same]
@@ -561,12 +574,11 @@ def folded_pairs(V, F, *, faces=None, cos_max=FOLD_COS, gap=FOLD_GAP) -> tuple[n
         keep &= subset[a] | subset[b]
     dihedral = np.unique(np.sort(np.stack([a[keep], b[keep]], axis=1), axis=1), axis=0).reshape(-1, 2)
     # sheets: only faces whose grown box meets the subset's grown box can pair with it
-    cand = np.arange(m)
-    if len(subset):
-        S = V[F[subset]].reshape(-1, 3)
-        cand = np.flatnonzero(faces_meeting_box_(V, F, S.min(0) - gap, S.max(0) + gap))
-    lo = V[F].min(axis=1)
-    hi = V[F].max(axis=1)
+    cand = np.arange(m) if box_cand is None else box_cand
+    lo = np.zeros((m, 3))
+    hi = np.zeros((m, 3))
+    lo[cand] = V[F[cand]].min(axis=1)
+    hi[cand] = V[F[cand]].max(axis=1)
     cand = cand[np.linalg.norm(N[cand], axis=1) > 0]
     if len(cand) == 0:
         return dihedral.astype(np.int64), empty.copy()
