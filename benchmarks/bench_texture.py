@@ -44,7 +44,7 @@ def one_subject(seed: int, work: Path, size: int) -> dict:
         res = run(load_case(case_dir / "case.json"))
         save_result(res, out, report=False)
     t0 = time.perf_counter()
-    block = texture_output(out, size=size, figures=(seed == 0))
+    block = texture_output(out, size=size, figures=(seed == 0), no_smoothness_baseline=True)
     block["wall_s"] = round(time.perf_counter() - t0, 2)
     block["seed"] = seed
     block["out"] = str(out)

@@ -258,7 +258,8 @@ def _eye_meshes(outdir: Path) -> list:
 
 
 def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None, ply: bool = False,
-                   holdout: bool = True, figures: bool = True, report: bool = True) -> dict:
+                   holdout: bool = True, figures: bool = True, report: bool = True,
+                   no_smoothness_baseline: bool = False) -> dict:
     """Texture the result in ``outdir`` (a ``facelift run`` output) from its case's photographs (issue 14).
 
     Uses every photograph of the case and of its ``texture.json`` (the VH
@@ -272,7 +273,10 @@ def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None,
     ``report`` it then re-writes ``viewer.html`` (with its "Texture" mode)
     and ``report.html`` (with its "Texture" section), atomically
     (:func:`facelift.viz.viewer.rebuild_viewer`,
-    :func:`facelift.viz.report.rebuild_report`).
+    :func:`facelift.viz.report.rebuild_report`).  ``no_smoothness_baseline``
+    adds the held-out score of the per-face best view without the smoothness
+    term (``no_smoothness_*``: the benchmark's second baseline; it textures the
+    body a second time, so a run does not pay for it).
 
     Returns
     -------
@@ -334,7 +338,9 @@ def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None,
     face = (t.atlas.template_face & ~pocket) if t.atlas.template_face.any() else np.ones(len(F), bool)
     if holdout and spare:
         cam_h, photo_h = spare[0], read_photo(spare[0])
-        base = tex.texture_mesh(V, F, cams, photos, template_uv=tuv, size=size, smoothness=0.0, quality=t.quality)
+        # the second baseline (issue 14's benchmark) textures the body again: only when asked for
+        base = (tex.texture_mesh(V, F, cams, photos, template_uv=tuv, size=size, smoothness=0.0, quality=t.quality)
+                if no_smoothness_baseline else None)
         block.update(tex.holdout(V, F, t, cams, photos, cam_h, photo_h, face_region=face, no_smoothness=base))
         block["holdout_region"] = "template faces without the eye and mouth pockets"
         if eyes:  # the whole face with its eyes: pockets (hidden behind the eyeballs where they are) and eyeballs
