@@ -196,6 +196,9 @@ def test_merge_keeps_user_clicks_unless_asked():
     m2, added2, kept2 = merge_points(clicks, det, overwrite=True)
     assert m2["a"]["nose_tip"] == [5.0, 5.0] and (added2, kept2) == (3, 0)
     assert clicks == {"a": {"nose_tip": [1.0, 2.0]}}
+    # a click no detection meets is kept too, and counted (it once was not)
+    more = {"a": {"nose_tip": [1.0, 2.0], "throat": [9.0, 9.0]}, "c": {"chin": [0.0, 1.0]}}
+    assert merge_points(more, det)[1:] == (2, 3) and merge_points(more, det, overwrite=True)[1:] == (3, 2)
 
 
 def test_write_points_keeps_a_backup_and_every_other_field(tmp_path):

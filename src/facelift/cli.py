@@ -204,11 +204,12 @@ def cmd_detect(args) -> int:
         _print_detections(det, case)
     if args.write:
         clicks = case.raw.get("points_2d", {})
-        merged, added, kept = merge_points(clicks, det.points_2d, overwrite=args.overwrite)
+        merged, written, kept = merge_points(clicks, det.points_2d, overwrite=args.overwrite)
         path, backup = write_points(case.path, merged)
-        print(f"wrote {path} ({added} detections added, {kept} of your clicks kept"
-              f"{'' if args.overwrite else ' (--overwrite replaces them)'}; previous file: {backup.name})",
-              file=sys.stderr if args.json else sys.stdout)
+        total = sum(len(p) for p in clicks.values())
+        print(f"wrote {path} ({written} detections written, {total - kept} of them over your clicks; "
+              f"{kept} of your {total} clicks kept{'' if args.overwrite or not kept else ' (--overwrite replaces them)'}"
+              f"; previous file: {backup.name})", file=sys.stderr if args.json else sys.stdout)
     return 0
 
 

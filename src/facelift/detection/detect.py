@@ -369,18 +369,21 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
 
 def merge_points(clicks: dict, detected: dict, *, overwrite: bool = False) -> tuple[dict, int, int]:
     """The user's ``clicks`` with ``detected`` added (camera -> {CP -> [u, v]}); a user's click wins unless
-    ``overwrite``.  Returns ``(merged, n_added, n_kept_clicks)`` (new dicts; the inputs are not changed)."""
+    ``overwrite``.  Returns ``(merged, n_written, n_kept_clicks)``: the detections written into ``merged`` (new
+    CPs, and with ``overwrite`` those replacing a click) and the user's clicks left as they were, all of them, not
+    only those a detection met (new dicts; the inputs are not changed)."""
     merged = {v: {cp: list(map(float, uv)) for cp, uv in p.items()} for v, p in clicks.items()}
-    added = kept = 0
+    total = sum(len(p) for p in clicks.values())
+    added = replaced = 0
     for v, p in detected.items():
         dst = merged.setdefault(v, {})
         for cp, uv in p.items():
             if cp in dst and not overwrite:
-                kept += 1
                 continue
+            replaced += cp in dst
             dst[cp] = [float(uv[0]), float(uv[1])]
             added += 1
-    return merged, added, kept
+    return merged, added, total - replaced
 
 
 def write_points(case_path, points_2d: dict) -> tuple[Path, Path]:
