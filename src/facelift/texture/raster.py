@@ -304,7 +304,7 @@ def raster_camera(V: np.ndarray, F: np.ndarray, camera: Camera, *, barycentric: 
 def raster_uv(uv_corners: np.ndarray, size: int) -> Raster:
     """The atlas' visibility buffer: triangle ``i`` drawn at its corner UVs ``uv_corners[i]`` (m, 3, 2).
 
-    Drawn on the CPU (:func:`_raster_uv_kernel`, numba), not with
+    Drawn on the CPU (:func:`raster_uv_texels`, numba), not with
     :func:`rasterize`: the atlas is flat and its charts do not overlap, so no
     depth test or perspective is needed, and Mesa's llvmpipe spent about 7 s
     on a 4096 x 4096 atlas of 180k triangles (fragment work and reading back
@@ -313,12 +313,11 @@ def raster_uv(uv_corners: np.ndarray, size: int) -> Raster:
     centre exactly on an edge shared by two triangles goes to the later one
     (GL's top-left rule may pick the other: either sees the same surface point).
     """
-    uvc = np.asarray(uv_corners, dtype=np.float64).reshape(-1, 3, 2)
-    S = int(size)
-    face = np.full((S, S), -1, np.int32)
-    bary = np.zeros((S, S, 3), np.float32)
-    if len(uvc):
-        _raster_uv_kernel(np.ascontiguousarray(uvc), S, face, bary)
+    face, texels, tb = raster_uv_texels(uv_corners, size)
+    S = face.shape[0]
+    bary = np.zeros((S * S, 3), np.float32)
+    bary[texels] = tb
+    bary = bary.reshape(S, S, 3)
     depth = np.where(face >= 0, np.float32(0.0), np.float32(np.inf))
     return Raster(face, bary, depth)
 
@@ -352,7 +351,9 @@ def raster_uv_texels(uv_corners: np.ndarray, size: int) -> tuple[np.ndarray, np.
 
 @nb.njit(cache=True, nogil=True)
 def _raster_uv_ids_kernel(uvc, S, face):  # pragma: no cover - compiled
-    """:func:`_raster_uv_kernel` writing the face ids only (the same inside test, the later triangle wins)."""
+    """Scan each triangle's texel bounding box and write its id where the texel centre is inside: texel ``(r, c)``
+    has its centre at ``x = c + 1/2, y = r + 1/2`` in atlas pixels (``x = u S``, ``y = (1 - v) S``); inside when the
+    three edge-function barycentrics are all >= 0 (a centre on a shared edge goes to the later triangle)."""
     for f in range(uvc.shape[0]):
         x0 = uvc[f, 0, 0] * S
         y0 = (1.0 - uvc[f, 0, 1]) * S
@@ -381,7 +382,8 @@ def _raster_uv_ids_kernel(uvc, S, face):  # pragma: no cover - compiled
 
 @nb.njit(cache=True, nogil=True)
 def _texel_bary_kernel(uvc, S, face_flat, texels, bary):  # pragma: no cover - compiled
-    """Barycentrics of texel centres ``texels`` in their triangles ``face_flat[texels]`` (as :func:`_raster_uv_kernel`)."""
+    """Barycentrics of texel centres ``texels`` in their triangles ``face_flat[texels]`` (the edge functions of
+    :func:`_raster_uv_ids_kernel`)."""
     for i in range(texels.shape[0]):
         t = texels[i]
         f = face_flat[t]
@@ -402,36 +404,3 @@ def _texel_bary_kernel(uvc, S, face_flat, texels, bary):  # pragma: no cover - c
         bary[i, 0] = b0
         bary[i, 1] = b1
         bary[i, 2] = 1.0 - b0 - b1
-
-
-@nb.njit(cache=True, nogil=True)
-def _raster_uv_kernel(uvc, S, face, bary):  # pragma: no cover - compiled
-    """Scan each triangle's texel bounding box; texel ``(r, c)`` has its centre at ``x = c + 1/2, y = r + 1/2``
-    in atlas pixels (``x = u S``, ``y = (1 - v) S``); barycentrics from edge functions, inside when all >= 0."""
-    for f in range(uvc.shape[0]):
-        x0 = uvc[f, 0, 0] * S
-        y0 = (1.0 - uvc[f, 0, 1]) * S
-        x1 = uvc[f, 1, 0] * S
-        y1 = (1.0 - uvc[f, 1, 1]) * S
-        x2 = uvc[f, 2, 0] * S
-        y2 = (1.0 - uvc[f, 2, 1]) * S
-        area = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
-        if not (area > 0.0 or area < 0.0):  # degenerate (or NaN): covers no texel centre
-            continue
-        inv = 1.0 / area
-        c_lo = max(int(np.ceil(min(x0, x1, x2) - 0.5)), 0)
-        c_hi = min(int(np.floor(max(x0, x1, x2) - 0.5)), S - 1)
-        r_lo = max(int(np.ceil(min(y0, y1, y2) - 0.5)), 0)
-        r_hi = min(int(np.floor(max(y0, y1, y2) - 0.5)), S - 1)
-        for r in range(r_lo, r_hi + 1):
-            y = r + 0.5
-            for c in range(c_lo, c_hi + 1):
-                x = c + 0.5
-                b0 = ((x1 - x) * (y2 - y) - (x2 - x) * (y1 - y)) * inv
-                b1 = ((x2 - x) * (y0 - y) - (x0 - x) * (y2 - y)) * inv
-                b2 = 1.0 - b0 - b1
-                if b0 >= 0.0 and b1 >= 0.0 and b2 >= 0.0:
-                    face[r, c] = f
-                    bary[r, c, 0] = b0
-                    bary[r, c, 1] = b1
-                    bary[r, c, 2] = b2
