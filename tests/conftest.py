@@ -21,11 +21,13 @@ def _camera_json(c):
             "R": c.R.tolist(), "t": c.t.tolist()}
 
 
-def write_mini_case(folder: Path, *, units: str = "m", mutate=None) -> Path:
+def write_mini_case(folder: Path, *, units: str = "m", mutate=None, body: str = "hull") -> Path:
     """A case whose CPs are the makehuman template's own CPs, seen by two cameras.
 
-    The body is an ellipsoid of human height (it only has to pass the case checks).
-    ``mutate(doc)`` may edit the JSON document before it is written.
+    The body (``body="hull"``) is an ellipsoid around the template's head (1.3 x its bounding
+    box): like a visual hull, it contains the person's face.  ``body="ellipsoid"``: an ellipsoid
+    of human height that most CPs lie 5-10 cm outside of (not the visual hull of that face:
+    ``facelift run`` refuses it, ``load_case`` alone accepts it).  ``mutate(doc)`` may edit the JSON document before it is written.
     """
     from facelift.surgery.template import load_template
 
@@ -40,8 +42,13 @@ def write_mini_case(folder: Path, *, units: str = "m", mutate=None) -> Path:
         cams[name] = look_at(name, eye, centre, [0, 1, 0], f=2000, width=1024, height=1024)
     s = trimesh.creation.icosphere(3)
     V = s.vertices * [0.25, 0.85, 0.15] + [0, centre[1] - 0.75, 0]
+    F = s.faces
+    if body == "hull":  # an ellipsoid around the template's head, 1.3 x its bounding box
+        lo, hi = t.mesh.V.min(0), t.mesh.V.max(0)
+        s = trimesh.creation.icosphere(4)
+        V, F = s.vertices * (0.65 * (hi - lo)) + 0.5 * (lo + hi), s.faces
     folder.mkdir(parents=True, exist_ok=True)
-    trimesh.Trimesh(V * scale, s.faces, process=False).export(folder / "body.ply")
+    trimesh.Trimesh(V * scale, F, process=False).export(folder / "body.ply")
     doc = {
         "facelift_case": 1,
         "units": units,

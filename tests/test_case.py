@@ -86,7 +86,7 @@ def test_malformed_cases(tmp_path, label, mutate, match):
 
 
 def test_inconsistent_units_suggests_the_right_one(tmp_path):
-    p = write_mini_case(tmp_path / "mm", units="mm")
+    p = write_mini_case(tmp_path / "mm", units="mm", body="ellipsoid")
     doc = json.loads(p.read_text())
     doc["units"] = "m"
     p.write_text(json.dumps(doc))
@@ -317,7 +317,7 @@ def test_stl_body_is_welded_not_blamed_on_orientation(tmp_path):
 
 
 def test_bad_face_index_in_the_body(tmp_path):
-    p = write_mini_case(tmp_path / "fi")
+    p = write_mini_case(tmp_path / "fi", body="ellipsoid")
     import trimesh
 
     m = trimesh.load(p.parent / "body.ply", process=False)

@@ -118,8 +118,19 @@ def test_wrong_click_warning_on_the_terminal(capsys, tmp_path):
 
 
 @pytest.mark.slow
-def test_invalid_result_names_the_failed_check(capsys, mini_case, tmp_path):
-    """The mini case's ellipsoid body gives a result with extra components: exit 1, and stderr says why."""
+def test_invalid_result_names_the_failed_check(capsys, mini_case, tmp_path, monkeypatch):
+    """A result with extra components (the checks of the mini case's result made to say so): exit 1, and stderr says why."""
+    import dataclasses
+
+    import facelift.api
+
+    real = facelift.api.run
+
+    def broken(*a, **k):
+        res = real(*a, **k)
+        checks = {**res.report["checks"], "valid": False, "euler_characteristic": 20, "components": 10}
+        return dataclasses.replace(res, report={**res.report, "checks": checks})
+    monkeypatch.setattr(facelift.api, "run", broken)
     rc, out, err = run_cli(capsys, "run", str(mini_case), "-o", str(tmp_path / "out"), "--no-report", "-q")
     assert rc == 1
     line = [l for l in err.splitlines() if l.startswith("facelift: result INVALID: ")]

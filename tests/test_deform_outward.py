@@ -96,3 +96,21 @@ def test_the_shipped_tightness_is_the_builtin_templates():
     # the chin and nose tip are on their sections' hulls, the inner eye corners deep inside theirs
     i = {n: T.cp_vertex[T.cp_index(n)] for n in ("chin", "nose_tip", "eye_inner_l")}
     assert depth[i["chin"]] < 1e-4 and depth[i["nose_tip"]] < 1e-4 and depth[i["eye_inner_l"]] > 0.005
+
+
+def test_local_looseness_interpolates_the_cps_depths_and_falls_back_to_the_prior():
+    from facelift.surgery.deform import local_looseness
+
+    A = np.array([[0.0, 0, 0], [0.1, 0, 0]])
+    d = np.array([0.004, 0.001])
+    P = np.array([[0.0, 0, 0], [0.1, 0, 0], [0.05, 0, 0], [0.0, 1.0, 0]])
+    got = local_looseness(P, A, d, width=0.01, prior=0.002, prior_weight=1.0)
+    # at an anchor: (w0 prior + d_a) / (w0 + 1) (the other anchor's weight e^-100 ~ 0); far away: the prior
+    assert got[0] == pytest.approx((0.002 + 0.004) / 2, rel=1e-9)
+    assert got[1] == pytest.approx((0.002 + 0.001) / 2, rel=1e-9)
+    w = np.exp(-25.0)  # midway: 0.05 / 0.01 = 5 widths from each anchor, weight e^-25
+    assert got[2] == pytest.approx((0.002 + w * 0.005) / (1 + 2 * w), rel=1e-9)
+    assert got[3] == pytest.approx(0.002, rel=1e-12)
+    assert np.allclose(local_looseness(P, np.zeros((0, 3)), np.zeros(0), width=0.01, prior=0.003), 0.003)
+    with pytest.raises(ValueError, match="width"):
+        local_looseness(P, A, d, width=0.0, prior=0.002)

@@ -138,3 +138,15 @@ def test_mutated_body_never_tracebacks(capsys, base, data):
     shutil.copytree(case.parent, work)
     (work / "body.ply").write_text(data.draw(ply_mutation(lines)))
     _run_and_check(capsys, work / "case.json", root / "prev")
+
+
+def test_a_body_the_face_lies_outside_of_is_refused_and_nothing_is_written(capsys, tmp_path):
+    """The ellipsoid body that most CPs lie 5-10 cm outside of (not the visual hull of that face): the repair
+    used to cut the face apart (3981-4808 mask faces) and write an INVALID result; now exit 2 naming the body."""
+    case = write_mini_case(tmp_path / "case", body="ellipsoid")
+    rc = main(["run", str(case), "-o", str(tmp_path / "out"), "--no-report", "-q"])
+    err = capsys.readouterr().err
+    lines = [l for l in err.splitlines() if l.startswith("facelift: error: ")]
+    assert rc == 2 and len(lines) == 1, err
+    assert "body: 37 of 45 CPs lie more than 10 mm outside the body 'body.ply'" in lines[0]
+    assert not (tmp_path / "out").exists()

@@ -405,3 +405,19 @@ def test_hull_standoff_is_offset_over_cosine_capped():
     assert s[2] <= 0.002 / 0.3 + 1e-9 and s[2] <= 0.5 * (exit_[2] - entry[2]) + 1e-12
     assert np.all(hull_standoff(O, D, entry, exit_, S, 0.0) == 0)
     assert hull_standoff(O[:1] + [1.0, 0, 0], D[:1], np.array([np.nan]), np.array([np.nan]), S, 0.002)[0] == 0
+
+
+def test_outside_hull_is_the_signed_distance_to_a_sphere():
+    """Known answer: points at radius r from the centre of a sphere of radius R lie r - R outside it."""
+    import trimesh
+
+    from facelift.geometry.mesh import Mesh
+    from facelift.surgery.triangulate import outside_hull
+
+    s = trimesh.creation.icosphere(5, radius=0.1)
+    hull = Mesh(np.asarray(s.vertices), np.asarray(s.faces, np.int64))
+    u = np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0], [0.6, 0.8, 0]])
+    r = np.array([0.05, 0.099, 0.12, 0.2])
+    got = outside_hull(u * r[:, None], hull)
+    assert np.allclose(got, r - 0.1, atol=2e-4)  # the icosphere's chord error at subdivision 5: < 0.1 mm
+    assert outside_hull(np.zeros((0, 3)), hull).shape == (0,)

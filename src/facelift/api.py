@@ -17,11 +17,14 @@ from facelift.io.atomic import atomic_write_json, check_output_dir, staged_dir
 from facelift.io.case import case_inputs, load_case
 from facelift.io.meshes import write_mesh
 from facelift.surgery.pipeline import Result, person_cps, run, triangulate_case
+from facelift.surgery.triangulate import outside_hull
 
 __all__ = ["load_case", "run", "save_result", "Result", "check_case", "failed_checks", "landmarks_metres", "texture_output"]
 
 #: triangulated CPs farther than this fraction of the body's height from its bounding box are in another frame
 CP_BODY_MARGIN = 0.25
+#: a case whose CPs mostly lie farther than this (metres) outside the body is refused: a visual hull contains the person
+CP_OUTSIDE_BODY = 0.01
 
 
 def check_case(case, *, output=None):
@@ -74,6 +77,14 @@ def _check_cps(case, cp: np.ndarray, label: str) -> None:
     if np.linalg.det(A) < 0:
         raise CaseError(f"{label}: points_2d: the CPs are the mirror image of the template's (left and right "
                         "swapped in the clicks, or a mirrored camera?)")
+    out = outside_hull(cp, case.body)
+    far = out > CP_OUTSIDE_BODY
+    if far.sum() * 2 > len(cp):  # the face would be sewn onto a surface it is not on: the repair cuts it apart
+        i = int(np.argmax(out))
+        raise CaseError(f"{label}: body: {int(far.sum())} of {len(cp)} CPs lie more than {CP_OUTSIDE_BODY * 1e3:g} mm "
+                        f"outside the body '{case.body_path.name}' (median {np.median(out) * 1e3:.0f} mm, "
+                        f"'{case.template.cp_names[i]}' {out[i] * 1e3:.0f} mm); a visual hull contains the person: "
+                        "is the body the visual hull of the photographed person?")
 
 
 def failed_checks(checks: dict) -> list[str]:

@@ -36,7 +36,7 @@ from facelift.geometry.topology import boundary_loops, unique_edges
 from facelift.surgery.pyramids import transform_points
 
 __all__ = ["DEFORMERS", "SEAMS", "pyramid_warp", "pyramids_hull_warp", "hull_offset_from_cps", "tps_warp", "nricp_warp",
-           "seam_pull", "seam_pullable", "polyline_closest", "slice_tightness", "outward_pull"]
+           "seam_pull", "seam_pullable", "polyline_closest", "slice_tightness", "outward_pull", "local_looseness"]
 
 DEFORMERS = ("pyramids_hull", "pyramids", "tps", "nricp")
 
@@ -139,7 +139,7 @@ def _outer_band_distance(P, F):
 def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body_faces=None, offset="auto",
                        clamp=True, band=0.0, cp_falloff=0.04, tightness=None, section_radius=None, outward=False,
                        outward_tol=0.001, outward_spread=0.008, outward_max=0.006, outward_cp_radius=0.006,
-                       outward_kappa=0.015, return_outward=False):
+                       outward_kappa=0.015, outward_local=0.0, outward_hold=1.0, return_outward=False):
     """Paper III-B pyramids, then the visual-hull constraint: no part of the face outside the hull.
 
     An improvement of ours (not in the paper).  A visual hull contains the
@@ -196,6 +196,22 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         and ``tightness``; ``outward_tol``, ``outward_spread``,
         ``outward_max`` and ``outward_cp_radius`` are its lengths in metres,
         ``outward_kappa`` the ring's looseness per unit ``section_radius``).
+    outward_local : float
+        Width (metres) of the CPs' local looseness for the outward pull
+        (:func:`local_looseness`: the depths inside the hull of the CPs that
+        lie where the template is tight, interpolated over the mask, shrunk
+        to ``offset``); the pull's target depth is then at least that.  0
+        (default): the global ``offset`` everywhere (measured: it eases the
+        concavities and costs the convex cheekbones and brows as much,
+        ``benchmarks/results/one_view_depth.md``).
+    outward_hold : float
+        Weight holding the mask where the template is concave (tightness
+        above ``outward_tol``) at its pyramid position in the outward pull's
+        solve (:func:`outward_pull`'s ``hold``): the pull spread from a tight
+        nose ridge or cheek profile no longer drags the nose wings, nasion and
+        flat cheek out with it.  Default 1 (chosen on the tuning captures of
+        ``benchmarks/bench_accuracy_raw.py --tuning``: 1, 5 and 25 give the same
+        face error there); 0: free (the release before).
     return_outward : bool
         Also return the outward pull's part of the displacement (zeros without ``outward``).
 
@@ -264,9 +280,15 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
     if outward:
         if tightness is None or len(F) == 0:
             raise ValueError("pyramids_hull_warp: outward needs the mask's faces F and its tightness")
+        loose = None
+        if outward_local > 0:
+            Sc, _, _, _ = igl.signed_distance(cps, body_V, body_F, sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
+            _, vi = cKDTree(P).query(cps)
+            use = (np.asarray(tightness, float)[vi] < outward_tol) & (np.abs(Sc) > 1e-6 * diag)
+            loose = local_looseness(P, cps[use], np.maximum(-Sc[use], 0.0), width=outward_local, prior=offset)
         D_out = outward_pull(P, F, S, C, N, tightness, offset, cps, tol=outward_tol, spread=outward_spread,
                              max_pull=outward_max, cp_radius=outward_cp_radius, radius=section_radius,
-                             kappa=outward_kappa)
+                             kappa=outward_kappa, looseness=loose, hold=outward_hold)
     return (P + D + D_out, D_out) if return_outward else P + D + D_out
 
 
@@ -409,8 +431,45 @@ def _uniform_laplacian(F, n):
     return (sp.diags((deg > 0).astype(float)) - sp.diags(inv) @ A).tocsr()
 
 
+def local_looseness(P, anchors, depth, *, width, prior, prior_weight=1.0):
+    """(n,) how loose the visual hull is at each point: its CPs' depths inside it, interpolated, shrunk to a prior.
+
+    An improvement of ours (not in the paper; issues 9 and 11).  A CP lies
+    on the skin, so its depth inside the hull is the hull's looseness there;
+    between CPs it is their Gaussian-weighted (Nadaraya-Watson) mean, which
+    falls back to the global estimate ``prior``
+    (:func:`hull_offset_from_cps`) away from every CP::
+
+        L(p) = (w0 prior + sum_a K(p, a) d_a) / (w0 + sum_a K(p, a)),   K = exp(-|p - a|^2 / width^2)
+
+    Parameters
+    ----------
+    P : (n, 3) float, the points
+    anchors : (k, 3) float, CPs (k may be 0: ``prior`` everywhere)
+    depth : (k,) float, >= 0, their depths inside the hull
+    width : float, > 0, the kernel's width (units of ``P``)
+    prior : float, the looseness away from every CP
+    prior_weight : float, > 0, ``w0``: the prior's weight, in kernel units
+
+    Returns
+    -------
+    (n,) float
+    """
+    P = np.asarray(P, dtype=np.float64)
+    A = np.reshape(np.asarray(anchors, dtype=np.float64), (-1, 3))
+    d = np.asarray(depth, dtype=np.float64).ravel()
+    if not width > 0 or not prior_weight > 0:
+        raise ValueError(f"width and prior_weight must be positive, got {width!r}, {prior_weight!r}")
+    if len(A) != len(d):
+        raise ValueError(f"anchors {A.shape} and depth {d.shape} disagree")
+    if len(A) == 0:
+        return np.full(len(P), float(prior))
+    K = np.exp(-np.sum((P[:, None, :] - A[None]) ** 2, axis=2) / (width * width))
+    return (prior_weight * prior + K @ d) / (prior_weight + K.sum(axis=1))
+
+
 def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull, cp_radius, radius=None,
-                 kappa=0.0):
+                 kappa=0.0, looseness=None, hold=0.0):
     """(n, 3) smooth outward displacement of the mask where the visual hull is tight and the mask deep inside it.
 
     An improvement of ours (not in the paper; issue 9's c020 and issue 11).
@@ -448,6 +507,11 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
         (``1 / cos(pi / N) - 1`` at worst, about ``(pi / N)^2 / 6`` on average, for ``N`` cameras)
     cps : (c, 3) the CPs (held)
     tol, spread, max_pull, cp_radius : lengths (metres), see above
+    looseness : (n,) float, optional, the hull's local looseness at each vertex
+        (:func:`local_looseness`); the target depth is then
+        ``max(offset, looseness) + kappa radius``
+    hold : float, >= 0, weight ``h`` of a term ``h S((t_i - tol) / tol) |D_i|^2``
+        that keeps the template's concavities (where the hull says nothing) in place
 
     Returns
     -------
@@ -459,7 +523,8 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
     D = np.zeros((n, 3))
     if n == 0 or len(F) == 0:
         return D
-    depth = offset if radius is None else offset + kappa * np.minimum(np.asarray(radius, float), 0.2)
+    base = offset if looseness is None else np.maximum(offset, np.asarray(looseness, float))
+    depth = base if radius is None else base + kappa * np.minimum(np.asarray(radius, float), 0.2)
     depth = np.broadcast_to(depth, S.shape)  # the target depth inside the hull
     Tg = C - depth[:, None] * N - P
     e = -S - depth
@@ -481,7 +546,8 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
     mu = 0.05
     lam = mu * (spread / h) ** 4
     Lap = _uniform_laplacian(F, n)
-    A = (sp.diags(w + mu) + lam * (Lap.T @ Lap)).tocsr()
+    w_hold = hold * _smoothstep(np.asarray(tightness, float) / tol - 1.0) if hold > 0 else 0.0
+    A = (sp.diags(w + w_hold + mu) + lam * (Lap.T @ Lap)).tocsr()
     free = np.flatnonzero(~held)
     Aff = A[free][:, free].tocsc()
     rhs = (w[:, None] * Tg)[free]

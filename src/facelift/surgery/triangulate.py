@@ -38,6 +38,7 @@ from facelift.io.case import MIN_ANCHORS, MIN_SPAN, placement_shortfall
 
 __all__ = ["Triangulation", "SOURCES", "triangulate_dlt", "refine_points", "triangulate_cps", "triangulation_angles",
            "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "hull_standoff", "into_hull", "place_cps",
+           "outside_hull",
            "placement_shortfall", "MIN_ANCHORS", "MIN_SPAN"]
 
 #: Where a CP's 3D position comes from (``Triangulation.source``).
@@ -520,6 +521,35 @@ def into_hull(points: np.ndarray, hull) -> np.ndarray:
                                      np.ascontiguousarray(hull.F, dtype=np.int64),
                                      sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
     return np.where((S > 0)[:, None], C, P)
+
+
+def outside_hull(points: np.ndarray, hull) -> np.ndarray:
+    """(q,) how far each point lies outside the visual hull (metres; negative: inside).
+
+    A visual hull contains the person (Laurentini 1994), so CPs measured on
+    the person lie inside it, up to the click noise; many CPs far outside say
+    that the body is not the visual hull of the photographed person (another
+    subject, a wrong frame), which no surgery can repair
+    (:func:`facelift.api.check_case` refuses such a case).
+
+    Parameters
+    ----------
+    points : (q, 3) float
+    hull : Mesh, closed, outward oriented
+
+    Returns
+    -------
+    (q,) float, libigl's signed distance (pseudonormal sign: positive outside)
+    """
+    import igl
+
+    P = np.ascontiguousarray(np.reshape(points, (-1, 3)), dtype=np.float64)
+    if len(P) == 0:
+        return np.zeros(0)
+    S, _, _, _ = igl.signed_distance(P, np.ascontiguousarray(hull.V, dtype=np.float64),
+                                     np.ascontiguousarray(hull.F, dtype=np.int64),
+                                     sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
+    return np.asarray(S, float)
 
 
 def depth_on_ray(lam_pred: np.ndarray, sigma: np.ndarray, entry: np.ndarray,
