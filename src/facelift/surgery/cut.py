@@ -21,10 +21,12 @@ import numpy as np
 from scipy.sparse.csgraph import connected_components
 
 from facelift.errors import SurgeryError
+from facelift.geometry.intersections import self_intersections
 from facelift.geometry.topology import boundary_edges, boundary_pinches, face_adjacency, face_components
 from facelift.surgery.pyramids import pyramid_coordinates
 
 __all__ = [
+    "body_crossing_mask",
     "body_under_mask",
     "guillotine",
     "head_region",
@@ -343,6 +345,65 @@ def body_under_mask(V, F, head_faces, MV, MF, tol):
     under = np.zeros(len(V), bool)
     under[cand] = ~border & (np.sqrt(np.maximum(sqr, 0.0)) < tol)
     return head_faces & under[F].any(axis=1)
+
+
+def body_crossing_mask(V, F, faces, MV, MF, *, contacts=None) -> np.ndarray:
+    """Body faces that the mask crosses: ``faces`` that intersect a mask face (issue 9: the face arrives whole).
+
+    Paper III-B cuts the body faces with a vertex inside the pyramids, and
+    :func:`body_under_mask` those with a vertex under the mask; both test the
+    body's vertices.  Where the mask's edge runs under the body's shore at a
+    grazing angle (by the ear and the jaw on raw voxel hulls, the mask a
+    millimetre inside the hull), a kept body face can have all three vertices
+    outside the pyramids and beyond the mask's border while the mask's border
+    faces pass through it.  No shore move or hole fill can undo that crossing:
+    the repair stage then cut the mask faces out (capture u41: 2 body faces
+    through 5 mask faces, 15 mask faces cut).  Such a body face is tested
+    face against face (:func:`facelift.geometry.intersections.self_intersections`,
+    Möller's triangle test) and goes with the cut; the shores then meet
+    without overlapping.
+
+    Parameters
+    ----------
+    V : (n, 3) float, F : (m, 3) int
+        The refined body.
+    faces : (m,) bool
+        The body faces that may be cut (the head faces still kept).
+    MV : (k, 3) float, MF : (l, 3) int
+        The mask (transformed template vertices and the mask's faces).
+    contacts : (e,) int, optional
+        Mask vertices that lie on the body by construction (the snapped
+        external CPs): the mask faces at them are not tested (the bridge
+        stage joins them to the body, :func:`facelift.surgery.bridge.attach_cps`).
+
+    Returns
+    -------
+    (m,) bool
+        ``faces`` that intersect (or touch) a tested mask face.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = _faces(F)
+    faces = _face_mask(faces, len(F), "faces")
+    MF = _faces(MF)
+    if contacts is not None and len(MF):
+        at = np.zeros(len(MV), bool)
+        at[np.asarray(contacts, np.int64)] = True
+        MF = MF[~at[MF].any(axis=1)]
+    out = np.zeros(len(F), bool)
+    cand = np.flatnonzero(faces)
+    if len(cand) == 0 or len(MF) == 0:
+        return out
+    # body and mask share no vertex here: any contact is a crossing
+    used = np.unique(F[cand])
+    W = np.vstack([V[used], np.asarray(MV, dtype=np.float64)])
+    G = np.vstack([np.searchsorted(used, F[cand]), MF + len(used)])
+    is_mask = np.arange(len(G)) >= len(cand)
+    pairs = self_intersections(W, G, faces=is_mask)
+    if len(pairs) == 0:
+        return out
+    across = is_mask[pairs[:, 0]] != is_mask[pairs[:, 1]]
+    out[cand[pairs[across, 0]]] = True  # pairs are sorted: the body face (lower row) first
+    return out
 
 
 def largest_component(F, keep):
