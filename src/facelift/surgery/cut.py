@@ -22,10 +22,17 @@ from scipy.sparse.csgraph import connected_components
 
 from facelift.errors import SurgeryError
 from facelift.geometry.intersections import self_intersections
-from facelift.geometry.topology import boundary_edges, boundary_pinches, face_adjacency, face_components
+from facelift.geometry.topology import (
+    boundary_edges,
+    boundary_pinches,
+    face_adjacency,
+    face_components,
+    faces_with_vertices,
+)
 from facelift.surgery.pyramids import pyramid_coordinates
 
 __all__ = [
+    "body_at_mask_edge",
     "body_crossing_mask",
     "body_under_mask",
     "guillotine",
@@ -345,6 +352,43 @@ def body_under_mask(V, F, head_faces, MV, MF, tol):
     under = np.zeros(len(V), bool)
     under[cand] = ~border & (np.sqrt(np.maximum(sqr, 0.0)) < tol)
     return head_faces & under[F].any(axis=1)
+
+
+def body_at_mask_edge(V, F, head_faces, keep, MV, MF, tol, *, contacts=None) -> np.ndarray:
+    """Kept body faces at the mask's edge that must go with the cut: under the mask or through it (issue 9).
+
+    :func:`body_under_mask` and :func:`body_crossing_mask`, both tested on the
+    head faces and on the faces just below the guillotine plane (those with a
+    head-face vertex): at the jaw the mask's edge reaches the plane through
+    the lowest CP, and a kept body strip straddling it under the mask (sweep
+    capture c004_p5_n2: a body-shore vertex 1.2 mm under the mask's interior)
+    or through it (capture u41) leaves shores that overlap.  No shore move
+    or hole fill can undo that: the repair stage cut the mask faces next to
+    it out (12 and 15 mask faces).  The band is one face deep and the faces
+    below the plane are not subdivided, so it reaches one coarse edge down.
+
+    Parameters
+    ----------
+    V : (n, 3) float, F : (m, 3) int
+        The refined body.
+    head_faces : (m,) bool
+        Its head faces (above the guillotine plane).
+    keep : (m,) bool
+        The body faces the cut keeps so far.
+    MV, MF, tol, contacts
+        As for :func:`body_under_mask` and :func:`body_crossing_mask`.
+
+    Returns
+    -------
+    (m,) bool
+        Faces of ``keep`` to drop.
+    """
+    F = _faces(F)
+    head_faces = _face_mask(head_faces, len(F), "head_faces")
+    keep = _face_mask(keep, len(F), "keep")
+    band = faces_with_vertices(F, F[head_faces].ravel(), len(V)) if head_faces.any() else head_faces
+    drop = keep & body_under_mask(V, F, band, MV, MF, tol)
+    return drop | body_crossing_mask(V, F, keep & band & ~drop, MV, MF, contacts=contacts)
 
 
 def body_crossing_mask(V, F, faces, MV, MF, *, contacts=None) -> np.ndarray:

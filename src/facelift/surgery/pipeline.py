@@ -55,7 +55,7 @@ from scipy.spatial import cKDTree
 from facelift.errors import SurgeryError, TriangulationError
 from facelift.geometry.mesh import Mesh, mean_edge_length
 from facelift.geometry.quality import mesh_facts
-from facelift.geometry.topology import boundary_loops, faces_with_vertices, union_labels
+from facelift.geometry.topology import boundary_loops, union_labels
 from facelift.io.case import load_case
 from facelift.surgery import bridge as bridge_mod
 from facelift.surgery import cut as cut_mod
@@ -515,13 +515,10 @@ def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst) 
     # the bridges' apexes and must not sit on a surviving body face
     _, under, _ = cut_mod.closest_points(cp_final[T.cp_external], V1, F1, face_mask=head1)
     b_keep[under] = False
-    # and the body faces under the mask's edge, where the surface runs along the pyramids' rays; by the
-    # jaw the mask's edge reaches the guillotine plane, so the faces just below it are tested too (issue 9)
-    band = faces_with_vertices(F1, F1[head1].ravel(), len(V1))
-    b_keep &= ~cut_mod.body_under_mask(V1, F1, band, TV_new, T.mesh.F[placed.t_keep], 2.0 * placed.target_edge)
-    # and the kept body faces the mask's faces pass through (its edge under the shore at a grazing angle, issue 9)
-    b_keep &= ~cut_mod.body_crossing_mask(V1, F1, b_keep & band, TV_new, T.mesh.F[placed.t_keep],
-                                          contacts=T.cp_vertex[T.cp_external])
+    # and the body faces under the mask's edge (where the surface runs along the pyramids' rays) or through it,
+    # the faces just below the guillotine plane included (by the jaw the mask's edge reaches it)
+    b_keep &= ~cut_mod.body_at_mask_edge(V1, F1, head1, b_keep, TV_new, T.mesh.F[placed.t_keep],
+                                         2.0 * placed.target_edge, contacts=T.cp_vertex[T.cp_external])
     # the cut acts on the body component the head is on; any other component
     # (a separate prop, a detached part) is carried through untouched
     on_head = _head_component(F1, len(V1), head1)
