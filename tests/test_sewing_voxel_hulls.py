@@ -17,7 +17,7 @@ Root causes, each fixed upstream and tested here:
 
 The end-to-end checks synthesise two captures of the robustness sweep
 (``benchmarks/bench_robustness.py``: c021, raw 8 mm; c022, blurred 10 mm
-with 3 mm bumps) that lost 29 and 112 mask faces to the repair before (now 0 and 5).
+with 3 mm bumps) that lost 29 and 112 mask faces to the repair before (now none).
 """
 
 from __future__ import annotations
@@ -132,7 +132,5 @@ def test_repair_removes_no_mask_face_on_voxel_hulls(voxel_cases, name):
     r = voxel_cases[name]
     assert r["outcome"] == "valid", r.get("independent")
     assert r["independent"]["fill_patches_in_mask"] == []
-    # c022 lost 112 mask faces (and was INVALID: a patch inside the face); 5 are still cut at the throat,
-    # where the shores cross before any sewing step moves them (open, see benchmarks/results/robustness.md)
-    allowed = {"c021_p2_n1": 0, "c022_p3_n2": 5}[name]
-    assert r["mask_repair"]["mask_faces_removed"] <= allowed, r["mask_repair"].get("mask_faces_removed_at")
+    # c022 lost 112 mask faces (and was INVALID: a patch inside the face), then 5 at the throat
+    assert r["mask_repair"]["mask_faces_removed"] == 0, r["mask_repair"].get("mask_faces_removed_at")
