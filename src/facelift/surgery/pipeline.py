@@ -20,6 +20,9 @@ the pipeline's own), each timed under its name in the report's ``timings_s``:
 5. transform     template vertices inside the mask volume through their
                  pyramid coordinates (u, v, delta) (III-B, Fig. 3), or one of
                  the alternative deformers of :mod:`facelift.surgery.deform`
+   silhouette    (``silhouette=True``) the mask's occluding contours moved onto
+                 the photographs' silhouettes, the CPs held
+                 (:mod:`facelift.surgery.silhouette`; not in the paper)
 6. cut           template triangles with a vertex outside the mask; body
                  triangles with a vertex inside the person's pyramids or under
                  an external CP (III-B); the mask's inner pockets capped (III-C)
@@ -61,6 +64,7 @@ from facelift.surgery import bridge as bridge_mod
 from facelift.surgery import cut as cut_mod
 from facelift.surgery import deform as deform_mod
 from facelift.surgery import holes, pyramids, subdivide
+from facelift.surgery import silhouette as silhouette_mod
 from facelift.surgery.holes import triangulate_hole
 from facelift.surgery.kinds import FaceKind
 from facelift.surgery.triangulate import Triangulation, place_cps
@@ -75,7 +79,7 @@ __all__ = ["FACE_KIND", "NEAR_FACE", "STAGES", "Deformation", "Result", "cp_sour
            "triangulate_case"]
 
 #: :func:`run`'s stages, in order (each timed under its name, and told to ``progress``)
-STAGES = ("triangulate", "place", "refine", "snap", "transform", "cut", "bridge", "adapt", "fill", "repair",
+STAGES = ("triangulate", "place", "refine", "snap", "transform", "silhouette", "cut", "bridge", "adapt", "fill", "repair",
           "compact", "checks")
 
 #: face kind names and values in :attr:`Result.face_kind` (:class:`~facelift.surgery.kinds.FaceKind`)
@@ -482,6 +486,31 @@ def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_optio
     return TV_new, B_dst, bases_dst, residual
 
 
+#: whether :func:`run` fits the mask to the photographs' silhouettes unless told (``silhouette=None``)
+SILHOUETTE_DEFAULT = False
+
+
+def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *, options=None):
+    """``silhouette``: the mask's contours onto the photographs' silhouettes (:func:`facelift.surgery.silhouette.fit_photographs`).
+
+    The mask is rendered with the body faces the cut will keep.  Returns the
+    template's vertices with the mask's moved, ``(t_used, D)`` (the mask's
+    template vertices and their moves) and the report's ``silhouette`` block.
+    """
+    t0 = time.perf_counter()
+    t_used = np.unique(T.mesh.F[placed.t_keep])
+    local = np.searchsorted(t_used, T.mesh.F[placed.t_keep])
+    cpv = np.searchsorted(t_used, T.cp_vertex)
+    cpv = cpv[(cpv < len(t_used)) & (t_used[np.minimum(cpv, len(t_used) - 1)] == T.cp_vertex)]
+    _, b_keep = cut_mod.body_cut(ref.V, ref.F, ref.head1, B_dst, bases_dst)
+    D, rep = silhouette_mod.fit_photographs(case.cameras.values(), TV_new[t_used], local, cpv, ref.V, ref.F[b_keep],
+                                            warn=warnings.warn, **(options or {}))
+    TV = np.array(TV_new, dtype=float, copy=True)
+    TV[t_used] += D
+    rep = {"enabled": True, **rep, "seconds": round(time.perf_counter() - t0, 4)}
+    return TV, (t_used, D), rep
+
+
 def _deformation(placed: _Placed, ref: _Refined, cp_final, B_dst, bases_dst, deform, deform_options,
                  residual=None) -> Deformation:
     """The map of ``transform`` as a :class:`Deformation` (same deformer, same options)."""
@@ -660,7 +689,8 @@ def _report(case, tri, deform, seam, placed: _Placed, ref: _Refined, cut: _Cut, 
 
 def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = None, hole_weight: str = "equilateral",
         refine_holes: bool = False, max_subdivision_levels: int = 3, check_intersections: bool = True,
-        progress=None, seam: str | None = None, seam_radius: float = 0.75, full_checks: bool = False) -> Result:
+        progress=None, seam: str | None = None, seam_radius: float = 0.75, full_checks: bool = False,
+        silhouette: bool | None = None, silhouette_options: dict | None = None) -> Result:
     """Run the whole face-lift surgery on a case: the stages of this module's docstring, in order.
 
     Parameters
@@ -684,6 +714,10 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     progress : optional callable ``(stage, "start"|"end", seconds)``
     full_checks : check the whole result and input (default: incremental checks of the changed
         region against the input's facts, :func:`~facelift.surgery.verdict.verdict`)
+    silhouette : fit the mask's occluding contours to the photographs' silhouettes after the
+        transform (:mod:`facelift.surgery.silhouette`); default ``None``: :data:`SILHOUETTE_DEFAULT`.
+        Photographs it cannot use are skipped with a warning, never an error
+    silhouette_options : keywords of :func:`facelift.surgery.silhouette.refine_mask`
     """
     if not hasattr(case, "template"):
         case = load_case(case)
@@ -712,6 +746,14 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     with timer.stage("transform"):
         TV_new, B_dst, bases_dst, residual = _transform(T, placed, ref, cp_final, deform, deform_options)
         deformation = _deformation(placed, ref, cp_final, B_dst, bases_dst, deform, deform_options, residual)
+    sil_report = None
+    if SILHOUETTE_DEFAULT if silhouette is None else silhouette:
+        with timer.stage("silhouette"):
+            TV_new, (t_used, D_sil), sil_report = _silhouette(case, T, placed, ref, TV_new, B_dst, bases_dst,
+                                                              options=silhouette_options)
+            if deformation.method == "pyramids_hull":  # warp() follows the mask-wide moves through the residual
+                D0 = residual[1] if residual is not None else np.zeros_like(D_sil)
+                deformation = dataclasses.replace(deformation, residual=(T.mesh.V[t_used], D0 + D_sil))
     with timer.stage("cut"):
         cut = _cut(T, placed, ref, cp_final, TV_new, B_dst, bases_dst)
     with timer.stage("bridge"):
@@ -736,6 +778,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     report = _report(case, tri, deform, seam, placed, ref, cut, B_dst, n_bridges=n_bridges, mask_repair=mask_repair,
                      face_kind=face_kind, cp_status=cp_status, timings=timings, checks=checks)
     # external CPs the seam pull left snapped (too far off the body: seam_pullable)
+    report["silhouette"] = sil_report if sil_report is not None else {"enabled": False}
     report["seam_snapped"] = [] if seam == "snap" else [
         T.cp_names[i] for i in np.flatnonzero(T.cp_external) if np.any(cp_final[i] != cp[i])]
     landmarks = {n: int(i) for n, i in zip(T.cp_names, cp_vertex)}

@@ -1,0 +1,738 @@
+"""The photographs' silhouettes as a constraint on the reshaped mask (issue 11: the profile of nose, lips and chin).
+
+An improvement of ours (not in the paper).  Between the CPs the mask keeps the
+template's shape (warped by the pyramids, paper III-B, and held inside the visual
+hull); the hull's 6-12 mm voxels cannot give the profile of the nose, the lips
+or the chin.  The face photographs, the same ones the CPs are clicked in, show
+that profile against the studio's backdrop at about 0.2 mm a pixel.  So the
+mask's occluding contour in each photograph is moved onto the photograph's
+silhouette: silhouette-based shape refinement as in Vlasic, Baran, Matusik and
+Popovic, *Articulated mesh animation from multi-view silhouettes*, SIGGRAPH 2008
+(contour vertices matched to the silhouette along the 2-D normal, moved along
+the surface normal, the moves spread over the surface with a smoothness prior),
+here with the CPs and the mask's border held.
+
+Steps (:func:`refine_mask` runs them, 2-3 times, the contour moving each time):
+
+1. :func:`foreground`: the person against the backdrop, keyed on the colour
+   statistics of the image border, cleaned (morphology, largest component,
+   holes filled), with a confidence; a busy backdrop is refused (the
+   photograph is skipped).
+2. :func:`occluding_contour`: the mask's contour generator in a view (the
+   points of its edges where the normal is perpendicular to the viewing ray),
+   kept where it is the outer silhouette of the mask rendered with the body
+   (:func:`zbuffer`), not too near the mask's border.
+3. :func:`match_silhouette`: each contour point's offset to the photograph's
+   silhouette along its 2-D normal (sub-pixel, within a window, a clean step
+   only), converted to a move along the surface normal, ``pixels / |J n|``.
+4. :func:`spread_moves`: a screened biharmonic spread of the moves over the
+   mask, with the mask's border and the CPs held, capped and never folding a face.
+
+All functions are pure (inputs never modified); lengths are metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numba as nb
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import spsolve
+from scipy.spatial import cKDTree
+
+from facelift.geometry.topology import boundary_loops, unique_edges
+
+__all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "View", "edge_faces", "fit_photographs", "foreground", "make_view",
+           "match_silhouette", "occluding_contour", "outer_contour", "refine_mask", "spread_moves", "view_box", "zbuffer"]
+
+
+def _smoothstep(x):
+    """``3 x^2 - 2 x^3`` on ``[0, 1]`` (clipped)."""
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+# --------------------------------------------------------------------------
+# 1. the person in a photograph
+
+
+@dataclass(frozen=True, eq=False)
+class Foreground:
+    """The person in one photograph.
+
+    Attributes
+    ----------
+    alpha : (h, w) float32 in [0, 1]: 1 on the person, 0 on the backdrop, soft only along the edge
+    confidence : float in [0, 1]: the share of the border that is backdrop times the share of the
+        person's edge pixels whose colour is clearly not the backdrop's
+    reason : why the photograph cannot be used (None: it can)
+    backdrop : (3,) the backdrop's mean colour (0-255)
+    """
+
+    alpha: np.ndarray = field(repr=False)
+    confidence: float
+    reason: str | None = None
+    backdrop: np.ndarray | None = None
+
+    @property
+    def usable(self) -> bool:
+        return self.reason is None
+
+
+def _border_pixels(img, b):
+    return np.concatenate([img[:b].reshape(-1, 3), img[-b:].reshape(-1, 3),
+                           img[b:-b, :b].reshape(-1, 3), img[b:-b, -b:].reshape(-1, 3)])
+
+
+def _fill_holes(person):
+    """(h, w) bool: ``person`` with the backdrop regions that do not touch the image border filled."""
+    n, lab = cv2.connectedComponents((~person).astype(np.uint8), connectivity=4)
+    edge = np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
+    hole = np.ones(n, bool)
+    hole[edge] = False
+    hole[0] = False  # label 0 is the person itself
+    return person | hole[lab]
+
+
+def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float = 2.0, min_backdrop_share: float = 0.6,
+               max_backdrop_sigma: float = 12.0, min_confidence: float = 0.5) -> Foreground:
+    """The person in a studio photograph: the backdrop, estimated on the image border, keyed out.
+
+    Chroma/luma keying with a Gaussian backdrop model (as in blue-screen
+    matting, Smith and Blinn, *Blue screen matting*, SIGGRAPH 1996, with the
+    backdrop's statistics measured rather than assumed): the border pixels
+    within a robust distance of their median colour are the backdrop; their
+    mean ``mu`` and covariance ``C`` (plus ``noise^2`` per channel) give each
+    pixel's Mahalanobis distance ``m``; ``alpha = S((m - key0) / (key1 - key0))``.
+    The hard mask ``alpha >= 0.5`` is cleaned (3 px opening, 5 px closing, the
+    largest component, holes filled) and ``alpha`` is kept soft only within
+    3 px of its edge.
+
+    Parameters
+    ----------
+    rgb : (h, w, 3) uint8 (or float 0-255)
+    box : ``(x0, y0, w, h)``: key only this part of the image (alpha is 0 elsewhere); the backdrop
+        is still measured on the whole image's border
+    border : width of the border strip (pixels) the backdrop is measured on
+    key : Mahalanobis distances of full backdrop (alpha 0) and full person (alpha 1)
+    noise : the camera's noise floor (levels), added to the backdrop's spread
+    min_backdrop_share : the least share of the border that must match the backdrop
+        (the person may touch the border: shoulders, the top of the head)
+    max_backdrop_sigma : the largest colour spread (levels) of a backdrop (more: a busy background)
+    min_confidence : below it the photograph is refused
+
+    Returns
+    -------
+    :class:`Foreground` (``reason`` says why not, for a photograph that cannot be used)
+    """
+    img = np.asarray(rgb, dtype=np.float32)
+    if img.ndim != 3 or img.shape[2] < 3 or min(img.shape[:2]) < 4 * border:
+        return Foreground(np.zeros(img.shape[:2], np.float32), 0.0, f"not an RGB image large enough ({img.shape})")
+    img = img[..., :3]
+    B = _border_pixels(img, border)
+    med = np.median(B, axis=0)
+    r = np.linalg.norm(B - med, axis=1)
+    s = 1.4826 * float(np.median(r))
+    inl = r <= max(3.0 * s, 3.0 * noise)
+    share = float(inl.mean())
+    mu = B[inl].mean(axis=0)
+    C = np.cov(B[inl].T) + noise ** 2 * np.eye(3) if inl.sum() > 3 else np.eye(3) * noise ** 2
+    sigma = float(np.sqrt(np.trace(C) / 3.0))
+    empty = np.zeros(img.shape[:2], np.float32)
+    H, W = img.shape[:2]
+    x0, y0, bw, bh = (0, 0, W, H) if box is None else (int(v) for v in box)
+    x0, y0 = max(x0, 0), max(y0, 0)
+    bw, bh = min(bw, W - x0), min(bh, H - y0)
+    if share < min_backdrop_share:
+        return Foreground(empty, 0.0, f"the backdrop is not uniform (only {share:.0%} of the image border matches "
+                                      f"its median colour)", mu)
+    if sigma > max_backdrop_sigma:
+        return Foreground(empty, 0.0, f"the backdrop is textured (colour spread {sigma:.0f} levels)", mu)
+    L = np.linalg.cholesky(np.linalg.inv(C)).astype(np.float32)  # C^-1 = L L^T: |(x - mu) L| is Mahalanobis
+    crop = img[y0:y0 + bh, x0:x0 + bw]
+    Y = (crop.reshape(-1, 3) - mu.astype(np.float32)) @ L
+    m = np.sqrt(np.einsum("ij,ij->i", Y, Y)).reshape(crop.shape[:2])
+    x = np.clip((m - np.float32(key[0])) * np.float32(1.0 / (key[1] - key[0])), 0.0, 1.0)
+    alpha = x * x * (np.float32(3.0) - np.float32(2.0) * x)
+    hard = (alpha >= 0.5).astype(np.uint8)
+    hard = cv2.morphologyEx(hard, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3)))
+    hard = cv2.morphologyEx(hard, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(hard, connectivity=8)
+    if n < 2:
+        return Foreground(empty, 0.0, "no person in front of the backdrop", mu)
+    person = lab == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    person = _fill_holes(person)
+    frac = float(person.sum()) / (H * W)
+    if frac < 0.02 or (box is None and frac > 0.9):
+        return Foreground(empty, 0.0, f"the person covers {frac:.0%} of the photograph", mu)
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
+    inner = cv2.erode(person.astype(np.uint8), k).astype(bool)
+    outer = cv2.dilate(person.astype(np.uint8), k).astype(bool)
+    alpha = np.where(inner, np.float32(1.0), np.where(outer, alpha, np.float32(0.0)))
+    full = empty.copy()
+    full[y0:y0 + bh, x0:x0 + bw] = alpha
+    edge = person & ~inner
+    clear = float(np.mean(m[edge] >= key[1])) if edge.any() else 0.0
+    conf = share * clear
+    if conf < min_confidence:
+        return Foreground(full, conf, f"the person's edge is hard to tell from the backdrop (confidence {conf:.2f})",
+                          mu)
+    return Foreground(full, conf, None, mu)
+
+
+# --------------------------------------------------------------------------
+# 2. rendering and the occluding contour
+
+
+@nb.njit(cache=True)
+def _zbuffer_kernel(uv, z, F, x0, y0, ids, depth, first):  # pragma: no cover - compiled
+    h, w = ids.shape
+    for f in range(F.shape[0]):
+        a, b, c = F[f, 0], F[f, 1], F[f, 2]
+        if z[a] <= 0.0 or z[b] <= 0.0 or z[c] <= 0.0:
+            continue
+        ax, ay = uv[a, 0] - x0, uv[a, 1] - y0
+        bx, by = uv[b, 0] - x0, uv[b, 1] - y0
+        cx, cy = uv[c, 0] - x0, uv[c, 1] - y0
+        area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+        if abs(area) < 1e-12:
+            continue
+        inv = 1.0 / area
+        za, zb, zc = z[a], z[b], z[c]
+        lo_x = max(int(np.ceil(min(ax, min(bx, cx)))), 0)
+        hi_x = min(int(np.floor(max(ax, max(bx, cx)))), w - 1)
+        lo_y = max(int(np.ceil(min(ay, min(by, cy)))), 0)
+        hi_y = min(int(np.floor(max(ay, max(by, cy)))), h - 1)
+        for py in range(lo_y, hi_y + 1):
+            # the edge functions are linear in px: w = r + s px along the row
+            r0 = ((bx) * (cy - py) - (by - py) * (cx)) * inv
+            s0 = (-(cy - py) + (by - py)) * inv
+            r1 = ((cx) * (ay - py) - (cy - py) * (ax)) * inv
+            s1 = (-(ay - py) + (cy - py)) * inv
+            for px in range(lo_x, hi_x + 1):
+                w0 = r0 + s0 * px
+                w1 = r1 + s1 * px
+                w2 = 1.0 - w0 - w1
+                if w0 < -1e-9 or w1 < -1e-9 or w2 < -1e-9:
+                    continue
+                zz = w0 * za + w1 * zb + w2 * zc
+                if zz < depth[py, px]:
+                    depth[py, px] = zz
+                    ids[py, px] = first + f
+
+
+def zbuffer(uv, z, F, box, *, base=None, first: int = 0):
+    """Face id and depth of the nearest triangle at each pixel centre of a box of the image.
+
+    A plain z-buffer (Catmull 1974) of triangles given in pixels: pixel ``(i, j)``
+    of the box is image pixel ``(x0 + j, y0 + i)`` (OpenCV: integer pixel
+    centres); depth is interpolated linearly in the image (exact enough for
+    triangles of a few pixels); triangles with a corner behind the camera are skipped.
+
+    Parameters
+    ----------
+    uv : (n, 3 or 2) float, pixels; z : (n,) float, camera depth
+    F : (m, 3) int
+    box : ``(x0, y0, w, h)`` int
+    base : ``(ids, depth)`` to draw over (copied), e.g. a body rendered once
+    first : added to the face ids written (to tell two meshes apart)
+
+    Returns
+    -------
+    ids : (h, w) int64, -1 where no triangle is; depth : (h, w) float64 (inf there)
+    """
+    x0, y0, w, h = (int(v) for v in box)
+    if base is None:
+        ids, depth = np.full((h, w), -1, np.int64), np.full((h, w), np.inf)
+    else:
+        ids, depth = base[0].copy(), base[1].copy()
+    if len(F):
+        _zbuffer_kernel(np.ascontiguousarray(uv[:, :2], dtype=np.float64), np.ascontiguousarray(z, dtype=np.float64),
+                        np.ascontiguousarray(F, dtype=np.int64), float(x0), float(y0), ids, depth, int(first))
+    return ids, depth
+
+
+@dataclass(frozen=True, eq=False)
+class Contour:
+    """Points of a mesh's contour generator in one view, on its edges.
+
+    Attributes
+    ----------
+    a, b : (k,) int, the edge's vertices; t : (k,) float, the point is ``(1 - t) V[a] + t V[b]``
+    P : (k, 3) the points; N : (k, 3) unit surface normals there
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    t: np.ndarray
+    P: np.ndarray
+    N: np.ndarray
+
+    def subset(self, keep) -> Contour:
+        return Contour(self.a[keep], self.b[keep], self.t[keep], self.P[keep], self.N[keep])
+
+    def __len__(self):
+        return len(self.a)
+
+
+def edge_faces(F):
+    """``(E (k, 2), faces (k, 2))``: the edges shared by exactly two faces and those two faces."""
+    F = np.asarray(F, dtype=np.int64)
+    E, he_edge = unique_edges(F)
+    m = len(F)
+    order = np.argsort(he_edge, kind="stable")
+    cnt = np.bincount(he_edge, minlength=len(E))
+    start = np.concatenate([[0], np.cumsum(cnt)[:-1]])
+    two = np.flatnonzero(cnt == 2)
+    f = order[np.stack([start[two], start[two] + 1], axis=1)] % m
+    return E[two], f
+
+
+def occluding_contour(V, F, E, EF, center, *, samples=(0.25, 0.5, 0.75)) -> Contour:
+    """The polygonal contour of a mesh seen from ``center``: its edges between a front- and a back-facing face.
+
+    The silhouette a renderer draws (Hertzmann, *Introduction to 3D
+    non-photorealistic rendering: silhouettes and outlines*, SIGGRAPH 1999 course
+    notes): an edge is a contour edge when ``(n_1 . (x - c)) (n_2 . (x - c)) < 0``
+    for its two faces' normals.  Each contour edge gives points at ``samples``
+    along it, with the normal ``(n_1 + n_2) / |n_1 + n_2|`` (perpendicular to
+    the viewing ray, near enough).  The interpolated-normal contour (Hertzmann
+    and Zorin 2000) lies off this one on a mesh of a few pixels an edge, often hidden behind it.
+
+    Parameters
+    ----------
+    V : (n, 3); F : (m, 3); E, EF : :func:`edge_faces` of ``F``; center : (3,) the camera centre
+    """
+    V = np.asarray(V, dtype=np.float64)
+    Fn = _face_normals(V, np.asarray(F, dtype=np.int64))
+    c = np.asarray(center, dtype=np.float64)
+    mid = 0.5 * (V[E[:, 0]] + V[E[:, 1]])
+    g1 = np.einsum("ij,ij->i", Fn[EF[:, 0]], mid - c)
+    g2 = np.einsum("ij,ij->i", Fn[EF[:, 1]], mid - c)
+    on = np.flatnonzero(g1 * g2 < 0)
+    ts = np.asarray(samples, dtype=np.float64)
+    k = len(ts)
+    a = np.repeat(E[on, 0], k)
+    b = np.repeat(E[on, 1], k)
+    t = np.tile(ts, len(on))
+    P = (1 - t)[:, None] * V[a] + t[:, None] * V[b]
+    N = np.repeat(Fn[EF[on, 0]] + Fn[EF[on, 1]], k, axis=0)
+    N /= np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
+    return Contour(a.astype(np.int64), b.astype(np.int64), t, P, N)
+
+
+@dataclass(frozen=True, eq=False)
+class View:
+    """A photograph ready for fitting: its camera, the person's alpha and the body rendered once.
+
+    ``box`` ``(x0, y0, w, h)``: the part of the image rendered (around the mask);
+    ``body`` ``(ids, depth)``: the body's z-buffer there (None: no body).
+    """
+
+    camera: object
+    alpha: np.ndarray = field(repr=False)
+    box: tuple
+    body: tuple | None = field(repr=False, default=None)
+
+
+def _project(camera, X):
+    """``(uv (n, 2), z (n,))`` of world points (with the camera's distortion)."""
+    X = np.asarray(X, dtype=np.float64)
+    return camera.project(X), camera.depth(X)
+
+
+def _image_normal(camera, P, N, eps=1e-4):
+    """``(n2 (k, 2) unit, |J N| (k,) px per metre)``: the image direction and rate of a move along ``N`` at ``P``."""
+    u0 = camera.project(P)
+    u1 = camera.project(P + eps * N)
+    d = (u1 - u0) / eps
+    rate = np.linalg.norm(d, axis=1)
+    return d / np.maximum(rate, 1e-300)[:, None], rate
+
+
+def _lookup(ids, depth, box, uv):
+    """Face id and depth of the z-buffer at the pixels nearest ``uv`` (-1 / inf outside the box)."""
+    x0, y0, w, h = box
+    j = np.rint(uv[:, 0] - x0).astype(np.int64)
+    i = np.rint(uv[:, 1] - y0).astype(np.int64)
+    ok = (i >= 0) & (i < h) & (j >= 0) & (j < w)
+    out_id = np.full(len(uv), -1, np.int64)
+    out_d = np.full(len(uv), np.inf)
+    out_id[ok] = ids[i[ok], j[ok]]
+    out_d[ok] = depth[i[ok], j[ok]]
+    return out_id, out_d
+
+
+def outer_contour(view: View, V, F, E, EF, *, first: int, held_distance, min_held_distance: float,
+                  depth_tol: float = 0.008, step_px: float = 2.0, min_rate: float = 0.5):
+    """The mask's contour points in a view that are on the outer silhouette of the mask rendered with the body.
+
+    A contour point is kept when the pixels ``step_px`` and ``2 step_px`` outside
+    it (along its 2-D normal) see nothing and the pixel one pixel inside sees
+    the mask no nearer than ``depth_tol`` in front of it (not occluded; a ray
+    ``e`` pixels inside the silhouette of a surface of radius ``r`` enters it
+    ``sqrt(2 r e)`` in front of the contour: 2-3 mm on a chin), and when it
+    lies at least ``min_held_distance`` from the mask's border (the seam).
+
+    Returns the :class:`Contour`, its 2-D normals (k, 2), pixels (k, 2) and ``|J N|`` (k,), and the
+    number of contour points before the visibility test.
+    """
+    cam = view.camera
+    c = occluding_contour(V, F, E, EF, cam.center)
+    n_all = len(c)
+    if n_all == 0:
+        return c, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), 0
+    far = ((1 - c.t) * held_distance[c.a] + c.t * held_distance[c.b]) >= min_held_distance
+    c = c.subset(far)
+    uv_m, z_m = _project(cam, V)
+    ids, depth = zbuffer(uv_m, z_m, F, view.box, base=view.body, first=first)
+    uv, z = _project(cam, c.P)
+    n2, rate = _image_normal(cam, c.P, c.N)
+    # the image normal of the contour is perpendicular to its projected edge, on the side ``N`` moves it to
+    de = cam.project(V[c.b]) - cam.project(V[c.a])
+    perp = np.stack([-de[:, 1], de[:, 0]], axis=1) / np.maximum(np.linalg.norm(de, axis=1), 1e-300)[:, None]
+    cosang = np.einsum("ij,ij->i", perp, n2)
+    perp *= np.where(cosang < 0, -1.0, 1.0)[:, None]
+    rate = rate * np.abs(cosang)  # image speed along ``perp`` of a move along ``N`` (pixels per metre)
+    n2 = perp
+    scale = float(np.median(np.abs(cam.K[0, 0]) / np.maximum(z, 1e-9))) if len(z) else 1.0
+    out1, _ = _lookup(ids, depth, view.box, uv + step_px * n2)
+    out2, _ = _lookup(ids, depth, view.box, uv + 2 * step_px * n2)
+    inn, d_in = _lookup(ids, depth, view.box, uv - n2)
+    x0, y0, w, h = view.box
+    inside_box = ((uv[:, 0] - x0 > 3 * step_px) & (uv[:, 0] - x0 < w - 1 - 3 * step_px)
+                  & (uv[:, 1] - y0 > 3 * step_px) & (uv[:, 1] - y0 < h - 1 - 3 * step_px))
+    keep = (inside_box & (out1 < 0) & (out2 < 0) & (inn >= first) & (d_in >= z - depth_tol) & (z > 0)
+            & (rate >= min_rate * scale))
+    return c.subset(keep), n2[keep], uv[keep], rate[keep], n_all
+
+
+# --------------------------------------------------------------------------
+# 3. matching to the photograph's silhouette
+
+
+def match_silhouette(alpha, uv, n2, window_px, *, step: float = 0.25, clean_px: float = 2.0):
+    """Signed offset (pixels, along ``n2``, positive outwards) from each point to the photograph's silhouette.
+
+    Along the line ``uv + s n2``, ``|s| <= window_px``, ``alpha`` (bilinear) is
+    sampled every ``step`` pixels; the silhouette is the crossing of
+    ``alpha = 0.5`` from person (inside) to backdrop (outside) nearest ``s = 0``,
+    located linearly between samples.  A crossing is a clean step only if
+    ``alpha >= 0.75`` at ``clean_px`` inside it and ``<= 0.25`` at ``clean_px`` outside.
+
+    Parameters
+    ----------
+    alpha : (h, w) float32; uv : (k, 2) pixels; n2 : (k, 2) unit; window_px : (k,) or float
+
+    Returns
+    -------
+    offset : (k,) float (nan where there is no clean crossing within the window)
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    k = len(uv)
+    if k == 0:
+        return np.zeros(0)
+    win = np.broadcast_to(np.asarray(window_px, dtype=np.float64), (k,))
+    W = float(win.max()) + clean_px + step
+    s = np.arange(-W, W + step / 2, step)
+    X = (uv[:, 0:1] + s[None] * n2[:, 0:1]).astype(np.float32)
+    Y = (uv[:, 1:2] + s[None] * n2[:, 1:2]).astype(np.float32)
+    A = cv2.remap(np.ascontiguousarray(alpha, dtype=np.float32), X, Y, cv2.INTER_LINEAR,
+                  borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0)
+    valid = A >= 0.0
+    fg = A >= 0.5
+    cr = fg[:, :-1] & ~fg[:, 1:] & valid[:, :-1] & valid[:, 1:]
+    a0, a1 = A[:, :-1], A[:, 1:]
+    sc = s[None, :-1] + (a0 - 0.5) / np.where(cr, a0 - a1, 1.0) * step
+    sc = np.where(cr & (np.abs(sc) <= win[:, None]), sc, np.inf)
+    j = np.argmin(np.abs(sc), axis=1)
+    off = sc[np.arange(k), j]
+    ok = np.isfinite(off)
+    o = np.where(ok, off, 0.0)
+
+    def at(x):  # alpha along each line at offsets x (k,), linear between samples
+        f = np.clip((x - s[0]) / step, 0, len(s) - 1.001)
+        i = np.floor(f).astype(np.int64)
+        r = f - i
+        return (1 - r) * A[np.arange(k), i] + r * A[np.arange(k), i + 1]
+
+    ok &= (at(o - clean_px) >= 0.75) & (at(o + clean_px) <= 0.25) & (at(o + clean_px) >= 0.0)
+    return np.where(ok, off, np.nan)
+
+
+def _consistent(P, delta, *, radius, tol, k: int = 12):
+    """(k,) bool: moves within ``tol`` (or 3 MADs) of the median move of the ``k`` nearest contour points within ``radius``."""
+    if len(P) < 3:
+        return np.ones(len(P), bool)
+    dist, idx = cKDTree(P).query(P, k=min(k, len(P)), distance_upper_bound=radius)
+    vals = np.where(np.isfinite(dist), np.append(delta, np.nan)[np.minimum(idx, len(P))], np.nan)
+    med = np.nanmedian(vals, axis=1)  # the point itself is always among its neighbours
+    dev = np.abs(delta - med)
+    mad = 1.4826 * np.median(dev)
+    return dev <= max(tol, 3.0 * mad)
+
+
+# --------------------------------------------------------------------------
+# 4. spreading the moves
+
+
+def _uniform_laplacian(F, n):
+    """(n, n) sparse ``I - D^-1 A`` of the mesh's edge graph (rows of isolated vertices 0)."""
+    E, _ = unique_edges(np.asarray(F, dtype=np.int64))
+    A = sp.coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
+    deg = np.asarray(A.sum(axis=1)).ravel()
+    inv = np.where(deg > 0, 1.0 / np.maximum(deg, 1), 0.0)
+    return (sp.diags((deg > 0).astype(float)) - sp.diags(inv) @ A).tocsr()
+
+
+def spread_moves(V, F, rows, cols, vals, targets, weights, held, *, spread: float, mu: float = 0.05,
+                 max_move: float = 0.004, support: float = 3.0):
+    """(n, 3) smooth displacement of the mesh's vertices that meets moves given at points on its edges.
+
+    A screened biharmonic fit (as :func:`facelift.surgery.deform.outward_pull`,
+    here with targets at points between vertices), with ``A`` the (k, n)
+    matrix of the points' barycentric weights (``rows, cols, vals``)::
+
+        min_D  sum_k w_k |(A D)_k - T_k|^2 + mu |D|^2 + lam |L D|^2,   D = 0 at ``held``
+
+    ``L`` the uniform Laplacian, ``lam = mu (spread / h)^4`` with ``h`` the mean
+    edge (the move fades over about ``spread``).  Only vertices within
+    ``support * spread`` of a target point are free (the others are 0: the
+    spread has died out there).  ``|D|`` is capped at ``max_move``.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    n = len(V)
+    D = np.zeros((n, 3))
+    k = len(targets)
+    if k == 0:
+        return D
+    Pk = np.zeros((k, 3))
+    np.add.at(Pk, rows, vals[:, None] * V[cols])
+    d_near, _ = cKDTree(Pk).query(V, distance_upper_bound=support * spread)
+    free = np.flatnonzero(np.isfinite(d_near) & ~held)
+    if len(free) == 0:
+        return D
+    E, _ = unique_edges(np.asarray(F, dtype=np.int64))
+    h = float(np.mean(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)))
+    lam = mu * (spread / h) ** 4
+    A = sp.csr_matrix((vals, (rows, cols)), shape=(k, n))
+    Lap = _uniform_laplacian(F, n)
+    Wd = sp.diags(np.asarray(weights, dtype=np.float64))
+    M = (A.T @ Wd @ A + mu * sp.identity(n) + lam * (Lap.T @ Lap)).tocsr()
+    rhs = A.T @ (Wd @ np.asarray(targets, dtype=np.float64))
+    # symmetric positive definite: a minimum-degree ordering of A^T + A fills in far less than COLAMD
+    D[free] = spsolve(M[free][:, free].tocsc(), rhs[free], permc_spec="MMD_AT_PLUS_A").reshape(len(free), 3)
+    m = np.linalg.norm(D, axis=1, keepdims=True)
+    return D * np.minimum(1.0, max_move / np.maximum(m, 1e-300))
+
+
+def _face_normals(V, F):
+    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+
+
+def _no_fold(V, F, D, *, min_cos: float = 0.5, tries: int = 4):
+    """``(D, scale)``: ``D`` halved until no face's normal turns by more than ``acos(min_cos)`` (0 after ``tries``)."""
+    N0 = _face_normals(V, F)
+    scale = 1.0
+    for _ in range(tries):
+        if np.all(np.einsum("ij,ij->i", N0, _face_normals(V + scale * D, F)) >= min_cos):
+            return scale * D, scale
+        scale *= 0.5
+    return np.zeros_like(D), 0.0
+
+
+# --------------------------------------------------------------------------
+# the whole fit
+
+
+def _held_distance(V, F, held):
+    """(n,) Euclidean distance of each vertex to the nearest held vertex (the border and the CPs)."""
+    if not held.any():
+        return np.full(len(V), np.inf)
+    d, _ = cKDTree(V[held]).query(V)
+    return d
+
+
+def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, window: float = 0.003, spread: float = 0.008,
+                max_move: float = 0.004, border_margin: float = 0.006, cp_radius: float = 0.004,
+                consistency: float = 0.001, min_points: int = 5):
+    """The mask's occluding contours moved onto the photographs' silhouettes (module docstring, steps 2-4).
+
+    Parameters
+    ----------
+    V : (n, 3) the warped mask (world frame, metres); F : (m, 3) its faces
+    cp_vertex : (c,) the CPs' vertices in ``V`` (held, with the mask's border)
+    views : list of :class:`View` (usable photographs; the body rendered in each)
+    iterations : fits, each from the contours of the last one's result
+    window : how far (metres, at the contour's depth) the silhouette is looked for
+    spread : how far a move fades (metres, :func:`spread_moves`)
+    max_move : the largest move of a vertex (metres)
+    border_margin : contour points nearer the mask's border are not used (metres)
+    cp_radius : moves fade to nothing at the CPs over this distance (metres)
+    consistency : a move farther than this (or 3 MADs) from its neighbours' median is an outlier (metres)
+    min_points : a view with fewer matched contour points gives no move
+
+    Returns
+    -------
+    D : (n, 3) the displacement (``V + D`` is the refined mask); stats : dict (per view and overall counts)
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    n = len(V)
+    held = np.zeros(n, bool)
+    for loop in boundary_loops(F):
+        held[np.asarray(loop)] = True
+    border = held.copy()
+    held[np.asarray(cp_vertex, dtype=np.int64)] = True
+    d_border = _held_distance(V, F, border)
+    d_cp = _held_distance(V, F, np.isin(np.arange(n), cp_vertex))
+    E, EF = edge_faces(F)
+    D = np.zeros((n, 3))
+    per_view = {v.camera.name: {"contour_points": 0, "outer": 0, "matched": 0, "rejected_no_match": 0,
+                                "rejected_outlier": 0} for v in views}
+    first_moves, residual = [], []
+    for it in range(iterations + 1):  # the last pass only measures what is left
+
+        X = V + D
+        rows, cols, vals, T, Wt, left = [], [], [], [], [], []
+        k0 = 0
+        for view in views:
+            c, n2, uv, rate, n_all = outer_contour(view, X, F, E, EF, first=1 << 40, held_distance=d_border,
+                                                   min_held_distance=border_margin)
+            st = per_view[view.camera.name]
+            off = match_silhouette(view.alpha, uv, n2, window * rate)
+            delta = off / np.maximum(rate, 1e-300)
+            ok = np.isfinite(delta)
+            good = np.zeros(len(c), bool)
+            if ok.sum() >= 3:
+                good[np.flatnonzero(ok)[_consistent(c.P[ok], delta[ok], radius=2 * spread, tol=consistency)]] = True
+            if it == 0:
+                st["contour_points"] += n_all
+                st["outer"] += len(c)
+                st["rejected_no_match"] += int((~ok).sum())
+                st["rejected_outlier"] += int((ok & ~good).sum())
+                st["matched"] += int(good.sum())
+            if good.sum() < min_points:
+                continue
+            c, delta = c.subset(good), delta[good]
+            left.append(np.abs(delta))
+            if it == 0:
+                first_moves.append(np.abs(delta))
+            w = _smoothstep(((1 - c.t) * d_cp[c.a] + c.t * d_cp[c.b]) / cp_radius)
+            k = len(c)
+            idx = np.arange(k0, k0 + k)
+            rows += [idx, idx]
+            cols += [c.a, c.b]
+            vals += [1 - c.t, c.t]
+            T.append(delta[:, None] * c.N)
+            Wt.append(w)
+            k0 += k
+        if left:
+            residual.append(round(float(np.median(np.concatenate(left))) * 1000, 3))
+        if k0 == 0 or it == iterations:
+            break
+        step = spread_moves(X, F, np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), np.vstack(T),
+                            np.concatenate(Wt), held, spread=spread, max_move=max_move)
+        step, _ = _no_fold(X, F, step)
+        D = D + step
+        m = np.linalg.norm(D, axis=1, keepdims=True)
+        D = D * np.minimum(1.0, max_move / np.maximum(m, 1e-300))
+    moved = np.linalg.norm(D, axis=1)
+    fm = np.concatenate(first_moves) if first_moves else np.zeros(0)
+    stats = {"views": per_view, "contour_points_matched": int(sum(s["matched"] for s in per_view.values())),
+             "median_offset_mm": round(float(np.median(fm)) * 1000, 3) if len(fm) else 0.0,
+             "median_offset_mm_by_pass": residual,
+             "vertices_moved": int((moved > 1e-4).sum()),
+             "median_move_mm": round(float(np.median(moved[moved > 1e-4])) * 1000, 3) if (moved > 1e-4).any() else 0.0,
+             "max_move_mm": round(float(moved.max()) * 1000, 3) if n else 0.0}
+    return D, stats
+
+
+def view_box(camera, mask_V, *, pad: float = 0.02):
+    """``(x0, y0, w, h)``: the image box around the mask's projection, ``pad`` metres wider (None: not in view)."""
+    uv, z = _project(camera, mask_V)
+    if len(z) == 0 or np.any(z <= 0):
+        return None
+    pad_px = pad * float(np.median(np.abs(camera.K[0, 0]) / z))
+    lo = np.floor(uv.min(axis=0) - pad_px)
+    hi = np.ceil(uv.max(axis=0) + pad_px)
+    x0, y0 = int(max(lo[0], 0)), int(max(lo[1], 0))
+    x1, y1 = int(min(hi[0], camera.width - 1)), int(min(hi[1], camera.height - 1))
+    if x1 - x0 < 16 or y1 - y0 < 16:
+        return None
+    return (x0, y0, x1 - x0 + 1, y1 - y0 + 1)
+
+
+def make_view(camera, alpha, box, body_V=None, body_F=None) -> View:
+    """A :class:`View`: the photograph's ``alpha`` and the body rendered in ``box`` (:func:`view_box`)."""
+    body = None
+    if body_V is not None and body_F is not None and len(body_F):
+        buv, bz = _project(camera, body_V)
+        body = zbuffer(buv, bz, body_F, box)
+    return View(camera, alpha, box, body)
+
+
+#: :func:`fit_photographs`' defaults (metres, counts), see :func:`refine_mask`
+FIT_DEFAULTS = dict(iterations=3, window=0.003, spread=0.008, max_move=0.004, border_margin=0.006, cp_radius=0.004,
+                    consistency=0.001, min_points=5)
+
+
+def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo=None, warn=None, **options):
+    """The mask fitted to the silhouettes of every photograph it can use; ``(D (n, 3), report dict)``.
+
+    Photographs that cannot be used are skipped with a reason (no image, not
+    readable, a backdrop that cannot be keyed out, the mask not in view); with
+    none left ``D`` is zero.  Each skip is told to ``warn`` (one line) if given.
+
+    Parameters
+    ----------
+    cameras : iterable of :class:`facelift.geometry.cameras.Camera` (those with an ``image``)
+    V, F, cp_vertex : the warped mask and its CPs (:func:`refine_mask`)
+    body_V, body_F : the body faces the mask will be sewn into (rendered with it)
+    read_photo : ``camera -> (h, w, 3) uint8`` (default :func:`facelift.io.textured.read_photo`)
+    options : :func:`refine_mask`'s keywords (:data:`FIT_DEFAULTS`)
+    """
+    if read_photo is None:
+        from facelift.io.textured import read_photo
+    from facelift.errors import FaceliftError
+
+    opts = {**FIT_DEFAULTS, **options}
+    views, used, skipped = [], [], {}
+    for cam in cameras:
+        if cam.image is None:
+            skipped[cam.name] = "no photograph"
+            continue
+        try:
+            rgb = read_photo(cam)
+        except (FaceliftError, OSError, ValueError) as e:
+            skipped[cam.name] = f"not readable ({e})"
+            continue
+        box = view_box(cam, V, pad=opts["window"] + 0.01)
+        if box is None:
+            skipped[cam.name] = "the face is not in the photograph"
+            continue
+        fg = foreground(rgb, box=box)
+        if not fg.usable:
+            skipped[cam.name] = fg.reason
+            continue
+        views.append(make_view(cam, fg.alpha, box, body_V, body_F))
+        used.append({"camera": cam.name, "confidence": round(fg.confidence, 3)})
+    if warn is not None:
+        for name, why in skipped.items():
+            if why != "no photograph":
+                warn(f"photo '{name}': silhouette not used: {why}")
+        if not views:
+            warn("silhouette: no usable photograph; the mask is left as the deformation made it")
+    report = {"photos_used": used, "photos_skipped": skipped}
+    if not views:
+        D = np.zeros((len(V), 3))
+        report.update({"contour_points_matched": 0, "vertices_moved": 0, "median_move_mm": 0.0, "max_move_mm": 0.0})
+        return D, report
+    D, stats = refine_mask(V, F, cp_vertex, views, **opts)
+    for u in used:
+        u.update(stats["views"][u["camera"]])
+    report.update({k: v for k, v in stats.items() if k != "views"})
+    return D, report
