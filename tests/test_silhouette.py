@@ -1,0 +1,166 @@
+"""The photographs' silhouettes as a constraint on the mask (facelift.surgery.silhouette, issue 11).
+
+Known answers: an ellipsoid cap (the "template" mask) inside a photographed ellipsoid whose
+profile is 2 mm wider is fitted until its silhouette meets the photograph's within a pixel,
+the CPs unmoved; a busy backdrop is refused with a warning; a case without photographs gives
+the same result with the stage on or off.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from facelift.geometry.cameras import look_at
+from facelift.surgery import silhouette as S
+
+BACKDROP = np.array([205.0, 208.0, 214.0])
+SKIN = np.array([222.0, 180.0, 150.0])
+
+
+def _ellipsoid_alpha(cam, axes, *, ss=4):
+    """(h, w) coverage of the ellipsoid ``x^2/a^2 + y^2/b^2 + z^2/c^2 <= 1`` seen by ``cam`` (ss x ss supersampled)."""
+    o = (np.arange(ss) + 0.5) / ss - 0.5
+    ys, xs = np.mgrid[0:cam.height, 0:cam.width].astype(float)
+    hit = np.zeros((cam.height, cam.width))
+    C = cam.center / axes
+    for dy in o:
+        for dx in o:
+            xn = (xs.ravel() + dx - cam.K[0, 2]) / cam.K[0, 0]  # no lens distortion
+            yn = (ys.ravel() + dy - cam.K[1, 2]) / cam.K[1, 1]
+            d = np.stack([xn, yn, np.ones_like(xn)], axis=1) @ cam.R / axes  # world ray directions, scaled
+            a = np.einsum("ij,ij->i", d, d)
+            b = 2 * d @ C
+            c = C @ C - 1
+            hit += ((b * b - 4 * a * c) >= 0).reshape(hit.shape)
+    return hit / ss ** 2
+
+
+def _photo(alpha, rng=None, noise=1.0):
+    img = alpha[..., None] * SKIN + (1 - alpha[..., None]) * BACKDROP
+    if rng is not None:
+        img = img + rng.normal(0, noise, img.shape)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def _cap(axes, *, z_max=0.03):
+    """The front cap (z < z_max) of an ellipsoid mesh facing a camera on -z: ``(V, F)``, outward normals."""
+    s = trimesh.creation.icosphere(4)
+    V = s.vertices * axes
+    keep = (V[s.faces][:, :, 2] < z_max).all(axis=1)
+    F = s.faces[keep]
+    used = np.unique(F)
+    remap = -np.ones(len(V), np.int64)
+    remap[used] = np.arange(len(used))
+    return V[used], remap[F]
+
+
+@pytest.fixture(scope="module")
+def scene():
+    cam = look_at("front", [0.0, 0.0, -0.5], [0.0, 0.0, 0.0], [0.0, -1.0, 0.0], f=800.0, width=480, height=480)
+    truth = np.array([0.082, 0.100, 0.080])
+    alpha = _ellipsoid_alpha(cam, truth)
+    rgb = _photo(alpha, np.random.default_rng(0))
+    V, F = _cap(np.array([0.080, 0.100, 0.080]))
+    front = np.argsort(V[:, 2])[:1]  # the cap's tip, and points on its face, are CPs
+    sides = np.flatnonzero((np.abs(V[:, 1]) < 0.004) & (V[:, 2] < -0.06))
+    cps = np.unique(np.concatenate([front, sides]))
+    return cam, rgb, V, F, cps, alpha
+
+
+def _offsets(cam, alpha, V, F):
+    """Offsets (px) from the outer contour of (V, F) to the photograph's silhouette."""
+    E, EF = S.edge_faces(F)
+    box = S.view_box(cam, V, pad=0.01)
+    view = S.make_view(cam, alpha, box)
+    c, n2, uv, rate, _ = S.outer_contour(view, V, F, E, EF, first=1 << 40, held_distance=np.full(len(V), np.inf),
+                                         min_held_distance=0.0)
+    return S.match_silhouette(alpha, uv, n2, 0.004 * rate), c
+
+
+def test_foreground_keys_a_uniform_backdrop_to_within_a_pixel(scene):
+    cam, rgb, *_, truth = scene
+    fg = S.foreground(rgb)
+    assert fg.usable and fg.confidence > 0.8
+    assert np.allclose(fg.backdrop, BACKDROP, atol=1.5)
+    # the 0.5 level set of alpha is the truth's (antialiased) edge: disagreement only on edge pixels
+    wrong = (fg.alpha >= 0.5) != (truth >= 0.5)
+    edge = (truth > 0.05) & (truth < 0.95)
+    assert wrong.sum() <= 0.5 * edge.sum()
+    assert not wrong[~edge].any()
+
+
+def test_fit_moves_the_contour_onto_the_photographed_silhouette_and_keeps_the_cps(scene):
+    cam, rgb, V, F, cps, _ = scene
+    fg = S.foreground(rgb)
+    before, _ = _offsets(cam, fg.alpha, V, F)
+    ok = np.isfinite(before)
+    assert ok.mean() > 0.9
+    # the truth is 2 mm wider in x at 0.5 m with f = 800: about 3.5 px off at the sides, 0 at top and bottom
+    assert np.nanmax(before) > 2.5 and np.nanmedian(before) > 1.0
+    box = S.view_box(cam, V, pad=0.013)
+    D, stats = S.refine_mask(V, F, cps, [S.make_view(cam, fg.alpha, box)], border_margin=0.0)
+    assert np.all(D[cps] == 0.0)
+    after, _ = _offsets(cam, fg.alpha, V + D, F)
+    assert np.isfinite(after).mean() > 0.9
+    assert np.nanmedian(np.abs(after)) < 0.5
+    assert np.nanpercentile(np.abs(after), 90) < 1.0
+    assert stats["median_offset_mm_by_pass"][-1] < stats["median_offset_mm_by_pass"][0] / 3
+    # the moves go outwards, at most about the 2 mm the profiles differ by, and never fold a face
+    big = np.linalg.norm(D, axis=1) > 0.0005
+    assert big.sum() > 20
+    N = V / np.array([0.080, 0.100, 0.080]) ** 2
+    N /= np.linalg.norm(N, axis=1, keepdims=True)
+    cos = np.einsum("ij,ij->i", D[big], N[big]) / np.linalg.norm(D[big], axis=1)
+    assert np.median(cos) > 0.9 and cos.min() > 0.5  # along the surface's outward normal
+    assert 0.0015 < np.abs(D[:, 0]).max() < 0.003
+    n0 = S._face_normals(V, F)
+    n1 = S._face_normals(V + D, F)
+    assert np.einsum("ij,ij->i", n0, n1).min() > 0.5
+
+
+def test_a_busy_backdrop_is_skipped_with_a_warning(scene):
+    cam, rgb, V, F, cps, alpha = scene
+    rng = np.random.default_rng(1)
+    busy = rgb.copy()
+    clutter = rng.integers(0, 256, busy.shape, dtype=np.uint8)
+    busy[alpha < 0.5] = clutter[alpha < 0.5]
+    fg = S.foreground(busy)
+    assert not fg.usable and "backdrop" in fg.reason
+    told = []
+    cam_img = look_at("front", [0.0, 0.0, -0.5], [0.0, 0.0, 0.0], [0.0, -1.0, 0.0], f=800.0, width=480, height=480)
+    cam_img = type(cam_img)(**{**cam_img.__dict__, "image": "busy.png"})
+    D, rep = S.fit_photographs([cam_img], V, F, cps, read_photo=lambda c: busy, warn=told.append)
+    assert np.all(D == 0.0)
+    assert list(rep["photos_skipped"]) == ["front"] and rep["photos_used"] == []
+    assert any("photo 'front': silhouette not used: the backdrop" in m for m in told)
+    assert any("no usable photograph" in m for m in told)
+
+
+def test_no_photographs_leaves_the_result_identical(demo_result):
+    import dataclasses
+
+    from facelift.io.case import load_case
+    from facelift.surgery.pipeline import run
+    from conftest import DEMO
+
+    case = load_case(DEMO)
+    case = dataclasses.replace(case, cameras={n: dataclasses.replace(c, image=None) for n, c in case.cameras.items()})
+    with pytest.warns(UserWarning, match="no usable photograph"):
+        on = run(case, silhouette=True)
+    assert np.array_equal(demo_result.mesh.V, on.mesh.V) and np.array_equal(demo_result.mesh.F, on.mesh.F)
+    assert on.report["silhouette"]["photos_skipped"] == {n: "no photograph" for n in case.cameras}
+    assert on.report["silhouette"]["vertices_moved"] == 0
+    assert demo_result.report["silhouette"] == {"enabled": False}
+
+
+def test_zbuffer_keeps_the_nearest_triangle():
+    uv = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0], [0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
+    z = np.array([2.0, 2.0, 2.0, 1.0, 1.0, 1.0])
+    F = np.array([[0, 1, 2], [3, 4, 5]])
+    ids, depth = S.zbuffer(uv, z, F, (0, 0, 12, 12))
+    assert ids[2, 2] == 1 and depth[2, 2] == pytest.approx(1.0)
+    assert ids[9, 9] == -1 and np.isinf(depth[9, 9])
+    ids2, _ = S.zbuffer(uv, z, F[:1], (0, 0, 12, 12), first=7)
+    assert ids2[2, 2] == 7
