@@ -79,6 +79,8 @@ METHODS = {
     "pyramids_hull": ("default: pyramids + hull constraint (also outwards where the hull is tight), body pulled onto "
                       "the seam CPs", {}),
     "pyramids_hull_refine": ("default + --refine-holes (Liepa refinement and fairing)", {"refine_holes": True}),
+    "pyramids_hull_sil": ("default + --silhouette (the face's contours fitted to the photographs' silhouettes)",
+                          {"silhouette": True}),
 }
 
 

@@ -149,7 +149,8 @@ def cmd_run(args) -> int:
         try:
             res = run(case, deform=args.deform, hole_weight=args.hole_weight, refine_holes=args.refine_holes,
                       seam=args.seam, progress=progress, full_checks=args.full_checks,
-                      deform_options={"outward": False} if getattr(args, "no_outward", False) else None)
+                      deform_options={"outward": False} if getattr(args, "no_outward", False) else None,
+                      silhouette=getattr(args, "silhouette", None))
         except FaceliftError as e:
             raise _surgery_context(e, case) from None
         if det is not None:
@@ -601,6 +602,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how the face's border meets the body: pull (default, but for --deform pyramids: the body "
                         "around the seam moved onto the clicked border CPs) or snap (the paper: those CPs moved "
                         "onto the body)")
+    r.add_argument("--silhouette", action=argparse.BooleanOptionalAction, default=None,
+                   help="fit the face's profile (nose, lips, chin) to the photographs' silhouettes against the "
+                        "backdrop after the transform (default: off); photographs it cannot key are skipped "
+                        "with a warning")
     r.add_argument("--hole-weight", choices=["equilateral", "liepa"], default="equilateral", help="hole triangulation weight (default: %(default)s)")
     r.add_argument("--refine-holes", action="store_true", help="refine and fair the hole patches (Liepa 2003)")
     r.add_argument("--auto", action="store_true",

@@ -151,12 +151,14 @@ class Method:
     deform: str | None
     hull: tuple = ()  # deform_options of run() (pyramids_hull_warp's keywords); "voxel/4" resolves per case
     seam: str | None = None  # run()'s seam ("pull" or "snap"); None: run()'s default for the deform
+    extra: tuple = ()  # more keywords of run(), as (name, value) pairs (e.g. ("silhouette", True))
 
     def run_kwargs(self, spec: CaseSpec | None) -> dict:
         """The keywords of :func:`facelift.surgery.pipeline.run` for a case of ``spec``."""
         kw = {"deform": self.deform, "deform_options": self.hull_kwargs(spec)}
         if self.seam is not None:
             kw["seam"] = self.seam
+        kw.update(dict(self.extra))
         return kw
 
     def hull_kwargs(self, spec: CaseSpec | None) -> dict:
@@ -186,6 +188,8 @@ METHODS = (
            "body pulled onto the measured seam CPs", "pyramids_hull"),
     Method("pyramids_hull_q", "ours: pyramids + hull constraint, offset = voxel/4 (told by the studio)",
            "pyramids_hull", (("offset", "voxel/4"),)),
+    Method("pyramids_hull_sil", "ours: the default + the face's contours fitted to the photographs' silhouettes "
+           "(--silhouette)", "pyramids_hull", extra=(("silhouette", True),)),
 )
 METHOD_KEYS = tuple(m.key for m in METHODS)
 

@@ -127,11 +127,11 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     -------
     :class:`Foreground` (``reason`` says why not, for a photograph that cannot be used)
     """
-    img = np.asarray(rgb, dtype=np.float32)
+    img = np.asarray(rgb)  # converted to float only where it is looked at (the border, the box)
     if img.ndim != 3 or img.shape[2] < 3 or min(img.shape[:2]) < 4 * border:
         return Foreground(np.zeros(img.shape[:2], np.float32), 0.0, f"not an RGB image large enough ({img.shape})")
     img = img[..., :3]
-    B = _border_pixels(img, border)
+    B = _border_pixels(img, border).astype(np.float32)
     med = np.median(B, axis=0)
     r = np.linalg.norm(B - med, axis=1)
     s = 1.4826 * float(np.median(r))
@@ -150,10 +150,12 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
                                       f"its median colour)", mu)
     if sigma > max_backdrop_sigma:
         return Foreground(empty, 0.0, f"the backdrop is textured (colour spread {sigma:.0f} levels)", mu)
-    L = np.linalg.cholesky(np.linalg.inv(C)).astype(np.float32)  # C^-1 = L L^T: |(x - mu) L| is Mahalanobis
+    Q = np.linalg.inv(C).astype(np.float32)
     crop = img[y0:y0 + bh, x0:x0 + bw]
-    Y = (crop.reshape(-1, 3) - mu.astype(np.float32)) @ L
-    m = np.sqrt(np.einsum("ij,ij->i", Y, Y)).reshape(crop.shape[:2])
+    X = [crop[..., i].astype(np.float32) - np.float32(mu[i]) for i in range(3)]  # per channel: fast elementwise
+    m2 = (Q[0, 0] * X[0] * X[0] + Q[1, 1] * X[1] * X[1] + Q[2, 2] * X[2] * X[2]
+          + 2 * (Q[0, 1] * X[0] * X[1] + Q[0, 2] * X[0] * X[2] + Q[1, 2] * X[1] * X[2]))
+    m = np.sqrt(np.maximum(m2, 0.0))
     x = np.clip((m - np.float32(key[0])) * np.float32(1.0 / (key[1] - key[0])), 0.0, 1.0)
     alpha = x * x * (np.float32(3.0) - np.float32(2.0) * x)
     hard = (alpha >= 0.5).astype(np.uint8)
@@ -387,7 +389,11 @@ def outer_contour(view: View, V, F, E, EF, *, first: int, held_distance, min_hel
     far = ((1 - c.t) * held_distance[c.a] + c.t * held_distance[c.b]) >= min_held_distance
     c = c.subset(far)
     uv_m, z_m = _project(cam, V)
-    ids, depth = zbuffer(uv_m, z_m, F, view.box, base=view.body, first=first)
+    # front faces only: the outer silhouette is theirs up to the contour edges (back faces show only at
+    # the mask's open border, which is not used) and half the mask's faces are not drawn
+    Fn = _face_normals(V, F)
+    front = np.einsum("ij,ij->i", Fn, V[F[:, 0]] - cam.center) < 0
+    ids, depth = zbuffer(uv_m, z_m, F[front], view.box, base=view.body, first=first)
     uv, z = _project(cam, c.P)
     n2, rate = _image_normal(cam, c.P, c.N)
     # the image normal of the contour is perpendicular to its projected edge, on the side ``N`` moves it to
@@ -556,7 +562,7 @@ def _held_distance(V, F, held):
     return d
 
 
-def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, window: float = 0.003, spread: float = 0.008,
+def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, window: float = 0.003, spread: float = 0.012,
                 max_move: float = 0.004, border_margin: float = 0.006, cp_radius: float = 0.004,
                 consistency: float = 0.001, min_points: int = 5):
     """The mask's occluding contours moved onto the photographs' silhouettes (module docstring, steps 2-4).
@@ -676,7 +682,7 @@ def make_view(camera, alpha, box, body_V=None, body_F=None) -> View:
 
 
 #: :func:`fit_photographs`' defaults (metres, counts), see :func:`refine_mask`
-FIT_DEFAULTS = dict(iterations=3, window=0.003, spread=0.008, max_move=0.004, border_margin=0.006, cp_radius=0.004,
+FIT_DEFAULTS = dict(iterations=3, window=0.003, spread=0.012, max_move=0.004, border_margin=0.006, cp_radius=0.004,
                     consistency=0.001, min_points=5)
 
 
