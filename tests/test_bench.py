@@ -35,7 +35,8 @@ def test_every_method_reaches_run_with_its_options(monkeypatch):
             continue
         res, row = run_method(case, m, spec=spec, evaluate=False)
         assert row["valid"] and row["error"] is None and row["time_s"] >= 0
-        want = {"deform": m.deform, "deform_options": m.hull_kwargs(spec), **({"seam": m.seam} if m.seam else {})}
+        want = {"deform": m.deform, "deform_options": m.hull_kwargs(spec), **({"seam": m.seam} if m.seam else {}),
+                **dict(m.extra)}
         assert calls[-1] == want
         assert {n: getattr(deform, n) for n in deform.__all__} == before
     by_key = {m.key: m.hull_kwargs(spec) for m in METHODS}
@@ -43,6 +44,7 @@ def test_every_method_reaches_run_with_its_options(monkeypatch):
     assert by_key["pyramids_hull0"] == {"offset": 0.0}
     assert by_key["pyramids_band"] == {"clamp": False, "band": 0.1, "offset": 0.0}
     assert by_key["pyramids_hull"] == by_key["pyramids"] == by_key["tps"] == {}
+    assert dict(next(m for m in METHODS if m.key == "pyramids_hull_sil").extra) == {"silhouette": True}
     seams = {m.key: m.seam for m in METHODS}
     assert seams["pyramids_pull"] == "pull" and seams["pyramids_hull_snap"] == "snap" and seams["pyramids"] is None
 

@@ -164,3 +164,33 @@ def test_zbuffer_keeps_the_nearest_triangle():
     assert ids[9, 9] == -1 and np.isinf(depth[9, 9])
     ids2, _ = S.zbuffer(uv, z, F[:1], (0, 0, 12, 12), first=7)
     assert ids2[2, 2] == 7
+
+
+def test_the_fit_honours_lens_distortion():
+    """A photograph through a barrel lens (k1 = -0.3): the contour still meets the silhouette within a pixel."""
+    cam = look_at("lens", [0.0, 0.0, -0.35], [0.0, 0.0, 0.0], [0.0, -1.0, 0.0], f=400.0, width=320, height=320,
+                  dist=[-0.3, 0.0, 0.0, 0.0, 0.0])
+    truth = np.array([0.082, 0.100, 0.080])
+    o = (np.arange(2) + 0.5) / 2 - 0.5
+    ys, xs = np.mgrid[0:cam.height, 0:cam.width].astype(float)
+    alpha = np.zeros(xs.shape)
+    for dy in o:
+        for dx in o:
+            xn = cam.normalized(np.stack([xs.ravel() + dx, ys.ravel() + dy], axis=1))  # through the lens
+            d = np.c_[xn, np.ones(len(xn))] @ cam.R / truth
+            C = cam.center / truth
+            a, b, c = np.einsum("ij,ij->i", d, d), 2 * d @ C, C @ C - 1
+            alpha += ((b * b - 4 * a * c) >= 0).reshape(alpha.shape) / 4
+    fg = S.foreground(_photo(alpha))
+    assert fg.usable
+    V, F = _cap(np.array([0.080, 0.100, 0.080]))
+    cps = np.argsort(V[:, 2])[:1]
+    before, _ = _offsets(cam, fg.alpha, V, F)
+    D, _ = S.refine_mask(V, F, cps, [S.make_view(cam, fg.alpha, S.view_box(cam, V, pad=0.013))], border_margin=0.0)
+    after, _ = _offsets(cam, fg.alpha, V + D, F)
+    assert np.nanmedian(np.abs(before)) > 0.5 and np.nanmax(before) > 2.0
+    assert np.nanmedian(np.abs(after)) < 0.4 and np.nanpercentile(np.abs(after), 90) < 1.0
+    # ignoring the lens would put the contour off by pixels: the fit did use it
+    flat = type(cam)(**{**cam.__dict__, "dist": np.zeros(5)})
+    wrong, _ = _offsets(flat, fg.alpha, V + D, F)
+    assert np.nanmedian(np.abs(wrong)) > 1.0
