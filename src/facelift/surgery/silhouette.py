@@ -494,7 +494,7 @@ def _uniform_laplacian(F, n):
 
 
 def spread_moves(V, F, rows, cols, vals, targets, weights, held, *, spread: float, mu: float = 0.05,
-                 max_move: float = 0.004, support: float = 3.0):
+                 max_move: float = 0.004, support: float = 3.0, smoothness=None):
     """(n, 3) smooth displacement of the mesh's vertices that meets moves given at points on its edges.
 
     A screened biharmonic fit (as :func:`facelift.surgery.deform.outward_pull`,
@@ -507,6 +507,7 @@ def spread_moves(V, F, rows, cols, vals, targets, weights, held, *, spread: floa
     edge (the move fades over about ``spread``).  Only vertices within
     ``support * spread`` of a target point are free (the others are 0: the
     spread has died out there).  ``|D|`` is capped at ``max_move``.
+    ``smoothness``: ``(L^T L, h)`` of ``(V, F)`` if already known (:func:`_smoothness`).
     """
     V = np.asarray(V, dtype=np.float64)
     n = len(V)
@@ -520,20 +521,27 @@ def spread_moves(V, F, rows, cols, vals, targets, weights, held, *, spread: floa
     free = np.flatnonzero(np.isfinite(d_near) & ~held)
     if len(free) == 0:
         return D
-    E, _ = unique_edges(np.asarray(F, dtype=np.int64))
-    h = float(np.mean(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)))
+    LtL, h = _smoothness(V, F) if smoothness is None else smoothness
     lam = mu * (spread / h) ** 4
     A = sp.csr_matrix((vals, (rows, cols)), shape=(k, n))
-    Lap = _uniform_laplacian(F, n)
     Wd = sp.diags(np.asarray(weights, dtype=np.float64))
-    M = (A.T @ Wd @ A + mu * sp.identity(n) + lam * (Lap.T @ Lap)).tocsr()
+    M = (A.T @ Wd @ A + mu * sp.identity(n) + lam * LtL).tocsr()
     rhs = A.T @ (Wd @ np.asarray(targets, dtype=np.float64))
     D[free] = _spd_solve(M[free][:, free], rhs[free])
     m = np.linalg.norm(D, axis=1, keepdims=True)
     return D * np.minimum(1.0, max_move / np.maximum(m, 1e-300))
 
 
-def _spd_solve(M, rhs, *, rtol: float = 1e-8):
+def _smoothness(V, F):
+    """``(L^T L, h)``: the squared uniform Laplacian of the mesh and its mean edge length."""
+    F = np.asarray(F, dtype=np.int64)
+    E, _ = unique_edges(F)
+    h = float(np.mean(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)))
+    Lap = _uniform_laplacian(F, len(V))
+    return (Lap.T @ Lap).tocsr(), h
+
+
+def _spd_solve(M, rhs, *, rtol: float = 1e-7):
     """``M X = rhs`` for a symmetric positive definite ``M`` (k, k) and ``rhs`` (k, 3).
 
     Jacobi-preconditioned conjugate gradients per column (``mu > 0`` bounds the
@@ -582,7 +590,7 @@ def _held_distance(V, F, held):
 
 def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, window: float = 0.003, spread: float = 0.012,
                 max_move: float = 0.004, border_margin: float = 0.006, cp_radius: float = 0.004,
-                consistency: float = 0.001, min_points: int = 5):
+                consistency: float = 0.001, min_points: int = 5, measure: bool = False):
     """The mask's occluding contours moved onto the photographs' silhouettes (module docstring, steps 2-4).
 
     Parameters
@@ -591,6 +599,8 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, window: float = 
     cp_vertex : (c,) the CPs' vertices in ``V`` (held, with the mask's border)
     views : list of :class:`View` (usable photographs; the body rendered in each)
     iterations : fits, each from the contours of the last one's result
+    measure : one more pass that only measures the offsets left (``median_offset_mm_by_pass`` then
+        ends with them; without it, each entry is the offsets a fit started from)
     window : how far (metres, at the contour's depth) the silhouette is looked for
     spread : how far a move fades (metres, :func:`spread_moves`)
     max_move : the largest move of a vertex (metres)
@@ -614,11 +624,13 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, window: float = 
     d_border = _held_distance(V, F, border)
     d_cp = _held_distance(V, F, np.isin(np.arange(n), cp_vertex))
     E, EF = edge_faces(F)
+    smooth = _smoothness(V, F)  # the mesh's connectivity and scale do not change between passes
     D = np.zeros((n, 3))
     per_view = {v.camera.name: {"contour_points": 0, "outer": 0, "matched": 0, "rejected_no_match": 0,
                                 "rejected_outlier": 0} for v in views}
     first_moves, residual = [], []
-    for it in range(iterations + 1):  # the last pass only measures what is left
+    last = iterations if measure else iterations - 1
+    for it in range(last + 1):  # with ``measure``, the last pass only measures what is left
 
         X = V + D
         rows, cols, vals, T, Wt, left = [], [], [], [], [], []
@@ -659,7 +671,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, window: float = 
         if k0 == 0 or it == iterations:
             break
         step = spread_moves(X, F, np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), np.vstack(T),
-                            np.concatenate(Wt), held, spread=spread, max_move=max_move)
+                            np.concatenate(Wt), held, spread=spread, max_move=max_move, smoothness=smooth)
         step, _ = _no_fold(X, F, step)
         D = D + step
         m = np.linalg.norm(D, axis=1, keepdims=True)
@@ -701,7 +713,7 @@ def make_view(camera, alpha, box, body_V=None, body_F=None) -> View:
 
 #: :func:`fit_photographs`' defaults (metres, counts), see :func:`refine_mask`
 FIT_DEFAULTS = dict(iterations=3, window=0.003, spread=0.012, max_move=0.004, border_margin=0.006, cp_radius=0.004,
-                    consistency=0.001, min_points=5)
+                    consistency=0.001, min_points=5, measure=False)
 
 
 def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo=None, warn=None, **options):
