@@ -194,3 +194,42 @@ def test_the_fit_honours_lens_distortion():
     flat = type(cam)(**{**cam.__dict__, "dist": np.zeros(5)})
     wrong, _ = _offsets(flat, fg.alpha, V + D, F)
     assert np.nanmedian(np.abs(wrong)) > 1.0
+
+
+def test_a_given_mask_replaces_keying_even_without_a_photograph(scene):
+    cam, rgb, V, F, cps, alpha = scene
+    asked = []
+
+    def read_mask(path, w, h):
+        asked.append((path, w, h))
+        return alpha
+
+    D, rep = S.fit_photographs([cam], V, F, cps, masks={"front": "front_mask.png"}, read_mask=read_mask,
+                               read_photo=lambda c: pytest.fail("the photograph must not be read"),
+                               border_margin=0.0)
+    assert asked == [("front_mask.png", 480, 480)]
+    assert rep["photos_used"][0]["source"] == "mask" and rep["photos_skipped"] == {}
+    assert rep["contour_points_matched"] > 20 and 0.0015 < np.abs(D[:, 0]).max() < 0.003
+
+
+def test_the_case_may_name_a_mask_per_camera(tmp_path):
+    from PIL import Image
+
+    from conftest import write_mini_case
+    from facelift.errors import CaseError
+    from facelift.io.case import case_inputs, load_case
+    from facelift.io.images import read_mask
+
+    def add(size):
+        def mutate(doc):
+            doc["cameras"]["face_left"]["mask"] = "left_mask.png"
+        Image.fromarray(np.full(size, 255, np.uint8)).save(tmp_path / "case" / "left_mask.png")
+        return mutate
+
+    (tmp_path / "case").mkdir()
+    case = load_case(write_mini_case(tmp_path / "case", mutate=add((1024, 1024))))
+    assert ("the mask of camera 'face_left'", tmp_path / "case" / "left_mask.png") in [
+        (w, p.resolve() if hasattr(p, "resolve") else p) for w, p in case_inputs(case)]
+    assert read_mask(tmp_path / "case" / "left_mask.png", 1024, 1024).min() == 1.0
+    with pytest.raises(CaseError, match=r"cameras\.face_left\.mask: the photo is 20x10 pixels"):
+        load_case(write_mini_case(tmp_path / "case", mutate=add((10, 20))))

@@ -412,6 +412,11 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
             if not (base / c["image"]).is_file():
                 raise CaseError(f"{label}: cameras.{n}.image: no such file '{c['image']}'")
             _check_photo(base / c["image"], int(c["width"]), int(c["height"]), f"{label}: cameras.{n}.image")
+        if "mask" in c:  # the person's silhouette, given (the silhouette fit's alternative to keying)
+            _check_len(base / c["mask"], f"{label}: cameras.{n}.mask")
+            if not (base / c["mask"]).is_file():
+                raise CaseError(f"{label}: cameras.{n}.mask: no such file '{c['mask']}'")
+            _check_photo(base / c["mask"], int(c["width"]), int(c["height"]), f"{label}: cameras.{n}.mask")
     cams = {n: (Camera(name=c.name, K=c.K, R=c.R, t=c.t, width=c.width, height=c.height, dist=c.dist,
                        image=str(base / c.image)) if c.image else c) for n, c in cams.items()}
 
@@ -493,6 +498,8 @@ def case_inputs(case: Case) -> list:
     """``(what, path)`` of every file a run of ``case`` reads: an output folder must hold none of them."""
     out = [("the case", case.path), ("the body", case.body_path)]
     out += [(f"the photo of camera '{n}'", c.image) for n, c in case.cameras.items() if c.image]
+    out += [(f"the mask of camera '{n}'", case.dir / c["mask"]) for n, c in case.raw.get("cameras", {}).items()
+            if isinstance(c, dict) and "mask" in c]
     tpath = getattr(case.template, "path", None)
     if tpath is not None:
         out.append(("the template", tpath))

@@ -503,8 +503,10 @@ def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_ds
     cpv = np.searchsorted(t_used, T.cp_vertex)
     cpv = cpv[(cpv < len(t_used)) & (t_used[np.minimum(cpv, len(t_used) - 1)] == T.cp_vertex)]
     _, b_keep = cut_mod.body_cut(ref.V, ref.F, ref.head1, B_dst, bases_dst)
+    masks = {n: case.dir / c["mask"] for n, c in case.raw.get("cameras", {}).items()
+             if isinstance(c, dict) and "mask" in c}  # silhouettes given with the case: no keying
     D, rep = silhouette_mod.fit_photographs(case.cameras.values(), TV_new[t_used], local, cpv, ref.V, ref.F[b_keep],
-                                            warn=warnings.warn, **(options or {}))
+                                            masks=masks, warn=warnings.warn, **(options or {}))
     TV = np.array(TV_new, dtype=float, copy=True)
     TV[t_used] += D
     rep = {"enabled": True, **rep, "seconds": round(time.perf_counter() - t0, 4)}

@@ -716,7 +716,8 @@ FIT_DEFAULTS = dict(iterations=3, window=0.003, spread=0.012, max_move=0.004, bo
                     consistency=0.001, min_points=5, measure=False)
 
 
-def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo=None, warn=None, **options):
+def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks=None, read_photo=None, read_mask=None,
+                    warn=None, **options):
     """The mask fitted to the silhouettes of every photograph it can use; ``(D (n, 3), report dict)``.
 
     Photographs that cannot be used are skipped with a reason (no image, not
@@ -728,34 +729,45 @@ def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_
     cameras : iterable of :class:`facelift.geometry.cameras.Camera` (those with an ``image``)
     V, F, cp_vertex : the warped mask and its CPs (:func:`refine_mask`)
     body_V, body_F : the body faces the mask will be sewn into (rendered with it)
+    masks : camera name -> the path of a silhouette mask given with the case (white = person): used
+        instead of keying that camera's photograph (which then need not exist)
     read_photo : ``camera -> (h, w, 3) uint8`` (default :func:`facelift.io.textured.read_photo`)
+    read_mask : ``(path, width, height) -> (h, w) float`` (default :func:`facelift.io.images.read_mask`)
     options : :func:`refine_mask`'s keywords (:data:`FIT_DEFAULTS`)
     """
     if read_photo is None:
         from facelift.io.textured import read_photo
+    if read_mask is None:
+        from facelift.io.images import read_mask
     from facelift.errors import FaceliftError
+
+    masks = dict(masks or {})
 
     opts = {**FIT_DEFAULTS, **options}
     views, used, skipped = [], [], {}
     for cam in cameras:
-        if cam.image is None:
+        if cam.image is None and cam.name not in masks:
             skipped[cam.name] = "no photograph"
-            continue
-        try:
-            rgb = read_photo(cam)
-        except (FaceliftError, OSError, ValueError) as e:
-            skipped[cam.name] = f"not readable ({e})"
             continue
         box = view_box(cam, V, pad=opts["window"] + 0.01)
         if box is None:
             skipped[cam.name] = "the face is not in the photograph"
             continue
-        fg = foreground(rgb, box=box)
+        try:
+            if cam.name in masks:
+                fg = Foreground(np.clip(read_mask(masks[cam.name], cam.width, cam.height), 0, 1).astype(np.float32),
+                                1.0)
+            else:
+                fg = foreground(read_photo(cam), box=box)
+        except (FaceliftError, OSError, ValueError) as e:
+            skipped[cam.name] = f"not readable ({e})"
+            continue
         if not fg.usable:
             skipped[cam.name] = fg.reason
             continue
         views.append(make_view(cam, fg.alpha, box, body_V, body_F))
-        used.append({"camera": cam.name, "confidence": round(fg.confidence, 3)})
+        used.append({"camera": cam.name, "confidence": round(fg.confidence, 3),
+                     "source": "mask" if cam.name in masks else "keyed"})
     if warn is not None:
         for name, why in skipped.items():
             if why != "no photograph":
