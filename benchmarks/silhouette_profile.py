@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from chin_profile import section  # noqa: E402  (the same plane section)
+from chin_profile import section  # the same plane section
 
 PROFILE_CPS = ("nasion", "nose_tip", "subnasale", "lip_upper", "lip_lower", "chin", "chin_under")
 

@@ -80,7 +80,7 @@ def _offsets(cam, alpha, V, F):
 
 
 def test_foreground_keys_a_uniform_backdrop_to_within_a_pixel(scene):
-    cam, rgb, *_, truth = scene
+    _, rgb, *_, truth = scene
     fg = S.foreground(rgb)
     assert fg.usable and fg.confidence > 0.8
     assert np.allclose(fg.backdrop, BACKDROP, atol=1.5)
@@ -121,7 +121,7 @@ def test_fit_moves_the_contour_onto_the_photographed_silhouette_and_keeps_the_cp
 
 
 def test_a_busy_backdrop_is_skipped_with_a_warning(scene):
-    cam, rgb, V, F, cps, alpha = scene
+    _, rgb, V, F, cps, alpha = scene
     rng = np.random.default_rng(1)
     busy = rgb.copy()
     clutter = rng.integers(0, 256, busy.shape, dtype=np.uint8)
@@ -141,9 +141,10 @@ def test_a_busy_backdrop_is_skipped_with_a_warning(scene):
 def test_no_photographs_leaves_the_result_identical(demo_result):
     import dataclasses
 
+    from conftest import DEMO
+
     from facelift.io.case import load_case
     from facelift.surgery.pipeline import run
-    from conftest import DEMO
 
     case = load_case(DEMO)
     case = dataclasses.replace(case, cameras={n: dataclasses.replace(c, image=None) for n, c in case.cameras.items()})
@@ -197,7 +198,7 @@ def test_the_fit_honours_lens_distortion():
 
 
 def test_a_given_mask_replaces_keying_even_without_a_photograph(scene):
-    cam, rgb, V, F, cps, alpha = scene
+    cam, _, V, F, cps, alpha = scene
     asked = []
 
     def read_mask(path, w, h):
@@ -213,9 +214,9 @@ def test_a_given_mask_replaces_keying_even_without_a_photograph(scene):
 
 
 def test_the_case_may_name_a_mask_per_camera(tmp_path):
+    from conftest import write_mini_case
     from PIL import Image
 
-    from conftest import write_mini_case
     from facelift.errors import CaseError
     from facelift.io.case import case_inputs, load_case
     from facelift.io.images import read_mask

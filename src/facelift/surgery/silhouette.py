@@ -712,8 +712,8 @@ def make_view(camera, alpha, box, body_V=None, body_F=None) -> View:
 
 
 #: :func:`fit_photographs`' defaults (metres, counts), see :func:`refine_mask`
-FIT_DEFAULTS = dict(iterations=3, window=0.003, spread=0.012, max_move=0.004, border_margin=0.006, cp_radius=0.004,
-                    consistency=0.001, min_points=5, measure=False)
+FIT_DEFAULTS = {"iterations": 3, "window": 0.003, "spread": 0.012, "max_move": 0.004, "border_margin": 0.006,
+                "cp_radius": 0.004, "consistency": 0.001, "min_points": 5, "measure": False}
 
 
 def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks=None, read_photo=None, read_mask=None,
