@@ -139,21 +139,27 @@ def test_a_busy_backdrop_is_skipped_with_a_warning(scene):
 
 
 def test_no_photographs_leaves_the_result_identical(demo_result):
+    """A case without photographs: the fit (on by default) skips every camera silently, the result is the fit-off one."""
     import dataclasses
+    import warnings
 
     from conftest import DEMO
 
     from facelift.io.case import load_case
-    from facelift.surgery.pipeline import run
+    from facelift.surgery.pipeline import SILHOUETTE_DEFAULT, run
 
+    assert SILHOUETTE_DEFAULT and demo_result.report["silhouette"]["photos_used"]  # the demo's photographs are used
     case = load_case(DEMO)
     case = dataclasses.replace(case, cameras={n: dataclasses.replace(c, image=None) for n, c in case.cameras.items()})
-    with pytest.warns(UserWarning, match="no usable photograph"):
-        on = run(case, silhouette=True)
-    assert np.array_equal(demo_result.mesh.V, on.mesh.V) and np.array_equal(demo_result.mesh.F, on.mesh.F)
+    with warnings.catch_warnings(record=True) as told:
+        warnings.simplefilter("always")
+        on = run(case)
+    assert not [w for w in told if "silhouette" in str(w.message)]  # nothing to say: no photograph was given
+    off = run(case, silhouette=False)
+    assert np.array_equal(off.mesh.V, on.mesh.V) and np.array_equal(off.mesh.F, on.mesh.F)
     assert on.report["silhouette"]["photos_skipped"] == {n: "no photograph" for n in case.cameras}
     assert on.report["silhouette"]["vertices_moved"] == 0
-    assert demo_result.report["silhouette"] == {"enabled": False}
+    assert off.report["silhouette"] == {"enabled": False}
 
 
 def test_zbuffer_keeps_the_nearest_triangle():

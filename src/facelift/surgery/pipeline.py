@@ -487,7 +487,7 @@ def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_optio
 
 
 #: whether :func:`run` fits the mask to the photographs' silhouettes unless told (``silhouette=None``)
-SILHOUETTE_DEFAULT = False
+SILHOUETTE_DEFAULT = True
 
 
 def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *, options=None):

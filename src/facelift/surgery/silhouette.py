@@ -772,7 +772,8 @@ def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks
         for name, why in skipped.items():
             if why != "no photograph":
                 warn(f"photo '{name}': silhouette not used: {why}")
-        if not views:
+        if not views and any(why != "no photograph" for why in skipped.values()):
+            # photographs were given but none could be used (a case without photographs is told nothing)
             warn("silhouette: no usable photograph; the mask is left as the deformation made it")
     report = {"photos_used": used, "photos_skipped": skipped}
     if not views:
