@@ -11,7 +11,10 @@ subjects (1000..1039, scripts/fit_landmark_map.py).
    (after the multi-view check) against the noise-free true projections,
    over the CPs the capture's depth test says a person can see, grouped by
    view angle (0, 30, 60 degrees): median, p95, the share of visible CPs
-   proposed, hidden CPs proposed, photographs without a face (failure rate).
+   proposed, hidden CPs proposed, photographs without a face (failure rate);
+   with the multi-view proposals (``reproject_missing``, the default of
+   ``facelift detect``) and, from the same model runs, without them (the
+   model's own proposals only).
 2. **Confidence against error**: median error per confidence bin.
 3. **Face error** (``facelift eval``'s measure) of ``run`` with the clicked
    CPs and of ``run --auto`` on the same case with its clicks removed, for
@@ -53,11 +56,12 @@ def angle_of(cam: str) -> int:
     return 0 if cam == "face_front" else int(cam.rsplit("_", 1)[-1])
 
 
-def _why_not(ph, i, cp, det, lmap, gate) -> str | None:
-    """Why CP ``i`` of photo ``ph`` is not among the kept proposals (None: it is)."""
+def _why_not(ph, i, cp, det, lmap, gate, reprojected=frozenset()) -> str | None:
+    """Why CP ``i`` of photo ``ph`` is not among the detector's kept proposals (None: it is; a reprojected proposal
+    is not the detector's: its row says why the detector gave none)."""
     from facelift.detection.mapping import visibility
 
-    if cp in det.points_2d.get(ph.camera, {}):
+    if cp in det.points_2d.get(ph.camera, {}) and (ph.camera, cp) not in reprojected:
         return None
     if not ph.found:
         return "no face"
@@ -81,6 +85,7 @@ def pixel_errors(case, det, gt, gate=None) -> list[dict]:
 
     lmap = load_map(case.template)
     gate = MAX_MEDIAN_ERROR if gate is None else gate
+    rep = {(r["camera"], r["cp"]): r.get("replaced") is not None for r in getattr(det, "reprojected", [])}
     rows = []
     for v, ph in det.photos.items():
         hidden = set(gt["hidden"][v])
@@ -92,8 +97,19 @@ def pixel_errors(case, det, gt, gate=None) -> list[dict]:
             rows.append({"camera": v, "angle": angle_of(v), "cp": cp, "visible": cp not in hidden,
                          "proposed": cp in kept, "error_px": e, "confidence": det.confidence.get(v, {}).get(cp),
                          "found": ph.found, "proposed_raw": raw, "error_raw_px": e_raw,
-                         "why_not": _why_not(ph, i, cp, det, lmap, gate)})
+                         "reprojected": (v, cp) in rep, "replaced": rep.get((v, cp), False), "why_not": _why_not(ph, i, cp, det, lmap, gate, rep)})
     return rows
+
+
+def with_reprojection(case, det0):
+    """``det0`` (``detect_case(..., reproject=False)``) with the multi-view proposals added, as ``detect_case`` adds
+    them by default (:func:`facelift.detection.detect.reproject_missing`), without running the model again."""
+    from facelift.detection.detect import reproject_missing
+    from facelift.detection.mapping import load_map
+
+    cams = {n: case.cameras[n] for n in det0.photos}
+    kept, conf, rep = reproject_missing(cams, det0.points_2d, det0.confidence, det0.photos, load_map(case.template))
+    return dataclasses.replace(det0, points_2d=kept, confidence=conf, reprojected=rep)
 
 
 def run_case(case, out: Path, gt_dir: Path) -> dict:
@@ -163,7 +179,8 @@ def per_cp(rows: list[dict]) -> dict:
     for cp in dict.fromkeys(r["cp"] for r in rows):
         e = [r["error_px"] for r in rows if r["cp"] == cp and r["visible"] and r["proposed"]]
         v = [r for r in rows if r["cp"] == cp and r["visible"]]
-        out[cp] = {"median_px": float(np.median(e)) if e else None, "proposed": len(e), "visible": len(v)}
+        out[cp] = {"median_px": float(np.median(e)) if e else None, "proposed": len(e), "visible": len(v),
+                   "reprojected": sum(1 for r in v if r.get("reprojected"))}
     return out
 
 
@@ -171,12 +188,15 @@ def confidence_bins(rows: list[dict]) -> list[dict]:
     r = [x for x in rows if x["proposed"] and x["visible"]]
     c = np.array([x["confidence"] for x in r])
     e = np.array([x["error_px"] for x in r])
+    rp = np.array([bool(x.get("reprojected")) for x in r], bool)
     out = []
     for lo, hi in ((0, 0.2), (0.2, 0.4), (0.4, 0.6), (0.6, 0.8), (0.8, 1.01)):
         m = (c >= lo) & (c < hi)
         out.append({"bin": f"{lo:.1f}-{min(hi, 1):.1f}", "n": int(m.sum()),
                     "median_px": float(np.median(e[m])) if m.any() else None,
-                    "p95_px": float(np.percentile(e[m], 95)) if m.any() else None})
+                    "p95_px": float(np.percentile(e[m], 95)) if m.any() else None,
+                    "reprojected_n": int((m & rp).sum()),
+                    "reprojected_median_px": float(np.median(e[m & rp])) if (m & rp).any() else None})
     return out
 
 
@@ -213,14 +233,16 @@ def main(argv=None) -> int:
         old = {f["seed"]: f["clicked"] for f in earlier["face_error"]}
     if a.no_run and earlier:
         gates = earlier.get("variants", gates)
-    rows, faces, times, cp3d = [], [], [], {}
+    rows, rows0, faces, times, cp3d = [], [], [], [], {}
     for seed in range(a.first_seed, a.first_seed + a.subjects):
         d = capture(a.work, seed, views, distortion=a.distortion)
         case = load_case(d / "case.json")
         gt = json.loads((d / "ground_truth/cps.json").read_text())
         t = time.perf_counter()
-        det = detect_case(case)
-        times.append((time.perf_counter() - t) / len(det.photos))
+        det0 = detect_case(case, reproject=False)
+        times.append((time.perf_counter() - t) / len(det0.photos))
+        det = with_reprojection(case, det0)
+        rows0 += [dict(r, seed=seed) for r in pixel_errors(case, det0, gt)]
         rows += [dict(r, seed=seed) for r in pixel_errors(case, det, gt)]
         print(f"seed {seed}: detected in {times[-1]:.2f} s a photo; outliers {len(det.outliers)}", file=sys.stderr)
         if a.no_run:
@@ -241,6 +263,13 @@ def main(argv=None) -> int:
         faces.append(f)
         print(f"seed {seed}: {json.dumps(f)}", file=sys.stderr)
     summary = summarise(rows)
+    for ang, s0 in summarise(rows0).items():  # the model's own proposals, same runs
+        summary[ang]["model_only"] = {k: s0[k] for k in ("proposed_share", "median_px", "p95_px", "hidden_proposed",
+                                                       "why_not", "missing")}
+        rep = np.array([r["error_px"] for r in rows if r["angle"] == ang and r["visible"] and r["reprojected"]])
+        summary[ang]["reprojected"] = {"n": int(rep.size), "replaced": sum(1 for r in rows if r["angle"] == ang and
+                                                                         r["visible"] and r.get("replaced")),
+                                     "median_px": float(np.median(rep)) if rep.size else None}
     res = {"subjects": list(range(a.first_seed, a.first_seed + a.subjects)), "views_deg": views,
            "default_gate": MAX_MEDIAN_ERROR, "by_angle": summary, "per_cp": per_cp(rows),
            "confidence": confidence_bins(rows), "seconds_per_photo_median": float(np.median(times)),
@@ -262,33 +291,47 @@ def report(res: dict, gates) -> str:
          f"1024x1024 at {', '.join(map(str, res['views_deg']))} degrees; errors against the noise-free true "
          "projections, over the CPs the capture's depth test marks visible. Proposals after the multi-view check, "
          f"default gate {res['default_gate']:g} face widths. Detection: {res['seconds_per_photo_median']:.2f} s a "
-         "photograph (median; two model runs: the photo and its mirror).", "",
+         "photograph (median; two model runs: the photo and its mirror). `proposed`: what `facelift detect` proposes, "
+         "the multi-view proposals included (a CP triangulated from the photographs where the model is sure, "
+         "reprojected where it gives none or a less confident one: `reproject_missing`); `model only`: the same "
+         "model runs without them.", "",
          "| view | photos | no face | visible CPs | proposed | median px | p95 px | hidden CPs proposed | "
-         "before the multi-view check: proposed, median / p95 px |",
-         "|---|---|---|---|---|---|---|---|---|"]
+         "of which reprojected (replacing the model's): n, median px | model only: proposed, median / p95 px | "
+         "model only, before the multi-view check: proposed, median / p95 px |",
+         "|---|---|---|---|---|---|---|---|---|---|---|"]
     for ang, s in res["by_angle"].items():
+        m, rp = s.get("model_only"), s.get("reprojected")
+        mo = (f"{100 * m['proposed_share']:.0f} %, {m['median_px']:.1f} / {m['p95_px']:.1f}" if m else "-")
+        rc = (f"{rp['n']} ({rp['replaced']}), {'-' if rp['median_px'] is None else format(rp['median_px'], '.1f')}"
+              if rp else "-")
         L.append(f"| {ang} deg | {s['photos']} | {s['no_face']} | {s['visible']} | {100 * s['proposed_share']:.0f} % | "
-                 f"{s['median_px']:.1f} | {s['p95_px']:.1f} | {s['hidden_proposed']} | "
+                 f"{s['median_px']:.1f} | {s['p95_px']:.1f} | {s['hidden_proposed']} | {rc} | {mo} | "
                  f"{100 * s['proposed_share_before_check']:.0f} %, {s['median_px_before_check']:.1f} / "
                  f"{s['p95_px_before_check']:.1f} |")
-    L += ["", "Why visible CPs are not proposed (counts per view angle; `expected hidden`: the map's visibility model "
-          "says the CP is hidden at that yaw; `gate`: the map's held-out error there exceeds the gate; "
-          "`multi-view check`: dropped for its reprojection error):", "",
-          "| view | " + " | ".join(REASONS) + " | most often missing |", "|---" * (len(REASONS) + 2) + "|"]
+    L += ["", "Why the model proposes no visible CP (model only; counts per view angle; `expected hidden`: the map's "
+          "visibility model says the CP is hidden at that yaw; `gate`: the map's held-out error there exceeds the "
+          "gate; `multi-view check`: dropped for its reprojection error), and what stays missing with the "
+          "multi-view proposals:", "",
+          "| view | " + " | ".join(REASONS) + " | most often missing (model only) | still missing |",
+          "|---" * (len(REASONS) + 3) + "|"]
     for ang, s in res["by_angle"].items():
-        w = s.get("why_not", {})
-        miss = ", ".join(f"{k} {v}" for k, v in list(s.get("missing", {}).items())[:6])
-        L.append(f"| {ang} deg | " + " | ".join(str(w.get(r, 0)) for r in REASONS) + f" | {miss} |")
+        m = s.get("model_only", s)
+        w = m.get("why_not", {})
+        miss = ", ".join(f"{k} {v}" for k, v in list(m.get("missing", {}).items())[:6])
+        still = ", ".join(f"{k} {v}" for k, v in list(s.get("missing", {}).items())[:6]) if "model_only" in s else "-"
+        L.append(f"| {ang} deg | " + " | ".join(str(w.get(r, 0)) for r in REASONS) + f" | {miss} | {still or 'none'} |")
     L += ["", "Confidence against error (visible, proposed CPs, all views):", "",
-          "| confidence | n | median px | p95 px |", "|---|---|---|---|"]
+          "| confidence | n | median px | p95 px | reprojected: n, median px |", "|---|---|---|---|---|"]
     for b in res["confidence"]:
         fmt = (lambda x: "-" if x is None else f"{x:.1f}")
-        L.append(f"| {b['bin']} | {b['n']} | {fmt(b['median_px'])} | {fmt(b['p95_px'])} |")
-    L += ["", "Per CP (median px over the views where it is visible and proposed; proposed / visible):", "",
-          "| CP | median px | proposed / visible |", "|---|---|---|"]
+        L.append(f"| {b['bin']} | {b['n']} | {fmt(b['median_px'])} | {fmt(b['p95_px'])} | "
+                 f"{b.get('reprojected_n', '-')}, {fmt(b.get('reprojected_median_px'))} |")
+    L += ["", "Per CP (median px over the views where it is visible and proposed; proposed / visible; of the proposed, "
+          "how many are multi-view proposals):", "",
+          "| CP | median px | proposed / visible | reprojected |", "|---|---|---|---|"]
     for cp, s in res["per_cp"].items():
         L.append(f"| {cp} | {'-' if s['median_px'] is None else format(s['median_px'], '.1f')} | "
-                 f"{s['proposed']} / {s['visible']} |")
+                 f"{s['proposed']} / {s['visible']} | {s.get('reprojected', '-')} |")
     if res["face_error"]:
         keys = ["clicked"] + [f"auto_{g}" for g in gates]
         L += ["", "Face error (mm, `facelift eval`): `run` with the case's clicks against `run --auto` on the same "

@@ -30,6 +30,18 @@ DLT + reprojection-error minimisation, :func:`facelift.surgery.triangulate.
 triangulate_cps`); a CP whose reprojection error exceeds ``max_reprojection_px``
 in a view loses its worst view (with three or more) or its less confident one
 (with two), and is triangulated again; each dropped point is reported.
+
+Multi-view proposals (:func:`reproject_missing`): a CP the check keeps in two
+photographs or more is triangulated, and its 3D point is projected into the
+photographs where the model gave no usable proposal (the map's gate, the
+check's drop, low confidence) although the CP is expected visible there; the
+projection is proposed there, flagged ``reprojected``.  Measured at 60 degrees
+(benchmarks/results/detect.md), where the map's weakest CPs (forehead, under
+the chin, throat) are gated or dropped: a triangulation from the sharper
+views, reprojected, lands closer than the detector's own proposal.  Such a
+proposal carries no information of its own (it lies where the other views put
+the CP), so it never changes a triangulation; it gives the user, the
+annotation page and ``detect --write`` a position in every photograph.
 """
 
 from __future__ import annotations
@@ -47,12 +59,15 @@ from . import mapping
 from .landmarks import detect_landmarks, mirror_landmarks
 
 __all__ = ["PhotoDetection", "Detections", "detect_photo", "detect_case", "consistent_views", "merge_points",
-           "write_points", "best_views", "ideal_photo", "to_distorted_pixels", "TAU", "MAX_REPROJECTION_PX"]
+           "write_points", "best_views", "ideal_photo", "to_distorted_pixels", "reproject_missing", "TAU",
+           "MAX_REPROJECTION_PX"]
 
 #: confidence scale: an expected error of TAU face widths (about 8 px on a 400 px face) gives confidence 0.61
 TAU = 0.02
 #: a view whose reprojection error exceeds this (pixels) is dropped from that CP
 MAX_REPROJECTION_PX = 10.0
+#: confidence tiers of the views a CP is triangulated from before it is reprojected (:func:`reproject_missing`)
+REPROJECT_SOURCE_CONFIDENCE = (0.5, 0.0)
 #: ``run --auto`` uses only photographs where both model runs (photo and mirror) find the face (``min_runs``)
 AUTO_MIN_RUNS = 2
 
@@ -147,6 +162,8 @@ class Detections:
     outliers : [{camera, cp, error_px}] proposals dropped by the multi-view check
     low_confidence : [{camera, cp, confidence}] proposals under ``min_confidence``
     one_run : cameras left out because only one model run found the face there (``min_runs=2``)
+    reprojected : [{camera, cp, confidence}] proposals that are a projection of the CP triangulated from other
+        photographs (:func:`reproject_missing`), also in ``points_2d`` and ``confidence``
     """
 
     points_2d: dict
@@ -157,12 +174,13 @@ class Detections:
     outliers: list
     low_confidence: list
     one_run: tuple = ()
+    reprojected: list = field(default_factory=list)
 
     def to_json(self) -> dict:
         return {"points_2d": self.points_2d, "confidence": self.confidence,
                 "flagged": {"no_face": list(self.no_face), "left_to_placement": list(self.left_to_placement),
                             "outliers": self.outliers, "low_confidence": self.low_confidence,
-                            "one_run": list(self.one_run)}}
+                            "one_run": list(self.one_run), "reprojected": self.reprojected}}
 
 
 def consistent_views(cameras, points: dict, confidence: dict, *, max_reprojection_px: float = MAX_REPROJECTION_PX,
@@ -210,6 +228,76 @@ def consistent_views(cameras, points: dict, confidence: dict, *, max_reprojectio
             outliers.append({"camera": view, "cp": cp, "error_px": round(float(row[j]), 2)})
             del pts[view][cp]
     return pts, outliers
+
+
+def reproject_missing(cameras, points: dict, confidence: dict, photos: dict, lmap: mapping.LandmarkMap, *,
+                      max_reprojection_px: float = MAX_REPROJECTION_PX,
+                      source_confidence=REPROJECT_SOURCE_CONFIDENCE) -> tuple[dict, dict, list]:
+    """Propose, in every photograph, the CPs triangulated from the others (the module docstring).
+
+    For each tier ``c_min`` of ``source_confidence`` in turn (sharpest first):
+    a CP kept in two photographs or more with a confidence of at least
+    ``c_min``, all within ``max_reprojection_px`` of its triangulation from
+    those, is projected (:meth:`~facelift.geometry.cameras.Camera.project`,
+    distortion included) into each photograph whose face was found, where the
+    map expects it visible at the photograph's yaw
+    (:func:`facelift.detection.mapping.visibility` >= 0.5) and the projection
+    lies in the image, in front of the camera.  Its confidence is that
+    visibility times the least confidence of its source views; it is proposed
+    where the CP has no proposal yet, or one of lower confidence (the model is
+    unsure there: that proposal is replaced, and reported).
+
+    Parameters
+    ----------
+    cameras : name -> Camera
+    points, confidence : camera -> {CP -> (u, v)} and camera -> {CP -> c}, after :func:`consistent_views`
+    photos : camera -> :class:`PhotoDetection`
+    source_confidence : float or sequence of floats, the tiers (see above)
+
+    Returns
+    -------
+    points, confidence : with the reprojected proposals (new dicts)
+    reprojected : [{"camera", "cp", "confidence", "replaced"}] (``replaced``: the confidence of the model's
+        proposal it replaced, or None)
+    """
+    from facelift.surgery.triangulate import triangulate_cps
+
+    pts = {v: dict(p) for v, p in points.items()}
+    conf = {v: dict(c) for v, c in confidence.items()}
+    row = {n: i for i, n in enumerate(lmap.names)}
+    vis = {v: mapping.visibility(ph.yaw_deg, lmap) for v, ph in photos.items() if ph.found and v in cameras}
+    added: dict = {}
+    for c_min in np.atleast_1d(np.asarray(source_confidence, float)):
+        src = {v: {cp: uv for cp, uv in p.items() if confidence[v][cp] >= c_min} for v, p in points.items()}
+        try:
+            tri = triangulate_cps(cameras, src, drop_frac=0)
+        except TriangulationError:  # a CP behind a camera in this tier: nothing reprojected from it
+            continue
+        if not tri.names:
+            continue
+        seen = np.isfinite(tri.errors)
+        worst = np.where(seen, tri.errors, 0.0).max(axis=1)
+        good = (seen.sum(axis=1) >= 2) & (worst <= max_reprojection_px)
+        for v, pv in vis.items():
+            todo = [i for i, cp in enumerate(tri.names) if good[i] and cp in row and pv[row[cp]] >= 0.5
+                    and (v, cp) not in added]
+            if not todo:
+                continue
+            cam = cameras[v]
+            X = tri.X[todo]
+            uv = cam.project(X)
+            ok = (cam.depth(X) > 0) & cam.in_image(uv)
+            for k in np.flatnonzero(ok):
+                i = todo[k]
+                cp = tri.names[i]
+                c = round(float(pv[row[cp]] * min(confidence[tri.views[j]][cp] for j in np.flatnonzero(seen[i]))), 3)
+                own = conf.get(v, {}).get(cp)
+                if own is not None and own >= c:
+                    continue
+                pts.setdefault(v, {})[cp] = [round(float(uv[k, 0]), 2), round(float(uv[k, 1]), 2)]
+                conf.setdefault(v, {})[cp] = c
+                added[(v, cp)] = {"camera": v, "cp": cp, "confidence": c, "replaced": own}
+    return pts, conf, list(added.values())
 
 
 def _ideal_to_normalized(uv: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -301,7 +389,7 @@ def _read_photo(cam) -> np.ndarray:
 def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float = MAX_REPROJECTION_PX,
                 max_expected_error: float = mapping.MAX_MEDIAN_ERROR, photos: dict | None = None,
                 undistort: bool = True, relative_confidence: float = 0.0,
-                reprojection_scale: float = 0.0, min_runs: int = 1) -> Detections:
+                reprojection_scale: float = 0.0, min_runs: int = 1, reproject: bool = True) -> Detections:
     """Detect the CPs of ``case`` (a loaded :class:`~facelift.io.case.Case`) in every photograph it names.
 
     ``photos`` (camera -> RGB array) overrides reading ``cameras.*.image``.
@@ -317,6 +405,9 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
     runs finds (the photo or its mirror; it happens at 60 degrees) proposes
     nothing with ``min_runs=2`` (its proposals are 13-23 px off, median;
     ``run --auto`` uses 2, ``detect`` and the annotation page 1).
+    ``reproject`` (default): CPs triangulated from the other photographs are
+    proposed where the model gave none (:func:`reproject_missing`; flagged
+    ``reprojected``); ``run --auto`` does not ask (they change no triangulation).
 
     Raises
     ------
@@ -359,12 +450,17 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
     kept, outliers = consistent_views({n: case.cameras[n] for n in cams}, pts, conf,
                                       max_reprojection_px=max_reprojection_px, limits=limits)
     conf = {v: {cp: conf[v][cp] for cp in kept[v]} for v in kept}
+    reprojected = []
+    if reproject:
+        kept, conf, reprojected = reproject_missing({n: case.cameras[n] for n in cams}, kept, conf, dets, lmap,
+                                                    max_reprojection_px=max_reprojection_px)
     anywhere = {cp for p in kept.values() for cp in p}
     return Detections(points_2d=kept, confidence=conf, photos=dets,
                       no_face=tuple(n for n, d in dets.items() if not d.found),
                       left_to_placement=tuple(n for n in names if n not in anywhere),
                       outliers=outliers, low_confidence=low,
-                      one_run=tuple(n for n, d in dets.items() if d.found and d.runs < min_runs))
+                      one_run=tuple(n for n, d in dets.items() if d.found and d.runs < min_runs),
+                      reprojected=reprojected)
 
 
 def merge_points(clicks: dict, detected: dict, *, overwrite: bool = False) -> tuple[dict, int, int]:
@@ -425,7 +521,7 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     det = detect_case(case, min_confidence=min_confidence, max_reprojection_px=max_reprojection_px,
                       max_expected_error=max_expected_error, photos=photos, undistort=undistort,
                       relative_confidence=relative_confidence, reprojection_scale=reprojection_scale,
-                      min_runs=min_runs)
+                      min_runs=min_runs, reproject=False)
     label = case.path.name
     for n in det.no_face:
         if not case.points_2d.get(n):
