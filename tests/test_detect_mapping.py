@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from facelift.detection import mapping as mp
-from facelift.detection.detect import best_views, consistent_views, merge_points, write_points
+from facelift.detection.detect import (PhotoDetection, best_views, consistent_views, merge_points,
+                                      reproject_missing, write_points)
 from facelift.errors import TemplateError
 from facelift.geometry.cameras import look_at
 from facelift.surgery.template import load_template
@@ -154,6 +155,50 @@ def test_per_proposal_limits_keep_a_view_within_its_own_limit():
     limits["c60"]["p1"] = 1.0  # now only that view's own limit is exceeded: it goes, the others stay
     kept, out = consistent_views(cams, pts, conf, max_reprojection_px=2.0, limits=limits)
     assert [(o["camera"], o["cp"]) for o in out] == [("c60", "p1")]
+
+
+def _rig_map(names):
+    """A map that only knows ``names`` and their visibility (``*_l``: seen when side * yaw >= 20 degrees)."""
+    thr = np.array([20.0 if n.endswith("_l") else -np.inf for n in names])
+    c = len(names)
+    return mp.LandmarkMap(tuple(names), np.zeros((c, 1), int), np.ones((c, 1, 1)), np.array([0.0]),
+                          np.zeros((c, 1)), thr, np.ones(c, bool), {})
+
+
+def test_reprojection_fills_missing_and_unsure_views_only():
+    cams, pts, conf = _rig()
+    truth = {v: {p: list(uv) for p, uv in pv.items()} for v, pv in pts.items()}
+    photos = {v: PhotoDetection(v, True, yaw_deg=float(v[1:])) for v in cams}
+    lmap = _rig_map(["p0", "p1", "p2"])
+    del pts["c60"]["p1"], conf["c60"]["p1"]  # gated there: no proposal
+    pts["c30"]["p0"] = [pts["c30"]["p0"][0] + 15, pts["c30"]["p0"][1]]  # unsure and off
+    conf["c30"]["p0"] = 0.1
+    pts["c-30"]["p2"] = [pts["c-30"]["p2"][0] + 3, pts["c-30"]["p2"][1]]  # sure, a little off: kept
+    out, oconf, rep = reproject_missing(cams, pts, conf, photos, lmap)
+    got = {(r["camera"], r["cp"]): r for r in rep}
+    assert set(got) == {("c60", "p1"), ("c30", "p0")}
+    np.testing.assert_allclose(out["c60"]["p1"], truth["c60"]["p1"], atol=0.01)
+    np.testing.assert_allclose(out["c30"]["p0"], truth["c30"]["p0"], atol=0.01)  # from the three sure views
+    assert got[("c60", "p1")]["replaced"] is None and got[("c30", "p0")]["replaced"] == 0.1
+    assert oconf["c60"]["p1"] == pytest.approx(0.9) and out["c-30"]["p2"] == pts["c-30"]["p2"]
+    assert "p1" not in pts["c60"]  # the inputs are not changed
+
+
+def test_reprojection_respects_visibility_missing_faces_and_single_views():
+    cams, pts, conf = _rig()
+    for v in pts:  # p0 renamed to a left CP, visible only from the left (yaw >= 20)
+        pts[v]["q_l"], conf[v]["q_l"] = pts[v].pop("p0"), conf[v].pop("p0")
+    lmap = _rig_map(["q_l", "p1", "p2"])
+    photos = {v: PhotoDetection(v, True, yaw_deg=float(v[1:])) for v in cams}
+    photos["c60"] = PhotoDetection("c60", False)  # no face found there
+    for v in ("c-60", "c60"):
+        del pts[v]["q_l"], pts[v]["p1"]
+    for v in ("c-30", "c30"):
+        del pts[v]["p2"]
+    pts["c60"].pop("p2")  # p2 now in c-60 only: nothing to triangulate it from
+    _, _, rep = reproject_missing(cams, pts, conf, photos, lmap)
+    # q_l not into c-60 (hidden at yaw -60), nothing into c60 (no face), p2 nowhere (one view)
+    assert {(r["camera"], r["cp"]) for r in rep} == {("c-60", "p1")}
 
 
 def test_best_views_drop_weak_views_but_keep_two():

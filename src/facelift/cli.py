@@ -193,7 +193,8 @@ def cmd_detect(args) -> int:
     from facelift.io.case import load_case
 
     case = load_case(args.case, require_clicks=False)
-    det = detect_case(case, min_confidence=args.min_confidence, max_reprojection_px=args.max_reprojection)
+    det = detect_case(case, min_confidence=args.min_confidence, max_reprojection_px=args.max_reprojection,
+                      reproject=not args.no_reproject)
     if len(det.no_face) == len(det.photos):
         raise InputError(f"{case.path.name}: no face found in any photograph ({', '.join(det.no_face)})")
     for n in det.no_face:
@@ -253,6 +254,12 @@ def _print_detections(det, case) -> None:
         print(f"dropped {o['cp']} in {o['camera']}: reprojection error {o['error_px']:.1f} px (multi-view check)")
     for o in det.low_confidence:
         print(f"not proposed {o['cp']} in {o['camera']}: confidence {o['confidence']:.2f} (--min-confidence)")
+    by_cam: dict = {}
+    for r in getattr(det, "reprojected", []):
+        by_cam.setdefault(r["camera"], []).append(r["cp"] + ("*" if r["replaced"] is not None else ""))
+    for n, cps in by_cam.items():
+        print(f"reprojected into {n} from the other photographs (* replacing a less confident detection): "
+              + ", ".join(cps))
     if det.left_to_placement:
         print("left to the pipeline's placement (one view + hull, or predicted): " + ", ".join(det.left_to_placement))
 def _texture(outdir, args) -> dict:
@@ -632,6 +639,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="propose only CPs of confidence >= C (0..1, default %(default)s)")
     dt.add_argument("--max-reprojection", type=float, default=10.0, metavar="PX",
                     help="drop a view of a CP whose reprojection error exceeds PX pixels (default %(default)s)")
+    dt.add_argument("--no-reproject", action="store_true",
+                    help="only the model's own proposals: no CP triangulated from the other photographs is "
+                         "reprojected where the model gives none or a less confident one")
     dt.set_defaults(func=cmd_detect)
 
     an = sub.add_parser("annotate", help="check and correct the CPs of a case in the browser",

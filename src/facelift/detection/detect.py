@@ -291,7 +291,7 @@ def reproject_missing(cameras, points: dict, confidence: dict, photos: dict, lma
                 i = todo[k]
                 cp = tri.names[i]
                 c = round(float(pv[row[cp]] * min(confidence[tri.views[j]][cp] for j in np.flatnonzero(seen[i]))), 3)
-                own = conf.get(v, {}).get(cp)
+                own = conf[v].get(cp) if cp in pts.get(v, {}) else None
                 if own is not None and own >= c:
                     continue
                 pts.setdefault(v, {})[cp] = [round(float(uv[k, 0]), 2), round(float(uv[k, 1]), 2)]
@@ -406,8 +406,11 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
     nothing with ``min_runs=2`` (its proposals are 13-23 px off, median;
     ``run --auto`` uses 2, ``detect`` and the annotation page 1).
     ``reproject`` (default): CPs triangulated from the other photographs are
-    proposed where the model gave none (:func:`reproject_missing`; flagged
-    ``reprojected``); ``run --auto`` does not ask (they change no triangulation).
+    proposed where the model gave none or a less confident proposal
+    (:func:`reproject_missing`; flagged ``reprojected``; ``min_confidence``
+    applies to them too: one below it is not proposed, and a proposal it would
+    have replaced was less confident still, so not proposed either);
+    ``run --auto`` does not ask (they add nothing to a triangulation).
 
     Raises
     ------
@@ -452,8 +455,13 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
     conf = {v: {cp: conf[v][cp] for cp in kept[v]} for v in kept}
     reprojected = []
     if reproject:
-        kept, conf, reprojected = reproject_missing({n: case.cameras[n] for n in cams}, kept, conf, dets, lmap,
+        used = {n: d for n, d in dets.items() if d.runs >= min_runs}  # a photograph left out gets none either
+        kept, conf, reprojected = reproject_missing({n: case.cameras[n] for n in cams}, kept, conf, used, lmap,
                                                     max_reprojection_px=max_reprojection_px)
+        for r in [r for r in reprojected if r["confidence"] < min_confidence]:  # never a replacement (see above)
+            del kept[r["camera"]][r["cp"]], conf[r["camera"]][r["cp"]]
+            low.append({k: r[k] for k in ("camera", "cp", "confidence")})
+        reprojected = [r for r in reprojected if r["confidence"] >= min_confidence]
     anywhere = {cp for p in kept.values() for cp in p}
     return Detections(points_2d=kept, confidence=conf, photos=dets,
                       no_face=tuple(n for n, d in dets.items() if not d.found),
