@@ -90,3 +90,36 @@ def test_run_auto_leaves_out_photographs_only_one_run_finds(monkeypatch):
     assert two.points_2d["face_left_60"] == {} and two.one_run == ("face_left_60",)
     assert len(one.points_2d["face_left_60"]) == len(case.template.cp_names) and one.one_run == ()
     assert two.to_json()["flagged"]["one_run"] == ["face_left_60"]
+
+
+def test_run_auto_leaves_out_turned_photographs_unless_too_few_remain(monkeypatch):
+    """``run --auto`` leaves out photographs whose face is turned more than AUTO_MAX_YAW_DEG (flagged ``turned``),
+    except when fewer than two photographs would remain; ``detect`` keeps them all."""
+    import dataclasses as dc
+
+    import facelift.detection.detect as D
+    from facelift.io.case import load_case
+
+    case = load_case(__import__("pathlib").Path(__file__).parents[1] / "examples/demo/case.json")
+    cams = list(case.cameras)
+    yaws = {"face_left_30": 28.0, "face_left_60": 52.0, "face_right_30": -31.0, "face_right_60": -58.0}
+
+    def fake(rgb, lmap, *, camera="", max_expected_error=0.05):
+        names = lmap.names
+        cam = case.cameras[camera]
+        uv = cam.project(case.template.cp_positions() * 0 + cam.center + 0.5 * cam.R[2])  # on the optical axis
+        return D.PhotoDetection(camera, True, yaws[camera], 300.0, np.repeat(uv[:1], len(names), 0),
+                                np.full(len(names), 0.9), np.ones(len(names), bool), np.full(len(names), 3.0), 2)
+
+    monkeypatch.setattr(D, "detect_photo", fake)
+    photos = {n: np.zeros((c.height, c.width, 3), np.uint8) for n, c in case.cameras.items()}
+    bare = dc.replace(case, points_2d={})
+    det = D.detect_case(bare, photos=photos, max_reprojection_px=1e9, reproject=False,
+                        max_yaw_deg=D.AUTO_MAX_YAW_DEG)
+    assert det.turned == ("face_left_60", "face_right_60")
+    assert det.points_2d["face_left_60"] == {} and len(det.points_2d["face_left_30"]) == len(case.template.cp_names)
+    assert det.to_json()["flagged"]["turned"] == ["face_left_60", "face_right_60"]
+    assert D.detect_case(bare, photos=photos, max_reprojection_px=1e9).turned == ()  # detect: none left out
+    yaws.update(face_left_30=50.0)  # only one photograph within the limit: auto uses every photograph
+    _, det = D.auto_case(bare, photos=photos, max_reprojection_px=1e9)
+    assert det.turned == () and all(det.points_2d[n] for n in cams)

@@ -172,7 +172,7 @@ def cmd_run(args) -> int:
 
 def _auto_case(args):
     """``run --auto``: the case with its CPs detected (exit 2 naming the photograph when detection fails)."""
-    from facelift.detection.detect import auto_case
+    from facelift.detection.detect import AUTO_MAX_YAW_DEG, auto_case
     from facelift.io.atomic import check_output_dir
     from facelift.io.case import case_inputs, load_case
 
@@ -183,6 +183,8 @@ def _auto_case(args):
         n = sum(len(p) for p in det.points_2d.values())
         print(f"detected {n} CPs in {len(det.points_2d)} photographs"
               + (f"; {len(det.outliers)} dropped by the multi-view check" if det.outliers else "")
+              + (f"; left out, the face turned more than {AUTO_MAX_YAW_DEG:g} degrees from them: "
+                 f"{', '.join(det.turned)}" if det.turned else "")
               + (f"; left to placement: {', '.join(det.left_to_placement)}" if det.left_to_placement else ""),
               file=sys.stderr)
     return case, det

@@ -60,7 +60,7 @@ from .landmarks import detect_landmarks, mirror_landmarks
 
 __all__ = ["PhotoDetection", "Detections", "detect_photo", "detect_case", "consistent_views", "merge_points",
            "write_points", "best_views", "ideal_photo", "to_distorted_pixels", "reproject_missing", "TAU",
-           "MAX_REPROJECTION_PX"]
+           "MAX_REPROJECTION_PX", "AUTO_MAX_YAW_DEG"]
 
 #: confidence scale: an expected error of TAU face widths (about 8 px on a 400 px face) gives confidence 0.61
 TAU = 0.02
@@ -68,6 +68,9 @@ TAU = 0.02
 MAX_REPROJECTION_PX = 10.0
 #: confidence tiers of the views a CP is triangulated from before it is reprojected (:func:`reproject_missing`)
 REPROJECT_SOURCE_CONFIDENCE = (0.5, 0.0)
+#: ``run --auto`` leaves out photographs whose face is turned more than this from them (the yaw read from the
+#: landmarks), unless fewer than two photographs would remain: their proposals pull triangulations off
+AUTO_MAX_YAW_DEG = 45.0
 #: ``run --auto`` uses only photographs where both model runs (photo and mirror) find the face (``min_runs``)
 AUTO_MIN_RUNS = 2
 
@@ -162,6 +165,7 @@ class Detections:
     outliers : [{camera, cp, error_px}] proposals dropped by the multi-view check
     low_confidence : [{camera, cp, confidence}] proposals under ``min_confidence``
     one_run : cameras left out because only one model run found the face there (``min_runs=2``)
+    turned : cameras left out because the face is turned more than ``max_yaw_deg`` from them
     reprojected : [{camera, cp, confidence}] proposals that are a projection of the CP triangulated from other
         photographs (:func:`reproject_missing`), also in ``points_2d`` and ``confidence``
     """
@@ -174,13 +178,15 @@ class Detections:
     outliers: list
     low_confidence: list
     one_run: tuple = ()
+    turned: tuple = ()
     reprojected: list = field(default_factory=list)
 
     def to_json(self) -> dict:
         return {"points_2d": self.points_2d, "confidence": self.confidence,
                 "flagged": {"no_face": list(self.no_face), "left_to_placement": list(self.left_to_placement),
                             "outliers": self.outliers, "low_confidence": self.low_confidence,
-                            "one_run": list(self.one_run), "reprojected": self.reprojected}}
+                            "one_run": list(self.one_run), "turned": list(self.turned),
+                            "reprojected": self.reprojected}}
 
 
 def consistent_views(cameras, points: dict, confidence: dict, *, max_reprojection_px: float = MAX_REPROJECTION_PX,
@@ -389,7 +395,8 @@ def _read_photo(cam) -> np.ndarray:
 def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float = MAX_REPROJECTION_PX,
                 max_expected_error: float = mapping.MAX_MEDIAN_ERROR, photos: dict | None = None,
                 undistort: bool = True, relative_confidence: float = 0.0,
-                reprojection_scale: float = 0.0, min_runs: int = 1, reproject: bool = True) -> Detections:
+                reprojection_scale: float = 0.0, min_runs: int = 1, reproject: bool = True,
+                max_yaw_deg: float = float("inf")) -> Detections:
     """Detect the CPs of ``case`` (a loaded :class:`~facelift.io.case.Case`) in every photograph it names.
 
     ``photos`` (camera -> RGB array) overrides reading ``cameras.*.image``.
@@ -411,6 +418,9 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
     applies to them too: one below it is not proposed, and a proposal it would
     have replaced was less confident still, so not proposed either);
     ``run --auto`` does not ask (they add nothing to a triangulation).
+    ``max_yaw_deg``: a photograph whose face is turned more than this from
+    it (``|yaw|``, read from the landmarks) proposes nothing and is flagged
+    ``turned`` (``run --auto``: :data:`AUTO_MAX_YAW_DEG`).
 
     Raises
     ------
@@ -435,7 +445,7 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
             d = detect_photo(rgb, lmap, camera=n, max_expected_error=max_expected_error)
         dets[n] = d
         pts[n], conf[n] = {}, {}
-        if not d.found or d.runs < min_runs:
+        if not d.found or d.runs < min_runs or abs(d.yaw_deg) > max_yaw_deg:
             continue
         for i in np.flatnonzero(d.proposed):
             c = float(d.confidence[i])
@@ -455,7 +465,7 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
     conf = {v: {cp: conf[v][cp] for cp in kept[v]} for v in kept}
     reprojected = []
     if reproject:
-        used = {n: d for n, d in dets.items() if d.runs >= min_runs}  # a photograph left out gets none either
+        used = {n: d for n, d in dets.items() if d.runs >= min_runs and abs(d.yaw_deg) <= max_yaw_deg}  # a photograph left out gets none either
         kept, conf, reprojected = reproject_missing({n: case.cameras[n] for n in cams}, kept, conf, used, lmap,
                                                     max_reprojection_px=max_reprojection_px)
         for r in [r for r in reprojected if r["confidence"] < min_confidence]:  # never a replacement (see above)
@@ -468,6 +478,8 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
                       left_to_placement=tuple(n for n in names if n not in anywhere),
                       outliers=outliers, low_confidence=low,
                       one_run=tuple(n for n, d in dets.items() if d.found and d.runs < min_runs),
+                      turned=tuple(n for n, d in dets.items() if d.found and d.runs >= min_runs
+                                   and abs(d.yaw_deg) > max_yaw_deg),
                       reprojected=reprojected)
 
 
@@ -510,11 +522,16 @@ def write_points(case_path, points_2d: dict) -> tuple[Path, Path]:
 def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float = MAX_REPROJECTION_PX,
               max_expected_error: float = mapping.MAX_MEDIAN_ERROR, photos: dict | None = None,
               undistort: bool = True, relative_confidence: float = 0.0, reprojection_scale: float = 0.0,
-              min_runs: int = AUTO_MIN_RUNS):
+              min_runs: int = AUTO_MIN_RUNS, max_yaw_deg: float = AUTO_MAX_YAW_DEG):
     """``case`` with its CPs detected (``facelift run --auto``): the user's clicks, plus every detection.
 
     A click the user made wins over a detection.  Returns ``(case, detections)``.
-    Photographs whose face only one model run finds are left out (``min_runs``, :func:`detect_case`).
+    Photographs whose face only one model run finds are left out (``min_runs``, :func:`detect_case`), and so
+    are those whose face is turned more than ``max_yaw_deg`` from them (flagged ``turned``), unless fewer than
+    two photographs would be left: then every photograph is used.  Measured (benchmarks/results/detect.md): the
+    model's 60-degree proposals are about twice as far off as the 30-degree ones, and triangulation weighs
+    every view alike, so they pull the CPs off; without them a CP seen in one photograph within the limit is
+    placed from it and the visual hull (``place_cps``).
 
     Raises
     ------
@@ -529,7 +546,12 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     det = detect_case(case, min_confidence=min_confidence, max_reprojection_px=max_reprojection_px,
                       max_expected_error=max_expected_error, photos=photos, undistort=undistort,
                       relative_confidence=relative_confidence, reprojection_scale=reprojection_scale,
-                      min_runs=min_runs, reproject=False)
+                      min_runs=min_runs, reproject=False, max_yaw_deg=max_yaw_deg)
+    if det.turned and sum(1 for p in det.points_2d.values() if p) < 2:  # too few left: every photograph
+        det = detect_case(case, min_confidence=min_confidence, max_reprojection_px=max_reprojection_px,
+                          max_expected_error=max_expected_error, photos=photos, undistort=undistort,
+                          relative_confidence=relative_confidence, reprojection_scale=reprojection_scale,
+                          min_runs=min_runs, reproject=False)
     label = case.path.name
     for n in det.no_face:
         if not case.points_2d.get(n):
