@@ -94,5 +94,8 @@ def test_run_auto_from_photographs_alone(tmp_path, capsys):
     assert main(["run", str(case), "-o", str(out), "--auto", "--no-report", "-q"]) == 0
     rep = json.loads((out / "report.json").read_text())
     assert rep["detection"]["flagged"]["no_face"] == []
-    assert sum(len(p) for p in rep["detection"]["points_2d"].values()) > 100
+    # the demo's 60-degree photographs are left out (face turned more than 45 degrees), the 30-degree ones kept
+    flagged = rep["detection"]["flagged"]
+    assert set(flagged["turned"]) == {"face_left_60", "face_right_60"}
+    assert all(len(rep["detection"]["points_2d"][n]) > 30 for n in ("face_left_30", "face_right_30"))
     assert json.loads(case.read_text())["points_2d"] == {}  # --auto never writes the case
