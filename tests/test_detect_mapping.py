@@ -9,7 +9,7 @@ import pytest
 
 from facelift.detection import mapping as mp
 from facelift.detection.detect import (PhotoDetection, best_views, consistent_views, merge_points,
-                                      reproject_missing, write_points)
+                                      reproject_missing, unsure_to_one_view, write_points)
 from facelift.errors import TemplateError
 from facelift.geometry.cameras import look_at
 from facelift.surgery.template import load_template
@@ -199,6 +199,22 @@ def test_reprojection_respects_visibility_missing_faces_and_single_views():
     _, _, rep = reproject_missing(cams, pts, conf, photos, lmap)
     # q_l not into c-60 (hidden at yaw -60), nothing into c60 (no face), p2 nowhere (one view)
     assert {(r["camera"], r["cp"]) for r in rep} == {("c-60", "p1")}
+
+
+def test_unsure_cps_keep_only_their_most_confident_view():
+    pts = {v: {"sure": [0.0, 0.0], "unsure": [1.0, 1.0], "half": [2.0, 2.0]} for v in ("x", "y", "z")}
+    pts["x"]["alone"] = [3.0, 3.0]
+    conf = {"x": {"sure": 0.9, "unsure": 0.2, "half": 0.9, "alone": 0.1},
+            "y": {"sure": 0.5, "unsure": 0.3, "half": 0.1},
+            "z": {"sure": 0.4, "unsure": 0.1, "half": 0.2}}
+    kept, dropped = unsure_to_one_view(pts, conf, min_confidence=0.4)
+    assert all("sure" in kept[v] for v in pts)  # three views >= 0.4
+    assert [v for v in pts if "unsure" in kept[v]] == ["y"]  # none >= 0.4: its best view only
+    assert [v for v in pts if "half" in kept[v]] == ["x"]  # one >= 0.4: not enough to triangulate
+    assert "alone" in kept["x"]  # a single view stays
+    assert sorted((d["cp"], d["camera"]) for d in dropped) == [("half", "y"), ("half", "z"), ("unsure", "x"),
+                                                               ("unsure", "z")]
+    assert "unsure" in pts["x"]  # the input is not changed
 
 
 def test_best_views_drop_weak_views_but_keep_two():

@@ -60,7 +60,7 @@ from .landmarks import detect_landmarks, mirror_landmarks
 
 __all__ = ["PhotoDetection", "Detections", "detect_photo", "detect_case", "consistent_views", "merge_points",
            "write_points", "best_views", "ideal_photo", "to_distorted_pixels", "reproject_missing", "TAU",
-           "MAX_REPROJECTION_PX", "AUTO_MAX_YAW_DEG"]
+           "MAX_REPROJECTION_PX", "AUTO_MAX_YAW_DEG", "AUTO_TRIANGULATE_CONFIDENCE", "unsure_to_one_view"]
 
 #: confidence scale: an expected error of TAU face widths (about 8 px on a 400 px face) gives confidence 0.61
 TAU = 0.02
@@ -71,6 +71,9 @@ REPROJECT_SOURCE_CONFIDENCE = (0.5, 0.0)
 #: ``run --auto`` leaves out photographs whose face is turned more than this from them (the yaw read from the
 #: landmarks), unless fewer than two photographs would remain: their proposals pull triangulations off
 AUTO_MAX_YAW_DEG = 45.0
+#: ``run --auto``: a CP with fewer than two proposals of at least this confidence keeps only its most confident one
+#: (placed from it and the visual hull instead of triangulated from unsure views: :func:`unsure_to_one_view`)
+AUTO_TRIANGULATE_CONFIDENCE = 0.4
 #: ``run --auto`` uses only photographs where both model runs (photo and mirror) find the face (``min_runs``)
 AUTO_MIN_RUNS = 2
 
@@ -166,6 +169,8 @@ class Detections:
     low_confidence : [{camera, cp, confidence}] proposals under ``min_confidence``
     one_run : cameras left out because only one model run found the face there (``min_runs=2``)
     turned : cameras left out because the face is turned more than ``max_yaw_deg`` from them
+    one_view : [{camera, cp, confidence}] proposals ``run --auto`` leaves out so that an unsure CP is placed from
+        its most confident photograph and the hull (:func:`unsure_to_one_view`)
     reprojected : [{camera, cp, confidence}] proposals that are a projection of the CP triangulated from other
         photographs (:func:`reproject_missing`), also in ``points_2d`` and ``confidence``
     """
@@ -180,13 +185,14 @@ class Detections:
     one_run: tuple = ()
     turned: tuple = ()
     reprojected: list = field(default_factory=list)
+    one_view: list = field(default_factory=list)
 
     def to_json(self) -> dict:
         return {"points_2d": self.points_2d, "confidence": self.confidence,
                 "flagged": {"no_face": list(self.no_face), "left_to_placement": list(self.left_to_placement),
                             "outliers": self.outliers, "low_confidence": self.low_confidence,
                             "one_run": list(self.one_run), "turned": list(self.turned),
-                            "reprojected": self.reprojected}}
+                            "reprojected": self.reprojected, "one_view": self.one_view}}
 
 
 def consistent_views(cameras, points: dict, confidence: dict, *, max_reprojection_px: float = MAX_REPROJECTION_PX,
@@ -304,6 +310,32 @@ def reproject_missing(cameras, points: dict, confidence: dict, photos: dict, lma
                 conf.setdefault(v, {})[cp] = c
                 added[(v, cp)] = {"camera": v, "cp": cp, "confidence": c, "replaced": own}
     return pts, conf, list(added.values())
+
+
+def unsure_to_one_view(points: dict, confidence: dict, *, min_confidence: float) -> tuple[dict, list]:
+    """Keep only the most confident proposal of each CP that has fewer than two of at least ``min_confidence``.
+
+    Two unsure views triangulate a point whose depth error is their pixel
+    errors over the baseline's sine (Hartley & Zisserman, 12.6): far off along
+    the rays when the views disagree by tens of pixels, as the model does on
+    the neck and under the chin.  From one view the pipeline places the CP on
+    that view's ray, bounded by the visual hull (``place_cps``), which is
+    nearer (benchmarks/results/detect.md).  Returns the kept points (new
+    dicts) and ``[{camera, cp, confidence}]`` of the proposals left out.
+    """
+    pts = {v: dict(p) for v, p in points.items()}
+    by_cp: dict = {}
+    for v, p in pts.items():
+        for cp in p:
+            by_cp.setdefault(cp, []).append((confidence[v][cp], v))
+    dropped = []
+    for cp, cv in by_cp.items():
+        cv.sort(key=lambda t: (-t[0], t[1]))
+        if len(cv) >= 2 and sum(c >= min_confidence for c, _ in cv) < 2:
+            for c, v in cv[1:]:
+                del pts[v][cp]
+                dropped.append({"camera": v, "cp": cp, "confidence": c})
+    return pts, dropped
 
 
 def _ideal_to_normalized(uv: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -522,7 +554,8 @@ def write_points(case_path, points_2d: dict) -> tuple[Path, Path]:
 def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float = MAX_REPROJECTION_PX,
               max_expected_error: float = mapping.MAX_MEDIAN_ERROR, photos: dict | None = None,
               undistort: bool = True, relative_confidence: float = 0.0, reprojection_scale: float = 0.0,
-              min_runs: int = AUTO_MIN_RUNS, max_yaw_deg: float = AUTO_MAX_YAW_DEG):
+              min_runs: int = AUTO_MIN_RUNS, max_yaw_deg: float = AUTO_MAX_YAW_DEG,
+              triangulate_confidence: float = AUTO_TRIANGULATE_CONFIDENCE):
     """``case`` with its CPs detected (``facelift run --auto``): the user's clicks, plus every detection.
 
     A click the user made wins over a detection.  Returns ``(case, detections)``.
@@ -531,7 +564,9 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     two photographs would be left: then every photograph is used.  Measured (benchmarks/results/detect.md): the
     model's 60-degree proposals are about twice as far off as the 30-degree ones, and triangulation weighs
     every view alike, so they pull the CPs off; without them a CP seen in one photograph within the limit is
-    placed from it and the visual hull (``place_cps``).
+    placed from it and the visual hull (``place_cps``).  A CP with fewer than two proposals of confidence
+    ``triangulate_confidence`` or more keeps only its most confident one (:func:`unsure_to_one_view`, flagged
+    ``one_view``; 0 keeps every proposal).
 
     Raises
     ------
@@ -558,6 +593,10 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
             img = Path(case.cameras[n].image).name if case.cameras[n].image else "(no image)"
             raise CaseError(f"{label}: cameras.{n}.image '{img}': no face found, so none of its CPs "
                             f"({len(case.template.cp_names)}) can be detected; click them or drop the camera")
+    if triangulate_confidence > 0:
+        kept, one = unsure_to_one_view(det.points_2d, det.confidence, min_confidence=triangulate_confidence)
+        det = dataclasses.replace(det, points_2d=kept, one_view=one,
+                                  confidence={v: {cp: det.confidence[v][cp] for cp in p} for v, p in kept.items()})
     merged, _, _ = merge_points(case.points_2d, det.points_2d)
     p2 = {v: {cp: np.asarray(uv, float) for cp, uv in p.items()} for v, p in merged.items()}
     T = case.template
