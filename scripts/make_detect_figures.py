@@ -1,6 +1,8 @@
 """Pictures of automatic CP detection for the docs (issue 13).
 
-    python scripts/make_detect_figures.py   # -> docs/img/detect_astronaut.png, detect_demo.png, detect_distorted.png
+    python scripts/make_detect_figures.py   # -> docs/img/detect_astronaut.png, detect_demo.png, detect_distorted.png,
+                                            #    detect_reprojected.png
+    python scripts/make_detect_figures.py reprojected   # only figure 4
 
 1. ``skimage.data.astronaut()`` (a real photograph shipped by scikit-image):
    the landmark model's 478 points (grey) and the template's CPs it proposes
@@ -10,6 +12,10 @@
 3. A synthetic capture photographed through a strong lens (``synth
    --distortion strong``, seed 1) against the same capture without it:
    detections through the lens (``detect_case``) and the true projections.
+4. Multi-view proposals: a 60-degree photograph of a synthetic capture (seed
+   0), the model's own proposals (``detect_case(..., reproject=False)``)
+   against ``facelift detect``'s, whose reprojected CPs (``reproject_missing``)
+   are squares, and the true projections.
 """
 
 from __future__ import annotations
@@ -89,7 +95,52 @@ def main() -> None:
     fig.savefig(out / "detect_demo.png", bbox_inches="tight")
     plt.close(fig)
     distorted_figure(out / "detect_distorted.png", lmap)
-    print(f"wrote {out / 'detect_astronaut.png'}, {out / 'detect_demo.png'} and {out / 'detect_distorted.png'}")
+    reprojected_figure(out / "detect_reprojected.png", lmap)
+    print(f"wrote {out / 'detect_astronaut.png'}, {out / 'detect_demo.png'}, {out / 'detect_distorted.png'} and "
+          f"{out / 'detect_reprojected.png'}")
+
+
+def reprojected_figure(path: Path, lmap, *, seed: int = 0, view: str = "face_right_60") -> None:
+    """Figure 4 (see the module docstring)."""
+    import tempfile
+
+    from facelift.capture.synth import capture, write_capture
+    from facelift.detection.detect import detect_case
+    from facelift.io.case import load_case
+
+    names = lmap.names
+    cap = capture(seed=seed, voxel=0.02, views=[-60, -30, 0, 30, 60], noise=0.0, ring_photos=False, holdout=False)
+    truth, hidden = cap.cps["projections"][view], set(cap.cps["hidden"][view])
+    with tempfile.TemporaryDirectory() as tmp:
+        case = load_case(write_capture(Path(tmp) / "c", cap), require_clicks=False)
+        dets = {False: detect_case(case, reproject=False), True: detect_case(case)}
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5.6), dpi=130)
+    for ax, rep in zip(axes, (False, True)):
+        det = dets[rep]
+        ax.imshow(cap.photos[view])
+        pts, conf = det.points_2d[view], det.confidence[view]
+        mv = {r["cp"] for r in det.reprojected if r["camera"] == view}
+        for n, uv in pts.items():
+            t = truth[n]
+            ax.plot([uv[0], t[0]], [uv[1], t[1]], c="w", lw=0.7, zorder=2)
+        for marker, sel in (("o", [n for n in pts if n not in mv]), ("s", [n for n in pts if n in mv])):
+            if sel:
+                U = np.array([pts[n] for n in sel])
+                sc = ax.scatter(U[:, 0], U[:, 1], c=[conf[n] for n in sel], cmap="RdYlGn", vmin=0, vmax=1, s=30,
+                                marker=marker, edgecolors="k", linewidths=0.6, zorder=3)
+        T = np.array([truth[n] for n in pts])
+        ax.scatter(T[:, 0], T[:, 1], marker="x", c="w", s=22, linewidths=1.2, zorder=4)
+        vis = [n for n in names if n not in hidden]
+        e = [np.linalg.norm(np.subtract(pts[n], truth[n])) for n in vis if n in pts]
+        ax.set_xlim(180, 860)
+        ax.set_ylim(840, 160)
+        ax.set_axis_off()
+        what = (f"facelift detect: {len(mv)} multi-view proposals (squares)" if rep else "the model's own proposals")
+        ax.set_title(f"seed {seed} {view}, {what}\n{len(e)} / {len(vis)} visible CPs, median {np.median(e):.1f} px "
+                     "(white: true projection)", fontsize=8)
+    fig.colorbar(sc, ax=axes, fraction=0.02, pad=0.01, label="confidence")
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)
 
 
 def distorted_figure(path: Path, lmap) -> None:
@@ -126,4 +177,12 @@ def distorted_figure(path: Path, lmap) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    if sys.argv[1:] == ["reprojected"]:
+        from facelift.detection.mapping import load_map
+        from facelift.surgery.template import load_template
+
+        reprojected_figure(ROOT / "docs/img/detect_reprojected.png", load_map(load_template("makehuman")))
+    else:
+        main()

@@ -185,6 +185,8 @@ def _auto_case(args):
               + (f"; {len(det.outliers)} dropped by the multi-view check" if det.outliers else "")
               + (f"; left out, the face turned more than {AUTO_MAX_YAW_DEG:g} degrees from them: "
                  f"{', '.join(det.turned)}" if det.turned else "")
+              + (f"; {len({o['cp'] for o in det.one_view})} unsure CPs placed from their most confident photograph"
+                 if det.one_view else "")
               + (f"; left to placement: {', '.join(det.left_to_placement)}" if det.left_to_placement else ""),
               file=sys.stderr)
     return case, det
