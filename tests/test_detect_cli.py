@@ -97,5 +97,8 @@ def test_run_auto_from_photographs_alone(tmp_path, capsys):
     # the demo's 60-degree photographs are left out (face turned more than 45 degrees), the 30-degree ones kept
     flagged = rep["detection"]["flagged"]
     assert set(flagged["turned"]) == {"face_left_60", "face_right_60"}
-    assert all(len(rep["detection"]["points_2d"][n]) > 30 for n in ("face_left_30", "face_right_30"))
+    left, right = (set(rep["detection"]["points_2d"][n]) for n in ("face_left_30", "face_right_30"))
+    assert len(left | right) > 40
+    assert len(left & right) >= 15  # triangulated; the unsure ones keep their most confident view (one_view)
+    assert all(o["cp"] not in left & right for o in flagged["one_view"])
     assert json.loads(case.read_text())["points_2d"] == {}  # --auto never writes the case
