@@ -73,7 +73,7 @@ REPROJECT_SOURCE_CONFIDENCE = (0.5, 0.0)
 AUTO_MAX_YAW_DEG = 45.0
 #: ``run --auto``: a CP with fewer than two proposals of at least this confidence keeps only its most confident one
 #: (placed from it and the visual hull instead of triangulated from unsure views: :func:`unsure_to_one_view`)
-AUTO_TRIANGULATE_CONFIDENCE = 0.4
+AUTO_TRIANGULATE_CONFIDENCE = 0.3
 #: ``run --auto`` uses only photographs where both model runs (photo and mirror) find the face (``min_runs``)
 AUTO_MIN_RUNS = 2
 
