@@ -14,13 +14,32 @@ per-face best view without the smoothness term.
 
 Writes ``texture.md`` and ``texture.json`` (atomically) and the seam picture
 of the first subject (``texture_seams.png``).
+
+``--speed`` (issue 14's "100k triangles from 4-14 images in under 10 s"):
+one synthetic capture whose result has 95-105k triangles (seed 1 at 7.7 mm
+voxels: 99.6k with its eyeballs) is textured by the whole command,
+``facelift texture OUTDIR -q``, from 4, 8 and 14 photographs (the four face
+photographs, then ring photographs evenly spread), with this tree's code and
+with a baseline tree's (``--base-src``, e.g. main's ``src`` exported with
+``git archive``), runs interleaved, median of ``--repeats``; wall and CPU
+(user + system of the child, ``getrusage``) and the steps of
+``report.json``'s ``timings_s``.  The texture of both is compared (atlas
+pixels, held-out PSNR).  The table goes into ``texture.md`` between the
+``<!-- speed -->`` markers (the rest of the file is kept) and
+``texture_speed.json``.
+
+    .venv/bin/python benchmarks/bench_texture.py --speed --base-src /tmp/base/src [--photos 4,8,14] [--repeats 3]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
+import shutil
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -98,13 +117,168 @@ def regions(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+SPEED_BEGIN, SPEED_END = "<!-- speed -->", "<!-- /speed -->"
+STEPS = ("views", "labels", "atlas", "colour", "bake", "total")
+
+
+def speed_capture(work: Path, seed: int, voxel: float) -> tuple[Path, Path]:
+    """The synthetic case and its surgery result (made once, then reused)."""
+    from facelift.api import save_result
+    from facelift.capture.synth import synthesize
+    from facelift.io.case import load_case
+    from facelift.surgery.pipeline import run
+
+    case_dir, out = work / f"subject_{seed:03d}_v{voxel * 1e4:.0f}", work / f"run_{seed:03d}_v{voxel * 1e4:.0f}"
+    if not (case_dir / "texture.json").is_file():
+        synthesize(case_dir, seed=seed, voxel=voxel)
+    if not (out / "template_vertex.npy").is_file():
+        save_result(run(load_case(case_dir / "case.json")), out)
+    return case_dir, out
+
+
+def photo_variant(case_dir: Path, run_dir: Path, n: int, tag: str, work: Path) -> Path:
+    """A copy of ``run_dir`` whose case textures from ``n`` photographs: the case's own (face) photographs and
+    ``n`` minus those of ``texture.json``'s ring, evenly spread (its held-out photograph kept)."""
+    case = json.loads((case_dir / "case.json").read_text())
+    n_face = sum(1 for c in case["cameras"].values() if c.get("image"))
+    tj = json.loads((case_dir / "texture.json").read_text())
+    ring = sorted(tj["cameras"])
+    k = max(0, min(len(ring), n - n_face))
+    keep = [ring[int(i)] for i in np.round(np.linspace(0, len(ring) - 1, k)).astype(int)] if k else []
+    cdir = work / f"case_{n}"
+    if not cdir.is_dir():
+        cdir.mkdir(parents=True)
+        for entry in case_dir.iterdir():
+            if entry.name != "texture.json":
+                (cdir / entry.name).symlink_to(entry.resolve())
+        tj["cameras"] = {name: tj["cameras"][name] for name in keep}
+        (cdir / "texture.json").write_text(json.dumps(tj))
+    rdir = work / f"run_{n}_{tag}"
+    if rdir.exists():
+        shutil.rmtree(rdir)
+    shutil.copytree(run_dir, rdir)
+    rep = json.loads((rdir / "report.json").read_text())
+    rep["case"] = str(cdir / "case.json")
+    rep.pop("texture", None)
+    (rdir / "report.json").write_text(json.dumps(rep))
+    return rdir
+
+
+def timed_texture(src: Path, outdir: Path) -> dict:
+    """``facelift texture OUTDIR -q`` in a child process with ``src`` on PYTHONPATH: wall, CPU, the steps."""
+    env = dict(os.environ, PYTHONPATH=str(src))
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    load = float(open("/proc/loadavg").read().split()[0])
+    t0 = time.perf_counter()
+    p = subprocess.run([sys.executable, "-m", "facelift", "texture", str(outdir), "-q"], env=env,
+                       capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if p.returncode != 0:
+        raise RuntimeError(f"facelift texture {outdir} (PYTHONPATH={src}) failed: {p.stderr[-2000:]}")
+    block = json.loads((outdir / "report.json").read_text())["texture"]
+    return {"wall_s": wall, "cpu_s": (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime),
+            "user_s": after.ru_utime - before.ru_utime, "system_s": after.ru_stime - before.ru_stime,
+            "load": load, "steps": block["timings_s"], "faces": block["faces"],
+            "photographs": len(block["photographs"]), "holdout_psnr_db": block.get("holdout_psnr_db"),
+            "holdout_ssim": block.get("holdout_ssim"), "baseline_psnr_db": block.get("baseline_psnr_db")}
+
+
+def same_texture(a: Path, b: Path) -> dict:
+    """Atlas pixels of two runs: equal, max abs difference, PSNR (inf when equal)."""
+    from PIL import Image
+
+    x = np.asarray(Image.open(a / "textured.png").convert("RGB"), np.float64)
+    y = np.asarray(Image.open(b / "textured.png").convert("RGB"), np.float64)
+    if x.shape != y.shape:
+        return {"equal": False, "max_abs": None, "psnr_db": None}
+    mse = float(((x - y) ** 2).mean())
+    return {"equal": bool(mse == 0), "max_abs": float(np.abs(x - y).max()),
+            "psnr_db": float("inf") if mse == 0 else round(10 * np.log10(255.0 ** 2 / mse), 2),
+            "obj_equal": (a / "textured.obj").read_bytes() == (b / "textured.obj").read_bytes()}
+
+
+def speed(a) -> int:
+    """The ``--speed`` mode (module docstring)."""
+    from facelift.io.atomic import atomic_write_json, atomic_write_text
+
+    work, out = Path(a.work), Path(a.out)
+    work.mkdir(parents=True, exist_ok=True)
+    case_dir, run_dir = speed_capture(work, a.seed, a.voxel)
+    codes = {"new": ROOT / "src"}
+    if a.base_src:
+        codes = {"base": Path(a.base_src).resolve(), **codes}
+    counts = [int(x) for x in a.photos.split(",")]
+    dirs = {(n, tag): photo_variant(case_dir, run_dir, n, tag, work) for n in counts for tag in codes}
+    runs = {key: [] for key in dirs}
+    for rep in range(a.repeats):
+        for n in counts:
+            for tag, src in codes.items():
+                r = timed_texture(src, dirs[n, tag])
+                runs[n, tag].append(r)
+                print(f"rep {rep} photos {n} {tag}: wall {r['wall_s']:.2f} s, cpu {r['cpu_s']:.2f} s "
+                      f"(load {r['load']:.1f}) {r['steps']}", flush=True)
+    rows = []
+    for n in counts:
+        for tag in codes:
+            rs = runs[n, tag]
+            med = lambda k: statistics.median(r[k] for r in rs)  # noqa: E731
+            rows.append({"photos": n, "code": tag, "faces": rs[0]["faces"], "wall_s": med("wall_s"),
+                         "cpu_s": med("cpu_s"), "user_s": med("user_s"), "system_s": med("system_s"),
+                         "load": [r["load"] for r in rs],
+                         "steps": {k: statistics.median(r["steps"].get(k, 0.0) for r in rs) for k in STEPS},
+                         "holdout_psnr_db": rs[-1]["holdout_psnr_db"], "wall_all": [round(r["wall_s"], 2) for r in rs],
+                         "cpu_all": [round(r["cpu_s"], 2) for r in rs]})
+        if "base" in codes:
+            rows[-1]["same_as_base"] = same_texture(dirs[n, "base"], dirs[n, "new"])
+    head = ("| photos | code | triangles | wall s | CPU s (user + system) | "
+            + " | ".join(f"{k} s" for k in STEPS) + " | held-out PSNR dB | atlas vs base |")
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for r in rows:
+        same = r.get("same_as_base")
+        cmp = "-" if same is None else ("identical" if same["equal"] else f"max diff {same['max_abs']:.0f}, "
+                                                                         f"{same['psnr_db']} dB")
+        lines.append(f"| {r['photos']} | {r['code']} | {r['faces']} | {r['wall_s']:.2f} | {r['cpu_s']:.2f} "
+                     f"({r['user_s']:.2f} + {r['system_s']:.2f}) | "
+                     + " | ".join(f"{r['steps'][k]:.2f}" for k in STEPS)
+                     + f" | {r['holdout_psnr_db']} | {cmp} |")
+    loads = [x for r in rows for x in r["load"]]
+    text = (f"{SPEED_BEGIN}\n## Speed: `facelift texture OUTDIR` at 100k triangles (issue 14)\n\n"
+            f"Synthetic seed {a.seed} at {a.voxel * 1000:g} mm voxels, the whole command (`facelift texture OUTDIR "
+            f"-q`: imports, reading, texturing, held-out scores, OBJ/PNG, figures, viewer and report), "
+            f"median of {a.repeats} runs, base and new interleaved in the same session; CPU is the child's "
+            f"user + system time (all threads); steps are report.json's `timings_s` (wall) of `texture_mesh`. "
+            f"Load average {min(loads):.1f}-{max(loads):.1f} on the 2 cores while measuring "
+            f"(`benchmarks/bench_texture.py --speed`).\n\n" + "\n".join(lines) + f"\n{SPEED_END}\n")
+    md = out / "texture.md"
+    old = md.read_text() if md.exists() else ""
+    if SPEED_BEGIN in old and SPEED_END in old:
+        new = old[:old.index(SPEED_BEGIN)] + text + old[old.index(SPEED_END) + len(SPEED_END) + 1:]
+    else:
+        new = old.rstrip("\n") + "\n\n" + text
+    atomic_write_text(md, new)
+    atomic_write_json(out / "texture_speed.json", {"rows": rows, "seed": a.seed, "voxel": a.voxel})
+    print(text)
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--subjects", type=int, default=5)
     ap.add_argument("--size", type=int, default=4096)
     ap.add_argument("--work", default="/tmp/bench_texture")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"))
+    ap.add_argument("--speed", action="store_true", help="time the whole command at 100k triangles (docstring)")
+    ap.add_argument("--base-src", default=None, help="--speed: the baseline's src folder (timed in the same session)")
+    ap.add_argument("--photos", default="4,8,14", help="--speed: photograph counts")
+    ap.add_argument("--repeats", type=int, default=3, help="--speed: runs per code and count (median)")
+    ap.add_argument("--seed", type=int, default=1, help="--speed: the capture's seed")
+    ap.add_argument("--voxel", type=float, default=0.0077, help="--speed: the capture's voxel size, metres")
     a = ap.parse_args(argv)
+    if a.speed:
+        if a.work == "/tmp/bench_texture":
+            a.work = "/tmp/bench_texture_speed"
+        return speed(a)
     work, out = Path(a.work), Path(a.out)
     work.mkdir(parents=True, exist_ok=True)
     rows = []
@@ -130,6 +304,9 @@ def main(argv=None) -> int:
             + "\nWhere the held-out error is (medians over the subjects; band: within 10 px of the face mask's "
               "border; seam: within 2 px of a face on a seam of the texture; interior: the rest):\n\n"
             + regions(rows))
+    prev = (out / "texture.md").read_text() if (out / "texture.md").exists() else ""
+    if SPEED_BEGIN in prev and SPEED_END in prev:  # the --speed table is kept
+        text += "\n" + prev[prev.index(SPEED_BEGIN):prev.index(SPEED_END) + len(SPEED_END)] + "\n"
     atomic_write_text(out / "texture.md", text)
     atomic_write_json(out / "texture.json", {"rows": rows, "median": med, "median_steps_s": steps})
     seams = Path(rows[0]["out"]) / "fig_texture_seams.png"

@@ -293,6 +293,7 @@ def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None,
     from facelift.io.textured import png_bytes, read_photo, read_texture_cameras, write_textured_obj
     from facelift.texture import atlas as atlas_mod
     from facelift.texture import evaluate as tex_eval
+    from facelift.texture.bake import as_float
     from facelift.texture import figures as tex_fig
     from facelift.texture import pipeline as tex
     from facelift.texture.labels import face_adjacency
@@ -330,21 +331,26 @@ def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None,
             for c in case.cameras.values()]
     cams = [c for c in cams if c.image is not None] + extra
     photos = [read_photo(c) for c in cams]
+    photos_f = as_float(photos)  # one float conversion for the texture, its baselines and the held-out scores
     kw = {} if smoothness is None else {"smoothness": float(smoothness)}
-    t = tex.texture_mesh(V, F, cams, photos, template_uv=tuv, size=size, **kw)
+    t = tex.texture_mesh(V, F, cams, photos_f, template_uv=tuv, size=size, **kw)
     block = dict(t.report)
     block["eyeball_faces"] = int(len(F) - n_body)
     # the face: the template part without its eye and mouth pockets (the eyeballs, when there, are not template)
     face = (t.atlas.template_face & ~pocket) if t.atlas.template_face.any() else np.ones(len(F), bool)
+    photo_h = read_photo(spare[0]) if spare and (holdout or figures) else None
+    # the held-out camera's render, once: the scores, the face with eyes and both figures use it
+    rendered = {spare[0].name: tex_eval.render_textured_depth(V, F, t.uv, t.image, spare[0])} if photo_h is not None else {}
     if holdout and spare:
-        cam_h, photo_h = spare[0], read_photo(spare[0])
+        cam_h = spare[0]
         # the second baseline (issue 14's benchmark) textures the body again: only when asked for
-        base = (tex.texture_mesh(V, F, cams, photos, template_uv=tuv, size=size, smoothness=0.0, quality=t.quality)
+        base = (tex.texture_mesh(V, F, cams, photos_f, template_uv=tuv, size=size, smoothness=0.0, quality=t.quality)
                 if no_smoothness_baseline else None)
-        block.update(tex.holdout(V, F, t, cams, photos, cam_h, photo_h, face_region=face, no_smoothness=base))
+        block.update(tex.holdout(V, F, t, cams, photos_f, cam_h, photo_h, face_region=face, no_smoothness=base,
+                                 rendered=rendered[cam_h.name]))
         block["holdout_region"] = "template faces without the eye and mouth pockets"
         if eyes:  # the whole face with its eyes: pockets (hidden behind the eyeballs where they are) and eyeballs
-            rgb, fid = tex_eval.render_textured(V, F, t.uv, t.image, cam_h)
+            rgb, fid = rendered[cam_h.name][:2]
             whole = t.atlas.template_face.copy()
             whole[n_body:] = True
             s = tex_eval.photo_scores(rgb, photo_h, tex_eval.face_mask(fid, whole))
@@ -355,13 +361,14 @@ def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None,
         write_mesh(outdir / "textured.ply", mesh, vertex_colors=t.vertex_colours(F, len(V))[:len(mesh.V)])
     if figures:
         show = ([spare[0]] if spare else []) + cams[:3]
-        show_photos = ([read_photo(spare[0])] if spare else []) + photos[:3]
+        show_photos = ([photo_h] if spare else []) + photos[:3]
         atomic_write_bytes(outdir / "fig_texture_views.png",
-                           png_bytes(tex_fig.textured_views(V, F, t.uv, t.image, show, show_photos)))
+                           png_bytes(tex_fig.textured_views(V, F, t.uv, t.image, show, show_photos, rendered=rendered)))
         pairs = face_adjacency(F)
         seams = tex_eval.seam_edges(F, t.labels, pairs, face)
         atomic_write_bytes(outdir / "fig_texture_seams.png",
-                           png_bytes(tex_fig.seam_picture(V, F, t.uv, t.image, seams, show[0])))
+                           png_bytes(tex_fig.seam_picture(V, F, t.uv, t.image, seams, show[0],
+                                                          rendered=rendered.get(show[0].name))))
     F, uv_body = F[:n_body], t.uv[:n_body]  # the GLB and the viewer: the result's own faces
     glb = _textured_glb(outdir, mesh, F, uv_body, t.image, case.scale)
     if glb:

@@ -26,11 +26,10 @@ from __future__ import annotations
 
 import math
 
-import cv2
 import numpy as np
 
 from facelift.errors import InputError
-from facelift.geometry.cameras import Camera, distort_normalized
+from facelift.geometry.cameras import Camera, canvas_maps, distort_normalized, remap_to_distorted
 
 __all__ = ["DISTORTION_PRESETS", "parse_distortion", "check_distortion", "canvas_camera", "distortion_maps",
            "distort_image"]
@@ -136,23 +135,15 @@ def canvas_camera(cam: Camera, *, pad: int = 3) -> Camera:
 def distortion_maps(cam: Camera, canvas: Camera) -> tuple[np.ndarray, np.ndarray]:
     """``(h, w)`` float32 canvas coordinates (x, y) that each pixel of ``cam``'s distorted image shows.
 
-    ``map(q) = K_canvas undistort(K^-1 q)`` (see the module docstring).
+    ``map(q) = K_canvas undistort(K^-1 q)``: :func:`facelift.geometry.cameras.canvas_maps`.
     """
-    v, u = np.mgrid[0:cam.height, 0:cam.width]
-    q = np.stack([u.ravel(), v.ravel()], axis=1).astype(float)
-    xn = cam.normalized(q)
-    K = canvas.K
-    mx = K[0, 0] * xn[:, 0] + K[0, 1] * xn[:, 1] + K[0, 2]
-    my = K[1, 1] * xn[:, 1] + K[1, 2]
-    shape = (cam.height, cam.width)
-    return mx.reshape(shape).astype(np.float32), my.reshape(shape).astype(np.float32)
+    return canvas_maps(cam, canvas)
 
 
 def distort_image(img: np.ndarray, maps: tuple[np.ndarray, np.ndarray], *, nearest: bool = False) -> np.ndarray:
     """The distorted photograph from the canvas render ``img`` (``(H, W[, 3])``, uint8 or float32).
 
-    Bilinear (colours) or nearest (``nearest=True``: depths, labels); the same dtype comes back.
+    Bilinear (colours) or nearest (``nearest=True``: depths, labels), the border replicated; the same dtype
+    comes back (:func:`facelift.geometry.cameras.remap_to_distorted`).
     """
-    interp = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
-    src = np.ascontiguousarray(img)
-    return cv2.remap(src, maps[0], maps[1], interp, borderMode=cv2.BORDER_REPLICATE)
+    return remap_to_distorted(img, maps, nearest=nearest)

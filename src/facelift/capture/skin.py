@@ -22,7 +22,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter, map_coordinates
 
 from facelift.capture import makehuman as mh
-from facelift.geometry.cameras import Camera
+from facelift.geometry.cameras import Camera, canvas_maps, pinhole_canvas, remap_to_distorted
 from facelift.geometry.mesh import vertex_normals
 from facelift.texture.raster import raster_camera, raster_uv
 
@@ -234,15 +234,15 @@ def textured_photo(V: np.ndarray, F: np.ndarray, corner_uv: np.ndarray, texture:
     A camera with lens distortion photographs through it: the ideal pinhole
     image is rendered on a canvas holding the whole distorted field of view
     and resampled at each photograph pixel's undistorted position (bilinear;
-    depth nearest), :func:`facelift.texture.raster.to_distorted`.
+    depth nearest; :mod:`facelift.geometry.cameras`, the package's one lens model).
     """
     if camera.has_distortion:
-        from facelift.texture.raster import pinhole_canvas, to_distorted
-
-        pc, off = pinhole_canvas(camera)
+        pc, _off = pinhole_canvas(camera)
         rgb, depth = textured_photo(V, F, corner_uv, texture, vertex_colors, pc, light=light, ambient=ambient,
                                     gain=gain, background=background)
-        return to_distorted(rgb, camera, off), to_distorted(depth, camera, off, nearest=True, border_value=np.inf)
+        maps = canvas_maps(camera, pc)
+        return (remap_to_distorted(rgb, maps, border_value=0),
+                remap_to_distorted(depth, maps, nearest=True, border_value=np.inf))
     r = raster_camera(V, F, camera)
     rr, cc = np.nonzero(r.face >= 0)
     f = r.face[rr, cc]

@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from facelift.errors import CaseError, InputError, TriangulationError
+from facelift.geometry.cameras import distort_pixels as to_distorted_pixels
 
 from . import mapping
 from .landmarks import detect_landmarks, mirror_landmarks
@@ -210,27 +211,6 @@ def consistent_views(cameras, points: dict, confidence: dict, *, max_reprojectio
             outliers.append({"camera": view, "cp": cp, "error_px": round(float(row[j]), 2)})
             del pts[view][cp]
     return pts, outliers
-
-
-def _ideal_to_normalized(uv: np.ndarray, K: np.ndarray) -> np.ndarray:
-    y = (uv[..., 1] - K[1, 2]) / K[1, 1]
-    x = (uv[..., 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
-    return np.stack([x, y], axis=-1)
-
-
-def _normalized_to_pixels(xn: np.ndarray, K: np.ndarray) -> np.ndarray:
-    return np.stack([K[0, 0] * xn[..., 0] + K[0, 1] * xn[..., 1] + K[0, 2], K[1, 1] * xn[..., 1] + K[1, 2]], axis=-1)
-
-
-def to_distorted_pixels(uv: np.ndarray, cam) -> np.ndarray:
-    """``(n, 2)`` ideal (distortion-free) pixels of ``cam`` -> its distorted pixels: ``K distort(K^-1 uv)``.
-
-    The inverse of :meth:`~facelift.geometry.cameras.Camera.undistort_pixels`.
-    """
-    uv = np.asarray(uv, float).reshape(-1, 2)
-    if not cam.has_distortion:
-        return uv.copy()
-    return _normalized_to_pixels(cam.distort(_ideal_to_normalized(uv, cam.K)), cam.K)
 
 
 def ideal_photo(rgb: np.ndarray, cam) -> np.ndarray:

@@ -1,8 +1,21 @@
-"""Calibrated pinhole cameras with OpenCV conventions.
+"""Calibrated pinhole cameras with OpenCV conventions, and the one lens model of the package.
 
 ``x_cam = R @ x_world + t``; camera axes x right, y down, z forward; pixel
 ``(0, 0)`` is the centre of the top-left pixel; distortion ``[k1, k2, p1, p2, k3]``
 (Brown-Conrady, as ``cv2.projectPoints``).
+
+Lens distortion lives here only (capture, texture, detection and
+triangulation call it): :func:`distort_normalized` and its inverse
+:func:`undistort_normalized`; in pixels :meth:`Camera.project` (world ->
+distorted pixels), :meth:`Camera.normalized` / :meth:`Camera.undistort_pixels`
+(distorted -> ideal) and :func:`distort_pixels` (ideal -> distorted).  A
+rasterizer draws straight edges, so an image through the lens is made on the
+camera's ideal pinhole *canvas*, large enough to hold every ray the
+photograph sees (:func:`pinhole_canvas`), and resampled at each photograph
+pixel's undistorted position, ``map(q) = K_canvas undistort(K^-1 q)``
+(:func:`canvas_maps`, :func:`remap_to_distorted`), which is OpenCV's
+``initUndistortRectifyMap`` + ``remap`` pair in the other direction
+(Bradski and Kaehler, *Learning OpenCV*, ch. 11).
 """
 
 from __future__ import annotations
@@ -12,8 +25,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["Camera", "look_at", "distort_normalized", "undistort_normalized", "transform_camera", "similarity",
-           "similarity_parts"]
+__all__ = ["Camera", "look_at", "distort_normalized", "undistort_normalized", "distort_pixels", "pinhole_canvas",
+           "canvas_maps", "remap_to_distorted", "transform_camera", "similarity", "similarity_parts"]
 
 
 def _ro(a, shape, dtype=np.float64):
@@ -214,6 +227,96 @@ def undistort_normalized(xd: np.ndarray, dist, *, start: np.ndarray | None = Non
     back |= np.where(back, True, residual(np.where(back[:, None], x0, x)) > residual(x0))
     x[back] = x0[back]
     return x
+
+
+def _pixels_to_normalized(uv: np.ndarray, K: np.ndarray) -> np.ndarray:
+    y = (uv[..., 1] - K[1, 2]) / K[1, 1]
+    x = (uv[..., 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    return np.stack([x, y], axis=-1)
+
+
+def _normalized_to_pixels(xn: np.ndarray, K: np.ndarray) -> np.ndarray:
+    return np.stack([K[0, 0] * xn[..., 0] + K[0, 1] * xn[..., 1] + K[0, 2], K[1, 1] * xn[..., 1] + K[1, 2]], axis=-1)
+
+
+def distort_pixels(uv: np.ndarray, camera: Camera) -> np.ndarray:
+    """``(n, 2)`` ideal (distortion-free) pixels of ``camera`` -> its distorted pixels: ``K distort(K^-1 uv)``.
+
+    The inverse of :meth:`Camera.undistort_pixels`; a copy of ``uv`` without distortion.
+    """
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    if not camera.has_distortion:
+        return uv.copy()
+    return _normalized_to_pixels(camera.distort(_pixels_to_normalized(uv, camera.K)), camera.K)
+
+
+def pinhole_canvas(camera: Camera, *, max_pad: float = 0.5) -> tuple[Camera, np.ndarray]:
+    """``(canvas camera, offset (2,))``: ``camera``'s ideal pinhole on a canvas holding its whole photograph.
+
+    Without distortion: the camera itself and a zero offset.  With it: the
+    border of the photograph (64 points a side, on the pixels' outer edges)
+    is undistorted (:meth:`Camera.undistort_pixels`), and the canvas is the
+    pinhole image grown to their bounding box plus a pixel (at most
+    ``max_pad`` of the image size on each side, for lenses whose corners
+    undistort towards infinity); ``offset`` is added to pinhole pixels of
+    ``camera`` to give canvas pixels (the canvas's principal point is
+    ``camera``'s plus ``offset``).
+    """
+    if not camera.has_distortion:
+        return camera, np.zeros(2)
+    W, H = int(camera.width), int(camera.height)
+    n = 64
+    xs, ys = np.linspace(-0.5, W - 0.5, n), np.linspace(-0.5, H - 0.5, n)
+    border = np.concatenate([np.c_[xs, np.full(n, -0.5)], np.c_[xs, np.full(n, H - 0.5)],
+                             np.c_[np.full(n, -0.5), ys], np.c_[np.full(n, W - 0.5), ys]])
+    u = camera.undistort_pixels(border)
+    u = u[np.isfinite(u).all(axis=1)]
+    lo = np.minimum(u.min(axis=0) if len(u) else np.zeros(2), 0.0)
+    hi = np.maximum(u.max(axis=0) if len(u) else np.zeros(2), [W - 1, H - 1])
+    pad_lo = np.ceil(np.minimum(-lo, max_pad * np.array([W, H]))).astype(int) + 1
+    pad_hi = np.ceil(np.minimum(hi - [W - 1, H - 1], max_pad * np.array([W, H]))).astype(int) + 1
+    K = np.array(camera.K, dtype=np.float64)
+    K[0, 2] += pad_lo[0]
+    K[1, 2] += pad_lo[1]
+    c = Camera(camera.name, K, camera.R, camera.t, W + int(pad_lo[0] + pad_hi[0]), H + int(pad_lo[1] + pad_hi[1]))
+    return c, pad_lo.astype(np.float64)
+
+
+def canvas_maps(camera: Camera, canvas: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """``(map_x, map_y)`` (h, w) float32: the pixel of ``canvas`` (an ideal pinhole with ``camera``'s pose and
+    focal lengths, e.g. :func:`pinhole_canvas`) that each pixel ``q`` of ``camera``'s photograph shows,
+    ``K_canvas undistort(K^-1 q)`` (:meth:`Camera.normalized`)."""
+    v, u = np.mgrid[0:camera.height, 0:camera.width]
+    xn = camera.normalized(np.stack([u.ravel(), v.ravel()], axis=1).astype(float))
+    K = canvas.K
+    shape = (camera.height, camera.width)
+    mx = K[0, 0] * xn[:, 0] + K[0, 1] * xn[:, 1] + K[0, 2]
+    my = K[1, 1] * xn[:, 1] + K[1, 2]
+    return mx.reshape(shape).astype(np.float32), my.reshape(shape).astype(np.float32)
+
+
+def remap_to_distorted(image: np.ndarray, maps: tuple[np.ndarray, np.ndarray], *, nearest: bool = False,
+                       border_value=None) -> np.ndarray:
+    """A canvas image (``(H, W[, c])``) resampled through ``maps`` (:func:`canvas_maps`): the photograph.
+
+    Bilinear (``cv2.remap``; colours, float depths), or ``nearest`` (ids, masks, depths: any dtype, values
+    kept; the map rounded half to even, as OpenCV's nearest lookup).  Outside the canvas: the nearest
+    border pixel (``border_value`` None) or ``border_value``.  The image's dtype comes back.
+    """
+    mx, my = maps
+    a = np.ascontiguousarray(image)
+    if nearest:  # numpy indexing: cv2.remap has no int32 / int64
+        c, r = np.rint(mx).astype(np.int64), np.rint(my).astype(np.int64)
+        if border_value is None:
+            return a[np.clip(r, 0, a.shape[0] - 1), np.clip(c, 0, a.shape[1] - 1)]
+        ok = (c >= 0) & (c < a.shape[1]) & (r >= 0) & (r < a.shape[0])
+        out = np.empty(mx.shape + a.shape[2:], a.dtype)
+        out[:] = border_value
+        out[ok] = a[r[ok], c[ok]]
+        return out
+    if border_value is None:
+        return cv2.remap(a, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return cv2.remap(a, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=border_value)
 
 
 # ---------------------------------------------------------------- frames

@@ -24,11 +24,15 @@ from facelift.texture.colour import sample_image
 from facelift.texture.raster import pixels, raster_uv_texels
 
 
-__all__ = ["bake", "small_face_texels", "blend_weights", "seam_feather_weights", "dilate", "gutter_rings", "labelled_vertex_colours", "best_view_vertex_colours", "diffuse_vertex_colours"]
+__all__ = ["bake", "as_float", "small_face_texels", "blend_weights", "seam_feather_weights", "dilate", "gutter_rings", "labelled_vertex_colours", "best_view_vertex_colours", "diffuse_vertex_colours"]
 
 
-def _as_float(images) -> list:
-    return [np.asarray(im, dtype=np.float32) / 255.0 for im in images]
+def as_float(images) -> list:
+    """The photographs as float32 in [0, 1] (``uint8 / 255``), converted once: a float32 image is taken as
+    already converted and passed through (so :func:`facelift.texture.pipeline.texture_mesh`, :func:`bake`
+    and the held-out baseline share one conversion of 14 photographs instead of three)."""
+    return [im if isinstance(im, np.ndarray) and im.dtype == np.float32 else np.asarray(im, dtype=np.float32) / 255.0
+            for im in images]
 
 
 def blend_weights(q: np.ndarray, labels: np.ndarray, ratio: float) -> np.ndarray:
@@ -90,29 +94,39 @@ def seam_feather_weights(labels: np.ndarray, pairs: np.ndarray, q: np.ndarray, r
     return w
 
 
-def _face_colours(V, F, faces, bary, labels, cameras, images_f, gains, corr, weights=None) -> np.ndarray:
+def _face_colours(V, F, faces, bary, labels, cameras, images_f, gains, corr, weights=None, multi_faces=None) -> np.ndarray:
     """``(k, 3)`` colours of points ``bary`` (k, 3) on ``faces`` (k,), from their face's view (or a weighted
-    blend of views, ``weights`` (m, L)), gain-adjusted, plus the face's seam correction."""
+    blend of views, ``weights`` (m, L)), gain-adjusted, plus the face's seam correction.  ``multi_faces`` (m,)
+    bool: the faces with more than one weighted view, when the caller has it (else computed)."""
     X = np.einsum("kj,kjd->kd", bary, V[F[faces]])
     out = np.zeros((len(faces), 3))
+    L = len(cameras)
     # points of faces with one view: that view; the others (blended, feathered): their weighted views
-    multi = np.zeros(len(faces), bool) if weights is None else ((weights > 0).sum(axis=1) > 1)[faces]
-    lab = labels[faces]
+    if weights is None:
+        multi = np.zeros(len(faces), bool)
+    else:
+        multi = ((weights > 0).sum(axis=1) > 1 if multi_faces is None else multi_faces)[faces]
+    # the points of each view at once, in increasing order (one stable sort, not a scan of all points per view)
+    group = np.where(multi, L, labels[faces])
+    order = np.argsort(group, kind="stable")
+    cut = np.searchsorted(group[order], np.arange(L + 1))
     for j, cam in enumerate(cameras):
-        s = np.flatnonzero((lab == j) & ~multi)
+        s = order[cut[j]:cut[j + 1]]
         if len(s):
             out[s] = sample_image(images_f[j], pixels(cam, X[s])) * gains[j]
     mi = np.flatnonzero(multi)
     if len(mi):
-        fm = faces[mi]
+        W = weights[faces[mi]]  # (k, L)
         wsum = np.zeros(len(mi))
         acc = np.zeros((len(mi), 3))
+        jj, ss = np.nonzero(W.T > 0)  # by view, then point: each view's points in increasing order
+        cut = np.searchsorted(jj, np.arange(L + 1))
         for j, cam in enumerate(cameras):
-            wj = weights[fm, j]  # one gather per view: no (points, views) array
-            s = np.flatnonzero(wj > 0)
+            s = ss[cut[j]:cut[j + 1]]
             if len(s):
-                acc[s] += wj[s, None] * sample_image(images_f[j], pixels(cam, X[mi[s]])) * gains[j]
-                wsum[s] += wj[s]
+                wj = W[s, j]
+                acc[s] += wj[:, None] * sample_image(images_f[j], pixels(cam, X[mi[s]])) * gains[j]
+                wsum[s] += wj
         out[mi] = acc / np.maximum(wsum, 1e-12)[:, None]
     if corr is not None:
         out += np.einsum("kj,kjc->kc", bary, corr[faces])
@@ -148,7 +162,7 @@ def best_view_vertex_colours(V, F, q, cameras, images, gains) -> tuple[np.ndarra
     best = np.argmax(qv, axis=1)
     known = qv.max(axis=1) > 0
     col = np.zeros((n, 3))
-    images_f = _as_float(images)
+    images_f = as_float(images)
     for j, cam in enumerate(cameras):
         s = np.flatnonzero(known & (best == j))
         col[s] = sample_image(images_f[j], pixels(cam, V[s])) * gains[j]
@@ -321,7 +335,7 @@ def bake(V: np.ndarray, F: np.ndarray, atlas: Atlas, labels: np.ndarray, cameras
     F = np.asarray(F, dtype=np.int64)
     labels = np.asarray(labels, dtype=np.int64)
     S = atlas.size
-    images_f = _as_float(images)
+    images_f = as_float(images)
     fmap, tex, bary = raster_uv_texels(atlas.uv, S)
     flat = fmap.ravel()
     f_all = flat[tex]
@@ -346,13 +360,15 @@ def bake(V: np.ndarray, F: np.ndarray, atlas: Atlas, labels: np.ndarray, cameras
         vc, known = labelled_vertex_colours(V, F, labels, cameras, images_f, gains, corr)
         vc = diffuse_vertex_colours(F, vc, known)
 
+    multi = None if weights is None else (weights > 0).sum(axis=1) > 1  # once, not per block
+
     def colours(faces, bc):
         bc = bc.astype(np.float64)
         out = np.empty((len(faces), 3))
         ok = labels[faces] >= 0
         if ok.all():
-            return _face_colours(V, F, faces, bc, labels, cameras, images_f, gains, corr, weights)
-        out[ok] = _face_colours(V, F, faces[ok], bc[ok], labels, cameras, images_f, gains, corr, weights)
+            return _face_colours(V, F, faces, bc, labels, cameras, images_f, gains, corr, weights, multi)
+        out[ok] = _face_colours(V, F, faces[ok], bc[ok], labels, cameras, images_f, gains, corr, weights, multi)
         out[~ok] = np.einsum("kj,kjc->kc", bc[~ok], vc[F[faces[~ok]]])  # unseen faces: diffused vertex colours
         return out
 

@@ -56,8 +56,9 @@ def sample_image(img: np.ndarray, xy: np.ndarray) -> np.ndarray:
 
 
 def blurred(img: np.ndarray, sigma: float = 2.0) -> np.ndarray:
-    """``img`` as float32 in [0, 1], Gaussian-blurred (sigma in pixels)."""
-    f = np.asarray(img, dtype=np.float32) / 255.0
+    """``img`` as float32 in [0, 1], Gaussian-blurred (sigma in pixels); a float32 ``img`` is taken as already
+    in [0, 1] (:func:`facelift.texture.bake.as_float`)."""
+    f = img if isinstance(img, np.ndarray) and img.dtype == np.float32 else np.asarray(img, dtype=np.float32) / 255.0
     return cv2.GaussianBlur(f, (0, 0), sigma)
 
 
@@ -84,19 +85,21 @@ def global_gains(V: np.ndarray, F: np.ndarray, q: np.ndarray, cameras: list[Came
     C = np.asarray(V)[np.asarray(F)].mean(axis=1)
     best = q.max(axis=1)
     ok = (q >= good * best[:, None]) & (q > 0)
-    logs = np.full((len(F), L, 3), np.nan)
+    # per view, the log colours of the faces it sees well only, and each face's row in them (no (m, L, 3) array)
+    logs, row = [], np.zeros((L, len(F)), np.int64)
     for j, cam in enumerate(cameras):
         f = np.flatnonzero(ok[:, j])
-        col = sample_image(images_blur[j], pixels(cam, C[f]))
-        logs[f, j] = np.log(np.clip(col, 1e-3, None))
+        row[j, f] = np.arange(len(f))
+        logs.append(np.log(np.clip(sample_image(images_blur[j], pixels(cam, C[f])), 1e-3, None)))
+    counts = ok.T.astype(np.int32) @ ok.astype(np.int32)  # (L, L) faces both views see well
     rows, rhs, wts = [], [], []
     for a in range(L):
         for b in range(a + 1, L):
-            both = ok[:, a] & ok[:, b]
-            n = int(both.sum())
+            n = int(counts[a, b])
             if n < min_overlap:
                 continue
-            r = np.median(logs[both, a] - logs[both, b], axis=0)
+            both = np.flatnonzero(ok[:, a] & ok[:, b])
+            r = np.median(logs[a][row[a, both]] - logs[b][row[b, both]], axis=0)
             e = np.zeros(L)
             e[a], e[b] = 1.0, -1.0
             rows.append(e)

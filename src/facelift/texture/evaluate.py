@@ -16,17 +16,24 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import binary_erosion
 
-from facelift.geometry.cameras import Camera
+from facelift.geometry.cameras import Camera, pinhole_canvas
 from facelift.texture.colour import sample_image
-from facelift.texture.raster import pinhole_canvas, raster_camera, to_distorted
+from facelift.texture.raster import raster_camera, to_distorted
 
-__all__ = ["render_textured", "render_vertex_colours", "face_mask", "photo_scores", "seam_edges", "region_scores"]
+__all__ = ["render_textured", "render_textured_depth", "render_vertex_colours", "face_mask", "photo_scores", "seam_edges", "region_scores"]
 
 
 def render_textured(V: np.ndarray, F: np.ndarray, uv: np.ndarray, image: np.ndarray, camera: Camera, *,
                     background=(255, 255, 255)) -> tuple[np.ndarray, np.ndarray]:
     """``(rgb (h, w, 3) uint8, face (h, w) int)``: the mesh with its texture (bilinear, unlit) through ``camera``
     (with its lens distortion: :func:`_distorted`)."""
+    return render_textured_depth(V, F, uv, image, camera, background=background)[:2]
+
+
+def render_textured_depth(V: np.ndarray, F: np.ndarray, uv: np.ndarray, image: np.ndarray, camera: Camera, *,
+                          background=(255, 255, 255)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(rgb, face, depth (h, w) float32)``: :func:`render_textured` and the camera depth it saw (``inf`` where
+    empty), so that the held-out scores and the figures share one render of a camera."""
     pc, off = pinhole_canvas(camera)
     r = raster_camera(V, F, pc)
     rr, cc = np.nonzero(r.face >= 0)
@@ -37,7 +44,10 @@ def render_textured(V: np.ndarray, F: np.ndarray, uv: np.ndarray, image: np.ndar
     out = np.empty((pc.height, pc.width, 3), np.uint8)
     out[:] = np.asarray(background, np.uint8)
     out[rr, cc] = np.round(np.clip(col, 0, 255)).astype(np.uint8)
-    return _distorted(out, r.face, camera, off, background)
+    rgb, face = _distorted(out, r.face, camera, off, background)
+    depth = r.depth if not camera.has_distortion else to_distorted(r.depth, camera, off, nearest=True,
+                                                                   border_value=np.inf)
+    return rgb, face, depth
 
 
 def render_vertex_colours(V: np.ndarray, F: np.ndarray, colours: np.ndarray, camera: Camera, *,

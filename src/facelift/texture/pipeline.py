@@ -107,7 +107,7 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
     F : (m, 3) int
     cameras : list of Camera
     images : list of (h, w, 3) uint8
-        The photographs, one per camera.
+        The photographs, one per camera (or float32 in [0, 1]: :func:`facelift.texture.bake.as_float`).
     template_uv : (m, 3, 2) float, optional
         :func:`facelift.texture.atlas.face_template_uv` (template UVs on the face part, NaN elsewhere).
     size : int
@@ -159,6 +159,7 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
     at = atlas_mod.build_atlas(V, F, lab, cameras, pairs, template_uv=template_uv, size=size, face_boost=face_boost,
                                 charts=charts)
     lap("atlas")
+    images = bake_mod.as_float(images)  # once for the colour step, the bake and (by the caller) the held-out baseline
     blur = [colour.blurred(im) for im in images]
     gains, ginfo = colour.global_gains(V, F, q, cameras, blur)
     corr, sinfo = (colour.seam_levelling(V, F, lab, cameras, blur, gains) if level_seams
@@ -188,7 +189,8 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
 
 
 def holdout(V: np.ndarray, F: np.ndarray, tex: Texture, cameras: list[Camera], images: list, camera: Camera,
-            photo: np.ndarray, *, face_region: np.ndarray, no_smoothness: Texture | None = None) -> dict:
+            photo: np.ndarray, *, face_region: np.ndarray, no_smoothness: Texture | None = None,
+            rendered: tuple | None = None) -> dict:
     """Photo-consistency on a held-out photograph, with the per-vertex-colour baseline.
 
     Parameters
@@ -200,6 +202,9 @@ def holdout(V: np.ndarray, F: np.ndarray, tex: Texture, cameras: list[Camera], i
         Faces that count (the template part).
     no_smoothness : Texture, optional
         The same texturing with ``smoothness=0``, for the second baseline.
+    rendered : (rgb, face, ...), optional
+        :func:`facelift.texture.evaluate.render_textured_depth` of ``tex`` through ``camera`` when the caller
+        already has it (the figures reuse it).
 
     Returns
     -------
@@ -212,7 +217,7 @@ def holdout(V: np.ndarray, F: np.ndarray, tex: Texture, cameras: list[Camera], i
     """
     if camera.name in tex.cameras:
         raise InputError(f"texture: the held-out photograph {camera.name!r} was used for texturing")
-    rgb, fid = evaluate.render_textured(V, F, tex.uv, tex.image, camera)
+    rgb, fid = rendered[:2] if rendered is not None else evaluate.render_textured(V, F, tex.uv, tex.image, camera)
     mask = evaluate.face_mask(fid, face_region)
     s = evaluate.photo_scores(rgb, photo, mask)
     q = tex.quality if tex.quality is not None else views.view_quality(V, F, cameras)[0]

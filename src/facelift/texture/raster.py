@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from facelift.geometry.cameras import Camera
+from facelift.geometry.cameras import Camera, canvas_maps, pinhole_canvas, remap_to_distorted
 
 __all__ = ["Raster", "rasterize", "to_camera", "project", "pixels", "camera_clip", "uv_clip", "raster_camera", "raster_uv",
            "raster_uv_texels", "pinhole_canvas", "canvas_map", "to_distorted"]
@@ -132,10 +132,19 @@ def rasterize(clip: np.ndarray, F: np.ndarray, width: int, height: int, *, depth
     if m == 0:
         return Raster(np.full((H, W), -1, np.int32), np.zeros((H, W, 3), np.float32),
                       np.full((H, W), np.inf, np.float32))
-    data = np.empty((3 * m, 7), np.float32)
-    data[:, :4] = clip[F.ravel()]
-    data[:, 4:6] = np.tile(np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]], np.float32), (m, 1))
-    data[:, 6] = 0.0 if depth is None else np.asarray(depth, dtype=np.float64)[F.ravel()]
+    if barycentric:  # un-indexed: each corner carries its barycentric corner
+        data = np.empty((3 * m, 7), np.float32)
+        data[:, :4] = clip[F.ravel()]
+        data[:, 4:6] = np.tile(np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]], np.float32), (m, 1))
+        data[:, 6] = 0.0 if depth is None else np.asarray(depth, dtype=np.float64)[F.ravel()]
+        index = None
+    else:  # ids and depth only: the vertices once and an index buffer (same triangles in the same order, so the
+        # same coverage, gl_PrimitiveID and interpolated depth; a third of the vertex data to build and shade)
+        data = np.zeros((len(clip), 7), np.float32)
+        data[:, :4] = clip
+        if depth is not None:
+            data[:, 6] = np.asarray(depth, dtype=np.float64)
+        index = np.ascontiguousarray(F, dtype=np.int32)
     ctx = _context()
     prog, fbos = _Program.get(ctx)
     fbo = fbos.get((W, H))
@@ -149,7 +158,8 @@ def rasterize(clip: np.ndarray, F: np.ndarray, width: int, height: int, *, depth
                               depth_attachment=ctx.depth_renderbuffer((W, H)))
         fbos[(W, H)] = fbo
     vbo = ctx.buffer(data.tobytes())
-    vao = ctx.vertex_array(prog, [(vbo, "4f 3f", "in_clip", "in_aux")])
+    ibo = None if index is None else ctx.buffer(index.tobytes())
+    vao = ctx.vertex_array(prog, [(vbo, "4f 3f", "in_clip", "in_aux")], index_buffer=ibo, index_element_size=4)
     try:
         fbo.use()
         ctx.viewport = (0, 0, W, H)
@@ -167,6 +177,8 @@ def rasterize(clip: np.ndarray, F: np.ndarray, width: int, height: int, *, depth
     finally:
         vao.release()
         vbo.release()
+        if ibo is not None:
+            ibo.release()
     hit = ids >= 0
     bary = None
     if barycentric:
@@ -236,62 +248,29 @@ def uv_clip(uv: np.ndarray) -> np.ndarray:
     return out
 
 
-def pinhole_canvas(camera: Camera, *, max_pad: float = 0.5) -> tuple[Camera, np.ndarray]:
-    """``(canvas camera, offset (2,))``: ``camera``'s ideal pinhole on a canvas holding its whole photograph.
-
-    Without distortion: the camera itself and a zero offset.  With it: the
-    border pixels of the photograph are undistorted (:meth:`Camera.undistort_pixels`),
-    and the canvas is the pinhole image grown to their bounding box (at most
-    ``max_pad`` of the image size on each side, for lenses whose corners
-    undistort towards infinity); ``offset`` is added to pinhole pixels of
-    ``camera`` to give canvas pixels.
-    """
-    if not camera.has_distortion:
-        return camera, np.zeros(2)
-    W, H = int(camera.width), int(camera.height)
-    n = 64
-    xs, ys = np.linspace(-0.5, W - 0.5, n), np.linspace(-0.5, H - 0.5, n)
-    border = np.concatenate([np.c_[xs, np.full(n, -0.5)], np.c_[xs, np.full(n, H - 0.5)],
-                             np.c_[np.full(n, -0.5), ys], np.c_[np.full(n, W - 0.5), ys]])
-    u = camera.undistort_pixels(border)
-    u = u[np.isfinite(u).all(axis=1)]
-    lo = np.minimum(u.min(axis=0) if len(u) else np.zeros(2), 0.0)
-    hi = np.maximum(u.max(axis=0) if len(u) else np.zeros(2), [W - 1, H - 1])
-    pad_lo = np.ceil(np.minimum(-lo, max_pad * np.array([W, H]))).astype(int) + 1
-    pad_hi = np.ceil(np.minimum(hi - [W - 1, H - 1], max_pad * np.array([W, H]))).astype(int) + 1
+def _canvas_of(camera: Camera, offset: np.ndarray) -> Camera:
+    """The pinhole canvas of :func:`pinhole_canvas` from ``camera`` and its ``offset`` (its size does not matter to
+    the maps)."""
     K = np.array(camera.K, dtype=np.float64)
-    K[0, 2] += pad_lo[0]
-    K[1, 2] += pad_lo[1]
-    c = Camera(camera.name, K, camera.R, camera.t, W + int(pad_lo[0] + pad_hi[0]), H + int(pad_lo[1] + pad_hi[1]))
-    return c, pad_lo.astype(np.float64)
+    K[0, 2] += float(offset[0])
+    K[1, 2] += float(offset[1])
+    return Camera(camera.name, K, camera.R, camera.t, camera.width, camera.height)
 
 
 def canvas_map(camera: Camera, offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(map_x, map_y)`` (h, w) float32: where each pixel of ``camera``'s photograph is on its pinhole canvas.
+    """``(map_x, map_y)`` (h, w) float32: where each pixel of ``camera``'s photograph is on its pinhole canvas
+    (:func:`facelift.geometry.cameras.canvas_maps`, the canvas's principal point shifted by ``offset``).
 
     For ``cv2.remap(canvas_image, map_x, map_y, ...)``: the canvas rendering as the distorted camera sees it.
     """
-    W, H = int(camera.width), int(camera.height)
-    cc, rr = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
-    u = camera.undistort_pixels(np.c_[cc.ravel(), rr.ravel()]) + np.asarray(offset, np.float64)
-    return u[:, 0].reshape(H, W).astype(np.float32), u[:, 1].reshape(H, W).astype(np.float32)
+    return canvas_maps(camera, _canvas_of(camera, offset))
 
 
 def to_distorted(canvas_image: np.ndarray, camera: Camera, offset: np.ndarray, *, nearest: bool = False,
                  border_value=0) -> np.ndarray:
-    """A rendering on ``camera``'s pinhole canvas (:func:`pinhole_canvas`) resampled to its distorted photograph."""
-    import cv2
-
-    mx, my = canvas_map(camera, offset)
-    a = np.asarray(canvas_image)
-    if nearest:  # ids and masks: numpy indexing (cv2.remap has no int32 / int64)
-        c, r = np.rint(mx).astype(np.int64), np.rint(my).astype(np.int64)
-        ok = (c >= 0) & (c < a.shape[1]) & (r >= 0) & (r < a.shape[0])
-        out = np.empty((camera.height, camera.width) + a.shape[2:], a.dtype)
-        out[:] = border_value
-        out[ok] = a[r[ok], c[ok]]
-        return out
-    return cv2.remap(a, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=border_value)
+    """A rendering on ``camera``'s pinhole canvas (:func:`pinhole_canvas`) resampled to its distorted photograph
+    (:func:`facelift.geometry.cameras.remap_to_distorted`; ``border_value`` outside the canvas)."""
+    return remap_to_distorted(canvas_image, canvas_map(camera, offset), nearest=nearest, border_value=border_value)
 
 
 def raster_camera(V: np.ndarray, F: np.ndarray, camera: Camera, *, barycentric: bool = True) -> Raster:

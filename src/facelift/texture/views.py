@@ -20,9 +20,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from facelift.geometry.cameras import Camera
+from facelift.geometry.cameras import Camera, pinhole_canvas
 from facelift.geometry.mesh import face_normals
-from facelift.texture.raster import pinhole_canvas, project, raster_camera
+from facelift.texture.raster import project, raster_camera
 
 __all__ = ["view_quality", "data_cost"]
 
@@ -39,7 +39,7 @@ def view_quality(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, max_ang
         With lens distortion, areas and the image bounds are taken at the
         distorted projections (the photograph's pixels), and depth and
         silhouette tests in the rasterized pinhole canvas
-        (:func:`facelift.texture.raster.pinhole_canvas`) at the pinhole ones.
+        (:func:`facelift.geometry.cameras.pinhole_canvas`) at the pinhole ones.
     max_angle_deg : float
         Faces seen more obliquely than this take no texture from the view.
     depth_tol : float
