@@ -148,8 +148,10 @@ def photo_variant(case_dir: Path, run_dir: Path, n: int, tag: str, work: Path) -
     cdir = work / f"case_{n}"
     if not cdir.is_dir():
         cdir.mkdir(parents=True)
-        for entry in case_dir.iterdir():
-            if entry.name != "texture.json":
+        for entry in case_dir.iterdir():  # case.json copied: load_case resolves it, and reads texture.json beside it
+            if entry.name == "case.json":
+                shutil.copy(entry, cdir / entry.name)
+            elif entry.name != "texture.json":
                 (cdir / entry.name).symlink_to(entry.resolve())
         tj["cameras"] = {name: tj["cameras"][name] for name in keep}
         (cdir / "texture.json").write_text(json.dumps(tj))
@@ -223,6 +225,7 @@ def speed(a) -> int:
         for tag in codes:
             rs = runs[n, tag]
             med = lambda k: statistics.median(r[k] for r in rs)  # noqa: E731
+            assert all(r["photographs"] == n for r in rs), f"{n} photographs asked, {rs[0]['photographs']} used"
             rows.append({"photos": n, "code": tag, "faces": rs[0]["faces"], "wall_s": med("wall_s"),
                          "cpu_s": med("cpu_s"), "user_s": med("user_s"), "system_s": med("system_s"),
                          "load": [r["load"] for r in rs],

@@ -516,3 +516,24 @@ def test_unique_uv_equals_the_row_wise_unique():
         ref, rinv = np.unique(np.round(x, 6), axis=0, return_inverse=True)
         assert np.array_equal(vt, ref, equal_nan=True) and np.array_equal(inv, rinv.ravel())
         assert np.array_equal(vt[inv], np.round(x, 6), equal_nan=True) or np.isnan(x).any()
+
+
+def test_float_photographs_give_the_same_texture_and_obj_lines_equal_savetxt(scene):
+    """``as_float`` photographs (converted once by the caller) texture exactly as the uint8 ones; the OBJ
+    writer's one-format lines are savetxt's text."""
+    import io
+
+    from facelift.io.textured import _rows
+    from facelift.texture.bake import as_float
+
+    V, F, cams, photos = scene["V"], scene["F"], scene["cams"], scene["photos"]
+    a = pipeline.texture_mesh(V, F, cams, photos, size=256)
+    pf = as_float(photos)
+    assert as_float(pf)[0] is pf[0]  # converted once only
+    b = pipeline.texture_mesh(V, F, cams, pf, size=256)
+    assert np.array_equal(a.image, b.image) and np.array_equal(a.labels, b.labels)
+    A = np.random.default_rng(0).normal(size=(50, 3))
+    for fmt, X in (("v %.9g %.9g %.9g", A), ("f %d/%d %d/%d %d/%d", np.arange(60).reshape(10, 6))):
+        buf = io.StringIO()
+        np.savetxt(buf, X, fmt=fmt)
+        assert _rows(fmt, X) == buf.getvalue()

@@ -284,6 +284,7 @@ def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None,
         The ``"texture"`` block written.
     """
     import json
+    from concurrent.futures import ThreadPoolExecutor
 
     from facelift.capture.skin import template_corner_uv, template_pocket_vertices
     from facelift.errors import InputError
@@ -330,15 +331,25 @@ def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None,
             Camera(c.name, c.K, c.R, c.t, c.width, c.height, dist=c.dist, image=str(case.dir / c.image))
             for c in case.cameras.values()]
     cams = [c for c in cams if c.image is not None] + extra
-    photos = [read_photo(c) for c in cams]
-    photos_f = as_float(photos)  # one float conversion for the texture, its baselines and the held-out scores
+    pool = ThreadPoolExecutor(max_workers=2)  # PNG decoding and encoding release the GIL: reads and writes overlap
+    spare_read = pool.submit(read_photo, spare[0]) if spare and (holdout or figures) else None
+
+    def read(cam):  # one float conversion (on the readers' threads) for the texture, its baselines, the scores
+        a = read_photo(cam)
+        return a, as_float([a])[0]
+
+    pairs_read = list(pool.map(read, cams))
+    photos, photos_f = [p[0] for p in pairs_read], [p[1] for p in pairs_read]
     kw = {} if smoothness is None else {"smoothness": float(smoothness)}
     t = tex.texture_mesh(V, F, cams, photos_f, template_uv=tuv, size=size, **kw)
+    scale = case.scale if case.scale else 1.0
+    # the result's vertices, then eyeballs; written (atlas PNG encoded) while the held-out scores and figures render
+    written = pool.submit(write_textured_obj, outdir / "textured.obj", V / scale, F, t.uv, t.image)
     block = dict(t.report)
     block["eyeball_faces"] = int(len(F) - n_body)
     # the face: the template part without its eye and mouth pockets (the eyeballs, when there, are not template)
     face = (t.atlas.template_face & ~pocket) if t.atlas.template_face.any() else np.ones(len(F), bool)
-    photo_h = read_photo(spare[0]) if spare and (holdout or figures) else None
+    photo_h = spare_read.result() if spare_read is not None else None
     # the held-out camera's render, once: the scores, the face with eyes and both figures use it
     rendered = {spare[0].name: tex_eval.render_textured_depth(V, F, t.uv, t.image, spare[0])} if photo_h is not None else {}
     if holdout and spare:
@@ -355,8 +366,6 @@ def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None,
             whole[n_body:] = True
             s = tex_eval.photo_scores(rgb, photo_h, tex_eval.face_mask(fid, whole))
             block.update({"holdout_psnr_db_with_eyes": s["psnr_db"], "holdout_ssim_with_eyes": s["ssim"]})
-    scale = case.scale if case.scale else 1.0
-    write_textured_obj(outdir / "textured.obj", V / scale, F, t.uv, t.image)  # the result's vertices, then eyeballs
     if ply:
         write_mesh(outdir / "textured.ply", mesh, vertex_colors=t.vertex_colours(F, len(V))[:len(mesh.V)])
     if figures:
@@ -369,6 +378,8 @@ def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None,
         atomic_write_bytes(outdir / "fig_texture_seams.png",
                            png_bytes(tex_fig.seam_picture(V, F, t.uv, t.image, seams, show[0],
                                                           rendered=rendered.get(show[0].name))))
+    written.result()  # (raises what the writer raised)
+    pool.shutdown()
     F, uv_body = F[:n_body], t.uv[:n_body]  # the GLB and the viewer: the result's own faces
     glb = _textured_glb(outdir, mesh, F, uv_body, t.image, case.scale)
     if glb:

@@ -21,6 +21,7 @@ smoothness term.
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -147,6 +148,12 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
         times[name] = round(t1 - t, 3)
         t = t1
 
+    images = bake_mod.as_float(images)  # once for the colour step, the bake and (by the caller) the held-out baseline
+    # the photographs are blurred for the colour step on a second thread while the views rasterize (cv2 releases
+    # the GIL; the same arrays as blurring them afterwards)
+    pool = ThreadPoolExecutor(max_workers=1)
+    blurring = pool.submit(lambda: [colour.blurred(im) for im in images])
+    pool.shutdown(wait=False)
     q = views.view_quality(V, F, cameras)[0] if quality is None else np.asarray(quality, dtype=np.float64)
     D = views.data_cost(q)
     pairs = labels_mod.face_adjacency(F)
@@ -159,8 +166,7 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
     at = atlas_mod.build_atlas(V, F, lab, cameras, pairs, template_uv=template_uv, size=size, face_boost=face_boost,
                                 charts=charts)
     lap("atlas")
-    images = bake_mod.as_float(images)  # once for the colour step, the bake and (by the caller) the held-out baseline
-    blur = [colour.blurred(im) for im in images]
+    blur = blurring.result()
     gains, ginfo = colour.global_gains(V, F, q, cameras, blur)
     corr, sinfo = (colour.seam_levelling(V, F, lab, cameras, blur, gains) if level_seams
                    else (None, {"seam_vertices": 0, "nodes": 0, "mean_abs_correction": 0.0}))
