@@ -200,6 +200,90 @@ def same_texture(a: Path, b: Path) -> dict:
             "obj_equal": (a / "textured.obj").read_bytes() == (b / "textured.obj").read_bytes()}
 
 
+#: the functions whose CPU time ``--where`` reports: (module, function, what it is)
+WHERE = [("facelift.io.case", "load_case", "reading the case (and its template)"),
+         ("facelift.io.textured", "read_photo", "reading the photographs"),
+         ("facelift.texture.views", "view_quality", "views: visibility rasters and projected areas"),
+         ("facelift.texture.labels", "alpha_expansion", "labels: graph cuts"),
+         ("facelift.texture.atlas", "build_atlas", "atlas"),
+         ("facelift.texture.colour", "blurred", "colour: blurring the photographs (second thread)"),
+         ("facelift.texture.colour", "global_gains", "colour: global gains"),
+         ("facelift.texture.colour", "seam_levelling", "colour: seam levelling"),
+         ("facelift.texture.bake", "bake", "bake"),
+         ("facelift.texture.pipeline", "texture_mesh", "texture_mesh (all of the above but reading)"),
+         ("facelift.texture.pipeline", "holdout", "held-out scores and per-vertex baseline"),
+         ("facelift.io.textured", "write_textured_obj", "textured.obj/.mtl/.png (second thread)"),
+         ("facelift.texture.figures", "textured_views", "figure: photographs beside renders"),
+         ("facelift.texture.figures", "seam_picture", "figure: seams"),
+         ("facelift.viz.viewer", "rebuild_viewer", "viewer.html"),
+         ("facelift.viz.report", "rebuild_report", "report.html")]
+
+
+def where(outdir: str) -> int:
+    """``--where OUTDIR``: ``facelift texture OUTDIR`` in this process, CPU time (``getrusage``: every thread of
+    the process, so a function's figure includes what other threads did meanwhile) and wall per function of
+    :data:`WHERE`, and the imports; prints one JSON line."""
+    import functools
+    import importlib
+
+    def cpu():
+        r = resource.getrusage(resource.RUSAGE_SELF)
+        return r.ru_utime + r.ru_stime
+
+    c0, w0 = cpu(), time.perf_counter()
+    from facelift.cli import main as cli_main  # noqa: F401  (the command's own imports, then the texture room's)
+    import facelift.api  # noqa: F401
+    import facelift.texture.pipeline  # noqa: F401
+
+    imports = cpu() - c0
+    acc: dict = {}
+    wrapped = {}
+    for mod, name, _ in WHERE:
+        m = importlib.import_module(mod)
+        f = getattr(m, name)
+
+        def g(*args, _f=f, _k=f"{mod}.{name}", **kw):
+            c, w = cpu(), time.perf_counter()
+            try:
+                return _f(*args, **kw)
+            finally:
+                x = acc.setdefault(_k, [0, 0.0, 0.0])
+                x[0] += 1
+                x[1] += cpu() - c
+                x[2] += time.perf_counter() - w
+
+        wrapped[f] = functools.wraps(f)(g)
+        setattr(m, name, wrapped[f])
+    for m in list(sys.modules.values()):  # names imported by value elsewhere (from x import f)
+        if getattr(m, "__name__", "").startswith("facelift"):
+            for k, v in list(vars(m).items()):
+                if callable(v) and v in wrapped:
+                    setattr(m, k, wrapped[v])
+    rc = cli_main(["texture", outdir, "-q"])
+    out = {"rc": rc, "imports_cpu_s": round(imports, 3), "total_cpu_s": round(cpu() - c0, 3),
+           "total_wall_s": round(time.perf_counter() - w0, 3),
+           "functions": {k: {"calls": n, "cpu_s": round(c, 3), "wall_s": round(w, 3)} for k, (n, c, w) in acc.items()}}
+    print(json.dumps(out))
+    return rc
+
+
+def where_table(src: Path, outdir: Path) -> tuple[str, dict]:
+    """:func:`where` in a child with ``src`` on PYTHONPATH, as a markdown table."""
+    env = dict(os.environ, PYTHONPATH=str(src))
+    p = subprocess.run([sys.executable, __file__, "--where", str(outdir)], env=env, capture_output=True, text=True)
+    if p.returncode != 0:
+        raise RuntimeError(f"--where {outdir} failed: {p.stderr[-2000:]}")
+    d = json.loads(p.stdout.strip().splitlines()[-1])
+    lines = ["| step | calls | CPU s | wall s |", "|---|---|---|---|",
+             f"| imports (numpy, scipy, numba, trimesh, cv2, facelift) | 1 | {d['imports_cpu_s']:.2f} | - |"]
+    for mod, name, what in WHERE:
+        f = d["functions"].get(f"{mod}.{name}")
+        if f:
+            lines.append(f"| {what} (`{name}`) | {f['calls']} | {f['cpu_s']:.2f} | {f['wall_s']:.2f} |")
+    lines.append(f"| **the whole command** | | **{d['total_cpu_s']:.2f}** | **{d['total_wall_s']:.2f}** |")
+    return "\n".join(lines), d
+
+
 def speed(a) -> int:
     """The ``--speed`` mode (module docstring)."""
     from facelift.io.atomic import atomic_write_json, atomic_write_text
@@ -245,6 +329,9 @@ def speed(a) -> int:
                      f"({r['user_s']:.2f} + {r['system_s']:.2f}) | "
                      + " | ".join(f"{r['steps'][k]:.2f}" for k in STEPS)
                      + f" | {r['holdout_psnr_db']} | {cmp} |")
+    top = max(counts)
+    wt, wd = where_table(codes["new"], dirs[top, "new"])
+    wload = float(open("/proc/loadavg").read().split()[0])
     loads = [x for r in rows for x in r["load"]]
     text = (f"{SPEED_BEGIN}\n## Speed: `facelift texture OUTDIR` at 100k triangles (issue 14)\n\n"
             f"Synthetic seed {a.seed} at {a.voxel * 1000:g} mm voxels, the whole command (`facelift texture OUTDIR "
@@ -252,7 +339,11 @@ def speed(a) -> int:
             f"median of {a.repeats} runs, base and new interleaved in the same session; CPU is the child's "
             f"user + system time (all threads); steps are report.json's `timings_s` (wall) of `texture_mesh`. "
             f"Load average {min(loads):.1f}-{max(loads):.1f} on the 2 cores while measuring "
-            f"(`benchmarks/bench_texture.py --speed`).\n\n" + "\n".join(lines) + f"\n{SPEED_END}\n")
+            f"(`benchmarks/bench_texture.py --speed`).\n\n" + "\n".join(lines)
+            + f"\n\nWhere the time goes, {top} photographs, this tree's code, one run in-process "
+              f"(`bench_texture.py --where OUTDIR`; CPU of all threads while each function ran, so the second "
+              f"thread's work shows under whatever the main thread was doing; load {wload:.1f}):\n\n"
+            + wt + f"\n{SPEED_END}\n")
     md = out / "texture.md"
     old = md.read_text() if md.exists() else ""
     if SPEED_BEGIN in old and SPEED_END in old:
@@ -260,7 +351,7 @@ def speed(a) -> int:
     else:
         new = old.rstrip("\n") + "\n\n" + text
     atomic_write_text(md, new)
-    atomic_write_json(out / "texture_speed.json", {"rows": rows, "seed": a.seed, "voxel": a.voxel})
+    atomic_write_json(out / "texture_speed.json", {"rows": rows, "seed": a.seed, "voxel": a.voxel, "where": wd})
     print(text)
     return 0
 
@@ -277,7 +368,11 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3, help="--speed: runs per code and count (median)")
     ap.add_argument("--seed", type=int, default=1, help="--speed: the capture's seed")
     ap.add_argument("--voxel", type=float, default=0.0077, help="--speed: the capture's voxel size, metres")
+    ap.add_argument("--where", metavar="OUTDIR", default=None,
+                    help="CPU time per function of facelift texture OUTDIR, in-process (one JSON line)")
     a = ap.parse_args(argv)
+    if a.where:
+        return where(a.where)
     if a.speed:
         if a.work == "/tmp/bench_texture":
             a.work = "/tmp/bench_texture_speed"
