@@ -373,8 +373,7 @@ def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None,
         show_photos = ([photo_h] if spare else []) + photos[:3]
         atomic_write_bytes(outdir / "fig_texture_views.png",
                            png_bytes(tex_fig.textured_views(V, F, t.uv, t.image, show, show_photos, rendered=rendered)))
-        pairs = face_adjacency(F)
-        seams = tex_eval.seam_edges(F, t.labels, pairs, face)
+        seams = tex_eval.seam_edges(F, t.labels, t.pairs if t.pairs is not None else face_adjacency(F), face)
         atomic_write_bytes(outdir / "fig_texture_seams.png",
                            png_bytes(tex_fig.seam_picture(V, F, t.uv, t.image, seams, show[0],
                                                           rendered=rendered.get(show[0].name))))

@@ -69,6 +69,8 @@ class Texture:
     gains: np.ndarray
     report: dict = field(default_factory=dict)
     quality: np.ndarray | None = field(default=None, repr=False)
+    #: (p, 2) adjacent faces (:func:`facelift.texture.labels.face_adjacency`), for the scores and figures
+    pairs: np.ndarray | None = field(default=None, repr=False)
 
     def vertex_colours(self, F: np.ndarray, n: int) -> np.ndarray:
         """``(n, 3)`` uint8 vertex colours: the texture averaged over each vertex's corners (for PLY)."""
@@ -191,7 +193,7 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
         "timings_s": {**times, "total": round(sum(times.values()), 3)},
     }
     return Texture(uv=at.uv, image=img, labels=lab, cameras=[c.name for c in cameras], atlas=at, gains=gains,
-                   report=report, quality=q)
+                   report=report, quality=q, pairs=pairs)
 
 
 def holdout(V: np.ndarray, F: np.ndarray, tex: Texture, cameras: list[Camera], images: list, camera: Camera,
@@ -231,7 +233,7 @@ def holdout(V: np.ndarray, F: np.ndarray, tex: Texture, cameras: list[Camera], i
     vc = bake_mod.diffuse_vertex_colours(F, vc, known)
     brgb, _ = evaluate.render_vertex_colours(V, F, vc, camera)
     b = evaluate.photo_scores(brgb, photo, mask)
-    pairs = labels_mod.face_adjacency(F)
+    pairs = tex.pairs if tex.pairs is not None else labels_mod.face_adjacency(F)
     out = {"holdout_camera": camera.name, "holdout_psnr_db": s["psnr_db"], "holdout_ssim": s["ssim"],
            "baseline_psnr_db": b["psnr_db"], "baseline_ssim": b["ssim"], "face_pixels": s["pixels"],
            "holdout_regions": evaluate.region_scores(rgb, photo, fid, face_region, tex.labels, pairs),
