@@ -283,6 +283,14 @@ def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None,
     dict
         The ``"texture"`` block written.
     """
+    from facelift.texture.pipeline import small_pages
+
+    with small_pages():  # (4-5 s of system time less: facelift.texture.pipeline.small_pages)
+        return _texture_output(outdir, size=size, smoothness=smoothness, ply=ply, holdout=holdout, figures=figures,
+                               report=report, no_smoothness_baseline=no_smoothness_baseline)
+
+
+def _texture_output(outdir, *, size, smoothness, ply, holdout, figures, report, no_smoothness_baseline) -> dict:
     import json
     from concurrent.futures import ThreadPoolExecutor
 
@@ -351,7 +359,9 @@ def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None,
     face = (t.atlas.template_face & ~pocket) if t.atlas.template_face.any() else np.ones(len(F), bool)
     photo_h = spare_read.result() if spare_read is not None else None
     # the held-out camera's render, once: the scores, the face with eyes and both figures use it
-    rendered = {spare[0].name: tex_eval.render_textured_depth(V, F, t.uv, t.image, spare[0])} if photo_h is not None else {}
+    # the atlas as float32 once for every render (a 4096^2 atlas: 200 MB, about 0.5 s to convert each time)
+    atlas_f = np.asarray(t.image, np.float32) if (photo_h is not None or figures) else None
+    rendered = {spare[0].name: tex_eval.render_textured_depth(V, F, t.uv, atlas_f, spare[0])} if photo_h is not None else {}
     if holdout and spare:
         cam_h = spare[0]
         # the second baseline (issue 14's benchmark) textures the body again: only when asked for
@@ -372,13 +382,14 @@ def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None,
         show = ([spare[0]] if spare else []) + cams[:3]
         show_photos = ([photo_h] if spare else []) + photos[:3]
         atomic_write_bytes(outdir / "fig_texture_views.png",
-                           png_bytes(tex_fig.textured_views(V, F, t.uv, t.image, show, show_photos, rendered=rendered)))
+                           png_bytes(tex_fig.textured_views(V, F, t.uv, atlas_f, show, show_photos, rendered=rendered)))
         seams = tex_eval.seam_edges(F, t.labels, t.pairs if t.pairs is not None else face_adjacency(F), face)
         atomic_write_bytes(outdir / "fig_texture_seams.png",
-                           png_bytes(tex_fig.seam_picture(V, F, t.uv, t.image, seams, show[0],
+                           png_bytes(tex_fig.seam_picture(V, F, t.uv, atlas_f, seams, show[0],
                                                           rendered=rendered.get(show[0].name))))
     written.result()  # (raises what the writer raised)
     pool.shutdown()
+    del atlas_f
     F, uv_body = F[:n_body], t.uv[:n_body]  # the GLB and the viewer: the result's own faces
     glb = _textured_glb(outdir, mesh, F, uv_body, t.image, case.scale)
     if glb:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,12 +33,40 @@ from facelift.texture import atlas as atlas_mod
 from facelift.texture import bake as bake_mod
 from facelift.texture import colour, evaluate, labels as labels_mod, views
 
-__all__ = ["Texture", "texture_mesh", "holdout", "DEFAULT_SMOOTHNESS", "DEFAULT_FEATHER"]
+__all__ = ["Texture", "texture_mesh", "holdout", "small_pages", "DEFAULT_SMOOTHNESS", "DEFAULT_FEATHER"]
 
 #: Potts weight per pair of adjacent faces with different views (data costs are in [0, 1]).
 DEFAULT_SMOOTHNESS = 0.5
 #: Rings of faces each seam is feathered over (benchmarks/results/texture_ablation.md).
 DEFAULT_FEATHER = 4
+
+
+@contextmanager
+def small_pages():
+    """Within it, numpy does not ask the kernel for transparent huge pages for its large arrays.
+
+    numpy ``madvise``\ s every large allocation for huge pages; with this
+    machine's THP settings (``enabled`` and ``defrag`` both ``madvise``) each
+    first touch of such memory may compact memory to find a free 2 MB page,
+    in the kernel, on the faulting thread.  Texturing allocates many
+    short-lived arrays of tens to hundreds of MB (atlas-sized maps, the float
+    atlas, per-texel colours): ``facelift texture`` on a 100k-triangle result
+    spent 4-5.7 s of system time with them and 0.9-1.0 s without them (user
+    time unchanged, page faults 2.4x as many but each one 4 kB;
+    ``benchmarks/results/texture.md``).  The previous setting is restored on
+    exit (``numpy._core.multiarray._set_madvise_hugepage``, as the
+    ``NUMPY_MADVISE_HUGEPAGE=0`` environment variable sets it at import).
+    """
+    try:
+        from numpy._core.multiarray import _set_madvise_hugepage
+    except ImportError:  # another numpy: leave it as it is
+        yield
+        return
+    before = _set_madvise_hugepage(False)
+    try:
+        yield
+    finally:
+        _set_madvise_hugepage(before)
 
 
 @dataclass(frozen=True, eq=False)
@@ -138,6 +167,14 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
     -------
     Texture
     """
+    with small_pages():
+        return _texture_mesh(V, F, cameras, images, template_uv=template_uv, size=size, smoothness=smoothness,
+                             level_seams=level_seams, face_boost=face_boost, max_sweeps=max_sweeps, quality=quality,
+                             blend=blend, charts=charts, feather=feather)
+
+
+def _texture_mesh(V, F, cameras, images, *, template_uv, size, smoothness, level_seams, face_boost, max_sweeps,
+                  quality, blend, charts, feather) -> Texture:
     _check_views(cameras, images)
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
