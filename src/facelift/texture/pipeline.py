@@ -45,7 +45,7 @@ DEFAULT_FEATHER = 4
 def small_pages():
     """Within it, numpy does not ask the kernel for transparent huge pages for its large arrays.
 
-    numpy ``madvise``\ s every large allocation for huge pages; with this
+    numpy marks every large allocation for huge pages (``madvise``); with this
     machine's THP settings (``enabled`` and ``defrag`` both ``madvise``) each
     first touch of such memory may compact memory to find a free 2 MB page,
     in the kernel, on the faulting thread.  Texturing allocates many
