@@ -231,9 +231,11 @@ def where(outdir: str) -> int:
         return r.ru_utime + r.ru_stime
 
     c0, w0 = cpu(), time.perf_counter()
-    from facelift.cli import main as cli_main  # noqa: F401  (the command's own imports, then the texture room's)
-    import facelift.api  # noqa: F401
-    import facelift.texture.pipeline  # noqa: F401
+    import facelift.api
+    import facelift.texture.pipeline
+    from facelift.cli import main as cli_main  # the command's own imports, then the texture room's
+
+    assert facelift.api and facelift.texture.pipeline
 
     imports = cpu() - c0
     acc: dict = {}
@@ -308,7 +310,10 @@ def speed(a) -> int:
     for n in counts:
         for tag in codes:
             rs = runs[n, tag]
-            med = lambda k: statistics.median(r[k] for r in rs)  # noqa: E731
+
+            def med(k, rs=rs):
+                return statistics.median(r[k] for r in rs)
+
             assert all(r["photographs"] == n for r in rs), f"{n} photographs asked, {rs[0]['photographs']} used"
             rows.append({"photos": n, "code": tag, "faces": rs[0]["faces"], "wall_s": med("wall_s"),
                          "cpu_s": med("cpu_s"), "user_s": med("user_s"), "system_s": med("system_s"),
