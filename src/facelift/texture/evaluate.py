@@ -16,9 +16,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import binary_erosion
 
-from facelift.geometry.cameras import Camera, pinhole_canvas
+from facelift.geometry.cameras import Camera, pinhole_canvas, remap_to_distorted
 from facelift.texture.colour import sample_image
-from facelift.texture.raster import raster_camera, to_distorted
+from facelift.texture.raster import Raster, canvas_map, raster_camera
 
 __all__ = ["render_textured", "render_textured_depth", "render_vertex_colours", "face_mask", "photo_scores", "seam_edges", "region_scores"]
 
@@ -31,9 +31,10 @@ def render_textured(V: np.ndarray, F: np.ndarray, uv: np.ndarray, image: np.ndar
 
 
 def render_textured_depth(V: np.ndarray, F: np.ndarray, uv: np.ndarray, image: np.ndarray, camera: Camera, *,
-                          background=(255, 255, 255)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(rgb, face, depth (h, w) float32)``: :func:`render_textured` and the camera depth it saw (``inf`` where
-    empty), so that the held-out scores and the figures share one render of a camera."""
+                          background=(255, 255, 255)) -> tuple[np.ndarray, np.ndarray, np.ndarray, Raster]:
+    """``(rgb, face, depth (h, w) float32, raster)``: :func:`render_textured`, the camera depth it saw (``inf``
+    where empty) and its visibility buffer on the pinhole canvas, so that the held-out scores, the per-vertex
+    baseline (:func:`render_vertex_colours` ``raster=``) and the figures share one render of a camera."""
     pc, off = pinhole_canvas(camera)
     r = raster_camera(V, F, pc)
     rr, cc = np.nonzero(r.face >= 0)
@@ -44,34 +45,35 @@ def render_textured_depth(V: np.ndarray, F: np.ndarray, uv: np.ndarray, image: n
     out = np.empty((pc.height, pc.width, 3), np.uint8)
     out[:] = np.asarray(background, np.uint8)
     out[rr, cc] = np.round(np.clip(col, 0, 255)).astype(np.uint8)
-    rgb, face = _distorted(out, r.face, camera, off, background)
-    depth = r.depth if not camera.has_distortion else to_distorted(r.depth, camera, off, nearest=True,
-                                                                   border_value=np.inf)
-    return rgb, face, depth
+    maps = canvas_map(camera, off) if camera.has_distortion else None  # once for the three images
+    rgb, face = _distorted(out, r.face, camera, maps, background)
+    depth = r.depth if maps is None else remap_to_distorted(r.depth, maps, nearest=True, border_value=np.inf)
+    return rgb, face, depth, r
 
 
 def render_vertex_colours(V: np.ndarray, F: np.ndarray, colours: np.ndarray, camera: Camera, *,
-                          background=(255, 255, 255)) -> tuple[np.ndarray, np.ndarray]:
-    """``(rgb, face)``: the mesh with per-vertex colours (in [0, 1], interpolated, unlit) through ``camera``."""
+                          background=(255, 255, 255), raster: Raster | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(rgb, face)``: the mesh with per-vertex colours (in [0, 1], interpolated, unlit) through ``camera``
+    (``raster``: its visibility buffer on the pinhole canvas when already drawn, :func:`render_textured_depth`)."""
     pc, off = pinhole_canvas(camera)
-    r = raster_camera(V, F, pc)
+    r = raster_camera(V, F, pc) if raster is None else raster
     rr, cc = np.nonzero(r.face >= 0)
     f = r.face[rr, cc]
     col = np.einsum("kj,kjc->kc", r.bary[rr, cc].astype(np.float64), np.asarray(colours)[np.asarray(F)[f]])
     out = np.empty((pc.height, pc.width, 3), np.uint8)
     out[:] = np.asarray(background, np.uint8)
     out[rr, cc] = np.round(np.clip(col, 0, 1) * 255).astype(np.uint8)
-    return _distorted(out, r.face, camera, off, background)
+    return _distorted(out, r.face, camera, canvas_map(camera, off) if camera.has_distortion else None, background)
 
 
-def _distorted(rgb: np.ndarray, face: np.ndarray, camera: Camera, offset: np.ndarray, background):
-    """A pinhole-canvas rendering as ``camera`` sees it: resampled through its lens distortion
-    (:func:`facelift.texture.raster.to_distorted`; colours bilinear, face ids nearest); as is without one."""
-    if not camera.has_distortion:
+def _distorted(rgb: np.ndarray, face: np.ndarray, camera: Camera, maps, background):
+    """A pinhole-canvas rendering as ``camera`` sees it: resampled through its lens distortion (``maps``:
+    :func:`facelift.texture.raster.canvas_map`; colours bilinear, face ids nearest); as is without one."""
+    if maps is None:
         return rgb, face
     bg = tuple(int(b) for b in np.broadcast_to(np.asarray(background), (3,)))
-    return (to_distorted(rgb, camera, offset, border_value=bg),
-            to_distorted(face, camera, offset, nearest=True, border_value=-1))
+    return (remap_to_distorted(rgb, maps, border_value=bg),
+            remap_to_distorted(face, maps, nearest=True, border_value=-1))
 
 
 def face_mask(face_ids: np.ndarray, face_region: np.ndarray, *, erode: int = 3) -> np.ndarray:

@@ -67,12 +67,12 @@ def seam_picture(V: np.ndarray, F: np.ndarray, uv: np.ndarray, image: np.ndarray
     ----------
     seams : (s, 2) int
         Face pairs across a seam (:func:`facelift.texture.evaluate.seam_edges`); each pair's shared edge is drawn.
-    rendered : (rgb, face, depth), optional
+    rendered : (rgb, face, depth, ...), optional
         :func:`facelift.texture.evaluate.render_textured_depth` of ``camera`` when already made (not changed).
     """
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
-    rgb, face, depth = rendered if rendered is not None else render_textured_depth(V, F, uv, image, camera)
+    rgb, face, depth = (rendered if rendered is not None else render_textured_depth(V, F, uv, image, camera))[:3]
     rgb = rgb.copy()  # the seams are drawn on it
     s = np.asarray(seams, dtype=np.int64).reshape(-1, 2)
     if len(s):

@@ -268,7 +268,8 @@ def holdout(V: np.ndarray, F: np.ndarray, tex: Texture, cameras: list[Camera], i
     q = tex.quality if tex.quality is not None else views.view_quality(V, F, cameras)[0]
     vc, known = bake_mod.best_view_vertex_colours(V, F, q, cameras, images, tex.gains)
     vc = bake_mod.diffuse_vertex_colours(F, vc, known)
-    brgb, _ = evaluate.render_vertex_colours(V, F, vc, camera)
+    brgb, _ = evaluate.render_vertex_colours(V, F, vc, camera,
+                                             raster=rendered[3] if rendered is not None and len(rendered) > 3 else None)
     b = evaluate.photo_scores(brgb, photo, mask)
     pairs = tex.pairs if tex.pairs is not None else labels_mod.face_adjacency(F)
     out = {"holdout_camera": camera.name, "holdout_psnr_db": s["psnr_db"], "holdout_ssim": s["ssim"],
