@@ -294,7 +294,16 @@ def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None,
     dict
         The ``"texture"`` block written.
     """
+    from facelift.texture.pipeline import small_pages
+
+    with small_pages():  # (4-5 s of system time less: facelift.texture.pipeline.small_pages)
+        return _texture_output(outdir, size=size, smoothness=smoothness, ply=ply, holdout=holdout, figures=figures,
+                               report=report, no_smoothness_baseline=no_smoothness_baseline)
+
+
+def _texture_output(outdir, *, size, smoothness, ply, holdout, figures, report, no_smoothness_baseline) -> dict:
     import json
+    from concurrent.futures import ThreadPoolExecutor
 
     from facelift.capture.skin import template_corner_uv, template_pocket_vertices
     from facelift.errors import InputError
@@ -304,6 +313,7 @@ def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None,
     from facelift.io.textured import png_bytes, read_photo, read_texture_cameras, write_textured_obj
     from facelift.texture import atlas as atlas_mod
     from facelift.texture import evaluate as tex_eval
+    from facelift.texture.bake import as_float
     from facelift.texture import figures as tex_fig
     from facelift.texture import pipeline as tex
     from facelift.texture.labels import face_adjacency
@@ -340,39 +350,57 @@ def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None,
             Camera(c.name, c.K, c.R, c.t, c.width, c.height, dist=c.dist, image=str(case.dir / c.image))
             for c in case.cameras.values()]
     cams = [c for c in cams if c.image is not None] + extra
-    photos = [read_photo(c) for c in cams]
+    pool = ThreadPoolExecutor(max_workers=2)  # PNG decoding and encoding release the GIL: reads and writes overlap
+    spare_read = pool.submit(read_photo, spare[0]) if spare and (holdout or figures) else None
+
+    def read(cam):  # one float conversion (on the readers' threads) for the texture, its baselines, the scores
+        a = read_photo(cam)
+        return a, as_float([a])[0]
+
+    pairs_read = list(pool.map(read, cams))
+    photos, photos_f = [p[0] for p in pairs_read], [p[1] for p in pairs_read]
     kw = {} if smoothness is None else {"smoothness": float(smoothness)}
-    t = tex.texture_mesh(V, F, cams, photos, template_uv=tuv, size=size, **kw)
+    t = tex.texture_mesh(V, F, cams, photos_f, template_uv=tuv, size=size, **kw)
+    scale = case.scale if case.scale else 1.0
+    # the result's vertices, then eyeballs; written (atlas PNG encoded) while the held-out scores and figures render
+    written = pool.submit(write_textured_obj, outdir / "textured.obj", V / scale, F, t.uv, t.image)
     block = dict(t.report)
     block["eyeball_faces"] = int(len(F) - n_body)
     # the face: the template part without its eye and mouth pockets (the eyeballs, when there, are not template)
     face = (t.atlas.template_face & ~pocket) if t.atlas.template_face.any() else np.ones(len(F), bool)
+    photo_h = spare_read.result() if spare_read is not None else None
+    # the held-out camera's render, once: the scores, the face with eyes and both figures use it
+    # the atlas as float32 once for every render (a 4096^2 atlas: 200 MB, about 0.5 s to convert each time)
+    atlas_f = np.asarray(t.image, np.float32) if (photo_h is not None or figures) else None
+    rendered = {spare[0].name: tex_eval.render_textured_depth(V, F, t.uv, atlas_f, spare[0])} if photo_h is not None else {}
     if holdout and spare:
-        cam_h, photo_h = spare[0], read_photo(spare[0])
+        cam_h = spare[0]
         # the second baseline (issue 14's benchmark) textures the body again: only when asked for
-        base = (tex.texture_mesh(V, F, cams, photos, template_uv=tuv, size=size, smoothness=0.0, quality=t.quality)
+        base = (tex.texture_mesh(V, F, cams, photos_f, template_uv=tuv, size=size, smoothness=0.0, quality=t.quality)
                 if no_smoothness_baseline else None)
-        block.update(tex.holdout(V, F, t, cams, photos, cam_h, photo_h, face_region=face, no_smoothness=base))
+        block.update(tex.holdout(V, F, t, cams, photos_f, cam_h, photo_h, face_region=face, no_smoothness=base,
+                                 rendered=rendered[cam_h.name]))
         block["holdout_region"] = "template faces without the eye and mouth pockets"
         if eyes:  # the whole face with its eyes: pockets (hidden behind the eyeballs where they are) and eyeballs
-            rgb, fid = tex_eval.render_textured(V, F, t.uv, t.image, cam_h)
+            rgb, fid = rendered[cam_h.name][:2]
             whole = t.atlas.template_face.copy()
             whole[n_body:] = True
             s = tex_eval.photo_scores(rgb, photo_h, tex_eval.face_mask(fid, whole))
             block.update({"holdout_psnr_db_with_eyes": s["psnr_db"], "holdout_ssim_with_eyes": s["ssim"]})
-    scale = case.scale if case.scale else 1.0
-    write_textured_obj(outdir / "textured.obj", V / scale, F, t.uv, t.image)  # the result's vertices, then eyeballs
     if ply:
         write_mesh(outdir / "textured.ply", mesh, vertex_colors=t.vertex_colours(F, len(V))[:len(mesh.V)])
     if figures:
         show = ([spare[0]] if spare else []) + cams[:3]
-        show_photos = ([read_photo(spare[0])] if spare else []) + photos[:3]
+        show_photos = ([photo_h] if spare else []) + photos[:3]
         atomic_write_bytes(outdir / "fig_texture_views.png",
-                           png_bytes(tex_fig.textured_views(V, F, t.uv, t.image, show, show_photos)))
-        pairs = face_adjacency(F)
-        seams = tex_eval.seam_edges(F, t.labels, pairs, face)
+                           png_bytes(tex_fig.textured_views(V, F, t.uv, atlas_f, show, show_photos, rendered=rendered)))
+        seams = tex_eval.seam_edges(F, t.labels, t.pairs if t.pairs is not None else face_adjacency(F), face)
         atomic_write_bytes(outdir / "fig_texture_seams.png",
-                           png_bytes(tex_fig.seam_picture(V, F, t.uv, t.image, seams, show[0])))
+                           png_bytes(tex_fig.seam_picture(V, F, t.uv, atlas_f, seams, show[0],
+                                                          rendered=rendered.get(show[0].name))))
+    written.result()  # (raises what the writer raised)
+    pool.shutdown()
+    del atlas_f
     F, uv_body = F[:n_body], t.uv[:n_body]  # the GLB and the viewer: the result's own faces
     glb = _textured_glb(outdir, mesh, F, uv_body, t.image, case.scale)
     if glb:

@@ -54,6 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from facelift.errors import CaseError, InputError, TriangulationError
+from facelift.geometry.cameras import distort_pixels as to_distorted_pixels
 
 from . import mapping
 from .landmarks import detect_landmarks, mirror_landmarks
@@ -336,27 +337,6 @@ def unsure_to_one_view(points: dict, confidence: dict, *, min_confidence: float)
                 del pts[v][cp]
                 dropped.append({"camera": v, "cp": cp, "confidence": c})
     return pts, dropped
-
-
-def _ideal_to_normalized(uv: np.ndarray, K: np.ndarray) -> np.ndarray:
-    y = (uv[..., 1] - K[1, 2]) / K[1, 1]
-    x = (uv[..., 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
-    return np.stack([x, y], axis=-1)
-
-
-def _normalized_to_pixels(xn: np.ndarray, K: np.ndarray) -> np.ndarray:
-    return np.stack([K[0, 0] * xn[..., 0] + K[0, 1] * xn[..., 1] + K[0, 2], K[1, 1] * xn[..., 1] + K[1, 2]], axis=-1)
-
-
-def to_distorted_pixels(uv: np.ndarray, cam) -> np.ndarray:
-    """``(n, 2)`` ideal (distortion-free) pixels of ``cam`` -> its distorted pixels: ``K distort(K^-1 uv)``.
-
-    The inverse of :meth:`~facelift.geometry.cameras.Camera.undistort_pixels`.
-    """
-    uv = np.asarray(uv, float).reshape(-1, 2)
-    if not cam.has_distortion:
-        return uv.copy()
-    return _normalized_to_pixels(cam.distort(_ideal_to_normalized(uv, cam.K)), cam.K)
 
 
 def ideal_photo(rgb: np.ndarray, cam) -> np.ndarray:

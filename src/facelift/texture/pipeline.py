@@ -21,6 +21,8 @@ smoothness term.
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,12 +33,40 @@ from facelift.texture import atlas as atlas_mod
 from facelift.texture import bake as bake_mod
 from facelift.texture import colour, evaluate, labels as labels_mod, views
 
-__all__ = ["Texture", "texture_mesh", "holdout", "DEFAULT_SMOOTHNESS", "DEFAULT_FEATHER"]
+__all__ = ["Texture", "texture_mesh", "holdout", "small_pages", "DEFAULT_SMOOTHNESS", "DEFAULT_FEATHER"]
 
 #: Potts weight per pair of adjacent faces with different views (data costs are in [0, 1]).
 DEFAULT_SMOOTHNESS = 0.5
 #: Rings of faces each seam is feathered over (benchmarks/results/texture_ablation.md).
 DEFAULT_FEATHER = 4
+
+
+@contextmanager
+def small_pages():
+    """Within it, numpy does not ask the kernel for transparent huge pages for its large arrays.
+
+    numpy marks every large allocation for huge pages (``madvise``); with this
+    machine's THP settings (``enabled`` and ``defrag`` both ``madvise``) each
+    first touch of such memory may compact memory to find a free 2 MB page,
+    in the kernel, on the faulting thread.  Texturing allocates many
+    short-lived arrays of tens to hundreds of MB (atlas-sized maps, the float
+    atlas, per-texel colours): ``facelift texture`` on a 100k-triangle result
+    spent 4-5.7 s of system time with them and 0.9-1.0 s without them (user
+    time unchanged, page faults 2.4x as many but each one 4 kB;
+    ``benchmarks/results/texture.md``).  The previous setting is restored on
+    exit (``numpy._core.multiarray._set_madvise_hugepage``, as the
+    ``NUMPY_MADVISE_HUGEPAGE=0`` environment variable sets it at import).
+    """
+    try:
+        from numpy._core.multiarray import _set_madvise_hugepage
+    except ImportError:  # another numpy: leave it as it is
+        yield
+        return
+    before = _set_madvise_hugepage(False)
+    try:
+        yield
+    finally:
+        _set_madvise_hugepage(before)
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,6 +98,8 @@ class Texture:
     gains: np.ndarray
     report: dict = field(default_factory=dict)
     quality: np.ndarray | None = field(default=None, repr=False)
+    #: (p, 2) adjacent faces (:func:`facelift.texture.labels.face_adjacency`), for the scores and figures
+    pairs: np.ndarray | None = field(default=None, repr=False)
 
     def vertex_colours(self, F: np.ndarray, n: int) -> np.ndarray:
         """``(n, 3)`` uint8 vertex colours: the texture averaged over each vertex's corners (for PLY)."""
@@ -107,7 +139,7 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
     F : (m, 3) int
     cameras : list of Camera
     images : list of (h, w, 3) uint8
-        The photographs, one per camera.
+        The photographs, one per camera (or float32 in [0, 1]: :func:`facelift.texture.bake.as_float`).
     template_uv : (m, 3, 2) float, optional
         :func:`facelift.texture.atlas.face_template_uv` (template UVs on the face part, NaN elsewhere).
     size : int
@@ -135,6 +167,14 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
     -------
     Texture
     """
+    with small_pages():
+        return _texture_mesh(V, F, cameras, images, template_uv=template_uv, size=size, smoothness=smoothness,
+                             level_seams=level_seams, face_boost=face_boost, max_sweeps=max_sweeps, quality=quality,
+                             blend=blend, charts=charts, feather=feather)
+
+
+def _texture_mesh(V, F, cameras, images, *, template_uv, size, smoothness, level_seams, face_boost, max_sweeps,
+                  quality, blend, charts, feather) -> Texture:
     _check_views(cameras, images)
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
@@ -147,6 +187,12 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
         times[name] = round(t1 - t, 3)
         t = t1
 
+    images = bake_mod.as_float(images)  # once for the colour step, the bake and (by the caller) the held-out baseline
+    # the photographs are blurred for the colour step on a second thread while the views rasterize (cv2 releases
+    # the GIL; the same arrays as blurring them afterwards)
+    pool = ThreadPoolExecutor(max_workers=1)
+    blurring = pool.submit(lambda: [colour.blurred(im) for im in images])
+    pool.shutdown(wait=False)
     q = views.view_quality(V, F, cameras)[0] if quality is None else np.asarray(quality, dtype=np.float64)
     D = views.data_cost(q)
     pairs = labels_mod.face_adjacency(F)
@@ -159,7 +205,7 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
     at = atlas_mod.build_atlas(V, F, lab, cameras, pairs, template_uv=template_uv, size=size, face_boost=face_boost,
                                 charts=charts)
     lap("atlas")
-    blur = [colour.blurred(im) for im in images]
+    blur = blurring.result()
     gains, ginfo = colour.global_gains(V, F, q, cameras, blur)
     corr, sinfo = (colour.seam_levelling(V, F, lab, cameras, blur, gains) if level_seams
                    else (None, {"seam_vertices": 0, "nodes": 0, "mean_abs_correction": 0.0}))
@@ -184,11 +230,12 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
         "timings_s": {**times, "total": round(sum(times.values()), 3)},
     }
     return Texture(uv=at.uv, image=img, labels=lab, cameras=[c.name for c in cameras], atlas=at, gains=gains,
-                   report=report, quality=q)
+                   report=report, quality=q, pairs=pairs)
 
 
 def holdout(V: np.ndarray, F: np.ndarray, tex: Texture, cameras: list[Camera], images: list, camera: Camera,
-            photo: np.ndarray, *, face_region: np.ndarray, no_smoothness: Texture | None = None) -> dict:
+            photo: np.ndarray, *, face_region: np.ndarray, no_smoothness: Texture | None = None,
+            rendered: tuple | None = None) -> dict:
     """Photo-consistency on a held-out photograph, with the per-vertex-colour baseline.
 
     Parameters
@@ -200,6 +247,9 @@ def holdout(V: np.ndarray, F: np.ndarray, tex: Texture, cameras: list[Camera], i
         Faces that count (the template part).
     no_smoothness : Texture, optional
         The same texturing with ``smoothness=0``, for the second baseline.
+    rendered : (rgb, face, ...), optional
+        :func:`facelift.texture.evaluate.render_textured_depth` of ``tex`` through ``camera`` when the caller
+        already has it (the figures reuse it).
 
     Returns
     -------
@@ -212,15 +262,16 @@ def holdout(V: np.ndarray, F: np.ndarray, tex: Texture, cameras: list[Camera], i
     """
     if camera.name in tex.cameras:
         raise InputError(f"texture: the held-out photograph {camera.name!r} was used for texturing")
-    rgb, fid = evaluate.render_textured(V, F, tex.uv, tex.image, camera)
+    rgb, fid = rendered[:2] if rendered is not None else evaluate.render_textured(V, F, tex.uv, tex.image, camera)
     mask = evaluate.face_mask(fid, face_region)
     s = evaluate.photo_scores(rgb, photo, mask)
     q = tex.quality if tex.quality is not None else views.view_quality(V, F, cameras)[0]
     vc, known = bake_mod.best_view_vertex_colours(V, F, q, cameras, images, tex.gains)
     vc = bake_mod.diffuse_vertex_colours(F, vc, known)
-    brgb, _ = evaluate.render_vertex_colours(V, F, vc, camera)
+    brgb, _ = evaluate.render_vertex_colours(V, F, vc, camera,
+                                             raster=rendered[3] if rendered is not None and len(rendered) > 3 else None)
     b = evaluate.photo_scores(brgb, photo, mask)
-    pairs = labels_mod.face_adjacency(F)
+    pairs = tex.pairs if tex.pairs is not None else labels_mod.face_adjacency(F)
     out = {"holdout_camera": camera.name, "holdout_psnr_db": s["psnr_db"], "holdout_ssim": s["ssim"],
            "baseline_psnr_db": b["psnr_db"], "baseline_ssim": b["ssim"], "face_pixels": s["pixels"],
            "holdout_regions": evaluate.region_scores(rgb, photo, fid, face_region, tex.labels, pairs),
