@@ -511,6 +511,55 @@ def _sheet_pairs(V, F, N, lo, hi, subset, cos_max, gap):
     return out[:n]
 
 
+@nb.njit(cache=True)
+def _sheet_pairs_of_rows(V, F, N, lo, hi, rows, in_rows, cos_max, gap, reach):
+    """:func:`_sheet_pairs` restricted to the pairs with a row in ``rows`` (sorted, flagged in ``in_rows``).
+
+    For each such row ``f`` only the rows whose first-axis box can meet its own
+    are read: those with ``lo[g, 0]`` in ``[lo[f, 0] - reach - gap, hi[f, 0] + gap]``,
+    ``reach`` the largest first-axis box extent.  Each pair is tested exactly as
+    the whole sweep tests it (its lower row first), so the pairs are the same;
+    the cost follows ``rows``, not the mesh.
+    """
+    m = F.shape[0]
+    out = np.empty((64, 2), np.int64)
+    n = 0
+    for f in rows:
+        g = np.searchsorted(lo[:, 0], lo[f, 0] - reach - gap)
+        while g < m:
+            if lo[g, 0] > hi[f, 0] + gap:
+                break
+            if g == f or (in_rows[g] and g < f):  # a pair of two rows: tested once, from its lower row
+                g += 1
+                continue
+            a, b = min(f, g), max(f, g)
+            g += 1
+            if lo[b, 0] > hi[a, 0] + gap:
+                continue
+            if (lo[a, 1] > hi[b, 1] + gap or lo[b, 1] > hi[a, 1] + gap
+                    or lo[a, 2] > hi[b, 2] + gap or lo[b, 2] > hi[a, 2] + gap):
+                continue
+            c = N[a, 0] * N[b, 0] + N[a, 1] * N[b, 1] + N[a, 2] * N[b, 2]
+            if not c < cos_max:
+                continue
+            shared = 0
+            for i in range(3):
+                for j in range(3):
+                    if F[a, i] == F[b, j]:
+                        shared += 1
+            if shared >= 2:
+                continue
+            if _pair_distance(V, F, a, b) <= gap:
+                if n == out.shape[0]:
+                    bigger = np.empty((2 * n, 2), np.int64)
+                    bigger[:n] = out
+                    out = bigger
+                out[n, 0] = a
+                out[n, 1] = b
+                n += 1
+    return out[:n]
+
+
 def _unit_normals(V, F) -> np.ndarray:
     n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
     ln = np.linalg.norm(n, axis=1, keepdims=True)
@@ -589,7 +638,13 @@ def folded_pairs(V, F, *, faces=None, cos_max=FOLD_COS, gap=FOLD_GAP) -> tuple[n
     order = cand[np.argsort(lo[cand, 0], kind="stable")]
     sub = subset[order] if len(subset) else subset
     # boxes, normals and faces in sweep order, contiguous (the sweep reads them in order)
-    sheets = _sheet_pairs(V, F[order], N[order], lo[order], hi[order], sub, float(cos_max), float(gap))
+    if len(sub) and 4 * int(sub.sum()) < len(sub):  # a small subset: only its rows' neighbours along the sweep
+        lo_o, hi_o = lo[order], hi[order]
+        reach = float((hi_o[:, 0] - lo_o[:, 0]).max())
+        sheets = _sheet_pairs_of_rows(V, F[order], N[order], lo_o, hi_o, np.flatnonzero(sub), sub, float(cos_max),
+                                      float(gap), reach)
+    else:
+        sheets = _sheet_pairs(V, F[order], N[order], lo[order], hi[order], sub, float(cos_max), float(gap))
     sheets = order[sheets] if len(sheets) else sheets
     sheets = np.sort(sheets, axis=1)
     sheets = np.unique(sheets, axis=0).reshape(-1, 2) if len(sheets) else empty.copy()
