@@ -52,8 +52,9 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from facelift.errors import SurgeryError, TriangulationError
+from facelift.errors import MeshError, SurgeryError, TriangulationError
 from facelift.geometry.mesh import Mesh, mean_edge_length
+from facelift.geometry import submesh
 from facelift.geometry.quality import mesh_facts
 from facelift.geometry.topology import boundary_loops, union_labels
 from facelift.io.case import load_case
@@ -599,6 +600,94 @@ def _compact(V, F, cp_vertex):
     return Mesh(V[used], remap[F]), remap[cp_vertex]
 
 
+#: the head part (:func:`_head_part`) reaches this many head heights (along up) below the head's lowest point
+PART_MARGIN = 0.3
+#: the head part is used only when it holds at most this share of the refined body's faces
+PART_MAX_SHARE = 0.8
+
+
+def _head_part(ref: _Refined, cp, up):
+    """The part of the refined body the stages after ``refine`` work on: ``(part, reason)``, part None if none.
+
+    Every face with a vertex above the head's lowest point (its faces' and the CPs'), lowered by
+    :data:`PART_MARGIN` head heights, cut out and closed by lids
+    (:func:`facelift.geometry.submesh.extract`): the stages reach the face, the hole
+    round it and the patches' neighbours, a few centimetres at most, and the rim is
+    that far below (issue 12: the cost follows the head, not the body).
+    """
+    h = ref.V @ up
+    hv = h[ref.F[ref.head1]]
+    low = min(float(hv.min()), float((cp @ up).min()))
+    region = submesh.faces_above(ref.V, ref.F, up, low - PART_MARGIN * (float(hv.max()) - low)) | ref.head1
+    if region.sum() > PART_MAX_SHARE * len(ref.F):
+        return None, "the head is most of the body"
+    try:
+        return submesh.extract(ref.V, ref.F, region), None
+    except submesh.PartError as e:
+        return None, str(e)
+
+
+def _on_part(ref: _Refined, part) -> _Refined:
+    """``ref`` as the stages see it on ``part``: its vertices and faces, lids included (no head face)."""
+    head1 = np.concatenate([ref.head1[part.faces], np.zeros(part.n_lid_faces, bool)])
+    return dataclasses.replace(ref, V=part.V, F=part.F, head1=head1, V_hull=None)
+
+
+def _to_whole(ref: _Refined, part, work: _Refined) -> _Refined:
+    """The whole refined body with the part's (seam-pulled) positions: what :class:`Deformation` keeps."""
+    if part is None:
+        return work
+    if work.V_hull is None:
+        return ref
+    V = np.array(ref.V, copy=True)
+    V[part.vertices] = work.V[:len(part.vertices)]
+    return dataclasses.replace(ref, V=V, V_hull=ref.V)
+
+
+def _splice(part, ref: _Refined, V, F, face_kind, cp_vertex):
+    """The part's result back in the whole body (:func:`facelift.geometry.submesh.splice`): ``V, F, face_kind, cp_vertex``."""
+    if part is None:
+        return V, F, face_kind, cp_vertex
+    V2, F2, take = submesh.splice(part, ref.V, ref.F, V, F)
+    kinds = np.concatenate([face_kind, np.full(ref.F.shape[0] - len(part.faces), FaceKind.BODY, np.int8)])[take]
+    return V2, F2, kinds, part.to_whole(cp_vertex, len(part.V))
+
+
+#: ``cp_status`` entries that are vertex indices (-1: none)
+_STATUS_VERTICES = ("cp", "mask_edge", "body_edge")
+
+
+def _surgery(T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, seam_radius, deform, deform_options,
+             hole_weight, refine_holes, check_intersections) -> dict:
+    """Stages ``snap`` to ``repair`` on ``part`` of the refined body (or on all of it: ``part=None``), spliced back."""
+    work = ref if part is None else _on_part(ref, part)
+    with timer.stage("snap"):
+        cp_final, work = _snap(T, cp, work, seam=seam, seam_radius=seam_radius)
+        ref_w = _to_whole(ref, part, work)
+    with timer.stage("transform"):
+        TV_new, B_dst, bases_dst, residual = _transform(T, placed, work, cp_final, deform, deform_options)
+        deformation = _deformation(placed, ref_w, cp_final, B_dst, bases_dst, deform, deform_options, residual)
+    with timer.stage("cut"):
+        cut = _cut(T, placed, work, cp_final, TV_new, B_dst, bases_dst)
+    with timer.stage("bridge"):
+        F, face_side, cp_status, n_bridges = _bridge(cut.V, cut.F, cut.face_side, cut.ext_loop)
+    with timer.stage("adapt"):
+        V, F, face_side, cp_vertex = _adapt(cut.V, F, face_side, cut.ext_loop, cut.cp_vertex, weight=hole_weight)
+    with timer.stage("fill"):
+        V, F, face_kind = _fill(V, F, face_side, weight=hole_weight, refine=refine_holes)
+    with timer.stage("repair"):
+        V, F, face_kind, mask_repair = _repair(V, F, face_kind, cp_vertex, T.cp_names, weight=hole_weight,
+                                               check_intersections=check_intersections)
+    with timer.stage("compact"):
+        V, F, face_kind, cp_vertex = _splice(part, ref_w, V, F, face_kind, cp_vertex)
+        if part is not None:  # the report's vertex indices, as on the whole body (before ``compact``)
+            for k in _STATUS_VERTICES:
+                a = np.asarray(cp_status[k], np.int64)
+                cp_status[k] = np.where(a >= 0, part.to_whole(np.maximum(a, 0), len(part.V)), -1).tolist()
+    return dict(part=part, cp_final=cp_final, ref=ref_w, B_dst=B_dst, deformation=deformation, cut=cut, cp_status=cp_status,
+                n_bridges=n_bridges, V=V, F=F, face_kind=face_kind, cp_vertex=cp_vertex, mask_repair=mask_repair)
+
+
 def _timed(f, *args):
     """``(f(*args), seconds)``."""
     t0 = time.perf_counter()
@@ -660,7 +749,8 @@ def _report(case, tri, deform, seam, placed: _Placed, ref: _Refined, cut: _Cut, 
 
 def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = None, hole_weight: str = "equilateral",
         refine_holes: bool = False, max_subdivision_levels: int = 3, check_intersections: bool = True,
-        progress=None, seam: str | None = None, seam_radius: float = 0.75, full_checks: bool = False) -> Result:
+        progress=None, seam: str | None = None, seam_radius: float = 0.75, full_checks: bool = False,
+        head_part: bool = True) -> Result:
     """Run the whole face-lift surgery on a case: the stages of this module's docstring, in order.
 
     Parameters
@@ -684,6 +774,9 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     progress : optional callable ``(stage, "start"|"end", seconds)``
     full_checks : check the whole result and input (default: incremental checks of the changed
         region against the input's facts, :func:`~facelift.surgery.verdict.verdict`)
+    head_part : run the stages after ``refine`` on the head's part of the body only
+        (:func:`_head_part`, spliced back at ``compact``; the same result, issue 12);
+        ``False``: on the whole body
     """
     if not hasattr(case, "template"):
         case = load_case(case)
@@ -707,22 +800,20 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         placed = _place(T, cp, case.up)
     with timer.stage("refine"):
         ref = _refine(body, cp, placed, max_levels=max_subdivision_levels)
-    with timer.stage("snap"):
-        cp_final, ref = _snap(T, cp, ref, seam=seam, seam_radius=seam_radius)
-    with timer.stage("transform"):
-        TV_new, B_dst, bases_dst, residual = _transform(T, placed, ref, cp_final, deform, deform_options)
-        deformation = _deformation(placed, ref, cp_final, B_dst, bases_dst, deform, deform_options, residual)
-    with timer.stage("cut"):
-        cut = _cut(T, placed, ref, cp_final, TV_new, B_dst, bases_dst)
-    with timer.stage("bridge"):
-        F, face_side, cp_status, n_bridges = _bridge(cut.V, cut.F, cut.face_side, cut.ext_loop)
-    with timer.stage("adapt"):
-        V, F, face_side, cp_vertex = _adapt(cut.V, F, face_side, cut.ext_loop, cut.cp_vertex, weight=hole_weight)
-    with timer.stage("fill"):
-        V, F, face_kind = _fill(V, F, face_side, weight=hole_weight, refine=refine_holes)
-    with timer.stage("repair"):
-        V, F, face_kind, mask_repair = _repair(V, F, face_kind, cp_vertex, T.cp_names, weight=hole_weight,
-                                               check_intersections=check_intersections)
+    part, part_note = (_head_part(ref, cp, placed.up) if head_part else (None, "not asked for"))
+    opts = dict(seam=seam, seam_radius=seam_radius, deform=deform, deform_options=deform_options,
+                hole_weight=hole_weight, refine_holes=refine_holes, check_intersections=check_intersections)
+    s_ = None
+    if part is not None:
+        try:
+            s_ = _surgery(T, cp, placed, ref, part, timer, **opts)
+        except (submesh.PartError, SurgeryError, MeshError) as e:  # the whole body decides
+            part_note = f"{type(e).__name__}: {e}"
+    if s_ is None:
+        s_ = _surgery(T, cp, placed, ref, None, timer, **opts)
+    cp_final, ref, B_dst, deformation, cut = s_["cp_final"], s_["ref"], s_["B_dst"], s_["deformation"], s_["cut"]
+    cp_status, n_bridges, mask_repair = s_["cp_status"], s_["n_bridges"], s_["mask_repair"]
+    V, F, face_kind, cp_vertex = s_["V"], s_["F"], s_["face_kind"], s_["cp_vertex"]
     with timer.stage("compact"):
         template_vertex = _template_vertex(len(ref.V), T.mesh.n_vertices, len(V), F, cp_vertex)
         mesh, cp_vertex = _compact(V, F, cp_vertex)
@@ -738,6 +829,10 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     # external CPs the seam pull left snapped (too far off the body: seam_pullable)
     report["seam_snapped"] = [] if seam == "snap" else [
         T.cp_names[i] for i in np.flatnonzero(T.cp_external) if np.any(cp_final[i] != cp[i])]
+    used = s_["part"]
+    report["head_part"] = {"used": used is not None, "note": part_note,
+                           "faces": int(len(used.faces)) if used is not None else int(len(ref.F)),
+                           "lid_faces": int(used.n_lid_faces) if used is not None else 0}
     landmarks = {n: int(i) for n, i in zip(T.cp_names, cp_vertex)}
     return Result(mesh=mesh, face_kind=face_kind, landmarks=landmarks, cp_xyz=cp_final, report=report,
                   case=case, triangulation=tri, template_vertex=template_vertex, deformation=deformation)

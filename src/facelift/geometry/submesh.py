@@ -1,0 +1,228 @@
+"""A part of a mesh worked on alone: cut out, closed where it was cut, spliced back (issue 12).
+
+The surgery changes the head; the rest of the body only has to come through.
+:func:`extract` copies the faces of a region into a compact mesh of their own,
+with local indices (vertices and faces in the whole mesh's order) and a *lid*
+over each rim, the loop where the region was cut from the rest: a fan of
+triangles to one new vertex, the mean of the rim's.  The part is then closed
+(and oriented) wherever the whole mesh was, so that code tracing boundaries,
+holes, shores or components sees on it what it would see on the whole mesh,
+at the cost of the region.  :func:`splice` puts the part's result back: the
+faces outside the region as they were, the part's faces renumbered, in the
+whole mesh's order (libigl's convention for a stage that changes indexing: the
+original elements first, and the map back explicit).
+
+The lids are made to be ignored: they lie on the rim, as far from the changes
+as the region's margin.  :func:`splice` refuses (:class:`PartError`) a result
+in which a lid was touched or a face that is not the part's own reaches a rim
+vertex: the caller then runs on the whole mesh.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from facelift.errors import FaceliftError
+from facelift.geometry.topology import union_labels
+
+__all__ = ["PartError", "Submesh", "extract", "faces_above", "splice"]
+
+
+class PartError(FaceliftError):
+    """A region cannot be worked on alone (its rim is not a set of closed loops, or a result touched a lid)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Submesh:
+    """A region of a mesh with lids over its rims (:func:`extract`).
+
+    Attributes
+    ----------
+    V : (k + a, 3) float64: the region's vertices (``vertices``), then one lid apex per rim loop
+    F : (q + l, 3) int64: the region's faces (``faces``, renumbered), then the ``l`` lid faces
+    vertices : (k,) int64, increasing: the whole mesh's index of each region vertex
+    faces : (q,) int64, increasing: the whole mesh's index of each region face
+    n_vertices, n_faces : the whole mesh's counts
+    """
+
+    V: np.ndarray
+    F: np.ndarray
+    vertices: np.ndarray
+    faces: np.ndarray
+    n_vertices: int
+    n_faces: int
+
+    @property
+    def n_apexes(self) -> int:
+        """Number of lid apexes (rim loops)."""
+        return len(self.V) - len(self.vertices)
+
+    @property
+    def n_lid_faces(self) -> int:
+        return len(self.F) - len(self.faces)
+
+    def to_whole(self, idx, n_part_vertices: int | None = None) -> np.ndarray:
+        """Whole-mesh indices of part vertex indices ``idx``.
+
+        Vertices the part's stages appended after its own ``len(V)``
+        (``n_part_vertices``, default ``len(V)``) come after the whole mesh's, in
+        order; a lid apex maps to -1.
+        """
+        idx = np.asarray(idx, dtype=np.int64)
+        k, npv = len(self.vertices), len(self.V) if n_part_vertices is None else int(n_part_vertices)
+        out = np.full(idx.shape, -1, np.int64)
+        own = idx < k
+        out[own] = self.vertices[idx[own]]
+        extra = idx >= npv
+        out[extra] = self.n_vertices + (idx[extra] - npv)
+        return out
+
+
+def faces_above(V, F, up, height) -> np.ndarray:
+    """``(m,) bool``: faces with a vertex at or above ``height`` along ``up`` (one pass over the faces)."""
+    h = np.asarray(V, float) @ np.asarray(up, float)
+    return (h[np.asarray(F, np.int64)] >= height).any(axis=1)
+
+
+def extract(V, F, region) -> Submesh:
+    """The faces ``region`` of ``(V, F)`` as a closed part (lids over the rims).
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    F : (m, 3) int, consistently oriented where the region meets the rest
+    region : (m,) bool
+
+    A rim edge is an edge of one region face and one face outside it; the
+    rim edges must form loops visiting each vertex once (else
+    :class:`PartError`).  Each loop gets the faces ``(b, a, apex)`` for its
+    region half-edges ``a -> b``, so the lid is oriented like the region.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    region = np.asarray(region, bool)
+    n, m = len(V), len(F)
+    faces = np.flatnonzero(region)
+    if len(faces) == 0:
+        raise PartError("region: no face")
+    in_v = np.zeros(n, bool)
+    in_v[F[faces].ravel()] = True
+    # the outside faces at a region vertex: the only ones that can share an edge with the region
+    out_f = np.flatnonzero(~region & in_v[F].any(axis=1))
+    he_in = F[faces][:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    he_out = F[out_f][:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    key_in = he_in[:, 0] * np.int64(n) + he_in[:, 1]
+    key_out_rev = he_out[:, 1] * np.int64(n) + he_out[:, 0]  # an outside half-edge b -> a meets a region a -> b
+    rim = he_in[np.isin(key_in, key_out_rev)]
+    vertices = np.flatnonzero(in_v)
+    local = np.full(n, -1, np.int64)
+    local[vertices] = np.arange(len(vertices))
+    Vp, Fp = V[vertices], local[F[faces]]
+    if len(rim) == 0:
+        raise PartError("region: no rim (it is a whole component: work on the mesh itself)")
+    if len(np.unique(rim[:, 0])) != len(rim) or len(np.unique(rim[:, 1])) != len(rim):
+        raise PartError(f"region: its rim passes a vertex twice (vertex {int(_repeated(rim))})")
+    a, b = local[rim[:, 0]], local[rim[:, 1]]
+    lab = union_labels(len(vertices), a, b)
+    loops, loop_of = np.unique(lab[a], return_inverse=True)
+    cnt = np.bincount(loop_of, minlength=len(loops))
+    apex = np.zeros((len(loops), 3))
+    np.add.at(apex, loop_of, Vp[a])
+    apex /= cnt[:, None]
+    lids = np.stack([b, a, len(vertices) + loop_of], axis=1)
+    return Submesh(np.vstack([Vp, apex]), np.vstack([Fp, lids]), vertices, faces, n, m)
+
+
+def _repeated(rim):
+    u, c = np.unique(rim.ravel(), return_counts=True)
+    return u[np.argmax(c)]
+
+
+def splice(part: Submesh, V, F, V_out, F_out) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The whole mesh with the part's result put back: ``(V_new, F_new, take)``.
+
+    Parameters
+    ----------
+    part : the :func:`extract` ``(V, F)`` was cut into
+    V : (n, 3), F : (m, 3): the whole mesh the part came from
+    V_out : (n_out, 3): the part's result: its ``len(part.V)`` vertices (moved or not), then
+        those its stages appended
+    F_out : (m_out, 3): the part's result faces.  Expected layout (what stages
+        that drop rows and append new ones after the input's keep): the part's
+        own faces that survive (in order, possibly edited in place), the lids as
+        made, then everything appended
+
+    Returns
+    -------
+    V_new : (n + n_out - len(part.V), 3): ``V`` with the region's vertices at
+        their new positions, then the appended vertices
+    F_new : (m_new, 3): the faces outside the region and the part's surviving
+        own faces in the whole mesh's order, then the appended faces (whole-mesh
+        indices; no lid)
+    take : (m_new,) int64: the row of each ``F_new`` face in ``F_out``, or
+        ``m_out + i`` for the ``i``-th face outside the region (for per-face arrays)
+
+    A surviving own face edited in place (no whole-mesh face has its corners)
+    takes the place after the last unedited one before it.  Raises
+    :class:`PartError` if the lids are not one block of the faces as made, or an
+    appended face or a vertex move reaches a rim vertex.
+    """
+    V_out = np.asarray(V_out, dtype=np.float64)
+    F_out = np.asarray(F_out, dtype=np.int64)
+    k, q, npv = len(part.vertices), len(part.faces), len(part.V)
+    L = part.n_lid_faces
+    lid_rows = np.flatnonzero(((F_out >= k) & (F_out < npv)).any(axis=1))
+    s = int(lid_rows[0]) if len(lid_rows) else -1
+    if len(lid_rows) != L or s < 0 or not np.array_equal(F_out[s:s + L], part.F[q:]):
+        raise PartError("part: its lids did not come through the stages unchanged")
+    rim = np.unique(part.F[q:, :2])
+    if not np.array_equal(V_out[rim], part.V[rim]):
+        raise PartError(f"part: rim vertex {int(part.vertices[rim[0]])} was moved")
+    on_rim = np.zeros(len(V_out), bool)
+    on_rim[rim] = True
+    if on_rim[F_out[s + L:]].any():
+        raise PartError("part: a face made by the stages reaches its rim")
+    head = F_out[:s]
+    rest = F_out[s + L:]
+    to_whole = np.empty(len(V_out), np.int64)
+    to_whole[:k] = part.vertices
+    to_whole[k:npv] = -1
+    to_whole[npv:] = part.n_vertices + np.arange(len(V_out) - npv)
+    head_w = to_whole[head]
+    # each surviving own face's place: its whole-mesh row where unedited, else after the last unedited one
+    orig = _rows_in(head_w, np.asarray(F, np.int64)[part.faces])
+    known = orig >= 0
+    j_prev = np.maximum.accumulate(np.where(known, orig, -1))
+    pos_local = np.where(known, orig, np.minimum(j_prev + 1, q - 1))
+    pos = part.faces[pos_local]
+    outside = np.ones(part.n_faces, bool)
+    outside[part.faces] = False
+    out_idx = np.flatnonzero(outside)
+    keys = np.concatenate([pos, out_idx])
+    o = np.argsort(keys, kind="stable")
+    src = np.concatenate([np.arange(s), len(F_out) + np.arange(len(out_idx))])[o]
+    take = np.concatenate([src, s + L + np.arange(len(rest))])
+    F_new = np.concatenate([np.concatenate([head_w, np.asarray(F, np.int64)[out_idx]])[o], to_whole[rest]])
+    V_new = np.asarray(V, np.float64).copy()
+    V_new[part.vertices] = V_out[:k]
+    V_new = np.vstack([V_new, V_out[npv:]])
+    return V_new, F_new, take
+
+
+def _rows_in(rows, ref) -> np.ndarray:
+    """``(r,)`` position in ``ref (q, 3)`` of each row of ``rows (r, 3)`` (same corners in the same order), -1 if none."""
+    if len(rows) == 0:
+        return np.zeros(0, np.int64)
+    base = np.int64(max(int(rows.max()), int(ref.max())) + 1)
+    if base ** 3 >= np.iinfo(np.int64).max // 2:  # keys would overflow: rows compared as records
+        allr = np.concatenate([ref, rows])
+        _, inv = np.unique(allr, axis=0, return_inverse=True)
+        kr, kq = inv.ravel()[:len(ref)], inv.ravel()[len(ref):]
+    else:
+        kr = (ref[:, 0] * base + ref[:, 1]) * base + ref[:, 2]
+        kq = (rows[:, 0] * base + rows[:, 1]) * base + rows[:, 2]
+    o = np.argsort(kr, kind="stable")  # the first ref row with a key wins
+    i = np.minimum(np.searchsorted(kr[o], kq), len(kr) - 1)
+    return np.where(kr[o][i] == kq, o[i], -1)
