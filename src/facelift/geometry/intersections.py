@@ -982,6 +982,14 @@ def _grid_self_intersections(V, F, lo, hi, diag, eps, subset, max_pairs):
     cmin = _boxes_extent(lo, hi)[0] - eps
     subset_arg = np.zeros(0, dtype=np.bool_) if subset is None else np.ascontiguousarray(subset, dtype=np.bool_)
     h, cells, face, dims, low_cell = _grid_cells(lo, hi, cmin, h, float(eps))
+    if subset is not None and len(cells):
+        # only the cells holding a subset face are walked (_grid_groups): the other entries need no sort
+        sc = np.unique(cells[subset_arg[face]])
+        if len(sc) == 0:
+            return np.zeros((0, 2), np.int64)
+        at = np.minimum(np.searchsorted(sc, cells), len(sc) - 1)
+        keep = sc[at] == cells
+        cells, face = cells[keep], face[keep]  # still face by face: faces stay increasing within a cell
     o = stable_argsort(cells, int(np.prod(dims)) - 1)  # faces are in increasing order within a cell
     order = face[o]
     starts, counts, ijk = _grid_groups(cells[o], order, dims, subset_arg)

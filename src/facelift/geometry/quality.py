@@ -560,6 +560,15 @@ def _sheet_pairs_of_rows(V, F, N, lo, hi, rows, in_rows, cos_max, gap, reach):
     return out[:n]
 
 
+def _rows_sweep_is_cheaper(lo, hi, sub, reach, gap) -> bool:
+    """Whether :func:`_sheet_pairs_of_rows` reads fewer row pairs than :func:`_sheet_pairs` (``lo`` sorted)."""
+    end = np.searchsorted(lo, hi + gap, side="right")
+    whole = int(np.maximum(end - np.arange(1, len(lo) + 1), 0).sum())
+    rows = np.flatnonzero(sub)
+    part = int((end[rows] - np.searchsorted(lo, lo[rows] - reach - gap)).sum())
+    return part < whole
+
+
 def _unit_normals(V, F) -> np.ndarray:
     n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
     ln = np.linalg.norm(n, axis=1, keepdims=True)
@@ -638,9 +647,10 @@ def folded_pairs(V, F, *, faces=None, cos_max=FOLD_COS, gap=FOLD_GAP) -> tuple[n
     order = cand[np.argsort(lo[cand, 0], kind="stable")]
     sub = subset[order] if len(subset) else subset
     # boxes, normals and faces in sweep order, contiguous (the sweep reads them in order)
-    if len(sub) and 4 * int(sub.sum()) < len(sub):  # a small subset: only its rows' neighbours along the sweep
-        lo_o, hi_o = lo[order], hi[order]
-        reach = float((hi_o[:, 0] - lo_o[:, 0]).max())
+    lo_o, hi_o = lo[order], hi[order]
+    reach = float((hi_o[:, 0] - lo_o[:, 0]).max())
+    if len(sub) and _rows_sweep_is_cheaper(lo_o[:, 0], hi_o[:, 0], sub, reach, gap):
+        # only the subset's rows' neighbours along the sweep (the same pairs)
         sheets = _sheet_pairs_of_rows(V, F[order], N[order], lo_o, hi_o, np.flatnonzero(sub), sub, float(cos_max),
                                       float(gap), reach)
     else:

@@ -200,8 +200,13 @@ def splice(part: Submesh, V, F, V_out, F_out) -> tuple[np.ndarray, np.ndarray, n
     outside = np.ones(part.n_faces, bool)
     outside[part.faces] = False
     out_idx = np.flatnonzero(outside)
-    keys = np.concatenate([pos, out_idx])
-    o = np.argsort(keys, kind="stable")
+    # the two row sets merged by whole-mesh row (a stable merge: no sort of the whole mesh's rows)
+    if len(pos) > 1 and np.any(pos[1:] < pos[:-1]):
+        o = np.argsort(np.concatenate([pos, out_idx]), kind="stable")
+    else:
+        o = np.empty(len(pos) + len(out_idx), np.int64)
+        o[np.arange(len(pos)) + np.searchsorted(out_idx, pos)] = np.arange(len(pos))
+        o[np.arange(len(out_idx)) + np.searchsorted(pos, out_idx, side="right")] = len(pos) + np.arange(len(out_idx))
     src = np.concatenate([np.arange(s), len(F_out) + np.arange(len(out_idx))])[o]
     take = np.concatenate([src, s + L + np.arange(len(rest))])
     F_new = np.concatenate([np.concatenate([head_w, np.asarray(F, np.int64)[out_idx]])[o], to_whole[rest]])
