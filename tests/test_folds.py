@@ -89,3 +89,29 @@ def test_a_subset_gives_the_whole_meshs_pairs_that_touch_it():
         sub = rng.random(len(F)) < frac
         d, s = folded_pairs(V, F, faces=sub, gap=2e-4)
         assert np.array_equal(d, d_all[sub[d_all].any(1)]) and np.array_equal(s, s_all[sub[s_all].any(1)])
+
+
+def test_the_grid_broadphase_gives_the_sweeps_pairs(monkeypatch):
+    """folded_pairs' grid (for finely tessellated parts) finds the sweeps' pairs, with and without a subset."""
+    import facelift.geometry.quality as q
+
+    rng = np.random.default_rng(3)
+    n = 14
+    x = np.linspace(0, 1, n)
+    top = np.stack(np.meshgrid(x, x), -1).reshape(-1, 2)
+    V = np.vstack([np.c_[top, np.zeros(len(top))], np.c_[top + 0.01, np.full(len(top), -1e-4)]])
+    V += rng.normal(scale=2e-5, size=V.shape)
+    i = np.arange(n * n).reshape(n, n)
+    quads = np.stack([i[:-1, :-1].ravel(), i[1:, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, 1:].ravel()], 1)
+    up = np.concatenate([quads[:, [0, 1, 2]], quads[:, [1, 3, 2]]])
+    F = np.vstack([up, up[:, ::-1] + n * n, [[0, 1, n + 1], [0, n + 1, 1]]])
+    sweep = [q.folded_pairs(V, F, gap=2e-4)] + [q.folded_pairs(V, F, faces=s, gap=2e-4)
+                                                for s in (rng.random(len(F)) < 0.1, rng.random(len(F)) < 0.6)]
+    assert len(sweep[0][1]) > 100
+    monkeypatch.setattr(q, "SWEEP_PAIRS_PER_FACE", -1)  # the grid always
+    rng = np.random.default_rng(3)
+    rng.normal(scale=2e-5, size=V.shape)
+    grid = [q.folded_pairs(V, F, gap=2e-4)] + [q.folded_pairs(V, F, faces=s, gap=2e-4)
+                                               for s in (rng.random(len(F)) < 0.1, rng.random(len(F)) < 0.6)]
+    for a, b in zip(sweep, grid):
+        assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])

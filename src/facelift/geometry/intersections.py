@@ -31,7 +31,7 @@ import numpy as np
 
 from facelift.geometry.topology import stable_argsort
 
-__all__ = ["self_intersections", "NewIntersections", "undo_until_clean", "touching_eps", "faces_meeting_box",
+__all__ = ["self_intersections", "box_grid", "NewIntersections", "undo_until_clean", "touching_eps", "faces_meeting_box",
            "pair_distance"]
 
 
@@ -970,6 +970,37 @@ _THREADED_FACES = 20000
 _N_THREADS = min(2, os.cpu_count() or 1)
 
 
+def box_grid(lo, hi, eps, subset=None):
+    """The uniform grid of :func:`self_intersections`' broadphase over boxes ``lo, hi`` (m, 3) grown by ``eps``.
+
+    Returns ``(low_cell, order, starts, counts, ijk)``: the cell of each box's
+    low corner, the boxes cell by cell (increasing within a cell), and the
+    cells holding two boxes or more (and one of ``subset``, if given): their
+    runs in ``order`` and integer coordinates.  Two boxes that meet within
+    ``eps`` share the cell of the low corner of their overlap,
+    ``max(low_cell_f, low_cell_g)``: a pair is tested there, once.
+    """
+    lo = np.ascontiguousarray(lo, dtype=np.float64)
+    hi = np.ascontiguousarray(hi, dtype=np.float64)
+    ext = (hi - lo).max(axis=1)
+    h = float(np.median(ext))
+    cmin = _boxes_extent(lo, hi)[0] - eps
+    if not h > 0:
+        h = max(float(np.linalg.norm(_boxes_extent(lo, hi)[1] - cmin)), 1.0) * 1e-3
+    subset_arg = np.zeros(0, dtype=np.bool_) if subset is None else np.ascontiguousarray(subset, dtype=np.bool_)
+    h, cells, face, dims, low_cell = _grid_cells(lo, hi, cmin, h, float(eps))
+    n_cells = int(np.prod(dims))
+    if subset is not None and len(cells) and n_cells <= 16 * len(cells):  # entries in cells of the subset only
+        mark = np.zeros(n_cells, bool)
+        mark[cells[subset_arg[face]]] = True
+        keep = mark[cells]
+        cells, face = cells[keep], face[keep]
+    o = stable_argsort(cells, n_cells - 1)
+    order = face[o]
+    starts, counts, ijk = _grid_groups(cells[o], order, dims, subset_arg)
+    return low_cell, order, starts, counts, ijk
+
+
 def _grid_self_intersections(V, F, lo, hi, diag, eps, subset, max_pairs):
     """The grid broadphase and narrowphase of :func:`self_intersections` on face boxes ``lo, hi`` (m, 3)."""
     m = len(F)
@@ -984,11 +1015,16 @@ def _grid_self_intersections(V, F, lo, hi, diag, eps, subset, max_pairs):
     h, cells, face, dims, low_cell = _grid_cells(lo, hi, cmin, h, float(eps))
     if subset is not None and len(cells):
         # only the cells holding a subset face are walked (_grid_groups): the other entries need no sort
-        sc = np.unique(cells[subset_arg[face]])
-        if len(sc) == 0:
+        n_cells = int(np.prod(dims))
+        if n_cells <= 16 * len(cells):  # a table of the grid's cells
+            mark = np.zeros(n_cells, bool)
+            mark[cells[subset_arg[face]]] = True
+            keep = mark[cells]
+        else:
+            sc = np.unique(cells[subset_arg[face]])
+            keep = sc[np.minimum(np.searchsorted(sc, cells), max(len(sc) - 1, 0))] == cells if len(sc) else None
+        if keep is None or not keep.any():
             return np.zeros((0, 2), np.int64)
-        at = np.minimum(np.searchsorted(sc, cells), len(sc) - 1)
-        keep = sc[at] == cells
         cells, face = cells[keep], face[keep]  # still face by face: faces stay increasing within a cell
     o = stable_argsort(cells, int(np.prod(dims)) - 1)  # faces are in increasing order within a cell
     order = face[o]

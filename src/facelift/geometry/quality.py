@@ -15,6 +15,7 @@ import numba as nb
 import numpy as np
 
 from facelift.geometry.intersections import pair_distance as _pair_distance  # the self-intersection finder's
+from facelift.geometry.intersections import box_grid
 from facelift.geometry.intersections import faces_meeting_box as faces_meeting_box_
 from facelift.geometry.intersections import self_intersections as find_self_intersections
 from facelift.geometry.topology import (TopologyCounts, count_boundary_loops, count_components, faces_of_vertices,
@@ -560,13 +561,67 @@ def _sheet_pairs_of_rows(V, F, N, lo, hi, rows, in_rows, cos_max, gap, reach):
     return out[:n]
 
 
-def _rows_sweep_is_cheaper(lo, hi, sub, reach, gap) -> bool:
-    """Whether :func:`_sheet_pairs_of_rows` reads fewer row pairs than :func:`_sheet_pairs` (``lo`` sorted)."""
+@nb.njit(cache=True)
+def _grid_sheet_pairs(V, F, N, lo, hi, subset, cos_max, gap, low_cell, order, starts, counts, ijk):
+    """:func:`_sheet_pairs` with :func:`facelift.geometry.intersections.box_grid`'s cells as the broadphase.
+
+    Each pair of boxes meeting within ``gap`` is tested once, in the cell of
+    the low corner of their overlap, by the same rules in the same row order
+    (lower row first): the same pairs, the cost following the boxes that
+    share cells rather than those overlapping along one axis.
+    """
+    out = np.empty((64, 2), np.int64)
+    n = 0
+    use_subset = subset.shape[0] > 0
+    for c in range(len(starts)):
+        s0 = starts[c]
+        k = counts[c]
+        for p in range(s0, s0 + k):
+            for q in range(p + 1, s0 + k):
+                a = min(order[p], order[q])
+                b = max(order[p], order[q])
+                if use_subset and not (subset[a] or subset[b]):
+                    continue
+                if (lo[b, 0] > hi[a, 0] + gap or lo[a, 0] > hi[b, 0] + gap
+                        or lo[a, 1] > hi[b, 1] + gap or lo[b, 1] > hi[a, 1] + gap
+                        or lo[a, 2] > hi[b, 2] + gap or lo[b, 2] > hi[a, 2] + gap):
+                    continue
+                if (max(low_cell[a, 0], low_cell[b, 0]) != ijk[c, 0] or max(low_cell[a, 1], low_cell[b, 1]) != ijk[c, 1]
+                        or max(low_cell[a, 2], low_cell[b, 2]) != ijk[c, 2]):
+                    continue
+                cs = N[a, 0] * N[b, 0] + N[a, 1] * N[b, 1] + N[a, 2] * N[b, 2]
+                if not cs < cos_max:
+                    continue
+                shared = 0
+                for i in range(3):
+                    for j in range(3):
+                        if F[a, i] == F[b, j]:
+                            shared += 1
+                if shared >= 2:
+                    continue
+                if _pair_distance(V, F, a, b) <= gap:
+                    if n == out.shape[0]:
+                        bigger = np.empty((2 * n, 2), np.int64)
+                        bigger[:n] = out
+                        out = bigger
+                    out[n, 0] = a
+                    out[n, 1] = b
+                    n += 1
+    return out[:n]
+
+
+#: folded_pairs' sweeps give way to a grid when they would read more than this many row pairs per candidate face
+SWEEP_PAIRS_PER_FACE = 64
+
+
+def _sweep_costs(lo, hi, sub, reach, gap) -> tuple[int, int]:
+    """Row pairs read by :func:`_sheet_pairs_of_rows` (``sub``'s rows; huge if no subset) and by :func:`_sheet_pairs` (``lo`` sorted)."""
     end = np.searchsorted(lo, hi + gap, side="right")
     whole = int(np.maximum(end - np.arange(1, len(lo) + 1), 0).sum())
+    if not len(sub):
+        return np.iinfo(np.int64).max, whole
     rows = np.flatnonzero(sub)
-    part = int((end[rows] - np.searchsorted(lo, lo[rows] - reach - gap)).sum())
-    return part < whole
+    return int((end[rows] - np.searchsorted(lo, lo[rows] - reach - gap)).sum()), whole
 
 
 def _unit_normals(V, F) -> np.ndarray:
@@ -649,7 +704,12 @@ def folded_pairs(V, F, *, faces=None, cos_max=FOLD_COS, gap=FOLD_GAP) -> tuple[n
     # boxes, normals and faces in sweep order, contiguous (the sweep reads them in order)
     lo_o, hi_o = lo[order], hi[order]
     reach = float((hi_o[:, 0] - lo_o[:, 0]).max())
-    if len(sub) and _rows_sweep_is_cheaper(lo_o[:, 0], hi_o[:, 0], sub, reach, gap):
+    cost_rows, cost_whole = _sweep_costs(lo_o[:, 0], hi_o[:, 0], sub, reach, gap)
+    if min(cost_rows, cost_whole) > SWEEP_PAIRS_PER_FACE * len(order):
+        # many boxes overlap along the sweep (a finely tessellated head): the grid's cells instead
+        grid = box_grid(lo_o, hi_o, float(gap), sub if len(sub) else None)
+        sheets = _grid_sheet_pairs(V, F[order], N[order], lo_o, hi_o, sub, float(cos_max), float(gap), *grid)
+    elif len(sub) and cost_rows < cost_whole:
         # only the subset's rows' neighbours along the sweep (the same pairs)
         sheets = _sheet_pairs_of_rows(V, F[order], N[order], lo_o, hi_o, np.flatnonzero(sub), sub, float(cos_max),
                                       float(gap), reach)
