@@ -672,8 +672,17 @@ def folded_pairs(V, F, *, faces=None, cos_max=FOLD_COS, gap=FOLD_GAP) -> tuple[n
         touch = np.zeros(len(V), bool)
         touch[F[subset].ravel()] = True
         local = np.flatnonzero(touch[F].any(axis=1) | box)
-    N = np.zeros((m, 3))
-    N[local] = _unit_normals(V, F[local])
+    # normals, edges and boxes of the local faces only, in arrays of their size (no (m, 3) array of the mesh)
+    NL = _unit_normals(V, F[local])
+    if len(subset):
+        at = np.full(m, -1, np.int64)
+        at[local] = np.arange(len(local))
+    else:
+        at = local
+
+    def normals(f):
+        return NL[at[f]]
+
     # dihedral: the two faces of each interior edge
     FL = F[local]
     e = np.sort(FL[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
@@ -682,39 +691,38 @@ def folded_pairs(V, F, *, faces=None, cos_max=FOLD_COS, gap=FOLD_GAP) -> tuple[n
     o = np.argsort(key, kind="stable")
     same = key[o][1:] == key[o][:-1]
     a, b = fid[o][:-1][same], fid[o][1:][same]
-    keep = np.einsum("ij,ij->i", N[a], N[b]) < cos_max
+    keep = np.einsum("ij,ij->i", normals(a), normals(b)) < cos_max
     if len(subset):
         keep &= subset[a] | subset[b]
     dihedral = np.unique(np.sort(np.stack([a[keep], b[keep]], axis=1), axis=1), axis=0).reshape(-1, 2)
     # sheets: only faces whose grown box meets the subset's grown box can pair with it
     cand = np.arange(m) if box_cand is None else box_cand
-    lo = np.zeros((m, 3))
-    hi = np.zeros((m, 3))
-    lo[cand] = V[F[cand]].min(axis=1)
-    hi[cand] = V[F[cand]].max(axis=1)
-    cand = cand[np.linalg.norm(N[cand], axis=1) > 0]
+    cand = cand[np.linalg.norm(normals(cand), axis=1) > 0]
     if len(cand) == 0:
         return dihedral.astype(np.int64), empty.copy()
+    P = V[F[cand]]
+    lo_c, hi_c = P.min(axis=1), P.max(axis=1)
     # sweep along the candidates' longest extent (a body's height): the fewest overlapping boxes
-    ax = int(np.argmax(hi[cand].max(0) - lo[cand].min(0)))
+    ax = int(np.argmax(hi_c.max(0) - lo_c.min(0)))
     perm = [ax] + [i for i in range(3) if i != ax]
-    lo, hi = np.ascontiguousarray(lo[:, perm]), np.ascontiguousarray(hi[:, perm])
-    order = cand[np.argsort(lo[cand, 0], kind="stable")]
+    o = np.argsort(lo_c[:, ax], kind="stable")
+    order = cand[o]
     sub = subset[order] if len(subset) else subset
     # boxes, normals and faces in sweep order, contiguous (the sweep reads them in order)
-    lo_o, hi_o = lo[order], hi[order]
+    lo_o, hi_o = np.ascontiguousarray(lo_c[o][:, perm]), np.ascontiguousarray(hi_c[o][:, perm])
+    N_o = np.ascontiguousarray(normals(order))
     reach = float((hi_o[:, 0] - lo_o[:, 0]).max())
     cost_rows, cost_whole = _sweep_costs(lo_o[:, 0], hi_o[:, 0], sub, reach, gap)
     if min(cost_rows, cost_whole) > SWEEP_PAIRS_PER_FACE * len(order):
         # many boxes overlap along the sweep (a finely tessellated head): the grid's cells instead
         grid = box_grid(lo_o, hi_o, float(gap), sub if len(sub) else None)
-        sheets = _grid_sheet_pairs(V, F[order], N[order], lo_o, hi_o, sub, float(cos_max), float(gap), *grid)
+        sheets = _grid_sheet_pairs(V, F[order], N_o, lo_o, hi_o, sub, float(cos_max), float(gap), *grid)
     elif len(sub) and cost_rows < cost_whole:
         # only the subset's rows' neighbours along the sweep (the same pairs)
-        sheets = _sheet_pairs_of_rows(V, F[order], N[order], lo_o, hi_o, np.flatnonzero(sub), sub, float(cos_max),
+        sheets = _sheet_pairs_of_rows(V, F[order], N_o, lo_o, hi_o, np.flatnonzero(sub), sub, float(cos_max),
                                       float(gap), reach)
     else:
-        sheets = _sheet_pairs(V, F[order], N[order], lo[order], hi[order], sub, float(cos_max), float(gap))
+        sheets = _sheet_pairs(V, F[order], N_o, lo_o, hi_o, sub, float(cos_max), float(gap))
     sheets = order[sheets] if len(sheets) else sheets
     sheets = np.sort(sheets, axis=1)
     sheets = np.unique(sheets, axis=0).reshape(-1, 2) if len(sheets) else empty.copy()
