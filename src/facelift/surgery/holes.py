@@ -633,10 +633,21 @@ def _repair_intersections(V, F, loops, patches, weight, fold_angle_deg, split_ab
     ``eps``: the touching distance of the whole mesh ``F`` is part of (default: ``F``'s own).
     """
     Fnear, eps = _faces_near_loops(V, F, loops, eps)
+    P = V[Fnear]
+    lo_near, hi_near = P.min(axis=1), P.max(axis=1)
 
     def bad_holes(patches):
-        Fall = np.concatenate([Fnear] + patches)
-        owner = np.concatenate([np.full(len(Fnear), -1)] + [np.full(len(p), k) for k, p in enumerate(patches)])
+        # of the faces near the loops, those whose box meets a patch's box (widened by eps): the only ones a
+        # patch face can meet within eps (each hole is small; their common box holds the whole face)
+        near = np.zeros(len(Fnear), bool)
+        for p in patches:
+            if len(p):
+                Q = V[p].reshape(-1, 3)
+                a, b = Q.min(axis=0) - eps, Q.max(axis=0) + eps
+                near |= np.all((hi_near >= a) & (lo_near <= b), axis=1)
+        Fn = Fnear[near]
+        Fall = np.concatenate([Fn] + patches)
+        owner = np.concatenate([np.full(len(Fn), -1)] + [np.full(len(p), k) for k, p in enumerate(patches)])
         pairs = self_intersections(V, Fall, faces=owner >= 0, eps=eps)
         if len(pairs) == 0:
             return set()
