@@ -64,8 +64,12 @@ print(json.dumps({"rc": rc, "wall_s": time.perf_counter() - t0, "cpu_s": time.pr
 """
 
 
-def _child(code, *args, timeout=3600):
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+#: the source tree the children import (``--src``)
+SRC = ROOT / "src"
+
+
+def _child(code, *args, timeout=3600, src=None):
+    env = dict(os.environ, PYTHONPATH=str(src or SRC))
     p = subprocess.run([PY, "-c", code, *map(str, args)], capture_output=True, text=True, env=env, timeout=timeout)
     if p.returncode not in (0, 1) or not p.stdout.strip():
         raise RuntimeError(f"child failed ({p.returncode}): {p.stderr[-2000:]}")
@@ -110,8 +114,44 @@ def _median_rows(rows):
     }
 
 
-def surgery(case, repeats, *, deform="pyramids_hull", full=False):
-    return _median_rows([_child(CHILD_SURGERY, case, deform, int(full)) for _ in range(repeats)])
+def surgery(case, repeats, *, deform="pyramids_hull", full=False, src=None):
+    return _median_rows([_child(CHILD_SURGERY, case, deform, int(full), src=src) for _ in range(repeats)])
+
+
+def compare(cases, repeats, base_src, *, big=8e5, big_repeats=1) -> str:
+    """Base code (``base_src``) against this tree's on the same bodies, measured alternately: a markdown table.
+
+    Each measurement is a fresh process; base and new alternate run by run, so that a change of the
+    machine's load falls on both.  Per body: the median surgery wall and CPU seconds, per stage wall
+    seconds and peak memory of each, and new / base.
+    """
+    rows = []
+    for c in cases:
+        base, new = [], []
+        from facelift.io.meshes import read_mesh
+
+        reps = big_repeats if read_mesh(Path(c).parent / "body.ply").n_faces > big else repeats
+        for _ in range(reps):
+            base.append(_child(CHILD_SURGERY, c, "pyramids_hull", 0, src=base_src))
+            new.append(_child(CHILD_SURGERY, c, "pyramids_hull", 0))
+        b, n = _median_rows(base), _median_rows(new)
+        rows.append((Path(c).parent.name, b, n))
+        print(f"{Path(c).parent.name}: {n['faces']} triangles: base {b['stages_s']['total']:.2f} s (CPU {b['cpu_s']:.2f}), "
+              f"new {n['stages_s']['total']:.2f} s (CPU {n['cpu_s']:.2f}), peak {b['peak_mb']:.0f} -> {n['peak_mb']:.0f} MB",
+              flush=True)
+    stages = [k for k in rows[0][2]["stages_s"] if k not in ("total", "input_facts_background")]
+    out = ["| body | triangles | runs | code | " + " | ".join(stages) + " | surgery wall | surgery CPU | peak MB | valid |",
+           "|---|---:|---:|---|" + "---:|" * len(stages) + "---:|---:|---:|---|"]
+    for name, b, n in rows:
+        for lbl, r in (("base", b), ("new", n)):
+            out.append(f"| {name} | {r['faces']} | {r['n']} | {lbl} | "
+                       + " | ".join(f"{r['stages_s'].get(k, float('nan')):.3f}" for k in stages)
+                       + f" | {r['stages_s']['total']:.2f} | {r['cpu_s']:.2f} | {r['peak_mb']:.0f} | {r['valid']} |")
+        out.append(f"| | | | new / base | " + " | ".join(
+            f"{n['stages_s'].get(k, 0) / max(b['stages_s'].get(k, 0), 1e-9):.2f}" for k in stages)
+            + f" | {n['stages_s']['total'] / b['stages_s']['total']:.2f} | {n['cpu_s'] / b['cpu_s']:.2f} | "
+            f"{n['peak_mb'] / b['peak_mb']:.2f} | |")
+    return "\n".join(out)
 
 
 def run_with_report(case, repeats):
@@ -148,7 +188,12 @@ def main(argv=None):
     ap.add_argument("--work", default=str(ROOT / "benchmarks" / "work" / "speed"))
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"))
     ap.add_argument("--no-alternatives", action="store_true")
+    ap.add_argument("--src", default=str(ROOT / "src"), help="source tree the measured children import")
+    ap.add_argument("--base-src", help="compare the surgery against this source tree (e.g. main's, from git "
+                    "archive), base and new alternating, and print only that table")
     a = ap.parse_args(argv)
+    global SRC
+    SRC = Path(a.src)
     work, out = Path(a.work), Path(a.out)
     work.mkdir(parents=True, exist_ok=True)
     out.mkdir(parents=True, exist_ok=True)
@@ -156,6 +201,15 @@ def main(argv=None):
     t_all = time.perf_counter()
     _child(CHILD_SURGERY, ROOT / "examples" / "demo" / "case.json", "pyramids_hull", 0)  # numba caches warm
     cases = [ROOT / "examples" / "demo" / "case.json"] + make_cases(work, a.max_faces)
+    if a.base_src:
+        _child(CHILD_SURGERY, ROOT / "examples" / "demo" / "case.json", "pyramids_hull", 0, src=a.base_src)
+        bodies = [c for c in cases if c.parent.name not in ("v8.0mm", "v16.0mm", "v8.0mm_x4")]
+        table = compare(bodies, a.repeats, a.base_src, big=a.big, big_repeats=a.big_repeats)
+        print(table)
+        from facelift.io.atomic import atomic_write_text
+
+        atomic_write_text(out / "speed_compare.md", table + "\n")
+        return 0
     results = []
     from facelift.io.meshes import read_mesh
 

@@ -580,6 +580,15 @@ def seam_pull(V, region, cp_on_body, cp_measured, *, radius):
     # only vertices in the seam's box widened by the radius can be nearer than it to the seam (a vertex
     # outside is farther than ``radius`` along one axis from every segment): one pass, then the polyline
     idx = idx[np.all((V[idx] >= Q.min(axis=0) - radius) & (V[idx] <= Q.max(axis=0) + radius), axis=1)]
+    # and, of those, only vertices in some segment's own box widened by the radius (the seam's box holds the
+    # whole face; the band is narrow): the others are farther than it from every segment
+    Qn = np.roll(Q, -1, axis=0)
+    lo, hi = np.minimum(Q, Qn) - radius, np.maximum(Q, Qn) + radius
+    P = V[idx]
+    inside = np.zeros(len(idx), bool)
+    for j in range(len(Q)):  # k segments (tens), each a vectorised box test
+        inside |= np.all((P >= lo[j]) & (P <= hi[j]), axis=1)
+    idx = idx[inside]
     if len(idx) == 0:
         return out
     dist, seg, t = polyline_closest(V[idx], Q)
