@@ -70,14 +70,24 @@ def test_splice_refuses_a_result_that_reached_the_rim():
         extract(V, F, np.ones(len(F), bool))
 
 
-def test_the_head_part_gives_the_whole_body_result(demo_result):
-    """The stages on the head's part, spliced back, give the whole-body stages' result array for array."""
+def test_the_head_part_gives_the_whole_body_result(demo_result, monkeypatch):
+    """The stages on the head's part, spliced back, give the whole-body stages' result array for array.
+
+    The whole-body run here is the fallback: a splice that refuses the part's result makes the
+    stages run again on the whole body (the path of ``run(..., head_part=False)``).
+    """
+    from facelift.geometry import submesh
     from facelift.surgery.pipeline import run
 
     assert demo_result.report["head_part"]["used"]
     assert demo_result.report["head_part"]["faces"] < 0.5 * demo_result.report["counts"]["refined_faces"]
-    whole = run(demo_result.case, head_part=False)
-    assert not whole.report["head_part"]["used"]
+
+    def refuse(*a, **k):
+        raise PartError("part: refused by the test")
+
+    monkeypatch.setattr(submesh, "splice", refuse)
+    whole = run(demo_result.case)
+    assert not whole.report["head_part"]["used"] and "refused by the test" in whole.report["head_part"]["note"]
     assert np.array_equal(whole.mesh.V, demo_result.mesh.V) and np.array_equal(whole.mesh.F, demo_result.mesh.F)
     assert np.array_equal(whole.face_kind, demo_result.face_kind)
     assert np.array_equal(whole.template_vertex, demo_result.template_vertex)
