@@ -94,3 +94,20 @@ def test_the_head_part_gives_the_whole_body_result(demo_result, monkeypatch):
     assert whole.landmarks == demo_result.landmarks
     for k in ("cp_status", "checks", "counts"):  # (as JSON: NaN equals NaN there)
         assert json.dumps(whole.report[k], sort_keys=True) == json.dumps(demo_result.report[k], sort_keys=True)
+
+
+def test_an_edited_face_after_a_dropped_one_keeps_its_place():
+    """A face renamed in place (one corner merged into a new vertex) right after a dropped face lands where it was."""
+    V, F = _sphere()
+    region = faces_above(V, F, [0, 1, 0], 0.3)
+    part = extract(V, F, region)
+    q = len(part.faces)
+    Vo = np.vstack([part.V, [[0.0, 2.0, 0.0]]])
+    g = np.flatnonzero(region)
+    i = int(np.flatnonzero(np.diff(g) > 1)[0])  # outside faces lie between own faces i and i + 1
+    Fo = np.vstack([part.F[:i], part.F[i + 1:q], part.F[q:]])  # own face i dropped
+    Fo[i, 1] = len(part.V)  # own face i + 1 (now row i) renamed at one corner: its other two stay in place
+    V2, F2, _ = splice(part, V, F, Vo, Fo)
+    expect = F.copy()
+    expect[g[i + 1], 1] = len(V)
+    assert np.array_equal(F2, np.delete(expect, g[i], axis=0))

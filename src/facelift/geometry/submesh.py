@@ -194,8 +194,9 @@ def splice(part: Submesh, V, F, V_out, F_out) -> tuple[np.ndarray, np.ndarray, n
     # each surviving own face's place: its whole-mesh row where unedited, else after the last unedited one
     orig = _rows_in(head_w, np.asarray(F, np.int64)[part.faces])
     known = orig >= 0
-    j_prev = np.maximum.accumulate(np.where(known, orig, -1))
-    pos_local = np.where(known, orig, np.minimum(j_prev + 1, q - 1))
+    pos_local = np.where(known, orig, 0)
+    if not known.all():
+        pos_local[~known] = _edited_places(head_w, np.asarray(F, np.int64)[part.faces], orig)
     pos = part.faces[pos_local]
     outside = np.ones(part.n_faces, bool)
     outside[part.faces] = False
@@ -214,6 +215,32 @@ def splice(part: Submesh, V, F, V_out, F_out) -> tuple[np.ndarray, np.ndarray, n
     V_new[part.vertices] = V_out[:k]
     V_new = np.vstack([V_new, V_out[npv:]])
     return V_new, F_new, take
+
+
+def _edited_places(rows, ref, orig) -> np.ndarray:
+    """The place in ``ref`` of each edited row (``orig < 0``): between its unedited neighbours' places.
+
+    Of the ``ref`` rows between the places of the unedited rows before and after
+    it (those that did not survive as they were), the one with the most corners
+    in the same slots (at least 2: a stage that renames a corner or splits a
+    face keeps the other two where they were); else the first of them.  A loop
+    over the edited rows (a few per surgery).
+    """
+    q = len(ref)
+    known = orig >= 0
+    j_prev = np.maximum.accumulate(np.where(known, orig, -1))
+    j_next = np.minimum.accumulate(np.where(known, orig, q)[::-1])[::-1]
+    out = []
+    for i in np.flatnonzero(~known):
+        a, b = int(j_prev[i]) + 1, int(j_next[i])
+        a = min(a, q - 1)
+        best = a
+        if b > a:
+            score = (ref[a:b] == rows[i]).sum(axis=1)
+            if score.max() >= 2:
+                best = a + int(np.argmax(score))
+        out.append(best)
+    return np.asarray(out, np.int64)
 
 
 def _rows_in(rows, ref) -> np.ndarray:
