@@ -611,7 +611,7 @@ def _grid_sheet_pairs(V, F, N, lo, hi, subset, cos_max, gap, low_cell, order, st
 
 
 #: folded_pairs' sweeps give way to a grid when they would read more than this many row pairs per candidate face
-SWEEP_PAIRS_PER_FACE = 64
+SWEEP_PAIRS_PER_FACE = 8
 
 
 def _sweep_costs(lo, hi, sub, reach, gap) -> tuple[int, int]:
