@@ -15,6 +15,7 @@ import numba as nb
 import numpy as np
 
 from facelift.geometry.intersections import pair_distance as _pair_distance  # the self-intersection finder's
+from facelift.geometry.intersections import box_grid
 from facelift.geometry.intersections import faces_meeting_box as faces_meeting_box_
 from facelift.geometry.intersections import self_intersections as find_self_intersections
 from facelift.geometry.topology import (TopologyCounts, count_boundary_loops, count_components, faces_of_vertices,
@@ -511,6 +512,118 @@ def _sheet_pairs(V, F, N, lo, hi, subset, cos_max, gap):
     return out[:n]
 
 
+@nb.njit(cache=True)
+def _sheet_pairs_of_rows(V, F, N, lo, hi, rows, in_rows, cos_max, gap, reach):
+    """:func:`_sheet_pairs` restricted to the pairs with a row in ``rows`` (sorted, flagged in ``in_rows``).
+
+    For each such row ``f`` only the rows whose first-axis box can meet its own
+    are read: those with ``lo[g, 0]`` in ``[lo[f, 0] - reach - gap, hi[f, 0] + gap]``,
+    ``reach`` the largest first-axis box extent.  Each pair is tested exactly as
+    the whole sweep tests it (its lower row first), so the pairs are the same;
+    the cost follows ``rows``, not the mesh.
+    """
+    m = F.shape[0]
+    out = np.empty((64, 2), np.int64)
+    n = 0
+    for f in rows:
+        g = np.searchsorted(lo[:, 0], lo[f, 0] - reach - gap)
+        while g < m:
+            if lo[g, 0] > hi[f, 0] + gap:
+                break
+            if g == f or (in_rows[g] and g < f):  # a pair of two rows: tested once, from its lower row
+                g += 1
+                continue
+            a, b = min(f, g), max(f, g)
+            g += 1
+            if lo[b, 0] > hi[a, 0] + gap:
+                continue
+            if (lo[a, 1] > hi[b, 1] + gap or lo[b, 1] > hi[a, 1] + gap
+                    or lo[a, 2] > hi[b, 2] + gap or lo[b, 2] > hi[a, 2] + gap):
+                continue
+            c = N[a, 0] * N[b, 0] + N[a, 1] * N[b, 1] + N[a, 2] * N[b, 2]
+            if not c < cos_max:
+                continue
+            shared = 0
+            for i in range(3):
+                for j in range(3):
+                    if F[a, i] == F[b, j]:
+                        shared += 1
+            if shared >= 2:
+                continue
+            if _pair_distance(V, F, a, b) <= gap:
+                if n == out.shape[0]:
+                    bigger = np.empty((2 * n, 2), np.int64)
+                    bigger[:n] = out
+                    out = bigger
+                out[n, 0] = a
+                out[n, 1] = b
+                n += 1
+    return out[:n]
+
+
+@nb.njit(cache=True)
+def _grid_sheet_pairs(V, F, N, lo, hi, subset, cos_max, gap, low_cell, order, starts, counts, ijk):
+    """:func:`_sheet_pairs` with :func:`facelift.geometry.intersections.box_grid`'s cells as the broadphase.
+
+    Each pair of boxes meeting within ``gap`` is tested once, in the cell of
+    the low corner of their overlap, by the same rules in the same row order
+    (lower row first): the same pairs, the cost following the boxes that
+    share cells rather than those overlapping along one axis.
+    """
+    out = np.empty((64, 2), np.int64)
+    n = 0
+    use_subset = subset.shape[0] > 0
+    for c in range(len(starts)):
+        s0 = starts[c]
+        k = counts[c]
+        for p in range(s0, s0 + k):
+            for q in range(p + 1, s0 + k):
+                a = min(order[p], order[q])
+                b = max(order[p], order[q])
+                if use_subset and not (subset[a] or subset[b]):
+                    continue
+                if (lo[b, 0] > hi[a, 0] + gap or lo[a, 0] > hi[b, 0] + gap
+                        or lo[a, 1] > hi[b, 1] + gap or lo[b, 1] > hi[a, 1] + gap
+                        or lo[a, 2] > hi[b, 2] + gap or lo[b, 2] > hi[a, 2] + gap):
+                    continue
+                if (max(low_cell[a, 0], low_cell[b, 0]) != ijk[c, 0] or max(low_cell[a, 1], low_cell[b, 1]) != ijk[c, 1]
+                        or max(low_cell[a, 2], low_cell[b, 2]) != ijk[c, 2]):
+                    continue
+                cs = N[a, 0] * N[b, 0] + N[a, 1] * N[b, 1] + N[a, 2] * N[b, 2]
+                if not cs < cos_max:
+                    continue
+                shared = 0
+                for i in range(3):
+                    for j in range(3):
+                        if F[a, i] == F[b, j]:
+                            shared += 1
+                if shared >= 2:
+                    continue
+                if _pair_distance(V, F, a, b) <= gap:
+                    if n == out.shape[0]:
+                        bigger = np.empty((2 * n, 2), np.int64)
+                        bigger[:n] = out
+                        out = bigger
+                    out[n, 0] = a
+                    out[n, 1] = b
+                    n += 1
+    return out[:n]
+
+
+#: folded_pairs' sweeps give way to a grid when they would read more than this many row pairs per candidate face
+SWEEP_PAIRS_PER_FACE = 8
+
+
+def _sweep_costs(lo, hi, sub, reach, gap) -> tuple[int, int]:
+    """Row pairs read by :func:`_sheet_pairs_of_rows` (``sub``'s rows; huge if no subset) and by :func:`_sheet_pairs` (``lo`` sorted)."""
+    end = np.searchsorted(lo, hi + gap, side="right")
+    whole = int(np.maximum(end - np.arange(1, len(lo) + 1), 0).sum())
+    if not len(sub):
+        return np.iinfo(np.int64).max, whole
+    rows = np.flatnonzero(sub)
+    return int((end[rows] - np.searchsorted(lo, lo[rows] - reach - gap)).sum()), whole
+
+
 def _unit_normals(V, F) -> np.ndarray:
     n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
     ln = np.linalg.norm(n, axis=1, keepdims=True)
@@ -559,8 +672,17 @@ def folded_pairs(V, F, *, faces=None, cos_max=FOLD_COS, gap=FOLD_GAP) -> tuple[n
         touch = np.zeros(len(V), bool)
         touch[F[subset].ravel()] = True
         local = np.flatnonzero(touch[F].any(axis=1) | box)
-    N = np.zeros((m, 3))
-    N[local] = _unit_normals(V, F[local])
+    # normals, edges and boxes of the local faces only, in arrays of their size (no (m, 3) array of the mesh)
+    NL = _unit_normals(V, F[local])
+    if len(subset):
+        at = np.full(m, -1, np.int64)
+        at[local] = np.arange(len(local))
+    else:
+        at = local
+
+    def normals(f):
+        return NL[at[f]]
+
     # dihedral: the two faces of each interior edge
     FL = F[local]
     e = np.sort(FL[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
@@ -569,27 +691,38 @@ def folded_pairs(V, F, *, faces=None, cos_max=FOLD_COS, gap=FOLD_GAP) -> tuple[n
     o = np.argsort(key, kind="stable")
     same = key[o][1:] == key[o][:-1]
     a, b = fid[o][:-1][same], fid[o][1:][same]
-    keep = np.einsum("ij,ij->i", N[a], N[b]) < cos_max
+    keep = np.einsum("ij,ij->i", normals(a), normals(b)) < cos_max
     if len(subset):
         keep &= subset[a] | subset[b]
     dihedral = np.unique(np.sort(np.stack([a[keep], b[keep]], axis=1), axis=1), axis=0).reshape(-1, 2)
     # sheets: only faces whose grown box meets the subset's grown box can pair with it
     cand = np.arange(m) if box_cand is None else box_cand
-    lo = np.zeros((m, 3))
-    hi = np.zeros((m, 3))
-    lo[cand] = V[F[cand]].min(axis=1)
-    hi[cand] = V[F[cand]].max(axis=1)
-    cand = cand[np.linalg.norm(N[cand], axis=1) > 0]
+    cand = cand[np.linalg.norm(normals(cand), axis=1) > 0]
     if len(cand) == 0:
         return dihedral.astype(np.int64), empty.copy()
+    P = V[F[cand]]
+    lo_c, hi_c = P.min(axis=1), P.max(axis=1)
     # sweep along the candidates' longest extent (a body's height): the fewest overlapping boxes
-    ax = int(np.argmax(hi[cand].max(0) - lo[cand].min(0)))
+    ax = int(np.argmax(hi_c.max(0) - lo_c.min(0)))
     perm = [ax] + [i for i in range(3) if i != ax]
-    lo, hi = np.ascontiguousarray(lo[:, perm]), np.ascontiguousarray(hi[:, perm])
-    order = cand[np.argsort(lo[cand, 0], kind="stable")]
+    o = np.argsort(lo_c[:, ax], kind="stable")
+    order = cand[o]
     sub = subset[order] if len(subset) else subset
     # boxes, normals and faces in sweep order, contiguous (the sweep reads them in order)
-    sheets = _sheet_pairs(V, F[order], N[order], lo[order], hi[order], sub, float(cos_max), float(gap))
+    lo_o, hi_o = np.ascontiguousarray(lo_c[o][:, perm]), np.ascontiguousarray(hi_c[o][:, perm])
+    N_o = np.ascontiguousarray(normals(order))
+    reach = float((hi_o[:, 0] - lo_o[:, 0]).max())
+    cost_rows, cost_whole = _sweep_costs(lo_o[:, 0], hi_o[:, 0], sub, reach, gap)
+    if min(cost_rows, cost_whole) > SWEEP_PAIRS_PER_FACE * len(order):
+        # many boxes overlap along the sweep (a finely tessellated head): the grid's cells instead
+        grid = box_grid(lo_o, hi_o, float(gap), sub if len(sub) else None)
+        sheets = _grid_sheet_pairs(V, F[order], N_o, lo_o, hi_o, sub, float(cos_max), float(gap), *grid)
+    elif len(sub) and cost_rows < cost_whole:
+        # only the subset's rows' neighbours along the sweep (the same pairs)
+        sheets = _sheet_pairs_of_rows(V, F[order], N_o, lo_o, hi_o, np.flatnonzero(sub), sub, float(cos_max),
+                                      float(gap), reach)
+    else:
+        sheets = _sheet_pairs(V, F[order], N_o, lo_o, hi_o, sub, float(cos_max), float(gap))
     sheets = order[sheets] if len(sheets) else sheets
     sheets = np.sort(sheets, axis=1)
     sheets = np.unique(sheets, axis=0).reshape(-1, 2) if len(sheets) else empty.copy()
