@@ -240,3 +240,18 @@ def test_the_case_may_name_a_mask_per_camera(tmp_path):
     assert read_mask(tmp_path / "case" / "left_mask.png", 1024, 1024).min() == 1.0
     with pytest.raises(CaseError, match=r"cameras\.face_left\.mask: the photo is 20x10 pixels"):
         load_case(write_mini_case(tmp_path / "case", mutate=add((10, 20))))
+
+
+def test_contact_vertices_are_the_touching_sheets_only():
+    """Two sheets 1 mm apart (closed lips, the pocket between them far along the surface) are held; a flat grid is not."""
+    n = 6
+    xs, ys = np.meshgrid(np.arange(n) * 0.002, np.arange(n) * 0.002)
+    P = np.c_[xs.ravel(), ys.ravel(), np.zeros(n * n)]
+    F = np.array([f for i in range(n - 1) for j in range(n - 1)
+                  for f in ([i * n + j, i * n + j + 1, i * n + j + n], [i * n + j + 1, i * n + j + n + 1, i * n + j + n])])
+    assert not S.contact_vertices(P, F).any()
+    V2 = np.vstack([P, P + [0.0, 0.0, 0.001]])
+    F2 = np.vstack([F, F[:, ::-1] + n * n])
+    assert S.contact_vertices(V2, F2).all()
+    V3 = np.vstack([P, P + [0.0, 0.0, 0.004]])  # 4 mm apart: not touching
+    assert not S.contact_vertices(V3, F2).any()

@@ -580,6 +580,35 @@ def _no_fold(V, F, D, *, min_cos: float = 0.5, tries: int = 4):
 # the whole fit
 
 
+def contact_vertices(V, F, *, eps: float = 0.0015, rings: int = 3) -> np.ndarray:
+    """``(n,) bool``: vertices within ``eps`` of another vertex more than ``rings`` edges away.
+
+    Where two sheets of the mask touch while far apart along the surface (the lips
+    closed against each other, the mouth pocket between them): moved independently,
+    a silhouette fit would open a gap there (the demo's lips 0.2 -> 1.2 mm apart at
+    rest), so :func:`refine_mask` holds them, as it holds the CPs.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    n = len(V)
+    out = np.zeros(n, bool)
+    pairs = cKDTree(V).query_pairs(eps, output_type="ndarray")
+    if n == 0 or len(pairs) == 0:
+        return out
+    E, _ = unique_edges(F)
+    A = sp.coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
+    near = np.unique(pairs)
+    R = sp.identity(n, format="csr")[near]  # the rings round the candidate vertices only
+    for _ in range(rings):
+        R = R + R @ A
+    pos = np.full(n, -1)
+    pos[near] = np.arange(len(near))
+    R = R.tocsr()
+    close = np.asarray(R[pos[pairs[:, 0]], pairs[:, 1]]).ravel() != 0
+    far = pairs[~close]
+    out[far.ravel()] = True
+    return out
+
+
 def _held_distance(V, F, held):
     """(n,) Euclidean distance of each vertex to the nearest held vertex (the border and the CPs)."""
     if not held.any():
@@ -621,6 +650,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, window: float = 
         held[np.asarray(loop)] = True
     border = held.copy()
     held[np.asarray(cp_vertex, dtype=np.int64)] = True
+    held |= contact_vertices(V, F)  # touching sheets (the closed lips) stay as they touch
     d_border = _held_distance(V, F, border)
     d_cp = _held_distance(V, F, np.isin(np.arange(n), cp_vertex))
     E, EF = edge_faces(F)
