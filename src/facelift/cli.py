@@ -615,7 +615,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "onto the body)")
     r.add_argument("--silhouette", action=argparse.BooleanOptionalAction, default=None,
                    help="fit the face's profile (nose, lips, chin) to the photographs' silhouettes against the "
-                        "backdrop after the transform (default: off); photographs it cannot key are skipped "
+                        "backdrop after the transform (default: on); photographs it cannot key are skipped "
                         "with a warning")
     r.add_argument("--hole-weight", choices=["equilateral", "liepa"], default="equilateral", help="hole triangulation weight (default: %(default)s)")
     r.add_argument("--refine-holes", action="store_true", help="refine and fair the hole patches (Liepa 2003)")
