@@ -61,7 +61,9 @@ from .landmarks import detect_landmarks, mirror_landmarks
 
 __all__ = ["PhotoDetection", "Detections", "detect_photo", "detect_case", "consistent_views", "merge_points",
            "write_points", "best_views", "ideal_photo", "to_distorted_pixels", "reproject_missing", "TAU",
-           "MAX_REPROJECTION_PX", "AUTO_MAX_YAW_DEG", "AUTO_TRIANGULATE_CONFIDENCE", "unsure_to_one_view"]
+           "MAX_REPROJECTION_PX", "AUTO_MAX_YAW_DEG", "AUTO_TRIANGULATE_CONFIDENCE", "unsure_to_one_view",
+           "outline_points", "snap_to_outline", "silhouette_proposals", "SILHOUETTE_MIN_YAW_DEG",
+           "SILHOUETTE_MAX_CONFIDENCE", "SILHOUETTE_MAX_PX", "AUTO_SILHOUETTE_CONFIDENCE"]
 
 #: confidence scale: an expected error of TAU face widths (about 8 px on a 400 px face) gives confidence 0.61
 TAU = 0.02
@@ -77,6 +79,14 @@ AUTO_MAX_YAW_DEG = 45.0
 AUTO_TRIANGULATE_CONFIDENCE = 0.3
 #: ``run --auto`` uses only photographs where both model runs (photo and mirror) find the face (``min_runs``)
 AUTO_MIN_RUNS = 2
+#: silhouette proposals (:func:`silhouette_proposals`) are made in photographs whose face is turned at least this far
+SILHOUETTE_MIN_YAW_DEG = 45.0
+#: ... for the midline CPs the model is less sure of than this (a surer proposal is kept as the model made it)
+SILHOUETTE_MAX_CONFIDENCE = 0.3
+#: ... when the map's position is within this many face widths of the person's outline
+SILHOUETTE_MAX_PX = 0.06
+#: ``run --auto``: the confidence given to a silhouette proposal
+AUTO_SILHOUETTE_CONFIDENCE = 0.5
 
 
 @dataclass(frozen=True)
@@ -174,6 +184,8 @@ class Detections:
         its most confident photograph and the hull (:func:`unsure_to_one_view`)
     reprojected : [{camera, cp, confidence}] proposals that are a projection of the CP triangulated from other
         photographs (:func:`reproject_missing`), also in ``points_2d`` and ``confidence``
+    silhouette : [{camera, cp, confidence, moved_px}] proposals snapped onto the person's outline in a turned
+        photograph (:func:`silhouette_proposals`), also in ``points_2d`` and ``confidence``
     """
 
     points_2d: dict
@@ -187,13 +199,15 @@ class Detections:
     turned: tuple = ()
     reprojected: list = field(default_factory=list)
     one_view: list = field(default_factory=list)
+    silhouette: list = field(default_factory=list)
 
     def to_json(self) -> dict:
         return {"points_2d": self.points_2d, "confidence": self.confidence,
                 "flagged": {"no_face": list(self.no_face), "left_to_placement": list(self.left_to_placement),
                             "outliers": self.outliers, "low_confidence": self.low_confidence,
                             "one_run": list(self.one_run), "turned": list(self.turned),
-                            "reprojected": self.reprojected, "one_view": self.one_view}}
+                            "reprojected": self.reprojected, "one_view": self.one_view,
+                            "silhouette": self.silhouette}}
 
 
 def consistent_views(cameras, points: dict, confidence: dict, *, max_reprojection_px: float = MAX_REPROJECTION_PX,
@@ -339,6 +353,72 @@ def unsure_to_one_view(points: dict, confidence: dict, *, min_confidence: float)
     return pts, dropped
 
 
+def outline_points(person: np.ndarray) -> np.ndarray:
+    """(m, 2) float pixel centres ``(u, v)`` of the outer outline of the mask ``person (h, w)`` (bool or 0/1).
+
+    The outer contours of its regions (Suzuki & Abe's border following, ``cv2.findContours`` with
+    ``RETR_EXTERNAL``), every pixel kept; empty (0, 2) for an empty mask.
+    """
+    import cv2
+
+    cs, _ = cv2.findContours(np.ascontiguousarray(person, dtype=np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not cs:
+        return np.zeros((0, 2))
+    return np.concatenate([c.reshape(-1, 2) for c in cs]).astype(float)
+
+
+def snap_to_outline(uv: np.ndarray, outline: np.ndarray, *, max_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """Move each point of ``uv (n, 2)`` to the nearest point of ``outline (m, 2)`` when it is within ``max_px``.
+
+    The nearest point of a smooth curve lies along the curve's normal through
+    that point, so this moves a point along the outline's normal and leaves
+    the position along the outline as it was (to within the outline's pixel
+    spacing).  Returns ``(snapped (n, 2), distance (n,))``: points farther
+    than ``max_px`` (or any point, for an empty outline: distance inf) are
+    returned unchanged.
+    """
+    from scipy.spatial import cKDTree
+
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    if len(outline) == 0:
+        return uv.copy(), np.full(len(uv), np.inf)
+    dist, k = cKDTree(outline).query(uv)
+    near = dist <= max_px
+    return np.where(near[:, None], outline[k], uv), dist
+
+
+def silhouette_proposals(photo: PhotoDetection, person: np.ndarray, lmap: mapping.LandmarkMap, *,
+                         confidence: float, max_confidence: float = SILHOUETTE_MAX_CONFIDENCE,
+                         max_px: float = SILHOUETTE_MAX_PX) -> dict:
+    """Midline CPs of a turned photograph placed on the person's outline (issue 13: the face's silhouette).
+
+    In a photograph turned far from frontal the face's midline (forehead,
+    nose, chin, under the chin, throat) is the head's profile, the outline of
+    the person against the backdrop; there the landmark model is least sure
+    (its proposals 10-37 px off at 60 degrees, confidence < 0.2,
+    benchmarks/results/detect.md) while the keyed outline
+    (:func:`facelift.surgery.silhouette.foreground`) is exact across it.  So
+    each detectable midline CP (``mapping._side == 0``) expected visible,
+    whose model confidence is below ``max_confidence``, has its map position
+    (gated or not) moved onto the outline along the outline's normal
+    (:func:`snap_to_outline`) when it lies within ``max_px`` face widths of it;
+    the error along the outline stays the model's.
+
+    Returns CP -> ``(uv (2,), confidence, moved_px)``.
+    """
+    if not photo.found:
+        return {}
+    vis = mapping.visibility(photo.yaw_deg, lmap)
+    mid = np.array([mapping._side(n) == 0 for n in lmap.names])
+    todo = np.flatnonzero(mid & lmap.detectable & (vis >= 0.5) & (photo.confidence < max_confidence)
+                          & np.isfinite(photo.uv).all(axis=1))
+    if todo.size == 0:
+        return {}
+    snapped, dist = snap_to_outline(photo.uv[todo], outline_points(person), max_px=max_px * photo.face_width_px)
+    return {lmap.names[i]: (snapped[k], float(confidence), float(dist[k]))
+            for k, i in enumerate(todo) if dist[k] <= max_px * photo.face_width_px}
+
+
 def ideal_photo(rgb: np.ndarray, cam) -> np.ndarray:
     """The photograph ``rgb (h, w, 3)`` of ``cam`` as a distortion-free camera with the same ``K`` would take it.
 
@@ -408,7 +488,8 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
                 max_expected_error: float = mapping.MAX_MEDIAN_ERROR, photos: dict | None = None,
                 undistort: bool = True, relative_confidence: float = 0.0,
                 reprojection_scale: float = 0.0, min_runs: int = 1, reproject: bool = True,
-                max_yaw_deg: float = float("inf")) -> Detections:
+                max_yaw_deg: float = float("inf"), silhouette_confidence: float = 0.0,
+                silhouette_min_yaw_deg: float = SILHOUETTE_MIN_YAW_DEG) -> Detections:
     """Detect the CPs of ``case`` (a loaded :class:`~facelift.io.case.Case`) in every photograph it names.
 
     ``photos`` (camera -> RGB array) overrides reading ``cameras.*.image``.
@@ -433,6 +514,12 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
     ``max_yaw_deg``: a photograph whose face is turned more than this from
     it (``|yaw|``, read from the landmarks) proposes nothing and is flagged
     ``turned`` (``run --auto``: :data:`AUTO_MAX_YAW_DEG`).
+    ``silhouette_confidence`` > 0: in photographs whose face is turned at least
+    ``silhouette_min_yaw_deg`` (a ``turned`` one included), the unsure midline CPs
+    are proposed on the person's outline (:func:`silhouette_proposals`, backdrop
+    keyed by :func:`facelift.surgery.silhouette.foreground`; a photograph whose
+    backdrop cannot be keyed gets none) with this confidence, flagged
+    ``silhouette``; 0 (default): none.
 
     Raises
     ------
@@ -448,7 +535,7 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
     if not cams:
         raise CaseError(f"{case.path.name}: cameras: no camera has an image to detect CPs in")
     names = lmap.names
-    dets, pts, conf, low = {}, {}, {}, []
+    dets, pts, conf, low, snapped = {}, {}, {}, [], []
     for n, cam in cams.items():
         rgb = photos[n] if photos and n in photos else _read_photo(cam)
         if undistort:
@@ -457,9 +544,25 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
             d = detect_photo(rgb, lmap, camera=n, max_expected_error=max_expected_error)
         dets[n] = d
         pts[n], conf[n] = {}, {}
-        if not d.found or d.runs < min_runs or abs(d.yaw_deg) > max_yaw_deg:
+        if not d.found or d.runs < min_runs:
+            continue
+        turned = abs(d.yaw_deg) > max_yaw_deg
+        snap = {}
+        if silhouette_confidence > 0 and abs(d.yaw_deg) >= silhouette_min_yaw_deg:
+            from facelift.surgery.silhouette import foreground
+
+            fg = foreground(rgb)
+            if fg.usable:
+                snap = silhouette_proposals(d, fg.alpha >= 0.5, lmap, confidence=silhouette_confidence)
+        for cp, (uv, c, moved) in snap.items():
+            pts[n][cp] = [round(float(uv[0]), 2), round(float(uv[1]), 2)]
+            conf[n][cp] = round(c, 3)
+            snapped.append({"camera": n, "cp": cp, "confidence": round(c, 3), "moved_px": round(moved, 2)})
+        if turned:
             continue
         for i in np.flatnonzero(d.proposed):
+            if names[i] in snap:
+                continue
             c = float(d.confidence[i])
             if c < min_confidence:
                 low.append({"camera": n, "cp": names[i], "confidence": round(c, 3)})
@@ -492,7 +595,8 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
                       one_run=tuple(n for n, d in dets.items() if d.found and d.runs < min_runs),
                       turned=tuple(n for n, d in dets.items() if d.found and d.runs >= min_runs
                                    and abs(d.yaw_deg) > max_yaw_deg),
-                      reprojected=reprojected)
+                      reprojected=reprojected,
+                      silhouette=[r for r in snapped if r["cp"] in kept.get(r["camera"], {})])
 
 
 def merge_points(clicks: dict, detected: dict, *, overwrite: bool = False) -> tuple[dict, int, int]:
@@ -535,7 +639,8 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
               max_expected_error: float = mapping.MAX_MEDIAN_ERROR, photos: dict | None = None,
               undistort: bool = True, relative_confidence: float = 0.0, reprojection_scale: float = 0.0,
               min_runs: int = AUTO_MIN_RUNS, max_yaw_deg: float = AUTO_MAX_YAW_DEG,
-              triangulate_confidence: float = AUTO_TRIANGULATE_CONFIDENCE):
+              triangulate_confidence: float = AUTO_TRIANGULATE_CONFIDENCE,
+              silhouette_confidence: float = AUTO_SILHOUETTE_CONFIDENCE):
     """``case`` with its CPs detected (``facelift run --auto``): the user's clicks, plus every detection.
 
     A click the user made wins over a detection.  Returns ``(case, detections)``.
@@ -546,7 +651,9 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     every view alike, so they pull the CPs off; without them a CP seen in one photograph within the limit is
     placed from it and the visual hull (``place_cps``).  A CP with fewer than two proposals of confidence
     ``triangulate_confidence`` or more keeps only its most confident one (:func:`unsure_to_one_view`, flagged
-    ``one_view``; 0 keeps every proposal).
+    ``one_view``; 0 keeps every proposal).  In photographs turned at least :data:`SILHOUETTE_MIN_YAW_DEG`
+    (those left out included) the unsure midline CPs are proposed on the person's outline with confidence
+    ``silhouette_confidence`` (:func:`detect_case`, flagged ``silhouette``; 0: none).
 
     Raises
     ------
@@ -561,12 +668,13 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     det = detect_case(case, min_confidence=min_confidence, max_reprojection_px=max_reprojection_px,
                       max_expected_error=max_expected_error, photos=photos, undistort=undistort,
                       relative_confidence=relative_confidence, reprojection_scale=reprojection_scale,
-                      min_runs=min_runs, reproject=False, max_yaw_deg=max_yaw_deg)
-    if det.turned and sum(1 for p in det.points_2d.values() if p) < 2:  # too few left: every photograph
+                      min_runs=min_runs, reproject=False, max_yaw_deg=max_yaw_deg,
+                      silhouette_confidence=silhouette_confidence)
+    if det.turned and sum(1 for v, p in det.points_2d.items() if p and v not in det.turned) < 2:  # too few left: every photograph
         det = detect_case(case, min_confidence=min_confidence, max_reprojection_px=max_reprojection_px,
                           max_expected_error=max_expected_error, photos=photos, undistort=undistort,
                           relative_confidence=relative_confidence, reprojection_scale=reprojection_scale,
-                          min_runs=min_runs, reproject=False)
+                          min_runs=min_runs, reproject=False, silhouette_confidence=silhouette_confidence)
     label = case.path.name
     for n in det.no_face:
         if not case.points_2d.get(n):
