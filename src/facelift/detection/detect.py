@@ -63,7 +63,8 @@ __all__ = ["PhotoDetection", "Detections", "detect_photo", "detect_case", "consi
            "write_points", "best_views", "ideal_photo", "to_distorted_pixels", "reproject_missing", "TAU",
            "MAX_REPROJECTION_PX", "AUTO_MAX_YAW_DEG", "AUTO_TRIANGULATE_CONFIDENCE", "unsure_to_one_view",
            "outline_points", "snap_to_outline", "silhouette_proposals", "SILHOUETTE_MIN_YAW_DEG",
-           "SILHOUETTE_MAX_CONFIDENCE", "SILHOUETTE_MAX_PX", "AUTO_SILHOUETTE_CONFIDENCE"]
+           "SILHOUETTE_MAX_CONFIDENCE", "SILHOUETTE_MAX_PX", "AUTO_SILHOUETTE_CONFIDENCE",
+           "silhouette_from_placement"]
 
 #: confidence scale: an expected error of TAU face widths (about 8 px on a 400 px face) gives confidence 0.61
 TAU = 0.02
@@ -85,8 +86,10 @@ SILHOUETTE_MIN_YAW_DEG = 45.0
 SILHOUETTE_MAX_CONFIDENCE = 0.3
 #: ... when the map's position is within this many face widths of the person's outline
 SILHOUETTE_MAX_PX = 0.06
+#: :func:`silhouette_from_placement` moves a projection onto the outline when within this many face widths of it
+SILHOUETTE_PLACEMENT_MAX_PX = 0.025
 #: ``run --auto``: the confidence given to a silhouette proposal
-AUTO_SILHOUETTE_CONFIDENCE = 0.5
+AUTO_SILHOUETTE_CONFIDENCE = 0.0
 
 
 @dataclass(frozen=True)
@@ -419,6 +422,52 @@ def silhouette_proposals(photo: PhotoDetection, person: np.ndarray, lmap: mappin
             for k, i in enumerate(todo) if dist[k] <= max_px * photo.face_width_px}
 
 
+def silhouette_from_placement(case, points_2d: dict, photos: dict, persons: dict, *, confidence: float,
+                              cps=None, max_px: float = SILHOUETTE_PLACEMENT_MAX_PX, min_yaw_deg: float = SILHOUETTE_MIN_YAW_DEG
+                              ) -> tuple[dict, list]:
+    """Midline CPs placed from the other photographs, then moved onto the outline of the turned ones.
+
+    The CPs are placed as the pipeline places them (``triangulate_case``:
+    triangulated, one view + hull, or predicted) from ``points_2d``; each
+    midline CP (``mapping._side == 0``) is projected into every photograph of
+    ``persons`` (camera -> the person's mask) whose face is turned at least
+    ``min_yaw_deg`` (``photos``: camera -> :class:`PhotoDetection`) and, when
+    the projection lies within ``max_px`` face widths of the outline, moved
+    onto it (:func:`snap_to_outline`).  In a turned photograph the profile's
+    normal is nearly the frontal views' depth direction, the weak axis of a
+    triangulation from near-frontal views or of a one-view placement, while
+    the position along the profile comes from the sharper views.  Returns
+    ``(points_2d with the proposals added (new dicts), [{camera, cp,
+    confidence, moved_px}])``; a CP already proposed in that photograph keeps
+    its proposal.
+    """
+    from facelift.surgery.pipeline import triangulate_case
+
+    T = case.template
+    p2 = {v: {cp: np.asarray(uv, float) for cp, uv in p.items()} for v, p in points_2d.items()}
+    tri = triangulate_case(dataclasses.replace(case, points_2d=p2))
+    rows = [i for i, n in enumerate(tri.names) if (mapping._side(n) == 0 if cps is None else n in cps)]
+    out = {v: dict(p) for v, p in points_2d.items()}
+    added = []
+    for v, person in persons.items():
+        ph = photos.get(v)
+        if ph is None or not ph.found or abs(ph.yaw_deg) < min_yaw_deg or not rows:
+            continue
+        cam = case.cameras[v]
+        X = tri.X[rows]
+        uv = cam.project(X)
+        ok = (cam.depth(X) > 0) & cam.in_image(uv)
+        snapped, dist = snap_to_outline(uv, outline_points(person), max_px=max_px * ph.face_width_px)
+        for k in np.flatnonzero(ok & (dist <= max_px * ph.face_width_px)):
+            cp = tri.names[rows[k]]
+            if cp in out.get(v, {}):
+                continue
+            out.setdefault(v, {})[cp] = [round(float(snapped[k, 0]), 2), round(float(snapped[k, 1]), 2)]
+            added.append({"camera": v, "cp": cp, "confidence": round(float(confidence), 3),
+                          "moved_px": round(float(dist[k]), 2)})
+    return out, added
+
+
 def ideal_photo(rgb: np.ndarray, cam) -> np.ndarray:
     """The photograph ``rgb (h, w, 3)`` of ``cam`` as a distortion-free camera with the same ``K`` would take it.
 
@@ -640,7 +689,8 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
               undistort: bool = True, relative_confidence: float = 0.0, reprojection_scale: float = 0.0,
               min_runs: int = AUTO_MIN_RUNS, max_yaw_deg: float = AUTO_MAX_YAW_DEG,
               triangulate_confidence: float = AUTO_TRIANGULATE_CONFIDENCE,
-              silhouette_confidence: float = AUTO_SILHOUETTE_CONFIDENCE):
+              silhouette_confidence: float = AUTO_SILHOUETTE_CONFIDENCE, silhouette_placement: float = 0.0,
+              silhouette_cps=None, silhouette_max_px: float = SILHOUETTE_PLACEMENT_MAX_PX):
     """``case`` with its CPs detected (``facelift run --auto``): the user's clicks, plus every detection.
 
     A click the user made wins over a detection.  Returns ``(case, detections)``.
@@ -653,7 +703,11 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     ``triangulate_confidence`` or more keeps only its most confident one (:func:`unsure_to_one_view`, flagged
     ``one_view``; 0 keeps every proposal).  In photographs turned at least :data:`SILHOUETTE_MIN_YAW_DEG`
     (those left out included) the unsure midline CPs are proposed on the person's outline with confidence
-    ``silhouette_confidence`` (:func:`detect_case`, flagged ``silhouette``; 0: none).
+    ``silhouette_confidence`` (:func:`detect_case`, flagged ``silhouette``; 0: none).  ``silhouette_placement``
+    > 0: the midline CPs (or ``silhouette_cps``) placed from the other photographs are proposed, with this
+    confidence, on the outline of the turned photographs where their projection lies within ``silhouette_max_px``
+    face widths of it (:func:`silhouette_from_placement`, flagged ``silhouette``).  Both are off by default: on
+    seeds 0-4 neither made the face error smaller (benchmarks/results/detect.md, docs/detect.md).
 
     Raises
     ------
@@ -686,6 +740,22 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
         det = dataclasses.replace(det, points_2d=kept, one_view=one,
                                   confidence={v: {cp: det.confidence[v][cp] for cp in p} for v, p in kept.items()})
     merged, _, _ = merge_points(case.points_2d, det.points_2d)
+    if silhouette_placement > 0:
+        from facelift.surgery.silhouette import foreground
+
+        persons = {}
+        for v, ph in det.photos.items():
+            if ph.found and abs(ph.yaw_deg) >= SILHOUETTE_MIN_YAW_DEG:
+                rgb = photos[v] if photos and v in photos else _read_photo(case.cameras[v])
+                fg = foreground(rgb)
+                if fg.usable:
+                    persons[v] = fg.alpha >= 0.5
+        try:
+            merged, extra = silhouette_from_placement(case, merged, det.photos, persons, cps=silhouette_cps,
+                                                      max_px=silhouette_max_px, confidence=silhouette_placement)
+        except (TriangulationError, CaseError):  # too few CPs to place: the shortfall below says so
+            extra = []
+        det = dataclasses.replace(det, silhouette=det.silhouette + extra)
     p2 = {v: {cp: np.asarray(uv, float) for cp, uv in p.items()} for v, p in merged.items()}
     T = case.template
     nviews = np.array([sum(cp in p for p in p2.values()) for cp in T.cp_names])
