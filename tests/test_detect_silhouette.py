@@ -52,7 +52,7 @@ def test_only_unsure_visible_midline_cps_near_the_outline_are_proposed():
                         proposed=np.ones(k, bool), expected_px=np.full(k, 10.0), runs=2)
     got = silhouette_proposals(ph, _disc(), m, confidence=0.5, max_px=0.1)  # 10 px
     vis = mp.visibility(60.0, m)
-    want = {n for i, n in enumerate(names) if mp._side(n) == 0 and m.detectable[i] and vis[i] >= 0.5
+    want = {n for i, n in enumerate(names) if mp.side(n) == 0 and m.detectable[i] and vis[i] >= 0.5
             and i not in (sure, far)}
     assert want and set(got) == want  # no side CP, not the sure one, not the far one
     for cp, (p, cc, moved) in got.items():

@@ -401,7 +401,7 @@ def silhouette_proposals(photo: PhotoDetection, person: np.ndarray, lmap: mappin
     (its proposals 10-37 px off at 60 degrees, confidence < 0.2,
     benchmarks/results/detect.md) while the keyed outline
     (:func:`facelift.surgery.silhouette.foreground`) is exact across it.  So
-    each detectable midline CP (``mapping._side == 0``) expected visible,
+    each detectable midline CP (``mapping.side == 0``) expected visible,
     whose model confidence is below ``max_confidence``, has its map position
     (gated or not) moved onto the outline along the outline's normal
     (:func:`snap_to_outline`) when it lies within ``max_px`` face widths of it;
@@ -412,7 +412,7 @@ def silhouette_proposals(photo: PhotoDetection, person: np.ndarray, lmap: mappin
     if not photo.found:
         return {}
     vis = mapping.visibility(photo.yaw_deg, lmap)
-    mid = np.array([mapping._side(n) == 0 for n in lmap.names])
+    mid = np.array([mapping.side(n) == 0 for n in lmap.names])
     todo = np.flatnonzero(mid & lmap.detectable & (vis >= 0.5) & (photo.confidence < max_confidence)
                           & np.isfinite(photo.uv).all(axis=1))
     if todo.size == 0:
@@ -429,7 +429,7 @@ def silhouette_from_placement(case, points_2d: dict, photos: dict, persons: dict
 
     The CPs are placed as the pipeline places them (``triangulate_case``:
     triangulated, one view + hull, or predicted) from ``points_2d``; each
-    midline CP (``mapping._side == 0``) is projected into every photograph of
+    midline CP (``mapping.side == 0``) is projected into every photograph of
     ``persons`` (camera -> the person's mask) whose face is turned at least
     ``min_yaw_deg`` (``photos``: camera -> :class:`PhotoDetection`) and, when
     the projection lies within ``max_px`` face widths of the outline, moved
@@ -446,7 +446,7 @@ def silhouette_from_placement(case, points_2d: dict, photos: dict, persons: dict
     T = case.template
     p2 = {v: {cp: np.asarray(uv, float) for cp, uv in p.items()} for v, p in points_2d.items()}
     tri = triangulate_case(dataclasses.replace(case, points_2d=p2))
-    rows = [i for i, n in enumerate(tri.names) if (mapping._side(n) == 0 if cps is None else n in cps)]
+    rows = [i for i, n in enumerate(tri.names) if (mapping.side(n) == 0 if cps is None else n in cps)]
     out = {v: dict(p) for v, p in points_2d.items()}
     added = []
     for v, person in persons.items():

@@ -47,7 +47,7 @@ import numpy as np
 from facelift.errors import TemplateError
 
 __all__ = ["LandmarkMap", "load_map", "write_map", "fit_map", "face_frame", "estimate_yaw", "map_points",
-           "mirror_name", "MAP_FILE", "BINS_DEG"]
+           "mirror_name", "side", "MAP_FILE", "BINS_DEG"]
 
 MAP_FILE = "landmark_map.json"
 #: yaw bins (degrees) at which weights are fitted; between bins the estimates are interpolated linearly
@@ -73,6 +73,11 @@ def mirror_name(n: str) -> str:
 
 def _side(n: str) -> int:
     return 1 if n.endswith("_l") else -1 if n.endswith("_r") else 0
+
+
+def side(name: str) -> int:
+    """The side of a CP from its name: 1 for ``*_l``, -1 for ``*_r``, 0 for a midline CP."""
+    return _side(name)
 
 
 def face_frame(L: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
