@@ -2,12 +2,21 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from facelift.detection import mapping as mp
 from facelift.detection.detect import PhotoDetection, outline_points, silhouette_proposals, snap_to_outline
 from facelift.surgery.template import load_template
+
+
+@dataclasses.dataclass(frozen=True)
+class _Case:  # what silhouette_from_placement reads of a case
+    cameras: dict
+    points_2d: dict = dataclasses.field(default_factory=dict)
+    template: object = None
 
 
 def _disc(h=200, w=240, c=(120.0, 100.0), r=60.0):
@@ -58,3 +67,35 @@ def test_only_unsure_visible_midline_cps_near_the_outline_are_proposed():
     for cp, (p, cc, moved) in got.items():
         assert abs(np.linalg.norm(p - c) - r) <= 1.0 and abs(moved - 5.0) <= 2.0 and cc == 0.5
     assert silhouette_proposals(PhotoDetection("cam", False), _disc(), m, confidence=0.5) == {}
+
+
+def test_placed_midline_cps_are_snapped_onto_the_turned_photographs_outline(monkeypatch):
+    """``silhouette_from_placement``: the pipeline's placement (stubbed) projected, moved onto the outline."""
+    from types import SimpleNamespace
+
+    import facelift.surgery.pipeline as pipeline
+    from facelift.detection.detect import silhouette_from_placement
+    from facelift.geometry.cameras import look_at
+
+    a = np.radians(60)
+    cam = look_at("turned", 0.8 * np.array([np.sin(a), 0, np.cos(a)]), [0, 0, 0], [0, 1, 0],
+                  f=2000, width=1024, height=1024)
+    front = look_at("front", [0, 0, 0.8], [0, 0, 0], [0, 1, 0], f=2000, width=1024, height=1024)
+    names = ("nose_tip", "chin", "cheek_l")
+    X = np.array([[0.0, 0.0, 0.1], [0.0, -0.08, 0.08], [0.05, -0.02, 0.07]])
+    monkeypatch.setattr(pipeline, "triangulate_case", lambda case: SimpleNamespace(names=names, X=X))
+    uv = cam.project(X)
+    c = uv[0] + np.array([-66.0, 0.0])  # a disc whose edge passes 6 px right of the nose tip's projection
+    person = _disc(1024, 1024, c=tuple(c), r=60.0)
+    case = _Case(cameras={"turned": cam, "front": front})
+    photos = {"turned": PhotoDetection("turned", True, yaw_deg=58.0, face_width_px=400.0),
+              "front": PhotoDetection("front", True, yaw_deg=2.0, face_width_px=400.0)}
+    given = {"front": {"chin": [500.0, 600.0]}, "turned": {"chin": [1.0, 2.0]}}
+    f0 = front.project(X[:1])[0] + np.array([-66.0, 0.0])
+    near_front = _disc(1024, 1024, c=tuple(f0), r=60.0)  # the nose tip 6 px off its outline too, but a frontal view
+    pts, added = silhouette_from_placement(case, given, photos, {"turned": person, "front": near_front},
+                                           confidence=0.4, max_px=0.025)  # 10 px
+    assert [(r["camera"], r["cp"]) for r in added] == [("turned", "nose_tip")]  # not a side CP, not a view < 45 deg
+    assert np.linalg.norm(np.subtract(pts["turned"]["nose_tip"], uv[0] + [-6.0, 0.0])) <= 2.0  # along the normal
+    assert abs(added[0]["moved_px"] - 6.0) <= 2.0 and added[0]["confidence"] == 0.4
+    assert pts["turned"]["chin"] == [1.0, 2.0] and "nose_tip" not in given["turned"]  # a proposal kept; input unchanged
