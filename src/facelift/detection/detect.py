@@ -64,7 +64,7 @@ __all__ = ["PhotoDetection", "Detections", "detect_photo", "detect_case", "consi
            "MAX_REPROJECTION_PX", "AUTO_MAX_YAW_DEG", "AUTO_TRIANGULATE_CONFIDENCE", "unsure_to_one_view",
            "outline_points", "snap_to_outline", "silhouette_proposals", "SILHOUETTE_MIN_YAW_DEG",
            "SILHOUETTE_MAX_CONFIDENCE", "SILHOUETTE_MAX_PX", "AUTO_SILHOUETTE_CONFIDENCE",
-           "silhouette_from_placement"]
+           "silhouette_from_placement", "SILHOUETTE_PLACEMENT_MAX_PX"]
 
 #: confidence scale: an expected error of TAU face widths (about 8 px on a 400 px face) gives confidence 0.61
 TAU = 0.02
@@ -423,8 +423,8 @@ def silhouette_proposals(photo: PhotoDetection, person: np.ndarray, lmap: mappin
 
 
 def silhouette_from_placement(case, points_2d: dict, photos: dict, persons: dict, *, confidence: float,
-                              cps=None, max_px: float = SILHOUETTE_PLACEMENT_MAX_PX, min_yaw_deg: float = SILHOUETTE_MIN_YAW_DEG
-                              ) -> tuple[dict, list]:
+                              cps=None, max_px: float = SILHOUETTE_PLACEMENT_MAX_PX,
+                              min_yaw_deg: float = SILHOUETTE_MIN_YAW_DEG) -> tuple[dict, list]:
     """Midline CPs placed from the other photographs, then moved onto the outline of the turned ones.
 
     The CPs are placed as the pipeline places them (``triangulate_case``:
@@ -439,11 +439,10 @@ def silhouette_from_placement(case, points_2d: dict, photos: dict, persons: dict
     the position along the profile comes from the sharper views.  Returns
     ``(points_2d with the proposals added (new dicts), [{camera, cp,
     confidence, moved_px}])``; a CP already proposed in that photograph keeps
-    its proposal.
+    its proposal.  Measured not to lower ``run --auto``'s face error (docs/detect.md).
     """
     from facelift.surgery.pipeline import triangulate_case
 
-    T = case.template
     p2 = {v: {cp: np.asarray(uv, float) for cp, uv in p.items()} for v, p in points_2d.items()}
     tri = triangulate_case(dataclasses.replace(case, points_2d=p2))
     rows = [i for i, n in enumerate(tri.names) if (mapping.side(n) == 0 if cps is None else n in cps)]
