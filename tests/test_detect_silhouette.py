@@ -8,7 +8,12 @@ import numpy as np
 import pytest
 
 from facelift.detection import mapping as mp
-from facelift.detection.detect import PhotoDetection, outline_points, silhouette_proposals, snap_to_outline
+from facelift.detection.detect import (
+    PhotoDetection,
+    outline_points,
+    silhouette_proposals,
+    snap_to_outline,
+)
 from facelift.surgery.template import load_template
 
 
@@ -64,7 +69,7 @@ def test_only_unsure_visible_midline_cps_near_the_outline_are_proposed():
     want = {n for i, n in enumerate(names) if mp.side(n) == 0 and m.detectable[i] and vis[i] >= 0.5
             and i not in (sure, far)}
     assert want and set(got) == want  # no side CP, not the sure one, not the far one
-    for cp, (p, cc, moved) in got.items():
+    for p, cc, moved in got.values():
         assert abs(np.linalg.norm(p - c) - r) <= 1.0 and abs(moved - 5.0) <= 2.0 and cc == 0.5
     assert silhouette_proposals(PhotoDetection("cam", False), _disc(), m, confidence=0.5) == {}
 
@@ -73,9 +78,9 @@ def test_placed_midline_cps_are_snapped_onto_the_turned_photographs_outline(monk
     """``silhouette_from_placement``: the pipeline's placement (stubbed) projected, moved onto the outline."""
     from types import SimpleNamespace
 
-    import facelift.surgery.pipeline as pipeline
     from facelift.detection.detect import silhouette_from_placement
     from facelift.geometry.cameras import look_at
+    from facelift.surgery import pipeline
 
     a = np.radians(60)
     cam = look_at("turned", 0.8 * np.array([np.sin(a), 0, np.cos(a)]), [0, 0, 0], [0, 1, 0],
