@@ -44,7 +44,7 @@ def test_every_method_reaches_run_with_its_options(monkeypatch):
     assert by_key["pyramids_hull0"] == {"offset": 0.0}
     assert by_key["pyramids_band"] == {"clamp": False, "band": 0.1, "offset": 0.0}
     assert by_key["pyramids_hull"] == by_key["pyramids"] == by_key["tps"] == {}
-    assert dict(next(m for m in METHODS if m.key == "pyramids_hull_sil").extra) == {"silhouette": True}
+    assert dict(next(m for m in METHODS if m.key == "pyramids_hull_nosil").extra) == {"silhouette": False}
     seams = {m.key: m.seam for m in METHODS}
     assert seams["pyramids_pull"] == "pull" and seams["pyramids_hull_snap"] == "snap" and seams["pyramids"] is None
 

@@ -98,6 +98,8 @@ def test_pipeline_snap_puts_the_external_cps_on_the_body(demo_result):
 
     res = run(demo_result.case, deform="pyramids", check_intersections=False)
     assert res.report["seam"] == "snap"
+    assert res.report["silhouette"] == {"enabled": False}  # the paper's method has no silhouette fit either
+    assert demo_result.report["silhouette"]["enabled"]  # the default deformer has
     T, body = res.case.template, res.case.body
     ext = np.flatnonzero(T.cp_external)
     d2, _, _ = igl.point_mesh_squared_distance(res.cp_xyz[ext], body.V, body.F.astype(np.int64))

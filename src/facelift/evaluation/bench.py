@@ -185,11 +185,12 @@ METHODS = (
     Method("pyramids_hull_in", "ours (default before 0.3): pyramids + hull constraint inwards only, hull offset "
            "estimated from the CPs, body pulled onto the measured seam CPs", "pyramids_hull", (("outward", False),)),
     Method("pyramids_hull", "ours (default): pyramids + hull constraint, also outwards where the hull is tight, "
-           "body pulled onto the measured seam CPs", "pyramids_hull"),
+           "body pulled onto the measured seam CPs, the face's contours fitted to the photographs' silhouettes",
+           "pyramids_hull"),
     Method("pyramids_hull_q", "ours: pyramids + hull constraint, offset = voxel/4 (told by the studio)",
            "pyramids_hull", (("offset", "voxel/4"),)),
-    Method("pyramids_hull_sil", "ours: the default + the face's contours fitted to the photographs' silhouettes "
-           "(--silhouette)", "pyramids_hull", extra=(("silhouette", True),)),
+    Method("pyramids_hull_nosil", "ours: the default without the silhouette fit (--no-silhouette; the default "
+           "until the fit)", "pyramids_hull", extra=(("silhouette", False),)),
 )
 METHOD_KEYS = tuple(m.key for m in METHODS)
 

@@ -487,7 +487,8 @@ def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_optio
     return TV_new, B_dst, bases_dst, residual
 
 
-#: whether :func:`run` fits the mask to the photographs' silhouettes unless told (``silhouette=None``)
+#: whether :func:`run` fits the mask to the photographs' silhouettes unless told (``silhouette=None``), with the
+#: default deformer only: ``deform="pyramids"`` stays exactly the paper, and the alternatives stay as measured
 SILHOUETTE_DEFAULT = True
 
 
@@ -817,7 +818,8 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     full_checks : check the whole result and input (default: incremental checks of the changed
         region against the input's facts, :func:`~facelift.surgery.verdict.verdict`)
     silhouette : fit the mask's occluding contours to the photographs' silhouettes after the
-        transform (:mod:`facelift.surgery.silhouette`); default ``None``: :data:`SILHOUETTE_DEFAULT`.
+        transform (:mod:`facelift.surgery.silhouette`); default ``None``: :data:`SILHOUETTE_DEFAULT` with
+        ``deform="pyramids_hull"``, off with the other deformers (``"pyramids"`` stays the paper).
         Photographs it cannot use are skipped with a warning, never an error
     silhouette_options : keywords of :func:`facelift.surgery.silhouette.refine_mask`
     head_part : run the stages after ``refine`` on the head's part of the body only
@@ -849,7 +851,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     part, part_note = (_head_part(ref, cp, placed.up) if head_part else (None, "not asked for"))
     opts = dict(seam=seam, seam_radius=seam_radius, deform=deform, deform_options=deform_options,
                 hole_weight=hole_weight, refine_holes=refine_holes, check_intersections=check_intersections,
-                silhouette=SILHOUETTE_DEFAULT if silhouette is None else bool(silhouette),
+                silhouette=(SILHOUETTE_DEFAULT and deform == "pyramids_hull") if silhouette is None else bool(silhouette),
                 silhouette_options=silhouette_options)
     s_ = None
     if part is not None:
