@@ -63,7 +63,7 @@ from scipy.sparse.linalg import splu
 
 from facelift.animation.faceunits import ARKIT_NAMES, template_deltas
 from facelift.errors import SurgeryError
-from facelift.geometry.topology import unique_edges
+from facelift.geometry.topology import unique_edges, vertex_adjacency
 from facelift.surgery.pyramids import pyramid_coordinates
 
 __all__ = ["METHODS", "CORRECTIVES", "COMBOS", "Blendshapes", "carry_deltas", "cone_jacobians", "face_band", "band_solution",
@@ -186,7 +186,7 @@ def _edge_graph(V, F):
     E, _ = unique_edges(F)
     w = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
     n = len(V)
-    return sp.coo_matrix((np.r_[w, w], (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
+    return vertex_adjacency(E, n, w)
 
 
 def face_band(V, F, face, radius: float) -> np.ndarray:
@@ -232,7 +232,7 @@ def band_solution(V, F, face, D_face, radius: float, *, contact: float = 0.0, ro
     band = np.zeros(n, bool)
     band[u] = True
     E, _ = unique_edges(F)
-    A = sp.coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
+    A = vertex_adjacency(E, n)
     L = (sp.diags(np.asarray(A.sum(1)).ravel()) - A).tocsr()
     Lu = L[u]
     Df = D_face.reshape(len(f), -1)

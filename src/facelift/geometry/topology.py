@@ -52,6 +52,8 @@ __all__ = [
     "fans_per_vertex",
     "non_manifold_vertices",
     "face_adjacency",
+    "vertex_adjacency",
+    "uniform_laplacian",
     "face_components",
     "connected_components",
     "euler_characteristic",
@@ -473,6 +475,22 @@ def non_manifold_vertices(F, n_vertices: int) -> np.ndarray:
 
 # --------------------------------------------------------------------------
 # adjacency and components
+
+
+def vertex_adjacency(E, n: int, weights=None) -> sp.csr_matrix:
+    """(n, n) symmetric sparse adjacency of the undirected edges ``E (k, 2)`` (entries 1, or ``weights (k,)``)."""
+    E = np.asarray(E, dtype=np.int64).reshape(-1, 2)
+    w = np.ones(len(E)) if weights is None else np.asarray(weights, dtype=np.float64)
+    return sp.coo_matrix((np.r_[w, w], (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
+
+
+def uniform_laplacian(F, n: int) -> sp.csr_matrix:
+    """(n, n) sparse ``I - D^-1 A`` of the mesh's edge graph (rows of isolated vertices 0)."""
+    E, _ = unique_edges(np.asarray(F, dtype=np.int64))
+    A = vertex_adjacency(E, n)
+    deg = np.asarray(A.sum(axis=1)).ravel()
+    inv = np.where(deg > 0, 1.0 / np.maximum(deg, 1), 0.0)
+    return (sp.diags((deg > 0).astype(float)) - sp.diags(inv) @ A).tocsr()
 
 
 def face_adjacency(F, groups: EdgeGroups | None = None) -> sp.csr_matrix:

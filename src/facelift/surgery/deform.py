@@ -32,7 +32,7 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 from trimesh.registration import nricp_amberg
 
 from facelift.errors import SurgeryError
-from facelift.geometry.topology import boundary_loops, unique_edges
+from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges
 from facelift.surgery.pyramids import transform_points
 
 __all__ = ["DEFORMERS", "SEAMS", "pyramid_warp", "pyramids_hull_warp", "hull_offset_from_cps", "tps_warp", "nricp_warp",
@@ -422,14 +422,6 @@ def _polygon_radius(Q, arc):
     return np.where(area2 > 1e-18, a * b * c / np.maximum(2 * area2, 1e-300), np.inf)
 
 
-def _uniform_laplacian(F, n):
-    """(n, n) sparse ``I - D^-1 A`` of the mesh's edge graph (rows of isolated vertices 0)."""
-    E, _ = unique_edges(np.asarray(F, dtype=np.int64))
-    A = sp.coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
-    deg = np.asarray(A.sum(axis=1)).ravel()
-    inv = np.where(deg > 0, 1.0 / np.maximum(deg, 1), 0.0)
-    return (sp.diags((deg > 0).astype(float)) - sp.diags(inv) @ A).tocsr()
-
 
 def local_looseness(P, anchors, depth, *, width, prior, prior_weight=1.0):
     """(n,) how loose the visual hull is at each point: its CPs' depths inside it, interpolated, shrunk to a prior.
@@ -545,7 +537,7 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
     h = float(np.mean(np.linalg.norm(P[E[:, 0]] - P[E[:, 1]], axis=1)))
     mu = 0.05
     lam = mu * (spread / h) ** 4
-    Lap = _uniform_laplacian(F, n)
+    Lap = uniform_laplacian(F, n)
     w_hold = hold * _smoothstep(np.asarray(tightness, float) / tol - 1.0) if hold > 0 else 0.0
     A = (sp.diags(w + w_hold + mu) + lam * (Lap.T @ Lap)).tocsr()
     free = np.flatnonzero(~held)

@@ -52,6 +52,7 @@ from facelift.geometry.topology import (
     trace_boundary,
     trace_cycles,
     unique_edges,
+    vertex_adjacency,
 )
 from facelift.surgery.kinds import FaceKind
 
@@ -925,7 +926,7 @@ def _fair(V, F, n_fixed):
     """Solve L^2 x = 0 for vertices >= n_fixed (uniform umbrella), others fixed."""
     n = len(V)
     E, _ = unique_edges(F)
-    A = sp.coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
+    A = vertex_adjacency(E, n)
     deg = np.asarray(A.sum(axis=1)).ravel()
     Lm = sp.diags(np.where(deg > 0, 1.0 / np.maximum(deg, 1), 0.0)) @ A - sp.eye(n)
     L2 = (Lm @ Lm).tocsr()
@@ -1366,7 +1367,7 @@ def _falloff(V, Fm, mask_loop, is_cp, D, radius):
     n = len(V)
     E, _ = unique_edges(Fm)
     w = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
-    G = sp.coo_matrix((np.r_[w, w], (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
+    G = vertex_adjacency(E, n, w)
     dist = dijkstra(G, directed=False, indices=mask_loop, min_only=True, limit=radius * 1.0001)
     band = np.flatnonzero(np.isfinite(dist) & (dist > 0))
     band = band[~is_cp[band]]
@@ -1377,7 +1378,7 @@ def _falloff(V, Fm, mask_loop, is_cp, D, radius):
     # unknowns: band vertices; Dirichlet: shore (D, u=1), everything else 0
     idx = -np.ones(n, np.int64)
     idx[band] = np.arange(len(band))
-    A = sp.coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
+    A = vertex_adjacency(E, n)
     deg = np.asarray(A.sum(axis=1)).ravel()
     Abb = A[band][:, band]
     M = (sp.diags(deg[band]) - Abb).tocsc()

@@ -42,7 +42,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import cg, spsolve
 from scipy.spatial import cKDTree
 
-from facelift.geometry.topology import boundary_loops, unique_edges
+from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges, vertex_adjacency
 
 __all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "View", "edge_faces", "fit_photographs", "foreground", "make_view",
            "match_silhouette", "occluding_contour", "outer_contour", "refine_mask", "spread_moves", "view_box", "zbuffer"]
@@ -484,14 +484,6 @@ def _consistent(P, delta, *, radius, tol, k: int = 12):
 # 4. spreading the moves
 
 
-def _uniform_laplacian(F, n):
-    """(n, n) sparse ``I - D^-1 A`` of the mesh's edge graph (rows of isolated vertices 0)."""
-    E, _ = unique_edges(np.asarray(F, dtype=np.int64))
-    A = sp.coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
-    deg = np.asarray(A.sum(axis=1)).ravel()
-    inv = np.where(deg > 0, 1.0 / np.maximum(deg, 1), 0.0)
-    return (sp.diags((deg > 0).astype(float)) - sp.diags(inv) @ A).tocsr()
-
 
 def spread_moves(V, F, rows, cols, vals, targets, weights, held, *, spread: float, mu: float = 0.05,
                  max_move: float = 0.004, support: float = 3.0, smoothness=None):
@@ -537,7 +529,7 @@ def _smoothness(V, F):
     F = np.asarray(F, dtype=np.int64)
     E, _ = unique_edges(F)
     h = float(np.mean(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)))
-    Lap = _uniform_laplacian(F, len(V))
+    Lap = uniform_laplacian(F, len(V))
     return (Lap.T @ Lap).tocsr(), h
 
 
@@ -595,7 +587,7 @@ def contact_vertices(V, F, *, eps: float = 0.0015, rings: int = 3) -> np.ndarray
     if n == 0 or len(pairs) == 0:
         return out
     E, _ = unique_edges(F)
-    A = sp.coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
+    A = vertex_adjacency(E, n)
     near = np.unique(pairs)
     R = sp.identity(n, format="csr")[near]  # the rings round the candidate vertices only
     for _ in range(rings):
