@@ -296,7 +296,8 @@ def _band_crossings(V, F, face, band, u, D_face, X, weights) -> np.ndarray:
 
     Checked with the project's own finder (:func:`facelift.geometry.intersections.self_intersections`) on the
     faces that touch the face or the band, renumbered, each target's pairs among those with a moved corner
-    (a new pair has one; :func:`self_intersections`' subset mode then walks only the box around them).
+    (a new pair has one) and a band vertex: :func:`self_intersections`' subset mode walks the smaller of the
+    two sets (the box around it) and the pairs are then filtered by the other, the same pairs either way.
     """
     from facelift.geometry.intersections import self_intersections
 
@@ -316,13 +317,15 @@ def _band_crossings(V, F, face, band, u, D_face, X, weights) -> np.ndarray:
     found = []
     for k in range(W.shape[1]):
         D = np.ascontiguousarray(DW[:, :, k])
-        moved = (np.abs(D).max(1) > 0)[FS].any(1)  # a new pair has a moved face: the check's subset
+        moved = (np.abs(D).max(1) > 0)[FS].any(1)  # a new pair has a moved face
         if not moved.any():
             continue
-        P = self_intersections(VS + D, FS, faces=moved)
-        P = P[free[P].any(1)]
+        # a pair kept has a moved face and a band face: walk the smaller set, keep the pairs with one of the other
+        walk, other = (moved, free) if moved.sum() <= free.sum() else (free, moved)
+        P = self_intersections(VS + D, FS, faces=walk)
+        P = P[other[P].any(1)]
         if len(P):
-            R = self_intersections(VS, FS, faces=moved)
+            R = self_intersections(VS, FS, faces=walk)  # (the pairs of P have a face of each set)
             rest = {tuple(p) for p in R.tolist()}
             P = np.array([p for p in P.tolist() if tuple(p) not in rest], np.int64).reshape(-1, 2)
             found.append(S[P])

@@ -56,8 +56,10 @@ def faceunit_path(name: str):
     return p
 
 
+@functools.lru_cache(maxsize=None)
 def faceunit(name: str) -> tuple[np.ndarray, np.ndarray]:
-    """``(idx (k,) int64 into the 19158 hm08 vertices, delta (k, 3) decimetres)`` of target ``name``."""
+    """``(idx (k,) int64 into the 19158 hm08 vertices, delta (k, 3) decimetres)`` of target ``name`` (read-only,
+    cached: a rig asks for each of the 52 targets about six times, for the face and each helper)."""
     return mh.read_target(faceunit_path(name))
 
 

@@ -118,16 +118,19 @@ def _eye(name, deformation, V, F, source, names):
 
 
 def _mouth_part(name, deformation, V, F, source, names, method):
-    Vp = deformation.pyramid_map(V)
+    M = deformation.pyramid_map(V)
     s, R, t = deformation.similarity
-    behind = ~np.isfinite(Vp).all(1)  # behind the barycenter for every pyramid: the similarity carries them
+    behind = ~np.isfinite(M).all(1)  # behind the barycenter for every pyramid: the similarity carries them
+    Vp = M.copy()
     Vp[behind] = s * V[behind] @ np.asarray(R).T + t
-    morphs = {}
-    for n in names:
-        d = helper_deltas(n, source)
-        if np.abs(d).max(initial=0) > 0:
-            m = "similarity" if behind.any() else method
-            morphs[n] = carry_deltas(deformation, V, d, method=m)
+    ds = {n: d for n in names if np.abs(d := helper_deltas(n, source)).max(initial=0) > 0}
+    m = "similarity" if behind.any() else method
+    # every morph carried in one call (the map is point by point); the pyramid map's neutral is M, found above
+    n_v = len(V)
+    carried = carry_deltas(deformation, np.tile(V, (len(ds), 1)), np.concatenate(list(ds.values())) if ds
+                           else np.zeros((0, 3)), method=m,
+                           neutral=np.tile(M, (len(ds), 1)) if m == "pyramids" else None)
+    morphs = {n: carried[k * n_v:(k + 1) * n_v] for k, n in enumerate(ds)}
     return Helper(name, Vp, F, morphs, Vp.mean(0))
 
 
