@@ -357,3 +357,22 @@ def test_plane_barycentric_never_divides_by_a_cancelled_sum():
     b = plane_barycentric(P, T, limit=1.0)
     assert np.isfinite(b).all() and np.allclose(b.sum(1), 1.0)
     assert np.allclose(b[0], [0.5, 0.25, 0.25])
+
+
+def test_band_solution_on_the_face_neighbourhood_is_the_whole_mesh_solve(demo_result):
+    """The band is solved on the faces near the face only (issue 12): the same band and deltas, bit for bit, as
+    on the whole body, with contact ties and a crossing round."""
+    from facelift.animation.blendshapes import BAND_FRACTION, _band_solution, band_solution, face_neighbourhood
+
+    res, T = demo_result, demo_result.case.template
+    V, F, tv = res.mesh.V, res.mesh.F, res.template_vertex
+    face = tv >= 0
+    D = np.stack([template_deltas(T, n)[tv[face]] for n in ("jawOpen", "mouthLeft", "eyeBlinkLeft")], 2)
+    radius = BAND_FRACTION * float(np.linalg.norm(V[face].max(0) - V[face].min(0)))
+    contact = 2e-4
+    used, sub = face_neighbourhood(V, F, face, radius + contact)
+    assert len(sub) < 0.5 * len(F) and np.isin(np.flatnonzero(face), used).all()
+    u, X = band_solution(V, F, face, D, radius, contact=contact, rounds=2)
+    u0, X0 = _band_solution(V, F, face, D, radius, contact=contact, rounds=2, combos=())
+    assert len(u) > 100 and np.array_equal(u, u0) and np.array_equal(X, X0)
+    assert np.abs(X).max() > 1e-4  # jawOpen falls off across the band

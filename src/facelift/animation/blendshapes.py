@@ -67,6 +67,7 @@ from facelift.geometry.topology import unique_edges, vertex_adjacency
 from facelift.surgery.pyramids import pyramid_coordinates
 
 __all__ = ["METHODS", "CORRECTIVES", "COMBOS", "Blendshapes", "carry_deltas", "cone_jacobians", "face_band", "band_solution",
+           "face_neighbourhood",
            "extend_into_band", "blendshapes"]
 
 METHODS = ("pyramids", "jacobian", "deformer", "similarity")
@@ -218,13 +219,45 @@ def band_solution(V, F, face, D_face, radius: float, *, contact: float = 0.0, ro
     ``(L_uu + k C_u'C_u) x_u = -L_uf x_f - k C_u'C_f x_f``.  Without ties it is the harmonic
     ``L_uu x_u = -L_uf x_f``.
     """
+    face = np.asarray(face, bool)
+    if radius <= 0:
+        return np.zeros(0, np.int64), np.zeros((0, *D_face.shape[1:]))
+    used, sub = face_neighbourhood(V, F, face, radius + max(contact, 0.0))
+    if len(used) < len(V):  # the same solve on the part of the mesh it can reach (renumbered in order)
+        pos = np.full(len(V), -1, np.int64)
+        pos[used] = np.arange(len(used))
+        u, X = _band_solution(V[used], pos[F[sub]], face[used], D_face, radius, contact=contact, rounds=rounds,
+                              combos=combos)
+        return used[u], X
+    return _band_solution(V, F, face, D_face, radius, contact=contact, rounds=rounds, combos=combos)
+
+
+def face_neighbourhood(V, F, face, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(vertices (k,) int sorted, faces (j,) int sorted)``: the faces whose bounding box meets the ``face``
+    vertices' box grown by ``reach``, and their vertices with the ``face`` vertices.
+
+    Every vertex within graph distance ``reach`` of the face lies within that Euclidean distance (a path is
+    at least as long as the straight line), and so does every triangle within ``reach`` of such a vertex:
+    the band, its Laplacian rows, its contacts and crossings are the same on this part of the mesh as on the
+    whole, whose size then costs nothing (issue 12: the cost follows the head, not the body).
+    """
+    fv = np.flatnonzero(face)
+    if len(fv) == 0 or len(F) == 0:
+        return np.arange(len(V)), np.arange(len(F))
+    P = V[fv]
+    grow = reach * (1 + 1e-9) + 1e-12
+    lo, hi = P.min(0) - grow, P.max(0) + grow
+    X = V[F]
+    sub = np.flatnonzero(((X.max(1) >= lo) & (X.min(1) <= hi)).all(1))
+    return np.union1d(np.unique(F[sub]), fv), sub
+
+
+def _band_solution(V, F, face, D_face, radius, *, contact, rounds, combos):
+    """:func:`band_solution` on a mesh that holds the whole band (``radius > 0``)."""
     from facelift.animation.contacts import contact_ties, crossing_ties
 
     n = len(V)
-    face = np.asarray(face, bool)
     f = np.flatnonzero(face)
-    if radius <= 0:
-        return np.zeros(0, np.int64), np.zeros((0, *D_face.shape[1:]))
     g = face_band(V, F, face, radius)
     u = np.flatnonzero(~face & (g < radius))
     if len(u) == 0:
