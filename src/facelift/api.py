@@ -77,7 +77,7 @@ def _check_cps(case, cp: np.ndarray, label: str) -> None:
     if np.linalg.det(A) < 0:
         raise CaseError(f"{label}: points_2d: the CPs are the mirror image of the template's (left and right "
                         "swapped in the clicks, or a mirrored camera?)")
-    out = outside_hull(cp, case.body)
+    out = _outside_body(cp, case.body)
     far = out > CP_OUTSIDE_BODY
     if far.sum() * 2 > len(cp):  # the face would be sewn onto a surface it is not on: the repair cuts it apart
         i = int(np.argmax(out))
@@ -85,6 +85,36 @@ def _check_cps(case, cp: np.ndarray, label: str) -> None:
                         f"outside the body '{case.body_path.name}' (median {np.median(out) * 1e3:.0f} mm, "
                         f"'{case.template.cp_names[i]}' {out[i] * 1e3:.0f} mm); a visual hull contains the person: "
                         "is the body the visual hull of the photographed person?")
+
+
+#: :func:`_outside_body` looks for the body's surface this far (metres) around the CPs first
+CP_NEAR_BODY = 0.05
+
+
+def _outside_body(cp: np.ndarray, body) -> np.ndarray:
+    """``(q,)`` :func:`~facelift.surgery.triangulate.outside_hull` of the CPs, on the body's faces near them.
+
+    The signed distance of a point depends only on its closest feature and the faces around it: when every
+    CP lies within ``r`` (:data:`CP_NEAR_BODY`) of the faces whose boxes meet the CPs' box grown by ``r``, those
+    faces hold every closest feature with all its faces, and the answer is the whole body's (which is asked
+    otherwise); libigl's tree is then built on the head, not the whole body (issue 12).
+    """
+    cp = np.asarray(cp, float)
+    V, F = body.V, body.F
+    if len(cp) == 0 or len(F) == 0:
+        return outside_hull(cp, body)
+    r = CP_NEAR_BODY
+    lo, hi = cp.min(0) - r, cp.max(0) + r
+    X = V[F]
+    sub = ((X.max(1) >= lo) & (X.min(1) <= hi)).all(1)
+    if sub.any() and not sub.all():
+        used, Fs = np.unique(F[sub], return_inverse=True)
+        from types import SimpleNamespace
+
+        out = outside_hull(cp, SimpleNamespace(V=V[used], F=Fs.reshape(-1, 3)))
+        if np.all(np.abs(out) <= r):
+            return out
+    return outside_hull(cp, body)
 
 
 def failed_checks(checks: dict) -> list[str]:

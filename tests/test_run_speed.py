@@ -1,0 +1,32 @@
+"""The `facelift run` path's shortcuts (issue 12) give the answers of the long way."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _sphere_body():
+    import trimesh
+
+    from facelift.geometry.mesh import Mesh
+
+    s = trimesh.creation.icosphere(5, radius=0.1)
+    return Mesh(np.asarray(s.vertices), np.asarray(s.faces, np.int64))
+
+
+def test_cps_outside_the_body_on_the_faces_near_them_equal_the_whole_body():
+    from facelift.api import CP_NEAR_BODY, _outside_body
+    from facelift.surgery.triangulate import outside_hull
+
+    body = _sphere_body()
+    # a cluster on one side (the face): the near faces hold the answer
+    u = np.array([[1.0, 0.1, 0.0], [1.0, -0.1, 0.05], [1.0, 0.0, -0.1]])
+    P = 0.1 * u / np.linalg.norm(u, axis=1, keepdims=True) * np.array([[0.98], [1.02], [1.0]])
+    got, want = _outside_body(P, body), outside_hull(P, body)
+    assert np.array_equal(got, want) and np.allclose(got, [-0.002, 0.002, 0.0], atol=2e-4)
+    # a point deep inside (farther than CP_NEAR_BODY from the surface): the whole body answers, the same
+    Q = np.vstack([P, [[0.0, 0.0, 0.0]]])
+    assert 0.1 > CP_NEAR_BODY
+    assert np.array_equal(_outside_body(Q, body), outside_hull(Q, body))
+    assert np.isclose(_outside_body(Q, body)[-1], -0.1, atol=2e-4)
+    assert _outside_body(np.zeros((0, 3)), body).shape == (0,)
