@@ -167,6 +167,90 @@ def run_with_report(case, repeats):
             "peak_mb": max(r["peak_mb"] for r in rows), "viewer_mb": rows[-1]["viewer_mb"], "n": len(rows)}
 
 
+#: the child timing ``facelift run`` with its report per phase (imports, checks, surgery, rig, figures, viewer,
+#: report), wall and CPU seconds, by wrapping the functions ``facelift.api.save_result`` calls
+CHILD_RUN_PHASES = r"""
+import json, os, resource, sys, time
+c0, t0 = time.process_time(), time.perf_counter()
+import facelift.cli as cli
+import facelift.api as api
+T = {"imports": [time.perf_counter() - t0, time.process_time() - c0]}
+def wrap(mod, name, label):
+    f = getattr(mod, name)
+    def g(*a, **k):
+        w, c = time.perf_counter(), time.process_time()
+        try:
+            return f(*a, **k)
+        finally:
+            x = T.setdefault(label, [0.0, 0.0]); x[0] += time.perf_counter() - w; x[1] += time.process_time() - c
+    setattr(mod, name, g)
+wrap(api, "check_case", "check case")
+wrap(api, "run", "surgery")
+wrap(api, "_build_rig", "rig")
+wrap(api, "write_mesh", "write meshes")
+import facelift.viz.report as rep, facelift.viz.viewer as vw
+wrap(rep, "figures", "figures")
+wrap(vw, "write_viewer", "viewer")
+wrap(rep, "write_report", "report.html")
+l0 = os.getloadavg()[0]
+rc = cli.main(["run", sys.argv[1], "-o", sys.argv[2], "-q"])
+print(json.dumps({"rc": rc, "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0, "phases": T,
+                  "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "load": [l0, os.getloadavg()[0]]}))
+"""
+
+
+def compare_run(cases, repeats, base_src) -> str:
+    """``facelift run`` with report and viewer, base code (``base_src``) against this tree's: a markdown table.
+
+    Fresh processes, base and new alternating run by run (a change of the machine's load falls on both);
+    per body the median wall and CPU seconds (CPU: every thread of the process), the median of each phase
+    (:data:`CHILD_RUN_PHASES`), the peak memory, the load averages seen, and new / base.
+    """
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="bench_run_") as tmp:
+        for c in cases:
+            runs = {"base": [], "new": []}
+            for i in range(repeats):
+                for lbl, src in (("base", base_src), ("new", None)):
+                    out = Path(tmp) / f"{lbl}{i}"
+                    r = _child(CHILD_RUN_PHASES, c, out, src=src)
+                    r["viewer_mb"] = (out / "viewer.html").stat().st_size / 1e6
+                    runs[lbl].append(r)
+                    shutil.rmtree(out, ignore_errors=True)
+            med = {lbl: _median_run(rs) for lbl, rs in runs.items()}
+            name = "demo" if Path(c).parent.name == "demo" else Path(c).parent.name
+            from facelift.io.meshes import read_mesh
+
+            rows.append((name, read_mesh(Path(c).parent / "body.ply").n_faces, med))
+            print(f"{name}: run base {med['base']['wall_s']:.2f} s (CPU {med['base']['cpu_s']:.2f}), new "
+                  f"{med['new']['wall_s']:.2f} s (CPU {med['new']['cpu_s']:.2f})", flush=True)
+    phases = list(rows[0][2]["new"]["phases"])
+    out = ["| body | triangles | runs | code | run wall s | run CPU s | " + " | ".join(f"{p} (CPU)" for p in phases)
+           + " | peak MB | viewer.html MB | load |",
+           "|---|---:|---:|---|---:|---:|" + "---:|" * len(phases) + "---:|---:|---|"]
+    for name, nf, med in rows:
+        for lbl in ("base", "new"):
+            r = med[lbl]
+            out.append(f"| {name} | {nf} | {r['n']} | {lbl} | {r['wall_s']:.2f} | {r['cpu_s']:.2f} | "
+                       + " | ".join(f"{r['phases'].get(p, [0, 0])[0]:.2f} ({r['phases'].get(p, [0, 0])[1]:.2f})"
+                                    for p in phases)
+                       + f" | {r['peak_mb']:.0f} | {r['viewer_mb']:.1f} | {r['load']} |")
+        b, n = med["base"], med["new"]
+        out.append(f"| | | | new / base | {n['wall_s'] / b['wall_s']:.2f} | {n['cpu_s'] / b['cpu_s']:.2f} | "
+                   + " | ".join(f"{n['phases'].get(p, [0, 1e-9])[1] / max(b['phases'].get(p, [0, 1e-9])[1], 1e-9):.2f}"
+                                for p in phases) + f" | {n['peak_mb'] / b['peak_mb']:.2f} | | |")
+    return "\n".join(out)
+
+
+def _median_run(rs):
+    phases = list(rs[0]["phases"])
+    loads = [x for r in rs for x in r["load"]]
+    return {"wall_s": statistics.median(r["wall_s"] for r in rs), "cpu_s": statistics.median(r["cpu_s"] for r in rs),
+            "phases": {p: [statistics.median(r["phases"].get(p, [0, 0])[k] for r in rs) for k in (0, 1)] for p in phases},
+            "peak_mb": max(r["peak_mb"] for r in rs), "viewer_mb": rs[-1]["viewer_mb"], "n": len(rs),
+            "load": f"{min(loads):.1f}-{max(loads):.1f}"}
+
+
 def _table(results, stages):
     lines = ["| body | triangles | runs | read body (baseline) | " + " | ".join(stages)
              + " | surgery wall | surgery CPU | peak MB | valid |",
@@ -191,6 +275,8 @@ def main(argv=None):
     ap.add_argument("--src", default=str(ROOT / "src"), help="source tree the measured children import")
     ap.add_argument("--base-src", help="compare the surgery against this source tree (e.g. main's, from git "
                     "archive), base and new alternating, and print only that table")
+    ap.add_argument("--run-base-src", help="compare `facelift run` with report against this source tree (base and "
+                    "new alternating, per phase) on the demo and the 286k body, and print only that table")
     a = ap.parse_args(argv)
     global SRC
     SRC = Path(a.src)
@@ -200,6 +286,18 @@ def main(argv=None):
     sys.path.insert(0, str(ROOT / "src"))
     t_all = time.perf_counter()
     _child(CHILD_SURGERY, ROOT / "examples" / "demo" / "case.json", "pyramids_hull", 0)  # numba caches warm
+    if a.run_base_src:
+        _child(CHILD_SURGERY, ROOT / "examples" / "demo" / "case.json", "pyramids_hull", 0, src=a.run_base_src)
+        big = work / "v8.0mm_x4" / "case.json"
+        if not big.is_file():
+            make_cases(work, 3e5)
+        cases = [ROOT / "examples" / "demo" / "case.json", big]
+        table = compare_run(cases, a.repeats, a.run_base_src)
+        print(table)
+        from facelift.io.atomic import atomic_write_text
+
+        atomic_write_text(out / "speed_run_compare.md", table + "\n")
+        return 0
     cases = [ROOT / "examples" / "demo" / "case.json"] + make_cases(work, a.max_faces)
     if a.base_src:
         _child(CHILD_SURGERY, ROOT / "examples" / "demo" / "case.json", "pyramids_hull", 0, src=a.base_src)

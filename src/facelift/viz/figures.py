@@ -146,6 +146,8 @@ def faces_in_views(V: np.ndarray, F: np.ndarray, cameras, *, margin: float = CUL
     picture.  The report's close-ups show about a third of an 85k-triangle
     body: the rest was rasterised for nothing.
     """
+    from facelift.viz.render import camera_coordinates
+
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     if len(F) == 0:
@@ -155,7 +157,7 @@ def faces_in_views(V: np.ndarray, F: np.ndarray, cameras, *, margin: float = CUL
     seen = np.zeros(len(V), bool)
     long = np.zeros(len(F), bool)
     for cam in cameras:
-        Xc = cam.to_camera(V)
+        Xc = camera_coordinates(cam, V)
         z = Xc[:, 2]
         mx, my = margin * cam.width, margin * cam.height
         if z.min() <= 1e-9:
@@ -173,9 +175,11 @@ def faces_in_views(V: np.ndarray, F: np.ndarray, cameras, *, margin: float = CUL
 def _faces_in_views_boxes(V: np.ndarray, F: np.ndarray, cameras, *, margin: float) -> np.ndarray:
     """The exact form of :func:`faces_in_views`: a face's corner box (of its corners in front) meets a grown
     picture, or the face crosses the camera plane."""
+    from facelift.viz.render import camera_coordinates
+
     keep = np.zeros(len(F), bool)
     for cam in cameras:
-        Xc = cam.to_camera(V)
+        Xc = camera_coordinates(cam, V)
         z = Xc[:, 2]
         front = z > 1e-9
         uv = np.full((len(V), 2), np.nan)

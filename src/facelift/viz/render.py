@@ -477,7 +477,7 @@ class Renderer:
             raise ValueError(f"picture: supersample must be >= 1, got {supersample}")
         W, H = int(camera.width), int(camera.height)
         bg = np.asarray(background, dtype=np.float64).reshape(3)
-        Xc = camera.to_camera(mesh.V)
+        Xc = camera_coordinates(camera, mesh.V, rows=(2, 2, 2))  # (only the depths are used)
         if mesh.m == 0 or float(Xc[:, 2].max()) <= 0:
             out = np.empty((H, W, 3), np.uint8)
             out[:] = np.round(np.clip(bg, 0, 1) * 255).astype(np.uint8)
@@ -635,6 +635,19 @@ class GpuMesh:
 
     def __exit__(self, *exc):
         self.release()
+
+
+def camera_coordinates(camera: Camera, V, *, rows=(0, 1, 2)) -> np.ndarray:
+    """``(n, len(rows))``: the ``rows`` of :meth:`Camera.to_camera` (``R x + t``), one fused line per row.
+
+    The same numbers up to rounding, without the ``(n, 3) @ (3, 3)`` BLAS call: on this 2-core machine
+    OpenBLAS's threads made that product 10-20x slower (143k vertices: 58 ms CPU against 2.7 ms, load 5),
+    and the report projects every vertex of both meshes for each view.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    R, t = np.asarray(camera.R, np.float64), np.asarray(camera.t, np.float64)
+    x, y, z = V[:, 0], V[:, 1], V[:, 2]
+    return np.stack([x * R[k, 0] + y * R[k, 1] + z * R[k, 2] + t[k] for k in rows], axis=1)
 
 
 def scaled_camera(camera: Camera, k: int) -> Camera:
