@@ -137,9 +137,9 @@ def vertex_normals(V: np.ndarray, F: np.ndarray, *, at=None) -> np.ndarray:
     if at is not None:
         F = np.asarray(F)[faces_with_vertices(F, at, len(V))]
     n = face_normals(V, F, unit=False)
-    vn = np.zeros((len(V), 3))
-    for k in range(3):
-        np.add.at(vn, F[:, k], n)
+    # the sums np.add.at makes corner by corner, in its order (so bit for bit the same), by bincount: ~10x faster
+    idx = np.asarray(F).T.ravel()
+    vn = np.stack([np.bincount(idx, weights=np.tile(n[:, c], 3), minlength=len(V)) for c in range(3)], axis=1)
     ln = np.linalg.norm(vn, axis=1, keepdims=True)
     return vn / np.where(ln > 0, ln, 1.0)
 
