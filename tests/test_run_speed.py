@@ -30,3 +30,17 @@ def test_cps_outside_the_body_on_the_faces_near_them_equal_the_whole_body():
     assert np.array_equal(_outside_body(Q, body), outside_hull(Q, body))
     assert np.isclose(_outside_body(Q, body)[-1], -0.1, atol=2e-4)
     assert _outside_body(np.zeros((0, 3)), body).shape == (0,)
+
+
+def test_camera_coordinates_are_the_cameras_own():
+    from facelift.geometry.cameras import look_at
+    from facelift.viz.render import camera_coordinates
+
+    rng = np.random.default_rng(3)
+    cam = look_at("c", eye=[0.3, -1.2, 0.4], target=[0.0, 0.0, 0.1], up=[0, 0, 1], f=800.0, width=640, height=480)
+    V = rng.normal(size=(1000, 3))
+    want = cam.to_camera(V)
+    assert np.allclose(camera_coordinates(cam, V), want, rtol=0, atol=1e-12)
+    z = camera_coordinates(cam, V, rows=(2,))
+    assert z.shape == (1000, 1) and np.allclose(z[:, 0], want[:, 2], rtol=0, atol=1e-12)
+    assert not np.allclose(want[:, 2], want[:, 0])  # (rows are told apart)

@@ -477,13 +477,13 @@ class Renderer:
             raise ValueError(f"picture: supersample must be >= 1, got {supersample}")
         W, H = int(camera.width), int(camera.height)
         bg = np.asarray(background, dtype=np.float64).reshape(3)
-        Xc = camera_coordinates(camera, mesh.V, rows=(2, 2, 2))  # (only the depths are used)
-        if mesh.m == 0 or float(Xc[:, 2].max()) <= 0:
+        z = camera_coordinates(camera, mesh.V, rows=(2,))[:, 0]  # the depths (near and far planes)
+        if mesh.m == 0 or float(z.max()) <= 0:
             out = np.empty((H, W, 3), np.uint8)
             out[:] = np.round(np.clip(bg, 0, 1) * 255).astype(np.uint8)
             return (out if shaded else None), (out.copy() if wire else None)
-        zmax = float(Xc[:, 2].max())
-        near = max(float(Xc[:, 2][Xc[:, 2] > 0].min()) * 0.5, zmax * 1e-4)
+        zmax = float(z.max())
+        near = max(float(z[z > 0].min()) * 0.5, zmax * 1e-4)
         P = _projection(scaled_camera(camera, k).K, W * k, H * k, near, zmax * 1.5 + 1e-9)
         Mv = np.eye(4)
         Mv[:3, :3] = camera.R
