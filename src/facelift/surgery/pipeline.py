@@ -66,6 +66,7 @@ from facelift.surgery import cut as cut_mod
 from facelift.surgery import deform as deform_mod
 from facelift.surgery import holes, pyramids, subdivide
 from facelift.surgery import silhouette as silhouette_mod
+from facelift.surgery import stereo as stereo_mod
 from facelift.surgery.holes import triangulate_hole
 from facelift.surgery.kinds import FaceKind
 from facelift.surgery.triangulate import Triangulation, place_cps
@@ -80,7 +81,7 @@ __all__ = ["FACE_KIND", "NEAR_FACE", "STAGES", "Deformation", "Result", "cp_sour
            "triangulate_case"]
 
 #: :func:`run`'s stages, in order (each timed under its name, and told to ``progress``)
-STAGES = ("triangulate", "place", "refine", "snap", "transform", "silhouette", "cut", "bridge", "adapt", "fill", "repair",
+STAGES = ("triangulate", "place", "refine", "snap", "transform", "silhouette", "stereo", "cut", "bridge", "adapt", "fill", "repair",
           "compact", "checks")
 
 #: face kind names and values in :attr:`Result.face_kind` (:class:`~facelift.surgery.kinds.FaceKind`)
@@ -515,6 +516,32 @@ def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_ds
     return TV, (t_used, D), rep
 
 
+#: whether :func:`run` refines the mask by multi-view photo-consistency unless told (``stereo=None``), with the
+#: default deformer only, as the silhouette fit
+STEREO_DEFAULT = False
+
+
+def _stereo(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *, options=None):
+    """``stereo``: the mask moved along its normals to where the photographs agree (:func:`facelift.surgery.stereo.fit_stereo`).
+
+    As :func:`_silhouette`: the mask is rendered with the body faces the cut will
+    keep; returns the template's vertices with the mask's moved, ``(t_used, D)``
+    and the report's ``stereo`` block.
+    """
+    t0 = time.perf_counter()
+    t_used = np.unique(T.mesh.F[placed.t_keep])
+    local = np.searchsorted(t_used, T.mesh.F[placed.t_keep])
+    cpv = np.searchsorted(t_used, T.cp_vertex)
+    cpv = cpv[(cpv < len(t_used)) & (t_used[np.minimum(cpv, len(t_used) - 1)] == T.cp_vertex)]
+    _, b_keep = cut_mod.body_cut(ref.V, ref.F, ref.head1, B_dst, bases_dst)
+    D, rep = stereo_mod.fit_stereo(case.cameras.values(), TV_new[t_used], local, cpv, ref.V, ref.F[b_keep],
+                                   warn=warnings.warn, **(options or {}))
+    TV = np.array(TV_new, dtype=float, copy=True)
+    TV[t_used] += D
+    rep = {"enabled": True, **rep, "seconds": round(time.perf_counter() - t0, 4)}
+    return TV, (t_used, D), rep
+
+
 def _deformation(placed: _Placed, ref: _Refined, cp_final, B_dst, bases_dst, deform, deform_options,
                  residual=None) -> Deformation:
     """The map of ``transform`` as a :class:`Deformation` (same deformer, same options)."""
@@ -692,7 +719,8 @@ _STATUS_VERTICES = ("cp", "mask_edge", "body_edge")
 
 
 def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, seam_radius, deform, deform_options,
-             hole_weight, refine_holes, check_intersections, silhouette, silhouette_options) -> dict:
+             hole_weight, refine_holes, check_intersections, silhouette, silhouette_options, stereo=False,
+             stereo_options=None) -> dict:
     """Stages ``snap`` to ``repair`` on ``part`` of the refined body (or on all of it: ``part=None``), spliced back."""
     work = ref if part is None else _on_part(ref, part)
     with timer.stage("snap"):
@@ -709,6 +737,14 @@ def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, 
             if deformation.method == "pyramids_hull":  # warp() follows the mask-wide moves through the residual
                 D0 = residual[1] if residual is not None else np.zeros_like(D_sil)
                 deformation = dataclasses.replace(deformation, residual=(T.mesh.V[t_used], D0 + D_sil))
+    st_report = None
+    if stereo:
+        with timer.stage("stereo"):
+            TV_new, (t_used, D_st), st_report = _stereo(case, T, placed, work, TV_new, B_dst, bases_dst,
+                                                        options=stereo_options)
+            if deformation.method == "pyramids_hull":  # as the silhouette fit's moves
+                D0 = deformation.residual[1] if deformation.residual is not None else np.zeros_like(D_st)
+                deformation = dataclasses.replace(deformation, residual=(T.mesh.V[t_used], D0 + D_st))
     with timer.stage("cut"):
         cut = _cut(T, placed, work, cp_final, TV_new, B_dst, bases_dst)
     with timer.stage("bridge"):
@@ -728,7 +764,7 @@ def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, 
                 cp_status[k] = np.where(a >= 0, part.to_whole(np.maximum(a, 0), len(part.V)), -1).tolist()
     return dict(part=part, cp_final=cp_final, ref=ref_w, B_dst=B_dst, deformation=deformation, cut=cut, cp_status=cp_status,
                 n_bridges=n_bridges, V=V, F=F, face_kind=face_kind, cp_vertex=cp_vertex, mask_repair=mask_repair,
-                silhouette=sil_report)
+                silhouette=sil_report, stereo=st_report)
 
 
 def _timed(f, *args):
@@ -793,7 +829,8 @@ def _report(case, tri, deform, seam, placed: _Placed, ref: _Refined, cut: _Cut, 
 def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = None, hole_weight: str = "equilateral",
         refine_holes: bool = False, max_subdivision_levels: int = 3, check_intersections: bool = True,
         progress=None, seam: str | None = None, seam_radius: float = 0.75, full_checks: bool = False,
-        silhouette: bool | None = None, silhouette_options: dict | None = None, head_part: bool = True) -> Result:
+        silhouette: bool | None = None, silhouette_options: dict | None = None, head_part: bool = True,
+        stereo: bool | None = None, stereo_options: dict | None = None) -> Result:
     """Run the whole face-lift surgery on a case: the stages of this module's docstring, in order.
 
     Parameters
@@ -822,6 +859,11 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         ``deform="pyramids_hull"``, off with the other deformers (``"pyramids"`` stays the paper).
         Photographs it cannot use are skipped with a warning, never an error
     silhouette_options : keywords of :func:`facelift.surgery.silhouette.refine_mask`
+    stereo : refine the mask by multi-view photo-consistency after the silhouette fit
+        (:mod:`facelift.surgery.stereo`; not in the paper); default ``None``: :data:`STEREO_DEFAULT`
+        with ``deform="pyramids_hull"``, off with the other deformers. Photographs without texture,
+        one photograph or none: no move, never an error
+    stereo_options : keywords of :func:`facelift.surgery.stereo.refine_mask`
     head_part : run the stages after ``refine`` on the head's part of the body only
         (:func:`_head_part`, spliced back at ``compact``; the same result, issue 12);
         ``False``: on the whole body
@@ -852,7 +894,9 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     opts = dict(seam=seam, seam_radius=seam_radius, deform=deform, deform_options=deform_options,
                 hole_weight=hole_weight, refine_holes=refine_holes, check_intersections=check_intersections,
                 silhouette=(SILHOUETTE_DEFAULT and deform == "pyramids_hull") if silhouette is None else bool(silhouette),
-                silhouette_options=silhouette_options)
+                silhouette_options=silhouette_options,
+                stereo=(STEREO_DEFAULT and deform == "pyramids_hull") if stereo is None else bool(stereo),
+                stereo_options=stereo_options)
     s_ = None
     if part is not None:
         try:
@@ -879,6 +923,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
                      face_kind=face_kind, cp_status=cp_status, timings=timings, checks=checks)
     # external CPs the seam pull left snapped (too far off the body: seam_pullable)
     report["silhouette"] = sil_report if sil_report is not None else {"enabled": False}
+    report["stereo"] = s_["stereo"] if s_["stereo"] is not None else {"enabled": False}
     report["seam_snapped"] = [] if seam == "snap" else [
         T.cp_names[i] for i in np.flatnonzero(T.cp_external) if np.any(cp_final[i] != cp[i])]
     used = s_["part"]

@@ -1,0 +1,479 @@
+"""Multi-view photo-consistency refinement of the reshaped mask (issue 11: closer between the CPs).
+
+An improvement of ours (not in the paper).  Between the CPs the mask keeps the
+template's shape (warped by the pyramids, paper III-B, held in the visual hull,
+its profile fitted to the photographs' silhouettes by
+:mod:`facelift.surgery.silhouette`).  The photographs the CPs are clicked in
+see the skin's own texture (pores, freckles, blotches) at about 0.2 mm a pixel
+from 2-3 directions: what multi-view stereo needs.  So each mask vertex seen
+front-on by two photographs or more is moved along its normal to where the
+photographs agree best, the moves are spread with a smoothness prior, and the
+whole is repeated on the moved mask with a narrower search.
+
+The match is the patch-based one of Furukawa and Ponce, *Accurate, dense and
+robust multi-view stereopsis* (PMVS), IEEE TPAMI 2010: a small square patch in
+the surface's tangent plane (here a grid of ``patch_points^2`` points over
+``patch_size``), projected into each photograph through the camera's lens model
+(:mod:`facelift.geometry.cameras`), scored by the mean zero-mean normalised
+cross-correlation (NCC) of the views' samples over all pairs of views (so that
+each camera's exposure and white balance cancel), and searched along the normal
+as in Beeler, Bickel, Beardsley, Sumner and Gross, *High-quality single-shot
+capture of facial geometry*, SIGGRAPH 2010 (refinement of a face mesh along its
+normals by NCC, with a smoothness prior).  Only confident, peaked matches are
+kept; they are spread over the mask by the screened biharmonic fit of
+:func:`facelift.surgery.silhouette.spread_moves` (CPs and the mask's border
+held), capped, never folding a face (as Vlasic et al. 2008 spread their moves).
+
+Steps (:func:`refine_mask` runs them ``iterations`` times):
+
+1. :func:`visible`: per photograph, the vertices whose normal faces it
+   (``n . v >= min_cos``) and that the z-buffer (:func:`facelift.surgery.silhouette.zbuffer`)
+   of the mask with the body shows.
+2. :func:`search_offsets`: per vertex seen by two photographs or more, the NCC
+   score of the patch moved by each offset ``d`` of ``[-range, range]`` along
+   the normal; the best offset (a parabola through its neighbours), kept when
+   its score is high, the photographs textured there, and the peak clear of the
+   best score farther than ``peak_gap`` from it.
+3. the moves spread (:func:`facelift.surgery.silhouette.spread_moves`), capped, unfolded.
+
+Photographs without texture, one photograph only, or none: no moves, no error.
+All functions are pure (inputs never modified); lengths are metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numba as nb
+import numpy as np
+
+from facelift.geometry.mesh import vertex_normals
+from facelift.geometry.topology import boundary_loops
+from facelift.surgery import silhouette as sil
+
+__all__ = ["STEREO_DEFAULTS", "PhotoView", "fit_stereo", "gray", "make_photo_view", "ncc_scores", "refine_mask",
+           "search_offsets", "tangent_frames", "unfold", "visible"]
+
+
+@dataclass(frozen=True, eq=False)
+class PhotoView:
+    """A photograph ready for matching: its camera, its grey image in a box (float32, blurred) and the body's z-buffer.
+
+    ``box`` ``(x0, y0, w, h)``: the part of the image kept and rendered (around
+    the mask): ``image`` (h, w) is image pixels ``x0 .. x0 + w - 1``, ``y0 .. y0 + h - 1``;
+    ``body`` ``(ids, depth)``: the body's z-buffer there (None: no body).
+    """
+
+    camera: object
+    image: np.ndarray = field(repr=False)
+    box: tuple
+    body: tuple | None = field(repr=False, default=None)
+
+
+def gray(rgb, *, blur_px: float = 1.0) -> np.ndarray:
+    """``(h, w) float32``: the sum of the colour channels (0-765), Gaussian-blurred by ``blur_px`` (anti-aliasing).
+
+    The skin's texture multiplies all three channels alike (pores, blotches,
+    freckles: :func:`facelift.capture.skin.skin_texture`), so the sum keeps it;
+    a camera's gain per channel scales the sum by nearly one factor, which the
+    zero-mean NCC cancels.
+    """
+    a = np.asarray(rgb)
+    g = a.astype(np.float32).sum(axis=2) if a.ndim == 3 else a.astype(np.float32)
+    if blur_px > 0:
+        g = cv2.GaussianBlur(g, (0, 0), blur_px)
+    return g
+
+
+def make_photo_view(camera, rgb, box, body_V=None, body_F=None, *, blur_px: float = 1.0) -> PhotoView:
+    """A :class:`PhotoView` of a photograph, the body rendered in ``box`` (:func:`facelift.surgery.silhouette.view_box`)."""
+    x0, y0, w, h = (int(b) for b in box)
+    m = int(np.ceil(3 * blur_px)) + 1  # blurred with the pixels round the box, then cropped to it
+    a0, b0 = max(x0 - m, 0), max(y0 - m, 0)
+    g = gray(np.asarray(rgb)[b0:y0 + h + m, a0:x0 + w + m], blur_px=blur_px)[y0 - b0:y0 - b0 + h, x0 - a0:x0 - a0 + w]
+    v = sil.make_view(camera, None, (x0, y0, w, h), body_V, body_F)
+    return PhotoView(camera, np.ascontiguousarray(g), (x0, y0, w, h), v.body)
+
+
+# --------------------------------------------------------------------------
+# 1. which photographs see which vertex
+
+
+def visible(view: PhotoView, V, F, N, *, min_cos: float = 0.3, depth_tol: float = 0.0015, margin_px: float = 8.0):
+    """``(n,) bool``: the vertices ``view`` sees front-on: ``n . v >= min_cos``, not hidden by the mask or the body.
+
+    ``N`` (n, 3): unit vertex normals; a vertex is hidden when the z-buffer of
+    the mask's front faces (drawn over the body's) is nearer than its depth by
+    more than ``depth_tol`` at its pixel; vertices within ``margin_px`` of the
+    box's edge are not used.
+    """
+    cam = view.camera
+    V = np.asarray(V, dtype=np.float64)
+    to_cam = cam.center - V
+    dist = np.linalg.norm(to_cam, axis=1)
+    cos = np.einsum("ij,ij->i", N, to_cam) / np.maximum(dist, 1e-300)
+    uv, z = cam.project(V), cam.depth(V)
+    Fn = sil._face_normals(V, F)
+    front = np.einsum("ij,ij->i", Fn, V[F[:, 0]] - cam.center) < 0
+    ids, depth = sil.zbuffer(uv, z, F[front], view.box, base=view.body, first=1 << 40)
+    _, d_at = sil._lookup(ids, depth, view.box, uv)
+    x0, y0, w, h = view.box
+    inside = ((uv[:, 0] - x0 > margin_px) & (uv[:, 0] - x0 < w - 1 - margin_px)
+              & (uv[:, 1] - y0 > margin_px) & (uv[:, 1] - y0 < h - 1 - margin_px))
+    return (cos >= min_cos) & (z > 0) & inside & (d_at >= z - depth_tol)
+
+
+# --------------------------------------------------------------------------
+# 2. the search along the normal
+
+
+def tangent_frames(N):
+    """``(T1 (n, 3), T2 (n, 3))``: unit tangents with ``(T1, T2, N)`` right-handed and orthonormal."""
+    N = np.asarray(N, dtype=np.float64)
+    a = np.where(np.abs(N[:, 0:1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
+    T1 = np.cross(N, a)
+    T1 /= np.maximum(np.linalg.norm(T1, axis=1, keepdims=True), 1e-300)
+    return T1, np.cross(N, T1)
+
+
+@nb.njit(cache=True)
+def _ncc_kernel(images, origin, U0, J1, J2, seen, grid, min_std, score, textured):  # pragma: no cover - compiled
+    nv, k, nd = U0.shape[0], U0.shape[1], U0.shape[2]
+    g = grid.shape[0]
+    H, W = images.shape[1], images.shape[2]
+    buf = np.empty((nv, g), np.float32)
+    good = np.zeros(nv, np.bool_)
+    for i in range(k):
+        for j in range(nd):
+            for v in range(nv):
+                good[v] = False
+                if not seen[v, i]:
+                    continue
+                ok = True
+                s1 = 0.0
+                s2 = 0.0
+                for q in range(g):
+                    x = U0[v, i, j, 0] + grid[q, 0] * J1[v, i, 0] + grid[q, 1] * J2[v, i, 0] - origin[v, 0]
+                    y = U0[v, i, j, 1] + grid[q, 0] * J1[v, i, 1] + grid[q, 1] * J2[v, i, 1] - origin[v, 1]
+                    if not (x >= 0.0 and y >= 0.0 and x < W - 1 and y < H - 1):
+                        ok = False
+                        break
+                    x0 = int(x)
+                    y0 = int(y)
+                    fx = x - x0
+                    fy = y - y0
+                    val = ((1 - fy) * ((1 - fx) * images[v, y0, x0] + fx * images[v, y0, x0 + 1])
+                           + fy * ((1 - fx) * images[v, y0 + 1, x0] + fx * images[v, y0 + 1, x0 + 1]))
+                    buf[v, q] = val
+                    s1 += val
+                    s2 += val * val
+                if not ok:
+                    continue
+                m = s1 / g
+                var = s2 / g - m * m
+                sd = np.sqrt(max(var, 0.0))
+                if sd < min_std:
+                    continue
+                for q in range(g):
+                    buf[v, q] = (buf[v, q] - m) / sd
+                good[v] = True
+            tot = 0.0
+            cnt = 0
+            for a in range(nv):
+                if not good[a]:
+                    continue
+                for b in range(a + 1, nv):
+                    if not good[b]:
+                        continue
+                    c = 0.0
+                    for q in range(g):
+                        c += buf[a, q] * buf[b, q]
+                    tot += c / g
+                    cnt += 1
+            if cnt > 0:
+                score[i, j] = tot / cnt
+                textured[i] = True
+
+
+def _projections(views, C, V, T1, T2, seen, eps: float = 0.001):
+    """``(U0 (v, k, d, 2), J1 (v, k, 2), J2 (v, k, 2))``: the patch centres ``C`` (k, d, 3) in each view and the
+    image Jacobian of the tangents at ``V`` (the camera's lens model, by finite differences of ``eps``)."""
+    k, d = C.shape[:2]
+    nv = len(views)
+    U0 = np.full((nv, k, d, 2), -1e9)
+    J1 = np.zeros((nv, k, 2))
+    J2 = np.zeros((nv, k, 2))
+    for vi, view in enumerate(views):
+        on = np.flatnonzero(seen[vi])
+        if len(on) == 0:
+            continue
+        cam = view.camera
+        U0[vi, on] = cam.project(C[on].reshape(-1, 3)).reshape(len(on), d, 2)
+        u = cam.project(V[on])
+        J1[vi, on] = (cam.project(V[on] + eps * T1[on]) - u) / eps
+        J2[vi, on] = (cam.project(V[on] + eps * T2[on]) - u) / eps
+    return U0, J1, J2
+
+
+def _stack(views):
+    """``(images (v, h, w) float32, origin (v, 2))``: each view's image cropped to its box, padded to one size."""
+    H = max(v.box[3] for v in views)
+    W = max(v.box[2] for v in views)
+    out = np.zeros((len(views), H, W), np.float32)
+    origin = np.zeros((len(views), 2))
+    for i, v in enumerate(views):
+        x0, y0, w, h = v.box
+        crop = v.image[:h, :w]
+        out[i, :crop.shape[0], :crop.shape[1]] = crop
+        origin[i] = (x0, y0)
+    return out, origin
+
+
+def ncc_scores(views, C, V, T1, T2, seen, grid, *, min_std: float = 1.0):
+    """``(score (k, d), textured (k,))``: the mean zero-mean NCC over all pairs of views of the patches at ``C``.
+
+    ``C`` (k, d, 3): the patch centres (each point ``V`` moved by each offset);
+    the patch at ``C[i, j]`` is ``C[i, j] + a T1[i] + b T2[i]`` for ``(a, b)`` in
+    ``grid`` (g, 2) metres, sampled (bilinear) in each view that sees point
+    ``i`` (``seen`` (v, k)).  The NCC of a pair (Furukawa and Ponce 2010, eq. 1)::
+
+        ncc(a, b) = sum (a - mean a)(b - mean b) / (g std a std b)
+
+    A pair counts where both patches lie in their images and both vary by at
+    least ``min_std`` (grey levels); ``score`` is the mean over the pairs that
+    count (NaN where none does); ``textured``: some pair counted at some offset.
+    """
+    k, d = C.shape[:2]
+    score = np.full((k, d), np.nan)
+    textured = np.zeros(k, bool)
+    if k == 0 or len(views) < 2:
+        return score, textured
+    images, origin = _stack(views)
+    U0, J1, J2 = _projections(views, C, V, T1, T2, seen)
+    _ncc_kernel(images, origin, U0, J1, J2, np.ascontiguousarray(seen, dtype=np.bool_),
+                np.ascontiguousarray(grid, dtype=np.float64), float(min_std), score, textured)
+    return score, textured
+
+
+def search_offsets(views, V, N, seen, *, search: float, step: float, patch_size: float = 0.003,
+                   patch_points: int = 7, min_std: float = 1.0, min_ncc: float = 0.6, peak_gap: float = 0.001,
+                   peak_margin: float = 0.05):
+    """Best offsets along the normals by multi-view NCC: ``(delta (k,), score (k,), ok (k,))``.
+
+    Parameters
+    ----------
+    views : list of :class:`PhotoView`; V : (k, 3) points; N : (k, 3) unit normals
+    seen : (views, k) bool, which view sees which point (:func:`visible`); only views that see a
+        point are sampled for it
+    search, step : the offsets ``-search .. search`` every ``step`` (metres)
+    patch_size, patch_points : the patch's side (metres) and its samples per side
+    min_std : the least grey-level spread of a patch that is matched (less: no texture)
+    min_ncc : the least score of a match kept
+    peak_gap, peak_margin : a match is kept only if every offset farther than ``peak_gap`` from the
+        best scores at least ``peak_margin`` less (a single clear peak)
+
+    Notes
+    -----
+    The best offset is refined by the parabola through it and its two
+    neighbours (sub-step); a best offset at either end of the range is refused
+    (the true one may lie beyond).
+    """
+    V = np.asarray(V, dtype=np.float64)
+    k = len(V)
+    offs = np.arange(-search, search + step / 2, step)
+    nd = len(offs)
+    if k == 0 or nd < 3:
+        return np.zeros(k), np.full(k, np.nan), np.zeros(k, bool)
+    T1, T2 = tangent_frames(N)
+    a = (np.arange(patch_points) - (patch_points - 1) / 2) * (patch_size / max(patch_points - 1, 1))
+    grid = np.stack(np.meshgrid(a, a, indexing="ij"), axis=-1).reshape(-1, 2)
+    C = V[:, None, :] + offs[None, :, None] * N[:, None, :]
+    score, textured = ncc_scores(views, C, V, T1, T2, seen, grid, min_std=min_std)
+    filled = np.where(np.isfinite(score), score, -np.inf)
+    best = np.argmax(filled, axis=1)
+    rk = np.arange(k)
+    sb = filled[rk, best]
+    interior = (best > 0) & (best < nd - 1)
+    lo = filled[rk, np.maximum(best - 1, 0)]
+    hi = filled[rk, np.minimum(best + 1, nd - 1)]
+    den = lo - 2 * sb + hi
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = np.where(interior & np.isfinite(den) & (den < 0), 0.5 * (lo - hi) / den, 0.0)
+    frac = np.clip(np.nan_to_num(frac), -0.5, 0.5)
+    delta = offs[best] + frac * step
+    far = np.abs(offs[None, :] - offs[best][:, None]) > peak_gap
+    rival = np.max(np.where(far, filled, -np.inf), axis=1)
+    ok = (textured & interior & np.isfinite(sb) & (sb >= min_ncc) & np.isfinite(lo) & np.isfinite(hi)
+          & (rival <= sb - peak_margin))
+    return np.where(ok, delta, 0.0), np.where(np.isfinite(sb), sb, np.nan), ok
+
+
+# --------------------------------------------------------------------------
+# 3. the whole refinement
+
+
+def _border(F, n):
+    held = np.zeros(n, bool)
+    for loop in boundary_loops(F):
+        held[np.asarray(loop)] = True
+    return held
+
+
+def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0.0015, 0.001),
+                step=(0.0002, 0.0001, 0.0001), patch_size: float = 0.003, patch_points: int = 7,
+                min_cos: float = 0.3, min_std: float = 1.0, min_ncc: float = 0.6, peak_gap: float = 0.001,
+                peak_margin: float = 0.05, spread: float = 0.004, max_move: float = 0.004,
+                border_margin: float = 0.004, cp_radius: float = 0.003, consistency: float = 0.0008):
+    """The mask moved along its normals to where the photographs agree (module docstring, steps 1-3).
+
+    Parameters
+    ----------
+    V : (n, 3) the mask (world frame, metres); F : (m, 3) its faces
+    cp_vertex : (c,) the CPs' vertices in ``V`` (held, with the mask's border and touching sheets)
+    views : list of :class:`PhotoView` (two or more, else nothing moves)
+    iterations : searches, each on the last one's result; ``search``, ``step`` : per iteration
+        (the last value repeats), the half-range and step of the offsets (metres)
+    patch_size, patch_points, min_std, min_ncc, peak_gap, peak_margin : :func:`search_offsets`
+    min_cos : a view is used for a vertex whose normal is at least this cosine towards it
+    spread : how far a move fades (metres, :func:`facelift.surgery.silhouette.spread_moves`)
+    max_move : the largest total move of a vertex (metres)
+    border_margin : vertices nearer the mask's border are not matched (metres)
+    cp_radius : moves fade to nothing at the CPs over this distance (metres)
+    consistency : a move farther than this (or 3 MADs) from its neighbours' median is an outlier (metres)
+
+    Returns
+    -------
+    D : (n, 3) the displacement (``V + D`` is the refined mask); stats : dict
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    n = len(V)
+    D = np.zeros((n, 3))
+    stats = {"views": len(views), "matched_by_pass": [], "seen_by_pass": [], "median_offset_mm_by_pass": []}
+    if len(views) < 2 or n == 0:
+        return D, _summary(stats, D)
+    border = _border(F, n)
+    cp = np.zeros(n, bool)
+    cp[np.asarray(cp_vertex, dtype=np.int64)] = True
+    held = border | cp | sil.contact_vertices(V, F)
+    d_border = sil._held_distance(V, F, border)
+    d_cp = sil._held_distance(V, F, cp)
+    smooth = sil._smoothness(V, F)
+    cand = ~held & (d_border >= border_margin)
+    for it in range(iterations):
+        X = V + D
+        N = vertex_normals(X, F)
+        seen = np.stack([visible(v, X, F, N, min_cos=min_cos) for v in views])
+        use = np.flatnonzero(cand & (seen.sum(axis=0) >= 2))
+        stats["seen_by_pass"].append(int(len(use)))
+        s = search[min(it, len(search) - 1)]
+        h = step[min(it, len(step) - 1)]
+        delta, score, ok = search_offsets(views, X[use], N[use], seen[:, use], search=s, step=h,
+                                          patch_size=patch_size, patch_points=patch_points, min_std=min_std,
+                                          min_ncc=min_ncc, peak_gap=peak_gap, peak_margin=peak_margin)
+        idx = use[ok]
+        delta = delta[ok]
+        if len(idx) >= 3:
+            good = sil._consistent(X[idx], delta, radius=3 * spread, tol=consistency)
+            idx, delta, score_k = idx[good], delta[good], score[ok][good]
+        else:
+            score_k = score[ok]
+        stats["matched_by_pass"].append(int(len(idx)))
+        stats["median_offset_mm_by_pass"].append(round(float(np.median(np.abs(delta))) * 1000, 3) if len(idx) else 0.0)
+        if len(idx) < 10:
+            break
+        w = sil._smoothstep(d_cp[idx] / cp_radius) * np.clip((score_k - min_ncc) / (1 - min_ncc + 1e-9), 0.05, 1.0)
+        k = len(idx)
+        step_D = sil.spread_moves(X, F, np.arange(k), idx, np.ones(k), delta[:, None] * N[idx], w, held,
+                                  spread=spread, max_move=max_move, smoothness=smooth)
+        step_D = unfold(X, F, step_D)
+        D = D + step_D
+        m = np.linalg.norm(D, axis=1, keepdims=True)
+        D = D * np.minimum(1.0, max_move / np.maximum(m, 1e-300))
+    return D, _summary(stats, D)
+
+
+def unfold(V, F, D, *, min_cos: float = 0.5, tries: int = 8):
+    """``(n, 3)``: ``D`` halved at the corners of each face whose normal it turns by more than ``acos(min_cos)``.
+
+    Local, unlike a global step halving: a fold near a held vertex (a CP, the
+    closed lips) does not stop the moves elsewhere.  After ``tries`` halvings
+    the corners of faces still folding do not move at all (then none folds:
+    the faces are as they were).
+    """
+    V = np.asarray(V, dtype=np.float64)
+    D = np.array(D, dtype=np.float64, copy=True)
+    N0 = sil._face_normals(V, F)
+    for i in range(tries + 1):
+        bad = np.einsum("ij,ij->i", N0, sil._face_normals(V + D, F)) < min_cos
+        if not bad.any():
+            return D
+        corners = np.unique(F[bad])
+        D[corners] *= 0.5 if i < tries else 0.0
+    while True:  # zeroed corners can fold a neighbouring face: zero those too, until none folds
+        bad = np.einsum("ij,ij->i", N0, sil._face_normals(V + D, F)) < min_cos
+        if not bad.any():
+            return D
+        D[np.unique(F[bad])] = 0.0
+
+
+def _summary(stats, D):
+    moved = np.linalg.norm(D, axis=1)
+    big = moved > 1e-4
+    return {**stats, "vertices_moved": int(big.sum()),
+            "median_move_mm": round(float(np.median(moved[big])) * 1000, 3) if big.any() else 0.0,
+            "max_move_mm": round(float(moved.max()) * 1000, 3) if len(moved) else 0.0}
+
+
+#: :func:`fit_stereo`'s defaults (metres, counts), see :func:`refine_mask`
+STEREO_DEFAULTS = {"iterations": 3, "search": (0.004, 0.0015, 0.001), "step": (0.0002, 0.0001, 0.0001),
+                   "patch_size": 0.003, "patch_points": 7, "min_cos": 0.3, "min_std": 1.0, "min_ncc": 0.6,
+                   "peak_gap": 0.001, "peak_margin": 0.05, "spread": 0.004, "max_move": 0.004,
+                   "border_margin": 0.004, "cp_radius": 0.003, "consistency": 0.0008}
+
+
+def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo=None, warn=None, blur_px: float = 1.0,
+               **options):
+    """The mask refined by multi-view photo-consistency with every photograph it can use; ``(D (n, 3), report)``.
+
+    Photographs that cannot be used are skipped with a reason (no image, not
+    readable, the mask not in view); with fewer than two left ``D`` is zero.
+    Texture-less photographs give no confident match, hence no move.  Skips
+    of photographs that exist are told to ``warn`` (one line) if given.
+
+    Parameters
+    ----------
+    cameras : iterable of :class:`facelift.geometry.cameras.Camera`
+    V, F, cp_vertex : the mask and its CPs (:func:`refine_mask`)
+    body_V, body_F : the body faces the mask will be sewn into (they hide parts of it)
+    read_photo : ``camera -> (h, w, 3) uint8`` (default :func:`facelift.io.textured.read_photo`)
+    options : :func:`refine_mask`'s keywords (:data:`STEREO_DEFAULTS`)
+    """
+    if read_photo is None:
+        from facelift.io.textured import read_photo
+    from facelift.errors import FaceliftError
+
+    opts = {**STEREO_DEFAULTS, **options}
+    views, used, skipped = [], [], {}
+    for cam in cameras:
+        if cam.image is None:
+            skipped[cam.name] = "no photograph"
+            continue
+        box = sil.view_box(cam, V, pad=0.015)
+        if box is None:
+            skipped[cam.name] = "the face is not in the photograph"
+            continue
+        try:
+            rgb = read_photo(cam)
+        except (FaceliftError, OSError, ValueError) as e:
+            skipped[cam.name] = f"not readable ({e})"
+            continue
+        views.append(make_photo_view(cam, rgb, box, body_V, body_F, blur_px=blur_px))
+        used.append(cam.name)
+    if warn is not None:
+        for name, why in skipped.items():
+            if why != "no photograph":
+                warn(f"photo '{name}': stereo not used: {why}")
+    D, stats = refine_mask(V, F, cp_vertex, views, **opts)
+    return D, {"photos_used": used, "photos_skipped": skipped, **stats}
