@@ -80,6 +80,8 @@ METHODS = {
                             "the seam CPs, no silhouette fit (the default until the fit)", {"silhouette": False}),
     "pyramids_hull": ("default: pyramids + hull constraint, body pulled onto the seam CPs, the face's contours fitted "
                       "to the photographs' silhouettes", {}),
+    "pyramids_hull_mvs": ("pyramids_hull + multi-view photo-consistency refinement of the mask (surgery.stereo: "
+                          "patch NCC along the normals)", {"stereo": True}),
     "pyramids_hull_refine": ("pyramids_hull_nosil + --refine-holes (Liepa refinement and fairing)",
                              {"refine_holes": True, "silhouette": False}),
 }

@@ -297,8 +297,8 @@ def search_offsets(views, V, N, seen, *, search: float, step: float, patch_size:
     interior = (best > 0) & (best < nd - 1)
     lo = filled[rk, np.maximum(best - 1, 0)]
     hi = filled[rk, np.minimum(best + 1, nd - 1)]
-    den = lo - 2 * sb + hi
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore"):  # -inf where an offset is not scored
+        den = lo - 2 * sb + hi
         frac = np.where(interior & np.isfinite(den) & (den < 0), 0.5 * (lo - hi) / den, 0.0)
     frac = np.clip(np.nan_to_num(frac), -0.5, 0.5)
     delta = offs[best] + frac * step
@@ -322,8 +322,8 @@ def _border(F, n):
 
 def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0.0015, 0.001),
                 step=(0.0002, 0.0001, 0.0001), patch_size: float = 0.003, patch_points: int = 7,
-                min_cos: float = 0.3, min_std: float = 1.0, min_ncc: float = 0.6, peak_gap: float = 0.001,
-                peak_margin: float = 0.05, spread: float = 0.004, max_move: float = 0.004,
+                min_cos: float = 0.15, min_std: float = 1.0, min_ncc: float = 0.6, peak_gap: float = 0.001,
+                peak_margin: float = 0.02, spread=(0.012, 0.006, 0.004), max_move: float = 0.004,
                 border_margin: float = 0.004, cp_radius: float = 0.003, consistency: float = 0.0008):
     """The mask moved along its normals to where the photographs agree (module docstring, steps 1-3).
 
@@ -336,7 +336,9 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         (the last value repeats), the half-range and step of the offsets (metres)
     patch_size, patch_points, min_std, min_ncc, peak_gap, peak_margin : :func:`search_offsets`
     min_cos : a view is used for a vertex whose normal is at least this cosine towards it
-    spread : how far a move fades (metres, :func:`facelift.surgery.silhouette.spread_moves`)
+    spread : how far a move fades (metres, :func:`facelift.surgery.silhouette.spread_moves`), per iteration
+        (the last value repeats): wide first (the moves reach the parts of the mask no patch matched),
+        then narrow (the data are met, not smoothed away)
     max_move : the largest total move of a vertex (metres)
     border_margin : vertices nearer the mask's border are not matched (metres)
     cp_radius : moves fade to nothing at the CPs over this distance (metres)
@@ -361,6 +363,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     d_cp = sil._held_distance(V, F, cp)
     smooth = sil._smoothness(V, F)
     cand = ~held & (d_border >= border_margin)
+    spreads = tuple(np.atleast_1d(np.asarray(spread, dtype=np.float64)))
     for it in range(iterations):
         X = V + D
         N = vertex_normals(X, F)
@@ -375,7 +378,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         idx = use[ok]
         delta = delta[ok]
         if len(idx) >= 3:
-            good = sil._consistent(X[idx], delta, radius=3 * spread, tol=consistency)
+            good = sil._consistent(X[idx], delta, radius=0.012, tol=consistency)
             idx, delta, score_k = idx[good], delta[good], score[ok][good]
         else:
             score_k = score[ok]
@@ -383,10 +386,11 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         stats["median_offset_mm_by_pass"].append(round(float(np.median(np.abs(delta))) * 1000, 3) if len(idx) else 0.0)
         if len(idx) < 10:
             break
+        sp_it = spreads[min(it, len(spreads) - 1)]
         w = sil._smoothstep(d_cp[idx] / cp_radius) * np.clip((score_k - min_ncc) / (1 - min_ncc + 1e-9), 0.05, 1.0)
         k = len(idx)
         step_D = sil.spread_moves(X, F, np.arange(k), idx, np.ones(k), delta[:, None] * N[idx], w, held,
-                                  spread=spread, max_move=max_move, smoothness=smooth)
+                                  spread=sp_it, max_move=max_move, smoothness=smooth)
         step_D = unfold(X, F, step_D)
         D = D + step_D
         m = np.linalg.norm(D, axis=1, keepdims=True)
@@ -426,10 +430,11 @@ def _summary(stats, D):
             "max_move_mm": round(float(moved.max()) * 1000, 3) if len(moved) else 0.0}
 
 
-#: :func:`fit_stereo`'s defaults (metres, counts), see :func:`refine_mask`
+#: :func:`fit_stereo`'s defaults (metres, counts), see :func:`refine_mask`; chosen on the tuning captures
+#: t101-t104 of ``benchmarks/bench_accuracy_raw.py`` (benchmarks/results/stereo.md)
 STEREO_DEFAULTS = {"iterations": 3, "search": (0.004, 0.0015, 0.001), "step": (0.0002, 0.0001, 0.0001),
-                   "patch_size": 0.003, "patch_points": 7, "min_cos": 0.3, "min_std": 1.0, "min_ncc": 0.6,
-                   "peak_gap": 0.001, "peak_margin": 0.05, "spread": 0.004, "max_move": 0.004,
+                   "patch_size": 0.003, "patch_points": 7, "min_cos": 0.15, "min_std": 1.0, "min_ncc": 0.6,
+                   "peak_gap": 0.001, "peak_margin": 0.02, "spread": (0.012, 0.006, 0.004), "max_move": 0.004,
                    "border_margin": 0.004, "cp_radius": 0.003, "consistency": 0.0008}
 
 

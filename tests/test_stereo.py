@@ -1,0 +1,128 @@
+"""Multi-view photo-consistency refinement of the mask (facelift.surgery.stereo, issue 11).
+
+Known answers: a flat mask 2 mm behind a textured plane photographed by two (and three)
+cameras 60 degrees apart, each with its own gain, is moved onto the plane within a tenth of
+a millimetre, its border held; photographs of a flat colour, one photograph or none move
+nothing; the search alone finds a known offset; the local unfold leaves no folded face.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.ndimage import gaussian_filter, map_coordinates
+
+from facelift.geometry.cameras import look_at
+from facelift.surgery import stereo as S
+
+PLANE_Z = 0.002  # the photographed plane; the mask lies at z = 0
+TEX_MM = 0.2  # texel size of the plane's texture
+
+
+def _texture(seed=0, n=500):
+    rng = np.random.default_rng(seed)
+    t = gaussian_filter(rng.standard_normal((n, n)), 1.5)
+    return t / t.std()
+
+
+def _camera(name, az_deg, *, size=320):
+    a = np.radians(az_deg)
+    eye = 0.5 * np.array([np.sin(a), 0.0, np.cos(a)])
+    return look_at(name, eye, [0, 0, 0], [0, 1, 0], f=2500.0, width=size, height=size)  # 0.2 mm a pixel
+
+
+def _photo(cam, tex, gain=1.0, flat=False):
+    """(h, w, 3) uint8: the plane ``z = PLANE_Z`` with ``tex`` (centred, TEX_MM a texel) seen by ``cam``."""
+    ys, xs = np.mgrid[0:cam.height, 0:cam.width].astype(float)
+    xn = (xs.ravel() - cam.K[0, 2]) / cam.K[0, 0]
+    yn = (ys.ravel() - cam.K[1, 2]) / cam.K[1, 1]
+    d = np.stack([xn, yn, np.ones_like(xn)], axis=1) @ cam.R  # world ray directions
+    s = (PLANE_Z - cam.center[2]) / d[:, 2]
+    X = cam.center + s[:, None] * d
+    n = len(tex)
+    r = X[:, 1] / (TEX_MM / 1000) + n / 2
+    c = X[:, 0] / (TEX_MM / 1000) + n / 2
+    v = np.zeros(len(r)) if flat else map_coordinates(tex, [r, c], order=1, mode="nearest")
+    g = (120.0 + 25.0 * v) * gain
+    img = np.repeat(g.reshape(cam.height, cam.width, 1), 3, axis=2)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def _grid(half=0.02, step=0.002):
+    a = np.arange(-half, half + step / 2, step)
+    X, Y = np.meshgrid(a, a, indexing="xy")
+    V = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], axis=1)
+    m = len(a)
+    i, j = np.meshgrid(np.arange(m - 1), np.arange(m - 1), indexing="xy")
+    v0 = (j * m + i).ravel()
+    F = np.concatenate([np.stack([v0, v0 + 1, v0 + m + 1], 1), np.stack([v0, v0 + m + 1, v0 + m], 1)])
+    return V, F.astype(np.int64)  # normals +z, towards the cameras
+
+
+def _views(azimuths, *, flat=False, gains=(0.9, 1.12, 1.0)):
+    tex = _texture()
+    out = []
+    for k, az in enumerate(azimuths):
+        cam = _camera(f"c{k}", az)
+        out.append(S.make_photo_view(cam, _photo(cam, tex, gains[k % len(gains)], flat), (0, 0, cam.width, cam.height)))
+    return out
+
+
+@pytest.fixture(scope="module")
+def mask():
+    return _grid()
+
+
+@pytest.mark.parametrize("azimuths", [(-30, 30), (-30, 0, 30)])
+def test_refine_moves_the_mask_onto_the_photographed_plane(mask, azimuths):
+    V, F = mask
+    D, st = S.refine_mask(V, F, np.zeros(0, np.int64), _views(azimuths))
+    inner = np.max(np.abs(V[:, :2]), axis=1) <= 0.008  # far from the held border (spread 12 mm)
+    assert st["matched_by_pass"][0] > 100
+    assert np.all(np.abs(D[inner, 2] - PLANE_Z) < 1e-4)  # within 0.1 mm of the 2 mm offset
+    assert np.all(np.abs(D[inner, :2]) < 1e-4)  # along the normal
+    border = np.max(np.abs(V[:, :2]), axis=1) >= 0.02 - 1e-9
+    assert np.all(D[border] == 0)  # the mask's border is held
+
+
+def test_search_finds_a_known_offset_and_refuses_flat_patches(mask):
+    V, F = mask
+    N = np.tile([0.0, 0.0, 1.0], (len(V), 1))
+    sel = np.max(np.abs(V[:, :2]), axis=1) <= 0.01
+    views = _views((-30, 30))
+    seen = np.ones((2, sel.sum()), bool)
+    delta, score, ok = S.search_offsets(views, V[sel], N[sel], seen, search=0.004, step=0.0002)
+    assert ok.mean() > 0.9 and np.all(score[ok] > 0.8)
+    assert np.median(np.abs(delta[ok] - PLANE_Z)) < 3e-5 and np.all(np.abs(delta[ok] - PLANE_Z) < 2e-4)
+    delta, score, ok = S.search_offsets(_views((-30, 30), flat=True), V[sel], N[sel], seen, search=0.004, step=0.0002)
+    assert not ok.any() and np.all(delta == 0)
+
+
+@pytest.mark.parametrize("azimuths,flat", [((-30, 30), True), ((0,), False), ((), False)])
+def test_flat_or_too_few_photographs_move_nothing(mask, azimuths, flat):
+    V, F = mask
+    D, st = S.refine_mask(V, F, np.zeros(0, np.int64), _views(azimuths, flat=flat))
+    assert np.all(D == 0) and st["vertices_moved"] == 0
+
+
+def test_fit_stereo_skips_cameras_without_photographs(mask):
+    V, F = mask
+    cams = [_camera("a", -30), _camera("b", 30)]  # no ``image``
+    told = []
+    D, rep = S.fit_stereo(cams, V, F, np.zeros(0, np.int64), warn=told.append)
+    assert np.all(D == 0) and rep["photos_used"] == [] and set(rep["photos_skipped"]) == {"a", "b"}
+    assert told == []  # a case without photographs is told nothing
+
+
+def test_unfold_leaves_no_folded_face_and_keeps_good_moves(mask):
+    V, F = mask
+    D = np.zeros_like(V)
+    D[:, 2] = 0.001  # a uniform move folds nothing
+    spike = np.argmin(np.linalg.norm(V - [0.01, 0.01, 0], axis=1))
+    D[spike, 2] = 0.02  # 20 mm on 2 mm faces: folds its fan
+    out = S.unfold(V, F, D)
+    N0 = S.sil._face_normals(V, F)
+    assert np.all(np.einsum("ij,ij->i", N0, S.sil._face_normals(V + out, F)) >= 0.5)
+    far = np.linalg.norm(V - V[spike], axis=1) > 0.005
+    assert np.all(out[far] == D[far])  # untouched away from the fold
+    assert out[spike, 2] < 0.02
