@@ -73,17 +73,18 @@ METHODS = {
     "pyramids_pull": ("pyramids, body pulled onto the measured seam CPs", {"deform": "pyramids", "seam": "pull"}),
     "tps": ("TPS warp, body pulled onto the seam CPs", {"deform": "tps"}),
     "pyramids_hull_snap": ("0.2 default: pyramids + hull constraint, seam CPs snapped",
-                           {"deform": "pyramids_hull", "seam": "snap", "deform_options": {"outward": False}, "silhouette": False}),
+                           {"deform": "pyramids_hull", "seam": "snap", "deform_options": {"outward": False}, "silhouette": False, "stereo": False}),
     "pyramids_hull_in": ("pyramids + hull constraint inwards only (the default until the outward pull), seam pulled",
-                         {"deform_options": {"outward": False}, "silhouette": False}),
+                         {"deform_options": {"outward": False}, "silhouette": False, "stereo": False}),
     "pyramids_hull_nosil": ("pyramids + hull constraint (also outwards where the hull is tight), body pulled onto "
-                            "the seam CPs, no silhouette fit (the default until the fit)", {"silhouette": False}),
-    "pyramids_hull": ("default: pyramids + hull constraint, body pulled onto the seam CPs, the face's contours fitted "
-                      "to the photographs' silhouettes", {}),
-    "pyramids_hull_mvs": ("pyramids_hull + multi-view photo-consistency refinement of the mask (surgery.stereo: "
-                          "patch NCC along the normals)", {"stereo": True}),
+                            "the seam CPs, no silhouette fit (the default until the fit)", {"silhouette": False, "stereo": False}),
+    "pyramids_hull_nomvs": ("pyramids + hull constraint, body pulled onto the seam CPs, the face's contours fitted "
+                            "to the photographs' silhouettes, no stereo refinement (the default until it)",
+                            {"stereo": False}),
+    "pyramids_hull": ("default: pyramids_hull_nomvs + multi-view photo-consistency refinement of the mask "
+                      "(surgery.stereo: patch NCC along the normals)", {}),
     "pyramids_hull_refine": ("pyramids_hull_nosil + --refine-holes (Liepa refinement and fairing)",
-                             {"refine_holes": True, "silhouette": False}),
+                             {"refine_holes": True, "silhouette": False, "stereo": False}),
 }
 
 

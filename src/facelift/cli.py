@@ -150,7 +150,7 @@ def cmd_run(args) -> int:
             res = run(case, deform=args.deform, hole_weight=args.hole_weight, refine_holes=args.refine_holes,
                       seam=args.seam, progress=progress, full_checks=args.full_checks,
                       deform_options={"outward": False} if getattr(args, "no_outward", False) else None,
-                      silhouette=getattr(args, "silhouette", None))
+                      silhouette=getattr(args, "silhouette", None), stereo=getattr(args, "stereo", None))
         except FaceliftError as e:
             raise _surgery_context(e, case) from None
         if det is not None:
@@ -617,6 +617,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fit the face's profile (nose, lips, chin) to the photographs' silhouettes against the "
                         "backdrop after the transform (default: on); photographs it cannot key are skipped "
                         "with a warning")
+    r.add_argument("--stereo", action=argparse.BooleanOptionalAction, default=None,
+                   help="refine the face between the CPs by multi-view photo-consistency (the skin's texture "
+                        "matched across the photographs along the surface normals) after the silhouette fit "
+                        "(default: on with the default deformer); photographs without texture move nothing")
     r.add_argument("--hole-weight", choices=["equilateral", "liepa"], default="equilateral", help="hole triangulation weight (default: %(default)s)")
     r.add_argument("--refine-holes", action="store_true", help="refine and fair the hole patches (Liepa 2003)")
     r.add_argument("--auto", action="store_true",

@@ -185,12 +185,15 @@ METHODS = (
     Method("pyramids_hull_in", "ours (default before 0.3): pyramids + hull constraint inwards only, hull offset "
            "estimated from the CPs, body pulled onto the measured seam CPs", "pyramids_hull", (("outward", False),)),
     Method("pyramids_hull", "ours (default): pyramids + hull constraint, also outwards where the hull is tight, "
-           "body pulled onto the measured seam CPs, the face's contours fitted to the photographs' silhouettes",
+           "body pulled onto the measured seam CPs, the face's contours fitted to the photographs' silhouettes, "
+           "then refined by multi-view photo-consistency",
            "pyramids_hull"),
     Method("pyramids_hull_q", "ours: pyramids + hull constraint, offset = voxel/4 (told by the studio)",
            "pyramids_hull", (("offset", "voxel/4"),)),
     Method("pyramids_hull_nosil", "ours: the default without the silhouette fit (--no-silhouette; the default "
            "until the fit)", "pyramids_hull", extra=(("silhouette", False),)),
+    Method("pyramids_hull_nomvs", "ours: the default without the stereo refinement (--no-stereo; the default "
+           "until it)", "pyramids_hull", extra=(("stereo", False),)),
 )
 METHOD_KEYS = tuple(m.key for m in METHODS)
 

@@ -493,7 +493,7 @@ def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_optio
 SILHOUETTE_DEFAULT = True
 
 
-def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *, options=None):
+def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *, options=None, read_photo=None):
     """``silhouette``: the mask's contours onto the photographs' silhouettes (:func:`facelift.surgery.silhouette.fit_photographs`).
 
     The mask is rendered with the body faces the cut will keep.  Returns the
@@ -509,7 +509,7 @@ def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_ds
     masks = {n: case.dir / c["mask"] for n, c in case.raw.get("cameras", {}).items()
              if isinstance(c, dict) and "mask" in c}  # silhouettes given with the case: no keying
     D, rep = silhouette_mod.fit_photographs(case.cameras.values(), TV_new[t_used], local, cpv, ref.V, ref.F[b_keep],
-                                            masks=masks, warn=warnings.warn, **(options or {}))
+                                            masks=masks, warn=warnings.warn, read_photo=read_photo, **(options or {}))
     TV = np.array(TV_new, dtype=float, copy=True)
     TV[t_used] += D
     rep = {"enabled": True, **rep, "seconds": round(time.perf_counter() - t0, 4)}
@@ -518,10 +518,25 @@ def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_ds
 
 #: whether :func:`run` refines the mask by multi-view photo-consistency unless told (``stereo=None``), with the
 #: default deformer only, as the silhouette fit
-STEREO_DEFAULT = False
+STEREO_DEFAULT = True
 
 
-def _stereo(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *, options=None):
+def _photo_reader():
+    """``camera -> (h, w, 3) uint8``: :func:`facelift.io.textured.read_photo`, each photograph read once (silhouette and stereo)."""
+    from facelift.io.textured import read_photo
+
+    got = {}
+
+    def read(cam):
+        key = (cam.name, str(cam.image))
+        if key not in got:
+            got[key] = read_photo(cam)
+        return got[key]
+
+    return read
+
+
+def _stereo(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *, options=None, read_photo=None):
     """``stereo``: the mask moved along its normals to where the photographs agree (:func:`facelift.surgery.stereo.fit_stereo`).
 
     As :func:`_silhouette`: the mask is rendered with the body faces the cut will
@@ -535,7 +550,7 @@ def _stereo(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *
     cpv = cpv[(cpv < len(t_used)) & (t_used[np.minimum(cpv, len(t_used) - 1)] == T.cp_vertex)]
     _, b_keep = cut_mod.body_cut(ref.V, ref.F, ref.head1, B_dst, bases_dst)
     D, rep = stereo_mod.fit_stereo(case.cameras.values(), TV_new[t_used], local, cpv, ref.V, ref.F[b_keep],
-                                   warn=warnings.warn, **(options or {}))
+                                   warn=warnings.warn, read_photo=read_photo, **(options or {}))
     TV = np.array(TV_new, dtype=float, copy=True)
     TV[t_used] += D
     rep = {"enabled": True, **rep, "seconds": round(time.perf_counter() - t0, 4)}
@@ -730,10 +745,11 @@ def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, 
         TV_new, B_dst, bases_dst, residual = _transform(T, placed, work, cp_final, deform, deform_options)
         deformation = _deformation(placed, ref_w, cp_final, B_dst, bases_dst, deform, deform_options, residual)
     sil_report = None
+    read_photo = _photo_reader()  # the photographs, read once for the silhouette fit and the stereo refinement
     if silhouette:
         with timer.stage("silhouette"):
             TV_new, (t_used, D_sil), sil_report = _silhouette(case, T, placed, work, TV_new, B_dst, bases_dst,
-                                                              options=silhouette_options)
+                                                              options=silhouette_options, read_photo=read_photo)
             if deformation.method == "pyramids_hull":  # warp() follows the mask-wide moves through the residual
                 D0 = residual[1] if residual is not None else np.zeros_like(D_sil)
                 deformation = dataclasses.replace(deformation, residual=(T.mesh.V[t_used], D0 + D_sil))
@@ -741,7 +757,7 @@ def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, 
     if stereo:
         with timer.stage("stereo"):
             TV_new, (t_used, D_st), st_report = _stereo(case, T, placed, work, TV_new, B_dst, bases_dst,
-                                                        options=stereo_options)
+                                                        options=stereo_options, read_photo=read_photo)
             if deformation.method == "pyramids_hull":  # as the silhouette fit's moves
                 D0 = deformation.residual[1] if deformation.residual is not None else np.zeros_like(D_st)
                 deformation = dataclasses.replace(deformation, residual=(T.mesh.V[t_used], D0 + D_st))

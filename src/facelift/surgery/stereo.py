@@ -257,7 +257,7 @@ def ncc_scores(views, C, V, T1, T2, seen, grid, *, min_std: float = 1.0):
 
 
 def search_offsets(views, V, N, seen, *, search: float, step: float, patch_size: float = 0.003,
-                   patch_points: int = 7, min_std: float = 1.0, min_ncc: float = 0.6, peak_gap: float = 0.001,
+                   patch_points: int = 5, min_std: float = 1.0, min_ncc: float = 0.6, peak_gap: float = 0.001,
                    peak_margin: float = 0.05):
     """Best offsets along the normals by multi-view NCC: ``(delta (k,), score (k,), ok (k,))``.
 
@@ -321,10 +321,10 @@ def _border(F, n):
 
 
 def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0.0015, 0.001),
-                step=(0.0002, 0.0001, 0.0001), patch_size: float = 0.003, patch_points: int = 7,
-                min_cos: float = 0.15, min_std: float = 1.0, min_ncc: float = 0.6, peak_gap: float = 0.001,
+                step=(0.0003, 0.00015, 0.0001), patch_size: float = 0.003, patch_points: int = 5,
+                min_cos: float = 0.3, min_std: float = 1.0, min_ncc: float = 0.6, peak_gap: float = 0.001,
                 peak_margin: float = 0.02, spread=(0.012, 0.006, 0.004), max_move: float = 0.004,
-                border_margin: float = 0.004, cp_radius: float = 0.003, consistency: float = 0.0008):
+                border_margin: float = 0.012, cp_radius: float = 0.003, consistency: float = 0.0008):
     """The mask moved along its normals to where the photographs agree (module docstring, steps 1-3).
 
     Parameters
@@ -432,10 +432,10 @@ def _summary(stats, D):
 
 #: :func:`fit_stereo`'s defaults (metres, counts), see :func:`refine_mask`; chosen on the tuning captures
 #: t101-t104 of ``benchmarks/bench_accuracy_raw.py`` (benchmarks/results/stereo.md)
-STEREO_DEFAULTS = {"iterations": 3, "search": (0.004, 0.0015, 0.001), "step": (0.0002, 0.0001, 0.0001),
-                   "patch_size": 0.003, "patch_points": 7, "min_cos": 0.15, "min_std": 1.0, "min_ncc": 0.6,
+STEREO_DEFAULTS = {"iterations": 3, "search": (0.004, 0.0015, 0.001), "step": (0.0003, 0.00015, 0.0001),
+                   "patch_size": 0.003, "patch_points": 5, "min_cos": 0.3, "min_std": 1.0, "min_ncc": 0.6,
                    "peak_gap": 0.001, "peak_margin": 0.02, "spread": (0.012, 0.006, 0.004), "max_move": 0.004,
-                   "border_margin": 0.004, "cp_radius": 0.003, "consistency": 0.0008}
+                   "border_margin": 0.012, "cp_radius": 0.003, "consistency": 0.0008}
 
 
 def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo=None, warn=None, blur_px: float = 1.0,
