@@ -100,6 +100,8 @@ def test_pipeline_snap_puts_the_external_cps_on_the_body(demo_result):
     assert res.report["seam"] == "snap"
     assert res.report["silhouette"] == {"enabled": False}  # the paper's method has no silhouette fit either
     assert demo_result.report["silhouette"]["enabled"]  # the default deformer has
+    assert res.report["stereo"] == {"enabled": False}  # nor the stereo refinement (issue 11)
+    assert demo_result.report["stereo"]["enabled"]
     T, body = res.case.template, res.case.body
     ext = np.flatnonzero(T.cp_external)
     d2, _, _ = igl.point_mesh_squared_distance(res.cp_xyz[ext], body.V, body.F.astype(np.int64))

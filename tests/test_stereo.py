@@ -13,6 +13,7 @@ import pytest
 from scipy.ndimage import gaussian_filter, map_coordinates
 
 from facelift.geometry.cameras import look_at
+from facelift.geometry.mesh import face_normals
 from facelift.surgery import stereo as S
 
 PLANE_Z = 0.002  # the photographed plane; the mask lies at z = 0
@@ -76,8 +77,10 @@ def mask():
 @pytest.mark.parametrize("azimuths", [(-30, 30), (-30, 0, 30)])
 def test_refine_moves_the_mask_onto_the_photographed_plane(mask, azimuths):
     V, F = mask
-    D, st = S.refine_mask(V, F, np.zeros(0, np.int64), _views(azimuths))
-    inner = np.max(np.abs(V[:, :2]), axis=1) <= 0.008  # far from the held border (spread 12 mm)
+    cp = np.array([np.argmin(np.linalg.norm(V - [0.006, -0.006, 0], axis=1))])
+    D, st = S.refine_mask(V, F, cp, _views(azimuths), border_margin=0.004)  # a 40 mm mask: a narrower margin
+    inner = (np.max(np.abs(V[:, :2]), axis=1) <= 0.008) & (np.linalg.norm(V - V[cp], axis=1) > 0.006)
+    assert np.all(D[cp] == 0)  # the CP is held
     assert st["matched_by_pass"][0] > 100
     assert np.all(np.abs(D[inner, 2] - PLANE_Z) < 1e-4)  # within 0.1 mm of the 2 mm offset
     assert np.all(np.abs(D[inner, :2]) < 1e-4)  # along the normal
@@ -121,8 +124,38 @@ def test_unfold_leaves_no_folded_face_and_keeps_good_moves(mask):
     spike = np.argmin(np.linalg.norm(V - [0.01, 0.01, 0], axis=1))
     D[spike, 2] = 0.02  # 20 mm on 2 mm faces: folds its fan
     out = S.unfold(V, F, D)
-    N0 = S.sil._face_normals(V, F)
-    assert np.all(np.einsum("ij,ij->i", N0, S.sil._face_normals(V + out, F)) >= 0.5)
+    N0 = face_normals(V, F)
+    assert np.all(np.einsum("ij,ij->i", N0, face_normals(V + out, F)) >= 0.5)
     far = np.linalg.norm(V - V[spike], axis=1) > 0.005
     assert np.all(out[far] == D[far])  # untouched away from the fold
     assert out[spike, 2] < 0.02
+
+
+def test_fit_stereo_skips_photographs_without_skin_texture(mask):
+    """Textured photographs are used and move the mask; smooth ones (shading only) are skipped with a reason."""
+    import dataclasses
+
+    V, F = mask
+    tex = _texture()
+    cams = [dataclasses.replace(_camera(f"c{k}", az), image=f"c{k}.png") for k, az in enumerate((-30, 30))]
+    shots = {c.name: _photo(c, tex, 1.0 + 0.1 * k) for k, c in enumerate(cams)}
+    D, rep = S.fit_stereo(cams, V, F, np.zeros(0, np.int64), read_photo=lambda c: shots[c.name], border_margin=0.004)
+    assert rep["photos_used"] == ["c0", "c1"] and min(rep["texture"].values()) > 3.5 and np.abs(D).max() > 1e-3
+    ys = np.mgrid[0:cams[0].height, 0:cams[0].width][1].astype(float)
+    smooth = np.repeat((100 + 0.2 * ys)[..., None], 3, axis=2).astype(np.uint8)  # a shading gradient, no texture
+    told = []
+    D, rep = S.fit_stereo(cams, V, F, np.zeros(0, np.int64), read_photo=lambda c: smooth, warn=told.append)
+    assert np.all(D == 0) and rep["photos_used"] == [] and max(rep["texture"].values()) < 3.5
+    assert all("no skin texture" in why for why in rep["photos_skipped"].values())
+    assert any("fewer than two usable photographs" in m for m in told)
+
+
+def test_the_demo_photographs_have_no_skin_texture_so_nothing_moves(demo_result):
+    """The bundled demo's photographs show smooth shaded skin (no pores, freckles): skipped, the result as before."""
+    from facelift.surgery.pipeline import STEREO_DEFAULT
+
+    rep = demo_result.report["stereo"]
+    assert STEREO_DEFAULT and rep["enabled"] and rep["photos_used"] == []
+    assert len(rep["photos_skipped"]) == 4 and max(rep["texture"].values()) < 3.5
+    assert rep["vertices_moved"] == 0
+    assert demo_result.ok

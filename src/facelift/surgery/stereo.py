@@ -48,12 +48,15 @@ import cv2
 import numba as nb
 import numpy as np
 
-from facelift.geometry.mesh import vertex_normals
-from facelift.geometry.topology import boundary_loops
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+from facelift.geometry.mesh import face_normals, vertex_normals
+from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges
 from facelift.surgery import silhouette as sil
 
 __all__ = ["STEREO_DEFAULTS", "PhotoView", "fit_stereo", "gray", "make_photo_view", "ncc_scores", "refine_mask",
-           "search_offsets", "tangent_frames", "unfold", "visible"]
+           "search_offsets", "tangent_frames", "texture_level", "unfold", "visible"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,8 +74,9 @@ class PhotoView:
     body: tuple | None = field(repr=False, default=None)
 
 
-def gray(rgb, *, blur_px: float = 1.0) -> np.ndarray:
-    """``(h, w) float32``: the sum of the colour channels (0-765), Gaussian-blurred by ``blur_px`` (anti-aliasing).
+def gray(rgb, *, blur_px: float = 1.0, highpass_px: float = 0.0) -> np.ndarray:
+    """``(h, w) float32``: the sum of the colour channels (0-765), Gaussian-blurred by ``blur_px`` (anti-aliasing),
+    less its blur by ``highpass_px`` (if > 0: a difference of Gaussians that keeps the skin's texture, not the shading).
 
     The skin's texture multiplies all three channels alike (pores, blotches,
     freckles: :func:`facelift.capture.skin.skin_texture`), so the sum keeps it;
@@ -83,15 +87,18 @@ def gray(rgb, *, blur_px: float = 1.0) -> np.ndarray:
     g = a.astype(np.float32).sum(axis=2) if a.ndim == 3 else a.astype(np.float32)
     if blur_px > 0:
         g = cv2.GaussianBlur(g, (0, 0), blur_px)
+    if highpass_px > 0:
+        g = g - cv2.GaussianBlur(g, (0, 0), highpass_px)
     return g
 
 
-def make_photo_view(camera, rgb, box, body_V=None, body_F=None, *, blur_px: float = 1.0) -> PhotoView:
+def make_photo_view(camera, rgb, box, body_V=None, body_F=None, *, blur_px: float = 1.0,
+                    highpass_px: float = 0.0) -> PhotoView:
     """A :class:`PhotoView` of a photograph, the body rendered in ``box`` (:func:`facelift.surgery.silhouette.view_box`)."""
     x0, y0, w, h = (int(b) for b in box)
-    m = int(np.ceil(3 * blur_px)) + 1  # blurred with the pixels round the box, then cropped to it
+    m = int(np.ceil(3 * max(blur_px, highpass_px))) + 1  # filtered with the pixels round the box, then cropped
     a0, b0 = max(x0 - m, 0), max(y0 - m, 0)
-    g = gray(np.asarray(rgb)[b0:y0 + h + m, a0:x0 + w + m], blur_px=blur_px)[y0 - b0:y0 - b0 + h, x0 - a0:x0 - a0 + w]
+    g = gray(np.asarray(rgb)[b0:y0 + h + m, a0:x0 + w + m], blur_px=blur_px, highpass_px=highpass_px)[y0 - b0:y0 - b0 + h, x0 - a0:x0 - a0 + w]
     v = sil.make_view(camera, None, (x0, y0, w, h), body_V, body_F)
     return PhotoView(camera, np.ascontiguousarray(g), (x0, y0, w, h), v.body)
 
@@ -114,14 +121,37 @@ def visible(view: PhotoView, V, F, N, *, min_cos: float = 0.3, depth_tol: float 
     dist = np.linalg.norm(to_cam, axis=1)
     cos = np.einsum("ij,ij->i", N, to_cam) / np.maximum(dist, 1e-300)
     uv, z = cam.project(V), cam.depth(V)
-    Fn = sil._face_normals(V, F)
+    Fn = face_normals(V, F)
     front = np.einsum("ij,ij->i", Fn, V[F[:, 0]] - cam.center) < 0
     ids, depth = sil.zbuffer(uv, z, F[front], view.box, base=view.body, first=1 << 40)
-    _, d_at = sil._lookup(ids, depth, view.box, uv)
     x0, y0, w, h = view.box
+    j = np.rint(uv[:, 0] - x0).astype(np.int64)
+    i = np.rint(uv[:, 1] - y0).astype(np.int64)
+    on = (i >= 0) & (i < h) & (j >= 0) & (j < w)
+    d_at = np.full(len(V), -np.inf)
+    d_at[on] = depth[i[on], j[on]]  # the nearest surface drawn at the vertex's pixel
     inside = ((uv[:, 0] - x0 > margin_px) & (uv[:, 0] - x0 < w - 1 - margin_px)
               & (uv[:, 1] - y0 > margin_px) & (uv[:, 1] - y0 < h - 1 - margin_px))
     return (cos >= min_cos) & (z > 0) & inside & (d_at >= z - depth_tol)
+
+
+def texture_level(rgb, box, uv, *, bands=(0.7, 1.5), window_px: float = 4.0) -> float:
+    """The skin's fine texture in a photograph: the median, at pixels ``uv`` (k, 2), of the local rms of a band-pass.
+
+    The band-pass is a difference of Gaussians of ``bands`` pixels of the
+    channel sum (:func:`gray`): pores and freckles at 0.2 mm a pixel, not the
+    shading.  Its rms over a Gaussian window of ``window_px`` is measured in
+    ``box`` (``x0, y0, w, h``); grey levels of the channel sum (0-765).  A
+    photograph of smooth skin (shading only, or a flat colour) measures
+    2-3 levels (sensor noise, 8-bit banding), one of textured skin 6-13 levels.
+    """
+    x0, y0, w, h = (int(b) for b in box)
+    g = gray(np.asarray(rgb)[y0:y0 + h, x0:x0 + w], blur_px=0.0)
+    dog = cv2.GaussianBlur(g, (0, 0), bands[0]) - cv2.GaussianBlur(g, (0, 0), bands[1])
+    rms = np.sqrt(cv2.GaussianBlur(dog * dog, (0, 0), window_px))
+    j = np.clip(np.rint(uv[:, 0] - x0).astype(np.int64), 0, w - 1)
+    i = np.clip(np.rint(uv[:, 1] - y0).astype(np.int64), 0, h - 1)
+    return float(np.median(rms[i, j])) if len(uv) else 0.0
 
 
 # --------------------------------------------------------------------------
@@ -313,6 +343,34 @@ def search_offsets(views, V, N, seen, *, search: float, step: float, patch_size:
 # 3. the whole refinement
 
 
+def _consistent(P, delta, *, radius, tol, k: int = 12):
+    """(k,) bool: moves within ``tol`` (or 3 MADs) of the median move of their ``k`` nearest neighbours within ``radius``.
+
+    (As :func:`facelift.surgery.silhouette.refine_mask`'s outlier test.)
+    """
+    if len(P) < 3:
+        return np.ones(len(P), bool)
+    dist, idx = cKDTree(P).query(P, k=min(k, len(P)), distance_upper_bound=radius)
+    vals = np.where(np.isfinite(dist), np.append(delta, np.nan)[np.minimum(idx, len(P))], np.nan)
+    dev = np.abs(delta - np.nanmedian(vals, axis=1))  # each point is among its own neighbours
+    return dev <= max(tol, 3.0 * 1.4826 * float(np.median(dev)))
+
+
+def _distance_to(V, mask):
+    """(n,) Euclidean distance of each vertex to the nearest vertex of ``mask`` (inf: none)."""
+    if not mask.any():
+        return np.full(len(V), np.inf)
+    return cKDTree(V[mask]).query(V)[0]
+
+
+def _smoothness(V, F):
+    """``(L^T L, h)``: the squared uniform Laplacian and the mean edge (as :func:`facelift.surgery.silhouette.spread_moves` wants)."""
+    E, _ = unique_edges(F)
+    h = float(np.mean(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)))
+    L = uniform_laplacian(F, len(V))
+    return sp.csr_matrix(L.T @ L), h
+
+
 def _border(F, n):
     held = np.zeros(n, bool)
     for loop in boundary_loops(F):
@@ -352,16 +410,17 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     F = np.asarray(F, dtype=np.int64)
     n = len(V)
     D = np.zeros((n, 3))
-    stats = {"views": len(views), "matched_by_pass": [], "seen_by_pass": [], "median_offset_mm_by_pass": []}
+    stats = {"views": len(views), "matched_by_pass": [], "seen_by_pass": [], "median_offset_mm_by_pass": [],
+             "consistent_share_by_pass": []}
     if len(views) < 2 or n == 0:
         return D, _summary(stats, D)
     border = _border(F, n)
     cp = np.zeros(n, bool)
     cp[np.asarray(cp_vertex, dtype=np.int64)] = True
     held = border | cp | sil.contact_vertices(V, F)
-    d_border = sil._held_distance(V, F, border)
-    d_cp = sil._held_distance(V, F, cp)
-    smooth = sil._smoothness(V, F)
+    d_border = _distance_to(V, border)
+    d_cp = _distance_to(V, cp)
+    smooth = _smoothness(V, F)
     cand = ~held & (d_border >= border_margin)
     spreads = tuple(np.atleast_1d(np.asarray(spread, dtype=np.float64)))
     for it in range(iterations):
@@ -378,7 +437,8 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         idx = use[ok]
         delta = delta[ok]
         if len(idx) >= 3:
-            good = sil._consistent(X[idx], delta, radius=0.012, tol=consistency)
+            good = _consistent(X[idx], delta, radius=0.012, tol=consistency)
+            stats["consistent_share_by_pass"].append(round(float(good.mean()), 3))
             idx, delta, score_k = idx[good], delta[good], score[ok][good]
         else:
             score_k = score[ok]
@@ -387,7 +447,8 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         if len(idx) < 10:
             break
         sp_it = spreads[min(it, len(spreads) - 1)]
-        w = sil._smoothstep(d_cp[idx] / cp_radius) * np.clip((score_k - min_ncc) / (1 - min_ncc + 1e-9), 0.05, 1.0)
+        x = np.clip(d_cp[idx] / cp_radius, 0.0, 1.0)
+        w = x * x * (3.0 - 2.0 * x) * np.clip((score_k - min_ncc) / (1 - min_ncc + 1e-9), 0.05, 1.0)
         k = len(idx)
         step_D = sil.spread_moves(X, F, np.arange(k), idx, np.ones(k), delta[:, None] * N[idx], w, held,
                                   spread=sp_it, max_move=max_move, smoothness=smooth)
@@ -408,15 +469,15 @@ def unfold(V, F, D, *, min_cos: float = 0.5, tries: int = 8):
     """
     V = np.asarray(V, dtype=np.float64)
     D = np.array(D, dtype=np.float64, copy=True)
-    N0 = sil._face_normals(V, F)
+    N0 = face_normals(V, F)
     for i in range(tries + 1):
-        bad = np.einsum("ij,ij->i", N0, sil._face_normals(V + D, F)) < min_cos
+        bad = np.einsum("ij,ij->i", N0, face_normals(V + D, F)) < min_cos
         if not bad.any():
             return D
         corners = np.unique(F[bad])
         D[corners] *= 0.5 if i < tries else 0.0
     while True:  # zeroed corners can fold a neighbouring face: zero those too, until none folds
-        bad = np.einsum("ij,ij->i", N0, sil._face_normals(V + D, F)) < min_cos
+        bad = np.einsum("ij,ij->i", N0, face_normals(V + D, F)) < min_cos
         if not bad.any():
             return D
         D[np.unique(F[bad])] = 0.0
@@ -439,13 +500,14 @@ STEREO_DEFAULTS = {"iterations": 3, "search": (0.004, 0.0015, 0.001), "step": (0
 
 
 def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo=None, warn=None, blur_px: float = 1.0,
-               **options):
+               highpass_px: float = 0.0, min_texture: float = 3.5, **options):
     """The mask refined by multi-view photo-consistency with every photograph it can use; ``(D (n, 3), report)``.
 
     Photographs that cannot be used are skipped with a reason (no image, not
-    readable, the mask not in view); with fewer than two left ``D`` is zero.
-    Texture-less photographs give no confident match, hence no move.  Skips
-    of photographs that exist are told to ``warn`` (one line) if given.
+    readable, the mask not in view, no skin texture: :func:`texture_level` below
+    ``min_texture`` where the mask faces the camera); with fewer than two left
+    ``D`` is zero.  Skips of photographs that exist are told to ``warn`` (one
+    line) if given.
 
     Parameters
     ----------
@@ -460,7 +522,7 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
     from facelift.errors import FaceliftError
 
     opts = {**STEREO_DEFAULTS, **options}
-    views, used, skipped = [], [], {}
+    views, used, skipped, texture = [], [], {}, {}
     for cam in cameras:
         if cam.image is None:
             skipped[cam.name] = "no photograph"
@@ -474,11 +536,25 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
         except (FaceliftError, OSError, ValueError) as e:
             skipped[cam.name] = f"not readable ({e})"
             continue
-        views.append(make_photo_view(cam, rgb, box, body_V, body_F, blur_px=blur_px))
+        view = make_photo_view(cam, rgb, box, body_V, body_F, blur_px=blur_px, highpass_px=highpass_px)
+        Vm = np.asarray(V, dtype=np.float64)
+        facing = visible(view, Vm, F, vertex_normals(Vm, F), min_cos=opts["min_cos"])
+        level = texture_level(rgb, box, cam.project(Vm[facing]))
+        texture[cam.name] = round(level, 2)
+        if level < min_texture:
+            skipped[cam.name] = f"no skin texture to match (fine texture {level:.1f} < {min_texture:g} grey levels)"
+            continue
+        views.append(view)
         used.append(cam.name)
     if warn is not None:
+        smooth = [n for n, why in skipped.items() if why.startswith("no skin texture")]
         for name, why in skipped.items():
-            if why != "no photograph":
+            if why != "no photograph" and name not in smooth:
                 warn(f"photo '{name}': stereo not used: {why}")
+        if len(views) < 2 and any(why != "no photograph" for why in skipped.values()):
+            why = (f"; {len(smooth)} show no skin texture to match (fine texture "
+                   f"{min(texture[n] for n in smooth):.1f}-{max(texture[n] for n in smooth):.1f} < {min_texture:g} "
+                   f"grey levels)" if smooth else "")
+            warn(f"stereo: fewer than two usable photographs{why}; the mask is left as the silhouette fit made it")
     D, stats = refine_mask(V, F, cp_vertex, views, **opts)
-    return D, {"photos_used": used, "photos_skipped": skipped, **stats}
+    return D, {"photos_used": used, "photos_skipped": skipped, "texture": texture, **stats}
