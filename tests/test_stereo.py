@@ -140,12 +140,13 @@ def test_fit_stereo_skips_photographs_without_skin_texture(mask):
     cams = [dataclasses.replace(_camera(f"c{k}", az), image=f"c{k}.png") for k, az in enumerate((-30, 30))]
     shots = {c.name: _photo(c, tex, 1.0 + 0.1 * k) for k, c in enumerate(cams)}
     D, rep = S.fit_stereo(cams, V, F, np.zeros(0, np.int64), read_photo=lambda c: shots[c.name], border_margin=0.004)
-    assert rep["photos_used"] == ["c0", "c1"] and min(rep["texture"].values()) > 3.5 and np.abs(D).max() > 1e-3
+    assert rep["photos_used"] == ["c0", "c1"] and np.abs(D).max() > 1e-3
+    assert all(t["level"] > 1.5 and t["ratio"] > 0.4 for t in rep["texture"].values())
     ys = np.mgrid[0:cams[0].height, 0:cams[0].width][1].astype(float)
     smooth = np.repeat((100 + 0.2 * ys)[..., None], 3, axis=2).astype(np.uint8)  # a shading gradient, no texture
     told = []
     D, rep = S.fit_stereo(cams, V, F, np.zeros(0, np.int64), read_photo=lambda c: smooth, warn=told.append)
-    assert np.all(D == 0) and rep["photos_used"] == [] and max(rep["texture"].values()) < 3.5
+    assert np.all(D == 0) and rep["photos_used"] == [] and max(t["level"] for t in rep["texture"].values()) < 1.5
     assert all("no skin texture" in why for why in rep["photos_skipped"].values())
     assert any("fewer than two usable photographs" in m for m in told)
 
@@ -156,6 +157,6 @@ def test_the_demo_photographs_have_no_skin_texture_so_nothing_moves(demo_result)
 
     rep = demo_result.report["stereo"]
     assert STEREO_DEFAULT and rep["enabled"] and rep["photos_used"] == []
-    assert len(rep["photos_skipped"]) == 4 and max(rep["texture"].values()) < 3.5
+    assert len(rep["photos_skipped"]) == 4 and max(t["ratio"] for t in rep["texture"].values()) < 0.3
     assert rep["vertices_moved"] == 0
     assert demo_result.ok

@@ -135,23 +135,30 @@ def visible(view: PhotoView, V, F, N, *, min_cos: float = 0.3, depth_tol: float 
     return (cos >= min_cos) & (z > 0) & inside & (d_at >= z - depth_tol)
 
 
-def texture_level(rgb, box, uv, *, bands=(0.7, 1.5), window_px: float = 4.0) -> float:
-    """The skin's fine texture in a photograph: the median, at pixels ``uv`` (k, 2), of the local rms of a band-pass.
+def texture_level(rgb, box, uv, *, fine=(0.7, 1.5), coarse=(1.5, 4.0), window_px: float = 4.0):
+    """``(level, ratio)``: the skin's fine texture in a photograph at pixels ``uv`` (k, 2), and its share.
 
-    The band-pass is a difference of Gaussians of ``bands`` pixels of the
-    channel sum (:func:`gray`): pores and freckles at 0.2 mm a pixel, not the
-    shading.  Its rms over a Gaussian window of ``window_px`` is measured in
-    ``box`` (``x0, y0, w, h``); grey levels of the channel sum (0-765).  A
-    photograph of smooth skin (shading only, or a flat colour) measures
-    2-3 levels (sensor noise, 8-bit banding), one of textured skin 6-13 levels.
+    ``level``: the median at ``uv`` of the local rms (a Gaussian window of
+    ``window_px``) of a difference of Gaussians of ``fine`` pixels of the
+    channel sum (:func:`gray`, grey levels 0-765): pores and freckles at 0.2 mm
+    a pixel.  ``ratio``: ``level`` over the same measure for the ``coarse``
+    band (shading, facets, features).  Textured skin has a flat spectrum
+    (ratio 0.57-0.64 on the studio-like captures, level 4-10); smooth shaded
+    skin (the bundled demo's photographs) has little fine content for its
+    coarse one (ratio 0.25-0.27, level 2.3-2.8), a flat colour nearly none.
+    Measured in ``box`` (``x0, y0, w, h``) only.
     """
     x0, y0, w, h = (int(b) for b in box)
+    if len(uv) == 0:
+        return 0.0, 0.0
     g = gray(np.asarray(rgb)[y0:y0 + h, x0:x0 + w], blur_px=0.0)
-    dog = cv2.GaussianBlur(g, (0, 0), bands[0]) - cv2.GaussianBlur(g, (0, 0), bands[1])
-    rms = np.sqrt(cv2.GaussianBlur(dog * dog, (0, 0), window_px))
     j = np.clip(np.rint(uv[:, 0] - x0).astype(np.int64), 0, w - 1)
     i = np.clip(np.rint(uv[:, 1] - y0).astype(np.int64), 0, h - 1)
-    return float(np.median(rms[i, j])) if len(uv) else 0.0
+    out = []
+    for a, b in (fine, coarse):
+        dog = cv2.GaussianBlur(g, (0, 0), a) - cv2.GaussianBlur(g, (0, 0), b)
+        out.append(float(np.median(np.sqrt(cv2.GaussianBlur(dog * dog, (0, 0), window_px))[i, j])))
+    return out[0], out[0] / max(out[1], 1e-9)
 
 
 # --------------------------------------------------------------------------
@@ -500,12 +507,15 @@ STEREO_DEFAULTS = {"iterations": 3, "search": (0.004, 0.0015, 0.001), "step": (0
 
 
 def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo=None, warn=None, blur_px: float = 1.0,
-               highpass_px: float = 0.0, min_texture: float = 3.5, **options):
+               highpass_px: float = 0.0, min_texture: float = 1.5, min_texture_ratio: float = 0.4,
+               **options):
     """The mask refined by multi-view photo-consistency with every photograph it can use; ``(D (n, 3), report)``.
 
     Photographs that cannot be used are skipped with a reason (no image, not
     readable, the mask not in view, no skin texture: :func:`texture_level` below
-    ``min_texture`` where the mask faces the camera); with fewer than two left
+    ``min_texture`` grey levels or ``min_texture_ratio`` of the coarse band where the
+    mask faces the camera: 0.4 lies between the demo's smooth-shaded photographs and
+    the tuning captures t101-t104); with fewer than two left
     ``D`` is zero.  Skips of photographs that exist are told to ``warn`` (one
     line) if given.
 
@@ -539,10 +549,11 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
         view = make_photo_view(cam, rgb, box, body_V, body_F, blur_px=blur_px, highpass_px=highpass_px)
         Vm = np.asarray(V, dtype=np.float64)
         facing = visible(view, Vm, F, vertex_normals(Vm, F), min_cos=opts["min_cos"])
-        level = texture_level(rgb, box, cam.project(Vm[facing]))
-        texture[cam.name] = round(level, 2)
-        if level < min_texture:
-            skipped[cam.name] = f"no skin texture to match (fine texture {level:.1f} < {min_texture:g} grey levels)"
+        level, ratio = texture_level(rgb, box, cam.project(Vm[facing]))
+        texture[cam.name] = {"level": round(level, 2), "ratio": round(ratio, 3)}
+        if level < min_texture or ratio < min_texture_ratio:
+            skipped[cam.name] = (f"no skin texture to match (fine texture {level:.1f} grey levels, {ratio:.2f} of the "
+                                 f"coarse; at least {min_texture:g} and {min_texture_ratio:g} needed)")
             continue
         views.append(view)
         used.append(cam.name)
@@ -552,9 +563,9 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
             if why != "no photograph" and name not in smooth:
                 warn(f"photo '{name}': stereo not used: {why}")
         if len(views) < 2 and any(why != "no photograph" for why in skipped.values()):
-            why = (f"; {len(smooth)} show no skin texture to match (fine texture "
-                   f"{min(texture[n] for n in smooth):.1f}-{max(texture[n] for n in smooth):.1f} < {min_texture:g} "
-                   f"grey levels)" if smooth else "")
+            r = [texture[n]["ratio"] for n in smooth]
+            why = (f"; {len(smooth)} show no skin texture to match (fine texture {min(r):.2f}-{max(r):.2f} of the "
+                   f"coarse, {min_texture_ratio:g} needed)" if smooth else "")
             warn(f"stereo: fewer than two usable photographs{why}; the mask is left as the silhouette fit made it")
     D, stats = refine_mask(V, F, cp_vertex, views, **opts)
     return D, {"photos_used": used, "photos_skipped": skipped, "texture": texture, **stats}
