@@ -620,7 +620,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--stereo", action=argparse.BooleanOptionalAction, default=None,
                    help="refine the face between the CPs by multi-view photo-consistency (the skin's texture "
                         "matched across the photographs along the surface normals) after the silhouette fit "
-                        "(default: on with the default deformer); photographs without texture move nothing")
+                        "(default: on with the default deformer); photographs without skin texture are skipped")
     r.add_argument("--hole-weight", choices=["equilateral", "liepa"], default="equilateral", help="hole triangulation weight (default: %(default)s)")
     r.add_argument("--refine-holes", action="store_true", help="refine and fair the hole patches (Liepa 2003)")
     r.add_argument("--auto", action="store_true",
