@@ -47,7 +47,6 @@ from dataclasses import dataclass, field
 import cv2
 import numba as nb
 import numpy as np
-
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
@@ -74,9 +73,8 @@ class PhotoView:
     body: tuple | None = field(repr=False, default=None)
 
 
-def gray(rgb, *, blur_px: float = 1.0, highpass_px: float = 0.0) -> np.ndarray:
-    """``(h, w) float32``: the sum of the colour channels (0-765), Gaussian-blurred by ``blur_px`` (anti-aliasing),
-    less its blur by ``highpass_px`` (if > 0: a difference of Gaussians that keeps the skin's texture, not the shading).
+def gray(rgb, *, blur_px: float = 1.0) -> np.ndarray:
+    """``(h, w) float32``: the sum of the colour channels (0-765), Gaussian-blurred by ``blur_px`` (anti-aliasing).
 
     The skin's texture multiplies all three channels alike (pores, blotches,
     freckles: :func:`facelift.capture.skin.skin_texture`), so the sum keeps it;
@@ -87,18 +85,16 @@ def gray(rgb, *, blur_px: float = 1.0, highpass_px: float = 0.0) -> np.ndarray:
     g = a.astype(np.float32).sum(axis=2) if a.ndim == 3 else a.astype(np.float32)
     if blur_px > 0:
         g = cv2.GaussianBlur(g, (0, 0), blur_px)
-    if highpass_px > 0:
-        g = g - cv2.GaussianBlur(g, (0, 0), highpass_px)
     return g
 
 
-def make_photo_view(camera, rgb, box, body_V=None, body_F=None, *, blur_px: float = 1.0,
-                    highpass_px: float = 0.0) -> PhotoView:
-    """A :class:`PhotoView` of a photograph, the body rendered in ``box`` (:func:`facelift.surgery.silhouette.view_box`)."""
+def make_photo_view(camera, rgb, box, body_V=None, body_F=None, *, blur_px: float = 1.0) -> PhotoView:
+    """A :class:`PhotoView` of a photograph, the body rendered in ``box`` (:func:`.silhouette.view_box`)."""
     x0, y0, w, h = (int(b) for b in box)
-    m = int(np.ceil(3 * max(blur_px, highpass_px))) + 1  # filtered with the pixels round the box, then cropped
+    m = int(np.ceil(3 * blur_px)) + 1  # blurred with the pixels round the box, then cropped to it
     a0, b0 = max(x0 - m, 0), max(y0 - m, 0)
-    g = gray(np.asarray(rgb)[b0:y0 + h + m, a0:x0 + w + m], blur_px=blur_px, highpass_px=highpass_px)[y0 - b0:y0 - b0 + h, x0 - a0:x0 - a0 + w]
+    g = gray(np.asarray(rgb)[b0:y0 + h + m, a0:x0 + w + m], blur_px=blur_px)
+    g = g[y0 - b0:y0 - b0 + h, x0 - a0:x0 - a0 + w]
     v = sil.make_view(camera, None, (x0, y0, w, h), body_V, body_F)
     return PhotoView(camera, np.ascontiguousarray(g), (x0, y0, w, h), v.body)
 
@@ -351,7 +347,7 @@ def search_offsets(views, V, N, seen, *, search: float, step: float, patch_size:
 
 
 def _consistent(P, delta, *, radius, tol, k: int = 12):
-    """(k,) bool: moves within ``tol`` (or 3 MADs) of the median move of their ``k`` nearest neighbours within ``radius``.
+    """(k,) bool: moves within ``tol`` (or 3 MADs) of the median move of their ``k`` nearest neighbours in ``radius``.
 
     (As :func:`facelift.surgery.silhouette.refine_mask`'s outlier test.)
     """
@@ -371,7 +367,7 @@ def _distance_to(V, mask):
 
 
 def _smoothness(V, F):
-    """``(L^T L, h)``: the squared uniform Laplacian and the mean edge (as :func:`facelift.surgery.silhouette.spread_moves` wants)."""
+    """``(L^T L, h)``: the squared uniform Laplacian and the mean edge (for :func:`~.silhouette.spread_moves`)."""
     E, _ = unique_edges(F)
     h = float(np.mean(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)))
     L = uniform_laplacian(F, len(V))
@@ -507,8 +503,7 @@ STEREO_DEFAULTS = {"iterations": 3, "search": (0.004, 0.0015, 0.001), "step": (0
 
 
 def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo=None, warn=None, blur_px: float = 1.0,
-               highpass_px: float = 0.0, min_texture: float = 1.5, min_texture_ratio: float = 0.4,
-               **options):
+               min_texture: float = 1.5, min_texture_ratio: float = 0.4, **options):
     """The mask refined by multi-view photo-consistency with every photograph it can use; ``(D (n, 3), report)``.
 
     Photographs that cannot be used are skipped with a reason (no image, not
@@ -546,7 +541,7 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
         except (FaceliftError, OSError, ValueError) as e:
             skipped[cam.name] = f"not readable ({e})"
             continue
-        view = make_photo_view(cam, rgb, box, body_V, body_F, blur_px=blur_px, highpass_px=highpass_px)
+        view = make_photo_view(cam, rgb, box, body_V, body_F, blur_px=blur_px)
         Vm = np.asarray(V, dtype=np.float64)
         facing = visible(view, Vm, F, vertex_normals(Vm, F), min_cos=opts["min_cos"])
         level, ratio = texture_level(rgb, box, cam.project(Vm[facing]))
