@@ -469,7 +469,7 @@ FOLD_COS = -0.95
 FOLD_GAP = 2e-4
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _sheet_pairs(V, F, N, lo, hi, subset, cos_max, gap):
     """Sort-and-sweep along the first axis of face boxes sorted by ``lo[:, 0]``: row pairs facing each other within ``gap``.
 
@@ -512,7 +512,7 @@ def _sheet_pairs(V, F, N, lo, hi, subset, cos_max, gap):
     return out[:n]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _sheet_pairs_of_rows(V, F, N, lo, hi, rows, in_rows, cos_max, gap, reach):
     """:func:`_sheet_pairs` restricted to the pairs with a row in ``rows`` (sorted, flagged in ``in_rows``).
 
@@ -561,7 +561,7 @@ def _sheet_pairs_of_rows(V, F, N, lo, hi, rows, in_rows, cos_max, gap, reach):
     return out[:n]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _grid_sheet_pairs(V, F, N, lo, hi, subset, cos_max, gap, low_cell, order, starts, counts, ijk):
     """:func:`_sheet_pairs` with :func:`facelift.geometry.intersections.box_grid`'s cells as the broadphase.
 

@@ -36,7 +36,9 @@ the pipeline's own), each timed under its name in the report's ``timings_s``:
 12. checks       the result's validity against the input body
                  (:func:`facelift.surgery.verdict.verdict`): incremental unless
                  ``full_checks``, with the input's facts computed alongside the
-                 stages in a thread (timed as ``input_facts_background``)
+                 stages in a thread (timed as ``input_facts_background``), and the
+                 input's folded and intersecting pairs near the head in another
+                 (``input_pairs_background``)
 
 and then the report (inputs, placement, counts, CP sources, timings, checks).
 """
@@ -69,12 +71,8 @@ from facelift.surgery import silhouette as silhouette_mod
 from facelift.surgery.holes import triangulate_hole
 from facelift.surgery.kinds import FaceKind
 from facelift.surgery.triangulate import Triangulation, place_cps
-from facelift.surgery.verdict import (
-    NEAR_FACE,
-    fill_patches_in_mask,
-    removed_mask_faces,
-    verdict,
-)
+from facelift.surgery import verdict as verdict_mod
+from facelift.surgery.verdict import NEAR_FACE, removed_mask_faces, verdict
 
 __all__ = ["FACE_KIND", "NEAR_FACE", "STAGES", "Deformation", "Result", "cp_sources", "person_cps", "run",
            "triangulate_case"]
@@ -492,10 +490,27 @@ def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_optio
 SILHOUETTE_DEFAULT = True
 
 
-def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *, options=None):
+def _prefetch_photos(case, pool) -> dict:
+    """Camera name -> a future of its photograph (:func:`facelift.io.textured.read_photo`), read in ``pool``.
+
+    The silhouette stage's photographs depend on the case alone: decoded beside the stages
+    (Pillow's decoder releases the GIL) rather than in the stage.  Cameras whose case gives a
+    silhouette ``mask`` are not read.
+    """
+    from facelift.io.textured import read_photo
+
+    masks = {n for n, c in case.raw.get("cameras", {}).items() if isinstance(c, dict) and "mask" in c}
+    return {cam.name: pool.submit(read_photo, cam) for cam in case.cameras.values()
+            if cam.image is not None and cam.name not in masks}
+
+
+def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *, options=None, b_keep=None,
+                photos=None):
     """``silhouette``: the mask's contours onto the photographs' silhouettes (:func:`facelift.surgery.silhouette.fit_photographs`).
 
-    The mask is rendered with the body faces the cut will keep.  Returns the
+    The mask is rendered with the body faces the cut will keep (``b_keep``, :func:`facelift.surgery.cut.body_cut`'s,
+    computed here if not given); ``photos``: :func:`_prefetch_photos`' futures (else each photograph
+    is read here).  Returns the
     template's vertices with the mask's moved, ``(t_used, D)`` (the mask's
     template vertices and their moves) and the report's ``silhouette`` block.
     """
@@ -504,11 +519,18 @@ def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_ds
     local = np.searchsorted(t_used, T.mesh.F[placed.t_keep])
     cpv = np.searchsorted(t_used, T.cp_vertex)
     cpv = cpv[(cpv < len(t_used)) & (t_used[np.minimum(cpv, len(t_used) - 1)] == T.cp_vertex)]
-    _, b_keep = cut_mod.body_cut(ref.V, ref.F, ref.head1, B_dst, bases_dst)
+    if b_keep is None:
+        _, b_keep = cut_mod.body_cut(ref.V, ref.F, ref.head1, B_dst, bases_dst)
     masks = {n: case.dir / c["mask"] for n, c in case.raw.get("cameras", {}).items()
              if isinstance(c, dict) and "mask" in c}  # silhouettes given with the case: no keying
+    read = None
+    if photos:
+        from facelift.io.textured import read_photo
+
+        def read(cam):  # the prefetched photograph (its error re-raised here), else read now
+            return photos[cam.name].result() if cam.name in photos else read_photo(cam)
     D, rep = silhouette_mod.fit_photographs(case.cameras.values(), TV_new[t_used], local, cpv, ref.V, ref.F[b_keep],
-                                            masks=masks, warn=warnings.warn, **(options or {}))
+                                            masks=masks, warn=warnings.warn, read_photo=read, **(options or {}))
     TV = np.array(TV_new, dtype=float, copy=True)
     TV[t_used] += D
     rep = {"enabled": True, **rep, "seconds": round(time.perf_counter() - t0, 4)}
@@ -540,10 +562,16 @@ def _template_vertex(n_body, n_template, n_vertices, F, cp_vertex) -> np.ndarray
     return tv[used]
 
 
-def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst) -> _Cut:
-    """``cut``: body faces inside the person's pyramids out, the mask in, its inner pockets capped (paper III-B)."""
+def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst, *, b_keep=None) -> _Cut:
+    """``cut``: body faces inside the person's pyramids out, the mask in, its inner pockets capped (paper III-B).
+
+    ``b_keep``: :func:`facelift.surgery.cut.body_cut`'s kept faces if already known (the silhouette stage's; copied).
+    """
     V1, F1, head1 = ref.V, ref.F, ref.head1
-    _, b_keep = cut_mod.body_cut(V1, F1, head1, B_dst, bases_dst)
+    if b_keep is None:
+        _, b_keep = cut_mod.body_cut(V1, F1, head1, B_dst, bases_dst)
+    else:
+        b_keep = np.array(b_keep, dtype=bool, copy=True)
     # the body faces under the snapped external CPs go too: the CPs become
     # the bridges' apexes and must not sit on a surviving body face
     _, under, _ = cut_mod.closest_points(cp_final[T.cp_external], V1, F1, face_mask=head1)
@@ -640,6 +668,19 @@ PART_MARGIN = 0.3
 PART_MAX_SHARE = 0.8
 
 
+def _part_height(ref: _Refined, cp, up) -> float:
+    """The height along ``up`` above which :func:`_head_part` takes the faces: the head's lowest point less a margin."""
+    hv = (ref.V @ up)[ref.F[ref.head1]]
+    low = min(float(hv.min()), float((cp @ up).min()))
+    return low - PART_MARGIN * (float(hv.max()) - low)
+
+
+def _input_pairs(body, up, height, check_intersections):
+    """The input's folded and self-intersecting pairs with a face above ``height`` (:func:`facelift.surgery.verdict.input_pairs`)."""
+    return verdict_mod.input_pairs(body, submesh.faces_above(body.V, body.F, up, height),
+                                   check_intersections=check_intersections)
+
+
 def _head_part(ref: _Refined, cp, up):
     """The part of the refined body the stages after ``refine`` work on: ``(part, reason)``, part None if none.
 
@@ -649,10 +690,7 @@ def _head_part(ref: _Refined, cp, up):
     round it and the patches' neighbours, a few centimetres at most, and the rim is
     that far below (issue 12: the cost follows the head, not the body).
     """
-    h = ref.V @ up
-    hv = h[ref.F[ref.head1]]
-    low = min(float(hv.min()), float((cp @ up).min()))
-    region = submesh.faces_above(ref.V, ref.F, up, low - PART_MARGIN * (float(hv.max()) - low)) | ref.head1
+    region = submesh.faces_above(ref.V, ref.F, up, _part_height(ref, cp, up)) | ref.head1
     if region.sum() > PART_MAX_SHARE * len(ref.F):
         return None, "the head is most of the body"
     try:
@@ -692,7 +730,7 @@ _STATUS_VERTICES = ("cp", "mask_edge", "body_edge")
 
 
 def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, seam_radius, deform, deform_options,
-             hole_weight, refine_holes, check_intersections, silhouette, silhouette_options) -> dict:
+             hole_weight, refine_holes, check_intersections, silhouette, silhouette_options, photos=None) -> dict:
     """Stages ``snap`` to ``repair`` on ``part`` of the refined body (or on all of it: ``part=None``), spliced back."""
     work = ref if part is None else _on_part(ref, part)
     with timer.stage("snap"):
@@ -701,16 +739,17 @@ def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, 
     with timer.stage("transform"):
         TV_new, B_dst, bases_dst, residual = _transform(T, placed, work, cp_final, deform, deform_options)
         deformation = _deformation(placed, ref_w, cp_final, B_dst, bases_dst, deform, deform_options, residual)
-    sil_report = None
+    sil_report = b_keep = None
     if silhouette:
-        with timer.stage("silhouette"):
+        with timer.stage("silhouette"):  # the body faces the cut keeps: drawn here, reused by ``cut``
+            b_keep = cut_mod.body_cut(work.V, work.F, work.head1, B_dst, bases_dst)[1]
             TV_new, (t_used, D_sil), sil_report = _silhouette(case, T, placed, work, TV_new, B_dst, bases_dst,
-                                                              options=silhouette_options)
+                                                              options=silhouette_options, b_keep=b_keep, photos=photos)
             if deformation.method == "pyramids_hull":  # warp() follows the mask-wide moves through the residual
                 D0 = residual[1] if residual is not None else np.zeros_like(D_sil)
                 deformation = dataclasses.replace(deformation, residual=(T.mesh.V[t_used], D0 + D_sil))
     with timer.stage("cut"):
-        cut = _cut(T, placed, work, cp_final, TV_new, B_dst, bases_dst)
+        cut = _cut(T, placed, work, cp_final, TV_new, B_dst, bases_dst, b_keep=b_keep)
     with timer.stage("bridge"):
         F, face_side, cp_status, n_bridges = _bridge(cut.V, cut.F, cut.face_side, cut.ext_loop)
     with timer.stage("adapt"):
@@ -738,10 +777,11 @@ def _timed(f, *args):
     return out, time.perf_counter() - t0
 
 
-def _checks(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections, full=False, body_facts=None) -> dict:
+def _checks(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections, full=False, body_facts=None,
+            body_pairs=None) -> dict:
     """``checks``: :func:`~facelift.surgery.verdict.verdict` (incremental unless ``full``), and a warning for defects kept from the input."""
     checks = verdict(body, mesh, face_kind, cp_vertex, cp_final, check_intersections=check_intersections, full=full,
-                     body_facts=body_facts)
+                     body_facts=body_facts, body_pairs=body_pairs)
     if checks.get("self_intersections_inherited"):
         warnings.warn(f"body: the input mesh has {checks['self_intersections_input']} self-intersecting triangle "
                       f"pairs; {checks['self_intersections_inherited']} of them are in the result as they were, "
@@ -842,6 +882,12 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         pool = ThreadPoolExecutor(1, thread_name_prefix="facelift-input-facts")
         facts = pool.submit(_timed, mesh_facts, body.V, body.F)
         pool.shutdown(wait=False)
+    sil_on = (SILHOUETTE_DEFAULT and deform == "pyramids_hull") if silhouette is None else bool(silhouette)
+    photos = None
+    if sil_on:  # the photographs the silhouette stage reads, decoded beside the first stages
+        pool3 = ThreadPoolExecutor(1, thread_name_prefix="facelift-photos")
+        photos = _prefetch_photos(case, pool3)
+        pool3.shutdown(wait=False)
     with timer.stage("triangulate"):
         tri, cp = _triangulate(case)
     with timer.stage("place"):
@@ -849,10 +895,17 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     with timer.stage("refine"):
         ref = _refine(body, cp, placed, max_levels=max_subdivision_levels)
     part, part_note = (_head_part(ref, cp, placed.up) if head_part else (None, "not asked for"))
+    pairs = None
+    if not full_checks and part is not None:
+        # the input's folded and intersecting pairs near the head depend on the body alone: looked for beside
+        # the stages (the incremental checks filter them to their region, or look again if it is not inside)
+        pool2 = ThreadPoolExecutor(1, thread_name_prefix="facelift-input-pairs")
+        pairs = pool2.submit(_timed, _input_pairs, body, placed.up, _part_height(ref, cp, placed.up),
+                             check_intersections)
+        pool2.shutdown(wait=False)
     opts = dict(seam=seam, seam_radius=seam_radius, deform=deform, deform_options=deform_options,
                 hole_weight=hole_weight, refine_holes=refine_holes, check_intersections=check_intersections,
-                silhouette=(SILHOUETTE_DEFAULT and deform == "pyramids_hull") if silhouette is None else bool(silhouette),
-                silhouette_options=silhouette_options)
+                silhouette=sil_on, silhouette_options=silhouette_options, photos=photos)
     s_ = None
     if part is not None:
         try:
@@ -870,11 +923,14 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         mesh, cp_vertex = _compact(V, F, cp_vertex)
     with timer.stage("checks"):
         body_facts, t_facts = facts.result() if facts is not None else (None, None)
+        body_pairs, t_pairs = pairs.result() if pairs is not None else (None, None)
         checks = _checks(body, mesh, face_kind, cp_vertex, cp_final, check_intersections=check_intersections,
-                         full=full_checks, body_facts=body_facts)
+                         full=full_checks, body_facts=body_facts, body_pairs=body_pairs)
     timings = {**timer.times, "total": time.perf_counter() - t_start}
     if t_facts is not None:
         timings["input_facts_background"] = t_facts  # overlapping the stages, not part of the total
+    if t_pairs is not None:
+        timings["input_pairs_background"] = t_pairs  # likewise
     report = _report(case, tri, deform, seam, placed, ref, cut, B_dst, n_bridges=n_bridges, mask_repair=mask_repair,
                      face_kind=face_kind, cp_status=cp_status, timings=timings, checks=checks)
     # external CPs the seam pull left snapped (too far off the body: seam_pullable)

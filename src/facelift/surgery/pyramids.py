@@ -8,12 +8,13 @@ base triangle.  A point ``P`` of the template inside a pyramid is attached to
 it by pyramid coordinates ``(u, v, delta)`` and moved to the person by
 re-evaluating them with the person's CPs and barycenter.
 
-All functions are vectorised over points *and* pyramids (the ``n x k``
-system is evaluated in chunks).
+All functions are vectorised over points; the ``n x k`` system of
+:func:`pyramid_coordinates` is evaluated point by point in a compiled loop.
 """
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 from facelift.errors import SurgeryError
@@ -24,9 +25,6 @@ __all__ = [
     "transform_points",
     "similarity_from_points",
 ]
-
-# rows x pyramids evaluated at once (memory ~ 8 * 3 * _CHUNK bytes per array)
-_CHUNK = 1 << 19
 
 
 def _check_pyramids(B, bases, *, name="bases"):
@@ -56,6 +54,59 @@ def _cone_inverses(B, bases):
             f"{int(bad.sum())} such pyramid(s)"
         )
     return np.linalg.inv(M)
+
+
+
+@nb.njit(cache=True)
+def _cone_kernel(P, B, Minv, tol, extend, pyr, u, v, delta):  # pragma: no cover - compiled
+    """:func:`pyramid_coordinates` point by point (no ``(n, k)`` temporaries), in place.
+
+    The same arithmetic, in the same order, as the array formulation it replaced
+    (``a_i = (d0 m_i0 + d1 m_i1) + d2 m_i2``, ``s = (a0 + a1) + a2``, the lowest
+    index among scores within ``tol`` of the best): bit-identical results.
+    """
+    k = Minv.shape[0]
+    A0 = np.empty(k)
+    A1 = np.empty(k)
+    A2 = np.empty(k)
+    S = np.empty(k)
+    SC = np.empty(k)
+    OK = np.empty(k, np.bool_)
+    for r in range(P.shape[0]):
+        d0, d1, d2 = P[r, 0] - B[0], P[r, 1] - B[1], P[r, 2] - B[2]
+        any_ok = False
+        for j in range(k):
+            a0 = d0 * Minv[j, 0, 0] + d1 * Minv[j, 0, 1] + d2 * Minv[j, 0, 2]
+            a1 = d0 * Minv[j, 1, 0] + d1 * Minv[j, 1, 1] + d2 * Minv[j, 1, 2]
+            a2 = d0 * Minv[j, 2, 0] + d1 * Minv[j, 2, 1] + d2 * Minv[j, 2, 2]
+            s = a0 + a1 + a2
+            amin = min(min(a0, a1), a2)
+            ok = (s > 0) and (amin >= -tol * s)
+            A0[j], A1[j], A2[j], S[j], OK[j] = a0, a1, a2, s, ok
+            any_ok = any_ok or ok
+        if extend and not any_ok:
+            for j in range(k):
+                OK[j] = S[j] > 0
+        best = -np.inf
+        nan_seen = False
+        for j in range(k):
+            SC[j] = min(min(A0[j], A1[j]), A2[j]) / S[j] if OK[j] else -np.inf
+            if np.isnan(SC[j]):
+                nan_seen = True  # as numpy's max: a NaN score is the best, and no score is near it
+            elif SC[j] > best:
+                best = SC[j]
+        thr = np.nan if nan_seen else best - tol
+        jj = 0
+        for j in range(k):
+            if SC[j] >= thr:
+                jj = j
+                break
+        if OK[jj]:
+            sj = S[jj]
+            pyr[r] = jj
+            u[r] = A1[jj] / sj
+            v[r] = A2[jj] / sj
+            delta[r] = sj
 
 
 def pyramid_coordinates(P, B, bases, *, tol: float = 1e-9, extend: bool = False):
@@ -124,30 +175,7 @@ def pyramid_coordinates(P, B, bases, *, tol: float = 1e-9, extend: bool = False)
     if n == 0 or k == 0:
         return pyr, u, v, delta
     Minv = _cone_inverses(B, bases)
-    step = max(1, _CHUNK // k)
-    for s0 in range(0, n, step):
-        D = P[s0:s0 + step] - B  # (c, 3)
-        # cone coordinates alpha_i = (Minv @ D)_i, written out elementwise (not
-        # BLAS) so that a point's result never depends on the batch it is in
-        a0, a1, a2 = (D[:, 0:1] * Minv[None, :, i, 0] + D[:, 1:2] * Minv[None, :, i, 1]
-                      + D[:, 2:3] * Minv[None, :, i, 2] for i in range(3))  # (c, k) each
-        s = a0 + a1 + a2  # delta = 1 / lambda
-        amin = np.minimum(np.minimum(a0, a1), a2)
-        ok = (s > 0) & (amin >= -tol * s)  # every barycentric alpha_i / s >= -tol
-        if extend:
-            ok = ok | ((s > 0) & ~ok.any(axis=1, keepdims=True))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            score = np.where(ok, amin / s, -np.inf)
-        best = score.max(axis=1, keepdims=True)
-        j = np.argmax(score >= best - tol, axis=1)  # lowest index among near-ties
-        rows = np.arange(len(D))
-        idx = np.flatnonzero(ok[rows, j])
-        jj = j[idx]
-        sj = s[idx, jj]
-        pyr[s0 + idx] = jj
-        u[s0 + idx] = a1[idx, jj] / sj
-        v[s0 + idx] = a2[idx, jj] / sj
-        delta[s0 + idx] = sj
+    _cone_kernel(np.ascontiguousarray(P), B, np.ascontiguousarray(Minv), float(tol), bool(extend), pyr, u, v, delta)
     return pyr, u, v, delta
 
 

@@ -17,6 +17,7 @@ faces, hole patches that are islands in the mask
 from __future__ import annotations
 
 import warnings
+from typing import NamedTuple
 
 import igl
 import igl.predicates
@@ -37,7 +38,9 @@ __all__ = [
     "copied_faces",
     "faces_near_face",
     "fill_patches_in_mask",
+    "InputPairs",
     "inherited_pairs",
+    "input_pairs",
     "points_near_face",
     "centroids_near_face",
     "removed_mask_faces",
@@ -56,8 +59,49 @@ _MASK, _FILL = int(FaceKind.MASK), int(FaceKind.FILL)
 FOLDS_FAIL = False
 
 
+class InputPairs(NamedTuple):
+    """The input's folded and self-intersecting pairs with a face in ``faces`` (:func:`input_pairs`).
+
+    Computed before the result exists (beside the stages, as the input's facts), on a region
+    that holds the incremental checks' input region (:func:`verdict` checks that it does, and
+    else looks again); :meth:`within` gives what a search of a smaller region gives.
+    """
+
+    faces: np.ndarray  # (m_in,) bool
+    dihedral: np.ndarray  # (k, 2) :func:`facelift.geometry.quality.folded_pairs`' of ``faces``
+    sheets: np.ndarray  # (l, 2)
+    intersections: np.ndarray | None  # (p, 2) confirmed self-intersecting pairs (None: not looked for)
+
+    def covers(self, region) -> bool:
+        return bool(region is not None and len(region) == len(self.faces) and not np.any(region & ~self.faces))
+
+    def within(self, region) -> InputPairs:
+        """The pairs with a face in ``region`` (a subset of :attr:`faces`): sorted as a search of it sorts them."""
+        def sel(P):
+            return P if P is None or len(P) == 0 else P[region[P].any(axis=1)]
+
+        return InputPairs(region, sel(self.dihedral), sel(self.sheets), sel(self.intersections))
+
+
+def input_pairs(body, faces, *, check_intersections=True) -> InputPairs:
+    """The input's folded pairs and (confirmed) self-intersecting pairs with a face in ``faces`` (m_in,) bool.
+
+    What :func:`verdict`'s incremental checks look for in the input, computed ahead (it depends on
+    the input alone): :func:`facelift.geometry.quality.folded_pairs` and
+    :func:`facelift.geometry.intersections.self_intersections` with ``faces``, confirmed
+    (:func:`confirmed_pairs`).  Both return the pairs with a face in the set, sorted, so the pairs
+    of a subset are these filtered (:meth:`InputPairs.within`).
+    """
+    faces = np.asarray(faces, bool)
+    dih, sheet = folded_pairs(body.V, body.F, faces=faces)
+    si = None
+    if check_intersections:
+        si, _ = confirmed_pairs(body.V, body.F, self_intersections(body.V, body.F, faces=faces))
+    return InputPairs(faces, dih, sheet, si)
+
+
 def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=True, near_face=NEAR_FACE,
-            full: bool = True, body_facts=None, folds_fail: bool | None = None) -> dict:
+            full: bool = True, body_facts=None, folds_fail: bool | None = None, body_pairs=None) -> dict:
     """The checks of the result and its validity, compared with the input body itself.
 
     Valid: closed, edge- and vertex-manifold, oriented, the body's Euler
@@ -106,6 +150,9 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
     folds_fail : bool, optional
         Whether new folded pairs, or any near the face, make the result
         invalid (default :data:`FOLDS_FAIL`); counted either way.
+    body_pairs : :class:`InputPairs`, optional
+        The input's pairs on a region computed ahead (:func:`input_pairs`; incremental only):
+        used when it holds the input region to check, else the input is searched here.
 
     Returns
     -------
@@ -125,6 +172,15 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
         deg = change.area < 1e-12 * diag * diag  # as zero_area_faces
     checks["scope"] = "full" if full else "incremental"
     near = faces_near_face(mesh, face_kind, near_face)
+    # incremental: the result's faces to test (changed or near the face) and the input's (removed, copied
+    # there, or near the face): one region for the self-intersections and the folds
+    region = region_in = None
+    ahead = None
+    if not full:
+        region, region_in = _regions(body, mesh, face_kind, change, near, near_face)
+        if body_pairs is not None and body_pairs.covers(region_in) and (
+                body_pairs.intersections is not None or not check_intersections):
+            ahead = body_pairs.within(region_in)
     checks["near_face_m"] = float(near_face)
     deg_inherited = deg & copied_faces(mesh, body, deg) & ~near
     checks["degenerate_faces_inherited"] = int(deg_inherited.sum())
@@ -135,13 +191,9 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
             pin, _ = confirmed_pairs(body.V, body.F, self_intersections(body.V, body.F))
             pairs, touching = confirmed_pairs(mesh.V, mesh.F, self_intersections(mesh.V, mesh.F))
         else:  # the changed faces and those near the face, against everything near them; the input's likewise
-            region = change.changed | near
-            region_in = np.zeros(body.n_faces, bool)
-            region_in[change.removed] = True
-            region_in[change.match[region & ~change.changed]] = True
-            region_in |= centroids_near_face(body.V, body.F, mesh, face_kind, near_face)
             checks["checked_faces"] = int(region.sum())
-            pin, _ = confirmed_pairs(body.V, body.F, self_intersections(body.V, body.F, faces=region_in))
+            pin = ahead.intersections if ahead is not None else confirmed_pairs(
+                body.V, body.F, self_intersections(body.V, body.F, faces=region_in))[0]
             pairs, touching = confirmed_pairs(mesh.V, mesh.F, self_intersections(mesh.V, mesh.F, faces=region))
         checks["self_intersections_touching"] = touching
         inherited = inherited_pairs(mesh, body, pairs, pin)
@@ -159,7 +211,7 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
         ok_si = checks["self_intersections_new"] == 0 and checks["self_intersections_near_face"] == 0
     else:
         checks["self_intersections"] = None
-    ok_fold = _fold_checks(checks, body, mesh, face_kind, near, None if full else (change, near_face))
+    ok_fold = _fold_checks(checks, body, mesh, face_kind, near, None if full else (region, region_in), ahead)
     checks["folded_pairs_fail"] = bool(FOLDS_FAIL if folds_fail is None else folds_fail)
     ok_fold = ok_fold or not checks["folded_pairs_fail"]
     if full:
@@ -189,7 +241,18 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
     return checks
 
 
-def _fold_checks(checks, body, mesh, face_kind, near, incremental) -> bool:
+def _regions(body, mesh, face_kind, change, near, near_face):
+    """``(region (m,) bool, region_in (m_in,) bool)``: the result faces the incremental checks test (changed or near
+    the face) and the input's (removed, copied into the region, or with the centroid near the face)."""
+    region = change.changed | near
+    region_in = np.zeros(body.n_faces, bool)
+    region_in[change.removed] = True
+    region_in[change.match[region & ~change.changed]] = True
+    region_in |= centroids_near_face(body.V, body.F, mesh, face_kind, near_face)
+    return region, region_in
+
+
+def _fold_checks(checks, body, mesh, face_kind, near, incremental, ahead=None) -> bool:
     """Folded pairs (:func:`facelift.geometry.quality.folded_pairs`) of the result against the input's, into ``checks``.
 
     As for self-intersections: a result pair is inherited only if its two
@@ -199,22 +262,16 @@ def _fold_checks(checks, body, mesh, face_kind, near, incremental) -> bool:
     template's two sides pinched together by the deformation, e.g. a mouth
     pocket: 1-4 pairs on raw voxel hulls, 0.1 mm apart) are counted in
     ``folded_pairs_mask_sheet`` and do not fail the run: the seam's stages
-    make none of them.  ``incremental``: ``(change,
-    near_face)``: only pairs with a changed face or one near the face, in the
+    make none of them.  ``incremental``: ``(region, region_in)`` (:func:`_regions`):
+    only pairs with a changed face or one near the face, in the
     result and in the input (the same region as the self-intersections).
+    ``ahead``: the input's pairs of ``region_in`` (:meth:`InputPairs.within`), if known.
     Returns whether the folds pass.
     """
-    if incremental is None:
-        region = region_in = None
-    else:
-        change, near_face = incremental
-        region = change.changed | near
-        region_in = np.zeros(body.n_faces, bool)
-        region_in[change.removed] = True
-        region_in[change.match[region & ~change.changed]] = True
-        region_in |= centroids_near_face(body.V, body.F, mesh, face_kind, near_face)
+    region, region_in = (None, None) if incremental is None else incremental
     dih, sheet = folded_pairs(mesh.V, mesh.F, faces=region)
-    dih_in, sheet_in = folded_pairs(body.V, body.F, faces=region_in)
+    # the input's: computed ahead (:func:`input_pairs`, ``ahead`` holds them for region_in) or here
+    dih_in, sheet_in = (ahead.dihedral, ahead.sheets) if ahead is not None else folded_pairs(body.V, body.F, faces=region_in)
     # two sides of the reshaped template itself (a mouth pocket or an eyelid crease the deformation
     # pinched to < 0.2 mm): the deformation's, not the seam's; counted apart, not failing
     in_mask = (face_kind[sheet] == _MASK).all(axis=1) if len(sheet) else np.zeros(0, bool)
