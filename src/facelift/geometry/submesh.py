@@ -45,6 +45,7 @@ class Submesh:
     vertices : (k,) int64, increasing: the whole mesh's index of each region vertex
     faces : (q,) int64, increasing: the whole mesh's index of each region face
     n_vertices, n_faces : the whole mesh's counts
+    height : what the region was chosen by, if its maker says (e.g. :func:`faces_above`' height), else None
     """
 
     V: np.ndarray
@@ -53,6 +54,7 @@ class Submesh:
     faces: np.ndarray
     n_vertices: int
     n_faces: int
+    height: float | None = None
 
     @property
     def n_apexes(self) -> int:

@@ -256,15 +256,19 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         body_F = body_F[np.asarray(body_faces, dtype=bool)]
     if len(body_F) == 0:
         raise SurgeryError("pyramids_hull: no body face to project onto")
-    S, _, C, N = igl.signed_distance(np.ascontiguousarray(P), body_V, np.ascontiguousarray(body_F),
+    cps = np.unique(np.asarray(bases_new, dtype=np.float64).reshape(-1, 3), axis=0)
+    if isinstance(offset, str) and offset != "auto":
+        raise ValueError(f"offset must be a length or 'auto', got {offset!r}")
+    # the mask's points and (for offset="auto") the CPs in one query: the hull's pseudonormals and tree
+    # are built once (each point's answer does not depend on the others queried with it)
+    Q = np.vstack([P, cps]) if isinstance(offset, str) else P
+    S, _, C, N = igl.signed_distance(np.ascontiguousarray(Q), body_V, np.ascontiguousarray(body_F),
                                      sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
+    S_cps, (S, C, N) = S[len(P):], (S[:len(P)], C[:len(P)], N[:len(P)])
     N = N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
     diag = float(np.linalg.norm(P.max(0) - P.min(0)))
-    cps = np.unique(np.asarray(bases_new, dtype=np.float64).reshape(-1, 3), axis=0)
     if isinstance(offset, str):
-        if offset != "auto":
-            raise ValueError(f"offset must be a length or 'auto', got {offset!r}")
-        offset = min(hull_offset_from_cps(cps, body_V, body_F, tol=1e-6 * diag), 0.03 * diag)
+        offset = min(_offset_from_depths(S_cps, 1e-6 * diag), 0.03 * diag)  # = hull_offset_from_cps
     D = np.zeros_like(P)
     if clamp:
         move = S > -offset
@@ -311,6 +315,11 @@ def hull_offset_from_cps(cps, body_V, body_F, *, tol):
                                      np.ascontiguousarray(body_V, dtype=np.float64),
                                      np.ascontiguousarray(body_F, dtype=np.int64),
                                      sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
+    return _offset_from_depths(S, tol)
+
+
+def _offset_from_depths(S, tol) -> float:
+    """:func:`hull_offset_from_cps` from the CPs' signed distances ``S`` (c,) to the hull."""
     off = np.abs(S) > tol
     if not off.any():
         return 0.0

@@ -690,11 +690,12 @@ def _head_part(ref: _Refined, cp, up):
     round it and the patches' neighbours, a few centimetres at most, and the rim is
     that far below (issue 12: the cost follows the head, not the body).
     """
-    region = submesh.faces_above(ref.V, ref.F, up, _part_height(ref, cp, up)) | ref.head1
+    height = _part_height(ref, cp, up)
+    region = submesh.faces_above(ref.V, ref.F, up, height) | ref.head1
     if region.sum() > PART_MAX_SHARE * len(ref.F):
         return None, "the head is most of the body"
     try:
-        return submesh.extract(ref.V, ref.F, region), None
+        return dataclasses.replace(submesh.extract(ref.V, ref.F, region), height=height), None
     except submesh.PartError as e:
         return None, str(e)
 
@@ -900,8 +901,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         # the input's folded and intersecting pairs near the head depend on the body alone: looked for beside
         # the stages (the incremental checks filter them to their region, or look again if it is not inside)
         pool2 = ThreadPoolExecutor(1, thread_name_prefix="facelift-input-pairs")
-        pairs = pool2.submit(_timed, _input_pairs, body, placed.up, _part_height(ref, cp, placed.up),
-                             check_intersections)
+        pairs = pool2.submit(_timed, _input_pairs, body, placed.up, part.height, check_intersections)
         pool2.shutdown(wait=False)
     opts = dict(seam=seam, seam_radius=seam_radius, deform=deform, deform_options=deform_options,
                 hole_weight=hole_weight, refine_holes=refine_holes, check_intersections=check_intersections,

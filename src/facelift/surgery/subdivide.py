@@ -756,9 +756,15 @@ class _VertexFaces:
         want[verts] = True
         self.of = {int(v): set() for v in verts}
         rows = np.flatnonzero(alive & want[F].any(axis=1))
-        for f in rows.tolist():
-            for v in F[f].tolist():
-                self.of.setdefault(v, set()).add(f)
+        # each vertex's faces in ascending order, as a loop over the rows would add them (the same sets,
+        # built in the same insertion order), grouped by a stable sort instead of a Python loop over faces
+        fv = F[rows].ravel()
+        o = np.argsort(fv, kind="stable")
+        vs, fs = fv[o], np.repeat(rows, 3)[o].tolist()
+        cut = np.flatnonzero(vs[1:] != vs[:-1]) + 1
+        starts, ends = np.r_[0, cut].tolist(), np.r_[cut, len(vs)].tolist()
+        for x, i, j in zip(vs[np.r_[0, cut]].tolist() if len(vs) else [], starts, ends):
+            self.of[x] = set(fs[i:j])
 
     def faces(self, v):
         return self.of.get(int(v), set())
