@@ -107,7 +107,7 @@ def _median_rows(rows):
     stages = list(rows[0]["timings_s"])
     return {
         "faces": rows[0]["faces"], "result_faces": rows[0]["result_faces"], "valid": all(r["valid"] for r in rows),
-        "stages_s": {s: statistics.median(r["timings_s"][s] for r in rows) for s in stages},
+        "stages_s": {s: statistics.median(r["timings_s"].get(s, 0.0) for r in rows) for s in stages},
         "cpu_s": statistics.median(r["cpu_s"] for r in rows),
         "read_body_s": statistics.median(r["read_body_s"] for r in rows),
         "peak_mb": max(r["peak_mb"] for r in rows), "n": len(rows),
@@ -139,7 +139,8 @@ def compare(cases, repeats, base_src, *, big=8e5, big_repeats=1) -> str:
         print(f"{Path(c).parent.name}: {n['faces']} triangles: base {b['stages_s']['total']:.2f} s (CPU {b['cpu_s']:.2f}), "
               f"new {n['stages_s']['total']:.2f} s (CPU {n['cpu_s']:.2f}), peak {b['peak_mb']:.0f} -> {n['peak_mb']:.0f} MB",
               flush=True)
-    stages = [k for k in rows[0][2]["stages_s"] if k not in ("total", "input_facts_background")]
+    # the threads beside the stages (``*_background``) overlap them: not columns of the sum
+    stages = [k for k in rows[0][2]["stages_s"] if k != "total" and not k.endswith("_background")]
     out = ["| body | triangles | runs | code | " + " | ".join(stages) + " | surgery wall | surgery CPU | peak MB | valid |",
            "|---|---:|---:|---|" + "---:|" * len(stages) + "---:|---:|---:|---|"]
     for name, b, n in rows:
@@ -191,6 +192,8 @@ def main(argv=None):
     ap.add_argument("--src", default=str(ROOT / "src"), help="source tree the measured children import")
     ap.add_argument("--base-src", help="compare the surgery against this source tree (e.g. main's, from git "
                     "archive), base and new alternating, and print only that table")
+    ap.add_argument("--bodies", help="with --base-src: the bodies to compare, comma-separated folder names "
+                    "(default: demo, v5.6mm_x4, v8.0mm_x16), e.g. demo,v8.0mm_x4,v8.0mm_x16")
     a = ap.parse_args(argv)
     global SRC
     SRC = Path(a.src)
@@ -203,7 +206,11 @@ def main(argv=None):
     cases = [ROOT / "examples" / "demo" / "case.json"] + make_cases(work, a.max_faces)
     if a.base_src:
         _child(CHILD_SURGERY, ROOT / "examples" / "demo" / "case.json", "pyramids_hull", 0, src=a.base_src)
-        bodies = [c for c in cases if c.parent.name not in ("v8.0mm", "v16.0mm", "v8.0mm_x4")]
+        if a.bodies:
+            want = a.bodies.split(",")
+            bodies = [c for c in cases if c.parent.name in want]
+        else:
+            bodies = [c for c in cases if c.parent.name not in ("v8.0mm", "v16.0mm", "v8.0mm_x4")]
         table = compare(bodies, a.repeats, a.base_src, big=a.big, big_repeats=a.big_repeats)
         print(table)
         from facelift.io.atomic import atomic_write_text
