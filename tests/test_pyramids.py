@@ -161,13 +161,50 @@ def test_degenerate_pyramid_raises():
         pyramid_coordinates(np.ones((1, 3)), np.zeros(3), base)
 
 
-def test_chunking_gives_the_same_answer(ico, monkeypatch):
+def test_a_points_answer_does_not_depend_on_the_batch(ico):
     B, bases, _, _ = ico
     P = np.random.default_rng(4).normal(size=(999, 3))
     ref = pyramid_coordinates(P, B, bases)
-    monkeypatch.setattr(pm, "_CHUNK", 37)
-    got = pyramid_coordinates(P, B, bases)
-    for a, b in zip(ref, got):
+    for sl in (slice(None, None, 7), slice(500, None), slice(3, 4)):
+        got = pyramid_coordinates(P[sl], B, bases)
+        for a, b in zip(ref, got):
+            np.testing.assert_array_equal(a[sl], b)
+
+
+def _array_coordinates(P, B, bases, tol, extend):
+    """The (n, k) array formulation the compiled loop replaced (issue 12): the reference, bit for bit."""
+    Minv = pm._cone_inverses(np.asarray(B, float), np.asarray(bases, float))
+    D = P - B
+    a0, a1, a2 = (D[:, 0:1] * Minv[None, :, i, 0] + D[:, 1:2] * Minv[None, :, i, 1]
+                  + D[:, 2:3] * Minv[None, :, i, 2] for i in range(3))
+    s = a0 + a1 + a2
+    amin = np.minimum(np.minimum(a0, a1), a2)
+    ok = (s > 0) & (amin >= -tol * s)
+    if extend:
+        ok = ok | ((s > 0) & ~ok.any(axis=1, keepdims=True))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        score = np.where(ok, amin / s, -np.inf)
+    j = np.argmax(score >= score.max(axis=1, keepdims=True) - tol, axis=1)
+    idx = np.flatnonzero(ok[np.arange(len(D)), j])
+    pyr, u, v, delta = np.full(len(P), -1), np.full(len(P), np.nan), np.full(len(P), np.nan), np.full(len(P), np.nan)
+    jj, sj = j[idx], s[idx, j[idx]]
+    pyr[idx], u[idx], v[idx], delta[idx] = jj, a1[idx, jj] / sj, a2[idx, jj] / sj, sj
+    return pyr, u, v, delta
+
+
+@pytest.mark.parametrize("extend", [False, True])
+@pytest.mark.parametrize("tol", [0.0, 1e-9, 1e-3])
+def test_compiled_loop_is_the_array_formulation_bit_for_bit(ico, tol, extend):
+    B, bases, _, _ = ico
+    rng = np.random.default_rng(6)
+    corners = bases.reshape(-1, 3)
+    # random points, the corners themselves, edge midpoints and base centres (shared faces: ties)
+    P = np.vstack([rng.normal(size=(3000, 3)), corners, 0.5 * (bases[:, 0] + bases[:, 1]), bases.mean(axis=1),
+                   B + 0.0 * corners[:3]])
+    want = _array_coordinates(P, B, bases, tol, extend)
+    got = pyramid_coordinates(P, B, bases, tol=tol, extend=extend)
+    assert (got[0] >= 0).sum() > 100
+    for a, b in zip(want, got):
         np.testing.assert_array_equal(a, b)
 
 
