@@ -283,3 +283,27 @@ def test_centroids_near_face_is_points_near_face_of_the_centroids(radius):
     got = centroids_near_face(V2, F2, result, kind, radius)
     assert np.array_equal(got, want)
     assert 0 < want.sum() < len(F2)  # some near, some not: the test can tell
+
+
+@pytest.mark.parametrize("inp", ["clean", "far_intersection", "flipped"])
+def test_input_pairs_computed_ahead_give_the_same_verdict(inp):
+    """``verdict(body_pairs=input_pairs(body, R))`` with R holding the input region: the same block, key for key;
+    with an R that does not hold it, the input is searched again (still the same block)."""
+    from facelift.surgery.verdict import input_pairs
+
+    for j, edit in enumerate(("patch", "move", "flip", "pinch")):
+        body, mesh, kind, cps, cpx = _verdict_case(inp, edit, 40 + j)
+        plain = verdict(body, mesh, kind, cps, cpx, near_face=0.3, full=False)
+        everything = input_pairs(body, np.ones(body.n_faces, bool))
+        ahead = verdict(body, mesh, kind, cps, cpx, near_face=0.3, full=False, body_pairs=everything)
+        assert ahead == plain, (inp, edit)
+        few = input_pairs(body, np.arange(body.n_faces) < 3)  # cannot hold the region: ignored
+        assert verdict(body, mesh, kind, cps, cpx, near_face=0.3, full=False, body_pairs=few) == plain
+    # the pairs of a subset are the superset's filtered, as a search of the subset finds them
+    sub = np.zeros(body.n_faces, bool)
+    sub[: body.n_faces // 2] = True
+    a, b = everything.within(sub), input_pairs(body, sub)
+    for x, y in ((a.dihedral, b.dihedral), (a.sheets, b.sheets), (a.intersections, b.intersections)):
+        np.testing.assert_array_equal(x, y)
+    if inp == "far_intersection":
+        assert len(everything.intersections) > 0
