@@ -255,3 +255,29 @@ def test_contact_vertices_are_the_touching_sheets_only():
     assert S.contact_vertices(V2, F2).all()
     V3 = np.vstack([P, P + [0.0, 0.0, 0.004]])  # 4 mm apart: not touching
     assert not S.contact_vertices(V3, F2).any()
+
+
+def test_a_photograph_read_ahead_that_fails_is_skipped_as_before(tmp_path):
+    """The pipeline reads the photographs beside its first stages (issue 12); one that cannot be read is
+    still skipped with its reason and a warning, the others used."""
+    import dataclasses
+    import warnings
+
+    from conftest import DEMO
+
+    from facelift.io.case import load_case
+    from facelift.surgery.pipeline import run
+
+    case = load_case(DEMO)
+    bad = sorted(case.cameras)[0]
+    (tmp_path / "broken.png").write_bytes(b"not a png")
+    cams = {n: dataclasses.replace(c, image=str(tmp_path / "broken.png")) if n == bad else c
+            for n, c in case.cameras.items()}
+    with warnings.catch_warnings(record=True) as told:
+        warnings.simplefilter("always")
+        res = run(dataclasses.replace(case, cameras=cams))
+    sil = res.report["silhouette"]
+    assert sil["photos_skipped"][bad].startswith("not readable") and "broken.png" in sil["photos_skipped"][bad]
+    assert sorted(u["camera"] for u in sil["photos_used"]) == sorted(n for n in case.cameras if n != bad)
+    assert any(f"photo '{bad}': silhouette not used: not readable" in str(w.message) for w in told)
+    assert res.ok

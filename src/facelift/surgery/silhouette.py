@@ -173,7 +173,7 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     inner = cv2.erode(person.astype(np.uint8), k).astype(bool)
     outer = cv2.dilate(person.astype(np.uint8), k).astype(bool)
     alpha = np.where(inner, np.float32(1.0), np.where(outer, alpha, np.float32(0.0)))
-    full = empty.copy()
+    full = np.zeros_like(empty)  # a fresh zero image (not a copy of one)
     full[y0:y0 + bh, x0:x0 + bw] = alpha
     edge = person & ~inner
     clear = float(np.mean(m[edge] >= key[1])) if edge.any() else 0.0
