@@ -37,8 +37,8 @@ the pipeline's own), each timed under its name in the report's ``timings_s``:
                  (:func:`facelift.surgery.verdict.verdict`): incremental unless
                  ``full_checks``, with the input's facts computed alongside the
                  stages in a thread (timed as ``input_facts_background``), and the
-                 input's folded and intersecting pairs near the head in another
-                 (``input_pairs_background``)
+                 input's folded and intersecting pairs near the head after them in
+                 the same thread (``input_pairs_background``)
 
 and then the report (inputs, placement, counts, CP sources, timings, checks).
 """
@@ -876,33 +876,34 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         raise ValueError(f"unknown seam {seam!r} (one of {deform_mod.SEAMS})")
     timer = _Timer(progress)
     t_start = time.perf_counter()
-    facts = None
+    facts = pairs = pool = None
     if not full_checks:
         # the input's facts for the incremental checks depend on the body alone: computed alongside
         # the stages, in one thread (numpy releases the GIL in its array work)
         pool = ThreadPoolExecutor(1, thread_name_prefix="facelift-input-facts")
         facts = pool.submit(_timed, mesh_facts, body.V, body.F)
-        pool.shutdown(wait=False)
     sil_on = (SILHOUETTE_DEFAULT and deform == "pyramids_hull") if silhouette is None else bool(silhouette)
     photos = None
     if sil_on:  # the photographs the silhouette stage reads, decoded beside the first stages
         pool3 = ThreadPoolExecutor(1, thread_name_prefix="facelift-photos")
         photos = _prefetch_photos(case, pool3)
         pool3.shutdown(wait=False)
-    with timer.stage("triangulate"):
-        tri, cp = _triangulate(case)
-    with timer.stage("place"):
-        placed = _place(T, cp, case.up)
-    with timer.stage("refine"):
-        ref = _refine(body, cp, placed, max_levels=max_subdivision_levels)
-    part, part_note = (_head_part(ref, cp, placed.up) if head_part else (None, "not asked for"))
-    pairs = None
-    if not full_checks and part is not None:
-        # the input's folded and intersecting pairs near the head depend on the body alone: looked for beside
-        # the stages (the incremental checks filter them to their region, or look again if it is not inside)
-        pool2 = ThreadPoolExecutor(1, thread_name_prefix="facelift-input-pairs")
-        pairs = pool2.submit(_timed, _input_pairs, body, placed.up, part.height, check_intersections)
-        pool2.shutdown(wait=False)
+    try:
+        with timer.stage("triangulate"):
+            tri, cp = _triangulate(case)
+        with timer.stage("place"):
+            placed = _place(T, cp, case.up)
+        with timer.stage("refine"):
+            ref = _refine(body, cp, placed, max_levels=max_subdivision_levels)
+        part, part_note = (_head_part(ref, cp, placed.up) if head_part else (None, "not asked for"))
+        if pool is not None and part is not None:
+            # the input's folded and intersecting pairs near the head depend on the body alone: looked for
+            # after its facts in the same thread (one thread beside the stages: no third on two cores), the
+            # incremental checks filter them to their region (or look again if it is not inside)
+            pairs = pool.submit(_timed, _input_pairs, body, placed.up, part.height, check_intersections)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=False)
     opts = dict(seam=seam, seam_radius=seam_radius, deform=deform, deform_options=deform_options,
                 hole_weight=hole_weight, refine_holes=refine_holes, check_intersections=check_intersections,
                 silhouette=sil_on, silhouette_options=silhouette_options, photos=photos)
