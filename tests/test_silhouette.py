@@ -281,3 +281,29 @@ def test_a_photograph_read_ahead_that_fails_is_skipped_as_before(tmp_path):
     assert sorted(u["camera"] for u in sil["photos_used"]) == sorted(n for n in case.cameras if n != bad)
     assert any(f"photo '{bad}': silhouette not used: not readable" in str(w.message) for w in told)
     assert res.ok
+
+
+def test_the_fits_cg_is_scipys_bit_for_bit():
+    """``_jacobi_cg`` repeats scipy's Jacobi-preconditioned ``cg`` step for step (issue 12: no operator wrappers)."""
+    import scipy.sparse as sp
+    import trimesh
+    from scipy.sparse.linalg import cg
+
+    from facelift.geometry.topology import uniform_laplacian
+
+    rng = np.random.default_rng(2)
+    s = trimesh.creation.icosphere(subdivisions=3)
+    L = uniform_laplacian(np.asarray(s.faces), len(s.vertices))
+    n = L.shape[0]
+    M = (50.0 * (L.T @ L) + 0.05 * sp.identity(n) + sp.diags(rng.random(n))).tocsr()
+    dinv = 1.0 / M.diagonal()
+    for b in (rng.normal(size=n), rng.normal(size=n) * (rng.random(n) < 0.3), np.zeros(n)):
+        want, info_w = cg(M, b, rtol=1e-7, maxiter=5000, M=sp.diags(dinv))
+        got, info_g = S._jacobi_cg(M, b.copy(), dinv, rtol=1e-7, maxiter=5000)
+        assert info_w == info_g == 0
+        np.testing.assert_array_equal(got, want)
+    # not converged within maxiter: the same partial answer and the same info
+    want, info_w = cg(M, b := rng.normal(size=n), rtol=1e-12, maxiter=7, M=sp.diags(dinv))
+    got, info_g = S._jacobi_cg(M, b.copy(), dinv, rtol=1e-12, maxiter=7)
+    assert info_w == info_g == 7
+    np.testing.assert_array_equal(got, want)

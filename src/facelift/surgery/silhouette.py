@@ -39,7 +39,7 @@ import cv2
 import numba as nb
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import cg, spsolve
+from scipy.sparse.linalg import spsolve
 from scipy.spatial import cKDTree
 
 from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges, vertex_adjacency
@@ -542,14 +542,51 @@ def _spd_solve(M, rhs, *, rtol: float = 1e-7):
     does not converge.
     """
     M = sp.csr_matrix(M)
-    P = sp.diags(1.0 / M.diagonal())
+    dinv = 1.0 / M.diagonal()
     out = np.zeros(rhs.shape)
     for j in range(rhs.shape[1]):
-        x, info = cg(M, rhs[:, j], rtol=rtol, maxiter=5000, M=P)
+        x, info = _jacobi_cg(M, np.array(rhs[:, j], dtype=np.float64), dinv, rtol=rtol, maxiter=5000)
         if info != 0:  # symmetric: a minimum-degree ordering of A^T + A fills in far less than COLAMD
             x = spsolve(M.tocsc(), rhs[:, j], permc_spec="MMD_AT_PLUS_A")
         out[:, j] = x
     return out
+
+
+def _jacobi_cg(M, b, dinv, *, rtol, maxiter):
+    """``(x, info)``: ``scipy.sparse.linalg.cg(M, b, rtol=rtol, maxiter=maxiter, M=diags(dinv))``, step for step.
+
+    Hestenes and Stiefel's conjugate gradients with a Jacobi preconditioner, the same
+    operations in the same order as scipy's ``cg`` (1.17: ``atol = rtol |b|``, the
+    residual's norm tested before each step, ``z = 0 + dinv r`` as its diagonal
+    operator computes it), so the same bits, without its per-step operator wrappers
+    (a third of the silhouette fit's solve on the demo).  ``info``: 0 converged, else ``maxiter``.
+    """
+    bnrm2 = np.linalg.norm(b)
+    atol = max(0.0, float(rtol) * float(bnrm2))
+    if bnrm2 == 0:
+        return b, 0
+    x = np.zeros(len(b))
+    r = b.copy()
+    rho_prev, p = None, None
+    for iteration in range(maxiter):
+        if np.linalg.norm(r) < atol:
+            return x, 0
+        z = dinv * r
+        z += 0.0  # as the diagonal operator's ``y = 0; y += d x`` (no negative zeros)
+        rho_cur = np.dot(r, z)
+        if iteration > 0:
+            beta = rho_cur / rho_prev
+            p *= beta
+            p += z
+        else:
+            p = np.empty_like(r)
+            p[:] = z[:]
+        q = M @ p
+        alpha = rho_cur / np.dot(p, q)
+        x += alpha * p
+        r -= alpha * q
+        rho_prev = rho_cur
+    return x, maxiter
 
 
 def _face_normals(V, F):
