@@ -9,7 +9,9 @@ subdivision: the same surface with 4x, 16x the triangles.  Every measurement is 
 imports and numba cache loads are not counted in the stage times, they are in the run's wall time):
 
 - surgery: ``pipeline.run`` per stage (median of ``--repeats``), wall and CPU seconds (CPU: every thread
-  of the process; the machine is shared, so CPU time is the fairer number), peak resident memory;
+  of the process; the machine is shared, so CPU time is the fairer number), peak resident memory, and the
+  main thread's CPU seconds (``time.thread_time``: the stages themselves, without the threads beside them,
+  which on an idle machine run on the other core: the nearest a loaded machine gives to the idle wall);
 - run: ``facelift run CASE -o OUT`` end to end with its report and viewer (median wall, CPU), the size of
   ``viewer.html``;
 - baselines in the same run: reading the body mesh (what any tool pays), the smallest body (growth), and
@@ -45,10 +47,10 @@ from facelift.surgery.pipeline import run
 path, deform, full = sys.argv[1], sys.argv[2], sys.argv[3] == "1"
 t = time.perf_counter(); read_mesh(str(__import__("pathlib").Path(path).parent / "body.ply")); read_s = time.perf_counter() - t
 case = load_case(path)
-c0, t0 = time.process_time(), time.perf_counter()
+c0, t0, m0 = time.process_time(), time.perf_counter(), time.thread_time()
 res = run(case, deform=deform, full_checks=full)
-cpu, wall = time.process_time() - c0, time.perf_counter() - t0
-print(json.dumps({"timings_s": res.report["timings_s"], "cpu_s": cpu, "wall_s": wall, "read_body_s": read_s,
+cpu, wall, main = time.process_time() - c0, time.perf_counter() - t0, time.thread_time() - m0
+print(json.dumps({"timings_s": res.report["timings_s"], "cpu_s": cpu, "wall_s": wall, "read_body_s": read_s, "main_cpu_s": main,
                   "faces": case.body.n_faces, "result_faces": res.mesh.n_faces, "valid": res.ok,
                   "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
@@ -109,6 +111,7 @@ def _median_rows(rows):
         "faces": rows[0]["faces"], "result_faces": rows[0]["result_faces"], "valid": all(r["valid"] for r in rows),
         "stages_s": {s: statistics.median(r["timings_s"].get(s, 0.0) for r in rows) for s in stages},
         "cpu_s": statistics.median(r["cpu_s"] for r in rows),
+        "main_cpu_s": statistics.median(r.get("main_cpu_s", float("nan")) for r in rows),
         "read_body_s": statistics.median(r["read_body_s"] for r in rows),
         "peak_mb": max(r["peak_mb"] for r in rows), "n": len(rows),
     }
@@ -136,22 +139,26 @@ def compare(cases, repeats, base_src, *, big=8e5, big_repeats=1) -> str:
             new.append(_child(CHILD_SURGERY, c, "pyramids_hull", 0))
         b, n = _median_rows(base), _median_rows(new)
         rows.append((Path(c).parent.name, b, n))
-        print(f"{Path(c).parent.name}: {n['faces']} triangles: base {b['stages_s']['total']:.2f} s (CPU {b['cpu_s']:.2f}), "
-              f"new {n['stages_s']['total']:.2f} s (CPU {n['cpu_s']:.2f}), peak {b['peak_mb']:.0f} -> {n['peak_mb']:.0f} MB",
-              flush=True)
+        print(f"{Path(c).parent.name}: {n['faces']} triangles: base {b['stages_s']['total']:.2f} s (CPU {b['cpu_s']:.2f}, "
+              f"main thread {b['main_cpu_s']:.2f}), new {n['stages_s']['total']:.2f} s (CPU {n['cpu_s']:.2f}, main thread "
+              f"{n['main_cpu_s']:.2f}), peak {b['peak_mb']:.0f} -> {n['peak_mb']:.0f} MB; background: base "
+              + ", ".join(f"{k} {v:.2f}" for k, v in b["stages_s"].items() if k.endswith("_background")) + "; new "
+              + ", ".join(f"{k} {v:.2f}" for k, v in n["stages_s"].items() if k.endswith("_background")), flush=True)
     # the threads beside the stages (``*_background``) overlap them: not columns of the sum
     stages = [k for k in rows[0][2]["stages_s"] if k != "total" and not k.endswith("_background")]
-    out = ["| body | triangles | runs | code | " + " | ".join(stages) + " | surgery wall | surgery CPU | peak MB | valid |",
-           "|---|---:|---:|---|" + "---:|" * len(stages) + "---:|---:|---:|---|"]
+    out = ["| body | triangles | runs | code | " + " | ".join(stages)
+           + " | surgery wall | surgery CPU | main-thread CPU | peak MB | valid |",
+           "|---|---:|---:|---|" + "---:|" * len(stages) + "---:|---:|---:|---:|---|"]
     for name, b, n in rows:
         for lbl, r in (("base", b), ("new", n)):
             out.append(f"| {name} | {r['faces']} | {r['n']} | {lbl} | "
                        + " | ".join(f"{r['stages_s'].get(k, float('nan')):.3f}" for k in stages)
-                       + f" | {r['stages_s']['total']:.2f} | {r['cpu_s']:.2f} | {r['peak_mb']:.0f} | {r['valid']} |")
+                       + f" | {r['stages_s']['total']:.2f} | {r['cpu_s']:.2f} | {r['main_cpu_s']:.2f} | {r['peak_mb']:.0f} | "
+                       f"{r['valid']} |")
         out.append(f"| | | | new / base | " + " | ".join(
             f"{n['stages_s'].get(k, 0) / max(b['stages_s'].get(k, 0), 1e-9):.2f}" for k in stages)
             + f" | {n['stages_s']['total'] / b['stages_s']['total']:.2f} | {n['cpu_s'] / b['cpu_s']:.2f} | "
-            f"{n['peak_mb'] / b['peak_mb']:.2f} | |")
+            f"{n['main_cpu_s'] / b['main_cpu_s']:.2f} | {n['peak_mb'] / b['peak_mb']:.2f} | |")
     return "\n".join(out)
 
 
