@@ -171,13 +171,14 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
         diag = float(np.linalg.norm(mesh.V[used].max(0) - mesh.V[used].min(0))) if used.any() else 0.0
         deg = change.area < 1e-12 * diag * diag  # as zero_area_faces
     checks["scope"] = "full" if full else "incremental"
-    near = faces_near_face(mesh, face_kind, near_face)
+    mask = _Mask.of(mesh, face_kind)  # the face's vertices and their tree, asked three times below
+    near = faces_near_face(mesh, face_kind, near_face, mask=mask)
     # incremental: the result's faces to test (changed or near the face) and the input's (removed, copied
     # there, or near the face): one region for the self-intersections and the folds
     region = region_in = None
     ahead = None
     if not full:
-        region, region_in = _regions(body, mesh, face_kind, change, near, near_face)
+        region, region_in = _regions(body, mesh, face_kind, change, near, near_face, mask=mask)
         if body_pairs is not None and body_pairs.covers(region_in) and (
                 body_pairs.intersections is not None or not check_intersections):
             ahead = body_pairs.within(region_in)
@@ -200,7 +201,8 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
         near_pairs = near[pairs].any(axis=1) if len(pairs) else np.zeros(0, bool)
         pin_faces = np.unique(pin)
         body_near = np.zeros(body.n_faces, bool)
-        body_near[pin_faces] = points_near_face(body.V[body.F[pin_faces]].mean(axis=1), mesh, face_kind, near_face)
+        body_near[pin_faces] = points_near_face(body.V[body.F[pin_faces]].mean(axis=1), mesh, face_kind, near_face,
+                                                mask=mask)
         checks["self_intersections"] = int(len(pairs))
         checks["self_intersections_input"] = int(len(pin))
         checks["self_intersections_input_near_face"] = int(body_near[pin].any(axis=1).sum()) if len(pin) else 0
@@ -241,14 +243,14 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
     return checks
 
 
-def _regions(body, mesh, face_kind, change, near, near_face):
+def _regions(body, mesh, face_kind, change, near, near_face, *, mask=None):
     """``(region (m,) bool, region_in (m_in,) bool)``: the result faces the incremental checks test (changed or near
     the face) and the input's (removed, copied into the region, or with the centroid near the face)."""
     region = change.changed | near
     region_in = np.zeros(body.n_faces, bool)
     region_in[change.removed] = True
     region_in[change.match[region & ~change.changed]] = True
-    region_in |= centroids_near_face(body.V, body.F, mesh, face_kind, near_face)
+    region_in |= centroids_near_face(body.V, body.F, mesh, face_kind, near_face, mask=mask)
     return region, region_in
 
 
@@ -382,22 +384,39 @@ def zero_area_faces(V, F, area_tol=1e-12) -> np.ndarray:
     return a < area_tol * diag * diag
 
 
-def points_near_face(P, mesh, face_kind, radius) -> np.ndarray:
-    """``(p,) bool``: points within ``radius`` of a vertex of the mask (the face)."""
+class _Mask(NamedTuple):
+    """The mask's vertices (the face) of a result, their box and a k-d tree: built once per verdict."""
 
-    mask_v = np.unique(mesh.F[face_kind == _MASK])
-    if len(mask_v) == 0 or len(P) == 0:
+    M: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    tree: object
+
+    @classmethod
+    def of(cls, mesh, face_kind):
+        M = mesh.V[np.unique(mesh.F[face_kind == _MASK])]
+        if len(M) == 0:
+            return cls(M, None, None, None)
+        return cls(M, M.min(0), M.max(0), cKDTree(M))
+
+
+def points_near_face(P, mesh, face_kind, radius, *, mask=None) -> np.ndarray:
+    """``(p,) bool``: points within ``radius`` of a vertex of the mask (the face).
+
+    ``mask``: ``_Mask.of(mesh, face_kind)`` if already built (the verdict asks three times).
+    """
+    mask = _Mask.of(mesh, face_kind) if mask is None else mask
+    if len(mask.M) == 0 or len(P) == 0:
         return np.zeros(len(P), bool)
-    M = mesh.V[mask_v]
     # only points in the mask's box grown by the radius can be near it (the tree is asked about the head only)
-    box = np.all((P >= M.min(0) - radius) & (P <= M.max(0) + radius), axis=1)
+    box = np.all((P >= mask.lo - radius) & (P <= mask.hi + radius), axis=1)
     out = np.zeros(len(P), bool)
-    d, _ = cKDTree(M).query(P[box], distance_upper_bound=radius)
+    d, _ = mask.tree.query(P[box], distance_upper_bound=radius)
     out[box] = np.isfinite(d)
     return out
 
 
-def centroids_near_face(V, F, mesh, face_kind, radius) -> np.ndarray:
+def centroids_near_face(V, F, mesh, face_kind, radius, *, mask=None) -> np.ndarray:
     """``(m,) bool``: faces ``F`` of ``V`` whose centroid lies within ``radius`` of the face (the mask).
 
     The same as ``points_near_face(V[F].mean(axis=1), ...)``, without the centroids of the faces
@@ -408,11 +427,10 @@ def centroids_near_face(V, F, mesh, face_kind, radius) -> np.ndarray:
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
     out = np.zeros(len(F), bool)
-    mask_v = np.unique(mesh.F[face_kind == _MASK])
-    if len(mask_v) == 0 or len(F) == 0:
+    mask = _Mask.of(mesh, face_kind) if mask is None else mask
+    if len(mask.M) == 0 or len(F) == 0:
         return out
-    M = mesh.V[mask_v]
-    lo, hi = M.min(0) - radius, M.max(0) + radius
+    lo, hi = mask.lo - radius, mask.hi + radius
     pad = 1e-6 * (np.abs(lo) + np.abs(hi) + radius) + 1e-12
     lo, hi = lo - pad, hi + pad
     code = np.zeros(len(V), np.uint8)
@@ -421,13 +439,13 @@ def centroids_near_face(V, F, mesh, face_kind, radius) -> np.ndarray:
         code |= (V[:, i] > hi[i]).astype(np.uint8) << np.uint8(2 * i + 1)
     c = code[F]
     cand = np.flatnonzero((c[:, 0] & c[:, 1] & c[:, 2]) == 0)
-    out[cand] = points_near_face(V[F[cand]].mean(axis=1), mesh, face_kind, radius)
+    out[cand] = points_near_face(V[F[cand]].mean(axis=1), mesh, face_kind, radius, mask=mask)
     return out
 
 
-def faces_near_face(mesh, face_kind, radius) -> np.ndarray:
+def faces_near_face(mesh, face_kind, radius, *, mask=None) -> np.ndarray:
     """``(m,) bool``: faces of ``mesh`` with a corner within ``radius`` of the face (the mask)."""
-    near_v = points_near_face(mesh.V, mesh, face_kind, radius)
+    near_v = points_near_face(mesh.V, mesh, face_kind, radius, mask=mask)
     return near_v[mesh.F].any(axis=1)
 
 
