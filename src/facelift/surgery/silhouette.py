@@ -292,7 +292,7 @@ def edge_faces(F):
     return E[two], f
 
 
-def occluding_contour(V, F, E, EF, center, *, samples=(0.25, 0.5, 0.75)) -> Contour:
+def occluding_contour(V, F, E, EF, center, *, samples=(0.25, 0.5, 0.75), normals=None) -> Contour:
     """The polygonal contour of a mesh seen from ``center``: its edges between a front- and a back-facing face.
 
     The silhouette a renderer draws (Hertzmann, *Introduction to 3D
@@ -306,9 +306,10 @@ def occluding_contour(V, F, E, EF, center, *, samples=(0.25, 0.5, 0.75)) -> Cont
     Parameters
     ----------
     V : (n, 3); F : (m, 3); E, EF : :func:`edge_faces` of ``F``; center : (3,) the camera centre
+    normals : (m, 3) the faces' unit normals if already computed (``_face_normals(V, F)``)
     """
     V = np.asarray(V, dtype=np.float64)
-    Fn = _face_normals(V, np.asarray(F, dtype=np.int64))
+    Fn = _face_normals(V, np.asarray(F, dtype=np.int64)) if normals is None else normals
     c = np.asarray(center, dtype=np.float64)
     mid = 0.5 * (V[E[:, 0]] + V[E[:, 1]])
     g1 = np.einsum("ij,ij->i", Fn[EF[:, 0]], mid - c)
@@ -382,7 +383,8 @@ def outer_contour(view: View, V, F, E, EF, *, first: int, held_distance, min_hel
     number of contour points before the visibility test.
     """
     cam = view.camera
-    c = occluding_contour(V, F, E, EF, cam.center)
+    Fn = _face_normals(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64))  # for both uses below
+    c = occluding_contour(V, F, E, EF, cam.center, normals=Fn)
     n_all = len(c)
     if n_all == 0:
         return c, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), 0
@@ -391,7 +393,6 @@ def outer_contour(view: View, V, F, E, EF, *, first: int, held_distance, min_hel
     uv_m, z_m = _project(cam, V)
     # front faces only: the outer silhouette is theirs up to the contour edges (back faces show only at
     # the mask's open border, which is not used) and half the mask's faces are not drawn
-    Fn = _face_normals(V, F)
     front = np.einsum("ij,ij->i", Fn, V[F[:, 0]] - cam.center) < 0
     ids, depth = zbuffer(uv_m, z_m, F[front], view.box, base=view.body, first=first)
     uv, z = _project(cam, c.P)
