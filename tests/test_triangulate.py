@@ -421,3 +421,38 @@ def test_outside_hull_is_the_signed_distance_to_a_sphere():
     got = outside_hull(u * r[:, None], hull)
     assert np.allclose(got, r - 0.1, atol=2e-4)  # the icosphere's chord error at subdivision 5: < 0.1 mm
     assert outside_hull(np.zeros((0, 3)), hull).shape == (0,)
+
+
+def test_one_hull_query_gives_each_sets_own_answers():
+    """``_hull_query`` asks the hull once for several point sets (issue 12): each set's answer is its own query's."""
+    import igl
+    import trimesh
+
+    from facelift.geometry.mesh import Mesh
+    from facelift.surgery import triangulate as tr
+
+    s = trimesh.creation.icosphere(subdivisions=3, radius=0.1)
+    hull = Mesh(np.asarray(s.vertices, float), np.asarray(s.faces, np.int64))
+    rng = np.random.default_rng(3)
+    sets = [rng.normal(size=(7, 3)) * 0.08, np.zeros((0, 3)), rng.normal(size=(5, 3)) * 0.2]
+    got = tr._hull_query(hull, *sets)
+    for P, (S, C, N) in zip(sets, got):
+        if len(P) == 0:
+            assert S.shape == (0,) and C.shape == (0, 3)
+            continue
+        S0, _, C0, N0 = igl.signed_distance(np.ascontiguousarray(P), hull.V, hull.F,
+                                            sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
+        np.testing.assert_array_equal(S, S0)
+        np.testing.assert_array_equal(C, C0)
+        np.testing.assert_array_equal(N, np.reshape(N0, (-1, 3)))
+    # the stages that take an answer already asked give what they give asking themselves
+    P = sets[2]
+    np.testing.assert_array_equal(tr.into_hull(P, hull, query=got[2][:2]), tr.into_hull(P, hull))
+    assert (np.linalg.norm(tr.into_hull(P, hull), axis=1) <= 0.1 + 1e-9).all()
+    O = np.array([[0.0, 0.0, 1.0], [0.05, 0.0, 1.0]])
+    D = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, -1.0]])
+    entry, exit_ = tr.hull_intervals(tr.ray_mesh_hits(O, D, hull.V, hull.F))
+    (_, _, N_e), = tr._hull_query(hull, O + entry[:, None] * D)
+    want = tr.hull_standoff(O, D, entry, exit_, hull, 0.004)
+    np.testing.assert_array_equal(tr.hull_standoff(O, D, entry, exit_, hull, 0.004, normals=N_e), want)
+    assert want[0] == pytest.approx(0.004, rel=0.02) and want[1] > want[0]  # grazing: further in

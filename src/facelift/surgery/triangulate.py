@@ -495,7 +495,7 @@ def fit_template_predictor(template_anchor: np.ndarray, person_anchor: np.ndarra
     return predict, loo
 
 
-def into_hull(points: np.ndarray, hull) -> np.ndarray:
+def into_hull(points: np.ndarray, hull, *, query=None) -> np.ndarray:
     """Points outside the visual hull moved to its closest point; the others unchanged.
 
     The hull contains the person, so a predicted CP outside it is wrong by at
@@ -507,20 +507,40 @@ def into_hull(points: np.ndarray, hull) -> np.ndarray:
     ----------
     points : (q, 3) float
     hull : Mesh, closed
+    query : ``(S, C)``, the points' signed distances and closest points if already asked (:func:`_hull_query`)
 
     Returns
     -------
     (q, 3) float
     """
-    import igl
-
     P = np.ascontiguousarray(points, dtype=np.float64)
     if len(P) == 0:
         return P
-    S, _, C, _ = igl.signed_distance(P, np.ascontiguousarray(hull.V, dtype=np.float64),
+    S, C = query if query is not None else _hull_query(hull, P)[0][:2]
+    return np.where((S > 0)[:, None], C, P)
+
+
+def _hull_query(hull, *points):
+    """``[(S, C, N), ...]``: ``igl.signed_distance`` (pseudonormal sign) of each point set, in one query.
+
+    The hull's pseudonormals and tree are built once for all of them (on a 1.14M-triangle
+    body each build is about 2 s); each point's answer does not depend on the others asked with it.
+    """
+    import igl
+
+    sets = [np.ascontiguousarray(np.reshape(P, (-1, 3)), dtype=np.float64) for P in points]
+    Q = np.ascontiguousarray(np.vstack(sets)) if sets else np.zeros((0, 3))
+    if len(Q) == 0:
+        return [(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3))) for _ in sets]
+    S, _, C, N = igl.signed_distance(Q, np.ascontiguousarray(hull.V, dtype=np.float64),
                                      np.ascontiguousarray(hull.F, dtype=np.int64),
                                      sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
-    return np.where((S > 0)[:, None], C, P)
+    C, N = np.reshape(C, (-1, 3)), np.reshape(N, (-1, 3))
+    out, i = [], 0
+    for P in sets:
+        out.append((S[i:i + len(P)], C[i:i + len(P)], N[i:i + len(P)]))
+        i += len(P)
+    return out
 
 
 def outside_hull(points: np.ndarray, hull) -> np.ndarray:
@@ -602,7 +622,7 @@ _STANDOFF_MIN_COS = 0.3
 
 
 def hull_standoff(O: np.ndarray, D: np.ndarray, entry: np.ndarray, exit_: np.ndarray, hull,
-                  offset: float) -> np.ndarray:
+                  offset: float, *, normals=None) -> np.ndarray:
     """How far behind its first hit of the hull a ray meets the person, when the hull is ``offset`` too big.
 
     Parameters
@@ -612,6 +632,8 @@ def hull_standoff(O: np.ndarray, D: np.ndarray, entry: np.ndarray, exit_: np.nda
     hull : Mesh, closed, outward oriented
     offset : float, >= 0, the hull's looseness (distance from the person's
         skin out to the hull, :func:`facelift.surgery.deform.hull_offset_from_cps`)
+    normals : the hull's (pseudo)normals at the entry points ``O + entry D`` of the rays that hit
+        it (``igl.signed_distance``'s ``N``, :func:`_hull_query`), if already asked
 
     Returns
     -------
@@ -637,11 +659,14 @@ def hull_standoff(O: np.ndarray, D: np.ndarray, entry: np.ndarray, exit_: np.nda
     ok = np.isfinite(entry)
     if offset <= 0 or not ok.any():
         return out
-    E = O[ok] + entry[ok, None] * D[ok]
-    _, _, _, N = igl.signed_distance(np.ascontiguousarray(E, dtype=np.float64),
-                                     np.ascontiguousarray(hull.V, dtype=np.float64),
-                                     np.ascontiguousarray(hull.F, dtype=np.int64),
-                                     sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
+    if normals is None:
+        E = O[ok] + entry[ok, None] * D[ok]
+        _, _, _, N = igl.signed_distance(np.ascontiguousarray(E, dtype=np.float64),
+                                         np.ascontiguousarray(hull.V, dtype=np.float64),
+                                         np.ascontiguousarray(hull.F, dtype=np.int64),
+                                         sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
+    else:
+        N = normals
     N = np.reshape(N, (-1, 3))
     cos = np.abs(np.einsum("ij,ij->i", N, D[ok])) / np.maximum(np.linalg.norm(N, axis=1), 1e-300)
     s = offset / np.maximum(cos, _STANDOFF_MIN_COS)
@@ -769,8 +794,15 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
         lam_pred = np.einsum("ij,ij->i", Xp - O, D)
         sigma = np.sqrt(np.mean((loo @ D.T) ** 2, axis=0)) if len(loo) else np.full(len(one), np.nan)
         entry, exit_ = hull_intervals(ray_mesh_hits(O, D, hull.V, hull.F))
-        offset = _hull_offset(hull_offset, X_anchor, hull)
-        standoff = hull_standoff(O, D, entry, exit_, hull, offset)
+        # the anchors' depths (the hull's looseness), the rays' entry normals and the unclicked CPs' closest
+        # points: one signed-distance query of the hull (its tree built once, not three times)
+        hit = np.isfinite(entry)
+        auto = isinstance(hull_offset, str) and len(X_anchor) > 0
+        X_none = predict(template_cps[[row[n] for n in none]]) if none else np.zeros((0, 3))
+        (S_a, _, _), (_, _, N_e), (S_n, C_n, _) = _hull_query(
+            hull, X_anchor if auto else np.zeros((0, 3)), O[hit] + entry[hit, None] * D[hit], X_none)
+        offset = _hull_offset(hull_offset, X_anchor, hull, depths=S_a if auto else None)
+        standoff = hull_standoff(O, D, entry, exit_, hull, offset, normals=N_e)
         lam, sd_one = depth_on_ray(lam_pred, sigma, entry, standoff)
         X_one = O + lam[:, None] * D
         for i in np.flatnonzero(~np.isfinite(entry)):
@@ -783,8 +815,11 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
                             f"the visual hull along its ray in view '{views[J[i]]}'; placed "
                             f"{1e3 * standoff[i]:.1f} mm behind the hull's surface "
                             f"(check the click, and that the body is the visual hull of the photographed person)")
-    X_none = predict(template_cps[[row[n] for n in none]]) if none else np.zeros((0, 3))
-    X_none = into_hull(X_none, hull)
+    if one:  # asked with the one-view CPs' queries
+        X_none = into_hull(X_none, hull, query=(S_n, C_n))
+    else:
+        X_none = predict(template_cps[[row[n] for n in none]]) if none else np.zeros((0, 3))
+        X_none = into_hull(X_none, hull)
     sd_none = np.full(len(none), np.sqrt(np.mean(np.sum(loo ** 2, axis=1)) / 3.0) if len(loo) else np.nan)
 
     all_names = tri.names + tuple(one) + tuple(none)
@@ -803,9 +838,12 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     return _in_order(out, names, cameras, recompute_sigma=False)
 
 
-def _hull_offset(hull_offset, anchors: np.ndarray, hull) -> float:
-    """The hull's looseness for :func:`place_cps`: given, or estimated from the anchors."""
-    from facelift.surgery.deform import hull_offset_from_cps
+def _hull_offset(hull_offset, anchors: np.ndarray, hull, *, depths=None) -> float:
+    """The hull's looseness for :func:`place_cps`: given, or estimated from the anchors.
+
+    ``depths``: the anchors' signed distances to the hull if already asked (:func:`_hull_query`).
+    """
+    from facelift.surgery.deform import _offset_from_depths, hull_offset_from_cps
 
     if isinstance(hull_offset, str):
         if hull_offset != "auto":
@@ -814,6 +852,8 @@ def _hull_offset(hull_offset, anchors: np.ndarray, hull) -> float:
             return 0.0
         diag = float(np.linalg.norm(np.ptp(anchors, axis=0)))
         hdiag = float(np.linalg.norm(np.ptp(np.asarray(hull.V, float), axis=0)))
+        if depths is not None:  # = hull_offset_from_cps, from the depths asked with the other queries
+            return min(_offset_from_depths(depths, 1e-6 * hdiag), 0.03 * diag)
         return min(hull_offset_from_cps(anchors, hull.V, hull.F, tol=1e-6 * hdiag), 0.03 * diag)
     if not np.isfinite(hull_offset) or hull_offset < 0:
         raise ValueError(f"hull_offset must be >= 0, got {hull_offset!r}")
