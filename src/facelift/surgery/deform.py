@@ -296,7 +296,7 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
     return (P + D + D_out, D_out) if return_outward else P + D + D_out
 
 
-def hull_offset_from_cps(cps, body_V, body_F, *, tol):
+def hull_offset_from_cps(cps, body_V, body_F, *, tol, depths=None):
     """How much too big the hull is, estimated from CPs: the first quartile of their depths inside it.
 
     Parameters
@@ -306,11 +306,16 @@ def hull_offset_from_cps(cps, body_V, body_F, *, tol):
     body_V, body_F : the hull (closed, outward oriented; a head region will do)
     tol : float
         CPs closer than this to the hull count as snapped.
+    depths : (c,) float, optional
+        The CPs' signed distances to the hull (pseudonormal sign) if already asked with other
+        points (one query, one tree): then the hull is not asked again.
 
     Returns
     -------
     float, metres (0 if no CP is off the hull)
     """
+    if depths is not None:
+        return _offset_from_depths(np.asarray(depths, dtype=np.float64), tol)
     S, _, _, _ = igl.signed_distance(np.ascontiguousarray(cps, dtype=np.float64),
                                      np.ascontiguousarray(body_V, dtype=np.float64),
                                      np.ascontiguousarray(body_F, dtype=np.int64),

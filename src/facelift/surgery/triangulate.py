@@ -843,7 +843,7 @@ def _hull_offset(hull_offset, anchors: np.ndarray, hull, *, depths=None) -> floa
 
     ``depths``: the anchors' signed distances to the hull if already asked (:func:`_hull_query`).
     """
-    from facelift.surgery.deform import _offset_from_depths, hull_offset_from_cps
+    from facelift.surgery.deform import hull_offset_from_cps
 
     if isinstance(hull_offset, str):
         if hull_offset != "auto":
@@ -852,9 +852,7 @@ def _hull_offset(hull_offset, anchors: np.ndarray, hull, *, depths=None) -> floa
             return 0.0
         diag = float(np.linalg.norm(np.ptp(anchors, axis=0)))
         hdiag = float(np.linalg.norm(np.ptp(np.asarray(hull.V, float), axis=0)))
-        if depths is not None:  # = hull_offset_from_cps, from the depths asked with the other queries
-            return min(_offset_from_depths(depths, 1e-6 * hdiag), 0.03 * diag)
-        return min(hull_offset_from_cps(anchors, hull.V, hull.F, tol=1e-6 * hdiag), 0.03 * diag)
+        return min(hull_offset_from_cps(anchors, hull.V, hull.F, tol=1e-6 * hdiag, depths=depths), 0.03 * diag)
     if not np.isfinite(hull_offset) or hull_offset < 0:
         raise ValueError(f"hull_offset must be >= 0, got {hull_offset!r}")
     return float(hull_offset)
