@@ -39,7 +39,7 @@ import cv2
 import numba as nb
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import cg, spsolve
+from scipy.sparse.linalg import spsolve
 from scipy.spatial import cKDTree
 
 from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges, vertex_adjacency
@@ -173,7 +173,7 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     inner = cv2.erode(person.astype(np.uint8), k).astype(bool)
     outer = cv2.dilate(person.astype(np.uint8), k).astype(bool)
     alpha = np.where(inner, np.float32(1.0), np.where(outer, alpha, np.float32(0.0)))
-    full = empty.copy()
+    full = np.zeros_like(empty)  # a fresh zero image (not a copy of one)
     full[y0:y0 + bh, x0:x0 + bw] = alpha
     edge = person & ~inner
     clear = float(np.mean(m[edge] >= key[1])) if edge.any() else 0.0
@@ -292,7 +292,7 @@ def edge_faces(F):
     return E[two], f
 
 
-def occluding_contour(V, F, E, EF, center, *, samples=(0.25, 0.5, 0.75)) -> Contour:
+def occluding_contour(V, F, E, EF, center, *, samples=(0.25, 0.5, 0.75), normals=None) -> Contour:
     """The polygonal contour of a mesh seen from ``center``: its edges between a front- and a back-facing face.
 
     The silhouette a renderer draws (Hertzmann, *Introduction to 3D
@@ -306,9 +306,10 @@ def occluding_contour(V, F, E, EF, center, *, samples=(0.25, 0.5, 0.75)) -> Cont
     Parameters
     ----------
     V : (n, 3); F : (m, 3); E, EF : :func:`edge_faces` of ``F``; center : (3,) the camera centre
+    normals : (m, 3) the faces' unit normals if already computed (``_face_normals(V, F)``)
     """
     V = np.asarray(V, dtype=np.float64)
-    Fn = _face_normals(V, np.asarray(F, dtype=np.int64))
+    Fn = _face_normals(V, np.asarray(F, dtype=np.int64)) if normals is None else normals
     c = np.asarray(center, dtype=np.float64)
     mid = 0.5 * (V[E[:, 0]] + V[E[:, 1]])
     g1 = np.einsum("ij,ij->i", Fn[EF[:, 0]], mid - c)
@@ -382,7 +383,8 @@ def outer_contour(view: View, V, F, E, EF, *, first: int, held_distance, min_hel
     number of contour points before the visibility test.
     """
     cam = view.camera
-    c = occluding_contour(V, F, E, EF, cam.center)
+    Fn = _face_normals(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64))  # for both uses below
+    c = occluding_contour(V, F, E, EF, cam.center, normals=Fn)
     n_all = len(c)
     if n_all == 0:
         return c, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), 0
@@ -391,7 +393,6 @@ def outer_contour(view: View, V, F, E, EF, *, first: int, held_distance, min_hel
     uv_m, z_m = _project(cam, V)
     # front faces only: the outer silhouette is theirs up to the contour edges (back faces show only at
     # the mask's open border, which is not used) and half the mask's faces are not drawn
-    Fn = _face_normals(V, F)
     front = np.einsum("ij,ij->i", Fn, V[F[:, 0]] - cam.center) < 0
     ids, depth = zbuffer(uv_m, z_m, F[front], view.box, base=view.body, first=first)
     uv, z = _project(cam, c.P)
@@ -542,14 +543,51 @@ def _spd_solve(M, rhs, *, rtol: float = 1e-7):
     does not converge.
     """
     M = sp.csr_matrix(M)
-    P = sp.diags(1.0 / M.diagonal())
+    dinv = 1.0 / M.diagonal()
     out = np.zeros(rhs.shape)
     for j in range(rhs.shape[1]):
-        x, info = cg(M, rhs[:, j], rtol=rtol, maxiter=5000, M=P)
+        x, info = _jacobi_cg(M, np.array(rhs[:, j], dtype=np.float64), dinv, rtol=rtol, maxiter=5000)
         if info != 0:  # symmetric: a minimum-degree ordering of A^T + A fills in far less than COLAMD
             x = spsolve(M.tocsc(), rhs[:, j], permc_spec="MMD_AT_PLUS_A")
         out[:, j] = x
     return out
+
+
+def _jacobi_cg(M, b, dinv, *, rtol, maxiter):
+    """``(x, info)``: ``scipy.sparse.linalg.cg(M, b, rtol=rtol, maxiter=maxiter, M=diags(dinv))``, step for step.
+
+    Hestenes and Stiefel's conjugate gradients with a Jacobi preconditioner, the same
+    operations in the same order as scipy's ``cg`` (1.17: ``atol = rtol |b|``, the
+    residual's norm tested before each step, ``z = 0 + dinv r`` as its diagonal
+    operator computes it), so the same bits, without its per-step operator wrappers
+    (a third of the silhouette fit's solve on the demo).  ``info``: 0 converged, else ``maxiter``.
+    """
+    bnrm2 = np.linalg.norm(b)
+    atol = max(0.0, float(rtol) * float(bnrm2))
+    if bnrm2 == 0:
+        return b, 0
+    x = np.zeros(len(b))
+    r = b.copy()
+    rho_prev, p = None, None
+    for iteration in range(maxiter):
+        if np.linalg.norm(r) < atol:
+            return x, 0
+        z = dinv * r
+        z += 0.0  # as the diagonal operator's ``y = 0; y += d x`` (no negative zeros)
+        rho_cur = np.dot(r, z)
+        if iteration > 0:
+            beta = rho_cur / rho_prev
+            p *= beta
+            p += z
+        else:
+            p = np.empty_like(r)
+            p[:] = z[:]
+        q = M @ p
+        alpha = rho_cur / np.dot(p, q)
+        x += alpha * p
+        r -= alpha * q
+        rho_prev = rho_cur
+    return x, maxiter
 
 
 def _face_normals(V, F):
