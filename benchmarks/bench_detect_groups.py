@@ -74,7 +74,7 @@ def auto_options(variant: str) -> dict:
     out = {}
     for part in variant.split(":")[1:]:
         k, _, v = part.partition("=")
-        out[k] = float(v)
+        out[k] = v if k == "fuse_views" else float(v)
     return out
 
 
