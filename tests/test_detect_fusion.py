@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -118,3 +120,52 @@ def test_fusion_without_other_views_follows_the_prior_weight():
         _, fused = fuse_one_view(cams, pts, conf, photos, lmap, template, prior_scale=scale)
         moved.append(fused[0]["moved_px"])
     assert moved[0] < 1e-6 and 0 < moved[1] < moved[2] and 15.0 < moved[2] < 45.0
+
+
+def test_bias_fit_recovers_a_shared_offset_and_keeps_the_map_symmetric():
+    from facelift.detection import mapping as mp
+
+    rng = np.random.default_rng(5)
+    n, names = 30, ("a", "b")
+    L = rng.normal(size=(n, 478, 3)) * 50 + [500, 500, 0]
+    L[:, mp.RIGHT_CONTOUR] = [400, 500, 0]
+    L[:, mp.LEFT_CONTOUR] = [600, 500, 0]  # face width 200 px, yaw 0
+    M = L.copy()
+    M[:, [mp.RIGHT_CONTOUR, mp.LEFT_CONTOUR]] = L[:, [mp.LEFT_CONTOUR, mp.RIGHT_CONTOUR]]  # its mirror, flipped back
+    idx = np.array([[10], [20]])
+    bins = np.array([-30.0, 0.0, 30.0])
+    m = mp.LandmarkMap(names, idx, np.ones((2, 3, 1)), bins, np.zeros((2, 3)), np.full(2, -np.inf), np.ones(2, bool),
+                       {})
+    offset = np.array([[0.03, -0.02], [-0.01, 0.05]])  # face widths
+    P = L[:, idx[:, 0], :2] + 200 * offset + rng.normal(size=(n, 2, 2)) * 0.5
+    bias = mp.fit_bias(m, L, M, P, np.zeros((n, 2), bool), shrink=0.0)
+    # midline CPs: the u part cancels with the mirrors (a symmetric map), the v part is the offset
+    np.testing.assert_allclose(bias[:, 1, 1], offset[:, 1], atol=2e-3)
+    np.testing.assert_allclose(bias[:, 1, 0], 0.0, atol=1e-9)
+    shrunk = mp.fit_bias(m, L, M, P, np.zeros((n, 2), bool), shrink=3 * n)  # 2n samples (the mirrors too): 0.4
+    assert np.all(np.abs(shrunk[:, 1, 1]) < 0.5 * np.abs(bias[:, 1, 1]))
+    # the corrected map moves its estimate by the bias times the face width
+    got, _ = mp.map_points(L[0], mp.with_bias(m, bias))
+    base, _ = mp.map_points(L[0], m)
+    np.testing.assert_allclose(got - base, 200 * bias[:, 1], atol=1e-9)
+
+
+def test_the_shipped_map_carries_its_bias_and_round_trips(tmp_path):
+    import dataclasses
+    import shutil
+
+    from facelift.detection import mapping as mp
+
+    T = load_template("makehuman")
+    m = mp.load_map(T)
+    assert m.bias is not None and m.bias.shape == (len(T.cp_names), len(m.bins), 2)
+    assert np.abs(m.bias).max() < 0.05  # a correction of a few per cent of the face width, not a new map
+    assert set(m.meta["bias_subjects"]).isdisjoint(range(m.meta["subjects"][0], m.meta["subjects"][-1] + 1))
+    # written and read back (a template folder of its own), and a map file without it still loads
+    d = tmp_path / "tpl"
+    shutil.copytree(Path(T.path).parent, d)
+    T2 = dataclasses.replace(T, path=d / Path(T.path).name)
+    mp.write_map(d / mp.MAP_FILE, m)
+    np.testing.assert_allclose(mp.load_map(T2).bias, m.bias, atol=1e-6)
+    mp.write_map(d / mp.MAP_FILE, mp.with_bias(m, None))
+    assert mp.load_map(T2).bias is None

@@ -63,7 +63,7 @@ __all__ = ["PhotoDetection", "Detections", "detect_photo", "detect_case", "consi
            "write_points", "best_views", "ideal_photo", "to_distorted_pixels", "reproject_missing", "TAU",
            "MAX_REPROJECTION_PX", "AUTO_MAX_YAW_DEG", "AUTO_TRIANGULATE_CONFIDENCE", "unsure_to_one_view",
            "outline_points", "snap_to_outline", "silhouette_proposals", "SILHOUETTE_MIN_YAW_DEG",
-           "SILHOUETTE_MAX_CONFIDENCE", "SILHOUETTE_MAX_PX", "AUTO_SILHOUETTE_CONFIDENCE", "fuse_one_view", "AUTO_FUSE_PRIOR",
+           "SILHOUETTE_MAX_CONFIDENCE", "SILHOUETTE_MAX_PX", "AUTO_SILHOUETTE_CONFIDENCE", "fuse_one_view", "AUTO_FUSE_PRIOR", "AUTO_FUSE_VIEWS", "AUTO_MAP_BIAS",
            "silhouette_from_placement", "SILHOUETTE_PLACEMENT_MAX_PX"]
 
 #: confidence scale: an expected error of TAU face widths (about 8 px on a 400 px face) gives confidence 0.61
@@ -92,6 +92,9 @@ SILHOUETTE_PLACEMENT_MAX_PX = 0.025
 AUTO_FUSE_PRIOR = 0.0
 #: ``run --auto``: the photographs whose proposals :func:`fuse_one_view` weighs ("all": turned ones included)
 AUTO_FUSE_VIEWS = "all"
+#: ``run --auto``: apply the landmark map's bias correction (:func:`facelift.detection.mapping.fit_bias`); measured
+#: not to lower the face error on the tuning seeds 20-24, so off
+AUTO_MAP_BIAS = False
 #: ``run --auto``: the confidence given to a silhouette proposal
 AUTO_SILHOUETTE_CONFIDENCE = 0.0
 
@@ -665,7 +668,7 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
                 undistort: bool = True, relative_confidence: float = 0.0,
                 reprojection_scale: float = 0.0, min_runs: int = 1, reproject: bool = True,
                 max_yaw_deg: float = float("inf"), silhouette_confidence: float = 0.0,
-                silhouette_min_yaw_deg: float = SILHOUETTE_MIN_YAW_DEG) -> Detections:
+                silhouette_min_yaw_deg: float = SILHOUETTE_MIN_YAW_DEG, map_bias: bool = False) -> Detections:
     """Detect the CPs of ``case`` (a loaded :class:`~facelift.io.case.Case`) in every photograph it names.
 
     ``photos`` (camera -> RGB array) overrides reading ``cameras.*.image``.
@@ -696,6 +699,9 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
     keyed by :func:`facelift.surgery.silhouette.foreground`; a photograph whose
     backdrop cannot be keyed gets none) with this confidence, flagged
     ``silhouette``; 0 (default): none.
+    ``map_bias``: the map's per-CP, per-yaw bias correction is applied when its file has one
+    (:func:`facelift.detection.mapping.fit_bias`); False (default, :data:`AUTO_MAP_BIAS`): the map's affine
+    estimate alone (measured: benchmarks/results/detect.md, docs/detect.md).
 
     Raises
     ------
@@ -707,6 +713,8 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
     if not 0.0 <= min_confidence <= 1.0:
         raise InputError(f"--min-confidence {min_confidence:g}: must be between 0 and 1")
     lmap = mapping.load_map(case.template)
+    if not map_bias:
+        lmap = mapping.with_bias(lmap, None)
     cams = {n: c for n, c in case.cameras.items() if (photos and n in photos) or c.image}
     if not cams:
         raise CaseError(f"{case.path.name}: cameras: no camera has an image to detect CPs in")
@@ -818,7 +826,8 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
               triangulate_confidence: float = AUTO_TRIANGULATE_CONFIDENCE,
               silhouette_confidence: float = AUTO_SILHOUETTE_CONFIDENCE, silhouette_placement: float = 0.0,
               silhouette_cps=None, silhouette_max_px: float = SILHOUETTE_PLACEMENT_MAX_PX,
-              fuse_prior: float = AUTO_FUSE_PRIOR, fuse_views: str = AUTO_FUSE_VIEWS, fuse_shape: bool = True):
+              fuse_prior: float = AUTO_FUSE_PRIOR, fuse_views: str = AUTO_FUSE_VIEWS, fuse_shape: bool = True,
+              map_bias: bool = AUTO_MAP_BIAS):
     """``case`` with its CPs detected (``facelift run --auto``): the user's clicks, plus every detection.
 
     A click the user made wins over a detection.  Returns ``(case, detections)``.
@@ -851,12 +860,13 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
                       max_expected_error=max_expected_error, photos=photos, undistort=undistort,
                       relative_confidence=relative_confidence, reprojection_scale=reprojection_scale,
                       min_runs=min_runs, reproject=False, max_yaw_deg=max_yaw_deg,
-                      silhouette_confidence=silhouette_confidence)
+                      silhouette_confidence=silhouette_confidence, map_bias=map_bias)
     if det.turned and sum(1 for v, p in det.points_2d.items() if p and v not in det.turned) < 2:  # too few left: every photograph
         det = detect_case(case, min_confidence=min_confidence, max_reprojection_px=max_reprojection_px,
                           max_expected_error=max_expected_error, photos=photos, undistort=undistort,
                           relative_confidence=relative_confidence, reprojection_scale=reprojection_scale,
-                          min_runs=min_runs, reproject=False, silhouette_confidence=silhouette_confidence)
+                          min_runs=min_runs, reproject=False, silhouette_confidence=silhouette_confidence,
+                          map_bias=map_bias)
     label = case.path.name
     for n in det.no_face:
         if not case.points_2d.get(n):
