@@ -845,6 +845,12 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     confidence, on the outline of the turned photographs where their projection lies within ``silhouette_max_px``
     face widths of it (:func:`silhouette_from_placement`, flagged ``silhouette``).  Both are off by default: on
     seeds 0-4 neither made the face error smaller (benchmarks/results/detect.md, docs/detect.md).
+    ``fuse_prior`` > 0: each CP left with one proposal is moved onto the projection of its MAP estimate from
+    every model proposal and the template's CP shape prior (``fuse_shape``; else the template predictor), the
+    prior's sd times ``fuse_prior`` (:func:`fuse_one_view`, flagged ``fused``; ``fuse_views``: ``"all"`` or
+    ``"kept"`` photographs).  ``map_bias``: the landmark map's bias correction (:func:`detect_case`).  Both are
+    off by default: on the tuning seeds 20-24 neither lowered the face error, though both bring the CPs nearer
+    (benchmarks/results/detect_fixes_tuning.md, detect.md).
 
     Raises
     ------
