@@ -16,7 +16,9 @@ a time:
   from one view and the hull or predicts them (``place_cps``);
 * ``cdrop-G``: the clicked case without the group's clicks;
 * ``auto:key=value:...``: ``auto_case`` with other options (e.g.
-  ``auto:max_yaw_deg=inf``).
+  ``auto:max_yaw_deg=inf``);
+* ``noise:S``: the clicks with Gaussian noise of S px more per coordinate
+  (seeded): how much the face error moves with CP noise alone.
 
 Groups: neck (neck_l/r, throat, chin_under), ear (ear lobes, tragi), jaw (jaw,
 jaw angles), forehead (forehead, its sides, temples), inner (every other CP),
@@ -55,6 +57,10 @@ def points_for(variant: str, clicks: dict, auto: dict, groups: dict) -> dict:
         return clicks
     if kind == "auto" or kind.startswith("auto:"):
         return auto
+    if kind.startswith("noise:"):
+        rng = np.random.default_rng(int(1000 * float(kind.split(":")[1])))
+        return {v: {cp: [float(x) for x in np.add(uv, rng.normal(scale=float(kind.split(":")[1]), size=2))]
+                    for cp, uv in sorted(p.items())} for v, p in sorted(clicks.items())}
     if g not in groups:
         raise ValueError(f"variant '{variant}': unknown group '{g}'")
     base = clicks if kind == "cdrop" else auto
@@ -116,7 +122,7 @@ def main(argv=None) -> int:
         groups = dict(GROUPS, inner=[c for c in case.template.cp_names if c not in allg], outer=allg)
         for var in variants:
             key = var.split("-")[0] if not var.startswith("auto:") else var
-            if key not in ("clicked", "cdrop") and key not in dets:
+            if key not in ("clicked", "cdrop") and not key.startswith("noise:") and key not in dets:
                 auto, _ = auto_case(bare, **auto_options(key if key.startswith("auto:") else "auto"))
                 dets[key] = as_lists(auto.points_2d)
             det = dets.get(key if key.startswith("auto:") else "auto", {})
