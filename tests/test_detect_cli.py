@@ -94,9 +94,10 @@ def test_run_auto_from_photographs_alone(tmp_path, capsys):
     assert main(["run", str(case), "-o", str(out), "--auto", "--no-report", "-q"]) == 0
     rep = json.loads((out / "report.json").read_text())
     assert rep["detection"]["flagged"]["no_face"] == []
-    # the demo's 60-degree photographs are left out (face turned more than 45 degrees), the 30-degree ones kept
+    # the demo's 60-degree photographs are left out (face turned more than 45 degrees, or found by one of the
+    # model's two runs only), the 30-degree ones kept
     flagged = rep["detection"]["flagged"]
-    assert set(flagged["turned"]) == {"face_left_60", "face_right_60"}
+    assert set(flagged["turned"]) | set(flagged["one_run"]) == {"face_left_60", "face_right_60"}
     left, right = (set(rep["detection"]["points_2d"][n]) for n in ("face_left_30", "face_right_30"))
     assert len(left | right) > 40
     assert len(left & right) >= 15  # triangulated; the unsure ones keep their most confident view (one_view)

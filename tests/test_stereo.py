@@ -151,12 +151,30 @@ def test_fit_stereo_skips_photographs_without_skin_texture(mask):
     assert any("fewer than two usable photographs" in m for m in told)
 
 
-def test_the_demo_photographs_have_no_skin_texture_so_nothing_moves(demo_result):
-    """The bundled demo's photographs show smooth shaded skin (no pores, freckles): skipped, the result as before."""
+def test_the_demo_photographs_are_matched_and_the_thin_tissue_held(demo_result):
+    """The bundled demo's photographs show the skin's texture: all four used, the mask moved, nothing folded
+    (the lids and lips, thin tissue in front of the pockets, are held: :func:`S.thin_vertices`)."""
     from facelift.surgery.pipeline import STEREO_DEFAULT
 
     rep = demo_result.report["stereo"]
-    assert STEREO_DEFAULT and rep["enabled"] and rep["photos_used"] == []
-    assert len(rep["photos_skipped"]) == 4 and max(t["ratio"] for t in rep["texture"].values()) < 0.3
-    assert rep["vertices_moved"] == 0
+    assert STEREO_DEFAULT and rep["enabled"] and len(rep["photos_used"]) == 4 and not rep["photos_skipped"]
+    assert min(t["ratio"] for t in rep["texture"].values()) > 0.4
+    assert rep["vertices_moved"] > 500
+    assert demo_result.report["checks"]["folded_pairs"] == 0
     assert demo_result.ok
+
+
+def test_thin_vertices_are_the_front_of_a_thin_slab_not_a_thick_one():
+    """Two opposed sheets 2 mm apart are thin tissue (both flagged); 10 mm apart they are not; one sheet never."""
+    g = np.linspace(0.0, 0.02, 11)
+    X, Y = np.meshgrid(g, g)
+    P = np.c_[X.ravel(), Y.ravel(), np.zeros(X.size)]
+    quads = np.array([[r * 11 + c, r * 11 + c + 1, (r + 1) * 11 + c + 1, (r + 1) * 11 + c]
+                      for r in range(10) for c in range(10)])
+    T = np.vstack([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])  # normals +z
+    for gap, want in ((0.002, True), (0.010, False)):
+        V = np.vstack([P + [0, 0, gap], P])  # the front sheet (normal +z) at z = gap, the back one faces -z
+        F = np.vstack([T, T[:, ::-1] + len(P)])
+        thin = S.thin_vertices(V, F, thickness=0.003)
+        assert thin.all() == want and (thin.any() == want), gap
+    assert not S.thin_vertices(P, T, thickness=0.003).any()

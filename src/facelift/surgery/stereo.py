@@ -55,7 +55,7 @@ from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique
 from facelift.surgery import silhouette as sil
 
 __all__ = ["STEREO_DEFAULTS", "PhotoView", "fit_stereo", "gray", "make_photo_view", "ncc_scores", "refine_mask",
-           "search_offsets", "tangent_frames", "texture_level", "unfold", "visible"]
+           "search_offsets", "tangent_frames", "texture_level", "thin_vertices", "unfold", "visible"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -374,6 +374,35 @@ def _smoothness(V, F):
     return sp.csr_matrix(L.T @ L), h
 
 
+def thin_vertices(V, F, *, thickness: float = 0.003, opposed: float = -0.5) -> np.ndarray:
+    """``(n,) bool``: vertices of thin tissue, another sheet of the mask facing the other way within ``thickness`` behind them.
+
+    The eyelids in front of the eye pockets' lining, the lips in front of the mouth pocket, the nose's wings:
+    a vertex ``i`` is thin when some vertex ``j`` lies behind it (``(x_j - x_i) . n_i < 0``, within
+    ``thickness``) with a normal turned away from it (``n_i . n_j < opposed``).  Moved by the photographs alone,
+    the front sheet would pass through the back one (the lids through the lining, folds at the lid margins,
+    and a blink rig that crosses itself), so :func:`refine_mask` holds them as it holds the closed lips.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    n = len(V)
+    out = np.zeros(n, bool)
+    if n == 0 or len(F) == 0:
+        return out
+    N = vertex_normals(V, F)
+    pairs = cKDTree(V).query_pairs(thickness, output_type="ndarray")
+    if len(pairs) == 0:
+        return out
+    i, j = pairs[:, 0], pairs[:, 1]
+    d = V[j] - V[i]
+    facing = np.einsum("ij,ij->i", N[i], N[j]) < opposed
+    behind_i = np.einsum("ij,ij->i", d, N[i]) < 0.0  # j behind i
+    behind_j = np.einsum("ij,ij->i", -d, N[j]) < 0.0  # i behind j
+    thin = facing & behind_i & behind_j
+    out[i[thin]] = True
+    out[j[thin]] = True
+    return out
+
+
 def _border(F, n):
     held = np.zeros(n, bool)
     for loop in boundary_loops(F):
@@ -385,7 +414,8 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
                 step=(0.0003, 0.00015, 0.0001), patch_size: float = 0.003, patch_points: int = 5,
                 min_cos: float = 0.3, min_std: float = 1.0, min_ncc: float = 0.6, peak_gap: float = 0.001,
                 peak_margin: float = 0.02, spread=(0.012, 0.006, 0.004), max_move: float = 0.004,
-                border_margin: float = 0.012, cp_radius: float = 0.003, consistency: float = 0.0008):
+                border_margin: float = 0.012, cp_radius: float = 0.003, consistency: float = 0.0008,
+                thin: float = 0.003):
     """The mask moved along its normals to where the photographs agree (module docstring, steps 1-3).
 
     Parameters
@@ -404,6 +434,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     border_margin : vertices nearer the mask's border are not matched (metres)
     cp_radius : moves fade to nothing at the CPs over this distance (metres)
     consistency : a move farther than this (or 3 MADs) from its neighbours' median is an outlier (metres)
+    thin : tissue thinner than this is held (:func:`thin_vertices`: lids, lips, nose wings; metres, 0: none)
 
     Returns
     -------
@@ -420,7 +451,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     border = _border(F, n)
     cp = np.zeros(n, bool)
     cp[np.asarray(cp_vertex, dtype=np.int64)] = True
-    held = border | cp | sil.contact_vertices(V, F)
+    held = border | cp | sil.contact_vertices(V, F) | thin_vertices(V, F, thickness=thin)
     d_border = _distance_to(V, border)
     d_cp = _distance_to(V, cp)
     smooth = _smoothness(V, F)
@@ -499,7 +530,7 @@ def _summary(stats, D):
 STEREO_DEFAULTS = {"iterations": 3, "search": (0.004, 0.0015, 0.001), "step": (0.0003, 0.00015, 0.0001),
                    "patch_size": 0.003, "patch_points": 5, "min_cos": 0.3, "min_std": 1.0, "min_ncc": 0.6,
                    "peak_gap": 0.001, "peak_margin": 0.02, "spread": (0.012, 0.006, 0.004), "max_move": 0.004,
-                   "border_margin": 0.012, "cp_radius": 0.003, "consistency": 0.0008}
+                   "border_margin": 0.012, "cp_radius": 0.003, "consistency": 0.0008, "thin": 0.006}
 
 
 def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo=None, warn=None, blur_px: float = 1.0,
