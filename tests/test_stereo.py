@@ -148,7 +148,25 @@ def test_fit_stereo_skips_photographs_without_skin_texture(mask):
     D, rep = S.fit_stereo(cams, V, F, np.zeros(0, np.int64), read_photo=lambda c: smooth, warn=told.append)
     assert np.all(D == 0) and rep["photos_used"] == [] and max(t["level"] for t in rep["texture"].values()) < 1.5
     assert all("no skin texture" in why for why in rep["photos_skipped"].values())
-    assert any("fewer than two usable photographs" in m for m in told)
+    assert any("0 usable photographs, two needed" in m for m in told)
+    assert any("photos 'c0', 'c1' not used: no skin texture" in m for m in told)
+
+
+def test_fit_stereo_leaves_the_mask_when_the_photographs_disagree(mask):
+    """One camera given another scene's photograph (a wrong image in the case): the first search matches few
+    vertices, nothing moves, and the warning names the photographs and what to check."""
+    import dataclasses
+
+    V, F = mask
+    tex = _texture()
+    cams = [dataclasses.replace(_camera(f"c{k}", az), image=f"c{k}.png") for k, az in enumerate((-30, 30))]
+    shots = {c.name: _photo(c, tex, 1.0 + 0.1 * k) for k, c in enumerate(cams)}
+    swapped = {"c0": shots["c0"], "c1": _photo(cams[1], _texture(seed=7), 1.1)}
+    told = []
+    D, rep = S.fit_stereo(cams, V, F, np.zeros(0, np.int64), read_photo=lambda c: swapped[c.name],
+                          border_margin=0.004, warn=told.append)
+    assert rep["photos_used"] == ["c0", "c1"] and rep["disagree"] < 0.4 and np.all(D == 0)
+    assert any("agree on only" in m and "'c0', 'c1'" in m for m in told)
 
 
 def test_the_demo_photographs_are_matched_and_the_thin_tissue_held(demo_result):

@@ -415,7 +415,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
                 min_cos: float = 0.3, min_std: float = 1.0, min_ncc: float = 0.6, peak_gap: float = 0.001,
                 peak_margin: float = 0.02, spread=(0.012, 0.006, 0.004), max_move: float = 0.004,
                 border_margin: float = 0.012, cp_radius: float = 0.003, consistency: float = 0.0008,
-                thin: float = 0.003):
+                thin: float = 0.003, min_agreement: float = 0.4):
     """The mask moved along its normals to where the photographs agree (module docstring, steps 1-3).
 
     Parameters
@@ -435,6 +435,8 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     cp_radius : moves fade to nothing at the CPs over this distance (metres)
     consistency : a move farther than this (or 3 MADs) from its neighbours' median is an outlier (metres)
     thin : tissue thinner than this is held (:func:`thin_vertices`: lids, lips, nose wings; metres, 0: none)
+    min_agreement : if the first search matches fewer than this share of the vertices it tries (50 or more),
+        the photographs disagree (swapped images, a wrong calibration): nothing moves, ``stats["disagree"]``
 
     Returns
     -------
@@ -478,6 +480,11 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
             score_k = score[ok]
         stats["matched_by_pass"].append(int(len(idx)))
         stats["median_offset_mm_by_pass"].append(round(float(np.median(np.abs(delta))) * 1000, 3) if len(idx) else 0.0)
+        if it == 0 and len(use) >= 50 and len(idx) < min_agreement * len(use):
+            # the photographs do not agree where they should (0.64-0.86 of the vertices on the tuning and evaluation
+            # captures and the demo; 0.23 with two photographs swapped): a wrong image or calibration, not skin
+            stats["disagree"] = round(len(idx) / len(use), 3)
+            break
         if len(idx) < 10:
             break
         sp_it = spreads[min(it, len(spreads) - 1)]
@@ -530,7 +537,8 @@ def _summary(stats, D):
 STEREO_DEFAULTS = {"iterations": 3, "search": (0.004, 0.0015, 0.001), "step": (0.0003, 0.00015, 0.0001),
                    "patch_size": 0.003, "patch_points": 5, "min_cos": 0.3, "min_std": 1.0, "min_ncc": 0.6,
                    "peak_gap": 0.001, "peak_margin": 0.02, "spread": (0.012, 0.006, 0.004), "max_move": 0.004,
-                   "border_margin": 0.012, "cp_radius": 0.003, "consistency": 0.0008, "thin": 0.006}
+                   "border_margin": 0.012, "cp_radius": 0.003, "consistency": 0.0008, "thin": 0.006,
+                   "min_agreement": 0.4}
 
 
 def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo=None, warn=None, blur_px: float = 1.0,
@@ -588,10 +596,19 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
         for name, why in skipped.items():
             if why != "no photograph" and name not in smooth:
                 warn(f"photo '{name}': stereo not used: {why}")
-        if len(views) < 2 and any(why != "no photograph" for why in skipped.values()):
+        if smooth:  # one line for them all (a whole set of smooth-shaded photographs is one cause)
             r = [texture[n]["ratio"] for n in smooth]
-            why = (f"; {len(smooth)} show no skin texture to match (fine texture {min(r):.2f}-{max(r):.2f} of the "
-                   f"coarse, {min_texture_ratio:g} needed)" if smooth else "")
-            warn(f"stereo: fewer than two usable photographs{why}; the mask is left as the silhouette fit made it")
+            span = f"{min(r):.2f}" if min(r) == max(r) else f"{min(r):.2f}-{max(r):.2f}"
+            names = ", ".join(f"'{n}'" for n in smooth)
+            warn(f"stereo: {'photo' if len(smooth) == 1 else 'photos'} {names} not used: no skin texture to match "
+                 f"(fine texture {span} of the coarse, {min_texture_ratio:g} needed: out of focus, smoothed or "
+                 f"rendered without texture)")
+        if len(views) < 2 and any(why != "no photograph" for why in skipped.values()):
+            warn(f"stereo: {len(views)} usable {'photograph' if len(views) == 1 else 'photographs'}, two needed; "
+                 f"the mask is left as the silhouette fit made it (--no-stereo silences this)")
     D, stats = refine_mask(V, F, cp_vertex, views, **opts)
+    if warn is not None and "disagree" in stats:
+        warn(f"stereo: the photographs {', '.join(repr(n) for n in used)} agree on only {100 * stats['disagree']:.0f} % "
+             f"of the face they see (usually 65-85 %): check that each camera's image is its own photograph and its "
+             f"calibration; the mask is left as the silhouette fit made it")
     return D, {"photos_used": used, "photos_skipped": skipped, "texture": texture, **stats}
