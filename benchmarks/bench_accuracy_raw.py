@@ -83,6 +83,10 @@ METHODS = {
                             {"stereo": False}),
     "pyramids_hull": ("default: pyramids_hull_nomvs + multi-view photo-consistency refinement of the mask "
                       "(surgery.stereo: patch NCC along the normals)", {}),
+    "pyramids_hull_rim": ("default + one-view CPs on another photograph's occluding contour moved along their ray "
+                          "onto its silhouette (stereo.place_on_rims, moves <= 3 mm)",
+                          {"cp_depth": True, "cp_depth_options": {"max_move": 0.003}}),
+    "pyramids_hull_rim10": ("pyramids_hull_rim with moves <= 10 mm", {"cp_depth": True, "cp_depth_options": {"max_move": 0.010}}),
     "pyramids_hull_refine": ("pyramids_hull_nosil + --refine-holes (Liepa refinement and fairing)",
                              {"refine_holes": True, "silhouette": False, "stereo": False}),
 }

@@ -160,3 +160,48 @@ def test_the_demo_photographs_have_no_skin_texture_so_nothing_moves(demo_result)
     assert len(rep["photos_skipped"]) == 4 and max(t["ratio"] for t in rep["texture"].values()) < 0.3
     assert rep["vertices_moved"] == 0
     assert demo_result.ok
+
+
+# --------------------------------------------------------------------------
+# one-view CPs on another photograph's occluding contour (stereo.rim_depths, place_on_rims)
+
+R_SPH, D_CAM = 0.1, 0.5  # a sphere at the origin, cameras 0.5 m away
+
+
+def _rim_cameras():
+    front = look_at("front", [0, 0, D_CAM], [0, 0, 0], [0, 1, 0], f=1000.0, width=600, height=600)
+    side = look_at("side", [D_CAM, 0, 0], [0, 0, 0], [0, 1, 0], f=1000.0, width=600, height=600)
+    return {"front": front, "side": side}
+
+
+def _sphere_alpha(cam):
+    """(h, w) 0/1: the sphere's silhouette in ``cam`` (a pixel's ray passes within R_SPH of the centre)."""
+    ys, xs = np.mgrid[0:cam.height, 0:cam.width].astype(float)
+    xn = (xs.ravel() - cam.K[0, 2]) / cam.K[0, 0]
+    yn = (ys.ravel() - cam.K[1, 2]) / cam.K[1, 1]
+    d = np.stack([xn, yn, np.ones_like(xn)], axis=1) @ cam.R
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    c = -cam.center
+    dist2 = (c ** 2).sum() - (d @ c) ** 2
+    return (dist2 <= R_SPH ** 2).reshape(cam.height, cam.width).astype(np.float32)
+
+
+def test_a_one_view_cp_on_a_side_photographs_contour_is_moved_onto_it():
+    cams = _rim_cameras()
+    alphas = {"side": _sphere_alpha(cams["side"])}
+    x = R_SPH ** 2 / D_CAM  # the side camera's contour: P . C = r^2
+    P = np.array([[x, 0.0, np.sqrt(R_SPH ** 2 - x ** 2)], [0.0, R_SPH * np.sin(0.6), R_SPH * np.cos(0.6)]])
+    ray = P - cams["front"].center
+    ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+    X = P + 0.005 * ray  # the one-view guess: 5 mm behind the truth on the click's ray
+    click = ["front", "front"]
+    t, names = S.rim_depths(cams, X, click, [0, 1], alphas=alphas)
+    assert names == ["front", "side"] and np.isnan(t[:, 0]).all()  # the clicking photograph bounds nothing
+    assert abs(t[0, 1] + 0.005) < 0.0005  # the ray enters the side silhouette at the truth (0.5 mm a pixel)
+    assert t[1, 1] < -0.005 - 0.002  # off the contour the entry is only a bound, in front of the truth
+    N = P / R_SPH
+    Xn, moved, rep = S.place_on_rims(cams, X, N, click, [0, 1], alphas=alphas)
+    assert moved.tolist() == [True, False]  # the second CP's normal faces the side camera (|cos| 0.35 > 0.1)
+    assert np.linalg.norm(Xn[0] - P[0]) < 0.0005 and np.array_equal(Xn[1], X[1])
+    Xn, moved, _ = S.place_on_rims(cams, X, N, click, [0, 1], alphas=alphas, max_move=0.003)
+    assert not moved.any()  # a move longer than max_move is refused (another part seen behind)

@@ -537,6 +537,38 @@ def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_ds
 STEREO_DEFAULT = True
 
 
+#: whether :func:`run` searches the depth of the CPs clicked in one photograph along their ray where another
+#: photograph sees them (``cp_depth=None``: with the stereo stage), :func:`facelift.surgery.stereo.refine_cp_depths`
+CP_DEPTH_DEFAULT = False
+
+
+def _cp_depth(case, T, tri, cp, read_photo, options=None):
+    """``triangulate`` (with ``cp_depth``): the one-view CPs' depths along their rays by multi-view NCC.
+
+    The surface normal at each CP is the template's at its CP vertex, turned by
+    the similarity template -> CPs (:func:`facelift.surgery.pyramids.similarity_from_points`).
+    Returns the CPs (c, 3) and the report block.
+    """
+    from facelift.geometry.mesh import vertex_normals
+
+    src = {r["cp"]: r["source"] for r in tri.table()}
+    which = [i for i, n in enumerate(T.cp_names) if src.get(n) == "one_view_hull"]
+    click = [next((c for c, pts in case.points_2d.items() if n in pts), None) for n in T.cp_names]
+    which = [i for i in which if click[i] is not None]
+    _s, R, _t = pyramids.similarity_from_points(T.cp_positions(), cp)
+    N = vertex_normals(T.mesh.V, T.mesh.F)[T.cp_vertex] @ R.T
+    N /= np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
+    options = dict(options or {})
+    if options.pop("ncc", False):  # the multi-view NCC search along the rays (no effect measured: see band.md)
+        X, moved, rep = stereo_mod.refine_cp_depths(case.cameras, cp, N, click, which, case.body.V, case.body.F,
+                                                    read_photo=read_photo, **options)
+    else:
+        X, moved, rep = stereo_mod.place_on_rims(case.cameras, cp, N, click, which, read_photo=read_photo, **options)
+    rep = {"enabled": True, **rep, "moved": [T.cp_names[i] for i in rep["moved"]],
+           "moves_mm": {T.cp_names[int(i)]: v for i, v in rep["moves_mm"].items()}}
+    return X, rep
+
+
 def _photo_reader(photos=None):
     """``camera -> (h, w, 3) uint8``: :func:`facelift.io.textured.read_photo`, each photograph read once (silhouette and stereo).
 
@@ -887,7 +919,8 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         refine_holes: bool = False, max_subdivision_levels: int = 3, check_intersections: bool = True,
         progress=None, seam: str | None = None, seam_radius: float = 0.75, full_checks: bool = False,
         silhouette: bool | None = None, silhouette_options: dict | None = None, head_part: bool = True,
-        stereo: bool | None = None, stereo_options: dict | None = None) -> Result:
+        stereo: bool | None = None, stereo_options: dict | None = None, cp_depth: bool | None = None,
+        cp_depth_options: dict | None = None) -> Result:
     """Run the whole face-lift surgery on a case: the stages of this module's docstring, in order.
 
     Parameters
@@ -921,6 +954,10 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         with ``deform="pyramids_hull"``, off with the other deformers. Photographs without texture,
         one photograph or none: no move, never an error
     stereo_options : keywords of :func:`facelift.surgery.stereo.refine_mask`
+    cp_depth : search the depth of the CPs clicked in one photograph along their ray where another
+        photograph sees them (:func:`facelift.surgery.stereo.refine_cp_depths`; not in the paper);
+        default ``None``: :data:`CP_DEPTH_DEFAULT` where the stereo stage runs
+    cp_depth_options : keywords of :func:`facelift.surgery.stereo.refine_cp_depths`
     head_part : run the stages after ``refine`` on the head's part of the body only
         (:func:`_head_part`, spliced back at ``compact``; the same result, issue 12);
         ``False``: on the whole body
@@ -942,14 +979,18 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         facts = pool.submit(_timed, mesh_facts, body.V, body.F)
     sil_on = (SILHOUETTE_DEFAULT and deform == "pyramids_hull") if silhouette is None else bool(silhouette)
     st_on = (STEREO_DEFAULT and deform == "pyramids_hull") if stereo is None else bool(stereo)
+    cpd_on = (CP_DEPTH_DEFAULT and st_on) if cp_depth is None else bool(cp_depth)
+    cpd_report = {"enabled": False}
     photos = None
-    if sil_on or st_on:  # the photographs the silhouette and stereo stages read, decoded beside the first stages
+    if sil_on or st_on or cpd_on:  # the photographs the silhouette and stereo stages read, decoded beside the first stages
         pool3 = ThreadPoolExecutor(1, thread_name_prefix="facelift-photos")
         photos = _prefetch_photos(case, pool3)
         pool3.shutdown(wait=False)
     try:
         with timer.stage("triangulate"):
             tri, cp = _triangulate(case)
+            if cpd_on:
+                cp, cpd_report = _cp_depth(case, T, tri, cp, _photo_reader(photos), cp_depth_options)
         with timer.stage("place"):
             placed = _place(T, cp, case.up)
         with timer.stage("refine"):
@@ -997,6 +1038,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     # external CPs the seam pull left snapped (too far off the body: seam_pullable)
     report["silhouette"] = sil_report if sil_report is not None else {"enabled": False}
     report["stereo"] = s_["stereo"] if s_["stereo"] is not None else {"enabled": False}
+    report["cp_depth"] = cpd_report
     report["seam_snapped"] = [] if seam == "snap" else [
         T.cp_names[i] for i in np.flatnonzero(T.cp_external) if np.any(cp_final[i] != cp[i])]
     used = s_["part"]

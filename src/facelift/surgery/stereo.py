@@ -54,8 +54,8 @@ from facelift.geometry.mesh import face_normals, vertex_normals
 from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges
 from facelift.surgery import silhouette as sil
 
-__all__ = ["STEREO_DEFAULTS", "PhotoView", "fit_stereo", "gray", "make_photo_view", "ncc_scores", "refine_mask",
-           "search_offsets", "tangent_frames", "texture_level", "unfold", "visible"]
+__all__ = ["CP_DEPTH_DEFAULTS", "STEREO_DEFAULTS", "PhotoView", "fit_stereo", "gray", "make_photo_view", "ncc_scores",
+           "place_on_rims", "refine_cp_depths", "refine_mask", "rim_depths", "search_offsets", "tangent_frames", "texture_level", "unfold", "visible"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -564,3 +564,263 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
             warn(f"stereo: fewer than two usable photographs{why}; the mask is left as the silhouette fit made it")
     D, stats = refine_mask(V, F, cp_vertex, views, **opts)
     return D, {"photos_used": used, "photos_skipped": skipped, "texture": texture, **stats}
+
+
+# --------------------------------------------------------------------------
+# 4. the depth of CPs clicked in one photograph (issue 11: the seam band)
+
+
+#: :func:`refine_cp_depths`' defaults (metres, counts); chosen on the tuning captures t101-t104 of
+#: ``benchmarks/bench_accuracy_raw.py`` (benchmarks/results/band.md)
+CP_DEPTH_DEFAULTS = {"search": 0.008, "step": 0.0004, "fine_search": 0.0012, "fine_step": 0.0001,
+                     "patch_size": 0.004, "patch_points": 7, "min_cos": 0.3, "min_ncc": 0.7, "peak_gap": 0.0015,
+                     "peak_margin": 0.05, "depth_tol": 0.02, "max_move": 0.008}
+
+
+def refine_cp_depths(cameras, X, N, click_view, which, body_V=None, body_F=None, *, read_photo=None,
+                     min_texture: float = 1.5, min_texture_ratio: float = 0.4, blur_px: float = 1.0, **options):
+    """CPs clicked in one photograph moved along their ray to where the photographs agree: ``(X_new, moved, report)``.
+
+    A CP clicked once lies on the ray of its click; its depth there is a guess
+    (:func:`facelift.surgery.triangulate.place_cps`: behind the visual hull).
+    Where another photograph sees it front-on, the depth is searched along that
+    ray by the patch NCC of :func:`ncc_scores` (the click's own photograph and the
+    others: Furukawa and Ponce 2010's patch score; searched along a ray as the
+    plane-sweep of Collins, *A space-sweep approach to true multi-image
+    matching*, CVPR 1996), coarse then fine, the patch in the plane normal to
+    ``N``; kept when peaked (every depth farther than ``peak_gap`` from the best
+    scores ``peak_margin`` less), scored ``>= min_ncc``, interior to the range
+    and within ``max_move`` of the guess.
+
+    Parameters
+    ----------
+    cameras : dict name -> :class:`facelift.geometry.cameras.Camera`
+    X, N : (c, 3) every CP's position and unit surface normal (the texture gate looks at all of them)
+    click_view : (c,) the camera name each CP of ``which`` was clicked in (others: ignored)
+    which : (k,) indices into ``X`` of the CPs to refine
+    body_V, body_F : the visual hull (gross occlusion: a view whose hull lies ``depth_tol`` before the CP does not see it)
+    read_photo : ``camera -> (h, w, 3) uint8`` (default :func:`facelift.io.textured.read_photo`)
+    min_texture, min_texture_ratio, blur_px : the texture gate of :func:`fit_stereo`
+    options : :data:`CP_DEPTH_DEFAULTS`
+    """
+    if read_photo is None:
+        from facelift.io.textured import read_photo
+    from facelift.errors import FaceliftError
+
+    o = {**CP_DEPTH_DEFAULTS, **options}
+    X = np.asarray(X, dtype=np.float64)
+    N = np.asarray(N, dtype=np.float64)
+    which = np.asarray(which, dtype=np.int64)
+    X_new = X.copy()
+    moved = np.zeros(len(X), bool)
+    rep = {"asked": int(len(which)), "photos_used": [], "seen_by_two": 0, "moved": [], "moves_mm": {}}
+    if len(which) == 0:
+        return X_new, moved, rep
+    views, names = [], []
+    for name, cam in cameras.items():
+        if cam.image is None:
+            continue
+        box = sil.view_box(cam, X, pad=0.02)
+        if box is None:
+            continue
+        try:
+            rgb = read_photo(cam)
+        except (FaceliftError, OSError, ValueError):
+            continue
+        to_cam = cam.center - X
+        facing = np.einsum("ij,ij->i", N, to_cam) >= o["min_cos"] * np.linalg.norm(to_cam, axis=1)
+        if facing.sum() < 3:
+            continue
+        level, ratio = texture_level(rgb, box, cam.project(X[facing]))
+        if level < min_texture or ratio < min_texture_ratio:
+            continue
+        views.append(make_photo_view(cam, rgb, box, body_V, body_F, blur_px=blur_px))
+        names.append(name)
+    rep["photos_used"] = names
+    if len(views) < 2:
+        return X_new, moved, rep
+    P, Nk = X[which], N[which]
+    seen = np.zeros((len(views), len(which)), bool)
+    for vi, (view, name) in enumerate(zip(views, names)):
+        cam = view.camera
+        to_cam = cam.center - P
+        dist = np.linalg.norm(to_cam, axis=1)
+        front = np.einsum("ij,ij->i", Nk, to_cam) >= o["min_cos"] * dist
+        uv, z = cam.project(P), cam.depth(P)
+        x0, y0, w, h = view.box
+        j = np.rint(uv[:, 0] - x0).astype(np.int64)
+        i = np.rint(uv[:, 1] - y0).astype(np.int64)
+        on = (i >= 8) & (i < h - 8) & (j >= 8) & (j < w - 8) & (z > 0)
+        if view.body is not None:
+            d_at = np.full(len(P), np.inf)
+            d_at[on] = view.body[1][i[on], j[on]]
+            on &= ~(d_at < z - o["depth_tol"])  # the hull far before the CP: something else hides it
+        own = np.array([click_view[int(c)] == name for c in which])
+        seen[vi] = on & (front | own)
+    own_ok = np.array([click_view[int(c)] in names for c in which])
+    two = own_ok & (seen.sum(axis=0) >= 2)
+    rep["seen_by_two"] = int(two.sum())
+    if not two.any():
+        return X_new, moved, rep
+    sel = np.flatnonzero(two)
+    origin = np.stack([cameras[click_view[int(which[s])]].center for s in sel])
+    ray = P[sel] - origin
+    ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+    T1, T2 = tangent_frames(Nk[sel])
+    a = (np.arange(o["patch_points"]) - (o["patch_points"] - 1) / 2) * (o["patch_size"] / max(o["patch_points"] - 1, 1))
+    grid = np.stack(np.meshgrid(a, a, indexing="ij"), axis=-1).reshape(-1, 2)
+
+    def sweep(C0, half, step):
+        offs = np.arange(-half, half + step / 2, step)
+        C = C0[:, None, :] + offs[None, :, None] * ray[:, None, :]
+        score, textured = ncc_scores(views, C, C0, T1, T2, seen[:, sel], grid)
+        filled = np.where(np.isfinite(score), score, -np.inf)
+        best = np.argmax(filled, axis=1)
+        rk = np.arange(len(sel))
+        sb = filled[rk, best]
+        interior = (best > 0) & (best < len(offs) - 1)
+        lo = filled[rk, np.maximum(best - 1, 0)]
+        hi = filled[rk, np.minimum(best + 1, len(offs) - 1)]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            den = lo - 2 * sb + hi
+            frac = np.where(interior & np.isfinite(den) & (den < 0), 0.5 * (lo - hi) / den, 0.0)
+        frac = np.clip(np.nan_to_num(frac), -0.5, 0.5)
+        far = np.abs(offs[None, :] - offs[best][:, None]) > o["peak_gap"]
+        rival = np.max(np.where(far, filled, -np.inf), axis=1)
+        ok = textured & interior & np.isfinite(sb) & (sb >= o["min_ncc"]) & (rival <= sb - o["peak_margin"])
+        return offs[best] + frac * step, ok, sb
+
+    d0, ok0, _ = sweep(P[sel], o["search"], o["step"])
+    d1, ok1, sb = sweep(P[sel] + d0[:, None] * ray, o["fine_search"], o["fine_step"])
+    delta = d0 + d1
+    ok = ok0 & ok1 & (np.abs(delta) <= o["max_move"])
+    for r, (s, d, good, score) in enumerate(zip(sel, delta, ok, sb)):
+        c = int(which[s])
+        if good:
+            X_new[c] = P[s] + d * ray[r]
+            moved[c] = True
+            rep["moves_mm"][int(c)] = [round(float(d) * 1000, 2), round(float(score), 3)]
+    rep["moved"] = [int(c) for c in np.flatnonzero(moved)]
+    return X_new, moved, rep
+
+
+def rim_depths(cameras, X, click_view, which, *, read_photo=None, alphas=None, search: float = 0.03,
+               step: float = 0.00025):
+    """Where each one-view CP's ray enters every other photograph's silhouette cone: ``(t_enter (k, v), names)``.
+
+    The person lies inside the cone of every keyed silhouette
+    (:func:`facelift.surgery.silhouette.foreground`; Laurentini, *The visual hull
+    concept for silhouette-based image understanding*, TPAMI 1994), so a CP on
+    its click's ray lies at or behind the first point of the ray that projects
+    inside each other photograph's silhouette: ``t_enter`` (metres along the ray
+    from ``X``, positive away from the clicking camera; NaN: no crossing within
+    ``+-search`` or the photograph not usable).  The exact silhouettes bound the
+    depth more tightly than the voxel hull; where the CP is on a photograph's
+    occluding contour (its normal at right angles to the view) the bound is the depth.
+
+    Parameters
+    ----------
+    cameras : dict name -> Camera; X : (c, 3) the CPs; click_view : (c,) camera name per CP
+    which : (k,) indices of the CPs clicked once
+    read_photo : ``camera -> (h, w, 3) uint8``; alphas : optional dict name -> (h, w) alpha (instead of keying)
+    """
+    if read_photo is None:
+        from facelift.io.textured import read_photo
+    from facelift.errors import FaceliftError
+
+    X = np.asarray(X, dtype=np.float64)
+    which = np.asarray(which, dtype=np.int64)
+    names = list(cameras)
+    t_enter = np.full((len(which), len(names)), np.nan)
+    if len(which) == 0:
+        return t_enter, names
+    P = X[which]
+    origin = np.stack([cameras[click_view[int(c)]].center for c in which])
+    ray = P - origin
+    ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+    offs = np.arange(-search, search + step / 2, step)
+    for vi, name in enumerate(names):
+        cam = cameras[name]
+        if alphas is not None and name in alphas:
+            alpha = np.asarray(alphas[name], dtype=np.float32)
+        else:
+            if cam.image is None:
+                continue
+            box = sil.view_box(cam, P, pad=search + 0.02)
+            if box is None:
+                continue
+            try:
+                fg = sil.foreground(read_photo(cam), box=box)
+            except (FaceliftError, OSError, ValueError):
+                continue
+            if not fg.usable:
+                continue
+            alpha = fg.alpha
+        mine = np.array([click_view[int(c)] != name for c in which])
+        if not mine.any():
+            continue
+        C = P[mine][:, None, :] + offs[None, :, None] * ray[mine][:, None, :]
+        uv = cam.project(C.reshape(-1, 3)).reshape(len(C), len(offs), 2)
+        h, w = alpha.shape
+        u = np.clip(uv[..., 0], 0, w - 1.001)
+        v = np.clip(uv[..., 1], 0, h - 1.001)
+        j0, i0 = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
+        fu, fv = u - j0, v - i0
+        a = (alpha[i0, j0] * (1 - fu) * (1 - fv) + alpha[i0, j0 + 1] * fu * (1 - fv)
+             + alpha[i0 + 1, j0] * (1 - fu) * fv + alpha[i0 + 1, j0 + 1] * fu * fv)
+        inside = a >= 0.5
+        first = np.argmax(inside, axis=1)
+        hit = inside.any(axis=1) & (first > 0)  # entered within the range (not already inside at its start)
+        k = np.arange(len(C))
+        # sub-step: the 0.5 crossing between the last outside and the first inside sample
+        a0, a1 = a[k, np.maximum(first - 1, 0)], a[k, first]
+        frac = np.clip((0.5 - a0) / np.maximum(a1 - a0, 1e-9), 0, 1)
+        t = offs[np.maximum(first - 1, 0)] + frac * step
+        col = np.full(len(C), np.nan)
+        col[hit] = t[hit]
+        t_enter[np.flatnonzero(mine), vi] = col
+    return t_enter, names
+
+
+def place_on_rims(cameras, X, N, click_view, which, *, read_photo=None, alphas=None, max_cos: float = 0.1,
+                  min_click_cos: float = 0.3, max_move: float = 0.010):
+    """One-view CPs that lie on another photograph's occluding contour moved along their ray onto it: ``(X_new, moved, report)``.
+
+    A CP whose surface normal ``N`` is at right angles to another photograph's
+    view (``|cos| <= max_cos``) is on that photograph's occluding contour, so
+    its click's ray meets the person where it enters that silhouette's cone
+    (:func:`rim_depths`); the CP is put there.  Kept only where the normal is
+    trusted (``cos >= min_click_cos`` towards the clicking camera) and the move
+    is at most ``max_move`` (a farther entry is another part of the body seen
+    behind, e.g. the shoulders beside the jaw in a front view).  Measured on the
+    tuning captures t101-t104 (benchmarks/results/band.md): on the contour the entry
+    lies 0-1.8 mm in front of the true CP.
+    """
+    X = np.asarray(X, dtype=np.float64)
+    N = np.asarray(N, dtype=np.float64)
+    which = np.asarray(which, dtype=np.int64)
+    X_new = X.copy()
+    moved = np.zeros(len(X), bool)
+    rep = {"asked": int(len(which)), "moved": [], "moves_mm": {}}
+    if len(which) == 0:
+        return X_new, moved, rep
+    t_enter, names = rim_depths(cameras, X, click_view, which, read_photo=read_photo, alphas=alphas)
+    for r, c in enumerate(which):
+        c = int(c)
+        O = cameras[click_view[c]].center
+        ray = X[c] - O
+        ray /= np.linalg.norm(ray)
+        to = np.stack([cameras[n].center - X[c] for n in names])
+        cos = (to @ N[c]) / np.linalg.norm(to, axis=1)
+        if float(N[c] @ -ray) < min_click_cos:
+            continue
+        cand = [j for j, n in enumerate(names) if n != click_view[c] and abs(cos[j]) <= max_cos
+                and np.isfinite(t_enter[r, j]) and abs(t_enter[r, j]) <= max_move]
+        if not cand:
+            continue
+        j = min(cand, key=lambda j: abs(cos[j]))
+        X_new[c] = X[c] + t_enter[r, j] * ray
+        moved[c] = True
+        rep["moves_mm"][c] = [round(float(t_enter[r, j]) * 1000, 2), names[j]]
+    rep["moved"] = [int(c) for c in np.flatnonzero(moved)]
+    return X_new, moved, rep

@@ -1,0 +1,201 @@
+"""Where the seam band's error comes from (issue 11): measurement only, ground truth used only here.
+
+    .venv/bin/python benchmarks/bench_band.py [--work DIR] [--out benchmarks/results] [--tuning]
+                                              [--captures t101,t102] [--variants default,oracle_ov,...]
+
+On the captures of :mod:`bench_accuracy_raw` (the same synthesis, cached in ``--work``), the
+default pipeline is run and then again with some CPs replaced by the true ones (an oracle
+ablation: :func:`facelift.surgery.pipeline._triangulate` wrapped, nothing else changes):
+
+- ``oracle_ov``: the CPs placed from one photograph + the hull (``one_view_hull``) -> true;
+- ``oracle_ext``: every seam (external) CP -> true;
+- ``oracle_all``: every CP -> true (what is left is the template's shape between CPs,
+  the hull and the fills).
+
+Per region of the band (the seam CPs' regions and the jaw, jaw angle and under the chin:
+each true-face sample attributed to its nearest template CP, as in ``bench_accuracy_raw``):
+the mean error per variant and, for the default, where the samples' closest result points
+lie: on a body / fill / bridge face, or on a mask face at a distance from the mask's border
+(the seam) of < 4, 4-12 or >= 12 mm (12 mm: the stereo stage's border margin).  Writes
+``band_attribution[_tuning].md`` and ``.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import bench_accuracy_raw as bar  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+BAND = ("neck", "throat", "ear_lobe", "tragus", "forehead", "temple", "jaw", "jaw_angle", "chin_under")
+VARIANTS = {
+    "default": "the default pipeline (stereo on)",
+    "oracle_ov": "one-view (+hull) CPs replaced by the true CPs",
+    "oracle_ext": "every seam (external) CP replaced by the true one",
+    "oracle_all": "every CP replaced by the true one",
+}
+BINS = ("body", "fill", "bridge", "mask<4", "mask4-12", "mask>=12")
+
+
+def _oracle(which, X_true, T):
+    """A ``pipeline._triangulate`` replacement: the CPs of ``which`` (a predicate on (source, external)) set to the truth."""
+    from facelift.surgery import pipeline as pl
+
+    real = pl._triangulate
+
+    def tri_oracle(case):
+        tri, cp = real(case)
+        src = {r["cp"]: r["source"] for r in tri.table()}
+        cp = cp.copy()
+        for i, n in enumerate(T.cp_names):
+            if which(src.get(n, "given"), bool(T.cp_external[i])):
+                cp[i] = X_true[i]
+        return tri, cp
+    return real, tri_oracle
+
+
+def where(res, P):
+    """(s,) bin index into :data:`BINS` and (s,) distance (mm) of each sample's closest result point to the mask border."""
+    import igl
+    from scipy.spatial import cKDTree
+
+    from facelift.surgery.kinds import FaceKind
+
+    V, F = res.mesh.V, np.asarray(res.mesh.F, np.int64)
+    kind = np.asarray(res.face_kind)
+    _, face, C = igl.point_mesh_squared_distance(np.ascontiguousarray(P), np.ascontiguousarray(V), F)
+    face = np.asarray(face, np.int64)
+    in_mask = np.zeros(len(V), bool)
+    in_mask[F[kind == FaceKind.MASK].ravel()] = True
+    in_other = np.zeros(len(V), bool)
+    in_other[F[kind != FaceKind.MASK].ravel()] = True
+    seam = np.flatnonzero(in_mask & in_other)
+    d = cKDTree(V[seam]).query(C)[0] * 1000
+    k = kind[face]
+    b = np.where(k == FaceKind.BODY, 0, np.where(k == FaceKind.FILL, 1, np.where(k == FaceKind.BRIDGE, 2,
+                 np.where(d < 4, 3, np.where(d < 12, 4, 5)))))
+    return b, d
+
+
+def run_capture(d: Path, variants) -> dict:
+    from facelift.evaluation.bench import load_ground_truth
+    from facelift.evaluation.evaluate import surface_distance
+    from facelift.io.case import load_case
+    from facelift.surgery import pipeline as pl
+
+    case = load_case(d / "case.json")
+    gt = load_ground_truth(d, case)
+    T = case.template
+    truth = json.loads((d / "ground_truth" / "cps.json").read_text())["points"]
+    X_true = np.array([truth[n] for n in T.cp_names]) * case.scale
+    P, near = bar.face_samples(case, gt)
+    groups = np.array([bar._base(n) for n in T.cp_names])
+    reg = groups[near]
+    preds = {"default": None,
+             "oracle_ov": lambda s, e: s == "one_view_hull",
+             "oracle_ext": lambda s, e: e,
+             "oracle_all": lambda s, e: True}
+    out = {}
+    for v in variants:
+        real = pl._triangulate
+        if preds[v] is not None:
+            _, pl._triangulate = _oracle(preds[v], X_true, T)
+        try:
+            res = pl.run(case)
+        finally:
+            pl._triangulate = real
+        e = surface_distance(P, res.mesh.V, res.mesh.F) * 1000
+        row = {"mean_mm": float(e.mean()), "p95_mm": float(np.percentile(e, 95)), "valid": bool(res.ok),
+               "region": {g: [float((reg == g).mean()), float(e[reg == g].mean()) if (reg == g).any() else None]
+                          for g in BAND}}
+        src = {n: s["source"] for n, s in res.report["cp_sources"].items()}
+        row["one_view_ext"] = [n for i, n in enumerate(T.cp_names) if T.cp_external[i] and src.get(n) == "one_view_hull"]
+        if v == "default":
+            b, dist = where(res, P)
+            row["bins"] = {g: {BINS[j]: [float((b[reg == g] == j).mean()),
+                                         float(e[reg == g][b[reg == g] == j].mean()) if (b[reg == g] == j).any() else None]
+                               for j in range(len(BINS))} for g in BAND}
+            row["seam_dist_median_mm"] = {g: float(np.median(dist[reg == g])) for g in BAND if (reg == g).any()}
+            err = np.linalg.norm(res.cp_xyz - X_true, axis=1) * 1000
+            row["cp_err"] = {n: [src.get(n), bool(T.cp_external[i]), float(err[i])] for i, n in enumerate(T.cp_names)}
+        out[v] = row
+    return out
+
+
+def tables(doc) -> str:
+    subs, variants = doc["subjects"], doc["variants"]
+    L = [f"# The seam band's error, attributed ({doc['set']} captures: {', '.join(subs)})", "",
+         "`benchmarks/bench_band.py`; ground truth used for measurement only. Means over captures (mm).", "",
+         "| variant | median mean | median p95 | valid | " + " | ".join(f"`{g}`" for g in BAND) + " |",
+         "|---|---:|---:|---:|" + "---:|" * len(BAND)]
+    for v in variants:
+        rows = [s[v] for s in subs.values()]
+
+        def rm(g):
+            x = [r["region"][g][1] for r in rows if r["region"][g][1] is not None]
+            return statistics.mean(x) if x else float("nan")
+        L.append(f"| `{v}`: {VARIANTS[v]} | {statistics.median(r['mean_mm'] for r in rows):.3f} | "
+                 f"{statistics.median(r['p95_mm'] for r in rows):.2f} | {sum(r['valid'] for r in rows)}/{len(rows)} | "
+                 + " | ".join(f"{rm(g):.2f}" for g in BAND) + " |")
+    L += ["", "Per capture, mean / p95 (mm):", "", "| capture | " + " | ".join(f"`{v}`" for v in variants) + " |",
+          "|---|" + "---:|" * len(variants)]
+    for n, s in subs.items():
+        L.append(f"| {n} | " + " | ".join(f"{s[v]['mean_mm']:.2f} / {s[v]['p95_mm']:.2f}" for v in variants) + " |")
+    L += ["", "Default: where each band region's samples' closest result points lie: share / mean error (mm), "
+          "means over captures; mask split by distance to the mask's border (the seam).", "",
+          "| region | share of face | median seam distance (mm) | " + " | ".join(BINS) + " |",
+          "|---|---:|---:|" + "---:|" * len(BINS)]
+    for g in BAND:
+        cells = []
+        for b in BINS:
+            sh = statistics.mean(s["default"]["bins"][g][b][0] for s in subs.values())
+            er = [s["default"]["bins"][g][b][1] for s in subs.values() if s["default"]["bins"][g][b][1] is not None]
+            cells.append(f"{sh * 100:.0f} % / {statistics.mean(er):.2f}" if er and sh > 0.005 else f"{sh * 100:.0f} %")
+        share = statistics.mean(s["default"]["region"][g][0] for s in subs.values())
+        sd = statistics.median(s["default"]["seam_dist_median_mm"].get(g, float("nan")) for s in subs.values())
+        L.append(f"| `{g}` | {share * 100:.1f} % | {sd:.1f} | " + " | ".join(cells) + " |")
+    L += ["", "Seam CPs placed from one photograph + the hull, per capture (default; 3D error, mm):", ""]
+    for n, s in subs.items():
+        ce = s["default"]["cp_err"]
+        ov = [(k, v[2]) for k, v in ce.items() if v[0] == "one_view_hull" and v[1]]
+        L.append(f"- {n}: " + (", ".join(f"{k} {x:.1f}" for k, x in ov) if ov else "none"))
+    return "\n".join(L) + "\n"
+
+
+def main(argv=None) -> int:
+    from facelift.io.atomic import atomic_write_text
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--work", default=str(ROOT / "benchmarks" / "work" / "cases_raw"))
+    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"))
+    ap.add_argument("--tuning", action="store_true")
+    ap.add_argument("--captures", default=None)
+    ap.add_argument("--variants", default=",".join(VARIANTS))
+    args = ap.parse_args(argv)
+    pool = bar.TUNING if args.tuning else bar.CAPTURES
+    names = list(pool) if args.captures is None else args.captures.split(",")
+    variants = args.variants.split(",")
+    work = Path(args.work)
+    subs = {}
+    for n in names:
+        subs[n] = run_capture(bar.ensure(work, n, pool[n]), variants)
+        print(n, " ".join(f"{v} {r['mean_mm']:.3f}/{r['p95_mm']:.2f}" for v, r in subs[n].items()), flush=True)
+    doc = {"set": "tuning" if args.tuning else "evaluation", "variants": variants, "subjects": subs}
+    stem = "band_attribution_tuning" if args.tuning else "band_attribution"
+    out = Path(args.out)
+    atomic_write_text(out / f"{stem}.json", json.dumps(doc, separators=(",", ":")))
+    atomic_write_text(out / f"{stem}.md", tables(doc))
+    print(f"wrote {out / stem}.md")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
