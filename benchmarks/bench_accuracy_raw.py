@@ -87,6 +87,18 @@ METHODS = {
                           "onto its silhouette (stereo.place_on_rims, moves <= 3 mm)",
                           {"cp_depth": True, "cp_depth_options": {"max_move": 0.003}}),
     "pyramids_hull_rim10": ("pyramids_hull_rim with moves <= 10 mm", {"cp_depth": True, "cp_depth_options": {"max_move": 0.010}}),
+    "pyramids_hull_bound": ("default + one-view CPs in front of another photograph's silhouette cone moved back "
+                            "along their ray to where it enters the cone (stereo.place_on_rims(bound_only=True))",
+                            {"cp_depth": True, "cp_depth_options": {"bound_only": True}}),
+    "pyramids_hull_band6": ("default + stereo moves 6-12 mm from the mask's border kept where NCC >= 0.85",
+                            {"stereo_options": {"band_margin": 0.006, "band_min_ncc": 0.85}}),
+    "pyramids_hull_band6_9": ("default + stereo moves 6-12 mm from the mask's border kept where NCC >= 0.9",
+                              {"stereo_options": {"band_margin": 0.006, "band_min_ncc": 0.9}}),
+    "pyramids_hull_band3": ("default + stereo moves 3-12 mm from the mask's border kept where NCC >= 0.85",
+                            {"stereo_options": {"band_margin": 0.003, "band_min_ncc": 0.85}}),
+    "pyramids_hull_noout": ("default without the outward pull", {"deform_options": {"outward": False}}),
+    "pyramids_hull_sr125": ("default with the seam pull's band 1.25 spacings wide", {"seam_radius": 1.25}),
+    "pyramids_hull_sr05": ("default with the seam pull's band 0.5 spacings wide", {"seam_radius": 0.5}),
     "pyramids_hull_refine": ("pyramids_hull_nosil + --refine-holes (Liepa refinement and fairing)",
                              {"refine_holes": True, "silhouette": False, "stereo": False}),
 }

@@ -85,6 +85,21 @@ def where(res, P):
     return b, d
 
 
+def signed_by_region(P, gt, res, reg) -> dict:
+    """Region -> [mean signed error (mm; > 0: the result outside the true surface), share outside]."""
+    import igl
+
+    from facelift.geometry.mesh import face_normals
+
+    _, fg, _ = igl.point_mesh_squared_distance(np.ascontiguousarray(P), np.ascontiguousarray(gt.V),
+                                               np.ascontiguousarray(gt.F, dtype=np.int64))
+    Nt = face_normals(gt.V, gt.F)[np.asarray(fg, np.int64)]
+    _, _, C = igl.point_mesh_squared_distance(np.ascontiguousarray(P), np.ascontiguousarray(res.mesh.V),
+                                              np.ascontiguousarray(res.mesh.F, dtype=np.int64))
+    s = np.einsum("ij,ij->i", C - P, Nt) * 1000
+    return {g: [float(s[reg == g].mean()), float((s[reg == g] > 0).mean())] for g in BAND if (reg == g).any()}
+
+
 def run_capture(d: Path, variants) -> dict:
     from facelift.evaluation.bench import load_ground_truth
     from facelift.evaluation.evaluate import surface_distance
@@ -119,6 +134,7 @@ def run_capture(d: Path, variants) -> dict:
         src = {n: s["source"] for n, s in res.report["cp_sources"].items()}
         row["one_view_ext"] = [n for i, n in enumerate(T.cp_names) if T.cp_external[i] and src.get(n) == "one_view_hull"]
         if v == "default":
+            row["signed_mm"] = signed_by_region(P, gt, res, reg)
             b, dist = where(res, P)
             row["bins"] = {g: {BINS[j]: [float((b[reg == g] == j).mean()),
                                          float(e[reg == g][b[reg == g] == j].mean()) if (b[reg == g] == j).any() else None]
@@ -162,6 +178,13 @@ def tables(doc) -> str:
         share = statistics.mean(s["default"]["region"][g][0] for s in subs.values())
         sd = statistics.median(s["default"]["seam_dist_median_mm"].get(g, float("nan")) for s in subs.values())
         L.append(f"| `{g}` | {share * 100:.1f} % | {sd:.1f} | " + " | ".join(cells) + " |")
+    L += ["", "Default: signed error by region (mm, > 0: the result outside the true surface; mean over captures) "
+          "and the share of samples outside:", "", "| region | signed mean | outside | per capture |", "|---|---:|---:|---|"]
+    for g in BAND:
+        v = [s["default"]["signed_mm"][g] for s in subs.values() if g in s["default"].get("signed_mm", {})]
+        if v:
+            L.append(f"| `{g}` | {statistics.mean(x[0] for x in v):+.2f} | {statistics.mean(x[1] for x in v) * 100:.0f} % | "
+                     + " ".join(f"{x[0]:+.1f}" for x in v) + " |")
     L += ["", "Seam CPs placed from one photograph + the hull, per capture (default; 3D error, mm):", ""]
     for n, s in subs.items():
         ce = s["default"]["cp_err"]

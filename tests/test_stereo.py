@@ -205,3 +205,17 @@ def test_a_one_view_cp_on_a_side_photographs_contour_is_moved_onto_it():
     assert np.linalg.norm(Xn[0] - P[0]) < 0.0005 and np.array_equal(Xn[1], X[1])
     Xn, moved, _ = S.place_on_rims(cams, X, N, click, [0, 1], alphas=alphas, max_move=0.003)
     assert not moved.any()  # a move longer than max_move is refused (another part seen behind)
+
+
+def test_the_cone_bound_moves_only_cps_in_front_of_a_silhouette_cone():
+    cams = _rim_cameras()
+    alphas = {"side": _sphere_alpha(cams["side"])}
+    x = R_SPH ** 2 / D_CAM
+    P = np.array([x, 0.0, np.sqrt(R_SPH ** 2 - x ** 2)])
+    ray = P - cams["front"].center
+    ray /= np.linalg.norm(ray)
+    X = np.stack([P - 0.003 * ray, P + 0.003 * ray])  # 3 mm in front of the truth (outside the side cone), 3 mm behind
+    N = np.stack([P, P]) / R_SPH
+    Xn, moved, _ = S.place_on_rims(cams, X, N, ["front", "front"], [0, 1], alphas=alphas, bound_only=True)
+    assert moved.tolist() == [True, False]
+    assert np.linalg.norm(Xn[0] - P) < 0.0005 and np.array_equal(Xn[1], X[1])

@@ -385,7 +385,8 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
                 step=(0.0003, 0.00015, 0.0001), patch_size: float = 0.003, patch_points: int = 5,
                 min_cos: float = 0.3, min_std: float = 1.0, min_ncc: float = 0.6, peak_gap: float = 0.001,
                 peak_margin: float = 0.02, spread=(0.012, 0.006, 0.004), max_move: float = 0.004,
-                border_margin: float = 0.012, cp_radius: float = 0.003, consistency: float = 0.0008):
+                border_margin: float = 0.012, cp_radius: float = 0.003, consistency: float = 0.0008,
+                band_margin: float | None = None, band_min_ncc: float = 0.85):
     """The mask moved along its normals to where the photographs agree (module docstring, steps 1-3).
 
     Parameters
@@ -402,6 +403,9 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         then narrow (the data are met, not smoothed away)
     max_move : the largest total move of a vertex (metres)
     border_margin : vertices nearer the mask's border are not matched (metres)
+    band_margin, band_min_ncc : with ``band_margin`` (< ``border_margin``), vertices between
+        ``band_margin`` and ``border_margin`` from the border are matched too, their moves kept only
+        where the score is at least ``band_min_ncc`` (the seam band, where only confident moves help)
     cp_radius : moves fade to nothing at the CPs over this distance (metres)
     consistency : a move farther than this (or 3 MADs) from its neighbours' median is an outlier (metres)
 
@@ -424,7 +428,9 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     d_border = _distance_to(V, border)
     d_cp = _distance_to(V, cp)
     smooth = _smoothness(V, F)
-    cand = ~held & (d_border >= border_margin)
+    inner = band_margin if band_margin is not None and band_margin < border_margin else border_margin
+    cand = ~held & (d_border >= inner)
+    in_band = d_border < border_margin
     spreads = tuple(np.atleast_1d(np.asarray(spread, dtype=np.float64)))
     for it in range(iterations):
         X = V + D
@@ -437,6 +443,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         delta, score, ok = search_offsets(views, X[use], N[use], seen[:, use], search=s, step=h,
                                           patch_size=patch_size, patch_points=patch_points, min_std=min_std,
                                           min_ncc=min_ncc, peak_gap=peak_gap, peak_margin=peak_margin)
+        ok &= ~in_band[use] | (np.nan_to_num(score, nan=-1.0) >= band_min_ncc)
         idx = use[ok]
         delta = delta[ok]
         if len(idx) >= 3:
@@ -783,7 +790,7 @@ def rim_depths(cameras, X, click_view, which, *, read_photo=None, alphas=None, s
 
 
 def place_on_rims(cameras, X, N, click_view, which, *, read_photo=None, alphas=None, max_cos: float = 0.1,
-                  min_click_cos: float = 0.3, max_move: float = 0.010):
+                  min_click_cos: float = 0.3, max_move: float = 0.010, bound_only: bool = False):
     """One-view CPs that lie on another photograph's occluding contour moved along their ray onto it: ``(X_new, moved, report)``.
 
     A CP whose surface normal ``N`` is at right angles to another photograph's
@@ -795,6 +802,11 @@ def place_on_rims(cameras, X, N, click_view, which, *, read_photo=None, alphas=N
     behind, e.g. the shoulders beside the jaw in a front view).  Measured on the
     tuning captures t101-t104 (benchmarks/results/band.md): on the contour the entry
     lies 0-1.8 mm in front of the true CP.
+
+    ``bound_only``: only the hard constraint, for every CP whatever its normal: a
+    CP in front of some photograph's cone (``t_enter > 0``) is moved back to
+    the deepest entry (people in front of the rim, e.g. the shoulders behind the
+    neck, only widen a silhouette, so the bound holds there too).
     """
     X = np.asarray(X, dtype=np.float64)
     N = np.asarray(N, dtype=np.float64)
@@ -812,6 +824,14 @@ def place_on_rims(cameras, X, N, click_view, which, *, read_photo=None, alphas=N
         ray /= np.linalg.norm(ray)
         to = np.stack([cameras[n].center - X[c] for n in names])
         cos = (to @ N[c]) / np.linalg.norm(to, axis=1)
+        if bound_only:
+            others = [j for j, n in enumerate(names) if n != click_view[c] and np.isfinite(t_enter[r, j])]
+            if others and 0 < max(t_enter[r, j] for j in others) <= max_move:
+                j = max(others, key=lambda j: t_enter[r, j])
+                X_new[c] = X[c] + t_enter[r, j] * ray
+                moved[c] = True
+                rep["moves_mm"][c] = [round(float(t_enter[r, j]) * 1000, 2), names[j]]
+            continue
         if float(N[c] @ -ray) < min_click_cos:
             continue
         cand = [j for j, n in enumerate(names) if n != click_view[c] and abs(cos[j]) <= max_cos
