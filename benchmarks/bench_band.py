@@ -16,8 +16,9 @@ Per region of the band (the seam CPs' regions and the jaw, jaw angle and under t
 each true-face sample attributed to its nearest template CP, as in ``bench_accuracy_raw``):
 the mean error per variant and, for the default, where the samples' closest result points
 lie: on a body / fill / bridge face, or on a mask face at a distance from the mask's border
-(the seam) of < 4, 4-12 or >= 12 mm (12 mm: the stereo stage's border margin).  Writes
-``band_attribution[_tuning].md`` and ``.json``.
+(the seam) of < 4, 4-12 or >= 12 mm (12 mm: the stereo stage's border margin), and the signed error
+by region.  Writes ``band_attribution[_tuning].md`` and ``.json``; ``--groups``: the one-view CPs of
+one group (:data:`GROUPS`) true at a time instead (``band_groups[_tuning].md``).
 """
 
 from __future__ import annotations
@@ -98,6 +99,65 @@ def signed_by_region(P, gt, res, reg) -> dict:
                                               np.ascontiguousarray(res.mesh.F, dtype=np.int64))
     s = np.einsum("ij,ij->i", C - P, Nt) * 1000
     return {g: [float(s[reg == g].mean()), float((s[reg == g] > 0).mean())] for g in BAND if (reg == g).any()}
+
+
+#: ``--groups``: one-view CP groups (base names, l+r merged) made true one group at a time
+GROUPS = {"ear_lobe": ("ear_lobe",), "neck": ("neck",), "jaw": ("jaw",), "jaw_angle": ("jaw_angle",),
+          "forehead_temple_tragus": ("forehead", "temple", "tragus"),
+          "inner": ("brow_outer", "cheekbone", "eye_outer", "mouth_corner", "nose_wing")}
+
+
+def run_groups(d: Path) -> dict:
+    """Per :data:`GROUPS` key (and ``none``): mean / p95 (mm) with that group's one-view CPs true, the others as placed."""
+    from facelift.evaluation.bench import load_ground_truth
+    from facelift.evaluation.evaluate import surface_distance
+    from facelift.io.case import load_case
+    from facelift.surgery import pipeline as pl
+
+    case = load_case(d / "case.json")
+    gt = load_ground_truth(d, case)
+    T = case.template
+    truth = json.loads((d / "ground_truth" / "cps.json").read_text())["points"]
+    X_true = np.array([truth[n] for n in T.cp_names]) * case.scale
+    P, _ = bar.face_samples(case, gt)
+    base = [bar._base(n) for n in T.cp_names]
+    out = {}
+    for key, names in {"none": (), **GROUPS}.items():
+        real = pl._triangulate
+        real_tri = real
+
+        def tri_o(case, names=names):
+            tri, cp = real_tri(case)
+            src = {r["cp"]: r["source"] for r in tri.table()}
+            cp = cp.copy()
+            for i, n in enumerate(T.cp_names):
+                if base[i] in names and src.get(n) == "one_view_hull":
+                    cp[i] = X_true[i]
+            return tri, cp
+        pl._triangulate = tri_o
+        try:
+            res = pl.run(case)
+        finally:
+            pl._triangulate = real
+        e = surface_distance(P, res.mesh.V, res.mesh.F) * 1000
+        out[key] = [float(e.mean()), float(np.percentile(e, 95))]
+    return out
+
+
+def groups_table(doc) -> str:
+    subs = doc["subjects"]
+    L = [f"# One-view CP groups made true one at a time ({doc['set']} captures: {', '.join(subs)})", "",
+         "`benchmarks/bench_band.py --groups`: the default pipeline with one group's one-view CPs (l+r) replaced by "
+         "the true CPs, the others as placed. mm.", "",
+         "| group | median mean / p95 | mean change of the mean | of the p95 | captures better / worse (0.005 mm) |",
+         "|---|---:|---:|---:|---:|"]
+    for g in ["none", *GROUPS]:
+        dm = [s[g][0] - s["none"][0] for s in subs.values()]
+        dp = [s[g][1] - s["none"][1] for s in subs.values()]
+        L.append(f"| {', '.join(GROUPS[g]) if g in GROUPS else 'none (the default)'} | {statistics.median(s[g][0] for s in subs.values()):.3f} / "
+                 f"{statistics.median(s[g][1] for s in subs.values()):.2f} | {statistics.mean(dm):+.3f} | "
+                 f"{statistics.mean(dp):+.2f} | {sum(x < -0.005 for x in dm)} / {sum(x > 0.005 for x in dm)} |")
+    return "\n".join(L) + "\n"
 
 
 def run_capture(d: Path, variants) -> dict:
@@ -202,9 +262,22 @@ def main(argv=None) -> int:
     ap.add_argument("--tuning", action="store_true")
     ap.add_argument("--captures", default=None)
     ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--groups", action="store_true", help="the one-view groups one at a time (band_groups[_tuning].md)")
     args = ap.parse_args(argv)
     pool = bar.TUNING if args.tuning else bar.CAPTURES
     names = list(pool) if args.captures is None else args.captures.split(",")
+    if args.groups:
+        subs = {}
+        for n in names:
+            subs[n] = run_groups(bar.ensure(Path(args.work), n, pool[n]))
+            print(n, " ".join(f"{k} {v[0]:.3f}/{v[1]:.2f}" for k, v in subs[n].items()), flush=True)
+        doc = {"set": "tuning" if args.tuning else "evaluation", "subjects": subs}
+        stem = "band_groups_tuning" if args.tuning else "band_groups"
+        out = Path(args.out)
+        atomic_write_text(out / f"{stem}.json", json.dumps(doc, separators=(",", ":")))
+        atomic_write_text(out / f"{stem}.md", groups_table(doc))
+        print(f"wrote {out / stem}.md")
+        return 0
     variants = args.variants.split(",")
     work = Path(args.work)
     subs = {}
