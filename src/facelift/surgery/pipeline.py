@@ -537,14 +537,19 @@ def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_ds
 STEREO_DEFAULT = True
 
 
-#: whether :func:`run` searches the depth of the CPs clicked in one photograph along their ray where another
-#: photograph sees them (``cp_depth=None``: with the stereo stage), :func:`facelift.surgery.stereo.refine_cp_depths`
+#: whether :func:`run` moves the CPs clicked in one photograph along their ray from the other photographs
+#: (``cp_depth=None``: with the stereo stage): off, measured no better on the tuning captures
+#: (benchmarks/results/band.md); see :func:`_cp_depth`
 CP_DEPTH_DEFAULT = False
 
 
 def _cp_depth(case, T, tri, cp, read_photo, options=None):
-    """``triangulate`` (with ``cp_depth``): the one-view CPs' depths along their rays by multi-view NCC.
+    """``triangulate`` (with ``cp_depth``): the one-view CPs' depths along their rays from the other photographs.
 
+    By default onto another photograph's occluding contour
+    (:func:`facelift.surgery.stereo.place_on_rims`, its keywords in ``options``);
+    ``options={"ncc": True, ...}``: by the patch NCC along the ray where a second
+    photograph sees the CP (:func:`facelift.surgery.stereo.refine_cp_depths`).
     The surface normal at each CP is the template's at its CP vertex, turned by
     the similarity template -> CPs (:func:`facelift.surgery.pyramids.similarity_from_points`).
     Returns the CPs (c, 3) and the report block.
@@ -954,10 +959,10 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         with ``deform="pyramids_hull"``, off with the other deformers. Photographs without texture,
         one photograph or none: no move, never an error
     stereo_options : keywords of :func:`facelift.surgery.stereo.refine_mask`
-    cp_depth : search the depth of the CPs clicked in one photograph along their ray where another
-        photograph sees them (:func:`facelift.surgery.stereo.refine_cp_depths`; not in the paper);
-        default ``None``: :data:`CP_DEPTH_DEFAULT` where the stereo stage runs
-    cp_depth_options : keywords of :func:`facelift.surgery.stereo.refine_cp_depths`
+    cp_depth : move the CPs clicked in one photograph along their ray from the other photographs
+        (:func:`_cp_depth`; not in the paper); default ``None``: :data:`CP_DEPTH_DEFAULT` (off)
+    cp_depth_options : keywords of :func:`facelift.surgery.stereo.place_on_rims` (or, with
+        ``"ncc": True``, of :func:`facelift.surgery.stereo.refine_cp_depths`)
     head_part : run the stages after ``refine`` on the head's part of the body only
         (:func:`_head_part`, spliced back at ``compact``; the same result, issue 12);
         ``False``: on the whole body
