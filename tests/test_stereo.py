@@ -219,3 +219,35 @@ def test_the_cone_bound_moves_only_cps_in_front_of_a_silhouette_cone():
     Xn, moved, _ = S.place_on_rims(cams, X, N, ["front", "front"], [0, 1], alphas=alphas, bound_only=True)
     assert moved.tolist() == [True, False]
     assert np.linalg.norm(Xn[0] - P) < 0.0005 and np.array_equal(Xn[1], X[1])
+
+
+def test_the_pipelines_one_view_depths_keep_each_cp_on_its_click_ray(demo_result):
+    """``run(cp_depth=True)``'s hook: a moved one-view CP still projects onto its click; the others do not move.
+
+    The demo's CPs are all clicked twice or more: eight keep only their first click here.
+    """
+    import dataclasses
+
+    from facelift.surgery import pipeline as pl
+
+    case = demo_result.case
+    T = case.template
+    p2 = {c: dict(p) for c, p in case.points_2d.items()}
+    for n in ("jaw_angle_l", "jaw_angle_r", "forehead_l", "forehead_r", "brow_outer_l", "brow_outer_r", "neck_l", "neck_r"):
+        for c in [c for c in p2 if n in p2[c]][1:]:
+            del p2[c][n]
+    case = dataclasses.replace(case, points_2d=p2)
+    tri, cp = pl._triangulate(case)
+    X, rep = pl._cp_depth(case, T, tri, cp, pl._photo_reader(None), {"max_cos": 0.3, "max_move": 0.02})
+    src = {r["cp"]: r["source"] for r in tri.table()}
+    assert rep["enabled"] and rep["asked"] == sum(s == "one_view_hull" for s in src.values()) == 8
+    moved = np.any(X != cp, axis=1)
+    assert moved.sum() >= 2  # the brows and forehead lie on the other side's 30-degree photograph's contour
+    assert {T.cp_names[i] for i in np.flatnonzero(moved)} == set(rep["moved"])
+    for i in np.flatnonzero(moved):
+        n = T.cp_names[i]
+        assert src[n] == "one_view_hull"
+        (cam_name,) = [c for c, pts in case.points_2d.items() if n in pts]
+        cam = case.cameras[cam_name]
+        assert np.allclose(cam.project(X[i:i + 1]), cam.project(cp[i:i + 1]), atol=1e-6)  # along the ray
+        assert np.linalg.norm(X[i] - cp[i]) <= 0.02 + 1e-9
