@@ -196,3 +196,94 @@ def test_thin_vertices_are_the_front_of_a_thin_slab_not_a_thick_one():
         thin = S.thin_vertices(V, F, thickness=0.003)
         assert thin.all() == want and (thin.any() == want), gap
     assert not S.thin_vertices(P, T, thickness=0.003).any()
+
+
+# --------------------------------------------------------------------------
+# one-view CPs on another photograph's occluding contour (stereo.rim_depths, place_on_rims)
+
+R_SPH, D_CAM = 0.1, 0.5  # a sphere at the origin, cameras 0.5 m away
+
+
+def _rim_cameras():
+    front = look_at("front", [0, 0, D_CAM], [0, 0, 0], [0, 1, 0], f=1000.0, width=600, height=600)
+    side = look_at("side", [D_CAM, 0, 0], [0, 0, 0], [0, 1, 0], f=1000.0, width=600, height=600)
+    return {"front": front, "side": side}
+
+
+def _sphere_alpha(cam):
+    """(h, w) 0/1: the sphere's silhouette in ``cam`` (a pixel's ray passes within R_SPH of the centre)."""
+    ys, xs = np.mgrid[0:cam.height, 0:cam.width].astype(float)
+    xn = (xs.ravel() - cam.K[0, 2]) / cam.K[0, 0]
+    yn = (ys.ravel() - cam.K[1, 2]) / cam.K[1, 1]
+    d = np.stack([xn, yn, np.ones_like(xn)], axis=1) @ cam.R
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    c = -cam.center
+    dist2 = (c ** 2).sum() - (d @ c) ** 2
+    return (dist2 <= R_SPH ** 2).reshape(cam.height, cam.width).astype(np.float32)
+
+
+def test_a_one_view_cp_on_a_side_photographs_contour_is_moved_onto_it():
+    cams = _rim_cameras()
+    alphas = {"side": _sphere_alpha(cams["side"])}
+    x = R_SPH ** 2 / D_CAM  # the side camera's contour: P . C = r^2
+    P = np.array([[x, 0.0, np.sqrt(R_SPH ** 2 - x ** 2)], [0.0, R_SPH * np.sin(0.6), R_SPH * np.cos(0.6)]])
+    ray = P - cams["front"].center
+    ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+    X = P + 0.005 * ray  # the one-view guess: 5 mm behind the truth on the click's ray
+    click = ["front", "front"]
+    t, names = S.rim_depths(cams, X, click, [0, 1], alphas=alphas)
+    assert names == ["front", "side"] and np.isnan(t[:, 0]).all()  # the clicking photograph bounds nothing
+    assert abs(t[0, 1] + 0.005) < 0.0005  # the ray enters the side silhouette at the truth (0.5 mm a pixel)
+    assert t[1, 1] < -0.005 - 0.002  # off the contour the entry is only a bound, in front of the truth
+    N = P / R_SPH
+    Xn, moved, rep = S.place_on_rims(cams, X, N, click, [0, 1], alphas=alphas)
+    assert moved.tolist() == [True, False]  # the second CP's normal faces the side camera (|cos| 0.35 > 0.1)
+    assert np.linalg.norm(Xn[0] - P[0]) < 0.0005 and np.array_equal(Xn[1], X[1])
+    Xn, moved, _ = S.place_on_rims(cams, X, N, click, [0, 1], alphas=alphas, max_move=0.003)
+    assert not moved.any()  # a move longer than max_move is refused (another part seen behind)
+
+
+def test_the_cone_bound_moves_only_cps_in_front_of_a_silhouette_cone():
+    cams = _rim_cameras()
+    alphas = {"side": _sphere_alpha(cams["side"])}
+    x = R_SPH ** 2 / D_CAM
+    P = np.array([x, 0.0, np.sqrt(R_SPH ** 2 - x ** 2)])
+    ray = P - cams["front"].center
+    ray /= np.linalg.norm(ray)
+    X = np.stack([P - 0.003 * ray, P + 0.003 * ray])  # 3 mm in front of the truth (outside the side cone), 3 mm behind
+    N = np.stack([P, P]) / R_SPH
+    Xn, moved, _ = S.place_on_rims(cams, X, N, ["front", "front"], [0, 1], alphas=alphas, bound_only=True)
+    assert moved.tolist() == [True, False]
+    assert np.linalg.norm(Xn[0] - P) < 0.0005 and np.array_equal(Xn[1], X[1])
+
+
+def test_the_pipelines_one_view_depths_keep_each_cp_on_its_click_ray(demo_result):
+    """``run(cp_depth=True)``'s hook: a moved one-view CP still projects onto its click; the others do not move.
+
+    The demo's CPs are all clicked twice or more: eight keep only their first click here.
+    """
+    import dataclasses
+
+    from facelift.surgery import pipeline as pl
+
+    case = demo_result.case
+    T = case.template
+    p2 = {c: dict(p) for c, p in case.points_2d.items()}
+    for n in ("jaw_angle_l", "jaw_angle_r", "forehead_l", "forehead_r", "brow_outer_l", "brow_outer_r", "neck_l", "neck_r"):
+        for c in [c for c in p2 if n in p2[c]][1:]:
+            del p2[c][n]
+    case = dataclasses.replace(case, points_2d=p2)
+    tri, cp = pl._triangulate(case)
+    X, rep = pl._cp_depth(case, T, tri, cp, pl._photo_reader(None), {"max_cos": 0.3, "max_move": 0.02})
+    src = {r["cp"]: r["source"] for r in tri.table()}
+    assert rep["enabled"] and rep["asked"] == sum(s == "one_view_hull" for s in src.values()) == 8
+    moved = np.any(X != cp, axis=1)
+    assert moved.sum() >= 2  # the brows and forehead lie on the other side's 30-degree photograph's contour
+    assert {T.cp_names[i] for i in np.flatnonzero(moved)} == set(rep["moved"])
+    for i in np.flatnonzero(moved):
+        n = T.cp_names[i]
+        assert src[n] == "one_view_hull"
+        (cam_name,) = [c for c, pts in case.points_2d.items() if n in pts]
+        cam = case.cameras[cam_name]
+        assert np.allclose(cam.project(X[i:i + 1]), cam.project(cp[i:i + 1]), atol=1e-6)  # along the ray
+        assert np.linalg.norm(X[i] - cp[i]) <= 0.02 + 1e-9
