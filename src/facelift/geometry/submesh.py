@@ -27,7 +27,7 @@ import numpy as np
 from facelift.errors import FaceliftError
 from facelift.geometry.topology import union_labels
 
-__all__ = ["PartError", "Submesh", "extract", "faces_above", "splice"]
+__all__ = ["PartError", "Submesh", "extract", "faces_above", "replace", "splice"]
 
 
 class PartError(FaceliftError):
@@ -88,7 +88,7 @@ def faces_above(V, F, up, height) -> np.ndarray:
     return (h[np.asarray(F, np.int64)] >= height).any(axis=1)
 
 
-def extract(V, F, region) -> Submesh:
+def extract(V, F, region, *, lids: bool = True) -> Submesh:
     """The faces ``region`` of ``(V, F)`` as a closed part (lids over the rims).
 
     Parameters
@@ -96,6 +96,8 @@ def extract(V, F, region) -> Submesh:
     V : (n, 3) float
     F : (m, 3) int, consistently oriented where the region meets the rest
     region : (m,) bool
+    lids : False: the region's faces alone, open where it was cut (no rim traced: for a
+        stage whose caller makes sure it never reaches the rim)
 
     A rim edge is an edge of one region face and one face outside it; the
     rim edges must form loops visiting each vertex once (else
@@ -110,7 +112,13 @@ def extract(V, F, region) -> Submesh:
     if len(faces) == 0:
         raise PartError("region: no face")
     in_v = np.zeros(n, bool)
-    in_v[F[faces].ravel()] = True
+    Fr = F[faces]
+    in_v[Fr.ravel()] = True
+    if not lids:
+        vertices = np.flatnonzero(in_v)
+        local = np.empty(n, np.int64)
+        local[vertices] = np.arange(len(vertices))
+        return Submesh(V[vertices], local[Fr], vertices, faces, n, m)
     # the outside faces at a region vertex: the only ones that can share an edge with the region
     out_f = np.flatnonzero(~region & in_v[F].any(axis=1))
     he_in = F[faces][:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
@@ -217,6 +225,67 @@ def splice(part: Submesh, V, F, V_out, F_out) -> tuple[np.ndarray, np.ndarray, n
     V_new[part.vertices] = V_out[:k]
     V_new = np.vstack([V_new, V_out[npv:]])
     return V_new, F_new, take
+
+
+def replace(part: Submesh, V, F, V_out, F_out, origin) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The whole mesh with each part face replaced by the rows that descend from it: ``(V_new, F_new, rows)``.
+
+    For a stage that replaces faces by their descendants in place and appends vertices (a
+    selective subdivision: children grouped by parent, parents in order, Dyn's butterfly in
+    :func:`facelift.surgery.subdivide.refine_region`; an edge collapse dropping faces): run on
+    the part, it gives on the whole mesh what it would give there, the faces outside the region
+    where they were, the part's rows in their parents' places (issue 12: the refine stage on the
+    head's part).
+
+    Parameters
+    ----------
+    part : the :func:`extract` ``(V, F)`` was cut into
+    V : (n, 3), F : (m, 3): the whole mesh
+    V_out : (n_out, 3): the part's result: its ``len(part.V)`` vertices (moved or not), then those appended
+    F_out : (r + l, 3): the rows descending from the part's own faces, then the ``l`` lids as made
+    origin : (r,) int, nondecreasing: the part face (``0 <= origin < len(part.faces)``) each of the first ``r`` rows descends from
+
+    Returns
+    -------
+    V_new : (n + n_out - len(part.V), 3): ``V`` with the region's vertices at their new positions, then the appended ones
+    F_new : (m - len(part.faces) + r, 3): whole-mesh indices
+    rows : (r,) int64: the row of ``F_new`` each of the part's first ``r`` rows went to (for per-face arrays)
+
+    Raises :class:`PartError` if the lids did not come through as made and last, a rim vertex
+    moved, a row reaches a lid apex, or ``origin`` is not nondecreasing in range.
+    """
+    V_out = np.asarray(V_out, dtype=np.float64)
+    F_out = np.asarray(F_out, dtype=np.int64).reshape(-1, 3)
+    origin = np.asarray(origin, dtype=np.int64)
+    k, q, npv, L = len(part.vertices), len(part.faces), len(part.V), part.n_lid_faces
+    r = len(F_out) - L
+    if r < 0 or not np.array_equal(F_out[r:], part.F[q:]):
+        raise PartError("part: its lids did not come through the stage unchanged and last")
+    if origin.shape != (r,) or (r and (origin[0] < 0 or origin[-1] >= q or np.any(origin[1:] < origin[:-1]))):
+        raise PartError(f"origin: expected {r} nondecreasing part faces in [0, {q}), got shape {origin.shape}")
+    rim = np.unique(part.F[q:, :2])
+    if len(V_out) < npv or not np.array_equal(V_out[rim], part.V[rim]):
+        raise PartError("part: a rim vertex was moved")
+    own = F_out[:r]
+    if np.any((own >= k) & (own < npv)):
+        raise PartError("part: a face made by the stage reaches a lid apex")
+    to_whole = np.empty(len(V_out), np.int64)
+    to_whole[:k] = part.vertices
+    to_whole[k:npv] = -1
+    to_whole[npv:] = part.n_vertices + np.arange(len(V_out) - npv)
+    outside = np.ones(part.n_faces, bool)
+    outside[part.faces] = False
+    out_idx = np.flatnonzero(outside)
+    key = part.faces[origin]  # nondecreasing whole rows, none of them an outside face's
+    rows = np.arange(r) + np.searchsorted(out_idx, key)
+    pos_out = np.arange(len(out_idx)) + np.searchsorted(key, out_idx)
+    F = np.asarray(F, np.int64)
+    F_new = np.empty((r + len(out_idx), 3), np.int64)
+    F_new[pos_out] = F[out_idx]
+    F_new[rows] = to_whole[own]
+    V_new = np.asarray(V, np.float64).copy()
+    V_new[part.vertices] = V_out[:k]
+    return np.vstack([V_new, V_out[npv:]]), F_new, rows
 
 
 def _edited_places(rows, ref, orig) -> np.ndarray:

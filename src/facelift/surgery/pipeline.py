@@ -301,6 +301,7 @@ class _Refined:
     F: np.ndarray  # (m1, 3)
     head1: np.ndarray  # (m1,) bool: its head faces
     V_hull: np.ndarray | None = None  # (n1, 3) the refined body before the seam pull (None: ``V``)
+    on_part: bool = False  # refined on the head's part of the body (:func:`_refine_part`)
 
     @property
     def hull_V(self) -> np.ndarray:
@@ -346,18 +347,94 @@ def _place(T, cp, case_up) -> _Placed:
     return _Placed(tcp, s, up, B_src, bases_src, t_inside, t_keep, target_edge)
 
 
-def _refine(body, cp, placed: _Placed, *, max_levels) -> _Refined:
-    """``refine``: the head above the guillotine plane, its slivers repaired, subdivided (paper III-B)."""
+def _refine(body, cp, placed: _Placed, *, max_levels, on_part: bool = True) -> _Refined:
+    """``refine``: the head above the guillotine plane, its slivers repaired, subdivided (paper III-B).
+
+    ``on_part``: the repair and the subdivision run on the head's part of the body (:func:`_refine_part`,
+    the same arrays), the whole body if that part cannot be used.
+    """
     lowest = cp[np.argmin(cp @ placed.up)]
     head = cut_mod.guillotine(body.V, body.F, lowest, placed.up)
     head = cut_mod.head_region(body.V, body.F, head, cp)
     if not head.any():
         raise SurgeryError("body: no body triangle lies above the guillotine plane near the CPs "
                            "(are the CPs and the body in the same frame and units?)")
+    if on_part:
+        out = _refine_part(body, head, placed, max_levels=max_levels)
+        if out is not None:
+            return out
     # the hull's slivers and zero-area faces in the head are repaired, not refined into more of them
     Vb, Fb, head, slivers = subdivide.repair_slivers(body.V, body.F, head)
     refined = subdivide.refine_region(Vb, Fb, head, placed.target_edge, max_levels=max_levels)
     return _Refined(head, slivers, refined, refined.V, refined.F, refined.region)
+
+
+#: :func:`_refine_part` takes the faces reaching this many head heights (along up) below the head's lowest point
+REFINE_MARGIN = 0.5
+#: :func:`_refine_part` keeps its result if the changed faces lie this many (changed parent) edges above its part's rim height
+REFINE_GUARD = 0.5
+
+
+def _refine_part(body, head, placed: _Placed, *, max_levels) -> _Refined | None:
+    """``refine`` on the head's part of the body: the whole body's arrays, bit for bit, or None (then: on the whole body).
+
+    The sliver repair and the butterfly subdivision read and change only the head and the faces
+    round it: an edge collapse or flip the head vertices' faces, a split edge the one-rings of its
+    ends (Dyn's and Zorin's stencils) and, in the safe rule, the faces its children meet.  So they
+    run on the faces with a vertex above the head's lowest point lowered by :data:`REFINE_MARGIN` head
+    heights (:func:`facelift.geometry.submesh.extract` without lids: they never reach the rim), and the
+    result is put back in the parents' places (:func:`facelift.geometry.submesh.replace`); when they
+    changed nothing, the body's own arrays (read-only views) are handed on.  Kept only if every face
+    they changed has its vertices above that height by :data:`REFINE_GUARD` of the longest changed
+    parent edge (the safe rule's points stay within 0.25 of a parent edge of a midpoint, so a child
+    met no face outside the part, all below that height, and no stencil reached its rim); else None.
+    Local indices keep the whole body's order, so every sort and sum runs in the same order.
+    """
+    up = placed.up
+    h = body.V @ up
+    hv = h[body.F[head]]
+    low = float(hv.min())
+    height = low - REFINE_MARGIN * (float(hv.max()) - low)
+    region = (h[body.F] >= height).any(axis=1) | head
+    if region.sum() > PART_MAX_SHARE * len(body.F):
+        return None
+    try:
+        part = submesh.extract(body.V, body.F, region, lids=False)  # the guard below keeps the stages off its rim
+        q = len(part.faces)
+        Vs, Fs, heads, slivers, alive = subdivide.repair_slivers(part.V, part.F, head[part.faces], return_alive=True)
+        refined = subdivide.refine_region(Vs, Fs, heads, placed.target_edge, max_levels=max_levels)
+    except (submesh.PartError, MeshError):
+        return None
+    kept = np.flatnonzero(alive)
+    nchild = np.bincount(refined.face_parent, minlength=len(Fs))
+    changed = (nchild > 1) | (Fs != part.F[kept]).any(axis=1)  # split or rewritten by the repair
+    if not changed.any() and alive.all() and np.array_equal(Vs, part.V):
+        # nothing to do (a body already as fine as the template, no sliver): the whole body's arrays as they are
+        return _Refined(head, slivers, refined, _read_only(body.V), _read_only(body.F), head.copy(), on_part=True)
+    # every vertex the stages placed, at any step, is within max_displacement (0.25) of a parent
+    # edge's length from the midpoint of two vertices of the changed faces as they end
+    lo = float((refined.V[refined.F[changed[refined.face_parent]]] @ up).min(initial=np.inf))
+    lo = min(lo, float((part.V[part.F[~alive]] @ up).min(initial=np.inf)))  # the collapsed, as they were
+    P = Vs[Fs[changed]]
+    edge = float(np.linalg.norm(P - P[:, [1, 2, 0]], axis=2).max(initial=0.0))
+    if lo - REFINE_GUARD * edge <= height:
+        return None
+    try:
+        V1, F1, pos = submesh.replace(part, body.V, body.F, refined.V, refined.F, kept[refined.face_parent])
+    except submesh.PartError:
+        return None
+    head1 = np.zeros(len(F1), bool)
+    head1[pos] = refined.region
+    dead = part.faces[np.flatnonzero(~alive)]
+    head = np.delete(head, dead) if len(dead) else head  # the repaired body's head faces, as on the whole body
+    return _Refined(head, slivers, refined, V1, F1, head1, on_part=True)
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """A read-only view of ``a`` (the input's arrays handed on uncopied must not be written through)."""
+    v = a.view()
+    v.setflags(write=False)
+    return v
 
 
 def _snap(T, cp, ref: _Refined, *, seam="snap", seam_radius=0.75):
@@ -953,7 +1030,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         with timer.stage("place"):
             placed = _place(T, cp, case.up)
         with timer.stage("refine"):
-            ref = _refine(body, cp, placed, max_levels=max_subdivision_levels)
+            ref = _refine(body, cp, placed, max_levels=max_subdivision_levels, on_part=head_part)
         part, part_note = (_head_part(ref, cp, placed.up) if head_part else (None, "not asked for"))
         if pool is not None and part is not None:
             # the input's folded and intersecting pairs near the head depend on the body alone: looked for
@@ -1002,7 +1079,8 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     used = s_["part"]
     report["head_part"] = {"used": used is not None, "note": part_note,
                            "faces": int(len(used.faces)) if used is not None else int(len(ref.F)),
-                           "lid_faces": int(used.n_lid_faces) if used is not None else 0}
+                           "lid_faces": int(used.n_lid_faces) if used is not None else 0,
+                           "refine_on_part": bool(ref.on_part)}
     landmarks = {n: int(i) for n, i in zip(T.cp_names, cp_vertex)}
     return Result(mesh=mesh, face_kind=face_kind, landmarks=landmarks, cp_xyz=cp_final, report=report,
                   case=case, triangulation=tri, template_vertex=template_vertex, deformation=deformation)

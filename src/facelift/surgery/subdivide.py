@@ -641,7 +641,7 @@ def refine_to_edge_length(V, F, face_mask, target_edge: float, *, max_levels: in
 # slivers and zero-area faces of the input, before it is refined
 
 
-def repair_slivers(V, F, face_mask, *, min_angle_deg: float = 5.0, max_passes: int = 6):
+def repair_slivers(V, F, face_mask, *, min_angle_deg: float = 5.0, max_passes: int = 6, return_alive: bool = False):
     """Remove the zero-area and sliver triangles of a region by edge collapse or edge flip.
 
     Marching cubes on binary or blurred occupancy makes needles (a vertex
@@ -661,6 +661,8 @@ def repair_slivers(V, F, face_mask, *, min_angle_deg: float = 5.0, max_passes: i
     min_angle_deg : float, keyword-only
         A face whose smallest angle is below this is a sliver.
     max_passes : int, keyword-only
+    return_alive : bool, keyword-only
+        Also return ``alive`` (``(m,) bool``: the input faces kept, in ``F2``'s order), fifth.
 
     Returns
     -------
@@ -692,12 +694,16 @@ def repair_slivers(V, F, face_mask, *, min_angle_deg: float = 5.0, max_passes: i
     alive = np.ones(len(F), bool)
     thr = np.radians(min_angle_deg)
     # angles only of the region's faces (the candidates and the counts are the region's): time follows the head
-    before = int(np.sum(_min_angles(V, F[region]) < thr))
+    live = np.flatnonzero(region)
+    ma_live = _min_angles(V, F[live])  # the first pass's angles too (every face alive, none moved yet)
+    before = int(np.sum(ma_live < thr))
     collapsed = flipped = 0
-    for _ in range(max_passes):
-        live = np.flatnonzero(region & alive)
+    for _pass in range(max_passes):
+        if _pass:
+            live = np.flatnonzero(region & alive)
+            ma_live = _min_angles(V, F[live])
         ma = np.full(len(F), np.pi)
-        ma[live] = _min_angles(V, F[live])
+        ma[live] = ma_live
         cand = live[ma[live] < thr]
         if len(cand) == 0:
             break
@@ -729,9 +735,10 @@ def repair_slivers(V, F, face_mask, *, min_angle_deg: float = 5.0, max_passes: i
         if not changed:
             break
     F2, region2 = F[alive], region[alive]
-    after = int(np.sum(_min_angles(V, F2[region2]) < thr))
-    return V, F2, region2, {"collapsed": collapsed, "flipped": flipped, "slivers_before": before,
-                            "slivers_after": after}
+    # nothing edited: the angles are those counted before
+    after = int(np.sum(_min_angles(V, F2[region2]) < thr)) if collapsed or flipped else before
+    counts = {"collapsed": collapsed, "flipped": flipped, "slivers_before": before, "slivers_after": after}
+    return (V, F2, region2, counts, alive) if return_alive else (V, F2, region2, counts)
 
 
 def _min_angles(V, F) -> np.ndarray:
