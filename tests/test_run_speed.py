@@ -32,6 +32,21 @@ def test_cps_outside_the_body_on_the_faces_near_them_equal_the_whole_body():
     assert _outside_body(np.zeros((0, 3)), body).shape == (0,)
 
 
+def test_faces_meeting_a_box_from_vertex_bits_equal_the_corner_min_max():
+    from facelift.api import _faces_meeting_box
+
+    rng = np.random.default_rng(5)
+    V = np.round(rng.uniform(-1, 1, (400, 3)), 1)  # on a grid: corners exactly on the box's planes too
+    F = rng.integers(0, 400, (3000, 3))
+    for lo, hi in (([-0.2, -0.3, 0.0], [0.2, 0.3, 0.5]), ([0.5, 0.5, 0.5], [0.5, 0.5, 0.5]), ([2, 2, 2], [3, 3, 3])):
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        X = V[F]
+        want = ((X.max(1) >= lo) & (X.min(1) <= hi)).all(1)
+        got = _faces_meeting_box(V, F, lo, hi)
+        assert np.array_equal(got, want)
+    assert 0 < _faces_meeting_box(V, F, np.array([-0.2, -0.3, 0.0]), np.array([0.2, 0.3, 0.5])).sum() < len(F)
+
+
 def test_camera_coordinates_are_the_cameras_own():
     from facelift.geometry.cameras import look_at
     from facelift.viz.render import camera_coordinates

@@ -105,8 +105,7 @@ def _outside_body(cp: np.ndarray, body) -> np.ndarray:
         return outside_hull(cp, body)
     r = CP_NEAR_BODY
     lo, hi = cp.min(0) - r, cp.max(0) + r
-    X = V[F]
-    sub = ((X.max(1) >= lo) & (X.min(1) <= hi)).all(1)
+    sub = _faces_meeting_box(V, F, lo, hi)
     if sub.any() and not sub.all():
         used, Fs = np.unique(F[sub], return_inverse=True)
         from types import SimpleNamespace
@@ -115,6 +114,22 @@ def _outside_body(cp: np.ndarray, body) -> np.ndarray:
         if np.all(np.abs(out) <= r):
             return out
     return outside_hull(cp, body)
+
+
+def _faces_meeting_box(V, F, lo, hi) -> np.ndarray:
+    """``(m,) bool``: faces whose bounding boxes meet the box ``[lo, hi]`` (closed).
+
+    A face's box misses it along an axis iff its three corners are all below ``lo`` or all above
+    ``hi`` there: six bits per vertex, ANDed over the corners (one byte per corner gathered instead
+    of the faces' corner coordinates, the same answer as comparing their min and max).
+    """
+    V = np.asarray(V, float)
+    code = np.zeros(len(V), np.uint8)
+    for k in range(3):
+        code |= (V[:, k] < lo[k]).astype(np.uint8) << np.uint8(2 * k)
+        code |= (V[:, k] > hi[k]).astype(np.uint8) << np.uint8(2 * k + 1)
+    F = np.asarray(F)
+    return (code[F[:, 0]] & code[F[:, 1]] & code[F[:, 2]]) == 0
 
 
 def failed_checks(checks: dict) -> list[str]:
