@@ -182,6 +182,30 @@ def test_match_input_is_exact():
     assert vmap[3] == -1 and (match[(F == 3).any(axis=1)] == -1).all() and (match >= 0).sum() == len(F) - 5
 
 
+def test_match_input_with_claimed_sources_is_the_hash_answer():
+    """The surgery's claims of which input vertex each result vertex copies (checked) give the hash lookup's answer."""
+    V, F = _sphere(2)
+    V = np.vstack([V, V[:1]])  # vertex 0's coordinates twice in the input: the table cannot tell them apart
+    F = np.vstack([F, [[len(V) - 1, 1, 2]]])
+    facts = mesh_facts(V, F)
+    rng = np.random.default_rng(4)
+    p = rng.permutation(len(V))
+    W, G = V[p].copy(), np.argsort(p)[F]
+    W[5] += 1e-12  # moved: a claim that does not hold
+    W[7] = V[p[8]]  # moved onto another input vertex: the claim fails, the hash finds the other
+    W[9, 0] = -0.0 if V[p[9], 0] == 0.0 else W[9, 0]
+    want = match_input(facts, W, G)
+    src = p.copy()
+    src[[11, 12]] = -1  # unknown
+    src[13] = p[14]  # a wrong claim
+    got = match_input(facts, W, G, source=src)
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    # the duplicate pair, the moved vertex, and 7 and 8 on one input vertex (a copy is one to one)
+    assert (want[0] == -1).sum() >= 5 and want[0][7] == want[0][8] == want[0][5] == -1
+    with pytest.raises(ValueError, match="source"):
+        match_input(facts, W, G, source=src[:-1])
+
+
 def _verdict_case(inp, edit, seed):
     rng = np.random.default_rng(seed)
     V0, F0 = _input(inp, rng)

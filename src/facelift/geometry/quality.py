@@ -357,21 +357,53 @@ def _unique_map(vmap, n_target) -> np.ndarray:
     return out
 
 
-def match_input(facts: MeshFacts, V, F) -> tuple[np.ndarray, np.ndarray]:
+def _find_vertices(facts: MeshFacts, V, source=None) -> np.ndarray:
+    """``(n,)``: :meth:`_Table.find` of the result vertices in the input's, answered from ``source`` where it holds.
+
+    ``source`` (n,) int, optional: the input vertex each result vertex is a copy of, as its maker
+    knows (-1: unknown), e.g. the part of the body a surgery did not touch.  A claim is checked
+    bit for bit (the same coordinates as the hash table compares); where it holds, the answer is
+    the table's without hashing: the claimed vertex, or -1 if the table cannot tell its
+    coordinates apart (their hash shared).  The rest is looked up by hash.
+    """
+    if source is None:
+        return facts._vertices.find(V, facts.V)
+    source = np.asarray(source, np.int64)
+    if source.shape != (len(V),):
+        raise ValueError(f"source: expected shape ({len(V)},), got {source.shape}")
+    out = np.full(len(V), -1, np.int64)
+    claim = np.flatnonzero((source >= 0) & (source < len(facts.V)))
+    X, Y = V[claim], facts.V[source[claim]]
+    ok = ((X.view(np.uint64) == Y.view(np.uint64)) & (X == Y)).all(axis=1)  # the same bits, and equal (no NaN)
+    held, src = claim[ok], source[claim[ok]]
+    findable = np.zeros(len(facts.V), bool)
+    findable[facts._vertices.rows] = True  # the rows the table names (hash not shared)
+    out[held] = np.where(findable[src], src, -1)
+    rest = np.ones(len(V), bool)
+    rest[held] = False
+    rest = np.flatnonzero(rest)
+    out[rest] = facts._vertices.find(V[rest], facts.V)
+    return out
+
+
+def match_input(facts: MeshFacts, V, F, *, source=None) -> tuple[np.ndarray, np.ndarray]:
     """``(vmap (n,), match (m,))``: each result vertex's input vertex (same coordinates) and each face's input copy.
 
     Conservative: a vertex whose coordinates the input holds twice, or that
     shares its input vertex with another result vertex, maps to none (-1);
     so does a face with such a corner, and copies of one input face.  Any
-    face left out is merely checked again.
+    face left out is merely checked again.  ``source``: the maker's claims of
+    which input vertex each result vertex copies (:func:`_find_vertices`: checked; the same answer).
     """
-    vmap = _unique_map(facts._vertices.find(V, facts.V), len(facts.V))
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    vmap = _unique_map(_find_vertices(facts, V, source), len(facts.V))
     indptr, vfaces = facts.vertex_faces
     match = _match_faces(np.ascontiguousarray(vmap[F]), facts.F, indptr, vfaces)
     return vmap, _unique_map(match, len(facts.F))
 
 
-def incremental_checks(facts: MeshFacts, V, F, *, area_tol=1e-12, angle_tol=1e-3) -> tuple[dict, Change]:
+def incremental_checks(facts: MeshFacts, V, F, *, area_tol=1e-12, angle_tol=1e-3,
+                       source=None) -> tuple[dict, Change]:
     """:func:`mesh_checks` (without self-intersections) of a result, from its changed region and its input's facts.
 
     Parameters
@@ -379,6 +411,9 @@ def incremental_checks(facts: MeshFacts, V, F, *, area_tol=1e-12, angle_tol=1e-3
     facts : :func:`mesh_facts` of the input the result was made from
     V : (n, 3) float, F : (m, 3) int
         The result.
+    source : (n,) int, optional
+        The input vertex each result vertex copies, as the result's maker knows (-1: unknown):
+        checked, and the same answer as without it, found faster (:func:`match_input`).
 
     Returns
     -------
@@ -405,7 +440,7 @@ def incremental_checks(facts: MeshFacts, V, F, *, area_tol=1e-12, angle_tol=1e-3
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
     n, n_in = len(V), len(facts.V)
-    vmap, match = match_input(facts, V, F)
+    vmap, match = match_input(facts, V, F, source=source)
     changed = match < 0
     matched_in = np.zeros(len(facts.F), bool)
     matched_in[match[~changed]] = True

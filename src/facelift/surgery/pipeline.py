@@ -771,13 +771,15 @@ def _repair(V, F, face_kind, cp_vertex, cp_names, *, weight, check_intersections
     return V, F_rep, kind_rep, mask_repair
 
 
-def _compact(V, F, cp_vertex):
-    """``compact``: the vertices no face uses dropped (the CPs' kept); the mesh and the renumbered CPs."""
+def _compact(V, F, cp_vertex, *, kept: bool = False):
+    """``compact``: the vertices no face uses dropped (the CPs' kept); the mesh and the renumbered CPs
+    (``kept``: and, third, each new vertex's index before)."""
     used = np.zeros(len(V), bool)
     used[F.ravel()] = True
     used[cp_vertex] = True
     remap = np.cumsum(used) - 1
-    return Mesh(V[used], remap[F]), remap[cp_vertex]
+    out = Mesh(V[used], remap[F]), remap[cp_vertex]
+    return (*out, np.flatnonzero(used)) if kept else out
 
 
 #: the head part (:func:`_head_part`) reaches this many head heights (along up) below the head's lowest point
@@ -908,10 +910,10 @@ def _timed(f, *args):
 
 
 def _checks(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections, full=False, body_facts=None,
-            body_pairs=None) -> dict:
+            body_pairs=None, vertex_source=None) -> dict:
     """``checks``: :func:`~facelift.surgery.verdict.verdict` (incremental unless ``full``), and a warning for defects kept from the input."""
     checks = verdict(body, mesh, face_kind, cp_vertex, cp_final, check_intersections=check_intersections, full=full,
-                     body_facts=body_facts, body_pairs=body_pairs)
+                     body_facts=body_facts, body_pairs=body_pairs, vertex_source=vertex_source)
     if checks.get("self_intersections_inherited"):
         warnings.warn(f"body: the input mesh has {checks['self_intersections_input']} self-intersecting triangle "
                       f"pairs; {checks['self_intersections_inherited']} of them are in the result as they were, "
@@ -1058,12 +1060,15 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     sil_report = s_["silhouette"]
     with timer.stage("compact"):
         template_vertex = _template_vertex(len(ref.V), T.mesh.n_vertices, len(V), F, cp_vertex)
-        mesh, cp_vertex = _compact(V, F, cp_vertex)
+        mesh, cp_vertex, kept_v = _compact(V, F, cp_vertex, kept=True)
+        # the result vertices that were the body's (the refined body and the splice keep its numbering first,
+        # the stages append theirs): the checks verify each claim and hash only the rest
+        vertex_source = np.where(kept_v < body.n_vertices, kept_v, -1)
     with timer.stage("checks"):
         body_facts, t_facts = facts.result() if facts is not None else (None, None)
         body_pairs, t_pairs = pairs.result() if pairs is not None else (None, None)
         checks = _checks(body, mesh, face_kind, cp_vertex, cp_final, check_intersections=check_intersections,
-                         full=full_checks, body_facts=body_facts, body_pairs=body_pairs)
+                         full=full_checks, body_facts=body_facts, body_pairs=body_pairs, vertex_source=vertex_source)
     timings = {**timer.times, "total": time.perf_counter() - t_start}
     if t_facts is not None:
         timings["input_facts_background"] = t_facts  # overlapping the stages, not part of the total

@@ -101,7 +101,8 @@ def input_pairs(body, faces, *, check_intersections=True) -> InputPairs:
 
 
 def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=True, near_face=NEAR_FACE,
-            full: bool = True, body_facts=None, folds_fail: bool | None = None, body_pairs=None) -> dict:
+            full: bool = True, body_facts=None, folds_fail: bool | None = None, body_pairs=None,
+            vertex_source=None) -> dict:
     """The checks of the result and its validity, compared with the input body itself.
 
     Valid: closed, edge- and vertex-manifold, oriented, the body's Euler
@@ -153,6 +154,10 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
     body_pairs : :class:`InputPairs`, optional
         The input's pairs on a region computed ahead (:func:`input_pairs`; incremental only):
         used when it holds the input region to check, else the input is searched here.
+    vertex_source : (n,) int, optional
+        The input vertex each result vertex copies, as the surgery knows it (-1: unknown;
+        incremental only): checked bit for bit, the same verdict, found without hashing those
+        vertices (:func:`facelift.geometry.quality.match_input`).
 
     Returns
     -------
@@ -166,7 +171,7 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
         used[mesh.F.ravel()] = True
     else:
         facts = body_facts if body_facts is not None else mesh_facts(body.V, body.F)
-        checks, change = incremental_checks(facts, mesh.V, mesh.F)
+        checks, change = incremental_checks(facts, mesh.V, mesh.F, source=vertex_source)
         used = change.used
         diag = float(np.linalg.norm(mesh.V[used].max(0) - mesh.V[used].min(0))) if used.any() else 0.0
         deg = change.area < 1e-12 * diag * diag  # as zero_area_faces
