@@ -80,3 +80,18 @@ def test_replace_puts_children_in_their_parents_places_and_refuses_a_bad_origin(
     assert np.array_equal(F2[rows], np.vstack([[[A, B, len(V)], [len(V), B, C]], F[part.faces[1:]]]))
     with pytest.raises(PartError, match="origin"):
         replace(part, V, F, Vo, Fo, origin[::-1])
+
+
+def test_input_facts_inline_or_beside_give_the_same_result(demo_result, monkeypatch):
+    """The input's facts computed in the checks stage or in the thread beside the stages (by load): the same result."""
+    from facelift.surgery.pipeline import run
+
+    beside = "input_facts_background" in demo_result.report["timings_s"]
+    monkeypatch.setattr(pipeline, "FACTS_BESIDE", not beside)
+    other = run(demo_result.case)
+    assert ("input_facts_background" in other.report["timings_s"]) == (not beside)
+    assert np.array_equal(other.mesh.V, demo_result.mesh.V) and np.array_equal(other.mesh.F, demo_result.mesh.F)
+    import json
+
+    assert json.dumps(other.report["checks"], sort_keys=True) == json.dumps(demo_result.report["checks"], sort_keys=True)
+    assert demo_result.report["head_part"]["refine_on_part"]

@@ -962,6 +962,32 @@ def _report(case, tri, deform, seam, placed: _Placed, ref: _Refined, cut: _Cut, 
     }
 
 
+#: whether :func:`run` computes the input's facts for the incremental checks in a thread beside the stages:
+#: ``"auto"`` (when the machine has a free core: :func:`_facts_beside`), True, or False (in the checks stage)
+FACTS_BESIDE = "auto"
+
+
+def _facts_beside() -> bool:
+    """:data:`FACTS_BESIDE`, ``"auto"`` decided by the load: a thread beside the stages only with a core to spare.
+
+    Measured (``benchmarks/results/speed.md``, sixth pass): with both cores busy (load 6-8 on 2 cores) the
+    thread takes its CPU from the stages and adds contention (page faults, allocator): the 1.14M-triangle
+    surgery 12.5-14.4 s wall in the thread, 10.7-11.2 s inline, the demo 2.2-3.2 against 2.0-2.8 s.  On an idle
+    machine it runs on the other core and the main thread saves the facts' 1.5-2 s at 1.14M.  The results
+    are the same either way (the facts depend on the body alone).
+    """
+    if FACTS_BESIDE != "auto":
+        return bool(FACTS_BESIDE)
+    import os
+
+    cores = os.cpu_count() or 1
+    try:
+        load = os.getloadavg()[0]
+    except (OSError, AttributeError):  # no load average (Windows): assume a free core if there are two
+        return cores >= 2
+    return cores >= 2 and load <= cores - 1
+
+
 def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = None, hole_weight: str = "equilateral",
         refine_holes: bool = False, max_subdivision_levels: int = 3, check_intersections: bool = True,
         progress=None, seam: str | None = None, seam_radius: float = 0.75, full_checks: bool = False,
@@ -1014,7 +1040,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     timer = _Timer(progress)
     t_start = time.perf_counter()
     facts = pairs = pool = None
-    if not full_checks:
+    if not full_checks and _facts_beside():
         # the input's facts for the incremental checks depend on the body alone: computed alongside
         # the stages, in one thread (numpy releases the GIL in its array work)
         pool = ThreadPoolExecutor(1, thread_name_prefix="facelift-input-facts")
