@@ -87,7 +87,7 @@ def test_input_facts_inline_or_beside_give_the_same_result(demo_result, monkeypa
     from facelift.surgery.pipeline import run
 
     beside = "input_facts_background" in demo_result.report["timings_s"]
-    monkeypatch.setattr(pipeline, "FACTS_BESIDE", not beside)
+    monkeypatch.setattr(pipeline, "FACTS_BESIDE", not beside)  # the other way
     other = run(demo_result.case)
     assert ("input_facts_background" in other.report["timings_s"]) == (not beside)
     assert np.array_equal(other.mesh.V, demo_result.mesh.V) and np.array_equal(other.mesh.F, demo_result.mesh.F)

@@ -963,18 +963,22 @@ def _report(case, tri, deform, seam, placed: _Placed, ref: _Refined, cut: _Cut, 
 
 
 #: whether :func:`run` computes the input's facts for the incremental checks in a thread beside the stages:
-#: ``"auto"`` (when the machine has a free core: :func:`_facts_beside`), True, or False (in the checks stage)
-FACTS_BESIDE = "auto"
+#: True (default), False (in the checks stage), or ``"auto"`` (by the machine's load: :func:`_facts_beside`)
+FACTS_BESIDE: bool | str = True
+#: with ``FACTS_BESIDE = "auto"``, the facts are computed in the checks stage at a load average of at least this many per core
+FACTS_INLINE_LOAD = 3.0
 
 
 def _facts_beside() -> bool:
-    """:data:`FACTS_BESIDE`, ``"auto"`` decided by the load: a thread beside the stages only with a core to spare.
+    """:data:`FACTS_BESIDE`; ``"auto"``: in a thread unless the load average is :data:`FACTS_INLINE_LOAD` per core or more.
 
-    Measured (``benchmarks/results/speed.md``, sixth pass): with both cores busy (load 6-8 on 2 cores) the
-    thread takes its CPU from the stages and adds contention (page faults, allocator): the 1.14M-triangle
-    surgery 12.5-14.4 s wall in the thread, 10.7-11.2 s inline, the demo 2.2-3.2 against 2.0-2.8 s.  On an idle
-    machine it runs on the other core and the main thread saves the facts' 1.5-2 s at 1.14M.  The results
-    are the same either way (the facts depend on the body alone).
+    Measured (``benchmarks/results/speed.md``, sixth pass), fresh processes: at load 6-8 on 2 cores the
+    thread takes its CPU from the stages and adds contention, and inline was faster (1.14M triangles:
+    surgery 10.7-13.2 s wall inline, 12.5-14.4 s in the thread; the demo 2.0-2.8 against 2.2-3.2 s); in
+    the bench a few minutes later (load 7.2 falling to 4.1) the thread was faster (1.14M: 5.8 s with it,
+    7.1 s inline, where the checks stage took 3.6 s computing the facts).  Too noisy to switch by load
+    by default; on an idle machine the thread runs on the other core.  The results are the same either
+    way (the facts depend on the body alone).
     """
     if FACTS_BESIDE != "auto":
         return bool(FACTS_BESIDE)
@@ -983,9 +987,9 @@ def _facts_beside() -> bool:
     cores = os.cpu_count() or 1
     try:
         load = os.getloadavg()[0]
-    except (OSError, AttributeError):  # no load average (Windows): assume a free core if there are two
-        return cores >= 2
-    return cores >= 2 and load <= cores - 1
+    except (OSError, AttributeError):  # no load average (Windows)
+        return True
+    return load < FACTS_INLINE_LOAD * cores
 
 
 def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = None, hole_weight: str = "equilateral",
