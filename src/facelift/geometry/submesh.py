@@ -221,10 +221,7 @@ def splice(part: Submesh, V, F, V_out, F_out) -> tuple[np.ndarray, np.ndarray, n
     src = np.concatenate([np.arange(s), len(F_out) + np.arange(len(out_idx))])[o]
     take = np.concatenate([src, s + L + np.arange(len(rest))])
     F_new = np.concatenate([np.concatenate([head_w, np.asarray(F, np.int64)[out_idx]])[o], to_whole[rest]])
-    V_new = np.asarray(V, np.float64).copy()
-    V_new[part.vertices] = V_out[:k]
-    V_new = np.vstack([V_new, V_out[npv:]])
-    return V_new, F_new, take
+    return _with_part(V, part, V_out, k, npv), F_new, take
 
 
 def replace(part: Submesh, V, F, V_out, F_out, origin) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -283,9 +280,17 @@ def replace(part: Submesh, V, F, V_out, F_out, origin) -> tuple[np.ndarray, np.n
     F_new = np.empty((r + len(out_idx), 3), np.int64)
     F_new[pos_out] = F[out_idx]
     F_new[rows] = to_whole[own]
-    V_new = np.asarray(V, np.float64).copy()
-    V_new[part.vertices] = V_out[:k]
-    return np.vstack([V_new, V_out[npv:]]), F_new, rows
+    return _with_part(V, part, V_out, k, npv), F_new, rows
+
+
+def _with_part(V, part, V_out, k, npv) -> np.ndarray:
+    """``V`` with the part's vertices at ``V_out[:k]``, then ``V_out[npv:]`` appended: one array, written once."""
+    V = np.asarray(V, np.float64)
+    out = np.empty((len(V) + len(V_out) - npv, 3))
+    out[:len(V)] = V
+    out[part.vertices] = V_out[:k]
+    out[len(V):] = V_out[npv:]
+    return out
 
 
 def _edited_places(rows, ref, orig) -> np.ndarray:
