@@ -82,10 +82,16 @@ class Submesh:
         return out
 
 
-def faces_above(V, F, up, height) -> np.ndarray:
-    """``(m,) bool``: faces with a vertex at or above ``height`` along ``up`` (one pass over the faces)."""
-    h = np.asarray(V, float) @ np.asarray(up, float)
-    return (h[np.asarray(F, np.int64)] >= height).any(axis=1)
+def faces_above(V, F, up, height, *, h=None) -> np.ndarray:
+    """``(m,) bool``: faces with a vertex at or above ``height`` along ``up`` (one pass over the faces).
+
+    ``h``: ``V @ up`` if already computed (the same array: the same answer).
+    """
+    if h is None:
+        h = np.asarray(V, float) @ np.asarray(up, float)
+    above = np.asarray(h) >= height  # the vertices' test, then one byte per corner gathered (not eight)
+    F = np.asarray(F, np.int64)
+    return above[F[:, 0]] | above[F[:, 1]] | above[F[:, 2]]
 
 
 def extract(V, F, region, *, lids: bool = True) -> Submesh:

@@ -302,6 +302,7 @@ class _Refined:
     head1: np.ndarray  # (m1,) bool: its head faces
     V_hull: np.ndarray | None = None  # (n1, 3) the refined body before the seam pull (None: ``V``)
     on_part: bool = False  # refined on the head's part of the body (:func:`_refine_part`)
+    heights: np.ndarray | None = None  # (n1,) ``V @ up`` where known (``V`` is the body's own array), else None
 
     @property
     def hull_V(self) -> np.ndarray:
@@ -395,7 +396,7 @@ def _refine_part(body, head, placed: _Placed, *, max_levels) -> _Refined | None:
     hv = h[body.F[head]]
     low = float(hv.min())
     height = low - REFINE_MARGIN * (float(hv.max()) - low)
-    region = (h[body.F] >= height).any(axis=1) | head
+    region = submesh.faces_above(body.V, body.F, up, height, h=h) | head
     if region.sum() > PART_MAX_SHARE * len(body.F):
         return None
     try:
@@ -410,7 +411,8 @@ def _refine_part(body, head, placed: _Placed, *, max_levels) -> _Refined | None:
     changed = (nchild > 1) | (Fs != part.F[kept]).any(axis=1)  # split or rewritten by the repair
     if not changed.any() and alive.all() and np.array_equal(Vs, part.V):
         # nothing to do (a body already as fine as the template, no sliver): the whole body's arrays as they are
-        return _Refined(head, slivers, refined, _read_only(body.V), _read_only(body.F), head.copy(), on_part=True)
+        return _Refined(head, slivers, refined, _read_only(body.V), _read_only(body.F), head.copy(), on_part=True,
+                        heights=h)
     # every vertex the stages placed, at any step, is within max_displacement (0.25) of a parent
     # edge's length from the midpoint of two vertices of the changed faces as they end
     lo = float((refined.V[refined.F[changed[refined.face_parent]]] @ up).min(initial=np.inf))
@@ -464,7 +466,7 @@ def _snap(T, cp, ref: _Refined, *, seam="snap", seam_radius=0.75):
     cp_final = np.array(snapped, dtype=float, copy=True)
     cp_final[loop[ok]] = cp[loop[ok]]
     V = deform_mod.seam_pull(ref.V, movable, Q, cp_final[loop], radius=radius)
-    return cp_final, dataclasses.replace(ref, V=V, V_hull=ref.V)
+    return cp_final, dataclasses.replace(ref, V=V, V_hull=ref.V, heights=None)
 
 
 #: whether ``deform="pyramids_hull"`` also pulls the mask outwards where the hull is tight
@@ -790,7 +792,7 @@ PART_MAX_SHARE = 0.8
 
 def _part_height(ref: _Refined, cp, up) -> float:
     """The height along ``up`` above which :func:`_head_part` takes the faces: the head's lowest point less a margin."""
-    hv = (ref.V @ up)[ref.F[ref.head1]]
+    hv = (ref.V @ up if ref.heights is None else ref.heights)[ref.F[ref.head1]]
     low = min(float(hv.min()), float((cp @ up).min()))
     return low - PART_MARGIN * (float(hv.max()) - low)
 
@@ -811,7 +813,7 @@ def _head_part(ref: _Refined, cp, up):
     that far below (issue 12: the cost follows the head, not the body).
     """
     height = _part_height(ref, cp, up)
-    region = submesh.faces_above(ref.V, ref.F, up, height) | ref.head1
+    region = submesh.faces_above(ref.V, ref.F, up, height, h=ref.heights) | ref.head1
     if region.sum() > PART_MAX_SHARE * len(ref.F):
         return None, "the head is most of the body"
     try:
@@ -823,7 +825,7 @@ def _head_part(ref: _Refined, cp, up):
 def _on_part(ref: _Refined, part) -> _Refined:
     """``ref`` as the stages see it on ``part``: its vertices and faces, lids included (no head face)."""
     head1 = np.concatenate([ref.head1[part.faces], np.zeros(part.n_lid_faces, bool)])
-    return dataclasses.replace(ref, V=part.V, F=part.F, head1=head1, V_hull=None)
+    return dataclasses.replace(ref, V=part.V, F=part.F, head1=head1, V_hull=None, heights=None)
 
 
 def _to_whole(ref: _Refined, part, work: _Refined) -> _Refined:
@@ -834,7 +836,7 @@ def _to_whole(ref: _Refined, part, work: _Refined) -> _Refined:
         return ref
     V = np.array(ref.V, copy=True)
     V[part.vertices] = work.V[:len(part.vertices)]
-    return dataclasses.replace(ref, V=V, V_hull=ref.V)
+    return dataclasses.replace(ref, V=V, V_hull=ref.V, heights=None)
 
 
 def _splice(part, ref: _Refined, V, F, face_kind, cp_vertex):
