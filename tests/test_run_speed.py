@@ -30,6 +30,13 @@ def test_cps_outside_the_body_on_the_faces_near_them_equal_the_whole_body():
     assert np.array_equal(_outside_body(Q, body), outside_hull(Q, body))
     assert np.isclose(_outside_body(Q, body)[-1], -0.1, atol=2e-4)
     assert _outside_body(np.zeros((0, 3)), body).shape == (0,)
+    # a CP 3 cm out: beyond the first radius, within the second: the same answer
+    from facelift.api import CP_NEAR_BODY_FIRST
+
+    R = np.vstack([P, 0.13 * u[:1] / np.linalg.norm(u[0])])
+    assert CP_NEAR_BODY_FIRST < 0.03 < CP_NEAR_BODY
+    got = _outside_body(R, body)
+    assert np.array_equal(got, outside_hull(R, body)) and np.isclose(got[-1], 0.03, atol=3e-4)
 
 
 def test_faces_meeting_a_box_from_vertex_bits_equal_the_corner_min_max():

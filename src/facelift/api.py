@@ -87,8 +87,10 @@ def _check_cps(case, cp: np.ndarray, label: str) -> None:
                         "is the body the visual hull of the photographed person?")
 
 
-#: :func:`_outside_body` looks for the body's surface this far (metres) around the CPs first
+#: :func:`_outside_body` looks for the body's surface this far (metres) around the CPs (after :data:`CP_NEAR_BODY_FIRST`)
 CP_NEAR_BODY = 0.05
+#: :func:`_outside_body`'s first, smaller radius (metres): CPs clicked on a visual hull lie within a few mm to 2 cm of it
+CP_NEAR_BODY_FIRST = 0.02
 
 
 def _outside_body(cp: np.ndarray, body) -> np.ndarray:
@@ -97,22 +99,25 @@ def _outside_body(cp: np.ndarray, body) -> np.ndarray:
     The signed distance of a point depends only on its closest feature and the faces around it: when every
     CP lies within ``r`` (:data:`CP_NEAR_BODY`) of the faces whose boxes meet the CPs' box grown by ``r``, those
     faces hold every closest feature with all its faces, and the answer is the whole body's (which is asked
-    otherwise); libigl's tree is then built on the head, not the whole body (issue 12).
+    otherwise); libigl's tree is then built on the head, not the whole body (issue 12).  Tried with
+    :data:`CP_NEAR_BODY_FIRST`, then :data:`CP_NEAR_BODY` (the same answer for any radius that holds).
     """
+    from types import SimpleNamespace
+
     cp = np.asarray(cp, float)
     V, F = body.V, body.F
     if len(cp) == 0 or len(F) == 0:
         return outside_hull(cp, body)
-    r = CP_NEAR_BODY
-    lo, hi = cp.min(0) - r, cp.max(0) + r
-    sub = _faces_meeting_box(V, F, lo, hi)
-    if sub.any() and not sub.all():
-        used, Fs = np.unique(F[sub], return_inverse=True)
-        from types import SimpleNamespace
-
-        out = outside_hull(cp, SimpleNamespace(V=V[used], F=Fs.reshape(-1, 3)))
-        if np.all(np.abs(out) <= r):
-            return out
+    for r in (CP_NEAR_BODY_FIRST, CP_NEAR_BODY):
+        lo, hi = cp.min(0) - r, cp.max(0) + r
+        sub = _faces_meeting_box(V, F, lo, hi)
+        if sub.all():
+            break
+        if sub.any():
+            used, Fs = np.unique(F[sub], return_inverse=True)
+            out = outside_hull(cp, SimpleNamespace(V=V[used], F=Fs.reshape(-1, 3)))
+            if np.all(np.abs(out) <= r):
+                return out
     return outside_hull(cp, body)
 
 
