@@ -301,6 +301,8 @@ class _Refined:
     F: np.ndarray  # (m1, 3)
     head1: np.ndarray  # (m1,) bool: its head faces
     V_hull: np.ndarray | None = None  # (n1, 3) the refined body before the seam pull (None: ``V``)
+    on_part: bool = False  # refined on the head's part of the body (:func:`_refine_part`)
+    heights: np.ndarray | None = None  # (n1,) ``V @ up`` where known (``V`` is the body's own array), else None
 
     @property
     def hull_V(self) -> np.ndarray:
@@ -346,18 +348,95 @@ def _place(T, cp, case_up) -> _Placed:
     return _Placed(tcp, s, up, B_src, bases_src, t_inside, t_keep, target_edge)
 
 
-def _refine(body, cp, placed: _Placed, *, max_levels) -> _Refined:
-    """``refine``: the head above the guillotine plane, its slivers repaired, subdivided (paper III-B)."""
+def _refine(body, cp, placed: _Placed, *, max_levels, on_part: bool = True) -> _Refined:
+    """``refine``: the head above the guillotine plane, its slivers repaired, subdivided (paper III-B).
+
+    ``on_part``: the repair and the subdivision run on the head's part of the body (:func:`_refine_part`,
+    the same arrays), the whole body if that part cannot be used.
+    """
     lowest = cp[np.argmin(cp @ placed.up)]
     head = cut_mod.guillotine(body.V, body.F, lowest, placed.up)
     head = cut_mod.head_region(body.V, body.F, head, cp)
     if not head.any():
         raise SurgeryError("body: no body triangle lies above the guillotine plane near the CPs "
                            "(are the CPs and the body in the same frame and units?)")
+    if on_part:
+        out = _refine_part(body, head, placed, max_levels=max_levels)
+        if out is not None:
+            return out
     # the hull's slivers and zero-area faces in the head are repaired, not refined into more of them
     Vb, Fb, head, slivers = subdivide.repair_slivers(body.V, body.F, head)
     refined = subdivide.refine_region(Vb, Fb, head, placed.target_edge, max_levels=max_levels)
     return _Refined(head, slivers, refined, refined.V, refined.F, refined.region)
+
+
+#: :func:`_refine_part` takes the faces reaching this many head heights (along up) below the head's lowest point
+REFINE_MARGIN = 0.5
+#: :func:`_refine_part` keeps its result if the changed faces lie this many (changed parent) edges above its part's rim height
+REFINE_GUARD = 0.5
+
+
+def _refine_part(body, head, placed: _Placed, *, max_levels) -> _Refined | None:
+    """``refine`` on the head's part of the body: the whole body's arrays, bit for bit, or None (then: on the whole body).
+
+    The sliver repair and the butterfly subdivision read and change only the head and the faces
+    round it: an edge collapse or flip the head vertices' faces, a split edge the one-rings of its
+    ends (Dyn's and Zorin's stencils) and, in the safe rule, the faces its children meet.  So they
+    run on the faces with a vertex above the head's lowest point lowered by :data:`REFINE_MARGIN` head
+    heights (:func:`facelift.geometry.submesh.extract` without lids: they never reach the rim), and the
+    result is put back in the parents' places (:func:`facelift.geometry.submesh.replace`); when they
+    changed nothing, the body's own arrays (read-only views) are handed on.  Kept only if every face
+    they changed has its vertices above that height by :data:`REFINE_GUARD` of the longest changed
+    parent edge (the safe rule's points stay within 0.25 of a parent edge of a midpoint, so a child
+    met no face outside the part, all below that height, and no stencil reached its rim); else None.
+    Local indices keep the whole body's order, so every sort and sum runs in the same order.
+    """
+    up = placed.up
+    h = body.V @ up
+    hv = h[body.F[head]]
+    low = float(hv.min())
+    height = low - REFINE_MARGIN * (float(hv.max()) - low)
+    region = submesh.faces_above(body.V, body.F, up, height, h=h) | head
+    if region.sum() > PART_MAX_SHARE * len(body.F):
+        return None
+    try:
+        part = submesh.extract(body.V, body.F, region, lids=False)  # the guard below keeps the stages off its rim
+        q = len(part.faces)
+        Vs, Fs, heads, slivers, alive = subdivide.repair_slivers(part.V, part.F, head[part.faces], return_alive=True)
+        refined = subdivide.refine_region(Vs, Fs, heads, placed.target_edge, max_levels=max_levels)
+    except (submesh.PartError, MeshError):
+        return None
+    kept = np.flatnonzero(alive)
+    nchild = np.bincount(refined.face_parent, minlength=len(Fs))
+    changed = (nchild > 1) | (Fs != part.F[kept]).any(axis=1)  # split or rewritten by the repair
+    if not changed.any() and alive.all() and np.array_equal(Vs, part.V):
+        # nothing to do (a body already as fine as the template, no sliver): the whole body's arrays as they are
+        return _Refined(head, slivers, refined, _read_only(body.V), _read_only(body.F), head.copy(), on_part=True,
+                        heights=h)
+    # every vertex the stages placed, at any step, is within max_displacement (0.25) of a parent
+    # edge's length from the midpoint of two vertices of the changed faces as they end
+    lo = float((refined.V[refined.F[changed[refined.face_parent]]] @ up).min(initial=np.inf))
+    lo = min(lo, float((part.V[part.F[~alive]] @ up).min(initial=np.inf)))  # the collapsed, as they were
+    P = Vs[Fs[changed]]
+    edge = float(np.linalg.norm(P - P[:, [1, 2, 0]], axis=2).max(initial=0.0))
+    if lo - REFINE_GUARD * edge <= height:
+        return None
+    try:
+        V1, F1, pos = submesh.replace(part, body.V, body.F, refined.V, refined.F, kept[refined.face_parent])
+    except submesh.PartError:
+        return None
+    head1 = np.zeros(len(F1), bool)
+    head1[pos] = refined.region
+    dead = part.faces[np.flatnonzero(~alive)]
+    head = np.delete(head, dead) if len(dead) else head  # the repaired body's head faces, as on the whole body
+    return _Refined(head, slivers, refined, V1, F1, head1, on_part=True)
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """A read-only view of ``a`` (the input's arrays handed on uncopied must not be written through)."""
+    v = a.view()
+    v.setflags(write=False)
+    return v
 
 
 def _snap(T, cp, ref: _Refined, *, seam="snap", seam_radius=0.75):
@@ -387,7 +466,7 @@ def _snap(T, cp, ref: _Refined, *, seam="snap", seam_radius=0.75):
     cp_final = np.array(snapped, dtype=float, copy=True)
     cp_final[loop[ok]] = cp[loop[ok]]
     V = deform_mod.seam_pull(ref.V, movable, Q, cp_final[loop], radius=radius)
-    return cp_final, dataclasses.replace(ref, V=V, V_hull=ref.V)
+    return cp_final, dataclasses.replace(ref, V=V, V_hull=ref.V, heights=None)
 
 
 #: whether ``deform="pyramids_hull"`` also pulls the mask outwards where the hull is tight
@@ -731,13 +810,15 @@ def _repair(V, F, face_kind, cp_vertex, cp_names, *, weight, check_intersections
     return V, F_rep, kind_rep, mask_repair
 
 
-def _compact(V, F, cp_vertex):
-    """``compact``: the vertices no face uses dropped (the CPs' kept); the mesh and the renumbered CPs."""
+def _compact(V, F, cp_vertex, *, kept: bool = False):
+    """``compact``: the vertices no face uses dropped (the CPs' kept); the mesh and the renumbered CPs
+    (``kept``: and, third, each new vertex's index before)."""
     used = np.zeros(len(V), bool)
     used[F.ravel()] = True
     used[cp_vertex] = True
     remap = np.cumsum(used) - 1
-    return Mesh(V[used], remap[F]), remap[cp_vertex]
+    out = Mesh(V[used], remap[F]), remap[cp_vertex]
+    return (*out, np.flatnonzero(used)) if kept else out
 
 
 #: the head part (:func:`_head_part`) reaches this many head heights (along up) below the head's lowest point
@@ -748,7 +829,7 @@ PART_MAX_SHARE = 0.8
 
 def _part_height(ref: _Refined, cp, up) -> float:
     """The height along ``up`` above which :func:`_head_part` takes the faces: the head's lowest point less a margin."""
-    hv = (ref.V @ up)[ref.F[ref.head1]]
+    hv = (ref.V @ up if ref.heights is None else ref.heights)[ref.F[ref.head1]]
     low = min(float(hv.min()), float((cp @ up).min()))
     return low - PART_MARGIN * (float(hv.max()) - low)
 
@@ -769,7 +850,7 @@ def _head_part(ref: _Refined, cp, up):
     that far below (issue 12: the cost follows the head, not the body).
     """
     height = _part_height(ref, cp, up)
-    region = submesh.faces_above(ref.V, ref.F, up, height) | ref.head1
+    region = submesh.faces_above(ref.V, ref.F, up, height, h=ref.heights) | ref.head1
     if region.sum() > PART_MAX_SHARE * len(ref.F):
         return None, "the head is most of the body"
     try:
@@ -781,7 +862,7 @@ def _head_part(ref: _Refined, cp, up):
 def _on_part(ref: _Refined, part) -> _Refined:
     """``ref`` as the stages see it on ``part``: its vertices and faces, lids included (no head face)."""
     head1 = np.concatenate([ref.head1[part.faces], np.zeros(part.n_lid_faces, bool)])
-    return dataclasses.replace(ref, V=part.V, F=part.F, head1=head1, V_hull=None)
+    return dataclasses.replace(ref, V=part.V, F=part.F, head1=head1, V_hull=None, heights=None)
 
 
 def _to_whole(ref: _Refined, part, work: _Refined) -> _Refined:
@@ -792,7 +873,7 @@ def _to_whole(ref: _Refined, part, work: _Refined) -> _Refined:
         return ref
     V = np.array(ref.V, copy=True)
     V[part.vertices] = work.V[:len(part.vertices)]
-    return dataclasses.replace(ref, V=V, V_hull=ref.V)
+    return dataclasses.replace(ref, V=V, V_hull=ref.V, heights=None)
 
 
 def _splice(part, ref: _Refined, V, F, face_kind, cp_vertex):
@@ -868,10 +949,10 @@ def _timed(f, *args):
 
 
 def _checks(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections, full=False, body_facts=None,
-            body_pairs=None) -> dict:
+            body_pairs=None, vertex_source=None) -> dict:
     """``checks``: :func:`~facelift.surgery.verdict.verdict` (incremental unless ``full``), and a warning for defects kept from the input."""
     checks = verdict(body, mesh, face_kind, cp_vertex, cp_final, check_intersections=check_intersections, full=full,
-                     body_facts=body_facts, body_pairs=body_pairs)
+                     body_facts=body_facts, body_pairs=body_pairs, vertex_source=vertex_source)
     if checks.get("self_intersections_inherited"):
         warnings.warn(f"body: the input mesh has {checks['self_intersections_input']} self-intersecting triangle "
                       f"pairs; {checks['self_intersections_inherited']} of them are in the result as they were, "
@@ -918,6 +999,36 @@ def _report(case, tri, deform, seam, placed: _Placed, ref: _Refined, cut: _Cut, 
         "timings_s": timings,
         "checks": checks,
     }
+
+
+#: whether :func:`run` computes the input's facts for the incremental checks in a thread beside the stages:
+#: True (default), False (in the checks stage), or ``"auto"`` (by the machine's load: :func:`_facts_beside`)
+FACTS_BESIDE: bool | str = True
+#: with ``FACTS_BESIDE = "auto"``, the facts are computed in the checks stage at a load average of at least this many per core
+FACTS_INLINE_LOAD = 3.0
+
+
+def _facts_beside() -> bool:
+    """:data:`FACTS_BESIDE`; ``"auto"``: in a thread unless the load average is :data:`FACTS_INLINE_LOAD` per core or more.
+
+    Measured (``benchmarks/results/speed.md``, sixth pass), fresh processes: at load 6-8 on 2 cores the
+    thread takes its CPU from the stages and adds contention, and inline was faster (1.14M triangles:
+    surgery 10.7-13.2 s wall inline, 12.5-14.4 s in the thread; the demo 2.0-2.8 against 2.2-3.2 s); in
+    the bench a few minutes later (load 7.2 falling to 4.1) the thread was faster (1.14M: 5.8 s with it,
+    7.1 s inline, where the checks stage took 3.6 s computing the facts).  Too noisy to switch by load
+    by default; on an idle machine the thread runs on the other core.  The results are the same either
+    way (the facts depend on the body alone).
+    """
+    if FACTS_BESIDE != "auto":
+        return bool(FACTS_BESIDE)
+    import os
+
+    cores = os.cpu_count() or 1
+    try:
+        load = os.getloadavg()[0]
+    except (OSError, AttributeError):  # no load average (Windows)
+        return True
+    return load < FACTS_INLINE_LOAD * cores
 
 
 def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = None, hole_weight: str = "equilateral",
@@ -977,7 +1088,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     timer = _Timer(progress)
     t_start = time.perf_counter()
     facts = pairs = pool = None
-    if not full_checks:
+    if not full_checks and _facts_beside():
         # the input's facts for the incremental checks depend on the body alone: computed alongside
         # the stages, in one thread (numpy releases the GIL in its array work)
         pool = ThreadPoolExecutor(1, thread_name_prefix="facelift-input-facts")
@@ -999,7 +1110,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         with timer.stage("place"):
             placed = _place(T, cp, case.up)
         with timer.stage("refine"):
-            ref = _refine(body, cp, placed, max_levels=max_subdivision_levels)
+            ref = _refine(body, cp, placed, max_levels=max_subdivision_levels, on_part=head_part)
         part, part_note = (_head_part(ref, cp, placed.up) if head_part else (None, "not asked for"))
         if pool is not None and part is not None:
             # the input's folded and intersecting pairs near the head depend on the body alone: looked for
@@ -1027,12 +1138,15 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     sil_report = s_["silhouette"]
     with timer.stage("compact"):
         template_vertex = _template_vertex(len(ref.V), T.mesh.n_vertices, len(V), F, cp_vertex)
-        mesh, cp_vertex = _compact(V, F, cp_vertex)
+        mesh, cp_vertex, kept_v = _compact(V, F, cp_vertex, kept=True)
+        # the result vertices that were the body's (the refined body and the splice keep its numbering first,
+        # the stages append theirs): the checks verify each claim and hash only the rest
+        vertex_source = np.where(kept_v < body.n_vertices, kept_v, -1)
     with timer.stage("checks"):
         body_facts, t_facts = facts.result() if facts is not None else (None, None)
         body_pairs, t_pairs = pairs.result() if pairs is not None else (None, None)
         checks = _checks(body, mesh, face_kind, cp_vertex, cp_final, check_intersections=check_intersections,
-                         full=full_checks, body_facts=body_facts, body_pairs=body_pairs)
+                         full=full_checks, body_facts=body_facts, body_pairs=body_pairs, vertex_source=vertex_source)
     timings = {**timer.times, "total": time.perf_counter() - t_start}
     if t_facts is not None:
         timings["input_facts_background"] = t_facts  # overlapping the stages, not part of the total
@@ -1049,7 +1163,8 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     used = s_["part"]
     report["head_part"] = {"used": used is not None, "note": part_note,
                            "faces": int(len(used.faces)) if used is not None else int(len(ref.F)),
-                           "lid_faces": int(used.n_lid_faces) if used is not None else 0}
+                           "lid_faces": int(used.n_lid_faces) if used is not None else 0,
+                           "refine_on_part": bool(ref.on_part)}
     landmarks = {n: int(i) for n, i in zip(T.cp_names, cp_vertex)}
     return Result(mesh=mesh, face_kind=face_kind, landmarks=landmarks, cp_xyz=cp_final, report=report,
                   case=case, triangulation=tri, template_vertex=template_vertex, deformation=deformation)
