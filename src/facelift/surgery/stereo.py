@@ -141,7 +141,7 @@ def texture_level(rgb, box, uv, *, fine=(0.7, 1.5), coarse=(1.5, 4.0), window_px
     a pixel.  ``ratio``: ``level`` over the same measure for the ``coarse``
     band (shading, facets, features).  Textured skin has a flat spectrum
     (ratio 0.57-0.64 on the studio-like captures, level 4-10); smooth shaded
-    skin (the bundled demo's photographs) has little fine content for its
+    skin (the bundled demo's first photographs, since replaced) has little fine content for its
     coarse one (ratio 0.25-0.27, level 2.3-2.8), a flat colour nearly none.
     Measured in ``box`` (``x0, y0, w, h``) only.
     """
@@ -556,7 +556,7 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
     Photographs that cannot be used are skipped with a reason (no image, not
     readable, the mask not in view, no skin texture: :func:`texture_level` below
     ``min_texture`` grey levels or ``min_texture_ratio`` of the coarse band where the
-    mask faces the camera: 0.4 lies between the demo's smooth-shaded photographs and
+    mask faces the camera: 0.4 lies between the demo's first (smooth-shaded) photographs and
     the tuning captures t101-t104); with fewer than two left
     ``D`` is zero.  Skips of photographs that exist are told to ``warn`` (one
     line) if given.
