@@ -277,6 +277,54 @@ def _cps_section(figs: dict, tri: dict) -> dict:
             "reprojection": _reprojection_table(tri)}
 
 
+def _photos_section(rep: dict) -> dict | None:
+    """What the silhouette fit and the stereo refinement made of each photograph (used, or skipped and why).
+
+    From the report's ``silhouette`` and ``stereo`` blocks (:mod:`facelift.surgery.silhouette`,
+    :mod:`facelift.surgery.stereo`); None when neither stage ran.
+    """
+    sil = rep.get("silhouette") if isinstance(rep.get("silhouette"), dict) else {}
+    st = rep.get("stereo") if isinstance(rep.get("stereo"), dict) else {}
+    if not sil.get("enabled") and not st.get("enabled"):
+        return None
+    cams: dict[str, dict] = {}
+    for u in sil.get("photos_used") or []:
+        if isinstance(u, dict) and "camera" in u:
+            few = (u.get("outer") or 0) >= 50 and (u.get("matched") or 0) < 0.6 * u["outer"]
+            cams.setdefault(u["camera"], {})["silhouette"] = (
+                f"used ({u.get('source', 'keyed')}): {_fmt(u.get('matched'))} of {_fmt(u.get('outer'))} contour "
+                f"points matched" + ("; few: check that this is the camera's own photograph" if few else ""))
+    for name, why in (sil.get("photos_skipped") or {}).items():
+        cams.setdefault(name, {})["silhouette"] = f"not used: {why}"
+    for name in st.get("photos_used") or []:
+        t = (st.get("texture") or {}).get(name) or {}
+        cams.setdefault(name, {})["stereo"] = f"used (skin texture {_fmt(t.get('ratio'), 2)} of the coarse)"
+    for name, why in (st.get("photos_skipped") or {}).items():
+        cams.setdefault(name, {})["stereo"] = f"not used: {why}"
+    off = {"silhouette": "off" if not sil.get("enabled") else "–", "stereo": "off" if not st.get("enabled") else "–"}
+    rows = [{"camera": n, "silhouette": c.get("silhouette", off["silhouette"]), "stereo": c.get("stereo", off["stereo"])}
+            for n, c in sorted(cams.items())]
+    summary = []
+    if sil.get("enabled"):
+        summary.append(f"Silhouette fit: {_fmt(sil.get('vertices_moved'))} mask vertices moved (median "
+                       f"{_fmt(sil.get('median_move_mm'), 2)} mm, at most {_fmt(sil.get('max_move_mm'), 2)} mm).")
+    if st.get("enabled"):
+        seen, matched = st.get("seen_by_pass") or [], st.get("matched_by_pass") or []
+        share = f"{100 * matched[0] / seen[0]:.0f} %" if seen and matched and seen[0] else "–"
+        if "disagree" in st:
+            summary.append(f"Stereo refinement: the photographs agree on only {100 * st['disagree']:.0f} % of the "
+                           f"face they see (usually 65-85 %): the mask was left as the silhouette fit made it. Check "
+                           f"that each camera's image is its own photograph and its calibration.")
+        elif len(st.get("photos_used") or []) < 2:
+            summary.append("Stereo refinement: fewer than two usable photographs, nothing moved.")
+        else:
+            summary.append(f"Stereo refinement: {len(st['photos_used'])} photographs, {share} of the vertices they "
+                           f"see matched on the first search; {_fmt(st.get('vertices_moved'))} mask vertices moved "
+                           f"(median {_fmt(st.get('median_move_mm'), 2)} mm, at most "
+                           f"{_fmt(st.get('max_move_mm'), 2)} mm).")
+    return {"id": "photos", "title": "Photographs", "rows": rows, "summary": summary}
+
+
 def _inputs_section(rep: dict) -> dict:
     inputs = dict(rep.get("inputs") or {})
     info = {"case": rep.get("case") or "", "template": rep.get("template"), "units": rep.get("units")}
@@ -357,7 +405,7 @@ def report_context(rep: dict, figs: dict[str, Path], *, viewer: bool) -> dict:
     tri = rep.get("triangulation") or {}
     sections = [_result_section(figs, viewer=viewer), _expressions_section(figs),
                 _texture_section(figs, rep.get("texture"), viewer=viewer),
-                _accuracy_section(figs, rep.get("eval")), _cps_section(figs, tri),
+                _accuracy_section(figs, rep.get("eval")), _cps_section(figs, tri), _photos_section(rep),
                 _inputs_section(rep), _stages_section(rep),
                 _checks_section(checks, rows, valid=valid, n_pass=n_pass, n_all=n_all), _more_section(rep)]
     return {"case_name": _case_name(rep.get("case") or ""), "valid": bool(valid),
