@@ -287,3 +287,34 @@ def test_the_pipelines_one_view_depths_keep_each_cp_on_its_click_ray(demo_result
         cam = case.cameras[cam_name]
         assert np.allclose(cam.project(X[i:i + 1]), cam.project(cp[i:i + 1]), atol=1e-6)  # along the ray
         assert np.linalg.norm(X[i] - cp[i]) <= 0.02 + 1e-9
+
+
+def test_swapped_photographs_are_left_out_of_both_photo_stages(tmp_path):
+    """Two of the demo's photographs swapped between their cameras (a case a person got wrong): the silhouette fit
+    leaves them out and the stereo stage leaves the mask alone, each with one warning naming them; still valid."""
+    import json
+    import shutil
+    import warnings
+
+    from conftest import DEMO
+    from facelift.io.case import load_case
+    from facelift.surgery.pipeline import _stray_silhouettes, run
+
+    assert _stray_silhouettes({"photos_used": [{"camera": "a", "outer": 135, "matched": 54},
+                                               {"camera": "b", "outer": 135, "matched": 90},
+                                               {"camera": "c", "outer": 30, "matched": 2}]}) == {"a": "54 of 135 points (40 %)"}
+    shutil.copy(DEMO.parent / "body.ply", tmp_path)
+    shutil.copytree(DEMO.parent / "photos", tmp_path / "photos")
+    doc = json.loads(DEMO.read_text())
+    cams = doc["cameras"]
+    a, b = "face_left_30", "face_right_30"
+    cams[a]["image"], cams[b]["image"] = cams[b]["image"], cams[a]["image"]
+    (tmp_path / "case.json").write_text(json.dumps(doc))
+    with warnings.catch_warnings(record=True) as told:
+        warnings.simplefilter("always")
+        res = run(load_case(tmp_path / "case.json"))
+    msgs = [str(w.message) for w in told]
+    assert any(m.startswith("silhouette:") and a in m and b in m and "not used" in m for m in msgs), msgs
+    assert any(m.startswith("stereo:") and "agree on only" in m for m in msgs), msgs
+    assert set(res.report["silhouette"]["photos_skipped"]) == {a, b}
+    assert "disagree" in res.report["stereo"] and res.ok

@@ -603,12 +603,41 @@ def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_ds
         _, b_keep = cut_mod.body_cut(ref.V, ref.F, ref.head1, B_dst, bases_dst)
     masks = {n: case.dir / c["mask"] for n, c in case.raw.get("cameras", {}).items()
              if isinstance(c, dict) and "mask" in c}  # silhouettes given with the case: no keying
-    D, rep = silhouette_mod.fit_photographs(case.cameras.values(), TV_new[t_used], local, cpv, ref.V, ref.F[b_keep],
+    cams = list(case.cameras.values())
+    D, rep = silhouette_mod.fit_photographs(cams, TV_new[t_used], local, cpv, ref.V, ref.F[b_keep],
                                             masks=masks, warn=warnings.warn, read_photo=read_photo, **(options or {}))
+    stray = _stray_silhouettes(rep)
+    if stray:  # fitted again without them: their outline is not the face the CPs placed
+        why = "; ".join(f"'{n}' {v}" for n, v in stray.items())
+        warnings.warn(f"silhouette: photo{'s' if len(stray) > 1 else ''} {', '.join(repr(n) for n in stray)} not used: "
+                      f"the outline matches too little of the face's contour ({why}; usually 64-100 %): check that "
+                      f"each camera's image is its own photograph and its calibration")
+        D, rep = silhouette_mod.fit_photographs([c for c in cams if c.name not in stray], TV_new[t_used], local, cpv,
+                                                ref.V, ref.F[b_keep], masks=masks, warn=warnings.warn,
+                                                read_photo=read_photo, **(options or {}))
+        rep = {**rep, "photos_skipped": {**rep.get("photos_skipped", {}),
+                                         **{n: f"the outline matches too little of the face's contour ({v})"
+                                            for n, v in stray.items()}}}
     TV = np.array(TV_new, dtype=float, copy=True)
     TV[t_used] += D
     rep = {"enabled": True, **rep, "seconds": round(time.perf_counter() - t0, 4)}
     return TV, (t_used, D), rep
+
+
+#: a photograph whose outline matches less than this share of the face's outer contour (of 50 points or more) is
+#: left out of the silhouette fit: 0.64-1.0 on every tuning and evaluation capture of bench_accuracy_raw.py and
+#: the demo, 0.40 with two of the demo's photographs swapped
+SILHOUETTE_MIN_MATCHED = 0.5
+
+
+def _stray_silhouettes(rep) -> dict:
+    """Camera name -> ``"matched of outer"`` for the photographs the fit matched too little of (:data:`SILHOUETTE_MIN_MATCHED`)."""
+    out = {}
+    for u in rep.get("photos_used") or []:
+        outer, matched = u.get("outer") or 0, u.get("matched") or 0
+        if outer >= 50 and matched < SILHOUETTE_MIN_MATCHED * outer:
+            out[u["camera"]] = f"{matched} of {outer} points ({100 * matched / outer:.0f} %)"
+    return out
 
 
 #: whether :func:`run` refines the mask by multi-view photo-consistency unless told (``stereo=None``), with the
