@@ -464,3 +464,22 @@ def test_the_fill_guard_part_holds_every_scaled_move():
         want = self_intersections(W, F2, faces=filled)
         got = self_intersections(W, P2, faces=pfilled, eps=eps_of(W))
         assert np.array_equal(np.unique(F2[np.unique(want)]), np.unique(P2[np.unique(got)]))
+
+
+def test_a_needle_fill_is_flipped_with_its_neighbour():
+    """Three collinear shore vertices closed by a zero-area fill triangle: its long edge is flipped with the fill
+    triangle across it (no vertex moves, orientation kept, the needle gone); body and mask faces are never touched."""
+    from facelift.surgery.holes import _min_angle_deg, flip_flat_fills
+    from facelift.surgery.kinds import FaceKind
+
+    V = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0], [1, 1, 0]])  # 0-1-2 collinear
+    F = np.array([[0, 2, 1], [2, 0, 3]])  # the needle (0, 2, 1) and its neighbour across 0-2, both facing -z/+z alike
+    n0 = np.cross(V[F[1][1]] - V[F[1][0]], V[F[1][2]] - V[F[1][0]])
+    kinds = np.full(2, FaceKind.FILL, np.int8)
+    F2, n = flip_flat_fills(V, F, kinds)
+    assert n == 1 and _min_angle_deg(V[F2]).min() > 40.0
+    assert sorted(map(tuple, np.sort(F2, axis=1))) == [(0, 1, 3), (1, 2, 3)]
+    N = np.cross(V[F2[:, 1]] - V[F2[:, 0]], V[F2[:, 2]] - V[F2[:, 0]])
+    assert (N @ n0 > 0).all()
+    F3, n = flip_flat_fills(V, F, np.array([FaceKind.FILL, FaceKind.MASK], np.int8))
+    assert n == 0 and np.array_equal(F3, F)

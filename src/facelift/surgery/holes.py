@@ -63,8 +63,7 @@ __all__ = [
     "triangulate_hole",
     "fill_holes",
     "refine_and_fair",
-    "MAX_HOLE_BOUNDARY",
-]
+    "MAX_HOLE_BOUNDARY", "flip_flat_fills"]
 
 log = logging.getLogger(__name__)
 
@@ -1809,3 +1808,71 @@ def unfold_patches(V, F, filled, *, max_rounds=8) -> tuple[np.ndarray, int]:
         if done == 0:
             break
     return F, flips
+
+
+def _min_angle_deg(P):
+    """``(k,)`` the smallest corner angle (degrees) of triangles ``P (k, 3, 3)``."""
+    e = [P[:, (i + 1) % 3] - P[:, i] for i in range(3)]
+    out = np.full(len(P), 180.0)
+    for i in range(3):
+        a, b = -e[(i - 1) % 3], e[i]
+        c = np.einsum("ij,ij->i", a, b) / np.maximum(np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-300)
+        out = np.minimum(out, np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+    return out
+
+
+def flip_flat_fills(V, F, face_kind, *, min_angle_deg: float = 0.5):
+    """``(F, n_flipped)``: fill triangles flat as a needle (a corner below ``min_angle_deg``) flipped with their neighbour.
+
+    A hole whose boundary has three nearly collinear vertices (a raw hull's voxel steps can give one) may be
+    closed by a zero-area triangle, which the checks count as degenerate.  The triangle's longest edge is
+    flipped (Lawson's edge flip) with the fill triangle across it when that raises the pair's smallest angle
+    and the new edge is not already an edge: the same surface, no vertex moved, orientation kept.  Only
+    ``FILL`` faces on both sides are touched.
+    """
+    F = np.array(F, dtype=np.int64, copy=True)
+    kind = np.asarray(face_kind)
+    fill = np.flatnonzero(kind == FaceKind.FILL)
+    if len(fill) == 0:
+        return F, 0
+    bad = fill[_min_angle_deg(V[F[fill]]) < min_angle_deg]
+    if len(bad) == 0:
+        return F, 0
+    # directed edge -> face, over the fill faces (the neighbour must be one)
+    he = {}
+    for f in fill:
+        a, b, c = (int(x) for x in F[f])
+        he[(a, b)] = f
+        he[(b, c)] = f
+        he[(c, a)] = f
+    edges = {tuple(sorted(e)) for e in zip(F.ravel(), np.roll(F, -1, axis=1).ravel())}
+    n = 0
+    for f in bad:
+        tri = F[f]
+        L = np.linalg.norm(V[np.roll(tri, -1)] - V[tri], axis=1)
+        k = int(np.argmax(L))
+        u, w, b = int(tri[k]), int(tri[(k + 1) % 3]), int(tri[(k + 2) % 3])
+        g = he.get((w, u))
+        if g is None or g == f:
+            continue
+        d = [int(x) for x in F[g] if x not in (u, w)]
+        if len(d) != 1 or d[0] == b or tuple(sorted((b, d[0]))) in edges:
+            continue
+        d = d[0]
+        new = np.array([[b, u, d], [d, w, b]])
+        old_min = _min_angle_deg(V[np.array([F[f], F[g]])]).min()
+        if _min_angle_deg(V[new]).min() <= old_min:
+            continue
+        N_old = np.cross(V[F[g][1]] - V[F[g][0]], V[F[g][2]] - V[F[g][0]])
+        if (np.cross(V[new[:, 1]] - V[new[:, 0]], V[new[:, 2]] - V[new[:, 0]]) @ N_old <= 0).any():
+            continue  # would turn a face over
+        for x, y in ((u, w), (w, b), (b, u), (w, u), (u, d), (d, w)):
+            he.pop((x, y), None)
+        edges.discard(tuple(sorted((u, w))))
+        edges.add(tuple(sorted((b, d))))
+        F[f], F[g] = new
+        for t, face in ((new[0], f), (new[1], g)):
+            for i in range(3):
+                he[(int(t[i]), int(t[(i + 1) % 3]))] = face
+        n += 1
+    return F, n

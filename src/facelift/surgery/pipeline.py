@@ -822,7 +822,9 @@ def _repair(V, F, face_kind, cp_vertex, cp_names, *, weight, check_intersections
     Nothing is done without ``check_intersections``.
     """
     if not check_intersections:
-        return V, F, face_kind, {"untangled_vertices": 0, "tangled_pairs_left": 0, "mask_faces_removed": 0}
+        F, n_flat = holes.flip_flat_fills(V, F, face_kind)
+        return V, F, face_kind, {"untangled_vertices": 0, "tangled_pairs_left": 0, "mask_faces_removed": 0,
+                                 "flat_fills_flipped": n_flat}
     # where the reshaped mask folds onto itself its vertices are relaxed; its faces are cut
     # out (and the hole filled) only where that is not enough, and the report says where
     V, n_moved, n_left = holes.untangle_mask(V, F, face_kind, cp_vertex)
@@ -836,6 +838,7 @@ def _repair(V, F, face_kind, cp_vertex, cp_names, *, weight, check_intersections
     V, F_rep, kind_rep, reattached = holes.reattach_vertices(V, F_rep, kind_rep, cp_vertex)
     mask_repair["cps_reattached"] = {cp_names[int(np.flatnonzero(cp_vertex == v)[0])]: round(d * 1000, 3)
                                      for v, d in reattached.items()}
+    F_rep, mask_repair["flat_fills_flipped"] = holes.flip_flat_fills(V, F_rep, kind_rep)  # needles of collinear shores
     return V, F_rep, kind_rep, mask_repair
 
 
