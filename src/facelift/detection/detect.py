@@ -340,6 +340,15 @@ def reproject_missing(cameras, points: dict, confidence: dict, photos: dict, lma
     return pts, conf, list(added.values())
 
 
+def _proposals_by_cp(points: dict, confidence: dict) -> dict:
+    """CP -> ``[(confidence, camera), ...]`` of its proposals in ``points`` (camera -> {cp: uv}), unsorted."""
+    by_cp: dict = {}
+    for v, p in points.items():
+        for cp in p:
+            by_cp.setdefault(cp, []).append((confidence[v][cp], v))
+    return by_cp
+
+
 def unsure_to_one_view(points: dict, confidence: dict, *, min_confidence: float) -> tuple[dict, list]:
     """Keep only the most confident proposal of each CP that has fewer than two of at least ``min_confidence``.
 
@@ -352,10 +361,7 @@ def unsure_to_one_view(points: dict, confidence: dict, *, min_confidence: float)
     dicts) and ``[{camera, cp, confidence}]`` of the proposals left out.
     """
     pts = {v: dict(p) for v, p in points.items()}
-    by_cp: dict = {}
-    for v, p in pts.items():
-        for cp in p:
-            by_cp.setdefault(cp, []).append((confidence[v][cp], v))
+    by_cp = _proposals_by_cp(pts, confidence)
     dropped = []
     for cp, cv in by_cp.items():
         cv.sort(key=lambda t: (-t[0], t[1]))
@@ -641,10 +647,7 @@ def best_views(points: dict, confidence: dict, *, relative: float) -> tuple[dict
     pts = {v: dict(p) for v, p in points.items()}
     if relative <= 0:
         return pts, []
-    by_cp: dict = {}
-    for v, p in pts.items():
-        for cp in p:
-            by_cp.setdefault(cp, []).append((confidence[v][cp], v))
+    by_cp = _proposals_by_cp(pts, confidence)
     dropped = []
     for cp, cv in by_cp.items():
         cv.sort(reverse=True)

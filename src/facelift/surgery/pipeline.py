@@ -584,6 +584,30 @@ def _prefetch_photos(case, pool) -> dict:
             if cam.image is not None and cam.name not in masks}
 
 
+def _mask_indexing(T, placed: _Placed):
+    """The mask's template vertices ``t_used``, its faces in their numbering and its CPs' (those the mask holds)."""
+    t_used = np.unique(T.mesh.F[placed.t_keep])
+    local = np.searchsorted(t_used, T.mesh.F[placed.t_keep])
+    cpv = np.searchsorted(t_used, T.cp_vertex)
+    cpv = cpv[(cpv < len(t_used)) & (t_used[np.minimum(cpv, len(t_used) - 1)] == T.cp_vertex)]
+    return t_used, local, cpv
+
+
+def _moved(TV, t_used, D):
+    """A copy of the template's vertices ``TV`` with the mask's (``t_used``) moved by ``D``."""
+    out = np.array(TV, dtype=float, copy=True)
+    out[t_used] += D
+    return out
+
+
+def _follow(deformation: Deformation, T, t_used, D) -> Deformation:
+    """``deformation`` whose warp follows the mask-wide moves ``D`` too (through its residual; ``pyramids_hull`` only)."""
+    if deformation.method != "pyramids_hull":
+        return deformation
+    D0 = deformation.residual[1] if deformation.residual is not None else np.zeros_like(D)
+    return dataclasses.replace(deformation, residual=(T.mesh.V[t_used], D0 + D))
+
+
 def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *, options=None, b_keep=None,
                 read_photo=None):
     """``silhouette``: the mask's contours onto the photographs' silhouettes (:func:`facelift.surgery.silhouette.fit_photographs`).
@@ -595,33 +619,29 @@ def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_ds
     template vertices and their moves) and the report's ``silhouette`` block.
     """
     t0 = time.perf_counter()
-    t_used = np.unique(T.mesh.F[placed.t_keep])
-    local = np.searchsorted(t_used, T.mesh.F[placed.t_keep])
-    cpv = np.searchsorted(t_used, T.cp_vertex)
-    cpv = cpv[(cpv < len(t_used)) & (t_used[np.minimum(cpv, len(t_used) - 1)] == T.cp_vertex)]
+    t_used, local, cpv = _mask_indexing(T, placed)
     if b_keep is None:
         _, b_keep = cut_mod.body_cut(ref.V, ref.F, ref.head1, B_dst, bases_dst)
     masks = {n: case.dir / c["mask"] for n, c in case.raw.get("cameras", {}).items()
              if isinstance(c, dict) and "mask" in c}  # silhouettes given with the case: no keying
     cams = list(case.cameras.values())
-    D, rep = silhouette_mod.fit_photographs(cams, TV_new[t_used], local, cpv, ref.V, ref.F[b_keep],
-                                            masks=masks, warn=warnings.warn, read_photo=read_photo, **(options or {}))
+
+    def fit(cameras):
+        return silhouette_mod.fit_photographs(cameras, TV_new[t_used], local, cpv, ref.V, ref.F[b_keep], masks=masks,
+                                              warn=warnings.warn, read_photo=read_photo, **(options or {}))
+
+    D, rep = fit(cams)
     stray = _stray_silhouettes(rep)
     if stray:  # fitted again without them: their outline is not the face the CPs placed
         why = "; ".join(f"'{n}' {v}" for n, v in stray.items())
         warnings.warn(f"silhouette: photo{'s' if len(stray) > 1 else ''} {', '.join(repr(n) for n in stray)} not used: "
                       f"the outline matches too little of the face's contour ({why}; usually 64-100 %): check that "
                       f"each camera's image is its own photograph and its calibration")
-        D, rep = silhouette_mod.fit_photographs([c for c in cams if c.name not in stray], TV_new[t_used], local, cpv,
-                                                ref.V, ref.F[b_keep], masks=masks, warn=warnings.warn,
-                                                read_photo=read_photo, **(options or {}))
+        D, rep = fit([c for c in cams if c.name not in stray])
         rep = {**rep, "photos_skipped": {**rep.get("photos_skipped", {}),
                                          **{n: f"the outline matches too little of the face's contour ({v})"
                                             for n, v in stray.items()}}}
-    TV = np.array(TV_new, dtype=float, copy=True)
-    TV[t_used] += D
-    rep = {"enabled": True, **rep, "seconds": round(time.perf_counter() - t0, 4)}
-    return TV, (t_used, D), rep
+    return _moved(TV_new, t_used, D), (t_used, D), {"enabled": True, **rep, "seconds": round(time.perf_counter() - t0, 4)}
 
 
 #: a photograph whose outline matches less than this share of the face's outer contour (of 50 points or more) is
@@ -709,18 +729,12 @@ def _stereo(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *
     and the report's ``stereo`` block.
     """
     t0 = time.perf_counter()
-    t_used = np.unique(T.mesh.F[placed.t_keep])
-    local = np.searchsorted(t_used, T.mesh.F[placed.t_keep])
-    cpv = np.searchsorted(t_used, T.cp_vertex)
-    cpv = cpv[(cpv < len(t_used)) & (t_used[np.minimum(cpv, len(t_used) - 1)] == T.cp_vertex)]
+    t_used, local, cpv = _mask_indexing(T, placed)
     if b_keep is None:
         _, b_keep = cut_mod.body_cut(ref.V, ref.F, ref.head1, B_dst, bases_dst)
     D, rep = stereo_mod.fit_stereo(case.cameras.values(), TV_new[t_used], local, cpv, ref.V, ref.F[b_keep],
                                    warn=warnings.warn, read_photo=read_photo, **(options or {}))
-    TV = np.array(TV_new, dtype=float, copy=True)
-    TV[t_used] += D
-    rep = {"enabled": True, **rep, "seconds": round(time.perf_counter() - t0, 4)}
-    return TV, (t_used, D), rep
+    return _moved(TV_new, t_used, D), (t_used, D), {"enabled": True, **rep, "seconds": round(time.perf_counter() - t0, 4)}
 
 
 def _deformation(placed: _Placed, ref: _Refined, cp_final, B_dst, bases_dst, deform, deform_options,
@@ -940,17 +954,13 @@ def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, 
             TV_new, (t_used, D_sil), sil_report = _silhouette(case, T, placed, work, TV_new, B_dst, bases_dst,
                                                               options=silhouette_options, b_keep=b_keep,
                                                               read_photo=read_photo)
-            if deformation.method == "pyramids_hull":  # warp() follows the mask-wide moves through the residual
-                D0 = residual[1] if residual is not None else np.zeros_like(D_sil)
-                deformation = dataclasses.replace(deformation, residual=(T.mesh.V[t_used], D0 + D_sil))
+            deformation = _follow(deformation, T, t_used, D_sil)  # warp() follows the mask-wide moves
     st_report = None
     if stereo:
         with timer.stage("stereo"):
             TV_new, (t_used, D_st), st_report = _stereo(case, T, placed, work, TV_new, B_dst, bases_dst,
                                                         options=stereo_options, b_keep=b_keep, read_photo=read_photo)
-            if deformation.method == "pyramids_hull":  # as the silhouette fit's moves
-                D0 = deformation.residual[1] if deformation.residual is not None else np.zeros_like(D_st)
-                deformation = dataclasses.replace(deformation, residual=(T.mesh.V[t_used], D0 + D_st))
+            deformation = _follow(deformation, T, t_used, D_st)
     with timer.stage("cut"):
         cut = _cut(T, placed, work, cp_final, TV_new, B_dst, bases_dst, b_keep=b_keep)
     with timer.stage("bridge"):
