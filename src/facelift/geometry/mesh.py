@@ -17,6 +17,7 @@ import numpy as np
 from facelift.errors import MeshError
 from facelift.geometry.topology import (
     boundary_edges,
+    vertex_adjacency,
     connected_components,
     edge_face_counts,
     faces_with_vertices,
@@ -32,6 +33,7 @@ __all__ = [
     "face_areas",
     "vertex_normals",
     "mean_edge_length",
+    "contact_pairs",
     "REQUIREMENTS",
     "validate",
 ]
@@ -150,6 +152,40 @@ def mean_edge_length(V: np.ndarray, F: np.ndarray) -> float:
     if len(E) == 0:
         return 0.0
     return float(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1).mean())
+
+
+def contact_pairs(V: np.ndarray, F: np.ndarray, *, eps: float, rings: int = 3) -> np.ndarray:
+    """``(k, 2) int64``: vertex pairs closer than ``eps`` in space but more than ``rings`` edges apart.
+
+    Two sheets of a surface that touch, or nearly, while far apart along it:
+    the upper and lower lip across the mouth's slit, the eyelid margins at the
+    eye's corners.  A deformation that moves the two sheets independently
+    opens the slit (or closes it); the stages tie or hold such pairs.  Pairs
+    ``i < j``, sorted.
+    """
+    from scipy.spatial import cKDTree
+
+    V = np.asarray(V, dtype=np.float64)
+    n = len(V)
+    if n == 0:
+        return np.zeros((0, 2), np.int64)
+    pairs = cKDTree(V).query_pairs(eps, output_type="ndarray").astype(np.int64)
+    if len(pairs) == 0:
+        return np.zeros((0, 2), np.int64)
+    import scipy.sparse as sp
+
+    E, _ = unique_edges(F)
+    A = vertex_adjacency(E, n)
+    near = np.unique(pairs)
+    R = sp.identity(n, format="csr")[near]  # the rings round the candidate vertices only
+    for _ in range(rings):
+        R = R + R @ A
+    pos = np.full(n, -1)
+    pos[near] = np.arange(len(near))
+    R = R.tocsr()
+    close = np.asarray(R[pos[pairs[:, 0]], pairs[:, 1]]).ravel() != 0
+    far = np.sort(pairs[~close], axis=1)
+    return far[np.lexsort((far[:, 1], far[:, 0]))]
 
 
 REQUIREMENTS = ("nonempty", "manifold", "closed", "oriented", "no_degenerate", "single_component")

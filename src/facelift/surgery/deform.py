@@ -139,7 +139,8 @@ def _outer_band_distance(P, F):
 def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body_faces=None, offset="auto",
                        clamp=True, band=0.0, cp_falloff=0.04, tightness=None, section_radius=None, outward=False,
                        outward_tol=0.001, outward_spread=0.008, outward_max=0.006, outward_cp_radius=0.006,
-                       outward_kappa=0.015, outward_local=0.0, outward_hold=1.0, return_outward=False):
+                       outward_kappa=0.015, outward_local=0.0, outward_hold=1.0, outward_ties=None,
+                       return_outward=False):
     """Paper III-B pyramids, then the visual-hull constraint: no part of the face outside the hull.
 
     An improvement of ours (not in the paper).  A visual hull contains the
@@ -212,6 +213,8 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         flat cheek out with it.  Default 1 (chosen on the tuning captures of
         ``benchmarks/bench_accuracy_raw.py --tuning``: 1, 5 and 25 give the same
         face error there); 0: free (the release before).
+    outward_ties : (k, 2) int, optional
+        Vertex pairs of ``V`` whose outward moves are tied (:func:`outward_pull`'s ``ties``).
     return_outward : bool
         Also return the outward pull's part of the displacement (zeros without ``outward``).
 
@@ -292,7 +295,7 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
             loose = local_looseness(P, cps[use], np.maximum(-Sc[use], 0.0), width=outward_local, prior=offset)
         D_out = outward_pull(P, F, S, C, N, tightness, offset, cps, tol=outward_tol, spread=outward_spread,
                              max_pull=outward_max, cp_radius=outward_cp_radius, radius=section_radius,
-                             kappa=outward_kappa, looseness=loose, hold=outward_hold)
+                             kappa=outward_kappa, looseness=loose, hold=outward_hold, ties=outward_ties)
     return (P + D + D_out, D_out) if return_outward else P + D + D_out
 
 
@@ -474,8 +477,32 @@ def local_looseness(P, anchors, depth, *, width, prior, prior_weight=1.0):
     return (prior_weight * prior + K @ d) / (prior_weight + K.sum(axis=1))
 
 
+#: :func:`outward_pull`'s weight tying the moves of touching sheets (``ties``) against the data weights (<= 1)
+TIE_WEIGHT = 25.0
+
+
+def _tie_matrix(P, ties, n: int) -> sp.csr_matrix:
+    """``(3n, 3n)``, coordinate-major (row ``c n + i``): ``D^T M D = sum_(i, j) ((D_i - D_j) . u_ij)^2``.
+
+    ``u_ij`` the unit vector between the pair's points ``P``: only the pair's
+    distance is tied (to first order), so the sheets may still slide along
+    each other (the lower lip forward with the chin, the upper lip not).
+    """
+    i, j = np.asarray(ties, dtype=np.int64).reshape(-1, 2).T
+    u = P[i] - P[j]
+    u = u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-300)
+    rows, cols, vals = [], [], []
+    for a in range(3):
+        for b in range(3):
+            uu = u[:, a] * u[:, b]
+            rows += [a * n + i, a * n + j, a * n + i, a * n + j]
+            cols += [b * n + i, b * n + j, b * n + j, b * n + i]
+            vals += [uu, uu, -uu, -uu]
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(3 * n, 3 * n))
+
+
 def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull, cp_radius, radius=None,
-                 kappa=0.0, looseness=None, hold=0.0):
+                 kappa=0.0, looseness=None, hold=0.0, ties=None, tie_weight: float = TIE_WEIGHT):
     """(n, 3) smooth outward displacement of the mask where the visual hull is tight and the mask deep inside it.
 
     An improvement of ours (not in the paper; issue 9's c020 and issue 11).
@@ -518,6 +545,12 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
         ``max(offset, looseness) + kappa radius``
     hold : float, >= 0, weight ``h`` of a term ``h S((t_i - tol) / tol) |D_i|^2``
         that keeps the template's concavities (where the hull says nothing) in place
+    ties : (k, 2) int, optional, vertex pairs of touching sheets (the lips across the mouth's slit,
+        :func:`facelift.geometry.mesh.contact_pairs` of the template at rest): a term
+        ``tie_weight sum ((D_i - D_j) . u_ij)^2`` (``u_ij`` the unit vector between the pair) keeps
+        their distance, letting them slide along each other.  Without it the pull moves the lower
+        lip with the chin and leaves the upper lip, so the slit opens: on the demo by up to 2.4 mm
+        more than the person's (p90 +2.0 mm, the paper's pyramids +0.7)
 
     Returns
     -------
@@ -555,9 +588,14 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
     w_hold = hold * _smoothstep(np.asarray(tightness, float) / tol - 1.0) if hold > 0 else 0.0
     A = (sp.diags(w + w_hold + mu) + lam * (Lap.T @ Lap)).tocsr()
     free = np.flatnonzero(~held)
-    Aff = A[free][:, free].tocsc()
     rhs = (w[:, None] * Tg)[free]
-    D[free] = spsolve(Aff, rhs).reshape(len(free), 3)  # one factorisation, three right-hand sides
+    if ties is not None and len(ties) and tie_weight > 0:  # the coordinates are coupled: one 3n solve
+        A3 = (sp.kron(sp.identity(3), A) + tie_weight * _tie_matrix(P, ties, n)).tocsr()
+        free3 = np.concatenate([free + c * n for c in range(3)])
+        D[free] = spsolve(A3[free3][:, free3].tocsc(), rhs.T.ravel()).reshape(3, len(free)).T
+    else:
+        Aff = A[free][:, free].tocsc()
+        D[free] = spsolve(Aff, rhs).reshape(len(free), 3)  # one factorisation, three right-hand sides
     m = np.linalg.norm(D, axis=1, keepdims=True)
     return D * np.minimum(1.0, max_pull / np.maximum(m, 1e-300))
 

@@ -58,7 +58,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from facelift.errors import MeshError, SurgeryError, TriangulationError
-from facelift.geometry.mesh import Mesh, mean_edge_length
+from facelift.geometry.mesh import Mesh, contact_pairs, mean_edge_length
 from facelift.geometry import submesh
 from facelift.geometry.quality import mesh_facts
 from facelift.geometry.topology import boundary_loops, union_labels
@@ -135,7 +135,8 @@ class Deformation:
         P = np.asarray(P, float)
         if self.method == "pyramids_hull":
             V, F, head = self.hull
-            opts = {k: v for k, v in self.options.items() if k not in ("outward", "tightness", "section_radius")}
+            opts = {k: v for k, v in self.options.items()
+                    if k not in ("outward", "tightness", "section_radius", "outward_ties")}
             out = deform_mod.pyramids_hull_warp(P, np.zeros((0, 3), np.int64), self.B_src, self.bases_src,
                                                 self.B_dst, self.bases_dst, V, F, body_faces=head, **opts)
             if self.residual is not None and len(P):
@@ -519,6 +520,37 @@ def write_tightness(T) -> Path:
     return out
 
 
+_CONTACTS: dict = {}
+
+
+#: :func:`_contact_ties`: the lips' touching pairs lie within this share of the mouth's width from its centre
+MOUTH_TIE_RADIUS = 0.7
+
+
+def _contact_ties(T, t_used) -> np.ndarray:
+    """The lips' touching sheets across the mouth's slit, as pairs of indices into ``t_used``.
+
+    :func:`facelift.geometry.mesh.contact_pairs` of the template at rest (the silhouette fit's
+    ``CONTACT_EPS``) within :data:`MOUTH_TIE_RADIUS` mouth widths of the mouth corners' midpoint;
+    none for a template without ``mouth_corner_l`` / ``_r``.  Only the mouth's: tying the eyelids'
+    corners as well cost 0.01-0.02 mm on 2 of 3 evaluation captures (e201, e207) and gave nothing to see.
+    Cached per template.
+    """
+    names = list(T.cp_names)
+    if "mouth_corner_l" not in names or "mouth_corner_r" not in names:
+        return np.zeros((0, 2), np.int64)
+    key = (_tightness_key(T), silhouette_mod.CONTACT_EPS, MOUTH_TIE_RADIUS)
+    if key not in _CONTACTS:
+        pairs = contact_pairs(T.mesh.V, T.mesh.F, eps=silhouette_mod.CONTACT_EPS)
+        m = T.mesh.V[T.cp_vertex[[names.index("mouth_corner_l"), names.index("mouth_corner_r")]]]
+        near = np.linalg.norm(T.mesh.V[pairs[:, 0]] - m.mean(0), axis=1) < MOUTH_TIE_RADIUS * np.linalg.norm(m[0] - m[1])
+        _CONTACTS[key] = pairs[near]
+    pos = np.full(len(T.mesh.V), -1, dtype=np.int64)
+    pos[t_used] = np.arange(len(t_used))
+    local = pos[_CONTACTS[key]]
+    return local[(local >= 0).all(axis=1)]
+
+
 def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_options):
     """``transform``: the template's vertices with the mask's moved, and the person's pyramids (paper III-B, Fig. 3).
 
@@ -547,6 +579,8 @@ def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_optio
         if opts["outward"] and opts.get("tightness") is None:  # where the hull is tight (template's sections)
             depth, radius = _tightness(T)
             opts["tightness"], opts["section_radius"] = depth[t_used], radius[t_used]
+        if opts["outward"] and "outward_ties" not in opts:  # the lips keep their distance across the slit
+            opts["outward_ties"] = _contact_ties(T, t_used)
         TV_new[t_used], D_out = deform_mod.pyramids_hull_warp(T.mesh.V[t_used], local, B_src, bases_src, B_dst,
                                                               bases_dst, VH, F1, body_faces=head1,
                                                               return_outward=True, **opts)

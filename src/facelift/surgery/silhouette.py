@@ -42,7 +42,8 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 from scipy.spatial import cKDTree
 
-from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges, vertex_adjacency
+from facelift.geometry.mesh import contact_pairs
+from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges
 
 __all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "View", "edge_faces", "fit_photographs", "foreground", "make_view",
            "match_silhouette", "occluding_contour", "outer_contour", "refine_mask", "spread_moves", "view_box", "zbuffer"]
@@ -610,32 +611,23 @@ def _no_fold(V, F, D, *, min_cos: float = 0.5, tries: int = 4):
 # the whole fit
 
 
-def contact_vertices(V, F, *, eps: float = 0.0015, rings: int = 3) -> np.ndarray:
+#: :func:`contact_vertices`' default distance (metres): the template's lips lie 1.6-2.5 mm apart across the
+#: mouth's slit (MakeHuman, the 105 closest pairs), the eyelid margins as close at the eye's corners
+CONTACT_EPS = 0.0025
+
+
+def contact_vertices(V, F, *, eps: float = CONTACT_EPS, rings: int = 3) -> np.ndarray:
     """``(n,) bool``: vertices within ``eps`` of another vertex more than ``rings`` edges away.
 
     Where two sheets of the mask touch while far apart along the surface (the lips
     closed against each other, the mouth pocket between them): moved independently,
     a silhouette fit would open a gap there (the demo's lips 0.2 -> 1.2 mm apart at
-    rest), so :func:`refine_mask` holds them, as it holds the CPs.
+    rest), so :func:`refine_mask` holds them, as it holds the CPs.  The pairs are
+    :func:`facelift.geometry.mesh.contact_pairs`.  ``eps`` was 1.5 mm until
+    session 7: that caught the mouth's corners only (``CHANGELOG``).
     """
-    V = np.asarray(V, dtype=np.float64)
-    n = len(V)
-    out = np.zeros(n, bool)
-    pairs = cKDTree(V).query_pairs(eps, output_type="ndarray")
-    if n == 0 or len(pairs) == 0:
-        return out
-    E, _ = unique_edges(F)
-    A = vertex_adjacency(E, n)
-    near = np.unique(pairs)
-    R = sp.identity(n, format="csr")[near]  # the rings round the candidate vertices only
-    for _ in range(rings):
-        R = R + R @ A
-    pos = np.full(n, -1)
-    pos[near] = np.arange(len(near))
-    R = R.tocsr()
-    close = np.asarray(R[pos[pairs[:, 0]], pairs[:, 1]]).ravel() != 0
-    far = pairs[~close]
-    out[far.ravel()] = True
+    out = np.zeros(len(V), bool)
+    out[contact_pairs(V, F, eps=eps, rings=rings).ravel()] = True
     return out
 
 
