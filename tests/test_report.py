@@ -394,13 +394,15 @@ def test_photo_labels_do_not_overlap_labels_or_markers():
 
 def test_photographs_section_says_what_each_stage_made_of_each_photograph():
     """The silhouette fit's and the stereo refinement's use of each photograph, skips with their reason, the
-    photographs' disagreement, and a photograph whose contour hardly matched flagged; no section when both are off."""
+    photographs' disagreement, a photograph whose contour hardly matched flagged, its share outside the hull told;
+    no section when both are off."""
     from facelift.viz.report import _photos_section
 
     assert _photos_section({"silhouette": {"enabled": False}, "stereo": {"enabled": False}}) is None
     assert _photos_section({}) is None
     rep = {"silhouette": {"enabled": True, "vertices_moved": 900, "median_move_mm": 0.4, "max_move_mm": 2.0,
-                          "photos_used": [{"camera": "a", "source": "keyed", "outer": 135, "matched": 54},
+                          "photos_used": [{"camera": "a", "source": "keyed", "outer": 135, "matched": 54,
+                                           "outside_hull": 0.021},
                                           {"camera": "b", "source": "mask", "outer": 130, "matched": 128}],
                           "photos_skipped": {"c": "no person in front of the backdrop"}},
            "stereo": {"enabled": True, "photos_used": ["a", "b"], "texture": {"a": {"ratio": 0.6}, "b": {"ratio": 0.7}},
@@ -409,8 +411,10 @@ def test_photographs_section_says_what_each_stage_made_of_each_photograph():
     s = _photos_section(rep)
     rows = {r["camera"]: r for r in s["rows"]}
     assert set(rows) == {"a", "b", "c"}
-    assert "54 of 135" in rows["a"]["silhouette"] and "check that this is the camera's own" in rows["a"]["silhouette"]
-    assert "check" not in rows["b"]["silhouette"] and "(mask)" in rows["b"]["silhouette"]
+    assert "54 of 135" in rows["a"]["silhouette"] and "few: the face's outline differs" in rows["a"]["silhouette"]
+    assert "2.1 % of the person outside the visual hull" in rows["a"]["silhouette"]
+    assert "few" not in rows["b"]["silhouette"] and "(mask)" in rows["b"]["silhouette"]
+    assert "outside" not in rows["b"]["silhouette"]
     assert rows["c"]["silhouette"].startswith("not used: no person") and rows["c"]["stereo"].startswith("not used")
     assert any("agree on only 23 %" in line for line in s["summary"])
     del rep["stereo"]["disagree"]

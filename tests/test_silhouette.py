@@ -307,3 +307,18 @@ def test_the_fits_cg_is_scipys_bit_for_bit():
     got, info_g = S._jacobi_cg(M, b.copy(), dinv, rtol=1e-12, maxiter=7)
     assert info_w == info_g == 7
     np.testing.assert_array_equal(got, want)
+
+
+def test_outside_hull_is_the_share_of_the_person_the_hull_does_not_cover():
+    """A person of 40 x 40 px; the hull's z-buffer covers the left 30 columns: 10/40 outside (2 px margin: 8/40)."""
+    from types import SimpleNamespace
+
+    alpha = np.zeros((100, 100), np.float32)
+    alpha[30:70, 30:70] = 1.0
+    ids = np.full((80, 80), -1, np.int64)  # box (10, 10, 80, 80): image columns 10..89
+    ids[:, :50] = 0  # image columns 10..59 covered
+    view = S.View(SimpleNamespace(), alpha, (10, 10, 80, 80), (ids, np.zeros((80, 80))))
+    assert S.outside_hull(view, np.zeros((0, 3)), margin_px=0) == pytest.approx(10 / 40)
+    assert S.outside_hull(view, np.zeros((0, 3)), margin_px=2) == pytest.approx(8 / 40)
+    full = S.View(SimpleNamespace(), alpha, (10, 10, 80, 80), (np.zeros((80, 80), np.int64), np.zeros((80, 80))))
+    assert S.outside_hull(full, np.zeros((0, 3))) == 0.0

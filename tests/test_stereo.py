@@ -291,7 +291,7 @@ def test_the_pipelines_one_view_depths_keep_each_cp_on_its_click_ray(demo_result
 
 def test_swapped_photographs_are_left_out_of_both_photo_stages(tmp_path):
     """Two of the demo's photographs swapped between their cameras (a case a person got wrong): the silhouette fit
-    leaves them out and the stereo stage leaves the mask alone, each with one warning naming them; still valid."""
+    leaves them out (the person lies outside the hull's outline there) and the stereo stage leaves the mask alone, each with one warning naming them; still valid."""
     import json
     import shutil
     import warnings
@@ -300,9 +300,9 @@ def test_swapped_photographs_are_left_out_of_both_photo_stages(tmp_path):
     from facelift.io.case import load_case
     from facelift.surgery.pipeline import _stray_silhouettes, run
 
-    assert _stray_silhouettes({"photos_used": [{"camera": "a", "outer": 135, "matched": 54},
-                                               {"camera": "b", "outer": 135, "matched": 90},
-                                               {"camera": "c", "outer": 30, "matched": 2}]}) == {"a": "54 of 135 points (40 %)"}
+    assert _stray_silhouettes({"photos_used": [{"camera": "a", "outside_hull": 0.104},
+                                               {"camera": "b", "outside_hull": 0.004},
+                                               {"camera": "c"}]}) == {"a": "10.4 % of the person"}
     shutil.copy(DEMO.parent / "body.ply", tmp_path)
     shutil.copytree(DEMO.parent / "photos", tmp_path / "photos")
     doc = json.loads(DEMO.read_text())

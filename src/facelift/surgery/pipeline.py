@@ -662,35 +662,39 @@ def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_ds
 
     def fit(cameras):
         return silhouette_mod.fit_photographs(cameras, TV_new[t_used], local, cpv, ref.V, ref.F[b_keep], masks=masks,
-                                              warn=warnings.warn, read_photo=read_photo, **(options or {}))
+                                              warn=warnings.warn, read_photo=read_photo, hull_F=ref.F[~b_keep],
+                                              **(options or {}))
 
     D, rep = fit(cams)
     stray = _stray_silhouettes(rep)
-    if stray:  # fitted again without them: their outline is not the face the CPs placed
+    if stray:  # fitted again without them: the person is where the hull has no room for them
         why = "; ".join(f"'{n}' {v}" for n, v in stray.items())
         warnings.warn(f"silhouette: photo{'s' if len(stray) > 1 else ''} {', '.join(repr(n) for n in stray)} not used: "
-                      f"the outline matches too little of the face's contour ({why}; usually 64-100 %): check that "
+                      f"the person lies outside the visual hull's outline ({why}; usually under 1 %): check that "
                       f"each camera's image is its own photograph and its calibration")
         D, rep = fit([c for c in cams if c.name not in stray])
         rep = {**rep, "photos_skipped": {**rep.get("photos_skipped", {}),
-                                         **{n: f"the outline matches too little of the face's contour ({v})"
+                                         **{n: f"the person lies outside the visual hull's outline ({v})"
                                             for n, v in stray.items()}}}
     return _moved(TV_new, t_used, D), (t_used, D), {"enabled": True, **rep, "seconds": round(time.perf_counter() - t0, 4)}
 
 
-#: a photograph whose outline matches less than this share of the face's outer contour (of 50 points or more) is
-#: left out of the silhouette fit: 0.64-1.0 on every tuning and evaluation capture of bench_accuracy_raw.py and
-#: the demo, 0.40 with two of the demo's photographs swapped
-SILHOUETTE_MIN_MATCHED = 0.5
+#: a photograph whose keyed person lies more than this share outside the visual hull's projection
+#: (:func:`facelift.surgery.silhouette.outside_hull`) is left out of the silhouette fit: at most 0.005 on every
+#: tuning, evaluation and robustness capture measured and the demo, 0.103-0.105 with two of the demo's
+#: photographs swapped.  (Until session 7 the rule was the share of the face's contour matched, < 0.5: it took
+#: 0.39-0.40 for the swapped photographs but also 0.42-0.43 for a 60-degree photograph of a face with 5 mm bumps,
+#: which it left out at a cost of 0.03 mm.)
+SILHOUETTE_MAX_OUTSIDE = 0.03
 
 
 def _stray_silhouettes(rep) -> dict:
-    """Camera name -> ``"matched of outer"`` for the photographs the fit matched too little of (:data:`SILHOUETTE_MIN_MATCHED`)."""
+    """Camera name -> ``"x % of the person"`` for the photographs whose person lies outside the hull (:data:`SILHOUETTE_MAX_OUTSIDE`)."""
     out = {}
     for u in rep.get("photos_used") or []:
-        outer, matched = u.get("outer") or 0, u.get("matched") or 0
-        if outer >= 50 and matched < SILHOUETTE_MIN_MATCHED * outer:
-            out[u["camera"]] = f"{matched} of {outer} points ({100 * matched / outer:.0f} %)"
+        share = u.get("outside_hull")
+        if share is not None and share > SILHOUETTE_MAX_OUTSIDE:
+            out[u["camera"]] = f"{100 * share:.1f} % of the person"
     return out
 
 

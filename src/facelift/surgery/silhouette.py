@@ -46,7 +46,8 @@ from facelift.geometry.mesh import contact_pairs
 from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges
 
 __all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "View", "edge_faces", "fit_photographs", "foreground", "make_view",
-           "match_silhouette", "occluding_contour", "outer_contour", "refine_mask", "spread_moves", "view_box", "zbuffer"]
+           "match_silhouette", "occluding_contour", "outer_contour", "outside_hull", "refine_mask", "spread_moves",
+           "view_box", "zbuffer"]
 
 
 def _smoothstep(x):
@@ -768,8 +769,39 @@ FIT_DEFAULTS = {"iterations": 3, "window": 0.003, "spread": 0.012, "max_move": 0
                 "cp_radius": 0.004, "consistency": 0.001, "min_points": 5, "measure": False}
 
 
+def outside_hull(view: View, body_V, extra_F=None, *, margin_px: int = 2) -> float:
+    """Share of the person's pixels in ``view``'s box that no part of the visual hull covers.
+
+    The visual hull contains the person, so in a photograph taken with the
+    calibration given, the person's silhouette lies inside the hull's
+    projection (up to the keying's edge, ``margin_px``).  A photograph given to
+    the wrong camera, or a wrong calibration, puts part of the person where the
+    hull has no room for them: 10.3-10.5 % with two of the demo's photographs
+    swapped; at most 0.5 % on every capture of the benchmarks measured (tuning,
+    evaluation, robustness configurations with 5 mm bumps and 12 mm voxels).
+    The hull is the view's body z-buffer (:attr:`View.body`) with the faces
+    ``extra_F`` of ``body_V`` drawn over it (the head region the cut removes).
+    """
+    x0, y0, w, h = view.box
+    person = np.asarray(view.alpha)[y0:y0 + h, x0:x0 + w] > 0.5
+    n = int(person.sum())
+    if n == 0 or view.body is None and (extra_F is None or len(extra_F) == 0):
+        return 0.0
+    cover = np.zeros((h, w), bool) if view.body is None else view.body[0] >= 0
+    if extra_F is not None and len(extra_F):
+        extra_F = np.asarray(extra_F, dtype=np.int64)
+        used = np.unique(extra_F)
+        uv, z = _project(view.camera, np.asarray(body_V, dtype=np.float64)[used])
+        ids, _ = zbuffer(uv, z, np.searchsorted(used, extra_F), view.box)
+        cover |= ids >= 0
+    if margin_px > 0:
+        k = 2 * int(margin_px) + 1
+        cover = cv2.dilate(cover.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+    return float((person & ~cover).sum()) / n
+
+
 def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks=None, read_photo=None, read_mask=None,
-                    warn=None, **options):
+                    warn=None, hull_F=None, **options):
     """The mask fitted to the silhouettes of every photograph it can use; ``(D (n, 3), report dict)``.
 
     Photographs that cannot be used are skipped with a reason (no image, not
@@ -785,6 +817,8 @@ def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks
         instead of keying that camera's photograph (which then need not exist)
     read_photo : ``camera -> (h, w, 3) uint8`` (default :func:`facelift.io.textured.read_photo`)
     read_mask : ``(path, width, height) -> (h, w) float`` (default :func:`facelift.io.images.read_mask`)
+    hull_F : faces of ``body_V`` that, with ``body_F``, make the whole visual hull (the head region the cut
+        removes): each used photograph's :func:`outside_hull` share is reported (``outside_hull``); None: not measured
     options : :func:`refine_mask`'s keywords (:data:`FIT_DEFAULTS`)
     """
     if read_photo is None:
@@ -820,6 +854,8 @@ def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks
         views.append(make_view(cam, fg.alpha, box, body_V, body_F))
         used.append({"camera": cam.name, "confidence": round(fg.confidence, 3),
                      "source": "mask" if cam.name in masks else "keyed"})
+        if hull_F is not None and body_V is not None:
+            used[-1]["outside_hull"] = round(outside_hull(views[-1], body_V, hull_F), 5)
     if warn is not None:
         for name, why in skipped.items():
             if why != "no photograph":

@@ -291,9 +291,11 @@ def _photos_section(rep: dict) -> dict | None:
     for u in sil.get("photos_used") or []:
         if isinstance(u, dict) and "camera" in u:
             few = (u.get("outer") or 0) >= 50 and (u.get("matched") or 0) < 0.6 * u["outer"]
+            out = u.get("outside_hull")
             cams.setdefault(u["camera"], {})["silhouette"] = (
                 f"used ({u.get('source', 'keyed')}): {_fmt(u.get('matched'))} of {_fmt(u.get('outer'))} contour "
-                f"points matched" + ("; few: check that this is the camera's own photograph" if few else ""))
+                f"points matched" + ("; few: the face's outline differs from the template's there" if few else "")
+                + (f"; {100 * out:.1f} % of the person outside the visual hull's outline" if out is not None else ""))
     for name, why in (sil.get("photos_skipped") or {}).items():
         cams.setdefault(name, {})["silhouette"] = f"not used: {why}"
     for name in st.get("photos_used") or []:
