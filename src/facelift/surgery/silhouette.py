@@ -42,10 +42,12 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 from scipy.spatial import cKDTree
 
-from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges, vertex_adjacency
+from facelift.geometry.mesh import contact_pairs
+from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges
 
 __all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "View", "edge_faces", "fit_photographs", "foreground", "make_view",
-           "match_silhouette", "occluding_contour", "outer_contour", "refine_mask", "spread_moves", "view_box", "zbuffer"]
+           "match_silhouette", "occluding_contour", "outer_contour", "outside_hull", "refine_mask", "spread_moves",
+           "view_box", "zbuffer"]
 
 
 def _smoothstep(x):
@@ -610,32 +612,23 @@ def _no_fold(V, F, D, *, min_cos: float = 0.5, tries: int = 4):
 # the whole fit
 
 
-def contact_vertices(V, F, *, eps: float = 0.0015, rings: int = 3) -> np.ndarray:
+#: :func:`contact_vertices`' default distance (metres): the template's lips lie 1.6-2.5 mm apart across the
+#: mouth's slit (MakeHuman, the 105 closest pairs), the eyelid margins as close at the eye's corners
+CONTACT_EPS = 0.0025
+
+
+def contact_vertices(V, F, *, eps: float = CONTACT_EPS, rings: int = 3) -> np.ndarray:
     """``(n,) bool``: vertices within ``eps`` of another vertex more than ``rings`` edges away.
 
     Where two sheets of the mask touch while far apart along the surface (the lips
     closed against each other, the mouth pocket between them): moved independently,
     a silhouette fit would open a gap there (the demo's lips 0.2 -> 1.2 mm apart at
-    rest), so :func:`refine_mask` holds them, as it holds the CPs.
+    rest), so :func:`refine_mask` holds them, as it holds the CPs.  The pairs are
+    :func:`facelift.geometry.mesh.contact_pairs`.  ``eps`` was 1.5 mm until
+    session 7: that caught the mouth's corners only (``CHANGELOG``).
     """
-    V = np.asarray(V, dtype=np.float64)
-    n = len(V)
-    out = np.zeros(n, bool)
-    pairs = cKDTree(V).query_pairs(eps, output_type="ndarray")
-    if n == 0 or len(pairs) == 0:
-        return out
-    E, _ = unique_edges(F)
-    A = vertex_adjacency(E, n)
-    near = np.unique(pairs)
-    R = sp.identity(n, format="csr")[near]  # the rings round the candidate vertices only
-    for _ in range(rings):
-        R = R + R @ A
-    pos = np.full(n, -1)
-    pos[near] = np.arange(len(near))
-    R = R.tocsr()
-    close = np.asarray(R[pos[pairs[:, 0]], pairs[:, 1]]).ravel() != 0
-    far = pairs[~close]
-    out[far.ravel()] = True
+    out = np.zeros(len(V), bool)
+    out[contact_pairs(V, F, eps=eps, rings=rings).ravel()] = True
     return out
 
 
@@ -776,8 +769,39 @@ FIT_DEFAULTS = {"iterations": 3, "window": 0.003, "spread": 0.012, "max_move": 0
                 "cp_radius": 0.004, "consistency": 0.001, "min_points": 5, "measure": False}
 
 
+def outside_hull(view: View, body_V, extra_F=None, *, margin_px: int = 2) -> float:
+    """Share of the person's pixels in ``view``'s box that no part of the visual hull covers.
+
+    The visual hull contains the person, so in a photograph taken with the
+    calibration given, the person's silhouette lies inside the hull's
+    projection (up to the keying's edge, ``margin_px``).  A photograph given to
+    the wrong camera, or a wrong calibration, puts part of the person where the
+    hull has no room for them: 10.3-10.5 % with two of the demo's photographs
+    swapped; at most 0.5 % on every capture of the benchmarks measured (tuning,
+    evaluation, robustness configurations with 5 mm bumps and 12 mm voxels).
+    The hull is the view's body z-buffer (:attr:`View.body`) with the faces
+    ``extra_F`` of ``body_V`` drawn over it (the head region the cut removes).
+    """
+    x0, y0, w, h = view.box
+    person = np.asarray(view.alpha)[y0:y0 + h, x0:x0 + w] > 0.5
+    n = int(person.sum())
+    if n == 0 or view.body is None and (extra_F is None or len(extra_F) == 0):
+        return 0.0
+    cover = np.zeros((h, w), bool) if view.body is None else view.body[0] >= 0
+    if extra_F is not None and len(extra_F):
+        extra_F = np.asarray(extra_F, dtype=np.int64)
+        used = np.unique(extra_F)
+        uv, z = _project(view.camera, np.asarray(body_V, dtype=np.float64)[used])
+        ids, _ = zbuffer(uv, z, np.searchsorted(used, extra_F), view.box)
+        cover |= ids >= 0
+    if margin_px > 0:
+        k = 2 * int(margin_px) + 1
+        cover = cv2.dilate(cover.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+    return float((person & ~cover).sum()) / n
+
+
 def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks=None, read_photo=None, read_mask=None,
-                    warn=None, **options):
+                    warn=None, hull_F=None, **options):
     """The mask fitted to the silhouettes of every photograph it can use; ``(D (n, 3), report dict)``.
 
     Photographs that cannot be used are skipped with a reason (no image, not
@@ -793,6 +817,8 @@ def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks
         instead of keying that camera's photograph (which then need not exist)
     read_photo : ``camera -> (h, w, 3) uint8`` (default :func:`facelift.io.textured.read_photo`)
     read_mask : ``(path, width, height) -> (h, w) float`` (default :func:`facelift.io.images.read_mask`)
+    hull_F : faces of ``body_V`` that, with ``body_F``, make the whole visual hull (the head region the cut
+        removes): each used photograph's :func:`outside_hull` share is reported (``outside_hull``); None: not measured
     options : :func:`refine_mask`'s keywords (:data:`FIT_DEFAULTS`)
     """
     if read_photo is None:
@@ -828,6 +854,8 @@ def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks
         views.append(make_view(cam, fg.alpha, box, body_V, body_F))
         used.append({"camera": cam.name, "confidence": round(fg.confidence, 3),
                      "source": "mask" if cam.name in masks else "keyed"})
+        if hull_F is not None and body_V is not None:
+            used[-1]["outside_hull"] = round(outside_hull(views[-1], body_V, hull_F), 5)
     if warn is not None:
         for name, why in skipped.items():
             if why != "no photograph":
