@@ -96,6 +96,8 @@ METHODS = {
                               {"stereo_options": {"band_margin": 0.006, "band_min_ncc": 0.9}}),
     "pyramids_hull_band3": ("default + stereo moves 3-12 mm from the mask's border kept where NCC >= 0.85",
                             {"stereo_options": {"band_margin": 0.003, "band_min_ncc": 0.85}}),
+    "pyramids_hull_reread": ("default + one-view CPs' depths re-read from a first pass of the silhouette fit and "
+                             "stereo with them free (pipeline._reread_depths)", {"cp_reread": True}),
     "pyramids_hull_noout": ("default without the outward pull", {"deform_options": {"outward": False}}),
     "pyramids_hull_sr125": ("default with the seam pull's band 1.25 spacings wide", {"seam_radius": 1.25}),
     "pyramids_hull_sr05": ("default with the seam pull's band 0.5 spacings wide", {"seam_radius": 0.5}),

@@ -71,7 +71,7 @@ from facelift.surgery import silhouette as silhouette_mod
 from facelift.surgery import stereo as stereo_mod
 from facelift.surgery.holes import triangulate_hole
 from facelift.surgery.kinds import FaceKind
-from facelift.surgery.triangulate import Triangulation, place_cps
+from facelift.surgery.triangulate import Triangulation, hull_intervals, place_cps, ray_mesh_hits
 from facelift.surgery import verdict as verdict_mod
 from facelift.surgery.verdict import NEAR_FACE, removed_mask_faces, verdict
 
@@ -79,7 +79,7 @@ __all__ = ["FACE_KIND", "NEAR_FACE", "STAGES", "Deformation", "Result", "cp_sour
            "triangulate_case"]
 
 #: :func:`run`'s stages, in order (each timed under its name, and told to ``progress``)
-STAGES = ("triangulate", "place", "refine", "snap", "transform", "silhouette", "stereo", "cut", "bridge", "adapt", "fill", "repair",
+STAGES = ("triangulate", "place", "refine", "reread", "snap", "transform", "silhouette", "stereo", "cut", "bridge", "adapt", "fill", "repair",
           "compact", "checks")
 
 #: face kind names and values in :attr:`Result.face_kind` (:class:`~facelift.surgery.kinds.FaceKind`)
@@ -584,12 +584,18 @@ def _prefetch_photos(case, pool) -> dict:
             if cam.image is not None and cam.name not in masks}
 
 
-def _mask_indexing(T, placed: _Placed):
-    """The mask's template vertices ``t_used``, its faces in their numbering and its CPs' (those the mask holds)."""
+def _mask_indexing(T, placed: _Placed, release=()):
+    """The mask's template vertices ``t_used``, its faces in their numbering and its CPs' (those the mask holds).
+
+    ``release``: template CP indices left out of the held CPs.
+    """
     t_used = np.unique(T.mesh.F[placed.t_keep])
     local = np.searchsorted(t_used, T.mesh.F[placed.t_keep])
-    cpv = np.searchsorted(t_used, T.cp_vertex)
-    cpv = cpv[(cpv < len(t_used)) & (t_used[np.minimum(cpv, len(t_used) - 1)] == T.cp_vertex)]
+    held = np.ones(len(T.cp_vertex), bool)
+    held[np.asarray(release, dtype=np.int64)] = False
+    cv = np.asarray(T.cp_vertex)[held]
+    cpv = np.searchsorted(t_used, cv)
+    cpv = cpv[(cpv < len(t_used)) & (t_used[np.minimum(cpv, len(t_used) - 1)] == cv)]
     return t_used, local, cpv
 
 
@@ -609,17 +615,17 @@ def _follow(deformation: Deformation, T, t_used, D) -> Deformation:
 
 
 def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *, options=None, b_keep=None,
-                read_photo=None):
+                read_photo=None, release=()):
     """``silhouette``: the mask's contours onto the photographs' silhouettes (:func:`facelift.surgery.silhouette.fit_photographs`).
 
     The mask is rendered with the body faces the cut will keep (``b_keep``, :func:`facelift.surgery.cut.body_cut`'s,
     computed here if not given); ``read_photo``: :func:`_photo_reader`'s (else each photograph is read
-    here).  Returns the
-    template's vertices with the mask's moved, ``(t_used, D)`` (the mask's
+    here).  ``release``: template CP indices whose vertices are not held (:func:`_reread_depths`' first pass).
+    Returns the template's vertices with the mask's moved, ``(t_used, D)`` (the mask's
     template vertices and their moves) and the report's ``silhouette`` block.
     """
     t0 = time.perf_counter()
-    t_used, local, cpv = _mask_indexing(T, placed)
+    t_used, local, cpv = _mask_indexing(T, placed, release)
     if b_keep is None:
         _, b_keep = cut_mod.body_cut(ref.V, ref.F, ref.head1, B_dst, bases_dst)
     masks = {n: case.dir / c["mask"] for n, c in case.raw.get("cameras", {}).items()
@@ -721,7 +727,7 @@ def _photo_reader(photos=None):
 
 
 def _stereo(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *, options=None, b_keep=None,
-            read_photo=None):
+            read_photo=None, release=()):
     """``stereo``: the mask moved along its normals to where the photographs agree (:func:`facelift.surgery.stereo.fit_stereo`).
 
     As :func:`_silhouette`: the mask is rendered with the body faces the cut will
@@ -729,12 +735,84 @@ def _stereo(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *
     and the report's ``stereo`` block.
     """
     t0 = time.perf_counter()
-    t_used, local, cpv = _mask_indexing(T, placed)
+    t_used, local, cpv = _mask_indexing(T, placed, release)
     if b_keep is None:
         _, b_keep = cut_mod.body_cut(ref.V, ref.F, ref.head1, B_dst, bases_dst)
     D, rep = stereo_mod.fit_stereo(case.cameras.values(), TV_new[t_used], local, cpv, ref.V, ref.F[b_keep],
                                    warn=warnings.warn, read_photo=read_photo, **(options or {}))
     return _moved(TV_new, t_used, D), (t_used, D), {"enabled": True, **rep, "seconds": round(time.perf_counter() - t0, 4)}
+
+
+def _one_view(case, T, tri) -> np.ndarray:
+    """Template CP indices of the CPs placed from one photograph (``one_view_hull``), template CP order."""
+    src = {r["cp"]: r["source"] for r in tri.table()}
+    return np.array([i for i, n in enumerate(T.cp_names) if src.get(n) == "one_view_hull"], np.int64)
+
+
+def _first_pass(case, T, cp, placed: _Placed, ref: _Refined, part, release, *, seam, seam_radius, deform,
+                deform_options, silhouette, silhouette_options, stereo, stereo_options, photos, **_):
+    """``snap`` to ``stereo`` with the CPs ``release`` not held by the photo stages: ``(n_t, 3)`` template vertices as moved.
+
+    The first pass of :func:`_reread_depths`: the deformation places the mask as usual (every CP a
+    pyramid corner), then the silhouette fit and the stereo refinement move it with the released CPs'
+    vertices free, so that where the photographs see the surface round a released CP they, not the CP,
+    decide where it lies.
+    """
+    work = ref if part is None else _on_part(ref, part)
+    cp_final, work = _snap(T, cp, work, seam=seam, seam_radius=seam_radius)
+    TV_new, B_dst, bases_dst, _ = _transform(T, placed, work, cp_final, deform, deform_options)
+    read_photo = _photo_reader(photos)
+    b_keep = cut_mod.body_cut(work.V, work.F, work.head1, B_dst, bases_dst)[1]
+    with warnings.catch_warnings():  # the second pass tells them
+        warnings.simplefilter("ignore")
+        if silhouette:
+            TV_new, _, _ = _silhouette(case, T, placed, work, TV_new, B_dst, bases_dst, options=silhouette_options,
+                                       b_keep=b_keep, read_photo=read_photo, release=release)
+        if stereo:
+            TV_new, _, _ = _stereo(case, T, placed, work, TV_new, B_dst, bases_dst, options=stereo_options,
+                                   b_keep=b_keep, read_photo=read_photo, release=release)
+    return TV_new
+
+
+#: whether :func:`run` re-reads the depth of the CPs clicked in one photograph from a first pass of the photo stages
+#: (``cp_reread=None``: with the silhouette fit or the stereo stage); see :func:`_reread_depths`
+CP_REREAD_DEFAULT = False
+
+
+def _reread_depths(case, T, tri, cp, placed: _Placed, ref: _Refined, part, opts):
+    """``reread``: the one-view CPs moved along their click's ray to where a first pass of the photo stages puts them.
+
+    Not in the paper (issue 11: the depth of a CP clicked in one photograph is the template's guess,
+    bounded by the visual hull).  A first pass (:func:`_first_pass`) runs the deformation, the silhouette
+    fit and the stereo refinement with those CPs' vertices free: the photographs' contours and the
+    patches matched round a CP move its vertex with its neighbours.  Each CP then goes to the depth of
+    its moved vertex along its ray, ``lam' = d . (X' - C)``, no nearer than the ray's first hit of the
+    hull (which contains the person); the normal pass runs from there.  The lateral part of the move is
+    dropped: the click fixes it.  A CP on the mask's border (a seam CP) is held by both stages and
+    does not move.  Returns the CPs ``(c, 3)`` and the report block.
+    """
+    from facelift.surgery.triangulate import _click_rays
+
+    one = _one_view(case, T, tri)
+    if len(one) == 0:
+        return cp, {"enabled": True, "moved": {}}
+    TV = None
+    if part is not None:
+        try:
+            TV = _first_pass(case, T, cp, placed, ref, part, one, **opts)
+        except (submesh.PartError, SurgeryError, MeshError):
+            TV = None
+    if TV is None:
+        TV = _first_pass(case, T, cp, placed, ref, None, one, **opts)
+    names = [T.cp_names[i] for i in one]
+    O, D, _ = _click_rays(case.cameras, case.points_2d, names, tuple(sorted(case.points_2d)))
+    lam = np.einsum("ij,ij->i", TV[T.cp_vertex[one]] - O, D)
+    entry, _ = hull_intervals(ray_mesh_hits(O, D, case.body.V, case.body.F))
+    lam = np.where(np.isfinite(entry), np.fmax(lam, entry), lam)
+    out = np.array(cp, dtype=float, copy=True)
+    out[one] = O + lam[:, None] * D
+    moves = np.einsum("ij,ij->i", out[one] - cp[one], D)
+    return out, {"enabled": True, "moved": {n: round(1e3 * float(m), 3) for n, m in zip(names, moves) if abs(m) > 1e-6}}
 
 
 def _deformation(placed: _Placed, ref: _Refined, cp_final, B_dst, bases_dst, deform, deform_options,
@@ -1078,7 +1156,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         progress=None, seam: str | None = None, seam_radius: float = 0.75, full_checks: bool = False,
         silhouette: bool | None = None, silhouette_options: dict | None = None, head_part: bool = True,
         stereo: bool | None = None, stereo_options: dict | None = None, cp_depth: bool | None = None,
-        cp_depth_options: dict | None = None) -> Result:
+        cp_depth_options: dict | None = None, cp_reread: bool | None = None) -> Result:
     """Run the whole face-lift surgery on a case: the stages of this module's docstring, in order.
 
     Parameters
@@ -1116,6 +1194,9 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         (:func:`_cp_depth`; not in the paper); default ``None``: :data:`CP_DEPTH_DEFAULT` (off)
     cp_depth_options : keywords of :func:`facelift.surgery.stereo.place_on_rims` (or, with
         ``"ncc": True``, of :func:`facelift.surgery.stereo.refine_cp_depths`)
+    cp_reread : re-read the depth of the CPs clicked in one photograph from a first pass of the
+        silhouette fit and the stereo refinement with those CPs free (:func:`_reread_depths`; not in the
+        paper); default ``None``: :data:`CP_REREAD_DEFAULT` with the silhouette fit or the stereo stage on
     head_part : run the stages after ``refine`` on the head's part of the body only
         (:func:`_head_part`, spliced back at ``compact``; the same result, issue 12);
         ``False``: on the whole body
@@ -1166,6 +1247,11 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
                 hole_weight=hole_weight, refine_holes=refine_holes, check_intersections=check_intersections,
                 silhouette=sil_on, silhouette_options=silhouette_options,
                 stereo=st_on, stereo_options=stereo_options, photos=photos)
+    reread_on = (CP_REREAD_DEFAULT and (sil_on or st_on)) if cp_reread is None else bool(cp_reread)
+    reread_report = {"enabled": False}
+    if reread_on:
+        with timer.stage("reread"):
+            cp, reread_report = _reread_depths(case, T, tri, cp, placed, ref, part, opts)
     s_ = None
     if part is not None:
         try:
@@ -1200,6 +1286,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     report["silhouette"] = sil_report if sil_report is not None else {"enabled": False}
     report["stereo"] = s_["stereo"] if s_["stereo"] is not None else {"enabled": False}
     report["cp_depth"] = cpd_report
+    report["cp_reread"] = reread_report
     report["seam_snapped"] = [] if seam == "snap" else [
         T.cp_names[i] for i in np.flatnonzero(T.cp_external) if np.any(cp_final[i] != cp[i])]
     used = s_["part"]
