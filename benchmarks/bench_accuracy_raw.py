@@ -98,12 +98,18 @@ METHODS = {
                             {"stereo_options": {"band_margin": 0.003, "band_min_ncc": 0.85}}),
     "pyramids_hull_reread": ("default + one-view CPs' depths re-read from a first pass of the silhouette fit and "
                              "stereo with them free (pipeline._reread_depths)", {"cp_reread": True}),
+    "pyramids_hull_reread_sil2": ("pyramids_hull_reread, two silhouette fits of three in the first pass",
+                                  {"cp_reread": True, "_reread_pass": {"silhouette_options": {"iterations": 2}}}),
     "pyramids_hull_noout": ("default without the outward pull", {"deform_options": {"outward": False}}),
     "pyramids_hull_sr125": ("default with the seam pull's band 1.25 spacings wide", {"seam_radius": 1.25}),
     "pyramids_hull_sr05": ("default with the seam pull's band 0.5 spacings wide", {"seam_radius": 0.5}),
     "pyramids_hull_refine": ("pyramids_hull_nosil + --refine-holes (Liepa refinement and fairing)",
                              {"refine_holes": True, "silhouette": False, "stereo": False}),
 }
+
+
+#: pipeline.REREAD_PASS as imported (restored before each method, which may override it with ``_reread_pass``)
+_REREAD_PASS: dict = {}
 
 
 def ensure(work: Path, name: str, kw: dict) -> Path:
@@ -165,6 +171,11 @@ def run_one(d: Path, methods) -> dict:
             row["valid"] = None
         else:
             t0 = time.perf_counter()
+            kw = dict(kw)
+            from facelift.surgery import pipeline as _pl
+
+            _REREAD_PASS.setdefault("default", dict(_pl.REREAD_PASS))
+            _pl.REREAD_PASS = {**_REREAD_PASS["default"], **kw.pop("_reread_pass", {})}  # a module constant, not a keyword
             try:
                 res = run(case, **kw)
             except FaceliftError as e:

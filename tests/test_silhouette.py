@@ -307,3 +307,32 @@ def test_the_fits_cg_is_scipys_bit_for_bit():
     got, info_g = S._jacobi_cg(M, b.copy(), dinv, rtol=1e-12, maxiter=7)
     assert info_w == info_g == 7
     np.testing.assert_array_equal(got, want)
+
+
+def test_a_one_view_cp_left_free_gets_its_true_depth_back_from_the_other_photograph(scene):
+    # issue 11, pipeline._reread_depths: a CP on the cap's side, clicked only by a camera looking along -x,
+    # placed 2 mm too deep on its ray (on the cap, x = 0.080; the person's side is at x = 0.082). Held, the
+    # front photograph's silhouette fit leaves it there; free, its vertex follows the contour out to the
+    # silhouette, and its depth read back along the click's ray is the person's
+    from facelift.surgery.triangulate import depth_from_surface
+
+    cam, rgb, V, F, cps, _ = scene
+    fg = S.foreground(rgb)
+    view = S.make_view(cam, fg.alpha, S.view_box(cam, V, pad=0.013))
+    # a CP on the front camera's contour at the cap's +x side (a camera 0.5 m off a radius-8 cm side sees it
+    # at z = -r^2 / d = -13 mm)
+    side = int(np.argmin(np.linalg.norm(V - [0.0789, 0.0, -0.0128], axis=1)))
+    cps = np.append(cps, side)
+    assert V[side, 0] > 0.078 and abs(V[side, 1]) < 0.004
+    O = np.array([[0.5, V[side, 1], V[side, 2]]])  # the side camera's centre, its ray through the CP along -x
+    Dir = np.array([[-1.0, 0.0, 0.0]])
+    true_depth = 0.5 - 0.082 * np.sqrt(1 - (V[side, 1] / 0.100) ** 2 - (V[side, 2] / 0.080) ** 2)
+    held, _ = S.refine_mask(V, F, cps, [view], border_margin=0.0)
+    free, _ = S.refine_mask(V, F, cps[cps != side], [view], border_margin=0.0)
+    lam_held = depth_from_surface(O, Dir, (V + held)[[side]])[0]
+    lam_free = depth_from_surface(O, Dir, (V + free)[[side]])[0]
+    assert abs(lam_held - true_depth) > 0.0015  # held: the CP's placement, about 2 mm too deep
+    assert abs(lam_free - true_depth) < 0.0005
+    # the hull's entry bounds it: a surface point in front of the hull goes back to the entry
+    assert depth_from_surface(O, Dir, (V + free)[[side]], np.array([lam_free + 0.001]))[0] == lam_free + 0.001
+    assert depth_from_surface(O, Dir, (V + free)[[side]], np.array([np.nan]))[0] == lam_free

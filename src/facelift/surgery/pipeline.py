@@ -71,7 +71,7 @@ from facelift.surgery import silhouette as silhouette_mod
 from facelift.surgery import stereo as stereo_mod
 from facelift.surgery.holes import triangulate_hole
 from facelift.surgery.kinds import FaceKind
-from facelift.surgery.triangulate import Triangulation, hull_intervals, place_cps, ray_mesh_hits
+from facelift.surgery.triangulate import Triangulation, depth_from_surface, hull_intervals, place_cps, ray_mesh_hits
 from facelift.surgery import verdict as verdict_mod
 from facelift.surgery.verdict import NEAR_FACE, removed_mask_faces, verdict
 
@@ -754,9 +754,9 @@ def _first_pass(case, T, cp, placed: _Placed, ref: _Refined, part, release, *, s
     """``snap`` to ``stereo`` with the CPs ``release`` not held by the photo stages: ``(n_t, 3)`` template vertices as moved.
 
     The first pass of :func:`_reread_depths`: the deformation places the mask as usual (every CP a
-    pyramid corner), then the silhouette fit and the stereo refinement move it with the released CPs'
-    vertices free, so that where the photographs see the surface round a released CP they, not the CP,
-    decide where it lies.
+    pyramid corner), then the silhouette fit (and the stereo refinement, :data:`REREAD_PASS`)
+    move it with the released CPs' vertices free, so that where the photographs see the surface round
+    a released CP they, not the CP, decide where it lies.
     """
     work = ref if part is None else _on_part(ref, part)
     cp_final, work = _snap(T, cp, work, seam=seam, seam_radius=seam_radius)
@@ -766,12 +766,21 @@ def _first_pass(case, T, cp, placed: _Placed, ref: _Refined, part, release, *, s
     with warnings.catch_warnings():  # the second pass tells them
         warnings.simplefilter("ignore")
         if silhouette:
-            TV_new, _, _ = _silhouette(case, T, placed, work, TV_new, B_dst, bases_dst, options=silhouette_options,
+            TV_new, _, _ = _silhouette(case, T, placed, work, TV_new, B_dst, bases_dst,
+                                       options={**(silhouette_options or {}), **REREAD_PASS["silhouette_options"]},
                                        b_keep=b_keep, read_photo=read_photo, release=release)
-        if stereo:
-            TV_new, _, _ = _stereo(case, T, placed, work, TV_new, B_dst, bases_dst, options=stereo_options,
+        if stereo and REREAD_PASS["stereo"]:
+            TV_new, _, _ = _stereo(case, T, placed, work, TV_new, B_dst, bases_dst,
+                                   options={**(stereo_options or {}), **REREAD_PASS["stereo_options"]},
                                    b_keep=b_keep, read_photo=read_photo, release=release)
     return TV_new
+
+
+#: :func:`_first_pass`' choices: ``stereo`` (run the stereo refinement after the silhouette fit) and the stages'
+#: keywords over the run's.  Chosen on the tuning captures t101-t104 (benchmarks/results/one_view2.md): the
+#: silhouette fit alone 0.954 / 3.28 mm (the default 0.954 / 3.30), with stereo 0.943 / 3.27, with one
+#: stereo search of three the same (0.943 / 3.27) at a third of the stage's cost
+REREAD_PASS = {"stereo": True, "silhouette_options": {}, "stereo_options": {"iterations": 1}}
 
 
 #: whether :func:`run` re-reads the depth of the CPs clicked in one photograph from a first pass of the photo stages
@@ -806,13 +815,18 @@ def _reread_depths(case, T, tri, cp, placed: _Placed, ref: _Refined, part, opts)
         TV = _first_pass(case, T, cp, placed, ref, None, one, **opts)
     names = [T.cp_names[i] for i in one]
     O, D, _ = _click_rays(case.cameras, case.points_2d, names, tuple(sorted(case.points_2d)))
-    lam = np.einsum("ij,ij->i", TV[T.cp_vertex[one]] - O, D)
     entry, _ = hull_intervals(ray_mesh_hits(O, D, case.body.V, case.body.F))
-    lam = np.where(np.isfinite(entry), np.fmax(lam, entry), lam)
+    lam = depth_from_surface(O, D, TV[T.cp_vertex[one]], entry)
     out = np.array(cp, dtype=float, copy=True)
     out[one] = O + lam[:, None] * D
     moves = np.einsum("ij,ij->i", out[one] - cp[one], D)
     return out, {"enabled": True, "moved": {n: round(1e3 * float(m), 3) for n, m in zip(names, moves) if abs(m) > 1e-6}}
+
+
+def _with_positions(tri: Triangulation, T, cp) -> Triangulation:
+    """``tri`` with its CPs' positions taken from ``cp`` (``(c, 3)``, template CP order; the other fields as they were)."""
+    row = {n: i for i, n in enumerate(T.cp_names)}
+    return dataclasses.replace(tri, X=np.array([cp[row[n]] for n in tri.names]).reshape(-1, 3))
 
 
 def _deformation(placed: _Placed, ref: _Refined, cp_final, B_dst, bases_dst, deform, deform_options,
@@ -1252,6 +1266,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     if reread_on:
         with timer.stage("reread"):
             cp, reread_report = _reread_depths(case, T, tri, cp, placed, ref, part, opts)
+            tri = _with_positions(tri, T, cp)
     s_ = None
     if part is not None:
         try:

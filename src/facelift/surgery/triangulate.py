@@ -37,7 +37,7 @@ from facelift.errors import FaceliftError, TriangulationError
 from facelift.io.case import MIN_ANCHORS, MIN_SPAN, placement_shortfall
 
 __all__ = ["Triangulation", "SOURCES", "triangulate_dlt", "refine_points", "triangulate_cps", "triangulation_angles",
-           "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "hull_standoff", "into_hull", "place_cps",
+           "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "depth_from_surface", "hull_standoff", "into_hull", "place_cps",
            "outside_hull",
            "placement_shortfall", "MIN_ANCHORS", "MIN_SPAN"]
 
@@ -615,6 +615,33 @@ def depth_on_ray(lam_pred: np.ndarray, sigma: np.ndarray, entry: np.ndarray,
     aa = np.where(np.isfinite(a), a, 0.0)
     sd = sigma * np.sqrt(np.clip(1.0 + aa * z - z * z, 0.0, 1.0))
     return lam, sd
+
+
+def depth_from_surface(O: np.ndarray, D: np.ndarray, X: np.ndarray, entry: np.ndarray | None = None) -> np.ndarray:
+    """Depth along each ray of a point that a surface fit moved: ``max(d . (X - C), entry)``.
+
+    A CP clicked in one photograph lies on its click's ray ``C + lam d``; when a
+    fit to the other photographs (their silhouettes and patches, with the CP
+    free) has moved the surface point ``X`` that was the CP, the CP's depth is
+    read from ``X`` along the ray and the lateral part of the move dropped (the
+    click fixes it).  The visual hull contains the person, so the depth is no
+    nearer than the ray's first hit ``entry`` (Laurentini 1994).
+
+    Parameters
+    ----------
+    O, D : (r, 3) float, ray origins (camera centres) and unit directions
+    X : (r, 3) float, the moved surface points
+    entry : (r,) float, the rays' first hits of the hull (NaN: none, no bound), or None
+
+    Returns
+    -------
+    (r,) float, the depths ``lam``
+    """
+    lam = np.einsum("ij,ij->i", np.asarray(X, float) - O, D)
+    if entry is None:
+        return lam
+    entry = np.asarray(entry, float)
+    return np.where(np.isfinite(entry), np.fmax(lam, entry), lam)
 
 
 #: cosine floor of :func:`hull_standoff`: a grazing ray's stand-off is at most 1 / 0.3 ~ 3.3 x the offset
