@@ -150,7 +150,8 @@ def cmd_run(args) -> int:
             res = run(case, deform=args.deform, hole_weight=args.hole_weight, refine_holes=args.refine_holes,
                       seam=args.seam, progress=progress, full_checks=args.full_checks,
                       deform_options={"outward": False} if getattr(args, "no_outward", False) else None,
-                      silhouette=getattr(args, "silhouette", None), stereo=getattr(args, "stereo", None))
+                      silhouette=getattr(args, "silhouette", None), stereo=getattr(args, "stereo", None),
+                      cp_reread=getattr(args, "reread", None))
         except FaceliftError as e:
             raise _surgery_context(e, case) from None
         if det is not None:
@@ -621,6 +622,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="refine the face between the CPs by multi-view photo-consistency (the skin's texture "
                         "matched across the photographs along the surface normals) after the silhouette fit "
                         "(default: on with the default deformer); photographs without skin texture are skipped")
+    r.add_argument("--reread", action=argparse.BooleanOptionalAction, default=None,
+                   help="re-read the depth of each CP clicked in one photograph from a first pass of the silhouette "
+                        "fit and stereo with it free, then run the surgery from there (default: on with the photo "
+                        "stages)")
     r.add_argument("--hole-weight", choices=["equilateral", "liepa"], default="equilateral", help="hole triangulation weight (default: %(default)s)")
     r.add_argument("--refine-holes", action="store_true", help="refine and fair the hole patches (Liepa 2003)")
     r.add_argument("--auto", action="store_true",

@@ -13,6 +13,10 @@ the pipeline's own), each timed under its name in the report's ``timings_s``:
 3. refine        guillotine plane through the lowest CP; the head's slivers
                  repaired, then butterfly subdivision of the head triangles
                  only (III-B)
+   reread        (``cp_reread``, with the photo stages) the CPs clicked in one
+                 photograph moved along their ray to where a first pass of
+                 the silhouette fit and stereo, with them free, puts them
+                 (:func:`_reread_depths`; not in the paper)
 4. snap          external CPs to the closest point of the refined body (III-B);
                  or (``seam="pull"``, the default but for ``deform="pyramids"``)
                  the body's band along the seam moved onto the measured
@@ -784,8 +788,12 @@ REREAD_PASS = {"stereo": True, "silhouette_options": {}, "stereo_options": {"ite
 
 
 #: whether :func:`run` re-reads the depth of the CPs clicked in one photograph from a first pass of the photo stages
-#: (``cp_reread=None``: with the silhouette fit or the stereo stage); see :func:`_reread_depths`
-CP_REREAD_DEFAULT = False
+#: (``cp_reread=None``: with the silhouette fit or the stereo stage); see :func:`_reread_depths`.  On: measured
+#: better in mean and p95 on the tuning (0.954 / 3.30 -> 0.943 / 3.27 mm) and evaluation captures (1.030 / 3.31 ->
+#: 1.009 / 3.27 mm, 12/12 valid) of ``benchmarks/bench_accuracy_raw.py`` (benchmarks/results/one_view2.md); it
+#: costs a transform, a silhouette fit and one stereo search more where a CP is clicked in one photograph
+#: (about 0.4-0.5 s of CPU on those captures), nothing where none is (the demo)
+CP_REREAD_DEFAULT = True
 
 
 def _reread_depths(case, T, tri, cp, placed: _Placed, ref: _Refined, part, opts):
