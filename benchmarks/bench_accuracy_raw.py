@@ -82,7 +82,8 @@ METHODS = {
                             "to the photographs' silhouettes, no stereo refinement (the default until it)",
                             {"stereo": False}),
     "pyramids_hull": ("default: pyramids_hull_nomvs + multi-view photo-consistency refinement of the mask "
-                      "(surgery.stereo: patch NCC along the normals)", {}),
+                      "(surgery.stereo: patch NCC along the normals) + the one-view CPs' depths re-read from a "
+                      "first pass of the photo stages (pipeline._reread_depths)", {}),
     "pyramids_hull_rim": ("default + one-view CPs on another photograph's occluding contour moved along their ray "
                           "onto its silhouette (stereo.place_on_rims, moves <= 3 mm)",
                           {"cp_depth": True, "cp_depth_options": {"max_move": 0.003}}),
@@ -96,6 +97,8 @@ METHODS = {
                               {"stereo_options": {"band_margin": 0.006, "band_min_ncc": 0.9}}),
     "pyramids_hull_band3": ("default + stereo moves 3-12 mm from the mask's border kept where NCC >= 0.85",
                             {"stereo_options": {"band_margin": 0.003, "band_min_ncc": 0.85}}),
+    "pyramids_hull_noreread": ("the default without the one-view CPs' re-read depths (the default until it)",
+                               {"cp_reread": False}),
     "pyramids_hull_reread": ("default + one-view CPs' depths re-read from a first pass of the silhouette fit and "
                              "stereo with them free (pipeline._reread_depths)", {"cp_reread": True}),
     "pyramids_hull_reread_sil2": ("pyramids_hull_reread, two silhouette fits of three in the first pass",

@@ -75,7 +75,8 @@ from facelift.surgery import silhouette as silhouette_mod
 from facelift.surgery import stereo as stereo_mod
 from facelift.surgery.holes import triangulate_hole
 from facelift.surgery.kinds import FaceKind
-from facelift.surgery.triangulate import Triangulation, depth_from_surface, hull_intervals, place_cps, ray_mesh_hits
+from facelift.surgery.triangulate import (Triangulation, click_rays, depth_from_surface, hull_intervals, place_cps,
+                                          ray_mesh_hits)
 from facelift.surgery import verdict as verdict_mod
 from facelift.surgery.verdict import NEAR_FACE, removed_mask_faces, verdict
 
@@ -808,8 +809,6 @@ def _reread_depths(case, T, tri, cp, placed: _Placed, ref: _Refined, part, opts)
     dropped: the click fixes it.  A CP on the mask's border (a seam CP) is held by both stages and
     does not move.  Returns the CPs ``(c, 3)`` and the report block.
     """
-    from facelift.surgery.triangulate import _click_rays
-
     one = _one_view(case, T, tri)
     if len(one) == 0:
         return cp, {"enabled": True, "moved": {}}
@@ -822,7 +821,7 @@ def _reread_depths(case, T, tri, cp, placed: _Placed, ref: _Refined, part, opts)
     if TV is None:
         TV = _first_pass(case, T, cp, placed, ref, None, one, **opts)
     names = [T.cp_names[i] for i in one]
-    O, D, _ = _click_rays(case.cameras, case.points_2d, names, tuple(sorted(case.points_2d)))
+    O, D, _ = click_rays(case.cameras, case.points_2d, names, tuple(sorted(case.points_2d)))
     entry, _ = hull_intervals(ray_mesh_hits(O, D, case.body.V, case.body.F))
     lam = depth_from_surface(O, D, TV[T.cp_vertex[one]], entry)
     out = np.array(cp, dtype=float, copy=True)

@@ -37,7 +37,7 @@ from facelift.errors import FaceliftError, TriangulationError
 from facelift.io.case import MIN_ANCHORS, MIN_SPAN, placement_shortfall
 
 __all__ = ["Triangulation", "SOURCES", "triangulate_dlt", "refine_points", "triangulate_cps", "triangulation_angles",
-           "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "depth_from_surface", "hull_standoff", "into_hull", "place_cps",
+           "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "depth_from_surface", "click_rays", "hull_standoff", "into_hull", "place_cps",
            "outside_hull",
            "placement_shortfall", "MIN_ANCHORS", "MIN_SPAN"]
 
@@ -702,8 +702,11 @@ def hull_standoff(O: np.ndarray, D: np.ndarray, entry: np.ndarray, exit_: np.nda
     return out
 
 
-def _click_rays(cameras: Mapping[str, Camera], points_2d, names, views):
-    """Camera centre, unit direction and view index of the one click of each named CP."""
+def click_rays(cameras: Mapping[str, Camera], points_2d, names, views):
+    """``(O, D, J)``: camera centre (r, 3), unit direction (r, 3) and view index (r,) of the first click of each named CP.
+
+    ``views``: the camera names in column order (sorted ``points_2d`` keys); a CP's first view clicking it is used.
+    """
     O, D, J = [], [], []
     for n in names:
         j = next(j for j, v in enumerate(views) if n in points_2d[v])
@@ -714,6 +717,9 @@ def _click_rays(cameras: Mapping[str, Camera], points_2d, names, views):
         D.append(d / np.linalg.norm(d))
         J.append(j)
     return np.reshape(O, (-1, 3)), np.reshape(D, (-1, 3)), np.asarray(J, np.int64)
+
+
+_click_rays = click_rays  # the name used before it was public
 
 
 def _triangulated_sigma_mm(tri: Triangulation, cameras: Mapping[str, Camera]) -> np.ndarray:
