@@ -154,3 +154,49 @@ def test_other_subjects_give_valid_results(tmp_path, seed):
     e = face_errors(case.template, gt.with_(V=gt.V * case.scale), res.mesh, case.body,
                     cameras=list(case.cameras.values()), n_samples=4000)
     assert e["result"]["mean_mm"] <= 0.5 * e["input"]["mean_mm"], e
+
+
+def test_one_view_cps_get_their_depth_from_a_first_pass_of_the_photo_stages():
+    """Issue 11 (``pipeline._reread_depths``): the demo with 8 CPs left clicked in one photograph only.
+
+    Placed from the template and the hull they are 0.5-9 mm off the true CPs (mean 3.4 mm); the first pass
+    of the silhouette fit and stereo with them free moves them along their rays to 2.8 mm (7 of 8 nearer).
+    They stay on their click's rays and behind the hull's entry; the CPs clicked twice do not move.
+    """
+    import dataclasses
+
+    from facelift.surgery import pipeline as P
+    from facelift.surgery.triangulate import click_rays, hull_intervals, ray_mesh_hits
+
+    case = load_case(DEMO)
+    T = case.template
+    drop = ["jaw_angle_l", "jaw_l", "cheekbone_l", "brow_outer_r", "nose_wing_r", "jaw_r", "jaw_angle_r", "cheekbone_r"]
+    views = sorted(case.points_2d)
+    pts = {v: dict(p) for v, p in case.points_2d.items()}
+    for n in drop:  # each kept in the first photograph that clicked it
+        for v in [v for v in views if n in pts[v]][1:]:
+            del pts[v][n]
+    case = dataclasses.replace(case, points_2d=pts)
+    truth = json.loads((DEMO.parent / "ground_truth" / "cps.json").read_text())["points"]
+    X_true = np.array([truth[n] for n in T.cp_names]) * case.scale
+    tri, cp = P._triangulate(case)
+    placed = P._place(T, cp, case.up)
+    ref = P._refine(case.body, cp, placed, max_levels=3)
+    part, _ = P._head_part(ref, cp, placed.up)
+    opts = dict(seam="pull", seam_radius=0.75, deform="pyramids_hull", deform_options=None, silhouette=True,
+                silhouette_options=None, stereo=True, stereo_options=None, photos=None)
+    cp2, rep = P._reread_depths(case, T, tri, cp, placed, ref, part, opts)
+    one = np.array([T.cp_names.index(n) for n in drop])
+    assert sorted(P._one_view(case, T, tri)) == sorted(one)
+    assert set(rep["moved"]) <= set(drop) and len(rep["moved"]) >= 6
+    others = np.setdiff1d(np.arange(len(cp)), one)
+    assert np.array_equal(cp2[others], cp[others])
+    e0 = np.linalg.norm(cp[one] - X_true[one], axis=1)
+    e1 = np.linalg.norm(cp2[one] - X_true[one], axis=1)
+    assert e1.mean() < 0.9 * e0.mean(), (e0, e1)  # measured 3.39 -> 2.75 mm
+    assert (e1 < e0).sum() >= 6
+    O, D, _ = click_rays(case.cameras, case.points_2d, drop, tuple(views))
+    lateral = (cp2[one] - O) - np.einsum("ij,ij->i", cp2[one] - O, D)[:, None] * D
+    assert np.abs(lateral).max() < 1e-9  # on the rays
+    entry, _ = hull_intervals(ray_mesh_hits(O, D, case.body.V, case.body.F))
+    assert np.all(np.einsum("ij,ij->i", cp2[one] - O, D) >= entry - 1e-12)
