@@ -100,9 +100,15 @@ METHODS = {
     "pyramids_hull_noreread": ("the default without the one-view CPs' re-read depths (the default until it)",
                                {"cp_reread": False}),
     "pyramids_hull_reread": ("default + one-view CPs' depths re-read from a first pass of the silhouette fit and "
-                             "stereo with them free (pipeline._reread_depths)", {"cp_reread": True}),
+                             "stereo with them free (pipeline._reread_depths; the default now)", {"cp_reread": True}),
     "pyramids_hull_reread_sil2": ("pyramids_hull_reread, two silhouette fits of three in the first pass",
                                   {"cp_reread": True, "_reread_pass": {"silhouette_options": {"iterations": 2}}}),
+    "pyramids_hull_reread_noseam": ("the re-read without moving the seam one-view CPs (held on the mask's border) by "
+                                    "the first pass's moves round them", {"cp_reread": True, "_reread_pass": {"seam_radius": 0.0}}),
+    "pyramids_hull_reread_seam2": ("the re-read with the seam one-view CPs moved by the first pass's moves within "
+                                   "2 cm (3 cm: the default)", {"cp_reread": True, "_reread_pass": {"seam_radius": 0.02}}),
+    "pyramids_hull_reread_seam15": ("the same within 1.5 cm",
+                                    {"cp_reread": True, "_reread_pass": {"seam_radius": 0.015}}),
     "pyramids_hull_noout": ("default without the outward pull", {"deform_options": {"outward": False}}),
     "pyramids_hull_sr125": ("default with the seam pull's band 1.25 spacings wide", {"seam_radius": 1.25}),
     "pyramids_hull_sr05": ("default with the seam pull's band 0.5 spacings wide", {"seam_radius": 0.5}),

@@ -200,3 +200,18 @@ def test_one_view_cps_get_their_depth_from_a_first_pass_of_the_photo_stages():
     assert np.abs(lateral).max() < 1e-9  # on the rays
     entry, _ = hull_intervals(ray_mesh_hits(O, D, case.body.V, case.body.F))
     assert np.all(np.einsum("ij,ij->i", cp2[one] - O, D) >= entry - 1e-12)
+
+
+def test_a_seam_cp_moves_along_its_ray_as_the_surface_round_it_moved():
+    """``pipeline._moves_near``: the first pass's moves within the radius, along the ray, weighted by their size."""
+    from facelift.surgery.pipeline import _moves_near
+
+    g = np.linspace(-0.02, 0.02, 9)
+    V = np.array([[x, y, 0.0] for x in g for y in g])  # a 4 cm square of vertices, 5 mm apart
+    M = np.zeros_like(V)
+    M[np.linalg.norm(V, axis=1) < 0.011] = [0.0, 0.0, 0.002]  # the surface round the centre moved 2 mm along z
+    P = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.5, 0.0, 0.0]])
+    D = np.array([[0.0, 0.0, -1.0], [np.sqrt(0.5), 0.0, np.sqrt(0.5)], [0.0, 0.0, 1.0]])
+    out = _moves_near(V, M, P, D, 0.015)
+    assert np.allclose(out, [-0.002, 0.002 * np.sqrt(0.5), 0.0])  # towards the camera / at 45 degrees / nothing near
+    assert np.allclose(_moves_near(V, np.zeros_like(V), P, D, 0.015), 0.0)  # nothing moved: the CP stays

@@ -766,6 +766,7 @@ def _first_pass(case, T, cp, placed: _Placed, ref: _Refined, part, release, *, s
     work = ref if part is None else _on_part(ref, part)
     cp_final, work = _snap(T, cp, work, seam=seam, seam_radius=seam_radius)
     TV_new, B_dst, bases_dst, _ = _transform(T, placed, work, cp_final, deform, deform_options)
+    TV0 = TV_new
     read_photo = _photo_reader(photos)
     b_keep = cut_mod.body_cut(work.V, work.F, work.head1, B_dst, bases_dst)[1]
     with warnings.catch_warnings():  # the second pass tells them
@@ -778,14 +779,17 @@ def _first_pass(case, T, cp, placed: _Placed, ref: _Refined, part, release, *, s
             TV_new, _, _ = _stereo(case, T, placed, work, TV_new, B_dst, bases_dst,
                                    options={**(stereo_options or {}), **REREAD_PASS["stereo_options"]},
                                    b_keep=b_keep, read_photo=read_photo, release=release)
-    return TV_new
+    return TV0, TV_new
 
 
-#: :func:`_first_pass`' choices: ``stereo`` (run the stereo refinement after the silhouette fit) and the stages'
-#: keywords over the run's.  Chosen on the tuning captures t101-t104 (benchmarks/results/one_view2.md): the
-#: silhouette fit alone 0.954 / 3.28 mm (the default 0.954 / 3.30), with stereo 0.943 / 3.27, with one
-#: stereo search of three the same (0.943 / 3.27) at a third of the stage's cost
-REREAD_PASS = {"stereo": True, "silhouette_options": {}, "stereo_options": {"iterations": 1}}
+#: :func:`_first_pass`' and :func:`_reread_depths`' choices: ``stereo`` (run the stereo refinement after the
+#: silhouette fit), the stages' keywords over the run's, and ``seam_radius`` (metres; 0: off): a seam CP (held
+#: on the mask's border) moves along its ray by the first pass's moves of the mask within that distance
+#: (:func:`_moves_near`).  Chosen on the tuning captures t101-t104 (benchmarks/results/one_view2.md): the
+#: silhouette fit alone 0.954 / 3.28 mm (no re-read 0.954 / 3.30), with stereo 0.943 / 3.27, with one stereo
+#: search of three the same (0.943 / 3.27) at a third of the stage's cost; seam CPs moved within 1.5 / 2 / 3 cm
+#: 0.944 / 3.26, 0.935 / 3.19, 0.941 / 3.18 (3 cm: better on every tuning capture)
+REREAD_PASS = {"stereo": True, "silhouette_options": {}, "stereo_options": {"iterations": 1}, "seam_radius": 0.03}
 
 
 #: whether :func:`run` re-reads the depth of the CPs clicked in one photograph from a first pass of the photo stages
@@ -806,28 +810,52 @@ def _reread_depths(case, T, tri, cp, placed: _Placed, ref: _Refined, part, opts)
     patches matched round a CP move its vertex with its neighbours.  Each CP then goes to the depth of
     its moved vertex along its ray, ``lam' = d . (X' - C)``, no nearer than the ray's first hit of the
     hull (which contains the person); the normal pass runs from there.  The lateral part of the move is
-    dropped: the click fixes it.  A CP on the mask's border (a seam CP) is held by both stages and
-    does not move.  Returns the CPs ``(c, 3)`` and the report block.
+    dropped: the click fixes it.  A CP on the mask's border (a seam CP) is held by both stages: it moves
+    along its ray by the first pass's moves of the mask round it instead (``REREAD_PASS["seam_radius"]``,
+    :func:`_moves_near`: where the photographs moved the template's surface near the CP, the CP, placed
+    from the same template, is taken to be off by as much).  Returns the CPs ``(c, 3)`` and the report block.
     """
     one = _one_view(case, T, tri)
     if len(one) == 0:
         return cp, {"enabled": True, "moved": {}}
-    TV = None
+    got = None
     if part is not None:
         try:
-            TV = _first_pass(case, T, cp, placed, ref, part, one, **opts)
+            got = _first_pass(case, T, cp, placed, ref, part, one, **opts)
         except (submesh.PartError, SurgeryError, MeshError):
-            TV = None
-    if TV is None:
-        TV = _first_pass(case, T, cp, placed, ref, None, one, **opts)
+            got = None
+    if got is None:
+        got = _first_pass(case, T, cp, placed, ref, None, one, **opts)
+    TV0, TV = got
     names = [T.cp_names[i] for i in one]
     O, D, _ = click_rays(case.cameras, case.points_2d, names, tuple(sorted(case.points_2d)))
     entry, _ = hull_intervals(ray_mesh_hits(O, D, case.body.V, case.body.F))
-    lam = depth_from_surface(O, D, TV[T.cp_vertex[one]], entry)
+    X = TV[T.cp_vertex[one]]
+    r = REREAD_PASS.get("seam_radius", 0.0)
+    seam = np.flatnonzero(np.asarray(T.cp_external)[one])
+    if r > 0 and len(seam):  # held on the border: the moves round them, along their rays
+        X = np.array(X, copy=True)
+        X[seam] = cp[one[seam]] + _moves_near(TV0, TV - TV0, cp[one[seam]], D[seam], r)[:, None] * D[seam]
+    lam = depth_from_surface(O, D, X, entry)
     out = np.array(cp, dtype=float, copy=True)
     out[one] = O + lam[:, None] * D
     moves = np.einsum("ij,ij->i", out[one] - cp[one], D)
     return out, {"enabled": True, "moved": {n: round(1e3 * float(m), 3) for n, m in zip(names, moves) if abs(m) > 1e-6}}
+
+
+def _moves_near(V, M, P, D, radius) -> np.ndarray:
+    """(k,) the moves ``M`` (n, 3) of the vertices ``V`` within ``radius`` of each point ``P`` (k, 3), along ``D`` (k, 3).
+
+    Each point's value is the mean of ``M . d`` over the vertices that moved, weighted by how far they moved; 0 if none did.
+    """
+    out = np.zeros(len(P))
+    tree = cKDTree(V)
+    for k, idx in enumerate(tree.query_ball_point(P, radius)):  # k: a few seam CPs
+        m = M[np.asarray(idx, np.int64)]
+        w = np.linalg.norm(m, axis=1)
+        if (w > 1e-5).any():
+            out[k] = float(np.sum(w * (m @ D[k])) / w.sum())
+    return out
 
 
 def _with_positions(tri: Triangulation, T, cp) -> Triangulation:
