@@ -825,7 +825,10 @@ def _reread_depths(case, T, tri, cp, placed: _Placed, ref: _Refined, part, opts)
         except (submesh.PartError, SurgeryError, MeshError):
             got = None
     if got is None:
-        got = _first_pass(case, T, cp, placed, ref, None, one, **opts)
+        try:
+            got = _first_pass(case, T, cp, placed, ref, None, one, **opts)
+        except (SurgeryError, MeshError) as e:  # the CPs stay as placed; the surgery itself decides
+            return cp, {"enabled": True, "moved": {}, "note": f"first pass failed: {type(e).__name__}: {e}"}
     TV0, TV = got
     names = [T.cp_names[i] for i in one]
     O, D, _ = click_rays(case.cameras, case.points_2d, names, tuple(sorted(case.points_2d)))
