@@ -756,7 +756,8 @@ def _one_view(case, T, tri) -> np.ndarray:
 
 def _first_pass(case, T, cp, placed: _Placed, ref: _Refined, part, release, *, seam, seam_radius, deform,
                 deform_options, silhouette, silhouette_options, stereo, stereo_options, photos, **_):
-    """``snap`` to ``stereo`` with the CPs ``release`` not held by the photo stages: ``(n_t, 3)`` template vertices as moved.
+    """``snap`` to ``stereo`` with the CPs ``release`` not held by the photo stages: ``(TV0, TV)``, the template's
+    vertices ``(n_t, 3)`` as the transform placed them and as the photo stages moved them.
 
     The first pass of :func:`_reread_depths`: the deformation places the mask as usual (every CP a
     pyramid corner), then the silhouette fit (and the stereo refinement, :data:`REREAD_PASS`)
@@ -794,8 +795,8 @@ REREAD_PASS = {"stereo": True, "silhouette_options": {}, "stereo_options": {"ite
 
 #: whether :func:`run` re-reads the depth of the CPs clicked in one photograph from a first pass of the photo stages
 #: (``cp_reread=None``: with the silhouette fit or the stereo stage); see :func:`_reread_depths`.  On: measured
-#: better in mean and p95 on the tuning (0.954 / 3.30 -> 0.943 / 3.27 mm) and evaluation captures (1.030 / 3.31 ->
-#: 1.009 / 3.27 mm, 12/12 valid) of ``benchmarks/bench_accuracy_raw.py`` (benchmarks/results/one_view2.md); it
+#: better in mean and p95 on the tuning (0.954 / 3.30 -> 0.941 / 3.18 mm) and evaluation captures (1.030 / 3.31 ->
+#: 1.001 / 3.27 mm, 12/12 valid) of ``benchmarks/bench_accuracy_raw.py`` (benchmarks/results/one_view2.md); it
 #: costs a transform, a silhouette fit and one stereo search more where a CP is clicked in one photograph
 #: (about 0.4-0.5 s of CPU on those captures), nothing where none is (the demo)
 CP_REREAD_DEFAULT = True
