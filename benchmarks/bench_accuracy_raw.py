@@ -82,7 +82,8 @@ METHODS = {
                             "to the photographs' silhouettes, no stereo refinement (the default until it)",
                             {"stereo": False}),
     "pyramids_hull": ("default: pyramids_hull_nomvs + multi-view photo-consistency refinement of the mask "
-                      "(surgery.stereo: patch NCC along the normals)", {}),
+                      "(surgery.stereo: patch NCC along the normals) + the one-view CPs' depths re-read from a "
+                      "first pass of the photo stages (pipeline._reread_depths)", {}),
     "pyramids_hull_rim": ("default + one-view CPs on another photograph's occluding contour moved along their ray "
                           "onto its silhouette (stereo.place_on_rims, moves <= 3 mm)",
                           {"cp_depth": True, "cp_depth_options": {"max_move": 0.003}}),
@@ -96,12 +97,28 @@ METHODS = {
                               {"stereo_options": {"band_margin": 0.006, "band_min_ncc": 0.9}}),
     "pyramids_hull_band3": ("default + stereo moves 3-12 mm from the mask's border kept where NCC >= 0.85",
                             {"stereo_options": {"band_margin": 0.003, "band_min_ncc": 0.85}}),
+    "pyramids_hull_noreread": ("the default without the one-view CPs' re-read depths (the default until it)",
+                               {"cp_reread": False}),
+    "pyramids_hull_reread": ("default + one-view CPs' depths re-read from a first pass of the silhouette fit and "
+                             "stereo with them free (pipeline._reread_depths; the default now)", {"cp_reread": True}),
+    "pyramids_hull_reread_sil2": ("pyramids_hull_reread, two silhouette fits of three in the first pass",
+                                  {"cp_reread": True, "_reread_pass": {"silhouette_options": {"iterations": 2}}}),
+    "pyramids_hull_reread_noseam": ("the re-read without moving the seam one-view CPs (held on the mask's border) by "
+                                    "the first pass's moves round them", {"cp_reread": True, "_reread_pass": {"seam_radius": 0.0}}),
+    "pyramids_hull_reread_seam2": ("the re-read with the seam one-view CPs moved by the first pass's moves within "
+                                   "2 cm (3 cm: the default)", {"cp_reread": True, "_reread_pass": {"seam_radius": 0.02}}),
+    "pyramids_hull_reread_seam15": ("the same within 1.5 cm",
+                                    {"cp_reread": True, "_reread_pass": {"seam_radius": 0.015}}),
     "pyramids_hull_noout": ("default without the outward pull", {"deform_options": {"outward": False}}),
     "pyramids_hull_sr125": ("default with the seam pull's band 1.25 spacings wide", {"seam_radius": 1.25}),
     "pyramids_hull_sr05": ("default with the seam pull's band 0.5 spacings wide", {"seam_radius": 0.5}),
     "pyramids_hull_refine": ("pyramids_hull_nosil + --refine-holes (Liepa refinement and fairing)",
                              {"refine_holes": True, "silhouette": False, "stereo": False}),
 }
+
+
+#: pipeline.REREAD_PASS as imported (restored before each method, which may override it with ``_reread_pass``)
+_REREAD_PASS: dict = {}
 
 
 def ensure(work: Path, name: str, kw: dict) -> Path:
@@ -163,6 +180,11 @@ def run_one(d: Path, methods) -> dict:
             row["valid"] = None
         else:
             t0 = time.perf_counter()
+            kw = dict(kw)
+            from facelift.surgery import pipeline as _pl
+
+            _REREAD_PASS.setdefault("default", dict(_pl.REREAD_PASS))
+            _pl.REREAD_PASS = {**_REREAD_PASS["default"], **kw.pop("_reread_pass", {})}  # a module constant, not a keyword
             try:
                 res = run(case, **kw)
             except FaceliftError as e:

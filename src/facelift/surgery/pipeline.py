@@ -13,6 +13,10 @@ the pipeline's own), each timed under its name in the report's ``timings_s``:
 3. refine        guillotine plane through the lowest CP; the head's slivers
                  repaired, then butterfly subdivision of the head triangles
                  only (III-B)
+   reread        (``cp_reread``, with the photo stages) the CPs clicked in one
+                 photograph moved along their ray to where a first pass of
+                 the silhouette fit and stereo, with them free, puts them
+                 (:func:`_reread_depths`; not in the paper)
 4. snap          external CPs to the closest point of the refined body (III-B);
                  or (``seam="pull"``, the default but for ``deform="pyramids"``)
                  the body's band along the seam moved onto the measured
@@ -71,7 +75,8 @@ from facelift.surgery import silhouette as silhouette_mod
 from facelift.surgery import stereo as stereo_mod
 from facelift.surgery.holes import triangulate_hole
 from facelift.surgery.kinds import FaceKind
-from facelift.surgery.triangulate import Triangulation, place_cps
+from facelift.surgery.triangulate import (Triangulation, click_rays, depth_from_surface, hull_intervals, place_cps,
+                                          ray_mesh_hits)
 from facelift.surgery import verdict as verdict_mod
 from facelift.surgery.verdict import NEAR_FACE, removed_mask_faces, verdict
 
@@ -79,7 +84,7 @@ __all__ = ["FACE_KIND", "NEAR_FACE", "STAGES", "Deformation", "Result", "cp_sour
            "triangulate_case"]
 
 #: :func:`run`'s stages, in order (each timed under its name, and told to ``progress``)
-STAGES = ("triangulate", "place", "refine", "snap", "transform", "silhouette", "stereo", "cut", "bridge", "adapt", "fill", "repair",
+STAGES = ("triangulate", "place", "refine", "reread", "snap", "transform", "silhouette", "stereo", "cut", "bridge", "adapt", "fill", "repair",
           "compact", "checks")
 
 #: face kind names and values in :attr:`Result.face_kind` (:class:`~facelift.surgery.kinds.FaceKind`)
@@ -618,12 +623,18 @@ def _prefetch_photos(case, pool) -> dict:
             if cam.image is not None and cam.name not in masks}
 
 
-def _mask_indexing(T, placed: _Placed):
-    """The mask's template vertices ``t_used``, its faces in their numbering and its CPs' (those the mask holds)."""
+def _mask_indexing(T, placed: _Placed, release=()):
+    """The mask's template vertices ``t_used``, its faces in their numbering and its CPs' (those the mask holds).
+
+    ``release``: template CP indices left out of the held CPs.
+    """
     t_used = np.unique(T.mesh.F[placed.t_keep])
     local = np.searchsorted(t_used, T.mesh.F[placed.t_keep])
-    cpv = np.searchsorted(t_used, T.cp_vertex)
-    cpv = cpv[(cpv < len(t_used)) & (t_used[np.minimum(cpv, len(t_used) - 1)] == T.cp_vertex)]
+    held = np.ones(len(T.cp_vertex), bool)
+    held[np.asarray(release, dtype=np.int64)] = False
+    cv = np.asarray(T.cp_vertex)[held]
+    cpv = np.searchsorted(t_used, cv)
+    cpv = cpv[(cpv < len(t_used)) & (t_used[np.minimum(cpv, len(t_used) - 1)] == cv)]
     return t_used, local, cpv
 
 
@@ -643,17 +654,17 @@ def _follow(deformation: Deformation, T, t_used, D) -> Deformation:
 
 
 def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *, options=None, b_keep=None,
-                read_photo=None):
+                read_photo=None, release=()):
     """``silhouette``: the mask's contours onto the photographs' silhouettes (:func:`facelift.surgery.silhouette.fit_photographs`).
 
     The mask is rendered with the body faces the cut will keep (``b_keep``, :func:`facelift.surgery.cut.body_cut`'s,
     computed here if not given); ``read_photo``: :func:`_photo_reader`'s (else each photograph is read
-    here).  Returns the
-    template's vertices with the mask's moved, ``(t_used, D)`` (the mask's
+    here).  ``release``: template CP indices whose vertices are not held (:func:`_reread_depths`' first pass).
+    Returns the template's vertices with the mask's moved, ``(t_used, D)`` (the mask's
     template vertices and their moves) and the report's ``silhouette`` block.
     """
     t0 = time.perf_counter()
-    t_used, local, cpv = _mask_indexing(T, placed)
+    t_used, local, cpv = _mask_indexing(T, placed, release)
     if b_keep is None:
         _, b_keep = cut_mod.body_cut(ref.V, ref.F, ref.head1, B_dst, bases_dst)
     masks = {n: case.dir / c["mask"] for n, c in case.raw.get("cameras", {}).items()
@@ -759,7 +770,7 @@ def _photo_reader(photos=None):
 
 
 def _stereo(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *, options=None, b_keep=None,
-            read_photo=None):
+            read_photo=None, release=()):
     """``stereo``: the mask moved along its normals to where the photographs agree (:func:`facelift.surgery.stereo.fit_stereo`).
 
     As :func:`_silhouette`: the mask is rendered with the body faces the cut will
@@ -767,12 +778,132 @@ def _stereo(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *
     and the report's ``stereo`` block.
     """
     t0 = time.perf_counter()
-    t_used, local, cpv = _mask_indexing(T, placed)
+    t_used, local, cpv = _mask_indexing(T, placed, release)
     if b_keep is None:
         _, b_keep = cut_mod.body_cut(ref.V, ref.F, ref.head1, B_dst, bases_dst)
     D, rep = stereo_mod.fit_stereo(case.cameras.values(), TV_new[t_used], local, cpv, ref.V, ref.F[b_keep],
                                    warn=warnings.warn, read_photo=read_photo, **(options or {}))
     return _moved(TV_new, t_used, D), (t_used, D), {"enabled": True, **rep, "seconds": round(time.perf_counter() - t0, 4)}
+
+
+def _one_view(case, T, tri) -> np.ndarray:
+    """Template CP indices of the CPs placed from one photograph (``one_view_hull``), template CP order."""
+    src = {r["cp"]: r["source"] for r in tri.table()}
+    return np.array([i for i, n in enumerate(T.cp_names) if src.get(n) == "one_view_hull"], np.int64)
+
+
+def _first_pass(case, T, cp, placed: _Placed, ref: _Refined, part, release, *, seam, seam_radius, deform,
+                deform_options, silhouette, silhouette_options, stereo, stereo_options, photos, **_):
+    """``snap`` to ``stereo`` with the CPs ``release`` not held by the photo stages: ``(TV0, TV)``, the template's
+    vertices ``(n_t, 3)`` as the transform placed them and as the photo stages moved them.
+
+    The first pass of :func:`_reread_depths`: the deformation places the mask as usual (every CP a
+    pyramid corner), then the silhouette fit (and the stereo refinement, :data:`REREAD_PASS`)
+    move it with the released CPs' vertices free, so that where the photographs see the surface round
+    a released CP they, not the CP, decide where it lies.
+    """
+    work = ref if part is None else _on_part(ref, part)
+    cp_final, work = _snap(T, cp, work, seam=seam, seam_radius=seam_radius)
+    TV_new, B_dst, bases_dst, _ = _transform(T, placed, work, cp_final, deform, deform_options)
+    TV0 = TV_new
+    read_photo = _photo_reader(photos)
+    b_keep = cut_mod.body_cut(work.V, work.F, work.head1, B_dst, bases_dst)[1]
+    with warnings.catch_warnings():  # the second pass tells them
+        warnings.simplefilter("ignore")
+        if silhouette:
+            TV_new, _, _ = _silhouette(case, T, placed, work, TV_new, B_dst, bases_dst,
+                                       options={**(silhouette_options or {}), **REREAD_PASS["silhouette_options"]},
+                                       b_keep=b_keep, read_photo=read_photo, release=release)
+        if stereo and REREAD_PASS["stereo"]:
+            TV_new, _, _ = _stereo(case, T, placed, work, TV_new, B_dst, bases_dst,
+                                   options={**(stereo_options or {}), **REREAD_PASS["stereo_options"]},
+                                   b_keep=b_keep, read_photo=read_photo, release=release)
+    return TV0, TV_new
+
+
+#: :func:`_first_pass`' and :func:`_reread_depths`' choices: ``stereo`` (run the stereo refinement after the
+#: silhouette fit), the stages' keywords over the run's, and ``seam_radius`` (metres; 0: off): a seam CP (held
+#: on the mask's border) moves along its ray by the first pass's moves of the mask within that distance
+#: (:func:`_moves_near`).  Chosen on the tuning captures t101-t104 (benchmarks/results/one_view2.md): the
+#: silhouette fit alone 0.954 / 3.28 mm (no re-read 0.954 / 3.30), with stereo 0.943 / 3.27, with one stereo
+#: search of three the same (0.943 / 3.27) at a third of the stage's cost; seam CPs moved within 1.5 / 2 / 3 cm
+#: 0.944 / 3.26, 0.935 / 3.19, 0.941 / 3.18 (3 cm: better on every tuning capture)
+REREAD_PASS = {"stereo": True, "silhouette_options": {}, "stereo_options": {"iterations": 1}, "seam_radius": 0.03}
+
+
+#: whether :func:`run` re-reads the depth of the CPs clicked in one photograph from a first pass of the photo stages
+#: (``cp_reread=None``: with the silhouette fit or the stereo stage); see :func:`_reread_depths`.  On: measured
+#: better in mean and p95 on the tuning (0.954 / 3.30 -> 0.941 / 3.18 mm) and evaluation captures (1.030 / 3.31 ->
+#: 1.001 / 3.27 mm, 12/12 valid) of ``benchmarks/bench_accuracy_raw.py`` (benchmarks/results/one_view2.md); it
+#: costs a transform, a silhouette fit and one stereo search more where a CP is clicked in one photograph
+#: (about 0.4-0.5 s of CPU on those captures), nothing where none is (the demo)
+CP_REREAD_DEFAULT = True
+
+
+def _reread_depths(case, T, tri, cp, placed: _Placed, ref: _Refined, part, opts):
+    """``reread``: the one-view CPs moved along their click's ray to where a first pass of the photo stages puts them.
+
+    Not in the paper (issue 11: the depth of a CP clicked in one photograph is the template's guess,
+    bounded by the visual hull).  A first pass (:func:`_first_pass`) runs the deformation, the silhouette
+    fit and the stereo refinement with those CPs' vertices free: the photographs' contours and the
+    patches matched round a CP move its vertex with its neighbours.  Each CP then goes to the depth of
+    its moved vertex along its ray, ``lam' = d . (X' - C)``, no nearer than the ray's first hit of the
+    hull (which contains the person); the normal pass runs from there.  The lateral part of the move is
+    dropped: the click fixes it.  A CP on the mask's border (a seam CP) is held by both stages: it moves
+    along its ray by the first pass's moves of the mask round it instead (``REREAD_PASS["seam_radius"]``,
+    :func:`_moves_near`: where the photographs moved the template's surface near the CP, the CP, placed
+    from the same template, is taken to be off by as much).  Returns the CPs ``(c, 3)`` and the report block.
+    """
+    one = _one_view(case, T, tri)
+    if len(one) == 0:
+        return cp, {"enabled": True, "moved": {}}
+    got = None
+    if part is not None:
+        try:
+            got = _first_pass(case, T, cp, placed, ref, part, one, **opts)
+        except (submesh.PartError, SurgeryError, MeshError):
+            got = None
+    if got is None:
+        try:
+            got = _first_pass(case, T, cp, placed, ref, None, one, **opts)
+        except (SurgeryError, MeshError) as e:  # the CPs stay as placed; the surgery itself decides
+            return cp, {"enabled": True, "moved": {}, "note": f"first pass failed: {type(e).__name__}: {e}"}
+    TV0, TV = got
+    names = [T.cp_names[i] for i in one]
+    O, D, _ = click_rays(case.cameras, case.points_2d, names, tuple(sorted(case.points_2d)))
+    entry, _ = hull_intervals(ray_mesh_hits(O, D, case.body.V, case.body.F))
+    X = TV[T.cp_vertex[one]]
+    r = REREAD_PASS.get("seam_radius", 0.0)
+    seam = np.flatnonzero(np.asarray(T.cp_external)[one])
+    if r > 0 and len(seam):  # held on the border: the moves round them, along their rays
+        X = np.array(X, copy=True)
+        X[seam] = cp[one[seam]] + _moves_near(TV0, TV - TV0, cp[one[seam]], D[seam], r)[:, None] * D[seam]
+    lam = depth_from_surface(O, D, X, entry)
+    out = np.array(cp, dtype=float, copy=True)
+    out[one] = O + lam[:, None] * D
+    moves = np.einsum("ij,ij->i", out[one] - cp[one], D)
+    return out, {"enabled": True, "moved": {n: round(1e3 * float(m), 3) for n, m in zip(names, moves) if abs(m) > 1e-6}}
+
+
+def _moves_near(V, M, P, D, radius) -> np.ndarray:
+    """(k,) the moves ``M`` (n, 3) of the vertices ``V`` within ``radius`` of each point ``P`` (k, 3), along ``D`` (k, 3).
+
+    Each point's value is the mean of ``M . d`` over the vertices that moved, weighted by how far they moved; 0 if none did.
+    """
+    out = np.zeros(len(P))
+    tree = cKDTree(V)
+    for k, idx in enumerate(tree.query_ball_point(P, radius)):  # k: a few seam CPs
+        m = M[np.asarray(idx, np.int64)]
+        w = np.linalg.norm(m, axis=1)
+        if (w > 1e-5).any():
+            out[k] = float(np.sum(w * (m @ D[k])) / w.sum())
+    return out
+
+
+def _with_positions(tri: Triangulation, T, cp) -> Triangulation:
+    """``tri`` with its CPs' positions taken from ``cp`` (``(c, 3)``, template CP order; the other fields as they were)."""
+    row = {n: i for i, n in enumerate(T.cp_names)}
+    return dataclasses.replace(tri, X=np.array([cp[row[n]] for n in tri.names]).reshape(-1, 3))
 
 
 def _deformation(placed: _Placed, ref: _Refined, cp_final, B_dst, bases_dst, deform, deform_options,
@@ -1116,7 +1247,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         progress=None, seam: str | None = None, seam_radius: float = 0.75, full_checks: bool = False,
         silhouette: bool | None = None, silhouette_options: dict | None = None, head_part: bool = True,
         stereo: bool | None = None, stereo_options: dict | None = None, cp_depth: bool | None = None,
-        cp_depth_options: dict | None = None) -> Result:
+        cp_depth_options: dict | None = None, cp_reread: bool | None = None) -> Result:
     """Run the whole face-lift surgery on a case: the stages of this module's docstring, in order.
 
     Parameters
@@ -1154,6 +1285,9 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         (:func:`_cp_depth`; not in the paper); default ``None``: :data:`CP_DEPTH_DEFAULT` (off)
     cp_depth_options : keywords of :func:`facelift.surgery.stereo.place_on_rims` (or, with
         ``"ncc": True``, of :func:`facelift.surgery.stereo.refine_cp_depths`)
+    cp_reread : re-read the depth of the CPs clicked in one photograph from a first pass of the
+        silhouette fit and the stereo refinement with those CPs free (:func:`_reread_depths`; not in the
+        paper); default ``None``: :data:`CP_REREAD_DEFAULT` with the silhouette fit or the stereo stage on
     head_part : run the stages after ``refine`` on the head's part of the body only
         (:func:`_head_part`, spliced back at ``compact``; the same result, issue 12);
         ``False``: on the whole body
@@ -1204,6 +1338,12 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
                 hole_weight=hole_weight, refine_holes=refine_holes, check_intersections=check_intersections,
                 silhouette=sil_on, silhouette_options=silhouette_options,
                 stereo=st_on, stereo_options=stereo_options, photos=photos)
+    reread_on = (CP_REREAD_DEFAULT and (sil_on or st_on)) if cp_reread is None else bool(cp_reread)
+    reread_report = {"enabled": False}
+    if reread_on:
+        with timer.stage("reread"):
+            cp, reread_report = _reread_depths(case, T, tri, cp, placed, ref, part, opts)
+            tri = _with_positions(tri, T, cp)
     s_ = None
     if part is not None:
         try:
@@ -1238,6 +1378,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     report["silhouette"] = sil_report if sil_report is not None else {"enabled": False}
     report["stereo"] = s_["stereo"] if s_["stereo"] is not None else {"enabled": False}
     report["cp_depth"] = cpd_report
+    report["cp_reread"] = reread_report
     report["seam_snapped"] = [] if seam == "snap" else [
         T.cp_names[i] for i in np.flatnonzero(T.cp_external) if np.any(cp_final[i] != cp[i])]
     used = s_["part"]
