@@ -1,0 +1,325 @@
+"""Where the ``run --auto`` face error comes from, on the current pipeline (issue 13): oracles and candidate fixes.
+
+    .venv/bin/python benchmarks/bench_detect_oracle.py [--seeds 0,1,2,3,4] [--variants ...] [--name detect_oracle]
+
+Measurement only: ground truth is read here (for the oracles and the
+errors), never at run time.  On the cached captures of ``bench_detect.py``
+(``benchmarks/work/detect``), ``run --auto``'s detections (``auto_case``
+with its defaults) go through the surgery and ``facelift eval`` with one
+change at a time:
+
+* ``clicked``, ``auto``: the case's clicks; the detections as they are.
+* ``true-outer`` / ``true-inner``: the external loop's (forehead, temples,
+  tragi, ear lobes, jaw, jaw angles, neck, throat, under the chin) or the
+  other CPs' detections replaced by the clicks in every photograph.
+* ``true2d-one``: each external-loop CP that ``--auto`` leaves to one
+  photograph keeps that photograph only, with the click there: its lateral
+  error gone, its depth still the pipeline's one-view placement
+  (``place_cps``: on the ray, behind the visual hull).
+* ``ray-truth``: each CP left to one photograph is given (``points_3d``) at
+  the point of its detected ray nearest the true CP: the depth right, the
+  lateral error kept (the point leaves the skin where the ray misses it).
+* ``pdm``: each CP left to one photograph is given at the template's CP shape
+  prior's prediction from the triangulated CPs
+  (:func:`facelift.detection.shape_prior.predict`; idea 1 of the brief);
+  ``pdm-mean``: halfway between that and the pipeline's one-view placement.
+* ``nose-tri``: the nose tip triangulated from all its proposals instead of
+  being left to one photograph when fewer than two are confident.
+* ``front-entry:K``: each CP left to the frontal photograph is given on its
+  ray at the visual hull's entry plus K mm (a per-view depth rule, emulated
+  here; the pipeline's one-view depth is the prediction bounded by the hull).
+
+Besides the face error: the mean 3D CP error (given CPs at their given
+position), the part of the --auto excess (auto - clicked) on the true face
+by the nearest true CP's group (area-weighted, the visible face region the
+evaluator samples), and, for the CPs left to one photograph, where the true
+CP and the placed one lie along the ray behind the hull's entry.  Writes
+``benchmarks/results/NAME.md`` and ``.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+GROUPS = {
+    "neck": ["neck_l", "neck_r", "throat", "chin_under"],
+    "ear": ["ear_lobe_l", "ear_lobe_r", "tragus_l", "tragus_r"],
+    "jaw": ["jaw_l", "jaw_r", "jaw_angle_l", "jaw_angle_r"],
+    "forehead": ["forehead", "forehead_l", "forehead_r", "temple_l", "temple_r"],
+}
+OUTER = [c for g in GROUPS.values() for c in g]
+VARIANTS = ("clicked,auto,true-outer,true-inner,true2d-one,ray-truth,pdm,pdm-mean,nose-tri,front-entry:0,"
+            "front-entry:2")
+
+
+def group_of(cp: str) -> str:
+    return next((g for g, cps in GROUPS.items() if cp in cps), "inner")
+
+
+def _rays(case, pts: dict, names):
+    """Camera centres, unit directions, camera names and hull entries (m) of the one proposal of each named CP."""
+    from facelift.surgery.triangulate import hull_intervals, ray_mesh_hits
+
+    O, D, V = [], [], []
+    for n in names:
+        v = next(v for v, p in sorted(pts.items()) if n in p)
+        cam = case.cameras[v]
+        xn = cam.normalized(np.asarray(pts[v][n], float)[None])[0]
+        d = cam.R.T @ np.array([xn[0], xn[1], 1.0])
+        O.append(cam.center)
+        D.append(d / np.linalg.norm(d))
+        V.append(v)
+    O, D = np.reshape(O, (-1, 3)), np.reshape(D, (-1, 3))
+    entry, _ = hull_intervals(ray_mesh_hits(O, D, case.body.V, case.body.F)) if len(O) else (np.zeros(0), None)
+    return O, D, V, entry
+
+
+def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray):
+    """The case of one variant: ``(case, given)`` with ``given`` the CPs put in ``points_3d``."""
+    from facelift.detection.detect import auto_case
+    from facelift.surgery.pipeline import triangulate_case
+
+    names = list(case.template.cp_names)
+    clicks = case.points_2d
+    kind, _, arg = var.partition(":")
+    pts = {v: dict(p) for v, p in auto_pts.items()}
+    given = {}
+    if kind == "clicked":
+        return case, given
+    if kind in ("true-outer", "true-inner"):
+        cps = OUTER if kind == "true-outer" else [n for n in names if n not in OUTER]
+        pts = {v: {c: u for c, u in p.items() if c not in cps} for v, p in pts.items()}
+        for v, p in clicks.items():
+            for c in cps:
+                if c in p:
+                    pts.setdefault(v, {})[c] = np.asarray(p[c], float)
+    elif kind == "nose-tri":
+        full, _ = auto_case(bare, triangulate_confidence=0.0)
+        for v, p in full.points_2d.items():
+            if "nose_tip" in p:
+                pts.setdefault(v, {})["nose_tip"] = np.asarray(p["nose_tip"], float)
+    elif kind != "auto":
+        tri = triangulate_case(dataclasses.replace(case, points_2d=pts))
+        one = [n for n, s in zip(tri.names, tri.source) if s == "one_view_hull"]
+        if kind == "true2d-one":
+            for n in one:
+                v = next(v for v, p in pts.items() if n in p)
+                if n in OUTER and n in clicks.get(v, {}):
+                    pts[v][n] = np.asarray(clicks[v][n], float)
+        elif kind == "ray-truth":
+            O, D, _, _ = _rays(case, pts, one)
+            for k, n in enumerate(one):
+                lam = float((X_true[names.index(n)] - O[k]) @ D[k])
+                given[n] = O[k] + lam * D[k]
+        elif kind in ("pdm", "pdm-mean"):
+            from facelift.detection.shape_prior import load_prior, predict
+
+            t = np.array(tri.source) == "triangulated"  # rows in template CP order (no points_3d here)
+            X = tri.X
+            P = predict(load_prior(case.template), X[t], t)
+            for n in one:
+                i = names.index(n)
+                given[n] = P[i] if kind == "pdm" else 0.5 * (P[i] + X[i])
+        elif kind == "front-entry":
+            O, D, V, entry = _rays(case, pts, one)
+            for k, n in enumerate(one):
+                if V[k] == "face_front" and np.isfinite(entry[k]):
+                    given[n] = O[k] + (entry[k] + float(arg) * 1e-3) * D[k]
+        else:
+            raise ValueError(f"variant '{var}': unknown")
+    pts = {v: {c: u for c, u in p.items() if c not in given} for v, p in pts.items()}
+    return dataclasses.replace(case, points_2d=pts, points_3d=given), given
+
+
+def cp_errors(case, given: dict, X_true: np.ndarray) -> dict:
+    """CP -> [3D error mm, source] as the pipeline places it (``given``: at the given position)."""
+    from facelift.surgery.pipeline import triangulate_case
+
+    tri = triangulate_case(case)
+    out = {n: [float(np.linalg.norm(tri.X[i] - X_true[case.template.cp_names.index(n)]) * 1e3), tri.source[i]]
+           for i, n in enumerate(tri.names)}
+    for n, X in given.items():
+        out[n] = [float(np.linalg.norm(np.asarray(X) - X_true[case.template.cp_names.index(n)]) * 1e3), "given"]
+    return out
+
+
+def area_errors(outdir: Path, case, gt_dir: Path, X_true: np.ndarray):
+    """Per true-face vertex: the result's error (mm), its area weight in the evaluated region (sums to 1), and
+    the index of its nearest true CP."""
+    from facelift.evaluation.evaluate import face_errors, true_face_region
+    from facelift.geometry.mesh import face_areas
+    from facelift.io.meshes import read_mesh
+
+    result = read_mesh(outdir / "result.ply")
+    g = read_mesh(gt_dir / "mesh.ply", drop_unreferenced=False)
+    g = g.with_(V=g.V * case.scale)
+    region = true_face_region(case.template, g.V, g.F)
+    m = face_errors(case.template, g, result, case.body, cameras=list(case.cameras.values()), region=region,
+                    n_samples=4000)["_maps"]
+    Fr = g.F[region]
+    va = np.zeros(len(g.V))
+    np.add.at(va, Fr.ravel(), np.repeat(face_areas(g.V, Fr) / 3.0, 3))
+    w = va[m["vertices"]] * m["counted"]
+    V = g.V[m["vertices"]]
+    near = np.argmin(np.sum((V[:, None, :] - X_true[None]) ** 2, axis=2), axis=1)
+    return np.asarray(m["result_mm"], float), w / w.sum(), near
+
+
+def one_view_depths(case, auto_pts: dict, X_true: np.ndarray) -> dict:
+    """CP -> [(true, placed) depth behind the hull's entry along its ray, mm, camera] for the one-view CPs."""
+    from facelift.surgery.pipeline import triangulate_case
+
+    names = list(case.template.cp_names)
+    tri = triangulate_case(dataclasses.replace(case, points_2d=auto_pts))
+    one = [n for n, s in zip(tri.names, tri.source) if s == "one_view_hull"]
+    O, D, V, entry = _rays(case, auto_pts, one)
+    out = {}
+    for k, n in enumerate(one):
+        lt = float((X_true[names.index(n)] - O[k]) @ D[k])
+        lp = float((tri.X[list(tri.names).index(n)] - O[k]) @ D[k])
+        out[n] = [1e3 * (lt - entry[k]), 1e3 * (lp - entry[k]), V[k]]
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seeds", default="0,1,2,3,4")
+    p.add_argument("--variants", default=VARIANTS)
+    p.add_argument("--name", default="detect_oracle")
+    p.add_argument("--work", type=Path, default=ROOT / "benchmarks/work/detect")
+    p.add_argument("--out", type=Path, default=ROOT / "benchmarks/results")
+    a = p.parse_args(argv)
+    import bench_detect as b
+
+    from facelift.detection.detect import auto_case
+    from facelift.io.atomic import atomic_write_json, atomic_write_text
+    from facelift.io.case import load_case
+
+    variants = a.variants.split(",")
+    res, cp3d, excess, depths = {}, {}, {}, {}
+    for seed in [int(s) for s in a.seeds.split(",")]:
+        d = b.capture(a.work, seed)
+        case = load_case(d / "case.json")
+        names = list(case.template.cp_names)
+        gt = json.loads((d / "ground_truth/cps.json").read_text())
+        X_true = np.array([gt["points"][n] for n in names], float) * case.scale
+        bare = dataclasses.replace(case, points_2d={})
+        auto, _ = auto_case(bare)
+        auto_pts = {v: {cp: np.asarray(uv, float) for cp, uv in q.items()} for v, q in auto.points_2d.items()}
+        depths[str(seed)] = one_view_depths(case, auto_pts, X_true)
+        errs = {}
+        for var in variants:
+            out = a.work / "out" / f"oracle_{seed:03d}_{var.replace(':', '_')}"
+            try:
+                c2, given = variant_case(var, case, bare, auto_pts, X_true)
+                cp3d.setdefault(var, {})[str(seed)] = cp_errors(c2, given, X_true)
+                r = b.run_case(c2, out, d / "ground_truth")
+                if var in ("clicked", "auto"):
+                    errs[var] = area_errors(out, case, d / "ground_truth", X_true)
+            except Exception as e:  # a failed surgery is a result, recorded
+                r = {"error": f"{type(e).__name__}: {e}"[:160]}
+            res.setdefault(str(seed), {})[var] = r
+            print(seed, var, r, file=sys.stderr, flush=True)
+        if len(errs) == 2:
+            (ec, w, near), (ea, _, _) = errs["clicked"], errs["auto"]
+            x = (ea - ec) * w
+            excess[str(seed)] = {"clicked": float(np.sum(ec * w)), "auto": float(np.sum(ea * w)),
+                                 **{g: float(x[np.isin(near, [names.index(c) for c in names if group_of(c) == g])]
+                                             .sum()) for g in list(GROUPS) + ["inner"]},
+                                 "area": {g: float(w[np.isin(near, [names.index(c) for c in names if group_of(c) == g])]
+                                                   .sum()) for g in list(GROUPS) + ["inner"]}}
+    a.out.mkdir(parents=True, exist_ok=True)
+    doc = {"variants": variants, "groups": GROUPS, "face_error": res, "cp3d_mm": cp3d, "excess_mm": excess,
+           "one_view_depth_mm": depths}
+    atomic_write_json(a.out / f"{a.name}.json", doc)
+    atomic_write_text(a.out / f"{a.name}.md", report(doc))
+    print(report(doc))
+    return 0
+
+
+def _within(res, v, limit=1.25):
+    ok = [s for s, r in res.items() if "mean_mm" in r.get(v, {}) and "mean_mm" in r.get("clicked", {})]
+    return sum(res[s][v]["mean_mm"] <= limit * res[s]["clicked"]["mean_mm"] for s in ok), len(ok)
+
+
+def report(doc: dict) -> str:
+    res, variants = doc["face_error"], doc["variants"]
+    seeds = list(res)
+    L = ["# Where the --auto face error comes from (benchmarks/bench_detect_oracle.py)", "",
+         f"Seeds {', '.join(seeds)}. Measurement only (oracles read the ground truth). Face error (mm, mean, "
+         "`facelift eval`) per variant (the module docstring says what each changes); `*`: the run's verdict is "
+         "invalid; the ratio to `clicked` per subject, and how many subjects are within 1.25x.", "",
+         "| seed | " + " | ".join(variants) + " |", "|---" * (len(variants) + 1) + "|"]
+    for s in seeds:
+        r = res[s]
+        L.append(f"| {s} | " + " | ".join(
+            (f"{r[v]['mean_mm']:.2f}" + ("" if r[v].get("valid") else "*")) if "mean_mm" in r.get(v, {}) else "failed"
+            for v in variants) + " |")
+    full = [s for s in seeds if all("mean_mm" in res[s].get(v, {}) for v in variants)]
+    if full and "clicked" in variants:
+        mean = {v: float(np.mean([res[s][v]["mean_mm"] for s in full])) for v in variants}
+        ratio = {v: float(np.mean([res[s][v]["mean_mm"] / res[s]["clicked"]["mean_mm"] for s in full]))
+                 for v in variants}
+        L.append(f"| mean ({len(full)}) | " + " | ".join(f"{mean[v]:.3f}" for v in variants) + " |")
+        L.append("| mean ratio to clicked | " + " | ".join(f"{ratio[v]:.2f}x" for v in variants) + " |")
+        L.append("| within 1.25x | " + " | ".join("{} / {}".format(*_within(res, v)) for v in variants) + " |")
+        if "auto" in mean and mean["auto"] > mean["clicked"]:
+            gap = mean["auto"] - mean["clicked"]
+            L.append("| share of the gap closed | " + " | ".join(
+                f"{(mean['auto'] - mean[v]) / gap:+.0%}" if v not in ("clicked", "auto") else "" for v in variants)
+                + " |")
+    cp3d = doc.get("cp3d_mm", {})
+    if cp3d:
+        L += ["", "Mean 3D CP error (mm, over the CPs and seeds; given CPs at their given position), and per group:",
+              "", "| variant | all | " + " | ".join(list(GROUPS) + ["inner"]) + " |",
+              "|---" * (len(GROUPS) + 3) + "|"]
+        for v in variants:
+            if v not in cp3d:
+                continue
+            per = cp3d[v]
+            allm = np.mean([np.mean([e for e, _ in per[s].values()]) for s in per])
+            gm = [np.mean([per[s][c][0] for s in per for c in per[s] if group_of(c) == g]) for g in list(GROUPS) + ["inner"]]
+            L.append(f"| {v} | {allm:.2f} | " + " | ".join(f"{x:.1f}" for x in gm) + " |")
+    ex = doc.get("excess_mm", {})
+    if ex:
+        gs = list(GROUPS) + ["inner"]
+        L += ["", "Where on the true face the --auto excess lies: the part of (auto - clicked) of the face's mean "
+              "error (mm, area-weighted over the evaluated vertices) on the vertices whose nearest true CP is in each "
+              "group; the last row: each group's share of the evaluated area:", "",
+              "| seed | clicked | auto | " + " | ".join(gs) + " |", "|---" * (len(gs) + 3) + "|"]
+        for s, e in ex.items():
+            L.append(f"| {s} | {e['clicked']:.2f} | {e['auto']:.2f} | " + " | ".join(f"{e[g]:+.3f}" for g in gs) + " |")
+        L.append("| mean | {:.2f} | {:.2f} | ".format(np.mean([e["clicked"] for e in ex.values()]),
+                                                 np.mean([e["auto"] for e in ex.values()]))
+                 + " | ".join(f"{np.mean([e[g] for e in ex.values()]):+.3f}" for g in gs) + " |")
+        L.append("| area share | | | " + " | ".join(f"{np.mean([e['area'][g] for e in ex.values()]):.0%}" for g in gs)
+                 + " |")
+    dep = doc.get("one_view_depth_mm", {})
+    if dep:
+        by: dict = {}
+        for s, dd in dep.items():
+            for n, (lt, lp, v) in dd.items():
+                by.setdefault(n, []).append((lt, lp, v))
+        L += ["", "CPs `--auto` leaves to one photograph: how far behind the visual hull's entry along the ray the "
+              "true CP lies (mean, sd) and where the pipeline places it (mean), mm; n seed-CP pairs, and the "
+              "photographs (f frontal, l/r 30 degrees):", "",
+              "| CP | n | true behind entry | sd | placed behind entry | photographs |", "|---|---|---|---|---|---|"]
+        for n, rows in sorted(by.items(), key=lambda kv: kv[0]):
+            t = np.array([r[0] for r in rows])
+            pl = np.array([r[1] for r in rows])
+            code = "".join({"face_front": "f"}.get(r[2], r[2][5]) for r in rows)
+            L.append(f"| {n} | {len(rows)} | {np.nanmean(t):.1f} | {np.nanstd(t):.1f} | {np.nanmean(pl):.1f} | {code} |")
+    return "\n".join(L) + "\n"
+
+
+if __name__ == "__main__":
+    sys.exit(main())
