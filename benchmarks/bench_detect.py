@@ -216,8 +216,6 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks/results")
     p.add_argument("--distortion", default=None,
                    help="make the captures with `synth --distortion` (e.g. strong); use its own --name")
-    p.add_argument("--map-bias", action="store_true",
-                   help="pixel errors with the landmark map's bias correction (detect_case(map_bias=True))")
     p.add_argument("--compare", default=None, metavar="NAME",
                    help="also tabulate this run against results/NAME.json (e.g. detect_distorted against detect)")
     a = p.parse_args(argv)
@@ -241,7 +239,7 @@ def main(argv=None) -> int:
         case = load_case(d / "case.json")
         gt = json.loads((d / "ground_truth/cps.json").read_text())
         t = time.perf_counter()
-        det0 = detect_case(case, reproject=False, map_bias=a.map_bias)
+        det0 = detect_case(case, reproject=False)
         times.append((time.perf_counter() - t) / len(det0.photos))
         det = with_reprojection(case, det0)
         rows0 += [dict(r, seed=seed) for r in pixel_errors(case, det0, gt)]
@@ -276,8 +274,7 @@ def main(argv=None) -> int:
            "default_gate": MAX_MEDIAN_ERROR, "by_angle": summary, "per_cp": per_cp(rows),
            "confidence": confidence_bins(rows), "seconds_per_photo_median": float(np.median(times)),
            "variants": gates, "face_error": faces if not a.no_run else earlier.get("face_error", []),
-           "cp3d_mm": cp3d if not a.no_run else earlier.get("cp3d_mm", {}), "distortion": a.distortion,
-           "map_bias": a.map_bias}
+           "cp3d_mm": cp3d if not a.no_run else earlier.get("cp3d_mm", {}), "distortion": a.distortion}
     if a.compare and (a.out / f"{a.compare}.json").is_file():
         res["compare"] = {"name": a.compare, **{k: v for k, v in json.loads((a.out / f"{a.compare}.json").read_text())
                                                   .items() if k in ("by_angle", "face_error", "distortion")}}

@@ -80,7 +80,7 @@ def auto_options(variant: str) -> dict:
     out = {}
     for part in variant.split(":")[1:]:
         k, _, v = part.partition("=")
-        out[k] = v if k == "fuse_views" else float(v)
+        out[k] = float(v)
     return out
 
 

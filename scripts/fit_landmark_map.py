@@ -70,33 +70,6 @@ def _merge(caches) -> dict:
     return {"names": caches[-1]["names"], **{k: np.concatenate(v) for k, v in out.items()}}
 
 
-def add_bias(a) -> int:
-    """``bias``: :func:`facelift.detection.mapping.fit_bias` on caches of subjects the map was not fitted on."""
-    import json
-
-    from facelift.detection.mapping import BIAS_SHRINK, fit_bias, with_bias, write_map
-    from facelift.surgery.template import load_template
-
-    from facelift.detection import mapping
-
-    m = mapping.load_map(load_template("makehuman"))
-    d = _merge([np.load(c) for c in a.cache])
-    fitted = set(m.meta.get("subjects", []))
-    seeds = sorted({int(x) for x in d["seed"]})
-    if fitted & set(seeds):
-        raise SystemExit(f"bias: seeds {sorted(fitted & set(seeds))[:5]}... are the map's own training subjects")
-    shrink = BIAS_SHRINK if a.shrink is None else a.shrink
-    bias = fit_bias(m, d["lm"], d["lm_mirror"], d["proj"], d["hidden"], shrink=shrink)
-    m = with_bias(m, bias)
-    m = type(m)(**{**m.__dict__, "meta": dict(m.meta, bias_subjects=[seeds[0], seeds[-1]], bias_photos=int(len(d["seed"])),
-                                                bias_shrink=shrink)})
-    write_map(a.out, m)
-    big = np.abs(bias).max(axis=(1, 2))
-    print(json.dumps({n: round(100 * float(b), 2) for n, b in zip(m.names, big)}))
-    print(f"wrote {a.out} (largest |bias| per CP, % of the face width, above)")
-    return 0
-
-
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -107,13 +80,7 @@ def main(argv=None) -> int:
     f.add_argument("--cache", type=Path, required=True, nargs="+",
                    help="one or more caches of `collect`; a subject in several is taken from the last")
     f.add_argument("--out", type=Path, default=ROOT / "src/facelift/data/templates/makehuman/landmark_map.json")
-    bb = sub.add_parser("bias", help="add the per-CP, per-yaw bias correction measured on other subjects' caches")
-    bb.add_argument("--cache", type=Path, required=True, nargs="+")
-    bb.add_argument("--shrink", type=float, default=None, help="default: mapping.BIAS_SHRINK")
-    bb.add_argument("--out", type=Path, default=ROOT / "src/facelift/data/templates/makehuman/landmark_map.json")
     a = p.parse_args(argv)
-    if a.cmd == "bias":
-        return add_bias(a)
     if a.cmd == "collect":
         collect(_seeds(a.seeds), a.cache)
     else:

@@ -1,4 +1,5 @@
-"""The CP shape prior and the fusion of one-view proposals (issue 13): known answers, no landmark model needed."""
+"""The CP shape prior (issue 13; used by benchmarks/bench_detect_oracle.py) and the map file: known answers, no
+landmark model needed."""
 
 from __future__ import annotations
 
@@ -8,9 +9,6 @@ import numpy as np
 import pytest
 
 from facelift.detection import shape_prior as sp
-from facelift.detection.detect import PhotoDetection, fuse_one_view
-from facelift.detection.mapping import LandmarkMap
-from facelift.geometry.cameras import look_at
 from facelift.surgery.template import load_template
 
 
@@ -70,102 +68,23 @@ def test_the_shipped_prior_matches_the_template():
     assert P.heldout_rms_mm[i["neck_l"]] > 2 * P.heldout_rms_mm[i["eye_outer_l"]]
 
 
-def _rig():
-    """Three cameras around a 12-CP cloud; every CP seen in every view."""
-    rng = np.random.default_rng(3)
-    X = rng.normal(size=(12, 3)) * 0.05
-    cams = {f"c{k}": look_at(f"c{k}", [np.sin(a), -np.cos(a), 0.0], [0, 0, 0], [0, 0, 1], f=1500, width=1024,
-                             height=1024) for k, a in enumerate(np.radians([-30, 0, 30]))}
-    names = tuple(f"p{i}" for i in range(12))
-    lmap = LandmarkMap(names, np.zeros((12, 1), int), np.ones((12, 1, 1)), np.zeros(1), np.zeros((12, 1)),
-                       np.full(12, -np.inf), np.ones(12, bool), {})
-    return X, cams, names, lmap
-
-
-def test_fusion_moves_a_one_view_proposal_onto_the_other_views_estimate():
-    X, cams, names, lmap = _rig()
-    proj = {v: c.project(X) for v, c in cams.items()}
-    pts = {v: {n: proj[v][i].tolist() for i, n in enumerate(names)} for v in cams}
-    conf = {v: {n: 0.9 for n in names} for v in cams}
-    # p11 is kept in c1 only, 20 px off; the model's proposals of it in c0 and c2 are exact
-    for v in ("c0", "c2"):
-        del pts[v]["p11"], conf[v]["p11"]
-    pts["c1"]["p11"] = (proj["c1"][11] + [20.0, 0.0]).tolist()
-    conf["c1"]["p11"] = 0.5
-    photos = {v: PhotoDetection(v, True, 0.0, 400.0, proj[v], np.full(12, 0.5), np.ones(12, bool), np.zeros(12), 2)
-              for v in cams}
-    out, fused = fuse_one_view(cams, pts, conf, photos, lmap, X, prior_scale=np.inf)
-    assert [f["cp"] for f in fused] == ["p11"] and fused[0]["camera"] == "c1" and fused[0]["views"] == 3
-    # three views of equal confidence, one 20 px off: the estimate lands about a third of the way
-    err = np.linalg.norm(np.subtract(out["c1"]["p11"], proj["c1"][11]))
-    assert 2.0 < err < 12.0
-    assert out["c0"] == pts["c0"] and pts["c1"]["p11"] != out["c1"]["p11"]  # inputs unchanged, others kept
-    # the views agreeing (the kept one exact too): nothing moves
-    pts["c1"]["p11"] = proj["c1"][11].tolist()
-    out, fused = fuse_one_view(cams, pts, conf, photos, lmap, X, prior_scale=np.inf)
-    assert fused[0]["moved_px"] < 1e-3
-
-
-def test_fusion_without_other_views_follows_the_prior_weight():
-    X, cams, names, lmap = _rig()
-    template = X + np.random.default_rng(4).normal(size=X.shape) * 0.003  # a prior a few mm off
-    proj = {v: c.project(X) for v, c in cams.items()}
-    pts = {v: {n: proj[v][i].tolist() for i, n in enumerate(names) if n != "p11" or v == "c1"} for v in cams}
-    conf = {v: {n: 0.9 for n in p} for v, p in pts.items()}
-    pts["c1"]["p11"] = (proj["c1"][11] + [0.0, 30.0]).tolist()
-    photos = {v: PhotoDetection(v, True, 0.0, 400.0, proj[v], np.full(12, 0.5), np.zeros(12, bool), np.zeros(12), 2)
-              for v in cams}  # the model proposed nothing else
-    moved = []
-    for scale in (np.inf, 10.0, 0.01):  # no prior, a weak one, a strong one
-        _, fused = fuse_one_view(cams, pts, conf, photos, lmap, template, prior_scale=scale)
-        moved.append(fused[0]["moved_px"])
-    assert moved[0] < 1e-6 and 0 < moved[1] < moved[2] and 15.0 < moved[2] < 45.0
-
-
-def test_bias_fit_recovers_a_shared_offset_and_keeps_the_map_symmetric():
-    from facelift.detection import mapping as mp
-
-    rng = np.random.default_rng(5)
-    n, names = 30, ("a", "b")
-    L = rng.normal(size=(n, 478, 3)) * 50 + [500, 500, 0]
-    L[:, mp.RIGHT_CONTOUR] = [400, 500, 0]
-    L[:, mp.LEFT_CONTOUR] = [600, 500, 0]  # face width 200 px, yaw 0
-    M = L.copy()
-    M[:, [mp.RIGHT_CONTOUR, mp.LEFT_CONTOUR]] = L[:, [mp.LEFT_CONTOUR, mp.RIGHT_CONTOUR]]  # its mirror, flipped back
-    idx = np.array([[10], [20]])
-    bins = np.array([-30.0, 0.0, 30.0])
-    m = mp.LandmarkMap(names, idx, np.ones((2, 3, 1)), bins, np.zeros((2, 3)), np.full(2, -np.inf), np.ones(2, bool),
-                       {})
-    offset = np.array([[0.03, -0.02], [-0.01, 0.05]])  # face widths
-    P = L[:, idx[:, 0], :2] + 200 * offset + rng.normal(size=(n, 2, 2)) * 0.5
-    bias = mp.fit_bias(m, L, M, P, np.zeros((n, 2), bool), shrink=0.0)
-    # midline CPs: the u part cancels with the mirrors (a symmetric map), the v part is the offset
-    np.testing.assert_allclose(bias[:, 1, 1], offset[:, 1], atol=2e-3)
-    np.testing.assert_allclose(bias[:, 1, 0], 0.0, atol=1e-9)
-    shrunk = mp.fit_bias(m, L, M, P, np.zeros((n, 2), bool), shrink=3 * n)  # 2n samples (the mirrors too): 0.4
-    assert np.all(np.abs(shrunk[:, 1, 1]) < 0.5 * np.abs(bias[:, 1, 1]))
-    # the corrected map moves its estimate by the bias times the face width
-    got, _ = mp.map_points(L[0], mp.with_bias(m, bias))
-    base, _ = mp.map_points(L[0], m)
-    np.testing.assert_allclose(got - base, 200 * bias[:, 1], atol=1e-9)
-
-
-def test_the_shipped_map_carries_its_bias_and_round_trips(tmp_path):
+def test_the_shipped_map_round_trips(tmp_path):
+    """The map written and read back (a template folder of its own) is the same map."""
     import dataclasses
+    import json
     import shutil
 
     from facelift.detection import mapping as mp
 
     T = load_template("makehuman")
     m = mp.load_map(T)
-    assert m.bias is not None and m.bias.shape == (len(T.cp_names), len(m.bins), 2)
-    assert np.abs(m.bias).max() < 0.05  # a correction of a few per cent of the face width, not a new map
-    assert set(m.meta["bias_subjects"]).isdisjoint(range(m.meta["subjects"][0], m.meta["subjects"][-1] + 1))
-    # written and read back (a template folder of its own), and a map file without it still loads
     d = tmp_path / "tpl"
     shutil.copytree(Path(T.path).parent, d)
     T2 = dataclasses.replace(T, path=d / Path(T.path).name)
     mp.write_map(d / mp.MAP_FILE, m)
-    np.testing.assert_allclose(mp.load_map(T2).bias, m.bias, atol=1e-6)
-    mp.write_map(d / mp.MAP_FILE, mp.with_bias(m, None))
-    assert mp.load_map(T2).bias is None
+    m2 = mp.load_map(T2)
+    np.testing.assert_array_equal(m2.index, m.index)
+    np.testing.assert_allclose(m2.weights, m.weights, atol=1e-5)  # 6 decimals, renormalised
+    np.testing.assert_allclose(m2.error, m.error, atol=1e-5, equal_nan=True)
+    assert all(set(c) == {"landmarks", "weights", "heldout_median_error", "visible_if_side_yaw_at_least_deg",
+                          "detectable"} for c in json.loads((d / mp.MAP_FILE).read_text())["control_points"].values())

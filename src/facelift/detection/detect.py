@@ -63,7 +63,7 @@ __all__ = ["PhotoDetection", "Detections", "detect_photo", "detect_case", "consi
            "write_points", "best_views", "ideal_photo", "to_distorted_pixels", "reproject_missing", "TAU",
            "MAX_REPROJECTION_PX", "AUTO_MAX_YAW_DEG", "AUTO_TRIANGULATE_CONFIDENCE", "unsure_to_one_view",
            "outline_points", "snap_to_outline", "silhouette_proposals", "SILHOUETTE_MIN_YAW_DEG",
-           "SILHOUETTE_MAX_CONFIDENCE", "SILHOUETTE_MAX_PX", "AUTO_SILHOUETTE_CONFIDENCE", "fuse_one_view", "AUTO_FUSE_PRIOR", "AUTO_FUSE_VIEWS", "AUTO_MAP_BIAS",
+           "SILHOUETTE_MAX_CONFIDENCE", "SILHOUETTE_MAX_PX", "AUTO_SILHOUETTE_CONFIDENCE",
            "silhouette_from_placement", "SILHOUETTE_PLACEMENT_MAX_PX"]
 
 #: confidence scale: an expected error of TAU face widths (about 8 px on a 400 px face) gives confidence 0.61
@@ -88,13 +88,6 @@ SILHOUETTE_MAX_CONFIDENCE = 0.3
 SILHOUETTE_MAX_PX = 0.06
 #: :func:`silhouette_from_placement` moves a projection onto the outline when within this many face widths of it
 SILHOUETTE_PLACEMENT_MAX_PX = 0.025
-#: ``run --auto``: :func:`fuse_one_view`'s ``prior_scale`` (0: no fusion)
-AUTO_FUSE_PRIOR = 0.0
-#: ``run --auto``: the photographs whose proposals :func:`fuse_one_view` weighs ("all": turned ones included)
-AUTO_FUSE_VIEWS = "all"
-#: ``run --auto``: apply the landmark map's bias correction (:func:`facelift.detection.mapping.fit_bias`); measured
-#: not to lower the face error on the tuning seeds 20-24, so off
-AUTO_MAP_BIAS = False
 #: ``run --auto``: the confidence given to a silhouette proposal
 AUTO_SILHOUETTE_CONFIDENCE = 0.0
 
@@ -194,8 +187,6 @@ class Detections:
         its most confident photograph and the hull (:func:`unsure_to_one_view`)
     reprojected : [{camera, cp, confidence}] proposals that are a projection of the CP triangulated from other
         photographs (:func:`reproject_missing`), also in ``points_2d`` and ``confidence``
-    fused : [{camera, cp, moved_px, views}] one-view proposals ``run --auto`` moved onto the projection of the CP's
-        weighted multi-view estimate (:func:`fuse_one_view`), also in ``points_2d``
     silhouette : [{camera, cp, confidence, moved_px}] proposals snapped onto the person's outline in a turned
         photograph (:func:`silhouette_proposals`), also in ``points_2d`` and ``confidence``
     """
@@ -212,7 +203,6 @@ class Detections:
     reprojected: list = field(default_factory=list)
     one_view: list = field(default_factory=list)
     silhouette: list = field(default_factory=list)
-    fused: list = field(default_factory=list)
 
     def to_json(self) -> dict:
         return {"points_2d": self.points_2d, "confidence": self.confidence,
@@ -220,7 +210,7 @@ class Detections:
                             "outliers": self.outliers, "low_confidence": self.low_confidence,
                             "one_run": list(self.one_run), "turned": list(self.turned),
                             "reprojected": self.reprojected, "one_view": self.one_view,
-                            "silhouette": self.silhouette, "fused": self.fused}}
+                            "silhouette": self.silhouette}}
 
 
 def consistent_views(cameras, points: dict, confidence: dict, *, max_reprojection_px: float = MAX_REPROJECTION_PX,
@@ -370,127 +360,6 @@ def unsure_to_one_view(points: dict, confidence: dict, *, min_confidence: float)
                 del pts[v][cp]
                 dropped.append({"camera": v, "cp": cp, "confidence": c})
     return pts, dropped
-
-
-def _projection_jacobian(cam, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pinhole projection ``(n, 2)`` (normalised, undistorted) of world points ``X (n, 3)`` and its Jacobian ``(n, 2, 3)``."""
-    Xc = cam.to_camera(X)
-    z = Xc[:, 2]
-    x = Xc[:, :2] / z[:, None]
-    dXc = np.zeros((len(X), 2, 3))
-    dXc[:, 0, 0] = dXc[:, 1, 1] = 1.0 / z
-    dXc[:, :, 2] = -x / z[:, None]
-    return x, dXc @ cam.R
-
-
-def fuse_one_view(cameras, points: dict, confidence: dict, photos: dict, lmap: mapping.LandmarkMap,
-                  template_cps: np.ndarray, *, shape_prior=None, prior_scale: float = 1.0, views: str = "all",
-                  iterations: int = 5) -> tuple[dict, list]:
-    """Move each CP proposed in one photograph only onto the projection of a weighted multi-view estimate.
-
-    After :func:`unsure_to_one_view` a CP the model is unsure of keeps its
-    most confident proposal, and the pipeline puts it on that proposal's ray
-    (``place_cps``), so the proposal's whole error (a landmark bias the views
-    share: benchmarks/results/detect_groups.md) becomes the CP's lateral
-    error.  Here its 3D position is estimated from every proposal the model
-    made for it, each weighted by its own expected error, and from where the
-    CPs triangulated from two photographs or more put it (the prior: the
-    template's CP shape model, :mod:`facelift.detection.shape_prior`, or
-    without one the template carried to the person,
-    :func:`facelift.surgery.triangulate.fit_template_predictor`), a maximum a
-    posteriori estimate under Gaussian
-    errors (Hartley & Zisserman, *Multiple View Geometry*, 2nd ed., 4.2.1 and
-    A6: Gauss-Newton on the weighted reprojection error)::
-
-        X* = argmin_X  sum_v |pi_v(X) - p_v|^2 / sigma_v^2  +  |X - X_pred|^2 / sigma_pred^2
-
-    with ``sigma_v = TAU * w_v * sqrt(-2 ln c_v)`` (pixels; the inverse of the
-    confidence of :func:`detect_photo`, face width ``w_v``) and ``sigma_pred``
-    the shape model's held-out RMS of that CP per axis (or the template
-    predictor's leave-one-out RMS) times ``prior_scale`` (``inf``: no prior).  The kept proposal is replaced by ``X*``'s projection in its
-    photograph, so the pipeline still places the CP from one view and the
-    hull (its depth), now on a ray through the fused estimate.
-
-    Parameters
-    ----------
-    cameras : name -> Camera
-    points, confidence : camera -> {CP -> (u, v)} / {CP -> c}, after :func:`unsure_to_one_view`
-    photos : camera -> :class:`PhotoDetection` (every model proposal, those of turned photographs included)
-    template_cps : (c, 3) float, the template's CP positions, rows in ``lmap.names`` order
-    shape_prior : :class:`facelift.detection.shape_prior.ShapePrior` of the template, or None
-    views : ``"all"``: every photograph's model proposals (turned ones included); ``"kept"``: the photographs
-        with a kept proposal of any CP (those :func:`detect_case` did not leave out)
-
-    Returns
-    -------
-    points : with the fused proposals (new dicts)
-    fused : [{"camera", "cp", "moved_px", "views"}]
-    """
-    from facelift.surgery.triangulate import fit_template_predictor, triangulate_cps
-
-    if views not in ("all", "kept"):
-        raise InputError(f"fuse_one_view: views '{views}': must be 'all' or 'kept'")
-    pts = {v: dict(p) for v, p in points.items()}
-    names = list(lmap.names)
-    count = {cp: sum(cp in p for p in pts.values()) for cp in names}
-    single = [cp for cp in names if count[cp] == 1]
-    multi = [cp for cp in names if count[cp] >= 2]
-    if not single or len(multi) < 4:
-        return pts, []
-    tri = triangulate_cps(cameras, {v: {cp: uv for cp, uv in p.items() if count[cp] >= 2} for v, p in pts.items()})
-    rows = [names.index(n) for n in tri.names]
-    if shape_prior is not None:
-        from .shape_prior import predict as shape_predict
-
-        given = np.isin(names, tri.names)
-        X_prior = shape_predict(shape_prior, tri.X[np.argsort([names.index(n) for n in tri.names])], given)
-        sd = np.nan_to_num(shape_prior.heldout_rms_mm, nan=np.nanmax(shape_prior.heldout_rms_mm)) * 1e-3
-        sigma_of = {n: float(sd[i]) / np.sqrt(3.0) * prior_scale for i, n in enumerate(names)}
-    else:
-        predict, loo = fit_template_predictor(np.asarray(template_cps, float)[rows], tri.X)
-        loo = loo[np.all(np.isfinite(loo), axis=1)]
-        sig = float(np.sqrt(np.mean(np.sum(loo ** 2, axis=1)) / 3.0)) * prior_scale if len(loo) else np.inf
-        X_prior = predict(np.asarray(template_cps, float))
-        sigma_of = {n: sig for n in names}
-    used = [v for v, ph in photos.items() if ph.found and v in cameras and (views == "all" or pts.get(v))]
-    fused = []
-    for cp in single:
-        i = names.index(cp)
-        kept_v = next(v for v, p in pts.items() if cp in p)
-        obs = [(v, np.asarray(pts[v][cp], float) if v == kept_v else photos[v].uv[i],
-                confidence[kept_v][cp] if v == kept_v else float(photos[v].confidence[i]), photos[v].face_width_px)
-               for v in used if v == kept_v or photos[v].proposed[i]]
-        X = _map_estimate(cameras, obs, X_prior[i], sigma_of[cp], iterations)
-        uv = cameras[kept_v].project(X[None])[0]
-        moved = float(np.linalg.norm(uv - np.asarray(pts[kept_v][cp], float)))
-        pts[kept_v][cp] = [round(float(uv[0]), 2), round(float(uv[1]), 2)]
-        fused.append({"camera": kept_v, "cp": cp, "moved_px": round(moved, 2), "views": len(obs)})
-    return pts, fused
-
-
-def _map_estimate(cameras, obs, X0: np.ndarray, sigma_pred: float, iterations: int) -> np.ndarray:
-    """Gauss-Newton on :func:`fuse_one_view`'s objective; ``obs`` = [(camera, uv px, confidence, face width px)]."""
-    X = X0.copy()
-    prior = 0.0 if not np.isfinite(sigma_pred) or sigma_pred <= 0 else 1.0 / sigma_pred ** 2
-    for _ in range(iterations):
-        H = prior * np.eye(3)
-        g = prior * (X0 - X)
-        for v, uv, c, w in obs:
-            cam = cameras[v]
-            if cam.depth(X[None])[0] <= 0:
-                continue
-            sig_px = TAU * w * np.sqrt(-2.0 * np.log(np.clip(c, 1e-3, 0.999)))
-            f = 0.5 * (cam.K[0, 0] + cam.K[1, 1])
-            wt = (f / sig_px) ** 2
-            x, J = _projection_jacobian(cam, X[None])
-            r = cam.normalized(np.asarray(uv, float)[None])[0] - x[0]
-            H += wt * J[0].T @ J[0]
-            g += wt * J[0].T @ r
-        step = np.linalg.lstsq(H, g, rcond=1e-9)[0]  # one view and no prior: the depth is free (minimum-norm step)
-        X = X + step
-        if np.linalg.norm(step) < 1e-7:
-            break
-    return X
 
 
 def outline_points(person: np.ndarray) -> np.ndarray:
@@ -671,7 +540,7 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
                 undistort: bool = True, relative_confidence: float = 0.0,
                 reprojection_scale: float = 0.0, min_runs: int = 1, reproject: bool = True,
                 max_yaw_deg: float = float("inf"), silhouette_confidence: float = 0.0,
-                silhouette_min_yaw_deg: float = SILHOUETTE_MIN_YAW_DEG, map_bias: bool = False) -> Detections:
+                silhouette_min_yaw_deg: float = SILHOUETTE_MIN_YAW_DEG) -> Detections:
     """Detect the CPs of ``case`` (a loaded :class:`~facelift.io.case.Case`) in every photograph it names.
 
     ``photos`` (camera -> RGB array) overrides reading ``cameras.*.image``.
@@ -702,9 +571,6 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
     keyed by :func:`facelift.surgery.silhouette.foreground`; a photograph whose
     backdrop cannot be keyed gets none) with this confidence, flagged
     ``silhouette``; 0 (default): none.
-    ``map_bias``: the map's per-CP, per-yaw bias correction is applied when its file has one
-    (:func:`facelift.detection.mapping.fit_bias`); False (default, :data:`AUTO_MAP_BIAS`): the map's affine
-    estimate alone (measured: benchmarks/results/detect.md, docs/detect.md).
 
     Raises
     ------
@@ -716,8 +582,6 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
     if not 0.0 <= min_confidence <= 1.0:
         raise InputError(f"--min-confidence {min_confidence:g}: must be between 0 and 1")
     lmap = mapping.load_map(case.template)
-    if not map_bias:
-        lmap = mapping.with_bias(lmap, None)
     cams = {n: c for n, c in case.cameras.items() if (photos and n in photos) or c.image}
     if not cams:
         raise CaseError(f"{case.path.name}: cameras: no camera has an image to detect CPs in")
@@ -828,9 +692,7 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
               min_runs: int = AUTO_MIN_RUNS, max_yaw_deg: float = AUTO_MAX_YAW_DEG,
               triangulate_confidence: float = AUTO_TRIANGULATE_CONFIDENCE,
               silhouette_confidence: float = AUTO_SILHOUETTE_CONFIDENCE, silhouette_placement: float = 0.0,
-              silhouette_cps=None, silhouette_max_px: float = SILHOUETTE_PLACEMENT_MAX_PX,
-              fuse_prior: float = AUTO_FUSE_PRIOR, fuse_views: str = AUTO_FUSE_VIEWS, fuse_shape: bool = True,
-              map_bias: bool = AUTO_MAP_BIAS):
+              silhouette_cps=None, silhouette_max_px: float = SILHOUETTE_PLACEMENT_MAX_PX):
     """``case`` with its CPs detected (``facelift run --auto``): the user's clicks, plus every detection.
 
     A click the user made wins over a detection.  Returns ``(case, detections)``.
@@ -848,12 +710,6 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     confidence, on the outline of the turned photographs where their projection lies within ``silhouette_max_px``
     face widths of it (:func:`silhouette_from_placement`, flagged ``silhouette``).  Both are off by default: on
     seeds 0-4 neither made the face error smaller (benchmarks/results/detect.md, docs/detect.md).
-    ``fuse_prior`` > 0: each CP left with one proposal is moved onto the projection of its MAP estimate from
-    every model proposal and the template's CP shape prior (``fuse_shape``; else the template predictor), the
-    prior's sd times ``fuse_prior`` (:func:`fuse_one_view`, flagged ``fused``; ``fuse_views``: ``"all"`` or
-    ``"kept"`` photographs).  ``map_bias``: the landmark map's bias correction (:func:`detect_case`).  Both are
-    off by default: on the tuning seeds 20-24 neither lowered the face error, though both bring the CPs nearer
-    (benchmarks/results/detect_fixes_tuning.md, detect.md).
 
     Raises
     ------
@@ -869,13 +725,12 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
                       max_expected_error=max_expected_error, photos=photos, undistort=undistort,
                       relative_confidence=relative_confidence, reprojection_scale=reprojection_scale,
                       min_runs=min_runs, reproject=False, max_yaw_deg=max_yaw_deg,
-                      silhouette_confidence=silhouette_confidence, map_bias=map_bias)
+                      silhouette_confidence=silhouette_confidence)
     if det.turned and sum(1 for v, p in det.points_2d.items() if p and v not in det.turned) < 2:  # too few left: every photograph
         det = detect_case(case, min_confidence=min_confidence, max_reprojection_px=max_reprojection_px,
                           max_expected_error=max_expected_error, photos=photos, undistort=undistort,
                           relative_confidence=relative_confidence, reprojection_scale=reprojection_scale,
-                          min_runs=min_runs, reproject=False, silhouette_confidence=silhouette_confidence,
-                          map_bias=map_bias)
+                          min_runs=min_runs, reproject=False, silhouette_confidence=silhouette_confidence)
     label = case.path.name
     for n in det.no_face:
         if not case.points_2d.get(n):
@@ -886,17 +741,6 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
         kept, one = unsure_to_one_view(det.points_2d, det.confidence, min_confidence=triangulate_confidence)
         det = dataclasses.replace(det, points_2d=kept, one_view=one,
                                   confidence={v: {cp: det.confidence[v][cp] for cp in p} for v, p in kept.items()})
-    if fuse_prior > 0:
-        try:
-            from .shape_prior import load_prior
-
-            fused_pts, fused = fuse_one_view(case.cameras, det.points_2d, det.confidence, det.photos,
-                                             mapping.load_map(case.template), case.template.cp_positions(),
-                                             shape_prior=load_prior(case.template) if fuse_shape else None,
-                                             prior_scale=fuse_prior, views=fuse_views)
-            det = dataclasses.replace(det, points_2d=fused_pts, fused=fused)
-        except TriangulationError:  # too few CPs to fuse from: the proposals stay as the model made them
-            pass
     merged, _, _ = merge_points(case.points_2d, det.points_2d)
     if silhouette_placement > 0:
         from facelift.surgery.silhouette import foreground

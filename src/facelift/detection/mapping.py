@@ -47,7 +47,7 @@ import numpy as np
 from facelift.errors import TemplateError
 
 __all__ = ["LandmarkMap", "load_map", "write_map", "fit_map", "face_frame", "estimate_yaw", "map_points",
-           "mirror_name", "side", "MAP_FILE", "BINS_DEG", "fit_bias", "with_bias", "BIAS_SHRINK"]
+           "mirror_name", "side", "MAP_FILE", "BINS_DEG"]
 
 MAP_FILE = "landmark_map.json"
 #: yaw bins (degrees) at which weights are fitted; between bins the estimates are interpolated linearly
@@ -60,9 +60,6 @@ RIDGE = 1e-3
 #: a CP whose held-out median error exceeds this fraction of the face width in some bin is not proposed there
 MAX_MEDIAN_ERROR = 0.05
 LEFT_CONTOUR, RIGHT_CONTOUR = 454, 234
-#: the bias correction's shrinkage (in photographs, :func:`fit_bias`): a bin's mean residual over n photographs is
-#: applied times n / (n + BIAS_SHRINK)
-BIAS_SHRINK = 4.0
 
 
 def mirror_name(n: str) -> str:
@@ -114,8 +111,6 @@ class LandmarkMap:
     threshold : (c,) visibility threshold on ``side * yaw`` (degrees); -inf: always visible
     detectable : (c,) bool, False for CPs the model cannot place (never proposed)
     meta : dict (detector, training set, notes)
-    bias : (c, B, 2) float or None, the map's mean residual per CP and yaw bin on photographs it was not fitted
-        on (face-width units, the face's axes), added to its estimate (:func:`fit_bias`); None: no correction
     """
 
     names: tuple
@@ -126,7 +121,6 @@ class LandmarkMap:
     threshold: np.ndarray
     detectable: np.ndarray
     meta: dict
-    bias: np.ndarray | None = None
 
 
 def _bin_blend(yaw: np.ndarray, bins: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -148,22 +142,8 @@ def map_points(L: np.ndarray, m: LandmarkMap, yaw: float | None = None) -> tuple
     W = (1 - a) * m.weights[:, lo] + a * m.weights[:, hi]  # (c, K)
     P = np.einsum("ck,ckd->cd", W, L[m.index, :2])
     _, s = face_frame(L)
-    if m.bias is not None:  # in the face's frame: turned with its in-plane roll
-        P = P + s * _rotate((1 - a) * m.bias[:, lo] + a * m.bias[:, hi], _roll(L))
     err = (1 - a) * m.error[:, lo] + a * m.error[:, hi]
     return P, err * s
-
-
-def _roll(L: np.ndarray) -> np.ndarray:
-    """``(..., 2)`` cosine and sine of the face's in-plane roll: the image direction of contour point 234 -> 454."""
-    d = L[..., LEFT_CONTOUR, :2] - L[..., RIGHT_CONTOUR, :2]
-    return d / np.linalg.norm(d, axis=-1, keepdims=True)
-
-
-def _rotate(x: np.ndarray, cs: np.ndarray) -> np.ndarray:
-    """2-D vectors ``x (..., 2)`` turned by the angle whose cosine and sine are ``cs (..., 2)`` (broadcast)."""
-    c, s = cs[..., :1], cs[..., 1:]
-    return np.concatenate([c * x[..., :1] - s * x[..., 1:], s * x[..., :1] + c * x[..., 1:]], axis=-1)
 
 
 def visibility(yaw: float, m: LandmarkMap, *, softness_deg: float = 5.0) -> np.ndarray:
@@ -272,53 +252,6 @@ def fit_map(lm, lm_mirror, proj, hidden, azimuth, seed, names, *, template: str,
     return LandmarkMap(m0.names, index, weights, bins, error, threshold, detectable, meta)
 
 
-def fit_bias(m: LandmarkMap, lm, lm_mirror, proj, hidden, *, shrink: float = BIAS_SHRINK) -> np.ndarray:
-    """The map's mean residual ``(c, B, 2)`` per CP and yaw bin on photographs it was not fitted on.
-
-    A per-CP, yaw-dependent bias correction (issue 13): the map's estimate of
-    a CP on new subjects is off by a part the subjects share (the landmark
-    model's contour and the CP disagree the same way on most faces; measured
-    on two disjoint seed sets in benchmarks/results/detect.md), which
-    triangulation cannot see, as every view has it.  Its mean, in face-width
-    units along the face's axes (the image axes turned by the face's in-plane
-    roll, read from the contour points 234 -> 454), is estimated per bin with the same Gaussian
-    kernel in yaw as the weights (:data:`BIN_WIDTH_DEG`), from the
-    photographs and their mirrors (as :func:`fit_map`), over the CPs' visible
-    samples, and shrunk toward 0 by ``n / (n + shrink)`` (``n``: the kernel's
-    effective number of samples), so a bin seen in few photographs is
-    hardly corrected (a photograph and its mirror count as two).
-
-    Parameters
-    ----------
-    m : the map (uncorrected: its ``bias`` is ignored)
-    lm, lm_mirror, proj, hidden : as :func:`fit_map`, of subjects the map was not fitted on
-    """
-    found = ~np.isnan(lm[:, 0, 0]) & ~np.isnan(lm_mirror[:, 0, 0])
-    L, M, P, H = lm[found], lm_mirror[found], proj[found], hidden[found].astype(bool)
-    Lm, Pm, Hm = _mirror_samples(L, M, P, H, list(m.names))
-    L, P, H = np.concatenate([L, Lm]), np.concatenate([P, Pm]), np.concatenate([H, Hm])
-    m0 = with_bias(m, None)
-    yaw = estimate_yaw(L)
-    c0, s = face_frame(L)
-    pred = np.stack([map_points(Lk, m0, float(y))[0] for Lk, y in zip(L, yaw)])  # (n, c, 2)
-    cs = _roll(L) * [1.0, -1.0]  # residuals into the face's frame: turned back by its roll
-    R = _rotate((P - pred) / s[:, None, None], cs[:, None, :])
-    bias = np.zeros((len(m.names), len(m.bins), 2))
-    for b, yb in enumerate(m.bins):
-        kern = np.exp(-0.5 * ((yaw - yb) / BIN_WIDTH_DEG) ** 2)[:, None] * ~H  # (n, c)
-        n = kern.sum(0)
-        mean = np.einsum("nc,ncd->cd", kern, np.nan_to_num(R)) / np.maximum(n, 1e-12)[:, None]
-        bias[:, b] = mean * (n / (n + shrink))[:, None]
-    return bias
-
-
-def with_bias(m: LandmarkMap, bias: np.ndarray | None) -> LandmarkMap:
-    """``m`` with another bias correction (None: none)."""
-    import dataclasses
-
-    return dataclasses.replace(m, bias=None if bias is None else np.asarray(bias, float))
-
-
 # ------------------------------------------------------------------ the data file
 
 def write_map(path, m: LandmarkMap) -> Path:
@@ -335,15 +268,12 @@ def write_map(path, m: LandmarkMap) -> Path:
                   "visible_if_side_yaw_at_least_deg": None if not np.isfinite(m.threshold[c])
                   else round(float(m.threshold[c]), 2),
                   "detectable": bool(m.detectable[c])}
-        if m.bias is not None:
-            cps[n]["bias"] = [[round(float(x), 6) for x in row] for row in m.bias[c]]
     doc = {"facelift_landmark_map": 1,
            "detector": model_version(),
            "description": ("Per CP: landmark indices of the MediaPipe 478-point face mesh and, per yaw bin, affine "
                            "weights (summing to 1) giving the CP's pixel position; heldout_median_error is a "
                            "fraction of the face width (contour points 234-454); a CP is visible when "
-                           "side * yaw >= its threshold (side +1 left, -1 right; |yaw| for midline CPs); bias (optional), per "
-                           "yaw bin, is added to the estimate (face-width units, along the face axes: image u and v turned by the roll of 234 -> 454). "
+                           "side * yaw >= its threshold (side +1 left, -1 right; |yaw| for midline CPs). "
                            "Fitted by scripts/fit_landmark_map.py; method in facelift.detection.mapping."),
            "yaw_bins_deg": [float(b) for b in m.bins],
            **m.meta,
@@ -379,15 +309,12 @@ def load_map(template) -> LandmarkMap:
         thr = np.array([-np.inf if cps[n]["visible_if_side_yaw_at_least_deg"] is None
                         else cps[n]["visible_if_side_yaw_at_least_deg"] for n in names], float)
         det = np.array([bool(cps[n]["detectable"]) for n in names])
-        bias = np.array([cps[n]["bias"] for n in names], float) if all("bias" in cps[n] for n in names) else None
     except (KeyError, TypeError, ValueError) as e:
         raise TemplateError(f"{path}: malformed landmark map ({type(e).__name__}: {e})") from None
     if weights.shape != (len(names), len(bins), index.shape[1]) or index.min() < 0 or index.max() >= 478:
         raise TemplateError(f"{path}: control_points: weights must be (CPs, yaw bins, landmarks) and indices in 0..477")
     if not np.allclose(weights.sum(-1), 1.0, atol=1e-3):
         raise TemplateError(f"{path}: control_points: weights must sum to 1 (an affine combination)")
-    if bias is not None and bias.shape != (len(names), len(bins), 2):
-        raise TemplateError(f"{path}: control_points: bias must be (CPs, yaw bins, 2)")
     weights = weights / weights.sum(-1, keepdims=True)  # exactly affine after the file's rounding
     meta = {k: v for k, v in doc.items() if k not in ("control_points", "yaw_bins_deg")}
-    return LandmarkMap(names, index, weights, bins, error, thr, det, meta, bias)
+    return LandmarkMap(names, index, weights, bins, error, thr, det, meta)

@@ -17,9 +17,12 @@ are fitted to them in the least-squares sense with a Gaussian prior on ``b``
 
 alternating with the similarity ``(s, R, t)`` (Umeyama), and the others are
 predicted as ``s R (m_B + P_B b*) + t``.  Each CP's prediction error (mm,
-RMS over held-out training subjects) is stored with the model, so a caller
-can weigh the prediction against its detections
-(:func:`facelift.detection.detect.fuse_one_view`).
+RMS over held-out training subjects) is stored with the model.  Used to
+measure how near such a prediction puts the CPs that ``run --auto`` leaves
+to one photograph (``benchmarks/bench_detect_oracle.py``: nearer in 3D for
+the forehead, jaw and neck, but off the skin, and the face error worse); a
+fusion of it with the one-view proposals was measured and removed (git
+history, ``benchmarks/results/detect_fixes_tuning.md``).
 
 The model is data next to the template (``cp_shape_prior.json``, fitted by
 ``scripts/fit_cp_prior.py`` on synthetic MakeHuman subjects disjoint from the
