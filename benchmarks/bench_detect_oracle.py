@@ -12,6 +12,9 @@ change at a time:
 * ``true-outer`` / ``true-inner``: the external loop's (forehead, temples,
   tragi, ear lobes, jaw, jaw angles, neck, throat, under the chin) or the
   other CPs' detections replaced by the clicks in every photograph.
+* ``true-outer-kept``: as ``true-outer``, with clicks only in the photographs
+  ``--auto`` uses (those turned 45 degrees or less): what a user clicking the
+  external loop on the annotation page, after detection, would give.
 * ``true2d-one``: each external-loop CP that ``--auto`` leaves to one
   photograph keeps that photograph only, with the click there: its lateral
   error gone, its depth still the pipeline's one-view placement
@@ -23,11 +26,16 @@ change at a time:
   prior's prediction from the triangulated CPs
   (:func:`facelift.detection.shape_prior.predict`; idea 1 of the brief);
   ``pdm-mean``: halfway between that and the pipeline's one-view placement.
+* ``mirror-mean``: each side CP left to one photograph is given at the mean of
+  its one-view placement and its partner's (``jaw_l`` / ``jaw_r``) mirrored
+  across the face's plane (fitted to the triangulated side pairs): the
+  subjects are nearly symmetric, so errors the two sides do not share halve.
 * ``nose-tri``: the nose tip triangulated from all its proposals instead of
   being left to one photograph when fewer than two are confident.
-* ``front-entry:K``: each CP left to the frontal photograph is given on its
-  ray at the visual hull's entry plus K mm (a per-view depth rule, emulated
-  here; the pipeline's one-view depth is the prediction bounded by the hull).
+* ``front-entry:K[:CP+CP...]``: each CP (or each named CP) left to the
+  frontal photograph is given on its ray at the visual hull's entry plus K mm
+  (a per-view depth rule, emulated here; the pipeline's one-view depth is the
+  template's prediction bounded by the hull).
 
 Besides the face error: the mean 3D CP error (given CPs at their given
 position), the part of the --auto excess (auto - clicked) on the true face
@@ -83,9 +91,23 @@ def _rays(case, pts: dict, names):
     return O, D, V, entry
 
 
+def mirror_plane(X: np.ndarray, names, source) -> tuple[np.ndarray, float]:
+    """The face's mirror plane ``n . x = d`` from the triangulated side pairs (``_l`` / ``_r``): ``(n (3,), d)``."""
+    from facelift.detection.mapping import mirror_name
+
+    pairs = [(names.index(a), names.index(mirror_name(a))) for a in names
+             if a.endswith("_l") and source[names.index(a)] == "triangulated"
+             and source[names.index(mirror_name(a))] == "triangulated"]
+    L, R = X[[i for i, _ in pairs]], X[[j for _, j in pairs]]
+    n = np.mean(L - R, axis=0)
+    n /= np.linalg.norm(n)
+    return n, float(np.mean((L + R) / 2 @ n))
+
+
 def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray):
     """The case of one variant: ``(case, given)`` with ``given`` the CPs put in ``points_3d``."""
     from facelift.detection.detect import auto_case
+    from facelift.detection.mapping import mirror_name
     from facelift.surgery.pipeline import triangulate_case
 
     names = list(case.template.cp_names)
@@ -95,10 +117,13 @@ def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray):
     given = {}
     if kind == "clicked":
         return case, given
-    if kind in ("true-outer", "true-inner"):
-        cps = OUTER if kind == "true-outer" else [n for n in names if n not in OUTER]
+    if kind in ("true-outer", "true-inner", "true-outer-kept"):
+        cps = [n for n in names if n not in OUTER] if kind == "true-inner" else OUTER
+        kept = {v for v, p in auto_pts.items() if p}  # the photographs --auto did not leave out
         pts = {v: {c: u for c, u in p.items() if c not in cps} for v, p in pts.items()}
         for v, p in clicks.items():
+            if kind == "true-outer-kept" and v not in kept:
+                continue
             for c in cps:
                 if c in p:
                     pts.setdefault(v, {})[c] = np.asarray(p[c], float)
@@ -129,11 +154,20 @@ def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray):
             for n in one:
                 i = names.index(n)
                 given[n] = P[i] if kind == "pdm" else 0.5 * (P[i] + X[i])
+        elif kind == "mirror-mean":
+            X = tri.X  # rows in template CP order (no points_3d here)
+            n_hat, d0 = mirror_plane(X, names, tri.source)
+            for n in one:
+                m = mirror_name(n)
+                if m != n and m in one:
+                    Xm = X[names.index(m)]
+                    given[n] = 0.5 * (X[names.index(n)] + Xm - 2.0 * (Xm @ n_hat - d0) * n_hat)
         elif kind == "front-entry":
+            mm, _, only = arg.partition(":")
             O, D, V, entry = _rays(case, pts, one)
             for k, n in enumerate(one):
-                if V[k] == "face_front" and np.isfinite(entry[k]):
-                    given[n] = O[k] + (entry[k] + float(arg) * 1e-3) * D[k]
+                if V[k] == "face_front" and np.isfinite(entry[k]) and (not only or n in only.split("+")):
+                    given[n] = O[k] + (entry[k] + float(mm) * 1e-3) * D[k]
         else:
             raise ValueError(f"variant '{var}': unknown")
     pts = {v: {c: u for c, u in p.items() if c not in given} for v, p in pts.items()}
@@ -310,7 +344,7 @@ def report(doc: dict) -> str:
             for n, (lt, lp, v) in dd.items():
                 by.setdefault(n, []).append((lt, lp, v))
         L += ["", "CPs `--auto` leaves to one photograph: how far behind the visual hull's entry along the ray the "
-              "true CP lies (mean, sd) and where the pipeline places it (mean), mm; n seed-CP pairs, and the "
+              "true CP lies (its projection onto the ray; mean, sd) and where the pipeline places it (mean), mm; n seed-CP pairs, and the "
               "photographs (f frontal, l/r 30 degrees):", "",
               "| CP | n | true behind entry | sd | placed behind entry | photographs |", "|---|---|---|---|---|---|"]
         for n, rows in sorted(by.items(), key=lambda kv: kv[0]):
