@@ -44,8 +44,9 @@ from scipy.spatial import cKDTree
 
 from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges, vertex_adjacency
 
-__all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "View", "edge_faces", "fit_photographs", "foreground", "make_view",
-           "match_silhouette", "occluding_contour", "outer_contour", "refine_mask", "spread_moves", "view_box", "zbuffer"]
+__all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "Layer", "View", "edge_faces", "fit_photographs", "foreground",
+           "make_view", "match_silhouette", "occluding_contour", "outer_contour", "refine_mask", "spread_moves", "view_box",
+           "zbuffer", "zbuffer_layer"]
 
 
 def _smoothstep(x):
@@ -173,7 +174,7 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     inner = cv2.erode(person.astype(np.uint8), k).astype(bool)
     outer = cv2.dilate(person.astype(np.uint8), k).astype(bool)
     alpha = np.where(inner, np.float32(1.0), np.where(outer, alpha, np.float32(0.0)))
-    full = np.zeros_like(empty)  # a fresh zero image (not a copy of one)
+    full = np.zeros(img.shape[:2], np.float32)  # calloc: only the box's pages are touched (zeros_like writes them all)
     full[y0:y0 + bh, x0:x0 + bw] = alpha
     edge = person & ~inner
     clear = float(np.mean(m[edge] >= key[1])) if edge.any() else 0.0
@@ -254,6 +255,151 @@ def zbuffer(uv, z, F, box, *, base=None, first: int = 0):
         _zbuffer_kernel(np.ascontiguousarray(uv[:, :2], dtype=np.float64), np.ascontiguousarray(z, dtype=np.float64),
                         np.ascontiguousarray(F, dtype=np.int64), float(x0), float(y0), ids, depth, int(first))
     return ids, depth
+
+
+@nb.njit(cache=True)
+def _face_grid(uv, z, F, x0, y0, w, h, cell):  # pragma: no cover - compiled
+    """The faces :func:`_zbuffer_kernel` draws in a ``w`` x ``h`` box, binned by their pixel bounding boxes.
+
+    ``(bbox (m, 4) lo_x hi_x lo_y hi_y (lo > hi: not drawn), inv (m,) 1 / area, start (cells + 1,),
+    items)``: cell ``k`` (row-major, ``cell`` pixels a side) holds faces ``items[start[k]:start[k + 1]]``
+    in index order.  The bounds and ``inv`` are the kernel's, computed the same way.
+    """
+    m = F.shape[0]
+    gw = (w + cell - 1) // cell
+    gh = (h + cell - 1) // cell
+    bbox = np.empty((m, 4), np.int64)
+    inv = np.zeros(m)
+    count = np.zeros(gw * gh + 1, np.int64)
+    for f in range(m):
+        bbox[f, 0], bbox[f, 1], bbox[f, 2], bbox[f, 3] = 1, 0, 1, 0
+        a, b, c = F[f, 0], F[f, 1], F[f, 2]
+        if z[a] <= 0.0 or z[b] <= 0.0 or z[c] <= 0.0:
+            continue
+        ax, ay = uv[a, 0] - x0, uv[a, 1] - y0
+        bx, by = uv[b, 0] - x0, uv[b, 1] - y0
+        cx, cy = uv[c, 0] - x0, uv[c, 1] - y0
+        area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+        if abs(area) < 1e-12:
+            continue
+        lo_x = max(int(np.ceil(min(ax, min(bx, cx)))), 0)
+        hi_x = min(int(np.floor(max(ax, max(bx, cx)))), w - 1)
+        lo_y = max(int(np.ceil(min(ay, min(by, cy)))), 0)
+        hi_y = min(int(np.floor(max(ay, max(by, cy)))), h - 1)
+        if lo_x > hi_x or lo_y > hi_y:
+            continue
+        bbox[f, 0], bbox[f, 1], bbox[f, 2], bbox[f, 3] = lo_x, hi_x, lo_y, hi_y
+        inv[f] = 1.0 / area
+        for gy in range(lo_y // cell, hi_y // cell + 1):
+            for gx in range(lo_x // cell, hi_x // cell + 1):
+                count[gy * gw + gx + 1] += 1
+    start = np.cumsum(count)
+    items = np.empty(start[-1], np.int64)
+    fill = start[:-1].copy()
+    for f in range(m):
+        if bbox[f, 0] > bbox[f, 1]:
+            continue
+        for gy in range(bbox[f, 2] // cell, bbox[f, 3] // cell + 1):
+            for gx in range(bbox[f, 0] // cell, bbox[f, 1] // cell + 1):
+                k = gy * gw + gx
+                items[fill[k]] = f
+                fill[k] += 1
+    return bbox, inv, start, items
+
+
+@nb.njit(cache=True)
+def _zbuffer_at_kernel(uv, z, F, x0, y0, cell, gw, bbox, inv, start, items, qi, qj, first, ids, depth):
+    # pragma: no cover - compiled
+    # at each query pixel (qi, qj) of the box: the faces of its cell, in index order, each tested and
+    # interpolated exactly as _zbuffer_kernel draws that pixel, over what ``ids, depth`` hold on entry
+    for q in range(qi.shape[0]):
+        py, px = qi[q], qj[q]
+        k = (py // cell) * gw + px // cell
+        best = depth[q]
+        bid = ids[q]
+        for t in range(start[k], start[k + 1]):
+            f = items[t]
+            if px < bbox[f, 0] or px > bbox[f, 1] or py < bbox[f, 2] or py > bbox[f, 3]:
+                continue
+            a, b, c = F[f, 0], F[f, 1], F[f, 2]
+            ax, ay = uv[a, 0] - x0, uv[a, 1] - y0
+            bx, by = uv[b, 0] - x0, uv[b, 1] - y0
+            cx, cy = uv[c, 0] - x0, uv[c, 1] - y0
+            iv = inv[f]
+            r0 = ((bx) * (cy - py) - (by - py) * (cx)) * iv
+            s0 = (-(cy - py) + (by - py)) * iv
+            r1 = ((cx) * (ay - py) - (cy - py) * (ax)) * iv
+            s1 = (-(ay - py) + (cy - py)) * iv
+            w0 = r0 + s0 * px
+            w1 = r1 + s1 * px
+            w2 = 1.0 - w0 - w1
+            if w0 < -1e-9 or w1 < -1e-9 or w2 < -1e-9:
+                continue
+            zz = w0 * z[a] + w1 * z[b] + w2 * z[c]
+            if zz < best:
+                best = zz
+                bid = first + f
+        depth[q] = best
+        ids[q] = bid
+
+
+#: the side (pixels) of :class:`Layer`'s cells: a mask face spans 1-4 of them at the photographs' scale
+LAYER_CELL = 8
+
+
+@dataclass(frozen=True, eq=False)
+class Layer:
+    """A mesh's z-buffer over another's (``base``), evaluated only at the pixels looked up: :func:`zbuffer_layer`.
+
+    ``lookup(uv)`` gives exactly what ``zbuffer(uv_m, z_m, F, box, base=base,
+    first=first)`` holds at the pixels nearest ``uv``: at each such pixel the
+    faces whose bounding box holds it (from a grid of :data:`LAYER_CELL`-pixel
+    cells) are tested and interpolated in index order with the z-buffer kernel's
+    own arithmetic, each replacing what is there only when strictly nearer, over
+    the base's value (not copied).  Ray casting at the pixels the silhouette fit
+    and the stereo visibility ask (a few thousand) instead of drawing the box's
+    few hundred thousand.
+    """
+
+    box: tuple
+    uv: np.ndarray = field(repr=False)
+    z: np.ndarray = field(repr=False)
+    F: np.ndarray = field(repr=False)
+    grid: tuple = field(repr=False)
+    base: tuple | None = field(repr=False, default=None)
+    first: int = 0
+
+    def lookup(self, uv):
+        """``(ids (k,) int64, depth (k,))`` at the pixels nearest ``uv`` (k, 2) image pixels (-1 / inf outside the box)."""
+        x0, y0, w, h = self.box
+        j = np.rint(uv[:, 0] - x0).astype(np.int64)
+        i = np.rint(uv[:, 1] - y0).astype(np.int64)
+        ok = (i >= 0) & (i < h) & (j >= 0) & (j < w)
+        out_id = np.full(len(uv), -1, np.int64)
+        out_d = np.full(len(uv), np.inf)
+        qi, qj = i[ok], j[ok]
+        if self.base is not None:
+            ids, depth = self.base[0][qi, qj], self.base[1][qi, qj]
+        else:
+            ids, depth = np.full(len(qi), -1, np.int64), np.full(len(qi), np.inf)
+        if len(self.F) and len(qi):
+            bbox, inv, start, items = self.grid
+            _zbuffer_at_kernel(self.uv, self.z, self.F, float(x0), float(y0), LAYER_CELL,
+                               (w + LAYER_CELL - 1) // LAYER_CELL, bbox, inv, start, items, qi, qj,
+                               int(self.first), ids, depth)
+        out_id[ok] = ids
+        out_d[ok] = depth
+        return out_id, out_d
+
+
+def zbuffer_layer(uv, z, F, box, *, base=None, first: int = 0) -> Layer:
+    """:func:`zbuffer` of ``F`` over ``base``, to look up at a few pixels (:class:`Layer`: the same answers there)."""
+    x0, y0, w, h = (int(v) for v in box)
+    uv2 = np.ascontiguousarray(uv[:, :2], dtype=np.float64)
+    z = np.ascontiguousarray(z, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    grid = _face_grid(uv2, z, F, float(x0), float(y0), w, h, LAYER_CELL) if len(F) else None
+    return Layer((x0, y0, w, h), uv2, z, F, grid, base, int(first))
 
 
 @dataclass(frozen=True, eq=False)
@@ -355,19 +501,6 @@ def _image_normal(camera, P, N, eps=1e-4):
     return d / np.maximum(rate, 1e-300)[:, None], rate
 
 
-def _lookup(ids, depth, box, uv):
-    """Face id and depth of the z-buffer at the pixels nearest ``uv`` (-1 / inf outside the box)."""
-    x0, y0, w, h = box
-    j = np.rint(uv[:, 0] - x0).astype(np.int64)
-    i = np.rint(uv[:, 1] - y0).astype(np.int64)
-    ok = (i >= 0) & (i < h) & (j >= 0) & (j < w)
-    out_id = np.full(len(uv), -1, np.int64)
-    out_d = np.full(len(uv), np.inf)
-    out_id[ok] = ids[i[ok], j[ok]]
-    out_d[ok] = depth[i[ok], j[ok]]
-    return out_id, out_d
-
-
 def outer_contour(view: View, V, F, E, EF, *, first: int, held_distance, min_held_distance: float,
                   depth_tol: float = 0.008, step_px: float = 2.0, min_rate: float = 0.5):
     """The mask's contour points in a view that are on the outer silhouette of the mask rendered with the body.
@@ -394,7 +527,7 @@ def outer_contour(view: View, V, F, E, EF, *, first: int, held_distance, min_hel
     # front faces only: the outer silhouette is theirs up to the contour edges (back faces show only at
     # the mask's open border, which is not used) and half the mask's faces are not drawn
     front = np.einsum("ij,ij->i", Fn, V[F[:, 0]] - cam.center) < 0
-    ids, depth = zbuffer(uv_m, z_m, F[front], view.box, base=view.body, first=first)
+    drawn = zbuffer_layer(uv_m, z_m, F[front], view.box, base=view.body, first=first)
     uv, z = _project(cam, c.P)
     n2, rate = _image_normal(cam, c.P, c.N)
     # the image normal of the contour is perpendicular to its projected edge, on the side ``N`` moves it to
@@ -405,9 +538,9 @@ def outer_contour(view: View, V, F, E, EF, *, first: int, held_distance, min_hel
     rate = rate * np.abs(cosang)  # image speed along ``perp`` of a move along ``N`` (pixels per metre)
     n2 = perp
     scale = float(np.median(np.abs(cam.K[0, 0]) / np.maximum(z, 1e-9))) if len(z) else 1.0
-    out1, _ = _lookup(ids, depth, view.box, uv + step_px * n2)
-    out2, _ = _lookup(ids, depth, view.box, uv + 2 * step_px * n2)
-    inn, d_in = _lookup(ids, depth, view.box, uv - n2)
+    out1, _ = drawn.lookup(uv + step_px * n2)
+    out2, _ = drawn.lookup(uv + 2 * step_px * n2)
+    inn, d_in = drawn.lookup(uv - n2)
     x0, y0, w, h = view.box
     inside_box = ((uv[:, 0] - x0 > 3 * step_px) & (uv[:, 0] - x0 < w - 1 - 3 * step_px)
                   & (uv[:, 1] - y0 > 3 * step_px) & (uv[:, 1] - y0 < h - 1 - 3 * step_px))

@@ -83,7 +83,14 @@ def gray(rgb, *, blur_px: float = 1.0) -> np.ndarray:
     zero-mean NCC cancels.
     """
     a = np.asarray(rgb)
-    g = a.astype(np.float32).sum(axis=2) if a.ndim == 3 else a.astype(np.float32)
+    if a.ndim == 3 and a.dtype.kind in "ui" and a.dtype.itemsize <= 2:
+        # integer levels: the float32 sum is exact in any order, and three whole-plane adds are ~10x faster than
+        # a reduction over the short last axis
+        g = a[..., 0].astype(np.float32)
+        for c in range(1, a.shape[2]):
+            g += a[..., c]
+    else:
+        g = a.astype(np.float32).sum(axis=2) if a.ndim == 3 else a.astype(np.float32)
     if blur_px > 0:
         g = cv2.GaussianBlur(g, (0, 0), blur_px)
     return g
@@ -120,13 +127,12 @@ def visible(view: PhotoView, V, F, N, *, min_cos: float = 0.3, depth_tol: float 
     uv, z = cam.project(V), cam.depth(V)
     Fn = face_normals(V, F)
     front = np.einsum("ij,ij->i", Fn, V[F[:, 0]] - cam.center) < 0
-    ids, depth = sil.zbuffer(uv, z, F[front], view.box, base=view.body, first=1 << 40)
     x0, y0, w, h = view.box
     j = np.rint(uv[:, 0] - x0).astype(np.int64)
     i = np.rint(uv[:, 1] - y0).astype(np.int64)
     on = (i >= 0) & (i < h) & (j >= 0) & (j < w)
-    d_at = np.full(len(V), -np.inf)
-    d_at[on] = depth[i[on], j[on]]  # the nearest surface drawn at the vertex's pixel
+    d_at = np.full(len(V), -np.inf)  # the nearest surface drawn at the vertex's pixel (the mask's faces over the body)
+    d_at[on] = sil.zbuffer_layer(uv, z, F[front], view.box, base=view.body, first=1 << 40).lookup(uv[on])[1]
     inside = ((uv[:, 0] - x0 > margin_px) & (uv[:, 0] - x0 < w - 1 - margin_px)
               & (uv[:, 1] - y0 > margin_px) & (uv[:, 1] - y0 < h - 1 - margin_px))
     return (cos >= min_cos) & (z > 0) & inside & (d_at >= z - depth_tol)

@@ -1,0 +1,83 @@
+"""The photo stages' faster kernels give the old implementations' answers (issue 12: the surgery's cost).
+
+Each new kernel is compared, bit for bit, with the implementation it replaced on
+random inputs: the ray-cast z-buffer look-up (:func:`facelift.surgery.silhouette.zbuffer_layer`)
+with the drawn z-buffer over a base, and the channel sum of :func:`facelift.surgery.stereo.gray`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from facelift.surgery import silhouette as S
+from facelift.surgery import stereo as ST
+
+
+def _random_mesh(rng, n_faces, box, *, size=30.0, behind=0.05):
+    """Random triangles over a box (pixels), depths 1-2, some with a corner behind the camera, some degenerate."""
+    x0, y0, w, h = box
+    c = rng.uniform([x0 - 20, y0 - 20], [x0 + w + 20, y0 + h + 20], (n_faces, 1, 2))
+    uv = (c + rng.normal(0, size, (n_faces, 3, 2))).reshape(-1, 2)
+    z = rng.uniform(1.0, 2.0, len(uv))
+    z[rng.random(len(uv)) < behind] = -1.0
+    F = np.arange(len(uv)).reshape(-1, 3)
+    F[:5, 2] = F[:5, 1]  # degenerate faces: never drawn
+    # shared vertices, so pixels on shared edges and corners are tested too
+    F[5:40, 0] = F[4:39, 1]
+    return uv, z, F
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_layer_lookup_equals_drawn_zbuffer(seed):
+    rng = np.random.default_rng(seed)
+    box = (37, 11, 160, 120)
+    uv_b, z_b, F_b = _random_mesh(rng, 150, box, size=40.0)
+    base = S.zbuffer(uv_b, z_b, F_b, box)
+    uv, z, F = _random_mesh(rng, 400, box, size=8.0)
+    z = np.where(z > 0, z * 0.5 + 0.5, z)  # the layer (depth 1-1.5) partly in front of the base (1-2), partly behind it
+    first = 1 << 40
+    for b in (None, base):
+        ids, depth = S.zbuffer(uv, z, F, box, base=b, first=first)
+        layer = S.zbuffer_layer(uv, z, F, box, base=b, first=first)
+        # every pixel of the box, pixels outside it, and points off pixel centres
+        yy, xx = np.mgrid[-3:box[3] + 3, -3:box[2] + 3]
+        q = np.stack([xx.ravel() + box[0], yy.ravel() + box[1]], axis=1).astype(np.float64)
+        q = np.vstack([q, q[::7] + rng.uniform(-0.49, 0.49, (len(q[::7]), 2))])
+        got_id, got_d = layer.lookup(q)
+        j = np.rint(q[:, 0] - box[0]).astype(np.int64)
+        i = np.rint(q[:, 1] - box[1]).astype(np.int64)
+        ok = (i >= 0) & (i < box[3]) & (j >= 0) & (j < box[2])
+        assert ok.sum() > 10000 and (~ok).sum() > 100
+        want_id = np.full(len(q), -1, np.int64)
+        want_d = np.full(len(q), np.inf)
+        want_id[ok] = ids[i[ok], j[ok]]
+        want_d[ok] = depth[i[ok], j[ok]]
+        assert np.array_equal(got_id, want_id)
+        assert np.array_equal(got_d, want_d)
+        assert (want_id >= first).sum() > 300  # the layer is seen ...
+        if b is not None:
+            assert ((want_id >= 0) & (want_id < first)).sum() > 300  # ... and so is the base
+
+
+def test_layer_of_no_faces_is_the_base():
+    box = (0, 0, 20, 10)
+    base = (np.arange(200).reshape(10, 20), np.linspace(1, 2, 200).reshape(10, 20))
+    layer = S.zbuffer_layer(np.zeros((0, 2)), np.zeros(0), np.zeros((0, 3), np.int64), box, base=base, first=99)
+    ids, d = layer.lookup(np.array([[3.0, 4.0], [25.0, 1.0]]))
+    assert ids.tolist() == [83, -1] and d[0] == base[1][4, 3] and d[1] == np.inf
+
+
+def test_gray_channel_sum_is_the_old_reduction():
+    rng = np.random.default_rng(3)
+    a = rng.integers(0, 256, (61, 47, 3), dtype=np.uint8)
+    for blur in (0.0, 1.0):
+        old = a.astype(np.float32).sum(axis=2)
+        if blur:
+            import cv2
+
+            old = cv2.GaussianBlur(old, (0, 0), blur)
+        got = ST.gray(a, blur_px=blur)
+        assert got.dtype == np.float32 and np.array_equal(got, old)
+    f = rng.uniform(0, 255, (9, 8, 3))  # float input: the reduction as before
+    assert np.array_equal(ST.gray(f, blur_px=0.0), f.astype(np.float32).sum(axis=2))
