@@ -81,3 +81,39 @@ def test_gray_channel_sum_is_the_old_reduction():
         assert got.dtype == np.float32 and np.array_equal(got, old)
     f = rng.uniform(0, 255, (9, 8, 3))  # float input: the reduction as before
     assert np.array_equal(ST.gray(f, blur_px=0.0), f.astype(np.float32).sum(axis=2))
+
+
+def test_key_kernel_is_the_numpy_key():
+    """:func:`facelift.surgery.silhouette._key` (compiled) = the numpy expressions it replaced, bit for bit."""
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        crop = rng.integers(0, 256, (90, 70, 3), dtype=np.uint8)[::2, 1::2]  # a strided view, as a crop is
+        crop[:3, :3] = (120, 130, 140)  # pixels at the backdrop's colour: m2 at or below 0
+        mu = np.array([120, 130, 140], np.float32) + rng.normal(0, 0.01, 3).astype(np.float32)
+        C = np.cov(rng.normal(size=(3, 50))) * 30 + 4 * np.eye(3)
+        Q = np.linalg.inv(C).astype(np.float32)
+        m_np, a_np = S._key_numpy(crop, mu, Q, (3.0, 6.0))
+        m, a = S._key(crop, mu, Q, (3.0, 6.0))
+        assert m.dtype == a.dtype == np.float32
+        assert m.tobytes() == m_np.tobytes() and a.tobytes() == a_np.tobytes()
+        assert 0 < (a_np == 0).sum() and 0 < (a_np == 1).sum() and ((a_np > 0) & (a_np < 1)).sum() > 0
+
+
+def test_compiled_cg_matches_on_a_fit_sized_system():
+    """The compiled CG (:func:`facelift.surgery.silhouette._jacobi_cg`) = scipy's ``cg`` on a screened biharmonic system."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import cg
+
+    from facelift.geometry.topology import uniform_laplacian
+
+    rng = np.random.default_rng(5)
+    n = 400
+    F = np.array([[i, i + 1, i + 21] for i in range(n - 21) if (i + 1) % 20] +
+                 [[i + 1, i + 22, i + 21] for i in range(n - 22) if (i + 1) % 20])
+    L = uniform_laplacian(F, n)
+    M = (3.0 * (L.T @ L) + 0.05 * sp.identity(n) + sp.diags(rng.random(n) * (rng.random(n) < 0.1))).tocsr()
+    dinv = 1.0 / M.diagonal()
+    b = rng.normal(size=n) * (rng.random(n) < 0.2)
+    want, info_w = cg(M, b, rtol=1e-7, maxiter=5000, M=sp.diags(dinv))
+    got, info_g = S._jacobi_cg(M, b, dinv, rtol=1e-7, maxiter=5000)
+    assert info_w == info_g == 0 and got.tobytes() == want.tobytes()

@@ -97,6 +97,51 @@ def _fill_holes(person):
     return person | hole[lab]
 
 
+def _key_numpy(crop, mu, Q, key):
+    """``(m, alpha)`` (h, w) float32: each pixel's Mahalanobis distance to the backdrop and its key (:func:`foreground`)."""
+    X = [crop[..., i].astype(np.float32) - np.float32(mu[i]) for i in range(3)]  # per channel: fast elementwise
+    m2 = (Q[0, 0] * X[0] * X[0] + Q[1, 1] * X[1] * X[1] + Q[2, 2] * X[2] * X[2]
+          + 2 * (Q[0, 1] * X[0] * X[1] + Q[0, 2] * X[0] * X[2] + Q[1, 2] * X[1] * X[2]))
+    m = np.sqrt(np.maximum(m2, 0.0))
+    x = np.clip((m - np.float32(key[0])) * np.float32(1.0 / (key[1] - key[0])), 0.0, 1.0)
+    return m, x * x * (np.float32(3.0) - np.float32(2.0) * x)
+
+
+@nb.njit(cache=True)
+def _key_kernel(crop, mu, Q, k0, ks, m, alpha):  # pragma: no cover - compiled
+    # _key_numpy's float32 operations, in its order, one pixel at a time (no plane temporaries)
+    h, w = m.shape
+    two, three = np.float32(2.0), np.float32(3.0)
+    zero, one = np.float32(0.0), np.float32(1.0)
+    q00, q11, q22, q01, q02, q12 = Q[0, 0], Q[1, 1], Q[2, 2], Q[0, 1], Q[0, 2], Q[1, 2]
+    for i in range(h):
+        for j in range(w):
+            x0 = np.float32(crop[i, j, 0]) - mu[0]
+            x1 = np.float32(crop[i, j, 1]) - mu[1]
+            x2 = np.float32(crop[i, j, 2]) - mu[2]
+            m2 = (q00 * x0 * x0 + q11 * x1 * x1 + q22 * x2 * x2
+                  + two * (q01 * x0 * x1 + q02 * x0 * x2 + q12 * x1 * x2))
+            if m2 < zero:  # np.maximum(m2, 0.0): m2 where m2 >= 0 (-0.0 too) or NaN, else 0
+                m2 = zero
+            mm = np.sqrt(m2)
+            x = (mm - k0) * ks
+            x = zero if x < zero else (one if x > one else x)
+            m[i, j] = mm
+            alpha[i, j] = x * x * (three - two * x)
+
+
+def _key(crop, mu, Q, key):
+    """:func:`_key_numpy`, compiled for 8-bit photographs (the same bits: float32 operations in the same order)."""
+    if crop.dtype != np.uint8 or crop.ndim != 3 or crop.shape[2] < 3:
+        return _key_numpy(crop, mu, Q, key)
+    h, w = crop.shape[:2]
+    m = np.empty((h, w), np.float32)
+    alpha = np.empty((h, w), np.float32)
+    _key_kernel(crop, np.asarray([np.float32(v) for v in mu[:3]], np.float32), np.asarray(Q, np.float32),
+                np.float32(key[0]), np.float32(1.0 / (key[1] - key[0])), m, alpha)
+    return m, alpha
+
+
 def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float = 2.0, min_backdrop_share: float = 0.6,
                max_backdrop_sigma: float = 12.0, min_confidence: float = 0.5) -> Foreground:
     """The person in a studio photograph: the backdrop, estimated on the image border, keyed out.
@@ -153,12 +198,7 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
         return Foreground(empty, 0.0, f"the backdrop is textured (colour spread {sigma:.0f} levels)", mu)
     Q = np.linalg.inv(C).astype(np.float32)
     crop = img[y0:y0 + bh, x0:x0 + bw]
-    X = [crop[..., i].astype(np.float32) - np.float32(mu[i]) for i in range(3)]  # per channel: fast elementwise
-    m2 = (Q[0, 0] * X[0] * X[0] + Q[1, 1] * X[1] * X[1] + Q[2, 2] * X[2] * X[2]
-          + 2 * (Q[0, 1] * X[0] * X[1] + Q[0, 2] * X[0] * X[2] + Q[1, 2] * X[1] * X[2]))
-    m = np.sqrt(np.maximum(m2, 0.0))
-    x = np.clip((m - np.float32(key[0])) * np.float32(1.0 / (key[1] - key[0])), 0.0, 1.0)
-    alpha = x * x * (np.float32(3.0) - np.float32(2.0) * x)
+    m, alpha = _key(crop, mu, Q, key)
     hard = (alpha >= 0.5).astype(np.uint8)
     hard = cv2.morphologyEx(hard, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3)))
     hard = cv2.morphologyEx(hard, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
@@ -692,33 +732,58 @@ def _jacobi_cg(M, b, dinv, *, rtol, maxiter):
     Hestenes and Stiefel's conjugate gradients with a Jacobi preconditioner, the same
     operations in the same order as scipy's ``cg`` (1.17: ``atol = rtol |b|``, the
     residual's norm tested before each step, ``z = 0 + dinv r`` as its diagonal
-    operator computes it), so the same bits, without its per-step operator wrappers
-    (a third of the silhouette fit's solve on the demo).  ``info``: 0 converged, else ``maxiter``.
+    operator computes it), so the same bits, compiled (:func:`_jacobi_cg_kernel`:
+    no per-step operator wrappers or array temporaries; the fits' solves were a third of
+    the silhouette stage on the demo).  ``info``: 0 converged, else ``maxiter``.
     """
+    b = np.ascontiguousarray(b, dtype=np.float64)
     bnrm2 = np.linalg.norm(b)
     atol = max(0.0, float(rtol) * float(bnrm2))
     if bnrm2 == 0:
         return b, 0
-    x = np.zeros(len(b))
+    M = sp.csr_matrix(M)
+    return _jacobi_cg_kernel(M.indptr.astype(np.int64), M.indices.astype(np.int64),
+                             np.ascontiguousarray(M.data, dtype=np.float64), b,
+                             np.ascontiguousarray(dinv, dtype=np.float64), atol, int(maxiter))
+
+
+@nb.njit(cache=True)
+def _jacobi_cg_kernel(indptr, indices, data, b, dinv, atol, maxiter):  # pragma: no cover - compiled
+    # scipy's cg with a diagonal preconditioner, operation for operation: the norms and inner products are
+    # BLAS ``ddot`` as numpy's (``norm = sqrt(x . x)``), the product with M is scipy's ``csr_matvec`` (each
+    # row summed in stored order from 0), and each array update rounds as the numpy expression it replaces
+    n = b.shape[0]
+    x = np.zeros(n)
     r = b.copy()
-    rho_prev, p = None, None
+    z = np.empty(n)
+    p = np.empty(n)
+    q = np.empty(n)
+    rho_prev = 1.0
     for iteration in range(maxiter):
-        if np.linalg.norm(r) < atol:
+        if np.sqrt(np.dot(r, r)) < atol:
             return x, 0
-        z = dinv * r
-        z += 0.0  # as the diagonal operator's ``y = 0; y += d x`` (no negative zeros)
+        for i in range(n):
+            z[i] = dinv[i] * r[i]
+            z[i] += 0.0
         rho_cur = np.dot(r, z)
         if iteration > 0:
             beta = rho_cur / rho_prev
-            p *= beta
-            p += z
+            for i in range(n):
+                p[i] *= beta
+                p[i] += z[i]
         else:
-            p = np.empty_like(r)
-            p[:] = z[:]
-        q = M @ p
+            for i in range(n):
+                p[i] = z[i]
+        for i in range(n):
+            acc = 0.0
+            for jj in range(indptr[i], indptr[i + 1]):
+                acc += data[jj] * p[indices[jj]]
+            q[i] = acc
         alpha = rho_cur / np.dot(p, q)
-        x += alpha * p
-        r -= alpha * q
+        for i in range(n):
+            x[i] += alpha * p[i]
+        for i in range(n):
+            r[i] -= alpha * q[i]
         rho_prev = rho_cur
     return x, maxiter
 
