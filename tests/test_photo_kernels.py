@@ -117,3 +117,23 @@ def test_compiled_cg_matches_on_a_fit_sized_system():
     want, info_w = cg(M, b, rtol=1e-7, maxiter=5000, M=sp.diags(dinv))
     got, info_g = S._jacobi_cg(M, b, dinv, rtol=1e-7, maxiter=5000)
     assert info_w == info_g == 0 and got.tobytes() == want.tobytes()
+
+
+def test_layer_over_a_layer_and_as_arrays():
+    """A body :class:`~facelift.surgery.silhouette.Layer` as the base (ray-cast too) and a layer read as arrays."""
+    rng = np.random.default_rng(6)
+    box = (5, 9, 140, 100)
+    uv_b, z_b, F_b = _random_mesh(rng, 120, box, size=50.0)  # big faces: the body's cells are coarser
+    uv, z, F = _random_mesh(rng, 300, box, size=6.0)
+    z = np.where(z > 0, z * 0.5 + 0.5, z)
+    base_arrays = S.zbuffer(uv_b, z_b, F_b, box)
+    body = S.zbuffer_layer(uv_b, z_b, F_b, box)
+    assert body.cell > S.zbuffer_layer(uv, z, F, box).cell
+    want = S.zbuffer(uv, z, F, box, base=base_arrays, first=1000)
+    layer = S.zbuffer_layer(uv, z, F, box, base=body, first=1000)
+    i, j = np.divmod(np.arange(box[2] * box[3]), box[2])
+    got = layer.at(i, j)
+    assert np.array_equal(got[0], want[0].ravel()) and np.array_equal(got[1], want[1].ravel())
+    ids, depth = layer  # drawn whole on demand: the same arrays
+    assert np.array_equal(ids, want[0]) and np.array_equal(depth, want[1]) and len(layer) == 2
+    assert np.array_equal(body[1], base_arrays[1])

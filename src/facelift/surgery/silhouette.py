@@ -383,31 +383,65 @@ def _zbuffer_at_kernel(uv, z, F, x0, y0, cell, gw, bbox, inv, start, items, qi, 
         ids[q] = bid
 
 
-#: the side (pixels) of :class:`Layer`'s cells: a mask face spans 1-4 of them at the photographs' scale
-LAYER_CELL = 8
+def _cell_size(uv, F, *, lo: int = 8, hi: int = 64) -> int:
+    """A grid cell (pixels, a power of two in ``[lo, hi]``) about the median extent of the faces' projections."""
+    if len(F) == 0:
+        return lo
+    f = F[:: max(len(F) // 512, 1)]
+    ext = np.max(uv[f, :2], axis=1) - np.min(uv[f, :2], axis=1)
+    med = float(np.median(np.max(ext, axis=1)))
+    if not np.isfinite(med) or med <= lo:
+        return lo
+    return int(min(2 ** int(np.ceil(np.log2(med))), hi))
 
 
-@dataclass(frozen=True, eq=False)
 class Layer:
-    """A mesh's z-buffer over another's (``base``), evaluated only at the pixels looked up: :func:`zbuffer_layer`.
+    """A mesh's z-buffer in a box, over another's (``base``), evaluated only at the pixels looked up: :func:`zbuffer_layer`.
 
-    ``lookup(uv)`` gives exactly what ``zbuffer(uv_m, z_m, F, box, base=base,
-    first=first)`` holds at the pixels nearest ``uv``: at each such pixel the
-    faces whose bounding box holds it (from a grid of :data:`LAYER_CELL`-pixel
-    cells) are tested and interpolated in index order with the z-buffer kernel's
-    own arithmetic, each replacing what is there only when strictly nearer, over
-    the base's value (not copied).  Ray casting at the pixels the silhouette fit
-    and the stereo visibility ask (a few thousand) instead of drawing the box's
-    few hundred thousand.
+    ``lookup(uv)`` (and ``at(i, j)`` for box pixels) gives exactly what
+    ``zbuffer(uv, z, F, box, base=base, first=first)`` holds there: at each such
+    pixel the faces whose bounding box holds it (from a grid of cells about a
+    face's size) are tested and interpolated in index order with the z-buffer
+    kernel's own arithmetic, each replacing what is there only when strictly
+    nearer, over the base's value (a ``(ids, depth)`` pair or a :class:`Layer`).
+    Ray casting at the pixels the silhouette fit and the stereo visibility ask
+    (a few thousand) instead of drawing the box's few hundred thousand.
+
+    It is also the ``(ids, depth)`` pair itself (``layer[0]``, ``layer[1]``,
+    ``ids, depth = layer``): the whole box is drawn (:func:`zbuffer`) the first
+    time it is asked for, for callers that read the arrays.
     """
 
-    box: tuple
-    uv: np.ndarray = field(repr=False)
-    z: np.ndarray = field(repr=False)
-    F: np.ndarray = field(repr=False)
-    grid: tuple = field(repr=False)
-    base: tuple | None = field(repr=False, default=None)
-    first: int = 0
+    def __init__(self, box, uv, z, F, *, base=None, first: int = 0):
+        self.box = tuple(int(v) for v in box)
+        x0, y0, w, h = self.box
+        self.uv = np.ascontiguousarray(uv[:, :2], dtype=np.float64)
+        self.z = np.ascontiguousarray(z, dtype=np.float64)
+        self.F = np.ascontiguousarray(F, dtype=np.int64).reshape(-1, 3)
+        self.base = base
+        self.first = int(first)
+        self.cell = _cell_size(self.uv, self.F)
+        self.grid = (_face_grid(self.uv, self.z, self.F, float(x0), float(y0), w, h, self.cell)
+                     if len(self.F) else None)
+        self._drawn = None
+
+    def at(self, i, j):
+        """``(ids (k,) int64, depth (k,))`` at box pixels ``(i, j)`` (k,) int (rows, columns; inside the box)."""
+        i = np.ascontiguousarray(i, dtype=np.int64)
+        j = np.ascontiguousarray(j, dtype=np.int64)
+        if self.base is None:
+            ids, depth = np.full(len(i), -1, np.int64), np.full(len(i), np.inf)
+        elif isinstance(self.base, Layer):
+            ids, depth = self.base.at(i, j)
+        else:
+            ids, depth = self.base[0][i, j], np.array(self.base[1][i, j], dtype=np.float64)
+        if self.grid is not None and len(i):
+            x0, y0, w, _h = self.box
+            bbox, inv, start, items = self.grid
+            _zbuffer_at_kernel(self.uv, self.z, self.F, float(x0), float(y0), self.cell,
+                               (w + self.cell - 1) // self.cell, bbox, inv, start, items, i, j, self.first, ids,
+                               depth)
+        return ids, depth
 
     def lookup(self, uv):
         """``(ids (k,) int64, depth (k,))`` at the pixels nearest ``uv`` (k, 2) image pixels (-1 / inf outside the box)."""
@@ -417,29 +451,30 @@ class Layer:
         ok = (i >= 0) & (i < h) & (j >= 0) & (j < w)
         out_id = np.full(len(uv), -1, np.int64)
         out_d = np.full(len(uv), np.inf)
-        qi, qj = i[ok], j[ok]
-        if self.base is not None:
-            ids, depth = self.base[0][qi, qj], self.base[1][qi, qj]
-        else:
-            ids, depth = np.full(len(qi), -1, np.int64), np.full(len(qi), np.inf)
-        if len(self.F) and len(qi):
-            bbox, inv, start, items = self.grid
-            _zbuffer_at_kernel(self.uv, self.z, self.F, float(x0), float(y0), LAYER_CELL,
-                               (w + LAYER_CELL - 1) // LAYER_CELL, bbox, inv, start, items, qi, qj,
-                               int(self.first), ids, depth)
-        out_id[ok] = ids
-        out_d[ok] = depth
+        out_id[ok], out_d[ok] = self.at(i[ok], j[ok])
         return out_id, out_d
+
+    def _arrays(self):
+        if self._drawn is None:
+            base = self.base
+            if isinstance(base, Layer):
+                base = base._arrays()
+            self._drawn = zbuffer(self.uv, self.z, self.F, self.box, base=base, first=self.first)
+        return self._drawn
+
+    def __getitem__(self, k):
+        return self._arrays()[k]
+
+    def __iter__(self):
+        return iter(self._arrays())
+
+    def __len__(self):
+        return 2
 
 
 def zbuffer_layer(uv, z, F, box, *, base=None, first: int = 0) -> Layer:
     """:func:`zbuffer` of ``F`` over ``base``, to look up at a few pixels (:class:`Layer`: the same answers there)."""
-    x0, y0, w, h = (int(v) for v in box)
-    uv2 = np.ascontiguousarray(uv[:, :2], dtype=np.float64)
-    z = np.ascontiguousarray(z, dtype=np.float64)
-    F = np.ascontiguousarray(F, dtype=np.int64)
-    grid = _face_grid(uv2, z, F, float(x0), float(y0), w, h, LAYER_CELL) if len(F) else None
-    return Layer((x0, y0, w, h), uv2, z, F, grid, base, int(first))
+    return Layer(box, uv, z, F, base=base, first=first)
 
 
 @dataclass(frozen=True, eq=False)
@@ -517,7 +552,8 @@ class View:
     """A photograph ready for fitting: its camera, the person's alpha and the body rendered once.
 
     ``box`` ``(x0, y0, w, h)``: the part of the image rendered (around the mask);
-    ``body`` ``(ids, depth)``: the body's z-buffer there (None: no body).
+    ``body`` ``(ids, depth)``: the body's z-buffer there (None: no body; from :func:`make_view` a
+    :class:`Layer`, looked up by ray casting and drawn whole only when its arrays are read).
     """
 
     camera: object
@@ -965,7 +1001,7 @@ def make_view(camera, alpha, box, body_V=None, body_F=None) -> View:
     body = None
     if body_V is not None and body_F is not None and len(body_F):
         buv, bz = _project(camera, body_V)
-        body = zbuffer(buv, bz, body_F, box)
+        body = zbuffer_layer(buv, bz, body_F, box)  # looked up where asked; drawn whole only if its arrays are read
     return View(camera, alpha, box, body)
 
 

@@ -65,7 +65,7 @@ class PhotoView:
 
     ``box`` ``(x0, y0, w, h)``: the part of the image kept and rendered (around
     the mask): ``image`` (h, w) is image pixels ``x0 .. x0 + w - 1``, ``y0 .. y0 + h - 1``;
-    ``body`` ``(ids, depth)``: the body's z-buffer there (None: no body).
+    ``body`` ``(ids, depth)``: the body's z-buffer there (None: no body; a :class:`.silhouette.Layer`).
     """
 
     camera: object
