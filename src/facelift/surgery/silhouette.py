@@ -578,7 +578,7 @@ def _image_normal(camera, P, N, eps=1e-4):
 
 
 def outer_contour(view: View, V, F, E, EF, *, first: int, held_distance, min_held_distance: float,
-                  depth_tol: float = 0.008, step_px: float = 2.0, min_rate: float = 0.5):
+                  depth_tol: float = 0.008, step_px: float = 2.0, min_rate: float = 0.5, normals=None):
     """The mask's contour points in a view that are on the outer silhouette of the mask rendered with the body.
 
     A contour point is kept when the pixels ``step_px`` and ``2 step_px`` outside
@@ -588,11 +588,14 @@ def outer_contour(view: View, V, F, E, EF, *, first: int, held_distance, min_hel
     ``sqrt(2 r e)`` in front of the contour: 2-3 mm on a chin), and when it
     lies at least ``min_held_distance`` from the mask's border (the seam).
 
+    ``normals``: the faces' unit normals (``_face_normals(V, F)``) if already computed.
+
     Returns the :class:`Contour`, its 2-D normals (k, 2), pixels (k, 2) and ``|J N|`` (k,), and the
     number of contour points before the visibility test.
     """
     cam = view.camera
-    Fn = _face_normals(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64))  # for both uses below
+    Fn = (_face_normals(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64)) if normals is None
+          else normals)  # for both uses below (the fit computes them once per pass for all its views)
     c = occluding_contour(V, F, E, EF, cam.center, normals=Fn)
     n_all = len(c)
     if n_all == 0:
@@ -927,11 +930,12 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, window: float = 
     for it in range(last + 1):  # with ``measure``, the last pass only measures what is left
 
         X = V + D
+        Fn_X = _face_normals(X, F)  # every view's contour is on the same mesh
         rows, cols, vals, T, Wt, left = [], [], [], [], [], []
         k0 = 0
         for view in views:
             c, n2, uv, rate, n_all = outer_contour(view, X, F, E, EF, first=1 << 40, held_distance=d_border,
-                                                   min_held_distance=border_margin)
+                                                   min_held_distance=border_margin, normals=Fn_X)
             st = per_view[view.camera.name]
             off = match_silhouette(view.alpha, uv, n2, window * rate)
             delta = off / np.maximum(rate, 1e-300)

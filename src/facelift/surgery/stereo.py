@@ -111,13 +111,15 @@ def make_photo_view(camera, rgb, box, body_V=None, body_F=None, *, blur_px: floa
 # 1. which photographs see which vertex
 
 
-def visible(view: PhotoView, V, F, N, *, min_cos: float = 0.3, depth_tol: float = 0.0015, margin_px: float = 8.0):
+def visible(view: PhotoView, V, F, N, *, min_cos: float = 0.3, depth_tol: float = 0.0015, margin_px: float = 8.0,
+            Fn=None):
     """``(n,) bool``: the vertices ``view`` sees front-on: ``n . v >= min_cos``, not hidden by the mask or the body.
 
     ``N`` (n, 3): unit vertex normals; a vertex is hidden when the z-buffer of
     the mask's front faces (drawn over the body's) is nearer than its depth by
     more than ``depth_tol`` at its pixel; vertices within ``margin_px`` of the
-    box's edge are not used.
+    box's edge are not used.  ``Fn`` (m, 3): the faces' unit normals
+    (:func:`facelift.geometry.mesh.face_normals` of ``V, F``) if already computed.
     """
     cam = view.camera
     V = np.asarray(V, dtype=np.float64)
@@ -125,7 +127,7 @@ def visible(view: PhotoView, V, F, N, *, min_cos: float = 0.3, depth_tol: float 
     dist = np.linalg.norm(to_cam, axis=1)
     cos = np.einsum("ij,ij->i", N, to_cam) / np.maximum(dist, 1e-300)
     uv, z = cam.project(V), cam.depth(V)
-    Fn = face_normals(V, F)
+    Fn = face_normals(V, F) if Fn is None else Fn  # (m, 3) the faces' unit normals if known (the same for every view)
     front = np.einsum("ij,ij->i", Fn, V[F[:, 0]] - cam.center) < 0
     x0, y0, w, h = view.box
     j = np.rint(uv[:, 0] - x0).astype(np.int64)
@@ -475,7 +477,8 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     for it in range(iterations):
         X = V + D
         N = vertex_normals(X, F)
-        seen = np.stack([visible(v, X, F, N, min_cos=min_cos) for v in views])
+        Fn = face_normals(X, F)
+        seen = np.stack([visible(v, X, F, N, min_cos=min_cos, Fn=Fn) for v in views])
         use = np.flatnonzero(cand & (seen.sum(axis=0) >= 2))
         stats["seen_by_pass"].append(int(len(use)))
         s = search[min(it, len(search) - 1)]
@@ -581,6 +584,7 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
 
     opts = {**STEREO_DEFAULTS, **options}
     views, used, skipped, texture = [], [], {}, {}
+    normals = None
     for cam in cameras:
         if cam.image is None:
             skipped[cam.name] = "no photograph"
@@ -595,8 +599,10 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
             skipped[cam.name] = f"not readable ({e})"
             continue
         view = make_photo_view(cam, rgb, box, body_V, body_F, blur_px=blur_px)
-        Vm = np.asarray(V, dtype=np.float64)
-        facing = visible(view, Vm, F, vertex_normals(Vm, F), min_cos=opts["min_cos"])
+        if normals is None:  # the mask's, once for every photograph
+            Vm = np.asarray(V, dtype=np.float64)
+            normals = (vertex_normals(Vm, F), face_normals(Vm, F))
+        facing = visible(view, Vm, F, normals[0], min_cos=opts["min_cos"], Fn=normals[1])
         level, ratio = texture_level(rgb, box, cam.project(Vm[facing]))
         texture[cam.name] = {"level": round(level, 2), "ratio": round(ratio, 3)}
         if level < min_texture or ratio < min_texture_ratio:
