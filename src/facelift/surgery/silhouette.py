@@ -1004,6 +1004,14 @@ def make_view(camera, alpha, box, body_V=None, body_F=None) -> View:
     """A :class:`View`: the photograph's ``alpha`` and the body rendered in ``box`` (:func:`view_box`)."""
     body = None
     if body_V is not None and body_F is not None and len(body_F):
+        body_F = np.asarray(body_F, dtype=np.int64)
+        used = np.zeros(len(body_V), bool)
+        used[body_F.ravel()] = True
+        idx = np.flatnonzero(used)
+        if len(idx) < len(body_V):  # only the vertices the faces use are projected (the body's head part of a big one)
+            remap = np.zeros(len(body_V), np.int64)
+            remap[idx] = np.arange(len(idx))
+            body_V, body_F = np.asarray(body_V)[idx], remap[body_F]
         buv, bz = _project(camera, body_V)
         body = zbuffer_layer(buv, bz, body_F, box)  # looked up where asked; drawn whole only if its arrays are read
     return View(camera, alpha, box, body)

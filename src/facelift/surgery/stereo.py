@@ -160,8 +160,15 @@ def texture_level(rgb, box, uv, *, fine=(0.7, 1.5), coarse=(1.5, 4.0), window_px
     j = np.clip(np.rint(uv[:, 0] - x0).astype(np.int64), 0, w - 1)
     i = np.clip(np.rint(uv[:, 1] - y0).astype(np.int64), 0, h - 1)
     out = []
+    blurred = {}  # the same sigma once (the fine band's outer sigma is the coarse band's inner one)
+
+    def blur(sigma):
+        if sigma not in blurred:
+            blurred[sigma] = cv2.GaussianBlur(g, (0, 0), sigma)
+        return blurred[sigma]
+
     for a, b in (fine, coarse):
-        dog = cv2.GaussianBlur(g, (0, 0), a) - cv2.GaussianBlur(g, (0, 0), b)
+        dog = blur(a) - blur(b)
         out.append(float(np.median(np.sqrt(cv2.GaussianBlur(dog * dog, (0, 0), window_px))[i, j])))
     return out[0], out[0] / max(out[1], 1e-9)
 
