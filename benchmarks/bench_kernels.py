@@ -119,6 +119,8 @@ def cases():
     out.append((f"butterfly_subdivide {mask.sum()} of {n} faces", lambda: butterfly_subdivide(V, F, mask),
                 "trimesh flat 1-to-4, same faces", lambda: trimesh.remesh.subdivide(V, F, face_index=idx), None))
 
+    out += _photo_kernels()
+
     try:
         from facelift.geometry.cameras import look_at
         from facelift.viz.render import render
@@ -130,6 +132,56 @@ def cases():
                     "render 1 triangle 1024x1024", lambda: render(tri_V, np.array([[0, 1, 2]]), cam), None))
     except Exception as e:  # no EGL here: the other kernels still count
         print(f"(render skipped: {e})", file=sys.stderr)
+    return out
+
+
+def _photo_kernels():
+    """The photo stages' kernels (issue 12) against the implementations they replaced, at the demo's sizes."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import cg
+
+    from facelift.geometry.cameras import look_at
+    from facelift.geometry.topology import uniform_laplacian
+    from facelift.surgery import silhouette as S
+
+    out = []
+    cam = look_at("c", [0, -0.6, 0], [0, 0, 0], [0, 0, 1], f=1900, width=1024, height=1024)
+    Vb, Fb = _ico(5, r=0.1)  # the body near the head: 20k faces of ~20 px
+    Vm, Fm = _ico(4, r=0.1)  # the mask: 5k faces of ~10 px, in front of the body
+    Vm = Vm * np.array([0.8, 1.04, 0.8]) + np.array([0, -0.01, 0])
+    box = S.view_box(cam, Vm, pad=0.013)
+    buv, bz = cam.project(Vb), cam.depth(Vb)
+    uv, z = cam.project(Vm), cam.depth(Vm)
+    body = S.zbuffer(buv, bz, Fb, box)
+
+    def layered():
+        return S.zbuffer_layer(uv, z, Fm, box, base=S.zbuffer_layer(buv, bz, Fb, box), first=1 << 40).lookup(uv)
+
+    def drawn():
+        ids, depth = S.zbuffer(uv, z, Fm, box, base=S.zbuffer(buv, bz, Fb, box), first=1 << 40)
+        return ids, depth
+
+    out.append((f"zbuffer_layer: {len(Fm)} over {len(Fb)} faces, {len(uv)} look-ups", layered,
+                f"zbuffer drawn, box {box[2]}x{box[3]}", drawn, None))
+    del body
+
+    L = uniform_laplacian(Fm, len(Vm))
+    M = (40.0 * (L.T @ L) + 0.05 * sp.identity(len(Vm))).tocsr()
+    dinv = 1.0 / M.diagonal()
+    rhs = np.random.default_rng(1).normal(size=(len(Vm), 3)) * (np.random.default_rng(2).random((len(Vm), 1)) < 0.1)
+
+    def scipy_cg():
+        return [cg(M, rhs[:, j], rtol=1e-7, maxiter=5000, M=sp.diags(dinv))[0] for j in range(3)]
+
+    out.append((f"_spd_solve (compiled CG) {len(Vm)} x 3", lambda: S._spd_solve(M, rhs),
+                "scipy cg per column (the same bits)", scipy_cg, None))
+
+    rng = np.random.default_rng(3)
+    crop = rng.integers(0, 256, (680, 510, 3), dtype=np.uint8)
+    mu = np.array([120, 130, 140], np.float32)
+    Q = np.linalg.inv(np.cov(rng.normal(size=(3, 50))) * 30 + 4 * np.eye(3)).astype(np.float32)
+    out.append(("foreground key 680x510", lambda: S._key(crop, mu, Q, (3.0, 6.0)),
+                "the numpy expressions (the same bits)", lambda: S._key_numpy(crop, mu, Q, (3.0, 6.0)), None))
     return out
 
 

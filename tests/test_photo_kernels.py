@@ -137,27 +137,3 @@ def test_layer_over_a_layer_and_as_arrays():
     ids, depth = layer  # drawn whole on demand: the same arrays
     assert np.array_equal(ids, want[0]) and np.array_equal(depth, want[1]) and len(layer) == 2
     assert np.array_equal(body[1], base_arrays[1])
-
-
-def test_cg_columns_side_by_side_are_each_columns_own():
-    """:func:`facelift.surgery.silhouette._jacobi_cg_columns` = :func:`~facelift.surgery.silhouette._jacobi_cg` per column."""
-    import scipy.sparse as sp
-
-    from facelift.geometry.topology import uniform_laplacian
-
-    rng = np.random.default_rng(7)
-    n = 300
-    F = np.array([[i, i + 1, i + 16] for i in range(n - 16) if (i + 1) % 15] +
-                 [[i + 1, i + 17, i + 16] for i in range(n - 17) if (i + 1) % 15])
-    L = uniform_laplacian(F, n)
-    M = (8.0 * (L.T @ L) + 0.05 * sp.identity(n) + sp.diags(rng.random(n) * (rng.random(n) < 0.1))).tocsr()
-    dinv = 1.0 / M.diagonal()
-    # columns converging after different numbers of steps, and a zero column
-    B = np.stack([rng.normal(size=n), rng.normal(size=n) * (rng.random(n) < 0.05), np.zeros(n), rng.normal(size=n) * 1e3],
-                 axis=1)
-    for maxiter in (5000, 9):
-        X, info = S._jacobi_cg_columns(M, B, dinv, rtol=1e-7, maxiter=maxiter)
-        for j in range(B.shape[1]):
-            x, i = S._jacobi_cg(M, B[:, j].copy(), dinv, rtol=1e-7, maxiter=maxiter)
-            assert info[j] == i and X[:, j].tobytes() == np.asarray(x, dtype=np.float64).tobytes()
-        assert (info == 0).all() if maxiter == 5000 else (info == 9).sum() == 3

@@ -751,106 +751,18 @@ def _spd_solve(M, rhs, *, rtol: float = 1e-7):
 
     Jacobi-preconditioned conjugate gradients per column (``mu > 0`` bounds the
     condition number by about ``(mu + 16 lam + max w) / mu``: a few hundred
-    iterations at most, 5x faster than a sparse LU here), the columns side by side
-    (:func:`_jacobi_cg_columns`: each column's steps exactly as :func:`_jacobi_cg`'s);
-    a sparse LU where CG does not converge.
+    iterations at most, 5x faster than a sparse LU here); a sparse LU where CG
+    does not converge.
     """
     M = sp.csr_matrix(M)
     dinv = 1.0 / M.diagonal()
-    X, info = _jacobi_cg_columns(M, np.asarray(rhs, dtype=np.float64), dinv, rtol=rtol, maxiter=5000)
     out = np.zeros(rhs.shape)
     for j in range(rhs.shape[1]):
-        x = X[:, j]
-        if info[j] != 0:  # symmetric: a minimum-degree ordering of A^T + A fills in far less than COLAMD
+        x, info = _jacobi_cg(M, np.array(rhs[:, j], dtype=np.float64), dinv, rtol=rtol, maxiter=5000)
+        if info != 0:  # symmetric: a minimum-degree ordering of A^T + A fills in far less than COLAMD
             x = spsolve(M.tocsc(), rhs[:, j], permc_spec="MMD_AT_PLUS_A")
         out[:, j] = x
     return out
-
-
-def _jacobi_cg_columns(M, B, dinv, *, rtol, maxiter):
-    """``(X (k, c), info (c,))``: :func:`_jacobi_cg` of every column of ``B`` (k, c), in one compiled pass.
-
-    The columns' iterations run side by side (one walk over ``M`` multiplies every
-    active column) but each column's operations are its own, in its own order, so
-    each answer is :func:`_jacobi_cg`'s bit for bit (a test compares them).
-    """
-    B = np.asarray(B, dtype=np.float64)
-    c = B.shape[1]
-    X = np.zeros(B.shape)
-    info = np.zeros(c, np.int64)
-    Bt = np.ascontiguousarray(B.T)
-    norms = np.array([np.linalg.norm(Bt[j]) for j in range(c)])
-    live = np.flatnonzero(norms != 0)  # a zero column is its own answer (as _jacobi_cg returns it)
-    if len(live):
-        atol = np.maximum(0.0, float(rtol) * norms[live])
-        M = sp.csr_matrix(M)
-        Xl, il = _jacobi_cg_columns_kernel(M.indptr.astype(np.int64), M.indices.astype(np.int64),
-                                           np.ascontiguousarray(M.data, dtype=np.float64),
-                                           np.ascontiguousarray(Bt[live]), np.ascontiguousarray(dinv, dtype=np.float64),
-                                           atol, int(maxiter))
-        X[:, live] = Xl.T
-        info[live] = il
-    return X, info
-
-
-@nb.njit(cache=True)
-def _jacobi_cg_columns_kernel(indptr, indices, data, B, dinv, atol, maxiter):  # pragma: no cover - compiled
-    # _jacobi_cg_kernel for each row of B (c, n), the rows' steps interleaved: the same operations per row
-    c, n = B.shape
-    X = np.zeros((c, n))
-    R = B.copy()
-    Z = np.empty((c, n))
-    P = np.empty((c, n))
-    Q = np.empty((c, n))
-    rho_prev = np.ones(c)
-    rho_cur = np.zeros(c)
-    info = np.full(c, maxiter, np.int64)
-    active = np.ones(c, np.bool_)
-    acc = np.zeros(c)
-    for iteration in range(maxiter):
-        n_active = 0
-        for k in range(c):
-            if not active[k]:
-                continue
-            if np.sqrt(np.dot(R[k], R[k])) < atol[k]:
-                active[k] = False
-                info[k] = 0
-                continue
-            n_active += 1
-            for i in range(n):
-                Z[k, i] = dinv[i] * R[k, i]
-                Z[k, i] += 0.0
-            rho_cur[k] = np.dot(R[k], Z[k])
-            if iteration > 0:
-                beta = rho_cur[k] / rho_prev[k]
-                for i in range(n):
-                    P[k, i] *= beta
-                    P[k, i] += Z[k, i]
-            else:
-                for i in range(n):
-                    P[k, i] = Z[k, i]
-        if n_active == 0:
-            break
-        for i in range(n):
-            for k in range(c):
-                acc[k] = 0.0
-            for jj in range(indptr[i], indptr[i + 1]):
-                a = data[jj]
-                col = indices[jj]
-                for k in range(c):
-                    acc[k] += a * P[k, col]
-            for k in range(c):
-                Q[k, i] = acc[k]
-        for k in range(c):
-            if not active[k]:
-                continue
-            alpha = rho_cur[k] / np.dot(P[k], Q[k])
-            for i in range(n):
-                X[k, i] += alpha * P[k, i]
-            for i in range(n):
-                R[k, i] -= alpha * Q[k, i]
-            rho_prev[k] = rho_cur[k]
-    return X, info
 
 
 def _jacobi_cg(M, b, dinv, *, rtol, maxiter):
@@ -868,9 +780,8 @@ def _jacobi_cg(M, b, dinv, *, rtol, maxiter):
     atol = max(0.0, float(rtol) * float(bnrm2))
     if bnrm2 == 0:
         return b, 0
-    M = sp.csr_matrix(M)
-    return _jacobi_cg_kernel(M.indptr.astype(np.int64), M.indices.astype(np.int64),
-                             np.ascontiguousarray(M.data, dtype=np.float64), b,
+    M = sp.csr_matrix(M)  # its own index arrays (int32 as scipy builds them: half the gathers' bytes of int64)
+    return _jacobi_cg_kernel(M.indptr, M.indices, np.ascontiguousarray(M.data, dtype=np.float64), b,
                              np.ascontiguousarray(dinv, dtype=np.float64), atol, int(maxiter))
 
 
