@@ -137,3 +137,12 @@ def test_layer_over_a_layer_and_as_arrays():
     ids, depth = layer  # drawn whole on demand: the same arrays
     assert np.array_equal(ids, want[0]) and np.array_equal(depth, want[1]) and len(layer) == 2
     assert np.array_equal(body[1], base_arrays[1])
+
+
+def test_used_vertices_keeps_the_faces_on_the_same_points():
+    V = np.arange(30.0).reshape(10, 3)
+    F = np.array([[7, 2, 9], [2, 7, 4]])
+    U, G = S.used_vertices(V, F)
+    assert np.array_equal(U[G], V[F]) and len(U) == 4 and U.tolist() == V[[2, 4, 7, 9]].tolist()
+    W, H = S.used_vertices(V[:3], np.array([[0, 1, 2]]))
+    assert W is not None and len(W) == 3 and H.tolist() == [[0, 1, 2]]

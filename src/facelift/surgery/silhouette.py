@@ -45,8 +45,8 @@ from scipy.spatial import cKDTree
 from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges, vertex_adjacency
 
 __all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "Layer", "View", "edge_faces", "fit_photographs", "foreground",
-           "make_view", "match_silhouette", "occluding_contour", "outer_contour", "refine_mask", "spread_moves", "view_box",
-           "zbuffer", "zbuffer_layer"]
+           "make_view", "match_silhouette", "occluding_contour", "outer_contour", "refine_mask", "spread_moves",
+           "used_vertices", "view_box", "zbuffer", "zbuffer_layer"]
 
 
 def _smoothstep(x):
@@ -999,18 +999,28 @@ def view_box(camera, mask_V, *, pad: float = 0.02):
     return (x0, y0, x1 - x0 + 1, y1 - y0 + 1)
 
 
+def used_vertices(V, F):
+    """``(V[used], F renumbered)``: the vertices the faces use, in their order (``V, F`` themselves if all are).
+
+    The same faces in the same order on the same points, so a z-buffer of them is the same, bit for bit,
+    at a fraction of the projections when ``F`` is a small part of a big body.
+    """
+    F = np.asarray(F, dtype=np.int64)
+    used = np.zeros(len(V), bool)
+    used[F.ravel()] = True
+    idx = np.flatnonzero(used)
+    if len(idx) == len(V):
+        return V, F
+    remap = np.zeros(len(V), np.int64)
+    remap[idx] = np.arange(len(idx))
+    return np.asarray(V)[idx], remap[F]
+
+
 def make_view(camera, alpha, box, body_V=None, body_F=None) -> View:
     """A :class:`View`: the photograph's ``alpha`` and the body rendered in ``box`` (:func:`view_box`)."""
     body = None
     if body_V is not None and body_F is not None and len(body_F):
-        body_F = np.asarray(body_F, dtype=np.int64)
-        used = np.zeros(len(body_V), bool)
-        used[body_F.ravel()] = True
-        idx = np.flatnonzero(used)
-        if len(idx) < len(body_V):  # only the vertices the faces use are projected (the body's head part of a big one)
-            remap = np.zeros(len(body_V), np.int64)
-            remap[idx] = np.arange(len(idx))
-            body_V, body_F = np.asarray(body_V)[idx], remap[body_F]
+        body_V, body_F = used_vertices(body_V, body_F)  # only those are projected (a big body's head part)
         buv, bz = _project(camera, body_V)
         body = zbuffer_layer(buv, bz, body_F, box)  # looked up where asked; drawn whole only if its arrays are read
     return View(camera, alpha, box, body)
@@ -1050,6 +1060,8 @@ def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks
 
     opts = {**FIT_DEFAULTS, **options}
     views, used, skipped = [], [], {}
+    if body_V is not None and body_F is not None and len(body_F):
+        body_V, body_F = used_vertices(body_V, body_F)  # once for every photograph
     for cam in cameras:
         if cam.image is None and cam.name not in masks:
             skipped[cam.name] = "no photograph"

@@ -592,6 +592,8 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
     opts = {**STEREO_DEFAULTS, **options}
     views, used, skipped, texture = [], [], {}, {}
     normals = None
+    if body_V is not None and body_F is not None and len(body_F):
+        body_V, body_F = sil.used_vertices(body_V, body_F)  # once for every photograph
     for cam in cameras:
         if cam.image is None:
             skipped[cam.name] = "no photograph"
