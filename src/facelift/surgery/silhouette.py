@@ -107,7 +107,7 @@ def _key_numpy(crop, mu, Q, key):
     return m, x * x * (np.float32(3.0) - np.float32(2.0) * x)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _key_kernel(crop, mu, Q, k0, ks, m, alpha):  # pragma: no cover - compiled
     # _key_numpy's float32 operations, in its order, one pixel at a time (no plane temporaries)
     h, w = m.shape
@@ -229,7 +229,7 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
 # 2. rendering and the occluding contour
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _zbuffer_kernel(uv, z, F, x0, y0, ids, depth, first):  # pragma: no cover - compiled
     h, w = ids.shape
     for f in range(F.shape[0]):
@@ -297,7 +297,7 @@ def zbuffer(uv, z, F, box, *, base=None, first: int = 0):
     return ids, depth
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _face_grid(uv, z, F, x0, y0, w, h, cell):  # pragma: no cover - compiled
     """The faces :func:`_zbuffer_kernel` draws in a ``w`` x ``h`` box, binned by their pixel bounding boxes.
 
@@ -308,7 +308,7 @@ def _face_grid(uv, z, F, x0, y0, w, h, cell):  # pragma: no cover - compiled
     m = F.shape[0]
     gw = (w + cell - 1) // cell
     gh = (h + cell - 1) // cell
-    bbox = np.empty((m, 4), np.int64)
+    bbox = np.empty((m, 4), np.int32)  # int32: half the memory (pixel bounds and face indices fit)
     inv = np.zeros(m)
     count = np.zeros(gw * gh + 1, np.int64)
     for f in range(m):
@@ -334,7 +334,7 @@ def _face_grid(uv, z, F, x0, y0, w, h, cell):  # pragma: no cover - compiled
             for gx in range(lo_x // cell, hi_x // cell + 1):
                 count[gy * gw + gx + 1] += 1
     start = np.cumsum(count)
-    items = np.empty(start[-1], np.int64)
+    items = np.empty(start[-1], np.int32)
     fill = start[:-1].copy()
     for f in range(m):
         if bbox[f, 0] > bbox[f, 1]:
@@ -347,7 +347,7 @@ def _face_grid(uv, z, F, x0, y0, w, h, cell):  # pragma: no cover - compiled
     return bbox, inv, start, items
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _zbuffer_at_kernel(uv, z, F, x0, y0, cell, gw, bbox, inv, start, items, qi, qj, first, ids, depth):
     # pragma: no cover - compiled
     # at each query pixel (qi, qj) of the box: the faces of its cell, in index order, each tested and
@@ -785,7 +785,7 @@ def _jacobi_cg(M, b, dinv, *, rtol, maxiter):
                              np.ascontiguousarray(dinv, dtype=np.float64), atol, int(maxiter))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _jacobi_cg_kernel(indptr, indices, data, b, dinv, atol, maxiter):  # pragma: no cover - compiled
     # scipy's cg with a diagonal preconditioner, operation for operation: the norms and inner products are
     # BLAS ``ddot`` as numpy's (``norm = sqrt(x . x)``), the product with M is scipy's ``csr_matvec`` (each

@@ -186,7 +186,7 @@ def tangent_frames(N):
     return T1, np.cross(N, T1)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _ncc_kernel(images, origin, U0, J1, J2, seen, grid, min_std, score, textured):  # pragma: no cover - compiled
     nv, k, nd = U0.shape[0], U0.shape[1], U0.shape[2]
     g = grid.shape[0]
