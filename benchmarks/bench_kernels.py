@@ -137,11 +137,7 @@ def cases():
 
 def _photo_kernels():
     """The photo stages' kernels (issue 12) against the implementations they replaced, at the demo's sizes."""
-    import scipy.sparse as sp
-    from scipy.sparse.linalg import cg
-
     from facelift.geometry.cameras import look_at
-    from facelift.geometry.topology import uniform_laplacian
     from facelift.surgery import silhouette as S
 
     out = []
@@ -164,17 +160,6 @@ def _photo_kernels():
     out.append((f"zbuffer_layer: {len(Fm)} over {len(Fb)} faces, {len(uv)} look-ups", layered,
                 f"zbuffer drawn, box {box[2]}x{box[3]}", drawn, None))
     del body
-
-    L = uniform_laplacian(Fm, len(Vm))
-    M = (40.0 * (L.T @ L) + 0.05 * sp.identity(len(Vm))).tocsr()
-    dinv = 1.0 / M.diagonal()
-    rhs = np.random.default_rng(1).normal(size=(len(Vm), 3)) * (np.random.default_rng(2).random((len(Vm), 1)) < 0.1)
-
-    def scipy_cg():
-        return [cg(M, rhs[:, j], rtol=1e-7, maxiter=5000, M=sp.diags(dinv))[0] for j in range(3)]
-
-    out.append((f"_spd_solve (compiled CG) {len(Vm)} x 3", lambda: S._spd_solve(M, rhs),
-                "scipy cg per column (the same bits)", scipy_cg, None))
 
     rng = np.random.default_rng(3)
     crop = rng.integers(0, 256, (680, 510, 3), dtype=np.uint8)

@@ -99,26 +99,6 @@ def test_key_kernel_is_the_numpy_key():
         assert 0 < (a_np == 0).sum() and 0 < (a_np == 1).sum() and ((a_np > 0) & (a_np < 1)).sum() > 0
 
 
-def test_compiled_cg_matches_on_a_fit_sized_system():
-    """The compiled CG (:func:`facelift.surgery.silhouette._jacobi_cg`) = scipy's ``cg`` on a screened biharmonic system."""
-    import scipy.sparse as sp
-    from scipy.sparse.linalg import cg
-
-    from facelift.geometry.topology import uniform_laplacian
-
-    rng = np.random.default_rng(5)
-    n = 400
-    F = np.array([[i, i + 1, i + 21] for i in range(n - 21) if (i + 1) % 20] +
-                 [[i + 1, i + 22, i + 21] for i in range(n - 22) if (i + 1) % 20])
-    L = uniform_laplacian(F, n)
-    M = (3.0 * (L.T @ L) + 0.05 * sp.identity(n) + sp.diags(rng.random(n) * (rng.random(n) < 0.1))).tocsr()
-    dinv = 1.0 / M.diagonal()
-    b = rng.normal(size=n) * (rng.random(n) < 0.2)
-    want, info_w = cg(M, b, rtol=1e-7, maxiter=5000, M=sp.diags(dinv))
-    got, info_g = S._jacobi_cg(M, b, dinv, rtol=1e-7, maxiter=5000)
-    assert info_w == info_g == 0 and got.tobytes() == want.tobytes()
-
-
 def test_layer_over_a_layer_and_as_arrays():
     """A body :class:`~facelift.surgery.silhouette.Layer` as the base (ray-cast too) and a layer read as arrays."""
     rng = np.random.default_rng(6)

@@ -771,57 +771,33 @@ def _jacobi_cg(M, b, dinv, *, rtol, maxiter):
     Hestenes and Stiefel's conjugate gradients with a Jacobi preconditioner, the same
     operations in the same order as scipy's ``cg`` (1.17: ``atol = rtol |b|``, the
     residual's norm tested before each step, ``z = 0 + dinv r`` as its diagonal
-    operator computes it), so the same bits, compiled (:func:`_jacobi_cg_kernel`:
-    no per-step operator wrappers or array temporaries; the fits' solves were a third of
-    the silhouette stage on the demo).  ``info``: 0 converged, else ``maxiter``.
+    operator computes it), so the same bits, without its per-step operator wrappers
+    (a third of the silhouette fit's solve on the demo).  ``info``: 0 converged, else ``maxiter``.
     """
-    b = np.ascontiguousarray(b, dtype=np.float64)
     bnrm2 = np.linalg.norm(b)
     atol = max(0.0, float(rtol) * float(bnrm2))
     if bnrm2 == 0:
         return b, 0
-    M = sp.csr_matrix(M)  # its own index arrays (int32 as scipy builds them: half the gathers' bytes of int64)
-    return _jacobi_cg_kernel(M.indptr, M.indices, np.ascontiguousarray(M.data, dtype=np.float64), b,
-                             np.ascontiguousarray(dinv, dtype=np.float64), atol, int(maxiter))
-
-
-@nb.njit(cache=True, nogil=True)
-def _jacobi_cg_kernel(indptr, indices, data, b, dinv, atol, maxiter):  # pragma: no cover - compiled
-    # scipy's cg with a diagonal preconditioner, operation for operation: the norms and inner products are
-    # BLAS ``ddot`` as numpy's (``norm = sqrt(x . x)``), the product with M is scipy's ``csr_matvec`` (each
-    # row summed in stored order from 0), and each array update rounds as the numpy expression it replaces
-    n = b.shape[0]
-    x = np.zeros(n)
+    x = np.zeros(len(b))
     r = b.copy()
-    z = np.empty(n)
-    p = np.empty(n)
-    q = np.empty(n)
-    rho_prev = 1.0
+    rho_prev, p = None, None
     for iteration in range(maxiter):
-        if np.sqrt(np.dot(r, r)) < atol:
+        if np.linalg.norm(r) < atol:
             return x, 0
-        for i in range(n):
-            z[i] = dinv[i] * r[i]
-            z[i] += 0.0
+        z = dinv * r
+        z += 0.0  # as the diagonal operator's ``y = 0; y += d x`` (no negative zeros)
         rho_cur = np.dot(r, z)
         if iteration > 0:
             beta = rho_cur / rho_prev
-            for i in range(n):
-                p[i] *= beta
-                p[i] += z[i]
+            p *= beta
+            p += z
         else:
-            for i in range(n):
-                p[i] = z[i]
-        for i in range(n):
-            acc = 0.0
-            for jj in range(indptr[i], indptr[i + 1]):
-                acc += data[jj] * p[indices[jj]]
-            q[i] = acc
+            p = np.empty_like(r)
+            p[:] = z[:]
+        q = M @ p
         alpha = rho_cur / np.dot(p, q)
-        for i in range(n):
-            x[i] += alpha * p[i]
-        for i in range(n):
-            r[i] -= alpha * q[i]
+        x += alpha * p
+        r -= alpha * q
         rho_prev = rho_cur
     return x, maxiter
 
