@@ -310,7 +310,8 @@ def test_the_fits_cg_is_scipys_bit_for_bit():
 
 
 def test_outside_hull_is_the_share_of_the_person_the_hull_does_not_cover():
-    """A person of 40 x 40 px; the hull's z-buffer covers the left 30 columns: 10/40 outside (2 px margin: 8/40)."""
+    """A person of 40 x 40 px; the hull's z-buffer covers image columns 10..59 of it (30..69): 10/40 outside; with the
+    person eroded by 2 px (36 x 36, columns 32..67) 8/36; sampled every 3rd pixel, the samples' share."""
     from types import SimpleNamespace
 
     alpha = np.zeros((100, 100), np.float32)
@@ -318,8 +319,9 @@ def test_outside_hull_is_the_share_of_the_person_the_hull_does_not_cover():
     ids = np.full((80, 80), -1, np.int64)  # box (10, 10, 80, 80): image columns 10..89
     ids[:, :50] = 0  # image columns 10..59 covered
     view = S.View(SimpleNamespace(), alpha, (10, 10, 80, 80), (ids, np.zeros((80, 80))))
-    assert S.outside_hull(view, np.zeros((0, 3)), margin_px=0) == pytest.approx(10 / 40)
-    assert S.outside_hull(view, np.zeros((0, 3)), margin_px=2) == pytest.approx(8 / 40)
+    assert S.outside_hull(view, np.zeros((0, 3)), margin_px=0, stride=1) == pytest.approx(10 / 40)
+    assert S.outside_hull(view, np.zeros((0, 3)), margin_px=2, stride=1) == pytest.approx(8 / 36)
+    assert abs(S.outside_hull(view, np.zeros((0, 3))) - 8 / 36) < 0.05
     full = S.View(SimpleNamespace(), alpha, (10, 10, 80, 80), (np.zeros((80, 80), np.int64), np.zeros((80, 80))))
     assert S.outside_hull(full, np.zeros((0, 3))) == 0.0
 

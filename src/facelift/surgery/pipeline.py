@@ -691,11 +691,11 @@ def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_ds
 
 
 #: a photograph whose keyed person lies more than this share outside the visual hull's projection
-#: (:func:`facelift.surgery.silhouette.outside_hull`) is left out of the silhouette fit: at most 0.005 on every
-#: tuning, evaluation and robustness capture measured and the demo, 0.103-0.105 with two of the demo's
-#: photographs swapped.  (Until session 7 the rule was the share of the face's contour matched, < 0.5: it took
-#: 0.39-0.40 for the swapped photographs but also 0.42-0.43 for a 60-degree photograph of a face with 5 mm bumps,
-#: which it left out at a cost of 0.03 mm.)
+#: (:func:`facelift.surgery.silhouette.outside_hull`, in the face's box) is left out of the silhouette fit: at most
+#: 0.009 on every tuning, evaluation and robustness capture measured and the demo, 0.078-0.081 with two of the
+#: demo's photographs swapped.  (Until session 7 the rule was the share of the face's contour matched, < 0.5: it
+#: took 0.39-0.40 for the swapped photographs but also 0.42-0.43 for a 60-degree photograph of a face with 5 mm
+#: bumps, which it left out at a cost of 0.03 mm.)
 SILHOUETTE_MAX_OUTSIDE = 0.03
 
 

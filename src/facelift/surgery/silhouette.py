@@ -45,9 +45,9 @@ from scipy.spatial import cKDTree
 from facelift.geometry.mesh import contact_pairs
 from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges
 
-__all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "View", "edge_faces", "fit_photographs", "foreground", "make_view",
-           "match_silhouette", "occluding_contour", "outer_contour", "outside_hull", "refine_mask", "spread_moves",
-           "view_box", "zbuffer"]
+__all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "Layer", "View", "edge_faces", "fit_photographs", "foreground",
+           "make_view", "match_silhouette", "occluding_contour", "outer_contour", "outside_hull", "refine_mask",
+           "spread_moves", "used_vertices", "view_box", "zbuffer", "zbuffer_layer"]
 
 
 def _smoothstep(x):
@@ -96,6 +96,51 @@ def _fill_holes(person):
     hole[edge] = False
     hole[0] = False  # label 0 is the person itself
     return person | hole[lab]
+
+
+def _key_numpy(crop, mu, Q, key):
+    """``(m, alpha)`` (h, w) float32: each pixel's Mahalanobis distance to the backdrop and its key (:func:`foreground`)."""
+    X = [crop[..., i].astype(np.float32) - np.float32(mu[i]) for i in range(3)]  # per channel: fast elementwise
+    m2 = (Q[0, 0] * X[0] * X[0] + Q[1, 1] * X[1] * X[1] + Q[2, 2] * X[2] * X[2]
+          + 2 * (Q[0, 1] * X[0] * X[1] + Q[0, 2] * X[0] * X[2] + Q[1, 2] * X[1] * X[2]))
+    m = np.sqrt(np.maximum(m2, 0.0))
+    x = np.clip((m - np.float32(key[0])) * np.float32(1.0 / (key[1] - key[0])), 0.0, 1.0)
+    return m, x * x * (np.float32(3.0) - np.float32(2.0) * x)
+
+
+@nb.njit(cache=True, nogil=True)
+def _key_kernel(crop, mu, Q, k0, ks, m, alpha):  # pragma: no cover - compiled
+    # _key_numpy's float32 operations, in its order, one pixel at a time (no plane temporaries)
+    h, w = m.shape
+    two, three = np.float32(2.0), np.float32(3.0)
+    zero, one = np.float32(0.0), np.float32(1.0)
+    q00, q11, q22, q01, q02, q12 = Q[0, 0], Q[1, 1], Q[2, 2], Q[0, 1], Q[0, 2], Q[1, 2]
+    for i in range(h):
+        for j in range(w):
+            x0 = np.float32(crop[i, j, 0]) - mu[0]
+            x1 = np.float32(crop[i, j, 1]) - mu[1]
+            x2 = np.float32(crop[i, j, 2]) - mu[2]
+            m2 = (q00 * x0 * x0 + q11 * x1 * x1 + q22 * x2 * x2
+                  + two * (q01 * x0 * x1 + q02 * x0 * x2 + q12 * x1 * x2))
+            if m2 < zero:  # np.maximum(m2, 0.0): m2 where m2 >= 0 (-0.0 too) or NaN, else 0
+                m2 = zero
+            mm = np.sqrt(m2)
+            x = (mm - k0) * ks
+            x = zero if x < zero else (one if x > one else x)
+            m[i, j] = mm
+            alpha[i, j] = x * x * (three - two * x)
+
+
+def _key(crop, mu, Q, key):
+    """:func:`_key_numpy`, compiled for 8-bit photographs (the same bits: float32 operations in the same order)."""
+    if crop.dtype != np.uint8 or crop.ndim != 3 or crop.shape[2] < 3:
+        return _key_numpy(crop, mu, Q, key)
+    h, w = crop.shape[:2]
+    m = np.empty((h, w), np.float32)
+    alpha = np.empty((h, w), np.float32)
+    _key_kernel(crop, np.asarray([np.float32(v) for v in mu[:3]], np.float32), np.asarray(Q, np.float32),
+                np.float32(key[0]), np.float32(1.0 / (key[1] - key[0])), m, alpha)
+    return m, alpha
 
 
 def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float = 2.0, min_backdrop_share: float = 0.6,
@@ -154,12 +199,7 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
         return Foreground(empty, 0.0, f"the backdrop is textured (colour spread {sigma:.0f} levels)", mu)
     Q = np.linalg.inv(C).astype(np.float32)
     crop = img[y0:y0 + bh, x0:x0 + bw]
-    X = [crop[..., i].astype(np.float32) - np.float32(mu[i]) for i in range(3)]  # per channel: fast elementwise
-    m2 = (Q[0, 0] * X[0] * X[0] + Q[1, 1] * X[1] * X[1] + Q[2, 2] * X[2] * X[2]
-          + 2 * (Q[0, 1] * X[0] * X[1] + Q[0, 2] * X[0] * X[2] + Q[1, 2] * X[1] * X[2]))
-    m = np.sqrt(np.maximum(m2, 0.0))
-    x = np.clip((m - np.float32(key[0])) * np.float32(1.0 / (key[1] - key[0])), 0.0, 1.0)
-    alpha = x * x * (np.float32(3.0) - np.float32(2.0) * x)
+    m, alpha = _key(crop, mu, Q, key)
     hard = (alpha >= 0.5).astype(np.uint8)
     hard = cv2.morphologyEx(hard, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3)))
     hard = cv2.morphologyEx(hard, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
@@ -175,7 +215,7 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     inner = cv2.erode(person.astype(np.uint8), k).astype(bool)
     outer = cv2.dilate(person.astype(np.uint8), k).astype(bool)
     alpha = np.where(inner, np.float32(1.0), np.where(outer, alpha, np.float32(0.0)))
-    full = np.zeros_like(empty)  # a fresh zero image (not a copy of one)
+    full = np.zeros(img.shape[:2], np.float32)  # calloc: only the box's pages are touched (zeros_like writes them all)
     full[y0:y0 + bh, x0:x0 + bw] = alpha
     edge = person & ~inner
     clear = float(np.mean(m[edge] >= key[1])) if edge.any() else 0.0
@@ -190,7 +230,7 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
 # 2. rendering and the occluding contour
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _zbuffer_kernel(uv, z, F, x0, y0, ids, depth, first):  # pragma: no cover - compiled
     h, w = ids.shape
     for f in range(F.shape[0]):
@@ -256,6 +296,186 @@ def zbuffer(uv, z, F, box, *, base=None, first: int = 0):
         _zbuffer_kernel(np.ascontiguousarray(uv[:, :2], dtype=np.float64), np.ascontiguousarray(z, dtype=np.float64),
                         np.ascontiguousarray(F, dtype=np.int64), float(x0), float(y0), ids, depth, int(first))
     return ids, depth
+
+
+@nb.njit(cache=True, nogil=True)
+def _face_grid(uv, z, F, x0, y0, w, h, cell):  # pragma: no cover - compiled
+    """The faces :func:`_zbuffer_kernel` draws in a ``w`` x ``h`` box, binned by their pixel bounding boxes.
+
+    ``(bbox (m, 4) lo_x hi_x lo_y hi_y (lo > hi: not drawn), inv (m,) 1 / area, start (cells + 1,),
+    items)``: cell ``k`` (row-major, ``cell`` pixels a side) holds faces ``items[start[k]:start[k + 1]]``
+    in index order.  The bounds and ``inv`` are the kernel's, computed the same way.
+    """
+    m = F.shape[0]
+    gw = (w + cell - 1) // cell
+    gh = (h + cell - 1) // cell
+    bbox = np.empty((m, 4), np.int32)  # int32: half the memory (pixel bounds and face indices fit)
+    inv = np.zeros(m)
+    count = np.zeros(gw * gh + 1, np.int64)
+    for f in range(m):
+        bbox[f, 0], bbox[f, 1], bbox[f, 2], bbox[f, 3] = 1, 0, 1, 0
+        a, b, c = F[f, 0], F[f, 1], F[f, 2]
+        if z[a] <= 0.0 or z[b] <= 0.0 or z[c] <= 0.0:
+            continue
+        ax, ay = uv[a, 0] - x0, uv[a, 1] - y0
+        bx, by = uv[b, 0] - x0, uv[b, 1] - y0
+        cx, cy = uv[c, 0] - x0, uv[c, 1] - y0
+        area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+        if abs(area) < 1e-12:
+            continue
+        lo_x = max(int(np.ceil(min(ax, min(bx, cx)))), 0)
+        hi_x = min(int(np.floor(max(ax, max(bx, cx)))), w - 1)
+        lo_y = max(int(np.ceil(min(ay, min(by, cy)))), 0)
+        hi_y = min(int(np.floor(max(ay, max(by, cy)))), h - 1)
+        if lo_x > hi_x or lo_y > hi_y:
+            continue
+        bbox[f, 0], bbox[f, 1], bbox[f, 2], bbox[f, 3] = lo_x, hi_x, lo_y, hi_y
+        inv[f] = 1.0 / area
+        for gy in range(lo_y // cell, hi_y // cell + 1):
+            for gx in range(lo_x // cell, hi_x // cell + 1):
+                count[gy * gw + gx + 1] += 1
+    start = np.cumsum(count)
+    items = np.empty(start[-1], np.int32)
+    fill = start[:-1].copy()
+    for f in range(m):
+        if bbox[f, 0] > bbox[f, 1]:
+            continue
+        for gy in range(bbox[f, 2] // cell, bbox[f, 3] // cell + 1):
+            for gx in range(bbox[f, 0] // cell, bbox[f, 1] // cell + 1):
+                k = gy * gw + gx
+                items[fill[k]] = f
+                fill[k] += 1
+    return bbox, inv, start, items
+
+
+@nb.njit(cache=True, nogil=True)
+def _zbuffer_at_kernel(uv, z, F, x0, y0, cell, gw, bbox, inv, start, items, qi, qj, first, ids, depth):
+    # pragma: no cover - compiled
+    # at each query pixel (qi, qj) of the box: the faces of its cell, in index order, each tested and
+    # interpolated exactly as _zbuffer_kernel draws that pixel, over what ``ids, depth`` hold on entry
+    for q in range(qi.shape[0]):
+        py, px = qi[q], qj[q]
+        k = (py // cell) * gw + px // cell
+        best = depth[q]
+        bid = ids[q]
+        for t in range(start[k], start[k + 1]):
+            f = items[t]
+            if px < bbox[f, 0] or px > bbox[f, 1] or py < bbox[f, 2] or py > bbox[f, 3]:
+                continue
+            a, b, c = F[f, 0], F[f, 1], F[f, 2]
+            ax, ay = uv[a, 0] - x0, uv[a, 1] - y0
+            bx, by = uv[b, 0] - x0, uv[b, 1] - y0
+            cx, cy = uv[c, 0] - x0, uv[c, 1] - y0
+            iv = inv[f]
+            r0 = ((bx) * (cy - py) - (by - py) * (cx)) * iv
+            s0 = (-(cy - py) + (by - py)) * iv
+            r1 = ((cx) * (ay - py) - (cy - py) * (ax)) * iv
+            s1 = (-(ay - py) + (cy - py)) * iv
+            w0 = r0 + s0 * px
+            w1 = r1 + s1 * px
+            w2 = 1.0 - w0 - w1
+            if w0 < -1e-9 or w1 < -1e-9 or w2 < -1e-9:
+                continue
+            zz = w0 * z[a] + w1 * z[b] + w2 * z[c]
+            if zz < best:
+                best = zz
+                bid = first + f
+        depth[q] = best
+        ids[q] = bid
+
+
+def _cell_size(uv, F, *, lo: int = 8, hi: int = 64) -> int:
+    """A grid cell (pixels, a power of two in ``[lo, hi]``) about the median extent of the faces' projections."""
+    if len(F) == 0:
+        return lo
+    f = F[:: max(len(F) // 512, 1)]
+    ext = np.max(uv[f, :2], axis=1) - np.min(uv[f, :2], axis=1)
+    med = float(np.median(np.max(ext, axis=1)))
+    if not np.isfinite(med) or med <= lo:
+        return lo
+    return int(min(2 ** int(np.ceil(np.log2(med))), hi))
+
+
+class Layer:
+    """A mesh's z-buffer in a box, over another's (``base``), evaluated only at the pixels looked up: :func:`zbuffer_layer`.
+
+    ``lookup(uv)`` (and ``at(i, j)`` for box pixels) gives exactly what
+    ``zbuffer(uv, z, F, box, base=base, first=first)`` holds there: at each such
+    pixel the faces whose bounding box holds it (from a grid of cells about a
+    face's size) are tested and interpolated in index order with the z-buffer
+    kernel's own arithmetic, each replacing what is there only when strictly
+    nearer, over the base's value (a ``(ids, depth)`` pair or a :class:`Layer`).
+    Ray casting at the pixels the silhouette fit and the stereo visibility ask
+    (a few thousand) instead of drawing the box's few hundred thousand.
+
+    It is also the ``(ids, depth)`` pair itself (``layer[0]``, ``layer[1]``,
+    ``ids, depth = layer``): the whole box is drawn (:func:`zbuffer`) the first
+    time it is asked for, for callers that read the arrays.
+    """
+
+    def __init__(self, box, uv, z, F, *, base=None, first: int = 0):
+        self.box = tuple(int(v) for v in box)
+        x0, y0, w, h = self.box
+        self.uv = np.ascontiguousarray(uv[:, :2], dtype=np.float64)
+        self.z = np.ascontiguousarray(z, dtype=np.float64)
+        self.F = np.ascontiguousarray(F, dtype=np.int64).reshape(-1, 3)
+        self.base = base
+        self.first = int(first)
+        self.cell = _cell_size(self.uv, self.F)
+        self.grid = (_face_grid(self.uv, self.z, self.F, float(x0), float(y0), w, h, self.cell)
+                     if len(self.F) else None)
+        self._drawn = None
+
+    def at(self, i, j):
+        """``(ids (k,) int64, depth (k,))`` at box pixels ``(i, j)`` (k,) int (rows, columns; inside the box)."""
+        i = np.ascontiguousarray(i, dtype=np.int64)
+        j = np.ascontiguousarray(j, dtype=np.int64)
+        if self.base is None:
+            ids, depth = np.full(len(i), -1, np.int64), np.full(len(i), np.inf)
+        elif isinstance(self.base, Layer):
+            ids, depth = self.base.at(i, j)
+        else:
+            ids, depth = self.base[0][i, j], np.array(self.base[1][i, j], dtype=np.float64)
+        if self.grid is not None and len(i):
+            x0, y0, w, _h = self.box
+            bbox, inv, start, items = self.grid
+            _zbuffer_at_kernel(self.uv, self.z, self.F, float(x0), float(y0), self.cell,
+                               (w + self.cell - 1) // self.cell, bbox, inv, start, items, i, j, self.first, ids,
+                               depth)
+        return ids, depth
+
+    def lookup(self, uv):
+        """``(ids (k,) int64, depth (k,))`` at the pixels nearest ``uv`` (k, 2) image pixels (-1 / inf outside the box)."""
+        x0, y0, w, h = self.box
+        j = np.rint(uv[:, 0] - x0).astype(np.int64)
+        i = np.rint(uv[:, 1] - y0).astype(np.int64)
+        ok = (i >= 0) & (i < h) & (j >= 0) & (j < w)
+        out_id = np.full(len(uv), -1, np.int64)
+        out_d = np.full(len(uv), np.inf)
+        out_id[ok], out_d[ok] = self.at(i[ok], j[ok])
+        return out_id, out_d
+
+    def _arrays(self):
+        if self._drawn is None:
+            base = self.base
+            if isinstance(base, Layer):
+                base = base._arrays()
+            self._drawn = zbuffer(self.uv, self.z, self.F, self.box, base=base, first=self.first)
+        return self._drawn
+
+    def __getitem__(self, k):
+        return self._arrays()[k]
+
+    def __iter__(self):
+        return iter(self._arrays())
+
+    def __len__(self):
+        return 2
+
+
+def zbuffer_layer(uv, z, F, box, *, base=None, first: int = 0) -> Layer:
+    """:func:`zbuffer` of ``F`` over ``base``, to look up at a few pixels (:class:`Layer`: the same answers there)."""
+    return Layer(box, uv, z, F, base=base, first=first)
 
 
 @dataclass(frozen=True, eq=False)
@@ -333,7 +553,8 @@ class View:
     """A photograph ready for fitting: its camera, the person's alpha and the body rendered once.
 
     ``box`` ``(x0, y0, w, h)``: the part of the image rendered (around the mask);
-    ``body`` ``(ids, depth)``: the body's z-buffer there (None: no body).
+    ``body`` ``(ids, depth)``: the body's z-buffer there (None: no body; from :func:`make_view` a
+    :class:`Layer`, looked up by ray casting and drawn whole only when its arrays are read).
     """
 
     camera: object
@@ -357,21 +578,8 @@ def _image_normal(camera, P, N, eps=1e-4):
     return d / np.maximum(rate, 1e-300)[:, None], rate
 
 
-def _lookup(ids, depth, box, uv):
-    """Face id and depth of the z-buffer at the pixels nearest ``uv`` (-1 / inf outside the box)."""
-    x0, y0, w, h = box
-    j = np.rint(uv[:, 0] - x0).astype(np.int64)
-    i = np.rint(uv[:, 1] - y0).astype(np.int64)
-    ok = (i >= 0) & (i < h) & (j >= 0) & (j < w)
-    out_id = np.full(len(uv), -1, np.int64)
-    out_d = np.full(len(uv), np.inf)
-    out_id[ok] = ids[i[ok], j[ok]]
-    out_d[ok] = depth[i[ok], j[ok]]
-    return out_id, out_d
-
-
 def outer_contour(view: View, V, F, E, EF, *, first: int, held_distance, min_held_distance: float,
-                  depth_tol: float = 0.008, step_px: float = 2.0, min_rate: float = 0.5):
+                  depth_tol: float = 0.008, step_px: float = 2.0, min_rate: float = 0.5, normals=None):
     """The mask's contour points in a view that are on the outer silhouette of the mask rendered with the body.
 
     A contour point is kept when the pixels ``step_px`` and ``2 step_px`` outside
@@ -381,11 +589,14 @@ def outer_contour(view: View, V, F, E, EF, *, first: int, held_distance, min_hel
     ``sqrt(2 r e)`` in front of the contour: 2-3 mm on a chin), and when it
     lies at least ``min_held_distance`` from the mask's border (the seam).
 
+    ``normals``: the faces' unit normals (``_face_normals(V, F)``) if already computed.
+
     Returns the :class:`Contour`, its 2-D normals (k, 2), pixels (k, 2) and ``|J N|`` (k,), and the
     number of contour points before the visibility test.
     """
     cam = view.camera
-    Fn = _face_normals(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64))  # for both uses below
+    Fn = (_face_normals(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64)) if normals is None
+          else normals)  # for both uses below (the fit computes them once per pass for all its views)
     c = occluding_contour(V, F, E, EF, cam.center, normals=Fn)
     n_all = len(c)
     if n_all == 0:
@@ -396,7 +607,7 @@ def outer_contour(view: View, V, F, E, EF, *, first: int, held_distance, min_hel
     # front faces only: the outer silhouette is theirs up to the contour edges (back faces show only at
     # the mask's open border, which is not used) and half the mask's faces are not drawn
     front = np.einsum("ij,ij->i", Fn, V[F[:, 0]] - cam.center) < 0
-    ids, depth = zbuffer(uv_m, z_m, F[front], view.box, base=view.body, first=first)
+    drawn = zbuffer_layer(uv_m, z_m, F[front], view.box, base=view.body, first=first)
     uv, z = _project(cam, c.P)
     n2, rate = _image_normal(cam, c.P, c.N)
     # the image normal of the contour is perpendicular to its projected edge, on the side ``N`` moves it to
@@ -407,9 +618,9 @@ def outer_contour(view: View, V, F, E, EF, *, first: int, held_distance, min_hel
     rate = rate * np.abs(cosang)  # image speed along ``perp`` of a move along ``N`` (pixels per metre)
     n2 = perp
     scale = float(np.median(np.abs(cam.K[0, 0]) / np.maximum(z, 1e-9))) if len(z) else 1.0
-    out1, _ = _lookup(ids, depth, view.box, uv + step_px * n2)
-    out2, _ = _lookup(ids, depth, view.box, uv + 2 * step_px * n2)
-    inn, d_in = _lookup(ids, depth, view.box, uv - n2)
+    k = len(uv)
+    ids3, d3 = drawn.lookup(np.vstack([uv + step_px * n2, uv + 2 * step_px * n2, uv - n2]))  # one cast for the three
+    out1, out2, inn, d_in = ids3[:k], ids3[k:2 * k], ids3[2 * k:], d3[2 * k:]
     x0, y0, w, h = view.box
     inside_box = ((uv[:, 0] - x0 > 3 * step_px) & (uv[:, 0] - x0 < w - 1 - 3 * step_px)
                   & (uv[:, 1] - y0 > 3 * step_px) & (uv[:, 1] - y0 < h - 1 - 3 * step_px))
@@ -686,11 +897,12 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, window: float = 
     for it in range(last + 1):  # with ``measure``, the last pass only measures what is left
 
         X = V + D
+        Fn_X = _face_normals(X, F)  # every view's contour is on the same mesh
         rows, cols, vals, T, Wt, left = [], [], [], [], [], []
         k0 = 0
         for view in views:
             c, n2, uv, rate, n_all = outer_contour(view, X, F, E, EF, first=1 << 40, held_distance=d_border,
-                                                   min_held_distance=border_margin)
+                                                   min_held_distance=border_margin, normals=Fn_X)
             st = per_view[view.camera.name]
             off = match_silhouette(view.alpha, uv, n2, window * rate)
             delta = off / np.maximum(rate, 1e-300)
@@ -755,12 +967,30 @@ def view_box(camera, mask_V, *, pad: float = 0.02):
     return (x0, y0, x1 - x0 + 1, y1 - y0 + 1)
 
 
+def used_vertices(V, F):
+    """``(V[used], F renumbered)``: the vertices the faces use, in their order (``V, F`` themselves if all are).
+
+    The same faces in the same order on the same points, so a z-buffer of them is the same, bit for bit,
+    at a fraction of the projections when ``F`` is a small part of a big body.
+    """
+    F = np.asarray(F, dtype=np.int64)
+    used = np.zeros(len(V), bool)
+    used[F.ravel()] = True
+    idx = np.flatnonzero(used)
+    if len(idx) == len(V):
+        return V, F
+    remap = np.zeros(len(V), np.int64)
+    remap[idx] = np.arange(len(idx))
+    return np.asarray(V)[idx], remap[F]
+
+
 def make_view(camera, alpha, box, body_V=None, body_F=None) -> View:
     """A :class:`View`: the photograph's ``alpha`` and the body rendered in ``box`` (:func:`view_box`)."""
     body = None
     if body_V is not None and body_F is not None and len(body_F):
+        body_V, body_F = used_vertices(body_V, body_F)  # only those are projected (a big body's head part)
         buv, bz = _project(camera, body_V)
-        body = zbuffer(buv, bz, body_F, box)
+        body = zbuffer_layer(buv, bz, body_F, box)  # looked up where asked; drawn whole only if its arrays are read
     return View(camera, alpha, box, body)
 
 
@@ -769,35 +999,39 @@ FIT_DEFAULTS = {"iterations": 3, "window": 0.003, "spread": 0.012, "max_move": 0
                 "cp_radius": 0.004, "consistency": 0.001, "min_points": 5, "measure": False}
 
 
-def outside_hull(view: View, body_V, extra_F=None, *, margin_px: int = 2) -> float:
+def outside_hull(view: View, body_V, extra_F=None, *, margin_px: int = 2, stride: int = 4) -> float:
     """Share of the person's pixels in ``view``'s box that no part of the visual hull covers.
 
     The visual hull contains the person, so in a photograph taken with the
     calibration given, the person's silhouette lies inside the hull's
-    projection (up to the keying's edge, ``margin_px``).  A photograph given to
-    the wrong camera, or a wrong calibration, puts part of the person where the
-    hull has no room for them: 10.3-10.5 % with two of the demo's photographs
-    swapped; at most 0.5 % on every capture of the benchmarks measured (tuning,
-    evaluation, robustness configurations with 5 mm bumps and 12 mm voxels).
-    The hull is the view's body z-buffer (:attr:`View.body`) with the faces
-    ``extra_F`` of ``body_V`` drawn over it (the head region the cut removes).
+    projection (up to the keying's edge: the person's mask is eroded by
+    ``margin_px`` first).  A photograph given to the wrong camera, or a wrong
+    calibration, puts part of the person where the hull has no room for them:
+    7-8 % of the face's box with two of the demo's photographs swapped; at most
+    0.9 % on every capture of the benchmarks measured (tuning, evaluation,
+    robustness configurations with 5 mm bumps and 12 mm voxels).  The hull is
+    the view's body z-buffer (:attr:`View.body`) with the faces ``extra_F`` of
+    ``body_V`` over it (the head region the cut removes; :func:`used_vertices` of them spares projecting
+    the rest), looked up (not drawn) at every ``stride``-th pixel of the eroded person in both directions.
     """
     x0, y0, w, h = view.box
     person = np.asarray(view.alpha)[y0:y0 + h, x0:x0 + w] > 0.5
-    n = int(person.sum())
-    if n == 0 or view.body is None and (extra_F is None or len(extra_F) == 0):
-        return 0.0
-    cover = np.zeros((h, w), bool) if view.body is None else view.body[0] >= 0
-    if extra_F is not None and len(extra_F):
-        extra_F = np.asarray(extra_F, dtype=np.int64)
-        used = np.unique(extra_F)
-        uv, z = _project(view.camera, np.asarray(body_V, dtype=np.float64)[used])
-        ids, _ = zbuffer(uv, z, np.searchsorted(used, extra_F), view.box)
-        cover |= ids >= 0
     if margin_px > 0:
         k = 2 * int(margin_px) + 1
-        cover = cv2.dilate(cover.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
-    return float((person & ~cover).sum()) / n
+        person = cv2.erode(person.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+    i, j = np.nonzero(person[::stride, ::stride])
+    i, j = i * stride, j * stride
+    if len(i) == 0 or view.body is None and (extra_F is None or len(extra_F) == 0):
+        return 0.0
+    covered = np.zeros(len(i), bool)
+    if view.body is not None:
+        b = view.body
+        covered = (b.at(i, j)[0] if isinstance(b, Layer) else np.asarray(b[0])[i, j]) >= 0
+    if extra_F is not None and len(extra_F) and not covered.all():
+        uv, z = _project(view.camera, np.asarray(body_V, dtype=np.float64))  # pass the used vertices only
+        rest = np.flatnonzero(~covered)
+        covered[rest] = zbuffer_layer(uv, z, np.asarray(extra_F, dtype=np.int64), view.box).at(i[rest], j[rest])[0] >= 0
+    return float((~covered).sum()) / len(i)
 
 
 def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks=None, read_photo=None, read_mask=None,
@@ -831,6 +1065,9 @@ def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks
 
     opts = {**FIT_DEFAULTS, **options}
     views, used, skipped = [], [], {}
+    hull = used_vertices(body_V, hull_F) if hull_F is not None and body_V is not None else None
+    if body_V is not None and body_F is not None and len(body_F):
+        body_V, body_F = used_vertices(body_V, body_F)  # once for every photograph
     for cam in cameras:
         if cam.image is None and cam.name not in masks:
             skipped[cam.name] = "no photograph"
@@ -854,8 +1091,8 @@ def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks
         views.append(make_view(cam, fg.alpha, box, body_V, body_F))
         used.append({"camera": cam.name, "confidence": round(fg.confidence, 3),
                      "source": "mask" if cam.name in masks else "keyed"})
-        if hull_F is not None and body_V is not None:
-            used[-1]["outside_hull"] = round(outside_hull(views[-1], body_V, hull_F), 5)
+        if hull is not None:
+            used[-1]["outside_hull"] = round(outside_hull(views[-1], *hull), 5)
     if warn is not None:
         for name, why in skipped.items():
             if why != "no photograph":

@@ -65,7 +65,7 @@ class PhotoView:
 
     ``box`` ``(x0, y0, w, h)``: the part of the image kept and rendered (around
     the mask): ``image`` (h, w) is image pixels ``x0 .. x0 + w - 1``, ``y0 .. y0 + h - 1``;
-    ``body`` ``(ids, depth)``: the body's z-buffer there (None: no body).
+    ``body`` ``(ids, depth)``: the body's z-buffer there (None: no body; a :class:`.silhouette.Layer`).
     """
 
     camera: object
@@ -83,7 +83,14 @@ def gray(rgb, *, blur_px: float = 1.0) -> np.ndarray:
     zero-mean NCC cancels.
     """
     a = np.asarray(rgb)
-    g = a.astype(np.float32).sum(axis=2) if a.ndim == 3 else a.astype(np.float32)
+    if a.ndim == 3 and a.dtype.kind in "ui" and a.dtype.itemsize <= 2:
+        # integer levels: the float32 sum is exact in any order, and three whole-plane adds are ~10x faster than
+        # a reduction over the short last axis
+        g = a[..., 0].astype(np.float32)
+        for c in range(1, a.shape[2]):
+            g += a[..., c]
+    else:
+        g = a.astype(np.float32).sum(axis=2) if a.ndim == 3 else a.astype(np.float32)
     if blur_px > 0:
         g = cv2.GaussianBlur(g, (0, 0), blur_px)
     return g
@@ -104,13 +111,15 @@ def make_photo_view(camera, rgb, box, body_V=None, body_F=None, *, blur_px: floa
 # 1. which photographs see which vertex
 
 
-def visible(view: PhotoView, V, F, N, *, min_cos: float = 0.3, depth_tol: float = 0.0015, margin_px: float = 8.0):
+def visible(view: PhotoView, V, F, N, *, min_cos: float = 0.3, depth_tol: float = 0.0015, margin_px: float = 8.0,
+            Fn=None):
     """``(n,) bool``: the vertices ``view`` sees front-on: ``n . v >= min_cos``, not hidden by the mask or the body.
 
     ``N`` (n, 3): unit vertex normals; a vertex is hidden when the z-buffer of
     the mask's front faces (drawn over the body's) is nearer than its depth by
     more than ``depth_tol`` at its pixel; vertices within ``margin_px`` of the
-    box's edge are not used.
+    box's edge are not used.  ``Fn`` (m, 3): the faces' unit normals
+    (:func:`facelift.geometry.mesh.face_normals` of ``V, F``) if already computed.
     """
     cam = view.camera
     V = np.asarray(V, dtype=np.float64)
@@ -118,15 +127,14 @@ def visible(view: PhotoView, V, F, N, *, min_cos: float = 0.3, depth_tol: float 
     dist = np.linalg.norm(to_cam, axis=1)
     cos = np.einsum("ij,ij->i", N, to_cam) / np.maximum(dist, 1e-300)
     uv, z = cam.project(V), cam.depth(V)
-    Fn = face_normals(V, F)
+    Fn = face_normals(V, F) if Fn is None else Fn  # (m, 3) the faces' unit normals if known (the same for every view)
     front = np.einsum("ij,ij->i", Fn, V[F[:, 0]] - cam.center) < 0
-    ids, depth = sil.zbuffer(uv, z, F[front], view.box, base=view.body, first=1 << 40)
     x0, y0, w, h = view.box
     j = np.rint(uv[:, 0] - x0).astype(np.int64)
     i = np.rint(uv[:, 1] - y0).astype(np.int64)
     on = (i >= 0) & (i < h) & (j >= 0) & (j < w)
-    d_at = np.full(len(V), -np.inf)
-    d_at[on] = depth[i[on], j[on]]  # the nearest surface drawn at the vertex's pixel
+    d_at = np.full(len(V), -np.inf)  # the nearest surface drawn at the vertex's pixel (the mask's faces over the body)
+    d_at[on] = sil.zbuffer_layer(uv, z, F[front], view.box, base=view.body, first=1 << 40).lookup(uv[on])[1]
     inside = ((uv[:, 0] - x0 > margin_px) & (uv[:, 0] - x0 < w - 1 - margin_px)
               & (uv[:, 1] - y0 > margin_px) & (uv[:, 1] - y0 < h - 1 - margin_px))
     return (cos >= min_cos) & (z > 0) & inside & (d_at >= z - depth_tol)
@@ -152,8 +160,15 @@ def texture_level(rgb, box, uv, *, fine=(0.7, 1.5), coarse=(1.5, 4.0), window_px
     j = np.clip(np.rint(uv[:, 0] - x0).astype(np.int64), 0, w - 1)
     i = np.clip(np.rint(uv[:, 1] - y0).astype(np.int64), 0, h - 1)
     out = []
+    blurred = {}  # the same sigma once (the fine band's outer sigma is the coarse band's inner one)
+
+    def blur(sigma):
+        if sigma not in blurred:
+            blurred[sigma] = cv2.GaussianBlur(g, (0, 0), sigma)
+        return blurred[sigma]
+
     for a, b in (fine, coarse):
-        dog = cv2.GaussianBlur(g, (0, 0), a) - cv2.GaussianBlur(g, (0, 0), b)
+        dog = blur(a) - blur(b)
         out.append(float(np.median(np.sqrt(cv2.GaussianBlur(dog * dog, (0, 0), window_px))[i, j])))
     return out[0], out[0] / max(out[1], 1e-9)
 
@@ -171,7 +186,7 @@ def tangent_frames(N):
     return T1, np.cross(N, T1)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _ncc_kernel(images, origin, U0, J1, J2, seen, grid, min_std, score, textured):  # pragma: no cover - compiled
     nv, k, nd = U0.shape[0], U0.shape[1], U0.shape[2]
     g = grid.shape[0]
@@ -469,7 +484,8 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     for it in range(iterations):
         X = V + D
         N = vertex_normals(X, F)
-        seen = np.stack([visible(v, X, F, N, min_cos=min_cos) for v in views])
+        Fn = face_normals(X, F)
+        seen = np.stack([visible(v, X, F, N, min_cos=min_cos, Fn=Fn) for v in views])
         use = np.flatnonzero(cand & (seen.sum(axis=0) >= 2))
         stats["seen_by_pass"].append(int(len(use)))
         s = search[min(it, len(search) - 1)]
@@ -575,6 +591,9 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
 
     opts = {**STEREO_DEFAULTS, **options}
     views, used, skipped, texture = [], [], {}, {}
+    normals = None
+    if body_V is not None and body_F is not None and len(body_F):
+        body_V, body_F = sil.used_vertices(body_V, body_F)  # once for every photograph
     for cam in cameras:
         if cam.image is None:
             skipped[cam.name] = "no photograph"
@@ -589,8 +608,10 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
             skipped[cam.name] = f"not readable ({e})"
             continue
         view = make_photo_view(cam, rgb, box, body_V, body_F, blur_px=blur_px)
-        Vm = np.asarray(V, dtype=np.float64)
-        facing = visible(view, Vm, F, vertex_normals(Vm, F), min_cos=opts["min_cos"])
+        if normals is None:  # the mask's, once for every photograph
+            Vm = np.asarray(V, dtype=np.float64)
+            normals = (vertex_normals(Vm, F), face_normals(Vm, F))
+        facing = visible(view, Vm, F, normals[0], min_cos=opts["min_cos"], Fn=normals[1])
         level, ratio = texture_level(rgb, box, cam.project(Vm[facing]))
         texture[cam.name] = {"level": round(level, 2), "ratio": round(ratio, 3)}
         if level < min_texture or ratio < min_texture_ratio:
