@@ -301,8 +301,12 @@ def test_swapped_photographs_are_left_out_of_both_photo_stages(tmp_path):
     from facelift.surgery.pipeline import _stray_silhouettes, run
 
     assert _stray_silhouettes({"photos_used": [{"camera": "a", "outside_hull": 0.104},
-                                               {"camera": "b", "outside_hull": 0.004},
-                                               {"camera": "c"}]}) == {"a": "10.4 % of the person"}
+                                               {"camera": "b", "outside_hull": 0.004, "outer": 135, "matched": 57},
+                                               {"camera": "c"},
+                                               {"camera": "d", "outside_hull": 0.019, "outer": 384, "matched": 46},
+                                               {"camera": "e", "outer": 30, "matched": 2}]}) == {
+        "a": "10.4 % of the person outside the visual hull's outline",
+        "d": "its outline matches 46 of the face's 384 contour points"}
     shutil.copy(DEMO.parent / "body.ply", tmp_path)
     shutil.copytree(DEMO.parent / "photos", tmp_path / "photos")
     doc = json.loads(DEMO.read_text())

@@ -456,3 +456,35 @@ def test_one_hull_query_gives_each_sets_own_answers():
     want = tr.hull_standoff(O, D, entry, exit_, hull, 0.004)
     np.testing.assert_array_equal(tr.hull_standoff(O, D, entry, exit_, hull, 0.004, normals=N_e), want)
     assert want[0] == pytest.approx(0.004, rel=0.02) and want[1] > want[0]  # grazing: further in
+
+
+def test_a_camera_whose_clicks_all_disagree_is_named_and_left_out():
+    """The demo with one camera moved 2 cm (a wrong calibration): its clicks lie ~60 px off where the other three put
+    the CPs, which agree among themselves; it is named (and only it), and the pipeline leaves it out with a warning.
+    Click by click it had outvoted the right camera beside it (8 good clicks dropped, the result invalid)."""
+    import dataclasses
+    import warnings
+
+    import numpy as np
+
+    from conftest import DEMO
+    from facelift.io.case import load_case
+    from facelift.surgery.pipeline import consistent_cameras
+    from facelift.surgery.triangulate import inconsistent_cameras
+
+    case = load_case(DEMO)
+    assert inconsistent_cameras(case.cameras, case.points_2d) == {}
+    cam = case.cameras["face_right_30"]
+    moved = dataclasses.replace(cam, t=np.asarray(cam.t, float) + [0.02, 0.0, 0.0])
+    bad = dataclasses.replace(case, cameras={**case.cameras, "face_right_30": moved})
+    found = inconsistent_cameras(bad.cameras, bad.points_2d)
+    assert set(found) == {"face_right_30"} and found["face_right_30"][0] > 40 and found["face_right_30"][1] >= 20
+    with warnings.catch_warnings(record=True) as told:
+        warnings.simplefilter("always")
+        kept, left = consistent_cameras(bad)
+    assert set(left) == {"face_right_30"} and "face_right_30" not in kept.cameras
+    assert "face_right_30" not in kept.points_2d and len(kept.points_2d) == 3
+    assert any("camera 'face_right_30'" in str(w.message) and "left out" in str(w.message) for w in told)
+    two = dataclasses.replace(bad, cameras={k: v for k, v in bad.cameras.items() if k in ("face_left_30", "face_right_30")},
+                              points_2d={k: v for k, v in bad.points_2d.items() if k in ("face_left_30", "face_right_30")})
+    assert inconsistent_cameras(two.cameras, two.points_2d) == {}  # two cameras: which one is wrong cannot be told

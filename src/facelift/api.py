@@ -52,6 +52,9 @@ def check_case(case, *, output=None):
     label = case.path.name
     if output is not None:
         check_output_dir(output, inputs=case_inputs(case))
+    from facelift.surgery.pipeline import consistent_cameras
+
+    case, _ = consistent_cameras(case)  # a camera whose clicks all disagree with the others' is left out (warned)
     try:
         tri = triangulate_case(case)
     except FaceliftError as e:

@@ -80,7 +80,7 @@ from facelift.surgery.triangulate import (Triangulation, click_rays, depth_from_
 from facelift.surgery import verdict as verdict_mod
 from facelift.surgery.verdict import NEAR_FACE, removed_mask_faces, verdict
 
-__all__ = ["FACE_KIND", "NEAR_FACE", "STAGES", "Deformation", "Result", "cp_sources", "person_cps", "run",
+__all__ = ["FACE_KIND", "NEAR_FACE", "STAGES", "Deformation", "Result", "consistent_cameras", "cp_sources", "person_cps", "run",
            "triangulate_case"]
 
 #: :func:`run`'s stages, in order (each timed under its name, and told to ``progress``)
@@ -326,6 +326,36 @@ class _Cut:
     cp_vertex: np.ndarray  # (c,) the CPs' vertices in ``V``
     ext_loop: np.ndarray  # the external CPs' vertices, in loop order
     b_keep: np.ndarray  # (m1,) bool: refined body faces kept
+
+
+def consistent_cameras(case):
+    """The case without a camera whose clicks as a whole disagree with the other cameras', and the report block.
+
+    :func:`facelift.surgery.triangulate.inconsistent_cameras`: a camera with a wrong calibration (or whose
+    photograph was clicked as another's) puts every click tens of pixels off; kept, it outvotes a right camera
+    click by click and its CPs triangulate centimetres off (a camera moved 2 cm: spikes on the face, the result
+    invalid).  A single such camera is left out of every stage with one warning naming it; two or more are
+    named in a warning and kept (which one is wrong cannot be told).
+    """
+    from facelift.surgery.triangulate import inconsistent_cameras
+
+    bad = inconsistent_cameras(case.cameras, case.points_2d)
+    if not bad:
+        return case, {}
+    if len(bad) > 1:
+        warnings.warn("cameras " + ", ".join(f"'{n}'" for n in sorted(bad)) + ": each one's clicks disagree with "
+                      "the other cameras' as a whole: one of them has a wrong calibration or photograph (which "
+                      "cannot be told from the clicks); all are used")
+        return case, {}
+    (name, (px, n)), = bad.items()
+    left = {v: p for v, p in case.points_2d.items() if v != name}
+    if sum(1 for p in left.values() if p) < 2:
+        return case, {}
+    warnings.warn(f"camera '{name}': its {n} clicks lie a median {px:.0f} px from where the other cameras put "
+                  f"the CPs, which agree among themselves: its calibration (or the photograph clicked for it) is "
+                  f"wrong; left out of every stage")
+    case = dataclasses.replace(case, cameras={k: c for k, c in case.cameras.items() if k != name}, points_2d=left)
+    return case, {name: f"its {n} clicks lie a median {px:.0f} px off the other cameras' CPs"}
 
 
 def _triangulate(case):
@@ -680,13 +710,12 @@ def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_ds
     stray = _stray_silhouettes(rep)
     if stray:  # fitted again without them: the person is where the hull has no room for them
         why = "; ".join(f"'{n}' {v}" for n, v in stray.items())
-        warnings.warn(f"silhouette: photo{'s' if len(stray) > 1 else ''} {', '.join(repr(n) for n in stray)} not used: "
-                      f"the person lies outside the visual hull's outline ({why}; usually under 1 %): check that "
-                      f"each camera's image is its own photograph and its calibration")
+        warnings.warn(f"silhouette: photo{'s' if len(stray) > 1 else ''} {', '.join(repr(n) for n in stray)} not used "
+                      f"({why}; usually under 1 % outside and over 40 % matched): check that each camera's image "
+                      f"is its own photograph and its calibration")
         D, rep = fit([c for c in cams if c.name not in stray])
         rep = {**rep, "photos_skipped": {**rep.get("photos_skipped", {}),
-                                         **{n: f"the person lies outside the visual hull's outline ({v})"
-                                            for n, v in stray.items()}}}
+                                         **{n: f"not its camera's photograph? ({v})" for n, v in stray.items()}}}
     return _moved(TV_new, t_used, D), (t_used, D), {"enabled": True, **rep, "seconds": round(time.perf_counter() - t0, 4)}
 
 
@@ -698,14 +727,23 @@ def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_ds
 #: bumps, which it left out at a cost of 0.03 mm.)
 SILHOUETTE_MAX_OUTSIDE = 0.03
 
+#: ... or whose outline matches less than this share of the face's outer contour (of 50 points or more): 0.42 at
+#: the least on every capture measured (a 60-degree photograph of a face with 5 mm bumps), 0.12 for the 60-degree
+#: photograph of two same-side photographs swapped (its person 1.9 % outside the hull: the rule above misses it)
+SILHOUETTE_MIN_MATCHED = 0.25
+
 
 def _stray_silhouettes(rep) -> dict:
-    """Camera name -> ``"x % of the person"`` for the photographs whose person lies outside the hull (:data:`SILHOUETTE_MAX_OUTSIDE`)."""
+    """Camera name -> why, for the photographs whose person lies outside the hull (:data:`SILHOUETTE_MAX_OUTSIDE`)
+    or whose outline hardly matches the face's (:data:`SILHOUETTE_MIN_MATCHED`)."""
     out = {}
     for u in rep.get("photos_used") or []:
         share = u.get("outside_hull")
+        outer, matched = u.get("outer") or 0, u.get("matched") or 0
         if share is not None and share > SILHOUETTE_MAX_OUTSIDE:
-            out[u["camera"]] = f"{100 * share:.1f} % of the person"
+            out[u["camera"]] = f"{100 * share:.1f} % of the person outside the visual hull's outline"
+        elif outer >= 50 and matched < SILHOUETTE_MIN_MATCHED * outer:
+            out[u["camera"]] = f"its outline matches {matched} of the face's {outer} contour points"
     return out
 
 
@@ -1307,6 +1345,11 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         # the stages, in one thread (numpy releases the GIL in its array work)
         pool = ThreadPoolExecutor(1, thread_name_prefix="facelift-input-facts")
         facts = pool.submit(_timed, mesh_facts, body.V, body.F)
+    case, cameras_left_out = consistent_cameras(case)
+    raw_cams = case.raw.get("cameras") if isinstance(case.raw, dict) else None
+    if isinstance(raw_cams, dict):  # left out before (facelift.api.check_case runs the same check)
+        cameras_left_out = {**{n: "its clicks disagree with the other cameras' as a whole" for n in raw_cams
+                               if n not in case.cameras}, **cameras_left_out}
     sil_on = (SILHOUETTE_DEFAULT and deform == "pyramids_hull") if silhouette is None else bool(silhouette)
     st_on = (STEREO_DEFAULT and deform == "pyramids_hull") if stereo is None else bool(stereo)
     cpd_on = (CP_DEPTH_DEFAULT and st_on) if cp_depth is None else bool(cp_depth)
@@ -1379,6 +1422,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     report["stereo"] = s_["stereo"] if s_["stereo"] is not None else {"enabled": False}
     report["cp_depth"] = cpd_report
     report["cp_reread"] = reread_report
+    report["cameras_left_out"] = cameras_left_out
     report["seam_snapped"] = [] if seam == "snap" else [
         T.cp_names[i] for i in np.flatnonzero(T.cp_external) if np.any(cp_final[i] != cp[i])]
     used = s_["part"]

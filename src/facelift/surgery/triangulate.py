@@ -36,7 +36,7 @@ from facelift.errors import FaceliftError, TriangulationError
 # the placement minimum is a case rule (load_case refuses below it); re-exported here
 from facelift.io.case import MIN_ANCHORS, MIN_SPAN, placement_shortfall
 
-__all__ = ["Triangulation", "SOURCES", "triangulate_dlt", "refine_points", "triangulate_cps", "triangulation_angles",
+__all__ = ["inconsistent_cameras", "Triangulation", "SOURCES", "triangulate_dlt", "refine_points", "triangulate_cps", "triangulation_angles",
            "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "depth_from_surface", "click_rays", "hull_standoff", "into_hull", "place_cps",
            "outside_hull",
            "placement_shortfall", "MIN_ANCHORS", "MIN_SPAN"]
@@ -318,6 +318,67 @@ def triangulate_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mappi
         if ang[i] < min_angle_deg:
             warnings.append(f"CP '{n}': its rays meet at {ang[i]:.1f} deg (< {min_angle_deg:g}): the depth is poorly determined")
     return Triangulation(names, views, X, err, ang, warnings)
+
+
+def inconsistent_cameras(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str, Sequence[float]]], *,
+                         drop_frac: float = 0.02, min_cps: int = 6) -> dict:
+    """Camera name -> ``(median px, n clicks)`` for a camera whose clicks as a whole disagree with the others'.
+
+    A camera whose calibration is wrong (moved, turned, another camera's) or
+    whose photograph was clicked as another's puts every click off by tens of
+    pixels.  Click by click (:func:`triangulate_cps`' ``drop_frac``) the wrong
+    camera then outvotes a right one wherever it has a partner, and its CPs
+    triangulate centimetres off with a small residual.  So, with three cameras
+    or more, each camera is left out in turn and the CPs triangulated from the
+    others: a camera is inconsistent when, without it, the other cameras agree
+    (median reprojection error <= ``drop_frac / 4`` of the image's larger side:
+    5 px on 1024 px photographs) while its own clicks lie a median of more than
+    ``drop_frac`` of it (20 px) from where they put the CPs, over ``min_cps``
+    CPs or more.  All the cameras that fit the rule are returned: when two or
+    more do (e.g. three cameras, one shifted along the others' epipolar lines),
+    which one is wrong cannot be told from the clicks.  Two cameras: nothing
+    can be told.
+    """
+    views = tuple(sorted(v for v in points_2d if v in cameras))
+    N = len(views)
+    if N < 3:
+        return {}
+    counts: dict[str, int] = {}
+    for v in views:
+        for n in points_2d[v]:
+            counts[n] = counts.get(n, 0) + 1
+    names = sorted(n for n, k in counts.items() if k >= 3)
+    if len(names) < min_cps:
+        return {}
+    cams = [cameras[v] for v in views]
+    uv = np.full((len(names), N, 2), np.nan)
+    for j, v in enumerate(views):
+        for i, n in enumerate(names):
+            if n in points_2d[v]:
+                uv[i, j] = points_2d[v][n]
+    seen = ~np.isnan(uv[..., 0])
+    K, R, t = _stack(cams)
+    xn, ideal = np.zeros_like(uv), np.full_like(uv, np.nan)
+    for j, cam in enumerate(cams):
+        m = seen[:, j]
+        xn[m, j] = cam.normalized(uv[m, j])
+        ideal[m, j] = cam.undistort_pixels(uv[m, j])
+    found = {}
+    for j, cam in enumerate(cams):
+        keep = seen.copy()
+        keep[:, j] = False
+        rows = np.flatnonzero(seen[:, j] & (keep.sum(1) >= 2))
+        if len(rows) < min_cps:
+            continue
+        X = refine_points(triangulate_dlt(xn[rows], keep[rows], R, t), ideal[rows], keep[rows], K, R, t)
+        p, Xc = _project_ideal(X, K, R, t)
+        e = np.linalg.norm(p - ideal[rows], axis=2)
+        limit = drop_frac * max(cam.width, cam.height)
+        rest = float(np.median(e[keep[rows]]))
+        own = float(np.median(e[:, j]))
+        if rest <= limit / 4 and own > limit and np.all(Xc[..., 2][keep[rows]] > 0):
+            found[views[j]] = (own, int(len(rows)))
+    return found
 
 
 def _drop_wrong_clicks(X, xn, uv, seen, K, R, t, limit):
