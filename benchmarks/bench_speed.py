@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -250,6 +251,164 @@ def compare_run(cases, repeats, base_src) -> str:
     return "\n".join(out)
 
 
+#: the child budgeting ``facelift run`` with its report: every phase's wall and CPU seconds (functions wrapped where
+#: they exist in the tree measured), the imports made by each phase and numba's first calls (cache loads and its
+#: one-time set-up) as parts of the phases they happen in, and the wall clock at its first and last line (the
+#: parent adds the interpreter's start and exit)
+CHILD_RUN_BUDGET = r"""
+import time
+T_FIRST = time.time()
+import builtins, json, os, resource, sys
+w00, c00 = time.perf_counter(), time.process_time()
+ACC, STACK = {}, []
+def add(label, w, c):
+    x = ACC.setdefault(label, [0.0, 0.0]); x[0] += w; x[1] += c
+_imp, depth = builtins.__import__, [0]
+def imp(name, *a, **k):
+    if depth[0] or (name in sys.modules and not (len(a) > 2 and a[2])):
+        return _imp(name, *a, **k)
+    depth[0] += 1; w, c, n0 = time.perf_counter(), time.process_time(), len(sys.modules)
+    try:
+        return _imp(name, *a, **k)
+    finally:
+        depth[0] -= 1
+        if len(sys.modules) != n0:
+            add("  of which imports", time.perf_counter() - w, time.process_time() - c)
+builtins.__import__ = imp
+def wrap(mod, name, label):
+    f = getattr(mod, name, None)
+    if f is None:
+        return
+    def g(*a, **k):
+        STACK.append(label); w, c = time.perf_counter(), time.process_time()
+        try:
+            return f(*a, **k)
+        finally:
+            STACK.pop(); add(label, time.perf_counter() - w, time.process_time() - c)
+    setattr(mod, name, g)
+w0, c0 = time.perf_counter(), time.process_time()
+import facelift.cli as cli, facelift.api as api
+add("imports: facelift.cli + api", time.perf_counter() - w0, time.process_time() - c0)
+import numba.core.dispatcher as nd
+_cfa, nb_depth = nd.Dispatcher._compile_for_args, [0]
+def cfa(self, *a, **k):
+    if nb_depth[0]:
+        return _cfa(self, *a, **k)
+    nb_depth[0] += 1; w, c = time.perf_counter(), time.process_time()
+    try:
+        return _cfa(self, *a, **k)
+    finally:
+        nb_depth[0] -= 1; add("  of which numba first calls", time.perf_counter() - w, time.process_time() - c)
+nd.Dispatcher._compile_for_args = cfa
+import facelift.viz.report as rep, facelift.viz.viewer as vw, facelift.viz.figures as fg, facelift.viz.canvas as cv
+for mod, name, label in ((api, "load_case", "load case (case, body, template, photos)"),
+                         (api, "triangulate_case", "triangulate + CP checks"), (api, "_check_cps", "triangulate + CP checks"),
+                         (api, "run", "surgery"), (api, "write_mesh", "write meshes"), (api, "_build_rig", "rig (solve)"),
+                         (api, "_rig_in_background", "rig (solve)"), (api, "_rig_result", "rig (wait)"),
+                         (fg, "_upload_before_after", "figures: GL upload"),
+                         (fg, "_before_after_canvas", "figures: before/after pictures"),
+                         (fg, "photo_canvas", "figures: photo canvases"), (cv.Canvas, "png", "figures: PNG encode + write"),
+                         (rep, "figures", "figures (all)"), (vw, "write_viewer", "viewer.html"), (rep, "write_report", "report.html")):
+    wrap(mod, name, label)
+w1, c1 = time.perf_counter(), time.process_time()
+rc = cli.main(["run", sys.argv[1], "-o", sys.argv[2], "-q"])
+add("cli.main", time.perf_counter() - w1, time.process_time() - c1)
+out = {"rc": rc, "wall_s": time.perf_counter() - w00, "cpu_s": time.process_time() - c00, "phases": ACC,
+       "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "load": os.getloadavg()[0],
+       "t_first": T_FIRST}
+out["t_last"] = time.time()
+print(json.dumps(out), flush=True)
+"""
+
+#: the budget table's rows: (label, phase keys summed); "rest of cli.main" is what the phases leave of it
+BUDGET_ROWS = (
+    ("interpreter start", ("start",)), ("imports: facelift.cli + api", ("imports: facelift.cli + api",)),
+    ("load case (case, body, template, photos)", ("load case (case, body, template, photos)",)),
+    ("triangulate + CP checks", ("triangulate + CP checks",)), ("surgery", ("surgery",)),
+    ("write meshes", ("write meshes",)), ("rig (solve)", ("rig (solve)",)), ("rig (wait)", ("rig (wait)",)),
+    ("figures (all)", ("figures (all)",)), ("  figures: GL upload", ("figures: GL upload",)),
+    ("  figures: before/after pictures", ("figures: before/after pictures",)),
+    ("  figures: photo canvases", ("figures: photo canvases",)), ("  figures: PNG encode + write", ("figures: PNG encode + write",)),
+    ("viewer.html", ("viewer.html",)), ("report.html", ("report.html",)), ("rest of cli.main", ("rest",)),
+    ("interpreter exit", ("exit",)), ("  of which imports (in the phases above)", ("  of which imports",)),
+    ("  of which numba first calls (in the phases above)", ("  of which numba first calls",)),
+)
+
+
+def _timed_process(cmd, env):
+    """``(wall s, CPU s of the child, stdout, parent's time.time() at its end)`` of one fresh process."""
+    t0 = time.perf_counter()
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    out, err = p.communicate()
+    wall, end = time.perf_counter() - t0, time.time()
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if p.returncode not in (0, 1):
+        raise RuntimeError(f"child failed ({p.returncode}): {err.decode()[-2000:]}")
+    return wall, ru, out.decode(), end
+
+
+def run_budget(case, repeats, base_src=None) -> str:
+    """``facelift run CASE`` with report and viewer as a user runs it, and its wall-time budget (issue 12).
+
+    For each code (``base_src``'s tree, then this one, alternating run by run): the plain command
+    (``python -m facelift run CASE -o OUT -q``, a fresh process: wall and CPU seconds from outside, the
+    interpreter's start and exit included), then the same in :data:`CHILD_RUN_BUDGET`, per phase.  Medians of
+    ``repeats``; the machine's load average noted.
+    """
+    codes = ([("base", Path(base_src))] if base_src else []) + [("new", SRC)]
+    runs = {lbl: [] for lbl, _ in codes}
+    with tempfile.TemporaryDirectory(prefix="bench_budget_") as tmp:
+        for i in range(repeats):
+            for lbl, src in codes:
+                env = dict(os.environ, PYTHONPATH=str(src))
+                out = Path(tmp) / f"{lbl}{i}"
+                ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                wall, ru, _, _ = _timed_process([PY, "-m", "facelift", "run", str(case), "-o", str(out), "-q"], env)
+                cpu = (ru.ru_utime - ru0.ru_utime) + (ru.ru_stime - ru0.ru_stime)
+                shutil.rmtree(out, ignore_errors=True)
+                t_start = time.time()
+                bwall, _, text, t_end = _timed_process([PY, "-c", CHILD_RUN_BUDGET, str(case), str(out)], env)
+                shutil.rmtree(out, ignore_errors=True)
+                b = json.loads(text.strip().splitlines()[-1])
+                ph = {k: v for k, v in b["phases"].items()}
+                ph["start"] = [b["t_first"] - t_start, float("nan")]
+                ph["exit"] = [t_end - b["t_last"], float("nan")]
+                known = sum(v[0] for k, v in ph.items() if not k.startswith("  ") and k not in
+                            ("cli.main", "start", "exit", "imports: facelift.cli + api")
+                            and not k.startswith("figures:"))
+                ph["rest"] = [ph["cli.main"][0] - known, float("nan")]
+                runs[lbl].append({"wall_s": wall, "cpu_s": cpu, "load": os.getloadavg()[0], "phases": ph,
+                                  "budget_wall_s": bwall})
+                print(f"{lbl} {i}: run {wall:.2f} s wall, {cpu:.2f} s CPU (load {os.getloadavg()[0]:.1f})", flush=True)
+    med = {lbl: {"wall_s": statistics.median(r["wall_s"] for r in rs), "cpu_s": statistics.median(r["cpu_s"] for r in rs),
+                 "load": f"{min(r['load'] for r in rs):.1f}-{max(r['load'] for r in rs):.1f}",
+                 "phases": {k: [statistics.median(r["phases"].get(k, [0.0, 0.0])[j] for r in rs) for j in (0, 1)]
+                            for k in {k for r in rs for k in r["phases"]}}}
+           for lbl, rs in runs.items()}
+    cols = [lbl for lbl, _ in codes]
+    out = [f"| phase | " + " | ".join(f"{c} wall s | {c} CPU s" for c in cols) + (" | new / base wall |" if base_src else " |"),
+           "|---|" + "---:|---:|" * len(cols) + ("---:|" if base_src else "")]
+    for label, keys in BUDGET_ROWS:
+        cells = []
+        for c in cols:
+            w = sum(med[c]["phases"].get(k, [0.0, 0.0])[0] for k in keys)
+            u = sum(med[c]["phases"].get(k, [0.0, 0.0])[1] for k in keys)
+            cells.append(f"{w:.3f} | " + ("" if u != u else f"{u:.3f}"))
+        ratio = ""
+        if base_src:
+            wb = sum(med["base"]["phases"].get(k, [0.0, 0.0])[0] for k in keys)
+            wn = sum(med["new"]["phases"].get(k, [0.0, 0.0])[0] for k in keys)
+            ratio = f" {wn / wb:.2f} |" if wb > 1e-3 else " |"
+        out.append(f"| {label} | " + " | ".join(cells) + (" |" + ratio if base_src else " |"))
+    out.append(f"| **`facelift run` (plain command, from outside)** | " + " | ".join(
+        f"**{med[c]['wall_s']:.2f}** | **{med[c]['cpu_s']:.2f}**" for c in cols)
+        + (f" | {med['new']['wall_s'] / med['base']['wall_s']:.2f} |" if base_src else " |"))
+    out.append("")
+    out.append(f"Load average during the runs: " + ", ".join(f"{c} {med[c]['load']}" for c in cols) + f"; {repeats} "
+               "repeats, medians (each row's own median: the rows do not add up exactly).")
+    return "\n".join(out)
+
+
 def _median_run(rs):
     phases = list(rs[0]["phases"])
     loads = [x for r in rs for x in r["load"]]
@@ -285,6 +444,9 @@ def main(argv=None):
                     "archive), base and new alternating, and print only that table")
     ap.add_argument("--run-base-src", help="compare `facelift run` with report against this source tree (base and "
                     "new alternating, per phase) on the demo and the 286k body, and print only that table")
+    ap.add_argument("--run-budget", action="store_true", help="the wall-time budget of `facelift run` on the demo, per "
+                    "phase (with --run-base-src: against that tree, alternating), and print only that table")
+    ap.add_argument("--case", help="with --run-budget: the case (default: the demo)")
     ap.add_argument("--bodies", help="with --base-src: the bodies to compare, comma-separated folder names "
                     "(default: demo, v5.6mm_x4, v8.0mm_x16), e.g. demo,v8.0mm_x4,v8.0mm_x16")
     a = ap.parse_args(argv)
@@ -296,6 +458,16 @@ def main(argv=None):
     sys.path.insert(0, str(ROOT / "src"))
     t_all = time.perf_counter()
     _child(CHILD_SURGERY, ROOT / "examples" / "demo" / "case.json", "pyramids_hull", 0)  # numba caches warm
+    if a.run_budget:
+        case = Path(a.case) if a.case else ROOT / "examples" / "demo" / "case.json"
+        if a.run_base_src:
+            _child(CHILD_SURGERY, ROOT / "examples" / "demo" / "case.json", "pyramids_hull", 0, src=a.run_base_src)
+        table = run_budget(case, a.repeats, a.run_base_src)
+        print(table)
+        from facelift.io.atomic import atomic_write_text
+
+        atomic_write_text(out / "speed_run_budget.md", table + "\n")
+        return 0
     if a.run_base_src:
         _child(CHILD_SURGERY, ROOT / "examples" / "demo" / "case.json", "pyramids_hull", 0, src=a.run_base_src)
         big = work / "v8.0mm_x4" / "case.json"

@@ -134,3 +134,57 @@ def test_truncated_ply_says_so_in_one_line(tmp_path, cut, match):
         read_mesh(p)
     msg = str(e.value)
     assert "\n" not in msg and msg.startswith(str(p)) and "Error" not in msg and "!" not in msg
+
+
+def _trimesh_ply(V, F, **kw) -> bytes:
+    return trimesh.Trimesh(V, F, process=False, validate=False).export(file_type="ply", **kw)
+
+
+def test_light_ply_writer_writes_trimeshs_bytes(tmp_path):
+    """write_mesh's PLY (plyfile's header, numpy records: no trimesh import) is trimesh's file byte for byte."""
+    rng = np.random.default_rng(3)
+    s = trimesh.creation.icosphere(3)
+    for V, F in ((s.vertices, s.faces), (rng.normal(size=(7, 3)) * 1e3, rng.integers(0, 7, (11, 3))),
+                 (np.zeros((3, 3)), np.array([[0, 1, 2]]))):
+        got = write_mesh(tmp_path / "m.ply", Mesh(V, F)).read_bytes()
+        assert got == _trimesh_ply(V, F, encoding="binary")
+
+
+def test_light_ply_reader_reads_what_trimesh_reads(tmp_path):
+    """read_ply_triangles gives trimesh's arrays on the layouts it takes, and declines the others (None)."""
+    from facelift.io.meshes import read_ply_triangles
+
+    rng = np.random.default_rng(4)
+    s = trimesh.creation.icosphere(2)
+    V, F = s.vertices * 0.3 + 0.1, s.faces
+    plain = tmp_path / "plain.ply"
+    plain.write_bytes(_trimesh_ply(V, F, encoding="binary"))
+    # float64 coordinates, big-endian, uint32 indices after a uchar count, extra vertex and face properties
+    hdr = (f"ply\nformat binary_big_endian 1.0\nelement vertex {len(V)}\nproperty double x\nproperty double y\n"
+           f"property double z\nproperty uchar red\nelement face {len(F)}\nproperty list uchar uint vertex_index\n"
+           "property float quality\nend_header\n").encode()
+    vr = np.empty(len(V), [("x", ">f8"), ("y", ">f8"), ("z", ">f8"), ("red", "u1")])
+    vr["x"], vr["y"], vr["z"], vr["red"] = V[:, 0], V[:, 1], V[:, 2], 7
+    fr = np.empty(len(F), [("n", "u1"), ("i", ">u4", (3,)), ("q", ">f4")])
+    fr["n"], fr["i"], fr["q"] = 3, F, rng.random(len(F))
+    other = tmp_path / "other.ply"
+    other.write_bytes(hdr + vr.tobytes() + fr.tobytes())
+    for p in (plain, other):
+        want = trimesh.load(str(p), process=False, maintain_order=True)
+        Vg, Fg = read_ply_triangles(p)
+        assert Vg.dtype == np.float64 and Fg.dtype == np.int64
+        assert np.array_equal(Vg, np.asarray(want.vertices, float)) and np.array_equal(Fg, want.faces), p.name
+        assert np.array_equal(read_mesh(p).V, Vg)
+    ascii_ = tmp_path / "ascii.ply"
+    ascii_.write_bytes(_trimesh_ply(V, F, encoding="ascii"))
+    quads = tmp_path / "quads.ply"
+    quads.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 4\nproperty float x\nproperty float y\n"
+                      b"property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
+                      + np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], "<f4").tobytes()
+                      + b"\x04" + np.arange(4, dtype="<i4").tobytes())
+    cut = tmp_path / "cut.ply"
+    cut.write_bytes(plain.read_bytes()[:-20])
+    for p in (ascii_, quads, cut):
+        assert read_ply_triangles(p) is None, p.name
+    assert np.array_equal(read_mesh(ascii_).F, F)  # (trimesh reads the ones it declines)
+    assert read_mesh(quads).F.shape == (2, 3)

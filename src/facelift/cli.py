@@ -804,8 +804,35 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """The command line; ``argv`` None: the process's own (the ``facelift`` script, ``python -m facelift``).
+
+    Then the interpreter exits right after, and the garbage collector is frozen first
+    (:func:`_before_exit`): its collections while the interpreter tears the modules down took 0.3-0.6 s of
+    a ``facelift run`` (issue 12).
+    """
+    if argv is None:
+        try:
+            return _main(sys.argv[1:])
+        finally:
+            _before_exit()
+    return _main(list(argv))
+
+
+def _before_exit() -> None:
+    """Freeze the garbage collector's objects (:func:`gc.freeze`): the exit's collections skip them.
+
+    At exit CPython collects garbage while it clears the modules: on the ~170,000 objects a ``facelift
+    run`` leaves (numba's typing tables, scipy, the caches) that was 0.3-0.6 s of CPU before the process
+    ended, 0.07-0.15 s frozen (measured on the demo).  Only for the process's own command line: the
+    interpreter ends next, and frozen objects are never collected.
+    """
+    import gc
+
+    gc.freeze()
+
+
+def _main(argv: list) -> int:
     warnings.showwarning = _print_warning
-    argv = sys.argv[1:] if argv is None else list(argv)
     # `synth --views -30,30` / `--distortion -0.2,...`: argparse takes "-30,30" for an option; glue it on
     glued, i = [], 0
     while i < len(argv):

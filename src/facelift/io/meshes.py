@@ -1,7 +1,13 @@
-"""Mesh files in and out (PLY, OBJ, GLB) through trimesh; never a hand-written parser.
+"""Mesh files in and out (PLY, OBJ, GLB) through trimesh and plyfile; never a hand-written parser.
 
 Vertex order is kept exactly as in the file (``process=False``,
-``maintain_order=True``) so that indices stay meaningful.
+``maintain_order=True``) so that indices stay meaningful.  Binary PLY
+triangle meshes, what ``facelift run`` reads and writes, go through
+`plyfile <https://github.com/dranjan/python-plyfile>`_ (memory-mapped, about
+5 ms to import) instead of trimesh (about 0.2-0.5 s to import with networkx
+and scipy.optimize, issue 12); the arrays read and the bytes written are
+trimesh's exactly (tests/test_io.py), and every other file goes through
+trimesh as before.
 """
 
 from __future__ import annotations
@@ -38,8 +44,6 @@ def read_mesh(path, *, name: str | None = None, drop_unreferenced: bool = True) 
     InputError
         Missing file, unknown extension, unreadable content, no faces.
     """
-    import trimesh
-
     path = Path(path)
     label = name or str(path)
     if not path.is_file():
@@ -47,6 +51,18 @@ def read_mesh(path, *, name: str | None = None, drop_unreferenced: bool = True) 
     ext = path.suffix.lower()
     if ext not in MESH_FORMATS:
         raise InputError(f"{label}: unsupported mesh format '{ext}' (use .ply, .obj or .glb)")
+    light = read_ply_triangles(path) if ext == ".ply" else None
+    if light is not None:
+        V, F = light
+    else:
+        V, F = _read_trimesh(path, ext, label)
+    return _checked(V, F, path, ext, label, drop_unreferenced)
+
+
+def _read_trimesh(path: Path, ext: str, label: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(V, F)`` of any mesh file trimesh reads (polygons triangulated, scenes concatenated)."""
+    import trimesh
+
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -62,8 +78,11 @@ def read_mesh(path, *, name: str | None = None, drop_unreferenced: bool = True) 
         loaded = trimesh.util.concatenate(geoms) if len(geoms) > 1 else geoms[0]
     if not isinstance(loaded, trimesh.Trimesh):
         raise InputError(f"{label}: the file holds no triangle mesh (found {type(loaded).__name__})")
-    V = np.asarray(loaded.vertices, dtype=np.float64)
-    F = np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
+    return np.asarray(loaded.vertices, dtype=np.float64), np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
+
+
+def _checked(V, F, path: Path, ext: str, label: str, drop_unreferenced: bool) -> Mesh:
+    """:func:`read_mesh`'s checks of what a reader returned, and its unreferenced-vertex rule."""
     if len(F) == 0 or len(V) == 0:
         declared = _ply_declared(path) if ext == ".ply" else None
         if declared and declared.get("face", 0) > 0:
@@ -85,11 +104,76 @@ def read_mesh(path, *, name: str | None = None, drop_unreferenced: bool = True) 
         used = np.zeros(len(V), bool)
         used[F.ravel()] = True
         if not used.all():
-            warnings.warn(f"{label}: dropped {int((~used).sum())} unreferenced vertices", stacklevel=2)
+            warnings.warn(f"{label}: dropped {int((~used).sum())} unreferenced vertices", stacklevel=3)
             remap = np.cumsum(used) - 1
             V = V[used]
             F = remap[F]
     return Mesh(V, F)
+
+
+#: the face list names trimesh reads (``trimesh.exchange.ply``), in its order of preference
+_PLY_INDEX_NAMES = (b"vertex_index", b"vertex_indices")
+
+
+def read_ply_triangles(path) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(V (n, 3) float64, F (m, 3) int64)`` of a binary PLY triangle mesh, read by plyfile; else None.
+
+    The file is memory-mapped (``plyfile.PlyData.read(..., known_list_len=...)``, no Python loop over
+    faces).  Only the layout trimesh reads the same way is taken: binary, a ``vertex`` element with
+    ``x y z``, a ``face`` element whose only list is ``vertex_indices`` (or ``vertex_index``) of three
+    entries on every face, and faces and vertices present.  Anything else (ASCII, polygons, other list
+    properties, a damaged or truncated file) returns None, and :func:`read_mesh` reads it with trimesh,
+    whose answers and error messages it keeps.
+    """
+    path = Path(path)
+    with open(path, "rb") as fh:
+        head = fh.read(65536)
+    end = head.find(b"end_header")
+    if not head.startswith(b"ply") or end < 0:
+        return None
+    lines = [ln.split() for ln in head[:end].splitlines()]
+    if [b"format", b"ascii", b"1.0"] in lines:
+        return None
+    lists = [ln for ln in lines if ln[:2] == [b"property", b"list"]]
+    if len(lists) != 1 or len(lists[0]) != 5 or lists[0][4] not in _PLY_INDEX_NAMES:
+        return None
+    import plyfile
+
+    name = lists[0][4].decode()
+    try:
+        ply = plyfile.PlyData.read(str(path), known_list_len={"face": {name: 3}})
+        vert, face = ply["vertex"].data, ply["face"].data
+        if name not in face.dtype.names or len(vert) == 0 or len(face) == 0:
+            return None
+        V = np.column_stack([np.asarray(vert[k], np.float64) for k in ("x", "y", "z")])
+        F = np.array(face[name], dtype=np.int64).reshape(-1, 3)  # (a copy: nothing keeps the map open)
+    except Exception:  # damaged, truncated, another layout: trimesh reads it (or says what is wrong)
+        return None
+    return V, F
+
+
+def write_ply_triangles(path, V: np.ndarray, F: np.ndarray) -> Path:
+    """Write a binary little-endian PLY atomically, byte for byte the file trimesh's exporter writes.
+
+    Vertices as float32 ``x y z``, faces as ``list uchar int vertex_indices`` (trimesh's layout and its
+    header comment, so earlier results compare equal), the header made by plyfile and the two blocks of
+    records as numpy structured arrays (what both libraries do for a list of fixed length).
+    """
+    import plyfile
+
+    V = np.asarray(V)
+    F = np.asarray(F)
+    vert = np.empty(len(V), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4")])
+    vert["x"], vert["y"], vert["z"] = V[:, 0], V[:, 1], V[:, 2]
+    face = np.empty(len(F), dtype=[("count", "u1"), ("vertex_indices", "<i4", (3,))])
+    face["count"] = 3
+    face["vertex_indices"] = F
+    header = plyfile.PlyData(
+        [plyfile.PlyElement.describe(vert, "vertex"),
+         plyfile.PlyElement.describe(np.empty(len(F), dtype=[("vertex_indices", "<i4", (3,))]), "face",
+                                     len_types={"vertex_indices": "u1"}, val_types={"vertex_indices": "i4"})],
+        text=False, byte_order="<", comments=["https://github.com/mikedh/trimesh"]).header
+    return atomic_write_bytes(path, b"".join([header.encode("ascii"), b"\n", vert.tobytes(), face.tobytes()]))
 
 
 def _ply_declared(path: Path) -> dict[str, int] | None:
@@ -145,14 +229,17 @@ def _weld(V, F):
 def write_mesh(path, mesh: Mesh, *, vertex_colors: np.ndarray | None = None) -> Path:
     """Write ``mesh`` atomically; the format follows the extension (binary PLY, OBJ, GLB).
 
-    ``vertex_colors`` : optional (n, 3) or (n, 4) uint8.
+    ``vertex_colors`` : optional (n, 3) or (n, 4) uint8.  A PLY without colours is written by
+    :func:`write_ply_triangles` (the same bytes as trimesh's, without importing it).
     """
-    import trimesh
-
     path = Path(path)
     ext = path.suffix.lower()
     if ext not in (".ply", ".obj", ".glb", ".off", ".stl"):
         raise InputError(f"{path}: unsupported output format '{ext}'")
+    if ext == ".ply" and vertex_colors is None:
+        return write_ply_triangles(path, mesh.V, mesh.F)
+    import trimesh
+
     tm = trimesh.Trimesh(np.asarray(mesh.V), np.asarray(mesh.F), process=False, validate=False)
     if vertex_colors is not None:
         tm.visual.vertex_colors = np.asarray(vertex_colors)

@@ -24,12 +24,9 @@ from __future__ import annotations
 import igl
 import numpy as np
 import scipy.sparse as sp
-import trimesh
-from scipy.interpolate import RBFInterpolator
 from scipy.sparse.csgraph import dijkstra
 from scipy.sparse.linalg import spsolve
 from scipy.spatial import ConvexHull, QhullError, cKDTree
-from trimesh.registration import nricp_amberg
 
 from facelift.errors import SurgeryError
 from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges
@@ -79,6 +76,8 @@ def tps_warp(P, src, dst, *, smoothing: float = 0.0):
     kernel ``phi(r) = r^2 log r`` and an affine part, minimising bending
     energy (Bookstein 1989).  ``RBFInterpolator`` solves for ``w, A, b``.
     """
+    from scipy.interpolate import RBFInterpolator  # (on use: not on the default run's path)
+
     src = np.asarray(src, float)
     dst = np.asarray(dst, float)
     if len(src) < 4:
@@ -104,6 +103,9 @@ def nricp_warp(V, F, src, dst, cp_vertex, target_V, target_F, *, steps=None):
     Registration*, CVPR 2007: per-vertex affine transforms, stiffness
     ``ws`` decreasing over steps, landmark weight ``wl``.
     """
+    import trimesh  # (on use: ``import trimesh`` costs 0.2-0.5 s, issue 12)
+    from trimesh.registration import nricp_amberg
+
     V0 = tps_warp(V, src, dst)
     src_mesh = trimesh.Trimesh(V0, F, process=False, validate=False)
     tgt = trimesh.Trimesh(target_V, target_F, process=False, validate=False)

@@ -31,7 +31,6 @@ from pathlib import Path
 
 import jsonschema
 import numpy as np
-import trimesh
 
 from facelift.errors import InputError, MeshError, TemplateError
 from facelift.geometry.mesh import Mesh, validate
@@ -254,12 +253,20 @@ def _resolve(name_or_path) -> Path:
 def _read_mesh(path: Path, where: str) -> tuple[np.ndarray, np.ndarray]:
     if not path.is_file():
         raise TemplateError(f"{where}: mesh file {path.name!r} not found next to template.json")
-    try:
-        tm = trimesh.load(str(path), process=False, force="mesh")
-    except Exception as e:  # trimesh raises many kinds
-        raise TemplateError(f"{where}: cannot read mesh {path.name!r}: {e}") from None
-    V = np.asarray(tm.vertices, dtype=np.float64)
-    F = np.asarray(tm.faces, dtype=np.int64)
+    from facelift.io.meshes import read_ply_triangles  # (trimesh's import only when the light reader declines)
+
+    light = read_ply_triangles(path) if path.suffix.lower() == ".ply" else None
+    if light is not None:
+        V, F = light
+    else:
+        import trimesh
+
+        try:
+            tm = trimesh.load(str(path), process=False, force="mesh")
+        except Exception as e:  # trimesh raises many kinds
+            raise TemplateError(f"{where}: cannot read mesh {path.name!r}: {e}") from None
+        V = np.asarray(tm.vertices, dtype=np.float64)
+        F = np.asarray(tm.faces, dtype=np.int64)
     if len(V) == 0 or len(F) == 0:
         raise TemplateError(f"{where}: mesh {path.name!r} is empty")
     return V, F
