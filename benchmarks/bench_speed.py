@@ -311,7 +311,8 @@ for mod, name, label in ((api, "load_case", "load case (case, body, template, ph
                          (rep, "figures", "figures (all)"), (vw, "write_viewer", "viewer.html"), (rep, "write_report", "report.html")):
     wrap(mod, name, label)
 w1, c1 = time.perf_counter(), time.process_time()
-rc = cli.main(["run", sys.argv[1], "-o", sys.argv[2], "-q"])
+sys.argv = ["facelift", "run", sys.argv[1], "-o", sys.argv[2], "-q"]
+rc = cli.main()  # (the process's own command line, as the `facelift` script calls it)
 add("cli.main", time.perf_counter() - w1, time.process_time() - c1)
 out = {"rc": rc, "wall_s": time.perf_counter() - w00, "cpu_s": time.process_time() - c00, "phases": ACC,
        "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "load": os.getloadavg()[0],
@@ -347,20 +348,23 @@ def _timed_process(cmd, env):
     return wall, ru, out.decode(), end
 
 
-def run_budget(case, repeats, base_src=None) -> str:
+def run_budget(case, repeats, base_src=None, *, modes=("new",)) -> str:
     """``facelift run CASE`` with report and viewer as a user runs it, and its wall-time budget (issue 12).
 
     For each code (``base_src``'s tree, then this one, alternating run by run): the plain command
     (``python -m facelift run CASE -o OUT -q``, a fresh process: wall and CPU seconds from outside, the
     interpreter's start and exit included), then the same in :data:`CHILD_RUN_BUDGET`, per phase.  Medians of
-    ``repeats``; the machine's load average noted.
+    ``repeats``; the machine's load average noted.  ``modes``: this tree's runs, ``new`` (as configured),
+    ``serial`` and ``forked`` (``FACELIFT_BACKGROUND=0`` / ``1``: :data:`facelift.api.BACKGROUND`).
     """
-    codes = ([("base", Path(base_src))] if base_src else []) + [("new", SRC)]
-    runs = {lbl: [] for lbl, _ in codes}
+    extra = {"new": {}, "serial": {"FACELIFT_BACKGROUND": "0"}, "forked": {"FACELIFT_BACKGROUND": "1"}}
+    codes = ([("base", Path(base_src), {})] if base_src else []) + [(m, SRC, extra[m]) for m in modes]
+    base_src = base_src if base_src else None
+    runs = {lbl: [] for lbl, _, _ in codes}
     with tempfile.TemporaryDirectory(prefix="bench_budget_") as tmp:
         for i in range(repeats):
-            for lbl, src in codes:
-                env = dict(os.environ, PYTHONPATH=str(src))
+            for lbl, src, env_extra in codes:
+                env = dict(os.environ, PYTHONPATH=str(src), **env_extra)
                 out = Path(tmp) / f"{lbl}{i}"
                 ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
                 wall, ru, _, _ = _timed_process([PY, "-m", "facelift", "run", str(case), "-o", str(out), "-q"], env)
@@ -385,8 +389,10 @@ def run_budget(case, repeats, base_src=None) -> str:
                  "phases": {k: [statistics.median(r["phases"].get(k, [0.0, 0.0])[j] for r in rs) for j in (0, 1)]
                             for k in {k for r in rs for k in r["phases"]}}}
            for lbl, rs in runs.items()}
-    cols = [lbl for lbl, _ in codes]
-    out = [f"| phase | " + " | ".join(f"{c} wall s | {c} CPU s" for c in cols) + (" | new / base wall |" if base_src else " |"),
+    cols = [lbl for lbl, _, _ in codes]
+    last = cols[-1]
+    out = [f"| phase | " + " | ".join(f"{c} wall s | {c} CPU s" for c in cols)
+           + (f" | {last} / base wall |" if base_src else " |"),
            "|---|" + "---:|---:|" * len(cols) + ("---:|" if base_src else "")]
     for label, keys in BUDGET_ROWS:
         cells = []
@@ -397,12 +403,12 @@ def run_budget(case, repeats, base_src=None) -> str:
         ratio = ""
         if base_src:
             wb = sum(med["base"]["phases"].get(k, [0.0, 0.0])[0] for k in keys)
-            wn = sum(med["new"]["phases"].get(k, [0.0, 0.0])[0] for k in keys)
+            wn = sum(med[last]["phases"].get(k, [0.0, 0.0])[0] for k in keys)
             ratio = f" {wn / wb:.2f} |" if wb > 1e-3 else " |"
         out.append(f"| {label} | " + " | ".join(cells) + (" |" + ratio if base_src else " |"))
     out.append(f"| **`facelift run` (plain command, from outside)** | " + " | ".join(
         f"**{med[c]['wall_s']:.2f}** | **{med[c]['cpu_s']:.2f}**" for c in cols)
-        + (f" | {med['new']['wall_s'] / med['base']['wall_s']:.2f} |" if base_src else " |"))
+        + (f" | {med[last]['wall_s'] / med['base']['wall_s']:.2f} |" if base_src else " |"))
     out.append("")
     out.append(f"Load average during the runs: " + ", ".join(f"{c} {med[c]['load']}" for c in cols) + f"; {repeats} "
                "repeats, medians (each row's own median: the rows do not add up exactly).")
@@ -447,6 +453,8 @@ def main(argv=None):
     ap.add_argument("--run-budget", action="store_true", help="the wall-time budget of `facelift run` on the demo, per "
                     "phase (with --run-base-src: against that tree, alternating), and print only that table")
     ap.add_argument("--case", help="with --run-budget: the case (default: the demo)")
+    ap.add_argument("--budget-modes", default="new", help="with --run-budget: this tree's runs, comma-separated: new "
+                    "(as configured), serial, forked (FACELIFT_BACKGROUND=0 / 1)")
     ap.add_argument("--bodies", help="with --base-src: the bodies to compare, comma-separated folder names "
                     "(default: demo, v5.6mm_x4, v8.0mm_x16), e.g. demo,v8.0mm_x4,v8.0mm_x16")
     a = ap.parse_args(argv)
@@ -462,7 +470,7 @@ def main(argv=None):
         case = Path(a.case) if a.case else ROOT / "examples" / "demo" / "case.json"
         if a.run_base_src:
             _child(CHILD_SURGERY, ROOT / "examples" / "demo" / "case.json", "pyramids_hull", 0, src=a.run_base_src)
-        table = run_budget(case, a.repeats, a.run_base_src)
+        table = run_budget(case, a.repeats, a.run_base_src, modes=tuple(a.budget_modes.split(",")))
         print(table)
         from facelift.io.atomic import atomic_write_text
 

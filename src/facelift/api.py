@@ -19,7 +19,8 @@ from facelift.io.meshes import write_mesh
 from facelift.surgery.pipeline import Result, person_cps, run, triangulate_case
 from facelift.surgery.triangulate import outside_hull
 
-__all__ = ["load_case", "run", "save_result", "Result", "check_case", "failed_checks", "landmarks_metres", "texture_output"]
+__all__ = ["load_case", "run", "save_result", "Result", "check_case", "failed_checks", "landmarks_metres", "texture_output",
+           "report_head_start", "background_work", "BACKGROUND"]
 
 #: triangulated CPs farther than this fraction of the body's height from its bounding box are in another frame
 CP_BODY_MARGIN = 0.25
@@ -175,6 +176,54 @@ def failed_checks(checks: dict) -> list[str]:
     return out
 
 
+#: whether ``facelift run`` hands work to a forked process beside it (:mod:`facelift.background`): the report's
+#: photo figures while the surgery runs (:func:`report_head_start`), the animation rig while the report renders
+#: (:func:`save_result`).  ``"auto"``: when a core is likely free (:func:`facelift.background.spare_core`);
+#: True, False; the environment variable ``FACELIFT_BACKGROUND`` (``0``/``1``/``auto``) overrides it.
+#: Results are the same byte for byte either way.
+BACKGROUND = "auto"
+
+
+def background_work() -> bool:
+    """Whether to fork work beside the run now (:data:`BACKGROUND`, ``FACELIFT_BACKGROUND``)."""
+    import os
+
+    from facelift.background import spare_core
+
+    mode = os.environ.get("FACELIFT_BACKGROUND", BACKGROUND)
+    mode = {"0": False, "1": True, "false": False, "true": True}.get(str(mode).lower(), mode)
+    return spare_core() if mode == "auto" else bool(mode) and spare_core(load=0.0)
+
+
+def report_head_start(case, triangulation):
+    """The report's work that needs only ``case`` and its triangulation, started in a forked process beside the
+    surgery (the photo figures, :func:`facelift.viz.report.report_photos_ahead`), or None (no second core free:
+    :func:`background_work`).  Give it to :func:`save_result` (``head_start=``); cancel it if the run stops first.
+    """
+    if not background_work():
+        return None
+    from facelift.background import fork_call
+
+    return fork_call(_photos_ahead, case, triangulation)
+
+
+def _photos_ahead(case, triangulation) -> dict:
+    from facelift.viz.report import report_photos_ahead
+
+    return report_photos_ahead(case, triangulation)
+
+
+def _write_rig(res: Result, path: Path) -> bool:
+    """Build the result's rig (:func:`_build_rig`) and write it to ``path``; whether there was one."""
+    the_rig = _build_rig(res)
+    if the_rig is None:
+        return False
+    from facelift.animation.rig import write_rig
+
+    write_rig(path, the_rig)
+    return True
+
+
 def _build_rig(res: Result):
     """The result's animation rig (:func:`facelift.animation.rig.build_rig`), or None when it keeps no template
     map or the template has no expression data (a warning says why)."""
@@ -194,7 +243,7 @@ def _build_rig(res: Result):
 
 
 def save_result(res: Result, outdir, *, formats=(), report: bool = True, command: str = "run",
-                rig: bool = True, progress=None) -> Path:
+                rig: bool = True, progress=None, head_start=None) -> Path:
     """Write ``res`` into ``outdir`` atomically (a staged folder swapped in by one rename).
 
     ``outdir`` must be new, empty or an earlier facelift output, and must not
@@ -210,7 +259,10 @@ def save_result(res: Result, outdir, *, formats=(), report: bool = True, command
     :func:`facelift.surgery.pipeline.run`'s, told of the report's stages.  With ``rig`` (default)
     and a template with expression data, ``rig.npz`` (the 52 ARKit blendshapes,
     eyes, teeth and tongue: :mod:`facelift.animation`); ``result.glb`` is then
-    the animation-ready glTF (metres, y up, morph targets, helpers, CP nodes).
+    the animation-ready glTF (metres, y up, morph targets, helpers, CP nodes).  With the report and no GLB,
+    the rig is built in a forked process while the report renders, when a core is free
+    (:func:`background_work`); ``head_start``: :func:`report_head_start`'s photo figures.  The files are the
+    same byte for byte either way.
     """
     outdir = Path(outdir)
     T = res.case.template if res.case is not None else None
@@ -218,13 +270,15 @@ def save_result(res: Result, outdir, *, formats=(), report: bool = True, command
     units = res.case.units if res.case is not None else "m"
     out_mesh = res.mesh.with_(V=res.mesh.V / scale)
     inputs = case_inputs(res.case) if res.case is not None else ()
-    with staged_dir(outdir, command=command, inputs=inputs) as tmp:
+    with staged_dir(outdir, command=command, inputs=inputs) as tmp, _rig_job(res, tmp, rig, formats, report) as job:
         write_mesh(tmp / "result.ply", out_mesh)
-        the_rig = _build_rig(res) if rig else None
-        if the_rig is not None:
-            from facelift.animation.rig import RIG_FILE, write_rig
+        the_rig = None
+        if rig and job is None:
+            the_rig = _build_rig(res)
+            if the_rig is not None:
+                from facelift.animation.rig import RIG_FILE, write_rig
 
-            write_rig(tmp / RIG_FILE, the_rig)
+                write_rig(tmp / RIG_FILE, the_rig)
         for f in formats:
             if f == "glb" and the_rig is not None:
                 from facelift.animation.export import write_rig_glb
@@ -249,15 +303,37 @@ def save_result(res: Result, outdir, *, formats=(), report: bool = True, command
         atomic_write_json(tmp / "landmarks.json", lm)
         rep = dict(res.report)
         if report:
+            ready = head_start.result() if head_start is not None else None
             try:
                 from facelift.viz.report import build_report
 
                 rep["figures"] = build_report(tmp, res, progress=progress,
-                                              rig=the_rig if "glb" in formats else None)
+                                              rig=the_rig if "glb" in formats else None, ready=ready)
             except ImportError:
                 rep["figures"] = {}
+        if job is not None:
+            _rig_result(job)
         atomic_write_json(tmp / "report.json", rep)
     return outdir
+
+
+def _rig_job(res: Result, tmp: Path, rig: bool, formats, report: bool):
+    """The rig built and written (``rig.npz``) by a forked process while the report renders, as a context
+    (killed if the save fails), or a null context: no rig, no report to overlap (the rig would be all that is
+    left), a GLB (which needs the rig here), or no core free (:func:`background_work`)."""
+    import contextlib
+
+    if not (rig and report and "glb" not in formats and res.case is not None and background_work()):
+        return contextlib.nullcontext()
+    from facelift.animation.rig import RIG_FILE
+    from facelift.background import fork_call
+
+    return fork_call(_write_rig, res, tmp / RIG_FILE)
+
+
+def _rig_result(job) -> bool:
+    """Wait for :func:`_rig_job`'s child (or build the rig here if it failed): whether a rig was written."""
+    return job.result()
 
 
 def landmarks_metres(outdir) -> tuple[dict, float]:

@@ -130,7 +130,7 @@ def _surgery_context(e: FaceliftError, case) -> FaceliftError:
 
 
 def cmd_run(args) -> int:
-    from facelift.api import check_case, failed_checks, run, save_result
+    from facelift.api import check_case, failed_checks, report_head_start, run, save_result
 
     t0 = time.perf_counter()
     case, det = _auto_case(args) if args.auto else (args.case, None)
@@ -145,6 +145,7 @@ def cmd_run(args) -> int:
 
         stages = STAGES + REPORT_STAGES
     progress = Progress(quiet=args.quiet, verbose=args.verbose, stages=stages)
+    head = None if args.no_report else report_head_start(case, tri)  # (the photo figures, beside the surgery)
     try:
         try:
             res = run(case, deform=args.deform, hole_weight=args.hole_weight, refine_holes=args.refine_holes,
@@ -157,9 +158,12 @@ def cmd_run(args) -> int:
             import dataclasses
 
             res = dataclasses.replace(res, report={**res.report, "detection": det.to_json()})
-        out = save_result(res, args.output, formats=args.format or [], report=not args.no_report, progress=progress)
+        out = save_result(res, args.output, formats=args.format or [], report=not args.no_report, progress=progress,
+                          head_start=head)
     finally:
         progress.close()
+        if head is not None:
+            head.cancel()  # (nothing left to kill once save_result took its result)
     if getattr(args, "texture", False):
         _texture(out, args)
     if not args.quiet:

@@ -33,8 +33,8 @@ from facelift.viz.canvas import Canvas, px
 from facelift.viz.viewer import (KIND_COLORS, KIND_NAMES, NO_ERROR_COLOR, default_front, error_colormap, error_range,
                                  error_ticks, hex_to_rgb)
 
-__all__ = ["figures", "before_after_figure", "photo_figure", "photo_canvas", "error_heatmap_figure", "heatmap_scale",
-           "faces_in_views", "VIEWS"]
+__all__ = ["figures", "before_after_figure", "photo_figure", "photo_canvas", "photo_figures_ahead",
+           "error_heatmap_figure", "heatmap_scale", "faces_in_views", "VIEWS"]
 
 #: The report's three views: name -> (azimuth, elevation) in degrees about ``up`` from ``front``.
 VIEWS = {"front": (0.0, 0.0), "threequarter": (40.0, 5.0), "side": (90.0, 0.0)}
@@ -705,8 +705,36 @@ def _safe_name(name) -> str:
     return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in str(name))
 
 
+def _photo_key(ph: dict) -> str:
+    return f"photo_{_safe_name(ph['name'])}"
+
+
+def _photo_signature(ph: dict) -> tuple:
+    """Everything :func:`photo_canvas` reads of a ``photos`` entry (the camera only for its size)."""
+    cam = ph.get("camera")
+    path = ph.get("image_path")
+    return (str(ph["name"]), None if path is None else str(path), tuple((ph.get("clicked") or {}).items()),
+            tuple((ph.get("reprojected") or {}).items()),
+            None if cam is None else (int(cam.width), int(cam.height)))
+
+
+def photo_figures_ahead(photos) -> dict[str, tuple[tuple, bytes]]:
+    """``{figure name: (inputs, PNG bytes)}``: the photo figures of :func:`figures`, encoded, for its ``ready``.
+
+    They need only the case and its triangulation, so :func:`facelift.api.report_head_start` renders them
+    while the surgery runs (in a forked process); ``inputs`` is what each figure was drawn from, and
+    :func:`figures` uses the bytes only for an entry of ``photos`` with the same inputs.
+    """
+    from facelift.viz.render import png_bytes
+
+    return {_photo_key(ph): (_photo_signature(ph), png_bytes(
+        np.asarray(photo_canvas(name=str(ph["name"]), image_path=ph.get("image_path"), camera=ph.get("camera"),
+                                clicked=ph.get("clicked") or {}, reprojected=ph.get("reprojected") or {}).image),
+        compress_level=PNG_LEVEL)) for ph in photos or ()}
+
+
 def figures(outdir, *, before: Mesh | None, after: Mesh, face_kind=None, up=(0, 0, 1), front=None,
-            photos=(), error_maps: dict | None = None) -> dict[str, Path]:
+            photos=(), error_maps: dict | None = None, ready: dict | None = None) -> dict[str, Path]:
     """Write the report's PNG figures into ``outdir``; return {figure name: path}.
 
     Parameters
@@ -720,6 +748,8 @@ def figures(outdir, *, before: Mesh | None, after: Mesh, face_kind=None, up=(0, 
         ``reprojected`` {cp: (u, v)}
     error_maps : optional, see :func:`error_heatmap_figure` (keys ``input_mm``,
         ``result_mm`` and either ``gt`` + ``vertices`` or per-mesh arrays)
+    ready : optional :func:`photo_figures_ahead` of (some of) ``photos``: those written as they are
+        (when drawn from the same inputs), the others drawn here
 
     Returns
     -------
@@ -749,9 +779,16 @@ def figures(outdir, *, before: Mesh | None, after: Mesh, face_kind=None, up=(0, 
         for s in shown:
             s.gpu.release()
     for ph in photos or ():
-        write(f"photo_{_safe_name(ph['name'])}",
-              photo_canvas(name=str(ph["name"]), image_path=ph.get("image_path"), camera=ph.get("camera"),
-                           clicked=ph.get("clicked") or {}, reprojected=ph.get("reprojected") or {}))
+        key = _photo_key(ph)
+        pre = (ready or {}).get(key)
+        if pre is not None and pre[0] == _photo_signature(ph):
+            from facelift.viz.render import save_png_bytes
+
+            save_png_bytes(outdir / f"fig_{key}.png", pre[1])
+            out[key] = outdir / f"fig_{key}.png"
+            continue
+        write(key, photo_canvas(name=str(ph["name"]), image_path=ph.get("image_path"), camera=ph.get("camera"),
+                                clicked=ph.get("clicked") or {}, reprojected=ph.get("reprojected") or {}))
     if error_maps is not None:
         em = dict(error_maps)
         gt = em.pop("gt", None)

@@ -681,18 +681,32 @@ def save_png(path, rgb: np.ndarray, *, compress_level: int = 6) -> None:
     The file is written to a temporary name in the same folder and renamed
     over ``path``; Pillow writes no timestamp, so equal images give equal bytes.
     """
+    save_png_bytes(path, png_bytes(rgb, compress_level=compress_level))
+
+
+def png_bytes(rgb: np.ndarray, *, compress_level: int = 6) -> bytes:
+    """The bytes :func:`save_png` writes for ``rgb`` (Pillow, no timestamp: equal images, equal bytes)."""
+    import io
+
     from PIL import Image
 
     a = np.asarray(rgb)
     if a.dtype != np.uint8:
         raise ValueError(f"save_png: expected uint8, got {a.dtype}")
+    buf = io.BytesIO()
+    Image.fromarray(a).save(buf, format="PNG", compress_level=compress_level)
+    return buf.getvalue()
+
+
+def save_png_bytes(path, data: bytes) -> None:
+    """Write encoded PNG ``data`` as :func:`save_png` does: a temporary name in the folder, renamed over ``path``."""
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".png", dir=folder)
     try:
         with os.fdopen(fd, "wb") as fh:
-            Image.fromarray(a).save(fh, format="PNG", compress_level=compress_level)
+            fh.write(data)
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual file mode

@@ -30,7 +30,7 @@ from facelift.viz.figures import VIEWS, before_after_figure, error_heatmap_figur
 from facelift.viz.viewer import KIND_COLORS, KIND_NAMES
 
 __all__ = ["figures", "write_report", "render_report", "report_context", "build_report", "rebuild_report",
-           "error_heatmap_figure", "before_after_figure", "photo_figure", "VIEWS"]
+           "report_photos_ahead", "error_heatmap_figure", "before_after_figure", "photo_figure", "VIEWS"]
 
 #: Topology checks and the value a valid result must have.
 _CHECK_EXPECT = [
@@ -484,18 +484,29 @@ def _photos_of(res) -> list[dict]:
     return out
 
 
+def report_photos_ahead(case, triangulation) -> dict:
+    """The report's photo figures (:func:`facelift.viz.figures.photo_figures_ahead`) from the case and its
+    triangulation alone, before the surgery: :func:`build_report`'s ``ready``."""
+    from types import SimpleNamespace
+
+    from facelift.viz.figures import photo_figures_ahead
+
+    return photo_figures_ahead(_photos_of(SimpleNamespace(case=case, triangulation=triangulation)))
+
+
 #: The stages :func:`build_report` tells its ``progress`` of, in order.
 REPORT_STAGES = ("figures", "viewer", "report")
 
 
-def build_report(outdir, res, *, progress=None, rig=None) -> dict:
+def build_report(outdir, res, *, progress=None, rig=None, ready=None) -> dict:
     """Figures, ``viewer.html`` and ``report.html`` of a :class:`facelift.surgery.pipeline.Result` into ``outdir``.
 
     Called by :func:`facelift.api.save_result`.  Returns the JSON-able
     ``figures`` entry of ``report.json``: {figure name: file name}, plus
     ``report`` and ``viewer``.  ``progress``: optional callable ``(stage,
     "start"|"end", seconds)``, told of :data:`REPORT_STAGES`.  ``rig``: the result's animation rig, to show
-    the expressions (:func:`facelift.viz.expressions.expressions_figure`; None: no such figure).
+    the expressions (:func:`facelift.viz.expressions.expressions_figure`; None: no such figure).  ``ready``:
+    photo figures drawn ahead (:func:`report_photos_ahead`), used where drawn from the same inputs.
     """
 
     def tell(stage, event, t0=None):
@@ -513,7 +524,8 @@ def build_report(outdir, res, *, progress=None, rig=None) -> dict:
     before = case.body if case is not None else None
     tell("figures", "start")
     t0 = time.perf_counter()
-    figs = figures(outdir, before=before, after=res.mesh, face_kind=res.face_kind, up=up, photos=_photos_of(res))
+    figs = figures(outdir, before=before, after=res.mesh, face_kind=res.face_kind, up=up, photos=_photos_of(res),
+                   ready=ready)
     if rig is not None:
         from facelift.viz.expressions import FIGURE, expressions_figure
 

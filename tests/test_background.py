@@ -1,0 +1,128 @@
+"""Work forked beside the run (facelift.background) gives the serial run's values, warnings, errors and files."""
+
+from __future__ import annotations
+
+import os
+import time
+import warnings
+
+import numpy as np
+import pytest
+
+from facelift.background import fork_call, spare_core
+
+needs_fork = pytest.mark.skipif(not hasattr(os, "fork"), reason="no os.fork here")
+
+
+def _square_sum(a, *, k=1):
+    return float((np.asarray(a) ** 2).sum()) * k, os.getpid()
+
+
+def _warns_then_returns(x):
+    warnings.warn(f"careful with {x}", UserWarning)
+    return x + 1
+
+
+def _raises(x):
+    raise ValueError(f"bad {x}")
+
+
+def _dies_in_child(parent):
+    if os.getpid() != parent:
+        os._exit(3)  # a crash, as far as the parent can tell
+    return "ran in the parent"
+
+
+def _sleeps():
+    time.sleep(30)
+    return "late"
+
+
+@needs_fork
+def test_the_child_computes_and_the_parent_gets_the_value():
+    job = fork_call(_square_sum, [1.0, 2.0, 3.0], k=2)
+    value, pid = job.result()
+    assert value == 28.0 and pid != os.getpid() and job.source == "child"
+    with pytest.raises(RuntimeError, match="twice"):
+        job.result()
+    serial = fork_call(_square_sum, [1.0, 2.0, 3.0], k=2, background=False)
+    assert serial.result() == (28.0, os.getpid()) and serial.source == "parent"
+
+
+@needs_fork
+def test_warnings_come_back_and_failures_are_the_serial_runs():
+    job = fork_call(_warns_then_returns, 41)
+    with pytest.warns(UserWarning, match="careful with 41"):
+        assert job.result() == 42
+    assert job.source == "child"
+    job = fork_call(_raises, 7)  # the error is met again in the parent, with its own traceback
+    with pytest.raises(ValueError, match="bad 7"):
+        job.result()
+    assert job.source == "parent"
+    job = fork_call(_dies_in_child, os.getpid())
+    assert job.result() == "ran in the parent" and job.source == "parent"
+
+
+@needs_fork
+def test_cancel_kills_the_child_at_once():
+    t = time.perf_counter()
+    with pytest.raises(KeyError):
+        with fork_call(_sleeps) as job:
+            pid = job.pid
+            raise KeyError("the run stopped")
+    assert time.perf_counter() - t < 5
+    with pytest.raises(ChildProcessError):
+        os.waitpid(pid, os.WNOHANG)  # reaped: no zombie left
+
+
+def test_spare_core_needs_two_cpus_and_a_free_one():
+    if not hasattr(os, "fork"):
+        assert not spare_core(load=0.0, cpus=8)
+        return
+    assert spare_core(load=0.3, cpus=2) and spare_core(load=1.4, cpus=2)
+    assert not spare_core(load=1.6, cpus=2) and not spare_core(load=0.0, cpus=1)
+    assert spare_core(load=3.0, cpus=4) and not spare_core(load=3.6, cpus=4)
+
+
+@needs_fork
+def test_forked_report_and_rig_write_the_serial_files(demo_result, tmp_path, monkeypatch):
+    """save_result with the rig and the photo figures forked writes the files the serial code writes, byte for byte.
+
+    (The other files are the parent's, the same code either way; rig.npz and the photo figures are compared
+    with the serial functions' own output.)
+    """
+    import json
+
+    import facelift.background as bg
+    from facelift import api
+    from facelift.viz.figures import photo_figure
+    from facelift.viz.report import _photos_of
+
+    if bg.usable_cpus() < 2:
+        pytest.skip("one CPU: nothing is forked")
+    sources = []
+    real = bg.Forked.result
+
+    def result(self):
+        v = real(self)
+        sources.append(self.source)
+        return v
+
+    monkeypatch.setattr(bg.Forked, "result", result)
+    monkeypatch.setenv("FACELIFT_BACKGROUND", "0")
+    assert api.report_head_start(demo_result.case, demo_result.triangulation) is None
+    monkeypatch.setenv("FACELIFT_BACKGROUND", "1")
+    head = api.report_head_start(demo_result.case, demo_result.triangulation)
+    out = api.save_result(demo_result, tmp_path / "forked", head_start=head)
+    assert sources == ["child", "child"]  # the photo figures, the rig
+    monkeypatch.setenv("FACELIFT_BACKGROUND", "0")
+    assert api._write_rig(demo_result, tmp_path / "rig.npz")
+    assert (out / "rig.npz").read_bytes() == (tmp_path / "rig.npz").read_bytes()
+    photos = _photos_of(demo_result)
+    assert len(photos) == 4
+    for ph in photos:
+        p = photo_figure(tmp_path / "photo.png", **ph)
+        assert (out / f"fig_photo_{ph['name']}.png").read_bytes() == p.read_bytes(), ph["name"]
+    figs = json.loads((out / "report.json").read_text())["figures"]
+    assert list(figs) == ([f"before_after_{v}" for v in ("front", "threequarter", "side")]
+                          + [f"photo_{ph['name']}" for ph in photos] + ["report", "viewer"])
