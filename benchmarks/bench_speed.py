@@ -358,6 +358,10 @@ def run_budget(case, repeats, base_src=None, *, modes=("new",)) -> str:
     ``serial`` and ``forked`` (``FACELIFT_BACKGROUND=0`` / ``1``: :data:`facelift.api.BACKGROUND`).
     """
     extra = {"new": {}, "serial": {"FACELIFT_BACKGROUND": "0"}, "forked": {"FACELIFT_BACKGROUND": "1"}}
+    import compileall
+
+    for src in {SRC, *([Path(base_src)] if base_src else [])}:  # bytecode as an installed package has it
+        compileall.compile_dir(str(src), quiet=1)
     codes = ([("base", Path(base_src), {})] if base_src else []) + [(m, SRC, extra[m]) for m in modes]
     base_src = base_src if base_src else None
     runs = {lbl: [] for lbl, _, _ in codes}

@@ -224,6 +224,17 @@ def _write_rig(res: Result, path: Path) -> bool:
     return True
 
 
+def _rig_and_viewer(res: Result, tmp: Path) -> bool:
+    """:func:`_write_rig` into ``tmp``, then ``viewer.html`` (:func:`facelift.viz.report.write_result_viewer`):
+    the forked share of :func:`save_result` beside the figures."""
+    from facelift.animation.rig import RIG_FILE
+    from facelift.viz.report import write_result_viewer
+
+    wrote = _write_rig(res, tmp / RIG_FILE)
+    write_result_viewer(tmp, res)
+    return wrote
+
+
 def _build_rig(res: Result):
     """The result's animation rig (:func:`facelift.animation.rig.build_rig`), or None when it keeps no template
     map or the template has no expression data (a warning says why)."""
@@ -260,7 +271,7 @@ def save_result(res: Result, outdir, *, formats=(), report: bool = True, command
     and a template with expression data, ``rig.npz`` (the 52 ARKit blendshapes,
     eyes, teeth and tongue: :mod:`facelift.animation`); ``result.glb`` is then
     the animation-ready glTF (metres, y up, morph targets, helpers, CP nodes).  With the report and no GLB,
-    the rig is built in a forked process while the report renders, when a core is free
+    the rig and ``viewer.html`` are made in a forked process while the figures render, when a core is free
     (:func:`background_work`); ``head_start``: :func:`report_head_start`'s photo figures.  The files are the
     same byte for byte either way.
     """
@@ -308,7 +319,8 @@ def save_result(res: Result, outdir, *, formats=(), report: bool = True, command
                 from facelift.viz.report import build_report
 
                 rep["figures"] = build_report(tmp, res, progress=progress,
-                                              rig=the_rig if "glb" in formats else None, ready=ready)
+                                              rig=the_rig if "glb" in formats else None, ready=ready,
+                                              viewer=job is None)
             except ImportError:
                 rep["figures"] = {}
         if job is not None:
@@ -318,21 +330,21 @@ def save_result(res: Result, outdir, *, formats=(), report: bool = True, command
 
 
 def _rig_job(res: Result, tmp: Path, rig: bool, formats, report: bool):
-    """The rig built and written (``rig.npz``) by a forked process while the report renders, as a context
-    (killed if the save fails), or a null context: no rig, no report to overlap (the rig would be all that is
-    left), a GLB (which needs the rig here), or no core free (:func:`background_work`)."""
+    """The rig (``rig.npz``) and ``viewer.html`` written by a forked process while the figures render
+    (:func:`_rig_and_viewer`), as a context (killed if the save fails), or a null context: no rig, no report
+    (the rig would be all that is left), a GLB (which needs the rig here), or no core free
+    (:func:`background_work`)."""
     import contextlib
 
     if not (rig and report and "glb" not in formats and res.case is not None and background_work()):
         return contextlib.nullcontext()
-    from facelift.animation.rig import RIG_FILE
     from facelift.background import fork_call
 
-    return fork_call(_write_rig, res, tmp / RIG_FILE)
+    return fork_call(_rig_and_viewer, res, tmp)
 
 
 def _rig_result(job) -> bool:
-    """Wait for :func:`_rig_job`'s child (or build the rig here if it failed): whether a rig was written."""
+    """Wait for :func:`_rig_job`'s child (or do its work here if it failed): whether a rig was written."""
     return job.result()
 
 

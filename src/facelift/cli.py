@@ -132,6 +132,8 @@ def _surgery_context(e: FaceliftError, case) -> FaceliftError:
 def cmd_run(args) -> int:
     from facelift.api import check_case, failed_checks, report_head_start, run, save_result
 
+    _freeze_imports()
+
     t0 = time.perf_counter()
     case, det = _auto_case(args) if args.auto else (args.case, None)
     case, tri = check_case(case, output=args.output)  # everything, before any work
@@ -815,6 +817,8 @@ def main(argv=None) -> int:
     a ``facelift run`` (issue 12).
     """
     if argv is None:
+        global _OWN_PROCESS
+        _OWN_PROCESS = True
         try:
             return _main(sys.argv[1:])
         finally:
@@ -822,13 +826,27 @@ def main(argv=None) -> int:
     return _main(list(argv))
 
 
+#: whether :func:`main` runs the process's own command line (then the process ends with the command)
+_OWN_PROCESS = False
+
+
+def _freeze_imports() -> None:
+    """In the process's own command line, freeze the objects of the modules imported so far
+    (:func:`gc.freeze`): they live as long as the process, and the run's collections skip them."""
+    if _OWN_PROCESS:
+        import gc
+
+        gc.freeze()
+
+
 def _before_exit() -> None:
     """Freeze the garbage collector's objects (:func:`gc.freeze`): the exit's collections skip them.
 
     At exit CPython collects garbage while it clears the modules: on the ~170,000 objects a ``facelift
     run`` leaves (numba's typing tables, scipy, the caches) that was 0.3-0.6 s of CPU before the process
-    ended, 0.07-0.15 s frozen (measured on the demo).  Only for the process's own command line: the
-    interpreter ends next, and frozen objects are never collected.
+    ended, 0.07-0.15 s frozen (measured on the demo); frozen at the start as well, the run's own
+    collections took 0.03 s instead of 0.08.  Only for the process's own command line: the interpreter
+    ends next, and frozen objects are never collected.
     """
     import gc
 

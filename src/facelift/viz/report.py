@@ -30,7 +30,7 @@ from facelift.viz.figures import VIEWS, before_after_figure, error_heatmap_figur
 from facelift.viz.viewer import KIND_COLORS, KIND_NAMES
 
 __all__ = ["figures", "write_report", "render_report", "report_context", "build_report", "rebuild_report",
-           "report_photos_ahead", "error_heatmap_figure", "before_after_figure", "photo_figure", "VIEWS"]
+           "report_photos_ahead", "write_result_viewer", "error_heatmap_figure", "before_after_figure", "photo_figure", "VIEWS"]
 
 #: Topology checks and the value a valid result must have.
 _CHECK_EXPECT = [
@@ -426,7 +426,7 @@ def render_report(rep: dict, figs: dict[str, Path], *, viewer: bool = False) -> 
                                                                                closing="</style")), **ctx)
 
 
-def write_report(outdir, *, report: dict, figures: dict) -> Path:
+def write_report(outdir, *, report: dict, figures: dict, viewer: bool | None = None) -> Path:
     """Write ``outdir/report.html``: self-contained (inline CSS, images as data URIs, no script, no network).
 
     Parameters
@@ -444,6 +444,7 @@ def write_report(outdir, *, report: dict, figures: dict) -> Path:
         ``photo_*``, ``error_heatmap``, and of a textured run ``texture_views``
         and ``texture_seams``); missing files are skipped.  A ``texture``
         block (:func:`facelift.api.texture_output`) adds the "Texture" section.
+    viewer : whether the page links ``viewer.html`` (default: whether it is in ``outdir``)
 
     Returns
     -------
@@ -452,8 +453,9 @@ def write_report(outdir, *, report: dict, figures: dict) -> Path:
     from facelift.io.atomic import atomic_write_text, to_jsonable
 
     outdir = Path(outdir)
-    page = render_report(to_jsonable(dict(report)), _existing_figures(outdir, figures),
-                         viewer=(outdir / "viewer.html").is_file())
+    if viewer is None:
+        viewer = (outdir / "viewer.html").is_file()
+    page = render_report(to_jsonable(dict(report)), _existing_figures(outdir, figures), viewer=viewer)
     return atomic_write_text(outdir / "report.html", page)
 
 
@@ -498,7 +500,30 @@ def report_photos_ahead(case, triangulation) -> dict:
 REPORT_STAGES = ("figures", "viewer", "report")
 
 
-def build_report(outdir, res, *, progress=None, rig=None, ready=None) -> dict:
+def _report_up(res) -> tuple:
+    rep = res.report or {}
+    up = (rep.get("place") or {}).get("up")
+    if up is None:
+        up = res.case.up if res.case is not None and res.case.up is not None else (0.0, 0.0, 1.0)
+    return up
+
+
+def write_result_viewer(outdir, res, *, rig=None) -> Path:
+    """``outdir/viewer.html`` of a :class:`facelift.surgery.pipeline.Result` (:func:`facelift.viz.viewer.write_viewer`:
+    the result and the input body, regions, landmarks; ``rig``'s blendshapes when given), as :func:`build_report`
+    writes it."""
+    from facelift.viz.viewer import write_viewer
+
+    outdir = Path(outdir)
+    rep = res.report or {}
+    landmarks = {n: res.mesh.V[int(i)] for n, i in (res.landmarks or {}).items()}
+    title = Path(str(rep.get("case", "facelift"))).parent.name or "facelift"
+    return write_viewer(outdir / "viewer.html", after=res.mesh, before=res.case.body if res.case is not None else None,
+                        face_kind=res.face_kind, landmarks=landmarks, title=title, up=_report_up(res),
+                        morphs=None if rig is None else rig.blendshapes)
+
+
+def build_report(outdir, res, *, progress=None, rig=None, ready=None, viewer: bool = True) -> dict:
     """Figures, ``viewer.html`` and ``report.html`` of a :class:`facelift.surgery.pipeline.Result` into ``outdir``.
 
     Called by :func:`facelift.api.save_result`.  Returns the JSON-able
@@ -507,20 +532,18 @@ def build_report(outdir, res, *, progress=None, rig=None, ready=None) -> dict:
     "start"|"end", seconds)``, told of :data:`REPORT_STAGES`.  ``rig``: the result's animation rig, to show
     the expressions (:func:`facelift.viz.expressions.expressions_figure`; None: no such figure).  ``ready``:
     photo figures drawn ahead (:func:`report_photos_ahead`), used where drawn from the same inputs.
+    ``viewer=False``: ``viewer.html`` is the caller's to write (:func:`write_result_viewer`, e.g. in a forked
+    process beside the figures); ``report.html`` links it either way.
     """
 
     def tell(stage, event, t0=None):
         if progress:
             progress(stage, event, None if t0 is None else time.perf_counter() - t0)
 
-    from facelift.viz.viewer import write_viewer
-
     outdir = Path(outdir)
     case = res.case
     rep = res.report or {}
-    up = (rep.get("place") or {}).get("up")
-    if up is None:
-        up = case.up if case is not None and case.up is not None else (0.0, 0.0, 1.0)
+    up = _report_up(res)
     before = case.body if case is not None else None
     tell("figures", "start")
     t0 = time.perf_counter()
@@ -532,17 +555,15 @@ def build_report(outdir, res, *, progress=None, rig=None, ready=None) -> dict:
         figs["expressions"] = expressions_figure(outdir / FIGURE, V=res.mesh.V, F=res.mesh.F, rig=rig,
                                                  template=case.template if case is not None else None)
     tell("figures", "end", t0)
-    landmarks = {n: res.mesh.V[int(i)] for n, i in (res.landmarks or {}).items()}
-    title = Path(str(rep.get("case", "facelift"))).parent.name or "facelift"
-    tell("viewer", "start")
-    t0 = time.perf_counter()
-    write_viewer(outdir / "viewer.html", after=res.mesh, before=before, face_kind=res.face_kind,
-                 landmarks=landmarks, title=title, up=up, morphs=None if rig is None else rig.blendshapes)
-    tell("viewer", "end", t0)
+    if viewer:
+        tell("viewer", "start")
+        t0 = time.perf_counter()
+        write_result_viewer(outdir, res, rig=rig)
+        tell("viewer", "end", t0)
     tell("report", "start")
     t0 = time.perf_counter()
     rep_for_html = dict(rep)
-    write_report(outdir, report=rep_for_html, figures=figs)
+    write_report(outdir, report=rep_for_html, figures=figs, viewer=True)
     tell("report", "end", t0)
     out = {k: p.name for k, p in figs.items()}
     out["report"] = "report.html"
