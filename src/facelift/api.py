@@ -254,7 +254,7 @@ def _build_rig(res: Result):
 
 
 def save_result(res: Result, outdir, *, formats=(), report: bool = True, command: str = "run",
-                rig: bool = True, progress=None, head_start=None) -> Path:
+                rig: bool = True, progress=None, head_start=None, background: bool = True) -> Path:
     """Write ``res`` into ``outdir`` atomically (a staged folder swapped in by one rename).
 
     ``outdir`` must be new, empty or an earlier facelift output, and must not
@@ -272,8 +272,9 @@ def save_result(res: Result, outdir, *, formats=(), report: bool = True, command
     eyes, teeth and tongue: :mod:`facelift.animation`); ``result.glb`` is then
     the animation-ready glTF (metres, y up, morph targets, helpers, CP nodes).  With the report and no GLB,
     the rig and ``viewer.html`` are made in a forked process while the figures render, when a core is free
-    (:func:`background_work`); ``head_start``: :func:`report_head_start`'s photo figures.  The files are the
-    same byte for byte either way.
+    (:func:`background_work`; ``background=False``: never, e.g. a batch that keeps every core busy with
+    cases); ``head_start``: :func:`report_head_start`'s photo figures.  The files are the same byte for
+    byte either way.
     """
     outdir = Path(outdir)
     T = res.case.template if res.case is not None else None
@@ -281,7 +282,8 @@ def save_result(res: Result, outdir, *, formats=(), report: bool = True, command
     units = res.case.units if res.case is not None else "m"
     out_mesh = res.mesh.with_(V=res.mesh.V / scale)
     inputs = case_inputs(res.case) if res.case is not None else ()
-    with staged_dir(outdir, command=command, inputs=inputs) as tmp, _rig_job(res, tmp, rig, formats, report) as job:
+    with (staged_dir(outdir, command=command, inputs=inputs) as tmp,
+          _rig_job(res, tmp, rig and background, formats, report) as job):
         write_mesh(tmp / "result.ply", out_mesh)
         the_rig = None
         if rig and job is None:

@@ -197,7 +197,8 @@ def run_case(case: str, outdir: str, name: str, key: str, options: dict) -> dict
             warnings.simplefilter("always")
             c, _ = check_case(case_p, output=out_p)
             res = run(c, deform=options.get("deform", "pyramids_hull"))
-        save_result(res, out_p, report=bool(options.get("report")), command="batch")
+        # (nothing forked beside it: the batch keeps every core busy with cases, and cpu_seconds stays this process's)
+        save_result(res, out_p, report=bool(options.get("report")), command="batch", background=False)
         rec["status"] = "ok" if res.ok else "invalid"
         rec["exit_code"] = 0 if res.ok else 1
         if not res.ok:

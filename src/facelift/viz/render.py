@@ -199,7 +199,10 @@ class Renderer:
         except ImportError as e:  # pragma: no cover - declared dependency
             raise EnvironmentProblem(f"moderngl is not installed ({e}): pip install moderngl") from e
         try:
-            self.ctx = moderngl.create_standalone_context(backend="egl")
+            try:  # the usual sonames first: glcontext would look them up with ``ldconfig -p`` (two forks of this process)
+                self.ctx = moderngl.create_standalone_context(backend="egl", libgl="libGL.so.1", libegl="libEGL.so.1")
+            except Exception:
+                self.ctx = moderngl.create_standalone_context(backend="egl")
         except Exception as e:  # moderngl raises plain Exceptions here
             raise EnvironmentProblem(f"{_EGL_HELP} [{type(e).__name__}: {e}]") from e
         self._mgl = moderngl
