@@ -316,7 +316,7 @@ rc = cli.main()  # (the process's own command line, as the `facelift` script cal
 add("cli.main", time.perf_counter() - w1, time.process_time() - c1)
 out = {"rc": rc, "wall_s": time.perf_counter() - w00, "cpu_s": time.process_time() - c00, "phases": ACC,
        "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "load": os.getloadavg()[0],
-       "t_first": T_FIRST}
+       "children_peak_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024, "t_first": T_FIRST}
 out["t_last"] = time.time()
 print(json.dumps(out), flush=True)
 """
@@ -346,6 +346,38 @@ def _timed_process(cmd, env):
     if p.returncode not in (0, 1):
         raise RuntimeError(f"child failed ({p.returncode}): {err.decode()[-2000:]}")
     return wall, ru, out.decode(), end
+
+
+def run_plain(case, repeats, base_src=None, *, modes=("serial", "forked")) -> str:
+    """The plain ``facelift run CASE`` only (no budget child), codes alternating run by run: each run's wall,
+    CPU and load average, and per code the minimum and median wall (the minimum: the nearest a shared machine
+    gives to an idle one) and the median CPU."""
+    extra = {"new": {}, "serial": {"FACELIFT_BACKGROUND": "0"}, "forked": {"FACELIFT_BACKGROUND": "1"}}
+    import compileall
+
+    for src in {SRC, *([Path(base_src)] if base_src else [])}:
+        compileall.compile_dir(str(src), quiet=1)
+    codes = ([("base", Path(base_src), {})] if base_src else []) + [(m, SRC, extra[m]) for m in modes]
+    runs = {lbl: [] for lbl, _, _ in codes}
+    with tempfile.TemporaryDirectory(prefix="bench_plain_") as tmp:
+        for i in range(repeats):
+            for lbl, src, env_extra in codes:
+                env = dict(os.environ, PYTHONPATH=str(src), **env_extra)
+                out = Path(tmp) / f"{lbl}{i}"
+                load = os.getloadavg()[0]
+                ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                wall, ru, _, _ = _timed_process([PY, "-m", "facelift", "run", str(case), "-o", str(out), "-q"], env)
+                cpu = (ru.ru_utime - ru0.ru_utime) + (ru.ru_stime - ru0.ru_stime)
+                shutil.rmtree(out, ignore_errors=True)
+                runs[lbl].append((wall, cpu, load))
+                print(f"{lbl} {i}: {wall:.2f} s wall, {cpu:.2f} s CPU (load {load:.1f})", flush=True)
+    out = ["| code | runs | wall s, each run (load average at its start) | min wall s | median wall s | median CPU s |",
+           "|---|---:|---|---:|---:|---:|"]
+    for lbl, rs in runs.items():
+        out.append(f"| {lbl} | {len(rs)} | " + ", ".join(f"{w:.2f} ({l:.1f})" for w, _, l in rs)
+                   + f" | {min(r[0] for r in rs):.2f} | {statistics.median(r[0] for r in rs):.2f} | "
+                   f"{statistics.median(r[1] for r in rs):.2f} |")
+    return "\n".join(out)
 
 
 def run_budget(case, repeats, base_src=None, *, modes=("new",)) -> str:
@@ -386,9 +418,11 @@ def run_budget(case, repeats, base_src=None, *, modes=("new",)) -> str:
                             and not k.startswith("figures:"))
                 ph["rest"] = [ph["cli.main"][0] - known, float("nan")]
                 runs[lbl].append({"wall_s": wall, "cpu_s": cpu, "load": os.getloadavg()[0], "phases": ph,
-                                  "budget_wall_s": bwall})
+                                  "budget_wall_s": bwall, "peak_mb": b["peak_mb"],
+                                  "children_peak_mb": b["children_peak_mb"]})
                 print(f"{lbl} {i}: run {wall:.2f} s wall, {cpu:.2f} s CPU (load {os.getloadavg()[0]:.1f})", flush=True)
     med = {lbl: {"wall_s": statistics.median(r["wall_s"] for r in rs), "cpu_s": statistics.median(r["cpu_s"] for r in rs),
+                 "peak_mb": max(r["peak_mb"] for r in rs), "children_peak_mb": max(r["children_peak_mb"] for r in rs),
                  "load": f"{min(r['load'] for r in rs):.1f}-{max(r['load'] for r in rs):.1f}",
                  "phases": {k: [statistics.median(r["phases"].get(k, [0.0, 0.0])[j] for r in rs) for j in (0, 1)]
                             for k in {k for r in rs for k in r["phases"]}}}
@@ -413,6 +447,8 @@ def run_budget(case, repeats, base_src=None, *, modes=("new",)) -> str:
     out.append(f"| **`facelift run` (plain command, from outside)** | " + " | ".join(
         f"**{med[c]['wall_s']:.2f}** | **{med[c]['cpu_s']:.2f}**" for c in cols)
         + (f" | {med[last]['wall_s'] / med['base']['wall_s']:.2f} |" if base_src else " |"))
+    out.append(f"| peak resident MB: the process (its forked children) | " + " | ".join(
+        f"{med[c]['peak_mb']:.0f} | ({med[c]['children_peak_mb']:.0f})" for c in cols) + (" | |" if base_src else " |"))
     out.append("")
     out.append(f"Load average during the runs: " + ", ".join(f"{c} {med[c]['load']}" for c in cols) + f"; {repeats} "
                "repeats, medians (each row's own median: the rows do not add up exactly).")
@@ -456,6 +492,8 @@ def main(argv=None):
                     "new alternating, per phase) on the demo and the 286k body, and print only that table")
     ap.add_argument("--run-budget", action="store_true", help="the wall-time budget of `facelift run` on the demo, per "
                     "phase (with --run-base-src: against that tree, alternating), and print only that table")
+    ap.add_argument("--run-plain", action="store_true", help="like --run-budget, the plain command only: each run's "
+                    "wall and load, min and median per code")
     ap.add_argument("--case", help="with --run-budget: the case (default: the demo)")
     ap.add_argument("--budget-modes", default="new", help="with --run-budget: this tree's runs, comma-separated: new "
                     "(as configured), serial, forked (FACELIFT_BACKGROUND=0 / 1)")
@@ -470,15 +508,16 @@ def main(argv=None):
     sys.path.insert(0, str(ROOT / "src"))
     t_all = time.perf_counter()
     _child(CHILD_SURGERY, ROOT / "examples" / "demo" / "case.json", "pyramids_hull", 0)  # numba caches warm
-    if a.run_budget:
+    if a.run_budget or a.run_plain:
         case = Path(a.case) if a.case else ROOT / "examples" / "demo" / "case.json"
         if a.run_base_src:
             _child(CHILD_SURGERY, ROOT / "examples" / "demo" / "case.json", "pyramids_hull", 0, src=a.run_base_src)
-        table = run_budget(case, a.repeats, a.run_base_src, modes=tuple(a.budget_modes.split(",")))
+        table = (run_plain if a.run_plain else run_budget)(case, a.repeats, a.run_base_src,
+                                                          modes=tuple(a.budget_modes.split(",")))
         print(table)
         from facelift.io.atomic import atomic_write_text
 
-        atomic_write_text(out / "speed_run_budget.md", table + "\n")
+        atomic_write_text(out / ("speed_run_plain.md" if a.run_plain else "speed_run_budget.md"), table + "\n")
         return 0
     if a.run_base_src:
         _child(CHILD_SURGERY, ROOT / "examples" / "demo" / "case.json", "pyramids_hull", 0, src=a.run_base_src)
