@@ -126,3 +126,15 @@ def test_forked_report_and_rig_write_the_serial_files(demo_result, tmp_path, mon
     figs = json.loads((out / "report.json").read_text())["figures"]
     assert list(figs) == ([f"before_after_{v}" for v in ("front", "threequarter", "side")]
                           + [f"photo_{ph['name']}" for ph in photos] + ["report", "viewer"])
+
+
+@needs_fork
+def test_a_dropped_handle_reaps_its_child():
+    import gc
+
+    job = fork_call(_sleeps)
+    pid = job.pid
+    del job
+    gc.collect()
+    with pytest.raises(ChildProcessError):
+        os.waitpid(pid, os.WNOHANG)

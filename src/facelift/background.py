@@ -63,6 +63,7 @@ class Forked:
     def __init__(self, fn, args, kwargs, pid: int | None, fd: int | None):
         self._call = (fn, args, kwargs)
         self.pid, self._fd = pid, fd
+        self._owner = os.getpid()  # (a copy of this handle in another forked child must not touch the child)
         self._done = False
         #: how the value was got: "child", or "parent" (no child, or it failed: the function ran here)
         self.source = None
@@ -111,7 +112,7 @@ class Forked:
         """Kill and reap the child (nothing is returned; :meth:`result` may not be called after)."""
         self._done = True
         self._call = None
-        if self.pid is not None:
+        if self.pid is not None and self._owner == os.getpid():
             try:
                 os.kill(self.pid, signal.SIGKILL)
             except ProcessLookupError:
@@ -119,6 +120,13 @@ class Forked:
             os.close(self._fd)
             os.waitpid(self.pid, 0)
             self.pid = None
+
+    def __del__(self):  # a handle dropped unused: its child is not left blocked on a full pipe
+        if getattr(self, "pid", None) is not None and getattr(self, "_owner", None) == os.getpid():
+            try:
+                self.cancel()
+            except OSError:
+                pass
 
     def __enter__(self):
         return self
