@@ -177,8 +177,8 @@ def failed_checks(checks: dict) -> list[str]:
 
 
 #: whether ``facelift run`` hands work to a forked process beside it (:mod:`facelift.background`): the report's
-#: photo figures while the surgery runs (:func:`report_head_start`), the animation rig while the report renders
-#: (:func:`save_result`).  ``"auto"``: when a core is likely free (:func:`facelift.background.spare_core`);
+#: photo figures while the surgery runs (:func:`report_head_start`), the animation rig and ``viewer.html`` while
+#: the figures render (:func:`save_result`).  ``"auto"``: when a core is likely free (:func:`facelift.background.spare_core`);
 #: True, False; the environment variable ``FACELIFT_BACKGROUND`` (``0``/``1``/``auto``) overrides it.
 #: Results are the same byte for byte either way.
 BACKGROUND = "auto"
