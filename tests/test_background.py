@@ -138,3 +138,27 @@ def test_a_dropped_handle_reaps_its_child():
     gc.collect()
     with pytest.raises(ChildProcessError):
         os.waitpid(pid, os.WNOHANG)
+
+
+def test_photo_figures_drawn_ahead_are_used_only_for_the_same_inputs(tmp_path):
+    """figures(ready=) writes a photo figure drawn ahead only when it was drawn from the photo's own inputs."""
+    import trimesh
+
+    from facelift.geometry.cameras import look_at
+    from facelift.geometry.mesh import Mesh
+    from facelift.viz.figures import figures, photo_figure, photo_figures_ahead
+
+    s = trimesh.creation.icosphere(2, radius=0.1)
+    mesh = Mesh(np.asarray(s.vertices), np.asarray(s.faces, np.int64))
+    cam = look_at("cam", [0.0, -0.6, 0.0], [0, 0, 0], [0, 0, 1], f=800, width=320, height=240)
+    ph = {"name": "cam", "image_path": None, "camera": cam, "clicked": {"a": (150.0, 110.0), "b": (170.0, 130.0)},
+          "reprojected": {"a": (151.0, 111.0)}}
+    ahead = photo_figures_ahead([ph])
+    assert list(ahead) == ["photo_cam"]
+    want = photo_figure(tmp_path / "want.png", **ph).read_bytes()
+    assert ahead["photo_cam"][1] == want  # the bytes figures() would write
+    moved = dict(ph, clicked={"a": (150.0, 110.0), "b": (171.0, 130.0)})
+    stale = {"photo_cam": (photo_figures_ahead([moved])["photo_cam"][0], b"not this one")}
+    for ready, expect in ((ahead, want), (stale, want)):
+        out = figures(tmp_path / "out", before=None, after=mesh, photos=[ph], ready=ready)
+        assert out["photo_cam"].read_bytes() == expect
