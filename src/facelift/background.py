@@ -147,7 +147,9 @@ def fork_call(fn, *args, background: bool = True, **kwargs) -> Forked:
     if not background or not hasattr(os, "fork"):
         return Forked(fn, args, kwargs, None, None)
     r, w = os.pipe()
-    pid = os.fork()
+    with warnings.catch_warnings():  # Python >= 3.12 warns of fork() with threads running: the rules above are why
+        warnings.filterwarnings("ignore", message=r".*fork\(\) may lead to deadlocks", category=DeprecationWarning)
+        pid = os.fork()
     if pid == 0:  # the child
         code = 1
         try:
