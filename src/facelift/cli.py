@@ -813,7 +813,7 @@ def main(argv=None) -> int:
     """The command line; ``argv`` None: the process's own (the ``facelift`` script, ``python -m facelift``).
 
     Then the interpreter exits right after, and the garbage collector is frozen first
-    (:func:`_before_exit`): its collections while the interpreter tears the modules down took 0.3-0.6 s of
+    (:func:`_before_exit`): its collections while the interpreter tears the modules down took 0.3-0.8 s of
     a ``facelift run`` (issue 12).
     """
     if argv is None:
@@ -843,9 +843,9 @@ def _before_exit() -> None:
     """Freeze the garbage collector's objects (:func:`gc.freeze`): the exit's collections skip them.
 
     At exit CPython collects garbage while it clears the modules: on the ~170,000 objects a ``facelift
-    run`` leaves (numba's typing tables, scipy, the caches) that was 0.3-0.6 s of CPU before the process
-    ended, 0.07-0.15 s frozen (measured on the demo); frozen at the start as well, the run's own
-    collections took 0.03 s instead of 0.08.  Only for the process's own command line: the interpreter
+    run`` leaves (numba's typing tables, scipy, the caches) that was 0.3-0.8 s before the process ended,
+    0.06-0.15 s frozen (measured on the demo); frozen after the run's imports as well, the run's own
+    collections took 0.11 s instead of 0.14-0.19.  Only for the process's own command line: the interpreter
     ends next, and frozen objects are never collected.
     """
     import gc
