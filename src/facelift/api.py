@@ -195,6 +195,10 @@ def background_work() -> bool:
     return spare_core() if mode == "auto" else bool(mode) and spare_core(load=0.0)
 
 
+#: the niceness increment of :func:`report_head_start`'s child (0: as the run)
+HEAD_START_NICE = 10
+
+
 def report_head_start(case, triangulation):
     """The report's work that needs only ``case`` and its triangulation, started in a forked process beside the
     surgery (the photo figures, :func:`facelift.viz.report.report_photos_ahead`), or None (no second core free:
@@ -204,7 +208,8 @@ def report_head_start(case, triangulation):
         return None
     from facelift.background import fork_call
 
-    return fork_call(_photos_ahead, case, triangulation)
+    # niced: the surgery's own threads (the input's facts, the photographs' decoding) come first on the second core
+    return fork_call(_photos_ahead, case, triangulation, nice=HEAD_START_NICE)
 
 
 def _photos_ahead(case, triangulation) -> dict:

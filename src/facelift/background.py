@@ -137,12 +137,13 @@ class Forked:
         return False
 
 
-def fork_call(fn, *args, background: bool = True, **kwargs) -> Forked:
+def fork_call(fn, *args, background: bool = True, nice: int = 0, **kwargs) -> Forked:
     """Start ``fn(*args, **kwargs)`` in a forked child (``background`` and ``os.fork`` there), return its handle.
 
     ``fn`` must be pure as seen from the parent: it may write files of its own, but what it changes in
     memory stays in the child; its return value must pickle.  Without ``background`` (or without
-    ``fork``), :meth:`Forked.result` simply calls it.
+    ``fork``), :meth:`Forked.result` simply calls it.  ``nice``: the child's niceness increment
+    (``os.nice``), for work wanted later than the parent's own threads' (it then runs in their gaps).
     """
     if not background or not hasattr(os, "fork"):
         return Forked(fn, args, kwargs, None, None)
@@ -154,6 +155,8 @@ def fork_call(fn, *args, background: bool = True, **kwargs) -> Forked:
         code = 1
         try:
             os.close(r)
+            if nice:
+                os.nice(nice)
             try:
                 with warnings.catch_warnings(record=True) as rec:
                     warnings.simplefilter("always")
