@@ -130,7 +130,9 @@ def _surgery_context(e: FaceliftError, case) -> FaceliftError:
 
 
 def cmd_run(args) -> int:
-    from facelift.api import check_case, failed_checks, run, save_result
+    from facelift.api import check_case, failed_checks, report_head_start, run, save_result
+
+    _freeze_imports()
 
     t0 = time.perf_counter()
     case, det = _auto_case(args) if args.auto else (args.case, None)
@@ -145,6 +147,7 @@ def cmd_run(args) -> int:
 
         stages = STAGES + REPORT_STAGES
     progress = Progress(quiet=args.quiet, verbose=args.verbose, stages=stages)
+    head = None if args.no_report else report_head_start(case, tri)  # (the photo figures, beside the surgery)
     try:
         try:
             res = run(case, deform=args.deform, hole_weight=args.hole_weight, refine_holes=args.refine_holes,
@@ -158,9 +161,12 @@ def cmd_run(args) -> int:
             import dataclasses
 
             res = dataclasses.replace(res, report={**res.report, "detection": det.to_json()})
-        out = save_result(res, args.output, formats=args.format or [], report=not args.no_report, progress=progress)
+        out = save_result(res, args.output, formats=args.format or [], report=not args.no_report, progress=progress,
+                          head_start=head)
     finally:
         progress.close()
+        if head is not None:
+            head.cancel()  # (nothing left to kill once save_result took its result)
     if getattr(args, "texture", False):
         _texture(out, args)
     if not args.quiet:
@@ -809,8 +815,51 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """The command line; ``argv`` None: the process's own (the ``facelift`` script, ``python -m facelift``).
+
+    Then the interpreter exits right after, and the garbage collector is frozen first
+    (:func:`_before_exit`): its collections while the interpreter tears the modules down took 0.3-0.8 s of
+    a ``facelift run`` (issue 12).
+    """
+    if argv is None:
+        global _OWN_PROCESS
+        _OWN_PROCESS = True
+        try:
+            return _main(sys.argv[1:])
+        finally:
+            _before_exit()
+    return _main(list(argv))
+
+
+#: whether :func:`main` runs the process's own command line (then the process ends with the command)
+_OWN_PROCESS = False
+
+
+def _freeze_imports() -> None:
+    """In the process's own command line, freeze the objects of the modules imported so far
+    (:func:`gc.freeze`): they live as long as the process, and the run's collections skip them."""
+    if _OWN_PROCESS:
+        import gc
+
+        gc.freeze()
+
+
+def _before_exit() -> None:
+    """Freeze the garbage collector's objects (:func:`gc.freeze`): the exit's collections skip them.
+
+    At exit CPython collects garbage while it clears the modules: on the ~170,000 objects a ``facelift
+    run`` leaves (numba's typing tables, scipy, the caches) that was 0.3-0.8 s before the process ended,
+    0.06-0.15 s frozen (measured on the demo); frozen after the run's imports as well, the run's own
+    collections took 0.11 s instead of 0.14-0.19.  Only for the process's own command line: the interpreter
+    ends next, and frozen objects are never collected.
+    """
+    import gc
+
+    gc.freeze()
+
+
+def _main(argv: list) -> int:
     warnings.showwarning = _print_warning
-    argv = sys.argv[1:] if argv is None else list(argv)
     # `synth --views -30,30` / `--distortion -0.2,...`: argparse takes "-30,30" for an option; glue it on
     glued, i = [], 0
     while i < len(argv):
