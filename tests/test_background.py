@@ -162,3 +162,23 @@ def test_photo_figures_drawn_ahead_are_used_only_for_the_same_inputs(tmp_path):
     for ready, expect in ((ahead, want), (stale, want)):
         out = figures(tmp_path / "out", before=None, after=mesh, photos=[ph], ready=ready)
         assert out["photo_cam"].read_bytes() == expect
+
+
+def _hangs_in_child(parent):
+    if os.getpid() != parent:
+        time.sleep(60)  # stuck, as a lock held at the fork by another thread would leave it
+    return "ran in the parent"
+
+
+@needs_fork
+def test_a_stuck_child_is_killed_and_the_parent_does_the_work(monkeypatch):
+    import facelift.background as B
+
+    monkeypatch.setattr(B, "RESULT_TIMEOUT_S", 0.5)
+    t = time.perf_counter()
+    job = fork_call(_hangs_in_child, os.getpid())
+    pid = job.pid
+    assert job.result() == "ran in the parent" and job.source == "parent"
+    assert time.perf_counter() - t < 10
+    with pytest.raises(ChildProcessError):
+        os.waitpid(pid, os.WNOHANG)  # killed and reaped

@@ -11,8 +11,8 @@ The rules that keep it safe (POSIX ``fork`` in a process with threads):
 - the child touches no stdio (another thread may have held a stream's lock at the fork): its
   warnings are recorded and re-issued by the parent, in the parent's filters;
 - it leaves by ``os._exit`` (no atexit handlers, no flush of buffers copied from the parent);
-- whatever goes wrong in the child (an exception, a crash, a signal), :meth:`Forked.result` runs
-  the function itself, in the parent: the caller sees the serial run's result, warnings and
+- whatever goes wrong in the child (an exception, a crash, a signal, no answer within
+  :data:`RESULT_TIMEOUT_S` of being asked), :meth:`Forked.result` runs the function itself, in the parent: the caller sees the serial run's result, warnings and
   errors exactly, only later;
 - :meth:`Forked.cancel` (and a ``with`` block left by an exception) kills and reaps the child.
 
@@ -26,10 +26,18 @@ from __future__ import annotations
 
 import os
 import pickle
+import select
 import signal
+import time
 import warnings
 
-__all__ = ["Forked", "fork_call", "spare_core", "usable_cpus"]
+__all__ = ["RESULT_TIMEOUT_S", "Forked", "fork_call", "spare_core", "usable_cpus"]
+
+#: how long :meth:`Forked.result` waits for the child once asked (seconds): a child that has not answered by
+#: then is taken to be stuck (a lock another thread of the parent held at the fork) and is killed, and the
+#: function runs in the parent.  The work handed to children (the report's photo figures, the rig and the
+#: viewer) takes about a second on the demo.
+RESULT_TIMEOUT_S = 120.0
 
 
 def usable_cpus() -> int:
@@ -90,17 +98,28 @@ class Forked:
         if self.pid is None:
             return None
         chunks = []
+        hung = False
+        deadline = time.monotonic() + RESULT_TIMEOUT_S
         try:
             while True:
+                left = deadline - time.monotonic()
+                if left <= 0 or not select.select([self._fd], [], [], left)[0]:
+                    hung = True  # e.g. a lock another thread held at the fork: the parent does the work
+                    break
                 b = os.read(self._fd, 1 << 20)
                 if not b:
                     break
                 chunks.append(b)
         finally:
             os.close(self._fd)
+            if hung:
+                try:
+                    os.kill(self.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
             _, status = os.waitpid(self.pid, 0)
             self.pid = None
-        if status != 0 or not chunks:
+        if hung or status != 0 or not chunks:
             return None
         try:
             ok, value, recorded = pickle.loads(b"".join(chunks))
