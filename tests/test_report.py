@@ -420,3 +420,25 @@ def test_photographs_section_says_what_each_stage_made_of_each_photograph():
     del rep["stereo"]["disagree"]
     rep["stereo"].update(matched_by_pass=[840], vertices_moved=1300, median_move_mm=0.7, max_move_mm=3.7)
     assert any("84 % of the vertices" in line for line in _photos_section(rep)["summary"])
+
+
+def test_cp_table_shows_errors_for_triangulated_cps_only_and_the_reread_moves():
+    """A CP clicked once lies on its ray (its 'error' is rounding, 2.8e-13 px): '–', not a number; the re-read's move
+    along the ray is its own column; a camera left out and a stereo stage whose photographs disagree are told."""
+    from facelift.viz.report import _photos_section, _reprojection_table
+
+    tri = {"views": ["a", "b"], "cps": [
+        {"cp": "nose_tip", "source": "triangulated", "n_views": 2, "rms_px": 0.8, "errors_px": {"a": 0.7, "b": 0.9}},
+        {"cp": "jaw_l", "source": "one_view_hull", "n_views": 1, "rms_px": 2.84e-13, "errors_px": {"a": 2.84e-13}}]}
+    t = _reprojection_table(tri, {"enabled": True, "moved": {"jaw_l": -1.234}})
+    rows = {r["cp"]: r for r in t["rows"]}
+    assert rows["nose_tip"]["rms"]["text"] == "0.80" and rows["nose_tip"]["reread"] == "–"
+    assert rows["jaw_l"]["rms"]["text"] == "–" and [c["text"] for c in rows["jaw_l"]["cells"]] == ["–", "–"]
+    assert rows["jaw_l"]["reread"] == "-1.2" and t["reread"]
+    assert not _reprojection_table(tri)["reread"]
+    s = _photos_section({"silhouette": {"enabled": True, "photos_used": [{"camera": "a", "outer": 100, "matched": 90}]},
+                         "stereo": {"enabled": True, "photos_used": ["a", "b"], "disagree": 0.3},
+                         "cameras_left_out": {"c": "its clicks lie a median 64 px off"}})
+    rows = {r["camera"]: r for r in s["rows"]}
+    assert rows["a"]["stereo"].startswith("read, but the photographs disagree")
+    assert rows["c"]["silhouette"].startswith("camera left out of every stage: its clicks")

@@ -253,28 +253,38 @@ def _expressions_section(figs: dict) -> dict | None:
     return {"id": "expressions", "title": "Expressions", "figures": [_figure(figs["expressions"], CAPTION)]}
 
 
-def _reprojection_table(tri: dict) -> dict:
-    """Per CP: views, ray angle, RMS and the error in every view, with colour classes; a summary line."""
+def _reprojection_table(tri: dict, reread: dict | None = None) -> dict:
+    """Per CP: views, ray angle, RMS and the error in every view, with colour classes; a summary line.
+
+    Errors only for triangulated CPs (a CP clicked once lies on its ray: zero by construction, "–");
+    ``reread``: CP -> its move along its ray (mm) by the re-read of the one-view CPs' depths.
+    """
     rows = tri.get("cps") or []
     views = list(tri.get("views") or sorted({v for r in rows for v in (r.get("errors_px") or {})}))
+    moved = dict((reread or {}).get("moved") or {}) if isinstance(reread, dict) else {}
     out = []
     for r in rows:
-        per = r.get("errors_px") or {}
-        out.append({"cp": str(r.get("cp")), "source": str(r.get("source", "triangulated")),
+        measured = str(r.get("source", "triangulated")) == "triangulated"
+        per = (r.get("errors_px") or {}) if measured else {}
+        rms = r.get("rms_px") if measured else None
+        cp = str(r.get("cp"))
+        out.append({"cp": cp, "source": str(r.get("source", "triangulated")),
                     "sd": _fmt(r.get("sigma_mm"), 1),
                     "n_views": _fmt(r.get("n_views")), "angle": _fmt(r.get("angle_deg"), 1),
-                    "rms": {"text": _fmt(r.get("rms_px"), 2), "cls": _px_class(r.get("rms_px"))},
+                    "rms": {"text": _fmt(rms, 2), "cls": _px_class(rms)},
+                    "reread": _fmt(moved.get(cp), 1) if cp in moved else "–",
                     "cells": [{"text": _fmt(per.get(v), 2), "cls": _px_class(per.get(v))} for v in views]})
     allpx = _all_click_errors(tri)
     summary = (f"{len(rows)} CPs; over the {len(allpx)} clicks of triangulated CPs, reprojection error RMS "
                f"{np.sqrt(np.mean(np.square(allpx))):.2f} px, max {max(allpx):.2f} px.") if allpx else None
-    return {"views": views, "rows": out, "summary": summary, "warnings": list(tri.get("warnings") or [])}
+    return {"views": views, "rows": out, "summary": summary, "warnings": list(tri.get("warnings") or []),
+            "reread": bool(isinstance(reread, dict) and reread.get("enabled"))}
 
 
-def _cps_section(figs: dict, tri: dict) -> dict:
+def _cps_section(figs: dict, tri: dict, reread: dict | None = None) -> dict:
     return {"id": "cps", "title": "Control points",
             "figures": [_figure(p, k[len("photo_"):]) for k, p in figs.items() if k.startswith("photo_")],
-            "reprojection": _reprojection_table(tri)}
+            "reprojection": _reprojection_table(tri, reread)}
 
 
 def _photos_section(rep: dict) -> dict | None:
@@ -300,9 +310,14 @@ def _photos_section(rep: dict) -> dict | None:
         cams.setdefault(name, {})["silhouette"] = f"not used: {why}"
     for name in st.get("photos_used") or []:
         t = (st.get("texture") or {}).get(name) or {}
-        cams.setdefault(name, {})["stereo"] = f"used (skin texture {_fmt(t.get('ratio'), 2)} of the coarse)"
+        cams.setdefault(name, {})["stereo"] = (
+            "read, but the photographs disagree: nothing moved" if "disagree" in st
+            else f"used (skin texture {_fmt(t.get('ratio'), 2)} of the coarse)")
     for name, why in (st.get("photos_skipped") or {}).items():
         cams.setdefault(name, {})["stereo"] = f"not used: {why}"
+    for name, why in (rep.get("cameras_left_out") or {}).items():
+        cams[name] = {"silhouette": f"camera left out of every stage: {why}",
+                      "stereo": "camera left out of every stage"}
     off = {"silhouette": "off" if not sil.get("enabled") else "–", "stereo": "off" if not st.get("enabled") else "–"}
     rows = [{"camera": n, "silhouette": c.get("silhouette", off["silhouette"]), "stereo": c.get("stereo", off["stereo"])}
             for n, c in sorted(cams.items())]
@@ -407,7 +422,7 @@ def report_context(rep: dict, figs: dict[str, Path], *, viewer: bool) -> dict:
     tri = rep.get("triangulation") or {}
     sections = [_result_section(figs, viewer=viewer), _expressions_section(figs),
                 _texture_section(figs, rep.get("texture"), viewer=viewer),
-                _accuracy_section(figs, rep.get("eval")), _cps_section(figs, tri), _photos_section(rep),
+                _accuracy_section(figs, rep.get("eval")), _cps_section(figs, tri, rep.get("cp_reread")), _photos_section(rep),
                 _inputs_section(rep), _stages_section(rep),
                 _checks_section(checks, rows, valid=valid, n_pass=n_pass, n_all=n_all), _more_section(rep)]
     return {"case_name": _case_name(rep.get("case") or ""), "valid": bool(valid),
