@@ -488,3 +488,8 @@ def test_a_camera_whose_clicks_all_disagree_is_named_and_left_out():
     two = dataclasses.replace(bad, cameras={k: v for k, v in bad.cameras.items() if k in ("face_left_30", "face_right_30")},
                               points_2d={k: v for k, v in bad.points_2d.items() if k in ("face_left_30", "face_right_30")})
     assert inconsistent_cameras(two.cameras, two.points_2d) == {}  # two cameras: which one is wrong cannot be told
+    keep3 = ("face_left_30", "face_right_30", "face_right_60")  # three: any two agree; the hull tells which is wrong
+    three = dataclasses.replace(bad, cameras={k: v for k, v in bad.cameras.items() if k in keep3},
+                                points_2d={k: v for k, v in bad.points_2d.items() if k in keep3})
+    assert len(inconsistent_cameras(three.cameras, three.points_2d)) >= 2
+    assert set(inconsistent_cameras(three.cameras, three.points_2d, hull=three.body)) == {"face_right_30"}

@@ -334,12 +334,13 @@ def consistent_cameras(case):
     :func:`facelift.surgery.triangulate.inconsistent_cameras`: a camera with a wrong calibration (or whose
     photograph was clicked as another's) puts every click tens of pixels off; kept, it outvotes a right camera
     click by click and its CPs triangulate centimetres off (a camera moved 2 cm: spikes on the face, the result
-    invalid).  A single such camera is left out of every stage with one warning naming it; two or more are
-    named in a warning and kept (which one is wrong cannot be told).
+    invalid).  A single such camera (with three cameras: the one whose absence puts the CPs on the visual hull)
+    is left out of every stage with one warning naming it; two or more are named in a warning and kept (which
+    one is wrong cannot be told).
     """
     from facelift.surgery.triangulate import inconsistent_cameras
 
-    bad = inconsistent_cameras(case.cameras, case.points_2d)
+    bad = inconsistent_cameras(case.cameras, case.points_2d, hull=case.body)
     if not bad:
         return case, {}
     if len(bad) > 1:

@@ -321,7 +321,7 @@ def triangulate_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mappi
 
 
 def inconsistent_cameras(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str, Sequence[float]]], *,
-                         drop_frac: float = 0.02, min_cps: int = 6) -> dict:
+                         drop_frac: float = 0.02, min_cps: int = 6, hull=None, hull_ratio: float = 0.5) -> dict:
     """Camera name -> ``(median px, n clicks)`` for a camera whose clicks as a whole disagree with the others'.
 
     A camera whose calibration is wrong (moved, turned, another camera's) or
@@ -334,9 +334,16 @@ def inconsistent_cameras(cameras: Mapping[str, Camera], points_2d: Mapping[str, 
     (median reprojection error <= ``drop_frac / 4`` of the image's larger side:
     5 px on 1024 px photographs) while its own clicks lie a median of more than
     ``drop_frac`` of it (20 px) from where they put the CPs, over ``min_cps``
-    CPs or more.  All the cameras that fit the rule are returned: when two or
-    more do (e.g. three cameras, one shifted along the others' epipolar lines),
-    which one is wrong cannot be told from the clicks.  Two cameras: nothing
+    CPs or more.  With three cameras, a camera shifted along the others'
+    epipolar lines makes every camera fit that rule (any two agree); then the
+    visual hull (``hull``, a closed Mesh) tells: the CPs triangulated without
+    the wrong camera lie on the person, a few millimetres from the hull (its
+    looseness), those triangulated with it centimetres off (the demo-like
+    captures e201 and e211 with one camera moved 2 cm: median |distance| 2.4 /
+    4.7 mm without it, 8-19 mm without either right one).  The camera whose
+    leaving out puts the CPs nearest the hull is the one, when that distance is
+    under ``hull_ratio`` of the next smallest.  All the cameras that fit are
+    returned when the hull cannot tell (or is not given).  Two cameras: nothing
     can be told.
     """
     views = tuple(sorted(v for v in points_2d if v in cameras))
@@ -378,6 +385,18 @@ def inconsistent_cameras(cameras: Mapping[str, Camera], points_2d: Mapping[str, 
         own = float(np.median(e[:, j]))
         if rest <= limit / 4 and own > limit and np.all(Xc[..., 2][keep[rows]] > 0):
             found[views[j]] = (own, int(len(rows)))
+    if len(found) > 1 and hull is not None:  # which camera's absence puts the CPs on the person
+        near = {}
+        for v in found:
+            j = views.index(v)
+            keep = seen.copy()
+            keep[:, j] = False
+            rows = np.flatnonzero(keep.sum(1) >= 2)
+            X = refine_points(triangulate_dlt(xn[rows], keep[rows], R, t), ideal[rows], keep[rows], K, R, t)
+            near[v] = float(np.median(np.abs(_hull_query(hull, X)[0][0])))
+        order = sorted(near, key=near.get)
+        if near[order[0]] < hull_ratio * near[order[1]]:
+            return {order[0]: found[order[0]]}
     return found
 
 
