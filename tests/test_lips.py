@@ -1,4 +1,4 @@
-"""The lips' slit and the lids' corners keep their closure through the deformation (contact pairs tied).
+"""The lips' slit keeps its closure through the deformation (the mouth's contact pairs tied).
 
 The template's lips lie 1.6-2.5 mm apart across the mouth's slit.  The
 default deformer's outward hull pull moved the lower lip with the chin and

@@ -326,6 +326,27 @@ def test_outside_hull_is_the_share_of_the_person_the_hull_does_not_cover():
     assert S.outside_hull(full, np.zeros((0, 3))) == 0.0
 
 
+def test_outside_hull_on_a_body_layer_with_the_cut_faces_drawn_over_it():
+    """As the pipeline calls it: the body a ray-cast Layer covering image columns 10..49 of a 40 x 40 px person
+    (30..69), the head region's faces (``extra_F``, projected by the camera) covering columns 50..59: 10/40 outside."""
+    from types import SimpleNamespace
+
+    alpha = np.zeros((100, 100), np.float32)
+    alpha[30:70, 30:70] = 1.0
+    box = (10, 10, 80, 80)
+
+    def quad(x0, x1):  # two triangles over image columns x0..x1, rows 0..99 (pixel centres), depth 1
+        return np.array([[x0 - 0.5, -0.5], [x1 + 0.5, -0.5], [x1 + 0.5, 99.5], [x0 - 0.5, 99.5]])
+
+    body = S.zbuffer_layer(quad(10, 49), np.ones(4), np.array([[0, 1, 2], [0, 2, 3]]), box)
+    cam = SimpleNamespace(project=lambda X: np.asarray(X)[:, :2], depth=lambda X: np.asarray(X)[:, 2])
+    head_V = np.column_stack([quad(50, 59), np.ones(4)])
+    view = S.View(cam, alpha, box, body)
+    got = S.outside_hull(view, head_V, np.array([[0, 1, 2], [0, 2, 3]]), margin_px=0, stride=1)
+    assert got == pytest.approx(10 / 40)
+    assert S.outside_hull(view, head_V, None, margin_px=0, stride=1) == pytest.approx(20 / 40)
+
+
 def test_a_one_view_cp_left_free_gets_its_true_depth_back_from_the_other_photograph(scene):
     # issue 11, pipeline._reread_depths: a CP on the cap's side, clicked only by a camera looking along -x,
     # placed 2 mm too deep on its ray (on the cap, x = 0.080; the person's side is at x = 0.082). Held, the

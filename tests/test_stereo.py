@@ -291,7 +291,8 @@ def test_the_pipelines_one_view_depths_keep_each_cp_on_its_click_ray(demo_result
 
 def test_swapped_photographs_are_left_out_of_both_photo_stages(tmp_path):
     """Two of the demo's photographs swapped between their cameras (a case a person got wrong): the silhouette fit
-    leaves them out (the person lies outside the hull's outline there) and the stereo stage leaves the mask alone, each with one warning naming them; still valid."""
+    leaves them out (the person lies outside the hull's outline there) and so does the stereo stage, which matches the
+    two right ones; one warning names them; still valid."""
     import json
     import shutil
     import warnings
@@ -319,6 +320,8 @@ def test_swapped_photographs_are_left_out_of_both_photo_stages(tmp_path):
         res = run(load_case(tmp_path / "case.json"))
     msgs = [str(w.message) for w in told]
     assert any(m.startswith("silhouette:") and a in m and b in m and "not used" in m for m in msgs), msgs
-    assert any(m.startswith("stereo:") and "agree on only" in m for m in msgs), msgs
+    assert not any(m.startswith("stereo:") and "agree on only" in m for m in msgs), msgs
     assert set(res.report["silhouette"]["photos_skipped"]) == {a, b}
-    assert "disagree" in res.report["stereo"] and res.ok
+    # the stereo stage leaves them out too and matches the two right photographs
+    assert set(res.report["stereo"]["photos_used"]) == {"face_left_60", "face_right_60"}
+    assert "disagree" not in res.report["stereo"] and res.report["stereo"]["vertices_moved"] > 0 and res.ok

@@ -494,9 +494,12 @@ def _texture_output(outdir, *, size, smoothness, ply, holdout, figures, report, 
         if tuv is not None:
             tuv = np.concatenate([tuv, np.full((len(F) - n_body, 3, 2), np.nan)])
     extra, spare = read_texture_cameras(case.dir)
+    # the cameras the run left out (clicks all off: a wrong calibration) and the photographs the silhouette fit
+    # found not to be their camera's do not texture either
+    left_out = set(rep.get("cameras_left_out") or {}) | set((rep.get("silhouette") or {}).get("photos_stray") or [])
     cams = [c if c.image is None or Path(c.image).is_absolute() else
             Camera(c.name, c.K, c.R, c.t, c.width, c.height, dist=c.dist, image=str(case.dir / c.image))
-            for c in case.cameras.values()]
+            for c in case.cameras.values() if c.name not in left_out]
     cams = [c for c in cams if c.image is not None] + extra
     pool = ThreadPoolExecutor(max_workers=2)  # PNG decoding and encoding release the GIL: reads and writes overlap
     spare_read = pool.submit(read_photo, spare[0]) if spare and (holdout or figures) else None

@@ -98,28 +98,30 @@ class Forked:
         if self.pid is None:
             return None
         chunks = []
-        hung = False
+        finished = False
         deadline = time.monotonic() + RESULT_TIMEOUT_S
+        poller = select.poll()
+        poller.register(self._fd, select.POLLIN | select.POLLHUP)
         try:
             while True:
                 left = deadline - time.monotonic()
-                if left <= 0 or not select.select([self._fd], [], [], left)[0]:
-                    hung = True  # e.g. a lock another thread held at the fork: the parent does the work
-                    break
+                if left <= 0 or not poller.poll(max(1, int(left * 1000))):
+                    break  # stuck (e.g. a lock another thread held at the fork): the parent does the work
                 b = os.read(self._fd, 1 << 20)
                 if not b:
+                    finished = True
                     break
                 chunks.append(b)
-        finally:
+        finally:  # also on an exception here (Ctrl-C): a child not finished is killed, never waited for
             os.close(self._fd)
-            if hung:
+            if not finished:
                 try:
                     os.kill(self.pid, signal.SIGKILL)
                 except ProcessLookupError:
                     pass
             _, status = os.waitpid(self.pid, 0)
             self.pid = None
-        if hung or status != 0 or not chunks:
+        if not finished or status != 0 or not chunks:
             return None
         try:
             ok, value, recorded = pickle.loads(b"".join(chunks))

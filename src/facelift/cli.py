@@ -320,7 +320,9 @@ def cmd_triangulate(args) -> int:
     from facelift.io.case import load_case
     from facelift.surgery.pipeline import triangulate_case
 
-    case = load_case(args.case)
+    from facelift.surgery.pipeline import consistent_cameras
+
+    case, _ = consistent_cameras(load_case(args.case))  # as `run` and `validate`: a camera all off is left out
     tri = triangulate_case(case)
     if args.json:
         print(json.dumps({"views": list(tri.views), "cps": tri.table(), "warnings": tri.warnings}, indent=2))

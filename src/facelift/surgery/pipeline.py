@@ -575,7 +575,8 @@ def _contact_ties(T, t_used) -> np.ndarray:
     names = list(T.cp_names)
     if "mouth_corner_l" not in names or "mouth_corner_r" not in names:
         return np.zeros((0, 2), np.int64)
-    key = (_tightness_key(T), silhouette_mod.CONTACT_EPS, MOUTH_TIE_RADIUS)
+    key = (_tightness_key(T), hashlib.sha1(np.ascontiguousarray(T.cp_vertex, dtype=np.int64).tobytes()).hexdigest(),
+           silhouette_mod.CONTACT_EPS, MOUTH_TIE_RADIUS)
     if key not in _CONTACTS:
         pairs = contact_pairs(T.mesh.V, T.mesh.F, eps=silhouette_mod.CONTACT_EPS)
         m = T.mesh.V[T.cp_vertex[[names.index("mouth_corner_l"), names.index("mouth_corner_r")]]]
@@ -716,7 +717,8 @@ def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_ds
                       f"is its own photograph and its calibration")
         D, rep = fit([c for c in cams if c.name not in stray])
         rep = {**rep, "photos_skipped": {**rep.get("photos_skipped", {}),
-                                         **{n: f"not its camera's photograph? ({v})" for n, v in stray.items()}}}
+                                         **{n: f"not its camera's photograph? ({v})" for n, v in stray.items()}},
+               "photos_stray": sorted(stray)}  # the stereo stage leaves them out too
     return _moved(TV_new, t_used, D), (t_used, D), {"enabled": True, **rep, "seconds": round(time.perf_counter() - t0, 4)}
 
 
@@ -809,18 +811,20 @@ def _photo_reader(photos=None):
 
 
 def _stereo(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *, options=None, b_keep=None,
-            read_photo=None, release=()):
+            read_photo=None, release=(), exclude=()):
     """``stereo``: the mask moved along its normals to where the photographs agree (:func:`facelift.surgery.stereo.fit_stereo`).
 
     As :func:`_silhouette`: the mask is rendered with the body faces the cut will
     keep; returns the template's vertices with the mask's moved, ``(t_used, D)``
-    and the report's ``stereo`` block.
+    and the report's ``stereo`` block.  ``exclude``: cameras not to use (the
+    photographs the silhouette fit found not to be their camera's: ``photos_stray``).
     """
     t0 = time.perf_counter()
     t_used, local, cpv = _mask_indexing(T, placed, release)
     if b_keep is None:
         _, b_keep = cut_mod.body_cut(ref.V, ref.F, ref.head1, B_dst, bases_dst)
-    D, rep = stereo_mod.fit_stereo(case.cameras.values(), TV_new[t_used], local, cpv, ref.V, ref.F[b_keep],
+    cams = [c for n, c in case.cameras.items() if n not in set(exclude)]
+    D, rep = stereo_mod.fit_stereo(cams, TV_new[t_used], local, cpv, ref.V, ref.F[b_keep],
                                    warn=warnings.warn, read_photo=read_photo, **(options or {}))
     return _moved(TV_new, t_used, D), (t_used, D), {"enabled": True, **rep, "seconds": round(time.perf_counter() - t0, 4)}
 
@@ -849,14 +853,16 @@ def _first_pass(case, T, cp, placed: _Placed, ref: _Refined, part, release, *, s
     b_keep = cut_mod.body_cut(work.V, work.F, work.head1, B_dst, bases_dst)[1]
     with warnings.catch_warnings():  # the second pass tells them
         warnings.simplefilter("ignore")
+        stray = ()
         if silhouette:
-            TV_new, _, _ = _silhouette(case, T, placed, work, TV_new, B_dst, bases_dst,
-                                       options={**(silhouette_options or {}), **REREAD_PASS["silhouette_options"]},
-                                       b_keep=b_keep, read_photo=read_photo, release=release)
+            TV_new, _, rep = _silhouette(case, T, placed, work, TV_new, B_dst, bases_dst,
+                                         options={**(silhouette_options or {}), **REREAD_PASS["silhouette_options"]},
+                                         b_keep=b_keep, read_photo=read_photo, release=release)
+            stray = rep.get("photos_stray", ())
         if stereo and REREAD_PASS["stereo"]:
             TV_new, _, _ = _stereo(case, T, placed, work, TV_new, B_dst, bases_dst,
                                    options={**(stereo_options or {}), **REREAD_PASS["stereo_options"]},
-                                   b_keep=b_keep, read_photo=read_photo, release=release)
+                                   b_keep=b_keep, read_photo=read_photo, release=release, exclude=stray)
     return TV0, TV_new
 
 
@@ -1166,8 +1172,9 @@ def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, 
     st_report = None
     if stereo:
         with timer.stage("stereo"):
-            TV_new, (t_used, D_st), st_report = _stereo(case, T, placed, work, TV_new, B_dst, bases_dst,
-                                                        options=stereo_options, b_keep=b_keep, read_photo=read_photo)
+            TV_new, (t_used, D_st), st_report = _stereo(
+                case, T, placed, work, TV_new, B_dst, bases_dst, options=stereo_options, b_keep=b_keep,
+                read_photo=read_photo, exclude=(sil_report or {}).get("photos_stray", ()))
             deformation = _follow(deformation, T, t_used, D_st)
     with timer.stage("cut"):
         cut = _cut(T, placed, work, cp_final, TV_new, B_dst, bases_dst, b_keep=b_keep)

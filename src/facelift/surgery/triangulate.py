@@ -329,22 +329,24 @@ def inconsistent_cameras(cameras: Mapping[str, Camera], points_2d: Mapping[str, 
     pixels.  Click by click (:func:`triangulate_cps`' ``drop_frac``) the wrong
     camera then outvotes a right one wherever it has a partner, and its CPs
     triangulate centimetres off with a small residual.  So, with three cameras
-    or more, each camera is left out in turn and the CPs triangulated from the
-    others: a camera is inconsistent when, without it, the other cameras agree
-    (median reprojection error <= ``drop_frac / 4`` of the image's larger side:
-    5 px on 1024 px photographs) while its own clicks lie a median of more than
-    ``drop_frac`` of it (20 px) from where they put the CPs, over ``min_cps``
-    CPs or more.  With three cameras, a camera shifted along the others'
-    epipolar lines makes every camera fit that rule (any two agree); then the
-    visual hull (``hull``, a closed Mesh) tells: the CPs triangulated without
-    the wrong camera lie on the person, a few millimetres from the hull (its
-    looseness), those triangulated with it centimetres off (the demo-like
-    captures e201 and e211 with one camera moved 2 cm: median |distance| 2.4 /
-    4.7 mm without it, 8-19 mm without either right one).  The camera whose
-    leaving out puts the CPs nearest the hull is the one, when that distance is
-    under ``hull_ratio`` of the next smallest.  All the cameras that fit are
-    returned when the hull cannot tell (or is not given).  Two cameras: nothing
-    can be told.
+    or more, each camera is left out in turn and the CPs clicked in three views
+    or more triangulated from the others.  Errors are in units of each camera's
+    ``drop_frac`` of its image's larger side (20 px on 1024 px photographs).
+    The others *agree* when their median error is under 1/4 of that; a camera
+    is wrong when leaving it out is the only leave-out after which the others
+    agree and its own clicks lie a median of more than that (``min_cps`` CPs or
+    more).  When several leave-outs make the others agree (three cameras: a
+    camera shifted along the others' epipolar lines, or two cameras close
+    together, one of them wrong, agree with each other), the clicks cannot
+    tell; the visual hull (``hull``, a closed Mesh) then may: the CPs
+    triangulated without the wrong camera lie on the person, a few millimetres
+    from the hull, those with it centimetres off (e201 and e211 with a camera
+    moved 2 cm: 2.4 / 4.7 mm against 8-19 mm).  The leave-out whose CPs lie
+    nearest the hull, under ``hull_ratio`` of the next, decides; its camera is
+    named if its own clicks are off.  Otherwise the cameras whose own clicks are
+    off are all returned (two or more: ambiguous, the caller keeps them) or
+    none (one: it could be a right camera far from two close ones).  Two
+    cameras: nothing can be told.
     """
     views = tuple(sorted(v for v in points_2d if v in cameras))
     N = len(views)
@@ -370,8 +372,9 @@ def inconsistent_cameras(cameras: Mapping[str, Camera], points_2d: Mapping[str, 
         m = seen[:, j]
         xn[m, j] = cam.normalized(uv[m, j])
         ideal[m, j] = cam.undistort_pixels(uv[m, j])
-    found = {}
-    for j, cam in enumerate(cams):
+    limit = drop_frac * np.array([max(cam.width, cam.height) for cam in cams], float)
+    agree, off, points = [], {}, {}
+    for j in range(N):
         keep = seen.copy()
         keep[:, j] = False
         rows = np.flatnonzero(seen[:, j] & (keep.sum(1) >= 2))
@@ -379,25 +382,27 @@ def inconsistent_cameras(cameras: Mapping[str, Camera], points_2d: Mapping[str, 
             continue
         X = refine_points(triangulate_dlt(xn[rows], keep[rows], R, t), ideal[rows], keep[rows], K, R, t)
         p, Xc = _project_ideal(X, K, R, t)
-        e = np.linalg.norm(p - ideal[rows], axis=2)
-        limit = drop_frac * max(cam.width, cam.height)
-        rest = float(np.median(e[keep[rows]]))
-        own = float(np.median(e[:, j]))
-        if rest <= limit / 4 and own > limit and np.all(Xc[..., 2][keep[rows]] > 0):
-            found[views[j]] = (own, int(len(rows)))
-    if len(found) > 1 and hull is not None:  # which camera's absence puts the CPs on the person
-        near = {}
-        for v in found:
-            j = views.index(v)
-            keep = seen.copy()
-            keep[:, j] = False
-            rows = np.flatnonzero(keep.sum(1) >= 2)
-            X = refine_points(triangulate_dlt(xn[rows], keep[rows], R, t), ideal[rows], keep[rows], K, R, t)
-            near[v] = float(np.median(np.abs(_hull_query(hull, X)[0][0])))
+        front = np.all((Xc[..., 2] > 0) | ~seen[rows], axis=1)  # a CP behind a camera says nothing here
+        if front.sum() < min_cps:
+            continue
+        e = np.linalg.norm(p - ideal[rows], axis=2)[front] / limit[None]
+        k = keep[rows][front]
+        if float(np.median(e[k])) <= 0.25:
+            agree.append(j)
+            points[j] = X[front]
+            own = float(np.median(e[:, j]))
+            if own > 1.0:
+                off[j] = (own * float(limit[j]), int(front.sum()))
+    if not off:
+        return {}
+    if len(agree) == 1:
+        return {views[j]: off[j] for j in agree if j in off}
+    if hull is not None:  # which leave-out puts the CPs on the person
+        near = {j: float(np.median(np.abs(_hull_query(hull, points[j])[0][0]))) for j in agree}
         order = sorted(near, key=near.get)
         if near[order[0]] < hull_ratio * near[order[1]]:
-            return {order[0]: found[order[0]]}
-    return found
+            return {views[order[0]]: off[order[0]]} if order[0] in off else {}
+    return {views[j]: v for j, v in off.items()} if len(off) > 1 else {}
 
 
 def _drop_wrong_clicks(X, xn, uv, seen, K, R, t, limit):
