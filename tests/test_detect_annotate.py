@@ -151,10 +151,19 @@ def test_drag_a_point_and_save(served, browser):
     old_doc = json.loads(served.case_path.read_text())
     old = np.array(old_doc["points_2d"]["face_left_30"]["nose_tip"])
     sel = "svg[data-cam='face_left_30'] circle[data-cp='nose_tip']"
-    el = _wait(lambda: d.find_elements(By.CSS_SELECTOR, sel))[0]
-    svg = d.find_element(By.CSS_SELECTOR, "svg[data-cam='face_left_30']")
-    px_per_screen = 1024 / svg.rect["width"]
-    ActionChains(d).click_and_hold(el).move_by_offset(15, 10).move_by_offset(15, 10).release().perform()
+    from selenium.common.exceptions import StaleElementReferenceException
+
+    for attempt in range(5):  # the page may redraw the view between finding the marker and pressing it (a loaded
+        try:                  # machine): find it again, nothing was moved yet
+            el = _wait(lambda: d.find_elements(By.CSS_SELECTOR, sel))[0]
+            svg = d.find_element(By.CSS_SELECTOR, "svg[data-cam='face_left_30']")
+            px_per_screen = 1024 / svg.rect["width"]
+            ActionChains(d).click_and_hold(el).perform()
+            break
+        except StaleElementReferenceException:
+            if attempt == 4:
+                raise
+    ActionChains(d).move_by_offset(15, 10).move_by_offset(15, 10).release().perform()
     d.find_element(By.ID, "save").click()
     _wait(lambda: d.find_element(By.ID, "status").text.startswith("saved"))
     new_doc = json.loads(served.case_path.read_text())
