@@ -493,3 +493,26 @@ def test_a_camera_whose_clicks_all_disagree_is_named_and_left_out():
                                 points_2d={k: v for k, v in bad.points_2d.items() if k in keep3})
     assert len(inconsistent_cameras(three.cameras, three.points_2d)) >= 2
     assert set(inconsistent_cameras(three.cameras, three.points_2d, hull=three.body)) == {"face_right_30"}
+
+
+@pytest.mark.filterwarnings("ignore:cameras 'a', 'b'")
+def test_a_refused_case_names_cameras_that_disagree(monkeypatch):
+    """When the CPs lie off the body and several cameras each disagree with the others (which one is wrong cannot be
+    told), the refusal names them instead of blaming the body alone."""
+    import pytest
+
+    import facelift.api as api
+    import facelift.surgery.triangulate as tr
+    from conftest import DEMO
+    from facelift.errors import CaseError
+
+    def off_body(case, cp, label):
+        raise CaseError(f"{label}: body: 26 of 45 CPs lie more than 10 mm outside the body")
+
+    monkeypatch.setattr(api, "_check_cps", off_body)
+    monkeypatch.setattr(tr, "inconsistent_cameras", lambda cams, p2, **kw: {"b": (40.0, 19), "a": (50.0, 19)})
+    with pytest.raises(CaseError, match=r"outside the body; or the cameras disagree: each of 'a', 'b'"):
+        api.check_case(DEMO)
+    monkeypatch.setattr(tr, "inconsistent_cameras", lambda cams, p2, **kw: {})
+    with pytest.raises(CaseError, match=r"outside the body$"):
+        api.check_case(DEMO)

@@ -61,7 +61,17 @@ def check_case(case, *, output=None):
     except FaceliftError as e:
         raise CaseError(f"{label}: {e}") from None
     cp = person_cps(case, tri)
-    _check_cps(case, cp, label)
+    try:
+        _check_cps(case, cp, label)
+    except CaseError as e:  # the body is not always the culprit: cameras that disagree put the CPs off it too
+        from facelift.surgery.triangulate import inconsistent_cameras
+
+        bad = inconsistent_cameras(case.cameras, case.points_2d)
+        if len(bad) < 2:
+            raise
+        names = ", ".join(f"'{n}'" for n in sorted(bad))
+        raise CaseError(f"{e}; or the cameras disagree: each of {names} has its clicks tens of pixels off where "
+                        f"the others put the CPs (a wrong calibration or photograph among them)") from None
     return case, tri
 
 
