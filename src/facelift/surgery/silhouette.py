@@ -230,31 +230,48 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
 # 2. rendering and the occluding contour
 
 
+@nb.njit(cache=True, nogil=True, inline="always")
+def _face_setup(uv, z, F, f, x0, y0, w, h):  # pragma: no cover - compiled
+    """Face ``f`` in box pixels: ``(ok, ax, ay, bx, by, cx, cy, inv, lo_x, hi_x, lo_y, hi_y)`` (``ok`` False:
+    a corner behind the camera or no area); the one setup of :func:`_zbuffer_kernel`, :func:`_face_grid` and
+    :func:`_zbuffer_at_kernel`, so that they draw the same pixels with the same arithmetic."""
+    a, b, c = F[f, 0], F[f, 1], F[f, 2]
+    ax, ay = uv[a, 0] - x0, uv[a, 1] - y0
+    bx, by = uv[b, 0] - x0, uv[b, 1] - y0
+    cx, cy = uv[c, 0] - x0, uv[c, 1] - y0
+    if z[a] <= 0.0 or z[b] <= 0.0 or z[c] <= 0.0:
+        return False, ax, ay, bx, by, cx, cy, 0.0, 1, 0, 1, 0
+    area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    if abs(area) < 1e-12:
+        return False, ax, ay, bx, by, cx, cy, 0.0, 1, 0, 1, 0
+    lo_x = max(int(np.ceil(min(ax, min(bx, cx)))), 0)
+    hi_x = min(int(np.floor(max(ax, max(bx, cx)))), w - 1)
+    lo_y = max(int(np.ceil(min(ay, min(by, cy)))), 0)
+    hi_y = min(int(np.floor(max(ay, max(by, cy)))), h - 1)
+    return True, ax, ay, bx, by, cx, cy, 1.0 / area, lo_x, hi_x, lo_y, hi_y
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _row_weights(ax, ay, bx, by, cx, cy, inv, py):  # pragma: no cover - compiled
+    """``(r0, s0, r1, s1)``: along pixel row ``py`` the barycentric weights are ``w0 = r0 + s0 px``,
+    ``w1 = r1 + s1 px``, ``w2 = 1 - w0 - w1`` (the edge functions are linear in ``px``)."""
+    r0 = ((bx) * (cy - py) - (by - py) * (cx)) * inv
+    s0 = (-(cy - py) + (by - py)) * inv
+    r1 = ((cx) * (ay - py) - (cy - py) * (ax)) * inv
+    s1 = (-(ay - py) + (cy - py)) * inv
+    return r0, s0, r1, s1
+
+
 @nb.njit(cache=True, nogil=True)
 def _zbuffer_kernel(uv, z, F, x0, y0, ids, depth, first):  # pragma: no cover - compiled
     h, w = ids.shape
     for f in range(F.shape[0]):
-        a, b, c = F[f, 0], F[f, 1], F[f, 2]
-        if z[a] <= 0.0 or z[b] <= 0.0 or z[c] <= 0.0:
+        ok, ax, ay, bx, by, cx, cy, inv, lo_x, hi_x, lo_y, hi_y = _face_setup(uv, z, F, f, x0, y0, w, h)
+        if not ok:
             continue
-        ax, ay = uv[a, 0] - x0, uv[a, 1] - y0
-        bx, by = uv[b, 0] - x0, uv[b, 1] - y0
-        cx, cy = uv[c, 0] - x0, uv[c, 1] - y0
-        area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
-        if abs(area) < 1e-12:
-            continue
-        inv = 1.0 / area
-        za, zb, zc = z[a], z[b], z[c]
-        lo_x = max(int(np.ceil(min(ax, min(bx, cx)))), 0)
-        hi_x = min(int(np.floor(max(ax, max(bx, cx)))), w - 1)
-        lo_y = max(int(np.ceil(min(ay, min(by, cy)))), 0)
-        hi_y = min(int(np.floor(max(ay, max(by, cy)))), h - 1)
+        za, zb, zc = z[F[f, 0]], z[F[f, 1]], z[F[f, 2]]
         for py in range(lo_y, hi_y + 1):
-            # the edge functions are linear in px: w = r + s px along the row
-            r0 = ((bx) * (cy - py) - (by - py) * (cx)) * inv
-            s0 = (-(cy - py) + (by - py)) * inv
-            r1 = ((cx) * (ay - py) - (cy - py) * (ax)) * inv
-            s1 = (-(ay - py) + (cy - py)) * inv
+            r0, s0, r1, s1 = _row_weights(ax, ay, bx, by, cx, cy, inv, py)
             for px in range(lo_x, hi_x + 1):
                 w0 = r0 + s0 * px
                 w1 = r1 + s1 * px
@@ -314,23 +331,11 @@ def _face_grid(uv, z, F, x0, y0, w, h, cell):  # pragma: no cover - compiled
     count = np.zeros(gw * gh + 1, np.int64)
     for f in range(m):
         bbox[f, 0], bbox[f, 1], bbox[f, 2], bbox[f, 3] = 1, 0, 1, 0
-        a, b, c = F[f, 0], F[f, 1], F[f, 2]
-        if z[a] <= 0.0 or z[b] <= 0.0 or z[c] <= 0.0:
-            continue
-        ax, ay = uv[a, 0] - x0, uv[a, 1] - y0
-        bx, by = uv[b, 0] - x0, uv[b, 1] - y0
-        cx, cy = uv[c, 0] - x0, uv[c, 1] - y0
-        area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
-        if abs(area) < 1e-12:
-            continue
-        lo_x = max(int(np.ceil(min(ax, min(bx, cx)))), 0)
-        hi_x = min(int(np.floor(max(ax, max(bx, cx)))), w - 1)
-        lo_y = max(int(np.ceil(min(ay, min(by, cy)))), 0)
-        hi_y = min(int(np.floor(max(ay, max(by, cy)))), h - 1)
-        if lo_x > hi_x or lo_y > hi_y:
+        ok, _ax, _ay, _bx, _by, _cx, _cy, iv, lo_x, hi_x, lo_y, hi_y = _face_setup(uv, z, F, f, x0, y0, w, h)
+        if not ok or lo_x > hi_x or lo_y > hi_y:
             continue
         bbox[f, 0], bbox[f, 1], bbox[f, 2], bbox[f, 3] = lo_x, hi_x, lo_y, hi_y
-        inv[f] = 1.0 / area
+        inv[f] = iv
         for gy in range(lo_y // cell, hi_y // cell + 1):
             for gx in range(lo_x // cell, hi_x // cell + 1):
                 count[gy * gw + gx + 1] += 1
@@ -366,11 +371,7 @@ def _zbuffer_at_kernel(uv, z, F, x0, y0, cell, gw, bbox, inv, start, items, qi, 
             ax, ay = uv[a, 0] - x0, uv[a, 1] - y0
             bx, by = uv[b, 0] - x0, uv[b, 1] - y0
             cx, cy = uv[c, 0] - x0, uv[c, 1] - y0
-            iv = inv[f]
-            r0 = ((bx) * (cy - py) - (by - py) * (cx)) * iv
-            s0 = (-(cy - py) + (by - py)) * iv
-            r1 = ((cx) * (ay - py) - (cy - py) * (ax)) * iv
-            s1 = (-(ay - py) + (cy - py)) * iv
+            r0, s0, r1, s1 = _row_weights(ax, ay, bx, by, cx, cy, inv[f], py)
             w0 = r0 + s0 * px
             w1 = r1 + s1 * px
             w2 = 1.0 - w0 - w1
