@@ -26,13 +26,7 @@ def reread(case):
     T = case.template
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        tri, cp = P._triangulate(case)
-        placed = P._place(T, cp, case.up)
-        ref = P._refine(case.body, cp, placed, max_levels=3)
-        part, _ = P._head_part(ref, cp, placed.up)
-        opts = dict(seam="pull", seam_radius=0.75, deform="pyramids_hull", deform_options=None, silhouette=True,
-                    silhouette_options=None, stereo=True, stereo_options=None, photos=None)
-        cp2, _ = P._reread_depths(case, T, tri, cp, placed, ref, part, opts)
+        tri, cp, cp2, _ = P.reread_cps(case)
     return P._one_view(case, T, tri), cp, cp2
 
 

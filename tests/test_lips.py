@@ -43,8 +43,6 @@ def test_outward_pull_moves_tied_vertices_together():
     """A sphere (r 75 mm) in a tight hull (80 mm): the pull moves it out ~4 mm; a vertex tied to a held one stays."""
     s = trimesh.creation.icosphere(4)
     V, F = np.asarray(s.vertices) * 0.075, np.asarray(s.faces, np.int64)
-    h = trimesh.creation.icosphere(5)
-    hV = np.asarray(h.vertices) * 0.080
     # the hull's closest point, signed distance and normal of a sphere
     u = V / np.linalg.norm(V, axis=1, keepdims=True)
     S, C, N = np.linalg.norm(V, axis=1) - 0.080, u * 0.080, u

@@ -179,13 +179,7 @@ def test_one_view_cps_get_their_depth_from_a_first_pass_of_the_photo_stages():
     case = dataclasses.replace(case, points_2d=pts)
     truth = json.loads((DEMO.parent / "ground_truth" / "cps.json").read_text())["points"]
     X_true = np.array([truth[n] for n in T.cp_names]) * case.scale
-    tri, cp = P._triangulate(case)
-    placed = P._place(T, cp, case.up)
-    ref = P._refine(case.body, cp, placed, max_levels=3)
-    part, _ = P._head_part(ref, cp, placed.up)
-    opts = dict(seam="pull", seam_radius=0.75, deform="pyramids_hull", deform_options=None, silhouette=True,
-                silhouette_options=None, stereo=True, stereo_options=None, photos=None)
-    cp2, rep = P._reread_depths(case, T, tri, cp, placed, ref, part, opts)
+    tri, cp, cp2, rep = P.reread_cps(case)
     one = np.array([T.cp_names.index(n) for n in drop])
     assert sorted(P._one_view(case, T, tri)) == sorted(one)
     assert set(rep["moved"]) <= set(drop) and len(rep["moved"]) >= 6

@@ -80,7 +80,7 @@ from facelift.surgery.triangulate import (Triangulation, click_rays, depth_from_
 from facelift.surgery import verdict as verdict_mod
 from facelift.surgery.verdict import NEAR_FACE, removed_mask_faces, verdict
 
-__all__ = ["FACE_KIND", "NEAR_FACE", "STAGES", "Deformation", "Result", "consistent_cameras", "cp_sources", "person_cps", "run",
+__all__ = ["FACE_KIND", "NEAR_FACE", "STAGES", "Deformation", "Result", "consistent_cameras", "cp_sources", "person_cps", "reread_cps", "run",
            "triangulate_case"]
 
 #: :func:`run`'s stages, in order (each timed under its name, and told to ``progress``)
@@ -928,6 +928,21 @@ def _reread_depths(case, T, tri, cp, placed: _Placed, ref: _Refined, part, opts)
     out[one] = O + lam[:, None] * D
     moves = np.einsum("ij,ij->i", out[one] - cp[one], D)
     return out, {"enabled": True, "moved": {n: round(1e3 * float(m), 3) for n, m in zip(names, moves) if abs(m) > 1e-6}}
+
+
+def reread_cps(case):
+    """``(tri, cp, cp_reread, report)``: :func:`run`'s stages up to ``reread`` with its defaults (the default
+    deformer, seam pull, silhouette fit and stereo), for looking at the re-read of the one-view CPs' depths
+    alone (:func:`_reread_depths`; ``cp`` before, ``cp_reread`` after, template CP order)."""
+    T = case.template
+    tri, cp = _triangulate(case)
+    placed = _place(T, cp, case.up)
+    ref = _refine(case.body, cp, placed, max_levels=3)
+    part, _ = _head_part(ref, cp, placed.up)
+    opts = dict(seam="pull", seam_radius=0.75, deform="pyramids_hull", deform_options=None, silhouette=True,
+                silhouette_options=None, stereo=True, stereo_options=None, photos=None)
+    cp2, rep = _reread_depths(case, T, tri, cp, placed, ref, part, opts)
+    return tri, cp, cp2, rep
 
 
 def _moves_near(V, M, P, D, radius) -> np.ndarray:
