@@ -438,7 +438,6 @@ def _refine_part(body, head, placed: _Placed, *, max_levels) -> _Refined | None:
         return None
     try:
         part = submesh.extract(body.V, body.F, region, lids=False)  # the guard below keeps the stages off its rim
-        q = len(part.faces)
         Vs, Fs, heads, slivers, alive = subdivide.repair_slivers(part.V, part.F, head[part.faces], return_alive=True)
         refined = subdivide.refine_region(Vs, Fs, heads, placed.target_edge, max_levels=max_levels)
     except (submesh.PartError, MeshError):
