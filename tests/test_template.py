@@ -509,7 +509,7 @@ def test_builtin_bases_well_shaped(mk):
 # --------------------------------------------------------------------------
 # properties
 
-from hypothesis import given, settings  # noqa: E402
+from hypothesis import example, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 
@@ -527,6 +527,7 @@ quats = st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(lambda q: np.l
 
 @settings(max_examples=25, deadline=None)
 @given(q=quats, s=st.floats(0.01, 100.0), t=st.lists(st.floats(-10, 10), min_size=3, max_size=3))
+@example(q=[0.0622565269583355, 0.0, -1.0, -0.0622565269583355], s=64.44159101014021, t=[0.0, 0.0, 0.0])
 def test_pyramid_checks_invariant_under_similarity(mk, q, s, t):
     from facelift.surgery.template import _check_pyramids
 
@@ -557,3 +558,20 @@ def test_mesh_not_oriented(tmp_path):
     F[10] = F[10, [0, 2, 1]]
     trimesh.Trimesh(np.asarray(m.vertices), F, process=False).export(d / "head.ply")
     _expect(d, "mesh: head.ply: faces are not consistently oriented")
+
+
+def test_arcs_on_one_great_circle_cross_only_where_they_overlap():
+    """The template's temples and tragi lie in one plane through its barycenter: their arcs share a great circle,
+    where the side tests only read rounding (the loop check failed at random under rotation and scale)."""
+    from facelift.surgery.template import _arcs_cross
+
+    def u(deg):
+        a = np.radians(deg)
+        return np.array([np.cos(a), np.sin(a), 0.0])
+
+    assert not _arcs_cross(u(10), u(60), u(190), u(240))  # opposite sides of the circle
+    assert _arcs_cross(u(10), u(60), u(40), u(90))  # overlapping
+    assert not _arcs_cross(u(10), u(60), u(60), u(90))  # sharing an end only
+    assert _arcs_cross(np.array([1.0, 0, 0]), np.array([0, 1.0, 0]),
+                       np.array([0.6, 0.6, -0.5]) / np.linalg.norm([0.6, 0.6, -0.5]),
+                       np.array([0.6, 0.6, 0.5]) / np.linalg.norm([0.6, 0.6, 0.5]))  # a plain crossing

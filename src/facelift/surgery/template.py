@@ -194,9 +194,24 @@ def _spherical_corner_angles(D: np.ndarray, T: np.ndarray) -> np.ndarray:
 
 
 def _arcs_cross(p1, p2, q1, q2) -> bool:
-    """Do great-circle arcs p1p2 and q1q2 (unit vectors, each < pi) cross?"""
+    """Do great-circle arcs p1p2 and q1q2 (unit vectors, each < pi) cross?
+
+    Arcs on one great circle (their planes through the centre the same, up to
+    rounding: a symmetric template's temples and tragi lie in one plane through
+    its barycenter) cross when they overlap; the side tests below would only
+    read the rounding's signs there (the check failed at random under rotation
+    and scale).
+    """
     n1 = np.cross(p1, p2)
     n2 = np.cross(q1, q2)
+    if np.linalg.norm(np.cross(n1, n2)) <= 1e-9 * np.linalg.norm(n1) * np.linalg.norm(n2):
+        def ang(a, b):
+            return float(np.arctan2(np.linalg.norm(np.cross(a, b)), np.dot(a, b)))
+
+        def inside(r, a, b):  # strictly within arc ab
+            return abs(ang(a, r) + ang(r, b) - ang(a, b)) < 1e-9 and ang(a, r) > 1e-9 and ang(r, b) > 1e-9
+
+        return inside(q1, p1, p2) or inside(q2, p1, p2) or inside(p1, q1, q2) or inside(p2, q1, q2)
     s_q1, s_q2 = np.dot(n1, q1), np.dot(n1, q2)
     s_p1, s_p2 = np.dot(n2, p1), np.dot(n2, p2)
     if s_q1 * s_q2 >= 0 or s_p1 * s_p2 >= 0:
