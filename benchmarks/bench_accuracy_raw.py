@@ -83,7 +83,8 @@ METHODS = {
                             {"stereo": False}),
     "pyramids_hull": ("default: pyramids_hull_nomvs + multi-view photo-consistency refinement of the mask "
                       "(surgery.stereo: patch NCC along the normals) + the one-view CPs' depths re-read from a "
-                      "first pass of the photo stages (pipeline._reread_depths)", {}),
+                      "first pass of the photo stages (pipeline._reread_depths) + the band along the seam below the face held as deep "
+                      "inside the hull as its looseness read on its outline in the photographs (pipeline._with_looseness)", {}),
     "pyramids_hull_rim": ("default + one-view CPs on another photograph's occluding contour moved along their ray "
                           "onto its silhouette (stereo.place_on_rims, moves <= 3 mm)",
                           {"cp_depth": True, "cp_depth_options": {"max_move": 0.003}}),
@@ -112,6 +113,18 @@ METHODS = {
     "pyramids_hull_noout": ("default without the outward pull", {"deform_options": {"outward": False}}),
     "pyramids_hull_sr125": ("default with the seam pull's band 1.25 spacings wide", {"seam_radius": 1.25}),
     "pyramids_hull_sr05": ("default with the seam pull's band 0.5 spacings wide", {"seam_radius": 0.5}),
+    "pyramids_hull_noloose": ("the default without the hull's looseness read in the photographs (the default until "
+                              "it, session 8)", {"deform_options": {"looseness": None}}),
+    "pyramids_hull_loose_mask": ("the looseness for the mask's band alone (5 cm), not the body's",
+                                 {"deform_options": {"looseness_body": 0.0}}),
+    "pyramids_hull_loose_body": ("the looseness for the body's band alone (5 cm beyond the seam), not the mask's",
+                                 {"deform_options": {"looseness_band": 0.0}}),
+    "pyramids_hull_loose_all": ("the looseness along the whole seam (not only below the barycenter)",
+                                {"deform_options": {"looseness_below": None}}),
+    "pyramids_hull_loose_prior": ("the default with the CP-wide offset as the looseness everywhere (the photographs' "
+                                  "readings ignored: looseness_weight 1e9)", {"deform_options": {"looseness_weight": 1e9}}),
+    "pyramids_hull_loose_body3": ("the default with the body's band 3 cm wide", {"deform_options": {"looseness_body": 0.03}}),
+    "pyramids_hull_loose_body7": ("the default with the body's band 7 cm wide", {"deform_options": {"looseness_body": 0.07}}),
     "pyramids_hull_refine": ("pyramids_hull_nosil + --refine-holes (Liepa refinement and fairing)",
                              {"refine_holes": True, "silhouette": False, "stereo": False}),
 }

@@ -33,7 +33,7 @@ from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique
 from facelift.surgery.pyramids import transform_points
 
 __all__ = ["DEFORMERS", "SEAMS", "pyramid_warp", "pyramids_hull_warp", "hull_offset_from_cps", "tps_warp", "nricp_warp",
-           "seam_pull", "seam_pullable", "polyline_closest", "slice_tightness", "outward_pull", "local_looseness"]
+           "seam_pull", "seam_pullable", "band_looseness_pull", "polyline_closest", "slice_tightness", "outward_pull", "local_looseness"]
 
 DEFORMERS = ("pyramids_hull", "pyramids", "tps", "nricp")
 
@@ -142,6 +142,7 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
                        clamp=True, band=0.0, cp_falloff=0.04, tightness=None, section_radius=None, outward=False,
                        outward_tol=0.001, outward_spread=0.008, outward_max=0.006, outward_cp_radius=0.006,
                        outward_kappa=0.015, outward_local=0.0, outward_hold=1.0, outward_ties=None,
+                       looseness=None, looseness_width=0.02, looseness_weight=1.0, looseness_band=0.05, looseness_below=None,
                        return_outward=False):
     """Paper III-B pyramids, then the visual-hull constraint: no part of the face outside the hull.
 
@@ -217,6 +218,16 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         face error there); 0: free (the release before).
     outward_ties : (k, 2) int, optional
         Vertex pairs of ``V`` whose outward moves are tied (:func:`outward_pull`'s ``ties``).
+    looseness : ``(anchors (k, 3), depth (k,))``, optional
+        The hull's looseness measured at points of its surface (metres;
+        :func:`facelift.surgery.silhouette.hull_looseness`: on its outline in the
+        photographs).  The clamp's depth (and the outward pull's target) at each
+        point is then ``max(offset, L(p))``, ``L`` their :func:`local_looseness`
+        (kernel ``looseness_width``, prior ``offset`` with weight
+        ``looseness_weight``): where the photographs show the hull looser than the
+        CPs say (the neck under the jaw), the face goes as deep.  Away from every
+        anchor ``L`` falls back to ``offset``; ``depth`` is clipped at 0 (the hull
+        contains the person) and at ``0.03 diag``.
     return_outward : bool
         Also return the outward pull's part of the displacement (zeros without ``outward``).
 
@@ -274,30 +285,52 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
     diag = float(np.linalg.norm(P.max(0) - P.min(0)))
     if isinstance(offset, str):
         offset = min(_offset_from_depths(S_cps, 1e-6 * diag), 0.03 * diag)  # = hull_offset_from_cps
+    depth = offset
+    if looseness is not None and len(np.reshape(looseness[1], -1)) and len(F) and looseness_band > 0:
+        g = _outer_band_distance(P, np.asarray(F, dtype=np.int64))  # path length to the mask's border (the seam)
+        beta = _smoothstep(1.0 - g / looseness_band)
+        if looseness_below is not None:  # (up (3,), ramp): only below the barycenter, fading over ``ramp``
+            up, ramp = np.asarray(looseness_below[0], float), float(looseness_below[1])
+            beta = beta * _smoothstep(((np.asarray(B_new, float) - P) @ up) / ramp)
+        near = beta > 0
+        L = np.full(len(P), float(offset))
+        L[near] = local_looseness(P[near], looseness[0], np.clip(np.asarray(looseness[1], float), 0.0, 0.03 * diag),
+                                  width=looseness_width, prior=offset, prior_weight=looseness_weight)
+        depth = offset + beta * np.maximum(L - offset, 0.0)
+    depth_v = np.broadcast_to(np.asarray(depth, dtype=np.float64), S.shape)
     D = np.zeros_like(P)
     if clamp:
-        move = S > -offset
-        D[move] = C[move] - offset * N[move] - P[move]
+        move = S > -depth_v
+        D[move] = C[move] - depth_v[move, None] * N[move] - P[move]
     if band > 0:
         g = _outer_band_distance(P, np.asarray(F, dtype=np.int64))
         wb = _smoothstep(1.0 - g / (band * diag))[:, None]
         D = wb * (C - P) + (1.0 - wb) * D
     if cp_falloff > 0:
         d_cp, _ = cKDTree(cps).query(P)
-        D *= _smoothstep(d_cp / (cp_falloff * diag))[:, None]
+        D *= _smoothstep(d_cp / (cp_falloff * diag))[:, None]  # (d_cp: also for the band's clamp, below)
     D_out = np.zeros_like(P)
     if outward:
         if tightness is None or len(F) == 0:
             raise ValueError("pyramids_hull_warp: outward needs the mask's faces F and its tightness")
-        loose = None
+        loose = None if np.ndim(depth) == 0 else depth
         if outward_local > 0:
             Sc, _, _, _ = igl.signed_distance(cps, body_V, body_F, sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
             _, vi = cKDTree(P).query(cps)
             use = (np.asarray(tightness, float)[vi] < outward_tol) & (np.abs(Sc) > 1e-6 * diag)
-            loose = local_looseness(P, cps[use], np.maximum(-Sc[use], 0.0), width=outward_local, prior=offset)
+            loc = local_looseness(P, cps[use], np.maximum(-Sc[use], 0.0), width=outward_local, prior=offset)
+            loose = loc if loose is None else np.maximum(loose, loc)
         D_out = outward_pull(P, F, S, C, N, tightness, offset, cps, tol=outward_tol, spread=outward_spread,
                              max_pull=outward_max, cp_radius=outward_cp_radius, radius=section_radius,
                              kappa=outward_kappa, looseness=loose, hold=outward_hold, ties=outward_ties)
+    if clamp and np.ndim(depth):  # the band's deeper clamp, a mask-wide term: with the outward pull's part
+        D0 = np.zeros_like(P)
+        m0 = S > -offset
+        D0[m0] = C[m0] - offset * N[m0] - P[m0]
+        if cp_falloff > 0:
+            D0 *= _smoothstep(d_cp / (cp_falloff * diag))[:, None]
+        D_out = D_out + (D - D0)
+        D = D0
     return (P + D + D_out, D_out) if return_outward else P + D + D_out
 
 
@@ -725,3 +758,54 @@ def seam_pullable(cp_on_body, cp_measured, radius, *, max_slope: float = 0.75):
     """
     d = np.linalg.norm(np.asarray(cp_measured, float) - np.asarray(cp_on_body, float), axis=1)
     return d <= max_slope * radius / 1.5
+
+
+
+def band_looseness_pull(V, N, inside, region, seam, depth, *, radius, below=None, B=None):
+    """The body's band beyond the seam held at least ``depth`` inside the visual hull, fading to nothing at ``radius``.
+
+    An improvement of ours (not in the paper; issue 11: the neck).  A visual
+    hull contains the person; where its looseness is measured
+    (:func:`facelift.surgery.silhouette.hull_looseness`, interpolated by
+    :func:`local_looseness`) the skin lies ``depth`` inside it.  The body's
+    vertices within ``radius`` of the seam (the external CPs' polyline) are
+    moved inwards along the hull's normal to that depth times a weight
+    falling from 1 on the seam to 0 at ``radius``; a vertex already that
+    deep (the seam pull may have put it there) does not move, and no vertex
+    moves outwards::
+
+        w(P) = S(1 - r(P) / radius)                       (r: distance to the seam polyline)
+        P'   = P - max(0, w(P) depth(P) - s(P)) N(P)      (s: P's depth inside the hull, >= 0)
+
+    Parameters
+    ----------
+    V : (n, 3) float, the body (after the seam pull); N : (n, 3) float, the hull's unit outward normals there
+    inside : (n,) float, each vertex's depth inside the visual hull (``s``; negative: outside, taken as 0)
+    region : (n,) bool, the vertices allowed to move (the others are returned unchanged)
+    seam : (k, 3) float, the external CPs in loop order
+    depth : (n,) float, the hull's looseness at each vertex (negative values count as 0)
+    radius : float, > 0, the band's width (units of ``V``)
+    below : ``(up (3,), ramp)``, optional: only below ``B`` along ``up``, fading over ``ramp``
+    B : (3,) float, the barycenter (with ``below``)
+
+    Returns
+    -------
+    D : (n, 3) float, the displacement (``V + D``); zero outside ``region``, beyond ``radius`` and where
+    ``depth`` is 0
+    """
+    V = np.asarray(V, dtype=np.float64)
+    D = np.zeros_like(V)
+    if not radius > 0:
+        raise ValueError(f"radius must be positive, got {radius!r}")
+    idx = np.flatnonzero(np.asarray(region, dtype=bool))
+    if len(idx) == 0:
+        return D
+    r, _, _ = polyline_closest(V[idx], np.asarray(seam, dtype=np.float64))
+    w = _smoothstep(1.0 - r / radius)
+    if below is not None:
+        up, ramp = np.asarray(below[0], float), float(below[1])
+        w = w * _smoothstep(((np.asarray(B, float) - V[idx]) @ up) / ramp)
+    target = w * np.maximum(np.asarray(depth, dtype=np.float64)[idx], 0.0)
+    move = np.maximum(target - np.maximum(np.asarray(inside, dtype=np.float64)[idx], 0.0), 0.0)
+    D[idx] = -move[:, None] * np.asarray(N, dtype=np.float64)[idx]
+    return D

@@ -141,7 +141,7 @@ class Deformation:
         if self.method == "pyramids_hull":
             V, F, head = self.hull
             opts = {k: v for k, v in self.options.items()
-                    if k not in ("outward", "tightness", "section_radius", "outward_ties")}
+                    if k not in ("outward", "tightness", "section_radius", "outward_ties", "looseness_body")}
             out = deform_mod.pyramids_hull_warp(P, np.zeros((0, 3), np.int64), self.B_src, self.bases_src,
                                                 self.B_dst, self.bases_dst, V, F, body_faces=head, **opts)
             if self.residual is not None and len(P):
@@ -611,6 +611,7 @@ def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_optio
         # the body after the seam pull (measured: clamping onto the pulled body costs 0.1 mm mean)
         VH = ref.hull_V
         opts = dict(deform_options or {})
+        opts.pop("looseness_body", None)  # the body's band (:func:`_band_pull`), not the deformer's
         opts.setdefault("outward", OUTWARD_DEFAULT)
         if opts["outward"] and opts.get("tightness") is None:  # where the hull is tight (template's sections)
             depth, radius = _tightness(T)
@@ -828,6 +829,124 @@ def _stereo(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *
     return _moved(TV_new, t_used, D), (t_used, D), {"enabled": True, **rep, "seconds": round(time.perf_counter() - t0, 4)}
 
 
+#: whether ``deform="pyramids_hull"`` with the silhouette fit measures the visual hull's looseness on its outline in
+#: the photographs (:func:`_hull_looseness`) and holds the band along the seam below the face's barycenter that deep
+#: inside the hull: the mask's band (``deform_options["looseness_band"]``, :func:`facelift.surgery.deform.pyramids_hull_warp`)
+#: and the body's beyond the seam (``"looseness_body"``, :func:`_band_pull`), unless ``deform_options`` say
+#: ``{"looseness": None}``.  Chosen on the tuning captures t101-t104 (``benchmarks/results/neck.md``):
+#: 0.949 / 3.24 -> 0.812 / 2.84 mm (median mean / p95), better on all four
+HULL_LOOSENESS_DEFAULT = True
+
+#: :data:`HULL_LOOSENESS_DEFAULT`'s keywords (metres): the mask's band and the body's band widths from the seam,
+#: and "up": only below the barycenter (fading over :data:`LOOSENESS_RAMP`).  Along the whole seam the forehead and
+#: temples of t102 got worse (1.25 -> 1.30 mm); bands of 3 / 7 cm for the body: 0.852 / 3.05, 0.814 / 2.87
+LOOSENESS_OPTIONS = {"looseness_band": 0.05, "looseness_body": 0.05, "looseness_below": "up"}
+
+#: :func:`_hull_looseness`: how far beyond the CPs' box (metres) the hull's outline is read, and the cell (metres)
+#: the readings are averaged in; :data:`LOOSENESS_OPTIONS`' ramp below the barycenter (metres)
+LOOSENESS_PAD = 0.05
+LOOSENESS_CELL = 0.004
+LOOSENESS_RAMP = 0.02
+
+
+def _hull_looseness(case, cp, read_photo, *, pad: float = LOOSENESS_PAD, cell: float = LOOSENESS_CELL):
+    """``(anchors (k, 3), depth (k,))``: the visual hull's looseness read on its outline in each photograph.
+
+    :func:`facelift.surgery.silhouette.hull_looseness` on the input body's faces round the head (the CPs'
+    box, ``pad`` wider, and a margin for what may occlude it), in every photograph that can be keyed (or whose
+    silhouette mask the case gives); the readings averaged per ``cell`` (one anchor per few millimetres of
+    outline).  Not in the paper (issue 11: the neck under the jaw, which no contour of the mask reaches).
+    """
+    from facelift.errors import FaceliftError
+
+    V = np.asarray(case.body.V, dtype=np.float64)
+    F = np.asarray(case.body.F, dtype=np.int64)
+    lo, hi = cp.min(axis=0) - 2 * pad, cp.max(axis=0) + 2 * pad
+    F = F[np.all((V[F].min(axis=1) >= lo) & (V[F].max(axis=1) <= hi), axis=1)]
+    masks = {n: case.dir / c["mask"] for n, c in case.raw.get("cameras", {}).items()
+             if isinstance(c, dict) and "mask" in c}
+    Ps, Ls = [np.zeros((0, 3))], [np.zeros(0)]
+    for cam in case.cameras.values():
+        if cam.image is None and cam.name not in masks:
+            continue
+        box = silhouette_mod.view_box(cam, cp, pad=pad)
+        if box is None:
+            continue
+        try:
+            if cam.name in masks:
+                from facelift.io.images import read_mask
+
+                alpha = np.clip(read_mask(masks[cam.name], cam.width, cam.height), 0, 1).astype(np.float32)
+            else:
+                fg = silhouette_mod.foreground(read_photo(cam), box=box)
+                if not fg.usable:
+                    continue
+                alpha = fg.alpha
+        except (FaceliftError, OSError, ValueError):
+            continue
+        P, _, L = silhouette_mod.hull_looseness(cam, alpha, V, F, box)
+        Ps.append(P)
+        Ls.append(L)
+    P, L = np.vstack(Ps), np.concatenate(Ls)
+    if len(P) == 0:
+        return P, L
+    key = np.floor(P / cell).astype(np.int64)
+    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    A = np.zeros((len(cnt), 3))
+    np.add.at(A, inv, P)
+    d = np.bincount(inv, weights=L, minlength=len(cnt))
+    return A / cnt[:, None], d / cnt
+
+
+def _with_looseness(case, cp, placed: _Placed, deform_options, read_photo):
+    """``(deform_options, report block)``: :data:`LOOSENESS_OPTIONS` under the caller's, with the readings of
+    :func:`_hull_looseness` as ``"looseness"`` (``"looseness_below": "up"`` made the person's up)."""
+    A, L = _hull_looseness(case, cp, read_photo)
+    o = {**LOOSENESS_OPTIONS, **(deform_options or {}), "looseness": (A, L)}
+    if isinstance(o.get("looseness_below"), str):
+        o["looseness_below"] = (np.asarray(placed.up, dtype=np.float64), LOOSENESS_RAMP)
+    rep = {"enabled": True, "readings": int(len(L)),
+           "median_mm": round(1e3 * float(np.median(L)), 3) if len(L) else None,
+           "p90_mm": round(1e3 * float(np.percentile(L, 90)), 3) if len(L) else None}
+    return o, rep
+
+
+def _band_pull(T, cp_final, work: _Refined, deform, deform_options) -> _Refined:
+    """The body's band beyond the lower seam held the measured looseness inside the hull (:func:`facelift.surgery.deform.band_looseness_pull`).
+
+    Only with ``deform="pyramids_hull"``, measured looseness (``deform_options["looseness"]``, :func:`_hull_looseness`)
+    and ``deform_options["looseness_body"]`` (the band's width, metres) > 0; else ``work`` itself.
+    """
+    import igl
+
+    o = deform_options or {}
+    radius = float(o.get("looseness_body", 0.0) or 0.0)
+    samples = o.get("looseness")
+    if deform != "pyramids_hull" or radius <= 0 or not isinstance(samples, tuple) or len(samples[0]) == 0:
+        return work
+    H, F = work.hull_V, np.asarray(work.F, dtype=np.int64)
+    S, _, _, N = igl.signed_distance(np.ascontiguousarray(work.V), np.ascontiguousarray(H), F,
+                                     sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
+    N = N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
+    seam = cp_final[T.external_loop()]
+    movable = np.zeros(len(work.V), bool)
+    movable[F.ravel()] = True
+    inner = ~np.asarray(T.cp_external, bool)
+    offset = deform_mod.hull_offset_from_cps(cp_final[inner], H, F, tol=1e-6)
+    near = np.flatnonzero(movable)
+    near = near[np.all((work.V[near] >= seam.min(0) - radius) & (work.V[near] <= seam.max(0) + radius), axis=1)]
+    L = np.zeros(len(work.V))
+    L[near] = deform_mod.local_looseness(work.V[near], samples[0], np.clip(samples[1], 0.0, None),
+                                         width=o.get("looseness_width", 0.02), prior=offset,
+                                         prior_weight=o.get("looseness_weight", 1.0))
+    region = np.zeros(len(work.V), bool)
+    region[near] = True
+    D = deform_mod.band_looseness_pull(work.V, N, -S, region, seam, L, radius=radius, below=o.get("looseness_below"),
+                                       B=T.barycenter(cp_final))
+    return dataclasses.replace(work, V=work.V + D, V_hull=H, heights=None)
+
+
 def _one_view(case, T, tri) -> np.ndarray:
     """Template CP indices of the CPs placed from one photograph (``one_view_hull``), template CP order."""
     src = {r["cp"]: r["source"] for r in tri.table()}
@@ -846,6 +965,7 @@ def _first_pass(case, T, cp, placed: _Placed, ref: _Refined, part, release, *, s
     """
     work = ref if part is None else _on_part(ref, part)
     cp_final, work = _snap(T, cp, work, seam=seam, seam_radius=seam_radius)
+    work = _band_pull(T, cp_final, work, deform, deform_options)
     TV_new, B_dst, bases_dst, _ = _transform(T, placed, work, cp_final, deform, deform_options)
     TV0 = TV_new
     read_photo = _photo_reader(photos)
@@ -1170,6 +1290,7 @@ def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, 
     work = ref if part is None else _on_part(ref, part)
     with timer.stage("snap"):
         cp_final, work = _snap(T, cp, work, seam=seam, seam_radius=seam_radius)
+        work = _band_pull(T, cp_final, work, deform, deform_options)
         ref_w = _to_whole(ref, part, work)
     with timer.stage("transform"):
         TV_new, B_dst, bases_dst, residual = _transform(T, placed, work, cp_final, deform, deform_options)
@@ -1399,6 +1520,11 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     finally:
         if pool is not None:
             pool.shutdown(wait=False)
+    loose_report = {"enabled": False}
+    if (deform == "pyramids_hull" and sil_on
+            and (deform_options or {}).get("looseness", "photos" if HULL_LOOSENESS_DEFAULT else None) == "photos"):
+        with timer.stage("transform"):  # the hull's looseness on its outline in the photographs
+            deform_options, loose_report = _with_looseness(case, cp, placed, deform_options, _photo_reader(photos))
     opts = dict(seam=seam, seam_radius=seam_radius, deform=deform, deform_options=deform_options,
                 hole_weight=hole_weight, refine_holes=refine_holes, check_intersections=check_intersections,
                 silhouette=sil_on, silhouette_options=silhouette_options,
@@ -1444,6 +1570,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     report["stereo"] = s_["stereo"] if s_["stereo"] is not None else {"enabled": False}
     report["cp_depth"] = cpd_report
     report["cp_reread"] = reread_report
+    report["hull_looseness"] = loose_report
     report["cameras_left_out"] = cameras_left_out
     report["seam_snapped"] = [] if seam == "snap" else [
         T.cp_names[i] for i in np.flatnonzero(T.cp_external) if np.any(cp_final[i] != cp[i])]

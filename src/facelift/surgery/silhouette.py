@@ -46,7 +46,7 @@ from facelift.geometry.mesh import contact_pairs
 from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges
 
 __all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "Layer", "View", "edge_faces", "fit_photographs", "foreground",
-           "make_view", "match_silhouette", "occluding_contour", "outer_contour", "outside_hull", "refine_mask",
+           "hull_looseness", "make_view", "match_silhouette", "occluding_contour", "outer_contour", "outside_hull", "refine_mask",
            "spread_moves", "used_vertices", "view_box", "zbuffer", "zbuffer_layer"]
 
 
@@ -1111,3 +1111,81 @@ def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks
         u.update(stats["views"][u["camera"]])
     report.update({k: v for k, v in stats.items() if k != "views"})
     return D, report
+
+
+# --------------------------------------------------------------------------
+# 5. the visual hull's looseness, read on its own outline in the photographs (issue 11: the neck)
+
+
+def hull_looseness(camera, alpha, V, F, box, *, window: float = 0.008, step_px: float = 2.0,
+                   depth_tol: float = 0.008, min_rate: float = 0.5):
+    """``(P (k, 3), N (k, 3), L (k,))``: how far the visual hull stands off the person along its own outline in a photograph.
+
+    An improvement of ours (not in the paper).  A visual hull contains the
+    person (Laurentini 1994), so along the hull's occluding contour in a
+    photograph the person's silhouette lies at or inside the hull's
+    projection; the gap, read along the contour's 2-D normal (sub-pixel,
+    :func:`match_silhouette`) and divided by the image speed of a move along
+    the hull's normal (``pixels / |J n|``, as the silhouette fit's), is the
+    hull's looseness ``L`` at that contour point, in metres, at the
+    photograph's resolution (about 0.2 mm a pixel against the hull's 6-12 mm
+    voxels).  Where the hull's outline is the neck below the jaw or the
+    underside of the chin (the band no photograph's contour of the *mask*
+    reaches: it is hidden behind the jaw) this measures what the hull's
+    carving left there.  Measured on the tuning captures (t101, t104): within
+    0.2-0.4 mm (median) of the true distance from the hull to the person.
+
+    A contour point is used where it is the outer silhouette of ``(V, F)``
+    in the view (the pixels ``step_px`` and ``2 step_px`` outside it see no
+    face, the pixel inside sees it no nearer than ``depth_tol`` in front:
+    :func:`outer_contour`'s test) and the photograph shows one clean step
+    within ``window`` (metres at the point's depth) of it.  Negative gaps (the
+    person outside the hull: keying or calibration) are returned as they are.
+
+    Parameters
+    ----------
+    camera : :class:`facelift.geometry.cameras.Camera`
+    alpha : (h, w) float, the person in the photograph (:func:`foreground`)
+    V, F : (n, 3) float, (m, 3) int, the visual hull (a part round the head will do: a face outside
+        ``box`` is never a contour kept, but the faces that may occlude it must be there)
+    box : ``(x0, y0, w, h)`` the image box looked at (:func:`view_box`)
+
+    Returns
+    -------
+    P : (k, 3) float, contour points on the hull; N : (k, 3) float, the hull's normal there;
+    L : (k,) float, the looseness (metres, positive: the person inside the hull)
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    empty = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
+    if len(F) == 0:
+        return empty
+    E, EF = edge_faces(F)
+    Fn = _face_normals(V, F)
+    c = occluding_contour(V, F, E, EF, camera.center, normals=Fn)
+    if len(c) == 0:
+        return empty
+    uv_m, z_m = _project(camera, V)
+    front = np.einsum("ij,ij->i", Fn, V[F[:, 0]] - camera.center) < 0
+    drawn = zbuffer_layer(uv_m, z_m, F[front], box)
+    uv, z = _project(camera, c.P)
+    n2, rate = _image_normal(camera, c.P, c.N)
+    de = camera.project(V[c.b]) - camera.project(V[c.a])
+    perp = np.stack([-de[:, 1], de[:, 0]], axis=1) / np.maximum(np.linalg.norm(de, axis=1), 1e-300)[:, None]
+    cosang = np.einsum("ij,ij->i", perp, n2)
+    perp *= np.where(cosang < 0, -1.0, 1.0)[:, None]
+    rate = rate * np.abs(cosang)
+    k = len(uv)
+    ids3, d3 = drawn.lookup(np.vstack([uv + step_px * perp, uv + 2 * step_px * perp, uv - perp]))
+    x0, y0, w, h = box
+    inside_box = ((uv[:, 0] - x0 > 3 * step_px) & (uv[:, 0] - x0 < w - 1 - 3 * step_px)
+                  & (uv[:, 1] - y0 > 3 * step_px) & (uv[:, 1] - y0 < h - 1 - 3 * step_px))
+    scale = float(np.median(np.abs(camera.K[0, 0]) / np.maximum(z, 1e-9)))
+    keep = (inside_box & (ids3[:k] < 0) & (ids3[k:2 * k] < 0) & (ids3[2 * k:] >= 0) & (d3[2 * k:] >= z - depth_tol)
+            & (z > 0) & (rate >= min_rate * scale))
+    if not keep.any():
+        return empty
+    off = match_silhouette(alpha, uv[keep], perp[keep], window * rate[keep])
+    L = -off / rate[keep]
+    ok = np.isfinite(L)
+    return c.P[keep][ok], c.N[keep][ok], L[ok]
