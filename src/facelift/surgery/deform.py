@@ -809,3 +809,35 @@ def band_looseness_pull(V, N, inside, region, seam, depth, *, radius, below=None
     move = np.maximum(target - np.maximum(np.asarray(inside, dtype=np.float64)[idx], 0.0), 0.0)
     D[idx] = -move[:, None] * np.asarray(N, dtype=np.float64)[idx]
     return D
+
+
+def smooth_normals(V, F, points, *, radius):
+    """``(N (k, 3), coherence (k,))``: the area-weighted mean face normal of ``(V, F)`` within ``radius`` of each point.
+
+    The direction :func:`band_looseness_pull` moves a visual hull's vertices
+    along: a raw hull's own normals turn by 90 degrees across each voxel
+    step, and moving neighbours millimetres along them crosses its faces
+    (measured: 21 intersecting pairs on e201 with the vertex normals).  The
+    mean over a disc of ``radius`` varies slowly, so a displacement of a few
+    millimetres along it folds nothing where it is coherent;
+    ``coherence = |sum a n| / sum a`` (1 on a flat or gently curved patch,
+    near 0 across a thin part such as an ear, whose two sides cancel) says
+    where it is.  Faces are taken by their centroids.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    Q = np.reshape(np.asarray(points, dtype=np.float64), (-1, 3))
+    if len(Q) == 0 or len(F) == 0:
+        return np.zeros((len(Q), 3)), np.zeros(len(Q))
+    An = 0.5 * np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])  # area times unit normal
+    a = np.linalg.norm(An, axis=1)
+    c = V[F].mean(axis=1)
+    tree = cKDTree(c)
+    near = tree.query_ball_point(Q, radius)
+    rows = np.repeat(np.arange(len(Q)), [len(x) for x in near])
+    cols = np.concatenate([np.asarray(x, dtype=np.int64) for x in near]) if len(rows) else np.zeros(0, np.int64)
+    W = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(Q), len(F)))
+    S = W @ An
+    tot = W @ a
+    m = np.linalg.norm(S, axis=1)
+    return S / np.maximum(m, 1e-300)[:, None], np.where(tot > 0, m / np.maximum(tot, 1e-300), 0.0)

@@ -847,6 +847,8 @@ LOOSENESS_OPTIONS = {"looseness_band": 0.05, "looseness_body": 0.05, "looseness_
 LOOSENESS_PAD = 0.05
 LOOSENESS_CELL = 0.004
 LOOSENESS_RAMP = 0.02
+#: :func:`_band_pull`: the radius (metres) over which the hull's normal is smoothed (:func:`facelift.surgery.deform.smooth_normals`)
+BAND_NORMAL_RADIUS = 0.015
 
 
 def _hull_looseness(case, cp, read_photo, *, pad: float = LOOSENESS_PAD, cell: float = LOOSENESS_CELL):
@@ -926,23 +928,32 @@ def _band_pull(T, cp_final, work: _Refined, deform, deform_options) -> _Refined:
     if deform != "pyramids_hull" or radius <= 0 or not isinstance(samples, tuple) or len(samples[0]) == 0:
         return work
     H, F = work.hull_V, np.asarray(work.F, dtype=np.int64)
-    S, _, _, N = igl.signed_distance(np.ascontiguousarray(work.V), np.ascontiguousarray(H), F,
-                                     sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
-    N = N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
     seam = cp_final[T.external_loop()]
-    movable = np.zeros(len(work.V), bool)
-    movable[F.ravel()] = True
+    near = np.zeros(len(work.V), bool)
+    near[F.ravel()] = True
+    near = np.flatnonzero(near)
+    near = near[np.all((work.V[near] >= seam.min(0) - radius) & (work.V[near] <= seam.max(0) + radius), axis=1)]
+    near = near[deform_mod.polyline_closest(work.V[near], seam)[0] < radius]
+    if len(near) == 0:
+        return work
+    S = igl.signed_distance(np.ascontiguousarray(work.V[near]), np.ascontiguousarray(H), F,
+                            sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)[0]
+    # along the hull's normal smoothed over BAND_NORMAL_RADIUS (a raw hull's own normals turn at every voxel step),
+    # only where it is coherent (not across a thin part: an ear)
+    N = np.zeros((len(work.V), 3))
+    N[near], coh = deform_mod.smooth_normals(H, F, H[near], radius=BAND_NORMAL_RADIUS)
     inner = ~np.asarray(T.cp_external, bool)
     offset = deform_mod.hull_offset_from_cps(cp_final[inner], H, F, tol=1e-6)
-    near = np.flatnonzero(movable)
-    near = near[np.all((work.V[near] >= seam.min(0) - radius) & (work.V[near] <= seam.max(0) + radius), axis=1)]
     L = np.zeros(len(work.V))
     L[near] = deform_mod.local_looseness(work.V[near], samples[0], np.clip(samples[1], 0.0, None),
                                          width=o.get("looseness_width", 0.02), prior=offset,
                                          prior_weight=o.get("looseness_weight", 1.0))
+    L[near] *= deform_mod._smoothstep((coh - 0.6) / 0.3)
+    inside = np.zeros(len(work.V))
+    inside[near] = -S
     region = np.zeros(len(work.V), bool)
     region[near] = True
-    D = deform_mod.band_looseness_pull(work.V, N, -S, region, seam, L, radius=radius, below=o.get("looseness_below"),
+    D = deform_mod.band_looseness_pull(work.V, N, inside, region, seam, L, radius=radius, below=o.get("looseness_below"),
                                        B=T.barycenter(cp_final))
     return dataclasses.replace(work, V=work.V + D, V_hull=H, heights=None)
 
