@@ -18,7 +18,9 @@ the mean error per variant and, for the default, where the samples' closest resu
 lie: on a body / fill / bridge face, or on a mask face at a distance from the mask's border
 (the seam) of < 4, 4-12 or >= 12 mm (12 mm: the stereo stage's border margin), and the signed error
 by region.  Writes ``band_attribution[_tuning].md`` and ``.json``; ``--groups``: the one-view CPs of
-one group (:data:`GROUPS`) true at a time instead (``band_groups[_tuning].md``).
+one group (:data:`GROUPS`) true at a time instead (``band_groups[_tuning].md``); ``--neck``: the neck's regions
+(:data:`NECK`) split by where their samples' closest result points lie, signed, and how deep the truth and the
+result lie inside the visual hull, for the default and :data:`NECK_VARIANTS` (``neck_attribution[_tuning].md``).
 """
 
 from __future__ import annotations
@@ -160,6 +162,94 @@ def groups_table(doc) -> str:
     return "\n".join(L) + "\n"
 
 
+#: ``--neck``: the regions and the variants (run() keywords) split
+NECK = ("neck", "throat", "chin_under", "jaw_angle")
+NECK_VARIANTS = {"default": ("the default pipeline", {}),
+                 "noloose": ("the default without the hull's looseness read in the photographs (the default until "
+                             "session 8)", {"deform_options": {"looseness": None}})}
+
+
+def run_neck(d: Path) -> dict:
+    """Per :data:`NECK_VARIANTS` key: mean / p95 and, per :data:`NECK` region and :data:`BINS` bin, the share of
+    the region's samples, their mean error and mean signed error (mm, > 0: outside the truth); per region the
+    median depth inside the visual hull of the true samples and of their closest result points (mm)."""
+    import igl
+
+    from facelift.evaluation.bench import load_ground_truth
+    from facelift.evaluation.evaluate import surface_distance
+    from facelift.io.case import load_case
+    from facelift.surgery import pipeline as pl
+
+    case = load_case(d / "case.json")
+    gt = load_ground_truth(d, case)
+    T = case.template
+    P, near = bar.face_samples(case, gt)
+    reg = np.array([bar._base(n) for n in T.cp_names])[near]
+    bV, bF = np.ascontiguousarray(case.body.V), np.ascontiguousarray(case.body.F, dtype=np.int64)
+    depth_true = -igl.signed_distance(np.ascontiguousarray(P), bV, bF)[0] * 1000
+    out = {}
+    for v, (_, kw) in NECK_VARIANTS.items():
+        res = pl.run(case, **kw)
+        e = surface_distance(P, res.mesh.V, res.mesh.F) * 1000
+        _, _, C = igl.point_mesh_squared_distance(np.ascontiguousarray(P), np.ascontiguousarray(res.mesh.V),
+                                                  np.ascontiguousarray(res.mesh.F, dtype=np.int64))
+        depth_res = -igl.signed_distance(np.ascontiguousarray(C), bV, bF)[0] * 1000
+        _, fg, _ = igl.point_mesh_squared_distance(np.ascontiguousarray(P), np.ascontiguousarray(gt.V),
+                                                   np.ascontiguousarray(gt.F, dtype=np.int64))
+        from facelift.geometry.mesh import face_normals
+
+        sgn = np.einsum("ij,ij->i", C - P, face_normals(gt.V, gt.F)[np.asarray(fg, np.int64)]) * 1000
+        b, _ = where(res, P)
+        row = {"mean_mm": float(e.mean()), "p95_mm": float(np.percentile(e, 95)), "valid": bool(res.ok), "region": {}}
+        for g in NECK:
+            m = reg == g
+            if not m.any():
+                continue
+            bins = {}
+            for j, name in enumerate(BINS):
+                k = m & (b == j)
+                bins[name] = [float(k.sum() / m.sum()), float(e[k].mean()) if k.any() else None,
+                              float(sgn[k].mean()) if k.any() else None]
+            row["region"][g] = {"share": float(m.mean()), "mean": float(e[m].mean()), "signed": float(sgn[m].mean()),
+                                "depth_true": float(np.median(depth_true[m])), "depth_result": float(np.median(depth_res[m])),
+                                "bins": bins}
+        out[v] = row
+    return out
+
+
+def neck_table(doc) -> str:
+    subs = doc["subjects"]
+    L = [f"# The neck's regions, attributed ({doc['set']} captures: {', '.join(subs)})", "",
+         "`benchmarks/bench_band.py --neck`; ground truth used for measurement only. Each true-face sample of a region "
+         "(nearest template CP, l+r merged) goes to the kind of its closest result face, the mask's split by the "
+         "distance to the mask's border (the seam). Cells: share of the region's samples / mean error / mean signed "
+         "error (mm, > 0: the result outside the true surface), means over captures. Depth: median depth inside the "
+         "visual hull of the true samples and of their closest result points (mm).", ""]
+    for v, (label, _) in NECK_VARIANTS.items():
+        rows = [s[v] for s in subs.values()]
+        L += [f"## `{v}`: {label}", "",
+              f"median mean / p95 {statistics.median(r['mean_mm'] for r in rows):.3f} / "
+              f"{statistics.median(r['p95_mm'] for r in rows):.2f} mm; per capture "
+              + ", ".join(f"{n} {s[v]['mean_mm']:.3f} / {s[v]['p95_mm']:.2f}" for n, s in subs.items()), "",
+              "| region | share | mean | signed | depth true / result | " + " | ".join(BINS) + " |",
+              "|---|---:|---:|---:|---:|" + "---:|" * len(BINS)]
+        for g in NECK:
+            rr = [r["region"][g] for r in rows if g in r["region"]]
+            cells = []
+            for name in BINS:
+                sh = statistics.mean(x["bins"][name][0] for x in rr)
+                er = [x["bins"][name][1] for x in rr if x["bins"][name][1] is not None]
+                sg = [x["bins"][name][2] for x in rr if x["bins"][name][2] is not None]
+                cells.append(f"{sh * 100:.0f} % / {statistics.mean(er):.2f} / {statistics.mean(sg):+.2f}"
+                             if er and sh > 0.005 else f"{sh * 100:.0f} %")
+            L.append(f"| `{g}` | {statistics.mean(x['share'] for x in rr) * 100:.1f} % | "
+                     f"{statistics.mean(x['mean'] for x in rr):.2f} | {statistics.mean(x['signed'] for x in rr):+.2f} | "
+                     f"{statistics.mean(x['depth_true'] for x in rr):.1f} / {statistics.mean(x['depth_result'] for x in rr):.1f} | "
+                     + " | ".join(cells) + " |")
+        L.append("")
+    return "\n".join(L)
+
+
 def run_capture(d: Path, variants) -> dict:
     from facelift.evaluation.bench import load_ground_truth
     from facelift.evaluation.evaluate import surface_distance
@@ -263,9 +353,23 @@ def main(argv=None) -> int:
     ap.add_argument("--captures", default=None)
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--groups", action="store_true", help="the one-view groups one at a time (band_groups[_tuning].md)")
+    ap.add_argument("--neck", action="store_true", help="the neck's regions split by result kind, signed "
+                                                         "(neck_attribution[_tuning].md)")
     args = ap.parse_args(argv)
     pool = bar.TUNING if args.tuning else bar.CAPTURES
     names = list(pool) if args.captures is None else args.captures.split(",")
+    if args.neck:
+        subs = {}
+        for n in names:
+            subs[n] = run_neck(bar.ensure(Path(args.work), n, pool[n]))
+            print(n, " ".join(f"{k} {v['mean_mm']:.3f}/{v['p95_mm']:.2f}" for k, v in subs[n].items()), flush=True)
+        doc = {"set": "tuning" if args.tuning else "evaluation", "subjects": subs}
+        stem = "neck_attribution_tuning" if args.tuning else "neck_attribution"
+        out = Path(args.out)
+        atomic_write_text(out / f"{stem}.json", json.dumps(doc, separators=(",", ":")))
+        atomic_write_text(out / f"{stem}.md", neck_table(doc))
+        print(f"wrote {out / stem}.md")
+        return 0
     if args.groups:
         subs = {}
         for n in names:

@@ -186,3 +186,23 @@ def test_body_band_below_only_and_bad_radius():
     assert np.all(D[V[:, 1] >= 0] == 0.0) and D[V[:, 1] < -0.01, 2].min() < -0.003
     with pytest.raises(ValueError, match="radius"):
         band_looseness_pull(V, N, np.zeros(len(V)), np.ones(len(V), bool), SEAM, np.zeros(len(V)), radius=0.0)
+
+
+def test_smooth_normals_plane_sphere_and_a_thin_flap():
+    from facelift.surgery.deform import smooth_normals
+
+    x, y = np.meshgrid(np.linspace(-0.05, 0.05, 21), np.linspace(-0.05, 0.05, 21))
+    V = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    tri = np.array([[i * 21 + j, i * 21 + j + 1, (i + 1) * 21 + j] for i in range(20) for j in range(20)]
+                   + [[i * 21 + j + 1, (i + 1) * 21 + j + 1, (i + 1) * 21 + j] for i in range(20) for j in range(20)])
+    N, coh = smooth_normals(V, tri, V[[220]], radius=0.015)
+    np.testing.assert_allclose(N, [[0.0, 0.0, 1.0]], atol=1e-12)
+    assert coh[0] == pytest.approx(1.0)
+    sV, sF = _ellipsoid(np.full(3, 0.08), 4)
+    N, coh = smooth_normals(sV, sF, sV[:50], radius=0.015)
+    assert np.all(np.einsum("ij,ij->i", N, sV[:50] / 0.08) > 0.999) and np.all(coh > 0.95)  # radial
+    # a flap: the plane and its reversed copy 2 mm behind (an ear's two sides): no coherent direction
+    V2 = np.vstack([V, V - [0.0, 0.0, 0.002]])
+    F2 = np.vstack([tri, tri[:, ::-1] + len(V)])
+    _, coh = smooth_normals(V2, F2, V[[220]], radius=0.015)
+    assert coh[0] < 0.05

@@ -1,0 +1,78 @@
+"""Heat maps of the neck, seen from the side: the default before and after the hull's looseness (issue 11).
+
+    .venv/bin/python benchmarks/neck_heatmap.py CAPTURE_DIR OUT.png [--max-mm 4]
+
+Runs the default pipeline on a capture of :mod:`bench_accuracy_raw` (a folder with ``case.json`` and
+``ground_truth/``) with and without ``deform_options={"looseness": None}``, colours the true face by the
+distance to each result (:func:`facelift.evaluation.evaluate.face_errors`, the photographs' visibility) and
+draws them side by side, from the side and three-quarter, on one colour scale.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def main(argv=None) -> int:
+    from facelift.evaluation.bench import load_ground_truth
+    from facelift.evaluation.evaluate import face_errors
+    from facelift.io.case import load_case
+    from facelift.surgery import pipeline as pl
+    from facelift.viz import figures as fg
+    from facelift.viz.render import Renderer
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("capture")
+    ap.add_argument("out")
+    ap.add_argument("--max-mm", type=float, default=4.0)
+    args = ap.parse_args(argv)
+    d = Path(args.capture)
+    case = load_case(d / "case.json")
+    gt = load_ground_truth(d, case)
+    cams = list(case.cameras.values())
+    panels = []
+    for title, kw in (("before: no looseness", {"deform_options": {"looseness": None}}), ("after: the default", {})):
+        res = pl.run(case, **kw)
+        fe = face_errors(case.template, gt, res.mesh, case.body, cameras=cams)
+        m = fe["_maps"]
+        e = np.full(gt.n_vertices, np.nan)
+        e[np.asarray(m["vertices"])[np.asarray(m["counted"], bool)]] = np.asarray(m["result_mm"])[np.asarray(m["counted"], bool)]
+        panels.append(([title, f"mean {fe['result']['mean_mm']:.2f}, p95 {fe['result']['p95_mm']:.2f}, "
+                                f"max {fe['result']['max_mm']:.2f} mm"], e, np.asarray(m["vertices"])))
+    up = pl._place(case.template, res.cp_xyz, case.up).up
+    idx = panels[0][2]
+    region = np.zeros(gt.n_vertices, np.int8)
+    region[idx] = 1
+    front = fg._norm(fg.default_front(gt, region[gt.F].min(1), up))
+    lo, hi = gt.V[idx].min(0), gt.V[idx].max(0)
+    hh = 0.62 * float((hi - lo).max())
+    corners = 0.5 * (lo + hi) - 0.15 * hh * front + hh * fg._CUBE
+    r = Renderer.get()
+    gpus = [r.upload(gt.V, gt.F, colors=fg._error_rgb(e, args.max_mm)) for _, e, _ in panels]
+    try:
+        images = [[fg._picture(r, g, fg._camera(corners, view=view, up=up, front=front, size=(440, 480)),
+                               wireframe=False, tinted=True) for g in gpus] for view in ("side", "threequarter")]
+    finally:
+        for g in gpus:
+            g.release()
+    titles = fg._VIEW_TITLES
+    fg._VIEW_TITLES = {**titles, "front": "side"}  # _compose_heatmap's rows are named front / three-quarter
+    try:
+        cv = fg._compose_heatmap(images, [t for t, _, _ in panels], panel=(440, 480), vmax=args.max_mm,
+                                 heading=[f"{d.name}: face error on the true face, the neck from the side",
+                                          "benchmarks/neck_heatmap.py; the same samples, one colour scale"],
+                                 footnote=f"Colour scale 0 to {args.max_mm:g} mm (larger: top colour). "
+                                          "Grey: not counted (unseen by the photographs).")
+    finally:
+        fg._VIEW_TITLES = titles
+    cv.png(Path(args.out))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
