@@ -206,3 +206,11 @@ def test_smooth_normals_plane_sphere_and_a_thin_flap():
     F2 = np.vstack([tri, tri[:, ::-1] + len(V)])
     _, coh = smooth_normals(V2, F2, V[[220]], radius=0.015)
     assert coh[0] < 0.05
+
+
+def test_body_band_not_across_a_thin_part():
+    V, N = _plane()
+    coh = np.where(V[:, 0] > 0, 0.05, 1.0)  # the right half: a thin part (smooth_normals' coherence near 0)
+    D = band_looseness_pull(V, N, np.zeros(len(V)), np.ones(len(V), bool), SEAM, np.full(len(V), 0.004), radius=0.05,
+                            coherence=coh)
+    assert np.all(D[V[:, 0] > 0] == 0.0) and D[V[:, 0] < 0, 2].min() == pytest.approx(-0.004)

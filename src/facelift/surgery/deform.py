@@ -761,7 +761,7 @@ def seam_pullable(cp_on_body, cp_measured, radius, *, max_slope: float = 0.75):
 
 
 
-def band_looseness_pull(V, N, inside, region, seam, depth, *, radius, below=None, B=None):
+def band_looseness_pull(V, N, inside, region, seam, depth, *, radius, below=None, B=None, coherence=None):
     """The body's band beyond the seam held at least ``depth`` inside the visual hull, fading to nothing at ``radius``.
 
     An improvement of ours (not in the paper; issue 11: the neck).  A visual
@@ -787,6 +787,8 @@ def band_looseness_pull(V, N, inside, region, seam, depth, *, radius, below=None
     radius : float, > 0, the band's width (units of ``V``)
     below : ``(up (3,), ramp)``, optional: only below ``B`` along ``up``, fading over ``ramp``
     B : (3,) float, the barycenter (with ``below``)
+    coherence : (n,) float, optional, :func:`smooth_normals`' coherence of ``N``: the weight is also
+        ``S((coherence - 0.6) / 0.3)`` (nothing moves across a thin part, an ear, whose smoothed normal is noise)
 
     Returns
     -------
@@ -805,6 +807,8 @@ def band_looseness_pull(V, N, inside, region, seam, depth, *, radius, below=None
     if below is not None:
         up, ramp = np.asarray(below[0], float), float(below[1])
         w = w * _smoothstep(((np.asarray(B, float) - V[idx]) @ up) / ramp)
+    if coherence is not None:
+        w = w * _smoothstep((np.asarray(coherence, dtype=np.float64)[idx] - 0.6) / 0.3)
     target = w * np.maximum(np.asarray(depth, dtype=np.float64)[idx], 0.0)
     move = np.maximum(target - np.maximum(np.asarray(inside, dtype=np.float64)[idx], 0.0), 0.0)
     D[idx] = -move[:, None] * np.asarray(N, dtype=np.float64)[idx]

@@ -948,13 +948,14 @@ def _band_pull(T, cp_final, work: _Refined, deform, deform_options) -> _Refined:
     L[near] = deform_mod.local_looseness(work.V[near], samples[0], np.clip(samples[1], 0.0, None),
                                          width=o.get("looseness_width", 0.02), prior=offset,
                                          prior_weight=o.get("looseness_weight", 1.0))
-    L[near] *= deform_mod._smoothstep((coh - 0.6) / 0.3)
+    coherence = np.zeros(len(work.V))
+    coherence[near] = coh
     inside = np.zeros(len(work.V))
     inside[near] = -S
     region = np.zeros(len(work.V), bool)
     region[near] = True
     D = deform_mod.band_looseness_pull(work.V, N, inside, region, seam, L, radius=radius, below=o.get("looseness_below"),
-                                       B=T.barycenter(cp_final))
+                                       B=T.barycenter(cp_final), coherence=coherence)
     return dataclasses.replace(work, V=work.V + D, V_hull=H, heights=None)
 
 
