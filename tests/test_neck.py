@@ -214,3 +214,16 @@ def test_body_band_not_across_a_thin_part():
     D = band_looseness_pull(V, N, np.zeros(len(V)), np.ones(len(V), bool), SEAM, np.full(len(V), 0.004), radius=0.05,
                             coherence=coh)
     assert np.all(D[V[:, 0] > 0] == 0.0) and D[V[:, 0] < 0, 2].min() == pytest.approx(-0.004)
+
+
+def test_local_looseness_sparse_kernel_matches_the_dense_one(monkeypatch):
+    from facelift.surgery import deform
+
+    rng = np.random.default_rng(3)
+    P = rng.uniform(-0.1, 0.1, (3000, 3))
+    A = rng.uniform(-0.1, 0.1, (300, 3))
+    d = rng.uniform(0.0, 0.006, 300)
+    sparse = deform.local_looseness(P, A, d, width=0.02, prior=0.002)  # 900k pairs: the sparse path
+    monkeypatch.setattr(deform, "_DENSE_KERNEL", 10 ** 9)
+    dense = deform.local_looseness(P, A, d, width=0.02, prior=0.002)
+    np.testing.assert_allclose(sparse, dense, rtol=0, atol=1e-6)  # the kernel cut at e^-9 of the weights

@@ -508,8 +508,26 @@ def local_looseness(P, anchors, depth, *, width, prior, prior_weight=1.0):
         raise ValueError(f"anchors {A.shape} and depth {d.shape} disagree")
     if len(A) == 0:
         return np.full(len(P), float(prior))
+    if len(P) * len(A) > _DENSE_KERNEL:  # many points and anchors: the kernel cut at 3 widths (e^-9), sparse
+        i, j = _pairs_within(P, A, 3.0 * width)
+        k = np.exp(-np.sum((P[i] - A[j]) ** 2, axis=1) / (width * width))
+        num = np.bincount(i, weights=k * d[j], minlength=len(P))
+        den = np.bincount(i, weights=k, minlength=len(P))
+        return (prior_weight * prior + num) / (prior_weight + den)
     K = np.exp(-np.sum((P[:, None, :] - A[None]) ** 2, axis=2) / (width * width))
     return (prior_weight * prior + K @ d) / (prior_weight + K.sum(axis=1))
+
+
+#: :func:`local_looseness` computes the whole kernel matrix below this many point-anchor pairs
+_DENSE_KERNEL = 200_000
+
+
+def _pairs_within(P, A, r):
+    """``(i, j)``: the index pairs with ``|P_i - A_j| <= r`` (a k-d tree of ``A``)."""
+    near = cKDTree(A).query_ball_point(P, r)
+    cnt = np.fromiter((len(x) for x in near), dtype=np.int64, count=len(P))
+    j = np.fromiter((q for x in near for q in x), dtype=np.int64, count=int(cnt.sum()))
+    return np.repeat(np.arange(len(P)), cnt), j
 
 
 #: :func:`outward_pull`'s weight tying the moves of touching sheets (``ties``) against the data weights (<= 1)

@@ -934,6 +934,9 @@ def _band_pull(T, cp_final, work: _Refined, deform, deform_options) -> _Refined:
     near = np.flatnonzero(near)
     near = near[np.all((work.V[near] >= seam.min(0) - radius) & (work.V[near] <= seam.max(0) + radius), axis=1)]
     near = near[deform_mod.polyline_closest(work.V[near], seam)[0] < radius]
+    below = o.get("looseness_below")
+    if below is not None:  # (the weight is 0 at and above the barycenter)
+        near = near[(T.barycenter(cp_final) - work.V[near]) @ np.asarray(below[0], dtype=np.float64) > 0]
     if len(near) == 0:
         return work
     S = igl.signed_distance(np.ascontiguousarray(work.V[near]), np.ascontiguousarray(H), F,
