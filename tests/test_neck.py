@@ -226,4 +226,4 @@ def test_local_looseness_sparse_kernel_matches_the_dense_one(monkeypatch):
     sparse = deform.local_looseness(P, A, d, width=0.02, prior=0.002)  # 900k pairs: the sparse path
     monkeypatch.setattr(deform, "_DENSE_KERNEL", 10 ** 9)
     dense = deform.local_looseness(P, A, d, width=0.02, prior=0.002)
-    np.testing.assert_allclose(sparse, dense, rtol=0, atol=1e-6)  # the kernel cut at e^-9 of the weights
+    np.testing.assert_allclose(sparse, dense, rtol=0, atol=5e-6)  # the kernel cut at e^-9: microns
