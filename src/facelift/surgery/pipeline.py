@@ -1073,7 +1073,8 @@ def reread_cps(case):
     placed = _place(T, cp, case.up)
     ref = _refine(case.body, cp, placed, max_levels=3)
     part, _ = _head_part(ref, cp, placed.up)
-    opts = dict(seam="pull", seam_radius=0.75, deform="pyramids_hull", deform_options=None, silhouette=True,
+    loose = _with_looseness(case, cp, placed, None, _photo_reader())[0] if HULL_LOOSENESS_DEFAULT else None
+    opts = dict(seam="pull", seam_radius=0.75, deform="pyramids_hull", deform_options=loose, silhouette=True,
                 silhouette_options=None, stereo=True, stereo_options=None, photos=None)
     cp2, rep = _reread_depths(case, T, tri, cp, placed, ref, part, opts)
     return tri, cp, cp2, rep
