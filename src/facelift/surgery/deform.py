@@ -227,7 +227,17 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         ``looseness_weight``): where the photographs show the hull looser than the
         CPs say (the neck under the jaw), the face goes as deep.  Away from every
         anchor ``L`` falls back to ``offset``; ``depth`` is clipped at 0 (the hull
-        contains the person) and at ``0.03 diag``.
+        contains the person) and at ``0.03 diag``.  Only in a band along the mask's
+        border (it needs ``F``; without faces, as :meth:`Deformation.warp` calls it,
+        nothing changes: the band's part is returned in the outward residual)::
+
+            depth(p) = offset + S(1 - g(p) / looseness_band) B(p) max(L(p) - offset, 0)
+
+        ``g`` the path length to the border, ``B(p) = S(((B_new - p) . up) / ramp)``
+        with ``looseness_below = (up, ramp)`` (else 1): only below the barycenter.
+    looseness_width, looseness_weight : the kernel's width (metres) and the prior's weight (:func:`local_looseness`)
+    looseness_band : float, the band's width (metres, path length from the mask's border); 0: off
+    looseness_below : ``(up (3,), ramp)``, optional, see ``looseness``
     return_outward : bool
         Also return the outward pull's part of the displacement (zeros without ``outward``).
 
