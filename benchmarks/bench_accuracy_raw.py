@@ -109,6 +109,12 @@ METHODS = {
                                    "2 cm (3 cm: the default)", {"cp_reread": True, "_reread_pass": {"seam_radius": 0.02}}),
     "pyramids_hull_reread_seam15": ("the same within 1.5 cm",
                                     {"cp_reread": True, "_reread_pass": {"seam_radius": 0.015}}),
+    "pyramids_hull_hs0": ("the default without the hull's low-pass (the hull-driven moves follow its voxel steps and "
+                          "facets; the default until it)", {"deform_options": {"hull_smooth": 0.0}}),
+    "pyramids_hull_hs1": ("the default with the hull's low-pass at 1 median head edge (0.5: the default)",
+                          {"deform_options": {"hull_smooth_edges": 1.0}}),
+    "pyramids_hull_hs2": ("the default with the hull's low-pass at 2 median head edges",
+                          {"deform_options": {"hull_smooth_edges": 2.0}}),
     "pyramids_hull_noout": ("default without the outward pull", {"deform_options": {"outward": False}}),
     "pyramids_hull_sr125": ("default with the seam pull's band 1.25 spacings wide", {"seam_radius": 1.25}),
     "pyramids_hull_sr05": ("default with the seam pull's band 0.5 spacings wide", {"seam_radius": 0.5}),
@@ -139,8 +145,11 @@ def _base(name: str) -> str:
     return name[:-2] if name[-2:] in ("_l", "_r") else name
 
 
-def face_samples(case, gt, *, n=20000):
-    """Visible true-face samples: ``(P (s, 3), nearest template CP (s,))`` (the samples of face_errors)."""
+def face_samples(case, gt, *, n=20000, normals=False):
+    """Visible true-face samples: ``(P (s, 3), nearest template CP (s,))`` (the samples of face_errors).
+
+    ``normals``: also their true unit normals ``(s, 3)``, third.
+    """
     from facelift.evaluation.evaluate import sample_surface, true_face_region, visible_from
 
     T = case.template
@@ -154,13 +163,16 @@ def face_samples(case, gt, *, n=20000):
     inv[T.source_vertex] = np.arange(len(T.source_vertex))
     TV = T.mesh.V[inv[Fr[f, 0]]]
     near = np.argmin(((TV[:, None] - T.cp_positions()[None]) ** 2).sum(-1), axis=1)
-    return P, near
+    if not normals:
+        return P, near
+    N = np.cross(gt.V[Fr[f, 1]] - gt.V[Fr[f, 0]], gt.V[Fr[f, 2]] - gt.V[Fr[f, 0]])
+    return P, near, N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
 
 
 def run_one(d: Path, methods) -> dict:
     from facelift.errors import FaceliftError
     from facelift.evaluation.bench import error_by_kind, load_ground_truth
-    from facelift.evaluation.evaluate import surface_distance
+    from facelift.evaluation.evaluate import normal_angles, surface_distance
     from facelift.io.case import load_case
     from facelift.surgery.pipeline import run
 
@@ -169,7 +181,7 @@ def run_one(d: Path, methods) -> dict:
     T = case.template
     truth = json.loads((d / "ground_truth" / "cps.json").read_text())["points"]
     X_true = np.array([truth[n] for n in T.cp_names]) * case.scale
-    P, near = face_samples(case, gt)
+    P, near, Nt = face_samples(case, gt, normals=True)
     groups = [_base(n) for n in T.cp_names]
     out = {}
     for key in methods:
@@ -202,6 +214,9 @@ def run_one(d: Path, methods) -> dict:
             row["by_kind"] = error_by_kind(case, gt, res)
         e = surface_distance(P, mesh.V, mesh.F) * 1000
         row.update(time_s=t, mean_mm=float(e.mean()), p95_mm=float(np.percentile(e, 95)))
+        near3 = e < 3.0  # the normal's error where the surface is near the truth (evaluate.normal_angles)
+        if near3.any():
+            row["normal_p95_deg"] = float(np.percentile(normal_angles(P[near3], Nt[near3], mesh.V, mesh.F), 95))
         reg = {}
         for g in dict.fromkeys(groups):
             m = np.isin(near, [i for i, n in enumerate(groups) if n == g])
@@ -231,8 +246,8 @@ def tables(doc: dict) -> str:
                      for n, c in doc["captures"].items()) + ".",
          "1 px click noise, clicks only. Face error: true face surface seen by a photograph -> mesh (mm).", ""]
     L += ["| method | median mean (mm) | median p95 (mm) | worst mean | median ratio to input | ratio <= 0.5 | "
-          "valid | mask faces the repair removed (median / max) | median time (s) |",
-          "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+          "valid | mask faces the repair removed (median / max) | median time (s) | median normal p95 (deg) |",
+          "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for k in methods:
         rows = [s["rows"].get(k, {}) for s in subs.values()]
         ok = [r for r in rows if "mean_mm" in r]
@@ -243,7 +258,8 @@ def tables(doc: dict) -> str:
                  f"{_med(ratio):.2f} | {f'{sum(x <= 0.5 for x in ratio)}/{len(ratio)}' if k != 'input' else '—'} | "
                  f"{(str(sum(val)) + '/' + str(len(val))) if val else '—'} | "
                  f"{_removed([r.get('mask_faces_removed') for r in ok])} | "
-                 f"{format(_med([r['time_s'] for r in ok]), '.2f') if k != 'input' else '—'} |")
+                 f"{format(_med([r['time_s'] for r in ok]), '.2f') if k != 'input' else '—'} | "
+                 f"{format(_med([r.get('normal_p95_deg') for r in ok]), '.1f')} |")
     L += ["", "Per capture: mean / p95 (mm); `!` invalid, `x` failed.", "",
           "| capture | " + " | ".join(f"`{k}`" for k in methods) + " |", "|---|" + "---:|" * len(methods)]
     for n, s in subs.items():

@@ -143,7 +143,8 @@ def test_deform_options_reach_the_deformer(name, func, options, demo_result, mon
         run(demo_result.case, deform=name, deform_options=options)
     assert len(seen) == 1
     assert {k: seen[0][k] for k in options} == options
-    own = {"body_faces", "outward", "tightness", "section_radius", "outward_ties", "return_outward"}  # the pipeline's
+    own = {"body_faces", "outward", "tightness", "section_radius", "outward_ties", "return_outward",
+           "hull_smooth"}  # the pipeline's
     assert set(seen[0]) - set(options) <= own
     with pytest.raises(_Reached):
         run(demo_result.case, deform=name)

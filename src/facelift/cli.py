@@ -463,7 +463,9 @@ def cmd_eval(args) -> int:
     else:
         for k in ("input", "result"):
             e = rep[k]
-            print(f"{k:<7} face error: mean {e['mean_mm']:.2f} mm, p95 {e['p95_mm']:.2f} mm, max {e['max_mm']:.2f} mm")
+            nrm = e.get("normal")
+            print(f"{k:<7} face error: mean {e['mean_mm']:.2f} mm, p95 {e['p95_mm']:.2f} mm, max {e['max_mm']:.2f} mm"
+                  + (f"; normals off by median {nrm['median_deg']:.1f}, p95 {nrm['p95_deg']:.1f} deg" if nrm else ""))
     return 0
 
 

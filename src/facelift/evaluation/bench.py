@@ -310,7 +310,10 @@ def invalid_reasons(row: dict) -> str:
 
 
 def _short(stats: dict) -> dict:
-    return {k: round(float(stats[k]), 4) for k in ("mean_mm", "median_mm", "p95_mm", "max_mm")}
+    out = {k: round(float(stats[k]), 4) for k in ("mean_mm", "median_mm", "p95_mm", "max_mm")}
+    if stats.get("normal"):
+        out["normal_p95_deg"] = round(float(stats["normal"]["p95_deg"]), 2)
+    return out
 
 
 # --------------------------------------------------------------------------

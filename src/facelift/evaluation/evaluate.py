@@ -70,6 +70,27 @@ def surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(d2, 0))
 
 
+def normal_angles(P: np.ndarray, N: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(n,) angle (degrees) between the unit normals ``N`` at ``P`` and the mesh (V, F)'s face normal nearest each point.
+
+    How well a result follows the true surface's *orientation*, not only its
+    position: a face that copies a visual hull's voxel steps or flat facets can
+    lie within a millimetre of the truth and still look lumpy; its normals are
+    tens of degrees off where the distance is small.
+    """
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    _, tri, _ = igl.point_mesh_squared_distance(np.ascontiguousarray(P, dtype=np.float64), V, F)
+    e1, e2 = V[F[tri, 1]] - V[F[tri, 0]], V[F[tri, 2]] - V[F[tri, 0]]
+    n = np.cross(e1, e2)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    return np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", n, N), -1.0, 1.0)))
+
+
+def _angle_stats(a: np.ndarray) -> dict:
+    return {"mean_deg": float(a.mean()), "median_deg": float(np.median(a)), "p95_deg": float(np.percentile(a, 95))}
+
+
 def visible_from(P: np.ndarray, V, F, cameras, *, tol: float) -> np.ndarray:
     """(n,) bool: points of the surface (V, F) seen by at least one camera (depth test)."""
     vis = np.zeros(len(P), bool)
@@ -104,7 +125,7 @@ def face_errors(template, gt: Mesh, result: Mesh, body: Mesh, *, cameras=(), n_s
     if region is None:
         region = true_face_region(template, gt.V, gt.F)
     Fr = gt.F[region]
-    P, _ = sample_surface(gt.V, Fr, n_samples, seed=seed)
+    P, f = sample_surface(gt.V, Fr, n_samples, seed=seed)
     used = np.unique(Fr)
     counted = np.ones(len(used), bool)  # the heat map's vertices that belong to the summary's region
     used_visibility = False
@@ -113,12 +134,19 @@ def face_errors(template, gt: Mesh, result: Mesh, body: Mesh, *, cameras=(), n_s
         vis_all = visible_from(np.vstack([P, gt.V[used]]), gt.V, gt.F, cameras, tol=tol)
         vis, vis_vertex = vis_all[:len(P)], vis_all[len(P):]
         if vis.sum() > 0.2 * len(P):
-            P = P[vis]
+            P, f = P[vis], f[vis]
             counted = vis_vertex
             used_visibility = True
     d_res = surface_distance(P, result.V, result.F)
     d_in = surface_distance(P, body.V, body.F)
     st_res, st_in = _stats(d_res), _stats(d_in)
+    Ng = np.cross(gt.V[Fr[f, 1]] - gt.V[Fr[f, 0]], gt.V[Fr[f, 2]] - gt.V[Fr[f, 0]])
+    Ng /= np.maximum(np.linalg.norm(Ng, axis=1, keepdims=True), 1e-300)
+    # the normal's error where the result is near the truth (a point on the wrong sheet, e.g. an open lip, says nothing)
+    near = d_res < 0.003
+    st_res["normal"] = _angle_stats(normal_angles(P[near], Ng[near], result.V, result.F)) if near.any() else None
+    near_in = d_in < 0.003
+    st_in["normal"] = _angle_stats(normal_angles(P[near_in], Ng[near_in], body.V, body.F)) if near_in.any() else None
     # the heat map shows the summary's own numbers and names its region (review: they used to disagree)
     maps = {"vertices": used, "result_mm": surface_distance(gt.V[used], result.V, result.F) * 1000,
             "input_mm": surface_distance(gt.V[used], body.V, body.F) * 1000, "counted": counted,

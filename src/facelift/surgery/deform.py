@@ -33,7 +33,8 @@ from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique
 from facelift.surgery.pyramids import transform_points
 
 __all__ = ["DEFORMERS", "SEAMS", "pyramid_warp", "pyramids_hull_warp", "hull_offset_from_cps", "tps_warp", "nricp_warp",
-           "seam_pull", "seam_pullable", "polyline_closest", "slice_tightness", "outward_pull", "local_looseness"]
+           "seam_pull", "seam_pullable", "polyline_closest", "slice_tightness", "outward_pull", "local_looseness",
+           "smooth_field"]
 
 DEFORMERS = ("pyramids_hull", "pyramids", "tps", "nricp")
 
@@ -142,7 +143,7 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
                        clamp=True, band=0.0, cp_falloff=0.04, tightness=None, section_radius=None, outward=False,
                        outward_tol=0.001, outward_spread=0.008, outward_max=0.006, outward_cp_radius=0.006,
                        outward_kappa=0.015, outward_local=0.0, outward_hold=1.0, outward_ties=None,
-                       return_outward=False):
+                       hull_smooth=0.0, return_outward=False):
     """Paper III-B pyramids, then the visual-hull constraint: no part of the face outside the hull.
 
     An improvement of ours (not in the paper).  A visual hull contains the
@@ -217,8 +218,20 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         face error there); 0: free (the release before).
     outward_ties : (k, 2) int, optional
         Vertex pairs of ``V`` whose outward moves are tied (:func:`outward_pull`'s ``ties``).
+    hull_smooth : float
+        Length (metres) below which the hull's own shape is not followed: the
+        hull-driven displacement (the inward clamp and the outward pull, not
+        the pyramids) is low-passed over the mask by :func:`smooth_field`
+        with this length, then faded to zero at the CPs again.  A visual hull
+        has no shape finer than its carving: meshed from binary voxels it has
+        the voxels' steps, decimated it has flat facets, and a closest-point
+        projection copies either into the face.  0 (default here): none;
+        the pipeline passes the input hull's own facet size
+        (``pipeline.HULL_SMOOTH`` times the median edge of the head's faces).
     return_outward : bool
-        Also return the outward pull's part of the displacement (zeros without ``outward``).
+        Also return the mask-wide part of the displacement: what the same call
+        point by point (``F`` empty) lacks, the outward pull and the smoothing's
+        change (zeros without either).
 
     Returns
     -------
@@ -282,9 +295,16 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         g = _outer_band_distance(P, np.asarray(F, dtype=np.int64))
         wb = _smoothstep(1.0 - g / (band * diag))[:, None]
         D = wb * (C - P) + (1.0 - wb) * D
+    smooth = hull_smooth > 0 and len(F) > 0
+    D_raw = D
+    if smooth:  # the hull's steps and facets are not the person's shape
+        F = np.asarray(F, dtype=np.int64)
+        D = smooth_field(P, F, D, hull_smooth)
+    fade = 1.0
     if cp_falloff > 0:
         d_cp, _ = cKDTree(cps).query(P)
-        D *= _smoothstep(d_cp / (cp_falloff * diag))[:, None]
+        fade = _smoothstep(d_cp / (cp_falloff * diag))[:, None]
+        D, D_raw = D * fade, D_raw * fade
     D_out = np.zeros_like(P)
     if outward:
         if tightness is None or len(F) == 0:
@@ -298,7 +318,37 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         D_out = outward_pull(P, F, S, C, N, tightness, offset, cps, tol=outward_tol, spread=outward_spread,
                              max_pull=outward_max, cp_radius=outward_cp_radius, radius=section_radius,
                              kappa=outward_kappa, looseness=loose, hold=outward_hold, ties=outward_ties)
-    return (P + D + D_out, D_out) if return_outward else P + D + D_out
+    if smooth and outward:
+        D_out = fade * smooth_field(P, F, D_out, hull_smooth)
+    if not return_outward:
+        return P + D + D_out
+    return P + D + D_out, D_out + (D - D_raw)  # what the point-wise warp (no F) lacks
+
+
+def smooth_field(V, F, X, length):
+    """``X`` (n, k) low-passed over the mesh ``(V, F)`` at ``length``: ``(M - length^2 L) Y = M X``.
+
+    The screened-Poisson (implicit heat-step) smoothing of a field on a surface
+    (Desbrun et al. 1999, "Implicit fairing of irregular meshes", with the
+    cotangent Laplacian ``L`` and the Voronoi mass matrix ``M`` of
+    ``igl.cotmatrix`` / ``igl.massmatrix``): the response to a frequency ``w``
+    along the surface is ``1 / (1 + (length w)^2)``, so detail shorter than
+    about ``2 pi length`` is damped and the field's mean over the surface is
+    kept.  Vertices no face uses keep their values.  ``length <= 0``: ``X``.
+    """
+    X = np.asarray(X, dtype=np.float64)
+    if length <= 0 or len(F) == 0 or not np.any(X):
+        return X.copy()
+    F = np.asarray(F, dtype=np.int64)
+    used = np.unique(F)
+    Vu = np.ascontiguousarray(np.asarray(V, dtype=np.float64)[used])
+    Fu = np.ascontiguousarray(np.searchsorted(used, F))
+    L = igl.cotmatrix(Vu, Fu)
+    M = igl.massmatrix(Vu, Fu, igl.MASSMATRIX_TYPE_VORONOI)
+    Xu = X[used].reshape(len(used), -1)
+    Y = X.copy()
+    Y[used] = np.asarray(spsolve((M - length * length * L).tocsc(), M @ Xu)).reshape(X[used].shape)
+    return Y
 
 
 def hull_offset_from_cps(cps, body_V, body_F, *, tol, depths=None):

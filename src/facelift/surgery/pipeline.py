@@ -141,7 +141,7 @@ class Deformation:
         if self.method == "pyramids_hull":
             V, F, head = self.hull
             opts = {k: v for k, v in self.options.items()
-                    if k not in ("outward", "tightness", "section_radius", "outward_ties")}
+                    if k not in ("outward", "tightness", "section_radius", "outward_ties", "hull_smooth")}
             out = deform_mod.pyramids_hull_warp(P, np.zeros((0, 3), np.int64), self.B_src, self.bases_src,
                                                 self.B_dst, self.bases_dst, V, F, body_faces=head, **opts)
             if self.residual is not None and len(P):
@@ -309,6 +309,7 @@ class _Refined:
     V_hull: np.ndarray | None = None  # (n1, 3) the refined body before the seam pull (None: ``V``)
     on_part: bool = False  # refined on the head's part of the body (:func:`_refine_part`)
     heights: np.ndarray | None = None  # (n1,) ``V @ up`` where known (``V`` is the body's own array), else None
+    hull_edge: float = 0.0  # median edge of the input body's head faces (the hull's own facet size, metres)
 
     @property
     def hull_V(self) -> np.ndarray:
@@ -397,14 +398,16 @@ def _refine(body, cp, placed: _Placed, *, max_levels, on_part: bool = True) -> _
     if not head.any():
         raise SurgeryError("body: no body triangle lies above the guillotine plane near the CPs "
                            "(are the CPs and the body in the same frame and units?)")
+    E = body.V[body.F[head]]
+    hull_edge = float(np.median(np.linalg.norm(E - E[:, [1, 2, 0]], axis=2)))
     if on_part:
         out = _refine_part(body, head, placed, max_levels=max_levels)
         if out is not None:
-            return out
+            return dataclasses.replace(out, hull_edge=hull_edge)
     # the hull's slivers and zero-area faces in the head are repaired, not refined into more of them
     Vb, Fb, head, slivers = subdivide.repair_slivers(body.V, body.F, head)
     refined = subdivide.refine_region(Vb, Fb, head, placed.target_edge, max_levels=max_levels)
-    return _Refined(head, slivers, refined, refined.V, refined.F, refined.region)
+    return _Refined(head, slivers, refined, refined.V, refined.F, refined.region, hull_edge=hull_edge)
 
 
 #: :func:`_refine_part` takes the faces reaching this many head heights (along up) below the head's lowest point
@@ -504,6 +507,10 @@ def _snap(T, cp, ref: _Refined, *, seam="snap", seam_radius=0.75):
     V = deform_mod.seam_pull(ref.V, movable, Q, cp_final[loop], radius=radius)
     return cp_final, dataclasses.replace(ref, V=V, V_hull=ref.V, heights=None)
 
+
+#: ``deform="pyramids_hull"``'s ``hull_smooth`` unless ``deform_options`` say: this many times the median edge of the
+#: input body's head faces (the hull's own facet or voxel size; its steps and facets are not followed into the face)
+HULL_SMOOTH = 0.5
 
 #: whether ``deform="pyramids_hull"`` also pulls the mask outwards where the hull is tight
 #: (:func:`facelift.surgery.deform.outward_pull`) unless ``deform_options`` say ``{"outward": False}``
@@ -612,6 +619,7 @@ def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_optio
         VH = ref.hull_V
         opts = dict(deform_options or {})
         opts.setdefault("outward", OUTWARD_DEFAULT)
+        opts.setdefault("hull_smooth", opts.pop("hull_smooth_edges", HULL_SMOOTH) * ref.hull_edge)
         if opts["outward"] and opts.get("tightness") is None:  # where the hull is tight (template's sections)
             depth, radius = _tightness(T)
             opts["tightness"], opts["section_radius"] = depth[t_used], radius[t_used]
@@ -620,7 +628,7 @@ def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_optio
         TV_new[t_used], D_out = deform_mod.pyramids_hull_warp(T.mesh.V[t_used], local, B_src, bases_src, B_dst,
                                                               bases_dst, VH, F1, body_faces=head1,
                                                               return_outward=True, **opts)
-        if opts["outward"]:
+        if opts["outward"] or opts["hull_smooth"] > 0:
             residual = (T.mesh.V[t_used], D_out)
     elif deform == "tps":
         TV_new[t_used] = deform_mod.tps_warp(T.mesh.V[t_used], np.vstack([tcp, B_src]), np.vstack([cp_final, B_dst]),

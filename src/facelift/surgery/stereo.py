@@ -558,6 +558,12 @@ def _summary(stats, D):
 
 #: :func:`fit_stereo`'s defaults (metres, counts), see :func:`refine_mask`; chosen on the tuning captures
 #: t101-t104 of ``benchmarks/bench_accuracy_raw.py`` (benchmarks/results/stereo.md)
+#: :func:`fit_stereo`'s photograph gate, :func:`texture_level`'s ratio: between the smooth-shaded photographs on which
+#: stereo made the face worse (0.25-0.27: the demo's first ones, 0.73 -> 0.82 mm) and the weakest skin texture on which
+#: it made it better (0.40-0.41: an independent generator's 2-photograph captures, 1.22 -> 1.06 mm); 0.4 until then,
+#: which refused those by rounding (0.396, "0.40 of the coarse, 0.4 needed")
+MIN_TEXTURE_RATIO = 0.33
+
 STEREO_DEFAULTS = {"iterations": 3, "search": (0.004, 0.0015, 0.001), "step": (0.0003, 0.00015, 0.0001),
                    "patch_size": 0.003, "patch_points": 5, "min_cos": 0.3, "min_std": 1.0, "min_ncc": 0.6,
                    "peak_gap": 0.001, "peak_margin": 0.02, "spread": (0.012, 0.006, 0.004), "max_move": 0.004,
@@ -566,14 +572,13 @@ STEREO_DEFAULTS = {"iterations": 3, "search": (0.004, 0.0015, 0.001), "step": (0
 
 
 def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo=None, warn=None, blur_px: float = 1.0,
-               min_texture: float = 1.5, min_texture_ratio: float = 0.4, **options):
+               min_texture: float = 1.5, min_texture_ratio: float = MIN_TEXTURE_RATIO, **options):
     """The mask refined by multi-view photo-consistency with every photograph it can use; ``(D (n, 3), report)``.
 
     Photographs that cannot be used are skipped with a reason (no image, not
     readable, the mask not in view, no skin texture: :func:`texture_level` below
     ``min_texture`` grey levels or ``min_texture_ratio`` of the coarse band where the
-    mask faces the camera: 0.4 lies between the demo's first (smooth-shaded) photographs and
-    the tuning captures t101-t104); with fewer than two left
+    mask faces the camera: :data:`MIN_TEXTURE_RATIO`); with fewer than two left
     ``D`` is zero.  Skips of photographs that exist are told to ``warn`` (one
     line) if given.
 
@@ -615,7 +620,7 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
         level, ratio = texture_level(rgb, box, cam.project(Vm[facing]))
         texture[cam.name] = {"level": round(level, 2), "ratio": round(ratio, 3)}
         if level < min_texture or ratio < min_texture_ratio:
-            skipped[cam.name] = (f"no skin texture to match (fine texture {level:.1f} grey levels, {ratio:.2f} of the "
+            skipped[cam.name] = (f"no skin texture to match (fine texture {level:.1f} grey levels, {ratio:.3f} of the "
                                  f"coarse; at least {min_texture:g} and {min_texture_ratio:g} needed)")
             continue
         views.append(view)
@@ -627,7 +632,7 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
                 warn(f"photo '{name}': stereo not used: {why}")
         if smooth:  # one line for them all (a whole set of smooth-shaded photographs is one cause)
             r = [texture[n]["ratio"] for n in smooth]
-            span = f"{min(r):.2f}" if min(r) == max(r) else f"{min(r):.2f}-{max(r):.2f}"
+            span = f"{min(r):.3f}" if min(r) == max(r) else f"{min(r):.3f}-{max(r):.3f}"
             names = ", ".join(f"'{n}'" for n in smooth)
             warn(f"stereo: {'photo' if len(smooth) == 1 else 'photos'} {names} not used: no skin texture to match "
                  f"(fine texture {span} of the coarse, {min_texture_ratio:g} needed: out of focus, smoothed or "
@@ -655,7 +660,7 @@ CP_DEPTH_DEFAULTS = {"search": 0.008, "step": 0.0004, "fine_search": 0.0012, "fi
 
 
 def refine_cp_depths(cameras, X, N, click_view, which, body_V=None, body_F=None, *, read_photo=None,
-                     min_texture: float = 1.5, min_texture_ratio: float = 0.4, blur_px: float = 1.0, **options):
+                     min_texture: float = 1.5, min_texture_ratio: float = MIN_TEXTURE_RATIO, blur_px: float = 1.0, **options):
     """CPs clicked in one photograph moved along their ray to where the photographs agree: ``(X_new, moved, report)``.
 
     A CP clicked once lies on the ray of its click; its depth there is a guess
