@@ -8,6 +8,7 @@ one-line message naming the field at fault; nothing is half-loaded.
 
 from __future__ import annotations
 
+import difflib
 import json
 from dataclasses import dataclass, field
 from importlib import resources
@@ -52,6 +53,18 @@ class _Object(dict):
 
     duplicates: tuple = ()
 
+
+
+def _did_you_mean(name: str, known) -> str:
+    """``"; did you mean 'x'?"`` for the known name nearest a misspelt one (case and separators ignored), else ``""``."""
+    def norm(s):
+        return str(s).lower().replace("-", "_").replace(" ", "_")
+
+    by_norm = {norm(k): k for k in known}
+    if norm(name) in by_norm:
+        return f"; did you mean '{by_norm[norm(name)]}'?"
+    close = difflib.get_close_matches(norm(name), list(by_norm), n=1, cutoff=0.75)
+    return f"; did you mean '{by_norm[close[0]]}'?" if close else ""
 
 def _pairs(pairs):
     d = _Object()
@@ -424,12 +437,14 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
     p2 = {}
     for cam_name, clicks in doc["points_2d"].items():
         if cam_name not in cams:
-            raise CaseError(f"{label}: points_2d.{cam_name}: unknown camera '{cam_name}' (cameras: {', '.join(sorted(cams))})")
+            raise CaseError(f"{label}: points_2d.{cam_name}: unknown camera '{cam_name}'{_did_you_mean(cam_name, cams)} "
+                            f"(cameras: {', '.join(sorted(cams))})")
         cam = cams[cam_name]
         out = {}
         for cp, uv in clicks.items():
             if cp not in cp_names:
-                raise CaseError(f"{label}: points_2d.{cam_name}.{cp}: unknown CP '{cp}' (template '{template.name}')")
+                raise CaseError(f"{label}: points_2d.{cam_name}.{cp}: unknown CP '{cp}'{_did_you_mean(cp, cp_names)} "
+                                f"(template '{template.name}')")
             uv = np.asarray(uv, float)
             if not np.all(np.isfinite(uv)):
                 raise CaseError(f"{label}: points_2d.{cam_name}.{cp}: not a finite pixel position")
@@ -442,7 +457,8 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
     p3 = {}
     for cp, xyz in doc.get("points_3d", {}).items():
         if cp not in cp_names:
-            raise CaseError(f"{label}: points_3d.{cp}: unknown CP '{cp}' (template '{template.name}')")
+            raise CaseError(f"{label}: points_3d.{cp}: unknown CP '{cp}'{_did_you_mean(cp, cp_names)} "
+                            f"(template '{template.name}')")
         p3[cp] = np.asarray(xyz, float) * scale
         if not np.all(np.isfinite(p3[cp])) or np.abs(p3[cp]).max() > MAX_COORD_M:
             raise CaseError(f"{label}: points_3d.{cp}: not a finite position within {MAX_COORD_M:g} m of the origin")
