@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from facelift.geometry.cameras import Camera
 from facelift.errors import FaceliftError, TriangulationError
@@ -38,7 +39,7 @@ from facelift.io.case import MIN_ANCHORS, MIN_SPAN, placement_shortfall
 
 __all__ = ["inconsistent_cameras", "Triangulation", "SOURCES", "triangulate_dlt", "refine_points", "triangulate_cps", "triangulation_angles",
            "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "depth_from_surface", "click_rays", "hull_standoff", "into_hull", "place_cps",
-           "outside_hull",
+           "outside_hull", "predicted_sd",
            "placement_shortfall", "MIN_ANCHORS", "MIN_SPAN"]
 
 #: Where a CP's 3D position comes from (``Triangulation.source``).
@@ -900,8 +901,8 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     anchor_names = list(given) + list(tri.names)
     T_anchor = template_cps[[row[n] for n in anchor_names]]
     X_anchor = np.vstack([np.reshape([given[n] for n in given], (-1, 3)), tri.X])
-    predict, loo = fit_template_predictor(T_anchor, X_anchor, method=predictor)
-    loo = loo[np.all(np.isfinite(loo), axis=1)]
+    predict, loo_all = fit_template_predictor(T_anchor, X_anchor, method=predictor)
+    loo = loo_all[np.all(np.isfinite(loo_all), axis=1)]
     warnings = list(tri.warnings)
 
     O, D, J = _click_rays(cameras, points_2d, one, views)
@@ -938,7 +939,7 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     else:
         X_none = predict(template_cps[[row[n] for n in none]]) if none else np.zeros((0, 3))
         X_none = into_hull(X_none, hull)
-    sd_none = np.full(len(none), np.sqrt(np.mean(np.sum(loo ** 2, axis=1)) / 3.0) if len(loo) else np.nan)
+    sd_none = predicted_sd(T_anchor, loo_all, template_cps[[row[n] for n in none]]) if none else np.zeros(0)
 
     all_names = tri.names + tuple(one) + tuple(none)
     X = np.vstack([tri.X, X_one, X_none])
@@ -954,6 +955,34 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     sig = np.concatenate([_triangulated_sigma_mm(tri, cameras), 1e3 * sd_one, 1e3 * sd_none])
     out = Triangulation(all_names, views, X, err, ang, warnings, source, sig)
     return _in_order(out, names, cameras, recompute_sigma=False)
+
+
+def predicted_sd(template_anchor, loo, template_query) -> np.ndarray:
+    """(q,) one standard deviation (metres, per axis) of CPs predicted from the anchors (:func:`fit_template_predictor`).
+
+    The leave-one-out residuals measure the predictor where an anchor has
+    neighbours; a CP predicted far from every anchor (the jaw, under the chin,
+    when no photograph shows them) is extrapolated, and its error grows with
+    that distance.  So the residuals are read as a rate: ``|loo_i| / d_i``,
+    with ``d_i`` the template distance from anchor ``i`` to its nearest other
+    anchor (the gap its prediction bridged), its median ``k``; a query ``d``
+    from its nearest anchor gets ``max(rms(loo), k d) / sqrt(3)``.  (The RMS
+    alone claimed 1-3 mm for CPs placed 8-13 mm off on an independent
+    generator's captures.)  NaN without two finite residuals.
+    """
+    T = np.asarray(template_anchor, float)
+    loo = np.asarray(loo, float)
+    Q = np.asarray(template_query, float).reshape(-1, 3)
+    ok = np.all(np.isfinite(loo), axis=1)
+    if ok.sum() < 2 or len(T) < 2:
+        return np.full(len(Q), np.nan)
+    tree = cKDTree(T)
+    d_i = tree.query(T[ok], k=2)[0][:, 1]
+    e_i = np.linalg.norm(loo[ok], axis=1)
+    rms = float(np.sqrt(np.mean(e_i ** 2)))
+    rate = float(np.median(e_i / np.maximum(d_i, 1e-12)))
+    d_q = tree.query(Q)[0] if len(Q) else np.zeros(0)
+    return np.maximum(rms, rate * d_q) / np.sqrt(3.0)
 
 
 def _hull_offset(hull_offset, anchors: np.ndarray, hull, *, depths=None) -> float:
