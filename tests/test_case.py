@@ -117,7 +117,7 @@ def test_non_manifold_body(tmp_path):
     V = s.vertices * [0.25, 0.85, 0.15]
     F = np.vstack([s.faces, s.faces[:1][:, [0, 1]].tolist() and [[s.faces[0, 0], s.faces[0, 1], s.faces[5, 2]]]])
     trimesh.Trimesh(V, F, process=False).export(p.parent / "body.ply")
-    with pytest.raises(CaseError, match=r"body 'body.ply': non-manifold"):
+    with pytest.raises(CaseError, match=r"body 'body.ply': non-manifold edge .* \(1 such edges and 1 such vertices in all: .*repair it first"):
         load_case(p)
 
 

@@ -20,6 +20,7 @@ import numpy as np
 from facelift.geometry.cameras import Camera
 from facelift.errors import CaseError, FaceliftError
 from facelift.geometry.mesh import Mesh, validate
+from facelift.geometry.topology import edge_face_counts, non_manifold_vertices
 from facelift.geometry.units import UNITS
 from facelift.io.meshes import read_mesh
 from facelift.surgery.template import load_template
@@ -487,7 +488,14 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
         try:
             validate(body, require=("nonempty", "manifold"), name=f"{label}: body '{doc['body']}'")
         except FaceliftError as e:
-            raise CaseError(str(e)) from None
+            hint = ""
+            if "non-manifold" in str(e):
+                n_e = int((edge_face_counts(body.F)[1] > 2).sum())
+                n_v = len(non_manifold_vertices(body.F, body.n_vertices))
+                what = " and ".join(f"{n} {k}" for n, k in ((n_e, "such edges"), (n_v, "such vertices")) if n)
+                hint = (f" ({what} in all: a decimation or merge that broke the surface; repair it first, e.g."
+                        f" MeshLab's Repair non Manifold Edges and Vertices, or decimate preserving topology)")
+            raise CaseError(str(e) + hint) from None
     ext = body.V.max(0) - body.V.min(0)
     height = float(ext.max())
     lo, hi = PLAUSIBLE_HEIGHT_M
