@@ -60,7 +60,9 @@ CASES = [
     ("body format", _set(["body"], "case.json"), r"unsupported mesh format '.json'"),
     ("unknown template", _set(["template"], "nobody"), r"template:"),
     ("unknown camera", lambda d: d["points_2d"].__setitem__("cam9", {}), r"points_2d.cam9: unknown camera 'cam9'"),
-    ("unknown CP", lambda d: d["points_2d"]["face_left"].__setitem__("nose_tpi", [1, 2]), r"points_2d.face_left.nose_tpi: unknown CP 'nose_tpi'"),
+    ("unknown CP", lambda d: d["points_2d"]["face_left"].__setitem__("nose_tpi", [1, 2]), r"points_2d.face_left.nose_tpi: unknown CP 'nose_tpi'; did you mean 'nose_tip'\?"),
+    ("CP case", lambda d: d["points_2d"]["face_left"].__setitem__("Nose-Tip", [1, 2]), r"unknown CP 'Nose-Tip'; did you mean 'nose_tip'\?"),
+    ("camera typo", lambda d: d["points_2d"].__setitem__("face_lfet", {}), r"unknown camera 'face_lfet'; did you mean 'face_left'\?"),
     ("too few CPs clicked twice",
      lambda d: d["points_2d"].__setitem__("face_right", {k: d["points_2d"]["face_right"][k] for k in ("nose_tip", "chin", "nasion")}),
      r"points_2d: 3 CP\(s\) have a 3D position from two or more photographs; at least \d+ .*clicked in one photograph: forehead, subnasale"),
@@ -115,7 +117,7 @@ def test_non_manifold_body(tmp_path):
     V = s.vertices * [0.25, 0.85, 0.15]
     F = np.vstack([s.faces, s.faces[:1][:, [0, 1]].tolist() and [[s.faces[0, 0], s.faces[0, 1], s.faces[5, 2]]]])
     trimesh.Trimesh(V, F, process=False).export(p.parent / "body.ply")
-    with pytest.raises(CaseError, match=r"body 'body.ply': non-manifold"):
+    with pytest.raises(CaseError, match=r"body 'body.ply': non-manifold edge .* \(1 such edges and 1 such vertices in all: .*repair it first"):
         load_case(p)
 
 

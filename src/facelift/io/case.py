@@ -8,6 +8,7 @@ one-line message naming the field at fault; nothing is half-loaded.
 
 from __future__ import annotations
 
+import difflib
 import json
 from dataclasses import dataclass, field
 from importlib import resources
@@ -19,6 +20,7 @@ import numpy as np
 from facelift.geometry.cameras import Camera
 from facelift.errors import CaseError, FaceliftError
 from facelift.geometry.mesh import Mesh, validate
+from facelift.geometry.topology import edge_face_counts, non_manifold_vertices
 from facelift.geometry.units import UNITS
 from facelift.io.meshes import read_mesh
 from facelift.surgery.template import load_template
@@ -52,6 +54,18 @@ class _Object(dict):
 
     duplicates: tuple = ()
 
+
+
+def _did_you_mean(name: str, known) -> str:
+    """``"; did you mean 'x'?"`` for the known name nearest a misspelt one (case and separators ignored), else ``""``."""
+    def norm(s):
+        return str(s).lower().replace("-", "_").replace(" ", "_")
+
+    by_norm = {norm(k): k for k in known}
+    if norm(name) in by_norm:
+        return f"; did you mean '{by_norm[norm(name)]}'?"
+    close = difflib.get_close_matches(norm(name), list(by_norm), n=1, cutoff=0.75)
+    return f"; did you mean '{by_norm[close[0]]}'?" if close else ""
 
 def _pairs(pairs):
     d = _Object()
@@ -424,12 +438,14 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
     p2 = {}
     for cam_name, clicks in doc["points_2d"].items():
         if cam_name not in cams:
-            raise CaseError(f"{label}: points_2d.{cam_name}: unknown camera '{cam_name}' (cameras: {', '.join(sorted(cams))})")
+            raise CaseError(f"{label}: points_2d.{cam_name}: unknown camera '{cam_name}'{_did_you_mean(cam_name, cams)} "
+                            f"(cameras: {', '.join(sorted(cams))})")
         cam = cams[cam_name]
         out = {}
         for cp, uv in clicks.items():
             if cp not in cp_names:
-                raise CaseError(f"{label}: points_2d.{cam_name}.{cp}: unknown CP '{cp}' (template '{template.name}')")
+                raise CaseError(f"{label}: points_2d.{cam_name}.{cp}: unknown CP '{cp}'{_did_you_mean(cp, cp_names)} "
+                                f"(template '{template.name}')")
             uv = np.asarray(uv, float)
             if not np.all(np.isfinite(uv)):
                 raise CaseError(f"{label}: points_2d.{cam_name}.{cp}: not a finite pixel position")
@@ -442,7 +458,8 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
     p3 = {}
     for cp, xyz in doc.get("points_3d", {}).items():
         if cp not in cp_names:
-            raise CaseError(f"{label}: points_3d.{cp}: unknown CP '{cp}' (template '{template.name}')")
+            raise CaseError(f"{label}: points_3d.{cp}: unknown CP '{cp}'{_did_you_mean(cp, cp_names)} "
+                            f"(template '{template.name}')")
         p3[cp] = np.asarray(xyz, float) * scale
         if not np.all(np.isfinite(p3[cp])) or np.abs(p3[cp]).max() > MAX_COORD_M:
             raise CaseError(f"{label}: points_3d.{cp}: not a finite position within {MAX_COORD_M:g} m of the origin")
@@ -471,7 +488,14 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
         try:
             validate(body, require=("nonempty", "manifold"), name=f"{label}: body '{doc['body']}'")
         except FaceliftError as e:
-            raise CaseError(str(e)) from None
+            hint = ""
+            if "non-manifold" in str(e):
+                n_e = int((edge_face_counts(body.F)[1] > 2).sum())
+                n_v = len(non_manifold_vertices(body.F, body.n_vertices))
+                what = " and ".join(f"{n} {k}" for n, k in ((n_e, "such edges"), (n_v, "such vertices")) if n)
+                hint = (f" ({what} in all: a decimation or merge that broke the surface; repair it first, e.g."
+                        f" MeshLab's Repair non Manifold Edges and Vertices, or decimate preserving topology)")
+            raise CaseError(str(e) + hint) from None
     ext = body.V.max(0) - body.V.min(0)
     height = float(ext.max())
     lo, hi = PLAUSIBLE_HEIGHT_M
