@@ -19,10 +19,42 @@ from facelift.geometry.intersections import box_grid
 from facelift.geometry.intersections import faces_meeting_box as faces_meeting_box_
 from facelift.geometry.intersections import self_intersections as find_self_intersections
 from facelift.geometry.topology import (TopologyCounts, count_boundary_loops, count_components, faces_of_vertices,
-                                        topology_counts, topology_facts, vertex_faces)
+                                        faces_touching, topology_counts, topology_facts, vertex_faces)
 
 __all__ = ["triangle_quality", "mesh_checks", "MeshFacts", "mesh_facts", "Change", "match_input",
            "incremental_checks", "FOLD_COS", "FOLD_GAP", "folded_pairs"]
+
+
+@nb.njit(cache=True, nogil=True)
+def _quality_kernel(V, F, twice, num1, den0, den1, q, aspect):  # pragma: no cover - compiled
+    """:func:`_triangle_quality_numpy`'s arithmetic face by face, operation for operation (its rounding, its
+    signed zeros), but the two ``arctan2`` (numpy's SIMD ``arctan2`` is not libm's): their arguments
+    ``(twice, den0)`` and ``(num1, den1)``.  ``np.einsum``'s 3-term dot sums ``((0 + p0) + p2) + p1``."""
+    k4 = 4.0 * np.sqrt(3.0)
+    for f in range(F.shape[0]):
+        i, j, k = F[f, 0], F[f, 1], F[f, 2]
+        e0x, e0y, e0z = V[k, 0] - V[j, 0], V[k, 1] - V[j, 1], V[k, 2] - V[j, 2]  # P2 - P1
+        e1x, e1y, e1z = V[i, 0] - V[k, 0], V[i, 1] - V[k, 1], V[i, 2] - V[k, 2]  # P0 - P2
+        e2x, e2y, e2z = V[j, 0] - V[i, 0], V[j, 1] - V[i, 1], V[j, 2] - V[i, 2]  # P1 - P0
+        a = np.sqrt(e0x * e0x + e0y * e0y + e0z * e0z)
+        b = np.sqrt(e1x * e1x + e1y * e1y + e1z * e1z)
+        c = np.sqrt(e2x * e2x + e2y * e2y + e2z * e2z)
+        mx, my, mz = -e1x, -e1y, -e1z
+        cx, cy, cz = e2y * mz - e2z * my, e2z * mx - e2x * mz, e2x * my - e2y * mx  # np.cross(e2, -e1)
+        t = np.sqrt(cx * cx + cy * cy + cz * cz)
+        twice[f] = t
+        A = 0.5 * t
+        den0[f] = ((0.0 + e2x * mx) + e2z * mz) + e2y * my
+        nx, ny, nz = -e2x, -e2y, -e2z
+        dx, dy, dz = e0y * nz - e0z * ny, e0z * nx - e0x * nz, e0x * ny - e0y * nx  # np.cross(e0, -e2)
+        num1[f] = np.sqrt(dx * dx + dy * dy + dz * dz)
+        den1[f] = ((0.0 + e0x * nx) + e0z * nz) + e0y * ny
+        s2 = a * a + b * b + c * c
+        q[f] = k4 * A / s2 if s2 > 0 else 0.0
+        s = 0.5 * (a + b + c)
+        r_in = A / s if s > 0 else 0.0
+        R = a * b * c / (4.0 * A) if A > 0 else np.inf
+        aspect[f] = R / (2.0 * r_in) if r_in > 0 else np.inf
 
 
 def triangle_quality(V, F) -> dict:
@@ -44,7 +76,30 @@ def triangle_quality(V, F) -> dict:
         ``aspect = R / (2 r)`` (circumradius over twice the inradius): 1 for
         an equilateral triangle, ``inf`` for a degenerate one;
         ``area``: ``A``, in the squared units of ``V``.
+
+    Notes
+    -----
+    One compiled pass over the faces (:func:`_quality_kernel`) and numpy's
+    ``arctan2``: the numbers of :func:`_triangle_quality_numpy` bit for bit
+    (tests/test_kernels_surg4.py), about 8x faster at 1M faces (issue 12:
+    the input's facts of the incremental checks).
     """
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(np.asarray(F, dtype=np.int64).reshape(-1, 3))
+    m = len(F)
+    if m and (int(F.min()) < 0 or int(F.max()) >= len(V)):  # numpy's indexing decides (wraps or raises)
+        return _triangle_quality_numpy(V, F)
+    twice, num1, den0, den1, q, aspect = (np.empty(m) for _ in range(6))
+    _quality_kernel(V, F, twice, num1, den0, den1, q, aspect)
+    a0 = np.arctan2(twice, den0)
+    a1 = np.arctan2(num1, den1)
+    a2 = np.pi - a0 - a1
+    return {"min_angle": np.minimum(np.minimum(a0, a1), a2), "max_angle": np.maximum(np.maximum(a0, a1), a2), "q": q,
+            "aspect": aspect, "area": 0.5 * twice}
+
+
+def _triangle_quality_numpy(V, F) -> dict:
+    """:func:`triangle_quality` in numpy (the reference of its kernel)."""
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     P = V[F]
@@ -139,12 +194,45 @@ def mesh_checks(V, F, *, self_intersections=True, self_intersection_limit=None, 
     return out
 
 
+@nb.njit(cache=True, nogil=True)
+def _used_bounds(V, used):  # pragma: no cover - compiled
+    """``(lo (3,), hi (3,), any)``: numpy's ``V[used].min(0)``, ``.max(0)`` (a NaN wins, as in numpy)."""
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    seen = False
+    for i in range(V.shape[0]):
+        if not used[i]:
+            continue
+        for c in range(3):
+            x = V[i, c]
+            if not seen:
+                lo[c] = x
+                hi[c] = x
+            else:  # numpy's minimum / maximum: a NaN propagates
+                if not (lo[c] <= x or lo[c] != lo[c]):
+                    lo[c] = x
+                if not (hi[c] >= x or hi[c] != hi[c]):
+                    hi[c] = x
+        seen = True
+    return lo, hi, seen
+
+
+def used_diagonal(V, used) -> float:
+    """``|max - min|`` of the rows of ``V`` (n, 3) where ``used`` (n,) bool: ``np.linalg.norm(V[used].max(0) -
+    V[used].min(0))`` without the copy (one compiled pass; the same float); 0.0 if none is used."""
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    used = np.ascontiguousarray(used, dtype=bool)
+    if used.shape != (len(V),):
+        raise ValueError(f"used: expected shape ({len(V)},), got {used.shape}")
+    lo, hi, seen = _used_bounds(V, used)
+    return float(np.linalg.norm(hi - lo)) if seen else 0.0
+
+
 def _checks_dict(V, used, counts: TopologyCounts, comps: int, qual: dict, *, area_tol, angle_tol) -> dict:
     """:func:`mesh_checks`'s dict from its parts: the used vertices, additive counts, components and face quality."""
     n_used = int(counts.used)
     m = int(counts.faces)
-    Vu = V[used]
-    diag = float(np.linalg.norm(Vu.max(0) - Vu.min(0))) if n_used else 0.0
+    diag = used_diagonal(V, used) if n_used else 0.0
     deg_area = int(np.sum(qual["area"] < area_tol * diag * diag))
     deg_angle = int(np.sum(qual["min_angle"] < angle_tol))
     be, nmv = counts.boundary, counts.non_manifold_vertices
@@ -348,13 +436,25 @@ class Change(NamedTuple):
     area: np.ndarray
 
 
-def _unique_map(vmap, n_target) -> np.ndarray:
-    """``vmap`` with the entries that share a target set to -1 (a copy must be one to one)."""
-    ok = vmap >= 0
-    c = np.bincount(vmap[ok], minlength=n_target)
+@nb.njit(cache=True, nogil=True)
+def _unique_map_kernel(vmap, n_target):  # pragma: no cover - compiled
+    c = np.zeros(n_target, np.int64)
+    for v in vmap:
+        if v >= 0:
+            c[v] += 1
     out = vmap.copy()
-    out[ok & (c[np.maximum(vmap, 0)] > 1)] = -1
+    for i in range(vmap.shape[0]):
+        if vmap[i] >= 0 and c[vmap[i]] > 1:
+            out[i] = -1
     return out
+
+
+def _unique_map(vmap, n_target) -> np.ndarray:
+    """``vmap`` with the entries that share a target set to -1 (a copy must be one to one); compiled."""
+    vmap = np.ascontiguousarray(vmap, dtype=np.int64)
+    if len(vmap) and int(vmap.max()) >= n_target:
+        raise ValueError(f"vmap: a target {int(vmap.max())} outside [0, {n_target})")
+    return _unique_map_kernel(vmap, int(n_target))
 
 
 def _find_vertices(facts: MeshFacts, V, source=None) -> np.ndarray:
@@ -371,19 +471,38 @@ def _find_vertices(facts: MeshFacts, V, source=None) -> np.ndarray:
     source = np.asarray(source, np.int64)
     if source.shape != (len(V),):
         raise ValueError(f"source: expected shape ({len(V)},), got {source.shape}")
-    out = np.full(len(V), -1, np.int64)
-    claim = np.flatnonzero((source >= 0) & (source < len(facts.V)))
-    X, Y = V[claim], facts.V[source[claim]]
-    ok = ((X.view(np.uint64) == Y.view(np.uint64)) & (X == Y)).all(axis=1)  # the same bits, and equal (no NaN)
-    held, src = claim[ok], source[claim[ok]]
-    findable = np.zeros(len(facts.V), bool)
-    findable[facts._vertices.rows] = True  # the rows the table names (hash not shared)
-    out[held] = np.where(findable[src], src, -1)
-    rest = np.ones(len(V), bool)
-    rest[held] = False
-    rest = np.flatnonzero(rest)
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    Vin = np.ascontiguousarray(facts.V, dtype=np.float64)
+    # a claim holds with the same bits, and equal (no NaN); the answer is then the claimed vertex if the table
+    # names it (its hash not shared), else -1
+    out, held = _held_claims(V.view(np.uint64), V, Vin.view(np.uint64), Vin, np.ascontiguousarray(source),
+                             np.ascontiguousarray(facts._vertices.rows, dtype=np.int64))
+    rest = np.flatnonzero(~held)
     out[rest] = facts._vertices.find(V[rest], facts.V)
     return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _held_claims(Vb, V, Vinb, Vin, source, rows):  # pragma: no cover - compiled
+    """:func:`_find_vertices`' claims checked: ``(out (n,), held (n,) bool)``."""
+    n, n_in = V.shape[0], Vin.shape[0]
+    findable = np.zeros(n_in, np.bool_)
+    for r in rows:
+        findable[r] = True
+    out = np.full(n, -1, np.int64)
+    held = np.zeros(n, np.bool_)
+    for i in range(n):
+        s = source[i]
+        if s < 0 or s >= n_in:
+            continue
+        ok = True
+        for c in range(3):
+            if Vb[i, c] != Vinb[s, c] or not (V[i, c] == Vin[s, c]):
+                ok = False
+        if ok:
+            held[i] = True
+            out[i] = s if findable[s] else -1
+    return out, held
 
 
 def match_input(facts: MeshFacts, V, F, *, source=None) -> tuple[np.ndarray, np.ndarray]:
@@ -457,7 +576,7 @@ def incremental_checks(facts: MeshFacts, V, F, *, area_tol=1e-12, angle_tol=1e-3
     dirty[back[back >= 0]] = True
     fwd = vmap[np.flatnonzero(dirty)]
     dirty_in[fwd[fwd >= 0]] = True
-    local = np.flatnonzero(dirty[F].any(axis=1))
+    local = np.flatnonzero(faces_touching(F, dirty))
     local_in = faces_of_vertices(*facts.vertex_faces, np.flatnonzero(dirty_in))
     part_in = topology_counts(facts.F[local_in], n_in, dirty_in)
     part = topology_counts(F[local], n, dirty)
@@ -484,15 +603,25 @@ def incremental_checks(facts: MeshFacts, V, F, *, area_tol=1e-12, angle_tol=1e-3
     comps = count_components(F, n, used)
     ci = np.flatnonzero(changed)
     qc = triangle_quality(V, F[ci])
-    src = match[~changed]
-    qual = {}
-    for k, a in facts.quality.items():
-        q = np.empty(len(F), np.float64)
-        q[~changed] = a[src]
-        q[ci] = qc[k]
-        qual[k] = q
+    # the numbers the checks read, carried face by face (``max_angle`` is not read)
+    qual = {k: _carry(match, np.ascontiguousarray(facts.quality[k]), np.ascontiguousarray(qc[k]))
+            for k in ("min_angle", "q", "aspect", "area")}
     checks = _checks_dict(V, used, counts, comps, qual, area_tol=area_tol, angle_tol=angle_tol)
     return checks, Change(match, changed, removed, dirty, local, used, qual["area"])
+
+
+@nb.njit(cache=True, nogil=True)
+def _carry(match, a, changed_values):  # pragma: no cover - compiled
+    """(m,) ``a[match]`` where ``match >= 0``, the changed faces' values in order elsewhere."""
+    out = np.empty(match.shape[0], np.float64)
+    j = 0
+    for f in range(match.shape[0]):
+        if match[f] >= 0:
+            out[f] = a[match[f]]
+        else:
+            out[f] = changed_values[j]
+            j += 1
+    return out
 
 
 # --------------------------------------------------------------------------
@@ -706,7 +835,7 @@ def folded_pairs(V, F, *, faces=None, cos_max=FOLD_COS, gap=FOLD_GAP) -> tuple[n
         box_cand = np.flatnonzero(box)
         touch = np.zeros(len(V), bool)
         touch[F[subset].ravel()] = True
-        local = np.flatnonzero(touch[F].any(axis=1) | box)
+        local = np.flatnonzero(faces_touching(F, touch) | box)
     # normals, edges and boxes of the local faces only, in arrays of their size (no (m, 3) array of the mesh)
     NL = _unit_normals(V, F[local])
     if len(subset):

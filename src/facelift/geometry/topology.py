@@ -653,6 +653,112 @@ class TopologyCounts(NamedTuple):
         return self.misoriented_edges == 0
 
 
+@nb.njit(cache=True, nogil=True, inline="always")
+def _he_key(F, m, n, r):  # pragma: no cover - compiled
+    """Half-edge row ``r`` (:func:`edges_of` order): ``(min, 2 max + [s > t])`` of its key ``2 (min n + max) + [s > t]``."""
+    k = r // m
+    f = r - k * m
+    s = F[f, k]
+    t = F[f, (k + 1) % 3]
+    if s < t:
+        return s, 2 * t
+    return t, 2 * s + (1 if s > t else 0)
+
+
+#: :func:`_halfedge_order` sorts each vertex's half-edges by insertion: above this many at one vertex, numpy's sort
+_BUCKET_MAX = 512
+
+
+@nb.njit(cache=True, nogil=True)  # no Python object: other threads run meanwhile
+def _halfedge_buckets(F, n):  # pragma: no cover - compiled
+    """Half-edge rows bucketed by their key's smaller vertex (a counting sort: stable), each bucket then sorted
+    by the rest of the key by insertion (stable): ``np.argsort(key, kind="stable")``; ``(order, largest bucket)``,
+    the order not sorted within buckets past :data:`_BUCKET_MAX`."""
+    m = F.shape[0]
+    L = 3 * m
+    lo = np.empty(L, np.int64)
+    sec = np.empty(L, np.int64)
+    ptr = np.zeros(n + 1, np.int64)
+    for r in range(L):
+        a, b = _he_key(F, m, n, r)
+        lo[r] = a
+        sec[r] = b
+        ptr[a + 1] += 1
+    for v in range(n):
+        ptr[v + 1] += ptr[v]
+    pos = ptr[:-1].copy()
+    order = np.empty(L, np.int64)
+    for r in range(L):
+        order[pos[lo[r]]] = r
+        pos[lo[r]] += 1
+    big = 0
+    for v in range(n):
+        a, b = ptr[v], ptr[v + 1]
+        big = max(big, b - a)
+        if b - a > _BUCKET_MAX:
+            continue
+        for i in range(a + 1, b):
+            r = order[i]
+            kr = sec[r]
+            j = i - 1
+            while j >= a and sec[order[j]] > kr:
+                order[j + 1] = order[j]
+                j -= 1
+            order[j + 1] = r
+    return order, big
+
+
+def _halfedge_order(F, n) -> np.ndarray:
+    """(3m,) the half-edge rows of ``F`` sorted by key ``2 (min n + max) + [s > t]``, stable: the one sort of
+    :func:`topology_counts` (compiled buckets, :func:`_halfedge_buckets`; numpy's sort for a vertex with
+    more than :data:`_BUCKET_MAX` half-edges)."""
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    if len(F) and (int(F.min()) < 0 or int(F.max()) >= n):
+        raise IndexError(f"faces: a vertex index outside [0, {n})")
+    order, big = _halfedge_buckets(F, int(n))
+    if big > _BUCKET_MAX:
+        he = edges_of(F)
+        s, t = he[:, 0], he[:, 1]
+        key = (np.minimum(s, t) * np.int64(n) + np.maximum(s, t)) * 2 + (s > t)
+        order = stable_argsort(key, 2 * n * n)
+    return order
+
+
+@nb.njit(cache=True, nogil=True)
+def _edge_runs(F, n, order):  # pragma: no cover - compiled
+    """Runs of one undirected edge in the sorted half-edges ``order``: ``(new_edge (3m,) bool, start, count,
+    misoriented)`` per edge (misoriented: two equal directed keys in the run)."""
+    m = F.shape[0]
+    L = order.shape[0]
+    new_edge = np.zeros(L, np.bool_)
+    start = np.empty(L, np.int64)
+    count = np.empty(L, np.int64)
+    mis = np.zeros(L, np.bool_)
+    ne = 0
+    pa, pb = -1, -1
+    for p in range(L):
+        a, b = _he_key(F, m, n, order[p])
+        if p == 0 or a != pa or (b >> 1) != (pb >> 1):
+            new_edge[p] = True
+            start[ne] = p
+            count[ne] = 1
+            ne += 1
+        else:
+            count[ne - 1] += 1
+            if b == pb:
+                mis[ne - 1] = True
+        pa, pb = a, b
+    return new_edge, start[:ne], count[:ne], mis[:ne]
+
+
+def _halfedge_rows(F, rows) -> np.ndarray:
+    """(k, 2) the half-edges of rows ``rows`` (:func:`edges_of` order) of ``F``."""
+    m = len(F)
+    rows = np.asarray(rows, np.int64)
+    k, f = rows // max(m, 1), rows % max(m, 1)
+    return np.stack([F[f, k], F[f, (k + 1) % 3]], axis=1)
+
+
 def topology_counts(F, n_vertices: int, dirty=None) -> TopologyCounts:
     """The additive topology counts of ``F``, or of its part at the ``dirty`` vertices.
 
@@ -677,53 +783,108 @@ def topology_counts(F, n_vertices: int, dirty=None) -> TopologyCounts:
     n = int(n_vertices)
     if len(F) == 0:
         return TopologyCounts(0, 0, np.zeros((0, 2), np.int64), 0, 0, np.zeros(0, np.int64), 0)
-    he = edges_of(F)
-    s, t = he[:, 0], he[:, 1]
-    key = (np.minimum(s, t) * np.int64(n) + np.maximum(s, t)) * 2 + (s > t)
-    order = stable_argsort(key, 2 * n * n)
-    ks = key[order]
-    uk = ks >> 1
-    starts, cnt = run_starts(uk)
-    new_edge = np.zeros(len(uk), bool)
-    new_edge[starts] = True
+    order = _halfedge_order(F, n)
     # an edge is misoriented where two consecutive sorted keys are equal (same undirected edge, same way)
-    rep = np.zeros(len(uk), bool)
-    rep[1:] = ks[1:] == ks[:-1]
-    edge_of_pos = np.cumsum(new_edge) - 1
-    mis = np.zeros(len(starts), bool)
-    mis[edge_of_pos[rep]] = True
-    first = he[order[starts]]
-    used = np.zeros(n, bool)
-    used[F.ravel()] = True
+    new_edge, starts, cnt, mis = _edge_runs(F, n, order)
     lab = _fan_labels(F, order, new_edge)
-    fans = np.bincount(F.T.ravel()[lab == np.arange(len(lab))], minlength=n)
-    if dirty is None:
-        on_e = np.ones(len(starts), bool)
-        on_v = used
-    else:
-        dirty = np.asarray(dirty, bool)
-        on_e = dirty[first[:, 0]] | dirty[first[:, 1]]
-        on_v = used & dirty
-    b = on_e & (cnt == 1)
-    return TopologyCounts(
-        used=int(on_v.sum()),
-        edges=int(on_e.sum()),
-        boundary=he[np.sort(order[starts[b]])],
-        non_manifold_edges=int((on_e & (cnt > 2)).sum()),
-        misoriented_edges=int((on_e & mis).sum()),
-        non_manifold_vertices=np.flatnonzero((fans > 1) & on_v),
-        faces=int(len(F)),
-    )
+    has_dirty = dirty is not None
+    dirty = np.asarray(dirty, bool) if has_dirty else np.zeros(0, bool)
+    n_used, n_edges, brows, nme, mise, nmv = _tallies(F, n, order, starts, cnt, mis, lab, dirty, has_dirty)
+    return TopologyCounts(used=int(n_used), edges=int(n_edges), boundary=_halfedge_rows(F, np.sort(brows)),
+                          non_manifold_edges=int(nme), misoriented_edges=int(mise), non_manifold_vertices=nmv,
+                          faces=int(len(F)))
+
+
+@nb.njit(cache=True, nogil=True)
+def _tallies(F, n, order, start, count, mis, lab, dirty, has_dirty):  # pragma: no cover - compiled
+    """:func:`topology_counts`' tallies over the edge runs and the fans (``dirty``: only what it touches):
+    ``(used, edges, boundary rows, non-manifold edges, misoriented edges, non-manifold vertices)``."""
+    m = F.shape[0]
+    used = np.zeros(n, np.bool_)
+    fans = np.zeros(n, np.int64)
+    for c in range(3 * m):
+        k = c // m
+        v = F[c - k * m, k]
+        used[v] = True
+        if lab[c] == c:
+            fans[v] += 1
+    edges = 0
+    nme = 0
+    mise = 0
+    nb_ = 0
+    brows = np.empty(start.shape[0], np.int64)
+    for e in range(start.shape[0]):
+        r = order[start[e]]
+        if has_dirty:
+            k = r // m
+            f = r - k * m
+            if not (dirty[F[f, k]] or dirty[F[f, (k + 1) % 3]]):
+                continue
+        edges += 1
+        if count[e] > 2:
+            nme += 1
+        if mis[e]:
+            mise += 1
+        if count[e] == 1:
+            brows[nb_] = r
+            nb_ += 1
+    n_used = 0
+    n_nmv = 0
+    for v in range(n):
+        if used[v] and (not has_dirty or dirty[v]):
+            n_used += 1
+            if fans[v] > 1:
+                n_nmv += 1
+    nmv = np.empty(n_nmv, np.int64)
+    j = 0
+    for v in range(n):
+        if used[v] and (not has_dirty or dirty[v]) and fans[v] > 1:
+            nmv[j] = v
+            j += 1
+    return n_used, edges, brows[:nb_], nme, mise, nmv
+
+
+@nb.njit(cache=True, nogil=True)  # no Python object: other threads run meanwhile
+def _bucket_corners(flat, indptr):  # pragma: no cover - compiled
+    """The face of every corner ``flat`` (3m,), bucketed by vertex in corner order (a counting sort: stable)."""
+    pos = indptr[:-1].copy()
+    out = np.empty(flat.shape[0], np.int64)
+    for c in range(flat.shape[0]):
+        v = flat[c]
+        out[pos[v]] = c // 3
+        pos[v] += 1
+    return out
 
 
 def vertex_faces(F, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
-    """Faces at each vertex, as CSR ``(indptr (n+1,), faces (3m,))``: vertex ``v``'s faces are ``faces[indptr[v]:indptr[v+1]]``."""
+    """Faces at each vertex, as CSR ``(indptr (n+1,), faces (3m,))``: vertex ``v``'s faces are ``faces[indptr[v]:indptr[v+1]]``.
+
+    Each vertex's faces in increasing order (a face twice at a vertex it holds twice): the stable
+    sort of the corners by vertex, as a counting sort (:func:`_bucket_corners`, compiled; issue 12).
+    """
     F = _faces(F)
-    flat = F.ravel()
-    o = stable_argsort(flat, int(n_vertices))
-    indptr = np.zeros(int(n_vertices) + 1, np.int64)
-    np.cumsum(np.bincount(flat, minlength=int(n_vertices)), out=indptr[1:])
-    return indptr, o // 3
+    flat = np.ascontiguousarray(F.ravel(), dtype=np.int64)
+    n = int(n_vertices)
+    indptr = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(flat, minlength=n), out=indptr[1:])  # raises for a vertex outside [0, n)
+    return indptr, _bucket_corners(flat, indptr)
+
+
+@nb.njit(cache=True, nogil=True)
+def _faces_touching(F, flag):  # pragma: no cover - compiled
+    out = np.empty(F.shape[0], np.bool_)
+    for f in range(F.shape[0]):
+        out[f] = flag[F[f, 0]] or flag[F[f, 1]] or flag[F[f, 2]]
+    return out
+
+
+def faces_touching(F, flag) -> np.ndarray:
+    """(m,) bool: faces with a corner where ``flag`` (n,) bool is set: ``flag[F].any(axis=1)``, one compiled pass."""
+    F = np.ascontiguousarray(np.asarray(F, dtype=np.int64).reshape(-1, 3))
+    flag = np.ascontiguousarray(flag, dtype=bool)
+    if len(F) and (int(F.min()) < 0 or int(F.max()) >= len(flag)):  # numpy's indexing decides (wraps or raises)
+        return flag[F].any(axis=1)
+    return _faces_touching(F, flag)
 
 
 def faces_of_vertices(indptr, faces, verts) -> np.ndarray:

@@ -27,8 +27,8 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from facelift.geometry.intersections import self_intersections
-from facelift.geometry.quality import folded_pairs, incremental_checks, mesh_checks, mesh_facts
-from facelift.geometry.topology import euler_characteristic
+from facelift.geometry.quality import folded_pairs, incremental_checks, mesh_checks, mesh_facts, used_diagonal
+from facelift.geometry.topology import euler_characteristic, faces_touching
 from facelift.surgery.kinds import FaceKind
 
 __all__ = [
@@ -173,7 +173,7 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
         facts = body_facts if body_facts is not None else mesh_facts(body.V, body.F)
         checks, change = incremental_checks(facts, mesh.V, mesh.F, source=vertex_source)
         used = change.used
-        diag = float(np.linalg.norm(mesh.V[used].max(0) - mesh.V[used].min(0))) if used.any() else 0.0
+        diag = used_diagonal(mesh.V, used)
         deg = change.area < 1e-12 * diag * diag  # as zero_area_faces
     checks["scope"] = "full" if full else "incremental"
     mask = _Mask.of(mesh, face_kind)  # the face's vertices and their tree, asked three times below
@@ -227,7 +227,7 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
     else:  # the fill faces and every face at their corners
         at_fill = np.zeros(mesh.n_vertices, bool)
         at_fill[mesh.F[face_kind == _FILL].ravel()] = True
-        local = at_fill[mesh.F].any(axis=1)
+        local = faces_touching(mesh.F, at_fill)
         checks["fill_patches_in_mask"] = fill_patches_in_mask(mesh.F[local], face_kind[local])
         checks["expected_euler_characteristic"] = facts.euler_characteristic
     in_range = bool(np.all((cp_vertex >= 0) & (cp_vertex < len(mesh.V))))
@@ -451,7 +451,7 @@ def centroids_near_face(V, F, mesh, face_kind, radius, *, mask=None) -> np.ndarr
 def faces_near_face(mesh, face_kind, radius, *, mask=None) -> np.ndarray:
     """``(m,) bool``: faces of ``mesh`` with a corner within ``radius`` of the face (the mask)."""
     near_v = points_near_face(mesh.V, mesh, face_kind, radius, mask=mask)
-    return near_v[mesh.F].any(axis=1)
+    return faces_touching(mesh.F, near_v)
 
 
 def copied_faces(mesh, body, which) -> np.ndarray:

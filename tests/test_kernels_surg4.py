@@ -1,0 +1,107 @@
+"""The compiled kernels of issue 12's fourth surgery pass against the numpy code they replaced: the same answers,
+bit for bit, on random inputs (degenerate, non-manifold and misoriented faces included)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from facelift.geometry import quality, topology
+from facelift.geometry.topology import TopologyCounts, edges_of, run_starts, stable_argsort
+
+
+def _random_mesh(rng, n=400, m=1500):
+    V = rng.standard_normal((n, 3)) * 10.0 ** rng.uniform(-4, 1, (n, 1))
+    F = rng.integers(0, n, (m, 3))
+    F[:20, 1] = F[:20, 0]  # an edge of zero length
+    F[20:30] = F[20:30, :1]  # a face on one vertex
+    F[30:60] = F[60:90]  # copies (non-manifold, misoriented edges)
+    F[90:120] = F[120:150][:, ::-1]  # reversed copies
+    V[3] = V[4] + 1e-300
+    return V, F
+
+
+def _topology_counts_numpy(F, n, dirty=None) -> TopologyCounts:
+    """topology_counts as it was (one numpy stable sort of the half-edge keys)."""
+    F = np.asarray(F, np.int64).reshape(-1, 3)
+    he = edges_of(F)
+    s, t = he[:, 0], he[:, 1]
+    key = (np.minimum(s, t) * np.int64(n) + np.maximum(s, t)) * 2 + (s > t)
+    order = stable_argsort(key, 2 * n * n)
+    ks = key[order]
+    starts, cnt = run_starts(ks >> 1)
+    new_edge = np.zeros(len(ks), bool)
+    new_edge[starts] = True
+    rep = np.zeros(len(ks), bool)
+    rep[1:] = ks[1:] == ks[:-1]
+    mis = np.zeros(len(starts), bool)
+    mis[(np.cumsum(new_edge) - 1)[rep]] = True
+    first = he[order[starts]]
+    used = np.zeros(n, bool)
+    used[F.ravel()] = True
+    lab = topology._fan_labels(F, order, new_edge)
+    fans = np.bincount(F.T.ravel()[lab == np.arange(len(lab))], minlength=n)
+    if dirty is None:
+        on_e, on_v = np.ones(len(starts), bool), used
+    else:
+        on_e = dirty[first[:, 0]] | dirty[first[:, 1]]
+        on_v = used & dirty
+    b = on_e & (cnt == 1)
+    return TopologyCounts(int(on_v.sum()), int(on_e.sum()), he[np.sort(order[starts[b]])],
+                          int((on_e & (cnt > 2)).sum()), int((on_e & mis).sum()),
+                          np.flatnonzero((fans > 1) & on_v), len(F))
+
+
+def _same_counts(a: TopologyCounts, b: TopologyCounts):
+    for x, y in zip(a, b):
+        assert np.array_equal(np.asarray(x), np.asarray(y))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_triangle_quality_kernel_is_the_numpy_code(seed):
+    V, F = _random_mesh(np.random.default_rng(seed))
+    got, want = quality.triangle_quality(V, F), quality._triangle_quality_numpy(V, F)
+    assert set(got) == set(want)
+    for k in want:  # bit for bit, signed zeros and infinities included
+        assert np.array_equal(got[k].view(np.uint64), want[k].view(np.uint64)), k
+    assert quality.triangle_quality(V, F[:0])["q"].shape == (0,)
+
+
+def test_triangle_quality_bad_index_is_numpy_s_answer():
+    V, F = _random_mesh(np.random.default_rng(0))
+    with pytest.raises(IndexError):
+        quality.triangle_quality(V, np.vstack([F, [[0, 1, len(V)]]]))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_topology_counts_kernels_are_the_numpy_sort(seed):
+    rng = np.random.default_rng(seed)
+    V, F = _random_mesh(rng)
+    n = len(V)
+    _same_counts(topology.topology_counts(F, n), _topology_counts_numpy(F, n))
+    dirty = rng.random(n) < 0.3
+    _same_counts(topology.topology_counts(F, n, dirty), _topology_counts_numpy(F, n, dirty))
+    # the order itself: numpy's stable argsort of the keys
+    he = edges_of(F)
+    s, t = he[:, 0], he[:, 1]
+    key = (np.minimum(s, t) * np.int64(n) + np.maximum(s, t)) * 2 + (s > t)
+    assert np.array_equal(topology._halfedge_order(F, n), np.argsort(key, kind="stable"))
+
+
+def test_topology_counts_past_the_bucket_limit(monkeypatch):
+    """A vertex with more half-edges than the insertion sort takes: numpy's sort, the same counts."""
+    rng = np.random.default_rng(5)
+    V, F = _random_mesh(rng, n=30, m=800)
+    monkeypatch.setattr(topology, "_BUCKET_MAX", 4)
+    _same_counts(topology.topology_counts(F, len(V)), _topology_counts_numpy(F, len(V)))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_vertex_faces_counting_sort_is_the_stable_sort(seed):
+    rng = np.random.default_rng(seed)
+    _, F = _random_mesh(rng)
+    n = 450  # some vertices without a face
+    indptr, faces = topology.vertex_faces(F, n)
+    flat = F.ravel()
+    assert np.array_equal(faces, np.argsort(flat, kind="stable") // 3)
+    assert np.array_equal(indptr, np.concatenate([[0], np.cumsum(np.bincount(flat, minlength=n))]))
