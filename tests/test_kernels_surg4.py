@@ -105,3 +105,77 @@ def test_vertex_faces_counting_sort_is_the_stable_sort(seed):
     flat = F.ravel()
     assert np.array_equal(faces, np.argsort(flat, kind="stable") // 3)
     assert np.array_equal(indptr, np.concatenate([[0], np.cumsum(np.bincount(flat, minlength=n))]))
+
+
+def test_faces_touching_is_the_numpy_any():
+    rng = np.random.default_rng(7)
+    _, F = _random_mesh(rng)
+    flag = rng.random(400) < 0.05
+    assert np.array_equal(topology.faces_touching(F, flag), flag[F].any(axis=1))
+    assert topology.faces_touching(F[:0], flag).shape == (0,)
+
+
+@pytest.mark.parametrize("nan", [False, True])
+def test_used_diagonal_is_the_numpy_norm(nan):
+    rng = np.random.default_rng(8)
+    V, _ = _random_mesh(rng)
+    used = rng.random(len(V)) < 0.5
+    if nan:
+        V[np.flatnonzero(used)[3], 1] = np.nan
+    want = float(np.linalg.norm(V[used].max(0) - V[used].min(0)))
+    got = quality.used_diagonal(V, used)
+    assert (np.isnan(got) and np.isnan(want)) if nan else got == want
+    assert quality.used_diagonal(V, np.zeros(len(V), bool)) == 0.0
+
+
+def test_unique_map_is_the_numpy_code():
+    rng = np.random.default_rng(9)
+    vmap = rng.integers(-1, 300, 2000)
+    ok = vmap >= 0
+    c = np.bincount(vmap[ok], minlength=300)
+    want = vmap.copy()
+    want[ok & (c[np.maximum(vmap, 0)] > 1)] = -1
+    assert np.array_equal(quality._unique_map(vmap, 300), want)
+    with pytest.raises(ValueError):
+        quality._unique_map(vmap, 10)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_splice_merge_kernel_is_the_stable_merge(seed):
+    """submesh.splice's compiled merge of the part's faces (in order, with ties) and the faces outside it."""
+    from facelift.geometry import submesh
+
+    rng = np.random.default_rng(seed)
+    m = 3000
+    F = rng.integers(0, 10**6, (m, 3))
+    inpart = rng.random(m) < 0.2
+    rows = np.flatnonzero(inpart)
+    pos = np.sort(rng.choice(rows, size=len(rows) + 30))  # edited faces share an unedited one's place
+    head_w = rng.integers(0, 10**6, (len(pos), 3))
+    rest_w = rng.integers(0, 10**6, (17, 3))
+    m_out, rest_row = len(pos) + 40 + 17, len(pos) + 40
+    out_idx = np.flatnonzero(~inpart)
+    o = np.argsort(np.concatenate([pos, out_idx]), kind="stable")
+    src = np.concatenate([np.arange(len(pos)), m_out + np.arange(len(out_idx))])[o]
+    want_take = np.concatenate([src, rest_row + np.arange(len(rest_w))])
+    want_F = np.concatenate([np.concatenate([head_w, F[out_idx]])[o], rest_w])
+    got_F, got_take = submesh._merge_in_order(pos, head_w, F, ~inpart, rest_w, m_out, rest_row)
+    assert np.array_equal(got_F, want_F) and np.array_equal(got_take, want_take)
+
+
+def test_box_kernels_are_the_numpy_tests():
+    from facelift.surgery import verdict
+
+    rng = np.random.default_rng(11)
+    P = rng.uniform(-1, 1, (5000, 3))
+    P[:50] = np.round(P[:50], 1)  # on the box's faces
+    P[50, 1] = np.nan
+    lo, hi = np.array([-0.5, -0.3, -0.2]), np.array([0.4, 0.5, 0.3])
+    assert np.array_equal(verdict._in_box(P, lo, hi), np.all((P >= lo) & (P <= hi), axis=1))
+    F = rng.integers(0, len(P), (8000, 3))
+    code = np.zeros(len(P), np.uint8)
+    for i in range(3):
+        code |= (P[:, i] < lo[i]).astype(np.uint8) << np.uint8(2 * i)
+        code |= (P[:, i] > hi[i]).astype(np.uint8) << np.uint8(2 * i + 1)
+    c = code[F]
+    assert np.array_equal(verdict._maybe_in_box(P, F, lo, hi), (c[:, 0] & c[:, 1] & c[:, 2]) == 0)

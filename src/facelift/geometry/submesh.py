@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from facelift.errors import FaceliftError
@@ -216,6 +217,10 @@ def splice(part: Submesh, V, F, V_out, F_out) -> tuple[np.ndarray, np.ndarray, n
     pos = part.faces[pos_local]
     outside = np.ones(part.n_faces, bool)
     outside[part.faces] = False
+    if not (len(pos) > 1 and np.any(pos[1:] < pos[:-1])):  # in order: one compiled merge, written in place
+        F_new, take = _merge_in_order(pos, np.ascontiguousarray(head_w), np.ascontiguousarray(F, dtype=np.int64),
+                                      outside, np.ascontiguousarray(to_whole[rest]), len(F_out), s + L)
+        return _with_part(V, part, V_out, k, npv), F_new, take
     out_idx = np.flatnonzero(outside)
     # the two row sets merged by whole-mesh row (a stable merge: no sort of the whole mesh's rows)
     if len(pos) > 1 and np.any(pos[1:] < pos[:-1]):
@@ -228,6 +233,39 @@ def splice(part: Submesh, V, F, V_out, F_out) -> tuple[np.ndarray, np.ndarray, n
     take = np.concatenate([src, s + L + np.arange(len(rest))])
     F_new = np.concatenate([np.concatenate([head_w, np.asarray(F, np.int64)[out_idx]])[o], to_whole[rest]])
     return _with_part(V, part, V_out, k, npv), F_new, take
+
+
+@nb.njit(cache=True, nogil=True)
+def _merge_in_order(pos, head_w, F, outside, rest_w, m_out, rest_row):  # pragma: no cover - compiled
+    """:func:`splice`'s ``(F_new, take)`` when the part's faces' places ``pos`` are in order: the part's faces
+    (``head_w``) and the whole mesh's faces ``outside`` the part merged by whole-mesh row (a place is never
+    an outside row), then the appended faces ``rest_w``; ``take`` as :func:`splice` says."""
+    n_out = 0
+    for g in range(outside.shape[0]):
+        if outside[g]:
+            n_out += 1
+    total = pos.shape[0] + n_out + rest_w.shape[0]
+    F_new = np.empty((total, 3), np.int64)
+    take = np.empty(total, np.int64)
+    i = 0
+    j = 0
+    t = 0
+    for g in range(outside.shape[0] + 1):
+        while i < pos.shape[0] and (g == outside.shape[0] or pos[i] <= g):
+            F_new[t, 0], F_new[t, 1], F_new[t, 2] = head_w[i, 0], head_w[i, 1], head_w[i, 2]
+            take[t] = i
+            i += 1
+            t += 1
+        if g < outside.shape[0] and outside[g]:
+            F_new[t, 0], F_new[t, 1], F_new[t, 2] = F[g, 0], F[g, 1], F[g, 2]
+            take[t] = m_out + j
+            j += 1
+            t += 1
+    for r in range(rest_w.shape[0]):
+        F_new[t, 0], F_new[t, 1], F_new[t, 2] = rest_w[r, 0], rest_w[r, 1], rest_w[r, 2]
+        take[t] = rest_row + r
+        t += 1
+    return F_new, take
 
 
 def replace(part: Submesh, V, F, V_out, F_out, origin) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -21,6 +21,7 @@ from typing import NamedTuple
 
 import igl
 import igl.predicates
+import numba as nb
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
@@ -414,10 +415,40 @@ def points_near_face(P, mesh, face_kind, radius, *, mask=None) -> np.ndarray:
     if len(mask.M) == 0 or len(P) == 0:
         return np.zeros(len(P), bool)
     # only points in the mask's box grown by the radius can be near it (the tree is asked about the head only)
-    box = np.all((P >= mask.lo - radius) & (P <= mask.hi + radius), axis=1)
+    P = np.ascontiguousarray(P, dtype=np.float64)
+    box = _in_box(P, np.asarray(mask.lo - radius, np.float64), np.asarray(mask.hi + radius, np.float64))
     out = np.zeros(len(P), bool)
     d, _ = mask.tree.query(P[box], distance_upper_bound=radius)
     out[box] = np.isfinite(d)
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _in_box(P, lo, hi):  # pragma: no cover - compiled
+    """(p,) bool: ``np.all((P >= lo) & (P <= hi), axis=1)`` in one pass."""
+    out = np.empty(P.shape[0], np.bool_)
+    for i in range(P.shape[0]):
+        out[i] = (P[i, 0] >= lo[0] and P[i, 0] <= hi[0] and P[i, 1] >= lo[1] and P[i, 1] <= hi[1]
+                  and P[i, 2] >= lo[2] and P[i, 2] <= hi[2])
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _maybe_in_box(V, F, lo, hi):  # pragma: no cover - compiled
+    """(m,) bool: faces whose corners' Cohen-Sutherland outcodes (bit 2i: below ``lo[i]``, 2i + 1: above
+    ``hi[i]``) AND to 0 (the centroid may lie in the box)."""
+    code = np.zeros(V.shape[0], np.uint8)
+    for v in range(V.shape[0]):
+        c = 0
+        for i in range(3):
+            if V[v, i] < lo[i]:
+                c |= 1 << (2 * i)
+            if V[v, i] > hi[i]:
+                c |= 1 << (2 * i + 1)
+        code[v] = c
+    out = np.empty(F.shape[0], np.bool_)
+    for f in range(F.shape[0]):
+        out[f] = (code[F[f, 0]] & code[F[f, 1]] & code[F[f, 2]]) == 0
     return out
 
 
@@ -438,12 +469,11 @@ def centroids_near_face(V, F, mesh, face_kind, radius, *, mask=None) -> np.ndarr
     lo, hi = mask.lo - radius, mask.hi + radius
     pad = 1e-6 * (np.abs(lo) + np.abs(hi) + radius) + 1e-12
     lo, hi = lo - pad, hi + pad
-    code = np.zeros(len(V), np.uint8)
-    for i in range(3):
-        code |= (V[:, i] < lo[i]).astype(np.uint8) << np.uint8(2 * i)
-        code |= (V[:, i] > hi[i]).astype(np.uint8) << np.uint8(2 * i + 1)
-    c = code[F]
-    cand = np.flatnonzero((c[:, 0] & c[:, 1] & c[:, 2]) == 0)
+    V = np.ascontiguousarray(V)
+    F = np.ascontiguousarray(F)
+    if int(F.min()) < 0 or int(F.max()) >= len(V):
+        raise IndexError(f"faces: a vertex index outside [0, {len(V)})")
+    cand = np.flatnonzero(_maybe_in_box(V, F, np.asarray(lo, np.float64), np.asarray(hi, np.float64)))
     out[cand] = points_near_face(V[F[cand]].mean(axis=1), mesh, face_kind, radius, mask=mask)
     return out
 
