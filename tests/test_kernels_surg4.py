@@ -10,6 +10,12 @@ from facelift.geometry import quality, topology
 from facelift.geometry.topology import TopologyCounts, edges_of, run_starts, stable_argsort
 
 
+@pytest.fixture(autouse=True)
+def _compiled_always(monkeypatch):
+    """The kernels run at every size here (the pipeline uses them from ``COMPILED_MIN`` rows on)."""
+    monkeypatch.setattr(topology, "COMPILED_MIN", 0)
+
+
 def _random_mesh(rng, n=400, m=1500):
     V = rng.standard_normal((n, 3)) * 10.0 ** rng.uniform(-4, 1, (n, 1))
     F = rng.integers(0, n, (m, 3))
@@ -179,3 +185,26 @@ def test_box_kernels_are_the_numpy_tests():
         code |= (P[:, i] > hi[i]).astype(np.uint8) << np.uint8(2 * i + 1)
     c = code[F]
     assert np.array_equal(verdict._maybe_in_box(P, F, lo, hi), (c[:, 0] & c[:, 1] & c[:, 2]) == 0)
+
+
+@pytest.mark.parametrize("inp", ["clean", "hole", "flipped", "duplicate_coordinates"])
+def test_incremental_checks_and_verdict_through_the_kernels(inp):
+    """The incremental checks with every kernel on: the full checks' numbers (as tests/test_incremental_checks.py
+    asks of the numpy path), and the verdict the numpy path gives."""
+    import test_incremental_checks as tic
+
+    from facelift.surgery.verdict import verdict
+
+    rng = np.random.default_rng(tic.INPUTS.index(inp))
+    V0, F0 = tic._input(inp, rng)
+    facts = quality.mesh_facts(V0, F0)
+    for edit in tic.EDITS:
+        V, F, _ = tic._edit(edit, V0, F0, rng)
+        inc, _ = quality.incremental_checks(facts, V, F)
+        assert inc == quality.mesh_checks(V, F, self_intersections=False), (inp, edit)
+        body, mesh, kind, cps, cpx = tic._verdict_case(inp, edit, 7)
+        got = verdict(body, mesh, kind, cps, cpx, near_face=0.3, full=False)
+        topology.COMPILED_MIN = 10**12
+        want = verdict(body, mesh, kind, cps, cpx, near_face=0.3, full=False)
+        topology.COMPILED_MIN = 0
+        assert got == want, (inp, edit)

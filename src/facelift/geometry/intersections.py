@@ -644,7 +644,7 @@ def _grid_pairs(V, F, lo, hi, low_cell, order, starts, counts, cell_ijk, subset,
     return out[:n_out], n_found
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _grid_cells(lo, hi, cmin, h, eps):
     """Grid cells covered by face boxes ``lo, hi`` (m, 3), cell size ``h`` (doubled until <= 64 m cells).
 
@@ -690,7 +690,7 @@ def _grid_cells(lo, hi, cmin, h, eps):
     return h, cells, face, dims, low_cell
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _grid_groups(key, order, dims, subset):
     """Cells (runs of equal ``key``, sorted) holding at least two faces, and a face of ``subset`` if given.
 
@@ -726,7 +726,7 @@ def _grid_groups(key, order, dims, subset):
     return starts[:nc], counts[:nc], ijk[:nc]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _face_boxes(V, F):
     """Axis-aligned box of every face: ``lo, hi`` (m, 3) (the same numbers as ``V[F].min(axis=1)``)."""
     m = F.shape[0]
@@ -745,7 +745,7 @@ def _face_boxes(V, F):
     return lo, hi
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _boxes_extent(lo, hi):
     """Box around face boxes: ``(lo.min(axis=0), hi.max(axis=0))``, in one pass."""
     a = np.full(3, np.inf)
@@ -759,7 +759,7 @@ def _boxes_extent(lo, hi):
     return a, b
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _extent_and_subset_box(V, F, subset):
     """``(a, b, slo, shi)``: the box around every face and the box around the ``subset`` faces, in one pass.
 
@@ -792,7 +792,7 @@ def _extent_and_subset_box(V, F, subset):
     return a, b, slo, shi
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _faces_meeting_box(V, F, blo, bhi):
     """(m,) bool: the box of face ``f`` meets ``[blo, bhi]`` (closed): :func:`_boxes_meet` of :func:`_face_boxes`, in one pass."""
     m = F.shape[0]
@@ -813,7 +813,7 @@ def _faces_meeting_box(V, F, blo, bhi):
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _boxes_meet(lo, hi, blo, bhi):
     """(m,) bool: face box ``f`` meets the box ``[blo, bhi]`` (closed)."""
     m = lo.shape[0]

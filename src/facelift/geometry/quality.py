@@ -18,8 +18,9 @@ from facelift.geometry.intersections import pair_distance as _pair_distance  # t
 from facelift.geometry.intersections import box_grid
 from facelift.geometry.intersections import faces_meeting_box as faces_meeting_box_
 from facelift.geometry.intersections import self_intersections as find_self_intersections
-from facelift.geometry.topology import (TopologyCounts, count_boundary_loops, count_components, faces_of_vertices,
-                                        faces_touching, topology_counts, topology_facts, vertex_faces)
+from facelift.geometry.topology import (TopologyCounts, compiled, count_boundary_loops, count_components,
+                                        faces_of_vertices, faces_touching, topology_counts, topology_facts,
+                                        vertex_faces)
 
 __all__ = ["triangle_quality", "mesh_checks", "MeshFacts", "mesh_facts", "Change", "match_input",
            "incremental_checks", "FOLD_COS", "FOLD_GAP", "folded_pairs"]
@@ -79,15 +80,16 @@ def triangle_quality(V, F) -> dict:
 
     Notes
     -----
-    One compiled pass over the faces (:func:`_quality_kernel`) and numpy's
+    From :data:`facelift.geometry.topology.COMPILED_MIN` faces on, one
+    compiled pass over the faces (:func:`_quality_kernel`) and numpy's
     ``arctan2``: the numbers of :func:`_triangle_quality_numpy` bit for bit
-    (tests/test_kernels_surg4.py), about 8x faster at 1M faces (issue 12:
-    the input's facts of the incremental checks).
+    (tests/test_kernels_surg4.py), 8-13x faster at 1M faces (issue 12: the
+    input's facts of the incremental checks).
     """
     V = np.ascontiguousarray(V, dtype=np.float64)
     F = np.ascontiguousarray(np.asarray(F, dtype=np.int64).reshape(-1, 3))
     m = len(F)
-    if m and (int(F.min()) < 0 or int(F.max()) >= len(V)):  # numpy's indexing decides (wraps or raises)
+    if not compiled(m) or (m and (int(F.min()) < 0 or int(F.max()) >= len(V))):  # numpy's (wraps or raises)
         return _triangle_quality_numpy(V, F)
     twice, num1, den0, den1, q, aspect = (np.empty(m) for _ in range(6))
     _quality_kernel(V, F, twice, num1, den0, den1, q, aspect)
@@ -224,6 +226,8 @@ def used_diagonal(V, used) -> float:
     used = np.ascontiguousarray(used, dtype=bool)
     if used.shape != (len(V),):
         raise ValueError(f"used: expected shape ({len(V)},), got {used.shape}")
+    if not compiled(len(V)):
+        return float(np.linalg.norm(V[used].max(0) - V[used].min(0))) if used.any() else 0.0
     lo, hi, seen = _used_bounds(V, used)
     return float(np.linalg.norm(hi - lo)) if seen else 0.0
 
@@ -454,6 +458,12 @@ def _unique_map(vmap, n_target) -> np.ndarray:
     vmap = np.ascontiguousarray(vmap, dtype=np.int64)
     if len(vmap) and int(vmap.max()) >= n_target:
         raise ValueError(f"vmap: a target {int(vmap.max())} outside [0, {n_target})")
+    if not compiled(len(vmap)):
+        ok = vmap >= 0
+        c = np.bincount(vmap[ok], minlength=n_target)
+        out = vmap.copy()
+        out[ok & (c[np.maximum(vmap, 0)] > 1)] = -1
+        return out
     return _unique_map_kernel(vmap, int(n_target))
 
 
@@ -471,12 +481,24 @@ def _find_vertices(facts: MeshFacts, V, source=None) -> np.ndarray:
     source = np.asarray(source, np.int64)
     if source.shape != (len(V),):
         raise ValueError(f"source: expected shape ({len(V)},), got {source.shape}")
-    V = np.ascontiguousarray(V, dtype=np.float64)
-    Vin = np.ascontiguousarray(facts.V, dtype=np.float64)
     # a claim holds with the same bits, and equal (no NaN); the answer is then the claimed vertex if the table
     # names it (its hash not shared), else -1
-    out, held = _held_claims(V.view(np.uint64), V, Vin.view(np.uint64), Vin, np.ascontiguousarray(source),
-                             np.ascontiguousarray(facts._vertices.rows, dtype=np.int64))
+    if compiled(len(V)):
+        V = np.ascontiguousarray(V, dtype=np.float64)
+        Vin = np.ascontiguousarray(facts.V, dtype=np.float64)
+        out, held = _held_claims(V.view(np.uint64), V, Vin.view(np.uint64), Vin, np.ascontiguousarray(source),
+                                 np.ascontiguousarray(facts._vertices.rows, dtype=np.int64))
+    else:
+        out = np.full(len(V), -1, np.int64)
+        claim = np.flatnonzero((source >= 0) & (source < len(facts.V)))
+        X, Y = V[claim], facts.V[source[claim]]
+        ok = ((X.view(np.uint64) == Y.view(np.uint64)) & (X == Y)).all(axis=1)
+        held_rows, src = claim[ok], source[claim[ok]]
+        findable = np.zeros(len(facts.V), bool)
+        findable[facts._vertices.rows] = True
+        out[held_rows] = np.where(findable[src], src, -1)
+        held = np.zeros(len(V), bool)
+        held[held_rows] = True
     rest = np.flatnonzero(~held)
     out[rest] = facts._vertices.find(V[rest], facts.V)
     return out
@@ -604,8 +626,15 @@ def incremental_checks(facts: MeshFacts, V, F, *, area_tol=1e-12, angle_tol=1e-3
     ci = np.flatnonzero(changed)
     qc = triangle_quality(V, F[ci])
     # the numbers the checks read, carried face by face (``max_angle`` is not read)
-    qual = {k: _carry(match, np.ascontiguousarray(facts.quality[k]), np.ascontiguousarray(qc[k]))
-            for k in ("min_angle", "q", "aspect", "area")}
+    qual = {}
+    for k in ("min_angle", "q", "aspect", "area"):
+        if compiled(len(F)):
+            qual[k] = _carry(match, np.ascontiguousarray(facts.quality[k]), np.ascontiguousarray(qc[k]))
+        else:
+            q = np.empty(len(F), np.float64)
+            q[~changed] = facts.quality[k][match[~changed]]
+            q[ci] = qc[k]
+            qual[k] = q
     checks = _checks_dict(V, used, counts, comps, qual, area_tol=area_tol, angle_tol=angle_tol)
     return checks, Change(match, changed, removed, dirty, local, used, qual["area"])
 

@@ -26,7 +26,7 @@ import numba as nb
 import numpy as np
 
 from facelift.errors import FaceliftError
-from facelift.geometry.topology import union_labels
+from facelift.geometry.topology import compiled, union_labels
 
 __all__ = ["PartError", "Submesh", "extract", "faces_above", "replace", "splice"]
 
@@ -217,7 +217,7 @@ def splice(part: Submesh, V, F, V_out, F_out) -> tuple[np.ndarray, np.ndarray, n
     pos = part.faces[pos_local]
     outside = np.ones(part.n_faces, bool)
     outside[part.faces] = False
-    if not (len(pos) > 1 and np.any(pos[1:] < pos[:-1])):  # in order: one compiled merge, written in place
+    if compiled(part.n_faces) and not (len(pos) > 1 and np.any(pos[1:] < pos[:-1])):  # one merge, in place
         F_new, take = _merge_in_order(pos, np.ascontiguousarray(head_w), np.ascontiguousarray(F, dtype=np.int64),
                                       outside, np.ascontiguousarray(to_whole[rest]), len(F_out), s + L)
         return _with_part(V, part, V_out, k, npv), F_new, take

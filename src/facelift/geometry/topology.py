@@ -73,6 +73,18 @@ def _faces(F) -> np.ndarray:
     return np.asarray(F, dtype=np.int64).reshape(-1, 3)
 
 
+#: arrays of at least this many rows (faces, vertices) go through the compiled kernels of the checks and the
+#: splice (issue 12), smaller ones through the numpy code they replaced: the same answers bit for bit (tests/
+#: test_kernels_surg4.py), and a fresh process loads no kernel it would gain less from than its cached load
+#: costs (5-12 ms each, measured; numpy's passes over 70k faces take 1-2 ms)
+COMPILED_MIN = 250_000
+
+
+def compiled(n: int) -> bool:
+    """Whether arrays of ``n`` rows use the compiled kernels (:data:`COMPILED_MIN`)."""
+    return int(n) >= COMPILED_MIN
+
+
 def key_base(*arrays) -> int:
     """A key base ``n`` for vertex indices in ``arrays``: one more than the largest (1 if all are empty)."""
     return max([int(np.max(a)) + 1 for a in arrays if np.size(a)] + [1])
@@ -783,6 +795,8 @@ def topology_counts(F, n_vertices: int, dirty=None) -> TopologyCounts:
     n = int(n_vertices)
     if len(F) == 0:
         return TopologyCounts(0, 0, np.zeros((0, 2), np.int64), 0, 0, np.zeros(0, np.int64), 0)
+    if not compiled(len(F)):
+        return _topology_counts_numpy(F, n, dirty)
     order = _halfedge_order(F, n)
     # an edge is misoriented where two consecutive sorted keys are equal (same undirected edge, same way)
     new_edge, starts, cnt, mis = _edge_runs(F, n, order)
@@ -793,6 +807,46 @@ def topology_counts(F, n_vertices: int, dirty=None) -> TopologyCounts:
     return TopologyCounts(used=int(n_used), edges=int(n_edges), boundary=_halfedge_rows(F, np.sort(brows)),
                           non_manifold_edges=int(nme), misoriented_edges=int(mise), non_manifold_vertices=nmv,
                           faces=int(len(F)))
+
+
+def _topology_counts_numpy(F, n, dirty=None) -> TopologyCounts:
+    """:func:`topology_counts` in numpy (one stable sort of the half-edge keys): below :data:`COMPILED_MIN` faces."""
+    he = edges_of(F)
+    s, t = he[:, 0], he[:, 1]
+    key = (np.minimum(s, t) * np.int64(n) + np.maximum(s, t)) * 2 + (s > t)
+    order = stable_argsort(key, 2 * n * n)
+    ks = key[order]
+    uk = ks >> 1
+    starts, cnt = run_starts(uk)
+    new_edge = np.zeros(len(uk), bool)
+    new_edge[starts] = True
+    rep = np.zeros(len(uk), bool)
+    rep[1:] = ks[1:] == ks[:-1]
+    edge_of_pos = np.cumsum(new_edge) - 1
+    mis = np.zeros(len(starts), bool)
+    mis[edge_of_pos[rep]] = True
+    first = he[order[starts]]
+    used = np.zeros(n, bool)
+    used[F.ravel()] = True
+    lab = _fan_labels(F, order, new_edge)
+    fans = np.bincount(F.T.ravel()[lab == np.arange(len(lab))], minlength=n)
+    if dirty is None:
+        on_e = np.ones(len(starts), bool)
+        on_v = used
+    else:
+        dirty = np.asarray(dirty, bool)
+        on_e = dirty[first[:, 0]] | dirty[first[:, 1]]
+        on_v = used & dirty
+    b = on_e & (cnt == 1)
+    return TopologyCounts(
+        used=int(on_v.sum()),
+        edges=int(on_e.sum()),
+        boundary=he[np.sort(order[starts[b]])],
+        non_manifold_edges=int((on_e & (cnt > 2)).sum()),
+        misoriented_edges=int((on_e & mis).sum()),
+        non_manifold_vertices=np.flatnonzero((fans > 1) & on_v),
+        faces=int(len(F)),
+    )
 
 
 @nb.njit(cache=True, nogil=True)
@@ -867,6 +921,8 @@ def vertex_faces(F, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
     n = int(n_vertices)
     indptr = np.zeros(n + 1, np.int64)
     np.cumsum(np.bincount(flat, minlength=n), out=indptr[1:])  # raises for a vertex outside [0, n)
+    if not compiled(len(F)):
+        return indptr, stable_argsort(flat, n) // 3
     return indptr, _bucket_corners(flat, indptr)
 
 
@@ -882,7 +938,7 @@ def faces_touching(F, flag) -> np.ndarray:
     """(m,) bool: faces with a corner where ``flag`` (n,) bool is set: ``flag[F].any(axis=1)``, one compiled pass."""
     F = np.ascontiguousarray(np.asarray(F, dtype=np.int64).reshape(-1, 3))
     flag = np.ascontiguousarray(flag, dtype=bool)
-    if len(F) and (int(F.min()) < 0 or int(F.max()) >= len(flag)):  # numpy's indexing decides (wraps or raises)
+    if not compiled(len(F)) or (len(F) and (int(F.min()) < 0 or int(F.max()) >= len(flag))):  # numpy's
         return flag[F].any(axis=1)
     return _faces_touching(F, flag)
 

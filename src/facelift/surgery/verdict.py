@@ -29,7 +29,7 @@ from scipy.spatial import cKDTree
 
 from facelift.geometry.intersections import self_intersections
 from facelift.geometry.quality import folded_pairs, incremental_checks, mesh_checks, mesh_facts, used_diagonal
-from facelift.geometry.topology import euler_characteristic, faces_touching
+from facelift.geometry.topology import compiled, euler_characteristic, faces_touching
 from facelift.surgery.kinds import FaceKind
 
 __all__ = [
@@ -415,8 +415,11 @@ def points_near_face(P, mesh, face_kind, radius, *, mask=None) -> np.ndarray:
     if len(mask.M) == 0 or len(P) == 0:
         return np.zeros(len(P), bool)
     # only points in the mask's box grown by the radius can be near it (the tree is asked about the head only)
-    P = np.ascontiguousarray(P, dtype=np.float64)
-    box = _in_box(P, np.asarray(mask.lo - radius, np.float64), np.asarray(mask.hi + radius, np.float64))
+    if compiled(len(P)):
+        P = np.ascontiguousarray(P, dtype=np.float64)
+        box = _in_box(P, np.asarray(mask.lo - radius, np.float64), np.asarray(mask.hi + radius, np.float64))
+    else:
+        box = np.all((P >= mask.lo - radius) & (P <= mask.hi + radius), axis=1)
     out = np.zeros(len(P), bool)
     d, _ = mask.tree.query(P[box], distance_upper_bound=radius)
     out[box] = np.isfinite(d)
@@ -469,11 +472,16 @@ def centroids_near_face(V, F, mesh, face_kind, radius, *, mask=None) -> np.ndarr
     lo, hi = mask.lo - radius, mask.hi + radius
     pad = 1e-6 * (np.abs(lo) + np.abs(hi) + radius) + 1e-12
     lo, hi = lo - pad, hi + pad
-    V = np.ascontiguousarray(V)
-    F = np.ascontiguousarray(F)
-    if int(F.min()) < 0 or int(F.max()) >= len(V):
-        raise IndexError(f"faces: a vertex index outside [0, {len(V)})")
-    cand = np.flatnonzero(_maybe_in_box(V, F, np.asarray(lo, np.float64), np.asarray(hi, np.float64)))
+    if compiled(len(F)) and int(F.min()) >= 0 and int(F.max()) < len(V):
+        cand = np.flatnonzero(_maybe_in_box(np.ascontiguousarray(V), np.ascontiguousarray(F),
+                                            np.asarray(lo, np.float64), np.asarray(hi, np.float64)))
+    else:
+        code = np.zeros(len(V), np.uint8)
+        for i in range(3):
+            code |= (V[:, i] < lo[i]).astype(np.uint8) << np.uint8(2 * i)
+            code |= (V[:, i] > hi[i]).astype(np.uint8) << np.uint8(2 * i + 1)
+        c = code[F]
+        cand = np.flatnonzero((c[:, 0] & c[:, 1] & c[:, 2]) == 0)
     out[cand] = points_near_face(V[F[cand]].mean(axis=1), mesh, face_kind, radius, mask=mask)
     return out
 
