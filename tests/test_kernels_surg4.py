@@ -208,3 +208,74 @@ def test_incremental_checks_and_verdict_through_the_kernels(inp):
         want = verdict(body, mesh, kind, cps, cpx, near_face=0.3, full=False)
         topology.COMPILED_MIN = 0
         assert got == want, (inp, edit)
+
+
+def _flip_flat_fills_set(V, F, face_kind, *, min_angle_deg=0.5):
+    """holes.flip_flat_fills as it was: a set of every edge of F, built up front."""
+    from facelift.surgery.holes import _min_angle_deg
+    from facelift.surgery.kinds import FaceKind
+
+    F = np.array(F, dtype=np.int64, copy=True)
+    fill = np.flatnonzero(np.asarray(face_kind) == FaceKind.FILL)
+    bad = fill[_min_angle_deg(V[F[fill]]) < min_angle_deg] if len(fill) else fill
+    if len(bad) == 0:
+        return F, 0
+    he = {}
+    for f in fill:
+        a, b, c = (int(x) for x in F[f])
+        he[(a, b)], he[(b, c)], he[(c, a)] = f, f, f
+    edges = {tuple(sorted(e)) for e in zip(F.ravel(), np.roll(F, -1, axis=1).ravel())}
+    n = 0
+    for f in bad:
+        tri = F[f]
+        k = int(np.argmax(np.linalg.norm(V[np.roll(tri, -1)] - V[tri], axis=1)))
+        u, w, b = int(tri[k]), int(tri[(k + 1) % 3]), int(tri[(k + 2) % 3])
+        g = he.get((w, u))
+        if g is None or g == f:
+            continue
+        d = [int(x) for x in F[g] if x not in (u, w)]
+        if len(d) != 1 or d[0] == b or tuple(sorted((b, d[0]))) in edges:
+            continue
+        d = d[0]
+        new = np.array([[b, u, d], [d, w, b]])
+        if _min_angle_deg(V[new]).min() <= _min_angle_deg(V[np.array([F[f], F[g]])]).min():
+            continue
+        N_old = np.cross(V[F[g][1]] - V[F[g][0]], V[F[g][2]] - V[F[g][0]])
+        if (np.cross(V[new[:, 1]] - V[new[:, 0]], V[new[:, 2]] - V[new[:, 0]]) @ N_old <= 0).any():
+            continue
+        for x, y in ((u, w), (w, b), (b, u), (w, u), (u, d), (d, w)):
+            he.pop((x, y), None)
+        edges.discard(tuple(sorted((u, w))))
+        edges.add(tuple(sorted((b, d))))
+        F[f], F[g] = new
+        for t, face in ((new[0], f), (new[1], g)):
+            for i in range(3):
+                he[(int(t[i]), int(t[(i + 1) % 3]))] = face
+        n += 1
+    return F, n
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_flip_flat_fills_without_the_edge_set_is_the_same(seed):
+    """A strip of needle fills (collinear shore points) beside fans of other faces: the same flips as with the
+    set of every edge, among them flips refused because the new edge already exists."""
+    from facelift.surgery.holes import flip_flat_fills
+    from facelift.surgery.kinds import FaceKind
+
+    rng = np.random.default_rng(seed)
+    k = 30
+    top = np.column_stack([np.arange(k, dtype=float), np.zeros(k), np.zeros(k)])
+    bottom = np.column_stack([np.arange(k - 1) + 0.5, -rng.uniform(0.5, 1.5, k - 1), np.zeros(k - 1)])
+    V = np.vstack([top, bottom, [[k / 2, 5.0, 0.0]]])
+    F = [[i, i + 2, i + 1] for i in range(0, k - 2, 2)]  # needles on collinear top points
+    F += [[i + 2, i, k + i] for i in range(0, k - 2, 2)]  # their neighbours below
+    F += [[i, i + 1, 2 * k - 1] for i in range(k - 1)]  # a fan above
+    F += [[i + 1, k + i, 2 * k - 1] for i in range(0, k - 2, 4)]  # faces holding edges some flips would make
+    F = np.array(F)
+    kinds = np.full(len(F), FaceKind.FILL, np.int8)
+    kinds[rng.random(len(F)) < 0.2] = FaceKind.BODY
+    perm = rng.permutation(len(F))
+    F, kinds = F[perm], kinds[perm]
+    got, want = flip_flat_fills(V, F, kinds), _flip_flat_fills_set(V, F, kinds)
+    assert got[1] == want[1] and np.array_equal(got[0], want[0])
+    assert 0 < got[1] < (k - 1) // 2  # some flipped, some refused

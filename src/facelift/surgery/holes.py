@@ -1845,7 +1845,17 @@ def flip_flat_fills(V, F, face_kind, *, min_angle_deg: float = 0.5):
         he[(a, b)] = f
         he[(b, c)] = f
         he[(c, a)] = f
-    edges = {tuple(sorted(e)) for e in zip(F.ravel(), np.roll(F, -1, axis=1).ravel())}
+    # whether an edge is one of F's: the edges as they were (looked up in F0 when asked: a few bad faces, not a
+    # set of every edge of the part, 0.2-0.4 s at 1M triangles) changed by the flips made so far
+    F0 = F.copy()
+    flipped = {}
+
+    def is_edge(x, y):
+        key = (min(x, y), max(x, y))
+        if key in flipped:
+            return flipped[key]
+        return bool(np.any((F0 == x).any(axis=1) & (F0 == y).any(axis=1)))  # a face holding both has the edge
+
     n = 0
     for f in bad:
         tri = F[f]
@@ -1856,7 +1866,7 @@ def flip_flat_fills(V, F, face_kind, *, min_angle_deg: float = 0.5):
         if g is None or g == f:
             continue
         d = [int(x) for x in F[g] if x not in (u, w)]
-        if len(d) != 1 or d[0] == b or tuple(sorted((b, d[0]))) in edges:
+        if len(d) != 1 or d[0] == b or is_edge(b, d[0]):
             continue
         d = d[0]
         new = np.array([[b, u, d], [d, w, b]])
@@ -1868,8 +1878,8 @@ def flip_flat_fills(V, F, face_kind, *, min_angle_deg: float = 0.5):
             continue  # would turn a face over
         for x, y in ((u, w), (w, b), (b, u), (w, u), (u, d), (d, w)):
             he.pop((x, y), None)
-        edges.discard(tuple(sorted((u, w))))
-        edges.add(tuple(sorted((b, d))))
+        flipped[(min(u, w), max(u, w))] = False
+        flipped[(min(b, d), max(b, d))] = True
         F[f], F[g] = new
         for t, face in ((new[0], f), (new[1], g)):
             for i in range(3):
