@@ -29,7 +29,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numba as nb
 import numpy as np
 
-from facelift.geometry.topology import stable_argsort
+from facelift.geometry.topology import frozen, stable_argsort
 
 __all__ = ["self_intersections", "box_grid", "NewIntersections", "undo_until_clean", "touching_eps", "faces_meeting_box",
            "pair_distance"]
@@ -879,8 +879,8 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
     Degenerate (zero-area) faces are never reported here: see
     :func:`mesh_checks`.
     """
-    V = np.ascontiguousarray(V, dtype=np.float64)
-    F = np.ascontiguousarray(F, dtype=np.int64)
+    V = frozen(np.ascontiguousarray(V, dtype=np.float64))
+    F = frozen(np.ascontiguousarray(F, dtype=np.int64))
     m = len(F)
     if m < 2:
         return np.zeros((0, 2), np.int64)
@@ -909,10 +909,11 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
     if k < 2:
         return np.zeros((0, 2), np.int64)
     idx = np.flatnonzero(near)
-    loi, hii = _face_boxes(V, F[idx])
+    Fi = frozen(F[idx])
+    loi, hii = _face_boxes(V, Fi)
     a, b = _boxes_extent(loi, hii)
     diag_i = float(np.linalg.norm(b - a))
-    sub = _grid_self_intersections(V, F[idx], loi, hii, diag_i, float(eps), subset[idx], max_pairs)
+    sub = _grid_self_intersections(V, Fi, loi, hii, diag_i, float(eps), subset[idx], max_pairs)
     # idx increases, so the pairs stay ordered (row-wise and lexicographically)
     return idx[sub]
 
@@ -924,8 +925,8 @@ def touching_eps(V, F) -> float:
     changes), it gives the pairs the whole mesh would: the default ``eps``
     follows the box around every face, which a part does not see.
     """
-    V = np.ascontiguousarray(V, dtype=np.float64)
-    F = np.ascontiguousarray(F, dtype=np.int64)
+    V = frozen(np.ascontiguousarray(V, dtype=np.float64))
+    F = frozen(np.ascontiguousarray(F, dtype=np.int64))
     if len(F) == 0:
         return _diag_eps(np.zeros(3), np.zeros(3), None)[1]
     a, b, _, _ = _extent_and_subset_box(V, F, np.zeros(len(F), np.bool_))
@@ -945,15 +946,15 @@ def faces_meeting_box(V, F, lo, hi, *, V2=None) -> np.ndarray:
     ``0 <= s <= 1`` per vertex (a move scaled down vertex by vertex).  One
     compiled pass, no ``(m, 3, 3)`` copy.
     """
-    V = np.ascontiguousarray(V, dtype=np.float64)
-    F = np.ascontiguousarray(F, dtype=np.int64)
+    V = frozen(np.ascontiguousarray(V, dtype=np.float64))
+    F = frozen(np.ascontiguousarray(F, dtype=np.int64))
     lo = np.asarray(lo, dtype=np.float64)
     hi = np.asarray(hi, dtype=np.float64)
     if V2 is None:
         return _faces_meeting_box(V, F, lo, hi)
     V2 = np.ascontiguousarray(V2, dtype=np.float64)
-    low_ok = _faces_meeting_box(np.minimum(V, V2), F, np.full(3, -np.inf), hi)  # min corner <= hi
-    return low_ok & _faces_meeting_box(np.maximum(V, V2), F, lo, np.full(3, np.inf))  # max corner >= lo
+    low_ok = _faces_meeting_box(frozen(np.minimum(V, V2)), F, np.full(3, -np.inf), hi)  # min corner <= hi
+    return low_ok & _faces_meeting_box(frozen(np.maximum(V, V2)), F, lo, np.full(3, np.inf))  # max corner >= lo
 
 
 def _diag_eps(a, b, eps):

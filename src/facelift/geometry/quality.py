@@ -19,7 +19,7 @@ from facelift.geometry.intersections import box_grid
 from facelift.geometry.intersections import faces_meeting_box as faces_meeting_box_
 from facelift.geometry.intersections import self_intersections as find_self_intersections
 from facelift.geometry.topology import (TopologyCounts, compiled, count_boundary_loops, count_components,
-                                        faces_of_vertices, faces_touching, topology_counts, topology_facts,
+                                        faces_of_vertices, faces_touching, frozen, topology_counts, topology_facts,
                                         vertex_faces)
 
 __all__ = ["triangle_quality", "mesh_checks", "MeshFacts", "mesh_facts", "Change", "match_input",
@@ -92,7 +92,7 @@ def triangle_quality(V, F) -> dict:
     if not compiled(m) or (m and (int(F.min()) < 0 or int(F.max()) >= len(V))):  # numpy's (wraps or raises)
         return _triangle_quality_numpy(V, F)
     twice, num1, den0, den1, q, aspect = (np.empty(m) for _ in range(6))
-    _quality_kernel(V, F, twice, num1, den0, den1, q, aspect)
+    _quality_kernel(frozen(V), frozen(F), twice, num1, den0, den1, q, aspect)
     a0 = np.arctan2(twice, den0)
     a1 = np.arctan2(num1, den1)
     a2 = np.pi - a0 - a1
@@ -228,7 +228,7 @@ def used_diagonal(V, used) -> float:
         raise ValueError(f"used: expected shape ({len(V)},), got {used.shape}")
     if not compiled(len(V)):
         return float(np.linalg.norm(V[used].max(0) - V[used].min(0))) if used.any() else 0.0
-    lo, hi, seen = _used_bounds(V, used)
+    lo, hi, seen = _used_bounds(frozen(V), frozen(used))
     return float(np.linalg.norm(hi - lo)) if seen else 0.0
 
 
@@ -464,7 +464,7 @@ def _unique_map(vmap, n_target) -> np.ndarray:
         out = vmap.copy()
         out[ok & (c[np.maximum(vmap, 0)] > 1)] = -1
         return out
-    return _unique_map_kernel(vmap, int(n_target))
+    return _unique_map_kernel(frozen(vmap), int(n_target))
 
 
 def _find_vertices(facts: MeshFacts, V, source=None) -> np.ndarray:
@@ -486,8 +486,9 @@ def _find_vertices(facts: MeshFacts, V, source=None) -> np.ndarray:
     if compiled(len(V)):
         V = np.ascontiguousarray(V, dtype=np.float64)
         Vin = np.ascontiguousarray(facts.V, dtype=np.float64)
-        out, held = _held_claims(V.view(np.uint64), V, Vin.view(np.uint64), Vin, np.ascontiguousarray(source),
-                                 np.ascontiguousarray(facts._vertices.rows, dtype=np.int64))
+        out, held = _held_claims(frozen(V.view(np.uint64)), frozen(V), frozen(Vin.view(np.uint64)), frozen(Vin),
+                                 frozen(np.ascontiguousarray(source)),
+                                 frozen(np.ascontiguousarray(facts._vertices.rows, dtype=np.int64)))
     else:
         out = np.full(len(V), -1, np.int64)
         claim = np.flatnonzero((source >= 0) & (source < len(facts.V)))
@@ -629,7 +630,8 @@ def incremental_checks(facts: MeshFacts, V, F, *, area_tol=1e-12, angle_tol=1e-3
     qual = {}
     for k in ("min_angle", "q", "aspect", "area"):
         if compiled(len(F)):
-            qual[k] = _carry(match, np.ascontiguousarray(facts.quality[k]), np.ascontiguousarray(qc[k]))
+            qual[k] = _carry(frozen(match), frozen(np.ascontiguousarray(facts.quality[k])),
+                             frozen(np.ascontiguousarray(qc[k])))
         else:
             q = np.empty(len(F), np.float64)
             q[~changed] = facts.quality[k][match[~changed]]
@@ -909,7 +911,7 @@ def folded_pairs(V, F, *, faces=None, cos_max=FOLD_COS, gap=FOLD_GAP) -> tuple[n
     if min(cost_rows, cost_whole) > SWEEP_PAIRS_PER_FACE * len(order):
         # many boxes overlap along the sweep (a finely tessellated head): the grid's cells instead
         grid = box_grid(lo_o, hi_o, float(gap), sub if len(sub) else None)
-        sheets = _grid_sheet_pairs(V, F[order], N_o, lo_o, hi_o, sub, float(cos_max), float(gap), *grid)
+        sheets = _grid_sheet_pairs(frozen(V), F[order], N_o, lo_o, hi_o, sub, float(cos_max), float(gap), *grid)
     elif len(sub) and cost_rows < cost_whole:
         # only the subset's rows' neighbours along the sweep (the same pairs)
         sheets = _sheet_pairs_of_rows(V, F[order], N_o, lo_o, hi_o, np.flatnonzero(sub), sub, float(cos_max),

@@ -26,7 +26,7 @@ import numba as nb
 import numpy as np
 
 from facelift.errors import FaceliftError
-from facelift.geometry.topology import compiled, union_labels
+from facelift.geometry.topology import compiled, frozen, union_labels
 
 __all__ = ["PartError", "Submesh", "extract", "faces_above", "replace", "splice"]
 
@@ -218,8 +218,9 @@ def splice(part: Submesh, V, F, V_out, F_out) -> tuple[np.ndarray, np.ndarray, n
     outside = np.ones(part.n_faces, bool)
     outside[part.faces] = False
     if compiled(part.n_faces) and not (len(pos) > 1 and np.any(pos[1:] < pos[:-1])):  # one merge, in place
-        F_new, take = _merge_in_order(pos, np.ascontiguousarray(head_w), np.ascontiguousarray(F, dtype=np.int64),
-                                      outside, np.ascontiguousarray(to_whole[rest]), len(F_out), s + L)
+        F_new, take = _merge_in_order(frozen(pos), frozen(np.ascontiguousarray(head_w)),
+                                      frozen(np.ascontiguousarray(F, dtype=np.int64)), frozen(outside),
+                                      frozen(np.ascontiguousarray(to_whole[rest])), len(F_out), s + L)
         return _with_part(V, part, V_out, k, npv), F_new, take
     out_idx = np.flatnonzero(outside)
     # the two row sets merged by whole-mesh row (a stable merge: no sort of the whole mesh's rows)

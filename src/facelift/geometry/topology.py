@@ -80,6 +80,16 @@ def _faces(F) -> np.ndarray:
 COMPILED_MIN = 250_000
 
 
+def frozen(a: np.ndarray) -> np.ndarray:
+    """A read-only view of ``a`` (no copy).  numba compiles, caches and loads one specialization of a kernel for
+    read-only arrays and another for writable ones (the meshes' arrays are read-only, the stages' own are not):
+    the kernels are handed their mesh arrays read-only, so a fresh process loads each once (measured: 7 of the
+    demo's 27 cached loads were second specializations, 4-30 ms each)."""
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
 def compiled(n: int) -> bool:
     """Whether arrays of ``n`` rows use the compiled kernels (:data:`COMPILED_MIN`)."""
     return int(n) >= COMPILED_MIN
@@ -463,7 +473,7 @@ def corner_fans(F, groups: EdgeGroups | None = None) -> np.ndarray:
     """
     F = _faces(F)
     g = edge_groups(F) if groups is None else groups
-    return _fan_labels(F, g.order, g.new_edge)
+    return _fan_labels(frozen(F), g.order, g.new_edge)
 
 
 def fans_per_vertex(F, n_vertices: int, groups: EdgeGroups | None = None) -> np.ndarray:
@@ -616,7 +626,7 @@ def topology_facts(F, n_vertices: int) -> TopologyFacts:
     new_edge[starts] = True
     used = np.zeros(n, bool)
     used[F.ravel()] = True
-    lab = _fan_labels(F, order, new_edge)
+    lab = _fan_labels(frozen(F), order, new_edge)
     fans = np.bincount(F.T.ravel()[lab == np.arange(len(lab))], minlength=n)
     return TopologyFacts(
         used=used,
@@ -727,7 +737,7 @@ def _halfedge_order(F, n) -> np.ndarray:
     F = np.ascontiguousarray(F, dtype=np.int64)
     if len(F) and (int(F.min()) < 0 or int(F.max()) >= n):
         raise IndexError(f"faces: a vertex index outside [0, {n})")
-    order, big = _halfedge_buckets(F, int(n))
+    order, big = _halfedge_buckets(frozen(F), int(n))
     if big > _BUCKET_MAX:
         he = edges_of(F)
         s, t = he[:, 0], he[:, 1]
@@ -799,11 +809,13 @@ def topology_counts(F, n_vertices: int, dirty=None) -> TopologyCounts:
         return _topology_counts_numpy(F, n, dirty)
     order = _halfedge_order(F, n)
     # an edge is misoriented where two consecutive sorted keys are equal (same undirected edge, same way)
-    new_edge, starts, cnt, mis = _edge_runs(F, n, order)
-    lab = _fan_labels(F, order, new_edge)
+    F = frozen(np.ascontiguousarray(F))
+    new_edge, starts, cnt, mis = _edge_runs(F, n, frozen(order))
+    lab = _fan_labels(frozen(F), order, new_edge)
     has_dirty = dirty is not None
     dirty = np.asarray(dirty, bool) if has_dirty else np.zeros(0, bool)
-    n_used, n_edges, brows, nme, mise, nmv = _tallies(F, n, order, starts, cnt, mis, lab, dirty, has_dirty)
+    n_used, n_edges, brows, nme, mise, nmv = _tallies(F, n, frozen(order), frozen(starts), frozen(cnt), frozen(mis),
+                                                      frozen(lab), frozen(dirty), has_dirty)
     return TopologyCounts(used=int(n_used), edges=int(n_edges), boundary=_halfedge_rows(F, np.sort(brows)),
                           non_manifold_edges=int(nme), misoriented_edges=int(mise), non_manifold_vertices=nmv,
                           faces=int(len(F)))
@@ -828,7 +840,7 @@ def _topology_counts_numpy(F, n, dirty=None) -> TopologyCounts:
     first = he[order[starts]]
     used = np.zeros(n, bool)
     used[F.ravel()] = True
-    lab = _fan_labels(F, order, new_edge)
+    lab = _fan_labels(frozen(F), order, new_edge)
     fans = np.bincount(F.T.ravel()[lab == np.arange(len(lab))], minlength=n)
     if dirty is None:
         on_e = np.ones(len(starts), bool)
@@ -923,7 +935,7 @@ def vertex_faces(F, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
     np.cumsum(np.bincount(flat, minlength=n), out=indptr[1:])  # raises for a vertex outside [0, n)
     if not compiled(len(F)):
         return indptr, stable_argsort(flat, n) // 3
-    return indptr, _bucket_corners(flat, indptr)
+    return indptr, _bucket_corners(frozen(flat), frozen(indptr))
 
 
 @nb.njit(cache=True, nogil=True)
@@ -940,7 +952,7 @@ def faces_touching(F, flag) -> np.ndarray:
     flag = np.ascontiguousarray(flag, dtype=bool)
     if not compiled(len(F)) or (len(F) and (int(F.min()) < 0 or int(F.max()) >= len(flag))):  # numpy's
         return flag[F].any(axis=1)
-    return _faces_touching(F, flag)
+    return _faces_touching(frozen(F), frozen(flag))
 
 
 def faces_of_vertices(indptr, faces, verts) -> np.ndarray:

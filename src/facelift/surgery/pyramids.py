@@ -18,6 +18,7 @@ import numba as nb
 import numpy as np
 
 from facelift.errors import SurgeryError
+from facelift.geometry.topology import frozen
 
 __all__ = [
     "pyramid_coordinates",
@@ -175,7 +176,8 @@ def pyramid_coordinates(P, B, bases, *, tol: float = 1e-9, extend: bool = False)
     if n == 0 or k == 0:
         return pyr, u, v, delta
     Minv = _cone_inverses(B, bases)
-    _cone_kernel(np.ascontiguousarray(P), B, np.ascontiguousarray(Minv), float(tol), bool(extend), pyr, u, v, delta)
+    _cone_kernel(frozen(np.ascontiguousarray(P)), B, np.ascontiguousarray(Minv), float(tol), bool(extend), pyr, u, v,
+                 delta)
     return pyr, u, v, delta
 
 

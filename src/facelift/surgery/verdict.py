@@ -29,7 +29,7 @@ from scipy.spatial import cKDTree
 
 from facelift.geometry.intersections import self_intersections
 from facelift.geometry.quality import folded_pairs, incremental_checks, mesh_checks, mesh_facts, used_diagonal
-from facelift.geometry.topology import compiled, euler_characteristic, faces_touching
+from facelift.geometry.topology import compiled, euler_characteristic, faces_touching, frozen
 from facelift.surgery.kinds import FaceKind
 
 __all__ = [
@@ -417,7 +417,7 @@ def points_near_face(P, mesh, face_kind, radius, *, mask=None) -> np.ndarray:
     # only points in the mask's box grown by the radius can be near it (the tree is asked about the head only)
     if compiled(len(P)):
         P = np.ascontiguousarray(P, dtype=np.float64)
-        box = _in_box(P, np.asarray(mask.lo - radius, np.float64), np.asarray(mask.hi + radius, np.float64))
+        box = _in_box(frozen(P), np.asarray(mask.lo - radius, np.float64), np.asarray(mask.hi + radius, np.float64))
     else:
         box = np.all((P >= mask.lo - radius) & (P <= mask.hi + radius), axis=1)
     out = np.zeros(len(P), bool)
@@ -473,7 +473,7 @@ def centroids_near_face(V, F, mesh, face_kind, radius, *, mask=None) -> np.ndarr
     pad = 1e-6 * (np.abs(lo) + np.abs(hi) + radius) + 1e-12
     lo, hi = lo - pad, hi + pad
     if compiled(len(F)) and int(F.min()) >= 0 and int(F.max()) < len(V):
-        cand = np.flatnonzero(_maybe_in_box(np.ascontiguousarray(V), np.ascontiguousarray(F),
+        cand = np.flatnonzero(_maybe_in_box(frozen(np.ascontiguousarray(V)), frozen(np.ascontiguousarray(F)),
                                             np.asarray(lo, np.float64), np.asarray(hi, np.float64)))
     else:
         code = np.zeros(len(V), np.uint8)
