@@ -15,6 +15,7 @@ self_intersections 82k          libigl ``predicates.find_self_intersections``
 triangulate_hole 200-gon        the same DP on a 100-gon (ratio ~ 8 if cubic)
 butterfly_subdivide cap         trimesh's flat 1-to-4 split of the same faces
 render 82k at 1024^2            one triangle at the same size (clear + read back)
+input facts / checks 1.3M       the numpy code the kernels replaced (``--only checks``: these alone)
 ==============================  =================================================
 
 ``budget_s`` is the limit the old test asserted (or none), for reference only.
@@ -120,6 +121,7 @@ def cases():
                 "trimesh flat 1-to-4, same faces", lambda: trimesh.remesh.subdivide(V, F, face_index=idx), None))
 
     out += _photo_kernels()
+    out += _checks_kernels()
 
     try:
         from facelift.geometry.cameras import look_at
@@ -170,14 +172,50 @@ def _photo_kernels():
     return out
 
 
+def _numpy_path(f):
+    """``f`` run with every kernel of the checks switched off (``topology.COMPILED_MIN``): the numpy code."""
+    from facelift.geometry import topology
+
+    def g():
+        old, topology.COMPILED_MIN = topology.COMPILED_MIN, 1 << 62
+        try:
+            return f()
+        finally:
+            topology.COMPILED_MIN = old
+
+    return g
+
+
+def _checks_kernels():
+    """The input's facts and the incremental checks (issue 12, fourth surgery pass) at 1.3M faces: the compiled
+    kernels (from ``COMPILED_MIN`` rows on) against the numpy code they replaced (the same bits)."""
+    from facelift.geometry import quality, topology
+
+    V, F = _ico(8)  # 1.31M faces, 655k vertices
+    n = len(V)
+    facts = quality.mesh_facts(V, F)
+    W = V.copy()
+    W[:2000] *= 1.01  # an edited copy: 2000 vertices moved (the face and the seam)
+    out = []
+    for name, f in ((f"triangle_quality {len(F)} faces", lambda: quality.triangle_quality(V, F)),
+                    (f"topology_counts {len(F)} faces", lambda: topology.topology_counts(F, n)),
+                    (f"vertex_faces {len(F)} faces", lambda: topology.vertex_faces(F, n)),
+                    (f"mesh_facts {len(F)} faces", lambda: quality.mesh_facts(V, F)),
+                    (f"incremental_checks {len(F)} faces, 2000 moved",
+                     lambda: quality.incremental_checks(facts, W, F))):
+        out.append((name, f, "the numpy code (the same bits)", _numpy_path(f), None))
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"))
+    ap.add_argument("--only", choices=["checks"], help="only the checks' kernels (written to kernels_checks.md)")
     a = ap.parse_args(argv)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     rows = []
-    for name, f, bname, bf, budget in cases():
+    for name, f, bname, bf, budget in (_checks_kernels() if a.only == "checks" else cases()):
         t, tb = median_time(f, a.repeats), median_time(bf, a.repeats)
         rows.append({"kernel": name, "median_s": t, "baseline": bname, "baseline_median_s": tb,
                      "ratio": t / max(tb, 1e-12), "budget_s": budget})
@@ -193,8 +231,9 @@ def main(argv=None) -> int:
                      f"{'—' if r['budget_s'] is None else format(r['budget_s'], 'g')} |")
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "kernels.md").write_text("# Kernel speed\n\n" + "\n".join(lines) + "\n")
-    (out / "kernels.json").write_text(json.dumps({"repeats": a.repeats, "cores": os.cpu_count(), "load_average": load, "rows": rows}, indent=1))
+    stem = "kernels_checks" if a.only == "checks" else "kernels"
+    (out / f"{stem}.md").write_text("# Kernel speed\n\n" + "\n".join(lines) + "\n")
+    (out / f"{stem}.json").write_text(json.dumps({"repeats": a.repeats, "cores": os.cpu_count(), "load_average": load, "rows": rows}, indent=1))
     print("\n".join(lines))
     over = [r["kernel"] for r in rows if r["budget_s"] is not None and r["median_s"] > r["budget_s"]]
     if over:
