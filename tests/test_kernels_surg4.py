@@ -142,8 +142,10 @@ def test_unique_map_is_the_numpy_code():
     want = vmap.copy()
     want[ok & (c[np.maximum(vmap, 0)] > 1)] = -1
     assert np.array_equal(quality._unique_map(vmap, 300), want)
-    with pytest.raises(ValueError):
-        quality._unique_map(vmap, 10)
+    c10 = np.bincount(vmap[ok], minlength=10)  # targets past n_target: numpy's answer (its bincount grows)
+    want10 = vmap.copy()
+    want10[ok & (c10[np.maximum(vmap, 0)] > 1)] = -1
+    assert np.array_equal(quality._unique_map(vmap, 10), want10)
 
 
 @pytest.mark.parametrize("seed", range(3))

@@ -456,9 +456,7 @@ def _unique_map_kernel(vmap, n_target):  # pragma: no cover - compiled
 def _unique_map(vmap, n_target) -> np.ndarray:
     """``vmap`` with the entries that share a target set to -1 (a copy must be one to one); compiled."""
     vmap = np.ascontiguousarray(vmap, dtype=np.int64)
-    if len(vmap) and int(vmap.max()) >= n_target:
-        raise ValueError(f"vmap: a target {int(vmap.max())} outside [0, {n_target})")
-    if not compiled(len(vmap)):
+    if not compiled(len(vmap)) or (len(vmap) and int(vmap.max()) >= n_target):  # numpy's (bincount grows)
         ok = vmap >= 0
         c = np.bincount(vmap[ok], minlength=n_target)
         out = vmap.copy()

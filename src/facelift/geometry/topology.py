@@ -805,7 +805,7 @@ def topology_counts(F, n_vertices: int, dirty=None) -> TopologyCounts:
     n = int(n_vertices)
     if len(F) == 0:
         return TopologyCounts(0, 0, np.zeros((0, 2), np.int64), 0, 0, np.zeros(0, np.int64), 0)
-    if not compiled(len(F)):
+    if not compiled(len(F)) or int(F.min()) < 0 or int(F.max()) >= n:  # numpy's (it wraps or raises)
         return _topology_counts_numpy(F, n, dirty)
     order = _halfedge_order(F, n)
     # an edge is misoriented where two consecutive sorted keys are equal (same undirected edge, same way)
