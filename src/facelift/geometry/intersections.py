@@ -29,7 +29,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numba as nb
 import numpy as np
 
-from facelift.geometry.topology import stable_argsort
+from facelift.geometry.topology import frozen, stable_argsort
 
 __all__ = ["self_intersections", "box_grid", "NewIntersections", "undo_until_clean", "touching_eps", "faces_meeting_box",
            "pair_distance"]
@@ -644,7 +644,7 @@ def _grid_pairs(V, F, lo, hi, low_cell, order, starts, counts, cell_ijk, subset,
     return out[:n_out], n_found
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _grid_cells(lo, hi, cmin, h, eps):
     """Grid cells covered by face boxes ``lo, hi`` (m, 3), cell size ``h`` (doubled until <= 64 m cells).
 
@@ -690,7 +690,7 @@ def _grid_cells(lo, hi, cmin, h, eps):
     return h, cells, face, dims, low_cell
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _grid_groups(key, order, dims, subset):
     """Cells (runs of equal ``key``, sorted) holding at least two faces, and a face of ``subset`` if given.
 
@@ -726,7 +726,7 @@ def _grid_groups(key, order, dims, subset):
     return starts[:nc], counts[:nc], ijk[:nc]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _face_boxes(V, F):
     """Axis-aligned box of every face: ``lo, hi`` (m, 3) (the same numbers as ``V[F].min(axis=1)``)."""
     m = F.shape[0]
@@ -745,7 +745,7 @@ def _face_boxes(V, F):
     return lo, hi
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _boxes_extent(lo, hi):
     """Box around face boxes: ``(lo.min(axis=0), hi.max(axis=0))``, in one pass."""
     a = np.full(3, np.inf)
@@ -759,7 +759,7 @@ def _boxes_extent(lo, hi):
     return a, b
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _extent_and_subset_box(V, F, subset):
     """``(a, b, slo, shi)``: the box around every face and the box around the ``subset`` faces, in one pass.
 
@@ -792,7 +792,7 @@ def _extent_and_subset_box(V, F, subset):
     return a, b, slo, shi
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _faces_meeting_box(V, F, blo, bhi):
     """(m,) bool: the box of face ``f`` meets ``[blo, bhi]`` (closed): :func:`_boxes_meet` of :func:`_face_boxes`, in one pass."""
     m = F.shape[0]
@@ -813,7 +813,7 @@ def _faces_meeting_box(V, F, blo, bhi):
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _boxes_meet(lo, hi, blo, bhi):
     """(m,) bool: face box ``f`` meets the box ``[blo, bhi]`` (closed)."""
     m = lo.shape[0]
@@ -879,8 +879,8 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
     Degenerate (zero-area) faces are never reported here: see
     :func:`mesh_checks`.
     """
-    V = np.ascontiguousarray(V, dtype=np.float64)
-    F = np.ascontiguousarray(F, dtype=np.int64)
+    V = frozen(np.ascontiguousarray(V, dtype=np.float64))
+    F = frozen(np.ascontiguousarray(F, dtype=np.int64))
     m = len(F)
     if m < 2:
         return np.zeros((0, 2), np.int64)
@@ -909,10 +909,11 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
     if k < 2:
         return np.zeros((0, 2), np.int64)
     idx = np.flatnonzero(near)
-    loi, hii = _face_boxes(V, F[idx])
+    Fi = frozen(F[idx])
+    loi, hii = _face_boxes(V, Fi)
     a, b = _boxes_extent(loi, hii)
     diag_i = float(np.linalg.norm(b - a))
-    sub = _grid_self_intersections(V, F[idx], loi, hii, diag_i, float(eps), subset[idx], max_pairs)
+    sub = _grid_self_intersections(V, Fi, loi, hii, diag_i, float(eps), subset[idx], max_pairs)
     # idx increases, so the pairs stay ordered (row-wise and lexicographically)
     return idx[sub]
 
@@ -924,8 +925,8 @@ def touching_eps(V, F) -> float:
     changes), it gives the pairs the whole mesh would: the default ``eps``
     follows the box around every face, which a part does not see.
     """
-    V = np.ascontiguousarray(V, dtype=np.float64)
-    F = np.ascontiguousarray(F, dtype=np.int64)
+    V = frozen(np.ascontiguousarray(V, dtype=np.float64))
+    F = frozen(np.ascontiguousarray(F, dtype=np.int64))
     if len(F) == 0:
         return _diag_eps(np.zeros(3), np.zeros(3), None)[1]
     a, b, _, _ = _extent_and_subset_box(V, F, np.zeros(len(F), np.bool_))
@@ -945,15 +946,15 @@ def faces_meeting_box(V, F, lo, hi, *, V2=None) -> np.ndarray:
     ``0 <= s <= 1`` per vertex (a move scaled down vertex by vertex).  One
     compiled pass, no ``(m, 3, 3)`` copy.
     """
-    V = np.ascontiguousarray(V, dtype=np.float64)
-    F = np.ascontiguousarray(F, dtype=np.int64)
+    V = frozen(np.ascontiguousarray(V, dtype=np.float64))
+    F = frozen(np.ascontiguousarray(F, dtype=np.int64))
     lo = np.asarray(lo, dtype=np.float64)
     hi = np.asarray(hi, dtype=np.float64)
     if V2 is None:
         return _faces_meeting_box(V, F, lo, hi)
     V2 = np.ascontiguousarray(V2, dtype=np.float64)
-    low_ok = _faces_meeting_box(np.minimum(V, V2), F, np.full(3, -np.inf), hi)  # min corner <= hi
-    return low_ok & _faces_meeting_box(np.maximum(V, V2), F, lo, np.full(3, np.inf))  # max corner >= lo
+    low_ok = _faces_meeting_box(frozen(np.minimum(V, V2)), F, np.full(3, -np.inf), hi)  # min corner <= hi
+    return low_ok & _faces_meeting_box(frozen(np.maximum(V, V2)), F, lo, np.full(3, np.inf))  # max corner >= lo
 
 
 def _diag_eps(a, b, eps):

@@ -21,14 +21,15 @@ from typing import NamedTuple
 
 import igl
 import igl.predicates
+import numba as nb
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from facelift.geometry.intersections import self_intersections
-from facelift.geometry.quality import folded_pairs, incremental_checks, mesh_checks, mesh_facts
-from facelift.geometry.topology import euler_characteristic
+from facelift.geometry.quality import folded_pairs, incremental_checks, mesh_checks, mesh_facts, used_diagonal
+from facelift.geometry.topology import compiled, euler_characteristic, faces_touching, frozen
 from facelift.surgery.kinds import FaceKind
 
 __all__ = [
@@ -173,7 +174,7 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
         facts = body_facts if body_facts is not None else mesh_facts(body.V, body.F)
         checks, change = incremental_checks(facts, mesh.V, mesh.F, source=vertex_source)
         used = change.used
-        diag = float(np.linalg.norm(mesh.V[used].max(0) - mesh.V[used].min(0))) if used.any() else 0.0
+        diag = used_diagonal(mesh.V, used)
         deg = change.area < 1e-12 * diag * diag  # as zero_area_faces
     checks["scope"] = "full" if full else "incremental"
     mask = _Mask.of(mesh, face_kind)  # the face's vertices and their tree, asked three times below
@@ -227,7 +228,7 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
     else:  # the fill faces and every face at their corners
         at_fill = np.zeros(mesh.n_vertices, bool)
         at_fill[mesh.F[face_kind == _FILL].ravel()] = True
-        local = at_fill[mesh.F].any(axis=1)
+        local = faces_touching(mesh.F, at_fill)
         checks["fill_patches_in_mask"] = fill_patches_in_mask(mesh.F[local], face_kind[local])
         checks["expected_euler_characteristic"] = facts.euler_characteristic
     in_range = bool(np.all((cp_vertex >= 0) & (cp_vertex < len(mesh.V))))
@@ -414,10 +415,43 @@ def points_near_face(P, mesh, face_kind, radius, *, mask=None) -> np.ndarray:
     if len(mask.M) == 0 or len(P) == 0:
         return np.zeros(len(P), bool)
     # only points in the mask's box grown by the radius can be near it (the tree is asked about the head only)
-    box = np.all((P >= mask.lo - radius) & (P <= mask.hi + radius), axis=1)
+    if compiled(len(P)):
+        P = np.ascontiguousarray(P, dtype=np.float64)
+        box = _in_box(frozen(P), np.asarray(mask.lo - radius, np.float64), np.asarray(mask.hi + radius, np.float64))
+    else:
+        box = np.all((P >= mask.lo - radius) & (P <= mask.hi + radius), axis=1)
     out = np.zeros(len(P), bool)
     d, _ = mask.tree.query(P[box], distance_upper_bound=radius)
     out[box] = np.isfinite(d)
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _in_box(P, lo, hi):  # pragma: no cover - compiled
+    """(p,) bool: ``np.all((P >= lo) & (P <= hi), axis=1)`` in one pass."""
+    out = np.empty(P.shape[0], np.bool_)
+    for i in range(P.shape[0]):
+        out[i] = (P[i, 0] >= lo[0] and P[i, 0] <= hi[0] and P[i, 1] >= lo[1] and P[i, 1] <= hi[1]
+                  and P[i, 2] >= lo[2] and P[i, 2] <= hi[2])
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _maybe_in_box(V, F, lo, hi):  # pragma: no cover - compiled
+    """(m,) bool: faces whose corners' Cohen-Sutherland outcodes (bit 2i: below ``lo[i]``, 2i + 1: above
+    ``hi[i]``) AND to 0 (the centroid may lie in the box)."""
+    code = np.zeros(V.shape[0], np.uint8)
+    for v in range(V.shape[0]):
+        c = 0
+        for i in range(3):
+            if V[v, i] < lo[i]:
+                c |= 1 << (2 * i)
+            if V[v, i] > hi[i]:
+                c |= 1 << (2 * i + 1)
+        code[v] = c
+    out = np.empty(F.shape[0], np.bool_)
+    for f in range(F.shape[0]):
+        out[f] = (code[F[f, 0]] & code[F[f, 1]] & code[F[f, 2]]) == 0
     return out
 
 
@@ -438,12 +472,16 @@ def centroids_near_face(V, F, mesh, face_kind, radius, *, mask=None) -> np.ndarr
     lo, hi = mask.lo - radius, mask.hi + radius
     pad = 1e-6 * (np.abs(lo) + np.abs(hi) + radius) + 1e-12
     lo, hi = lo - pad, hi + pad
-    code = np.zeros(len(V), np.uint8)
-    for i in range(3):
-        code |= (V[:, i] < lo[i]).astype(np.uint8) << np.uint8(2 * i)
-        code |= (V[:, i] > hi[i]).astype(np.uint8) << np.uint8(2 * i + 1)
-    c = code[F]
-    cand = np.flatnonzero((c[:, 0] & c[:, 1] & c[:, 2]) == 0)
+    if compiled(len(F)) and int(F.min()) >= 0 and int(F.max()) < len(V):
+        cand = np.flatnonzero(_maybe_in_box(frozen(np.ascontiguousarray(V)), frozen(np.ascontiguousarray(F)),
+                                            np.asarray(lo, np.float64), np.asarray(hi, np.float64)))
+    else:
+        code = np.zeros(len(V), np.uint8)
+        for i in range(3):
+            code |= (V[:, i] < lo[i]).astype(np.uint8) << np.uint8(2 * i)
+            code |= (V[:, i] > hi[i]).astype(np.uint8) << np.uint8(2 * i + 1)
+        c = code[F]
+        cand = np.flatnonzero((c[:, 0] & c[:, 1] & c[:, 2]) == 0)
     out[cand] = points_near_face(V[F[cand]].mean(axis=1), mesh, face_kind, radius, mask=mask)
     return out
 
@@ -451,7 +489,7 @@ def centroids_near_face(V, F, mesh, face_kind, radius, *, mask=None) -> np.ndarr
 def faces_near_face(mesh, face_kind, radius, *, mask=None) -> np.ndarray:
     """``(m,) bool``: faces of ``mesh`` with a corner within ``radius`` of the face (the mask)."""
     near_v = points_near_face(mesh.V, mesh, face_kind, radius, mask=mask)
-    return near_v[mesh.F].any(axis=1)
+    return faces_touching(mesh.F, near_v)
 
 
 def copied_faces(mesh, body, which) -> np.ndarray:
