@@ -168,3 +168,48 @@ def test_head_region_counts():
     j_of[P[:, 0]] = P[:, 1]
     hv = np.unique(F)
     assert set(j_of[hv].tolist()) == set(hv.tolist())
+
+
+_SMALL_OBJ = """# a comment
+v 0 0 0
+v 1 0 0
+v 1 1 0
+v 0 1 0
+v 0 0 1
+vn 0 0 1
+vt 0 0
+vt 1 0
+vt 1 1
+vt 0 1
+f 1/1 2/2 3/3 4/4
+g first
+f 1/1 2/2 5/3 4/4
+g second
+f 2/2 3/3 5/4 1/1
+g first
+f 4/4 3/3 2/2 1/1
+g empty
+"""
+
+
+def test_obj_reader_known_answer(tmp_path):
+    p = tmp_path / "small.obj"
+    p.write_text(_SMALL_OBJ.replace("\n", "\r\n"))
+    b = mh._parse_obj(p)
+    assert b.V.shape == (5, 3) and np.array_equal(b.V[4], [0, 0, 1])
+    assert np.array_equal(b.quads, [[0, 1, 2, 3], [0, 1, 4, 3], [1, 2, 4, 0], [3, 2, 1, 0]])
+    assert np.array_equal(b.uv[2, 3], [0, 0]) and np.array_equal(b.uv[1, 2], [1, 1])
+    # a repeated name gathers its quads, in file order; a face before any "g" is in no group; no empty group
+    assert list(b.groups) == ["first", "second"]
+    assert b.groups["first"].tolist() == [1, 3] and b.groups["second"].tolist() == [2]
+    assert b.groups["first"].dtype == np.int64 and not b.groups["first"].flags.writeable
+
+
+@pytest.mark.parametrize("bad, match", [("v 0 0 x\n", "'v' line"), ("vt 0\n", "'vt' line"),
+                                        ("f 1/1 2/2 3/3\n", "not a quad"), ("f 1/1 2/2 3/3 4\n", "v/vt"),
+                                        ("f 1/1 2/2 3/3 9/1\n", "out of range")])
+def test_obj_reader_refuses_malformed_lines(tmp_path, bad, match):
+    p = tmp_path / "bad.obj"
+    p.write_text(_SMALL_OBJ + bad)
+    with pytest.raises(InputError, match=match):
+        mh._parse_obj(p)

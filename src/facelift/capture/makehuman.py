@@ -116,7 +116,22 @@ class BaseMesh:
     uv: np.ndarray
 
 
+def _numbers(text: str, dtype) -> np.ndarray:
+    """The whitespace-separated numbers of ``text``, or an empty array if one is not a number (the caller's
+    count check names the line kind).  numpy's text parser: 5x faster than ``np.array(text.split(), dtype)``
+    for integers."""
+    import warnings
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)  # (older numpy: a short array and a warning)
+            return np.fromstring(text, dtype=dtype, sep=" ")
+    except ValueError:  # ("string or file could not be read to its end")
+        return np.zeros(0, dtype)
+
+
 def _parse_obj(path: Path) -> BaseMesh:
+    """The ``v``, ``vt``, ``f`` (quads ``v/vt``) and ``g`` lines of ``path``; other lines are ignored."""
     text = path.read_text()
     v_lines, vt_lines, f_lines, f_group = [], [], [], []
     group_names: list[str] = []
@@ -132,18 +147,18 @@ def _parse_obj(path: Path) -> BaseMesh:
         elif line.startswith("g "):
             group_names.append(line[2:].strip())
             current = len(group_names) - 1
-    V = np.array(" ".join(v_lines).split(), dtype=np.float64)
+    V = _numbers(" ".join(v_lines), np.float64)
     if V.size != 3 * len(v_lines):
         raise InputError(f"{path}: a 'v' line does not have exactly 3 coordinates")
     V = V.reshape(-1, 3)
-    UV = np.array(" ".join(vt_lines).split(), dtype=np.float64)
+    UV = _numbers(" ".join(vt_lines), np.float64)
     if UV.size != 2 * len(vt_lines):
         raise InputError(f"{path}: a 'vt' line does not have exactly 2 coordinates")
     UV = UV.reshape(-1, 2)
-    tokens = " ".join(f_lines).split()
-    if len(tokens) != 4 * len(f_lines):
+    joined = " ".join(f_lines)
+    if len(joined.split()) != 4 * len(f_lines):
         raise InputError(f"{path}: a face is not a quad (expected 4 corners on every 'f' line)")
-    pairs = np.array(" ".join(tokens).replace("/", " ").split(), dtype=np.int64)
+    pairs = _numbers(joined.replace("/", " "), np.int64)
     if pairs.size != 8 * len(f_lines):
         raise InputError(f"{path}: a face corner is not of the form v/vt")
     pairs = pairs.reshape(-1, 4, 2) - 1  # OBJ is 1-based
@@ -151,14 +166,15 @@ def _parse_obj(path: Path) -> BaseMesh:
     if quads.min() < 0 or quads.max() >= len(V):
         raise InputError(f"{path}: face vertex index out of range")
     uv = UV[pairs[:, :, 1]]
-    fg = np.asarray(f_group, dtype=np.int64)
-    name_of = np.array(group_names + ["<none>"], dtype=object)
-    fg_names = name_of[fg]  # -1 -> "<none>"
-    groups = {}
-    for name in dict.fromkeys(group_names):
-        idx = np.flatnonzero(fg_names == name).astype(np.int64)
-        if len(idx):
-            groups[name] = _readonly(idx)
+    # each face's group as the number of its name (a name repeated gathers its quads), faces sorted by it
+    names = list(dict.fromkeys(group_names))
+    number = {n: k for k, n in enumerate(names)}
+    of_line = np.array([number[n] for n in group_names] + [-1], dtype=np.int64)
+    fg = of_line[np.asarray(f_group, dtype=np.int64)]  # (a face before any "g" line: -1, in no group)
+    order = np.argsort(fg, kind="stable")
+    cuts = np.searchsorted(fg[order], np.arange(len(names) + 1))
+    groups = {n: _readonly(order[cuts[k]:cuts[k + 1]].astype(np.int64)) for k, n in enumerate(names)
+              if cuts[k + 1] > cuts[k]}
     return BaseMesh(V=_readonly(V), quads=_readonly(quads.astype(np.int64)), groups=groups,
                     uv=_readonly(uv))
 
