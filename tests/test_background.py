@@ -163,6 +163,19 @@ def test_photo_figures_drawn_ahead_are_used_only_for_the_same_inputs(tmp_path):
         out = figures(tmp_path / "out", before=None, after=mesh, photos=[ph], ready=ready)
         assert out["photo_cam"].read_bytes() == expect
 
+    # a function instead: called once, after the before/after views are written (the child gets that long)
+    calls = []
+
+    def later():
+        calls.append(sorted(q.name for q in (tmp_path / "late").glob("fig_*.png")))
+        return ahead
+
+    out = figures(tmp_path / "late", before=None, after=mesh, photos=[ph], ready=later)
+    assert calls == [[f"fig_before_after_{v}.png" for v in ("front", "side", "threequarter")]]
+    assert out["photo_cam"].read_bytes() == want
+    figures(tmp_path / "none", before=None, after=mesh, photos=[], ready=lambda: calls.append("no photos"))
+    assert len(calls) == 1  # (nothing to take from it)
+
 
 def _hangs_in_child(parent):
     if os.getpid() != parent:

@@ -334,7 +334,9 @@ def save_result(res: Result, outdir, *, formats=(), report: bool = True, command
         atomic_write_json(tmp / "landmarks.json", lm)
         rep = dict(res.report)
         if report:
-            ready = head_start.result() if head_start is not None else None
+            # (taken when the figures reach the photographs, after the before/after views: the child has
+            # that much longer, and is not waited for while the parent has other work)
+            ready = head_start.result if head_start is not None else None
             try:
                 from facelift.viz.report import build_report
 

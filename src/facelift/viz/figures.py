@@ -749,7 +749,9 @@ def figures(outdir, *, before: Mesh | None, after: Mesh, face_kind=None, up=(0, 
     error_maps : optional, see :func:`error_heatmap_figure` (keys ``input_mm``,
         ``result_mm`` and either ``gt`` + ``vertices`` or per-mesh arrays)
     ready : optional :func:`photo_figures_ahead` of (some of) ``photos``: those written as they are
-        (when drawn from the same inputs), the others drawn here
+        (when drawn from the same inputs), the others drawn here; or a function of no argument returning
+        it, called once the before/after views are written (e.g. :meth:`facelift.background.Forked.result`
+        of a child drawing them: it gets that much longer)
 
     Returns
     -------
@@ -778,6 +780,8 @@ def figures(outdir, *, before: Mesh | None, after: Mesh, face_kind=None, up=(0, 
     finally:
         for s in shown:
             s.gpu.release()
+    if callable(ready):
+        ready = ready() if photos else None
     for ph in photos or ():
         key = _photo_key(ph)
         pre = (ready or {}).get(key)

@@ -548,7 +548,8 @@ def build_report(outdir, res, *, progress=None, rig=None, ready=None, viewer: bo
     ``report`` and ``viewer``.  ``progress``: optional callable ``(stage,
     "start"|"end", seconds)``, told of :data:`REPORT_STAGES`.  ``rig``: the result's animation rig, to show
     the expressions (:func:`facelift.viz.expressions.expressions_figure`; None: no such figure).  ``ready``:
-    photo figures drawn ahead (:func:`report_photos_ahead`), used where drawn from the same inputs.
+    photo figures drawn ahead (:func:`report_photos_ahead`), used where drawn from the same inputs, or a function
+    returning them (called after the before/after views: :func:`facelift.viz.figures.figures`).
     ``viewer=False``: ``viewer.html`` is the caller's to write (:func:`write_result_viewer`, e.g. in a forked
     process beside the figures); ``report.html`` links it either way.
     """
