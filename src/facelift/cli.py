@@ -148,21 +148,28 @@ def cmd_run(args) -> int:
         stages = STAGES + REPORT_STAGES
     progress = Progress(quiet=args.quiet, verbose=args.verbose, stages=stages)
     head = None if args.no_report else report_head_start(case, tri)  # (the photo figures, beside the surgery)
-    try:
-        try:
-            res = run(case, deform=args.deform, hole_weight=args.hole_weight, refine_holes=args.refine_holes,
-                      seam=args.seam, progress=progress, full_checks=args.full_checks,
-                      deform_options={"outward": False} if getattr(args, "no_outward", False) else None,
-                      silhouette=getattr(args, "silhouette", None), stereo=getattr(args, "stereo", None),
-                      cp_reread=getattr(args, "reread", None))
-        except FaceliftError as e:
-            raise _surgery_context(e, case) from None
-        if det is not None:
-            import dataclasses
+    import contextlib
 
-            res = dataclasses.replace(res, report={**res.report, "detection": det.to_json()})
-        out = save_result(res, args.output, formats=args.format or [], report=not args.no_report, progress=progress,
-                          head_start=head)
+    from facelift.io.textured import decoded_photos
+
+    # the report's photo figures drawn here: from the photographs the surgery decoded
+    photos_once = decoded_photos() if head is None and not args.no_report else contextlib.nullcontext()
+    try:
+        with photos_once:
+            try:
+                res = run(case, deform=args.deform, hole_weight=args.hole_weight, refine_holes=args.refine_holes,
+                          seam=args.seam, progress=progress, full_checks=args.full_checks,
+                          deform_options={"outward": False} if getattr(args, "no_outward", False) else None,
+                          silhouette=getattr(args, "silhouette", None), stereo=getattr(args, "stereo", None),
+                          cp_reread=getattr(args, "reread", None))
+            except FaceliftError as e:
+                raise _surgery_context(e, case) from None
+            if det is not None:
+                import dataclasses
+
+                res = dataclasses.replace(res, report={**res.report, "detection": det.to_json()})
+            out = save_result(res, args.output, formats=args.format or [], report=not args.no_report,
+                              progress=progress, head_start=head)
     finally:
         progress.close()
         if head is not None:

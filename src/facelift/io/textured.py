@@ -18,8 +18,11 @@ face corner its own texture coordinate (``f v/vt``); ``vt`` is ``u`` right,
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
+import os
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +32,8 @@ from facelift.geometry.cameras import Camera
 from facelift.geometry.units import UNITS
 from facelift.io.atomic import atomic_write_bytes, atomic_write_text
 
-__all__ = ["read_texture_cameras", "read_photo", "write_textured_obj", "png_bytes", "unique_uv"]
+__all__ = ["read_texture_cameras", "read_photo", "read_rgb", "decoded_photos", "write_textured_obj", "png_bytes",
+           "unique_uv"]
 
 
 def _camera(name: str, d: dict, scale: float, folder: Path, where: str) -> Camera:
@@ -72,15 +76,57 @@ def read_texture_cameras(case_dir) -> tuple[list[Camera], list[Camera]]:
     return out[0], out[1]
 
 
-def read_photo(camera: Camera) -> np.ndarray:
-    """``(h, w, 3) uint8`` photograph of ``camera`` (its ``image``), checked against its size."""
+#: the photographs decoded inside :func:`decoded_photos` (None outside): (path, mtime, size) -> (h, w, 3) uint8
+_DECODED: dict | None = None
+_DECODED_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def decoded_photos():
+    """Within it, :func:`read_rgb` (and :func:`read_photo`) decode each image file once: ``facelift run``'s
+    surgery (silhouette fit, stereo) and its report's photo figures read the same photographs (issue 12:
+    4 x 1024^2 PNGs, 0.15 s of CPU decoded twice).  A file changed in between (its modification time or
+    size) is decoded again.  The arrays are read-only; they are let go when the block ends.
+    """
+    global _DECODED
+    with _DECODED_LOCK:
+        outer, _DECODED = _DECODED, {}
+    try:
+        yield
+    finally:
+        with _DECODED_LOCK:
+            _DECODED = outer
+
+
+def read_rgb(path) -> np.ndarray:
+    """``(h, w, 3) uint8``, read-only: the image file ``path`` in RGB (Pillow: any mode it reads; the alpha
+    channel dropped), decoded once inside :func:`decoded_photos`.  Raises :class:`OSError` as Pillow does."""
     from PIL import Image
 
+    memo = _DECODED
+    key = None
+    if memo is not None:
+        st = os.stat(path)
+        key = (os.fspath(path), st.st_mtime_ns, st.st_size)
+        a = memo.get(key)
+        if a is not None:
+            return a
+    with Image.open(path) as im:
+        a = np.asarray(im.convert("RGB"))
+    if a.flags.writeable:  # (Pillow's array interface gives a read-only view; kept so if that changes)
+        a = a.copy()
+        a.flags.writeable = False
+    if memo is not None:
+        memo[key] = a
+    return a
+
+
+def read_photo(camera: Camera) -> np.ndarray:
+    """``(h, w, 3) uint8`` photograph of ``camera`` (its ``image``), checked against its size (:func:`read_rgb`)."""
     if camera.image is None:
         raise CaseError(f"camera {camera.name!r} has no image")
     try:
-        with Image.open(camera.image) as im:
-            a = np.asarray(im.convert("RGB"))
+        a = read_rgb(camera.image)
     except OSError as e:
         raise CaseError(f"{camera.image}: cannot read the photograph of camera {camera.name!r} ({e})") from None
     if a.shape[:2] != (camera.height, camera.width):

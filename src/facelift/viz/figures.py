@@ -304,10 +304,9 @@ _CLICK, _REPROJ, _JOIN = "#22c55e", "#e11d48", "#ffd33d"
 def _photo_pixels(image_path, camera) -> np.ndarray:
     """The photograph as ``(H, W, 3) uint8``, or a light grey page of the camera's size when there is none."""
     if image_path is not None and Path(image_path).is_file():
-        from PIL import Image
+        from facelift.io.textured import read_rgb
 
-        with Image.open(image_path) as im:
-            return np.asarray(im.convert("RGB"))
+        return read_rgb(image_path)  # (decoded once in a run: facelift.io.textured.decoded_photos)
     W = int(camera.width) if camera is not None else 1000
     H = int(camera.height) if camera is not None else 1000
     return np.full((H, W, 3), 235, np.uint8)
