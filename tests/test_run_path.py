@@ -36,3 +36,25 @@ def test_photos_are_decoded_once_inside_decoded_photos_and_again_when_changed(tm
     assert read_rgb(p) is not c  # let go at the end
     with pytest.raises(OSError):
         read_rgb(tmp_path / "missing.png")
+
+
+def test_run_as_its_own_process_ends_at_once_with_its_output_whole(mini_case, tmp_path):
+    """`python -m facelift run` ends by os._exit after flushing (cli._exit_now): its code, its last lines, its files."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    env = dict(os.environ, PYTHONPATH=src + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "facelift", "run", str(mini_case), "-o", str(out), "--no-report",
+                        "--no-silhouette", "--no-stereo"], capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode in (0, 1), r.stderr
+    assert r.stdout.splitlines()[-1].startswith(f"wrote {out} in ")  # (flushed before the exit)
+    assert json.loads((out / "report.json").read_text())["checks"]["n_faces"] > 0
+    assert not list(tmp_path.glob(".*staged*"))
+    r = subprocess.run([sys.executable, "-m", "facelift", "run", str(tmp_path / "none.json"), "-o", str(out)],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 2 and r.stderr.startswith("facelift: error: ") and r.stderr.endswith("\n")

@@ -133,6 +133,7 @@ def cmd_run(args) -> int:
     from facelift.api import check_case, failed_checks, report_head_start, run, save_result
 
     _freeze_imports()
+    _exit_when_done()
 
     t0 = time.perf_counter()
     case, det = _auto_case(args) if args.auto else (args.case, None)
@@ -834,14 +835,42 @@ def main(argv=None) -> int:
         global _OWN_PROCESS
         _OWN_PROCESS = True
         try:
-            return _main(sys.argv[1:])
+            rc = _main(sys.argv[1:])
         finally:
             _before_exit()
+        if _FAST_EXIT:
+            _exit_now(rc)
+        return rc
     return _main(list(argv))
 
 
 #: whether :func:`main` runs the process's own command line (then the process ends with the command)
 _OWN_PROCESS = False
+#: whether the command asked to end the process without the interpreter's teardown (:func:`_exit_when_done`)
+_FAST_EXIT = False
+
+
+def _exit_when_done() -> None:
+    """A command whose work is all done when it returns (its files written and closed, its children reaped, no
+    thread or service left that needs an orderly end: ``run``) ends the process's own command line with
+    :func:`_exit_now`."""
+    global _FAST_EXIT
+    _FAST_EXIT = _OWN_PROCESS
+
+
+def _exit_now(rc: int) -> None:
+    """Flush stdout and stderr and end the process at once (``os._exit``): the interpreter's teardown (clearing
+    ~1,000 modules, finalizers, the EGL context) took 0.04-0.07 s of the demo's ``facelift run`` after the GC
+    freeze (issue 12, third pass).  Not for commands with services to stop at exit (``batch``'s Dask cluster,
+    the servers of ``annotate`` and ``view``)."""
+    import os
+
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more can be said
+            pass
+    os._exit(int(rc))
 
 
 def _freeze_imports() -> None:
