@@ -312,13 +312,18 @@ for mod, name, label in ((api, "load_case", "load case (case, body, template, ph
     wrap(mod, name, label)
 w1, c1 = time.perf_counter(), time.process_time()
 sys.argv = ["facelift", "run", sys.argv[1], "-o", sys.argv[2], "-q"]
+def report(rc):
+    add("cli.main", time.perf_counter() - w1, time.process_time() - c1)
+    out = {"rc": rc, "wall_s": time.perf_counter() - w00, "cpu_s": time.process_time() - c00, "phases": ACC,
+           "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "load": os.getloadavg()[0],
+           "children_peak_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024, "t_first": T_FIRST}
+    out["t_last"] = time.time()
+    print(json.dumps(out), flush=True)
+real_exit = getattr(cli, "_exit_now", None)
+if real_exit is not None:  # (a tree whose run ends by os._exit: the line is printed on the way out)
+    cli._exit_now = lambda rc: (report(rc), real_exit(rc))
 rc = cli.main()  # (the process's own command line, as the `facelift` script calls it)
-add("cli.main", time.perf_counter() - w1, time.process_time() - c1)
-out = {"rc": rc, "wall_s": time.perf_counter() - w00, "cpu_s": time.process_time() - c00, "phases": ACC,
-       "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "load": os.getloadavg()[0],
-       "children_peak_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024, "t_first": T_FIRST}
-out["t_last"] = time.time()
-print(json.dumps(out), flush=True)
+report(rc)
 """
 
 #: the budget table's rows: (label, phase keys summed); "rest of cli.main" is what the phases leave of it

@@ -58,3 +58,40 @@ def test_run_as_its_own_process_ends_at_once_with_its_output_whole(mini_case, tm
     r = subprocess.run([sys.executable, "-m", "facelift", "run", str(tmp_path / "none.json"), "-o", str(out)],
                        capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 2 and r.stderr.startswith("facelift: error: ") and r.stderr.endswith("\n")
+
+
+def test_the_built_in_pack_is_the_one_verified_and_passes_the_full_checks():
+    """VERIFIED_DIGESTS names the shipped bytes (else every run pays the checks again), which pass every check."""
+    from facelift.surgery.template import VERIFIED_DIGESTS, _verified, load_template, pack_digest
+
+    full = load_template("makehuman", trust_verified=False)
+    assert pack_digest(full.path) == VERIFIED_DIGESTS["makehuman"], (
+        "the built-in pack changed: put its facelift.surgery.template.pack_digest in VERIFIED_DIGESTS")
+    import json
+
+    assert _verified(full.path, json.loads(full.path.read_text()))
+    fast = load_template("makehuman")
+    for k in ("name", "cp_names", "units", "source_mesh", "path"):
+        assert getattr(fast, k) == getattr(full, k), k
+    for k in ("cp_vertex", "cp_external", "pyramids", "bary_weights", "up", "front", "source_vertex"):
+        assert np.array_equal(getattr(fast, k), getattr(full, k)), k
+    assert np.array_equal(fast.mesh.V, full.mesh.V) and np.array_equal(fast.mesh.F, full.mesh.F)
+
+
+def test_a_copied_or_edited_pack_is_checked_in_full(tmp_path):
+    import json
+    import shutil
+
+    from facelift.errors import TemplateError
+    from facelift.io.meshes import read_mesh, write_mesh
+    from facelift.surgery.template import _verified, load_template
+
+    src = load_template("makehuman").path.parent
+    dst = tmp_path / "makehuman"  # (the same folder name, bytes and all, outside facelift's data)
+    shutil.copytree(src, dst)
+    doc = json.loads((dst / "template.json").read_text())
+    assert not _verified(dst / "template.json", doc)
+    m = read_mesh(dst / doc["mesh"], drop_unreferenced=False)
+    write_mesh(dst / doc["mesh"], m.with_(F=np.vstack([m.F[:1, ::-1], m.F[1:]])))  # one face flipped
+    with pytest.raises(TemplateError, match="oriented"):
+        load_template(dst)

@@ -23,6 +23,7 @@ Example
 
 from __future__ import annotations
 
+import hashlib
 import importlib.resources
 import json
 import shutil
@@ -287,7 +288,48 @@ def _read_mesh(path: Path, where: str) -> tuple[np.ndarray, np.ndarray]:
     return V, F
 
 
-def load_template(name_or_path) -> Template:
+#: the SHA-256 of each built-in pack that passed every check of :func:`load_template` (:func:`pack_digest`):
+#: a built-in pack whose files still hash to it skips the checks that cannot fail on those bytes (the JSON
+#: schema, the mesh's manifold and orientation checks, the pyramids' geometry: 0.05 s of every run, issue 12);
+#: the cheap checks that build the arrays still run.  ``tests/test_template.py`` checks the digest against the
+#: shipped files and runs the full checks on them; after changing a pack, put its :func:`pack_digest` here.
+VERIFIED_DIGESTS = {"makehuman": "0fcc8fcaaf353e17285b4a17329e8bb6b1bc7473452160d5188aa3cc8262ab0f"}
+
+
+def pack_digest(path) -> str:
+    """The SHA-256 (hex) of a pack's ``template.json``, the mesh it names and the schema it is checked against."""
+    path = Path(path)
+    h = hashlib.sha256()
+    text = path.read_bytes()
+    mesh = json.loads(text).get("mesh")
+    for part in (text, (path.parent / str(mesh)).read_bytes(), _schema_bytes()):
+        h.update(len(part).to_bytes(8, "little"))
+        h.update(part)
+    return h.hexdigest()
+
+
+def _schema_bytes() -> bytes:
+    return importlib.resources.files("facelift").joinpath("schemas", "template.schema.json").read_bytes()
+
+
+def _verified(path: Path, doc: dict) -> bool:
+    """Whether ``path`` (a ``template.json``, read as ``doc``) is a built-in pack whose files hash to its
+    :data:`VERIFIED_DIGESTS` entry.  Only the packs inside facelift's own data folder: a digest is a record of
+    checks this package ran, not something a pack can claim for itself."""
+    name = path.parent.name
+    want = VERIFIED_DIGESTS.get(name)
+    if want is None or not isinstance(doc.get("mesh"), str):
+        return False
+    try:
+        with importlib.resources.as_file(_builtin_root().joinpath(name, _TEMPLATE_FILE)) as own:
+            if Path(own).resolve() != path.resolve():
+                return False
+        return pack_digest(path) == want
+    except (OSError, ValueError):
+        return False
+
+
+def load_template(name_or_path, *, trust_verified: bool = True) -> Template:
     """Load and validate a template pack.
 
     Parameters
@@ -316,6 +358,9 @@ def load_template(name_or_path) -> Template:
     the external CPs, spherical angles summing to ``2 pi`` around every
     internal CP, a simple external loop on the sphere of directions from
     ``B``, and ``sum(solid angle of bases) == solid angle of the external loop``.
+
+    A built-in pack whose files are those shipped (:data:`VERIFIED_DIGESTS`) skips the schema, mesh and
+    pyramid checks it is known to pass; ``trust_verified=False`` runs them anyway.
     """
     path = _resolve(name_or_path)
     where = str(path)
@@ -338,18 +383,22 @@ def load_template(name_or_path) -> Template:
     if units not in UNITS:
         raise TemplateError(f"{where}: units: unknown unit {units!r} (expected one of {', '.join(UNITS)})")
 
-    validator = jsonschema.Draft202012Validator(_schema())
-    errors = sorted(validator.iter_errors(doc), key=lambda e: (len(e.absolute_path), list(map(str, e.absolute_path))))
-    if errors:
-        e = errors[0]
-        raise TemplateError(f"{where}: {_json_path(e.absolute_path)}: {e.message}")
+    # a built-in pack as shipped: its schema, mesh and pyramid checks passed on these bytes
+    verified = trust_verified and _verified(path, doc)
+    if not verified:
+        validator = jsonschema.Draft202012Validator(_schema())
+        errors = sorted(validator.iter_errors(doc), key=lambda e: (len(e.absolute_path), list(map(str, e.absolute_path))))
+        if errors:
+            e = errors[0]
+            raise TemplateError(f"{where}: {_json_path(e.absolute_path)}: {e.message}")
 
     scale = UNITS[units]
     V, F = _read_mesh(path.parent / doc["mesh"], f"{where}: mesh")
     n = len(V)
     V = V * scale
     try:
-        mesh = validate(Mesh(V, F), require=("nonempty", "manifold", "oriented"), name=doc["mesh"])
+        mesh = Mesh(V, F) if verified else validate(Mesh(V, F), require=("nonempty", "manifold", "oriented"),
+                                                    name=doc["mesh"])
     except MeshError as e:
         raise TemplateError(f"{where}: mesh: {e}") from None
 
@@ -403,7 +452,8 @@ def load_template(name_or_path) -> Template:
             raise TemplateError(f"{where}: source.vertex: has {len(source_vertex)} entries, mesh has {n} vertices")
 
     X = V[cp_vertex]
-    _check_pyramids(where, X, P, cp_external, w, cp_names, doc["pyramids"])
+    if not verified:
+        _check_pyramids(where, X, P, cp_external, w, cp_names, doc["pyramids"])
 
     return Template(name=doc["name"], mesh=mesh, cp_names=cp_names, cp_vertex=cp_vertex,
                     cp_external=cp_external, pyramids=P, bary_weights=w, up=up, front=front,
