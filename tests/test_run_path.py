@@ -95,3 +95,42 @@ def test_a_copied_or_edited_pack_is_checked_in_full(tmp_path):
     write_mesh(dst / doc["mesh"], m.with_(F=np.vstack([m.F[:1, ::-1], m.F[1:]])))  # one face flipped
     with pytest.raises(TemplateError, match="oriented"):
         load_template(dst)
+
+
+def _png_rows_filters(data: bytes, h: int) -> set:
+    """The filter byte of each row of an 8-bit PNG (its IDAT chunks inflated)."""
+    import struct
+    import zlib
+
+    pos, idat, width, ch = 8, b"", 0, 0
+    while pos < len(data):
+        n = struct.unpack(">I", data[pos:pos + 4])[0]
+        kind, body = data[pos + 4:pos + 8], data[pos + 8:pos + 8 + n]
+        if kind == b"IHDR":
+            width, ch = struct.unpack(">I", body[:4])[0], {0: 1, 2: 3, 6: 4}[body[9]]
+        elif kind == b"IDAT":
+            idat += body
+        pos += 12 + n
+    raw = zlib.decompress(idat)
+    stride = width * ch + 1
+    assert len(raw) == h * stride
+    return {raw[i * stride] for i in range(h)}
+
+
+def test_figure_pngs_are_the_pixels_given_with_the_up_filter_and_the_same_bytes_each_time():
+    import io
+
+    from PIL import Image
+
+    from facelift.viz.render import _png_pillow, png_bytes
+
+    rng = np.random.default_rng(1)
+    smooth = np.cumsum(rng.integers(0, 3, (40, 50, 3)), axis=0).astype(np.uint8)  # rows alike: "Up" pays
+    for a in (smooth, smooth[..., 0].copy(), np.dstack([smooth, smooth[..., :1]]), smooth[:1]):
+        data = png_bytes(a, compress_level=3)
+        assert np.array_equal(np.asarray(Image.open(io.BytesIO(data))), a)
+        assert png_bytes(a, compress_level=3) == data
+        assert _png_rows_filters(data, a.shape[0]) <= {0, 2}  # (libpng may write the first row unfiltered)
+    assert len(png_bytes(smooth, compress_level=3)) < 1.05 * len(_png_pillow(smooth, 3))
+    with pytest.raises(ValueError, match="uint8"):
+        png_bytes(smooth.astype(np.float32))

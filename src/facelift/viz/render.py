@@ -682,20 +682,46 @@ def save_png(path, rgb: np.ndarray, *, compress_level: int = 6) -> None:
     """Write an RGB (or grey) uint8 image as PNG, atomically and deterministically.
 
     The file is written to a temporary name in the same folder and renamed
-    over ``path``; Pillow writes no timestamp, so equal images give equal bytes.
+    over ``path``; no timestamp is written, so equal images give equal bytes (:func:`png_bytes`).
     """
     save_png_bytes(path, png_bytes(rgb, compress_level=compress_level))
 
 
 def png_bytes(rgb: np.ndarray, *, compress_level: int = 6) -> bytes:
-    """The bytes :func:`save_png` writes for ``rgb`` (Pillow, no timestamp: equal images, equal bytes)."""
+    """The bytes :func:`save_png` writes for ``rgb`` (no timestamp: equal images, equal bytes).
+
+    Encoded by libpng through OpenCV (``cv2.imencode``) with every row's filter "Up" and zlib at
+    ``compress_level``: the report's figures in 0.6-0.7 of Pillow's time at its adaptive filter (7 demo
+    figures: 0.20 against 0.29 s of CPU), the files within 1 % of its size (issue 12, third pass); the
+    pixels are the same.  Pillow (its adaptive filter) where OpenCV cannot (no filter option, or a layout it
+    does not write).
+    """
+    a = np.asarray(rgb)
+    if a.dtype != np.uint8:
+        raise ValueError(f"save_png: expected uint8, got {a.dtype}")
+    data = _png_opencv(a, compress_level)
+    return data if data is not None else _png_pillow(a, compress_level)
+
+
+def _png_opencv(a: np.ndarray, compress_level: int) -> bytes | None:
+    """``a`` (h, w) grey, (h, w, 3) RGB or (h, w, 4) RGBA as PNG by libpng (filter "Up"), or None."""
+    import cv2
+
+    flt = getattr(cv2, "IMWRITE_PNG_FILTER", None)
+    if flt is None or not (a.ndim == 2 or (a.ndim == 3 and a.shape[2] in (3, 4))) or 0 in a.shape:
+        return None
+    if a.ndim == 3:  # OpenCV's channel order: BGR(A)
+        a = a[..., [2, 1, 0, 3]] if a.shape[2] == 4 else a[..., ::-1]
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(a), [cv2.IMWRITE_PNG_COMPRESSION, int(compress_level),
+                                                             flt, cv2.IMWRITE_PNG_FILTER_UP])
+    return buf.tobytes() if ok else None
+
+
+def _png_pillow(a: np.ndarray, compress_level: int) -> bytes:
     import io
 
     from PIL import Image
 
-    a = np.asarray(rgb)
-    if a.dtype != np.uint8:
-        raise ValueError(f"save_png: expected uint8, got {a.dtype}")
     buf = io.BytesIO()
     Image.fromarray(a).save(buf, format="PNG", compress_level=compress_level)
     return buf.getvalue()
