@@ -120,6 +120,7 @@ def _png_rows_filters(data: bytes, h: int) -> set:
 def test_figure_pngs_are_the_pixels_given_with_the_up_filter_and_the_same_bytes_each_time():
     import io
 
+    import cv2
     from PIL import Image
 
     from facelift.viz.render import _png_pillow, png_bytes
@@ -130,7 +131,8 @@ def test_figure_pngs_are_the_pixels_given_with_the_up_filter_and_the_same_bytes_
         data = png_bytes(a, compress_level=3)
         assert np.array_equal(np.asarray(Image.open(io.BytesIO(data))), a)
         assert png_bytes(a, compress_level=3) == data
-        assert _png_rows_filters(data, a.shape[0]) <= {0, 2}  # (libpng may write the first row unfiltered)
+        if hasattr(cv2, "IMWRITE_PNG_FILTER"):  # (older OpenCV: Pillow's adaptive filter)
+            assert _png_rows_filters(data, a.shape[0]) <= {0, 2}  # (libpng may write the first row unfiltered)
     assert len(png_bytes(smooth, compress_level=3)) < 1.05 * len(_png_pillow(smooth, 3))
     with pytest.raises(ValueError, match="uint8"):
         png_bytes(smooth.astype(np.float32))
