@@ -133,6 +133,7 @@ def cmd_run(args) -> int:
     from facelift.api import check_case, failed_checks, report_head_start, run, save_result
 
     _freeze_imports()
+    _exit_when_done()
 
     t0 = time.perf_counter()
     case, det = _auto_case(args) if args.auto else (args.case, None)
@@ -148,21 +149,28 @@ def cmd_run(args) -> int:
         stages = STAGES + REPORT_STAGES
     progress = Progress(quiet=args.quiet, verbose=args.verbose, stages=stages)
     head = None if args.no_report else report_head_start(case, tri)  # (the photo figures, beside the surgery)
-    try:
-        try:
-            res = run(case, deform=args.deform, hole_weight=args.hole_weight, refine_holes=args.refine_holes,
-                      seam=args.seam, progress=progress, full_checks=args.full_checks,
-                      deform_options={"outward": False} if getattr(args, "no_outward", False) else None,
-                      silhouette=getattr(args, "silhouette", None), stereo=getattr(args, "stereo", None),
-                      cp_reread=getattr(args, "reread", None))
-        except FaceliftError as e:
-            raise _surgery_context(e, case) from None
-        if det is not None:
-            import dataclasses
+    import contextlib
 
-            res = dataclasses.replace(res, report={**res.report, "detection": det.to_json()})
-        out = save_result(res, args.output, formats=args.format or [], report=not args.no_report, progress=progress,
-                          head_start=head)
+    from facelift.io.textured import decoded_photos
+
+    # the report's photo figures drawn here: from the photographs the surgery decoded
+    photos_once = decoded_photos() if head is None and not args.no_report else contextlib.nullcontext()
+    try:
+        with photos_once:
+            try:
+                res = run(case, deform=args.deform, hole_weight=args.hole_weight, refine_holes=args.refine_holes,
+                          seam=args.seam, progress=progress, full_checks=args.full_checks,
+                          deform_options={"outward": False} if getattr(args, "no_outward", False) else None,
+                          silhouette=getattr(args, "silhouette", None), stereo=getattr(args, "stereo", None),
+                          cp_reread=getattr(args, "reread", None))
+            except FaceliftError as e:
+                raise _surgery_context(e, case) from None
+            if det is not None:
+                import dataclasses
+
+                res = dataclasses.replace(res, report={**res.report, "detection": det.to_json()})
+            out = save_result(res, args.output, formats=args.format or [], report=not args.no_report,
+                              progress=progress, head_start=head)
     finally:
         progress.close()
         if head is not None:
@@ -829,14 +837,42 @@ def main(argv=None) -> int:
         global _OWN_PROCESS
         _OWN_PROCESS = True
         try:
-            return _main(sys.argv[1:])
+            rc = _main(sys.argv[1:])
         finally:
             _before_exit()
+        if _FAST_EXIT:
+            _exit_now(rc)
+        return rc
     return _main(list(argv))
 
 
 #: whether :func:`main` runs the process's own command line (then the process ends with the command)
 _OWN_PROCESS = False
+#: whether the command asked to end the process without the interpreter's teardown (:func:`_exit_when_done`)
+_FAST_EXIT = False
+
+
+def _exit_when_done() -> None:
+    """A command whose work is all done when it returns (its files written and closed, its children reaped, no
+    thread or service left that needs an orderly end: ``run``) ends the process's own command line with
+    :func:`_exit_now`."""
+    global _FAST_EXIT
+    _FAST_EXIT = _OWN_PROCESS
+
+
+def _exit_now(rc: int) -> None:
+    """Flush stdout and stderr and end the process at once (``os._exit``): the interpreter's teardown (clearing
+    ~1,000 modules, finalizers, the EGL context) took 0.04-0.07 s of the demo's ``facelift run`` after the GC
+    freeze (issue 12, third pass).  Not for commands with services to stop at exit (``batch``'s Dask cluster,
+    the servers of ``annotate`` and ``view``)."""
+    import os
+
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more can be said
+            pass
+    os._exit(int(rc))
 
 
 def _freeze_imports() -> None:

@@ -304,10 +304,9 @@ _CLICK, _REPROJ, _JOIN = "#22c55e", "#e11d48", "#ffd33d"
 def _photo_pixels(image_path, camera) -> np.ndarray:
     """The photograph as ``(H, W, 3) uint8``, or a light grey page of the camera's size when there is none."""
     if image_path is not None and Path(image_path).is_file():
-        from PIL import Image
+        from facelift.io.textured import read_rgb
 
-        with Image.open(image_path) as im:
-            return np.asarray(im.convert("RGB"))
+        return read_rgb(image_path)  # (decoded once in a run: facelift.io.textured.decoded_photos)
     W = int(camera.width) if camera is not None else 1000
     H = int(camera.height) if camera is not None else 1000
     return np.full((H, W, 3), 235, np.uint8)
@@ -749,7 +748,9 @@ def figures(outdir, *, before: Mesh | None, after: Mesh, face_kind=None, up=(0, 
     error_maps : optional, see :func:`error_heatmap_figure` (keys ``input_mm``,
         ``result_mm`` and either ``gt`` + ``vertices`` or per-mesh arrays)
     ready : optional :func:`photo_figures_ahead` of (some of) ``photos``: those written as they are
-        (when drawn from the same inputs), the others drawn here
+        (when drawn from the same inputs), the others drawn here; or a function of no argument returning
+        it, called once the before/after views are written (e.g. :meth:`facelift.background.Forked.result`
+        of a child drawing them: it gets that much longer)
 
     Returns
     -------
@@ -778,6 +779,8 @@ def figures(outdir, *, before: Mesh | None, after: Mesh, face_kind=None, up=(0, 
     finally:
         for s in shown:
             s.gpu.release()
+    if callable(ready):
+        ready = ready() if photos else None
     for ph in photos or ():
         key = _photo_key(ph)
         pre = (ready or {}).get(key)
