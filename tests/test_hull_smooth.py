@@ -110,3 +110,14 @@ def test_normal_angles_of_a_tilted_plane():
     N = np.tile([0.0, 0.0, 1.0], (2, 1))
     np.testing.assert_allclose(normal_angles(P, N, V, F), 0.0, atol=1e-6)
     np.testing.assert_allclose(normal_angles(P, N @ Rx.T, V, F), 20.0, atol=1e-6)
+
+
+def test_deformation_warp_takes_the_low_pass_options(demo_result):
+    """``deform_options={"hull_smooth_edges": k}`` is the pipeline's (a length in hull edges): the deformation's
+    point-wise warp (the rig's and the blendshapes' deformer) must not hand it to the deformer (it raised TypeError)."""
+    from facelift.surgery.pipeline import run
+
+    res = run(demo_result.case, deform_options={"hull_smooth_edges": 0.25}, silhouette=False, stereo=False)
+    T = demo_result.case.template
+    out = res.deformation.warp(T.mesh.V[:50])
+    assert out.shape == (50, 3) and np.isfinite(out).all()

@@ -227,3 +227,33 @@ def test_local_looseness_sparse_kernel_matches_the_dense_one(monkeypatch):
     monkeypatch.setattr(deform, "_DENSE_KERNEL", 10 ** 9)
     dense = deform.local_looseness(P, A, d, width=0.02, prior=0.002)
     np.testing.assert_allclose(sparse, dense, rtol=0, atol=5e-6)  # the kernel cut at e^-9: microns
+
+
+def test_a_swapped_photograph_is_left_out_of_the_readings(tmp_path):
+    """The demo with its two 30-degree photographs swapped: the keyed person lies outside the hull's outline at
+    about 40 % of the readings in those two (0-2 % in the right ones); they are left out, named, not read as a looser
+    hull (their readings pushed the neck band's p90 from 2.9 to 4.8 mm)."""
+    import json
+    import shutil
+    from pathlib import Path
+
+    from facelift.io.case import load_case
+    from facelift.io.textured import read_photo
+    from facelift.surgery import pipeline as pl
+
+    demo = Path(__file__).resolve().parents[1] / "examples" / "demo"
+    d = tmp_path / "swapped"
+    shutil.copytree(demo, d, ignore=shutil.ignore_patterns("ground_truth"))
+    doc = json.loads((d / "case.json").read_text())
+    cams = doc["cameras"]
+    cams["face_left_30"]["image"], cams["face_right_30"]["image"] = (cams["face_right_30"]["image"],
+                                                                     cams["face_left_30"]["image"])
+    (d / "case.json").write_text(json.dumps(doc))
+    for path, bad in ((demo / "case.json", set()), (d / "case.json", {"face_left_30", "face_right_30"})):
+        case = load_case(path)
+        _, cp = pl._triangulate(case)
+        A, L, views = pl._hull_looseness(case, cp, read_photo)
+        skipped = {n for n, v in views.items() if "skipped" in v}
+        assert skipped == bad, views
+        assert all(v["negative"] > pl.LOOSENESS_MAX_NEGATIVE for n, v in views.items() if n in bad)
+        assert np.percentile(L, 90) < 0.0035  # the right photographs' readings: about 3 mm

@@ -857,7 +857,19 @@ def _exit_when_done() -> None:
     thread or service left that needs an orderly end: ``run``) ends the process's own command line with
     :func:`_exit_now`."""
     global _FAST_EXIT
-    _FAST_EXIT = _OWN_PROCESS
+    _FAST_EXIT = _OWN_PROCESS and _fast_exit_allowed()
+
+
+def _fast_exit_allowed() -> bool:
+    """Not under a profiler, tracer or coverage (their reports are written at exit), nor with
+    ``FACELIFT_FAST_EXIT=0``; ``atexit`` handlers registered by other code would be skipped too."""
+    import os
+
+    if os.environ.get("FACELIFT_FAST_EXIT", "1") == "0":
+        return False
+    if sys.getprofile() is not None or sys.gettrace() is not None:
+        return False
+    return not any(m in sys.modules for m in ("coverage", "cProfile", "profile", "pytest_cov"))
 
 
 def _exit_now(rc: int) -> None:

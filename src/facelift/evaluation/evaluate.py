@@ -70,6 +70,11 @@ def surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(d2, 0))
 
 
+#: :func:`face_errors`' normals are compared where the result lies this close to the truth (times its bounding-box
+#: diagonal: about 3 mm on a person)
+NORMAL_NEAR = 1.5e-3
+
+
 def normal_angles(P: np.ndarray, N: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """(n,) angle (degrees) between the unit normals ``N`` at ``P`` and the mesh (V, F)'s face normal nearest each point.
 
@@ -142,11 +147,12 @@ def face_errors(template, gt: Mesh, result: Mesh, body: Mesh, *, cameras=(), n_s
     st_res, st_in = _stats(d_res), _stats(d_in)
     Ng = np.cross(gt.V[Fr[f, 1]] - gt.V[Fr[f, 0]], gt.V[Fr[f, 2]] - gt.V[Fr[f, 0]])
     Ng /= np.maximum(np.linalg.norm(Ng, axis=1, keepdims=True), 1e-300)
-    # the normal's error where the result is near the truth (a point on the wrong sheet, e.g. an open lip, says nothing)
-    near = d_res < 0.003
-    st_res["normal"] = _angle_stats(normal_angles(P[near], Ng[near], result.V, result.F)) if near.any() else None
-    near_in = d_in < 0.003
-    st_in["normal"] = _angle_stats(normal_angles(P[near_in], Ng[near_in], body.V, body.F)) if near_in.any() else None
+    # the normals' error on the samples where the result is near the truth (a point matched to the wrong sheet, e.g.
+    # across an open lip, says nothing of its orientation), the input's on the same samples; ``share``: of all samples
+    near = d_res < NORMAL_NEAR * gt.bbox_diagonal()
+    for st, (V, F) in ((st_res, (result.V, result.F)), (st_in, (body.V, body.F))):
+        st["normal"] = ({**_angle_stats(normal_angles(P[near], Ng[near], V, F)), "share": round(float(near.mean()), 4)}
+                        if near.any() else None)
     # the heat map shows the summary's own numbers and names its region (review: they used to disagree)
     maps = {"vertices": used, "result_mm": surface_distance(gt.V[used], result.V, result.F) * 1000,
             "input_mm": surface_distance(gt.V[used], body.V, body.F) * 1000, "counted": counted,

@@ -13,6 +13,10 @@ the pipeline's own), each timed under its name in the report's ``timings_s``:
 3. refine        guillotine plane through the lowest CP; the head's slivers
                  repaired, then butterfly subdivision of the head triangles
                  only (III-B)
+   looseness     (default deformer, with the photo stages) the visual hull's
+                 looseness read on its own outline in the photographs, for
+                 the band along the seam below the face (:func:`_with_looseness`;
+                 not in the paper)
    reread        (``cp_reread``, with the photo stages) the CPs clicked in one
                  photograph moved along their ray to where a first pass of
                  the silhouette fit and stereo, with them free, puts them
@@ -84,7 +88,7 @@ __all__ = ["FACE_KIND", "NEAR_FACE", "STAGES", "Deformation", "Result", "consist
            "triangulate_case"]
 
 #: :func:`run`'s stages, in order (each timed under its name, and told to ``progress``)
-STAGES = ("triangulate", "place", "refine", "reread", "snap", "transform", "silhouette", "stereo", "cut", "bridge", "adapt", "fill", "repair",
+STAGES = ("triangulate", "place", "refine", "looseness", "reread", "snap", "transform", "silhouette", "stereo", "cut", "bridge", "adapt", "fill", "repair",
           "compact", "checks")
 
 #: face kind names and values in :attr:`Result.face_kind` (:class:`~facelift.surgery.kinds.FaceKind`)
@@ -142,7 +146,7 @@ class Deformation:
             V, F, head = self.hull
             opts = {k: v for k, v in self.options.items()
                     if k not in ("outward", "tightness", "section_radius", "outward_ties", "looseness_body",
-                                 "hull_smooth")}
+                                 "hull_smooth", "hull_smooth_edges")}
             out = deform_mod.pyramids_hull_warp(P, np.zeros((0, 3), np.int64), self.B_src, self.bases_src,
                                                 self.B_dst, self.bases_dst, V, F, body_faces=head, **opts)
             if self.residual is not None and len(P):
@@ -843,7 +847,7 @@ def _stereo(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *
 #: inside the hull: the mask's band (``deform_options["looseness_band"]``, :func:`facelift.surgery.deform.pyramids_hull_warp`)
 #: and the body's beyond the seam (``"looseness_body"``, :func:`_band_pull`), unless ``deform_options`` say
 #: ``{"looseness": None}``.  Chosen on the tuning captures t101-t104 (``benchmarks/results/neck.md``):
-#: 0.949 / 3.24 -> 0.812 / 2.84 mm (median mean / p95), better on all four
+#: 0.949 / 3.24 -> 0.811 / 2.83 mm (median mean / p95), better on all four
 HULL_LOOSENESS_DEFAULT = True
 
 #: :data:`HULL_LOOSENESS_DEFAULT`'s keywords (metres): the mask's band and the body's band widths from the seam,
@@ -860,15 +864,25 @@ LOOSENESS_RAMP = 0.02
 BAND_NORMAL_RADIUS = 0.015
 
 
+#: :func:`_hull_looseness` leaves out a photograph whose readings are negative (the keyed person outside the hull's
+#: outline) at more than this share: a visual hull contains the person, so it is not its camera's photograph or the
+#: key failed (the demo: 0-2 % per photograph; its two 30-degree photographs swapped: 37 % and 42 %)
+LOOSENESS_MAX_NEGATIVE = 0.15
+
+
 def _hull_looseness(case, cp, read_photo, *, pad: float = LOOSENESS_PAD, cell: float = LOOSENESS_CELL):
-    """``(anchors (k, 3), depth (k,))``: the visual hull's looseness read on its outline in each photograph.
+    """``(anchors (k, 3), depth (k,), views)``: the visual hull's looseness read on its outline in each photograph.
 
     :func:`facelift.surgery.silhouette.hull_looseness` on the input body's faces round the head (the CPs'
     box, ``pad`` wider, and a margin for what may occlude it), in every photograph that can be keyed (or whose
     silhouette mask the case gives); the readings averaged per ``cell`` (one anchor per few millimetres of
-    outline).  Not in the paper (issue 11: the neck under the jaw, which no contour of the mask reaches).
+    outline).  A photograph whose readings say the person lies outside the hull's outline at more than
+    :data:`LOOSENESS_MAX_NEGATIVE` of them is left out (swapped, another camera's, a failed key).  ``views``:
+    camera name -> ``{"readings": n, "negative": share}`` or ``{"skipped": why}``.  Not in the paper (issue 11:
+    the neck under the jaw, which no contour of the mask reaches).
     """
     from facelift.errors import FaceliftError
+    from facelift.io.images import read_mask
 
     V = np.asarray(case.body.V, dtype=np.float64)
     F = np.asarray(case.body.F, dtype=np.int64)
@@ -876,50 +890,59 @@ def _hull_looseness(case, cp, read_photo, *, pad: float = LOOSENESS_PAD, cell: f
     F = F[np.all((V[F].min(axis=1) >= lo) & (V[F].max(axis=1) <= hi), axis=1)]
     masks = {n: case.dir / c["mask"] for n, c in case.raw.get("cameras", {}).items()
              if isinstance(c, dict) and "mask" in c}
-    Ps, Ls = [np.zeros((0, 3))], [np.zeros(0)]
+    Ps, Ls, views = [np.zeros((0, 3))], [np.zeros(0)], {}
     for cam in case.cameras.values():
         if cam.image is None and cam.name not in masks:
             continue
         box = silhouette_mod.view_box(cam, cp, pad=pad)
         if box is None:
+            views[cam.name] = {"skipped": "the head is not in the photograph"}
             continue
-        try:
+        try:  # the photograph's reading errors (a missing or unreadable file: told by the photo stages too)
             if cam.name in masks:
-                from facelift.io.images import read_mask
-
                 alpha = np.clip(read_mask(masks[cam.name], cam.width, cam.height), 0, 1).astype(np.float32)
             else:
-                fg = silhouette_mod.foreground(read_photo(cam), box=box)
-                if not fg.usable:
-                    continue
-                alpha = fg.alpha
-        except (FaceliftError, OSError, ValueError):
+                rgb = read_photo(cam)
+        except (FaceliftError, OSError) as e:
+            views[cam.name] = {"skipped": f"not readable ({str(e).splitlines()[0][:120]})"}
             continue
+        if cam.name not in masks:
+            fg = silhouette_mod.foreground(rgb, box=box)
+            if not fg.usable:
+                views[cam.name] = {"skipped": "the person cannot be keyed"}
+                continue
+            alpha = fg.alpha
         P, _, L = silhouette_mod.hull_looseness(cam, alpha, V, F, box)
+        neg = float(np.mean(L < 0)) if len(L) else 0.0
+        if neg > LOOSENESS_MAX_NEGATIVE:
+            views[cam.name] = {"skipped": f"the person lies outside the hull's outline at {100 * neg:.0f} % of it "
+                                          f"(not its camera's photograph?)", "negative": round(neg, 3)}
+            continue
+        views[cam.name] = {"readings": int(len(L)), "negative": round(neg, 3)}
         Ps.append(P)
         Ls.append(L)
     P, L = np.vstack(Ps), np.concatenate(Ls)
     if len(P) == 0:
-        return P, L
+        return P, L, views
     key = np.floor(P / cell).astype(np.int64)
     _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
     inv = inv.ravel()
     A = np.zeros((len(cnt), 3))
     np.add.at(A, inv, P)
     d = np.bincount(inv, weights=L, minlength=len(cnt))
-    return A / cnt[:, None], d / cnt
+    return A / cnt[:, None], d / cnt, views
 
 
 def _with_looseness(case, cp, placed: _Placed, deform_options, read_photo):
     """``(deform_options, report block)``: :data:`LOOSENESS_OPTIONS` under the caller's, with the readings of
     :func:`_hull_looseness` as ``"looseness"`` (``"looseness_below": "up"`` made the person's up)."""
-    A, L = _hull_looseness(case, cp, read_photo)
+    A, L, views = _hull_looseness(case, cp, read_photo)
     o = {**LOOSENESS_OPTIONS, **(deform_options or {}), "looseness": (A, L)}
     if isinstance(o.get("looseness_below"), str):
         o["looseness_below"] = (np.asarray(placed.up, dtype=np.float64), LOOSENESS_RAMP)
     rep = {"enabled": True, "readings": int(len(L)),
            "median_mm": round(1e3 * float(np.median(L)), 3) if len(L) else None,
-           "p90_mm": round(1e3 * float(np.percentile(L, 90)), 3) if len(L) else None}
+           "p90_mm": round(1e3 * float(np.percentile(L, 90)), 3) if len(L) else None, "views": views}
     return o, rep
 
 
@@ -1548,7 +1571,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     loose_report = {"enabled": False}
     if (deform == "pyramids_hull" and sil_on
             and (deform_options or {}).get("looseness", "photos" if HULL_LOOSENESS_DEFAULT else None) == "photos"):
-        with timer.stage("transform"):  # the hull's looseness on its outline in the photographs
+        with timer.stage("looseness"):  # the hull's looseness on its outline in the photographs
             deform_options, loose_report = _with_looseness(case, cp, placed, deform_options, _photo_reader(photos))
     opts = dict(seam=seam, seam_radius=seam_radius, deform=deform, deform_options=deform_options,
                 hole_weight=hole_weight, refine_holes=refine_holes, check_intersections=check_intersections,
