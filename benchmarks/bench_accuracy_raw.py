@@ -119,6 +119,8 @@ METHODS = {
     "pyramids_hull_noout": ("default without the outward pull", {"deform_options": {"outward": False}}),
     "pyramids_hull_sr125": ("default with the seam pull's band 1.25 spacings wide", {"seam_radius": 1.25}),
     "pyramids_hull_sr05": ("default with the seam pull's band 0.5 spacings wide", {"seam_radius": 0.5}),
+    "pyramids_hull_bandcp0": ("the default without the body band's fade beside the seam CPs (pipeline.BAND_CP_FADE 0; "
+                              "the default until it, session 8)", {"_pipeline": {"BAND_CP_FADE": 0.0}}),
     "pyramids_hull_noloose": ("the default without the hull's looseness read in the photographs (the default until "
                               "it, session 8)", {"deform_options": {"looseness": None}}),
     "pyramids_hull_loose_mask": ("the looseness for the mask's band alone (5 cm), not the body's",
@@ -210,11 +212,18 @@ def run_one(d: Path, methods) -> dict:
 
             _REREAD_PASS.setdefault("default", dict(_pl.REREAD_PASS))
             _pl.REREAD_PASS = {**_REREAD_PASS["default"], **kw.pop("_reread_pass", {})}  # a module constant, not a keyword
+            consts = kw.pop("_pipeline", {})  # pipeline module constants for this method, restored after it
+            saved = {k: getattr(_pl, k) for k in consts}
             try:
+                for k, v in consts.items():
+                    setattr(_pl, k, v)
                 res = run(case, **kw)
             except FaceliftError as e:
                 out[key] = {"error": f"{type(e).__name__}: {str(e).splitlines()[0]}"}
                 continue
+            finally:
+                for k, v in saved.items():
+                    setattr(_pl, k, v)
             t = time.perf_counter() - t0
             mesh = res.mesh
             row["valid"] = bool(res.ok)

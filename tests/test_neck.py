@@ -257,3 +257,21 @@ def test_a_swapped_photograph_is_left_out_of_the_readings(tmp_path):
         assert skipped == bad, views
         assert all(v["negative"] > pl.LOOSENESS_MAX_NEGATIVE for n, v in views.items() if n in bad)
         assert np.percentile(L, 90) < 0.0035  # the right photographs' readings: about 3 mm
+
+
+def test_the_body_band_is_held_beside_the_seam_cps():
+    """``cp_fade``: at a seam CP the body does not move (the mask is held there), between two CPs it does."""
+    x = np.linspace(0.0, 0.2, 201)
+    V = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])  # vertices along the seam itself
+    N = np.tile([0.0, 0.0, 1.0], (len(V), 1))
+    seam = np.array([[0.0, 0, 0], [0.1, 0, 0], [0.2, 0, 0]])
+    depth = np.full(len(V), 0.003)
+    kw = dict(radius=0.05)
+    plain = band_looseness_pull(V, N, np.zeros(len(V)), np.ones(len(V), bool), seam, depth, **kw)
+    faded = band_looseness_pull(V, N, np.zeros(len(V)), np.ones(len(V), bool), seam, depth, cp_fade=0.01, **kw)
+    at_cp = np.isin(np.round(x, 6), [0.0, 0.1, 0.2])
+    assert np.allclose(plain[:, 2], -0.003)  # on the seam: the full depth everywhere, CPs included
+    np.testing.assert_allclose(faded[at_cp], 0.0, atol=1e-15)
+    mid = np.isin(np.round(x, 6), [0.05, 0.15])
+    np.testing.assert_allclose(faded[mid, 2], -0.003)
+    assert np.all(np.abs(faded[:, 2]) <= np.abs(plain[:, 2]) + 1e-15)

@@ -836,7 +836,8 @@ def seam_pullable(cp_on_body, cp_measured, radius, *, max_slope: float = 0.75):
 
 
 
-def band_looseness_pull(V, N, inside, region, seam, depth, *, radius, below=None, B=None, coherence=None):
+def band_looseness_pull(V, N, inside, region, seam, depth, *, radius, below=None, B=None, coherence=None,
+                        cp_fade=0.0):
     """The body's band beyond the seam held at least ``depth`` inside the visual hull, fading to nothing at ``radius``.
 
     An improvement of ours (not in the paper; issue 11: the neck).  A visual
@@ -864,6 +865,9 @@ def band_looseness_pull(V, N, inside, region, seam, depth, *, radius, below=None
     B : (3,) float, the barycenter (with ``below``)
     coherence : (n,) float, optional, :func:`smooth_normals`' coherence of ``N``: the weight is also
         ``S((coherence - 0.6) / 0.3)`` (nothing moves across a thin part, an ear, whose smoothed normal is noise)
+    cp_fade : float, >= 0: the weight is also ``S(d / cp_fade)``, ``d`` the distance to the nearest seam CP: the
+        mask is held at its CPs (:func:`pyramids_hull_warp`'s ``cp_falloff``), so the body beside them is too
+        (without it, a 1.2 mm step across the seam beside a CP on the demo); 0: none
 
     Returns
     -------
@@ -884,6 +888,8 @@ def band_looseness_pull(V, N, inside, region, seam, depth, *, radius, below=None
         w = w * _smoothstep(((np.asarray(B, float) - V[idx]) @ up) / ramp)
     if coherence is not None:
         w = w * _smoothstep((np.asarray(coherence, dtype=np.float64)[idx] - 0.6) / 0.3)
+    if cp_fade > 0:
+        w = w * _smoothstep(cKDTree(np.asarray(seam, dtype=np.float64)).query(V[idx])[0] / cp_fade)
     target = w * np.maximum(np.asarray(depth, dtype=np.float64)[idx], 0.0)
     move = np.maximum(target - np.maximum(np.asarray(inside, dtype=np.float64)[idx], 0.0), 0.0)
     D[idx] = -move[:, None] * np.asarray(N, dtype=np.float64)[idx]

@@ -946,6 +946,11 @@ def _with_looseness(case, cp, placed: _Placed, deform_options, read_photo):
     return o, rep
 
 
+#: :func:`_band_pull` fades the body's band beside the seam CPs over this many times the mask's own CP fade
+#: (``cp_falloff`` of the external loop's diagonal): the mask is held at its CPs, the body beside them too; 0: off
+BAND_CP_FADE = 1.0
+
+
 def _band_pull(T, cp_final, work: _Refined, deform, deform_options) -> _Refined:
     """The body's band beyond the lower seam held the measured looseness inside the hull (:func:`facelift.surgery.deform.band_looseness_pull`).
 
@@ -990,7 +995,8 @@ def _band_pull(T, cp_final, work: _Refined, deform, deform_options) -> _Refined:
     region = np.zeros(len(work.V), bool)
     region[near] = True
     D = deform_mod.band_looseness_pull(work.V, N, inside, region, seam, L, radius=radius, below=o.get("looseness_below"),
-                                       B=T.barycenter(cp_final), coherence=coherence)
+                                       B=T.barycenter(cp_final), coherence=coherence,
+                                       cp_fade=BAND_CP_FADE * o.get("cp_falloff", 0.04) * float(np.linalg.norm(np.ptp(seam, axis=0))))
     return dataclasses.replace(work, V=work.V + D, V_hull=H, heights=None)
 
 
