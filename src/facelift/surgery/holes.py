@@ -1845,16 +1845,29 @@ def flip_flat_fills(V, F, face_kind, *, min_angle_deg: float = 0.5):
         he[(a, b)] = f
         he[(b, c)] = f
         he[(c, a)] = f
-    # whether an edge is one of F's: the edges as they were (looked up in F0 when asked: a few bad faces, not a
-    # set of every edge of the part, 0.2-0.4 s at 1M triangles) changed by the flips made so far
+    # whether an edge is one of F's: the edges as they were, changed by the flips made so far.  Only edges between
+    # a bad face's vertex and its fill neighbours' are asked for: the faces round those vertices, found in one
+    # vectorised pass (not a set of every edge of the part, 0.2-0.4 s at 1M triangles, nor a scan of F per
+    # question, 70 ms each at 1M)
+    cand = np.unique(np.concatenate([F[bad].ravel()] + [F[g].ravel() for g in
+                                                        {he.get((int(y), int(x))) for f in bad
+                                                         for x, y in zip(F[f], np.roll(F[f], -1))} - {None}]))
     F0 = F.copy()
+    rows = np.flatnonzero(np.isin(F0, cand).any(axis=1))
+    around: dict = {int(x): set() for x in cand}
+    for r in rows:
+        for x in F0[r]:
+            if int(x) in around:
+                around[int(x)].add(int(r))
     flipped = {}
 
     def is_edge(x, y):
         key = (min(x, y), max(x, y))
         if key in flipped:
             return flipped[key]
-        return bool(np.any((F0 == x).any(axis=1) & (F0 == y).any(axis=1)))  # a face holding both has the edge
+        if x in around:  # every face round x, as they were: a face holding both has the edge
+            return any(y in F0[r] for r in around[x])
+        return bool(np.any((F0 == x).any(axis=1) & (F0 == y).any(axis=1)))  # (a vertex a flip brought: rare)
 
     n = 0
     for f in bad:
