@@ -277,7 +277,12 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
 
     ``D`` is continuous (``D_clamp`` vanishes where ``s = -offset``), zero at
     every CP, and zero wherever the pyramids already put the face inside
-    the hull (deeper than ``offset``).
+    the hull (deeper than ``offset``).  With ``hull_smooth`` the clamp is
+    low-passed before the CP fade, so these hold at the hull's own scale only:
+    the clamp spreads a little onto vertices already inside, and a vertex
+    may stay outside the hull by up to about the hull's facet amplitude (the
+    demo: at most 0.33 mm); the cotangent Laplacian's negative weights
+    (obtuse template triangles) may overshoot slightly.
 
     ``offset="auto"``: the first quartile of the depths ``max(0, -s)`` of the
     CPs that are not on the hull (the snapped external CPs are).  About a

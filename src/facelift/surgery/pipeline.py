@@ -1579,6 +1579,9 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
             and (deform_options or {}).get("looseness", "photos" if HULL_LOOSENESS_DEFAULT else None) == "photos"):
         with timer.stage("looseness"):  # the hull's looseness on its outline in the photographs
             deform_options, loose_report = _with_looseness(case, cp, placed, deform_options, _photo_reader(photos))
+    elif isinstance((deform_options or {}).get("looseness"), str):  # "photos" without the photo stages: nothing read
+        deform_options = {**deform_options, "looseness": None}
+        loose_report["why"] = "the hull's looseness is read in the photographs with the default deformer and the silhouette fit"
     opts = dict(seam=seam, seam_radius=seam_radius, deform=deform, deform_options=deform_options,
                 hole_weight=hole_weight, refine_holes=refine_holes, check_intersections=check_intersections,
                 silhouette=sil_on, silhouette_options=silhouette_options,
