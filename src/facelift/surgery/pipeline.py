@@ -868,6 +868,8 @@ BAND_NORMAL_RADIUS = 0.015
 #: outline) at more than this share: a visual hull contains the person, so it is not its camera's photograph or the
 #: key failed (the demo: 0-2 % per photograph; its two 30-degree photographs swapped: 37 % and 42 %)
 LOOSENESS_MAX_NEGATIVE = 0.15
+#: ... and at more than this many times the share of the cleanest photograph of the case
+LOOSENESS_NEGATIVE_RATIO = 3.0
 
 
 def _hull_looseness(case, cp, read_photo, *, pad: float = LOOSENESS_PAD, cell: float = LOOSENESS_CELL):
@@ -890,7 +892,7 @@ def _hull_looseness(case, cp, read_photo, *, pad: float = LOOSENESS_PAD, cell: f
     F = F[np.all((V[F].min(axis=1) >= lo) & (V[F].max(axis=1) <= hi), axis=1)]
     masks = {n: case.dir / c["mask"] for n, c in case.raw.get("cameras", {}).items()
              if isinstance(c, dict) and "mask" in c}
-    Ps, Ls, views = [np.zeros((0, 3))], [np.zeros(0)], {}
+    Ps, Ls, views, read = [np.zeros((0, 3))], [np.zeros(0)], {}, {}
     for cam in case.cameras.values():
         if cam.image is None and cam.name not in masks:
             continue
@@ -913,12 +915,16 @@ def _hull_looseness(case, cp, read_photo, *, pad: float = LOOSENESS_PAD, cell: f
                 continue
             alpha = fg.alpha
         P, _, L = silhouette_mod.hull_looseness(cam, alpha, V, F, box)
-        neg = float(np.mean(L < 0)) if len(L) else 0.0
-        if neg > LOOSENESS_MAX_NEGATIVE:
-            views[cam.name] = {"skipped": f"the person lies outside the hull's outline at {100 * neg:.0f} % of it "
-                                          f"(not its camera's photograph?)", "negative": round(neg, 3)}
+        read[cam.name] = (P, L, float(np.mean(L < 0)) if len(L) else 0.0)
+    # a hull smoothed into the person (Laplacian smoothing shrinks it) puts the person outside its outline in every
+    # photograph (e207: 13-26 %); a photograph that is not its camera's, far more than the cleanest one does
+    limit = max(LOOSENESS_MAX_NEGATIVE, LOOSENESS_NEGATIVE_RATIO * min((r[2] for r in read.values()), default=0.0))
+    for name, (P, L, neg) in read.items():
+        if neg > limit:
+            views[name] = {"skipped": f"the person lies outside the hull's outline at {100 * neg:.0f} % of it "
+                                      f"(not its camera's photograph?)", "negative": round(neg, 3)}
             continue
-        views[cam.name] = {"readings": int(len(L)), "negative": round(neg, 3)}
+        views[name] = {"readings": int(len(L)), "negative": round(neg, 3)}
         Ps.append(P)
         Ls.append(L)
     P, L = np.vstack(Ps), np.concatenate(Ls)
