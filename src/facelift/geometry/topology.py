@@ -964,3 +964,119 @@ def faces_of_vertices(indptr, faces, verts) -> np.ndarray:
     L = b - a
     idx = np.repeat(a - np.concatenate([[0], np.cumsum(L)[:-1]]), L) + np.arange(int(L.sum()))
     return np.unique(faces[idx])
+
+
+# --------------------------------------------------------------------------
+# making a mesh manifold
+
+
+def drop_membranes(F) -> np.ndarray:
+    """``F`` without its membranes: pairs of faces on the same three vertices with opposite orientations.
+
+    Such a pair bounds no volume (a zero-thickness fin between two voxels, which marching cubes on a binary grid
+    can emit) and makes each of its edges carry two more faces than the surface round it.  Faces repeated with the
+    same orientation are kept (they are not a fin; the checks report them).
+    """
+    F = _faces(F)
+    if len(F) < 2:
+        return F
+    srt = np.sort(F, axis=1)
+    _, inv, cnt = np.unique(srt, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    cand = np.flatnonzero(cnt[inv] == 2)
+    if len(cand) == 0:
+        return F
+    # orientation parity of each face against its sorted vertex order
+    r = F[cand]
+    even = ((r[:, 0] < r[:, 1]).astype(int) + (r[:, 1] < r[:, 2]) + (r[:, 2] < r[:, 0])) == 2
+    o = np.argsort(inv[cand], kind="stable")
+    a, b = cand[o[0::2]], cand[o[1::2]]
+    ea, eb = even[o[0::2]], even[o[1::2]]
+    drop = np.zeros(len(F), bool)
+    drop[a[ea != eb]] = True
+    drop[b[ea != eb]] = True
+    return F[~drop] if drop.any() else F
+
+
+def split_non_manifold(V, F) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """``(V', F', n_edges, n_vertices)``: ``(V, F)`` made manifold by giving each sheet its own vertices.
+
+    Marching cubes on a binary voxel grid (a visual hull meshed without
+    smoothing) meets two voxels that touch along an edge or at a corner only:
+    four faces share that edge, or two fans that vertex.  The surface is two
+    sheets touching there, not one.  Each edge with more than two faces is
+    cut into pairs: its faces sorted by angle round it, each paired with the
+    neighbour on its solid side (the side its normal points away from), so each
+    sheet bounds its own voxels; then the corners of each vertex are grouped
+    into fans joined across the (paired) edges, and every fan past a vertex's
+    first gets a copy of the vertex, appended after ``V`` (the first keeps its
+    index, so an already manifold mesh comes back as it was).  The copies sit
+    where the vertex is: the sheets still touch, now as separate surfaces.
+    Membranes (:func:`drop_membranes`) are dropped first.  ``n_edges``,
+    ``n_vertices``: how many edges were cut, how many vertices copied.  Raises :class:`MeshError` for an edge whose faces cannot be paired
+    (an odd count or inconsistent orientation there).
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = drop_membranes(_faces(F))
+    m, n = len(F), len(V)
+    if m == 0:
+        return V, F, 0, 0
+    s = F.T.ravel()  # half-edge / corner row k m + f starts at F[f, k]
+    t = np.roll(F, -1, axis=1).T.ravel()
+    start = np.arange(3 * m)
+    end = (start + m) % (3 * m)  # the corner of t in the same face
+    key = np.minimum(s, t) * n + np.maximum(s, t)
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    first = np.r_[True, ks[1:] != ks[:-1]]
+    gid = np.cumsum(first) - 1
+    cnt = np.bincount(gid)
+    rows, cols = [], []
+    # two faces on an edge: the corners of each end joined across it
+    two = cnt[gid] == 2
+    h1, h2 = order[two & first], order[two & ~first]
+    same = s[h1] == s[h2]  # (inconsistently oriented: joined by the vertex still)
+    rows += [start[h1], end[h1]]
+    cols += [np.where(same, start[h2], end[h2]), np.where(same, end[h2], start[h2])]
+    n_cut = 0
+    for g in np.flatnonzero(cnt > 2):
+        hs = order[gid == g]
+        a, b = int(min(s[hs[0]], t[hs[0]])), int(max(s[hs[0]], t[hs[0]]))
+        d = V[b] - V[a]
+        d /= max(float(np.linalg.norm(d)), 1e-300)
+        f = hs % m
+        c = F[f].sum(axis=1) - a - b  # each face's third vertex
+        w = V[c] - V[a]
+        w -= np.outer(w @ d, d)
+        e1 = w[0] / max(float(np.linalg.norm(w[0])), 1e-300)
+        e2 = np.cross(d, e1)
+        ang = np.arctan2(w @ e2, w @ e1)
+        srt = np.argsort(ang, kind="stable")
+        hs, w, f = hs[srt], w[srt], f[srt]
+        nrm = np.cross(V[F[f, 1]] - V[F[f, 0]], V[F[f, 2]] - V[F[f, 0]])
+        # the normal towards increasing angle: the solid lies on the decreasing side, towards the predecessor
+        toward_prev = np.einsum("ij,ij->i", nrm, np.cross(d, w)) > 0
+        k = len(hs)
+        mate = np.where(toward_prev, (np.arange(k) - 1) % k, (np.arange(k) + 1) % k)
+        if k % 2 or not np.array_equal(mate[mate], np.arange(k)) or np.any(s[hs] == s[hs[mate]]):
+            raise MeshError(f"non-manifold edge ({a}, {b}) shared by {k} faces that do not pair into sheets")
+        i = np.flatnonzero(np.arange(k) < mate)
+        h1, h2 = hs[i], hs[mate[i]]
+        rows += [start[h1], end[h1]]
+        cols += [end[h2], start[h2]]
+        n_cut += 1
+    lab = union_labels(3 * m, np.concatenate(rows), np.concatenate(cols))
+    root = np.flatnonzero(lab == start)  # one corner per fan
+    vert = s[root]
+    # the first fan of each vertex (smallest root) keeps the vertex's index; the others get copies
+    o = np.lexsort((root, vert))
+    keep = np.r_[True, vert[o][1:] != vert[o][:-1]]
+    new_id = np.empty(len(root), np.int64)
+    new_id[o[keep]] = vert[o][keep]
+    extra = o[~keep]
+    new_id[extra] = n + np.arange(len(extra))
+    fan_of = np.empty(3 * m, np.int64)
+    fan_of[root] = np.arange(len(root))
+    F2 = new_id[fan_of[lab]].reshape(3, m).T.copy()
+    V2 = np.vstack([V, V[vert[extra]]]) if len(extra) else V
+    return V2, F2, n_cut, int(len(np.unique(vert[extra])))

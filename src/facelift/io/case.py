@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import difflib
 import json
+import warnings
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -18,9 +19,9 @@ import jsonschema
 import numpy as np
 
 from facelift.geometry.cameras import Camera
-from facelift.errors import CaseError, FaceliftError
+from facelift.errors import CaseError, FaceliftError, MeshError
 from facelift.geometry.mesh import Mesh, validate
-from facelift.geometry.topology import edge_face_counts, non_manifold_vertices
+from facelift.geometry.topology import edge_face_counts, non_manifold_vertices, split_non_manifold
 from facelift.geometry.units import UNITS
 from facelift.io.meshes import read_mesh
 from facelift.surgery.template import load_template
@@ -54,6 +55,29 @@ class _Object(dict):
 
     duplicates: tuple = ()
 
+
+
+def _split_sheets(body: Mesh, name: str) -> Mesh:
+    """``body`` with edges of more than two faces and bow-tie vertices split into separate sheets
+    (:func:`facelift.geometry.topology.split_non_manifold`: marching cubes on binary voxels makes them where two
+    voxels touch along an edge or at a corner), told in one warning naming where; the body as it was if it has
+    none, or if they cannot be paired (then the manifold check refuses it, naming the edge)."""
+    try:
+        V, F, cut, copied = split_non_manifold(body.V, body.F)
+    except MeshError:
+        return body
+    if len(F) and (edge_face_counts(F)[1].max() > 2 or len(non_manifold_vertices(F, len(V)))):
+        return body  # not two sheets touching (e.g. a decimation's folds): refused as it is, naming the edge
+    where = V[len(body.V):] if len(V) > len(body.V) else body.V[np.unique(body.F)[:0]]
+    at = ", ".join(f"({p[0]:.3g}, {p[1]:.3g}, {p[2]:.3g})" for p in where[:3])
+    fins = len(body.F) - len(F)
+    what = [f"{fins // 2} zero-thickness fins (face pairs back to back) dropped"] if fins else []
+    if cut or copied:
+        what.append(f"{cut} edges and {copied} vertices where two sheets touch split into separate sheets "
+                    f"({len(V) - len(body.V)} vertices copied{', at ' + at if at else ''}{' ...' if len(where) > 3 else ''} m)")
+    warnings.warn(f"{name}: non-manifold where two parts touch (binary voxels meshed without smoothing): "
+                  + "; ".join(what))
+    return body.with_(V=V, F=F)
 
 
 def _did_you_mean(name: str, known) -> str:
@@ -486,7 +510,13 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
     body = body.with_(V=body.V * scale)
     if check_body:
         try:
-            validate(body, require=("nonempty", "manifold"), name=f"{label}: body '{doc['body']}'")
+            try:
+                validate(body, require=("nonempty", "manifold"), name=f"{label}: body '{doc['body']}'")
+            except MeshError as e:  # two sheets touching (binary voxels): split, checked again
+                if "non-manifold" not in str(e):
+                    raise
+                body = _split_sheets(body, f"{label}: body '{doc['body']}'")
+                validate(body, require=("nonempty", "manifold"), name=f"{label}: body '{doc['body']}'")
         except FaceliftError as e:
             hint = ""
             if "non-manifold" in str(e):
