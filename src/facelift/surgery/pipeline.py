@@ -1409,6 +1409,11 @@ def _checks(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections, 
         warnings.warn(f"body: the input mesh has {checks['self_intersections_input']} self-intersecting triangle "
                       f"pairs; {checks['self_intersections_inherited']} of them are in the result as they were, "
                       f"all farther than {checks['near_face_m'] * 100:g} cm from the face")
+    n_fold = int(checks.get("folded_pairs_near_face") or 0)
+    if n_fold and not checks.get("folded_pairs_fail"):  # counted, not failing (verdict.FOLDS_FAIL): told, not silent
+        warnings.warn(f"result: {n_fold} folded face pair{'s' if n_fold > 1 else ''} (a crease) within "
+                      f"{checks['near_face_m'] * 100:g} cm of the face; the result stays valid "
+                      f"(report.json checks.folded_pairs_at, metres)")
     return checks
 
 

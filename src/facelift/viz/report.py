@@ -45,7 +45,7 @@ _CHECK_EXPECT = [
     ("degenerate_faces_area", 0, "faces of (nearly) zero area"),
     ("components", 1, "connected pieces"),
 ]
-_CHECK_INFO = ["self_intersections_from_input", "n_vertices", "n_faces", "euler_characteristic", "genus",
+_CHECK_INFO = ["self_intersections_from_input", "folded_pairs_new", "folded_pairs_near_face", "n_vertices", "n_faces", "euler_characteristic", "genus",
                "boundary_loops", "degenerate_faces_angle", "min_angle_deg", "quality_mean", "quality_min",
                "aspect_mean", "aspect_p95", "aspect_max"]
 #: report.json keys with a section of their own; the others go under "More details".
