@@ -34,7 +34,7 @@ from facelift.surgery.pyramids import transform_points
 
 __all__ = ["DEFORMERS", "SEAMS", "pyramid_warp", "pyramids_hull_warp", "hull_offset_from_cps", "tps_warp", "nricp_warp",
            "seam_pull", "seam_pullable", "band_looseness_pull", "polyline_closest", "slice_tightness", "outward_pull",
-           "local_looseness", "smooth_field"]
+           "local_looseness", "smooth_field", "Fairing", "smooth_normals"]
 
 DEFORMERS = ("pyramids_hull", "pyramids", "tps", "nricp")
 
@@ -332,7 +332,8 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
     smooth = hull_smooth > 0 and len(F) > 0
     if smooth:  # the hull's steps and facets are not the person's shape
         F = np.asarray(F, dtype=np.int64)
-        D = smooth_field(P, F, D, hull_smooth)
+        fairing = Fairing(P, F, hull_smooth)  # one factorisation for the clamp's and the pull's fields
+        D = smooth_field(P, F, D, hull_smooth, fairing=fairing)
     fade = 1.0
     if cp_falloff > 0:
         d_cp, _ = cKDTree(cps).query(P)
@@ -353,7 +354,7 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
                              max_pull=outward_max, cp_radius=outward_cp_radius, radius=section_radius,
                              kappa=outward_kappa, looseness=loose, hold=outward_hold, ties=outward_ties)
     if smooth and outward:
-        D_out = fade * smooth_field(P, F, D_out, hull_smooth)
+        D_out = fade * smooth_field(P, F, D_out, hull_smooth, fairing=fairing)
     if not return_outward:
         return P + D + D_out
     D0 = D  # the clamp as the point-wise warp (no F: no band depth, no low-pass) makes it
@@ -365,7 +366,7 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
     return P + D + D_out, D_out + (D - D0)  # the mask-wide part: what the point-wise warp lacks
 
 
-def smooth_field(V, F, X, length):
+def smooth_field(V, F, X, length, *, fairing=None):
     """``X`` (n, k) low-passed over the mesh ``(V, F)`` at ``length``: ``(M - length^2 L) Y = M X``.
 
     The screened-Poisson (implicit heat-step) smoothing of a field on a surface
@@ -375,20 +376,53 @@ def smooth_field(V, F, X, length):
     along the surface is ``1 / (1 + (length w)^2)``, so detail shorter than
     about ``2 pi length`` is damped and the field's mean over the surface is
     kept.  Vertices no face uses keep their values.  ``length <= 0``: ``X``.
+
+    ``fairing``: a :class:`Fairing` of the same ``(V, F, length)``, to low-pass
+    several fields with one factorisation (the same answer as without it).
     """
     X = np.asarray(X, dtype=np.float64)
     if length <= 0 or len(F) == 0 or not np.any(X):
         return X.copy()
-    F = np.asarray(F, dtype=np.int64)
-    used = np.unique(F)
-    Vu = np.ascontiguousarray(np.asarray(V, dtype=np.float64)[used])
-    Fu = np.ascontiguousarray(np.searchsorted(used, F))
-    L = igl.cotmatrix(Vu, Fu)
-    M = igl.massmatrix(Vu, Fu, igl.MASSMATRIX_TYPE_VORONOI)
-    Xu = X[used].reshape(len(used), -1)
-    Y = X.copy()
-    Y[used] = np.asarray(spsolve((M - length * length * L).tocsc(), M @ Xu)).reshape(X[used].shape)
-    return Y
+    fa = Fairing(V, F, length) if fairing is None else fairing
+    return fa.apply(X)
+
+
+class Fairing:
+    """:func:`smooth_field`'s system ``(M - length^2 L)`` on ``(V, F)``, built and factorised once, when first used.
+
+    ``apply(X)`` is ``smooth_field(V, F, X, length)`` bit for bit (the same
+    SuperLU factorisation, COLAMD order, as ``spsolve``'s, solved for the
+    same right-hand sides): :func:`pyramids_hull_warp` low-passes the inward
+    clamp and the outward pull on the same mask.
+    """
+
+    def __init__(self, V, F, length):
+        self.V, self.F, self.length = V, np.asarray(F, dtype=np.int64), float(length)
+        self._lu = None
+
+    def _factor(self):
+        if self._lu is None:
+            from scipy.sparse.linalg import splu
+
+            used = np.unique(self.F)
+            Vu = np.ascontiguousarray(np.asarray(self.V, dtype=np.float64)[used])
+            Fu = np.ascontiguousarray(np.searchsorted(used, self.F))
+            L = igl.cotmatrix(Vu, Fu)
+            M = igl.massmatrix(Vu, Fu, igl.MASSMATRIX_TYPE_VORONOI)
+            self._used, self._M = used, M
+            self._lu = splu((M - self.length * self.length * L).tocsc())
+        return self._used, self._M, self._lu
+
+    def apply(self, X):
+        """``X`` (n, k) low-passed (:func:`smooth_field`)."""
+        X = np.asarray(X, dtype=np.float64)
+        if self.length <= 0 or len(self.F) == 0 or not np.any(X):
+            return X.copy()
+        used, M, lu = self._factor()
+        Xu = X[used].reshape(len(used), -1)
+        Y = X.copy()
+        Y[used] = np.asarray(lu.solve(np.asarray(M @ Xu))).reshape(X[used].shape)
+        return Y
 
 
 def hull_offset_from_cps(cps, body_V, body_F, *, tol, depths=None):
@@ -581,9 +615,11 @@ _DENSE_KERNEL = 200_000
 
 def _pairs_within(P, A, r):
     """``(i, j)``: the index pairs with ``|P_i - A_j| <= r`` (a k-d tree of ``A``)."""
+    import itertools
+
     near = cKDTree(A).query_ball_point(P, r)
-    cnt = np.fromiter((len(x) for x in near), dtype=np.int64, count=len(P))
-    j = np.fromiter((q for x in near for q in x), dtype=np.int64, count=int(cnt.sum()))
+    cnt = np.fromiter(map(len, near), dtype=np.int64, count=len(P))
+    j = np.fromiter(itertools.chain.from_iterable(near), dtype=np.int64, count=int(cnt.sum()))
     return np.repeat(np.arange(len(P)), cnt), j
 
 
@@ -908,14 +944,20 @@ def smooth_normals(V, F, points, *, radius):
     Q = np.reshape(np.asarray(points, dtype=np.float64), (-1, 3))
     if len(Q) == 0 or len(F) == 0:
         return np.zeros((len(Q), 3)), np.zeros(len(Q))
+    import itertools
+
+    c = V[F].mean(axis=1)
+    # only the faces whose centroid lies in the points' box grown by ``radius`` can be within reach: kept in
+    # their order, so each point's sums run over the same faces in the same order (the same answer)
+    F = F[np.all((c >= Q.min(axis=0) - radius) & (c <= Q.max(axis=0) + radius), axis=1)]
+    c = V[F].mean(axis=1)
     An = 0.5 * np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])  # area times unit normal
     a = np.linalg.norm(An, axis=1)
-    c = V[F].mean(axis=1)
-    tree = cKDTree(c)
-    near = tree.query_ball_point(Q, radius)
-    rows = np.repeat(np.arange(len(Q)), [len(x) for x in near])
-    cols = np.concatenate([np.asarray(x, dtype=np.int64) for x in near]) if len(rows) else np.zeros(0, np.int64)
-    W = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(Q), len(F)))
+    near = cKDTree(c).query_ball_point(Q, radius)  # (sorted lists)
+    cnt = np.fromiter(map(len, near), dtype=np.int64, count=len(Q))
+    indptr = np.concatenate([[0], np.cumsum(cnt)])
+    cols = np.fromiter(itertools.chain.from_iterable(near), dtype=np.int64, count=int(indptr[-1]))
+    W = sp.csr_matrix((np.ones(len(cols)), cols, indptr), shape=(len(Q), len(F)))
     S = W @ An
     tot = W @ a
     m = np.linalg.norm(S, axis=1)

@@ -873,7 +873,8 @@ def _hull_looseness(case, cp, read_photo, *, pad: float = LOOSENESS_PAD, cell: f
     V = np.asarray(case.body.V, dtype=np.float64)
     F = np.asarray(case.body.F, dtype=np.int64)
     lo, hi = cp.min(axis=0) - 2 * pad, cp.max(axis=0) + 2 * pad
-    F = F[np.all((V[F].min(axis=1) >= lo) & (V[F].max(axis=1) <= hi), axis=1)]
+    # the faces whose three corners are in the box (per vertex first: one pass over V, one gather of F)
+    F = F[np.all(np.all((V >= lo) & (V <= hi), axis=1)[F], axis=1)]
     masks = {n: case.dir / c["mask"] for n, c in case.raw.get("cameras", {}).items()
              if isinstance(c, dict) and "mask" in c}
     Ps, Ls = [np.zeros((0, 3))], [np.zeros(0)]
@@ -948,14 +949,16 @@ def _band_pull(T, cp_final, work: _Refined, deform, deform_options) -> _Refined:
         near = near[(T.barycenter(cp_final) - work.V[near]) @ np.asarray(below[0], dtype=np.float64) > 0]
     if len(near) == 0:
         return work
-    S = igl.signed_distance(np.ascontiguousarray(work.V[near]), np.ascontiguousarray(H), F,
-                            sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)[0]
+    inner = ~np.asarray(T.cp_external, bool)
+    # the band's and the inner CPs' depths in one query: one tree of the hull (each point's answer is its own)
+    S = igl.signed_distance(np.ascontiguousarray(np.vstack([work.V[near], cp_final[inner]])), np.ascontiguousarray(H),
+                            F, sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)[0]
+    S, S_cps = S[:len(near)], S[len(near):]
     # along the hull's normal smoothed over BAND_NORMAL_RADIUS (a raw hull's own normals turn at every voxel step),
     # only where it is coherent (not across a thin part: an ear)
     N = np.zeros((len(work.V), 3))
     N[near], coh = deform_mod.smooth_normals(H, F, H[near], radius=BAND_NORMAL_RADIUS)
-    inner = ~np.asarray(T.cp_external, bool)
-    offset = deform_mod.hull_offset_from_cps(cp_final[inner], H, F, tol=1e-6)
+    offset = deform_mod.hull_offset_from_cps(cp_final[inner], H, F, tol=1e-6, depths=S_cps)
     L = np.zeros(len(work.V))
     L[near] = deform_mod.local_looseness(work.V[near], samples[0], np.clip(samples[1], 0.0, None),
                                          width=o.get("looseness_width", 0.02), prior=offset,
