@@ -460,6 +460,78 @@ def run_budget(case, repeats, base_src=None, *, modes=("new",)) -> str:
     return "\n".join(out)
 
 
+def _process_usage(cmd, env):
+    """``(wall s, CPU s (user + system) of the child, its stdout)``: one fresh process, its own rusage (``os.wait4``)."""
+    with tempfile.TemporaryFile() as err:
+        t0 = time.perf_counter()
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, env=env)
+        out = p.stdout.read()
+        _, status, ru = os.wait4(p.pid, 0)
+        wall = time.perf_counter() - t0
+        p.returncode = os.waitstatus_to_exitcode(status)
+        if p.returncode not in (0, 1):
+            err.seek(0)
+            raise RuntimeError(f"child failed ({p.returncode}): {err.read().decode()[-2000:]}")
+    return wall, ru.ru_utime + ru.ru_stime, out.decode()
+
+
+#: ``--blas``: the environments compared (OpenBLAS's own variable, read when numpy / scipy load it)
+BLAS_MODES = {"unset": None, "OPENBLAS_NUM_THREADS=1": "1"}
+
+
+def compare_blas(cases, repeats, *, run_case=None) -> str:
+    """OpenBLAS's threads (issue 12): each body's surgery in fresh processes with ``OPENBLAS_NUM_THREADS``
+    unset and ``=1``, alternating run by run, and (``run_case``) the plain ``python -m facelift run CASE -o OUT``
+    (its report included) the same way: medians of the process's wall and CPU (imports included), the
+    surgery's own wall and CPU, peak memory, and ``=1 / unset``.  The variable is removed from the unset
+    runs' environment, whatever the caller's."""
+    def env_for(v):
+        env = dict(os.environ, PYTHONPATH=str(SRC))
+        env.pop("OPENBLAS_NUM_THREADS", None)
+        if v is not None:
+            env["OPENBLAS_NUM_THREADS"] = v
+        return env
+
+    rows = []
+    for case in cases:
+        got = {m: [] for m in BLAS_MODES}
+        for _ in range(repeats):
+            for m, v in BLAS_MODES.items():
+                wall, cpu, out = _process_usage([PY, "-c", CHILD_SURGERY, str(case), "pyramids_hull", "0"], env_for(v))
+                r = json.loads(out.strip().splitlines()[-1])
+                got[m].append({"wall": wall, "cpu": cpu, "s_wall": r["wall_s"], "s_cpu": r["cpu_s"],
+                               "peak": r["peak_mb"], "faces": r["faces"], "valid": r["valid"],
+                               "load": os.getloadavg()[0]})
+        rows.append((case.parent.name, "surgery", got))
+    if run_case is not None:
+        got = {m: [] for m in BLAS_MODES}
+        with tempfile.TemporaryDirectory(prefix="bench_blas_") as tmp:
+            for i in range(repeats):
+                for m, v in BLAS_MODES.items():
+                    out_dir = Path(tmp) / f"out{i}"
+                    wall, cpu, _ = _process_usage([PY, "-m", "facelift", "run", str(run_case), "-o", str(out_dir), "-q"],
+                                                  env_for(v))
+                    shutil.rmtree(out_dir, ignore_errors=True)
+                    got[m].append({"wall": wall, "cpu": cpu, "s_wall": float("nan"), "s_cpu": float("nan"),
+                                   "peak": float("nan"), "faces": None, "valid": True, "load": os.getloadavg()[0]})
+        rows.append((run_case.parent.name, "facelift run", got))
+    med = statistics.median
+    lines = ["| body | triangles | what | OPENBLAS_NUM_THREADS | runs | process wall | process CPU | surgery wall "
+             "| surgery CPU | peak MB | load | valid |", "|---|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+    for name, what, got in rows:
+        meds = {}
+        for m, rs in got.items():
+            meds[m] = {k: med(r[k] for r in rs) for k in ("wall", "cpu", "s_wall", "s_cpu", "load")}
+            meds[m]["peak"] = max(r["peak"] for r in rs)
+            lines.append(f"| {name} | {rs[0]['faces'] or ''} | {what} | {m} | {len(rs)} | {meds[m]['wall']:.2f} | "
+                         f"{meds[m]['cpu']:.2f} | {meds[m]['s_wall']:.2f} | {meds[m]['s_cpu']:.2f} | "
+                         f"{meds[m]['peak']:.0f} | {meds[m]['load']:.1f} | {all(r['valid'] for r in rs)} |")
+        a, b = meds["unset"], meds["OPENBLAS_NUM_THREADS=1"]
+        lines.append(f"| | | | =1 / unset | | {b['wall'] / a['wall']:.2f} | {b['cpu'] / a['cpu']:.2f} | "
+                     f"{b['s_wall'] / a['s_wall']:.2f} | {b['s_cpu'] / a['s_cpu']:.2f} | | | |")
+    return "\n".join(lines)
+
+
 def _median_run(rs):
     phases = list(rs[0]["phases"])
     loads = [x for r in rs for x in r["load"]]
@@ -502,6 +574,9 @@ def main(argv=None):
     ap.add_argument("--case", help="with --run-budget: the case (default: the demo)")
     ap.add_argument("--budget-modes", default="new", help="with --run-budget: this tree's runs, comma-separated: new "
                     "(as configured), serial, forked (FACELIFT_BACKGROUND=0 / 1)")
+    ap.add_argument("--blas", action="store_true", help="OpenBLAS's threads: the surgery of --bodies (default: demo, "
+                    "v8.0mm_x4, v8.0mm_x16) and the plain `facelift run` on the demo with OPENBLAS_NUM_THREADS "
+                    "unset and =1, alternating")
     ap.add_argument("--bodies", help="with --base-src: the bodies to compare, comma-separated folder names "
                     "(default: demo, v5.6mm_x4, v8.0mm_x16), e.g. demo,v8.0mm_x4,v8.0mm_x16")
     a = ap.parse_args(argv)
@@ -537,6 +612,14 @@ def main(argv=None):
         atomic_write_text(out / "speed_run_compare.md", table + "\n")
         return 0
     cases = [ROOT / "examples" / "demo" / "case.json"] + make_cases(work, a.max_faces)
+    if a.blas:
+        want = (a.bodies or "demo,v8.0mm_x4,v8.0mm_x16").split(",")
+        table = compare_blas([c for c in cases if c.parent.name in want], a.repeats, run_case=cases[0])
+        print(table)
+        from facelift.io.atomic import atomic_write_text
+
+        atomic_write_text(out / "speed_blas.md", table + "\n")
+        return 0
     if a.base_src:
         _child(CHILD_SURGERY, ROOT / "examples" / "demo" / "case.json", "pyramids_hull", 0, src=a.base_src)
         if a.bodies:

@@ -614,13 +614,11 @@ _DENSE_KERNEL = 200_000
 
 
 def _pairs_within(P, A, r):
-    """``(i, j)``: the index pairs with ``|P_i - A_j| <= r`` (a k-d tree of ``A``)."""
-    import itertools
+    """``(i, j)``: the index pairs with ``|P_i - A_j| <= r``, in a k-d tree's order
+    (:func:`facelift.surgery.neighbours.radius_pairs`)."""
+    from facelift.surgery.neighbours import radius_pairs
 
-    near = cKDTree(A).query_ball_point(P, r)
-    cnt = np.fromiter(map(len, near), dtype=np.int64, count=len(P))
-    j = np.fromiter(itertools.chain.from_iterable(near), dtype=np.int64, count=int(cnt.sum()))
-    return np.repeat(np.arange(len(P)), cnt), j
+    return radius_pairs(P, A, r)
 
 
 #: :func:`outward_pull`'s weight tying the moves of touching sheets (``ties``) against the data weights (<= 1)
@@ -944,8 +942,6 @@ def smooth_normals(V, F, points, *, radius):
     Q = np.reshape(np.asarray(points, dtype=np.float64), (-1, 3))
     if len(Q) == 0 or len(F) == 0:
         return np.zeros((len(Q), 3)), np.zeros(len(Q))
-    import itertools
-
     c = V[F].mean(axis=1)
     # only the faces whose centroid lies in the points' box grown by ``radius`` can be within reach: kept in
     # their order, so each point's sums run over the same faces in the same order (the same answer)
@@ -953,10 +949,10 @@ def smooth_normals(V, F, points, *, radius):
     c = V[F].mean(axis=1)
     An = 0.5 * np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])  # area times unit normal
     a = np.linalg.norm(An, axis=1)
-    near = cKDTree(c).query_ball_point(Q, radius)  # (sorted lists)
-    cnt = np.fromiter(map(len, near), dtype=np.int64, count=len(Q))
-    indptr = np.concatenate([[0], np.cumsum(cnt)])
-    cols = np.fromiter(itertools.chain.from_iterable(near), dtype=np.int64, count=int(indptr[-1]))
+    from facelift.surgery.neighbours import radius_pairs
+
+    rows, cols = radius_pairs(Q, c, radius)  # (a k-d tree's ball query's pairs, in its order)
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=len(Q)))])
     W = sp.csr_matrix((np.ones(len(cols)), cols, indptr), shape=(len(Q), len(F)))
     S = W @ An
     tot = W @ a
