@@ -22,8 +22,47 @@ The public entry points::
 
 from __future__ import annotations
 
-from facelift.errors import FaceliftError
-from facelift.geometry.mesh import Mesh
+
+def _command_process(argv0: str, orig_argv) -> bool:
+    """Whether this process is the ``facelift`` command: its script (``argv0``'s name ``facelift``) or
+    ``python -m facelift[.x]`` (read from the interpreter's own arguments, ``sys.orig_argv``)."""
+    import os
+
+    if os.path.splitext(os.path.basename(argv0 or ""))[0] == "facelift":
+        return True
+    args = list(orig_argv or [])[1:]
+    for k, a in enumerate(args):
+        if a == "-m" or (a.startswith("-m") and len(a) > 2):
+            mod = a[2:] if len(a) > 2 else (args[k + 1] if k + 1 < len(args) else "")
+            return mod == "facelift" or mod.startswith("facelift.")
+        if not a.startswith("-") or a == "-c":  # a script or -c: not the command
+            return False
+    return False
+
+
+def _command_blas_threads() -> None:
+    """``OPENBLAS_NUM_THREADS=1`` in the ``facelift`` command's own process, before numpy loads OpenBLAS.
+
+    OpenBLAS's idle threads busy-wait (issue 12, ``benchmarks/results/speed.md``: the imports took
+    0.35 s more CPU than wall on 2 cores, and a run 0.15-0.2 s more) while the surgery's BLAS calls are
+    too small to gain from a second thread; one thread gives the same results bit for bit (checked on
+    the demo and the studio-like captures).  Only for the command (:func:`_command_process`), before
+    numpy is imported and when the variable is not set: a program that imports facelift keeps its
+    BLAS as it set it, and ``OPENBLAS_NUM_THREADS=2 facelift run ...`` still chooses.
+    """
+    import os
+    import sys
+
+    if "numpy" in sys.modules or "OPENBLAS_NUM_THREADS" in os.environ:
+        return
+    if _command_process(sys.argv[0] if sys.argv else "", getattr(sys, "orig_argv", None)):
+        os.environ["OPENBLAS_NUM_THREADS"] = "1"
+
+
+_command_blas_threads()
+
+from facelift.errors import FaceliftError  # noqa: E402 (after the command's BLAS threads are set)
+from facelift.geometry.mesh import Mesh  # noqa: E402
 
 __version__ = "0.2.0"
 

@@ -875,6 +875,7 @@ def _hull_looseness(case, cp, read_photo, *, pad: float = LOOSENESS_PAD, cell: f
     lo, hi = cp.min(axis=0) - 2 * pad, cp.max(axis=0) + 2 * pad
     # the faces whose three corners are in the box (per vertex first: one pass over V, one gather of F)
     F = F[np.all(np.all((V >= lo) & (V <= hi), axis=1)[F], axis=1)]
+    V, F = silhouette_mod.used_vertices(V, F)  # their vertices only (projected once per photograph, not the body's)
     masks = {n: case.dir / c["mask"] for n, c in case.raw.get("cameras", {}).items()
              if isinstance(c, dict) and "mask" in c}
     Ps, Ls = [np.zeros((0, 3))], [np.zeros(0)]

@@ -1,0 +1,111 @@
+"""facelift.surgery.neighbours.radius_pairs: a k-d tree's ball query's pairs, in its order (issue 12)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from facelift.surgery import deform
+from facelift.surgery import neighbours as nbm
+
+
+def _tree_pairs(P, A, r):
+    near = cKDTree(A).query_ball_point(P, r)
+    cnt = np.array([len(x) for x in near], np.int64)
+    return np.repeat(np.arange(len(P)), cnt), np.fromiter(itertools.chain.from_iterable(near), np.int64, int(cnt.sum()))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_radius_pairs_are_the_trees_in_its_order(seed):
+    rng = np.random.default_rng(seed)
+    P, A = rng.random((300, 3)) * 0.2, rng.random((500, 3)) * 0.2
+    if seed % 2:  # a lattice: many pairs exactly at the radius, repeated points
+        P, A = np.round(P * 100) / 100, np.round(A * 100) / 100
+    P[:20] += 0.3  # some queries outside the searched points' box
+    for r in (0.005, 0.01, 0.02, 0.05):
+        i, j = nbm.radius_pairs(P, A, r)
+        ti, tj = _tree_pairs(P, A, r)
+        assert np.array_equal(i, ti) and np.array_equal(j, tj)
+        assert len(i) > 0
+
+
+def test_radius_pairs_edge_cases(monkeypatch):
+    A = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    i, j = nbm.radius_pairs(np.zeros((0, 3)), A, 1.0)
+    assert len(i) == len(j) == 0
+    i, j = nbm.radius_pairs(A, np.zeros((0, 3)), 1.0)
+    assert len(i) == len(j) == 0
+    i, j = nbm.radius_pairs(A, A, 0.0)  # radius 0: each point finds itself (the tree's fallback)
+    assert i.tolist() == [0, 1, 2] and j.tolist() == [0, 1, 2]
+    i, j = nbm.radius_pairs(A[:1], A, 1.0)  # exactly at the radius counts (<=)
+    assert j.tolist() == [0, 1, 2]
+    monkeypatch.setattr(nbm, "MAX_CELLS", 1)  # too fine a grid: the tree answers, the same pairs
+    P = np.random.default_rng(1).random((50, 3))
+    assert all(np.array_equal(a, b) for a, b in zip(nbm.radius_pairs(P, P, 0.3), _tree_pairs(P, P, 0.3)))
+
+
+def _smooth_normals_before(V, F, Q, radius):
+    """deform.smooth_normals as it was (every face, the tree's lists, a COO matrix): the answer to keep."""
+    import scipy.sparse as sp
+
+    An = 0.5 * np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    a = np.linalg.norm(An, axis=1)
+    near = cKDTree(V[F].mean(axis=1)).query_ball_point(Q, radius)
+    rows = np.repeat(np.arange(len(Q)), [len(x) for x in near])
+    cols = np.concatenate([np.asarray(x, dtype=np.int64) for x in near])
+    W = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(Q), len(F)))
+    S, tot = W @ An, W @ a
+    m = np.linalg.norm(S, axis=1)
+    return S / np.maximum(m, 1e-300)[:, None], np.where(tot > 0, m / np.maximum(tot, 1e-300), 0.0)
+
+
+def test_smooth_normals_and_local_looseness_as_with_the_tree(monkeypatch):
+    """The two users of radius_pairs give the k-d tree's answer bit for bit (the same pairs, summed in its order)."""
+    rng = np.random.default_rng(3)
+    th, ph = rng.random(4000) * np.pi, rng.random(4000) * 2 * np.pi
+    V = 0.1 * np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], axis=1)
+    F = rng.integers(0, len(V), (6000, 3))
+    F = F[(F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 0] != F[:, 2])]
+    Q, anchors = V[:800] * 1.01, V[1000:1400]
+    depth = rng.random(len(anchors)) * 0.003
+    got_n = deform.smooth_normals(V, F, Q, radius=0.015)
+    got_l = deform.local_looseness(Q, anchors, depth, width=0.02, prior=0.001)
+    before = _smooth_normals_before(V, F, Q, 0.015)
+    assert np.array_equal(got_n[0], before[0]) and np.array_equal(got_n[1], before[1])
+    monkeypatch.setattr(nbm, "radius_pairs", _tree_pairs)
+    want_n = deform.smooth_normals(V, F, Q, radius=0.015)
+    want_l = deform.local_looseness(Q, anchors, depth, width=0.02, prior=0.001)
+    assert np.array_equal(got_n[0], want_n[0]) and np.array_equal(got_n[1], want_n[1])
+    assert np.array_equal(got_l, want_l)
+    assert np.mean(got_n[1] > 0) > 0.5  # (the points have faces within reach)
+
+
+def _grid_mesh(n=24):
+    x, y = np.meshgrid(np.linspace(0, 0.1, n), np.linspace(0, 0.1, n))
+    V = np.stack([x.ravel(), y.ravel(), 0.01 * np.sin(40 * x.ravel())], axis=1)
+    k = np.arange(n * n).reshape(n, n)
+    a, b, c, d = k[:-1, :-1].ravel(), k[:-1, 1:].ravel(), k[1:, :-1].ravel(), k[1:, 1:].ravel()
+    return V, np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)])
+
+
+def test_fairing_is_smooth_field_bit_for_bit():
+    """One factorisation for several fields (pyramids_hull_warp's clamp and pull): spsolve's answer, bit for bit."""
+    import igl
+    from scipy.sparse.linalg import spsolve
+
+    V, F = _grid_mesh()
+    rng = np.random.default_rng(0)
+    fa = deform.Fairing(V, F, 0.004)
+    for _ in range(3):
+        X = rng.normal(size=(len(V), 3)) * 1e-3
+        M = igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI)
+        want = np.asarray(spsolve((M - 0.004 ** 2 * igl.cotmatrix(V, F)).tocsc(), M @ X))  # the formula, unfactored
+        assert np.array_equal(fa.apply(X), want)
+        assert np.array_equal(deform.smooth_field(V, F, X, 0.004, fairing=fa), want)
+        assert np.array_equal(deform.smooth_field(V, F, X, 0.004), want)
+        assert np.std(want) < np.std(X)  # (a low-pass)
+    assert np.array_equal(fa.apply(np.zeros((len(V), 3))), np.zeros((len(V), 3)))
+    assert fa._lu is not None  # factorised once, kept
