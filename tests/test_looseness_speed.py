@@ -109,3 +109,45 @@ def test_fairing_is_smooth_field_bit_for_bit():
         assert np.std(want) < np.std(X)  # (a low-pass)
     assert np.array_equal(fa.apply(np.zeros((len(V), 3))), np.zeros((len(V), 3)))
     assert fa._lu is not None  # factorised once, kept
+
+
+@pytest.mark.parametrize("argv0, orig, want", [
+    ("/venv/bin/facelift", ["/venv/bin/python", "/venv/bin/facelift", "run", "c.json"], True),  # the script
+    ("C:/venv/Scripts/facelift.exe", ["python", "facelift.exe"], True),
+    ("-m", ["python", "-m", "facelift", "run", "c.json", "-o", "out"], True),
+    ("-m", ["python", "-X", "importtime", "-m", "facelift.cli"], False),  # (an option's value stops the scan)
+    ("-m", ["python", "-mfacelift", "run"], True),
+    ("-m", ["python", "-m", "pytest", "tests"], False),
+    ("-m", ["python", "-m", "faceliftx"], False),
+    ("-c", ["python", "-c", "import facelift"], False),
+    ("/home/me/script.py", ["python", "/home/me/script.py"], False),
+    ("", [], False),
+])
+def test_command_process(argv0, orig, want):
+    import facelift
+
+    assert facelift._command_process(argv0, orig) is want
+
+
+def test_the_command_runs_blas_on_one_thread_and_a_library_user_keeps_it():
+    """In the command's process OpenBLAS starts no worker thread (numpy's and scipy's); imported, facelift changes
+    nothing; a variable set by the user wins."""
+    import os
+    import subprocess
+    import sys
+
+    probe = ("import sys, os; sys.orig_argv = {argv!r}\n"
+             "import facelift, numpy, scipy.linalg\n"
+             "print(os.environ.get('OPENBLAS_NUM_THREADS'), len(os.listdir('/proc/self/task')))")
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+
+    def run(argv, **extra):
+        out = subprocess.run([sys.executable, "-c", probe.format(argv=argv)], env={**env, **extra},
+                             capture_output=True, text=True, check=True).stdout.split()
+        return out[0], int(out[1])
+
+    cmd, lib = run(["python", "-m", "facelift", "run"]), run(["python", "-c", "x"])
+    assert cmd[0] == "1" and lib[0] == "None"
+    if os.path.isdir("/proc/self/task") and (os.cpu_count() or 1) > 1:
+        assert cmd[1] < lib[1]  # the BLAS worker threads are not started
+    assert run(["python", "-m", "facelift", "run"], OPENBLAS_NUM_THREADS="2")[0] == "2"
