@@ -151,3 +151,22 @@ def test_the_command_runs_blas_on_one_thread_and_a_library_user_keeps_it():
     if os.path.isdir("/proc/self/task") and (os.cpu_count() or 1) > 1:
         assert cmd[1] < lib[1]  # the BLAS worker threads are not started
     assert run(["python", "-m", "facelift", "run"], OPENBLAS_NUM_THREADS="2")[0] == "2"
+
+
+@pytest.mark.parametrize("tree", [False, True])
+def test_radius_sums_are_the_sparse_product(monkeypatch, tree):
+    """radius_sums == W @ X bit for bit (W: the CSR matrix of ones of the ball query's pairs), grid or tree."""
+    import scipy.sparse as sp
+
+    if tree:
+        monkeypatch.setattr(nbm, "MAX_CELLS", 1)
+    rng = np.random.default_rng(5)
+    P, A = rng.random((400, 3)) * 0.1, rng.random((900, 3)) * 0.1
+    X = rng.normal(size=(900, 4))
+    i, j = _tree_pairs(P, A, 0.02)
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(i, minlength=len(P)))])
+    want = sp.csr_matrix((np.ones(len(j)), j, indptr), shape=(len(P), len(A))) @ X
+    got = nbm.radius_sums(P, A, X, 0.02)
+    assert got.shape == want.shape and np.array_equal(got, want)
+    assert np.array_equal(nbm.radius_sums(P, A, X[:, 0], 0.02), want[:, 0])  # a vector: W @ x
+    assert np.count_nonzero(np.bincount(i, minlength=len(P))) > 300

@@ -949,12 +949,11 @@ def smooth_normals(V, F, points, *, radius):
     c = V[F].mean(axis=1)
     An = 0.5 * np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])  # area times unit normal
     a = np.linalg.norm(An, axis=1)
-    from facelift.surgery.neighbours import radius_pairs
+    from facelift.surgery.neighbours import radius_sums
 
-    rows, cols = radius_pairs(Q, c, radius)  # (a k-d tree's ball query's pairs, in its order)
-    indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=len(Q)))])
-    W = sp.csr_matrix((np.ones(len(cols)), cols, indptr), shape=(len(Q), len(F)))
-    S = W @ An
-    tot = W @ a
+    # the sums over the faces within reach, in their order (a k-d tree's ball query's pairs times the areas:
+    # the same as the sparse product, without the pairs in memory)
+    St = radius_sums(Q, c, np.column_stack([An, a]), radius)
+    S, tot = St[:, :3], St[:, 3]
     m = np.linalg.norm(S, axis=1)
     return S / np.maximum(m, 1e-300)[:, None], np.where(tot > 0, m / np.maximum(tot, 1e-300), 0.0)

@@ -19,7 +19,7 @@ import numba as nb
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["radius_pairs", "MAX_CELLS"]
+__all__ = ["radius_pairs", "radius_sums", "MAX_CELLS", "CELLS_PER_RADIUS"]
 
 #: above this many grid cells (a radius tiny against the points' extent) the k-d tree answers instead
 MAX_CELLS = 4_000_000
@@ -27,68 +27,131 @@ MAX_CELLS = 4_000_000
 CELLS_PER_RADIUS = 2.0
 
 
-@nb.njit(cache=True, nogil=True)
-def _pairs_kernel(P, As, r, lo, cell, dims, start, items):  # pragma: no cover - compiled
-    # As: the searched points in cell order (As[q] = A[items[q]]); the cells of one x row are one run of q.
-    # Only the rows and the x ranges within r (+ a margin) of the point are scanned: a conservative choice
-    # (the test below decides), since a point's cell is floor((a - lo) / cell), monotone in a.
-    n = P.shape[0]
+@nb.njit(cache=True, nogil=True, inline="always")
+def _rows(p0, p1, p2, r, lo, cell, dims, rows):  # pragma: no cover - compiled
+    # the point's grid rows within r (+ a margin) as (first q-run cell, last) into rows (m, 2): their count.
+    # A conservative choice (the distance test decides): a point's cell is floor((a - lo) / cell), monotone in a
     nx, ny, nz = dims[0], dims[1], dims[2]
-    r2 = r * r
     eps = 1e-7 * cell
     reach = r + eps
-    cnt = np.zeros(n, np.int64)
-    J = np.empty(max(16, 8 * n), np.int64)
+    r2 = r * r
     m = 0
-    buf = np.empty(64, np.int64)
-    for i in range(n):
-        k = 0
+    z0 = max(np.int64(np.floor(min(max((p2 - reach - lo[2]) / cell, -2.0), nz + 1.0))), 0)
+    z1 = min(np.int64(np.floor(min(max((p2 + reach - lo[2]) / cell, -2.0), nz + 1.0))), nz - 1)
+    y0 = max(np.int64(np.floor(min(max((p1 - reach - lo[1]) / cell, -2.0), ny + 1.0))), 0)
+    y1 = min(np.int64(np.floor(min(max((p1 + reach - lo[1]) / cell, -2.0), ny + 1.0))), ny - 1)
+    for cz in range(z0, z1 + 1):
+        bz0 = lo[2] + cz * cell
+        dz = max(max(bz0 - p2, p2 - (bz0 + cell), 0.0) - eps, 0.0)
+        for cy in range(y0, y1 + 1):
+            by0 = lo[1] + cy * cell
+            dy = max(max(by0 - p1, p1 - (by0 + cell), 0.0) - eps, 0.0)
+            rest = r2 - dy * dy - dz * dz
+            if rest < 0.0:
+                continue
+            w = np.sqrt(rest) + eps
+            x0 = max(np.int64(np.floor(min(max((p0 - w - lo[0]) / cell, -2.0), nx + 1.0))), 0)
+            x1 = min(np.int64(np.floor(min(max((p0 + w - lo[0]) / cell, -2.0), nx + 1.0))), nx - 1)
+            if x0 > x1:
+                continue
+            row = nx * (cy + ny * cz)
+            rows[m, 0] = row + x0
+            rows[m, 1] = row + x1 + 1
+            m += 1
+    return m
+
+
+@nb.njit(cache=True, nogil=True)
+def _count_kernel(P, As, r, lo, cell, dims, start, cnt, rows):  # pragma: no cover - compiled
+    # each point's pairs counted (the test: the squared distance summed in the k-d tree's order, <= r * r)
+    r2 = r * r
+    for i in range(P.shape[0]):
         p0, p1, p2 = P[i, 0], P[i, 1], P[i, 2]
-        z0 = max(np.int64(np.floor(min(max((p2 - reach - lo[2]) / cell, -2.0), nz + 1.0))), 0)
-        z1 = min(np.int64(np.floor(min(max((p2 + reach - lo[2]) / cell, -2.0), nz + 1.0))), nz - 1)
-        y0 = max(np.int64(np.floor(min(max((p1 - reach - lo[1]) / cell, -2.0), ny + 1.0))), 0)
-        y1 = min(np.int64(np.floor(min(max((p1 + reach - lo[1]) / cell, -2.0), ny + 1.0))), ny - 1)
-        for cz in range(z0, z1 + 1):
-            bz0 = lo[2] + cz * cell
-            dz = max(bz0 - p2, p2 - (bz0 + cell), 0.0)
-            dz = max(dz - eps, 0.0)
-            for cy in range(y0, y1 + 1):
-                by0 = lo[1] + cy * cell
-                dy = max(by0 - p1, p1 - (by0 + cell), 0.0)
-                dy = max(dy - eps, 0.0)
-                rest = r2 - dy * dy - dz * dz
-                if rest < 0.0:
-                    continue
-                w = np.sqrt(rest) + eps
-                x0 = max(np.int64(np.floor(min(max((p0 - w - lo[0]) / cell, -2.0), nx + 1.0))), 0)
-                x1 = min(np.int64(np.floor(min(max((p0 + w - lo[0]) / cell, -2.0), nx + 1.0))), nx - 1)
-                if x0 > x1:
-                    continue
-                row = nx * (cy + ny * cz)
-                for q in range(start[row + x0], start[row + x1 + 1]):
-                    d0 = As[q, 0] - p0
-                    d1 = As[q, 1] - p1
-                    d2 = As[q, 2] - p2
-                    s = 0.0 + d0 * d0
-                    s = s + d1 * d1
-                    s = s + d2 * d2
-                    if s <= r2:
-                        if k == buf.shape[0]:
-                            nbuf = np.empty(2 * k, np.int64)
-                            nbuf[:k] = buf
-                            buf = nbuf
-                        buf[k] = items[q]
-                        k += 1
-        if k > 1:
-            buf[:k] = np.sort(buf[:k])
-        if m + k > J.shape[0]:
-            nJ = np.empty(max(2 * J.shape[0], m + k), np.int64)
-            nJ[:m] = J[:m]
-            J = nJ
-        J[m:m + k] = buf[:k]
-        m += k
+        m = _rows(p0, p1, p2, r, lo, cell, dims, rows)
+        k = 0
+        for t in range(m):
+            for q in range(start[rows[t, 0]], start[rows[t, 1]]):
+                d0 = As[q, 0] - p0
+                d1 = As[q, 1] - p1
+                d2 = As[q, 2] - p2
+                s = 0.0 + d0 * d0
+                s = s + d1 * d1
+                s = s + d2 * d2
+                if s <= r2:
+                    k += 1
         cnt[i] = k
-    return cnt, J[:m].copy()
+
+
+@nb.njit(cache=True, nogil=True)
+def _fill_kernel(P, As, r, lo, cell, dims, start, items, cnt, J, X, out, rows):  # pragma: no cover - compiled
+    # each point's pairs (the same test) sorted: X empty: written at J[offset:] (J: cnt.sum()); else
+    # out[i] = the sum of X's rows over them in ascending order from 0 (a CSR product's), J a buffer of max(cnt)
+    r2 = r * r
+    sums = X.shape[0] > 0
+    off = 0
+    for i in range(P.shape[0]):
+        p0, p1, p2 = P[i, 0], P[i, 1], P[i, 2]
+        m = _rows(p0, p1, p2, r, lo, cell, dims, rows)
+        k = off
+        for t in range(m):
+            for q in range(start[rows[t, 0]], start[rows[t, 1]]):
+                d0 = As[q, 0] - p0
+                d1 = As[q, 1] - p1
+                d2 = As[q, 2] - p2
+                s = 0.0 + d0 * d0
+                s = s + d1 * d1
+                s = s + d2 * d2
+                if s <= r2:
+                    J[k] = items[q]
+                    k += 1
+        if k - off > 1:
+            J[off:k].sort()
+        if sums:
+            for c in range(X.shape[1]):
+                acc = 0.0
+                for u in range(k):
+                    acc += 1.0 * X[J[u], c]
+                out[i, c] = acc
+        else:
+            off = k
+
+
+def _row_buffer():
+    """The kernels' buffer of grid rows: at most ``(2 ceil(CELLS_PER_RADIUS) + 3)^2`` rows round a point."""
+    return np.empty((int((2 * np.ceil(CELLS_PER_RADIUS) + 3) ** 2), 2), np.int64)
+
+
+def _grid(P, A, r):
+    """``(P, A, lo, cell, dims, start, items, As)`` for :func:`_pairs_kernel`, or None: the tree answers
+    (no point, no radius, not finite, or more than :data:`MAX_CELLS` cells)."""
+    P = np.ascontiguousarray(np.reshape(np.asarray(P, dtype=np.float64), (-1, 3)))
+    A = np.ascontiguousarray(np.reshape(np.asarray(A, dtype=np.float64), (-1, 3)))
+    cell = float(r) / CELLS_PER_RADIUS
+    if len(P) == 0 or len(A) == 0 or not cell > 0 or not (np.isfinite(P).all() and np.isfinite(A).all()):
+        return None
+    lo, hi = A.min(axis=0), A.max(axis=0)
+    dims = np.floor((hi - lo) / cell).astype(np.int64) + 1
+    if float(np.prod(dims.astype(np.float64))) > MAX_CELLS:
+        return None
+    ijk = np.minimum(np.floor((A - lo) / cell).astype(np.int64), dims - 1)
+    key = ijk[:, 0] + dims[0] * (ijk[:, 1] + dims[1] * ijk[:, 2])
+    items = np.argsort(key, kind="stable").astype(np.int64)  # each cell's points in ascending order
+    start = np.zeros(int(np.prod(dims)) + 1, np.int64)
+    np.cumsum(np.bincount(key, minlength=int(np.prod(dims))), out=start[1:])
+    return P, A, lo, cell, dims, start, items, np.ascontiguousarray(A[items])
+
+
+def _tree_pairs(P, A, r):
+    import itertools
+
+    P = np.reshape(np.asarray(P, dtype=np.float64), (-1, 3))
+    A = np.reshape(np.asarray(A, dtype=np.float64), (-1, 3))
+    if len(P) == 0 or len(A) == 0 or not float(r) >= 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    near = cKDTree(A).query_ball_point(P, r)
+    cnt = np.fromiter(map(len, near), dtype=np.int64, count=len(P))
+    j = np.fromiter(itertools.chain.from_iterable(near), dtype=np.int64, count=int(cnt.sum()))
+    return np.repeat(np.arange(len(P)), cnt), j
 
 
 def radius_pairs(P, A, r):
@@ -103,27 +166,39 @@ def radius_pairs(P, A, r):
     -------
     i : (p,) int64, ascending; j : (p,) int64, ascending within each ``i``
     """
-    P = np.ascontiguousarray(np.reshape(np.asarray(P, dtype=np.float64), (-1, 3)))
-    A = np.ascontiguousarray(np.reshape(np.asarray(A, dtype=np.float64), (-1, 3)))
-    r = float(r)
-    empty = np.zeros(0, np.int64)
-    if len(P) == 0 or len(A) == 0 or not r >= 0:
-        return empty, empty.copy()
-    lo, hi = A.min(axis=0), A.max(axis=0)
-    cell = r / CELLS_PER_RADIUS
-    finite = bool(np.isfinite(P).all() and np.isfinite(A).all()) and cell > 0
-    dims = np.floor((hi - lo) / cell).astype(np.int64) + 1 if finite else None
-    if dims is None or float(np.prod(dims.astype(np.float64))) > MAX_CELLS:
-        import itertools
-
-        near = cKDTree(A).query_ball_point(P, r)
-        cnt = np.fromiter(map(len, near), dtype=np.int64, count=len(P))
-        j = np.fromiter(itertools.chain.from_iterable(near), dtype=np.int64, count=int(cnt.sum()))
-        return np.repeat(np.arange(len(P)), cnt), j
-    ijk = np.minimum(np.floor((A - lo) / cell).astype(np.int64), dims - 1)
-    key = ijk[:, 0] + dims[0] * (ijk[:, 1] + dims[1] * ijk[:, 2])
-    items = np.argsort(key, kind="stable").astype(np.int64)  # each cell's points in ascending order
-    start = np.zeros(int(np.prod(dims)) + 1, np.int64)
-    np.cumsum(np.bincount(key, minlength=int(np.prod(dims))), out=start[1:])
-    cnt, j = _pairs_kernel(P, np.ascontiguousarray(A[items]), r, lo, cell, dims, start, items)
+    g = _grid(P, A, r)
+    if g is None:
+        return _tree_pairs(P, A, r)
+    P, A, lo, cell, dims, start, items, As = g
+    cnt = np.zeros(len(P), np.int64)
+    _count_kernel(P, As, float(r), lo, cell, dims, start, cnt, _row_buffer())
+    j = np.empty(int(cnt.sum()), np.int64)
+    _fill_kernel(P, As, float(r), lo, cell, dims, start, items, cnt, j, np.zeros((0, 0)), np.zeros((0, 0)), _row_buffer())
     return np.repeat(np.arange(len(P)), cnt), j
+
+
+def radius_sums(P, A, X, r):
+    """``(n, d)``: for each ``P_i`` the sum of ``X``'s rows ``j`` with ``|P_i - A_j| <= r``.
+
+    Bit for bit ``W @ X`` with ``W`` the CSR matrix of ones of :func:`radius_pairs` (scipy's product adds
+    each row's terms in its column order, from 0), without the pairs held in memory: at 1.14M triangles
+    the neck band's normals had 7M of them (:func:`facelift.surgery.deform.smooth_normals`).
+    """
+    X = np.ascontiguousarray(np.asarray(X, dtype=np.float64))
+    X2 = X.reshape(len(X), -1)
+    out = np.zeros((len(np.reshape(P, (-1, 3))), X2.shape[1]))
+    g = _grid(P, A, r)
+    if g is None:
+        i, j = _tree_pairs(P, A, r)
+        import scipy.sparse as sp
+
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(i, minlength=len(out)))])
+        out = sp.csr_matrix((np.ones(len(j)), j, indptr), shape=(len(out), len(X2))) @ X2
+        return np.asarray(out).reshape((len(out),) + X.shape[1:])
+    P, A, lo, cell, dims, start, items, As = g
+    cnt = np.zeros(len(P), np.int64)
+    _count_kernel(P, As, float(r), lo, cell, dims, start, cnt, _row_buffer())
+    if len(X2) and X2.shape[1]:
+        _fill_kernel(P, As, float(r), lo, cell, dims, start, items, cnt, np.empty(max(int(cnt.max()), 1), np.int64),
+                     X2, out, _row_buffer())
+    return out.reshape((len(out),) + X.shape[1:])
