@@ -61,8 +61,8 @@ def _command_blas_threads() -> None:
 
 _command_blas_threads()
 
-from facelift.errors import FaceliftError  # noqa: E402 (after the command's BLAS threads are set)
-from facelift.geometry.mesh import Mesh  # noqa: E402
+from facelift.errors import FaceliftError  # (after the command's BLAS threads are set)
+from facelift.geometry.mesh import Mesh
 
 __version__ = "0.2.0"
 

@@ -7,10 +7,17 @@ same test on the same numbers (the squared distance summed in the tree's
 order, ``((dx^2 + dy^2) + dz^2) <= r * r``), so a sum over each point's
 neighbours in that order (:func:`facelift.surgery.deform.local_looseness`'s
 kernel, :func:`facelift.surgery.deform.smooth_normals`' mean) is the same bit
-for bit.  A grid of cells of side ``r`` (Bentley, Stanat and Williams 1977,
-"The complexity of finding fixed-radius near neighbors") visits the 27 cells
-round each point, without the tree's Python lists: 5-10x faster on the neck
-band's queries (thousands of points, hundreds of neighbours each).
+for bit.  A grid of cells of half the radius (Bentley, Stanat and Williams
+1977, "The complexity of finding fixed-radius near neighbors") is scanned only
+in the rows and x ranges within reach of each point, without the tree's Python
+lists; :func:`radius_sums` adds each point's rows of a field over its pairs in
+that order without holding the pairs (scipy's CSR product's arithmetic).  On
+the neck band's queries (``benchmarks/results/speed.md``, ninth pass): the
+demo's 365k pairs 0.045 -> 0.021 s; at 1.14M triangles ``smooth_normals``' 7M
+pairs 2.1 -> 0.3 s and no 0.4 GB of index arrays.  The tree's test is
+``d <= r * r`` on the squared distance; a pair within a rounding of the radius
+could in principle fall on the other side in the tree's own bound arithmetic
+(its nodes wholly within reach are taken unchecked): not seen on any capture.
 """
 
 from __future__ import annotations
@@ -19,7 +26,7 @@ import numba as nb
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["radius_pairs", "radius_sums", "MAX_CELLS", "CELLS_PER_RADIUS"]
+__all__ = ["CELLS_PER_RADIUS", "MAX_CELLS", "radius_pairs", "radius_sums"]
 
 #: above this many grid cells (a radius tiny against the points' extent) the k-d tree answers instead
 MAX_CELLS = 4_000_000
