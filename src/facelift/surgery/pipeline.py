@@ -879,6 +879,7 @@ def _hull_looseness(case, cp, read_photo, *, pad: float = LOOSENESS_PAD, cell: f
     masks = {n: case.dir / c["mask"] for n, c in case.raw.get("cameras", {}).items()
              if isinstance(c, dict) and "mask" in c}
     Ps, Ls = [np.zeros((0, 3))], [np.zeros(0)]
+    edges = None
     for cam in case.cameras.values():
         if cam.image is None and cam.name not in masks:
             continue
@@ -897,7 +898,9 @@ def _hull_looseness(case, cp, read_photo, *, pad: float = LOOSENESS_PAD, cell: f
                 alpha = fg.alpha
         except (FaceliftError, OSError, ValueError):
             continue
-        P, _, L = silhouette_mod.hull_looseness(cam, alpha, V, F, box)
+        if edges is None:  # the hull's edges and their faces: the same in every photograph
+            edges = silhouette_mod.edge_faces(F)
+        P, _, L = silhouette_mod.hull_looseness(cam, alpha, V, F, box, edges=edges)
         Ps.append(P)
         Ls.append(L)
     P, L = np.vstack(Ps), np.concatenate(Ls)

@@ -1118,7 +1118,7 @@ def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks
 
 
 def hull_looseness(camera, alpha, V, F, box, *, window: float = 0.008, step_px: float = 2.0,
-                   depth_tol: float = 0.008, min_rate: float = 0.5):
+                   depth_tol: float = 0.008, min_rate: float = 0.5, edges=None):
     """``(P (k, 3), N (k, 3), L (k,))``: how far the visual hull stands off the person along its own outline in a photograph.
 
     An improvement of ours (not in the paper).  A visual hull contains the
@@ -1149,6 +1149,8 @@ def hull_looseness(camera, alpha, V, F, box, *, window: float = 0.008, step_px: 
     V, F : (n, 3) float, (m, 3) int, the visual hull (a part round the head will do: a face outside
         ``box`` is never a contour kept, but the faces that may occlude it must be there)
     box : ``(x0, y0, w, h)`` the image box looked at (:func:`view_box`)
+    edges : optional, ``edge_faces(F)`` if already computed (the same hull in every photograph: computed
+        once, the same answer)
 
     Returns
     -------
@@ -1160,7 +1162,7 @@ def hull_looseness(camera, alpha, V, F, box, *, window: float = 0.008, step_px: 
     empty = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
     if len(F) == 0:
         return empty
-    E, EF = edge_faces(F)
+    E, EF = edge_faces(F) if edges is None else edges
     Fn = _face_normals(V, F)
     c = occluding_contour(V, F, E, EF, camera.center, normals=Fn)
     if len(c) == 0:
