@@ -230,7 +230,8 @@ def run_method(case, method: Method, *, spec: CaseSpec | None = None, gt=None, e
                    check_time_s=time.perf_counter() - t0)
         if gt is not None and evaluate:
             ev = face_errors(case.template, gt, case.body, case.body, cameras=cams)
-            row["face"], row["input"] = _short(ev["result"]), _short(ev["input"])
+            # (the normals' error is the result's, on the samples near it: the input row, as each row's input, has none)
+            row["face"], row["input"] = _short(ev["result"], normal=False), _short(ev["input"], normal=False)
         return None, row
     res = None
     t0 = time.perf_counter()
@@ -247,7 +248,7 @@ def run_method(case, method: Method, *, spec: CaseSpec | None = None, gt=None, e
                result_faces=int(res.mesh.n_faces))
     if gt is not None and evaluate:
         ev = face_errors(case.template, gt, res.mesh, case.body, cameras=cams)
-        row["face"], row["input"] = _short(ev["result"]), _short(ev["input"])
+        row["face"], row["input"] = _short(ev["result"]), _short(ev["input"], normal=False)
         row["ratio_mean"] = ev["ratio_mean"]
         row["error_by_kind"] = error_by_kind(case, gt, res)
     return res, row
@@ -309,9 +310,9 @@ def invalid_reasons(row: dict) -> str:
     return ", ".join(bad) or "see the json"
 
 
-def _short(stats: dict) -> dict:
+def _short(stats: dict, *, normal: bool = True) -> dict:
     out = {k: round(float(stats[k]), 4) for k in ("mean_mm", "median_mm", "p95_mm", "max_mm")}
-    if stats.get("normal"):
+    if normal and stats.get("normal"):
         out["normal_p95_deg"] = round(float(stats["normal"]["p95_deg"]), 2)
     return out
 
