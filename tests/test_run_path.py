@@ -47,7 +47,15 @@ def test_run_as_its_own_process_ends_at_once_with_its_output_whole(mini_case, tm
     from pathlib import Path
 
     src = str(Path(__file__).resolve().parents[1] / "src")
-    env = dict(os.environ, PYTHONPATH=src + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    # an atexit handler in every child (sitecustomize): the interpreter's teardown runs it, os._exit does not
+    site = tmp_path / "site"
+    site.mkdir()
+    marker = tmp_path / "teardown-ran"
+    (site / "sitecustomize.py").write_text(
+        "import atexit, pathlib\n"
+        f"atexit.register(lambda: pathlib.Path({str(marker)!r}).write_text('x'))\n")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), src, os.environ.get("PYTHONPATH", "")]))
+    env.pop("FACELIFT_FAST_EXIT", None)
     out = tmp_path / "out"
     r = subprocess.run([sys.executable, "-m", "facelift", "run", str(mini_case), "-o", str(out), "--no-report",
                         "--no-silhouette", "--no-stereo"], capture_output=True, text=True, env=env, timeout=300)
@@ -55,9 +63,15 @@ def test_run_as_its_own_process_ends_at_once_with_its_output_whole(mini_case, tm
     assert r.stdout.splitlines()[-1].startswith(f"wrote {out} in ")  # (flushed before the exit)
     assert json.loads((out / "report.json").read_text())["checks"]["n_faces"] > 0
     assert not list(tmp_path.glob(".*staged*"))
+    assert not marker.exists()  # ended at once, no teardown
     r = subprocess.run([sys.executable, "-m", "facelift", "run", str(tmp_path / "none.json"), "-o", str(out)],
                        capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 2 and r.stderr.startswith("facelift: error: ") and r.stderr.endswith("\n")
+    assert not marker.exists()
+    # FACELIFT_FAST_EXIT=0: the orderly exit (profilers, coverage and atexit handlers write their output)
+    r = subprocess.run([sys.executable, "-m", "facelift", "run", str(tmp_path / "none.json"), "-o", str(out)],
+                       capture_output=True, text=True, env={**env, "FACELIFT_FAST_EXIT": "0"}, timeout=300)
+    assert r.returncode == 2 and marker.exists()
 
 
 def test_the_built_in_pack_is_the_one_verified_and_passes_the_full_checks():

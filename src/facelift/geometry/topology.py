@@ -692,10 +692,11 @@ _BUCKET_MAX = 512
 
 
 @nb.njit(cache=True, nogil=True)  # no Python object: other threads run meanwhile
-def _halfedge_buckets(F, n):  # pragma: no cover - compiled
+def _halfedge_buckets(F, n, bucket_max):  # pragma: no cover - compiled
     """Half-edge rows bucketed by their key's smaller vertex (a counting sort: stable), each bucket then sorted
     by the rest of the key by insertion (stable): ``np.argsort(key, kind="stable")``; ``(order, largest bucket)``,
-    the order not sorted within buckets past :data:`_BUCKET_MAX`."""
+    the order not sorted within buckets past ``bucket_max`` (:data:`_BUCKET_MAX`: an argument, not a global a
+    compiled kernel would freeze)."""
     m = F.shape[0]
     L = 3 * m
     lo = np.empty(L, np.int64)
@@ -717,7 +718,7 @@ def _halfedge_buckets(F, n):  # pragma: no cover - compiled
     for v in range(n):
         a, b = ptr[v], ptr[v + 1]
         big = max(big, b - a)
-        if b - a > _BUCKET_MAX:
+        if b - a > bucket_max:
             continue
         for i in range(a + 1, b):
             r = order[i]
@@ -737,7 +738,7 @@ def _halfedge_order(F, n) -> np.ndarray:
     F = np.ascontiguousarray(F, dtype=np.int64)
     if len(F) and (int(F.min()) < 0 or int(F.max()) >= n):
         raise IndexError(f"faces: a vertex index outside [0, {n})")
-    order, big = _halfedge_buckets(frozen(F), int(n))
+    order, big = _halfedge_buckets(frozen(F), int(n), int(_BUCKET_MAX))
     if big > _BUCKET_MAX:
         he = edges_of(F)
         s, t = he[:, 0], he[:, 1]
