@@ -343,6 +343,16 @@ def tables(doc) -> str:
     return "\n".join(L) + "\n"
 
 
+
+def _write_doc(out: Path, stem: str, tuning: bool, subs: dict, table) -> int:
+    """``stem[_tuning].json`` and its ``table(doc)`` as ``.md`` in ``out``, atomically; 0."""
+    doc = {"set": "tuning" if tuning else "evaluation", "subjects": subs}
+    stem = f"{stem}_tuning" if tuning else stem
+    atomic_write_text(out / f"{stem}.json", json.dumps(doc, separators=(",", ":")))
+    atomic_write_text(out / f"{stem}.md", table(doc))
+    print(f"wrote {out / stem}.md")
+    return 0
+
 def main(argv=None) -> int:
     from facelift.io.atomic import atomic_write_text
 
@@ -363,25 +373,13 @@ def main(argv=None) -> int:
         for n in names:
             subs[n] = run_neck(bar.ensure(Path(args.work), n, pool[n]))
             print(n, " ".join(f"{k} {v['mean_mm']:.3f}/{v['p95_mm']:.2f}" for k, v in subs[n].items()), flush=True)
-        doc = {"set": "tuning" if args.tuning else "evaluation", "subjects": subs}
-        stem = "neck_attribution_tuning" if args.tuning else "neck_attribution"
-        out = Path(args.out)
-        atomic_write_text(out / f"{stem}.json", json.dumps(doc, separators=(",", ":")))
-        atomic_write_text(out / f"{stem}.md", neck_table(doc))
-        print(f"wrote {out / stem}.md")
-        return 0
+        return _write_doc(Path(args.out), "neck_attribution", args.tuning, subs, neck_table)
     if args.groups:
         subs = {}
         for n in names:
             subs[n] = run_groups(bar.ensure(Path(args.work), n, pool[n]))
             print(n, " ".join(f"{k} {v[0]:.3f}/{v[1]:.2f}" for k, v in subs[n].items()), flush=True)
-        doc = {"set": "tuning" if args.tuning else "evaluation", "subjects": subs}
-        stem = "band_groups_tuning" if args.tuning else "band_groups"
-        out = Path(args.out)
-        atomic_write_text(out / f"{stem}.json", json.dumps(doc, separators=(",", ":")))
-        atomic_write_text(out / f"{stem}.md", groups_table(doc))
-        print(f"wrote {out / stem}.md")
-        return 0
+        return _write_doc(Path(args.out), "band_groups", args.tuning, subs, groups_table)
     variants = args.variants.split(",")
     work = Path(args.work)
     subs = {}

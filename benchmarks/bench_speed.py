@@ -353,16 +353,29 @@ def _timed_process(cmd, env):
     return wall, ru, out.decode(), end
 
 
+def _run_codes(base_src, modes) -> list:
+    """``[(label, src, env extra)]``: ``base_src``'s tree (if given), then this one per mode (``new`` as configured,
+    ``serial`` / ``forked``: ``FACELIFT_BACKGROUND=0`` / ``1``), their bytecode compiled as an installed package has it."""
+    import compileall
+
+    extra = {"new": {}, "serial": {"FACELIFT_BACKGROUND": "0"}, "forked": {"FACELIFT_BACKGROUND": "1"}}
+    for src in {SRC, *([Path(base_src)] if base_src else [])}:
+        compileall.compile_dir(str(src), quiet=1)
+    return ([("base", Path(base_src), {})] if base_src else []) + [(m, SRC, extra[m]) for m in modes]
+
+
+def _plain_run(case, out, env) -> tuple[float, float]:
+    """``(wall, CPU)`` seconds of one ``python -m facelift run CASE -o OUT -q`` in a fresh process (from outside)."""
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    wall, ru, _, _ = _timed_process([PY, "-m", "facelift", "run", str(case), "-o", str(out), "-q"], env)
+    return wall, (ru.ru_utime - ru0.ru_utime) + (ru.ru_stime - ru0.ru_stime)
+
+
 def run_plain(case, repeats, base_src=None, *, modes=("serial", "forked")) -> str:
     """The plain ``facelift run CASE`` only (no budget child), codes alternating run by run: each run's wall,
     CPU and load average, and per code the minimum and median wall (the minimum: the nearest a shared machine
     gives to an idle one) and the median CPU."""
-    extra = {"new": {}, "serial": {"FACELIFT_BACKGROUND": "0"}, "forked": {"FACELIFT_BACKGROUND": "1"}}
-    import compileall
-
-    for src in {SRC, *([Path(base_src)] if base_src else [])}:
-        compileall.compile_dir(str(src), quiet=1)
-    codes = ([("base", Path(base_src), {})] if base_src else []) + [(m, SRC, extra[m]) for m in modes]
+    codes = _run_codes(base_src, modes)
     runs = {lbl: [] for lbl, _, _ in codes}
     with tempfile.TemporaryDirectory(prefix="bench_plain_") as tmp:
         for i in range(repeats):
@@ -370,9 +383,7 @@ def run_plain(case, repeats, base_src=None, *, modes=("serial", "forked")) -> st
                 env = dict(os.environ, PYTHONPATH=str(src), **env_extra)
                 out = Path(tmp) / f"{lbl}{i}"
                 load = os.getloadavg()[0]
-                ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-                wall, ru, _, _ = _timed_process([PY, "-m", "facelift", "run", str(case), "-o", str(out), "-q"], env)
-                cpu = (ru.ru_utime - ru0.ru_utime) + (ru.ru_stime - ru0.ru_stime)
+                wall, cpu = _plain_run(case, out, env)
                 shutil.rmtree(out, ignore_errors=True)
                 runs[lbl].append((wall, cpu, load))
                 print(f"{lbl} {i}: {wall:.2f} s wall, {cpu:.2f} s CPU (load {load:.1f})", flush=True)
@@ -394,12 +405,7 @@ def run_budget(case, repeats, base_src=None, *, modes=("new",)) -> str:
     ``repeats``; the machine's load average noted.  ``modes``: this tree's runs, ``new`` (as configured),
     ``serial`` and ``forked`` (``FACELIFT_BACKGROUND=0`` / ``1``: :data:`facelift.api.BACKGROUND`).
     """
-    extra = {"new": {}, "serial": {"FACELIFT_BACKGROUND": "0"}, "forked": {"FACELIFT_BACKGROUND": "1"}}
-    import compileall
-
-    for src in {SRC, *([Path(base_src)] if base_src else [])}:  # bytecode as an installed package has it
-        compileall.compile_dir(str(src), quiet=1)
-    codes = ([("base", Path(base_src), {})] if base_src else []) + [(m, SRC, extra[m]) for m in modes]
+    codes = _run_codes(base_src, modes)
     base_src = base_src if base_src else None
     runs = {lbl: [] for lbl, _, _ in codes}
     with tempfile.TemporaryDirectory(prefix="bench_budget_") as tmp:
@@ -407,9 +413,7 @@ def run_budget(case, repeats, base_src=None, *, modes=("new",)) -> str:
             for lbl, src, env_extra in codes:
                 env = dict(os.environ, PYTHONPATH=str(src), **env_extra)
                 out = Path(tmp) / f"{lbl}{i}"
-                ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-                wall, ru, _, _ = _timed_process([PY, "-m", "facelift", "run", str(case), "-o", str(out), "-q"], env)
-                cpu = (ru.ru_utime - ru0.ru_utime) + (ru.ru_stime - ru0.ru_stime)
+                wall, cpu = _plain_run(case, out, env)
                 shutil.rmtree(out, ignore_errors=True)
                 t_start = time.time()
                 bwall, _, text, t_end = _timed_process([PY, "-c", CHILD_RUN_BUDGET, str(case), str(out)], env)

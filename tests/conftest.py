@@ -127,3 +127,21 @@ def demo_output(demo_result, tmp_path_factory):
         os.chdir(cwd)
         mp.undo()
     return SimpleNamespace(dir=parent / "out", parent=parent, rc=rc, stdout=out.getvalue(), calls=calls)
+
+
+def ellipsoid_alpha(cam, axes, *, ss=4):
+    """(h, w) coverage of the ellipsoid ``x^2/a^2 + y^2/b^2 + z^2/c^2 <= 1`` seen by ``cam`` (ss x ss supersampled)."""
+    o = (np.arange(ss) + 0.5) / ss - 0.5
+    ys, xs = np.mgrid[0:cam.height, 0:cam.width].astype(float)
+    hit = np.zeros((cam.height, cam.width))
+    C = cam.center / axes
+    for dy in o:
+        for dx in o:
+            xn = (xs.ravel() + dx - cam.K[0, 2]) / cam.K[0, 0]  # no lens distortion
+            yn = (ys.ravel() + dy - cam.K[1, 2]) / cam.K[1, 1]
+            d = np.stack([xn, yn, np.ones_like(xn)], axis=1) @ cam.R / axes  # world ray directions, scaled
+            a = np.einsum("ij,ij->i", d, d)
+            b = 2 * d @ C
+            c = C @ C - 1
+            hit += ((b * b - 4 * a * c) >= 0).reshape(hit.shape)
+    return hit / ss ** 2

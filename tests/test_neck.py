@@ -16,23 +16,7 @@ from facelift.geometry.cameras import look_at
 from facelift.surgery import silhouette as S
 from facelift.surgery.deform import _outer_band_distance, _smoothstep, band_looseness_pull, pyramids_hull_warp
 
-
-def _ellipsoid_alpha(cam, axes, *, ss=3):
-    """(h, w) coverage of the ellipsoid ``x^2/a^2 + y^2/b^2 + z^2/c^2 <= 1`` seen by ``cam`` (supersampled)."""
-    o = (np.arange(ss) + 0.5) / ss - 0.5
-    ys, xs = np.mgrid[0:cam.height, 0:cam.width].astype(float)
-    hit = np.zeros((cam.height, cam.width))
-    C = cam.center / axes
-    for dy in o:
-        for dx in o:
-            xn = (xs.ravel() + dx - cam.K[0, 2]) / cam.K[0, 0]
-            yn = (ys.ravel() + dy - cam.K[1, 2]) / cam.K[1, 1]
-            d = np.stack([xn, yn, np.ones_like(xn)], axis=1) @ cam.R / axes
-            a = np.einsum("ij,ij->i", d, d)
-            b = 2 * d @ C
-            c = C @ C - 1
-            hit += ((b * b - 4 * a * c) >= 0).reshape(hit.shape)
-    return (hit / ss ** 2).astype(np.float32)
+from conftest import ellipsoid_alpha
 
 
 def _ellipsoid(axes, sub=5):
@@ -44,7 +28,7 @@ def _ellipsoid(axes, sub=5):
 def view():
     cam = look_at("front", [0.0, 0.0, -0.5], [0.0, 0.0, 0.0], [0.0, -1.0, 0.0], f=800.0, width=400, height=400)
     truth = np.array([0.080, 0.100, 0.080])
-    return cam, _ellipsoid_alpha(cam, truth), truth
+    return cam, ellipsoid_alpha(cam, truth, ss=3).astype(np.float32), truth
 
 
 @pytest.mark.parametrize("delta", [0.003, 0.0])

@@ -15,26 +15,10 @@ import trimesh
 from facelift.geometry.cameras import look_at
 from facelift.surgery import silhouette as S
 
+from conftest import ellipsoid_alpha
+
 BACKDROP = np.array([205.0, 208.0, 214.0])
 SKIN = np.array([222.0, 180.0, 150.0])
-
-
-def _ellipsoid_alpha(cam, axes, *, ss=4):
-    """(h, w) coverage of the ellipsoid ``x^2/a^2 + y^2/b^2 + z^2/c^2 <= 1`` seen by ``cam`` (ss x ss supersampled)."""
-    o = (np.arange(ss) + 0.5) / ss - 0.5
-    ys, xs = np.mgrid[0:cam.height, 0:cam.width].astype(float)
-    hit = np.zeros((cam.height, cam.width))
-    C = cam.center / axes
-    for dy in o:
-        for dx in o:
-            xn = (xs.ravel() + dx - cam.K[0, 2]) / cam.K[0, 0]  # no lens distortion
-            yn = (ys.ravel() + dy - cam.K[1, 2]) / cam.K[1, 1]
-            d = np.stack([xn, yn, np.ones_like(xn)], axis=1) @ cam.R / axes  # world ray directions, scaled
-            a = np.einsum("ij,ij->i", d, d)
-            b = 2 * d @ C
-            c = C @ C - 1
-            hit += ((b * b - 4 * a * c) >= 0).reshape(hit.shape)
-    return hit / ss ** 2
 
 
 def _photo(alpha, rng=None, noise=1.0):
@@ -60,7 +44,7 @@ def _cap(axes, *, z_max=0.03):
 def scene():
     cam = look_at("front", [0.0, 0.0, -0.5], [0.0, 0.0, 0.0], [0.0, -1.0, 0.0], f=800.0, width=480, height=480)
     truth = np.array([0.082, 0.100, 0.080])
-    alpha = _ellipsoid_alpha(cam, truth)
+    alpha = ellipsoid_alpha(cam, truth)
     rgb = _photo(alpha, np.random.default_rng(0))
     V, F = _cap(np.array([0.080, 0.100, 0.080]))
     front = np.argsort(V[:, 2])[:1]  # the cap's tip, and points on its face, are CPs

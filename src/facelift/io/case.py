@@ -68,7 +68,7 @@ def _split_sheets(body: Mesh, name: str) -> Mesh:
         return body
     if len(F) and (edge_face_counts(F)[1].max() > 2 or len(non_manifold_vertices(F, len(V)))):
         return body  # not two sheets touching (e.g. a decimation's folds): refused as it is, naming the edge
-    where = V[len(body.V):] if len(V) > len(body.V) else body.V[np.unique(body.F)[:0]]
+    where = V[len(body.V):]  # the copies (empty if only fins were dropped)
     at = ", ".join(f"({p[0]:.3g}, {p[1]:.3g}, {p[2]:.3g})" for p in where[:3])
     fins = len(body.F) - len(F)
     what = [f"{fins // 2} zero-thickness fins (face pairs back to back) dropped"] if fins else []

@@ -68,6 +68,18 @@ def _rows(p0, p1, p2, r, lo, cell, dims, rows):  # pragma: no cover - compiled
     return m
 
 
+@nb.njit(cache=True, nogil=True, inline="always")
+def _within(As, q, p0, p1, p2, r2):  # pragma: no cover - compiled
+    # the pair test of both kernels: the squared distance summed in the k-d tree's order, <= r * r
+    d0 = As[q, 0] - p0
+    d1 = As[q, 1] - p1
+    d2 = As[q, 2] - p2
+    s = 0.0 + d0 * d0
+    s = s + d1 * d1
+    s = s + d2 * d2
+    return s <= r2
+
+
 @nb.njit(cache=True, nogil=True)
 def _count_kernel(P, As, r, lo, cell, dims, start, cnt, rows):  # pragma: no cover - compiled
     # each point's pairs counted (the test: the squared distance summed in the k-d tree's order, <= r * r)
@@ -78,13 +90,7 @@ def _count_kernel(P, As, r, lo, cell, dims, start, cnt, rows):  # pragma: no cov
         k = 0
         for t in range(m):
             for q in range(start[rows[t, 0]], start[rows[t, 1]]):
-                d0 = As[q, 0] - p0
-                d1 = As[q, 1] - p1
-                d2 = As[q, 2] - p2
-                s = 0.0 + d0 * d0
-                s = s + d1 * d1
-                s = s + d2 * d2
-                if s <= r2:
+                if _within(As, q, p0, p1, p2, r2):
                     k += 1
         cnt[i] = k
 
@@ -102,13 +108,7 @@ def _fill_kernel(P, As, r, lo, cell, dims, start, items, cnt, J, X, out, rows): 
         k = off
         for t in range(m):
             for q in range(start[rows[t, 0]], start[rows[t, 1]]):
-                d0 = As[q, 0] - p0
-                d1 = As[q, 1] - p1
-                d2 = As[q, 2] - p2
-                s = 0.0 + d0 * d0
-                s = s + d1 * d1
-                s = s + d2 * d2
-                if s <= r2:
+                if _within(As, q, p0, p1, p2, r2):
                     J[k] = items[q]
                     k += 1
         if k - off > 1:

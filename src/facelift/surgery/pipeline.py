@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import inspect
 import time
 import warnings
 from concurrent.futures import ThreadPoolExecutor
@@ -957,6 +958,11 @@ def _with_looseness(case, cp, placed: _Placed, deform_options, read_photo):
     return o, rep
 
 
+#: :func:`facelift.surgery.deform.pyramids_hull_warp`'s keyword defaults: the body's band (:func:`_band_pull`) reads
+#: the mask's ``looseness_width``, ``looseness_weight`` and ``cp_falloff`` the deformer would use
+_HULL_WARP_DEFAULTS = {k: p.default for k, p in inspect.signature(deform_mod.pyramids_hull_warp).parameters.items()
+                       if p.default is not inspect.Parameter.empty}
+
 #: :func:`_band_pull` fades the body's band beside the seam CPs over this many times the mask's own CP fade
 #: (``cp_falloff`` of the external loop's diagonal): the mask is held at its CPs, the body beside them too; 0: off
 BAND_CP_FADE = 1.0
@@ -999,8 +1005,9 @@ def _band_pull(T, cp_final, work: _Refined, deform, deform_options) -> _Refined:
     offset = deform_mod.hull_offset_from_cps(cp_final[inner], H, F, tol=1e-6, depths=S_cps)
     L = np.zeros(len(work.V))
     L[near] = deform_mod.local_looseness(work.V[near], samples[0], np.clip(samples[1], 0.0, None),
-                                         width=o.get("looseness_width", 0.02), prior=offset,
-                                         prior_weight=o.get("looseness_weight", 1.0))
+                                         width=o.get("looseness_width", _HULL_WARP_DEFAULTS["looseness_width"]),
+                                         prior=offset,
+                                         prior_weight=o.get("looseness_weight", _HULL_WARP_DEFAULTS["looseness_weight"]))
     coherence = np.zeros(len(work.V))
     coherence[near] = coh
     inside = np.zeros(len(work.V))
@@ -1009,7 +1016,7 @@ def _band_pull(T, cp_final, work: _Refined, deform, deform_options) -> _Refined:
     region[near] = True
     D = deform_mod.band_looseness_pull(work.V, N, inside, region, seam, L, radius=radius, below=o.get("looseness_below"),
                                        B=T.barycenter(cp_final), coherence=coherence,
-                                       cp_fade=BAND_CP_FADE * o.get("cp_falloff", 0.04) * float(np.linalg.norm(np.ptp(seam, axis=0))))
+                                       cp_fade=BAND_CP_FADE * o.get("cp_falloff", _HULL_WARP_DEFAULTS["cp_falloff"]) * float(np.linalg.norm(np.ptp(seam, axis=0))))
     return dataclasses.replace(work, V=work.V + D, V_hull=H, heights=None)
 
 

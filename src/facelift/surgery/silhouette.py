@@ -570,6 +570,21 @@ def _project(camera, X):
     return camera.project(X), camera.depth(X)
 
 
+def _contour_image_normal(cam, V, c):
+    """``(n2 (k, 2), rate (k,))``: the image normal of occluding-contour points ``c`` on the edges of ``V``, and
+    the image speed along it of a move along their normal ``c.N`` (pixels per metre).
+
+    The image normal is perpendicular to the projected contour edge, on the side ``N`` moves it to
+    (:func:`_image_normal` gives the direction; the edge, the line the silhouette follows).
+    """
+    n2, rate = _image_normal(cam, c.P, c.N)
+    de = cam.project(V[c.b]) - cam.project(V[c.a])
+    perp = np.stack([-de[:, 1], de[:, 0]], axis=1) / np.maximum(np.linalg.norm(de, axis=1), 1e-300)[:, None]
+    cosang = np.einsum("ij,ij->i", perp, n2)
+    perp *= np.where(cosang < 0, -1.0, 1.0)[:, None]
+    return perp, rate * np.abs(cosang)
+
+
 def _image_normal(camera, P, N, eps=1e-4):
     """``(n2 (k, 2) unit, |J N| (k,) px per metre)``: the image direction and rate of a move along ``N`` at ``P``."""
     u0 = camera.project(P)
@@ -610,14 +625,7 @@ def outer_contour(view: View, V, F, E, EF, *, first: int, held_distance, min_hel
     front = np.einsum("ij,ij->i", Fn, V[F[:, 0]] - cam.center) < 0
     drawn = zbuffer_layer(uv_m, z_m, F[front], view.box, base=view.body, first=first)
     uv, z = _project(cam, c.P)
-    n2, rate = _image_normal(cam, c.P, c.N)
-    # the image normal of the contour is perpendicular to its projected edge, on the side ``N`` moves it to
-    de = cam.project(V[c.b]) - cam.project(V[c.a])
-    perp = np.stack([-de[:, 1], de[:, 0]], axis=1) / np.maximum(np.linalg.norm(de, axis=1), 1e-300)[:, None]
-    cosang = np.einsum("ij,ij->i", perp, n2)
-    perp *= np.where(cosang < 0, -1.0, 1.0)[:, None]
-    rate = rate * np.abs(cosang)  # image speed along ``perp`` of a move along ``N`` (pixels per metre)
-    n2 = perp
+    n2, rate = _contour_image_normal(cam, V, c)
     scale = float(np.median(np.abs(cam.K[0, 0]) / np.maximum(z, 1e-9))) if len(z) else 1.0
     k = len(uv)
     ids3, d3 = drawn.lookup(np.vstack([uv + step_px * n2, uv + 2 * step_px * n2, uv - n2]))  # one cast for the three
@@ -1171,12 +1179,7 @@ def hull_looseness(camera, alpha, V, F, box, *, window: float = 0.008, step_px: 
     front = np.einsum("ij,ij->i", Fn, V[F[:, 0]] - camera.center) < 0
     drawn = zbuffer_layer(uv_m, z_m, F[front], box)
     uv, z = _project(camera, c.P)
-    n2, rate = _image_normal(camera, c.P, c.N)
-    de = camera.project(V[c.b]) - camera.project(V[c.a])
-    perp = np.stack([-de[:, 1], de[:, 0]], axis=1) / np.maximum(np.linalg.norm(de, axis=1), 1e-300)[:, None]
-    cosang = np.einsum("ij,ij->i", perp, n2)
-    perp *= np.where(cosang < 0, -1.0, 1.0)[:, None]
-    rate = rate * np.abs(cosang)
+    perp, rate = _contour_image_normal(camera, V, c)
     k = len(uv)
     ids3, d3 = drawn.lookup(np.vstack([uv + step_px * perp, uv + 2 * step_px * perp, uv - perp]))
     x0, y0, w, h = box
