@@ -442,3 +442,16 @@ def test_cp_table_shows_errors_for_triangulated_cps_only_and_the_reread_moves():
     rows = {r["camera"]: r for r in s["rows"]}
     assert rows["a"]["stereo"].startswith("read, but the photographs disagree")
     assert rows["c"]["silhouette"].startswith("camera left out of every stage: its clicks")
+
+
+def test_the_components_row_wants_the_bodys_own_count():
+    """A body with a prop (2 pieces) gives a valid result of 2 pieces: the row passes (trial 10: it showed FAILED)."""
+    from facelift.viz.report import _check_rows
+
+    rows, n_pass, n_all = _check_rows({"closed": True, "components": 2, "expected_components": 2})
+    row = [r for r in rows if r["check"] == "components"][0]
+    assert row["ok"] and row["want"] == "2" and n_pass == n_all
+    rows, *_ = _check_rows({"components": 3, "expected_components": 2})
+    assert not [r for r in rows if r["check"] == "components"][0]["ok"]
+    rows, *_ = _check_rows({"components": 1})  # an older report.json: one piece wanted, as before
+    assert [r for r in rows if r["check"] == "components"][0]["ok"]

@@ -317,8 +317,18 @@ def cmd_validate(args) -> int:
     _warn_triangulation(tri, case.path.name)
     n2 = sum(len(v) for v in case.points_2d.values())
     ncomp, _ = connected_components(case.body.F, case.body.n_vertices)
+    holes = ""
+    if case.body_boundary_edges != 0:  # closed by run's first stage: tried here, so that a hole it cannot close fails now
+        from facelift.surgery.pipeline import close_body
+
+        try:
+            _, found = close_body(case.body)
+        except FaceliftError as e:
+            raise InputError(f"{case.path.name}: {e}") from None
+        if found:
+            holes = f", {len(found)} hole{'s' if len(found) > 1 else ''} that run closes"
     print(f"{case.path}: ok — body {case.body.n_vertices} vertices / {case.body.n_faces} triangles "
-          f"({case.units}, {ncomp} component{'s' if ncomp != 1 else ''}), template '{case.template.name}' "
+          f"({case.units}, {ncomp} component{'s' if ncomp != 1 else ''}{holes}), template '{case.template.name}' "
           f"({len(case.template.cp_names)} CPs), "
           f"{len(case.cameras)} cameras, {n2} clicks, {len(case.points_3d)} 3D points")
     return 0

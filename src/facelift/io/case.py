@@ -237,6 +237,8 @@ class Case:
     points_3d: dict
     up: np.ndarray | None = None
     raw: dict = field(default_factory=dict, repr=False, compare=False)
+    #: the body's boundary edges (0: closed; None: not counted); a body with holes is closed by the surgery's first stage
+    body_boundary_edges: int | None = field(default=None, repr=False, compare=False)
 
     @property
     def dir(self) -> Path:
@@ -526,6 +528,7 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
                 hint = (f" ({what} in all: a decimation or merge that broke the surface; repair it first, e.g."
                         f" MeshLab's Repair non Manifold Edges and Vertices, or decimate preserving topology)")
             raise CaseError(str(e) + hint) from None
+    n_boundary = int((edge_face_counts(body.F)[1] == 1).sum()) if check_body else None
     ext = body.V.max(0) - body.V.min(0)
     height = float(ext.max())
     lo, hi = PLAUSIBLE_HEIGHT_M
@@ -545,7 +548,7 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
             raise CaseError(f"{label}: points_3d.{cp}: lies far outside the body; is it in \"{units}\"?")
     _check_body_geometry(body, cams, label, doc["body"])
     return Case(path=path, units=units, scale=scale, body=body, body_path=body_path, template=template,
-                cameras=cams, points_2d=p2, points_3d=p3, up=up, raw=doc)
+                cameras=cams, points_2d=p2, points_3d=p3, up=up, raw=doc, body_boundary_edges=n_boundary)
 
 
 def case_inputs(case: Case) -> list:

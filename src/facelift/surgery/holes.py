@@ -900,24 +900,29 @@ def _relax_edges(V, P, fixed_edges=frozenset(), max_sweeps=20):
     return P
 
 
+def _cross3(u, v):
+    """``np.cross`` of two (3,) vectors, without its axis handling (10x faster on one pair; the relaxation's loop)."""
+    return np.array((u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]))
+
+
 def _in_circumsphere(a, b, c, d):
     """d lies strictly inside the smallest sphere through a, b, c (centre in their plane)."""
     ab = b - a
     ac = c - a
-    n = np.cross(ab, ac)
+    n = _cross3(ab, ac)
     nn = n @ n
     if nn == 0:
         return True
-    centre = a + (np.cross(n, ab) * (ac @ ac) + np.cross(ac, n) * (ab @ ab)) / (2 * nn)
+    centre = a + (_cross3(n, ab) * (ac @ ac) + _cross3(ac, n) * (ab @ ab)) / (2 * nn)
     r2 = (a - centre) @ (a - centre)
     return (d - centre) @ (d - centre) < r2 * (1 - 1e-9)
 
 
 def _flip_ok(a, b, c, d):
     """Flipping edge ab to cd keeps both new triangles facing the old side (no fold)."""
-    n_old = np.cross(b - a, c - a) + np.cross(a - b, d - b)
-    n1 = np.cross(a - c, d - c)
-    n2 = np.cross(b - d, c - d)
+    n_old = _cross3(b - a, c - a) + _cross3(a - b, d - b)
+    n1 = _cross3(a - c, d - c)
+    n2 = _cross3(b - d, c - d)
     return n1 @ n_old > 0 and n2 @ n_old > 0
 
 

@@ -4,6 +4,10 @@ Paper: Pages, Arnaldo, Moran, *Face Lift Surgery for Reconstructed Virtual
 Humans*.  :func:`run`'s stages, in order (paper section; the last three are
 the pipeline's own), each timed under its name in the report's ``timings_s``:
 
+   close         (a body with holes only) the input body's holes closed
+                 (:func:`close_body`: the paper's hole filling, III-C, with
+                 Liepa's refinement and fairing); the stages below see a
+                 closed body (not in the paper: its visual hulls are closed)
 1. triangulate   CPs from >= 2 calibrated views (III-A); a CP seen in one
                  photograph on its ray, at the template's predicted depth
                  behind the visual hull; a CP seen in none predicted
@@ -70,6 +74,7 @@ from facelift.errors import MeshError, SurgeryError, TriangulationError
 from facelift.geometry.mesh import Mesh, contact_pairs, mean_edge_length
 from facelift.geometry import submesh
 from facelift.geometry.quality import mesh_facts
+from facelift.geometry.intersections import touching_eps
 from facelift.geometry.topology import boundary_loops, union_labels
 from facelift.io.case import load_case
 from facelift.surgery import bridge as bridge_mod
@@ -85,11 +90,11 @@ from facelift.surgery.triangulate import (Triangulation, click_rays, depth_from_
 from facelift.surgery import verdict as verdict_mod
 from facelift.surgery.verdict import NEAR_FACE, removed_mask_faces, verdict
 
-__all__ = ["FACE_KIND", "NEAR_FACE", "STAGES", "Deformation", "Result", "consistent_cameras", "cp_sources", "person_cps", "reread_cps", "run",
+__all__ = ["FACE_KIND", "NEAR_FACE", "STAGES", "Deformation", "Result", "body_holes", "close_body", "consistent_cameras", "cp_sources", "person_cps", "reread_cps", "run",
            "triangulate_case"]
 
 #: :func:`run`'s stages, in order (each timed under its name, and told to ``progress``)
-STAGES = ("triangulate", "place", "refine", "looseness", "reread", "snap", "transform", "silhouette", "stereo", "cut", "bridge", "adapt", "fill", "repair",
+STAGES = ("close", "triangulate", "place", "refine", "looseness", "reread", "snap", "transform", "silhouette", "stereo", "cut", "bridge", "adapt", "fill", "repair",
           "compact", "checks")
 
 #: face kind names and values in :attr:`Result.face_kind` (:class:`~facelift.surgery.kinds.FaceKind`)
@@ -214,6 +219,73 @@ class _Timer:
         self.times[name] = self.times.get(name, 0.0) + dt
         if self.progress:
             self.progress(name, "end", dt)
+
+
+def body_holes(body, *, loops=None) -> list[dict]:
+    """The input body's holes: one dict per boundary loop (``boundary_edges``, ``centre`` (3,) m, ``height``: the
+    centre's height as a share of the body's extent along its longest axis), largest first; ``[]`` if it is closed.
+
+    A visual hull is closed by construction (paper III); a studio's export is not always: a volume cropped at the
+    floor leaves the soles open, a cleaning pass leaves a hole at the top of the head.
+    """
+    if loops is None:
+        loops = holes.hole_loops(body.F, V=body.V) if body.n_faces else []
+    if not loops:
+        return []
+    lo, hi = body.V.min(0), body.V.max(0)
+    ax = int(np.argmax(hi - lo))
+    out = []
+    for loop in sorted(loops, key=len, reverse=True):
+        c = body.V[loop].mean(0)
+        out.append({"boundary_edges": int(len(loop)), "centre": c,
+                    "height": float((c[ax] - lo[ax]) / max(hi[ax] - lo[ax], 1e-12))})
+    return out
+
+
+def close_body(body, *, check_intersections: bool = True):
+    """``(closed body, holes)``: ``body`` with every hole closed, and :func:`body_holes` of it (``[]``: unchanged).
+
+    The paper's hole filling (III-C: minimum-weight triangulation, Liepa 2003) with Liepa's refinement to the rim's
+    edge density and umbrella fairing, so that a patch continues the surface around it instead of spanning it
+    flat (:func:`facelift.surgery.holes.fill_holes`). The body's vertices and faces keep their indices; the patches'
+    come after them. The surgery then runs on a closed surface, and the result is checked as such.
+
+    Raises
+    ------
+    SurgeryError
+        A hole that cannot be closed (its boundary crosses itself, or it is too large to triangulate).
+    """
+    loops = holes.hole_loops(body.F, V=body.V) if body.n_faces else []
+    if not loops:
+        return body, []
+    found = body_holes(body, loops=loops)
+    # the faces touching the holes' rims only (fill_holes' ``boundary_verts``): the patches, their refinement,
+    # fairing and intersection test are the whole body's, at the cost of the holes, not of the body
+    rim = np.concatenate(loops)
+    F_near = body.F[_used_by_any(body.F, rim, body.n_vertices)]
+    try:
+        V, F2, filled = holes.fill_holes(body.V, F_near, refine=True, check_intersections=check_intersections,
+                                         boundary_verts=rim, eps=touching_eps(body.V, body.F),
+                                         max_boundary=max(holes.MAX_HOLE_BOUNDARY, max(len(l) for l in loops)))
+    except (SurgeryError, MeshError) as e:
+        raise SurgeryError(f"body: {len(found)} hole{'s' if len(found) > 1 else ''} "
+                           f"({_holes_text(found)}) could not be closed: {e}") from None
+    if not np.array_equal(F2[~filled], F_near):  # the rim's faces must stay as they were (they are the body's)
+        raise SurgeryError(f"body: closing its hole{'s' if len(found) > 1 else ''} ({_holes_text(found)}) changed "
+                           "the faces around them")
+    return body.with_(V=V, F=np.concatenate([body.F, F2[filled]])), found
+
+
+def _used_by_any(F, vertices, n) -> np.ndarray:
+    """(m,) bool: the faces of ``F`` with a corner among ``vertices``."""
+    mark = np.zeros(n, bool)
+    mark[vertices] = True
+    return mark[F].any(axis=1)
+
+
+def _holes_text(found) -> str:
+    parts = [f"{h['boundary_edges']} edges at {100 * h['height']:.0f} % of its height" for h in found[:4]]
+    return "; ".join(parts) + ("; ..." if len(found) > 4 else "")
 
 
 def _cap_inner_holes(V, F, external_vertices):
@@ -1441,6 +1513,7 @@ def _report(case, tri, deform, seam, placed: _Placed, ref: _Refined, cut: _Cut, 
         "facelift_report": 1,
         "case": str(case.path),
         "units": case.units,
+        "lengths": "m",  # the report's lengths and positions, whatever the case's units (result.ply is in those)
         "template": case.template.name,
         "inputs": {
             "body": {"path": str(case.body_path), "vertices": body.n_vertices, "faces": body.n_faces},
@@ -1561,6 +1634,16 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         raise ValueError(f"unknown seam {seam!r} (one of {deform_mod.SEAMS})")
     timer = _Timer(progress)
     t_start = time.perf_counter()
+    holes_closed = []
+    if case.body_boundary_edges != 0 and body.n_faces:  # 0: counted closed at load; None: not counted
+        with timer.stage("close"):
+            body, holes_closed = close_body(body, check_intersections=check_intersections)
+        if holes_closed:
+            case = dataclasses.replace(case, body=body, body_boundary_edges=0)
+            n = len(holes_closed)
+            warnings.warn(f"body '{case.body_path.name}': {n} hole{'s' if n > 1 else ''} closed by hole filling "
+                          f"({_holes_text(holes_closed)}); a visual hull is closed: check the export if "
+                          f"{'they were' if n > 1 else 'it was'} not expected")
     facts = pairs = pool = None
     if not full_checks and _facts_beside():
         # the input's facts for the incremental checks depend on the body alone: computed alongside
@@ -1654,6 +1737,8 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     report["cp_reread"] = reread_report
     report["hull_looseness"] = loose_report
     report["cameras_left_out"] = cameras_left_out
+    report["body_holes_closed"] = [{"boundary_edges": h["boundary_edges"], "centre": [float(x) for x in h["centre"]],
+                                    "height": h["height"]} for h in holes_closed]
     report["seam_snapped"] = [] if seam == "snap" else [
         T.cp_names[i] for i in np.flatnonzero(T.cp_external) if np.any(cp_final[i] != cp[i])]
     used = s_["part"]

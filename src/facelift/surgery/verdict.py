@@ -29,7 +29,7 @@ from scipy.spatial import cKDTree
 
 from facelift.geometry.intersections import self_intersections
 from facelift.geometry.quality import folded_pairs, incremental_checks, mesh_checks, mesh_facts, used_diagonal
-from facelift.geometry.topology import compiled, euler_characteristic, faces_touching, frozen
+from facelift.geometry.topology import compiled, count_components, euler_characteristic, faces_touching, frozen
 from facelift.surgery.kinds import FaceKind
 
 __all__ = [
@@ -225,12 +225,14 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
     if full:
         checks["fill_patches_in_mask"] = fill_patches_in_mask(mesh.F, face_kind)
         checks["expected_euler_characteristic"] = euler_characteristic(body.F)
+        checks["expected_components"] = count_components(body.F, body.n_vertices)
     else:  # the fill faces and every face at their corners
         at_fill = np.zeros(mesh.n_vertices, bool)
         at_fill[mesh.F[face_kind == _FILL].ravel()] = True
         local = faces_touching(mesh.F, at_fill)
         checks["fill_patches_in_mask"] = fill_patches_in_mask(mesh.F[local], face_kind[local])
         checks["expected_euler_characteristic"] = facts.euler_characteristic
+        checks["expected_components"] = int(facts.components)
     in_range = bool(np.all((cp_vertex >= 0) & (cp_vertex < len(mesh.V))))
     # every landmark is a distinct vertex of the surface (one that a face uses), not a stray point
     on_surface = in_range and bool(used[cp_vertex].all())

@@ -130,6 +130,8 @@ def _check_rows(checks: dict) -> tuple[list[dict], int, int]:
     for key, want, what in _CHECK_EXPECT:
         if key in checks:
             got = checks[key]
+            if key == "components" and checks.get("expected_components") is not None:
+                want = checks["expected_components"]  # the body's own pieces (a prop, a detached hand) are kept
             rows.append({"check": _label(key), "got": _fmt(got), "want": _fmt(want), "ok": got == want, "what": what})
     n_pass = sum(r["ok"] for r in rows)
     return rows, n_pass, len(rows)

@@ -1,0 +1,79 @@
+"""pipeline.close_body / body_holes: a body with holes (a volume cropped at the floor, a cleaned scalp) is closed by the
+run's first stage, not refused after the work (trial 10: `validate` said ok, `run` failed after 10 s on a 33-edge hole at
+the top of the head; a hole at the soles made the result 'INVALID: not closed')."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+
+from facelift.geometry.mesh import Mesh, validate
+from facelift.surgery.pipeline import body_holes, close_body
+
+
+def _sphere_with_holes(*caps, stretch=(1.0, 1.0, 1.0)):
+    s = trimesh.creation.icosphere(3)
+    V, F = np.asarray(s.vertices) * stretch, np.asarray(s.faces, np.int64)
+    c = V[F].mean(1)
+    keep = np.ones(len(F), bool)
+    for axis, above in caps:
+        keep &= ~(c[:, axis] * np.sign(above) > abs(above))
+    return Mesh(V, F[keep])
+
+
+def test_a_closed_body_comes_back_as_it_was():
+    s = trimesh.creation.icosphere(2)
+    m = Mesh(np.asarray(s.vertices), np.asarray(s.faces, np.int64))
+    out, found = close_body(m)
+    assert out is m and found == [] and body_holes(m) == []
+
+
+def test_holes_are_closed_in_place_and_follow_the_surface():
+    m = _sphere_with_holes((2, 0.8), (1, -0.9))
+    found = body_holes(m)
+    assert len(found) == 2 and found[0]["boundary_edges"] >= found[1]["boundary_edges"]  # largest first
+    out, found2 = close_body(m)
+    assert [h["boundary_edges"] for h in found2] == [h["boundary_edges"] for h in found]
+    validate(out, require=("nonempty", "manifold", "closed", "oriented"), name="closed")
+    n, k = m.n_vertices, m.n_faces
+    np.testing.assert_array_equal(out.V[:n], m.V)  # the body's vertices and faces keep their indices
+    np.testing.assert_array_equal(out.F[:k], m.F)
+    new = out.V[n:]
+    assert len(new) > 0  # refined to the rim's edge density (Liepa), not one fan
+    r = np.linalg.norm(new, axis=1)
+    # the z > 0.8 cap's flat fill lies down to r = 0.8 at its centre; the faired patch bulges towards the sphere
+    assert r.min() > 0.86 and r.max() < 1.02
+    assert body_holes(out) == []
+
+
+def test_hole_heights_name_where_they_are():
+    tall = (1.0, 1.0, 2.0)  # z the longest axis: the height's
+    found = body_holes(_sphere_with_holes((2, 1.6), stretch=tall))
+    assert len(found) == 1 and found[0]["height"] > 0.85  # (1.59 + 2) / 4: the cap's unused vertices count
+    found = body_holes(_sphere_with_holes((1, -0.8), stretch=tall))  # a hole at y < -0.8: halfway up
+    assert 0.4 < found[0]["height"] < 0.6
+
+
+def test_a_case_with_a_holed_body_is_validated_and_run_closed(tmp_path):
+    from conftest import write_mini_case
+
+    p = write_mini_case(tmp_path / "c")
+    body = trimesh.load(p.parent / "body.ply", process=False)
+    V, F = np.asarray(body.vertices), np.asarray(body.faces, np.int64)
+    low = V[F].mean(1)[:, 2] < V[:, 2].min() + 0.002  # a small hole at the back of the head, far from the face
+    assert 0 < low.sum() < 40
+    trimesh.Trimesh(V, F[~low], process=False).export(p.parent / "body.ply")
+    py = [sys.executable, "-m", "facelift"]
+    r = subprocess.run(py + ["validate", str(p)], capture_output=True, text=True)
+    assert r.returncode == 0 and "1 hole that run closes" in r.stdout, r.stdout + r.stderr
+    out = tmp_path / "out"
+    r = subprocess.run(py + ["run", str(p), "-o", str(out), "--no-report", "-q"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "1 hole closed by hole filling" in r.stderr
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["checks"]["valid"] and rep["checks"]["closed"]
+    assert len(rep["body_holes_closed"]) == 1 and abs(rep["body_holes_closed"][0]["height"] - 0.5) < 0.2
+    assert rep["lengths"] == "m" and "close" in rep["timings_s"]
