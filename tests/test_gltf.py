@@ -70,7 +70,7 @@ def small_glb(tmp_path_factory):
     p = write_glb(tmp_path_factory.mktemp("glb") / "small.glb", V, F, normals=V * 3, uv=uv, texture=_checker(),
                   morph_targets=morphs, extra_meshes={"eye_left": eye, "teeth_upper": (0.2 * V, F)},
                   nodes={"nose_tip": [0.0, 0.0, 1.0], "chin": [0, -1, 0.5]},
-                  root_matrix=frame_to_gltf([0, 0, 1], [0, -1, 0]))
+                  root_matrix=frame_to_gltf([0, 0, 1], [0, -1, 0]), vertex_map=np.arange(len(V))[::-1])
     return p, V, F, morphs, uv
 
 
@@ -87,6 +87,8 @@ def test_round_trip_of_mesh_morph_targets_uv_texture_and_nodes(small_glb):
     assert np.array_equal(_accessor_array(gl, blob, prim.indices).reshape(-1, 3), F)
     assert np.allclose(np.linalg.norm(_accessor_array(gl, blob, prim.attributes.NORMAL), axis=1), 1, atol=1e-6)
     assert np.allclose(_accessor_array(gl, blob, prim.attributes.TEXCOORD_0), uv.astype(np.float32))
+    vmap = _accessor_array(gl, blob, getattr(prim.attributes, "_FACELIFT_VERTEX"))  # each vertex's source index
+    assert np.array_equal(vmap.ravel(), np.arange(len(V))[::-1])
     for t, name in zip(prim.targets, mesh.extras["targetNames"]):
         t = g.Attributes(**t) if isinstance(t, dict) else t
         acc = gl.accessors[t.POSITION]
@@ -118,6 +120,15 @@ def test_round_trip_of_mesh_morph_targets_uv_texture_and_nodes(small_glb):
     M = np.array(names["facelift"].matrix).reshape(4, 4).T
     assert np.allclose(M[:3, :3] @ [0, 0, 1], [0, 1, 0]) and np.allclose(M[:3, :3] @ [0, -1, 0], [0, 0, 1])
     assert read_glb_targets(p)["result"]["targetNames"] == list(morphs)
+
+
+def test_a_bad_vertex_map_is_refused(tmp_path):
+    V, F = _sphere()
+    with pytest.raises(InputError, match="vertex_map"):
+        write_glb(tmp_path / "x.glb", V, F, vertex_map=np.arange(len(V) - 1))
+    with pytest.raises(InputError, match="vertex_map"):
+        write_glb(tmp_path / "x.glb", V, F, vertex_map=-np.ones(len(V), int))
+    assert not (tmp_path / "x.glb").exists()
 
 
 def test_trimesh_reads_it(small_glb):

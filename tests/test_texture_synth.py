@@ -141,3 +141,19 @@ def test_texture_embeds_itself_in_the_runs_glb(demo_output, tmp_path):
     assert after[main_mesh]["targetNames"] == names_before[main_mesh]["targetNames"]
     assert len(after[main_mesh]["targetNames"]) == 52 and after[main_mesh]["n_targets"] == 52
     assert after[main_mesh]["n_vertices"] == len(body.vertices) > names_before[main_mesh]["n_vertices"]
+    # each split vertex names its result.ply vertex (trial 10: landmarks.json's indices did not apply to it)
+    import pygltflib
+
+    gl = pygltflib.GLTF2().load(str(out / "result.glb"))
+    prim = max((m.primitives[0] for m in gl.meshes), key=lambda p: gl.accessors[p.attributes.POSITION].count)
+    acc = gl.accessors[getattr(prim.attributes, "_FACELIFT_VERTEX")]
+    view = gl.bufferViews[acc.bufferView]
+    blob = gl.binary_blob()
+    vmap = np.frombuffer(blob, np.float32, acc.count, view.byteOffset + (acc.byteOffset or 0)).astype(np.int64)
+    pos_acc = gl.accessors[prim.attributes.POSITION]
+    pv = gl.bufferViews[pos_acc.bufferView]
+    P = np.frombuffer(blob, np.float32, 3 * pos_acc.count, pv.byteOffset + (pos_acc.byteOffset or 0)).reshape(-1, 3)
+    assert acc.count == len(body.vertices) and vmap.min() >= 0 and vmap.max() < res.n_vertices
+    assert len(np.unique(vmap)) == len(np.unique(res.F))  # every used result vertex appears
+    scale = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001}[json.loads((out / "report.json").read_text())["units"]]
+    np.testing.assert_allclose(P, res.V[vmap] * scale, atol=1e-6)  # glTF's node matrix aside, the same points

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from facelift.geometry.mesh import vertex_normals
-from facelift.io.gltf import frame_to_gltf, write_glb
+from facelift.io.gltf import VERTEX_MAP_ATTRIBUTE, frame_to_gltf, write_glb
 
 __all__ = ["write_rig_glb"]
 
@@ -28,7 +28,7 @@ def write_rig_glb(path, V, F, rig, *, landmarks: dict | None = None, uv=None, te
     uv, texture : optional, passed to :func:`facelift.io.gltf.write_glb`
     vertex : optional (n,) int, the rig's vertex of each vertex of ``V`` when the mesh
         was split along UV seams (:func:`facelift.texture.atlas.per_vertex_uv`); the
-        blendshapes follow that map
+        blendshapes follow that map, and it is written as the vertex attribute ``_FACELIFT_VERTEX``
     """
     bs = rig.blendshapes
     pick = slice(None) if vertex is None else np.asarray(vertex, dtype=np.int64)
@@ -41,4 +41,6 @@ def write_rig_glb(path, V, F, rig, *, landmarks: dict | None = None, uv=None, te
             extra[n]["colors"] = rig.part_colors(n)
     return write_glb(path, V, F, normals=vertex_normals(V, F), uv=uv, texture=texture, morph_targets=morphs,
                      extra_meshes=extra, nodes=landmarks, root_matrix=frame_to_gltf(rig.up, rig.front),
-                     extras={"facelift_rig": 1, "blendshape_method": rig.method, "units": "m"})
+                     extras={"facelift_rig": 1, "blendshape_method": rig.method, "units": "m",
+                             **({"vertex_map": VERTEX_MAP_ATTRIBUTE} if vertex is not None else {})},
+                     vertex_map=None if vertex is None else pick)

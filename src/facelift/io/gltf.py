@@ -150,10 +150,21 @@ def _unit_normals(N, n):
     return np.where(L > 1e-12, N / np.maximum(L, 1e-300), [0.0, 0.0, 1.0])
 
 
-def _add_mesh(gl, blob, name, V, F, *, normals=None, uv=None, colors=None, targets=None, material=None) -> int:
+#: the vertex attribute naming, per glTF vertex, its vertex in ``result.ply`` when the mesh was split along UV seams
+#: (glTF 2.0, 3.7.2.1: application-specific semantics start with an underscore; FLOAT: exact below 2^24 vertices)
+VERTEX_MAP_ATTRIBUTE = "_FACELIFT_VERTEX"
+
+
+def _add_mesh(gl, blob, name, V, F, *, normals=None, uv=None, colors=None, targets=None, material=None,
+              vertex_map=None) -> int:
     import pygltflib as g
 
     attrs = g.Attributes(POSITION=blob.accessor(V, kind="VEC3", target=_ARRAY, minmax=True))
+    if vertex_map is not None:
+        M = np.asarray(vertex_map)
+        if M.shape != (len(V),) or M.dtype.kind not in "ui" or (len(M) and (M.min() < 0 or M.max() >= 2 ** 24)):
+            raise InputError(f"{name}: vertex_map must be ({len(V)},) non-negative integers below 2^24, got {M.dtype} {M.shape}")
+        setattr(attrs, VERTEX_MAP_ATTRIBUTE, blob.accessor(M.astype(np.float32), kind="SCALAR", target=_ARRAY))
     if colors is not None:
         C = np.asarray(colors, float)
         if C.shape != (len(V), 3) or not (np.all(C >= 0) and np.all(C <= 1)):
@@ -199,7 +210,7 @@ def _kind_of(name: str) -> str:
 
 
 def write_glb(path, vertices, faces, *, normals=None, uv=None, texture=None, morph_targets=None, extra_meshes=None,
-              nodes=None, root_matrix=None, name: str = "result", extras: dict | None = None) -> Path:
+              nodes=None, root_matrix=None, name: str = "result", extras: dict | None = None, vertex_map=None) -> Path:
     """Write a mesh with morph targets, extra meshes and named nodes as a binary glTF (``.glb``), atomically.
 
     Parameters
@@ -218,6 +229,8 @@ def write_glb(path, vertices, faces, *, normals=None, uv=None, texture=None, mor
     root_matrix : (4, 4) the root node's transform (e.g. :func:`frame_to_gltf`); default identity
     name : the main mesh's and node's name
     extras : JSON-able dict put in the root node's extras
+    vertex_map : (n,) int, optional: each vertex's index in the mesh it was split from (along UV seams), written as
+        the vertex attribute :data:`VERTEX_MAP_ATTRIBUTE`, so that indices into that mesh (``landmarks.json``) still apply
 
     Returns
     -------
@@ -232,7 +245,7 @@ def write_glb(path, vertices, faces, *, normals=None, uv=None, texture=None, mor
     blob = _Blob(gl)
     children = []
     mat = _material(gl, blob, "skin", COLORS["skin"], texture)
-    m = _add_mesh(gl, blob, name, V, F, normals=normals, uv=uv, targets=morph_targets, material=mat)
+    m = _add_mesh(gl, blob, name, V, F, normals=normals, uv=uv, targets=morph_targets, material=mat, vertex_map=vertex_map)
     children.append(_add_node(gl, g.Node(name=name, mesh=m)))
     mats = {}
     for hname, spec in (extra_meshes or {}).items():

@@ -93,6 +93,9 @@ from facelift.surgery.verdict import NEAR_FACE, removed_mask_faces, verdict
 __all__ = ["FACE_KIND", "NEAR_FACE", "STAGES", "Deformation", "Result", "body_holes", "close_body", "consistent_cameras", "cp_sources", "person_cps", "reread_cps", "run",
            "triangulate_case"]
 
+#: an external CP the seam left snapped onto the body (``report.json`` ``seam_snapped_mm``) is warned of past this move (mm)
+SEAM_SNAP_WARN_MM = 5.0
+
 #: :func:`run`'s stages, in order (each timed under its name, and told to ``progress``)
 STAGES = ("close", "triangulate", "place", "refine", "looseness", "reread", "snap", "transform", "silhouette", "stereo", "cut", "bridge", "adapt", "fill", "repair",
           "compact", "checks")
@@ -484,10 +487,13 @@ def _refine(body, cp, placed: _Placed, *, max_levels, on_part: bool = True) -> _
             return dataclasses.replace(out, hull_edge=hull_edge)
     # the hull's slivers and zero-area faces in the head are repaired, not refined into more of them
     Vb, Fb, head, slivers = subdivide.repair_slivers(body.V, body.F, head)
-    refined = subdivide.refine_region(Vb, Fb, head, placed.target_edge, max_levels=max_levels)
+    refined = subdivide.refine_region(Vb, Fb, head, placed.target_edge, max_levels=max_levels, **REFINE_OPTIONS)
     return _Refined(head, slivers, refined, refined.V, refined.F, refined.region, hull_edge=hull_edge)
 
 
+#: keywords of :func:`facelift.surgery.subdivide.refine_region` for the ``refine`` stage (none: the paper's butterfly
+#: with the safe rule's defaults)
+REFINE_OPTIONS: dict = {}
 #: :func:`_refine_part` takes the faces reaching this many head heights (along up) below the head's lowest point
 REFINE_MARGIN = 0.5
 #: :func:`_refine_part` keeps its result if the changed faces lie this many (changed parent) edges above its part's rim height
@@ -520,7 +526,7 @@ def _refine_part(body, head, placed: _Placed, *, max_levels) -> _Refined | None:
     try:
         part = submesh.extract(body.V, body.F, region, lids=False)  # the guard below keeps the stages off its rim
         Vs, Fs, heads, slivers, alive = subdivide.repair_slivers(part.V, part.F, head[part.faces], return_alive=True)
-        refined = subdivide.refine_region(Vs, Fs, heads, placed.target_edge, max_levels=max_levels)
+        refined = subdivide.refine_region(Vs, Fs, heads, placed.target_edge, max_levels=max_levels, **REFINE_OPTIONS)
     except (submesh.PartError, MeshError):
         return None
     kept = np.flatnonzero(alive)
@@ -1741,6 +1747,14 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
                                     "height": h["height"]} for h in holes_closed]
     report["seam_snapped"] = [] if seam == "snap" else [
         T.cp_names[i] for i in np.flatnonzero(T.cp_external) if np.any(cp_final[i] != cp[i])]
+    moved = {T.cp_names[i]: float(np.linalg.norm(cp_final[i] - cp[i]) * 1000) for i in np.flatnonzero(T.cp_external)
+             if T.cp_names[i] in report["seam_snapped"]}
+    report["seam_snapped_mm"] = {k: round(v, 2) for k, v in moved.items()}
+    far = {k: v for k, v in moved.items() if v > SEAM_SNAP_WARN_MM}
+    if far:  # a measured CP moved onto the body by centimetres: the face there follows the hull, not the photographs
+        warnings.warn("seam: " + ", ".join(f"CP '{k}' moved {v:.0f} mm" for k, v in sorted(far.items(), key=lambda kv: -kv[1]))
+                      + " onto the body (the visual hull is that loose there; its seam could not be pulled to the CP):"
+                      " the face there follows the hull")
     used = s_["part"]
     report["head_part"] = {"used": used is not None, "note": part_note,
                            "faces": int(len(used.faces)) if used is not None else int(len(ref.F)),
