@@ -39,7 +39,7 @@ from facelift.io.case import MIN_ANCHORS, MIN_SPAN, placement_shortfall
 
 __all__ = ["inconsistent_cameras", "Triangulation", "SOURCES", "triangulate_dlt", "refine_points", "triangulate_cps", "triangulation_angles",
            "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "depth_from_surface", "click_rays", "hull_standoff", "into_hull", "place_cps",
-           "outside_hull", "predicted_sd",
+           "outside_hull", "predicted_sd", "ray_depth_profile", "level_depth", "level_sigma", "grazing_sigma", "similarity_with_rays",
            "placement_shortfall", "MIN_ANCHORS", "MIN_SPAN"]
 
 #: Where a CP's 3D position comes from (``Triangulation.source``).
@@ -527,8 +527,62 @@ def _rbf(A: np.ndarray, B: np.ndarray, width: float) -> np.ndarray:
     return np.exp(-d2 / (width * width))
 
 
+#: :func:`similarity_with_rays`: at most this many alternations (each a foot-point step and one Umeyama solve),
+#: and the relative change of the feet's positions (of the template's size) below which it stops
+RAY_FIT_ITERATIONS = 50
+RAY_FIT_TOL = 1e-9
+
+
+def similarity_with_rays(T_points: np.ndarray, X_points: np.ndarray, T_rays: np.ndarray, O: np.ndarray,
+                         D: np.ndarray, *, iterations: int = RAY_FIT_ITERATIONS):
+    """Least-squares similarity ``X ~ s R T + t`` from point pairs and from points known to lie on rays.
+
+    The anchors (CPs clicked in two photographs or more) give 3D pairs ``T_i -> X_i``; a CP clicked in one
+    photograph gives only its click's ray ``O_j + lam d_j``: the template point ``T_j`` must map onto it.
+    Minimises ``sum_i |s R T_i + t - X_i|^2 + sum_j dist(s R T_j + t, ray_j)^2`` (every click weighted alike,
+    as the click noise is) by alternation, as ICP does for point-to-line distances (Besl & McKay 1992;
+    Umeyama 1991 for each step): the mapped ``T_j``'s foot on its ray is its target, the similarity is refitted
+    to all the pairs, until the feet stop moving.  Each step lowers the sum, so it converges; it starts from
+    the anchors' own fit.  Along its ray a one-view CP pulls nothing (its foot is where it already is), so it
+    constrains what the anchors alone leave loose: the rotation and scale that carry the template's sides
+    (jaw, ears, neck), far from the central face the anchors cover.  Not in the paper (issue 11,
+    ``benchmarks/results/one_view3.md``).
+
+    Parameters
+    ----------
+    T_points, X_points : (k, 3) float, anchor pairs (k >= 3, not collinear)
+    T_rays : (q, 3) float, template points that lie on the rays ``O + lam D`` (q may be 0)
+    O, D : (q, 3) float, ray origins and unit directions
+
+    Returns
+    -------
+    ``(s, R, t)`` as :func:`facelift.surgery.pyramids.similarity_from_points`
+    """
+    from facelift.surgery.pyramids import similarity_from_points
+
+    T_points = np.asarray(T_points, float)
+    X_points = np.asarray(X_points, float)
+    s, R, t = similarity_from_points(T_points, X_points)
+    Tq = np.reshape(np.asarray(T_rays, float), (-1, 3))
+    if len(Tq) == 0:
+        return s, R, t
+    O = np.reshape(np.asarray(O, float), (-1, 3))
+    D = np.reshape(np.asarray(D, float), (-1, 3))
+    A = np.vstack([T_points, Tq])
+    size = float(np.linalg.norm(np.ptp(A, axis=0))) or 1.0
+    feet = None
+    for _ in range(int(iterations)):
+        P = s * Tq @ R.T + t
+        new = O + np.einsum("ij,ij->i", P - O, D)[:, None] * D
+        if feet is not None and np.max(np.abs(new - feet)) < RAY_FIT_TOL * size:
+            break
+        feet = new
+        s, R, t = similarity_from_points(A, np.vstack([X_points, feet]))
+    return s, R, t
+
+
 def fit_template_predictor(template_anchor: np.ndarray, person_anchor: np.ndarray, *, method: str = "rbf",
-                           width: float | None = None):
+                           width: float | None = None, rays=None):
     """Map template CP positions to the person's, fitted to the anchored CPs.
 
     Parameters
@@ -541,6 +595,9 @@ def fit_template_predictor(template_anchor: np.ndarray, person_anchor: np.ndarra
         on the anchors, which fades back to the similarity away from them)
     width : RBF width in template units (default 0.45 x the RMS radius of
         ``template_anchor``)
+    rays : ``(T_q (q, 3), O (q, 3), D (q, 3))``, optional: template points that lie on known rays (CPs
+        clicked in one photograph); the similarity is then fitted to the anchors and those rays together
+        (:func:`similarity_with_rays`), the residual field to the anchors alone
 
     Returns
     -------
@@ -563,7 +620,7 @@ def fit_template_predictor(template_anchor: np.ndarray, person_anchor: np.ndarra
         width = _RBF_WIDTH * float(np.sqrt(np.mean(np.sum((T - T.mean(0)) ** 2, axis=1))))
 
     def fit(Tk, Xk):
-        s, R, t = similarity_from_points(Tk, Xk)
+        s, R, t = similarity_from_points(Tk, Xk) if rays is None else similarity_with_rays(Tk, Xk, *rays)
         if method == "similarity":
             return lambda Q: s * Q @ R.T + t
         res = Xk - (s * Tk @ R.T + t)
@@ -659,7 +716,7 @@ def outside_hull(points: np.ndarray, hull) -> np.ndarray:
 
 
 def depth_on_ray(lam_pred: np.ndarray, sigma: np.ndarray, entry: np.ndarray,
-                 standoff: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+                 standoff: np.ndarray | float = 0.0, *, estimate: str = "mode") -> tuple[np.ndarray, np.ndarray]:
     """Depth of a one-view CP along its ray: the prediction, bounded by the visual hull.
 
     Parameters
@@ -670,10 +727,11 @@ def depth_on_ray(lam_pred: np.ndarray, sigma: np.ndarray, entry: np.ndarray,
     standoff : (r,) float or float, >= 0, how far behind ``entry`` the person
         is known to start along the ray (:func:`hull_standoff`; 0: the hull
         alone)
+    estimate : ``"mode"`` (default) or ``"mean"``: the bounded posterior's mode or mean
 
     Returns
     -------
-    lam : (r,) float, ``max(entry + standoff, lam_pred)``
+    lam : (r,) float, ``max(entry + standoff, lam_pred)`` (the mode), or ``lam_pred + sigma z`` (the mean)
     sd : (r,) float, standard deviation of the depth given the bound
 
     Notes
@@ -700,6 +758,10 @@ def depth_on_ray(lam_pred: np.ndarray, sigma: np.ndarray, entry: np.ndarray,
     z = np.where(np.isfinite(a), z, 0.0)
     aa = np.where(np.isfinite(a), a, 0.0)
     sd = sigma * np.sqrt(np.clip(1.0 + aa * z - z * z, 0.0, 1.0))
+    if estimate == "mean":
+        lam = np.where(bounded & np.isfinite(a), lam_pred + sigma * z, lam)
+    elif estimate != "mode":
+        raise ValueError(f"estimate must be 'mode' or 'mean', got {estimate!r}")
     return lam, sd
 
 
@@ -743,8 +805,8 @@ def hull_standoff(O: np.ndarray, D: np.ndarray, entry: np.ndarray, exit_: np.nda
     O, D : (r, 3) float, ray origins and unit directions
     entry, exit_ : (r,) float, the ray's first passage through the hull (:func:`hull_intervals`; NaN: none)
     hull : Mesh, closed, outward oriented
-    offset : float, >= 0, the hull's looseness (distance from the person's
-        skin out to the hull, :func:`facelift.surgery.deform.hull_offset_from_cps`)
+    offset : float or (r,) float, >= 0, the hull's looseness (distance from the person's
+        skin out to the hull, :func:`facelift.surgery.deform.hull_offset_from_cps`), one or one per ray
     normals : the hull's (pseudo)normals at the entry points ``O + entry D`` of the rays that hit
         it (``igl.signed_distance``'s ``N``, :func:`_hull_query`), if already asked
 
@@ -770,7 +832,8 @@ def hull_standoff(O: np.ndarray, D: np.ndarray, entry: np.ndarray, exit_: np.nda
     entry = np.asarray(entry, float)
     out = np.zeros(len(entry))
     ok = np.isfinite(entry)
-    if offset <= 0 or not ok.any():
+    offset = np.broadcast_to(np.asarray(offset, float), entry.shape)
+    if not np.any(offset[ok] > 0):
         return out
     if normals is None:
         E = O[ok] + entry[ok, None] * D[ok]
@@ -782,7 +845,7 @@ def hull_standoff(O: np.ndarray, D: np.ndarray, entry: np.ndarray, exit_: np.nda
         N = normals
     N = np.reshape(N, (-1, 3))
     cos = np.abs(np.einsum("ij,ij->i", N, D[ok])) / np.maximum(np.linalg.norm(N, axis=1), 1e-300)
-    s = offset / np.maximum(cos, _STANDOFF_MIN_COS)
+    s = np.maximum(offset[ok], 0.0) / np.maximum(cos, _STANDOFF_MIN_COS)
     half = 0.5 * (np.asarray(exit_, float)[ok] - entry[ok])
     out[ok] = np.where(np.isfinite(half), np.minimum(s, np.maximum(half, 0.0)), s)
     return out
@@ -834,7 +897,8 @@ def _triangulated_sigma_mm(tri: Triangulation, cameras: Mapping[str, Camera]) ->
 def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str, Sequence[float]]],
               names: Sequence[str], template_cps: np.ndarray, hull, *, given: Mapping[str, np.ndarray] | None = None,
               template_names: Sequence[str] | None = None, predictor: str = "rbf", warn_px: float = 3.0,
-              min_angle_deg: float = 5.0, hull_offset: float | str = "auto") -> Triangulation:
+              min_angle_deg: float = 5.0, hull_offset: float | str = "auto", template_normals: np.ndarray | None = None,
+              depth_rule: str = "mode", ray_fit: bool = False) -> Triangulation:
     """3D positions for the named CPs, whatever the number of photographs that show them.
 
     Paper III-A (triangulation), extended to CPs seen in fewer than two photographs.
@@ -853,6 +917,13 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
         CPs' bound; ``"auto"`` (default): the first quartile of the anchors'
         depths inside it (:func:`facelift.surgery.deform.hull_offset_from_cps`,
         capped at 3 % of their bounding-box diagonal); 0: the hull alone
+    template_normals : (c_t, 3) float, the template's unit normals at its CPs (rows as ``template_cps``), or
+        None: the one-view CPs' sigma along their ray from the grazing geometry (:func:`grazing_sigma`) instead
+        of the leave-one-out residuals' plain projection on the ray
+    depth_rule : ``"mode"`` (default: ``max(bound, prediction)``) or ``"mean"`` (the bounded posterior's mean,
+        :func:`depth_on_ray`)
+    ray_fit : fit the template -> person similarity to the anchors and the one-view CPs' rays together
+        (:func:`similarity_with_rays`) instead of the anchors alone
 
     Returns
     -------
@@ -901,17 +972,27 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     anchor_names = list(given) + list(tri.names)
     T_anchor = template_cps[[row[n] for n in anchor_names]]
     X_anchor = np.vstack([np.reshape([given[n] for n in given], (-1, 3)), tri.X])
-    predict, loo_all = fit_template_predictor(T_anchor, X_anchor, method=predictor)
+    O, D, J = _click_rays(cameras, points_2d, one, views)
+    rays = (template_cps[[row[n] for n in one]], O, D) if (ray_fit and one) else None
+    predict, loo_all = fit_template_predictor(T_anchor, X_anchor, method=predictor, rays=rays)
     loo = loo_all[np.all(np.isfinite(loo_all), axis=1)]
     warnings = list(tri.warnings)
 
-    O, D, J = _click_rays(cameras, points_2d, one, views)
     X_one = np.zeros((len(one), 3))
     sd_one = np.zeros(len(one))
     if one:
         Xp = predict(template_cps[[row[n] for n in one]])
         lam_pred = np.einsum("ij,ij->i", Xp - O, D)
         sigma = np.sqrt(np.mean((loo @ D.T) ** 2, axis=0)) if len(loo) else np.full(len(one), np.nan)
+        if template_normals is not None and len(loo):
+            from facelift.surgery.pyramids import similarity_from_points
+
+            ok_loo = np.all(np.isfinite(loo_all), axis=1)
+            _s, Rs, _t = similarity_from_points(T_anchor, X_anchor)
+            tn = np.asarray(template_normals, float)
+            N_a = tn[[row[n] for n in anchor_names]][ok_loo] @ Rs.T
+            N_c = tn[[row[n] for n in one]] @ Rs.T
+            sigma = grazing_sigma(loo_all[ok_loo], N_a, N_c, D)
         entry, exit_ = hull_intervals(ray_mesh_hits(O, D, hull.V, hull.F))
         # the anchors' depths (the hull's looseness), the rays' entry normals and the unclicked CPs' closest
         # points: one signed-distance query of the hull (its tree built once, not three times)
@@ -922,7 +1003,7 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
             hull, X_anchor if auto else np.zeros((0, 3)), O[hit] + entry[hit, None] * D[hit], X_none)
         offset = _hull_offset(hull_offset, X_anchor, hull, depths=S_a if auto else None)
         standoff = hull_standoff(O, D, entry, exit_, hull, offset, normals=N_e)
-        lam, sd_one = depth_on_ray(lam_pred, sigma, entry, standoff)
+        lam, sd_one = depth_on_ray(lam_pred, sigma, entry, standoff, estimate=depth_rule)
         X_one = O + lam[:, None] * D
         for i in np.flatnonzero(~np.isfinite(entry)):
             warnings.append(f"CP '{one[i]}': its ray in view '{views[J[i]]}' misses the visual hull "
@@ -955,6 +1036,41 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     sig = np.concatenate([_triangulated_sigma_mm(tri, cameras), 1e3 * sd_one, 1e3 * sd_none])
     out = Triangulation(all_names, views, X, err, ang, warnings, source, sig)
     return _in_order(out, names, cameras, recompute_sigma=False)
+
+
+def grazing_sigma(loo: np.ndarray, normals_anchor: np.ndarray, normals_query: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """(r,) one standard deviation (metres) of a predicted CP's depth along its click's ray, from the grazing geometry.
+
+    The predictor's leave-one-out residuals ``r_i`` (:func:`fit_template_predictor`) are split at each anchor
+    into their part along the surface's normal ``n_i`` and across it (sliding along the skin):
+    ``s_n^2 = mean (r_i . n_i)^2``, ``s_t^2 = mean |r_i - (r_i . n_i) n_i|^2 / 2`` (two tangent directions).
+    A ray meeting the skin at ``cos = |n . d|`` sees ``s_n`` shrunk by ``cos`` and the sliding by ``sin``:
+    ``sigma^2 = s_n^2 cos^2 + s_t^2 (1 - cos^2)``.  Head-on it is the normal error; along a grazing ray the
+    sliding (a jaw or neck CP placed a centimetre along the skin) is all depth error.  The plain projection
+    ``mean (r_i . d)^2`` mixes the anchors' own directions and measured 0.79 of the error's RMS on the tuning
+    captures (this 0.89, ``benchmarks/results/one_view3.md``).
+
+    Parameters
+    ----------
+    loo : (k, 3) float, finite leave-one-out residuals
+    normals_anchor : (k, 3) float, the surface's normals at those anchors (the template's, turned onto the person)
+    normals_query : (r, 3) float, the surface's normals at the CPs; D : (r, 3) float, their rays' unit directions
+    """
+    r = np.asarray(loo, float)
+    Na = _unit(normals_anchor)
+    Nq = _unit(normals_query)
+    if len(r) == 0:
+        return np.full(len(Nq), np.nan)
+    rn = np.einsum("ij,ij->i", r, Na)
+    sn2 = float(np.mean(rn ** 2))
+    st2 = float(np.mean(np.maximum(np.einsum("ij,ij->i", r, r) - rn ** 2, 0.0))) / 2.0
+    c2 = np.einsum("ij,ij->i", Nq, np.asarray(D, float)) ** 2
+    return np.sqrt(sn2 * c2 + st2 * (1.0 - c2))
+
+
+def _unit(N) -> np.ndarray:
+    N = np.reshape(np.asarray(N, float), (-1, 3))
+    return N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
 
 
 def predicted_sd(template_anchor, loo, template_query) -> np.ndarray:
@@ -1024,3 +1140,95 @@ def _shortfall_message(short: str, one: Sequence[str], none: Sequence[str]) -> s
     if none:
         parts.append("clicked in none: " + ", ".join(none))
     return f"points_2d: {short} to place the mask; click more CPs in a second photograph ({'; '.join(parts)})"
+
+
+# --------------------------------------------------------------------------
+# The depth of a one-view CP where its ray grazes the hull (issue 11, benchmarks/results/one_view3.md)
+
+#: :func:`ray_depth_profile`'s sampling step along each ray, as a fraction of the ray's passage through the hull
+#: (and at most this many samples a ray)
+PROFILE_SAMPLES = 256
+
+
+def ray_depth_profile(O: np.ndarray, D: np.ndarray, entry: np.ndarray, exit_: np.ndarray, hull, *,
+                      samples: int = PROFILE_SAMPLES) -> tuple[np.ndarray, np.ndarray]:
+    """How deep inside the visual hull each ray runs: ``(lam (r, s), depth (r, s))`` over its first passage.
+
+    ``depth`` is minus the hull's signed distance (positive inside) at ``O + lam D``, ``lam`` evenly spaced from
+    ``entry`` to ``exit_`` (``samples`` points; NaN rows for a ray that misses the hull or has no exit).
+    One signed-distance query of the hull for every sample (``igl.signed_distance``, pseudonormal sign).
+    """
+    entry = np.asarray(entry, float)
+    exit_ = np.asarray(exit_, float)
+    r = len(entry)
+    ok = np.isfinite(entry) & np.isfinite(exit_) & (exit_ > entry)
+    t = np.linspace(0.0, 1.0, samples)
+    lam = np.full((r, samples), np.nan)
+    depth = np.full((r, samples), np.nan)
+    if not ok.any():
+        return lam, depth
+    lam[ok] = entry[ok, None] + t[None] * (exit_ - entry)[ok, None]
+    Q = O[ok, None, :] + lam[ok][:, :, None] * D[ok, None, :]
+    S = _hull_query(hull, Q.reshape(-1, 3))[0][0]
+    depth[ok] = -np.reshape(S, (-1, samples))
+    return lam, depth
+
+
+def _first_reach(lam: np.ndarray, depth: np.ndarray, level: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(lam_at, reached)``: where each profile row first reaches ``level`` (linear between samples); NaN / False
+    where it never does."""
+    r, s = depth.shape
+    above = np.nan_to_num(depth, nan=-np.inf) >= level[:, None]
+    reached = above.any(axis=1)
+    k = np.argmax(above, axis=1)
+    km = np.maximum(k - 1, 0)
+    rows = np.arange(r)
+    d0, d1 = depth[rows, km], depth[rows, k]
+    l0, l1 = lam[rows, km], lam[rows, k]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f = np.where((k > 0) & (d1 > d0), (level - d0) / (d1 - d0), 1.0)
+    out = np.where(reached, l0 + np.clip(f, 0.0, 1.0) * (l1 - l0), np.nan)
+    return out, reached
+
+
+def level_depth(profile, looseness: np.ndarray) -> np.ndarray:
+    """(r,) the depth ``lam`` along each ray of its first point ``looseness`` inside the hull (the hull shrunk by it).
+
+    A visual hull contains the person (Laurentini 1994) and is ``L`` too big where its looseness is ``L``: the
+    person's skin is the hull's inner level set at ``L``, and a ray through the skin (a click) meets it first
+    where the ray gets ``L`` deep.  A ray that never gets that deep (it grazes the shrunk hull, or the
+    looseness is overestimated) gets the depth of its deepest point: the nearest it comes.  NaN where
+    ``profile`` has no samples (the ray misses the hull).
+
+    Parameters
+    ----------
+    profile : ``(lam, depth)`` (r, s), :func:`ray_depth_profile`
+    looseness : (r,) float, metres, >= 0
+    """
+    lam, depth = profile
+    L = np.asarray(looseness, float)
+    at, reached = _first_reach(lam, depth, L)
+    deepest = np.nanargmax(np.nan_to_num(depth, nan=-np.inf), axis=1)
+    return np.where(reached, at, lam[np.arange(len(L)), deepest])
+
+
+def level_sigma(profile, looseness: np.ndarray, looseness_sd: np.ndarray) -> np.ndarray:
+    """(r,) one standard deviation (metres) of :func:`level_depth` along each ray, from the looseness' own.
+
+    Half the length of the ray's first passage through the hull's slab between the level sets
+    ``L - sd`` and ``L + sd`` (``sd = looseness_sd``): where the ray crosses the skin head-on this is
+    ``sd / cos`` (``cos`` between the ray and the skin's normal); where it grazes it, the slab is long
+    and so is the sigma; where the ray never gets ``L + sd`` deep, the slab runs to where the ray leaves the
+    ``L - sd`` level set again (its far side).  NaN where the ray never gets ``L - sd`` deep or misses the hull.
+    """
+    lam, depth = profile
+    L = np.asarray(looseness, float)
+    sd = np.asarray(looseness_sd, float) * np.ones_like(L)
+    lo, ok_lo = _first_reach(lam, depth, np.maximum(L - sd, 0.0))
+    hi, ok_hi = _first_reach(lam, depth, L + sd)
+    # never L + sd deep: the far side of the L - sd slab (the last sample still that deep)
+    inside = np.nan_to_num(depth, nan=-np.inf) >= np.maximum(L - sd, 0.0)[:, None]
+    last = lam.shape[1] - 1 - np.argmax(inside[:, ::-1], axis=1)
+    far = lam[np.arange(len(L)), last]
+    hi = np.where(ok_hi, hi, far)
+    return np.where(ok_lo, 0.5 * (hi - lo), np.nan)
