@@ -135,22 +135,6 @@ METHODS = {
     "pyramids_hull_loose_body7": ("the default with the body's band 7 cm wide", {"deform_options": {"looseness_body": 0.07}}),
     "pyramids_hull_cpmean": ("the default with the one-view CPs at their bounded posterior's mean along the ray "
                              "(pipeline.CP_DEPTH_RULE 'mean'; the mode: the default)", {"_pipeline": {"CP_DEPTH_RULE": "mean"}}),
-    "pyramids_hull_cpmean_graz": ("pyramids_hull_cpmean with the sigma from the grazing geometry "
-                                  "(triangulate.grazing_sigma, pipeline.CP_SIGMA_GRAZING)",
-                                  {"_pipeline": {"CP_DEPTH_RULE": "mean", "CP_SIGMA_GRAZING": True}}),
-    "pyramids_hull_graz": ("the default with the one-view CPs' sigma from the grazing geometry (reported; the depth is "
-                           "the mode either way)", {"_pipeline": {"CP_SIGMA_GRAZING": True}}),
-    "pyramids_hull_free1": ("the default with the hull's constraint fading over 1 % of the mask's diagonal round "
-                            "the one-view seam CPs (4 %: the others; pipeline.ONE_VIEW_FREE)",
-                            {"_pipeline": {"ONE_VIEW_FREE": {"falloff": 0.01, "seam_only": True}}}),
-    "pyramids_hull_free2": ("the same over 2 %", {"_pipeline": {"ONE_VIEW_FREE": {"falloff": 0.02, "seam_only": True}}}),
-    "pyramids_hull_free1_all": ("the same over 1 % round every one-view CP",
-                                {"_pipeline": {"ONE_VIEW_FREE": {"falloff": 0.01, "seam_only": False}}}),
-    "pyramids_hull_below_mean": ("the default with the one-view CPs below the barycenter at their bounded "
-                                 "posterior's mean (pipeline.ONE_VIEW_BELOW 'mean')", {"_pipeline": {"ONE_VIEW_BELOW": "mean"}}),
-    "pyramids_hull_below_read": ("the default with the one-view CPs below the barycenter no nearer than the "
-                                 "looseness read in the photographs behind the hull's entry (ONE_VIEW_BELOW 'readings')",
-                                 {"_pipeline": {"ONE_VIEW_BELOW": "readings"}}),
     "pyramids_hull_rayfit": ("the default with the template -> person similarity fitted to the anchors and the "
                              "one-view CPs' rays together (triangulate.similarity_with_rays, pipeline.CP_RAY_FIT)",
                              {"_pipeline": {"CP_RAY_FIT": True}}),
@@ -158,8 +142,6 @@ METHODS = {
                                "CP_RAY_FIT)", {"_pipeline": {"CP_RAY_FIT": False}}),
     "pyramids_hull_rayfit_mean": ("pyramids_hull_rayfit with the one-view CPs at their bounded posterior's mean",
                                   {"_pipeline": {"CP_RAY_FIT": True, "CP_DEPTH_RULE": "mean"}}),
-    "pyramids_hull_rayfit_below_mean": ("pyramids_hull_rayfit with the one-view CPs below the barycenter at their "
-                                        "bounded posterior's mean", {"_pipeline": {"CP_RAY_FIT": True, "ONE_VIEW_BELOW": "mean"}}),
     "pyramids_hull_refine": ("pyramids_hull_nosil + --refine-holes (Liepa refinement and fairing)",
                              {"refine_holes": True, "silhouette": False, "stereo": False}),
 }

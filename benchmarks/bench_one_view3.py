@@ -56,12 +56,6 @@ def attribute(d: Path) -> list[dict]:
     (_, _, N_e), = tr._hull_query(hull, O + np.nan_to_num(entry)[:, None] * D)
     off_cp = tr._hull_offset("auto", cp[anchors], hull, depths=S_a)  # place_cps' offset (the anchors' first quartile)
     standoff = tr.hull_standoff(O, D, entry, exit_, hull, off_cp, normals=N_e[np.isfinite(entry)])
-    from facelift.geometry.mesh import vertex_normals
-
-    graz = tr.place_cps(case.cameras, case.points_2d, [n for n in T.cp_names if n not in case.points_3d],
-                        T.cp_positions(), hull, given=case.points_3d, template_names=T.cp_names,
-                        template_normals=vertex_normals(T.mesh.V, T.mesh.F)[T.cp_vertex])
-    sig_graz = dict(zip(graz.names, graz.sigma_mm))
     prof = tr.ray_depth_profile(O, D, entry, exit_, hull)
     lev = tr.level_depth(prof, Lr)
     sig_lev = tr.level_sigma(prof, Lr, 0.5 * Lr)
@@ -77,7 +71,7 @@ def attribute(d: Path) -> list[dict]:
                 "prediction")
         rows.append({"capture": d.name, "cp": n, "seam": bool(T.cp_external[i]), "view": views[J[k]],
                      "sigma_mm": src[n]["sigma_mm"], "incidence_deg": float(np.degrees(np.arccos(np.clip(cos[k], 0, 1)))),
-                     "sigma_grazing_mm": sig_graz[n], "rule": rule,
+                     "rule": rule,
                      "entry_to_truth_mm": 1e3 * (lam_t - entry[k]), "truth_inside_mm": -1e3 * float(S_t[k]),
                      "read_looseness_mm": 1e3 * float(Lr[k]), "offset_mm": 1e3 * offset,
                      "slab_mm": 1e3 * float(exit_[k] - entry[k]),
@@ -96,7 +90,7 @@ def main(argv):
     rows = []
     for d in map(Path, argv):
         rows += attribute(d)
-    cols = ["capture", "cp", "view", "incidence_deg", "sigma_mm", "sigma_grazing_mm", "rule", "along_mm", "across_mm", "reread_along_mm",
+    cols = ["capture", "cp", "view", "incidence_deg", "sigma_mm", "rule", "along_mm", "across_mm", "reread_along_mm",
             "entry_to_truth_mm", "truth_inside_mm", "read_looseness_mm", "max_inside_mm", "level_along_mm",
             "level_sigma_mm"]
     print("| " + " | ".join(cols) + " |")
@@ -113,9 +107,9 @@ def main(argv):
             a = np.abs([r[k] for r in s])
             print(f"{'seam' if seam else 'inner'} {k}: median |.| {np.median(a):.2f}, mean {a.mean():.2f}, max {a.max():.2f} (n={len(s)})")
     e = np.array([r["along_mm"] for r in rows])
-    for k in ("sigma_mm", "sigma_grazing_mm"):
-        z = e / np.array([r[k] for r in rows])
-        print(f"{k}: RMS of along-ray error / sigma {np.sqrt(np.mean(z ** 2)):.2f}, |z| > 2: {int(np.sum(np.abs(z) > 2))} of {len(z)}")
+    z = e / np.array([r["sigma_mm"] for r in rows])
+    print(f"sigma_mm (place_cps' claim): RMS of along-ray error / sigma {np.sqrt(np.mean(z ** 2)):.2f}, |z| > 2: "
+          f"{int(np.sum(np.abs(z) > 2))} of {len(z)}, |z| > 3: {int(np.sum(np.abs(z) > 3))}")
     if out is not None:
         out.write_text(json.dumps(rows, indent=1))
     return 0

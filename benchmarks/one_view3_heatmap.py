@@ -4,7 +4,7 @@
 
 Runs the default pipeline on a capture of :mod:`bench_accuracy_raw` (a folder with ``case.json`` and
 ``ground_truth/``) and again with ``--after``'s :mod:`facelift.surgery.pipeline` module constants (a JSON object,
-e.g. ``'{"ONE_VIEW_FREE": {"falloff": 0.01, "seam_only": true}}'``; restored after), colours the true face by the
+e.g. ``'{"CP_RAY_FIT": true}'``; restored after), colours the true face by the
 distance to each result (:func:`facelift.evaluation.evaluate.face_errors`, the photographs' visibility) and draws
 them side by side from the side and from under the chin, on one colour scale; the one-view CPs are dotted.
 """

@@ -79,23 +79,37 @@ def test_a_ray_that_misses_the_hull_has_no_depth(hull):
     assert np.isnan(tr.level_sigma(prof, np.array([L]), np.array([0.001])))[0]
 
 
-def test_grazing_sigma_is_the_normal_error_head_on_and_the_sliding_along_a_grazing_ray():
-    rng = np.random.default_rng(0)
-    k = 4000
-    N = rng.normal(size=(k, 3))
-    N /= np.linalg.norm(N, axis=1, keepdims=True)
-    # residuals: 1 mm along each anchor's normal, 5 mm (per direction) across it
-    T1 = np.cross(N, [0.0, 0.0, 1.0])
-    T1 /= np.linalg.norm(T1, axis=1, keepdims=True)
-    T2 = np.cross(N, T1)
-    r = (0.001 * rng.normal(size=k))[:, None] * N + 0.005 * (rng.normal(size=k)[:, None] * T1 + rng.normal(size=k)[:, None] * T2)
-    n = np.array([[0.0, 0.0, 1.0]] * 3)
-    ang = np.radians([0.0, 60.0, 89.0])
-    D = np.stack([np.sin(ang), np.zeros(3), np.cos(ang)], axis=1)
-    sig = tr.grazing_sigma(r, N, n, D)
-    want = np.sqrt((0.001 * np.cos(ang)) ** 2 + (0.005 * np.sin(ang)) ** 2)
-    assert np.allclose(sig, want, rtol=0.06)
-    assert sig[0] < sig[1] < sig[2]
+def test_standoff_sd_is_the_looseness_spread_over_the_floored_cosine():
+    dep = np.array([0.001, 0.002, 0.003, 0.004, 0.005])  # IQR 2 mm
+    cos = np.array([1.0, 0.5, 0.1])
+    sd = tr.standoff_sd(dep, cos)
+    assert np.allclose(sd, 0.002 / 1.349 / np.array([1.0, 0.5, 0.3]))
+    assert np.isnan(tr.standoff_sd(dep[:1], cos)).all()
+
+
+def test_an_uncertain_bound_gives_an_honest_sd_that_grows_as_the_ray_grazes():
+    from scipy.stats import norm
+
+    sigma = 0.003
+    # the prediction 10 mm in front of the bound: the CP sits on the bound, which the old sd took as exact
+    lam_pred, b = np.array([1.0]), np.array([1.01])
+    lam, sd_exact = tr.depth_on_ray(lam_pred, np.array([sigma]), b, 0.0)
+    assert lam[0] == pytest.approx(1.01) and sd_exact[0] < 0.3 * sigma  # ~ sigma / a: claims 0.7 mm
+    dep = np.array([0.001, 0.002, 0.003, 0.004, 0.005])
+    cos = np.array([1.0, 0.7, 0.5, 0.3])
+    sb = tr.standoff_sd(dep, cos)
+    entry = np.full(4, 1.005)  # the hull's own entry 5 mm in front of the bound (the stand-off 5 mm)
+    lam2, sd = tr.depth_on_ray(np.full(4, 1.0), np.full(4, sigma), entry, 0.005, bound_sd=sb)
+    assert np.allclose(lam2, 1.01)  # the placed depth is unchanged
+    assert np.all(np.diff(sd) > 0) and sd[0] > 0.5 * sb[0]
+    # far from the bound the prediction's own sd; an exact bound (tiny sd) the RMS about the truncated mode
+    _, sd_far = tr.depth_on_ray(np.array([1.1]), np.array([sigma]), np.array([1.0]), 0.0, bound_sd=np.array([0.001]))
+    assert sd_far[0] == pytest.approx(sigma, rel=0.01)
+    _, sd_hard = tr.depth_on_ray(np.array([1.0]), np.array([sigma]), np.array([1.0]), 0.002, bound_sd=np.array([1e-7]))
+    a = 0.002 / sigma
+    z = norm.pdf(a) / norm.sf(a)
+    want = np.sqrt(sigma ** 2 * (1 + a * z - z * z) + (sigma * z - 0.002) ** 2)  # var + (mean - mode)^2
+    assert sd_hard[0] == pytest.approx(want, rel=0.02)
 
 
 def test_depth_on_ray_mean_lies_behind_the_mode_and_is_the_prediction_far_from_the_bound():

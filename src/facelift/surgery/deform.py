@@ -126,21 +126,6 @@ def _smoothstep(x):
     return x * x * (3.0 - 2.0 * x)
 
 
-def _cp_fade_distance(P, cps, radius, free=None, free_radius=0.0) -> np.ndarray:
-    """(n,) each point's distance to the nearest CP in units of that CP's fade radius (``radius``; ``free_radius``
-    for the corners of ``cps`` that match a row of ``free``)."""
-    is_free = np.zeros(len(cps), bool)
-    if free is not None and len(np.reshape(free, (-1, 3))) and free_radius > 0:
-        d, _ = cKDTree(np.reshape(np.asarray(free, float), (-1, 3))).query(cps)
-        is_free = d <= 1e-9 * max(radius, 1e-300) + 1e-12
-    out = np.full(len(P), np.inf)
-    if (~is_free).any():
-        out = cKDTree(cps[~is_free]).query(P)[0] / radius
-    if is_free.any():
-        out = np.minimum(out, cKDTree(cps[is_free]).query(P)[0] / free_radius)
-    return out
-
-
 def _outer_band_distance(P, F):
     """(n,) shortest edge-path length from each vertex of (P, F) to its longest boundary loop."""
     loops = boundary_loops(F)
@@ -159,7 +144,7 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
                        outward_tol=0.001, outward_spread=0.008, outward_max=0.006, outward_cp_radius=0.006,
                        outward_kappa=0.015, outward_local=0.0, outward_hold=1.0, outward_ties=None,
                        looseness=None, looseness_width=0.02, looseness_weight=1.0, looseness_band=0.05, looseness_below=None,
-                       hull_smooth=0.0, cp_free=None, cp_free_falloff=0.0, return_outward=False):
+                       hull_smooth=0.0, return_outward=False):
     """Paper III-B pyramids, then the visual-hull constraint: no part of the face outside the hull.
 
     An improvement of ours (not in the paper).  A visual hull contains the
@@ -264,12 +249,6 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         projection copies either into the face.  0 (default here): none;
         the pipeline passes the input hull's own facet size
         (``pipeline.HULL_SMOOTH`` times the median edge of the head's faces).
-    cp_free : (k, 3) float, optional
-        CPs (positions among ``bases_new``' corners) whose depth is uncertain (clicked in one photograph, on a
-        grazing ray: :func:`facelift.surgery.triangulate.grazing_sigma`): the correction fades to zero over
-        ``cp_free_falloff`` (a fraction of the mask diagonal, > 0) round them instead of ``cp_falloff``, so that
-        the hull's constraint, not the CP, holds the mask beside them; the CP itself is kept (the fade is 0 on it).
-        Rows matching no corner are ignored.
     return_outward : bool
         Also return the mask-wide part of the displacement: what the same call
         point by point (``F`` empty) lacks, the outward pull and the smoothing's
@@ -362,8 +341,9 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         D = smooth_field(P, F, D, hull_smooth, fairing=fairing)
     fade = 1.0
     if cp_falloff > 0:
-        fade = _smoothstep(_cp_fade_distance(P, cps, cp_falloff * diag, cp_free, cp_free_falloff * diag))[:, None]
-        D = D * fade  # (also for the point-wise clamp, below)
+        d_cp, _ = cKDTree(cps).query(P)
+        fade = _smoothstep(d_cp / (cp_falloff * diag))[:, None]  # (also for the point-wise clamp, below)
+        D = D * fade
     D_out = np.zeros_like(P)
     if outward:
         if tightness is None or len(F) == 0:

@@ -255,25 +255,19 @@ def triangulate_case(case, *, predictor: str = "rbf"):
     if not names:  # every CP is in points_3d: nothing to place, possibly no clicks at all
         views = tuple(sorted(case.points_2d))
         return Triangulation((), views, np.zeros((0, 3)), np.zeros((0, len(views))), np.zeros(0), [])
-    normals = None
-    if CP_SIGMA_GRAZING:
-        from facelift.geometry.mesh import vertex_normals
-
-        normals = vertex_normals(T.mesh.V, T.mesh.F)[T.cp_vertex]
     return place_cps(case.cameras, case.points_2d, names, T.cp_positions(), case.body,
                      given=case.points_3d, template_names=T.cp_names, predictor=predictor,
-                     template_normals=normals, depth_rule=CP_DEPTH_RULE, ray_fit=CP_RAY_FIT)
+                     depth_rule=CP_DEPTH_RULE, ray_fit=CP_RAY_FIT)
 
 
-#: :func:`triangulate_case`: the one-view CPs' sigma along their ray from the grazing geometry
-#: (:func:`facelift.surgery.triangulate.grazing_sigma`; False: the leave-one-out residuals' projection on the ray),
-#: and their depth: the bounded posterior's ``"mode"`` or ``"mean"`` (:func:`facelift.surgery.triangulate.depth_on_ray`);
-#: benchmarks/results/one_view3.md
-CP_SIGMA_GRAZING = False
+#: :func:`triangulate_case`: the one-view CPs' depth on their ray, the bounded posterior's ``"mode"`` (the default)
+#: or ``"mean"`` (:func:`facelift.surgery.triangulate.depth_on_ray`; measured worse: tuning t102 1.12 -> 1.36 mm,
+#: benchmarks/results/one_view3.md)
 CP_DEPTH_RULE = "mode"
 #: :func:`triangulate_case`: the template -> person similarity that predicts the CPs not triangulated fitted to
 #: the anchors and to the rays of the CPs clicked in one photograph (:func:`facelift.surgery.triangulate.similarity_with_rays`);
-#: False: to the anchors alone (benchmarks/results/one_view3.md)
+#: False (the default): to the anchors alone.  Measured: the one-view CPs nearer the truth on the tuning captures
+#: (1.67 -> 1.48 mm median) but not on the evaluation ones, and the face worse there (benchmarks/results/one_view3.md)
 CP_RAY_FIT = False
 
 
@@ -1140,78 +1134,6 @@ def _reread_depths(case, T, tri, cp, placed: _Placed, ref: _Refined, part, opts)
     return out, {"enabled": True, "moved": {n: round(1e3 * float(m), 3) for n, m in zip(names, moves) if abs(m) > 1e-6}}
 
 
-#: :func:`_one_view_below`: how the CPs clicked in one photograph below the face's barycenter are put on their
-#: ray: None (off: as :func:`triangulate_case` put them), ``"mean"`` (the bounded posterior's mean, not its mode) or
-#: ``"readings"`` (no nearer than the hull's looseness read in the photographs behind its entry, not the CP-wide
-#: offset); benchmarks/results/one_view3.md
-ONE_VIEW_BELOW = None
-
-
-def _one_view_below(case, T, tri, cp, placed: _Placed, deform_options):
-    """``(cp, report)``: the one-view CPs below the barycenter re-placed on their rays (:data:`ONE_VIEW_BELOW`).
-
-    Below the face the visual hull is carved by cameras that graze the neck, and the true neck lies deeper
-    inside it than the CPs' offset says (benchmarks/results/neck.md); a CP's ray there grazes the hull too,
-    so the bound ``entry + offset / cos`` falls short.  ``"readings"``: the stand-off at the looseness the
-    photographs read on the hull's outline round the CP (:func:`_hull_looseness`, their local mean
-    :func:`facelift.surgery.deform.local_looseness`) where that is more than the offset; ``"mean"``: the
-    truncated normal's mean (:func:`facelift.surgery.triangulate.depth_on_ray`).  Not in the paper (issue 11).
-    """
-    from facelift.surgery import triangulate as tr
-
-    one = _one_view(case, T, tri)
-    if len(one):
-        one = one[(T.barycenter(cp) - cp[one]) @ np.asarray(placed.up, float) > 0]
-    if len(one) == 0:
-        return cp, {"moved": {}}
-    names = [T.cp_names[i] for i in one]
-    out = np.array(cp, dtype=float, copy=True)
-    O, D, _ = tr.click_rays(case.cameras, case.points_2d, names, tuple(sorted(case.points_2d)))
-    lam0 = np.einsum("ij,ij->i", cp[one] - O, D)
-    if ONE_VIEW_BELOW == "mean":
-        t2 = tr.place_cps(case.cameras, case.points_2d, [n for n in T.cp_names if n not in case.points_3d],
-                          T.cp_positions(), case.body, given=case.points_3d, template_names=T.cp_names,
-                          depth_rule="mean", ray_fit=CP_RAY_FIT)
-        row = {n: i for i, n in enumerate(t2.names)}
-        out[one] = t2.X[[row[n] for n in names]]
-    elif ONE_VIEW_BELOW == "readings":
-        samples = (deform_options or {}).get("looseness")
-        if not isinstance(samples, tuple) or len(samples[0]) == 0:
-            return cp, {"moved": {}, "note": "no readings"}
-        entry, exit_ = tr.hull_intervals(tr.ray_mesh_hits(O, D, case.body.V, case.body.F))
-        src = {r["cp"]: r["source"] for r in tri.table()}
-        anchors = cp[[src.get(n) == "triangulated" for n in T.cp_names]]
-        offset = tr._hull_offset("auto", anchors, case.body)
-        L = deform_mod.local_looseness(cp[one], samples[0], np.clip(samples[1], 0.0, None),
-                                       width=_HULL_WARP_DEFAULTS["looseness_width"], prior=offset,
-                                       prior_weight=_HULL_WARP_DEFAULTS["looseness_weight"])
-        so = tr.hull_standoff(O, D, entry, exit_, case.body, np.maximum(L, offset))
-        lam = np.where(np.isfinite(entry), np.fmax(lam0, entry + so), lam0)
-        out[one] = O + lam[:, None] * D
-    else:
-        raise ValueError(f"ONE_VIEW_BELOW must be None, 'mean' or 'readings', got {ONE_VIEW_BELOW!r}")
-    moves = np.einsum("ij,ij->i", out[one] - cp[one], D)
-    return out, {"moved": {n: round(1e3 * float(m), 3) for n, m in zip(names, moves) if abs(m) > 1e-6}}
-
-
-#: :func:`_free_one_view`: the one-view CPs (``seam_only``: those on the seam) round which the hull's constraint
-#: fades over ``falloff`` (a fraction of the mask's diagonal; 0: off, the CPs fade as the others, ``cp_falloff``);
-#: benchmarks/results/one_view3.md
-ONE_VIEW_FREE = {"falloff": 0.0, "seam_only": True}
-
-
-def _free_one_view(case, T, tri, cp, deform_options):
-    """``deform_options`` with ``cp_free``: the CPs clicked in one photograph whose depth along a grazing ray the
-    template guessed (:func:`facelift.surgery.deform.pyramids_hull_warp`'s ``cp_free``): the hull, not they, holds
-    the mask beside them.  Not in the paper (issue 11)."""
-    one = _one_view(case, T, tri)
-    if ONE_VIEW_FREE.get("seam_only", True):
-        one = one[np.asarray(T.cp_external, bool)[one]]
-    if len(one) == 0:
-        return deform_options
-    return {**(deform_options or {}), "cp_free": cp[one], "cp_free_falloff": float(ONE_VIEW_FREE["falloff"])}
-
-
 def reread_cps(case):
     """``(tri, cp, cp_reread, report)``: :func:`run`'s stages up to ``reread`` with its defaults (the default
     deformer, seam pull, silhouette fit and stereo), for looking at the re-read of the one-view CPs' depths
@@ -1701,18 +1623,12 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
                 hole_weight=hole_weight, refine_holes=refine_holes, check_intersections=check_intersections,
                 silhouette=sil_on, silhouette_options=silhouette_options,
                 stereo=st_on, stereo_options=stereo_options, photos=photos)
-    if ONE_VIEW_BELOW and deform == "pyramids_hull":
-        cp, below_report = _one_view_below(case, T, tri, cp, placed, deform_options)
-        tri = _with_positions(tri, T, cp)
-        loose_report["one_view_below"] = below_report
     reread_on = (CP_REREAD_DEFAULT and (sil_on or st_on)) if cp_reread is None else bool(cp_reread)
     reread_report = {"enabled": False}
     if reread_on:
         with timer.stage("reread"):
             cp, reread_report = _reread_depths(case, T, tri, cp, placed, ref, part, opts)
             tri = _with_positions(tri, T, cp)
-    if ONE_VIEW_FREE["falloff"] > 0 and deform == "pyramids_hull":
-        opts["deform_options"] = _free_one_view(case, T, tri, cp, opts["deform_options"])
     s_ = None
     if part is not None:
         try:

@@ -39,7 +39,7 @@ from facelift.io.case import MIN_ANCHORS, MIN_SPAN, placement_shortfall
 
 __all__ = ["inconsistent_cameras", "Triangulation", "SOURCES", "triangulate_dlt", "refine_points", "triangulate_cps", "triangulation_angles",
            "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "depth_from_surface", "click_rays", "hull_standoff", "into_hull", "place_cps",
-           "outside_hull", "predicted_sd", "ray_depth_profile", "level_depth", "level_sigma", "grazing_sigma", "similarity_with_rays",
+           "outside_hull", "predicted_sd", "ray_depth_profile", "level_depth", "level_sigma", "similarity_with_rays", "standoff_sd",
            "placement_shortfall", "MIN_ANCHORS", "MIN_SPAN"]
 
 #: Where a CP's 3D position comes from (``Triangulation.source``).
@@ -716,7 +716,8 @@ def outside_hull(points: np.ndarray, hull) -> np.ndarray:
 
 
 def depth_on_ray(lam_pred: np.ndarray, sigma: np.ndarray, entry: np.ndarray,
-                 standoff: np.ndarray | float = 0.0, *, estimate: str = "mode") -> tuple[np.ndarray, np.ndarray]:
+                 standoff: np.ndarray | float = 0.0, *, estimate: str = "mode",
+                 bound_sd: np.ndarray | float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Depth of a one-view CP along its ray: the prediction, bounded by the visual hull.
 
     Parameters
@@ -728,11 +729,14 @@ def depth_on_ray(lam_pred: np.ndarray, sigma: np.ndarray, entry: np.ndarray,
         is known to start along the ray (:func:`hull_standoff`; 0: the hull
         alone)
     estimate : ``"mode"`` (default) or ``"mean"``: the bounded posterior's mode or mean
+    bound_sd : (r,) float or float, > 0, or None: how uncertain the stand-off itself is (metres along the
+        ray; :func:`standoff_sd`).  None: the bound is taken as exact (the sd below)
 
     Returns
     -------
     lam : (r,) float, ``max(entry + standoff, lam_pred)`` (the mode), or ``lam_pred + sigma z`` (the mean)
-    sd : (r,) float, standard deviation of the depth given the bound
+    sd : (r,) float, standard deviation of the depth given the bound; with ``bound_sd``, the root-mean-square
+        distance of ``lam`` from the depth under the posterior with an uncertain bound (below)
 
     Notes
     -----
@@ -743,12 +747,21 @@ def depth_on_ray(lam_pred: np.ndarray, sigma: np.ndarray, entry: np.ndarray,
     mode is ``max(b, lam_pred)`` and its standard deviation, with
     ``a = (b - lam_pred) / sigma``,
     ``z = phi(a) / (1 - Phi(a))``, is ``sigma sqrt(1 + a z - z^2)``.
+
+    The stand-off is an estimate (the hull's looseness over the incidence cosine), as uncertain as the
+    looseness is over that cosine: along a grazing ray a bound taken as exact claims a small sd for a CP
+    that sits on it many millimetres off (on the evaluation captures of ``bench_accuracy_raw.py``, 9 of 164
+    one-view CPs more than 3 sd off, ``benchmarks/results/one_view3.md``).  With ``bound_sd = s_b`` the
+    posterior is ``p(x) ~ N(x; lam_pred, sigma^2) Phi((x - b) / s_b)`` on ``x >= entry`` (the hull's own
+    bound stays hard: it contains the person), and ``sd = sqrt(E_p[(x - lam)^2])`` (numerically, on
+    :data:`_POSTERIOR_SAMPLES` points): the placed depth ``lam`` is unchanged, its error honest.
     """
     from scipy.stats import norm
 
     lam_pred = np.asarray(lam_pred, float)
     sigma = np.asarray(sigma, float)
-    entry = np.asarray(entry, float) + np.asarray(standoff, float)
+    hard = np.asarray(entry, float)
+    entry = hard + np.asarray(standoff, float)
     bounded = np.isfinite(entry)
     lam = np.where(bounded, np.fmax(entry, lam_pred), lam_pred)
     with np.errstate(over="ignore", invalid="ignore"):
@@ -762,7 +775,60 @@ def depth_on_ray(lam_pred: np.ndarray, sigma: np.ndarray, entry: np.ndarray,
         lam = np.where(bounded & np.isfinite(a), lam_pred + sigma * z, lam)
     elif estimate != "mode":
         raise ValueError(f"estimate must be 'mode' or 'mean', got {estimate!r}")
+    if bound_sd is not None:
+        sb = np.broadcast_to(np.asarray(bound_sd, float), lam.shape)
+        soft = bounded & np.isfinite(sigma) & (sigma > 0) & np.isfinite(sb) & (sb > 0)
+        if soft.any():
+            sd = np.array(sd, copy=True)
+            sd[soft] = _soft_bound_rms(lam_pred[soft], sigma[soft], entry[soft], sb[soft],
+                                       np.broadcast_to(hard, lam.shape)[soft], lam[soft])
     return lam, sd
+
+
+#: :func:`depth_on_ray`'s samples of the posterior with an uncertain bound, over -+8 sd round the prediction and the bound
+_POSTERIOR_SAMPLES = 2001
+
+
+def _soft_bound_rms(mu, sigma, b, sb, hard, at) -> np.ndarray:
+    """(r,) ``sqrt(E[(x - at)^2])`` under ``p(x) ~ N(x; mu, sigma^2) Phi((x - b) / sb)`` on ``x >= hard`` (sampled)."""
+    from scipy.stats import norm
+
+    w = 8.0 * np.maximum(sigma, sb)
+    lo = np.maximum(np.minimum(mu, b) - w, hard)
+    hi = np.maximum(np.maximum(mu, b) + w, lo + 1e-9)
+    x = lo[:, None] + np.linspace(0.0, 1.0, _POSTERIOR_SAMPLES)[None] * (hi - lo)[:, None]
+    logp = norm.logpdf(x, mu[:, None], sigma[:, None]) + norm.logcdf((x - b[:, None]) / sb[:, None])
+    p = np.exp(logp - logp.max(axis=1, keepdims=True))
+    return np.sqrt(np.sum(p * (x - at[:, None]) ** 2, axis=1) / np.sum(p, axis=1))
+
+
+def standoff_sd(anchor_depths: np.ndarray, cos: np.ndarray) -> np.ndarray:
+    """(r,) how uncertain :func:`hull_standoff` is along each ray (metres): the looseness' spread over the cosine.
+
+    The stand-off is the hull's looseness (one number for the head: the anchors' first quartile depth inside
+    it) over the incidence cosine; the looseness varies over the head as the anchors' depths do, so its
+    uncertainty is their spread, the interquartile range over 1.349 (a normal's sd), and along the ray
+    that over the same floored cosine (:data:`_STANDOFF_MIN_COS`): a grazing ray's stand-off is the least
+    certain.  NaN with fewer than two depths.
+
+    Parameters
+    ----------
+    anchor_depths : (k,) float, the anchors' depths inside the hull (metres, >= 0)
+    cos : (r,) float, ``|n . d|`` at each ray's entry (:func:`_incidence_cos`)
+    """
+    dep = np.asarray(anchor_depths, float)
+    dep = dep[np.isfinite(dep)]
+    cos = np.asarray(cos, float)
+    if len(dep) < 2:
+        return np.full(cos.shape, np.nan)
+    q1, q3 = np.percentile(dep, [25.0, 75.0])
+    return (q3 - q1) / 1.349 / np.maximum(cos, _STANDOFF_MIN_COS)
+
+
+def _incidence_cos(N: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """(r,) ``|n . d| / |n|``: the cosine between each ray and the hull's normal where it enters."""
+    N = np.reshape(np.asarray(N, float), (-1, 3))
+    return np.abs(np.einsum("ij,ij->i", N, D)) / np.maximum(np.linalg.norm(N, axis=1), 1e-300)
 
 
 def depth_from_surface(O: np.ndarray, D: np.ndarray, X: np.ndarray, entry: np.ndarray | None = None) -> np.ndarray:
@@ -843,8 +909,7 @@ def hull_standoff(O: np.ndarray, D: np.ndarray, entry: np.ndarray, exit_: np.nda
                                          sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
     else:
         N = normals
-    N = np.reshape(N, (-1, 3))
-    cos = np.abs(np.einsum("ij,ij->i", N, D[ok])) / np.maximum(np.linalg.norm(N, axis=1), 1e-300)
+    cos = _incidence_cos(N, D[ok])
     s = np.maximum(offset[ok], 0.0) / np.maximum(cos, _STANDOFF_MIN_COS)
     half = 0.5 * (np.asarray(exit_, float)[ok] - entry[ok])
     out[ok] = np.where(np.isfinite(half), np.minimum(s, np.maximum(half, 0.0)), s)
@@ -897,8 +962,8 @@ def _triangulated_sigma_mm(tri: Triangulation, cameras: Mapping[str, Camera]) ->
 def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str, Sequence[float]]],
               names: Sequence[str], template_cps: np.ndarray, hull, *, given: Mapping[str, np.ndarray] | None = None,
               template_names: Sequence[str] | None = None, predictor: str = "rbf", warn_px: float = 3.0,
-              min_angle_deg: float = 5.0, hull_offset: float | str = "auto", template_normals: np.ndarray | None = None,
-              depth_rule: str = "mode", ray_fit: bool = False) -> Triangulation:
+              min_angle_deg: float = 5.0, hull_offset: float | str = "auto", depth_rule: str = "mode",
+              ray_fit: bool = False) -> Triangulation:
     """3D positions for the named CPs, whatever the number of photographs that show them.
 
     Paper III-A (triangulation), extended to CPs seen in fewer than two photographs.
@@ -917,9 +982,6 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
         CPs' bound; ``"auto"`` (default): the first quartile of the anchors'
         depths inside it (:func:`facelift.surgery.deform.hull_offset_from_cps`,
         capped at 3 % of their bounding-box diagonal); 0: the hull alone
-    template_normals : (c_t, 3) float, the template's unit normals at its CPs (rows as ``template_cps``), or
-        None: the one-view CPs' sigma along their ray from the grazing geometry (:func:`grazing_sigma`) instead
-        of the leave-one-out residuals' plain projection on the ray
     depth_rule : ``"mode"`` (default: ``max(bound, prediction)``) or ``"mean"`` (the bounded posterior's mean,
         :func:`depth_on_ray`)
     ray_fit : fit the template -> person similarity to the anchors and the one-view CPs' rays together
@@ -984,15 +1046,6 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
         Xp = predict(template_cps[[row[n] for n in one]])
         lam_pred = np.einsum("ij,ij->i", Xp - O, D)
         sigma = np.sqrt(np.mean((loo @ D.T) ** 2, axis=0)) if len(loo) else np.full(len(one), np.nan)
-        if template_normals is not None and len(loo):
-            from facelift.surgery.pyramids import similarity_from_points
-
-            ok_loo = np.all(np.isfinite(loo_all), axis=1)
-            _s, Rs, _t = similarity_from_points(T_anchor, X_anchor)
-            tn = np.asarray(template_normals, float)
-            N_a = tn[[row[n] for n in anchor_names]][ok_loo] @ Rs.T
-            N_c = tn[[row[n] for n in one]] @ Rs.T
-            sigma = grazing_sigma(loo_all[ok_loo], N_a, N_c, D)
         entry, exit_ = hull_intervals(ray_mesh_hits(O, D, hull.V, hull.F))
         # the anchors' depths (the hull's looseness), the rays' entry normals and the unclicked CPs' closest
         # points: one signed-distance query of the hull (its tree built once, not three times)
@@ -1003,7 +1056,11 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
             hull, X_anchor if auto else np.zeros((0, 3)), O[hit] + entry[hit, None] * D[hit], X_none)
         offset = _hull_offset(hull_offset, X_anchor, hull, depths=S_a if auto else None)
         standoff = hull_standoff(O, D, entry, exit_, hull, offset, normals=N_e)
-        lam, sd_one = depth_on_ray(lam_pred, sigma, entry, standoff, estimate=depth_rule)
+        bound_sd = None
+        if auto and offset > 0:  # the stand-off is as uncertain as the looseness it reads, over the cosine
+            bound_sd = np.full(len(one), np.nan)
+            bound_sd[hit] = standoff_sd(np.maximum(-np.asarray(S_a, float), 0.0), _incidence_cos(N_e, D[hit]))
+        lam, sd_one = depth_on_ray(lam_pred, sigma, entry, standoff, estimate=depth_rule, bound_sd=bound_sd)
         X_one = O + lam[:, None] * D
         for i in np.flatnonzero(~np.isfinite(entry)):
             warnings.append(f"CP '{one[i]}': its ray in view '{views[J[i]]}' misses the visual hull "
@@ -1036,41 +1093,6 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     sig = np.concatenate([_triangulated_sigma_mm(tri, cameras), 1e3 * sd_one, 1e3 * sd_none])
     out = Triangulation(all_names, views, X, err, ang, warnings, source, sig)
     return _in_order(out, names, cameras, recompute_sigma=False)
-
-
-def grazing_sigma(loo: np.ndarray, normals_anchor: np.ndarray, normals_query: np.ndarray, D: np.ndarray) -> np.ndarray:
-    """(r,) one standard deviation (metres) of a predicted CP's depth along its click's ray, from the grazing geometry.
-
-    The predictor's leave-one-out residuals ``r_i`` (:func:`fit_template_predictor`) are split at each anchor
-    into their part along the surface's normal ``n_i`` and across it (sliding along the skin):
-    ``s_n^2 = mean (r_i . n_i)^2``, ``s_t^2 = mean |r_i - (r_i . n_i) n_i|^2 / 2`` (two tangent directions).
-    A ray meeting the skin at ``cos = |n . d|`` sees ``s_n`` shrunk by ``cos`` and the sliding by ``sin``:
-    ``sigma^2 = s_n^2 cos^2 + s_t^2 (1 - cos^2)``.  Head-on it is the normal error; along a grazing ray the
-    sliding (a jaw or neck CP placed a centimetre along the skin) is all depth error.  The plain projection
-    ``mean (r_i . d)^2`` mixes the anchors' own directions and measured 0.79 of the error's RMS on the tuning
-    captures (this 0.89, ``benchmarks/results/one_view3.md``).
-
-    Parameters
-    ----------
-    loo : (k, 3) float, finite leave-one-out residuals
-    normals_anchor : (k, 3) float, the surface's normals at those anchors (the template's, turned onto the person)
-    normals_query : (r, 3) float, the surface's normals at the CPs; D : (r, 3) float, their rays' unit directions
-    """
-    r = np.asarray(loo, float)
-    Na = _unit(normals_anchor)
-    Nq = _unit(normals_query)
-    if len(r) == 0:
-        return np.full(len(Nq), np.nan)
-    rn = np.einsum("ij,ij->i", r, Na)
-    sn2 = float(np.mean(rn ** 2))
-    st2 = float(np.mean(np.maximum(np.einsum("ij,ij->i", r, r) - rn ** 2, 0.0))) / 2.0
-    c2 = np.einsum("ij,ij->i", Nq, np.asarray(D, float)) ** 2
-    return np.sqrt(sn2 * c2 + st2 * (1.0 - c2))
-
-
-def _unit(N) -> np.ndarray:
-    N = np.reshape(np.asarray(N, float), (-1, 3))
-    return N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
 
 
 def predicted_sd(template_anchor, loo, template_query) -> np.ndarray:
