@@ -4,14 +4,17 @@ Usage: ``PYTHONPATH=src python benchmarks/bench_one_view3.py [--json OUT] CASE_D
 ``ground_truth/cps.json``, e.g. ``bench_accuracy_raw.py --tuning``'s ``t10?`` folders).
 
 Per CP clicked in one photograph (the seam CPs marked ``*``): its 3D error split along its click's ray and across it,
-the sigma ``place_cps`` claims, the angle between its ray and the hull's normal where the ray enters the hull, which
-rule placed it (``pred``: the template's prediction; ``bound``: the hull's entry + stand-off), the truth's depth
+the sigma ``place_cps`` claims (with the stand-off taken as exact, as before, and with its own sd,
+:func:`facelift.surgery.triangulate.standoff_sd`), the angle between its ray and the hull's normal where the ray enters the hull, which
+rule placed it (``prediction``: the template's; ``entry+standoff``: the hull's bound), the truth's depth
 inside the hull, the looseness the photographs read on the hull's outline near it
 (:func:`facelift.surgery.pipeline._hull_looseness`, :func:`facelift.surgery.deform.local_looseness`), the error of
 the re-read (:func:`facelift.surgery.pipeline._reread_depths`), and the along-ray error of candidate rules:
 ``lev``, the ray's first point as deep inside the hull as the read looseness
 (:func:`facelift.surgery.triangulate.level_depth`), with its honest sigma (:func:`facelift.surgery.triangulate.level_sigma`).
-Only triangulation, the readings and the re-read's first pass run (seconds per capture), no surgery.
+Only triangulation, the readings and the re-read's first pass run (seconds per capture), no surgery.  Prints a
+markdown table (mm, degrees; along the ray > 0: behind the truth, away from the camera) and summaries: the rules'
+along-ray errors and how well each sigma describes the error (RMS of error / sigma, counts beyond 2 and 3 sigma).
 """
 from __future__ import annotations
 
@@ -56,6 +59,10 @@ def attribute(d: Path) -> list[dict]:
     (_, _, N_e), = tr._hull_query(hull, O + np.nan_to_num(entry)[:, None] * D)
     off_cp = tr._hull_offset("auto", cp[anchors], hull, depths=S_a)  # place_cps' offset (the anchors' first quartile)
     standoff = tr.hull_standoff(O, D, entry, exit_, hull, off_cp, normals=N_e[np.isfinite(entry)])
+    # the same placement with the offset given (not "auto"): the sd as claimed before the bound's own sd (standoff_sd)
+    exact = tr.place_cps(case.cameras, case.points_2d, [n for n in T.cp_names if n not in case.points_3d],
+                         T.cp_positions(), hull, given=case.points_3d, template_names=T.cp_names, hull_offset=off_cp)
+    sig_exact = dict(zip(exact.names, exact.sigma_mm))
     prof = tr.ray_depth_profile(O, D, entry, exit_, hull)
     lev = tr.level_depth(prof, Lr)
     sig_lev = tr.level_sigma(prof, Lr, 0.5 * Lr)
@@ -71,7 +78,7 @@ def attribute(d: Path) -> list[dict]:
                 "prediction")
         rows.append({"capture": d.name, "cp": n, "seam": bool(T.cp_external[i]), "view": views[J[k]],
                      "sigma_mm": src[n]["sigma_mm"], "incidence_deg": float(np.degrees(np.arccos(np.clip(cos[k], 0, 1)))),
-                     "rule": rule,
+                     "sigma_exact_bound_mm": sig_exact[n], "rule": rule,
                      "entry_to_truth_mm": 1e3 * (lam_t - entry[k]), "truth_inside_mm": -1e3 * float(S_t[k]),
                      "read_looseness_mm": 1e3 * float(Lr[k]), "offset_mm": 1e3 * offset,
                      "slab_mm": 1e3 * float(exit_[k] - entry[k]),
@@ -90,7 +97,7 @@ def main(argv):
     rows = []
     for d in map(Path, argv):
         rows += attribute(d)
-    cols = ["capture", "cp", "view", "incidence_deg", "sigma_mm", "rule", "along_mm", "across_mm", "reread_along_mm",
+    cols = ["capture", "cp", "view", "incidence_deg", "sigma_exact_bound_mm", "sigma_mm", "rule", "along_mm", "across_mm", "reread_along_mm",
             "entry_to_truth_mm", "truth_inside_mm", "read_looseness_mm", "max_inside_mm", "level_along_mm",
             "level_sigma_mm"]
     print("| " + " | ".join(cols) + " |")
@@ -107,9 +114,10 @@ def main(argv):
             a = np.abs([r[k] for r in s])
             print(f"{'seam' if seam else 'inner'} {k}: median |.| {np.median(a):.2f}, mean {a.mean():.2f}, max {a.max():.2f} (n={len(s)})")
     e = np.array([r["along_mm"] for r in rows])
-    z = e / np.array([r["sigma_mm"] for r in rows])
-    print(f"sigma_mm (place_cps' claim): RMS of along-ray error / sigma {np.sqrt(np.mean(z ** 2)):.2f}, |z| > 2: "
-          f"{int(np.sum(np.abs(z) > 2))} of {len(z)}, |z| > 3: {int(np.sum(np.abs(z) > 3))}")
+    for k in ("sigma_exact_bound_mm", "sigma_mm"):
+        z = e / np.array([r[k] for r in rows])
+        print(f"{k}: RMS of along-ray error / sigma {np.sqrt(np.mean(z ** 2)):.2f}, |z| > 2: "
+              f"{int(np.sum(np.abs(z) > 2))} of {len(z)}, |z| > 3: {int(np.sum(np.abs(z) > 3))}")
     if out is not None:
         out.write_text(json.dumps(rows, indent=1))
     return 0

@@ -21,7 +21,9 @@ some by none.  :func:`place_cps` gives them positions too (sources in
   the same predictor, and into the hull if it falls outside (:func:`into_hull`).
 
 Each placed CP carries an uncertainty (mm, one standard deviation) measured
-from the leave-one-out residuals of the predictor at the triangulated CPs.
+from the leave-one-out residuals of the predictor at the triangulated CPs
+(and, for a one-view CP held by the hull's stand-off, from that bound's own
+uncertainty: :func:`standoff_sd`).
 """
 
 from __future__ import annotations
@@ -1008,7 +1010,12 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
        ``sigma^2 = mean_i (r_i . d)^2``; the hull (which contains the
        person) bounds ``lam >= entry + standoff``, its first hit plus the
        hull's looseness over the incidence cosine (:func:`hull_standoff`):
-       :func:`depth_on_ray`.
+       :func:`depth_on_ray`.  The stand-off is itself uncertain, by the
+       anchors' depth spread over the same cosine (:func:`standoff_sd`), and
+       the sd told (``sigma_mm``) includes it: a CP truncated to its bound
+       along a grazing ray no longer claims to be well placed
+       (``benchmarks/results/one_view3.md``).  ``ray_fit``: the similarity of
+       step 2 also fitted to these rays (:func:`similarity_with_rays`).
     4. A CP clicked nowhere: ``X_pred``, moved to the hull's closest point
        if it lies outside (:func:`into_hull`); ``sigma^2 = mean_i |r_i|^2 / 3``.
     """
