@@ -865,7 +865,7 @@ _STANDOFF_MIN_COS = 0.3
 
 
 def hull_standoff(O: np.ndarray, D: np.ndarray, entry: np.ndarray, exit_: np.ndarray, hull,
-                  offset: float, *, normals=None) -> np.ndarray:
+                  offset: float | np.ndarray, *, normals=None) -> np.ndarray:
     """How far behind its first hit of the hull a ray meets the person, when the hull is ``offset`` too big.
 
     Parameters
@@ -1174,8 +1174,7 @@ def _shortfall_message(short: str, one: Sequence[str], none: Sequence[str]) -> s
 # --------------------------------------------------------------------------
 # The depth of a one-view CP where its ray grazes the hull (issue 11, benchmarks/results/one_view3.md)
 
-#: :func:`ray_depth_profile`'s sampling step along each ray, as a fraction of the ray's passage through the hull
-#: (and at most this many samples a ray)
+#: :func:`ray_depth_profile`'s samples along each ray's first passage through the hull (evenly spaced, ends included)
 PROFILE_SAMPLES = 256
 
 
