@@ -136,6 +136,15 @@ METHODS = {
                                   "readings ignored: looseness_weight 1e9)", {"deform_options": {"looseness_weight": 1e9}}),
     "pyramids_hull_loose_body3": ("the default with the body's band 3 cm wide", {"deform_options": {"looseness_body": 0.03}}),
     "pyramids_hull_loose_body7": ("the default with the body's band 7 cm wide", {"deform_options": {"looseness_body": 0.07}}),
+    "pyramids_hull_cpmean": ("the default with the one-view CPs at their bounded posterior's mean along the ray "
+                             "(pipeline.CP_DEPTH_RULE 'mean'; the mode: the default)", {"_pipeline": {"CP_DEPTH_RULE": "mean"}}),
+    "pyramids_hull_rayfit": ("the default with the template -> person similarity fitted to the anchors and the "
+                             "one-view CPs' rays together (triangulate.similarity_with_rays, pipeline.CP_RAY_FIT)",
+                             {"_pipeline": {"CP_RAY_FIT": True}}),
+    "pyramids_hull_norayfit": ("the default with the similarity fitted to the anchors alone (the default until "
+                               "CP_RAY_FIT)", {"_pipeline": {"CP_RAY_FIT": False}}),
+    "pyramids_hull_rayfit_mean": ("pyramids_hull_rayfit with the one-view CPs at their bounded posterior's mean",
+                                  {"_pipeline": {"CP_RAY_FIT": True, "CP_DEPTH_RULE": "mean"}}),
     "pyramids_hull_refine": ("pyramids_hull_nosil + --refine-holes (Liepa refinement and fairing)",
                              {"refine_holes": True, "silhouette": False, "stereo": False}),
 }

@@ -331,7 +331,19 @@ def triangulate_case(case, *, predictor: str = "rbf"):
         views = tuple(sorted(case.points_2d))
         return Triangulation((), views, np.zeros((0, 3)), np.zeros((0, len(views))), np.zeros(0), [])
     return place_cps(case.cameras, case.points_2d, names, T.cp_positions(), case.body,
-                     given=case.points_3d, template_names=T.cp_names, predictor=predictor)
+                     given=case.points_3d, template_names=T.cp_names, predictor=predictor,
+                     depth_rule=CP_DEPTH_RULE, ray_fit=CP_RAY_FIT)
+
+
+#: :func:`triangulate_case`: the one-view CPs' depth on their ray, the bounded posterior's ``"mode"`` (the default)
+#: or ``"mean"`` (:func:`facelift.surgery.triangulate.depth_on_ray`; measured worse: tuning t102 1.12 -> 1.36 mm,
+#: benchmarks/results/one_view3.md)
+CP_DEPTH_RULE = "mode"
+#: :func:`triangulate_case`: the template -> person similarity that predicts the CPs not triangulated fitted to
+#: the anchors and to the rays of the CPs clicked in one photograph (:func:`facelift.surgery.triangulate.similarity_with_rays`);
+#: False (the default): to the anchors alone.  Measured: the one-view CPs nearer the truth on the tuning captures
+#: (1.67 -> 1.48 mm median) but not on the evaluation ones, and the face worse there (benchmarks/results/one_view3.md)
+CP_RAY_FIT = False
 
 
 def cp_sources(case, tri) -> dict:
