@@ -428,6 +428,32 @@ def _eye_meshes(outdir: Path) -> list:
             if n in rig.helpers]
 
 
+def _given_masks(case) -> dict:
+    raw = case.raw.get("cameras", {}) if isinstance(case.raw, dict) else {}
+    return {n: case.dir / c["mask"] for n, c in raw.items() if isinstance(c, dict) and "mask" in c}
+
+
+def person_masks(case, cams, photos) -> list:
+    """Per camera, ``(h, w)`` bool: the person in its photograph, for the texture to keep the backdrop out.
+
+    The case's own ``mask`` where it gives one (``cameras.NAME.mask``), else the photograph keyed against its
+    backdrop (:func:`facelift.surgery.silhouette.foreground`, as the silhouette fit keys it); ``None`` for a
+    photograph whose backdrop cannot be keyed (then only the hull's silhouette margin keeps the rim out).
+    """
+    from facelift.io.images import read_mask
+    from facelift.surgery.silhouette import foreground
+
+    given = _given_masks(case)
+    out = []
+    for cam, photo in zip(cams, photos):
+        if cam.name in given:
+            out.append(read_mask(given[cam.name], cam.width, cam.height) >= 0.5)
+            continue
+        fg = foreground(photo)
+        out.append(fg.alpha >= 0.5 if not fg.reason else None)
+    return out
+
+
 def texture_output(outdir, *, size: int = 4096, smoothness: float | None = None, ply: bool = False,
                    holdout: bool = True, figures: bool = True, report: bool = True,
                    no_smoothness_baseline: bool = False) -> dict:
@@ -523,11 +549,15 @@ def _texture_output(outdir, *, size, smoothness, ply, holdout, figures, report, 
     pairs_read = list(pool.map(read, cams))
     photos, photos_f = [p[0] for p in pairs_read], [p[1] for p in pairs_read]
     kw = {} if smoothness is None else {"smoothness": float(smoothness)}
-    t = tex.texture_mesh(V, F, cams, photos_f, template_uv=tuv, size=size, **kw)
+    masks = person_masks(case, cams, photos)
+    t = tex.texture_mesh(V, F, cams, photos_f, template_uv=tuv, size=size, masks=masks, **kw)
+    block_masks = {c.name: ("given" if m is not None and c.name in _given_masks(case) else
+                            "keyed" if m is not None else "none") for c, m in zip(cams, masks)}
     scale = case.scale if case.scale else 1.0
     # the result's vertices, then eyeballs; written (atlas PNG encoded) while the held-out scores and figures render
     written = pool.submit(write_textured_obj, outdir / "textured.obj", V / scale, F, t.uv, t.image)
     block = dict(t.report)
+    block["person_masks"] = block_masks  # where the backdrop was kept out of the texture
     block["eyeball_faces"] = int(len(F) - n_body)
     # the face: the template part without its eye and mouth pockets (the eyeballs, when there, are not template)
     face = (t.atlas.template_face & ~pocket) if t.atlas.template_face.any() else np.ones(len(F), bool)

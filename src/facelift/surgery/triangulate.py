@@ -1078,7 +1078,8 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
             warnings.append(f"CP '{one[i]}': the template puts it {1e3 * (entry[i] - lam_pred[i]):.0f} mm in front of "
                             f"the visual hull along its ray in view '{views[J[i]]}'; placed "
                             f"{1e3 * standoff[i]:.1f} mm behind the hull's surface "
-                            f"(check the click, and that the body is the visual hull of the photographed person)")
+                            f"(the template's shape predicts it poorly there; if the result looks wrong there, check "
+                            f"the click, and that the body is the visual hull of the photographed person)")
     if one:  # asked with the one-view CPs' queries
         X_none = into_hull(X_none, hull, query=(S_n, C_n))
     else:

@@ -129,7 +129,7 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
                  template_uv: np.ndarray | None = None, size: int = 4096,
                  smoothness: float = DEFAULT_SMOOTHNESS, level_seams: bool = True, face_boost: float = 1.0,
                  max_sweeps: int = 1, quality: np.ndarray | None = None, blend: float = 1.0,
-                 charts: str = "views", feather: int = DEFAULT_FEATHER) -> Texture:
+                 charts: str = "views", feather: int = DEFAULT_FEATHER, masks=None) -> Texture:
     """Texture a mesh from calibrated photographs (the module docstring's steps).
 
     Parameters
@@ -162,6 +162,8 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
     feather : int
         Feather each seam over this many rings of faces (:func:`facelift.texture.bake.seam_feather_weights`;
         default :data:`DEFAULT_FEATHER`), 0: none.  Ignored when ``blend < 1``.
+    masks : list of ((h, w) bool or None), optional, one per camera: the person in each photograph; a face
+        with a corner on the backdrop takes no texture from it (:func:`facelift.texture.views.view_quality`)
 
     Returns
     -------
@@ -170,11 +172,11 @@ def texture_mesh(V: np.ndarray, F: np.ndarray, cameras: list[Camera], images: li
     with small_pages():
         return _texture_mesh(V, F, cameras, images, template_uv=template_uv, size=size, smoothness=smoothness,
                              level_seams=level_seams, face_boost=face_boost, max_sweeps=max_sweeps, quality=quality,
-                             blend=blend, charts=charts, feather=feather)
+                             blend=blend, charts=charts, feather=feather, masks=masks)
 
 
 def _texture_mesh(V, F, cameras, images, *, template_uv, size, smoothness, level_seams, face_boost, max_sweeps,
-                  quality, blend, charts, feather) -> Texture:
+                  quality, blend, charts, feather, masks=None) -> Texture:
     _check_views(cameras, images)
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
@@ -193,7 +195,7 @@ def _texture_mesh(V, F, cameras, images, *, template_uv, size, smoothness, level
     pool = ThreadPoolExecutor(max_workers=1)
     blurring = pool.submit(lambda: [colour.blurred(im) for im in images])
     pool.shutdown(wait=False)
-    q = views.view_quality(V, F, cameras)[0] if quality is None else np.asarray(quality, dtype=np.float64)
+    q = views.view_quality(V, F, cameras, masks=masks)[0] if quality is None else np.asarray(quality, dtype=np.float64)
     D = views.data_cost(q)
     pairs = labels_mod.face_adjacency(F)
     lap("views")

@@ -24,11 +24,11 @@ from facelift.geometry.cameras import Camera, pinhole_canvas
 from facelift.geometry.mesh import face_normals
 from facelift.texture.raster import project, raster_camera
 
-__all__ = ["view_quality", "data_cost"]
+__all__ = ["view_quality", "data_cost", "on_mask"]
 
 
 def view_quality(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, max_angle_deg: float = 80.0,
-                 depth_tol: float = 0.005, margin: float = 0.005) -> tuple[np.ndarray, list]:
+                 depth_tol: float = 0.005, margin: float = 0.005, masks=None) -> tuple[np.ndarray, list]:
     """Visible projected area of every face in every camera.
 
     Parameters
@@ -50,6 +50,9 @@ def view_quality(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, max_ang
         depth in the view, at least one pixel) of the mesh's own silhouette in
         a view take no texture from it: a visual hull is larger than the
         person, so near its silhouette it projects onto the background.
+    masks : list of ((h, w) bool or None), optional, one per camera: the person in the photograph (keyed, or given
+        with the case); a face with a corner on the backdrop takes no texture from that photograph (where the hull
+        is looser than ``margin``, e.g. 12-14 mm voxels, its rim projects onto the backdrop beyond it)
 
     Returns
     -------
@@ -76,6 +79,8 @@ def view_quality(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, max_ang
         Pf = P.reshape(-1, 2)
         inb = (Pf[:, 0] >= -0.5) & (Pf[:, 0] <= cam.width - 0.5) & (Pf[:, 1] >= -0.5) & (Pf[:, 1] <= cam.height - 0.5)
         inside = inb.reshape(-1, 3).all(axis=1) & (cz > 0)
+        if masks is not None and masks[j] is not None:
+            inside &= on_mask(masks[j], uv)[F].all(axis=1)
         # and on the canvas: far outside the field of view a lens polynomial folds points back into the image
         inside &= (cuv[:, 0] >= -0.5) & (cuv[:, 0] <= pc.width - 0.5) & (cuv[:, 1] >= -0.5) & (cuv[:, 1] <= pc.height - 0.5)
         ci0 = np.nan_to_num(cuv)
@@ -99,6 +104,17 @@ def view_quality(V: np.ndarray, F: np.ndarray, cameras: list[Camera], *, max_ang
         facing = (N * view).sum(axis=1) > cos_min
         q[:, j] = np.where(inside & (seen | shown) & facing, area, 0.0)
     return q, rasters
+
+
+def on_mask(mask: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """``(n,)`` bool: the pixel positions ``uv`` (n, 2) that fall on ``mask`` (h, w) (nearest pixel; outside: False)."""
+    mask = np.asarray(mask, dtype=bool)
+    h, w = mask.shape
+    p = np.round(np.nan_to_num(np.asarray(uv, dtype=np.float64), nan=-1.0)).astype(np.int64)
+    ok = (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h)
+    out = np.zeros(len(p), bool)
+    out[ok] = mask[p[ok, 1], p[ok, 0]]
+    return out
 
 
 def data_cost(q: np.ndarray) -> np.ndarray:
