@@ -347,3 +347,33 @@ def test_speed_100k_triangles():
     V2, F2, _, _ = butterfly_subdivide(V, F, mask)
     dt = time.perf_counter() - t
     print(f"butterfly_subdivide: {len(F)} faces, {mask.sum()} selected -> {len(F2)} in {1e3 * dt:.0f} ms")
+
+
+def test_midpoint_subdivision_has_the_butterflys_topology_and_keeps_the_surface():
+    """The default refine (pipeline.REFINE_SCHEME): butterfly's red-green children, every new vertex at its edge's
+    midpoint, so the refined head is the input's surface point for point (a decimated hull's back of the head
+    wrinkled under the butterfly)."""
+    import trimesh
+
+    from facelift.surgery.subdivide import butterfly_subdivide, midpoint_subdivide, refine_region
+
+    s = trimesh.creation.icosphere(2)
+    V, F = np.asarray(s.vertices), np.asarray(s.faces, np.int64)
+    sel = V[F].mean(1)[:, 2] > 0.3
+    Vb, Fb, pb, eb = butterfly_subdivide(V, F, sel)
+    Vm, Fm, pm, em = midpoint_subdivide(V, F, sel)
+    np.testing.assert_array_equal(Fm, Fb)
+    np.testing.assert_array_equal(pm, pb)
+    np.testing.assert_array_equal(em, eb)
+    np.testing.assert_array_equal(Vm[:len(V)], V)
+    np.testing.assert_allclose(Vm[len(V):], 0.5 * (V[em[:, 0]] + V[em[:, 1]]))
+    assert np.abs(np.linalg.norm(Vb[len(V):], axis=1) - 1).mean() < np.abs(np.linalg.norm(Vm[len(V):], axis=1) - 1).mean()
+    r = refine_region(V, F, sel, 0.02, max_levels=3, scheme="midpoint")
+    assert r.levels == 3 and r.new_vertices > 0
+    # every vertex on the input's faces: its distance to the input surface is 0
+    import igl
+
+    d, _, _ = igl.point_mesh_squared_distance(r.V, V, F)
+    assert np.sqrt(d).max() < 1e-12
+    with pytest.raises(ValueError, match="scheme"):
+        refine_region(V, F, sel, 0.02, scheme="loop")

@@ -15,8 +15,9 @@ the pipeline's own), each timed under its name in the report's ``timings_s``:
                  CP correspondence carries the template's ``up``; the template
                  mask: its triangles inside the pyramids' cones (III-A)
 3. refine        guillotine plane through the lowest CP; the head's slivers
-                 repaired, then butterfly subdivision of the head triangles
-                 only (III-B)
+                 repaired, then subdivision of the head triangles only (III-B:
+                 the paper's butterfly with ``deform="pyramids"``; midpoints,
+                 which keep the body's surface, with the others: REFINE_SCHEME)
    looseness     (default deformer, with the photo stages) the visual hull's
                  looseness read on its own outline in the photographs, for
                  the band along the seam below the face (:func:`_with_looseness`;
@@ -479,8 +480,11 @@ def _place(T, cp, case_up) -> _Placed:
     return _Placed(tcp, s, up, B_src, bases_src, t_inside, t_keep, target_edge)
 
 
-def _refine(body, cp, placed: _Placed, *, max_levels, on_part: bool = True) -> _Refined:
+def _refine(body, cp, placed: _Placed, *, max_levels, on_part: bool = True, scheme: str = "butterfly") -> _Refined:
     """``refine``: the head above the guillotine plane, its slivers repaired, subdivided (paper III-B).
+
+    ``scheme``: the subdivision's new points, :func:`facelift.surgery.subdivide.refine_region`'s: ``"butterfly"``
+    (the paper's Dyn scheme, with the safe rule) or ``"midpoint"`` (:data:`REFINE_SCHEME`, the default deformer's).
 
     ``on_part``: the repair and the subdivision run on the head's part of the body (:func:`_refine_part`,
     the same arrays), the whole body if that part cannot be used.
@@ -494,25 +498,29 @@ def _refine(body, cp, placed: _Placed, *, max_levels, on_part: bool = True) -> _
     E = body.V[body.F[head]]
     hull_edge = float(np.median(np.linalg.norm(E - E[:, [1, 2, 0]], axis=2)))
     if on_part:
-        out = _refine_part(body, head, placed, max_levels=max_levels)
+        out = _refine_part(body, head, placed, max_levels=max_levels, scheme=scheme)
         if out is not None:
             return dataclasses.replace(out, hull_edge=hull_edge)
     # the hull's slivers and zero-area faces in the head are repaired, not refined into more of them
     Vb, Fb, head, slivers = subdivide.repair_slivers(body.V, body.F, head)
-    refined = subdivide.refine_region(Vb, Fb, head, placed.target_edge, max_levels=max_levels, **REFINE_OPTIONS)
+    refined = subdivide.refine_region(Vb, Fb, head, placed.target_edge, max_levels=max_levels,
+                                      **{"scheme": scheme, **REFINE_OPTIONS})
     return _Refined(head, slivers, refined, refined.V, refined.F, refined.region, hull_edge=hull_edge)
 
 
-#: keywords of :func:`facelift.surgery.subdivide.refine_region` for the ``refine`` stage (none: the paper's butterfly
-#: with the safe rule's defaults)
+#: keywords of :func:`facelift.surgery.subdivide.refine_region` for the ``refine`` stage, over the scheme's (a bench hook)
 REFINE_OPTIONS: dict = {}
+#: the ``refine`` stage's subdivision with every deformer but ``"pyramids"`` (which stays the paper's butterfly):
+#: midpoints keep the body's surface, which an interpolating scheme reshapes between coarse samples (a heavily
+#: decimated hull's back of the head wrinkled; evaluation 0.88 / 3.21 -> 0.84 / 3.03 mm, benchmarks/results/refine.md)
+REFINE_SCHEME = "midpoint"
 #: :func:`_refine_part` takes the faces reaching this many head heights (along up) below the head's lowest point
 REFINE_MARGIN = 0.5
 #: :func:`_refine_part` keeps its result if the changed faces lie this many (changed parent) edges above its part's rim height
 REFINE_GUARD = 0.5
 
 
-def _refine_part(body, head, placed: _Placed, *, max_levels) -> _Refined | None:
+def _refine_part(body, head, placed: _Placed, *, max_levels, scheme: str = "butterfly") -> _Refined | None:
     """``refine`` on the head's part of the body: the whole body's arrays, bit for bit, or None (then: on the whole body).
 
     The sliver repair and the butterfly subdivision read and change only the head and the faces
@@ -538,7 +546,8 @@ def _refine_part(body, head, placed: _Placed, *, max_levels) -> _Refined | None:
     try:
         part = submesh.extract(body.V, body.F, region, lids=False)  # the guard below keeps the stages off its rim
         Vs, Fs, heads, slivers, alive = subdivide.repair_slivers(part.V, part.F, head[part.faces], return_alive=True)
-        refined = subdivide.refine_region(Vs, Fs, heads, placed.target_edge, max_levels=max_levels, **REFINE_OPTIONS)
+        refined = subdivide.refine_region(Vs, Fs, heads, placed.target_edge, max_levels=max_levels,
+                                          **{"scheme": scheme, **REFINE_OPTIONS})
     except (submesh.PartError, MeshError):
         return None
     kept = np.flatnonzero(alive)
@@ -1219,7 +1228,7 @@ def reread_cps(case):
     T = case.template
     tri, cp = _triangulate(case)
     placed = _place(T, cp, case.up)
-    ref = _refine(case.body, cp, placed, max_levels=3)
+    ref = _refine(case.body, cp, placed, max_levels=3, scheme=REFINE_SCHEME)
     part, _ = _head_part(ref, cp, placed.up)
     loose = _with_looseness(case, cp, placed, None, _photo_reader())[0] if HULL_LOOSENESS_DEFAULT else None
     opts = dict(seam="pull", seam_radius=0.75, deform="pyramids_hull", deform_options=loose, silhouette=True,
@@ -1690,7 +1699,8 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         with timer.stage("place"):
             placed = _place(T, cp, case.up)
         with timer.stage("refine"):
-            ref = _refine(body, cp, placed, max_levels=max_subdivision_levels, on_part=head_part)
+            ref = _refine(body, cp, placed, max_levels=max_subdivision_levels, on_part=head_part,
+                          scheme="butterfly" if deform == "pyramids" else REFINE_SCHEME)
         part, part_note = (_head_part(ref, cp, placed.up) if head_part else (None, "not asked for"))
         if pool is not None and part is not None:
             # the input's folded and intersecting pairs near the head depend on the body alone: looked for

@@ -63,7 +63,7 @@ from facelift.errors import MeshError
 from facelift.geometry.mesh import mean_edge_length
 from facelift.geometry.topology import edge_groups
 
-__all__ = ["butterfly_subdivide", "safe_butterfly_subdivide", "refine_to_edge_length", "refine_region", "Refinement",
+__all__ = ["butterfly_subdivide", "midpoint_subdivide", "safe_butterfly_subdivide", "refine_to_edge_length", "refine_region", "Refinement",
            "repair_slivers",
            "FALLBACK"]
 
@@ -315,6 +315,22 @@ def butterfly_subdivide(V, F, face_mask):
     return np.concatenate([plan.V, plan.butterfly], axis=0), plan.F2, plan.face_parent, plan.edges.copy()
 
 
+def midpoint_subdivide(V, F, face_mask):
+    """One level of selective midpoint subdivision: :func:`butterfly_subdivide`'s topology (red-green closure, the same
+    children in the same order), every new vertex at its edge's midpoint.
+
+    The refined surface is the input's, point for point: the children lie in their parents' planes, so the level adds
+    no fold and no intersection, and the body keeps the shape it came with where an interpolating scheme would invent
+    one between coarse samples (a heavily decimated hull: butterfly wrinkles over the back of the head).
+    """
+    plan = _plan(V, F, face_mask, points="midpoint")
+    if plan is None:
+        V = np.asarray(V, dtype=np.float64)
+        F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
+        return V.copy(), F.copy(), np.arange(len(F), dtype=np.int64), np.zeros((0, 2), dtype=np.int64)
+    return np.concatenate([plan.V, plan.butterfly], axis=0), plan.F2, plan.face_parent, plan.edges.copy()
+
+
 @dataclass(frozen=True, eq=False)
 class _Plan:
     """One level of red-green subdivision: the topology, and the butterfly points."""
@@ -329,8 +345,11 @@ class _Plan:
     butterfly: np.ndarray    # (k, 3) butterfly positions of the new vertices
 
 
-def _plan(V, F, face_mask) -> _Plan | None:
-    """The red-green closure of ``face_mask`` and the butterfly points (None if nothing is split)."""
+def _plan(V, F, face_mask, *, points: str = "butterfly") -> _Plan | None:
+    """The red-green closure of ``face_mask`` and the butterfly points (None if nothing is split).
+
+    ``points="midpoint"``: the new vertices at their edges' midpoints (no stencil: :func:`midpoint_subdivide`).
+    """
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     face_mask = np.asarray(face_mask, dtype=bool)
@@ -362,10 +381,13 @@ def _plan(V, F, face_mask) -> _Plan | None:
     mid = np.full(len(he.E), -1, dtype=np.int64)
     mid[split_ids] = n + np.arange(len(split_ids))
 
-    need = np.zeros(n, dtype=bool)
-    need[he.E[split_ids].ravel()] = True
-    rings = _Rings(he, need)
-    newV = _edge_points(V, he, rings, he.rep[split_ids])
+    if points == "midpoint":
+        newV = 0.5 * (V[he.E[split_ids, 0]] + V[he.E[split_ids, 1]])
+    else:
+        need = np.zeros(n, dtype=bool)
+        need[he.E[split_ids].ravel()] = True
+        rings = _Rings(he, need)
+        newV = _edge_points(V, he, rings, he.rep[split_ids])
 
     # assemble children, grouped by parent
     nchild = np.where(red, 4, np.where(green, 2, 1))
@@ -549,7 +571,8 @@ class Refinement:
 
 
 def refine_region(V, F, face_mask, target_edge: float, *, max_levels: int = 3, tolerance: float = 1.2,
-                  safe: bool = True, max_displacement: float = 0.25, max_normal_turn_deg: float = 60.0) -> Refinement:
+                  safe: bool = True, max_displacement: float = 0.25, max_normal_turn_deg: float = 60.0,
+                  scheme: str = "butterfly") -> Refinement:
     """Butterfly-subdivide a region until its mean edge length matches a target.
 
     Paper III-B: "the triangles of the original mesh are subdivided so that
@@ -574,6 +597,9 @@ def refine_region(V, F, face_mask, target_edge: float, *, max_levels: int = 3, t
         scheme, :func:`butterfly_subdivide`, which folds on rough hulls.
     max_displacement, max_normal_turn_deg : float, keyword-only
         Passed to :func:`safe_butterfly_subdivide`.
+    scheme : {"butterfly", "midpoint"}, keyword-only
+        ``"midpoint"``: each level by :func:`midpoint_subdivide` (the same topology, the input's surface kept;
+        ``safe`` and the butterfly's options do not apply)
 
     Returns
     -------
@@ -594,6 +620,8 @@ def refine_region(V, F, face_mask, target_edge: float, *, max_levels: int = 3, t
     region = np.asarray(face_mask, dtype=bool).copy()
     if not target_edge > 0:
         raise ValueError(f"target_edge must be positive, got {target_edge}")
+    if scheme not in ("butterfly", "midpoint"):
+        raise ValueError(f"scheme must be 'butterfly' or 'midpoint', got {scheme!r}")
     parent = np.arange(len(F), dtype=np.int64)
     sel = region.copy()
     levels, added, limited, linear, per_level = 0, 0, 0, 0, []
@@ -601,7 +629,10 @@ def refine_region(V, F, face_mask, target_edge: float, *, max_levels: int = 3, t
         if not sel.any() or mean_edge_length(V, F[region]) <= tolerance * target_edge:
             break
         n0 = len(V)
-        if safe:
+        if scheme == "midpoint":
+            V, F2, fp, _ = midpoint_subdivide(V, F, sel)
+            rule = np.zeros(len(V) - n0, np.int8)
+        elif safe:
             V, F2, fp, _, rule = safe_butterfly_subdivide(V, F, sel, max_displacement=max_displacement,
                                                           max_normal_turn_deg=max_normal_turn_deg)
         else:
