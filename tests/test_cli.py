@@ -154,3 +154,14 @@ def test_validate_checks_the_output_path_too(capsys, mini_case):
     assert rc == 2 and "holds the case" in err
     rc, _, _ = run_cli(capsys, "validate", str(mini_case), "-o", str(mini_case.parent / "out"))
     assert rc == 0 and not (mini_case.parent / "out").exists()
+
+
+def test_a_fresh_install_is_told_that_the_first_run_compiles(tmp_path, monkeypatch):
+    """Trial 10: the first run took 45 s (25 s of it numba compiling) without a word."""
+    from facelift.cli import _kernels_compiled
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    assert not _kernels_compiled()
+    (tmp_path / "facelift_geometry").mkdir()
+    (tmp_path / "facelift_geometry" / "topology.f-1.py311.nbi").write_bytes(b"")
+    assert _kernels_compiled()

@@ -129,9 +129,27 @@ def _surgery_context(e: FaceliftError, case) -> FaceliftError:
     return e
 
 
+def _kernels_compiled() -> bool:
+    """Whether numba's on-disk cache holds facelift's compiled kernels (any index file where numba writes them:
+    ``NUMBA_CACHE_DIR``, else each module's ``__pycache__``); a fresh install compiles them on its first run."""
+    import os
+
+    pkg = Path(__file__).resolve().parent
+    root = os.environ.get("NUMBA_CACHE_DIR")
+    where = ([Path(root)] if root else  # numba's in-tree locator, then its user-wide one (a read-only install)
+             [pkg / "geometry" / "__pycache__", pkg / "surgery" / "__pycache__", Path.home() / ".cache" / "numba"])
+    try:
+        return any(next(d.rglob("*.nbi"), None) is not None for d in where if d.is_dir())
+    except OSError:
+        return True  # unreadable: say nothing
+
+
 def cmd_run(args) -> int:
     from facelift.api import check_case, failed_checks, report_head_start, run, save_result
 
+    if not args.quiet and not _kernels_compiled():
+        print("facelift: first run on this install: compiling the geometry kernels (once, about 30 s; "
+              "scripts/setup.sh does it ahead)", file=sys.stderr)
     _freeze_imports()
     _exit_when_done()
 
