@@ -1022,7 +1022,8 @@ def _closest_on_segments(P, A, B):
 
 
 def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2, surface="quadric",
-                 fit_neighbours=24, max_halvings=6, check_intersections=True, fill_weight="equilateral"):
+                 fit_neighbours=24, max_halvings=6, check_intersections=True, fill_weight="equilateral",
+                 step_share=1.0):
     """Move the mask shore onto the level of the body surface (paper III-C, shore adaptation).
 
     Parameters
@@ -1065,6 +1066,15 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
     fill_weight : {"equilateral", "liepa"}
         The hole weight the caller fills with (:func:`fill_holes`): the fill
         guard triangulates the holes as they will be triangulated.
+    step_share : float
+        The share of the step the mask shore moves: 1 onto the body surface
+        (the paper), 0.5 halfway, the rest of the step left to the hole's
+        patch; 0 removes no step (merges and pinches still apply).  Where the
+        body is a visual hull its surface beside the seam lies outside the
+        person by the hull's looseness while the mask has been fitted to the
+        photographs, so the paper's full move drags the mask's border band
+        out onto the hull (benchmarks/results/fill.md: the default pipeline
+        passes :data:`facelift.surgery.pipeline.ADAPT_OPTIONS`).
 
     Returns
     -------
@@ -1087,7 +1097,7 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
     on the body shore, body normal ``n_c`` (interpolated along the edge)
     and tangent coordinates ``(x, y)`` of ``m - c``,
 
-    ``d(m) = -((m - c) . n_c - h(x, y)) n_c``,
+    ``d(m) = -s ((m - c) . n_c - h(x, y)) n_c``  (``s``: ``step_share``),
 
     where ``h`` is the body surface continued into the gap as a height over
     the tangent plane at ``c`` (``h = 0`` for ``surface="plane"``; a
@@ -1120,6 +1130,8 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
     n = len(V)
     if len(face_side) != len(F):
         raise ValueError(f"face_side has {len(face_side)} entries for {len(F)} faces")
+    if not 0.0 <= float(step_share) <= 1.0:
+        raise ValueError(f"step_share must be in [0, 1], got {step_share!r}")
     Fb = F[face_side == FaceKind.BODY]
     Fm = F[face_side == FaceKind.MASK]
     body_loop, mask_loop = _one_shore_each(Fb, Fm)
@@ -1128,7 +1140,7 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
     mv, d_shore, mean_body_edge = _shore_steps(V, Fb, body_loop, mask_loop, is_cp, cps, surface, fit_neighbours)
     mean_mask_edge = float(np.linalg.norm(V[mask_loop] - V[np.roll(mask_loop, -1)], axis=1).mean())
     D = np.zeros((n, 3))
-    D[mv] = d_shore
+    D[mv] = float(step_share) * d_shore
     # smooth falloff into the mask interior
     if falloff > 0 and len(Fm):
         D = _falloff(V, Fm, mask_loop, is_cp, D, falloff * mean_mask_edge)

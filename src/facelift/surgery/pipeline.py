@@ -1235,9 +1235,16 @@ def _bridge(V, F, face_side, ext_loop):
     return F, face_side, cp_status, len(F_br)
 
 
+#: :func:`facelift.surgery.holes.adapt_shores`' options in ``adapt``: the mask shore meets the body halfway (the
+#: paper: all the way, ``step_share=1``, blended over ``falloff=4`` shore edges), over 2 shore edges; chosen on the
+#: tuning captures (benchmarks/results/fill.md): the full move dragged the mask's border band out onto the hull
+ADAPT_OPTIONS = {"step_share": 0.5, "falloff": 2.0}
+
+
 def _adapt(V, F, face_side, ext_loop, cp_vertex, *, weight="equilateral"):
-    """``adapt``: mask-shore vertices onto the body shore (paper III-C); ``V, F, face_side, cp_vertex`` renumbered."""
-    V, F_new, vmap, _moved = holes.adapt_shores(V, F, face_side, ext_loop, fill_weight=weight)
+    """``adapt``: mask-shore vertices towards the body shore (paper III-C, :data:`ADAPT_OPTIONS`); ``V, F, face_side,
+    cp_vertex`` renumbered."""
+    V, F_new, vmap, _moved = holes.adapt_shores(V, F, face_side, ext_loop, fill_weight=weight, **ADAPT_OPTIONS)
     return V, F_new, face_side[holes.surviving_faces(F, vmap)], vmap[cp_vertex]
 
 
