@@ -40,6 +40,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 VARIANTS = {
     "default": {},
     "refine": {"refine_holes": True},
+    "paper_adapt": {"_pipeline": {"ADAPT_OPTIONS": {"step_share": 1.0, "falloff": 4.0}}},
 }
 #: the arc-length Gaussian (mm) the seam's loops are smoothed by to measure their teeth
 SMOOTH_MM = 8.0
@@ -217,8 +218,19 @@ def run_capture(d: Path, variants) -> dict:
     P, _ = _samples(case, gt)
     out = {}
     for v in variants:
+        from facelift.surgery import pipeline as pl
+
+        kw = dict(VARIANTS[v])
+        consts = kw.pop("_pipeline", {})  # pipeline module constants for this variant, restored after it
+        saved = {k: getattr(pl, k) for k in consts}
         t0 = time.perf_counter()
-        res = run(case, **VARIANTS[v])
+        try:
+            for k, val in consts.items():
+                setattr(pl, k, val)
+            res = run(case, **kw)
+        finally:
+            for k, val in saved.items():
+                setattr(pl, k, val)
         row = attribute(case, gt, res, P)
         row["wall_s"] = time.perf_counter() - t0
         out[v] = row

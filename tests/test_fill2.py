@@ -1,0 +1,110 @@
+"""The fill patches and the lower seam (issue 11): the shore's share of the step, and the fill's invariants.
+
+Fixtures: the sewing fixture of ``test_bridge`` (a coarse icosphere "body" with a polar hole and a finer,
+smaller "mask" cap inside it: a 2 mm step), a box with a square hole punched in its top (a planar hole),
+an icosphere with a hole.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from facelift.geometry.quality import mesh_checks
+from facelift.geometry.topology import boundary_loops, edges_of
+from facelift.surgery import pipeline
+from facelift.surgery.holes import adapt_shores, fill_holes, hole_loops
+from facelift.surgery.kinds import FaceKind
+
+from test_holes import bridged
+
+
+def _mask_shore(F, side, cps):
+    loop = boundary_loops(F[side == FaceKind.MASK])[0]
+    return loop[~np.isin(loop, cps)]
+
+
+def test_step_share_moves_the_shore_that_share_of_the_step():
+    V, F, side, cps = bridged(step=0.02, gap=0.5)
+    shore = _mask_shore(F, side, cps)
+    full, *_ = adapt_shores(V, F, side, cps, falloff=0.0)
+    half, *_ = adapt_shores(V, F, side, cps, falloff=0.0, step_share=0.5)
+    none, _, _, moved = adapt_shores(V, F, side, cps, falloff=0.0, step_share=0.0)
+    np.testing.assert_allclose(half[shore] - V[shore], 0.5 * (full[shore] - V[shore]), atol=1e-12)
+    assert not moved[shore].any() and np.array_equal(none, V)
+    # the 2 mm step under the body sphere (radius 0.1): halved
+    step = 0.1 - np.linalg.norm(V[shore], axis=1)
+    left = 0.1 - np.linalg.norm(half[shore], axis=1)
+    assert step.min() > 1.9e-3
+    np.testing.assert_allclose(left, 0.5 * step, atol=0.15e-3)
+
+
+def test_step_share_outside_zero_one_is_refused():
+    V, F, side, cps = bridged(step=0.02, gap=0.5)
+    with pytest.raises(ValueError, match="step_share"):
+        adapt_shores(V, F, side, cps, step_share=1.5)
+
+
+def test_the_pipelines_adapt_options_are_adapt_shores_keywords():
+    import inspect
+
+    params = inspect.signature(adapt_shores).parameters
+    assert set(pipeline.ADAPT_OPTIONS) <= set(params)
+    assert 0.0 <= pipeline.ADAPT_OPTIONS.get("step_share", 1.0) <= 1.0
+
+
+def _box_with_square_hole():
+    """A closed box (2 x 2 x 1) subdivided to edges of 0.25 or less, minus its top's middle faces (a planar hole)."""
+    b = trimesh.creation.box(extents=(2.0, 2.0, 1.0))
+    V, F = np.asarray(b.vertices), np.asarray(b.faces)
+    for _ in range(3):
+        V, F = trimesh.remesh.subdivide(V, F)
+    c = V[F].mean(axis=1)
+    hole = (np.abs(c[:, 2] - 0.5) < 1e-9) & (np.abs(c[:, 0]) < 0.45) & (np.abs(c[:, 1]) < 0.45)
+    return np.asarray(V, float), np.asarray(F, np.int64)[~hole]
+
+
+def _rim_edge(V, F, filled):
+    """The median length of the non-patch edges at the patches' rims."""
+    rim = np.unique(np.concatenate(hole_loops(F[~filled])))
+    E = edges_of(F[~filled])
+    E = E[np.isin(E, rim).any(axis=1)]
+    return float(np.median(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)))
+
+
+def test_a_planar_hole_is_filled_flat_closed_and_at_the_rims_size():
+    V, F = _box_with_square_hole()
+    assert len(hole_loops(F)) == 1
+    V2, F2, filled = fill_holes(V, F, refine=True)
+    c = mesh_checks(V2, F2)
+    assert c["closed"] and c["edge_manifold"] and c["vertex_manifold"] and c["oriented"]
+    assert c["euler_characteristic"] == 2 and c["self_intersections"] == 0
+    assert len(V2) > len(V)  # refined: new vertices inside the hole
+    assert np.abs(V2[len(V):, 2] - 0.5).max() < 1e-9  # on the plane
+    assert np.abs(V2[len(V):, :2]).max() < 0.45  # inside the hole
+    P = F2[filled]
+    longest = np.linalg.norm(V2[P[:, [1, 2, 0]]] - V2[P], axis=2).max(axis=1)
+    assert np.median(longest) < 2.0 * _rim_edge(V2, F2, filled)
+
+
+def test_a_hole_in_a_sphere_is_filled_near_the_sphere_and_nearer_than_the_flat_fill():
+    s = trimesh.creation.icosphere(3)
+    V, F = np.asarray(s.vertices, float), np.asarray(s.faces, np.int64)
+    top = int(np.argmax(V[:, 2]))
+    ring = np.unique(F[np.isin(F, [top]).any(axis=1)])
+    ring = np.unique(F[np.isin(F, ring).any(axis=1)])
+    F = F[~np.isin(F, ring).any(axis=1)]  # a hole of three rings round the pole
+    V_flat, F_flat, filled_flat = fill_holes(V, F)
+    V2, F2, filled = fill_holes(V, F, refine=True)
+    c = mesh_checks(V2, F2)
+    assert c["closed"] and c["edge_manifold"] and c["oriented"] and c["euler_characteristic"] == 2
+    r = np.linalg.norm(V2[len(V):], axis=1)
+    assert len(r) > 0 and np.abs(r - 1).max() < 0.02
+    # the flat patch sags under the sphere at its middle; the faired one is nearer it
+    centre_flat = V_flat[F_flat[filled_flat]].mean(axis=1)
+    centre = V2[F2[filled]].mean(axis=1)
+    assert np.abs(np.linalg.norm(centre, axis=1) - 1).max() < np.abs(np.linalg.norm(centre_flat, axis=1) - 1).max()
+    P = F2[filled]
+    longest = np.linalg.norm(V2[P[:, [1, 2, 0]]] - V2[P], axis=2).max(axis=1)
+    assert longest.max() < 2.5 * _rim_edge(V2, F2, filled)
