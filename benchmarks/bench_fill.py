@@ -1,6 +1,6 @@
 """The fill patches and the lower seam, attributed (issue 11: "seams that follow the surface").
 
-    .venv/bin/python benchmarks/bench_fill.py CAPTURE_DIR... [--variants default,refine] [--out DIR] [--name fill_tuning]
+    .venv/bin/python benchmarks/bench_fill.py CAPTURE_DIR... [--variants default,refine,adapt:1:4] [--out DIR] [--name fill_tuning]
 
 Runs :func:`facelift.surgery.pipeline.run` on each capture of :mod:`bench_accuracy_raw` (a folder with
 ``case.json`` and ``ground_truth/``) for each variant (:data:`VARIANTS`: run() keywords) and says where the
@@ -12,9 +12,7 @@ measure):
   (> 0: the result lies outside the true surface, along the result face's normal), and the same for the mask
   within 6 mm of its shore (is the fill off because its neighbours are?);
 * **the fill triangles' size** against their neighbours': each fill triangle's longest edge over the median
-  edge of the non-fill faces sharing a vertex with its patch, and the patches' sag (the largest distance of a
-  fill vertex... from the plane of its patch is no measure; instead the fill samples' error against the mask's
-  within 6 mm);
+  edge of the non-fill faces sharing a vertex with its patch;
 * **the seam's shape**: the body shore and the mask shore (loops of the result between body or mask and the
   fill / bridges), their *tortuosity* (length over the length of the loop smoothed by a Gaussian of
   :data:`SMOOTH_MM` along its arc) and the p95 distance of their vertices from the smoothed loop (the teeth).
@@ -46,6 +44,15 @@ VARIANTS = {
 SMOOTH_MM = 8.0
 #: mask samples this close to the mask's shore (mm) are compared with the fill's
 NEAR_SHORE_MM = 6.0
+
+
+def variant_keywords(name: str) -> dict:
+    """run() keywords of a variant: a :data:`VARIANTS` key, or ``adapt:SHARE:FALLOFF`` (the shore adaptation's
+    ``step_share`` and ``falloff``, :data:`facelift.surgery.pipeline.ADAPT_OPTIONS`; the grid of fill.md)."""
+    if name.startswith("adapt:"):
+        _, share, falloff = name.split(":")
+        return {"_pipeline": {"ADAPT_OPTIONS": {"step_share": float(share), "falloff": float(falloff)}}}
+    return VARIANTS[name]
 
 
 def _samples(case, gt):
@@ -220,7 +227,7 @@ def run_capture(d: Path, variants) -> dict:
     for v in variants:
         from facelift.surgery import pipeline as pl
 
-        kw = dict(VARIANTS[v])
+        kw = dict(variant_keywords(v))
         consts = kw.pop("_pipeline", {})  # pipeline module constants for this variant, restored after it
         saved = {k: getattr(pl, k) for k in consts}
         t0 = time.perf_counter()

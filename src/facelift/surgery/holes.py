@@ -4,7 +4,7 @@ After :func:`facelift.surgery.bridge.bridge`, the gap between the body shore and
 mask shore is cut by the bridge triangles into one hole per pair of
 consecutive external CPs.  This module
 
-1. moves the mask shore onto the level of the body surface
+1. moves the mask shore onto the level of the body surface, or a share of the way
    (:func:`adapt_shores`: removes the "step" in the normal direction),
 2. finds the holes (:func:`hole_loops`, which copes with the bow-tie vertices
    that the bridges create at the CPs), and
