@@ -39,6 +39,7 @@ VARIANTS = {
     "default": {},
     "refine": {"refine_holes": True},
     "paper_adapt": {"_pipeline": {"ADAPT_OPTIONS": {"step_share": 1.0, "falloff": 4.0}}},
+    "shore40": {"_pipeline": {"SHORE_STRAIGHTEN": 0.4}},
 }
 #: the arc-length Gaussian (mm) the seam's loops are smoothed by to measure their teeth
 SMOOTH_MM = 8.0

@@ -108,3 +108,62 @@ def test_a_hole_in_a_sphere_is_filled_near_the_sphere_and_nearer_than_the_flat_f
     P = F2[filled]
     longest = np.linalg.norm(V2[P[:, [1, 2, 0]]] - V2[P], axis=2).max(axis=1)
     assert longest.max() < 2.5 * _rim_edge(V2, F2, filled)
+
+
+# ---------------------------------------------------------------------- the body's shore onto the pyramids' sides
+
+
+def _cut_grid(angle_deg=20.0, half=0.5):
+    """A flat grid (z = 0, spacing 0.1) cut by a square pyramid (apex below, base a square turned by ``angle_deg``):
+    ``(V, F, keep, B, loop)``, the kept faces those with no vertex inside the square (a saw-tooth shore)."""
+    x = np.linspace(-1.0, 1.0, 21)
+    X, Y = np.meshgrid(x, x, indexing="ij")
+    V = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    idx = np.arange(X.size).reshape(X.shape)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    F = np.vstack([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+    t = np.radians(angle_deg)
+    R = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+    loop2 = np.array([[half, -half], [half, half], [-half, half], [-half, -half]]) @ R.T
+    loop = np.column_stack([loop2, np.zeros(4)])
+    local = V[:, :2] @ R  # the square's own frame
+    inside = (np.abs(local) < half).all(axis=1)
+    keep = ~inside[F].any(axis=1)
+    return V, F, keep, np.array([0.0, 0.0, -1.0]), loop
+
+
+def _to_square(P, loop):
+    A, B = loop, np.roll(loop, -1, axis=0)
+    AB = B - A
+    t = np.clip(np.einsum("skj,kj->sk", P[:, None] - A[None], AB) / np.einsum("kj,kj->k", AB, AB), 0, 1)
+    return np.linalg.norm(A[None] + t[..., None] * AB[None] - P[:, None], axis=2).min(axis=1)
+
+
+def test_straighten_shore_moves_the_shore_along_the_surface_onto_the_pyramids_sides():
+    from facelift.geometry.mesh import face_normals
+    from facelift.surgery.cut import straighten_shore
+
+    V, F, keep, B, loop = _cut_grid()
+    shore = np.unique(boundary_edges_of(F[keep], F))
+    before = _to_square(V[shore], loop)
+    assert before.mean() > 0.02  # a saw-tooth: up to an edge (0.1) outside the square
+    V2, moved = straighten_shore(V, F, keep, B, loop, max_move=1.0)
+    after = _to_square(V2[shore], loop)
+    assert after.mean() < 0.5 * before.mean()
+    assert np.abs(V2[:, 2]).max() < 1e-12  # along the surface (the plane z = 0)
+    assert not moved[np.setdiff1d(np.arange(len(V)), shore)].any()  # only the shore (not the grid's own border)
+    assert (face_normals(V2, F[keep])[:, 2] > 0).all()  # no kept face turned over
+    # at most max_move of the vertex's mean edge (0.1 to 0.14 here)
+    V3, _ = straighten_shore(V, F, keep, B, loop, max_move=0.2)
+    assert np.linalg.norm(V3 - V, axis=1).max() <= 0.2 * 0.1415 + 1e-12
+    V4, moved4 = straighten_shore(V, F, keep, B, loop, max_move=0.0)
+    assert np.array_equal(V4, V) and not moved4.any()
+
+
+def boundary_edges_of(Fk, F):
+    """The edges of ``Fk``'s border that are not ``F``'s own border (the cut's shore)."""
+    from facelift.geometry.topology import boundary_edges
+
+    be, outer = boundary_edges(Fk), boundary_edges(F)
+    n = int(F.max()) + 1
+    return be[~np.isin(np.sort(be, 1) @ [n, 1], np.sort(outer, 1) @ [n, 1])]

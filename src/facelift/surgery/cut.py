@@ -41,6 +41,7 @@ __all__ = [
     "snap_external",
     "template_mask",
     "body_cut",
+    "straighten_shore",
 ]
 
 
@@ -448,6 +449,91 @@ def body_crossing_mask(V, F, faces, MV, MF, *, contacts=None) -> np.ndarray:
     across = is_mask[pairs[:, 0]] != is_mask[pairs[:, 1]]
     out[cand[pairs[across, 0]]] = True  # pairs are sorted: the body face (lower row) first
     return out
+
+
+def straighten_shore(V, F, keep, B, loop, *, max_move: float = 0.4) -> tuple[np.ndarray, np.ndarray]:
+    """The body's shore moved along the body onto the pyramids' sides, as far as ``max_move`` edges (issue 11).
+
+    Paper III-B deletes the body triangles with a vertex inside the pyramids, so the shore follows the body's
+    edges: a saw-tooth between 0 and one edge outside the pyramids' side planes (each through the barycenter
+    ``B`` and two consecutive seam CPs).  Each shore vertex ``v`` moves in the body's tangent plane towards its
+    side plane (the one of the seam segment nearest to it; unit normal ``n`` out of the pyramids, ``s = (v - B) .
+    n >= 0``): by ``-s t / (t . n)``, ``t`` the plane's normal projected onto the tangent plane, at most
+    ``max_move`` times the vertex's mean kept-edge length, and not at all where a kept face at it would turn
+    by more than 30 degrees or lose more than half its area.  The kept faces only stretch towards the hole.
+
+    Parameters
+    ----------
+    V : (n, 3) float, F : (m, 3) int
+    keep : (m,) bool
+        The faces the cut keeps (one hole).
+    B : (3,) float
+    loop : (e, 3) float
+        The seam CPs in the external loop's order.
+    max_move : float
+
+    Returns
+    -------
+    V2 : (n, 3) float64
+        ``V`` with the shore vertices moved.
+    moved : (n,) bool
+    """
+    from facelift.geometry.mesh import face_normals, vertex_normals
+    from facelift.geometry.topology import edges_of
+
+    V = np.asarray(V, dtype=np.float64)
+    F = _faces(F)
+    keep = np.asarray(keep, bool)
+    Fk = F[keep]
+    be = boundary_edges(Fk)
+    # the shore: the kept faces' border where a cut face was (not the body's own border, if it has one)
+    outer = boundary_edges(F)
+    if len(outer) and len(be):
+        n_v = len(V)
+        key = np.sort(be, axis=1) @ np.array([n_v, 1])
+        be = be[~np.isin(key, np.sort(outer, axis=1) @ np.array([n_v, 1]))]
+    moved = np.zeros(len(V), bool)
+    if len(be) == 0:
+        return V.copy(), moved
+    shore = np.unique(be)
+    A = np.asarray(loop, dtype=np.float64)
+    Bn = np.roll(A, -1, axis=0)
+    n = np.cross(A - B, Bn - B)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    n *= np.where(((A.mean(0) - B) @ n.T) > 0, -1.0, 1.0)[:, None]  # out of the pyramids: away from their axis
+    P = V[shore]
+    AB = Bn - A
+    t = np.einsum("skj,kj->sk", P[:, None, :] - A[None], AB) / np.maximum(np.einsum("kj,kj->k", AB, AB), 1e-300)
+    X = A[None] + np.clip(t, 0, 1)[..., None] * AB[None]
+    k = np.argmin(((X - P[:, None, :]) ** 2).sum(-1), axis=1)
+    nk = n[k]
+    d = np.einsum("ij,ij->i", P - B, nk)
+    N = vertex_normals(V, Fk, at=shore)[shore]
+    tang = nk - np.einsum("ij,ij->i", nk, N)[:, None] * N
+    tn = np.einsum("ij,ij->i", tang, nk)
+    E = edges_of(Fk)
+    le = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
+    mean_edge = (np.bincount(E.ravel(), weights=np.repeat(le, 2), minlength=len(V))
+                 / np.maximum(np.bincount(E.ravel(), minlength=len(V)), 1))[shore]
+    alpha = np.where((d > 0) & (tn > 1e-3), -d / np.maximum(tn, 1e-3), 0.0)
+    step = alpha[:, None] * tang
+    size = np.linalg.norm(step, axis=1)
+    cap = max_move * mean_edge
+    step *= np.minimum(1.0, cap / np.maximum(size, 1e-300))[:, None]
+    V2 = V.copy()
+    V2[shore] += step
+    # no kept face at a moved vertex may turn or shrink much: undo its vertices' moves
+    at = faces_with_vertices(Fk, shore, len(V))
+    n0 = face_normals(V, Fk[at], unit=False)
+    n1 = face_normals(V2, Fk[at], unit=False)
+    a0, a1 = np.linalg.norm(n0, axis=1), np.linalg.norm(n1, axis=1)
+    cos = np.einsum("ij,ij->i", n0, n1) / np.maximum(a0 * a1, 1e-300)
+    bad = (cos < np.cos(np.radians(30.0))) | (a1 < 0.5 * a0)
+    if bad.any():
+        undo = np.intersect1d(np.unique(Fk[at][bad]), shore)
+        V2[undo] = V[undo]
+    moved[shore] = np.any(V2[shore] != V[shore], axis=1)
+    return V2, moved
 
 
 def largest_component(F, keep):

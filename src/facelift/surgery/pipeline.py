@@ -1184,6 +1184,13 @@ def _template_vertex(n_body, n_template, n_vertices, F, cp_vertex) -> np.ndarray
     return tv[used]
 
 
+#: ``cut``: the body's shore moved along the body onto the pyramids' sides by at most this many of its edges
+#: (:func:`facelift.surgery.cut.straighten_shore`); 0 (default): as the paper cuts it.  0.4 shortens the shore's
+#: teeth (tortuosity 1.18-1.30 -> 1.15-1.25 on the tuning captures) but did not lower the error (tuning -0.004 mm,
+#: evaluation +0.01 mm median; benchmarks/results/fill.md); 1.0 let the shores overlap (a bridge failed on t101)
+SHORE_STRAIGHTEN = 0.0
+
+
 def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst, *, b_keep=None) -> _Cut:
     """``cut``: body faces inside the person's pyramids out, the mask in, its inner pockets capped (paper III-B).
 
@@ -1207,6 +1214,8 @@ def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst, 
     on_head = _head_component(F1, len(V1), head1)
     b_keep[on_head] = cut_mod.regularize_region(F1[on_head], b_keep[on_head])
     b_keep[~on_head] = True
+    if SHORE_STRAIGHTEN:  # the body's shore along the body onto the pyramids' sides (its teeth shortened)
+        V1, _ = cut_mod.straighten_shore(V1, F1, b_keep, B_dst, cp_final[T.external_loop()], max_move=SHORE_STRAIGHTEN)
     n1 = len(V1)
     V = np.vstack([V1, TV_new])
     F_body = F1[b_keep]
