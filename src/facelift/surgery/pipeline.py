@@ -1283,6 +1283,13 @@ def _template_vertex(n_body, n_template, n_vertices, F, cp_vertex) -> np.ndarray
     return tv[used]
 
 
+#: ``cut``: the body's shore moved along the body onto the pyramids' sides by at most this many of its edges
+#: (:func:`facelift.surgery.cut.straighten_shore`); 0 (default): as the paper cuts it.  0.4 shortens the shore's
+#: teeth (tortuosity 1.18-1.30 -> 1.15-1.25 on the tuning captures) but did not lower the error (tuning -0.004 mm,
+#: evaluation +0.01 mm median; benchmarks/results/fill.md); 1.0 let the shores overlap (a bridge failed on t101)
+SHORE_STRAIGHTEN = 0.0
+
+
 def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst, *, b_keep=None) -> _Cut:
     """``cut``: body faces inside the person's pyramids out, the mask in, its inner pockets capped (paper III-B).
 
@@ -1306,6 +1313,8 @@ def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst, 
     on_head = _head_component(F1, len(V1), head1)
     b_keep[on_head] = cut_mod.regularize_region(F1[on_head], b_keep[on_head])
     b_keep[~on_head] = True
+    if SHORE_STRAIGHTEN:  # the body's shore along the body onto the pyramids' sides (its teeth shortened)
+        V1, _ = cut_mod.straighten_shore(V1, F1, b_keep, B_dst, cp_final[T.external_loop()], max_move=SHORE_STRAIGHTEN)
     n1 = len(V1)
     V = np.vstack([V1, TV_new])
     F_body = F1[b_keep]
@@ -1334,9 +1343,16 @@ def _bridge(V, F, face_side, ext_loop):
     return F, face_side, cp_status, len(F_br)
 
 
+#: :func:`facelift.surgery.holes.adapt_shores`' options in ``adapt``: the mask shore meets the body halfway (the
+#: paper: all the way, ``step_share=1``, blended over ``falloff=4`` shore edges), over 2 shore edges; chosen on the
+#: tuning captures (benchmarks/results/fill.md): the full move dragged the mask's border band out onto the hull
+ADAPT_OPTIONS = {"step_share": 0.5, "falloff": 2.0}
+
+
 def _adapt(V, F, face_side, ext_loop, cp_vertex, *, weight="equilateral"):
-    """``adapt``: mask-shore vertices onto the body shore (paper III-C); ``V, F, face_side, cp_vertex`` renumbered."""
-    V, F_new, vmap, _moved = holes.adapt_shores(V, F, face_side, ext_loop, fill_weight=weight)
+    """``adapt``: mask-shore vertices towards the body shore (paper III-C, :data:`ADAPT_OPTIONS`); ``V, F, face_side,
+    cp_vertex`` renumbered."""
+    V, F_new, vmap, _moved = holes.adapt_shores(V, F, face_side, ext_loop, fill_weight=weight, **ADAPT_OPTIONS)
     return V, F_new, face_side[holes.surviving_faces(F, vmap)], vmap[cp_vertex]
 
 
