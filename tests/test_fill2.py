@@ -167,3 +167,29 @@ def boundary_edges_of(Fk, F):
     be, outer = boundary_edges(Fk), boundary_edges(F)
     n = int(F.max()) + 1
     return be[~np.isin(np.sort(be, 1) @ [n, 1], np.sort(outer, 1) @ [n, 1])]
+
+
+def test_a_split_bridge_never_runs_along_the_shore_the_mask_s_way():
+    """bridge._split_bridge at a CP's neighbour along the mask shore: its triangle may use that shore edge only the
+    other way round; the mask's own direction made two faces share a directed edge (the surface folded over, the
+    fill's boundary did not close: midpoint refinement of the test's ellipsoid hull met it)."""
+    from facelift.surgery.bridge import _split_bridge
+
+    V = np.array([[0.0, 0.0, 0.0],    # 0: the CP c
+                  [1.0, 0.0, 0.0],    # 1
+                  [0.0, 1.0, 0.0],    # 2
+                  [0.5, 0.02, 0.0],   # 3: a shore vertex next to c, nearly on the ray c -> 1
+                  [0.02, 0.5, 0.0],   # 4: the same by the ray c -> 2
+                  [-1.0, -1.0, 0.0]])
+    n = np.array([0.0, 0.0, 1.0])
+    found = 0
+    for b1, b0 in ((1, 2), (2, 1)):
+        for shore in (np.array([0, 3, 5, 4]), np.array([4, 5, 3, 0])):
+            fwd = {(int(shore[i]), int(shore[(i + 1) % len(shore)])) for i in range(len(shore))}
+            tris = _split_bridge(V, 0, b1, b0, (3, 4), n, np.radians(12.0), shore)
+            if tris is None:
+                continue
+            found += 1
+            for t in tris:
+                assert not any((t[k], t[(k + 1) % 3]) in fwd for k in range(3)), (b1, b0, shore, tris)
+    assert found >= 1  # a split is still made where it is consistent

@@ -502,7 +502,18 @@ def _split_bridge(V, c, b1, b0, sector, normal, max_angle, shore, shore_tree=Non
         f = flat(x)
         return np.arctan2(f[1], f[0])
 
+    # the shore's own directed edges (the mask's faces hold them, boundary half-edge order): a bridge triangle
+    # may use an edge of the shore only the other way round, else two faces share a directed edge and the surface
+    # folds over there (a split at the CP's neighbour along the shore, on the wrong side of it)
+    at = {int(x): i for i, x in enumerate(shore.tolist())}
+
+    def on_shore_forward(x, y):
+        i = at.get(int(x))
+        return i is not None and int(shore[(i + 1) % len(shore)]) == int(y)
+
     def ok(tri):
+        if any(on_shore_forward(tri[k], tri[(k + 1) % 3]) for k in range(3)):
+            return False
         p, q, r = (flat(t) for t in tri)
         u, v = q - p, r - p
         return float(u[0] * v[1] - u[1] * v[0]) > 0
