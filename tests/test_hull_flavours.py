@@ -346,7 +346,9 @@ def test_rough_hull_gives_a_valid_result_no_worse_than_its_input(rough_captures,
     assert _fill_islands(m.F, res.face_kind) == []
     assert res.report["counts"]["mask_repair"]["tangled_pairs_left"] == 0
     sub = res.report["counts"]["subdivision"]
-    assert sub["fallback_limited"] + sub["fallback_linear"] > 0  # a rough hull needs the safe rule
+    # the default refines by midpoints (pipeline.REFINE_SCHEME): the body's surface kept, no fallback needed
+    assert sub["scheme"] == "midpoint" and sub["midpoint"] == sub["new_vertices"] > 0
+    assert sub["fallback_limited"] + sub["fallback_linear"] == 0
     gt = load_ground_truth(rough_captures[name], case)
     ev = face_errors(case.template, gt, m, case.body, cameras=list(case.cameras.values()))
     assert ev["result"]["mean_mm"] < 0.6 * ev["input"]["mean_mm"]

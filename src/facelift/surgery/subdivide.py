@@ -562,11 +562,14 @@ class Refinement:
     limited: int = 0
     linear: int = 0
     per_level: list = field(default_factory=list)
+    scheme: str = "butterfly"
 
     def summary(self) -> dict:
-        """JSON-able counts (for the pipeline report)."""
-        return {"levels": self.levels, "new_vertices": self.new_vertices, "butterfly":
-                self.new_vertices - self.limited - self.linear, "fallback_limited": self.limited,
+        """JSON-able counts (for the pipeline report); with ``scheme="midpoint"`` every new vertex is a midpoint."""
+        mid = self.scheme == "midpoint"
+        return {"scheme": self.scheme, "levels": self.levels, "new_vertices": self.new_vertices,
+                "butterfly": 0 if mid else self.new_vertices - self.limited - self.linear,
+                "midpoint": self.new_vertices if mid else 0, "fallback_limited": self.limited,
                 "fallback_linear": self.linear, "per_level": list(self.per_level)}
 
 
@@ -654,7 +657,7 @@ def refine_region(V, F, face_mask, target_edge: float, *, max_levels: int = 3, t
         bad_v[F[~red_child].ravel()] = True
         sel = region & red_child & ~bad_v[F].any(axis=1)
     return Refinement(V=V, F=F, region=region, face_parent=parent, levels=levels, new_vertices=added,
-                      limited=limited, linear=linear, per_level=per_level)
+                      limited=limited, linear=linear, per_level=per_level, scheme=scheme)
 
 
 def refine_to_edge_length(V, F, face_mask, target_edge: float, *, max_levels: int = 3,
