@@ -97,7 +97,16 @@ class Camera:
 
     def project(self, X: np.ndarray) -> np.ndarray:
         """``(n, 3)`` world points -> ``(n, 2)`` pixels, with distortion."""
+        return self._pixels(self.to_camera(np.atleast_2d(X)))
+
+    def project_depth(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(uv (n, 2), z (n,))``: :meth:`project` and :meth:`depth` of ``(n, 3)`` world points from one
+        transform to camera coordinates (the same numbers as the two calls, bit for bit)."""
         Xc = self.to_camera(np.atleast_2d(X))
+        return self._pixels(Xc), Xc[:, 2]
+
+    def _pixels(self, Xc: np.ndarray) -> np.ndarray:
+        """``(n, 2)`` pixels of ``(n, 3)`` camera coordinates, with distortion."""
         xn = Xc[:, :2] / Xc[:, 2:3]
         if self.has_distortion:
             xn = self.distort(xn)

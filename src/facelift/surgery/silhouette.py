@@ -33,6 +33,7 @@ All functions are pure (inputs never modified); lengths are metres.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 
 import cv2
@@ -143,6 +144,94 @@ def _key(crop, mu, Q, key):
     return m, alpha
 
 
+class _PhotoKeys:
+    """One photograph's keying work that no box changes, kept while the photograph lives (issue 12).
+
+    The looseness reading, the silhouette fit and the stereo refinement key the same photographs in
+    boxes of their own (8-12 calls of :func:`foreground` per run): the backdrop's statistics depend on
+    the image border alone, and each pixel's Mahalanobis distance and key on that pixel and those
+    statistics alone, so both are computed once and the key of a box inside one keyed before is a slice
+    of it (the same float32 operations on the same pixel: the same bits).  The morphology, the largest
+    component and the holes depend on the box: done per call.
+    """
+
+    __slots__ = ("stats", "keyed")
+
+    def __init__(self):
+        self.stats = {}  # (border, noise) -> (share, mu, C, sigma)
+        self.keyed = None  # (box (x0, y0, w, h), mu bytes, Q bytes, key, m, alpha)
+
+
+#: id of a read-only photograph -> (weak reference to it, :class:`_PhotoKeys`); an entry goes with its photograph
+_PHOTO_KEYS: dict[int, tuple] = {}
+
+
+def _photo_keys(rgb) -> _PhotoKeys | None:
+    """The :class:`_PhotoKeys` of ``rgb``, or None for an array that may change (writeable, or not an array)."""
+    if not isinstance(rgb, np.ndarray) or not _frozen(rgb):
+        return None
+    k = id(rgb)
+    hit = _PHOTO_KEYS.get(k)
+    if hit is not None and hit[0]() is rgb:
+        return hit[1]
+    try:
+        ref = weakref.ref(rgb, lambda _r, k=k: _PHOTO_KEYS.pop(k, None))
+    except TypeError:
+        return None
+    _PHOTO_KEYS[k] = (ref, _PhotoKeys())
+    return _PHOTO_KEYS[k][1]
+
+
+def _frozen(a) -> bool:
+    """Whether nothing can write ``a``'s pixels: read-only down to an immutable owner (``bytes``, or an array
+    owning its data read-only)."""
+    while isinstance(a, np.ndarray):
+        if a.flags.writeable:
+            return False
+        if a.base is None:
+            return True
+        a = a.base
+    return isinstance(a, bytes)
+
+
+def _backdrop(img, border, noise):
+    """``(share, mu (3,), C (3, 3), sigma)``: the backdrop's statistics on the image border (:func:`foreground`)."""
+    B = _border_pixels(img, border).astype(np.float32)
+    med = np.median(B, axis=0)
+    r = np.linalg.norm(B - med, axis=1)
+    s = 1.4826 * float(np.median(r))
+    inl = r <= max(3.0 * s, 3.0 * noise)
+    share = float(inl.mean())
+    mu = B[inl].mean(axis=0)
+    C = np.cov(B[inl].T) + noise ** 2 * np.eye(3) if inl.sum() > 3 else np.eye(3) * noise ** 2
+    sigma = float(np.sqrt(np.trace(C) / 3.0))
+    return share, mu, C, sigma
+
+
+def _box_key(img, box, mu, Q, key, keys: _PhotoKeys | None):
+    """``(m, alpha)`` of the box ``(x0, y0, w, h)`` of ``img`` (:func:`_key`); with ``keys``, sliced from the
+    box keyed before (with the same statistics), which grows to the union of the boxes asked for."""
+    x0, y0, bw, bh = box
+    if keys is None:
+        return _key(img[y0:y0 + bh, x0:x0 + bw], mu, Q, key)
+    tag = (mu.tobytes(), Q.tobytes(), tuple(float(v) for v in key))
+    held = keys.keyed if keys.keyed is not None and tuple(keys.keyed[1:4]) == tag else None
+    if held is None or not (held[0][0] <= x0 and held[0][1] <= y0 and x0 + bw <= held[0][0] + held[0][2]
+                            and y0 + bh <= held[0][1] + held[0][3]):
+        if held is not None:  # the union of the two boxes
+            kx, ky, kw, kh = held[0]
+            ux, uy = min(kx, x0), min(ky, y0)
+            ub = (ux, uy, max(kx + kw, x0 + bw) - ux, max(ky + kh, y0 + bh) - uy)
+        else:
+            ub = (x0, y0, bw, bh)
+        m, alpha = _key(img[ub[1]:ub[1] + ub[3], ub[0]:ub[0] + ub[2]], mu, Q, key)
+        m.flags.writeable = alpha.flags.writeable = False
+        held = keys.keyed = (ub, *tag, m, alpha)
+    (kx, ky, _kw, _kh), m, alpha = held[0], held[4], held[5]
+    sl = np.s_[y0 - ky:y0 - ky + bh, x0 - kx:x0 - kx + bw]
+    return m[sl], alpha[sl]
+
+
 def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float = 2.0, min_backdrop_share: float = 0.6,
                max_backdrop_sigma: float = 12.0, min_confidence: float = 0.5) -> Foreground:
     """The person in a studio photograph: the backdrop, estimated on the image border, keyed out.
@@ -177,16 +266,16 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     img = np.asarray(rgb)  # converted to float only where it is looked at (the border, the box)
     if img.ndim != 3 or img.shape[2] < 3 or min(img.shape[:2]) < 4 * border:
         return Foreground(np.zeros(img.shape[:2], np.float32), 0.0, f"not an RGB image large enough ({img.shape})")
+    keys = _photo_keys(rgb)  # (a read-only photograph: its backdrop and keys reused across calls)
     img = img[..., :3]
-    B = _border_pixels(img, border).astype(np.float32)
-    med = np.median(B, axis=0)
-    r = np.linalg.norm(B - med, axis=1)
-    s = 1.4826 * float(np.median(r))
-    inl = r <= max(3.0 * s, 3.0 * noise)
-    share = float(inl.mean())
-    mu = B[inl].mean(axis=0)
-    C = np.cov(B[inl].T) + noise ** 2 * np.eye(3) if inl.sum() > 3 else np.eye(3) * noise ** 2
-    sigma = float(np.sqrt(np.trace(C) / 3.0))
+    sk = (int(border), float(noise))
+    if keys is not None and sk in keys.stats:
+        share, mu, C, sigma = keys.stats[sk]
+    else:
+        share, mu, C, sigma = _backdrop(img, border, noise)
+        if keys is not None:
+            mu.flags.writeable = C.flags.writeable = False  # (shared by the calls' Foreground.backdrop)
+            keys.stats[sk] = (share, mu, C, sigma)
     empty = np.zeros(img.shape[:2], np.float32)
     H, W = img.shape[:2]
     x0, y0, bw, bh = (0, 0, W, H) if box is None else (int(v) for v in box)
@@ -198,8 +287,7 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     if sigma > max_backdrop_sigma:
         return Foreground(empty, 0.0, f"the backdrop is textured (colour spread {sigma:.0f} levels)", mu)
     Q = np.linalg.inv(C).astype(np.float32)
-    crop = img[y0:y0 + bh, x0:x0 + bw]
-    m, alpha = _key(crop, mu, Q, key)
+    m, alpha = _box_key(img, (x0, y0, bw, bh), mu, Q, key, keys)
     hard = (alpha >= 0.5).astype(np.uint8)
     hard = cv2.morphologyEx(hard, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3)))
     hard = cv2.morphologyEx(hard, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
@@ -566,8 +654,7 @@ class View:
 
 def _project(camera, X):
     """``(uv (n, 2), z (n,))`` of world points (with the camera's distortion)."""
-    X = np.asarray(X, dtype=np.float64)
-    return camera.project(X), camera.depth(X)
+    return camera.project_depth(np.asarray(X, dtype=np.float64))  # (one transform for both)
 
 
 def _contour_image_normal(cam, V, c):

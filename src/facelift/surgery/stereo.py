@@ -126,7 +126,7 @@ def visible(view: PhotoView, V, F, N, *, min_cos: float = 0.3, depth_tol: float 
     to_cam = cam.center - V
     dist = np.linalg.norm(to_cam, axis=1)
     cos = np.einsum("ij,ij->i", N, to_cam) / np.maximum(dist, 1e-300)
-    uv, z = cam.project(V), cam.depth(V)
+    uv, z = cam.project_depth(V)
     Fn = face_normals(V, F) if Fn is None else Fn  # (m, 3) the faces' unit normals if known (the same for every view)
     front = np.einsum("ij,ij->i", Fn, V[F[:, 0]] - cam.center) < 0
     x0, y0, w, h = view.box
@@ -728,7 +728,7 @@ def refine_cp_depths(cameras, X, N, click_view, which, body_V=None, body_F=None,
         to_cam = cam.center - P
         dist = np.linalg.norm(to_cam, axis=1)
         front = np.einsum("ij,ij->i", Nk, to_cam) >= o["min_cos"] * dist
-        uv, z = cam.project(P), cam.depth(P)
+        uv, z = cam.project_depth(P)
         x0, y0, w, h = view.box
         j = np.rint(uv[:, 0] - x0).astype(np.int64)
         i = np.rint(uv[:, 1] - y0).astype(np.int64)
