@@ -94,3 +94,25 @@ def test_project_depth_is_project_and_depth():
         assert uv.tobytes() == cam.project(X).tobytes() and z.tobytes() == cam.depth(X).tobytes()
         uv1, z1 = cam.project_depth(X[3])  # one point, as project takes it
         assert uv1.tobytes() == cam.project(X[3]).tobytes() and z1.tobytes() == cam.depth(X[3:4]).tobytes()
+
+
+
+def test_hull_looseness_with_its_normals_given_is_the_same():
+    """The looseness reading's faces' normals computed once for every photograph (``normals=``): the same answer."""
+    import trimesh
+
+    from facelift.geometry.cameras import look_at
+
+    from conftest import ellipsoid_alpha
+
+    cam = look_at("front", [0.02, -0.01, -0.5], [0.0, 0.0, 0.0], [0.0, -1.0, 0.0], f=800.0, width=300, height=300)
+    truth = np.array([0.080, 0.100, 0.080])
+    alpha = ellipsoid_alpha(cam, truth, ss=2).astype(np.float32)
+    s = trimesh.creation.icosphere(4)
+    V, F = np.asarray(s.vertices) * (truth + 0.003), np.asarray(s.faces, np.int64)
+    box = S.view_box(cam, V, pad=0.01)
+    ref = S.hull_looseness(cam, alpha, V, F, box)
+    got = S.hull_looseness(cam, alpha, V, F, box, edges=S.edge_faces(F), normals=S.face_unit_normals(V, F))
+    assert len(ref[0]) > 50
+    for a, b in zip(ref, got):
+        assert a.tobytes() == b.tobytes()

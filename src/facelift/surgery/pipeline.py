@@ -896,7 +896,7 @@ def _hull_looseness(case, cp, read_photo, *, pad: float = LOOSENESS_PAD, cell: f
     masks = {n: case.dir / c["mask"] for n, c in case.raw.get("cameras", {}).items()
              if isinstance(c, dict) and "mask" in c}
     Ps, Ls, views, read = [np.zeros((0, 3))], [np.zeros(0)], {}, {}
-    edges = None
+    edges = normals = None
     for cam in case.cameras.values():
         if cam.image is None and cam.name not in masks:
             continue
@@ -918,9 +918,10 @@ def _hull_looseness(case, cp, read_photo, *, pad: float = LOOSENESS_PAD, cell: f
                 views[cam.name] = {"skipped": "the person cannot be keyed"}
                 continue
             alpha = fg.alpha
-        if edges is None:  # the hull's edges and their faces: the same in every photograph
+        if edges is None:  # the hull's edges and their faces, and its faces' normals: the same in every photograph
             edges = silhouette_mod.edge_faces(F)
-        P, _, L = silhouette_mod.hull_looseness(cam, alpha, V, F, box, edges=edges)
+            normals = silhouette_mod.face_unit_normals(V, F)
+        P, _, L = silhouette_mod.hull_looseness(cam, alpha, V, F, box, edges=edges, normals=normals)
         read[cam.name] = (P, L, float(np.mean(L < 0)) if len(L) else 0.0)
     # a hull smoothed into the person (Laplacian smoothing shrinks it) puts the person outside its outline in every
     # photograph (e207: 13-26 %); a photograph that is not its camera's, far more than the cleanest one does

@@ -46,7 +46,7 @@ from scipy.spatial import cKDTree
 from facelift.geometry.mesh import contact_pairs
 from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges
 
-__all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "Layer", "View", "edge_faces", "fit_photographs", "foreground",
+__all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "Layer", "View", "edge_faces", "face_unit_normals", "fit_photographs", "foreground",
            "hull_looseness", "make_view", "match_silhouette", "occluding_contour", "outer_contour", "outside_hull", "refine_mask",
            "spread_moves", "used_vertices", "view_box", "zbuffer", "zbuffer_layer"]
 
@@ -588,6 +588,11 @@ class Contour:
 
     def __len__(self):
         return len(self.a)
+
+
+def face_unit_normals(V, F):
+    """(m, 3) unit normals of the faces (as :func:`hull_looseness` computes them: pass them as its ``normals``)."""
+    return _face_normals(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64))
 
 
 def edge_faces(F):
@@ -1213,7 +1218,7 @@ def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks
 
 
 def hull_looseness(camera, alpha, V, F, box, *, window: float = 0.008, step_px: float = 2.0,
-                   depth_tol: float = 0.008, min_rate: float = 0.5, edges=None):
+                   depth_tol: float = 0.008, min_rate: float = 0.5, edges=None, normals=None):
     """``(P (k, 3), N (k, 3), L (k,))``: how far the visual hull stands off the person along its own outline in a photograph.
 
     An improvement of ours (not in the paper).  A visual hull contains the
@@ -1246,6 +1251,7 @@ def hull_looseness(camera, alpha, V, F, box, *, window: float = 0.008, step_px: 
     box : ``(x0, y0, w, h)`` the image box looked at (:func:`view_box`)
     edges : optional, ``edge_faces(F)`` if already computed (the same hull in every photograph: computed
         once, the same answer)
+    normals : optional (m, 3), the faces' unit normals (``_face_normals(V, F)``) if already computed (likewise)
 
     Returns
     -------
@@ -1258,7 +1264,7 @@ def hull_looseness(camera, alpha, V, F, box, *, window: float = 0.008, step_px: 
     if len(F) == 0:
         return empty
     E, EF = edge_faces(F) if edges is None else edges
-    Fn = _face_normals(V, F)
+    Fn = _face_normals(V, F) if normals is None else normals
     c = occluding_contour(V, F, E, EF, camera.center, normals=Fn)
     if len(c) == 0:
         return empty
