@@ -116,3 +116,17 @@ def test_hull_looseness_with_its_normals_given_is_the_same():
     assert len(ref[0]) > 50
     for a, b in zip(ref, got):
         assert a.tobytes() == b.tobytes()
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 5, 32, 33, 100, 1000, 5000])
+def test_the_grid_kernels_sort_is_numpys(n):
+    """:func:`facelift.surgery.neighbours._sort_ints` (insertion / radix sort of a run in place) = ``np.sort``."""
+    from facelift.surgery import neighbours as NB
+
+    rng = np.random.default_rng(n)
+    for hi in (1, 7, 300, 70_000, 1 << 40):
+        J = rng.integers(0, hi, n + 7).astype(np.int64)
+        want = J.copy()
+        want[3:3 + n] = np.sort(want[3:3 + n])
+        NB._sort_run_kernel(J, 3, 3 + n)
+        assert J.tobytes() == want.tobytes()
