@@ -151,15 +151,16 @@ class _PhotoKeys:
     boxes of their own (8-12 calls of :func:`foreground` per run): the backdrop's statistics depend on
     the image border alone, and each pixel's Mahalanobis distance and key on that pixel and those
     statistics alone, so both are computed once and the key of a box inside one keyed before is a slice
-    of it (the same float32 operations on the same pixel: the same bits).  The morphology, the largest
-    component and the holes depend on the box: done per call.
+    of it (the same float32 operations on the same pixel: the same bits; kept: the key and whether the
+    distance reaches ``key[1]``, 5 bytes a pixel).  The morphology, the largest component and the holes
+    depend on the box: done per call.
     """
 
     __slots__ = ("stats", "keyed")
 
     def __init__(self):
         self.stats = {}  # (border, noise) -> (share, mu, C, sigma)
-        self.keyed = None  # (box (x0, y0, w, h), mu bytes, Q bytes, key, m, alpha)
+        self.keyed = None  # (box (x0, y0, w, h), mu bytes, Q bytes, key, alpha, m >= key[1])
 
 
 #: id of a read-only photograph -> (weak reference to it, :class:`_PhotoKeys`); an entry goes with its photograph
@@ -209,11 +210,13 @@ def _backdrop(img, border, noise):
 
 
 def _box_key(img, box, mu, Q, key, keys: _PhotoKeys | None):
-    """``(m, alpha)`` of the box ``(x0, y0, w, h)`` of ``img`` (:func:`_key`); with ``keys``, sliced from the
-    box keyed before (with the same statistics), which grows to the union of the boxes asked for."""
+    """``(alpha, clear)`` (h, w) float32 and bool of the box ``(x0, y0, w, h)`` of ``img``: :func:`_key`'s key and
+    whether the pixel's distance is at least ``key[1]``; with ``keys``, sliced from the box keyed before (with the
+    same statistics), which grows to the union of the boxes asked for (5 bytes a pixel kept)."""
     x0, y0, bw, bh = box
     if keys is None:
-        return _key(img[y0:y0 + bh, x0:x0 + bw], mu, Q, key)
+        m, alpha = _key(img[y0:y0 + bh, x0:x0 + bw], mu, Q, key)
+        return alpha, m >= key[1]
     tag = (mu.tobytes(), Q.tobytes(), tuple(float(v) for v in key))
     held = keys.keyed if keys.keyed is not None and tuple(keys.keyed[1:4]) == tag else None
     if held is None or not (held[0][0] <= x0 and held[0][1] <= y0 and x0 + bw <= held[0][0] + held[0][2]
@@ -225,11 +228,13 @@ def _box_key(img, box, mu, Q, key, keys: _PhotoKeys | None):
         else:
             ub = (x0, y0, bw, bh)
         m, alpha = _key(img[ub[1]:ub[1] + ub[3], ub[0]:ub[0] + ub[2]], mu, Q, key)
-        m.flags.writeable = alpha.flags.writeable = False
-        held = keys.keyed = (ub, *tag, m, alpha)
-    (kx, ky, _kw, _kh), m, alpha = held[0], held[4], held[5]
+        clear = m >= key[1]
+        del m
+        alpha.flags.writeable = clear.flags.writeable = False
+        held = keys.keyed = (ub, *tag, alpha, clear)
+    (kx, ky, _kw, _kh), alpha, clear = held[0], held[4], held[5]
     sl = np.s_[y0 - ky:y0 - ky + bh, x0 - kx:x0 - kx + bw]
-    return m[sl], alpha[sl]
+    return alpha[sl], clear[sl]
 
 
 def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float = 2.0, min_backdrop_share: float = 0.6,
@@ -287,7 +292,7 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     if sigma > max_backdrop_sigma:
         return Foreground(empty, 0.0, f"the backdrop is textured (colour spread {sigma:.0f} levels)", mu)
     Q = np.linalg.inv(C).astype(np.float32)
-    m, alpha = _box_key(img, (x0, y0, bw, bh), mu, Q, key, keys)
+    alpha, clear_px = _box_key(img, (x0, y0, bw, bh), mu, Q, key, keys)
     hard = (alpha >= 0.5).astype(np.uint8)
     hard = cv2.morphologyEx(hard, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3)))
     hard = cv2.morphologyEx(hard, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
@@ -306,7 +311,7 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     full = np.zeros(img.shape[:2], np.float32)  # calloc: only the box's pages are touched (zeros_like writes them all)
     full[y0:y0 + bh, x0:x0 + bw] = alpha
     edge = person & ~inner
-    clear = float(np.mean(m[edge] >= key[1])) if edge.any() else 0.0
+    clear = float(np.mean(clear_px[edge])) if edge.any() else 0.0
     conf = share * clear
     if conf < min_confidence:
         return Foreground(full, conf, f"the person's edge is hard to tell from the backdrop (confidence {conf:.2f})",
@@ -659,7 +664,9 @@ class View:
 
 def _project(camera, X):
     """``(uv (n, 2), z (n,))`` of world points (with the camera's distortion)."""
-    return camera.project_depth(np.asarray(X, dtype=np.float64))  # (one transform for both)
+    X = np.asarray(X, dtype=np.float64)
+    both = getattr(camera, "project_depth", None)  # (one transform for both; a camera-like object may lack it)
+    return both(X) if both is not None else (camera.project(X), camera.depth(X))
 
 
 def _contour_image_normal(cam, V, c):
