@@ -1,9 +1,8 @@
 """Work the photo stages share between their calls gives the same answers as doing it again (issue 12).
 
-:func:`facelift.surgery.silhouette.foreground` keeps a read-only photograph's backdrop statistics and the
-key of the boxes asked for (:class:`facelift.surgery.silhouette._PhotoKeys`); a box keyed from that cache
-must be the box keyed afresh, bit for bit, in any order of boxes, and a photograph that can change is never
-cached.  :meth:`facelift.geometry.cameras.Camera.project_depth` is ``project`` and ``depth`` in one transform.
+:func:`facelift.surgery.silhouette.foreground` keeps a read-only photograph's backdrop statistics
+(``silhouette._backdrops``); a box keyed with them must be the box keyed afresh, bit for bit, in any order of
+boxes, and a photograph that can change is never cached.  :meth:`facelift.geometry.cameras.Camera.project_depth` is ``project`` and ``depth`` in one transform.
 """
 
 from __future__ import annotations
@@ -46,7 +45,7 @@ def test_cached_keys_are_the_fresh_keys_in_any_order(order):
     frozen = base.copy()
     frozen.flags.writeable = False
     cached = [S.foreground(frozen, box=BOXES[k]) for k in order]
-    assert S._photo_keys(frozen).keyed is not None  # (the cache was used)
+    assert S._backdrops(frozen)  # (the cache was used)
     for a, b in zip(fresh, cached):
         _same(a, b)
     assert any(f.usable for f in fresh)
@@ -61,10 +60,10 @@ def test_the_whole_image_and_other_options_as_fresh():
 
 def test_a_photograph_that_can_change_is_not_cached():
     img = _photo(3)
-    assert S._photo_keys(img) is None  # writeable
+    assert S._backdrops(img) is None  # writeable
     view = img.view()
     view.flags.writeable = False
-    assert S._photo_keys(view) is None  # read-only, but its owner can still be written
+    assert S._backdrops(view) is None  # read-only, but its owner can still be written
     first = S.foreground(view, box=BOXES[0])
     img[:] = np.roll(img.copy(), 17, axis=1)  # the owner changes (the person moves): the next call must see it
     again = S.foreground(view, box=BOXES[0])
@@ -77,10 +76,10 @@ def test_the_cache_goes_with_its_photograph():
     img.flags.writeable = False
     S.foreground(img, box=BOXES[1])
     k = id(img)
-    assert k in S._PHOTO_KEYS
+    assert k in S._BACKDROPS
     del img
     gc.collect()
-    assert k not in S._PHOTO_KEYS
+    assert k not in S._BACKDROPS
 
 
 def test_project_depth_is_project_and_depth():
@@ -130,3 +129,4 @@ def test_the_grid_kernels_sort_is_numpys(n):
         want[3:3 + n] = np.sort(want[3:3 + n])
         NB._sort_run_kernel(J, 3, 3 + n)
         assert J.tobytes() == want.tobytes()
+

@@ -46,8 +46,8 @@ from scipy.spatial import cKDTree
 from facelift.geometry.mesh import contact_pairs
 from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges
 
-__all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "Layer", "View", "edge_faces", "face_unit_normals", "fit_photographs", "foreground",
-           "hull_looseness", "make_view", "match_silhouette", "occluding_contour", "outer_contour", "outside_hull", "refine_mask",
+__all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "Layer", "View", "edge_faces", "face_unit_normals", "fit_photographs",
+           "foreground", "hull_looseness", "make_view", "match_silhouette", "occluding_contour", "outer_contour", "outside_hull", "refine_mask",
            "spread_moves", "used_vertices", "view_box", "zbuffer", "zbuffer_layer"]
 
 
@@ -144,43 +144,31 @@ def _key(crop, mu, Q, key):
     return m, alpha
 
 
-class _PhotoKeys:
-    """One photograph's keying work that no box changes, kept while the photograph lives (issue 12).
+#: id of a read-only photograph -> (weak reference to it, {(border, noise): its backdrop statistics}); an entry
+#: goes with its photograph
+_BACKDROPS: dict[int, tuple] = {}
 
-    The looseness reading, the silhouette fit and the stereo refinement key the same photographs in
-    boxes of their own (8-12 calls of :func:`foreground` per run): the backdrop's statistics depend on
-    the image border alone, and each pixel's Mahalanobis distance and key on that pixel and those
-    statistics alone, so both are computed once and the key of a box inside one keyed before is a slice
-    of it (the same float32 operations on the same pixel: the same bits; kept: the key and whether the
-    distance reaches ``key[1]``, 5 bytes a pixel).  The morphology, the largest component and the holes
-    depend on the box: done per call.
+
+def _backdrops(rgb) -> dict | None:
+    """The backdrop statistics kept for ``rgb`` (:func:`foreground`; issue 12), or None for an array that may change.
+
+    The looseness reading, the silhouette fit and the stereo refinement key the same photographs in boxes of
+    their own (8-12 calls of :func:`foreground` a run); the backdrop's statistics depend on the image border
+    alone, so they are measured once per photograph that nothing can write (:func:`_frozen`).  The pixels'
+    keys were kept too at first: 5 bytes a pixel of the boxes, 15 MB more peak on the demo for 5-8 ms: not kept.
     """
-
-    __slots__ = ("stats", "keyed")
-
-    def __init__(self):
-        self.stats = {}  # (border, noise) -> (share, mu, C, sigma)
-        self.keyed = None  # (box (x0, y0, w, h), mu bytes, Q bytes, key, alpha, m >= key[1])
-
-
-#: id of a read-only photograph -> (weak reference to it, :class:`_PhotoKeys`); an entry goes with its photograph
-_PHOTO_KEYS: dict[int, tuple] = {}
-
-
-def _photo_keys(rgb) -> _PhotoKeys | None:
-    """The :class:`_PhotoKeys` of ``rgb``, or None for an array that may change (writeable, or not an array)."""
     if not isinstance(rgb, np.ndarray) or not _frozen(rgb):
         return None
     k = id(rgb)
-    hit = _PHOTO_KEYS.get(k)
+    hit = _BACKDROPS.get(k)
     if hit is not None and hit[0]() is rgb:
         return hit[1]
     try:
-        ref = weakref.ref(rgb, lambda _r, k=k: _PHOTO_KEYS.pop(k, None))
+        ref = weakref.ref(rgb, lambda _r, k=k: _BACKDROPS.pop(k, None))
     except TypeError:
         return None
-    _PHOTO_KEYS[k] = (ref, _PhotoKeys())
-    return _PHOTO_KEYS[k][1]
+    _BACKDROPS[k] = (ref, {})
+    return _BACKDROPS[k][1]
 
 
 def _frozen(a) -> bool:
@@ -207,34 +195,6 @@ def _backdrop(img, border, noise):
     C = np.cov(B[inl].T) + noise ** 2 * np.eye(3) if inl.sum() > 3 else np.eye(3) * noise ** 2
     sigma = float(np.sqrt(np.trace(C) / 3.0))
     return share, mu, C, sigma
-
-
-def _box_key(img, box, mu, Q, key, keys: _PhotoKeys | None):
-    """``(alpha, clear)`` (h, w) float32 and bool of the box ``(x0, y0, w, h)`` of ``img``: :func:`_key`'s key and
-    whether the pixel's distance is at least ``key[1]``; with ``keys``, sliced from the box keyed before (with the
-    same statistics), which grows to the union of the boxes asked for (5 bytes a pixel kept)."""
-    x0, y0, bw, bh = box
-    if keys is None:
-        m, alpha = _key(img[y0:y0 + bh, x0:x0 + bw], mu, Q, key)
-        return alpha, m >= key[1]
-    tag = (mu.tobytes(), Q.tobytes(), tuple(float(v) for v in key))
-    held = keys.keyed if keys.keyed is not None and tuple(keys.keyed[1:4]) == tag else None
-    if held is None or not (held[0][0] <= x0 and held[0][1] <= y0 and x0 + bw <= held[0][0] + held[0][2]
-                            and y0 + bh <= held[0][1] + held[0][3]):
-        if held is not None:  # the union of the two boxes
-            kx, ky, kw, kh = held[0]
-            ux, uy = min(kx, x0), min(ky, y0)
-            ub = (ux, uy, max(kx + kw, x0 + bw) - ux, max(ky + kh, y0 + bh) - uy)
-        else:
-            ub = (x0, y0, bw, bh)
-        m, alpha = _key(img[ub[1]:ub[1] + ub[3], ub[0]:ub[0] + ub[2]], mu, Q, key)
-        clear = m >= key[1]
-        del m
-        alpha.flags.writeable = clear.flags.writeable = False
-        held = keys.keyed = (ub, *tag, alpha, clear)
-    (kx, ky, _kw, _kh), alpha, clear = held[0], held[4], held[5]
-    sl = np.s_[y0 - ky:y0 - ky + bh, x0 - kx:x0 - kx + bw]
-    return alpha[sl], clear[sl]
 
 
 def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float = 2.0, min_backdrop_share: float = 0.6,
@@ -271,16 +231,16 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     img = np.asarray(rgb)  # converted to float only where it is looked at (the border, the box)
     if img.ndim != 3 or img.shape[2] < 3 or min(img.shape[:2]) < 4 * border:
         return Foreground(np.zeros(img.shape[:2], np.float32), 0.0, f"not an RGB image large enough ({img.shape})")
-    keys = _photo_keys(rgb)  # (a read-only photograph: its backdrop and keys reused across calls)
+    kept = _backdrops(rgb)  # (a read-only photograph: its backdrop measured once)
     img = img[..., :3]
     sk = (int(border), float(noise))
-    if keys is not None and sk in keys.stats:
-        share, mu, C, sigma = keys.stats[sk]
+    if kept is not None and sk in kept:
+        share, mu, C, sigma = kept[sk]
     else:
         share, mu, C, sigma = _backdrop(img, border, noise)
-        if keys is not None:
+        if kept is not None:
             mu.flags.writeable = C.flags.writeable = False  # (shared by the calls' Foreground.backdrop)
-            keys.stats[sk] = (share, mu, C, sigma)
+            kept[sk] = (share, mu, C, sigma)
     empty = np.zeros(img.shape[:2], np.float32)
     H, W = img.shape[:2]
     x0, y0, bw, bh = (0, 0, W, H) if box is None else (int(v) for v in box)
@@ -292,7 +252,7 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     if sigma > max_backdrop_sigma:
         return Foreground(empty, 0.0, f"the backdrop is textured (colour spread {sigma:.0f} levels)", mu)
     Q = np.linalg.inv(C).astype(np.float32)
-    alpha, clear_px = _box_key(img, (x0, y0, bw, bh), mu, Q, key, keys)
+    m, alpha = _key(img[y0:y0 + bh, x0:x0 + bw], mu, Q, key)
     hard = (alpha >= 0.5).astype(np.uint8)
     hard = cv2.morphologyEx(hard, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3)))
     hard = cv2.morphologyEx(hard, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
@@ -311,7 +271,7 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     full = np.zeros(img.shape[:2], np.float32)  # calloc: only the box's pages are touched (zeros_like writes them all)
     full[y0:y0 + bh, x0:x0 + bw] = alpha
     edge = person & ~inner
-    clear = float(np.mean(clear_px[edge])) if edge.any() else 0.0
+    clear = float(np.mean(m[edge] >= key[1])) if edge.any() else 0.0
     conf = share * clear
     if conf < min_confidence:
         return Foreground(full, conf, f"the person's edge is hard to tell from the backdrop (confidence {conf:.2f})",
