@@ -33,6 +33,7 @@ All functions are pure (inputs never modified); lengths are metres.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 
 import cv2
@@ -45,8 +46,8 @@ from scipy.spatial import cKDTree
 from facelift.geometry.mesh import contact_pairs
 from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges
 
-__all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "Layer", "View", "edge_faces", "fit_photographs", "foreground",
-           "hull_looseness", "make_view", "match_silhouette", "occluding_contour", "outer_contour", "outside_hull", "refine_mask",
+__all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "Layer", "View", "edge_faces", "face_unit_normals", "fit_photographs",
+           "foreground", "hull_looseness", "make_view", "match_silhouette", "occluding_contour", "outer_contour", "outside_hull", "refine_mask",
            "spread_moves", "used_vertices", "view_box", "zbuffer", "zbuffer_layer"]
 
 
@@ -143,6 +144,59 @@ def _key(crop, mu, Q, key):
     return m, alpha
 
 
+#: id of a read-only photograph -> (weak reference to it, {(border, noise): its backdrop statistics}); an entry
+#: goes with its photograph
+_BACKDROPS: dict[int, tuple] = {}
+
+
+def _backdrops(rgb) -> dict | None:
+    """The backdrop statistics kept for ``rgb`` (:func:`foreground`; issue 12), or None for an array that may change.
+
+    The looseness reading, the silhouette fit and the stereo refinement key the same photographs in boxes of
+    their own (8-12 calls of :func:`foreground` a run); the backdrop's statistics depend on the image border
+    alone, so they are measured once per photograph that nothing can write (:func:`_frozen`).  The pixels'
+    keys were kept too at first: 5 bytes a pixel of the boxes, 15 MB more peak on the demo for 5-8 ms: not kept.
+    """
+    if not isinstance(rgb, np.ndarray) or not _frozen(rgb):
+        return None
+    k = id(rgb)
+    hit = _BACKDROPS.get(k)
+    if hit is not None and hit[0]() is rgb:
+        return hit[1]
+    try:
+        ref = weakref.ref(rgb, lambda _r, k=k: _BACKDROPS.pop(k, None))
+    except TypeError:
+        return None
+    _BACKDROPS[k] = (ref, {})
+    return _BACKDROPS[k][1]
+
+
+def _frozen(a) -> bool:
+    """Whether nothing can write ``a``'s pixels: read-only down to an immutable owner (``bytes``, or an array
+    owning its data read-only)."""
+    while isinstance(a, np.ndarray):
+        if a.flags.writeable:
+            return False
+        if a.base is None:
+            return True
+        a = a.base
+    return isinstance(a, bytes)
+
+
+def _backdrop(img, border, noise):
+    """``(share, mu (3,), C (3, 3), sigma)``: the backdrop's statistics on the image border (:func:`foreground`)."""
+    B = _border_pixels(img, border).astype(np.float32)
+    med = np.median(B, axis=0)
+    r = np.linalg.norm(B - med, axis=1)
+    s = 1.4826 * float(np.median(r))
+    inl = r <= max(3.0 * s, 3.0 * noise)
+    share = float(inl.mean())
+    mu = B[inl].mean(axis=0)
+    C = np.cov(B[inl].T) + noise ** 2 * np.eye(3) if inl.sum() > 3 else np.eye(3) * noise ** 2
+    sigma = float(np.sqrt(np.trace(C) / 3.0))
+    return share, mu, C, sigma
+
+
 def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float = 2.0, min_backdrop_share: float = 0.6,
                max_backdrop_sigma: float = 12.0, min_confidence: float = 0.5) -> Foreground:
     """The person in a studio photograph: the backdrop, estimated on the image border, keyed out.
@@ -177,16 +231,16 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     img = np.asarray(rgb)  # converted to float only where it is looked at (the border, the box)
     if img.ndim != 3 or img.shape[2] < 3 or min(img.shape[:2]) < 4 * border:
         return Foreground(np.zeros(img.shape[:2], np.float32), 0.0, f"not an RGB image large enough ({img.shape})")
+    kept = _backdrops(rgb)  # (a read-only photograph: its backdrop measured once)
     img = img[..., :3]
-    B = _border_pixels(img, border).astype(np.float32)
-    med = np.median(B, axis=0)
-    r = np.linalg.norm(B - med, axis=1)
-    s = 1.4826 * float(np.median(r))
-    inl = r <= max(3.0 * s, 3.0 * noise)
-    share = float(inl.mean())
-    mu = B[inl].mean(axis=0)
-    C = np.cov(B[inl].T) + noise ** 2 * np.eye(3) if inl.sum() > 3 else np.eye(3) * noise ** 2
-    sigma = float(np.sqrt(np.trace(C) / 3.0))
+    sk = (int(border), float(noise))
+    if kept is not None and sk in kept:
+        share, mu, C, sigma = kept[sk]
+    else:
+        share, mu, C, sigma = _backdrop(img, border, noise)
+        if kept is not None:
+            mu.flags.writeable = C.flags.writeable = False  # (shared by the calls' Foreground.backdrop)
+            kept[sk] = (share, mu, C, sigma)
     empty = np.zeros(img.shape[:2], np.float32)
     H, W = img.shape[:2]
     x0, y0, bw, bh = (0, 0, W, H) if box is None else (int(v) for v in box)
@@ -198,8 +252,7 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     if sigma > max_backdrop_sigma:
         return Foreground(empty, 0.0, f"the backdrop is textured (colour spread {sigma:.0f} levels)", mu)
     Q = np.linalg.inv(C).astype(np.float32)
-    crop = img[y0:y0 + bh, x0:x0 + bw]
-    m, alpha = _key(crop, mu, Q, key)
+    m, alpha = _key(img[y0:y0 + bh, x0:x0 + bw], mu, Q, key)
     hard = (alpha >= 0.5).astype(np.uint8)
     hard = cv2.morphologyEx(hard, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3)))
     hard = cv2.morphologyEx(hard, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
@@ -502,6 +555,11 @@ class Contour:
         return len(self.a)
 
 
+def face_unit_normals(V, F):
+    """(m, 3) unit normals of the faces (as :func:`hull_looseness` computes them: pass them as its ``normals``)."""
+    return _face_normals(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64))
+
+
 def edge_faces(F):
     """``(E (k, 2), faces (k, 2))``: the edges shared by exactly two faces and those two faces."""
     F = np.asarray(F, dtype=np.int64)
@@ -567,7 +625,8 @@ class View:
 def _project(camera, X):
     """``(uv (n, 2), z (n,))`` of world points (with the camera's distortion)."""
     X = np.asarray(X, dtype=np.float64)
-    return camera.project(X), camera.depth(X)
+    both = getattr(camera, "project_depth", None)  # (one transform for both; a camera-like object may lack it)
+    return both(X) if both is not None else (camera.project(X), camera.depth(X))
 
 
 def _contour_image_normal(cam, V, c):
@@ -1126,7 +1185,7 @@ def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks
 
 
 def hull_looseness(camera, alpha, V, F, box, *, window: float = 0.008, step_px: float = 2.0,
-                   depth_tol: float = 0.008, min_rate: float = 0.5, edges=None):
+                   depth_tol: float = 0.008, min_rate: float = 0.5, edges=None, normals=None):
     """``(P (k, 3), N (k, 3), L (k,))``: how far the visual hull stands off the person along its own outline in a photograph.
 
     An improvement of ours (not in the paper).  A visual hull contains the
@@ -1159,6 +1218,7 @@ def hull_looseness(camera, alpha, V, F, box, *, window: float = 0.008, step_px: 
     box : ``(x0, y0, w, h)`` the image box looked at (:func:`view_box`)
     edges : optional, ``edge_faces(F)`` if already computed (the same hull in every photograph: computed
         once, the same answer)
+    normals : optional (m, 3), the faces' unit normals (``_face_normals(V, F)``) if already computed (likewise)
 
     Returns
     -------
@@ -1171,7 +1231,7 @@ def hull_looseness(camera, alpha, V, F, box, *, window: float = 0.008, step_px: 
     if len(F) == 0:
         return empty
     E, EF = edge_faces(F) if edges is None else edges
-    Fn = _face_normals(V, F)
+    Fn = _face_normals(V, F) if normals is None else normals
     c = occluding_contour(V, F, E, EF, camera.center, normals=Fn)
     if len(c) == 0:
         return empty
