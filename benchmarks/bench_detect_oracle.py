@@ -30,6 +30,9 @@ change at a time:
   its one-view placement and its partner's (``jaw_l`` / ``jaw_r``) mirrored
   across the face's plane (fitted to the triangulated side pairs): the
   subjects are nearly symmetric, so errors the two sides do not share halve.
+* ``no-ears``: ``run --auto`` without the ear CPs moved to the heights of the
+  frontal photograph's outline (``auto_case(ear_outline=False)``,
+  :func:`facelift.detection.detect.ears_from_outline`; on by default).
 * ``nose-tri``: the nose tip triangulated from all its proposals instead of
   being left to one photograph when fewer than two are confident.
 * ``front-entry:K[:CP+CP...]``: each CP (or each named CP) left to the
@@ -127,6 +130,9 @@ def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray):
             for c in cps:
                 if c in p:
                     pts.setdefault(v, {})[c] = np.asarray(p[c], float)
+    elif kind == "no-ears":
+        full, _ = auto_case(bare, ear_outline=False)
+        pts = {v: {c: np.asarray(u, float) for c, u in p.items()} for v, p in full.points_2d.items()}
     elif kind == "nose-tri":
         full, _ = auto_case(bare, triangulate_confidence=0.0)
         for v, p in full.points_2d.items():

@@ -64,7 +64,7 @@ __all__ = ["PhotoDetection", "Detections", "detect_photo", "detect_case", "consi
            "MAX_REPROJECTION_PX", "AUTO_MAX_YAW_DEG", "AUTO_TRIANGULATE_CONFIDENCE", "unsure_to_one_view",
            "outline_points", "snap_to_outline", "silhouette_proposals", "SILHOUETTE_MIN_YAW_DEG",
            "SILHOUETTE_MAX_CONFIDENCE", "SILHOUETTE_MAX_PX", "AUTO_SILHOUETTE_CONFIDENCE",
-           "silhouette_from_placement", "SILHOUETTE_PLACEMENT_MAX_PX"]
+           "silhouette_from_placement", "SILHOUETTE_PLACEMENT_MAX_PX", "ears_from_outline", "AUTO_EAR_OUTLINE"]
 
 #: confidence scale: an expected error of TAU face widths (about 8 px on a 400 px face) gives confidence 0.61
 TAU = 0.02
@@ -90,6 +90,9 @@ SILHOUETTE_MAX_PX = 0.06
 SILHOUETTE_PLACEMENT_MAX_PX = 0.025
 #: ``run --auto``: the confidence given to a silhouette proposal
 AUTO_SILHOUETTE_CONFIDENCE = 0.0
+#: ``run --auto``: the tragi and ear lobes moved to the heights the frontal photograph's outline gives them
+#: (:func:`ears_from_outline`)
+AUTO_EAR_OUTLINE = True
 
 
 @dataclass(frozen=True)
@@ -189,6 +192,8 @@ class Detections:
         photographs (:func:`reproject_missing`), also in ``points_2d`` and ``confidence``
     silhouette : [{camera, cp, confidence, moved_px}] proposals snapped onto the person's outline in a turned
         photograph (:func:`silhouette_proposals`), also in ``points_2d`` and ``confidence``
+    ears : [{camera, cp, moved_px, frontal}] ``run --auto``'s ear CPs moved to the heights the frontal
+        photograph's outline gives them (:func:`ears_from_outline`)
     """
 
     points_2d: dict
@@ -203,6 +208,7 @@ class Detections:
     reprojected: list = field(default_factory=list)
     one_view: list = field(default_factory=list)
     silhouette: list = field(default_factory=list)
+    ears: list = field(default_factory=list)
 
     def to_json(self) -> dict:
         return {"points_2d": self.points_2d, "confidence": self.confidence,
@@ -210,7 +216,7 @@ class Detections:
                             "outliers": self.outliers, "low_confidence": self.low_confidence,
                             "one_run": list(self.one_run), "turned": list(self.turned),
                             "reprojected": self.reprojected, "one_view": self.one_view,
-                            "silhouette": self.silhouette}}
+                            "silhouette": self.silhouette, "ears": self.ears}}
 
 
 def consistent_views(cameras, points: dict, confidence: dict, *, max_reprojection_px: float = MAX_REPROJECTION_PX,
@@ -473,6 +479,74 @@ def silhouette_from_placement(case, points_2d: dict, photos: dict, persons: dict
     return out, added
 
 
+def ears_from_outline(case, points_2d: dict, photos: dict, person) -> tuple[dict, list]:
+    """The ear CPs moved to the heights the frontal photograph's outline gives them (:mod:`facelift.detection.ears`).
+
+    The most frontal photograph of ``photos`` (camera -> :class:`PhotoDetection`;
+    ``|yaw|`` at most :data:`facelift.detection.ears.MAX_FRONTAL_YAW_DEG`) is
+    read: ``person(camera)`` gives its keyed person mask ``(h, w)`` bool, or
+    None (no usable backdrop: nothing is moved).  Each ear CP found there
+    (:func:`facelift.detection.ears.ear_targets`) that the user clicked in no
+    photograph is placed as the surgery places it (``triangulate_case`` on
+    ``points_2d``), moved onto its row's plane
+    (:func:`facelift.detection.ears.onto_row_plane`) and reprojected into
+    every photograph that proposes it.  Returns ``(points_2d`` with the moved
+    proposals (new dicts), ``[{camera, cp, moved_px, frontal}])``.
+    """
+    from facelift.surgery.pipeline import triangulate_case
+
+    from . import ears
+
+    out = {v: dict(p) for v, p in points_2d.items()}
+    found = [ph for ph in photos.values() if ph.found and abs(ph.yaw_deg) <= ears.MAX_FRONTAL_YAW_DEG]
+    if not found:
+        return out, []
+    front = min(found, key=lambda ph: abs(ph.yaw_deg))
+    mask = person(front.camera)
+    if mask is None:
+        return out, []
+    lmap_names = list(case.template.cp_names)
+    uv_of = {n: front.uv[i] for i, n in enumerate(lmap_names) if i < len(front.uv) and np.isfinite(front.uv[i]).all()}
+    clicked = {cp for p in case.points_2d.values() for cp in p} | set(case.points_3d)
+    targets = {cp: t for cp, t in ears.ear_targets(mask, front, uv_of).items()
+               if cp not in clicked and any(cp in p for p in out.values())}
+    if not targets:
+        return out, []
+    p2 = {v: {cp: np.asarray(uv, float) for cp, uv in p.items()} for v, p in out.items()}
+    tri = triangulate_case(dataclasses.replace(case, points_2d=p2))
+    row = {n: i for i, n in enumerate(tri.names)}
+    fcam = case.cameras[front.camera]
+    moved = []
+    for cp, t in targets.items():
+        X = ears.onto_row_plane(tri.X[row[cp]][None], fcam, t)
+        for v, p in out.items():
+            if cp not in p:
+                continue
+            cam = case.cameras[v]
+            uv = cam.project(X)
+            if cam.depth(X)[0] <= 0 or not cam.in_image(uv)[0]:
+                continue
+            d = float(np.linalg.norm(uv[0] - np.asarray(p[cp], float)))
+            p[cp] = [round(float(uv[0, 0]), 2), round(float(uv[0, 1]), 2)]
+            moved.append({"camera": v, "cp": cp, "moved_px": round(d, 2), "frontal": front.camera})
+    return out, moved
+
+
+def _ears_of_case(case, merged: dict, det: Detections, photos: dict | None) -> tuple[dict, list]:
+    """:func:`ears_from_outline` on ``merged`` with the keyed person of the case's photographs (``auto_case``)."""
+    from facelift.surgery.silhouette import foreground
+
+    def person(v):
+        rgb = photos[v] if photos and v in photos else _read_photo(case.cameras[v])
+        fg = foreground(rgb)
+        return fg.alpha >= 0.5 if fg.usable else None
+
+    try:
+        return ears_from_outline(case, merged, det.photos, person)
+    except (TriangulationError, CaseError):  # too few CPs to place: the shortfall check of auto_case says so
+        return merged, []
+
+
 def ideal_photo(rgb: np.ndarray, cam) -> np.ndarray:
     """The photograph ``rgb (h, w, 3)`` of ``cam`` as a distortion-free camera with the same ``K`` would take it.
 
@@ -692,7 +766,8 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
               min_runs: int = AUTO_MIN_RUNS, max_yaw_deg: float = AUTO_MAX_YAW_DEG,
               triangulate_confidence: float = AUTO_TRIANGULATE_CONFIDENCE,
               silhouette_confidence: float = AUTO_SILHOUETTE_CONFIDENCE, silhouette_placement: float = 0.0,
-              silhouette_cps=None, silhouette_max_px: float = SILHOUETTE_PLACEMENT_MAX_PX):
+              silhouette_cps=None, silhouette_max_px: float = SILHOUETTE_PLACEMENT_MAX_PX,
+              ear_outline: bool = AUTO_EAR_OUTLINE):
     """``case`` with its CPs detected (``facelift run --auto``): the user's clicks, plus every detection.
 
     A click the user made wins over a detection.  Returns ``(case, detections)``.
@@ -710,6 +785,8 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     confidence, on the outline of the turned photographs where their projection lies within ``silhouette_max_px``
     face widths of it (:func:`silhouette_from_placement`, flagged ``silhouette``).  Both are off by default: on
     seeds 0-4 neither made the face error smaller (benchmarks/results/detect.md, docs/detect.md).
+    ``ear_outline``: the tragi and ear lobes the user did not click are moved to the heights the frontal
+    photograph's outline gives them (:func:`ears_from_outline`, flagged ``ears``).
 
     Raises
     ------
@@ -742,6 +819,9 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
         det = dataclasses.replace(det, points_2d=kept, one_view=one,
                                   confidence={v: {cp: det.confidence[v][cp] for cp in p} for v, p in kept.items()})
     merged, _, _ = merge_points(case.points_2d, det.points_2d)
+    if ear_outline:
+        merged, moved = _ears_of_case(case, merged, det, photos)
+        det = dataclasses.replace(det, ears=moved)
     if silhouette_placement > 0:
         from facelift.surgery.silhouette import foreground
 
