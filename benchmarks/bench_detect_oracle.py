@@ -230,6 +230,26 @@ def one_view_depths(case, auto_pts: dict, X_true: np.ndarray) -> dict:
     return out
 
 
+EARS = ("tragus_l", "tragus_r", "ear_lobe_l", "ear_lobe_r")
+
+
+def ear_pixel_errors(bare, auto_pts: dict, gt: dict) -> dict:
+    """CP -> [(camera, px before, px after, v before, v after)] of the ear CPs' proposals, against the true
+    projections: ``run --auto`` without the outline's heights (before) and with them (``auto_pts``, after)."""
+    from facelift.detection.detect import auto_case
+
+    before, _ = auto_case(bare, ear_outline=False)
+    out = {}
+    for cp in EARS:
+        for v, p in auto_pts.items():
+            if cp in p and cp in before.points_2d.get(v, {}):
+                t = np.asarray(gt["projections"][v][cp], float)
+                e0, e1 = np.asarray(before.points_2d[v][cp], float) - t, np.asarray(p[cp], float) - t
+                out.setdefault(cp, []).append([v, float(np.linalg.norm(e0)), float(np.linalg.norm(e1)),
+                                               float(e0[1]), float(e1[1])])
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seeds", default="0,1,2,3,4")
@@ -245,7 +265,7 @@ def main(argv=None) -> int:
     from facelift.io.case import load_case
 
     variants = a.variants.split(",")
-    res, cp3d, excess, depths = {}, {}, {}, {}
+    res, cp3d, excess, depths, ear_px = {}, {}, {}, {}, {}
     for seed in [int(s) for s in a.seeds.split(",")]:
         d = b.capture(a.work, seed)
         case = load_case(d / "case.json")
@@ -256,6 +276,8 @@ def main(argv=None) -> int:
         auto, _ = auto_case(bare)
         auto_pts = {v: {cp: np.asarray(uv, float) for cp, uv in q.items()} for v, q in auto.points_2d.items()}
         depths[str(seed)] = one_view_depths(case, auto_pts, X_true)
+        if "no-ears" in variants:
+            ear_px[str(seed)] = ear_pixel_errors(bare, auto_pts, gt)
         errs = {}
         for var in variants:
             out = a.work / "out" / f"oracle_{seed:03d}_{var.replace(':', '_')}"
@@ -279,7 +301,7 @@ def main(argv=None) -> int:
                                                    .sum()) for g in list(GROUPS) + ["inner"]}}
     a.out.mkdir(parents=True, exist_ok=True)
     doc = {"variants": variants, "groups": GROUPS, "face_error": res, "cp3d_mm": cp3d, "excess_mm": excess,
-           "one_view_depth_mm": depths}
+           "one_view_depth_mm": depths, "ear_px": ear_px}
     atomic_write_json(a.out / f"{a.name}.json", doc)
     atomic_write_text(a.out / f"{a.name}.md", report(doc))
     print(report(doc))
@@ -343,6 +365,20 @@ def report(doc: dict) -> str:
                  + " | ".join(f"{np.mean([e[g] for e in ex.values()]):+.3f}" for g in gs) + " |")
         L.append("| area share | | | " + " | ".join(f"{np.mean([e['area'][g] for e in ex.values()]):.0%}" for g in gs)
                  + " |")
+    ear = doc.get("ear_px", {})
+    if ear:
+        L += ["", "The ear CPs' proposals (pixels from the true projection, in the photographs `--auto` proposes them "
+              "in) without (`no-ears`) and with the frontal outline's heights (`auto`); per seed, and the mean; "
+              "in brackets the vertical part (v):", "",
+              "| CP | " + " | ".join(ear) + " | mean |", "|---" * (len(ear) + 2) + "|"]
+        for cp in EARS:
+            rows = [r for s in ear for r in ear[s].get(cp, [])]
+            if not rows:
+                continue
+            cells = ["; ".join(f"{r[1]:.1f} -> {r[2]:.1f}" for r in ear[s].get(cp, [])) or "-" for s in ear]
+            L.append(f"| {cp} | " + " | ".join(cells) + f" | {np.mean([r[1] for r in rows]):.1f} -> "
+                     f"{np.mean([r[2] for r in rows]):.1f} ({np.mean(np.abs([r[3] for r in rows])):.1f} -> "
+                     f"{np.mean(np.abs([r[4] for r in rows])):.1f}) |")
     dep = doc.get("one_view_depth_mm", {})
     if dep:
         by: dict = {}

@@ -58,12 +58,13 @@ def test_no_ear_is_read_where_the_outline_shows_none(kw, why):
     assert ears.ear_rows(ears.outline_extent(m, rows, 200.0, 1), rows, FW) is None, why
 
 
-def test_ear_targets_put_the_lobe_at_the_bottom_and_the_tragus_at_its_fraction():
+def test_ear_targets_put_each_ear_cp_at_its_fraction_of_the_ear():
     m = _head(ear=(150, 220))
     t = ears.ear_targets(m, _photo(), _uv())
     assert set(t) == {"ear_lobe_l", "ear_lobe_r", "tragus_l", "tragus_r"}
-    assert t["ear_lobe_l"][1] == 220.0 and t["ear_lobe_r"][1] == 220.0
-    assert t["tragus_l"][1] == pytest.approx(149.0 + ears.CP_FRACTION["tragus"] * 71.0)
+    for cp in ("ear_lobe_l", "ear_lobe_r", "tragus_l", "tragus_r"):  # top 149, bottom 220
+        assert t[cp][1] == pytest.approx(149.0 + ears.CP_FRACTION[cp[:-2]] * 71.0)
+    assert 215.0 < t["ear_lobe_l"][1] <= 220.0 and 165.0 < t["tragus_l"][1] < 175.0
     # sides follow the face: the subject's left eye at larger u, so the left ear's outline is there
     assert t["ear_lobe_l"][0] == 314.0 and t["ear_lobe_r"][0] == 86.0
     mirrored = {k: v for k, v in _uv().items()}

@@ -203,6 +203,8 @@ def _auto_case(args):
                  f"{', '.join(det.turned)}" if det.turned else "")
               + (f"; {len({o['cp'] for o in det.one_view})} unsure CPs placed from their most confident photograph"
                  if det.one_view else "")
+              + (f"; {len({o['cp'] for o in det.ears})} ear CPs moved to the heights of the frontal photograph's "
+                 "outline" if det.ears else "")
               + (f"; left to placement: {', '.join(det.left_to_placement)}" if det.left_to_placement else ""),
               file=sys.stderr)
     return case, det

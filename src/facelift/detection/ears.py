@@ -24,9 +24,10 @@ Rules (per side; the rows are image rows of the frontal photograph):
   step above it (:func:`ear_rows`); both steps at least
   :data:`MIN_STEP` face widths, the ear between :data:`EAR_LENGTH` face
   widths long, or the side is left alone;
-* the ear lobe lies at the bottom's height, the tragus at the fraction
-  :data:`CP_FRACTION` of the way down from the top (0.29: the mean on the
-  tuning seeds 0-4, 0.23-0.34 per subject);
+* each ear CP lies at the fraction :data:`CP_FRACTION` of the way down
+  from the top to the bottom: the ear lobe at 0.97, the tragus at 0.29 (the
+  means of the true CPs' rows in the frontal photographs of the tuning
+  seeds 0-4, both sides: 0.91-1.01 and 0.23-0.34 per subject);
 * a CP placed at ``X`` (as the pipeline places it: triangulated, or one view
   and the hull) is moved along the frontal camera's image-down axis ``e``
   onto the plane through the camera centre ``C`` that projects to its row,
@@ -48,7 +49,7 @@ MIN_STEP = 0.01
 #: the ear's length, top to bottom row, in face widths (outside: no ear read on that side)
 EAR_LENGTH = (0.2, 0.6)
 #: where each ear CP lies between the ear's top (0) and bottom (1) row in the frontal photograph
-CP_FRACTION = {"ear_lobe": 1.0, "tragus": 0.29}
+CP_FRACTION = {"ear_lobe": 0.97, "tragus": 0.29}
 #: the photograph read is the most frontal one, if its face is turned at most this far (both ears on the outline)
 MAX_FRONTAL_YAW_DEG = 10.0
 
