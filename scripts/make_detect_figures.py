@@ -16,6 +16,12 @@
    0), the model's own proposals (``detect_case(..., reproject=False)``)
    against ``facelift detect``'s, whose reprojected CPs (``reproject_missing``)
    are squares, and the true projections.
+5. The ears from the frontal outline (``python scripts/make_detect_figures.py
+   ears``, seed 2): the rows where the ear leaves and rejoins the head's
+   outline in the frontal photograph, the heights they give the tragus and
+   the ear lobe (``facelift.detection.ears``), and in the 30-degree
+   photograph ``run --auto``'s proposals without them and with them
+   (``auto_case(ear_outline=...)``) against the true projections.
 """
 
 from __future__ import annotations
@@ -176,8 +182,63 @@ def distorted_figure(path: Path, lmap) -> None:
     plt.close(fig)
 
 
+def ears_figure(path: Path, *, seed: int = 2) -> None:
+    """Figure 5 (see the module docstring)."""
+    import dataclasses
+    import tempfile
+
+    from facelift.capture.synth import capture, write_capture
+    from facelift.detection import ears
+    from facelift.detection.detect import auto_case
+    from facelift.io.case import load_case
+    from facelift.surgery.silhouette import foreground
+
+    cap = capture(seed=seed, voxel=0.02, views=[-60, -30, 0, 30, 60], noise=0.0, ring_photos=False, holdout=False)
+    with tempfile.TemporaryDirectory() as tmp:
+        case = dataclasses.replace(load_case(write_capture(Path(tmp) / "c", cap), require_clicks=False), points_2d={})
+        runs = {on: auto_case(case, ear_outline=on) for on in (False, True)}
+    det = runs[True][1]
+    front = det.photos["face_front"]
+    names = list(case.template.cp_names)
+    targets = ears.ear_targets(foreground(cap.photos["face_front"]).alpha >= 0.5, front,
+                               {n: front.uv[i] for i, n in enumerate(names)})
+    cps = ("tragus_l", "ear_lobe_l", "tragus_r", "ear_lobe_r")
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5.2), dpi=120)
+    ax = axes[0]
+    ax.imshow(cap.photos["face_front"])
+    for n, (u, v) in targets.items():
+        ax.plot([u - 70, u + 70], [v, v], c="y", lw=1.0)
+    T = np.array([cap.cps["projections"]["face_front"][n] for n in cps])
+    ax.scatter(T[:, 0], T[:, 1], marker="x", c="w", s=26, linewidths=1.2, zorder=4)
+    ax.set_xlim(150, 870)
+    ax.set_ylim(700, 250)
+    ax.set_title("frontal photograph: the heights the outline gives the tragi and ear lobes (yellow)\n"
+                 "white: the true projections (hidden behind the ear in this view)", fontsize=8)
+    ax = axes[1]
+    view = "face_left_30"
+    ax.imshow(cap.photos[view])
+    for on, colour in ((False, "r"), (True, "y")):
+        pts = runs[on][0].points_2d[view]
+        U = np.array([pts[n] for n in cps if n in pts])
+        ax.scatter(U[:, 0], U[:, 1], s=46, facecolors="none", edgecolors=colour, linewidths=1.4, zorder=3)
+    T = np.array([cap.cps["projections"][view][n] for n in cps if n in runs[True][0].points_2d[view]])
+    ax.scatter(T[:, 0], T[:, 1], marker="x", c="w", s=26, linewidths=1.2, zorder=4)
+    ax.set_xlim(150, 870)
+    ax.set_ylim(700, 250)
+    ax.set_title(f"seed {seed} {view}: run --auto's tragus and ear lobe without (red) and with (yellow) the "
+                 "outline's heights\nwhite: the true projections", fontsize=8)
+    for a in axes:
+        a.set_axis_off()
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)
+
+
 if __name__ == "__main__":
     import sys
+
+    if sys.argv[1:] == ["ears"]:
+        ears_figure(ROOT / "docs/img/detect_ears.png")
+        sys.exit(0)
 
     if sys.argv[1:] == ["reprojected"]:
         from facelift.detection.mapping import load_map
