@@ -149,3 +149,36 @@ def test_ears_from_outline_moves_only_detected_ear_cps_and_needs_a_frontal_mask(
     assert ears_from_outline(case, pts, ph, lambda v: None) == (pts, [])
     turned = {v: dataclasses.replace(p, yaw_deg=25.0) for v, p in ph.items()}
     assert ears_from_outline(case, pts, turned, lambda v: np.ones((4, 4), bool)) == (pts, [])
+
+
+def test_auto_case_uses_every_photograph_when_the_kept_ones_cannot_place_the_mask(monkeypatch):
+    """The turned photographs are left out unless the others' CPs in two photographs cannot place the mask."""
+    from pathlib import Path
+
+    import facelift.detection.detect as D
+    from facelift.io.case import load_case
+
+    case = load_case(Path(__file__).resolve().parents[1] / "examples/demo/case.json")
+    a, b = "face_left_30", "face_right_30"
+    full = {v: {cp: list(map(float, uv)) for cp, uv in p.items()} for v, p in case.points_2d.items() if v in (a, b)}
+    few = {a: full[a], b: {cp: full[b][cp] for cp in list(full[b])[:2]}}  # two CPs in both: too few to place
+    calls = []
+
+    def fake_detect_case(c, **kw):
+        calls.append(kw.get("max_yaw_deg", float("inf")))
+        pts = few if np.isfinite(calls[-1]) else full
+        ph = {v: _photo(v, 30.0, len(c.template.cp_names)) for v in (a, b, "face_left_60")}
+        return D.Detections(points_2d=pts, confidence={v: {cp: 0.9 for cp in p} for v, p in pts.items()}, photos=ph,
+                            no_face=(), left_to_placement=(), outliers=[], low_confidence=[],
+                            turned=("face_left_60",) if np.isfinite(calls[-1]) else ())
+
+    monkeypatch.setattr(D, "detect_case", fake_detect_case)
+    bare = dataclasses.replace(case, points_2d={})
+    out, det = D.auto_case(bare)
+    assert calls == [D.AUTO_MAX_YAW_DEG, float("inf")] and det.turned == ()
+    assert set(out.points_2d[b]) == set(full[b])
+    # enough CPs in the kept photographs: the turned one stays out, detection runs once
+    few = full
+    calls.clear()
+    _, det = D.auto_case(bare)
+    assert calls == [D.AUTO_MAX_YAW_DEG] and det.turned == ("face_left_60",)

@@ -532,6 +532,21 @@ def ears_from_outline(case, points_2d: dict, photos: dict, person) -> tuple[dict
     return out, moved
 
 
+def _shortfall(case, det: Detections, triangulate_confidence: float) -> str | None:
+    """What :func:`facelift.io.case.placement_shortfall` says of ``det``'s proposals merged with the user's clicks
+    (after :func:`unsure_to_one_view`, as ``auto_case`` keeps them), or None when they can place the mask."""
+    from facelift.io.case import placement_shortfall
+
+    pts = det.points_2d
+    if triangulate_confidence > 0:
+        pts, _ = unsure_to_one_view(pts, det.confidence, min_confidence=triangulate_confidence)
+    merged, _, _ = merge_points(case.points_2d, pts)
+    T = case.template
+    nviews = np.array([sum(cp in p for p in merged.values()) for cp in T.cp_names])
+    anchored = np.array([cp in case.points_3d for cp in T.cp_names]) | (nviews >= 2)
+    return placement_shortfall(T.cp_positions(), anchored)
+
+
 def _ears_of_case(case, merged: dict, det: Detections, photos: dict | None) -> tuple[dict, list]:
     """:func:`ears_from_outline` on ``merged`` with the keyed person of the case's photographs (``auto_case``)."""
     from facelift.surgery.silhouette import foreground
@@ -773,7 +788,9 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     A click the user made wins over a detection.  Returns ``(case, detections)``.
     Photographs whose face only one model run finds are left out (``min_runs``, :func:`detect_case`), and so
     are those whose face is turned more than ``max_yaw_deg`` from them (flagged ``turned``), unless fewer than
-    two photographs would be left: then every photograph is used.  Measured (benchmarks/results/detect.md): the
+    two photographs would be left, or the CPs the others show in two photographs or more could not place the mask
+    (:func:`facelift.io.case.placement_shortfall`): then every photograph is used, and if that is still short,
+    the one-run photographs too (``min_runs=1``).  Measured (benchmarks/results/detect.md): the
     model's 60-degree proposals are about twice as far off as the 30-degree ones, and triangulation weighs
     every view alike, so they pull the CPs off; without them a CP seen in one photograph within the limit is
     placed from it and the visual hull (``place_cps``).  A CP with fewer than two proposals of confidence
@@ -803,11 +820,17 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
                       relative_confidence=relative_confidence, reprojection_scale=reprojection_scale,
                       min_runs=min_runs, reproject=False, max_yaw_deg=max_yaw_deg,
                       silhouette_confidence=silhouette_confidence)
-    if det.turned and sum(1 for v, p in det.points_2d.items() if p and v not in det.turned) < 2:  # too few left: every photograph
+    if det.turned and (sum(1 for v, p in det.points_2d.items() if p and v not in det.turned) < 2
+                       or _shortfall(case, det, triangulate_confidence) is not None):  # too few left: every photograph
         det = detect_case(case, min_confidence=min_confidence, max_reprojection_px=max_reprojection_px,
                           max_expected_error=max_expected_error, photos=photos, undistort=undistort,
                           relative_confidence=relative_confidence, reprojection_scale=reprojection_scale,
                           min_runs=min_runs, reproject=False, silhouette_confidence=silhouette_confidence)
+    if det.one_run and _shortfall(case, det, triangulate_confidence) is not None:  # still short: one-run photographs too
+        det = detect_case(case, min_confidence=min_confidence, max_reprojection_px=max_reprojection_px,
+                          max_expected_error=max_expected_error, photos=photos, undistort=undistort,
+                          relative_confidence=relative_confidence, reprojection_scale=reprojection_scale,
+                          min_runs=1, reproject=False, silhouette_confidence=silhouette_confidence)
     label = case.path.name
     for n in det.no_face:
         if not case.points_2d.get(n):
