@@ -32,7 +32,10 @@ change at a time:
   subjects are nearly symmetric, so errors the two sides do not share halve.
 * ``no-ears``: ``run --auto`` without the ear CPs moved to the heights of the
   frontal photograph's outline (``auto_case(ear_outline=False)``,
-  :func:`facelift.detection.detect.ears_from_outline`; on by default).
+  :func:`facelift.detection.detect.ears_from_outline`; on by default);
+  ``no-profile``: without the profile CPs at the depth of the outlines
+  (``profile_outline=False``, :func:`facelift.detection.detect.profile_from_outline`);
+  ``no-outline``: neither (``run --auto`` before both).
 * ``nose-tri``: the nose tip triangulated from all its proposals instead of
   being left to one photograph when fewer than two are confident.
 * ``front-entry:K[:CP+CP...]``: each CP (or each named CP) left to the
@@ -107,8 +110,9 @@ def mirror_plane(X: np.ndarray, names, source) -> tuple[np.ndarray, float]:
     return n, float(np.mean((L + R) / 2 @ n))
 
 
-def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray):
-    """The case of one variant: ``(case, given)`` with ``given`` the CPs put in ``points_3d``."""
+def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray, auto_given: dict | None = None):
+    """The case of one variant: ``(case, given)`` with ``given`` the CPs put in ``points_3d`` (``auto_given``:
+    those ``run --auto`` gives, the profile CPs: kept unless the variant clicks them)."""
     from facelift.detection.detect import auto_case
     from facelift.detection.mapping import mirror_name
     from facelift.surgery.pipeline import triangulate_case
@@ -117,11 +121,12 @@ def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray):
     clicks = case.points_2d
     kind, _, arg = var.partition(":")
     pts = {v: dict(p) for v, p in auto_pts.items()}
-    given = {}
+    given = dict(auto_given or {})
     if kind == "clicked":
         return case, given
     if kind in ("true-outer", "true-inner", "true-outer-kept"):
         cps = [n for n in names if n not in OUTER] if kind == "true-inner" else OUTER
+        given = {n: X for n, X in given.items() if n not in cps}
         kept = {v for v, p in auto_pts.items() if p}  # the photographs --auto did not leave out
         pts = {v: {c: u for c, u in p.items() if c not in cps} for v, p in pts.items()}
         for v, p in clicks.items():
@@ -130,16 +135,22 @@ def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray):
             for c in cps:
                 if c in p:
                     pts.setdefault(v, {})[c] = np.asarray(p[c], float)
-    elif kind == "no-ears":
-        full, _ = auto_case(bare, ear_outline=False)
+    elif kind in ("no-ears", "no-profile", "no-outline"):
+        off = {"no-ears": {"ear_outline": False}, "no-profile": {"profile_outline": False},
+               "no-outline": {"ear_outline": False, "profile_outline": False}}[kind]
+        full, _ = auto_case(bare, **off)
         pts = {v: {c: np.asarray(u, float) for c, u in p.items()} for v, p in full.points_2d.items()}
+        given = dict(full.points_3d)
     elif kind == "nose-tri":
         full, _ = auto_case(bare, triangulate_confidence=0.0)
         for v, p in full.points_2d.items():
             if "nose_tip" in p:
                 pts.setdefault(v, {})["nose_tip"] = np.asarray(p["nose_tip"], float)
     elif kind != "auto":
-        tri = triangulate_case(dataclasses.replace(case, points_2d=pts))
+        if given and kind in ("pdm", "pdm-mean", "mirror-mean"):
+            raise ValueError(f"variant '{var}': reads the triangulation in template order; needs no given CPs "
+                             "(run --auto with profile_outline=False)")
+        tri = triangulate_case(dataclasses.replace(case, points_2d=pts, points_3d=given))
         one = [n for n, s in zip(tri.names, tri.source) if s == "one_view_hull"]
         if kind == "true2d-one":
             for n in one:
@@ -214,12 +225,12 @@ def area_errors(outdir: Path, case, gt_dir: Path, X_true: np.ndarray):
     return np.asarray(m["result_mm"], float), w / w.sum(), near
 
 
-def one_view_depths(case, auto_pts: dict, X_true: np.ndarray) -> dict:
+def one_view_depths(case, auto_pts: dict, X_true: np.ndarray, auto_given: dict | None = None) -> dict:
     """CP -> [(true, placed) depth behind the hull's entry along its ray, mm, camera] for the one-view CPs."""
     from facelift.surgery.pipeline import triangulate_case
 
     names = list(case.template.cp_names)
-    tri = triangulate_case(dataclasses.replace(case, points_2d=auto_pts))
+    tri = triangulate_case(dataclasses.replace(case, points_2d=auto_pts, points_3d=dict(auto_given or {})))
     one = [n for n, s in zip(tri.names, tri.source) if s == "one_view_hull"]
     O, D, V, entry = _rays(case, auto_pts, one)
     out = {}
@@ -275,14 +286,15 @@ def main(argv=None) -> int:
         bare = dataclasses.replace(case, points_2d={})
         auto, _ = auto_case(bare)
         auto_pts = {v: {cp: np.asarray(uv, float) for cp, uv in q.items()} for v, q in auto.points_2d.items()}
-        depths[str(seed)] = one_view_depths(case, auto_pts, X_true)
+        auto_given = dict(auto.points_3d)
+        depths[str(seed)] = one_view_depths(case, auto_pts, X_true, auto_given)
         if "no-ears" in variants:
             ear_px[str(seed)] = ear_pixel_errors(bare, auto_pts, gt)
         errs = {}
         for var in variants:
             out = a.work / "out" / f"oracle_{seed:03d}_{var.replace(':', '_')}"
             try:
-                c2, given = variant_case(var, case, bare, auto_pts, X_true)
+                c2, given = variant_case(var, case, bare, auto_pts, X_true, auto_given)
                 cp3d.setdefault(var, {})[str(seed)] = cp_errors(c2, given, X_true)
                 r = b.run_case(c2, out, d / "ground_truth")
                 if var in ("clicked", "auto"):

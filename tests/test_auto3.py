@@ -182,3 +182,61 @@ def test_auto_case_uses_every_photograph_when_the_kept_ones_cannot_place_the_mas
     calls.clear()
     _, det = D.auto_case(bare)
     assert calls == [D.AUTO_MAX_YAW_DEG] and det.turned == ("face_left_60",)
+
+
+# ---------------------------------------------------------------- the profile CPs' depth (detection.profile)
+
+def _side_camera():
+    """A camera at (1, 0, 0) looking along -x: world z is its image u (u = 512 + 1000 z / (1 - x))."""
+    return _camera("side", R=[[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], t=(0.0, 0.0, 1.0))
+
+
+def test_cone_entry_is_where_the_ray_enters_every_persons_outline():
+    from facelift.detection import profile
+
+    cam = _side_camera()
+    C, d = np.array([0.0, 0.0, -1.0]), np.array([0.0, 0.0, 1.0])  # the ray (0, 0, -1 + lam)
+    u = np.arange(1024)[None, :].repeat(1024, axis=0)
+    person = u >= 612  # z >= 0.1 in the side view: the ray enters at lam = 1.1
+    lam = profile.cone_entry(C, d, 1.1, [(cam, person)])
+    assert abs(lam - 1.1) <= 0.0012  # a pixel (1 mm here) and a step
+    deeper = u >= 632  # z >= 0.12: the intersection is entered at the later of the two
+    assert abs(profile.cone_entry(C, d, 1.1, [(cam, person), (cam, deeper)]) - 1.12) <= 0.0012
+    # a person covering the whole span (a 30-degree view of the midline) says nothing; nothing at all: NaN
+    assert abs(profile.cone_entry(C, d, 1.1, [(cam, person), (cam, np.ones_like(person))]) - 1.1) <= 0.0012
+    assert np.isnan(profile.cone_entry(C, d, 1.1, [(cam, np.ones_like(person))]))
+    assert np.isnan(profile.cone_entry(C, d, 1.1, [(cam, np.zeros_like(person))]))
+    assert np.isnan(profile.cone_entry(C, d, 1.5, [(cam, person)]))  # entry outside the searched span
+
+
+def test_profile_from_outline_gives_each_profile_cp_at_the_entry_plus_its_gap(monkeypatch):
+    import facelift.surgery.pipeline as pl
+    from facelift.detection import profile
+    from facelift.detection.detect import profile_from_outline
+
+    names = ("chin", "nose_tip", "nasion")
+    front = _camera("face_front", t=(0.0, 0.0, 1.0))  # centre (0, 0, -1), looking along +z
+    X = {"chin": [0.0, 0.0, 0.115], "nose_tip": [0.0, 0.0, 0.08], "nasion": [0.0, 0.0, 0.1]}
+
+    class _Tri:
+        def __init__(self, case):
+            self.names = tuple(names)
+            self.X = np.array([X[n] for n in names])
+
+    monkeypatch.setattr(pl, "triangulate_case", _Tri)
+    u = np.arange(1024)[None, :].repeat(1024, axis=0)
+    person = u >= 612  # every ray along the optical axis enters the side view's person at z = 0.1
+    case = _Case({"face_front": front, "side": _side_camera()}, {}, {}, _Template(names))
+    pts = {"face_front": {n: [512.0, 512.0] for n in names}}
+    ph = {"face_front": _photo("face_front", 1.0, 3), "side": _photo("side", 70.0, 3)}
+    given, moved = profile_from_outline(case, pts, ph, lambda v: person if v == "side" else None)
+    assert set(given) == {"chin", "nose_tip"}  # nasion is not a profile CP
+    assert abs(given["chin"][2] - (0.1 + 1e-3 * profile.GAP_MM["chin"])) <= 0.0012
+    assert abs(given["nose_tip"][2] - 0.1) <= 0.0012 and np.allclose(given["chin"][:2], 0.0)
+    assert {m["cp"]: m["moved_mm"] for m in moved}["chin"] == pytest.approx(-15.0 + profile.GAP_MM["chin"], abs=1.3)
+    # clicked by the user, no frontal photograph, or no keyed outline: nothing given
+    clicked = dataclasses.replace(case, points_2d={"face_front": {"chin": [512.0, 512.0]}})
+    assert set(profile_from_outline(clicked, pts, ph, lambda v: person)[0]) == {"nose_tip"}
+    turned = {v: dataclasses.replace(p, yaw_deg=30.0) for v, p in ph.items()}
+    assert profile_from_outline(case, pts, turned, lambda v: person) == ({}, [])
+    assert profile_from_outline(case, pts, ph, lambda v: None) == ({}, [])

@@ -64,7 +64,8 @@ __all__ = ["PhotoDetection", "Detections", "detect_photo", "detect_case", "consi
            "MAX_REPROJECTION_PX", "AUTO_MAX_YAW_DEG", "AUTO_TRIANGULATE_CONFIDENCE", "unsure_to_one_view",
            "outline_points", "snap_to_outline", "silhouette_proposals", "SILHOUETTE_MIN_YAW_DEG",
            "SILHOUETTE_MAX_CONFIDENCE", "SILHOUETTE_MAX_PX", "AUTO_SILHOUETTE_CONFIDENCE",
-           "silhouette_from_placement", "SILHOUETTE_PLACEMENT_MAX_PX", "ears_from_outline", "AUTO_EAR_OUTLINE"]
+           "silhouette_from_placement", "SILHOUETTE_PLACEMENT_MAX_PX", "ears_from_outline", "AUTO_EAR_OUTLINE",
+           "profile_from_outline", "AUTO_PROFILE_OUTLINE"]
 
 #: confidence scale: an expected error of TAU face widths (about 8 px on a 400 px face) gives confidence 0.61
 TAU = 0.02
@@ -93,6 +94,9 @@ AUTO_SILHOUETTE_CONFIDENCE = 0.0
 #: ``run --auto``: the tragi and ear lobes moved to the heights the frontal photograph's outline gives them
 #: (:func:`ears_from_outline`)
 AUTO_EAR_OUTLINE = True
+#: ``run --auto``: the nose tip, subnasale, lips and chin given at the depth along the frontal ray where it enters
+#: the other photographs' keyed persons (:func:`profile_from_outline`)
+AUTO_PROFILE_OUTLINE = True
 
 
 @dataclass(frozen=True)
@@ -194,6 +198,8 @@ class Detections:
         photograph (:func:`silhouette_proposals`), also in ``points_2d`` and ``confidence``
     ears : [{camera, cp, moved_px, frontal}] ``run --auto``'s ear CPs moved to the heights the frontal
         photograph's outline gives them (:func:`ears_from_outline`)
+    profile : [{cp, moved_mm, frontal}] ``run --auto``'s profile CPs given at the depth of the photographs'
+        outlines along their frontal ray (:func:`profile_from_outline`; in the case's ``points_3d``)
     """
 
     points_2d: dict
@@ -209,6 +215,7 @@ class Detections:
     one_view: list = field(default_factory=list)
     silhouette: list = field(default_factory=list)
     ears: list = field(default_factory=list)
+    profile: list = field(default_factory=list)
 
     def to_json(self) -> dict:
         return {"points_2d": self.points_2d, "confidence": self.confidence,
@@ -216,7 +223,8 @@ class Detections:
                             "outliers": self.outliers, "low_confidence": self.low_confidence,
                             "one_run": list(self.one_run), "turned": list(self.turned),
                             "reprojected": self.reprojected, "one_view": self.one_view,
-                            "silhouette": self.silhouette, "ears": self.ears}}
+                            "silhouette": self.silhouette, "ears": self.ears,
+                            "profile": self.profile}}
 
 
 def consistent_views(cameras, points: dict, confidence: dict, *, max_reprojection_px: float = MAX_REPROJECTION_PX,
@@ -498,10 +506,9 @@ def ears_from_outline(case, points_2d: dict, photos: dict, person) -> tuple[dict
     from . import ears
 
     out = {v: dict(p) for v, p in points_2d.items()}
-    found = [ph for ph in photos.values() if ph.found and abs(ph.yaw_deg) <= ears.MAX_FRONTAL_YAW_DEG]
-    if not found:
+    front = _frontal(photos)
+    if front is None:
         return out, []
-    front = min(found, key=lambda ph: abs(ph.yaw_deg))
     mask = person(front.camera)
     if mask is None:
         return out, []
@@ -532,6 +539,58 @@ def ears_from_outline(case, points_2d: dict, photos: dict, person) -> tuple[dict
     return out, moved
 
 
+def _frontal(photos: dict):
+    """The most frontal found photograph of ``photos`` if its face is turned at most ``ears.MAX_FRONTAL_YAW_DEG``."""
+    from . import ears
+
+    found = [ph for ph in photos.values() if ph.found and abs(ph.yaw_deg) <= ears.MAX_FRONTAL_YAW_DEG]
+    return min(found, key=lambda ph: abs(ph.yaw_deg)) if found else None
+
+
+def profile_from_outline(case, points_2d: dict, photos: dict, person) -> tuple[dict, list]:
+    """3D positions of the profile CPs at the depth of the photographs' outlines (:mod:`facelift.detection.profile`).
+
+    Each CP of :data:`facelift.detection.profile.GAP_MM` that the user did not
+    click (nor give in ``points_3d``) is placed as the surgery places it
+    (``triangulate_case`` on ``points_2d``); on the frontal photograph's ray
+    through it (the most frontal of ``photos``, :func:`_frontal`) it is put
+    at the entry into the keyed persons of the other photographs
+    (``person(camera)``: mask or None; :func:`facelift.detection.profile.cone_entry`)
+    plus the CP's gap.  Returns ``(CP -> (3,) position, [{cp, moved_mm, frontal}])``;
+    a CP whose ray enters no photograph's outline within the search span is left out.
+    """
+    from facelift.surgery.pipeline import triangulate_case
+
+    from . import profile
+
+    front = _frontal(photos)
+    if front is None:
+        return {}, []
+    clicked = {cp for p in case.points_2d.values() for cp in p} | set(case.points_3d)
+    todo = [cp for cp in profile.GAP_MM if cp in case.template.cp_names and cp not in clicked
+            and any(cp in p for p in points_2d.values())]
+    views = [(case.cameras[v], m) for v in photos if v != front.camera and v in case.cameras
+             for m in [person(v)] if m is not None]
+    if not todo or not views:
+        return {}, []
+    p2 = {v: {cp: np.asarray(uv, float) for cp, uv in p.items()} for v, p in points_2d.items()}
+    tri = triangulate_case(dataclasses.replace(case, points_2d=p2))
+    row = {n: i for i, n in enumerate(tri.names)}
+    C = case.cameras[front.camera].center
+    given, moved = {}, []
+    for cp in todo:
+        X = tri.X[row[cp]]
+        d = (X - C) / np.linalg.norm(X - C)
+        lam0 = float((X - C) @ d)
+        lam = profile.cone_entry(C, d, lam0, views)
+        if not np.isfinite(lam):
+            continue
+        lam += 1e-3 * profile.GAP_MM[cp]
+        given[cp] = C + lam * d
+        moved.append({"cp": cp, "moved_mm": round(1e3 * (lam - lam0), 2), "frontal": front.camera})
+    return given, moved
+
+
 def _shortfall(case, det: Detections, triangulate_confidence: float) -> str | None:
     """What :func:`facelift.io.case.placement_shortfall` says of ``det``'s proposals merged with the user's clicks
     (after :func:`unsure_to_one_view`, as ``auto_case`` keeps them), or None when they can place the mask."""
@@ -547,19 +606,36 @@ def _shortfall(case, det: Detections, triangulate_confidence: float) -> str | No
     return placement_shortfall(T.cp_positions(), anchored)
 
 
-def _ears_of_case(case, merged: dict, det: Detections, photos: dict | None) -> tuple[dict, list]:
-    """:func:`ears_from_outline` on ``merged`` with the keyed person of the case's photographs (``auto_case``)."""
+def _persons(case, photos: dict | None):
+    """camera -> the keyed person of its photograph (bool mask), or None when its backdrop cannot be keyed; cached."""
     from facelift.surgery.silhouette import foreground
 
-    def person(v):
-        rgb = photos[v] if photos and v in photos else _read_photo(case.cameras[v])
-        fg = foreground(rgb)
-        return fg.alpha >= 0.5 if fg.usable else None
+    cache: dict = {}
 
+    def person(v):
+        if v not in cache:
+            rgb = photos[v] if photos and v in photos else _read_photo(case.cameras[v])
+            fg = foreground(rgb)
+            cache[v] = fg.alpha >= 0.5 if fg.usable else None
+        return cache[v]
+
+    return person
+
+
+def _ears_of_case(case, merged: dict, det: Detections, person) -> tuple[dict, list]:
+    """:func:`ears_from_outline` on ``merged`` with the keyed person of the case's photographs (``auto_case``)."""
     try:
         return ears_from_outline(case, merged, det.photos, person)
     except (TriangulationError, CaseError):  # too few CPs to place: the shortfall check of auto_case says so
         return merged, []
+
+
+def _profile_of_case(case, merged: dict, det: Detections, person) -> tuple[dict, list]:
+    """:func:`profile_from_outline` on ``merged`` (``auto_case``); ``({}, [])`` when the CPs cannot be placed."""
+    try:
+        return profile_from_outline(case, merged, det.photos, person)
+    except (TriangulationError, CaseError):
+        return {}, []
 
 
 def ideal_photo(rgb: np.ndarray, cam) -> np.ndarray:
@@ -782,7 +858,7 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
               triangulate_confidence: float = AUTO_TRIANGULATE_CONFIDENCE,
               silhouette_confidence: float = AUTO_SILHOUETTE_CONFIDENCE, silhouette_placement: float = 0.0,
               silhouette_cps=None, silhouette_max_px: float = SILHOUETTE_PLACEMENT_MAX_PX,
-              ear_outline: bool = AUTO_EAR_OUTLINE):
+              ear_outline: bool = AUTO_EAR_OUTLINE, profile_outline: bool = AUTO_PROFILE_OUTLINE):
     """``case`` with its CPs detected (``facelift run --auto``): the user's clicks, plus every detection.
 
     A click the user made wins over a detection.  Returns ``(case, detections)``.
@@ -803,7 +879,10 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     face widths of it (:func:`silhouette_from_placement`, flagged ``silhouette``).  Both are off by default: on
     seeds 0-4 neither made the face error smaller (benchmarks/results/detect.md, docs/detect.md).
     ``ear_outline``: the tragi and ear lobes the user did not click are moved to the heights the frontal
-    photograph's outline gives them (:func:`ears_from_outline`, flagged ``ears``).
+    photograph's outline gives them (:func:`ears_from_outline`, flagged ``ears``).  ``profile_outline``: the
+    nose tip, subnasale, lips and chin the user did not click are given (``points_3d``, their proposals dropped)
+    at the depth along the frontal ray where it enters the other photographs' outlines
+    (:func:`profile_from_outline`, flagged ``profile``).
 
     Raises
     ------
@@ -842,9 +921,15 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
         det = dataclasses.replace(det, points_2d=kept, one_view=one,
                                   confidence={v: {cp: det.confidence[v][cp] for cp in p} for v, p in kept.items()})
     merged, _, _ = merge_points(case.points_2d, det.points_2d)
+    person = _persons(case, photos)
     if ear_outline:
-        merged, moved = _ears_of_case(case, merged, det, photos)
+        merged, moved = _ears_of_case(case, merged, det, person)
         det = dataclasses.replace(det, ears=moved)
+    given = {}
+    if profile_outline:
+        given, prof = _profile_of_case(case, merged, det, person)
+        det = dataclasses.replace(det, profile=prof)
+        merged = {v: {cp: uv for cp, uv in p.items() if cp not in given} for v, p in merged.items()}
     if silhouette_placement > 0:
         from facelift.surgery.silhouette import foreground
 
@@ -864,11 +949,12 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     p2 = {v: {cp: np.asarray(uv, float) for cp, uv in p.items()} for v, p in merged.items()}
     T = case.template
     nviews = np.array([sum(cp in p for p in p2.values()) for cp in T.cp_names])
-    anchored = np.array([cp in case.points_3d for cp in T.cp_names]) | (nviews >= 2)
+    anchored = np.array([cp in case.points_3d or cp in given for cp in T.cp_names]) | (nviews >= 2)
     short = placement_shortfall(T.cp_positions(), anchored)
     if short is not None:
         few = [f"{cp} ({k})" for cp, k, a in zip(T.cp_names, nviews, anchored) if not a]
         worst = min(det.photos.values(), key=lambda d: int(d.proposed.sum()) if d.found else -1)
         raise CaseError(f"{label}: detection: {short}; photograph '{worst.camera}' has the fewest detections; "
                         f"CPs in fewer than two photographs: {', '.join(few)}")
-    return dataclasses.replace(case, points_2d=p2), det
+    points_3d = {**case.points_3d, **{cp: np.asarray(X, float) for cp, X in given.items()}}
+    return dataclasses.replace(case, points_2d=p2, points_3d=points_3d), det
