@@ -123,7 +123,7 @@ def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray, auto_
     pts = {v: dict(p) for v, p in auto_pts.items()}
     given = dict(auto_given or {})
     if kind == "clicked":
-        return case, given
+        return case, {}
     if kind in ("true-outer", "true-inner", "true-outer-kept"):
         cps = [n for n in names if n not in OUTER] if kind == "true-inner" else OUTER
         given = {n: X for n, X in given.items() if n not in cps}

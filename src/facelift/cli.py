@@ -205,6 +205,7 @@ def _auto_case(args):
                  if det.one_view else "")
               + (f"; {len({o['cp'] for o in det.ears})} ear CPs moved to the heights of the frontal photograph's "
                  "outline" if det.ears else "")
+              + (f"; {len(det.profile)} profile CPs at the depth of the photographs' outlines" if det.profile else "")
               + (f"; left to placement: {', '.join(det.left_to_placement)}" if det.left_to_placement else ""),
               file=sys.stderr)
     return case, det
