@@ -240,3 +240,12 @@ def test_profile_from_outline_gives_each_profile_cp_at_the_entry_plus_its_gap(mo
     turned = {v: dataclasses.replace(p, yaw_deg=30.0) for v, p in ph.items()}
     assert profile_from_outline(case, pts, turned, lambda v: person) == ({}, [])
     assert profile_from_outline(case, pts, ph, lambda v: None) == ({}, [])
+
+
+def test_only_photographs_far_enough_round_the_face_are_read():
+    from facelift.detection import profile
+
+    X, front = np.zeros(3), np.array([0.0, 0.0, -1.0])
+    at = lambda deg: np.array([np.sin(np.radians(deg)), 0.0, -np.cos(np.radians(deg))])  # noqa: E731
+    assert profile.turned_enough(X, front, at(60.0)) and profile.turned_enough(X, front, at(-90.0))
+    assert not profile.turned_enough(X, front, at(45.0)) and not profile.turned_enough(X, front, 3.0 * at(30.0))

@@ -555,8 +555,8 @@ def profile_from_outline(case, points_2d: dict, photos: dict, person) -> tuple[d
     (``triangulate_case`` on ``points_2d``); on the frontal photograph's ray
     through it (the most frontal of ``photos``, :func:`_frontal`) it is put
     at the entry into the keyed persons of the other photographs
-    (``person(camera)``: mask or None; :func:`facelift.detection.profile.cone_entry`)
-    plus the CP's gap.  Returns ``(CP -> (3,) position, [{cp, moved_mm, frontal}])``;
+    (``person(camera)``: mask or None; :func:`facelift.detection.profile.cone_entry`) taken at least
+    :data:`facelift.detection.profile.MIN_ANGLE_DEG` round the face from the frontal one, plus the CP's gap.  Returns ``(CP -> (3,) position, [{cp, moved_mm, frontal}])``;
     a CP whose ray enters no photograph's outline within the search span is left out.
     """
     from facelift.surgery.pipeline import triangulate_case
@@ -569,14 +569,17 @@ def profile_from_outline(case, points_2d: dict, photos: dict, person) -> tuple[d
     clicked = {cp for p in case.points_2d.values() for cp in p} | set(case.points_3d)
     todo = [cp for cp in profile.GAP_MM if cp in case.template.cp_names and cp not in clicked
             and any(cp in p for p in points_2d.values())]
-    views = [(case.cameras[v], m) for v in photos if v != front.camera and v in case.cameras
-             for m in [person(v)] if m is not None]
-    if not todo or not views:
+    if not todo:
         return {}, []
     p2 = {v: {cp: np.asarray(uv, float) for cp, uv in p.items()} for v, p in points_2d.items()}
     tri = triangulate_case(dataclasses.replace(case, points_2d=p2))
     row = {n: i for i, n in enumerate(tri.names)}
     C = case.cameras[front.camera].center
+    X0 = np.mean([tri.X[row[cp]] for cp in todo], axis=0)
+    views = [(case.cameras[v], m) for v in photos if v != front.camera and v in case.cameras
+             and profile.turned_enough(X0, C, case.cameras[v].center) for m in [person(v)] if m is not None]
+    if not views:
+        return {}, []
     given, moved = {}, []
     for cp in todo:
         X = tri.X[row[cp]]

@@ -18,16 +18,20 @@ triangulation: -6.2..+6.7 mm), lower lip 1.5-4.3, upper lip 1.2-2.6,
 subnasale 0.8-2.3, nose tip -0.6..+1.2 mm but for one subject (+5.3: the
 ray misses the tip).
 
-Photographs whose person covers the whole search span along the ray (the
-30-degree ones: the midline is inside their outline) say nothing about it;
-without a turned photograph nothing is moved.
+Only photographs taken at least :data:`MIN_ANGLE_DEG` from the frontal one
+(the angle at the face between the two cameras' centres) are read: at 45
+degrees the far cheek, not the midline, is the outline (measured on the
+studio-like captures of an independent generator, whose side photographs
+are 42-49 degrees from the face: their entries lay 4-12 mm in front of
+the CPs), and at 30 degrees the person covers the whole search span.
+Without such a photograph nothing is moved.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["GAP_MM", "SPAN", "STEP", "cone_entry"]
+__all__ = ["GAP_MM", "SPAN", "STEP", "MIN_ANGLE_DEG", "cone_entry", "turned_enough"]
 
 #: how far (mm) behind the entry into the silhouette cones each profile CP lies (tuning seeds 0-4, mean, >= 0)
 GAP_MM = {"nose_tip": 0.0, "subnasale": 1.5, "lip_upper": 1.9, "lip_lower": 2.5, "chin": 2.6}
@@ -35,6 +39,17 @@ GAP_MM = {"nose_tip": 0.0, "subnasale": 1.5, "lip_upper": 1.9, "lip_lower": 2.5,
 SPAN = 0.03
 #: ... in steps of this (metres)
 STEP = 2e-4
+#: a photograph is read when its camera is at least this far round the face from the frontal one (degrees)
+MIN_ANGLE_DEG = 55.0
+
+
+def turned_enough(X: np.ndarray, front_center: np.ndarray, center: np.ndarray, *,
+                  min_angle_deg: float = MIN_ANGLE_DEG) -> bool:
+    """Whether the camera at ``center`` sees the point ``X (3,)`` at least ``min_angle_deg`` round from the frontal one."""
+    a = np.asarray(front_center, float) - X
+    b = np.asarray(center, float) - X
+    c = float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
+    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))) >= min_angle_deg
 
 
 def cone_entry(C: np.ndarray, d: np.ndarray, lam0: float, views, *, span: float = SPAN, step: float = STEP) -> float:
