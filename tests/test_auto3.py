@@ -247,5 +247,5 @@ def test_only_photographs_far_enough_round_the_face_are_read():
 
     X, front = np.zeros(3), np.array([0.0, 0.0, -1.0])
     at = lambda deg: np.array([np.sin(np.radians(deg)), 0.0, -np.cos(np.radians(deg))])  # noqa: E731
-    assert profile.turned_enough(X, front, at(60.0)) and profile.turned_enough(X, front, at(-90.0))
-    assert not profile.turned_enough(X, front, at(45.0)) and not profile.turned_enough(X, front, 3.0 * at(30.0))
+    assert profile.turned_enough(X, front, at(66.0)) and profile.turned_enough(X, front, at(-90.0))
+    assert not profile.turned_enough(X, front, at(59.0)) and not profile.turned_enough(X, front, at(-56.0)) and not profile.turned_enough(X, front, 3.0 * at(30.0))

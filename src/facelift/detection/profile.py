@@ -19,12 +19,14 @@ subnasale 0.8-2.3, nose tip -0.6..+1.2 mm but for one subject (+5.3: the
 ray misses the tip).
 
 Only photographs taken at least :data:`MIN_ANGLE_DEG` from the frontal one
-(the angle at the face between the two cameras' centres) are read: at 45
-degrees the far cheek, not the midline, is the outline (measured on the
-studio-like captures of an independent generator, whose side photographs
-are 42-49 degrees from the face: their entries lay 4-12 mm in front of
-the CPs), and at 30 degrees the person covers the whole search span.
-Without such a photograph nothing is moved.
+(the angle at the face between the two cameras' centres) are read: nearer
+the front the far cheek, not the midline, can be the outline (on the
+studio-like captures of an independent generator, a capture whose side
+photographs are 56 degrees round the face had its entries 4-12 mm in
+front of the CPs; the synthetic "60-degree" photographs are 66-69
+degrees round the face, a 68-degree studio pair 0-7 mm nearer the true
+CPs than the triangulation), and at 30 degrees the person covers the
+whole search span.  Without such a photograph nothing is moved.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ SPAN = 0.03
 #: ... in steps of this (metres)
 STEP = 2e-4
 #: a photograph is read when its camera is at least this far round the face from the frontal one (degrees)
-MIN_ANGLE_DEG = 55.0
+MIN_ANGLE_DEG = 60.0
 
 
 def turned_enough(X: np.ndarray, front_center: np.ndarray, center: np.ndarray, *,
