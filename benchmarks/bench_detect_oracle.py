@@ -30,6 +30,12 @@ change at a time:
   its one-view placement and its partner's (``jaw_l`` / ``jaw_r``) mirrored
   across the face's plane (fitted to the triangulated side pairs): the
   subjects are nearly symmetric, so errors the two sides do not share halve.
+* ``no-ears``: ``run --auto`` without the ear CPs moved to the heights of the
+  frontal photograph's outline (``auto_case(ear_outline=False)``,
+  :func:`facelift.detection.detect.ears_from_outline`; on by default);
+  ``no-profile``: without the profile CPs at the depth of the outlines
+  (``profile_outline=False``, :func:`facelift.detection.detect.profile_from_outline`);
+  ``no-outline``: neither (``run --auto`` before both).
 * ``nose-tri``: the nose tip triangulated from all its proposals instead of
   being left to one photograph when fewer than two are confident.
 * ``front-entry:K[:CP+CP...]``: each CP (or each named CP) left to the
@@ -104,8 +110,9 @@ def mirror_plane(X: np.ndarray, names, source) -> tuple[np.ndarray, float]:
     return n, float(np.mean((L + R) / 2 @ n))
 
 
-def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray):
-    """The case of one variant: ``(case, given)`` with ``given`` the CPs put in ``points_3d``."""
+def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray, auto_given: dict | None = None):
+    """The case of one variant: ``(case, given)`` with ``given`` the CPs put in ``points_3d`` (``auto_given``:
+    those ``run --auto`` gives, the profile CPs: kept unless the variant clicks them)."""
     from facelift.detection.detect import auto_case
     from facelift.detection.mapping import mirror_name
     from facelift.surgery.pipeline import triangulate_case
@@ -114,11 +121,12 @@ def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray):
     clicks = case.points_2d
     kind, _, arg = var.partition(":")
     pts = {v: dict(p) for v, p in auto_pts.items()}
-    given = {}
+    given = dict(auto_given or {})
     if kind == "clicked":
-        return case, given
+        return case, {}
     if kind in ("true-outer", "true-inner", "true-outer-kept"):
         cps = [n for n in names if n not in OUTER] if kind == "true-inner" else OUTER
+        given = {n: X for n, X in given.items() if n not in cps}
         kept = {v for v, p in auto_pts.items() if p}  # the photographs --auto did not leave out
         pts = {v: {c: u for c, u in p.items() if c not in cps} for v, p in pts.items()}
         for v, p in clicks.items():
@@ -127,13 +135,22 @@ def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray):
             for c in cps:
                 if c in p:
                     pts.setdefault(v, {})[c] = np.asarray(p[c], float)
+    elif kind in ("no-ears", "no-profile", "no-outline"):
+        off = {"no-ears": {"ear_outline": False}, "no-profile": {"profile_outline": False},
+               "no-outline": {"ear_outline": False, "profile_outline": False}}[kind]
+        full, _ = auto_case(bare, **off)
+        pts = {v: {c: np.asarray(u, float) for c, u in p.items()} for v, p in full.points_2d.items()}
+        given = dict(full.points_3d)
     elif kind == "nose-tri":
         full, _ = auto_case(bare, triangulate_confidence=0.0)
         for v, p in full.points_2d.items():
             if "nose_tip" in p:
                 pts.setdefault(v, {})["nose_tip"] = np.asarray(p["nose_tip"], float)
     elif kind != "auto":
-        tri = triangulate_case(dataclasses.replace(case, points_2d=pts))
+        if given and kind in ("pdm", "pdm-mean", "mirror-mean"):
+            raise ValueError(f"variant '{var}': reads the triangulation in template order; needs no given CPs "
+                             "(run --auto with profile_outline=False)")
+        tri = triangulate_case(dataclasses.replace(case, points_2d=pts, points_3d=given))
         one = [n for n, s in zip(tri.names, tri.source) if s == "one_view_hull"]
         if kind == "true2d-one":
             for n in one:
@@ -208,12 +225,12 @@ def area_errors(outdir: Path, case, gt_dir: Path, X_true: np.ndarray):
     return np.asarray(m["result_mm"], float), w / w.sum(), near
 
 
-def one_view_depths(case, auto_pts: dict, X_true: np.ndarray) -> dict:
+def one_view_depths(case, auto_pts: dict, X_true: np.ndarray, auto_given: dict | None = None) -> dict:
     """CP -> [(true, placed) depth behind the hull's entry along its ray, mm, camera] for the one-view CPs."""
     from facelift.surgery.pipeline import triangulate_case
 
     names = list(case.template.cp_names)
-    tri = triangulate_case(dataclasses.replace(case, points_2d=auto_pts))
+    tri = triangulate_case(dataclasses.replace(case, points_2d=auto_pts, points_3d=dict(auto_given or {})))
     one = [n for n, s in zip(tri.names, tri.source) if s == "one_view_hull"]
     O, D, V, entry = _rays(case, auto_pts, one)
     out = {}
@@ -221,6 +238,26 @@ def one_view_depths(case, auto_pts: dict, X_true: np.ndarray) -> dict:
         lt = float((X_true[names.index(n)] - O[k]) @ D[k])
         lp = float((tri.X[list(tri.names).index(n)] - O[k]) @ D[k])
         out[n] = [1e3 * (lt - entry[k]), 1e3 * (lp - entry[k]), V[k]]
+    return out
+
+
+EARS = ("tragus_l", "tragus_r", "ear_lobe_l", "ear_lobe_r")
+
+
+def ear_pixel_errors(bare, auto_pts: dict, gt: dict) -> dict:
+    """CP -> [(camera, px before, px after, v before, v after)] of the ear CPs' proposals, against the true
+    projections: ``run --auto`` without the outline's heights (before) and with them (``auto_pts``, after)."""
+    from facelift.detection.detect import auto_case
+
+    before, _ = auto_case(bare, ear_outline=False)
+    out = {}
+    for cp in EARS:
+        for v, p in auto_pts.items():
+            if cp in p and cp in before.points_2d.get(v, {}):
+                t = np.asarray(gt["projections"][v][cp], float)
+                e0, e1 = np.asarray(before.points_2d[v][cp], float) - t, np.asarray(p[cp], float) - t
+                out.setdefault(cp, []).append([v, float(np.linalg.norm(e0)), float(np.linalg.norm(e1)),
+                                               float(e0[1]), float(e1[1])])
     return out
 
 
@@ -239,7 +276,7 @@ def main(argv=None) -> int:
     from facelift.io.case import load_case
 
     variants = a.variants.split(",")
-    res, cp3d, excess, depths = {}, {}, {}, {}
+    res, cp3d, excess, depths, ear_px = {}, {}, {}, {}, {}
     for seed in [int(s) for s in a.seeds.split(",")]:
         d = b.capture(a.work, seed)
         case = load_case(d / "case.json")
@@ -249,12 +286,15 @@ def main(argv=None) -> int:
         bare = dataclasses.replace(case, points_2d={})
         auto, _ = auto_case(bare)
         auto_pts = {v: {cp: np.asarray(uv, float) for cp, uv in q.items()} for v, q in auto.points_2d.items()}
-        depths[str(seed)] = one_view_depths(case, auto_pts, X_true)
+        auto_given = dict(auto.points_3d)
+        depths[str(seed)] = one_view_depths(case, auto_pts, X_true, auto_given)
+        if "no-ears" in variants:
+            ear_px[str(seed)] = ear_pixel_errors(bare, auto_pts, gt)
         errs = {}
         for var in variants:
             out = a.work / "out" / f"oracle_{seed:03d}_{var.replace(':', '_')}"
             try:
-                c2, given = variant_case(var, case, bare, auto_pts, X_true)
+                c2, given = variant_case(var, case, bare, auto_pts, X_true, auto_given)
                 cp3d.setdefault(var, {})[str(seed)] = cp_errors(c2, given, X_true)
                 r = b.run_case(c2, out, d / "ground_truth")
                 if var in ("clicked", "auto"):
@@ -273,7 +313,7 @@ def main(argv=None) -> int:
                                                    .sum()) for g in list(GROUPS) + ["inner"]}}
     a.out.mkdir(parents=True, exist_ok=True)
     doc = {"variants": variants, "groups": GROUPS, "face_error": res, "cp3d_mm": cp3d, "excess_mm": excess,
-           "one_view_depth_mm": depths}
+           "one_view_depth_mm": depths, "ear_px": ear_px}
     atomic_write_json(a.out / f"{a.name}.json", doc)
     atomic_write_text(a.out / f"{a.name}.md", report(doc))
     print(report(doc))
@@ -337,6 +377,20 @@ def report(doc: dict) -> str:
                  + " | ".join(f"{np.mean([e[g] for e in ex.values()]):+.3f}" for g in gs) + " |")
         L.append("| area share | | | " + " | ".join(f"{np.mean([e['area'][g] for e in ex.values()]):.0%}" for g in gs)
                  + " |")
+    ear = doc.get("ear_px", {})
+    if ear:
+        L += ["", "The ear CPs' proposals (pixels from the true projection, in the photographs `--auto` proposes them "
+              "in) without (`no-ears`) and with the frontal outline's heights (`auto`); per seed, and the mean; "
+              "in brackets the vertical part (v):", "",
+              "| CP | " + " | ".join(ear) + " | mean |", "|---" * (len(ear) + 2) + "|"]
+        for cp in EARS:
+            rows = [r for s in ear for r in ear[s].get(cp, [])]
+            if not rows:
+                continue
+            cells = ["; ".join(f"{r[1]:.1f} -> {r[2]:.1f}" for r in ear[s].get(cp, [])) or "-" for s in ear]
+            L.append(f"| {cp} | " + " | ".join(cells) + f" | {np.mean([r[1] for r in rows]):.1f} -> "
+                     f"{np.mean([r[2] for r in rows]):.1f} ({np.mean(np.abs([r[3] for r in rows])):.1f} -> "
+                     f"{np.mean(np.abs([r[4] for r in rows])):.1f}) |")
     dep = doc.get("one_view_depth_mm", {})
     if dep:
         by: dict = {}
