@@ -120,8 +120,8 @@ METHODS = {
                              "their edges' midpoints: refine_region max_displacement 0; measured before it became the "
                              "default, REFINE_SCHEME \"midpoint\")",
                              {"_pipeline": {"REFINE_SCHEME": "butterfly", "REFINE_OPTIONS": {"max_displacement": 0.0}}}),
-    "pyramids_hull_butterfly": ("the default with the head refined by the paper's butterfly (safe rule) instead of "
-                                "midpoints (the default until session 9)", {"_pipeline": {"REFINE_SCHEME": "butterfly"}}),
+    "pyramids_hull_butterfly": ("the default with the head refined by the paper's butterfly (safe rule; the "
+                                "default until session 9) instead of midpoints", {"_pipeline": {"REFINE_SCHEME": "butterfly"}}),
     "pyramids_hull_noout": ("default without the outward pull", {"deform_options": {"outward": False}}),
     "pyramids_hull_sr125": ("default with the seam pull's band 1.25 spacings wide", {"seam_radius": 1.25}),
     "pyramids_hull_sr05": ("default with the seam pull's band 0.5 spacings wide", {"seam_radius": 0.5}),

@@ -31,7 +31,10 @@ def test_a_closed_body_comes_back_as_it_was():
     assert out is m and found == [] and body_holes(m) == []
 
 
-def test_holes_are_closed_in_place_and_follow_the_surface():
+def test_holes_are_closed_in_place_and_follow_the_surface(monkeypatch):
+    from facelift.surgery import pipeline
+
+    monkeypatch.setattr(pipeline, "MAX_HOLE_PERIMETER", 5.0)  # these holes are large for the small sphere
     m = _sphere_with_holes((2, 0.8), (1, -0.9))
     found = body_holes(m)
     assert len(found) == 2 and found[0]["boundary_edges"] >= found[1]["boundary_edges"]  # largest first
@@ -47,6 +50,42 @@ def test_holes_are_closed_in_place_and_follow_the_surface():
     # the z > 0.8 cap's flat fill lies down to r = 0.8 at its centre; the faired patch bulges towards the sphere
     assert r.min() > 0.86 and r.max() < 1.02
     assert body_holes(out) == []
+
+
+def test_a_part_missing_is_refused_not_filled():
+    """A hole whose rim is longer than the body's extent is a part missing (review: half a body's back was filled)."""
+    from facelift.errors import SurgeryError
+
+    m = _sphere_with_holes((2, 0.5))  # the top quarter of the sphere gone: a rim about 1.5 times its extent
+    with pytest.raises(SurgeryError, match="a part of the body is missing"):
+        close_body(m)
+
+
+def test_a_patch_that_would_cross_the_body_is_refused_or_unfaired(monkeypatch):
+    """After the fairing the patches are tested against the body near them: crossing ones are filled again
+    unfaired, and refused if they still cross (review: 35 crossing pairs made by fairing on a 7-hole body)."""
+    from facelift.errors import SurgeryError
+    from facelift.surgery import pipeline
+
+    monkeypatch.setattr(pipeline, "MAX_HOLE_PERIMETER", 5.0)  # a hole large for the small sphere
+    m = _sphere_with_holes((2, 0.8))
+    calls = []
+    real = pipeline.self_intersections
+
+    def crossing_always(V, F, **k):  # pretend every patch crosses the body
+        calls.append(k.get("faces"))
+        return np.array([[0, 1]])
+
+    real_confirmed = pipeline.verdict_mod.confirmed_pairs
+    monkeypatch.setattr(pipeline, "self_intersections", crossing_always)
+    monkeypatch.setattr(pipeline.verdict_mod, "confirmed_pairs", lambda V, F, pairs: (pairs, 0))
+    with pytest.raises(SurgeryError, match="without crossing the body's surface"):
+        close_body(m)
+    assert len(calls) == 2  # faired, then unfaired
+    monkeypatch.setattr(pipeline, "self_intersections", real)
+    monkeypatch.setattr(pipeline.verdict_mod, "confirmed_pairs", real_confirmed)
+    out, _ = close_body(m)
+    validate(out, require=("nonempty", "manifold", "closed", "oriented"), name="closed")
 
 
 def test_hole_heights_name_where_they_are():
@@ -77,3 +116,17 @@ def test_a_case_with_a_holed_body_is_validated_and_run_closed(tmp_path):
     assert rep["checks"]["valid"] and rep["checks"]["closed"]
     assert len(rep["body_holes_closed"]) == 1 and abs(rep["body_holes_closed"][0]["height"] - 0.5) < 0.2
     assert rep["lengths"] == "m" and "close" in rep["timings_s"]
+
+
+def test_a_replaced_body_is_counted_again(mini_case):
+    """Case.body_boundary_edges is trusted only for the body it was counted on (review: dataclasses.replace kept 0)."""
+    import dataclasses
+
+    from facelift.io.case import load_case
+
+    case = load_case(mini_case)
+    assert case.body_boundary_edges == 0 and case.body_known_closed()
+    b = case.body
+    holed = b.with_(F=b.F[10:])
+    assert not dataclasses.replace(case, body=holed).body_known_closed()
+    assert body_holes(holed)  # and the run's first stage would find the hole

@@ -193,3 +193,27 @@ def test_a_split_bridge_never_runs_along_the_shore_the_mask_s_way():
             for t in tris:
                 assert not any((t[k], t[(k + 1) % 3]) in fwd for k in range(3)), (b1, b0, shore, tris)
     assert found >= 1  # a split is still made where it is consistent
+
+
+@pytest.mark.parametrize("deform, paper", [("pyramids", True), ("pyramids_hull", False)])
+def test_the_papers_method_keeps_the_papers_shore_adaptation(mini_case, monkeypatch, deform, paper):
+    """`--deform pyramids` is the paper: its shore moves all the way (adapt_shores' defaults), not halfway."""
+    from facelift.io.case import load_case
+    from facelift.surgery import holes, pipeline
+
+    seen = {}
+
+    class _Stop(Exception):
+        pass
+
+    def spy(*a, **k):
+        seen.update(k)
+        raise _Stop
+
+    monkeypatch.setattr(holes, "adapt_shores", spy)
+    with pytest.raises(_Stop):
+        pipeline.run(load_case(mini_case), deform=deform, silhouette=False, stereo=False)
+    if paper:
+        assert "step_share" not in seen and "falloff" not in seen
+    else:
+        assert seen["step_share"] == pipeline.ADAPT_OPTIONS["step_share"] < 1

@@ -339,7 +339,7 @@ def cmd_validate(args) -> int:
     n2 = sum(len(v) for v in case.points_2d.values())
     ncomp, _ = connected_components(case.body.F, case.body.n_vertices)
     holes = ""
-    if case.body_boundary_edges != 0:  # closed by run's first stage: tried here, so that a hole it cannot close fails now
+    if not case.body_known_closed():  # closed by run's first stage: tried here, so that a hole it cannot close fails now
         from facelift.surgery.pipeline import close_body
 
         try:

@@ -239,6 +239,13 @@ class Case:
     raw: dict = field(default_factory=dict, repr=False, compare=False)
     #: the body's boundary edges (0: closed; None: not counted); a body with holes is closed by the surgery's first stage
     body_boundary_edges: int | None = field(default=None, repr=False, compare=False)
+    #: ``id`` of the face array ``body_boundary_edges`` was counted on: a case whose body was replaced since
+    #: (``dataclasses.replace``) has its count ignored (:meth:`body_known_closed`)
+    counted_faces_id: int | None = field(default=None, repr=False, compare=False)
+
+    def body_known_closed(self) -> bool:
+        """Whether the body was counted closed at load and is still the body counted."""
+        return self.body_boundary_edges == 0 and self.counted_faces_id == id(self.body.F)
 
     @property
     def dir(self) -> Path:
@@ -548,7 +555,8 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
             raise CaseError(f"{label}: points_3d.{cp}: lies far outside the body; is it in \"{units}\"?")
     _check_body_geometry(body, cams, label, doc["body"])
     return Case(path=path, units=units, scale=scale, body=body, body_path=body_path, template=template,
-                cameras=cams, points_2d=p2, points_3d=p3, up=up, raw=doc, body_boundary_edges=n_boundary)
+                cameras=cams, points_2d=p2, points_3d=p3, up=up, raw=doc, body_boundary_edges=n_boundary,
+                counted_faces_id=id(body.F) if n_boundary is not None else None)
 
 
 def case_inputs(case: Case) -> list:

@@ -75,7 +75,7 @@ from facelift.errors import MeshError, SurgeryError, TriangulationError
 from facelift.geometry.mesh import Mesh, contact_pairs, mean_edge_length
 from facelift.geometry import submesh
 from facelift.geometry.quality import mesh_facts
-from facelift.geometry.intersections import touching_eps
+from facelift.geometry.intersections import self_intersections, touching_eps
 from facelift.geometry.topology import boundary_loops, union_labels
 from facelift.io.case import load_case
 from facelift.surgery import bridge as bridge_mod
@@ -246,38 +246,75 @@ def body_holes(body, *, loops=None) -> list[dict]:
     return out
 
 
+#: the longest hole :func:`close_body` closes: its rim's length as a share of the body's extent (its longest side);
+#: the soles of a volume cropped at the floor are 0.2-0.4, a scalp 0.1-0.2; half a body missing is 1.5 and more
+MAX_HOLE_PERIMETER = 1.0
+
+
 def close_body(body, *, check_intersections: bool = True):
     """``(closed body, holes)``: ``body`` with every hole closed, and :func:`body_holes` of it (``[]``: unchanged).
 
     The paper's hole filling (III-C: minimum-weight triangulation, Liepa 2003) with Liepa's refinement to the rim's
     edge density and umbrella fairing, so that a patch continues the surface around it instead of spanning it
     flat (:func:`facelift.surgery.holes.fill_holes`). The body's vertices and faces keep their indices; the patches'
-    come after them. The surgery then runs on a closed surface, and the result is checked as such.
+    come after them. The work is on the body's faces near the holes (within a quarter of the holes' box around it):
+    the patches are tested against them after the fairing, and a patch that crosses the body is filled again
+    unfaired; one that still does is refused. The surgery then runs on a closed surface, checked as such.
 
     Raises
     ------
     SurgeryError
-        A hole that cannot be closed (its boundary crosses itself, or it is too large to triangulate).
+        A hole longer than :data:`MAX_HOLE_PERIMETER` times the body's extent (not a hole to fill: a part missing),
+        or one that cannot be closed (its patch crosses the body, or its boundary cannot be triangulated).
     """
     loops = holes.hole_loops(body.F, V=body.V) if body.n_faces else []
     if not loops:
         return body, []
     found = body_holes(body, loops=loops)
-    # the faces touching the holes' rims only (fill_holes' ``boundary_verts``): the patches, their refinement,
-    # fairing and intersection test are the whole body's, at the cost of the holes, not of the body
+    many = "s" if len(found) > 1 else ""
+    extent = float((body.V.max(0) - body.V.min(0)).max())
+    for loop in loops:
+        P = body.V[loop]
+        length = float(np.linalg.norm(P - np.roll(P, -1, axis=0), axis=1).sum())
+        if length > MAX_HOLE_PERIMETER * extent:
+            raise SurgeryError(f"body: a hole whose rim is {length:.2f} m long ({len(loop)} edges), "
+                               f"{length / extent:.1f} times the body's extent: a part of the body is missing, "
+                               "not a hole to fill; close or re-mesh it in the capture software")
     rim = np.concatenate(loops)
-    F_near = body.F[_used_by_any(body.F, rim, body.n_vertices)]
+    lo, hi = body.V[rim].min(0), body.V[rim].max(0)
+    pad = 0.25 * float(np.linalg.norm(hi - lo)) + 1e-9
+    inside = np.all((body.V >= lo - pad) & (body.V <= hi + pad), axis=1)
+    near = inside[body.F].any(axis=1) | _used_by_any(body.F, rim, body.n_vertices)
+    F_near = body.F[near]
+    eps = touching_eps(body.V, body.F)
+
+    def fill(refine):
+        V, F2, filled = holes.fill_holes(body.V, F_near, refine=refine, check_intersections=check_intersections,
+                                         boundary_verts=rim, eps=eps)
+        if not np.array_equal(F2[~filled], F_near):  # the faces around the holes must stay as they were
+            raise SurgeryError("the faces around them changed")
+        crossing = (len(verdict_mod.confirmed_pairs(V, F2, self_intersections(V, F2, faces=np.flatnonzero(filled),
+                                                                               eps=eps))[0])
+                    if check_intersections else 0)  # as the checks count them: exact predicates, touching aside
+        return V, F2[filled], crossing
+
     try:
-        V, F2, filled = holes.fill_holes(body.V, F_near, refine=True, check_intersections=check_intersections,
-                                         boundary_verts=rim, eps=touching_eps(body.V, body.F),
-                                         max_boundary=max(holes.MAX_HOLE_BOUNDARY, max(len(l) for l in loops)))
+        V, patches, crossing = fill(True)
+        if crossing:  # the fairing bent a patch through the body: the unfaired patch, tested by fill_holes itself
+            V, patches, crossing = fill(False)
     except (SurgeryError, MeshError) as e:
-        raise SurgeryError(f"body: {len(found)} hole{'s' if len(found) > 1 else ''} "
-                           f"({_holes_text(found)}) could not be closed: {e}") from None
-    if not np.array_equal(F2[~filled], F_near):  # the rim's faces must stay as they were (they are the body's)
-        raise SurgeryError(f"body: closing its hole{'s' if len(found) > 1 else ''} ({_holes_text(found)}) changed "
-                           "the faces around them")
-    return body.with_(V=V, F=np.concatenate([body.F, F2[filled]])), found
+        raise SurgeryError(f"body: {len(found)} hole{many} ({_holes_text(found)}) could not be closed: {e}") from None
+    if crossing:
+        raise SurgeryError(f"body: {len(found)} hole{many} ({_holes_text(found)}) could not be closed without "
+                           f"crossing the body's surface ({crossing} crossing face pairs); close "
+                           f"{'them' if many else 'it'} in the capture software")
+    return body.with_(V=V, F=np.concatenate([body.F, patches])), found
+
+
+def _known_closed(case) -> bool:
+    """The case's body counted closed at load and not replaced since (a case made otherwise: not known)."""
+    known = getattr(case, "body_known_closed", None)
+    return bool(known()) if callable(known) else False
 
 
 def _used_by_any(F, vertices, n) -> np.ndarray:
@@ -504,7 +541,7 @@ def _refine(body, cp, placed: _Placed, *, max_levels, on_part: bool = True, sche
     # the hull's slivers and zero-area faces in the head are repaired, not refined into more of them
     Vb, Fb, head, slivers = subdivide.repair_slivers(body.V, body.F, head)
     refined = subdivide.refine_region(Vb, Fb, head, placed.target_edge, max_levels=max_levels,
-                                      **{"scheme": scheme, **REFINE_OPTIONS})
+                                      **{**REFINE_OPTIONS, "scheme": scheme})
     return _Refined(head, slivers, refined, refined.V, refined.F, refined.region, hull_edge=hull_edge)
 
 
@@ -512,7 +549,8 @@ def _refine(body, cp, placed: _Placed, *, max_levels, on_part: bool = True, sche
 REFINE_OPTIONS: dict = {}
 #: the ``refine`` stage's subdivision with every deformer but ``"pyramids"`` (which stays the paper's butterfly):
 #: midpoints keep the body's surface, which an interpolating scheme reshapes between coarse samples (a heavily
-#: decimated hull's back of the head wrinkled; evaluation 0.88 / 3.21 -> 0.84 / 3.03 mm, benchmarks/results/refine.md)
+#: decimated hull's back of the head wrinkled, 3 new folded pairs; with the halfway shore the evaluation is a tie,
+#: 0.76 / 3.05 against 0.76 / 3.03 mm, benchmarks/results/refine.md)
 REFINE_SCHEME = "midpoint"
 #: :func:`_refine_part` takes the faces reaching this many head heights (along up) below the head's lowest point
 REFINE_MARGIN = 0.5
@@ -523,7 +561,7 @@ REFINE_GUARD = 0.5
 def _refine_part(body, head, placed: _Placed, *, max_levels, scheme: str = "butterfly") -> _Refined | None:
     """``refine`` on the head's part of the body: the whole body's arrays, bit for bit, or None (then: on the whole body).
 
-    The sliver repair and the butterfly subdivision read and change only the head and the faces
+    The sliver repair and the subdivision (butterfly or midpoints) read and change only the head and the faces
     round it: an edge collapse or flip the head vertices' faces, a split edge the one-rings of its
     ends (Dyn's and Zorin's stencils) and, in the safe rule, the faces its children meet.  So they
     run on the faces with a vertex above the head's lowest point lowered by :data:`REFINE_MARGIN` head
@@ -547,7 +585,7 @@ def _refine_part(body, head, placed: _Placed, *, max_levels, scheme: str = "butt
         part = submesh.extract(body.V, body.F, region, lids=False)  # the guard below keeps the stages off its rim
         Vs, Fs, heads, slivers, alive = subdivide.repair_slivers(part.V, part.F, head[part.faces], return_alive=True)
         refined = subdivide.refine_region(Vs, Fs, heads, placed.target_edge, max_levels=max_levels,
-                                          **{"scheme": scheme, **REFINE_OPTIONS})
+                                          **{**REFINE_OPTIONS, "scheme": scheme})
     except (submesh.PartError, MeshError):
         return None
     kept = np.flatnonzero(alive)
@@ -1350,10 +1388,12 @@ def _bridge(V, F, face_side, ext_loop):
 ADAPT_OPTIONS = {"step_share": 0.5, "falloff": 2.0}
 
 
-def _adapt(V, F, face_side, ext_loop, cp_vertex, *, weight="equilateral"):
-    """``adapt``: mask-shore vertices towards the body shore (paper III-C, :data:`ADAPT_OPTIONS`); ``V, F, face_side,
-    cp_vertex`` renumbered."""
-    V, F_new, vmap, _moved = holes.adapt_shores(V, F, face_side, ext_loop, fill_weight=weight, **ADAPT_OPTIONS)
+def _adapt(V, F, face_side, ext_loop, cp_vertex, *, weight="equilateral", paper: bool = False):
+    """``adapt``: mask-shore vertices towards the body shore (paper III-C, :data:`ADAPT_OPTIONS`; ``paper``: the
+    paper's full move, :func:`facelift.surgery.holes.adapt_shores`' defaults); ``V, F, face_side, cp_vertex``
+    renumbered."""
+    V, F_new, vmap, _moved = holes.adapt_shores(V, F, face_side, ext_loop, fill_weight=weight,
+                                                **({} if paper else ADAPT_OPTIONS))
     return V, F_new, face_side[holes.surviving_faces(F, vmap)], vmap[cp_vertex]
 
 
@@ -1506,7 +1546,8 @@ def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, 
     with timer.stage("bridge"):
         F, face_side, cp_status, n_bridges = _bridge(cut.V, cut.F, cut.face_side, cut.ext_loop)
     with timer.stage("adapt"):
-        V, F, face_side, cp_vertex = _adapt(cut.V, F, face_side, cut.ext_loop, cut.cp_vertex, weight=hole_weight)
+        V, F, face_side, cp_vertex = _adapt(cut.V, F, face_side, cut.ext_loop, cut.cp_vertex, weight=hole_weight,
+                                            paper=deform == "pyramids")
     with timer.stage("fill"):
         V, F, face_kind = _fill(V, F, face_side, weight=hole_weight, refine=refine_holes)
     with timer.stage("repair"):
@@ -1537,7 +1578,7 @@ def _checks(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections, 
                      body_facts=body_facts, body_pairs=body_pairs, vertex_source=vertex_source)
     if checks.get("self_intersections_inherited"):
         warnings.warn(f"body: the input mesh has {checks['self_intersections_input']} self-intersecting triangle "
-                      f"pairs; {checks['self_intersections_inherited']} of them are in the result as they were, "
+                      f"pairs; {checks['self_intersections_inherited']} of them are still in the result, "
                       f"all farther than {checks['near_face_m'] * 100:g} cm from the face")
     n_fold = int(checks.get("folded_pairs_near_face") or 0)
     if n_fold and not checks.get("folded_pairs_fail"):  # counted, not failing (verdict.FOLDS_FAIL): told, not silent
@@ -1679,11 +1720,11 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     timer = _Timer(progress)
     t_start = time.perf_counter()
     holes_closed = []
-    if case.body_boundary_edges != 0 and body.n_faces:  # 0: counted closed at load; None: not counted
+    if not _known_closed(case) and body.n_faces:  # counted closed at load (and the same body since): skipped
         with timer.stage("close"):
             body, holes_closed = close_body(body, check_intersections=check_intersections)
         if holes_closed:
-            case = dataclasses.replace(case, body=body, body_boundary_edges=0)
+            case = dataclasses.replace(case, body=body, body_boundary_edges=0, counted_faces_id=id(body.F))
             n = len(holes_closed)
             warnings.warn(f"body '{case.body_path.name}': {n} hole{'s' if n > 1 else ''} closed by hole filling "
                           f"({_holes_text(holes_closed)}); a visual hull is closed: check the export if "
@@ -1786,10 +1827,11 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
                                     "height": h["height"]} for h in holes_closed]
     report["seam_snapped"] = [] if seam == "snap" else [
         T.cp_names[i] for i in np.flatnonzero(T.cp_external) if np.any(cp_final[i] != cp[i])]
+    # with "snap" (the paper) every external CP moves onto the body by design: its moves are told, not warned of
     moved = {T.cp_names[i]: float(np.linalg.norm(cp_final[i] - cp[i]) * 1000) for i in np.flatnonzero(T.cp_external)
-             if T.cp_names[i] in report["seam_snapped"]}
-    report["seam_snapped_mm"] = {k: round(v, 2) for k, v in moved.items()}
-    far = {k: v for k, v in moved.items() if v > SEAM_SNAP_WARN_MM}
+             if seam == "snap" or T.cp_names[i] in report["seam_snapped"]}
+    report["seam_snapped_mm"] = {k: round(v, 2) for k, v in moved.items() if v > 0}
+    far = {k: v for k, v in moved.items() if v > SEAM_SNAP_WARN_MM} if seam != "snap" else {}
     if far:  # a measured CP moved onto the body by centimetres: the face there follows the hull, not the photographs
         warnings.warn("seam: " + ", ".join(f"CP '{k}' moved {v:.0f} mm" for k, v in sorted(far.items(), key=lambda kv: -kv[1]))
                       + " onto the body (the visual hull is that loose there; its seam could not be pulled to the CP):"

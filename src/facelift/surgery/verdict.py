@@ -156,9 +156,10 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
         The input's pairs on a region computed ahead (:func:`input_pairs`; incremental only):
         used when it holds the input region to check, else the input is searched here.
     vertex_source : (n,) int, optional
-        The input vertex each result vertex copies, as the surgery knows it (-1: unknown;
-        incremental only): checked bit for bit, the same verdict, found without hashing those
-        vertices (:func:`facelift.geometry.quality.match_input`).
+        The input vertex each result vertex copies, as the surgery knows it (-1: unknown):
+        incremental: checked bit for bit, the same verdict, found without hashing those
+        vertices (:func:`facelift.geometry.quality.match_input`); both: a pair of input faces that
+        crossed (or folded) and still does after small moves is the input's (:func:`inherited_pairs`).
 
     Returns
     -------
@@ -203,7 +204,7 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
                 body.V, body.F, self_intersections(body.V, body.F, faces=region_in))[0]
             pairs, touching = confirmed_pairs(mesh.V, mesh.F, self_intersections(mesh.V, mesh.F, faces=region))
         checks["self_intersections_touching"] = touching
-        inherited = inherited_pairs(mesh, body, pairs, pin)
+        inherited = inherited_pairs(mesh, body, pairs, pin, source=vertex_source)
         near_pairs = near[pairs].any(axis=1) if len(pairs) else np.zeros(0, bool)
         pin_faces = np.unique(pin)
         body_near = np.zeros(body.n_faces, bool)
@@ -219,7 +220,8 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
         ok_si = checks["self_intersections_new"] == 0 and checks["self_intersections_near_face"] == 0
     else:
         checks["self_intersections"] = None
-    ok_fold = _fold_checks(checks, body, mesh, face_kind, near, None if full else (region, region_in), ahead)
+    ok_fold = _fold_checks(checks, body, mesh, face_kind, near, None if full else (region, region_in), ahead,
+                           source=vertex_source)
     checks["folded_pairs_fail"] = bool(FOLDS_FAIL if folds_fail is None else folds_fail)
     ok_fold = ok_fold or not checks["folded_pairs_fail"]
     if full:
@@ -262,7 +264,7 @@ def _regions(body, mesh, face_kind, change, near, near_face, *, mask=None):
     return region, region_in
 
 
-def _fold_checks(checks, body, mesh, face_kind, near, incremental, ahead=None) -> bool:
+def _fold_checks(checks, body, mesh, face_kind, near, incremental, ahead=None, source=None) -> bool:
     """Folded pairs (:func:`facelift.geometry.quality.folded_pairs`) of the result against the input's, into ``checks``.
 
     As for self-intersections: a result pair is inherited only if its two
@@ -289,7 +291,7 @@ def _fold_checks(checks, body, mesh, face_kind, near, incremental, ahead=None) -
     sheet = sheet[~in_mask]
     pairs = np.concatenate([dih, sheet])
     pin = np.concatenate([dih_in, sheet_in])
-    inherited = inherited_pairs(mesh, body, pairs, pin)
+    inherited = inherited_pairs(mesh, body, pairs, pin, source=source)
     near_pairs = near[pairs].any(axis=1) if len(pairs) else np.zeros(0, bool)
     checks["folded_pairs"] = int(len(pairs))
     checks["folded_pairs_dihedral"] = int(len(dih))
@@ -509,7 +511,7 @@ def copied_faces(mesh, body, which) -> np.ndarray:
     return out
 
 
-def inherited_pairs(mesh, body, pairs, input_pairs, rel_tol=1e-9) -> np.ndarray:
+def inherited_pairs(mesh, body, pairs, input_pairs, rel_tol=1e-9, source=None) -> np.ndarray:
     """``(k,) bool``: result pairs whose two faces lie on the two faces of one intersecting input pair.
 
     A result face *lies on* an input face when its three corners are within
@@ -517,7 +519,10 @@ def inherited_pairs(mesh, body, pairs, input_pairs, rel_tol=1e-9) -> np.ndarray:
     inside it (barycentric coordinates ``>= -rel_tol``): a body face kept as
     it was, or a child of one split without moving (linear subdivision).
     Each result face is matched to the input face of ``input_pairs``
-    nearest to its centroid.
+    nearest to its centroid. With ``source`` ((n,) int, the input vertex each result vertex comes from, -1:
+    none, moved or not: the pipeline's ``vertex_source``), a result face whose three corners come from one input
+    face's is that face too, however little the stages moved it (the band along the seam moves the body by
+    hundredths of a millimetre centimetres away): two input faces that crossed, and cross still, are the input's.
     """
     if len(pairs) == 0 or len(input_pairs) == 0:
         return np.zeros(len(pairs), bool)
@@ -534,6 +539,20 @@ def inherited_pairs(mesh, body, pairs, input_pairs, rel_tol=1e-9) -> np.ndarray:
         on &= _on_triangle(mesh.V[mesh.F[faces, k]], A, B, Cc, tol)
     lut = np.full(mesh.n_faces, -1, np.int64)
     lut[faces[on]] = owner[on]
+    if source is not None:
+        src = np.asarray(source, np.int64)
+        S = np.sort(src[mesh.F[faces]], axis=1)
+        ok = (S >= 0).all(axis=1) & (lut[faces] < 0)
+        if ok.any():
+            nb = np.int64(body.n_vertices)
+            Kc = np.sort(body.F[cand], axis=1)
+            kc = (Kc[:, 0] * nb + Kc[:, 1]) * nb + Kc[:, 2]
+            order = np.argsort(kc)
+            ks = (S[ok, 0] * nb + S[ok, 1]) * nb + S[ok, 2]
+            at = np.clip(np.searchsorted(kc[order], ks), 0, len(kc) - 1)
+            hit_ = kc[order][at] == ks
+            idx = np.flatnonzero(ok)[hit_]
+            lut[faces[idx]] = cand[order][at[hit_]]
     o = np.sort(lut[pairs], axis=1)
     m = np.int64(body.n_faces)
     known = np.unique(np.sort(input_pairs, axis=1) @ np.array([m, 1]))
