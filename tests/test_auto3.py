@@ -249,3 +249,19 @@ def test_only_photographs_far_enough_round_the_face_are_read():
     at = lambda deg: np.array([np.sin(np.radians(deg)), 0.0, -np.cos(np.radians(deg))])  # noqa: E731
     assert profile.turned_enough(X, front, at(66.0)) and profile.turned_enough(X, front, at(-90.0))
     assert not profile.turned_enough(X, front, at(59.0)) and not profile.turned_enough(X, front, at(-56.0)) and not profile.turned_enough(X, front, 3.0 * at(30.0))
+
+
+def test_profile_cps_are_reported_as_such_not_as_the_users_exact_points():
+    """Review: `--auto`'s profile CPs went into points_3d and the report called them "given", sigma 0."""
+    from types import SimpleNamespace
+
+    from facelift.surgery.pipeline import cp_sources
+
+    case = SimpleNamespace(points_3d={"nose_tip": np.zeros(3), "chin": np.zeros(3)}, points_2d={"a": {"chin": [1, 2]}},
+                           raw={"points_3d_sources": {"chin": "profile"}},
+                           template=SimpleNamespace(cp_names=["nose_tip", "chin", "eye_l"]))
+    tri = SimpleNamespace(table=lambda: [{"cp": "eye_l", "source": "triangulated", "sigma_mm": 0.4, "n_views": 2}])
+    out = cp_sources(case, tri)
+    assert out["nose_tip"] == {"source": "given", "sigma_mm": 0.0, "n_views": 0}
+    assert out["chin"] == {"source": "profile", "sigma_mm": None, "n_views": 1}
+    assert out["eye_l"]["source"] == "triangulated"

@@ -103,3 +103,31 @@ def test_run_auto_from_photographs_alone(tmp_path, capsys):
     assert len(left & right) >= 15  # triangulated; the unsure ones keep their most confident view (one_view)
     assert all(o["cp"] not in left & right for o in flagged["one_view"])
     assert json.loads(case.read_text())["points_2d"] == {}  # --auto never writes the case
+
+
+def test_run_auto_keeps_a_photograph_where_no_face_is_found_but_the_person_is(tmp_path, monkeypatch):
+    """Trial 11: a 75-degree photograph (no face for the landmark model) stopped `--auto` with exit 2, throwing away
+    the outline the profile rule and the silhouette fit use; now it is warned of and kept when a person is keyed in
+    it and the other photographs place the mask."""
+    import dataclasses
+    import warnings
+
+    from facelift.detection import detect as det_mod
+    from facelift.io.case import load_case
+
+    real = det_mod.detect_case
+
+    def no_face_at_60(case, **k):  # the model finds no face in face_left_60
+        d = real(case, **k)
+        pts = {v: p for v, p in d.points_2d.items() if v != "face_left_60"}
+        photos = {**d.photos, "face_left_60": det_mod.PhotoDetection("face_left_60", False)}
+        return dataclasses.replace(d, points_2d=pts, photos=photos, no_face=("face_left_60",),
+                                   confidence={v: c for v, c in d.confidence.items() if v != "face_left_60"})
+
+    monkeypatch.setattr(det_mod, "detect_case", no_face_at_60)
+    case = load_case(_copy_demo(tmp_path, clicks=False), require_clicks=False)
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        out, det = det_mod.auto_case(case)
+    assert any("face_left_60" in str(x.message) and "no face found" in str(x.message) for x in w)
+    assert "face_left_60" in out.cameras and not out.points_2d.get("face_left_60")

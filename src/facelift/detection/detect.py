@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -609,6 +610,10 @@ def _shortfall(case, det: Detections, triangulate_confidence: float) -> str | No
     return placement_shortfall(T.cp_positions(), anchored)
 
 
+#: ``run --auto`` keeps a photograph in which no face is found if its keyed person covers this share of it
+MIN_PERSON_SHARE = 0.01
+
+
 def _persons(case, photos: dict | None):
     """camera -> the keyed person of its photograph (bool mask), or None when its backdrop cannot be keyed; cached."""
     from facelift.surgery.silhouette import foreground
@@ -890,8 +895,9 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     Raises
     ------
     CaseError
-        One line naming the photograph (no face found in it, and no clicks of the user there) or the CPs the
-        detections cannot place the mask without (:func:`facelift.io.case.placement_shortfall`).
+        One line: no face found in any photograph, or the CPs the detections cannot place the mask without
+        (:func:`facelift.io.case.placement_shortfall`; it names the photograph with the fewest). A photograph
+        without a face, with others that place the mask, is warned of and kept.
     """
     import dataclasses
 
@@ -914,17 +920,26 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
                           relative_confidence=relative_confidence, reprojection_scale=reprojection_scale,
                           min_runs=1, reproject=False, silhouette_confidence=silhouette_confidence)
     label = case.path.name
-    for n in det.no_face:
-        if not case.points_2d.get(n):
-            img = Path(case.cameras[n].image).name if case.cameras[n].image else "(no image)"
+    # a photograph without a face found (turned past the landmark model, 75 degrees) proposes no CP but stays in
+    # the case: its outline still serves the profile, the silhouette fit and the neck band; the run stops only
+    # if the others cannot place the mask (below)
+    faceless = [n for n in det.no_face if not case.points_2d.get(n)]
+    person = _persons(case, photos)
+    for n in faceless:
+        img = Path(case.cameras[n].image).name if case.cameras[n].image else "(no image)"
+        p = person(n) if case.cameras[n].image else None
+        if p is None or p.mean() < MIN_PERSON_SHARE or len(faceless) == len(det.photos):
+            # no person keyed in it either (a blank or wrong photograph), or no face anywhere: not a turned head
             raise CaseError(f"{label}: cameras.{n}.image '{img}': no face found, so none of its CPs "
                             f"({len(case.template.cp_names)}) can be detected; click them or drop the camera")
+        warnings.warn(f"{label}: cameras.{n}.image '{img}': no face found (a head turned past the landmark model?); "
+                      "its CPs come from the other photographs, its outline still serves the silhouette fit and "
+                      "the profile")
     if triangulate_confidence > 0:
         kept, one = unsure_to_one_view(det.points_2d, det.confidence, min_confidence=triangulate_confidence)
         det = dataclasses.replace(det, points_2d=kept, one_view=one,
                                   confidence={v: {cp: det.confidence[v][cp] for cp in p} for v, p in kept.items()})
     merged, _, _ = merge_points(case.points_2d, det.points_2d)
-    person = _persons(case, photos)
     if ear_outline:
         merged, moved = _ears_of_case(case, merged, det, person)
         det = dataclasses.replace(det, ears=moved)
@@ -957,7 +972,11 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     if short is not None:
         few = [f"{cp} ({k})" for cp, k, a in zip(T.cp_names, nviews, anchored) if not a]
         worst = min(det.photos.values(), key=lambda d: int(d.proposed.sum()) if d.found else -1)
+        more = f", ... ({len(few)} in all)" if len(few) > 8 else ""
         raise CaseError(f"{label}: detection: {short}; photograph '{worst.camera}' has the fewest detections; "
-                        f"CPs in fewer than two photographs: {', '.join(few)}")
+                        f"CPs in fewer than two photographs: {', '.join(few[:8])}{more}")
     points_3d = {**case.points_3d, **{cp: np.asarray(X, float) for cp, X in given.items()}}
-    return dataclasses.replace(case, points_2d=p2, points_3d=points_3d), det
+    raw = dict(case.raw) if isinstance(case.raw, dict) else {}
+    if given:  # the report tells them apart from the user's own points_3d (pipeline.cp_sources)
+        raw["points_3d_sources"] = {**raw.get("points_3d_sources", {}), **{cp: "profile" for cp in given}}
+    return dataclasses.replace(case, points_2d=p2, points_3d=points_3d, raw=raw), det

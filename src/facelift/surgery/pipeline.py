@@ -385,9 +385,11 @@ CP_RAY_FIT = False
 
 
 def cp_sources(case, tri) -> dict:
-    """Report block: CP name -> ``{"source", "sigma_mm", "n_views"}`` (``given`` for ``points_3d``)."""
-    out = {n: {"source": "given", "sigma_mm": 0.0, "n_views": sum(n in c for c in case.points_2d.values())}
-           for n in case.points_3d}
+    """Report block: CP name -> ``{"source", "sigma_mm", "n_views"}`` (``given`` for ``points_3d``; a source the case
+    names in ``raw["points_3d_sources"]``, e.g. ``run --auto``'s ``profile``, with an unknown sigma: None)."""
+    named = case.raw.get("points_3d_sources", {}) if isinstance(case.raw, dict) else {}
+    out = {n: {"source": named.get(n, "given"), "sigma_mm": None if n in named else 0.0,
+               "n_views": sum(n in c for c in case.points_2d.values())} for n in case.points_3d}
     for row in tri.table():
         out[row["cp"]] = {"source": row["source"], "sigma_mm": row["sigma_mm"], "n_views": row["n_views"]}
     return {n: out[n] for n in case.template.cp_names if n in out}

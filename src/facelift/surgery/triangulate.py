@@ -312,12 +312,12 @@ def triangulate_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mappi
     centers = np.stack([cam.center for cam in cams])
     ang = triangulation_angles(X, centers, seen)
     warnings = [f"CP '{names[i]}': click in view '{views[j]}' dropped: it is {e:.0f} px from where the other "
-                f"{k} views put the CP (> {lim:.0f} px): a wrong click?" for i, j, e, k, lim in dropped]
+                f"{k} views put the CP (> {lim:.0f} px): a wrong click or detection?" for i, j, e, k, lim in dropped]
     for i, n in enumerate(names):
         e = err[i]
         if np.nanmax(e) > warn_px:
             j = int(np.nanargmax(e))
-            warnings.append(f"CP '{n}': reprojection error {e[j]:.1f} px in view '{views[j]}' (> {warn_px:g} px): a wrong click?")
+            warnings.append(f"CP '{n}': reprojection error {e[j]:.1f} px in view '{views[j]}' (> {warn_px:g} px): a wrong click or detection?")
         if ang[i] < min_angle_deg:
             warnings.append(f"CP '{n}': its rays meet at {ang[i]:.1f} deg (< {min_angle_deg:g}): the depth is poorly determined")
     return Triangulation(names, views, X, err, ang, warnings)
@@ -1071,7 +1071,7 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
         X_one = O + lam[:, None] * D
         for i in np.flatnonzero(~np.isfinite(entry)):
             warnings.append(f"CP '{one[i]}': its ray in view '{views[J[i]]}' misses the visual hull "
-                            f"(a wrong click, or the body and the cameras disagree); placed at the predicted depth")
+                            f"(a wrong click or detection, or the body and the cameras disagree); placed at the predicted depth")
         with np.errstate(invalid="ignore"):
             far = np.flatnonzero((entry - lam_pred > np.fmax(3 * sigma, 0.005)))
         for i in far:
