@@ -165,3 +165,19 @@ def test_a_fresh_install_is_told_that_the_first_run_compiles(tmp_path, monkeypat
     (tmp_path / "facelift_geometry").mkdir()
     (tmp_path / "facelift_geometry" / "topology.f-1.py311.nbi").write_bytes(b"")
     assert _kernels_compiled()
+
+
+def test_validate_names_a_speck_among_the_bodys_components(tmp_path, capsys):
+    """Trial 11: `validate` said "2 components" of a body whose second was 4 triangles the meshing left."""
+    import trimesh
+
+    from conftest import write_mini_case
+
+    p = write_mini_case(tmp_path / "c")
+    body = trimesh.load(p.parent / "body.ply", process=False)
+    speck = trimesh.creation.box(extents=(0.002, 0.002, 0.002))
+    speck.apply_translation(body.vertices.min(0) - 0.05)
+    trimesh.util.concatenate([body, speck]).export(p.parent / "body.ply")
+    assert main(["validate", str(p)]) == 0
+    out = capsys.readouterr().out
+    assert "2 components, 1 of them tiny (12 triangles; kept as they are)" in out

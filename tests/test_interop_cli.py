@@ -209,3 +209,14 @@ def test_every_format_round_trips_to_the_same_pixels(tmp_path, demo, fmt, write)
         X = X[c.in_image(c.project(X)) & (c.depth(X) > 0)]  # points the photograph sees (far outside, a lens diverges)
         assert len(X) > 100
         assert np.abs(case.cameras[n].project(X) - c.project(X)).max() < 1e-6, (fmt, n)
+
+
+def test_a_wrong_units_flag_is_refused_before_the_case_is_written(tmp_path, demo, capsys):
+    """Trial 10: `--units m` on a millimetre body wrote a case that only `validate` then refused."""
+    write_colmap_mm(demo, tmp_path / "sparse")
+    out = tmp_path / "case.json"
+    rc = main(["import-cameras", "colmap", str(tmp_path / "sparse"), "-o", str(out), "--scale", "0.001",
+               "--body", str(DEMO / "body.ply"), "--units", "mm"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "--units mm" in err[0] and "did you mean --units m" in err[0]
+    assert not out.exists()

@@ -331,14 +331,22 @@ def _texture_options(p) -> None:
 
 
 def cmd_validate(args) -> int:
+    import numpy as np
+
     from facelift.api import check_case
     from facelift.geometry.mesh import connected_components
 
     case, tri = check_case(args.case, output=args.output)
     _warn_triangulation(tri, case.path.name)
     n2 = sum(len(v) for v in case.points_2d.values())
-    ncomp, _ = connected_components(case.body.F, case.body.n_vertices)
+    ncomp, lab = connected_components(case.body.F, case.body.n_vertices)
     holes = ""
+    if ncomp > 1:  # pieces of a few triangles (a speck the meshing left): told, kept as they are
+        sizes = np.bincount(np.asarray(lab)[case.body.F[:, 0]], minlength=ncomp)
+        specks = sizes[(sizes > 0) & (sizes < max(20, 0.001 * case.body.n_faces))]
+        if len(specks):
+            holes += (f", {len(specks)} of them tiny ({', '.join(str(int(k)) for k in sorted(specks)[:4])}"
+                      f"{', ...' if len(specks) > 4 else ''} triangles; kept as they are)")
     if not case.body_known_closed():  # closed by run's first stage: tried here, so that a hole it cannot close fails now
         from facelift.surgery.pipeline import close_body
 

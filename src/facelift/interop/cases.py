@@ -270,6 +270,21 @@ def check_silhouettes(body_V: np.ndarray, body_F: np.ndarray, cams: list[Camera]
     return out
 
 
+def _check_units(mesh, units: str, body) -> None:
+    """The body must be a person's height in ``units`` (as :func:`facelift.io.case.load_case` checks it), before the
+    case is written: a wrong ``--units`` made a case that only ``validate`` then refused."""
+    from facelift.io.case import PLAUSIBLE_HEIGHT_M, UNITS
+
+    if units not in UNITS or mesh.n_vertices == 0:
+        return
+    h = float((mesh.V.max(0) - mesh.V.min(0)).max()) * UNITS[units]
+    lo, hi = PLAUSIBLE_HEIGHT_M
+    if not lo <= h <= hi:
+        fits = [u for u, s in UNITS.items() if lo <= h / UNITS[units] * s <= hi]
+        hint = f"; did you mean --units {fits[0]}?" if fits else ""
+        raise InputError(f"--units {units}: the body '{Path(body).name}' would be {h:.3g} m tall, not a person{hint}")
+
+
 def import_cameras(fmt: str, path, output, *, body=None, photos=None, scale: float = 1.0, transform=None,
                    units: str = "m", template: str = "makehuman", clicks=None):
     """Read ``path`` (format ``fmt``), write the case ``output`` atomically; return what the CLI prints.
@@ -302,6 +317,7 @@ def import_cameras(fmt: str, path, output, *, body=None, photos=None, scale: flo
         raise InputError(f"--body {body}: no such file")
     else:
         mesh = read_mesh(body_path, name=f"--body '{body}'")
+        _check_units(mesh, units, body)
         base = output.resolve().parent
         imgs = {n: base / c["image"] for n, c in doc["cameras"].items() if "image" in c}
         checks = check_silhouettes(mesh.V, mesh.F, cams, imgs)
