@@ -17,32 +17,31 @@ from pathlib import Path
 import numpy as np
 
 
-def main(argv=None) -> int:
-    from facelift.evaluation.bench import load_ground_truth
+def error_panel(case, gt, mesh, title: str):
+    """``(title lines, per-vertex error on gt (nan: not counted), the counted region's vertices)`` of one result."""
     from facelift.evaluation.evaluate import face_errors
-    from facelift.io.case import load_case
+
+    fe = face_errors(case.template, gt, mesh, case.body, cameras=list(case.cameras.values()))
+    m = fe["_maps"]
+    e = np.full(gt.n_vertices, np.nan)
+    c = np.asarray(m["counted"], bool)
+    e[np.asarray(m["vertices"])[c]] = np.asarray(m["result_mm"])[c]
+    return ([title, f"mean {fe['result']['mean_mm']:.2f}, p95 {fe['result']['p95_mm']:.2f}, "
+                    f"max {fe['result']['max_mm']:.2f} mm"], e, np.asarray(m["vertices"]))
+
+
+def draw_panels(out, case, gt, res, panels, *, max_mm: float, heading: list, views=("side", "threequarter"),
+                extra_views=None, view_titles=None) -> None:
+    """The panels' heat maps on the true face, one column each, a row per view, one colour scale, written to ``out``.
+
+    ``extra_views``: name -> (azimuth, elevation) added to :data:`facelift.viz.figures.VIEWS`; ``view_titles``:
+    the row titles by :func:`facelift.viz.figures._compose_heatmap`'s names (``front``, ``threequarter``); both
+    restored after.
+    """
     from facelift.surgery import pipeline as pl
     from facelift.viz import figures as fg
     from facelift.viz.render import Renderer
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("capture")
-    ap.add_argument("out")
-    ap.add_argument("--max-mm", type=float, default=4.0)
-    args = ap.parse_args(argv)
-    d = Path(args.capture)
-    case = load_case(d / "case.json")
-    gt = load_ground_truth(d, case)
-    cams = list(case.cameras.values())
-    panels = []
-    for title, kw in (("before: no looseness", {"deform_options": {"looseness": None}}), ("after: the default", {})):
-        res = pl.run(case, **kw)
-        fe = face_errors(case.template, gt, res.mesh, case.body, cameras=cams)
-        m = fe["_maps"]
-        e = np.full(gt.n_vertices, np.nan)
-        e[np.asarray(m["vertices"])[np.asarray(m["counted"], bool)]] = np.asarray(m["result_mm"])[np.asarray(m["counted"], bool)]
-        panels.append(([title, f"mean {fe['result']['mean_mm']:.2f}, p95 {fe['result']['p95_mm']:.2f}, "
-                                f"max {fe['result']['max_mm']:.2f} mm"], e, np.asarray(m["vertices"])))
     up = pl._place(case.template, res.cp_xyz, case.up).up
     idx = panels[0][2]
     region = np.zeros(gt.n_vertices, np.int8)
@@ -52,25 +51,44 @@ def main(argv=None) -> int:
     hh = 0.62 * float((hi - lo).max())
     corners = 0.5 * (lo + hi) - 0.15 * hh * front + hh * fg._CUBE
     r = Renderer.get()
-    gpus = [r.upload(gt.V, gt.F, colors=fg._error_rgb(e, args.max_mm)) for _, e, _ in panels]
+    gpus = [r.upload(gt.V, gt.F, colors=fg._error_rgb(e, max_mm)) for _, e, _ in panels]
+    saved = dict(fg.VIEWS), dict(fg._VIEW_TITLES)
+    fg.VIEWS = {**saved[0], **(extra_views or {})}
+    fg._VIEW_TITLES = {**saved[1], **(view_titles or {})}
     try:
         images = [[fg._picture(r, g, fg._camera(corners, view=view, up=up, front=front, size=(440, 480)),
-                               wireframe=False, tinted=True) for g in gpus] for view in ("side", "threequarter")]
+                               wireframe=False, tinted=True) for g in gpus] for view in views]
+        cv = fg._compose_heatmap(images, [t for t, _, _ in panels], panel=(440, 480), vmax=max_mm, heading=heading,
+                                 footnote=f"Colour scale 0 to {max_mm:g} mm (larger: top colour). "
+                                          "Grey: not counted (unseen by the photographs).")
     finally:
         for g in gpus:
             g.release()
-    titles = fg._VIEW_TITLES
-    fg._VIEW_TITLES = {**titles, "front": "side"}  # _compose_heatmap's rows are named front / three-quarter
-    try:
-        cv = fg._compose_heatmap(images, [t for t, _, _ in panels], panel=(440, 480), vmax=args.max_mm,
-                                 heading=[f"{d.name}: face error on the true face, the neck from the side",
-                                          "benchmarks/neck_heatmap.py; the same samples, one colour scale"],
-                                 footnote=f"Colour scale 0 to {args.max_mm:g} mm (larger: top colour). "
-                                          "Grey: not counted (unseen by the photographs).")
-    finally:
-        fg._VIEW_TITLES = titles
-    cv.png(Path(args.out))
-    print(f"wrote {args.out}")
+        fg.VIEWS, fg._VIEW_TITLES = saved
+    cv.png(Path(out))
+    print(f"wrote {out}")
+
+
+def main(argv=None) -> int:
+    from facelift.evaluation.bench import load_ground_truth
+    from facelift.io.case import load_case
+    from facelift.surgery import pipeline as pl
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("capture")
+    ap.add_argument("out")
+    ap.add_argument("--max-mm", type=float, default=4.0)
+    args = ap.parse_args(argv)
+    d = Path(args.capture)
+    case = load_case(d / "case.json")
+    gt = load_ground_truth(d, case)
+    panels = []
+    for title, kw in (("before: no looseness", {"deform_options": {"looseness": None}}), ("after: the default", {})):
+        res = pl.run(case, **kw)
+        panels.append(error_panel(case, gt, res.mesh, title))
+    draw_panels(args.out, case, gt, res, panels, max_mm=args.max_mm, view_titles={"front": "side"},
+                heading=[f"{d.name}: face error on the true face, the neck from the side",
+                         "benchmarks/neck_heatmap.py; the same samples, one colour scale"])
     return 0
 
 
