@@ -14,7 +14,7 @@ import numpy as np
 
 from facelift.errors import CaseError, FaceliftError
 from facelift.io.atomic import atomic_write_json, check_output_dir, staged_dir
-from facelift.io.case import case_inputs, load_case
+from facelift.io.case import case_inputs, load_case, mask_paths
 from facelift.io.meshes import write_mesh
 from facelift.surgery.pipeline import Result, person_cps, run, triangulate_case
 from facelift.surgery.triangulate import outside_hull
@@ -428,11 +428,6 @@ def _eye_meshes(outdir: Path) -> list:
             if n in rig.helpers]
 
 
-def _given_masks(case) -> dict:
-    raw = case.raw.get("cameras", {}) if isinstance(case.raw, dict) else {}
-    return {n: case.dir / c["mask"] for n, c in raw.items() if isinstance(c, dict) and "mask" in c}
-
-
 def person_masks(case, cams, photos) -> list:
     """Per camera, ``(h, w)`` bool: the person in its photograph, for the texture to keep the backdrop out.
 
@@ -443,7 +438,7 @@ def person_masks(case, cams, photos) -> list:
     from facelift.io.images import read_mask
     from facelift.surgery.silhouette import foreground
 
-    given = _given_masks(case)
+    given = mask_paths(case)
     out = []
     for cam, photo in zip(cams, photos):
         if cam.name in given:
@@ -551,8 +546,9 @@ def _texture_output(outdir, *, size, smoothness, ply, holdout, figures, report, 
     kw = {} if smoothness is None else {"smoothness": float(smoothness)}
     masks = person_masks(case, cams, photos)
     t = tex.texture_mesh(V, F, cams, photos_f, template_uv=tuv, size=size, masks=masks, **kw)
-    block_masks = {c.name: ("given" if m is not None and c.name in _given_masks(case) else
-                            "keyed" if m is not None else "none") for c, m in zip(cams, masks)}
+    given = mask_paths(case)
+    block_masks = {c.name: ("given" if m is not None and c.name in given else "keyed" if m is not None else "none")
+                   for c, m in zip(cams, masks)}
     scale = case.scale if case.scale else 1.0
     # the result's vertices, then eyeballs; written (atlas PNG encoded) while the held-out scores and figures render
     written = pool.submit(write_textured_obj, outdir / "textured.obj", V / scale, F, t.uv, t.image)

@@ -26,7 +26,7 @@ from facelift.geometry.units import UNITS
 from facelift.io.meshes import read_mesh
 from facelift.surgery.template import load_template
 
-__all__ = ["Case", "load_case", "case_schema", "UNITS", "check_case_json", "read_json_strict", "case_inputs",
+__all__ = ["Case", "load_case", "mask_paths", "case_schema", "UNITS", "check_case_json", "read_json_strict", "case_inputs",
            "placement_shortfall", "principal_extents", "MIN_ANCHORS", "MIN_SPAN"]
 
 # A reconstructed person is between these heights (metres); used to catch a wrong "units".
@@ -559,12 +559,18 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
                 counted_faces_id=id(body.F) if n_boundary is not None else None)
 
 
+def mask_paths(case) -> dict:
+    """camera name -> the silhouette mask the case gives for it (``cameras.NAME.mask``, resolved), for the cameras
+    that have one: the photo stages and the texture use it instead of keying the photograph."""
+    raw = case.raw.get("cameras", {}) if isinstance(case.raw, dict) else {}
+    return {n: case.dir / c["mask"] for n, c in raw.items() if isinstance(c, dict) and "mask" in c}
+
+
 def case_inputs(case: Case) -> list:
     """``(what, path)`` of every file a run of ``case`` reads: an output folder must hold none of them."""
     out = [("the case", case.path), ("the body", case.body_path)]
     out += [(f"the photo of camera '{n}'", c.image) for n, c in case.cameras.items() if c.image]
-    out += [(f"the mask of camera '{n}'", case.dir / c["mask"]) for n, c in case.raw.get("cameras", {}).items()
-            if isinstance(c, dict) and "mask" in c]
+    out += [(f"the mask of camera '{n}'", m) for n, m in mask_paths(case).items()]
     tpath = getattr(case.template, "path", None)
     if tpath is not None:
         out.append(("the template", tpath))

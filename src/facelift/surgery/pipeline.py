@@ -77,7 +77,7 @@ from facelift.geometry import submesh
 from facelift.geometry.quality import mesh_facts
 from facelift.geometry.intersections import self_intersections, touching_eps
 from facelift.geometry.topology import boundary_loops, union_labels
-from facelift.io.case import load_case
+from facelift.io.case import load_case, mask_paths
 from facelift.surgery import bridge as bridge_mod
 from facelift.surgery import cut as cut_mod
 from facelift.surgery import deform as deform_mod
@@ -803,7 +803,7 @@ def _prefetch_photos(case, pool) -> dict:
     """
     from facelift.io.textured import read_photo
 
-    masks = {n for n, c in case.raw.get("cameras", {}).items() if isinstance(c, dict) and "mask" in c}
+    masks = mask_paths(case)
     return {cam.name: pool.submit(read_photo, cam) for cam in case.cameras.values()
             if cam.image is not None and cam.name not in masks}
 
@@ -852,8 +852,7 @@ def _silhouette(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_ds
     t_used, local, cpv = _mask_indexing(T, placed, release)
     if b_keep is None:
         _, b_keep = cut_mod.body_cut(ref.V, ref.F, ref.head1, B_dst, bases_dst)
-    masks = {n: case.dir / c["mask"] for n, c in case.raw.get("cameras", {}).items()
-             if isinstance(c, dict) and "mask" in c}  # silhouettes given with the case: no keying
+    masks = mask_paths(case)  # silhouettes given with the case: no keying
     cams = list(case.cameras.values())
 
     def fit(cameras):
@@ -1032,8 +1031,7 @@ def _hull_looseness(case, cp, read_photo, *, pad: float = LOOSENESS_PAD, cell: f
     # the faces whose three corners are in the box (per vertex first: one pass over V, one gather of F)
     F = F[np.all(np.all((V >= lo) & (V <= hi), axis=1)[F], axis=1)]
     V, F = silhouette_mod.used_vertices(V, F)  # their vertices only (projected once per photograph, not the body's)
-    masks = {n: case.dir / c["mask"] for n, c in case.raw.get("cameras", {}).items()
-             if isinstance(c, dict) and "mask" in c}
+    masks = mask_paths(case)
     Ps, Ls, views, read = [np.zeros((0, 3))], [np.zeros(0)], {}, {}
     edges = normals = None
     for cam in case.cameras.values():
