@@ -116,10 +116,6 @@ METHODS = {
                           {"deform_options": {"hull_smooth_edges": 1.0}}),
     "pyramids_hull_hs2": ("the default with the hull's low-pass at 2 median head edges",
                           {"deform_options": {"hull_smooth_edges": 2.0}}),
-    "pyramids_hull_linear": ("the default with the head refined by midpoint subdivision (the butterfly's points at "
-                             "their edges' midpoints: refine_region max_displacement 0; measured before it became the "
-                             "default, REFINE_SCHEME \"midpoint\")",
-                             {"_pipeline": {"REFINE_SCHEME": "butterfly", "REFINE_OPTIONS": {"max_displacement": 0.0}}}),
     "pyramids_hull_butterfly": ("the default with the head refined by the paper's butterfly (safe rule; the "
                                 "default until session 9) instead of midpoints", {"_pipeline": {"REFINE_SCHEME": "butterfly"}}),
     "pyramids_hull_noout": ("default without the outward pull", {"deform_options": {"outward": False}}),

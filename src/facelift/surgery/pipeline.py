@@ -543,12 +543,10 @@ def _refine(body, cp, placed: _Placed, *, max_levels, on_part: bool = True, sche
     # the hull's slivers and zero-area faces in the head are repaired, not refined into more of them
     Vb, Fb, head, slivers = subdivide.repair_slivers(body.V, body.F, head)
     refined = subdivide.refine_region(Vb, Fb, head, placed.target_edge, max_levels=max_levels,
-                                      **{**REFINE_OPTIONS, "scheme": scheme})
+                                      scheme=scheme)
     return _Refined(head, slivers, refined, refined.V, refined.F, refined.region, hull_edge=hull_edge)
 
 
-#: keywords of :func:`facelift.surgery.subdivide.refine_region` for the ``refine`` stage, over the scheme's (a bench hook)
-REFINE_OPTIONS: dict = {}
 #: the ``refine`` stage's subdivision with every deformer but ``"pyramids"`` (which stays the paper's butterfly):
 #: midpoints keep the body's surface, which an interpolating scheme reshapes between coarse samples (a heavily
 #: decimated hull's back of the head wrinkled, 3 new folded pairs; with the halfway shore the evaluation is a tie,
@@ -587,7 +585,7 @@ def _refine_part(body, head, placed: _Placed, *, max_levels, scheme: str = "butt
         part = submesh.extract(body.V, body.F, region, lids=False)  # the guard below keeps the stages off its rim
         Vs, Fs, heads, slivers, alive = subdivide.repair_slivers(part.V, part.F, head[part.faces], return_alive=True)
         refined = subdivide.refine_region(Vs, Fs, heads, placed.target_edge, max_levels=max_levels,
-                                          **{**REFINE_OPTIONS, "scheme": scheme})
+                                          scheme=scheme)
     except (submesh.PartError, MeshError):
         return None
     kept = np.flatnonzero(alive)
