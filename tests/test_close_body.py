@@ -130,3 +130,30 @@ def test_a_replaced_body_is_counted_again(mini_case):
     holed = b.with_(F=b.F[10:])
     assert not dataclasses.replace(case, body=holed).body_known_closed()
     assert body_holes(holed)  # and the run's first stage would find the hole
+
+
+def test_a_hole_height_is_read_along_up_not_the_longest_axis():
+    """A body wider than tall (arms spread): the hole at its top is at the top along ``up``, not halfway along x."""
+    m = _sphere_with_holes((1, 0.9), stretch=(3.0, 1.0, 1.0))  # a cap cut off the top (y), x the longest axis
+    assert body_holes(m)[0]["height"] == pytest.approx(0.5, abs=0.05)  # the old reading: along x
+    assert body_holes(m, up=(0, 1, 0))[0]["height"] > 0.9
+    assert body_holes(m, up=(0, -1, 0))[0]["height"] < 0.1
+
+
+def test_cameras_up_reads_upright_cameras_and_refuses_a_muddle():
+    from facelift.geometry.cameras import Camera
+    from facelift.surgery.pipeline import cameras_up
+
+    def cam(yaw, roll=0.0):  # OpenCV: x right, y down, z forward; world y up; looking at the origin from yaw
+        a, r = np.radians(yaw), np.radians(roll)
+        z = -np.array([np.sin(a), 0.0, np.cos(a)])
+        x = np.cross([0.0, -1.0, 0.0], z)
+        y = np.cross(z, x)
+        R = np.array([x, y, z])
+        Rr = np.array([[np.cos(r), -np.sin(r), 0], [np.sin(r), np.cos(r), 0], [0, 0, 1]])
+        return Camera(name=f"c{yaw}", K=np.eye(3), R=Rr @ R, t=np.zeros(3), width=10, height=10)
+
+    up = cameras_up({c.name: c for c in (cam(-40), cam(0), cam(40, roll=10))})
+    assert up @ np.array([0.0, 1.0, 0.0]) > 0.99
+    assert cameras_up([cam(0, roll=0), cam(30, roll=180)]) is None  # one upright, one upside down: no up
+    assert cameras_up([]) is None

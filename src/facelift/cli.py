@@ -348,10 +348,10 @@ def cmd_validate(args) -> int:
             holes += (f", {len(specks)} of them tiny ({', '.join(str(int(k)) for k in sorted(specks)[:4])}"
                       f"{', ...' if len(specks) > 4 else ''} triangles; kept as they are)")
     if not case.body_known_closed():  # closed by run's first stage: tried here, so that a hole it cannot close fails now
-        from facelift.surgery.pipeline import close_body
+        from facelift.surgery.pipeline import cameras_up, close_body
 
         try:
-            _, found = close_body(case.body)
+            _, found = close_body(case.body, up=case.up if case.up is not None else cameras_up(case.cameras))
         except FaceliftError as e:
             raise InputError(f"{case.path.name}: {e}") from None
         if found:

@@ -91,7 +91,7 @@ from facelift.surgery.triangulate import (Triangulation, click_rays, depth_from_
 from facelift.surgery import verdict as verdict_mod
 from facelift.surgery.verdict import NEAR_FACE, removed_mask_faces, verdict
 
-__all__ = ["FACE_KIND", "NEAR_FACE", "STAGES", "Deformation", "Result", "body_holes", "close_body", "consistent_cameras", "cp_sources", "person_cps", "reread_cps", "run",
+__all__ = ["FACE_KIND", "NEAR_FACE", "STAGES", "Deformation", "Result", "body_holes", "cameras_up", "close_body", "consistent_cameras", "cp_sources", "person_cps", "reread_cps", "run",
            "triangulate_case"]
 
 #: an external CP the seam left snapped onto the body (``report.json`` ``seam_snapped_mm``) is warned of past this move (mm)
@@ -225,10 +225,12 @@ class _Timer:
             self.progress(name, "end", dt)
 
 
-def body_holes(body, *, loops=None) -> list[dict]:
+def body_holes(body, *, loops=None, up=None) -> list[dict]:
     """The input body's holes: one dict per boundary loop (``boundary_edges``, ``centre`` (3,) m, ``height``: the
-    centre's height as a share of the body's extent along its longest axis), largest first; ``[]`` if it is closed.
+    centre's height as a share of the body's extent along ``up``), largest first; ``[]`` if it is closed.
 
+    ``up``: the world's up (the case's ``up``, or :func:`cameras_up`); ``None``: the body's longest axis (a
+    standing body's height, but an arm span as long as the height can win).
     A visual hull is closed by construction (paper III); a studio's export is not always: a volume cropped at the
     floor leaves the soles open, a cleaning pass leaves a hole at the top of the head.
     """
@@ -236,14 +238,32 @@ def body_holes(body, *, loops=None) -> list[dict]:
         loops = holes.hole_loops(body.F, V=body.V) if body.n_faces else []
     if not loops:
         return []
-    lo, hi = body.V.min(0), body.V.max(0)
-    ax = int(np.argmax(hi - lo))
+    if up is None:
+        lo, hi = body.V.min(0), body.V.max(0)
+        up = np.eye(3)[int(np.argmax(hi - lo))]
+    up = np.asarray(up, float) / np.linalg.norm(up)
+    h = body.V @ up
+    lo, span = float(h.min()), max(float(h.max() - h.min()), 1e-12)
     out = []
     for loop in sorted(loops, key=len, reverse=True):
         c = body.V[loop].mean(0)
-        out.append({"boundary_edges": int(len(loop)), "centre": c,
-                    "height": float((c[ax] - lo[ax]) / max(hi[ax] - lo[ax], 1e-12))})
+        out.append({"boundary_edges": int(len(loop)), "centre": c, "height": float((c @ up - lo) / span)})
     return out
+
+
+def cameras_up(cameras) -> np.ndarray | None:
+    """(3,) the world's up as the cameras see it: the mean of their images' up (-y in OpenCV's convention) in the
+    world, normalised; ``None`` without cameras, or when they disagree (their mean shorter than 0.5: cameras rolled
+    every way, no up to read).
+
+    Studio cameras stand upright around the person; the CP fit gives the head's up later (:func:`_place`).
+    """
+    ups = np.array([-np.asarray(c.R, float)[1] for c in (cameras.values() if hasattr(cameras, "values") else cameras)])
+    if not len(ups):
+        return None
+    m = ups.mean(0)
+    n = float(np.linalg.norm(m))
+    return m / n if n >= 0.5 else None
 
 
 #: the longest hole :func:`close_body` closes: its rim's length as a share of the body's extent (its longest side);
@@ -251,7 +271,7 @@ def body_holes(body, *, loops=None) -> list[dict]:
 MAX_HOLE_PERIMETER = 1.0
 
 
-def close_body(body, *, check_intersections: bool = True):
+def close_body(body, *, check_intersections: bool = True, up=None):
     """``(closed body, holes)``: ``body`` with every hole closed, and :func:`body_holes` of it (``[]``: unchanged).
 
     The paper's hole filling (III-C: minimum-weight triangulation, Liepa 2003) with Liepa's refinement to the rim's
@@ -270,7 +290,7 @@ def close_body(body, *, check_intersections: bool = True):
     loops = holes.hole_loops(body.F, V=body.V) if body.n_faces else []
     if not loops:
         return body, []
-    found = body_holes(body, loops=loops)
+    found = body_holes(body, loops=loops, up=up)
     many = "s" if len(found) > 1 else ""
     extent = float((body.V.max(0) - body.V.min(0)).max())
     for loop in loops:
@@ -1720,7 +1740,8 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     holes_closed = []
     if not _known_closed(case) and body.n_faces:  # counted closed at load (and the same body since): skipped
         with timer.stage("close"):
-            body, holes_closed = close_body(body, check_intersections=check_intersections)
+            body, holes_closed = close_body(body, check_intersections=check_intersections,
+                                            up=case.up if case.up is not None else cameras_up(case.cameras))
         if holes_closed:
             case = dataclasses.replace(case, body=body, body_boundary_edges=0, counted_faces_id=id(body.F))
             n = len(holes_closed)
