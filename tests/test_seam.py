@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from facelift.surgery.deform import SEAMS, polyline_closest, seam_pull, seam_pullable
+from facelift.surgery.deform import SEAMS, polyline_closest, seam_pull, seam_pull_radii, seam_pullable
 
 SQUARE = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
 
@@ -66,6 +66,35 @@ def test_seam_pullable_stops_where_the_pull_could_fold():
     line = np.flatnonzero((np.abs(V[:, 1]) < 1e-9) & (V[:, 0] < 0) & (V[:, 0] > -0.05))
     x, z = V[line, 0], out[line, 2]
     assert np.max(np.abs(np.diff(z) / np.diff(x))) <= 0.75 + 1e-9
+
+
+def test_a_trusted_cp_far_off_the_body_is_pulled_over_a_wider_band_without_a_steeper_slope():
+    """Trial 12: hair over the ears put the hull 25-32 mm outside a measured tragus; snapped, the face followed the
+    hair. A trusted CP beyond seam_pullable's reach gets a band wide enough for the same slope (up to max_widen)."""
+    measured = SQUARE + np.array([[0, 0, 0.02], [0, 0, 0.0], [0, 0, 0.02], [0, 0, 0.2]])
+    trusted = np.array([True, True, False, True])
+    R, ok = seam_pull_radii(SQUARE, measured, 0.02, trusted, max_widen=3.0)
+    # CP 0: 20 mm off, needs 1.5 * 0.02 / 0.75 = 40 mm; CP 2 is as far but not trusted; CP 3 beyond max_widen
+    np.testing.assert_allclose(R, [0.04, 0.02, 0.02, 0.02])
+    assert ok.tolist() == [True, True, False, False]
+    # nothing far off: every radius the given one, the same verdict as seam_pullable
+    R0, ok0 = seam_pull_radii(SQUARE, SQUARE, 0.02, trusted)
+    assert np.all(R0 == 0.02) and ok0.all()
+    V = _grid(401)
+    out = seam_pull(V, np.ones(len(V), bool), SQUARE, np.where(ok[:, None], measured, SQUARE), radius=R)
+    i = int(np.argmin(np.linalg.norm(V - SQUARE[0], axis=1)))
+    np.testing.assert_allclose(out[i], measured[0], atol=1e-12)  # the body passes through the far CP
+    for line in (np.flatnonzero((np.abs(V[:, 1]) < 1e-9) & (V[:, 0] <= 0) & (V[:, 0] > -0.06)),  # across the band
+                 np.flatnonzero((np.abs(V[:, 0]) < 1e-9) & (V[:, 1] <= 0) & (V[:, 1] > -0.06))):
+        x = V[line, 0] + V[line, 1]
+        z = out[line, 2]
+        assert np.max(np.abs(np.diff(z) / np.diff(x))) <= 0.75 + 1e-9
+        assert abs(z[np.argmax(x)] - 0.02) < 1e-12 and abs(z[np.argmin(x)]) < 1e-12  # full at the CP, none at 60 mm
+    # a scalar radius and the same radius per CP move the body alike
+    same = seam_pull(V, np.ones(len(V), bool), SQUARE, measured, radius=np.full(4, 0.2))
+    np.testing.assert_allclose(same, seam_pull(V, np.ones(len(V), bool), SQUARE, measured, radius=0.2), atol=1e-15)
+    with pytest.raises(ValueError, match="one per CP"):
+        seam_pull(V, np.ones(len(V), bool), SQUARE, measured, radius=np.full(3, 0.2))
 
 
 def test_seam_pull_refuses_bad_input():

@@ -33,7 +33,7 @@ from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique
 from facelift.surgery.pyramids import transform_points
 
 __all__ = ["DEFORMERS", "SEAMS", "pyramid_warp", "pyramids_hull_warp", "hull_offset_from_cps", "tps_warp", "nricp_warp",
-           "seam_pull", "seam_pullable", "band_looseness_pull", "polyline_closest", "slice_tightness", "outward_pull",
+           "seam_pull", "seam_pullable", "seam_pull_radii", "band_looseness_pull", "polyline_closest", "slice_tightness", "outward_pull",
            "local_looseness", "smooth_field", "Fairing", "smooth_normals"]
 
 DEFORMERS = ("pyramids_hull", "pyramids", "tps", "nricp")
@@ -805,9 +805,11 @@ def seam_pull(V, region, cp_on_body, cp_measured, *, radius):
         (loop) order: the polyline the body's seam follows.
     cp_measured : (k, 3) float
         The same CPs where they were measured (triangulated or placed on their ray).
-    radius : float
+    radius : float, or (k,) float
         Width of the band (metres): the displacement fades from full on the
-        seam to zero at this distance from it.
+        seam to zero at this distance from it; per CP (seam order), it is
+        interpolated along each segment as the displacement is (a CP far off
+        the body pulled over a wider band: :func:`seam_pull_radii`).
 
     Returns
     -------
@@ -832,17 +834,23 @@ def seam_pull(V, region, cp_on_body, cp_measured, *, radius):
     X = np.asarray(cp_measured, dtype=np.float64)
     if Q.shape != X.shape or Q.ndim != 2 or Q.shape[1] != 3 or len(Q) < 2:
         raise ValueError(f"cp_on_body {Q.shape} and cp_measured {X.shape} must both be (k >= 2, 3)")
-    if not radius > 0:
+    per_cp = np.ndim(radius) > 0
+    R = np.asarray(radius, dtype=np.float64)
+    if per_cp and R.shape != (len(Q),):
+        raise ValueError(f"radius {R.shape} must be a number or one per CP ({len(Q)},)")
+    if not np.all(R > 0):
         raise ValueError(f"radius must be positive, got {radius!r}")
     out = V.copy()
     idx = np.flatnonzero(np.asarray(region, dtype=bool))
+    reach = float(R.max())  # the widest band: the box tests below keep every vertex it can reach
     # only vertices in the seam's box widened by the radius can be nearer than it to the seam (a vertex
     # outside is farther than ``radius`` along one axis from every segment): one pass, then the polyline
-    idx = idx[np.all((V[idx] >= Q.min(axis=0) - radius) & (V[idx] <= Q.max(axis=0) + radius), axis=1)]
+    idx = idx[np.all((V[idx] >= Q.min(axis=0) - reach) & (V[idx] <= Q.max(axis=0) + reach), axis=1)]
     # and, of those, only vertices in some segment's own box widened by the radius (the seam's box holds the
     # whole face; the band is narrow): the others are farther than it from every segment
     Qn = np.roll(Q, -1, axis=0)
-    lo, hi = np.minimum(Q, Qn) - radius, np.maximum(Q, Qn) + radius
+    seg_reach = np.maximum(R, np.roll(R, -1))[:, None] if per_cp else reach
+    lo, hi = np.minimum(Q, Qn) - seg_reach, np.maximum(Q, Qn) + seg_reach
     P = V[idx]
     inside = np.zeros(len(idx), bool)
     for j in range(len(Q)):  # k segments (tens), each a vectorised box test
@@ -851,8 +859,12 @@ def seam_pull(V, region, cp_on_body, cp_measured, *, radius):
     if len(idx) == 0:
         return out
     dist, seg, t = polyline_closest(V[idx], Q)
+    if per_cp:  # each vertex's band width, interpolated along its segment as the displacement is
+        radius = (1.0 - t) * R[seg] + t * R[(seg + 1) % len(Q)]
     near = dist < radius
     idx, seg, t, dist = idx[near], seg[near], t[near], dist[near]
+    if per_cp:
+        radius = radius[near]
     d = X - Q
     D = (1.0 - t)[:, None] * d[seg] + t[:, None] * d[(seg + 1) % len(Q)]
     out[idx] += _smoothstep(1.0 - dist / radius)[:, None] * D
@@ -872,6 +884,26 @@ def seam_pullable(cp_on_body, cp_measured, radius, *, max_slope: float = 0.75):
     """
     d = np.linalg.norm(np.asarray(cp_measured, float) - np.asarray(cp_on_body, float), axis=1)
     return d <= max_slope * radius / 1.5
+
+
+def seam_pull_radii(cp_on_body, cp_measured, radius, trusted, *, max_slope: float = 0.75, max_widen: float = 2.7):
+    """``(radii (k,), pullable (k,) bool)``: :func:`seam_pull`'s band width per CP, widened where a trusted CP is
+    farther off the body than :func:`seam_pullable` allows at ``radius``.
+
+    Not in the paper.  A CP measured in the photographs (``trusted``: the caller's judgement, e.g. triangulated, or
+    placed on its ray, and off the body by several of its own standard deviations) that lies centimetres inside the
+    hull says the hull is not the skin there (hair over the ears: 20-32 mm, trial 12), not that the click is wrong;
+    snapping it onto the hull stretches the face out to the hair.  Its band is widened to ``1.5 d / max_slope``,
+    which keeps the pull's radial slope at ``max_slope`` (no fold across the band), up to ``max_widen`` times
+    ``radius``; a CP farther off than that, or one not ``trusted`` (predicted from the others), is snapped as before.  Where every CP is pullable at ``radius`` the radii are all ``radius``.
+    """
+    d = np.linalg.norm(np.asarray(cp_measured, float) - np.asarray(cp_on_body, float), axis=1)
+    ok = d <= max_slope * radius / 1.5
+    need = 1.5 * d / max_slope
+    wide = ~ok & np.asarray(trusted, bool) & (need <= max_widen * radius)
+    R = np.full(len(d), float(radius))
+    R[wide] = need[wide]
+    return R, ok | wide
 
 
 

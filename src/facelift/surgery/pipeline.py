@@ -641,7 +641,7 @@ def _read_only(a: np.ndarray) -> np.ndarray:
     return v
 
 
-def _snap(T, cp, ref: _Refined, *, seam="snap", seam_radius=0.75):
+def _snap(T, cp, ref: _Refined, *, seam="snap", seam_radius=0.75, sigma=None):
     """``snap``: ``(c, 3)`` CPs and the refined body, made to meet at the external CPs.
 
     ``seam="snap"`` (paper III-B): the external CPs onto the closest point of
@@ -650,7 +650,10 @@ def _snap(T, cp, ref: _Refined, *, seam="snap", seam_radius=0.75):
     onto them (:func:`facelift.surgery.deform.seam_pull`; band width
     ``seam_radius`` times the median spacing of adjacent external CPs), but
     for a CP too far off the body to pull it there without a fold
-    (:func:`facelift.surgery.deform.seam_pullable`), which is snapped.
+    (:func:`facelift.surgery.deform.seam_pullable`), which is snapped; ``sigma`` ((c,) metres, template CP order,
+    :func:`_seam_sigma`): a CP measured in the photographs that far off the body by at least
+    :data:`SEAM_TRUST_SIGMAS` of its own sigma is pulled over a band widened to reach it
+    (:func:`facelift.surgery.deform.seam_pull_radii`, up to :data:`SEAM_WIDEN` times as wide).
     """
     snapped = cut_mod.snap_external(cp, T.cp_external, ref.V, ref.F, face_mask=ref.head1)
     if seam == "snap":
@@ -665,10 +668,37 @@ def _snap(T, cp, ref: _Refined, *, seam="snap", seam_radius=0.75):
     radius = seam_radius * spacing
     # a CP too far off the body to pull it there without a fold is snapped, as in the paper
     ok = deform_mod.seam_pullable(Q, cp[loop], radius)
+    if sigma is not None and SEAM_WIDEN > 1 and not ok.all():
+        s = np.asarray(sigma, float)[loop]
+        far = np.linalg.norm(cp[loop] - Q, axis=1)
+        trusted = np.isfinite(s) & (far >= SEAM_TRUST_SIGMAS * np.where(np.isfinite(s), s, 0.0))
+        radius, ok = deform_mod.seam_pull_radii(Q, cp[loop], radius, trusted, max_widen=SEAM_WIDEN)
     cp_final = np.array(snapped, dtype=float, copy=True)
     cp_final[loop[ok]] = cp[loop[ok]]
     V = deform_mod.seam_pull(ref.V, movable, Q, cp_final[loop], radius=radius)
     return cp_final, dataclasses.replace(ref, V=V, V_hull=ref.V, heights=None)
+
+
+#: the widest band :func:`_snap` pulls a trusted external CP over, as a multiple of its usual width
+#: (:func:`facelift.surgery.deform.seam_pull_radii`; 2.7: a CP up to 40 mm inside a hull, at the demo's spacing)
+SEAM_WIDEN = 2.7
+
+#: an external CP :func:`_snap` pulls the body to over a widened band lies at least this many of its own standard
+#: deviations off the body (its measurement, not the hull, is then the better evidence of the skin there)
+SEAM_TRUST_SIGMAS = 4.0
+
+
+def _seam_sigma(case, tri) -> np.ndarray:
+    """(c,) float, template CP order: each CP's standard deviation (metres) where it was measured in a photograph
+    (triangulated, or placed on its ray from one photograph) or given (0), NaN where it was predicted or its sigma
+    is unknown: what :func:`_snap` weighs a CP far inside the hull with."""
+    src = cp_sources(case, tri)
+    out = np.full(len(case.template.cp_names), np.nan)
+    for i, n in enumerate(case.template.cp_names):
+        r = src.get(n)
+        if r is not None and r["source"] in ("triangulated", "one_view_hull", "given") and r["sigma_mm"] is not None:
+            out[i] = float(r["sigma_mm"]) / 1000.0
+    return out
 
 
 #: ``deform="pyramids_hull"``'s ``hull_smooth`` unless ``deform_options`` say: this many times the median edge of the
@@ -1183,7 +1213,8 @@ def _one_view(case, T, tri) -> np.ndarray:
 
 
 def _first_pass(case, T, cp, placed: _Placed, ref: _Refined, part, release, *, seam, seam_radius, deform,
-                deform_options, silhouette, silhouette_options, stereo, stereo_options, photos, **_):
+                deform_options, silhouette, silhouette_options, stereo, stereo_options, photos, seam_sigma=None,
+                **_):
     """``snap`` to ``stereo`` with the CPs ``release`` not held by the photo stages: ``(TV0, TV)``, the template's
     vertices ``(n_t, 3)`` as the transform placed them and as the photo stages moved them.
 
@@ -1193,7 +1224,7 @@ def _first_pass(case, T, cp, placed: _Placed, ref: _Refined, part, release, *, s
     a released CP they, not the CP, decide where it lies.
     """
     work = ref if part is None else _on_part(ref, part)
-    cp_final, work = _snap(T, cp, work, seam=seam, seam_radius=seam_radius)
+    cp_final, work = _snap(T, cp, work, seam=seam, seam_radius=seam_radius, sigma=seam_sigma)
     work = _band_pull(T, cp_final, work, deform, deform_options)
     TV_new, B_dst, bases_dst, _ = _transform(T, placed, work, cp_final, deform, deform_options)
     TV0 = TV_new
@@ -1533,11 +1564,11 @@ _STATUS_VERTICES = ("cp", "mask_edge", "body_edge")
 
 def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, seam_radius, deform, deform_options,
              hole_weight, refine_holes, check_intersections, silhouette, silhouette_options, stereo=False,
-             stereo_options=None, photos=None) -> dict:
+             stereo_options=None, photos=None, seam_sigma=None) -> dict:
     """Stages ``snap`` to ``repair`` on ``part`` of the refined body (or on all of it: ``part=None``), spliced back."""
     work = ref if part is None else _on_part(ref, part)
     with timer.stage("snap"):
-        cp_final, work = _snap(T, cp, work, seam=seam, seam_radius=seam_radius)
+        cp_final, work = _snap(T, cp, work, seam=seam, seam_radius=seam_radius, sigma=seam_sigma)
         work = _band_pull(T, cp_final, work, deform, deform_options)
         ref_w = _to_whole(ref, part, work)
     with timer.stage("transform"):
@@ -1795,7 +1826,8 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     elif isinstance((deform_options or {}).get("looseness"), str):  # "photos" without the photo stages: nothing read
         deform_options = {**deform_options, "looseness": None}
         loose_report["why"] = "the hull's looseness is read in the photographs with the default deformer and the silhouette fit"
-    opts = dict(seam=seam, seam_radius=seam_radius, deform=deform, deform_options=deform_options,
+    opts = dict(seam=seam, seam_radius=seam_radius, seam_sigma=_seam_sigma(case, tri),
+                deform=deform, deform_options=deform_options,
                 hole_weight=hole_weight, refine_holes=refine_holes, check_intersections=check_intersections,
                 silhouette=sil_on, silhouette_options=silhouette_options,
                 stereo=st_on, stereo_options=stereo_options, photos=photos)
