@@ -49,6 +49,10 @@ NEAR_SHORE_MM = 6.0
 def variant_keywords(name: str) -> dict:
     """run() keywords of a variant: a :data:`VARIANTS` key, or ``adapt:SHARE:FALLOFF`` (the shore adaptation's
     ``step_share`` and ``falloff``, :data:`facelift.surgery.pipeline.ADAPT_OPTIONS`; the grid of fill.md)."""
+    if name.startswith(("evidence:", "evipts:")):  # the evidence-based share (seam4.md): evidence:SIGMA:REACH (m);
+        kind, sigma, reach = name.split(":")  # evipts: the skin points' offsets, not their depths under the body
+        return {"_pipeline": {"ADAPT_EVIDENCE": {"sigma": float(sigma), "reach": float(reach)},
+                              "ADAPT_EVIDENCE_DEPTH": kind == "evidence"}}
     if name.startswith("adapt:"):
         _, share, falloff = name.split(":")
         return {"_pipeline": {"ADAPT_OPTIONS": {"step_share": float(share), "falloff": float(falloff)}}}

@@ -1028,7 +1028,7 @@ def _closest_on_segments(P, A, B):
 
 def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2, surface="quadric",
                  fit_neighbours=24, max_halvings=6, check_intersections=True, fill_weight="equilateral",
-                 step_share=1.0):
+                 step_share=1.0, skin=None, evidence=None):
     """Move the mask shore onto the level of the body surface (paper III-C, shore adaptation).
 
     Parameters
@@ -1080,6 +1080,15 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
         photographs, so the paper's full move drags the mask's border band
         out onto the hull (benchmarks/results/fill.md: the default pipeline
         passes :data:`facelift.surgery.pipeline.ADAPT_OPTIONS`).
+    skin : (r, 3) float, or a tuple ``(points (r, 3), depth (r,))``, optional
+        Measured points of the true skin (the hull's outline in the
+        photographs moved in by its looseness), and optionally their depth
+        under the body surface (:func:`evidence_share`'s ``skin_depth``).  With ``evidence``, each
+        mask-shore vertex's share is :func:`evidence_share`'s (``step_share``
+        where no reading is near); without, ``step_share`` everywhere.
+    evidence : dict, optional
+        :func:`evidence_share`'s ``sigma`` and ``reach`` (metres); ``None``:
+        the evidence is not used.
 
     Returns
     -------
@@ -1142,10 +1151,17 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
     body_loop, mask_loop = _one_shore_each(Fb, Fm)
     is_cp = np.zeros(n, bool)
     is_cp[cps] = True
-    mv, d_shore, mean_body_edge = _shore_steps(V, Fb, body_loop, mask_loop, is_cp, cps, surface, fit_neighbours)
+    mv, d_shore, mean_body_edge, nc = _shore_steps(V, Fb, body_loop, mask_loop, is_cp, cps, surface, fit_neighbours)
     mean_mask_edge = float(np.linalg.norm(V[mask_loop] - V[np.roll(mask_loop, -1)], axis=1).mean())
+    share = np.full(len(mv), float(step_share))
+    if evidence is not None and skin is not None:
+        pts, depth = skin if isinstance(skin, tuple) else (skin, None)
+        share, conf = evidence_share(V[mv], nc, np.einsum("ij,ij->i", d_shore, nc), pts, skin_depth=depth,
+                                     default=float(step_share), **evidence)
+        log.info("shore share from evidence at %d of %d mask-shore vertices (mean share %.3g)",
+                 int((conf > 0.1).sum()), len(mv), share.mean() if len(share) else 0.0)
     D = np.zeros((n, 3))
-    D[mv] = float(step_share) * d_shore
+    D[mv] = share[:, None] * d_shore
     # smooth falloff into the mask interior
     if falloff > 0 and len(Fm):
         D = _falloff(V, Fm, mask_loop, is_cp, D, falloff * mean_mask_edge)
@@ -1171,6 +1187,83 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
     return V_new, F_new, vertex_map, moved
 
 
+def evidence_share(M, N, step, skin, *, skin_depth=None, default=0.5, sigma=0.006, reach=0.02, min_step=1e-4):
+    """``(share (k,), confidence (k,))``: how much of its step each shore vertex should move, where evidence says.
+
+    An improvement of ours (not in the paper; issue 11, benchmarks/results/seam4.md).  The paper
+    (III-C) moves the mask's shore all the way onto the body surface continued into the gap; on a
+    visual hull the body there lies outside the person by the hull's looseness, and the pipeline's
+    halfway share (``default``) is a compromise that is right on average but not everywhere.  Where
+    a measured point of the true skin lies near the shore vertex (``skin``: e.g. the hull's outline in
+    a photograph moved inwards by the looseness read there, :func:`facelift.surgery.silhouette.hull_looseness`),
+    the meeting point is put where that skin is along the step's line:
+
+    ``o_i = (S_i - m) . n``,  ``rho_i = |(S_i - m) - o_i n|``,  ``w_i = exp(-rho_i^2 / (2 sigma^2))``
+    (readings with ``|o_i| > reach`` are not about this point),
+    ``o = sum w_i o_i / sum w_i``,  ``c = max_i w_i``,
+    ``share = (1 - c) default + c clip(o / b, 0, 1)``,
+
+    the Nadaraya-Watson (Gaussian kernel) estimate of the skin's offset along the normal, blended
+    with the default by the nearest reading's weight; ``b`` is the full step (signed along ``n``).
+    On a curved surface that estimate falls short by about ``rho^2 / 2R`` (radius ``R``): given
+    ``skin_depth`` (how deep each skin point lies under the body surface the step reaches), the
+    kernel averages those depths instead, ``o = b - sum w_i e_i / sum w_i``, which the curvature
+    does not bias (the skin and the step measured from the same surface).
+    The share stays in [0, 1] (the meeting point between the two shores, never past them), so the
+    moves stay those the shore adaptation already guards.  Without readings: ``default`` everywhere.
+
+    Parameters
+    ----------
+    M : (k, 3) float, the shore vertices
+    N : (k, 3) float, unit normals the step is along (the body's, :func:`adapt_shores`)
+    step : (k,) float, the full step along ``N`` (metres, the paper's move)
+    skin : (r, 3) float, points on the true skin (metres)
+    skin_depth : (r,) float, optional, their depth under the body surface (metres, > 0: inside)
+    default : float in [0, 1], the share with no evidence
+    sigma : float, the kernel's width across the normal (metres)
+    reach : float, readings farther along the normal than this are ignored (metres)
+    min_step : float, steps shorter than this keep ``default`` (no side to choose)
+    """
+    M = np.reshape(np.asarray(M, dtype=np.float64), (-1, 3))
+    N = np.reshape(np.asarray(N, dtype=np.float64), (-1, 3))
+    b = np.asarray(step, dtype=np.float64).ravel()
+    S = np.reshape(np.asarray(skin, dtype=np.float64), (-1, 3))
+    if not 0.0 <= float(default) <= 1.0:
+        raise ValueError(f"default share must be in [0, 1], got {default!r}")
+    if len(N) != len(M) or len(b) != len(M):
+        raise ValueError(f"evidence_share: {len(M)} shore vertices, {len(N)} normals, {len(b)} steps")
+    share = np.full(len(M), float(default))
+    conf = np.zeros(len(M))
+    if len(M) == 0 or len(S) == 0 or sigma <= 0:
+        return share, conf
+    tree = cKDTree(S)
+    nb = tree.query_ball_point(M, r=float(np.hypot(3.0 * sigma, reach)))
+    cnt = np.fromiter((len(x) for x in nb), np.int64, len(M))
+    if cnt.sum() == 0:
+        return share, conf
+    rows = np.repeat(np.arange(len(M)), cnt)
+    cols = np.concatenate([np.asarray(x, np.int64) for x in nb if len(x)])
+    X = S[cols] - M[rows]
+    o = np.einsum("ij,ij->i", X, N[rows])
+    rho2 = np.einsum("ij,ij->i", X, X) - o**2
+    w = np.exp(-0.5 * np.maximum(rho2, 0.0) / sigma**2) * (np.abs(o) <= reach)
+    sw = np.bincount(rows, weights=w, minlength=len(M))
+    if skin_depth is not None:
+        e = np.asarray(skin_depth, dtype=np.float64).ravel()
+        if len(e) != len(S):
+            raise ValueError(f"evidence_share: {len(S)} skin points, {len(e)} skin depths")
+        so = b * sw - np.bincount(rows, weights=w * e[cols], minlength=len(M))
+    else:
+        so = np.bincount(rows, weights=w * o, minlength=len(M))
+    c = np.zeros(len(M))
+    np.maximum.at(c, rows, w)
+    ok = (sw > 1e-12) & (np.abs(b) >= min_step)
+    want = np.clip(so[ok] / sw[ok] / b[ok], 0.0, 1.0)
+    conf[ok] = c[ok]
+    share[ok] = (1.0 - c[ok]) * float(default) + c[ok] * want
+    return share, conf
+
+
 def _one_shore_each(Fb, Fm):
     """The body shore and the mask shore: the one boundary loop of each side (else :class:`SurgeryError`)."""
     bl = boundary_loops(Fb)
@@ -1184,7 +1277,8 @@ def _shore_steps(V, Fb, body_loop, mask_loop, is_cp, cps, surface, fit_neighbour
     """The step of each mask-shore vertex that is not a CP over the body surface continued into the gap.
 
     Returns ``mv`` (those vertices), ``d_shore`` (their displacements,
-    ``-step * n_c``, see :func:`adapt_shores`) and the mean body-shore edge length.
+    ``-step * n_c``, see :func:`adapt_shores`), the mean body-shore edge length
+    and ``n_c`` (the unit body normals the steps are along).
     """
     A = V[body_loop]
     B = V[np.roll(body_loop, -1)]
@@ -1203,7 +1297,7 @@ def _shore_steps(V, Fb, body_loop, mask_loop, is_cp, cps, surface, fit_neighbour
         raise ValueError(f"surface must be 'quadric' or 'plane', got {surface!r}")
     log.info("shore step: mean %.3g m, max %.3g m over %d mask-shore vertices", np.abs(step).mean() if len(step) else 0,
              np.abs(step).max() if len(step) else 0, len(step))
-    return mv, -step[:, None] * nc, float(seglen.mean())
+    return mv, -step[:, None] * nc, float(seglen.mean()), nc
 
 
 def _intersection_guard(V, F, D, merged, keep, F_new, max_halvings):

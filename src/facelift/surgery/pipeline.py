@@ -1081,6 +1081,36 @@ def _hull_looseness(case, cp, read_photo, *, pad: float = LOOSENESS_PAD, cell: f
     return A / cnt[:, None], d / cnt, views
 
 
+def _looseness_skin(body, looseness) -> np.ndarray:
+    """``(k, 3)``: the true skin where the hull's looseness was read (:func:`_hull_looseness`'s anchors moved the
+    reading inwards along the hull's normal smoothed over :data:`BAND_NORMAL_RADIUS`); empty without readings."""
+    if not isinstance(looseness, tuple) or len(looseness[0]) == 0:
+        return np.zeros((0, 3))
+    A, L = np.asarray(looseness[0], dtype=np.float64), np.asarray(looseness[1], dtype=np.float64)
+    N, _ = deform_mod.smooth_normals(np.asarray(body.V, dtype=np.float64), np.asarray(body.F, dtype=np.int64), A,
+                                     radius=BAND_NORMAL_RADIUS)
+    return A - np.clip(L, 0.0, None)[:, None] * N
+
+
+#: whether ``adapt``'s evidence (:func:`_shore_evidence`) gives the skin's depth under the body the shore meets
+#: (:func:`facelift.surgery.holes.evidence_share`'s ``skin_depth``: no curvature bias) or the skin points alone
+ADAPT_EVIDENCE_DEPTH = True
+
+
+def _shore_evidence(body, work, looseness):
+    """``adapt``'s evidence: the measured skin (:func:`_looseness_skin`) and, with :data:`ADAPT_EVIDENCE_DEPTH`,
+    ``(points, depth)``: its depth under ``work``'s body (after the band pull: the surface the shore steps onto)."""
+    import igl
+
+    S = _looseness_skin(body, looseness)
+    if not ADAPT_EVIDENCE_DEPTH or len(S) == 0:
+        return S
+    d = igl.signed_distance(np.ascontiguousarray(S), np.ascontiguousarray(work.V, dtype=np.float64),
+                            np.ascontiguousarray(work.F, dtype=np.int64),
+                            sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)[0]
+    return S, -np.asarray(d, dtype=np.float64)
+
+
 def _with_looseness(case, cp, placed: _Placed, deform_options, read_photo):
     """``(deform_options, report block)``: :data:`LOOSENESS_OPTIONS` under the caller's, with the readings of
     :func:`_hull_looseness` as ``"looseness"`` (``"looseness_below": "up"`` made the person's up)."""
@@ -1384,14 +1414,19 @@ def _bridge(V, F, face_side, ext_loop):
 #: paper: all the way, ``step_share=1``, blended over ``falloff=4`` shore edges), over 2 shore edges; chosen on the
 #: tuning captures (benchmarks/results/fill.md): the full move dragged the mask's border band out onto the hull
 ADAPT_OPTIONS = {"step_share": 0.5, "falloff": 2.0}
+#: :func:`facelift.surgery.holes.evidence_share`'s options in ``adapt``: where the hull's looseness was read near a
+#: mask-shore vertex (:func:`_looseness_skin`), its share of the step puts the meeting point at that skin (the
+#: halfway share elsewhere); ``None``: the halfway share everywhere (benchmarks/results/seam4.md)
+ADAPT_EVIDENCE = None
 
 
-def _adapt(V, F, face_side, ext_loop, cp_vertex, *, weight="equilateral", paper: bool = False):
+def _adapt(V, F, face_side, ext_loop, cp_vertex, *, weight="equilateral", paper: bool = False, skin=None):
     """``adapt``: mask-shore vertices towards the body shore (paper III-C, :data:`ADAPT_OPTIONS`; ``paper``: the
-    paper's full move, :func:`facelift.surgery.holes.adapt_shores`' defaults); ``V, F, face_side, cp_vertex``
-    renumbered."""
+    paper's full move, :func:`facelift.surgery.holes.adapt_shores`' defaults; ``skin``: measured true-skin points,
+    used with :data:`ADAPT_EVIDENCE`); ``V, F, face_side, cp_vertex`` renumbered."""
+    extra = {} if paper or ADAPT_EVIDENCE is None or skin is None else {"skin": skin, "evidence": ADAPT_EVIDENCE}
     V, F_new, vmap, _moved = holes.adapt_shores(V, F, face_side, ext_loop, fill_weight=weight,
-                                                **({} if paper else ADAPT_OPTIONS))
+                                                **({} if paper else ADAPT_OPTIONS), **extra)
     return V, F_new, face_side[holes.surviving_faces(F, vmap)], vmap[cp_vertex]
 
 
@@ -1544,8 +1579,9 @@ def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, 
     with timer.stage("bridge"):
         F, face_side, cp_status, n_bridges = _bridge(cut.V, cut.F, cut.face_side, cut.ext_loop)
     with timer.stage("adapt"):
+        skin = _shore_evidence(case.body, work, (deform_options or {}).get("looseness")) if ADAPT_EVIDENCE else None
         V, F, face_side, cp_vertex = _adapt(cut.V, F, face_side, cut.ext_loop, cut.cp_vertex, weight=hole_weight,
-                                            paper=deform == "pyramids")
+                                            paper=deform == "pyramids", skin=skin)
     with timer.stage("fill"):
         V, F, face_kind = _fill(V, F, face_side, weight=hole_weight, refine=refine_holes)
     with timer.stage("repair"):
