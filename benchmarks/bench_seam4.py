@@ -31,6 +31,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
+#: the evidence rule's options measured when the pipeline's :data:`facelift.surgery.pipeline.ADAPT_EVIDENCE` is off
+EVIDENCE = {"sigma": 0.01, "reach": 0.02}
+
+
 def _ray_hits(P, D, V, F, reach=0.04):
     """``(k,)`` signed ``t`` of the hit of ``P + t D`` nearest ``t = 0`` on ``(V, F)`` (nan: none within ``reach``)."""
     import trimesh
@@ -95,7 +99,8 @@ def run_capture(d: Path) -> dict:
     # evidence (a): the looseness readings as true-skin points
     A, L = rec["looseness"] if isinstance(rec.get("looseness"), tuple) else (np.zeros((0, 3)), np.zeros(0))
     ev = pl._looseness_skin(case.body, (A, L))
-    share_ev, conf = holes.evidence_share(V[mv], nc, b, ev, default=0.5)
+    opts = pl.ADAPT_EVIDENCE or EVIDENCE
+    share_ev, conf = holes.evidence_share(V[mv], nc, b, ev, default=pl.ADAPT_OPTIONS["step_share"], **opts)
     # segments
     T = case.template
     ext = T.external_loop()
@@ -103,10 +108,15 @@ def run_capture(d: Path) -> dict:
     from bench_fill import segment_of
 
     seg = segment_of(V[mv], res.cp_xyz[ext])
-    raw = dict(M=V[mv], N=nc, b=b, t=t_true, skin=ev, seg=seg, names=np.array(names))
+    # evidence (b): each photograph's angle at the point (cos between n_c and the direction to the camera)
+    C = np.array([c.center for c in case.cameras.values()])
+    to = C[None] - V[mv][:, None]
+    cos = np.einsum("kcj,kj->kc", to / np.linalg.norm(to, axis=2, keepdims=True), nc)
+    raw = dict(M=V[mv], N=nc, b=b, t=t_true, skin=ev, seg=seg, names=np.array(names), cos=cos)
     rows = []
     for k in range(len(mv)):
         rows.append(dict(seg=f"{names[seg[k]]}-{names[(seg[k] + 1) % len(ext)]}", b=float(b[k] * 1000),
+                         seen=int((cos[k] > 0.3).sum()), outline=bool((np.abs(cos[k]) < 0.15).any()),
                          t=float(t_true[k] * 1000) if np.isfinite(t_true[k]) else None,
                          share_ev=float(share_ev[k]), conf=float(conf[k])))
     return {"rows": rows, "readings": int(len(A)), "raw": raw}
@@ -114,12 +124,15 @@ def run_capture(d: Path) -> dict:
 
 def summarise(caps: dict) -> str:
     L = ["| capture | segment | n | step b (mm, > 0 out) | truth t | ideal share (median) | err halfway | err full | "
-         "err none | err ideal | err evidence | evidence conf (mean) |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for c, doc in caps.items():
+         "err none | err ideal | err evidence | evidence conf (mean) | photos seeing (cos > 0.3, mean) | on an outline "
+         "(some photo's cos < 0.15) |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lower = ("throat-neck_l", "neck_r-throat")
+    pooled = {"pooled": {"rows": [r for doc in caps.values() for r in doc["rows"]]}}
+    for c, doc in {**caps, **pooled}.items():
         rows = [r for r in doc["rows"] if r["t"] is not None]
-        segs = sorted({r["seg"] for r in rows})
-        for s in segs + ["all"]:
-            rs = [r for r in rows if s == "all" or r["seg"] == s]
+        segs = sorted({r["seg"] for r in rows}) if c != "pooled" else []
+        for s in segs + ["lower seam", "all"]:
+            rs = [r for r in rows if s == "all" or r["seg"] == s or (s == "lower seam" and r["seg"] in lower)]
             if not rs:
                 continue
             b = np.array([r["b"] for r in rs])
@@ -129,7 +142,8 @@ def summarise(caps: dict) -> str:
             ideal = np.clip(np.where(np.abs(b) > 1e-6, t / np.where(np.abs(b) > 1e-6, b, 1), 0.5), 0, 1)
             e = lambda sh: float(np.mean(np.abs(sh * b - t)))  # noqa: E731
             L.append(f"| {c} | {s} | {len(rs)} | {np.mean(b):+.2f} | {np.mean(t):+.2f} | {np.median(ideal):.2f} | "
-                     f"{e(0.5):.2f} | {e(1.0):.2f} | {e(0.0):.2f} | {e(ideal):.2f} | {e(se):.2f} | {cf.mean():.2f} |")
+                     f"{e(0.5):.2f} | {e(1.0):.2f} | {e(0.0):.2f} | {e(ideal):.2f} | {e(se):.2f} | {cf.mean():.2f} | "
+                     f"{np.mean([r['seen'] for r in rs]):.1f} | {100 * np.mean([r['outline'] for r in rs]):.0f} % |")
     return "\n".join(L) + "\n"
 
 

@@ -1094,7 +1094,9 @@ def _looseness_skin(body, looseness) -> np.ndarray:
 
 #: whether ``adapt``'s evidence (:func:`_shore_evidence`) gives the skin's depth under the body the shore meets
 #: (:func:`facelift.surgery.holes.evidence_share`'s ``skin_depth``: no curvature bias) or the skin points alone
-ADAPT_EVIDENCE_DEPTH = True
+#: (the default: measured better on t101-t104, seam4.md; the depth under the band-pulled body is read at the skin
+#: point's own nearest body point, not along the shore's step)
+ADAPT_EVIDENCE_DEPTH = False
 
 
 def _shore_evidence(body, work, looseness):
@@ -1416,8 +1418,10 @@ def _bridge(V, F, face_side, ext_loop):
 ADAPT_OPTIONS = {"step_share": 0.5, "falloff": 2.0}
 #: :func:`facelift.surgery.holes.evidence_share`'s options in ``adapt``: where the hull's looseness was read near a
 #: mask-shore vertex (:func:`_looseness_skin`), its share of the step puts the meeting point at that skin (the
-#: halfway share elsewhere); ``None``: the halfway share everywhere (benchmarks/results/seam4.md)
-ADAPT_EVIDENCE = None
+#: halfway share elsewhere); ``None``: the halfway share everywhere.  Chosen on the tuning captures t101-t104 and
+#: four synth captures (benchmarks/results/seam4.md): kernel widths 6-20 mm all gained, 10-15 mm most (10 mm: the
+#: narrower of the two, equal on those eight, the demo unchanged; 15 mm lost 0.05 mm of its p95)
+ADAPT_EVIDENCE = {"sigma": 0.010, "reach": 0.02}
 
 
 def _adapt(V, F, face_side, ext_loop, cp_vertex, *, weight="equilateral", paper: bool = False, skin=None):
