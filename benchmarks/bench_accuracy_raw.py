@@ -144,6 +144,14 @@ METHODS = {
                                "CP_RAY_FIT)", {"_pipeline": {"CP_RAY_FIT": False}}),
     "pyramids_hull_rayfit_mean": ("pyramids_hull_rayfit with the one-view CPs at their bounded posterior's mean",
                                   {"_pipeline": {"CP_RAY_FIT": True, "CP_DEPTH_RULE": "mean"}}),
+    "pyramids_hull_nolevel": ("the default without the lower face's convex one-view CPs on the hull's level (pipeline."
+                              "CP_CONVEX_LEVEL False: the template's prediction bounded by the hull; the default until "
+                              "session 10)", {"_pipeline": {"CP_CONVEX_LEVEL": False}}),
+    "pyramids_hull_level_median": ("the default with the convex level at the anchors' median depth less the "
+                                   "template's (pipeline.CP_CONVEX_STAT 'median'; 'q3', the third quartile of the "
+                                   "convex anchors' depths: the default)", {"_pipeline": {"CP_CONVEX_STAT": "median"}}),
+    "pyramids_hull_level_all": ("the default with every convex one-view CP on the hull's level (brows, temples and "
+                                "forehead too; pipeline.CP_CONVEX_LEVEL True)", {"_pipeline": {"CP_CONVEX_LEVEL": True}}),
     "pyramids_hull_refine": ("pyramids_hull_nosil + --refine-holes (Liepa refinement and fairing)",
                              {"refine_holes": True, "silhouette": False, "stereo": False}),
 }
@@ -195,12 +203,29 @@ def face_samples(case, gt, *, n=20000, normals=False):
     return P, near, N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
 
 
-def run_one(d: Path, methods) -> dict:
+#: the tail's breakdown (:func:`tail_rows`): samples above each capture's p-th percentile of the face error
+TAIL_Q = 95.0
+
+
+def tail_rows(e, e_signed, labels: dict, *, q: float = TAIL_Q) -> dict:
+    """Per label kind (``labels``: name -> (s,) labels): :func:`facelift.evaluation.tail.share_by_label` of the samples
+    above the ``q``-th percentile, plus ``"side"`` (outside / inside: the result in front of or behind the truth)."""
+    from facelift.evaluation.tail import above_quantile, share_by_label
+
+    tail = above_quantile(e, q)
+    out = {k: share_by_label(v, tail, e) for k, v in labels.items()}
+    out["side"] = share_by_label(np.where(e_signed > 0, "outside", "inside"), tail, e)
+    out["threshold_mm"] = float(np.percentile(e, q))
+    return out
+
+
+def run_one(d: Path, methods, *, dump: Path | None = None) -> dict:
     from facelift.errors import FaceliftError
+    from facelift.evaluation.tail import incidence_bins, signed_errors, view_cosines, visible_per_camera
     from facelift.evaluation.bench import error_by_kind, load_ground_truth
     from facelift.evaluation.evaluate import normal_angles, surface_distance
     from facelift.io.case import load_case
-    from facelift.surgery.pipeline import run
+    from facelift.surgery.pipeline import FACE_KIND, run
 
     case = load_case(d / "case.json")
     gt = load_ground_truth(d, case)
@@ -209,6 +234,11 @@ def run_one(d: Path, methods) -> dict:
     X_true = np.array([truth[n] for n in T.cp_names]) * case.scale
     P, near, Nt = face_samples(case, gt, normals=True)
     groups = [_base(n) for n in T.cp_names]
+    cams = list(case.cameras.values())
+    seen = visible_per_camera(P, gt.V, gt.F, cams, tol=1e-3 * gt.bbox_diagonal())
+    cos = view_cosines(P, Nt, np.array([c.center for c in cams]), seen)
+    views = incidence_bins(cos)
+    region_label = np.array(groups)[near]
     out = {}
     for key in methods:
         kw = METHODS[key][1]
@@ -255,6 +285,22 @@ def run_one(d: Path, methods) -> dict:
             m = np.isin(near, [i for i, n in enumerate(groups) if n == g])
             reg[g] = [float(m.mean()), float(e[m].mean()) if m.any() else None]
         row["region"] = reg
+        if kw is not None:
+            import igl
+
+            es = signed_errors(P, Nt, mesh.V, mesh.F) * 1000
+            _, face, _ = igl.point_mesh_squared_distance(np.ascontiguousarray(P), np.ascontiguousarray(mesh.V),
+                                                         np.ascontiguousarray(mesh.F, dtype=np.int64))
+            kinds = {v: k for k, v in FACE_KIND.items()}
+            kind = np.array([kinds[int(k)] for k in np.asarray(res.face_kind)[face]])
+            cp_src = np.array([src.get(n, {}).get("source", "given") + (" ext" if T.cp_external[i] else "")
+                               for i, n in enumerate(T.cp_names)])[near]
+            row["tail"] = tail_rows(e, es, {"region": region_label, "kind": kind, "view": views, "cp_source": cp_src})
+            if dump is not None:
+                dump.mkdir(parents=True, exist_ok=True)
+                np.savez_compressed(dump / f"{d.name}_{key}.npz", P=P, N=Nt, e=e, es=es, near=near, kind=kind,
+                                    cos=cos, cp_src=cp_src, cp_xyz=res.cp_xyz, cp_true=X_true,
+                                    V=mesh.V, F=mesh.F, face_kind=np.asarray(res.face_kind))
         out[key] = row
     return out
 
@@ -343,7 +389,55 @@ def tables(doc: dict) -> str:
         L.append(f"| `{k}` | " + " | ".join(
             f"{statistics.median(by[c]):.2f} ({len(by[c])})" if c in by else "—"
             for c in map(tuple, doc["cp_classes"])) + " |")
+    L += tail_tables(doc)
     return "\n".join(L) + "\n"
+
+
+_TAIL_KINDS = {"region": "by region (nearest template CP, l+r merged; seam CPs *)",
+               "kind": "by the kind of the nearest result face", "side": "by side (the result outside / inside the truth)",
+               "view": "by the best photograph's incidence (cosine of the true normal and the direction to it: "
+                       "grazing < 0.5 <= oblique < 0.8 <= frontal) / the number of photographs that see the sample",
+               "cp_source": "by the source of the nearest CP (one_view_hull: clicked in one photograph; ext: a seam CP)"}
+
+
+def tail_tables(doc: dict) -> list:
+    """The markdown lines of the tail's breakdown: the samples above each capture's p95, by label (:func:`tail_rows`).
+
+    Per label: its share of the tail and of the face, and the tail's mean error there, means over captures."""
+    subs = doc["subjects"]
+    methods = [k for k in doc["methods"] if k != "input" and any("tail" in s["rows"].get(k, {}) for s in subs.values())]
+    if not methods:
+        return []
+    ref = "pyramids_hull" if "pyramids_hull" in methods else methods[0]
+    ext = set(doc["external_groups"])
+    L = ["", f"Samples above each capture's p{TAIL_Q:g} (the tail): share of the tail, share of the face, and the "
+         "tail's mean error (mm) per label, means over captures; sorted by the tail's share under "
+         f"`{ref}`; the p{TAIL_Q:g} itself: " + ", ".join(
+             f"`{k}` {statistics.mean(s['rows'][k]['tail']['threshold_mm'] for s in subs.values() if 'tail' in s['rows'].get(k, {})):.2f} mm"
+             for k in methods) + " (mean)."]
+    for lk, title in _TAIL_KINDS.items():
+        labs = {}
+        for k in methods:
+            for s in subs.values():
+                for g, v in s["rows"].get(k, {}).get("tail", {}).get(lk, {}).items():
+                    labs.setdefault(g, {}).setdefault(k, []).append(v)
+
+        def mean_of(g, k, i, n=len(subs)):
+            v = labs[g].get(k, [])
+            if i < 2:  # shares: a capture without the label counts 0
+                return sum(x[i] for x in v) / n
+            v = [x[i] for x in v if x[i] is not None]
+            return statistics.mean(v) if v else float("nan")
+
+        order = sorted(labs, key=lambda g: -mean_of(g, ref, 0))
+        L += ["", f"Tail {title}:", "", "| label | face share | " + " | ".join(f"`{k}` tail share / mean" for k in methods)
+              + " |", "|---|---:|" + "---:|" * len(methods)]
+        for g in order:
+            if max(mean_of(g, k, 0) for k in methods) < 0.005 and lk == "region":
+                continue
+            L.append(f"| `{g}`{'*' if lk == 'region' and g in ext else ''} | {mean_of(g, ref, 1) * 100:.1f} % | "
+                     + " | ".join(f"{mean_of(g, k, 0) * 100:.1f} % / {mean_of(g, k, 2):.2f}" for k in methods) + " |")
+    return L
 
 
 def main(argv=None) -> int:
@@ -359,6 +453,7 @@ def main(argv=None) -> int:
     ap.add_argument("--extreme", action="store_true", help="the extreme captures instead (written as accuracy_raw_extreme)")
     ap.add_argument("--merge", action="store_true",
                     help="keep the other methods' rows of the existing .json (only --methods are rerun)")
+    ap.add_argument("--dump", default=None, help="also write each run's per-sample arrays (npz) into this folder")
     args = ap.parse_args(argv)
     pool = TUNING if args.tuning else EXTREME if args.extreme else CAPTURES
     which = "tuning" if args.tuning else "extreme" if args.extreme else "evaluation"
@@ -370,7 +465,7 @@ def main(argv=None) -> int:
     subs = {}
     for n in names:
         d = ensure(work, n, pool[n])
-        subs[n] = {"rows": run_one(d, methods)}
+        subs[n] = {"rows": run_one(d, methods, dump=Path(args.dump) if args.dump else None)}
         print(n, " ".join(f"{k} {r.get('mean_mm', float('nan')):.2f}" for k, r in subs[n]["rows"].items()), flush=True)
     classes = sorted({(src, e) for s in subs.values() for r in s["rows"].values() for src, e, _ in r.get("cp", {}).values()})
     doc = {"set": which, "captures": {n: pool[n] for n in names},

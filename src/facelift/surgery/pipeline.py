@@ -370,7 +370,16 @@ def triangulate_case(case, *, predictor: str = "rbf"):
         return Triangulation((), views, np.zeros((0, 3)), np.zeros((0, len(views))), np.zeros(0), [])
     return place_cps(case.cameras, case.points_2d, names, T.cp_positions(), case.body,
                      given=case.points_3d, template_names=T.cp_names, predictor=predictor,
-                     depth_rule=CP_DEPTH_RULE, ray_fit=CP_RAY_FIT)
+                     depth_rule=CP_DEPTH_RULE, ray_fit=CP_RAY_FIT,
+                     template_tightness=_tightness(T)[0][T.cp_vertex] if CP_CONVEX_LEVEL else None,
+                     level_cps=_below_barycenter(T) if CP_CONVEX_LEVEL == "below" else None,
+                     convex_stat=CP_CONVEX_STAT)
+
+
+def _below_barycenter(T) -> np.ndarray:
+    """(c,) bool: the template CPs below its barycenter along its ``up`` (the lower face: cheekbones, jaw, jaw angles)."""
+    up = np.asarray(T.up, float) / np.linalg.norm(T.up)
+    return T.cp_positions() @ up < T.barycenter() @ up
 
 
 #: :func:`triangulate_case`: the one-view CPs' depth on their ray, the bounded posterior's ``"mode"`` (the default)
@@ -382,6 +391,13 @@ CP_DEPTH_RULE = "mode"
 #: False (the default): to the anchors alone.  Measured: the one-view CPs nearer the truth on the tuning captures
 #: (1.67 -> 1.48 mm median) but not on the evaluation ones, and the face worse there (benchmarks/results/one_view3.md)
 CP_RAY_FIT = False
+#: :func:`triangulate_case`: a one-view CP the template puts on its section's convex hull (jaw line, jaw angle,
+#: cheekbones, brows, temples, forehead) placed on its ray as deep inside the visual hull as the anchors say the
+#: hull stands off such skin (:func:`facelift.surgery.triangulate.convex_level`; benchmarks/results/tail.md)
+CP_CONVEX_LEVEL = "below"
+#: :func:`facelift.surgery.triangulate.convex_level`'s statistic of the anchors: ``"q3"``, the third quartile of the
+#: convex anchors' depths (chosen on tuning t101-t104 and s401-s404: 0.61 / 2.10 mm against ``"median"``'s 0.63 / 2.22)
+CP_CONVEX_STAT = "q3"
 
 
 def cp_sources(case, tri) -> dict:

@@ -965,7 +965,8 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
               names: Sequence[str], template_cps: np.ndarray, hull, *, given: Mapping[str, np.ndarray] | None = None,
               template_names: Sequence[str] | None = None, predictor: str = "rbf", warn_px: float = 3.0,
               min_angle_deg: float = 5.0, hull_offset: float | str = "auto", depth_rule: str = "mode",
-              ray_fit: bool = False) -> Triangulation:
+              ray_fit: bool = False, template_tightness: np.ndarray | None = None,
+              level_cps: np.ndarray | None = None, convex_stat: str = "median") -> Triangulation:
     """3D positions for the named CPs, whatever the number of photographs that show them.
 
     Paper III-A (triangulation), extended to CPs seen in fewer than two photographs.
@@ -988,6 +989,15 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
         :func:`depth_on_ray`)
     ray_fit : fit the template -> person similarity to the anchors and the one-view CPs' rays together
         (:func:`similarity_with_rays`) instead of the anchors alone
+    template_tightness : (c_t,) float or None, the template CPs' depth inside the convex hull of their
+        head's horizontal section (:func:`facelift.surgery.deform.slice_tightness`, template units), rows in
+        ``template_names`` order: a one-view CP the template puts on that hull (depth below
+        :data:`CONVEX_TOL` once scaled to the person) is placed on its ray as deep inside the visual hull as
+        the hull's looseness read at the anchors (:func:`convex_level`), not at the template's prediction.
+        None (default): the prediction bounded by the hull for every one-view CP.  Needs ``hull_offset="auto"``.
+    level_cps : (c_t,) bool or None, the template CPs that ``template_tightness`` may place so (default all;
+        the pipeline: those below the template's barycenter, :data:`facelift.surgery.pipeline.CP_CONVEX_LEVEL`)
+    convex_stat : the looseness :func:`convex_level` reads at the anchors: ``"median"`` or ``"q3"``
 
     Returns
     -------
@@ -1068,6 +1078,13 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
             bound_sd = np.full(len(one), np.nan)
             bound_sd[hit] = standoff_sd(np.maximum(-np.asarray(S_a, float), 0.0), _incidence_cos(N_e, D[hit]))
         lam, sd_one = depth_on_ray(lam_pred, sigma, entry, standoff, estimate=depth_rule, bound_sd=bound_sd)
+        if template_tightness is not None and auto:
+            tt = np.asarray(template_tightness, float)
+            lam, sd_one = _on_convex_level(lam, sd_one, O, D, entry, exit_, hull, T_anchor, X_anchor,
+                                           -np.asarray(S_a, float), tt[[row[n] for n in anchor_names]],
+                                           tt[[row[n] for n in one]], stat=convex_stat,
+                                           eligible=None if level_cps is None else
+                                           np.asarray(level_cps, bool)[[row[n] for n in one]])
         X_one = O + lam[:, None] * D
         for i in np.flatnonzero(~np.isfinite(entry)):
             warnings.append(f"CP '{one[i]}': its ray in view '{views[J[i]]}' misses the visual hull "
@@ -1101,6 +1118,68 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     sig = np.concatenate([_triangulated_sigma_mm(tri, cameras), 1e3 * sd_one, 1e3 * sd_none])
     out = Triangulation(all_names, views, X, err, ang, warnings, source, sig)
     return _in_order(out, names, cameras, recompute_sigma=False)
+
+
+#: :func:`place_cps` with ``template_tightness``: a CP whose template depth inside its section's convex hull is below
+#: this (metres, on the person's scale) is on that hull (the template's jaw line, cheekbones, brows, temples, forehead)
+CONVEX_TOL = 5e-4
+
+
+def convex_level(anchor_depths: np.ndarray, anchor_tightness: np.ndarray, *, stat: str = "median") -> tuple[float, float]:
+    """``(L, sd)``: how deep inside the visual hull the skin lies where the template says the hull touches it.
+
+    A ring of cameras carves each horizontal section down towards its convex hull (Laurentini 1994), so where
+    the skin is on that hull (depth ``t ~ 0``, :func:`facelift.surgery.deform.slice_tightness`) the visual
+    hull stands off it by its own looseness only (voxels, the finite ring), and where the skin is ``t`` deep
+    in a concavity by about ``t`` more.  The anchors (CPs triangulated from >= 2 photographs) measure it:
+    ``r_i = depth_i - t_i`` (their depth inside the visual hull minus the template's own at them); ``L`` is
+    their median (``stat="median"``) or the third quartile of the depths of the anchors with ``t_i`` below
+    :data:`CONVEX_TOL` (``"q3"``), ``sd`` the residuals' interquartile range / 1.349.  Metres.
+
+    Parameters
+    ----------
+    anchor_depths : (a,) float, the anchors' depths inside the hull (minus its signed distance, > 0 inside)
+    anchor_tightness : (a,) float, the template's depth inside its section's hull at them, person's scale
+    """
+    d = np.asarray(anchor_depths, float)
+    t = np.asarray(anchor_tightness, float)
+    ok = np.isfinite(d) & np.isfinite(t)
+    d, t = d[ok], t[ok]
+    if len(d) == 0:
+        return float("nan"), float("nan")
+    r = d - t
+    q1, q3 = np.percentile(r, [25, 75])
+    sd = max(float(q3 - q1) / 1.349, 1e-4)
+    if stat == "median":
+        return float(np.median(r)), sd
+    if stat == "q3":
+        cvx = t < CONVEX_TOL
+        return float(np.percentile(d[cvx] if cvx.any() else r, 75)), sd
+    raise ValueError(f"stat must be 'median' or 'q3', got {stat!r}")
+
+
+def _on_convex_level(lam, sd, O, D, entry, exit_, hull, T_anchor, X_anchor, anchor_depths, t_anchor, t_one, *,
+                     stat="median", eligible=None):
+    """:func:`place_cps`' one-view CPs on the template's section hull put at :func:`convex_level` along their ray
+    (:func:`level_depth`, its sd :func:`level_sigma`); the others' ``lam``, ``sd`` unchanged."""
+    A = np.asarray(T_anchor, float)
+    B = np.asarray(X_anchor, float)
+    scale = float(np.sqrt(((B - B.mean(0)) ** 2).sum() / max(((A - A.mean(0)) ** 2).sum(), 1e-300))) if len(A) > 1 else 1.0
+    L, sL = convex_level(anchor_depths, scale * np.asarray(t_anchor, float), stat=stat)
+    on = (scale * np.asarray(t_one, float) < CONVEX_TOL) & np.isfinite(entry) & np.isfinite(exit_)
+    if eligible is not None:
+        on &= np.asarray(eligible, bool)
+    if not on.any() or not np.isfinite(L):
+        return lam, sd
+    prof = ray_depth_profile(O[on], D[on], entry[on], exit_[on], hull)
+    at = level_depth(prof, np.full(on.sum(), max(L, 0.0)))
+    s_at = level_sigma(prof, np.full(on.sum(), max(L, 0.0)), np.full(on.sum(), sL))
+    lam, sd = np.array(lam, float), np.array(sd, float)
+    good = np.isfinite(at)
+    idx = np.flatnonzero(on)[good]
+    lam[idx] = at[good]
+    sd[idx] = np.where(np.isfinite(s_at[good]), s_at[good], sd[idx])
+    return lam, sd
 
 
 def predicted_sd(template_anchor, loo, template_query) -> np.ndarray:
