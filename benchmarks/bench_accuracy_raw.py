@@ -144,14 +144,15 @@ METHODS = {
                                "CP_RAY_FIT)", {"_pipeline": {"CP_RAY_FIT": False}}),
     "pyramids_hull_rayfit_mean": ("pyramids_hull_rayfit with the one-view CPs at their bounded posterior's mean",
                                   {"_pipeline": {"CP_RAY_FIT": True, "CP_DEPTH_RULE": "mean"}}),
-    "pyramids_hull_nolevel": ("the default without the lower face's convex one-view CPs on the hull's level (pipeline."
-                              "CP_CONVEX_LEVEL False: the template's prediction bounded by the hull; the default until "
-                              "session 10)", {"_pipeline": {"CP_CONVEX_LEVEL": False}}),
-    "pyramids_hull_level_median": ("the default with the convex level at the anchors' median depth less the "
-                                   "template's (pipeline.CP_CONVEX_STAT 'median'; 'q3', the third quartile of the "
-                                   "convex anchors' depths: the default)", {"_pipeline": {"CP_CONVEX_STAT": "median"}}),
-    "pyramids_hull_level_all": ("the default with every convex one-view CP on the hull's level (brows, temples and "
-                                "forehead too; pipeline.CP_CONVEX_LEVEL True)", {"_pipeline": {"CP_CONVEX_LEVEL": True}}),
+    "pyramids_hull_level": ("the default + the lower face's one-view CPs the template puts on its section's convex "
+                            "hull (jaw line, jaw angles, cheekbones) placed on their ray as deep inside the hull as the "
+                            "convex anchors' third quartile (triangulate.convex_level; pipeline.CP_CONVEX_LEVEL "
+                            "'below', CP_CONVEX_STAT 'q3')", {"_pipeline": {"CP_CONVEX_LEVEL": "below"}}),
+    "pyramids_hull_level_median": ("pyramids_hull_level at the anchors' median depth less the template's "
+                                   "(pipeline.CP_CONVEX_STAT 'median')",
+                                   {"_pipeline": {"CP_CONVEX_LEVEL": "below", "CP_CONVEX_STAT": "median"}}),
+    "pyramids_hull_level_all": ("pyramids_hull_level for every convex one-view CP (brows, temples and forehead too; "
+                                "pipeline.CP_CONVEX_LEVEL True)", {"_pipeline": {"CP_CONVEX_LEVEL": True}}),
     "pyramids_hull_refine": ("pyramids_hull_nosil + --refine-holes (Liepa refinement and fairing)",
                              {"refine_holes": True, "silhouette": False, "stereo": False}),
 }

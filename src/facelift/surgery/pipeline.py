@@ -391,10 +391,14 @@ CP_DEPTH_RULE = "mode"
 #: False (the default): to the anchors alone.  Measured: the one-view CPs nearer the truth on the tuning captures
 #: (1.67 -> 1.48 mm median) but not on the evaluation ones, and the face worse there (benchmarks/results/one_view3.md)
 CP_RAY_FIT = False
-#: :func:`triangulate_case`: a one-view CP the template puts on its section's convex hull (jaw line, jaw angle,
-#: cheekbones, brows, temples, forehead) placed on its ray as deep inside the visual hull as the anchors say the
-#: hull stands off such skin (:func:`facelift.surgery.triangulate.convex_level`; benchmarks/results/tail.md)
-CP_CONVEX_LEVEL = "below"
+#: :func:`triangulate_case`: a one-view CP the template puts on its section's convex hull placed on its ray as deep
+#: inside the visual hull as the anchors say the hull stands off such skin
+#: (:func:`facelift.surgery.triangulate.convex_level`): ``"below"``, the CPs below the template's barycenter (jaw
+#: line, jaw angles, cheekbones); True, every such CP (brows, temples, forehead too); False (the default), none.
+#: Measured (benchmarks/results/tail.md): ``"below"`` tuning 0.66 / 2.33 -> 0.61 / 2.09 mm (median mean / p95),
+#: evaluation 0.762 / 3.05 -> 0.753 / 2.91 but the mean over captures 0.809 / 2.90 -> 0.819 / 2.94, 8 of 12 p95s
+#: worse and the throat 2.05 -> 2.20 mm: off until it carries over
+CP_CONVEX_LEVEL = False
 #: :func:`facelift.surgery.triangulate.convex_level`'s statistic of the anchors: ``"q3"``, the third quartile of the
 #: convex anchors' depths (chosen on tuning t101-t104 and s401-s404: 0.61 / 2.10 mm against ``"median"``'s 0.63 / 2.22)
 CP_CONVEX_STAT = "q3"

@@ -1172,8 +1172,9 @@ def _on_convex_level(lam, sd, O, D, entry, exit_, hull, T_anchor, X_anchor, anch
     if not on.any() or not np.isfinite(L):
         return lam, sd
     prof = ray_depth_profile(O[on], D[on], entry[on], exit_[on], hull)
-    at = level_depth(prof, np.full(on.sum(), max(L, 0.0)))
-    s_at = level_sigma(prof, np.full(on.sum(), max(L, 0.0)), np.full(on.sum(), sL))
+    Lv = np.full(on.sum(), max(L, 0.0))
+    at = level_depth(prof, Lv)
+    s_at = level_sigma(prof, Lv, np.full(on.sum(), sL))
     lam, sd = np.array(lam, float), np.array(sd, float)
     good = np.isfinite(at)
     idx = np.flatnonzero(on)[good]
