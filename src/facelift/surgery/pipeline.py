@@ -390,7 +390,16 @@ def triangulate_case(case, *, predictor: str = "rbf"):
         return Triangulation((), views, np.zeros((0, 3)), np.zeros((0, len(views))), np.zeros(0), [])
     return place_cps(case.cameras, case.points_2d, names, T.cp_positions(), case.body,
                      given=case.points_3d, template_names=T.cp_names, predictor=predictor,
-                     depth_rule=CP_DEPTH_RULE, ray_fit=CP_RAY_FIT)
+                     depth_rule=CP_DEPTH_RULE, ray_fit=CP_RAY_FIT,
+                     template_tightness=_tightness(T)[0][T.cp_vertex] if CP_CONVEX_LEVEL else None,
+                     level_cps=_below_barycenter(T) if CP_CONVEX_LEVEL == "below" else None,
+                     convex_stat=CP_CONVEX_STAT)
+
+
+def _below_barycenter(T) -> np.ndarray:
+    """(c,) bool: the template CPs below its barycenter along its ``up`` (the lower face: cheekbones, jaw, jaw angles)."""
+    up = np.asarray(T.up, float) / np.linalg.norm(T.up)
+    return T.cp_positions() @ up < T.barycenter() @ up
 
 
 #: :func:`triangulate_case`: the one-view CPs' depth on their ray, the bounded posterior's ``"mode"`` (the default)
@@ -402,6 +411,17 @@ CP_DEPTH_RULE = "mode"
 #: False (the default): to the anchors alone.  Measured: the one-view CPs nearer the truth on the tuning captures
 #: (1.67 -> 1.48 mm median) but not on the evaluation ones, and the face worse there (benchmarks/results/one_view3.md)
 CP_RAY_FIT = False
+#: :func:`triangulate_case`: a one-view CP the template puts on its section's convex hull placed on its ray as deep
+#: inside the visual hull as the anchors say the hull stands off such skin
+#: (:func:`facelift.surgery.triangulate.convex_level`): ``"below"``, the CPs below the template's barycenter (jaw
+#: line, jaw angles, cheekbones); True, every such CP (brows, temples, forehead too); False (the default), none.
+#: Measured (benchmarks/results/tail.md): ``"below"`` tuning 0.66 / 2.33 -> 0.61 / 2.09 mm (median mean / p95),
+#: evaluation 0.762 / 3.05 -> 0.753 / 2.91 but the mean over captures 0.809 / 2.90 -> 0.819 / 2.94, 8 of 12 p95s
+#: worse and the throat 2.05 -> 2.20 mm: off until it carries over
+CP_CONVEX_LEVEL = False
+#: :func:`facelift.surgery.triangulate.convex_level`'s statistic of the anchors: ``"q3"``, the third quartile of the
+#: convex anchors' depths (chosen on tuning t101-t104 and s401-s404: 0.61 / 2.10 mm against ``"median"``'s 0.63 / 2.22)
+CP_CONVEX_STAT = "q3"
 
 
 def cp_sources(case, tri) -> dict:
