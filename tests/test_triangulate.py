@@ -516,3 +516,22 @@ def test_a_refused_case_names_cameras_that_disagree(monkeypatch):
     monkeypatch.setattr(tr, "inconsistent_cameras", lambda cams, p2, **kw: {})
     with pytest.raises(CaseError, match=r"outside the body$"):
         api.check_case(DEMO)
+
+
+def test_the_reprojection_warning_follows_the_case_noise_not_a_fixed_3_px():
+    """Trial 12: one false '3.3 px: a wrong click?' on 1 px clicks, and most CPs warned of under `run --auto`
+    (detections 4-8 px off). The limit is the larger of warn_px and WARN_SIGMAS times the residuals' noise."""
+    from facelift.surgery.triangulate import WARN_SIGMAS, reprojection_warn_limit
+
+    cams, X = rig(3), points(45)
+    for noise, seed in ((1.0, 3), (6.0, 4)):
+        pts = clicks(cams, X, noise=noise, seed=seed)
+        clean = triangulate_cps(cams, pts)
+        assert not [w for w in clean.warnings if "reprojection error" in w], (noise, clean.warnings)
+        pts["v0"]["cp7"] = pts["v0"]["cp7"] + [0.0, 12.0 * noise + 30.0]  # a wrong click among the noise
+        tri = triangulate_cps(cams, pts, drop_frac=0)
+        assert [w.split(":")[0] for w in tri.warnings if "reprojection error" in w] == ["CP 'cp7'"]
+    lim = reprojection_warn_limit(np.full((45, 3), 1.1774 * 4.0), 3.0)
+    assert lim == pytest.approx(WARN_SIGMAS * 4.0)
+    assert reprojection_warn_limit(np.full((45, 3), 0.2), 3.0) == 3.0  # clean clicks: the floor
+    assert reprojection_warn_limit(np.full((3, 2), 50.0), 3.0) == 3.0  # too few residuals to read a noise from

@@ -75,7 +75,7 @@ def _split_sheets(body: Mesh, name: str) -> Mesh:
     if cut or copied:
         what.append(f"{cut} edges and {copied} vertices where two sheets touch split into separate sheets "
                     f"({len(V) - len(body.V)} vertices copied{', at ' + at if at else ''}{' ...' if len(where) > 3 else ''} m)")
-    warnings.warn(f"{name}: non-manifold where two parts touch (binary voxels meshed without smoothing): "
+    warnings.warn(f"{name}: non-manifold where two parts touch (as binary voxels meshed by marching cubes leave them): "
                   + "; ".join(what))
     return body.with_(V=V, F=F)
 

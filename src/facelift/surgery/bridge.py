@@ -867,7 +867,10 @@ def _choose_edges(V, cps, order_idx, where, sh, banned, *, candidates, min_angle
     choice_b = _assign_shore(V, cps, order_idx, sh.body, sh.mask, where.in_body, sectors, banned["b"],
                              candidates=candidates, min_angle=min_angle, slight=np.radians(split_angle_deg), mirror=True)
     if choice_b is None:
-        raise SurgeryError("no non-crossing assignment of CPs to body-shore edges (CPs out of order around the hole?)")
+        raise SurgeryError("the face's border CPs cannot be joined to the body's cut without crossings (no "
+                           "non-crossing assignment of CPs to body-shore edges): the body around the face does not "
+                           "follow the CPs there (hair, a hood or a prop far outside them, or the CPs out of order "
+                           "around the face); check the border CPs (report.json cp_sources) against the body")
     return choice_m, choice_b, sectors
 
 

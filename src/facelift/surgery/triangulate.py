@@ -233,6 +233,29 @@ def triangulation_angles(X: np.ndarray, centers: np.ndarray, seen: np.ndarray) -
     return np.degrees(np.arccos(np.clip(cos.min(axis=(1, 2)), -1, 1)))
 
 
+#: :func:`triangulate_cps` warns of a reprojection error above ``warn_px`` and above this many times the case's own
+#: reprojection noise (:func:`reprojection_warn_limit`)
+WARN_SIGMAS = 4.5
+
+
+def reprojection_warn_limit(err, warn_px: float, *, sigmas: float = None, min_count: int = 12) -> float:
+    """The reprojection error (px) above which :func:`triangulate_cps` warns: ``warn_px``, or ``sigmas`` (default
+    :data:`WARN_SIGMAS`) times the residuals' noise where that is larger.
+
+    A case's residuals are about Rayleigh-distributed with the clicks' noise ``s`` (median ``1.1774 s``), so a
+    fixed 3 px limit warns of noise: with 1 px clicks ``P(r > 3 s) = exp(-4.5)``, 1 %, about one false warning a case
+    of 45 CPs in 3 photographs (trial 12: "3.3 px: a wrong click?"), and `run --auto`'s detections (4-8 px
+    median) warn of most CPs. ``P(r > 4.5 s) = exp(-10.1)``: 0.006 false warnings a case; a wrong click is
+    tens of pixels off. ``s`` is read from the residuals' median (at least ``min_count`` of them; fewer: ``warn_px``).
+    """
+    e = np.asarray(err, float)
+    e = e[np.isfinite(e)]
+    if len(e) < min_count:
+        return float(warn_px)
+    s = float(np.median(e)) / 1.1774
+    return float(max(warn_px, (WARN_SIGMAS if sigmas is None else sigmas) * s))
+
+
 def triangulate_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str, Sequence[float]]],
                     names: Sequence[str] | None = None, *, warn_px: float = 3.0,
                     min_angle_deg: float = 5.0, drop_frac: float = 0.02) -> Triangulation:
@@ -313,11 +336,14 @@ def triangulate_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mappi
     ang = triangulation_angles(X, centers, seen)
     warnings = [f"CP '{names[i]}': click in view '{views[j]}' dropped: it is {e:.0f} px from where the other "
                 f"{k} views put the CP (> {lim:.0f} px): a wrong click or detection?" for i, j, e, k, lim in dropped]
+    warn_lim = reprojection_warn_limit(err, warn_px)
     for i, n in enumerate(names):
         e = err[i]
-        if np.nanmax(e) > warn_px:
+        if np.nanmax(e) > warn_lim:
             j = int(np.nanargmax(e))
-            warnings.append(f"CP '{n}': reprojection error {e[j]:.1f} px in view '{views[j]}' (> {warn_px:g} px): a wrong click or detection?")
+            noise = f", {WARN_SIGMAS:g} times this case's reprojection noise" if warn_lim > warn_px else ""
+            warnings.append(f"CP '{n}': reprojection error {e[j]:.1f} px in view '{views[j]}' (> {warn_lim:.1f} px"
+                            f"{noise}): a wrong click or detection?")
         if ang[i] < min_angle_deg:
             warnings.append(f"CP '{n}': its rays meet at {ang[i]:.1f} deg (< {min_angle_deg:g}): the depth is poorly determined")
     return Triangulation(names, views, X, err, ang, warnings)
