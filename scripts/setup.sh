@@ -59,3 +59,8 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   rm -rf .venv/warmup
   echo "$want" > "$stamp"
 fi
+
+# facelift's own modules as bytecode: an editable install compiles none, and where PYTHONDONTWRITEBYTECODE is
+# set nothing ever writes them, so every `facelift run` compiled its ~50 modules from source (0.17 s of CPU
+# on the demo: benchmarks/results/speed.md, issue 12 eleventh pass); cheap when they are up to date
+.venv/bin/python -m compileall -q -j 0 src >/dev/null || true
