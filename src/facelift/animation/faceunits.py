@@ -60,7 +60,44 @@ def faceunit_path(name: str):
 def faceunit(name: str) -> tuple[np.ndarray, np.ndarray]:
     """``(idx (k,) int64 into the 19158 hm08 vertices, delta (k, 3) decimetres)`` of target ``name`` (read-only,
     cached: a rig asks for each of the 52 targets about six times, for the face and each helper)."""
-    return mh.read_target(faceunit_path(name))
+    path = faceunit_path(name)
+    bundle = _faceunits_bundle()
+    if bundle is None:
+        return mh.read_target(path)
+    cuts, idx, delta = bundle
+    k = ARKIT_NAMES.index(name)
+    return idx[cuts[k]:cuts[k + 1]], delta[cuts[k]:cuts[k + 1]]
+
+
+#: the format of :func:`_faceunits_bundle`'s disk entry (bump when what it stores changes)
+FACEUNITS_CACHE_FORMAT = 1
+
+
+@functools.lru_cache(maxsize=1)
+def _faceunits_bundle():
+    """``(cuts (53,), idx (K,) int64, delta (K, 3))``: the 52 targets of :data:`ARKIT_NAMES` as
+    :func:`facelift.capture.makehuman.read_target` reads them, one after the other (target ``k`` is rows
+    ``cuts[k]:cuts[k + 1]``), kept on disk by the files' content hash (:func:`facelift.io.cache.cached_arrays`):
+    one small read instead of 52 text parses (about 35 ms of a rig; issue 12).  None when a file is missing
+    (each target is then read alone, and the missing one says so)."""
+    from facelift.io.cache import cached_arrays, content_key
+
+    paths = []
+    for n in ARKIT_NAMES:
+        try:
+            paths.append(faceunit_path(n))
+        except EnvironmentProblem:
+            return None
+    raw = [p.read_bytes() for p in paths]
+
+    def build() -> dict:
+        got = [mh.read_target(p) for p in paths]
+        cuts = np.concatenate([[0], np.cumsum([len(i) for i, _ in got])]).astype(np.int64)
+        return {"cuts": cuts, "idx": np.concatenate([i for i, _ in got]).astype(np.int64),
+                "delta": np.concatenate([d for _, d in got]).reshape(-1, 3).astype(np.float64)}
+
+    a = cached_arrays("makehuman-faceunits", content_key(*raw, version=FACEUNITS_CACHE_FORMAT), build)
+    return a["cuts"], a["idx"], a["delta"]
 
 
 @functools.lru_cache(maxsize=4)

@@ -179,6 +179,32 @@ def _parse_obj(path: Path) -> BaseMesh:
                     uv=_readonly(uv))
 
 
+#: the format of :func:`_parse_obj_cached`'s disk entries (bump when :func:`_parse_obj` changes what it returns)
+OBJ_CACHE_FORMAT = 1
+
+
+def _parse_obj_cached(path: Path) -> BaseMesh:
+    """:func:`_parse_obj` of ``path``, kept on disk by the file's content hash (:func:`facelift.io.cache.cached_arrays`):
+    the same arrays, value for value, in a few milliseconds instead of about 45 ms of text parsing a run
+    (issue 12)."""
+    from facelift.io.cache import cached_arrays, content_key
+
+    raw = path.read_bytes()
+
+    def build() -> dict:
+        b = _parse_obj(path)
+        names = list(b.groups)
+        sizes = np.array([len(b.groups[n]) for n in names], np.int64)
+        quads = np.concatenate([b.groups[n] for n in names]) if names else np.zeros(0, np.int64)
+        return {"V": b.V, "quads": b.quads, "uv": b.uv, "group_names": np.array(names, dtype=str),
+                "group_sizes": sizes, "group_quads": quads.astype(np.int64)}
+
+    a = cached_arrays("makehuman-obj", content_key(raw, version=OBJ_CACHE_FORMAT), build)
+    cuts = np.concatenate([[0], np.cumsum(a["group_sizes"])])
+    groups = {str(n): a["group_quads"][cuts[k]:cuts[k + 1]] for k, n in enumerate(a["group_names"].tolist())}
+    return BaseMesh(V=a["V"], quads=a["quads"], groups=groups, uv=a["uv"])
+
+
 @functools.lru_cache(maxsize=1)
 def load_base() -> BaseMesh:
     """The MakeHuman base mesh (cached; arrays are read-only).
@@ -189,7 +215,7 @@ def load_base() -> BaseMesh:
         ``V (19158, 3)`` decimetres, ``quads (18486, 4)``, ``groups``, ``uv (18486, 4, 2)``.
     """
     path = data_dir() / "mpfb2" / "3dobjs" / "base.obj"
-    base = _parse_obj(path)
+    base = _parse_obj_cached(path)
     if len(base.V) != N_VERTICES or len(base.quads) != N_QUADS:
         raise InputError(f"{path}: expected {N_VERTICES} vertices and {N_QUADS} quads, "
                          f"got {len(base.V)} and {len(base.quads)}")

@@ -1,0 +1,159 @@
+"""Issue 12, eleventh pass: the disk cache of derived arrays (keyed, invalidated, atomic) and the MakeHuman
+files read through it give the arrays the parsers give, bit for bit."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from facelift.io import cache as cache_mod
+from facelift.io.cache import cache_path, cached_arrays, content_key
+
+
+@pytest.fixture
+def cache_dir(tmp_path, monkeypatch):
+    d = tmp_path / "cache"
+    monkeypatch.setenv("FACELIFT_CACHE_DIR", str(d))
+    monkeypatch.delenv("FACELIFT_NO_CACHE", raising=False)
+    return d
+
+
+def _builder(calls, value):
+    def build():
+        calls.append(1)
+        return {"x": np.asarray(value), "names": np.array(["a", "bc"]), "flag": np.array([True, False])}
+    return build
+
+
+def test_content_key_depends_on_every_source_version_and_boundaries():
+    k = content_key(b"ab", b"c", version=1)
+    assert k == content_key(b"ab", b"c", version=1)
+    assert k != content_key(b"a", b"bc", version=1)  # the sources' boundaries count
+    assert k != content_key(b"ab", b"c", version=2)
+    assert k != content_key(b"ab", b"d", version=1)
+    assert content_key("é", version=1) == content_key("é".encode(), version=1)
+
+
+def test_cached_arrays_builds_once_then_reads_the_same_arrays(cache_dir):
+    calls = []
+    x = np.array([0.1, 1 / 3, -2.5e-300, np.pi])
+    key = content_key(b"src", version=1)
+    a = cached_arrays("t", key, _builder(calls, x))
+    b = cached_arrays("t", key, _builder(calls, x))
+    assert len(calls) == 1
+    assert cache_path("t", key).is_file()
+    for got in (a, b):
+        assert got["x"].tobytes() == x.tobytes() and got["x"].dtype == x.dtype
+        assert got["names"].tolist() == ["a", "bc"] and got["flag"].dtype == bool
+        assert not got["x"].flags.writeable
+
+
+def test_another_key_or_kind_builds_again(cache_dir):
+    calls = []
+    cached_arrays("t", content_key(b"one", version=1), _builder(calls, [1]))
+    got = cached_arrays("t", content_key(b"two", version=1), _builder(calls, [2]))  # an edited source
+    assert got["x"].tolist() == [2]
+    cached_arrays("u", content_key(b"one", version=1), _builder(calls, [3]))
+    assert len(calls) == 3
+
+
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "other_key"])
+def test_a_damaged_or_foreign_entry_is_rebuilt(cache_dir, damage):
+    calls = []
+    key = content_key(b"src", version=1)
+    cached_arrays("t", key, _builder(calls, [1.0]))
+    p = cache_path("t", key)
+    if damage == "truncate":
+        p.write_bytes(p.read_bytes()[:50])
+    elif damage == "garbage":
+        p.write_bytes(b"not an npz at all")
+    else:  # an entry of another key copied under this name
+        other = content_key(b"other", version=1)
+        cached_arrays("t", other, _builder(calls, [9.0]))
+        cache_path("t", other).replace(p)
+        calls.clear()
+        calls.append(1)
+    got = cached_arrays("t", key, _builder(calls, [1.0]))
+    assert got["x"].tolist() == [1.0]
+    assert len(calls) == 2
+    assert cached_arrays("t", key, _builder(calls, [1.0]))["x"].tolist() == [1.0] and len(calls) == 2  # fixed
+
+
+def test_written_atomically_and_a_failed_write_costs_only_the_entry(cache_dir, monkeypatch):
+    calls = []
+    key = content_key(b"src", version=1)
+    cached_arrays("t", key, _builder(calls, [1]))
+    assert sorted(os.listdir(cache_dir)) == [cache_path("t", key).name]  # no temporary file left beside it
+
+    def refuse(path, data):
+        raise PermissionError(13, "read-only", str(path))
+
+    monkeypatch.setattr(cache_mod, "atomic_write_bytes", refuse)
+    key2 = content_key(b"other", version=1)
+    got = cached_arrays("t", key2, _builder(calls, [2]))  # no exception: the run goes on
+    assert got["x"].tolist() == [2] and not cache_path("t", key2).exists()
+
+
+def test_no_cache_builds_every_time_and_writes_nothing(cache_dir, monkeypatch):
+    monkeypatch.setenv("FACELIFT_NO_CACHE", "1")
+    calls = []
+    key = content_key(b"src", version=1)
+    for _ in range(2):
+        assert cached_arrays("t", key, _builder(calls, [1]))["x"].tolist() == [1]
+    assert len(calls) == 2 and not cache_dir.exists()
+
+
+def test_object_arrays_are_refused(cache_dir):
+    with pytest.raises(ValueError, match="object"):
+        cached_arrays("t", content_key(b"x", version=1), lambda: {"o": np.array([None, 1], dtype=object)})
+
+
+# ------------------------------------------------------------------ the MakeHuman files through the cache
+
+def _anny():
+    from facelift.capture import makehuman as mh
+
+    try:
+        mh.data_dir()
+    except Exception as e:  # (no anny data: nothing to compare)
+        pytest.skip(f"no MakeHuman data: {e}")
+    return mh
+
+
+def test_base_obj_through_the_cache_is_the_parsers_bit_for_bit(cache_dir):
+    mh = _anny()
+    path = mh.data_dir() / "mpfb2" / "3dobjs" / "base.obj"
+    ref = mh._parse_obj(path)
+    for _ in range(2):  # built (and stored), then read back
+        got = mh._parse_obj_cached(path)
+        for f in ("V", "quads", "uv"):
+            a, b = getattr(got, f), getattr(ref, f)
+            assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), f
+            assert not a.flags.writeable
+        assert list(got.groups) == list(ref.groups)
+        assert all(got.groups[n].dtype == np.int64 and np.array_equal(got.groups[n], ref.groups[n]) for n in ref.groups)
+    assert len(list(cache_dir.glob("makehuman-obj-*.npz"))) == 1
+
+
+def test_faceunits_through_the_cache_are_read_targets_bit_for_bit(cache_dir):
+    mh = _anny()
+    from facelift.animation import faceunits as fu
+
+    fu._faceunits_bundle.cache_clear()
+    fu.faceunit.cache_clear()
+    try:
+        for _ in range(2):
+            fu._faceunits_bundle.cache_clear()
+            fu.faceunit.cache_clear()
+            for n in fu.ARKIT_NAMES:
+                i, d = fu.faceunit(n)
+                ri, rd = mh._read_target_cached.__wrapped__(str(fu.faceunit_path(n).resolve()))
+                assert i.dtype == ri.dtype and i.tobytes() == ri.tobytes(), n
+                assert d.dtype == rd.dtype and d.shape == rd.shape and d.tobytes() == rd.tobytes(), n
+                assert not i.flags.writeable and not d.flags.writeable
+        assert len(list(cache_dir.glob("makehuman-faceunits-*.npz"))) == 1
+    finally:
+        fu._faceunits_bundle.cache_clear()
+        fu.faceunit.cache_clear()
