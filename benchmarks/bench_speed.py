@@ -41,6 +41,11 @@ PY = sys.executable
 #: the child measuring one surgery in a fresh process: prints one JSON line
 CHILD_SURGERY = r"""
 import json, resource, sys, time, warnings
+try:  # as `facelift run`'s own process does (facelift.allocator; a tree without it runs glibc's defaults)
+    from facelift.allocator import tune_malloc
+    tune_malloc()
+except ImportError:
+    pass
 warnings.simplefilter("ignore")
 from facelift.io.case import load_case
 from facelift.io.meshes import read_mesh
@@ -59,6 +64,11 @@ print(json.dumps({"timings_s": res.report["timings_s"], "cpu_s": cpu, "wall_s": 
 #: the child timing ``facelift run`` (with its report) in a fresh process
 CHILD_RUN = r"""
 import json, resource, sys, time, warnings
+try:  # as `facelift run`'s own process does (facelift.allocator; a tree without it runs glibc's defaults)
+    from facelift.allocator import tune_malloc
+    tune_malloc()
+except ImportError:
+    pass
 c0, t0 = time.process_time(), time.perf_counter()
 from facelift.cli import main
 rc = main(["run", sys.argv[1], "-o", sys.argv[2], "-q"])

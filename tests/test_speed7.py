@@ -157,3 +157,117 @@ def test_faceunits_through_the_cache_are_read_targets_bit_for_bit(cache_dir):
     finally:
         fu._faceunits_bundle.cache_clear()
         fu.faceunit.cache_clear()
+
+
+# ------------------------------------------------------------------ the command's allocator (facelift.allocator)
+
+_TOUCH = r"""
+import json, resource, sys
+import numpy as np
+from facelift.allocator import tune_malloc
+on = tune_malloc()
+def touch():  # page faults of filling a fresh 64 MB array, freed after
+    a = np.empty(8 << 20)
+    f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    a.fill(1.0)
+    f = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0
+    del a
+    return f
+print(json.dumps({"on": on, "again": tune_malloc(), "faults": [touch() for _ in range(4)]}))
+"""
+
+
+def _touch(mode):
+    import json
+    import subprocess
+    import sys
+
+    env = dict(os.environ, FACELIFT_MALLOC=mode)
+    p = subprocess.run([sys.executable, "-c", _TOUCH], capture_output=True, text=True, env=env, timeout=60)
+    assert p.returncode == 0, p.stderr[-2000:]
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def test_tuned_malloc_reuses_freed_pages_and_default_leaves_glibc_alone():
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("glibc only")
+    default, tuned = _touch("default"), _touch("on")
+    assert default["on"] is False and default["again"] is False
+    if not tuned["on"]:
+        pytest.skip("not glibc")
+    assert tuned["again"] is True  # once per process, the first answer after
+    # glibc's default: each 64 MB array is a fresh mmap, faulted in again; tuned: the freed heap block is reused
+    assert min(default["faults"][1:]) > 0
+    assert max(tuned["faults"][1:]) <= 2
+
+
+def test_importing_facelift_leaves_the_allocator_alone():
+    """Only the process's own command line tunes it (:func:`facelift.cli.main` without ``argv``)."""
+    import json
+    import subprocess
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("glibc only")
+    code = _TOUCH.replace("on = tune_malloc()", "import facelift, facelift.api, facelift.cli\n"
+                          "facelift.cli.main(['validate', '/nonexistent/case.json'])\non = None") \
+                 .replace('"again": tune_malloc(), ', "")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                       env={k: v for k, v in os.environ.items() if k != "FACELIFT_MALLOC"})
+    assert p.returncode == 0, p.stderr[-2000:]
+    got = json.loads(p.stdout.strip().splitlines()[-1])
+    assert min(got["faults"][1:]) > 0  # glibc's defaults: every fresh 64 MB array faulted in again
+
+
+# ------------------------------------------------------------------ validate(groups=): one sort of the edges
+
+def _meshes():
+    import trimesh
+
+    from facelift.geometry.mesh import Mesh
+
+    s = trimesh.creation.icosphere(subdivisions=2)
+    V, F = np.asarray(s.vertices), np.asarray(s.faces)
+    out = {"sphere": Mesh(V, F), "open": Mesh(V, F[5:])}
+    rng = np.random.default_rng(3)
+    P = rng.random((7, 3))  # two tetrahedra sharing vertex 0 (an hourglass: a bow-tie vertex)
+    hg = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2], [0, 4, 5], [0, 5, 6], [0, 6, 4], [4, 6, 5]])
+    out["hourglass"] = Mesh(P, hg)
+    out["fin"] = Mesh(P, np.array([[0, 1, 2], [0, 2, 1], [0, 1, 3]]))  # edge (0, 1) in three faces
+    return out
+
+
+@pytest.mark.parametrize("name", ["sphere", "open", "hourglass", "fin"])
+def test_validate_with_the_callers_groups_gives_the_same_verdict(name):
+    from facelift.errors import MeshError
+    from facelift.geometry.mesh import validate
+    from facelift.geometry.topology import edge_face_counts, edge_groups, non_manifold_vertices
+
+    m = _meshes()[name]
+
+    def verdict(**kw):
+        try:
+            validate(m, require=("nonempty", "manifold"), **kw)
+            return "ok"
+        except MeshError as e:
+            return str(e)
+
+    got = verdict(groups=edge_groups(m.F))
+    assert got == verdict()
+    # the verdict the single helpers give
+    bad_e = (edge_face_counts(m.F)[1] > 2).any()
+    bad_v = len(non_manifold_vertices(m.F, m.n_vertices)) > 0
+    assert (got == "ok") == (not bad_e and not bad_v)
+    assert ("edge" in got) == bad_e and ("vertex" in got) == (bad_v and not bad_e)
+
+
+def test_load_case_counts_the_boundary_from_the_shared_groups(tmp_path):
+    from conftest import write_mini_case
+
+    from facelift.geometry.topology import edge_face_counts
+    from facelift.io.case import load_case
+
+    case = load_case(write_mini_case(tmp_path))
+    assert case.body_boundary_edges == int((edge_face_counts(case.body.F)[1] == 1).sum())

@@ -870,11 +870,15 @@ def main(argv=None) -> int:
 
     Then the interpreter exits right after, and the garbage collector is frozen first
     (:func:`_before_exit`): its collections while the interpreter tears the modules down took 0.3-0.8 s of
-    a ``facelift run`` (issue 12).
+    a ``facelift run`` (issue 12).  The process's own command line also keeps the memory it frees for its
+    next arrays (:func:`facelift.allocator.tune_malloc`: fewer page faults, the same results).
     """
     if argv is None:
         global _OWN_PROCESS
         _OWN_PROCESS = True
+        from facelift.allocator import tune_malloc
+
+        tune_malloc()
         try:
             rc = _main(sys.argv[1:])
         finally:

@@ -21,7 +21,7 @@ import numpy as np
 from facelift.geometry.cameras import Camera
 from facelift.errors import CaseError, FaceliftError, MeshError
 from facelift.geometry.mesh import Mesh, validate
-from facelift.geometry.topology import edge_face_counts, non_manifold_vertices, split_non_manifold
+from facelift.geometry.topology import edge_face_counts, edge_groups, non_manifold_vertices, split_non_manifold
 from facelift.geometry.units import UNITS
 from facelift.io.meshes import read_mesh
 from facelift.surgery.template import load_template
@@ -517,15 +517,19 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
     except FaceliftError as e:
         raise CaseError(str(e)) from None
     body = body.with_(V=body.V * scale)
+    groups = None
     if check_body:
         try:
             try:
-                validate(body, require=("nonempty", "manifold"), name=f"{label}: body '{doc['body']}'")
+                # (the body's edges grouped once: the checks and the boundary count below share them)
+                groups = edge_groups(body.F)
+                validate(body, require=("nonempty", "manifold"), name=f"{label}: body '{doc['body']}'", groups=groups)
             except MeshError as e:  # two sheets touching (binary voxels): split, checked again
                 if "non-manifold" not in str(e):
                     raise
                 body = _split_sheets(body, f"{label}: body '{doc['body']}'")
-                validate(body, require=("nonempty", "manifold"), name=f"{label}: body '{doc['body']}'")
+                groups = edge_groups(body.F)
+                validate(body, require=("nonempty", "manifold"), name=f"{label}: body '{doc['body']}'", groups=groups)
         except FaceliftError as e:
             hint = ""
             if "non-manifold" in str(e):
@@ -535,7 +539,7 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
                 hint = (f" ({what} in all: a decimation or merge that broke the surface; repair it first, e.g."
                         f" MeshLab's Repair non Manifold Edges and Vertices, or decimate preserving topology)")
             raise CaseError(str(e) + hint) from None
-    n_boundary = int((edge_face_counts(body.F)[1] == 1).sum()) if check_body else None
+    n_boundary = int((groups.count == 1).sum()) if check_body else None
     ext = body.V.max(0) - body.V.min(0)
     height = float(ext.max())
     lo, hi = PLAUSIBLE_HEIGHT_M
