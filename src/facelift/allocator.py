@@ -9,8 +9,9 @@ minor faults, 1.6-3.6 s of system time in a surgery of 4-6 s; ``benchmarks/resul
 pass).  With the thresholds raised (:func:`tune_malloc`, ``mallopt(3)``) freed blocks stay in the heap
 and the next array reuses pages already mapped: the same computation, the same bytes, fewer faults.
 
-The price: a one-shot process's memory is not handed back to the system before it exits (its peak, the
-high-water mark, is what it was: measured the same at 1.14M triangles).  So it is the command line's
+The price: a one-shot process's freed memory is not handed back to the system before it exits, and its peak
+(the high-water mark) grows a little: at 1.14M triangles 760 -> 790 MB for ``run --no-report`` (the surgery
+alone 590 -> 590 MB), on the demo about 10 MB (:data:`MMAP_THRESHOLD`).  So it is the command line's
 (:func:`facelift.cli.main`) and the benchmarks' choice, not the library's: ``import facelift`` changes
 nothing.  ``FACELIFT_MALLOC=default`` (or ``0``) keeps glibc's defaults; other C libraries are left alone.
 """
@@ -22,10 +23,12 @@ import sys
 
 __all__ = ["MMAP_THRESHOLD", "TRIM_THRESHOLD", "TOP_PAD", "tune_malloc"]
 
-#: allocations below this many bytes come from the heap, not a fresh ``mmap`` (glibc: 128 kB, dynamic to 32 MB)
-MMAP_THRESHOLD = 1 << 30
+#: allocations below this many bytes come from the heap, not a fresh ``mmap`` (glibc: 128 kB, dynamic to 32 MB).
+#: Measured on ``facelift run --no-report`` at 1.14M triangles (minor faults, peak resident memory): glibc's
+#: defaults 130-139k, 760 MB; 64 MB 119k, 814 MB; 256 MB 109k, 788-792 MB; 1 GB 102k, 889-891 MB
+MMAP_THRESHOLD = 256 << 20
 #: free memory at the heap's top kept up to this many bytes before it is given back (glibc: 128 kB)
-TRIM_THRESHOLD = 1 << 30
+TRIM_THRESHOLD = 256 << 20
 #: extra bytes asked of the system each time the heap grows (glibc: 128 kB): fewer ``brk`` calls
 TOP_PAD = 64 << 20
 
