@@ -271,3 +271,41 @@ def test_load_case_counts_the_boundary_from_the_shared_groups(tmp_path):
 
     case = load_case(write_mini_case(tmp_path))
     assert case.body_boundary_edges == int((edge_face_counts(case.body.F)[1] == 1).sum())
+
+
+# ------------------------------------------------------------------ Mesh shares what nobody can write, copies the rest
+
+def test_mesh_shares_frozen_owned_arrays_and_copies_everything_else():
+    from facelift.geometry.mesh import Mesh
+
+    V = np.random.default_rng(0).random((4, 3))
+    F = np.array([[0, 1, 2], [0, 2, 3]])
+    m = Mesh(V, F)
+    assert m.V is not V and m.F is not F  # writable: copied, so that writing the original changes nothing
+    V[0] = 9.0
+    assert m.V[0, 0] != 9.0 and not m.V.flags.writeable
+    m2 = m.with_(V=m.V * 2)
+    assert m2.F is m.F  # another mesh's (read-only, owns its memory): shared
+    view = m.V[:, :]  # a read-only view: its base decides, copied
+    base = np.array(V)
+    ro_view = base.view()
+    ro_view.setflags(write=False)
+    m3 = Mesh(ro_view, F)
+    assert m3.V is not ro_view
+    base[1] = 7.0  # written through the writable base: the mesh keeps its copy
+    assert m3.V[1, 0] != 7.0
+    fresh = np.array(V)
+    fresh.setflags(write=False)
+    assert Mesh(fresh, F).V is fresh
+    assert Mesh(view, F).V is not view
+
+
+def test_compact_freezes_its_fresh_arrays_and_keeps_the_values():
+    from facelift.surgery.pipeline import _compact
+
+    V = np.arange(18, dtype=float).reshape(6, 3)
+    F = np.array([[0, 2, 3], [3, 2, 5]])
+    mesh, cps = _compact(V, F, np.array([4]))
+    assert mesh.V.tolist() == V[[0, 2, 3, 4, 5]].tolist()
+    assert mesh.F.tolist() == [[0, 1, 2], [2, 1, 4]] and cps.tolist() == [3]
+    assert not mesh.V.flags.writeable and not mesh.F.flags.writeable

@@ -40,6 +40,13 @@ __all__ = [
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
+    """``a`` as an array nobody can write: ``a`` itself when it is read-only and owns its memory (an array
+    only its owner could make writable again: another mesh's, or a stage's fresh output it froze), else a
+    read-only copy (the caller may keep writing the original, or the base of a view).  Sharing instead of
+    copying saved 0.2 s of the 1.14M-triangle surgery's ``compact`` (a 40 MB copy, mostly page faults;
+    issue 12)."""
+    if isinstance(a, np.ndarray) and type(a) is np.ndarray and a.flags.owndata and not a.flags.writeable:
+        return a
     a = np.array(a, copy=True)
     a.setflags(write=False)
     return a

@@ -1439,7 +1439,10 @@ def _compact(V, F, cp_vertex, *, kept: bool = False):
     used[F.ravel()] = True
     used[cp_vertex] = True
     remap = np.cumsum(used) - 1
-    out = Mesh(V[used], remap[F]), remap[cp_vertex]
+    Vc, Fc = V[used], remap[F]
+    Vc.setflags(write=False)  # fresh arrays, frozen: the mesh holds them instead of copies (issue 12)
+    Fc.setflags(write=False)
+    out = Mesh(Vc, Fc), remap[cp_vertex]
     return (*out, np.flatnonzero(used)) if kept else out
 
 
