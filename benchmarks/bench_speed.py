@@ -18,7 +18,9 @@ imports and numba cache loads are not counted in the stage times, they are in th
   the alternatives through the same surgery on the demo-sized body: trimesh's ``nricp_amberg`` as the
   deformer (``--deform nricp``), and the plain subdivide-only pipeline (triangulate, place and refine:
   the body's head subdivided, no new face), as ratios to the default surgery;
-- full against incremental checks (``--full-checks``): the checks stage both ways.
+- full against incremental checks (``--full-checks``): the checks stage both ways;
+- ``--malloc``: the plain command with glibc's malloc as it tunes it (:mod:`facelift.allocator`) and with
+  glibc's defaults (``FACELIFT_MALLOC=default``), alternating: wall, user, system, minor faults, peak.
 """
 
 from __future__ import annotations
@@ -546,6 +548,57 @@ def compare_blas(cases, repeats, *, run_case=None) -> str:
     return "\n".join(lines)
 
 
+#: ``--malloc``: the environments compared (:mod:`facelift.allocator`: the command tunes glibc's malloc unless told not to)
+MALLOC_MODES = {"glibc default": "default", "tuned": None}
+
+
+def compare_malloc(cases, repeats, *, report: bool = False) -> str:
+    """glibc's malloc as the command tunes it (:func:`facelift.allocator.tune_malloc`) against its defaults
+    (``FACELIFT_MALLOC=default``): the plain ``python -m facelift run CASE -o OUT -q`` (``--no-report`` unless
+    ``report``) on each body in fresh processes, alternating run by run; medians of wall, user and system CPU and
+    minor page faults (``os.wait4``'s rusage of the command), its peak resident memory, and tuned / default."""
+    def env_for(v):
+        env = dict(os.environ, PYTHONPATH=str(SRC))
+        env.pop("FACELIFT_MALLOC", None)
+        if v is not None:
+            env["FACELIFT_MALLOC"] = v
+        return env
+
+    med = statistics.median
+    lines = ["| body | malloc | runs | wall s | user s | system s | minor faults | peak MB | load |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for case in cases:
+        got = {m: [] for m in MALLOC_MODES}
+        with tempfile.TemporaryDirectory(prefix="bench_malloc_") as tmp:
+            for i in range(repeats):
+                for m, v in MALLOC_MODES.items():
+                    out_dir = Path(tmp) / f"out{i}"
+                    cmd = [PY, "-m", "facelift", "run", str(case), "-o", str(out_dir), "-q"]
+                    load = os.getloadavg()[0]
+                    t0 = time.perf_counter()
+                    p = subprocess.Popen(cmd + ([] if report else ["--no-report"]), stdout=subprocess.DEVNULL,
+                                         stderr=subprocess.DEVNULL, env=env_for(v))
+                    _, status, ru = os.wait4(p.pid, 0)
+                    wall = time.perf_counter() - t0
+                    if os.waitstatus_to_exitcode(status) not in (0, 1):
+                        raise RuntimeError(f"{case}: facelift run failed ({os.waitstatus_to_exitcode(status)})")
+                    shutil.rmtree(out_dir, ignore_errors=True)
+                    got[m].append({"wall": wall, "user": ru.ru_utime, "sys": ru.ru_stime, "faults": ru.ru_minflt,
+                                   "peak": ru.ru_maxrss / 1024, "load": load})
+        meds = {}
+        for m, rs in got.items():
+            meds[m] = {k: med(r[k] for r in rs) for k in ("wall", "user", "sys", "faults", "load")}
+            meds[m]["peak"] = max(r["peak"] for r in rs)
+            x = meds[m]
+            lines.append(f"| {case.parent.name} | {m} | {len(rs)} | {x['wall']:.2f} | {x['user']:.2f} | {x['sys']:.2f} | "
+                         f"{x['faults']:.0f} | {x['peak']:.0f} | {x['load']:.1f} |")
+        a, b = meds["glibc default"], meds["tuned"]
+        lines.append(f"| | tuned / default | | {b['wall'] / a['wall']:.2f} | {b['user'] / a['user']:.2f} | "
+                     f"{b['sys'] / max(a['sys'], 1e-9):.2f} | {b['faults'] / max(a['faults'], 1):.2f} | "
+                     f"{b['peak'] / a['peak']:.2f} | |")
+    return "\n".join(lines)
+
+
 def _median_run(rs):
     phases = list(rs[0]["phases"])
     loads = [x for r in rs for x in r["load"]]
@@ -591,6 +644,10 @@ def main(argv=None):
     ap.add_argument("--blas", action="store_true", help="OpenBLAS's threads: the surgery of --bodies (default: demo, "
                     "v8.0mm_x4, v8.0mm_x16) and the plain `facelift run` on the demo with OPENBLAS_NUM_THREADS "
                     "unset and =1, alternating")
+    ap.add_argument("--malloc", action="store_true", help="glibc's malloc as `facelift run` tunes it against its "
+                    "defaults (FACELIFT_MALLOC=default): the plain command --no-report on --bodies (default: demo, "
+                    "v8.0mm_x16), alternating; wall, user, system, minor faults, peak")
+    ap.add_argument("--malloc-report", action="store_true", help="with --malloc: the command with its report")
     ap.add_argument("--bodies", help="with --base-src: the bodies to compare, comma-separated folder names "
                     "(default: demo, v5.6mm_x4, v8.0mm_x16), e.g. demo,v8.0mm_x4,v8.0mm_x16")
     a = ap.parse_args(argv)
@@ -612,6 +669,18 @@ def main(argv=None):
         from facelift.io.atomic import atomic_write_text
 
         atomic_write_text(out / ("speed_run_plain.md" if a.run_plain else "speed_run_budget.md"), table + "\n")
+        return 0
+    if a.malloc:
+        want = (a.bodies or "demo,v8.0mm_x16").split(",")
+        if any(w != "demo" for w in want):
+            cases = [ROOT / "examples" / "demo" / "case.json"] + make_cases(work, a.max_faces)
+        else:
+            cases = [ROOT / "examples" / "demo" / "case.json"]
+        table = compare_malloc([c for c in cases if c.parent.name in want], a.repeats, report=a.malloc_report)
+        print(table)
+        from facelift.io.atomic import atomic_write_text
+
+        atomic_write_text(out / "speed_malloc.md", table + "\n")
         return 0
     if a.run_base_src:
         _child(CHILD_SURGERY, ROOT / "examples" / "demo" / "case.json", "pyramids_hull", 0, src=a.run_base_src)
