@@ -309,3 +309,20 @@ def test_compact_freezes_its_fresh_arrays_and_keeps_the_values():
     assert mesh.V.tolist() == V[[0, 2, 3, 4, 5]].tolist()
     assert mesh.F.tolist() == [[0, 1, 2], [2, 1, 4]] and cps.tolist() == [3]
     assert not mesh.V.flags.writeable and not mesh.F.flags.writeable
+
+
+def test_no_home_no_cache_but_the_arrays(monkeypatch):
+    from pathlib import Path
+
+    monkeypatch.delenv("FACELIFT_CACHE_DIR", raising=False)
+    monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
+    monkeypatch.delenv("FACELIFT_NO_CACHE", raising=False)
+
+    def no_home():
+        raise RuntimeError("Could not determine home directory.")
+
+    monkeypatch.setattr(Path, "home", staticmethod(no_home))
+    calls = []
+    assert cache_mod.cache_enabled() is False
+    got = cached_arrays("t", content_key(b"x", version=1), _builder(calls, [5]))
+    assert got["x"].tolist() == [5] and len(calls) == 1

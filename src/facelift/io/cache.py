@@ -52,8 +52,15 @@ def cache_dir() -> Path:
 
 
 def cache_enabled() -> bool:
-    """False when ``FACELIFT_NO_CACHE`` is ``1``, ``true`` or ``yes``."""
-    return os.environ.get("FACELIFT_NO_CACHE", "").strip().lower() not in ("1", "true", "yes")
+    """False when ``FACELIFT_NO_CACHE`` is ``1``, ``true`` or ``yes``, or when there is no folder for it (no
+    ``FACELIFT_CACHE_DIR``, ``XDG_CACHE_HOME`` nor home directory)."""
+    if os.environ.get("FACELIFT_NO_CACHE", "").strip().lower() in ("1", "true", "yes"):
+        return False
+    try:
+        cache_dir()
+    except (RuntimeError, KeyError, OSError):  # (Path.home(): "Could not determine home directory")
+        return False
+    return True
 
 
 def content_key(*sources: bytes | str, version: int) -> str:
