@@ -204,7 +204,7 @@ def test_tuned_malloc_reuses_freed_pages_and_default_leaves_glibc_alone():
 
 
 def test_importing_facelift_leaves_the_allocator_alone():
-    """Only the process's own command line tunes it (:func:`facelift.cli.main` without ``argv``)."""
+    """Only the process's own ``facelift run`` tunes it (:func:`facelift.cli.cmd_run`, ``main`` without ``argv``)."""
     import json
     import subprocess
     import sys

@@ -11,9 +11,9 @@ and the next array reuses pages already mapped: the same computation, the same b
 
 The price: a one-shot process's freed memory is not handed back to the system before it exits, and its peak
 (the high-water mark) grows a little: at 1.14M triangles 760 -> 790 MB for ``run --no-report`` (the surgery
-alone 590 -> 590 MB), on the demo about 10 MB (:data:`MMAP_THRESHOLD`).  So it is the command line's
-(:func:`facelift.cli.main`) and the benchmarks' choice, not the library's: ``import facelift`` changes
-nothing.  ``FACELIFT_MALLOC=default`` (or ``0``) keeps glibc's defaults; other C libraries are left alone.
+alone 590 -> 590 MB), on the demo about 10 MB (:data:`MMAP_THRESHOLD`).  So it is ``facelift run``'s choice
+(its own process: :func:`facelift.cli.cmd_run`) and the benchmarks', not the library's: ``import facelift``
+changes nothing, nor do the long-lived servers of ``annotate`` and ``view``.  ``FACELIFT_MALLOC=default`` (or ``0``) keeps glibc's defaults; other C libraries are left alone.
 """
 
 from __future__ import annotations

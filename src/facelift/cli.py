@@ -152,6 +152,10 @@ def cmd_run(args) -> int:
               "scripts/setup.sh does it ahead)", file=sys.stderr)
     _freeze_imports()
     _exit_when_done()
+    if _OWN_PROCESS:  # the process's own `run` keeps the memory it frees for its next arrays (fewer page faults,
+        from facelift.allocator import tune_malloc  # the same results; not the servers of `annotate` and `view`)
+
+        tune_malloc()
 
     t0 = time.perf_counter()
     case, det = _auto_case(args) if args.auto else (args.case, None)
@@ -870,15 +874,11 @@ def main(argv=None) -> int:
 
     Then the interpreter exits right after, and the garbage collector is frozen first
     (:func:`_before_exit`): its collections while the interpreter tears the modules down took 0.3-0.8 s of
-    a ``facelift run`` (issue 12).  The process's own command line also keeps the memory it frees for its
-    next arrays (:func:`facelift.allocator.tune_malloc`: fewer page faults, the same results).
+    a ``facelift run`` (issue 12).
     """
     if argv is None:
         global _OWN_PROCESS
         _OWN_PROCESS = True
-        from facelift.allocator import tune_malloc
-
-        tune_malloc()
         try:
             rc = _main(sys.argv[1:])
         finally:
