@@ -152,6 +152,10 @@ def cmd_run(args) -> int:
               "scripts/setup.sh does it ahead)", file=sys.stderr)
     _freeze_imports()
     _exit_when_done()
+    if _OWN_PROCESS:  # the process's own `run` keeps the memory it frees for its next arrays (fewer page faults,
+        from facelift.allocator import tune_malloc  # the same results; not the servers of `annotate` and `view`)
+
+        tune_malloc()
 
     t0 = time.perf_counter()
     case, det = _auto_case(args) if args.auto else (args.case, None)
