@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import tempfile
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -10,7 +12,16 @@ import numpy as np
 import pytest
 import trimesh
 
-from facelift.geometry.cameras import look_at
+# the derived-array cache (facelift.io.cache) of a test run lives in a folder of its own, not the user's
+# ~/.cache/facelift: set before anything imports facelift's loaders; CLI subprocesses inherit it
+if "FACELIFT_CACHE_DIR" not in os.environ:
+    import atexit
+    import shutil
+
+    os.environ["FACELIFT_CACHE_DIR"] = tempfile.mkdtemp(prefix="facelift-test-cache-")
+    atexit.register(shutil.rmtree, os.environ["FACELIFT_CACHE_DIR"], True)
+
+from facelift.geometry.cameras import look_at  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / "examples" / "demo" / "case.json"
