@@ -15,6 +15,10 @@ change at a time:
 * ``true-outer-kept``: as ``true-outer``, with clicks only in the photographs
   ``--auto`` uses (those turned 45 degrees or less): what a user clicking the
   external loop on the annotation page, after detection, would give.
+* ``true:G[+G...]`` / ``kept:G[+G...]``: as ``true-outer`` / ``true-outer-kept`` for the named groups
+  (``neck``, ``ear``, ``jaw``, ``forehead``) or single CPs only: how much of the gap each group carries.
+* ``drop:G[+G...]``: the named groups' or CPs' detections removed, so the pipeline predicts them from the
+  template and the other CPs (``place_cps``).
 * ``true2d-one``: each external-loop CP that ``--auto`` leaves to one
   photograph keeps that photograph only, with the click there: its lateral
   error gone, its depth still the pipeline's one-view placement
@@ -35,7 +39,8 @@ change at a time:
   :func:`facelift.detection.detect.ears_from_outline`; on by default);
   ``no-profile``: without the profile CPs at the depth of the outlines
   (``profile_outline=False``, :func:`facelift.detection.detect.profile_from_outline`);
-  ``no-outline``: neither (``run --auto`` before both).
+  ``no-outline``: neither (``run --auto`` before both); ``no-follow``: the ear rule without the jaw angles and
+  the neck's sides following the ear CPs (``ear_follow=False``, :func:`facelift.detection.ears.follow_ears`).
 * ``nose-tri``: the nose tip triangulated from all its proposals instead of
   being left to one photograph when fewer than two are confident.
 * ``front-entry:K[:CP+CP...]``: each CP (or each named CP) left to the
@@ -124,20 +129,26 @@ def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray, auto_
     given = dict(auto_given or {})
     if kind == "clicked":
         return case, {}
-    if kind in ("true-outer", "true-inner", "true-outer-kept"):
-        cps = [n for n in names if n not in OUTER] if kind == "true-inner" else OUTER
+    if kind in ("true-outer", "true-inner", "true-outer-kept", "true", "kept"):
+        cps = ([n for n in names if n not in OUTER] if kind == "true-inner" else
+               [c for g in arg.split("+") for c in (GROUPS[g] if g in GROUPS else [g])] if kind in ("true", "kept")
+               else OUTER)
         given = {n: X for n, X in given.items() if n not in cps}
         kept = {v for v, p in auto_pts.items() if p}  # the photographs --auto did not leave out
         pts = {v: {c: u for c, u in p.items() if c not in cps} for v, p in pts.items()}
         for v, p in clicks.items():
-            if kind == "true-outer-kept" and v not in kept:
+            if kind in ("true-outer-kept", "kept") and v not in kept:
                 continue
             for c in cps:
                 if c in p:
                     pts.setdefault(v, {})[c] = np.asarray(p[c], float)
-    elif kind in ("no-ears", "no-profile", "no-outline"):
+    elif kind == "drop":
+        cps = [c for g in arg.split("+") for c in (GROUPS[g] if g in GROUPS else [g])]
+        pts = {v: {c: u for c, u in p.items() if c not in cps} for v, p in pts.items()}
+    elif kind in ("no-ears", "no-profile", "no-outline", "no-follow"):
         off = {"no-ears": {"ear_outline": False}, "no-profile": {"profile_outline": False},
-               "no-outline": {"ear_outline": False, "profile_outline": False}}[kind]
+               "no-outline": {"ear_outline": False, "profile_outline": False},
+               "no-follow": {"ear_follow": False}}[kind]
         full, _ = auto_case(bare, **off)
         pts = {v: {c: np.asarray(u, float) for c, u in p.items()} for v, p in full.points_2d.items()}
         given = dict(full.points_3d)

@@ -66,7 +66,7 @@ __all__ = ["PhotoDetection", "Detections", "detect_photo", "detect_case", "consi
            "outline_points", "snap_to_outline", "silhouette_proposals", "SILHOUETTE_MIN_YAW_DEG",
            "SILHOUETTE_MAX_CONFIDENCE", "SILHOUETTE_MAX_PX", "AUTO_SILHOUETTE_CONFIDENCE",
            "silhouette_from_placement", "SILHOUETTE_PLACEMENT_MAX_PX", "ears_from_outline", "AUTO_EAR_OUTLINE",
-           "profile_from_outline", "AUTO_PROFILE_OUTLINE"]
+           "profile_from_outline", "AUTO_PROFILE_OUTLINE", "AUTO_EAR_FOLLOW"]
 
 #: confidence scale: an expected error of TAU face widths (about 8 px on a 400 px face) gives confidence 0.61
 TAU = 0.02
@@ -95,6 +95,9 @@ AUTO_SILHOUETTE_CONFIDENCE = 0.0
 #: ``run --auto``: the tragi and ear lobes moved to the heights the frontal photograph's outline gives them
 #: (:func:`ears_from_outline`)
 AUTO_EAR_OUTLINE = True
+#: ``run --auto``: the jaw angles and the neck's sides follow the ear CPs of their side (:func:`facelift.detection.
+#: ears.follow_ears`, with :data:`AUTO_EAR_OUTLINE`)
+AUTO_EAR_FOLLOW = True
 #: ``run --auto``: the nose tip, subnasale, lips and chin given at the depth along the frontal ray where it enters
 #: the other photographs' keyed persons (:func:`profile_from_outline`)
 AUTO_PROFILE_OUTLINE = True
@@ -488,7 +491,7 @@ def silhouette_from_placement(case, points_2d: dict, photos: dict, persons: dict
     return out, added
 
 
-def ears_from_outline(case, points_2d: dict, photos: dict, person) -> tuple[dict, list]:
+def ears_from_outline(case, points_2d: dict, photos: dict, person, *, follow=None) -> tuple[dict, list]:
     """The ear CPs moved to the heights the frontal photograph's outline gives them (:mod:`facelift.detection.ears`).
 
     The most frontal photograph of ``photos`` (camera -> :class:`PhotoDetection`;
@@ -499,8 +502,12 @@ def ears_from_outline(case, points_2d: dict, photos: dict, person) -> tuple[dict
     photograph is placed as the surgery places it (``triangulate_case`` on
     ``points_2d``), moved onto its row's plane
     (:func:`facelift.detection.ears.onto_row_plane`) and reprojected into
-    every photograph that proposes it.  Returns ``(points_2d`` with the moved
-    proposals (new dicts), ``[{camera, cp, moved_px, frontal}])``.
+    every photograph that proposes it.  The jaw angles and the neck's sides
+    the user did not click follow the ear CPs of their side in each
+    photograph (:func:`facelift.detection.ears.follow_ears`; ``follow``: base
+    -> fraction, default :data:`facelift.detection.ears.FOLLOW`, ``{}``: none).
+    Returns ``(points_2d`` with the moved proposals (new dicts), ``[{camera,
+    cp, moved_px, frontal}])``.
     """
     from facelift.surgery.pipeline import triangulate_case
 
@@ -536,6 +543,11 @@ def ears_from_outline(case, points_2d: dict, photos: dict, person) -> tuple[dict
                 continue
             d = float(np.linalg.norm(uv[0] - np.asarray(p[cp], float)))
             p[cp] = [round(float(uv[0, 0]), 2), round(float(uv[0, 1]), 2)]
+            moved.append({"camera": v, "cp": cp, "moved_px": round(d, 2), "frontal": front.camera})
+    for v, p in out.items():  # the CPs below the ear follow it (ears.FOLLOW)
+        for cp, uv in ears.follow_ears(points_2d.get(v, {}), p, follow=follow, skip=clicked).items():
+            d = float(np.linalg.norm(uv - np.asarray(p[cp], float)))
+            p[cp] = [round(float(uv[0]), 2), round(float(uv[1]), 2)]
             moved.append({"camera": v, "cp": cp, "moved_px": round(d, 2), "frontal": front.camera})
     return out, moved
 
@@ -630,10 +642,10 @@ def _persons(case, photos: dict | None):
     return person
 
 
-def _ears_of_case(case, merged: dict, det: Detections, person) -> tuple[dict, list]:
+def _ears_of_case(case, merged: dict, det: Detections, person, follow=None) -> tuple[dict, list]:
     """:func:`ears_from_outline` on ``merged`` with the keyed person of the case's photographs (``auto_case``)."""
     try:
-        return ears_from_outline(case, merged, det.photos, person)
+        return ears_from_outline(case, merged, det.photos, person, follow=follow)
     except (TriangulationError, CaseError):  # too few CPs to place: the shortfall check of auto_case says so
         return merged, []
 
@@ -866,7 +878,8 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
               triangulate_confidence: float = AUTO_TRIANGULATE_CONFIDENCE,
               silhouette_confidence: float = AUTO_SILHOUETTE_CONFIDENCE, silhouette_placement: float = 0.0,
               silhouette_cps=None, silhouette_max_px: float = SILHOUETTE_PLACEMENT_MAX_PX,
-              ear_outline: bool = AUTO_EAR_OUTLINE, profile_outline: bool = AUTO_PROFILE_OUTLINE):
+              ear_outline: bool = AUTO_EAR_OUTLINE, profile_outline: bool = AUTO_PROFILE_OUTLINE,
+              ear_follow: bool = AUTO_EAR_FOLLOW):
     """``case`` with its CPs detected (``facelift run --auto``): the user's clicks, plus every detection.
 
     A click the user made wins over a detection.  Returns ``(case, detections)``.
@@ -887,7 +900,8 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     face widths of it (:func:`silhouette_from_placement`, flagged ``silhouette``).  Both are off by default: on
     seeds 0-4 neither made the face error smaller (benchmarks/results/detect.md, docs/detect.md).
     ``ear_outline``: the tragi and ear lobes the user did not click are moved to the heights the frontal
-    photograph's outline gives them (:func:`ears_from_outline`, flagged ``ears``).  ``profile_outline``: the
+    photograph's outline gives them (:func:`ears_from_outline`, flagged ``ears``); ``ear_follow``: the jaw angles
+    and the neck's sides follow them (:func:`facelift.detection.ears.follow_ears`).  ``profile_outline``: the
     nose tip, subnasale, lips and chin the user did not click are given (``points_3d``, their proposals dropped)
     at the depth along the frontal ray where it enters the other photographs' outlines
     (:func:`profile_from_outline`, flagged ``profile``).
@@ -941,7 +955,7 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
                                   confidence={v: {cp: det.confidence[v][cp] for cp in p} for v, p in kept.items()})
     merged, _, _ = merge_points(case.points_2d, det.points_2d)
     if ear_outline:
-        merged, moved = _ears_of_case(case, merged, det, person)
+        merged, moved = _ears_of_case(case, merged, det, person, None if ear_follow else {})
         det = dataclasses.replace(det, ears=moved)
     given = {}
     if profile_outline:

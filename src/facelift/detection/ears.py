@@ -35,6 +35,15 @@ Rules (per side; the rows are image rows of the frontal photograph):
   row's normalised coordinate, distortion removed), and reprojected into the
   photographs that propose it (:func:`onto_row_plane`); the surgery then
   places it on the new ray, on the skin.
+
+The CPs below the ear that the model also places from a 30-degree
+photograph share its vertical error there (the jaw angle and the neck's
+side: correlation 0.80 and 0.93 with the ear CPs' mean vertical error on the
+tuning seeds 0-4, both sides), so their proposals follow the ear CPs of
+their side in each photograph by a fraction of the ear CPs' mean move
+(:data:`FOLLOW`, :func:`follow_ears`; least squares on those seeds: 0.54 for
+the jaw angle, 0.78 for the neck, both taken as 0.5; the temples and the jaw,
+correlation 0.24 and 0.50, are left alone).
 """
 
 from __future__ import annotations
@@ -42,7 +51,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["outline_extent", "ear_rows", "row_plane", "onto_row_plane", "ear_targets", "MIN_STEP", "EAR_LENGTH",
-           "CP_FRACTION", "MAX_FRONTAL_YAW_DEG"]
+           "CP_FRACTION", "MAX_FRONTAL_YAW_DEG", "FOLLOW", "EAR_BASES", "follow_ears"]
 
 #: the ear's steps out of and back into the outline are at least this many face widths (one row to the next)
 MIN_STEP = 0.01
@@ -50,6 +59,10 @@ MIN_STEP = 0.01
 EAR_LENGTH = (0.2, 0.6)
 #: where each ear CP lies between the ear's top (0) and bottom (1) row in the frontal photograph
 CP_FRACTION = {"ear_lobe": 0.97, "tragus": 0.29}
+#: CPs that follow the ear CPs of their side: the fraction of the ear CPs' mean move their proposals make
+FOLLOW = {"jaw_angle": 0.5, "neck": 0.5}
+#: the ear CPs whose moves the followers follow
+EAR_BASES = ("tragus", "ear_lobe")
 #: the photograph read is the most frontal one, if its face is turned at most this far (both ears on the outline)
 MAX_FRONTAL_YAW_DEG = 10.0
 
@@ -159,4 +172,31 @@ def ear_targets(person: np.ndarray, photo, uv_of: dict, *, min_step: float = MIN
         u = cx + sign * float(ext[mid]) if np.isfinite(ext[mid]) else cx
         for base, f in fr.items():
             out[base + suffix] = (u, top + f * (bottom - top))
+    return out
+
+
+def follow_ears(before: dict, after: dict, *, follow=None, skip=frozenset()) -> dict:
+    """The followers' proposals in one photograph moved with the ear CPs of their side (module docstring).
+
+    ``before`` / ``after``: CP name -> ``(u, v)`` of the photograph's proposals
+    before and after the ear CPs were moved; on each side (``_l``, ``_r``)
+    the ear CPs (:data:`EAR_BASES`) in both give their mean move ``m (2,)``,
+    and each follower ``base + side`` of ``follow`` (base -> fraction ``k``;
+    default :data:`FOLLOW`) proposed in ``before`` and not in ``skip`` goes to
+    ``before + k m``.  Returns CP name -> new ``(2,)`` position (only the moved
+    followers; a side whose ear CPs did not move gives none).
+    """
+    fr = FOLLOW if follow is None else follow
+    out = {}
+    for suffix in ("_l", "_r"):
+        ears = [b + suffix for b in EAR_BASES if b + suffix in before and b + suffix in after]
+        if not ears:
+            continue
+        m = np.mean([np.asarray(after[c], float) - np.asarray(before[c], float) for c in ears], axis=0)
+        if not np.any(m):
+            continue
+        for base, k in fr.items():
+            cp = base + suffix
+            if cp in before and cp not in skip:
+                out[cp] = np.asarray(before[cp], float) + float(k) * m
     return out

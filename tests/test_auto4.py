@@ -1,0 +1,100 @@
+"""The CPs below the ear follow the ear rule (issue 13, facelift.detection.ears.follow_ears): known answers, fast."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from facelift.detection import ears
+from facelift.detection.detect import PhotoDetection, ears_from_outline
+from facelift.geometry.cameras import Camera
+
+FW = 200.0
+
+
+def test_followers_move_by_their_fraction_of_their_sides_mean_ear_move():
+    before = {"tragus_l": (500.0, 400.0), "ear_lobe_l": (505.0, 460.0), "jaw_angle_l": (510.0, 520.0),
+              "neck_l": (515.0, 600.0), "jaw_l": (480.0, 560.0), "temple_l": (490.0, 300.0),
+              "tragus_r": (200.0, 400.0), "jaw_angle_r": (210.0, 520.0), "neck_r": (215.0, 600.0)}
+    after = dict(before, tragus_l=(502.0, 410.0), ear_lobe_l=(506.0, 480.0))  # mean move (1.5, 15)
+    out = ears.follow_ears(before, after)
+    assert set(out) == {"jaw_angle_l", "neck_l"}  # the jaw and the temple do not follow; the right ear did not move
+    np.testing.assert_allclose(out["jaw_angle_l"], (510.0 + 0.5 * 1.5, 520.0 + 0.5 * 15.0))
+    np.testing.assert_allclose(out["neck_l"], (515.0 + 0.5 * 1.5, 600.0 + 0.5 * 15.0))
+    own = ears.follow_ears(before, after, follow={"neck": 1.0, "jaw": 0.25})
+    np.testing.assert_allclose(own["neck_l"], (516.5, 615.0))
+    np.testing.assert_allclose(own["jaw_l"], (480.375, 563.75))
+    assert set(ears.follow_ears(before, after, skip={"neck_l"})) == {"jaw_angle_l"}  # a click is never moved
+    assert ears.follow_ears(before, after, follow={}) == {}
+    assert ears.follow_ears(before, before) == {}  # no ear moved: nothing follows
+    one = {k: v for k, v in after.items() if k != "tragus_l"}  # one ear CP is enough: its own move
+    np.testing.assert_allclose(ears.follow_ears(before, one)["neck_l"], (515.5, 610.0))
+
+
+def test_the_inputs_are_not_changed():
+    before = {"ear_lobe_r": [10.0, 10.0], "neck_r": [12.0, 40.0]}
+    after = {"ear_lobe_r": [10.0, 30.0], "neck_r": [12.0, 40.0]}
+    keep = {k: list(v) for k, v in before.items()}, {k: list(v) for k, v in after.items()}
+    out = ears.follow_ears(before, after)
+    np.testing.assert_allclose(out["neck_r"], (12.0, 50.0))
+    assert (before, after) == keep
+
+
+def _camera(name, R=np.eye(3), t=(0.0, 0.0, 0.0)):
+    K = np.array([[1000.0, 0.0, 512.0], [0.0, 1000.0, 512.0], [0.0, 0.0, 1.0]])
+    return Camera(name=name, K=K, R=np.asarray(R, float), t=np.asarray(t, float), width=1024, height=1024)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Case:
+    cameras: dict
+    points_2d: dict
+    points_3d: dict
+    template: object
+
+
+@dataclasses.dataclass(frozen=True)
+class _Template:
+    cp_names: tuple
+
+
+@pytest.mark.parametrize("clicked", [False, True])
+def test_ears_from_outline_moves_the_followers_in_the_photograph_the_ears_moved_in(monkeypatch, clicked):
+    import facelift.surgery.pipeline as pl
+
+    names = ("ear_lobe_l", "tragus_l", "jaw_angle_l", "neck_l", "jaw_l", "nasion")
+    front = _camera("face_front")
+    side = _camera("face_left_30", R=[[np.cos(0.5), 0, np.sin(0.5)], [0, 1, 0], [-np.sin(0.5), 0, np.cos(0.5)]],
+                   t=(-0.2, 0.0, 0.05))
+    X = {"ear_lobe_l": [0.07, 0.02, 1.0], "tragus_l": [0.07, -0.01, 1.0], "jaw_angle_l": [0.06, 0.05, 1.0],
+         "neck_l": [0.05, 0.09, 1.0], "jaw_l": [0.04, 0.07, 0.95], "nasion": [0.0, -0.03, 0.9]}
+
+    class _Tri:  # the surgery's placement, stubbed: the CPs where they are
+        def __init__(self, case):
+            self.names = tuple(names)
+            self.X = np.array([X[n] for n in names])
+
+    monkeypatch.setattr(pl, "triangulate_case", _Tri)
+    pts = {"face_left_30": {n: side.project(np.array([X[n]]))[0].tolist() for n in names}}
+    clicks = {"face_left_30": {"neck_l": pts["face_left_30"]["neck_l"]}} if clicked else {}
+    case = _Case({"face_front": front, "face_left_30": side}, clicks, {}, _Template(names))
+    ph = {"face_front": PhotoDetection("face_front", True, 2.0, FW, np.zeros((6, 2)), np.zeros(6), np.zeros(6, bool)),
+          "face_left_30": PhotoDetection("face_left_30", True, 30.0, FW, np.zeros((6, 2)), np.zeros(6),
+                                         np.zeros(6, bool))}
+    monkeypatch.setattr(ears, "ear_targets", lambda *a, **k: {"ear_lobe_l": (600.0, 560.0), "tragus_l": (600.0, 520.0)})
+    out, moved = ears_from_outline(case, pts, ph, lambda v: np.ones((4, 4), bool))
+    p0, p1 = pts["face_left_30"], out["face_left_30"]
+    m = np.mean([np.subtract(p1[c], p0[c]) for c in ("ear_lobe_l", "tragus_l")], axis=0)
+    assert np.linalg.norm(m) > 5.0  # the ears did move in the 30-degree photograph
+    np.testing.assert_allclose(p1["jaw_angle_l"], np.add(p0["jaw_angle_l"], 0.5 * m), atol=0.01)
+    if clicked:
+        assert p1["neck_l"] == p0["neck_l"]
+    else:
+        np.testing.assert_allclose(p1["neck_l"], np.add(p0["neck_l"], 0.5 * m), atol=0.01)
+    assert p1["jaw_l"] == p0["jaw_l"] and p1["nasion"] == p0["nasion"]
+    want = {"ear_lobe_l", "tragus_l", "jaw_angle_l"} | (set() if clicked else {"neck_l"})
+    assert {r["cp"] for r in moved} == want
+    _, none = ears_from_outline(case, pts, ph, lambda v: np.ones((4, 4), bool), follow={})
+    assert {r["cp"] for r in none} == {"ear_lobe_l", "tragus_l"}
