@@ -287,7 +287,7 @@ def main(argv=None) -> int:
     from facelift.io.case import load_case
 
     variants = a.variants.split(",")
-    res, cp3d, excess, depths, ear_px = {}, {}, {}, {}, {}
+    res, cp3d, excess, depths, ear_px, px = {}, {}, {}, {}, {}, {}
     for seed in [int(s) for s in a.seeds.split(",")]:
         d = b.capture(a.work, seed)
         case = load_case(d / "case.json")
@@ -299,6 +299,9 @@ def main(argv=None) -> int:
         auto_pts = {v: {cp: np.asarray(uv, float) for cp, uv in q.items()} for v, q in auto.points_2d.items()}
         auto_given = dict(auto.points_3d)
         depths[str(seed)] = one_view_depths(case, auto_pts, X_true, auto_given)
+        px[str(seed)] = {cp: float(np.mean([np.linalg.norm(p[cp] - np.asarray(gt["projections"][v][cp], float))
+                                            for v, p in auto_pts.items() if cp in p]))
+                         for cp in names if any(cp in p for p in auto_pts.values())}
         if "no-ears" in variants:
             ear_px[str(seed)] = ear_pixel_errors(bare, auto_pts, gt)
         errs = {}
@@ -324,7 +327,7 @@ def main(argv=None) -> int:
                                                    .sum()) for g in list(GROUPS) + ["inner"]}}
     a.out.mkdir(parents=True, exist_ok=True)
     doc = {"variants": variants, "groups": GROUPS, "face_error": res, "cp3d_mm": cp3d, "excess_mm": excess,
-           "one_view_depth_mm": depths, "ear_px": ear_px}
+           "one_view_depth_mm": depths, "ear_px": ear_px, "auto_px": px}
     atomic_write_json(a.out / f"{a.name}.json", doc)
     atomic_write_text(a.out / f"{a.name}.md", report(doc))
     print(report(doc))
@@ -374,6 +377,25 @@ def report(doc: dict) -> str:
             allm = np.mean([np.mean([e for e, _ in per[s].values()]) for s in per])
             gm = [np.mean([per[s][c][0] for s in per for c in per[s] if group_of(c) == g]) for g in list(GROUPS) + ["inner"]]
             L.append(f"| {v} | {allm:.2f} | " + " | ".join(f"{x:.1f}" for x in gm) + " |")
+    px = doc.get("auto_px", {})
+    if px and "auto" in cp3d and "clicked" in cp3d:
+        a3, c3 = cp3d["auto"], cp3d["clicked"]
+        seeds3 = [s for s in a3 if s in c3 and s in px]
+        cps = sorted({c for s in seeds3 for c in a3[s]}, key=lambda c: -np.mean([a3[s][c][0] for s in seeds3
+                                                                               if c in a3[s]]))
+        L += ["", "Per CP, `auto` against `clicked`: the 3D error (mm, mean over the seeds) as the pipeline places it, "
+              "`auto`'s worst seed, its source per seed (t triangulated, o one view + hull, g given: the profile "
+              "rule, p predicted) and its proposals' pixel error (mean over the photographs `--auto` proposes it "
+              "in, then over the seeds; against the true projections); sorted by the `auto` 3D error:", "",
+              "| CP | group | clicked mm | auto mm | auto worst | source | auto px |", "|---|---|---|---|---|---|---|"]
+        for c in cps:
+            e = [a3[s][c][0] for s in seeds3 if c in a3[s]]
+            src = "".join({"one_view_hull": "o"}.get(a3[s][c][1], a3[s][c][1][:1]) for s in seeds3 if c in a3[s])
+            pe = [px[s][c] for s in seeds3 if c in px[s]]
+            L.append(f"| {c} | {group_of(c)} | {np.mean([c3[s][c][0] for s in seeds3 if c in c3[s]]):.1f} | "
+                     f"{np.mean(e):.1f} | {np.max(e):.1f} | {src} | {np.mean(pe):.1f} |" if pe else
+                     f"| {c} | {group_of(c)} | {np.mean([c3[s][c][0] for s in seeds3 if c in c3[s]]):.1f} | "
+                     f"{np.mean(e):.1f} | {np.max(e):.1f} | {src} | - |")
     ex = doc.get("excess_mm", {})
     if ex:
         gs = list(GROUPS) + ["inner"]

@@ -96,5 +96,6 @@ def test_ears_from_outline_moves_the_followers_in_the_photograph_the_ears_moved_
     assert p1["jaw_l"] == p0["jaw_l"] and p1["nasion"] == p0["nasion"]
     want = {"ear_lobe_l", "tragus_l", "jaw_angle_l"} | (set() if clicked else {"neck_l"})
     assert {r["cp"] for r in moved} == want
+    assert {r["cp"] for r in moved if r.get("follows") == "ears"} == want - {"ear_lobe_l", "tragus_l"}
     _, none = ears_from_outline(case, pts, ph, lambda v: np.ones((4, 4), bool), follow={})
     assert {r["cp"] for r in none} == {"ear_lobe_l", "tragus_l"}

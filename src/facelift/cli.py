@@ -221,8 +221,10 @@ def _auto_case(args):
                  f"{', '.join(det.turned)}" if det.turned else "")
               + (f"; {len({o['cp'] for o in det.one_view})} unsure CPs placed from their most confident photograph"
                  if det.one_view else "")
-              + (f"; {len({o['cp'] for o in det.ears})} ear CPs moved to the heights of the frontal photograph's "
-                 "outline" if det.ears else "")
+              + (f"; {len({o['cp'] for o in det.ears if 'follows' not in o})} ear CPs moved to the heights of the "
+                 "frontal photograph's outline" if det.ears else "")
+              + (f" ({len({o['cp'] for o in det.ears if 'follows' in o})} CPs below the ears moved with them)"
+                 if any('follows' in o for o in det.ears) else "")
               + (f"; {len(det.profile)} profile CPs at the depth of the photographs' outlines" if det.profile else "")
               + (f"; left to placement: {', '.join(det.left_to_placement)}" if det.left_to_placement else ""),
               file=sys.stderr)

@@ -200,8 +200,9 @@ class Detections:
         photographs (:func:`reproject_missing`), also in ``points_2d`` and ``confidence``
     silhouette : [{camera, cp, confidence, moved_px}] proposals snapped onto the person's outline in a turned
         photograph (:func:`silhouette_proposals`), also in ``points_2d`` and ``confidence``
-    ears : [{camera, cp, moved_px, frontal}] ``run --auto``'s ear CPs moved to the heights the frontal
-        photograph's outline gives them (:func:`ears_from_outline`)
+    ears : [{camera, cp, moved_px, frontal[, follows]}] ``run --auto``'s ear CPs moved to the heights the frontal
+        photograph's outline gives them (:func:`ears_from_outline`); the jaw angles and the neck's sides that
+        followed them carry ``follows: "ears"`` (:func:`facelift.detection.ears.follow_ears`)
     profile : [{cp, moved_mm, frontal}] ``run --auto``'s profile CPs given at the depth of the photographs'
         outlines along their frontal ray (:func:`profile_from_outline`; in the case's ``points_3d``)
     """
@@ -507,7 +508,7 @@ def ears_from_outline(case, points_2d: dict, photos: dict, person, *, follow=Non
     photograph (:func:`facelift.detection.ears.follow_ears`; ``follow``: base
     -> fraction, default :data:`facelift.detection.ears.FOLLOW`, ``{}``: none).
     Returns ``(points_2d`` with the moved proposals (new dicts), ``[{camera,
-    cp, moved_px, frontal}])``.
+    cp, moved_px, frontal}]``; a follower's entry also has ``follows: "ears"``).
     """
     from facelift.surgery.pipeline import triangulate_case
 
@@ -548,7 +549,7 @@ def ears_from_outline(case, points_2d: dict, photos: dict, person, *, follow=Non
         for cp, uv in ears.follow_ears(points_2d.get(v, {}), p, follow=follow, skip=clicked).items():
             d = float(np.linalg.norm(uv - np.asarray(p[cp], float)))
             p[cp] = [round(float(uv[0]), 2), round(float(uv[1]), 2)]
-            moved.append({"camera": v, "cp": cp, "moved_px": round(d, 2), "frontal": front.camera})
+            moved.append({"camera": v, "cp": cp, "moved_px": round(d, 2), "frontal": front.camera, "follows": "ears"})
     return out, moved
 
 
