@@ -22,6 +22,11 @@
    the ear lobe (``facelift.detection.ears``), and in the 30-degree
    photograph ``run --auto``'s proposals without them and with them
    (``auto_case(ear_outline=...)``) against the true projections.
+6. The jaw angles and the neck's sides following the ears (``python
+   scripts/make_detect_figures.py follow``, seed 2): ``run --auto``'s
+   proposals in both 30-degree photographs without and with
+   ``ears.follow_ears`` (``auto_case(ear_follow=...)``), the ear CPs moved by
+   the frontal outline in both.
 """
 
 from __future__ import annotations
@@ -233,8 +238,48 @@ def ears_figure(path: Path, *, seed: int = 2) -> None:
     plt.close(fig)
 
 
+def follow_figure(path: Path, *, seed: int = 2) -> None:
+    """Figure 6: the jaw angles and the neck's sides following the ear rule (``ears.follow_ears``), seed 2."""
+    import dataclasses
+    import tempfile
+
+    from facelift.capture.synth import capture, write_capture
+    from facelift.detection.detect import auto_case
+    from facelift.io.case import load_case
+
+    cap = capture(seed=seed, voxel=0.02, views=[-60, -30, 0, 30, 60], noise=0.0, ring_photos=False, holdout=False)
+    with tempfile.TemporaryDirectory() as tmp:
+        case = dataclasses.replace(load_case(write_capture(Path(tmp) / "c", cap), require_clicks=False), points_2d={})
+        runs = {on: auto_case(case, ear_follow=on)[0] for on in (False, True)}
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5.6), dpi=120)
+    for ax, (view, side) in zip(axes, (("face_right_30", "_r"), ("face_left_30", "_l"))):
+        cps = [b + side for b in ("tragus", "ear_lobe", "jaw_angle", "neck")]
+        ax.imshow(cap.photos[view])
+        for on, colour in ((False, "r"), (True, "y")):
+            pts = runs[on].points_2d[view]
+            U = np.array([pts[n] for n in cps if n in pts])
+            ax.scatter(U[:, 0], U[:, 1], s=46, facecolors="none", edgecolors=colour, linewidths=1.4, zorder=3)
+        T = np.array([cap.cps["projections"][view][n] for n in cps if n in runs[True].points_2d[view]])
+        ax.scatter(T[:, 0], T[:, 1], marker="x", c="w", s=26, linewidths=1.2, zorder=4)
+        for n in cps:
+            if n in runs[True].points_2d[view]:
+                u, v = cap.cps["projections"][view][n]
+                ax.text(u + 12, v + 4, n, color="w", fontsize=7)
+        ax.set_xlim(150, 870)
+        ax.set_ylim(800, 300)
+        ax.set_axis_off()
+        ax.set_title(f"seed {seed} {view}: jaw angle and neck without (red) and with (yellow)\n"
+                     "following half the ear CPs' move; white: the true projections", fontsize=8)
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)
+
+
 if __name__ == "__main__":
     import sys
+
+    if sys.argv[1:] == ["follow"]:
+        follow_figure(ROOT / "docs/img/detect_follow.png")
+        sys.exit(0)
 
     if sys.argv[1:] == ["ears"]:
         ears_figure(ROOT / "docs/img/detect_ears.png")
