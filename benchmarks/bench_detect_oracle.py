@@ -40,7 +40,9 @@ change at a time:
   ``no-profile``: without the profile CPs at the depth of the outlines
   (``profile_outline=False``, :func:`facelift.detection.detect.profile_from_outline`);
   ``no-outline``: neither (``run --auto`` before both); ``no-follow``: the ear rule without the jaw angles and
-  the neck's sides following the ear CPs (``ear_follow=False``, :func:`facelift.detection.ears.follow_ears`).
+  the neck's sides following the ear CPs (``ear_follow=False``, :func:`facelift.detection.ears.follow_ears`);
+  ``no-forehead``: without the forehead CPs at the heights of the frontal outline (``forehead_outline=False``,
+  :func:`facelift.detection.detect.forehead_from_outline`).
 * ``nose-tri``: the nose tip triangulated from all its proposals instead of
   being left to one photograph when fewer than two are confident.
 * ``front-entry:K[:CP+CP...]``: each CP (or each named CP) left to the
@@ -145,10 +147,10 @@ def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray, auto_
     elif kind == "drop":
         cps = [c for g in arg.split("+") for c in (GROUPS[g] if g in GROUPS else [g])]
         pts = {v: {c: u for c, u in p.items() if c not in cps} for v, p in pts.items()}
-    elif kind in ("no-ears", "no-profile", "no-outline", "no-follow"):
+    elif kind in ("no-ears", "no-profile", "no-outline", "no-follow", "no-forehead"):
         off = {"no-ears": {"ear_outline": False}, "no-profile": {"profile_outline": False},
                "no-outline": {"ear_outline": False, "profile_outline": False},
-               "no-follow": {"ear_follow": False}}[kind]
+               "no-follow": {"ear_follow": False}, "no-forehead": {"forehead_outline": False}}[kind]
         full, _ = auto_case(bare, **off)
         pts = {v: {c: np.asarray(u, float) for c, u in p.items()} for v, p in full.points_2d.items()}
         given = dict(full.points_3d)

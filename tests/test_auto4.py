@@ -99,3 +99,63 @@ def test_ears_from_outline_moves_the_followers_in_the_photograph_the_ears_moved_
     assert {r["cp"] for r in moved if r.get("follows") == "ears"} == want - {"ear_lobe_l", "tragus_l"}
     _, none = ears_from_outline(case, pts, ph, lambda v: np.ones((4, 4), bool), follow={})
     assert {r["cp"] for r in none} == {"ear_lobe_l", "tragus_l"}
+
+
+# --- the forehead CPs' height from the frontal outline (facelift.detection.forehead) ---
+
+from facelift.detection import forehead  # noqa: E402
+from facelift.detection.detect import forehead_from_outline  # noqa: E402
+
+
+def _dome(h=600, w=600, cx=300.0, cy=300.0, r=200.0):
+    """A person mask: a disc of radius ``r`` (the skull's outline) over a body below its centre."""
+    v, u = np.mgrid[0:h, 0:w]
+    return ((u - cx) ** 2 + (v - cy) ** 2 <= r * r) | ((v >= cy) & (np.abs(u - cx) <= r))
+
+
+def test_crown_row_is_the_first_person_row_of_the_column():
+    m = _dome()
+    assert forehead.crown_row(m, 300.0) == 100.0
+    assert forehead.crown_row(m, 299.6) == 100.0  # rounded to the nearest column
+    want = float(np.ceil(300.0 - np.sqrt(200.0 ** 2 - 120.0 ** 2)))  # the disc's first row 120 px off the centre
+    assert forehead.crown_row(m, 420.0) == want
+    assert forehead.crown_row(m, 550.0) is None and forehead.crown_row(m, -3.0) is None  # no person, outside
+
+
+def test_forehead_rows_are_the_fractions_of_the_span_from_the_crown_to_the_base():
+    m = _dome()
+    uv_of = {"nasion": (300.0, 340.0), "brow_mid_l": (380.0, 320.0), "brow_mid_r": (220.0, 320.0)}
+    props = {"forehead": (303.0, 150.0), "forehead_l": (380.0, 170.0), "forehead_r": (220.0, 160.0)}
+    out = forehead.forehead_rows(m, uv_of, props, 300.0)
+    f = {cp: fr for cp, (_, fr) in forehead.FRACTION.items()}
+    np.testing.assert_allclose(out["forehead"], (303.0, 100.0 + f["forehead"] * 240.0))  # the nasion's column
+    top_side = forehead.crown_row(m, 380.0)
+    np.testing.assert_allclose(out["forehead_l"], (380.0, top_side + f["forehead_l"] * (320.0 - top_side)))
+    np.testing.assert_allclose(out["forehead_r"], (220.0, top_side + f["forehead_r"] * (320.0 - top_side)))
+    # a row farther than MAX_MOVE face widths from the proposal is not used (hair, a hat): 300 px face, 30 px
+    far = forehead.forehead_rows(m, uv_of, {"forehead": (300.0, 100.0 + f["forehead"] * 240.0 + 31.0)}, 300.0)
+    assert far == {}
+    # no base, no crown in the column: left out; own fractions
+    assert forehead.forehead_rows(m, {"nasion": (300.0, 340.0)}, {"forehead_l": (380.0, 170.0)}, 300.0) == {}
+    assert forehead.forehead_rows(np.zeros_like(m), uv_of, props, 300.0) == {}
+    own = forehead.forehead_rows(m, uv_of, {"forehead": (300.0, 200.0)}, 300.0,
+                                 fractions={"forehead": ("nasion", 0.5)})
+    np.testing.assert_allclose(own["forehead"], (300.0, 220.0))
+
+
+def test_forehead_from_outline_moves_only_unclicked_frontal_only_proposals():
+    names = ("forehead", "forehead_l", "forehead_r", "nasion", "brow_mid_l", "brow_mid_r")
+    uv = np.array([[300.0, 150.0], [380.0, 170.0], [220.0, 200.0], [300.0, 340.0], [380.0, 320.0], [220.0, 320.0]])
+    front = PhotoDetection("face_front", True, 1.0, 300.0, uv, np.ones(6), np.ones(6, bool))
+    side = PhotoDetection("face_left_30", True, 30.0, 300.0, uv, np.ones(6), np.ones(6, bool))
+    pts = {"face_front": {n: list(u) for n, u in zip(names, uv)}, "face_left_30": {"forehead_r": [250.0, 210.0]}}
+    clicks = {"face_left_30": {"forehead_l": [1.0, 2.0]}}
+    case = _Case({}, clicks, {}, _Template(names))
+    out, moved = forehead_from_outline(case, pts, {"face_front": front, "face_left_30": side}, lambda v: _dome())
+    assert [m["cp"] for m in moved] == ["forehead"]  # forehead_l is clicked, forehead_r has another photograph
+    assert out["face_front"]["forehead"][1] == pytest.approx(100.0 + forehead.FRACTION["forehead"][1] * 240.0)
+    assert out["face_front"]["forehead_l"] == pts["face_front"]["forehead_l"]
+    assert pts["face_front"]["forehead"] == [300.0, 150.0]  # the input is not changed
+    assert forehead_from_outline(case, pts, {"face_front": front}, lambda v: None) == (pts, [])
+    turned = {"face_left_30": side}  # no frontal photograph: nothing
+    assert forehead_from_outline(case, pts, turned, lambda v: _dome()) == (pts, [])

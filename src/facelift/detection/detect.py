@@ -66,7 +66,8 @@ __all__ = ["PhotoDetection", "Detections", "detect_photo", "detect_case", "consi
            "outline_points", "snap_to_outline", "silhouette_proposals", "SILHOUETTE_MIN_YAW_DEG",
            "SILHOUETTE_MAX_CONFIDENCE", "SILHOUETTE_MAX_PX", "AUTO_SILHOUETTE_CONFIDENCE",
            "silhouette_from_placement", "SILHOUETTE_PLACEMENT_MAX_PX", "ears_from_outline", "AUTO_EAR_OUTLINE",
-           "profile_from_outline", "AUTO_PROFILE_OUTLINE", "AUTO_EAR_FOLLOW"]
+           "profile_from_outline", "AUTO_PROFILE_OUTLINE", "AUTO_EAR_FOLLOW", "forehead_from_outline",
+           "AUTO_FOREHEAD_OUTLINE"]
 
 #: confidence scale: an expected error of TAU face widths (about 8 px on a 400 px face) gives confidence 0.61
 TAU = 0.02
@@ -98,6 +99,9 @@ AUTO_EAR_OUTLINE = True
 #: ``run --auto``: the jaw angles and the neck's sides follow the ear CPs of their side (:func:`facelift.detection.
 #: ears.follow_ears`, with :data:`AUTO_EAR_OUTLINE`)
 AUTO_EAR_FOLLOW = True
+#: ``run --auto``: the forehead CPs moved to the heights the frontal photograph's outline gives them
+#: (:func:`forehead_from_outline`)
+AUTO_FOREHEAD_OUTLINE = True
 #: ``run --auto``: the nose tip, subnasale, lips and chin given at the depth along the frontal ray where it enters
 #: the other photographs' keyed persons (:func:`profile_from_outline`)
 AUTO_PROFILE_OUTLINE = True
@@ -205,6 +209,8 @@ class Detections:
         followed them carry ``follows: "ears"`` (:func:`facelift.detection.ears.follow_ears`)
     profile : [{cp, moved_mm, frontal}] ``run --auto``'s profile CPs given at the depth of the photographs'
         outlines along their frontal ray (:func:`profile_from_outline`; in the case's ``points_3d``)
+    forehead : [{camera, cp, moved_px}] ``run --auto``'s forehead CPs moved to the heights the frontal photograph's
+        outline gives them (:func:`forehead_from_outline`)
     """
 
     points_2d: dict
@@ -221,6 +227,7 @@ class Detections:
     silhouette: list = field(default_factory=list)
     ears: list = field(default_factory=list)
     profile: list = field(default_factory=list)
+    forehead: list = field(default_factory=list)
 
     def to_json(self) -> dict:
         return {"points_2d": self.points_2d, "confidence": self.confidence,
@@ -229,7 +236,7 @@ class Detections:
                             "one_run": list(self.one_run), "turned": list(self.turned),
                             "reprojected": self.reprojected, "one_view": self.one_view,
                             "silhouette": self.silhouette, "ears": self.ears,
-                            "profile": self.profile}}
+                            "profile": self.profile, "forehead": self.forehead}}
 
 
 def consistent_views(cameras, points: dict, confidence: dict, *, max_reprojection_px: float = MAX_REPROJECTION_PX,
@@ -550,6 +557,41 @@ def ears_from_outline(case, points_2d: dict, photos: dict, person, *, follow=Non
             d = float(np.linalg.norm(uv - np.asarray(p[cp], float)))
             p[cp] = [round(float(uv[0]), 2), round(float(uv[1]), 2)]
             moved.append({"camera": v, "cp": cp, "moved_px": round(d, 2), "frontal": front.camera, "follows": "ears"})
+    return out, moved
+
+
+def forehead_from_outline(case, points_2d: dict, photos: dict, person) -> tuple[dict, list]:
+    """The forehead CPs moved to the heights the frontal photograph's outline gives them
+    (:mod:`facelift.detection.forehead`).
+
+    The most frontal photograph of ``photos`` (:func:`_frontal`) is read;
+    ``person(camera)`` gives its keyed person mask or None (nothing moved).
+    Each forehead CP that the user clicked in no photograph and that is
+    proposed in the frontal photograph only has that proposal moved to its
+    row (:func:`facelift.detection.forehead.forehead_rows`, the column kept).
+    Returns ``(points_2d`` with the moved proposals (new dicts), ``[{camera,
+    cp, moved_px}])``.
+    """
+    from . import forehead
+
+    out = {v: dict(p) for v, p in points_2d.items()}
+    front = _frontal(photos)
+    if front is None:
+        return out, []
+    mask = person(front.camera)
+    if mask is None:
+        return out, []
+    clicked = {cp for p in case.points_2d.values() for cp in p} | set(case.points_3d)
+    fp = out.get(front.camera, {})
+    todo = {cp: fp[cp] for cp in forehead.FRACTION if cp in fp and cp not in clicked
+            and not any(cp in p for v, p in out.items() if v != front.camera)}
+    names = list(case.template.cp_names)
+    uv_of = {n: front.uv[i] for i, n in enumerate(names) if i < len(front.uv) and np.isfinite(front.uv[i]).all()}
+    moved = []
+    for cp, uv in forehead.forehead_rows(mask, uv_of, todo, front.face_width_px).items():
+        d = float(np.linalg.norm(uv - np.asarray(fp[cp], float)))
+        fp[cp] = [round(float(uv[0]), 2), round(float(uv[1]), 2)]
+        moved.append({"camera": front.camera, "cp": cp, "moved_px": round(d, 2)})
     return out, moved
 
 
@@ -880,7 +922,7 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
               silhouette_confidence: float = AUTO_SILHOUETTE_CONFIDENCE, silhouette_placement: float = 0.0,
               silhouette_cps=None, silhouette_max_px: float = SILHOUETTE_PLACEMENT_MAX_PX,
               ear_outline: bool = AUTO_EAR_OUTLINE, profile_outline: bool = AUTO_PROFILE_OUTLINE,
-              ear_follow: bool = AUTO_EAR_FOLLOW):
+              ear_follow: bool = AUTO_EAR_FOLLOW, forehead_outline: bool = AUTO_FOREHEAD_OUTLINE):
     """``case`` with its CPs detected (``facelift run --auto``): the user's clicks, plus every detection.
 
     A click the user made wins over a detection.  Returns ``(case, detections)``.
@@ -902,7 +944,9 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     seeds 0-4 neither made the face error smaller (benchmarks/results/detect.md, docs/detect.md).
     ``ear_outline``: the tragi and ear lobes the user did not click are moved to the heights the frontal
     photograph's outline gives them (:func:`ears_from_outline`, flagged ``ears``); ``ear_follow``: the jaw angles
-    and the neck's sides follow them (:func:`facelift.detection.ears.follow_ears`).  ``profile_outline``: the
+    and the neck's sides follow them (:func:`facelift.detection.ears.follow_ears`).  ``forehead_outline``: the
+    forehead CPs the user did not click, proposed in the frontal photograph alone, are moved to the heights of the
+    head's outline there (:func:`forehead_from_outline`, flagged ``forehead``).  ``profile_outline``: the
     nose tip, subnasale, lips and chin the user did not click are given (``points_3d``, their proposals dropped)
     at the depth along the frontal ray where it enters the other photographs' outlines
     (:func:`profile_from_outline`, flagged ``profile``).
@@ -958,6 +1002,9 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     if ear_outline:
         merged, moved = _ears_of_case(case, merged, det, person, None if ear_follow else {})
         det = dataclasses.replace(det, ears=moved)
+    if forehead_outline:
+        merged, moved = forehead_from_outline(case, merged, det.photos, person)
+        det = dataclasses.replace(det, forehead=moved)
     given = {}
     if profile_outline:
         given, prof = _profile_of_case(case, merged, det, person)
