@@ -225,6 +225,8 @@ def _auto_case(args):
                  "frontal photograph's outline" if det.ears else "")
               + (f" ({len({o['cp'] for o in det.ears if 'follows' in o})} CPs below the ears moved with them)"
                  if any('follows' in o for o in det.ears) else "")
+              + (f"; {len(det.forehead)} forehead CPs moved to the heights of the head's outline" if det.forehead
+                 else "")
               + (f"; {len(det.profile)} profile CPs at the depth of the photographs' outlines" if det.profile else "")
               + (f"; left to placement: {', '.join(det.left_to_placement)}" if det.left_to_placement else ""),
               file=sys.stderr)
