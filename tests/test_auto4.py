@@ -126,21 +126,18 @@ def test_forehead_rows_are_the_fractions_of_the_span_from_the_crown_to_the_base(
     m = _dome()
     uv_of = {"nasion": (300.0, 340.0), "brow_mid_l": (380.0, 320.0), "brow_mid_r": (220.0, 320.0)}
     props = {"forehead": (303.0, 150.0), "forehead_l": (380.0, 170.0), "forehead_r": (220.0, 160.0)}
-    both = {**forehead.FRACTION, **forehead.MIDLINE_FRACTION}
-    out = forehead.forehead_rows(m, uv_of, props, 300.0, fractions=both)
-    f = {cp: fr for cp, (_, fr) in both.items()}
-    assert set(forehead.forehead_rows(m, uv_of, props, 300.0)) == {"forehead_l", "forehead_r"}  # the default
+    out = forehead.forehead_rows(m, uv_of, props, 300.0)
+    f = {cp: fr for cp, (_, fr) in forehead.FRACTION.items()}
     np.testing.assert_allclose(out["forehead"], (303.0, 100.0 + f["forehead"] * 240.0))  # the nasion's column
     top_side = forehead.crown_row(m, 380.0)
     np.testing.assert_allclose(out["forehead_l"], (380.0, top_side + f["forehead_l"] * (320.0 - top_side)))
     np.testing.assert_allclose(out["forehead_r"], (220.0, top_side + f["forehead_r"] * (320.0 - top_side)))
     # a row farther than MAX_MOVE face widths from the proposal is not used (hair, a hat): 300 px face, 30 px
-    far = forehead.forehead_rows(m, uv_of, {"forehead": (300.0, 100.0 + f["forehead"] * 240.0 + 31.0)}, 300.0,
-                                 fractions=both)
+    far = forehead.forehead_rows(m, uv_of, {"forehead": (300.0, 100.0 + f["forehead"] * 240.0 + 31.0)}, 300.0)
     assert far == {}
     # no base, no crown in the column: left out; own fractions
     assert forehead.forehead_rows(m, {"nasion": (300.0, 340.0)}, {"forehead_l": (380.0, 170.0)}, 300.0) == {}
-    assert forehead.forehead_rows(np.zeros_like(m), uv_of, props, 300.0, fractions=both) == {}
+    assert forehead.forehead_rows(np.zeros_like(m), uv_of, props, 300.0) == {}
     own = forehead.forehead_rows(m, uv_of, {"forehead": (300.0, 200.0)}, 300.0,
                                  fractions={"forehead": ("nasion", 0.5)})
     np.testing.assert_allclose(own["forehead"], (300.0, 220.0))
@@ -148,21 +145,17 @@ def test_forehead_rows_are_the_fractions_of_the_span_from_the_crown_to_the_base(
 
 def test_forehead_from_outline_moves_only_unclicked_frontal_only_proposals():
     names = ("forehead", "forehead_l", "forehead_r", "nasion", "brow_mid_l", "brow_mid_r")
-    uv = np.array([[300.0, 150.0], [380.0, 170.0], [220.0, 160.0], [300.0, 340.0], [380.0, 320.0], [220.0, 320.0]])
+    uv = np.array([[300.0, 150.0], [380.0, 170.0], [220.0, 200.0], [300.0, 340.0], [380.0, 320.0], [220.0, 320.0]])
     front = PhotoDetection("face_front", True, 1.0, 300.0, uv, np.ones(6), np.ones(6, bool))
     side = PhotoDetection("face_left_30", True, 30.0, 300.0, uv, np.ones(6), np.ones(6, bool))
     pts = {"face_front": {n: list(u) for n, u in zip(names, uv)}, "face_left_30": {"forehead_r": [250.0, 210.0]}}
     clicks = {"face_left_30": {"forehead_l": [1.0, 2.0]}}
     case = _Case({}, clicks, {}, _Template(names))
-    photos = {"face_front": front, "face_left_30": side}
-    assert forehead_from_outline(case, pts, photos, lambda v: _dome()) == (pts, [])  # clicked / another photograph
-    alone = {"face_front": pts["face_front"]}
-    out, moved = forehead_from_outline(dataclasses.replace(case, points_2d={}), alone, photos, lambda v: _dome())
-    assert sorted(m["cp"] for m in moved) == ["forehead_l", "forehead_r"]  # the midline is left to the model
-    top = forehead.crown_row(_dome(), 380.0)
-    assert out["face_front"]["forehead_l"][1] == pytest.approx(top + forehead.FRACTION["forehead_l"][1] * (320 - top))
-    assert out["face_front"]["forehead"] == pts["face_front"]["forehead"]
-    assert pts["face_front"]["forehead_l"] == [380.0, 170.0]  # the input is not changed
+    out, moved = forehead_from_outline(case, pts, {"face_front": front, "face_left_30": side}, lambda v: _dome())
+    assert [m["cp"] for m in moved] == ["forehead"]  # forehead_l is clicked, forehead_r has another photograph
+    assert out["face_front"]["forehead"][1] == pytest.approx(100.0 + forehead.FRACTION["forehead"][1] * 240.0)
+    assert out["face_front"]["forehead_l"] == pts["face_front"]["forehead_l"]
+    assert pts["face_front"]["forehead"] == [300.0, 150.0]  # the input is not changed
     assert forehead_from_outline(case, pts, {"face_front": front}, lambda v: None) == (pts, [])
     turned = {"face_left_30": side}  # no frontal photograph: nothing
     assert forehead_from_outline(case, pts, turned, lambda v: _dome()) == (pts, [])

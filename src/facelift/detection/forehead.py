@@ -20,20 +20,12 @@ Rules (the rows are image rows of the frontal photograph):
   of the brow's middle on the CP's side (``brow_mid_l`` / ``_r``), which the
   model places within 3-4 px;
 * the CP's row is ``y_c + f (y_b - y_c)`` with ``f`` from :data:`FRACTION`
-  (the mean of the true CPs' fractions on the synthetic subjects of seeds
-  20-27, made for this and not the tuning ones: 0.18 for both sides, sd
-  0.04-0.05 of a 0.42 face-width span; on the tuning seeds 0-4 0.16-0.18),
-  and its frontal proposal goes to that row, its column kept
+  (the mean of the true CPs' fractions on synthetic subjects, below), and its
+  frontal proposal goes to that row, its column kept
   (:func:`forehead_rows`);
 * a row more than :data:`MAX_MOVE` face widths from the proposal is not
   used (the outline's top is then not the skull: hair, a hat, a cropped
   photograph).
-
-Measured on the tuning seeds 0-4 (against the true projections): the sides
-17.3 -> 10.0 and 15.8 -> 6.9 px; the midline ``forehead``, read down to the
-nasion (:data:`MIDLINE_FRACTION`), 11.8 -> 11.7 px: its fraction differs
-between the two sets of subjects (0.22 against 0.18), so it is left to the
-model (``fractions=``: the caller's own).
 
 Only CPs proposed in the frontal photograph alone are moved (``run --auto``
 places them from it and the visual hull); the surgery then places each on
@@ -45,13 +37,10 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["FRACTION", "MIDLINE_FRACTION", "MAX_MOVE", "crown_row", "forehead_rows"]
+__all__ = ["FRACTION", "MAX_MOVE", "crown_row", "forehead_rows"]
 
 #: CP -> (the base CP whose row ends the span, the CP's fraction of the way from the crown row down to it)
-FRACTION = {"forehead_l": ("brow_mid_l", 0.18), "forehead_r": ("brow_mid_r", 0.18)}
-#: the midline forehead's fraction down to the nasion (own synthetic seeds 20-27: 0.22, sd 0.04; tuning seeds 0-4:
-#: 0.18): not in :data:`FRACTION`, the rule is no nearer than the model there (11.8 -> 11.7 px on seeds 0-4)
-MIDLINE_FRACTION = {"forehead": ("nasion", 0.22)}
+FRACTION = {"forehead": ("nasion", 0.22), "forehead_l": ("brow_mid_l", 0.18), "forehead_r": ("brow_mid_r", 0.18)}
 #: a forehead row farther than this (face widths) from the proposal's row is not used
 MAX_MOVE = 0.1
 
