@@ -20,12 +20,20 @@ Rules (the rows are image rows of the frontal photograph):
   of the brow's middle on the CP's side (``brow_mid_l`` / ``_r``), which the
   model places within 3-4 px;
 * the CP's row is ``y_c + f (y_b - y_c)`` with ``f`` from :data:`FRACTION`
-  (the mean of the true CPs' fractions on synthetic subjects, below), and its
-  frontal proposal goes to that row, its column kept
-  (:func:`forehead_rows`);
+  (the mean of the true CPs' fractions on the synthetic subjects of seeds
+  20-27, made for this, not the tuning ones: 0.22 for the midline, sd 0.04 of
+  a 0.70 face-width span; 0.18 for both sides, sd 0.04-0.05 of 0.42), and its
+  frontal proposal goes to that row, its column kept (:func:`forehead_rows`);
 * a row more than :data:`MAX_MOVE` face widths from the proposal is not
   used (the outline's top is then not the skull: hair, a hat, a cropped
   photograph).
+
+Measured on the tuning seeds 0-4 against the true projections: the sides
+17.3 -> 10.0 and 15.8 -> 6.9 px, the midline 11.8 -> 11.7 px (its fraction
+there is 0.18, not 0.22).  The three move together all the same: they share
+the model's vertical error, and the face follows the external loop as a
+whole; moving the sides alone left seed 9 0.22 mm worse
+(benchmarks/results/detect.md, 2026-12-16 23:45).
 
 Only CPs proposed in the frontal photograph alone are moved (``run --auto``
 places them from it and the visual hull); the surgery then places each on
