@@ -27,6 +27,9 @@
    proposals in both 30-degree photographs without and with
    ``ears.follow_ears`` (``auto_case(ear_follow=...)``), the ear CPs moved by
    the frontal outline in both.
+7. The forehead CPs at the heights of the frontal outline (``python
+   scripts/make_detect_figures.py forehead``, seed 3): ``run --auto``'s
+   frontal proposals without and with ``detect.forehead_from_outline``.
 """
 
 from __future__ import annotations
@@ -274,9 +277,43 @@ def follow_figure(path: Path, *, seed: int = 2) -> None:
     plt.close(fig)
 
 
+def forehead_figure(path: Path, *, seed: int = 3) -> None:
+    """Figure 7: the forehead CPs at the heights of the frontal outline (``forehead_from_outline``), seed 3."""
+    import dataclasses
+    import tempfile
+
+    from facelift.capture.synth import capture, write_capture
+    from facelift.detection.detect import auto_case
+    from facelift.io.case import load_case
+
+    cap = capture(seed=seed, voxel=0.02, views=[-60, -30, 0, 30, 60], noise=0.0, ring_photos=False, holdout=False)
+    with tempfile.TemporaryDirectory() as tmp:
+        case = dataclasses.replace(load_case(write_capture(Path(tmp) / "c", cap), require_clicks=False), points_2d={})
+        runs = {on: auto_case(case, forehead_outline=on)[0] for on in (False, True)}
+    view, cps = "face_front", ("forehead", "forehead_l", "forehead_r")
+    fig, ax = plt.subplots(1, 1, figsize=(6.5, 5.6), dpi=120)
+    ax.imshow(cap.photos[view])
+    for on, colour in ((False, "r"), (True, "y")):
+        pts = runs[on].points_2d[view]
+        U = np.array([pts[n] for n in cps if n in pts])
+        ax.scatter(U[:, 0], U[:, 1], s=46, facecolors="none", edgecolors=colour, linewidths=1.4, zorder=3)
+    T = np.array([cap.cps["projections"][view][n] for n in cps])
+    ax.scatter(T[:, 0], T[:, 1], marker="x", c="w", s=26, linewidths=1.2, zorder=4)
+    ax.set_xlim(250, 780)
+    ax.set_ylim(520, 120)
+    ax.set_axis_off()
+    ax.set_title(f"seed {seed} {view}: the forehead CPs without (red) and with (yellow) the heights\n"
+                 "of the head's outline; white: the true projections", fontsize=8)
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)
+
+
 if __name__ == "__main__":
     import sys
 
+    if sys.argv[1:] == ["forehead"]:
+        forehead_figure(ROOT / "docs/img/detect_forehead.png")
+        sys.exit(0)
     if sys.argv[1:] == ["follow"]:
         follow_figure(ROOT / "docs/img/detect_follow.png")
         sys.exit(0)
