@@ -15,6 +15,10 @@ change at a time:
 * ``true-outer-kept``: as ``true-outer``, with clicks only in the photographs
   ``--auto`` uses (those turned 45 degrees or less): what a user clicking the
   external loop on the annotation page, after detection, would give.
+* ``true:G[+G...]`` / ``kept:G[+G...]``: as ``true-outer`` / ``true-outer-kept`` for the named groups
+  (``neck``, ``ear``, ``jaw``, ``forehead``) or single CPs only: how much of the gap each group carries.
+* ``drop:G[+G...]``: the named groups' or CPs' detections removed, so the pipeline predicts them from the
+  template and the other CPs (``place_cps``).
 * ``true2d-one``: each external-loop CP that ``--auto`` leaves to one
   photograph keeps that photograph only, with the click there: its lateral
   error gone, its depth still the pipeline's one-view placement
@@ -35,7 +39,10 @@ change at a time:
   :func:`facelift.detection.detect.ears_from_outline`; on by default);
   ``no-profile``: without the profile CPs at the depth of the outlines
   (``profile_outline=False``, :func:`facelift.detection.detect.profile_from_outline`);
-  ``no-outline``: neither (``run --auto`` before both).
+  ``no-outline``: neither (``run --auto`` before both); ``no-follow``: the ear rule without the jaw angles and
+  the neck's sides following the ear CPs (``ear_follow=False``, :func:`facelift.detection.ears.follow_ears`);
+  ``no-forehead``: without the forehead CPs at the heights of the frontal outline (``forehead_outline=False``,
+  :func:`facelift.detection.detect.forehead_from_outline`).
 * ``nose-tri``: the nose tip triangulated from all its proposals instead of
   being left to one photograph when fewer than two are confident.
 * ``front-entry:K[:CP+CP...]``: each CP (or each named CP) left to the
@@ -124,20 +131,26 @@ def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray, auto_
     given = dict(auto_given or {})
     if kind == "clicked":
         return case, {}
-    if kind in ("true-outer", "true-inner", "true-outer-kept"):
-        cps = [n for n in names if n not in OUTER] if kind == "true-inner" else OUTER
+    if kind in ("true-outer", "true-inner", "true-outer-kept", "true", "kept"):
+        cps = ([n for n in names if n not in OUTER] if kind == "true-inner" else
+               [c for g in arg.split("+") for c in (GROUPS[g] if g in GROUPS else [g])] if kind in ("true", "kept")
+               else OUTER)
         given = {n: X for n, X in given.items() if n not in cps}
         kept = {v for v, p in auto_pts.items() if p}  # the photographs --auto did not leave out
         pts = {v: {c: u for c, u in p.items() if c not in cps} for v, p in pts.items()}
         for v, p in clicks.items():
-            if kind == "true-outer-kept" and v not in kept:
+            if kind in ("true-outer-kept", "kept") and v not in kept:
                 continue
             for c in cps:
                 if c in p:
                     pts.setdefault(v, {})[c] = np.asarray(p[c], float)
-    elif kind in ("no-ears", "no-profile", "no-outline"):
+    elif kind == "drop":
+        cps = [c for g in arg.split("+") for c in (GROUPS[g] if g in GROUPS else [g])]
+        pts = {v: {c: u for c, u in p.items() if c not in cps} for v, p in pts.items()}
+    elif kind in ("no-ears", "no-profile", "no-outline", "no-follow", "no-forehead"):
         off = {"no-ears": {"ear_outline": False}, "no-profile": {"profile_outline": False},
-               "no-outline": {"ear_outline": False, "profile_outline": False}}[kind]
+               "no-outline": {"ear_outline": False, "profile_outline": False},
+               "no-follow": {"ear_follow": False}, "no-forehead": {"forehead_outline": False}}[kind]
         full, _ = auto_case(bare, **off)
         pts = {v: {c: np.asarray(u, float) for c, u in p.items()} for v, p in full.points_2d.items()}
         given = dict(full.points_3d)
@@ -276,7 +289,7 @@ def main(argv=None) -> int:
     from facelift.io.case import load_case
 
     variants = a.variants.split(",")
-    res, cp3d, excess, depths, ear_px = {}, {}, {}, {}, {}
+    res, cp3d, excess, depths, ear_px, px = {}, {}, {}, {}, {}, {}
     for seed in [int(s) for s in a.seeds.split(",")]:
         d = b.capture(a.work, seed)
         case = load_case(d / "case.json")
@@ -288,6 +301,9 @@ def main(argv=None) -> int:
         auto_pts = {v: {cp: np.asarray(uv, float) for cp, uv in q.items()} for v, q in auto.points_2d.items()}
         auto_given = dict(auto.points_3d)
         depths[str(seed)] = one_view_depths(case, auto_pts, X_true, auto_given)
+        px[str(seed)] = {cp: float(np.mean([np.linalg.norm(p[cp] - np.asarray(gt["projections"][v][cp], float))
+                                            for v, p in auto_pts.items() if cp in p]))
+                         for cp in names if any(cp in p for p in auto_pts.values())}
         if "no-ears" in variants:
             ear_px[str(seed)] = ear_pixel_errors(bare, auto_pts, gt)
         errs = {}
@@ -313,7 +329,7 @@ def main(argv=None) -> int:
                                                    .sum()) for g in list(GROUPS) + ["inner"]}}
     a.out.mkdir(parents=True, exist_ok=True)
     doc = {"variants": variants, "groups": GROUPS, "face_error": res, "cp3d_mm": cp3d, "excess_mm": excess,
-           "one_view_depth_mm": depths, "ear_px": ear_px}
+           "one_view_depth_mm": depths, "ear_px": ear_px, "auto_px": px}
     atomic_write_json(a.out / f"{a.name}.json", doc)
     atomic_write_text(a.out / f"{a.name}.md", report(doc))
     print(report(doc))
@@ -363,6 +379,25 @@ def report(doc: dict) -> str:
             allm = np.mean([np.mean([e for e, _ in per[s].values()]) for s in per])
             gm = [np.mean([per[s][c][0] for s in per for c in per[s] if group_of(c) == g]) for g in list(GROUPS) + ["inner"]]
             L.append(f"| {v} | {allm:.2f} | " + " | ".join(f"{x:.1f}" for x in gm) + " |")
+    px = doc.get("auto_px", {})
+    if px and "auto" in cp3d and "clicked" in cp3d:
+        a3, c3 = cp3d["auto"], cp3d["clicked"]
+        seeds3 = [s for s in a3 if s in c3 and s in px]
+        cps = sorted({c for s in seeds3 for c in a3[s]}, key=lambda c: -np.mean([a3[s][c][0] for s in seeds3
+                                                                               if c in a3[s]]))
+        L += ["", "Per CP, `auto` against `clicked`: the 3D error (mm, mean over the seeds) as the pipeline places it, "
+              "`auto`'s worst seed, its source per seed (t triangulated, o one view + hull, g given: the profile "
+              "rule, p predicted) and its proposals' pixel error (mean over the photographs `--auto` proposes it "
+              "in, then over the seeds; against the true projections); sorted by the `auto` 3D error:", "",
+              "| CP | group | clicked mm | auto mm | auto worst | source | auto px |", "|---|---|---|---|---|---|---|"]
+        for c in cps:
+            e = [a3[s][c][0] for s in seeds3 if c in a3[s]]
+            src = "".join({"one_view_hull": "o"}.get(a3[s][c][1], a3[s][c][1][:1]) for s in seeds3 if c in a3[s])
+            pe = [px[s][c] for s in seeds3 if c in px[s]]
+            L.append(f"| {c} | {group_of(c)} | {np.mean([c3[s][c][0] for s in seeds3 if c in c3[s]]):.1f} | "
+                     f"{np.mean(e):.1f} | {np.max(e):.1f} | {src} | {np.mean(pe):.1f} |" if pe else
+                     f"| {c} | {group_of(c)} | {np.mean([c3[s][c][0] for s in seeds3 if c in c3[s]]):.1f} | "
+                     f"{np.mean(e):.1f} | {np.max(e):.1f} | {src} | - |")
     ex = doc.get("excess_mm", {})
     if ex:
         gs = list(GROUPS) + ["inner"]
