@@ -1041,4 +1041,7 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     raw = dict(case.raw) if isinstance(case.raw, dict) else {}
     if given:  # the report tells them apart from the user's own points_3d (pipeline.cp_sources)
         raw["points_3d_sources"] = {**raw.get("points_3d_sources", {}), **{cp: "profile" for cp in given}}
+    # and the photo figures the detected CPs from the user's clicks (viz.report._photos_of)
+    raw["points_2d_detected"] = {v: sorted(cp for cp in p if cp not in (case.points_2d.get(v) or {}))
+                                 for v, p in p2.items()}
     return dataclasses.replace(case, points_2d=p2, points_3d=points_3d, raw=raw), det

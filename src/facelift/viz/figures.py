@@ -299,6 +299,7 @@ def before_after_figure(path, *, before: Mesh | None, after: Mesh, face_kind=Non
 # ---------------------------------------------------------------- photographs
 
 _CLICK, _REPROJ, _JOIN = "#22c55e", "#e11d48", "#ffd33d"
+_DETECT = "#2563eb"  # a CP the landmark model proposed (``run --auto``), not a click
 
 
 def _photo_pixels(image_path, camera) -> np.ndarray:
@@ -408,8 +409,9 @@ def _label_offsets(names, P: np.ndarray, sizes, *, marker_r: float, pad: float =
     return out
 
 
-def _draw_photo_marks(cv: Canvas, clicked: dict, reprojected: dict, to_px, *, crop: bool) -> None:
-    """Join lines, clicked circles, reprojected crosses and the CP names (with a white halo).
+def _draw_photo_marks(cv: Canvas, clicked: dict, reprojected: dict, to_px, *, crop: bool, detected=()) -> None:
+    """Join lines, clicked circles (blue for the ``detected`` CPs), reprojected crosses and the CP names (with a
+    white halo).
 
     A label placed away from its marker gets a thin leader line to it.
     """
@@ -421,8 +423,9 @@ def _draw_photo_marks(cv: Canvas, clicked: dict, reprojected: dict, to_px, *, cr
     for n in Rn:
         mk.line(to_px(clicked[n]), to_px(reprojected[n]), _JOIN, px(1.2))
     ms = 9 if crop else 6  # marker size, points
-    for c in C:
-        mk.circle(c, px(ms) / 2, _CLICK, px(1.8))
+    detected = set(detected)
+    for n, c in zip(names, C):
+        mk.circle(c, px(ms) / 2, _DETECT if n in detected else _CLICK, px(1.8))
     for n in Rn:
         mk.cross(to_px(reprojected[n]), px(ms * np.sqrt(0.9)) / 2, _REPROJ, px(1.8))  # area 0.9 of the circle's
     fs = 8.0 if len(names) <= 20 else 7.0
@@ -439,10 +442,12 @@ def _draw_photo_marks(cv: Canvas, clicked: dict, reprojected: dict, to_px, *, cr
                 halo=px(1.3))
 
 
-def _draw_marker_legend(cv: Canvas, *, with_reprojected: bool, ms: float) -> None:
-    """The lower-left legend of the photo: a hollow circle "clicked", a cross "reprojected"."""
+def _draw_marker_legend(cv: Canvas, *, with_reprojected: bool, ms: float, clicked: bool = True,
+                        detected: bool = False) -> None:
+    """The lower-left legend of the photo: a hollow circle "clicked" (and/or "detected"), a cross "reprojected"."""
     fs = 9.0
-    rows = [("clicked", "circle")] + ([("reprojected", "cross")] if with_reprojected else [])
+    rows = (([("clicked", "circle")] if clicked or not detected else []) + ([("detected", "detect")] if detected else [])
+            + ([("reprojected", "cross")] if with_reprojected else []))
     line = px(fs) * 1.45
     bw = 20 + px(fs) * 1.6 + max(cv.text_size(t, fs)[0] for t, _ in rows)
     bh = line * len(rows) + 10
@@ -452,8 +457,8 @@ def _draw_marker_legend(cv: Canvas, *, with_reprojected: bool, ms: float) -> Non
     mk = cv.marks(0, 0, *cv.size)
     for i, (_, kind) in enumerate(rows):
         c = (x0 + 8 + px(fs) * 0.8, y0 + 5 + line * (i + 0.5))
-        if kind == "circle":
-            mk.circle(c, px(ms) / 2, _CLICK, px(1.8))
+        if kind in ("circle", "detect"):
+            mk.circle(c, px(ms) / 2, _CLICK if kind == "circle" else _DETECT, px(1.8))
         else:
             mk.cross(c, px(ms * np.sqrt(0.9)) / 2, _REPROJ, px(1.8))
     mk.done()
@@ -461,8 +466,13 @@ def _draw_marker_legend(cv: Canvas, *, with_reprojected: bool, ms: float) -> Non
         cv.text(x0 + 12 + px(fs) * 1.6, y0 + 5 + line * (i + 0.5), text, fs, color=_INK, anchor="lm")
 
 
-def _photo_title(name: str, n_clicked: int, err: np.ndarray) -> str:
-    title = f"{name}: {n_clicked} clicked CPs"
+def _photo_title(name: str, n_clicked: int, err: np.ndarray, n_detected: int = 0) -> str:
+    if n_detected == 0:
+        title = f"{name}: {n_clicked} clicked CPs"
+    elif n_detected == n_clicked:
+        title = f"{name}: {n_clicked} detected CPs"
+    else:
+        title = f"{name}: {n_clicked} CPs ({n_clicked - n_detected} clicked, {n_detected} detected)"
     if len(err):
         rms = float(np.sqrt(np.mean(err ** 2)))
         title += f", reprojection error RMS {rms:.2f} px, max {err.max():.2f} px"
@@ -470,7 +480,7 @@ def _photo_title(name: str, n_clicked: int, err: np.ndarray) -> str:
 
 
 def _compose_photo(img: np.ndarray, box, crop: bool, *, name: str, clicked: dict, reprojected: dict,
-                   width_px: int) -> Canvas:
+                   width_px: int, detected=()) -> Canvas:
     """The photo (or its crop) with the marks at 86% of the width, a thumbnail at the right, the title below."""
     x0, x1, y0, y1 = box
     aspect = (y1 - y0) / (x1 - x0)
@@ -485,13 +495,15 @@ def _compose_photo(img: np.ndarray, box, crop: bool, *, name: str, clicked: dict
     def to_px(uv):  # photo pixel (centre convention) -> display pixel centre
         return ((uv[0] - x0) * s - 0.5, (uv[1] - y0) * s - 0.5)
 
-    _draw_photo_marks(main, clicked, reprojected, to_px, crop=crop)
-    _draw_marker_legend(main, with_reprojected=any(n in reprojected for n in clicked), ms=9 if crop else 6)
+    detected = [n for n in clicked if n in set(detected)]
+    _draw_photo_marks(main, clicked, reprojected, to_px, crop=crop, detected=detected)
+    _draw_marker_legend(main, with_reprojected=any(n in reprojected for n in clicked), ms=9 if crop else 6,
+                        clicked=len(detected) < len(clicked), detected=bool(detected))
     cv.paste(main.image, 0, top)
     cv.rect(0, top, main_w - 1, top + main_h - 1, outline="#000000")
     Rn = [n for n in clicked if n in reprojected]
     err = np.array([np.linalg.norm(np.subtract(reprojected[n], clicked[n])) for n in Rn]) if Rn else np.zeros(0)
-    cv.text(10, cv.size[1] - 30, _photo_title(name, len(clicked), err), 11, color=_INK, anchor="ls")
+    cv.text(10, cv.size[1] - 30, _photo_title(name, len(clicked), err, len(detected)), 11, color=_INK, anchor="ls")
     _draw_thumbnail(cv, img, box if crop else None, x=int(round(0.865 * width_px)), w=int(round(0.13 * width_px)),
                     bottom=cv.size[1] - bottom, height=0.3 * cv.size[1])
     return cv
@@ -521,8 +533,9 @@ def _draw_thumbnail(cv: Canvas, img: np.ndarray, box, *, x: int, w: int, bottom:
 
 
 def photo_figure(path, *, name: str, image_path=None, camera=None, clicked: dict, reprojected: dict,
-                 width_px: int = 960) -> Path:
-    """A photograph with its clicked CPs (hollow green circles) and their reprojections (red crosses).
+                 width_px: int = 960, detected=()) -> Path:
+    """A photograph with its clicked CPs (hollow green circles; blue: the ``detected`` ones, ``run --auto``'s
+    landmark model's) and their reprojections (red crosses).
 
     ``clicked`` / ``reprojected``: CP name -> (u, v) pixels (OpenCV: (0, 0) is
     the centre of the top-left pixel).  A thin line joins each click to its
@@ -531,12 +544,12 @@ def photo_figure(path, *, name: str, image_path=None, camera=None, clicked: dict
     resampled; the crop box is drawn on a thumbnail of the whole photo).
     """
     cv = photo_canvas(name=name, image_path=image_path, camera=camera, clicked=clicked, reprojected=reprojected,
-                      width_px=width_px)
+                      width_px=width_px, detected=detected)
     return cv.png(Path(path), compress_level=PNG_LEVEL)
 
 
 def photo_canvas(*, name: str, image_path=None, camera=None, clicked: dict, reprojected: dict,
-                 width_px: int = 960) -> Canvas:
+                 width_px: int = 960, detected=()) -> Canvas:
     """The :class:`~facelift.viz.canvas.Canvas` of :func:`photo_figure` (not written)."""
     img = _photo_pixels(image_path, camera)
     H, W = img.shape[:2]
@@ -544,7 +557,8 @@ def photo_canvas(*, name: str, image_path=None, camera=None, clicked: dict, repr
     pts = np.array([clicked[n] for n in names] + [reprojected[n] for n in names if n in reprojected],
                    float).reshape(-1, 2)
     box, crop = _photo_crop(pts, W, H)
-    return _compose_photo(img, box, crop, name=name, clicked=clicked, reprojected=reprojected, width_px=width_px)
+    return _compose_photo(img, box, crop, name=name, clicked=clicked, reprojected=reprojected, width_px=width_px,
+                          detected=detected)
 
 
 # ---------------------------------------------------------------- error heat map
@@ -714,7 +728,7 @@ def _photo_signature(ph: dict) -> tuple:
     path = ph.get("image_path")
     return (str(ph["name"]), None if path is None else str(path), tuple((ph.get("clicked") or {}).items()),
             tuple((ph.get("reprojected") or {}).items()),
-            None if cam is None else (int(cam.width), int(cam.height)))
+            None if cam is None else (int(cam.width), int(cam.height)), tuple(sorted(ph.get("detected") or ())))
 
 
 def photo_figures_ahead(photos) -> dict[str, tuple[tuple, bytes]]:
@@ -728,7 +742,8 @@ def photo_figures_ahead(photos) -> dict[str, tuple[tuple, bytes]]:
 
     return {_photo_key(ph): (_photo_signature(ph), png_bytes(
         np.asarray(photo_canvas(name=str(ph["name"]), image_path=ph.get("image_path"), camera=ph.get("camera"),
-                                clicked=ph.get("clicked") or {}, reprojected=ph.get("reprojected") or {}).image),
+                                clicked=ph.get("clicked") or {}, reprojected=ph.get("reprojected") or {},
+                                detected=ph.get("detected") or ()).image),
         compress_level=PNG_LEVEL)) for ph in photos or ()}
 
 
@@ -791,7 +806,8 @@ def figures(outdir, *, before: Mesh | None, after: Mesh, face_kind=None, up=(0, 
             out[key] = outdir / f"fig_{key}.png"
             continue
         write(key, photo_canvas(name=str(ph["name"]), image_path=ph.get("image_path"), camera=ph.get("camera"),
-                                clicked=ph.get("clicked") or {}, reprojected=ph.get("reprojected") or {}))
+                                clicked=ph.get("clicked") or {}, reprojected=ph.get("reprojected") or {},
+                                detected=ph.get("detected") or ()))
     if error_maps is not None:
         em = dict(error_maps)
         gt = em.pop("gt", None)
