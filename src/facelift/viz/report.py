@@ -501,7 +501,8 @@ def _photos_of(res) -> list[dict]:
         img = cam.image
         if img is not None and not Path(img).is_absolute():
             img = case.dir / img
-        detected = ((case.raw or {}).get("points_2d_detected") or {}).get(name, ()) if isinstance(case.raw, dict) else ()
+        raw = getattr(case, "raw", None)
+        detected = (raw.get("points_2d_detected") or {}).get(name, ()) if isinstance(raw, dict) else ()
         out.append({"name": name, "image_path": img, "camera": cam, "clicked": clicked, "reprojected": reproj,
                     "detected": tuple(n for n in detected if n in clicked)})
     return out
