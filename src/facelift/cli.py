@@ -461,6 +461,15 @@ def _check_synth_args(args) -> None:
     check_output_dir(args.outdir, inputs=[("the subject file", args.subject)] if args.subject else ())
 
 
+def _parse_turn(text: str):
+    """``--turn YAW,PITCH`` -> (yaw, pitch) degrees (InputError naming the option otherwise)."""
+    try:
+        yaw, pitch = (float(x) for x in text.split(","))
+    except ValueError:
+        raise InputError(f"synth: --turn {text!r}: expected YAW,PITCH in degrees, e.g. 25,15") from None
+    return yaw, pitch
+
+
 def cmd_synth(args) -> int:
     from facelift.capture.synth import synthesize, synthesize_many
 
@@ -471,6 +480,8 @@ def cmd_synth(args) -> int:
         kw.update(ring_photos=False, holdout=False)
     if getattr(args, "distortion", None):
         kw["distortion"] = args.distortion
+    if getattr(args, "turn", None):
+        kw["turn"] = _parse_turn(args.turn)
     if args.views:
         kw["views"] = [float(v) for v in args.views.split(",")]
     if args.subject:
@@ -790,6 +801,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--distortion", metavar="K1,K2,P1,P2[,K3]|PRESET",
                    help="photograph the face through a lens with this OpenCV distortion (also written in case.json; "
                         "clicks and ground-truth projections are distorted pixels), or a preset: mild, strong")
+    s.add_argument("--turn", metavar="YAW,PITCH", default=None,
+                   help="turn the head against the body by YAW degrees (about the vertical) and PITCH (+: chin "
+                        "down) before the capture, blended over the neck (default: facing the body's way)")
     s.add_argument("--min-views", type=int, default=None, metavar="N",
                    help="refuse when a CP is clicked in fewer than N photographs (default: write the case whenever "
                         "facelift can place its CPs, which needs 4 CPs seen in two photographs, spread over the face)")

@@ -543,3 +543,36 @@ def head_bumps(vertices: np.ndarray, seed: int, amplitude: float, *, count: int 
         d2 = np.einsum("ij,ij->i", V - c, V - c)
         out += (ak * np.exp(-d2 / (2.0 * rk * rk)))[:, None] * n
     return out
+
+
+def head_turn(vertices: np.ndarray, throat: int, yaw_deg: float, pitch_deg: float) -> np.ndarray:
+    """The head turned against the body: yaw about the MakeHuman ``y`` axis, pitch about ``x`` (+: chin down).
+
+    The rotation is blended over the neck with a smoothstep weight of the height, from 0 at 7.5 cm below the
+    throat CP's vertex (the clavicles) to 1 at 1.5 cm above it (the jaw), about a pivot 2 cm below the throat
+    on the neck's axis (the mean depth of the neck's section there): the head above moves rigidly, the body
+    below stays, the neck between bends.  Ported from the independent trial 12 generator
+    (``/tmp/trial12/gen/gen.py``, ``head_turn``), which found the case (issue: predicted CPs' sigma under a
+    pitched head, ``benchmarks/results/pitch.md``).  Not in the paper, whose subjects face the cameras.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float, :func:`subject_vertices` (decimetres, MakeHuman frame: y up, z front)
+    throat : the vertex index of the throat CP
+    yaw_deg, pitch_deg : degrees
+
+    Returns
+    -------
+    (n, 3) float, decimetres
+    """
+    from scipy.spatial.transform import Rotation
+
+    V = np.asarray(vertices, float)
+    yt = float(V[int(throat), 1])
+    y0, y1 = yt - 0.75, yt + 0.15
+    sl = (np.abs(V[:, 1] - (yt - 0.2)) < 0.05) & (np.abs(V[:, 0]) < 0.8)
+    piv = np.array([0.0, yt - 0.2, float(V[sl, 2].mean()) if sl.any() else 0.0])
+    x = np.clip((V[:, 1] - y0) / (y1 - y0), 0.0, 1.0)
+    w = x * x * (3.0 - 2.0 * x)
+    R = Rotation.from_euler("yx", np.c_[w * np.radians(yaw_deg), w * np.radians(pitch_deg)]).as_matrix()
+    return np.einsum("nij,nj->ni", R, V - piv) + piv

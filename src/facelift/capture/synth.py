@@ -467,6 +467,19 @@ class _Laps:
         self._t0 = t1
 
 
+def _check_turn(turn):
+    """``(yaw, pitch)`` degrees as floats, None for no turn (or 0, 0); InputError beyond 60 degrees or not finite."""
+    if turn is None:
+        return None
+    try:
+        yaw, pitch = (float(x) for x in turn)
+    except (TypeError, ValueError):
+        raise InputError(f"synth: turn must be YAW,PITCH degrees, got {turn!r}") from None
+    if not (np.isfinite(yaw) and np.isfinite(pitch)) or abs(yaw) > 60 or abs(pitch) > 60:
+        raise InputError(f"synth: turn must be two finite angles within 60 degrees, got {turn!r}")
+    return None if yaw == 0 and pitch == 0 else (yaw, pitch)
+
+
 def _check_options(*, units, noise, voxel, hull, mc_method, bumps, views) -> list[float]:
     """Refuse bad options (InputError) before any work; the face view azimuths, degrees."""
     if units not in UNITS:
@@ -491,20 +504,25 @@ def _check_options(*, units, noise, voxel, hull, mc_method, bumps, views) -> lis
     return views
 
 
-def _subject(seed, params, bumps, template):
+def _subject(seed, params, bumps, template, turn=None):
     """The person and the template: ``params``, all MakeHuman vertices (dm), the body mesh (MakeHuman
-    frame, metres), the template and ``(c,)`` the MakeHuman body vertex of each template CP."""
+    frame, metres), the template and ``(c,)`` the MakeHuman body vertex of each template CP.  ``turn``:
+    ``(yaw, pitch)`` degrees, the head turned against the body (:func:`facelift.capture.subjects.head_turn`)."""
     params = subjects.random_params(seed) if params is None else subjects.validate_params(params)
     V_full = subjects.subject_vertices(params)
     if bumps > 0:
         V_full = V_full + subjects.head_bumps(V_full, seed, bumps)
-    body_mh = subjects.subject_body(params, vertices=V_full)
     tpl = load_template(template)
     if tpl.source_vertex is None:
         raise InputError(f"synth: template {template!r} has no source vertices (cannot place true CPs)")
     cp_src = np.asarray(tpl.source_vertex)[np.asarray(tpl.cp_vertex)]
     if cp_src.max() >= mh.BODY_VERTICES:
         raise InputError(f"synth: template {template!r} has a CP off the MakeHuman body")
+    if turn is not None and any(turn):
+        if "throat" not in tpl.cp_names:
+            raise InputError(f"synth: template {template!r} has no throat CP to turn the head about")
+        V_full = subjects.head_turn(V_full, int(cp_src[list(tpl.cp_names).index("throat")]), *turn)
+    body_mh = subjects.subject_body(params, vertices=V_full)
     return params, V_full, body_mh, tpl, cp_src
 
 
@@ -653,7 +671,7 @@ def _cps_json(cams, clicks, exact, cps, cp_src, cp_names, *, units, template, sc
 
 
 def _studio_json(studio: _Studio, ring, metrics, *, units, seed, scale, voxel, smooth_iterations, views,
-                 image_size, hull, mc_method, bumps, distortion=None) -> dict:
+                 image_size, hull, mc_method, bumps, distortion=None, turn=None) -> dict:
     """``ground_truth/studio.json``: frame transform, ring cameras, capture options, VH metrics."""
     out = {
         "units": units,
@@ -676,6 +694,8 @@ def _studio_json(studio: _Studio, ring, metrics, *, units, seed, scale, voxel, s
         out["bumps_m"] = float(bumps)
     if distortion is not None:
         out["distortion"] = [float(d) for d in distortion]
+    if turn is not None:
+        out["head_turn_deg"] = {"yaw": float(turn[0]), "pitch": float(turn[1])}
     return out
 
 
@@ -745,7 +765,7 @@ def capture(*, seed: int = 0, params: dict | None = None, voxel: float = 0.008, 
             units: str = "m", image_size: int = 1024, n_ring: int = 12, smooth_iterations: int = 10,
             template: str = "makehuman", hull: str = "taubin", mc_method: str = "lewiner", bumps: float = 0.0,
             min_views: int | None = None, ring_photos: bool = True, holdout: bool = True,
-            distortion=None) -> Capture:
+            distortion=None, turn=None) -> Capture:
     """One synthetic case with ground truth, computed and not written (:func:`write_capture` writes it).
 
     The parameters are those of :func:`synthesize`, which is ``capture`` then
@@ -761,7 +781,8 @@ def capture(*, seed: int = 0, params: dict | None = None, voxel: float = 0.008, 
     scale = 1.0 / UNITS[units]
     lap = _Laps()
     # 1. the person
-    params, V_full, body_mh, tpl, cp_src = _subject(seed, params, bumps, template)
+    turn = _check_turn(turn)
+    params, V_full, body_mh, tpl, cp_src = _subject(seed, params, bumps, template, turn)
     lap("subject")
     # 2. studio frame, 3. VH from a ring of cameras
     studio = _place_in_studio(seed, body_mh, cp_src)
@@ -792,7 +813,7 @@ def capture(*, seed: int = 0, params: dict | None = None, voxel: float = 0.008, 
         params=params,
         studio=_studio_json(studio, ring, metrics, units=units, seed=seed, scale=scale, voxel=voxel,
                             smooth_iterations=smooth_iterations, views=views, image_size=image_size, hull=hull,
-                            mc_method=mc_method, bumps=bumps, distortion=dist),
+                            mc_method=mc_method, bumps=bumps, distortion=dist, turn=turn),
         seed=int(seed),
         units=units,
         timings_s=lap.times,
@@ -822,7 +843,7 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
                noise: float = 1.0, units: str = "m", image_size: int = 1024, n_ring: int = 12,
                smooth_iterations: int = 10, template: str = "makehuman", hull: str = "taubin",
                mc_method: str = "lewiner", bumps: float = 0.0, min_views: int | None = None, ring_photos: bool = True,
-               holdout: bool = True, distortion=None) -> dict:
+               holdout: bool = True, distortion=None, turn=None) -> dict:
     """Write one synthetic case with ground truth to ``outdir``.
 
     Parameters
@@ -873,6 +894,9 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
         name (:data:`facelift.capture.lens.DISTORTION_PRESETS`): their photographs are rendered through that lens,
         ``case.json`` has it in each camera's ``dist``, and the clicks and true projections are distorted pixels.
         Default: none (the ring, which carves the VH, never has any).
+    turn : (yaw, pitch) degrees, optional
+        The head turned against the body before the capture (pitch +: chin down), blended over the neck
+        (:func:`facelift.capture.subjects.head_turn`); the ground truth is the turned person.  Default: none.
 
     Returns
     -------
@@ -898,7 +922,7 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     cap = capture(seed=seed, params=params, voxel=voxel, views=views, noise=noise, units=units, image_size=image_size,
                   n_ring=n_ring, smooth_iterations=smooth_iterations, template=template, hull=hull,
                   mc_method=mc_method, bumps=bumps, min_views=min_views, ring_photos=ring_photos, holdout=holdout,
-                  distortion=distortion)
+                  distortion=distortion, turn=turn)
     t0 = time.perf_counter()
     case_path = write_capture(outdir, cap)
     timings = {**cap.timings_s, "write": round(time.perf_counter() - t0, 3)}

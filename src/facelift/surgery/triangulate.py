@@ -41,7 +41,7 @@ from facelift.io.case import MIN_ANCHORS, MIN_SPAN, placement_shortfall
 
 __all__ = ["inconsistent_cameras", "Triangulation", "SOURCES", "triangulate_dlt", "refine_points", "triangulate_cps", "triangulation_angles",
            "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "depth_from_surface", "click_rays", "hull_standoff", "into_hull", "place_cps",
-           "outside_hull", "predicted_sd", "ray_depth_profile", "level_depth", "level_sigma", "similarity_with_rays", "standoff_sd",
+           "outside_hull", "predicted_sd", "prediction_spread", "predicted_warnings", "ray_depth_profile", "level_depth", "level_sigma", "similarity_with_rays", "standoff_sd",
            "placement_shortfall", "MIN_ANCHORS", "MIN_SPAN"]
 
 #: Where a CP's 3D position comes from (``Triangulation.source``).
@@ -584,7 +584,7 @@ def similarity_with_rays(T_points: np.ndarray, X_points: np.ndarray, T_rays: np.
 
 
 def fit_template_predictor(template_anchor: np.ndarray, person_anchor: np.ndarray, *, method: str = "rbf",
-                           width: float | None = None, rays=None):
+                           width: float | None = None, rays=None, leave_one_out: bool = True):
     """Map template CP positions to the person's, fitted to the anchored CPs.
 
     Parameters
@@ -600,6 +600,7 @@ def fit_template_predictor(template_anchor: np.ndarray, person_anchor: np.ndarra
     rays : ``(T_q (q, 3), O (q, 3), D (q, 3))``, optional: template points that lie on known rays (CPs
         clicked in one photograph); the similarity is then fitted to the anchors and those rays together
         (:func:`similarity_with_rays`), the residual field to the anchors alone
+    leave_one_out : compute ``loo`` (default); False: ``loo`` is NaN (one fit, no refits)
 
     Returns
     -------
@@ -630,8 +631,8 @@ def fit_template_predictor(template_anchor: np.ndarray, person_anchor: np.ndarra
         return lambda Q: s * Q @ R.T + t + _rbf(np.asarray(Q, float), Tk, width) @ w
 
     predict = fit(T, X)
-    loo = np.zeros_like(X)
-    for i in range(len(T)):  # k is tens: a loop over anchors, each fit a 3x3 SVD and a k x k solve
+    loo = np.zeros_like(X) if leave_one_out else np.full_like(X, np.nan)
+    for i in range(len(T) if leave_one_out else 0):  # k is tens: a loop over anchors, each fit a 3x3 SVD and a k x k solve
         keep = np.arange(len(T)) != i
         try:
             loo[i] = X[i] - fit(T[keep], X[keep])(T[i:i + 1])[0]
@@ -1027,7 +1028,10 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
        (``benchmarks/results/one_view3.md``).  ``ray_fit``: the similarity of
        step 2 also fitted to these rays (:func:`similarity_with_rays`).
     4. A CP clicked nowhere: ``X_pred``, moved to the hull's closest point
-       if it lies outside (:func:`into_hull`); ``sigma^2 = mean_i |r_i|^2 / 3``.
+       if it lies outside (:func:`into_hull`); its sd :func:`predicted_sd` (the residuals, as a rate of the
+       distance to the anchors, at least those of the nearest anchors) with the fit's jackknife spread
+       (:func:`prediction_spread`) in quadrature; above :data:`PREDICTED_WARN_SD_MM` a warning names it
+       (:func:`predicted_warnings`).
     """
     names = tuple(names)
     given = {k: np.asarray(v, float) for k, v in (given or {}).items()}
@@ -1102,7 +1106,13 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     else:
         X_none = predict(template_cps[[row[n] for n in none]]) if none else np.zeros((0, 3))
         X_none = into_hull(X_none, hull)
-    sd_none = predicted_sd(T_anchor, loo_all, template_cps[[row[n] for n in none]]) if none else np.zeros(0)
+    if none:  # the residuals near each and the fit's own spread there (benchmarks/results/pitch.md)
+        Tn = template_cps[[row[n] for n in none]]
+        sd_none = predicted_sd(T_anchor, loo_all, Tn, local=PREDICTED_LOCAL_ANCHORS,
+                               spread=prediction_spread(T_anchor, X_anchor, Tn, method=predictor, rays=rays))
+        warnings += predicted_warnings(none, 1e3 * sd_none)
+    else:
+        sd_none = np.zeros(0)
 
     all_names = tri.names + tuple(one) + tuple(none)
     X = np.vstack([tri.X, X_one, X_none])
@@ -1183,7 +1193,19 @@ def _on_convex_level(lam, sd, O, D, entry, exit_, hull, T_anchor, X_anchor, anch
     return lam, sd
 
 
-def predicted_sd(template_anchor, loo, template_query) -> np.ndarray:
+#: :func:`place_cps`: a CP clicked nowhere is also told as unsure as the leave-one-out residuals of this many anchors
+#: nearest to it (:func:`predicted_sd`'s ``local``; ``benchmarks/results/pitch.md``)
+PREDICTED_LOCAL_ANCHORS = 4
+#: :func:`place_cps`: a CP clicked nowhere whose sd (mm, per axis) exceeds this is named in a warning
+#: (:func:`predicted_warnings`)
+PREDICTED_WARN_SD_MM = 3.0
+#: :func:`predicted_warnings`: where a photograph must look from to see a CP that frontal views hide
+PREDICTED_HINTS = {"chin_under": "under the chin (a camera lower than the chin, or the head raised)",
+                   "throat": "under the chin (a camera lower than the chin, or the head raised)"}
+
+
+def predicted_sd(template_anchor, loo, template_query, *, local: int | None = None,
+                 spread: np.ndarray | None = None) -> np.ndarray:
     """(q,) one standard deviation (metres, per axis) of CPs predicted from the anchors (:func:`fit_template_predictor`).
 
     The leave-one-out residuals measure the predictor where an anchor has
@@ -1195,6 +1217,13 @@ def predicted_sd(template_anchor, loo, template_query) -> np.ndarray:
     from its nearest anchor gets ``max(rms(loo), k d) / sqrt(3)``.  (The RMS
     alone claimed 1-3 mm for CPs placed 8-13 mm off on an independent
     generator's captures.)  NaN without two finite residuals.
+
+    ``local`` (an int): that sd is at least the RMS of the residuals of the ``local`` anchors nearest the query,
+    over ``sqrt(3)``: where the template fits the person worst (the throat under a pitched head, the chin), the CPs
+    it predicts there are the least sure.  ``spread`` ((q,) metres per axis, :func:`prediction_spread`): the
+    fit's own uncertainty at each query (its rotation about the anchors' centroid times the query's lever arm,
+    its scale, the residual field), added in quadrature.  Both off by default (the RMS / rate rule alone);
+    :func:`place_cps` uses both (``benchmarks/results/pitch.md``: the error / sd RMS 1.70 -> ~1 on the trial's c31).
     """
     T = np.asarray(template_anchor, float)
     loo = np.asarray(loo, float)
@@ -1208,7 +1237,56 @@ def predicted_sd(template_anchor, loo, template_query) -> np.ndarray:
     rms = float(np.sqrt(np.mean(e_i ** 2)))
     rate = float(np.median(e_i / np.maximum(d_i, 1e-12)))
     d_q = tree.query(Q)[0] if len(Q) else np.zeros(0)
-    return np.maximum(rms, rate * d_q) / np.sqrt(3.0)
+    sd = np.maximum(rms, rate * d_q) / np.sqrt(3.0)
+    if local and len(Q):
+        k = int(min(local, ok.sum()))
+        near = cKDTree(T[ok]).query(Q, k=k)[1].reshape(len(Q), k)
+        sd = np.maximum(sd, np.sqrt(np.mean(e_i[near] ** 2, axis=1)) / np.sqrt(3.0))
+    if spread is not None:
+        sd = np.sqrt(sd ** 2 + np.nan_to_num(np.asarray(spread, float), nan=0.0) ** 2)
+    return sd
+
+
+def prediction_spread(template_anchor: np.ndarray, person_anchor: np.ndarray, template_query: np.ndarray, *,
+                      method: str = "rbf", width: float | None = None, rays=None) -> np.ndarray:
+    """(q,) the jackknife sd (metres, per axis) of :func:`fit_template_predictor`'s predictions at the queries.
+
+    The template is refitted without each anchor in turn; the spread of the ``k`` predictions of a query,
+    ``sqrt((k - 1) / k * sum_i |p_(i) - p_bar|^2 / 3)`` (Quenouille-Tukey jackknife; Efron & Tibshirani 1993,
+    ch. 11), is how much the fit itself moves it: a rotation the anchors pin poorly (all near the face's front,
+    the head pitched) moves a CP by its lever arm from them, so the chin's underside or the neck, far from
+    the anchors, moves most.  The anchors' noise and misfit enter through the refits; a bias common to all
+    of them does not (:func:`predicted_sd` adds the residuals' own terms).  Not in the paper.  Fits whose
+    remaining anchors are degenerate are skipped; NaN with fewer than 3 refits.
+    """
+    T = np.asarray(template_anchor, float)
+    X = np.asarray(person_anchor, float)
+    Q = np.asarray(template_query, float).reshape(-1, 3)
+    k = len(T)
+    P = []
+    for i in range(k):  # k is tens: each refit a 3x3 SVD and a k x k solve
+        keep = np.arange(k) != i
+        try:
+            P.append(fit_template_predictor(T[keep], X[keep], method=method, width=width, rays=rays,
+                                            leave_one_out=False)[0](Q))
+        except FaceliftError:
+            continue
+    if len(P) < 3 or len(Q) == 0:
+        return np.full(len(Q), np.nan)
+    P = np.asarray(P)
+    n = len(P)
+    return np.sqrt((n - 1) / n * np.sum((P - P.mean(axis=0)) ** 2, axis=(0, 2)) / 3.0)
+
+
+def predicted_warnings(names: Sequence[str], sd_mm: np.ndarray, *, limit_mm: float = PREDICTED_WARN_SD_MM) -> list[str]:
+    """One line per CP clicked in no photograph whose sd (mm, per axis) is above ``limit_mm``: which photograph
+    would place it (``PREDICTED_HINTS``; by default one that sees it)."""
+    out = []
+    for n, sd in zip(names, np.asarray(sd_mm, float)):
+        if np.isfinite(sd) and sd > limit_mm:
+            out.append(f"CP '{n}' predicted with sd {sd:.1f} mm (clicked in no photograph: the template fitted to "
+                       f"the others): click it in a photograph that sees {PREDICTED_HINTS.get(n, 'it')}")
+    return out
 
 
 def _hull_offset(hull_offset, anchors: np.ndarray, hull, *, depths=None) -> float:
