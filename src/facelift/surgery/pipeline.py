@@ -393,7 +393,7 @@ def triangulate_case(case, *, predictor: str = "rbf"):
                      depth_rule=CP_DEPTH_RULE, ray_fit=CP_RAY_FIT,
                      template_tightness=_tightness(T)[0][T.cp_vertex] if CP_CONVEX_LEVEL else None,
                      level_cps=_below_barycenter(T) if CP_CONVEX_LEVEL == "below" else None,
-                     convex_stat=CP_CONVEX_STAT)
+                     convex_stat=CP_CONVEX_STAT, chin_profile=CP_CHIN_PROFILE)
 
 
 def _below_barycenter(T) -> np.ndarray:
@@ -422,6 +422,10 @@ CP_CONVEX_LEVEL = False
 #: :func:`facelift.surgery.triangulate.convex_level`'s statistic of the anchors: ``"q3"``, the third quartile of the
 #: convex anchors' depths (chosen on tuning t101-t104 and s401-s404: 0.61 / 2.10 mm against ``"median"``'s 0.63 / 2.22)
 CP_CONVEX_STAT = "q3"
+#: :func:`triangulate_case`: a ``chin_under`` clicked in no photograph read from the visual hull's profile under the
+#: chin (:func:`facelift.surgery.triangulate.chin_under_from_profile`), not predicted by the template: measured
+#: 7-21 -> 2-8 mm from the truth (benchmarks/results/pitch.md)
+CP_CHIN_PROFILE = True
 
 
 def cp_sources(case, tri) -> dict:

@@ -41,7 +41,7 @@ from facelift.io.case import MIN_ANCHORS, MIN_SPAN, placement_shortfall
 
 __all__ = ["inconsistent_cameras", "Triangulation", "SOURCES", "triangulate_dlt", "refine_points", "triangulate_cps", "triangulation_angles",
            "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "depth_from_surface", "click_rays", "hull_standoff", "into_hull", "place_cps",
-           "outside_hull", "predicted_sd", "prediction_spread", "predicted_warnings", "ray_depth_profile", "level_depth", "level_sigma", "similarity_with_rays", "standoff_sd",
+           "outside_hull", "predicted_sd", "chin_under_from_profile", "plane_section_points", "prediction_spread", "predicted_warnings", "ray_depth_profile", "level_depth", "level_sigma", "similarity_with_rays", "standoff_sd",
            "placement_shortfall", "MIN_ANCHORS", "MIN_SPAN"]
 
 #: Where a CP's 3D position comes from (``Triangulation.source``).
@@ -967,7 +967,8 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
               template_names: Sequence[str] | None = None, predictor: str = "rbf", warn_px: float = 3.0,
               min_angle_deg: float = 5.0, hull_offset: float | str = "auto", depth_rule: str = "mode",
               ray_fit: bool = False, template_tightness: np.ndarray | None = None,
-              level_cps: np.ndarray | None = None, convex_stat: str = "median") -> Triangulation:
+              level_cps: np.ndarray | None = None, convex_stat: str = "median",
+              chin_profile: bool = False) -> Triangulation:
     """3D positions for the named CPs, whatever the number of photographs that show them.
 
     Paper III-A (triangulation), extended to CPs seen in fewer than two photographs.
@@ -999,6 +1000,9 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     level_cps : (c_t,) bool or None, the template CPs that ``template_tightness`` may place so (default all;
         the pipeline: those below the template's barycenter, :data:`facelift.surgery.pipeline.CP_CONVEX_LEVEL`)
     convex_stat : the looseness :func:`convex_level` reads at the anchors: ``"median"`` or ``"q3"``
+    chin_profile : a ``chin_under`` clicked nowhere is read from the hull's profile between the ``chin`` and
+        ``throat`` anchors (:func:`chin_under_from_profile`, moved in by the hull's looseness), not predicted by
+        the template; off by default (the pipeline: :data:`facelift.surgery.pipeline.CP_CHIN_PROFILE`)
 
     Returns
     -------
@@ -1110,6 +1114,9 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
         Tn = template_cps[[row[n] for n in none]]
         sd_none = predicted_sd(T_anchor, loo_all, Tn, local=PREDICTED_LOCAL_ANCHORS,
                                spread=prediction_spread(T_anchor, X_anchor, Tn, method=predictor, rays=rays))
+        if chin_profile and "chin_under" in none and {"chin", "throat"} <= set(anchor_names):
+            X_none, sd_none = _chin_from_profile(X_none, sd_none, none, anchor_names, T_anchor, X_anchor,
+                                                 template_names, template_cps, hull, hull_offset)
         warnings += predicted_warnings(none, 1e3 * sd_none)
     else:
         sd_none = np.zeros(0)
@@ -1287,6 +1294,125 @@ def predicted_warnings(names: Sequence[str], sd_mm: np.ndarray, *, limit_mm: flo
             out.append(f"CP '{n}' predicted with sd {sd:.1f} mm (clicked in no photograph: the template fitted to "
                        f"the others): click it in a photograph that sees {PREDICTED_HINTS.get(n, 'it')}")
     return out
+
+
+def _left_axis(template_names, template_cps) -> np.ndarray:
+    """(3,) the template's left-right direction: the mean of ``X_l - X_r`` over its CPs named in ``_l`` / ``_r`` pairs."""
+    row = {n: i for i, n in enumerate(template_names)}
+    P = np.asarray(template_cps, float)
+    d = [P[row[n]] - P[row[n[:-2] + "_r"]] for n in template_names if n.endswith("_l") and n[:-2] + "_r" in row]
+    return np.mean(d, axis=0) if d else np.array([1.0, 0.0, 0.0])
+
+
+def _chin_from_profile(X_none, sd_none, none, anchor_names, T_anchor, X_anchor, template_names, template_cps, hull,
+                       hull_offset):
+    """:func:`place_cps`' ``chin_profile``: the unclicked ``chin_under``'s row from :func:`chin_under_from_profile`."""
+    from facelift.surgery.pyramids import similarity_from_points
+
+    _, R, _ = similarity_from_points(T_anchor, X_anchor)
+    at = {n: i for i, n in enumerate(anchor_names)}
+    inset = _hull_offset(hull_offset, X_anchor, hull)
+    X, sd = chin_under_from_profile(X_anchor[at["chin"]], X_anchor[at["throat"]],
+                                    R @ _left_axis(template_names, template_cps), hull, inset=inset)
+    if not np.all(np.isfinite(X)):
+        return X_none, sd_none
+    X_none, sd_none = np.array(X_none, float), np.array(sd_none, float)
+    i = list(none).index("chin_under")
+    X_none[i], sd_none[i] = X, sd
+    return X_none, sd_none
+
+
+def plane_section_points(V: np.ndarray, F: np.ndarray, origin: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """(m, 3) float: where the edges of the triangles ``F`` cross the plane through ``origin`` normal to ``normal``.
+
+    Each crossing edge gives the point ``a + (b - a) d_a / (d_a - d_b)`` (``d`` the signed distances to the plane),
+    once per face it bounds (the section's points, unordered, for :func:`chin_under_from_profile`).
+    """
+    V = np.asarray(V, float)
+    F = np.asarray(F, np.int64)
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    d = (V - np.asarray(origin, float)) @ n
+    pts = []
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        a, b = F[:, i], F[:, j]
+        x = (d[a] > 0) != (d[b] > 0)
+        a, b = a[x], b[x]
+        w = d[a] / (d[a] - d[b])
+        pts.append(V[a] + (V[b] - V[a]) * w[:, None])
+    return np.vstack(pts) if pts else np.zeros((0, 3))
+
+
+#: :func:`chin_under_from_profile`: the chord's share searched (its ends excluded), the bins along it, and how far
+#: outside the chord (a share of its length) a section point may lie and still be the under-chin's surface
+CHIN_PROFILE_SPAN = (0.05, 0.95)
+CHIN_PROFILE_BINS = 40
+CHIN_PROFILE_OUTSIDE = 0.2
+#: :func:`chin_under_from_profile`'s sd (per axis) as a share of the chin -> throat chord (its residual to the truth,
+#: measured on tuning t101-t104, synth turned heads p501-p504 and the trial's c31: ``benchmarks/results/pitch.md``)
+CHIN_PROFILE_SD = 0.035
+
+
+def chin_under_from_profile(chin: np.ndarray, throat: np.ndarray, left: np.ndarray, hull, *,
+                            inset: float = 0.0) -> tuple[np.ndarray, float]:
+    """``(X, sd)``: the CP under the chin read from the visual hull's profile between the chin and the throat.
+
+    A ring of cameras sees the face's profile from the side, so the hull's midsagittal section follows the
+    chin, the under-chin and the throat to within its voxels; where the under-chin turns down into the neck
+    (the cervicomental angle) that section lies deepest under the chord from the chin to the throat (both
+    anchors, triangulated).  The template puts its CP on a straight chin-neck slope and, fitted to the face's
+    anchors, predicts it 7-21 mm forward of the truth along that slope on every capture measured, pitched or
+    not (its sd told 2-4 mm); the profile's deepest point under the chord is 3-8 mm from it
+    (``benchmarks/results/pitch.md``).  Not in the paper (which clicks every CP).
+
+    The plane holds the chord and is normal to ``left`` (the fitted template's left-right axis, made normal to
+    the chord); the section's points (:func:`plane_section_points`) are binned along the chord, within
+    :data:`CHIN_PROFILE_SPAN`; in each bin the surface is the point nearest the chord on the body's side (at most
+    :data:`CHIN_PROFILE_OUTSIDE` of the chord outside it); the bin whose surface lies deepest gives ``X``,
+    moved ``inset`` further in (the hull's looseness: it bridges the angle).  ``sd``
+    :data:`CHIN_PROFILE_SD` x the chord (metres, per axis).  NaN (and NaN sd) when the section has no such
+    point (the chord inside the body: no angle to read).
+
+    Parameters
+    ----------
+    chin, throat : (3,) float, the anchors' positions
+    left : (3,) float, the head's left-right direction
+    hull : Mesh, the visual hull
+    inset : metres, how far inside the hull the skin lies there
+    """
+    Xc, Xt = np.asarray(chin, float), np.asarray(throat, float)
+    u = Xt - Xc
+    L = float(np.linalg.norm(u))
+    nan = (np.full(3, np.nan), float("nan"))
+    if L <= 0:
+        return nan
+    ea = u / L
+    lft = np.asarray(left, float) - (np.asarray(left, float) @ ea) * ea
+    if np.linalg.norm(lft) < 1e-9:
+        return nan
+    lft /= np.linalg.norm(lft)
+    pts = plane_section_points(hull.V, hull.F, (Xc + Xt) / 2, lft)
+    # the in-plane normal of the chord pointing into the body: towards the section's points near the chord's middle
+    nrm = np.cross(lft, ea)
+    a = (pts - Xc) @ ea / L
+    h = (pts - Xc) @ nrm
+    mid = (np.abs(a - 0.5) < 0.25) & (np.abs(h) < 0.5 * L)
+    if not mid.any():
+        return nan
+    if np.median(h[mid]) < 0:
+        nrm, h = -nrm, -h
+    lo, hi = CHIN_PROFILE_SPAN
+    keep = (a > lo) & (a < hi) & (h > -CHIN_PROFILE_OUTSIDE * L) & (h < 0.5 * L)
+    if not keep.any():
+        return nan
+    P, a, h = pts[keep], a[keep], h[keep]
+    b = np.minimum(((a - lo) / (hi - lo) * CHIN_PROFILE_BINS).astype(np.int64), CHIN_PROFILE_BINS - 1)
+    # per bin the point nearest the chord (the smallest h), then the deepest of those
+    order = np.lexsort((h, b))
+    first = order[np.r_[True, b[order][1:] != b[order][:-1]]]
+    best = first[np.argmax(h[first])]
+    if h[best] <= 0:  # the profile bulges past the chord everywhere: no angle under it
+        return nan
+    return P[best] + float(inset) * nrm, CHIN_PROFILE_SD * L
 
 
 def _hull_offset(hull_offset, anchors: np.ndarray, hull, *, depths=None) -> float:
