@@ -1390,16 +1390,17 @@ def chin_under_from_profile(chin: np.ndarray, throat: np.ndarray, left: np.ndarr
     if np.linalg.norm(lft) < 1e-9:
         return nan
     lft /= np.linalg.norm(lft)
-    pts = plane_section_points(hull.V, hull.F, (Xc + Xt) / 2, lft)
-    # the in-plane normal of the chord pointing into the body: towards the section's points near the chord's middle
+    mid = (Xc + Xt) / 2
+    (S, C, _), = _hull_query(hull, mid[None])
+    if not S[0] > 0:  # the chord's middle inside the body: the profile bulges past it, no angle to read
+        return nan
+    pts = plane_section_points(hull.V, hull.F, mid, lft)
+    # the in-plane normal of the chord pointing into the body: towards the hull's point nearest the chord's middle
     nrm = np.cross(lft, ea)
+    if (C[0] - mid) @ nrm < 0:
+        nrm = -nrm
     a = (pts - Xc) @ ea / L
     h = (pts - Xc) @ nrm
-    mid = (np.abs(a - 0.5) < 0.25) & (np.abs(h) < 0.5 * L)
-    if not mid.any():
-        return nan
-    if np.median(h[mid]) < 0:
-        nrm, h = -nrm, -h
     lo, hi = CHIN_PROFILE_SPAN
     keep = (a > lo) & (a < hi) & (h > -CHIN_PROFILE_OUTSIDE * L) & (h < 0.5 * L)
     if not keep.any():
