@@ -2,8 +2,9 @@
 
 For each capture with ground truth (``ground_truth/cps.json``: ``points`` or a flat name -> xyz map), place the CPs
 as the pipeline does (:func:`facelift.surgery.pipeline.triangulate_case`) and print, per CP not triangulated,
-its 3D error, its reported sd (per axis, mm) and ``z = |e| / (sqrt(3) sd)``; then per source the RMS of ``z``
-(1: calibrated) and the share with ``z > 2``.  A few seconds per capture (no deformation).
+its 3D error, its reported sd (mm) and ``z``: ``|e| / (sqrt(3) sd)`` for a predicted CP (its sd is per axis),
+``|e| / sd`` for one placed on its click's ray (its sd is along the ray, the error mostly too); then per source
+the RMS of ``z`` (1: calibrated) and the share with ``z > 2``.  A few seconds per capture (no deformation).
 
     PYTHONPATH=src python benchmarks/bench_pitch.py CASE_DIR [CASE_DIR ...] [--json OUT]
 """
@@ -38,7 +39,7 @@ def measure(case_dir: Path) -> list[dict]:
         e = 1e3 * float(np.linalg.norm(tri.X[i] - scale * np.asarray(truth[n], float)))
         sd = float(tri.sigma_mm[i])
         rows.append({"case": case_dir.name, "cp": n, "source": tri.source[i], "err_mm": e, "sd_mm": sd,
-                     "z": e / (np.sqrt(3.0) * sd) if sd > 0 else float("nan")})
+                     "z": e / ((np.sqrt(3.0) if tri.source[i] == "predicted" else 1.0) * sd) if sd > 0 else float("nan")})
     return rows, tri.warnings
 
 
