@@ -163,3 +163,14 @@ def test_head_turn_keeps_the_body_and_moves_the_head_rigidly():
     front = np.array([[0.0, 16.0, 1.0]])
     Vf = np.vstack([V, front])
     assert head_turn(Vf, throat, 0.0, 15.0)[-1, 1] < 16.0
+
+
+@pytest.mark.parametrize("turn, says", [("abc", "--turn 'abc'"), ("90,0", "within 60 degrees"), ("10", "--turn '10'")])
+def test_synth_refuses_a_bad_turn_before_any_work(capsys, tmp_path, turn, says):
+    from facelift.cli import main
+
+    out = tmp_path / "out"
+    rc = main(["synth", "--turn", turn, "--no-texture-photos", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and says in err and len(err.strip().splitlines()) == 1
+    assert not out.exists() or not any(out.iterdir())
