@@ -1270,6 +1270,8 @@ def prediction_spread(template_anchor: np.ndarray, person_anchor: np.ndarray, te
     X = np.asarray(person_anchor, float)
     Q = np.asarray(template_query, float).reshape(-1, 3)
     k = len(T)
+    if width is None and k:  # the full fit's RBF width for every refit, as its leave-one-out residuals use
+        width = _RBF_WIDTH * float(np.sqrt(np.mean(np.sum((T - T.mean(0)) ** 2, axis=1))))
     P = []
     for i in range(k):  # k is tens: each refit a 3x3 SVD and a k x k solve
         keep = np.arange(k) != i
