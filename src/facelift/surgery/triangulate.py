@@ -41,7 +41,7 @@ from facelift.io.case import MIN_ANCHORS, MIN_SPAN, placement_shortfall
 
 __all__ = ["inconsistent_cameras", "Triangulation", "SOURCES", "triangulate_dlt", "refine_points", "triangulate_cps", "triangulation_angles",
            "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "depth_from_surface", "click_rays", "hull_standoff", "into_hull", "place_cps",
-           "outside_hull", "predicted_sd", "ray_depth_profile", "level_depth", "level_sigma", "similarity_with_rays", "standoff_sd",
+           "outside_hull", "predicted_sd", "chin_under_from_profile", "plane_section_points", "prediction_spread", "predicted_warnings", "ray_depth_profile", "level_depth", "level_sigma", "similarity_with_rays", "standoff_sd",
            "placement_shortfall", "MIN_ANCHORS", "MIN_SPAN"]
 
 #: Where a CP's 3D position comes from (``Triangulation.source``).
@@ -610,7 +610,7 @@ def similarity_with_rays(T_points: np.ndarray, X_points: np.ndarray, T_rays: np.
 
 
 def fit_template_predictor(template_anchor: np.ndarray, person_anchor: np.ndarray, *, method: str = "rbf",
-                           width: float | None = None, rays=None):
+                           width: float | None = None, rays=None, leave_one_out: bool = True):
     """Map template CP positions to the person's, fitted to the anchored CPs.
 
     Parameters
@@ -626,6 +626,7 @@ def fit_template_predictor(template_anchor: np.ndarray, person_anchor: np.ndarra
     rays : ``(T_q (q, 3), O (q, 3), D (q, 3))``, optional: template points that lie on known rays (CPs
         clicked in one photograph); the similarity is then fitted to the anchors and those rays together
         (:func:`similarity_with_rays`), the residual field to the anchors alone
+    leave_one_out : compute ``loo`` (default); False: ``loo`` is NaN (one fit, no refits)
 
     Returns
     -------
@@ -656,8 +657,8 @@ def fit_template_predictor(template_anchor: np.ndarray, person_anchor: np.ndarra
         return lambda Q: s * Q @ R.T + t + _rbf(np.asarray(Q, float), Tk, width) @ w
 
     predict = fit(T, X)
-    loo = np.zeros_like(X)
-    for i in range(len(T)):  # k is tens: a loop over anchors, each fit a 3x3 SVD and a k x k solve
+    loo = np.zeros_like(X) if leave_one_out else np.full_like(X, np.nan)
+    for i in range(len(T) if leave_one_out else 0):  # k is tens: a loop over anchors, each fit a 3x3 SVD and a k x k solve
         keep = np.arange(len(T)) != i
         try:
             loo[i] = X[i] - fit(T[keep], X[keep])(T[i:i + 1])[0]
@@ -992,7 +993,8 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
               template_names: Sequence[str] | None = None, predictor: str = "rbf", warn_px: float = 3.0,
               min_angle_deg: float = 5.0, hull_offset: float | str = "auto", depth_rule: str = "mode",
               ray_fit: bool = False, template_tightness: np.ndarray | None = None,
-              level_cps: np.ndarray | None = None, convex_stat: str = "median") -> Triangulation:
+              level_cps: np.ndarray | None = None, convex_stat: str = "median",
+              chin_profile: bool = False) -> Triangulation:
     """3D positions for the named CPs, whatever the number of photographs that show them.
 
     Paper III-A (triangulation), extended to CPs seen in fewer than two photographs.
@@ -1024,6 +1026,9 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     level_cps : (c_t,) bool or None, the template CPs that ``template_tightness`` may place so (default all;
         the pipeline: those below the template's barycenter, :data:`facelift.surgery.pipeline.CP_CONVEX_LEVEL`)
     convex_stat : the looseness :func:`convex_level` reads at the anchors: ``"median"`` or ``"q3"``
+    chin_profile : a ``chin_under`` clicked nowhere is read from the hull's profile between the ``chin`` and
+        ``throat`` anchors (:func:`chin_under_from_profile`, moved in by the hull's looseness), not predicted by
+        the template; off by default (the pipeline: :data:`facelift.surgery.pipeline.CP_CHIN_PROFILE`)
 
     Returns
     -------
@@ -1053,7 +1058,10 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
        (``benchmarks/results/one_view3.md``).  ``ray_fit``: the similarity of
        step 2 also fitted to these rays (:func:`similarity_with_rays`).
     4. A CP clicked nowhere: ``X_pred``, moved to the hull's closest point
-       if it lies outside (:func:`into_hull`); ``sigma^2 = mean_i |r_i|^2 / 3``.
+       if it lies outside (:func:`into_hull`); its sd :func:`predicted_sd` (the residuals, as a rate of the
+       distance to the anchors, at least those of the nearest anchors) with the fit's jackknife spread
+       (:func:`prediction_spread`) in quadrature; above :data:`PREDICTED_WARN_SD_MM` a warning names it
+       (:func:`predicted_warnings`).
     """
     names = tuple(names)
     given = {k: np.asarray(v, float) for k, v in (given or {}).items()}
@@ -1128,7 +1136,16 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     else:
         X_none = predict(template_cps[[row[n] for n in none]]) if none else np.zeros((0, 3))
         X_none = into_hull(X_none, hull)
-    sd_none = predicted_sd(T_anchor, loo_all, template_cps[[row[n] for n in none]]) if none else np.zeros(0)
+    if none:  # the residuals near each and the fit's own spread there (benchmarks/results/pitch.md)
+        Tn = template_cps[[row[n] for n in none]]
+        sd_none = predicted_sd(T_anchor, loo_all, Tn, local=PREDICTED_LOCAL_ANCHORS,
+                               spread=prediction_spread(T_anchor, X_anchor, Tn, method=predictor, rays=rays))
+        if chin_profile and "chin_under" in none and {"chin", "throat"} <= set(anchor_names):
+            X_none, sd_none = _chin_from_profile(X_none, sd_none, none, anchor_names, T_anchor, X_anchor,
+                                                 template_names, template_cps, hull, hull_offset)
+        warnings += predicted_warnings(none, 1e3 * sd_none)
+    else:
+        sd_none = np.zeros(0)
 
     all_names = tri.names + tuple(one) + tuple(none)
     X = np.vstack([tri.X, X_one, X_none])
@@ -1209,7 +1226,19 @@ def _on_convex_level(lam, sd, O, D, entry, exit_, hull, T_anchor, X_anchor, anch
     return lam, sd
 
 
-def predicted_sd(template_anchor, loo, template_query) -> np.ndarray:
+#: :func:`place_cps`: a CP clicked nowhere is also told as unsure as the leave-one-out residuals of this many anchors
+#: nearest to it (:func:`predicted_sd`'s ``local``; ``benchmarks/results/pitch.md``)
+PREDICTED_LOCAL_ANCHORS = 4
+#: :func:`place_cps`: a CP clicked nowhere whose sd (mm, per axis) exceeds this is named in a warning
+#: (:func:`predicted_warnings`)
+PREDICTED_WARN_SD_MM = 3.0
+#: :func:`predicted_warnings`: where a photograph must look from to see a CP that frontal views hide
+PREDICTED_HINTS = {"chin_under": "under the chin (a camera lower than the chin, or the head raised)",
+                   "throat": "under the chin (a camera lower than the chin, or the head raised)"}
+
+
+def predicted_sd(template_anchor, loo, template_query, *, local: int | None = None,
+                 spread: np.ndarray | None = None) -> np.ndarray:
     """(q,) one standard deviation (metres, per axis) of CPs predicted from the anchors (:func:`fit_template_predictor`).
 
     The leave-one-out residuals measure the predictor where an anchor has
@@ -1221,6 +1250,13 @@ def predicted_sd(template_anchor, loo, template_query) -> np.ndarray:
     from its nearest anchor gets ``max(rms(loo), k d) / sqrt(3)``.  (The RMS
     alone claimed 1-3 mm for CPs placed 8-13 mm off on an independent
     generator's captures.)  NaN without two finite residuals.
+
+    ``local`` (an int): that sd is at least the RMS of the residuals of the ``local`` anchors nearest the query,
+    over ``sqrt(3)``: where the template fits the person worst (the throat under a pitched head, the chin), the CPs
+    it predicts there are the least sure.  ``spread`` ((q,) metres per axis, :func:`prediction_spread`): the
+    fit's own uncertainty at each query (its rotation about the anchors' centroid times the query's lever arm,
+    its scale, the residual field), added in quadrature.  Both off by default (the RMS / rate rule alone);
+    :func:`place_cps` uses both (``benchmarks/results/pitch.md``: the error / sd RMS 1.70 -> ~1 on the trial's c31).
     """
     T = np.asarray(template_anchor, float)
     loo = np.asarray(loo, float)
@@ -1234,7 +1270,178 @@ def predicted_sd(template_anchor, loo, template_query) -> np.ndarray:
     rms = float(np.sqrt(np.mean(e_i ** 2)))
     rate = float(np.median(e_i / np.maximum(d_i, 1e-12)))
     d_q = tree.query(Q)[0] if len(Q) else np.zeros(0)
-    return np.maximum(rms, rate * d_q) / np.sqrt(3.0)
+    sd = np.maximum(rms, rate * d_q) / np.sqrt(3.0)
+    if local and len(Q):
+        k = int(min(local, ok.sum()))
+        near = cKDTree(T[ok]).query(Q, k=k)[1].reshape(len(Q), k)
+        sd = np.maximum(sd, np.sqrt(np.mean(e_i[near] ** 2, axis=1)) / np.sqrt(3.0))
+    if spread is not None:
+        sd = np.sqrt(sd ** 2 + np.nan_to_num(np.asarray(spread, float), nan=0.0) ** 2)
+    return sd
+
+
+def prediction_spread(template_anchor: np.ndarray, person_anchor: np.ndarray, template_query: np.ndarray, *,
+                      method: str = "rbf", width: float | None = None, rays=None) -> np.ndarray:
+    """(q,) the jackknife sd (metres, per axis) of :func:`fit_template_predictor`'s predictions at the queries.
+
+    The template is refitted without each anchor in turn; the spread of the ``k`` predictions of a query,
+    ``sqrt((k - 1) / k * sum_i |p_(i) - p_bar|^2 / 3)`` (Quenouille-Tukey jackknife; Efron & Tibshirani 1993,
+    ch. 11), is how much the fit itself moves it: a rotation the anchors pin poorly (all near the face's front,
+    the head pitched) moves a CP by its lever arm from them, so the chin's underside or the neck, far from
+    the anchors, moves most.  The anchors' noise and misfit enter through the refits; a bias common to all
+    of them does not (:func:`predicted_sd` adds the residuals' own terms).  Not in the paper.  Fits whose
+    remaining anchors are degenerate are skipped; NaN with fewer than 3 refits.
+    """
+    T = np.asarray(template_anchor, float)
+    X = np.asarray(person_anchor, float)
+    Q = np.asarray(template_query, float).reshape(-1, 3)
+    k = len(T)
+    if width is None and k:  # the full fit's RBF width for every refit, as its leave-one-out residuals use
+        width = _RBF_WIDTH * float(np.sqrt(np.mean(np.sum((T - T.mean(0)) ** 2, axis=1))))
+    P = []
+    for i in range(k):  # k is tens: each refit a 3x3 SVD and a k x k solve
+        keep = np.arange(k) != i
+        try:
+            P.append(fit_template_predictor(T[keep], X[keep], method=method, width=width, rays=rays,
+                                            leave_one_out=False)[0](Q))
+        except FaceliftError:
+            continue
+    if len(P) < 3 or len(Q) == 0:
+        return np.full(len(Q), np.nan)
+    P = np.asarray(P)
+    n = len(P)
+    return np.sqrt((n - 1) / n * np.sum((P - P.mean(axis=0)) ** 2, axis=(0, 2)) / 3.0)
+
+
+def predicted_warnings(names: Sequence[str], sd_mm: np.ndarray, *, limit_mm: float = PREDICTED_WARN_SD_MM) -> list[str]:
+    """One line per CP clicked in no photograph whose sd (mm, per axis) is above ``limit_mm``: which photograph
+    would place it (``PREDICTED_HINTS``; by default one that sees it)."""
+    out = []
+    for n, sd in zip(names, np.asarray(sd_mm, float)):
+        if np.isfinite(sd) and sd > limit_mm:
+            out.append(f"CP '{n}' predicted with sd {sd:.1f} mm (clicked in no photograph: the template fitted to "
+                       f"the others): click it in a photograph that sees {PREDICTED_HINTS.get(n, 'it')}")
+    return out
+
+
+def _left_axis(template_names, template_cps) -> np.ndarray:
+    """(3,) the template's left-right direction: the mean of ``X_l - X_r`` over its CPs named in ``_l`` / ``_r`` pairs."""
+    row = {n: i for i, n in enumerate(template_names)}
+    P = np.asarray(template_cps, float)
+    d = [P[row[n]] - P[row[n[:-2] + "_r"]] for n in template_names if n.endswith("_l") and n[:-2] + "_r" in row]
+    return np.mean(d, axis=0) if d else np.array([1.0, 0.0, 0.0])
+
+
+def _chin_from_profile(X_none, sd_none, none, anchor_names, T_anchor, X_anchor, template_names, template_cps, hull,
+                       hull_offset):
+    """:func:`place_cps`' ``chin_profile``: the unclicked ``chin_under``'s row from :func:`chin_under_from_profile`."""
+    from facelift.surgery.pyramids import similarity_from_points
+
+    _, R, _ = similarity_from_points(T_anchor, X_anchor)
+    at = {n: i for i, n in enumerate(anchor_names)}
+    inset = _hull_offset(hull_offset, X_anchor, hull)
+    X, sd = chin_under_from_profile(X_anchor[at["chin"]], X_anchor[at["throat"]],
+                                    R @ _left_axis(template_names, template_cps), hull, inset=inset)
+    if not np.all(np.isfinite(X)):
+        return X_none, sd_none
+    X_none, sd_none = np.array(X_none, float), np.array(sd_none, float)
+    i = list(none).index("chin_under")
+    X_none[i], sd_none[i] = X, sd
+    return X_none, sd_none
+
+
+def plane_section_points(V: np.ndarray, F: np.ndarray, origin: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """(m, 3) float: where the edges of the triangles ``F`` cross the plane through ``origin`` normal to ``normal``.
+
+    Each crossing edge gives the point ``a + (b - a) d_a / (d_a - d_b)`` (``d`` the signed distances to the plane),
+    once per face it bounds (the section's points, unordered, for :func:`chin_under_from_profile`).
+    """
+    V = np.asarray(V, float)
+    F = np.asarray(F, np.int64)
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    d = (V - np.asarray(origin, float)) @ n
+    pts = []
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        a, b = F[:, i], F[:, j]
+        x = (d[a] > 0) != (d[b] > 0)
+        a, b = a[x], b[x]
+        w = d[a] / (d[a] - d[b])
+        pts.append(V[a] + (V[b] - V[a]) * w[:, None])
+    return np.vstack(pts) if pts else np.zeros((0, 3))
+
+
+#: :func:`chin_under_from_profile`: the chord's share searched (its ends excluded), the bins along it, and how far
+#: outside the chord (a share of its length) a section point may lie and still be the under-chin's surface
+CHIN_PROFILE_SPAN = (0.05, 0.95)
+CHIN_PROFILE_BINS = 40
+CHIN_PROFILE_OUTSIDE = 0.2
+#: :func:`chin_under_from_profile`'s sd (per axis) as a share of the chin -> throat chord (its residual to the truth,
+#: measured on tuning t101-t104, synth turned heads p501-p504 and the trial's c31: ``benchmarks/results/pitch.md``)
+CHIN_PROFILE_SD = 0.035
+
+
+def chin_under_from_profile(chin: np.ndarray, throat: np.ndarray, left: np.ndarray, hull, *,
+                            inset: float = 0.0) -> tuple[np.ndarray, float]:
+    """``(X, sd)``: the CP under the chin read from the visual hull's profile between the chin and the throat.
+
+    A ring of cameras sees the face's profile from the side, so the hull's midsagittal section follows the
+    chin, the under-chin and the throat to within its voxels; where the under-chin turns down into the neck
+    (the cervicomental angle) that section lies deepest under the chord from the chin to the throat (both
+    anchors, triangulated).  The template puts its CP on a straight chin-neck slope and, fitted to the face's
+    anchors, predicts it 7-21 mm forward of the truth along that slope on every capture measured, pitched or
+    not (its sd told 2-4 mm); the profile's deepest point under the chord is 3-8 mm from it
+    (``benchmarks/results/pitch.md``).  Not in the paper (which clicks every CP).
+
+    The plane holds the chord and is normal to ``left`` (the fitted template's left-right axis, made normal to
+    the chord); the section's points (:func:`plane_section_points`) are binned along the chord, within
+    :data:`CHIN_PROFILE_SPAN`; in each bin the surface is the point nearest the chord on the body's side (at most
+    :data:`CHIN_PROFILE_OUTSIDE` of the chord outside it); the bin whose surface lies deepest gives ``X``,
+    moved ``inset`` further in (the hull's looseness: it bridges the angle).  ``sd``
+    :data:`CHIN_PROFILE_SD` x the chord (metres, per axis).  NaN (and NaN sd) when the section has no such
+    point (the chord inside the body: no angle to read).
+
+    Parameters
+    ----------
+    chin, throat : (3,) float, the anchors' positions
+    left : (3,) float, the head's left-right direction
+    hull : Mesh, the visual hull
+    inset : metres, how far inside the hull the skin lies there
+    """
+    Xc, Xt = np.asarray(chin, float), np.asarray(throat, float)
+    u = Xt - Xc
+    L = float(np.linalg.norm(u))
+    nan = (np.full(3, np.nan), float("nan"))
+    if L <= 0:
+        return nan
+    ea = u / L
+    lft = np.asarray(left, float) - (np.asarray(left, float) @ ea) * ea
+    if np.linalg.norm(lft) < 1e-9:
+        return nan
+    lft /= np.linalg.norm(lft)
+    mid = (Xc + Xt) / 2
+    (S, C, _), = _hull_query(hull, mid[None])
+    if not S[0] > 0:  # the chord's middle inside the body: the profile bulges past it, no angle to read
+        return nan
+    pts = plane_section_points(hull.V, hull.F, mid, lft)
+    # the in-plane normal of the chord pointing into the body: towards the hull's point nearest the chord's middle
+    nrm = np.cross(lft, ea)
+    if (C[0] - mid) @ nrm < 0:
+        nrm = -nrm
+    a = (pts - Xc) @ ea / L
+    h = (pts - Xc) @ nrm
+    lo, hi = CHIN_PROFILE_SPAN
+    keep = (a > lo) & (a < hi) & (h > -CHIN_PROFILE_OUTSIDE * L) & (h < 0.5 * L)
+    if not keep.any():
+        return nan
+    P, a, h = pts[keep], a[keep], h[keep]
+    b = np.minimum(((a - lo) / (hi - lo) * CHIN_PROFILE_BINS).astype(np.int64), CHIN_PROFILE_BINS - 1)
+    # per bin the point nearest the chord (the smallest h), then the deepest of those
+    order = np.lexsort((h, b))
+    first = order[np.r_[True, b[order][1:] != b[order][:-1]]]
+    best = first[np.argmax(h[first])]
+    if h[best] <= 0:  # the profile bulges past the chord everywhere: no angle under it
+        return nan
+    return P[best] + float(inset) * nrm, CHIN_PROFILE_SD * L
 
 
 def _hull_offset(hull_offset, anchors: np.ndarray, hull, *, depths=None) -> float:
