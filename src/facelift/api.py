@@ -151,6 +151,20 @@ def _faces_meeting_box(V, F, lo, hi) -> np.ndarray:
     return (code[F[:, 0]] & code[F[:, 1]] & code[F[:, 2]]) == 0
 
 
+def _euler_phrase(c: dict) -> str:
+    """The failed Euler check in words: the result's, the input's, what the removed region makes expected."""
+    got, want = c["euler_characteristic"], c.get("expected_euler_characteristic")
+    gone = c.get("removed_region")
+    if not gone or "input_euler_characteristic" not in c:  # an older report
+        return f"Euler characteristic {got} (the body's is {want}; {c.get('components')} components)"
+    extra = (want - got) // 2 if want is not None else 0
+    what = (f"{extra} handle{'s' if abs(extra) != 1 else ''} the surgery made" if extra > 0 else
+            f"{-extra} handle{'s' if abs(extra) != 1 else ''} fewer than the removed region's disks leave")
+    return (f"Euler characteristic {got}, expected {want} (the input's {c['input_euler_characteristic']}, the removed "
+            f"region's {gone['faces']} faces carried {gone['handles']} handles and {gone['boundary_loops']} boundary "
+            f"loops): {what}")
+
+
 def failed_checks(checks: dict) -> list[str]:
     """The validity checks a result fails, as short phrases for the terminal (empty if valid)."""
     c = checks
@@ -170,7 +184,7 @@ def failed_checks(checks: dict) -> list[str]:
         out.append(f"{c['self_intersections_new']} self-intersecting face pairs made by the surgery")
     if c.get("self_intersections_near_face", 0):
         out.append(f"{c['self_intersections_near_face']} self-intersecting face pairs within "
-                   f"{c.get('near_face_m', 0.03) * 100:g} cm of the face")
+                   f"{c.get('near_face_m', 0.03) * 100:g} cm of the face (with a face the surgery made or moved)")
     if c.get("folded_pairs_fail") and c.get("folded_pairs_new", 0):
         out.append(f"{c['folded_pairs_new']} face pairs folded flat onto each other made by the surgery")
     if c.get("folded_pairs_fail") and c.get("folded_pairs_near_face", 0):
@@ -179,8 +193,7 @@ def failed_checks(checks: dict) -> list[str]:
     if c.get("fill_patches_in_mask"):
         out.append(f"hole-filling patches inside the face ({', '.join(map(str, c['fill_patches_in_mask']))} triangles)")
     if "euler_characteristic" in c and c.get("euler_characteristic") != c.get("expected_euler_characteristic"):
-        out.append(f"Euler characteristic {c['euler_characteristic']} (the body's is {c.get('expected_euler_characteristic')}; "
-                   f"{c.get('components')} components)")
+        out.append(_euler_phrase(c))
     if not c.get("landmarks_valid", True):
         off = c.get("landmarks_off_surface")
         out.append(f"{off} landmarks on no face" if off else "landmark vertices out of range or repeated")

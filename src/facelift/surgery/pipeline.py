@@ -1561,6 +1561,8 @@ def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, 
             deformation = _follow(deformation, T, t_used, D_st)
     with timer.stage("cut"):
         cut = _cut(T, placed, work, cp_final, TV_new, B_dst, bases_dst, b_keep=b_keep)
+        # what the cut removed, measured against the new face: a hand or a prop touching it goes too
+        removed = verdict_mod.removed_part(work.V, work.F, cut.b_keep, cut.V, cut.F[cut.face_side == FaceKind.MASK])
     with timer.stage("bridge"):
         F, face_side, cp_status, n_bridges = _bridge(cut.V, cut.F, cut.face_side, cut.ext_loop)
     with timer.stage("adapt"):
@@ -1579,7 +1581,7 @@ def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, 
                 cp_status[k] = np.where(a >= 0, part.to_whole(np.maximum(a, 0), len(part.V)), -1).tolist()
     return dict(part=part, cp_final=cp_final, ref=ref_w, B_dst=B_dst, deformation=deformation, cut=cut, cp_status=cp_status,
                 n_bridges=n_bridges, V=V, F=F, face_kind=face_kind, cp_vertex=cp_vertex, mask_repair=mask_repair,
-                silhouette=sil_report, stereo=st_report)
+                silhouette=sil_report, stereo=st_report, removed=removed)
 
 
 def _timed(f, *args):
@@ -1590,14 +1592,23 @@ def _timed(f, *args):
 
 
 def _checks(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections, full=False, body_facts=None,
-            body_pairs=None, vertex_source=None) -> dict:
+            body_pairs=None, vertex_source=None, up=None) -> dict:
     """``checks``: :func:`~facelift.surgery.verdict.verdict` (incremental unless ``full``), and a warning for defects kept from the input."""
     checks = verdict(body, mesh, face_kind, cp_vertex, cp_final, check_intersections=check_intersections, full=full,
-                     body_facts=body_facts, body_pairs=body_pairs, vertex_source=vertex_source)
+                     body_facts=body_facts, body_pairs=body_pairs, vertex_source=vertex_source, up=up)
+    n_near = int(checks.get("self_intersections_inherited_near_face") or 0)
     if checks.get("self_intersections_inherited"):
+        far = checks["self_intersections_inherited"] - n_near
         warnings.warn(f"body: the input mesh has {checks['self_intersections_input']} self-intersecting triangle "
-                      f"pairs; {checks['self_intersections_inherited']} of them are still in the result, "
-                      f"all farther than {checks['near_face_m'] * 100:g} cm from the face")
+                      f"pairs; {checks['self_intersections_inherited']} of them are still in the result"
+                      + (f", all farther than {checks['near_face_m'] * 100:g} cm from the face" if not n_near else
+                         f" ({far} farther than {checks['near_face_m'] * 100:g} cm from the face)"))
+    if n_near:  # the input's own, unchanged: valid, but told where and what to do
+        lo, hi = checks["self_intersections_inherited_near_face_cm"]
+        warnings.warn(f"body: {n_near} of the input body's own self-intersecting face pairs, unchanged by the surgery, "
+                      f"cross {lo:g}-{hi:g} cm from the face ({', '.join(checks['self_intersections_inherited_near_face_where'])}); "
+                      "the result keeps them as the input has them: to be rid of them, repair the body there (e.g. "
+                      "re-mesh the hull with smoothing) and run again (report.json checks.self_intersections_inherited_near_face_at)")
     n_fold = int(checks.get("folded_pairs_near_face") or 0)
     if n_fold and not checks.get("folded_pairs_fail"):  # counted, not failing (verdict.FOLDS_FAIL): told, not silent
         warnings.warn(f"result: {n_fold} folded face pair{'s' if n_fold > 1 else ''} (a crease) within "
@@ -1827,7 +1838,8 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         body_facts, t_facts = facts.result() if facts is not None else (None, None)
         body_pairs, t_pairs = pairs.result() if pairs is not None else (None, None)
         checks = _checks(body, mesh, face_kind, cp_vertex, cp_final, check_intersections=check_intersections,
-                         full=full_checks, body_facts=body_facts, body_pairs=body_pairs, vertex_source=vertex_source)
+                         full=full_checks, body_facts=body_facts, body_pairs=body_pairs, vertex_source=vertex_source,
+                         up=placed.up)
     timings = {**timer.times, "total": time.perf_counter() - t_start}
     if t_facts is not None:
         timings["input_facts_background"] = t_facts  # overlapping the stages, not part of the total
@@ -1855,6 +1867,12 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         warnings.warn("seam: " + ", ".join(f"CP '{k}' moved {v:.0f} mm" for k, v in sorted(far.items(), key=lambda kv: -kv[1]))
                       + " onto the body (the visual hull is that loose there; its seam could not be pulled to the CP):"
                       " the face there follows the hull")
+    report["removed_with_face"] = rem = s_["removed"]
+    if rem["beyond_face"]:  # a part that is not the head's went with the face: told, not silent
+        warnings.warn(f"cut: a part in front of the face (a hand or a prop touching it?) was removed with the face: "
+                      f"{rem['beyond_face']} vertices more than {rem['beyond_face_m'] * 100:g} cm in front of it, up to "
+                      f"{rem['in_front_mm_max']:.0f} mm (around {rem['beyond_face_centre']} m); the result has the face "
+                      "where it was: re-capture without it, or check the fill there (report.json removed_with_face)")
     used = s_["part"]
     report["head_part"] = {"used": used is not None, "note": part_note,
                            "faces": int(len(used.faces)) if used is not None else int(len(ref.F)),

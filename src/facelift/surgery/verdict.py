@@ -29,7 +29,9 @@ from scipy.spatial import cKDTree
 
 from facelift.geometry.intersections import self_intersections
 from facelift.geometry.quality import folded_pairs, incremental_checks, mesh_checks, mesh_facts, used_diagonal
-from facelift.geometry.topology import compiled, count_components, euler_characteristic, faces_touching, frozen
+from facelift.geometry.topology import connected_components as vertex_components
+from facelift.geometry.topology import (boundary_edges, compiled, corner_fans, count_boundary_loops,
+                                        count_components, euler_characteristic, faces_touching, frozen)
 from facelift.surgery.kinds import FaceKind
 
 __all__ = [
@@ -42,10 +44,21 @@ __all__ = [
     "InputPairs",
     "inherited_pairs",
     "input_pairs",
+    "pair_crossings",
+    "pairs_near_face",
     "points_near_face",
     "centroids_near_face",
+    "REMOVED_BEYOND_FACE",
+    "removed_beyond_face",
+    "removed_input_faces",
+    "removed_part",
     "removed_mask_faces",
+    "put_in",
+    "PutIn",
+    "removed_region",
+    "RemovedRegion",
     "verdict",
+    "where_on_body",
     "zero_area_faces",
 ]
 
@@ -103,7 +116,7 @@ def input_pairs(body, faces, *, check_intersections=True) -> InputPairs:
 
 def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=True, near_face=NEAR_FACE,
             full: bool = True, body_facts=None, folds_fail: bool | None = None, body_pairs=None,
-            vertex_source=None) -> dict:
+            vertex_source=None, up=None) -> dict:
     """The checks of the result and its validity, compared with the input body itself.
 
     Valid: closed, edge- and vertex-manifold, oriented, the body's Euler
@@ -115,8 +128,17 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
       pairs are found by :func:`facelift.geometry.intersections.self_intersections`
       and confirmed with exact predicates (:func:`confirmed_pairs`), in the
       input as in the result;
-    * no self-intersection at all, inherited or not, within ``near_face`` of
-      the face (the mask);
+    * no self-intersection within ``near_face`` of the face (the mask), measured
+      where the two faces cross (:func:`pairs_near_face`, the input's pairs alike),
+      unless both faces are the input's own, kept bit for bit: the input's own
+      crossing left unchanged by the surgery is reported
+      (``self_intersections_inherited_near_face``, ``..._cm``, ``..._where``) and
+      does not fail the result (the surgery neither made it nor can remove it;
+      a pair with a face the surgery changed, moved or split still fails);
+    * the Euler characteristic of the body with the removed region replaced by
+      one disk per boundary loop (:func:`removed_region`): a removed handle (a
+      hand merged with the chin) is expected to go, a handle the surgery makes
+      fails;
     * no folded pair (:func:`facelift.geometry.quality.folded_pairs`: faces
       folded flat back onto each other, which touch without crossing) that the
       input lacks, and none near the face (issue 9);
@@ -155,6 +177,8 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
     body_pairs : :class:`InputPairs`, optional
         The input's pairs on a region computed ahead (:func:`input_pairs`; incremental only):
         used when it holds the input region to check, else the input is searched here.
+    up : (3,) float, optional
+        The person's up, to say where inherited pairs near the face are (below the chin, ...).
     vertex_source : (n,) int, optional
         The input vertex each result vertex copies, as the surgery knows it (-1: unknown):
         incremental: checked bit for bit, the same verdict, found without hashing those
@@ -205,18 +229,37 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
             pairs, touching = confirmed_pairs(mesh.V, mesh.F, self_intersections(mesh.V, mesh.F, faces=region))
         checks["self_intersections_touching"] = touching
         inherited = inherited_pairs(mesh, body, pairs, pin, source=vertex_source)
-        near_pairs = near[pairs].any(axis=1) if len(pairs) else np.zeros(0, bool)
-        pin_faces = np.unique(pin)
-        body_near = np.zeros(body.n_faces, bool)
-        body_near[pin_faces] = points_near_face(body.V[body.F[pin_faces]].mean(axis=1), mesh, face_kind, near_face,
-                                                mask=mask)
+        # one measure of "near" for the result's pairs and the input's: where the two faces cross
+        near_pairs, dist = pairs_near_face(mesh.V, mesh.F, pairs, mesh, face_kind, near_face, mask=mask)
+        near_in, _ = pairs_near_face(body.V, body.F, pin, mesh, face_kind, near_face, mask=mask)
+        # the input's own pairs, both faces kept bit for bit (unchanged by the surgery): reported, never failing
+        if full:
+            in_pairs = np.zeros(mesh.n_faces, bool)
+            in_pairs[pairs.ravel()] = True
+            copied = copied_faces(mesh, body, in_pairs)
+        else:
+            copied = ~change.changed
+        unchanged = inherited & copied[pairs].all(axis=1) if len(pairs) else np.zeros(0, bool)
+        near_fail = near_pairs & ~unchanged
+        kept_near = near_pairs & unchanged
         checks["self_intersections"] = int(len(pairs))
         checks["self_intersections_input"] = int(len(pin))
-        checks["self_intersections_input_near_face"] = int(body_near[pin].any(axis=1).sum()) if len(pin) else 0
-        checks["self_intersections_inherited"] = int((inherited & ~near_pairs).sum())
+        checks["self_intersections_input_near_face"] = int(near_in.sum())
+        checks["self_intersections_inherited"] = int((inherited & ~near_fail).sum())
         checks["self_intersections_from_input"] = checks["self_intersections_inherited"]  # older name
+        checks["self_intersections_inherited_near_face"] = int(kept_near.sum())
+        if kept_near.any():  # where: the crossing's distance from the face and the body part, nearest first
+            o = np.flatnonzero(kept_near)[np.argsort(dist[kept_near])]
+            P, ok = pair_crossings(mesh.V, mesh.F, pairs[o])
+            at = np.where(ok.any(axis=1)[:, None], (P * ok[:, :, None]).sum(axis=1) / np.maximum(ok.sum(axis=1), 1)[:, None],
+                          mesh.V[mesh.F[pairs[o]]].reshape(len(o), 6, 3).mean(axis=1))
+            checks["self_intersections_inherited_near_face_cm"] = [round(float(dist[o].min()) * 100, 1),
+                                                                   round(float(dist[o].max()) * 100, 1)]
+            checks["self_intersections_inherited_near_face_where"] = sorted(set(where_on_body(at, mesh, face_kind, up,
+                                                                                              mask=mask)))
+            checks["self_intersections_inherited_near_face_at"] = np.round(at[:5], 4).tolist()
         checks["self_intersections_new"] = int((~inherited).sum())
-        checks["self_intersections_near_face"] = int(near_pairs.sum())
+        checks["self_intersections_near_face"] = int(near_fail.sum())
         ok_si = checks["self_intersections_new"] == 0 and checks["self_intersections_near_face"] == 0
     else:
         checks["self_intersections"] = None
@@ -226,15 +269,24 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
     ok_fold = ok_fold or not checks["folded_pairs_fail"]
     if full:
         checks["fill_patches_in_mask"] = fill_patches_in_mask(mesh.F, face_kind)
-        checks["expected_euler_characteristic"] = euler_characteristic(body.F)
-        checks["expected_components"] = count_components(body.F, body.n_vertices)
+        chi_in, comps_in = euler_characteristic(body.F), count_components(body.F, body.n_vertices)
+        removed = removed_input_faces(body, mesh)
     else:  # the fill faces and every face at their corners
         at_fill = np.zeros(mesh.n_vertices, bool)
         at_fill[mesh.F[face_kind == _FILL].ravel()] = True
         local = faces_touching(mesh.F, at_fill)
         checks["fill_patches_in_mask"] = fill_patches_in_mask(mesh.F[local], face_kind[local])
-        checks["expected_euler_characteristic"] = facts.euler_characteristic
-        checks["expected_components"] = int(facts.components)
+        chi_in, comps_in = int(facts.euler_characteristic), int(facts.components)
+        removed = change.removed
+    gone, put = removed_region(body.F, removed), put_in(mesh.F, face_kind)
+    checks["input_euler_characteristic"] = int(chi_in)
+    checks["input_components"] = int(comps_in)
+    checks["removed_region"] = gone._asdict()
+    checks["put_in"] = {**put._asdict(), "handles": put.handles}
+    # what was put in is one disk per shore loop (the mask on the face's, a fill on any other): the result's Euler
+    # characteristic is its body part's plus the loops' (:func:`put_in`); the input's when the region removed was a disk
+    checks["expected_euler_characteristic"] = int(checks["euler_characteristic"] - put.euler_characteristic + put.disks)
+    checks["expected_components"] = int(comps_in - gone.closed_components)
     in_range = bool(np.all((cp_vertex >= 0) & (cp_vertex < len(mesh.V))))
     # every landmark is a distinct vertex of the surface (one that a face uses), not a stray point
     on_surface = in_range and bool(used[cp_vertex].all())
@@ -303,6 +355,291 @@ def _fold_checks(checks, body, mesh, face_kind, near, incremental, ahead=None, s
     if len(pairs):
         checks["folded_pairs_at"] = np.round(mesh.V[mesh.F[pairs[:5, 0]]].mean(axis=1), 4).tolist()
     return checks["folded_pairs_new"] == 0 and checks["folded_pairs_near_face"] == 0
+
+
+class RemovedRegion(NamedTuple):
+    """The input faces the result has no exact copy of, as a surface with boundary (:func:`removed_region`)."""
+
+    faces: int
+    euler_characteristic: int  # V - E + F of those faces
+    boundary_loops: int  # its boundary's loops, traced along the surface (a pinch splits them)
+    boundary_euler_characteristic: int  # V - E of its boundary edges (0 unless loops touch at a vertex)
+    components: int
+    closed_components: int  # components without boundary (a whole piece of the input removed)
+    handles: int  # (2 components - loops - chi(surface, pinches split)) / 2: the genus it carried
+
+    @property
+    def disks_put_in(self) -> int:
+        """Euler characteristic of one disk on each boundary loop, glued as the loops are (``chi(boundary) + loops``)."""
+        return self.boundary_euler_characteristic + self.boundary_loops
+
+
+def removed_region(F, removed) -> RemovedRegion:
+    """The removed input faces ``F[removed]`` ((k,) int or (m,) bool) as a surface with boundary.
+
+    The verdict's Euler expectation (the trial's hand at the chin): the surgery replaces the
+    removed region ``R`` by one disk per boundary loop ``D`` (the reshaped face on the face's
+    shore, a hole fill on any other), glued to the kept body along the same boundary graph
+    ``G``; by inclusion-exclusion ``chi(body) = chi(K) + chi(R) - chi(G)`` and
+    ``chi(result) = chi(K) + chi(D) - chi(G)``, so the result's Euler characteristic is
+    ``chi(body) - chi(R) + chi(D)`` with ``chi(D) = chi(G) + loops`` (:attr:`RemovedRegion.disks_put_in`).
+    A removed disk and a disk put in leave the body's; a removed region with ``g`` handles (a
+    hand merged with the chin: raw voxels bridge them) raises it by ``2 g``; a result that makes
+    a handle of its own (a disk put in with a handle, or one patch joining two loops) lowers it
+    by 2 and still fails.  Loops are traced along the surface: the removed faces' corners are
+    split into fans first (:func:`~facelift.geometry.topology.corner_fans`), so two loops that
+    touch at a vertex stay two, and one that passes a vertex twice stays one.
+    """
+    F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
+    R = F[np.asarray(removed)]
+    if len(R) == 0:
+        return RemovedRegion(0, 0, 0, 0, 0, 0, 0)
+    m = len(R)
+    chi = euler_characteristic(R)
+    be = boundary_edges(R)
+    chi_g = int(len(np.unique(be)) - len(be)) if len(be) else 0
+    _, fan = np.unique(corner_fans(R), return_inverse=True)  # a vertex per fan: pinches split
+    S = fan.reshape(3, m).T
+    n = int(S.max()) + 1
+    chi_s = euler_characteristic(S)
+    bs = boundary_edges(S)
+    loops = count_boundary_loops(bs)
+    _, lab = vertex_components(S, n)
+    comps = np.unique(lab)
+    bounded = np.unique(lab[bs.ravel()]) if len(bs) else np.zeros(0, np.int64)
+    closed = int(len(comps) - len(bounded))
+    return RemovedRegion(int(m), int(chi), int(loops), chi_g, int(len(comps)), closed,
+                         int((2 * len(comps) - loops - chi_s) // 2))
+
+
+class PutIn(NamedTuple):
+    """What the surgery put in (mask, bridges, fills) and the shore it meets the body along (:func:`put_in`)."""
+
+    faces: int
+    euler_characteristic: int  # V - E + F of the put-in faces
+    shore_loops: int  # the body's shore loops, traced along the body (a pinch splits them)
+    shore_euler_characteristic: int  # V - E of the shore edges (0 unless loops touch at a vertex)
+
+    @property
+    def disks(self) -> int:
+        """Euler characteristic of one disk on each shore loop, glued as the loops are (``chi(shore) + loops``)."""
+        return self.shore_euler_characteristic + self.shore_loops
+
+    @property
+    def handles(self) -> int:
+        """Handles (or loops joined into one patch) the put-in faces have beyond one disk per shore loop."""
+        return (self.disks - self.euler_characteristic) // 2
+
+
+def put_in(F, face_kind) -> PutIn:
+    """The faces the surgery put in (every kind but ``BODY``) and the body's shore they are sewn to.
+
+    The verdict's Euler expectation (the trial's hand at the chin, c36: the removed region, a
+    hand merged with the chin in raw voxels, carried 40 handles).  The result is the body
+    part ``X`` (the input's faces, refined, moved, cut) and the put-in part ``P``, glued along
+    the shore graph ``G``: ``chi(result) = chi(X) + chi(P) - chi(G)``.  The paper's surgery
+    removes a region ``R`` of the (refined) body and puts a disk in each hole (the mask on the
+    face's, a fill on any other, III-B/C), so ``chi(P) = chi(G) + loops(X's shore)`` and
+    ``chi(result) = chi(body) - chi(R) + chi(G) + loops``: the body's for a disk removed,
+    ``2 g`` more for a removed region with ``g`` handles.  A sewing that makes a handle (a
+    patch with a handle, or one patch joining two shore loops) has ``chi(P)`` 2 lower and
+    fails.  Local: only the put-in faces and the body faces at their corners are read.
+    Shore loops are traced along the body: the body faces' corners at the shore are split
+    into fans (:func:`~facelift.geometry.topology.corner_fans`), so two loops that touch at a
+    vertex stay two, and one that passes a vertex twice stays one.
+    """
+    F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
+    kind = np.asarray(face_kind)
+    P = F[kind != int(FaceKind.BODY)]
+    if len(P) == 0:
+        return PutIn(0, 0, 0, 0)
+    n = int(F.max()) + 1
+    at_p = np.zeros(n, bool)
+    at_p[P.ravel()] = True
+    X = F[(kind == int(FaceKind.BODY)) & faces_touching(F, at_p)]  # the body faces at the shore, whole fans
+    ek = lambda E: np.minimum(E[:, 0], E[:, 1]) * np.int64(n) + np.maximum(E[:, 0], E[:, 1])  # noqa: E731
+    EP = np.concatenate([P[:, [0, 1]], P[:, [1, 2]], P[:, [2, 0]]])
+    l = len(X)
+    EX = np.concatenate([X[:, [0, 1]], X[:, [1, 2]], X[:, [2, 0]]])  # row k l + f: corner k to corner k + 1
+    shore = np.isin(ek(EX), ek(EP))
+    if not shore.any():
+        return PutIn(int(len(P)), int(euler_characteristic(P)), 0, 0)
+    Es = np.unique(ek(EX[shore]))
+    chi_g = int(len(np.unique(EX[shore])) - len(Es))
+    fan = corner_fans(X)  # (3 l,): the fan of corner row k l + f
+    rows = np.flatnonzero(shore)
+    a = fan[rows]
+    b = fan[(rows + l) % (3 * l)]  # the half-edge's end corner: corner k + 1 of the same face
+    nodes, inv = np.unique(np.concatenate([a, b]), return_inverse=True)
+    A = sp.coo_matrix((np.ones(len(rows)), (inv[:len(rows)], inv[len(rows):])), shape=(len(nodes), len(nodes)))
+    loops = int(connected_components(A, directed=False)[0])
+    return PutIn(int(len(P)), int(euler_characteristic(P)), loops, chi_g)
+
+
+#: A body vertex the cut removed farther than this in front of the new face (metres) is not the head's.
+#: In front: its closest point on the mask is inside the mask, not on its border (beside the face, below
+#: the jaw, the cones of the pyramids take the neck's hull 3-10 cm from the mask's edge on raw hulls:
+#: those are never counted).  Measured (benchmarks/results/part.md): on the demo and e201/e207/e209 no
+#: removed vertex lies more than 3 cm in front of the face (hair up to ~5 cm); a fist at the chin,
+#: 6-35 cm (the trial's c33, c36)
+REMOVED_BEYOND_FACE = 0.06
+
+
+def removed_beyond_face(P, MV, MF) -> tuple[np.ndarray, np.ndarray]:
+    """``(depth (p,) float, beside (p,) bool)``: how far points ``P`` lie in front of the face ``(MV, MF)`` (metres).
+
+    ``depth``: the distance to the closest point of the mask's surface (libigl's AABB,
+    ``igl.point_mesh_squared_distance``), signed by the normal of the face it falls on (the
+    mask is oriented outward: positive in front).  ``beside``: that closest point lies on the
+    mask's border (the point is beyond the face's edge: beside it, below the jaw, not in front).
+    The cut (paper III-B) removes the body faces with a vertex inside the pyramids, which are
+    cones from the barycenter through the external loop: whatever lies in front of the face
+    inside them goes, a hand at the chin as much as the hull's looseness.
+    """
+    P = np.ascontiguousarray(np.asarray(P, np.float64).reshape(-1, 3))
+    MV = np.ascontiguousarray(MV, dtype=np.float64)
+    MF = np.ascontiguousarray(MF, dtype=np.int64)
+    if len(P) == 0 or len(MF) == 0:
+        return np.zeros(len(P)), np.zeros(len(P), bool)
+    d2, face, C = igl.point_mesh_squared_distance(P, MV, MF)
+    face = np.asarray(face, np.int64)
+    A, B, Cc = (MV[MF[face, k]] for k in range(3))
+    n = np.cross(B - A, Cc - A)
+    side = np.einsum("ij,ij->i", P - C, n)
+    depth = np.where(side < 0, -1.0, 1.0) * np.sqrt(np.maximum(d2, 0.0))
+    # the foot's barycentric coordinates; on a border edge (k, k + 1) when the one of corner k + 2 is ~0
+    lam = igl.barycentric_coordinates(np.ascontiguousarray(C), np.ascontiguousarray(A), np.ascontiguousarray(B),
+                                      np.ascontiguousarray(Cc))
+    lam = np.asarray(lam).reshape(-1, 3)
+    be = boundary_edges(MF)
+    nv = np.int64(len(MV))
+    bkeys = np.minimum(be[:, 0], be[:, 1]) * nv + np.maximum(be[:, 0], be[:, 1])
+    at_border = np.zeros(len(MV), bool)
+    at_border[be.ravel()] = True
+    eps = 1e-6
+    beside = np.zeros(len(P), bool)
+    for k in range(3):
+        a, b = MF[face, k], MF[face, (k + 1) % 3]
+        border = np.isin(np.minimum(a, b) * nv + np.maximum(a, b), bkeys)
+        beside |= border & (lam[:, (k + 2) % 3] < eps)
+        beside |= at_border[a] & (lam[:, k] > 1 - eps)
+    return depth, beside
+
+
+def removed_part(V, F, keep, MV, MF, *, beyond: float = REMOVED_BEYOND_FACE) -> dict:
+    """What the cut removed, measured against the new face: the report's ``removed_with_face`` block.
+
+    ``V, F, keep``: the (refined) body and the faces the cut keeps; ``MV, MF``: the mask.  The
+    removed vertices (used only by removed faces) are measured by :func:`removed_beyond_face`;
+    those more than ``beyond`` in front of the face (not beside it) are a part that is not the
+    head's (a hand or a prop touching the face, the trial's c33/c36), counted in ``beyond_face``
+    (0 on ordinary captures).
+    """
+    keep = np.asarray(keep, bool)
+    gone = np.zeros(len(V), bool)
+    gone[F[~keep].ravel()] = True
+    gone[F[keep].ravel()] = False
+    P = np.asarray(V)[gone]
+    d, beside = removed_beyond_face(P, MV, MF)
+    front = np.where(beside, 0.0, d)
+    far = front > beyond
+    out = {"vertices": int(gone.sum()), "beyond_face_m": float(beyond), "beyond_face": int(far.sum())}
+    if len(d):
+        out.update({"distance_mm_p50": round(float(np.median(np.abs(d))) * 1000, 1),
+                    "distance_mm_max": round(float(np.abs(d).max()) * 1000, 1),
+                    "in_front_mm_p95": round(float(np.percentile(front, 95)) * 1000, 1),
+                    "in_front_mm_max": round(float(front.max()) * 1000, 1)})
+    if far.any():
+        out["beyond_face_centre"] = np.round(P[far].mean(axis=0), 4).tolist()
+    return out
+
+
+def removed_input_faces(body, mesh) -> np.ndarray:
+    """``(k,) int``: the input body's faces without a face of the same three corners (coordinates) in the result."""
+    def keys(V, F):
+        c = np.sort(np.ascontiguousarray(V[F]).view(np.dtype((np.void, 24))).reshape(len(F), 3), axis=1)
+        return np.ascontiguousarray(c).view(np.dtype((np.void, 72))).ravel()
+
+    return np.flatnonzero(~np.isin(keys(body.V, body.F), keys(mesh.V, mesh.F)))
+
+
+def pair_crossings(V, F, pairs) -> tuple[np.ndarray, np.ndarray]:
+    """Where each pair of faces crosses: ``(P (k, 6, 3) float, ok (k, 6) bool)``.
+
+    The segment two crossing triangles share has its ends where an edge of one passes through the
+    other (Moller 1997, "A fast triangle-triangle intersection test": each triangle's edges against
+    the other's plane); the six edge-triangle crossings of a pair are these candidates, ``ok``
+    where the edge meets the plane within the edge and the point lies in the triangle.  A coplanar
+    or touching pair has none (``ok`` all False).
+    """
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    P = np.zeros((len(pairs), 6, 3))
+    ok = np.zeros((len(pairs), 6), bool)
+    if len(pairs) == 0:
+        return P, ok
+    T = [V[F[pairs[:, i]]] for i in (0, 1)]  # (k, 3, 3) each
+    j = 0
+    for a, b in ((0, 1), (1, 0)):
+        A, B, C = T[b][:, 0], T[b][:, 1], T[b][:, 2]
+        n = np.cross(B - A, C - A)
+        for e in range(3):
+            p, q = T[a][:, e], T[a][:, (e + 1) % 3]
+            dp = np.einsum("ij,ij->i", p - A, n)
+            dq = np.einsum("ij,ij->i", q - A, n)
+            den = dp - dq
+            cross = (dp * dq <= 0) & (den != 0)
+            t = np.where(cross, dp / np.where(den != 0, den, 1.0), 0.0)
+            X = p + t[:, None] * (q - p)
+            inside = np.ones(len(pairs), bool)
+            for U, W in ((A, B), (B, C), (C, A)):  # the same side of each edge as the normal
+                inside &= np.einsum("ij,ij->i", np.cross(W - U, X - U), n) >= 0
+            P[:, j], ok[:, j] = X, cross & inside
+            j += 1
+    return P, ok
+
+
+def pairs_near_face(V, F, pairs, mesh, face_kind, radius, *, mask=None) -> tuple[np.ndarray, np.ndarray]:
+    """``(near (k,) bool, distance (k,) float)``: pairs of faces ``F`` of ``V`` that cross within ``radius`` of the face.
+
+    One measure for the result's pairs and the input's alike (the trial's c33: a pair counted near by
+    its corners in the result and far by its centroids in the input): the distance from the face
+    (the mask's vertices) to where the two faces cross (:func:`pair_crossings`); a pair without a
+    crossing point (coplanar, touching) is measured at its corners.  A sliver of the hull's webbing
+    with one corner under the chin and its crossing 6 cm below is 6 cm from the face.
+    """
+    mask = _Mask.of(mesh, face_kind) if mask is None else mask
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    dist = np.full(len(pairs), np.inf)
+    if len(pairs) == 0 or len(mask.M) == 0:
+        return np.zeros(len(pairs), bool), dist
+    P, ok = pair_crossings(V, F, pairs)
+    none = ~ok.any(axis=1)
+    corners = np.concatenate([V[F[pairs[:, 0]]], V[F[pairs[:, 1]]]], axis=1)  # (k, 6, 3)
+    P = np.where((ok | none[:, None])[:, :, None], np.where(none[:, None, None], corners, P), np.nan)
+    flat = P.reshape(-1, 3)
+    good = np.isfinite(flat).all(axis=1)
+    d = np.full(len(flat), np.inf)
+    d[good] = mask.tree.query(flat[good])[0]
+    dist = d.reshape(-1, 6).min(axis=1)
+    return dist <= radius, dist
+
+
+def where_on_body(P, mesh, face_kind, up=None, *, mask=None) -> list[str]:
+    """Words for where points ``P`` (k, 3) lie from the face: below the chin, above the forehead, in front, beside."""
+    mask = _Mask.of(mesh, face_kind) if mask is None else mask
+    P = np.asarray(P, np.float64).reshape(-1, 3)
+    if len(mask.M) == 0 or up is None:
+        return ["near the face"] * len(P)
+    up = np.asarray(up, np.float64) / np.linalg.norm(up)
+    c = mask.M.mean(axis=0)
+    MF = mesh.F[face_kind == _MASK]
+    fwd = np.cross(mesh.V[MF[:, 1]] - mesh.V[MF[:, 0]], mesh.V[MF[:, 2]] - mesh.V[MF[:, 0]]).sum(axis=0)
+    fwd = fwd - (fwd @ up) * up
+    fwd /= max(np.linalg.norm(fwd), 1e-300)
+    h, hm = (P - c) @ up, (mask.M - c) @ up
+    f, fm = (P - c) @ fwd, (mask.M - c) @ fwd
+    return ["below the chin" if a < hm.min() else "above the forehead" if a > hm.max()
+            else "in front of the face" if b > fm.max() else "beside the face" for a, b in zip(h, f)]
 
 
 def confirmed_pairs(V, F, pairs) -> tuple[np.ndarray, int]:

@@ -1,0 +1,162 @@
+"""The trial's hand at the chin (session 10): the verdict's Euler expectation, one measure of "near the face"
+for self-intersecting pairs, and a body part removed with the face (facelift.surgery.verdict)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from facelift.api import failed_checks
+from facelift.geometry.mesh import Mesh
+from facelift.geometry.topology import euler_characteristic
+from facelift.surgery.kinds import FaceKind
+from facelift.surgery.verdict import (pair_crossings, pairs_near_face, put_in, removed_beyond_face, removed_part,
+                                      removed_region,
+                                      verdict, where_on_body)
+
+
+def torus(nu=24, nv=12, R=1.0, r=0.35):
+    """A closed torus (genus 1, chi 0) of ``2 nu nv`` faces, oriented outward; vertex ``i * nv + j``."""
+    u = 2 * np.pi * np.arange(nu) / nu
+    v = 2 * np.pi * np.arange(nv) / nv
+    U, W = np.meshgrid(u, v, indexing="ij")
+    V = np.stack([(R + r * np.cos(W)) * np.cos(U), (R + r * np.cos(W)) * np.sin(U), r * np.sin(W)], -1).reshape(-1, 3)
+    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    a, b = i * nv + j, ((i + 1) % nu) * nv + j
+    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
+    F = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+    return V, F, nv
+
+
+def patch_faces(F, nv, cells=3):
+    """The faces of a ``cells x cells`` patch on the torus's outer equator (a disk)."""
+    nu = len(F) // (2 * nv)
+    i, j = np.meshgrid(np.arange(cells), (np.arange(cells) - cells // 2) % nv, indexing="ij")
+    cell = (i * nv + j).ravel()
+    return np.concatenate([cell, cell + nu * nv])
+
+
+def lens(V, F, keep):
+    """The patch ``F[keep]`` closed by a fan from an apex behind it: a sphere (chi 2); the fan's faces last."""
+    from facelift.geometry.topology import boundary_edges
+
+    P = F[keep]
+    be = boundary_edges(P)
+    loop = np.unique(be)
+    apex = V[loop].mean(axis=0) * 0.9  # towards the torus's centre: behind the bulging patch
+    Va = np.vstack([V, apex])
+    fan = np.c_[be[:, 1], be[:, 0], np.full(len(be), len(V))]
+    return Va, np.vstack([P, fan]), len(P)
+
+
+def run_verdict(body, mesh, kind, cps, *, full):
+    cp = np.asarray(cps)
+    return verdict(body, mesh, np.asarray(kind, np.int8), cp, mesh.V[cp], full=full, near_face=0.05)
+
+
+@pytest.mark.parametrize("full", [False, True])
+def test_a_handle_in_the_removed_region_is_expected_to_go(full):
+    # the body: a torus (chi 0); the surgery removes all but a disk (the removed region carries the
+    # handle) and puts a disk in: a sphere (chi 2), which is what the removal makes expected
+    V, F, nv = torus()
+    keep = patch_faces(F, nv)
+    Va, Fr, n_kept = lens(V, F, keep)
+    kind = np.r_[np.full(n_kept, FaceKind.BODY), np.full(len(Fr) - n_kept, FaceKind.MASK)]
+    body, mesh = Mesh(V, F), Mesh(Va, Fr)
+    c = run_verdict(body, mesh, kind, [len(V), Fr[-1, 0], Fr[-1, 1]], full=full)
+    assert euler_characteristic(F) == 0 and c["euler_characteristic"] == 2
+    assert c["input_euler_characteristic"] == 0
+    assert c["expected_euler_characteristic"] == 2
+    assert c["removed_region"]["handles"] == 1 and c["removed_region"]["boundary_loops"] == 1
+    assert c["put_in"]["handles"] == 0 and c["put_in"]["shore_loops"] == 1
+    assert c["valid"], failed_checks(c)
+
+
+@pytest.mark.parametrize("full", [False, True])
+def test_a_sewing_that_makes_a_handle_fails(full):
+    # the body: the lens (a sphere); the surgery removes its fan (a disk) and puts in the rest of the torus
+    # (a disk with a handle): chi 0 where one disk put in leaves 2
+    V, F, nv = torus()
+    keep = patch_faces(F, nv)
+    Va, Fl, n_kept = lens(V, F, keep)
+    rest = np.setdiff1d(np.arange(len(F)), keep)
+    Fr = np.vstack([F[keep], F[rest]])
+    kind = np.r_[np.full(len(keep), FaceKind.BODY), np.full(len(rest), FaceKind.MASK)]
+    body, mesh = Mesh(Va, Fl), Mesh(V, Fr)
+    c = run_verdict(body, mesh, kind, F[rest[:3], 0], full=full)
+    assert c["euler_characteristic"] == 0 and c["input_euler_characteristic"] == 2
+    assert c["expected_euler_characteristic"] == 2
+    assert c["put_in"]["handles"] == 1
+    assert not c["valid"]
+    msg = " ".join(failed_checks(c))
+    assert "Euler characteristic 0, expected 2" in msg and "1 handle the surgery made" in msg
+
+
+def test_one_patch_joining_two_shore_loops_is_a_handle():
+    # a sphere-like tube: two disks kept as body, the cylinder between them put in: chi(P) = 0 on 2 loops
+    V, F, nv = torus(nu=12, nv=8)
+    # cut the torus open into a tube: faces of rings 0 and 6 are the "body" caps' stand-ins (annuli)
+    ring = np.arange(len(F)) % (12 * 8) // 8
+    body_faces = (ring == 0) | (ring == 6)
+    P = put_in(F, np.where(body_faces, FaceKind.BODY, FaceKind.MASK))
+    assert P.shore_loops == 4 and P.euler_characteristic == 0 and P.handles == 2
+
+
+def test_removed_region_counts_handles_and_loops():
+    V, F, nv = torus()
+    keep = patch_faces(F, nv)
+    rest = np.setdiff1d(np.arange(len(F)), keep)
+    g = removed_region(F, rest)
+    assert (g.faces, g.euler_characteristic, g.boundary_loops, g.handles, g.closed_components) == (len(rest), -1, 1, 1, 0)
+    g = removed_region(F, keep)  # the disk itself
+    assert (g.euler_characteristic, g.boundary_loops, g.handles) == (1, 1, 0)
+    g = removed_region(F, np.arange(len(F)))  # a whole closed piece
+    assert g.closed_components == 1 and g.handles == 1 and g.boundary_loops == 0
+
+
+def test_pair_crossings_at_the_shared_segment():
+    # triangle 0 in z = 0; triangle 1 vertical, crossing it along x in [0.2, 0.6] at y = 0.2
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0.2, 0.2, -1], [0.2, 0.2, 1], [2, 0.2, 0]], float)
+    F = np.array([[0, 1, 2], [3, 4, 5]])
+    P, ok = pair_crossings(V, F, [[0, 1]])
+    pts = P[0][ok[0]]
+    assert len(pts) >= 2
+    assert np.allclose(pts[:, 2], 0) and np.allclose(pts[:, 1], 0.2)
+    assert pts[:, 0].min() == pytest.approx(0.2) and pts[:, 0].max() == pytest.approx(0.8)
+
+
+def test_pairs_near_face_measures_the_crossing_not_a_corner():
+    # a long sliver with a corner at the face (origin) crossing a triangle 6 cm away: 6 cm from the face
+    face = Mesh(np.array([[0, 0, 0], [0.001, 0, 0], [0, 0.001, 0]], float), np.array([[0, 1, 2]]))
+    kind = np.array([FaceKind.MASK], np.int8)
+    V = np.array([[0, 0, 0.0], [0.12, 0.001, 0], [0.12, -0.001, 0],  # the sliver along x, a corner at the face
+                  [0.06, -0.01, -0.01], [0.06, 0.01, -0.01], [0.06, 0, 0.01]], float)  # across it at x = 6 cm
+    F = np.array([[0, 1, 2], [3, 4, 5]])
+    near, d = pairs_near_face(V, F, [[0, 1]], face, kind, 0.03)
+    assert not near[0] and d[0] == pytest.approx(0.06, abs=2e-3)
+    near, d = pairs_near_face(V, F, [[0, 1]], face, kind, 0.07)
+    assert near[0]
+    assert where_on_body([[0, 0, -0.05]], face, kind, up=[0, 0, 1]) == ["below the chin"]
+
+
+def test_removed_beyond_face_measures_depth_in_front():
+    # the face: a unit-ish square at z = 0 facing +z; removed points 1 cm and 8 cm in front of it, one behind
+    MV = np.array([[-0.1, -0.1, 0], [0.1, -0.1, 0], [0.1, 0.1, 0], [-0.1, 0.1, 0]], float)
+    MF = np.array([[0, 1, 2], [0, 2, 3]])
+    P = np.array([[0, 0, 0.01], [0.02, 0, 0.08], [0, 0, -0.02], [0.2, 0, 0.01], [0.05, 0.05, 0.05]])
+    d, beside = removed_beyond_face(P, MV, MF)
+    assert d[:3] == pytest.approx([0.01, 0.08, -0.02])
+    assert beside.tolist() == [False, False, False, True, False]  # the fourth is beyond the face's edge
+    assert d[3] == pytest.approx(np.hypot(0.1, 0.01))
+
+
+def test_removed_part_counts_only_what_is_in_front():
+    MV = np.array([[-0.1, -0.1, 0], [0.1, -0.1, 0], [0.1, 0.1, 0], [-0.1, 0.1, 0]], float)
+    MF = np.array([[0, 1, 2], [0, 2, 3]])
+    # removed faces: a triangle 8 cm in front of the face, one 8-9 cm beside it; a kept one
+    V = np.array([[0, 0, 0.08], [0.01, 0, 0.08], [0, 0.01, 0.08],
+                  [0.18, 0, 0], [0.19, 0, 0], [0.18, 0.01, 0], [1, 1, 1], [1.1, 1, 1], [1, 1.1, 1]], float)
+    F = np.array([[0, 1, 2], [3, 4, 5], [6, 7, 8]])
+    out = removed_part(V, F, np.array([False, False, True]), MV, MF)
+    assert out["vertices"] == 6 and out["beyond_face"] == 3
+    assert out["in_front_mm_max"] == pytest.approx(80.0) and out["distance_mm_max"] == pytest.approx(90.0)  # the beside one, not counted
