@@ -28,7 +28,8 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from facelift.geometry.intersections import self_intersections
-from facelift.geometry.quality import folded_pairs, incremental_checks, mesh_checks, mesh_facts, used_diagonal
+from facelift.geometry.quality import (folded_pairs, incremental_checks, match_input, mesh_checks, mesh_facts,
+                                      used_diagonal)
 from facelift.geometry.topology import connected_components as vertex_components
 from facelift.geometry.topology import (boundary_edges, compiled, corner_fans, count_boundary_loops,
                                         count_components, euler_characteristic, faces_touching, frozen)
@@ -233,12 +234,7 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
         near_pairs, dist = pairs_near_face(mesh.V, mesh.F, pairs, mesh, face_kind, near_face, mask=mask)
         near_in, _ = pairs_near_face(body.V, body.F, pin, mesh, face_kind, near_face, mask=mask)
         # the input's own pairs, both faces kept bit for bit (unchanged by the surgery): reported, never failing
-        if full:
-            in_pairs = np.zeros(mesh.n_faces, bool)
-            in_pairs[pairs.ravel()] = True
-            copied = copied_faces(mesh, body, in_pairs)
-        else:
-            copied = ~change.changed
+        copied = (input_match(body, mesh)[0] >= 0) if full else ~change.changed
         unchanged = inherited & copied[pairs].all(axis=1) if len(pairs) else np.zeros(0, bool)
         near_fail = near_pairs & ~unchanged
         kept_near = near_pairs & unchanged
@@ -270,7 +266,7 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
     if full:
         checks["fill_patches_in_mask"] = fill_patches_in_mask(mesh.F, face_kind)
         chi_in, comps_in = euler_characteristic(body.F), count_components(body.F, body.n_vertices)
-        removed = removed_input_faces(body, mesh)
+        match, removed = input_match(body, mesh)
     else:  # the fill faces and every face at their corners
         at_fill = np.zeros(mesh.n_vertices, bool)
         at_fill[mesh.F[face_kind == _FILL].ravel()] = True
@@ -419,11 +415,13 @@ class PutIn(NamedTuple):
     euler_characteristic: int  # V - E + F of the put-in faces
     shore_loops: int  # the body's shore loops, traced along the body (a pinch splits them)
     shore_euler_characteristic: int  # V - E of the shore edges (0 unless loops touch at a vertex)
+    closed_components: int = 0  # put-in pieces that meet no body face (a whole closed surface)
 
     @property
     def disks(self) -> int:
-        """Euler characteristic of one disk on each shore loop, glued as the loops are (``chi(shore) + loops``)."""
-        return self.shore_euler_characteristic + self.shore_loops
+        """Euler characteristic of one disk on each shore loop, glued as the loops are (``chi(shore) + loops``),
+        and of a sphere for each closed piece."""
+        return self.shore_euler_characteristic + self.shore_loops + 2 * self.closed_components
 
     @property
     def handles(self) -> int:
@@ -456,6 +454,10 @@ def put_in(F, face_kind) -> PutIn:
     n = int(F.max()) + 1
     at_p = np.zeros(n, bool)
     at_p[P.ravel()] = True
+    _, lab = vertex_components(P, n)
+    at_x = np.zeros(n, bool)
+    at_x[F[kind == int(FaceKind.BODY)].ravel()] = True
+    closed = int(len(np.unique(lab[at_p])) - len(np.unique(lab[at_p & at_x])))
     X = F[(kind == int(FaceKind.BODY)) & faces_touching(F, at_p)]  # the body faces at the shore, whole fans
     ek = lambda E: np.minimum(E[:, 0], E[:, 1]) * np.int64(n) + np.maximum(E[:, 0], E[:, 1])  # noqa: E731
     EP = np.concatenate([P[:, [0, 1]], P[:, [1, 2]], P[:, [2, 0]]])
@@ -463,7 +465,7 @@ def put_in(F, face_kind) -> PutIn:
     EX = np.concatenate([X[:, [0, 1]], X[:, [1, 2]], X[:, [2, 0]]])  # row k l + f: corner k to corner k + 1
     shore = np.isin(ek(EX), ek(EP))
     if not shore.any():
-        return PutIn(int(len(P)), int(euler_characteristic(P)), 0, 0)
+        return PutIn(int(len(P)), int(euler_characteristic(P)), 0, 0, closed)
     Es = np.unique(ek(EX[shore]))
     chi_g = int(len(np.unique(EX[shore])) - len(Es))
     fan = corner_fans(X)  # (3 l,): the fan of corner row k l + f
@@ -473,7 +475,7 @@ def put_in(F, face_kind) -> PutIn:
     nodes, inv = np.unique(np.concatenate([a, b]), return_inverse=True)
     A = sp.coo_matrix((np.ones(len(rows)), (inv[:len(rows)], inv[len(rows):])), shape=(len(nodes), len(nodes)))
     loops = int(connected_components(A, directed=False)[0])
-    return PutIn(int(len(P)), int(euler_characteristic(P)), loops, chi_g)
+    return PutIn(int(len(P)), int(euler_characteristic(P)), loops, chi_g, closed)
 
 
 #: A body vertex the cut removed farther than this in front of the new face (metres) is not the head's.
@@ -554,13 +556,21 @@ def removed_part(V, F, keep, MV, MF, *, beyond: float = REMOVED_BEYOND_FACE) -> 
     return out
 
 
-def removed_input_faces(body, mesh) -> np.ndarray:
-    """``(k,) int``: the input body's faces without a face of the same three corners (coordinates) in the result."""
-    def keys(V, F):
-        c = np.sort(np.ascontiguousarray(V[F]).view(np.dtype((np.void, 24))).reshape(len(F), 3), axis=1)
-        return np.ascontiguousarray(c).view(np.dtype((np.void, 72))).ravel()
+def input_match(body, mesh) -> tuple[np.ndarray, np.ndarray]:
+    """``(match (m,) int, removed (k,) int)``: each result face's exact input copy (-1: changed), the input faces without one.
 
-    return np.flatnonzero(~np.isin(keys(body.V, body.F), keys(mesh.V, mesh.F)))
+    The incremental checks' definition (:func:`facelift.geometry.quality.match_input`: the same corners,
+    coordinates bit for bit, in the same order), for the whole-mesh checks.
+    """
+    _, match = match_input(mesh_facts(body.V, body.F), mesh.V, mesh.F)
+    kept = np.zeros(body.n_faces, bool)
+    kept[match[match >= 0]] = True
+    return match, np.flatnonzero(~kept)
+
+
+def removed_input_faces(body, mesh) -> np.ndarray:
+    """``(k,) int``: the input body's faces without an exact copy in the result (:func:`input_match`)."""
+    return input_match(body, mesh)[1]
 
 
 def pair_crossings(V, F, pairs) -> tuple[np.ndarray, np.ndarray]:
