@@ -160,3 +160,40 @@ def test_removed_part_counts_only_what_is_in_front():
     out = removed_part(V, F, np.array([False, False, True]), MV, MF)
     assert out["vertices"] == 6 and out["beyond_face"] == 3
     assert out["in_front_mm_max"] == pytest.approx(80.0) and out["distance_mm_max"] == pytest.approx(90.0)  # the beside one, not counted
+
+
+def _sphere_and_two_tets(shift_b=(0.003, 0.003, 0.003)):
+    """An icosphere (r 10 cm) and two interpenetrating 1 cm tetrahedra 2 cm above its top: crossing pairs near the cap."""
+    import trimesh
+
+    m = trimesh.creation.icosphere(3, radius=0.1)
+    V, F = np.array(m.vertices), np.asarray(m.faces, np.int64)
+    tv = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float) * 0.01 + [0, 0, 0.12]
+    tf = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    V = np.vstack([V, tv, tv + shift_b])
+    n = len(m.vertices)
+    F = np.vstack([F, tf + n, tf + n + 4])
+    c = V[F].mean(axis=1)
+    kind = np.where((c[:, 2] > 0.07) & (np.arange(len(F)) < len(m.faces)), FaceKind.MASK, FaceKind.BODY).astype(np.int8)
+    return V, F, kind
+
+
+@pytest.mark.parametrize("full", [False, True])
+def test_the_inputs_own_unchanged_pairs_near_the_face_are_reported_not_failed(full):
+    V, F, kind = _sphere_and_two_tets()
+    body = Mesh(V, F)
+    cps = np.unique(F[kind == FaceKind.MASK])[:3]
+    c = verdict(body, body, kind, cps, V[cps], full=full, up=[0, 0, 1])
+    assert c["self_intersections_input"] > 0 and c["self_intersections_input_near_face"] == c["self_intersections_input"]
+    assert c["self_intersections_inherited_near_face"] == c["self_intersections"] > 0
+    assert c["self_intersections_near_face"] == 0 and c["self_intersections_new"] == 0
+    lo, hi = c["self_intersections_inherited_near_face_cm"]
+    assert 1.0 < lo <= hi < 3.0
+    assert c["self_intersections_inherited_near_face_where"] == ["above the forehead"]
+    assert c["valid"], failed_checks(c)
+    # the same crossing with one tetrahedron moved by the surgery (10 um): the surgery's, near the face: fails
+    W = V.copy()
+    W[-4:] += 1e-5
+    c = verdict(body, Mesh(W, F), kind, cps, V[cps], full=full, up=[0, 0, 1])
+    assert c["self_intersections_near_face"] > 0 and not c["valid"]
+    assert any("within 3 cm of the face (with a face the surgery made or moved)" in s for s in failed_checks(c))
