@@ -197,3 +197,47 @@ def test_the_inputs_own_unchanged_pairs_near_the_face_are_reported_not_failed(fu
     c = verdict(body, Mesh(W, F), kind, cps, V[cps], full=full, up=[0, 0, 1])
     assert c["self_intersections_near_face"] > 0 and not c["valid"]
     assert any("within 3 cm of the face (with a face the surgery made or moved)" in s for s in failed_checks(c))
+
+
+def _strip(n, x0, z):
+    """A strip of ``2 n`` triangles along x from ``x0`` at height ``z`` (vertices 2 per column)."""
+    x = x0 + 0.01 * np.arange(n + 1)
+    V = np.stack([np.repeat(x, 2), np.tile([0.0, 0.01], n + 1), np.full(2 * (n + 1), z)], -1)
+    i = 2 * np.arange(n)
+    F = np.concatenate([np.stack([i, i + 2, i + 1], -1), np.stack([i + 1, i + 2, i + 3], -1)])
+    return V, F
+
+
+def test_faces_in_front_need_every_corner_far_in_front_of_the_face():
+    from facelift.surgery.cut import faces_in_front
+
+    MV = np.array([[-0.1, -0.1, 0], [0.1, -0.1, 0], [0.1, 0.1, 0], [-0.1, 0.1, 0]], float)
+    MF = np.array([[0, 1, 2], [0, 2, 3]])
+    V = np.array([[0, 0, 0.08], [0.01, 0, 0.08], [0, 0.01, 0.08],  # 8 cm in front
+                  [0, 0, 0.03], [0.01, 0, 0.08], [0, 0.01, 0.08],  # a corner at 3 cm
+                  [0.2, 0, 0.08], [0.21, 0, 0.08], [0.2, 0.01, 0.08]], float)  # beyond the face's edge
+    F = np.arange(9).reshape(3, 3)
+    assert faces_in_front(V, F, np.ones(3, bool), MV, MF, depth=0.06).tolist() == [True, False, False]
+    assert faces_in_front(V, F, np.array([False, True, True]), MV, MF, depth=0.06).tolist() == [False] * 3
+
+
+def test_keep_parts_in_front_restores_only_islands_that_reach_in_front():
+    from facelift.surgery.cut import keep_parts_in_front
+
+    Va, Fa = _strip(4, 0.0, 0.0)  # the regular part
+    Vb, Fb = _strip(4, 1.0, 0.0)  # an island in front of the face
+    Vc, Fc = _strip(4, 2.0, 0.0)  # an island that is not
+    F = np.vstack([Fa, Fb + len(Va), Fc + len(Va) + len(Vb)])
+    m = len(Fa)
+    regular = np.r_[np.ones(m, bool), np.zeros(2 * m, bool)]
+    keep_cut = np.ones(3 * m, bool)
+    front = np.zeros(3 * m, bool)
+    front[m + 3] = True
+    out = keep_parts_in_front(F, keep_cut, regular, front)
+    assert out.tolist() == [True] * (2 * m) + [False] * m
+    # an island sharing a vertex with the regular part would join them at a vertex: its faces there go
+    F2 = F.copy()
+    F2[m:2 * m][F2[m:2 * m] == len(Va)] = 2 * 4 + 1  # the island's first vertex is the regular strip's last
+    out = keep_parts_in_front(F2, keep_cut, regular, front)
+    at = np.isin(F2, [2 * 4 + 1]).any(axis=1)
+    assert not out[m:2 * m][at[m:2 * m]].any() and out[m:2 * m][~at[m:2 * m]].any()

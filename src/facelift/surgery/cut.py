@@ -601,3 +601,55 @@ def regularize_region(F, keep, *, max_rounds: int = 50):
         if np.array_equal(keep, before):
             break
     return keep
+
+
+def faces_in_front(V, F, faces, MV, MF, *, depth: float) -> np.ndarray:
+    """``(m,) bool``: faces among ``faces`` ((m,) bool) whose three corners lie more than ``depth`` in front of the mask.
+
+    In front: the corner's closest point on the mask ``(MV, MF)`` is inside it, not on its border, on its
+    outer side (:func:`facelift.surgery.verdict.removed_beyond_face`'s measure).  The pyramids' cut (paper
+    III-B) takes everything in front of the face inside the cones; a hand touching the face lies there
+    6-35 cm in front of it (the trial's c33, c36), the hull's looseness and hair within 5 cm.
+    """
+    from facelift.surgery.verdict import removed_beyond_face
+
+    F = _faces(F)
+    faces = np.asarray(faces, bool)
+    cand = np.zeros(len(V), bool)
+    cand[F[faces].ravel()] = True
+    far = np.zeros(len(V), bool)
+    idx = np.flatnonzero(cand)
+    d, beside = removed_beyond_face(np.asarray(V)[idx], MV, MF)
+    far[idx] = (d > depth) & ~beside
+    return faces & far[F].all(axis=1)
+
+
+def keep_parts_in_front(F, keep_cut, keep_regular, front, *, max_rounds: int = 20) -> np.ndarray:
+    """``(m,) bool``: ``keep_regular`` plus the kept parts the regularisation dropped that reach in front of the face.
+
+    ``keep_cut``: the cut's kept faces with the ``front`` faces restored, before
+    :func:`regularize_region`; ``keep_regular``: after it (one part, one hole).  A component of
+    ``keep_cut`` outside the regular part that holds a ``front`` face (a hand whose contact with
+    the chin went with the face, an island) is kept, its faces at pinch vertices dropped until
+    none is left; its holes are closed by the fill like any other.
+    """
+    F = _faces(F)
+    extra = np.asarray(keep_cut, bool) & ~np.asarray(keep_regular, bool)
+    # only vertices shared with the regular part would join the two at a vertex: drop the island's faces there
+    for _ in range(max_rounds):
+        idx = np.flatnonzero(extra)
+        if len(idx) == 0:
+            break
+        _, lab = face_components(F[idx])
+        good = np.isin(lab, np.unique(lab[front[idx]]))
+        extra[idx[~good]] = False
+        shared = np.zeros(int(F.max()) + 1, bool)
+        shared[F[keep_regular].ravel()] = True
+        at = extra & shared[F].any(axis=1)
+        keep = keep_regular | extra
+        pinch = boundary_pinches(boundary_edges(F[keep]))
+        bad = at | (extra & np.isin(F, pinch).any(axis=1))
+        if not bad.any():
+            break
+        extra &= ~bad
+    return keep_regular | extra

@@ -480,6 +480,8 @@ class _Cut:
     cp_vertex: np.ndarray  # (c,) the CPs' vertices in ``V``
     ext_loop: np.ndarray  # the external CPs' vertices, in loop order
     b_keep: np.ndarray  # (m1,) bool: refined body faces kept
+    kept_in_front: int = 0  # refined body faces kept as a part in front of the face (KEEP_IN_FRONT), caps not counted
+    kept_in_front_caps: int = 0  # the faces closing that part's cut
 
 
 def consistent_cameras(case):
@@ -1347,6 +1349,15 @@ def _template_vertex(n_body, n_template, n_vertices, F, cp_vertex) -> np.ndarray
 SHORE_STRAIGHTEN = 0.0
 
 
+#: ``cut``: keep the body that lies more than this (metres) in front of the face, inside the pyramids (a hand
+#: touching the face: :func:`facelift.surgery.cut.faces_in_front`), and the island it leaves, its cut closed
+#: (:func:`facelift.surgery.cut.keep_parts_in_front`); 0: the paper's cut, everything in the pyramids goes
+#: (the trial's hand at the chin: measured and warned of,
+#: ``report.json`` ``removed_with_face``).  Measured (benchmarks/results/part.md): no change on captures without
+#: such a part (nothing removed lies that far in front), the hand kept on c33/c36 and both valid
+KEEP_IN_FRONT = 0.06
+
+
 def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst, *, b_keep=None) -> _Cut:
     """``cut``: body faces inside the person's pyramids out, the mask in, its inner pockets capped (paper III-B).
 
@@ -1368,7 +1379,22 @@ def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst, 
     # the cut acts on the body component the head is on; any other component
     # (a separate prop, a detached part) is carried through untouched
     on_head = _head_component(F1, len(V1), head1)
+    front = island = None
+    if KEEP_IN_FRONT:  # a part far in front of the face (a hand touching it) stays: its faces restored
+        front = cut_mod.faces_in_front(V1, F1, head1 & ~b_keep, TV_new, T.mesh.F[placed.t_keep],
+                                       depth=KEEP_IN_FRONT)
+        b_keep |= front
+    before = b_keep[on_head].copy()
     b_keep[on_head] = cut_mod.regularize_region(F1[on_head], b_keep[on_head])
+    if KEEP_IN_FRONT:  # and the island it is (its contact went with the face), if it reaches that far in front
+        Fh = F1[on_head]
+        front = front[on_head] | cut_mod.faces_in_front(V1, Fh, before & ~b_keep[on_head], TV_new,
+                                                        T.mesh.F[placed.t_keep], depth=KEEP_IN_FRONT)
+        if front.any():
+            regular = b_keep[on_head].copy()
+            b_keep[on_head] = cut_mod.keep_parts_in_front(Fh, before, regular, front)
+            island = np.zeros(len(F1), bool)
+            island[np.flatnonzero(on_head)[b_keep[on_head] & ~regular]] = True
     b_keep[~on_head] = True
     if SHORE_STRAIGHTEN:  # the body's shore along the body onto the pyramids' sides (its teeth shortened)
         V1, _ = cut_mod.straighten_shore(V1, F1, b_keep, B_dst, cp_final[T.external_loop()], max_move=SHORE_STRAIGHTEN)
@@ -1381,9 +1407,18 @@ def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst, 
     F = np.vstack([F_body, F_mask])
     # pocket caps belong to the mask
     face_side = np.concatenate([np.full(len(F_body), FaceKind.BODY, np.int8), np.full(len(F_mask), FaceKind.MASK, np.int8)])
+    if KEEP_IN_FRONT and island is not None and island.any():
+        # the kept island's holes closed here (the bridges and the fill expect one body shore, the face's); its caps
+        # count as body faces (they close the body's own part)
+        _, F_isl, filled = holes.fill_holes(V1, F1[island])
+        F = np.vstack([F_body, F_isl[filled], F_mask])
+        face_side = np.concatenate([np.full(len(F_body) + int(filled.sum()), FaceKind.BODY, np.int8),
+                                    np.full(len(F_mask), FaceKind.MASK, np.int8)])
     cp_vertex = T.cp_vertex + n1
     V[cp_vertex] = cp_final  # exact: pyramid corners map to the CPs themselves
-    return _Cut(V, F, face_side, cp_vertex, cp_vertex[T.external_loop()], b_keep)
+    n_isl = int(island.sum()) if island is not None else 0
+    return _Cut(V, F, face_side, cp_vertex, cp_vertex[T.external_loop()], b_keep, n_isl,
+                int(len(F) - len(F_body) - len(F_mask)))
 
 
 def _bridge(V, F, face_side, ext_loop):
@@ -1563,6 +1598,8 @@ def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, 
         cut = _cut(T, placed, work, cp_final, TV_new, B_dst, bases_dst, b_keep=b_keep)
         # what the cut removed, measured against the new face: a hand or a prop touching it goes too
         removed = verdict_mod.removed_part(work.V, work.F, cut.b_keep, cut.V, cut.F[cut.face_side == FaceKind.MASK])
+        removed.update(kept_in_front_faces=cut.kept_in_front, kept_in_front_cap_faces=cut.kept_in_front_caps,
+                       kept_in_front_m=float(KEEP_IN_FRONT))
     with timer.stage("bridge"):
         F, face_side, cp_status, n_bridges = _bridge(cut.V, cut.F, cut.face_side, cut.ext_loop)
     with timer.stage("adapt"):
@@ -1871,8 +1908,13 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     if rem["beyond_face"]:  # a part that is not the head's went with the face: told, not silent
         warnings.warn(f"cut: a part in front of the face (a hand or a prop touching it?) was removed with the face: "
                       f"{rem['beyond_face']} vertices more than {rem['beyond_face_m'] * 100:g} cm in front of it, up to "
-                      f"{rem['in_front_mm_max']:.0f} mm (around {rem['beyond_face_centre']} m); the result has the face "
-                      "where it was: re-capture without it, or check the fill there (report.json removed_with_face)")
+                      f"{rem['in_front_mm_max']:.0f} mm (around {rem['beyond_face_centre']} m); it is not in the result "
+                      "(the cut takes what lies in the face's pyramids): capture without it if it matters "
+                      "(report.json removed_with_face)")
+    if rem["kept_in_front_faces"]:
+        warnings.warn(f"cut: a part in front of the face (a hand or a prop touching it?) was kept, cut off where it "
+                      f"touched the face: {rem['kept_in_front_faces']} faces more than {KEEP_IN_FRONT * 100:g} cm in "
+                      f"front of it, its cut closed by {rem['kept_in_front_cap_faces']} faces (report.json removed_with_face)")
     used = s_["part"]
     report["head_part"] = {"used": used is not None, "note": part_note,
                            "faces": int(len(used.faces)) if used is not None else int(len(ref.F)),
