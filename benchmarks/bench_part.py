@@ -8,7 +8,7 @@ measured against the new face (``report.json`` ``removed_with_face``: vertices, 
 all, beside the face included), with the result's sha1 (vertices, faces, face kinds) to show that the
 geometry is what it was.
 
-    PYTHONPATH=src .venv/bin/python benchmarks/bench_part.py CASE.json [CASE.json ...] [--out results/part.md]
+    PYTHONPATH=src .venv/bin/python benchmarks/bench_part.py CASE.json [CASE.json ...] [--keep-in-front 0] [--out FILE.md]
 
 Cases are only read (``facelift.surgery.pipeline.run``, nothing written next to them).
 """
@@ -47,7 +47,9 @@ def measure(path: str) -> dict:
         "pairs": f"{c.get('self_intersections_input')} / {c.get('self_intersections_inherited')} / "
                  f"{c.get('self_intersections_inherited_near_face')} / {c.get('self_intersections_near_face')}",
         "removed": rem["vertices"], "beyond": rem["beyond_face"], "front_max_mm": rem.get("in_front_mm_max"),
-        "dist_max_mm": rem.get("distance_mm_max"), "sha1": sha, "wall_s": round(wall, 1), "cpu_s": round(cpu, 1),
+        "dist_max_mm": rem.get("distance_mm_max"),
+        "kept": f"{rem.get('kept_in_front_faces', 0)} + {rem.get('kept_in_front_cap_faces', 0)}",
+        "components": f"{c['components']} / {c.get('input_components')}", "sha1": sha, "wall_s": round(wall, 1), "cpu_s": round(cpu, 1),
         "warned": any("removed with the face" in str(x.message) for x in w),
     }
 
@@ -56,17 +58,24 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("cases", nargs="+")
     ap.add_argument("--out", default=None, help="write the markdown table here too")
+    ap.add_argument("--keep-in-front", type=float, default=None,
+                    help="pipeline.KEEP_IN_FRONT for this run (metres; 0: the paper's cut)")
     a = ap.parse_args(argv)
+    if a.keep_in_front is not None:
+        from facelift.surgery import pipeline
+
+        pipeline.KEEP_IN_FRONT = a.keep_in_front
     rows = [measure(p) for p in a.cases]
     head = ("case", "valid", "chi (result / input / expected)", "removed handles", "put-in handles",
             "pairs (input / inherited / own near face / failing near face)", "removed vertices",
-            "> 6 cm in front", "in front max mm", "distance max mm", "sha1", "warned", "wall s", "cpu s")
+            "> 6 cm in front", "in front max mm", "distance max mm", "kept in front (+ caps)", "components (result / input)",
+            "sha1", "warned", "wall s", "cpu s")
     keys = ("case", "valid", "chi", "removed_handles", "put_in_handles", "pairs", "removed", "beyond", "front_max_mm",
-            "dist_max_mm", "sha1", "warned", "wall_s", "cpu_s")
+            "dist_max_mm", "kept", "components", "sha1", "warned", "wall_s", "cpu_s")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     lines += ["| " + " | ".join(str(r[k]) for k in keys) + " |" for r in rows]
     text = "\n".join(lines)
-    print(f"load average {os.getloadavg()[0]:.1f}")
+    print(f"load average {os.getloadavg()[0]:.1f}; KEEP_IN_FRONT {__import__('facelift.surgery.pipeline').surgery.pipeline.KEEP_IN_FRONT}")
     print(text)
     if a.out:
         from facelift.io.atomic import atomic_write_text

@@ -162,7 +162,7 @@ def _euler_phrase(c: dict) -> str:
             f"{-extra} handle{'s' if abs(extra) != 1 else ''} fewer than the removed region's disks leave")
     return (f"Euler characteristic {got}, expected {want} (the input's {c['input_euler_characteristic']}, the removed "
             f"region's {gone['faces']} faces carried {gone['handles']} handles and {gone['boundary_loops']} boundary "
-            f"loops): {what}")
+            f"loops): {what}; {c.get('components')} components, the input's {c.get('input_components')}")
 
 
 def failed_checks(checks: dict) -> list[str]:
