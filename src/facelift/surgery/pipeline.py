@@ -76,7 +76,7 @@ from facelift.geometry.mesh import Mesh, contact_pairs, mean_edge_length
 from facelift.geometry import submesh
 from facelift.geometry.quality import mesh_facts
 from facelift.geometry.intersections import self_intersections, touching_eps
-from facelift.geometry.topology import boundary_loops, union_labels
+from facelift.geometry.topology import boundary_loops, count_components, union_labels
 from facelift.io.case import load_case, mask_paths
 from facelift.surgery import bridge as bridge_mod
 from facelift.surgery import cut as cut_mod
@@ -482,6 +482,7 @@ class _Cut:
     b_keep: np.ndarray  # (m1,) bool: refined body faces kept
     kept_in_front: int = 0  # refined body faces kept as a part in front of the face (KEEP_IN_FRONT), caps not counted
     kept_in_front_caps: int = 0  # the faces closing that part's cut
+    kept_in_front_parts: int = 0  # how many pieces that part is (each a component of the result the input did not have)
 
 
 def consistent_cameras(case):
@@ -1417,8 +1418,9 @@ def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst, 
     cp_vertex = T.cp_vertex + n1
     V[cp_vertex] = cp_final  # exact: pyramid corners map to the CPs themselves
     n_isl = int(island.sum()) if island is not None else 0
+    parts = count_components(F1[island], len(V1)) if n_isl else 0
     return _Cut(V, F, face_side, cp_vertex, cp_vertex[T.external_loop()], b_keep, n_isl,
-                int(len(F) - len(F_body) - len(F_mask)))
+                int(len(F) - len(F_body) - len(F_mask)), int(parts))
 
 
 def _bridge(V, F, face_side, ext_loop):
@@ -1599,7 +1601,7 @@ def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, 
         # what the cut removed, measured against the new face: a hand or a prop touching it goes too
         removed = verdict_mod.removed_part(work.V, work.F, cut.b_keep, cut.V, cut.F[cut.face_side == FaceKind.MASK])
         removed.update(kept_in_front_faces=cut.kept_in_front, kept_in_front_cap_faces=cut.kept_in_front_caps,
-                       kept_in_front_m=float(KEEP_IN_FRONT))
+                       kept_in_front_parts=cut.kept_in_front_parts, kept_in_front_m=float(KEEP_IN_FRONT))
     with timer.stage("bridge"):
         F, face_side, cp_status, n_bridges = _bridge(cut.V, cut.F, cut.face_side, cut.ext_loop)
     with timer.stage("adapt"):
@@ -1905,6 +1907,8 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
                       + " onto the body (the visual hull is that loose there; its seam could not be pulled to the CP):"
                       " the face there follows the hull")
     report["removed_with_face"] = rem = s_["removed"]
+    if rem["kept_in_front_parts"]:  # each kept part is a component of its own, on purpose (cut where it touched the face)
+        checks["expected_components"] = int(checks["expected_components"]) + rem["kept_in_front_parts"]
     if rem["beyond_face"]:  # a part that is not the head's went with the face: told, not silent
         warnings.warn(f"cut: a part in front of the face (a hand or a prop touching it?) was removed with the face: "
                       f"{rem['beyond_face']} vertices more than {rem['beyond_face_m'] * 100:g} cm in front of it, up to "
