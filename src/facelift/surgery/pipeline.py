@@ -1918,8 +1918,9 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     if rem["kept_in_front_faces"]:
         warnings.warn(f"cut: a part in front of the face (a hand or a prop touching it?) was kept, cut off where it "
                       f"touched the face: {rem['kept_in_front_faces']} faces reaching more than {KEEP_IN_FRONT * 100:g} cm "
-                      f"in front of it, its cut closed by {rem['kept_in_front_cap_faces']} faces; the result has one more "
-                      "component (report.json removed_with_face)")
+                      f"in front of it, its cut closed by {rem['kept_in_front_cap_faces']} faces; the result has "
+                      f"{rem['kept_in_front_parts']} more component{'s' if rem['kept_in_front_parts'] > 1 else ''} "
+                      "(report.json removed_with_face)")
     used = s_["part"]
     report["head_part"] = {"used": used is not None, "note": part_note,
                            "faces": int(len(used.faces)) if used is not None else int(len(ref.F)),
