@@ -241,3 +241,59 @@ def test_keep_parts_in_front_restores_only_islands_that_reach_in_front():
     out = keep_parts_in_front(F2, keep_cut, regular, front)
     at = np.isin(F2, [2 * 4 + 1]).any(axis=1)
     assert not out[m:2 * m][at[m:2 * m]].any() and out[m:2 * m][~at[m:2 * m]].any()
+
+
+def _demo_with_a_prop(length=0.12, radius=0.012):
+    """The demo with a closed tube (a prop, a finger) grown out of the body at the nose, 12 cm along the face's forward."""
+    import dataclasses
+    from pathlib import Path
+
+    from facelift.geometry.topology import boundary_loops
+    from facelift.io.case import load_case
+    from facelift.surgery.pipeline import triangulate_case
+
+    case = load_case(Path(__file__).resolve().parents[1] / "examples" / "demo" / "case.json")
+    tri = triangulate_case(case)
+    P = np.asarray(tri.X)
+    nose = P[list(tri.names).index("nose_tip")]
+    fwd = (nose - P.mean(axis=0)) / np.linalg.norm(nose - P.mean(axis=0))
+    V, F = case.body.V, case.body.F
+    at = V[np.argmin(np.linalg.norm(V - nose, axis=1))]
+    disk = np.linalg.norm(V[F].mean(axis=1) - at, axis=1) < radius
+    (L,) = boundary_loops(F[disk])
+    m, K, n = len(L), 8, len(V)
+    rings = [L] + [n + k * m + np.arange(m) for k in range(K)]
+    Vt = [V[L] + fwd * (length * (k + 1) / K) for k in range(K)] + [(V[L].mean(axis=0) + fwd * (length + 0.005))[None]]
+    j, jn = np.arange(m), (np.arange(m) + 1) % m
+    Ft = [F[~disk]]
+    for a, b in zip(rings[:-1], rings[1:]):
+        Ft += [np.c_[a[j], a[jn], b[jn]], np.c_[a[j], b[jn], b[j]]]
+    Ft.append(np.c_[rings[-1][j], rings[-1][jn], np.full(m, n + K * m)])
+    body = Mesh(np.vstack([V] + Vt), np.vstack(Ft))
+    return dataclasses.replace(case, body=body), body.V[-1]
+
+
+@pytest.mark.parametrize("keep", [True, False])
+def test_a_prop_touching_the_face_is_kept_or_told(keep, monkeypatch):
+    import warnings
+
+    from facelift.surgery import pipeline
+
+    case, tip = _demo_with_a_prop()
+    if not keep:
+        monkeypatch.setattr(pipeline, "KEEP_IN_FRONT", 0.0)
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        res = pipeline.run(case)
+    told = [str(x.message) for x in w if str(x.message).startswith("cut: a part in front of the face")]
+    c, rem = res.report["checks"], res.report["removed_with_face"]
+    assert c["valid"], failed_checks(c)
+    has_tip = bool(np.any(np.all(res.mesh.V == tip, axis=1)))
+    if keep:  # the tube beyond 6 cm stays, cut where it met the face and closed: a component of its own
+        assert has_tip and rem["kept_in_front_parts"] == 1 and rem["kept_in_front_faces"] > 100
+        assert c["components"] == c["expected_components"] == 2
+        assert len(told) == 1 and "was kept" in told[0]
+    else:  # the paper's cut: the tube goes with the face, and the run says so
+        assert not has_tip and rem["beyond_face"] > 50 and rem["in_front_mm_max"] > 100
+        assert c["components"] == c["expected_components"] == 1
+        assert len(told) == 1 and "was removed with the face" in told[0]
