@@ -3,6 +3,8 @@ for self-intersecting pairs, and a body part removed with the face (facelift.sur
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -10,9 +12,16 @@ from facelift.api import failed_checks
 from facelift.geometry.mesh import Mesh
 from facelift.geometry.topology import euler_characteristic
 from facelift.surgery.kinds import FaceKind
-from facelift.surgery.verdict import (pair_crossings, pairs_near_face, put_in, removed_beyond_face, removed_part,
-                                      removed_region,
-                                      verdict, where_on_body)
+from facelift.surgery.verdict import (
+    pair_crossings,
+    pairs_near_face,
+    put_in,
+    removed_beyond_face,
+    removed_part,
+    removed_region,
+    verdict,
+    where_on_body,
+)
 
 
 def torus(nu=24, nv=12, R=1.0, r=0.35):
@@ -78,7 +87,7 @@ def test_a_sewing_that_makes_a_handle_fails(full):
     # (a disk with a handle): chi 0 where one disk put in leaves 2
     V, F, nv = torus()
     keep = patch_faces(F, nv)
-    Va, Fl, n_kept = lens(V, F, keep)
+    Va, Fl, _ = lens(V, F, keep)
     rest = np.setdiff1d(np.arange(len(F)), keep)
     Fr = np.vstack([F[keep], F[rest]])
     kind = np.r_[np.full(len(keep), FaceKind.BODY), np.full(len(rest), FaceKind.MASK)]
@@ -94,7 +103,7 @@ def test_a_sewing_that_makes_a_handle_fails(full):
 
 def test_one_patch_joining_two_shore_loops_is_a_handle():
     # a sphere-like tube: two disks kept as body, the cylinder between them put in: chi(P) = 0 on 2 loops
-    V, F, nv = torus(nu=12, nv=8)
+    _, F, _ = torus(nu=12, nv=8)
     # cut the torus open into a tube: faces of rings 0 and 6 are the "body" caps' stand-ins (annuli)
     ring = np.arange(len(F)) % (12 * 8) // 8
     body_faces = (ring == 0) | (ring == 6)
@@ -103,7 +112,7 @@ def test_one_patch_joining_two_shore_loops_is_a_handle():
 
 
 def test_removed_region_counts_handles_and_loops():
-    V, F, nv = torus()
+    _, F, nv = torus()
     keep = patch_faces(F, nv)
     rest = np.setdiff1d(np.arange(len(F)), keep)
     g = removed_region(F, rest)
@@ -226,7 +235,7 @@ def test_keep_parts_in_front_restores_only_islands_that_reach_in_front():
 
     Va, Fa = _strip(4, 0.0, 0.0)  # the regular part
     Vb, Fb = _strip(4, 1.0, 0.0)  # an island in front of the face
-    Vc, Fc = _strip(4, 2.0, 0.0)  # an island that is not
+    _, Fc = _strip(4, 2.0, 0.0)  # an island that is not
     F = np.vstack([Fa, Fb + len(Va), Fc + len(Va) + len(Vb)])
     m = len(Fa)
     regular = np.r_[np.ones(m, bool), np.zeros(2 * m, bool)]
@@ -266,7 +275,7 @@ def _demo_with_a_prop(length=0.12, radius=0.012):
     Vt = [V[L] + fwd * (length * (k + 1) / K) for k in range(K)] + [(V[L].mean(axis=0) + fwd * (length + 0.005))[None]]
     j, jn = np.arange(m), (np.arange(m) + 1) % m
     Ft = [F[~disk]]
-    for a, b in zip(rings[:-1], rings[1:]):
+    for a, b in itertools.pairwise(rings):
         Ft += [np.c_[a[j], a[jn], b[jn]], np.c_[a[j], b[jn], b[j]]]
     Ft.append(np.c_[rings[-1][j], rings[-1][jn], np.full(m, n + K * m)])
     body = Mesh(np.vstack([V] + Vt), np.vstack(Ft))

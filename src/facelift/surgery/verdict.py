@@ -28,36 +28,50 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from facelift.geometry.intersections import self_intersections
-from facelift.geometry.quality import (folded_pairs, incremental_checks, match_input, mesh_checks, mesh_facts,
-                                      used_diagonal)
+from facelift.geometry.quality import (
+    folded_pairs,
+    incremental_checks,
+    match_input,
+    mesh_checks,
+    mesh_facts,
+    used_diagonal,
+)
+from facelift.geometry.topology import (
+    boundary_edges,
+    compiled,
+    corner_fans,
+    count_boundary_loops,
+    count_components,
+    euler_characteristic,
+    faces_touching,
+    frozen,
+)
 from facelift.geometry.topology import connected_components as vertex_components
-from facelift.geometry.topology import (boundary_edges, compiled, corner_fans, count_boundary_loops,
-                                        count_components, euler_characteristic, faces_touching, frozen)
 from facelift.surgery.kinds import FaceKind
 
 __all__ = [
     "FOLDS_FAIL",
     "NEAR_FACE",
+    "REMOVED_BEYOND_FACE",
+    "InputPairs",
+    "PutIn",
+    "RemovedRegion",
+    "centroids_near_face",
     "confirmed_pairs",
     "copied_faces",
     "faces_near_face",
     "fill_patches_in_mask",
-    "InputPairs",
     "inherited_pairs",
     "input_pairs",
     "pair_crossings",
     "pairs_near_face",
     "points_near_face",
-    "centroids_near_face",
-    "REMOVED_BEYOND_FACE",
+    "put_in",
     "removed_beyond_face",
     "removed_input_faces",
-    "removed_part",
     "removed_mask_faces",
-    "put_in",
-    "PutIn",
+    "removed_part",
     "removed_region",
-    "RemovedRegion",
     "verdict",
     "where_on_body",
     "zero_area_faces",
@@ -193,6 +207,7 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
     """
     if full:
         checks = mesh_checks(mesh.V, mesh.F, self_intersections=False)
+        match, removed = input_match(body, mesh)  # as the incremental checks match faces
         deg = zero_area_faces(mesh.V, mesh.F)
         used = np.zeros(mesh.n_vertices, bool)
         used[mesh.F.ravel()] = True
@@ -234,7 +249,7 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
         near_pairs, dist = pairs_near_face(mesh.V, mesh.F, pairs, mesh, face_kind, near_face, mask=mask)
         near_in, _ = pairs_near_face(body.V, body.F, pin, mesh, face_kind, near_face, mask=mask)
         # the input's own pairs, both faces kept bit for bit (unchanged by the surgery): reported, never failing
-        copied = (input_match(body, mesh)[0] >= 0) if full else ~change.changed
+        copied = (match >= 0) if full else ~change.changed
         unchanged = inherited & copied[pairs].all(axis=1) if len(pairs) else np.zeros(0, bool)
         near_fail = near_pairs & ~unchanged
         kept_near = near_pairs & unchanged
@@ -266,7 +281,6 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
     if full:
         checks["fill_patches_in_mask"] = fill_patches_in_mask(mesh.F, face_kind)
         chi_in, comps_in = euler_characteristic(body.F), count_components(body.F, body.n_vertices)
-        match, removed = input_match(body, mesh)
     else:  # the fill faces and every face at their corners
         at_fill = np.zeros(mesh.n_vertices, bool)
         at_fill[mesh.F[face_kind == _FILL].ravel()] = True
@@ -459,7 +473,10 @@ def put_in(F, face_kind) -> PutIn:
     at_x[F[kind == int(FaceKind.BODY)].ravel()] = True
     closed = int(len(np.unique(lab[at_p])) - len(np.unique(lab[at_p & at_x])))
     X = F[(kind == int(FaceKind.BODY)) & faces_touching(F, at_p)]  # the body faces at the shore, whole fans
-    ek = lambda E: np.minimum(E[:, 0], E[:, 1]) * np.int64(n) + np.maximum(E[:, 0], E[:, 1])  # noqa: E731
+
+    def ek(E):  # undirected edge keys
+        return np.minimum(E[:, 0], E[:, 1]) * np.int64(n) + np.maximum(E[:, 0], E[:, 1])
+
     EP = np.concatenate([P[:, [0, 1]], P[:, [1, 2]], P[:, [2, 0]]])
     l = len(X)
     EX = np.concatenate([X[:, [0, 1]], X[:, [1, 2]], X[:, [2, 0]]])  # row k l + f: corner k to corner k + 1
