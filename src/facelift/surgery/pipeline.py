@@ -76,7 +76,7 @@ from facelift.geometry.mesh import Mesh, contact_pairs, mean_edge_length
 from facelift.geometry import submesh
 from facelift.geometry.quality import mesh_facts
 from facelift.geometry.intersections import self_intersections, touching_eps
-from facelift.geometry.topology import boundary_loops, union_labels
+from facelift.geometry.topology import boundary_loops, count_components, union_labels
 from facelift.io.case import load_case, mask_paths
 from facelift.surgery import bridge as bridge_mod
 from facelift.surgery import cut as cut_mod
@@ -504,6 +504,9 @@ class _Cut:
     cp_vertex: np.ndarray  # (c,) the CPs' vertices in ``V``
     ext_loop: np.ndarray  # the external CPs' vertices, in loop order
     b_keep: np.ndarray  # (m1,) bool: refined body faces kept
+    kept_in_front: int = 0  # refined body faces kept as a part in front of the face (KEEP_IN_FRONT), caps not counted
+    kept_in_front_caps: int = 0  # the faces closing that part's cut
+    kept_in_front_parts: int = 0  # how many pieces that part is (each a component of the result the input did not have)
 
 
 def consistent_cameras(case):
@@ -1434,6 +1437,15 @@ def _template_vertex(n_body, n_template, n_vertices, F, cp_vertex) -> np.ndarray
 SHORE_STRAIGHTEN = 0.0
 
 
+#: ``cut``: keep the body that lies more than this (metres) in front of the face, inside the pyramids (a hand
+#: touching the face: :func:`facelift.surgery.cut.faces_in_front`), and the island it leaves, its cut closed
+#: (:func:`facelift.surgery.cut.keep_parts_in_front`); 0: the paper's cut, everything in the pyramids goes
+#: (the trial's hand at the chin: measured and warned of,
+#: ``report.json`` ``removed_with_face``).  Measured (benchmarks/results/part.md): no change on captures without
+#: such a part (nothing removed lies that far in front), the hand kept on c33/c36 and both valid
+KEEP_IN_FRONT = 0.06
+
+
 def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst, *, b_keep=None) -> _Cut:
     """``cut``: body faces inside the person's pyramids out, the mask in, its inner pockets capped (paper III-B).
 
@@ -1455,7 +1467,22 @@ def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst, 
     # the cut acts on the body component the head is on; any other component
     # (a separate prop, a detached part) is carried through untouched
     on_head = _head_component(F1, len(V1), head1)
+    front = island = None
+    if KEEP_IN_FRONT:  # a part far in front of the face (a hand touching it) stays: its faces restored
+        front = cut_mod.faces_in_front(V1, F1, head1 & ~b_keep, TV_new, T.mesh.F[placed.t_keep],
+                                       depth=KEEP_IN_FRONT)
+        b_keep |= front
+    before = b_keep[on_head].copy()
     b_keep[on_head] = cut_mod.regularize_region(F1[on_head], b_keep[on_head])
+    if KEEP_IN_FRONT:  # and the island it is (its contact went with the face), if it reaches that far in front
+        Fh = F1[on_head]
+        front = front[on_head] | cut_mod.faces_in_front(V1, Fh, before & ~b_keep[on_head], TV_new,
+                                                        T.mesh.F[placed.t_keep], depth=KEEP_IN_FRONT)
+        if front.any():
+            regular = b_keep[on_head].copy()
+            b_keep[on_head] = cut_mod.keep_parts_in_front(Fh, before, regular, front)
+            island = np.zeros(len(F1), bool)
+            island[np.flatnonzero(on_head)[b_keep[on_head] & ~regular]] = True
     b_keep[~on_head] = True
     if SHORE_STRAIGHTEN:  # the body's shore along the body onto the pyramids' sides (its teeth shortened)
         V1, _ = cut_mod.straighten_shore(V1, F1, b_keep, B_dst, cp_final[T.external_loop()], max_move=SHORE_STRAIGHTEN)
@@ -1468,9 +1495,19 @@ def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst, 
     F = np.vstack([F_body, F_mask])
     # pocket caps belong to the mask
     face_side = np.concatenate([np.full(len(F_body), FaceKind.BODY, np.int8), np.full(len(F_mask), FaceKind.MASK, np.int8)])
+    if KEEP_IN_FRONT and island is not None and island.any():
+        # the kept island's holes closed here (the bridges and the fill expect one body shore, the face's); its caps
+        # count as body faces (they close the body's own part)
+        _, F_isl, filled = holes.fill_holes(V1, F1[island])
+        F = np.vstack([F_body, F_isl[filled], F_mask])
+        face_side = np.concatenate([np.full(len(F_body) + int(filled.sum()), FaceKind.BODY, np.int8),
+                                    np.full(len(F_mask), FaceKind.MASK, np.int8)])
     cp_vertex = T.cp_vertex + n1
     V[cp_vertex] = cp_final  # exact: pyramid corners map to the CPs themselves
-    return _Cut(V, F, face_side, cp_vertex, cp_vertex[T.external_loop()], b_keep)
+    n_isl = int(island.sum()) if island is not None else 0
+    parts = count_components(F1[island], len(V1)) if n_isl else 0
+    return _Cut(V, F, face_side, cp_vertex, cp_vertex[T.external_loop()], b_keep, n_isl,
+                int(len(F) - len(F_body) - len(F_mask)), int(parts))
 
 
 def _bridge(V, F, face_side, ext_loop):
@@ -1658,6 +1695,10 @@ def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, 
             deformation = _follow(deformation, T, t_used, D_st)
     with timer.stage("cut"):
         cut = _cut(T, placed, work, cp_final, TV_new, B_dst, bases_dst, b_keep=b_keep)
+        # what the cut removed, measured against the new face: a hand or a prop touching it goes too
+        removed = verdict_mod.removed_part(work.V, work.F, cut.b_keep, cut.V, cut.F[cut.face_side == FaceKind.MASK])
+        removed.update(kept_in_front_faces=cut.kept_in_front, kept_in_front_cap_faces=cut.kept_in_front_caps,
+                       kept_in_front_parts=cut.kept_in_front_parts, kept_in_front_m=float(KEEP_IN_FRONT))
     with timer.stage("bridge"):
         F, face_side, cp_status, n_bridges = _bridge(cut.V, cut.F, cut.face_side, cut.ext_loop)
     with timer.stage("adapt"):
@@ -1677,7 +1718,7 @@ def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, 
                 cp_status[k] = np.where(a >= 0, part.to_whole(np.maximum(a, 0), len(part.V)), -1).tolist()
     return dict(part=part, cp_final=cp_final, ref=ref_w, B_dst=B_dst, deformation=deformation, cut=cut, cp_status=cp_status,
                 n_bridges=n_bridges, V=V, F=F, face_kind=face_kind, cp_vertex=cp_vertex, mask_repair=mask_repair,
-                silhouette=sil_report, stereo=st_report)
+                silhouette=sil_report, stereo=st_report, removed=removed)
 
 
 def _timed(f, *args):
@@ -1688,14 +1729,23 @@ def _timed(f, *args):
 
 
 def _checks(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections, full=False, body_facts=None,
-            body_pairs=None, vertex_source=None) -> dict:
+            body_pairs=None, vertex_source=None, up=None) -> dict:
     """``checks``: :func:`~facelift.surgery.verdict.verdict` (incremental unless ``full``), and a warning for defects kept from the input."""
     checks = verdict(body, mesh, face_kind, cp_vertex, cp_final, check_intersections=check_intersections, full=full,
-                     body_facts=body_facts, body_pairs=body_pairs, vertex_source=vertex_source)
+                     body_facts=body_facts, body_pairs=body_pairs, vertex_source=vertex_source, up=up)
+    n_near = int(checks.get("self_intersections_inherited_near_face") or 0)
     if checks.get("self_intersections_inherited"):
+        far = checks["self_intersections_inherited"] - n_near
         warnings.warn(f"body: the input mesh has {checks['self_intersections_input']} self-intersecting triangle "
-                      f"pairs; {checks['self_intersections_inherited']} of them are still in the result, "
-                      f"all farther than {checks['near_face_m'] * 100:g} cm from the face")
+                      f"pairs; {checks['self_intersections_inherited']} of them are still in the result"
+                      + (f", all farther than {checks['near_face_m'] * 100:g} cm from the face" if not n_near else
+                         f" ({far} farther than {checks['near_face_m'] * 100:g} cm from the face)"))
+    if n_near:  # the input's own, unchanged: valid, but told where and what to do
+        lo, hi = checks["self_intersections_inherited_near_face_cm"]
+        warnings.warn(f"body: {n_near} of the input body's own self-intersecting face pairs, unchanged by the surgery, "
+                      f"cross {lo:g}-{hi:g} cm from the face ({', '.join(checks['self_intersections_inherited_near_face_where'])}); "
+                      "the result keeps them as the input has them: to be rid of them, repair the body there (e.g. "
+                      "re-mesh the hull with smoothing) and run again (report.json checks.self_intersections_inherited_near_face_at)")
     n_fold = int(checks.get("folded_pairs_near_face") or 0)
     if n_fold and not checks.get("folded_pairs_fail"):  # counted, not failing (verdict.FOLDS_FAIL): told, not silent
         warnings.warn(f"result: {n_fold} folded face pair{'s' if n_fold > 1 else ''} (a crease) within "
@@ -1926,7 +1976,8 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         body_facts, t_facts = facts.result() if facts is not None else (None, None)
         body_pairs, t_pairs = pairs.result() if pairs is not None else (None, None)
         checks = _checks(body, mesh, face_kind, cp_vertex, cp_final, check_intersections=check_intersections,
-                         full=full_checks, body_facts=body_facts, body_pairs=body_pairs, vertex_source=vertex_source)
+                         full=full_checks, body_facts=body_facts, body_pairs=body_pairs, vertex_source=vertex_source,
+                         up=placed.up)
     timings = {**timer.times, "total": time.perf_counter() - t_start}
     if t_facts is not None:
         timings["input_facts_background"] = t_facts  # overlapping the stages, not part of the total
@@ -1954,6 +2005,21 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         warnings.warn("seam: " + ", ".join(f"CP '{k}' moved {v:.0f} mm" for k, v in sorted(far.items(), key=lambda kv: -kv[1]))
                       + " onto the body (the visual hull is that loose there; its seam could not be pulled to the CP):"
                       " the face there follows the hull")
+    report["removed_with_face"] = rem = s_["removed"]
+    if rem["kept_in_front_parts"]:  # each kept part is a component of its own, on purpose (cut where it touched the face)
+        checks["expected_components"] = int(checks["expected_components"]) + rem["kept_in_front_parts"]
+    if rem["beyond_face"]:  # a part that is not the head's went with the face: told, not silent
+        warnings.warn(f"cut: a part in front of the face (a hand or a prop touching it?) was removed with the face: "
+                      f"{rem['beyond_face']} vertices more than {rem['beyond_face_m'] * 100:g} cm in front of it, up to "
+                      f"{rem['in_front_mm_max']:.0f} mm (around {rem['beyond_face_centre']} m); it is not in the result "
+                      "(the cut takes what lies in the face's pyramids): capture without it if it matters "
+                      "(report.json removed_with_face)")
+    if rem["kept_in_front_faces"]:
+        warnings.warn(f"cut: a part in front of the face (a hand or a prop touching it?) was kept, cut off where it "
+                      f"touched the face: {rem['kept_in_front_faces']} faces reaching more than {KEEP_IN_FRONT * 100:g} cm "
+                      f"in front of it, its cut closed by {rem['kept_in_front_cap_faces']} faces; the result has "
+                      f"{rem['kept_in_front_parts']} more component{'s' if rem['kept_in_front_parts'] > 1 else ''} "
+                      "(report.json removed_with_face)")
     used = s_["part"]
     report["head_part"] = {"used": used is not None, "note": part_note,
                            "faces": int(len(used.faces)) if used is not None else int(len(ref.F)),
