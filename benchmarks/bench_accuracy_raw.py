@@ -119,6 +119,11 @@ METHODS = {
     "pyramids_hull_butterfly": ("the default with the head refined by the paper's butterfly (safe rule; the "
                                 "default until session 9) instead of midpoints", {"_pipeline": {"REFINE_SCHEME": "butterfly"}}),
     "pyramids_hull_noout": ("default without the outward pull", {"deform_options": {"outward": False}}),
+    "pyramids_hull_release": ("the outward pull's border hold released along the lower seam, where the looseness band "
+                              "weighs > 0.5 (deform.pyramids_hull_warp's outward_release_band; neck5.md)",
+                              {"deform_options": {"outward_release_band": 0.5}}),
+    "pyramids_hull_release2": ("pyramids_hull_release where the band weighs > 0.2",
+                               {"deform_options": {"outward_release_band": 0.2}}),
     "pyramids_hull_sr125": ("default with the seam pull's band 1.25 spacings wide", {"seam_radius": 1.25}),
     "pyramids_hull_sr05": ("default with the seam pull's band 0.5 spacings wide", {"seam_radius": 0.5}),
     "pyramids_hull_bandcp0": ("the default without the body band's fade beside the seam CPs (pipeline.BAND_CP_FADE 0; "

@@ -144,7 +144,7 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
                        outward_tol=0.001, outward_spread=0.008, outward_max=0.006, outward_cp_radius=0.006,
                        outward_kappa=0.015, outward_local=0.0, outward_hold=1.0, outward_ties=None,
                        looseness=None, looseness_width=0.02, looseness_weight=1.0, looseness_band=0.05, looseness_below=None,
-                       hull_smooth=0.0, return_outward=False):
+                       hull_smooth=0.0, return_outward=False, outward_release_band=0.0):
     """Paper III-B pyramids, then the visual-hull constraint: no part of the face outside the hull.
 
     An improvement of ours (not in the paper).  A visual hull contains the
@@ -249,6 +249,11 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         projection copies either into the face.  0 (default here): none;
         the pipeline passes the input hull's own facet size
         (``pipeline.HULL_SMOOTH`` times the median edge of the head's faces).
+    outward_release_band : float in [0, 1]
+        The outward pull's border hold released where the looseness band's weight ``S(1 - g /
+        looseness_band) B(p)`` (below) exceeds this at the border (0: held everywhere, the default; e.g. 0.5:
+        the lower seam, where the photographs measured the hull's looseness, is pulled out to that depth
+        like the band's inside; benchmarks/results/neck5.md)
     return_outward : bool
         Also return the mask-wide part of the displacement: what the same call
         point by point (``F`` empty) lacks, the outward pull and the smoothing's
@@ -314,12 +319,14 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
     if isinstance(offset, str):
         offset = min(_offset_from_depths(S_cps, 1e-6 * diag), 0.03 * diag)  # = hull_offset_from_cps
     depth = offset
+    release = None
     if looseness is not None and len(np.reshape(looseness[1], -1)) and len(F) and looseness_band > 0:
         g = _outer_band_distance(P, np.asarray(F, dtype=np.int64))  # path length to the mask's border (the seam)
         beta = _smoothstep(1.0 - g / looseness_band)
         if looseness_below is not None:  # (up (3,), ramp): only below the barycenter, fading over ``ramp``
             up, ramp = np.asarray(looseness_below[0], float), float(looseness_below[1])
             beta = beta * _smoothstep(((np.asarray(B_new, float) - P) @ up) / ramp)
+        release = beta > outward_release_band if outward_release_band > 0 else None
         near = beta > 0
         L = np.full(len(P), float(offset))
         L[near] = local_looseness(P[near], looseness[0], np.clip(np.asarray(looseness[1], float), 0.0, 0.03 * diag),
@@ -357,7 +364,8 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
             loose = loc if loose is None else np.maximum(loose, loc)
         D_out = outward_pull(P, F, S, C, N, tightness, offset, cps, tol=outward_tol, spread=outward_spread,
                              max_pull=outward_max, cp_radius=outward_cp_radius, radius=section_radius,
-                             kappa=outward_kappa, looseness=loose, hold=outward_hold, ties=outward_ties)
+                             kappa=outward_kappa, looseness=loose, hold=outward_hold, ties=outward_ties,
+                             release=release)
     if smooth and outward:
         D_out = fade * smooth_field(P, F, D_out, hull_smooth, fairing=fairing)
     if not return_outward:
@@ -651,7 +659,7 @@ def _tie_matrix(P, ties, n: int) -> sp.csr_matrix:
 
 
 def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull, cp_radius, radius=None,
-                 kappa=0.0, looseness=None, hold=0.0, ties=None, tie_weight: float = TIE_WEIGHT):
+                 kappa=0.0, looseness=None, hold=0.0, ties=None, tie_weight: float = TIE_WEIGHT, release=None):
     """(n, 3) smooth outward displacement of the mask where the visual hull is tight and the mask deep inside it.
 
     An improvement of ours (not in the paper; issue 9's c020 and issue 11).
@@ -694,6 +702,9 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
         ``max(offset, looseness) + kappa radius``
     hold : float, >= 0, weight ``h`` of a term ``h S((t_i - tol) / tol) |D_i|^2``
         that keeps the template's concavities (where the hull says nothing) in place
+    release : (n,) bool, optional, border vertices left free (not held at zero): where the
+        border's depth is measured (the looseness band below the face, :func:`pyramids_hull_warp`'s
+        ``outward_release_band``), so that the pull reaches the seam; the CPs stay held
     ties : (k, 2) int, optional, vertex pairs of touching sheets (the lips across the mouth's slit,
         :func:`facelift.geometry.mesh.contact_pairs` of the template at rest): a term
         ``tie_weight sum ((D_i - D_j) . u_ij)^2`` (``u_ij`` the unit vector between the pair) keeps
@@ -728,6 +739,8 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
     held = np.zeros(n, dtype=bool)
     for loop in boundary_loops(F):
         held[np.asarray(loop)] = True
+    if release is not None:
+        held &= ~np.asarray(release, dtype=bool)
     held |= d_cp < 1e-3 * cp_radius
     E, _ = unique_edges(F)
     h = float(np.mean(np.linalg.norm(P[E[:, 0]] - P[E[:, 1]], axis=1)))
