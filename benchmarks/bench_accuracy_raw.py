@@ -122,6 +122,9 @@ METHODS = {
     "pyramids_hull_release": ("the outward pull's border hold released along the lower seam, where the looseness band "
                               "weighs > 0.5 (deform.pyramids_hull_warp's outward_release_band; neck5.md)",
                               {"deform_options": {"outward_release_band": 0.5}}),
+    "pyramids_hull_concave": ("the looseness band's depth plus the template's depth inside its section's convex hull "
+                              "(deform.pyramids_hull_warp's looseness_concave 1; neck5.md)",
+                              {"deform_options": {"looseness_concave": 1.0}}),
     "pyramids_hull_release2": ("pyramids_hull_release where the band weighs > 0.2",
                                {"deform_options": {"outward_release_band": 0.2}}),
     "pyramids_hull_sr125": ("default with the seam pull's band 1.25 spacings wide", {"seam_radius": 1.25}),

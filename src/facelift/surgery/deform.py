@@ -144,7 +144,7 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
                        outward_tol=0.001, outward_spread=0.008, outward_max=0.006, outward_cp_radius=0.006,
                        outward_kappa=0.015, outward_local=0.0, outward_hold=1.0, outward_ties=None,
                        looseness=None, looseness_width=0.02, looseness_weight=1.0, looseness_band=0.05, looseness_below=None,
-                       hull_smooth=0.0, return_outward=False, outward_release_band=0.0):
+                       hull_smooth=0.0, return_outward=False, outward_release_band=0.0, looseness_concave=0.0):
     """Paper III-B pyramids, then the visual-hull constraint: no part of the face outside the hull.
 
     An improvement of ours (not in the paper).  A visual hull contains the
@@ -249,6 +249,14 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         projection copies either into the face.  0 (default here): none;
         the pipeline passes the input hull's own facet size
         (``pipeline.HULL_SMOOTH`` times the median edge of the head's faces).
+    looseness_concave : float, >= 0
+        In the looseness band, the depth read on the hull's outline plus this many times the template's own
+        depth inside its horizontal section's convex hull (``tightness``, scaled to the person by the bases'
+        spread): ``L(p) + looseness_concave s t(p)``.  A ring of cameras carves each section of the head down
+        towards its convex hull (Laurentini 1994), so where the hull's outline touches the person its
+        looseness is the reading, and where the skin lies ``t`` inside the section's convex hull (the side of
+        the neck under the jaw: 3-4 mm on the template) it lies that much deeper still.  0 (default): the
+        reading alone; needs ``tightness`` (benchmarks/results/neck5.md)
     outward_release_band : float in [0, 1]
         The outward pull's border hold released where the looseness band's weight ``S(1 - g /
         looseness_band) B(p)`` (below) exceeds this at the border (0: held everywhere, the default; e.g. 0.5:
@@ -331,6 +339,12 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         L = np.full(len(P), float(offset))
         L[near] = local_looseness(P[near], looseness[0], np.clip(np.asarray(looseness[1], float), 0.0, 0.03 * diag),
                                   width=looseness_width, prior=offset, prior_weight=looseness_weight)
+        if looseness_concave > 0 and tightness is not None:  # the section's concavity under its convex hull
+            t = _spread_ratio(bases, bases_new) * np.asarray(tightness, float)[near]
+            t = t * (1.0 - _smoothstep(t / CONCAVE_MAX - 1.0))  # deeper: another part spans the section (the chin)
+            if looseness_below is not None:  # only where the horizontal sections carve it: the hull's normal level
+                t = t * (1.0 - np.clip(N[near] @ up, -1.0, 1.0) ** 2) ** CONCAVE_LEVEL_POWER
+            L[near] = L[near] + looseness_concave * t
         depth = offset + beta * np.maximum(L - offset, 0.0)
     depth_v = np.broadcast_to(np.asarray(depth, dtype=np.float64), S.shape)
     D = np.zeros_like(P)
@@ -656,6 +670,23 @@ def _tie_matrix(P, ties, n: int) -> sp.csr_matrix:
             cols += [b * n + i, b * n + j, b * n + j, b * n + i]
             vals += [uu, uu, -uu, -uu]
     return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(3 * n, 3 * n))
+
+
+#: :func:`pyramids_hull_warp`'s ``looseness_concave``: the concavity counts by ``(1 - (n . up)^2)`` to this power
+#: (``n`` the hull's normal): where the hull faces up or down (under the chin) the horizontal sections do not carve it
+CONCAVE_LEVEL_POWER = 1.0
+#: ... and a concavity deeper than this (metres) fades out by twice it: the section's hull spanned by another part of
+#: the head (under the chin, the throat: measured on t101-t104, the truth's excess depth over the reading follows
+#: ``t`` up to 4-6 mm, not beyond; benchmarks/results/neck5.md)
+CONCAVE_MAX = 0.005
+
+
+def _spread_ratio(A, B) -> float:
+    """The scale of the similarity from points ``A`` to ``B`` (same count): the ratio of their RMS spreads."""
+    A = np.reshape(np.asarray(A, dtype=np.float64), (-1, 3))
+    B = np.reshape(np.asarray(B, dtype=np.float64), (-1, 3))
+    den = float(((A - A.mean(0)) ** 2).sum())
+    return float(np.sqrt(((B - B.mean(0)) ** 2).sum() / den)) if den > 0 else 1.0
 
 
 def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull, cp_radius, radius=None,

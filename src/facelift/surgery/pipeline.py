@@ -156,7 +156,7 @@ class Deformation:
             V, F, head = self.hull
             opts = {k: v for k, v in self.options.items()
                     if k not in ("outward", "tightness", "section_radius", "outward_ties", "looseness_body",
-                                 "hull_smooth", "hull_smooth_edges", "outward_release_band")}
+                                 "hull_smooth", "hull_smooth_edges", "outward_release_band", "looseness_concave")}
             out = deform_mod.pyramids_hull_warp(P, np.zeros((0, 3), np.int64), self.B_src, self.bases_src,
                                                 self.B_dst, self.bases_dst, V, F, body_faces=head, **opts)
             if self.residual is not None and len(P):
