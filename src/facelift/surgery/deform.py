@@ -144,7 +144,7 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
                        outward_tol=0.001, outward_spread=0.008, outward_max=0.006, outward_cp_radius=0.006,
                        outward_kappa=0.015, outward_local=0.0, outward_hold=1.0, outward_ties=None,
                        looseness=None, looseness_width=0.02, looseness_weight=1.0, looseness_band=0.05, looseness_below=None,
-                       hull_smooth=0.0, return_outward=False):
+                       hull_smooth=0.0, return_outward=False, outward_release_band=0.0, looseness_concave=0.0):
     """Paper III-B pyramids, then the visual-hull constraint: no part of the face outside the hull.
 
     An improvement of ours (not in the paper).  A visual hull contains the
@@ -249,6 +249,19 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         projection copies either into the face.  0 (default here): none;
         the pipeline passes the input hull's own facet size
         (``pipeline.HULL_SMOOTH`` times the median edge of the head's faces).
+    looseness_concave : float, >= 0
+        In the looseness band, the depth read on the hull's outline plus this many times the template's own
+        depth inside its horizontal section's convex hull (``tightness``, scaled to the person by the bases'
+        spread): ``L(p) + looseness_concave s t(p)``.  A ring of cameras carves each section of the head down
+        towards its convex hull (Laurentini 1994), so where the hull's outline touches the person its
+        looseness is the reading, and where the skin lies ``t`` inside the section's convex hull (the side of
+        the neck under the jaw: 3-4 mm on the template) it lies that much deeper still.  0 (default): the
+        reading alone; needs ``tightness`` (benchmarks/results/neck5.md)
+    outward_release_band : float in [0, 1]
+        The outward pull's border hold released where the looseness band's weight ``S(1 - g /
+        looseness_band) B(p)`` (below) exceeds this at the border (0: held everywhere, the default; e.g. 0.5:
+        the lower seam, where the photographs measured the hull's looseness, is pulled out to that depth
+        like the band's inside; benchmarks/results/neck5.md)
     return_outward : bool
         Also return the mask-wide part of the displacement: what the same call
         point by point (``F`` empty) lacks, the outward pull and the smoothing's
@@ -314,16 +327,24 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
     if isinstance(offset, str):
         offset = min(_offset_from_depths(S_cps, 1e-6 * diag), 0.03 * diag)  # = hull_offset_from_cps
     depth = offset
+    release = None
     if looseness is not None and len(np.reshape(looseness[1], -1)) and len(F) and looseness_band > 0:
         g = _outer_band_distance(P, np.asarray(F, dtype=np.int64))  # path length to the mask's border (the seam)
         beta = _smoothstep(1.0 - g / looseness_band)
         if looseness_below is not None:  # (up (3,), ramp): only below the barycenter, fading over ``ramp``
             up, ramp = np.asarray(looseness_below[0], float), float(looseness_below[1])
             beta = beta * _smoothstep(((np.asarray(B_new, float) - P) @ up) / ramp)
+        release = beta > outward_release_band if outward_release_band > 0 else None
         near = beta > 0
         L = np.full(len(P), float(offset))
         L[near] = local_looseness(P[near], looseness[0], np.clip(np.asarray(looseness[1], float), 0.0, 0.03 * diag),
                                   width=looseness_width, prior=offset, prior_weight=looseness_weight)
+        if looseness_concave > 0 and tightness is not None:  # the section's concavity under its convex hull
+            t = _spread_ratio(bases, bases_new) * np.asarray(tightness, float)[near]
+            t = t * (1.0 - _smoothstep(t / CONCAVE_MAX - 1.0))  # deeper: another part spans the section (the chin)
+            if looseness_below is not None:  # only where the horizontal sections carve it: the hull's normal level
+                t = t * (1.0 - np.clip(N[near] @ up, -1.0, 1.0) ** 2) ** CONCAVE_LEVEL_POWER
+            L[near] = L[near] + looseness_concave * t
         depth = offset + beta * np.maximum(L - offset, 0.0)
     depth_v = np.broadcast_to(np.asarray(depth, dtype=np.float64), S.shape)
     D = np.zeros_like(P)
@@ -357,7 +378,8 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
             loose = loc if loose is None else np.maximum(loose, loc)
         D_out = outward_pull(P, F, S, C, N, tightness, offset, cps, tol=outward_tol, spread=outward_spread,
                              max_pull=outward_max, cp_radius=outward_cp_radius, radius=section_radius,
-                             kappa=outward_kappa, looseness=loose, hold=outward_hold, ties=outward_ties)
+                             kappa=outward_kappa, looseness=loose, hold=outward_hold, ties=outward_ties,
+                             release=release)
     if smooth and outward:
         D_out = fade * smooth_field(P, F, D_out, hull_smooth, fairing=fairing)
     if not return_outward:
@@ -650,8 +672,25 @@ def _tie_matrix(P, ties, n: int) -> sp.csr_matrix:
     return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(3 * n, 3 * n))
 
 
+#: :func:`pyramids_hull_warp`'s ``looseness_concave``: the concavity counts by ``(1 - (n . up)^2)`` to this power
+#: (``n`` the hull's normal): where the hull faces up or down (under the chin) the horizontal sections do not carve it
+CONCAVE_LEVEL_POWER = 1.0
+#: ... and a concavity deeper than this (metres) fades out by twice it: the section's hull spanned by another part of
+#: the head (under the chin, the throat: measured on t101-t104, the truth's excess depth over the reading follows
+#: ``t`` up to 4-6 mm, not beyond; benchmarks/results/neck5.md)
+CONCAVE_MAX = 0.005
+
+
+def _spread_ratio(A, B) -> float:
+    """The scale of the similarity from points ``A`` to ``B`` (same count): the ratio of their RMS spreads."""
+    A = np.reshape(np.asarray(A, dtype=np.float64), (-1, 3))
+    B = np.reshape(np.asarray(B, dtype=np.float64), (-1, 3))
+    den = float(((A - A.mean(0)) ** 2).sum())
+    return float(np.sqrt(((B - B.mean(0)) ** 2).sum() / den)) if den > 0 else 1.0
+
+
 def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull, cp_radius, radius=None,
-                 kappa=0.0, looseness=None, hold=0.0, ties=None, tie_weight: float = TIE_WEIGHT):
+                 kappa=0.0, looseness=None, hold=0.0, ties=None, tie_weight: float = TIE_WEIGHT, release=None):
     """(n, 3) smooth outward displacement of the mask where the visual hull is tight and the mask deep inside it.
 
     An improvement of ours (not in the paper; issue 9's c020 and issue 11).
@@ -694,6 +733,9 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
         ``max(offset, looseness) + kappa radius``
     hold : float, >= 0, weight ``h`` of a term ``h S((t_i - tol) / tol) |D_i|^2``
         that keeps the template's concavities (where the hull says nothing) in place
+    release : (n,) bool, optional, border vertices left free (not held at zero): where the
+        border's depth is measured (the looseness band below the face, :func:`pyramids_hull_warp`'s
+        ``outward_release_band``), so that the pull reaches the seam; the CPs stay held
     ties : (k, 2) int, optional, vertex pairs of touching sheets (the lips across the mouth's slit,
         :func:`facelift.geometry.mesh.contact_pairs` of the template at rest): a term
         ``tie_weight sum ((D_i - D_j) . u_ij)^2`` (``u_ij`` the unit vector between the pair) keeps
@@ -728,6 +770,8 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
     held = np.zeros(n, dtype=bool)
     for loop in boundary_loops(F):
         held[np.asarray(loop)] = True
+    if release is not None:
+        held &= ~np.asarray(release, dtype=bool)
     held |= d_cp < 1e-3 * cp_radius
     E, _ = unique_edges(F)
     h = float(np.mean(np.linalg.norm(P[E[:, 0]] - P[E[:, 1]], axis=1)))
