@@ -55,8 +55,8 @@ from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique
 from facelift.surgery import silhouette as sil
 
 __all__ = ["CP_DEPTH_DEFAULTS", "STEREO_DEFAULTS", "PhotoView", "fit_stereo", "gray", "make_photo_view", "ncc_scores",
-           "place_on_rims", "refine_cp_depths", "refine_mask", "rim_depths", "search_offsets", "tangent_frames",
-           "texture_level", "thin_vertices", "unfold", "visible"]
+           "place_on_rims", "refine_cp_depths", "refine_mask", "rim_depths", "search_offsets", "smooth_displacement",
+           "tangent_frames", "texture_level", "thin_plate_operator", "thin_vertices", "unfold", "visible"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -328,12 +328,26 @@ def search_offsets(views, V, N, seen, *, search: float, step: float, patch_size:
     neighbours (sub-step); a best offset at either end of the range is refused
     (the true one may lie beyond).
     """
+    return peak_offsets(views, V, N, seen, search=search, step=step, patch_size=patch_size, patch_points=patch_points,
+                        min_std=min_std, min_ncc=min_ncc, peak_gap=peak_gap, peak_margin=peak_margin)[:3]
+
+
+def peak_offsets(views, V, N, seen, *, search: float, step: float, patch_size: float = 0.003, patch_points: int = 5,
+                 min_std: float = 1.0, min_ncc: float = 0.6, peak_gap: float = 0.001, peak_margin: float = 0.05):
+    """:func:`search_offsets` and the sharpness of each peak: ``(delta, score, ok, sharpness (k,))``.
+
+    ``sharpness``: the score's curvature at the best offset, ``-(s[-1] - 2 s[0] + s[+1]) / step^2`` (per
+    square metre; 0 where not kept).  Near its peak the score is a parabola of this curvature, so a
+    given noise in the scores moves the peak less where it is sharp: on the tuning captures the
+    depth's robust spread falls from 0.22 to 0.09 mm from the bluntest quarter of the peaks to the
+    sharpest (benchmarks/results/stereo_ripple.md), which makes it the matches' confidence.
+    """
     V = np.asarray(V, dtype=np.float64)
     k = len(V)
     offs = np.arange(-search, search + step / 2, step)
     nd = len(offs)
     if k == 0 or nd < 3:
-        return np.zeros(k), np.full(k, np.nan), np.zeros(k, bool)
+        return np.zeros(k), np.full(k, np.nan), np.zeros(k, bool), np.zeros(k)
     T1, T2 = tangent_frames(N)
     a = (np.arange(patch_points) - (patch_points - 1) / 2) * (patch_size / max(patch_points - 1, 1))
     grid = np.stack(np.meshgrid(a, a, indexing="ij"), axis=-1).reshape(-1, 2)
@@ -355,7 +369,9 @@ def search_offsets(views, V, N, seen, *, search: float, step: float, patch_size:
     rival = np.max(np.where(far, filled, -np.inf), axis=1)
     ok = (textured & interior & np.isfinite(sb) & (sb >= min_ncc) & np.isfinite(lo) & np.isfinite(hi)
           & (rival <= sb - peak_margin))
-    return np.where(ok, delta, 0.0), np.where(np.isfinite(sb), sb, np.nan), ok
+    with np.errstate(invalid="ignore"):
+        sharp = np.where(ok & np.isfinite(den), -den / step ** 2, 0.0)
+    return np.where(ok, delta, 0.0), np.where(np.isfinite(sb), sb, np.nan), ok, np.maximum(sharp, 0.0)
 
 
 # --------------------------------------------------------------------------
@@ -432,7 +448,8 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
                 peak_margin: float = 0.02, spread=(0.012, 0.006, 0.004), max_move: float = 0.004,
                 border_margin: float = 0.012, cp_radius: float = 0.003, consistency: float = 0.0008,
                 thin: float = 0.003, min_agreement: float = 0.4, band_margin: float | None = None,
-                band_min_ncc: float = 0.85):
+                band_min_ncc: float = 0.85, confidence: str = "score", smooth_length: float = 0.0,
+                smooth_floor: float = 0.05):
     """The mask moved along its normals to where the photographs agree (module docstring, steps 1-3).
 
     Parameters
@@ -457,6 +474,12 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     thin : tissue thinner than this is held (:func:`thin_vertices`: lids, lips, nose wings; metres, 0: none)
     min_agreement : if the first search matches fewer than this share of the vertices it tries (50 or more),
         the photographs disagree (swapped images, a wrong calibration): nothing moves, ``stats["disagree"]``
+    confidence : the weight of a match in the spread: ``"score"`` (its NCC above ``min_ncc``) or
+        ``"sharpness"`` (the curvature of its score's peak, :func:`peak_offsets`, over the pass's upper
+        quartile, clipped to 0.05-1: the inverse of its depth's spread up to one factor)
+    smooth_length : after the passes, the total displacement refitted as a confidence-weighted
+        thin-plate spline of this length (metres, :func:`smooth_displacement`; 0: not): the ripples
+    smooth_floor : the confidence there of the vertices no pass matched (their moves were spread to them)
 
     Returns
     -------
@@ -473,7 +496,8 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     border = _border(F, n)
     cp = np.zeros(n, bool)
     cp[np.asarray(cp_vertex, dtype=np.int64)] = True
-    held = border | cp | sil.contact_vertices(V, F) | thin_vertices(V, F, thickness=thin)
+    sheets = sil.contact_vertices(V, F) | thin_vertices(V, F, thickness=thin)
+    held = border | cp | sheets
     d_border = _distance_to(V, border)
     d_cp = _distance_to(V, cp)
     smooth = _smoothness(V, F)
@@ -481,6 +505,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     cand = ~held & (d_border >= inner)
     in_band = d_border < border_margin
     spreads = tuple(np.atleast_1d(np.asarray(spread, dtype=np.float64)))
+    trust = np.zeros(n)  # each vertex's confidence in its match (0: never matched), for ``smooth_length``
     for it in range(iterations):
         X = V + D
         N = vertex_normals(X, F)
@@ -490,18 +515,17 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         stats["seen_by_pass"].append(int(len(use)))
         s = search[min(it, len(search) - 1)]
         h = step[min(it, len(step) - 1)]
-        delta, score, ok = search_offsets(views, X[use], N[use], seen[:, use], search=s, step=h,
-                                          patch_size=patch_size, patch_points=patch_points, min_std=min_std,
-                                          min_ncc=min_ncc, peak_gap=peak_gap, peak_margin=peak_margin)
+        delta, score, ok, sharp = peak_offsets(views, X[use], N[use], seen[:, use], search=s, step=h,
+                                               patch_size=patch_size, patch_points=patch_points, min_std=min_std,
+                                               min_ncc=min_ncc, peak_gap=peak_gap, peak_margin=peak_margin)
         ok &= ~in_band[use] | (np.nan_to_num(score, nan=-1.0) >= band_min_ncc)
         idx = use[ok]
         delta = delta[ok]
+        score_k, sharp_k = score[ok], sharp[ok]
         if len(idx) >= 3:
             good = _consistent(X[idx], delta, radius=0.012, tol=consistency)
             stats["consistent_share_by_pass"].append(round(float(good.mean()), 3))
-            idx, delta, score_k = idx[good], delta[good], score[ok][good]
-        else:
-            score_k = score[ok]
+            idx, delta, score_k, sharp_k = idx[good], delta[good], score_k[good], sharp_k[good]
         stats["matched_by_pass"].append(int(len(idx)))
         stats["median_offset_mm_by_pass"].append(round(float(np.median(np.abs(delta))) * 1000, 3) if len(idx) else 0.0)
         if it == 0 and len(use) >= 50 and len(idx) < min_agreement * len(use):
@@ -513,7 +537,12 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
             break
         sp_it = spreads[min(it, len(spreads) - 1)]
         x = np.clip(d_cp[idx] / cp_radius, 0.0, 1.0)
-        w = x * x * (3.0 - 2.0 * x) * np.clip((score_k - min_ncc) / (1 - min_ncc + 1e-9), 0.05, 1.0)
+        if confidence == "sharpness":
+            conf = np.clip(sharp_k / max(float(np.quantile(sharp_k, 0.75)), 1e-300), 0.05, 1.0)
+        else:
+            conf = np.clip((score_k - min_ncc) / (1 - min_ncc + 1e-9), 0.05, 1.0)
+        trust[idx] = conf  # the last pass's (the finest search's) confidence of each matched vertex
+        w = x * x * (3.0 - 2.0 * x) * conf
         k = len(idx)
         step_D = sil.spread_moves(X, F, np.arange(k), idx, np.ones(k), delta[:, None] * N[idx], w, held,
                                   spread=sp_it, max_move=max_move, smoothness=smooth)
@@ -521,6 +550,14 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         D = D + step_D
         m = np.linalg.norm(D, axis=1, keepdims=True)
         D = D * np.minimum(1.0, max_move / np.maximum(m, 1e-300))
+    if smooth_length > 0 and np.abs(D).max(initial=0.0) > 0:
+        # the CPs free in the fit, then their fade again: held in it, their dimple would widen to the length
+        x = np.clip(d_cp / cp_radius, 0.0, 1.0)
+        fade = x * x * (3.0 - 2.0 * x)
+        D = smooth_displacement(V, F, D, np.where(trust > 0, trust, smooth_floor), border | sheets,
+                                length=smooth_length)
+        D = unfold(V, F, D * fade[:, None])
+        stats["smooth_length_mm"] = round(1000 * float(smooth_length), 3)
     return D, _summary(stats, D)
 
 
@@ -546,6 +583,92 @@ def unfold(V, F, D, *, min_cos: float = 0.5, tries: int = 8):
         if not bad.any():
             return D
         D[np.unique(F[bad])] = 0.0
+
+
+# --------------------------------------------------------------------------
+# 4. the ripples: the displacement field regularised (trial 12: wrinkles under the eyes, creased nose wings)
+
+
+def thin_plate_operator(V, F):
+    """``(K (n, n), area (n,))``: the thin-plate energy ``d^T K d ~ integral (laplacian d)^2`` on the mesh, and each vertex's area.
+
+    ``K = L^T M^-1 L`` with ``L`` the cotangent Laplacian and ``M`` the Voronoi
+    mass matrix (libigl ``cotmatrix`` / ``massmatrix``; Pinkall and Polthier
+    1993, Meyer et al. 2003), so lengths are metres whatever the mesh's edges:
+    a Fourier mode of wavenumber ``k`` costs ``k^4`` times its squared amplitude
+    per area.  Cotangent weights of degenerate corners are clipped (a zero-area
+    face would make them infinite).
+    """
+    import igl
+
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    n = len(V)
+    L = sp.csr_matrix(igl.cotmatrix(V, F))
+    L.data = np.clip(np.nan_to_num(L.data, nan=0.0, posinf=0.0, neginf=0.0), -1e4, 1e4)
+    area = np.asarray(sp.csr_matrix(igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI)).diagonal(), dtype=np.float64)
+    used = area > 0
+    floor = 0.05 * float(np.median(area[used])) if used.any() else 1.0
+    area = np.where(np.isfinite(area) & (area > floor), area, floor)
+    Lt = L.T.tocsr()
+    K = (Lt @ sp.diags(1.0 / area) @ L).tocsr()
+    return K[:n, :n], area
+
+
+def smooth_displacement(V, F, D, confidence, held, *, length: float, K=None):
+    """``(n, 3)``: the displacement ``D`` refitted as a confidence-weighted thin-plate spline on the mesh.
+
+    The NCC depths of a patch search are noisy vertex by vertex (0.1-0.2 mm
+    robust spread on the tuning captures, heavy tails, the noise larger where
+    the score's peak is blunt: benchmarks/results/stereo_ripple.md), and a
+    noise of ``s`` between vertices ``h`` apart turns the normals by about
+    ``s / h``: ripples.  A patch of side ``a`` measures the depth averaged over
+    ``a``, so the data carry no detail finer than the patch, only noise there.
+    The field is therefore refitted (Wahba, *Spline models for observational
+    data*, 1990: the smoothing spline; on a mesh with the thin-plate energy of
+    :func:`thin_plate_operator`, as the Laplacian-regularised fits of
+    Beeler et al. 2010 and Nehab et al. 2005)::
+
+        min_D'  sum_i c_i A_i |D'_i - D_i|^2 + length^4 D'^T K D',   D' = D at ``held``
+
+    ``c`` (n,) the confidence of each vertex's move (the inverse variance of
+    its depth up to one factor, normalised to median 1 where it is positive; a
+    vertex whose move was only spread to it has a small one), ``A`` its area.
+    A mode of wavenumber ``k`` is kept by the factor ``c / (c + (k length)^4)``:
+    half where ``k = 1 / length``; a bump wider than a few ``length`` stays
+    (tests/test_ripple.py), ripples of a wavelength below ``2 pi length`` go.
+    ``length <= 0``: ``D`` unchanged.
+    """
+    D = np.array(D, dtype=np.float64, copy=True)
+    n = len(V)
+    if length <= 0 or n == 0:
+        return D
+    c = np.asarray(confidence, dtype=np.float64)
+    pos = c > 0
+    if not pos.any():
+        return D
+    c = c / float(np.median(c[pos]))
+    if K is None:
+        K, area = thin_plate_operator(V, F)
+    else:
+        K, area = K
+    free = np.flatnonzero(~np.asarray(held, dtype=bool))
+    fixed = np.flatnonzero(np.asarray(held, dtype=bool))
+    if len(free) == 0:
+        return D
+    lam = float(length) ** 4
+    A = (sp.diags(c * area) + lam * K).tocsr()
+    Aff = A[free][:, free].tocsc()
+    rhs = (c * area)[:, None] * D
+    if len(fixed):
+        rhs = rhs - lam * (K[:, fixed] @ D[fixed])
+    # keep the solution bounded where nothing is known (c = 0 on a component without data): a tiny screen
+    Aff = Aff + sp.identity(len(free), format="csc") * (1e-9 * float(np.median(area)))
+    from scipy.sparse.linalg import splu
+
+    lu = splu(Aff)
+    D[free] = lu.solve(np.ascontiguousarray(rhs[free]))
+    return D
 
 
 def _summary(stats, D):
@@ -649,7 +772,7 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
 
 
 # --------------------------------------------------------------------------
-# 4. the depth of CPs clicked in one photograph (issue 11: the seam band)
+# 5. the depth of CPs clicked in one photograph (issue 11: the seam band)
 
 
 #: :func:`refine_cp_depths`' defaults (metres, counts); chosen on the tuning captures t101-t104 of
