@@ -1,7 +1,10 @@
 """The stereo refinement's ripples: face error (mm) and the central face's normal error (deg), stereo on and off.
 
-    bench_stereo_ripple.py measure CASE_DIR OUT_DIR [OUT_DIR ...]      # one line per run
-    bench_stereo_ripple.py run --work DIR --cases c1,c2 [--variants base,nostereo,...] [--out FILE.md]
+    bench_stereo_ripple.py measure CASE_DIR OUT_DIR [OUT_DIR ...]   # one table row per `facelift run` output
+
+Give it the outputs of one capture run several ways (``--no-stereo``, main's stereo, this one) so that
+they are compared in the same invocation, on the same samples (benchmarks/results/stereo_ripple.md).
+Row: face mean / p95 (mm) | central face mean (mm) | central normals median / p95 (mean) (deg).
 
 The central face: the true face's samples (:func:`facelift.evaluation.evaluate.face_errors`' region, the
 photographs' view) within ``CENTRAL_RADIUS`` of the true eye, nose, mouth and cheek CPs (the template's CP

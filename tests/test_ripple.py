@@ -99,7 +99,7 @@ def test_refinement_with_the_smoothing_finds_the_plane():
 
     V, F = _grid()
     cp = np.array([np.argmin(np.linalg.norm(V - [0.006, -0.006, 0], axis=1))])
-    D, st = S.refine_mask(V, F, cp, _views((-30, 30)), border_margin=0.004, smooth_length=0.003)
+    D, st = S.refine_mask(V, F, cp, _views((-30, 30)), border_margin=0.004, smooth_length=0.003, smooth_noise=None)
     inner = (np.max(np.abs(V[:, :2]), axis=1) <= 0.008) & (np.linalg.norm(V - V[cp], axis=1) > 0.004)
     assert st["smooth_length_mm"] == 3.0
     # within 0.15 mm of the 2 mm offset from 4 mm of the CP on (the CP's fade is not widened by the fit)
@@ -107,3 +107,27 @@ def test_refinement_with_the_smoothing_finds_the_plane():
     assert np.all(D[cp] == 0)  # the CP is held
     border = np.max(np.abs(V[:, :2]), axis=1) >= 0.02 - 1e-9
     assert np.all(D[border] == 0)  # the mask's border is held
+
+
+def test_depth_noise_reads_the_noise_not_the_shape(sphere):
+    """iid noise of 0.3 mm on the smooth bump: estimated within 15 %; the bump alone reads far less."""
+    V, F, N, bump, noise = sphere
+    idx = np.flatnonzero(V[:, 2] > 0)  # the matched half
+    est = S.depth_noise(F, len(V), idx, (bump + noise)[idx])
+    assert abs(est - 0.0003) < 0.15 * 0.0003, est
+    assert S.depth_noise(F, len(V), idx, bump[idx]) < 0.1 * 0.0003
+    assert np.isnan(S.depth_noise(F, len(V), idx[:5], bump[idx[:5]]))
+
+
+def test_the_length_follows_the_noise():
+    """The plane's matches are precise (sub-0.05 mm noise), so with a reference of 0.1 mm the length shrinks."""
+    from test_stereo import _grid, _views
+
+    V, F = _grid()
+    cp = np.array([np.argmin(np.linalg.norm(V - [0.006, -0.006, 0], axis=1))])
+    _, st = S.refine_mask(V, F, cp, _views((-30, 30)), border_margin=0.004, smooth_length=0.003, smooth_noise=0.0001)
+    noise = st["noise_mm_by_pass"][-1] / 1000
+    expect = 0.003 * np.clip(np.sqrt(noise / 0.0001), 0.5, 2.0)
+    assert noise < 0.0001
+    assert st["smooth_length_mm"] == pytest.approx(1000 * expect, abs=1e-3)
+    assert st["smooth_length_mm"] < 3.0

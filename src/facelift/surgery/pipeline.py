@@ -1304,7 +1304,8 @@ def _first_pass(case, T, cp, placed: _Placed, ref: _Refined, part, release, *, s
 #: silhouette fit alone 0.954 / 3.28 mm (no re-read 0.954 / 3.30), with stereo 0.943 / 3.27, with one stereo
 #: search of three the same (0.943 / 3.27) at a third of the stage's cost; seam CPs moved within 1.5 / 2 / 3 cm
 #: 0.944 / 3.26, 0.935 / 3.19, 0.941 / 3.18 (3 cm: better on every tuning capture)
-REREAD_PASS = {"stereo": True, "silhouette_options": {}, "stereo_options": {"iterations": 1}, "seam_radius": 0.03}
+REREAD_PASS = {"stereo": True, "silhouette_options": {}, "stereo_options": {"iterations": 1, "smooth_length": 0.0},
+               "seam_radius": 0.03}  # no smoothing there: one pass's noise is not the last pass's (stereo_ripple.md)
 
 
 #: whether :func:`run` re-reads the depth of the CPs clicked in one photograph from a first pass of the photo stages

@@ -55,7 +55,7 @@ from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique
 from facelift.surgery import silhouette as sil
 
 __all__ = ["CP_DEPTH_DEFAULTS", "STEREO_DEFAULTS", "PhotoView", "fit_stereo", "gray", "make_photo_view", "ncc_scores",
-           "place_on_rims", "refine_cp_depths", "refine_mask", "rim_depths", "search_offsets", "smooth_displacement",
+           "place_on_rims", "depth_noise", "refine_cp_depths", "refine_mask", "rim_depths", "search_offsets", "smooth_displacement",
            "tangent_frames", "texture_level", "thin_plate_operator", "thin_vertices", "unfold", "visible"]
 
 
@@ -435,6 +435,36 @@ def thin_vertices(V, F, *, thickness: float = 0.003, opposed: float = -0.5) -> n
     return out
 
 
+def depth_noise(F, n: int, idx, delta) -> float:
+    """The matches' depth noise (metres): the robust spread of each match's offset less its matched neighbours' mean.
+
+    ``idx`` (k,) the matched vertices of a mesh of ``n`` vertices and faces ``F``, ``delta`` (k,) their
+    offsets.  The true offsets vary smoothly from a vertex to its neighbours and the noise does not
+    (on the tuning captures the error's neighbour correlation is 0.35, the true offsets' 0.65), so
+    ``delta_i - mean_j delta_j`` over the 1-ring is mostly noise, ``sqrt(1 + 1/m)`` times it for ``m``
+    neighbours; returned as ``1.4826 MAD / sqrt(1 + 1/m)`` (median ``m``).  NaN with fewer than 10 vertices
+    with a matched neighbour.
+    """
+    idx = np.asarray(idx, dtype=np.int64)
+    if len(idx) < 10:
+        return float("nan")
+    E, _ = unique_edges(np.asarray(F, dtype=np.int64))
+    pos = np.full(n, -1, np.int64)
+    pos[idx] = np.arange(len(idx))
+    a, b = pos[E[:, 0]], pos[E[:, 1]]
+    keep = (a >= 0) & (b >= 0)
+    a, b = a[keep], b[keep]
+    k = len(idx)
+    cnt = np.bincount(a, minlength=k) + np.bincount(b, minlength=k)
+    tot = np.bincount(a, weights=delta[b], minlength=k) + np.bincount(b, weights=delta[a], minlength=k)
+    has = cnt > 0
+    if has.sum() < 10:
+        return float("nan")
+    r = delta[has] - tot[has] / cnt[has]
+    mad = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+    return mad / np.sqrt(1.0 + 1.0 / float(np.median(cnt[has])))
+
+
 def _border(F, n):
     held = np.zeros(n, bool)
     for loop in boundary_loops(F):
@@ -449,7 +479,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
                 border_margin: float = 0.012, cp_radius: float = 0.003, consistency: float = 0.0008,
                 thin: float = 0.003, min_agreement: float = 0.4, band_margin: float | None = None,
                 band_min_ncc: float = 0.85, confidence: str = "score", smooth_length: float = 0.0,
-                smooth_floor: float = 0.05):
+                smooth_noise: float | None = None, smooth_floor: float = 0.05):
     """The mask moved along its normals to where the photographs agree (module docstring, steps 1-3).
 
     Parameters
@@ -479,6 +509,10 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         quartile, clipped to 0.05-1: the inverse of its depth's spread up to one factor)
     smooth_length : after the passes, the total displacement refitted as a confidence-weighted
         thin-plate spline of this length (metres, :func:`smooth_displacement`; 0: not): the ripples
+    smooth_noise : with it, ``smooth_length`` is the length for matches of this depth noise (metres), and
+        the length used is ``smooth_length sqrt(noise / smooth_noise)`` (clipped to half and twice it) with
+        ``noise`` the last pass's :func:`depth_noise`: a smoothing spline's ``length^4`` grows as the
+        noise's variance (Wahba 1990), so sharp photographs keep their detail and soft ones lose their noise
     smooth_floor : the confidence there of the vertices no pass matched (their moves were spread to them)
 
     Returns
@@ -490,7 +524,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     n = len(V)
     D = np.zeros((n, 3))
     stats = {"views": len(views), "matched_by_pass": [], "seen_by_pass": [], "median_offset_mm_by_pass": [],
-             "consistent_share_by_pass": []}
+             "consistent_share_by_pass": [], "noise_mm_by_pass": []}
     if len(views) < 2 or n == 0:
         return D, _summary(stats, D)
     border = _border(F, n)
@@ -527,6 +561,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
             stats["consistent_share_by_pass"].append(round(float(good.mean()), 3))
             idx, delta, score_k, sharp_k = idx[good], delta[good], score_k[good], sharp_k[good]
         stats["matched_by_pass"].append(int(len(idx)))
+        stats["noise_mm_by_pass"].append(round(1000 * depth_noise(F, n, idx, delta), 4))
         stats["median_offset_mm_by_pass"].append(round(float(np.median(np.abs(delta))) * 1000, 3) if len(idx) else 0.0)
         if it == 0 and len(use) >= 50 and len(idx) < min_agreement * len(use):
             # the photographs do not agree where they should (0.64-0.86 of the vertices on the tuning and evaluation
@@ -550,14 +585,17 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         D = D + step_D
         m = np.linalg.norm(D, axis=1, keepdims=True)
         D = D * np.minimum(1.0, max_move / np.maximum(m, 1e-300))
-    if smooth_length > 0 and np.abs(D).max(initial=0.0) > 0:
+    length = float(smooth_length)
+    noise = stats["noise_mm_by_pass"][-1] / 1000 if stats["noise_mm_by_pass"] else float("nan")
+    if smooth_noise is not None and np.isfinite(noise) and length > 0:
+        length *= float(np.clip(np.sqrt(noise / smooth_noise), 0.5, 2.0))
+    if length > 0 and np.abs(D).max(initial=0.0) > 0:
         # the CPs free in the fit, then their fade again: held in it, their dimple would widen to the length
         x = np.clip(d_cp / cp_radius, 0.0, 1.0)
         fade = x * x * (3.0 - 2.0 * x)
-        D = smooth_displacement(V, F, D, np.where(trust > 0, trust, smooth_floor), border | sheets,
-                                length=smooth_length)
+        D = smooth_displacement(V, F, D, np.where(trust > 0, trust, smooth_floor), border | sheets, length=length)
         D = unfold(V, F, D * fade[:, None])
-        stats["smooth_length_mm"] = round(1000 * float(smooth_length), 3)
+        stats["smooth_length_mm"] = round(1000 * length, 3)
     return D, _summary(stats, D)
 
 
@@ -680,7 +718,9 @@ def _summary(stats, D):
 
 
 #: :func:`fit_stereo`'s defaults (metres, counts), see :func:`refine_mask`; chosen on the tuning captures
-#: t101-t104 of ``benchmarks/bench_accuracy_raw.py`` (benchmarks/results/stereo.md)
+#: t101-t104 of ``benchmarks/bench_accuracy_raw.py`` (benchmarks/results/stereo.md); the smoothing
+#: (``smooth_length`` 3 mm at ``smooth_noise`` 0.1 mm) on t101-t104 and trial 12's c32, c34, c35
+#: (benchmarks/results/stereo_ripple.md: the central face's normal p95 45 -> 42 deg on t101, 47 -> 39 on c32)
 #: :func:`fit_stereo`'s photograph gate, :func:`texture_level`'s ratio: between the smooth-shaded photographs on which
 #: stereo made the face worse (0.25-0.27: the demo's first ones, 0.73 -> 0.82 mm) and the weakest skin texture on which
 #: it made it better (0.40-0.41: an independent generator's 2-photograph captures, 1.22 -> 1.06 mm); 0.4 until then,
@@ -691,7 +731,7 @@ STEREO_DEFAULTS = {"iterations": 3, "search": (0.004, 0.0015, 0.001), "step": (0
                    "patch_size": 0.003, "patch_points": 5, "min_cos": 0.3, "min_std": 1.0, "min_ncc": 0.6,
                    "peak_gap": 0.001, "peak_margin": 0.02, "spread": (0.012, 0.006, 0.004), "max_move": 0.004,
                    "border_margin": 0.012, "cp_radius": 0.003, "consistency": 0.0008, "thin": 0.006,
-                   "min_agreement": 0.4}
+                   "min_agreement": 0.4, "smooth_length": 0.003, "smooth_noise": 0.0001}
 
 
 def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo=None, warn=None, blur_px: float = 1.0,
