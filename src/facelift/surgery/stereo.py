@@ -338,9 +338,9 @@ def peak_offsets(views, V, N, seen, *, search: float, step: float, patch_size: f
 
     ``sharpness``: the score's curvature at the best offset, ``-(s[-1] - 2 s[0] + s[+1]) / step^2`` (per
     square metre; 0 where not kept).  Near its peak the score is a parabola of this curvature, so a
-    given noise in the scores moves the peak less where it is sharp: on the tuning captures the
+    given noise in the scores moves the peak less where it is sharp: on tuning capture t101 the
     depth's robust spread falls from 0.22 to 0.09 mm from the bluntest quarter of the peaks to the
-    sharpest (benchmarks/results/stereo_ripple.md), which makes it the matches' confidence.
+    sharpest (benchmarks/results/stereo_ripple.md); as a confidence it measured no better than the score.
     """
     V = np.asarray(V, dtype=np.float64)
     k = len(V)
@@ -656,9 +656,9 @@ def thin_plate_operator(V, F):
 def smooth_displacement(V, F, D, confidence, held, *, length: float, K=None):
     """``(n, 3)``: the displacement ``D`` refitted as a confidence-weighted thin-plate spline on the mesh.
 
-    The NCC depths of a patch search are noisy vertex by vertex (0.1-0.2 mm
-    robust spread on the tuning captures, heavy tails, the noise larger where
-    the score's peak is blunt: benchmarks/results/stereo_ripple.md), and a
+    The NCC depths of a patch search are noisy vertex by vertex (0.14 mm
+    robust spread on tuning capture t101, 0.46 mm on trial 12's c32, heavy
+    tails, larger where the score is low: benchmarks/results/stereo_ripple.md), and a
     noise of ``s`` between vertices ``h`` apart turns the normals by about
     ``s / h``: ripples.  A patch of side ``a`` measures the depth averaged over
     ``a``, so the data carry no detail finer than the patch, only noise there.
