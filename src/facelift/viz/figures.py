@@ -645,7 +645,7 @@ def _compose_heatmap(images, titles, *, panel, vmax: float, heading, footnote: s
     """2 x 2 panels (rows front and three-quarter; columns input body and result), titles, colour bar."""
     w, h = int(panel[0]), int(panel[1])
     left, top = 35, 112
-    cv = Canvas(2 * w + 130, 2 * h + 162)
+    cv = Canvas(2 * w + 150, 2 * h + 162)  # the colour bar, its ticks and its vertical label inside
     cv.lines(cv.size[0] / 2, 12, heading, 13, bold=True, color=_INK)
     cv.text(10, cv.size[1] - 14, footnote, 9.5, color=_INK, anchor="ls")
     for i, view in enumerate(("front", "threequarter")):
