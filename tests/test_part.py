@@ -282,18 +282,21 @@ def _demo_with_a_prop(length=0.12, radius=0.012):
     return dataclasses.replace(case, body=body), body.V[-1]
 
 
-@pytest.mark.parametrize("keep", [True, False])
+@pytest.mark.parametrize("keep", [True, False, "pyramids"])
 def test_a_prop_touching_the_face_is_kept_or_told(keep, monkeypatch):
+    """KEEP_IN_FRONT keeps it; 0, or the paper's deformer (review: `--deform pyramids` must stay the paper's cut),
+    removes it with the face and says so."""
     import warnings
 
     from facelift.surgery import pipeline
 
     case, tip = _demo_with_a_prop()
-    if not keep:
+    if keep is False:
         monkeypatch.setattr(pipeline, "KEEP_IN_FRONT", 0.0)
     with warnings.catch_warnings(record=True) as w:
         warnings.simplefilter("always")
-        res = pipeline.run(case)
+        res = pipeline.run(case, deform="pyramids") if keep == "pyramids" else pipeline.run(case)
+    keep = keep is True
     told = [str(x.message) for x in w if str(x.message).startswith("cut: a part in front of the face")]
     c, rem = res.report["checks"], res.report["removed_with_face"]
     assert c["valid"], failed_checks(c)
@@ -306,3 +309,28 @@ def test_a_prop_touching_the_face_is_kept_or_told(keep, monkeypatch):
         assert not has_tip and rem["beyond_face"] > 50 and rem["in_front_mm_max"] > 100
         assert c["components"] == c["expected_components"] == 1
         assert len(told) == 1 and "was removed with the face" in told[0]
+
+
+@pytest.mark.parametrize("full", [False, True])
+def test_the_euler_check_compares_with_the_input_a_body_handle_or_a_stray_piece_fails(full):
+    """Review: the put-in form (chi(result) - chi(put in) + disks) called a handle made in the body part, and a stray
+    closed piece of mask faces, valid. The expectation is the input's less what the cut removed plus its disks."""
+    V, F, nv = torus()
+    keep = patch_faces(F, nv)
+    Va, Fl, _ = lens(V, F, keep)  # the body: a sphere (chi 2)
+    nothing = removed_region(Fl, np.zeros(len(Fl), bool))
+    # a handle in the body part, no face put in: the torus's faces, all body
+    kind = np.full(len(F), FaceKind.BODY)
+    c = verdict(Mesh(Va, Fl), Mesh(V, F), kind.astype(np.int8), F[:3, 0], V[F[:3, 0]], full=full, near_face=0.05,
+                cut_removed=nothing)
+    assert c["euler_characteristic"] == 0 and c["expected_euler_characteristic"] == 2 and not c["valid"]
+    # a stray closed piece (a tetrahedron of mask faces) beside an unchanged body
+    T = np.array([[5.0, 0, 0], [6, 0, 0], [5, 1, 0], [5, 0, 1]])
+    n = len(Va)
+    FT = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]) + n
+    mesh = Mesh(np.vstack([Va, T]), np.vstack([Fl, FT]))
+    kind = np.r_[np.full(len(Fl), FaceKind.BODY), np.full(4, FaceKind.MASK)].astype(np.int8)
+    cps = np.array([n, n + 1, n + 2])
+    c = verdict(Mesh(Va, Fl), mesh, kind, cps, mesh.V[cps], full=full, near_face=0.05, cut_removed=nothing)
+    assert c["euler_characteristic"] == 4 and c["expected_euler_characteristic"] == 2 and not c["valid"]
+    assert "closed piece" in " ".join(failed_checks(c))

@@ -326,3 +326,24 @@ def test_no_home_no_cache_but_the_arrays(monkeypatch):
     assert cache_mod.cache_enabled() is False
     got = cached_arrays("t", content_key(b"x", version=1), _builder(calls, [5]))
     assert got["x"].tolist() == [5] and len(calls) == 1
+
+
+def test_the_key_follows_the_builders_code_and_an_entry_missing_an_array_is_built_again(cache_dir, tmp_path):
+    """Review: two branches sharing one cache folder, one with a changed parser and no format bump, read each
+    other's entries; an entry with the right key but other arrays crashed the reader (KeyError)."""
+    import types
+
+    mod = types.ModuleType("fake_parser")
+    src = tmp_path / "fake_parser.py"
+    src.write_text("def parse(): return 1\n")
+    mod.__file__ = str(src)
+    k1 = content_key(b"data", version=1, code=(mod,))
+    src.write_text("def parse(): return 2\n")
+    assert content_key(b"data", version=1, code=(mod,)) != k1
+    assert content_key(b"data", version=1, code=(content_key,)) != content_key(b"data", version=1)
+    calls = []
+    cached_arrays("k", k1, lambda: {"other": np.zeros(2)})  # an entry under this key with the wrong arrays
+    got = cached_arrays("k", k1, _builder(calls, [1, 2]), names=("x", "names", "flag"))
+    assert calls == [1] and got["x"].tolist() == [1, 2]
+    got = cached_arrays("k", k1, _builder(calls, [1, 2]), names=("x", "names", "flag"))
+    assert calls == [1]  # the good entry written in its place is read

@@ -159,7 +159,8 @@ def _euler_phrase(c: dict) -> str:
         return f"Euler characteristic {got} (the body's is {want}; {c.get('components')} components)"
     extra = (want - got) // 2 if want is not None else 0
     what = (f"{extra} handle{'s' if abs(extra) != 1 else ''} the surgery made" if extra > 0 else
-            f"{-extra} handle{'s' if abs(extra) != 1 else ''} fewer than the removed region's disks leave")
+            f"{-extra} handle{'s' if abs(extra) != 1 else ''} fewer than expected, or {-extra} closed "
+            f"piece{'s' if abs(extra) != 1 else ''} more")
     return (f"Euler characteristic {got}, expected {want} (the input's {c['input_euler_characteristic']}, the removed "
             f"region's {gone['faces']} faces carried {gone['handles']} handles and {gone['boundary_loops']} boundary "
             f"loops): {what}; {c.get('components')} components, the input's {c.get('input_components')}")

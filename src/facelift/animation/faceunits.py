@@ -96,7 +96,9 @@ def _faceunits_bundle():
         return {"cuts": cuts, "idx": np.concatenate([i for i, _ in got]).astype(np.int64),
                 "delta": np.concatenate([d for _, d in got]).reshape(-1, 3).astype(np.float64)}
 
-    a = cached_arrays("makehuman-faceunits", content_key(*raw, version=FACEUNITS_CACHE_FORMAT), build)
+    a = cached_arrays("makehuman-faceunits", content_key(*raw, version=FACEUNITS_CACHE_FORMAT,
+                                                         code=(mh.read_target, build)), build,
+                      names=("cuts", "idx", "delta"))
     return a["cuts"], a["idx"], a["delta"]
 
 

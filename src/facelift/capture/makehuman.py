@@ -199,7 +199,8 @@ def _parse_obj_cached(path: Path) -> BaseMesh:
         return {"V": b.V, "quads": b.quads, "uv": b.uv, "group_names": np.array(names, dtype=str),
                 "group_sizes": sizes, "group_quads": quads.astype(np.int64)}
 
-    a = cached_arrays("makehuman-obj", content_key(raw, version=OBJ_CACHE_FORMAT), build)
+    a = cached_arrays("makehuman-obj", content_key(raw, version=OBJ_CACHE_FORMAT, code=(_parse_obj,)), build,
+                      names=("V", "quads", "uv", "group_names", "group_sizes", "group_quads"))
     cuts = np.concatenate([[0], np.cumsum(a["group_sizes"])])
     groups = {str(n): a["group_quads"][cuts[k]:cuts[k + 1]] for k, n in enumerate(a["group_names"].tolist())}
     return BaseMesh(V=a["V"], quads=a["quads"], groups=groups, uv=a["uv"])

@@ -551,9 +551,8 @@ def head_turn(vertices: np.ndarray, throat: int, yaw_deg: float, pitch_deg: floa
     The rotation is blended over the neck with a smoothstep weight of the height, from 0 at 7.5 cm below the
     throat CP's vertex (the clavicles) to 1 at 1.5 cm above it (the jaw), about a pivot 2 cm below the throat
     on the neck's axis (the mean depth of the neck's section there): the head above moves rigidly, the body
-    below stays, the neck between bends.  Ported from the independent trial 12 generator
-    (``/tmp/trial12/gen/gen.py``, ``head_turn``), which found the case (issue: predicted CPs' sigma under a
-    pitched head, ``benchmarks/results/pitch.md``).  Not in the paper, whose subjects face the cameras.
+    below stays, the neck between bends.  After the independent capture generator of a trial (not part of the
+    repository), which found the case (predicted CPs' sigma under a pitched head, ``benchmarks/results/pitch.md``).  Not in the paper, whose subjects face the cameras.
 
     Parameters
     ----------

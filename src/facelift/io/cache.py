@@ -63,17 +63,33 @@ def cache_enabled() -> bool:
     return True
 
 
-def content_key(*sources: bytes | str, version: int) -> str:
-    """SHA-1 (hex) of facelift's version, ``version`` (the kind's format number) and each source's bytes (a
-    ``str`` is encoded as UTF-8), each prefixed by its length (so that no two lists of sources collide)."""
+def content_key(*sources: bytes | str, version: int, code=()) -> str:
+    """SHA-1 (hex) of facelift's version, ``version`` (the kind's format number), the source files of the modules
+    that build the entry (``code``: modules or functions; a change to the parser invalidates its entries even where
+    nobody bumped ``version``, e.g. two branches sharing one cache folder), and each source's bytes (a ``str`` is
+    encoded as UTF-8), each prefixed by its length (so that no two lists of sources collide)."""
     from facelift import __version__
 
     h = hashlib.sha1(f"facelift {__version__} cache format {int(version)}".encode())
+    for obj in code:
+        h.update(_module_bytes(obj))
     for s in sources:
         b = s.encode("utf-8") if isinstance(s, str) else bytes(s)
         h.update(len(b).to_bytes(8, "little"))
         h.update(b)
     return h.hexdigest()
+
+
+def _module_bytes(obj) -> bytes:
+    """The source file's bytes of module ``obj`` (or of the module defining function ``obj``); its name if unreadable."""
+    import sys
+
+    mod = obj if hasattr(obj, "__file__") and not callable(obj) else sys.modules.get(getattr(obj, "__module__", ""))
+    path = getattr(mod, "__file__", None)
+    try:
+        return Path(path).read_bytes() if path else repr(obj).encode()
+    except OSError:
+        return repr(obj).encode()
 
 
 def cache_path(kind: str, key: str) -> Path:
@@ -100,15 +116,19 @@ def _write(path: Path, key: str, arrays: dict[str, np.ndarray]) -> None:
         pass
 
 
-def cached_arrays(kind: str, key: str, build: Callable[[], dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+def cached_arrays(kind: str, key: str, build: Callable[[], dict[str, np.ndarray]], *,
+                  names=None) -> dict[str, np.ndarray]:
     """``{name: array}`` (read-only): the entry of ``kind`` and ``key`` if there is a good one, else ``build()``,
     stored for the next run.
 
     ``build`` returns plain arrays (numbers, booleans or fixed-width strings; no objects): what is stored is
-    what a later call returns, value for value and dtype for dtype.
+    what a later call returns, value for value and dtype for dtype.  ``names``: the arrays an entry must hold
+    (others, or some missing: not a good one, built again).
     """
     if cache_enabled():
         got = _read(cache_path(kind, key), key)
+        if got is not None and names is not None and set(got) != set(names):
+            got = None
         if got is None:
             got = {n: np.asarray(a) for n, a in build().items()}
             if any(a.dtype == object for a in got.values()):

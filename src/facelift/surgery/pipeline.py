@@ -507,6 +507,7 @@ class _Cut:
     kept_in_front: int = 0  # refined body faces kept as a part in front of the face (KEEP_IN_FRONT), caps not counted
     kept_in_front_caps: int = 0  # the faces closing that part's cut
     kept_in_front_parts: int = 0  # how many pieces that part is (each a component of the result the input did not have)
+    removed: object = None  # verdict.removed_region of the refined body faces the cut removed (the Euler expectation)
 
 
 def consistent_cameras(case):
@@ -699,7 +700,9 @@ def _snap(T, cp, ref: _Refined, *, seam="snap", seam_radius=0.75, sigma=None):
         s = np.asarray(sigma, float)[loop]
         far = np.linalg.norm(cp[loop] - Q, axis=1)
         trusted = np.isfinite(s) & (far >= SEAM_TRUST_SIGMAS * np.where(np.isfinite(s), s, 0.0))
-        radius, ok = deform_mod.seam_pull_radii(Q, cp[loop], radius, trusted, max_widen=SEAM_WIDEN)
+        R, ok = deform_mod.seam_pull_radii(Q, cp[loop], radius, trusted, max_widen=SEAM_WIDEN)
+        if np.any(R != radius):  # a band widened somewhere; else the scalar, bit for bit the pull without it
+            radius = R
     cp_final = np.array(snapped, dtype=float, copy=True)
     cp_final[loop[ok]] = cp[loop[ok]]
     V = deform_mod.seam_pull(ref.V, movable, Q, cp_final[loop], radius=radius)
@@ -1447,11 +1450,14 @@ SHORE_STRAIGHTEN = 0.0
 KEEP_IN_FRONT = 0.06
 
 
-def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst, *, b_keep=None) -> _Cut:
+def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst, *, b_keep=None,
+         keep_in_front=None) -> _Cut:
     """``cut``: body faces inside the person's pyramids out, the mask in, its inner pockets capped (paper III-B).
 
     ``b_keep``: :func:`facelift.surgery.cut.body_cut`'s kept faces if already known (the silhouette stage's; copied).
+    ``keep_in_front``: :data:`KEEP_IN_FRONT` unless given (0: the paper's cut, ``--deform pyramids``).
     """
+    keep_front = KEEP_IN_FRONT if keep_in_front is None else keep_in_front
     V1, F1, head1 = ref.V, ref.F, ref.head1
     if b_keep is None:
         _, b_keep = cut_mod.body_cut(V1, F1, head1, B_dst, bases_dst)
@@ -1469,16 +1475,16 @@ def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst, 
     # (a separate prop, a detached part) is carried through untouched
     on_head = _head_component(F1, len(V1), head1)
     front = island = None
-    if KEEP_IN_FRONT:  # a part far in front of the face (a hand touching it) stays: its faces restored
+    if keep_front:  # a part far in front of the face (a hand touching it) stays: its faces restored
         front = cut_mod.faces_in_front(V1, F1, head1 & ~b_keep, TV_new, T.mesh.F[placed.t_keep],
-                                       depth=KEEP_IN_FRONT)
+                                       depth=keep_front)
         b_keep |= front
     before = b_keep[on_head].copy()
     b_keep[on_head] = cut_mod.regularize_region(F1[on_head], b_keep[on_head])
-    if KEEP_IN_FRONT:  # and the island it is (its contact went with the face), if it reaches that far in front
+    if keep_front:  # and the island it is (its contact went with the face), if it reaches that far in front
         Fh = F1[on_head]
         front = front[on_head] | cut_mod.faces_in_front(V1, Fh, before & ~b_keep[on_head], TV_new,
-                                                        T.mesh.F[placed.t_keep], depth=KEEP_IN_FRONT)
+                                                        T.mesh.F[placed.t_keep], depth=keep_front)
         if front.any():
             regular = b_keep[on_head].copy()
             b_keep[on_head] = cut_mod.keep_parts_in_front(Fh, before, regular, front)
@@ -1496,7 +1502,7 @@ def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst, 
     F = np.vstack([F_body, F_mask])
     # pocket caps belong to the mask
     face_side = np.concatenate([np.full(len(F_body), FaceKind.BODY, np.int8), np.full(len(F_mask), FaceKind.MASK, np.int8)])
-    if KEEP_IN_FRONT and island is not None and island.any():
+    if keep_front and island is not None and island.any():
         # the kept island's holes closed here (the bridges and the fill expect one body shore, the face's); its caps
         # count as body faces (they close the body's own part)
         _, F_isl, filled = holes.fill_holes(V1, F1[island])
@@ -1508,7 +1514,7 @@ def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst, 
     n_isl = int(island.sum()) if island is not None else 0
     parts = count_components(F1[island], len(V1)) if n_isl else 0
     return _Cut(V, F, face_side, cp_vertex, cp_vertex[T.external_loop()], b_keep, n_isl,
-                int(len(F) - len(F_body) - len(F_mask)), int(parts))
+                int(len(F) - len(F_body) - len(F_mask)), int(parts), verdict_mod.removed_region(F1, ~b_keep))
 
 
 def _bridge(V, F, face_side, ext_loop):
@@ -1695,11 +1701,12 @@ def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, 
                 read_photo=read_photo, exclude=(sil_report or {}).get("photos_stray", ()))
             deformation = _follow(deformation, T, t_used, D_st)
     with timer.stage("cut"):
-        cut = _cut(T, placed, work, cp_final, TV_new, B_dst, bases_dst, b_keep=b_keep)
+        cut = _cut(T, placed, work, cp_final, TV_new, B_dst, bases_dst, b_keep=b_keep,
+                   keep_in_front=0.0 if deform == "pyramids" else None)  # the paper's cut for the paper's deformer
         # what the cut removed, measured against the new face: a hand or a prop touching it goes too
         removed = verdict_mod.removed_part(work.V, work.F, cut.b_keep, cut.V, cut.F[cut.face_side == FaceKind.MASK])
         removed.update(kept_in_front_faces=cut.kept_in_front, kept_in_front_cap_faces=cut.kept_in_front_caps,
-                       kept_in_front_parts=cut.kept_in_front_parts, kept_in_front_m=float(KEEP_IN_FRONT))
+                       kept_in_front_parts=cut.kept_in_front_parts, kept_in_front_m=float(0.0 if deform == "pyramids" else KEEP_IN_FRONT))
     with timer.stage("bridge"):
         F, face_side, cp_status, n_bridges = _bridge(cut.V, cut.F, cut.face_side, cut.ext_loop)
     with timer.stage("adapt"):
@@ -1730,10 +1737,11 @@ def _timed(f, *args):
 
 
 def _checks(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections, full=False, body_facts=None,
-            body_pairs=None, vertex_source=None, up=None) -> dict:
+            body_pairs=None, vertex_source=None, up=None, cut_removed=None) -> dict:
     """``checks``: :func:`~facelift.surgery.verdict.verdict` (incremental unless ``full``), and a warning for defects kept from the input."""
     checks = verdict(body, mesh, face_kind, cp_vertex, cp_final, check_intersections=check_intersections, full=full,
-                     body_facts=body_facts, body_pairs=body_pairs, vertex_source=vertex_source, up=up)
+                     body_facts=body_facts, body_pairs=body_pairs, vertex_source=vertex_source, up=up,
+                     cut_removed=cut_removed)
     n_near = int(checks.get("self_intersections_inherited_near_face") or 0)
     if checks.get("self_intersections_inherited"):
         far = checks["self_intersections_inherited"] - n_near
@@ -1978,7 +1986,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         body_pairs, t_pairs = pairs.result() if pairs is not None else (None, None)
         checks = _checks(body, mesh, face_kind, cp_vertex, cp_final, check_intersections=check_intersections,
                          full=full_checks, body_facts=body_facts, body_pairs=body_pairs, vertex_source=vertex_source,
-                         up=placed.up)
+                         up=placed.up, cut_removed=cut.removed)
     timings = {**timer.times, "total": time.perf_counter() - t_start}
     if t_facts is not None:
         timings["input_facts_background"] = t_facts  # overlapping the stages, not part of the total

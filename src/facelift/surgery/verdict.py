@@ -131,7 +131,7 @@ def input_pairs(body, faces, *, check_intersections=True) -> InputPairs:
 
 def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=True, near_face=NEAR_FACE,
             full: bool = True, body_facts=None, folds_fail: bool | None = None, body_pairs=None,
-            vertex_source=None, up=None) -> dict:
+            vertex_source=None, up=None, cut_removed=None) -> dict:
     """The checks of the result and its validity, compared with the input body itself.
 
     Valid: closed, edge- and vertex-manifold, oriented, the body's Euler
@@ -289,14 +289,19 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
         chi_in, comps_in = int(facts.euler_characteristic), int(facts.components)
         removed = change.removed
     gone, put = removed_region(body.F, removed), put_in(mesh.F, face_kind)
+    cut = gone if cut_removed is None else cut_removed
     checks["input_euler_characteristic"] = int(chi_in)
     checks["input_components"] = int(comps_in)
-    checks["removed_region"] = gone._asdict()
+    checks["removed_region"] = cut._asdict()
+    checks["removed_region"]["scope"] = "input" if cut_removed is None else "cut"
     checks["put_in"] = {**put._asdict(), "handles": put.handles}
-    # what was put in is one disk per shore loop (the mask on the face's, a fill on any other): the result's Euler
-    # characteristic is its body part's plus the loops' (:func:`put_in`); the input's when the region removed was a disk
-    checks["expected_euler_characteristic"] = int(checks["euler_characteristic"] - put.euler_characteristic + put.disks)
-    checks["expected_components"] = int(comps_in - gone.closed_components)
+    # the body with the region the cut removed replaced by one disk per boundary loop (:func:`removed_region`):
+    # the input's characteristic, less the removed region's, plus the disks'.  Everything else is compared with
+    # the input itself (a handle made anywhere, a stray closed piece: not the expected number).  ``cut_removed``:
+    # the region as the cut removed it from the refined body (the pipeline's); else the input faces the result
+    # has no exact copy of (right when nothing but the removed region changed, e.g. the tests' bodies)
+    checks["expected_euler_characteristic"] = int(chi_in - cut.euler_characteristic + cut.disks_put_in)
+    checks["expected_components"] = int(comps_in - cut.closed_components)
     in_range = bool(np.all((cp_vertex >= 0) & (cp_vertex < len(mesh.V))))
     # every landmark is a distinct vertex of the surface (one that a face uses), not a stray point
     on_surface = in_range and bool(used[cp_vertex].all())
@@ -446,7 +451,10 @@ class PutIn(NamedTuple):
 def put_in(F, face_kind) -> PutIn:
     """The faces the surgery put in (every kind but ``BODY``) and the body's shore they are sewn to.
 
-    The verdict's Euler expectation (the trial's hand at the chin, c36: the removed region, a
+    The report's count of handles the sewing made (:attr:`PutIn.handles`, the failed check's words); the
+    verdict's Euler expectation itself is the input's with the cut's removed region replaced by disks
+    (:func:`removed_region`: a handle made anywhere, or a stray closed piece, fails it).  The argument (the
+    trial's hand at the chin, c36: the removed region, a
     hand merged with the chin in raw voxels, carried 40 handles).  The result is the body
     part ``X`` (the input's faces, refined, moved, cut) and the put-in part ``P``, glued along
     the shore graph ``G``: ``chi(result) = chi(X) + chi(P) - chi(G)``.  The paper's surgery
