@@ -94,10 +94,13 @@ def seam_feather_weights(labels: np.ndarray, pairs: np.ndarray, q: np.ndarray, r
     return w
 
 
-def _face_colours(V, F, faces, bary, labels, cameras, images_f, gains, corr, weights=None, multi_faces=None) -> np.ndarray:
+def _face_colours(V, F, faces, bary, labels, cameras, images_f, gains, corr, weights=None, multi_faces=None,
+                  view_corr=None) -> np.ndarray:
     """``(k, 3)`` colours of points ``bary`` (k, 3) on ``faces`` (k,), from their face's view (or a weighted
     blend of views, ``weights`` (m, L)), gain-adjusted, plus the face's seam correction.  ``multi_faces`` (m,)
-    bool: the faces with more than one weighted view, when the caller has it (else computed)."""
+    bool: the faces with more than one weighted view, when the caller has it (else computed).  ``view_corr``
+    (:func:`facelift.texture.colour.blend_levelling`): in a blend each view takes its own correction
+    (``corr`` for the face's own view); without it the blend takes the own view's correction."""
     X = np.einsum("kj,kjd->kd", bary, V[F[faces]])
     out = np.zeros((len(faces), 3))
     L = len(cameras)
@@ -125,11 +128,23 @@ def _face_colours(V, F, faces, bary, labels, cameras, images_f, gains, corr, wei
             s = ss[cut[j]:cut[j + 1]]
             if len(s):
                 wj = W[s, j]
-                acc[s] += wj[:, None] * sample_image(images_f[j], pixels(cam, X[mi[s]])) * gains[j]
+                c = sample_image(images_f[j], pixels(cam, X[mi[s]])) * gains[j]
+                if corr is not None and view_corr is not None:  # each view levelled by its own correction
+                    ff = faces[mi[s]]
+                    row = view_corr[0][ff, j]
+                    cj = np.where((labels[ff] == j)[:, None, None], corr[ff],
+                                  view_corr[1][np.maximum(row, 0)] if len(view_corr[1]) else 0.0)
+                    cj = np.where(((labels[ff] != j) & (row < 0))[:, None, None], 0.0, cj)
+                    c += np.einsum("kj,kjc->kc", bary[mi[s]], cj)
+                acc[s] += wj[:, None] * c
                 wsum[s] += wj
         out[mi] = acc / np.maximum(wsum, 1e-12)[:, None]
     if corr is not None:
-        out += np.einsum("kj,kjc->kc", bary, corr[faces])
+        if view_corr is None or not len(mi):
+            out += np.einsum("kj,kjc->kc", bary, corr[faces])
+        else:
+            one = np.flatnonzero(~multi)
+            out[one] += np.einsum("kj,kjc->kc", bary[one], corr[faces[one]])
     return out
 
 
@@ -296,7 +311,7 @@ def _gutter_colours(col: np.ndarray, slot: np.ndarray, ring: np.ndarray, S: int)
 
 def bake(V: np.ndarray, F: np.ndarray, atlas: Atlas, labels: np.ndarray, cameras: list[Camera], images: list,
          gains: np.ndarray, corr: np.ndarray | None, *, gutter: int | None = None,
-         weights: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+         weights: np.ndarray | None = None, view_corr: tuple | None = None) -> tuple[np.ndarray, dict]:
     """The texture image of ``atlas``.
 
     Works on the covered texels only (:func:`facelift.texture.raster.raster_uv_texels`):
@@ -323,6 +338,9 @@ def bake(V: np.ndarray, F: np.ndarray, atlas: Atlas, labels: np.ndarray, cameras
         Texels around the charts that copy their nearest chart texel (default 4).
     weights : (m, L) float, optional
         Blend the views of each face with these weights (:func:`blend_weights`); default its own view only.
+    view_corr : (index (m, L) int, values (k, 3, 3) float), optional
+        The correction of every blended view (:func:`facelift.texture.colour.blend_levelling`, which levelled
+        them): each view of a blend takes its own; without it the blend takes the face's own ``corr``.
 
     Returns
     -------
@@ -367,8 +385,9 @@ def bake(V: np.ndarray, F: np.ndarray, atlas: Atlas, labels: np.ndarray, cameras
         out = np.empty((len(faces), 3))
         ok = labels[faces] >= 0
         if ok.all():
-            return _face_colours(V, F, faces, bc, labels, cameras, images_f, gains, corr, weights, multi)
-        out[ok] = _face_colours(V, F, faces[ok], bc[ok], labels, cameras, images_f, gains, corr, weights, multi)
+            return _face_colours(V, F, faces, bc, labels, cameras, images_f, gains, corr, weights, multi, view_corr)
+        out[ok] = _face_colours(V, F, faces[ok], bc[ok], labels, cameras, images_f, gains, corr, weights, multi,
+                                view_corr)
         out[~ok] = np.einsum("kj,kjc->kc", bc[~ok], vc[F[faces[~ok]]])  # unseen faces: diffused vertex colours
         return out
 

@@ -33,7 +33,7 @@ from facelift.geometry.cameras import Camera
 from facelift.texture.raster import pixels
 
 
-__all__ = ["sample_image", "blurred", "global_gains", "corner_nodes", "seam_levelling"]
+__all__ = ["sample_image", "blurred", "global_gains", "corner_nodes", "seam_levelling", "blend_levelling"]
 
 
 def sample_image(img: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -125,14 +125,20 @@ def corner_nodes(F: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndar
     """
     F = np.asarray(F, dtype=np.int64)
     labels = np.asarray(labels, dtype=np.int64)
-    lab = np.repeat(labels[:, None], 3, axis=1)
-    ok = lab >= 0
-    key = F * (int(labels.max()) + 2) + (lab + 1)
-    uk, inv = np.unique(key[ok], return_inverse=True)
+    ok = labels >= 0
     node = np.full(F.shape, -1, np.int64)
-    node[ok] = inv
-    L1 = int(labels.max()) + 2
-    return node, uk // L1, uk % L1 - 1
+    sub, nv, nl = _pair_nodes(F, np.flatnonzero(ok), labels[ok], int(labels.max(initial=-1)) + 1)
+    node[ok] = sub
+    return node, nv, nl
+
+
+def _pair_nodes(F: np.ndarray, faces: np.ndarray, views: np.ndarray, L: int):
+    """Nodes of (face, view) pairs: ``(k, 3)`` node of each pair's corners, one node per (vertex, view),
+    sorted by vertex then view; ``node_vertex``, ``node_label``."""
+    L1 = int(max(L, int(views.max(initial=-1)) + 1)) + 1
+    key = F[faces] * L1 + (views[:, None] + 1)
+    uk, inv = np.unique(key, return_inverse=True)
+    return inv.reshape(-1, 3), uk // L1, uk % L1 - 1
 
 
 def seam_levelling(V: np.ndarray, F: np.ndarray, labels: np.ndarray, cameras: list[Camera], images_blur: list,
@@ -147,11 +153,65 @@ def seam_levelling(V: np.ndarray, F: np.ndarray, labels: np.ndarray, cameras: li
     info : dict
         ``seam_vertices``, ``nodes``, ``mean_abs_correction`` (0..255 scale).
     """
-    node, nv, nl = corner_nodes(F, labels)
+    corr, _, info = blend_levelling(V, F, labels, cameras, images_blur, gains, None, smooth=smooth, eps=eps)
+    return corr, info
+
+
+def blend_levelling(V: np.ndarray, F: np.ndarray, labels: np.ndarray, cameras: list[Camera], images_blur: list,
+                    gains: np.ndarray, weights: np.ndarray | None, *, smooth: float = 1.0,
+                    eps: float = 1e-3) -> tuple[np.ndarray, tuple | None, dict]:
+    """Seam levelling (:func:`seam_levelling`) that also levels every view a face is blended with.
+
+    Waechter, Moehrle and Goesele 2014 level the views where they meet, at
+    the seam vertices, and then take each face from its one view.  A bake
+    that blends views over a band of faces (the seam feathering,
+    :func:`facelift.texture.bake.seam_feather_weights`) makes the views meet
+    over that whole band, so here every (face, view) pair with a positive
+    ``weights`` gets its own corner nodes: the seam term of the module
+    docstring holds at every vertex where two views are used, and each view's
+    samples take their own view's correction.  (Adding the face's own
+    label's correction to a blend of raw views instead counts the
+    difference twice: a one-seam island of view ``a`` in view ``b`` gets
+    ``(f_a + f_b) / 2 + g_a``, about ``f_b + (f_b - f_a) / 2``, a light or
+    dark patch; ``benchmarks/results/texture_patch.md``.)
+
+    Parameters
+    ----------
+    weights : (m, L) float or None
+        The bake's blending weights; None: the face's own view only (then this is :func:`seam_levelling`).
+
+    Returns
+    -------
+    corr : (m, 3, 3) float
+        Correction of each face's own view at its corners (0 on unlabelled faces).
+    view_corr : ``(index (m, L) int32, values (k, 3, 3) float)`` or None
+        Correction of the other weighted views: ``values[index[f, j]]`` at face ``f``'s corners for view
+        ``j`` (``index`` -1 where ``j`` is ``f``'s own view or has no weight); None without ``weights``.
+    info : dict
+        ``seam_vertices``, ``nodes``, ``mean_abs_correction`` (0..255 scale), ``blended_pairs``.
+    """
+    F = np.asarray(F, dtype=np.int64)
+    labels = np.asarray(labels, dtype=np.int64)
+    m, L = len(F), len(cameras)
+    own_f = np.flatnonzero(labels >= 0)
+    ex_f = ex_l = np.zeros(0, np.int64)
+    if weights is not None:
+        W = np.asarray(weights) > 0
+        W[np.arange(m), np.clip(labels, 0, None)] &= labels < 0  # the own view is not an extra pair
+        W[labels < 0] = False
+        ex_f, ex_l = np.nonzero(W)
+    pf = np.concatenate([own_f, ex_f])
+    pl = np.concatenate([labels[own_f], ex_l])
+    corr = np.zeros((m, 3, 3))
+    view_corr = None
+    if weights is not None:
+        index = np.full((m, L), -1, np.int32)
+        index[ex_f, ex_l] = np.arange(len(ex_f), dtype=np.int32)
+        view_corr = (index, np.zeros((len(ex_f), 3, 3)))
+    if len(pf) == 0:
+        return corr, view_corr, {"seam_vertices": 0, "nodes": 0, "mean_abs_correction": 0.0, "blended_pairs": 0}
+    nf, nv, nl = _pair_nodes(F, pf, pl, L)
     k = len(nv)
-    corr = np.zeros((len(F), 3, 3))
-    if k == 0:
-        return corr, {"seam_vertices": 0, "nodes": 0, "mean_abs_correction": 0.0}
     fcol = np.zeros((k, 3))
     for j, cam in enumerate(cameras):
         s = np.flatnonzero(nl == j)
@@ -160,9 +220,7 @@ def seam_levelling(V: np.ndarray, F: np.ndarray, labels: np.ndarray, cameras: li
     # seam constraints: consecutive nodes of the same vertex (nodes are sorted by vertex, then label)
     same = nv[1:] == nv[:-1]
     a, b = np.flatnonzero(same), np.flatnonzero(same) + 1
-    # smoothness: the three edges of every labelled face, within its label
-    lab = labels >= 0
-    nf = node[lab]
+    # smoothness: the three edges of every (face, view) pair, within its view
     e = np.concatenate([nf[:, [0, 1]], nf[:, [1, 2]], nf[:, [2, 0]]])
     ns, ne = len(a), len(e)
     r = np.arange(ns + ne)
@@ -176,6 +234,13 @@ def seam_levelling(V: np.ndarray, F: np.ndarray, labels: np.ndarray, cameras: li
     solve = factorized(M)
     Atb = A.T @ rhs
     g = np.stack([solve(Atb[:, c]) for c in range(3)], axis=1)
-    corr[lab] = g[nf]
-    return corr, {"seam_vertices": int(len(np.unique(nv[a]))), "nodes": int(k),
-                  "mean_abs_correction": round(float(np.abs(g).mean() * 255), 3)}
+    no = len(own_f)
+    corr[own_f] = g[nf[:no]]
+    if view_corr is not None:
+        view_corr[1][:] = g[nf[no:]]
+    # seam vertices: those of two labels or more (a label and a blended view only is the feather band)
+    lv = nv[np.unique(nf[:no])]
+    seam_vertices = int((np.bincount(lv) >= 2).sum()) if len(lv) else 0
+    return corr, view_corr, {"seam_vertices": seam_vertices, "nodes": int(k),
+                             "mean_abs_correction": round(float(np.abs(g).mean() * 255), 3),
+                             "blended_pairs": int(len(ex_f))}

@@ -209,12 +209,13 @@ def _texture_mesh(V, F, cameras, images, *, template_uv, size, smoothness, level
     lap("atlas")
     blur = blurring.result()
     gains, ginfo = colour.global_gains(V, F, q, cameras, blur)
-    corr, sinfo = (colour.seam_levelling(V, F, lab, cameras, blur, gains) if level_seams
-                   else (None, {"seam_vertices": 0, "nodes": 0, "mean_abs_correction": 0.0}))
-    lap("colour")
     weights = (bake_mod.blend_weights(q, lab, blend) if blend < 1.0
                else bake_mod.seam_feather_weights(lab, pairs, q, feather))
-    img, binfo = bake_mod.bake(V, F, at, lab, cameras, images, gains, corr, weights=weights)
+    # every view a face blends is levelled (the feather band included), and takes its own correction in the bake
+    corr, vcorr, sinfo = (colour.blend_levelling(V, F, lab, cameras, blur, gains, weights) if level_seams
+                          else (None, None, {"seam_vertices": 0, "nodes": 0, "mean_abs_correction": 0.0}))
+    lap("colour")
+    img, binfo = bake_mod.bake(V, F, at, lab, cameras, images, gains, corr, weights=weights, view_corr=vcorr)
     lap("bake")
     seams = evaluate.seam_edges(F, lab, pairs)
     region = at.template_face
