@@ -82,3 +82,17 @@ def test_blend_levelling_without_weights_is_seam_levelling(island):
     own = 0.3 + a[d["isl"]].mean(axis=(0, 1))
     assert np.abs(own - 0.6 - a[d["lab"] == 1][np.isin(d["F"][d["lab"] == 1], isl_v)].mean(0)).max() < 0.02
     assert len(isl_v) == 4 and set(nl[np.isin(nv, isl_v)]) == {0, 1}
+
+
+def test_planar_chart_of_a_closed_piece_is_finite():
+    # a closed tetrahedron nobody sees: its faces' area vectors sum to zero (the earlier chart projected along
+    # that zero vector: NaN UVs, an IndexError in the bake on trial captures c31 and c43)
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float) * 0.01
+    F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], np.int64)
+    xy = atlas_mod._planar_coords(V, F, np.arange(4), np.zeros(4, np.int64), 1000.0)
+    assert np.isfinite(xy).all()
+    # along the largest face's normal (1, 1, 1) / sqrt(3): that face keeps its shape (an equilateral triangle)
+    e = xy[3] - np.roll(xy[3], 1, axis=0)
+    assert np.allclose(np.linalg.norm(e, axis=1), 10 * np.sqrt(2))
+    at = atlas_mod.build_atlas(V, F, np.full(4, -1), [], face_adjacency(F), size=256)
+    assert np.isfinite(at.uv).all()

@@ -171,15 +171,28 @@ def _components(F: np.ndarray, faces: np.ndarray, key: np.ndarray, pairs: np.nda
 
 
 def _planar_coords(V: np.ndarray, F: np.ndarray, faces: np.ndarray, comp: np.ndarray, density: float) -> np.ndarray:
-    """``(len(faces), 3, 2)`` texel coordinates of a planar projection per component along its mean normal."""
+    """``(len(faces), 3, 2)`` texel coordinates of a planar projection per component along its mean normal.
+
+    A component whose normals cancel (a closed piece: the summed area vectors of a closed surface are zero)
+    is projected along its largest face's normal instead (the z axis if every face is degenerate), not along
+    a zero vector (which gave NaN UVs and an IndexError in the bake).
+    """
     N = face_normals(V, F[faces], unit=False)
     out = np.zeros((len(faces), 3, 2))
     P = V[F[faces]]
     ncomp = int(comp.max()) + 1 if len(comp) else 0
     Nsum = np.zeros((ncomp, 3))
     np.add.at(Nsum, comp, N)
+    Nabs = np.zeros(ncomp)
+    np.add.at(Nabs, comp, np.linalg.norm(N, axis=1))
+    area = np.linalg.norm(N, axis=1)
     for c in range(ncomp):  # per chart
-        n = Nsum[c] / max(np.linalg.norm(Nsum[c]), 1e-300)
+        if np.linalg.norm(Nsum[c]) > 1e-6 * Nabs[c] and Nabs[c] > 0:
+            n = Nsum[c] / np.linalg.norm(Nsum[c])
+        else:
+            i = np.flatnonzero(comp == c)
+            big = i[np.argmax(area[i])]
+            n = N[big] / area[big] if area[big] > 0 else np.array([0.0, 0.0, 1.0])
         a = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
         a /= np.linalg.norm(a)
         b = np.cross(n, a)
