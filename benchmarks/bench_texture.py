@@ -208,7 +208,7 @@ WHERE = [("facelift.io.case", "load_case", "reading the case (and its template)"
          ("facelift.texture.atlas", "build_atlas", "atlas"),
          ("facelift.texture.colour", "blurred", "colour: blurring the photographs (second thread)"),
          ("facelift.texture.colour", "global_gains", "colour: global gains"),
-         ("facelift.texture.colour", "seam_levelling", "colour: seam levelling"),
+         ("facelift.texture.colour", "blend_levelling", "colour: seam levelling (the blended views too)"),
          ("facelift.texture.bake", "bake", "bake"),
          ("facelift.texture.pipeline", "texture_mesh", "texture_mesh (all of the above but reading)"),
          ("facelift.texture.pipeline", "holdout", "held-out scores and per-vertex baseline"),
