@@ -51,6 +51,7 @@ import json
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -1044,4 +1045,23 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     # and the photo figures the detected CPs from the user's clicks (viz.report._photos_of)
     raw["points_2d_detected"] = {v: sorted(cp for cp in p if cp not in (case.points_2d.get(v) or {}))
                                  for v, p in p2.items()}
+    # the detections' per-axis pixel sd, from the landmark map's held-out median error (place_cps' sigma_mm)
+    raw["points_2d_sd_px"] = detected_sd_px(det, T.cp_names, raw["points_2d_detected"])
     return dataclasses.replace(case, points_2d=p2, points_3d=points_3d, raw=raw), det
+
+
+def detected_sd_px(det, names, detected: Mapping[str, Sequence[str]]) -> dict:
+    """camera -> {CP -> per-axis pixel sd} of the ``detected`` CPs: the photograph's expected error
+    (:attr:`PhotoDetection.expected_px`, the landmark map's held-out median at its yaw) over
+    :data:`facelift.surgery.triangulate.MEDIAN_TO_SD_2D` (a 2D normal's median radius per sd); CPs without a
+    finite expected error are left out (:func:`facelift.surgery.triangulate.place_cps` then uses the click noise)."""
+    from facelift.surgery.triangulate import MEDIAN_TO_SD_2D
+
+    row = {n: i for i, n in enumerate(names)}
+    out = {}
+    for v, cps in detected.items():
+        ph = det.photos.get(v)
+        e = np.asarray(ph.expected_px, float) if ph is not None else np.zeros(0)
+        out[v] = {cp: float(e[row[cp]]) / MEDIAN_TO_SD_2D for cp in cps
+                  if row.get(cp, len(e)) < len(e) and np.isfinite(e[row[cp]]) and e[row[cp]] > 0}
+    return out

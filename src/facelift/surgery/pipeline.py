@@ -393,7 +393,8 @@ def triangulate_case(case, *, predictor: str = "rbf"):
                      depth_rule=CP_DEPTH_RULE, ray_fit=CP_RAY_FIT,
                      template_tightness=_tightness(T)[0][T.cp_vertex] if CP_CONVEX_LEVEL else None,
                      level_cps=_below_barycenter(T) if CP_CONVEX_LEVEL == "below" else None,
-                     convex_stat=CP_CONVEX_STAT, chin_profile=CP_CHIN_PROFILE)
+                     convex_stat=CP_CONVEX_STAT, chin_profile=CP_CHIN_PROFILE,
+                     points_2d_sd_px=case.raw.get("points_2d_sd_px") if isinstance(case.raw, dict) else None)
 
 
 def _below_barycenter(T) -> np.ndarray:

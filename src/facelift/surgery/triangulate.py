@@ -20,10 +20,12 @@ some by none.  :func:`place_cps` gives them positions too (sources in
 * ``predicted``: clicked nowhere: the template CP carried to the person by
   the same predictor, and into the hull if it falls outside (:func:`into_hull`).
 
-Each placed CP carries an uncertainty (mm, one standard deviation) measured
-from the leave-one-out residuals of the predictor at the triangulated CPs
-(and, for a one-view CP held by the hull's stand-off, from that bound's own
-uncertainty: :func:`standoff_sd`).
+Each placed CP carries an uncertainty, ``sigma_mm``: the RMS 3D error (mm) it expects, for every source (a radius,
+not a per-axis sd).  A triangulated CP's comes from its clicks' pixel sd through its rays; a one-view CP's from
+the leave-one-out residuals of the predictor at the triangulated CPs along its ray (and, held by the hull's
+stand-off, from that bound's own uncertainty: :func:`standoff_sd`) and from its click's or detection's pixel sd
+across the ray (:func:`lateral_sd`); a predicted CP's from :func:`predicted_sd`.  Calibration:
+``benchmarks/results/sd.md``.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ from facelift.io.case import MIN_ANCHORS, MIN_SPAN, placement_shortfall
 __all__ = ["inconsistent_cameras", "Triangulation", "SOURCES", "triangulate_dlt", "refine_points", "triangulate_cps", "triangulation_angles",
            "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "depth_from_surface", "click_rays", "hull_standoff", "into_hull", "place_cps",
            "outside_hull", "predicted_sd", "chin_under_from_profile", "plane_section_points", "prediction_spread", "predicted_warnings", "ray_depth_profile", "level_depth", "level_sigma", "similarity_with_rays", "standoff_sd",
+           "click_noise_px", "click_sd_px", "lateral_sd", "triangulated_radius", "occluded_warnings", "MEDIAN_TO_SD_2D",
            "placement_shortfall", "MIN_ANCHORS", "MIN_SPAN"]
 
 #: Where a CP's 3D position comes from (``Triangulation.source``).
@@ -61,9 +64,11 @@ class Triangulation:
     angle_deg : (c,) float, largest angle between two viewing rays of the CP (NaN if seen once or never)
     warnings : list of str
     source : tuple of str, one of :data:`SOURCES` per CP (default all ``triangulated``)
-    sigma_mm : (c,) float, one standard deviation of the position in mm: for
-        ``one_view_hull`` along the viewing ray, for ``predicted`` per axis,
-        for ``triangulated`` from the reprojection error (NaN when unknown)
+    sigma_mm : (c,) float, the RMS 3D error of the position in mm, the same for every source (the radius
+        ``sqrt(trace Cov)``, not a per-axis sd: ``|error| / sigma`` has RMS 1 when honest): ``triangulated``
+        from the clicks' pixel sd propagated through the rays (:func:`triangulated_radius`), ``one_view_hull``
+        the depth's sd along the ray and the click's or detection's pixel sd across it (:func:`lateral_sd`),
+        ``predicted`` sqrt(3) times the per-axis :func:`predicted_sd` (NaN when unknown)
     """
 
     names: tuple
@@ -965,27 +970,112 @@ def click_rays(cameras: Mapping[str, Camera], points_2d, names, views):
 _click_rays = click_rays  # the name used before it was public
 
 
-def _triangulated_sigma_mm(tri: Triangulation, cameras: Mapping[str, Camera]) -> np.ndarray:
-    """(c,) approximate 3D standard deviation (mm) of triangulated CPs.
+#: a 2D normal's median error radius over its per-axis sd, ``sqrt(2 ln 2)``: a detection's expected (median) pixel
+#: error (:attr:`facelift.detection.detect.PhotoDetection.expected_px`) over this is its per-axis sd
+MEDIAN_TO_SD_2D = float(np.sqrt(2.0 * np.log(2.0)))
+#: a click's per-axis pixel sd when the case's own reprojection noise cannot be measured (too few triangulated CPs)
+CLICK_SD_PX_DEFAULT = 1.0
 
-    The click noise is the pooled reprojection RMS corrected for the 3
-    fitted degrees of freedom, ``sigma_px^2 = sum e^2 / (2 n - 3 c)``; a
-    click's lateral error is ``sigma_px z / f`` and the depth error that over
-    ``sin(ray angle)``, shrunk by ``sqrt(2 / n_views)``.
+
+def click_noise_px(tri: Triangulation) -> float:
+    """The clicks' per-axis pixel sd measured on the triangulated CPs: the pooled reprojection RMS corrected for the
+    3 fitted degrees of freedom, ``sigma_px^2 = sum e^2 / (2 n - 3 c)`` (Hartley & Zisserman 5.1.3); NaN without
+    degrees of freedom."""
+    seen = ~np.isnan(tri.errors)
+    dof = 2 * int(seen.sum()) - 3 * len(tri.names)
+    return float(np.sqrt(np.nansum(tri.errors ** 2) / dof)) if dof > 0 else float("nan")
+
+
+def click_sd_px(names: Sequence[str], views: Sequence[str], points_2d_sd_px, default_px: float) -> np.ndarray:
+    """(c, N) per-axis pixel sd of each CP's click or detection in each view: ``points_2d_sd_px[view][cp]`` where
+    given and finite (a detection's expected error, :func:`facelift.detection.detect.auto_case`), else
+    ``default_px`` (the case's measured click noise, :func:`click_noise_px`)."""
+    S = np.full((len(names), len(views)), float(default_px))
+    for j, v in enumerate(views):
+        given = (points_2d_sd_px or {}).get(v) or {}
+        for i, n in enumerate(names):
+            x = given.get(n)
+            if x is not None and np.isfinite(float(x)) and float(x) > 0:
+                S[i, j] = float(x)
+    return S
+
+
+def lateral_sd(sd_px: np.ndarray, depth: np.ndarray, focal: np.ndarray) -> np.ndarray:
+    """Per-axis sd (metres) across the viewing ray of a point ``depth`` metres in front of a camera of focal length
+    ``focal`` pixels, clicked with a per-axis pixel sd ``sd_px``: the pinhole's ``sd_px depth / focal``
+    (Hartley & Zisserman 6.1).  Broadcasts."""
+    return np.asarray(sd_px, float) * np.asarray(depth, float) / np.asarray(focal, float)
+
+
+def triangulated_radius(X: np.ndarray, centers: np.ndarray, seen: np.ndarray, lateral: np.ndarray) -> np.ndarray:
+    """(c,) the RMS 3D error (metres; the radius ``sqrt(trace Cov)``) of points triangulated from clicks.
+
+    First-order error propagation (Hartley & Zisserman 12.2, 5.2.1): a click with lateral sd ``l_j`` (metres at the
+    point, :func:`lateral_sd`) constrains the two directions across its ray, information
+    ``(I - d_j d_j^T) / l_j^2``; ``Cov = (sum_j (I - d_j d_j^T) / l_j^2)^-1`` over the views that see the point.
+    Two rays at angle ``theta`` with equal ``l``: ``trace Cov = l^2 (2 / sin^2 theta + 1 / 2)``.
+
+    X : (c, 3); centers : (N, 3) camera centres; seen : (c, N) bool; lateral : (c, N) metres (ignored where unseen).
+    NaN for a point seen fewer than twice.
+    """
+    X = np.asarray(X, float).reshape(-1, 3)
+    d = X[:, None, :] - np.asarray(centers, float)[None]
+    d /= np.linalg.norm(d, axis=2, keepdims=True)
+    w = np.where(seen, 1.0 / np.where(seen, np.asarray(lateral, float), 1.0) ** 2, 0.0)
+    M = np.einsum("cj,ab->cab", w, np.eye(3)) - np.einsum("cj,cja,cjb->cab", w, d, d)
+    ok = seen.sum(axis=1) >= 2
+    out = np.full(len(X), np.nan)
+    if ok.any():
+        ev = np.linalg.eigvalsh(M[ok])
+        with np.errstate(divide="ignore"):
+            out[ok] = np.sqrt(np.sum(1.0 / np.maximum(ev, 1e-300), axis=1))
+    return out
+
+
+def _triangulated_sigma_mm(tri: Triangulation, cameras: Mapping[str, Camera], sd_px=None) -> np.ndarray:
+    """(c,) the RMS 3D error (mm, the radius) of triangulated CPs (:func:`triangulated_radius`).
+
+    A click's pixel sd is the case's measured click noise (:func:`click_noise_px`), or a detection's own expected
+    error where ``sd_px`` ((c, N), :func:`click_sd_px`) says, whichever is larger (a detector's bias is consistent
+    across views: the reprojection residuals do not see it).
     """
     c = len(tri.names)
     if c == 0:
         return np.zeros(0)
     seen = ~np.isnan(tri.errors)
-    n_obs = int(seen.sum())
-    dof = 2 * n_obs - 3 * c
-    sigma_px = float(np.sqrt(np.nansum(tri.errors ** 2) / dof)) if dof > 0 else np.nan
+    noise = click_noise_px(tri)
+    noise = CLICK_SD_PX_DEFAULT if not np.isfinite(noise) else noise
+    S = np.full(seen.shape, noise) if sd_px is None else np.maximum(np.asarray(sd_px, float), noise)
     cams = [cameras[v] for v in tri.views]
     z = np.stack([cam.depth(tri.X) for cam in cams], axis=1)
     f = np.array([0.5 * (cam.K[0, 0] + cam.K[1, 1]) for cam in cams])
-    lateral = np.nanmean(np.where(seen, z / f[None, :], np.nan), axis=1) * sigma_px
-    s = np.sin(np.radians(np.clip(tri.angle_deg, 1.0, 90.0)))
-    return 1e3 * lateral / s * np.sqrt(2.0 / seen.sum(axis=1))
+    lat = lateral_sd(S, z, f[None, :])
+    return 1e3 * triangulated_radius(tri.X, np.stack([cam.center for cam in cams]), seen, lat)
+
+
+#: :func:`place_cps`: a one-view CP's depth sd along its ray from the prediction at least :func:`predicted_sd` (per
+#: axis) there, the sd a CP clicked nowhere gets at that place, not only the residuals' RMS along the ray (the
+#: residuals are the anchors', and the template fits the side of the face worst; benchmarks/results/sd.md)
+ONE_VIEW_PREDICTED_SD = True
+#: :func:`place_cps`: a one-view CP this many times the anchors' deepest depth inside the visual hull behind the hull's
+#: first hit along its ray is warned of (benchmarks/results/sd.md: the trial's c33, a fist at the chin: chin_under 49 mm,
+#: throat 54; the deepest otherwise a tragus under hair, 39 mm, on c32; the anchors' deepest 12-13 mm)
+OCCLUDED_DEPTH = 3.0
+#: :func:`place_cps`: the least depth behind the hull's first hit (metres) :func:`occluded_warnings` warns of
+OCCLUDED_MIN_M = 0.030
+
+
+def occluded_warnings(names: Sequence[str], views: Sequence[str], behind: np.ndarray, *, limit: float) -> list[str]:
+    """One line per CP clicked in one photograph that lies more than ``limit`` metres behind the visual hull's first
+    hit along its ray (``behind`` (r,) metres, NaN where the ray misses): the hull in front of it is something else
+    (a hand, hair, a prop), so its depth is the template's prediction alone and its sigma may be optimistic."""
+    out = []
+    for n, v, b in zip(names, views, np.asarray(behind, float)):
+        if np.isfinite(b) and b > limit:
+            out.append(f"CP '{n}': placed {1e3 * b:.0f} mm behind the visual hull's surface along its ray in view "
+                       f"'{v}' (something in front of it there: a hand, hair, a prop?); its depth is the template's "
+                       f"guess alone: check photograph '{v}' and click '{n}' in a second photograph that sees it")
+    return out
 
 
 def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str, Sequence[float]]],
@@ -994,7 +1084,8 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
               min_angle_deg: float = 5.0, hull_offset: float | str = "auto", depth_rule: str = "mode",
               ray_fit: bool = False, template_tightness: np.ndarray | None = None,
               level_cps: np.ndarray | None = None, convex_stat: str = "median",
-              chin_profile: bool = False) -> Triangulation:
+              chin_profile: bool = False, points_2d_sd_px: Mapping[str, Mapping[str, float]] | None = None,
+              occluded_depth: float = OCCLUDED_DEPTH) -> Triangulation:
     """3D positions for the named CPs, whatever the number of photographs that show them.
 
     Paper III-A (triangulation), extended to CPs seen in fewer than two photographs.
@@ -1029,10 +1120,17 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     chin_profile : a ``chin_under`` clicked nowhere is read from the hull's profile between the ``chin`` and
         ``throat`` anchors (:func:`chin_under_from_profile`, moved in by the hull's looseness), not predicted by
         the template; off by default (the pipeline: :data:`facelift.surgery.pipeline.CP_CHIN_PROFILE`)
+    points_2d_sd_px : camera name -> {CP name -> per-axis pixel sd} of the detected CPs (``run --auto``:
+        ``case.raw["points_2d_sd_px"]``, :func:`facelift.detection.detect.auto_case`); the others (clicks) at the
+        case's measured click noise (:func:`click_noise_px`).  Report-only: it changes ``sigma_mm``, never ``X``.
+    occluded_depth : a CP clicked in one photograph placed more than this many times the anchors' deepest depth
+        inside the visual hull (at least :data:`OCCLUDED_MIN_M`) behind the hull's first hit along its ray gets a
+        warning (something stands between the camera and the CP: a hand, hair; its depth is the template's alone)
 
     Returns
     -------
-    Triangulation, rows in ``names`` order, with ``source`` and ``sigma_mm``.
+    Triangulation, rows in ``names`` order, with ``source`` and ``sigma_mm``: every source's sigma is the RMS 3D
+    error it expects (the radius ``sqrt(trace Cov)``, mm), so ``|error| / sigma`` has RMS 1 when it is honest.
 
     Raises
     ------
@@ -1079,8 +1177,12 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     if short is not None and (one or none):
         raise TriangulationError(_shortfall_message(short, one, none))
     tri = triangulate_cps(cameras, points_2d, multi, warn_px=warn_px, min_angle_deg=min_angle_deg)
+    noise = click_noise_px(tri)
+    noise = CLICK_SD_PX_DEFAULT if not np.isfinite(noise) else noise
+    sig_tri = _triangulated_sigma_mm(tri, cameras, click_sd_px(tri.names, tri.views, points_2d_sd_px, noise))
     if not one and not none:
-        return _in_order(tri, names, cameras)
+        return _in_order(Triangulation(tri.names, tri.views, tri.X, tri.errors, tri.angle_deg, tri.warnings,
+                                       tri.source, sig_tri), names, cameras, recompute_sigma=False)
 
     anchor_names = list(given) + list(tri.names)
     T_anchor = template_cps[[row[n] for n in anchor_names]]
@@ -1112,6 +1214,13 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
             bound_sd = np.full(len(one), np.nan)
             bound_sd[hit] = standoff_sd(np.maximum(-np.asarray(S_a, float), 0.0), _incidence_cos(N_e, D[hit]))
         lam, sd_one = depth_on_ray(lam_pred, sigma, entry, standoff, estimate=depth_rule, bound_sd=bound_sd)
+        if ONE_VIEW_PREDICTED_SD and depth_rule == "mode":  # the mode is the prediction's or the bound's: X unchanged
+            T_one = template_cps[[row[n] for n in one]]
+            s_pred = predicted_sd(T_anchor, loo_all, T_one, local=PREDICTED_LOCAL_ANCHORS,
+                                  spread=prediction_spread(T_anchor, X_anchor, T_one, method=predictor, rays=rays))
+            wider = np.fmax(sigma, s_pred)
+            if np.any(wider != sigma):
+                _, sd_one = depth_on_ray(lam_pred, wider, entry, standoff, estimate=depth_rule, bound_sd=bound_sd)
         if template_tightness is not None and auto:
             tt = np.asarray(template_tightness, float)
             lam, sd_one = _on_convex_level(lam, sd_one, O, D, entry, exit_, hull, T_anchor, X_anchor,
@@ -1120,6 +1229,16 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
                                            eligible=None if level_cps is None else
                                            np.asarray(level_cps, bool)[[row[n] for n in one]])
         X_one = O + lam[:, None] * D
+        # across the ray: the click's or detection's pixel sd at the CP's depth (two axes), with the depth's sd
+        cams = [cameras[views[j]] for j in J]
+        z = np.array([cam.depth(X_one[i:i + 1])[0] for i, cam in enumerate(cams)])
+        f = np.array([0.5 * (cam.K[0, 0] + cam.K[1, 1]) for cam in cams])
+        s_px = click_sd_px(one, views, points_2d_sd_px, noise)[np.arange(len(one)), J]
+        sd_one = np.sqrt(sd_one ** 2 + 2.0 * lateral_sd(s_px, z, f) ** 2)
+        if auto and len(S_a):
+            deep = occluded_depth * max(float(np.max(np.maximum(-np.asarray(S_a, float), 0.0))), 0.0)
+            warnings += occluded_warnings(one, [views[j] for j in J], lam - entry,
+                                          limit=max(deep, OCCLUDED_MIN_M))
         for i in np.flatnonzero(~np.isfinite(entry)):
             warnings.append(f"CP '{one[i]}': its ray in view '{views[J[i]]}' misses the visual hull "
                             f"(a wrong click or detection, or the body and the cameras disagree); placed at the predicted depth")
@@ -1143,7 +1262,8 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
         if chin_profile and "chin_under" in none and {"chin", "throat"} <= set(anchor_names):
             X_none, sd_none = _chin_from_profile(X_none, sd_none, none, anchor_names, T_anchor, X_anchor,
                                                  template_names, template_cps, hull, hull_offset)
-        warnings += predicted_warnings(none, 1e3 * sd_none)
+        sd_none = np.sqrt(3.0) * sd_none  # per axis -> the radius
+        warnings += predicted_warnings(none, 1e3 * sd_none, limit_mm=np.sqrt(3.0) * PREDICTED_WARN_SD_MM)
     else:
         sd_none = np.zeros(0)
 
@@ -1158,7 +1278,7 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
                 cam.project(X_one[i:i + 1])[0] - np.asarray(points_2d[views[j]][n], float))
     ang = np.concatenate([tri.angle_deg, np.full(len(one) + len(none), np.nan)])
     source = tri.source + ("one_view_hull",) * len(one) + ("predicted",) * len(none)
-    sig = np.concatenate([_triangulated_sigma_mm(tri, cameras), 1e3 * sd_one, 1e3 * sd_none])
+    sig = np.concatenate([sig_tri, 1e3 * sd_one, 1e3 * sd_none])
     out = Triangulation(all_names, views, X, err, ang, warnings, source, sig)
     return _in_order(out, names, cameras, recompute_sigma=False)
 
