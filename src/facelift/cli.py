@@ -399,7 +399,7 @@ def cmd_triangulate(args) -> int:
               f"{num(row['rms_px'] if measured else None, '.2f'):>8}{num(row['sigma_mm'], '.1f'):>8}  {errs}")
     counts = {s: tri.source.count(s) for s in dict.fromkeys(tri.source)}
     print("sources: " + ", ".join(f"{k} {v}" for k, v in counts.items())
-          + "; sd mm: one standard deviation (along the ray for one_view_hull); px errors only for "
+          + "; sd mm: the RMS 3D error the CP expects (a radius, every source); px errors only for "
             "triangulated CPs (a CP clicked once lies on its ray: zero by construction)")
     for w in tri.warnings:
         print(f"warning: {w}")

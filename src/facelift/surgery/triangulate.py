@@ -1154,7 +1154,11 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
        the sd told (``sigma_mm``) includes it: a CP truncated to its bound
        along a grazing ray no longer claims to be well placed
        (``benchmarks/results/one_view3.md``).  ``ray_fit``: the similarity of
-       step 2 also fitted to these rays (:func:`similarity_with_rays`).
+       step 2 also fitted to these rays (:func:`similarity_with_rays`).  The sigma told is the radius
+       ``sqrt(sd_depth^2 + 2 (s z / f)^2)``: the depth's (with ``sigma`` at least :func:`predicted_sd` there,
+       :data:`ONE_VIEW_PREDICTED_SD`) and, across the ray, the click's or detection's pixel sd ``s`` at its depth
+       ``z`` over the focal length ``f`` (:func:`lateral_sd`).  A CP far behind the hull's first hit along its ray
+       (:data:`OCCLUDED_DEPTH`) is warned of (:func:`occluded_warnings`: a hand or hair in front of it).
     4. A CP clicked nowhere: ``X_pred``, moved to the hull's closest point
        if it lies outside (:func:`into_hull`); its sd :func:`predicted_sd` (the residuals, as a rate of the
        distance to the anchors, at least those of the nearest anchors) with the fit's jackknife spread
