@@ -60,6 +60,8 @@ def test_a_one_view_cps_sigma_holds_its_detections_lateral_sd_and_x_does_not_mov
     sd_px = {"v0": {"cp21": 3.0}}
     tri = place_cps(cams, pts, names, T, S, predictor="similarity", points_2d_sd_px=sd_px)
     np.testing.assert_array_equal(tri.X, base.X)  # report-only
+    # and the seam's trust rule keeps the sd it was measured with (the depth's alone)
+    np.testing.assert_array_equal(tri.trust_sigma_mm, base.trust_sigma_mm)
     i = names.index("cp21")
     z = cams["v0"].depth(tri.X[i:i + 1])[0]
     f = 0.5 * (cams["v0"].K[0, 0] + cams["v0"].K[1, 1])

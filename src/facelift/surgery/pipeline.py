@@ -722,13 +722,16 @@ SEAM_TRUST_SIGMAS = 4.0
 def _seam_sigma(case, tri) -> np.ndarray:
     """(c,) float, template CP order: each CP's standard deviation (metres) where it was measured in a photograph
     (triangulated, or placed on its ray from one photograph) or given (0), NaN where it was predicted or its sigma
-    is unknown: what :func:`_snap` weighs a CP far inside the hull with."""
+    is unknown: what :func:`_snap` weighs a CP far inside the hull with.  For placed CPs the sd the rule was
+    measured with (``tri.trust_sigma_mm``, the depth's; not the report's calibrated ``sigma_mm``,
+    ``benchmarks/results/sd.md``)."""
     src = cp_sources(case, tri)
+    trust = dict(zip(tri.names, np.asarray(tri.trust_sigma_mm, float)))
     out = np.full(len(case.template.cp_names), np.nan)
     for i, n in enumerate(case.template.cp_names):
         r = src.get(n)
         if r is not None and r["source"] in ("triangulated", "one_view_hull", "given") and r["sigma_mm"] is not None:
-            out[i] = float(r["sigma_mm"]) / 1000.0
+            out[i] = float(trust.get(n, r["sigma_mm"])) / 1000.0
     return out
 
 

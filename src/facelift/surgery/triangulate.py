@@ -44,7 +44,7 @@ from facelift.io.case import MIN_ANCHORS, MIN_SPAN, placement_shortfall
 __all__ = ["inconsistent_cameras", "Triangulation", "SOURCES", "triangulate_dlt", "refine_points", "triangulate_cps", "triangulation_angles",
            "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "depth_from_surface", "click_rays", "hull_standoff", "into_hull", "place_cps",
            "outside_hull", "predicted_sd", "chin_under_from_profile", "plane_section_points", "prediction_spread", "predicted_warnings", "ray_depth_profile", "level_depth", "level_sigma", "similarity_with_rays", "standoff_sd",
-           "click_noise_px", "click_sd_px", "lateral_sd", "triangulated_radius", "occluded_warnings", "MEDIAN_TO_SD_2D",
+           "click_noise_px", "click_sd_px", "legacy_sigma_mm", "lateral_sd", "triangulated_radius", "occluded_warnings", "MEDIAN_TO_SD_2D",
            "placement_shortfall", "MIN_ANCHORS", "MIN_SPAN"]
 
 #: Where a CP's 3D position comes from (``Triangulation.source``).
@@ -69,6 +69,11 @@ class Triangulation:
         from the clicks' pixel sd propagated through the rays (:func:`triangulated_radius`), ``one_view_hull``
         the depth's sd along the ray and the click's or detection's pixel sd across it (:func:`lateral_sd`),
         ``predicted`` sqrt(3) times the per-axis :func:`predicted_sd` (NaN when unknown)
+    trust_sigma_mm : (c,) float or None, the depth sd (mm) the seam's trust rule was measured with
+        (:data:`facelift.surgery.pipeline.SEAM_TRUST_SIGMAS`): ``triangulated`` the clicks' lateral error over
+        the rays' sine, ``one_view_hull`` the depth's sd along the ray from the anchors' residuals, no lateral
+        part, ``predicted`` per axis (:func:`legacy_sigma_mm`).  Not a calibrated error (``sigma_mm`` is); kept
+        so the geometry the rule makes stays what it was measured to be.  None: ``sigma_mm``.
     """
 
     names: tuple
@@ -79,12 +84,15 @@ class Triangulation:
     warnings: list = field(default_factory=list)
     source: tuple = ()
     sigma_mm: np.ndarray | None = None
+    trust_sigma_mm: np.ndarray | None = None
 
     def __post_init__(self):
         if not self.source:
             object.__setattr__(self, "source", ("triangulated",) * len(self.names))
         if self.sigma_mm is None:
             object.__setattr__(self, "sigma_mm", np.full(len(self.names), np.nan))
+        if self.trust_sigma_mm is None:
+            object.__setattr__(self, "trust_sigma_mm", self.sigma_mm)
 
     @property
     def rms_px(self) -> np.ndarray:
@@ -1032,6 +1040,25 @@ def triangulated_radius(X: np.ndarray, centers: np.ndarray, seen: np.ndarray, la
     return out
 
 
+def legacy_sigma_mm(tri: Triangulation, cameras: Mapping[str, Camera]) -> np.ndarray:
+    """(c,) the triangulated CPs' sigma (mm) before ``benchmarks/results/sd.md``: the pooled click noise's lateral
+    error ``sigma_px z / f`` over ``sin(ray angle)``, shrunk by ``sqrt(2 / n_views)`` (roughly the depth sd alone;
+    ``|e| / sigma`` RMS 1.6 as a radius).  What :attr:`Triangulation.trust_sigma_mm` holds for them."""
+    c = len(tri.names)
+    if c == 0:
+        return np.zeros(0)
+    seen = ~np.isnan(tri.errors)
+    n_obs = int(seen.sum())
+    dof = 2 * n_obs - 3 * c
+    sigma_px = float(np.sqrt(np.nansum(tri.errors ** 2) / dof)) if dof > 0 else np.nan
+    cams = [cameras[v] for v in tri.views]
+    z = np.stack([cam.depth(tri.X) for cam in cams], axis=1)
+    f = np.array([0.5 * (cam.K[0, 0] + cam.K[1, 1]) for cam in cams])
+    lateral = np.nanmean(np.where(seen, z / f[None, :], np.nan), axis=1) * sigma_px
+    s = np.sin(np.radians(np.clip(tri.angle_deg, 1.0, 90.0)))
+    return 1e3 * lateral / s * np.sqrt(2.0 / seen.sum(axis=1))
+
+
 def _triangulated_sigma_mm(tri: Triangulation, cameras: Mapping[str, Camera], sd_px=None) -> np.ndarray:
     """(c,) the RMS 3D error (mm, the radius) of triangulated CPs (:func:`triangulated_radius`).
 
@@ -1184,9 +1211,10 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     noise = click_noise_px(tri)
     noise = CLICK_SD_PX_DEFAULT if not np.isfinite(noise) else noise
     sig_tri = _triangulated_sigma_mm(tri, cameras, click_sd_px(tri.names, tri.views, points_2d_sd_px, noise))
+    trust_tri = legacy_sigma_mm(tri, cameras)
     if not one and not none:
         return _in_order(Triangulation(tri.names, tri.views, tri.X, tri.errors, tri.angle_deg, tri.warnings,
-                                       tri.source, sig_tri), names, cameras, recompute_sigma=False)
+                                       tri.source, sig_tri, trust_tri), names, cameras, recompute_sigma=False)
 
     anchor_names = list(given) + list(tri.names)
     T_anchor = template_cps[[row[n] for n in anchor_names]]
@@ -1218,6 +1246,7 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
             bound_sd = np.full(len(one), np.nan)
             bound_sd[hit] = standoff_sd(np.maximum(-np.asarray(S_a, float), 0.0), _incidence_cos(N_e, D[hit]))
         lam, sd_one = depth_on_ray(lam_pred, sigma, entry, standoff, estimate=depth_rule, bound_sd=bound_sd)
+        trust_one = sd_one  # the seam's trust rule's sd (Triangulation.trust_sigma_mm): this one, as measured
         if ONE_VIEW_PREDICTED_SD and depth_rule == "mode":  # the mode is the prediction's or the bound's: X unchanged
             T_one = template_cps[[row[n] for n in one]]
             s_pred = predicted_sd(T_anchor, loo_all, T_one, local=PREDICTED_LOCAL_ANCHORS,
@@ -1227,11 +1256,13 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
                 _, sd_one = depth_on_ray(lam_pred, wider, entry, standoff, estimate=depth_rule, bound_sd=bound_sd)
         if template_tightness is not None and auto:
             tt = np.asarray(template_tightness, float)
-            lam, sd_one = _on_convex_level(lam, sd_one, O, D, entry, exit_, hull, T_anchor, X_anchor,
-                                           -np.asarray(S_a, float), tt[[row[n] for n in anchor_names]],
-                                           tt[[row[n] for n in one]], stat=convex_stat,
-                                           eligible=None if level_cps is None else
-                                           np.asarray(level_cps, bool)[[row[n] for n in one]])
+            level = dict(stat=convex_stat, eligible=None if level_cps is None else
+                         np.asarray(level_cps, bool)[[row[n] for n in one]])
+            args = (O, D, entry, exit_, hull, T_anchor, X_anchor, -np.asarray(S_a, float),
+                    tt[[row[n] for n in anchor_names]], tt[[row[n] for n in one]])
+            lam0 = lam
+            lam, sd_one = _on_convex_level(lam0, sd_one, *args, **level)
+            _, trust_one = _on_convex_level(lam0, trust_one, *args, **level)
         X_one = O + lam[:, None] * D
         # across the ray: the click's or detection's pixel sd at the CP's depth (two axes), with the depth's sd
         cams = [cameras[views[j]] for j in J]
@@ -1283,7 +1314,8 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     ang = np.concatenate([tri.angle_deg, np.full(len(one) + len(none), np.nan)])
     source = tri.source + ("one_view_hull",) * len(one) + ("predicted",) * len(none)
     sig = np.concatenate([sig_tri, 1e3 * sd_one, 1e3 * sd_none])
-    out = Triangulation(all_names, views, X, err, ang, warnings, source, sig)
+    trust = np.concatenate([trust_tri, 1e3 * (trust_one if one else np.zeros(0)), 1e3 * sd_none / np.sqrt(3.0)])
+    out = Triangulation(all_names, views, X, err, ang, warnings, source, sig, trust)
     return _in_order(out, names, cameras, recompute_sigma=False)
 
 
@@ -1592,11 +1624,12 @@ def _in_order(tri: Triangulation, names: Sequence[str], cameras, *, recompute_si
     """The rows of ``tri`` in ``names`` order (with the triangulated CPs' sigma when asked)."""
     if recompute_sigma:
         tri = Triangulation(tri.names, tri.views, tri.X, tri.errors, tri.angle_deg, tri.warnings, tri.source,
-                            _triangulated_sigma_mm(tri, cameras))
+                            _triangulated_sigma_mm(tri, cameras), legacy_sigma_mm(tri, cameras))
     idx = {n: i for i, n in enumerate(tri.names)}
     order = np.array([idx[n] for n in names], np.int64)
     return Triangulation(tuple(names), tri.views, tri.X[order], tri.errors[order], tri.angle_deg[order],
-                         tri.warnings, tuple(tri.source[i] for i in order), tri.sigma_mm[order])
+                         tri.warnings, tuple(tri.source[i] for i in order), tri.sigma_mm[order],
+                         tri.trust_sigma_mm[order])
 
 
 def _shortfall_message(short: str, one: Sequence[str], none: Sequence[str]) -> str:
