@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from facelift.geometry.mesh import Mesh
-from facelift.surgery.triangulate import (MEDIAN_TO_SD_2D, OCCLUDED_MIN_M, click_sd_px, lateral_sd,
+from facelift.surgery.triangulate import (MEDIAN_TO_SD_2D, OCCLUDED_MIN_M, click_noise_px, click_sd_px, lateral_sd,
                                           occluded_warnings, place_cps, triangulated_radius)
 
 from test_triangulate import random_rotation, sphere, sphere_rig
@@ -114,3 +114,27 @@ def test_auto_case_passes_the_detections_expected_errors_as_per_axis_sd():
                                   "v1": SimpleNamespace(expected_px=np.zeros(0))})
     out = detected_sd_px(det, ["a", "b", "c"], {"v0": ["a", "b"], "v1": ["a"]})
     assert out == {"v0": {"a": pytest.approx(10.0)}, "v1": {}}
+
+
+def test_triangulate_case_reads_the_cases_detection_sd():
+    import dataclasses
+    from pathlib import Path
+
+    from facelift.io.case import load_case
+    from facelift.surgery.pipeline import triangulate_case
+
+    case = load_case(Path(__file__).resolve().parents[1] / "examples/demo/case.json")
+    base = triangulate_case(case)
+    cp = "nose_tip"
+    raw = {**case.raw, "points_2d_sd_px": {v: {cp: 20.0} for v in case.points_2d}}
+    tri = triangulate_case(dataclasses.replace(case, raw=raw))
+    np.testing.assert_array_equal(tri.X, base.X)
+    i = tri.names.index(cp)
+    # every view at 20 px instead of the clicks' measured noise: the radius grows by exactly that ratio
+    assert set(base.source) == {"triangulated"}
+    noise = click_noise_px(base)
+    assert 0.05 < noise < 3.0
+    assert tri.sigma_mm[i] == pytest.approx(base.sigma_mm[i] * 20.0 / noise, rel=1e-9)
+    others = [k for k, n in enumerate(tri.names) if n != cp]
+    np.testing.assert_allclose(tri.sigma_mm[others], base.sigma_mm[others])
+    np.testing.assert_array_equal(tri.trust_sigma_mm, base.trust_sigma_mm)

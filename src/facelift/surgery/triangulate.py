@@ -44,7 +44,8 @@ from facelift.io.case import MIN_ANCHORS, MIN_SPAN, placement_shortfall
 __all__ = ["inconsistent_cameras", "Triangulation", "SOURCES", "triangulate_dlt", "refine_points", "triangulate_cps", "triangulation_angles",
            "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "depth_from_surface", "click_rays", "hull_standoff", "into_hull", "place_cps",
            "outside_hull", "predicted_sd", "chin_under_from_profile", "plane_section_points", "prediction_spread", "predicted_warnings", "ray_depth_profile", "level_depth", "level_sigma", "similarity_with_rays", "standoff_sd",
-           "click_noise_px", "click_sd_px", "legacy_sigma_mm", "lateral_sd", "triangulated_radius", "occluded_warnings", "MEDIAN_TO_SD_2D",
+           "click_noise_px", "click_sd_px", "legacy_sigma_mm", "lateral_sd", "triangulated_radius",
+           "occluded_warnings", "MEDIAN_TO_SD_2D",
            "placement_shortfall", "MIN_ANCHORS", "MIN_SPAN"]
 
 #: Where a CP's 3D position comes from (``Triangulation.source``).
@@ -1084,9 +1085,10 @@ def _triangulated_sigma_mm(tri: Triangulation, cameras: Mapping[str, Camera], sd
 #: axis) there, the sd a CP clicked nowhere gets at that place, not only the residuals' RMS along the ray (the
 #: residuals are the anchors', and the template fits the side of the face worst; benchmarks/results/sd.md)
 ONE_VIEW_PREDICTED_SD = True
-#: :func:`place_cps`: a one-view CP this many times the anchors' deepest depth inside the visual hull behind the hull's
-#: first hit along its ray is warned of (benchmarks/results/sd.md: the trial's c33, a fist at the chin: chin_under 49 mm,
-#: throat 54; the deepest otherwise a tragus under hair, 39 mm, on c32; the anchors' deepest 12-13 mm)
+#: :func:`place_cps`: a one-view CP this many times the anchors' deepest depth inside the visual hull behind the
+#: hull's first hit along its ray is warned of (benchmarks/results/sd.md: the trial's c33, a fist at the chin:
+#: chin_under 49 mm, throat 54; the deepest otherwise a tragus under hair, 39 mm, on c32; the anchors' deepest
+#: 12-13 mm)
 OCCLUDED_DEPTH = 3.0
 #: :func:`place_cps`: the least depth behind the hull's first hit (metres) :func:`occluded_warnings` warns of
 OCCLUDED_MIN_M = 0.030
