@@ -125,6 +125,11 @@ METHODS = {
     "pyramids_hull_concave": ("the looseness band's depth plus the template's depth inside its section's convex hull "
                               "(deform.pyramids_hull_warp's looseness_concave 1; neck5.md)",
                               {"deform_options": {"looseness_concave": 1.0}}),
+    "pyramids_hull_two": ("the looseness band held at its depth from both sides: mask points deeper than it moved out "
+                          "to it (deform.pyramids_hull_warp's looseness_two_sided 1; neck6.md)",
+                          {"deform_options": {"looseness_two_sided": 1.0}}),
+    "pyramids_hull_two_concave": ("pyramids_hull_two at the reading plus the section's concavity (looseness_concave 1)",
+                                  {"deform_options": {"looseness_two_sided": 1.0, "looseness_concave": 1.0}}),
     "pyramids_hull_release2": ("pyramids_hull_release where the band weighs > 0.2",
                                {"deform_options": {"outward_release_band": 0.2}}),
     "pyramids_hull_sr125": ("default with the seam pull's band 1.25 spacings wide", {"seam_radius": 1.25}),

@@ -144,7 +144,8 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
                        outward_tol=0.001, outward_spread=0.008, outward_max=0.006, outward_cp_radius=0.006,
                        outward_kappa=0.015, outward_local=0.0, outward_hold=1.0, outward_ties=None,
                        looseness=None, looseness_width=0.02, looseness_weight=1.0, looseness_band=0.05, looseness_below=None,
-                       hull_smooth=0.0, return_outward=False, outward_release_band=0.0, looseness_concave=0.0):
+                       hull_smooth=0.0, return_outward=False, outward_release_band=0.0, looseness_concave=0.0,
+                       looseness_two_sided=0.0):
     """Paper III-B pyramids, then the visual-hull constraint: no part of the face outside the hull.
 
     An improvement of ours (not in the paper).  A visual hull contains the
@@ -257,6 +258,13 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         looseness is the reading, and where the skin lies ``t`` inside the section's convex hull (the side of
         the neck under the jaw: 3-4 mm on the template) it lies that much deeper still.  0 (default): the
         reading alone; needs ``tightness`` (benchmarks/results/neck5.md)
+    looseness_two_sided : float in [0, 1]
+        In the looseness band, a mask point already deeper inside the hull than the band's depth is also moved
+        out towards it, by this fraction of the band's weight: ``D += k beta(p) S(1 - e / TWO_SIDED_MAX)
+        (c - depth n - P)`` with ``e`` its excess depth (the inward clamp holds the band *at least* that deep;
+        this holds it *at* that depth, so a strip a too-deep one-view neck CP dragged inside the person comes
+        back; benchmarks/results/neck5.md's "next step", neck6.md).  Excess beyond ``TWO_SIDED_MAX`` (the throat,
+        under the chin, where another part of the head spans the section) is left alone.  0 (default): off
     outward_release_band : float in [0, 1]
         The outward pull's border hold released where the looseness band's weight ``S(1 - g /
         looseness_band) B(p)`` (below) exceeds this at the border (0: held everywhere, the default; e.g. 0.5:
@@ -328,6 +336,7 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         offset = min(_offset_from_depths(S_cps, 1e-6 * diag), 0.03 * diag)  # = hull_offset_from_cps
     depth = offset
     release = None
+    two = None
     if looseness is not None and len(np.reshape(looseness[1], -1)) and len(F) and looseness_band > 0:
         g = _outer_band_distance(P, np.asarray(F, dtype=np.int64))  # path length to the mask's border (the seam)
         beta = _smoothstep(1.0 - g / looseness_band)
@@ -346,11 +355,15 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
                 t = t * (1.0 - np.clip(N[near] @ up, -1.0, 1.0) ** 2) ** CONCAVE_LEVEL_POWER
             L[near] = L[near] + looseness_concave * t
         depth = offset + beta * np.maximum(L - offset, 0.0)
+        if looseness_two_sided > 0:
+            two = np.clip(float(looseness_two_sided), 0.0, 1.0) * beta
     depth_v = np.broadcast_to(np.asarray(depth, dtype=np.float64), S.shape)
     D = np.zeros_like(P)
     if clamp:
         move = S > -depth_v
         D[move] = C[move] - depth_v[move, None] * N[move] - P[move]
+        if two is not None:  # the band held at its depth from both sides: deeper points come out to it
+            D = D + two_sided_move(S, C, N, P, depth_v, two)
     if band > 0:
         g = _outer_band_distance(P, np.asarray(F, dtype=np.int64))
         wb = _smoothstep(1.0 - g / (band * diag))[:, None]
@@ -670,6 +683,32 @@ def _tie_matrix(P, ties, n: int) -> sp.csr_matrix:
             cols += [b * n + i, b * n + j, b * n + j, b * n + i]
             vals += [uu, uu, -uu, -uu]
     return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(3 * n, 3 * n))
+
+
+#: :func:`pyramids_hull_warp`'s ``looseness_two_sided``: a band point deeper than the band's depth by more than this
+#: (metres) is not moved out (smoothstep fade from 0): the throat and under the chin lie far deeper than any reading
+TWO_SIDED_MAX = 0.008
+
+
+def two_sided_move(S, C, N, P, depth, weight, *, max_excess: float | None = None):
+    """``(n, 3)``: the outward move bringing points deeper inside the hull than ``depth`` back towards it.
+
+    ``S`` (n,) signed distances to the hull (< 0 inside), ``C`` / ``N`` (n, 3) closest points and outward unit
+    normals, ``P`` (n, 3) the points, ``depth`` (n,) the target depth, ``weight`` (n,) in [0, 1].  For a point with
+    excess ``e = -S - depth > 0`` the move is ``weight S(1 - e / max_excess) (C - depth N - P)`` (``S`` the
+    smoothstep; ``max_excess`` default :data:`TWO_SIDED_MAX`), zero elsewhere: the inward clamp's
+    (:func:`pyramids_hull_warp`) mirror image, so that a band is held *at* its depth rather than at least that
+    deep; it fades out for deep excess, where the skin is not the hull's (a concavity another part spans).
+    """
+    m = TWO_SIDED_MAX if max_excess is None else float(max_excess)
+    S = np.asarray(S, float)
+    depth = np.broadcast_to(np.asarray(depth, float), S.shape)
+    e = -S - depth
+    w = np.asarray(weight, float) * (e > 0) * (1.0 - _smoothstep(np.clip(e / m, 0.0, 1.0)))
+    out = np.zeros_like(np.asarray(P, float))
+    k = w > 0
+    out[k] = w[k, None] * (C[k] - depth[k, None] * N[k] - P[k])
+    return out
 
 
 #: :func:`pyramids_hull_warp`'s ``looseness_concave``: the concavity counts by ``(1 - (n . up)^2)`` to this power
