@@ -30,6 +30,8 @@ def test_two_sided_move_known_answers():
     # the weight scales it; a point never crosses the target depth
     D2 = two_sided_move(S, C, N, P, 0.003, np.full(len(P), 0.5))
     assert np.allclose(D2, 0.5 * D)
+    D3 = two_sided_move(S, C, N, P, 0.003, np.ones(len(P)), max_excess=0.016)  # a wider fade: 8 mm excess half out
+    assert abs(D3[5, 2] - 0.008 * 0.5) < 1e-12 and D3[6, 2] == 0.0
     deep = -S >= 0.003
     assert np.all(-(S[deep] + D[deep, 2]) >= 0.003 - 1e-12)
 

@@ -145,8 +145,7 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
                        outward_kappa=0.015, outward_local=0.0, outward_hold=1.0, outward_ties=None,
                        looseness=None, looseness_width=0.02, looseness_weight=1.0, looseness_band=0.05, looseness_below=None,
                        hull_smooth=0.0, return_outward=False, outward_release_band=0.0, looseness_concave=0.0,
-                       looseness_two_sided=0.0, looseness_two_sided_concave=0.0, looseness_two_sided_max=None,
-                       two_sided_concave_fade=False):
+                       looseness_two_sided=0.0, looseness_two_sided_max=None):
     """Paper III-B pyramids, then the visual-hull constraint: no part of the face outside the hull.
 
     An improvement of ours (not in the paper).  A visual hull contains the
@@ -261,22 +260,13 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         reading alone; needs ``tightness`` (benchmarks/results/neck5.md)
     looseness_two_sided : float in [0, 1]
         In the looseness band, a mask point already deeper inside the hull than the band's depth is also moved
-        out towards it, by this fraction of the band's weight: ``D += k beta(p) S(1 - e / TWO_SIDED_MAX)
+        out towards it, by this fraction of the band's weight: ``D += k beta(p) (1 - S(e / TWO_SIDED_MAX))
         (c - depth n - P)`` with ``e`` its excess depth (the inward clamp holds the band *at least* that deep;
         this holds it *at* that depth, so a strip a too-deep one-view neck CP dragged inside the person comes
         back; benchmarks/results/neck5.md's "next step", neck6.md).  Excess beyond ``TWO_SIDED_MAX`` (the throat,
         under the chin, where another part of the head spans the section) is left alone.  0 (default): off
-    looseness_two_sided_concave : float, >= 0
-        The two-sided move's own target: no shallower than the band's depth, and at the reading plus this many
-        times the section's concavity (as ``looseness_concave``, which moves both sides): the band held
-        between ``L`` (inward clamp) and ``L + k s t`` (outward), i.e. an interval.  0 (default): the band's depth
     looseness_two_sided_max : float, optional
         The excess depth (metres) over which the two-sided move fades out (default :data:`TWO_SIDED_MAX`)
-    two_sided_concave_fade : bool
-        The two-sided move also fades out where the template's section is concave by more than
-        ``CONCAVE_MAX`` .. ``2 CONCAVE_MAX`` (``tightness`` scaled, as ``looseness_concave``'s fade): in front of
-        and behind the ear, under the chin, another part of the head spans the section and the hull there does not
-        touch the skin, so the skin may lie far deeper than the reading (default False)
     outward_release_band : float in [0, 1]
         The outward pull's border hold released where the looseness band's weight ``S(1 - g /
         looseness_band) B(p)`` (below) exceeds this at the border (0: held everywhere, the default; e.g. 0.5:
@@ -360,30 +350,22 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         L = np.full(len(P), float(offset))
         L[near] = local_looseness(P[near], looseness[0], np.clip(np.asarray(looseness[1], float), 0.0, 0.03 * diag),
                                   width=looseness_width, prior=offset, prior_weight=looseness_weight)
-        L_out = L
-        if (looseness_concave > 0 or looseness_two_sided_concave > 0) and tightness is not None:
-            t = _spread_ratio(bases, bases_new) * np.asarray(tightness, float)[near]  # the section's concavity
+        if looseness_concave > 0 and tightness is not None:  # the section's concavity under its convex hull
+            t = _spread_ratio(bases, bases_new) * np.asarray(tightness, float)[near]
             t = t * (1.0 - _smoothstep(t / CONCAVE_MAX - 1.0))  # deeper: another part spans the section (the chin)
             if looseness_below is not None:  # only where the horizontal sections carve it: the hull's normal level
                 t = t * (1.0 - np.clip(N[near] @ up, -1.0, 1.0) ** 2) ** CONCAVE_LEVEL_POWER
-            L_out = L.copy()
-            L_out[near] = L[near] + looseness_two_sided_concave * t
-            if looseness_concave > 0:
-                L[near] = L[near] + looseness_concave * t
+            L[near] = L[near] + looseness_concave * t
         depth = offset + beta * np.maximum(L - offset, 0.0)
         if looseness_two_sided > 0:
             two = np.clip(float(looseness_two_sided), 0.0, 1.0) * beta
-            if two_sided_concave_fade and tightness is not None:  # the hull spans a deep concavity: not its skin
-                t_all = _spread_ratio(bases, bases_new) * np.asarray(tightness, float)
-                two = two * (1.0 - _smoothstep(t_all / CONCAVE_MAX - 1.0))
-            depth_out = np.maximum(depth, offset + beta * np.maximum(L_out - offset, 0.0))
     depth_v = np.broadcast_to(np.asarray(depth, dtype=np.float64), S.shape)
     D = np.zeros_like(P)
     if clamp:
         move = S > -depth_v
         D[move] = C[move] - depth_v[move, None] * N[move] - P[move]
         if two is not None:  # the band held at its depth from both sides: deeper points come out to it
-            D = D + two_sided_move(S, C, N, P, depth_out, two, max_excess=looseness_two_sided_max)
+            D = D + two_sided_move(S, C, N, P, depth_v, two, max_excess=looseness_two_sided_max)
     if band > 0:
         g = _outer_band_distance(P, np.asarray(F, dtype=np.int64))
         wb = _smoothstep(1.0 - g / (band * diag))[:, None]
@@ -715,7 +697,7 @@ def two_sided_move(S, C, N, P, depth, weight, *, max_excess: float | None = None
 
     ``S`` (n,) signed distances to the hull (< 0 inside), ``C`` / ``N`` (n, 3) closest points and outward unit
     normals, ``P`` (n, 3) the points, ``depth`` (n,) the target depth, ``weight`` (n,) in [0, 1].  For a point with
-    excess ``e = -S - depth > 0`` the move is ``weight S(1 - e / max_excess) (C - depth N - P)`` (``S`` the
+    excess ``e = -S - depth > 0`` the move is ``weight (1 - S(e / max_excess)) (C - depth N - P)`` (``S`` the
     smoothstep; ``max_excess`` default :data:`TWO_SIDED_MAX`), zero elsewhere: the inward clamp's
     (:func:`pyramids_hull_warp`) mirror image, so that a band is held *at* its depth rather than at least that
     deep; it fades out for deep excess, where the skin is not the hull's (a concavity another part spans).
