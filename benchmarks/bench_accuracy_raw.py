@@ -136,6 +136,11 @@ METHODS = {
     "pyramids_hull_two_concave24": ("pyramids_hull_two_concave, fading out over 24 mm of excess",
                                     {"deform_options": {"looseness_two_sided": 1.0, "looseness_concave": 1.0,
                                                         "looseness_two_sided_max": 0.024}}),
+    "pyramids_hull_two_concave12_drop25": ("pyramids_hull_two_concave12, the outward move only from 25 mm below the "
+                                           "barycenter (fading in over 20 mm: the ears spared; looseness_two_sided_drop)",
+                                           {"deform_options": {"looseness_two_sided": 1.0, "looseness_concave": 1.0,
+                                                               "looseness_two_sided_max": 0.012,
+                                                               "looseness_two_sided_drop": 0.025}}),
     "pyramids_hull_release2": ("pyramids_hull_release where the band weighs > 0.2",
                                {"deform_options": {"outward_release_band": 0.2}}),
     "pyramids_hull_sr125": ("default with the seam pull's band 1.25 spacings wide", {"seam_radius": 1.25}),

@@ -30,6 +30,8 @@ VARIANTS = {
     "tc12": {"looseness_two_sided": 1.0, "looseness_concave": 1.0, "looseness_two_sided_max": 0.012},
     "tc16": {"looseness_two_sided": 1.0, "looseness_concave": 1.0, "looseness_two_sided_max": 0.016},
     "tc24": {"looseness_two_sided": 1.0, "looseness_concave": 1.0, "looseness_two_sided_max": 0.024},
+    "tcd25": {"looseness_two_sided": 1.0, "looseness_concave": 1.0, "looseness_two_sided_max": 0.012,
+              "looseness_two_sided_drop": 0.025},
 }
 REGIONS = ("neck", "throat", "chin_under", "jaw_angle")
 

@@ -82,3 +82,21 @@ def test_two_sided_zero_is_the_default():
     a = pyramids_hull_warp(V, F, B, bases, B, bases, hV, hF, **kw)
     b = pyramids_hull_warp(V, F, B, bases, B, bases, hV, hF, looseness_two_sided=0.0, **kw)
     assert np.array_equal(a, b)
+
+
+def test_two_sided_drop_spares_the_upper_band():
+    """looseness_two_sided_drop: the outward move only from that far below the barycenter (fading in over the
+    ramp); above it the too-deep mask stays where the one-sided band leaves it, far below it comes out as without."""
+    u, F, B, bases, hV, hF, kw = _sphere_case()
+    kw = dict(kw, looseness_below=((0.0, 0.0, 1.0), 0.01))
+    V = u * 0.0755
+    used = np.unique(F)
+    one = pyramids_hull_warp(V, F, B, bases, B, bases, hV, hF, **kw)
+    two = pyramids_hull_warp(V, F, B, bases, B, bases, hV, hF, looseness_two_sided=1.0, **kw)
+    drop = pyramids_hull_warp(V, F, B, bases, B, bases, hV, hF, looseness_two_sided=1.0,
+                              looseness_two_sided_drop=0.04, **kw)
+    z = V[used, 2]
+    hi, lo = used[z > -0.04], used[z < -0.05 - 0.001]
+    assert np.allclose(drop[hi], one[hi])  # above the drop: as the one-sided band
+    assert np.allclose(drop[lo], two[lo])  # below drop + ramp: as the two-sided band
+    assert np.linalg.norm(two[lo], axis=1).min() > np.linalg.norm(one[lo], axis=1).max() - 1e-9

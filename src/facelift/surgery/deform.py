@@ -145,7 +145,7 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
                        outward_kappa=0.015, outward_local=0.0, outward_hold=1.0, outward_ties=None,
                        looseness=None, looseness_width=0.02, looseness_weight=1.0, looseness_band=0.05, looseness_below=None,
                        hull_smooth=0.0, return_outward=False, outward_release_band=0.0, looseness_concave=0.0,
-                       looseness_two_sided=0.0, looseness_two_sided_max=None):
+                       looseness_two_sided=0.0, looseness_two_sided_max=None, looseness_two_sided_drop=0.0):
     """Paper III-B pyramids, then the visual-hull constraint: no part of the face outside the hull.
 
     An improvement of ours (not in the paper).  A visual hull contains the
@@ -267,6 +267,9 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         under the chin, where another part of the head spans the section) is left alone.  0 (default): off
     looseness_two_sided_max : float, optional
         The excess depth (metres) over which the two-sided move fades out (default :data:`TWO_SIDED_MAX`)
+    looseness_two_sided_drop : float
+        The two-sided move only this far (metres) below the barycenter and more, fading in over
+        ``looseness_below``'s ramp (0: the band's own extent), to spare the ears (tragus, ear lobe; neck6.md)
     outward_release_band : float in [0, 1]
         The outward pull's border hold released where the looseness band's weight ``S(1 - g /
         looseness_band) B(p)`` (below) exceeds this at the border (0: held everywhere, the default; e.g. 0.5:
@@ -359,6 +362,8 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         depth = offset + beta * np.maximum(L - offset, 0.0)
         if looseness_two_sided > 0:
             two = np.clip(float(looseness_two_sided), 0.0, 1.0) * beta
+            if looseness_two_sided_drop > 0 and looseness_below is not None:  # only this far below the barycenter
+                two = two * _smoothstep(((np.asarray(B_new, float) - P) @ up - looseness_two_sided_drop) / ramp)
     depth_v = np.broadcast_to(np.asarray(depth, dtype=np.float64), S.shape)
     D = np.zeros_like(P)
     if clamp:
