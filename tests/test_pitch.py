@@ -82,7 +82,7 @@ def test_warning_names_a_large_sd_and_where_to_look():
     lim = PREDICTED_WARN_SD_MM
     w = predicted_warnings(["chin_under", "ear_lobe_l", "jaw_l"], np.array([lim + 2.2, lim - 0.5, np.nan]))
     assert len(w) == 1
-    assert "'chin_under'" in w[0] and f"sd {lim + 2.2:.1f} mm" in w[0] and "under the chin" in w[0]
+    assert "'chin_under'" in w[0] and f"expected error of {lim + 2.2:.1f} mm" in w[0] and "under the chin" in w[0]
     w = predicted_warnings(["ear_lobe_l"], np.array([lim + 1.0]))
     assert len(w) == 1 and "ear_lobe_l" in w[0] and "a photograph that sees it" in w[0]
 

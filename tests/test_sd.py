@@ -138,3 +138,34 @@ def test_triangulate_case_reads_the_cases_detection_sd():
     others = [k for k, n in enumerate(tri.names) if n != cp]
     np.testing.assert_allclose(tri.sigma_mm[others], base.sigma_mm[others])
     np.testing.assert_array_equal(tri.trust_sigma_mm, base.trust_sigma_mm)
+
+
+def test_exact_clicks_and_rays_from_one_direction_do_not_crash_the_radius():
+    """Review: a zero residual (lateral sd 0) made the information infinite and eigvalsh raised; rays from one
+    direction gave 1e150 mm instead of an infinite radius."""
+    C = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])
+    r = triangulated_radius(np.zeros((1, 3)), C, np.array([[True, True]]), np.zeros((1, 2)))
+    assert np.isfinite(r[0]) and r[0] < 1e-8
+    r = triangulated_radius(np.zeros((1, 3)), C, np.array([[True, True]]), np.full((1, 2), 1e-160))
+    assert np.isfinite(r[0])
+    same = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, -2.0]])  # both cameras on one ray through the point
+    assert np.isinf(triangulated_radius(np.zeros((1, 3)), same, np.array([[True, True]]), np.full((1, 2), 1e-3))[0])
+
+
+def test_the_seam_trust_rule_reads_the_sigma_it_was_tuned_on():
+    """Review: geometry is bit-identical because pipeline._seam_sigma reads trust_sigma_mm (the sd before sd.md), not
+    the report's radius; nothing else held it."""
+    from pathlib import Path
+
+    from facelift.io.case import load_case
+    from facelift.surgery.pipeline import _seam_sigma, triangulate_case
+
+    case = load_case(Path(__file__).resolve().parents[1] / "examples/demo/case.json")
+    tri = triangulate_case(case)
+    s = _seam_sigma(case, tri)
+    T = case.template
+    row = {n: i for i, n in enumerate(tri.names)}
+    got = np.array([s[T.cp_names.index(n)] for n in tri.names])
+    np.testing.assert_allclose(got, np.asarray(tri.trust_sigma_mm, float) / 1000.0)
+    assert not np.allclose(got, np.asarray(tri.sigma_mm, float) / 1000.0)
+    assert len(row) == len(tri.names)

@@ -518,7 +518,7 @@ def _texture_output(outdir, *, size, smoothness, ply, holdout, figures, report, 
     if not rep_path.exists() or not (outdir / "result.ply").exists():
         raise InputError(f"{outdir}: not a facelift run output (no report.json / result.ply)")
     rep = json.loads(rep_path.read_text())
-    case = load_case(rep["case"], check_body=False)
+    case = load_case(rep["case"], check_body=False, require_clicks=False)  # a run --auto case may have none
     mesh = read_mesh(outdir / "result.ply", drop_unreferenced=False)
     V, F = mesh.V * case.scale, mesh.F
     tuv = None

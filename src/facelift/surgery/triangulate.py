@@ -1030,14 +1030,19 @@ def triangulated_radius(X: np.ndarray, centers: np.ndarray, seen: np.ndarray, la
     X = np.asarray(X, float).reshape(-1, 3)
     d = X[:, None, :] - np.asarray(centers, float)[None]
     d /= np.linalg.norm(d, axis=2, keepdims=True)
-    w = np.where(seen, 1.0 / np.where(seen, np.asarray(lateral, float), 1.0) ** 2, 0.0)
+    # a lateral sd of 0 (exact clicks: a zero residual) floored at a nanometre, so the information stays finite
+    lat = np.maximum(np.where(seen, np.nan_to_num(np.asarray(lateral, float), nan=1.0), 1.0), 1e-9)
+    w = np.where(seen, 1.0 / lat ** 2, 0.0)
     M = np.einsum("cj,ab->cab", w, np.eye(3)) - np.einsum("cj,cja,cjb->cab", w, d, d)
     ok = seen.sum(axis=1) >= 2
     out = np.full(len(X), np.nan)
     if ok.any():
         ev = np.linalg.eigvalsh(M[ok])
+        # rays from one direction (the depth undetermined): an infinite radius, not a huge finite one
+        flat = ev[:, 0] <= 1e-12 * ev[:, -1]
         with np.errstate(divide="ignore"):
-            out[ok] = np.sqrt(np.sum(1.0 / np.maximum(ev, 1e-300), axis=1))
+            r = np.sqrt(np.sum(1.0 / np.maximum(ev, 1e-300), axis=1))
+        out[ok] = np.where(flat, np.inf, r)
     return out
 
 
@@ -1472,13 +1477,15 @@ def prediction_spread(template_anchor: np.ndarray, person_anchor: np.ndarray, te
 
 
 def predicted_warnings(names: Sequence[str], sd_mm: np.ndarray, *, limit_mm: float = PREDICTED_WARN_SD_MM) -> list[str]:
-    """One line per CP clicked in no photograph whose sd (mm, per axis) is above ``limit_mm``: which photograph
-    would place it (``PREDICTED_HINTS``; by default one that sees it)."""
+    """One line per CP clicked in no photograph whose expected error ``sd_mm`` (mm, as the caller states it: the
+    pipeline passes the 3D radius, ``sigma_mm``, with ``limit_mm`` = sqrt(3) :data:`PREDICTED_WARN_SD_MM`, i.e. 3 mm
+    per axis) is above ``limit_mm``: which photograph would place it (``PREDICTED_HINTS``; by default one that sees it)."""
     out = []
     for n, sd in zip(names, np.asarray(sd_mm, float)):
         if np.isfinite(sd) and sd > limit_mm:
-            out.append(f"CP '{n}' predicted with sd {sd:.1f} mm (clicked in no photograph: the template fitted to "
-                       f"the others): click it in a photograph that sees {PREDICTED_HINTS.get(n, 'it')}")
+            out.append(f"CP '{n}' predicted with an expected error of {sd:.1f} mm (clicked in no photograph: the "
+                       f"template fitted to the others): click it in a photograph that sees "
+                       f"{PREDICTED_HINTS.get(n, 'it')}")
     return out
 
 
