@@ -17,32 +17,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 def main(argv=None) -> int:
-    from neck_heatmap import draw_panels, error_panel
+    from neck_heatmap import compare, parser, run_with
 
-    from facelift.evaluation.bench import load_ground_truth
-    from facelift.io.case import load_case
-    from facelift.surgery import pipeline as pl
-
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("capture")
-    ap.add_argument("out")
-    ap.add_argument("--max-mm", type=float, default=4.0)
+    ap = parser(__doc__)
     ap.add_argument("--concave", type=float, default=1.0)
     args = ap.parse_args(argv)
-    d = Path(args.capture)
-    case = load_case(d / "case.json")
-    gt = load_ground_truth(d, case)
-    panels = []
-    for title, opts in (("main: the band at the reading", None),
-                        (f"looseness_concave {args.concave:g}: plus the section's concavity",
-                         {"looseness_concave": args.concave})):
-        res = pl.run(case, deform_options=opts)
-        panels.append(error_panel(case, gt, res.mesh, title))
-    draw_panels(args.out, case, gt, res, panels, max_mm=args.max_mm, view_titles={"front": "side"},
-                heading=[f"{d.name}: face error on the true face, the neck from the side",
-                         "benchmarks/neck5_heatmap.py; the same samples, one colour scale"])
-    return 0
-
+    return compare(args.capture, args.out,
+                   [("main: the band at the reading", run_with),
+                    (f"looseness_concave {args.concave:g}: plus the section's concavity",
+                     lambda c: run_with(c, deform_options={"looseness_concave": args.concave}))],
+                   max_mm=args.max_mm, what="the neck from the side", script="neck5_heatmap.py")
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -17,33 +17,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 def main(argv=None) -> int:
-    from neck_heatmap import draw_panels, error_panel
+    from neck_heatmap import compare, parser, run_with
 
-    from facelift.evaluation.bench import load_ground_truth
-    from facelift.io.case import load_case
-    from facelift.surgery import pipeline as pl
-
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("capture")
-    ap.add_argument("out")
-    ap.add_argument("--max-mm", type=float, default=4.0)
+    ap = parser(__doc__)
     ap.add_argument("--fade-mm", type=float, default=12.0)
     args = ap.parse_args(argv)
-    d = Path(args.capture)
-    case = load_case(d / "case.json")
-    gt = load_ground_truth(d, case)
-    panels = []
-    for title, opts in (("main: the band at the reading", None),
-                        (f"two-sided at reading + concavity, {args.fade_mm:g} mm fade",
-                         {"looseness_two_sided": 1.0, "looseness_concave": 1.0,
-                          "looseness_two_sided_max": args.fade_mm / 1000.0})):
-        res = pl.run(case, deform_options=opts)
-        panels.append(error_panel(case, gt, res.mesh, title))
-    draw_panels(args.out, case, gt, res, panels, max_mm=args.max_mm, view_titles={"front": "side"},
-                heading=[f"{d.name}: face error on the true face, the neck from the side",
-                         "benchmarks/neck6_heatmap.py; the same samples, one colour scale"])
-    return 0
-
+    opts = {"looseness_two_sided": 1.0, "looseness_concave": 1.0, "looseness_two_sided_max": args.fade_mm / 1000.0}
+    return compare(args.capture, args.out,
+                   [("main: the band at the reading", run_with),
+                    (f"two-sided at reading + concavity, {args.fade_mm:g} mm fade",
+                     lambda c: run_with(c, deform_options=opts))],
+                   max_mm=args.max_mm, what="the neck from the side", script="neck6_heatmap.py")
 
 if __name__ == "__main__":
     sys.exit(main())

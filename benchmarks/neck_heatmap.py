@@ -69,27 +69,58 @@ def draw_panels(out, case, gt, res, panels, *, max_mm: float, heading: list, vie
     print(f"wrote {out}")
 
 
-def main(argv=None) -> int:
-    from facelift.evaluation.bench import load_ground_truth
-    from facelift.io.case import load_case
+def run_with(case, consts=None, **kw):
+    """``pipeline.run(case, **kw)`` with :mod:`facelift.surgery.pipeline` module constants ``consts`` set for the
+    run (restored after)."""
     from facelift.surgery import pipeline as pl
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    consts = consts or {}
+    saved = {k: getattr(pl, k) for k in consts}
+    try:
+        for k, v in consts.items():
+            setattr(pl, k, v)
+        return pl.run(case, **kw)
+    finally:
+        for k, v in saved.items():
+            setattr(pl, k, v)
+
+
+def parser(doc: str) -> argparse.ArgumentParser:
+    """The heat-map scripts' arguments: ``capture``, ``out``, ``--max-mm``."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("capture")
     ap.add_argument("out")
     ap.add_argument("--max-mm", type=float, default=4.0)
-    args = ap.parse_args(argv)
-    d = Path(args.capture)
+    return ap
+
+
+def compare(capture, out, variants, *, max_mm: float, what: str, script: str, **draw) -> int:
+    """Run each ``(title, run(case) -> Result)`` of ``variants`` on the capture folder (``case.json`` and
+    ``ground_truth/``) and draw their face errors side by side (:func:`draw_panels`; ``draw``: its view options,
+    default the side and three-quarter)."""
+    from facelift.evaluation.bench import load_ground_truth
+    from facelift.io.case import load_case
+
+    d = Path(capture)
     case = load_case(d / "case.json")
     gt = load_ground_truth(d, case)
     panels = []
-    for title, kw in (("before: no looseness", {"deform_options": {"looseness": None}}), ("after: the default", {})):
-        res = pl.run(case, **kw)
+    for title, run in variants:
+        res = run(case)
         panels.append(error_panel(case, gt, res.mesh, title))
-    draw_panels(args.out, case, gt, res, panels, max_mm=args.max_mm, view_titles={"front": "side"},
-                heading=[f"{d.name}: face error on the true face, the neck from the side",
-                         "benchmarks/neck_heatmap.py; the same samples, one colour scale"])
+    draw = {"view_titles": {"front": "side"}, **draw}
+    draw_panels(out, case, gt, res, panels, max_mm=max_mm,
+                heading=[f"{d.name}: face error on the true face, {what}",
+                         f"benchmarks/{script}; the same samples, one colour scale"], **draw)
     return 0
+
+
+def main(argv=None) -> int:
+    args = parser(__doc__).parse_args(argv)
+    return compare(args.capture, args.out,
+                   [("before: no looseness", lambda c: run_with(c, deform_options={"looseness": None})),
+                    ("after: the default", run_with)],
+                   max_mm=args.max_mm, what="the neck from the side", script="neck_heatmap.py")
 
 
 if __name__ == "__main__":

@@ -18,34 +18,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 def main(argv=None) -> int:
-    from neck_heatmap import draw_panels, error_panel
+    from neck_heatmap import compare, parser, run_with
 
-    from facelift.evaluation.bench import load_ground_truth
-    from facelift.io.case import load_case
-    from facelift.surgery import pipeline as pl
-
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("capture")
-    ap.add_argument("out")
-    ap.add_argument("--max-mm", type=float, default=4.0)
-    args = ap.parse_args(argv)
-    d = Path(args.capture)
-    case = load_case(d / "case.json")
-    gt = load_ground_truth(d, case)
-    panels = []
-    saved = pl.ADAPT_EVIDENCE
-    try:
-        for title, ev in (("before: the halfway shore", None), ("after: the share from the evidence", saved)):
-            pl.ADAPT_EVIDENCE = ev
-            res = pl.run(case)
-            panels.append(error_panel(case, gt, res.mesh, title))
-    finally:
-        pl.ADAPT_EVIDENCE = saved
-    draw_panels(args.out, case, gt, res, panels, max_mm=args.max_mm, view_titles={"front": "side"},
-                heading=[f"{d.name}: face error on the true face, the lower seam from the side",
-                         "benchmarks/seam4_heatmap.py; the same samples, one colour scale"])
-    return 0
-
+    args = parser(__doc__).parse_args(argv)
+    return compare(args.capture, args.out,
+                   [("before: the halfway shore", lambda c: run_with(c, {"ADAPT_EVIDENCE": None})),
+                    ("after: the share from the evidence", run_with)],
+                   max_mm=args.max_mm, what="the lower seam from the side", script="seam4_heatmap.py")
 
 if __name__ == "__main__":
     sys.exit(main())
