@@ -523,15 +523,10 @@ def ears_from_outline(case, points_2d: dict, photos: dict, person, *, follow=Non
     from . import ears
 
     out = {v: dict(p) for v, p in points_2d.items()}
-    front = _frontal(photos)
-    if front is None:
+    got = _frontal_outline(case, photos, person)
+    if got is None:
         return out, []
-    mask = person(front.camera)
-    if mask is None:
-        return out, []
-    lmap_names = list(case.template.cp_names)
-    uv_of = {n: front.uv[i] for i, n in enumerate(lmap_names) if i < len(front.uv) and np.isfinite(front.uv[i]).all()}
-    clicked = {cp for p in case.points_2d.values() for cp in p} | set(case.points_3d)
+    front, mask, uv_of, clicked = got
     targets = {cp: t for cp, t in ears.ear_targets(mask, front, uv_of).items()
                if cp not in clicked and any(cp in p for p in out.values())}
     if not targets:
@@ -561,6 +556,20 @@ def ears_from_outline(case, points_2d: dict, photos: dict, person, *, follow=Non
     return out, moved
 
 
+def _frontal_outline(case, photos: dict, person):
+    """``(frontal detection, its keyed person mask, CP -> its proposal there, the CPs the user gave)`` for the
+    outline rules (:func:`ears_from_outline`, :func:`forehead_from_outline`), or None without a frontal photograph
+    (:func:`_frontal`) or its mask."""
+    front = _frontal(photos)
+    mask = None if front is None else person(front.camera)
+    if mask is None:
+        return None
+    names = list(case.template.cp_names)
+    uv_of = {n: front.uv[i] for i, n in enumerate(names) if i < len(front.uv) and np.isfinite(front.uv[i]).all()}
+    clicked = {cp for p in case.points_2d.values() for cp in p} | set(case.points_3d)
+    return front, mask, uv_of, clicked
+
+
 def forehead_from_outline(case, points_2d: dict, photos: dict, person) -> tuple[dict, list]:
     """The forehead CPs moved to the heights the frontal photograph's outline gives them
     (:mod:`facelift.detection.forehead`).
@@ -576,18 +585,13 @@ def forehead_from_outline(case, points_2d: dict, photos: dict, person) -> tuple[
     from . import forehead
 
     out = {v: dict(p) for v, p in points_2d.items()}
-    front = _frontal(photos)
-    if front is None:
+    got = _frontal_outline(case, photos, person)
+    if got is None:
         return out, []
-    mask = person(front.camera)
-    if mask is None:
-        return out, []
-    clicked = {cp for p in case.points_2d.values() for cp in p} | set(case.points_3d)
+    front, mask, uv_of, clicked = got
     fp = out.get(front.camera, {})
     todo = {cp: fp[cp] for cp in forehead.FRACTION if cp in fp and cp not in clicked
             and not any(cp in p for v, p in out.items() if v != front.camera)}
-    names = list(case.template.cp_names)
-    uv_of = {n: front.uv[i] for i, n in enumerate(names) if i < len(front.uv) and np.isfinite(front.uv[i]).all()}
     moved = []
     for cp, uv in forehead.forehead_rows(mask, uv_of, todo, front.face_width_px).items():
         d = float(np.linalg.norm(uv - np.asarray(fp[cp], float)))
