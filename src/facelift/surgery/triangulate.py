@@ -1303,7 +1303,8 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
                                spread=prediction_spread(T_anchor, X_anchor, Tn, method=predictor, rays=rays))
         if chin_profile and "chin_under" in none and {"chin", "throat"} <= set(anchor_names):
             X_none, sd_none = _chin_from_profile(X_none, sd_none, none, anchor_names, T_anchor, X_anchor,
-                                                 template_names, template_cps, hull, hull_offset)
+                                                 template_names, template_cps, hull,
+                                                 offset if one else hull_offset)  # the looseness read once
         sd_none = np.sqrt(3.0) * sd_none  # per axis -> the radius
         warnings += predicted_warnings(none, 1e3 * sd_none, limit_mm=np.sqrt(3.0) * PREDICTED_WARN_SD_MM)
     else:
