@@ -75,6 +75,8 @@ class Triangulation:
         the rays' sine, ``one_view_hull`` the depth's sd along the ray from the anchors' residuals, no lateral
         part, ``predicted`` per axis (:func:`legacy_sigma_mm`).  Not a calibrated error (``sigma_mm`` is); kept
         so the geometry the rule makes stays what it was measured to be.  None: ``sigma_mm``.
+    ambiguous : CPs whose dropped click the other clicks could not single out (:func:`triangulate_cps`'
+        ``prior``)
     """
 
     names: tuple
@@ -86,6 +88,7 @@ class Triangulation:
     source: tuple = ()
     sigma_mm: np.ndarray | None = None
     trust_sigma_mm: np.ndarray | None = None
+    ambiguous: tuple = ()
 
     def __post_init__(self):
         if not self.source:
@@ -272,7 +275,8 @@ def reprojection_warn_limit(err, warn_px: float, *, sigmas: float = None, min_co
 
 def triangulate_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str, Sequence[float]]],
                     names: Sequence[str] | None = None, *, warn_px: float = 3.0,
-                    min_angle_deg: float = 5.0, drop_frac: float = 0.02) -> Triangulation:
+                    min_angle_deg: float = 5.0, drop_frac: float = 0.02,
+                    prior: Mapping[str, Sequence[float]] | None = None) -> Triangulation:
     """Triangulate every CP clicked in at least two views; a wrong click among three or more is dropped.
 
     Parameters
@@ -290,6 +294,11 @@ def triangulate_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mappi
         wrong click among several is outvoted, never silently averaged in.
         With two views a wrong click cannot be told from the right one: it
         only gets the ``warn_px`` warning.  ``0`` disables the drop.
+    prior : CP name -> (3,) where the rest of the face puts the CP (:func:`place_cps` gives it), optional:
+        when leaving out any of several views makes a CP's other clicks agree (a click wrong along the
+        views' epipolar lines), the view whose leave-one-out point lies nearest it is the one dropped
+        (:func:`_drop_wrong_clicks`); without it, the farthest.  Either way the warning says so, and
+        ``Triangulation.ambiguous`` names the CP.
 
     Raises
     ------
@@ -336,7 +345,13 @@ def triangulate_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mappi
     dropped = []
     if drop_frac > 0:
         limit = drop_frac * np.array([max(cam.width, cam.height) for cam in cams], float)
-        X, seen, dropped = _drop_wrong_clicks(X, xn, uv_ideal, seen, K, R, t, limit)
+        P = None
+        if prior:
+            P = np.full((c, 3), np.nan)
+            for i, n in enumerate(names):
+                if n in prior:
+                    P[i] = prior[n]
+        X, seen, dropped = _drop_wrong_clicks(X, xn, uv_ideal, seen, K, R, t, limit, prior=P)
         uv_ideal = np.where(seen[..., None], uv_ideal, np.nan)
     p, Xc = _project_ideal(X, K, R, t)
     behind = (Xc[..., 2] <= 0) & seen
@@ -348,19 +363,42 @@ def triangulate_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mappi
     err[~seen] = np.nan
     centers = np.stack([cam.center for cam in cams])
     ang = triangulation_angles(X, centers, seen)
-    warnings = [f"CP '{names[i]}': click in view '{views[j]}' dropped: it is {e:.0f} px from where the other "
-                f"{k} views put the CP (> {lim:.0f} px): a wrong click or detection?" for i, j, e, k, lim in dropped]
+    warnings = [_dropped_warning(names[i], views, j, e, k, lim, others, dist)
+                for i, j, e, k, lim, others, dist in dropped]
+    ambiguous = tuple(sorted({names[d[0]] for d in dropped if d[5]}))
     warn_lim = reprojection_warn_limit(err, warn_px)
     for i, n in enumerate(names):
         e = err[i]
         if np.nanmax(e) > warn_lim:
             j = int(np.nanargmax(e))
             noise = f", {WARN_SIGMAS:g} times this case's reprojection noise" if warn_lim > warn_px else ""
-            warnings.append(f"CP '{n}': reprojection error {e[j]:.1f} px in view '{views[j]}' (> {warn_lim:.1f} px"
-                            f"{noise}): a wrong click or detection?")
+            used = np.flatnonzero(np.isfinite(e))
+            if len(used) == 2:  # two views share the residual: either click can be the wrong one
+                a, b = used
+                warnings.append(f"CP '{n}': reprojection error {e[a]:.1f} / {e[b]:.1f} px in views '{views[a]}' / "
+                                f"'{views[b]}' (> {warn_lim:.1f} px{noise}): a wrong click or detection in one of "
+                                f"them (two views cannot tell which)?")
+            else:
+                warnings.append(f"CP '{n}': reprojection error {e[j]:.1f} px in view '{views[j]}' (> {warn_lim:.1f} px"
+                                f"{noise}): a wrong click or detection?")
         if ang[i] < min_angle_deg:
             warnings.append(f"CP '{n}': its rays meet at {ang[i]:.1f} deg (< {min_angle_deg:g}): the depth is poorly determined")
-    return Triangulation(names, views, X, err, ang, warnings)
+    return Triangulation(names, views, X, err, ang, warnings, ambiguous=ambiguous)
+
+
+def _dropped_warning(name, views, j, e, k, lim, others, dist) -> str:
+    """The warning of a click :func:`_drop_wrong_clicks` dropped, saying how the view was chosen."""
+    head = f"CP '{name}': click in view '{views[j]}' dropped: it is {e:.0f} px from where the other {k} views put the CP"
+    if not others:
+        return f"{head} (> {lim:.0f} px): a wrong click or detection?"
+    alt = ", ".join(f"'{views[o]}'" for o in others)
+    if dist:
+        rest = " and ".join(f"{d:.0f}" for d in dist[1:])
+        return (f"{head}; leaving out {alt} instead would make the others agree too (a click wrong along the "
+                f"photographs' epipolar lines), so the view was chosen by where the rest of the face puts the CP: "
+                f"{dist[0]:.0f} mm from it without '{views[j]}', {rest} mm without {alt}: check these clicks")
+    return (f"{head}; leaving out {alt} instead would make the others agree too (a click wrong along the "
+            f"photographs' epipolar lines): which one is wrong cannot be told, check the clicks in '{views[j]}', {alt}")
 
 
 def inconsistent_cameras(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str, Sequence[float]]], *,
@@ -448,26 +486,42 @@ def inconsistent_cameras(cameras: Mapping[str, Camera], points_2d: Mapping[str, 
     return {views[j]: v for j, v in off.items()} if len(off) > 1 else {}
 
 
-def _drop_wrong_clicks(X, xn, uv, seen, K, R, t, limit):
+def _drop_wrong_clicks(X, xn, uv, seen, K, R, t, limit, prior=None):
     """Leave-one-out test of every CP seen in >= 3 views (see :func:`triangulate_cps`, ``drop_frac``).
 
     For each view ``j`` the CPs clicked in it (and in >= 2 others) are
     triangulated from the other views; the click in ``j`` is an outlier when
     it lies farther than ``limit[j]`` pixels from that point's projection while
     the other views agree with it within ``limit / 2``.  Per CP at most one
-    view goes per round (the one farthest off), and rounds repeat while a CP
-    keeps three views.
+    view goes per round, and rounds repeat while a CP keeps three views.
 
-    Returns ``(X, seen, dropped)``: ``dropped`` lists ``(cp, view, px, n_others, limit)``.
+    Which one: when a single view is an outlier, that view.  When several are
+    (the CP's clicks are inconsistent, but leaving out any of them makes the
+    rest agree: three photographs in a row and a click wrong along their
+    epipolar lines, where any two views triangulate exactly), the clicks alone
+    cannot tell.  The farthest leave-one-out offset is then often the *right*
+    click (a wrong middle view's error, amplified by the narrow pair's depth,
+    lands farthest in the outer view: trial 14's c84, a mouth corner 40 px off
+    in the frontal photograph, dropped the correct 30-degree click and came out
+    44 mm off).  So ``prior`` ((c, 3), NaN rows unknown: where the rest of the
+    face puts each CP, :func:`place_cps`' template fit to the other CPs) decides:
+    the view whose leave-one-out point lies nearest it goes.  Without a prior the
+    farthest goes, and the warning names every view that could be wrong.
+
+    Returns ``(X, seen, dropped)``: ``dropped`` lists ``(cp, view, px, n_others, limit, others, dist_mm)``:
+    ``others`` the other views that could as well be the wrong one (empty when the clicks tell),
+    ``dist_mm`` the distances from ``prior`` of each candidate's point (the dropped view's first; () without).
     """
     seen = seen.copy()
     dropped = []
     c, N = seen.shape
+    prior = None if prior is None else np.asarray(prior, float)
     for _ in range(N):
         cand = seen.sum(1) >= 3
         if not cand.any():
             break
         off = np.full((c, N), -np.inf)
+        X_loo = np.full((c, N, 3), np.nan)
         for j in range(N):
             m = cand & seen[:, j]
             if not m.any():
@@ -480,13 +534,21 @@ def _drop_wrong_clicks(X, xn, uv, seen, K, R, t, limit):
             others_ok = np.where(s_j, e <= 0.5 * limit[None], True).all(1)
             bad = others_ok & (e[:, j] > limit[j])
             off[np.flatnonzero(m)[bad], j] = e[bad, j]
+            X_loo[np.flatnonzero(m)[bad], j] = Xj[bad]
         hit = np.isfinite(off).any(1)
         if not hit.any():
             break
         for i in np.flatnonzero(hit):
+            cands = np.flatnonzero(np.isfinite(off[i]))
             j = int(np.argmax(off[i]))
+            dist = ()
+            if len(cands) > 1 and prior is not None and np.all(np.isfinite(prior[i])):
+                d = np.linalg.norm(X_loo[i, cands] - prior[i], axis=1)
+                j = int(cands[np.argmin(d)])
+                dist = tuple(1e3 * float(x) for x in [d[cands == j][0], *d[cands != j]])
             seen[i, j] = False
-            dropped.append((int(i), j, float(off[i, j]), int(seen[i].sum()), float(limit[j])))
+            others = tuple(int(k) for k in cands if k != j)
+            dropped.append((int(i), j, float(off[i, j]), int(seen[i].sum()), float(limit[j]), others, dist))
         redo = hit
         X = X.copy()
         X[redo] = refine_points(triangulate_dlt(xn[redo], seen[redo], R, t), uv[redo], seen[redo], K, R, t)
@@ -1215,6 +1277,25 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     if short is not None and (one or none):
         raise TriangulationError(_shortfall_message(short, one, none))
     tri = triangulate_cps(cameras, points_2d, multi, warn_px=warn_px, min_angle_deg=min_angle_deg)
+    prior = _face_prior(template_cps, row, given, tri, predictor)
+    if tri.ambiguous and prior:  # which click of an inconsistent CP is wrong: the one that leaves it off the face
+        tri = triangulate_cps(cameras, points_2d, multi, warn_px=warn_px, min_angle_deg=min_angle_deg,
+                              prior={n: prior[n] for n in tri.ambiguous if n in prior})
+        prior = _face_prior(template_cps, row, given, tri, predictor)
+    suspects = prior_click_suspects(tri, prior, cameras, points_2d, warn_px=warn_px) if SET_ASIDE_SUSPECTS else []
+    if suspects:  # a two-view CP whose wrong click the face singles out: placed from its other click alone
+        points_2d = {v: {n: p for n, p in pv.items() if not any(s["cp"] == n and s["view"] == v for s in suspects)}
+                     for v, pv in points_2d.items()}
+        counts = {n: sum(n in points_2d[v] for v in views) for n in names}
+        multi = [n for n in names if counts[n] >= 2]
+        one = [n for n in names if counts[n] == 1]
+        anchored = np.array([n in given or (n in counts and counts[n] >= 2) for n in template_names])
+        short = placement_shortfall(template_cps, anchored)
+        if short is not None:
+            raise TriangulationError(_shortfall_message(short, one, none))
+        tri = triangulate_cps(cameras, points_2d, multi, warn_px=warn_px, min_angle_deg=min_angle_deg,
+                              prior={n: prior[n] for n in tri.ambiguous if n in prior} or None)
+        tri.warnings.extend(_suspect_warning(s) for s in suspects)
     noise = click_noise_px(tri)
     noise = CLICK_SD_PX_DEFAULT if not np.isfinite(noise) else noise
     sig_tri = _triangulated_sigma_mm(tri, cameras, click_sd_px(tri.names, tri.views, points_2d_sd_px, noise))
@@ -1325,6 +1406,101 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     trust = np.concatenate([trust_tri, 1e3 * (trust_one if one else np.zeros(0)), 1e3 * sd_none / np.sqrt(3.0)])
     out = Triangulation(all_names, views, X, err, ang, warnings, source, sig, trust)
     return _in_order(out, names, cameras, recompute_sigma=False)
+
+
+def _face_prior(template_cps, row, given, tri: Triangulation, predictor: str) -> dict:
+    """Triangulated CP name -> where the template fitted to every *other* anchor puts it (leave one out).
+
+    The anchors are ``given`` and ``tri``'s CPs (:func:`fit_template_predictor`'s ``loo``); {} when the
+    fit cannot be made (too few anchors, or collinear)."""
+    anchor_names = list(given) + list(tri.names)
+    if len(tri.names) == 0 or len(anchor_names) < 4:
+        return {}
+    T_anchor = template_cps[[row[n] for n in anchor_names]]
+    X_anchor = np.vstack([np.reshape([given[n] for n in given], (-1, 3)), tri.X])
+    try:
+        _, loo = fit_template_predictor(T_anchor, X_anchor, method=predictor)
+    except FaceliftError:
+        return {}
+    P = X_anchor - loo
+    k0 = len(given)
+    return {n: P[k0 + i] for i, n in enumerate(tri.names) if np.all(np.isfinite(P[k0 + i]))}
+
+
+#: :func:`place_cps`: a two-view CP's click that :func:`prior_click_suspects` names is set aside (the CP placed from its
+#: other click, as if clicked once); False: kept (the warning alone)
+SET_ASIDE_SUSPECTS = True
+
+#: :func:`prior_click_suspects`: a triangulated CP this far (mm) and this many times the median CP from where the
+#: rest of the face puts it, one of whose clicks lies this many times farther from there than its others
+PRIOR_WARN_MM = 10.0
+PRIOR_WARN_REL = 3.0
+PRIOR_WARN_RATIO = 3.0
+
+
+def prior_click_suspects(tri: Triangulation, prior: Mapping[str, np.ndarray], cameras: Mapping[str, Camera],
+                         points_2d, *, warn_px: float = 3.0, limit_frac: float = 0.02,
+                         min_mm: float = PRIOR_WARN_MM, rel: float = PRIOR_WARN_REL,
+                         ratio: float = PRIOR_WARN_RATIO) -> list[dict]:
+    """Clicks of CPs triangulated from two photographs that the rest of the face singles out as wrong.
+
+    Two photographs always triangulate two clicks exactly when one of them is
+    wrong along the pair's epipolar line (a horizontal error on a horizontal
+    rig): the CP then lies centimetres off in depth with a reprojection error
+    of zero (trial 14's c85w: a nose tip 40 px off in one of two views came out
+    16 mm off, silently).  And when the error is across the epipolar line, the
+    reprojection error shows it, shared by both views: it cannot say which.
+    The rest of the face can: ``prior`` puts each CP where the template fitted
+    to the other CPs puts it (:func:`_face_prior`); the right click lies near
+    the prior's projection (its error is the prior's, a few pixels), the wrong
+    one its error away.  A click is named when it lies more than ``limit_frac``
+    of its image's larger side (20 px on 1024 px photographs) and ``ratio``
+    times the other click from the prior's projection, and either (``why``
+    ``"epipolar"``) the CP lies more than ``min_mm`` and ``rel`` times the
+    median CP from the prior, or (``"reprojection"``) the reprojection error
+    warns (:func:`reprojection_warn_limit`).  The prior's own error (the throat's
+    15-34 mm on every capture: the template's extrapolation at the mask's edge)
+    shows in both views alike and is not a click's.  On 31 captures of two
+    generators with their clicks as made, none is named
+    (``benchmarks/results/wrong_clicks.md``).
+
+    Returns a list of ``{"cp", "view", "other", "mm", "median_mm", "px", "other_px", "why"}``.
+    """
+    names = [n for n in tri.names if n in prior]
+    if len(names) < 4:
+        return []
+    rows = [tri.names.index(n) for n in names]
+    P = np.stack([prior[n] for n in names])
+    d = 1e3 * np.linalg.norm(tri.X[rows] - P, axis=1)
+    med = float(np.median(d))
+    warn_lim = reprojection_warn_limit(tri.errors, warn_px)
+    out = []
+    for k, (n, i) in enumerate(zip(names, rows)):
+        used = [j for j, v in enumerate(tri.views) if np.isfinite(tri.errors[i, j]) and n in points_2d.get(v, {})]
+        far = d[k] > max(min_mm, rel * med)
+        reproj = bool(np.nanmax(tri.errors[i]) > warn_lim)
+        if len(used) != 2 or not (far or reproj):
+            continue
+        off = np.array([np.linalg.norm(cameras[tri.views[j]].project(P[k:k + 1])[0]
+                                       - np.asarray(points_2d[tri.views[j]][n], float)) for j in used])
+        a, b = (0, 1) if off[0] >= off[1] else (1, 0)
+        cam = cameras[tri.views[used[a]]]
+        if off[a] > limit_frac * max(cam.width, cam.height) and off[a] > ratio * off[b]:
+            out.append({"cp": n, "view": tri.views[used[a]], "other": tri.views[used[b]], "mm": float(d[k]),
+                        "median_mm": med, "px": float(off[a]), "other_px": float(off[b]),
+                        "why": "reprojection" if reproj else "epipolar"})
+    return out
+
+
+def _suspect_warning(s: dict) -> str:
+    """The warning of a click :func:`prior_click_suspects` named (and :func:`place_cps` set aside)."""
+    why = ("the two clicks' reprojection error says one of them is wrong, and" if s["why"] == "reprojection" else
+           f"two views agree with any click along their epipolar line, so no reprojection error shows it; the CP "
+           f"triangulated {s['mm']:.0f} mm from where the other CPs put it on the template's face (the median CP "
+           f"{s['median_mm']:.0f} mm), and")
+    return (f"CP '{s['cp']}': click in view '{s['view']}' dropped: {why} it is {s['px']:.0f} px from there, the click "
+            f"in '{s['other']}' {s['other_px']:.0f} px; placed on its ray in '{s['other']}' as a CP clicked once: a "
+            f"wrong click or detection in '{s['view']}'?")
 
 
 #: :func:`place_cps` with ``template_tightness``: a CP whose template depth inside its section's convex hull is below
