@@ -34,7 +34,7 @@ from facelift.surgery.pyramids import transform_points
 
 __all__ = ["DEFORMERS", "SEAMS", "pyramid_warp", "pyramids_hull_warp", "hull_offset_from_cps", "tps_warp", "nricp_warp",
            "seam_pull", "seam_pullable", "seam_pull_radii", "band_looseness_pull", "polyline_closest", "slice_tightness", "outward_pull",
-           "local_looseness", "smooth_field", "Fairing", "smooth_normals"]
+           "local_looseness", "measured_spare", "fused_move", "smooth_field", "Fairing", "smooth_normals"]
 
 DEFORMERS = ("pyramids_hull", "pyramids", "tps", "nricp")
 
@@ -145,7 +145,8 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
                        outward_kappa=0.015, outward_local=0.0, outward_hold=1.0, outward_ties=None,
                        looseness=None, looseness_width=0.02, looseness_weight=1.0, looseness_band=0.05, looseness_below=None,
                        hull_smooth=0.0, return_outward=False, outward_release_band=0.0, looseness_concave=0.0,
-                       looseness_two_sided=0.0, looseness_two_sided_max=None, looseness_two_sided_drop=0.0):
+                       looseness_two_sided=0.0, looseness_two_sided_max=None, looseness_two_sided_drop=0.0,
+                       looseness_measured=None, looseness_measured_radius=0.0, looseness_fuse=0.0):
     """Paper III-B pyramids, then the visual-hull constraint: no part of the face outside the hull.
 
     An improvement of ours (not in the paper).  A visual hull contains the
@@ -270,6 +271,23 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
     looseness_two_sided_drop : float
         The two-sided move only this far (metres) below the barycenter and more, fading in over
         ``looseness_below``'s ramp (0: the band's own extent), to spare the ears (tragus, ear lobe; neck6.md)
+    looseness_measured : (k, 3) float, optional
+        Points whose depth the photographs measured (CPs triangulated from two or more photographs): near them
+        the pyramids already carry a measured depth, so the band's priors (``looseness_concave``'s concavity and
+        ``looseness_two_sided``'s outward move) give way to it, by :func:`measured_spare` (``S(d / r)``, ``d``
+        the distance to the nearest such point, ``r`` = ``looseness_measured_radius``); the inward clamp at the
+        reading stays (neck7.md: the band made the neck worse beside the triangulated neck CPs of an independent
+        generator's captures)
+    looseness_measured_radius : float
+        ``r`` (metres); 0 (default): off
+    looseness_fuse : float in [0, 1]
+        Instead of ``looseness_two_sided``: the band's depth fused with the pyramids' own, weight ``k``.  The
+        inward clamp holds the band at least at the reading ``L`` (the hull contains the person: a bound), and
+        ``L + looseness_concave s t`` (the prior) is not a bound but one estimate of the skin's depth, the
+        pyramids' depth ``d`` (from the CPs) the other; :func:`fused_move` moves each band point to ``(1 - k w)
+        d + k w (L + c s t)`` (``w`` the band's weight, ``looseness_two_sided_drop`` and ``_max`` as for the
+        two-sided band).  With equal error variances (neck7.md: 1.6-1.9 mm RMS for both on two generators'
+        captures) the inverse-variance fusion is ``k = 0.5``.  0 (default): off
     outward_release_band : float in [0, 1]
         The outward pull's border hold released where the looseness band's weight ``S(1 - g /
         looseness_band) B(p)`` (below) exceeds this at the border (0: held everywhere, the default; e.g. 0.5:
@@ -341,7 +359,7 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         offset = min(_offset_from_depths(S_cps, 1e-6 * diag), 0.03 * diag)  # = hull_offset_from_cps
     depth = offset
     release = None
-    two = None
+    two = prior = None
     if looseness is not None and len(np.reshape(looseness[1], -1)) and len(F) and looseness_band > 0:
         g = _outer_band_distance(P, np.asarray(F, dtype=np.int64))  # path length to the mask's border (the seam)
         beta = _smoothstep(1.0 - g / looseness_band)
@@ -353,23 +371,40 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         L = np.full(len(P), float(offset))
         L[near] = local_looseness(P[near], looseness[0], np.clip(np.asarray(looseness[1], float), 0.0, 0.03 * diag),
                                   width=looseness_width, prior=offset, prior_weight=looseness_weight)
+        spare = prior = None
+        if looseness_measured is not None and looseness_measured_radius > 0:  # the priors give way to measurements
+            spare = measured_spare(P, looseness_measured, looseness_measured_radius)
         if looseness_concave > 0 and tightness is not None:  # the section's concavity under its convex hull
             t = _spread_ratio(bases, bases_new) * np.asarray(tightness, float)[near]
+            if spare is not None:
+                t = t * spare[near]
             t = t * (1.0 - _smoothstep(t / CONCAVE_MAX - 1.0))  # deeper: another part spans the section (the chin)
             if looseness_below is not None:  # only where the horizontal sections carve it: the hull's normal level
                 t = t * (1.0 - np.clip(N[near] @ up, -1.0, 1.0) ** 2) ** CONCAVE_LEVEL_POWER
-            L[near] = L[near] + looseness_concave * t
+            if looseness_fuse > 0:  # the concavity enters the prior only, not the bound
+                prior = offset + beta * np.maximum(L - offset, 0.0)
+                prior[near] = prior[near] + beta[near] * looseness_concave * t
+            else:
+                L[near] = L[near] + looseness_concave * t
         depth = offset + beta * np.maximum(L - offset, 0.0)
-        if looseness_two_sided > 0:
-            two = np.clip(float(looseness_two_sided), 0.0, 1.0) * beta
+        if looseness_fuse > 0 and looseness_two_sided > 0:
+            raise ValueError("looseness_fuse and looseness_two_sided are alternatives: give one")
+        if looseness_fuse > 0 and prior is None:
+            prior = depth
+        if looseness_two_sided > 0 or looseness_fuse > 0:
+            two = np.clip(float(looseness_two_sided or looseness_fuse), 0.0, 1.0) * beta
             if looseness_two_sided_drop > 0 and looseness_below is not None:  # only this far below the barycenter
                 two = two * _smoothstep(((np.asarray(B_new, float) - P) @ up - looseness_two_sided_drop) / ramp)
+            if spare is not None:
+                two = two * spare
     depth_v = np.broadcast_to(np.asarray(depth, dtype=np.float64), S.shape)
     D = np.zeros_like(P)
     if clamp:
         move = S > -depth_v
         D[move] = C[move] - depth_v[move, None] * N[move] - P[move]
-        if two is not None:  # the band held at its depth from both sides: deeper points come out to it
+        if two is not None and prior is not None:  # the band's prior and the pyramids' depth fused
+            D = D + fused_move(np.maximum(-S, depth_v), N, prior, two, max_excess=looseness_two_sided_max)
+        elif two is not None:  # the band held at its depth from both sides: deeper points come out to it
             D = D + two_sided_move(S, C, N, P, depth_v, two, max_excess=looseness_two_sided_max)
     if band > 0:
         g = _outer_band_distance(P, np.asarray(F, dtype=np.int64))
@@ -716,6 +751,43 @@ def two_sided_move(S, C, N, P, depth, weight, *, max_excess: float | None = None
     k = w > 0
     out[k] = w[k, None] * (C[k] - depth[k, None] * N[k] - P[k])
     return out
+
+
+def fused_move(depth, N, target, weight, *, max_excess: float | None = None):
+    """``(n, 3)``: the move taking points at ``depth`` inside the hull (after the inward clamp) a fraction of the
+    way to ``target``: ``-weight f(e) (target - depth) N``, ``e = depth - target``, ``f = 1 - S(e / max_excess)``
+    for ``e > 0`` (deeper than the target: the throat, under the chin, fade out) and 1 otherwise.
+
+    ``depth`` (n,) the points' depths (metres, > 0 inside), ``N`` (n, 3) the hull's outward unit normals at their
+    closest points, ``target`` (n,) the prior's depth, ``weight`` (n,) in [0, 1]: the prior's share ``k`` of an
+    inverse-variance fusion of two estimates of the skin's depth, ``(1 - k) depth + k target`` (Gauss; a
+    Kalman update with gain ``k``), :func:`pyramids_hull_warp`'s ``looseness_fuse``.
+    """
+    m = TWO_SIDED_MAX if max_excess is None else float(max_excess)
+    depth = np.asarray(depth, float)
+    target = np.broadcast_to(np.asarray(target, float), depth.shape)
+    e = depth - target
+    f = 1.0 - _smoothstep(np.clip(e / m, 0.0, 1.0))
+    w = np.asarray(weight, float) * f
+    return -(w * (target - depth))[:, None] * np.asarray(N, float)
+
+
+def measured_spare(P, measured, radius: float) -> np.ndarray:
+    """``(n,)`` in [0, 1]: ``S(d / radius)``, ``d`` each point's distance to the nearest of ``measured`` (``S`` the
+    smoothstep): 0 at a measured point, 1 from ``radius`` on; all 1 without measured points.
+
+    :func:`pyramids_hull_warp`'s weight on the looseness band's priors (the template's concavity, the two-sided
+    move): where two or more photographs triangulated a CP, the pyramids carry its measured depth, and a prior
+    should not override it (an improvement of ours, not in the paper; benchmarks/results/neck7.md).
+    """
+    P = np.asarray(P, dtype=np.float64)
+    M = np.reshape(np.asarray(measured, dtype=np.float64), (-1, 3))
+    if not radius > 0:
+        raise ValueError(f"radius must be positive, got {radius!r}")
+    if len(M) == 0:
+        return np.ones(len(P))
+    d, _ = cKDTree(M).query(P)
+    return _smoothstep(np.clip(d / float(radius), 0.0, 1.0))
 
 
 #: :func:`pyramids_hull_warp`'s ``looseness_concave``: the concavity counts by ``(1 - (n . up)^2)`` to this power

@@ -1197,11 +1197,16 @@ def _shore_evidence(body, work, looseness):
     return S, -np.asarray(d, dtype=np.float64)
 
 
-def _with_looseness(case, cp, placed: _Placed, deform_options, read_photo):
+def _with_looseness(case, cp, placed: _Placed, deform_options, read_photo, tri=None):
     """``(deform_options, report block)``: :data:`LOOSENESS_OPTIONS` under the caller's, with the readings of
-    :func:`_hull_looseness` as ``"looseness"`` (``"looseness_below": "up"`` made the person's up)."""
+    :func:`_hull_looseness` as ``"looseness"`` (``"looseness_below": "up"`` made the person's up; with
+    ``"looseness_measured_radius"`` > 0, the CPs ``tri`` triangulated as ``"looseness_measured"``)."""
     A, L, views = _hull_looseness(case, cp, read_photo)
     o = {**LOOSENESS_OPTIONS, **(deform_options or {}), "looseness": (A, L)}
+    if (o.get("looseness_measured_radius") or 0) > 0 and o.get("looseness_measured") is None and tri is not None:
+        names = list(case.template.cp_names)
+        o["looseness_measured"] = np.reshape(cp[[names.index(n) for n, s in zip(tri.names, tri.source)
+                                                 if s == "triangulated"]], (-1, 3))
     if isinstance(o.get("looseness_below"), str):
         o["looseness_below"] = (np.asarray(placed.up, dtype=np.float64), LOOSENESS_RAMP)
     rep = {"enabled": True, "readings": int(len(L)),
@@ -1952,7 +1957,8 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     if (deform == "pyramids_hull" and sil_on
             and (deform_options or {}).get("looseness", "photos" if HULL_LOOSENESS_DEFAULT else None) == "photos"):
         with timer.stage("looseness"):  # the hull's looseness on its outline in the photographs
-            deform_options, loose_report = _with_looseness(case, cp, placed, deform_options, _photo_reader(photos))
+            deform_options, loose_report = _with_looseness(case, cp, placed, deform_options, _photo_reader(photos),
+                                                             tri=tri)
     elif isinstance((deform_options or {}).get("looseness"), str):  # "photos" without the photo stages: nothing read
         deform_options = {**deform_options, "looseness": None}
         loose_report["why"] = "the hull's looseness is read in the photographs with the default deformer and the silhouette fit"
