@@ -141,6 +141,19 @@ METHODS = {
                                            {"deform_options": {"looseness_two_sided": 1.0, "looseness_concave": 1.0,
                                                                "looseness_two_sided_max": 0.012,
                                                                "looseness_two_sided_drop": 0.025}}),
+    "pyramids_hull_fuse5": ("the looseness band's prior (reading + the template's concavity) fused with the pyramids' "
+                            "depth, k = 0.5, the reading a bound; 12 mm fade, from 25 mm below the barycenter "
+                            "(looseness_fuse; neck7.md)",
+                            {"deform_options": {"looseness_fuse": 0.5, "looseness_concave": 1.0,
+                                                "looseness_two_sided_max": 0.012, "looseness_two_sided_drop": 0.025}}),
+    "pyramids_hull_fuse5_nc": ("pyramids_hull_fuse5 without the concavity: the prior is the reading (neck7.md)",
+                               {"deform_options": {"looseness_fuse": 0.5, "looseness_two_sided_max": 0.012,
+                                                   "looseness_two_sided_drop": 0.025}}),
+    "pyramids_hull_fuse5_c05": ("pyramids_hull_fuse5 with half the template's concavity in the prior "
+                                "(looseness_concave 0.5; neck7.md)",
+                                {"deform_options": {"looseness_fuse": 0.5, "looseness_concave": 0.5,
+                                                    "looseness_two_sided_max": 0.012,
+                                                    "looseness_two_sided_drop": 0.025}}),
     "pyramids_hull_release2": ("pyramids_hull_release where the band weighs > 0.2",
                                {"deform_options": {"outward_release_band": 0.2}}),
     "pyramids_hull_sr125": ("default with the seam pull's band 1.25 spacings wide", {"seam_radius": 1.25}),

@@ -40,6 +40,10 @@ VARIANTS.update({
     "fuse5_nc": {"looseness_fuse": 0.5, "looseness_two_sided_max": 0.012, "looseness_two_sided_drop": 0.025},
     "fuse10": {"looseness_fuse": 1.0, "looseness_concave": 1.0, "looseness_two_sided_max": 0.012,
                "looseness_two_sided_drop": 0.025},
+    "fuse3": {"looseness_fuse": 0.3, "looseness_concave": 1.0, "looseness_two_sided_max": 0.012,
+              "looseness_two_sided_drop": 0.025},
+    "fuse5_c05": {"looseness_fuse": 0.5, "looseness_concave": 0.5, "looseness_two_sided_max": 0.012,
+                  "looseness_two_sided_drop": 0.025},
     "td25": {"looseness_two_sided": 1.0, "looseness_two_sided_max": 0.012, "looseness_two_sided_drop": 0.025},
 })
 SIDES = ("neck_l", "neck_r")
