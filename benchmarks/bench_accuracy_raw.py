@@ -141,6 +141,8 @@ METHODS = {
                                            {"deform_options": {"looseness_two_sided": 1.0, "looseness_concave": 1.0,
                                                                "looseness_two_sided_max": 0.012,
                                                                "looseness_two_sided_drop": 0.025}}),
+    "pyramids_hull_s10": ("session 10's default: the looseness band at the reading, not fused (looseness_fuse 0; "
+                          "neck7.md)", {"deform_options": {"looseness_fuse": 0.0}}),
     "pyramids_hull_fuse5": ("the looseness band's prior (reading + the template's concavity) fused with the pyramids' "
                             "depth, k = 0.5, the reading a bound; 12 mm fade, from 25 mm below the barycenter "
                             "(looseness_fuse; neck7.md)",

@@ -4,7 +4,7 @@ hull's looseness readings say there.
 
     .venv/bin/python benchmarks/bench_neck7.py VARIANTS CAPTURE_DIR... > rows.jsonl
 
-``VARIANTS``: comma-separated keys of :data:`VARIANTS` (``main`` = the default).  A capture is a folder with
+``VARIANTS``: comma-separated keys of :data:`VARIANTS` (``main`` = session 10's default, ``default`` = today's).  A capture is a folder with
 ``case.json`` and ``ground_truth/`` (the ground truth only measures).  One JSON row per capture (stdout).  Per neck
 side (the samples of the true face nearest the CP, as :mod:`bench_neck5`): mean and signed error (> 0: the result
 outside the person), the true and the result's median depth inside the hull, the band's reading at the true
@@ -29,9 +29,12 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from bench_neck6 import VARIANTS as _V6  # noqa: E402
 
-#: key -> ``deform_options`` (bench_neck6's, plus this session's)
+#: key -> ``deform_options`` (bench_neck6's, plus this session's).  ``main``: session 10's default (the band at the
+#: reading, no fusion: ``looseness_fuse`` 0); ``default``: the pipeline's own (since neck7 the fused band, ``fuse5_c05``)
 VARIANTS = dict(_V6)
 VARIANTS.update({
+    "main": {"looseness_fuse": 0.0},
+    "default": None,
     "tcdm20": {**_V6["tcd25"], "looseness_measured_radius": 0.02},
     "tcdm30": {**_V6["tcd25"], "looseness_measured_radius": 0.03},
     "tcd25_c05": {**_V6["tcd25"], "looseness_concave": 0.5},

@@ -1,10 +1,10 @@
-"""Heat maps of the neck: main, the two-sided band (tcd25) and the fused band (issue 11, neck7.md).
+"""Heat maps of the neck: session 10's band at the reading against the fused band (issue 11, neck7.md).
 
     .venv/bin/python benchmarks/neck7_heatmap.py CAPTURE_DIR OUT.png [--max-mm 4]
 
-Runs the default pipeline on a capture (a folder with ``case.json`` and ``ground_truth/``) as is, with
-bench_neck7's ``tcd25`` and ``fuse5`` deform options, and draws the true face coloured by the distance to each
-result, side by side, from the side and three-quarter, on one colour scale (:func:`neck_heatmap.draw_panels`).
+Runs the pipeline on a capture (a folder with ``case.json`` and ``ground_truth/``) with bench_neck7's ``main``
+(session 10's default) and ``fuse5_c05`` (today's default) deform options, and draws the true face
+coloured by the distance to each result, side by side, from the side and three-quarter, on one colour scale (:func:`neck_heatmap.draw_panels`).
 """
 
 from __future__ import annotations
@@ -21,9 +21,10 @@ def main(argv=None) -> int:
 
     args = parser(__doc__).parse_args(argv)
     return compare(args.capture, args.out,
-                   [("main: the band at the reading", run_with),
-                    ("tcd25: two-sided at reading + concavity", lambda c: run_with(c, deform_options=VARIANTS["tcd25"])),
-                    ("fuse5: the prior fused, k = 0.5", lambda c: run_with(c, deform_options=VARIANTS["fuse5"]))],
+                   [("main (s10): the band at the reading",
+                     lambda c: run_with(c, deform_options=VARIANTS["main"])),
+                    ("default (fuse5_c05): the prior fused, k = 0.5",
+                     lambda c: run_with(c, deform_options=VARIANTS["fuse5_c05"]))],
                    max_mm=args.max_mm, what="the neck from the side", script="neck7_heatmap.py")
 
 

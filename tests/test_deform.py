@@ -144,7 +144,8 @@ def test_deform_options_reach_the_deformer(name, func, options, demo_result, mon
     assert len(seen) == 1
     assert {k: seen[0][k] for k in options} == options
     own = {"body_faces", "outward", "tightness", "section_radius", "outward_ties", "return_outward",
-           "looseness", "looseness_band", "looseness_below",
+           "looseness", "looseness_band", "looseness_below", "looseness_fuse", "looseness_concave",
+           "looseness_two_sided_max", "looseness_two_sided_drop",
            "hull_smooth"}  # the pipeline's (the looseness: pipeline.LOOSENESS_OPTIONS)
     assert set(seen[0]) - set(options) <= own
     with pytest.raises(_Reached):

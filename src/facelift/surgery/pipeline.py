@@ -1076,6 +1076,15 @@ HULL_LOOSENESS_DEFAULT = True
 #: temples of t102 got worse (1.25 -> 1.30 mm); bands of 3 / 7 cm for the body: 0.852 / 3.05, 0.814 / 2.87
 LOOSENESS_OPTIONS = {"looseness_band": 0.05, "looseness_body": 0.05, "looseness_below": "up"}
 
+#: :func:`_with_looseness`: the band's prior (the reading plus half the template's concavity) fused with the pyramids'
+#: depth, half each, from 25 mm below the barycenter, fading out over 12 mm of excess
+#: (:func:`facelift.surgery.deform.fused_move`), unless ``deform_options`` give any of these keys or
+#: ``looseness_two_sided``.  Chosen on t101-t104, own synth captures and an independent generator's (plain and
+#: trial), confirmed once on evaluation (``benchmarks/results/neck7.md``): neck 2.03 -> 1.88 mm, median mean / p95
+#: 0.759 / 2.97 -> 0.744 / 2.76 mm
+LOOSENESS_FUSE_OPTIONS = {"looseness_fuse": 0.5, "looseness_concave": 0.5, "looseness_two_sided_max": 0.012,
+                          "looseness_two_sided_drop": 0.025}
+
 #: :func:`_hull_looseness`: how far beyond the CPs' box (metres) the hull's outline is read, and the cell (metres)
 #: the readings are averaged in; :data:`LOOSENESS_OPTIONS`' ramp below the barycenter (metres)
 LOOSENESS_PAD = 0.05
@@ -1198,11 +1207,14 @@ def _shore_evidence(body, work, looseness):
 
 
 def _with_looseness(case, cp, placed: _Placed, deform_options, read_photo, tri=None):
-    """``(deform_options, report block)``: :data:`LOOSENESS_OPTIONS` under the caller's, with the readings of
+    """``(deform_options, report block)``: :data:`LOOSENESS_OPTIONS` (and :data:`LOOSENESS_FUSE_OPTIONS` unless the
+    caller gives any band key) under the caller's, with the readings of
     :func:`_hull_looseness` as ``"looseness"`` (``"looseness_below": "up"`` made the person's up; with
     ``"looseness_measured_radius"`` > 0, the CPs ``tri`` triangulated as ``"looseness_measured"``)."""
     A, L, views = _hull_looseness(case, cp, read_photo)
-    o = {**LOOSENESS_OPTIONS, **(deform_options or {}), "looseness": (A, L)}
+    given = deform_options or {}
+    band = {} if any(k in given for k in (*LOOSENESS_FUSE_OPTIONS, "looseness_two_sided")) else LOOSENESS_FUSE_OPTIONS
+    o = {**LOOSENESS_OPTIONS, **band, **given, "looseness": (A, L)}
     if (o.get("looseness_measured_radius") or 0) > 0 and o.get("looseness_measured") is None and tri is not None:
         names = list(case.template.cp_names)
         o["looseness_measured"] = np.reshape(cp[[names.index(n) for n, s in zip(tri.names, tri.source)
