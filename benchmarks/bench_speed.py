@@ -48,6 +48,11 @@ try:  # as `facelift run`'s own process does (facelift.allocator; a tree without
     tune_malloc()
 except ImportError:
     pass
+try:  # as `facelift run` does (facelift.kernel_cache; a tree without it loads kernels as numba does)
+    from facelift.kernel_cache import install
+    install()
+except ImportError:
+    pass
 warnings.simplefilter("ignore")
 from facelift.io.case import load_case
 from facelift.io.meshes import read_mesh

@@ -156,6 +156,9 @@ def cmd_run(args) -> int:
         from facelift.allocator import tune_malloc  # the same results; not the servers of `annotate` and `view`)
 
         tune_malloc()
+    from facelift.kernel_cache import install as fast_kernel_loads  # numba's cached kernels loaded without
+
+    fast_kernel_loads()  # its compiler's set-up (the same machine code, the same results; issue 12)
 
     t0 = time.perf_counter()
     case, det = _auto_case(args) if args.auto else (args.case, None)

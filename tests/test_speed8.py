@@ -1,0 +1,100 @@
+"""Issue 12, twelfth pass: numba's cached kernels loaded without its compiler's set-up
+(:mod:`facelift.kernel_cache`) run the same machine code, so give the same answers bit for bit; a kernel
+missing from the cache still compiles; the opt-out and an unknown numba leave numba alone."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+
+#: a fresh process: (install or not), then facelift kernels on an icosphere with a bow-tie and a crossing,
+#: a new kernel compiled after the loads; prints what it saw as one JSON line
+CHILD = r"""
+import hashlib, json, os, sys
+import numpy as np
+if sys.argv[1] == "1":
+    from facelift.kernel_cache import install
+    ok = install()
+else:
+    ok = False
+import numba
+from numba.core import base, caching
+refreshes = []
+_refresh = base.BaseContext.refresh
+def counted(self):
+    refreshes.append(1)
+    return _refresh(self)
+base.BaseContext.refresh = counted
+from facelift.geometry import topology as T
+from facelift.geometry.intersections import self_intersections
+import trimesh
+ico = trimesh.creation.icosphere(subdivisions=3)
+V = np.asarray(ico.vertices, dtype=np.float64)
+F = np.asarray(ico.faces, dtype=np.int64)
+V2 = np.vstack([V, V + [1.5, 0.2, 0.1]])      # two spheres overlapping: crossing faces
+F2 = np.vstack([F, F + len(V)])
+F3 = np.vstack([F, F + len(V)]); F3[F3 == len(V)] = 0  # a shared vertex: a bow-tie
+h = hashlib.sha1()
+for a in (T.corner_fans(F3), T.fans_per_vertex(F3, 2 * len(V)), self_intersections(V2, F2)):
+    h.update(np.ascontiguousarray(a).tobytes())
+refreshed = len(refreshes)  # the target context's refreshes during the loads
+@numba.njit  # not cached: compiled here, after the loads (the compiler refreshes the context itself)
+def fresh(x):
+    s = 0.0
+    for v in x:
+        s += v * v
+    return s
+val = fresh(np.arange(5.0))
+compile_refreshed = len(refreshes) - refreshed
+print(json.dumps({"installed": ok, "sha1": h.hexdigest(), "refreshed": refreshed, "fresh": val, "compile_refreshed": compile_refreshed,
+                  "patched": caching.Cache.load_overload.__module__ == "facelift.kernel_cache"}))
+"""
+
+
+def _child(flag: str, **env) -> dict:
+    e = {k: v for k, v in os.environ.items() if k != "FACELIFT_NUMBA_LOADS"}
+    e.update(PYTHONPATH=str(SRC), **env)
+    out = subprocess.run([sys.executable, "-c", CHILD, flag], env=e, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="module")
+def runs():
+    """numba's own loads (which also compiles and caches any kernel missing), then the fast loads."""
+    return _child("0"), _child("1")
+
+
+def test_fast_loads_give_the_same_answers_and_skip_the_refresh(runs):
+    plain, fast = runs
+    assert fast["installed"] and fast["patched"] and not plain["patched"]
+    assert fast["sha1"] == plain["sha1"]
+    assert fast["refreshed"] == 0  # the kernels came from the cache without the context's refresh
+    assert plain["refreshed"] >= 3  # (numba's own loads refresh, one each: the check above can fail)
+    assert fast["fresh"] == plain["fresh"] == 30.0  # a kernel not in the cache still compiles,
+    assert fast["compile_refreshed"] >= 1  # and its compiler refreshes the context as before
+
+
+def test_opt_out_leaves_numba_alone():
+    got = _child("1", FACELIFT_NUMBA_LOADS="numba")
+    assert not got["installed"] and not got["patched"] and got["refreshed"] >= 3
+
+
+def test_install_once_and_unknown_numba_left_alone(monkeypatch):
+    import numba
+
+    from facelift import kernel_cache
+
+    monkeypatch.setattr(kernel_cache, "_state", None)
+    monkeypatch.setattr(numba, "__version__", "0.99.0")
+    assert kernel_cache._patch() is False  # not the numba this was written against: nothing replaced
+    assert kernel_cache.install(environ={"FACELIFT_NUMBA_LOADS": "off"}) is False
+    assert kernel_cache.install() is False  # once per process: the first answer
+    assert not kernel_cache.installed()
