@@ -98,3 +98,28 @@ def test_install_once_and_unknown_numba_left_alone(monkeypatch):
     assert kernel_cache.install(environ={"FACELIFT_NUMBA_LOADS": "off"}) is False
     assert kernel_cache.install() is False  # once per process: the first answer
     assert not kernel_cache.installed()
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="no fork: nothing runs beside the run")
+def test_a_failing_child_fails_the_save_and_leaves_no_output(demo_result, tmp_path, monkeypatch):
+    """The rig's forked child fails, the parent runs its work again and meets the error itself: save_result
+    raises it (the command's exit code), and neither the output folder nor its staging folder is left."""
+    import facelift.background as bg
+    from facelift import api
+    from facelift.errors import SurgeryError
+
+    if bg.usable_cpus() < 2:
+        pytest.skip("one CPU: nothing is forked")
+    calls = []
+
+    def broken(res, tmp):
+        calls.append(os.getpid())  # (the child's call is in the child's memory: only the parent's is seen)
+        raise SurgeryError("the rig broke")
+
+    monkeypatch.setattr(api, "_rig_and_viewer", broken)
+    monkeypatch.setenv("FACELIFT_BACKGROUND", "1")
+    out = tmp_path / "out"
+    with pytest.raises(SurgeryError, match="the rig broke"):
+        api.save_result(demo_result, out)
+    assert calls == [os.getpid()]  # it was forked (the parent ran it once more, after the child's failure)
+    assert list(tmp_path.iterdir()) == []  # no output, no half-written staging folder
