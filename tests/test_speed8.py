@@ -44,6 +44,23 @@ F3 = np.vstack([F, F + len(V)]); F3[F3 == len(V)] = 0  # a shared vertex: a bow-
 h = hashlib.sha1()
 for a in (T.corner_fans(F3), T.fans_per_vertex(F3, 2 * len(V)), self_intersections(V2, F2)):
     h.update(np.ascontiguousarray(a).tobytes())
+from facelift.surgery import neighbours, silhouette
+rng = np.random.default_rng(5)
+uv = rng.uniform(0, 60, (40, 3)); z = rng.uniform(1, 2, 40); Ft = rng.integers(0, 40, (30, 3))
+bbox, inv, start, items = silhouette._face_grid(uv, z, Ft, 0.0, 0.0, 64, 48, 8)
+gw, gh = 8, 6  # the cells a face's pixel box covers, counted in numpy: start must be their running sum
+count = np.zeros(gw * gh + 1, np.int64)
+for f in np.flatnonzero(bbox[:, 0] <= bbox[:, 1]):
+    for gy in range(bbox[f, 2] // 8, bbox[f, 3] // 8 + 1):
+        count[gy * gw + bbox[f, 0] // 8 + 1:gy * gw + bbox[f, 1] // 8 + 2] += 1
+grid_ok = bool(np.array_equal(start, np.cumsum(count)) and len(items) == start[-1] and count.sum() > 0)
+P, A = rng.normal(size=(50, 3)), rng.normal(size=(80, 3))
+i, j = neighbours.radius_pairs(P, A, 0.7)
+want = [(a, b) for a in range(50) for b in range(80) if np.sum((P[a] - A[b]) ** 2) <= 0.7 * 0.7]
+pairs_ok = (sorted(zip(i.tolist(), j.tolist())) == want and len(want) > 0
+            and len(neighbours._fill_kernel.signatures) > 0)  # (the kernel's, not the k-d tree's)
+h.update(np.ascontiguousarray(start).tobytes()); h.update(np.ascontiguousarray(items).tobytes())
+arraymath = "numba.np.arraymath" in sys.modules  # numpy's reductions' lowering (and numba.np.linalg)
 refreshed = len(refreshes)  # the target context's refreshes during the loads
 @numba.njit  # not cached: compiled here, after the loads (the compiler refreshes the context itself)
 def fresh(x):
@@ -54,6 +71,7 @@ def fresh(x):
 val = fresh(np.arange(5.0))
 compile_refreshed = len(refreshes) - refreshed
 print(json.dumps({"installed": ok, "sha1": h.hexdigest(), "refreshed": refreshed, "fresh": val, "compile_refreshed": compile_refreshed,
+                  "grid_ok": grid_ok, "pairs_ok": pairs_ok, "arraymath": arraymath,
                   "patched": caching.Cache.load_overload.__module__ == "facelift.kernel_cache"}))
 """
 
@@ -80,6 +98,9 @@ def test_fast_loads_give_the_same_answers_and_skip_the_refresh(runs):
     assert plain["refreshed"] >= 3  # (numba's own loads refresh, one each: the check above can fail)
     assert fast["fresh"] == plain["fresh"] == 30.0  # a kernel not in the cache still compiles,
     assert fast["compile_refreshed"] >= 1  # and its compiler refreshes the context as before
+    assert fast["grid_ok"] and plain["grid_ok"]  # _face_grid's prefix sums are np.cumsum's
+    assert fast["pairs_ok"] and plain["pairs_ok"]  # _fill_kernel's pairs are the brute force's
+    assert not fast["arraymath"]  # the kernels of the demo's path load without numba.np.arraymath
 
 
 def test_opt_out_leaves_numba_alone():

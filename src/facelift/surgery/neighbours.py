@@ -162,7 +162,10 @@ def _fill_kernel(P, As, r, lo, cell, dims, start, items, cnt, J, X, out, rows): 
     sums = X.shape[0] > 0
     off = 0
     d = X.shape[1]
-    tmp = np.empty(max(cnt.max(), 1) if cnt.shape[0] else 1, np.int64)
+    most = 1  # max(cnt.max(), 1) as a loop: a kernel without numpy's reductions loads without numba.np.arraymath
+    for i in range(cnt.shape[0]):  # (and its linalg: 0.06-0.1 s of a run's CPU, issue 12)
+        most = max(most, cnt[i])
+    tmp = np.empty(most, np.int64)
     hist = np.empty(257, np.int64)
     for i in range(P.shape[0]):
         p0, p1, p2 = P[i, 0], P[i, 1], P[i, 2]

@@ -392,7 +392,11 @@ def _face_grid(uv, z, F, x0, y0, w, h, cell):  # pragma: no cover - compiled
         for gy in range(lo_y // cell, hi_y // cell + 1):
             for gx in range(lo_x // cell, hi_x // cell + 1):
                 count[gy * gw + gx + 1] += 1
-    start = np.cumsum(count)
+    start = np.empty_like(count)  # np.cumsum(count) as a loop: the same integers, and a kernel without numpy's
+    acc = 0  # reductions loads without numba.np.arraymath (and its linalg: 0.06-0.1 s of a run's CPU, issue 12)
+    for c in range(count.shape[0]):
+        acc += count[c]
+        start[c] = acc
     items = np.empty(start[-1], np.int32)
     fill = start[:-1].copy()
     for f in range(m):
