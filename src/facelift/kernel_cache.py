@@ -3,7 +3,8 @@
 facelift's kernels are ``@numba.njit(cache=True)``: after the first run each is machine code in numba's
 cache, and a run only loads it (:meth:`numba.core.caching.Cache.load_overload`).  numba 0.68 does two
 things there that a load does not need (measured on the demo's 22 kernels, ``benchmarks/results/speed.md``,
-twelfth pass: 0.31 s of CPU, medians of 5 fresh processes, against 0.15 s without them):
+twelfth pass, medians of 5 alternating fresh processes: 0.26 -> 0.13 s of CPU loaded alone, 0.30 -> 0.15 s
+inside a whole ``facelift run``):
 
 - it *refreshes the target context* first (``BaseContext.refresh``): imports numba's ~40 implementation
   modules (``numba.cpython.unicode``, ``numba.np.arraymath``, ...) and installs their ~250 typing and lowering
