@@ -55,7 +55,9 @@ def test_detect_write_keeps_clicks_and_a_backup(tmp_path, capsys):
     new = json.loads(case.read_text())
     assert new["points_2d"]["face_left_30"]["nose_tip"] == [400.0, 500.0]
     assert len(new["points_2d"]["face_left_30"]) > 20
-    assert {k: v for k, v in new.items() if k != "points_2d"} == {k: v for k, v in doc.items() if k != "points_2d"}
+    # every other field kept, and the detections' pixel sd added (tests/test_auto5.py)
+    assert {k: v for k, v in new.items() if k not in ("points_2d", "points_2d_sd_px")} == {
+        k: v for k, v in doc.items() if k != "points_2d"}
     assert main(["detect", str(case), "--write", "--overwrite"]) == 0
     uv = json.loads(case.read_text())["points_2d"]["face_left_30"]["nose_tip"]
     assert np.linalg.norm(np.subtract(uv, GT["projections"]["face_left_30"]["nose_tip"])) < 20

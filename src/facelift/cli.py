@@ -238,7 +238,7 @@ def _auto_case(args):
 
 
 def cmd_detect(args) -> int:
-    from facelift.detection.detect import detect_case, merge_points, write_points
+    from facelift.detection.detect import detect_case, merge_points, write_points, written_sd_px
     from facelift.io.case import load_case
 
     case = load_case(args.case, require_clicks=False)
@@ -255,7 +255,8 @@ def cmd_detect(args) -> int:
     if args.write:
         clicks = case.raw.get("points_2d", {})
         merged, written, kept = merge_points(clicks, det.points_2d, overwrite=args.overwrite)
-        path, backup = write_points(case.path, merged)
+        path, backup = write_points(case.path, merged, sd_px=written_sd_px(det, case.template.cp_names, clicks,
+                                                                        overwrite=args.overwrite))
         total = sum(len(p) for p in clicks.values())
         print(f"wrote {path} ({written} detections written, {total - kept} of them over your clicks; "
               f"{kept} of your {total} clicks kept{'' if args.overwrite or not kept else ' (--overwrite replaces them)'}"

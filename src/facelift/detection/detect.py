@@ -68,7 +68,7 @@ __all__ = ["PhotoDetection", "Detections", "detect_photo", "detect_case", "consi
            "SILHOUETTE_MAX_CONFIDENCE", "SILHOUETTE_MAX_PX", "AUTO_SILHOUETTE_CONFIDENCE",
            "silhouette_from_placement", "SILHOUETTE_PLACEMENT_MAX_PX", "ears_from_outline", "AUTO_EAR_OUTLINE",
            "profile_from_outline", "AUTO_PROFILE_OUTLINE", "AUTO_EAR_FOLLOW", "forehead_from_outline",
-           "AUTO_FOREHEAD_OUTLINE"]
+           "AUTO_FOREHEAD_OUTLINE", "kept_sd_px", "written_sd_px", "detected_sd_px"]
 
 #: confidence scale: an expected error of TAU face widths (about 8 px on a 400 px face) gives confidence 0.61
 TAU = 0.02
@@ -902,21 +902,65 @@ def merge_points(clicks: dict, detected: dict, *, overwrite: bool = False) -> tu
     return merged, added, total - replaced
 
 
-def write_points(case_path, points_2d: dict) -> tuple[Path, Path]:
+def write_points(case_path, points_2d: dict, *, sd_px: Mapping[str, Mapping[str, float]] | None = None
+                 ) -> tuple[Path, Path]:
     """Replace ``points_2d`` in the case file, atomically, keeping the previous file as ``<case>.bak``.
 
-    Every other field is kept as it was (key order included).  Returns ``(case, backup)``.
+    Every other field is kept as it was (key order included), but for ``points_2d_sd_px`` (camera -> {CP -> per-axis
+    pixel sd} of the detected points, what :func:`facelift.surgery.triangulate.place_cps` weighs them with, as
+    ``run --auto`` does: :func:`auto_case`): ``sd_px`` is added to it (the detections written now), and an entry
+    whose point is gone or was moved (a user's correction, the annotation page's save) is dropped, so a click never
+    keeps a detection's sd (:func:`kept_sd_px`).  Returns ``(case, backup)``.
     """
     from facelift.io.atomic import atomic_write_bytes, atomic_write_json
 
     path = Path(case_path)
     old = path.read_bytes()
     doc = json.loads(old)
+    sd = kept_sd_px(doc.get("points_2d") or {}, points_2d, doc.get("points_2d_sd_px"), sd_px)
     doc["points_2d"] = points_2d
+    if sd:
+        doc["points_2d_sd_px"] = sd
+    else:
+        doc.pop("points_2d_sd_px", None)
     backup = path.with_name(path.name + ".bak")
     atomic_write_bytes(backup, old)
     atomic_write_json(path, doc)
     return path, backup
+
+
+def kept_sd_px(old_points: Mapping, new_points: Mapping, old_sd, new_sd) -> dict:
+    """camera -> {CP -> sd}: the detections' pixel sd a case keeps when its ``points_2d`` go from ``old_points`` to
+    ``new_points``: ``new_sd`` (the detections written now), and of ``old_sd`` the entries whose point is still
+    there, at the same pixel (else it was moved or deleted: a click now, or nothing); non-numeric or non-positive
+    values are dropped.  Pure; the inputs are not changed."""
+    def num(x):
+        try:
+            x = float(x)
+        except (TypeError, ValueError):
+            return None
+        return x if np.isfinite(x) and x > 0 else None
+
+    out: dict = {}
+    for v, cps in (old_sd or {}).items() if isinstance(old_sd, Mapping) else ():
+        for cp, x in (cps or {}).items() if isinstance(cps, Mapping) else ():
+            a, b = (old_points.get(v) or {}).get(cp), (new_points.get(v) or {}).get(cp)
+            if num(x) is not None and a is not None and b is not None and np.allclose(
+                    np.asarray(a, float), np.asarray(b, float), rtol=0.0, atol=1e-9):
+                out.setdefault(v, {})[cp] = num(x)
+    for v, cps in (new_sd or {}).items():
+        for cp, x in cps.items():
+            if num(x) is not None and cp in (new_points.get(v) or {}):
+                out.setdefault(v, {})[cp] = num(x)
+    return {v: dict(sorted(c.items())) for v, c in sorted(out.items()) if c}
+
+
+def written_sd_px(det, names, clicks: Mapping, *, overwrite: bool = False) -> dict:
+    """camera -> {CP -> per-axis pixel sd} of the detections :func:`merge_points` writes over ``clicks`` (all with
+    ``overwrite``, else those the user did not click): :func:`detected_sd_px` of them, what ``detect --write`` keeps
+    in the case (``points_2d_sd_px``) so that a later ``run`` weighs them as ``run --auto`` does."""
+    written = {v: [cp for cp in p if overwrite or cp not in (clicks.get(v) or {})] for v, p in det.points_2d.items()}
+    return detected_sd_px(det, names, written)
 
 
 def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float = MAX_REPROJECTION_PX,
