@@ -41,6 +41,7 @@ change at a time:
   (``profile_outline=False``, :func:`facelift.detection.detect.profile_from_outline`);
   ``no-outline``: neither (``run --auto`` before both); ``no-follow``: the ear rule without the jaw angles and
   the neck's sides following the ear CPs (``ear_follow=False``, :func:`facelift.detection.ears.follow_ears`);
+  ``no-level``: without the throat at the visual hull's convex level (``auto_case(convex_level_cps=())``);
   ``no-forehead``: without the forehead CPs at the heights of the frontal outline (``forehead_outline=False``,
   :func:`facelift.detection.detect.forehead_from_outline`).
 * ``nose-tri``: the nose tip triangulated from all its proposals instead of
@@ -117,9 +118,12 @@ def mirror_plane(X: np.ndarray, names, source) -> tuple[np.ndarray, float]:
     return n, float(np.mean((L + R) / 2 @ n))
 
 
-def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray, auto_given: dict | None = None):
+def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray, auto_given: dict | None = None,
+                 auto_raw: dict | None = None):
     """The case of one variant: ``(case, given)`` with ``given`` the CPs put in ``points_3d`` (``auto_given``:
-    those ``run --auto`` gives, the profile CPs: kept unless the variant clicks them)."""
+    those ``run --auto`` gives, the profile CPs: kept unless the variant clicks them; ``auto_raw``: its
+    ``case.raw``, the detections' sd and the CPs it places at the convex level, kept but for ``clicked`` and
+    ``no-level``)."""
     from facelift.detection.detect import auto_case
     from facelift.detection.mapping import mirror_name
     from facelift.surgery.pipeline import triangulate_case
@@ -147,6 +151,8 @@ def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray, auto_
     elif kind == "drop":
         cps = [c for g in arg.split("+") for c in (GROUPS[g] if g in GROUPS else [g])]
         pts = {v: {c: u for c, u in p.items() if c not in cps} for v, p in pts.items()}
+    elif kind == "no-level":  # run --auto without the convex level for the throat (AUTO_CONVEX_LEVEL_CPS)
+        auto_raw = {k: v for k, v in (auto_raw or {}).items() if k != "one_view_convex_level"}
     elif kind in ("no-ears", "no-profile", "no-outline", "no-follow", "no-forehead"):
         off = {"no-ears": {"ear_outline": False}, "no-profile": {"profile_outline": False},
                "no-outline": {"ear_outline": False, "profile_outline": False},
@@ -201,7 +207,8 @@ def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray, auto_
         else:
             raise ValueError(f"variant '{var}': unknown")
     pts = {v: {c: u for c, u in p.items() if c not in given} for v, p in pts.items()}
-    return dataclasses.replace(case, points_2d=pts, points_3d=given), given
+    return dataclasses.replace(case, points_2d=pts, points_3d=given,
+                               **({"raw": auto_raw} if auto_raw is not None else {})), given
 
 
 def cp_errors(case, given: dict, X_true: np.ndarray) -> dict:
@@ -310,7 +317,7 @@ def main(argv=None) -> int:
         for var in variants:
             out = a.work / "out" / f"oracle_{seed:03d}_{var.replace(':', '_')}"
             try:
-                c2, given = variant_case(var, case, bare, auto_pts, X_true, auto_given)
+                c2, given = variant_case(var, case, bare, auto_pts, X_true, auto_given, dict(auto.raw))
                 cp3d.setdefault(var, {})[str(seed)] = cp_errors(c2, given, X_true)
                 r = b.run_case(c2, out, d / "ground_truth")
                 if var in ("clicked", "auto"):

@@ -78,3 +78,75 @@ def test_detect_write_then_run_reads_the_detections_sd(tmp_path, capsys):
     bare = triangulate_case(dataclasses.replace(loaded, raw={**loaded.raw, "points_2d_sd_px": {}}))
     np.testing.assert_array_equal(tri.X, bare.X)  # report-only: the positions are the same
     assert not np.allclose(tri.sigma_mm, bare.sigma_mm)
+
+
+def _demo_throat_one_view():
+    """The demo case with the throat clicked in one photograph only (as ``run --auto`` leaves it)."""
+    from facelift.io.case import load_case
+
+    case = load_case(DEMO)
+    pts = {v: dict(p) for v, p in case.points_2d.items()}
+    first = next(v for v in sorted(pts) if "throat" in pts[v])
+    for v in pts:
+        if v != first:
+            pts[v].pop("throat", None)
+    return dataclasses.replace(case, points_2d=pts)
+
+
+def test_level_cps_reads_the_auto_key_and_is_none_by_default():
+    from facelift.surgery import pipeline as pl
+
+    case = _demo_throat_one_view()
+    assert pl.CP_CONVEX_LEVEL is False and pl._level_cps(case) is None  # clicked runs: nothing changes
+    m = pl._level_cps(dataclasses.replace(case, raw={**case.raw, pl.ONE_VIEW_LEVEL_KEY: ["throat"]}))
+    assert m.dtype == bool and m.sum() == 1 and list(case.template.cp_names)[int(np.flatnonzero(m)[0])] == "throat"
+
+
+def test_throat_at_the_convex_level_moves_only_the_throat_onto_the_hulls_level():
+    import igl
+
+    from facelift.surgery import pipeline as pl
+    from facelift.surgery.triangulate import convex_level
+
+    case = _demo_throat_one_view()
+    base = pl.triangulate_case(case)
+    lev = pl.triangulate_case(dataclasses.replace(case, raw={**case.raw, pl.ONE_VIEW_LEVEL_KEY: ["throat"]}))
+    i = base.names.index("throat")
+    assert base.source[i] == lev.source[i] == "one_view_hull"
+    others = [k for k in range(len(base.names)) if k != i]
+    np.testing.assert_array_equal(lev.X[others], base.X[others])
+    # the throat stays on its ray (the same click) and now lies the anchors' convex level deep inside the hull
+    cam = case.cameras[next(v for v in case.points_2d if "throat" in case.points_2d[v])]
+    uv = np.asarray(next(p["throat"] for p in case.points_2d.values() if "throat" in p), float)
+    for X in (base.X[i], lev.X[i]):
+        assert np.linalg.norm(cam.project(X[None])[0] - uv) < 0.05
+    body = case.body
+    anchors = [k for k, s in enumerate(base.source) if s == "triangulated"]
+    S = igl.signed_distance(np.ascontiguousarray(base.X[anchors]), np.asarray(body.V, float),
+                            np.asarray(body.F, np.int64), sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)[0]
+    t = pl._tightness(case.template)[0][case.template.cp_vertex]
+    rows = [list(case.template.cp_names).index(base.names[k]) for k in anchors]
+    L, _ = convex_level(-S, t[rows], stat=pl.CP_CONVEX_STAT)
+    S_t = igl.signed_distance(np.ascontiguousarray(lev.X[[i]]), np.asarray(body.V, float), np.asarray(body.F, np.int64),
+                              sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)[0][0]
+    assert 0 < L < 0.01
+    assert abs(-S_t - L) < 2e-4, (-S_t, L)
+    assert np.linalg.norm(lev.X[i] - base.X[i]) > 2e-3  # 5.5 mm on the demo
+
+
+def test_auto_case_levels_the_throat_only_when_the_user_did_not_click_it():
+    from facelift.detection.detect import AUTO_CONVEX_LEVEL_CPS, auto_case
+    from facelift.io.case import load_case
+    from facelift.surgery.pipeline import ONE_VIEW_LEVEL_KEY
+
+    assert AUTO_CONVEX_LEVEL_CPS == ("throat",)
+    case = load_case(DEMO)
+    bare = dataclasses.replace(case, points_2d={})
+    auto, _ = auto_case(bare)
+    assert auto.raw[ONE_VIEW_LEVEL_KEY] == ["throat"]
+    v = next(iter(case.points_2d))
+    mine = dataclasses.replace(case, points_2d={v: {"throat": case.points_2d[v]["throat"]}})
+    auto2, _ = auto_case(mine)
+    assert ONE_VIEW_LEVEL_KEY not in auto2.raw  # the user's click is placed as clicks are
+    auto3, _ = auto_case(bare, convex_level_cps=())
+    assert ONE_VIEW_LEVEL_KEY not in auto3.raw

@@ -68,7 +68,7 @@ __all__ = ["PhotoDetection", "Detections", "detect_photo", "detect_case", "consi
            "SILHOUETTE_MAX_CONFIDENCE", "SILHOUETTE_MAX_PX", "AUTO_SILHOUETTE_CONFIDENCE",
            "silhouette_from_placement", "SILHOUETTE_PLACEMENT_MAX_PX", "ears_from_outline", "AUTO_EAR_OUTLINE",
            "profile_from_outline", "AUTO_PROFILE_OUTLINE", "AUTO_EAR_FOLLOW", "forehead_from_outline",
-           "AUTO_FOREHEAD_OUTLINE", "kept_sd_px", "written_sd_px", "detected_sd_px"]
+           "AUTO_FOREHEAD_OUTLINE", "AUTO_CONVEX_LEVEL_CPS", "kept_sd_px", "written_sd_px", "detected_sd_px"]
 
 #: confidence scale: an expected error of TAU face widths (about 8 px on a 400 px face) gives confidence 0.61
 TAU = 0.02
@@ -103,6 +103,12 @@ AUTO_EAR_FOLLOW = True
 #: ``run --auto``: the forehead CPs moved to the heights the frontal photograph's outline gives them
 #: (:func:`forehead_from_outline`)
 AUTO_FOREHEAD_OUTLINE = True
+#: ``run --auto``: the CPs (none the user clicked) placed from one photograph at the visual hull's convex level
+#: instead of the template's prediction (:func:`facelift.surgery.triangulate.place_cps`' ``level_cps``, through
+#: ``case.raw["one_view_convex_level"]``): the throat, which ``--auto`` always leaves to one photograph, lies on the
+#: neck section's convex hull (template tightness 0), and the template's prediction there extrapolates below every
+#: anchor along a ray that grazes the neck: 6-16 mm too deep on tuning seeds 1 and 2 (benchmarks/results/detect.md)
+AUTO_CONVEX_LEVEL_CPS = ("throat",)
 #: ``run --auto``: the nose tip, subnasale, lips and chin given at the depth along the frontal ray where it enters
 #: the other photographs' keyed persons (:func:`profile_from_outline`)
 AUTO_PROFILE_OUTLINE = True
@@ -971,7 +977,8 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
               silhouette_confidence: float = AUTO_SILHOUETTE_CONFIDENCE, silhouette_placement: float = 0.0,
               silhouette_cps=None, silhouette_max_px: float = SILHOUETTE_PLACEMENT_MAX_PX,
               ear_outline: bool = AUTO_EAR_OUTLINE, profile_outline: bool = AUTO_PROFILE_OUTLINE,
-              ear_follow: bool = AUTO_EAR_FOLLOW, forehead_outline: bool = AUTO_FOREHEAD_OUTLINE):
+              ear_follow: bool = AUTO_EAR_FOLLOW, forehead_outline: bool = AUTO_FOREHEAD_OUTLINE,
+              convex_level_cps: Sequence[str] = AUTO_CONVEX_LEVEL_CPS):
     """``case`` with its CPs detected (``facelift run --auto``): the user's clicks, plus every detection.
 
     A click the user made wins over a detection.  Returns ``(case, detections)``.
@@ -998,7 +1005,10 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     head's outline there (:func:`forehead_from_outline`, flagged ``forehead``).  ``profile_outline``: the
     nose tip, subnasale, lips and chin the user did not click are given (``points_3d``, their proposals dropped)
     at the depth along the frontal ray where it enters the other photographs' outlines
-    (:func:`profile_from_outline`, flagged ``profile``).
+    (:func:`profile_from_outline`, flagged ``profile``).  ``convex_level_cps``: those of these CPs the user clicked
+    nowhere, when placed from one photograph, are put on their ray at the visual hull's convex level
+    (``case.raw["one_view_convex_level"]``, :func:`facelift.surgery.pipeline.triangulate_case`), not at the
+    template's prediction (:data:`AUTO_CONVEX_LEVEL_CPS`; ``()``: none).
 
     Raises
     ------
@@ -1095,6 +1105,9 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
                                  for v, p in p2.items()}
     # the detections' per-axis pixel sd, from the landmark map's held-out median error (place_cps' sigma_mm)
     raw["points_2d_sd_px"] = detected_sd_px(det, T.cp_names, raw["points_2d_detected"])
+    level = [cp for cp in convex_level_cps if not any(cp in (p or {}) for p in case.points_2d.values())]
+    if level:
+        raw["one_view_convex_level"] = level
     return dataclasses.replace(case, points_2d=p2, points_3d=points_3d, raw=raw), det
 
 

@@ -388,13 +388,33 @@ def triangulate_case(case, *, predictor: str = "rbf"):
     if not names:  # every CP is in points_3d: nothing to place, possibly no clicks at all
         views = tuple(sorted(case.points_2d))
         return Triangulation((), views, np.zeros((0, 3)), np.zeros((0, len(views))), np.zeros(0), [])
+    level = _level_cps(case)
     return place_cps(case.cameras, case.points_2d, names, T.cp_positions(), case.body,
                      given=case.points_3d, template_names=T.cp_names, predictor=predictor,
                      depth_rule=CP_DEPTH_RULE, ray_fit=CP_RAY_FIT,
-                     template_tightness=_tightness(T)[0][T.cp_vertex] if CP_CONVEX_LEVEL else None,
-                     level_cps=_below_barycenter(T) if CP_CONVEX_LEVEL == "below" else None,
-                     convex_stat=CP_CONVEX_STAT, chin_profile=CP_CHIN_PROFILE,
+                     template_tightness=_tightness(T)[0][T.cp_vertex] if level is not None else None,
+                     level_cps=level, convex_stat=CP_CONVEX_STAT, chin_profile=CP_CHIN_PROFILE,
                      points_2d_sd_px=case.raw.get("points_2d_sd_px") if isinstance(case.raw, dict) else None)
+
+
+#: ``case.raw`` key: CP names whose one-view placement uses the convex level whatever :data:`CP_CONVEX_LEVEL` says
+#: (set in memory by ``run --auto``, :data:`facelift.detection.detect.AUTO_CONVEX_LEVEL_CPS`; not a case-file field)
+ONE_VIEW_LEVEL_KEY = "one_view_convex_level"
+
+
+def _level_cps(case) -> np.ndarray | None:
+    """(c,) bool or None: the template CPs :func:`triangulate_case` lets the convex level place
+    (:func:`facelift.surgery.triangulate.place_cps`' ``level_cps``): :data:`CP_CONVEX_LEVEL`'s, and those
+    ``case.raw[ONE_VIEW_LEVEL_KEY]`` names; None: none (the template's prediction bounded by the hull for all)."""
+    T = case.template
+    mask = None
+    if CP_CONVEX_LEVEL:
+        mask = _below_barycenter(T) if CP_CONVEX_LEVEL == "below" else np.ones(len(T.cp_names), bool)
+    extra = case.raw.get(ONE_VIEW_LEVEL_KEY) if isinstance(case.raw, dict) else None
+    if extra:
+        named = np.isin(np.asarray(T.cp_names, dtype=object), list(extra))
+        mask = named if mask is None else mask | named
+    return mask
 
 
 def _below_barycenter(T) -> np.ndarray:
