@@ -150,3 +150,25 @@ def test_auto_case_levels_the_throat_only_when_the_user_did_not_click_it():
     assert ONE_VIEW_LEVEL_KEY not in auto2.raw  # the user's click is placed as clicks are
     auto3, _ = auto_case(bare, convex_level_cps=())
     assert ONE_VIEW_LEVEL_KEY not in auto3.raw
+
+
+def test_convex_level_as_a_ceiling_bounds_the_depth_from_behind_within_the_first_passage():
+    import trimesh
+
+    from facelift.surgery.triangulate import _on_convex_level
+
+    box = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
+    box.apply_translation((0.0, 0.0, 1.0))
+    hull = SimpleNamespace(V=np.asarray(box.vertices, float), F=np.asarray(box.faces, np.int64))
+    n = 3
+    O, D = np.zeros((n, 3)), np.tile([0.0, 0.0, 1.0], (n, 1))
+    entry, exit_ = np.full(n, 0.95), np.full(n, 1.05)
+    A = np.eye(4, 3)
+    args = (O, D, entry, exit_, hull, A, A, np.full(4, 0.002), np.zeros(4), np.zeros(n))
+    lam = np.array([0.97, 0.951, 1.2])  # deeper than the level, shallower, beyond the first passage (a hand's)
+    sd = np.full(n, 0.004)
+    placed, _ = _on_convex_level(lam, sd, *args, stat="q3")
+    np.testing.assert_allclose(placed, 0.952, atol=2e-4)  # the level replaces every depth: 2 mm inside the box
+    ceil, s2 = _on_convex_level(lam, sd, *args, stat="q3", ceiling=True)
+    np.testing.assert_allclose(ceil[0], 0.952, atol=2e-4)
+    assert ceil[1] == lam[1] and ceil[2] == lam[2] and s2[1] == sd[1] and s2[2] == sd[2]

@@ -394,11 +394,14 @@ def triangulate_case(case, *, predictor: str = "rbf"):
                      depth_rule=CP_DEPTH_RULE, ray_fit=CP_RAY_FIT,
                      template_tightness=_tightness(T)[0][T.cp_vertex] if level is not None else None,
                      level_cps=level, convex_stat=CP_CONVEX_STAT, chin_profile=CP_CHIN_PROFILE,
+                     level_ceiling=not CP_CONVEX_LEVEL and level is not None,
                      points_2d_sd_px=case.raw.get("points_2d_sd_px") if isinstance(case.raw, dict) else None)
 
 
-#: ``case.raw`` key: CP names whose one-view placement uses the convex level whatever :data:`CP_CONVEX_LEVEL` says
-#: (set in memory by ``run --auto``, :data:`facelift.detection.detect.AUTO_CONVEX_LEVEL_CPS`; not a case-file field)
+#: ``case.raw`` key: CP names whose one-view depth the convex level bounds from behind (``place_cps(level_ceiling=True)``:
+#: no deeper than the level, unless the template puts it beyond the ray's first passage through the hull) while
+#: :data:`CP_CONVEX_LEVEL` is False (else they join its CPs); set in memory by ``run --auto``
+#: (:data:`facelift.detection.detect.AUTO_CONVEX_LEVEL_CPS`), not a case-file field
 ONE_VIEW_LEVEL_KEY = "one_view_convex_level"
 
 

@@ -1119,7 +1119,7 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
               ray_fit: bool = False, template_tightness: np.ndarray | None = None,
               level_cps: np.ndarray | None = None, convex_stat: str = "median",
               chin_profile: bool = False, points_2d_sd_px: Mapping[str, Mapping[str, float]] | None = None,
-              occluded_depth: float = OCCLUDED_DEPTH) -> Triangulation:
+              occluded_depth: float = OCCLUDED_DEPTH, level_ceiling: bool = False) -> Triangulation:
     """3D positions for the named CPs, whatever the number of photographs that show them.
 
     Paper III-A (triangulation), extended to CPs seen in fewer than two photographs.
@@ -1151,6 +1151,9 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     level_cps : (c_t,) bool or None, the template CPs that ``template_tightness`` may place so (default all;
         the pipeline: those below the template's barycenter, :data:`facelift.surgery.pipeline.CP_CONVEX_LEVEL`)
     convex_stat : the looseness :func:`convex_level` reads at the anchors: ``"median"`` or ``"q3"``
+    level_ceiling : with ``template_tightness``, the level only bounds those CPs' depth from behind (``min`` of
+        the placed depth and the level, where the placed depth is within the ray's first passage through the hull:
+        :func:`_on_convex_level`'s ``ceiling``); False (default): the level replaces it
     chin_profile : a ``chin_under`` clicked nowhere is read from the hull's profile between the ``chin`` and
         ``throat`` anchors (:func:`chin_under_from_profile`, moved in by the hull's looseness), not predicted by
         the template; off by default (the pipeline: :data:`facelift.surgery.pipeline.CP_CHIN_PROFILE`)
@@ -1264,7 +1267,7 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
         if template_tightness is not None and auto:
             tt = np.asarray(template_tightness, float)
             level = dict(stat=convex_stat, eligible=None if level_cps is None else
-                         np.asarray(level_cps, bool)[[row[n] for n in one]])
+                         np.asarray(level_cps, bool)[[row[n] for n in one]], ceiling=level_ceiling)
             args = (O, D, entry, exit_, hull, T_anchor, X_anchor, -np.asarray(S_a, float),
                     tt[[row[n] for n in anchor_names]], tt[[row[n] for n in one]])
             lam0 = lam
@@ -1366,9 +1369,13 @@ def convex_level(anchor_depths: np.ndarray, anchor_tightness: np.ndarray, *, sta
 
 
 def _on_convex_level(lam, sd, O, D, entry, exit_, hull, T_anchor, X_anchor, anchor_depths, t_anchor, t_one, *,
-                     stat="median", eligible=None):
+                     stat="median", eligible=None, ceiling=False):
     """:func:`place_cps`' one-view CPs on the template's section hull put at :func:`convex_level` along their ray
-    (:func:`level_depth`, its sd :func:`level_sigma`); the others' ``lam``, ``sd`` unchanged."""
+    (:func:`level_depth`, its sd :func:`level_sigma`); the others' ``lam``, ``sd`` unchanged.
+
+    ``ceiling``: the level only bounds the depth from behind, ``min(lam, level)``, and only where ``lam`` lies
+    within the ray's first passage through the hull (``lam <= exit``): a CP the template puts beyond it sits behind
+    something else the ray crossed first (a hand, :func:`occluded_warnings`), whose level it is not."""
     A = np.asarray(T_anchor, float)
     B = np.asarray(X_anchor, float)
     scale = float(np.sqrt(((B - B.mean(0)) ** 2).sum() / max(((A - A.mean(0)) ** 2).sum(), 1e-300))) if len(A) > 1 else 1.0
@@ -1384,6 +1391,8 @@ def _on_convex_level(lam, sd, O, D, entry, exit_, hull, T_anchor, X_anchor, anch
     s_at = level_sigma(prof, Lv, np.full(on.sum(), sL))
     lam, sd = np.array(lam, float), np.array(sd, float)
     good = np.isfinite(at)
+    if ceiling:
+        good &= (at < lam[on]) & (lam[on] <= np.asarray(exit_, float)[on])
     idx = np.flatnonzero(on)[good]
     lam[idx] = at[good]
     sd[idx] = np.where(np.isfinite(s_at[good]), s_at[good], sd[idx])
