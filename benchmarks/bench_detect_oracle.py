@@ -245,12 +245,15 @@ def area_errors(outdir: Path, case, gt_dir: Path, X_true: np.ndarray):
     return np.asarray(m["result_mm"], float), w / w.sum(), near
 
 
-def one_view_depths(case, auto_pts: dict, X_true: np.ndarray, auto_given: dict | None = None) -> dict:
-    """CP -> [(true, placed) depth behind the hull's entry along its ray, mm, camera] for the one-view CPs."""
+def one_view_depths(case, auto_pts: dict, X_true: np.ndarray, auto_given: dict | None = None,
+                    auto_raw: dict | None = None) -> dict:
+    """CP -> [(true, placed) depth behind the hull's entry along its ray, mm, camera] for the one-view CPs
+    (placed as ``run --auto`` places them: with its ``case.raw``, ``auto_raw``, when given)."""
     from facelift.surgery.pipeline import triangulate_case
 
     names = list(case.template.cp_names)
-    tri = triangulate_case(dataclasses.replace(case, points_2d=auto_pts, points_3d=dict(auto_given or {})))
+    tri = triangulate_case(dataclasses.replace(case, points_2d=auto_pts, points_3d=dict(auto_given or {}),
+                                               **({"raw": auto_raw} if auto_raw is not None else {})))
     one = [n for n, s in zip(tri.names, tri.source) if s == "one_view_hull"]
     O, D, V, entry = _rays(case, auto_pts, one)
     out = {}
@@ -307,7 +310,7 @@ def main(argv=None) -> int:
         auto, _ = auto_case(bare)
         auto_pts = {v: {cp: np.asarray(uv, float) for cp, uv in q.items()} for v, q in auto.points_2d.items()}
         auto_given = dict(auto.points_3d)
-        depths[str(seed)] = one_view_depths(case, auto_pts, X_true, auto_given)
+        depths[str(seed)] = one_view_depths(case, auto_pts, X_true, auto_given, dict(auto.raw))
         px[str(seed)] = {cp: float(np.mean([np.linalg.norm(p[cp] - np.asarray(gt["projections"][v][cp], float))
                                             for v, p in auto_pts.items() if cp in p]))
                          for cp in names if any(cp in p for p in auto_pts.values())}
