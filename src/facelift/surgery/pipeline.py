@@ -388,13 +388,36 @@ def triangulate_case(case, *, predictor: str = "rbf"):
     if not names:  # every CP is in points_3d: nothing to place, possibly no clicks at all
         views = tuple(sorted(case.points_2d))
         return Triangulation((), views, np.zeros((0, 3)), np.zeros((0, len(views))), np.zeros(0), [])
+    level = _level_cps(case)
     return place_cps(case.cameras, case.points_2d, names, T.cp_positions(), case.body,
                      given=case.points_3d, template_names=T.cp_names, predictor=predictor,
                      depth_rule=CP_DEPTH_RULE, ray_fit=CP_RAY_FIT,
-                     template_tightness=_tightness(T)[0][T.cp_vertex] if CP_CONVEX_LEVEL else None,
-                     level_cps=_below_barycenter(T) if CP_CONVEX_LEVEL == "below" else None,
-                     convex_stat=CP_CONVEX_STAT, chin_profile=CP_CHIN_PROFILE,
+                     template_tightness=_tightness(T)[0][T.cp_vertex] if level is not None else None,
+                     level_cps=level, convex_stat=CP_CONVEX_STAT, chin_profile=CP_CHIN_PROFILE,
+                     level_ceiling=not CP_CONVEX_LEVEL and level is not None,
                      points_2d_sd_px=case.raw.get("points_2d_sd_px") if isinstance(case.raw, dict) else None)
+
+
+#: ``case.raw`` key: CP names whose one-view depth the convex level bounds from behind (``place_cps(level_ceiling=True)``:
+#: no deeper than the level, unless the template puts it beyond the ray's first passage through the hull) while
+#: :data:`CP_CONVEX_LEVEL` is False (else they join its CPs); set in memory by ``run --auto``
+#: (:data:`facelift.detection.detect.AUTO_CONVEX_LEVEL_CPS`), not a case-file field
+ONE_VIEW_LEVEL_KEY = "one_view_convex_level"
+
+
+def _level_cps(case) -> np.ndarray | None:
+    """(c,) bool or None: the template CPs :func:`triangulate_case` lets the convex level place
+    (:func:`facelift.surgery.triangulate.place_cps`' ``level_cps``): :data:`CP_CONVEX_LEVEL`'s, and those
+    ``case.raw[ONE_VIEW_LEVEL_KEY]`` names; None: none (the template's prediction bounded by the hull for all)."""
+    T = case.template
+    mask = None
+    if CP_CONVEX_LEVEL:
+        mask = _below_barycenter(T) if CP_CONVEX_LEVEL == "below" else np.ones(len(T.cp_names), bool)
+    extra = case.raw.get(ONE_VIEW_LEVEL_KEY) if isinstance(case.raw, dict) else None
+    if extra:
+        named = np.isin(np.asarray(T.cp_names, dtype=object), list(extra))
+        mask = named if mask is None else mask | named
+    return mask
 
 
 def _below_barycenter(T) -> np.ndarray:
@@ -1076,6 +1099,15 @@ HULL_LOOSENESS_DEFAULT = True
 #: temples of t102 got worse (1.25 -> 1.30 mm); bands of 3 / 7 cm for the body: 0.852 / 3.05, 0.814 / 2.87
 LOOSENESS_OPTIONS = {"looseness_band": 0.05, "looseness_body": 0.05, "looseness_below": "up"}
 
+#: :func:`_with_looseness`: the band's prior (the reading plus half the template's concavity) fused with the pyramids'
+#: depth, half each, from 25 mm below the barycenter, fading out over 12 mm of excess
+#: (:func:`facelift.surgery.deform.fused_move`), unless ``deform_options`` give any of these keys or
+#: ``looseness_two_sided``.  Chosen on t101-t104, own synth captures and an independent generator's (plain and
+#: trial), confirmed once on evaluation (``benchmarks/results/neck7.md``): neck 2.03 -> 1.88 mm, median mean / p95
+#: 0.759 / 2.97 -> 0.744 / 2.76 mm
+LOOSENESS_FUSE_OPTIONS = {"looseness_fuse": 0.5, "looseness_concave": 0.5, "looseness_two_sided_max": 0.012,
+                          "looseness_two_sided_drop": 0.025}
+
 #: :func:`_hull_looseness`: how far beyond the CPs' box (metres) the hull's outline is read, and the cell (metres)
 #: the readings are averaged in; :data:`LOOSENESS_OPTIONS`' ramp below the barycenter (metres)
 LOOSENESS_PAD = 0.05
@@ -1197,11 +1229,19 @@ def _shore_evidence(body, work, looseness):
     return S, -np.asarray(d, dtype=np.float64)
 
 
-def _with_looseness(case, cp, placed: _Placed, deform_options, read_photo):
-    """``(deform_options, report block)``: :data:`LOOSENESS_OPTIONS` under the caller's, with the readings of
-    :func:`_hull_looseness` as ``"looseness"`` (``"looseness_below": "up"`` made the person's up)."""
+def _with_looseness(case, cp, placed: _Placed, deform_options, read_photo, tri=None):
+    """``(deform_options, report block)``: :data:`LOOSENESS_OPTIONS` (and :data:`LOOSENESS_FUSE_OPTIONS` unless the
+    caller gives any band key) under the caller's, with the readings of
+    :func:`_hull_looseness` as ``"looseness"`` (``"looseness_below": "up"`` made the person's up; with
+    ``"looseness_measured_radius"`` > 0, the CPs ``tri`` triangulated as ``"looseness_measured"``)."""
     A, L, views = _hull_looseness(case, cp, read_photo)
-    o = {**LOOSENESS_OPTIONS, **(deform_options or {}), "looseness": (A, L)}
+    given = deform_options or {}
+    band = {} if any(k in given for k in (*LOOSENESS_FUSE_OPTIONS, "looseness_two_sided")) else LOOSENESS_FUSE_OPTIONS
+    o = {**LOOSENESS_OPTIONS, **band, **given, "looseness": (A, L)}
+    if (o.get("looseness_measured_radius") or 0) > 0 and o.get("looseness_measured") is None and tri is not None:
+        names = list(case.template.cp_names)
+        o["looseness_measured"] = np.reshape(cp[[names.index(n) for n, s in zip(tri.names, tri.source)
+                                                 if s == "triangulated"]], (-1, 3))
     if isinstance(o.get("looseness_below"), str):
         o["looseness_below"] = (np.asarray(placed.up, dtype=np.float64), LOOSENESS_RAMP)
     rep = {"enabled": True, "readings": int(len(L)),
@@ -1952,7 +1992,8 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     if (deform == "pyramids_hull" and sil_on
             and (deform_options or {}).get("looseness", "photos" if HULL_LOOSENESS_DEFAULT else None) == "photos"):
         with timer.stage("looseness"):  # the hull's looseness on its outline in the photographs
-            deform_options, loose_report = _with_looseness(case, cp, placed, deform_options, _photo_reader(photos))
+            deform_options, loose_report = _with_looseness(case, cp, placed, deform_options, _photo_reader(photos),
+                                                             tri=tri)
     elif isinstance((deform_options or {}).get("looseness"), str):  # "photos" without the photo stages: nothing read
         deform_options = {**deform_options, "looseness": None}
         loose_report["why"] = "the hull's looseness is read in the photographs with the default deformer and the silhouette fit"
