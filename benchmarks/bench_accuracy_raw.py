@@ -124,7 +124,7 @@ METHODS = {
                               {"deform_options": {"outward_release_band": 0.5}}),
     "pyramids_hull_concave": ("the looseness band's depth plus the template's depth inside its section's convex hull "
                               "(deform.pyramids_hull_warp's looseness_concave 1; neck5.md)",
-                              {"deform_options": {"looseness_concave": 1.0}}),
+                              {"deform_options": {"looseness_concave": 1.0, "looseness_fuse": 0.0}}),
     "pyramids_hull_two": ("the looseness band held at its depth from both sides: mask points deeper than it moved out "
                           "to it (deform.pyramids_hull_warp's looseness_two_sided 1; neck6.md)",
                           {"deform_options": {"looseness_two_sided": 1.0}}),
@@ -150,7 +150,7 @@ METHODS = {
                                                 "looseness_two_sided_max": 0.012, "looseness_two_sided_drop": 0.025}}),
     "pyramids_hull_fuse5_nc": ("pyramids_hull_fuse5 without the concavity: the prior is the reading (neck7.md)",
                                {"deform_options": {"looseness_fuse": 0.5, "looseness_two_sided_max": 0.012,
-                                                   "looseness_two_sided_drop": 0.025}}),
+                                                   "looseness_two_sided_drop": 0.025, "looseness_concave": 0.0}}),
     "pyramids_hull_fuse5_c05": ("pyramids_hull_fuse5 with half the template's concavity in the prior "
                                 "(looseness_concave 0.5; neck7.md)",
                                 {"deform_options": {"looseness_fuse": 0.5, "looseness_concave": 0.5,

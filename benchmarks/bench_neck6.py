@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 #: key -> ``deform_options`` (deform.pyramids_hull_warp's keywords over the pipeline's)
 VARIANTS = {
     "main": None,
-    "conc": {"looseness_concave": 1.0},
+    "conc": {"looseness_concave": 1.0, "looseness_fuse": 0.0},
     "two": {"looseness_two_sided": 1.0},
     "two_conc": {"looseness_two_sided": 1.0, "looseness_concave": 1.0},
     "tc12": {"looseness_two_sided": 1.0, "looseness_concave": 1.0, "looseness_two_sided_max": 0.012},

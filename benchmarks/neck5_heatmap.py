@@ -25,7 +25,8 @@ def main(argv=None) -> int:
     return compare(args.capture, args.out,
                    [("main: the band at the reading", run_with),
                     (f"looseness_concave {args.concave:g}: plus the section's concavity",
-                     lambda c: run_with(c, deform_options={"looseness_concave": args.concave}))],
+                     lambda c: run_with(c, deform_options={"looseness_concave": args.concave,
+                                                                           "looseness_fuse": 0.0}))],
                    max_mm=args.max_mm, what="the neck from the side", script="neck5_heatmap.py")
 
 if __name__ == "__main__":

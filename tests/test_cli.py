@@ -114,7 +114,8 @@ def test_wrong_click_warning_on_the_terminal(capsys, tmp_path):
     p = write_mini_case(tmp_path / "w", mutate=m)
     rc, out, err = run_cli(capsys, "validate", str(p))
     assert rc == 0 and "1 component" in out
-    assert "facelift: warning: case.json: points_2d: CP 'nose_tip'" in err and "a wrong click or detection?" in err
+    assert "facelift: warning: case.json: points_2d: CP 'nose_tip'" in err  # the face tells which of two views
+    assert "click in view 'face_left' dropped" in err and "a wrong click or detection in 'face_left'?" in err
 
 
 @pytest.mark.slow

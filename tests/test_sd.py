@@ -84,7 +84,7 @@ def test_a_one_view_cp_behind_a_hand_is_warned_of():
     tri = place_cps(cams, pts, names, T, both, predictor="similarity")
     clean = place_cps(cams, pts, names, T, head, predictor="similarity")
     def warned(t):
-        return {w.split("'")[1]: w for w in t.warnings if "behind the visual hull" in w}
+        return {w.split("'")[1]: w for w in t.warnings if "behind the visual hull" in w or "enters it again" in w}
 
     before = warned(clean)  # CPs clicked on the ball's far side: their rays cross the ball first
     assert "cp22" not in before

@@ -284,10 +284,13 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         Instead of ``looseness_two_sided``: the band's depth fused with the pyramids' own, weight ``k``.  The
         inward clamp holds the band at least at the reading ``L`` (the hull contains the person: a bound), and
         ``L + looseness_concave s t`` (the prior) is not a bound but one estimate of the skin's depth, the
-        pyramids' depth ``d`` (from the CPs) the other; :func:`fused_move` moves each band point to ``(1 - k w)
-        d + k w (L + c s t)`` (``w`` the band's weight, ``looseness_two_sided_drop`` and ``_max`` as for the
-        two-sided band).  With equal error variances (neck7.md: 1.6-1.9 mm RMS for both on two generators'
-        captures) the inverse-variance fusion is ``k = 0.5``.  0 (default): off
+        pyramids' depth ``d`` (from the CPs) the other; :func:`fused_move` moves each band point about to ``(1 -
+        k w) d + k w (L' + c s t)`` (``w`` the band's weight times the ``looseness_two_sided_drop`` ramp and the
+        ``_max`` fade, as for the two-sided band; ``L'`` and the concavity term tapered by the band weight, the
+        concavity by the level normal and :data:`CONCAVE_MAX`).  The form is an inverse-variance fusion of two
+        estimates; ``k = 0.5`` and ``c = 0.5`` were chosen on a grid (k 0.3 / 0.5 / 1, c 0 / 0.5 / 1) over 19
+        choosing captures of two generators (neck7.md), not derived: the strip's measured depth RMS barely
+        moved (1.66 -> 1.61 mm on ours), so the two estimates' errors are correlated.  0 (default): off
     outward_release_band : float in [0, 1]
         The outward pull's border hold released where the looseness band's weight ``S(1 - g /
         looseness_band) B(p)`` (below) exceeds this at the border (0: held everywhere, the default; e.g. 0.5:
@@ -376,9 +379,9 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
             spare = measured_spare(P, looseness_measured, looseness_measured_radius)
         if looseness_concave > 0 and tightness is not None:  # the section's concavity under its convex hull
             t = _spread_ratio(bases, bases_new) * np.asarray(tightness, float)[near]
-            if spare is not None:
-                t = t * spare[near]
             t = t * (1.0 - _smoothstep(t / CONCAVE_MAX - 1.0))  # deeper: another part spans the section (the chin)
+            if spare is not None:  # (after the fade: sparing never brings back concavity the fade removed)
+                t = t * spare[near]
             if looseness_below is not None:  # only where the horizontal sections carve it: the hull's normal level
                 t = t * (1.0 - np.clip(N[near] @ up, -1.0, 1.0) ** 2) ** CONCAVE_LEVEL_POWER
             if looseness_fuse > 0:  # the concavity enters the prior only, not the bound
@@ -759,9 +762,10 @@ def fused_move(depth, N, target, weight, *, max_excess: float | None = None):
     for ``e > 0`` (deeper than the target: the throat, under the chin, fade out) and 1 otherwise.
 
     ``depth`` (n,) the points' depths (metres, > 0 inside), ``N`` (n, 3) the hull's outward unit normals at their
-    closest points, ``target`` (n,) the prior's depth, ``weight`` (n,) in [0, 1]: the prior's share ``k`` of an
-    inverse-variance fusion of two estimates of the skin's depth, ``(1 - k) depth + k target`` (Gauss; a
-    Kalman update with gain ``k``), :func:`pyramids_hull_warp`'s ``looseness_fuse``.
+    closest points, ``target`` (n,) the prior's depth, ``weight`` (n,) in [0, 1]: the prior's share ``k`` of a
+    fusion of two estimates of the skin's depth in the form of an inverse-variance one, ``(1 - k) depth + k
+    target`` (a Kalman update with gain ``k``; the gain chosen on captures, :func:`pyramids_hull_warp`'s
+    ``looseness_fuse``).
     """
     m = TWO_SIDED_MAX if max_excess is None else float(max_excess)
     depth = np.asarray(depth, float)

@@ -1104,7 +1104,9 @@ LOOSENESS_OPTIONS = {"looseness_band": 0.05, "looseness_body": 0.05, "looseness_
 #: (:func:`facelift.surgery.deform.fused_move`), unless ``deform_options`` give any of these keys or
 #: ``looseness_two_sided``.  Chosen on t101-t104, own synth captures and an independent generator's (plain and
 #: trial), confirmed once on evaluation (``benchmarks/results/neck7.md``): neck 2.03 -> 1.88 mm, median mean / p95
-#: 0.759 / 2.97 -> 0.744 / 2.76 mm
+#: 0.759 / 2.97 -> 0.744 / 2.76 mm.  Both sets are our own generator's; on the independent generator's nine
+#: choosing captures the face mean went 0.787 -> 0.775 and the neck stayed level (1.392 -> 1.389; its six plain
+#: captures 1.59 -> 1.62).  A caller's keys replace these one by one (:func:`_fuse_defaults`)
 LOOSENESS_FUSE_OPTIONS = {"looseness_fuse": 0.5, "looseness_concave": 0.5, "looseness_two_sided_max": 0.012,
                           "looseness_two_sided_drop": 0.025}
 
@@ -1229,6 +1231,15 @@ def _shore_evidence(body, work, looseness):
     return S, -np.asarray(d, dtype=np.float64)
 
 
+def _fuse_defaults(given) -> dict:
+    """:data:`LOOSENESS_FUSE_OPTIONS` under a caller's ``deform_options``, key by key (``{"looseness_fuse": 0.3}``: the
+    default with k = 0.3), none when the caller turns the fusion off (``looseness_fuse`` 0: the band at the reading,
+    session 10's default) or takes its alternative (``looseness_two_sided`` > 0, with its own parameters)."""
+    if (given.get("looseness_two_sided") or 0) > 0 or ("looseness_fuse" in given and not given["looseness_fuse"]):
+        return {}
+    return LOOSENESS_FUSE_OPTIONS
+
+
 def _with_looseness(case, cp, placed: _Placed, deform_options, read_photo, tri=None):
     """``(deform_options, report block)``: :data:`LOOSENESS_OPTIONS` (and :data:`LOOSENESS_FUSE_OPTIONS` unless the
     caller gives any band key) under the caller's, with the readings of
@@ -1236,8 +1247,9 @@ def _with_looseness(case, cp, placed: _Placed, deform_options, read_photo, tri=N
     ``"looseness_measured_radius"`` > 0, the CPs ``tri`` triangulated as ``"looseness_measured"``)."""
     A, L, views = _hull_looseness(case, cp, read_photo)
     given = deform_options or {}
-    band = {} if any(k in given for k in (*LOOSENESS_FUSE_OPTIONS, "looseness_two_sided")) else LOOSENESS_FUSE_OPTIONS
-    o = {**LOOSENESS_OPTIONS, **band, **given, "looseness": (A, L)}
+    o = {**LOOSENESS_OPTIONS, **_fuse_defaults(given), **given, "looseness": (A, L)}
+    if (o.get("looseness_fuse") or 0) > 0 and (o.get("looseness_two_sided") or 0) > 0:  # (before the photo stages)
+        raise ValueError("deform_options: looseness_fuse and looseness_two_sided are alternatives: give one")
     if (o.get("looseness_measured_radius") or 0) > 0 and o.get("looseness_measured") is None and tri is not None:
         names = list(case.template.cp_names)
         o["looseness_measured"] = np.reshape(cp[[names.index(n) for n, s in zip(tri.names, tri.source)

@@ -620,6 +620,33 @@ def hull_intervals(hits: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return entry, exit_
 
 
+def inside_on_ray(lam: np.ndarray, hits: Sequence[np.ndarray], standoff: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(lam, gap)``: depths along rays moved out of the gaps between the hull's passages, and where they were.
+
+    A ray can leave the visual hull and enter it again (under the chin: through the chin, out, into the neck);
+    the person lies inside the hull, so a CP placed in such a gap (the template's depth there: trial 14's c87,
+    a chin_under 13 mm off between the chin's exit and the neck's entry) is certainly wrong.  It goes to the
+    nearer passage: ``standoff`` inside the re-entry, or behind the exit by as much (at most halfway into that
+    passage).  ``gap`` (r,) bool: the rays whose CP was in a gap.  Rays with fewer than four crossings have no
+    gap."""
+    lam = np.array(lam, float)
+    gap = np.zeros(len(lam), bool)
+    for i, h in enumerate(hits):
+        if len(h) < 4 or not np.isfinite(lam[i]):
+            continue
+        h = np.asarray(h, float)[: len(h) // 2 * 2].reshape(-1, 2)  # (passage, [in, out])
+        inside = (h[:, 0] <= lam[i]) & (lam[i] <= h[:, 1])
+        if inside.any() or lam[i] < h[0, 0] or lam[i] > h[-1, 1]:
+            continue
+        k = int(np.searchsorted(h[:, 0], lam[i]))  # the passage after the gap; k - 1 the one before
+        so = float(standoff[i]) if np.isfinite(standoff[i]) else 0.0
+        back = h[k - 1, 1] - min(so, 0.5 * (h[k - 1, 1] - h[k - 1, 0]))
+        fwd = h[k, 0] + min(so, 0.5 * (h[k, 1] - h[k, 0]))
+        lam[i] = fwd if fwd - lam[i] <= lam[i] - back else back
+        gap[i] = True
+    return lam, gap
+
+
 # Gaussian RBF width for the residual field, as a fraction of the RMS radius of
 # the template CPs (0.03 m on the 40-CP makehuman template), and its ridge.
 _RBF_WIDTH = 0.45
@@ -1285,9 +1312,15 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
         tri = triangulate_cps(cameras, points_2d, multi, warn_px=warn_px, min_angle_deg=min_angle_deg,
                               prior={n: prior[n] for n in tri.ambiguous if n in prior})
         prior = _face_prior(template_cps, row, given, tri, predictor)
-    suspects = prior_click_suspects(tri, prior, cameras, points_2d, warn_px=warn_px) if SET_ASIDE_SUSPECTS else []
-    if suspects:  # a two-view CP whose wrong click the face singles out: placed from its other click alone
-        points_2d = {v: {n: p for n, p in pv.items() if not any(s["cp"] == n and s["view"] == v for s in suspects)}
+    set_aside = []
+    for _ in range(SET_ASIDE_ROUNDS if SET_ASIDE_SUSPECTS else 0):
+        # a two-view CP whose wrong click the face singles out: placed from its other click alone, one per round
+        suspects = prior_click_suspects(tri, prior, cameras, points_2d, warn_px=warn_px)
+        if not suspects:
+            break
+        pick = _likeliest_suspect(suspects, tri, template_cps, row, given, predictor, cameras, points_2d)
+        set_aside.append(pick)
+        points_2d = {v: ({n: p for n, p in pv.items() if n != pick["cp"]} if v == pick["view"] else pv)
                      for v, pv in points_2d.items()}
         counts = {n: sum(n in points_2d[v] for v in views) for n in names}
         multi = [n for n in names if counts[n] >= 2]
@@ -1298,7 +1331,9 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
             raise TriangulationError(_shortfall_message(short, one, none))
         tri = triangulate_cps(cameras, points_2d, multi, warn_px=warn_px, min_angle_deg=min_angle_deg,
                               prior={n: prior[n] for n in tri.ambiguous if n in prior} or None)
-        tri.warnings.extend(_suspect_warning(s) for s in suspects)
+        prior = _face_prior(template_cps, row, given, tri, predictor)
+    if set_aside:
+        tri.warnings.extend(_suspect_warning(s) for s in set_aside)
     noise = click_noise_px(tri)
     noise = CLICK_SD_PX_DEFAULT if not np.isfinite(noise) else noise
     sig_tri = _triangulated_sigma_mm(tri, cameras, click_sd_px(tri.names, tri.views, points_2d_sd_px, noise))
@@ -1322,7 +1357,8 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
         Xp = predict(template_cps[[row[n] for n in one]])
         lam_pred = np.einsum("ij,ij->i", Xp - O, D)
         sigma = np.sqrt(np.mean((loo @ D.T) ** 2, axis=0)) if len(loo) else np.full(len(one), np.nan)
-        entry, exit_ = hull_intervals(ray_mesh_hits(O, D, hull.V, hull.F))
+        hits = ray_mesh_hits(O, D, hull.V, hull.F)
+        entry, exit_ = hull_intervals(hits)
         # the anchors' depths (the hull's looseness), the rays' entry normals and the unclicked CPs' closest
         # points: one signed-distance query of the hull (its tree built once, not three times)
         hit = np.isfinite(entry)
@@ -1354,6 +1390,7 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
             lam0 = lam
             lam, sd_one = _on_convex_level(lam0, sd_one, *args, **level)
             _, trust_one = _on_convex_level(lam0, trust_one, *args, **level)
+        lam, in_gap = inside_on_ray(lam, hits, standoff)  # never between two of the hull's passages
         X_one = O + lam[:, None] * D
         # across the ray: the click's or detection's pixel sd at the CP's depth (two axes), with the depth's sd
         cams = [cameras[views[j]] for j in J]
@@ -1363,8 +1400,17 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
         sd_one = np.sqrt(sd_one ** 2 + 2.0 * lateral_sd(s_px, z, f) ** 2)
         if auto and len(S_a):
             deep = occluded_depth * max(float(np.max(np.maximum(-np.asarray(S_a, float), 0.0))), 0.0)
-            warnings += occluded_warnings(one, [views[j] for j in J], lam - entry,
-                                          limit=max(deep, OCCLUDED_MIN_M))
+            beyond = np.isfinite(exit_) & (lam > exit_)  # past the first passage: a concavity, not an occluder
+            for i in np.flatnonzero(beyond):
+                warnings.append(f"CP '{one[i]}': its ray in view '{views[J[i]]}' leaves the visual hull "
+                                f"{1e3 * (exit_[i] - entry[i]):.0f} mm after entering it and enters it again "
+                                f"(something in front of the face there, a hand or a prop, or a fold such as under "
+                                f"the chin); placed in the next passage, {1e3 * (lam[i] - entry[i]):.0f} mm behind "
+                                f"the first surface (the template's depth{', moved out of the gap' if in_gap[i] else ''}"
+                                f"): click '{one[i]}' in a second photograph that sees it to fix its depth")
+            front = ~beyond
+            warnings += occluded_warnings([n for n, f in zip(one, front) if f], [views[j] for j, f in zip(J, front) if f],
+                                          (lam - entry)[front], limit=max(deep, OCCLUDED_MIN_M))
         for i in np.flatnonzero(~np.isfinite(entry)):
             warnings.append(f"CP '{one[i]}': its ray in view '{views[J[i]]}' misses the visual hull "
                             f"(a wrong click or detection, or the body and the cameras disagree); placed at the predicted depth")
@@ -1433,6 +1479,8 @@ def _face_prior(template_cps, row, given, tri: Triangulation, predictor: str) ->
 #: :func:`place_cps`: a two-view CP's click that :func:`prior_click_suspects` names is set aside (the CP placed from its
 #: other click, as if clicked once); False: kept (the warning alone)
 SET_ASIDE_SUSPECTS = True
+#: at most this many clicks set aside so per case (one per round, the priors refitted between)
+SET_ASIDE_ROUNDS = 3
 
 #: :func:`prior_click_suspects`: a triangulated CP this far (mm) and this many times the median CP from where the
 #: rest of the face puts it, one of whose clicks lies this many times farther from there than its others
@@ -1493,6 +1541,34 @@ def prior_click_suspects(tri: Triangulation, prior: Mapping[str, np.ndarray], ca
                         "median_mm": med, "px": float(off[a]), "other_px": float(off[b]),
                         "why": "reprojection" if reproj else "epipolar"})
     return out
+
+
+def _likeliest_suspect(suspects: list[dict], tri: Triangulation, template_cps, row, given, predictor, cameras,
+                       points_2d) -> dict:
+    """The one of :func:`prior_click_suspects`' clicks whose setting aside leaves the face most consistent.
+
+    A wrong CP bends the template fitted to it near itself, so its neighbours' priors move too and their right
+    clicks can be named as well (a lip 17 mm off named the chin's click, 26 mm).  Each suspect is tried: its CP
+    moved to the point of its other click's ray nearest its prior, the priors refitted, and the CPs' squared
+    distances from them (each capped at 30 mm) summed; the suspect with the smallest sum goes first.
+    """
+    if len(suspects) == 1:
+        return suspects[0]
+    prior = _face_prior(template_cps, row, given, tri, predictor)
+    best, best_score = suspects[0], np.inf
+    for sus in suspects:
+        i = tri.names.index(sus["cp"])
+        O, D, _ = click_rays(cameras, {sus["other"]: points_2d[sus["other"]]}, [sus["cp"]], (sus["other"],))
+        lam = max(float((prior[sus["cp"]] - O[0]) @ D[0]), 0.0)
+        X = tri.X.copy()
+        X[i] = O[0] + lam * D[0]
+        moved = Triangulation(tri.names, tri.views, X, tri.errors, tri.angle_deg)
+        P = _face_prior(template_cps, row, given, moved, predictor)
+        d = np.array([np.linalg.norm(X[k] - P[n]) for k, n in enumerate(tri.names) if n in P])
+        score = float(np.sum(np.minimum(d, 0.03) ** 2))
+        if score < best_score:
+            best, best_score = sus, score
+    return best
 
 
 def _suspect_warning(s: dict) -> str:
