@@ -138,5 +138,5 @@ def test_a_one_view_cp_never_lies_between_two_passages_of_the_hull():
             np.array([0.10, 0.12, 0.15, 0.20])]
     lam, gap = tr.inside_on_ray(np.array([0.13, 0.14, 0.13, 0.16]), hits, np.full(4, 0.003))
     assert np.allclose(lam, [0.117, 0.153, 0.13, 0.16]) and gap.tolist() == [True, True, False, False]
-    lam, gap = tr.inside_on_ray(np.array([0.14]), hits[:1], np.array([0.05]))  # the stand-off capped at half
+    lam, gap = tr.inside_on_ray(np.array([0.145]), hits[:1], np.array([0.05]))  # the stand-off capped at half
     assert np.isclose(lam[0], 0.175) and gap[0]
