@@ -39,6 +39,9 @@ def test_off_or_the_alternative_take_none_of_them(options, given):
     assert not any(k in o for k in pl.LOOSENESS_FUSE_OPTIONS if k not in given)
 
 
-def test_both_alternatives_are_refused_before_any_work(options):
+def test_both_alternatives_are_refused_before_any_work(options, monkeypatch):
+    def read(*a):
+        raise AssertionError("the photographs were read")
+    monkeypatch.setattr(pl, "_hull_looseness", read)
     with pytest.raises(ValueError, match="alternatives"):
         options({"looseness_fuse": 0.5, "looseness_two_sided": 1.0})

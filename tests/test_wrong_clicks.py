@@ -83,26 +83,49 @@ def test_an_outer_wrong_click_is_still_the_one_dropped(face):
     assert np.linalg.norm(tri.X[i] - X[names.index("eye_outer_r")]) < 1e-3
 
 
-@pytest.mark.parametrize("du,dv", [(40.0, 0.0), (0.0, 40.0)])
-def test_two_views_set_the_wrong_click_aside(face, du, dv):
+def test_two_views_set_a_wrong_click_aside_when_the_clicks_disagree(face):
+    """Across the epipolar line the reprojection error proves one of the two clicks wrong; the face says which."""
     names, T, X, hull = face
     cams = _cams(X.mean(0), (-30, 30))
     left = "cam0_-30"
     cp = "lip_upper"  # its wrong position bends the template's fit at the lower lip and the chin too: not named
-    tri = _place(face, cams, _clicks(cams, names, X, moved=(left, cp, du, dv)))
+    pts = _clicks(cams, names, X, moved=(left, cp, 0.0, 40.0))
+    tri = _place(face, cams, pts)
     i = tri.names.index(cp)
     w = [x for x in tri.warnings if "dropped" in x]
-    assert len(w) == 1 and w[0].startswith(f"CP '{cp}': click in view '{left}' dropped") and "clicked once" in w[0]
+    assert len(w) == 1 and w[0].startswith(f"CP '{cp}': click in view '{left}' dropped") and "alone" in w[0]
     assert tri.source[i] == "one_view_hull" and np.isnan(tri.errors[i, tri.views.index(left)])
     old = tr.SET_ASIDE_SUSPECTS
     try:
         tr.SET_ASIDE_SUSPECTS = False
-        kept = _place(face, cams, _clicks(cams, names, X, moved=(left, cp, du, dv)))
+        kept = _place(face, cams, pts)
     finally:
         tr.SET_ASIDE_SUSPECTS = old
     e_new = np.linalg.norm(tri.X[i] - X[names.index(cp)])
     e_old = np.linalg.norm(kept.X[kept.names.index(cp)] - X[names.index(cp)])
     assert e_old > 0.007 and e_new < 0.4 * e_old, (e_old, e_new)  # the wrong click kept: 8-17 mm off
+
+
+def test_two_views_only_hint_at_a_click_wrong_along_the_epipolar_line(face):
+    """No reprojection error: the template's prediction alone cannot prove the click wrong (on an uneven rig its own
+    error looks the same), so the CP stays triangulated; the hint (off by default) names both clicks."""
+    names, T, X, hull = face
+    cams = _cams(X.mean(0), (-30, 30))
+    left, cp = "cam0_-30", "lip_upper"
+    pts = _clicks(cams, names, X, moved=(left, cp, 40.0, 0.0))
+    tri = _place(face, cams, pts)
+    i = tri.names.index(cp)
+    assert tri.source[i] == "triangulated" and not [x for x in tri.warnings if "dropped" in x]
+    assert not [x for x in tri.warnings if x.startswith(f"CP '{cp}'")]  # off by default (EPIPOLAR_HINTS)
+    old = tr.EPIPOLAR_HINTS
+    try:
+        tr.EPIPOLAR_HINTS = True
+        hinted = _place(face, cams, pts)
+    finally:
+        tr.EPIPOLAR_HINTS = old
+    w = [x for x in hinted.warnings if x.startswith("CP '")and "epipolar" in x]
+    assert len(w) == 1 and w[0].startswith(f"CP '{cp}'") and f"'{left}'" in w[0] and "'cam1_+30'" in w[0]
+    assert np.allclose(hinted.X, tri.X)  # a hint moves nothing
 
 
 def test_right_clicks_are_left_alone(face):
@@ -135,8 +158,8 @@ def test_suspects_need_the_face_to_single_one_out(face):
 def test_a_one_view_cp_never_lies_between_two_passages_of_the_hull():
     """Trial 14's c87: through the chin, out, into the neck; the template's depth fell in the gap (13 mm off)."""
     hits = [np.array([0.10, 0.12, 0.15, 0.20]), np.array([0.10, 0.12, 0.15, 0.20]), np.array([0.10, 0.12]),
-            np.array([0.10, 0.12, 0.15, 0.20])]
-    lam, gap = tr.inside_on_ray(np.array([0.13, 0.14, 0.13, 0.16]), hits, np.full(4, 0.003))
-    assert np.allclose(lam, [0.117, 0.153, 0.13, 0.16]) and gap.tolist() == [True, True, False, False]
+            np.array([0.10, 0.12, 0.15, 0.20]), np.array([0.10, 0.12, 0.15])]
+    lam, gap = tr.inside_on_ray(np.array([0.13, 0.14, 0.13, 0.16, 0.13]), hits, np.full(5, 0.003))
+    assert np.allclose(lam, [0.153, 0.153, 0.13, 0.16, 0.13]) and gap.tolist() == [True, True, False, False, False]
     lam, gap = tr.inside_on_ray(np.array([0.145]), hits[:1], np.array([0.05]))  # the stand-off capped at half
     assert np.isclose(lam[0], 0.175) and gap[0]

@@ -1245,11 +1245,11 @@ def _with_looseness(case, cp, placed: _Placed, deform_options, read_photo, tri=N
     caller gives any band key) under the caller's, with the readings of
     :func:`_hull_looseness` as ``"looseness"`` (``"looseness_below": "up"`` made the person's up; with
     ``"looseness_measured_radius"`` > 0, the CPs ``tri`` triangulated as ``"looseness_measured"``)."""
-    A, L, views = _hull_looseness(case, cp, read_photo)
     given = deform_options or {}
-    o = {**LOOSENESS_OPTIONS, **_fuse_defaults(given), **given, "looseness": (A, L)}
-    if (o.get("looseness_fuse") or 0) > 0 and (o.get("looseness_two_sided") or 0) > 0:  # (before the photo stages)
+    if (given.get("looseness_fuse") or 0) > 0 and (given.get("looseness_two_sided") or 0) > 0:  # before the reading
         raise ValueError("deform_options: looseness_fuse and looseness_two_sided are alternatives: give one")
+    A, L, views = _hull_looseness(case, cp, read_photo)
+    o = {**LOOSENESS_OPTIONS, **_fuse_defaults(given), **given, "looseness": (A, L)}
     if (o.get("looseness_measured_radius") or 0) > 0 and o.get("looseness_measured") is None and tri is not None:
         names = list(case.template.cp_names)
         o["looseness_measured"] = np.reshape(cp[[names.index(n) for n, s in zip(tri.names, tri.source)

@@ -626,23 +626,23 @@ def inside_on_ray(lam: np.ndarray, hits: Sequence[np.ndarray], standoff: np.ndar
     A ray can leave the visual hull and enter it again (under the chin: through the chin, out, into the neck);
     the person lies inside the hull, so a CP placed in such a gap (the template's depth there: trial 14's c87,
     a chin_under 13 mm off between the chin's exit and the neck's entry) is certainly wrong.  It goes to the
-    nearer passage: ``standoff`` inside the re-entry, or behind the exit by as much (at most halfway into that
-    passage).  ``gap`` (r,) bool: the rays whose CP was in a gap.  Rays with fewer than four crossings have no
+    next passage, ``standoff`` inside its entry (at most halfway into it): the CP is seen, so it lies where the
+    ray meets the person, and beyond the gap is where the template put it (review: never back to the previous
+    passage's exit, which would need the flesh behind it no thicker than the stand-off).  ``gap`` (r,) bool: the
+    rays whose CP was in a gap.  Rays with fewer than four crossings, or an odd number (a tangent hit), have no
     gap."""
     lam = np.array(lam, float)
     gap = np.zeros(len(lam), bool)
     for i, h in enumerate(hits):
-        if len(h) < 4 or not np.isfinite(lam[i]):
+        if len(h) < 4 or len(h) % 2 or not np.isfinite(lam[i]):  # (an odd count: a tangent hit, no sure pairing)
             continue
-        h = np.asarray(h, float)[: len(h) // 2 * 2].reshape(-1, 2)  # (passage, [in, out])
+        h = np.asarray(h, float).reshape(-1, 2)  # (passage, [in, out])
         inside = (h[:, 0] <= lam[i]) & (lam[i] <= h[:, 1])
         if inside.any() or lam[i] < h[0, 0] or lam[i] > h[-1, 1]:
             continue
         k = int(np.searchsorted(h[:, 0], lam[i]))  # the passage after the gap; k - 1 the one before
         so = float(standoff[i]) if np.isfinite(standoff[i]) else 0.0
-        back = h[k - 1, 1] - min(so, 0.5 * (h[k - 1, 1] - h[k - 1, 0]))
-        fwd = h[k, 0] + min(so, 0.5 * (h[k, 1] - h[k, 0]))
-        lam[i] = fwd if fwd - lam[i] <= lam[i] - back else back
+        lam[i] = h[k, 0] + min(so, 0.5 * (h[k, 1] - h[k, 0]))
         gap[i] = True
     return lam, gap
 
@@ -1312,28 +1312,37 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
         tri = triangulate_cps(cameras, points_2d, multi, warn_px=warn_px, min_angle_deg=min_angle_deg,
                               prior={n: prior[n] for n in tri.ambiguous if n in prior})
         prior = _face_prior(template_cps, row, given, tri, predictor)
-    set_aside = []
+    set_aside, hints = [], []
     for _ in range(SET_ASIDE_ROUNDS if SET_ASIDE_SUSPECTS else 0):
-        # a two-view CP whose wrong click the face singles out: placed from its other click alone, one per round
+        # a two-view CP whose clicks disagree (the reprojection error proves one wrong) and whose wrong click the
+        # face singles out: placed from its other click alone, one per round.  A suspect the clicks do not prove
+        # wrong ("epipolar": the prior alone says so) is only hinted at: on uneven rigs (a front and a 45-degree
+        # view) the template's own 10-14 mm error at the jaw or a mouth corner looks the same (review of session 11)
         suspects = prior_click_suspects(tri, prior, cameras, points_2d, warn_px=warn_px)
-        if not suspects:
+        epi = [x for x in suspects if x["why"] == "epipolar" and x["cp"] not in {h["cp"] for h in hints}]
+        if epi and EPIPOLAR_HINTS:  # the likeliest only: a wrong CP bends the fit at its neighbours too
+            hints.append(_likeliest_suspect(epi, tri, template_cps, row, given, predictor, cameras, points_2d))
+        proven = [x for x in suspects if x["why"] == "reprojection"]
+        if not proven:
             break
-        pick = _likeliest_suspect(suspects, tri, template_cps, row, given, predictor, cameras, points_2d)
+        pick = _likeliest_suspect(proven, tri, template_cps, row, given, predictor, cameras, points_2d)
+        # the CP keeps its other click only (a click dropped earlier as an outlier must not come back)
+        cand = {v: ({n: p for n, p in pv.items() if n != pick["cp"]} if v != pick["other"] else pv)
+                for v, pv in points_2d.items()}
+        counts_c = {n: sum(n in cand[v] for v in views) for n in names}
+        anchored = np.array([n in given or (n in counts_c and counts_c[n] >= 2) for n in template_names])
+        if placement_shortfall(template_cps, anchored) is not None:  # too few anchors without it: a warning only
+            hints.append({**pick, "why": "kept"})
+            break
         set_aside.append(pick)
-        points_2d = {v: ({n: p for n, p in pv.items() if n != pick["cp"]} if v == pick["view"] else pv)
-                     for v, pv in points_2d.items()}
-        counts = {n: sum(n in points_2d[v] for v in views) for n in names}
+        points_2d, counts = cand, counts_c
         multi = [n for n in names if counts[n] >= 2]
         one = [n for n in names if counts[n] == 1]
-        anchored = np.array([n in given or (n in counts and counts[n] >= 2) for n in template_names])
-        short = placement_shortfall(template_cps, anchored)
-        if short is not None:
-            raise TriangulationError(_shortfall_message(short, one, none))
         tri = triangulate_cps(cameras, points_2d, multi, warn_px=warn_px, min_angle_deg=min_angle_deg,
                               prior={n: prior[n] for n in tri.ambiguous if n in prior} or None)
         prior = _face_prior(template_cps, row, given, tri, predictor)
-    if set_aside:
-        tri.warnings.extend(_suspect_warning(s) for s in set_aside)
+    tri.warnings.extend(_suspect_warning(x) for x in set_aside)
+    tri.warnings.extend(_hint_warning(x) for x in hints if x["cp"] not in {y["cp"] for y in set_aside})
     noise = click_noise_px(tri)
     noise = CLICK_SD_PX_DEFAULT if not np.isfinite(noise) else noise
     sig_tri = _triangulated_sigma_mm(tri, cameras, click_sd_px(tri.names, tri.views, points_2d_sd_px, noise))
@@ -1400,7 +1409,9 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
         sd_one = np.sqrt(sd_one ** 2 + 2.0 * lateral_sd(s_px, z, f) ** 2)
         if auto and len(S_a):
             deep = occluded_depth * max(float(np.max(np.maximum(-np.asarray(S_a, float), 0.0))), 0.0)
-            beyond = np.isfinite(exit_) & (lam > exit_)  # past the first passage: a concavity, not an occluder
+            limit = max(deep, OCCLUDED_MIN_M)
+            # past the first passage and moved out of a gap, or as deep as an occluder's limit: said as a passage
+            beyond = np.isfinite(exit_) & (lam > exit_) & (in_gap | (lam - entry > limit))
             for i in np.flatnonzero(beyond):
                 warnings.append(f"CP '{one[i]}': its ray in view '{views[J[i]]}' leaves the visual hull "
                                 f"{1e3 * (exit_[i] - entry[i]):.0f} mm after entering it and enters it again "
@@ -1410,7 +1421,7 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
                                 f"): click '{one[i]}' in a second photograph that sees it to fix its depth")
             front = ~beyond
             warnings += occluded_warnings([n for n, f in zip(one, front) if f], [views[j] for j, f in zip(J, front) if f],
-                                          (lam - entry)[front], limit=max(deep, OCCLUDED_MIN_M))
+                                          (lam - entry)[front], limit=limit)
         for i in np.flatnonzero(~np.isfinite(entry)):
             warnings.append(f"CP '{one[i]}': its ray in view '{views[J[i]]}' misses the visual hull "
                             f"(a wrong click or detection, or the body and the cameras disagree); placed at the predicted depth")
@@ -1481,6 +1492,12 @@ def _face_prior(template_cps, row, given, tri: Triangulation, predictor: str) ->
 SET_ASIDE_SUSPECTS = True
 #: at most this many clicks set aside so per case (one per round, the priors refitted between)
 SET_ASIDE_ROUNDS = 3
+#: :func:`place_cps`: a two-view CP the face alone singles out (``why`` "epipolar": no reprojection error) is warned
+#: of.  Off: on uneven rigs (a front and a 40-50 degree view, 1 px clicks as made) the template's own error at the
+#: jaw, the chin, a mouth corner (10-14 mm, 3-4.7 times the median CP) looks the same as a 40 px click along the
+#: epipolar line (trial 14's c85w nose tip: 17 mm, 4.3 times), and 4 of 10 such captures were warned of falsely
+#: (review of session 11, /tmp/review11b); with two views that error stays undetected
+EPIPOLAR_HINTS = False
 
 #: :func:`prior_click_suspects`: a triangulated CP this far (mm) and this many times the median CP from where the
 #: rest of the face puts it, one of whose clicks lies this many times farther from there than its others
@@ -1572,14 +1589,23 @@ def _likeliest_suspect(suspects: list[dict], tri: Triangulation, template_cps, r
 
 
 def _suspect_warning(s: dict) -> str:
-    """The warning of a click :func:`prior_click_suspects` named (and :func:`place_cps` set aside)."""
-    why = ("the two clicks' reprojection error says one of them is wrong, and" if s["why"] == "reprojection" else
-           f"two views agree with any click along their epipolar line, so no reprojection error shows it; the CP "
-           f"triangulated {s['mm']:.0f} mm from where the other CPs put it on the template's face (the median CP "
-           f"{s['median_mm']:.0f} mm), and")
-    return (f"CP '{s['cp']}': click in view '{s['view']}' dropped: {why} it is {s['px']:.0f} px from there, the click "
-            f"in '{s['other']}' {s['other_px']:.0f} px; placed on its ray in '{s['other']}' as a CP clicked once: a "
-            f"wrong click or detection in '{s['view']}'?")
+    """The warning of a click :func:`place_cps` set aside (:func:`prior_click_suspects`, ``why`` "reprojection")."""
+    return (f"CP '{s['cp']}': click in view '{s['view']}' dropped: the two clicks' reprojection error says one of them "
+            f"is wrong, and it is {s['px']:.0f} px from where the other CPs put the CP on the template's face, the "
+            f"click in '{s['other']}' {s['other_px']:.0f} px; placed on its ray in '{s['other']}' from that click "
+            f"alone: a wrong click or detection in '{s['view']}'?")
+
+
+def _hint_warning(s: dict) -> str:
+    """The warning of a two-view CP the face alone singles out (kept as triangulated)."""
+    if s["why"] == "kept":
+        return (f"CP '{s['cp']}': its clicks in '{s['view']}' and '{s['other']}' disagree; the one in '{s['view']}' "
+                f"is {s['px']:.0f} px from where the other CPs put the CP (the other {s['other_px']:.0f} px), but "
+                f"without it too few CPs are left to place the mask: kept; check it")
+    return (f"CP '{s['cp']}': {s['mm']:.0f} mm from where the other CPs put it on the template's face (the median "
+            f"CP {s['median_mm']:.0f} mm); two photographs agree with any click along their epipolar line, so no "
+            f"reprojection error can show a wrong one: check its clicks in '{s['view']}' ({s['px']:.0f} px from the "
+            f"face's prediction) and '{s['other']}' ({s['other_px']:.0f} px), or a face unlike the template there")
 
 
 #: :func:`place_cps` with ``template_tightness``: a CP whose template depth inside its section's convex hull is below
