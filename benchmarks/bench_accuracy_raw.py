@@ -85,6 +85,11 @@ METHODS = {
                       "(surgery.stereo: patch NCC along the normals) + the one-view CPs' depths re-read from a "
                       "first pass of the photo stages (pipeline._reread_depths) + the band along the seam below the face held as deep "
                       "inside the hull as its looseness read on its outline in the photographs (pipeline._with_looseness)", {}),
+    "pyramids_hull_thin0": ("default with the stereo's thin tissue (lids, lips, nose wings) not held "
+                            "(stereo.refine_mask(thin=0); benchmarks/results/eyelid.md)", {"stereo_options": {"thin": 0.0}}),
+    "pyramids_hull_lids": ("default with the lids (within 12 mm of the eye CPs) not held as thin tissue by the stereo "
+                           "(stereo_options free_lids, pipeline.lid_vertices; benchmarks/results/eyelid.md)",
+                           {"stereo_options": {"free_lids": 0.012}}),
     "pyramids_hull_rim": ("default + one-view CPs on another photograph's occluding contour moved along their ray "
                           "onto its silhouette (stereo.place_on_rims, moves <= 3 mm)",
                           {"cp_depth": True, "cp_depth_options": {"max_move": 0.003}}),
@@ -270,7 +275,8 @@ def run_one(d: Path, methods, *, dump: Path | None = None) -> dict:
     case = load_case(d / "case.json")
     gt = load_ground_truth(d, case)
     T = case.template
-    truth = json.loads((d / "ground_truth" / "cps.json").read_text())["points"]
+    truth = json.loads((d / "ground_truth" / "cps.json").read_text())
+    truth = truth.get("points", truth)  # another generator's flat {name: xyz} (trial 14)
     X_true = np.array([truth[n] for n in T.cp_names]) * case.scale
     P, near, Nt = face_samples(case, gt, normals=True)
     groups = [_base(n) for n in T.cp_names]

@@ -325,3 +325,37 @@ def test_swapped_photographs_are_left_out_of_both_photo_stages(tmp_path):
     # the stereo stage leaves them out too and matches the two right photographs
     assert set(res.report["stereo"]["photos_used"]) == {"face_left_60", "face_right_60"}
     assert "disagree" not in res.report["stereo"] and res.report["stereo"]["vertices_moved"] > 0 and res.ok
+
+
+def test_thin_free_lets_the_photographs_move_a_thin_sheet_the_hold_keeps():
+    """A sheet with another 4 mm behind it (facing away) is thin tissue: held, it stays; freed (``thin_free``,
+    the pipeline's ``free_lids``) it moves onto the photographed plane as a lone sheet does (2 mm apart the
+    sheets would be touching ones, :func:`facelift.surgery.silhouette.contact_vertices`, held regardless)."""
+    V0, F0 = _grid()
+    V = np.vstack([V0, V0 - [0, 0, 0.004]])
+    F = np.vstack([F0, F0[:, ::-1] + len(V0)])
+    cp = np.array([np.argmin(np.linalg.norm(V0 - [0.006, -0.006, 0], axis=1))])
+    inner = np.zeros(len(V), bool)
+    inner[:len(V0)] = (np.max(np.abs(V0[:, :2]), axis=1) <= 0.008) & (np.linalg.norm(V0 - V0[cp], axis=1) > 0.006)
+    views = _views((-30, 30))
+    held, _ = S.refine_mask(V, F, cp, views, border_margin=0.004, thin=0.006)
+    assert np.all(held[inner] == 0)
+    free = np.zeros(len(V), bool)
+    free[:len(V0)] = True
+    D, _ = S.refine_mask(V, F, cp, views, border_margin=0.004, thin=0.006, thin_free=free)
+    assert np.all(np.abs(D[inner, 2] - PLANE_Z) < 1e-4)
+    with pytest.raises(ValueError, match="thin_free"):
+        S.refine_mask(V, F, cp, views, thin_free=free[:-1])
+
+
+def test_lid_vertices_are_those_near_the_eye_cps_only():
+    from facelift.surgery.pipeline import LID_CPS, lid_vertices
+    from facelift.surgery.template import load_template
+
+    T = load_template("makehuman")
+    X = T.cp_positions()
+    near = lid_vertices(T, X, X, radius=0.005)
+    names = [n[:-2] if n[-2:] in ("_l", "_r") else n for n in T.cp_names]
+    assert near.tolist() == [n in LID_CPS for n in names]  # the eye CPs themselves, no other CP within 5 mm
+    assert sum(near) == 8
+    assert not lid_vertices(T, X, X, radius=0.0).any()

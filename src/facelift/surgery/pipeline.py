@@ -913,6 +913,30 @@ def _prefetch_photos(case, pool) -> dict:
             if cam.image is not None and cam.name not in masks}
 
 
+#: the CPs round the eye openings whose neighbourhood ``stereo_options={"free_lids": radius}`` frees from the
+#: stereo's thin-tissue hold (:func:`lid_vertices`)
+LID_CPS = ("eyelid_upper", "eyelid_lower", "eye_inner", "eye_outer")
+
+
+def lid_vertices(T, V, cp_xyz, *, radius: float) -> np.ndarray:
+    """(n,) bool: the vertices ``V`` (n, 3) within ``radius`` (metres) of a CP of :data:`LID_CPS` at ``cp_xyz`` (c, 3).
+
+    The stereo stage (:func:`facelift.surgery.stereo.refine_mask`) holds thin tissue (lids, lips, nose wings)
+    so that a front sheet cannot pass through the one behind it.  On faces whose upper lid hangs lower than
+    the template's (older or heavier subjects, MakeHuman's ``eye-eyefold-down``: trial 14), no CP places the
+    lid's front edge and the held lid stays 2-4.5 mm behind the truth (``benchmarks/results/eyelid.md``);
+    these are the vertices the option ``free_lids`` lets the photographs move.  Not in the paper.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    pick = [i for i, n in enumerate(T.cp_names) if n in LID_CPS or (n[-2:] in ("_l", "_r") and n[:-2] in LID_CPS)]
+    out = np.zeros(len(V), bool)
+    if not pick or radius <= 0 or len(V) == 0:
+        return out
+    C = np.asarray(cp_xyz, dtype=np.float64)[pick]
+    d2 = ((V[:, None, :] - C[None]) ** 2).sum(-1).min(axis=1)
+    return d2 <= radius * radius
+
+
 def _mask_indexing(T, placed: _Placed, release=()):
     """The mask's template vertices ``t_used``, its faces in their numbering and its CPs' (those the mask holds).
 
@@ -1081,8 +1105,12 @@ def _stereo(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *
     if b_keep is None:
         _, b_keep = cut_mod.body_cut(ref.V, ref.F, ref.head1, B_dst, bases_dst)
     cams = [c for n, c in case.cameras.items() if n not in set(exclude)]
+    options = dict(options or {})
+    lids = options.pop("free_lids", None)
+    if lids:
+        options["thin_free"] = lid_vertices(T, TV_new[t_used], TV_new[T.cp_vertex], radius=float(lids))
     D, rep = stereo_mod.fit_stereo(cams, TV_new[t_used], local, cpv, ref.V, ref.F[b_keep],
-                                   warn=warnings.warn, read_photo=read_photo, **(options or {}))
+                                   warn=warnings.warn, read_photo=read_photo, **options)
     return _moved(TV_new, t_used, D), (t_used, D), {"enabled": True, **rep, "seconds": round(time.perf_counter() - t0, 4)}
 
 

@@ -479,7 +479,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
                 border_margin: float = 0.012, cp_radius: float = 0.003, consistency: float = 0.0008,
                 thin: float = 0.003, min_agreement: float = 0.4, band_margin: float | None = None,
                 band_min_ncc: float = 0.85, confidence: str = "score", smooth_length: float = 0.0,
-                smooth_noise: float | None = None, smooth_floor: float = 0.05):
+                smooth_noise: float | None = None, smooth_floor: float = 0.05, thin_free=None):
     """The mask moved along its normals to where the photographs agree (module docstring, steps 1-3).
 
     Parameters
@@ -502,6 +502,8 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     cp_radius : moves fade to nothing at the CPs over this distance (metres)
     consistency : a move farther than this (or 3 MADs) from its neighbours' median is an outlier (metres)
     thin : tissue thinner than this is held (:func:`thin_vertices`: lids, lips, nose wings; metres, 0: none)
+    thin_free : optional (n,) bool, vertices never held as thin tissue (the pipeline's ``free_lids``: the upper
+        lids, whose front edge the template cannot place, ``benchmarks/results/eyelid.md``); default none
     min_agreement : if the first search matches fewer than this share of the vertices it tries (50 or more),
         the photographs disagree (swapped images, a wrong calibration): nothing moves, ``stats["disagree"]``
     confidence : the weight of a match in the spread: ``"score"`` (its NCC above ``min_ncc``) or
@@ -530,7 +532,13 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     border = _border(F, n)
     cp = np.zeros(n, bool)
     cp[np.asarray(cp_vertex, dtype=np.int64)] = True
-    sheets = sil.contact_vertices(V, F) | thin_vertices(V, F, thickness=thin)
+    thin_held = thin_vertices(V, F, thickness=thin)
+    if thin_free is not None:
+        thin_free = np.asarray(thin_free, dtype=bool)
+        if thin_free.shape != (n,):
+            raise ValueError(f"thin_free: shape {thin_free.shape}, expected ({n},)")
+        thin_held &= ~thin_free
+    sheets = sil.contact_vertices(V, F) | thin_held
     held = border | cp | sheets
     d_border = _distance_to(V, border)
     d_cp = _distance_to(V, cp)
