@@ -87,8 +87,11 @@ METHODS = {
                       "inside the hull as its looseness read on its outline in the photographs (pipeline._with_looseness)", {}),
     "pyramids_hull_thin0": ("default with the stereo's thin tissue (lids, lips, nose wings) not held "
                             "(stereo.refine_mask(thin=0); benchmarks/results/eyelid.md)", {"stereo_options": {"thin": 0.0}}),
-    "pyramids_hull_lids": ("default with the lids (within 12 mm of the eye CPs) not held as thin tissue by the stereo "
-                           "(stereo_options free_lids, pipeline.lid_vertices; benchmarks/results/eyelid.md)",
+    "pyramids_hull_heldlids": ("session 11's default before the lids were freed: every lid held as thin tissue by the "
+                               "stereo (stereo_options free_lids 0; benchmarks/results/eyelid.md)",
+                               {"stereo_options": {"free_lids": 0.0}}),
+    "pyramids_hull_lids": ("the lids (within 12 mm of the eye CPs) not held as thin tissue by the stereo (the default since "
+                           "session 11: stereo_options free_lids, pipeline.lid_vertices; benchmarks/results/eyelid.md)",
                            {"stereo_options": {"free_lids": 0.012}}),
     "pyramids_hull_rim": ("default + one-view CPs on another photograph's occluding contour moved along their ray "
                           "onto its silhouette (stereo.place_on_rims, moves <= 3 mm)",

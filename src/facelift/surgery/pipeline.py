@@ -916,6 +916,13 @@ def _prefetch_photos(case, pool) -> dict:
 #: the CPs round the eye openings whose neighbourhood ``stereo_options={"free_lids": radius}`` frees from the
 #: stereo's thin-tissue hold (:func:`lid_vertices`)
 LID_CPS = ("eyelid_upper", "eyelid_lower", "eye_inner", "eye_outer")
+#: the default ``stereo_options["free_lids"]`` (metres; 0 or None: every lid held, the default until session 11).  Chosen
+#: on an independent generator's six captures (trial 14: eyelid_upper 2.43 -> 2.05 mm, face mean 0.793 -> 0.782) and
+#: tuning (0.66 / 2.28 -> 0.66 / 2.30, eyelid_upper 0.64 -> 0.46), the blink rig's crossings unchanged; confirmed once
+#: on evaluation (median 0.744 / 2.76 -> 0.73 / 2.75 mm, 11 of 12 means better, e204 level; eyelid_upper 1.31 ->
+#: 0.99, eyelid_lower 0.59 -> 0.39; normals p95 27.9 -> 27.2 deg; 12/12 valid) and robustness --quick (8/8 valid,
+#: mean 0.488 -> 0.476): ``benchmarks/results/eyelid.md``
+STEREO_FREE_LIDS = 0.012
 
 
 def lid_vertices(T, V, cp_xyz, *, radius: float) -> np.ndarray:
@@ -1106,7 +1113,7 @@ def _stereo(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *
         _, b_keep = cut_mod.body_cut(ref.V, ref.F, ref.head1, B_dst, bases_dst)
     cams = [c for n, c in case.cameras.items() if n not in set(exclude)]
     options = dict(options or {})
-    lids = options.pop("free_lids", None)
+    lids = options.pop("free_lids", STEREO_FREE_LIDS)
     if lids:
         options["thin_free"] = lid_vertices(T, TV_new[t_used], TV_new[T.cp_vertex], radius=float(lids))
     D, rep = stereo_mod.fit_stereo(cams, TV_new[t_used], local, cpv, ref.V, ref.F[b_keep],
