@@ -156,3 +156,21 @@ def ellipsoid_alpha(cam, axes, *, ss=4):
             c = C @ C - 1
             hit += ((b * b - 4 * a * c) >= 0).reshape(hit.shape)
     return hit / ss ** 2
+
+
+def band_sphere_case():
+    """A looseness-band known-answer case (tests/test_neck6.py, test_neck7.py): ``(u, F, B, bases, hV, hF, kw)``, a
+    mask sphere open at the top inside a hull sphere of radius 0.08, readings of 2 mm on a seventh of the hull."""
+    import trimesh
+
+    m = trimesh.creation.icosahedron()
+    B, bases = np.zeros(3), (np.asarray(m.vertices) * 0.1)[np.asarray(m.faces)]
+    s = trimesh.creation.icosphere(5)
+    hV, hF = np.asarray(s.vertices) * 0.080, np.asarray(s.faces, np.int64)
+    s = trimesh.creation.icosphere(3)
+    u = np.asarray(s.vertices)
+    F = np.asarray(s.faces, np.int64)
+    F = F[u[F].mean(axis=1)[:, 2] < 0.6]  # open at the top: the band is measured from that border
+    A = hV[::7]
+    kw = dict(offset=0.001, cp_falloff=0.0, looseness=(A, np.full(len(A), 0.002)), looseness_band=10.0)
+    return u, F, B, bases, hV, hF, kw

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from facelift.surgery.deform import TWO_SIDED_MAX, pyramids_hull_warp, two_sided_move
+from conftest import band_sphere_case
 
 
 def _plane(depths):
@@ -36,28 +37,12 @@ def test_two_sided_move_known_answers():
     assert np.all(-(S[deep] + D[deep, 2]) >= 0.003 - 1e-12)
 
 
-def _sphere_case():
-    import trimesh
-
-    m = trimesh.creation.icosahedron()
-    B, bases = np.zeros(3), (np.asarray(m.vertices) * 0.1)[np.asarray(m.faces)]
-    s = trimesh.creation.icosphere(5)
-    hV, hF = np.asarray(s.vertices) * 0.080, np.asarray(s.faces, np.int64)
-    s = trimesh.creation.icosphere(3)
-    u = np.asarray(s.vertices)
-    F = np.asarray(s.faces, np.int64)
-    F = F[u[F].mean(axis=1)[:, 2] < 0.6]  # open at the top: the band is measured from that border
-    A = hV[::7]
-    kw = dict(offset=0.001, cp_falloff=0.0, looseness=(A, np.full(len(A), 0.002)), looseness_band=10.0)
-    return u, F, B, bases, hV, hF, kw
-
-
 @pytest.mark.parametrize("radius", [0.0755, 0.0775, 0.081])
 def test_band_held_at_the_reading_from_both_sides(radius):
     """A mask sphere inside a spherical hull (80 mm), the reading 2 mm: the one-sided band (default) moves it in
     when it lies shallower than 78 mm and leaves it when deeper; the two-sided one also brings a deeper one
     (75.5 / 77.5 mm: 2.5 / 0.5 mm too deep) out to 78 mm, to within the fade's own shortfall."""
-    u, F, B, bases, hV, hF, kw = _sphere_case()
+    u, F, B, bases, hV, hF, kw = band_sphere_case()
     V = u * radius
     used = np.unique(F)
     off = np.linalg.norm(pyramids_hull_warp(V, F, B, bases, B, bases, hV, hF, **kw), axis=1)[used]
@@ -77,7 +62,7 @@ def test_band_held_at_the_reading_from_both_sides(radius):
 
 
 def test_two_sided_zero_is_the_default():
-    u, F, B, bases, hV, hF, kw = _sphere_case()
+    u, F, B, bases, hV, hF, kw = band_sphere_case()
     V = u * 0.0755
     a = pyramids_hull_warp(V, F, B, bases, B, bases, hV, hF, **kw)
     b = pyramids_hull_warp(V, F, B, bases, B, bases, hV, hF, looseness_two_sided=0.0, **kw)
@@ -87,7 +72,7 @@ def test_two_sided_zero_is_the_default():
 def test_two_sided_drop_spares_the_upper_band():
     """looseness_two_sided_drop: the outward move only from that far below the barycenter (fading in over the
     ramp); above it the too-deep mask stays where the one-sided band leaves it, far below it comes out as without."""
-    u, F, B, bases, hV, hF, kw = _sphere_case()
+    u, F, B, bases, hV, hF, kw = band_sphere_case()
     kw = dict(kw, looseness_below=((0.0, 0.0, 1.0), 0.01))
     V = u * 0.0755
     used = np.unique(F)

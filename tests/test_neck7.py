@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from facelift.surgery.deform import TWO_SIDED_MAX, fused_move, measured_spare, pyramids_hull_warp
+from conftest import band_sphere_case
 
 
 def test_fused_move_known_answers():
@@ -39,28 +40,12 @@ def test_measured_spare_known_answers():
         measured_spare(P, np.zeros((1, 3)), 0.0)
 
 
-def _sphere_case():
-    import trimesh
-
-    m = trimesh.creation.icosahedron()
-    B, bases = np.zeros(3), (np.asarray(m.vertices) * 0.1)[np.asarray(m.faces)]
-    s = trimesh.creation.icosphere(5)
-    hV, hF = np.asarray(s.vertices) * 0.080, np.asarray(s.faces, np.int64)
-    s = trimesh.creation.icosphere(3)
-    u = np.asarray(s.vertices)
-    F = np.asarray(s.faces, np.int64)
-    F = F[u[F].mean(axis=1)[:, 2] < 0.6]  # open at the top: the band is measured from that border
-    A = hV[::7]
-    kw = dict(offset=0.001, cp_falloff=0.0, looseness=(A, np.full(len(A), 0.002)), looseness_band=10.0)
-    return u, F, B, bases, hV, hF, kw
-
-
 @pytest.mark.parametrize("radius", [0.0750, 0.0770, 0.0790, 0.0810])
 def test_fused_band_on_a_sphere(radius):
     """A mask sphere inside a spherical hull (80 mm), the reading 2 mm (no concavity: the prior is the reading):
     the bound moves a too-shallow sphere in to 78 mm as the one-sided default does (the fusion then has nothing
     to add), and k = 0.5 brings a too-deep one half the way out (within the fade's shortfall)."""
-    u, F, B, bases, hV, hF, kw = _sphere_case()
+    u, F, B, bases, hV, hF, kw = band_sphere_case()
     V = u * radius
     used = np.unique(F)
     off = np.linalg.norm(pyramids_hull_warp(V, F, B, bases, B, bases, hV, hF, **kw), axis=1)[used]
@@ -78,7 +63,7 @@ def test_fused_band_on_a_sphere(radius):
 
 
 def test_fuse_and_two_sided_are_alternatives_and_off_is_the_default():
-    u, F, B, bases, hV, hF, kw = _sphere_case()
+    u, F, B, bases, hV, hF, kw = band_sphere_case()
     V = u * 0.077
     with pytest.raises(ValueError, match="alternatives"):
         pyramids_hull_warp(V, F, B, bases, B, bases, hV, hF, looseness_fuse=0.5, looseness_two_sided=1.0, **kw)
@@ -90,7 +75,7 @@ def test_fuse_and_two_sided_are_alternatives_and_off_is_the_default():
 
 def test_measured_points_spare_the_two_sided_move():
     """Beside a measured point the two-sided move gives way (the pyramids' depth is kept); far from it, it acts."""
-    u, F, B, bases, hV, hF, kw = _sphere_case()
+    u, F, B, bases, hV, hF, kw = band_sphere_case()
     V = u * 0.0755
     used = np.unique(F)
     m = V[used][np.argmin(V[used][:, 2])][None]  # the bottom pole, measured

@@ -83,7 +83,7 @@ def test_an_outer_wrong_click_is_still_the_one_dropped(face):
     assert np.linalg.norm(tri.X[i] - X[names.index("eye_outer_r")]) < 1e-3
 
 
-def test_two_views_set_a_wrong_click_aside_when_the_clicks_disagree(face):
+def test_two_views_set_a_wrong_click_aside_when_the_clicks_disagree(face, monkeypatch):
     """Across the epipolar line the reprojection error proves one of the two clicks wrong; the face says which."""
     names, T, X, hull = face
     cams = _cams(X.mean(0), (-30, 30))
@@ -95,18 +95,14 @@ def test_two_views_set_a_wrong_click_aside_when_the_clicks_disagree(face):
     w = [x for x in tri.warnings if "dropped" in x]
     assert len(w) == 1 and w[0].startswith(f"CP '{cp}': click in view '{left}' dropped") and "alone" in w[0]
     assert tri.source[i] == "one_view_hull" and np.isnan(tri.errors[i, tri.views.index(left)])
-    old = tr.SET_ASIDE_SUSPECTS
-    try:
-        tr.SET_ASIDE_SUSPECTS = False
-        kept = _place(face, cams, pts)
-    finally:
-        tr.SET_ASIDE_SUSPECTS = old
+    monkeypatch.setattr(tr, "SET_ASIDE_SUSPECTS", False)
+    kept = _place(face, cams, pts)
     e_new = np.linalg.norm(tri.X[i] - X[names.index(cp)])
     e_old = np.linalg.norm(kept.X[kept.names.index(cp)] - X[names.index(cp)])
     assert e_old > 0.007 and e_new < 0.4 * e_old, (e_old, e_new)  # the wrong click kept: 8-17 mm off
 
 
-def test_two_views_only_hint_at_a_click_wrong_along_the_epipolar_line(face):
+def test_two_views_only_hint_at_a_click_wrong_along_the_epipolar_line(face, monkeypatch):
     """No reprojection error: the template's prediction alone cannot prove the click wrong (on an uneven rig its own
     error looks the same), so the CP stays triangulated; the hint (off by default) names both clicks."""
     names, T, X, hull = face
@@ -117,12 +113,8 @@ def test_two_views_only_hint_at_a_click_wrong_along_the_epipolar_line(face):
     i = tri.names.index(cp)
     assert tri.source[i] == "triangulated" and not [x for x in tri.warnings if "dropped" in x]
     assert not [x for x in tri.warnings if x.startswith(f"CP '{cp}'")]  # off by default (EPIPOLAR_HINTS)
-    old = tr.EPIPOLAR_HINTS
-    try:
-        tr.EPIPOLAR_HINTS = True
-        hinted = _place(face, cams, pts)
-    finally:
-        tr.EPIPOLAR_HINTS = old
+    monkeypatch.setattr(tr, "EPIPOLAR_HINTS", True)
+    hinted = _place(face, cams, pts)
     w = [x for x in hinted.warnings if x.startswith("CP '")and "epipolar" in x]
     assert len(w) == 1 and w[0].startswith(f"CP '{cp}'") and f"'{left}'" in w[0] and "'cam1_+30'" in w[0]
     assert np.allclose(hinted.X, tri.X)  # a hint moves nothing

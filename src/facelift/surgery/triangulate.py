@@ -1307,11 +1307,11 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     if short is not None and (one or none):
         raise TriangulationError(_shortfall_message(short, one, none))
     tri = triangulate_cps(cameras, points_2d, multi, warn_px=warn_px, min_angle_deg=min_angle_deg)
-    prior = _face_prior(template_cps, row, given, tri, predictor)
+    prior, fit = _face_fit(template_cps, row, given, tri, predictor)  # (fit: of tri's anchors, whichever tri is last)
     if tri.ambiguous and prior:  # which click of an inconsistent CP is wrong: the one that leaves it off the face
         tri = triangulate_cps(cameras, points_2d, multi, warn_px=warn_px, min_angle_deg=min_angle_deg,
                               prior={n: prior[n] for n in tri.ambiguous if n in prior})
-        prior = _face_prior(template_cps, row, given, tri, predictor)
+        prior, fit = _face_fit(template_cps, row, given, tri, predictor)
     set_aside, hints = [], []
     for _ in range(SET_ASIDE_ROUNDS if SET_ASIDE_SUSPECTS else 0):
         # a two-view CP whose clicks disagree (the reprojection error proves one wrong) and whose wrong click the
@@ -1321,11 +1321,11 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
         suspects = prior_click_suspects(tri, prior, cameras, points_2d, warn_px=warn_px)
         epi = [x for x in suspects if x["why"] == "epipolar" and x["cp"] not in {h["cp"] for h in hints}]
         if epi and EPIPOLAR_HINTS:  # the likeliest only: a wrong CP bends the fit at its neighbours too
-            hints.append(_likeliest_suspect(epi, tri, template_cps, row, given, predictor, cameras, points_2d))
+            hints.append(_likeliest_suspect(epi, tri, prior, template_cps, row, given, predictor, cameras, points_2d))
         proven = [x for x in suspects if x["why"] == "reprojection"]
         if not proven:
             break
-        pick = _likeliest_suspect(proven, tri, template_cps, row, given, predictor, cameras, points_2d)
+        pick = _likeliest_suspect(proven, tri, prior, template_cps, row, given, predictor, cameras, points_2d)
         # the CP keeps its other click only (a click dropped earlier as an outlier must not come back)
         cand = {v: ({n: p for n, p in pv.items() if n != pick["cp"]} if v != pick["other"] else pv)
                 for v, pv in points_2d.items()}
@@ -1340,7 +1340,7 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
         one = [n for n in names if counts[n] == 1]
         tri = triangulate_cps(cameras, points_2d, multi, warn_px=warn_px, min_angle_deg=min_angle_deg,
                               prior={n: prior[n] for n in tri.ambiguous if n in prior} or None)
-        prior = _face_prior(template_cps, row, given, tri, predictor)
+        prior, fit = _face_fit(template_cps, row, given, tri, predictor)
     tri.warnings.extend(_suspect_warning(x) for x in set_aside)
     tri.warnings.extend(_hint_warning(x) for x in hints if x["cp"] not in {y["cp"] for y in set_aside})
     noise = click_noise_px(tri)
@@ -1356,7 +1356,10 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     X_anchor = np.vstack([np.reshape([given[n] for n in given], (-1, 3)), tri.X])
     O, D, J = _click_rays(cameras, points_2d, one, views)
     rays = (template_cps[[row[n] for n in one]], O, D) if (ray_fit and one) else None
-    predict, loo_all = fit_template_predictor(T_anchor, X_anchor, method=predictor, rays=rays)
+    if rays is None and fit is not None:  # the face prior's fit: the same anchors, the same predictor
+        predict, loo_all = fit
+    else:
+        predict, loo_all = fit_template_predictor(T_anchor, X_anchor, method=predictor, rays=rays)
     loo = loo_all[np.all(np.isfinite(loo_all), axis=1)]
     warnings = list(tri.warnings)
 
@@ -1468,23 +1471,28 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
     return _in_order(out, names, cameras, recompute_sigma=False)
 
 
-def _face_prior(template_cps, row, given, tri: Triangulation, predictor: str) -> dict:
-    """Triangulated CP name -> where the template fitted to every *other* anchor puts it (leave one out).
-
-    The anchors are ``given`` and ``tri``'s CPs (:func:`fit_template_predictor`'s ``loo``); {} when the
-    fit cannot be made (too few anchors, or collinear)."""
+def _face_fit(template_cps, row, given, tri: Triangulation, predictor: str):
+    """``(prior, fit)``: triangulated CP name -> where the template fitted to every *other* anchor puts it (leave
+    one out), and the fit itself, ``(predict, loo)`` of :func:`fit_template_predictor` over the anchors ``given``
+    then ``tri``'s CPs (the fit :func:`place_cps` places the one-view CPs with, when it fits no rays).
+    ``({}, None)`` when the fit cannot be made (too few anchors, or collinear)."""
     anchor_names = list(given) + list(tri.names)
     if len(tri.names) == 0 or len(anchor_names) < 4:
-        return {}
+        return {}, None
     T_anchor = template_cps[[row[n] for n in anchor_names]]
     X_anchor = np.vstack([np.reshape([given[n] for n in given], (-1, 3)), tri.X])
     try:
-        _, loo = fit_template_predictor(T_anchor, X_anchor, method=predictor)
+        predict, loo = fit_template_predictor(T_anchor, X_anchor, method=predictor)
     except FaceliftError:
-        return {}
+        return {}, None
     P = X_anchor - loo
     k0 = len(given)
-    return {n: P[k0 + i] for i, n in enumerate(tri.names) if np.all(np.isfinite(P[k0 + i]))}
+    return {n: P[k0 + i] for i, n in enumerate(tri.names) if np.all(np.isfinite(P[k0 + i]))}, (predict, loo)
+
+
+def _face_prior(template_cps, row, given, tri: Triangulation, predictor: str) -> dict:
+    """:func:`_face_fit`'s prior alone."""
+    return _face_fit(template_cps, row, given, tri, predictor)[0]
 
 
 #: :func:`place_cps`: a two-view CP's click that :func:`prior_click_suspects` names is set aside (the CP placed from its
@@ -1560,9 +1568,10 @@ def prior_click_suspects(tri: Triangulation, prior: Mapping[str, np.ndarray], ca
     return out
 
 
-def _likeliest_suspect(suspects: list[dict], tri: Triangulation, template_cps, row, given, predictor, cameras,
+def _likeliest_suspect(suspects: list[dict], tri: Triangulation, prior, template_cps, row, given, predictor, cameras,
                        points_2d) -> dict:
-    """The one of :func:`prior_click_suspects`' clicks whose setting aside leaves the face most consistent.
+    """The one of :func:`prior_click_suspects`' clicks whose setting aside leaves the face most consistent
+    (``prior``: :func:`_face_fit`'s of ``tri``).
 
     A wrong CP bends the template fitted to it near itself, so its neighbours' priors move too and their right
     clicks can be named as well (a lip 17 mm off named the chin's click, 26 mm).  Each suspect is tried: its CP
@@ -1571,7 +1580,6 @@ def _likeliest_suspect(suspects: list[dict], tri: Triangulation, template_cps, r
     """
     if len(suspects) == 1:
         return suspects[0]
-    prior = _face_prior(template_cps, row, given, tri, predictor)
     best, best_score = suspects[0], np.inf
     for sus in suspects:
         i = tri.names.index(sus["cp"])
