@@ -30,7 +30,7 @@ across the ray (:func:`lateral_sd`); a predicted CP's from :func:`predicted_sd`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -1926,15 +1926,14 @@ def _hull_offset(hull_offset, anchors: np.ndarray, hull, *, depths=None) -> floa
 
 
 def _in_order(tri: Triangulation, names: Sequence[str], cameras, *, recompute_sigma: bool = True) -> Triangulation:
-    """The rows of ``tri`` in ``names`` order (with the triangulated CPs' sigma when asked)."""
+    """The rows of ``tri`` in ``names`` order (with the triangulated CPs' sigma when asked); every other field kept."""
     if recompute_sigma:
-        tri = Triangulation(tri.names, tri.views, tri.X, tri.errors, tri.angle_deg, tri.warnings, tri.source,
-                            _triangulated_sigma_mm(tri, cameras), legacy_sigma_mm(tri, cameras))
+        tri = replace(tri, sigma_mm=_triangulated_sigma_mm(tri, cameras), trust_sigma_mm=legacy_sigma_mm(tri, cameras))
     idx = {n: i for i, n in enumerate(tri.names)}
     order = np.array([idx[n] for n in names], np.int64)
-    return Triangulation(tuple(names), tri.views, tri.X[order], tri.errors[order], tri.angle_deg[order],
-                         tri.warnings, tuple(tri.source[i] for i in order), tri.sigma_mm[order],
-                         tri.trust_sigma_mm[order])
+    return replace(tri, names=tuple(names), X=tri.X[order], errors=tri.errors[order], angle_deg=tri.angle_deg[order],
+                   source=tuple(tri.source[i] for i in order), sigma_mm=tri.sigma_mm[order],
+                   trust_sigma_mm=tri.trust_sigma_mm[order])
 
 
 def _shortfall_message(short: str, one: Sequence[str], none: Sequence[str]) -> str:
