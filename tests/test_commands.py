@@ -258,3 +258,16 @@ def test_bench_smallest_real_configuration(synth_case, tmp_path, capsys, monkeyp
     s = doc["summary"]["pyramids_hull0"]
     assert f"| {s['median_mean_mm']:.2f} |" in out and f"{s['valid']}/{s['n']}" in out
     assert out.strip() in md
+
+
+def test_eval_reads_an_input_body_with_unused_vertices(demo_output, tmp_path, capsys):
+    """The body as the run read it may hold vertices no face uses (a decimation's folds removed at load, trial 15):
+    eval's viewer colours must count them, not crash on a shape mismatch."""
+    import trimesh
+
+    out = _copy(demo_output.dir, tmp_path / "out")
+    m = trimesh.load(out / "input_body.ply", process=False)
+    V = np.vstack([m.vertices, m.vertices[:1] + 0.001])
+    trimesh.Trimesh(V, m.faces, process=False).export(out / "input_body.ply")
+    assert main(["eval", str(out), str(GT)]) == 0
+    assert "error" not in capsys.readouterr().err

@@ -19,6 +19,9 @@ from facelift.geometry.topology import euler_characteristic
 from facelift.surgery.subdivide import FALLBACK, refine_region, repair_slivers, safe_butterfly_subdivide
 
 VOXEL = 0.02
+#: the flavours synth checks as closed manifolds ("raw-decimated" is what a user's decimator leaves: folds kept,
+#: repaired by the case loader: tests/test_decimated_hull.py)
+MANIFOLD_FLAVOURS = tuple(h for h in HULL_FLAVOURS if h != "raw-decimated")
 
 
 def _exact_pairs(V, F) -> np.ndarray:
@@ -57,7 +60,7 @@ def _head(mesh):
     return mesh.V[mesh.F].mean(axis=1)[:, 2] > 1.0
 
 
-@pytest.mark.parametrize("flavour", HULL_FLAVOURS)
+@pytest.mark.parametrize("flavour", MANIFOLD_FLAVOURS)
 def test_every_flavour_is_a_closed_oriented_manifold(hulls, flavour):
     c = mesh_checks(hulls[flavour].V, hulls[flavour].F, self_intersections=False)
     assert c["closed"] and c["edge_manifold"] and c["vertex_manifold"] and c["oriented"]
@@ -83,8 +86,9 @@ def test_flavours_differ_as_advertised(grid, hulls):
     # taubin and laplacian are smoothed (vertices move off the grid edges)
     for h in ("taubin", "laplacian"):
         assert np.mean(frac(h)[1]) < 0.1
-    # decimated: about half the triangles of the Taubin hull
+    # decimated: about half the triangles of the Taubin hull; raw-decimated: of the raw one
     assert 0.4 < hulls["decimated"].n_faces / hulls["taubin"].n_faces < 0.6
+    assert 0.4 < hulls["raw-decimated"].n_faces / hulls["raw"].n_faces < 0.6
 
 
 def test_lorensen_and_bad_options(grid):
@@ -131,7 +135,7 @@ def test_raw_hull_drops_lewiner_membranes():
 # subdivision that never folds
 
 
-@pytest.mark.parametrize("flavour", HULL_FLAVOURS)
+@pytest.mark.parametrize("flavour", MANIFOLD_FLAVOURS)
 def test_safe_refinement_adds_no_self_intersection(hulls, flavour):
     h = hulls[flavour]
     region = _head(h)

@@ -799,10 +799,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--noise", type=float, default=1.0, help="click noise sigma in pixels (default %(default)s)")
     s.add_argument("--units", choices=["m", "dm", "cm", "mm"], default="m")
     s.add_argument("--count", type=int, default=1, help="write COUNT subjects (seeds SEED..SEED+COUNT-1)")
-    s.add_argument("--hull", choices=["taubin", "raw", "blur", "laplacian", "decimated"], default="taubin",
+    s.add_argument("--hull", choices=["taubin", "raw", "blur", "laplacian", "decimated", "raw-decimated"], default="taubin",
                    help="how the visual hull is meshed: taubin (default: signed distance, Taubin-smoothed), raw "
                         "(binary voxels, marching cubes, nothing else), blur (binary voxels, light Gaussian blur), "
-                        "laplacian (raw, then Laplacian smoothing), decimated (taubin, then quadric decimation)")
+                        "laplacian (raw, then Laplacian smoothing), decimated (taubin, then quadric decimation), raw-decimated "
+                        "(raw, then one plain quadric decimation as a user's tool does: folds and non-manifold edges kept)")
     s.add_argument("--mc-method", choices=["lewiner", "lorensen"], default="lewiner",
                    help="scikit-image marching-cubes method (default %(default)s)")
     s.add_argument("--bumps", type=float, default=0.0, metavar="MM",

@@ -871,7 +871,7 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     hull : str
         How the VH is meshed, one of :data:`facelift.capture.vh.HULL_FLAVOURS`
         (default ``"taubin"``: signed distance, Taubin-smoothed; ``"raw"``,
-        ``"blur"``, ``"laplacian"``, ``"decimated"``: see
+        ``"blur"``, ``"laplacian"``, ``"decimated"``, ``"raw-decimated"``: see
         :func:`facelift.capture.vh.mesh_grid`).
     mc_method : {"lewiner", "lorensen"}
         scikit-image's marching-cubes variant.

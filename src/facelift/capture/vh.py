@@ -43,7 +43,7 @@ __all__ = ["HULL_FLAVOURS", "MC_METHODS", "VoxelGrid", "studio_ring", "signed_si
            "visual_hull", "mesh_grid", "surface_distance"]
 
 #: How a visual hull is meshed (:func:`mesh_grid`); studios ship all of these kinds.
-HULL_FLAVOURS = ("taubin", "raw", "blur", "laplacian", "decimated")
+HULL_FLAVOURS = ("taubin", "raw", "blur", "laplacian", "decimated", "raw-decimated")
 #: scikit-image marching-cubes variants.
 MC_METHODS = ("lewiner", "lorensen")
 
@@ -395,7 +395,7 @@ def mesh_grid(grid: VoxelGrid, *, hull: str = "taubin", offset: float = 0.25, sm
     Parameters
     ----------
     grid : VoxelGrid
-    hull : {"taubin", "raw", "blur", "laplacian", "decimated"}
+    hull : {"taubin", "raw", "blur", "laplacian", "decimated", "raw-decimated"}
         ``taubin``: marching cubes on the signed distance ``D`` at
         ``-offset * voxel``, then ``smooth_iterations`` Taubin steps (the
         default: smooth, no voxel steps).
@@ -409,6 +409,11 @@ def mesh_grid(grid: VoxelGrid, *, hull: str = "taubin", offset: float = 0.25, sm
         ``decimated``: the Taubin hull reduced by quadric edge collapse
         (fast-simplification, Garland-Heckbert) by the fraction ``decimate``
         of its triangles.
+        ``raw-decimated``: the raw hull reduced by one plain quadric edge collapse (fast-simplification's
+        defaults, as ``trimesh.Trimesh.simplify_quadric_decimation`` calls it), nothing repaired: on voxel
+        steps it folds faces over their neighbours, leaving edges of four or six faces that do not pair into
+        sheets and triangles that cross the body (trial 15), as a user's decimated hull does.  Not checked as
+        a closed manifold: the case loader repairs what it can (:func:`facelift.io.case.load_case`).
     offset : float
         The inside is ``D >= -offset * voxel``.
     smooth_iterations : int
@@ -445,7 +450,7 @@ def mesh_grid(grid: VoxelGrid, *, hull: str = "taubin", offset: float = 0.25, sm
         raise ValueError(f"mesh_grid: hull must be one of {', '.join(HULL_FLAVOURS)}, got {hull!r}")
     if mc_method not in MC_METHODS:
         raise ValueError(f"mesh_grid: mc_method must be one of {', '.join(MC_METHODS)}, got {mc_method!r}")
-    if hull == "decimated" and not 0.0 <= decimate < 1.0:
+    if hull in ("decimated", "raw-decimated") and not 0.0 <= decimate < 1.0:
         raise ValueError(f"mesh_grid: decimate must be in [0, 1), got {decimate}")
     level = np.float32(-offset * grid.voxel)
     if hull in ("taubin", "decimated"):
@@ -478,6 +483,12 @@ def mesh_grid(grid: VoxelGrid, *, hull: str = "taubin", offset: float = 0.25, sm
     _check_closed_manifold(Fh, len(Vh), "visual hull")
     if hull == "decimated" and decimate > 0:
         Vh, Fh = _decimate(Vh, Fh, decimate)
+    if hull == "raw-decimated" and decimate > 0:
+        import fast_simplification
+
+        Vd, Fd = fast_simplification.simplify(np.array(Vh, dtype=np.float64), np.array(Fh, dtype=np.int32),
+                                              target_reduction=float(decimate))
+        Vh, Fh = np.asarray(Vd, dtype=np.float64), np.asarray(Fd, dtype=np.int64)
     return Mesh(Vh, Fh)
 
 

@@ -999,6 +999,61 @@ def drop_membranes(F) -> np.ndarray:
     return F[~drop] if drop.any() else F
 
 
+def _round_edge_pairs(V, F, s, t, hs):
+    """``(hs, mate, a, b)``: the half-edges ``hs`` of one edge ``(a, b)`` of more than two faces, sorted by angle
+    round it, and each one's partner on its solid side (``mate``, indices into the sorted ``hs``), or ``mate`` None
+    when they do not pair into sheets (an odd count, or orientations that do not alternate: a fold, not two sheets
+    touching).  ``s``, ``t``: each half-edge's start and end vertex (corner row ``k m + f``)."""
+    m = len(F)
+    a, b = int(min(s[hs[0]], t[hs[0]])), int(max(s[hs[0]], t[hs[0]]))
+    d = V[b] - V[a]
+    d = d / max(float(np.linalg.norm(d)), 1e-300)
+    f = hs % m
+    c = F[f].sum(axis=1) - a - b  # each face's third vertex
+    w = V[c] - V[a]
+    w -= np.outer(w @ d, d)
+    e1 = w[0] / max(float(np.linalg.norm(w[0])), 1e-300)
+    e2 = np.cross(d, e1)
+    ang = np.arctan2(w @ e2, w @ e1)
+    srt = np.argsort(ang, kind="stable")
+    hs, w, f = hs[srt], w[srt], f[srt]
+    nrm = np.cross(V[F[f, 1]] - V[F[f, 0]], V[F[f, 2]] - V[F[f, 0]])
+    # the normal towards increasing angle: the solid lies on the decreasing side, towards the predecessor
+    toward_prev = np.einsum("ij,ij->i", nrm, np.cross(d, w)) > 0
+    k = len(hs)
+    mate = np.where(toward_prev, (np.arange(k) - 1) % k, (np.arange(k) + 1) % k)
+    if k % 2 or not np.array_equal(mate[mate], np.arange(k)) or np.any(s[hs] == s[hs[mate]]):
+        return hs, None, a, b
+    return hs, mate, a, b
+
+
+def fold_faces(V, F) -> np.ndarray:
+    """(m,) bool: the faces of ``F`` (membranes dropped first: :func:`drop_membranes`) on an edge of more than two faces that
+    :func:`split_non_manifold` cannot pair into sheets: a decimation's folds (an edge collapse that flipped faces
+    over their neighbours), not two voxels touching.  Removing them, as MeshLab's "Remove Faces from Non Manifold
+    Edges" does, leaves holes; :func:`split_non_manifold` then handles the rest."""
+    V = np.asarray(V, dtype=np.float64)
+    F = _faces(F)
+    m = len(F)
+    bad = np.zeros(m, bool)
+    if m == 0:
+        return bad
+    n = len(V)
+    s = F.T.ravel()
+    t = np.roll(F, -1, axis=1).T.ravel()
+    key = np.minimum(s, t) * n + np.maximum(s, t)
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    first = np.r_[True, ks[1:] != ks[:-1]]
+    gid = np.cumsum(first) - 1
+    cnt = np.bincount(gid)
+    for g in np.flatnonzero(cnt > 2):
+        hs, mate, _, _ = _round_edge_pairs(V, F, s, t, order[gid == g])
+        if mate is None:
+            bad[hs % m] = True
+    return bad
+
+
 def split_non_manifold(V, F) -> tuple[np.ndarray, np.ndarray, int, int]:
     """``(V', F', n_edges, n_vertices)``: ``(V, F)`` made manifold by giving each sheet its own vertices.
 
@@ -1041,26 +1096,10 @@ def split_non_manifold(V, F) -> tuple[np.ndarray, np.ndarray, int, int]:
     cols += [np.where(same, start[h2], end[h2]), np.where(same, end[h2], start[h2])]
     n_cut = 0
     for g in np.flatnonzero(cnt > 2):
-        hs = order[gid == g]
-        a, b = int(min(s[hs[0]], t[hs[0]])), int(max(s[hs[0]], t[hs[0]]))
-        d = V[b] - V[a]
-        d /= max(float(np.linalg.norm(d)), 1e-300)
-        f = hs % m
-        c = F[f].sum(axis=1) - a - b  # each face's third vertex
-        w = V[c] - V[a]
-        w -= np.outer(w @ d, d)
-        e1 = w[0] / max(float(np.linalg.norm(w[0])), 1e-300)
-        e2 = np.cross(d, e1)
-        ang = np.arctan2(w @ e2, w @ e1)
-        srt = np.argsort(ang, kind="stable")
-        hs, w, f = hs[srt], w[srt], f[srt]
-        nrm = np.cross(V[F[f, 1]] - V[F[f, 0]], V[F[f, 2]] - V[F[f, 0]])
-        # the normal towards increasing angle: the solid lies on the decreasing side, towards the predecessor
-        toward_prev = np.einsum("ij,ij->i", nrm, np.cross(d, w)) > 0
+        hs, mate, a, b = _round_edge_pairs(V, F, s, t, order[gid == g])
+        if mate is None:
+            raise MeshError(f"non-manifold edge ({a}, {b}) shared by {len(hs)} faces that do not pair into sheets")
         k = len(hs)
-        mate = np.where(toward_prev, (np.arange(k) - 1) % k, (np.arange(k) + 1) % k)
-        if k % 2 or not np.array_equal(mate[mate], np.arange(k)) or np.any(s[hs] == s[hs[mate]]):
-            raise MeshError(f"non-manifold edge ({a}, {b}) shared by {k} faces that do not pair into sheets")
         i = np.flatnonzero(np.arange(k) < mate)
         h1, h2 = hs[i], hs[mate[i]]
         rows += [start[h1], end[h1]]

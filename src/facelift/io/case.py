@@ -21,7 +21,8 @@ import numpy as np
 from facelift.geometry.cameras import Camera
 from facelift.errors import CaseError, FaceliftError, MeshError
 from facelift.geometry.mesh import Mesh, validate
-from facelift.geometry.topology import edge_face_counts, edge_groups, non_manifold_vertices, split_non_manifold
+from facelift.geometry.topology import (drop_membranes, edge_face_counts, edge_groups, fold_faces,
+                                       non_manifold_vertices, split_non_manifold, unique_edges)
 from facelift.geometry.units import UNITS
 from facelift.io.meshes import read_mesh
 from facelift.surgery.template import load_template
@@ -57,26 +58,68 @@ class _Object(dict):
 
 
 
+#: :func:`_split_sheets` removes a decimation's folds (:func:`facelift.geometry.topology.fold_faces`) when they are
+#: at most this share of the body's faces (trial 15: 0.3-0.5 % on binary-voxel hulls decimated by
+#: fast-simplification); more is a broken surface, refused naming an edge
+FOLD_FACES_MAX = 0.02
+#: rounds of :func:`_drop_folds` (removing a fold's faces can leave a neighbour's edge unpaired)
+FOLD_ROUNDS = 6
+
+
+def _drop_folds(V, F):
+    """``(F', n_removed, where (k, 3))``: ``F`` (membranes dropped) without a decimation's folds, in rounds until
+    :func:`facelift.geometry.topology.split_non_manifold` leaves no edge of more than two faces: the faces on edges
+    that do not pair into sheets (:func:`facelift.geometry.topology.fold_faces`), then those on edges that pair but
+    stay shared once the sheets are split (a fold through its neighbours, not two voxels touching); ``where``: the
+    removed faces' centroids.  The holes they leave are closed by the surgery's first stage
+    (:func:`facelift.surgery.pipeline.close_body`).  ``F`` as it was when it has none."""
+    gone = []
+    for _ in range(FOLD_ROUNDS):
+        bad = fold_faces(V, F)
+        if not bad.any():
+            try:
+                _, F2, _, _ = split_non_manifold(V, F)
+            except MeshError:
+                break
+            _, he_edge = unique_edges(F2)
+            bad = (np.bincount(he_edge)[he_edge] > 2).reshape(3, -1).any(axis=0)
+            if not bad.any():
+                break
+        gone.append(V[F[bad]].mean(axis=1))
+        F = F[~bad]
+    where = np.vstack(gone) if gone else np.zeros((0, 3))
+    return F, len(where), where
+
+
 def _split_sheets(body: Mesh, name: str) -> Mesh:
     """``body`` with edges of more than two faces and bow-tie vertices split into separate sheets
     (:func:`facelift.geometry.topology.split_non_manifold`: marching cubes on binary voxels makes them where two
     voxels touch along an edge or at a corner), told in one warning naming where; the body as it was if it has
     none, or if they cannot be paired (then the manifold check refuses it, naming the edge)."""
+    F0 = drop_membranes(body.F)
+    fins = len(body.F) - len(F0)
+    F0, folds, where_folds = _drop_folds(body.V, F0)
+    if folds > FOLD_FACES_MAX * len(body.F):
+        return body  # more than a few folds: a broken surface, refused as it is, naming the edge
     try:
-        V, F, cut, copied = split_non_manifold(body.V, body.F)
+        V, F, cut, copied = split_non_manifold(body.V, F0)
     except MeshError:
         return body
     if len(F) and (edge_face_counts(F)[1].max() > 2 or len(non_manifold_vertices(F, len(V)))):
-        return body  # not two sheets touching (e.g. a decimation's folds): refused as it is, naming the edge
+        return body  # not two sheets touching: refused as it is, naming the edge
     where = V[len(body.V):]  # the copies (empty if only fins were dropped)
     at = ", ".join(f"({p[0]:.3g}, {p[1]:.3g}, {p[2]:.3g})" for p in where[:3])
-    fins = len(body.F) - len(F)
     what = [f"{fins // 2} zero-thickness fins (face pairs back to back) dropped"] if fins else []
+    if folds:
+        at_f = ", ".join(f"({p[0]:.3g}, {p[1]:.3g}, {p[2]:.3g})" for p in where_folds[:3])
+        what.append(f"{folds} faces folded over their neighbours (as a decimation leaves them) removed, their holes "
+                    f"closed by the surgery (at {at_f}{' ...' if len(where_folds) > 3 else ''} m)")
     if cut or copied:
         what.append(f"{cut} edges and {copied} vertices where two sheets touch split into separate sheets "
                     f"({len(V) - len(body.V)} vertices copied{', at ' + at if at else ''}{' ...' if len(where) > 3 else ''} m)")
-    warnings.warn(f"{name}: non-manifold where two parts touch (as binary voxels meshed by marching cubes leave them): "
-                  + "; ".join(what))
+    lead = ("non-manifold where two parts touch (as binary voxels meshed by marching cubes leave them)"
+            if not folds else "non-manifold (repaired)")
+    warnings.warn(f"{name}: {lead}: " + "; ".join(what))
     return body.with_(V=V, F=F)
 
 

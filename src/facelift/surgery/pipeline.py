@@ -269,6 +269,11 @@ def cameras_up(cameras) -> np.ndarray | None:
 #: the longest hole :func:`close_body` closes: its rim's length as a share of the body's extent (its longest side);
 #: the soles of a volume cropped at the floor are 0.2-0.4, a scalp 0.1-0.2; half a body missing is 1.5 and more
 MAX_HOLE_PERIMETER = 1.0
+#: :func:`close_body`: rounds in which a patch that crosses body faces which already cross the body (a decimation's
+#: folds beside the hole) widens its hole over them and is filled again (trial 15's decimated binary-voxel hulls)
+CLOSE_WIDEN_ROUNDS = 4
+#: :func:`close_body` widens its holes over at most this share of the body's faces
+CLOSE_WIDEN_MAX = 0.1
 
 
 def close_body(body, *, check_intersections: bool = True, up=None):
@@ -277,7 +282,9 @@ def close_body(body, *, check_intersections: bool = True, up=None):
     The paper's hole filling (III-C: minimum-weight triangulation, Liepa 2003) with Liepa's refinement to the rim's
     edge density and umbrella fairing, so that a patch continues the surface around it instead of spanning it
     flat (:func:`facelift.surgery.holes.fill_holes`). The body's vertices and faces keep their indices; the patches'
-    come after them. The work is on the body's faces near the holes (within a quarter of the holes' box around it):
+    come after them, unless a hole is widened: where a patch crosses body faces that already cross the body (a
+    decimation's folds beside the hole), those faces are removed and the hole filled again, up to
+    :data:`CLOSE_WIDEN_ROUNDS` times (not in the paper; told in one warning). The work is on the body's faces near the holes (within a quarter of the holes' box around it):
     the patches are tested against them after the fairing, and a patch that crosses the body is filled again
     unfaired; one that still does is refused. The surgery then runs on a closed surface, checked as such.
 
@@ -300,34 +307,66 @@ def close_body(body, *, check_intersections: bool = True, up=None):
             raise SurgeryError(f"body: a hole whose rim is {length:.2f} m long ({len(loop)} edges), "
                                f"{length / extent:.1f} times the body's extent: a part of the body is missing, "
                                "not a hole to fill; close or re-mesh it in the capture software")
-    rim = np.concatenate(loops)
-    lo, hi = body.V[rim].min(0), body.V[rim].max(0)
-    pad = 0.25 * float(np.linalg.norm(hi - lo)) + 1e-9
-    inside = np.all((body.V >= lo - pad) & (body.V <= hi + pad), axis=1)
-    near = inside[body.F].any(axis=1) | _used_by_any(body.F, rim, body.n_vertices)
-    F_near = body.F[near]
     eps = touching_eps(body.V, body.F)
+    damaged = None  # the body's faces near the holes that already cross the body (a decimation's folds)
+    widened, n_input = 0, body.n_faces
+    for rnd in range(CLOSE_WIDEN_ROUNDS + 1):
+        rim = np.concatenate(loops)
+        lo, hi = body.V[rim].min(0), body.V[rim].max(0)
+        pad = 0.25 * float(np.linalg.norm(hi - lo)) + 1e-9
+        inside = np.all((body.V >= lo - pad) & (body.V <= hi + pad), axis=1)
+        near = inside[body.F].any(axis=1) | _used_by_any(body.F, rim, body.n_vertices)
+        F_near = body.F[near]
 
-    def fill(refine):
-        V, F2, filled = holes.fill_holes(body.V, F_near, refine=refine, check_intersections=check_intersections,
-                                         boundary_verts=rim, eps=eps)
-        if not np.array_equal(F2[~filled], F_near):  # the faces around the holes must stay as they were
-            raise SurgeryError("the faces around them changed")
-        crossing = (len(verdict_mod.confirmed_pairs(V, F2, self_intersections(V, F2, faces=np.flatnonzero(filled),
-                                                                               eps=eps))[0])
-                    if check_intersections else 0)  # as the checks count them: exact predicates, touching aside
-        return V, F2[filled], crossing
+        def fill(refine):
+            V, F2, filled = holes.fill_holes(body.V, F_near, refine=refine, check_intersections=check_intersections,
+                                             boundary_verts=rim, eps=eps)
+            if not np.array_equal(F2[~filled], F_near):  # the faces around the holes must stay as they were
+                raise SurgeryError("the faces around them changed")
+            pairs = (verdict_mod.confirmed_pairs(V, F2, self_intersections(V, F2, faces=np.flatnonzero(filled),
+                                                                           eps=eps))[0]
+                     if check_intersections else np.zeros((0, 2), np.int64))  # exact predicates, touching aside
+            crossed = np.flatnonzero(near)[np.unique(pairs[~filled[pairs]])] if len(pairs) else np.zeros(0, np.int64)
+            # two patches through each other (holes side by side in a fold): the body faces round their rims
+            both = filled[pairs].all(axis=1) if len(pairs) else np.zeros(0, bool)
+            if both.any():
+                corners = F2[pairs[both].ravel()].ravel()
+                ring = np.flatnonzero(_used_by_any(body.F, corners[corners < body.n_vertices], body.n_vertices))
+                crossed = np.union1d(crossed, ring)
+            return V, F2[filled], len(pairs), crossed
 
-    try:
-        V, patches, crossing = fill(True)
-        if crossing:  # the fairing bent a patch through the body: the unfaired patch, tested by fill_holes itself
-            V, patches, crossing = fill(False)
-    except (SurgeryError, MeshError) as e:
-        raise SurgeryError(f"body: {len(found)} hole{many} ({_holes_text(found)}) could not be closed: {e}") from None
+        try:
+            V, patches, crossing, crossed = fill(True)
+            if crossing:  # the fairing bent a patch through the body: the unfaired patch, tested by fill_holes itself
+                V, patches, crossing, crossed = fill(False)
+        except (SurgeryError, MeshError) as e:
+            raise SurgeryError(f"body: {len(found)} hole{many} ({_holes_text(found)}) could not be closed: {e}") from None
+        if not crossing or rnd == CLOSE_WIDEN_ROUNDS:
+            break
+        if damaged is None:
+            pairs = verdict_mod.confirmed_pairs(body.V, body.F, self_intersections(body.V, body.F, faces=near, eps=eps))[0]
+            damaged = np.zeros(body.n_faces, bool)
+            damaged[pairs.ravel()] = True
+        # faces that already cross the body (folded over by a decimation), or that touch the hole's rim (a rim
+        # twisted through its own patch): the hole widened over them; a patch through sound skin away from its rim: refused
+        drop = crossed[damaged[crossed] | _used_by_any(body.F[crossed], rim, body.n_vertices)]
+        if not len(drop) or widened + len(drop) > CLOSE_WIDEN_MAX * n_input:
+            break
+        keep = np.ones(body.n_faces, bool)
+        keep[drop] = False
+        body, damaged = body.with_(F=body.F[keep]), damaged[keep]
+        widened += len(drop)
+        try:
+            loops = holes.hole_loops(body.F, V=body.V)
+        except MeshError as e:
+            raise SurgeryError(f"body: {len(found)} hole{many} ({_holes_text(found)}) could not be closed: {e}") from None
     if crossing:
         raise SurgeryError(f"body: {len(found)} hole{many} ({_holes_text(found)}) could not be closed without "
                            f"crossing the body's surface ({crossing} crossing face pairs); close "
                            f"{'them' if many else 'it'} in the capture software")
+    if widened:
+        warnings.warn(f"body: {widened} faces beside its holes that already crossed the body (folded over, as a "
+                      f"decimation leaves them) removed so that the holes close without crossing it")
     return body.with_(V=V, F=np.concatenate([body.F, patches])), found
 
 
