@@ -81,7 +81,9 @@ def test_a_patch_that_would_cross_the_body_is_refused_or_unfaired(monkeypatch):
     monkeypatch.setattr(pipeline.verdict_mod, "confirmed_pairs", lambda V, F, pairs: (pairs, 0))
     with pytest.raises(SurgeryError, match="without crossing the body's surface"):
         close_body(m)
-    assert len(calls) == 2  # faired, then unfaired
+    # faired, then unfaired (each tested on its patch faces); then the body near the holes scanned once for faces
+    # that already cross it (none of the crossed faces is one, or on a rim: nothing to widen over, refused)
+    assert len(calls) == 3 and calls[0] is not None and calls[1] is not None
     monkeypatch.setattr(pipeline, "self_intersections", real)
     monkeypatch.setattr(pipeline.verdict_mod, "confirmed_pairs", real_confirmed)
     out, _ = close_body(m)

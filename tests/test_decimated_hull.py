@@ -107,3 +107,22 @@ def test_more_folds_than_a_decimation_leaves_are_refused_naming_an_edge(decimate
     with pytest.warns(UserWarning, match="folded over their neighbours"):
         case = case_mod.load_case(p)
     assert case.body_boundary_edges > 0
+
+
+def test_the_widening_is_capped_and_told(decimated_blob, monkeypatch):
+    from facelift.errors import SurgeryError
+    from facelift.io.case import _split_sheets
+    from facelift.surgery import pipeline
+
+    V, F = decimated_blob
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        body = _split_sheets(Mesh(V, F), "body")
+    with pytest.warns(UserWarning, match=r"faces beside its holes removed .*: \d+ that already crossed the body .*, "
+                                         r"\d+ on a hole's rim that its own patch crossed"):
+        _, found = pipeline.close_body(body, up=np.array([0.0, 1.0, 0.0]))
+    n_loops = len(found)
+    assert n_loops > 0
+    monkeypatch.setattr(pipeline, "CLOSE_WIDEN_MAX", 0.0)  # no widening: the folds' patches cross the body
+    with pytest.raises(SurgeryError, match="without crossing the body's surface"):
+        pipeline.close_body(body, up=np.array([0.0, 1.0, 0.0]))

@@ -1028,7 +1028,7 @@ def _round_edge_pairs(V, F, s, t, hs):
 
 
 def fold_faces(V, F) -> np.ndarray:
-    """(m,) bool: the faces of ``F`` (membranes dropped first: :func:`drop_membranes`) on an edge of more than two faces that
+    """(m,) bool: the faces of ``F`` (the caller drops membranes first: :func:`drop_membranes`) on an edge of more than two faces that
     :func:`split_non_manifold` cannot pair into sheets: a decimation's folds (an edge collapse that flipped faces
     over their neighbours), not two voxels touching.  Removing them, as MeshLab's "Remove Faces from Non Manifold
     Edges" does, leaves holes; :func:`split_non_manifold` then handles the rest."""

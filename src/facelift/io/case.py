@@ -112,8 +112,9 @@ def _split_sheets(body: Mesh, name: str) -> Mesh:
     what = [f"{fins // 2} zero-thickness fins (face pairs back to back) dropped"] if fins else []
     if folds:
         at_f = ", ".join(f"({p[0]:.3g}, {p[1]:.3g}, {p[2]:.3g})" for p in where_folds[:3])
-        what.append(f"{folds} faces folded over their neighbours (as a decimation leaves them) removed, their holes "
-                    f"closed by the surgery (at {at_f}{' ...' if len(where_folds) > 3 else ''} m)")
+        what.append(f"{folds} faces folded over their neighbours (on edges of four or more faces that are not two sheets "
+                    f"touching, as a decimation leaves them) removed, their holes closed by the surgery (at {at_f}"
+                    f"{' ...' if len(where_folds) > 3 else ''} m)")
     if cut or copied:
         what.append(f"{cut} edges and {copied} vertices where two sheets touch split into separate sheets "
                     f"({len(V) - len(body.V)} vertices copied{', at ' + at if at else ''}{' ...' if len(where) > 3 else ''} m)")
@@ -579,6 +580,10 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
                 n_e = int((edge_face_counts(body.F)[1] > 2).sum())
                 n_v = len(non_manifold_vertices(body.F, body.n_vertices))
                 what = " and ".join(f"{n} {k}" for n, k in ((n_e, "such edges"), (n_v, "such vertices")) if n)
+                folded = _drop_folds(body.V, drop_membranes(body.F))[1] if n_e else 0
+                if folded > FOLD_FACES_MAX * len(body.F):
+                    what += (f"; {folded} faces folded over their neighbours, more than facelift removes "
+                             f"({100 * FOLD_FACES_MAX:.0f} % of the body)")
                 hint = (f" ({what} in all: a decimation or merge that broke the surface; repair it first, e.g."
                         f" MeshLab's Repair non Manifold Edges and Vertices, or decimate preserving topology)")
             raise CaseError(str(e) + hint) from None

@@ -272,8 +272,9 @@ MAX_HOLE_PERIMETER = 1.0
 #: :func:`close_body`: rounds in which a patch that crosses body faces which already cross the body (a decimation's
 #: folds beside the hole) widens its hole over them and is filled again (trial 15's decimated binary-voxel hulls)
 CLOSE_WIDEN_ROUNDS = 4
-#: :func:`close_body` widens its holes over at most this share of the body's faces
-CLOSE_WIDEN_MAX = 0.1
+#: :func:`close_body` widens its holes over at most this share of the body's faces (the 12 mm decimated fixture of
+#: tests/test_decimated_hull.py: 2.8 %)
+CLOSE_WIDEN_MAX = 0.05
 
 
 def close_body(body, *, check_intersections: bool = True, up=None):
@@ -283,8 +284,10 @@ def close_body(body, *, check_intersections: bool = True, up=None):
     edge density and umbrella fairing, so that a patch continues the surface around it instead of spanning it
     flat (:func:`facelift.surgery.holes.fill_holes`). The body's vertices and faces keep their indices; the patches'
     come after them, unless a hole is widened: where a patch crosses body faces that already cross the body (a
-    decimation's folds beside the hole), those faces are removed and the hole filled again, up to
-    :data:`CLOSE_WIDEN_ROUNDS` times (not in the paper; told in one warning). The work is on the body's faces near the holes (within a quarter of the holes' box around it):
+    decimation's folds beside the hole) or faces on the hole's own rim (a rim twisted through its patch; two patches
+    through each other: the faces round both rims), those faces are removed and the hole filled again, up to
+    :data:`CLOSE_WIDEN_ROUNDS` times and :data:`CLOSE_WIDEN_MAX` of the body (not in the paper; told in one
+    warning, both kinds counted). A patch through sound skin away from its rim is refused, as before. The work is on the body's faces near the holes (within a quarter of the holes' box around it):
     the patches are tested against them after the fairing, and a patch that crosses the body is filled again
     unfaired; one that still does is refused. The surgery then runs on a closed surface, checked as such.
 
@@ -309,7 +312,7 @@ def close_body(body, *, check_intersections: bool = True, up=None):
                                "not a hole to fill; close or re-mesh it in the capture software")
     eps = touching_eps(body.V, body.F)
     damaged = None  # the body's faces near the holes that already cross the body (a decimation's folds)
-    widened, n_input = 0, body.n_faces
+    widened, n_folded, n_input = 0, 0, body.n_faces
     for rnd in range(CLOSE_WIDEN_ROUNDS + 1):
         rim = np.concatenate(loops)
         lo, hi = body.V[rim].min(0), body.V[rim].max(0)
@@ -349,9 +352,11 @@ def close_body(body, *, check_intersections: bool = True, up=None):
             damaged[pairs.ravel()] = True
         # faces that already cross the body (folded over by a decimation), or that touch the hole's rim (a rim
         # twisted through its own patch): the hole widened over them; a patch through sound skin away from its rim: refused
-        drop = crossed[damaged[crossed] | _used_by_any(body.F[crossed], rim, body.n_vertices)]
+        folded = damaged[crossed]
+        drop = crossed[folded | _used_by_any(body.F[crossed], rim, body.n_vertices)]
         if not len(drop) or widened + len(drop) > CLOSE_WIDEN_MAX * n_input:
             break
+        n_folded += int(folded.sum())
         keep = np.ones(body.n_faces, bool)
         keep[drop] = False
         body, damaged = body.with_(F=body.F[keep]), damaged[keep]
@@ -365,8 +370,10 @@ def close_body(body, *, check_intersections: bool = True, up=None):
                            f"crossing the body's surface ({crossing} crossing face pairs); close "
                            f"{'them' if many else 'it'} in the capture software")
     if widened:
-        warnings.warn(f"body: {widened} faces beside its holes that already crossed the body (folded over, as a "
-                      f"decimation leaves them) removed so that the holes close without crossing it")
+        found = body_holes(body, loops=loops, up=up)  # the holes as closed: widened
+        warnings.warn(f"body: {widened} faces beside its holes removed so that the holes close without crossing it: "
+                      f"{n_folded} that already crossed the body (folded over, as a decimation leaves them), "
+                      f"{widened - n_folded} on a hole's rim that its own patch crossed")
     return body.with_(V=V, F=np.concatenate([body.F, patches])), found
 
 
