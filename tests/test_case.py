@@ -109,15 +109,24 @@ def test_invalid_json_names_line(tmp_path):
         load_case(p)
 
 
-def test_non_manifold_body(tmp_path):
+def test_non_manifold_body(tmp_path, monkeypatch):
+    """A stray face on an edge of the surface: its faces removed at load with a warning (the surgery closes the hole,
+    session 12); more such faces than a decimation leaves: refused, naming the edge."""
     import trimesh
+
+    import facelift.io.case as case_mod
 
     p = write_mini_case(tmp_path / "nm")
     s = trimesh.creation.icosphere(2)
     V = s.vertices * [0.25, 0.85, 0.15]
     F = np.vstack([s.faces, s.faces[:1][:, [0, 1]].tolist() and [[s.faces[0, 0], s.faces[0, 1], s.faces[5, 2]]]])
     trimesh.Trimesh(V, F, process=False).export(p.parent / "body.ply")
-    with pytest.raises(CaseError, match=r"body 'body.ply': non-manifold edge .* \(1 such edges and 1 such vertices in all: .*repair it first"):
+    with pytest.warns(UserWarning, match=r"non-manifold \(repaired\): 3 faces folded over their neighbours"):
+        c = load_case(p)
+    assert c.body.n_faces == len(F) - 3 and c.body_boundary_edges > 0
+    monkeypatch.setattr(case_mod, "FOLD_FACES_MAX", 0.0)
+    with pytest.raises(CaseError, match=r"body 'body.ply': non-manifold edge .* \(1 such edges and 1 such vertices in all, "
+                                        r"3 faces folded over their neighbours: more than facelift removes .*repair it first"):
         load_case(p)
 
 

@@ -582,9 +582,11 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
                 what = " and ".join(f"{n} {k}" for n, k in ((n_e, "such edges"), (n_v, "such vertices")) if n)
                 folded = _drop_folds(body.V, drop_membranes(body.F))[1] if n_e else 0
                 if folded > FOLD_FACES_MAX * len(body.F):
-                    what += (f"; {folded} faces folded over their neighbours, more than facelift removes "
-                             f"({100 * FOLD_FACES_MAX:.0f} % of the body)")
-                hint = (f" ({what} in all: a decimation or merge that broke the surface; repair it first, e.g."
+                    what += (f" in all, {folded} faces folded over their neighbours: more than facelift removes "
+                             f"({100 * FOLD_FACES_MAX:g} % of the body)")
+                else:
+                    what += " in all"
+                hint = (f" ({what}: a decimation or merge that broke the surface; repair it first, e.g."
                         f" MeshLab's Repair non Manifold Edges and Vertices, or decimate preserving topology)")
             raise CaseError(str(e) + hint) from None
     n_boundary = int((groups.count == 1).sum()) if check_body else None
