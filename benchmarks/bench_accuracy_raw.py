@@ -56,6 +56,18 @@ TUNING = {
     "t104": dict(seed=104, hull="taubin", voxel=0.012, views=(-30, 30), bumps=0.003),
 }
 
+#: hooded upper lids (``synthesize(lids="hooded")``: the fold hangs forward and down over the lid, as the independent
+#: generator's of trial 14 did; issue 11, benchmarks/results/lids.md): for choosing the lid's rules, like the tuning set
+HOODED = {
+    "h401": dict(seed=401, hull="raw", voxel=0.008, views=(-45, 0, 45), lids="hooded", lid_strength=0.008),
+    "h402": dict(seed=402, hull="raw", voxel=0.010, views=(-40, 40), bumps=0.003, lids="hooded", lid_strength=0.010),
+    "h403": dict(seed=403, hull="blur", voxel=0.006, views=(-50, 0, 50), lids="hooded", lid_strength=0.006),
+    "h404": dict(seed=404, hull="taubin", voxel=0.012, views=(-30, 30), bumps=0.003, lids="hooded", lid_strength=0.012),
+    "h405": dict(seed=405, hull="raw", voxel=0.008, views=(-35, 40), lids="hooded", lid_strength=0.008),
+    "h406": dict(seed=406, hull="decimated", voxel=0.008, views=(-60, -10, 45), bumps=0.002, lids="hooded",
+                 lid_strength=0.010),
+}
+
 #: more extreme captures, for validity: 15 and 5 mm voxels, 2-3 px click noise, narrow and wide photograph pairs
 EXTREME = {
     "x301": dict(seed=301, hull="raw", voxel=0.015, views=(-45, 45)),
@@ -93,6 +105,8 @@ METHODS = {
     "pyramids_hull_lids": ("the lids (within 12 mm of the eye CPs) not held as thin tissue by the stereo (the default since "
                            "session 11: stereo_options free_lids, pipeline.lid_vertices; benchmarks/results/eyelid.md)",
                            {"stereo_options": {"free_lids": 0.012}}),
+    "pyramids_hull_wide8": ("experiment (lids.md): the stereo's first search +-8 mm, then 3 and 1.5 mm, moves up to 8 mm",
+                            {"stereo_options": {"search": (0.008, 0.003, 0.0015), "max_move": 0.008}}),
     "pyramids_hull_rim": ("default + one-view CPs on another photograph's occluding contour moved along their ray "
                           "onto its silhouette (stereo.place_on_rims, moves <= 3 mm)",
                           {"cp_depth": True, "cp_depth_options": {"max_move": 0.003}}),
@@ -500,12 +514,14 @@ def main(argv=None) -> int:
     ap.add_argument("--captures", default=None, help="comma-separated capture names (default all)")
     ap.add_argument("--tuning", action="store_true", help="the tuning captures instead (written as accuracy_raw_tuning)")
     ap.add_argument("--extreme", action="store_true", help="the extreme captures instead (written as accuracy_raw_extreme)")
+    ap.add_argument("--hooded", action="store_true", help="the hooded-lid captures instead (written as accuracy_raw_hooded)")
+    ap.add_argument("--stem", default=None, help="write STEM.md / STEM.json instead of the set's default name")
     ap.add_argument("--merge", action="store_true",
                     help="keep the other methods' rows of the existing .json (only --methods are rerun)")
     ap.add_argument("--dump", default=None, help="also write each run's per-sample arrays (npz) into this folder")
     args = ap.parse_args(argv)
-    pool = TUNING if args.tuning else EXTREME if args.extreme else CAPTURES
-    which = "tuning" if args.tuning else "extreme" if args.extreme else "evaluation"
+    pool = TUNING if args.tuning else EXTREME if args.extreme else HOODED if args.hooded else CAPTURES
+    which = "tuning" if args.tuning else "extreme" if args.extreme else "hooded" if args.hooded else "evaluation"
     names = list(pool) if args.captures is None else args.captures.split(",")
     methods = ["input"] + [m for m in args.methods.split(",") if m != "input"]
     work = Path(args.work)
@@ -520,7 +536,7 @@ def main(argv=None) -> int:
     doc = {"set": which, "captures": {n: pool[n] for n in names},
            "methods": methods, "subjects": subs, "cp_classes": [list(c) for c in classes],
            "external_groups": sorted({_base(n) for n, e in zip(T.cp_names, T.cp_external) if e})}
-    stem = "accuracy_raw" if which == "evaluation" else f"accuracy_raw_{which}"
+    stem = args.stem or ("accuracy_raw" if which == "evaluation" else f"accuracy_raw_{which}")
     out = Path(args.out)
     if args.merge and (out / f"{stem}.json").is_file():
         old = json.loads((out / f"{stem}.json").read_text())

@@ -487,7 +487,8 @@ def cmd_synth(args) -> int:
 
     _check_synth_args(args)
     kw = dict(voxel=args.voxel, noise=args.noise, units=args.units, hull=args.hull, mc_method=args.mc_method,
-              bumps=args.bumps * 1e-3, min_views=args.min_views)
+              bumps=args.bumps * 1e-3, min_views=args.min_views, lids=getattr(args, "lids", "makehuman"),
+              lid_strength=getattr(args, "lid_strength", 8.0) * 1e-3)
     if getattr(args, "no_texture_photos", False):
         kw.update(ring_photos=False, holdout=False)
     if getattr(args, "distortion", None):
@@ -808,6 +809,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--bumps", type=float, default=0.0, metavar="MM",
                    help="add smooth random bumps up to MM millimetres to the head before the capture "
                         "(the ground truth has them; default 0: none)")
+    s.add_argument("--lids", choices=["makehuman", "hooded"], default="makehuman",
+                   help="the upper lids: MakeHuman's (default), or hooded: the fold between the lid and the brow "
+                        "hangs forward and down over the lid (no MakeHuman morph; docs/synth.md)")
+    s.add_argument("--lid-strength", type=float, default=8.0, metavar="MM",
+                   help="with --lids hooded: the fold's largest drop, millimetres (default %(default)s; 0..15)")
     s.add_argument("--no-texture-photos", action="store_true",
                    help="skip the ring and held-out photographs (texture.json) that only texturing uses")
     s.add_argument("--distortion", metavar="K1,K2,P1,P2[,K3]|PRESET",

@@ -77,6 +77,8 @@ __all__ = [
     "face_vertices",
     "face_displacement",
     "head_bumps",
+    "hooded_lids",
+    "LID_FLAVOURS",
 ]
 
 FORMAT = 1
@@ -542,6 +544,91 @@ def head_bumps(vertices: np.ndarray, seed: int, amplitude: float, *, count: int 
     for c, n, ak, rk in zip(Vb[centres], N, a, r):  # a few bumps, vectorised over vertices
         d2 = np.einsum("ij,ij->i", V - c, V - c)
         out += (ak * np.exp(-d2 / (2.0 * rk * rk)))[:, None] * n
+    return out
+
+
+
+#: ``facelift synth --lids``: the upper lids as MakeHuman makes them, or hooded (:func:`hooded_lids`)
+LID_FLAVOURS = ("makehuman", "hooded")
+
+#: MakeHuman body vertices of each eye (the makehuman template pack's ``source.vertex`` of its CPs):
+#: inner corner, outer corner, upper lid margin apex, brow above it; left (+x) then right.
+_EYE_ANCHORS = ((7796, 7782, 7774, 6996), (1104, 1090, 1082, 222))
+
+
+def _smooth_bell(t: np.ndarray, peak: float) -> np.ndarray:
+    """0 at ``t <= 0``, rising as ``sin^2`` to 1 at ``t = peak``, falling as ``cos^2`` to 0 at ``t >= 1`` (C1)."""
+    t = np.asarray(t, dtype=np.float64)
+    up = np.sin(0.5 * np.pi * np.clip(t / peak, 0.0, 1.0)) ** 2
+    down = np.cos(0.5 * np.pi * np.clip((t - peak) / (1.0 - peak), 0.0, 1.0)) ** 2
+    return np.where(t < peak, up, down) * ((t > 0.0) & (t < 1.0))
+
+
+def hooded_lids(vertices: np.ndarray, strength: float, *, peak: float = 0.3, reach: float = 1.2,
+                lateral_shift: float = 0.15, forward: float = 0.6) -> np.ndarray:
+    """Hooded upper lids: the skin between the lid margin and the brow hangs forward and down over the lid.
+
+    Older and hooded eyes have an upper lid whose skin fold (the crease and the skin below the brow) sags over
+    the mobile lid, so that its front edge lies in front of and below the lid margin (the eyelid_upper CP),
+    and the eye is a narrow slit under a fold.  MakeHuman's lids do not do this (nor do its ``eye-eyefold-*``
+    targets, which move the fold up and down with the lid), so this is an extra, smooth displacement that is
+    no MakeHuman morph: for the skin of each upper lid, in the eye's own frame (``h``: height above the lid
+    margin apex over the margin-to-brow height, ``s``: lateral position over half the corner-to-corner width,
+    shifted ``lateral_shift`` towards the outer corner, where hooding is heavier)::
+
+        d(x) = strength * bell(h; peak) * cos^2(pi/2 * s / reach) * normalise(-up + forward * front)
+
+    ``bell`` is 0 at the margin and at the brow and 1 at ``peak`` (the crease), so the margin and the brow
+    stay where they are and the fold between them drops by up to ``strength`` over the lid.  Only the outer
+    skin moves: the eye pockets' lining, the eyeballs and every other helper stay, and so does the skin
+    behind the margin (faded out over 5 mm).  Not in the paper (test data: the upper-lid error of issue 11 on an independent
+    generator's captures, ``benchmarks/results/eyelid.md``).  ``h`` counts from the margin itself (a
+    parabola through the two eye corners and the apex), so that the fold drops over the lid along the whole eye
+    and not into the opening at the corners.
+
+    Parameters
+    ----------
+    vertices : (19158, 3) float
+        :func:`subject_vertices` (decimetres, MakeHuman frame: y up, z front).
+    strength : float
+        The fold's largest move, metres (0: none; 0.003-0.006 look like mild to heavy hooding).
+    peak, reach, lateral_shift, forward : float
+        The bell's peak height (fraction of margin-to-brow), the lateral extent (in half eye widths), the
+        shift of its centre towards the outer corner (half eye widths) and the forward share of the direction.
+
+    Returns
+    -------
+    (19158, 3) float
+        The displacement, decimetres (add it to ``vertices``).
+    """
+    V = np.asarray(vertices, dtype=np.float64)
+    out = np.zeros_like(V)
+    if not strength > 0:
+        return out
+    labels = mh.quad_part_labels()
+    quads = mh.load_base().quads
+    skin = np.zeros(len(V), bool)
+    skin[: mh.BODY_VERTICES] = True
+    skin[np.unique(quads[np.isin(labels, mh.HEAD_CAVITY_LABELS)])] = False
+    up, front = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+    direction = (-up + forward * front) / np.hypot(1.0, forward)
+    for inner, outer, apex, brow in _EYE_ANCHORS:
+        across = V[outer] - V[inner]
+        across[1] = 0.0
+        half = 0.5 * np.linalg.norm(across)
+        across /= 2.0 * half
+        u = ((V - 0.5 * (V[inner] + V[outer])) @ across) / half  # -1 inner corner, +1 outer corner
+        # the margin's height along the eye: a parabola through both corners and the apex, level beyond them
+        uc = np.clip(u, -1.0, 1.0)
+        y_in, y_out, y_apex = V[inner, 1], V[outer, 1], V[apex, 1]
+        margin = 0.5 * (y_in + y_out) + 0.5 * (y_out - y_in) * uc
+        margin = margin + (y_apex - 0.5 * (y_in + y_out)) * (1.0 - uc * uc)
+        h = (V[:, 1] - margin) / float(V[brow, 1] - y_apex)
+        # the skin behind the margin (the pocket's rim) stays: a smoothstep over the 5 mm behind it
+        depth = np.clip(((V - V[apex]) @ front) / 0.05 + 1.0, 0.0, 1.0)
+        lateral = np.cos(0.5 * np.pi * np.clip((u - lateral_shift) / reach, -1.0, 1.0)) ** 2
+        w = _smooth_bell(h, peak) * lateral * depth * depth * (3.0 - 2.0 * depth) * skin
+        out += (strength * 10.0) * w[:, None] * direction  # metres -> decimetres
     return out
 
 

@@ -480,7 +480,8 @@ def _check_turn(turn):
     return None if yaw == 0 and pitch == 0 else (yaw, pitch)
 
 
-def _check_options(*, units, noise, voxel, hull, mc_method, bumps, views) -> list[float]:
+def _check_options(*, units, noise, voxel, hull, mc_method, bumps, views, lids="makehuman",
+                   lid_strength=0.008) -> list[float]:
     """Refuse bad options (InputError) before any work; the face view azimuths, degrees."""
     if units not in UNITS:
         raise InputError(f"synth: units must be one of {', '.join(UNITS)}, got {units!r}")
@@ -494,6 +495,10 @@ def _check_options(*, units, noise, voxel, hull, mc_method, bumps, views) -> lis
         raise InputError(f"synth: marching-cubes method must be one of {', '.join(MC_METHODS)}, got {mc_method!r}")
     if not bumps >= 0:
         raise InputError(f"synth: bumps must be >= 0, got {bumps}")
+    if lids not in subjects.LID_FLAVOURS:
+        raise InputError(f"synth: lids must be one of {', '.join(subjects.LID_FLAVOURS)}, got {lids!r}")
+    if not 0.0 <= lid_strength <= 0.015:
+        raise InputError(f"synth: lid strength must be in [0, 15] mm, got {lid_strength * 1e3:g} mm")
     views = [float(v) for v in (DEFAULT_VIEWS if views is None else views)]
     if not views:
         raise InputError("synth: need at least one face view")
@@ -504,14 +509,17 @@ def _check_options(*, units, noise, voxel, hull, mc_method, bumps, views) -> lis
     return views
 
 
-def _subject(seed, params, bumps, template, turn=None):
+def _subject(seed, params, bumps, template, turn=None, hooded=0.0):
     """The person and the template: ``params``, all MakeHuman vertices (dm), the body mesh (MakeHuman
     frame, metres), the template and ``(c,)`` the MakeHuman body vertex of each template CP.  ``turn``:
-    ``(yaw, pitch)`` degrees, the head turned against the body (:func:`facelift.capture.subjects.head_turn`)."""
+    ``(yaw, pitch)`` degrees, the head turned against the body (:func:`facelift.capture.subjects.head_turn`);
+    ``hooded``: the hooded lids' strength, metres (:func:`facelift.capture.subjects.hooded_lids`; 0: none)."""
     params = subjects.random_params(seed) if params is None else subjects.validate_params(params)
     V_full = subjects.subject_vertices(params)
     if bumps > 0:
         V_full = V_full + subjects.head_bumps(V_full, seed, bumps)
+    if hooded > 0:
+        V_full = V_full + subjects.hooded_lids(V_full, hooded)
     tpl = load_template(template)
     if tpl.source_vertex is None:
         raise InputError(f"synth: template {template!r} has no source vertices (cannot place true CPs)")
@@ -671,7 +679,7 @@ def _cps_json(cams, clicks, exact, cps, cp_src, cp_names, *, units, template, sc
 
 
 def _studio_json(studio: _Studio, ring, metrics, *, units, seed, scale, voxel, smooth_iterations, views,
-                 image_size, hull, mc_method, bumps, distortion=None, turn=None) -> dict:
+                 image_size, hull, mc_method, bumps, distortion=None, turn=None, hooded=0.0) -> dict:
     """``ground_truth/studio.json``: frame transform, ring cameras, capture options, VH metrics."""
     out = {
         "units": units,
@@ -692,6 +700,8 @@ def _studio_json(studio: _Studio, ring, metrics, *, units, seed, scale, voxel, s
         out["marching_cubes"] = mc_method
     if bumps > 0:
         out["bumps_m"] = float(bumps)
+    if hooded > 0:
+        out["lids"] = {"flavour": "hooded", "strength_m": float(hooded)}
     if distortion is not None:
         out["distortion"] = [float(d) for d in distortion]
     if turn is not None:
@@ -765,7 +775,7 @@ def capture(*, seed: int = 0, params: dict | None = None, voxel: float = 0.008, 
             units: str = "m", image_size: int = 1024, n_ring: int = 12, smooth_iterations: int = 10,
             template: str = "makehuman", hull: str = "taubin", mc_method: str = "lewiner", bumps: float = 0.0,
             min_views: int | None = None, ring_photos: bool = True, holdout: bool = True,
-            distortion=None, turn=None) -> Capture:
+            distortion=None, turn=None, lids: str = "makehuman", lid_strength: float = 0.008) -> Capture:
     """One synthetic case with ground truth, computed and not written (:func:`write_capture` writes it).
 
     The parameters are those of :func:`synthesize`, which is ``capture`` then
@@ -775,14 +785,15 @@ def capture(*, seed: int = 0, params: dict | None = None, voxel: float = 0.008, 
     listed in ``texture.json`` and used only for texturing and its measurement.
     """
     views = _check_options(units=units, noise=noise, voxel=voxel, hull=hull, mc_method=mc_method, bumps=bumps,
-                           views=views)
+                           views=views, lids=lids, lid_strength=lid_strength)
+    hooded = float(lid_strength) if lids == "hooded" else 0.0
     dist = None if distortion is None else lens.parse_distortion(distortion)
     dist = None if dist is not None and not dist.any() else dist
     scale = 1.0 / UNITS[units]
     lap = _Laps()
     # 1. the person
     turn = _check_turn(turn)
-    params, V_full, body_mh, tpl, cp_src = _subject(seed, params, bumps, template, turn)
+    params, V_full, body_mh, tpl, cp_src = _subject(seed, params, bumps, template, turn, hooded)
     lap("subject")
     # 2. studio frame, 3. VH from a ring of cameras
     studio = _place_in_studio(seed, body_mh, cp_src)
@@ -813,7 +824,7 @@ def capture(*, seed: int = 0, params: dict | None = None, voxel: float = 0.008, 
         params=params,
         studio=_studio_json(studio, ring, metrics, units=units, seed=seed, scale=scale, voxel=voxel,
                             smooth_iterations=smooth_iterations, views=views, image_size=image_size, hull=hull,
-                            mc_method=mc_method, bumps=bumps, distortion=dist, turn=turn),
+                            mc_method=mc_method, bumps=bumps, distortion=dist, turn=turn, hooded=hooded),
         seed=int(seed),
         units=units,
         timings_s=lap.times,
@@ -843,7 +854,8 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
                noise: float = 1.0, units: str = "m", image_size: int = 1024, n_ring: int = 12,
                smooth_iterations: int = 10, template: str = "makehuman", hull: str = "taubin",
                mc_method: str = "lewiner", bumps: float = 0.0, min_views: int | None = None, ring_photos: bool = True,
-               holdout: bool = True, distortion=None, turn=None) -> dict:
+               holdout: bool = True, distortion=None, turn=None, lids: str = "makehuman",
+               lid_strength: float = 0.008) -> dict:
     """Write one synthetic case with ground truth to ``outdir``.
 
     Parameters
@@ -897,6 +909,11 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     turn : (yaw, pitch) degrees, optional
         The head turned against the body before the capture (pitch +: chin down), blended over the neck
         (:func:`facelift.capture.subjects.head_turn`); the ground truth is the turned person.  Default: none.
+    lids : {"makehuman", "hooded"}
+        The upper lids: MakeHuman's (default), or ``"hooded"``: the skin fold between the lid margin and the brow
+        hangs forward and down over the lid by up to ``lid_strength`` metres (default 8 mm; at most 15 mm), a
+        smooth displacement that is no MakeHuman morph (:func:`facelift.capture.subjects.hooded_lids`).  The
+        ground truth, the VH and the photographs have it; the eyeballs stay.
 
     Returns
     -------
@@ -922,7 +939,7 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     cap = capture(seed=seed, params=params, voxel=voxel, views=views, noise=noise, units=units, image_size=image_size,
                   n_ring=n_ring, smooth_iterations=smooth_iterations, template=template, hull=hull,
                   mc_method=mc_method, bumps=bumps, min_views=min_views, ring_photos=ring_photos, holdout=holdout,
-                  distortion=distortion, turn=turn)
+                  distortion=distortion, turn=turn, lids=lids, lid_strength=lid_strength)
     t0 = time.perf_counter()
     case_path = write_capture(outdir, cap)
     timings = {**cap.timings_s, "write": round(time.perf_counter() - t0, 3)}
