@@ -107,6 +107,10 @@ METHODS = {
                            {"stereo_options": {"free_lids": 0.012}}),
     "pyramids_hull_wide8": ("experiment (lids.md): the stereo's first search +-8 mm, then 3 and 1.5 mm, moves up to 8 mm",
                             {"stereo_options": {"search": (0.008, 0.003, 0.0015), "max_move": 0.008}}),
+    "pyramids_hull_lidsearch": ("default + the upper lids searched +-10 mm by the stereo's first pass and moved up to "
+                                "10 mm, consistent among themselves (stereo_options lid_search 0.010; lids.md)",
+                                {"stereo_options": {"lid_search": 0.010}}),
+    "pyramids_hull_lidsearch7": ("the same at 7 mm", {"stereo_options": {"lid_search": 0.007}}),
     "pyramids_hull_rim": ("default + one-view CPs on another photograph's occluding contour moved along their ray "
                           "onto its silhouette (stereo.place_on_rims, moves <= 3 mm)",
                           {"cp_depth": True, "cp_depth_options": {"max_move": 0.003}}),

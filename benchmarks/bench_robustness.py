@@ -182,7 +182,7 @@ def independent_check(res, body, near_m: float = 0.03) -> dict:
             "fill_patches_in_mask": islands}
 
 
-def run_config(work: Path, row: dict, deform_options: dict | None = None) -> dict:
+def run_config(work: Path, row: dict, deform_options: dict | None = None, stereo_options: dict | None = None) -> dict:
     from facelift.capture.synth import derive_case
     from facelift.errors import FaceliftError
     from facelift.evaluation.bench import load_ground_truth
@@ -210,7 +210,7 @@ def run_config(work: Path, row: dict, deform_options: dict | None = None) -> dic
     try:
         case = load_case(case_path)
         t1 = time.perf_counter()
-        res = run(case, deform_options=deform_options)
+        res = run(case, deform_options=deform_options, **({"stereo_options": stereo_options} if stereo_options else {}))
         out["time_s"] = round(time.perf_counter() - t1, 2)
     except FaceliftError as e:
         out["outcome"] = "refused"
@@ -392,6 +392,8 @@ def main(argv=None):
                     help="only these configurations (e.g. c020_p3_n1), appended to the .jsonl like any other run")
     ap.add_argument("--deform-options", default=None, metavar="JSON",
                     help='keywords of the default deformer, e.g. \'{"outward": false}\' (with --tag)')
+    ap.add_argument("--stereo-options", default=None, metavar="JSON",
+                    help='keywords of the stereo refinement, e.g. \'{"lid_search": 0.01}\' (with --tag)')
     ap.add_argument("--tag", default="", help="suffix of the output files' stem (e.g. _before)")
     a = ap.parse_args(argv)
     opts = json.loads(a.deform_options) if a.deform_options else None
@@ -436,7 +438,7 @@ def main(argv=None):
             continue
         if a.limit is not None and new >= a.limit:
             break
-        r = run_config(work, row, opts)
+        r = run_config(work, row, opts, json.loads(a.stereo_options) if a.stereo_options else None)
         rows.append(r)
         new += 1
         with log_path.open("a") as fh:

@@ -359,3 +359,40 @@ def test_lid_vertices_are_those_near_the_eye_cps_only():
     assert near.tolist() == [n in LID_CPS for n in names]  # the eye CPs themselves, no other CP within 5 mm
     assert sum(near) == 8
     assert not lid_vertices(T, X, X, radius=0.0).any()
+
+
+def test_wide_vertices_reach_a_surface_beyond_the_normal_search():
+    """The photographed plane 6.5 mm in front of the mask: beyond the first pass's 4 mm search and the 4 mm cap, so
+    the default leaves the mask short of it; searched and capped at 10 mm (``wide``, the pipeline's ``lid_search``)
+    the same vertices reach it."""
+    V0, F = _grid()
+    V = V0 - [0.0, 0.0, 0.0065 - PLANE_Z]
+    cp = np.array([np.argmin(np.linalg.norm(V0 - [0.006, -0.006, 0], axis=1))])
+    inner = (np.max(np.abs(V0[:, :2]), axis=1) <= 0.008) & (np.linalg.norm(V0 - V0[cp], axis=1) > 0.006)
+    views = _views((-30, 30))
+    short, _ = S.refine_mask(V, F, cp, views, border_margin=0.004)
+    assert np.all(short[inner, 2] < 0.0045)  # at most the 4 mm cap
+    wide = np.ones(len(V), bool)
+    D, st = S.refine_mask(V, F, cp, views, border_margin=0.004, wide=wide, wide_search=0.010, wide_max_move=0.010)
+    assert np.median(np.abs(D[inner, 2] - 0.0065)) < 2e-4
+    assert np.all(D[cp] == 0)
+    with pytest.raises(ValueError, match="wide"):
+        S.refine_mask(V, F, cp, views, wide=wide[:-1])
+
+
+def test_upper_lid_vertices_are_above_the_upper_lid_cps_only():
+    from facelift.surgery.pipeline import upper_lid_vertices
+    from facelift.surgery.template import load_template
+
+    T = load_template("makehuman")
+    X = T.cp_positions()
+    V = np.asarray(T.mesh.V)
+    up = upper_lid_vertices(T, V, X, radius=0.012)
+    names = list(T.cp_names)
+    for side in "lr":
+        assert up[T.cp_vertex[names.index(f"eyelid_upper_{side}")]]
+        assert not up[T.cp_vertex[names.index(f"eyelid_lower_{side}")]]  # below the margin
+        assert not up[T.cp_vertex[names.index(f"nose_tip")]]
+    near = np.linalg.norm(V - X[names.index("eyelid_upper_l")], axis=1) < 0.012
+    assert 20 < up.sum() < 2 * near.sum()
+    assert not upper_lid_vertices(T, V, X, radius=0.0).any()

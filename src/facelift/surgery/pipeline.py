@@ -1114,11 +1114,43 @@ def _stereo(case, T, placed: _Placed, ref: _Refined, TV_new, B_dst, bases_dst, *
     cams = [c for n, c in case.cameras.items() if n not in set(exclude)]
     options = dict(options or {})
     lids = options.pop("free_lids", STEREO_FREE_LIDS)
+    X = TV_new[t_used]
     if lids:
-        options["thin_free"] = lid_vertices(T, TV_new[t_used], TV_new[T.cp_vertex], radius=float(lids))
-    D, rep = stereo_mod.fit_stereo(cams, TV_new[t_used], local, cpv, ref.V, ref.F[b_keep],
+        options["thin_free"] = lid_vertices(T, X, TV_new[T.cp_vertex], radius=float(lids))
+    wide = options.pop("lid_search", STEREO_LID_SEARCH)
+    if wide:
+        options["wide"] = upper_lid_vertices(T, X, TV_new[T.cp_vertex], radius=float(LID_SEARCH_RADIUS))
+        options.setdefault("wide_search", float(wide))
+        options.setdefault("wide_max_move", float(wide))
+    D, rep = stereo_mod.fit_stereo(cams, X, local, cpv, ref.V, ref.F[b_keep],
                                    warn=warnings.warn, read_photo=read_photo, **options)
     return _moved(TV_new, t_used, D), (t_used, D), {"enabled": True, **rep, "seconds": round(time.perf_counter() - t0, 4)}
+
+
+#: ``stereo_options["lid_search"]``: the upper lids' vertices (:func:`upper_lid_vertices`) searched this far (metres)
+#: along their normals in the stereo's first pass and moved up to this far (0 or None: as every vertex, 4 mm).
+#: Hooded lids' folds lie 4-7 mm in front of the template's (``benchmarks/results/lids.md``)
+STEREO_LID_SEARCH = 0.0
+#: how far from the eyelid_upper CPs (metres) ``lid_search`` reaches
+LID_SEARCH_RADIUS = 0.012
+
+
+def upper_lid_vertices(T, V, cp_xyz, *, radius: float) -> np.ndarray:
+    """(n,) bool: the vertices ``V`` within ``radius`` of an eyelid_upper CP (``cp_xyz`` (c, 3)) and above it
+    (along the template's up, carried to the mask by the CPs' similarity), the upper lid and its fold.  Not in the paper."""
+    V = np.asarray(V, dtype=np.float64)
+    out = np.zeros(len(V), bool)
+    names = list(T.cp_names)
+    pick = [names.index(n) for n in ("eyelid_upper_l", "eyelid_upper_r") if n in names]
+    if not pick or radius <= 0 or len(V) == 0:
+        return out
+    C = np.asarray(cp_xyz, dtype=np.float64)
+    _s, R, _t = pyramids.similarity_from_points(T.mesh.V[T.cp_vertex], C)
+    up = R @ T.up
+    for i in pick:
+        d = V - C[i]
+        out |= (np.einsum("ij,ij->i", d, d) <= radius * radius) & (d @ up > -0.001)
+    return out
 
 
 #: whether ``deform="pyramids_hull"`` with the silhouette fit measures the visual hull's looseness on its outline in

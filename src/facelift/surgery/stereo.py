@@ -479,7 +479,8 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
                 border_margin: float = 0.012, cp_radius: float = 0.003, consistency: float = 0.0008,
                 thin: float = 0.003, min_agreement: float = 0.4, band_margin: float | None = None,
                 band_min_ncc: float = 0.85, confidence: str = "score", smooth_length: float = 0.0,
-                smooth_noise: float | None = None, smooth_floor: float = 0.05, thin_free=None):
+                smooth_noise: float | None = None, smooth_floor: float = 0.05, thin_free=None, wide=None,
+                wide_search: float = 0.010, wide_max_move: float = 0.010):
     """The mask moved along its normals to where the photographs agree (module docstring, steps 1-3).
 
     Parameters
@@ -504,6 +505,10 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     thin : tissue thinner than this is held (:func:`thin_vertices`: lids, lips, nose wings; metres, 0: none)
     thin_free : optional (n,) bool, vertices never held as thin tissue (the pipeline's ``free_lids``: the upper
         lids, whose front edge the template cannot place, ``benchmarks/results/eyelid.md``); default none
+    wide : optional (n,) bool, vertices searched farther in the first pass (``wide_search``, the half-range, metres)
+        and allowed to move farther (``wide_max_move``): the pipeline's ``lid_search``, the upper lids, whose fold
+        can lie 4-7 mm from the template's along the normal (``benchmarks/results/lids.md``); their matches are
+        tested for consistency among themselves
     min_agreement : if the first search matches fewer than this share of the vertices it tries (50 or more),
         the photographs disagree (swapped images, a wrong calibration): nothing moves, ``stats["disagree"]``
     confidence : the weight of a match in the spread: ``"score"`` (its NCC above ``min_ncc``) or
@@ -538,6 +543,11 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         if thin_free.shape != (n,):
             raise ValueError(f"thin_free: shape {thin_free.shape}, expected ({n},)")
         thin_held &= ~thin_free
+    if wide is not None:
+        wide = np.asarray(wide, dtype=bool)
+        if wide.shape != (n,):
+            raise ValueError(f"wide: shape {wide.shape}, expected ({n},)")
+    cap = np.full(n, float(max_move)) if wide is None else np.where(wide, max(wide_max_move, max_move), max_move)
     sheets = sil.contact_vertices(V, F) | thin_held
     held = border | cp | sheets
     d_border = _distance_to(V, border)
@@ -557,15 +567,25 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         stats["seen_by_pass"].append(int(len(use)))
         s = search[min(it, len(search) - 1)]
         h = step[min(it, len(step) - 1)]
-        delta, score, ok, sharp = peak_offsets(views, X[use], N[use], seen[:, use], search=s, step=h,
-                                               patch_size=patch_size, patch_points=patch_points, min_std=min_std,
-                                               min_ncc=min_ncc, peak_gap=peak_gap, peak_margin=peak_margin)
+        far = wide[use] if wide is not None and it == 0 else np.zeros(len(use), bool)
+        delta, score, ok, sharp = (np.zeros(len(use)), np.full(len(use), np.nan), np.zeros(len(use), bool),
+                                   np.zeros(len(use)))
+        for part, s_part in ((~far, s), (far, max(s, wide_search))):
+            if part.any():
+                r = peak_offsets(views, X[use[part]], N[use[part]], seen[:, use[part]], search=s_part, step=h,
+                                 patch_size=patch_size, patch_points=patch_points, min_std=min_std, min_ncc=min_ncc,
+                                 peak_gap=peak_gap, peak_margin=peak_margin)
+                delta[part], score[part], ok[part], sharp[part] = r
         ok &= ~in_band[use] | (np.nan_to_num(score, nan=-1.0) >= band_min_ncc)
         idx = use[ok]
         delta = delta[ok]
         score_k, sharp_k = score[ok], sharp[ok]
         if len(idx) >= 3:
-            good = _consistent(X[idx], delta, radius=0.012, tol=consistency)
+            good = np.ones(len(idx), bool)
+            grp = wide[idx] if wide is not None else np.zeros(len(idx), bool)
+            for g in (~grp, grp):  # the lids' matches among themselves: their moves may be larger than their neighbours'
+                if g.sum() >= 3:
+                    good[g] = _consistent(X[idx[g]], delta[g], radius=0.012, tol=consistency)
             stats["consistent_share_by_pass"].append(round(float(good.mean()), 3))
             idx, delta, score_k, sharp_k = idx[good], delta[good], score_k[good], sharp_k[good]
         stats["matched_by_pass"].append(int(len(idx)))
@@ -588,11 +608,11 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         w = x * x * (3.0 - 2.0 * x) * conf
         k = len(idx)
         step_D = sil.spread_moves(X, F, np.arange(k), idx, np.ones(k), delta[:, None] * N[idx], w, held,
-                                  spread=sp_it, max_move=max_move, smoothness=smooth)
+                                  spread=sp_it, max_move=cap.max(), smoothness=smooth)
         step_D = unfold(X, F, step_D)
         D = D + step_D
         m = np.linalg.norm(D, axis=1, keepdims=True)
-        D = D * np.minimum(1.0, max_move / np.maximum(m, 1e-300))
+        D = D * np.minimum(1.0, cap[:, None] / np.maximum(m, 1e-300))
     length = float(smooth_length)
     noise = stats["noise_mm_by_pass"][-1] / 1000 if stats["noise_mm_by_pass"] else float("nan")
     if smooth_noise is not None and np.isfinite(noise) and length > 0:
