@@ -187,7 +187,7 @@ def cmd_run(args) -> int:
                           seam=args.seam, progress=progress, full_checks=args.full_checks,
                           deform_options={"outward": False} if getattr(args, "no_outward", False) else None,
                           silhouette=getattr(args, "silhouette", None), stereo=getattr(args, "stereo", None),
-                          cp_reread=getattr(args, "reread", None))
+                          cp_reread=getattr(args, "reread", None), triangulation=tri)
             except FaceliftError as e:
                 raise _surgery_context(e, case) from None
             if det is not None:

@@ -195,8 +195,8 @@ def run_case(case: str, outdir: str, name: str, key: str, options: dict) -> dict
 
         with warnings.catch_warnings(record=True) as caught:  # kept in batch.json, not printed by the workers
             warnings.simplefilter("always")
-            c, _ = check_case(case_p, output=out_p)
-            res = run(c, deform=options.get("deform", "pyramids_hull"))
+            c, tri = check_case(case_p, output=out_p)
+            res = run(c, deform=options.get("deform", "pyramids_hull"), triangulation=tri)
         # (nothing forked beside it: the batch keeps every core busy with cases, and cpu_seconds stays this process's)
         save_result(res, out_p, report=bool(options.get("report")), command="batch", background=False)
         rec["status"] = "ok" if res.ok else "invalid"

@@ -565,10 +565,19 @@ def consistent_cameras(case):
     return case, {name: f"its {n} clicks lie a median {px:.0f} px off the other cameras' CPs"}
 
 
-def _triangulate(case):
-    """``triangulate``: the triangulation and ``(c, 3)`` CP positions in template CP order."""
-    tri = triangulate_case(case)
-    return tri, person_cps(case, tri)
+def _triangulate(case, given=None):
+    """``triangulate``: the triangulation and ``(c, 3)`` CP positions in template CP order.
+
+    ``given``: :func:`triangulate_case`'s answer for this very ``case``, already computed (by
+    :func:`facelift.api.check_case`: the same function of the same case, so the same triangulation; issue 12);
+    checked against the CPs the case leaves to place.
+    """
+    if given is None:
+        return (tri := triangulate_case(case)), person_cps(case, tri)
+    names = tuple(n for n in case.template.cp_names if n not in case.points_3d)
+    if tuple(given.names) != names or tuple(given.views) != tuple(sorted(case.points_2d)):
+        raise ValueError("run: the triangulation given is not this case's (other CPs or cameras)")
+    return given, person_cps(case, given)
 
 
 def _place(T, cp, case_up) -> _Placed:
@@ -1931,7 +1940,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         progress=None, seam: str | None = None, seam_radius: float = 0.75, full_checks: bool = False,
         silhouette: bool | None = None, silhouette_options: dict | None = None, head_part: bool = True,
         stereo: bool | None = None, stereo_options: dict | None = None, cp_depth: bool | None = None,
-        cp_depth_options: dict | None = None, cp_reread: bool | None = None) -> Result:
+        cp_depth_options: dict | None = None, cp_reread: bool | None = None, triangulation=None) -> Result:
     """Run the whole face-lift surgery on a case: the stages of this module's docstring, in order.
 
     Parameters
@@ -1975,7 +1984,12 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     head_part : run the stages after ``refine`` on the head's part of the body only
         (:func:`_head_part`, spliced back at ``compact``; the same result, issue 12);
         ``False``: on the whole body
+    triangulation : the :class:`~facelift.surgery.triangulate.Triangulation` that
+        :func:`facelift.api.check_case` returned with this very ``case`` (not a copy): used instead of
+        triangulating again when its body is not closed and no camera left out here (the same result, one
+        triangulation less; issue 12); None: triangulated here
     """
+    case_given = case  # (``triangulation`` is this very case's: not a path's, not after a change below)
     if not hasattr(case, "template"):
         case = load_case(case)
     T, body = case.template, case.body
@@ -2003,6 +2017,8 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         pool = ThreadPoolExecutor(1, thread_name_prefix="facelift-input-facts")
         facts = pool.submit(_timed, mesh_facts, body.V, body.F)
     case, cameras_left_out = consistent_cameras(case)
+    if case is not case_given:  # its body's holes closed or a camera left out here: triangulated again
+        triangulation = None
     raw_cams = case.raw.get("cameras") if isinstance(case.raw, dict) else None
     if isinstance(raw_cams, dict):  # left out before (facelift.api.check_case runs the same check)
         cameras_left_out = {**{n: "its clicks disagree with the other cameras' as a whole" for n in raw_cams
@@ -2018,7 +2034,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         pool3.shutdown(wait=False)
     try:
         with timer.stage("triangulate"):
-            tri, cp = _triangulate(case)
+            tri, cp = _triangulate(case, triangulation)
             if cpd_on:
                 cp, cpd_report = _cp_depth(case, T, tri, cp, _photo_reader(photos), cp_depth_options)
         with timer.stage("place"):
