@@ -53,3 +53,39 @@ def test_run_triangulates_again_when_the_case_is_not_the_one_triangulated(mini_c
         pipeline._triangulate(case, fewer)
     assert pipeline._triangulate(case, tri)[0] is tri
     assert len(T.cp_names) >= len(tri.names)
+
+
+def test_spd_solve_is_spsolves_solution_for_coupled_and_plain_systems():
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    from facelift.geometry.topology import uniform_laplacian
+    from facelift.surgery.deform import spd_solve
+
+    # outward_pull's shape of system: screening + a squared Laplacian, three coordinates coupled by ties
+    import trimesh
+
+    s = trimesh.creation.icosphere(3)
+    F = np.asarray(s.faces, np.int64)
+    n = len(s.vertices)
+    L = uniform_laplacian(F, n)
+    rng = np.random.default_rng(3)
+    A = (sp.diags(rng.uniform(0, 1, n) + 0.05) + 40.0 * (L.T @ L)).tocsr()
+    pairs = rng.choice(n, (30, 2), replace=False)
+    Ti = sp.lil_matrix((3 * n, 3 * n))
+    for i, j in pairs:  # sum ((D_i - D_j) . u)^2: a PSD coupling of the coordinates
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        idx = np.concatenate([i + n * np.arange(3), j + n * np.arange(3)])
+        g = np.concatenate([u, -u])
+        Ti[np.ix_(idx, idx)] += np.outer(g, g)
+    A3 = (sp.kron(sp.identity(3), A) + 2.0 * Ti.tocsr()).tocsr()
+    b3 = rng.normal(size=3 * n)
+    want = spsolve(A3.tocsc(), b3)
+    got = spd_solve(A3, b3)
+    assert got.shape == want.shape
+    assert np.allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+    B = rng.normal(size=(n, 3))  # three right-hand sides, one factorisation
+    want = spsolve(A.tocsc(), B)
+    got = spd_solve(A, B)
+    assert got.shape == (n, 3) and np.allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())

@@ -25,7 +25,6 @@ import igl
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
-from scipy.sparse.linalg import spsolve
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from facelift.errors import SurgeryError
@@ -907,12 +906,27 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
     if ties is not None and len(ties) and tie_weight > 0:  # the coordinates are coupled: one 3n solve
         A3 = (sp.kron(sp.identity(3), A) + tie_weight * _tie_matrix(P, ties, n)).tocsr()
         free3 = np.concatenate([free + c * n for c in range(3)])
-        D[free] = spsolve(A3[free3][:, free3].tocsc(), rhs.T.ravel()).reshape(3, len(free)).T
+        D[free] = spd_solve(A3[free3][:, free3], rhs.T.ravel()).reshape(3, len(free)).T
     else:
-        Aff = A[free][:, free].tocsc()
-        D[free] = spsolve(Aff, rhs).reshape(len(free), 3)  # one factorisation, three right-hand sides
+        D[free] = spd_solve(A[free][:, free], rhs).reshape(len(free), 3)  # one factorisation, three right-hand sides
     m = np.linalg.norm(D, axis=1, keepdims=True)
     return D * np.minimum(1.0, max_pull / np.maximum(m, 1e-300))
+
+
+def spd_solve(M, rhs):
+    """``M X = rhs`` for a sparse symmetric positive definite ``M`` (k, k); ``rhs`` (k,) or (k, r).
+
+    SuperLU in its symmetric mode: a minimum-degree ordering of ``M + M^T`` and the
+    diagonal as pivots (no row exchanges, which an SPD matrix does not need).  Half
+    the time of ``spsolve``'s default (COLAMD, partial pivoting) on
+    :func:`outward_pull`'s coupled system (8,685 unknowns on the demo: 0.12 -> 0.06 s),
+    the same solution to rounding (1e-17 m there; issue 12).
+    """
+    from scipy.sparse.linalg import splu
+
+    lu = splu(sp.csc_matrix(M), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+              options={"SymmetricMode": True})
+    return lu.solve(np.asarray(rhs, dtype=np.float64))
 
 
 def polyline_closest(P, Q):
