@@ -89,3 +89,24 @@ def test_spd_solve_is_spsolves_solution_for_coupled_and_plain_systems():
     want = spsolve(A.tocsc(), B)
     got = spd_solve(A, B)
     assert got.shape == (n, 3) and np.allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+
+
+def test_spd_solve_falls_back_to_spsolve_where_superlu_cannot_factorise():
+    import warnings
+
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    from facelift.surgery.deform import spd_solve
+
+    b = np.array([2.0, 3.0])
+    # a zero diagonal (not SPD) that SuperLU's symmetric mode still solves
+    M = sp.csc_matrix(np.array([[0.0, 1.0], [1.0, 0.0]]))
+    assert np.allclose(spd_solve(M, b), [3.0, 2.0])
+    # singular: splu raises, spsolve (the code before) warns and answers NaN; spd_solve answers as spsolve did
+    S = sp.csc_matrix(np.array([[1.0, 1.0], [1.0, 1.0]]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        want, got = spsolve(S, b), spd_solve(S, b)
+    assert np.isnan(want).all() and np.isnan(got).all()
+    assert spd_solve(sp.csc_matrix((0, 0)), np.zeros((0, 3))).shape == (0, 3)

@@ -920,13 +920,18 @@ def spd_solve(M, rhs):
     diagonal as pivots (no row exchanges, which an SPD matrix does not need).  Half
     the time of ``spsolve``'s default (COLAMD, partial pivoting) on
     :func:`outward_pull`'s coupled system (8,685 unknowns on the demo: 0.12 -> 0.06 s),
-    the same solution to rounding (1e-17 m there; issue 12).
+    the same solution to rounding (1e-17 m there; issue 12).  A matrix it cannot factorise
+    without pivoting (not SPD after all: a zero or non-finite pivot) goes to ``spsolve`` as before.
     """
-    from scipy.sparse.linalg import splu
+    from scipy.sparse.linalg import splu, spsolve
 
-    lu = splu(sp.csc_matrix(M), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-              options={"SymmetricMode": True})
-    return lu.solve(np.asarray(rhs, dtype=np.float64))
+    M = sp.csc_matrix(M)
+    b = np.asarray(rhs, dtype=np.float64)
+    try:
+        lu = splu(M, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    except RuntimeError:  # "Factor is exactly singular"
+        return spsolve(M, b)
+    return lu.solve(b)
 
 
 def polyline_closest(P, Q):
