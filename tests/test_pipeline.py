@@ -196,6 +196,30 @@ def test_one_view_cps_get_their_depth_from_a_first_pass_of_the_photo_stages():
     assert np.all(np.einsum("ij,ij->i", cp2[one] - O, D) >= entry - 1e-12)
 
 
+def test_the_reread_follows_the_click_kept_when_a_wrong_one_was_set_aside():
+    """Trial 15 (t15_12): a CP clicked in two views, one click 46 px off, is placed from the other click's ray by
+    ``place_cps``; the re-read stage took the first view's ray (the wrong click) and moved the CP back onto it,
+    14 mm off on the demo (15 mm on t15_12), while the report still named the right view."""
+    import dataclasses
+
+    from facelift.surgery import pipeline as P
+
+    case = load_case(DEMO)
+    T = case.template
+    cp, wrong, right = "mouth_corner_l", "face_left_30", "face_right_30"  # the wrong view sorts first
+    pts = {v: {n: p for n, p in c.items() if n != cp or v in (wrong, right)} for v, c in case.points_2d.items()}
+    pts[wrong][cp] = [pts[wrong][cp][0] + 38.0, pts[wrong][cp][1] - 27.0]
+    case = dataclasses.replace(case, points_2d=pts)
+    tri, cp1, cp2, rep = P.reread_cps(case)
+    assert any(w.startswith(f"CP '{cp}': click in view '{wrong}' dropped") for w in tri.warnings)
+    i = T.cp_names.index(cp)
+    for X in (cp1[i], cp2[i]):  # placed, then re-read: both on the kept click's ray, far from the wrong one
+        assert np.linalg.norm(case.cameras[right].project(X[None])[0] - pts[right][cp]) < 1e-6
+        assert np.linalg.norm(case.cameras[wrong].project(X[None])[0] - pts[wrong][cp]) > 20
+    truth = json.loads((DEMO.parent / "ground_truth" / "cps.json").read_text())["points"]
+    assert np.linalg.norm(cp2[i] - np.array(truth[cp]) * case.scale) < 0.008  # measured 5.1 mm (14.3 before)
+
+
 def test_a_seam_cp_moves_along_its_ray_as_the_surface_round_it_moved():
     """``pipeline._moves_near``: the first pass's moves within the radius, along the ray, weighted by their size."""
     from facelift.surgery.pipeline import _moves_near

@@ -1064,7 +1064,8 @@ def _cp_depth(case, T, tri, cp, read_photo, options=None):
 
     src = {r["cp"]: r["source"] for r in tri.table()}
     which = [i for i, n in enumerate(T.cp_names) if src.get(n) == "one_view_hull"]
-    click = [next((c for c, pts in case.points_2d.items() if n in pts), None) for n in T.cp_names]
+    kept = _kept_clicks(case, tri)
+    click = [next((c for c, pts in kept.items() if n in pts), None) for n in T.cp_names]
     which = [i for i in which if click[i] is not None]
     _s, R, _t = pyramids.similarity_from_points(T.cp_positions(), cp)
     N = vertex_normals(T.mesh.V, T.mesh.F)[T.cp_vertex] @ R.T
@@ -1359,6 +1360,15 @@ def _band_pull(T, cp_final, work: _Refined, deform, deform_options) -> _Refined:
     return dataclasses.replace(work, V=work.V + D, V_hull=H, heights=None)
 
 
+def _kept_clicks(case, tri) -> dict:
+    """``case.points_2d`` without the clicks the triangulation did not use (a wrong click ``place_cps`` set aside:
+    its CP was placed from its other click's ray, and the later stages must follow that ray, not the first
+    view's; trial 15's t15_12)."""
+    used = {r["cp"]: r["errors_px"] for r in tri.table()}
+    return {v: {n: p for n, p in pts.items() if n not in used or used[n].get(v) is not None}
+            for v, pts in case.points_2d.items()}
+
+
 def _one_view(case, T, tri) -> np.ndarray:
     """Template CP indices of the CPs placed from one photograph (``one_view_hull``), template CP order."""
     src = {r["cp"]: r["source"] for r in tri.table()}
@@ -1448,7 +1458,7 @@ def _reread_depths(case, T, tri, cp, placed: _Placed, ref: _Refined, part, opts)
             return cp, {"enabled": True, "moved": {}, "note": f"first pass failed: {type(e).__name__}: {e}"}
     TV0, TV = got
     names = [T.cp_names[i] for i in one]
-    O, D, _ = click_rays(case.cameras, case.points_2d, names, tuple(sorted(case.points_2d)))
+    O, D, _ = click_rays(case.cameras, _kept_clicks(case, tri), names, tuple(sorted(case.points_2d)))
     entry, _ = hull_intervals(ray_mesh_hits(O, D, case.body.V, case.body.F))
     X = TV[T.cp_vertex[one]]
     r = REREAD_PASS.get("seam_radius", 0.0)
