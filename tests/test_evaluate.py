@@ -88,3 +88,26 @@ def test_another_persons_ground_truth_is_refused(tmp_path):
         evaluate_run(out, other)
     assert "\n" not in str(e.value) and str(other) in str(e.value)
     assert sorted(p.name for p in out.iterdir()) == ["report.json", "result.ply"]
+
+
+def test_eval_after_a_body_whose_fin_was_dropped(tmp_path):
+    """Trial 15 (t15_04, a decimated hull): the load drops a zero-thickness fin and leaves its vertex unreferenced in
+    ``input_body.ply``; ``facelift eval`` read it back without that vertex and failed ("write_viewer: error_before
+    has shape (29053,), expected (29054,)") after a valid run."""
+    import trimesh
+
+    from facelift.cli import main
+
+    d = tmp_path / "fin"
+    shutil.copytree(DEMO.parent, d)
+    m = trimesh.load(d / "body.ply", process=False)
+    a, b = (int(x) for x in m.faces[0, :2])
+    V = np.vstack([m.vertices, m.vertices[[a, b]].mean(0) + [0.0, 0.0, -0.3]])  # a fin hanging from a foot edge
+    c = len(V) - 1
+    F = np.vstack([m.faces, [[a, b, c], [b, a, c]]])
+    trimesh.Trimesh(V, F, process=False).export(d / "body.ply")
+    out = tmp_path / "out"
+    assert main(["run", str(d / "case.json"), "-o", str(out), "-q"]) == 0
+    assert len(read_mesh(out / "input_body.ply", drop_unreferenced=False).V) == len(V)  # the fin's vertex kept
+    assert main(["eval", str(out), str(d / "ground_truth")]) == 0
+    assert json.loads((out / "eval.json").read_text())["result"]["mean_mm"] < 1.0

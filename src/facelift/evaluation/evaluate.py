@@ -191,7 +191,7 @@ def evaluate_run(outdir, ground_truth, *, write: bool = True) -> dict:
         error_heatmap_figure(outdir / "fig_error_heatmap.png", gt=gt, maps=maps, up=up)
         err_after = _vertex_errors(result.V, gt, region)
         before_p = outdir / "input_body.ply"  # the viewer's 'before': the body as the run read it (holes closed)
-        before_V = read_mesh(before_p).V * scale if before_p.is_file() else case.body.V
+        before_V = read_mesh(before_p, drop_unreferenced=False).V * scale if before_p.is_file() else case.body.V
         err_before = _vertex_errors(before_V, gt, region)
         # the viewer's colour scale is the heat map figure's (the result's face p95)
         rebuild_viewer(outdir, error_after=err_after, error_before=err_before,
