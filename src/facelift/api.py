@@ -55,6 +55,7 @@ def check_case(case, *, output=None):
         check_output_dir(output, inputs=case_inputs(case))
     from facelift.surgery.pipeline import consistent_cameras
 
+    case = _unswap_pairs(case, label)
     case, _ = consistent_cameras(case)  # a camera whose clicks all disagree with the others' is left out (warned)
     try:
         tri = triangulate_case(case)
@@ -73,6 +74,28 @@ def check_case(case, *, output=None):
         raise CaseError(f"{e}; or the cameras disagree: each of {names} has its clicks tens of pixels off where "
                         f"the others put the CPs (a wrong calibration or photograph among them)") from None
     return case, tri
+
+
+def _unswap_pairs(case, label: str):
+    """``case`` with the left and right CPs of a pair clicked the wrong way round in one photograph swapped back
+    (:func:`facelift.surgery.triangulate.swapped_pairs`: three photographs or more), told in one warning per
+    photograph; ``case`` itself when none is."""
+    import dataclasses
+    import warnings
+
+    from facelift.surgery.triangulate import swapped_pairs
+
+    bad = swapped_pairs(case.cameras, case.points_2d, case.template.cp_names, case.template.cp_positions())
+    if not bad:
+        return case
+    p2 = {v: dict(p) for v, p in case.points_2d.items()}
+    for v, rows in sorted(bad.items()):
+        for a, b, _, _ in rows:
+            p2[v][a], p2[v][b] = case.points_2d[v][b], case.points_2d[v][a]
+        what = ", ".join(f"{a} / {b} ({e0:.0f} px off as clicked, {e1:.1f} px swapped)" for a, b, e0, e1 in rows)
+        warnings.warn(f"{label}: points_2d.{v}: left and right clicked the wrong way round, swapped back: {what}; "
+                      f"check that photograph's clicks")
+    return dataclasses.replace(case, points_2d=p2)
 
 
 def _check_cps(case, cp: np.ndarray, label: str) -> None:

@@ -486,6 +486,102 @@ def inconsistent_cameras(cameras: Mapping[str, Camera], points_2d: Mapping[str, 
     return {views[j]: v for j, v in off.items()} if len(off) > 1 else {}
 
 
+def mirror_names(names: Sequence[str]) -> dict:
+    """CP name -> its mirror's (``x_l`` <-> ``x_r``) for the names whose mirror is among ``names``."""
+    have = set(names)
+    out = {}
+    for n in names:
+        for a, b in (("_l", "_r"), ("_r", "_l")):
+            if n.endswith(a) and n[: -len(a)] + b in have:
+                out[n] = n[: -len(a)] + b
+    return out
+
+
+def swapped_pairs(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str, Sequence[float]]],
+                  template_names: Sequence[str], template_cps: np.ndarray, *, drop_frac: float = 0.02,
+                  agree: float = 0.35, prior_ratio: float = 3.0) -> dict:
+    """Camera name -> ``[(left CP, right CP, px as clicked, px swapped), ...]``: the left and right CPs of a pair
+    clicked the wrong way round in that photograph (``eye_outer_l`` on the right eye and ``eye_outer_r`` on the
+    left: a person who clicked from their own point of view).
+
+    With three photographs or more.  A pair clicked in a photograph and in two others is triangulated from the
+    others (DLT, H&Z 12.2) and reprojected into it: swapped when each of its clicks lies more than ``drop_frac`` of
+    the image's larger side (20 px on 1024 px photographs) from its own CP and within ``agree`` of that from its
+    mirror's.  A pair the others do not both see (the far eye's corners) is placed by the template fitted
+    (a similarity, Umeyama) to the CPs triangulated without this photograph's left and right clicks: swapped when
+    each click lies more than ``drop_frac`` from its own CP and ``prior_ratio`` times nearer its mirror's.  Swapping
+    a right photograph's pair puts it off, so only the wrong photograph is named.  With two photographs nothing is
+    told: a horizontal rig's epipolar lines run through both eyes' corners (the whole case mirrored is caught by the
+    template fit's handedness: :func:`facelift.api.check_case`).
+    """
+    from facelift.surgery.pyramids import similarity_from_points
+
+    views = tuple(sorted(v for v in points_2d if v in cameras))
+    N = len(views)
+    if N < 3:
+        return {}
+    names = list(template_names)
+    row = {n: i for i, n in enumerate(names)}
+    template_cps = np.asarray(template_cps, float)
+    mirror = mirror_names(names)
+    pairs = sorted({tuple(sorted((a, b))) for a, b in mirror.items()})
+    cams = [cameras[v] for v in views]
+    K, R, t = _stack(cams)
+
+    def dlt(clicks, cps):
+        uv = np.full((len(cps), N, 2), np.nan)
+        for k, v in enumerate(views):
+            for i, n in enumerate(cps):
+                if n in clicks[v]:
+                    uv[i, k] = clicks[v][n]
+        seen = ~np.isnan(uv[..., 0])
+        xn = np.zeros_like(uv)
+        for k, cam in enumerate(cams):
+            m = seen[:, k]
+            xn[m, k] = cam.normalized(uv[m, k])
+        return triangulate_dlt(xn, seen, R, t)
+
+    out = {}
+    for j, v in enumerate(views):
+        limit = drop_frac * max(cams[j].width, cams[j].height)
+        prior = None
+        for a, b in pairs:
+            if a not in points_2d[v] or b not in points_2d[v]:
+                continue
+            others = [k for k in range(N) if k != j and a in points_2d[views[k]] and b in points_2d[views[k]]]
+            if len(others) >= 2:
+                X = dlt({w: (points_2d[w] if k in others else {}) for k, w in enumerate(views)}, [a, b])
+                ratio = None
+            else:
+                if prior is None:  # the template fitted to the CPs without this photograph's left and right clicks
+                    clicks = {w: ({n: x for n, x in points_2d[w].items() if n not in mirror} if w == v else points_2d[w])
+                              for w in views}
+                    anchors = [n for n in names if sum(n in clicks[w] for w in views) >= 2]
+                    if len(anchors) < 6:
+                        prior = False
+                    else:
+                        try:
+                            sc, Rs, ts = similarity_from_points(template_cps[[row[n] for n in anchors]], dlt(clicks, anchors))
+                            prior = (sc, Rs, ts)
+                        except FaceliftError:
+                            prior = False
+                if prior is False:
+                    continue
+                sc, Rs, ts = prior
+                X = sc * template_cps[[row[a], row[b]]] @ Rs.T + ts
+                ratio = prior_ratio
+            p, Xc = _project_ideal(X, K, R, t)
+            if np.any(Xc[:, j, 2] <= 0):
+                continue
+            q = cams[j].undistort_pixels(np.array([points_2d[v][a], points_2d[v][b]], float))
+            as_is = np.linalg.norm(p[:, j] - q, axis=1)
+            swapped = np.linalg.norm(p[:, j] - q[::-1], axis=1)
+            ok = swapped.max() < agree * limit if ratio is None else swapped.max() * ratio < as_is.min()
+            if as_is.min() > limit and ok:
+                out.setdefault(v, []).append((a, b, float(as_is.mean()), float(swapped.mean())))
+    return out
+
+
 def _drop_wrong_clicks(X, xn, uv, seen, K, R, t, limit, prior=None):
     """Leave-one-out test of every CP seen in >= 3 views (see :func:`triangulate_cps`, ``drop_frac``).
 
