@@ -43,7 +43,9 @@ change at a time:
   the neck's sides following the ear CPs (``ear_follow=False``, :func:`facelift.detection.ears.follow_ears`);
   ``no-level``: without the throat at the visual hull's convex level (``auto_case(convex_level_cps=())``);
   ``no-forehead``: without the forehead CPs at the heights of the frontal outline (``forehead_outline=False``,
-  :func:`facelift.detection.detect.forehead_from_outline`).
+  :func:`facelift.detection.detect.forehead_from_outline`); ``no-reach``: the stereo refinement with its own 4 mm
+  reach and every CP held (``auto_case(stereo_reach=0, stereo_free=False)``: ``run --auto`` before 2026-12-17
+  04:30); ``no-free``: the wider reach with every CP held.
 * ``nose-tri``: the nose tip triangulated from all its proposals instead of
   being left to one photograph when fewer than two are confident.
 * ``front-entry:K[:CP+CP...]``: each CP (or each named CP) left to the
@@ -153,6 +155,10 @@ def variant_case(var: str, case, bare, auto_pts: dict, X_true: np.ndarray, auto_
         pts = {v: {c: u for c, u in p.items() if c not in cps} for v, p in pts.items()}
     elif kind == "no-level":  # run --auto without the convex level for the throat (AUTO_CONVEX_LEVEL_CPS)
         auto_raw = {k: v for k, v in (auto_raw or {}).items() if k != "one_view_convex_level"}
+    elif kind == "no-reach":  # run --auto with the stereo's own reach, every CP held (AUTO_STEREO_REACH, _FREE)
+        auto_raw = {k: v for k, v in (auto_raw or {}).items() if k not in ("stereo_reach_m", "stereo_free_cps")}
+    elif kind == "no-free":  # the wider reach, every CP held (AUTO_STEREO_FREE off)
+        auto_raw = {k: v for k, v in (auto_raw or {}).items() if k != "stereo_free_cps"}
     elif kind in ("no-ears", "no-profile", "no-outline", "no-follow", "no-forehead"):
         off = {"no-ears": {"ear_outline": False}, "no-profile": {"profile_outline": False},
                "no-outline": {"ear_outline": False, "profile_outline": False},

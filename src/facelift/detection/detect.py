@@ -112,6 +112,14 @@ AUTO_CONVEX_LEVEL_CPS = ("throat",)
 #: ``run --auto``: the nose tip, subnasale, lips and chin given at the depth along the frontal ray where it enters
 #: the other photographs' keyed persons (:func:`profile_from_outline`)
 AUTO_PROFILE_OUTLINE = True
+#: ``run --auto``: how far (metres) the stereo refinement searches and moves the mask when CPs were detected
+#: (``case.raw[pipeline.STEREO_REACH_KEY]``; the default 4 mm was chosen for clicks, within a millimetre of the truth,
+#: while the detected CPs lie 2-8 mm off); chosen on training seeds 20-27 (benchmarks/results/detect.md, 2026-12-17
+#: 04:00): 4 / 6 / 9 / 12 mm gave 0.571 / 0.509 / 0.502 / ~0.50 mm face error (mean of 8, the interior CPs freed)
+AUTO_STEREO_REACH = 0.009
+#: ``run --auto``: the interior CPs it detected (none the user clicked) are not held by the stereo refinement
+#: (``case.raw[pipeline.STEREO_FREE_KEY]``): the photographs, not a detection 2-3 mm off, decide the depth round them
+AUTO_STEREO_FREE = True
 
 
 @dataclass(frozen=True)
@@ -978,7 +986,8 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
               silhouette_cps=None, silhouette_max_px: float = SILHOUETTE_PLACEMENT_MAX_PX,
               ear_outline: bool = AUTO_EAR_OUTLINE, profile_outline: bool = AUTO_PROFILE_OUTLINE,
               ear_follow: bool = AUTO_EAR_FOLLOW, forehead_outline: bool = AUTO_FOREHEAD_OUTLINE,
-              convex_level_cps: Sequence[str] = AUTO_CONVEX_LEVEL_CPS):
+              convex_level_cps: Sequence[str] = AUTO_CONVEX_LEVEL_CPS, stereo_reach: float = AUTO_STEREO_REACH,
+              stereo_free: bool = AUTO_STEREO_FREE):
     """``case`` with its CPs detected (``facelift run --auto``): the user's clicks, plus every detection.
 
     A click the user made wins over a detection.  Returns ``(case, detections)``.
@@ -1008,7 +1017,10 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     (:func:`profile_from_outline`, flagged ``profile``).  ``convex_level_cps``: those of these CPs the user clicked
     nowhere, when placed from one photograph, are put on their ray at the visual hull's convex level
     (``case.raw["one_view_convex_level"]``, :func:`facelift.surgery.pipeline.triangulate_case`), not at the
-    template's prediction (:data:`AUTO_CONVEX_LEVEL_CPS`; ``()``: none).
+    template's prediction (:data:`AUTO_CONVEX_LEVEL_CPS`; ``()``: none).  ``stereo_reach``: when any CP was detected,
+    the stereo refinement searches and moves the mask this far (metres; ``case.raw["stereo_reach_m"]``; 0: its default,
+    4 mm); ``stereo_free``: the interior CPs detected (none the user clicked) are not held there
+    (``case.raw["stereo_free_cps"]``, :func:`stereo_free_cps`).
 
     Raises
     ------
@@ -1108,7 +1120,22 @@ def auto_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float =
     level = [cp for cp in convex_level_cps if not any(cp in (p or {}) for p in case.points_2d.values())]
     if level:
         raw["one_view_convex_level"] = level
+    detected = sorted({cp for cps in raw["points_2d_detected"].values() for cp in cps} | set(given))
+    if detected and stereo_reach > 0:
+        raw["stereo_reach_m"] = float(stereo_reach)
+    free = stereo_free_cps(T, detected, case.points_2d, case.points_3d) if stereo_free else []
+    if free:
+        raw["stereo_free_cps"] = free
     return dataclasses.replace(case, points_2d=p2, points_3d=points_3d, raw=raw), det
+
+
+def stereo_free_cps(template, detected: Sequence[str], clicks: Mapping, points_3d: Mapping) -> list:
+    """The ``detected`` CPs the stereo refinement of ``run --auto`` does not hold: the template's interior ones (not
+    :attr:`cp_external`: the seam's CPs stay held by the mask's border) that the user clicked in no photograph and
+    gave no ``points_3d``; template CP order."""
+    mine = {cp for p in clicks.values() for cp in (p or {})} | set(points_3d)
+    det = set(detected)
+    return [n for n, ext in zip(template.cp_names, template.cp_external) if n in det and not ext and n not in mine]
 
 
 def detected_sd_px(det, names, detected: Mapping[str, Sequence[str]]) -> dict:

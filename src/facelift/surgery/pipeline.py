@@ -405,6 +405,39 @@ def triangulate_case(case, *, predictor: str = "rbf"):
 ONE_VIEW_LEVEL_KEY = "one_view_convex_level"
 
 
+#: ``case.raw`` key: CP names whose vertices the stereo refinement does not hold (:func:`_stereo`'s ``release``): their
+#: depth there is the photographs' (the patches matched round them), not the CP's; set in memory by ``run --auto``
+#: for the CPs it detected (:data:`facelift.detection.detect.AUTO_STEREO_FREE`), not a case-file field
+STEREO_FREE_KEY = "stereo_free_cps"
+
+
+#: ``case.raw`` key: how far (metres) the stereo refinement searches and moves the mask at most, in place of
+#: :data:`facelift.surgery.stereo.STEREO_DEFAULTS`' first ``search`` and ``max_move`` (4 mm, chosen for clicks);
+#: set in memory by ``run --auto``, whose detected CPs lie several millimetres off
+#: (:data:`facelift.detection.detect.AUTO_STEREO_REACH`), not a case-file field; explicit ``stereo_options`` win
+STEREO_REACH_KEY = "stereo_reach_m"
+
+
+def _reach_options(case, stereo_options):
+    """``stereo_options`` with ``case.raw[STEREO_REACH_KEY]``'s search and largest move under them (unchanged when the
+    key is absent: clicked runs)."""
+    reach = case.raw.get(STEREO_REACH_KEY) if isinstance(case.raw, dict) else None
+    if not reach:
+        return stereo_options
+    from facelift.surgery.stereo import STEREO_DEFAULTS
+
+    search = (float(reach),) + tuple(np.atleast_1d(STEREO_DEFAULTS["search"]))[1:]
+    return {"search": search, "max_move": float(reach), **(stereo_options or {})}
+
+
+def _stereo_free(case, T) -> np.ndarray:
+    """Template CP indices named by ``case.raw[STEREO_FREE_KEY]`` (none when the key is absent: clicked runs)."""
+    names = case.raw.get(STEREO_FREE_KEY) if isinstance(case.raw, dict) else None
+    if not names:
+        return np.zeros(0, np.int64)
+    return np.flatnonzero(np.isin(np.asarray(T.cp_names, dtype=object), list(names))).astype(np.int64)
+
+
 def _level_cps(case) -> np.ndarray | None:
     """(c,) bool or None: the template CPs :func:`triangulate_case` lets the convex level place
     (:func:`facelift.surgery.triangulate.place_cps`' ``level_cps``): :data:`CP_CONVEX_LEVEL`'s, and those
@@ -1789,7 +1822,8 @@ def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, 
         with timer.stage("stereo"):
             TV_new, (t_used, D_st), st_report = _stereo(
                 case, T, placed, work, TV_new, B_dst, bases_dst, options=stereo_options, b_keep=b_keep,
-                read_photo=read_photo, exclude=(sil_report or {}).get("photos_stray", ()))
+                read_photo=read_photo, exclude=(sil_report or {}).get("photos_stray", ()),
+                release=_stereo_free(case, T))
             deformation = _follow(deformation, T, t_used, D_st)
     with timer.stage("cut"):
         cut = _cut(T, placed, work, cp_final, TV_new, B_dst, bases_dst, b_keep=b_keep,
@@ -2048,7 +2082,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
                 deform=deform, deform_options=deform_options,
                 hole_weight=hole_weight, refine_holes=refine_holes, check_intersections=check_intersections,
                 silhouette=sil_on, silhouette_options=silhouette_options,
-                stereo=st_on, stereo_options=stereo_options, photos=photos)
+                stereo=st_on, stereo_options=_reach_options(case, stereo_options), photos=photos)
     reread_on = (CP_REREAD_DEFAULT and (sil_on or st_on)) if cp_reread is None else bool(cp_reread)
     reread_report = {"enabled": False}
     if reread_on:
