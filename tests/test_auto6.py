@@ -30,16 +30,12 @@ def test_stereo_free_cps_are_the_detected_interior_cps_the_user_left_alone():
 
 
 def test_reach_options_only_with_the_key_and_explicit_options_win():
-    from facelift.surgery.stereo import STEREO_DEFAULTS
-
     none = SimpleNamespace(raw={})
     assert pl._reach_options(none, None) is None
     assert pl._reach_options(SimpleNamespace(raw=None), {"iterations": 2}) == {"iterations": 2}
     case = SimpleNamespace(raw={pl.STEREO_REACH_KEY: 0.009})
-    o = pl._reach_options(case, None)
-    assert o["max_move"] == 0.009
-    assert o["search"][0] == 0.009 and tuple(o["search"][1:]) == tuple(STEREO_DEFAULTS["search"][1:])
-    assert pl._reach_options(case, {"max_move": 0.002})["max_move"] == 0.002  # the caller's options win
+    assert pl._reach_options(case, None) == {"reach": 0.009}
+    assert pl._reach_options(case, {"reach": 0.002})["reach"] == 0.002  # the caller's options win
 
 
 def test_stereo_free_indices_in_template_order():
@@ -82,7 +78,7 @@ def test_the_stereo_stage_releases_the_free_cps_and_reaches_further(monkeypatch)
 
     def spy_fit(cameras, V, F, cp_vertex, *a, **k):
         seen["held"] = len(cp_vertex)
-        seen["max_move"] = k.get("max_move")
+        seen["reach"] = k.get("reach")
         return real_fit(cameras, V, F, cp_vertex, *a, **k)
 
     monkeypatch.setattr(pl, "_stereo", spy)
@@ -94,9 +90,29 @@ def test_the_stereo_stage_releases_the_free_cps_and_reaches_further(monkeypatch)
     names = ["eye_inner_l", "nose_wing_r"]
     res0 = pl.run(case, silhouette=False, cp_reread=False)
     held0 = seen["held"]
-    assert seen["release"] == [] and seen["max_move"] is None
+    assert seen["release"] == [] and seen["reach"] is None
     raw = {**(case.raw or {}), pl.STEREO_FREE_KEY: names, pl.STEREO_REACH_KEY: 0.009}
     res = pl.run(dataclasses.replace(case, raw=raw), silhouette=False, cp_reread=False)
     assert res.ok and res0.ok
     assert seen["release"] == sorted(T.cp_names.index(n) for n in names)
-    assert seen["held"] == held0 - len(names) and seen["max_move"] == 0.009
+    assert seen["held"] == held0 - len(names) and seen["reach"] == 0.009
+    st = res.report["stereo"]
+    assert st["reach_mm"] == 9.0 and st["reach_matched_share"] >= 0.6  # the demo's photographs match sharply
+
+
+def test_the_reach_is_not_used_where_the_photographs_match_poorly():
+    """Below ``reach_min_matched`` of the first search's vertices matched, the stereo searches as without a reach:
+    the same mask to the bit (here forced with a share no capture reaches)."""
+    from facelift.io.case import load_case
+
+    case = load_case(DEMO)
+    raw = {**(case.raw or {}), pl.STEREO_REACH_KEY: 0.009}
+    kw = dict(silhouette=False, cp_reread=False)
+    plain = pl.run(case, **kw)
+    gated = pl.run(dataclasses.replace(case, raw=raw), stereo_options={"reach_min_matched": 1.01}, **kw)
+    assert "reach_mm" not in gated.report["stereo"] and gated.report["stereo"]["reach_matched_share"] < 1.01
+    np.testing.assert_array_equal(plain.mesh.V, gated.mesh.V)
+    np.testing.assert_array_equal(plain.mesh.F, gated.mesh.F)
+    wide = pl.run(dataclasses.replace(case, raw=raw), **kw)
+    assert wide.report["stereo"]["reach_mm"] == 9.0
+    assert not np.array_equal(plain.mesh.V, wide.mesh.V)

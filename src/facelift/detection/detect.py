@@ -112,10 +112,13 @@ AUTO_CONVEX_LEVEL_CPS = ("throat",)
 #: ``run --auto``: the nose tip, subnasale, lips and chin given at the depth along the frontal ray where it enters
 #: the other photographs' keyed persons (:func:`profile_from_outline`)
 AUTO_PROFILE_OUTLINE = True
-#: ``run --auto``: how far (metres) the stereo refinement searches and moves the mask when CPs were detected
-#: (``case.raw[pipeline.STEREO_REACH_KEY]``; the default 4 mm was chosen for clicks, within a millimetre of the truth,
-#: while the detected CPs lie 2-8 mm off); chosen on training seeds 20-27 (benchmarks/results/detect.md, 2026-12-17
-#: 04:00): 4 / 6 / 9 / 12 mm gave 0.571 / 0.509 / 0.502 / ~0.50 mm face error (mean of 8, the interior CPs freed)
+#: ``run --auto``: how far (metres) the stereo refinement searches and moves the mask when CPs were detected and the
+#: photographs match sharply (``case.raw[pipeline.STEREO_REACH_KEY]``, :func:`facelift.surgery.stereo.refine_mask`'s
+#: ``reach``; its 4 mm were chosen for clicks, within a millimetre of the truth, while the detected CPs lie 2-8 mm
+#: off).  Chosen on training seeds 20-27 (benchmarks/results/detect.md, 2026-12-17): 4 / 6 / 9 / 12 mm gave
+#: 0.571 / 0.509 / 0.502 / 0.506 mm face error (mean of 8, the interior CPs freed); ungated, 9 mm made three of an
+#: independent generator's captures worse (t15_06 1.372 -> 1.526 mm), whose photographs match poorly (0.49-0.55 of
+#: the first search's vertices against 0.70-0.85 on ours): the stereo's ``reach_min_matched`` (0.6) leaves them as before
 AUTO_STEREO_REACH = 0.009
 #: ``run --auto``: the interior CPs it detected (none the user clicked) are not held by the stereo refinement
 #: (``case.raw[pipeline.STEREO_FREE_KEY]``): the photographs, not a detection 2-3 mm off, decide the depth round them

@@ -411,23 +411,20 @@ ONE_VIEW_LEVEL_KEY = "one_view_convex_level"
 STEREO_FREE_KEY = "stereo_free_cps"
 
 
-#: ``case.raw`` key: how far (metres) the stereo refinement searches and moves the mask at most, in place of
-#: :data:`facelift.surgery.stereo.STEREO_DEFAULTS`' first ``search`` and ``max_move`` (4 mm, chosen for clicks);
+#: ``case.raw`` key: how far (metres) the stereo refinement searches and moves the mask at most where the photographs
+#: match sharply (:func:`facelift.surgery.stereo.refine_mask`'s ``reach``; otherwise its 4 mm, chosen for clicks);
 #: set in memory by ``run --auto``, whose detected CPs lie several millimetres off
 #: (:data:`facelift.detection.detect.AUTO_STEREO_REACH`), not a case-file field; explicit ``stereo_options`` win
 STEREO_REACH_KEY = "stereo_reach_m"
 
 
 def _reach_options(case, stereo_options):
-    """``stereo_options`` with ``case.raw[STEREO_REACH_KEY]``'s search and largest move under them (unchanged when the
+    """``stereo_options`` with ``case.raw[STEREO_REACH_KEY]`` as the stereo's ``reach`` under them (unchanged when the
     key is absent: clicked runs)."""
     reach = case.raw.get(STEREO_REACH_KEY) if isinstance(case.raw, dict) else None
     if not reach:
         return stereo_options
-    from facelift.surgery.stereo import STEREO_DEFAULTS
-
-    search = (float(reach),) + tuple(np.atleast_1d(STEREO_DEFAULTS["search"]))[1:]
-    return {"search": search, "max_move": float(reach), **(stereo_options or {})}
+    return {"reach": float(reach), **(stereo_options or {})}
 
 
 def _stereo_free(case, T) -> np.ndarray:

@@ -479,7 +479,8 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
                 border_margin: float = 0.012, cp_radius: float = 0.003, consistency: float = 0.0008,
                 thin: float = 0.003, min_agreement: float = 0.4, band_margin: float | None = None,
                 band_min_ncc: float = 0.85, confidence: str = "score", smooth_length: float = 0.0,
-                smooth_noise: float | None = None, smooth_floor: float = 0.05, thin_free=None):
+                smooth_noise: float | None = None, smooth_floor: float = 0.05, thin_free=None,
+                reach: float | None = None, reach_min_matched: float = 0.6):
     """The mask moved along its normals to where the photographs agree (module docstring, steps 1-3).
 
     Parameters
@@ -516,6 +517,11 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         ``noise`` the last pass's :func:`depth_noise`: a smoothing spline's ``length^4`` grows as the
         noise's variance (Wahba 1990), so sharp photographs keep their detail and soft ones lose their noise
     smooth_floor : the confidence there of the vertices no pass matched (their moves were spread to them)
+    reach : optional, metres: when the first search (at ``search[0]``) matches at least ``reach_min_matched`` of the
+        vertices it tries, it is searched again this far, and ``max_move`` becomes at least this (``run --auto``,
+        whose detected CPs put the mask several millimetres off, beyond a search chosen for clicks).  Where fewer
+        match (noisy or soft photographs: a far NCC peak is then as likely a wrong one; 0.49-0.55 on an independent
+        generator's captures against 0.70-0.85 on ours, benchmarks/results/detect.md 2026-12-17) it is not.
 
     Returns
     -------
@@ -548,6 +554,21 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     in_band = d_border < border_margin
     spreads = tuple(np.atleast_1d(np.asarray(spread, dtype=np.float64)))
     trust = np.zeros(n)  # each vertex's confidence in its match (0: never matched), for ``smooth_length``
+    def matches(X, N, seen, use, s, h):
+        """The consistent matches of the vertices ``use`` searched ``s`` either way: indices, offsets, scores,
+        sharpness, and the share kept by the consistency test (None: too few to test)."""
+        delta, score, ok, sharp = peak_offsets(views, X[use], N[use], seen[:, use], search=s, step=h,
+                                               patch_size=patch_size, patch_points=patch_points, min_std=min_std,
+                                               min_ncc=min_ncc, peak_gap=peak_gap, peak_margin=peak_margin)
+        ok &= ~in_band[use] | (np.nan_to_num(score, nan=-1.0) >= band_min_ncc)
+        idx, delta, score_k, sharp_k = use[ok], delta[ok], score[ok], sharp[ok]
+        share = None
+        if len(idx) >= 3:
+            good = _consistent(X[idx], delta, radius=0.012, tol=consistency)
+            share = round(float(good.mean()), 3)
+            idx, delta, score_k, sharp_k = idx[good], delta[good], score_k[good], sharp_k[good]
+        return idx, delta, score_k, sharp_k, share
+
     for it in range(iterations):
         X = V + D
         N = vertex_normals(X, F)
@@ -557,17 +578,15 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         stats["seen_by_pass"].append(int(len(use)))
         s = search[min(it, len(search) - 1)]
         h = step[min(it, len(step) - 1)]
-        delta, score, ok, sharp = peak_offsets(views, X[use], N[use], seen[:, use], search=s, step=h,
-                                               patch_size=patch_size, patch_points=patch_points, min_std=min_std,
-                                               min_ncc=min_ncc, peak_gap=peak_gap, peak_margin=peak_margin)
-        ok &= ~in_band[use] | (np.nan_to_num(score, nan=-1.0) >= band_min_ncc)
-        idx = use[ok]
-        delta = delta[ok]
-        score_k, sharp_k = score[ok], sharp[ok]
-        if len(idx) >= 3:
-            good = _consistent(X[idx], delta, radius=0.012, tol=consistency)
-            stats["consistent_share_by_pass"].append(round(float(good.mean()), 3))
-            idx, delta, score_k, sharp_k = idx[good], delta[good], score_k[good], sharp_k[good]
+        idx, delta, score_k, sharp_k, share = matches(X, N, seen, use, s, h)
+        if it == 0 and reach is not None and reach > s and len(use):
+            stats["reach_matched_share"] = round(len(idx) / len(use), 3)
+            if len(idx) >= reach_min_matched * len(use):  # sharp photographs: a far peak can be trusted
+                idx, delta, score_k, sharp_k, share = matches(X, N, seen, use, float(reach), h)
+                max_move = max(float(max_move), float(reach))
+                stats["reach_mm"] = round(1000 * float(reach), 3)
+        if share is not None:
+            stats["consistent_share_by_pass"].append(share)
         stats["matched_by_pass"].append(int(len(idx)))
         stats["noise_mm_by_pass"].append(round(1000 * depth_noise(F, n, idx, delta), 4))
         stats["median_offset_mm_by_pass"].append(round(float(np.median(np.abs(delta))) * 1000, 3) if len(idx) else 0.0)
