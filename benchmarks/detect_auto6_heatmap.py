@@ -4,8 +4,7 @@ with the detected interior CPs free (issue 13, h-auto6; ``benchmarks/results/det
     .venv/bin/python benchmarks/detect_auto6_heatmap.py CAPTURE_DIR OUT.png [--max-mm 3]
 
 Runs ``run --auto`` (the case's clicks removed) on a capture folder (``case.json`` and ``ground_truth/``, e.g. a
-seed of ``bench_detect.py``) with ``auto_case(stereo_reach=0, stereo_free=False)`` and with the defaults, and the
-clicked case for reference, and draws the true face coloured by the distance to each result, from the front and
+seed of ``bench_detect.py``) with ``auto_case(stereo_reach=0, stereo_free=False)`` and with the defaults, and draws the true face coloured by the distance to each result, from the front and
 three-quarter, on one colour scale (:func:`neck_heatmap.draw_panels`).
 """
 
@@ -30,15 +29,12 @@ def _auto(**kw):
 def main(argv=None) -> int:
     from neck_heatmap import compare, parser
 
-    from facelift.api import run
-
     args = parser(__doc__).parse_args(argv)
     return compare(args.capture, args.out,
-                   [("clicked", run),
-                    ("--auto, stereo reach 4 mm, CPs held", _auto(stereo_reach=0.0, stereo_free=False)),
+                   [("--auto, stereo reach 4 mm, CPs held", _auto(stereo_reach=0.0, stereo_free=False)),
                     ("--auto now: reach 9 mm, interior CPs free", _auto())],
                    max_mm=args.max_mm, what="run --auto's stereo reach", script="detect_auto6_heatmap.py",
-                   views=("front", "threequarter"))
+                   views=("front", "threequarter"), view_titles={"front": "front"})
 
 
 if __name__ == "__main__":

@@ -554,6 +554,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     in_band = d_border < border_margin
     spreads = tuple(np.atleast_1d(np.asarray(spread, dtype=np.float64)))
     trust = np.zeros(n)  # each vertex's confidence in its match (0: never matched), for ``smooth_length``
+
     def matches(X, N, seen, use, s, h):
         """The consistent matches of the vertices ``use`` searched ``s`` either way: indices, offsets, scores,
         sharpness, and the share kept by the consistency test (None: too few to test)."""
