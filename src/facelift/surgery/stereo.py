@@ -480,7 +480,8 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
                 thin: float = 0.003, min_agreement: float = 0.4, band_margin: float | None = None,
                 band_min_ncc: float = 0.85, confidence: str = "score", smooth_length: float = 0.0,
                 smooth_noise: float | None = None, smooth_floor: float = 0.05, thin_free=None, wide=None,
-                wide_search: float = 0.010, wide_max_move: float = 0.010):
+                wide_search: float = 0.010, wide_max_move: float = 0.010,
+                reach: float | None = None, reach_min_matched: float = 0.6):
     """The mask moved along its normals to where the photographs agree (module docstring, steps 1-3).
 
     Parameters
@@ -521,6 +522,11 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         ``noise`` the last pass's :func:`depth_noise`: a smoothing spline's ``length^4`` grows as the
         noise's variance (Wahba 1990), so sharp photographs keep their detail and soft ones lose their noise
     smooth_floor : the confidence there of the vertices no pass matched (their moves were spread to them)
+    reach : optional, metres: when the first search (at ``search[0]``) matches at least ``reach_min_matched`` of the
+        vertices it tries, it is searched again this far, and ``max_move`` becomes at least this (``run --auto``,
+        whose detected CPs put the mask several millimetres off, beyond a search chosen for clicks).  Where fewer
+        match (noisy or soft photographs: a far NCC peak is then as likely a wrong one; 0.49-0.55 on an independent
+        generator's captures against 0.70-0.85 on ours, benchmarks/results/detect.md 2026-12-17) it is not.
 
     Returns
     -------
@@ -558,16 +564,12 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     in_band = d_border < border_margin
     spreads = tuple(np.atleast_1d(np.asarray(spread, dtype=np.float64)))
     trust = np.zeros(n)  # each vertex's confidence in its match (0: never matched), for ``smooth_length``
-    for it in range(iterations):
-        X = V + D
-        N = vertex_normals(X, F)
-        Fn = face_normals(X, F)
-        seen = np.stack([visible(v, X, F, N, min_cos=min_cos, Fn=Fn) for v in views])
-        use = np.flatnonzero(cand & (seen.sum(axis=0) >= 2))
-        stats["seen_by_pass"].append(int(len(use)))
-        s = search[min(it, len(search) - 1)]
-        h = step[min(it, len(step) - 1)]
-        far = wide[use] if wide is not None and it == 0 else np.zeros(len(use), bool)
+
+    def matches(X, N, seen, use, s, h, far=None):
+        """The consistent matches of the vertices ``use`` searched ``s`` either way (those ``far`` marks, the lids
+        of ``wide``: at least ``wide_search``): indices, offsets, scores, sharpness, and the share kept by the
+        consistency test (None: too few to test)."""
+        far = np.zeros(len(use), bool) if far is None else far
         delta, score, ok, sharp = (np.zeros(len(use)), np.full(len(use), np.nan), np.zeros(len(use), bool),
                                    np.zeros(len(use)))
         for part, s_part in ((~far, s), (far, max(s, wide_search))):
@@ -577,17 +579,37 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
                                  peak_gap=peak_gap, peak_margin=peak_margin)
                 delta[part], score[part], ok[part], sharp[part] = r
         ok &= ~in_band[use] | (np.nan_to_num(score, nan=-1.0) >= band_min_ncc)
-        idx = use[ok]
-        delta = delta[ok]
-        score_k, sharp_k = score[ok], sharp[ok]
+        idx, delta, score_k, sharp_k = use[ok], delta[ok], score[ok], sharp[ok]
+        share = None
         if len(idx) >= 3:
             good = np.ones(len(idx), bool)
             grp = wide[idx] if wide is not None else np.zeros(len(idx), bool)
             for g in (~grp, grp):  # the lids' matches among themselves: their moves may be larger than their neighbours'
                 if g.sum() >= 3:
                     good[g] = _consistent(X[idx[g]], delta[g], radius=0.012, tol=consistency)
-            stats["consistent_share_by_pass"].append(round(float(good.mean()), 3))
+            share = round(float(good.mean()), 3)
             idx, delta, score_k, sharp_k = idx[good], delta[good], score_k[good], sharp_k[good]
+        return idx, delta, score_k, sharp_k, share
+
+    for it in range(iterations):
+        X = V + D
+        N = vertex_normals(X, F)
+        Fn = face_normals(X, F)
+        seen = np.stack([visible(v, X, F, N, min_cos=min_cos, Fn=Fn) for v in views])
+        use = np.flatnonzero(cand & (seen.sum(axis=0) >= 2))
+        stats["seen_by_pass"].append(int(len(use)))
+        s = search[min(it, len(search) - 1)]
+        h = step[min(it, len(step) - 1)]
+        far = wide[use] if wide is not None and it == 0 else None
+        idx, delta, score_k, sharp_k, share = matches(X, N, seen, use, s, h, far)
+        if it == 0 and reach is not None and reach > s and len(use):
+            stats["reach_matched_share"] = round(len(idx) / len(use), 3)
+            if len(idx) >= reach_min_matched * len(use):  # sharp photographs: a far peak can be trusted
+                idx, delta, score_k, sharp_k, share = matches(X, N, seen, use, float(reach), h, far)
+                cap = np.maximum(cap, float(reach))
+                stats["reach_mm"] = round(1000 * float(reach), 3)
+        if share is not None:
+            stats["consistent_share_by_pass"].append(share)
         stats["matched_by_pass"].append(int(len(idx)))
         stats["noise_mm_by_pass"].append(round(1000 * depth_noise(F, n, idx, delta), 4))
         stats["median_offset_mm_by_pass"].append(round(float(np.median(np.abs(delta))) * 1000, 3) if len(idx) else 0.0)
