@@ -61,6 +61,7 @@ def check_case(case, *, output=None):
         tri = triangulate_case(case)
     except FaceliftError as e:
         raise CaseError(f"{label}: {e}") from None
+    _check_baseline(tri, label)
     cp = person_cps(case, tri)
     try:
         _check_cps(case, cp, label)
@@ -96,6 +97,23 @@ def _unswap_pairs(case, label: str):
         warnings.warn(f"{label}: points_2d.{v}: left and right clicked the wrong way round, swapped back: {what}; "
                       f"check that photograph's clicks")
     return dataclasses.replace(case, points_2d=p2)
+
+
+#: :func:`check_case` refuses a case whose triangulated CPs' rays meet at a median angle below this (degrees): nearly
+#: parallel photographs triangulate no depth (trial 15: two photographs 4 degrees apart, CPs up to 35 mm off, an
+#: invalid result)
+MIN_MEDIAN_RAY_ANGLE_DEG = 5.0
+
+
+def _check_baseline(tri, label: str) -> None:
+    """One line when the photographs are too nearly parallel for any depth (the median ray angle of the CPs
+    triangulated, :data:`MIN_MEDIAN_RAY_ANGLE_DEG`)."""
+    ang = np.asarray(tri.angle_deg, float)
+    ang = ang[np.isfinite(ang)]
+    if len(ang) >= 4 and float(np.median(ang)) < MIN_MEDIAN_RAY_ANGLE_DEG:
+        raise CaseError(f"{label}: cameras: the photographs are nearly parallel: the CPs' rays meet at a median "
+                        f"{np.median(ang):.1f} degrees (less than {MIN_MEDIAN_RAY_ANGLE_DEG:g}), so their depth cannot "
+                        "be triangulated; use photographs taken at least 15 degrees apart round the face")
 
 
 def _check_cps(case, cp: np.ndarray, label: str) -> None:

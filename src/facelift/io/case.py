@@ -91,6 +91,27 @@ def _drop_folds(V, F):
     return F, len(where), where
 
 
+#: :func:`load_case` refuses a body more than this share of whose triangles have no area (coordinates rounded so
+#: coarsely that vertices coincide: trial 15's ASCII PLY rounded to 1 cm, 48 %; raw binary-voxel hulls 0-0.3 %)
+MAX_ZERO_AREA_SHARE = 0.1
+
+
+def _check_precision(body: Mesh, name: str) -> None:
+    """One line when most of the body's triangles collapsed: its coordinates were written with too few digits."""
+    if body.n_faces == 0:
+        return
+    V, F = body.V, body.F
+    a = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    zero = int((a <= 1e-12 * max(float(np.ptp(V, axis=0).max()), 1e-300) ** 2).sum())
+    if zero <= MAX_ZERO_AREA_SHARE * len(F):
+        return
+    steps = [np.diff(np.unique(V[:, k])) for k in range(3)]
+    step = min((float(d[d > 0].min()) for d in steps if (d > 0).any()), default=0.0)
+    raise CaseError(f"{name}: {zero} of {len(F)} triangles ({100 * zero / len(F):.0f} %) have no area: its coordinates "
+                    f"look rounded to {step * 1000:.3g} mm (vertices coincide); export the body with more digits "
+                    f"(a binary PLY keeps them all)")
+
+
 def _split_sheets(body: Mesh, name: str) -> Mesh:
     """``body`` with edges of more than two faces and bow-tie vertices split into separate sheets
     (:func:`facelift.geometry.topology.split_non_manifold`: marching cubes on binary voxels makes them where two
@@ -561,6 +582,7 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
     except FaceliftError as e:
         raise CaseError(str(e)) from None
     body = body.with_(V=body.V * scale)
+    _check_precision(body, f"{label}: body '{doc['body']}'")
     groups = None
     if check_body:
         try:

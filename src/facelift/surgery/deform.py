@@ -886,6 +886,11 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
     w = (_smoothstep(1.0 - np.asarray(tightness, float) / tol) * _smoothstep(d_cp / cp_radius)
          * _smoothstep((cos - 0.2) / 0.6) * _smoothstep(2.0 - e / max_pull))
     w[e <= 0] = 0.0
+    # no pull where the hull's closest point or normal is undefined (zero-area faces of a body whose coordinates
+    # were rounded: trial 15), rather than a NaN row that makes the system singular
+    bad = ~(np.isfinite(w) & np.all(np.isfinite(Tg), axis=1))
+    w[bad] = 0.0
+    Tg = np.where(bad[:, None], 0.0, Tg)
     if not np.any(w > 0):
         return D
     held = np.zeros(n, dtype=bool)

@@ -381,8 +381,14 @@ def triangulate_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mappi
             else:
                 warnings.append(f"CP '{n}': reprojection error {e[j]:.1f} px in view '{views[j]}' (> {warn_lim:.1f} px"
                                 f"{noise}): a wrong click or detection?")
-        if ang[i] < min_angle_deg:
-            warnings.append(f"CP '{n}': its rays meet at {ang[i]:.1f} deg (< {min_angle_deg:g}): the depth is poorly determined")
+    narrow = [i for i in range(len(names)) if ang[i] < min_angle_deg]
+    if len(narrow) > 3:  # one line, not one per CP (nearly parallel photographs: every CP)
+        warnings.append(f"{len(narrow)} CPs' rays meet at less than {min_angle_deg:g} deg (median "
+                        f"{np.median(ang[narrow]):.1f}): their depth is poorly determined ("
+                        + ", ".join(f"'{names[i]}'" for i in narrow[:6]) + (", ..." if len(narrow) > 6 else "") + ")")
+    else:
+        warnings.extend(f"CP '{names[i]}': its rays meet at {ang[i]:.1f} deg (< {min_angle_deg:g}): the depth is poorly "
+                        "determined" for i in narrow)
     return Triangulation(names, views, X, err, ang, warnings, ambiguous=ambiguous)
 
 
