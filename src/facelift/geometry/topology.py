@@ -999,6 +999,20 @@ def drop_membranes(F) -> np.ndarray:
     return F[~drop] if drop.any() else F
 
 
+def _halfedge_groups(F, n: int):
+    """``(s, t, order, gid, first, cnt)``: each half-edge's start and end vertex (corner row ``k m + f`` starts at
+    ``F[f, k]``), the rows sorted by undirected edge (stable), each sorted row's edge group, whether it opens its
+    group, and the faces per group (``n``: the key base, the vertex count)."""
+    s = F.T.ravel()
+    t = np.roll(F, -1, axis=1).T.ravel()
+    key = np.minimum(s, t) * n + np.maximum(s, t)
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    first = np.r_[True, ks[1:] != ks[:-1]]
+    gid = np.cumsum(first) - 1
+    return s, t, order, gid, first, np.bincount(gid)
+
+
 def _round_edge_pairs(V, F, s, t, hs):
     """``(hs, mate, a, b)``: the half-edges ``hs`` of one edge ``(a, b)`` of more than two faces, sorted by angle
     round it, and each one's partner on its solid side (``mate``, indices into the sorted ``hs``), or ``mate`` None
@@ -1038,15 +1052,7 @@ def fold_faces(V, F) -> np.ndarray:
     bad = np.zeros(m, bool)
     if m == 0:
         return bad
-    n = len(V)
-    s = F.T.ravel()
-    t = np.roll(F, -1, axis=1).T.ravel()
-    key = np.minimum(s, t) * n + np.maximum(s, t)
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    first = np.r_[True, ks[1:] != ks[:-1]]
-    gid = np.cumsum(first) - 1
-    cnt = np.bincount(gid)
+    s, t, order, gid, first, cnt = _halfedge_groups(F, len(V))
     for g in np.flatnonzero(cnt > 2):
         hs, mate, _, _ = _round_edge_pairs(V, F, s, t, order[gid == g])
         if mate is None:
@@ -1077,16 +1083,9 @@ def split_non_manifold(V, F) -> tuple[np.ndarray, np.ndarray, int, int]:
     m, n = len(F), len(V)
     if m == 0:
         return V, F, 0, 0
-    s = F.T.ravel()  # half-edge / corner row k m + f starts at F[f, k]
-    t = np.roll(F, -1, axis=1).T.ravel()
+    s, t, order, gid, first, cnt = _halfedge_groups(F, n)
     start = np.arange(3 * m)
     end = (start + m) % (3 * m)  # the corner of t in the same face
-    key = np.minimum(s, t) * n + np.maximum(s, t)
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    first = np.r_[True, ks[1:] != ks[:-1]]
-    gid = np.cumsum(first) - 1
-    cnt = np.bincount(gid)
     rows, cols = [], []
     # two faces on an edge: the corners of each end joined across it
     two = cnt[gid] == 2
