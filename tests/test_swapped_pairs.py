@@ -54,3 +54,17 @@ def test_two_photographs_tell_nothing(demo):
                                cameras={v: demo.cameras[v] for v in two})
     bad = _swap(case, two[0])
     assert swapped_pairs(bad.cameras, bad.points_2d, bad.template.cp_names, bad.template.cp_positions()) == {}
+
+
+def test_the_python_api_swaps_back_too(demo):
+    """``facelift.run(load_case(p))`` does not go through ``check_case``: the pipeline swaps back itself (review of
+    session 12: the API path returned ok with a CP 16.8 mm off)."""
+    import numpy as np
+
+    from facelift.surgery.pipeline import run
+
+    bad = _swap(demo, "face_left_30")
+    with pytest.warns(UserWarning, match=r"points_2d\.face_left_30: left and right clicked the wrong way round"):
+        res = run(bad, check_intersections=False)
+    ref = run(demo, check_intersections=False)
+    assert np.abs(res.cp_xyz - ref.cp_xyz).max() < 1e-9

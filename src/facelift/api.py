@@ -53,15 +53,18 @@ def check_case(case, *, output=None):
     label = case.path.name
     if output is not None:
         check_output_dir(output, inputs=case_inputs(case))
-    from facelift.surgery.pipeline import consistent_cameras
+    from facelift.surgery.pipeline import check_baseline, consistent_cameras, unswap_pairs
 
-    case = _unswap_pairs(case, label)
+    case = unswap_pairs(case, label)
     case, _ = consistent_cameras(case)  # a camera whose clicks all disagree with the others' is left out (warned)
     try:
         tri = triangulate_case(case)
     except FaceliftError as e:
         raise CaseError(f"{label}: {e}") from None
-    _check_baseline(tri, label)
+    try:
+        check_baseline(tri)
+    except FaceliftError as e:
+        raise CaseError(f"{label}: {e}") from None
     cp = person_cps(case, tri)
     try:
         _check_cps(case, cp, label)
@@ -75,45 +78,6 @@ def check_case(case, *, output=None):
         raise CaseError(f"{e}; or the cameras disagree: each of {names} has its clicks tens of pixels off where "
                         f"the others put the CPs (a wrong calibration or photograph among them)") from None
     return case, tri
-
-
-def _unswap_pairs(case, label: str):
-    """``case`` with the left and right CPs of a pair clicked the wrong way round in one photograph swapped back
-    (:func:`facelift.surgery.triangulate.swapped_pairs`: three photographs or more), told in one warning per
-    photograph; ``case`` itself when none is."""
-    import dataclasses
-    import warnings
-
-    from facelift.surgery.triangulate import swapped_pairs
-
-    bad = swapped_pairs(case.cameras, case.points_2d, case.template.cp_names, case.template.cp_positions())
-    if not bad:
-        return case
-    p2 = {v: dict(p) for v, p in case.points_2d.items()}
-    for v, rows in sorted(bad.items()):
-        for a, b, _, _ in rows:
-            p2[v][a], p2[v][b] = case.points_2d[v][b], case.points_2d[v][a]
-        what = ", ".join(f"{a} / {b} ({e0:.0f} px off as clicked, {e1:.1f} px swapped)" for a, b, e0, e1 in rows)
-        warnings.warn(f"{label}: points_2d.{v}: left and right clicked the wrong way round, swapped back: {what}; "
-                      f"check that photograph's clicks")
-    return dataclasses.replace(case, points_2d=p2)
-
-
-#: :func:`check_case` refuses a case whose triangulated CPs' rays meet at a median angle below this (degrees): nearly
-#: parallel photographs triangulate no depth (trial 15: two photographs 4 degrees apart, CPs up to 35 mm off, an
-#: invalid result)
-MIN_MEDIAN_RAY_ANGLE_DEG = 5.0
-
-
-def _check_baseline(tri, label: str) -> None:
-    """One line when the photographs are too nearly parallel for any depth (the median ray angle of the CPs
-    triangulated, :data:`MIN_MEDIAN_RAY_ANGLE_DEG`)."""
-    ang = np.asarray(tri.angle_deg, float)
-    ang = ang[np.isfinite(ang)]
-    if len(ang) >= 4 and float(np.median(ang)) < MIN_MEDIAN_RAY_ANGLE_DEG:
-        raise CaseError(f"{label}: cameras: the photographs are nearly parallel: the CPs' rays meet at a median "
-                        f"{np.median(ang):.1f} degrees (less than {MIN_MEDIAN_RAY_ANGLE_DEG:g}), so their depth cannot "
-                        "be triangulated; use photographs taken at least 15 degrees apart round the face")
 
 
 def _check_cps(case, cp: np.ndarray, label: str) -> None:
@@ -659,3 +623,17 @@ def _texture_output(outdir, *, size, smoothness, ply, holdout, figures, report, 
         rebuild_viewer(outdir, texture={"uv": uv_body, "image": t.image})
         rebuild_report(outdir)
     return block
+
+
+# (kept under their first names: the checks live in the pipeline, which ``run`` applies too)
+from facelift.surgery.pipeline import MIN_MEDIAN_RAY_ANGLE_DEG  # noqa: E402,F401
+from facelift.surgery.pipeline import check_baseline as _check_baseline_tri  # noqa: E402
+from facelift.surgery.pipeline import unswap_pairs as _unswap_pairs  # noqa: E402,F401
+
+
+def _check_baseline(tri, label: str) -> None:
+    """:func:`facelift.surgery.pipeline.check_baseline`, its message naming ``label``."""
+    try:
+        _check_baseline_tri(tri)
+    except FaceliftError as e:
+        raise CaseError(f"{label}: {e}") from None

@@ -87,7 +87,7 @@ from facelift.surgery import stereo as stereo_mod
 from facelift.surgery.holes import triangulate_hole
 from facelift.surgery.kinds import FaceKind
 from facelift.surgery.triangulate import (Triangulation, click_rays, depth_from_surface, hull_intervals, place_cps,
-                                          ray_mesh_hits)
+                                          ray_mesh_hits, swapped_pairs)
 from facelift.surgery import verdict as verdict_mod
 from facelift.surgery.verdict import NEAR_FACE, removed_mask_faces, verdict
 
@@ -639,6 +639,40 @@ def consistent_cameras(case):
                   f"wrong; left out of every stage")
     case = dataclasses.replace(case, cameras={k: c for k, c in case.cameras.items() if k != name}, points_2d=left)
     return case, {name: f"its {n} clicks lie a median {px:.0f} px off the other cameras' CPs"}
+
+
+def unswap_pairs(case, label: str = "case"):
+    """``case`` with the left and right CPs of a pair clicked the wrong way round in one photograph swapped back
+    (:func:`facelift.surgery.triangulate.swapped_pairs`: three photographs or more), told in one warning per
+    photograph; ``case`` itself when none is."""
+    bad = swapped_pairs(case.cameras, case.points_2d, case.template.cp_names, case.template.cp_positions())
+    if not bad:
+        return case
+    p2 = {v: dict(p) for v, p in case.points_2d.items()}
+    for v, rows in sorted(bad.items()):
+        for a, b, _, _ in rows:
+            p2[v][a], p2[v][b] = case.points_2d[v][b], case.points_2d[v][a]
+        what = ", ".join(f"{a} / {b} ({e0:.0f} px off as clicked, {e1:.1f} px swapped)" for a, b, e0, e1 in rows)
+        warnings.warn(f"{label}: points_2d.{v}: left and right clicked the wrong way round, swapped back: {what}; "
+                      f"check that photograph's clicks")
+    return dataclasses.replace(case, points_2d=p2)
+
+
+#: :func:`facelift.api.check_case` and :func:`run` refuse a case whose triangulated CPs' rays meet at a median angle
+#: below this (degrees): nearly parallel photographs triangulate no depth (trial 15: two photographs 4 degrees apart,
+#: CPs up to 35 mm off, an invalid result)
+MIN_MEDIAN_RAY_ANGLE_DEG = 5.0
+
+
+def check_baseline(tri) -> None:
+    """One line when the photographs are too nearly parallel for any depth (the median ray angle of the CPs
+    triangulated, :data:`MIN_MEDIAN_RAY_ANGLE_DEG`)."""
+    ang = np.asarray(tri.angle_deg, float)
+    ang = ang[np.isfinite(ang)]
+    if len(ang) >= 4 and float(np.median(ang)) < MIN_MEDIAN_RAY_ANGLE_DEG:
+        raise TriangulationError(f"cameras: the photographs are nearly parallel: the CPs' rays meet at a median "
+                                 f"{np.median(ang):.1f} degrees (less than {MIN_MEDIAN_RAY_ANGLE_DEG:g}), so their depth "
+                                 "cannot be triangulated; use photographs taken at least 15 degrees apart round the face")
 
 
 def _triangulate(case, given=None):
@@ -2135,8 +2169,9 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         # the stages, in one thread (numpy releases the GIL in its array work)
         pool = ThreadPoolExecutor(1, thread_name_prefix="facelift-input-facts")
         facts = pool.submit(_timed, mesh_facts, body.V, body.F)
+    case = unswap_pairs(case, case.path.name if getattr(case, "path", None) is not None else "case")
     case, cameras_left_out = consistent_cameras(case)
-    if case is not case_given:  # its body's holes closed or a camera left out here: triangulated again
+    if case is not case_given:  # its body's holes closed, a pair swapped back or a camera left out here: again
         triangulation = None
     raw_cams = case.raw.get("cameras") if isinstance(case.raw, dict) else None
     if isinstance(raw_cams, dict):  # left out before (facelift.api.check_case runs the same check)
@@ -2154,6 +2189,7 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
     try:
         with timer.stage("triangulate"):
             tri, cp = _triangulate(case, triangulation)
+            check_baseline(tri)
             if cpd_on:
                 cp, cpd_report = _cp_depth(case, T, tri, cp, _photo_reader(photos), cp_depth_options)
         with timer.stage("place"):

@@ -382,12 +382,13 @@ def triangulate_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mappi
                 warnings.append(f"CP '{n}': reprojection error {e[j]:.1f} px in view '{views[j]}' (> {warn_lim:.1f} px"
                                 f"{noise}): a wrong click or detection?")
     narrow = [i for i in range(len(names)) if ang[i] < min_angle_deg]
+    tenth = lambda a: f"{np.floor(10 * a) / 10:.1f}"  # (4.96 reads 4.9, not "5.0 (< 5)")
     if len(narrow) > 3:  # one line, not one per CP (nearly parallel photographs: every CP)
         warnings.append(f"{len(narrow)} CPs' rays meet at less than {min_angle_deg:g} deg (median "
-                        f"{np.median(ang[narrow]):.1f}): their depth is poorly determined ("
+                        f"{tenth(np.median(ang[narrow]))}): their depth is poorly determined ("
                         + ", ".join(f"'{names[i]}'" for i in narrow[:6]) + (", ..." if len(narrow) > 6 else "") + ")")
     else:
-        warnings.extend(f"CP '{names[i]}': its rays meet at {ang[i]:.1f} deg (< {min_angle_deg:g}): the depth is poorly "
+        warnings.extend(f"CP '{names[i]}': its rays meet at {tenth(ang[i])} deg (< {min_angle_deg:g}): the depth is poorly "
                         "determined" for i in narrow)
     return Triangulation(names, views, X, err, ang, warnings, ambiguous=ambiguous)
 
@@ -505,7 +506,7 @@ def mirror_names(names: Sequence[str]) -> dict:
 
 def swapped_pairs(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str, Sequence[float]]],
                   template_names: Sequence[str], template_cps: np.ndarray, *, drop_frac: float = 0.02,
-                  agree: float = 0.35, prior_ratio: float = 3.0) -> dict:
+                  agree: float = 0.7, prior_ratio: float = 3.0) -> dict:
     """Camera name -> ``[(left CP, right CP, px as clicked, px swapped), ...]``: the left and right CPs of a pair
     clicked the wrong way round in that photograph (``eye_outer_l`` on the right eye and ``eye_outer_r`` on the
     left: a person who clicked from their own point of view).
@@ -513,9 +514,11 @@ def swapped_pairs(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping
     With three photographs or more.  A pair clicked in a photograph and in two others is triangulated from the
     others (DLT, H&Z 12.2) and reprojected into it: swapped when each of its clicks lies more than ``drop_frac`` of
     the image's larger side (20 px on 1024 px photographs) from its own CP and within ``agree`` of that from its
-    mirror's.  A pair the others do not both see (the far eye's corners) is placed by the template fitted
-    (a similarity, Umeyama) to the CPs triangulated without this photograph's left and right clicks: swapped when
-    each click lies more than ``drop_frac`` from its own CP and ``prior_ratio`` times nearer its mirror's.  Swapping
+    mirror's (0.7: a swap is missed at 3 px of click noise with 0.35; review of session 12).  A pair the others do not
+    both see (the far eye's corners) is placed by the template fitted (a similarity, Umeyama) to the CPs triangulated
+    without this photograph's left and right clicks: swapped when each click lies more than ``drop_frac`` from its
+    own CP, ``prior_ratio`` times nearer its mirror's and within ``drop_frac`` of it (a mirrored photograph is not a
+    swap).  Swapping
     a right photograph's pair puts it off, so only the wrong photograph is named.  With two photographs nothing is
     told: a horizontal rig's epipolar lines run through both eyes' corners (the whole case mirrored is caught by the
     template fit's handedness: :func:`facelift.api.check_case`).
@@ -582,7 +585,7 @@ def swapped_pairs(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping
             q = cams[j].undistort_pixels(np.array([points_2d[v][a], points_2d[v][b]], float))
             as_is = np.linalg.norm(p[:, j] - q, axis=1)
             swapped = np.linalg.norm(p[:, j] - q[::-1], axis=1)
-            ok = swapped.max() < agree * limit if ratio is None else swapped.max() * ratio < as_is.min()
+            ok = swapped.max() < (agree * limit if ratio is None else min(limit, as_is.min() / ratio))
             if as_is.min() > limit and ok:
                 out.setdefault(v, []).append((a, b, float(as_is.mean()), float(swapped.mean())))
     return out
