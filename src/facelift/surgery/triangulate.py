@@ -273,6 +273,26 @@ def reprojection_warn_limit(err, warn_px: float, *, sigmas: float = None, min_co
     return float(max(warn_px, (WARN_SIGMAS if sigmas is None else sigmas) * s))
 
 
+def _click_arrays(cams: Sequence[Camera], views: Sequence[str], points_2d, names: Sequence[str]):
+    """``(uv, seen, xn, ideal)`` of the clicks of ``names`` (rows) in ``views`` (columns, cameras ``cams``): pixels
+    (NaN where not clicked), which are clicked, undistorted normalised coordinates (0 where not) and undistorted
+    pixels (NaN where not)."""
+    uv = np.full((len(names), len(views), 2), np.nan)
+    for j, v in enumerate(views):
+        pv = points_2d[v]
+        for i, n in enumerate(names):
+            if n in pv:
+                uv[i, j] = pv[n]
+    seen = ~np.isnan(uv[..., 0])
+    xn, ideal = np.zeros_like(uv), np.full_like(uv, np.nan)
+    for j, cam in enumerate(cams):
+        m = seen[:, j]
+        if m.any():
+            xn[m, j] = cam.normalized(uv[m, j])
+            ideal[m, j] = cam.undistort_pixels(uv[m, j])
+    return uv, seen, xn, ideal
+
+
 def triangulate_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str, Sequence[float]]],
                     names: Sequence[str] | None = None, *, warn_px: float = 3.0,
                     min_angle_deg: float = 5.0, drop_frac: float = 0.02,
@@ -322,22 +342,8 @@ def triangulate_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mappi
                 f"points_2d: CP '{n}' is clicked in {counts.get(n, 0)} view(s); at least 2 are needed")
     cams = [cameras[v] for v in views]
     c, N = len(names), len(views)
-    uv = np.full((c, N, 2), np.nan)
-    for j, v in enumerate(views):
-        pv = points_2d[v]
-        for i, n in enumerate(names):
-            if n in pv:
-                uv[i, j] = pv[n]
-    seen = ~np.isnan(uv[..., 0])
+    uv, seen, xn, uv_ideal = _click_arrays(cams, views, points_2d, names)
     K, R, t = _stack(cams)
-    xn = np.zeros_like(uv)
-    uv_ideal = np.zeros_like(uv)
-    for j, cam in enumerate(cams):
-        m = seen[:, j]
-        if m.any():
-            xn[m, j] = cam.normalized(uv[m, j])
-            uv_ideal[m, j] = cam.undistort_pixels(uv[m, j])
-    uv_ideal[~seen] = np.nan
     if c == 0:
         return Triangulation(names, views, np.zeros((0, 3)), np.zeros((0, N)), np.zeros(0), [])
     X = triangulate_dlt(xn, seen, R, t)
@@ -448,18 +454,8 @@ def inconsistent_cameras(cameras: Mapping[str, Camera], points_2d: Mapping[str, 
     if len(names) < min_cps:
         return {}
     cams = [cameras[v] for v in views]
-    uv = np.full((len(names), N, 2), np.nan)
-    for j, v in enumerate(views):
-        for i, n in enumerate(names):
-            if n in points_2d[v]:
-                uv[i, j] = points_2d[v][n]
-    seen = ~np.isnan(uv[..., 0])
+    uv, seen, xn, ideal = _click_arrays(cams, views, points_2d, names)
     K, R, t = _stack(cams)
-    xn, ideal = np.zeros_like(uv), np.full_like(uv, np.nan)
-    for j, cam in enumerate(cams):
-        m = seen[:, j]
-        xn[m, j] = cam.normalized(uv[m, j])
-        ideal[m, j] = cam.undistort_pixels(uv[m, j])
     limit = drop_frac * np.array([max(cam.width, cam.height) for cam in cams], float)
     agree, off, points = [], {}, {}
     for j in range(N):
@@ -538,16 +534,7 @@ def swapped_pairs(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping
     K, R, t = _stack(cams)
 
     def dlt(clicks, cps):
-        uv = np.full((len(cps), N, 2), np.nan)
-        for k, v in enumerate(views):
-            for i, n in enumerate(cps):
-                if n in clicks[v]:
-                    uv[i, k] = clicks[v][n]
-        seen = ~np.isnan(uv[..., 0])
-        xn = np.zeros_like(uv)
-        for k, cam in enumerate(cams):
-            m = seen[:, k]
-            xn[m, k] = cam.normalized(uv[m, k])
+        _, seen, xn, _ = _click_arrays(cams, views, clicks, cps)
         return triangulate_dlt(xn, seen, R, t)
 
     out = {}
