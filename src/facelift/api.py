@@ -16,7 +16,8 @@ from facelift.errors import CaseError, FaceliftError
 from facelift.io.atomic import atomic_write_json, check_output_dir, staged_dir
 from facelift.io.case import case_inputs, load_case, mask_paths
 from facelift.io.meshes import write_mesh
-from facelift.surgery.pipeline import Result, person_cps, run, triangulate_case
+from facelift.surgery.pipeline import (MIN_MEDIAN_RAY_ANGLE_DEG, Result, check_baseline, person_cps, run,  # noqa: F401
+                                       triangulate_case, unswap_pairs)
 from facelift.surgery.triangulate import outside_hull
 
 __all__ = ["load_case", "run", "save_result", "Result", "check_case", "failed_checks", "landmarks_metres", "texture_output",
@@ -53,7 +54,7 @@ def check_case(case, *, output=None):
     label = case.path.name
     if output is not None:
         check_output_dir(output, inputs=case_inputs(case))
-    from facelift.surgery.pipeline import check_baseline, consistent_cameras, unswap_pairs
+    from facelift.surgery.pipeline import consistent_cameras
 
     case = unswap_pairs(case, label)
     case, _ = consistent_cameras(case)  # a camera whose clicks all disagree with the others' is left out (warned)
@@ -61,10 +62,7 @@ def check_case(case, *, output=None):
         tri = triangulate_case(case)
     except FaceliftError as e:
         raise CaseError(f"{label}: {e}") from None
-    try:
-        check_baseline(tri)
-    except FaceliftError as e:
-        raise CaseError(f"{label}: {e}") from None
+    _check_baseline(tri, label)
     cp = person_cps(case, tri)
     try:
         _check_cps(case, cp, label)
@@ -78,6 +76,17 @@ def check_case(case, *, output=None):
         raise CaseError(f"{e}; or the cameras disagree: each of {names} has its clicks tens of pixels off where "
                         f"the others put the CPs (a wrong calibration or photograph among them)") from None
     return case, tri
+
+
+def _check_baseline(tri, label: str) -> None:
+    """:func:`facelift.surgery.pipeline.check_baseline`, its message naming the case file ``label``."""
+    try:
+        check_baseline(tri)
+    except FaceliftError as e:
+        raise CaseError(f"{label}: {e}") from None
+
+
+_unswap_pairs = unswap_pairs  # (its name here before it moved to the pipeline, which applies it in ``run`` too)
 
 
 def _check_cps(case, cp: np.ndarray, label: str) -> None:
@@ -624,16 +633,3 @@ def _texture_output(outdir, *, size, smoothness, ply, holdout, figures, report, 
         rebuild_report(outdir)
     return block
 
-
-# (kept under their first names: the checks live in the pipeline, which ``run`` applies too)
-from facelift.surgery.pipeline import MIN_MEDIAN_RAY_ANGLE_DEG  # noqa: E402,F401
-from facelift.surgery.pipeline import check_baseline as _check_baseline_tri  # noqa: E402
-from facelift.surgery.pipeline import unswap_pairs as _unswap_pairs  # noqa: E402,F401
-
-
-def _check_baseline(tri, label: str) -> None:
-    """:func:`facelift.surgery.pipeline.check_baseline`, its message naming ``label``."""
-    try:
-        _check_baseline_tri(tri)
-    except FaceliftError as e:
-        raise CaseError(f"{label}: {e}") from None
