@@ -67,28 +67,35 @@ FOLD_ROUNDS = 6
 
 
 def _drop_folds(V, F):
-    """``(F', n_removed, where (k, 3))``: ``F`` (membranes dropped) without a decimation's folds, in rounds until
-    :func:`facelift.geometry.topology.split_non_manifold` leaves no edge of more than two faces: the faces on edges
-    that do not pair into sheets (:func:`facelift.geometry.topology.fold_faces`), then those on edges that pair but
-    stay shared once the sheets are split (a fold through its neighbours, not two voxels touching); ``where``: the
-    removed faces' centroids.  The holes they leave are closed by the surgery's first stage
+    """``(F', n_removed, where (k, 3), split)``: ``F`` (membranes dropped) without a decimation's folds, in rounds
+    until :func:`facelift.geometry.topology.split_non_manifold` leaves no edge of more than two faces: the faces on
+    edges that do not pair into sheets (:func:`facelift.geometry.topology.fold_faces`), then those on edges that pair
+    but stay shared once the sheets are split (a fold through its neighbours, not two voxels touching); ``where``:
+    the removed faces' centroids; ``split``: :func:`~facelift.geometry.topology.split_non_manifold` of ``F'`` (None
+    if it cannot pair them; computed once, for the caller).  The holes they leave are closed by the surgery's first stage
     (:func:`facelift.surgery.pipeline.close_body`).  ``F`` as it was when it has none."""
-    gone = []
+    gone, split = [], None
     for _ in range(FOLD_ROUNDS):
         bad = fold_faces(V, F)
         if not bad.any():
             try:
-                _, F2, _, _ = split_non_manifold(V, F)
+                split = split_non_manifold(V, F)
             except MeshError:
                 break
-            _, he_edge = unique_edges(F2)
+            _, he_edge = unique_edges(split[1])
             bad = (np.bincount(he_edge)[he_edge] > 2).reshape(3, -1).any(axis=0)
             if not bad.any():
                 break
+            split = None
         gone.append(V[F[bad]].mean(axis=1))
         F = F[~bad]
+    if split is None:  # the rounds ran out (or the sheets do not pair): split as it is, for the caller to judge
+        try:
+            split = split_non_manifold(V, F)
+        except MeshError:
+            pass
     where = np.vstack(gone) if gone else np.zeros((0, 3))
-    return F, len(where), where
+    return F, len(where), where, split
 
 
 #: :func:`load_case` refuses a body more than this share of whose triangles have no area (coordinates rounded so
@@ -119,13 +126,10 @@ def _split_sheets(body: Mesh, name: str) -> Mesh:
     none, or if they cannot be paired (then the manifold check refuses it, naming the edge)."""
     F0 = drop_membranes(body.F)
     fins = len(body.F) - len(F0)
-    F0, folds, where_folds = _drop_folds(body.V, F0)
-    if folds > FOLD_FACES_MAX * len(body.F):
-        return body  # more than a few folds: a broken surface, refused as it is, naming the edge
-    try:
-        V, F, cut, copied = split_non_manifold(body.V, F0)
-    except MeshError:
-        return body
+    F0, folds, where_folds, split = _drop_folds(body.V, F0)
+    if folds > FOLD_FACES_MAX * len(body.F) or split is None:
+        return body  # more than a few folds, or sheets that do not pair: refused as it is, naming the edge
+    V, F, cut, copied = split
     if len(F) and (edge_face_counts(F)[1].max() > 2 or len(non_manifold_vertices(F, len(V)))):
         return body  # not two sheets touching: refused as it is, naming the edge
     where = V[len(body.V):]  # the copies (empty if only fins were dropped)
@@ -602,7 +606,7 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
                 n_e = int((edge_face_counts(body.F)[1] > 2).sum())
                 n_v = len(non_manifold_vertices(body.F, body.n_vertices))
                 what = " and ".join(f"{n} {k}" for n, k in ((n_e, "such edges"), (n_v, "such vertices")) if n)
-                folded = _drop_folds(body.V, drop_membranes(body.F))[1] if n_e else 0
+                folded = _drop_folds(body.V, drop_membranes(body.F))[1] if n_e else 0  # (the count only)
                 if folded > FOLD_FACES_MAX * len(body.F):
                     what += (f" in all, {folded} faces folded over their neighbours: more than facelift removes "
                              f"({100 * FOLD_FACES_MAX:g} % of the body)")
