@@ -1,0 +1,61 @@
+"""A body with pieces besides the person's (a prop, a stand, a mesher's speck): carried through untouched, as
+before, and now said in one warning (trial 15 found a box beside the body kept silently)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import trimesh
+
+from facelift.surgery.pipeline import other_pieces_warning
+
+
+def _two_spheres(gap):
+    a, b = trimesh.creation.icosphere(2), trimesh.creation.icosphere(1)
+    V = np.vstack([a.vertices * 0.1, b.vertices * 0.02 + [0.1 + gap + 0.02, 0, 0]])
+    F = np.vstack([a.faces, b.faces + len(a.vertices)])
+    on = np.r_[np.ones(len(a.faces), bool), np.zeros(len(b.faces), bool)]
+    return V, F, on, len(b.faces)
+
+
+def test_one_body_piece_says_nothing():
+    V, F, on, _ = _two_spheres(0.5)
+    assert other_pieces_warning(V[: 162], F[on], np.ones(on.sum(), bool), np.ones(on.sum(), bool)) is None
+
+
+def test_a_second_piece_is_named_with_its_size_and_distance():
+    V, F, on, nb = _two_spheres(0.5)
+    w = other_pieces_warning(V, F, on, on)
+    assert w.startswith("body: 1 separate piece besides the person's")
+    assert f"({nb} triangles, 40 mm across; the nearest 500 mm from the head) is kept unchanged" in w
+
+
+def test_several_pieces_are_counted_in_one_line():
+    V, F, on, nb = _two_spheres(0.3)
+    c = trimesh.creation.icosphere(0)
+    V2 = np.vstack([V, c.vertices * 0.005 + [0, 0.4, 0]])
+    F2 = np.vstack([F, c.faces + len(V)])
+    on2 = np.r_[on, np.zeros(len(c.faces), bool)]
+    w = other_pieces_warning(V2, F2, on2, on2)
+    assert w.startswith("body: 2 separate pieces besides the person's (the largest")
+    assert "are kept unchanged" in w and "\n" not in w
+
+
+def test_a_run_on_a_body_with_a_prop_warns_and_keeps_it(tmp_path):
+    from conftest import write_mini_case
+
+    p = write_mini_case(tmp_path / "c")
+    body = trimesh.load(p.parent / "body.ply", process=False)
+    V, F = np.asarray(body.vertices), np.asarray(body.faces, np.int64)
+    box = trimesh.creation.box((0.2, 0.2, 0.2))
+    Vb = box.vertices + [V[:, 0].max() + 0.4, V[:, 1].mean(), 0.0]  # a box beside the head, not touching it
+    trimesh.Trimesh(np.vstack([V, Vb]), np.vstack([F, box.faces + len(V)]), process=False).export(p.parent / "body.ply")
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "facelift", "run", str(p), "-o", str(out), "--no-report", "-q"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "body: 1 separate piece besides the person's (12 triangles, 200 mm across" in r.stderr, r.stderr
+    res = trimesh.load(out / "result.ply", process=False)
+    assert len(res.split(only_watertight=False)) == 2  # kept, unchanged
+    assert json.loads((out / "report.json").read_text())["checks"]["valid"]
