@@ -45,7 +45,7 @@ __all__ = ["inconsistent_cameras", "Triangulation", "SOURCES", "triangulate_dlt"
            "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "depth_from_surface", "click_rays", "hull_standoff", "into_hull", "place_cps",
            "outside_hull", "predicted_sd", "chin_under_from_profile", "plane_section_points", "prediction_spread", "predicted_warnings", "ray_depth_profile", "level_depth", "level_sigma", "similarity_with_rays", "standoff_sd",
            "click_noise_px", "click_sd_px", "legacy_sigma_mm", "lateral_sd", "triangulated_radius",
-           "occluded_warnings", "MEDIAN_TO_SD_2D",
+           "occluded_warnings", "graze_length", "graze_warnings", "GRAZE_TOL_M", "GRAZE_WARN_M", "MEDIAN_TO_SD_2D",
            "placement_shortfall", "MIN_ANCHORS", "MIN_SPAN"]
 
 #: Where a CP's 3D position comes from (``Triangulation.source``).
@@ -1280,6 +1280,72 @@ OCCLUDED_DEPTH = 3.0
 OCCLUDED_MIN_M = 0.030
 
 
+#: :func:`graze_length`: a ray within this distance (metres) of the hull's surface is taken as touching it (a raw
+#: voxel hull's terraces, a mesher's rounding); with :data:`GRAZE_WARN_M`, chosen on trial 15's t15_01-10, i11_01-12
+#: and t101-t104 (312 one-view CPs, benchmarks/results/graze_s13.md): the warning named 7 CPs, the two placed more
+#: than 10 mm off among them
+GRAZE_TOL_M = 0.002
+#: :func:`place_cps`: a one-view CP held at the hull's bound whose ray grazes the hull for longer than this
+#: (metres) before entering it is warned of
+GRAZE_WARN_M = 0.010
+#: :func:`graze_length` looks this far (metres) in front of a ray's first hit
+GRAZE_REACH_M = 0.040
+
+
+#: :func:`graze_length`'s sampling step (metres)
+GRAZE_STEP_M = 0.0005
+
+
+def graze_points(O: np.ndarray, D: np.ndarray, entry: np.ndarray, *, reach: float = GRAZE_REACH_M,
+                 step: float = GRAZE_STEP_M) -> np.ndarray:
+    """(h, s, 3) the points :func:`graze_length` asks the hull's distance of: every ``step`` back from each hitting
+    ray's ``entry`` (rows: the rays with a finite ``entry``, in order) up to ``reach``."""
+    entry = np.asarray(entry, float)
+    hit = np.flatnonzero(np.isfinite(entry))
+    back = np.arange(0.0, reach + 0.5 * step, step)
+    return O[hit, None, :] + (entry[hit, None, None] - back[None, :, None]) * D[hit, None, :]
+
+
+def graze_length(O: np.ndarray, D: np.ndarray, entry: np.ndarray, hull, *, tol: float = GRAZE_TOL_M,
+                 reach: float = GRAZE_REACH_M, step: float = GRAZE_STEP_M, distances=None) -> np.ndarray:
+    """(r,) how far (metres) each ray runs within ``tol`` of the hull's surface right before its first hit.
+
+    A ray that meets the hull head on is within ``tol`` of it for about ``tol / cos`` before the hit; one that
+    runs along it (tangent to a cheek, along a voxel hull's terrace) stays that close for centimetres, and the hull
+    is only as exact as its voxels: the person may touch the ray anywhere along that stretch, so the first hit
+    says little about the depth of a CP seen from there.  Sampled every ``step`` back from ``entry`` up to
+    ``reach`` (returned when the ray is that close all the way); NaN where the ray misses the hull.
+    ``distances``: the hull's signed distances at :func:`graze_points` if already asked (``hull`` is then unused).
+    """
+    entry = np.asarray(entry, float)
+    out = np.full(len(entry), np.nan)
+    hit = np.flatnonzero(np.isfinite(entry))
+    if len(hit) == 0:
+        return out
+    back = np.arange(0.0, reach + 0.5 * step, step)
+    if distances is None:
+        (distances, _, _), = _hull_query(hull, graze_points(O, D, entry, reach=reach, step=step).reshape(-1, 3))
+    away = np.reshape(distances, (len(hit), len(back))) > tol
+    first = np.where(away.any(axis=1), np.argmax(away, axis=1), len(back) - 1)
+    out[hit] = back[first]
+    return out
+
+
+def graze_warnings(names: Sequence[str], views: Sequence[str], length: np.ndarray, *,
+                   limit: float = GRAZE_WARN_M, tol: float = GRAZE_TOL_M) -> list[str]:
+    """One line per CP clicked in one photograph, held at the visual hull's first hit along its ray, whose ray
+    grazes the hull for longer than ``limit`` metres before that hit (``length`` (r,) metres, :func:`graze_length`;
+    NaN: not held or no hit)."""
+    out = []
+    for n, v, g in zip(names, views, np.asarray(length, float)):
+        if np.isfinite(g) and g > limit:
+            out.append(f"CP '{n}': its ray in view '{v}' grazes the visual hull (within {1e3 * tol:.0f} mm of its "
+                       f"surface for {1e3 * g:.0f} mm before entering it), so the hull says little about its depth; "
+                       f"placed where the ray enters the hull, it may be that far off along the ray or more: click '{n}' in a "
+                       f"second photograph that sees it")
+    return out
+
+
 def occluded_warnings(names: Sequence[str], views: Sequence[str], behind: np.ndarray, *, limit: float) -> list[str]:
     """One line per CP clicked in one photograph that lies more than ``limit`` metres behind the visual hull's first
     hit along its ray (``behind`` (r,) metres, NaN where the ray misses): the hull in front of it is something else
@@ -1468,8 +1534,9 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
         hit = np.isfinite(entry)
         auto = isinstance(hull_offset, str) and len(X_anchor) > 0
         X_none = predict(template_cps[[row[n] for n in none]]) if none else np.zeros((0, 3))
-        (S_a, _, _), (_, _, N_e), (S_n, C_n, _) = _hull_query(
-            hull, X_anchor if auto else np.zeros((0, 3)), O[hit] + entry[hit, None] * D[hit], X_none)
+        (S_a, _, _), (_, _, N_e), (S_n, C_n, _), (S_g, _, _) = _hull_query(
+            hull, X_anchor if auto else np.zeros((0, 3)), O[hit] + entry[hit, None] * D[hit], X_none,
+            graze_points(O, D, entry))  # (the rays' grazing too: the hull's tree is built once)
         offset = _hull_offset(hull_offset, X_anchor, hull, depths=S_a if auto else None)
         standoff = hull_standoff(O, D, entry, exit_, hull, offset, normals=N_e)
         bound_sd = None
@@ -1517,6 +1584,11 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
             front = ~beyond
             warnings += occluded_warnings([n for n, f in zip(one, front) if f], [views[j] for j, f in zip(J, front) if f],
                                           (lam - entry)[front], limit=limit)
+        with np.errstate(invalid="ignore"):  # held at the hull's bound, in front of the template's depth
+            held = np.isfinite(entry) & (lam_pred < entry + standoff)
+        if held.any():
+            g = np.where(held, graze_length(O, D, entry, hull, distances=S_g), np.nan)
+            warnings += graze_warnings(one, [views[j] for j in J], g)
         for i in np.flatnonzero(~np.isfinite(entry)):
             warnings.append(f"CP '{one[i]}': its ray in view '{views[J[i]]}' misses the visual hull "
                             f"(a wrong click or detection, or the body and the cameras disagree); placed at the predicted depth")
