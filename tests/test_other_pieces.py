@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 import trimesh
 
 from facelift.surgery.pipeline import other_pieces_warning
@@ -59,3 +60,30 @@ def test_a_run_on_a_body_with_a_prop_warns_and_keeps_it(tmp_path):
     res = trimesh.load(out / "result.ply", process=False)
     assert len(res.split(only_watertight=False)) == 2  # kept, unchanged
     assert json.loads((out / "report.json").read_text())["checks"]["valid"]
+
+
+def test_a_body_too_coarse_round_the_face_is_named_when_the_surgery_fails(monkeypatch):
+    from facelift.errors import SurgeryError
+    from facelift.io.case import load_case
+    from facelift.surgery import pipeline
+
+    from conftest import DEMO
+
+    case = load_case(DEMO)
+    V, F = case.body.V, case.body.F
+    cp = pipeline.triangulate_case(case).X
+    assert pipeline.coarse_body_hint(V, F, cp) is None  # the demo's 8 mm hull: fine
+    big = pipeline.coarse_body_hint(V * 3.0, F, cp * 3.0)  # the same faces three times the size round the face
+    assert big.startswith("body: too coarse round the face for the surgery (its edges there are a median ")
+    assert "decimate it less (edges under 20 mm) or subdivide it first" in big
+
+    def fail(*a, **k):
+        raise SurgeryError("the shores overlap")
+
+    monkeypatch.setattr(pipeline, "_surgery", fail)
+    monkeypatch.setattr(pipeline, "coarse_body_hint", lambda *a, **k: "body: too coarse (test)")
+    with pytest.raises(SurgeryError, match=r"^body: too coarse \(test\) \(the surgery stopped: the shores overlap\)$"):
+        pipeline.run(case)
+    monkeypatch.setattr(pipeline, "coarse_body_hint", lambda *a, **k: None)
+    with pytest.raises(SurgeryError, match=r"^the shores overlap$"):  # a fine body: the surgery's own message
+        pipeline.run(case)

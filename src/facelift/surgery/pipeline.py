@@ -420,6 +420,35 @@ def _head_component(F, n_vertices, head_faces):
     return face_lab == np.bincount(face_lab[head_faces]).argmax()
 
 
+#: :func:`coarse_body_hint`: a body whose edges round the face are longer than this (metres, median) is named as too
+#: coarse when the surgery fails on it: synth raw 8 mm hulls decimated by 50-92 % (median 10-24 mm) gave valid
+#: results, by 95 % (29 mm: a face of a few dozen triangles) the cut and the bridges failed (review of session 12)
+COARSE_EDGE_M = 0.020
+
+
+def coarse_body_hint(V, F, cp, *, limit: float = COARSE_EDGE_M, margin: float = 0.02) -> str | None:
+    """Why the surgery may have failed, when the body is too coarse round the face: one clause naming the median
+    length of its edges within ``margin`` of the CPs' box (``cp``: (c, 3) the placed CPs), or None below ``limit``.
+
+    A visual hull decimated too far leaves the face a few dozen triangles; the cut round the mask (paper III-B)
+    and the bridges (III-C) then have no body edge near the CPs to work with, and the surgery's own messages
+    (the shores overlap, a CP on a surviving face) say nothing a user can act on.
+    """
+    V, F, cp = np.asarray(V, float), np.asarray(F, np.int64), np.asarray(cp, float)
+    lo, hi = cp.min(axis=0) - margin, cp.max(axis=0) + margin
+    C = V[F].mean(axis=1)
+    near = np.all((C >= lo) & (C <= hi), axis=1)
+    if not near.any():
+        return None
+    E = F[near][:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    edge = float(np.median(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)))
+    if edge <= limit:
+        return None
+    return (f"body: too coarse round the face for the surgery (its edges there are a median {1e3 * edge:.0f} mm long, "
+            f"{int(near.sum())} triangles in all): decimate it less (edges under {1e3 * limit:.0f} mm) or subdivide it "
+            f"first")
+
+
 def other_pieces_warning(V, F, on_head, head_faces) -> str | None:
     """One line on the body's pieces other than the person's, which the surgery carries through untouched (a prop,
     a stand, a second person, a speck the mesher left): how many, the largest's size and how far each lies from
@@ -2266,7 +2295,13 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         except (submesh.PartError, SurgeryError, MeshError) as e:  # the whole body decides
             part_note = f"{type(e).__name__}: {e}"
     if s_ is None:
-        s_ = _surgery(case, T, cp, placed, ref, None, timer, **opts)
+        try:
+            s_ = _surgery(case, T, cp, placed, ref, None, timer, **opts)
+        except SurgeryError as e:
+            hint = coarse_body_hint(body.V, body.F, cp)
+            if hint is None:
+                raise
+            raise SurgeryError(f"{hint} (the surgery stopped: {e})") from None
     cp_final, ref, B_dst, deformation, cut = s_["cp_final"], s_["ref"], s_["B_dst"], s_["deformation"], s_["cut"]
     cp_status, n_bridges, mask_repair = s_["cp_status"], s_["n_bridges"], s_["mask_repair"]
     V, F, face_kind, cp_vertex = s_["V"], s_["F"], s_["face_kind"], s_["cp_vertex"]
