@@ -57,3 +57,13 @@ def test_the_warning_names_the_cp_the_view_and_the_length():
     assert w[0].startswith("CP 'jaw_angle_l': its ray in view 'a' grazes the visual hull (within 2 mm of its surface "
                            "for 17 mm before entering it)")
     assert "click 'jaw_angle_l' in a second photograph" in w[0]
+
+
+def test_a_warned_cps_sigma_holds_its_stretch_and_the_others_keep_theirs():
+    from facelift.surgery.triangulate import graze_sd
+
+    sd = np.array([0.003, 0.003, 0.003, 0.003])
+    g = np.array([0.024, GRAZE_WARN_M, np.nan, 0.004])
+    out = graze_sd(sd, g)
+    assert out[0] == np.sqrt(0.003 ** 2 + 0.024 ** 2 / 12.0)
+    np.testing.assert_array_equal(out[1:], sd[1:])  # at the limit, not held, head on: unchanged

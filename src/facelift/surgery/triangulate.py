@@ -45,7 +45,7 @@ __all__ = ["inconsistent_cameras", "Triangulation", "SOURCES", "triangulate_dlt"
            "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "depth_from_surface", "click_rays", "hull_standoff", "into_hull", "place_cps",
            "outside_hull", "predicted_sd", "chin_under_from_profile", "plane_section_points", "prediction_spread", "predicted_warnings", "ray_depth_profile", "level_depth", "level_sigma", "similarity_with_rays", "standoff_sd",
            "click_noise_px", "click_sd_px", "legacy_sigma_mm", "lateral_sd", "triangulated_radius",
-           "occluded_warnings", "graze_length", "graze_warnings", "GRAZE_TOL_M", "GRAZE_WARN_M", "MEDIAN_TO_SD_2D",
+           "occluded_warnings", "graze_length", "graze_sd", "graze_warnings", "GRAZE_TOL_M", "GRAZE_WARN_M", "MEDIAN_TO_SD_2D",
            "placement_shortfall", "MIN_ANCHORS", "MIN_SPAN"]
 
 #: Where a CP's 3D position comes from (``Triangulation.source``).
@@ -1331,6 +1331,16 @@ def graze_length(O: np.ndarray, D: np.ndarray, entry: np.ndarray, hull, *, tol: 
     return out
 
 
+def graze_sd(sd: np.ndarray, length: np.ndarray, *, limit: float = GRAZE_WARN_M) -> np.ndarray:
+    """(r,) a one-view CP's sd (metres) with its ray's grazing stretch where :func:`graze_warnings` names it
+    (``length`` > ``limit``; NaN: not held): the person may touch the ray anywhere along the stretch, so the sd of a
+    uniform over it, ``length / sqrt 12``, in quadrature.  Elsewhere ``sd`` unchanged (a head-on hit's own
+    tolerance is the hull's looseness, already in ``sd``).  On the choosing captures of ``graze_s13.md`` the
+    one-view CPs' error / sigma RMS went 0.80 -> 0.69, none above 3 (two before)."""
+    g = np.nan_to_num(np.asarray(length, float))
+    return np.where(g > limit, np.sqrt(np.asarray(sd, float) ** 2 + g ** 2 / 12.0), sd)
+
+
 def graze_warnings(names: Sequence[str], views: Sequence[str], length: np.ndarray, *,
                    limit: float = GRAZE_WARN_M, tol: float = GRAZE_TOL_M) -> list[str]:
     """One line per CP clicked in one photograph, held at the visual hull's first hit along its ray, whose ray
@@ -1589,6 +1599,8 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
         if held.any():
             g = np.where(held, graze_length(O, D, entry, hull, distances=S_g), np.nan)
             warnings += graze_warnings(one, [views[j] for j in J], g)
+            # the reported sigma only: the seam's trust sd (trust_one) stays as measured, the result unchanged
+            sd_one = graze_sd(sd_one, g)
         for i in np.flatnonzero(~np.isfinite(entry)):
             warnings.append(f"CP '{one[i]}': its ray in view '{views[J[i]]}' misses the visual hull "
                             f"(a wrong click or detection, or the body and the cameras disagree); placed at the predicted depth")
