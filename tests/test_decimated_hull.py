@@ -126,3 +126,27 @@ def test_the_widening_is_capped_and_told(decimated_blob, monkeypatch):
     monkeypatch.setattr(pipeline, "CLOSE_WIDEN_MAX", 0.0)  # no widening: the folds' patches cross the body
     with pytest.raises(SurgeryError, match="without crossing the body's surface"):
         pipeline.close_body(body, up=np.array([0.0, 1.0, 0.0]))
+
+
+def test_the_specks_the_fold_removal_cuts_loose_are_not_called_pieces_of_the_file():
+    """Review of session 13: the other-pieces warning named a speck the loader's own fold removal cut loose (the
+    file one piece); it counts the file as read.  85 % at aggressiveness 3 cuts one loose from this blob."""
+    import fast_simplification
+    from skimage.measure import marching_cubes
+
+    from facelift.geometry.topology import count_components
+    from facelift.io.case import _split_sheets, pieces_warning
+
+    d = np.load(DATA / "mh_body_occupancy_12mm.npz")
+    shape = tuple(int(x) for x in d["shape"])
+    occ = np.unpackbits(d["bits"])[:np.prod(shape)].reshape(shape).astype(bool)
+    V, F, _, _ = marching_cubes(np.pad(occ, 1).astype(np.float32), 0.5, spacing=(float(d["voxel"]),) * 3,
+                                allow_degenerate=False)
+    V, F = fast_simplification.simplify(V.astype(np.float64), F[:, ::-1].astype(np.int32), target_reduction=0.85,
+                                        agg=3)
+    V, F = np.asarray(V, np.float64), np.asarray(F, np.int64)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        body = _split_sheets(Mesh(V, F), "body")
+    assert count_components(F, len(V)) == 1 and count_components(body.F, body.n_vertices) == 2
+    assert pieces_warning(V, F, "body") is None

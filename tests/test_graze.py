@@ -3,6 +3,7 @@ word): :func:`graze_length` measures how long a ray runs along the hull before e
 where a CP is held at such a hit."""
 
 import numpy as np
+import pytest
 import trimesh
 
 from facelift.geometry.mesh import Mesh
@@ -65,5 +66,47 @@ def test_a_warned_cps_sigma_holds_its_stretch_and_the_others_keep_theirs():
     sd = np.array([0.003, 0.003, 0.003, 0.003])
     g = np.array([0.024, GRAZE_WARN_M, np.nan, 0.004])
     out = graze_sd(sd, g)
-    assert out[0] == np.sqrt(0.003 ** 2 + 0.024 ** 2 / 12.0)
+    assert out[0] == np.sqrt(0.003 ** 2 + 0.024 ** 2 / 3.0)
     np.testing.assert_array_equal(out[1:], sd[1:])  # at the limit, not held, head on: unchanged
+
+
+def _terrace_case(shift=0.03):
+    """A 0.2 m cube as the hull; six anchors on its front face seen by two cameras; one CP on its top face seen by a
+    camera whose ray runs 1.5 mm above the top face for 5 cm before landing on it, the template putting it
+    ``shift`` in front along that face (so the hull's bound holds it)."""
+    from facelift.geometry.cameras import look_at
+
+    X = np.array([[-0.06, -0.05, 0.1], [0.06, -0.05, 0.1], [-0.06, 0.05, 0.1], [0.06, 0.05, 0.1], [0.0, 0.0, 0.1],
+                  [0.03, -0.07, 0.1], [0.0, 0.1, 0.05]])
+    names = [f"cp{i}" for i in range(len(X))]
+    eye = np.array([0.0, 0.1015, 1.0])
+    cams = {"graze": look_at("graze", eye, eye + [0.0, -0.0015 / 0.95, -1.0], [0, 1, 0], f=2000, width=1024, height=1024),
+            "side": look_at("side", [0.5, 0.2, 0.9], [0.0, 0.0, 0.05], [0, 1, 0], f=2000, width=1024, height=1024)}
+    pts = {v: {n: c.project(X[i:i + 1])[0] for i, n in enumerate(names)} for v, c in cams.items()}
+    pts["side"].pop("cp6")
+    T = X.copy()
+    T[6, 2] += shift
+    return X, cams, T, names, pts
+
+
+def test_place_cps_warns_of_a_grazing_ray_and_widens_only_its_reported_sigma(monkeypatch):
+    from facelift.surgery import triangulate as tr
+
+    X, cams, T, names, pts = _terrace_case()
+    hull = _box()
+    tri = tr.place_cps(cams, pts, names, T, hull, predictor="similarity")
+    assert tri.source[6] == "one_view_hull"
+    assert np.linalg.norm(tri.X[6] - X[6]) < 1e-3  # held at the hull's first hit: the top face, where the CP is
+    w = [x for x in tri.warnings if "grazes" in x]
+    assert len(w) == 1 and w[0].startswith("CP 'cp6': its ray in view 'graze' grazes the visual hull (within 2 mm "
+                                           "of its surface for 40 mm or more before entering it)")
+    monkeypatch.setattr(tr, "GRAZE_WARN_M", 1.0)  # the rule off: no warning, the sigma as before
+    monkeypatch.setattr(tr.graze_sd, "__defaults__", None)
+    monkeypatch.setattr(tr.graze_sd, "__kwdefaults__", {"limit": 1.0})
+    monkeypatch.setattr(tr.graze_warnings, "__kwdefaults__", {"limit": 1.0, "tol": tr.GRAZE_TOL_M})
+    off = tr.place_cps(cams, pts, names, T, hull, predictor="similarity")
+    assert not [x for x in off.warnings if "grazes" in x]
+    np.testing.assert_array_equal(tri.X, off.X)  # the placement is not touched
+    np.testing.assert_array_equal(tri.trust_sigma_mm, off.trust_sigma_mm)  # nor the seam's trust sd
+    assert tri.sigma_mm[6] ** 2 == pytest.approx(off.sigma_mm[6] ** 2 + 1e6 * 0.04 ** 2 / 3.0, rel=1e-6)
+    np.testing.assert_array_equal(tri.sigma_mm[:6], off.sigma_mm[:6])

@@ -32,9 +32,14 @@ EXIT_CODES = f"""exit codes:
 BUG_HINT = "this is a bug in facelift; please report it with the command line (FACELIFT_TRACEBACK=1 shows the traceback)"
 
 
+#: every warning line this process printed, in order (``run`` copies them into report.json's ``warnings``)
+_PRINTED_WARNINGS: list[str] = []
+
+
 def _print_warning(message, category, filename, lineno, file=None, line=None):
     clear = "\r\x1b[K" if sys.stderr.isatty() else ""  # over a live progress line (redrawn after)
     print(f"{clear}facelift: warning: {message}", file=sys.stderr)
+    _PRINTED_WARNINGS.append(str(message))
 
 
 class Progress:
@@ -119,6 +124,7 @@ class Progress:
 def _warn_triangulation(tri, label: str) -> None:
     for w in tri.warnings:
         print(f"facelift: warning: {label}: points_2d: {w}", file=sys.stderr)
+        _PRINTED_WARNINGS.append(f"{label}: points_2d: {w}")
 
 
 def _surgery_context(e: FaceliftError, case) -> FaceliftError:
@@ -161,6 +167,7 @@ def cmd_run(args) -> int:
     fast_kernel_loads()  # its compiler's set-up (the same machine code, the same results; issue 12)
 
     t0 = time.perf_counter()
+    n_warned = len(_PRINTED_WARNINGS)
     case, det = _auto_case(args) if args.auto else (args.case, None)
     case, tri = check_case(case, output=args.output)  # everything, before any work
     if not args.quiet:
@@ -190,10 +197,12 @@ def cmd_run(args) -> int:
                           cp_reread=getattr(args, "reread", None), triangulation=tri)
             except FaceliftError as e:
                 raise _surgery_context(e, case) from None
-            if det is not None:
-                import dataclasses
+            import dataclasses
 
+            if det is not None:
                 res = dataclasses.replace(res, report={**res.report, "detection": det.to_json()})
+            # every warning this run printed (the case's, the triangulation's, the stages'), as printed
+            res = dataclasses.replace(res, report={**res.report, "warnings": list(_PRINTED_WARNINGS[n_warned:])})
             out = save_result(res, args.output, formats=args.format or [], report=not args.no_report,
                               progress=progress, head_start=head)
     finally:

@@ -22,7 +22,7 @@ from facelift.geometry.cameras import Camera
 from facelift.errors import CaseError, FaceliftError, MeshError
 from facelift.geometry.mesh import Mesh, validate
 from facelift.geometry.topology import (drop_membranes, edge_face_counts, edge_groups, fold_faces,
-                                       non_manifold_vertices, split_non_manifold, unique_edges)
+                                       non_manifold_vertices, split_non_manifold, union_labels, unique_edges)
 from facelift.geometry.units import UNITS
 from facelift.io.meshes import read_mesh
 from facelift.surgery.template import load_template
@@ -117,6 +117,64 @@ def _check_precision(body: Mesh, name: str) -> None:
     raise CaseError(f"{name}: {zero} of {len(F)} triangles ({100 * zero / len(F):.0f} %) have no area: its coordinates "
                     f"look rounded to {step * 1000:.3g} mm (vertices coincide); export the body with more digits "
                     f"(a binary PLY keeps them all)")
+
+
+#: :func:`pieces_warning`: a piece nearer the person's surface than this (metres) is said to touch it
+PIECE_TOUCH_M = 0.01
+#: :func:`pieces_warning` measures distances to at most this many of the person's vertices (evenly taken)
+PIECE_SAMPLE = 200_000
+
+
+def pieces_warning(V: np.ndarray, F: np.ndarray, name: str) -> str | None:
+    """One line on a body file's pieces besides the person's, or None when it is one piece.
+
+    A visual hull carved from a studio's silhouettes holds whatever else the cameras saw (a stand, a prop, a second
+    person, a speck the mesher left).  The surgery works on the person's piece (the one holding the head) and carries
+    the others into the result; nothing in the paper's method needs them gone, but a user should know they are
+    there.  Counted on the file as read (vertex-connected pieces), before the loader's own repairs split sheets or
+    drop folded faces; the person is the largest piece.  Said: how many, the largest's triangles and longest side,
+    and whether the nearest touches (within :data:`PIECE_TOUCH_M`) or lies inside the person's surface (facelift
+    does not join them: where they meet near the face the result may not be valid), else how far it lies.
+    """
+    from scipy.spatial import cKDTree
+
+    F = np.asarray(F, np.int64)
+    if len(F) == 0:
+        return None
+    lab = union_labels(len(V), np.concatenate([F[:, 0], F[:, 1]]), np.concatenate([F[:, 1], F[:, 2]]))
+    pieces, inv, n_faces = np.unique(lab[F[:, 0]], return_inverse=True, return_counts=True)
+    k = len(pieces) - 1
+    if k == 0:
+        return None
+    person = int(np.argmax(n_faces))
+    Fp = F[inv == person]
+    Vp = V[np.unique(Fp)]
+    tree = cKDTree(Vp[:: max(1, -(-len(Vp) // PIECE_SAMPLE))])
+    order = [i for i in np.argsort(-n_faces, kind="stable") if i != person]
+    big = order[0]
+    Vb = V[np.unique(F[inv == big])]
+    near, inside = np.inf, False
+    for i in order[:50]:  # the largest pieces (a speck cloud's distance is its nearest of those)
+        vi = np.unique(F[inv == i])
+        near = min(near, float(tree.query(V[vi], k=1)[0].min()))
+        if not inside:
+            import igl
+
+            w = igl.winding_number(np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(Fp),
+                                   np.ascontiguousarray(V[vi[:1]], dtype=np.float64))
+            inside = bool(np.abs(w[0]) > 0.5)
+    what = (f"the largest {int(n_faces[big])} triangles, {1e3 * float(np.ptp(Vb, axis=0).max()):.0f} mm across"
+            if k > 1 else f"{int(n_faces[big])} triangles, {1e3 * float(np.ptp(Vb, axis=0).max()):.0f} mm across")
+    s, are = ("s", "are") if k > 1 else ("", "is")
+    if inside or near < PIECE_TOUCH_M:
+        where = "lies inside the person's surface" if inside else "touches the person's surface"
+        return (f"{name}: {k} separate piece{s} besides the person's ({what}; {'one' if k > 1 else 'it'} {where}): "
+                f"facelift does not join them, so where they meet near the face the result may not be valid; "
+                f"remove {'them' if k > 1 else 'it'} from the body if {'they are' if k > 1 else 'it is'} not part "
+                f"of the person")
+    return (f"{name}: {k} separate piece{s} besides the person's ({what}; the nearest {1e3 * near:.0f} mm from the "
+            f"person) {are} kept unchanged in the result; remove {'them' if k > 1 else 'it'} from the body if "
+            f"{'they are' if k > 1 else 'it is'} not part of the person")
 
 
 def _split_sheets(body: Mesh, name: str) -> Mesh:
@@ -587,6 +645,10 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
         raise CaseError(str(e)) from None
     body = body.with_(V=body.V * scale)
     _check_precision(body, f"{label}: body '{doc['body']}'")
+    if check_body:
+        pieces = pieces_warning(body.V, body.F, f"{label}: body '{doc['body']}'")
+        if pieces:
+            warnings.warn(pieces)
     groups = None
     if check_body:
         try:

@@ -445,38 +445,8 @@ def coarse_body_hint(V, F, cp, *, limit: float = COARSE_EDGE_M, margin: float = 
     if edge <= limit:
         return None
     return (f"body: too coarse round the face for the surgery (its edges there are a median {1e3 * edge:.0f} mm long, "
-            f"{int(near.sum())} triangles in all): decimate it less (edges under {1e3 * limit:.0f} mm) or subdivide it "
-            f"first")
-
-
-def other_pieces_warning(V, F, on_head, head_faces) -> str | None:
-    """One line on the body's pieces other than the person's, which the surgery carries through untouched (a prop,
-    a stand, a second person, a speck the mesher left): how many, the largest's size and how far each lies from
-    the head; None when the body is one piece.
-
-    ``on_head``: (m,) bool, the faces of the person's piece (:func:`_head_component`); ``head_faces``: (m,) bool,
-    the faces above the guillotine.  A visual hull carved from the studio's silhouettes holds whatever else the
-    cameras saw; nothing in the paper's method needs it gone, but a user should know it is in the result.
-    """
-    off = np.flatnonzero(~np.asarray(on_head, bool))
-    if len(off) == 0:
-        return None
-    Fo = F[off]
-    lab = union_labels(len(V), np.concatenate([Fo[:, 0], Fo[:, 1]]), np.concatenate([Fo[:, 1], Fo[:, 2]]))
-    face_lab = lab[Fo[:, 0]]
-    pieces, inv, n_faces = np.unique(face_lab, return_inverse=True, return_counts=True)
-    big = int(np.argmax(n_faces))
-    Vb = V[np.unique(Fo[inv == big])]
-    across = float(np.ptp(Vb, axis=0).max())  # its longest side
-    head = V[np.unique(F[np.asarray(head_faces, bool)])] if np.any(head_faces) else V[np.unique(F[on_head])]
-    near = float(cKDTree(head).query(V[np.unique(Fo)], k=1)[0].min())
-    k = len(pieces)
-    what = (f"the largest {int(n_faces[big])} triangles, {1e3 * across:.0f} mm across" if k > 1
-            else f"{int(n_faces[big])} triangles, {1e3 * across:.0f} mm across")
-    return (f"body: {k} separate piece{'s' if k > 1 else ''} besides the person's ({what}; the nearest "
-            f"{1e3 * near:.0f} mm from the head) {'are' if k > 1 else 'is'} kept unchanged in the result; remove "
-            f"{'them' if k > 1 else 'it'} from the body mesh if {'they are' if k > 1 else 'it is'} not part of the "
-            f"person")
+            f"{int(near.sum())} triangles round the face): decimate it less (edges under {1e3 * limit:.0f} mm) or "
+            f"subdivide it first")
 
 
 def triangulate_case(case, *, predictor: str = "rbf"):
@@ -2256,9 +2226,6 @@ def run(case, *, deform: str = "pyramids_hull", deform_options: dict | None = No
         with timer.stage("refine"):
             ref = _refine(body, cp, placed, max_levels=max_subdivision_levels, on_part=head_part,
                           scheme="butterfly" if deform == "pyramids" else REFINE_SCHEME)
-            other = other_pieces_warning(ref.V, ref.F, _head_component(ref.F, len(ref.V), ref.head1), ref.head1)
-            if other:
-                warnings.warn(other)
         part, part_note = (_head_part(ref, cp, placed.up) if head_part else (None, "not asked for"))
         if pool is not None and part is not None:
             # the input's folded and intersecting pairs near the head depend on the body alone: looked for

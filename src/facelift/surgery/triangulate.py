@@ -1333,12 +1333,13 @@ def graze_length(O: np.ndarray, D: np.ndarray, entry: np.ndarray, hull, *, tol: 
 
 def graze_sd(sd: np.ndarray, length: np.ndarray, *, limit: float = GRAZE_WARN_M) -> np.ndarray:
     """(r,) a one-view CP's sd (metres) with its ray's grazing stretch where :func:`graze_warnings` names it
-    (``length`` > ``limit``; NaN: not held): the person may touch the ray anywhere along the stretch, so the sd of a
-    uniform over it, ``length / sqrt 12``, in quadrature.  Elsewhere ``sd`` unchanged (a head-on hit's own
-    tolerance is the hull's looseness, already in ``sd``).  On the choosing captures of ``graze_s13.md`` the
-    one-view CPs' error / sigma RMS went 0.80 -> 0.69, none above 3 (two before)."""
+    (``length`` > ``limit``; NaN: not held): the person may touch the ray anywhere along the stretch in front of the
+    CP, which sits at its end, so the RMS distance of a uniform over it from that end, ``length / sqrt 3``, in
+    quadrature.  Elsewhere ``sd`` unchanged (a head-on hit's own tolerance is the hull's looseness, already in
+    ``sd``).  An empirical widening of the tail more than a model: on the choosing captures of ``graze_s13.md``
+    the one-view CPs' error / sigma RMS went 0.80 -> 0.68, none above 3 (two before)."""
     g = np.nan_to_num(np.asarray(length, float))
-    return np.where(g > limit, np.sqrt(np.asarray(sd, float) ** 2 + g ** 2 / 12.0), sd)
+    return np.where(g > limit, np.sqrt(np.asarray(sd, float) ** 2 + g ** 2 / 3.0), sd)
 
 
 def graze_warnings(names: Sequence[str], views: Sequence[str], length: np.ndarray, *,
@@ -1349,8 +1350,9 @@ def graze_warnings(names: Sequence[str], views: Sequence[str], length: np.ndarra
     out = []
     for n, v, g in zip(names, views, np.asarray(length, float)):
         if np.isfinite(g) and g > limit:
+            mm = f"{int(np.ceil(1e3 * g - 1e-6))} mm" + (" or more" if g >= GRAZE_REACH_M - 1e-9 else "")
             out.append(f"CP '{n}': its ray in view '{v}' grazes the visual hull (within {1e3 * tol:.0f} mm of its "
-                       f"surface for {1e3 * g:.0f} mm before entering it), so the hull says little about its depth; "
+                       f"surface for {mm} before entering it), so the hull says little about its depth; "
                        f"placed where the ray enters the hull, it may be that far off along the ray or more: click '{n}' in a "
                        f"second photograph that sees it")
     return out
