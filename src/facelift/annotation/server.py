@@ -251,6 +251,26 @@ def handler_class(srv, get, post):
     return Handler
 
 
+
+def photo_bytes(path: Path) -> tuple[bytes, str]:
+    """``(bytes, content type)`` of a photograph as the page shows it: its stored pixels, which facelift's cameras
+    and clicks use.  A browser turns a photo by its EXIF orientation tag; one that carries a tag other than 1 is
+    sent as a PNG of its stored pixels without it (``load_case`` says so once per case), any other as its file."""
+    from PIL import Image
+
+    from facelift.io.case import _exif_orientation
+
+    with Image.open(path) as im:
+        tagged = _exif_orientation(im) not in (1, None)
+        if tagged:
+            import io
+
+            buf = io.BytesIO()
+            im.convert("RGB").save(buf, format="PNG")
+            return buf.getvalue(), "image/png"
+    return path.read_bytes(), "image/png" if path.suffix.lower() == ".png" else "image/jpeg"
+
+
 def _handler(srv: AnnotationServer):
     def get(h, path):
         if path == "/":
@@ -261,8 +281,7 @@ def _handler(srv: AnnotationServer):
             cam = srv.case.cameras.get(path[7:])
             if cam is None or not cam.image:
                 raise RequestError(404, "no such photograph")
-            p = Path(cam.image)
-            return h.send(200, p.read_bytes(), "image/png" if p.suffix.lower() == ".png" else "image/jpeg")
+            return h.send(200, *photo_bytes(Path(cam.image)))
         raise RequestError(404, "no such page")
 
     def post(h, path):

@@ -464,8 +464,9 @@ def _check_len(path, label: str) -> None:
         raise CaseError(str(e)) from None
 
 
-def _check_photo(path: Path, width: int, height: int, where: str) -> None:
-    """The photo opens, is no decompression bomb and has the camera's size; only its header is read."""
+def _check_photo(path: Path, width: int, height: int, where: str) -> int | None:
+    """The photo opens, is no decompression bomb and has the camera's size; only its header is read.  Returns its
+    EXIF orientation tag when it has one other than 1 (the pixels are used as stored; the caller tells), else None."""
     import warnings as _w
 
     from PIL import Image, UnidentifiedImageError
@@ -478,6 +479,7 @@ def _check_photo(path: Path, width: int, height: int, where: str) -> None:
                 w, h = im.size
                 if w * h > MAX_IMAGE_PIXELS:
                     raise Image.DecompressionBombError("too many pixels")
+                orientation = _exif_orientation(im)
                 im.verify()  # structure and checksums, without decoding the pixels
     except (Image.DecompressionBombError, Image.DecompressionBombWarning):
         raise CaseError(f"{where}: the photo claims more than {MAX_IMAGE_PIXELS} pixels (a decompression bomb?)") from None
@@ -487,8 +489,30 @@ def _check_photo(path: Path, width: int, height: int, where: str) -> None:
         raise CaseError(f"{where}: '{path.name}' cannot be read (permission denied)") from None
     except (OSError, SyntaxError, ValueError) as e:
         raise CaseError(f"{where}: '{path.name}' is damaged ({str(e).splitlines()[0][:80] if str(e) else type(e).__name__})") from None
+    turned = orientation in (5, 6, 7, 8)  # EXIF orientations that swap width and height when shown
     if (w, h) != (width, height):
+        if turned and (h, w) == (width, height):
+            raise CaseError(f"{where}: the photo is {w}x{h} pixels as stored and {h}x{w} as shown (its EXIF "
+                            f"orientation tag, {orientation}, turns it), and the camera says {width}x{height}: "
+                            f"facelift reads the stored pixels; save the photo upright with its pixels turned "
+                            f"(e.g. exiftran -ai, or Pillow's ImageOps.exif_transpose) or calibrate and click the "
+                            f"stored pixels")
         raise CaseError(f"{where}: the photo is {w}x{h} pixels but the camera says width x height = {width}x{height}")
+    return None if orientation in (1, None) else orientation
+
+
+#: how viewers show a photo with each EXIF orientation tag (2-8; 1: as stored)
+_ORIENTATION_SHOWN = {2: "mirrored", 3: "upside down", 4: "mirrored upside down", 5: "mirrored and turned",
+                      6: "turned a quarter clockwise", 7: "mirrored and turned", 8: "turned a quarter anticlockwise"}
+
+
+def _exif_orientation(im) -> int | None:
+    """The EXIF orientation tag (274) of an open Pillow image, None when it has none or it cannot be read."""
+    try:
+        v = im.getexif().get(0x0112)
+    except Exception:  # a damaged EXIF block: the photo's own check says what is wrong with it
+        return None
+    return int(v) if isinstance(v, int) and 1 <= v <= 8 else None
 
 
 def _figure_name(name: str) -> str:
@@ -580,17 +604,26 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
         if other != n:
             raise CaseError(f"{label}: cameras.{n}: the name differs from camera '{other}' only by punctuation or "
                             "case; they would share files (fig_photo_*.png): rename one")
+    tagged = {}
     for n, c in doc["cameras"].items():
         if "image" in c:
             _check_len(base / c["image"], f"{label}: cameras.{n}.image")
             if not (base / c["image"]).is_file():
                 raise CaseError(f"{label}: cameras.{n}.image: no such file '{c['image']}'")
-            _check_photo(base / c["image"], int(c["width"]), int(c["height"]), f"{label}: cameras.{n}.image")
+            o = _check_photo(base / c["image"], int(c["width"]), int(c["height"]), f"{label}: cameras.{n}.image")
+            if o is not None:
+                tagged[n] = o
         if "mask" in c:  # the person's silhouette, given (the silhouette fit's alternative to keying)
             _check_len(base / c["mask"], f"{label}: cameras.{n}.mask")
             if not (base / c["mask"]).is_file():
                 raise CaseError(f"{label}: cameras.{n}.mask: no such file '{c['mask']}'")
             _check_photo(base / c["mask"], int(c["width"]), int(c["height"]), f"{label}: cameras.{n}.mask")
+    if tagged:  # one line for all of them
+        o = sorted(set(tagged.values()))
+        warnings.warn(f"{label}: cameras: {len(tagged)} photo{'s carry' if len(tagged) > 1 else ' carries'} an EXIF "
+                      f"orientation tag ({', '.join(f'{k}: viewers show it {_ORIENTATION_SHOWN[k]}' for k in o)}: "
+                      f"{', '.join(sorted(tagged))}); facelift reads the pixels as stored, as the cameras' width and "
+                      f"height say: their calibration and clicks must be of the stored pixels")
     cams = {n: (Camera(name=c.name, K=c.K, R=c.R, t=c.t, width=c.width, height=c.height, dist=c.dist,
                        image=str(base / c.image)) if c.image else c) for n, c in cams.items()}
 

@@ -1,0 +1,70 @@
+"""Photographs with an EXIF orientation tag (trial 16: a phone's portrait photos, calibrated upright, refused with
+"the photo is 1333x1000 pixels but the camera says 1000x1333"): facelift reads the stored pixels; the error names
+the tag, a tagged photo the cameras fit is said once per case, and the annotation page shows the stored pixels."""
+
+import io
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from facelift.errors import CaseError
+
+
+def _tag(path, orientation):
+    im = Image.open(path).convert("RGB")
+    exif = Image.Exif()
+    exif[0x0112] = orientation
+    im.save(path.with_suffix(".jpg"), exif=exif.tobytes(), quality=95)
+    return path.with_suffix(".jpg")
+
+
+def _case_with_photos(tmp_path, orientation, *, turn_camera=False):
+    from conftest import write_mini_case
+
+    p = write_mini_case(tmp_path / "c")
+    doc = json.loads(p.read_text())
+    for n, c in doc["cameras"].items():
+        w, h = c["width"], c["height"]
+        png = p.parent / f"{n}.png"
+        Image.fromarray(np.full((h, w - 24, 3), 90, np.uint8)).save(png)  # not square: a turn shows
+        c["width"] = w - 24
+        c["image"] = _tag(png, orientation).name
+        if turn_camera:
+            c["width"], c["height"] = c["height"], c["width"]
+    p.write_text(json.dumps(doc))
+    return p
+
+
+def test_a_photo_calibrated_as_shown_is_refused_naming_its_tag(tmp_path):
+    from facelift.io.case import load_case
+
+    p = _case_with_photos(tmp_path, 6, turn_camera=True)
+    with pytest.raises(CaseError, match=r"cameras\.face_\w+\.image: the photo is 1000x1024 pixels as stored and "
+                                        r"1024x1000 as shown \(its EXIF orientation tag, 6, turns it\)"):
+        load_case(p)
+
+
+def test_tagged_photos_the_cameras_fit_are_said_once(tmp_path):
+    from facelift.io.case import load_case
+
+    p = _case_with_photos(tmp_path, 6)
+    with pytest.warns(UserWarning) as got:
+        load_case(p)
+    lines = [str(w.message) for w in got if "EXIF" in str(w.message)]
+    assert len(lines) == 1
+    assert "cameras: 2 photos carry an EXIF orientation tag (6: viewers show it turned a quarter clockwise" in lines[0]
+
+
+def test_the_annotation_page_is_sent_the_stored_pixels(tmp_path):
+    from facelift.annotation.server import photo_bytes
+
+    src = tmp_path / "p.png"
+    Image.fromarray(np.zeros((30, 50, 3), np.uint8)).save(src)
+    data, kind = photo_bytes(_tag(src, 6))
+    im = Image.open(io.BytesIO(data))
+    assert kind == "image/png" and im.size == (50, 30) and im.getexif().get(0x0112) is None
+    plain = tmp_path / "q.jpg"
+    Image.fromarray(np.zeros((30, 50, 3), np.uint8)).save(plain)
+    assert photo_bytes(plain) == (plain.read_bytes(), "image/jpeg")
