@@ -110,3 +110,13 @@ def test_place_cps_warns_of_a_grazing_ray_and_widens_only_its_reported_sigma(mon
     np.testing.assert_array_equal(tri.trust_sigma_mm, off.trust_sigma_mm)  # nor the seam's trust sd
     assert tri.sigma_mm[6] ** 2 == pytest.approx(off.sigma_mm[6] ** 2 + 1e6 * 0.04 ** 2 / 3.0, rel=1e-6)
     np.testing.assert_array_equal(tri.sigma_mm[:6], off.sigma_mm[:6])
+
+
+def test_many_cps_clicked_nowhere_are_said_in_one_line():
+    from facelift.surgery.triangulate import MANY_PREDICTED, many_predicted_warning
+
+    names = [f"cp{i}" for i in range(10)]
+    assert many_predicted_warning(names[: MANY_PREDICTED - 1], 45) == []
+    (w,) = many_predicted_warning(names, 45)
+    assert w.startswith("10 of the 45 CPs are clicked in no photograph (cp0, cp1, cp2, cp3, cp4, cp5, ...): they are "
+                        "placed by the template")

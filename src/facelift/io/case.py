@@ -479,8 +479,9 @@ def _check_photo(path: Path, width: int, height: int, where: str) -> int | None:
                 w, h = im.size
                 if w * h > MAX_IMAGE_PIXELS:
                     raise Image.DecompressionBombError("too many pixels")
+                im.verify()  # structure and checksums, without decoding the pixels (first: Pillow's rule)
+            with Image.open(path) as im:  # (the header again: a verified image cannot be read further)
                 orientation = _exif_orientation(im)
-                im.verify()  # structure and checksums, without decoding the pixels
     except (Image.DecompressionBombError, Image.DecompressionBombWarning):
         raise CaseError(f"{where}: the photo claims more than {MAX_IMAGE_PIXELS} pixels (a decompression bomb?)") from None
     except UnidentifiedImageError:

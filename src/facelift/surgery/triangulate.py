@@ -45,7 +45,7 @@ __all__ = ["inconsistent_cameras", "Triangulation", "SOURCES", "triangulate_dlt"
            "ray_mesh_hits", "hull_intervals", "fit_template_predictor", "depth_on_ray", "depth_from_surface", "click_rays", "hull_standoff", "into_hull", "place_cps",
            "outside_hull", "predicted_sd", "chin_under_from_profile", "plane_section_points", "prediction_spread", "predicted_warnings", "ray_depth_profile", "level_depth", "level_sigma", "similarity_with_rays", "standoff_sd",
            "click_noise_px", "click_sd_px", "legacy_sigma_mm", "lateral_sd", "triangulated_radius",
-           "occluded_warnings", "graze_length", "graze_sd", "graze_warnings", "GRAZE_TOL_M", "GRAZE_WARN_M", "MEDIAN_TO_SD_2D",
+           "occluded_warnings", "graze_length", "graze_sd", "graze_warnings", "many_predicted_warning", "GRAZE_TOL_M", "GRAZE_WARN_M", "MEDIAN_TO_SD_2D",
            "placement_shortfall", "MIN_ANCHORS", "MIN_SPAN"]
 
 #: Where a CP's 3D position comes from (``Triangulation.source``).
@@ -1629,6 +1629,7 @@ def place_cps(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping[str
                                                  offset if one else hull_offset)  # the looseness read once
         sd_none = np.sqrt(3.0) * sd_none  # per axis -> the radius
         warnings += predicted_warnings(none, 1e3 * sd_none, limit_mm=np.sqrt(3.0) * PREDICTED_WARN_SD_MM)
+        warnings += many_predicted_warning(none, len(names))
     else:
         sd_none = np.zeros(0)
 
@@ -1869,6 +1870,22 @@ PREDICTED_LOCAL_ANCHORS = 4
 #: :func:`place_cps`: a CP clicked nowhere whose sd (mm, per axis) exceeds this is named in a warning
 #: (:func:`predicted_warnings`)
 PREDICTED_WARN_SD_MM = 3.0
+#: :func:`many_predicted_warning`: this many CPs clicked in no photograph or more are said in one line (trial 16: 8
+#: of 45 clicked gave 2.15 / 4.83 mm against 0.82 / 2.40 with all, 10 missing 1.41 / 4.45 against 0.99 / 2.74,
+#: with no warning; our studio-like and trial 15's captures leave 0-2 unclicked)
+MANY_PREDICTED = 8
+
+
+def many_predicted_warning(none: Sequence[str], n_cps: int, *, limit: int = MANY_PREDICTED) -> list[str]:
+    """One line when ``limit`` CPs or more of the ``n_cps`` placed are clicked in no photograph (``none``): the
+    face round them follows the template's shape, not the person's (paper III-B: the CPs are what the mask is
+    reshaped by), whatever each one's own sd says."""
+    if len(none) < limit:
+        return []
+    return [f"{len(none)} of the {n_cps} CPs are clicked in no photograph ({', '.join(none[:6])}"
+            f"{', ...' if len(none) > 6 else ''}): they are placed by the template fitted to the others, so the face "
+            f"round them follows the template's shape, not the person's; click them where a photograph sees them "
+            f"for a closer face"]
 #: :func:`predicted_warnings`: where a photograph must look from to see a CP that frontal views hide
 PREDICTED_HINTS = {"chin_under": "under the chin (a camera lower than the chin, or the head raised)",
                    "throat": "under the chin (a camera lower than the chin, or the head raised)"}
