@@ -98,6 +98,38 @@ def test_absurd_coordinates(tmp_path):
         read_mesh(tmp_path / "b.ply")
 
 
+def test_obj_relative_indices_count_back_from_the_line(tmp_path):
+    """A streaming exporter's OBJ (each face's vertices written just before it, ``f -3/-1/-1 ...``; one quad) reads
+    as the same mesh as its absolute-index form (trimesh alone counted back from the file's end: garbage)."""
+    s = trimesh.creation.icosphere(2)
+    V, F = np.asarray(s.vertices), np.asarray(s.faces)
+    rel, ab = ["o hull"], []
+    for i, f in enumerate(F):
+        rel += ["v %r %r %r" % tuple(V[j].tolist()) for j in f] + ["vt 0.5 0.5", "vn 0 0 1", "f -3/-1/-1 -2/-1/-1 -1/-1/-1"]
+        ab += ["v %r %r %r" % tuple(V[j].tolist()) for j in f] + [f"f {3 * i + 1} {3 * i + 2} {3 * i + 3}"]
+    rel += ["v 0 0 5", "v 1 0 5", "v 1 1 5", "v 0 1 5", "f -4 -3 -2 -1"]
+    ab += ["v 0 0 5", "v 1 0 5", "v 1 1 5", "v 0 1 5", f"f {3 * len(F) + 1} {3 * len(F) + 2} {3 * len(F) + 3} {3 * len(F) + 4}"]
+    (tmp_path / "rel.obj").write_text("\n".join(rel) + "\n")
+    (tmp_path / "abs.obj").write_text("\n".join(ab) + "\n")
+    a, b = read_mesh(tmp_path / "rel.obj"), read_mesh(tmp_path / "abs.obj")
+    assert a.n_faces == len(F) + 2 and a.n_vertices == 3 * len(F) + 4
+    assert np.array_equal(a.F, b.F) and np.allclose(a.V, b.V)
+    assert np.allclose(a.V[a.F[:len(F)]], V[F])
+
+
+def test_ply_and_obj_soups_are_welded_with_a_warning(tmp_path):
+    """A body whose every triangle has its own three vertices (an exporter splitting vertices) is welded like an STL,
+    with a warning; before, each triangle was a hole and the run's first stage filled them one by one for minutes."""
+    s = trimesh.creation.icosphere(2)
+    soup = trimesh.Trimesh(s.vertices[s.faces].reshape(-1, 3), np.arange(3 * len(s.faces)).reshape(-1, 3), process=False)
+    for ext in ("ply", "obj"):
+        soup.export(tmp_path / f"s.{ext}")
+        with pytest.warns(UserWarning, match="share no vertex"):
+            m = read_mesh(tmp_path / f"s.{ext}")
+        assert m.n_vertices == len(s.vertices) and m.n_faces == len(s.faces)
+        assert np.allclose(m.V[m.F], s.vertices[s.faces], atol=1e-6)
+
+
 def test_stl_soup_is_welded_in_first_appearance_order(tmp_path):
     s = trimesh.creation.icosphere(2)
     s.export(tmp_path / "s.stl")

@@ -12,6 +12,8 @@ trimesh as before.
 
 from __future__ import annotations
 
+import io
+import re
 import warnings
 from pathlib import Path
 
@@ -64,9 +66,14 @@ def _read_trimesh(path: Path, ext: str, label: str) -> tuple[np.ndarray, np.ndar
     import trimesh
 
     try:
+        src = {"file_obj": str(path)}
+        if ext == ".obj":
+            data = path.read_bytes()
+            if _OBJ_RELATIVE.search(data):  # trimesh counts negative indices from the file's end, not the line's
+                src = {"file_obj": io.BytesIO(absolute_obj_indices(data)), "file_type": "obj"}
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            loaded = trimesh.load(str(path), process=False, maintain_order=True, skip_materials=True)
+            loaded = trimesh.load(**src, process=False, maintain_order=True, skip_materials=True)
     except PermissionError:
         raise InputError(f"{label}: cannot be read (permission denied)") from None
     except Exception:  # trimesh raises many types on bad content: say what is wrong with the file, not where it broke
@@ -79,6 +86,27 @@ def _read_trimesh(path: Path, ext: str, label: str) -> tuple[np.ndarray, np.ndar
     if not isinstance(loaded, trimesh.Trimesh):
         raise InputError(f"{label}: the file holds no triangle mesh (found {type(loaded).__name__})")
     return np.asarray(loaded.vertices, dtype=np.float64), np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
+
+
+#: an OBJ face line with a relative (negative) index
+_OBJ_RELATIVE = re.compile(rb"^f[ \t][^\n]*-", re.M)
+
+
+def absolute_obj_indices(data: bytes) -> bytes:
+    """OBJ text with its faces' relative indices made absolute: ``-1`` is the latest ``v`` (``vt``, ``vn``) read so far
+    (the OBJ specification's rule, which streaming exporters use); other lines unchanged."""
+    counts = {b"v": 0, b"vt": 0, b"vn": 0}
+    out = []
+    for line in data.splitlines():
+        w = line.split()
+        if w and w[0] in counts:
+            counts[w[0]] += 1
+        elif w and w[0] == b"f" and b"-" in line:
+            refs = [t.split(b"/") for t in w[1:]]
+            line = b"f " + b" ".join(b"/".join(str(counts[k] + 1 + int(x)).encode() if x.startswith(b"-") else x
+                                              for k, x in zip((b"v", b"vt", b"vn"), r)) for r in refs)
+        out.append(line)
+    return b"\n".join(out) + b"\n"
 
 
 def _checked(V, F, path: Path, ext: str, label: str, drop_unreferenced: bool) -> Mesh:
@@ -97,8 +125,12 @@ def _checked(V, F, path: Path, ext: str, label: str, drop_unreferenced: bool) ->
     if np.abs(V).max() > MAX_COORDINATE:
         raise MeshError(f"{label}: vertex {int(np.argmax(np.abs(V).max(1)))} lies {np.abs(V).max():.3g} units from "
                         f"the origin (more than {MAX_COORDINATE:g}); a corrupt file or the wrong units?")
-    if ext == ".stl":
-        # STL stores every triangle on its own (a "triangle soup"): vertex identity is the position
+    soup = len(F) > 1 and np.bincount(F.ravel()).max() == 1  # no vertex shared by two triangles
+    if ext == ".stl" or soup:
+        # STL (or an exporter that splits every vertex) stores every triangle on its own: identity is the position
+        if ext != ".stl":
+            warnings.warn(f"{label}: its {len(F):,} triangles share no vertex (a triangle soup); coincident vertices "
+                          f"merged", stacklevel=3)
         V, F = _weld(V, F)
     if drop_unreferenced:
         used = np.zeros(len(V), bool)
