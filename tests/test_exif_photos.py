@@ -68,3 +68,14 @@ def test_the_annotation_page_is_sent_the_stored_pixels(tmp_path):
     plain = tmp_path / "q.jpg"
     Image.fromarray(np.zeros((30, 50, 3), np.uint8)).save(plain)
     assert photo_bytes(plain) == (plain.read_bytes(), "image/jpeg")
+
+
+def test_a_case_file_with_a_byte_order_mark_is_read(tmp_path):
+    """Trial 16: a UTF-8 byte-order mark (Windows tools write one) was refused in Python's words."""
+    from conftest import write_mini_case
+
+    from facelift.io.case import load_case
+
+    p = write_mini_case(tmp_path / "c")
+    p.write_bytes(b"\xef\xbb\xbf" + p.read_bytes())
+    assert load_case(p).units == "m"

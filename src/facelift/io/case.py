@@ -267,7 +267,7 @@ def read_json_strict(path, *, label: str | None = None) -> dict:
     path = Path(path)
     label = label or path.name
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # (a byte-order mark, as Windows tools write one: skipped)
     except UnicodeDecodeError:
         raise CaseError(f"{label}: not a text (UTF-8) file") from None
     except PermissionError:
