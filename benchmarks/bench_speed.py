@@ -653,6 +653,8 @@ def main(argv=None):
                     "defaults (FACELIFT_MALLOC=default): the plain command --no-report on --bodies (default: demo, "
                     "v8.0mm_x16), alternating; wall, user, system, minor faults, peak")
     ap.add_argument("--malloc-report", action="store_true", help="with --malloc: the command with its report")
+    ap.add_argument("--cases", help="with --base-src: compare on these case.json files (comma-separated) instead of "
+                    "the generated bodies, e.g. captures with two or three photographs (their one-view CPs' re-read)")
     ap.add_argument("--bodies", help="with --base-src: the bodies to compare, comma-separated folder names "
                     "(default: demo, v5.6mm_x4, v8.0mm_x16), e.g. demo,v8.0mm_x4,v8.0mm_x16")
     a = ap.parse_args(argv)
@@ -698,6 +700,15 @@ def main(argv=None):
         from facelift.io.atomic import atomic_write_text
 
         atomic_write_text(out / "speed_run_compare.md", table + "\n")
+        return 0
+    if a.base_src and a.cases:  # given captures: no generated body is made
+        _child(CHILD_SURGERY, ROOT / "examples" / "demo" / "case.json", "pyramids_hull", 0, src=a.base_src)
+        table = compare([Path(p) for p in a.cases.split(",")], a.repeats, a.base_src, big=a.big,
+                        big_repeats=a.big_repeats)
+        print(table)
+        from facelift.io.atomic import atomic_write_text
+
+        atomic_write_text(out / "speed_compare_cases.md", table + "\n")
         return 0
     cases = [ROOT / "examples" / "demo" / "case.json"] + make_cases(work, a.max_faces)
     if a.blas:

@@ -1535,12 +1535,16 @@ def _first_pass(case, T, cp, placed: _Placed, ref: _Refined, part, release, *, s
     The first pass of :func:`_reread_depths`: the deformation places the mask as usual (every CP a
     pyramid corner), then the silhouette fit (and the stereo refinement, :data:`REREAD_PASS`)
     move it with the released CPs' vertices free, so that where the photographs see the surface round
-    a released CP they, not the CP, decide where it lies.
+    a released CP they, not the CP, decide where it lies.  Lighter than the surgery's own stages
+    (:data:`REREAD_PASS`: no band pull below the seam unless ``band_pull``, one silhouette fit, one
+    stereo search): only the released CPs' vertices and the mask round the seam CPs are read from it.
     """
     work = ref if part is None else _on_part(ref, part)
     cp_final, work = _snap(T, cp, work, seam=seam, seam_radius=seam_radius, sigma=seam_sigma)
-    work = _band_pull(T, cp_final, work, deform, deform_options)
-    TV_new, B_dst, bases_dst, _ = _transform(T, placed, work, cp_final, deform, deform_options)
+    if REREAD_PASS.get("band_pull", True):
+        work = _band_pull(T, cp_final, work, deform, deform_options)
+    d_opts = {**(deform_options or {}), **REREAD_PASS.get("deform_options", {})}
+    TV_new, B_dst, bases_dst, _ = _transform(T, placed, work, cp_final, deform, d_opts)
     TV0 = TV_new
     read_photo = _photo_reader(photos)
     b_keep = cut_mod.body_cut(work.V, work.F, work.head1, B_dst, bases_dst)[1]
@@ -1565,9 +1569,19 @@ def _first_pass(case, T, cp, placed: _Placed, ref: _Refined, part, release, *, s
 #: (:func:`_moves_near`).  Chosen on the tuning captures t101-t104 (benchmarks/results/one_view2.md): the
 #: silhouette fit alone 0.954 / 3.28 mm (no re-read 0.954 / 3.30), with stereo 0.943 / 3.27, with one stereo
 #: search of three the same (0.943 / 3.27) at a third of the stage's cost; seam CPs moved within 1.5 / 2 / 3 cm
-#: 0.944 / 3.26, 0.935 / 3.19, 0.941 / 3.18 (3 cm: better on every tuning capture)
-REREAD_PASS = {"stereo": True, "silhouette_options": {}, "stereo_options": {"iterations": 1, "smooth_length": 0.0},
-               "seam_radius": 0.03}  # no smoothing there: one pass's noise is not the last pass's (stereo_ripple.md)
+#: 0.944 / 3.26, 0.935 / 3.19, 0.941 / 3.18 (3 cm: better on every tuning capture).  ``band_pull``: the body's
+#: band below the seam held at the hull's looseness (:func:`_band_pull`) in the first pass too; ``deform_options``:
+#: the deformer's keywords over the run's for the first pass.  Since session 13 (issue 12) the first pass pulls no
+#: band (it moves body vertices the first pass only draws, as occluders: the CPs moved 0-0.06 mm) and fits the
+#: silhouettes once instead of three times (0.01-0.3 mm): 0.1-0.2 s less of CPU on every capture with one-view
+#: CPs, the face level on 26 choosing captures (benchmarks/results/speed.md, fourteenth pass).  Tried and not
+#: taken there: the first pass's outward pull off (``deform_options={"outward": False}``: t15_01 1.046 -> 1.114 mm)
+REREAD_PASS = {"stereo": True, "silhouette_options": {"iterations": 1},
+               "stereo_options": {"iterations": 1, "smooth_length": 0.0},  # no smoothing there: one pass's noise
+               "seam_radius": 0.03, "band_pull": False}  # is not the last pass's (stereo_ripple.md)
+
+#: the first pass of sessions 11-12, over :data:`REREAD_PASS` (the band pulled, three silhouette fits): for comparing
+REREAD_PASS_FULL = {"silhouette_options": {}, "band_pull": True}
 
 
 #: whether :func:`run` re-reads the depth of the CPs clicked in one photograph from a first pass of the photo stages

@@ -670,20 +670,64 @@ def ray_mesh_hits(origins: np.ndarray, directions: np.ndarray, V: np.ndarray, F:
     -----
     Moller-Trumbore on the triangles whose bounding sphere the ray's line
     meets (one vectorised pass over the faces per ray; there are tens of rays).
+    The face centres' offsets from an origin and their squared lengths are
+    computed once per distinct origin (the rays of one camera share them) and
+    the spheres' squared radii once: the same numbers as per ray (issue 12).
     """
+    O = np.reshape(np.asarray(origins, float), (-1, 3))
+    Dr = np.reshape(np.asarray(directions, float), (-1, 3))
+    digest = _mesh_digest(V, F)
+    if _HITS_MEMO.get("mesh") != digest:
+        _HITS_MEMO.clear()
+        _HITS_MEMO.update(mesh=digest, rays={})
+    known = _HITS_MEMO["rays"]
+    keys = [o.tobytes() + d.tobytes() for o, d in zip(O, Dr)]
+    todo = list({key: i for i, key in reversed(list(enumerate(keys))) if key not in known}.values())  # first of each
+    if todo:
+        for i, h in zip(todo, _ray_mesh_hits(O[todo], Dr[todo], V, F)):
+            known[keys[i]] = h
+    return [known[key].copy() for key in keys]
+
+
+#: the crossings :func:`ray_mesh_hits` found on the last mesh it was given: ``{"mesh": digest, "rays": {ray bytes:
+#: crossings}}``.  The re-read of the one-view CPs' depths (``pipeline._reread_depths``) casts the rays
+#: :func:`place_cps` cast through the same body (issue 12); a ray asked again on the same mesh (the same bytes of
+#: ``V`` and ``F``) gets the crossings found the first time (a copy), any other is computed.
+_HITS_MEMO: dict = {}
+
+
+def _mesh_digest(V, F) -> bytes:
+    """A digest of the bytes, dtypes and shapes of ``V`` and ``F`` (what :func:`ray_mesh_hits`' memo is keyed by)."""
+    import hashlib
+
+    h = hashlib.blake2b(digest_size=20)
+    for a in (np.ascontiguousarray(V, dtype=float), np.ascontiguousarray(F, dtype=np.int64)):
+        h.update(repr(a.shape).encode())
+        h.update(memoryview(a).cast("B"))
+    return h.digest()
+
+
+def _ray_mesh_hits(origins, directions, V, F) -> list[np.ndarray]:
+    """:func:`ray_mesh_hits` without its memo."""
     V = np.asarray(V, float)
     F = np.asarray(F, np.int64)
     A, B, C = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     ctr = (A + B + C) / 3.0
     rad = np.sqrt(np.max([np.einsum("ij,ij->i", P - ctr, P - ctr) for P in (A, B, C)], axis=0))
+    reach2 = (rad * (1 + 1e-9) + 1e-12) ** 2
     e1, e2 = B - A, C - A
     size = float(np.ptp(V, axis=0).max()) if len(V) else 1.0
     out = []
+    from_origin = {}  # origin's bytes -> (centres - origin, their squared lengths)
     for o, d in zip(np.asarray(origins, float), np.asarray(directions, float)):
-        w = ctr - o
+        key = o.tobytes()
+        if key not in from_origin:
+            w = ctr - o
+            from_origin[key] = (w, np.einsum("ij,ij->i", w, w))
+        w, ww = from_origin[key]
         along = w @ d
-        perp2 = np.einsum("ij,ij->i", w, w) - along ** 2
-        cand = np.flatnonzero((perp2 <= (rad * (1 + 1e-9) + 1e-12) ** 2) & (along + rad > 0))
+        perp2 = ww - along ** 2
+        cand = np.flatnonzero((perp2 <= reach2) & (along + rad > 0))
         if len(cand) == 0:
             out.append(np.zeros(0))
             continue
