@@ -128,8 +128,12 @@ METHODS = {
                                {"cp_reread": False}),
     "pyramids_hull_reread": ("default + one-view CPs' depths re-read from a first pass of the silhouette fit and "
                              "stereo with them free (pipeline._reread_depths; the default now)", {"cp_reread": True}),
-    "pyramids_hull_reread_sil2": ("pyramids_hull_reread, two silhouette fits of three in the first pass",
+    "pyramids_hull_reread_sil2": ("pyramids_hull_reread, two silhouette fits in the first pass (one: the default "
+                                  "since session 13)",
                                   {"cp_reread": True, "_reread_pass": {"silhouette_options": {"iterations": 2}}}),
+    "pyramids_hull_reread_full": ("the re-read's first pass of sessions 11-12 (the band below the seam pulled, three "
+                                  "silhouette fits: pipeline.REREAD_PASS_FULL; benchmarks/results/reread_light.md)",
+                                  {"cp_reread": True, "_reread_pass": {"silhouette_options": {}, "band_pull": True}}),
     "pyramids_hull_reread_noseam": ("the re-read without moving the seam one-view CPs (held on the mask's border) by "
                                     "the first pass's moves round them", {"cp_reread": True, "_reread_pass": {"seam_radius": 0.0}}),
     "pyramids_hull_reread_seam2": ("the re-read with the seam one-view CPs moved by the first pass's moves within "

@@ -1573,9 +1573,10 @@ def _first_pass(case, T, cp, placed: _Placed, ref: _Refined, part, release, *, s
 #: band below the seam held at the hull's looseness (:func:`_band_pull`) in the first pass too; ``deform_options``:
 #: the deformer's keywords over the run's for the first pass.  Since session 13 (issue 12) the first pass pulls no
 #: band (it moves body vertices the first pass only draws, as occluders: the CPs moved 0-0.06 mm) and fits the
-#: silhouettes once instead of three times (0.01-0.3 mm): 0.1-0.2 s less of CPU on every capture with one-view
-#: CPs, the face level on 26 choosing captures (benchmarks/results/speed.md, fourteenth pass).  Tried and not
-#: taken there: the first pass's outward pull off (``deform_options={"outward": False}``: t15_01 1.046 -> 1.114 mm)
+#: silhouettes once instead of three times (0.01-0.7 mm): the re-read's CPU 0.75-1.00 -> 0.57-0.63 s at load 8-10
+#: (t101, t102, t104, a raw 2-view capture), the face level on 26 choosing captures and once on the evaluation
+#: ones (benchmarks/results/reread_light.md; speed.md, fourteenth pass).  Tried and not taken: the first pass's
+#: outward pull off (``deform_options={"outward": False}``: t15_01 1.046 -> 1.114 mm)
 REREAD_PASS = {"stereo": True, "silhouette_options": {"iterations": 1},
                "stereo_options": {"iterations": 1, "smooth_length": 0.0},  # no smoothing there: one pass's noise
                "seam_radius": 0.03, "band_pull": False}  # is not the last pass's (stereo_ripple.md)

@@ -673,6 +673,8 @@ def ray_mesh_hits(origins: np.ndarray, directions: np.ndarray, V: np.ndarray, F:
     The face centres' offsets from an origin and their squared lengths are
     computed once per distinct origin (the rays of one camera share them) and
     the spheres' squared radii once: the same numbers as per ray (issue 12).
+    The last mesh's crossings are kept per ray (:data:`_HITS_MEMO`): a ray
+    asked again on the same ``V`` and ``F`` is not cast again.
     """
     O = np.reshape(np.asarray(origins, float), (-1, 3))
     Dr = np.reshape(np.asarray(directions, float), (-1, 3))
@@ -717,36 +719,43 @@ def _ray_mesh_hits(origins, directions, V, F) -> list[np.ndarray]:
     reach2 = (rad * (1 + 1e-9) + 1e-12) ** 2
     e1, e2 = B - A, C - A
     size = float(np.ptp(V, axis=0).max()) if len(V) else 1.0
-    out = []
-    from_origin = {}  # origin's bytes -> (centres - origin, their squared lengths)
-    for o, d in zip(np.asarray(origins, float), np.asarray(directions, float)):
-        key = o.tobytes()
-        if key not in from_origin:
-            w = ctr - o
-            from_origin[key] = (w, np.einsum("ij,ij->i", w, w))
-        w, ww = from_origin[key]
-        along = w @ d
-        perp2 = ww - along ** 2
-        cand = np.flatnonzero((perp2 <= reach2) & (along + rad > 0))
-        if len(cand) == 0:
-            out.append(np.zeros(0))
-            continue
-        p = np.cross(d, e2[cand])
-        det = np.einsum("ij,ij->i", e1[cand], p)
-        ok = np.abs(det) > 1e-300
-        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-        s = o - A[cand]
-        u = np.einsum("ij,ij->i", s, p) * inv
-        q = np.cross(s, e1[cand])
-        v = (q @ d) * inv
-        lam = np.einsum("ij,ij->i", e2[cand], q) * inv
-        eps = 1e-12
-        hit = ok & (u >= -eps) & (v >= -eps) & (u + v <= 1 + eps) & (lam > 0)
-        lam = np.sort(lam[hit])
-        if len(lam) > 1:
-            lam = lam[np.concatenate([[True], np.diff(lam) > 1e-9 * size])]
-        out.append(lam)
+    O = np.reshape(np.asarray(origins, float), (-1, 3))
+    Dr = np.reshape(np.asarray(directions, float), (-1, 3))
+    out = [np.zeros(0)] * len(O)
+    by_origin = {}  # origin's bytes -> its rays, in order (one origin's offsets in memory at a time)
+    for i, o in enumerate(O):
+        by_origin.setdefault(o.tobytes(), []).append(i)
+    for rays in by_origin.values():
+        w = ctr - O[rays[0]]
+        ww = np.einsum("ij,ij->i", w, w)
+        for i in rays:
+            out[i] = _crossings(O[i], Dr[i], w, ww, reach2, rad, A, e1, e2, size)
     return out
+
+
+def _crossings(o, d, w, ww, reach2, rad, A, e1, e2, size) -> np.ndarray:
+    """One ray's crossings (:func:`ray_mesh_hits`): ``w`` the face centres less ``o``, ``ww`` their squared lengths,
+    ``reach2`` the bounding spheres' squared radii (widened), ``A, e1, e2`` the faces' first corners and edges."""
+    along = w @ d
+    perp2 = ww - along ** 2
+    cand = np.flatnonzero((perp2 <= reach2) & (along + rad > 0))
+    if len(cand) == 0:
+        return np.zeros(0)
+    p = np.cross(d, e2[cand])
+    det = np.einsum("ij,ij->i", e1[cand], p)
+    ok = np.abs(det) > 1e-300
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    s = o - A[cand]
+    u = np.einsum("ij,ij->i", s, p) * inv
+    q = np.cross(s, e1[cand])
+    v = (q @ d) * inv
+    lam = np.einsum("ij,ij->i", e2[cand], q) * inv
+    eps = 1e-12
+    hit = ok & (u >= -eps) & (v >= -eps) & (u + v <= 1 + eps) & (lam > 0)
+    lam = np.sort(lam[hit])
+    if len(lam) > 1:
+        lam = lam[np.concatenate([[True], np.diff(lam) > 1e-9 * size])]
+    return lam
 
 
 def hull_intervals(hits: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
