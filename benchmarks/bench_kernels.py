@@ -165,10 +165,10 @@ def _photo_kernels():
 
     rng = np.random.default_rng(3)
     crop = rng.integers(0, 256, (680, 510, 3), dtype=np.uint8)
-    mu = np.array([120, 130, 140], np.float32)
+    E = np.broadcast_to(np.array([120, 130, 140], np.float32), crop.shape).astype(np.float32)  # the backdrop's model
     Q = np.linalg.inv(np.cov(rng.normal(size=(3, 50))) * 30 + 4 * np.eye(3)).astype(np.float32)
-    out.append(("foreground key 680x510", lambda: S._key(crop, mu, Q, (3.0, 6.0)),
-                "the numpy expressions (the same bits)", lambda: S._key_numpy(crop, mu, Q, (3.0, 6.0)), None))
+    out.append(("foreground key 680x510", lambda: S._key(crop, E, Q, (3.0, 6.0), 0.7),
+                "the numpy expressions (the same bits)", lambda: S._key_numpy(crop, E, Q, (3.0, 6.0), 0.7), None))
     return out
 
 

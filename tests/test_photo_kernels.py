@@ -84,19 +84,26 @@ def test_gray_channel_sum_is_the_old_reduction():
 
 
 def test_key_kernel_is_the_numpy_key():
-    """:func:`facelift.surgery.silhouette._key` (compiled) = the numpy expressions it replaced, bit for bit."""
+    """:func:`facelift.surgery.silhouette._key` (compiled) = its numpy expressions, bit for bit (a backdrop varying
+    over the crop, pixels in its shadow, brighter than it, at its colour)."""
     rng = np.random.default_rng(4)
-    for _ in range(3):
+    for shadow in (0.7, 1.0):
         crop = rng.integers(0, 256, (90, 70, 3), dtype=np.uint8)[::2, 1::2]  # a strided view, as a crop is
-        crop[:3, :3] = (120, 130, 140)  # pixels at the backdrop's colour: m2 at or below 0
-        mu = np.array([120, 130, 140], np.float32) + rng.normal(0, 0.01, 3).astype(np.float32)
+        h, w = crop.shape[:2]
+        E = (np.array([120, 130, 140], np.float32) * np.linspace(0.9, 1.1, h, dtype=np.float32)[:, None, None]
+             + rng.normal(0, 0.01, (h, w, 3)).astype(np.float32))
+        E = np.broadcast_to(E, (h, w, 3)).astype(np.float32)
+        crop[:3, :3] = np.rint(E[:3, :3])  # pixels at the backdrop's colour: m2 at or below 0
+        crop[3:6, :4] = np.rint(0.8 * E[3:6, :4])  # in its shadow
+        E[6, 6] = 0.0  # a black backdrop pixel: no shadow ratio
         C = np.cov(rng.normal(size=(3, 50))) * 30 + 4 * np.eye(3)
         Q = np.linalg.inv(C).astype(np.float32)
-        m_np, a_np = S._key_numpy(crop, mu, Q, (3.0, 6.0))
-        m, a = S._key(crop, mu, Q, (3.0, 6.0))
+        m_np, a_np = S._key_numpy(crop, E, Q, (3.0, 6.0), shadow)
+        m, a = S._key(crop, E, Q, (3.0, 6.0), shadow)
         assert m.dtype == a.dtype == np.float32
         assert m.tobytes() == m_np.tobytes() and a.tobytes() == a_np.tobytes()
         assert 0 < (a_np == 0).sum() and 0 < (a_np == 1).sum() and ((a_np > 0) & (a_np < 1)).sum() > 0
+        assert (a_np[3:6, :4] == 0).all() == (shadow < 0.8)  # the shadow is backdrop only with its allowance
 
 
 def test_layer_over_a_layer_and_as_arrays():

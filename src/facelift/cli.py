@@ -495,6 +495,8 @@ def cmd_synth(args) -> int:
         kw["distortion"] = args.distortion
     if getattr(args, "turn", None):
         kw["turn"] = _parse_turn(args.turn)
+    if getattr(args, "backdrop", "flat") != "flat":
+        kw["backdrop"] = args.backdrop
     if args.views:
         kw["views"] = [float(v) for v in args.views.split(",")]
     if args.subject:
@@ -823,6 +825,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--turn", metavar="YAW,PITCH", default=None,
                    help="turn the head against the body by YAW degrees (about the vertical) and PITCH (+: chin "
                         "down) before the capture, blended over the neck (default: facing the body's way)")
+    s.add_argument("--backdrop", choices=["flat", "gradient", "vignette", "shadow", "uneven"], default="flat",
+                   help="the backdrop behind the person: flat (default), gradient (light falling off), vignette (the "
+                        "lens darkening the corners), shadow (the person's soft shadow on it), uneven (all three)")
     s.add_argument("--min-views", type=int, default=None, metavar="N",
                    help="refuse when a CP is clicked in fewer than N photographs (default: write the case whenever "
                         "facelift can place its CPs, which needs 4 CPs seen in two photographs, spread over the face)")

@@ -263,3 +263,43 @@ def textured_photo(V: np.ndarray, F: np.ndarray, corner_uv: np.ndarray, texture:
     img[rr, cc] = alb * shade(n, light, ambient=ambient)[:, None]
     img = img * np.asarray(gain, dtype=np.float64)
     return np.round(np.clip(img, 0, 1) * 255).astype(np.uint8), r.depth
+
+
+#: :func:`uneven_backdrop`'s kinds (``facelift synth --backdrop``); ``flat`` leaves the photograph as rendered
+BACKDROP_KINDS = ("flat", "gradient", "vignette", "shadow", "uneven")
+
+
+def uneven_backdrop(rgb: np.ndarray, depth: np.ndarray, kind: str = "uneven", *, gradient: float = 0.10,
+                    vignette: float = 0.30, shadow: float = 0.25) -> np.ndarray:
+    """``(h, w, 3)`` uint8: a photograph ``rgb`` with a real studio's uneven backdrop (``facelift synth --backdrop``).
+
+    A studio's backdrop is never one flat colour.  ``gradient``: the light falls off down and across the backdrop
+    (the backdrop's pixels, ``depth`` infinite, times ``1 + gradient (0.4 u - v)``, ``u, v`` in ``[-1, 1]``
+    across and down); ``vignette``: the lens darkens the corners (every pixel times ``1 - vignette r^2``, ``r``
+    1 at the corners); ``shadow``: the person's soft shadow on the backdrop (their silhouette moved 6 % of the
+    width sideways and 3 % down, blurred by 2.5 % of the width, darkening the backdrop's pixels by up to
+    ``shadow``); ``uneven``: all three.  Deterministic (no noise); the person's pixels change only by the vignetting.
+    """
+    import cv2
+
+    if kind not in BACKDROP_KINDS:
+        raise ValueError(f"backdrop must be one of {', '.join(BACKDROP_KINDS)}, got {kind!r}")
+    if kind == "flat":
+        return rgb
+    h, w = rgb.shape[:2]
+    img = rgb.astype(np.float64)
+    u = np.linspace(-1.0, 1.0, w)[None, :]
+    v = np.linspace(-1.0, 1.0, h)[:, None]
+    back = ~np.isfinite(np.asarray(depth, dtype=np.float64))
+    gain = np.ones((h, w))
+    if kind in ("gradient", "uneven"):
+        gain = gain * np.where(back, 1.0 + gradient * (0.4 * u - v), 1.0)
+    if kind in ("shadow", "uneven"):
+        person = (~back).astype(np.float32)
+        M = np.float32([[1, 0, 0.06 * w], [0, 1, 0.03 * h]])
+        cast = cv2.warpAffine(person, M, (w, h), borderValue=0.0)
+        cast = cv2.GaussianBlur(cast, (0, 0), 0.025 * w)
+        gain = gain * np.where(back, 1.0 - shadow * cast, 1.0)
+    if kind in ("vignette", "uneven"):
+        gain = gain * (1.0 - vignette * (u ** 2 + v ** 2) / 2.0)
+    return np.round(np.clip(img * gain[..., None], 0, 255)).astype(np.uint8)

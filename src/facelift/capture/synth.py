@@ -570,7 +570,7 @@ def _vh_metrics(body: Mesh, vh: Mesh) -> dict:
 
 
 def _photograph(V_full, params, studio: _Studio, ring, *, seed, views, image_size, ring_photos, holdout_view,
-                distortion=None):
+                distortion=None, backdrop="flat"):
     """The colour photographs (:mod:`facelift.capture.skin`): face cameras, the held-out one and the ring.
 
     Returns ``cams`` (the face cameras), ``photos`` (name -> RGB, every camera
@@ -580,6 +580,7 @@ def _photograph(V_full, params, studio: _Studio, ring, *, seed, views, image_siz
     white balance).  With ``distortion`` (``(5,)``, OpenCV's ``[k1, k2, p1, p2, k3]``) the face cameras and
     the held-out one have that lens: their photographs and depths are rendered undistorted on a larger
     canvas and warped (:mod:`facelift.capture.lens`); the ring (the VH's cameras) stays distortion-free.
+    ``backdrop``: :func:`facelift.capture.skin.uneven_backdrop`'s kind, in every photograph (default flat).
     """
     up = studio.up
     Vp, Fp, UVp, tex, Cp = textured_scene(V_full, params, seed=seed)
@@ -606,7 +607,7 @@ def _photograph(V_full, params, studio: _Studio, ring, *, seed, views, image_siz
     for cam in [*cams, *extra.values()]:
         rgb, z = _shoot(cam, lambda c: skin_mod.textured_photo(Vp, Fp, UVp, tex, Cp, c, light=light, ambient=0.4,
                                                                gain=gains[cam.name]))
-        photos[cam.name] = rgb
+        photos[cam.name] = skin_mod.uneven_backdrop(rgb, z, backdrop)
         if len(depths) < len(cams):
             depths.append(z)
     return cams, photos, depths, cp_n, extra, gains
@@ -679,7 +680,7 @@ def _cps_json(cams, clicks, exact, cps, cp_src, cp_names, *, units, template, sc
 
 
 def _studio_json(studio: _Studio, ring, metrics, *, units, seed, scale, voxel, smooth_iterations, views,
-                 image_size, hull, mc_method, bumps, distortion=None, turn=None, hooded=0.0) -> dict:
+                 image_size, hull, mc_method, bumps, distortion=None, turn=None, hooded=0.0, backdrop="flat") -> dict:
     """``ground_truth/studio.json``: frame transform, ring cameras, capture options, VH metrics."""
     out = {
         "units": units,
@@ -704,6 +705,8 @@ def _studio_json(studio: _Studio, ring, metrics, *, units, seed, scale, voxel, s
         out["lids"] = {"flavour": "hooded", "strength_m": float(hooded)}
     if distortion is not None:
         out["distortion"] = [float(d) for d in distortion]
+    if backdrop != "flat":
+        out["backdrop"] = backdrop
     if turn is not None:
         out["head_turn_deg"] = {"yaw": float(turn[0]), "pitch": float(turn[1])}
     return out
@@ -775,7 +778,8 @@ def capture(*, seed: int = 0, params: dict | None = None, voxel: float = 0.008, 
             units: str = "m", image_size: int = 1024, n_ring: int = 12, smooth_iterations: int = 10,
             template: str = "makehuman", hull: str = "taubin", mc_method: str = "lewiner", bumps: float = 0.0,
             min_views: int | None = None, ring_photos: bool = True, holdout: bool = True,
-            distortion=None, turn=None, lids: str = "makehuman", lid_strength: float = 0.008) -> Capture:
+            distortion=None, turn=None, lids: str = "makehuman", lid_strength: float = 0.008,
+            backdrop: str = "flat") -> Capture:
     """One synthetic case with ground truth, computed and not written (:func:`write_capture` writes it).
 
     The parameters are those of :func:`synthesize`, which is ``capture`` then
@@ -786,6 +790,8 @@ def capture(*, seed: int = 0, params: dict | None = None, voxel: float = 0.008, 
     """
     views = _check_options(units=units, noise=noise, voxel=voxel, hull=hull, mc_method=mc_method, bumps=bumps,
                            views=views, lids=lids, lid_strength=lid_strength)
+    if backdrop not in skin_mod.BACKDROP_KINDS:
+        raise InputError(f"synth: backdrop must be one of {', '.join(skin_mod.BACKDROP_KINDS)}, got {backdrop!r}")
     hooded = float(lid_strength) if lids == "hooded" else 0.0
     dist = None if distortion is None else lens.parse_distortion(distortion)
     dist = None if dist is not None and not dist.any() else dist
@@ -807,7 +813,8 @@ def capture(*, seed: int = 0, params: dict | None = None, voxel: float = 0.008, 
     holdout_view = _holdout_view(views) if holdout else None
     cams, photos, depths, cp_n, extra, gains = _photograph(V_full, params, studio, ring, seed=seed, views=views,
                                                            image_size=image_size, ring_photos=ring_photos,
-                                                           holdout_view=holdout_view, distortion=dist)
+                                                           holdout_view=holdout_view, distortion=dist,
+                                                           backdrop=backdrop)
     lap("photos")
     # 5. clicks
     clicks, exact = click_points(cams, studio.cps, cp_n, depths, noise=noise, seed=seed)
@@ -824,7 +831,8 @@ def capture(*, seed: int = 0, params: dict | None = None, voxel: float = 0.008, 
         params=params,
         studio=_studio_json(studio, ring, metrics, units=units, seed=seed, scale=scale, voxel=voxel,
                             smooth_iterations=smooth_iterations, views=views, image_size=image_size, hull=hull,
-                            mc_method=mc_method, bumps=bumps, distortion=dist, turn=turn, hooded=hooded),
+                            mc_method=mc_method, bumps=bumps, distortion=dist, turn=turn, hooded=hooded,
+                            backdrop=backdrop),
         seed=int(seed),
         units=units,
         timings_s=lap.times,
@@ -855,7 +863,7 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
                smooth_iterations: int = 10, template: str = "makehuman", hull: str = "taubin",
                mc_method: str = "lewiner", bumps: float = 0.0, min_views: int | None = None, ring_photos: bool = True,
                holdout: bool = True, distortion=None, turn=None, lids: str = "makehuman",
-               lid_strength: float = 0.008) -> dict:
+               lid_strength: float = 0.008, backdrop: str = "flat") -> dict:
     """Write one synthetic case with ground truth to ``outdir``.
 
     Parameters
@@ -914,6 +922,9 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
         hangs forward and down over the lid by up to ``lid_strength`` metres (default 8 mm; at most 15 mm), a
         smooth displacement that is no MakeHuman morph (:func:`facelift.capture.subjects.hooded_lids`).  The
         ground truth, the VH and the photographs have it; the eyeballs stay.
+    backdrop : {"flat", "gradient", "vignette", "shadow", "uneven"}
+        The backdrop a real studio has (:func:`facelift.capture.skin.uneven_backdrop`): flat (default), a light
+        gradient, the lens's vignetting, the person's soft shadow on it, or all three.
 
     Returns
     -------
@@ -939,7 +950,7 @@ def synthesize(outdir, *, seed: int = 0, params: dict | None = None, voxel: floa
     cap = capture(seed=seed, params=params, voxel=voxel, views=views, noise=noise, units=units, image_size=image_size,
                   n_ring=n_ring, smooth_iterations=smooth_iterations, template=template, hull=hull,
                   mc_method=mc_method, bumps=bumps, min_views=min_views, ring_photos=ring_photos, holdout=holdout,
-                  distortion=distortion, turn=turn, lids=lids, lid_strength=lid_strength)
+                  distortion=distortion, turn=turn, lids=lids, lid_strength=lid_strength, backdrop=backdrop)
     t0 = time.perf_counter()
     case_path = write_capture(outdir, cap)
     timings = {**cap.timings_s, "write": round(time.perf_counter() - t0, 3)}

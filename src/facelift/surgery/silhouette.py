@@ -85,8 +85,10 @@ class Foreground:
 
 
 def _border_pixels(img, b):
-    return np.concatenate([img[:b].reshape(-1, 3), img[-b:].reshape(-1, 3),
-                           img[b:-b, :b].reshape(-1, 3), img[b:-b, -b:].reshape(-1, 3)])
+    """(k, c): the pixels of the ``b``-pixel strip along the image border (any channel count)."""
+    c = img.shape[2]
+    return np.concatenate([img[:b].reshape(-1, c), img[-b:].reshape(-1, c),
+                           img[b:-b, :b].reshape(-1, c), img[b:-b, -b:].reshape(-1, c)])
 
 
 def _fill_holes(person):
@@ -99,9 +101,54 @@ def _fill_holes(person):
     return person | hole[lab]
 
 
-def _key_numpy(crop, mu, Q, key):
-    """``(m, alpha)`` (h, w) float32: each pixel's Mahalanobis distance to the backdrop and its key (:func:`foreground`)."""
-    X = [crop[..., i].astype(np.float32) - np.float32(mu[i]) for i in range(3)]  # per channel: fast elementwise
+#: the backdrop's shading model: a polynomial of this degree in the image's normalised coordinates, per channel
+#: (2: a linear gradient, a cyclorama's curve and a lens's vignetting, ``1 - k r^2``, exactly; :func:`_backdrop`)
+BACKDROP_DEGREE = 2
+#: the darkest shadow on the backdrop keyed as backdrop (a share of its brightness; :func:`foreground`)
+BACKDROP_SHADOW = 0.7
+
+
+def _monomials(degree: int):
+    """``[(i, j)]``: the exponents of ``u^i v^j`` with ``i + j <= degree``."""
+    return [(i, d - i) for d in range(degree + 1) for i in range(d, -1, -1)]
+
+
+def _shading(coef, x, y, W, H):
+    """``(k, 3)`` float64: the backdrop model ``coef`` (terms, 3) at pixels ``x``, ``y`` (k,) of a ``W x H`` image."""
+    u = 2.0 * np.asarray(x, np.float64) / max(W - 1, 1) - 1.0
+    v = 2.0 * np.asarray(y, np.float64) / max(H - 1, 1) - 1.0
+    degree = int(round((np.sqrt(8 * len(coef) + 1) - 3) / 2))
+    return np.stack([u ** i * v ** j for i, j in _monomials(degree)], axis=1) @ coef
+
+
+def backdrop_image(coef, box, W, H) -> np.ndarray:
+    """``(h, w, 3)`` float32: the keyed backdrop's expected colour in ``box`` (``x0, y0, w, h``) of a ``W x H`` photograph."""
+    x0, y0, w, h = (int(b) for b in box)
+    u = 2.0 * np.arange(x0, x0 + w, dtype=np.float64) / max(W - 1, 1) - 1.0
+    v = 2.0 * np.arange(y0, y0 + h, dtype=np.float64) / max(H - 1, 1) - 1.0
+    degree = int(round((np.sqrt(8 * len(coef) + 1) - 3) / 2))
+    E = np.zeros((h, w, 3))
+    for k, (i, j) in enumerate(_monomials(degree)):
+        E += (v[:, None] ** j * u[None, :] ** i)[..., None] * coef[k]
+    return E.astype(np.float32)
+
+
+def _key_numpy(crop, E, Q, key, shadow):
+    """``(m, alpha)`` (h, w) float32: each pixel's Mahalanobis distance to the backdrop and its key (:func:`foreground`).
+
+    ``E`` (h, w, 3) float32: the backdrop's expected colour at each pixel; a pixel darker than it by a factor
+    ``a`` in ``[shadow, 1)`` along its colour (a shadow, Horprasert, Harwood and Davis, *A statistical approach
+    for real-time robust background subtraction and shadow detection*, ICCV 1999 FRAME-RATE workshop) is
+    compared with ``a E``: only its colour, not its darkening, counts."""
+    I = [crop[..., i].astype(np.float32) for i in range(3)]
+    Ec = [E[..., i] for i in range(3)]
+    dot = I[0] * Ec[0] + I[1] * Ec[1] + I[2] * Ec[2]
+    ee = Ec[0] * Ec[0] + Ec[1] * Ec[1] + Ec[2] * Ec[2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = dot / ee
+    one = np.float32(1.0)
+    s = np.where((ee > 0) & (a < one), np.maximum(a, np.float32(shadow)), one).astype(np.float32)
+    X = [I[i] - s * Ec[i] for i in range(3)]
     m2 = (Q[0, 0] * X[0] * X[0] + Q[1, 1] * X[1] * X[1] + Q[2, 2] * X[2] * X[2]
           + 2 * (Q[0, 1] * X[0] * X[1] + Q[0, 2] * X[0] * X[2] + Q[1, 2] * X[1] * X[2]))
     m = np.sqrt(np.maximum(m2, 0.0))
@@ -110,7 +157,7 @@ def _key_numpy(crop, mu, Q, key):
 
 
 @nb.njit(cache=True, nogil=True)
-def _key_kernel(crop, mu, Q, k0, ks, m, alpha):  # pragma: no cover - compiled
+def _key_kernel(crop, E, Q, k0, ks, shadow, m, alpha):  # pragma: no cover - compiled
     # _key_numpy's float32 operations, in its order, one pixel at a time (no plane temporaries)
     h, w = m.shape
     two, three = np.float32(2.0), np.float32(3.0)
@@ -118,9 +165,18 @@ def _key_kernel(crop, mu, Q, k0, ks, m, alpha):  # pragma: no cover - compiled
     q00, q11, q22, q01, q02, q12 = Q[0, 0], Q[1, 1], Q[2, 2], Q[0, 1], Q[0, 2], Q[1, 2]
     for i in range(h):
         for j in range(w):
-            x0 = np.float32(crop[i, j, 0]) - mu[0]
-            x1 = np.float32(crop[i, j, 1]) - mu[1]
-            x2 = np.float32(crop[i, j, 2]) - mu[2]
+            i0, i1, i2 = np.float32(crop[i, j, 0]), np.float32(crop[i, j, 1]), np.float32(crop[i, j, 2])
+            e0, e1, e2 = E[i, j, 0], E[i, j, 1], E[i, j, 2]
+            dot = i0 * e0 + i1 * e1 + i2 * e2
+            ee = e0 * e0 + e1 * e1 + e2 * e2
+            s = one
+            if ee > zero:
+                a = dot / ee
+                if a < one:
+                    s = a if a > shadow else shadow
+            x0 = i0 - s * e0
+            x1 = i1 - s * e1
+            x2 = i2 - s * e2
             m2 = (q00 * x0 * x0 + q11 * x1 * x1 + q22 * x2 * x2
                   + two * (q01 * x0 * x1 + q02 * x0 * x2 + q12 * x1 * x2))
             if m2 < zero:  # np.maximum(m2, 0.0): m2 where m2 >= 0 (-0.0 too) or NaN, else 0
@@ -132,15 +188,15 @@ def _key_kernel(crop, mu, Q, k0, ks, m, alpha):  # pragma: no cover - compiled
             alpha[i, j] = x * x * (three - two * x)
 
 
-def _key(crop, mu, Q, key):
+def _key(crop, E, Q, key, shadow):
     """:func:`_key_numpy`, compiled for 8-bit photographs (the same bits: float32 operations in the same order)."""
     if crop.dtype != np.uint8 or crop.ndim != 3 or crop.shape[2] < 3:
-        return _key_numpy(crop, mu, Q, key)
+        return _key_numpy(crop, E, Q, key, shadow)
     h, w = crop.shape[:2]
     m = np.empty((h, w), np.float32)
     alpha = np.empty((h, w), np.float32)
-    _key_kernel(crop, np.asarray([np.float32(v) for v in mu[:3]], np.float32), np.asarray(Q, np.float32),
-                np.float32(key[0]), np.float32(1.0 / (key[1] - key[0])), m, alpha)
+    _key_kernel(crop, np.ascontiguousarray(E, np.float32), np.asarray(Q, np.float32), np.float32(key[0]),
+                np.float32(1.0 / (key[1] - key[0])), np.float32(shadow), m, alpha)
     return m, alpha
 
 
@@ -183,30 +239,64 @@ def _frozen(a) -> bool:
     return isinstance(a, bytes)
 
 
-def _backdrop(img, border, noise):
-    """``(share, mu (3,), C (3, 3), sigma)``: the backdrop's statistics on the image border (:func:`foreground`)."""
-    B = _border_pixels(img, border).astype(np.float32)
-    med = np.median(B, axis=0)
-    r = np.linalg.norm(B - med, axis=1)
+def _backdrop(img, border, noise, degree: int = BACKDROP_DEGREE, rounds: int = 6):
+    """``(share, coef (terms, 3), C (3, 3), sigma, mu (3,))``: the backdrop's shading model on the image border.
+
+    A studio's backdrop is never one colour: light falls off across it, a cyclorama curves, the lens vignettes.
+    Each channel is modelled as a polynomial of ``degree`` in the normalised pixel coordinates ``u, v`` in
+    ``[-1, 1]``, fitted to the border strip robustly (Rousseeuw's least trimmed squares: ``rounds / 2``
+    C-steps, each a least-squares fit to the half of the border nearest the last fit, the first "fit" the
+    border's median colour; then the same on the pixels within ``max(3 s, 3 noise)`` of the last fit, ``s``
+    1.4826 times the median residual), so that the person where they touch the border (shoulders, hair) and a
+    gradient's far ends do not bend the fit.
+    ``share``: the border's share within that distance of the final fit; ``C``: its residuals' covariance plus
+    ``noise^2`` per channel; ``sigma``: ``sqrt(trace C / 3)``; ``mu``: the fit's mean colour over the border.
+    """
+    H, W = img.shape[:2]
+    B = _border_pixels(img, border).astype(np.float64)
+    yx = _border_pixels(np.indices((H, W)).transpose(1, 2, 0), border)
+    u = 2.0 * yx[:, 1] / max(W - 1, 1) - 1.0
+    v = 2.0 * yx[:, 0] / max(H - 1, 1) - 1.0
+    A = np.stack([u ** i * v ** j for i, j in _monomials(degree)], axis=1)
+    fit = np.broadcast_to(np.median(B, axis=0), B.shape)
+    coef = np.zeros((A.shape[1], 3))
+    coef[0] = fit[0]
+    for k in range(rounds):
+        r = np.linalg.norm(B - fit, axis=1)
+        if k < rounds // 2:  # least trimmed squares' C-steps: the better half of the border
+            inl = r <= np.median(r)
+        else:  # then the pixels within the noise of the fit
+            inl = r <= max(3.0 * 1.4826 * float(np.median(r)), 3.0 * noise)
+        if inl.sum() <= A.shape[1] * 4:
+            break
+        coef = np.linalg.lstsq(A[inl], B[inl], rcond=None)[0]
+        fit = A @ coef
+    r = np.linalg.norm(B - fit, axis=1)
     s = 1.4826 * float(np.median(r))
     inl = r <= max(3.0 * s, 3.0 * noise)
     share = float(inl.mean())
-    mu = B[inl].mean(axis=0)
-    C = np.cov(B[inl].T) + noise ** 2 * np.eye(3) if inl.sum() > 3 else np.eye(3) * noise ** 2
+    res = (B - fit)[inl]
+    C = np.cov(res.T) + noise ** 2 * np.eye(3) if inl.sum() > 3 else np.eye(3) * noise ** 2
     sigma = float(np.sqrt(np.trace(C) / 3.0))
-    return share, mu, C, sigma
+    mu = fit[inl].mean(axis=0) if inl.any() else fit.mean(axis=0)
+    return share, coef, C, sigma, mu
 
 
 def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float = 2.0, min_backdrop_share: float = 0.6,
-               max_backdrop_sigma: float = 12.0, min_confidence: float = 0.5) -> Foreground:
+               max_backdrop_sigma: float = 12.0, min_confidence: float = 0.5, degree: int = BACKDROP_DEGREE,
+               shadow: float = BACKDROP_SHADOW) -> Foreground:
     """The person in a studio photograph: the backdrop, estimated on the image border, keyed out.
 
     Chroma/luma keying with a Gaussian backdrop model (as in blue-screen
     matting, Smith and Blinn, *Blue screen matting*, SIGGRAPH 1996, with the
-    backdrop's statistics measured rather than assumed): the border pixels
-    within a robust distance of their median colour are the backdrop; their
-    mean ``mu`` and covariance ``C`` (plus ``noise^2`` per channel) give each
-    pixel's Mahalanobis distance ``m``; ``alpha = S((m - key0) / (key1 - key0))``.
+    backdrop's statistics measured rather than assumed) whose mean varies
+    smoothly over the image (:func:`_backdrop`: a polynomial of ``degree``
+    fitted to the border strip, so that a gradient, a cyclorama's curve or a
+    lens's vignetting is the backdrop, not the person): each pixel's
+    Mahalanobis distance ``m`` to the backdrop's expected colour there (a
+    darker pixel of the backdrop's own colour down to ``shadow`` of its
+    brightness is a shadow on it: only its colour counts, :func:`_key_numpy`);
+    ``alpha = S((m - key0) / (key1 - key0))``.
     The hard mask ``alpha >= 0.5`` is cleaned (3 px opening, 5 px closing, the
     largest component, holes filled) and ``alpha`` is kept soft only within
     3 px of its edge.
@@ -221,8 +311,11 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     noise : the camera's noise floor (levels), added to the backdrop's spread
     min_backdrop_share : the least share of the border that must match the backdrop
         (the person may touch the border: shoulders, the top of the head)
-    max_backdrop_sigma : the largest colour spread (levels) of a backdrop (more: a busy background)
+    max_backdrop_sigma : the largest colour spread (levels) of a backdrop about its shading model (more: a
+        busy background, a room)
     min_confidence : below it the photograph is refused
+    degree : the backdrop's shading model's degree (0: one colour, as before session 13)
+    shadow : the darkest shadow keyed as backdrop, a share of its brightness (1: none)
 
     Returns
     -------
@@ -233,14 +326,14 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
         return Foreground(np.zeros(img.shape[:2], np.float32), 0.0, f"not an RGB image large enough ({img.shape})")
     kept = _backdrops(rgb)  # (a read-only photograph: its backdrop measured once)
     img = img[..., :3]
-    sk = (int(border), float(noise))
+    sk = (int(border), float(noise), int(degree))
     if kept is not None and sk in kept:
-        share, mu, C, sigma = kept[sk]
+        share, coef, C, sigma, mu = kept[sk]
     else:
-        share, mu, C, sigma = _backdrop(img, border, noise)
+        share, coef, C, sigma, mu = _backdrop(img, border, noise, degree)
         if kept is not None:
-            mu.flags.writeable = C.flags.writeable = False  # (shared by the calls' Foreground.backdrop)
-            kept[sk] = (share, mu, C, sigma)
+            mu.flags.writeable = C.flags.writeable = coef.flags.writeable = False  # (shared by the calls' results)
+            kept[sk] = (share, coef, C, sigma, mu)
     empty = np.zeros(img.shape[:2], np.float32)
     H, W = img.shape[:2]
     x0, y0, bw, bh = (0, 0, W, H) if box is None else (int(v) for v in box)
@@ -248,11 +341,21 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     bw, bh = min(bw, W - x0), min(bh, H - y0)
     if share < min_backdrop_share:
         return Foreground(empty, 0.0, f"the backdrop is not uniform (only {share:.0%} of the image border matches "
-                                      f"its median colour)", mu)
+                                      f"its smooth shading)", mu)
     if sigma > max_backdrop_sigma:
-        return Foreground(empty, 0.0, f"the backdrop is textured (colour spread {sigma:.0f} levels)", mu)
+        return Foreground(empty, 0.0, f"the backdrop is textured (colour spread {sigma:.0f} levels about its smooth "
+                                      f"shading)", mu)
     Q = np.linalg.inv(C).astype(np.float32)
-    m, alpha = _key(img[y0:y0 + bh, x0:x0 + bw], mu, Q, key)
+    E = backdrop_image(coef, (x0, y0, bw, bh), W, H)
+    m, alpha = _key(img[y0:y0 + bh, x0:x0 + bw], E, Q, key, shadow)
+    return _person(m, alpha, key, share, mu, (x0, y0, bw, bh), (H, W), whole=box is None, min_confidence=min_confidence)
+
+
+def _person(m, alpha, key, share, mu, box, shape, *, whole, min_confidence) -> Foreground:
+    """:func:`foreground`'s cleaning of the keyed box ``m``, ``alpha`` (h, w) into the person, and its confidence."""
+    x0, y0, bw, bh = box
+    H, W = shape
+    empty = np.zeros(shape, np.float32)
     hard = (alpha >= 0.5).astype(np.uint8)
     hard = cv2.morphologyEx(hard, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3)))
     hard = cv2.morphologyEx(hard, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
@@ -262,13 +365,13 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     person = lab == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
     person = _fill_holes(person)
     frac = float(person.sum()) / (H * W)
-    if frac < 0.02 or (box is None and frac > 0.9):
+    if frac < 0.02 or (whole and frac > 0.9):
         return Foreground(empty, 0.0, f"the person covers {frac:.0%} of the photograph", mu)
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
     inner = cv2.erode(person.astype(np.uint8), k).astype(bool)
     outer = cv2.dilate(person.astype(np.uint8), k).astype(bool)
     alpha = np.where(inner, np.float32(1.0), np.where(outer, alpha, np.float32(0.0)))
-    full = np.zeros(img.shape[:2], np.float32)  # calloc: only the box's pages are touched (zeros_like writes them all)
+    full = np.zeros(shape, np.float32)  # calloc: only the box's pages are touched (zeros_like writes them all)
     full[y0:y0 + bh, x0:x0 + bw] = alpha
     edge = person & ~inner
     clear = float(np.mean(m[edge] >= key[1])) if edge.any() else 0.0
