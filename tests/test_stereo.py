@@ -396,3 +396,43 @@ def test_upper_lid_vertices_are_above_the_upper_lid_cps_only():
     near = np.linalg.norm(V - X[names.index("eyelid_upper_l")], axis=1) < 0.012
     assert 20 < up.sum() < 2 * near.sum()
     assert not upper_lid_vertices(T, V, X, radius=0.0).any()
+
+
+def _blurred(img, sigma):
+    from scipy.ndimage import gaussian_filter as gf
+
+    return np.clip(np.rint(gf(img.astype(float), (sigma, sigma, 0))), 0, 255).astype(np.uint8)
+
+
+def test_weak_texture_the_photographs_share_is_matched(mask):
+    """Out-of-focus photographs of one texture (the fine band well under a third of the coarse, the gate of before
+    session 13 refused them): used, and the mask moves onto the plane (their matches agree)."""
+    import dataclasses
+
+    V, F = mask
+    tex = _texture()
+    cams = [dataclasses.replace(_camera(f"c{k}", az), image=f"c{k}.png") for k, az in enumerate((-30, 30))]
+    shots = {c.name: _blurred(_photo(c, tex, 1.0 + 0.1 * k), 2.5) for k, c in enumerate(cams)}
+    D, rep = S.fit_stereo(cams, V, F, np.zeros(0, np.int64), read_photo=lambda c: shots[c.name], border_margin=0.004)
+    assert all(t["level"] > 1.5 and t["ratio"] < 0.3 for t in rep["texture"].values()), rep["texture"]
+    assert rep["photos_used"] == ["c0", "c1"] and "disagree" not in rep
+    inner = np.abs(V[:, :2]).max(axis=1) < 0.012
+    assert np.median(D[inner, 2]) > 0.0015  # onto the plane 2 mm in front (z = PLANE_Z)
+    D_old, rep_old = S.fit_stereo(cams, V, F, np.zeros(0, np.int64), read_photo=lambda c: shots[c.name],
+                                  border_margin=0.004, min_texture_ratio=0.33)
+    assert rep_old["photos_used"] == [] and np.all(D_old == 0)  # what the ratio gate of before did
+
+
+def test_weak_texture_that_differs_per_photograph_is_left_alone_and_said(mask):
+    """Each photograph its own (weak) texture, the failure the ratio gate stood for: the agreement test refuses it,
+    nothing moves, and the warning names the weak texture as the likely cause."""
+    import dataclasses
+
+    V, F = mask
+    cams = [dataclasses.replace(_camera(f"c{k}", az), image=f"c{k}.png") for k, az in enumerate((-30, 30))]
+    shots = {c.name: _blurred(_photo(c, _texture(seed=11 + k), 1.0 + 0.1 * k), 2.5) for k, c in enumerate(cams)}
+    told = []
+    D, rep = S.fit_stereo(cams, V, F, np.zeros(0, np.int64), read_photo=lambda c: shots[c.name], border_margin=0.004,
+                          warn=told.append)
+    assert rep["photos_used"] == ["c0", "c1"] and rep["disagree"] < 0.4 and np.all(D == 0)
+    assert any("agree on only" in m and "little fine skin texture" in m for m in told), told

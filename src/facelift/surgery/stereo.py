@@ -615,7 +615,8 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         stats["median_offset_mm_by_pass"].append(round(float(np.median(np.abs(delta))) * 1000, 3) if len(idx) else 0.0)
         if it == 0 and len(use) >= 50 and len(idx) < min_agreement * len(use):
             # the photographs do not agree where they should (0.64-0.86 of the vertices on the tuning and evaluation
-            # captures and the demo; 0.23 with two photographs swapped): a wrong image or calibration, not skin
+            # captures and the demo, 0.41-0.64 on an independent generator's weaker skin; 0.23 with two photographs
+            # swapped, 0.28 with each photograph its own skin texture, 0.33 on smooth-shaded ones: session 13)
             stats["disagree"] = round(len(idx) / len(use), 3)
             break
         if len(idx) < 10:
@@ -771,11 +772,23 @@ def _summary(stats, D):
 #: t101-t104 of ``benchmarks/bench_accuracy_raw.py`` (benchmarks/results/stereo.md); the smoothing
 #: (``smooth_length`` 3 mm at ``smooth_noise`` 0.1 mm) on t101-t104 and trial 12's c32, c34, c35
 #: (benchmarks/results/stereo_ripple.md: the central face's normal p95 45 -> 42 deg on t101, 47 -> 39 on c32)
-#: :func:`fit_stereo`'s photograph gate, :func:`texture_level`'s ratio: between the smooth-shaded photographs on which
-#: stereo made the face worse (0.25-0.27: the demo's first ones, 0.73 -> 0.82 mm) and the weakest skin texture on which
-#: it made it better (0.40-0.41: an independent generator's 2-photograph captures, 1.22 -> 1.06 mm); 0.4 until then,
-#: which refused those by rounding (0.396, "0.40 of the coarse, 0.4 needed")
-MIN_TEXTURE_RATIO = 0.33
+#: :func:`fit_stereo`'s photograph gate on :func:`texture_level`'s ratio (the fine band's share of the coarse): 0, none
+#: (session 13).  What stereo must not run on is photographs whose matches are noise: no texture the photographs share
+#: (smooth or faceted shading: the bundled demo's first photographs, ratio 0.25-0.27, which made the face 0.73 -> 0.82 mm
+#: when the ratio gate was made), or each photograph its own texture (trial 15's first-generation captures).  Both are
+#: what :func:`refine_mask`'s agreement test measures directly (the first search's consistent matches, ``min_agreement``
+#: 0.4 of the vertices tried): the demo's first photographs run with no ratio gate agree on 33 % and are left alone
+#: (their face bit-identical, 0.712 mm), trial 15's first ones on 28 %.  The ratio gate (0.33 until now, chosen
+#: between our generator's numbers) refused real texture: the weaker skin of an independent generator (ratio 0.29-0.42,
+#: its photographs agreeing on 41-64 %) turned stereo off in 17 of 24 captures; without it the 24's face error is
+#: 0.901 -> 0.804 mm (median; 19 better, none worse, benchmarks/results/photos_s13.md), and on our own
+#: photographs blurred by 1.5 px (ratio 0.31-0.33: 0.82 -> 0.55 mm on t101).  ``min_texture`` (the fine band's rms, 1.5
+#: grey levels: a flat colour has nothing to match) stays.
+MIN_TEXTURE_RATIO = 0.0
+#: below this fine-texture ratio a photograph's texture is weak: named as the likely cause when the photographs disagree
+WEAK_TEXTURE_RATIO = 0.3
+#: :func:`refine_cp_depths`' ratio gate: it has no agreement test of its own, so it keeps the gate of before
+CP_DEPTH_MIN_TEXTURE_RATIO = 0.33
 
 STEREO_DEFAULTS = {"iterations": 3, "search": (0.004, 0.0015, 0.001), "step": (0.0003, 0.00015, 0.0001),
                    "patch_size": 0.003, "patch_points": 5, "min_cos": 0.3, "min_std": 1.0, "min_ncc": 0.6,
@@ -790,10 +803,12 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
 
     Photographs that cannot be used are skipped with a reason (no image, not
     readable, the mask not in view, no skin texture: :func:`texture_level` below
-    ``min_texture`` grey levels or ``min_texture_ratio`` of the coarse band where the
-    mask faces the camera: :data:`MIN_TEXTURE_RATIO`); with fewer than two left
-    ``D`` is zero.  Skips of photographs that exist are told to ``warn`` (one
-    line) if given.
+    ``min_texture`` grey levels, or below ``min_texture_ratio`` of the coarse band where the
+    mask faces the camera, by default no bound: :data:`MIN_TEXTURE_RATIO`); with fewer than two left
+    ``D`` is zero.  Photographs whose matches are noise (no texture they share, or each its own) are
+    found by :func:`refine_mask`'s agreement test, which then moves nothing; the warning names weak
+    texture (:data:`WEAK_TEXTURE_RATIO`) as the likely cause when most of them have it.  Skips of
+    photographs that exist are told to ``warn`` (one line) if given.
 
     Parameters
     ----------
@@ -855,9 +870,13 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
                  f"the mask is left as the silhouette fit made it (--no-stereo silences this)")
     D, stats = refine_mask(V, F, cp_vertex, views, **opts)
     if warn is not None and "disagree" in stats:
+        weak = [n for n in used if texture[n]["ratio"] < WEAK_TEXTURE_RATIO]
+        why = (f"little fine skin texture to match ({min(texture[n]['ratio'] for n in weak):.2f}-"
+               f"{max(texture[n]['ratio'] for n in weak):.2f} of the coarse: out of focus, smoothed or rendered without "
+               f"texture), or " if len(weak) * 2 >= len(used) else "")
         warn(f"stereo: the photographs {', '.join(repr(n) for n in used)} agree on only {100 * stats['disagree']:.0f} % "
-             f"of the face they see (usually 65-85 %): check that each camera's image is its own photograph and its "
-             f"calibration; the mask is left as the silhouette fit made it")
+             f"of the face they see (usually 40-85 %): {why}check that each camera's image is its own photograph and "
+             f"its calibration; the mask is left as the silhouette fit made it")
     return D, {"photos_used": used, "photos_skipped": skipped, "texture": texture, **stats}
 
 
@@ -873,7 +892,7 @@ CP_DEPTH_DEFAULTS = {"search": 0.008, "step": 0.0004, "fine_search": 0.0012, "fi
 
 
 def refine_cp_depths(cameras, X, N, click_view, which, body_V=None, body_F=None, *, read_photo=None,
-                     min_texture: float = 1.5, min_texture_ratio: float = MIN_TEXTURE_RATIO, blur_px: float = 1.0, **options):
+                     min_texture: float = 1.5, min_texture_ratio: float = CP_DEPTH_MIN_TEXTURE_RATIO, blur_px: float = 1.0, **options):
     """CPs clicked in one photograph moved along their ray to where the photographs agree: ``(X_new, moved, report)``.
 
     A CP clicked once lies on the ray of its click; its depth there is a guess
