@@ -133,13 +133,23 @@ def backdrop_image(coef, box, W, H) -> np.ndarray:
     return E.astype(np.float32)
 
 
+def _mahalanobis(Q, X):
+    """(h, w) float32: ``sqrt(max(X^T Q X, 0))`` per pixel of the three float32 planes ``X`` (:func:`_key_numpy`)."""
+    m2 = (Q[0, 0] * X[0] * X[0] + Q[1, 1] * X[1] * X[1] + Q[2, 2] * X[2] * X[2]
+          + 2 * (Q[0, 1] * X[0] * X[1] + Q[0, 2] * X[0] * X[2] + Q[1, 2] * X[1] * X[2]))
+    return np.sqrt(np.maximum(m2, 0.0))
+
+
 def _key_numpy(crop, E, Q, key, shadow):
     """``(m, alpha)`` (h, w) float32: each pixel's Mahalanobis distance to the backdrop and its key (:func:`foreground`).
 
-    ``E`` (h, w, 3) float32: the backdrop's expected colour at each pixel; a pixel darker than it by a factor
-    ``a`` in ``[shadow, 1)`` along its colour (a shadow, Horprasert, Harwood and Davis, *A statistical approach
-    for real-time robust background subtraction and shadow detection*, ICCV 1999 FRAME-RATE workshop) is
-    compared with ``a E``: only its colour, not its darkening, counts."""
+    ``E`` (h, w, 3) float32: the backdrop's expected colour at each pixel.  A pixel darker than it by a factor
+    ``a`` in ``[shadow, 1)`` along its colour may be a shadow on it (Horprasert, Harwood and Davis, *A statistical
+    approach for real-time robust background subtraction and shadow detection*, ICCV 1999 FRAME-RATE workshop): its
+    distance to ``a E``, its colour alone, ``m_s``.  Where ``m_s`` is within the key's lower end ``key0`` the pixel
+    is a shadow (``m = m_s``); from ``key1`` up it is not (``m``, the distance to ``E``, as without shadows), with a
+    smoothstep between: so a pixel on the person's edge, part skin and part backdrop, keeps its plain distance
+    and the outline's sub-pixel position does not move."""
     I = [crop[..., i].astype(np.float32) for i in range(3)]
     Ec = [E[..., i] for i in range(3)]
     dot = I[0] * Ec[0] + I[1] * Ec[1] + I[2] * Ec[2]
@@ -147,11 +157,13 @@ def _key_numpy(crop, E, Q, key, shadow):
     with np.errstate(divide="ignore", invalid="ignore"):
         a = dot / ee
     one = np.float32(1.0)
-    s = np.where((ee > 0) & (a < one), np.maximum(a, np.float32(shadow)), one).astype(np.float32)
-    X = [I[i] - s * Ec[i] for i in range(3)]
-    m2 = (Q[0, 0] * X[0] * X[0] + Q[1, 1] * X[1] * X[1] + Q[2, 2] * X[2] * X[2]
-          + 2 * (Q[0, 1] * X[0] * X[1] + Q[0, 2] * X[0] * X[2] + Q[1, 2] * X[1] * X[2]))
-    m = np.sqrt(np.maximum(m2, 0.0))
+    dark = (ee > 0) & (a < one)
+    s = np.where(dark, np.maximum(a, np.float32(shadow)), one).astype(np.float32)
+    m = _mahalanobis(Q, [I[i] - Ec[i] for i in range(3)])
+    ms = _mahalanobis(Q, [I[i] - s * Ec[i] for i in range(3)])
+    w = np.clip((ms - np.float32(key[0])) * np.float32(1.0 / (key[1] - key[0])), 0.0, 1.0)
+    w = w * w * (np.float32(3.0) - np.float32(2.0) * w)
+    m = np.where(dark, ms + w * (m - ms), m)
     x = np.clip((m - np.float32(key[0])) * np.float32(1.0 / (key[1] - key[0])), 0.0, 1.0)
     return m, x * x * (np.float32(3.0) - np.float32(2.0) * x)
 
@@ -170,18 +182,33 @@ def _key_kernel(crop, E, Q, k0, ks, shadow, m, alpha):  # pragma: no cover - com
             dot = i0 * e0 + i1 * e1 + i2 * e2
             ee = e0 * e0 + e1 * e1 + e2 * e2
             s = one
+            dark = False
             if ee > zero:
                 a = dot / ee
                 if a < one:
+                    dark = True
                     s = a if a > shadow else shadow
-            x0 = i0 - s * e0
-            x1 = i1 - s * e1
-            x2 = i2 - s * e2
+            x0 = i0 - e0
+            x1 = i1 - e1
+            x2 = i2 - e2
             m2 = (q00 * x0 * x0 + q11 * x1 * x1 + q22 * x2 * x2
                   + two * (q01 * x0 * x1 + q02 * x0 * x2 + q12 * x1 * x2))
             if m2 < zero:  # np.maximum(m2, 0.0): m2 where m2 >= 0 (-0.0 too) or NaN, else 0
                 m2 = zero
             mm = np.sqrt(m2)
+            if dark:
+                y0 = i0 - s * e0
+                y1 = i1 - s * e1
+                y2 = i2 - s * e2
+                s2 = (q00 * y0 * y0 + q11 * y1 * y1 + q22 * y2 * y2
+                      + two * (q01 * y0 * y1 + q02 * y0 * y2 + q12 * y1 * y2))
+                if s2 < zero:
+                    s2 = zero
+                ms = np.sqrt(s2)
+                t = (ms - k0) * ks
+                t = zero if t < zero else (one if t > one else t)
+                t = t * t * (three - two * t)
+                mm = ms + t * (mm - ms)
             x = (mm - k0) * ks
             x = zero if x < zero else (one if x > one else x)
             m[i, j] = mm
