@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_photos.py CASE_DIR [CASE_DIR ...] --out rows.jsonl [--variant NAME=JSON ...]
     .venv/bin/python benchmarks/bench_photos.py --table rows_a.jsonl rows_b.jsonl ...
+    .venv/bin/python benchmarks/bench_photos.py --keying CASE_DIR [CASE_DIR ...]
 
 Per capture (a folder with ``case.json`` and ``ground_truth/``, any generator) and variant (``run()``
 keywords as JSON; ``default={}`` unless given): the default pipeline's face error (mean / p95 mm over the
@@ -11,6 +12,7 @@ others, and the stereo stage's gate (each photograph's fine-texture level and ra
 the agreement share).  One JSON line per capture and variant.  It uses only ``facelift``'s public run() and
 evaluation, so the same script measures main (``PYTHONPATH`` at main's ``src``) and a branch in the same
 session.  ``--table``: a markdown table of rows written before, the files in order (label = file stem).
+``--keying``: what the keying decides on each whole photograph, and why.
 """
 
 from __future__ import annotations
@@ -72,6 +74,24 @@ def measure(d: Path, kw: dict) -> dict:
     return row
 
 
+def keying_rows(d: Path) -> list:
+    """Per photograph of the capture ``d``: what :func:`facelift.surgery.silhouette.foreground` decides on the whole
+    photograph and why (usable, confidence, reason)."""
+    from facelift.io.case import load_case
+    from facelift.io.textured import read_photo
+    from facelift.surgery.silhouette import foreground
+
+    case = load_case(d / "case.json")
+    out = []
+    for cam in case.cameras.values():
+        if cam.image is None:
+            continue
+        fg = foreground(read_photo(cam))
+        out.append({"capture": d.name, "camera": cam.name, "usable": fg.usable, "confidence": round(fg.confidence, 3),
+                    "reason": fg.reason})
+    return out
+
+
 def table(files) -> str:
     rows = {}
     for f in files:
@@ -106,9 +126,16 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path)
     ap.add_argument("--variant", action="append", default=[], help="NAME=JSON run() keywords (default: default={})")
     ap.add_argument("--table", nargs="+", help="print a table of rows files")
+    ap.add_argument("--keying", action="store_true", help="only the keying of each whole photograph (one line each)")
     a = ap.parse_args(argv)
     if a.table:
         print(table(a.table))
+        return 0
+    if a.keying:
+        rows = [r for d in a.cases for r in keying_rows(d)]
+        for r in rows:
+            print(json.dumps(r), flush=True)
+        print(f"usable {sum(r['usable'] for r in rows)} of {len(rows)}")
         return 0
     variants = dict(v.split("=", 1) for v in a.variant) or {"default": "{}"}
     for d in a.cases:
