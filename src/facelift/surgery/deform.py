@@ -145,7 +145,9 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
                        looseness=None, looseness_width=0.02, looseness_weight=1.0, looseness_band=0.05, looseness_below=None,
                        hull_smooth=0.0, return_outward=False, outward_release_band=0.0, looseness_concave=0.0,
                        looseness_two_sided=0.0, looseness_two_sided_max=None, looseness_two_sided_drop=0.0,
-                       looseness_measured=None, looseness_measured_radius=0.0, looseness_fuse=0.0):
+                       looseness_measured=None, looseness_measured_radius=0.0, looseness_fuse=0.0,
+                       chin_fuse=0.0, chin_below=None, chin_normal=(-0.1, 0.3), chin_max_excess=None,
+                       chin_lateral=None):
     """Paper III-B pyramids, then the visual-hull constraint: no part of the face outside the hull.
 
     An improvement of ours (not in the paper).  A visual hull contains the
@@ -295,6 +297,19 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         looseness_band) B(p)`` (below) exceeds this at the border (0: held everywhere, the default; e.g. 0.5:
         the lower seam, where the photographs measured the hull's looseness, is pulled out to that depth
         like the band's inside; benchmarks/results/neck5.md)
+    chin_fuse : float in [0, 1]
+        Below the chin, the mask's depth ``d`` inside the hull (after the clamp) fused with the hull's own looseness
+        ``offset``: :func:`fused_move` to about ``(1 - k w) d + k w offset``, ``k = chin_fuse``, ``w`` the product
+        of :func:`under_chin_weight` (``chin_below = (chin CP, up, ramp)``, ``chin_normal``) and, with
+        ``chin_lateral = (axis, centre, width)`` in the template's frame, :func:`midline_weight` of ``V``; the
+        band's fusion (``looseness_fuse``) gives way there (one fusion per point), and the move fades out over
+        ``chin_max_excess`` of excess depth (default :data:`TWO_SIDED_MAX`).  Needs ``F`` (point by point: off).
+        A ring of cameras sees the profile below the chin (its underside, the front of the neck) on its outline,
+        so the hull is as tight there as at any rim (Laurentini 1994), while the template carries a slim
+        person's chin-neck angle between the chin_under and throat CPs: on heavier and older necks the pyramids
+        put the mask 3-5 mm inside the person there (issue 11, benchmarks/results/throat_s13.md).  0 (default
+        here): off; the pipeline passes ``pipeline.CHIN_OPTIONS``
+    chin_below, chin_normal, chin_max_excess, chin_lateral : see ``chin_fuse``
     return_outward : bool
         Also return the mask-wide part of the displacement: what the same call
         point by point (``F`` empty) lacks, the outward pull and the smoothing's
@@ -400,6 +415,14 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
             if spare is not None:
                 two = two * spare
     depth_v = np.broadcast_to(np.asarray(depth, dtype=np.float64), S.shape)
+    chin = None
+    if clamp and chin_fuse > 0 and chin_below is not None and len(F):  # under the chin: the hull's rims
+        chin = float(np.clip(chin_fuse, 0.0, 1.0)) * under_chin_weight(P, np.asarray(F, dtype=np.int64), chin_below,
+                                                                       normal=chin_normal)
+        if chin_lateral is not None:  # (axis, centre, width) in the template's frame: near the midline only
+            chin = chin * midline_weight(V, *chin_lateral)
+        if two is not None:  # one fusion per point: the band's gives way where the chin's applies
+            two = two * (1.0 - chin / max(float(chin_fuse), 1e-12))
     D = np.zeros_like(P)
     if clamp:
         move = S > -depth_v
@@ -408,6 +431,9 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
             D = D + fused_move(np.maximum(-S, depth_v), N, prior, two, max_excess=looseness_two_sided_max)
         elif two is not None:  # the band held at its depth from both sides: deeper points come out to it
             D = D + two_sided_move(S, C, N, P, depth_v, two, max_excess=looseness_two_sided_max)
+        if chin is not None:  # under the chin the mask's depth (after the clamp) fused with the hull's own, offset
+            D = D + fused_move(np.maximum(-S, depth_v), N, np.full(len(P), float(offset)), chin,
+                               max_excess=chin_max_excess)
     if band > 0:
         g = _outer_band_distance(P, np.asarray(F, dtype=np.int64))
         wb = _smoothstep(1.0 - g / (band * diag))[:, None]
@@ -732,6 +758,33 @@ def _tie_matrix(P, ties, n: int) -> sp.csr_matrix:
 #: :func:`pyramids_hull_warp`'s ``looseness_two_sided``: a band point deeper than the band's depth by more than this
 #: (metres) is not moved out (smoothstep fade from 0): the throat and under the chin lie far deeper than any reading
 TWO_SIDED_MAX = 0.008
+
+
+def under_chin_weight(P, F, below, *, normal=(-0.1, 0.3)) -> np.ndarray:
+    """``(n,)`` in [0, 1]: how much each mask vertex is the surface below the chin that a ring of cameras sees on its
+    outline (the chin's underside and the front of the neck).
+
+    ``P`` (n, 3) the mask's vertices (after the pyramids), ``F`` its faces (outward), ``below = (point (3,), up (3,),
+    ramp)``: ``S(((point - P) . up) / ramp)`` (only below ``point``, the chin CP, fading in over ``ramp``), times
+    ``S((-n . up - lo) / (hi - lo))`` with ``n`` the mask's unit vertex normal and ``(lo, hi) = normal``: none where
+    the mask faces up (the lower lip's fold), all where it faces down by more than ``asin(hi)``.  ``S`` the
+    smoothstep.  Not in the paper (issue 11: the throat under heavier and older necks).
+    """
+    from facelift.geometry.mesh import vertex_normals
+
+    point, up, ramp = (np.asarray(below[0], float), np.asarray(below[1], float), float(below[2]))
+    up = up / np.linalg.norm(up)
+    n = vertex_normals(np.asarray(P, float), F)
+    lo, hi = float(normal[0]), float(normal[1])
+    down = _smoothstep(np.clip((-(n @ up) - lo) / max(hi - lo, 1e-12), 0.0, 1.0))
+    return _smoothstep(np.clip(((point - np.asarray(P, float)) @ up) / max(ramp, 1e-12), 0.0, 1.0)) * down
+
+
+def midline_weight(V, axis, centre, width) -> np.ndarray:
+    """``(n,)`` in [0, 1]: ``1 - S(|(V - centre) . axis| / width)`` (``S`` the smoothstep): 1 on the plane through
+    ``centre`` normal to the unit ``axis`` (the face's midline, in the template's frame), 0 from ``width`` on."""
+    x = np.abs((np.asarray(V, float) - np.asarray(centre, float)) @ np.asarray(axis, float))
+    return 1.0 - _smoothstep(np.clip(x / max(float(width), 1e-12), 0.0, 1.0))
 
 
 def two_sided_move(S, C, N, P, depth, weight, *, max_excess: float | None = None):

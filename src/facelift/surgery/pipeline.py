@@ -963,6 +963,36 @@ def _contact_ties(T, t_used) -> np.ndarray:
     return local[(local >= 0).all(axis=1)]
 
 
+#: ``pyramids_hull``: below the chin, near the face's midline, the mask's depth inside the visual hull fused with the
+#: hull's own looseness (the CPs' ``offset``), weight ``chin_fuse`` (:func:`facelift.surgery.deform.pyramids_hull_warp`,
+#: :func:`facelift.surgery.deform.under_chin_weight`, :func:`~facelift.surgery.deform.midline_weight`).  There the
+#: ring's side cameras see the profile (chin underside, front of the neck) on their outline, so the hull is tight,
+#: while the template carries a slim person's chin-neck angle: on heavier and older necks the pyramids left the
+#: mask 3-5 mm inside the person (issue 11, ``benchmarks/results/throat_s13.md``).  ``deform_options`` keys replace
+#: these one by one; ``{"chin_fuse": 0}`` turns it off (session 12's default).  Chosen on i11_01-12, trial 15's
+#: t15_01-10 and t101-t104 (k 0.5 / 1, the fade 8 / 30 mm, the normal's range, the midline width, a margin)
+CHIN_OPTIONS = {"chin_fuse": 1.0, "chin_normal": (-0.1, 0.3), "chin_max_excess": 0.03}
+#: the under-chin region: below this CP, fading in over :data:`CHIN_RAMP` metres, and within :data:`CHIN_LATERAL`
+#: times half the jaw CPs' distance (template frame) of the midline, fading out
+CHIN_CP = "chin"
+CHIN_RAMP = 0.01
+CHIN_LATERAL = 1.5
+
+
+def _under_chin(T, placed: _Placed, cp_final):
+    """``pyramids_hull_warp``'s ``chin_below``: ``(the chin CP (3,), the person's up (3,), CHIN_RAMP)``."""
+    return (cp_final[list(T.cp_names).index(CHIN_CP)], np.asarray(placed.up, dtype=np.float64), CHIN_RAMP)
+
+
+def _midline(T, placed: _Placed):
+    """``pyramids_hull_warp``'s ``chin_lateral``: the template's left-right axis and centre from its jaw CPs, and
+    :data:`CHIN_LATERAL` times half their distance."""
+    names = list(T.cp_names)
+    left, right = placed.tcp[names.index("jaw_l")], placed.tcp[names.index("jaw_r")]
+    half = 0.5 * float(np.linalg.norm(left - right))
+    return ((left - right) / (2 * half), 0.5 * (left + right), CHIN_LATERAL * half)
+
+
 def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_options):
     """``transform``: the template's vertices with the mask's moved, and the person's pyramids (paper III-B, Fig. 3).
 
@@ -995,6 +1025,12 @@ def _transform(T, placed: _Placed, ref: _Refined, cp_final, deform, deform_optio
             opts["tightness"], opts["section_radius"] = depth[t_used], radius[t_used]
         if opts["outward"] and "outward_ties" not in opts:  # the lips keep their distance across the slit
             opts["outward_ties"] = _contact_ties(T, t_used)
+        for k, v in CHIN_OPTIONS.items():
+            opts.setdefault(k, v)
+        if opts["chin_fuse"] and opts.get("chin_below") is None:
+            opts["chin_below"] = _under_chin(T, placed, cp_final)
+        if opts["chin_fuse"] and opts.get("chin_lateral") is None and CHIN_LATERAL > 0:
+            opts["chin_lateral"] = _midline(T, placed)
         TV_new[t_used], D_out = deform_mod.pyramids_hull_warp(T.mesh.V[t_used], local, B_src, bases_src, B_dst,
                                                               bases_dst, VH, F1, body_faces=head1,
                                                               return_outward=True, **opts)
