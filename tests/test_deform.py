@@ -146,7 +146,8 @@ def test_deform_options_reach_the_deformer(name, func, options, demo_result, mon
     own = {"body_faces", "outward", "tightness", "section_radius", "outward_ties", "return_outward",
            "looseness", "looseness_band", "looseness_below", "looseness_fuse", "looseness_concave",
            "looseness_two_sided_max", "looseness_two_sided_drop",
-           "hull_smooth"}  # the pipeline's (the looseness: pipeline.LOOSENESS_OPTIONS)
+           "hull_smooth", "chin_fuse", "chin_normal", "chin_max_excess", "chin_below",
+           "chin_lateral"}  # the pipeline's (the looseness: pipeline.LOOSENESS_OPTIONS; the chin: CHIN_OPTIONS)
     assert set(seen[0]) - set(options) <= own
     with pytest.raises(_Reached):
         run(demo_result.case, deform=name)

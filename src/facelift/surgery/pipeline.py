@@ -980,14 +980,20 @@ CHIN_LATERAL = 1.5
 
 
 def _under_chin(T, placed: _Placed, cp_final):
-    """``pyramids_hull_warp``'s ``chin_below``: ``(the chin CP (3,), the person's up (3,), CHIN_RAMP)``."""
-    return (cp_final[list(T.cp_names).index(CHIN_CP)], np.asarray(placed.up, dtype=np.float64), CHIN_RAMP)
+    """``pyramids_hull_warp``'s ``chin_below``: ``(the chin CP (3,), the person's up (3,), CHIN_RAMP)``; None (the
+    rule off) for a template without that CP."""
+    names = list(T.cp_names)
+    if CHIN_CP not in names:
+        return None
+    return (cp_final[names.index(CHIN_CP)], np.asarray(placed.up, dtype=np.float64), CHIN_RAMP)
 
 
 def _midline(T, placed: _Placed):
     """``pyramids_hull_warp``'s ``chin_lateral``: the template's left-right axis and centre from its jaw CPs, and
-    :data:`CHIN_LATERAL` times half their distance."""
+    :data:`CHIN_LATERAL` times half their distance; None (no window) for a template without them."""
     names = list(T.cp_names)
+    if "jaw_l" not in names or "jaw_r" not in names:
+        return None
     left, right = placed.tcp[names.index("jaw_l")], placed.tcp[names.index("jaw_r")]
     half = 0.5 * float(np.linalg.norm(left - right))
     return ((left - right) / (2 * half), 0.5 * (left + right), CHIN_LATERAL * half)
