@@ -258,10 +258,10 @@ def photo_bytes(path: Path) -> tuple[bytes, str]:
     sent as a PNG of its stored pixels without it (``load_case`` says so once per case), any other as its file."""
     from PIL import Image
 
-    from facelift.io.case import _exif_orientation
+    from facelift.io.images import exif_orientation
 
     with Image.open(path) as im:
-        tagged = _exif_orientation(im) not in (1, None)
+        tagged = exif_orientation(im) not in (1, None)
         if tagged:
             import io
 

@@ -24,6 +24,7 @@ from facelift.geometry.mesh import Mesh, validate
 from facelift.geometry.topology import (drop_membranes, edge_face_counts, edge_groups, fold_faces,
                                        non_manifold_vertices, split_non_manifold, union_labels, unique_edges)
 from facelift.geometry.units import UNITS
+from facelift.io.images import exif_orientation
 from facelift.io.meshes import read_mesh
 from facelift.surgery.template import load_template
 
@@ -481,7 +482,7 @@ def _check_photo(path: Path, width: int, height: int, where: str) -> int | None:
                     raise Image.DecompressionBombError("too many pixels")
                 im.verify()  # structure and checksums, without decoding the pixels (first: Pillow's rule)
             with Image.open(path) as im:  # (the header again: a verified image cannot be read further)
-                orientation = _exif_orientation(im)
+                orientation = exif_orientation(im)
     except (Image.DecompressionBombError, Image.DecompressionBombWarning):
         raise CaseError(f"{where}: the photo claims more than {MAX_IMAGE_PIXELS} pixels (a decompression bomb?)") from None
     except UnidentifiedImageError:
@@ -505,15 +506,6 @@ def _check_photo(path: Path, width: int, height: int, where: str) -> int | None:
 #: how viewers show a photo with each EXIF orientation tag (2-8; 1: as stored)
 _ORIENTATION_SHOWN = {2: "mirrored", 3: "upside down", 4: "mirrored upside down", 5: "mirrored and turned",
                       6: "turned a quarter clockwise", 7: "mirrored and turned", 8: "turned a quarter anticlockwise"}
-
-
-def _exif_orientation(im) -> int | None:
-    """The EXIF orientation tag (274) of an open Pillow image, None when it has none or it cannot be read."""
-    try:
-        v = im.getexif().get(0x0112)
-    except Exception:  # a damaged EXIF block: the photo's own check says what is wrong with it
-        return None
-    return int(v) if isinstance(v, int) and 1 <= v <= 8 else None
 
 
 def _figure_name(name: str) -> str:

@@ -8,7 +8,7 @@ import numpy as np
 
 from facelift.errors import CaseError
 
-__all__ = ["read_mask"]
+__all__ = ["read_mask", "exif_orientation"]
 
 
 def read_mask(path, width: int, height: int) -> np.ndarray:
@@ -27,3 +27,12 @@ def read_mask(path, width: int, height: int) -> np.ndarray:
     if a.shape != (height, width):
         raise CaseError(f"{path}: the mask is {a.shape[1]}x{a.shape[0]} pixels, the camera {width}x{height}")
     return a / 255.0
+
+
+def exif_orientation(im) -> int | None:
+    """The EXIF orientation tag (274) of an open Pillow image, None when it has none or it cannot be read."""
+    try:
+        v = im.getexif().get(0x0112)
+    except Exception:  # a damaged EXIF block: the photo's own check says what is wrong with it
+        return None
+    return int(v) if isinstance(v, int) and 1 <= v <= 8 else None
