@@ -91,6 +91,17 @@ def _border_pixels(img, b):
                            img[b:-b, :b].reshape(-1, c), img[b:-b, -b:].reshape(-1, c)])
 
 
+def _border_yx(H, W, b):
+    """(k, 2) int: the ``(row, column)`` of :func:`_border_pixels`' pixels, in its order (without an index image)."""
+    rows = np.arange(H)
+    cols = np.arange(W)
+    top = np.stack(np.meshgrid(rows[:b], cols, indexing="ij"), axis=-1).reshape(-1, 2)
+    bottom = np.stack(np.meshgrid(rows[-b:], cols, indexing="ij"), axis=-1).reshape(-1, 2)
+    left = np.stack(np.meshgrid(rows[b:-b], cols[:b], indexing="ij"), axis=-1).reshape(-1, 2)
+    right = np.stack(np.meshgrid(rows[b:-b], cols[-b:], indexing="ij"), axis=-1).reshape(-1, 2)
+    return np.concatenate([top, bottom, left, right])
+
+
 def _fill_holes(person):
     """(h, w) bool: ``person`` with the backdrop regions that do not touch the image border filled."""
     n, lab = cv2.connectedComponents((~person).astype(np.uint8), connectivity=4)
@@ -127,9 +138,14 @@ def backdrop_image(coef, box, W, H) -> np.ndarray:
     u = 2.0 * np.arange(x0, x0 + w, dtype=np.float64) / max(W - 1, 1) - 1.0
     v = 2.0 * np.arange(y0, y0 + h, dtype=np.float64) / max(H - 1, 1) - 1.0
     degree = int(round((np.sqrt(8 * len(coef) + 1) - 3) / 2))
-    E = np.zeros((h, w, 3))
+    # separable: sum_k coef_k u^i v^j = V M U^T per channel, M[j, i] the coefficient of u^i v^j (two small
+    # matrix products instead of a pass over the box per term: 60 -> 3 ms on a 600 x 700 box)
+    M = np.zeros((3, degree + 1, degree + 1))
     for k, (i, j) in enumerate(_monomials(degree)):
-        E += (v[:, None] ** j * u[None, :] ** i)[..., None] * coef[k]
+        M[:, j, i] = coef[k]
+    Vp = v[:, None] ** np.arange(degree + 1)[None, :]
+    Up = u[:, None] ** np.arange(degree + 1)[None, :]
+    E = np.einsum("hj,cji,wi->hwc", Vp, M, Up, optimize=True)
     return E.astype(np.float32)
 
 
@@ -281,7 +297,7 @@ def _backdrop(img, border, noise, degree: int = BACKDROP_DEGREE, rounds: int = 6
     """
     H, W = img.shape[:2]
     B = _border_pixels(img, border).astype(np.float64)
-    yx = _border_pixels(np.indices((H, W)).transpose(1, 2, 0), border)
+    yx = _border_yx(H, W, border)
     u = 2.0 * yx[:, 1] / max(W - 1, 1) - 1.0
     v = 2.0 * yx[:, 0] / max(H - 1, 1) - 1.0
     A = np.stack([u ** i * v ** j for i, j in _monomials(degree)], axis=1)
