@@ -137,6 +137,7 @@ def pieces_warning(V: np.ndarray, F: np.ndarray, name: str) -> str | None:
     and whether the nearest touches (within :data:`PIECE_TOUCH_M`) or lies inside the person's surface (facelift
     does not join them: where they meet near the face the result may not be valid), else how far it lies.
     """
+    import igl
     from scipy.spatial import cKDTree
 
     F = np.asarray(F, np.int64)
@@ -153,19 +154,16 @@ def pieces_warning(V: np.ndarray, F: np.ndarray, name: str) -> str | None:
     tree = cKDTree(Vp[:: max(1, -(-len(Vp) // PIECE_SAMPLE))])
     order = [i for i in np.argsort(-n_faces, kind="stable") if i != person]
     big = order[0]
-    Vb = V[np.unique(F[inv == big])]
+    across = float(np.ptp(V[np.unique(F[inv == big])], axis=0).max())
     near, inside = np.inf, False
     for i in order[:50]:  # the largest pieces (a speck cloud's distance is its nearest of those)
         vi = np.unique(F[inv == i])
         near = min(near, float(tree.query(V[vi], k=1)[0].min()))
         if not inside:
-            import igl
-
             w = igl.winding_number(np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(Fp),
                                    np.ascontiguousarray(V[vi[:1]], dtype=np.float64))
             inside = bool(np.abs(w[0]) > 0.5)
-    what = (f"the largest {int(n_faces[big])} triangles, {1e3 * float(np.ptp(Vb, axis=0).max()):.0f} mm across"
-            if k > 1 else f"{int(n_faces[big])} triangles, {1e3 * float(np.ptp(Vb, axis=0).max()):.0f} mm across")
+    what = f"{'the largest ' if k > 1 else ''}{int(n_faces[big])} triangles, {1e3 * across:.0f} mm across"
     s, are = ("s", "are") if k > 1 else ("", "is")
     if inside or near < PIECE_TOUCH_M:
         where = "lies inside the person's surface" if inside else "touches the person's surface"
@@ -671,12 +669,11 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
         raise CaseError(str(e)) from None
     body = body.with_(V=body.V * scale)
     _check_precision(body, f"{label}: body '{doc['body']}'")
+    groups = None
     if check_body:
         pieces = pieces_warning(body.V, body.F, f"{label}: body '{doc['body']}'")
         if pieces:
             warnings.warn(pieces)
-    groups = None
-    if check_body:
         try:
             try:
                 # (the body's edges grouped once: the checks and the boundary count below share them)

@@ -1343,10 +1343,13 @@ GRAZE_TOL_M = 0.002
 GRAZE_WARN_M = 0.010
 #: :func:`graze_length` looks this far (metres) in front of a ray's first hit
 GRAZE_REACH_M = 0.040
-
-
 #: :func:`graze_length`'s sampling step (metres)
 GRAZE_STEP_M = 0.0005
+
+
+def _graze_back(reach: float, step: float) -> np.ndarray:
+    """The distances back from a ray's first hit that :func:`graze_points` samples and :func:`graze_length` reads."""
+    return np.arange(0.0, reach + 0.5 * step, step)
 
 
 def graze_points(O: np.ndarray, D: np.ndarray, entry: np.ndarray, *, reach: float = GRAZE_REACH_M,
@@ -1355,7 +1358,7 @@ def graze_points(O: np.ndarray, D: np.ndarray, entry: np.ndarray, *, reach: floa
     ray's ``entry`` (rows: the rays with a finite ``entry``, in order) up to ``reach``."""
     entry = np.asarray(entry, float)
     hit = np.flatnonzero(np.isfinite(entry))
-    back = np.arange(0.0, reach + 0.5 * step, step)
+    back = _graze_back(reach, step)
     return O[hit, None, :] + (entry[hit, None, None] - back[None, :, None]) * D[hit, None, :]
 
 
@@ -1375,7 +1378,7 @@ def graze_length(O: np.ndarray, D: np.ndarray, entry: np.ndarray, hull, *, tol: 
     hit = np.flatnonzero(np.isfinite(entry))
     if len(hit) == 0:
         return out
-    back = np.arange(0.0, reach + 0.5 * step, step)
+    back = _graze_back(reach, step)
     if distances is None:
         (distances, _, _), = _hull_query(hull, graze_points(O, D, entry, reach=reach, step=step).reshape(-1, 3))
     away = np.reshape(distances, (len(hit), len(back))) > tol
@@ -1406,8 +1409,8 @@ def graze_warnings(names: Sequence[str], views: Sequence[str], length: np.ndarra
             mm = f"{int(np.ceil(1e3 * g - 1e-6))} mm" + (" or more" if g >= GRAZE_REACH_M - 1e-9 else "")
             out.append(f"CP '{n}': its ray in view '{v}' grazes the visual hull (within {1e3 * tol:.0f} mm of its "
                        f"surface for {mm} before entering it), so the hull says little about its depth; "
-                       f"placed where the ray enters the hull, it may be that far off along the ray or more: click '{n}' in a "
-                       f"second photograph that sees it")
+                       f"placed where the ray enters the hull, it may be that far off along the ray or more: click "
+                       f"'{n}' in a second photograph that sees it")
     return out
 
 
