@@ -174,3 +174,19 @@ def band_sphere_case():
     A = hV[::7]
     kw = dict(offset=0.001, cp_falloff=0.0, looseness=(A, np.full(len(A), 0.002)), looseness_band=10.0)
     return u, F, B, bases, hV, hF, kw
+
+
+def demo_one_view():
+    """The demo with 8 CPs left clicked in one photograph only; returns ``(case, the CPs)`` (the re-read's tests)."""
+    import dataclasses
+
+    from facelift.io.case import load_case
+
+    case = load_case(DEMO)
+    drop = ["jaw_angle_l", "jaw_l", "cheekbone_l", "brow_outer_r", "nose_wing_r", "jaw_r", "jaw_angle_r", "cheekbone_r"]
+    views = sorted(case.points_2d)
+    pts = {v: dict(p) for v, p in case.points_2d.items()}
+    for n in drop:  # each kept in the first photograph that clicked it
+        for v in [v for v in views if n in pts[v]][1:]:
+            del pts[v][n]
+    return dataclasses.replace(case, points_2d=pts), drop

@@ -163,20 +163,14 @@ def test_one_view_cps_get_their_depth_from_a_first_pass_of_the_photo_stages():
     of the silhouette fit and stereo with them free moves them along their rays to 2.8 mm (7 of 8 nearer).
     They stay on their click's rays and behind the hull's entry; the CPs clicked twice do not move.
     """
-    import dataclasses
-
     from facelift.surgery import pipeline as P
     from facelift.surgery.triangulate import click_rays, hull_intervals, ray_mesh_hits
 
-    case = load_case(DEMO)
+    from conftest import demo_one_view
+
+    case, drop = demo_one_view()
     T = case.template
-    drop = ["jaw_angle_l", "jaw_l", "cheekbone_l", "brow_outer_r", "nose_wing_r", "jaw_r", "jaw_angle_r", "cheekbone_r"]
     views = sorted(case.points_2d)
-    pts = {v: dict(p) for v, p in case.points_2d.items()}
-    for n in drop:  # each kept in the first photograph that clicked it
-        for v in [v for v in views if n in pts[v]][1:]:
-            del pts[v][n]
-    case = dataclasses.replace(case, points_2d=pts)
     truth = json.loads((DEMO.parent / "ground_truth" / "cps.json").read_text())["points"]
     X_true = np.array([truth[n] for n in T.cp_names]) * case.scale
     tri, cp, cp2, rep = P.reread_cps(case)

@@ -109,19 +109,9 @@ def test_ray_mesh_hits_memo_answers_the_same_rays_again_and_computes_only_new_on
 
 
 def _demo_one_view():
-    """The demo with 8 CPs left clicked in one photograph only (as tests/test_pipeline.py's re-read test)."""
-    import dataclasses
+    from conftest import demo_one_view
 
-    from facelift.io.case import load_case
-
-    case = load_case(DEMO)
-    drop = ["jaw_angle_l", "jaw_l", "cheekbone_l", "brow_outer_r", "nose_wing_r", "jaw_r", "jaw_angle_r", "cheekbone_r"]
-    views = sorted(case.points_2d)
-    pts = {v: dict(p) for v, p in case.points_2d.items()}
-    for n in drop:  # each kept in the first photograph that clicked it
-        for v in [v for v in views if n in pts[v]][1:]:
-            del pts[v][n]
-    return dataclasses.replace(case, points_2d=pts), drop
+    return demo_one_view()
 
 
 @pytest.fixture(scope="module")
