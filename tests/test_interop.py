@@ -61,10 +61,10 @@ def colmap_model(tmp, cams, model="OPENCV", *, binary=False):
     for i, c in enumerate(cams, 1):
         pc = pycolmap.Camera.create_from_model_name(i, model, float(c.K[0, 0]), c.width, c.height)
         fx, fy, cx, cy = c.K[0, 0], c.K[1, 1], c.K[0, 2] + 0.5, c.K[1, 2] + 0.5
-        k1, k2, p1, p2, k3 = c.dist
+        k1, k2, p1, p2, k3, k4, k5, k6 = np.r_[c.dist, np.zeros(3)][:8]
         params = {"SIMPLE_PINHOLE": [fx, cx, cy], "PINHOLE": [fx, fy, cx, cy], "SIMPLE_RADIAL": [fx, cx, cy, k1],
                   "RADIAL": [fx, cx, cy, k1, k2], "OPENCV": [fx, fy, cx, cy, k1, k2, p1, p2],
-                  "FULL_OPENCV": [fx, fy, cx, cy, k1, k2, p1, p2, k3, 0, 0, 0],
+                  "FULL_OPENCV": [fx, fy, cx, cy, k1, k2, p1, p2, k3, k4, k5, k6],
                   "OPENCV_FISHEYE": [fx, fy, cx, cy, k1, k2, 0, 0]}[model]
         pc.params = params
         rec.add_camera_with_trivial_rig(pc)
@@ -89,6 +89,22 @@ def test_colmap_reprojects_as_pycolmap(tmp_path, model, binary):
         ref = np.array(rec.camera(img.camera_id).img_from_cam(Xc)) - 0.5  # COLMAP pixel centres at +0.5
         err = np.abs(c.project(X) - ref).max()
         assert err < TOL_PX, (model, c.name, err)
+
+
+RATIONAL = [0.9, -0.35, 0.001, -0.001, 0.02, 1.15, -0.2, 0.05]
+
+
+@pytest.mark.parametrize("binary", [False, True], ids=["text", "binary"])
+def test_colmap_full_opencv_rational_terms_reproject_as_pycolmap(tmp_path, binary):
+    """FULL_OPENCV's k4..k6 (OpenCV's rational model) are taken, not refused: COLMAP's own projection agrees."""
+    rec, folder = colmap_model(tmp_path, rig(dist=RATIONAL), "FULL_OPENCV", binary=binary)
+    got = read_colmap(folder)
+    X = points()
+    for c in got:
+        assert c.dist.shape == (8,) and np.array_equal(c.dist, RATIONAL)
+        img = rec.find_image_with_name(f"{c.name}.jpg")
+        ref = np.array(rec.camera(img.camera_id).img_from_cam(np.array([img.cam_from_world() * x for x in X]))) - 0.5
+        assert np.abs(c.project(X) - ref).max() < TOL_PX
 
 
 def test_colmap_quaternion_matches_pycolmap():
@@ -162,15 +178,41 @@ def test_opencv_reprojects_as_cv2(tmp_path, suffix, layout):
         assert np.abs(c.project(X) - uv).max() < TOL_PX
 
 
-def test_opencv_rational_model_refused(tmp_path):
-    c = rig()[0]
-    fs = cv2.FileStorage(str(tmp_path / "c.yml"), cv2.FILE_STORAGE_WRITE)
-    fs.write("image_width", 100), fs.write("image_height", 100), fs.write("camera_matrix", np.array(c.K))
-    fs.write("distortion_coefficients", np.array([0.1, 0, 0, 0, 0, 0.2, 0, 0]))
-    fs.write("rvec", np.zeros(3)), fs.write("tvec", np.ones(3))
+def _opencv_file(path, c, dist):
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    fs.write("image_width", c.width), fs.write("image_height", c.height), fs.write("camera_matrix", np.array(c.K))
+    fs.write("distortion_coefficients", np.array(dist, float))
+    fs.write("rvec", cv2.Rodrigues(np.array(c.R))[0]), fs.write("tvec", np.array(c.t))
     fs.release()
-    with pytest.raises(CameraFileError, match=r"c\.yml: distortion_coefficients: rational"):
+
+
+@pytest.mark.parametrize("n", [8, 12, 14])
+def test_opencv_rational_and_thin_prism_models_project_as_cv2(tmp_path, n):
+    """CALIB_RATIONAL_MODEL (8), CALIB_THIN_PRISM_MODEL (12) and a zero tilt (14) are read and project as
+    ``cv2.projectPoints`` does with the same vector."""
+    c = rig(dist=None)[1]
+    dist = np.zeros(n)
+    dist[:8] = RATIONAL
+    if n >= 12:
+        dist[8:12] = [0.002, -0.001, 0.0015, 0.0004]
+    _opencv_file(tmp_path / "c.yml", c, dist)
+    got = read_opencv(tmp_path / "c.yml")[0]
+    assert got.dist.shape == ((8,) if n == 8 else (12,))
+    X = points()
+    X = X[c.depth(X) > 0]
+    uv = cv2.projectPoints(X, cv2.Rodrigues(np.array(c.R))[0], np.array(c.t), np.array(c.K), dist)[0].reshape(-1, 2)
+    assert np.abs(got.project(X) - uv).max() < TOL_PX
+    assert np.abs(got.normalized(uv) - (c.to_camera(X)[:, :2] / c.depth(X)[:, None])).max() < 1e-9
+
+
+def test_opencv_tilt_refused_and_zero_extras_kept_short(tmp_path):
+    c = rig(dist=None)[0]
+    _opencv_file(tmp_path / "c.yml", c, [0.1, 0, 0, 0, 0, 0.2, 0, 0, 0, 0, 0, 0, 0.01, 0])
+    with pytest.raises(CameraFileError, match=r"c\.yml: distortion_coefficients: the tilted-sensor terms"):
         read_opencv(tmp_path / "c.yml")
+    _opencv_file(tmp_path / "c.yml", c, [0.1, 0.02, 0, 0, 0.003, 0, 0, 0])  # rational terms all zero
+    got = read_opencv(tmp_path / "c.yml")[0]
+    assert got.dist.shape == (5,) and np.array_equal(got.dist, [0.1, 0.02, 0, 0, 0.003])
 
 
 def test_opencv_missing_extrinsics_named(tmp_path):

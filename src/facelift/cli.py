@@ -828,9 +828,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --lids hooded: the fold's largest drop, millimetres (default %(default)s; 0..15)")
     s.add_argument("--no-texture-photos", action="store_true",
                    help="skip the ring and held-out photographs (texture.json) that only texturing uses")
-    s.add_argument("--distortion", metavar="K1,K2,P1,P2[,K3]|PRESET",
+    s.add_argument("--distortion", metavar="K1,K2,P1,P2[,K3[,K4,K5,K6[,S1..S4]]]|PRESET",
                    help="photograph the face through a lens with this OpenCV distortion (also written in case.json; "
-                        "clicks and ground-truth projections are distorted pixels), or a preset: mild, strong")
+                        "clicks and ground-truth projections are distorted pixels): 4, 5, 8 or 12 coefficients in "
+                        "OpenCV's order (k4..k6 the rational model's, s1..s4 thin prism), or a preset: mild, strong, "
+                        "rational")
     s.add_argument("--turn", metavar="YAW,PITCH", default=None,
                    help="turn the head against the body by YAW degrees (about the vertical) and PITCH (+: chin "
                         "down) before the capture, blended over the neck (default: facing the body's way)")

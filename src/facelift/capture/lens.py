@@ -2,7 +2,8 @@
 
 A real photograph is the ideal pinhole image warped by the lens: the pixel
 ``q`` of a camera with distortion ``[k1, k2, p1, p2, k3]`` (OpenCV's
-Brown-Conrady model, :func:`facelift.geometry.cameras.distort_normalized`)
+Brown-Conrady model, :func:`facelift.geometry.cameras.distort_normalized`;
+or its rational / thin-prism vector of 8 or 12 coefficients)
 shows the scene point on the ray ``K^-1 q`` *undistorted*, i.e. the ideal
 pixel ``K undistort(K^-1 q)``.  So a distorted photograph is made by
 
@@ -41,18 +42,23 @@ DISTORTION_PRESETS = {
     "none": (0.0, 0.0, 0.0, 0.0, 0.0),
     "mild": (-0.05, 0.01, 0.0, 0.0, 0.0),
     "strong": (-0.35, 0.15, 0.002, -0.0015, 0.0),
+    # a lens as OpenCV's CALIB_RATIONAL_MODEL fits one: large numerator and denominator terms that mostly cancel
+    # (f = 1400 px on a 1024 px photograph: 1.1 px at 200 px from the centre, 56 px in the corners; strong: 1.7, 84)
+    "rational": (0.9, -0.35, 0.001, -0.001, 0.02, 1.15, -0.2, 0.05),
 }
 #: the largest canvas side, as a multiple of the photograph's (a lens that sees further out is refused)
 MAX_CANVAS = 3.0
 
 
 def parse_distortion(spec) -> np.ndarray:
-    """``(5,)`` coefficients from ``"k1,k2,p1,p2[,k3]"``, a preset name (:data:`DISTORTION_PRESETS`) or numbers.
+    """Coefficients from ``"k1,k2,p1,p2[,k3[,k4,k5,k6[,s1,s2,s3,s4]]]"``, a preset name
+    (:data:`DISTORTION_PRESETS`) or numbers: ``(5,)``, or OpenCV's ``(8,)`` / ``(12,)`` rational and thin-prism
+    vector as given (:func:`facelift.geometry.cameras.lens_coefficients` keeps it).
 
     Raises
     ------
     InputError
-        Not 4 or 5 finite numbers, or an unknown preset.
+        Not 4, 5, 8 or 12 finite numbers, or an unknown preset.
     """
     if isinstance(spec, str):
         s = spec.strip()
@@ -61,13 +67,14 @@ def parse_distortion(spec) -> np.ndarray:
         try:
             vals = [float(x) for x in s.split(",")]
         except ValueError:
-            raise InputError(f"synth: --distortion '{spec}': k1,k2,p1,p2[,k3] or one of "
+            raise InputError(f"synth: --distortion '{spec}': k1,k2,p1,p2[,k3[,k4,k5,k6[,s1,s2,s3,s4]]] or one of "
                              f"{', '.join(DISTORTION_PRESETS)} expected") from None
     else:
         vals = [float(x) for x in np.asarray(spec, float).ravel()]
-    if len(vals) not in (4, 5) or not all(math.isfinite(v) for v in vals):
-        raise InputError(f"synth: --distortion {spec!r}: 4 or 5 finite coefficients k1,k2,p1,p2[,k3] expected")
-    return np.array(vals + [0.0] * (5 - len(vals)), float)
+    if len(vals) not in (4, 5, 8, 12) or not all(math.isfinite(v) for v in vals):
+        raise InputError(f"synth: --distortion {spec!r}: 4, 5, 8 or 12 finite coefficients "
+                         "k1,k2,p1,p2[,k3[,k4,k5,k6[,s1,s2,s3,s4]]] expected (OpenCV's order)")
+    return np.array(vals + [0.0] * (5 - len(vals)), float) if len(vals) < 5 else np.array(vals, float)
 
 
 def _border(cam: Camera, step: int = 4) -> np.ndarray:

@@ -2,7 +2,10 @@
 
 ``x_cam = R @ x_world + t``; camera axes x right, y down, z forward; pixel
 ``(0, 0)`` is the centre of the top-left pixel; distortion ``[k1, k2, p1, p2, k3]``
-(Brown-Conrady, as ``cv2.projectPoints``).
+(Brown-Conrady, as ``cv2.projectPoints``), or OpenCV's longer vectors: 8 coefficients
+add the rational model's denominator ``k4, k5, k6`` (``CALIB_RATIONAL_MODEL``), 12 add the
+thin-prism terms ``s1..s4`` (``CALIB_THIN_PRISM_MODEL``); OpenCV's 14-coefficient tilted
+sensor (``tau_x, tau_y``) is taken only with its tilt zero (:func:`lens_coefficients`).
 
 Lens distortion lives here only (capture, texture, detection and
 triangulation call it): :func:`distort_normalized` and its inverse
@@ -25,8 +28,34 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["Camera", "look_at", "distort_normalized", "undistort_normalized", "distort_pixels", "pinhole_canvas",
+__all__ = ["Camera", "look_at", "lens_coefficients", "LENS_SIZES", "distort_normalized", "undistort_normalized", "distort_pixels", "pinhole_canvas",
            "canvas_maps", "remap_to_distorted", "transform_camera", "similarity", "similarity_parts"]
+
+
+#: how many coefficients OpenCV's distortion vector may have (``cv2.projectPoints``: 4, 5, 8, 12 or 14)
+LENS_SIZES = (4, 5, 8, 12, 14)
+
+
+def lens_coefficients(dist) -> np.ndarray:
+    """The distortion a :class:`Camera` keeps: ``(5,)`` ``[k1, k2, p1, p2, k3]`` when every term past ``k3`` is
+    zero (the Brown-Conrady model, the same numbers bit for bit), else OpenCV's ``(8,)`` ``[k1, k2, p1, p2, k3, k4,
+    k5, k6]`` (the rational model) or, with thin-prism terms, ``(12,)`` ``[.., s1, s2, s3, s4]``.
+
+    Raises ValueError (the loaders name the field) for a length not in :data:`LENS_SIZES` (and not 0) or a
+    non-zero tilt ``tau_x, tau_y`` (coefficients 13-14: a tilted sensor, Scheimpflug optics).
+    """
+    d = np.zeros(5) if dist is None else np.asarray(dist, float).ravel()
+    if d.size and d.size not in LENS_SIZES:
+        raise ValueError(f"OpenCV's distortion has 4, 5, 8, 12 or 14 coefficients, not {d.size}")
+    if d.size == 14 and np.any(d[12:] != 0):
+        raise ValueError("the tilted-sensor terms tau_x, tau_y (coefficients 13-14) are not supported: they must be 0")
+    if d.size <= 5 or not np.any(d[5:] != 0):
+        out = np.zeros(5)
+        out[: min(5, d.size)] = d[:5]
+        return out
+    out = np.zeros(12)
+    out[: min(12, d.size)] = d[:12]
+    return out if np.any(out[8:] != 0) else out[:8]
 
 
 def _ro(a, shape, dtype=np.float64):
@@ -46,7 +75,8 @@ class Camera:
     R : (3, 3) float, world -> camera rotation
     t : (3,) float, world -> camera translation (case units converted to metres)
     width, height : int, image size in pixels
-    dist : (5,) float, ``[k1, k2, p1, p2, k3]``
+    dist : (5,) float ``[k1, k2, p1, p2, k3]``, or (8,) ``[.., k4, k5, k6]`` / (12,) ``[.., s1, s2, s3, s4]`` when
+        the rational or thin-prism terms are not zero (:func:`lens_coefficients`)
     image : str or None, path of the photograph
     """
 
@@ -63,10 +93,8 @@ class Camera:
         object.__setattr__(self, "K", _ro(self.K, (3, 3)))
         object.__setattr__(self, "R", _ro(self.R, (3, 3)))
         object.__setattr__(self, "t", _ro(self.t, (3,)))
-        d = np.zeros(5) if self.dist is None else np.asarray(self.dist, float).ravel()
-        if d.size < 5:
-            d = np.concatenate([d, np.zeros(5 - d.size)])
-        object.__setattr__(self, "dist", _ro(d[:5], (5,)))
+        d = lens_coefficients(self.dist)
+        object.__setattr__(self, "dist", _ro(d, d.shape))
 
     # -- geometry ---------------------------------------------------------
     @property
@@ -175,8 +203,12 @@ def look_at(name: str, eye, target, up, *, f: float, width: int, height: int,
 # ---------------------------------------------------------------- distortion
 
 def _distort_jacobian(xn: np.ndarray, dist) -> tuple[np.ndarray, np.ndarray]:
-    """Distorted ``(n, 2)`` points and the ``(n, 2, 2)`` Jacobian of the Brown-Conrady map at ``xn``."""
-    k1, k2, p1, p2, k3 = np.asarray(dist, float)[:5]
+    """Distorted ``(n, 2)`` points and the ``(n, 2, 2)`` Jacobian of the Brown-Conrady map at ``xn``
+    (OpenCV's rational and thin-prism model when ``dist`` has more than five coefficients)."""
+    dist = np.asarray(dist, float).ravel()
+    if dist.size > 5:
+        return _distort_jacobian_full(xn, lens_coefficients(dist))
+    k1, k2, p1, p2, k3 = dist[:5]
     x, y = xn[:, 0], xn[:, 1]
     r2 = x * x + y * y
     radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 ** 3
@@ -191,12 +223,37 @@ def _distort_jacobian(xn: np.ndarray, dist) -> tuple[np.ndarray, np.ndarray]:
     return np.stack([xd, yd], axis=1), J
 
 
+def _distort_jacobian_full(xn: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_distort_jacobian` of OpenCV's 12-coefficient model ``[k1, k2, p1, p2, k3, k4, k5, k6, s1..s4]``."""
+    k1, k2, p1, p2, k3, k4, k5, k6 = d[:8]
+    s1, s2, s3, s4 = (d[8:12] if d.size >= 12 else np.zeros(4))
+    x, y = xn[:, 0], xn[:, 1]
+    r2 = x * x + y * y
+    a = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    b = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
+    da = k1 + r2 * (2 * k2 + 3 * k3 * r2)
+    db = k4 + r2 * (2 * k5 + 3 * k6 * r2)
+    radial = a / b
+    dradial = (da * b - a * db) / (b * b)  # d radial / d r2
+    px, py = s1 + 2 * s2 * r2, s3 + 2 * s4 * r2  # d (thin prism) / d r2
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) + r2 * (s1 + s2 * r2)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y + r2 * (s3 + s4 * r2)
+    J = np.empty((len(xn), 2, 2))
+    J[:, 0, 0] = radial + 2 * x * x * dradial + 2 * p1 * y + 6 * p2 * x + 2 * x * px
+    J[:, 0, 1] = 2 * x * y * dradial + 2 * p1 * x + 2 * p2 * y + 2 * y * px
+    J[:, 1, 0] = 2 * x * y * dradial + 2 * p1 * x + 2 * p2 * y + 2 * x * py
+    J[:, 1, 1] = radial + 2 * y * y * dradial + 6 * p1 * y + 2 * p2 * x + 2 * y * py
+    return np.stack([xd, yd], axis=1), J
+
+
 def distort_normalized(xn: np.ndarray, dist) -> np.ndarray:
     """Brown-Conrady distortion of ``(n, 2)`` normalised coordinates, as ``cv2.projectPoints``.
 
     ``x_d = x (1 + k1 r^2 + k2 r^4 + k3 r^6) + 2 p1 x y + p2 (r^2 + 2 x^2)``,
     ``y_d = y (1 + k1 r^2 + k2 r^4 + k3 r^6) + p1 (r^2 + 2 y^2) + 2 p2 x y``
-    (Brown 1966; OpenCV's ``calib3d`` documentation), ``dist = [k1, k2, p1, p2, k3]``.
+    (Brown 1966; OpenCV's ``calib3d`` documentation), ``dist = [k1, k2, p1, p2, k3]``.  With 8 or 12
+    coefficients, OpenCV's rational model divides the radial factor by ``1 + k4 r^2 + k5 r^4 + k6 r^6`` and its
+    thin-prism terms add ``s1 r^2 + s2 r^4`` to ``x_d`` and ``s3 r^2 + s4 r^4`` to ``y_d``.
     """
     xn = np.asarray(xn, float).reshape(-1, 2)
     return _distort_jacobian(xn, dist)[0]

@@ -10,12 +10,13 @@ Conventions (COLMAP documentation, "Output format" and "Camera models"):
   ``(0, 0)``, so the principal point becomes ``(cx - 0.5, cy - 0.5)``.
 * Units: whatever the reconstruction's (arbitrary unless it was scaled);
   ``--scale`` / ``--transform`` bring it to the body's.
-* Distortion models mapped to OpenCV's ``[k1, k2, p1, p2, k3]``: SIMPLE_PINHOLE,
-  PINHOLE (none), SIMPLE_RADIAL (``k -> k1``), RADIAL (``k1, k2``), OPENCV
-  (``k1, k2, p1, p2``, the same formula), FULL_OPENCV when its rational terms
-  ``k4, k5, k6`` are zero.  Refused with a one-line error: the fisheye,
-  FOV, thin-prism, division, EUCM and equirectangular models (undistort the
-  images with ``colmap image_undistorter`` first).
+* Distortion models mapped to OpenCV's ``[k1, k2, p1, p2, k3[, k4, k5, k6]]``:
+  SIMPLE_PINHOLE, PINHOLE (none), SIMPLE_RADIAL (``k -> k1``), RADIAL (``k1,
+  k2``), OPENCV (``k1, k2, p1, p2``, the same formula), FULL_OPENCV (``k1, k2,
+  p1, p2, k3, k4, k5, k6``: OpenCV's rational model, the same formula).
+  Refused with a one-line error: the fisheye, FOV, thin-prism fisheye,
+  division, EUCM and equirectangular models (undistort the images with
+  ``colmap image_undistorter`` first).
 * Names: the image name's file stem (``left/cam01.jpg`` -> ``cam01``).
 
 Binary layout (``src/colmap/scene/reconstruction_io_binary.cc``): little endian;
@@ -33,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from facelift.errors import CameraFileError
-from facelift.geometry.cameras import Camera
+from facelift.geometry.cameras import Camera, lens_coefficients
 
 __all__ = ["read_colmap", "quaternion_to_rotation", "MODELS"]
 
@@ -72,10 +73,7 @@ def intrinsics(model: str, params, where: str) -> tuple[np.ndarray, np.ndarray]:
         fx, fy, cx, cy = p[:4]
         d = np.zeros(8)
         d[: len(p) - 4] = p[4:]
-        if model == "FULL_OPENCV" and np.any(d[5:8] != 0):
-            raise CameraFileError(f"{where}: FULL_OPENCV with rational terms k4..k6 = {d[5:8].tolist()}: facelift's "
-                                  "distortion is [k1, k2, p1, p2, k3] (undistort the images with COLMAP first)")
-        dist = d[:5].tolist()
+        dist = lens_coefficients(d)  # FULL_OPENCV's k4..k6: OpenCV's rational model
     else:
         raise CameraFileError(f"{where}: camera model {model} is not supported (facelift takes SIMPLE_PINHOLE, "
                               "PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV; undistort the images first)")

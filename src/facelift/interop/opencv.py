@@ -7,8 +7,9 @@ One camera per file (its name: the file stem), or one per top-level map
 
 ==================  =========================================================
 ``camera_matrix``   3x3 ``K`` (aliases ``K``, ``cameraMatrix``, ``M``)
-``distortion_coefficients``  ``[k1, k2, p1, p2[, k3[, k4, k5, k6 ...]]]`` (aliases
-                    ``dist_coeffs``, ``distCoeffs``, ``D``); terms past ``k3`` must be zero
+``distortion_coefficients``  ``[k1, k2, p1, p2[, k3[, k4, k5, k6[, s1..s4[, tau_x, tau_y]]]]]`` (aliases
+                    ``dist_coeffs``, ``distCoeffs``, ``D``): the rational and thin-prism
+                    models are used as OpenCV uses them; the tilt must be zero
 ``rvec``, ``tvec``  Rodrigues vector and translation, world -> camera (as
                     ``cv2.solvePnP`` / ``cv2.calibrateCamera`` give them), or
 ``R``, ``T``        3x3 rotation and translation, world -> camera (alias ``t``)
@@ -31,7 +32,7 @@ import cv2
 import numpy as np
 
 from facelift.errors import CameraFileError
-from facelift.geometry.cameras import Camera
+from facelift.geometry.cameras import Camera, lens_coefficients
 
 __all__ = ["read_opencv", "SUFFIXES"]
 
@@ -86,12 +87,10 @@ def _camera_from_node(node, name: str, where: str) -> Camera:
     k, n = _get(node, "dist")
     if n is not None:
         d = _number_array(n, where, k).ravel()
-        if d.size not in (4, 5, 8, 12, 14):
-            raise CameraFileError(f"{where}: {k}: OpenCV takes 4, 5, 8, 12 or 14 coefficients, not {d.size}")
-        if d.size > 5 and np.any(d[5:] != 0):
-            raise CameraFileError(f"{where}: {k}: rational / thin-prism / tilt terms (coefficients 6..{d.size}) "
-                                  "are not supported: facelift's distortion is [k1, k2, p1, p2, k3]")
-        dist[: min(5, d.size)] = d[:5]
+        try:
+            dist = lens_coefficients(d)
+        except ValueError as e:
+            raise CameraFileError(f"{where}: {k}: {e}") from None
     kr, rv = _get(node, "rvec")
     kR, Rn = _get(node, "R")
     if rv is not None:

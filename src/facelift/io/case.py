@@ -18,7 +18,7 @@ from pathlib import Path
 import jsonschema
 import numpy as np
 
-from facelift.geometry.cameras import Camera
+from facelift.geometry.cameras import Camera, lens_coefficients
 from facelift.errors import CaseError, FaceliftError, MeshError
 from facelift.geometry.mesh import Mesh, validate
 from facelift.geometry.topology import (drop_membranes, edge_face_counts, edge_groups, fold_faces,
@@ -41,7 +41,7 @@ MAX_INT_DIGITS = 15           # integers beyond this are not pixel sizes
 MAX_IMAGE_SIDE = 65_536       # pixels
 MAX_IMAGE_PIXELS = 89_478_485  # PIL's decompression-bomb limit (Image.MAX_IMAGE_PIXELS), for photos and cameras
 FOCAL_RANGE = (0.01, 1000.0)  # focal length / image size (fisheye ... long telephoto)
-MAX_DIST_COEFF = 1e4          # |k1|, |k2|, |p1|, |p2|, |k3|
+MAX_DIST_COEFF = 1e4          # |k1|, |k2|, |p1|, |p2|, |k3| and OpenCV's longer vector's terms
 MAX_COORD_M = 1e4             # |t|, |points_3d| in metres (10 km)
 
 
@@ -448,6 +448,18 @@ def _check_camera(name, cam: dict, label: str, scale: float) -> Camera:
         d = np.asarray(dist, float)
         if not np.all(np.isfinite(d)) or np.abs(d).max() > MAX_DIST_COEFF:
             raise CaseError(f"{where}.dist: coefficients must be finite and at most {MAX_DIST_COEFF:g} in size")
+        try:
+            full = lens_coefficients(d)
+        except ValueError as e:
+            raise CaseError(f"{where}.dist: {e}") from None
+        if full.size > 5:  # the rational model's denominator must not reach 0 inside the photograph
+            cx = (np.array([-0.5, w - 0.5]) - K[0, 2]) / K[0, 0]
+            cy = (np.array([-0.5, h - 0.5]) - K[1, 2]) / K[1, 1]
+            r2 = np.linspace(0.0, 1.05 * float(np.max(cx ** 2) + np.max(cy ** 2)), 512)
+            k4, k5, k6 = full[5:8]
+            if np.min(1 + r2 * (k4 + r2 * (k5 + r2 * k6))) <= 0:
+                raise CaseError(f"{where}.dist: the rational model's denominator 1 + k4 r^2 + k5 r^4 + k6 r^6 reaches "
+                                "0 inside the photograph: not a lens; check the coefficients' order")
     image = cam.get("image")
     return Camera(name=name, K=K, R=R, t=t, width=int(cam["width"]), height=int(cam["height"]),
                   dist=None if dist is None else np.asarray(dist, float), image=image)
