@@ -312,6 +312,8 @@ def _print_detections(det, case) -> None:
         conf = list(det.confidence.get(n, {}).values())
         print(f"{n:<22}{'yes' if d.found else 'NO':>6}{d.yaw_deg:>7.1f}{len(det.points_2d.get(n, {})):>5}"
               f"{(sum(conf) / len(conf)) if conf else float('nan'):>11.2f}")
+    if getattr(det, "head_crop", None):
+        print("face found only in the crop of the body's head (a full-body view): " + ", ".join(det.head_crop))
     for o in det.outliers:
         print(f"dropped {o['cp']} in {o['camera']}: reprojection error {o['error_px']:.1f} px (multi-view check)")
     for o in det.low_confidence:

@@ -142,6 +142,9 @@ class PhotoDetection:
     expected_px: np.ndarray = field(default_factory=lambda: np.zeros(0))
     #: how many of the two model runs (the photo, its mirror) found the face (1 when only the crop fallback did)
     runs: int = 0
+    #: ``(x0, y0, x1, y1)`` (ideal pixels) of the head crop the face was found in (:func:`head_box`), or ``()``
+    #: when the model found it in the whole photograph
+    crop: tuple = ()
 
 
 def _mirror_perm(names) -> np.ndarray:
@@ -229,6 +232,8 @@ class Detections:
         outlines along their frontal ray (:func:`profile_from_outline`; in the case's ``points_3d``)
     forehead : [{camera, cp, moved_px}] ``run --auto``'s forehead CPs moved to the heights the frontal photograph's
         outline gives them (:func:`forehead_from_outline`)
+    head_crop : camera -> [x0, y0, x1, y1] photographs whose face the model found only in the crop of the body's
+        head (:func:`head_box`: full-body views), in ideal pixels
     """
 
     points_2d: dict
@@ -246,6 +251,7 @@ class Detections:
     ears: list = field(default_factory=list)
     profile: list = field(default_factory=list)
     forehead: list = field(default_factory=list)
+    head_crop: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
         return {"points_2d": self.points_2d, "confidence": self.confidence,
@@ -254,7 +260,8 @@ class Detections:
                             "one_run": list(self.one_run), "turned": list(self.turned),
                             "reprojected": self.reprojected, "one_view": self.one_view,
                             "silhouette": self.silhouette, "ears": self.ears,
-                            "profile": self.profile, "forehead": self.forehead}}
+                            "profile": self.profile, "forehead": self.forehead,
+                            "head_crop": self.head_crop}}
 
 
 def consistent_views(cameras, points: dict, confidence: dict, *, max_reprojection_px: float = MAX_REPROJECTION_PX,
@@ -753,6 +760,75 @@ def _detect_through_lens(rgb, cam, lmap, *, max_expected_error) -> PhotoDetectio
     return dataclasses.replace(d, uv=uv, proposed=d.proposed & cam.in_image(uv))
 
 
+#: :func:`head_box`: the body's top this far down (metres) is the head and neck (a standing adult's crown to the
+#: shoulders is 0.25-0.30 m)
+HEAD_CROP_DEPTH_M = 0.32
+#: :func:`head_box`: the square crop's side as a multiple of the head region's projected size
+HEAD_CROP_MARGIN = 1.4
+#: :func:`head_box`: no crop when it would hold more than this share of the photograph (the whole photograph, where
+#: the model found nothing, is the same picture)
+HEAD_CROP_MAX_SHARE = 0.5
+
+
+def head_box(body_V: np.ndarray, up, cam, *, depth: float = HEAD_CROP_DEPTH_M, margin: float = HEAD_CROP_MARGIN,
+             max_share: float = HEAD_CROP_MAX_SHARE) -> tuple | None:
+    """``(x0, y0, x1, y1)``: a square of ``cam``'s ideal (distortion-free) image holding the body's head, or None.
+
+    The head is the body's top ``depth`` metres along ``up`` (a visual hull's crown down to the shoulders),
+    projected through ``cam``'s pinhole; the square is ``margin`` times the projection's larger side round its
+    centre, clipped to the image.  None: no ``up``, the head behind the camera or outside the photograph, a crop
+    under 32 pixels, or one holding more than ``max_share`` of the photograph (nothing to gain over the whole).
+    Used when the landmark model finds no face in a whole photograph: full-body studio cameras see a face of
+    150 px in a 3000 x 4000 photograph, too small a share of the picture for the model's face detector (trial 16).
+    """
+    from facelift.geometry.cameras import Camera
+
+    if up is None:
+        return None
+    V = np.asarray(body_V, float)
+    up = np.asarray(up, float) / np.linalg.norm(up)
+    h = V @ up
+    X = V[h >= h.max() - depth]
+    pin = Camera(cam.name, cam.K, cam.R, cam.t, cam.width, cam.height)
+    X = X[pin.depth(X) > 1e-6]
+    if not len(X):
+        return None
+    uv = pin.project(X)
+    lo, hi = uv.min(axis=0), uv.max(axis=0)
+    c, side = 0.5 * (lo + hi), margin * float((hi - lo).max())
+    x0, y0 = np.floor(c - side / 2).astype(int)
+    x1, y1 = np.ceil(c + side / 2).astype(int)
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, cam.width), min(y1, cam.height)
+    if x1 - x0 < 32 or y1 - y0 < 32 or (x1 - x0) * (y1 - y0) > max_share * cam.width * cam.height:
+        return None
+    return int(x0), int(y0), int(x1), int(y1)
+
+
+def _detect_in_head_box(rgb, cam, lmap, box, *, undistort: bool, max_expected_error) -> PhotoDetection:
+    """:func:`detect_photo` on the head crop ``box`` of ``rgb`` (its ideal image when ``undistort`` and the camera
+    has distortion), the proposals back in the photograph's own pixels."""
+    x0, y0, x1, y1 = box
+    lensed = undistort and cam.has_distortion
+    img = ideal_photo(rgb, cam) if lensed else rgb
+    d = detect_photo(np.ascontiguousarray(img[y0:y1, x0:x1]), lmap, camera=cam.name,
+                     max_expected_error=max_expected_error)
+    if not d.found:
+        return d
+    uv = d.uv + np.array([x0, y0], float)
+    if lensed:
+        uv = to_distorted_pixels(uv, cam)
+    return dataclasses.replace(d, uv=uv, proposed=d.proposed & cam.in_image(uv), crop=tuple(box))
+
+
+def _case_up(case):
+    """The case's up (its ``up`` field, else the cameras', :func:`facelift.surgery.pipeline.cameras_up`), or None."""
+    if getattr(case, "up", None) is not None:
+        return case.up
+    from facelift.surgery.pipeline import cameras_up
+
+    return cameras_up(case.cameras)
+
+
 def best_views(points: dict, confidence: dict, *, relative: float) -> tuple[dict, list]:
     """Keep, per CP, the views whose confidence is at least ``relative`` times the CP's best (two at least).
 
@@ -837,12 +913,20 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
         raise CaseError(f"{case.path.name}: cameras: no camera has an image to detect CPs in")
     names = lmap.names
     dets, pts, conf, low, snapped = {}, {}, {}, [], []
+    up = ...  # the case's up, read once if a photograph needs its head crop
     for n, cam in cams.items():
         rgb = photos[n] if photos and n in photos else _read_photo(cam)
         if undistort:
             d = _detect_through_lens(rgb, cam, lmap, max_expected_error=max_expected_error)
         else:
             d = detect_photo(rgb, lmap, camera=n, max_expected_error=max_expected_error)
+        if not d.found and getattr(case, "body", None) is not None:  # a full-body view: try the head's crop
+            if up is ...:
+                up = _case_up(case)
+            box = head_box(case.body.V, up, cam)
+            if box is not None:
+                d = _detect_in_head_box(rgb, cam, lmap, box, undistort=undistort,
+                                        max_expected_error=max_expected_error)
         dets[n] = d
         pts[n], conf[n] = {}, {}
         if not d.found or d.runs < min_runs:
@@ -897,7 +981,8 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
                       turned=tuple(n for n, d in dets.items() if d.found and d.runs >= min_runs
                                    and abs(d.yaw_deg) > max_yaw_deg),
                       reprojected=reprojected,
-                      silhouette=[r for r in snapped if r["cp"] in kept.get(r["camera"], {})])
+                      silhouette=[r for r in snapped if r["cp"] in kept.get(r["camera"], {})],
+                      head_crop={n: list(d.crop) for n, d in dets.items() if d.found and d.crop})
 
 
 def merge_points(clicks: dict, detected: dict, *, overwrite: bool = False) -> tuple[dict, int, int]:
