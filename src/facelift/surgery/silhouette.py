@@ -407,9 +407,10 @@ def _person(m, alpha, key, share, mu, box, shape, *, whole, min_confidence) -> F
         return Foreground(empty, 0.0, "no person in front of the backdrop", mu)
     person = lab == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
     person = _fill_holes(person)
-    frac = float(person.sum()) / (H * W)
+    frac = float(person.sum()) / (bh * bw)  # of the keyed box (a full-body view's head box is 1 % of the photograph)
     if frac < 0.02 or (whole and frac > 0.9):
-        return Foreground(empty, 0.0, f"the person covers {frac:.0%} of the photograph", mu)
+        return Foreground(empty, 0.0, f"the person covers {frac:.0%} of the {'photograph' if whole else 'box keyed'}",
+                          mu)
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
     inner = cv2.erode(person.astype(np.uint8), k).astype(bool)
     outer = cv2.dilate(person.astype(np.uint8), k).astype(bool)
