@@ -786,6 +786,9 @@ def _summary(stats, D):
 #: grey levels: a flat colour has nothing to match) stays.
 MIN_TEXTURE_RATIO = 0.0
 #: below this fine-texture ratio a photograph's texture is weak: named as the likely cause when the photographs disagree
+#: :func:`fit_stereo`'s warning when the photographs disagree names the face's size as the likely cause when most
+#: of them see the mask smaller than this (pixels across; trial 16's full-body views t16_05: 150-151 px; the demo: 583-593)
+SMALL_FACE_PX = 200
 WEAK_TEXTURE_RATIO = 0.3
 #: :func:`refine_cp_depths`' ratio gate: it has no agreement test of its own, so it keeps the gate of before
 CP_DEPTH_MIN_TEXTURE_RATIO = 0.33
@@ -845,8 +848,10 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
             Vm = np.asarray(V, dtype=np.float64)
             normals = (vertex_normals(Vm, F), face_normals(Vm, F))
         facing = visible(view, Vm, F, normals[0], min_cos=opts["min_cos"], Fn=normals[1])
-        level, ratio = texture_level(rgb, box, cam.project(Vm[facing]))
-        texture[cam.name] = {"level": round(level, 2), "ratio": round(ratio, 3)}
+        uv_facing = cam.project(Vm[facing])
+        level, ratio = texture_level(rgb, box, uv_facing)
+        span = float((uv_facing.max(axis=0) - uv_facing.min(axis=0)).max()) if len(uv_facing) else 0.0
+        texture[cam.name] = {"level": round(level, 2), "ratio": round(ratio, 3), "face_px": round(span)}
         if level < min_texture or ratio < min_texture_ratio:
             skipped[cam.name] = (f"no skin texture to match (fine texture {level:.1f} grey levels, {ratio:.3f} of the "
                                  f"coarse; at least {min_texture:g} and {min_texture_ratio:g} needed)")
@@ -874,6 +879,11 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
         why = (f"little fine skin texture to match ({min(texture[n]['ratio'] for n in weak):.2f}-"
                f"{max(texture[n]['ratio'] for n in weak):.2f} of the coarse: out of focus, smoothed or rendered without "
                f"texture), or " if len(weak) * 2 >= len(used) else "")
+        small = [n for n in used if texture[n]["face_px"] < SMALL_FACE_PX]
+        if len(small) * 2 >= len(used):  # a full-body view: too few pixels on the face to match skin
+            px = [texture[n]["face_px"] for n in small]
+            why = (f"the face is small in the photographs ({min(px)}-{max(px)} px across; the stereo matches skin "
+                   f"texture and wants {SMALL_FACE_PX} px or more: a full-body view?), or " + why)
         warn(f"stereo: the photographs {', '.join(repr(n) for n in used)} agree on only {100 * stats['disagree']:.0f} % "
              f"of the face they see (usually 40-85 %): {why}check that each camera's image is its own photograph and "
              f"its calibration; the mask is left as the silhouette fit made it")
