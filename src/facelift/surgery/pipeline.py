@@ -719,12 +719,33 @@ def _triangulate(case, given=None):
     return given, person_cps(case, given)
 
 
+#: the case's ``up`` is refused this far (degrees) from the up the CPs give the head (a head bows or tilts 20-40
+#: degrees from the body's up; trial 16's wrong axis was 90 and ended in a hole-boundary error)
+MAX_UP_ANGLE_DEG = 60.0
+
+
+def check_case_up(up, head_up, *, max_deg: float = MAX_UP_ANGLE_DEG) -> None:
+    """Refuse (CaseError naming ``up``) a case ``up`` more than ``max_deg`` degrees from ``head_up``, the up of
+    the template fitted to the CPs: the guillotine and the seam would cut the head sideways."""
+    from facelift.errors import CaseError
+
+    ang = float(np.degrees(np.arccos(np.clip(float(np.dot(up, head_up)), -1.0, 1.0))))
+    if ang > max_deg:
+        u = ", ".join(f"{v:.2f}" for v in up)
+        h = ", ".join(f"{v:.2f}" for v in head_up)
+        raise CaseError(f"up [{u}] is {ang:.0f} degrees from the up the CPs give the head ([{h}]): fix 'up', "
+                        "or leave it out (facelift then reads it from the CPs)")
+
+
 def _place(T, cp, case_up) -> _Placed:
     """``place``: the template's similarity to the CPs, world up, and the template mask (paper III-A)."""
     tcp = T.cp_positions()
     s, R, _t = pyramids.similarity_from_points(tcp, cp)
-    up = case_up if case_up is not None else R @ np.asarray(T.up, float)
+    head_up = R @ np.asarray(T.up, float)
+    up = case_up if case_up is not None else head_up
     up = up / np.linalg.norm(up)
+    if case_up is not None:
+        check_case_up(up, head_up / np.linalg.norm(head_up))
     B_src = T.barycenter()
     bases_src = tcp[T.pyramids]
     t_inside, t_keep = cut_mod.template_mask(T.mesh.V, T.mesh.F, B_src, bases_src)
