@@ -34,3 +34,14 @@ def test_a_case_with_the_wrong_up_axis_is_refused_before_the_surgery(tmp_path):
         doc["up"] = [0, 0, 1]
     with pytest.raises(CaseError, match=r"up \[0\.00, 0\.00, 1\.00\] is 9\d degrees"):
         run(load_case(write_mini_case(tmp_path / "case", mutate=wrong)))
+
+
+def test_validate_refuses_it_too(tmp_path, capsys):
+    """``validate`` and ``run`` share the check (before, ``validate`` said ok and ``run`` failed after closing the
+    body's holes along the wrong up)."""
+    from facelift.cli import main
+
+    def wrong(doc):
+        doc["up"] = [0, 0, 1]
+    assert main(["validate", str(write_mini_case(tmp_path / "case", mutate=wrong))]) == 2
+    assert "case.json: up [0.00, 0.00, 1.00] is" in capsys.readouterr().err

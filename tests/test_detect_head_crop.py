@@ -51,7 +51,7 @@ def full_body():
 
 def test_head_box_holds_the_face_clicks(full_body):
     case, small, _ = full_body
-    up = D._case_up(small)
+    up = D.head_ups(small)[0]
     for n, cam in small.cameras.items():
         box = D.head_box(small.body.V, up, cam)
         assert box is not None
@@ -81,3 +81,56 @@ def test_a_full_body_view_is_detected_in_the_head_crop(full_body):
         ref = (np.array([case.points_2d[v][cp] for cp in common]) + 0.5) / ZOOM - 0.5 + AT[v]
         assert np.median(np.linalg.norm(got - ref, axis=1)) < 2.0
     assert det.to_json()["flagged"]["head_crop"] == det.head_crop
+
+
+def _inside(uv, box):
+    x0, y0, x1, y1 = box
+    return bool((uv[:, 0] > x0).all() and (uv[:, 0] < x1).all() and (uv[:, 1] > y0).all() and (uv[:, 1] < y1).all())
+
+
+def _face_uv(case, small, n):
+    return (np.array(list(case.points_2d[n].values())) + 0.5) / ZOOM - 0.5 + AT[n]
+
+
+def test_hands_held_above_the_head_are_passed_over(full_body):
+    """Two forearms from the shoulders to 0.45 m above the crown, 0.15 m either side of the head's axis (review;
+    within the axis filter's reach): the top window holds the hands, a window lower down the face."""
+    case, small, _ = full_body
+    up = D.head_ups(small)[0]
+    V = small.body.V
+    top = V[np.argmax(V @ up)]
+    side = np.cross(up, small.cameras["face_left_30"].R[2])
+    side /= np.linalg.norm(side)
+    s = np.linspace(-0.30, 0.45, 300)[:, None]
+    arms = np.vstack([top + k * 0.15 * side + s * up for k in (-1, 1)])
+    Va = np.vstack([V, arms])
+    n = "face_left_30"
+    cam = small.cameras[n]
+    boxes = [D.head_box(Va, up, cam, drop=k) for k in D.HEAD_CROP_DROPS_M]
+    assert not _inside(_face_uv(case, small, n), boxes[0])  # the top window: the hands
+    assert any(b is not None and _inside(_face_uv(case, small, n), b) for b in boxes[1:])
+
+
+def test_a_rolled_rig_tries_both_ends_of_the_body(full_body):
+    """Portrait photographs calibrated on sideways pixels: the cameras' up is horizontal; the body's long axis is
+    tried both ways (review: the crop sat on the body's side)."""
+    case, small, _ = full_body
+    roll = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    rolled = dataclasses.replace(small, cameras={n: Camera(n, c.K, roll @ c.R, roll @ c.t, W, H)
+                                                 for n, c in small.cameras.items()})
+    ups = D.head_ups(rolled)
+    assert len(ups) == 2 and abs(float(ups[0] @ ups[1]) + 1) < 1e-9
+    assert abs(float(ups[0] @ D.head_ups(small)[0])) > 0.99  # the body's axis, either way
+    assert len(D.head_ups(small)) == 1
+
+
+def test_the_ideal_image_of_a_box_is_that_part_of_the_whole():
+    from facelift.geometry.cameras import look_at
+
+    cam = look_at("c", [0, 0, -1.0], [0, 0, 0], [0, -1, 0], f=300.0, width=200, height=160,
+                  dist=[0.9, -0.35, 0.001, -0.001, 0.02, 1.15, -0.2, 0.05])
+    rgb = np.random.default_rng(0).integers(0, 255, (160, 200, 3), dtype=np.uint8)
+    box = (30, 20, 150, 120)
+    assert np.array_equal(D.ideal_photo(rgb, cam, box), D.ideal_photo(rgb, cam)[20:120, 30:150])
+    plain = look_at("p", [0, 0, -1.0], [0, 0, 0], [0, -1, 0], f=300.0, width=200, height=160)
+    assert np.array_equal(D.ideal_photo(rgb, plain, box), rgb[20:120, 30:150])

@@ -205,6 +205,13 @@ def test_opencv_rational_and_thin_prism_models_project_as_cv2(tmp_path, n):
     assert np.abs(got.normalized(uv) - (c.to_camera(X)[:, :2] / c.depth(X)[:, None])).max() < 1e-9
 
 
+def test_a_lens_that_folds_inside_the_photograph_is_refused_before_a_case_is_written(tmp_path):
+    c = rig(dist=None)[0]
+    _opencv_file(tmp_path / "c.yml", c, [-2.0, 0, 0, 0, 0])  # folds back at half the focal length
+    with pytest.raises(CameraFileError, match=r"c\.yml: camera 'c': its lens model folds back inside the photograph"):
+        read_cameras("opencv", tmp_path / "c.yml")
+
+
 def test_opencv_tilt_refused_and_zero_extras_kept_short(tmp_path):
     c = rig(dist=None)[0]
     _opencv_file(tmp_path / "c.yml", c, [0.1, 0, 0, 0, 0, 0.2, 0, 0, 0, 0, 0, 0, 0.01, 0])

@@ -68,14 +68,37 @@ def _with_dist(dist):
     return mutate
 
 
+def _lensed_clicks(doc):
+    """The mini case's cameras given the rational lens and its clicks made through it (the template's CPs)."""
+    from facelift.surgery.template import load_template
+
+    t = load_template("makehuman")
+    X = t.cp_positions()
+    for name, c in doc["cameras"].items():
+        c["dist"] = RATIONAL
+        cam = Camera(name, c["K"], c["R"], c["t"], c["width"], c["height"], dist=RATIONAL)
+        doc["points_2d"][name] = {cp: cam.project(X[i:i + 1])[0].tolist() for i, cp in enumerate(t.cp_names)}
+
+
 def test_a_case_takes_an_eight_number_dist_and_its_clicks_triangulate(tmp_path):
-    """Clicks made through a rational lens load with it: each camera projects as OpenCV does."""
-    p = write_mini_case(tmp_path / "case", mutate=_with_dist(RATIONAL))
+    """Clicks made through a rational lens load with it and triangulate back to the CPs; ignoring the lens would
+    put them millimetres off."""
+    from facelift.surgery.template import load_template
+    from facelift.surgery.triangulate import triangulate_cps
+
+    p = write_mini_case(tmp_path / "case", mutate=_lensed_clicks)
     doc = json.loads(p.read_text())
     case = load_case(p)
     for name, c in case.cameras.items():
         assert np.array_equal(c.dist, RATIONAL)
         assert doc["cameras"][name]["dist"] == RATIONAL
+    t = load_template("makehuman")
+    truth = dict(zip(t.cp_names, t.cp_positions()))
+    tri = triangulate_cps(case.cameras, case.points_2d, drop_frac=0)
+    assert np.abs(tri.X - np.array([truth[n] for n in tri.names])).max() < 1e-6
+    bare = {n: Camera(n, c.K, c.R, c.t, c.width, c.height) for n, c in case.cameras.items()}
+    wrong = triangulate_cps(bare, case.points_2d, drop_frac=0)
+    assert np.abs(wrong.X - np.array([truth[n] for n in wrong.names])).max() > 1e-4
     p0 = write_mini_case(tmp_path / "zeros", mutate=_with_dist([0.0] * 8))
     assert all(c.dist.shape == (5,) and not c.has_distortion for c in load_case(p0).cameras.values())
 
@@ -85,6 +108,7 @@ def test_a_case_takes_an_eight_number_dist_and_its_clicks_triangulate(tmp_path):
     ([0.1] * 9, r"cameras\.face_left\.dist: OpenCV's distortion has 4, 5, 8, 12 or 14 coefficients, not 9"),
     ([0.0, 0, 0, 0, 0, -10.0, 0, 0], r"cameras\.face_left\.dist: the rational model's denominator"),
     ([0.1] * 15, r"dist"),
+    ([-2.0, 0, 0, 0, 0], r"cameras\.face_left\.dist: the lens model folds back inside the photograph"),
 ])
 def test_a_case_with_a_wrong_long_dist_is_refused_naming_it(tmp_path, dist, msg):
     p = write_mini_case(tmp_path / "case", mutate=_with_dist(dist))
@@ -93,12 +117,36 @@ def test_a_case_with_a_wrong_long_dist_is_refused_naming_it(tmp_path, dist, msg)
 
 
 def test_synth_takes_the_rational_preset_and_long_vectors():
-    assert np.array_equal(lens.parse_distortion("rational"), RATIONAL)
+    assert np.array_equal(lens.parse_distortion("rational"), lens.DISTORTION_PRESETS["rational"])
+    assert lens.parse_distortion("rational").shape == (8,)
     assert lens.parse_distortion(",".join(map(str, PRISM))).shape == (12,)
-    with pytest.raises(InputError, match="4, 5, 8 or 12"):
-        lens.parse_distortion("0.1,0,0,0,0,0.2")
+    assert lens.parse_distortion(",".join(map(str, PRISM + [0, 0]))).shape == (12,)
+    for bad in ("0.1,0,0,0,0,0.2", ",".join(map(str, PRISM + [0.01, 0]))):
+        with pytest.raises(InputError, match="4, 5, 8, 12 or 14"):
+            lens.parse_distortion(bad)
     c = look_at("c", [0.0, -1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 1.0], f=1400.0, width=1024, height=1024,
                 dist=lens.parse_distortion("rational"))
     lens.check_distortion(c)  # one-to-one over the photograph
     canvas = lens.canvas_camera(c)
     assert canvas.width > c.width
+
+
+def test_the_preset_is_one_to_one_far_beyond_the_photograph():
+    """Body parts beside a face camera (50-70 degrees off its axis) must not project back into its photograph:
+    the preset's distorted radius keeps growing out to 79 degrees (review: the first choice folded at 50)."""
+    r = np.linspace(0, 5.0, 5001)
+    for a in np.linspace(0, 2 * np.pi, 12, endpoint=False):
+        rd = np.linalg.norm(distort_normalized(r[:, None] * [np.cos(a), np.sin(a)], lens.parse_distortion("rational")),
+                            axis=1)
+        assert (np.diff(rd) > 0).all()
+
+
+def test_a_texture_file_with_a_wrong_dist_names_it():
+    from pathlib import Path
+
+    from facelift.io.textured import _camera
+
+    d = {"K": np.eye(3).tolist(), "R": np.eye(3).tolist(), "t": [0, 0, 1], "width": 10, "height": 10,
+         "dist": [0.1] * 6}
+    with pytest.raises(CaseError, match=r"texture\.json: cameras\.c\.dist: OpenCV's distortion has 4, 5, 8, 12"):
+        _camera("c", d, 1.0, Path("."), "texture.json")

@@ -26,3 +26,12 @@ def test_the_person_share_is_of_the_box_keyed():
     assert not whole.usable and "of the photograph" in whole.reason
     empty = foreground(img, box=(100, 2000, 400, 400))  # a box holding backdrop only
     assert not empty.usable
+
+
+def test_a_box_over_the_border_is_clipped_not_moved():
+    """(review) ``(1300, -390, 400, 400)`` keyed rows 0-400 instead of 0-10; a box wholly outside raised cv2's error."""
+    img = _photo(c=(1500, 200))
+    fg = foreground(img, box=(1300, -390, 400, 400))  # rows 0..9 of the image only
+    assert not (fg.alpha[10:] > 0).any()
+    out = foreground(img, box=(5000, 100, 400, 400))
+    assert not out.usable and "outside the photograph" in out.reason

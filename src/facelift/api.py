@@ -75,6 +75,13 @@ def check_case(case, *, output=None):
         names = ", ".join(f"'{n}'" for n in sorted(bad))
         raise CaseError(f"{e}; or the cameras disagree: each of {names} has its clicks tens of pixels off where "
                         f"the others put the CPs (a wrong calibration or photograph among them)") from None
+    if case.up is not None:  # before the body's holes are closed along it (``run``) or ``validate`` says ok
+        from facelift.surgery.pipeline import check_case_up, head_up
+
+        try:
+            check_case_up(np.asarray(case.up, float) / np.linalg.norm(case.up), head_up(case.template, cp))
+        except CaseError as e:
+            raise CaseError(f"{label}: {e}") from None
     return case, tri
 
 

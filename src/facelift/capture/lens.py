@@ -30,7 +30,7 @@ import math
 import numpy as np
 
 from facelift.errors import InputError
-from facelift.geometry.cameras import Camera, canvas_maps, distort_normalized, remap_to_distorted
+from facelift.geometry.cameras import Camera, canvas_maps, lens_fold, remap_to_distorted
 
 __all__ = ["DISTORTION_PRESETS", "parse_distortion", "check_distortion", "canvas_camera", "distortion_maps",
            "distort_image"]
@@ -43,8 +43,10 @@ DISTORTION_PRESETS = {
     "mild": (-0.05, 0.01, 0.0, 0.0, 0.0),
     "strong": (-0.35, 0.15, 0.002, -0.0015, 0.0),
     # a lens as OpenCV's CALIB_RATIONAL_MODEL fits one: large numerator and denominator terms that mostly cancel
-    # (f = 1400 px on a 1024 px photograph: 1.1 px at 200 px from the centre, 56 px in the corners; strong: 1.7, 84)
-    "rational": (0.9, -0.35, 0.001, -0.001, 0.02, 1.15, -0.2, 0.05),
+    # (f = 1400 px on a 1024 px photograph: 1.35 px at 200 px from the centre, 62 px in the corners; strong: 1.7,
+    # 84), one-to-one out to 79 degrees off the axis (the review's first choice folded back at 50: body parts
+    # beside a face camera projected back into its photograph)
+    "rational": (0.6, 0.2, 0.001, -0.001, 0.02, 0.9, 0.25, 0.03),
 }
 #: the largest canvas side, as a multiple of the photograph's (a lens that sees further out is refused)
 MAX_CANVAS = 3.0
@@ -58,7 +60,7 @@ def parse_distortion(spec) -> np.ndarray:
     Raises
     ------
     InputError
-        Not 4, 5, 8 or 12 finite numbers, or an unknown preset.
+        Not 4, 5, 8, 12 or 14 finite numbers (a tilt not 0), or an unknown preset.
     """
     if isinstance(spec, str):
         s = spec.strip()
@@ -71,10 +73,11 @@ def parse_distortion(spec) -> np.ndarray:
                              f"{', '.join(DISTORTION_PRESETS)} expected") from None
     else:
         vals = [float(x) for x in np.asarray(spec, float).ravel()]
-    if len(vals) not in (4, 5, 8, 12) or not all(math.isfinite(v) for v in vals):
-        raise InputError(f"synth: --distortion {spec!r}: 4, 5, 8 or 12 finite coefficients "
-                         "k1,k2,p1,p2[,k3[,k4,k5,k6[,s1,s2,s3,s4]]] expected (OpenCV's order)")
-    return np.array(vals + [0.0] * (5 - len(vals)), float) if len(vals) < 5 else np.array(vals, float)
+    if len(vals) not in (4, 5, 8, 12, 14) or not all(math.isfinite(v) for v in vals) or any(vals[12:]):
+        raise InputError(f"synth: --distortion {spec!r}: 4, 5, 8, 12 or 14 finite coefficients "
+                         "k1,k2,p1,p2[,k3[,k4,k5,k6[,s1,s2,s3,s4[,tau_x,tau_y]]]] expected (OpenCV's order; the tilt "
+                         "tau_x, tau_y 0)")
+    return np.array(vals + [0.0] * (5 - len(vals)), float) if len(vals) < 5 else np.array(vals[:12], float)
 
 
 def _border(cam: Camera, step: int = 4) -> np.ndarray:
@@ -91,24 +94,10 @@ def check_distortion(cam: Camera) -> None:
 
     The Brown-Conrady polynomial folds back beyond some radius (``d r_d / d r
     <= 0``); a photograph whose corners lie beyond the fold cannot be made
-    (two rays on one pixel).  Checked along the rays of the image's diagonal
-    and border, out to 10 % past the corners.
+    (two rays on one pixel): :func:`facelift.geometry.cameras.lens_fold`, along
+    the rays of the image's diagonal and border, out to 10 % past the corners.
     """
-    K = cam.K
-    corners = np.array([[-0.5, -0.5], [cam.width - 0.5, -0.5], [-0.5, cam.height - 0.5],
-                        [cam.width - 0.5, cam.height - 0.5]])
-    y = (corners[:, 1] - K[1, 2]) / K[1, 1]
-    x = (corners[:, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
-    r_max = 1.1 * float(np.hypot(x, y).max())
-    # distorted radius along rays in many directions must grow with the ideal radius up to well past the corners
-    ang = np.linspace(0, 2 * np.pi, 72, endpoint=False)
-    r = np.linspace(0, 4.0 * r_max, 800)
-    pts = (r[:, None, None] * np.stack([np.cos(ang), np.sin(ang)], axis=1)[None]).reshape(-1, 2)
-    rd = np.linalg.norm(distort_normalized(pts, cam.dist), axis=1).reshape(len(r), len(ang))
-    grows = np.diff(rd, axis=0) > 0
-    fold = np.where(grows.all(axis=0), len(r) - 1, np.argmin(grows, axis=0))  # first sample where rd stops growing
-    reach = rd[fold, np.arange(len(ang))]  # the largest distorted radius before the fold
-    if np.any(reach <= r_max):
+    if lens_fold(cam) is not None:
         k = ", ".join(f"{v:g}" for v in cam.dist)
         raise InputError(f"synth: --distortion {k}: the lens model folds back inside camera '{cam.name}''s image "
                          "(two rays on one pixel); use smaller coefficients")

@@ -730,20 +730,23 @@ def _profile_of_case(case, merged: dict, det: Detections, person) -> tuple[dict,
         return {}, []
 
 
-def ideal_photo(rgb: np.ndarray, cam) -> np.ndarray:
+def ideal_photo(rgb: np.ndarray, cam, box=None) -> np.ndarray:
     """The photograph ``rgb (h, w, 3)`` of ``cam`` as a distortion-free camera with the same ``K`` would take it.
 
     Each ideal pixel ``p`` samples ``rgb`` bilinearly at ``K distort(K^-1 p)``
     (OpenCV's ``initUndistortRectifyMap`` + ``remap``, written with
     :func:`facelift.geometry.cameras.distort_normalized`); what falls outside
-    the photograph is grey.  A camera without distortion gets ``rgb`` back.
+    the photograph is grey.  A camera without distortion gets ``rgb`` back
+    (its ``box`` part).  ``box``: ``(x0, y0, x1, y1)``, only that part of the
+    ideal image (the same pixels as the whole's).
     """
     import cv2
 
     if not cam.has_distortion:
-        return rgb
-    h, w = rgb.shape[:2]
-    v, u = np.mgrid[0:h, 0:w]
+        return rgb if box is None else rgb[box[1]:box[3], box[0]:box[2]]
+    x0, y0, x1, y1 = (0, 0, rgb.shape[1], rgb.shape[0]) if box is None else box
+    h, w = y1 - y0, x1 - x0
+    v, u = np.mgrid[y0:y1, x0:x1]
     q = to_distorted_pixels(np.stack([u.ravel(), v.ravel()], axis=1).astype(float), cam)
     mx = q[:, 0].reshape(h, w).astype(np.float32)
     my = q[:, 1].reshape(h, w).astype(np.float32)
@@ -770,11 +773,23 @@ HEAD_CROP_MARGIN = 1.4
 HEAD_CROP_MAX_SHARE = 0.5
 
 
+#: :func:`head_box`: only the body's vertices this close (metres) to its vertical axis (the vertices' median) are
+#: the head's candidates: hands raised above the head are further out (the face's CPs are 0.07-0.15 m from it on
+#: trial 15's and 16's captures, the nodded and leaning ones included)
+HEAD_CROP_AXIS_M = 0.2
+#: :func:`detect_case` tries the head crop's window this far (metres) below the top of those vertices, in turn,
+#: until the model finds a face: hands held above the head put the top window on them
+HEAD_CROP_DROPS_M = (0.0, 0.25, 0.5)
+
+
 def head_box(body_V: np.ndarray, up, cam, *, depth: float = HEAD_CROP_DEPTH_M, margin: float = HEAD_CROP_MARGIN,
-             max_share: float = HEAD_CROP_MAX_SHARE) -> tuple | None:
+             max_share: float = HEAD_CROP_MAX_SHARE, axis_radius: float = HEAD_CROP_AXIS_M,
+             drop: float = 0.0) -> tuple | None:
     """``(x0, y0, x1, y1)``: a square of ``cam``'s ideal (distortion-free) image holding the body's head, or None.
 
-    The head is the body's top ``depth`` metres along ``up`` (a visual hull's crown down to the shoulders),
+    The head is the top ``depth`` metres along ``up`` (a visual hull's crown down to the shoulders; starting
+    ``drop`` metres below the top) of the body's vertices within ``axis_radius`` of its vertical axis (through
+    their median: arms held out are not the head),
     projected through ``cam``'s pinhole; the square is ``margin`` times the projection's larger side round its
     centre, clipped to the image.  None: no ``up``, the head behind the camera or outside the photograph, a crop
     under 32 pixels, or one holding more than ``max_share`` of the photograph (nothing to gain over the whole).
@@ -788,7 +803,13 @@ def head_box(body_V: np.ndarray, up, cam, *, depth: float = HEAD_CROP_DEPTH_M, m
     V = np.asarray(body_V, float)
     up = np.asarray(up, float) / np.linalg.norm(up)
     h = V @ up
-    X = V[h >= h.max() - depth]
+    d = V - np.median(V, axis=0)
+    d -= np.outer(d @ up, up)
+    near = np.einsum("ij,ij->i", d, d) <= axis_radius ** 2
+    V, h = V[near], h[near]
+    if not len(V):
+        return None
+    X = V[(h >= h.max() - drop - depth) & (h <= h.max() - drop)]
     pin = Camera(cam.name, cam.K, cam.R, cam.t, cam.width, cam.height)
     X = X[pin.depth(X) > 1e-6]
     if not len(X):
@@ -809,9 +830,8 @@ def _detect_in_head_box(rgb, cam, lmap, box, *, undistort: bool, max_expected_er
     has distortion), the proposals back in the photograph's own pixels."""
     x0, y0, x1, y1 = box
     lensed = undistort and cam.has_distortion
-    img = ideal_photo(rgb, cam) if lensed else rgb
-    d = detect_photo(np.ascontiguousarray(img[y0:y1, x0:x1]), lmap, camera=cam.name,
-                     max_expected_error=max_expected_error)
+    crop = ideal_photo(rgb, cam, box) if lensed else rgb[y0:y1, x0:x1]  # the box's part only
+    d = detect_photo(np.ascontiguousarray(crop), lmap, camera=cam.name, max_expected_error=max_expected_error)
     if not d.found:
         return d
     uv = d.uv + np.array([x0, y0], float)
@@ -820,13 +840,29 @@ def _detect_in_head_box(rgb, cam, lmap, box, *, undistort: bool, max_expected_er
     return dataclasses.replace(d, uv=uv, proposed=d.proposed & cam.in_image(uv), crop=tuple(box))
 
 
-def _case_up(case):
-    """The case's up (its ``up`` field, else the cameras', :func:`facelift.surgery.pipeline.cameras_up`), or None."""
-    if getattr(case, "up", None) is not None:
-        return case.up
+#: :func:`head_ups`: the body's long axis is its up when the cameras' up is within this angle (degrees) of it
+HEAD_UP_AGREE_DEG = 30.0
+
+
+def head_ups(case) -> list:
+    """The ups :func:`head_box` tries, in order: the case's ``up``; else the body's long axis (its vertices'
+    principal direction, when it is at least twice the next: a standing person) signed by the cameras' up
+    (:func:`facelift.surgery.pipeline.cameras_up`) when they agree within :data:`HEAD_UP_AGREE_DEG`, both of its
+    ends when they do not (portrait photographs calibrated on sideways pixels: the cameras' up is horizontal);
+    else the cameras' up; ``[]`` when there is none."""
     from facelift.surgery.pipeline import cameras_up
 
-    return cameras_up(case.cameras)
+    if getattr(case, "up", None) is not None:
+        return [np.asarray(case.up, float)]
+    cam_up = cameras_up(case.cameras)
+    V = np.asarray(case.body.V, float)
+    w, E = np.linalg.eigh(np.cov((V[:: max(1, len(V) // 20000)] - V.mean(0)).T))
+    if w[2] < 4 * w[1]:  # (variances: the long side at least twice the next)
+        return [] if cam_up is None else [cam_up]
+    axis = E[:, 2]
+    if cam_up is not None and abs(float(axis @ cam_up)) >= np.cos(np.radians(HEAD_UP_AGREE_DEG)):
+        return [axis * np.sign(axis @ cam_up)]
+    return [axis, -axis]
 
 
 def best_views(points: dict, confidence: dict, *, relative: float) -> tuple[dict, list]:
@@ -913,7 +949,7 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
         raise CaseError(f"{case.path.name}: cameras: no camera has an image to detect CPs in")
     names = lmap.names
     dets, pts, conf, low, snapped = {}, {}, {}, [], []
-    up = ...  # the case's up, read once if a photograph needs its head crop
+    ups = None  # the ups a head crop is tried along (head_ups), read once if a photograph needs one
     for n, cam in cams.items():
         rgb = photos[n] if photos and n in photos else _read_photo(cam)
         if undistort:
@@ -921,12 +957,15 @@ def detect_case(case, *, min_confidence: float = 0.0, max_reprojection_px: float
         else:
             d = detect_photo(rgb, lmap, camera=n, max_expected_error=max_expected_error)
         if not d.found and getattr(case, "body", None) is not None:  # a full-body view: try the head's crop
-            if up is ...:
-                up = _case_up(case)
-            box = head_box(case.body.V, up, cam)
-            if box is not None:
-                d = _detect_in_head_box(rgb, cam, lmap, box, undistort=undistort,
-                                        max_expected_error=max_expected_error)
+            if ups is None:
+                ups = head_ups(case)
+            for up, drop in ((u, k) for u in ups for k in HEAD_CROP_DROPS_M):
+                box = head_box(case.body.V, up, cam, drop=drop)
+                if box is not None:
+                    d = _detect_in_head_box(rgb, cam, lmap, box, undistort=undistort,
+                                            max_expected_error=max_expected_error)
+                    if d.found:
+                        break
         dets[n] = d
         pts[n], conf[n] = {}, {}
         if not d.found or d.runs < min_runs:

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["Camera", "look_at", "lens_coefficients", "LENS_SIZES", "distort_normalized", "undistort_normalized", "distort_pixels", "pinhole_canvas",
+__all__ = ["Camera", "look_at", "lens_coefficients", "lens_fold", "LENS_SIZES", "distort_normalized", "undistort_normalized", "distort_pixels", "pinhole_canvas",
            "canvas_maps", "remap_to_distorted", "transform_camera", "similarity", "similarity_parts"]
 
 
@@ -244,6 +244,35 @@ def _distort_jacobian_full(xn: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, n
     J[:, 1, 0] = 2 * x * y * dradial + 2 * p1 * x + 2 * p2 * y + 2 * x * py
     J[:, 1, 1] = radial + 2 * y * y * dradial + 6 * p1 * y + 2 * p2 * x + 2 * y * py
     return np.stack([xd, yd], axis=1), J
+
+
+def lens_fold(cam, *, margin: float = 1.1) -> float | None:
+    """None when ``cam``'s distortion is one-to-one over its photograph (out to ``margin`` times the corners'
+    radius), else the distorted radius (normalised: a share of the focal length) at which it folds back.
+
+    Along 72 rays from the principal point, out to 4 times the corners' radius: the distorted radius must keep
+    growing with the ideal one up to the corners (a Brown-Conrady polynomial folds back beyond some radius, a
+    rational model's denominator can reach 0; either way two rays would land on one pixel and the photograph's
+    pixels beyond could not be undistorted).  A camera without distortion: None.
+    """
+    if not cam.has_distortion:
+        return None
+    K = cam.K
+    corners = np.array([[-0.5, -0.5], [cam.width - 0.5, -0.5], [-0.5, cam.height - 0.5],
+                        [cam.width - 0.5, cam.height - 0.5]])
+    y = (corners[:, 1] - K[1, 2]) / K[1, 1]
+    x = (corners[:, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    r_max = margin * float(np.hypot(x, y).max())
+    ang = np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    r = np.linspace(0, 4.0 * r_max, 800)
+    pts = (r[:, None, None] * np.stack([np.cos(ang), np.sin(ang)], axis=1)[None]).reshape(-1, 2)
+    with np.errstate(all="ignore"):
+        rd = np.linalg.norm(distort_normalized(pts, cam.dist), axis=1).reshape(len(r), len(ang))
+        grows = np.diff(rd, axis=0) > 0
+    fold = np.where(grows.all(axis=0), len(r) - 1, np.argmin(grows, axis=0))  # first sample where rd stops growing
+    reach = rd[fold, np.arange(len(ang))]  # the largest distorted radius before the fold
+    bad = ~(reach > r_max)
+    return float(reach[bad].min()) if bad.any() else None
 
 
 def distort_normalized(xn: np.ndarray, dist) -> np.ndarray:

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from facelift.errors import CameraFileError, InputError
-from facelift.geometry.cameras import Camera, similarity, similarity_parts, transform_camera
+from facelift.geometry.cameras import Camera, lens_fold, similarity, similarity_parts, transform_camera
 
 __all__ = ["FORMATS", "read_cameras", "frame_matrix", "parse_transform", "case_document", "find_photo",
            "silhouette_agreement", "photo_foreground", "body_silhouette", "SilhouetteCheck", "MIN_IOU",
@@ -59,6 +59,10 @@ def read_cameras(fmt: str, path) -> list[Camera]:
             raise CameraFileError(f"{p.name}: two cameras are named '{c.name}' (images '{seen[c.name]}' and "
                                   f"'{c.image}'): camera names are image file names without extension")
         seen[c.name] = c.image
+        fold = lens_fold(c)
+        if fold is not None:  # the case's loader refuses it too: say it here, before a case is written
+            raise CameraFileError(f"{p.name}: camera '{c.name}': its lens model folds back inside the photograph "
+                                  f"(two rays on one pixel, {fold:.2f} focal lengths from its centre)")
     return cams
 
 

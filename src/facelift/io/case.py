@@ -18,7 +18,7 @@ from pathlib import Path
 import jsonschema
 import numpy as np
 
-from facelift.geometry.cameras import Camera, lens_coefficients
+from facelift.geometry.cameras import Camera, lens_coefficients, lens_fold
 from facelift.errors import CaseError, FaceliftError, MeshError
 from facelift.geometry.mesh import Mesh, validate
 from facelift.geometry.topology import (drop_membranes, edge_face_counts, edge_groups, fold_faces,
@@ -461,8 +461,13 @@ def _check_camera(name, cam: dict, label: str, scale: float) -> Camera:
                 raise CaseError(f"{where}.dist: the rational model's denominator 1 + k4 r^2 + k5 r^4 + k6 r^6 reaches "
                                 "0 inside the photograph: not a lens; check the coefficients' order")
     image = cam.get("image")
-    return Camera(name=name, K=K, R=R, t=t, width=int(cam["width"]), height=int(cam["height"]),
-                  dist=None if dist is None else np.asarray(dist, float), image=image)
+    out = Camera(name=name, K=K, R=R, t=t, width=int(cam["width"]), height=int(cam["height"]),
+                 dist=None if dist is None else np.asarray(dist, float), image=image)
+    fold = lens_fold(out)
+    if fold is not None:
+        raise CaseError(f"{where}.dist: the lens model folds back inside the photograph (two rays on one pixel, "
+                        f"{fold:.2f} focal lengths from its centre): check the coefficients and their order")
+    return out
 
 
 def _check_len(path, label: str) -> None:

@@ -49,7 +49,10 @@ def _camera(name: str, d: dict, scale: float, folder: Path, where: str) -> Camer
     if np.abs(R.T @ R - np.eye(3)).max() > 1e-5:
         raise CaseError(f"{where}: cameras.{name}.R: not a rotation matrix")
     image = d.get("image")
-    return Camera(name, K, R, t, w, h, dist=d.get("dist"), image=None if image is None else str(folder / image))
+    try:
+        return Camera(name, K, R, t, w, h, dist=d.get("dist"), image=None if image is None else str(folder / image))
+    except (TypeError, ValueError) as e:  # the distortion vector (lens_coefficients)
+        raise CaseError(f"{where}: cameras.{name}.dist: {e}") from None
 
 
 def read_texture_cameras(case_dir) -> tuple[list[Camera], list[Camera]]:

@@ -737,15 +737,22 @@ def check_case_up(up, head_up, *, max_deg: float = MAX_UP_ANGLE_DEG) -> None:
                         "or leave it out (facelift then reads it from the CPs)")
 
 
+def head_up(T, cp) -> np.ndarray:
+    """(3,) unit: the template ``T``'s up carried by its similarity to the CPs ``cp`` (paper III-A's fit)."""
+    _s, R, _t = pyramids.similarity_from_points(T.cp_positions(), cp)
+    u = R @ np.asarray(T.up, float)
+    return u / np.linalg.norm(u)
+
+
 def _place(T, cp, case_up) -> _Placed:
     """``place``: the template's similarity to the CPs, world up, and the template mask (paper III-A)."""
     tcp = T.cp_positions()
     s, R, _t = pyramids.similarity_from_points(tcp, cp)
-    head_up = R @ np.asarray(T.up, float)
-    up = case_up if case_up is not None else head_up
+    head = R @ np.asarray(T.up, float)
+    up = case_up if case_up is not None else head
     up = up / np.linalg.norm(up)
     if case_up is not None:
-        check_case_up(up, head_up / np.linalg.norm(head_up))
+        check_case_up(up, head / np.linalg.norm(head))
     B_src = T.barycenter()
     bases_src = tcp[T.pyramids]
     t_inside, t_keep = cut_mod.template_mask(T.mesh.V, T.mesh.F, B_src, bases_src)

@@ -380,8 +380,11 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     empty = np.zeros(img.shape[:2], np.float32)
     H, W = img.shape[:2]
     x0, y0, bw, bh = (0, 0, W, H) if box is None else (int(v) for v in box)
+    x1, y1 = min(x0 + bw, W), min(y0 + bh, H)  # the box clipped to the image (not moved into it)
     x0, y0 = max(x0, 0), max(y0, 0)
-    bw, bh = min(bw, W - x0), min(bh, H - y0)
+    bw, bh = x1 - x0, y1 - y0
+    if bw <= 0 or bh <= 0:
+        return Foreground(empty, 0.0, "the box keyed lies outside the photograph", mu)
     if share < min_backdrop_share:
         return Foreground(empty, 0.0, f"the backdrop is not uniform (only {share:.0%} of the image border matches "
                                       f"its smooth shading)", mu)

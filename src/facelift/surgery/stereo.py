@@ -785,10 +785,10 @@ def _summary(stats, D):
 #: photographs blurred by 1.5 px (ratio 0.31-0.33: 0.82 -> 0.55 mm on t101).  ``min_texture`` (the fine band's rms, 1.5
 #: grey levels: a flat colour has nothing to match) stays.
 MIN_TEXTURE_RATIO = 0.0
-#: below this fine-texture ratio a photograph's texture is weak: named as the likely cause when the photographs disagree
 #: :func:`fit_stereo`'s warning when the photographs disagree names the face's size as the likely cause when most
 #: of them see the mask smaller than this (pixels across; trial 16's full-body views t16_05: 150-151 px; the demo: 583-593)
 SMALL_FACE_PX = 200
+#: below this fine-texture ratio a photograph's texture is weak: named as the likely cause when the photographs disagree
 WEAK_TEXTURE_RATIO = 0.3
 #: :func:`refine_cp_depths`' ratio gate: it has no agreement test of its own, so it keeps the gate of before
 CP_DEPTH_MIN_TEXTURE_RATIO = 0.33
