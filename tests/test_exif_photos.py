@@ -79,3 +79,50 @@ def test_a_case_file_with_a_byte_order_mark_is_read(tmp_path):
     p = write_mini_case(tmp_path / "c")
     p.write_bytes(b"\xef\xbb\xbf" + p.read_bytes())
     assert load_case(p).units == "m"
+
+
+def _png_chunk(cid: bytes, data: bytes) -> bytes:
+    import struct
+    import zlib
+
+    return struct.pack(">I", len(data)) + cid + data + struct.pack(">I", zlib.crc32(cid + data) & 0xFFFFFFFF)
+
+
+def _png_with_tail(path, tail: bytes, *, exif_before=None):
+    """A PNG with ``tail`` (whole chunks) put between its last IDAT and its IEND."""
+    kw = {}
+    if exif_before is not None:
+        e = Image.Exif()
+        e[0x0112] = exif_before
+        kw["exif"] = e.tobytes()
+    Image.fromarray(np.full((40, 60, 3), 90, np.uint8)).save(path, **kw)
+    b = path.read_bytes()
+    path.write_bytes(b[:-12] + tail + b[-12:])  # IEND is the last 12 bytes
+    return path
+
+
+@pytest.mark.parametrize("where", ["none", "before", "eXIf after", "XMP after"])
+def test_png_orientation_is_read_as_pillow_reads_it_and_without_decoding_when_nothing_follows(tmp_path, monkeypatch,
+                                                                                            where):
+    """issue 12: the orientation of a PNG is Pillow's ``getexif`` answer, whether the tag comes before the pixels,
+    after them (eXIf, XMP) or not at all; with nothing after the pixels the image is not decoded."""
+    from PIL import ImageFile
+
+    from facelift.io.images import exif_orientation
+
+    e = Image.Exif()
+    e[0x0112] = 6
+    xmp = b'XML:com.adobe.xmp\x00\x00\x00\x00\x00<x:xmpmeta><rdf:Description tiff:Orientation="8"/></x:xmpmeta>'
+    tail = {"none": b"", "before": b"", "eXIf after": _png_chunk(b"eXIf", e.tobytes()[6:]),
+            "XMP after": _png_chunk(b"iTXt", xmp)}[where]
+    p = _png_with_tail(tmp_path / "p.png", tail, exif_before=6 if where == "before" else None)
+    with Image.open(p) as im:
+        v = im.getexif().get(0x0112)
+    want = int(v) if isinstance(v, int) else None
+    assert want == {"none": None, "before": 6, "eXIf after": 6, "XMP after": 8}[where]
+    loads = []
+    real = ImageFile.ImageFile.load
+    monkeypatch.setattr(ImageFile.ImageFile, "load", lambda self: (loads.append(1), real(self))[1])
+    with Image.open(p) as im:
+        assert exif_orientation(im) == want
+    assert bool(loads) == (where in ("eXIf after", "XMP after"))

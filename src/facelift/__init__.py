@@ -62,9 +62,18 @@ def _command_blas_threads() -> None:
 _command_blas_threads()
 
 from facelift.errors import FaceliftError  # (after the command's BLAS threads are set)
-from facelift.geometry.mesh import Mesh
 
 __version__ = "0.2.0"
+
+
+def __getattr__(name):
+    """``facelift.Mesh`` imported when first asked for (PEP 562): the mesh module brings numpy, scipy and numba
+    (0.5-0.9 s), which ``facelift --help`` and a command refused for its input need not pay (issue 12)."""
+    if name == "Mesh":
+        from facelift.geometry.mesh import Mesh
+
+        return Mesh
+    raise AttributeError(f"module 'facelift' has no attribute {name!r}")
 
 __all__ = ["FaceliftError", "Mesh", "load_case", "run", "save_result", "__version__"]
 

@@ -151,6 +151,9 @@ def _kernels_compiled() -> bool:
 
 
 def cmd_run(args) -> int:
+    from facelift.io.case_json import case_document
+
+    case_document(args.case)  # a missing, malformed or non-v1 case file: load_case's own error, before the imports
     from facelift.api import check_case, failed_checks, report_head_start, run, save_result
 
     if not args.quiet and not _kernels_compiled():

@@ -9,13 +9,10 @@ one-line message naming the field at fault; nothing is half-loaded.
 from __future__ import annotations
 
 import difflib
-import json
 import warnings
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 
-import jsonschema
 import numpy as np
 
 from facelift.geometry.cameras import Camera
@@ -24,6 +21,8 @@ from facelift.geometry.mesh import Mesh, validate
 from facelift.geometry.topology import (drop_membranes, edge_face_counts, edge_groups, fold_faces,
                                        non_manifold_vertices, split_non_manifold, union_labels, unique_edges)
 from facelift.geometry.units import UNITS
+from facelift.io.case_json import (MAX_INT_DIGITS, MAX_JSON_DEPTH, _check_len, _field,  # noqa: F401
+                                    case_document, case_schema, check_case_json, read_json_strict)
 from facelift.io.images import exif_orientation
 from facelift.io.meshes import read_mesh
 from facelift.surgery.template import load_template
@@ -36,27 +35,11 @@ PLAUSIBLE_HEIGHT_M = (0.3, 3.0)
 # A click may lie at most this fraction of the image size outside the image.
 IMAGE_MARGIN = 0.1
 # Sane ranges, checked before any work (a wrong number must not become a traceback or a 2.7 TiB figure).
-MAX_JSON_DEPTH = 16           # a case is 5 levels deep
-MAX_INT_DIGITS = 15           # integers beyond this are not pixel sizes
 MAX_IMAGE_SIDE = 65_536       # pixels
 MAX_IMAGE_PIXELS = 89_478_485  # PIL's decompression-bomb limit (Image.MAX_IMAGE_PIXELS), for photos and cameras
 FOCAL_RANGE = (0.01, 1000.0)  # focal length / image size (fisheye ... long telephoto)
 MAX_DIST_COEFF = 1e4          # |k1|, |k2|, |p1|, |p2|, |k3|
 MAX_COORD_M = 1e4             # |t|, |points_3d| in metres (10 km)
-
-
-class _BadNumber(str):
-    """A JSON number facelift does not take (NaN, Infinity, 1e999, a 5000-digit integer); reported with its field.
-
-    The string is the whole complaint, e.g. ``"NaN is not a finite number"``.
-    """
-
-
-class _Object(dict):
-    """A JSON object that remembers the keys it saw twice (the last would silently win)."""
-
-    duplicates: tuple = ()
-
 
 
 #: :func:`_split_sheets` removes a decimation's folds (:func:`facelift.geometry.topology.fold_faces`) when they are
@@ -217,74 +200,6 @@ def _did_you_mean(name: str, known) -> str:
     close = difflib.get_close_matches(norm(name), list(by_norm), n=1, cutoff=0.75)
     return f"; did you mean '{by_norm[close[0]]}'?" if close else ""
 
-def _pairs(pairs):
-    d = _Object()
-    dup = []
-    for k, v in pairs:
-        if k in d:
-            dup.append(k)
-        d[k] = v
-    d.duplicates = tuple(dup)
-    return d
-
-
-def _parse_int(s: str):
-    n = len(s.lstrip("-"))
-    return int(s) if n <= MAX_INT_DIGITS else _BadNumber(f"an integer of {n} digits is too long (at most {MAX_INT_DIGITS})")
-
-
-def _parse_float(s: str):
-    f = float(s)
-    return f if np.isfinite(f) else _BadNumber(f"{s[:30]} is beyond the range of a float")
-
-
-def _scan(doc, label: str) -> None:
-    """Depth, duplicate keys and non-finite numbers, with the field named (iterative: no recursion limit)."""
-    stack = [(doc, [], 0)]
-    while stack:
-        node, where, depth = stack.pop()
-        if depth > MAX_JSON_DEPTH:
-            raise CaseError(f"{label}: {_field(where)}: nested more than {MAX_JSON_DEPTH} levels deep")
-        if isinstance(node, _BadNumber):
-            raise CaseError(f"{label}: {_field(where)}: {node}")
-        if isinstance(node, dict):
-            for k in getattr(node, "duplicates", ()):
-                raise CaseError(f"{label}: {_field(where + [k])}: the key appears twice (the first would be ignored)")
-            stack.extend((v, where + [k], depth + 1) for k, v in node.items())
-        elif isinstance(node, list):
-            stack.extend((v, where + [i], depth + 1) for i, v in enumerate(node))
-
-
-def read_json_strict(path, *, label: str | None = None) -> dict:
-    """Parse a JSON file, refusing what ``json.loads`` lets through silently.
-
-    Refused with a :class:`CaseError` naming the line or field: invalid JSON,
-    not UTF-8, a key given twice in one object, NaN / Infinity / overflowing
-    numbers, integers of more than :data:`MAX_INT_DIGITS` digits, nesting
-    deeper than :data:`MAX_JSON_DEPTH`.
-    """
-    path = Path(path)
-    label = label or path.name
-    try:
-        text = path.read_text(encoding="utf-8-sig")  # (a byte-order mark, as Windows tools write one: skipped)
-    except UnicodeDecodeError:
-        raise CaseError(f"{label}: not a text (UTF-8) file") from None
-    except PermissionError:
-        raise CaseError(f"{label}: cannot be read (permission denied)") from None
-    except IsADirectoryError:
-        raise CaseError(f"{label}: is a folder, not a file") from None
-    try:
-        doc = json.loads(text, object_pairs_hook=_pairs, parse_int=_parse_int, parse_float=_parse_float,
-                         parse_constant=lambda c: _BadNumber(f"{c} is not a finite number"))
-    except json.JSONDecodeError as e:
-        raise CaseError(f"{label}:{e.lineno}:{e.colno}: invalid JSON: {e.msg}") from None
-    except RecursionError:
-        raise CaseError(f"{label}: invalid JSON: nested more than {MAX_JSON_DEPTH} levels deep") from None
-    except ValueError as e:  # e.g. a number the parser itself refuses
-        raise CaseError(f"{label}: invalid JSON: {str(e).splitlines()[0][:120]}") from None
-    _scan(doc, label)
-    return doc
-
 #: The fewest CPs with a 3D position from >= 2 photographs (or ``points_3d``)
 #: that place the mask, and the least spread they need: the RMS extent of
 #: their template positions along their second principal axis, as a fraction
@@ -378,40 +293,6 @@ class Case:
         return self.path.parent
 
 
-def case_schema() -> dict:
-    return json.loads(resources.files("facelift").joinpath("schemas/case.schema.json").read_text())
-
-
-def _field(path_parts) -> str:
-    out = ""
-    for p in path_parts:
-        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
-    return out or "(top level)"
-
-
-def check_case_json(doc, *, label: str = "case") -> None:
-    """Validate the JSON document against the v1 schema; raise CaseError naming the field."""
-    if not isinstance(doc, dict):
-        raise CaseError(f"{label}: the top level must be a JSON object")
-    if "facelift_case" not in doc:
-        raise CaseError(f"{label}: missing field 'facelift_case' (is this a facelift case file?)")
-    if doc.get("facelift_case") != 1:
-        raise CaseError(f"{label}: facelift_case: unsupported format version {doc.get('facelift_case')!r} (this facelift reads 1)")
-    validator = jsonschema.Draft202012Validator(case_schema())
-    errors = sorted(validator.iter_errors(doc), key=lambda e: (len(e.path), list(map(str, e.path))))
-    if errors:
-        e = errors[0]
-        where = _field(list(e.path))
-        if e.validator == "required":
-            missing = e.message.split("'")[1] if "'" in e.message else e.message
-            raise CaseError(f"{label}: {where}: missing field '{missing}'")
-        if e.validator == "additionalProperties":
-            raise CaseError(f"{label}: {where}: {e.message}")
-        if e.validator == "enum":
-            raise CaseError(f"{label}: {where}: {e.instance!r} is not one of {e.validator_value}")
-        raise CaseError(f"{label}: {where}: {e.message}")
-
-
 def _check_camera(name, cam: dict, label: str, scale: float) -> Camera:
     where = f"{label}: cameras.{name}"
     K = np.asarray(cam["K"], float)
@@ -451,16 +332,6 @@ def _check_camera(name, cam: dict, label: str, scale: float) -> Camera:
     image = cam.get("image")
     return Camera(name=name, K=K, R=R, t=t, width=int(cam["width"]), height=int(cam["height"]),
                   dist=None if dist is None else np.asarray(dist, float), image=image)
-
-
-def _check_len(path, label: str) -> None:
-    from facelift.errors import OutputError
-    from facelift.io.atomic import check_path
-
-    try:
-        check_path(path, label)
-    except OutputError as e:
-        raise CaseError(str(e)) from None
 
 
 def _check_photo(path: Path, width: int, height: int, where: str) -> int | None:
@@ -561,19 +432,7 @@ def load_case(path, *, check_body: bool = True, require_clicks: bool = True) -> 
     CaseError
         For every malformed or inconsistent field (the message names it).
     """
-    path = Path(path)
-    label = path.name
-    _check_len(path, f"case '{str(path)[:60]}...'")
-    if path.is_dir():
-        cand = path / "case.json"
-        if not cand.is_file():
-            raise CaseError(f"{path}: a folder without case.json")
-        path, label = cand, str(cand)
-    if not path.is_file():
-        raise CaseError(f"{path}: no such case file")
-    path = path.resolve()  # paths inside the case (body, photos) become absolute: no cwd surprises
-    doc = read_json_strict(path, label=label)
-    check_case_json(doc, label=label)
+    path, label, doc = case_document(path)
     units = doc["units"]
     scale = UNITS[units]
     base = path.parent

@@ -44,8 +44,10 @@ _GREY = 0.82  # albedo of a mesh without regions; wireframe tints are relative t
 _WIRE = (0.16, 0.17, 0.19)
 _SS = 2  # supersampling factor
 _INK = "#111111"
-#: zlib level of the figures' PNGs: 3 costs no more CPU than 1 here and is 5% smaller; 6 costs about 2x.
-PNG_LEVEL = 3
+#: zlib level of the figures' PNGs: 1 encodes the demo's three before/after figures in 0.77 of level 3's CPU time
+#: (103 against 134 ms, median of 7, load 6) and its four photo figures in 0.60, for files 6 % and 3 % larger
+#: (issue 12, session 14: benchmarks/results/report_speed.md); 6 costs about 2x.  The pixels are the same.
+PNG_LEVEL = 1
 
 
 # ---------------------------------------------------------------- cameras and colours
