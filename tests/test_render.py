@@ -296,3 +296,22 @@ def test_faces_in_views_keeps_every_face_that_shows():
     # one triangle far larger than the picture, corners outside it: kept
     big = np.array([[-3.0, 0.0, -3.0], [3.0, 0.0, -3.0], [0.0, 0.0, 3.0]])
     assert faces_in_views(big, np.array([[0, 1, 2]]), [cam]).all()
+
+
+def test_faces_in_views_exact_test_of_some_faces_is_that_of_all_faces():
+    """issue 12, session 14: the exact test (viz.figures._faces_in_views_boxes) projects only the corners of the
+    faces it is given; its answer for each face is the one it gives that face among all the mesh's faces, with
+    faces behind the camera, crossing its plane, and vertices no face uses."""
+    from facelift.geometry.cameras import look_at
+    from facelift.viz.figures import _faces_in_views_boxes
+
+    rng = np.random.default_rng(3)
+    V = rng.uniform(-1.0, 1.0, (400, 3)) * [1.0, 1.5, 1.0]
+    F = rng.integers(0, 300, (900, 3))  # vertices 300-399 unused
+    cams = [look_at("a", [0.0, -0.6, 0.0], [0.0, 0.0, 0.0], [0, 0, 1], f=800, width=200, height=160),
+            look_at("b", [0.6, 0.0, 0.1], [0.0, 0.0, 0.0], [0, 0, 1], f=500, width=120, height=100)]
+    assert (cams[0].R @ V.T + cams[0].t[:, None])[2].min() < 0  # some corners behind camera a
+    whole = _faces_in_views_boxes(V, F, cams, margin=0.15)
+    assert 0 < whole.sum() < len(F)
+    for sub in (rng.choice(len(F), 37, replace=False), np.arange(0, len(F), 2), np.arange(len(F))[::-1]):
+        assert np.array_equal(_faces_in_views_boxes(V, F[sub], cams, margin=0.15), whole[sub])

@@ -180,6 +180,9 @@ def _faces_in_views_boxes(V: np.ndarray, F: np.ndarray, cameras, *, margin: floa
     from facelift.viz.render import camera_coordinates
 
     keep = np.zeros(len(F), bool)
+    used, F = np.unique(F, return_inverse=True)  # only the corners of these faces are projected (the same numbers)
+    F = F.reshape(-1, 3)
+    V = V[used]
     for cam in cameras:
         Xc = camera_coordinates(cam, V)
         z = Xc[:, 2]
