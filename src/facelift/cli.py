@@ -153,6 +153,7 @@ def _kernels_compiled() -> bool:
 def cmd_run(args) -> int:
     from facelift.io.case_json import case_document
 
+    _exit_when_done()
     case_document(args.case)  # a missing, malformed or non-v1 case file: load_case's own error, before the imports
     from facelift.api import check_case, failed_checks, report_head_start, run, save_result
 
@@ -160,7 +161,6 @@ def cmd_run(args) -> int:
         print("facelift: first run on this install: compiling the geometry kernels (once, about 30 s; "
               "scripts/setup.sh does it ahead)", file=sys.stderr)
     _freeze_imports()
-    _exit_when_done()
     if _OWN_PROCESS:  # the process's own `run` keeps the memory it frees for its next arrays (fewer page faults,
         from facelift.allocator import tune_malloc  # the same results; not the servers of `annotate` and `view`)
 

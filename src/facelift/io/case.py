@@ -21,8 +21,9 @@ from facelift.geometry.mesh import Mesh, validate
 from facelift.geometry.topology import (drop_membranes, edge_face_counts, edge_groups, fold_faces,
                                        non_manifold_vertices, split_non_manifold, union_labels, unique_edges)
 from facelift.geometry.units import UNITS
-from facelift.io.case_json import (MAX_INT_DIGITS, MAX_JSON_DEPTH, _check_len, _field,  # noqa: F401
-                                    case_document, case_schema, check_case_json, read_json_strict)
+from facelift.io.case_json import (MAX_INT_DIGITS, MAX_JSON_DEPTH, case_document, case_schema,  # noqa: F401
+                                    check_case_json, read_json_strict)
+from facelift.io.case_json import check_length as _check_len
 from facelift.io.images import exif_orientation
 from facelift.io.meshes import read_mesh
 from facelift.surgery.template import load_template

@@ -15,7 +15,8 @@ from pathlib import Path
 
 from facelift.errors import CaseError
 
-__all__ = ["case_document", "read_json_strict", "check_case_json", "case_schema", "MAX_JSON_DEPTH", "MAX_INT_DIGITS"]
+__all__ = ["case_document", "read_json_strict", "check_case_json", "case_schema", "check_length", "MAX_JSON_DEPTH",
+           "MAX_INT_DIGITS"]
 
 MAX_JSON_DEPTH = 16           # a case is 5 levels deep
 MAX_INT_DIGITS = 15           # integers beyond this are not pixel sizes
@@ -32,7 +33,7 @@ def case_document(path) -> tuple[Path, str, dict]:
     """
     path = Path(path)
     label = path.name
-    _check_len(path, f"case '{str(path)[:60]}...'")
+    check_length(path, f"case '{str(path)[:60]}...'")
     if path.is_dir():
         cand = path / "case.json"
         if not cand.is_file():
@@ -53,7 +54,8 @@ def case_document(path) -> tuple[Path, str, dict]:
 _VALID = [None]
 
 
-def _check_len(path, label: str) -> None:
+def check_length(path, label: str) -> None:
+    """:func:`facelift.io.atomic.check_path` (a path the file system can hold) as a :class:`CaseError`."""
     from facelift.errors import OutputError
     from facelift.io.atomic import check_path
 
