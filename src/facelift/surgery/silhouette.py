@@ -134,6 +134,12 @@ def _shading(coef, x, y, W, H):
 
 def backdrop_image(coef, box, W, H) -> np.ndarray:
     """``(h, w, 3)`` float32: the keyed backdrop's expected colour in ``box`` (``x0, y0, w, h``) of a ``W x H`` photograph."""
+    return _backdrop_planes(coef, box, W, H).transpose(1, 2, 0).astype(np.float32)
+
+
+def _backdrop_planes(coef, box, W, H) -> np.ndarray:
+    """``(3, h, w)`` float64, C-contiguous: :func:`backdrop_image` before its cast to float32, one plane a channel
+    (the product's own layout: :func:`_key` casts each value as it reads it, so the box is not copied twice more)."""
     x0, y0, w, h = (int(b) for b in box)
     u = 2.0 * np.arange(x0, x0 + w, dtype=np.float64) / max(W - 1, 1) - 1.0
     v = 2.0 * np.arange(y0, y0 + h, dtype=np.float64) / max(H - 1, 1) - 1.0
@@ -146,7 +152,8 @@ def backdrop_image(coef, box, W, H) -> np.ndarray:
     Vp = v[:, None] ** np.arange(degree + 1)[None, :]
     Up = u[:, None] ** np.arange(degree + 1)[None, :]
     E = np.einsum("hj,cji,wi->hwc", Vp, M, Up, optimize=True)
-    return E.astype(np.float32)
+    P = E.transpose(2, 0, 1)  # (the contraction's result is laid out channel by channel: this view is C-ordered)
+    return P if P.flags.c_contiguous else np.ascontiguousarray(P)
 
 
 def _mahalanobis(Q, X):
@@ -184,62 +191,90 @@ def _key_numpy(crop, E, Q, key, shadow):
     return m, x * x * (np.float32(3.0) - np.float32(2.0) * x)
 
 
+@nb.njit(cache=True, nogil=True, inline="always")
+def _key_pixel(i0, i1, i2, e0, e1, e2, q00, q11, q22, q01, q02, q12, k0, ks, shadow):  # pragma: no cover - compiled
+    """``(m, alpha)`` of one pixel: :func:`_key_numpy`'s float32 operations, in its order."""
+    two, three = np.float32(2.0), np.float32(3.0)
+    zero, one = np.float32(0.0), np.float32(1.0)
+    dot = i0 * e0 + i1 * e1 + i2 * e2
+    ee = e0 * e0 + e1 * e1 + e2 * e2
+    s = one
+    dark = False
+    if ee > zero:
+        a = dot / ee
+        if a < one:
+            dark = True
+            s = a if a > shadow else shadow
+    x0 = i0 - e0
+    x1 = i1 - e1
+    x2 = i2 - e2
+    m2 = (q00 * x0 * x0 + q11 * x1 * x1 + q22 * x2 * x2
+          + two * (q01 * x0 * x1 + q02 * x0 * x2 + q12 * x1 * x2))
+    if m2 < zero:  # np.maximum(m2, 0.0): m2 where m2 >= 0 (-0.0 too) or NaN, else 0
+        m2 = zero
+    mm = np.sqrt(m2)
+    if dark:
+        y0 = i0 - s * e0
+        y1 = i1 - s * e1
+        y2 = i2 - s * e2
+        s2 = (q00 * y0 * y0 + q11 * y1 * y1 + q22 * y2 * y2
+              + two * (q01 * y0 * y1 + q02 * y0 * y2 + q12 * y1 * y2))
+        if s2 < zero:
+            s2 = zero
+        ms = np.sqrt(s2)
+        t = (ms - k0) * ks
+        t = zero if t < zero else (one if t > one else t)
+        t = t * t * (three - two * t)
+        mm = ms + t * (mm - ms)
+    x = (mm - k0) * ks
+    x = zero if x < zero else (one if x > one else x)
+    return mm, x * x * (three - two * x)
+
+
+@nb.njit(cache=True, nogil=True)
+def _key_planes_kernel(crop, P, Q, k0, ks, shadow, m, alpha):  # pragma: no cover - compiled
+    # _key_kernel with the backdrop as :func:`_backdrop_planes` gives it: (3, h, w) float64, each value cast to
+    # float32 as ``astype`` casts it (round to nearest), so the same bits without the box's two copies
+    h, w = m.shape
+    q00, q11, q22, q01, q02, q12 = Q[0, 0], Q[1, 1], Q[2, 2], Q[0, 1], Q[0, 2], Q[1, 2]
+    for i in range(h):
+        for j in range(w):
+            m[i, j], alpha[i, j] = _key_pixel(np.float32(crop[i, j, 0]), np.float32(crop[i, j, 1]),
+                                              np.float32(crop[i, j, 2]), np.float32(P[0, i, j]),
+                                              np.float32(P[1, i, j]), np.float32(P[2, i, j]),
+                                              q00, q11, q22, q01, q02, q12, k0, ks, shadow)
+
+
 @nb.njit(cache=True, nogil=True)
 def _key_kernel(crop, E, Q, k0, ks, shadow, m, alpha):  # pragma: no cover - compiled
     # _key_numpy's float32 operations, in its order, one pixel at a time (no plane temporaries)
     h, w = m.shape
-    two, three = np.float32(2.0), np.float32(3.0)
-    zero, one = np.float32(0.0), np.float32(1.0)
     q00, q11, q22, q01, q02, q12 = Q[0, 0], Q[1, 1], Q[2, 2], Q[0, 1], Q[0, 2], Q[1, 2]
     for i in range(h):
         for j in range(w):
-            i0, i1, i2 = np.float32(crop[i, j, 0]), np.float32(crop[i, j, 1]), np.float32(crop[i, j, 2])
-            e0, e1, e2 = E[i, j, 0], E[i, j, 1], E[i, j, 2]
-            dot = i0 * e0 + i1 * e1 + i2 * e2
-            ee = e0 * e0 + e1 * e1 + e2 * e2
-            s = one
-            dark = False
-            if ee > zero:
-                a = dot / ee
-                if a < one:
-                    dark = True
-                    s = a if a > shadow else shadow
-            x0 = i0 - e0
-            x1 = i1 - e1
-            x2 = i2 - e2
-            m2 = (q00 * x0 * x0 + q11 * x1 * x1 + q22 * x2 * x2
-                  + two * (q01 * x0 * x1 + q02 * x0 * x2 + q12 * x1 * x2))
-            if m2 < zero:  # np.maximum(m2, 0.0): m2 where m2 >= 0 (-0.0 too) or NaN, else 0
-                m2 = zero
-            mm = np.sqrt(m2)
-            if dark:
-                y0 = i0 - s * e0
-                y1 = i1 - s * e1
-                y2 = i2 - s * e2
-                s2 = (q00 * y0 * y0 + q11 * y1 * y1 + q22 * y2 * y2
-                      + two * (q01 * y0 * y1 + q02 * y0 * y2 + q12 * y1 * y2))
-                if s2 < zero:
-                    s2 = zero
-                ms = np.sqrt(s2)
-                t = (ms - k0) * ks
-                t = zero if t < zero else (one if t > one else t)
-                t = t * t * (three - two * t)
-                mm = ms + t * (mm - ms)
-            x = (mm - k0) * ks
-            x = zero if x < zero else (one if x > one else x)
-            m[i, j] = mm
-            alpha[i, j] = x * x * (three - two * x)
+            m[i, j], alpha[i, j] = _key_pixel(np.float32(crop[i, j, 0]), np.float32(crop[i, j, 1]),
+                                              np.float32(crop[i, j, 2]), E[i, j, 0], E[i, j, 1], E[i, j, 2],
+                                              q00, q11, q22, q01, q02, q12, k0, ks, shadow)
 
 
-def _key(crop, E, Q, key, shadow):
-    """:func:`_key_numpy`, compiled for 8-bit photographs (the same bits: float32 operations in the same order)."""
+def _key(crop, E, Q, key, shadow, *, planes=None):
+    """:func:`_key_numpy`, compiled for 8-bit photographs (the same bits: float32 operations in the same order).
+
+    ``planes``: the backdrop as :func:`_backdrop_planes` gives it (then ``E`` may be None): read and cast to
+    float32 pixel by pixel, the same values as ``E = backdrop_image(...)`` without its two copies of the box."""
     if crop.dtype != np.uint8 or crop.ndim != 3 or crop.shape[2] < 3:
+        if E is None:
+            E = planes.transpose(1, 2, 0).astype(np.float32)
         return _key_numpy(crop, E, Q, key, shadow)
     h, w = crop.shape[:2]
     m = np.empty((h, w), np.float32)
     alpha = np.empty((h, w), np.float32)
-    _key_kernel(crop, np.ascontiguousarray(E, np.float32), np.asarray(Q, np.float32), np.float32(key[0]),
-                np.float32(1.0 / (key[1] - key[0])), np.float32(shadow), m, alpha)
+    args = (np.asarray(Q, np.float32), np.float32(key[0]), np.float32(1.0 / (key[1] - key[0])), np.float32(shadow),
+            m, alpha)
+    if planes is not None:
+        _key_planes_kernel(crop, np.ascontiguousarray(planes, np.float64), *args)
+    else:
+        _key_kernel(crop, np.ascontiguousarray(E, np.float32), *args)
     return m, alpha
 
 
@@ -255,6 +290,8 @@ def _backdrops(rgb) -> dict | None:
     their own (8-12 calls of :func:`foreground` a run); the backdrop's statistics depend on the image border
     alone, so they are measured once per photograph that nothing can write (:func:`_frozen`).  The pixels'
     keys were kept too at first: 5 bytes a pixel of the boxes, 15 MB more peak on the demo for 5-8 ms: not kept.
+    The last :class:`Foreground` asked for is kept (``"person"``: its box and parameters, and it): the re-read's
+    silhouette fit and the surgery's key the same boxes on most captures (session 14).
     """
     if not isinstance(rgb, np.ndarray) or not _frozen(rgb):
         return None
@@ -304,17 +341,21 @@ def _backdrop(img, border, noise, degree: int = BACKDROP_DEGREE, rounds: int = 6
     fit = np.broadcast_to(np.median(B, axis=0), B.shape)
     coef = np.zeros((A.shape[1], 3))
     coef[0] = fit[0]
+    last = None  # the pixels the last fit was made on
+    r = np.linalg.norm(B - fit, axis=1)
     for k in range(rounds):
-        r = np.linalg.norm(B - fit, axis=1)
         if k < rounds // 2:  # least trimmed squares' C-steps: the better half of the border
             inl = r <= np.median(r)
         else:  # then the pixels within the noise of the fit
             inl = r <= max(3.0 * 1.4826 * float(np.median(r)), 3.0 * noise)
+        if last is not None and np.array_equal(inl, last):
+            continue  # the same pixels: the same fit, bit for bit (issue 12: the last 2 of 6 rounds on every capture)
         if inl.sum() <= A.shape[1] * 4:
             break
         coef = np.linalg.lstsq(A[inl], B[inl], rcond=None)[0]
         fit = A @ coef
-    r = np.linalg.norm(B - fit, axis=1)
+        last = inl
+        r = np.linalg.norm(B - fit, axis=1)
     s = 1.4826 * float(np.median(r))
     inl = r <= max(3.0 * s, 3.0 * noise)
     share = float(inl.mean())
@@ -368,6 +409,22 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     if img.ndim != 3 or img.shape[2] < 3 or min(img.shape[:2]) < 4 * border:
         return Foreground(np.zeros(img.shape[:2], np.float32), 0.0, f"not an RGB image large enough ({img.shape})")
     kept = _backdrops(rgb)  # (a read-only photograph: its backdrop measured once)
+    fk = ("person", None if box is None else tuple(int(v) for v in box), int(border), tuple(float(k) for k in key),
+          float(noise), float(min_backdrop_share), float(max_backdrop_sigma), float(min_confidence), int(degree),
+          float(shadow))
+    if kept is not None and kept.get("person", (None,))[0] == fk:
+        return kept["person"][1]  # the same photograph keyed in the same box (the re-read's fit, then the surgery's)
+    fg = _foreground(img, kept, box, border, key, noise, min_backdrop_share, max_backdrop_sigma, min_confidence, degree,
+                     shadow)
+    if kept is not None:
+        fg.alpha.flags.writeable = False  # (shared by the calls that ask for it again)
+        kept["person"] = (fk, fg)  # the last box's only (its alpha's memory is the box's: :func:`_person`)
+    return fg
+
+
+def _foreground(img, kept, box, border, key, noise, min_backdrop_share, max_backdrop_sigma, min_confidence, degree,
+                shadow) -> Foreground:
+    """:func:`foreground` of ``img`` (its backdrop's statistics kept in ``kept``, a dict, or None: not kept)."""
     img = img[..., :3]
     sk = (int(border), float(noise), int(degree))
     if kept is not None and sk in kept:
@@ -377,20 +434,19 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
         if kept is not None:
             mu.flags.writeable = C.flags.writeable = coef.flags.writeable = False  # (shared by the calls' results)
             kept[sk] = (share, coef, C, sigma, mu)
-    empty = np.zeros(img.shape[:2], np.float32)
     H, W = img.shape[:2]
     x0, y0, bw, bh = (0, 0, W, H) if box is None else (int(v) for v in box)
     x0, y0 = max(x0, 0), max(y0, 0)
     bw, bh = min(bw, W - x0), min(bh, H - y0)
     if share < min_backdrop_share:
-        return Foreground(empty, 0.0, f"the backdrop is not uniform (only {share:.0%} of the image border matches "
+        return Foreground(np.zeros((H, W), np.float32), 0.0, f"the backdrop is not uniform (only {share:.0%} of the image border matches "
                                       f"its smooth shading)", mu)
     if sigma > max_backdrop_sigma:
-        return Foreground(empty, 0.0, f"the backdrop is textured (colour spread {sigma:.0f} levels about its smooth "
+        return Foreground(np.zeros((H, W), np.float32), 0.0, f"the backdrop is textured (colour spread {sigma:.0f} levels about its smooth "
                                       f"shading)", mu)
     Q = np.linalg.inv(C).astype(np.float32)
-    E = backdrop_image(coef, (x0, y0, bw, bh), W, H)
-    m, alpha = _key(img[y0:y0 + bh, x0:x0 + bw], E, Q, key, shadow)
+    P = _backdrop_planes(coef, (x0, y0, bw, bh), W, H)  # (backdrop_image's values, cast by the kernel)
+    m, alpha = _key(img[y0:y0 + bh, x0:x0 + bw], None, Q, key, shadow, planes=P)
     return _person(m, alpha, key, share, mu, (x0, y0, bw, bh), (H, W), whole=box is None, min_confidence=min_confidence)
 
 
@@ -398,18 +454,17 @@ def _person(m, alpha, key, share, mu, box, shape, *, whole, min_confidence) -> F
     """:func:`foreground`'s cleaning of the keyed box ``m``, ``alpha`` (h, w) into the person, and its confidence."""
     x0, y0, bw, bh = box
     H, W = shape
-    empty = np.zeros(shape, np.float32)
     hard = (alpha >= 0.5).astype(np.uint8)
     hard = cv2.morphologyEx(hard, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3)))
     hard = cv2.morphologyEx(hard, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
     n, lab, stats, _ = cv2.connectedComponentsWithStats(hard, connectivity=8)
     if n < 2:
-        return Foreground(empty, 0.0, "no person in front of the backdrop", mu)
+        return Foreground(np.zeros(shape, np.float32), 0.0, "no person in front of the backdrop", mu)
     person = lab == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
     person = _fill_holes(person)
     frac = float(person.sum()) / (H * W)
     if frac < 0.02 or (whole and frac > 0.9):
-        return Foreground(empty, 0.0, f"the person covers {frac:.0%} of the photograph", mu)
+        return Foreground(np.zeros(shape, np.float32), 0.0, f"the person covers {frac:.0%} of the photograph", mu)
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
     inner = cv2.erode(person.astype(np.uint8), k).astype(bool)
     outer = cv2.dilate(person.astype(np.uint8), k).astype(bool)
