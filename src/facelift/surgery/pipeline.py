@@ -1407,33 +1407,37 @@ def _hull_looseness(case, cp, read_photo, *, pad: float = LOOSENESS_PAD, cell: f
     V, F = silhouette_mod.used_vertices(V, F)  # their vertices only (projected once per photograph, not the body's)
     masks = mask_paths(case)
     Ps, Ls, views, read = [np.zeros((0, 3))], [np.zeros(0)], {}, {}
-    edges = normals = None
-    for cam in case.cameras.values():
-        if cam.image is None and cam.name not in masks:
-            continue
+    cams = [cam for cam in case.cameras.values() if cam.image is not None or cam.name in masks]
+    hull = {}  # the hull's edges and their faces, and its faces' normals: the same in every photograph
+
+    def one_photo(cam):
+        """``("read", (P, L, negative share))`` of one photograph, or ``("skipped", why)``."""
         box = silhouette_mod.view_box(cam, cp, pad=pad)
         if box is None:
-            views[cam.name] = {"skipped": "the head is not in the photograph"}
-            continue
+            return "skipped", "the head is not in the photograph"
         try:  # the photograph's reading errors (a missing or unreadable file: told by the photo stages too)
             if cam.name in masks:
                 alpha = np.clip(read_mask(masks[cam.name], cam.width, cam.height), 0, 1).astype(np.float32)
             else:
                 rgb = read_photo(cam)
         except (FaceliftError, OSError) as e:
-            views[cam.name] = {"skipped": f"not readable ({str(e).splitlines()[0][:120]})"}
-            continue
+            return "skipped", f"not readable ({str(e).splitlines()[0][:120]})"
         if cam.name not in masks:
             fg = silhouette_mod.foreground(rgb, box=box)
             if not fg.usable:
-                views[cam.name] = {"skipped": "the person cannot be keyed"}
-                continue
+                return "skipped", "the person cannot be keyed"
             alpha = fg.alpha
-        if edges is None:  # the hull's edges and their faces, and its faces' normals: the same in every photograph
-            edges = silhouette_mod.edge_faces(F)
-            normals = silhouette_mod.face_unit_normals(V, F)
-        P, _, L = silhouette_mod.hull_looseness(cam, alpha, V, F, box, edges=edges, normals=normals)
-        read[cam.name] = (P, L, float(np.mean(L < 0)) if len(L) else 0.0)
+        P, _, L = silhouette_mod.hull_looseness(cam, alpha, V, F, box, edges=hull.get("edges"),
+                                             normals=hull.get("normals"))
+        return "read", (P, L, float(np.mean(L < 0)) if len(L) else 0.0)
+
+    if cams and len(F):
+        hull["edges"], hull["normals"] = silhouette_mod.edge_faces(F), silhouette_mod.face_unit_normals(V, F)
+    for cam, (what, got) in zip(cams, silhouette_mod.map_photos(one_photo, cams)):  # each photograph on its own
+        if what == "skipped":
+            views[cam.name] = {"skipped": got}
+        else:
+            read[cam.name] = got
     # a hull smoothed into the person (Laplacian smoothing shrinks it) puts the person outside its outline in every
     # photograph (e207: 13-26 %); a photograph that is not its camera's, far more than the cleanest one does
     limit = max(LOOSENESS_MAX_NEGATIVE, LOOSENESS_NEGATIVE_RATIO * min((r[2] for r in read.values()), default=0.0))

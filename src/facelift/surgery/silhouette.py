@@ -33,7 +33,10 @@ All functions are pure (inputs never modified); lengths are metres.
 
 from __future__ import annotations
 
+import os
+import threading
 import weakref
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import cv2
@@ -49,6 +52,51 @@ from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique
 __all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "Layer", "View", "edge_faces", "face_unit_normals", "fit_photographs",
            "foreground", "hull_looseness", "make_view", "match_silhouette", "occluding_contour", "outer_contour", "outside_hull", "refine_mask",
            "spread_moves", "used_vertices", "view_box", "zbuffer", "zbuffer_layer"]
+
+
+#: threads the photo stages' per-photograph work runs on (:func:`map_photos`); the environment variable
+#: ``FACELIFT_PHOTO_THREADS`` overrides it (1: one photograph after another, as before session 14)
+PHOTO_THREADS = min(2, os.cpu_count() or 1)
+
+_PHOTO_POOL: list = []  # [threads, ThreadPoolExecutor], made on first use and kept (its threads idle between stages)
+_IN_PHOTO_THREAD = threading.local()
+
+
+def photo_threads() -> int:
+    """The number of threads :func:`map_photos` uses (:data:`PHOTO_THREADS`, or ``FACELIFT_PHOTO_THREADS``)."""
+    v = os.environ.get("FACELIFT_PHOTO_THREADS", "").strip()
+    try:
+        return max(1, int(v)) if v else PHOTO_THREADS
+    except ValueError:
+        return PHOTO_THREADS
+
+
+def _photo_task(fn):
+    def run(x):
+        _IN_PHOTO_THREAD.on = True
+        try:
+            return fn(x)
+        finally:
+            _IN_PHOTO_THREAD.on = False
+    return run
+
+
+def map_photos(fn, items) -> list:
+    """``[fn(x) for x in items]``, the items on :func:`photo_threads` threads at once (issue 12: both cores).
+
+    For work done per photograph (keying, rendering, matching in one view): each call computes what it
+    would alone (its numba kernels, OpenCV and numpy's array loops release the GIL), the results come
+    back in ``items``' order and the first exception is raised as the loop would raise it, so the
+    results are those of the plain loop, bit for bit.  ``fn`` must not write anything another item
+    reads.  Called from inside such a thread it runs the plain loop (no pool waits on itself).
+    """
+    items = list(items)
+    n = photo_threads()
+    if n <= 1 or len(items) <= 1 or getattr(_IN_PHOTO_THREAD, "on", False):
+        return [fn(x) for x in items]
+    if not _PHOTO_POOL or _PHOTO_POOL[0] != n:
+        _PHOTO_POOL[:] = [n, ThreadPoolExecutor(n, thread_name_prefix="facelift-photo")]
+    return list(_PHOTO_POOL[1].map(_photo_task(fn), items))
 
 
 def _smoothstep(x):
@@ -955,13 +1003,51 @@ def match_silhouette(alpha, uv, n2, window_px, *, step: float = 0.25, clean_px: 
     return np.where(ok, off, np.nan)
 
 
+@nb.njit(cache=True, nogil=True)
+def _row_nanmedian_kernel(vals, out):  # pragma: no cover - compiled
+    # per row: the finite values sorted (insertion: a dozen at most), then numpy.ma.median's arithmetic
+    # (the two middle values summed and halved; an odd count's middle one twice); NaN for a row of none
+    k = vals.shape[1]
+    buf = np.empty(k)
+    for r in range(vals.shape[0]):
+        c = 0
+        for j in range(k):
+            x = vals[r, j]
+            if x == x:
+                i = c
+                while i > 0 and buf[i - 1] > x:
+                    buf[i] = buf[i - 1]
+                    i -= 1
+                buf[i] = x
+                c += 1
+        if c == 0:
+            out[r] = np.nan
+        else:
+            h = c // 2
+            lo = buf[h] if c % 2 == 1 else buf[h - 1]
+            out[r] = (lo + buf[h]) / 2.0
+
+
+def row_nanmedian(vals) -> np.ndarray:
+    """``np.nanmedian(vals, axis=1)`` of a (k, m) float array with few columns, the same values (issue 12: numpy
+    takes its masked-array path for rows under 600 long, a third of the outlier tests' time), without its warning
+    for a row of NaNs.  Equal values of either sign of zero may come back as the other zero."""
+    vals = np.ascontiguousarray(vals, dtype=np.float64)
+    out = np.empty(vals.shape[0])
+    if vals.shape[1] == 0:
+        out[:] = np.nan
+        return out
+    _row_nanmedian_kernel(vals, out)
+    return out
+
+
 def _consistent(P, delta, *, radius, tol, k: int = 12):
     """(k,) bool: moves within ``tol`` (or 3 MADs) of the median move of the ``k`` nearest contour points within ``radius``."""
     if len(P) < 3:
         return np.ones(len(P), bool)
     dist, idx = cKDTree(P).query(P, k=min(k, len(P)), distance_upper_bound=radius)
     vals = np.where(np.isfinite(dist), np.append(delta, np.nan)[np.minimum(idx, len(P))], np.nan)
-    med = np.nanmedian(vals, axis=1)  # the point itself is always among its neighbours
+    med = row_nanmedian(vals)  # the point itself is always among its neighbours
     dev = np.abs(delta - med)
     mad = 1.4826 * np.median(dev)
     return dev <= max(tol, 3.0 * mad)
@@ -1173,16 +1259,21 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, window: float = 
         Fn_X = _face_normals(X, F)  # every view's contour is on the same mesh
         rows, cols, vals, T, Wt, left = [], [], [], [], [], []
         k0 = 0
-        for view in views:
+
+        def one_view(view, X=X, Fn_X=Fn_X):
+            """The view's outer contour on ``X``, its matches in the photograph and the consistent ones."""
             c, n2, uv, rate, n_all = outer_contour(view, X, F, E, EF, first=1 << 40, held_distance=d_border,
                                                    min_held_distance=border_margin, normals=Fn_X)
-            st = per_view[view.camera.name]
             off = match_silhouette(view.alpha, uv, n2, window * rate)
             delta = off / np.maximum(rate, 1e-300)
             ok = np.isfinite(delta)
             good = np.zeros(len(c), bool)
             if ok.sum() >= 3:
                 good[np.flatnonzero(ok)[_consistent(c.P[ok], delta[ok], radius=2 * spread, tol=consistency)]] = True
+            return c, n_all, delta, ok, good
+
+        for view, (c, n_all, delta, ok, good) in zip(views, map_photos(one_view, views)):
+            st = per_view[view.camera.name]
             if it == 0:
                 st["contour_points"] += n_all
                 st["outer"] += len(c)
@@ -1341,14 +1432,14 @@ def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks
     hull = used_vertices(body_V, hull_F) if hull_F is not None and body_V is not None else None
     if body_V is not None and body_F is not None and len(body_F):
         body_V, body_F = used_vertices(body_V, body_F)  # once for every photograph
-    for cam in cameras:
+
+    def one_photo(cam):
+        """``(view, used entry)`` of one camera, or ``(None, why it is skipped)``."""
         if cam.image is None and cam.name not in masks:
-            skipped[cam.name] = "no photograph"
-            continue
+            return None, "no photograph"
         box = view_box(cam, V, pad=opts["window"] + 0.01)
         if box is None:
-            skipped[cam.name] = "the face is not in the photograph"
-            continue
+            return None, "the face is not in the photograph"
         try:
             if cam.name in masks:
                 fg = Foreground(np.clip(read_mask(masks[cam.name], cam.width, cam.height), 0, 1).astype(np.float32),
@@ -1356,16 +1447,23 @@ def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks
             else:
                 fg = foreground(read_photo(cam), box=box)
         except (FaceliftError, OSError, ValueError) as e:
-            skipped[cam.name] = f"not readable ({e})"
-            continue
+            return None, f"not readable ({e})"
         if not fg.usable:
-            skipped[cam.name] = fg.reason
-            continue
-        views.append(make_view(cam, fg.alpha, box, body_V, body_F))
-        used.append({"camera": cam.name, "confidence": round(fg.confidence, 3),
-                     "source": "mask" if cam.name in masks else "keyed"})
+            return None, fg.reason
+        view = make_view(cam, fg.alpha, box, body_V, body_F)
+        entry = {"camera": cam.name, "confidence": round(fg.confidence, 3),
+                 "source": "mask" if cam.name in masks else "keyed"}
         if hull is not None:
-            used[-1]["outside_hull"] = round(outside_hull(views[-1], *hull), 5)
+            entry["outside_hull"] = round(outside_hull(view, *hull), 5)
+        return view, entry
+
+    cameras = list(cameras)
+    for cam, (view, got) in zip(cameras, map_photos(one_photo, cameras)):  # each photograph on its own (both cores)
+        if view is None:
+            skipped[cam.name] = got
+            continue
+        views.append(view)
+        used.append(got)
     if warn is not None:
         for name, why in skipped.items():
             if why != "no photograph":

@@ -387,7 +387,7 @@ def _consistent(P, delta, *, radius, tol, k: int = 12):
         return np.ones(len(P), bool)
     dist, idx = cKDTree(P).query(P, k=min(k, len(P)), distance_upper_bound=radius)
     vals = np.where(np.isfinite(dist), np.append(delta, np.nan)[np.minimum(idx, len(P))], np.nan)
-    dev = np.abs(delta - np.nanmedian(vals, axis=1))  # each point is among its own neighbours
+    dev = np.abs(delta - sil.row_nanmedian(vals))  # each point is among its own neighbours
     return dev <= max(tol, 3.0 * 1.4826 * float(np.median(dev)))
 
 
@@ -595,7 +595,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         X = V + D
         N = vertex_normals(X, F)
         Fn = face_normals(X, F)
-        seen = np.stack([visible(v, X, F, N, min_cos=min_cos, Fn=Fn) for v in views])
+        seen = np.stack(sil.map_photos(lambda v, X=X, N=N, Fn=Fn: visible(v, X, F, N, min_cos=min_cos, Fn=Fn), views))
         use = np.flatnonzero(cand & (seen.sum(axis=0) >= 2))
         stats["seen_by_pass"].append(int(len(use)))
         s = search[min(it, len(search) - 1)]
@@ -827,29 +827,36 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
     normals = None
     if body_V is not None and body_F is not None and len(body_F):
         body_V, body_F = sil.used_vertices(body_V, body_F)  # once for every photograph
-    for cam in cameras:
+    cameras = list(cameras)
+    Vm = np.asarray(V, dtype=np.float64)
+    if any(cam.image is not None for cam in cameras):  # the mask's, once for every photograph
+        normals = (vertex_normals(Vm, F), face_normals(Vm, F))
+
+    def one_photo(cam):
+        """``(view, texture entry or None, why it is skipped or None)`` of one camera."""
         if cam.image is None:
-            skipped[cam.name] = "no photograph"
-            continue
+            return None, None, "no photograph"
         box = sil.view_box(cam, V, pad=0.015)
         if box is None:
-            skipped[cam.name] = "the face is not in the photograph"
-            continue
+            return None, None, "the face is not in the photograph"
         try:
             rgb = read_photo(cam)
         except (FaceliftError, OSError, ValueError) as e:
-            skipped[cam.name] = f"not readable ({e})"
-            continue
+            return None, None, f"not readable ({e})"
         view = make_photo_view(cam, rgb, box, body_V, body_F, blur_px=blur_px)
-        if normals is None:  # the mask's, once for every photograph
-            Vm = np.asarray(V, dtype=np.float64)
-            normals = (vertex_normals(Vm, F), face_normals(Vm, F))
         facing = visible(view, Vm, F, normals[0], min_cos=opts["min_cos"], Fn=normals[1])
         level, ratio = texture_level(rgb, box, cam.project(Vm[facing]))
-        texture[cam.name] = {"level": round(level, 2), "ratio": round(ratio, 3)}
+        tex = {"level": round(level, 2), "ratio": round(ratio, 3)}
         if level < min_texture or ratio < min_texture_ratio:
-            skipped[cam.name] = (f"no skin texture to match (fine texture {level:.1f} grey levels, {ratio:.3f} of the "
-                                 f"coarse; at least {min_texture:g} and {min_texture_ratio:g} needed)")
+            return None, tex, (f"no skin texture to match (fine texture {level:.1f} grey levels, {ratio:.3f} of the "
+                               f"coarse; at least {min_texture:g} and {min_texture_ratio:g} needed)")
+        return view, tex, None
+
+    for cam, (view, tex, why) in zip(cameras, sil.map_photos(one_photo, cameras)):  # each photograph on its own
+        if tex is not None:
+            texture[cam.name] = tex
+        if why is not None:
+            skipped[cam.name] = why
             continue
         views.append(view)
         used.append(cam.name)
