@@ -1097,13 +1097,39 @@ def spread_moves(V, F, rows, cols, vals, targets, weights, held, *, spread: floa
     return D * np.minimum(1.0, max_move / np.maximum(m, 1e-300))
 
 
+#: :func:`_topology_kept`'s last entry: ``(key, value)``
+_TOPOLOGY: dict = {}
+
+
+def _topology_kept(what: str, F, n: int, build):
+    """``build()``, kept for the last faces ``F`` (by content) and vertex count ``n`` per ``what``.
+
+    The mask's connectivity is the same in the re-read's passes and the surgery's silhouette fit and stereo
+    refinement (session 14): its edges and squared Laplacian are built once (the same arrays: callers must not
+    write them)."""
+    import hashlib
+
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    key = (int(n), F.shape, hashlib.blake2b(F.data, digest_size=16).digest())
+    hit = _TOPOLOGY.get(what)
+    if hit is not None and hit[0] == key:
+        return hit[1]
+    value = build()
+    _TOPOLOGY[what] = (key, value)
+    return value
+
+
 def _smoothness(V, F):
     """``(L^T L, h)``: the squared uniform Laplacian of the mesh and its mean edge length."""
     F = np.asarray(F, dtype=np.int64)
-    E, _ = unique_edges(F)
+
+    def build():
+        Lap = uniform_laplacian(F, len(V))
+        return unique_edges(F)[0], (Lap.T @ Lap).tocsr()
+
+    E, LtL = _topology_kept("silhouette", F, len(V), build)
     h = float(np.mean(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)))
-    Lap = uniform_laplacian(F, len(V))
-    return (Lap.T @ Lap).tocsr(), h
+    return LtL, h
 
 
 def _spd_solve(M, rhs, *, rtol: float = 1e-7):

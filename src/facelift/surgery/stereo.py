@@ -400,10 +400,13 @@ def _distance_to(V, mask):
 
 def _smoothness(V, F):
     """``(L^T L, h)``: the squared uniform Laplacian and the mean edge (for :func:`~.silhouette.spread_moves`)."""
-    E, _ = unique_edges(F)
+    def build():
+        L = uniform_laplacian(F, len(V))
+        return unique_edges(F)[0], sp.csr_matrix(L.T @ L)
+
+    E, LtL = sil._topology_kept("stereo", F, len(V), build)  # (the mask's connectivity: built once a run)
     h = float(np.mean(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)))
-    L = uniform_laplacian(F, len(V))
-    return sp.csr_matrix(L.T @ L), h
+    return LtL, h
 
 
 def thin_vertices(V, F, *, thickness: float = 0.003, opposed: float = -0.5) -> np.ndarray:
