@@ -55,8 +55,11 @@ __all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "Layer", "View", "edge_faces
 
 
 #: threads the photo stages' per-photograph work runs on (:func:`map_photos`); the environment variable
-#: ``FACELIFT_PHOTO_THREADS`` overrides it (1: one photograph after another, as before session 14)
-PHOTO_THREADS = min(2, os.cpu_count() or 1)
+#: ``FACELIFT_PHOTO_THREADS`` overrides it.  1 (one photograph after another) by default: with 2 the demo's surgery
+#: peaked 80-85 MB higher (362 -> 440-456 MB: glibc gives the pool's thread its own malloc arena, and
+#: :func:`facelift.allocator.tune_malloc` keeps what each arena freed; 377 MB with ``MALLOC_ARENA_MAX=1``), and at
+#: the machine's load of 8-14 (session 14) no wall time was gained to weigh against it
+PHOTO_THREADS = 1
 
 _PHOTO_POOL: list = []  # [threads, ThreadPoolExecutor], made on first use and kept (its threads idle between stages)
 _IN_PHOTO_THREAD = threading.local()
@@ -95,8 +98,24 @@ def map_photos(fn, items) -> list:
     if n <= 1 or len(items) <= 1 or getattr(_IN_PHOTO_THREAD, "on", False):
         return [fn(x) for x in items]
     if not _PHOTO_POOL or _PHOTO_POOL[0] != n:
-        _PHOTO_POOL[:] = [n, ThreadPoolExecutor(n, thread_name_prefix="facelift-photo")]
-    return list(_PHOTO_POOL[1].map(_photo_task(fn), items))
+        _PHOTO_POOL[:] = [n, ThreadPoolExecutor(n - 1, thread_name_prefix="facelift-photo")]
+    # the calling thread takes every n-th item itself (one thread fewer, one malloc arena fewer: glibc gives each
+    # thread its own, and a tuned malloc keeps what each one freed)
+    task = _photo_task(fn)
+    futures = {i: _PHOTO_POOL[1].submit(task, x) for i, x in enumerate(items) if i % n}
+    got = {}
+    for i in range(0, len(items), n):
+        try:
+            got[i] = (True, task(items[i]))
+        except Exception as e:  # noqa: BLE001 - raised below, in the items' order
+            got[i] = (False, e)
+    for i, f in futures.items():
+        e = f.exception()
+        got[i] = (True, f.result()) if e is None else (False, e)
+    for i in range(len(items)):
+        if not got[i][0]:
+            raise got[i][1]
+    return [got[i][1] for i in range(len(items))]
 
 
 def _smoothstep(x):
