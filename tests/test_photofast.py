@@ -122,6 +122,8 @@ def test_the_last_person_is_kept_per_photograph_and_box():
     b = S.foreground(img, box=(10, 12, 120, 131))  # another box: keyed again
     c = S.foreground(img, box=(10, 12, 120, 130), key=(2.5, 6.0))  # other options: keyed again
     assert b is not a and c is not a
+    whole = S.foreground(img)
+    assert S.foreground(img) is not whole and whole.alpha.flags.writeable  # the whole photograph's: not kept
     fresh = S.foreground(img.copy(), box=(10, 12, 120, 130))  # writeable: never kept
     assert S.foreground(img, box=(10, 12, 120, 130)).alpha.tobytes() == fresh.alpha.tobytes() == a.alpha.tobytes()
     assert fresh.alpha.flags.writeable

@@ -483,9 +483,9 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
         return kept["person"][1]  # the same photograph keyed in the same box (the re-read's fit, then the surgery's)
     fg = _foreground(img, kept, box, border, key, noise, min_backdrop_share, max_backdrop_sigma, min_confidence, degree,
                      shadow)
-    if kept is not None:
-        fg.alpha.flags.writeable = False  # (shared by the calls that ask for it again)
-        kept["person"] = (fk, fg)  # the last box's only (its alpha's memory is the box's: :func:`_person`)
+    if kept is not None and box is not None:  # (a whole photograph's person, as detection asks, is not kept: its
+        fg.alpha.flags.writeable = False  # alpha's pages are all touched; a box's are the box's, :func:`_person`)
+        kept["person"] = (fk, fg)  # the last box's only
     return fg
 
 
