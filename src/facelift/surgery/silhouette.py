@@ -51,7 +51,8 @@ from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique
 
 __all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "Layer", "View", "edge_faces", "face_unit_normals", "fit_photographs",
            "foreground", "hull_looseness", "make_view", "match_silhouette", "occluding_contour", "outer_contour", "outside_hull", "refine_mask",
-           "spread_moves", "used_vertices", "view_box", "zbuffer", "zbuffer_layer"]
+           "spread_moves", "used_vertices", "view_box", "zbuffer", "zbuffer_layer", "map_photos", "photo_threads",
+           "row_nanmedian", "topology_kept"]
 
 
 #: threads the photo stages' per-photograph work runs on (:func:`map_photos`); the environment variable
@@ -506,11 +507,11 @@ def _foreground(img, kept, box, border, key, noise, min_backdrop_share, max_back
     x0, y0 = max(x0, 0), max(y0, 0)
     bw, bh = min(bw, W - x0), min(bh, H - y0)
     if share < min_backdrop_share:
-        return Foreground(np.zeros((H, W), np.float32), 0.0, f"the backdrop is not uniform (only {share:.0%} of the image border matches "
-                                      f"its smooth shading)", mu)
+        return Foreground(np.zeros((H, W), np.float32), 0.0, f"the backdrop is not uniform (only {share:.0%} of the "
+                                                             f"image border matches its smooth shading)", mu)
     if sigma > max_backdrop_sigma:
-        return Foreground(np.zeros((H, W), np.float32), 0.0, f"the backdrop is textured (colour spread {sigma:.0f} levels about its smooth "
-                                      f"shading)", mu)
+        return Foreground(np.zeros((H, W), np.float32), 0.0, f"the backdrop is textured (colour spread {sigma:.0f} "
+                                                             f"levels about its smooth shading)", mu)
     Q = np.linalg.inv(C).astype(np.float32)
     P = _backdrop_planes(coef, (x0, y0, bw, bh), W, H)  # (backdrop_image's values, cast by the kernel)
     m, alpha = _key(img[y0:y0 + bh, x0:x0 + bw], None, Q, key, shadow, planes=P)
@@ -1116,11 +1117,11 @@ def spread_moves(V, F, rows, cols, vals, targets, weights, held, *, spread: floa
     return D * np.minimum(1.0, max_move / np.maximum(m, 1e-300))
 
 
-#: :func:`_topology_kept`'s last entry: ``(key, value)``
+#: :func:`topology_kept`'s last entry: ``(key, value)``
 _TOPOLOGY: dict = {}
 
 
-def _topology_kept(what: str, F, n: int, build):
+def topology_kept(what: str, F, n: int, build):
     """``build()``, kept for the last faces ``F`` (by content) and vertex count ``n`` per ``what``.
 
     The mask's connectivity is the same in the re-read's passes and the surgery's silhouette fit and stereo
@@ -1146,7 +1147,7 @@ def _smoothness(V, F):
         Lap = uniform_laplacian(F, len(V))
         return unique_edges(F)[0], (Lap.T @ Lap).tocsr()
 
-    E, LtL = _topology_kept("silhouette", F, len(V), build)
+    E, LtL = topology_kept("silhouette", F, len(V), build)
     h = float(np.mean(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)))
     return LtL, h
 

@@ -404,7 +404,7 @@ def _smoothness(V, F):
         L = uniform_laplacian(F, len(V))
         return unique_edges(F)[0], sp.csr_matrix(L.T @ L)
 
-    E, LtL = sil._topology_kept("stereo", F, len(V), build)  # (the mask's connectivity: built once a run)
+    E, LtL = sil.topology_kept("stereo", F, len(V), build)  # (the mask's connectivity: built once a run)
     h = float(np.mean(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)))
     return LtL, h
 
