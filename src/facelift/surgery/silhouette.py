@@ -33,7 +33,10 @@ All functions are pure (inputs never modified); lengths are metres.
 
 from __future__ import annotations
 
+import os
+import threading
 import weakref
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import cv2
@@ -48,7 +51,72 @@ from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique
 
 __all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "Layer", "View", "edge_faces", "face_unit_normals", "fit_photographs",
            "foreground", "hull_looseness", "make_view", "match_silhouette", "occluding_contour", "outer_contour", "outside_hull", "refine_mask",
-           "spread_moves", "used_vertices", "view_box", "zbuffer", "zbuffer_layer"]
+           "spread_moves", "used_vertices", "view_box", "zbuffer", "zbuffer_layer", "map_photos", "photo_threads",
+           "row_nanmedian", "topology_kept"]
+
+
+#: threads the photo stages' per-photograph work runs on (:func:`map_photos`); the environment variable
+#: ``FACELIFT_PHOTO_THREADS`` overrides it.  1 (one photograph after another) by default: with 2 the demo's surgery
+#: peaked 80-85 MB higher (362 -> 440-456 MB: glibc gives the pool's thread its own malloc arena, and
+#: :func:`facelift.allocator.tune_malloc` keeps what each arena freed; 377 MB with ``MALLOC_ARENA_MAX=1``), and at
+#: the machine's load of 8-14 (session 14) no wall time was gained to weigh against it
+PHOTO_THREADS = 1
+
+_PHOTO_POOL: list = []  # [threads, ThreadPoolExecutor], made on first use and kept (its threads idle between stages)
+_IN_PHOTO_THREAD = threading.local()
+
+
+def photo_threads() -> int:
+    """The number of threads :func:`map_photos` uses (:data:`PHOTO_THREADS`, or ``FACELIFT_PHOTO_THREADS``)."""
+    v = os.environ.get("FACELIFT_PHOTO_THREADS", "").strip()
+    try:
+        return max(1, int(v)) if v else PHOTO_THREADS
+    except ValueError:
+        return PHOTO_THREADS
+
+
+def _photo_task(fn):
+    def run(x):
+        _IN_PHOTO_THREAD.on = True
+        try:
+            return fn(x)
+        finally:
+            _IN_PHOTO_THREAD.on = False
+    return run
+
+
+def map_photos(fn, items) -> list:
+    """``[fn(x) for x in items]``, the items on :func:`photo_threads` threads at once (issue 12: both cores).
+
+    For work done per photograph (keying, rendering, matching in one view): each call computes what it
+    would alone (its numba kernels, OpenCV and numpy's array loops release the GIL), the results come
+    back in ``items``' order and the first exception is raised as the loop would raise it, so the
+    results are those of the plain loop, bit for bit.  ``fn`` must not write anything another item
+    reads.  Called from inside such a thread it runs the plain loop (no pool waits on itself).
+    """
+    items = list(items)
+    n = photo_threads()
+    if n <= 1 or len(items) <= 1 or getattr(_IN_PHOTO_THREAD, "on", False):
+        return [fn(x) for x in items]
+    if not _PHOTO_POOL or _PHOTO_POOL[0] != n:
+        _PHOTO_POOL[:] = [n, ThreadPoolExecutor(n - 1, thread_name_prefix="facelift-photo")]
+    # the calling thread takes every n-th item itself (one thread fewer, one malloc arena fewer: glibc gives each
+    # thread its own, and a tuned malloc keeps what each one freed)
+    task = _photo_task(fn)
+    futures = {i: _PHOTO_POOL[1].submit(task, x) for i, x in enumerate(items) if i % n}
+    got = {}
+    for i in range(0, len(items), n):
+        try:
+            got[i] = (True, task(items[i]))
+        except Exception as e:  # noqa: BLE001 - raised below, in the items' order
+            got[i] = (False, e)
+    for i, f in futures.items():
+        e = f.exception()
+        got[i] = (True, f.result()) if e is None else (False, e)
+    for i in range(len(items)):
+        if not got[i][0]:
+            raise got[i][1]
+    return [got[i][1] for i in range(len(items))]
 
 
 def _smoothstep(x):
@@ -134,6 +202,12 @@ def _shading(coef, x, y, W, H):
 
 def backdrop_image(coef, box, W, H) -> np.ndarray:
     """``(h, w, 3)`` float32: the keyed backdrop's expected colour in ``box`` (``x0, y0, w, h``) of a ``W x H`` photograph."""
+    return _backdrop_planes(coef, box, W, H).transpose(1, 2, 0).astype(np.float32)
+
+
+def _backdrop_planes(coef, box, W, H) -> np.ndarray:
+    """``(3, h, w)`` float64, C-contiguous: :func:`backdrop_image` before its cast to float32, one plane a channel
+    (the product's own layout: :func:`_key` casts each value as it reads it, so the box is not copied twice more)."""
     x0, y0, w, h = (int(b) for b in box)
     u = 2.0 * np.arange(x0, x0 + w, dtype=np.float64) / max(W - 1, 1) - 1.0
     v = 2.0 * np.arange(y0, y0 + h, dtype=np.float64) / max(H - 1, 1) - 1.0
@@ -146,7 +220,8 @@ def backdrop_image(coef, box, W, H) -> np.ndarray:
     Vp = v[:, None] ** np.arange(degree + 1)[None, :]
     Up = u[:, None] ** np.arange(degree + 1)[None, :]
     E = np.einsum("hj,cji,wi->hwc", Vp, M, Up, optimize=True)
-    return E.astype(np.float32)
+    P = E.transpose(2, 0, 1)  # (the contraction's result is laid out channel by channel: this view is C-ordered)
+    return P if P.flags.c_contiguous else np.ascontiguousarray(P)
 
 
 def _mahalanobis(Q, X):
@@ -184,62 +259,90 @@ def _key_numpy(crop, E, Q, key, shadow):
     return m, x * x * (np.float32(3.0) - np.float32(2.0) * x)
 
 
+@nb.njit(cache=True, nogil=True, inline="always")
+def _key_pixel(i0, i1, i2, e0, e1, e2, q00, q11, q22, q01, q02, q12, k0, ks, shadow):  # pragma: no cover - compiled
+    """``(m, alpha)`` of one pixel: :func:`_key_numpy`'s float32 operations, in its order."""
+    two, three = np.float32(2.0), np.float32(3.0)
+    zero, one = np.float32(0.0), np.float32(1.0)
+    dot = i0 * e0 + i1 * e1 + i2 * e2
+    ee = e0 * e0 + e1 * e1 + e2 * e2
+    s = one
+    dark = False
+    if ee > zero:
+        a = dot / ee
+        if a < one:
+            dark = True
+            s = a if a > shadow else shadow
+    x0 = i0 - e0
+    x1 = i1 - e1
+    x2 = i2 - e2
+    m2 = (q00 * x0 * x0 + q11 * x1 * x1 + q22 * x2 * x2
+          + two * (q01 * x0 * x1 + q02 * x0 * x2 + q12 * x1 * x2))
+    if m2 < zero:  # np.maximum(m2, 0.0): m2 where m2 >= 0 (-0.0 too) or NaN, else 0
+        m2 = zero
+    mm = np.sqrt(m2)
+    if dark:
+        y0 = i0 - s * e0
+        y1 = i1 - s * e1
+        y2 = i2 - s * e2
+        s2 = (q00 * y0 * y0 + q11 * y1 * y1 + q22 * y2 * y2
+              + two * (q01 * y0 * y1 + q02 * y0 * y2 + q12 * y1 * y2))
+        if s2 < zero:
+            s2 = zero
+        ms = np.sqrt(s2)
+        t = (ms - k0) * ks
+        t = zero if t < zero else (one if t > one else t)
+        t = t * t * (three - two * t)
+        mm = ms + t * (mm - ms)
+    x = (mm - k0) * ks
+    x = zero if x < zero else (one if x > one else x)
+    return mm, x * x * (three - two * x)
+
+
+@nb.njit(cache=True, nogil=True)
+def _key_planes_kernel(crop, P, Q, k0, ks, shadow, m, alpha):  # pragma: no cover - compiled
+    # _key_kernel with the backdrop as :func:`_backdrop_planes` gives it: (3, h, w) float64, each value cast to
+    # float32 as ``astype`` casts it (round to nearest), so the same bits without the box's two copies
+    h, w = m.shape
+    q00, q11, q22, q01, q02, q12 = Q[0, 0], Q[1, 1], Q[2, 2], Q[0, 1], Q[0, 2], Q[1, 2]
+    for i in range(h):
+        for j in range(w):
+            m[i, j], alpha[i, j] = _key_pixel(np.float32(crop[i, j, 0]), np.float32(crop[i, j, 1]),
+                                              np.float32(crop[i, j, 2]), np.float32(P[0, i, j]),
+                                              np.float32(P[1, i, j]), np.float32(P[2, i, j]),
+                                              q00, q11, q22, q01, q02, q12, k0, ks, shadow)
+
+
 @nb.njit(cache=True, nogil=True)
 def _key_kernel(crop, E, Q, k0, ks, shadow, m, alpha):  # pragma: no cover - compiled
     # _key_numpy's float32 operations, in its order, one pixel at a time (no plane temporaries)
     h, w = m.shape
-    two, three = np.float32(2.0), np.float32(3.0)
-    zero, one = np.float32(0.0), np.float32(1.0)
     q00, q11, q22, q01, q02, q12 = Q[0, 0], Q[1, 1], Q[2, 2], Q[0, 1], Q[0, 2], Q[1, 2]
     for i in range(h):
         for j in range(w):
-            i0, i1, i2 = np.float32(crop[i, j, 0]), np.float32(crop[i, j, 1]), np.float32(crop[i, j, 2])
-            e0, e1, e2 = E[i, j, 0], E[i, j, 1], E[i, j, 2]
-            dot = i0 * e0 + i1 * e1 + i2 * e2
-            ee = e0 * e0 + e1 * e1 + e2 * e2
-            s = one
-            dark = False
-            if ee > zero:
-                a = dot / ee
-                if a < one:
-                    dark = True
-                    s = a if a > shadow else shadow
-            x0 = i0 - e0
-            x1 = i1 - e1
-            x2 = i2 - e2
-            m2 = (q00 * x0 * x0 + q11 * x1 * x1 + q22 * x2 * x2
-                  + two * (q01 * x0 * x1 + q02 * x0 * x2 + q12 * x1 * x2))
-            if m2 < zero:  # np.maximum(m2, 0.0): m2 where m2 >= 0 (-0.0 too) or NaN, else 0
-                m2 = zero
-            mm = np.sqrt(m2)
-            if dark:
-                y0 = i0 - s * e0
-                y1 = i1 - s * e1
-                y2 = i2 - s * e2
-                s2 = (q00 * y0 * y0 + q11 * y1 * y1 + q22 * y2 * y2
-                      + two * (q01 * y0 * y1 + q02 * y0 * y2 + q12 * y1 * y2))
-                if s2 < zero:
-                    s2 = zero
-                ms = np.sqrt(s2)
-                t = (ms - k0) * ks
-                t = zero if t < zero else (one if t > one else t)
-                t = t * t * (three - two * t)
-                mm = ms + t * (mm - ms)
-            x = (mm - k0) * ks
-            x = zero if x < zero else (one if x > one else x)
-            m[i, j] = mm
-            alpha[i, j] = x * x * (three - two * x)
+            m[i, j], alpha[i, j] = _key_pixel(np.float32(crop[i, j, 0]), np.float32(crop[i, j, 1]),
+                                              np.float32(crop[i, j, 2]), E[i, j, 0], E[i, j, 1], E[i, j, 2],
+                                              q00, q11, q22, q01, q02, q12, k0, ks, shadow)
 
 
-def _key(crop, E, Q, key, shadow):
-    """:func:`_key_numpy`, compiled for 8-bit photographs (the same bits: float32 operations in the same order)."""
+def _key(crop, E, Q, key, shadow, *, planes=None):
+    """:func:`_key_numpy`, compiled for 8-bit photographs (the same bits: float32 operations in the same order).
+
+    ``planes``: the backdrop as :func:`_backdrop_planes` gives it (then ``E`` may be None): read and cast to
+    float32 pixel by pixel, the same values as ``E = backdrop_image(...)`` without its two copies of the box."""
     if crop.dtype != np.uint8 or crop.ndim != 3 or crop.shape[2] < 3:
+        if E is None:
+            E = planes.transpose(1, 2, 0).astype(np.float32)
         return _key_numpy(crop, E, Q, key, shadow)
     h, w = crop.shape[:2]
     m = np.empty((h, w), np.float32)
     alpha = np.empty((h, w), np.float32)
-    _key_kernel(crop, np.ascontiguousarray(E, np.float32), np.asarray(Q, np.float32), np.float32(key[0]),
-                np.float32(1.0 / (key[1] - key[0])), np.float32(shadow), m, alpha)
+    args = (np.asarray(Q, np.float32), np.float32(key[0]), np.float32(1.0 / (key[1] - key[0])), np.float32(shadow),
+            m, alpha)
+    if planes is not None:
+        _key_planes_kernel(crop, np.ascontiguousarray(planes, np.float64), *args)
+    else:
+        _key_kernel(crop, np.ascontiguousarray(E, np.float32), *args)
     return m, alpha
 
 
@@ -255,6 +358,8 @@ def _backdrops(rgb) -> dict | None:
     their own (8-12 calls of :func:`foreground` a run); the backdrop's statistics depend on the image border
     alone, so they are measured once per photograph that nothing can write (:func:`_frozen`).  The pixels'
     keys were kept too at first: 5 bytes a pixel of the boxes, 15 MB more peak on the demo for 5-8 ms: not kept.
+    The last :class:`Foreground` asked for is kept (``"person"``: its box and parameters, and it): the re-read's
+    silhouette fit and the surgery's key the same boxes on most captures (session 14).
     """
     if not isinstance(rgb, np.ndarray) or not _frozen(rgb):
         return None
@@ -304,17 +409,21 @@ def _backdrop(img, border, noise, degree: int = BACKDROP_DEGREE, rounds: int = 6
     fit = np.broadcast_to(np.median(B, axis=0), B.shape)
     coef = np.zeros((A.shape[1], 3))
     coef[0] = fit[0]
+    last = None  # the pixels the last fit was made on
+    r = np.linalg.norm(B - fit, axis=1)
     for k in range(rounds):
-        r = np.linalg.norm(B - fit, axis=1)
         if k < rounds // 2:  # least trimmed squares' C-steps: the better half of the border
             inl = r <= np.median(r)
         else:  # then the pixels within the noise of the fit
             inl = r <= max(3.0 * 1.4826 * float(np.median(r)), 3.0 * noise)
+        if last is not None and np.array_equal(inl, last):
+            continue  # the same pixels: the same fit, bit for bit (issue 12: the last 2 of 6 rounds on every capture)
         if inl.sum() <= A.shape[1] * 4:
             break
         coef = np.linalg.lstsq(A[inl], B[inl], rcond=None)[0]
         fit = A @ coef
-    r = np.linalg.norm(B - fit, axis=1)
+        last = inl
+        r = np.linalg.norm(B - fit, axis=1)
     s = 1.4826 * float(np.median(r))
     inl = r <= max(3.0 * s, 3.0 * noise)
     share = float(inl.mean())
@@ -368,6 +477,22 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     if img.ndim != 3 or img.shape[2] < 3 or min(img.shape[:2]) < 4 * border:
         return Foreground(np.zeros(img.shape[:2], np.float32), 0.0, f"not an RGB image large enough ({img.shape})")
     kept = _backdrops(rgb)  # (a read-only photograph: its backdrop measured once)
+    fk = ("person", None if box is None else tuple(int(v) for v in box), int(border), tuple(float(k) for k in key),
+          float(noise), float(min_backdrop_share), float(max_backdrop_sigma), float(min_confidence), int(degree),
+          float(shadow))
+    if kept is not None and kept.get("person", (None,))[0] == fk:
+        return kept["person"][1]  # the same photograph keyed in the same box (the re-read's fit, then the surgery's)
+    fg = _foreground(img, kept, box, border, key, noise, min_backdrop_share, max_backdrop_sigma, min_confidence, degree,
+                     shadow)
+    if kept is not None and box is not None:  # (a whole photograph's person, as detection asks, is not kept: its
+        fg.alpha.flags.writeable = False  # alpha's pages are all touched; a box's are the box's, :func:`_person`)
+        kept["person"] = (fk, fg)  # the last box's only
+    return fg
+
+
+def _foreground(img, kept, box, border, key, noise, min_backdrop_share, max_backdrop_sigma, min_confidence, degree,
+                shadow) -> Foreground:
+    """:func:`foreground` of ``img`` (its backdrop's statistics kept in ``kept``, a dict, or None: not kept)."""
     img = img[..., :3]
     sk = (int(border), float(noise), int(degree))
     if kept is not None and sk in kept:
@@ -377,23 +502,22 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
         if kept is not None:
             mu.flags.writeable = C.flags.writeable = coef.flags.writeable = False  # (shared by the calls' results)
             kept[sk] = (share, coef, C, sigma, mu)
-    empty = np.zeros(img.shape[:2], np.float32)
     H, W = img.shape[:2]
     x0, y0, bw, bh = (0, 0, W, H) if box is None else (int(v) for v in box)
     x1, y1 = min(x0 + bw, W), min(y0 + bh, H)  # the box clipped to the image (not moved into it)
     x0, y0 = max(x0, 0), max(y0, 0)
     bw, bh = x1 - x0, y1 - y0
     if bw <= 0 or bh <= 0:
-        return Foreground(empty, 0.0, "the box keyed lies outside the photograph", mu)
+        return Foreground(np.zeros((H, W), np.float32), 0.0, "the box keyed lies outside the photograph", mu)
     if share < min_backdrop_share:
-        return Foreground(empty, 0.0, f"the backdrop is not uniform (only {share:.0%} of the image border matches "
-                                      f"its smooth shading)", mu)
+        return Foreground(np.zeros((H, W), np.float32), 0.0, f"the backdrop is not uniform (only {share:.0%} of the "
+                                                             f"image border matches its smooth shading)", mu)
     if sigma > max_backdrop_sigma:
-        return Foreground(empty, 0.0, f"the backdrop is textured (colour spread {sigma:.0f} levels about its smooth "
-                                      f"shading)", mu)
+        return Foreground(np.zeros((H, W), np.float32), 0.0, f"the backdrop is textured (colour spread {sigma:.0f} "
+                                                             f"levels about its smooth shading)", mu)
     Q = np.linalg.inv(C).astype(np.float32)
-    E = backdrop_image(coef, (x0, y0, bw, bh), W, H)
-    m, alpha = _key(img[y0:y0 + bh, x0:x0 + bw], E, Q, key, shadow)
+    P = _backdrop_planes(coef, (x0, y0, bw, bh), W, H)  # (backdrop_image's values, cast by the kernel)
+    m, alpha = _key(img[y0:y0 + bh, x0:x0 + bw], None, Q, key, shadow, planes=P)
     return _person(m, alpha, key, share, mu, (x0, y0, bw, bh), (H, W), whole=box is None, min_confidence=min_confidence)
 
 
@@ -401,19 +525,18 @@ def _person(m, alpha, key, share, mu, box, shape, *, whole, min_confidence) -> F
     """:func:`foreground`'s cleaning of the keyed box ``m``, ``alpha`` (h, w) into the person, and its confidence."""
     x0, y0, bw, bh = box
     H, W = shape
-    empty = np.zeros(shape, np.float32)
     hard = (alpha >= 0.5).astype(np.uint8)
     hard = cv2.morphologyEx(hard, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3)))
     hard = cv2.morphologyEx(hard, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
     n, lab, stats, _ = cv2.connectedComponentsWithStats(hard, connectivity=8)
     if n < 2:
-        return Foreground(empty, 0.0, "no person in front of the backdrop", mu)
+        return Foreground(np.zeros(shape, np.float32), 0.0, "no person in front of the backdrop", mu)
     person = lab == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
     person = _fill_holes(person)
     frac = float(person.sum()) / (bh * bw)  # of the keyed box (a full-body view's head box is 1 % of the photograph)
     if frac < 0.02 or (whole and frac > 0.9):
-        return Foreground(empty, 0.0, f"the person covers {frac:.0%} of the {'photograph' if whole else 'box keyed'}",
-                          mu)
+        return Foreground(np.zeros(shape, np.float32), 0.0,
+                          f"the person covers {frac:.0%} of the {'photograph' if whole else 'box keyed'}", mu)
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
     inner = cv2.erode(person.astype(np.uint8), k).astype(bool)
     outer = cv2.dilate(person.astype(np.uint8), k).astype(bool)
@@ -904,13 +1027,51 @@ def match_silhouette(alpha, uv, n2, window_px, *, step: float = 0.25, clean_px: 
     return np.where(ok, off, np.nan)
 
 
+@nb.njit(cache=True, nogil=True)
+def _row_nanmedian_kernel(vals, out):  # pragma: no cover - compiled
+    # per row: the finite values sorted (insertion: a dozen at most), then numpy.ma.median's arithmetic
+    # (the two middle values summed and halved; an odd count's middle one twice); NaN for a row of none
+    k = vals.shape[1]
+    buf = np.empty(k)
+    for r in range(vals.shape[0]):
+        c = 0
+        for j in range(k):
+            x = vals[r, j]
+            if x == x:
+                i = c
+                while i > 0 and buf[i - 1] > x:
+                    buf[i] = buf[i - 1]
+                    i -= 1
+                buf[i] = x
+                c += 1
+        if c == 0:
+            out[r] = np.nan
+        else:
+            h = c // 2
+            lo = buf[h] if c % 2 == 1 else buf[h - 1]
+            out[r] = (lo + buf[h]) / 2.0
+
+
+def row_nanmedian(vals) -> np.ndarray:
+    """``np.nanmedian(vals, axis=1)`` of a (k, m) float array with few columns, the same values (issue 12: numpy
+    takes its masked-array path for rows under 600 long, a third of the outlier tests' time), without its warning
+    for a row of NaNs.  Equal values of either sign of zero may come back as the other zero."""
+    vals = np.ascontiguousarray(vals, dtype=np.float64)
+    out = np.empty(vals.shape[0])
+    if vals.shape[1] == 0:
+        out[:] = np.nan
+        return out
+    _row_nanmedian_kernel(vals, out)
+    return out
+
+
 def _consistent(P, delta, *, radius, tol, k: int = 12):
     """(k,) bool: moves within ``tol`` (or 3 MADs) of the median move of the ``k`` nearest contour points within ``radius``."""
     if len(P) < 3:
         return np.ones(len(P), bool)
     dist, idx = cKDTree(P).query(P, k=min(k, len(P)), distance_upper_bound=radius)
     vals = np.where(np.isfinite(dist), np.append(delta, np.nan)[np.minimum(idx, len(P))], np.nan)
-    med = np.nanmedian(vals, axis=1)  # the point itself is always among its neighbours
+    med = row_nanmedian(vals)  # the point itself is always among its neighbours
     dev = np.abs(delta - med)
     mad = 1.4826 * np.median(dev)
     return dev <= max(tol, 3.0 * mad)
@@ -960,13 +1121,39 @@ def spread_moves(V, F, rows, cols, vals, targets, weights, held, *, spread: floa
     return D * np.minimum(1.0, max_move / np.maximum(m, 1e-300))
 
 
+#: :func:`topology_kept`'s last entry: ``(key, value)``
+_TOPOLOGY: dict = {}
+
+
+def topology_kept(what: str, F, n: int, build):
+    """``build()``, kept for the last faces ``F`` (by content) and vertex count ``n`` per ``what``.
+
+    The mask's connectivity is the same in the re-read's passes and the surgery's silhouette fit and stereo
+    refinement (session 14): its edges and squared Laplacian are built once (the same arrays: callers must not
+    write them)."""
+    import hashlib
+
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    key = (int(n), F.shape, hashlib.blake2b(F.data, digest_size=16).digest())
+    hit = _TOPOLOGY.get(what)
+    if hit is not None and hit[0] == key:
+        return hit[1]
+    value = build()
+    _TOPOLOGY[what] = (key, value)
+    return value
+
+
 def _smoothness(V, F):
     """``(L^T L, h)``: the squared uniform Laplacian of the mesh and its mean edge length."""
     F = np.asarray(F, dtype=np.int64)
-    E, _ = unique_edges(F)
+
+    def build():
+        Lap = uniform_laplacian(F, len(V))
+        return unique_edges(F)[0], (Lap.T @ Lap).tocsr()
+
+    E, LtL = topology_kept("silhouette", F, len(V), build)
     h = float(np.mean(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)))
-    Lap = uniform_laplacian(F, len(V))
-    return (Lap.T @ Lap).tocsr(), h
+    return LtL, h
 
 
 def _spd_solve(M, rhs, *, rtol: float = 1e-7):
@@ -1122,16 +1309,21 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, window: float = 
         Fn_X = _face_normals(X, F)  # every view's contour is on the same mesh
         rows, cols, vals, T, Wt, left = [], [], [], [], [], []
         k0 = 0
-        for view in views:
+
+        def one_view(view, X=X, Fn_X=Fn_X):
+            """The view's outer contour on ``X``, its matches in the photograph and the consistent ones."""
             c, n2, uv, rate, n_all = outer_contour(view, X, F, E, EF, first=1 << 40, held_distance=d_border,
                                                    min_held_distance=border_margin, normals=Fn_X)
-            st = per_view[view.camera.name]
             off = match_silhouette(view.alpha, uv, n2, window * rate)
             delta = off / np.maximum(rate, 1e-300)
             ok = np.isfinite(delta)
             good = np.zeros(len(c), bool)
             if ok.sum() >= 3:
                 good[np.flatnonzero(ok)[_consistent(c.P[ok], delta[ok], radius=2 * spread, tol=consistency)]] = True
+            return c, n_all, delta, ok, good
+
+        for view, (c, n_all, delta, ok, good) in zip(views, map_photos(one_view, views)):
+            st = per_view[view.camera.name]
             if it == 0:
                 st["contour_points"] += n_all
                 st["outer"] += len(c)
@@ -1290,14 +1482,14 @@ def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks
     hull = used_vertices(body_V, hull_F) if hull_F is not None and body_V is not None else None
     if body_V is not None and body_F is not None and len(body_F):
         body_V, body_F = used_vertices(body_V, body_F)  # once for every photograph
-    for cam in cameras:
+
+    def one_photo(cam):
+        """``(view, used entry)`` of one camera, or ``(None, why it is skipped)``."""
         if cam.image is None and cam.name not in masks:
-            skipped[cam.name] = "no photograph"
-            continue
+            return None, "no photograph"
         box = view_box(cam, V, pad=opts["window"] + 0.01)
         if box is None:
-            skipped[cam.name] = "the face is not in the photograph"
-            continue
+            return None, "the face is not in the photograph"
         try:
             if cam.name in masks:
                 fg = Foreground(np.clip(read_mask(masks[cam.name], cam.width, cam.height), 0, 1).astype(np.float32),
@@ -1305,16 +1497,23 @@ def fit_photographs(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, masks
             else:
                 fg = foreground(read_photo(cam), box=box)
         except (FaceliftError, OSError, ValueError) as e:
-            skipped[cam.name] = f"not readable ({e})"
-            continue
+            return None, f"not readable ({e})"
         if not fg.usable:
-            skipped[cam.name] = fg.reason
-            continue
-        views.append(make_view(cam, fg.alpha, box, body_V, body_F))
-        used.append({"camera": cam.name, "confidence": round(fg.confidence, 3),
-                     "source": "mask" if cam.name in masks else "keyed"})
+            return None, fg.reason
+        view = make_view(cam, fg.alpha, box, body_V, body_F)
+        entry = {"camera": cam.name, "confidence": round(fg.confidence, 3),
+                 "source": "mask" if cam.name in masks else "keyed"}
         if hull is not None:
-            used[-1]["outside_hull"] = round(outside_hull(views[-1], *hull), 5)
+            entry["outside_hull"] = round(outside_hull(view, *hull), 5)
+        return view, entry
+
+    cameras = list(cameras)
+    for cam, (view, got) in zip(cameras, map_photos(one_photo, cameras)):  # each photograph on its own (both cores)
+        if view is None:
+            skipped[cam.name] = got
+            continue
+        views.append(view)
+        used.append(got)
     if warn is not None:
         for name, why in skipped.items():
             if why != "no photograph":
