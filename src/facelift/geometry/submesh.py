@@ -28,7 +28,7 @@ import numpy as np
 from facelift.errors import FaceliftError
 from facelift.geometry.topology import compiled, frozen, union_labels
 
-__all__ = ["PartError", "Submesh", "extract", "faces_above", "replace", "splice"]
+__all__ = ["PartError", "Submesh", "extract", "faces_above", "faces_reaching_box", "faces_within_reach", "replace", "splice"]
 
 
 class PartError(FaceliftError):
@@ -93,6 +93,60 @@ def faces_above(V, F, up, height, *, h=None) -> np.ndarray:
     above = np.asarray(h) >= height  # the vertices' test, then one byte per corner gathered (not eight)
     F = np.asarray(F, np.int64)
     return above[F[:, 0]] | above[F[:, 1]] | above[F[:, 2]]
+
+
+def faces_reaching_box(V, F, lo, hi) -> np.ndarray:
+    """``(m,) bool``: the faces that may reach the box ``[lo, hi]``: all but those with their three corners beyond
+    one of its sides (a superset of the faces with any point, their centroid above all, inside it; issue 12).
+
+    One pass over the vertices (a byte of side flags each) and one gather of a byte per corner, not the
+    corners' coordinates: a stage asking about a small box on a big body reads its faces once, cheaply,
+    and computes on the few this keeps.  The box is widened by a relative 1e-9 of its size first, so that
+    a centroid rounded onto a side is kept too.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    pad = 1e-9 * (float(np.max(hi - lo, initial=0.0)) + float(np.max(np.abs(np.concatenate([lo, hi])), initial=0.0)))
+    side = np.zeros(len(V), np.uint8)
+    for k in range(3):
+        x = V[:, k]
+        side |= (x < lo[k] - pad).astype(np.uint8) << np.uint8(2 * k)
+        side |= (x > hi[k] + pad).astype(np.uint8) << np.uint8(2 * k + 1)
+    F = np.asarray(F, np.int64)
+    return (side[F[:, 0]] & side[F[:, 1]] & side[F[:, 2]]) == 0
+
+
+def faces_within_reach(V, F, points, *, faces=None) -> np.ndarray:
+    """``(m,) bool``: the faces (of ``faces``, default all) that may hold the closest point of the surface to any of ``points``.
+
+    Each point's closest point lies no farther than its nearest vertex of those faces, ``u``;
+    a face with its three corners beyond one side of the points' box widened by the
+    largest ``u`` lies wholly beyond it, farther from every point than that: it can hold
+    no closest point (:func:`faces_reaching_box`).  A face at the closest point's vertex
+    or edge keeps a corner in the box, so a closest point's pseudonormal (libigl's sign)
+    sees all its faces too.  So a closest-point or signed-distance query on the faces
+    this keeps gives each point the same distance as on all of them (issue 12: a few CPs
+    on a big body build their tree on the head's few faces, not on the whole head).
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, np.int64)
+    P = np.reshape(np.asarray(points, dtype=np.float64), (-1, 3))
+    mask = np.ones(len(F), bool) if faces is None else np.asarray(faces, bool)
+    if len(P) == 0 or not mask.any():
+        return np.zeros(len(F), bool)
+    used = np.zeros(len(V), bool)
+    used[F[mask].ravel()] = True
+    W = V[used]
+    if len(P) <= 64:  # a few points: each one's distance to every vertex
+        u = max(float(np.einsum("ij,ij->i", W - p, W - p).min()) for p in P) ** 0.5
+    else:
+        from scipy.spatial import cKDTree
+
+        u = float(cKDTree(W).query(P)[0].max())
+    if not np.isfinite(u):
+        return mask.copy()
+    r = u * (1.0 + 1e-6) + 1e-12 * (1.0 + float(np.abs(P).max()))
+    return mask & faces_reaching_box(V, F, P.min(axis=0) - r, P.max(axis=0) + r)
 
 
 def extract(V, F, region, *, lids: bool = True) -> Submesh:

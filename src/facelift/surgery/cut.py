@@ -22,6 +22,7 @@ from scipy.sparse.csgraph import connected_components
 
 from facelift.errors import SurgeryError
 from facelift.geometry.intersections import self_intersections
+from facelift.geometry.submesh import faces_within_reach
 from facelift.geometry.topology import (
     boundary_edges,
     boundary_pinches,
@@ -180,8 +181,15 @@ def closest_points(points, V, F, *, face_mask=None):
         raise SurgeryError("closest_points: no face to project onto (empty face mask)")
     if len(points) == 0:
         return np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros(0)
+    if len(ids) > REACH_MIN_FACES:  # the tree on the faces that can hold a closest point only (the same answer)
+        ids = ids[faces_within_reach(V, F[ids], points)]
     sqr, I, C = igl.point_mesh_squared_distance(points, V, np.ascontiguousarray(F[ids]))
     return np.asarray(C, dtype=np.float64), ids[np.asarray(I, dtype=np.int64)], np.sqrt(np.maximum(sqr, 0.0))
+
+
+#: :func:`closest_points` searches more faces than this on those within reach of its points only
+#: (:func:`facelift.geometry.submesh.faces_within_reach`; issue 12: a few CPs on a million-face body)
+REACH_MIN_FACES = 4096
 
 
 def snap_external(cp_xyz, external, V, F, *, face_mask=None):

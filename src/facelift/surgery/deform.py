@@ -28,6 +28,7 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from facelift.errors import SurgeryError
+from facelift.geometry.submesh import faces_reaching_box
 from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges
 from facelift.surgery.pyramids import transform_points
 
@@ -1228,10 +1229,13 @@ def smooth_normals(V, F, points, *, radius):
     Q = np.reshape(np.asarray(points, dtype=np.float64), (-1, 3))
     if len(Q) == 0 or len(F) == 0:
         return np.zeros((len(Q), 3)), np.zeros(len(Q))
-    c = V[F].mean(axis=1)
+    lo, hi = Q.min(axis=0) - radius, Q.max(axis=0) + radius
     # only the faces whose centroid lies in the points' box grown by ``radius`` can be within reach: kept in
-    # their order, so each point's sums run over the same faces in the same order (the same answer)
-    F = F[np.all((c >= Q.min(axis=0) - radius) & (c <= Q.max(axis=0) + radius), axis=1)]
+    # their order, so each point's sums run over the same faces in the same order (the same answer); the
+    # centroids computed only for the faces that may reach the box (a whole body read once, bytes per corner)
+    F = F[faces_reaching_box(V, F, lo, hi)]
+    c = V[F].mean(axis=1)
+    F = F[np.all((c >= lo) & (c <= hi), axis=1)]
     c = V[F].mean(axis=1)
     An = 0.5 * np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])  # area times unit normal
     a = np.linalg.norm(An, axis=1)

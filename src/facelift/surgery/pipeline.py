@@ -1557,8 +1557,11 @@ def _band_pull(T, cp_final, work: _Refined, deform, deform_options) -> _Refined:
         return work
     inner = ~np.asarray(T.cp_external, bool)
     # the band's and the inner CPs' depths in one query: one tree of the hull (each point's answer is its own)
-    S = igl.signed_distance(np.ascontiguousarray(np.vstack([work.V[near], cp_final[inner]])), np.ascontiguousarray(H),
-                            F, sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)[0]
+    # on the hull's faces within reach of those points (the same depths: submesh.faces_within_reach), not the whole part
+    Q = np.vstack([work.V[near], cp_final[inner]])
+    S = igl.signed_distance(np.ascontiguousarray(Q), np.ascontiguousarray(H),
+                            np.ascontiguousarray(F[submesh.faces_within_reach(H, F, Q)]),
+                            sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)[0]
     S, S_cps = S[:len(near)], S[len(near):]
     # along the hull's normal smoothed over BAND_NORMAL_RADIUS (a raw hull's own normals turn at every voxel step),
     # only where it is coherent (not across a thin part: an ear)
