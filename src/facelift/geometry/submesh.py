@@ -136,17 +136,32 @@ def faces_within_reach(V, F, points, *, faces=None) -> np.ndarray:
         return np.zeros(len(F), bool)
     used = np.zeros(len(V), bool)
     used[F[mask].ravel()] = True
-    W = V[used]
+    W = np.flatnonzero(used)
+    if len(W) > 4 * REACH_SAMPLE:  # a first bound from every s-th vertex, then the exact one among the vertices in its box
+        r = _reach(P, V[W[::len(W) // REACH_SAMPLE]])
+        lo, hi = P.min(axis=0) - r, P.max(axis=0) + r
+        W = W[np.all((V[W] >= lo) & (V[W] <= hi), axis=1)]
+    r = _reach(P, V[W])
+    if not np.isfinite(r):
+        return mask.copy()
+    return mask & faces_reaching_box(V, F, P.min(axis=0) - r, P.max(axis=0) + r)
+
+
+#: :func:`faces_within_reach` bounds the reach from about this many vertices first when it has many more
+REACH_SAMPLE = 2048
+
+
+def _reach(P, W) -> float:
+    """The largest distance from a point of ``P (k, 3)`` to its nearest point of ``W (w, 3)``, rounded up (a bound)."""
+    if len(W) == 0:
+        return np.inf
     if len(P) <= 64:  # a few points: each one's distance to every vertex
         u = max(float(np.einsum("ij,ij->i", W - p, W - p).min()) for p in P) ** 0.5
     else:
         from scipy.spatial import cKDTree
 
         u = float(cKDTree(W).query(P)[0].max())
-    if not np.isfinite(u):
-        return mask.copy()
-    r = u * (1.0 + 1e-6) + 1e-12 * (1.0 + float(np.abs(P).max()))
-    return mask & faces_reaching_box(V, F, P.min(axis=0) - r, P.max(axis=0) + r)
+    return u * (1.0 + 1e-6) + 1e-12 * (1.0 + float(np.abs(P).max()))
 
 
 def extract(V, F, region, *, lids: bool = True) -> Submesh:

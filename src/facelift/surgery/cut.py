@@ -138,7 +138,11 @@ def head_region(V, F, head_faces, seed_points):
     # edge-connected components among the head faces only
     Fh = F[hf]
     _, label = face_components(Fh)
-    _, face, _ = closest_points(seed_points, V, Fh)
+    # the seeds' closest faces among those within their reach (the same distances; where two faces tie, at the
+    # edge they share, either is in the same component: the same labels)
+    near = np.flatnonzero(faces_within_reach(V, Fh, seed_points)) if len(Fh) > REACH_MIN_FACES else np.arange(len(Fh))
+    _, face, _ = closest_points(seed_points, V, Fh[near])
+    face = near[face]
     keep_labels = np.unique(label[face])
     out = np.zeros(len(F), dtype=bool)
     out[hf[np.isin(label, keep_labels)]] = True
@@ -181,14 +185,12 @@ def closest_points(points, V, F, *, face_mask=None):
         raise SurgeryError("closest_points: no face to project onto (empty face mask)")
     if len(points) == 0:
         return np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros(0)
-    if len(ids) > REACH_MIN_FACES:  # the tree on the faces that can hold a closest point only (the same answer)
-        ids = ids[faces_within_reach(V, F[ids], points)]
     sqr, I, C = igl.point_mesh_squared_distance(points, V, np.ascontiguousarray(F[ids]))
     return np.asarray(C, dtype=np.float64), ids[np.asarray(I, dtype=np.int64)], np.sqrt(np.maximum(sqr, 0.0))
 
 
-#: :func:`closest_points` searches more faces than this on those within reach of its points only
-#: (:func:`facelift.geometry.submesh.faces_within_reach`; issue 12: a few CPs on a million-face body)
+#: :func:`head_region` looks for the seeds' closest faces among those within their reach when the head has more
+#: faces than this (:func:`facelift.geometry.submesh.faces_within_reach`; issue 12: a few CPs on a million-face body)
 REACH_MIN_FACES = 4096
 
 
