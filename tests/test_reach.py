@@ -109,6 +109,35 @@ def test_head_region_within_reach_equals_the_whole_head_s(person, monkeypatch):
     assert hand.sum() > 5 and not (out[0][0] & hand).any() and out[0][1][hand].all()
 
 
+@pytest.mark.parametrize("spread", [0.003, 0.02, 0.12])
+def test_closest_points_within_reach_are_the_whole_trees_bit_for_bit(person, monkeypatch, spread):
+    """``cut.closest_points`` on the faces within reach, the points on an edge or a corner asked again of the whole
+    tree: the same points, faces and distances as the whole tree's, on a marching-cubes body (its grid planes put
+    many closest points on edges, where faces tie)."""
+    V, F = person
+    P = _queries(np.random.default_rng(int(1e4 * spread)), V, 200, spread)
+    head = V[F].mean(axis=1)[:, 2] > 0.42
+    calls = []
+    whole_tree = igl.point_mesh_squared_distance
+
+    def counted(Q, V_, F_):
+        calls.append((len(Q), len(F_)))
+        return whole_tree(Q, V_, F_)
+
+    monkeypatch.setattr(cut_mod.igl, "point_mesh_squared_distance", counted)
+    out = {}
+    for limit in (0, 10 ** 12):
+        monkeypatch.setattr(cut_mod, "REACH_MIN_FACES", limit)
+        out[limit] = cut_mod.closest_points(P, V, F, face_mask=head)
+    for a, b in zip(out[0], out[10 ** 12]):
+        assert np.array_equal(a, b)
+    assert head[out[0][1]].all()
+    if spread < 0.1:
+        assert calls[0][1] < head.sum()  # the first tree on fewer faces
+    if spread == 0.02:  # some closest points fell on an edge: asked again of the whole tree
+        assert len(calls) == 3 and 0 < calls[1][0] < len(P) and calls[1][1] == head.sum()
+
+
 def test_smooth_normals_equal_the_whole_body_centroid_filter(person):
     V, F = person
     Q = _queries(np.random.default_rng(11), V, 30, 0.01)
