@@ -103,7 +103,7 @@ def make_cases(work: Path, max_faces: int):
     from facelift.capture.synth import synthesize
 
     plan = ((0.016, 0, 18e3), (0.008, 0, 71e3), (0.008, 1, 286e3), (0.0056, 1, 578e3), (0.008, 2, 1.14e6),
-            (0.0056, 2, 2.31e6))
+            (0.0056, 2, 2.31e6), (0.008, 3, 4.58e6))  # (the last past the default --max-faces: issue 12's 4.5M body)
     cases = []
     for voxel, subdiv, approx in plan:
         if approx > max_faces:

@@ -1,8 +1,8 @@
 """The body's nearest-point and normal queries on the faces within reach (issue 12): the same answers as on all faces.
 
 ``submesh.faces_reaching_box`` (a superset of the faces with a point in a box) and ``submesh.faces_within_reach``
-(the faces that can hold a closest point of given points) let ``cut.closest_points``, the band pull's signed
-distances and ``deform.smooth_normals`` build their trees and sums on a few faces of a big body.  They are exact by
+(the faces that can hold a closest point of given points) let the band pull's signed distances and
+``deform.smooth_normals`` build their tree and sums on a few faces of a big body.  They are exact by
 construction; these tests hold them to it, on a body with an arm raised beside the head (its hand above the chin
 plane, a few centimetres from the face) and on the demo's whole surgery.
 """
@@ -15,7 +15,6 @@ import pytest
 
 from facelift.geometry import submesh
 from facelift.geometry.submesh import faces_reaching_box, faces_within_reach
-from facelift.surgery import cut as cut_mod
 from facelift.surgery.deform import smooth_normals
 from tests.test_surgery import _person_sdf_mesh
 
@@ -93,51 +92,6 @@ def test_faces_within_reach_respects_a_face_mask_and_samples_a_big_vertex_set(pe
     assert np.array_equal(d_all, d_cut) and np.abs(C_all - C_cut).max() <= 1e-15
 
 
-def test_head_region_within_reach_equals_the_whole_head_s(person, monkeypatch):
-    """The head region's seeds looked for among the faces within their reach: the same region, the raised hand
-    (above the chin plane, not connected to the head there) left out, and brought in by a seed near it."""
-    V, F = person
-    head = cut_mod.guillotine(V, F, [0.0, 0.05, 0.40], [0, 0, 1])
-    seeds = np.array([[0, 0.12, 0.5], [0.05, 0.11, 0.52], [-0.05, 0.11, 0.48]])
-    with_hand = np.vstack([seeds, [[0.36, 0.0, 0.72]]])
-    out = {}
-    for limit in (0, 10 ** 12):
-        monkeypatch.setattr(cut_mod, "REACH_MIN_FACES", limit)
-        out[limit] = cut_mod.head_region(V, F, head, seeds), cut_mod.head_region(V, F, head, with_hand)
-    assert np.array_equal(out[0][0], out[10 ** 12][0]) and np.array_equal(out[0][1], out[10 ** 12][1])
-    hand = head & (V[F].mean(axis=1)[:, 0] > 0.25)
-    assert hand.sum() > 5 and not (out[0][0] & hand).any() and out[0][1][hand].all()
-
-
-@pytest.mark.parametrize("spread", [0.003, 0.02, 0.12])
-def test_closest_points_within_reach_are_the_whole_trees_bit_for_bit(person, monkeypatch, spread):
-    """``cut.closest_points`` on the faces within reach, the points on an edge or a corner asked again of the whole
-    tree: the same points, faces and distances as the whole tree's, on a marching-cubes body (its grid planes put
-    many closest points on edges, where faces tie)."""
-    V, F = person
-    P = _queries(np.random.default_rng(int(1e4 * spread)), V, 200, spread)
-    head = V[F].mean(axis=1)[:, 2] > 0.42
-    calls = []
-    whole_tree = igl.point_mesh_squared_distance
-
-    def counted(Q, V_, F_):
-        calls.append((len(Q), len(F_)))
-        return whole_tree(Q, V_, F_)
-
-    monkeypatch.setattr(cut_mod.igl, "point_mesh_squared_distance", counted)
-    out = {}
-    for limit in (0, 10 ** 12):
-        monkeypatch.setattr(cut_mod, "REACH_MIN_FACES", limit)
-        out[limit] = cut_mod.closest_points(P, V, F, face_mask=head)
-    for a, b in zip(out[0], out[10 ** 12]):
-        assert np.array_equal(a, b)
-    assert head[out[0][1]].all()
-    if spread < 0.1:
-        assert calls[0][1] < head.sum()  # the first tree on fewer faces
-    if spread == 0.02:  # some closest points fell on an edge: asked again of the whole tree
-        assert len(calls) == 3 and 0 < calls[1][0] < len(P) and calls[1][1] == head.sum()
-
-
 def test_smooth_normals_equal_the_whole_body_centroid_filter(person):
     V, F = person
     Q = _queries(np.random.default_rng(11), V, 30, 0.01)
@@ -159,11 +113,9 @@ def test_the_surgery_with_the_reach_gives_the_whole_body_queries_result(demo_res
     from facelift.surgery import deform as deform_mod
     from facelift.surgery import pipeline
 
-    monkeypatch.setattr(cut_mod, "REACH_MIN_FACES", 10 ** 12)
     monkeypatch.setattr(submesh, "faces_within_reach", lambda V, F, P, faces=None: np.ones(len(F), bool)
                         if faces is None else np.asarray(faces, bool).copy())
     monkeypatch.setattr(deform_mod, "faces_reaching_box", lambda V, F, lo, hi: np.ones(len(F), bool))
-    monkeypatch.setattr(cut_mod, "faces_within_reach", submesh.faces_within_reach)
     whole = pipeline.run(demo_result.case)
     assert np.array_equal(whole.mesh.V, demo_result.mesh.V) and np.array_equal(whole.mesh.F, demo_result.mesh.F)
     assert np.array_equal(whole.face_kind, demo_result.face_kind)

@@ -22,7 +22,6 @@ from scipy.sparse.csgraph import connected_components
 
 from facelift.errors import SurgeryError
 from facelift.geometry.intersections import self_intersections
-from facelift.geometry.submesh import faces_within_reach
 from facelift.geometry.topology import (
     boundary_edges,
     boundary_pinches,
@@ -138,11 +137,7 @@ def head_region(V, F, head_faces, seed_points):
     # edge-connected components among the head faces only
     Fh = F[hf]
     _, label = face_components(Fh)
-    # the seeds' closest faces among those within their reach (the same distances; where two faces tie, at the
-    # edge they share, either is in the same component: the same labels)
-    near = np.flatnonzero(faces_within_reach(V, Fh, seed_points)) if len(Fh) > REACH_MIN_FACES else np.arange(len(Fh))
-    _, face, _ = closest_points(seed_points, V, Fh[near])
-    face = near[face]
+    _, face, _ = closest_points(seed_points, V, Fh)
     keep_labels = np.unique(label[face])
     out = np.zeros(len(F), dtype=bool)
     out[hf[np.isin(label, keep_labels)]] = True
@@ -185,45 +180,8 @@ def closest_points(points, V, F, *, face_mask=None):
         raise SurgeryError("closest_points: no face to project onto (empty face mask)")
     if len(points) == 0:
         return np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros(0)
-    if len(ids) > REACH_MIN_FACES:  # many faces: the tree on those within reach, the whole one for a tie
-        return _closest_within_reach(points, V, F, ids)
     sqr, I, C = igl.point_mesh_squared_distance(points, V, np.ascontiguousarray(F[ids]))
     return np.asarray(C, dtype=np.float64), ids[np.asarray(I, dtype=np.int64)], np.sqrt(np.maximum(sqr, 0.0))
-
-
-def _closest_within_reach(points, V, F, ids):
-    """:func:`closest_points` on the faces ``ids``, its tree built on those within the points' reach (issue 12).
-
-    Those faces hold every closest point (:func:`facelift.geometry.submesh.faces_within_reach`), so a
-    closest point inside a face is that face's, found by either tree.  One on an edge or a corner
-    (a barycentric coordinate within :data:`REACH_EDGE` of 0) is where faces tie and the whole
-    tree may take another of them: those points are asked again of the whole tree.  The same answer,
-    bit for bit, as the tree on all of ``ids``.
-    """
-    near = ids[faces_within_reach(V, F[ids], points)]
-    sqr, I, C = igl.point_mesh_squared_distance(points, V, np.ascontiguousarray(F[near]))
-    sqr, C, face = np.array(sqr, dtype=np.float64), np.array(C, dtype=np.float64), near[np.asarray(I, dtype=np.int64)]
-    A, B, D = (V[F[face, k]] for k in range(3))
-    n = np.cross(B - A, D - A)
-    nn = np.einsum("ij,ij->i", n, n)
-    bary = np.stack([np.einsum("ij,ij->i", np.cross(D - B, C - B), n), np.einsum("ij,ij->i", np.cross(A - D, C - D), n),
-                     np.einsum("ij,ij->i", np.cross(B - A, C - A), n)], axis=1) / np.where(nn > 0, nn, 1.0)[:, None]
-    tie = ~(nn > 0) | (bary.min(axis=1) <= REACH_EDGE)
-    if tie.any():
-        s2, I2, C2 = igl.point_mesh_squared_distance(np.ascontiguousarray(points[tie]), V, np.ascontiguousarray(F[ids]))
-        sqr[tie], C[tie], face[tie] = s2, C2, ids[np.asarray(I2, dtype=np.int64)]
-    return C, face, np.sqrt(np.maximum(sqr, 0.0))
-
-
-#: :func:`closest_points` asks the whole tree again for a closest point this near (in barycentric coordinates) an
-#: edge or a corner of its face (faces tie there)
-REACH_EDGE = 1e-6
-
-
-#: :func:`closest_points` (and :func:`head_region`) look for the closest faces among those within the points' reach
-#: when there are more faces than this (:func:`facelift.geometry.submesh.faces_within_reach`; issue 12: a few CPs on
-#: a million-face body)
-REACH_MIN_FACES = 4096
 
 
 def snap_external(cp_xyz, external, V, F, *, face_mask=None):
