@@ -124,9 +124,11 @@ def faces_within_reach(V, F, points, *, faces=None) -> np.ndarray:
     largest ``u`` lies wholly beyond it, farther from every point than that: it can hold
     no closest point (:func:`faces_reaching_box`).  A face at the closest point's vertex
     or edge keeps a corner in the box, so a closest point's pseudonormal (libigl's sign)
-    sees all its faces too.  So a closest-point or signed-distance query on the faces
-    this keeps gives each point the same distance as on all of them (issue 12: a few CPs
-    on a big body build their tree on the head's few faces, not on the whole head).
+    sees all its faces too.  So a signed-distance query on the faces this keeps gives
+    each point the same distance and sign as on all of them (issue 12: the band pull's
+    tree on the part's faces round the seam).  Not so for the closest point's face: where
+    two faces tie (a closest point on the edge they share) a tree on fewer faces may take
+    the other one, and its closest point may differ in the last bit (``tests/test_reach.py``).
     """
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, np.int64)
