@@ -21,6 +21,7 @@ import numpy as np
 from scipy.sparse.csgraph import connected_components
 
 from facelift.errors import SurgeryError
+from facelift.geometry.distance import mesh_distance
 from facelift.geometry.intersections import self_intersections
 from facelift.geometry.topology import (
     boundary_edges,
@@ -144,7 +145,7 @@ def head_region(V, F, head_faces, seed_points):
     return out
 
 
-def closest_points(points, V, F, *, face_mask=None):
+def closest_points(points, V, F, *, face_mask=None, reuse: bool = False):
     """Closest points on a triangle mesh (point-to-triangle, not nearest vertex).
 
     Paper III-B ("the closest point in the original mesh").
@@ -169,7 +170,10 @@ def closest_points(points, V, F, *, face_mask=None):
     Notes
     -----
     ``Q_i = argmin_{q in T_f, f in mask} |p_i - q|`` over the triangles
-    ``T_f``; computed with libigl's AABB tree (``igl.point_mesh_squared_distance``).
+    ``T_f``; computed with libigl's AABB tree (``igl.point_mesh_squared_distance``).  ``reuse``: the tree
+    kept for the next call on the same mesh and face mask (:func:`facelift.geometry.distance.mesh_distance`,
+    by the arrays' digest; the same answers bit for bit): :func:`snap_external` asks the same refined head in
+    the re-read's first pass and in the final pass (issue 12).
     """
     V = np.ascontiguousarray(V, dtype=np.float64)
     F = _faces(F)
@@ -180,7 +184,10 @@ def closest_points(points, V, F, *, face_mask=None):
         raise SurgeryError("closest_points: no face to project onto (empty face mask)")
     if len(points) == 0:
         return np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros(0)
-    sqr, I, C = igl.point_mesh_squared_distance(points, V, np.ascontiguousarray(F[ids]))
+    if reuse:
+        sqr, I, C = mesh_distance(V, F[ids]).closest(points)
+    else:
+        sqr, I, C = igl.point_mesh_squared_distance(points, V, np.ascontiguousarray(F[ids]))
     return np.asarray(C, dtype=np.float64), ids[np.asarray(I, dtype=np.int64)], np.sqrt(np.maximum(sqr, 0.0))
 
 
@@ -214,7 +221,7 @@ def snap_external(cp_xyz, external, V, F, *, face_mask=None):
     if external.shape != (len(cp),):
         raise ValueError(f"external must have shape ({len(cp)},), got {external.shape}")
     if external.any():
-        Q, _, _ = closest_points(cp[external], V, F, face_mask=face_mask)
+        Q, _, _ = closest_points(cp[external], V, F, face_mask=face_mask, reuse=True)
         cp[external] = Q
     return cp
 

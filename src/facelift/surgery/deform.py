@@ -21,6 +21,11 @@ All functions are pure: ``(P (n, 3), ...) -> P' (n, 3)``.
 
 from __future__ import annotations
 
+import hashlib
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass
+
 import igl
 import numpy as np
 import scipy.sparse as sp
@@ -125,13 +130,68 @@ def _smoothstep(x):
     return x * x * (3.0 - 2.0 * x)
 
 
+@dataclass(frozen=True)
+class MaskGraph:
+    """What :func:`outward_pull` and :func:`_outer_band_distance` read of the mask's faces ``F`` alone (its graph).
+
+    ``loops``: :func:`~facelift.geometry.topology.boundary_loops`; ``E``: the unique edges; ``lap``: the uniform
+    Laplacian on ``n`` vertices (csr) and ``lap_tl`` its ``L^T L`` (sparse; every array read-only).  The template's mask is the
+    same faces in the re-read's first pass and in the final pass (and on every run of a batch): built once per
+    faces' bytes by :func:`mask_graph`, the same arrays as computed each time (issue 12).
+    """
+
+    loops: tuple
+    E: np.ndarray
+    lap: sp.csr_matrix
+    lap_tl: sp.spmatrix
+
+
+#: :func:`mask_graph`'s memo: the last few masks' graphs, by a digest of ``F`` and ``n``
+_GRAPHS: OrderedDict = OrderedDict()
+_GRAPHS_SIZE = 4
+_GRAPHS_LOCK = threading.Lock()
+
+
+def _frozen(a):
+    a = np.asarray(a)
+    a.setflags(write=False)
+    return a
+
+
+def mask_graph(F, n: int) -> MaskGraph:
+    """:class:`MaskGraph` of the faces ``F`` (m, 3) on ``n`` vertices, computed once per faces' bytes (memo of 4)."""
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    h = hashlib.blake2b(repr((F.shape, int(n))).encode(), digest_size=20)
+    h.update(memoryview(F).cast("B"))
+    key = h.digest()
+    with _GRAPHS_LOCK:
+        got = _GRAPHS.get(key)
+        if got is not None:
+            _GRAPHS.move_to_end(key)
+            return got
+    loops = tuple(_frozen(np.array(loop, dtype=np.int64)) for loop in boundary_loops(F))
+    E, _ = unique_edges(F)
+    lap = uniform_laplacian(F, n)
+    lap_tl = lap.T @ lap  # (as outward_pull formed it: the same format, the same sum below)
+    for m in (lap, lap_tl):
+        for a in (m.data, m.indices, m.indptr):
+            a.setflags(write=False)
+    got = MaskGraph(loops, _frozen(E), lap, lap_tl)
+    with _GRAPHS_LOCK:
+        _GRAPHS[key] = got
+        while len(_GRAPHS) > _GRAPHS_SIZE:
+            _GRAPHS.popitem(last=False)
+    return got
+
+
 def _outer_band_distance(P, F):
     """(n,) shortest edge-path length from each vertex of (P, F) to its longest boundary loop."""
-    loops = boundary_loops(F)
+    g = mask_graph(F, len(P))
+    loops = g.loops
     if not loops:
         return np.full(len(P), np.inf)
     outer = max(loops, key=len)
-    E, _ = unique_edges(F)
+    E = g.E
     w = np.linalg.norm(P[E[:, 0]] - P[E[:, 1]], axis=1)
     G = sp.coo_matrix((np.concatenate([w, w]), (np.concatenate([E[:, 0], E[:, 1]]), np.concatenate([E[:, 1], E[:, 0]]))),
                       shape=(len(P), len(P))).tocsr()
@@ -946,19 +1006,19 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
     Tg = np.where(bad[:, None], 0.0, Tg)
     if not np.any(w > 0):
         return D
+    graph = mask_graph(F, n)
     held = np.zeros(n, dtype=bool)
-    for loop in boundary_loops(F):
+    for loop in graph.loops:
         held[np.asarray(loop)] = True
     if release is not None:
         held &= ~np.asarray(release, dtype=bool)
     held |= d_cp < 1e-3 * cp_radius
-    E, _ = unique_edges(F)
+    E = graph.E
     h = float(np.mean(np.linalg.norm(P[E[:, 0]] - P[E[:, 1]], axis=1)))
     mu = 0.05
     lam = mu * (spread / h) ** 4
-    Lap = uniform_laplacian(F, n)
     w_hold = hold * _smoothstep(np.asarray(tightness, float) / tol - 1.0) if hold > 0 else 0.0
-    A = (sp.diags(w + w_hold + mu) + lam * (Lap.T @ Lap)).tocsr()
+    A = (sp.diags(w + w_hold + mu) + lam * graph.lap_tl).tocsr()
     free = np.flatnonzero(~held)
     rhs = (w[:, None] * Tg)[free]
     if ties is not None and len(ties) and tie_weight > 0:  # the coordinates are coupled: one 3n solve
