@@ -37,6 +37,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from facelift.geometry.cameras import Camera
+from facelift.geometry.distance import signed_distance
 from facelift.errors import FaceliftError, TriangulationError
 # the placement minimum is a case rule (load_case refuses below it); re-exported here
 from facelift.io.case import MIN_ANCHORS, MIN_SPAN, placement_shortfall
@@ -945,16 +946,16 @@ def _hull_query(hull, *points):
 
     The hull's pseudonormals and tree are built once for all of them (on a 1.14M-triangle
     body each build is about 2 s); each point's answer does not depend on the others asked with it.
+    Built on the faces near the points only (:func:`facelift.geometry.distance.signed_distance`: on 54-84k-triangle
+    hulls 5-7 % of them; issue 12): the same distances and signs as on the whole hull, and the same closest
+    points and normals but where a point is equally near two faces (at their shared edge or vertex), whose
+    closest points may then differ in the last bit (1e-18 m, 10 of t101's 693 points).
     """
-    import igl
-
     sets = [np.ascontiguousarray(np.reshape(P, (-1, 3)), dtype=np.float64) for P in points]
     Q = np.ascontiguousarray(np.vstack(sets)) if sets else np.zeros((0, 3))
     if len(Q) == 0:
         return [(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3))) for _ in sets]
-    S, _, C, N = igl.signed_distance(Q, np.ascontiguousarray(hull.V, dtype=np.float64),
-                                     np.ascontiguousarray(hull.F, dtype=np.int64),
-                                     sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
+    S, _, C, N = signed_distance(Q, hull.V, hull.F)
     C, N = np.reshape(C, (-1, 3)), np.reshape(N, (-1, 3))
     out, i = [], 0
     for P in sets:
