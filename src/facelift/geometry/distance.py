@@ -3,8 +3,8 @@
 ``igl.point_mesh_squared_distance`` builds libigl's AABB tree on every call: for a dozen points most of its time
 (on the demo's head, 21k faces: 0.018 s of 0.018).  The surgery asks the same mesh several times: the external
 CPs snapped onto the refined head (paper III-B, "the closest point in the original mesh", :func:`facelift.
-surgery.cut.snap_external`) in the re-read's first pass and again in the final pass, and the CPs the cut looks
-for on the same head.  :class:`MeshDistance` builds the tree (``igl.AABB``) once; :meth:`MeshDistance.closest`
+surgery.cut.snap_external`) in the re-read's first pass and again in the final pass.  :class:`MeshDistance`
+builds the tree (``igl.AABB``) once; :meth:`MeshDistance.closest`
 is ``igl.point_mesh_squared_distance`` bit for bit (the same tree code, the same search).
 
 :func:`mesh_distance` keeps the last :data:`MEMO_SIZE` meshes' trees, keyed by a digest of the arrays' bytes,
