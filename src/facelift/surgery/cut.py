@@ -32,6 +32,7 @@ from facelift.geometry.topology import (
 from facelift.surgery.pyramids import pyramid_coordinates
 
 __all__ = [
+    "MaskQuery",
     "body_at_mask_edge",
     "body_crossing_mask",
     "body_under_mask",
@@ -184,6 +185,54 @@ def closest_points(points, V, F, *, face_mask=None):
     return np.asarray(C, dtype=np.float64), ids[np.asarray(I, dtype=np.int64)], np.sqrt(np.maximum(sqr, 0.0))
 
 
+class MaskQuery:
+    """The closest points of a mask ``(MV, MF)`` to vertices of one body ``V``: each vertex asked once (issue 12).
+
+    The cut asks the mask the same question several times about the same body vertices
+    (:func:`body_under_mask` about the head's, :func:`faces_in_front` twice about the removed ones,
+    paper III-B).  Here libigl's AABB tree of the mask is built once (``igl.AABB``, what
+    ``igl.point_mesh_squared_distance`` builds on every call) and each vertex's answer is kept:
+    a point's closest point is found by its own descent of the tree, so the answers are those of
+    ``igl.point_mesh_squared_distance(V[idx], MV, MF)`` bit for bit, whichever vertices are asked
+    together.
+
+    Parameters
+    ----------
+    V : (n, 3) float, the body; MV : (k, 3) float, MF : (l, 3) int, the mask.
+    """
+
+    def __init__(self, V, MV, MF):
+        self.V = np.ascontiguousarray(V, dtype=np.float64)
+        self.MV = np.ascontiguousarray(MV, dtype=np.float64)
+        self.MF = np.ascontiguousarray(_faces(MF))
+        self._tree = None
+        n = len(self.V)
+        self._known = np.zeros(n, bool)
+        self._sqr = np.zeros(n)
+        self._face = np.zeros(n, np.int64)
+        self._C = np.zeros((n, 3))
+
+    def matches(self, V, MV, MF) -> bool:
+        """Whether this query answers for body ``V`` and mask ``(MV, MF)`` (the very arrays, or equal ones)."""
+        def same(a, b):
+            return a is b or (np.shape(a) == np.shape(b) and np.array_equal(a, b))
+
+        return same(V, self.V) and same(MV, self.MV) and same(_faces(MF), self.MF)
+
+    def closest(self, idx):
+        """``(sqr (p,), face (p,), C (p, 3))`` for body vertices ``idx`` (p,) int: squared distance, mask face, closest point."""
+        idx = np.asarray(idx, np.int64)
+        new = np.unique(idx[~self._known[idx]])
+        if len(new):
+            if self._tree is None:
+                self._tree = igl.AABB()
+                self._tree.init(self.MV, self.MF)
+            sqr, I, C = self._tree.squared_distance(self.MV, self.MF, np.ascontiguousarray(self.V[new]))
+            self._sqr[new], self._face[new], self._C[new] = sqr, np.asarray(I, np.int64), C
+            self._known[new] = True
+        return self._sqr[idx], self._face[idx], self._C[idx]
+
+
 def snap_external(cp_xyz, external, V, F, *, face_mask=None):
     """Move the external CPs to the closest point of the (refined) body.
 
@@ -295,7 +344,7 @@ def body_cut(V, F, head_faces, B, bases):
     return inside, ~drop
 
 
-def body_under_mask(V, F, head_faces, MV, MF, tol):
+def body_under_mask(V, F, head_faces, MV, MF, tol, *, query=None):
     """Head faces of the body that the mask covers: a vertex projects onto the mask's interior within ``tol``.
 
     Paper III-B cuts the body faces with a vertex inside the pyramids and
@@ -319,6 +368,8 @@ def body_under_mask(V, F, head_faces, MV, MF, tol):
         The mask (transformed template vertices and the mask's faces).
     tol : float
         Largest distance to the mask (metres).
+    query : :class:`MaskQuery`, optional
+        The mask's closest points to ``V``'s vertices, shared with the cut's other questions.
 
     Returns
     -------
@@ -333,7 +384,10 @@ def body_under_mask(V, F, head_faces, MV, MF, tol):
     out = np.zeros(len(F), bool)
     if len(cand) == 0 or len(MF) == 0:
         return out
-    sqr, I, C = igl.point_mesh_squared_distance(V[cand], np.ascontiguousarray(MV, dtype=np.float64), MF)
+    if query is not None and query.matches(V, MV, MF):
+        sqr, I, C = query.closest(cand)
+    else:
+        sqr, I, C = igl.point_mesh_squared_distance(V[cand], np.ascontiguousarray(MV, dtype=np.float64), MF)
     T = MF[np.asarray(I, np.int64)]
     mv = np.asarray(MV, dtype=np.float64)
     bc = igl.barycentric_coordinates(np.ascontiguousarray(C), mv[T[:, 0]], mv[T[:, 1]], mv[T[:, 2]])
@@ -355,7 +409,7 @@ def body_under_mask(V, F, head_faces, MV, MF, tol):
     return head_faces & under[F].any(axis=1)
 
 
-def body_at_mask_edge(V, F, head_faces, keep, MV, MF, tol, *, contacts=None) -> np.ndarray:
+def body_at_mask_edge(V, F, head_faces, keep, MV, MF, tol, *, contacts=None, query=None) -> np.ndarray:
     """Kept body faces at the mask's edge that must go with the cut: under the mask or through it (issue 9).
 
     :func:`body_under_mask` and :func:`body_crossing_mask`, both tested on the
@@ -376,7 +430,7 @@ def body_at_mask_edge(V, F, head_faces, keep, MV, MF, tol, *, contacts=None) -> 
         Its head faces (above the guillotine plane).
     keep : (m,) bool
         The body faces the cut keeps so far.
-    MV, MF, tol, contacts
+    MV, MF, tol, contacts, query
         As for :func:`body_under_mask` and :func:`body_crossing_mask`.
 
     Returns
@@ -388,7 +442,7 @@ def body_at_mask_edge(V, F, head_faces, keep, MV, MF, tol, *, contacts=None) -> 
     head_faces = _face_mask(head_faces, len(F), "head_faces")
     keep = _face_mask(keep, len(F), "keep")
     band = faces_with_vertices(F, F[head_faces].ravel(), len(V)) if head_faces.any() else head_faces
-    drop = keep & body_under_mask(V, F, band, MV, MF, tol)
+    drop = keep & body_under_mask(V, F, band, MV, MF, tol, query=query)
     return drop | body_crossing_mask(V, F, keep & band & ~drop, MV, MF, contacts=contacts)
 
 
@@ -603,13 +657,14 @@ def regularize_region(F, keep, *, max_rounds: int = 50):
     return keep
 
 
-def faces_in_front(V, F, faces, MV, MF, *, depth: float) -> np.ndarray:
+def faces_in_front(V, F, faces, MV, MF, *, depth: float, query=None) -> np.ndarray:
     """``(m,) bool``: faces among ``faces`` ((m,) bool) whose three corners lie more than ``depth`` in front of the mask.
 
     In front: the corner's closest point on the mask ``(MV, MF)`` is inside it, not on its border, on its
     outer side (:func:`facelift.surgery.verdict.removed_beyond_face`'s measure).  The pyramids' cut (paper
     III-B) takes everything in front of the face inside the cones; a hand touching the face lies there
     6-35 cm in front of it (the trial's c33, c36), the hull's looseness and hair within 5 cm.
+    ``query``: a :class:`MaskQuery` of ``V`` and the mask, shared with the cut's other questions.
     """
     from facelift.surgery.verdict import removed_beyond_face
 
@@ -619,7 +674,8 @@ def faces_in_front(V, F, faces, MV, MF, *, depth: float) -> np.ndarray:
     cand[F[faces].ravel()] = True
     far = np.zeros(len(V), bool)
     idx = np.flatnonzero(cand)
-    d, beside = removed_beyond_face(np.asarray(V)[idx], MV, MF)
+    closest = query.closest(idx) if query is not None and query.matches(V, MV, MF) else None
+    d, beside = removed_beyond_face(np.asarray(V)[idx], MV, MF, closest=closest)
     far[idx] = (d > depth) & ~beside
     return faces & far[F].all(axis=1)
 

@@ -1807,22 +1807,23 @@ def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst, 
     b_keep[under] = False
     # and the body faces under the mask's edge (where the surface runs along the pyramids' rays) or through it,
     # the faces just below the guillotine plane included (by the jaw the mask's edge reaches it)
-    b_keep &= ~cut_mod.body_at_mask_edge(V1, F1, head1, b_keep, TV_new, T.mesh.F[placed.t_keep],
-                                         2.0 * placed.target_edge, contacts=T.cp_vertex[T.cp_external])
+    F_mask0 = T.mesh.F[placed.t_keep]
+    query = cut_mod.MaskQuery(V1, TV_new, F_mask0)  # the mask's closest points to the body's vertices, asked once each
+    b_keep &= ~cut_mod.body_at_mask_edge(V1, F1, head1, b_keep, TV_new, F_mask0, 2.0 * placed.target_edge,
+                                         contacts=T.cp_vertex[T.cp_external], query=query)
     # the cut acts on the body component the head is on; any other component
     # (a separate prop, a detached part) is carried through untouched
     on_head = _head_component(F1, len(V1), head1)
     front = island = None
     if keep_front:  # a part far in front of the face (a hand touching it) stays: its faces restored
-        front = cut_mod.faces_in_front(V1, F1, head1 & ~b_keep, TV_new, T.mesh.F[placed.t_keep],
-                                       depth=keep_front)
+        front = cut_mod.faces_in_front(V1, F1, head1 & ~b_keep, TV_new, F_mask0, depth=keep_front, query=query)
         b_keep |= front
     before = b_keep[on_head].copy()
     b_keep[on_head] = cut_mod.regularize_region(F1[on_head], b_keep[on_head])
     if keep_front:  # and the island it is (its contact went with the face), if it reaches that far in front
         Fh = F1[on_head]
-        front = front[on_head] | cut_mod.faces_in_front(V1, Fh, before & ~b_keep[on_head], TV_new,
-                                                        T.mesh.F[placed.t_keep], depth=keep_front)
+        front = front[on_head] | cut_mod.faces_in_front(V1, Fh, before & ~b_keep[on_head], TV_new, F_mask0,
+                                                        depth=keep_front, query=query)
         if front.any():
             regular = b_keep[on_head].copy()
             b_keep[on_head] = cut_mod.keep_parts_in_front(Fh, before, regular, front)

@@ -512,7 +512,7 @@ def put_in(F, face_kind) -> PutIn:
 REMOVED_BEYOND_FACE = 0.06
 
 
-def removed_beyond_face(P, MV, MF) -> tuple[np.ndarray, np.ndarray]:
+def removed_beyond_face(P, MV, MF, *, closest=None) -> tuple[np.ndarray, np.ndarray]:
     """``(depth (p,) float, beside (p,) bool)``: how far points ``P`` lie in front of the face ``(MV, MF)`` (metres).
 
     ``depth``: the distance to the closest point of the mask's surface (libigl's AABB,
@@ -522,13 +522,15 @@ def removed_beyond_face(P, MV, MF) -> tuple[np.ndarray, np.ndarray]:
     The cut (paper III-B) removes the body faces with a vertex inside the pyramids, which are
     cones from the barycenter through the external loop: whatever lies in front of the face
     inside them goes, a hand at the chin as much as the hull's looseness.
+    ``closest``: ``(sqr, face, C)``, libigl's answer for ``P`` if already known
+    (:meth:`facelift.surgery.cut.MaskQuery.closest`).
     """
     P = np.ascontiguousarray(np.asarray(P, np.float64).reshape(-1, 3))
     MV = np.ascontiguousarray(MV, dtype=np.float64)
     MF = np.ascontiguousarray(MF, dtype=np.int64)
     if len(P) == 0 or len(MF) == 0:
         return np.zeros(len(P)), np.zeros(len(P), bool)
-    d2, face, C = igl.point_mesh_squared_distance(P, MV, MF)
+    d2, face, C = igl.point_mesh_squared_distance(P, MV, MF) if closest is None else closest
     face = np.asarray(face, np.int64)
     A, B, Cc = (MV[MF[face, k]] for k in range(3))
     n = np.cross(B - A, Cc - A)
