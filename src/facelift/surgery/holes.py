@@ -686,7 +686,7 @@ def _repair_intersections(V, F, loops, patches, weight, fold_angle_deg, split_ab
 
 def fill_holes(V, F, *, weight="equilateral", refine=False, max_boundary=MAX_HOLE_BOUNDARY,
                split_above=200, fold_angle_deg=90.0, refine_options=None, check_intersections=True,
-               boundary_verts=None, eps=None):
+               boundary_verts=None, eps=None, known=None):
     """Close every hole of a mesh (paper III-C, last step).
 
     Parameters
@@ -718,6 +718,11 @@ def fill_holes(V, F, *, weight="equilateral", refine=False, max_boundary=MAX_HOL
     eps : float, optional
         The touching distance of the intersection tests (default: ``F``'s,
         :func:`facelift.geometry.intersections.touching_eps`); a part passes its whole mesh's.
+    known : dict, optional
+        :func:`adapt_shores`' ``fill_out``: the patches its fill guard made of these very holes at these
+        very positions, with these options (its last, clean round triangulates the holes of ``F`` at ``V``
+        as this call does, on the part of the mesh they can meet).  Used instead of triangulating again
+        when it holds for ``V``, ``F`` and the options (issue 12: the same patches, made once); else ignored.
 
     Returns
     -------
@@ -738,6 +743,15 @@ def fill_holes(V, F, *, weight="equilateral", refine=False, max_boundary=MAX_HOL
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     n = len(V)
+    if known and not refine and _known_fill_holds(known, V, F, weight=weight, max_boundary=max_boundary,
+                                                  split_above=split_above, fold_angle_deg=fold_angle_deg,
+                                                  check_intersections=check_intersections,
+                                                  boundary_verts=boundary_verts, eps=eps):
+        Fn = known["patches"]
+        F2 = np.concatenate([F, Fn])
+        filled = np.zeros(len(F2), bool)
+        filled[len(F):] = True
+        return V.copy(), F2, filled
     loops = hole_loops(F, V=V, verts=boundary_verts)
     for loop in loops:
         if len(loop) > max_boundary:
@@ -759,6 +773,22 @@ def fill_holes(V, F, *, weight="equilateral", refine=False, max_boundary=MAX_HOL
     if refine and len(Fn):
         V2, F2, filled = refine_and_fair(V2, F2, filled, **(refine_options or {}))
     return V2, F2, filled
+
+
+def _known_fill_holds(known, V, F, **options) -> bool:
+    """Whether :func:`adapt_shores`' ``fill_out`` (``known``) is :func:`fill_holes`' answer for ``V, F`` and ``options``.
+
+    The fill guard filled the holes of its faces at its positions with the whole mesh's touching distance and
+    these defaults (:func:`_fill_guard`); here the very faces and positions are asked again (compared bit for
+    bit), with the same options.
+    """
+    want = {"weight": known.get("weight"), "max_boundary": MAX_HOLE_BOUNDARY, "split_above": 200,
+            "fold_angle_deg": 90.0, "check_intersections": True, "boundary_verts": None, "eps": None}
+    if any(options[k] is not want[k] and options[k] != want[k] for k in want):
+        return False
+    KV, KF = known["V"], known["F"]
+    return (KV.shape == V.shape and KF.shape == F.shape and (KV is V or np.array_equal(KV.view(np.uint64), V.view(np.uint64)))
+            and (KF is F or np.array_equal(KF, F)))
 
 
 # --------------------------------------------------------------------------
@@ -1028,7 +1058,7 @@ def _closest_on_segments(P, A, B):
 
 def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2, surface="quadric",
                  fit_neighbours=24, max_halvings=6, check_intersections=True, fill_weight="equilateral",
-                 step_share=1.0, skin=None, evidence=None):
+                 step_share=1.0, skin=None, evidence=None, fill_out=None):
     """Move the mask shore onto the level of the body surface (paper III-C, shore adaptation).
 
     Parameters
@@ -1089,6 +1119,10 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
     evidence : dict, optional
         :func:`evidence_share`'s ``sigma`` and ``reach`` (metres); ``None``:
         the evidence is not used.
+    fill_out : dict, optional
+        Filled (if given, and the fill guard's last round was clean) with the patches that round made of
+        the holes of ``F_new`` at ``V_new`` (keys ``V``, ``F``, ``patches``, ``weight``): :func:`fill_holes`'
+        ``known``, so that the fill stage does not triangulate the same holes again.
 
     Returns
     -------
@@ -1181,8 +1215,11 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
     scale = np.ones(n)
     if check_intersections:
         scale = _intersection_guard(V, F, D, merged, keep, F_new, max_halvings)
-        scale = _fill_guard(V, D, scale, merged, F_new, max_halvings, falloff * mean_mask_edge, fill_weight)
+        scale = _fill_guard(V, D, scale, merged, F_new, max_halvings, falloff * mean_mask_edge, fill_weight,
+                            out=fill_out)
     V_new = V + scale[:, None] * D
+    if fill_out and not np.array_equal(fill_out["V"].view(np.uint64), V_new.view(np.uint64)):
+        fill_out.clear()  # (never: the guard's positions are these, computed alike)
     moved = np.any(V_new != V, axis=1)
     return V_new, F_new, vertex_map, moved
 
@@ -1337,7 +1374,7 @@ def _intersection_guard(V, F, D, merged, keep, F_new, max_halvings):
     return scale
 
 
-def _fill_guard(V, D, scale, merged, F_new, max_halvings, radius, weight):
+def _fill_guard(V, D, scale, merged, F_new, max_halvings, radius, weight, out=None):
     """``scale`` (n,) reduced until the patches that will fill the holes intersect nothing.
 
     The holes of ``F_new`` (the faces after the merges) are triangulated at
@@ -1345,7 +1382,8 @@ def _fill_guard(V, D, scale, merged, F_new, max_halvings, radius, weight):
     the mesh, the moves of the non-merged vertices within ``radius`` (the
     falloff band) of the intersecting faces' vertices are halved, at most
     ``max_halvings`` times, then set to 0 (those vertices stay where they
-    were, and unmoved the shores leave no twisted hole).
+    were, and unmoved the shores leave no twisted hole).  ``out`` (a dict): given the patches of the
+    last round if it was clean (:func:`adapt_shores`' ``fill_out``).
     """
     moving = (np.linalg.norm(D, axis=1) > 0) & ~merged & (scale > 0)
     if not moving.any():
@@ -1362,6 +1400,7 @@ def _fill_guard(V, D, scale, merged, F_new, max_halvings, radius, weight):
         W = V + scale[:, None] * D
         eps = eps_of(W)
         _, F2, filled = fill_holes(W, part, weight=weight, check_intersections=True, boundary_verts=bverts, eps=eps)
+        last[:] = [W, F2[filled]]
         pairs = self_intersections(W, F2, faces=filled, eps=eps)
         # and patch faces folded flat onto a neighbour or lying on the mesh facing it (issue 9): those
         # alone halve the moves within a quarter of the band only (the folded faces' own corners)
@@ -1370,6 +1409,7 @@ def _fill_guard(V, D, scale, merged, F_new, max_halvings, radius, weight):
         return np.unique(F2[np.unique(pairs)]) if len(pairs) else pairs
 
     only_folds = [False]
+    last = []
 
     def undo(bad_v, it):
         r = 0.25 * radius if only_folds[0] else radius
@@ -1382,7 +1422,8 @@ def _fill_guard(V, D, scale, merged, F_new, max_halvings, radius, weight):
         log.info("adapt_shores: hole patches intersect the mesh, halving the move of %d vertices", len(near))
         return True
 
-    undo_until_clean(check, undo, max_rounds=max_halvings + 1)
+    if undo_until_clean(check, undo, max_rounds=max_halvings + 1) and out is not None:
+        out.update(V=last[0], F=F_new, patches=last[1], weight=weight)
     return scale
 
 

@@ -1882,19 +1882,24 @@ ADAPT_OPTIONS = {"step_share": 0.5, "falloff": 2.0}
 ADAPT_EVIDENCE = {"sigma": 0.010, "reach": 0.02}
 
 
-def _adapt(V, F, face_side, ext_loop, cp_vertex, *, weight="equilateral", paper: bool = False, skin=None):
+def _adapt(V, F, face_side, ext_loop, cp_vertex, *, weight="equilateral", paper: bool = False, skin=None,
+           fill_out=None):
     """``adapt``: mask-shore vertices towards the body shore (paper III-C, :data:`ADAPT_OPTIONS`; ``paper``: the
     paper's full move, :func:`facelift.surgery.holes.adapt_shores`' defaults; ``skin``: measured true-skin points,
-    used with :data:`ADAPT_EVIDENCE`); ``V, F, face_side, cp_vertex`` renumbered."""
+    used with :data:`ADAPT_EVIDENCE`; ``fill_out``: its fill guard's patches, for ``fill``); ``V, F, face_side,
+    cp_vertex`` renumbered."""
     extra = {} if paper or ADAPT_EVIDENCE is None or skin is None else {"skin": skin, "evidence": ADAPT_EVIDENCE}
-    V, F_new, vmap, _moved = holes.adapt_shores(V, F, face_side, ext_loop, fill_weight=weight,
+    V, F_new, vmap, _moved = holes.adapt_shores(V, F, face_side, ext_loop, fill_weight=weight, fill_out=fill_out,
                                                 **({} if paper else ADAPT_OPTIONS), **extra)
     return V, F_new, face_side[holes.surviving_faces(F, vmap)], vmap[cp_vertex]
 
 
-def _fill(V, F, face_side, *, weight, refine):
-    """``fill``: every hole triangulated without new vertices (paper III-C); ``V, F`` and ``(m,) face_kind``."""
-    V, F2, filled = holes.fill_holes(V, F, weight=weight, refine=refine)
+def _fill(V, F, face_side, *, weight, refine, known=None):
+    """``fill``: every hole triangulated without new vertices (paper III-C); ``V, F`` and ``(m,) face_kind``.
+
+    ``known``: ``adapt``'s fill guard's patches of these holes (:func:`facelift.surgery.holes.fill_holes`), if any.
+    """
+    V, F2, filled = holes.fill_holes(V, F, weight=weight, refine=refine, known=known)
     F2, _ = holes.unfold_patches(V, F2, filled)  # patch faces folded onto a neighbour: the quad's other diagonal
     # fill_holes keeps F's faces, in order, and flags the faces it adds (or refines)
     face_kind = np.full(len(F2), FaceKind.FILL, np.int8)
@@ -2051,10 +2056,11 @@ def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, 
         F, face_side, cp_status, n_bridges = _bridge(cut.V, cut.F, cut.face_side, cut.ext_loop)
     with timer.stage("adapt"):
         skin = _shore_evidence(case.body, work, (deform_options or {}).get("looseness")) if ADAPT_EVIDENCE else None
+        guard_fill = {}  # the fill guard's patches of the holes left, made once (issue 12)
         V, F, face_side, cp_vertex = _adapt(cut.V, F, face_side, cut.ext_loop, cut.cp_vertex, weight=hole_weight,
-                                            paper=deform == "pyramids", skin=skin)
+                                            paper=deform == "pyramids", skin=skin, fill_out=guard_fill)
     with timer.stage("fill"):
-        V, F, face_kind = _fill(V, F, face_side, weight=hole_weight, refine=refine_holes)
+        V, F, face_kind = _fill(V, F, face_side, weight=hole_weight, refine=refine_holes, known=guard_fill)
     with timer.stage("repair"):
         V, F, face_kind, mask_repair = _repair(V, F, face_kind, cp_vertex, T.cp_names, weight=hole_weight,
                                                check_intersections=check_intersections)
