@@ -5,7 +5,8 @@
   :func:`~facelift.surgery.cut.faces_in_front` (the cut asked libigl three times about the same mask);
 * :func:`facelift.surgery.holes.adapt_shores`' ``fill_out`` and :func:`~facelift.surgery.holes.fill_holes`'
   ``known``: the fill guard's last, clean round triangulates the very holes the ``fill`` stage fills, at the
-  very positions; the stage takes its patches instead of triangulating them again.
+  very positions; the stage takes its patches instead of triangulating them again, and, the guard having
+  found none of them folded, does not look for folds again (:func:`~facelift.surgery.holes.guard_patches_hold`).
 """
 
 from __future__ import annotations
@@ -133,4 +134,7 @@ def test_adapt_guard_patches_are_the_fill_stages(demo_result):
     assert len(seen) == 1  # the fill stage was handed the guard's patches
     (a, b), = seen
     assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    # and the fill stage skips the unfolding: it has nothing to flip there
+    F_unfolded, flips = holes.unfold_patches(b[0], b[1], b[2])
+    assert flips == 0 and np.array_equal(F_unfolded, b[1])
     assert np.array_equal(res.mesh.F, demo_result.mesh.F) and np.array_equal(res.mesh.V, demo_result.mesh.V)

@@ -63,7 +63,7 @@ __all__ = [
     "triangulate_hole",
     "fill_holes",
     "refine_and_fair",
-    "MAX_HOLE_BOUNDARY", "flip_flat_fills"]
+    "MAX_HOLE_BOUNDARY", "flip_flat_fills", "guard_patches_hold"]
 
 log = logging.getLogger(__name__)
 
@@ -773,6 +773,22 @@ def fill_holes(V, F, *, weight="equilateral", refine=False, max_boundary=MAX_HOL
     if refine and len(Fn):
         V2, F2, filled = refine_and_fair(V2, F2, filled, **(refine_options or {}))
     return V2, F2, filled
+
+
+def guard_patches_hold(known, V, F, *, weight="equilateral", refine=False) -> bool:
+    """Whether :func:`adapt_shores`' ``fill_out`` (``known``) is what :func:`fill_holes` ``(V, F, weight=weight,
+    refine=refine)`` makes (the same faces and positions, bit for bit; no refinement).
+
+    Then its patches are the fill's, and none of them is folded flat onto a neighbour: the guard's
+    clean round found no pair of :func:`facelift.geometry.quality.folded_pairs` with a patch face, and a
+    patch face's edge neighbours all touch a hole vertex, so they were in the guard's part too
+    (:func:`unfold_patches` has nothing to flip).
+    """
+    if not known or refine:
+        return False
+    return _known_fill_holds(known, np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64), weight=weight,
+                             max_boundary=MAX_HOLE_BOUNDARY, split_above=200, fold_angle_deg=90.0,
+                             check_intersections=True, boundary_verts=None, eps=None)
 
 
 def _known_fill_holds(known, V, F, **options) -> bool:

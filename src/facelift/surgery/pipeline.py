@@ -1897,10 +1897,13 @@ def _adapt(V, F, face_side, ext_loop, cp_vertex, *, weight="equilateral", paper:
 def _fill(V, F, face_side, *, weight, refine, known=None):
     """``fill``: every hole triangulated without new vertices (paper III-C); ``V, F`` and ``(m,) face_kind``.
 
-    ``known``: ``adapt``'s fill guard's patches of these holes (:func:`facelift.surgery.holes.fill_holes`), if any.
+    ``known``: ``adapt``'s fill guard's patches of these holes (:func:`facelift.surgery.holes.fill_holes`), if any:
+    used when they hold (:func:`facelift.surgery.holes.guard_patches_hold`; then none is folded, nothing to unfold).
     """
-    V, F2, filled = holes.fill_holes(V, F, weight=weight, refine=refine, known=known)
-    F2, _ = holes.unfold_patches(V, F2, filled)  # patch faces folded onto a neighbour: the quad's other diagonal
+    guarded = holes.guard_patches_hold(known, V, F, weight=weight, refine=refine)
+    V, F2, filled = holes.fill_holes(V, F, weight=weight, refine=refine, known=known if guarded else None)
+    if not guarded:  # patch faces folded onto a neighbour: the quad's other diagonal
+        F2, _ = holes.unfold_patches(V, F2, filled)
     # fill_holes keeps F's faces, in order, and flags the faces it adds (or refines)
     face_kind = np.full(len(F2), FaceKind.FILL, np.int8)
     face_kind[~filled] = face_side[: int((~filled).sum())]
