@@ -138,3 +138,42 @@ def test_adapt_guard_patches_are_the_fill_stages(demo_result):
     F_unfolded, flips = holes.unfold_patches(b[0], b[1], b[2])
     assert flips == 0 and np.array_equal(F_unfolded, b[1])
     assert np.array_equal(res.mesh.F, demo_result.mesh.F) and np.array_equal(res.mesh.V, demo_result.mesh.V)
+
+
+def _three_spheres():
+    """A body sphere, a mask sphere through it and another mask sphere through that; some mask faces marked fill."""
+    import trimesh
+
+    from facelift.surgery.kinds import FaceKind
+
+    parts, kinds = [], []
+    for centre, r, kind in (((0, 0, 0), 1.0, FaceKind.BODY), ((0.9, 0, 0), 0.5, FaceKind.MASK),
+                            ((1.25, 0.1, 0.05), 0.3, FaceKind.MASK)):
+        s = trimesh.creation.icosphere(3)
+        parts.append((np.asarray(s.vertices) * r + centre, np.asarray(s.faces, np.int64)))
+        kinds.append(np.full(len(s.faces), int(kind), np.int8))
+    V = np.concatenate([p[0] for p in parts])
+    offs = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
+    F = np.concatenate([p[1] + o for p, o in zip(parts, offs)])
+    kind = np.concatenate(kinds)
+    kind[np.flatnonzero(kind == FaceKind.MASK)[::7]] = FaceKind.FILL
+    return V, F, kind
+
+
+def test_one_search_of_the_sewn_faces_serves_untangle_and_repair():
+    from facelift.surgery.kinds import FaceKind
+
+    V, F, kind = _three_spheres()
+    pairs = holes.sewn_pairs(V, F, kind)
+    mask = kind == FaceKind.MASK
+    assert mask[pairs].all(axis=1).any() and (~mask[pairs].all(axis=1)).any()  # mask-mask pairs and others
+    fixed = np.array([0, 1])
+    a = holes.untangle_mask(V, F, kind, fixed, pairs=pairs)
+    b = holes.untangle_mask(V, F, kind, fixed)
+    assert a[1] > 0 and all(np.array_equal(x, y) for x, y in zip(a, b))
+    a = holes.repair_intersections(V, F, kind, pairs=pairs, protect_kinds=(FaceKind.BODY, FaceKind.MASK))
+    b = holes.repair_intersections(V, F, kind, protect_kinds=(FaceKind.BODY, FaceKind.MASK))
+    assert all(np.array_equal(x, y) for x, y in zip(a[:2], b[:2])) and a[2] == b[2]
+    # nothing tangled: the shared search says so as the mask's own would
+    untangled = holes.untangle_mask(V, F[~mask], kind[~mask], fixed, pairs=holes.sewn_pairs(V, F[~mask], kind[~mask]))
+    assert untangled[1] == 0 and untangled[2] == 0

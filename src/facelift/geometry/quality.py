@@ -233,11 +233,13 @@ def used_diagonal(V, used) -> float:
     return float(np.linalg.norm(hi - lo)) if seen else 0.0
 
 
-def _checks_dict(V, used, counts: TopologyCounts, comps: int, qual: dict, *, area_tol, angle_tol) -> dict:
-    """:func:`mesh_checks`'s dict from its parts: the used vertices, additive counts, components and face quality."""
+def _checks_dict(V, used, counts: TopologyCounts, comps: int, qual: dict, *, area_tol, angle_tol, diag=None) -> dict:
+    """:func:`mesh_checks`'s dict from its parts: the used vertices, additive counts, components and face quality
+    (``diag``: :func:`used_diagonal` of ``V, used`` if known)."""
     n_used = int(counts.used)
     m = int(counts.faces)
-    diag = used_diagonal(V, used) if n_used else 0.0
+    if diag is None:
+        diag = used_diagonal(V, used) if n_used else 0.0
     deg_area = int(np.sum(qual["area"] < area_tol * diag * diag))
     deg_angle = int(np.sum(qual["min_angle"] < angle_tol))
     be, nmv = counts.boundary, counts.non_manifold_vertices
@@ -430,6 +432,7 @@ class Change(NamedTuple):
     local : (l,) int64, result faces at a dirty vertex (every changed face among them)
     used : (n,) bool, result vertices a face uses
     area : (m,) float, face areas (``triangle_quality``'s)
+    diag : float, :func:`used_diagonal` of the result's used vertices (the zero-area tolerance's scale)
     """
 
     match: np.ndarray
@@ -439,6 +442,7 @@ class Change(NamedTuple):
     local: np.ndarray
     used: np.ndarray
     area: np.ndarray
+    diag: float
 
 
 @nb.njit(cache=True, nogil=True)
@@ -636,8 +640,9 @@ def incremental_checks(facts: MeshFacts, V, F, *, area_tol=1e-12, angle_tol=1e-3
             q[~changed] = facts.quality[k][match[~changed]]
             q[ci] = qc[k]
             qual[k] = q
-    checks = _checks_dict(V, used, counts, comps, qual, area_tol=area_tol, angle_tol=angle_tol)
-    return checks, Change(match, changed, removed, dirty, local, used, qual["area"])
+    diag = used_diagonal(V, used) if int(counts.used) else 0.0
+    checks = _checks_dict(V, used, counts, comps, qual, area_tol=area_tol, angle_tol=angle_tol, diag=diag)
+    return checks, Change(match, changed, removed, dirty, local, used, qual["area"], diag)
 
 
 @nb.njit(cache=True, nogil=True)

@@ -63,7 +63,7 @@ __all__ = [
     "triangulate_hole",
     "fill_holes",
     "refine_and_fair",
-    "MAX_HOLE_BOUNDARY", "flip_flat_fills", "guard_patches_hold"]
+    "MAX_HOLE_BOUNDARY", "flip_flat_fills", "guard_patches_hold", "sewn_pairs"]
 
 log = logging.getLogger(__name__)
 
@@ -1727,7 +1727,19 @@ def _merge_problems(V, F, a, b, guard):
     return np.array(sorted(bad_v), np.int64)
 
 
-def repair_intersections(V, F, face_kind, *, rounds=4, weight="equilateral", protect_kinds=(FaceKind.BODY,)):
+def sewn_pairs(V, F, face_kind) -> np.ndarray:
+    """``(k, 2)``: the self-intersecting pairs with a face the sewing put in (every kind but the body's).
+
+    :func:`facelift.geometry.intersections.self_intersections` with those faces: every intersecting pair
+    with one of them, whichever grid finds it (each pair is tested once, by the same rule, with the whole
+    mesh's touching distance), so the pairs of a smaller set of faces (the mask's, :func:`untangle_mask`)
+    are these pairs with a face in it.
+    """
+    return self_intersections(V, F, faces=np.asarray(face_kind) != FaceKind.BODY)
+
+
+def repair_intersections(V, F, face_kind, *, rounds=4, weight="equilateral", protect_kinds=(FaceKind.BODY,),
+                         pairs=None):
     """Remove self-intersections left by sewing: cut them out and fill again.
 
     Paper III-C: "We take great care in avoiding triangle intersections".
@@ -1744,6 +1756,9 @@ def repair_intersections(V, F, face_kind, *, rounds=4, weight="equilateral", pro
     face_kind : (m,) int8, :class:`~facelift.surgery.kinds.FaceKind` values
     rounds : at most this many remove-and-fill rounds
     protect_kinds : kinds never removed unless a round finds nothing else to remove
+    pairs : (k, 2) int, optional
+        ``self_intersections(V, F, faces=face_kind != FaceKind.BODY)`` if already known (:func:`sewn_pairs`
+        of these very ``V, F, face_kind``): the first round's pairs, not looked for again.
 
     Returns
     -------
@@ -1754,7 +1769,7 @@ def repair_intersections(V, F, face_kind, *, rounds=4, weight="equilateral", pro
     F = np.asarray(F, np.int64)
     kind = np.asarray(face_kind, np.int8)
     # the input body is taken as clean: only pairs with a sewn face can be new
-    pairs = self_intersections(V, F, faces=kind != FaceKind.BODY)
+    pairs = sewn_pairs(V, F, kind) if pairs is None else np.asarray(pairs, np.int64).reshape(-1, 2)
     for r in range(1, rounds + 1):
         if len(pairs) == 0:
             break
@@ -1856,7 +1871,7 @@ def reattach_vertices(V, F, face_kind, vertices):
     return V, F, kind, moved
 
 
-def untangle_mask(V, F, face_kind, fixed, *, rounds=8, step=0.5, kinds=(1,)):
+def untangle_mask(V, F, face_kind, fixed, *, rounds=8, step=0.5, kinds=(1,), pairs=None):
     """Resolve self-intersections among mask faces by moving their vertices, never removing faces.
 
     The reshaped template can fold onto itself where the pyramids squeeze it
@@ -1876,6 +1891,10 @@ def untangle_mask(V, F, face_kind, fixed, *, rounds=8, step=0.5, kinds=(1,)):
     fixed : (k,) int
         Vertices that must not move (the CPs).
     kinds : kinds of faces whose mutual intersections are resolved (the mask).
+    pairs : (k, 2) int, optional
+        The self-intersecting pairs of ``V, F`` with a face in a set holding every face of ``kinds``
+        (:func:`sewn_pairs`), if already known: the first check takes those of two ``kinds`` faces among
+        them instead of looking again (the same pairs).
 
     Returns
     -------
@@ -1898,7 +1917,11 @@ def untangle_mask(V, F, face_kind, fixed, *, rounds=8, step=0.5, kinds=(1,)):
         p = self_intersections(V, F, faces=sel)
         return p[sel[p].all(axis=1)] if len(p) else p
 
-    pairs = tangled()
+    if pairs is None:
+        pairs = tangled()
+    else:  # every pair with a face in sel is among them (a superset of faces tested)
+        pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+        pairs = pairs[sel[pairs].all(axis=1)] if len(pairs) else pairs
     if len(pairs) == 0:
         return V, 0, 0
     # umbrella neighbours of every vertex (sparse adjacency)

@@ -1922,9 +1922,11 @@ def _repair(V, F, face_kind, cp_vertex, cp_names, *, weight, check_intersections
                                  "flat_fills_flipped": n_flat}
     # where the reshaped mask folds onto itself its vertices are relaxed; its faces are cut
     # out (and the hole filled) only where that is not enough, and the report says where
-    V, n_moved, n_left = holes.untangle_mask(V, F, face_kind, cp_vertex)
+    pairs = holes.sewn_pairs(V, F, face_kind)  # looked for once: the mask's own among them (issue 12)
+    V, n_moved, n_left = holes.untangle_mask(V, F, face_kind, cp_vertex, pairs=pairs)
     F_rep, kind_rep, left = holes.repair_intersections(V, F, face_kind, weight=weight,
-                                                       protect_kinds=(FaceKind.BODY, FaceKind.MASK))
+                                                       protect_kinds=(FaceKind.BODY, FaceKind.MASK),
+                                                       pairs=pairs if n_moved == 0 else None)  # nothing moved
     if left:  # the patches alone cannot be made clean: the mask's edge may be cut back too
         F_rep, kind_rep, left = holes.repair_intersections(V, F_rep, kind_rep, weight=weight)
     mask_repair = {"untangled_vertices": n_moved, "tangled_pairs_left": n_left,

@@ -34,7 +34,6 @@ from facelift.geometry.quality import (
     match_input,
     mesh_checks,
     mesh_facts,
-    used_diagonal,
 )
 from facelift.geometry.topology import (
     boundary_edges,
@@ -215,7 +214,7 @@ def verdict(body, mesh, face_kind, cp_vertex, cp_final, *, check_intersections=T
         facts = body_facts if body_facts is not None else mesh_facts(body.V, body.F)
         checks, change = incremental_checks(facts, mesh.V, mesh.F, source=vertex_source)
         used = change.used
-        diag = used_diagonal(mesh.V, used)
+        diag = change.diag  # used_diagonal(mesh.V, used), computed once
         deg = change.area < 1e-12 * diag * diag  # as zero_area_faces
     checks["scope"] = "full" if full else "incremental"
     mask = _Mask.of(mesh, face_kind)  # the face's vertices and their tree, asked three times below
