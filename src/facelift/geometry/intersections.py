@@ -32,7 +32,7 @@ import numpy as np
 from facelift.geometry.topology import frozen, stable_argsort
 
 __all__ = ["self_intersections", "box_grid", "NewIntersections", "undo_until_clean", "touching_eps", "faces_meeting_box",
-           "pair_distance"]
+           "pair_distance", "face_boxes"]
 
 
 # --------------------------------------------------------------------------
@@ -955,6 +955,13 @@ def faces_meeting_box(V, F, lo, hi, *, V2=None) -> np.ndarray:
     V2 = np.ascontiguousarray(V2, dtype=np.float64)
     low_ok = _faces_meeting_box(frozen(np.minimum(V, V2)), F, np.full(3, -np.inf), hi)  # min corner <= hi
     return low_ok & _faces_meeting_box(frozen(np.maximum(V, V2)), F, lo, np.full(3, np.inf))  # max corner >= lo
+
+
+def face_boxes(V, F) -> tuple[np.ndarray, np.ndarray]:
+    """``(lo, hi)`` (m, 3): the box of every face, ``V[F].min(axis=1)`` and ``V[F].max(axis=1)`` (the same numbers),
+    in one compiled pass without the ``(m, 3, 3)`` copy."""
+    return _face_boxes(frozen(np.ascontiguousarray(V, dtype=np.float64)),
+                       frozen(np.ascontiguousarray(F, dtype=np.int64)))
 
 
 def _diag_eps(a, b, eps):

@@ -15,8 +15,8 @@ import numba as nb
 import numpy as np
 
 from facelift.geometry.intersections import pair_distance as _pair_distance  # the self-intersection finder's
-from facelift.geometry.intersections import _face_boxes as face_boxes_  # V[F].min(axis=1), .max(axis=1), compiled
 from facelift.geometry.intersections import box_grid
+from facelift.geometry.intersections import face_boxes as face_boxes_  # V[F].min(axis=1), .max(axis=1), compiled
 from facelift.geometry.intersections import faces_meeting_box as faces_meeting_box_
 from facelift.geometry.intersections import self_intersections as find_self_intersections
 from facelift.geometry.topology import (TopologyCounts, compiled, count_boundary_loops, count_components,
@@ -899,7 +899,7 @@ def folded_pairs(V, F, *, faces=None, cos_max=FOLD_COS, gap=FOLD_GAP) -> tuple[n
     cand = cand[np.linalg.norm(normals(cand), axis=1) > 0]
     if len(cand) == 0:
         return dihedral.astype(np.int64), empty.copy()
-    lo_c, hi_c = face_boxes_(frozen(V), frozen(F[cand]))  # V[F[cand]].min(axis=1), .max(axis=1): no (k, 3, 3) copy
+    lo_c, hi_c = face_boxes_(V, F[cand])  # V[F[cand]].min(axis=1), .max(axis=1): no (k, 3, 3) copy
     # sweep along the candidates' longest extent (a body's height): the fewest overlapping boxes
     ax = int(np.argmax(hi_c.max(0) - lo_c.min(0)))
     perm = [ax] + [i for i in range(3) if i != ax]
