@@ -16,6 +16,7 @@ import numpy as np
 
 from facelift.geometry.intersections import pair_distance as _pair_distance  # the self-intersection finder's
 from facelift.geometry.intersections import box_grid
+from facelift.geometry.intersections import face_boxes as face_boxes_  # V[F].min(axis=1), .max(axis=1), compiled
 from facelift.geometry.intersections import faces_meeting_box as faces_meeting_box_
 from facelift.geometry.intersections import self_intersections as find_self_intersections
 from facelift.geometry.topology import (TopologyCounts, compiled, count_boundary_loops, count_components,
@@ -232,11 +233,13 @@ def used_diagonal(V, used) -> float:
     return float(np.linalg.norm(hi - lo)) if seen else 0.0
 
 
-def _checks_dict(V, used, counts: TopologyCounts, comps: int, qual: dict, *, area_tol, angle_tol) -> dict:
-    """:func:`mesh_checks`'s dict from its parts: the used vertices, additive counts, components and face quality."""
+def _checks_dict(V, used, counts: TopologyCounts, comps: int, qual: dict, *, area_tol, angle_tol, diag=None) -> dict:
+    """:func:`mesh_checks`'s dict from its parts: the used vertices, additive counts, components and face quality
+    (``diag``: :func:`used_diagonal` of ``V, used`` if known)."""
     n_used = int(counts.used)
     m = int(counts.faces)
-    diag = used_diagonal(V, used) if n_used else 0.0
+    if diag is None:
+        diag = used_diagonal(V, used) if n_used else 0.0
     deg_area = int(np.sum(qual["area"] < area_tol * diag * diag))
     deg_angle = int(np.sum(qual["min_angle"] < angle_tol))
     be, nmv = counts.boundary, counts.non_manifold_vertices
@@ -429,6 +432,7 @@ class Change(NamedTuple):
     local : (l,) int64, result faces at a dirty vertex (every changed face among them)
     used : (n,) bool, result vertices a face uses
     area : (m,) float, face areas (``triangle_quality``'s)
+    diag : float, :func:`used_diagonal` of the result's used vertices (the zero-area tolerance's scale)
     """
 
     match: np.ndarray
@@ -438,6 +442,7 @@ class Change(NamedTuple):
     local: np.ndarray
     used: np.ndarray
     area: np.ndarray
+    diag: float
 
 
 @nb.njit(cache=True, nogil=True)
@@ -635,8 +640,9 @@ def incremental_checks(facts: MeshFacts, V, F, *, area_tol=1e-12, angle_tol=1e-3
             q[~changed] = facts.quality[k][match[~changed]]
             q[ci] = qc[k]
             qual[k] = q
-    checks = _checks_dict(V, used, counts, comps, qual, area_tol=area_tol, angle_tol=angle_tol)
-    return checks, Change(match, changed, removed, dirty, local, used, qual["area"])
+    diag = used_diagonal(V, used) if int(counts.used) else 0.0
+    checks = _checks_dict(V, used, counts, comps, qual, area_tol=area_tol, angle_tol=angle_tol, diag=diag)
+    return checks, Change(match, changed, removed, dirty, local, used, qual["area"], diag)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -893,8 +899,7 @@ def folded_pairs(V, F, *, faces=None, cos_max=FOLD_COS, gap=FOLD_GAP) -> tuple[n
     cand = cand[np.linalg.norm(normals(cand), axis=1) > 0]
     if len(cand) == 0:
         return dihedral.astype(np.int64), empty.copy()
-    P = V[F[cand]]
-    lo_c, hi_c = P.min(axis=1), P.max(axis=1)
+    lo_c, hi_c = face_boxes_(V, F[cand])  # V[F[cand]].min(axis=1), .max(axis=1): no (k, 3, 3) copy
     # sweep along the candidates' longest extent (a body's height): the fewest overlapping boxes
     ax = int(np.argmax(hi_c.max(0) - lo_c.min(0)))
     perm = [ax] + [i for i in range(3) if i != ax]

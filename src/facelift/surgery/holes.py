@@ -63,7 +63,7 @@ __all__ = [
     "triangulate_hole",
     "fill_holes",
     "refine_and_fair",
-    "MAX_HOLE_BOUNDARY", "flip_flat_fills"]
+    "MAX_HOLE_BOUNDARY", "flip_flat_fills", "guard_patches_hold", "sewn_pairs"]
 
 log = logging.getLogger(__name__)
 
@@ -686,7 +686,7 @@ def _repair_intersections(V, F, loops, patches, weight, fold_angle_deg, split_ab
 
 def fill_holes(V, F, *, weight="equilateral", refine=False, max_boundary=MAX_HOLE_BOUNDARY,
                split_above=200, fold_angle_deg=90.0, refine_options=None, check_intersections=True,
-               boundary_verts=None, eps=None):
+               boundary_verts=None, eps=None, known=None):
     """Close every hole of a mesh (paper III-C, last step).
 
     Parameters
@@ -718,6 +718,11 @@ def fill_holes(V, F, *, weight="equilateral", refine=False, max_boundary=MAX_HOL
     eps : float, optional
         The touching distance of the intersection tests (default: ``F``'s,
         :func:`facelift.geometry.intersections.touching_eps`); a part passes its whole mesh's.
+    known : dict, optional
+        :func:`adapt_shores`' ``fill_out``: the patches its fill guard made of these very holes at these
+        very positions, with these options (its last, clean round triangulates the holes of ``F`` at ``V``
+        as this call does, on the part of the mesh they can meet).  Used instead of triangulating again
+        when it holds for ``V``, ``F`` and the options (issue 12: the same patches, made once); else ignored.
 
     Returns
     -------
@@ -738,6 +743,15 @@ def fill_holes(V, F, *, weight="equilateral", refine=False, max_boundary=MAX_HOL
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     n = len(V)
+    if known and not refine and _known_fill_holds(known, V, F, weight=weight, max_boundary=max_boundary,
+                                                  split_above=split_above, fold_angle_deg=fold_angle_deg,
+                                                  check_intersections=check_intersections,
+                                                  boundary_verts=boundary_verts, eps=eps):
+        Fn = known["patches"]
+        F2 = np.concatenate([F, Fn])
+        filled = np.zeros(len(F2), bool)
+        filled[len(F):] = True
+        return V.copy(), F2, filled
     loops = hole_loops(F, V=V, verts=boundary_verts)
     for loop in loops:
         if len(loop) > max_boundary:
@@ -759,6 +773,38 @@ def fill_holes(V, F, *, weight="equilateral", refine=False, max_boundary=MAX_HOL
     if refine and len(Fn):
         V2, F2, filled = refine_and_fair(V2, F2, filled, **(refine_options or {}))
     return V2, F2, filled
+
+
+def guard_patches_hold(known, V, F, *, weight="equilateral", refine=False) -> bool:
+    """Whether :func:`adapt_shores`' ``fill_out`` (``known``) is what :func:`fill_holes` ``(V, F, weight=weight,
+    refine=refine)`` makes (the same faces and positions, bit for bit; no refinement).
+
+    Then its patches are the fill's, and none of them is folded flat onto a neighbour: the guard's
+    clean round found no pair of :func:`facelift.geometry.quality.folded_pairs` with a patch face, and a
+    patch face's edge neighbours all touch a hole vertex, so they were in the guard's part too
+    (:func:`unfold_patches` has nothing to flip).
+    """
+    if not known or refine:
+        return False
+    return _known_fill_holds(known, np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64), weight=weight,
+                             max_boundary=MAX_HOLE_BOUNDARY, split_above=200, fold_angle_deg=90.0,
+                             check_intersections=True, boundary_verts=None, eps=None)
+
+
+def _known_fill_holds(known, V, F, **options) -> bool:
+    """Whether :func:`adapt_shores`' ``fill_out`` (``known``) is :func:`fill_holes`' answer for ``V, F`` and ``options``.
+
+    The fill guard filled the holes of its faces at its positions with the whole mesh's touching distance and
+    these defaults (:func:`_fill_guard`); here the very faces and positions are asked again (compared bit for
+    bit), with the same options.
+    """
+    want = {"weight": known.get("weight"), "max_boundary": MAX_HOLE_BOUNDARY, "split_above": 200,
+            "fold_angle_deg": 90.0, "check_intersections": True, "boundary_verts": None, "eps": None}
+    if any(options[k] is not want[k] and options[k] != want[k] for k in want):
+        return False
+    KV, KF = known["V"], known["F"]
+    return (KV.shape == V.shape and KF.shape == F.shape and (KV is V or np.array_equal(KV.view(np.uint64), V.view(np.uint64)))
+            and (KF is F or np.array_equal(KF, F)))
 
 
 # --------------------------------------------------------------------------
@@ -1028,7 +1074,7 @@ def _closest_on_segments(P, A, B):
 
 def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2, surface="quadric",
                  fit_neighbours=24, max_halvings=6, check_intersections=True, fill_weight="equilateral",
-                 step_share=1.0, skin=None, evidence=None):
+                 step_share=1.0, skin=None, evidence=None, fill_out=None):
     """Move the mask shore onto the level of the body surface (paper III-C, shore adaptation).
 
     Parameters
@@ -1089,6 +1135,10 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
     evidence : dict, optional
         :func:`evidence_share`'s ``sigma`` and ``reach`` (metres); ``None``:
         the evidence is not used.
+    fill_out : dict, optional
+        Filled (if given, and the fill guard's last round was clean) with the patches that round made of
+        the holes of ``F_new`` at ``V_new`` (keys ``V``, ``F``, ``patches``, ``weight``): :func:`fill_holes`'
+        ``known``, so that the fill stage does not triangulate the same holes again.
 
     Returns
     -------
@@ -1181,8 +1231,11 @@ def adapt_shores(V, F, face_side, cps, *, falloff=4.0, merge_tol=0.2, pinch=0.2,
     scale = np.ones(n)
     if check_intersections:
         scale = _intersection_guard(V, F, D, merged, keep, F_new, max_halvings)
-        scale = _fill_guard(V, D, scale, merged, F_new, max_halvings, falloff * mean_mask_edge, fill_weight)
+        scale = _fill_guard(V, D, scale, merged, F_new, max_halvings, falloff * mean_mask_edge, fill_weight,
+                            out=fill_out)
     V_new = V + scale[:, None] * D
+    if fill_out and not np.array_equal(fill_out["V"].view(np.uint64), V_new.view(np.uint64)):
+        fill_out.clear()  # (never: the guard's positions are these, computed alike)
     moved = np.any(V_new != V, axis=1)
     return V_new, F_new, vertex_map, moved
 
@@ -1337,7 +1390,7 @@ def _intersection_guard(V, F, D, merged, keep, F_new, max_halvings):
     return scale
 
 
-def _fill_guard(V, D, scale, merged, F_new, max_halvings, radius, weight):
+def _fill_guard(V, D, scale, merged, F_new, max_halvings, radius, weight, out=None):
     """``scale`` (n,) reduced until the patches that will fill the holes intersect nothing.
 
     The holes of ``F_new`` (the faces after the merges) are triangulated at
@@ -1345,7 +1398,8 @@ def _fill_guard(V, D, scale, merged, F_new, max_halvings, radius, weight):
     the mesh, the moves of the non-merged vertices within ``radius`` (the
     falloff band) of the intersecting faces' vertices are halved, at most
     ``max_halvings`` times, then set to 0 (those vertices stay where they
-    were, and unmoved the shores leave no twisted hole).
+    were, and unmoved the shores leave no twisted hole).  ``out`` (a dict): given the patches of the
+    last round if it was clean (:func:`adapt_shores`' ``fill_out``).
     """
     moving = (np.linalg.norm(D, axis=1) > 0) & ~merged & (scale > 0)
     if not moving.any():
@@ -1362,6 +1416,7 @@ def _fill_guard(V, D, scale, merged, F_new, max_halvings, radius, weight):
         W = V + scale[:, None] * D
         eps = eps_of(W)
         _, F2, filled = fill_holes(W, part, weight=weight, check_intersections=True, boundary_verts=bverts, eps=eps)
+        last[:] = [W, F2[filled]]
         pairs = self_intersections(W, F2, faces=filled, eps=eps)
         # and patch faces folded flat onto a neighbour or lying on the mesh facing it (issue 9): those
         # alone halve the moves within a quarter of the band only (the folded faces' own corners)
@@ -1370,6 +1425,7 @@ def _fill_guard(V, D, scale, merged, F_new, max_halvings, radius, weight):
         return np.unique(F2[np.unique(pairs)]) if len(pairs) else pairs
 
     only_folds = [False]
+    last = []
 
     def undo(bad_v, it):
         r = 0.25 * radius if only_folds[0] else radius
@@ -1382,7 +1438,8 @@ def _fill_guard(V, D, scale, merged, F_new, max_halvings, radius, weight):
         log.info("adapt_shores: hole patches intersect the mesh, halving the move of %d vertices", len(near))
         return True
 
-    undo_until_clean(check, undo, max_rounds=max_halvings + 1)
+    if undo_until_clean(check, undo, max_rounds=max_halvings + 1) and out is not None:
+        out.update(V=last[0], F=F_new, patches=last[1], weight=weight)
     return scale
 
 
@@ -1670,7 +1727,19 @@ def _merge_problems(V, F, a, b, guard):
     return np.array(sorted(bad_v), np.int64)
 
 
-def repair_intersections(V, F, face_kind, *, rounds=4, weight="equilateral", protect_kinds=(FaceKind.BODY,)):
+def sewn_pairs(V, F, face_kind) -> np.ndarray:
+    """``(k, 2)``: the self-intersecting pairs with a face the sewing put in (every kind but the body's).
+
+    :func:`facelift.geometry.intersections.self_intersections` with those faces: every intersecting pair
+    with one of them, whichever grid finds it (each pair is tested once, by the same rule, with the whole
+    mesh's touching distance), so the pairs of a smaller set of faces (the mask's, :func:`untangle_mask`)
+    are these pairs with a face in it.
+    """
+    return self_intersections(V, F, faces=np.asarray(face_kind) != FaceKind.BODY)
+
+
+def repair_intersections(V, F, face_kind, *, rounds=4, weight="equilateral", protect_kinds=(FaceKind.BODY,),
+                         pairs=None):
     """Remove self-intersections left by sewing: cut them out and fill again.
 
     Paper III-C: "We take great care in avoiding triangle intersections".
@@ -1687,6 +1756,9 @@ def repair_intersections(V, F, face_kind, *, rounds=4, weight="equilateral", pro
     face_kind : (m,) int8, :class:`~facelift.surgery.kinds.FaceKind` values
     rounds : at most this many remove-and-fill rounds
     protect_kinds : kinds never removed unless a round finds nothing else to remove
+    pairs : (k, 2) int, optional
+        ``self_intersections(V, F, faces=face_kind != FaceKind.BODY)`` if already known (:func:`sewn_pairs`
+        of these very ``V, F, face_kind``): the first round's pairs, not looked for again.
 
     Returns
     -------
@@ -1697,7 +1769,7 @@ def repair_intersections(V, F, face_kind, *, rounds=4, weight="equilateral", pro
     F = np.asarray(F, np.int64)
     kind = np.asarray(face_kind, np.int8)
     # the input body is taken as clean: only pairs with a sewn face can be new
-    pairs = self_intersections(V, F, faces=kind != FaceKind.BODY)
+    pairs = sewn_pairs(V, F, kind) if pairs is None else np.asarray(pairs, np.int64).reshape(-1, 2)
     for r in range(1, rounds + 1):
         if len(pairs) == 0:
             break
@@ -1799,7 +1871,7 @@ def reattach_vertices(V, F, face_kind, vertices):
     return V, F, kind, moved
 
 
-def untangle_mask(V, F, face_kind, fixed, *, rounds=8, step=0.5, kinds=(1,)):
+def untangle_mask(V, F, face_kind, fixed, *, rounds=8, step=0.5, kinds=(1,), pairs=None):
     """Resolve self-intersections among mask faces by moving their vertices, never removing faces.
 
     The reshaped template can fold onto itself where the pyramids squeeze it
@@ -1819,6 +1891,10 @@ def untangle_mask(V, F, face_kind, fixed, *, rounds=8, step=0.5, kinds=(1,)):
     fixed : (k,) int
         Vertices that must not move (the CPs).
     kinds : kinds of faces whose mutual intersections are resolved (the mask).
+    pairs : (k, 2) int, optional
+        The self-intersecting pairs of ``V, F`` with a face in a set holding every face of ``kinds``
+        (:func:`sewn_pairs`), if already known: the first check takes those of two ``kinds`` faces among
+        them instead of looking again (the same pairs).
 
     Returns
     -------
@@ -1841,7 +1917,11 @@ def untangle_mask(V, F, face_kind, fixed, *, rounds=8, step=0.5, kinds=(1,)):
         p = self_intersections(V, F, faces=sel)
         return p[sel[p].all(axis=1)] if len(p) else p
 
-    pairs = tangled()
+    if pairs is None:
+        pairs = tangled()
+    else:  # every pair with a face in sel is among them (a superset of faces tested)
+        pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+        pairs = pairs[sel[pairs].all(axis=1)] if len(pairs) else pairs
     if len(pairs) == 0:
         return V, 0, 0
     # umbrella neighbours of every vertex (sparse adjacency)

@@ -1842,22 +1842,23 @@ def _cut(T, placed: _Placed, ref: _Refined, cp_final, TV_new, B_dst, bases_dst, 
     b_keep[under] = False
     # and the body faces under the mask's edge (where the surface runs along the pyramids' rays) or through it,
     # the faces just below the guillotine plane included (by the jaw the mask's edge reaches it)
-    b_keep &= ~cut_mod.body_at_mask_edge(V1, F1, head1, b_keep, TV_new, T.mesh.F[placed.t_keep],
-                                         2.0 * placed.target_edge, contacts=T.cp_vertex[T.cp_external])
+    F_mask0 = T.mesh.F[placed.t_keep]
+    query = cut_mod.MaskQuery(V1, TV_new, F_mask0)  # the mask's closest points to the body's vertices, asked once each
+    b_keep &= ~cut_mod.body_at_mask_edge(V1, F1, head1, b_keep, TV_new, F_mask0, 2.0 * placed.target_edge,
+                                         contacts=T.cp_vertex[T.cp_external], query=query)
     # the cut acts on the body component the head is on; any other component
     # (a separate prop, a detached part) is carried through untouched
     on_head = _head_component(F1, len(V1), head1)
     front = island = None
     if keep_front:  # a part far in front of the face (a hand touching it) stays: its faces restored
-        front = cut_mod.faces_in_front(V1, F1, head1 & ~b_keep, TV_new, T.mesh.F[placed.t_keep],
-                                       depth=keep_front)
+        front = cut_mod.faces_in_front(V1, F1, head1 & ~b_keep, TV_new, F_mask0, depth=keep_front, query=query)
         b_keep |= front
     before = b_keep[on_head].copy()
     b_keep[on_head] = cut_mod.regularize_region(F1[on_head], b_keep[on_head])
     if keep_front:  # and the island it is (its contact went with the face), if it reaches that far in front
         Fh = F1[on_head]
-        front = front[on_head] | cut_mod.faces_in_front(V1, Fh, before & ~b_keep[on_head], TV_new,
-                                                        T.mesh.F[placed.t_keep], depth=keep_front)
+        front = front[on_head] | cut_mod.faces_in_front(V1, Fh, before & ~b_keep[on_head], TV_new, F_mask0,
+                                                        depth=keep_front, query=query)
         if front.any():
             regular = b_keep[on_head].copy()
             b_keep[on_head] = cut_mod.keep_parts_in_front(Fh, before, regular, front)
@@ -1916,20 +1917,28 @@ ADAPT_OPTIONS = {"step_share": 0.5, "falloff": 2.0}
 ADAPT_EVIDENCE = {"sigma": 0.010, "reach": 0.02}
 
 
-def _adapt(V, F, face_side, ext_loop, cp_vertex, *, weight="equilateral", paper: bool = False, skin=None):
+def _adapt(V, F, face_side, ext_loop, cp_vertex, *, weight="equilateral", paper: bool = False, skin=None,
+           fill_out=None):
     """``adapt``: mask-shore vertices towards the body shore (paper III-C, :data:`ADAPT_OPTIONS`; ``paper``: the
     paper's full move, :func:`facelift.surgery.holes.adapt_shores`' defaults; ``skin``: measured true-skin points,
-    used with :data:`ADAPT_EVIDENCE`); ``V, F, face_side, cp_vertex`` renumbered."""
+    used with :data:`ADAPT_EVIDENCE`; ``fill_out``: its fill guard's patches, for ``fill``); ``V, F, face_side,
+    cp_vertex`` renumbered."""
     extra = {} if paper or ADAPT_EVIDENCE is None or skin is None else {"skin": skin, "evidence": ADAPT_EVIDENCE}
-    V, F_new, vmap, _moved = holes.adapt_shores(V, F, face_side, ext_loop, fill_weight=weight,
+    V, F_new, vmap, _moved = holes.adapt_shores(V, F, face_side, ext_loop, fill_weight=weight, fill_out=fill_out,
                                                 **({} if paper else ADAPT_OPTIONS), **extra)
     return V, F_new, face_side[holes.surviving_faces(F, vmap)], vmap[cp_vertex]
 
 
-def _fill(V, F, face_side, *, weight, refine):
-    """``fill``: every hole triangulated without new vertices (paper III-C); ``V, F`` and ``(m,) face_kind``."""
-    V, F2, filled = holes.fill_holes(V, F, weight=weight, refine=refine)
-    F2, _ = holes.unfold_patches(V, F2, filled)  # patch faces folded onto a neighbour: the quad's other diagonal
+def _fill(V, F, face_side, *, weight, refine, known=None):
+    """``fill``: every hole triangulated without new vertices (paper III-C); ``V, F`` and ``(m,) face_kind``.
+
+    ``known``: ``adapt``'s fill guard's patches of these holes (:func:`facelift.surgery.holes.fill_holes`), if any:
+    used when they hold (:func:`facelift.surgery.holes.guard_patches_hold`; then none is folded, nothing to unfold).
+    """
+    guarded = holes.guard_patches_hold(known, V, F, weight=weight, refine=refine)
+    V, F2, filled = holes.fill_holes(V, F, weight=weight, refine=refine, known=known if guarded else None)
+    if not guarded:  # patch faces folded onto a neighbour: the quad's other diagonal
+        F2, _ = holes.unfold_patches(V, F2, filled)
     # fill_holes keeps F's faces, in order, and flags the faces it adds (or refines)
     face_kind = np.full(len(F2), FaceKind.FILL, np.int8)
     face_kind[~filled] = face_side[: int((~filled).sum())]
@@ -1948,9 +1957,11 @@ def _repair(V, F, face_kind, cp_vertex, cp_names, *, weight, check_intersections
                                  "flat_fills_flipped": n_flat}
     # where the reshaped mask folds onto itself its vertices are relaxed; its faces are cut
     # out (and the hole filled) only where that is not enough, and the report says where
-    V, n_moved, n_left = holes.untangle_mask(V, F, face_kind, cp_vertex)
+    pairs = holes.sewn_pairs(V, F, face_kind)  # looked for once: the mask's own among them (issue 12)
+    V, n_moved, n_left = holes.untangle_mask(V, F, face_kind, cp_vertex, pairs=pairs)
     F_rep, kind_rep, left = holes.repair_intersections(V, F, face_kind, weight=weight,
-                                                       protect_kinds=(FaceKind.BODY, FaceKind.MASK))
+                                                       protect_kinds=(FaceKind.BODY, FaceKind.MASK),
+                                                       pairs=pairs if n_moved == 0 else None)  # nothing moved
     if left:  # the patches alone cannot be made clean: the mask's edge may be cut back too
         F_rep, kind_rep, left = holes.repair_intersections(V, F_rep, kind_rep, weight=weight)
     mask_repair = {"untangled_vertices": n_moved, "tangled_pairs_left": n_left,
@@ -2085,10 +2096,11 @@ def _surgery(case, T, cp, placed: _Placed, ref: _Refined, part, timer, *, seam, 
         F, face_side, cp_status, n_bridges = _bridge(cut.V, cut.F, cut.face_side, cut.ext_loop)
     with timer.stage("adapt"):
         skin = _shore_evidence(case.body, work, (deform_options or {}).get("looseness")) if ADAPT_EVIDENCE else None
+        guard_fill = {}  # the fill guard's patches of the holes left, made once (issue 12)
         V, F, face_side, cp_vertex = _adapt(cut.V, F, face_side, cut.ext_loop, cut.cp_vertex, weight=hole_weight,
-                                            paper=deform == "pyramids", skin=skin)
+                                            paper=deform == "pyramids", skin=skin, fill_out=guard_fill)
     with timer.stage("fill"):
-        V, F, face_kind = _fill(V, F, face_side, weight=hole_weight, refine=refine_holes)
+        V, F, face_kind = _fill(V, F, face_side, weight=hole_weight, refine=refine_holes, known=guard_fill)
     with timer.stage("repair"):
         V, F, face_kind, mask_repair = _repair(V, F, face_kind, cp_vertex, T.cp_names, weight=hole_weight,
                                                check_intersections=check_intersections)
