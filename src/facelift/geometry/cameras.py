@@ -23,12 +23,14 @@ pixel's undistorted position, ``map(q) = K_canvas undistort(K^-1 q)``
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 __all__ = ["Camera", "look_at", "lens_coefficients", "lens_fold", "LENS_SIZES", "distort_normalized", "undistort_normalized", "distort_pixels", "pinhole_canvas",
+           "fold_radii", "beyond_fold",
            "canvas_maps", "remap_to_distorted", "transform_camera", "similarity", "similarity_parts"]
 
 
@@ -134,10 +136,19 @@ class Camera:
         return self._pixels(Xc), Xc[:, 2]
 
     def _pixels(self, Xc: np.ndarray) -> np.ndarray:
-        """``(n, 2)`` pixels of ``(n, 3)`` camera coordinates, with distortion."""
+        """``(n, 2)`` pixels of ``(n, 3)`` camera coordinates, with distortion.
+
+        A point beyond the lens's fold (:func:`beyond_fold`: so far off the axis that the model's distorted radius
+        has stopped growing, where a polynomial lens would bring it back into the photograph as a ghost) is put
+        :data:`FOLD_FAR` focal lengths out along its own direction: outside the photograph, finite.
+        """
         xn = Xc[:, :2] / Xc[:, 2:3]
         if self.has_distortion:
-            xn = self.distort(xn)
+            far = beyond_fold(xn, self.dist)
+            xd = self.distort(xn)
+            if far is not None:
+                xd[far] = _far_out(xn[far])
+            xn = xd
         K = self.K
         u = K[0, 0] * xn[:, 0] + K[0, 1] * xn[:, 1] + K[0, 2]
         v = K[1, 1] * xn[:, 1] + K[1, 2]
@@ -273,6 +284,61 @@ def lens_fold(cam, *, margin: float = 1.1) -> float | None:
     reach = rd[fold, np.arange(len(ang))]  # the largest distorted radius before the fold
     bad = ~(reach > r_max)
     return float(reach[bad].min()) if bad.any() else None
+
+
+#: how far out (focal lengths) :meth:`Camera.project` puts a point beyond its lens's fold
+FOLD_FAR = 1.0e3
+#: the ideal radius (focal lengths; 50 is 88.9 degrees off the axis) out to which :func:`fold_radii` looks
+FOLD_SEARCH = 50.0
+#: the directions :func:`fold_radii` samples (5 degrees apart)
+FOLD_RAYS = 72
+
+
+@functools.lru_cache(maxsize=64)
+def _fold_radii(dist_bytes: bytes) -> np.ndarray:
+    dist = np.frombuffer(dist_bytes, float)
+    ang = np.linspace(0.0, 2 * np.pi, FOLD_RAYS, endpoint=False)
+    r = np.concatenate([np.linspace(0.0, 2.0, 501)[:-1], np.geomspace(2.0, FOLD_SEARCH, 500)])
+    d = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    with np.errstate(all="ignore"):
+        xd = distort_normalized((r[:, None, None] * d[None]).reshape(-1, 2), dist).reshape(len(r), len(ang), 2)
+        rd = np.einsum("rak,ak->ra", xd, d)  # the distorted radius along the ray, signed: a pole flips it
+        grows = np.diff(rd, axis=0) > 0  # a NaN or inf stops it too
+    first = np.argmin(grows, axis=0)  # the first step along each ray where the distorted radius stops growing
+    out = np.where(grows.all(axis=0), np.inf, r[first])
+    out.setflags(write=False)
+    return out
+
+
+def fold_radii(dist) -> np.ndarray:
+    """``(FOLD_RAYS,)``: along rays 5 degrees apart from the axis (angle ``atan2(y, x)`` of normalised coordinates),
+    the ideal radius out to which the lens model ``dist`` is one-to-one (its distorted radius keeps growing), or
+    inf when it does out to :data:`FOLD_SEARCH` focal lengths.
+
+    A Brown-Conrady polynomial with ``k1 < 0`` (barrel distortion) folds back: ``1 - 0.25 r^2`` at ``r = 1.15``
+    (49 degrees off the axis), and a point at 61 degrees lands back inside the photograph; a rational model's
+    denominator can reach 0.  The loader refuses a fold inside the photograph (:func:`lens_fold`); this is for
+    the points a camera cannot see, e.g. a body's feet under a face close-up.  Cached per coefficient vector.
+    """
+    return _fold_radii(np.ascontiguousarray(dist, float).tobytes())
+
+
+def beyond_fold(xn: np.ndarray, dist) -> np.ndarray | None:
+    """``(n,)`` bool: ideal normalised points ``xn`` beyond the fold of the lens ``dist`` (:func:`fold_radii`; the
+    smaller of the two nearest rays' radii), or None when the lens does not fold within :data:`FOLD_SEARCH`."""
+    lim = fold_radii(dist)
+    if not np.isfinite(lim).any():
+        return None
+    x, y = xn[:, 0], xn[:, 1]
+    k = np.floor(np.mod(np.arctan2(y, x), 2 * np.pi) / (2 * np.pi / FOLD_RAYS)).astype(np.int64) % FOLD_RAYS
+    with np.errstate(invalid="ignore"):
+        return np.hypot(x, y) > np.minimum(lim[k], lim[(k + 1) % FOLD_RAYS])
+
+
+def _far_out(xy: np.ndarray) -> np.ndarray:
+    """``(n, 2)`` normalised points :data:`FOLD_FAR` focal lengths out along the directions ``xy``."""
+    n = np.hypot(xy[:, 0], xy[:, 1])[:, None]
+    return FOLD_FAR * xy / np.where(n > 0, n, 1.0)
 
 
 def distort_normalized(xn: np.ndarray, dist) -> np.ndarray:

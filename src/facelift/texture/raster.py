@@ -197,15 +197,11 @@ def to_camera(camera: Camera, X: np.ndarray) -> np.ndarray:
 
 
 def project(camera: Camera, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(uv (n, 2), z (n,))``: pixels (with distortion, as :meth:`Camera.project`) and camera depths."""
+    """``(uv (n, 2), z (n,))``: pixels (with distortion and points beyond the lens's fold put outside the
+    photograph, as :meth:`Camera.project`) and camera depths."""
     Xc = to_camera(camera, np.atleast_2d(X))
-    z = Xc[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        xn = Xc[:, :2] / z[:, None]
-    if camera.has_distortion:
-        xn = camera.distort(xn)
-    K = camera.K
-    return np.stack([K[0, 0] * xn[:, 0] + K[0, 1] * xn[:, 1] + K[0, 2], K[1, 1] * xn[:, 1] + K[1, 2]], axis=1), z
+        return camera._pixels(Xc), Xc[:, 2]
 
 
 def pixels(camera: Camera, X: np.ndarray) -> np.ndarray:
