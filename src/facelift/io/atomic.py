@@ -80,22 +80,92 @@ def _fault(step: str) -> None:
 
 
 def atomic_write_bytes(path, data: bytes) -> Path:
-    """Write ``data`` to a temporary file beside ``path`` then rename it over ``path``."""
+    """Write ``data`` to a temporary file beside ``path`` then rename it over ``path``.
+
+    The file's data reach the disk (``fsync``) before it is renamed; inside a :func:`staged_dir` of this
+    process, before the staged folder is swapped in instead, on the folder's own thread while the run goes on
+    (:class:`_Syncer`): nothing of the folder is visible before every file it holds is on disk, as before.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name[:200]}.", suffix=".tmp", dir=path.parent)
     os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file ordinary permissions
+    syncer = _syncer_of(path)
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
-            os.fsync(f.fileno())
+            if syncer is None:
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+    if syncer is not None:
+        syncer.add(path)
     return path
+
+
+class _Syncer:
+    """The ``fsync`` of the files :func:`atomic_write_bytes` writes into one staged folder, on a thread of their
+    own (``fsync`` waits for the disk without the interpreter's lock): the run renders its figures meanwhile
+    instead of waiting for each file (about 15 ms each, 0.15 s of a ``facelift run`` with its report, measured).
+    :meth:`finish` waits for them all (and raises the first error) before the folder is swapped in.
+
+    Only the process that made it uses it: a forked child writing into the folder (the rig and the viewer)
+    syncs its files itself, and never touches the parent's thread or its locks.
+    """
+
+    def __init__(self, root: Path):
+        self.root = os.path.abspath(root)
+        self.pid = os.getpid()
+        self._pool = None
+        self._jobs = []
+
+    def owns(self, path: Path) -> bool:
+        d = os.path.dirname(os.path.abspath(path))
+        return os.getpid() == self.pid and (d == self.root or d.startswith(self.root + os.sep))
+
+    def add(self, path: Path) -> None:
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="facelift-fsync")
+        self._jobs.append(self._pool.submit(_fsync_file, os.fspath(path)))
+
+    def finish(self, *, errors: bool = True) -> None:
+        """Wait for every ``fsync``; the first error is raised (the folder is then not swapped in) unless not
+        ``errors`` (the folder is being removed for another reason)."""
+        jobs, self._jobs = self._jobs, []
+        try:
+            for j in jobs:
+                e = j.exception()
+                if e is not None and errors:
+                    raise e
+        finally:
+            if self._pool is not None:
+                self._pool.shutdown(wait=True)
+                self._pool = None
+
+
+#: the staged folders of this process being written (:func:`staged_dir`), innermost last
+_SYNCERS: list[_Syncer] = []
+
+
+def _syncer_of(path: Path) -> _Syncer | None:
+    for s in reversed(_SYNCERS):
+        if s.owns(path):
+            return s
+    return None
+
+
+def _fsync_file(path: str) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def atomic_write_text(path, text: str) -> Path:
@@ -420,11 +490,20 @@ def staged_dir(final, *, command: str | None = None, inputs=(), accept_legacy: b
     clean_leftovers(final.parent)
     tmp = Path(tempfile.mkdtemp(prefix=f"{TMP_PREFIX}{os.getpid()}-", dir=final.parent))
     os.chmod(tmp, 0o777 & ~_umask())
+    syncer = _Syncer(tmp)
+    _SYNCERS.append(syncer)
     try:
-        _fault("staged")
-        yield tmp
-        _fault("written")
-        atomic_write_text(tmp / MARKER, _marker_text(command))
+        try:
+            _fault("staged")
+            yield tmp
+            _fault("written")
+            atomic_write_text(tmp / MARKER, _marker_text(command))
+        except BaseException:
+            _SYNCERS.remove(syncer)
+            syncer.finish(errors=False)
+            raise
+        _SYNCERS.remove(syncer)
+        syncer.finish()  # every file on disk (or its error raised) before the folder is swapped in
         _fsync_dir(tmp)
         _swap_in(tmp, final, accept_legacy=accept_legacy)
         _fsync_dir(final.parent)
