@@ -184,6 +184,10 @@ def cmd_run(args) -> int:
         stages = STAGES + REPORT_STAGES
     progress = Progress(quiet=args.quiet, verbose=args.verbose, stages=stages)
     head = None if args.no_report else report_head_start(case, tri)  # (the photo figures, beside the surgery)
+    if not args.no_report:  # the figures' OpenGL context made on a thread while the surgery runs (after the fork)
+        from facelift.viz.figures import prepare_renderer
+
+        prepare_renderer()
     import contextlib
 
     from facelift.io.textured import decoded_photos

@@ -33,7 +33,7 @@ from facelift.viz.canvas import Canvas, px
 from facelift.viz.viewer import (KIND_COLORS, KIND_NAMES, NO_ERROR_COLOR, default_front, error_colormap, error_range,
                                  error_ticks, hex_to_rgb)
 
-__all__ = ["figures", "before_after_figure", "photo_figure", "photo_canvas", "photo_figures_ahead",
+__all__ = ["figures", "prepare_renderer", "before_after_figure", "photo_figure", "photo_canvas", "photo_figures_ahead",
            "error_heatmap_figure", "heatmap_scale", "faces_in_views", "VIEWS"]
 
 #: The report's three views: name -> (azimuth, elevation) in degrees about ``up`` from ``front``.
@@ -48,6 +48,18 @@ _INK = "#111111"
 #: (103 against 134 ms, median of 7, load 6) and its four photo figures in 0.60, for files 6 % and 3 % larger
 #: (issue 12, session 14: benchmarks/results/report_speed.md); 6 costs about 2x.  The pixels are the same.
 PNG_LEVEL = 1
+
+
+#: (w, h) pixels of one panel of the before/after figures
+PANEL = (440, 480)
+
+
+def prepare_renderer() -> None:
+    """Start making the renderer of :func:`figures` on a thread while the caller goes on (``facelift run``: during
+    the surgery): :meth:`facelift.viz.render.Renderer.prepare`, its first picture at the panels' size."""
+    from facelift.viz.render import Renderer
+
+    Renderer.prepare(warm_size=PANEL)
 
 
 # ---------------------------------------------------------------- cameras and colours
@@ -785,7 +797,7 @@ def figures(outdir, *, before: Mesh | None, after: Mesh, face_kind=None, up=(0, 
     up = _norm(up)
     front = _norm(default_front(after, face_kind, up) if front is None else front)
     out: dict[str, Path] = {}
-    panel = (440, 480)
+    panel = PANEL
     cams = _before_after_cameras(after, face_kind, up, front, panel)
 
     def write(key: str, cv: Canvas) -> None:

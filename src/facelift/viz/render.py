@@ -213,13 +213,76 @@ class Renderer:
         self._pic_fbos: dict[tuple, object] = {}
         self._lock = threading.RLock()
 
+    #: the thread of :meth:`prepare` and what it made: ``[thread, Renderer or None]``
+    _pending: "list | None" = None
+
     @classmethod
     def get(cls) -> "Renderer":
-        """The cached process-wide renderer (created on first call)."""
+        """The cached process-wide renderer (created on first call, or taken from :meth:`prepare`'s thread and
+        made current on this one)."""
         with cls._instance_lock:
             if cls._instance is None:
-                cls._instance = cls()
+                pending, cls._pending = cls._pending, None
+                made = None
+                if pending is not None:
+                    pending[0].join()
+                    made = pending[1]
+                if made is not None:
+                    made.ctx.__enter__()  # the context, released by the thread that made it, current here
+                    cls._instance = made
+                else:  # none prepared, or it failed there: made here (its error, if any, raised here)
+                    cls._instance = cls()
             return cls._instance
+
+    @classmethod
+    def prepare(cls, warm_size=None) -> None:
+        """Create the process-wide renderer on a thread of its own while the caller goes on (``facelift run``
+        with its report: during the surgery, which draws nothing).
+
+        Creating the EGL context, compiling its programs and llvmpipe's first draw (its shaders compiled for
+        the pipeline's state) took 0.09 s of CPU and 0.4-0.7 s of wall time (its threads started, at a load
+        of 20) at the start of the report's figures; it mostly waits outside the interpreter's lock.  The
+        thread releases the context; :meth:`get` waits for the thread and makes the context current on its
+        own thread.  ``warm_size``: ``(w, h)`` of a first picture drawn there (a triangle; nothing of it is
+        kept but the framebuffers of that size and the compiled shaders).  The pictures are the same: the
+        same context, programs and framebuffers, cleared for every picture.  A failure there is forgotten
+        (:meth:`get` then makes the renderer itself and raises its error).
+        """
+        with cls._instance_lock:
+            if cls._instance is not None or cls._pending is not None:
+                return
+            box = [None, None]
+
+            def make():
+                r = None
+                try:
+                    r = cls()
+                    if warm_size is not None:
+                        r._warm(warm_size)
+                    r.ctx.__exit__(None, None, None)  # no longer current on this thread
+                    box[1] = r
+                except Exception:  # (get() makes it again and says why)
+                    box[1] = None
+                    if r is not None:
+                        try:
+                            r.ctx.release()
+                        except Exception:
+                            pass
+
+            box[0] = threading.Thread(target=make, name="facelift-renderer", daemon=True)
+            cls._pending = box
+            box[0].start()
+
+    def _warm(self, size) -> None:
+        """One picture pair of a triangle at ``size``, per-face coloured, with a wireframe (see :meth:`prepare`)."""
+        V = np.array([[0.0, 0.0, 1.0], [0.1, 0.0, 1.0], [0.0, 0.1, 1.0]])
+        cam = Camera(K=np.array([[500.0, 0, size[0] / 2], [0, 500.0, size[1] / 2], [0, 0, 1]]), R=np.eye(3),
+                     t=np.zeros(3), width=int(size[0]), height=int(size[1]), name="warm-up")
+        g = self.upload(V, np.array([[0, 1, 2]]), colors=(0.82,) * 3, face_colors=np.full((1, 3), 0.5))
+        try:
+            self.picture_pair(g, cam, supersample=2, wire_tint=0.82)
+        finally:
+            g.release()
 
     @property
     def info(self) -> dict:
