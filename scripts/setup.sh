@@ -55,7 +55,7 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   # numba compiles each kernel on first use (about 30 s for all of them) and caches it: pay that once here,
   # not in a user's first `facelift run` (the demo alone left the kernels of big bodies, two-photograph captures
   # and the report uncompiled: 20 s on a user's first run, session 14); warns of any kernel left uncached
-  echo "setup: compiling the numba kernels once (about 30 s)"
+  echo "setup: compiling the numba kernels once (about a minute)"
   .venv/bin/python -m facelift.warmup || echo "setup: warning: some numba kernels are not cached (they compile on first use)"
   echo "$want" > "$stamp"
 fi
