@@ -207,6 +207,11 @@ def violations(sources: dict[str, str]) -> list[Violation]:
 KNOWN = {
     Violation("facelift.io.case", "facelift.surgery.template:load_template",
               "io reads and writes files; it sits below the surgery"),
+    # setup's warm-up calls the kernels behind data-chosen branches directly (h-run, session 15); fixed when
+    # their modules give it a public way to compile them
+    Violation("facelift.warmup", "facelift.geometry.quality:_sheet_pairs", "private name of another module"),
+    Violation("facelift.warmup", "facelift.geometry.quality:_sheet_pairs_of_rows", "private name of another module"),
+    Violation("facelift.warmup", "facelift.surgery.silhouette:_key", "private name of another module"),
 }
 
 
