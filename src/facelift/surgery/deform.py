@@ -39,7 +39,7 @@ from facelift.surgery.pyramids import transform_points
 
 __all__ = ["DEFORMERS", "SEAMS", "pyramid_warp", "pyramids_hull_warp", "hull_offset_from_cps", "tps_warp", "nricp_warp",
            "seam_pull", "seam_pullable", "seam_pull_radii", "band_looseness_pull", "polyline_closest", "slice_tightness", "outward_pull",
-           "local_looseness", "measured_spare", "fused_move", "smooth_field", "Fairing", "smooth_normals"]
+           "local_looseness", "measured_spare", "tied_solve", "fused_move", "smooth_field", "Fairing", "smooth_normals"]
 
 DEFORMERS = ("pyramids_hull", "pyramids", "tps", "nricp")
 
@@ -1022,14 +1022,117 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
     A = (sp.diags(w + w_hold + mu) + lam * graph.lap_tl).tocsr()
     free = np.flatnonzero(~held)
     rhs = (w[:, None] * Tg)[free]
-    if ties is not None and len(ties) and tie_weight > 0:  # the coordinates are coupled: one 3n solve
-        A3 = (sp.kron(sp.identity(3), A) + tie_weight * _tie_matrix(P, ties, n)).tocsr()
-        free3 = np.concatenate([free + c * n for c in range(3)])
-        D[free] = spd_solve(A3[free3][:, free3], rhs.T.ravel()).reshape(3, len(free)).T
+    if ties is not None and len(ties) and tie_weight > 0:  # the coordinates are coupled (at the tied vertices only)
+        D[free] = tied_solve(A, rhs, free, P, ties, tie_weight, order=graph_order(graph))
     else:
         D[free] = spd_solve(A[free][:, free], rhs).reshape(len(free), 3)  # one factorisation, three right-hand sides
     m = np.linalg.norm(D, axis=1, keepdims=True)
     return D * np.minimum(1.0, max_pull / np.maximum(m, 1e-300))
+
+
+def graph_order(graph: MaskGraph) -> np.ndarray:
+    """(n,) a fill-reducing elimination order of the mask's vertices: SuperLU's minimum degree (``MMD_AT_PLUS_A``)
+    of the pattern of ``graph.lap_tl`` (the biharmonic's two rings, :func:`outward_pull`'s system), computed once
+    per graph (the re-read's first pass and the final pass share it; issue 12).  Restricted to a subset of the
+    vertices (keeping their relative order) it orders that subset's system."""
+    with _GRAPHS_LOCK:
+        got = _ORDERS.get(id(graph))
+        if got is not None and got[0] is graph:
+            return got[1]
+    from scipy.sparse.linalg import splu
+
+    M = sp.csr_matrix(graph.lap_tl, copy=True)  # (the graph's arrays are read-only)
+    M = (abs(M) + sp.identity(M.shape[0])).tocsc()  # SPD, with the pattern of the system's
+    lu = splu(M, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    order = _frozen(np.argsort(lu.perm_c).astype(np.int64))  # perm_c[i]: the position of column i
+    with _GRAPHS_LOCK:
+        _ORDERS[id(graph)] = (graph, order)
+        while len(_ORDERS) > _GRAPHS_SIZE:
+            _ORDERS.pop(next(iter(_ORDERS)))
+    return order
+
+
+#: :func:`graph_order`'s memo, by the graph's identity (the graphs themselves are :func:`mask_graph`'s memo)
+_ORDERS: dict = {}
+
+
+def tied_solve(A, rhs, free, P, ties, tie_weight, *, order=None):
+    """``(len(free), 3)``: :func:`outward_pull`'s coupled system solved through one factorisation of ``A`` (n, n).
+
+    The system is ``(I_3 kron A + w T)[free3][:, free3] X = rhs``, coordinate-major, with ``T``
+    :func:`_tie_matrix` of the ``ties`` (the lips' touching pairs) and ``free3`` the free vertices'
+    rows of the three coordinates: only the tied free vertices' coordinates are coupled.  With those
+    (``t``, m of them) ordered last, ``A_ff = A[free][:, free]`` factorises as ``L U`` whose trailing
+    block is the Schur complement ``S = L_tt U_tt`` of the others (block Gaussian elimination; ``S^-1``
+    is the ``t`` block of ``A_ff^-1``).  Per coordinate ``c`` the system reads ``A_ff X_c + E_t g_c =
+    rhs_c`` with ``g = w T_tt X_t``, so with ``X0 = A_ff^-1 rhs``::
+
+        (I_3 kron S + w T_tt) X_t = (I_3 kron S) X0_t          (3m dense unknowns)
+        X_c = A_ff^-1 (rhs_c - E_t g_c)
+
+    The same solution as the coupled ``3 n_free`` factorisation (:func:`spd_solve`) to rounding (about
+    1e-16 m on the demo's mask), at a third of its cost: one factorisation of ``n_free`` unknowns shared by
+    the three coordinates, two three-column solves and a dense ``3m`` one (m = 147 on the demo; issue 12).
+    ``order``: a fill-reducing order of all ``n`` vertices (:func:`graph_order`); default minimum degree of ``A_ff``.
+    """
+    from scipy.sparse.linalg import splu
+
+    A = sp.csr_matrix(A)
+    n = A.shape[0]
+    free = np.asarray(free, dtype=np.int64)
+    nf = len(free)
+    rhs = np.asarray(rhs, dtype=np.float64).reshape(nf, 3)
+    pos = np.full(n, -1, dtype=np.int64)
+    pos[free] = np.arange(nf)
+    i, j = np.asarray(ties, dtype=np.int64).reshape(-1, 2).T
+    keep = (pos[i] >= 0) | (pos[j] >= 0)  # a pair of two held vertices ties nothing
+    i, j = i[keep], j[keep]
+    if nf == 0:
+        return np.zeros((0, 3))
+    tied = np.zeros(nf, bool)
+    tied[pos[i][pos[i] >= 0]] = True
+    tied[pos[j][pos[j] >= 0]] = True
+    t = np.flatnonzero(tied)  # free numbering
+    m = len(t)
+    Aff = A[free][:, free]
+    if order is None:
+        lu0 = splu(Aff.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        seq = np.argsort(lu0.perm_c)  # free numbering, in elimination order
+    else:
+        seq = pos[np.asarray(order, dtype=np.int64)]
+        seq = seq[seq >= 0]
+    q = np.concatenate([seq[~tied[seq]], t])  # the untied free vertices in the fill-reducing order, the tied last
+    Ap = sp.csc_matrix(Aff[q][:, q])
+    try:
+        lu = splu(Ap, permc_spec="NATURAL", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    except RuntimeError:  # not SPD after all: the coupled system, as before
+        lu = None
+    if lu is not None and m == 0:  # no free vertex tied: three independent coordinates
+        X = np.empty((nf, 3))
+        X[q] = lu.solve(np.ascontiguousarray(rhs[q]))
+        return X
+    if lu is None or not (np.array_equal(lu.perm_c[-m:], np.arange(nf - m, nf))
+                                    and np.array_equal(lu.perm_r[-m:], np.arange(nf - m, nf))):
+        A3 = (sp.kron(sp.identity(3), A) + tie_weight * _tie_matrix(P, np.column_stack([i, j]), n)).tocsr()
+        free3 = np.concatenate([free + c * n for c in range(3)])
+        return spd_solve(A3[free3][:, free3], rhs.T.ravel()).reshape(3, nf).T
+    X0 = np.empty((nf, 3))
+    X0[q] = lu.solve(np.ascontiguousarray(rhs[q]))
+    S = lu.L[nf - m:, nf - m:].toarray() @ lu.U[nf - m:, nf - m:].toarray()  # the Schur complement of the untied
+    tv = free[t]  # the tied free vertices, numbering of A
+    T3 = _tie_matrix(P, np.column_stack([i, j]), n)
+    t3 = np.concatenate([tv + c * n for c in range(3)])
+    Ttt = tie_weight * T3[t3][:, t3].toarray()  # (3m, 3m), coordinate-major
+    K = Ttt.copy()
+    for c in range(3):
+        K[c * m:(c + 1) * m, c * m:(c + 1) * m] += S
+    Xt = np.linalg.solve(K, (S @ X0[t]).T.ravel())  # (3m,) coordinate-major
+    g = (Ttt @ Xt).reshape(3, m).T  # (m, 3): the ties' force on the tied vertices
+    b = rhs.copy()
+    b[t] -= g
+    X = np.empty((nf, 3))
+    X[q] = lu.solve(np.ascontiguousarray(b[q]))
+    return X
 
 
 def spd_solve(M, rhs):
