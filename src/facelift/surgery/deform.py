@@ -772,12 +772,23 @@ def local_looseness(P, anchors, depth, *, width, prior, prior_weight=1.0):
         return np.full(len(P), float(prior))
     if len(P) * len(A) > _DENSE_KERNEL:  # many points and anchors: the kernel cut at 3 widths (e^-9), sparse
         i, j = _pairs_within(P, A, 3.0 * width)
-        k = np.exp(-np.sum((P[i] - A[j]) ** 2, axis=1) / (width * width))
+        k = np.exp(-_pair_sq_dist(P, A, i, j) / (width * width))
         num = np.bincount(i, weights=k * d[j], minlength=len(P))
         den = np.bincount(i, weights=k, minlength=len(P))
         return (prior_weight * prior + num) / (prior_weight + den)
     K = np.exp(-np.sum((P[:, None, :] - A[None]) ** 2, axis=2) / (width * width))
     return (prior_weight * prior + K @ d) / (prior_weight + K.sum(axis=1))
+
+
+def _pair_sq_dist(P, A, i, j):
+    """``(p,)``: ``np.sum((P[i] - A[j]) ** 2, axis=1)`` bit for bit (the same differences, squares and sum
+    ``(x^2 + y^2) + z^2``), a coordinate at a time: one-dimensional gathers, not two of ``(p, 3)`` rows (issue 12:
+    the demo's neck band, 166k pairs, 9 -> 3 ms)."""
+    s = None
+    for c in range(3):
+        x = P[:, c][i] - A[:, c][j]
+        s = x * x if s is None else s + x * x
+    return s
 
 
 #: :func:`local_looseness` computes the whole kernel matrix below this many point-anchor pairs
@@ -1315,7 +1326,7 @@ def seam_pull_radii(cp_on_body, cp_measured, radius, trusted, *, max_slope: floa
 
 
 def band_looseness_pull(V, N, inside, region, seam, depth, *, radius, below=None, B=None, coherence=None,
-                        cp_fade=0.0):
+                        cp_fade=0.0, seam_distance=None):
     """The body's band beyond the seam held at least ``depth`` inside the visual hull, fading to nothing at ``radius``.
 
     An improvement of ours (not in the paper; issue 11: the neck).  A visual
@@ -1346,6 +1357,8 @@ def band_looseness_pull(V, N, inside, region, seam, depth, *, radius, below=None
     cp_fade : float, >= 0: the weight is also ``S(d / cp_fade)``, ``d`` the distance to the nearest seam CP: the
         mask is held at its CPs (:func:`pyramids_hull_warp`'s ``cp_falloff``), so the body beside them is too
         (without it, a 1.2 mm step across the seam beside a CP on the demo); 0: none
+    seam_distance : (k,) float, optional, ``r`` of the ``region``'s vertices in ascending order (the caller's
+        :func:`polyline_closest` distances to ``seam`` if it has them: each point's is its own, the same numbers)
 
     Returns
     -------
@@ -1359,7 +1372,12 @@ def band_looseness_pull(V, N, inside, region, seam, depth, *, radius, below=None
     idx = np.flatnonzero(np.asarray(region, dtype=bool))
     if len(idx) == 0:
         return D
-    r, _, _ = polyline_closest(V[idx], np.asarray(seam, dtype=np.float64))
+    if seam_distance is None:
+        r, _, _ = polyline_closest(V[idx], np.asarray(seam, dtype=np.float64))
+    else:
+        r = np.asarray(seam_distance, dtype=np.float64)
+        if r.shape != idx.shape:
+            raise ValueError(f"seam_distance {r.shape} must be one per region vertex {idx.shape}")
     w = _smoothstep(1.0 - r / radius)
     if below is not None:
         up, ramp = np.asarray(below[0], float), float(below[1])
@@ -1398,8 +1416,8 @@ def smooth_normals(V, F, points, *, radius):
     # centroids computed only for the faces that may reach the box (a whole body read once, bytes per corner)
     F = F[faces_reaching_box(V, F, lo, hi)]
     c = V[F].mean(axis=1)
-    F = F[np.all((c >= lo) & (c <= hi), axis=1)]
-    c = V[F].mean(axis=1)
+    inside = np.all((c >= lo) & (c <= hi), axis=1)
+    F, c = F[inside], c[inside]  # (each centroid its own face's: the same numbers as computed again)
     An = 0.5 * np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])  # area times unit normal
     a = np.linalg.norm(An, axis=1)
     from facelift.surgery.neighbours import radius_sums

@@ -1581,10 +1581,13 @@ def _band_pull(T, cp_final, work: _Refined, deform, deform_options) -> _Refined:
     near[F.ravel()] = True
     near = np.flatnonzero(near)
     near = near[np.all((work.V[near] >= seam.min(0) - radius) & (work.V[near] <= seam.max(0) + radius), axis=1)]
-    near = near[deform_mod.polyline_closest(work.V[near], seam)[0] < radius]
+    r_seam = deform_mod.polyline_closest(work.V[near], seam)[0]  # (each point's own: kept for the band's weight)
+    within = r_seam < radius
+    near, r_seam = near[within], r_seam[within]
     below = o.get("looseness_below")
     if below is not None:  # (the weight is 0 at and above the barycenter)
-        near = near[(T.barycenter(cp_final) - work.V[near]) @ np.asarray(below[0], dtype=np.float64) > 0]
+        above = (T.barycenter(cp_final) - work.V[near]) @ np.asarray(below[0], dtype=np.float64) > 0
+        near, r_seam = near[above], r_seam[above]
     if len(near) == 0:
         return work
     inner = ~np.asarray(T.cp_external, bool)
@@ -1612,7 +1615,7 @@ def _band_pull(T, cp_final, work: _Refined, deform, deform_options) -> _Refined:
     region = np.zeros(len(work.V), bool)
     region[near] = True
     D = deform_mod.band_looseness_pull(work.V, N, inside, region, seam, L, radius=radius, below=o.get("looseness_below"),
-                                       B=T.barycenter(cp_final), coherence=coherence,
+                                       B=T.barycenter(cp_final), coherence=coherence, seam_distance=r_seam,
                                        cp_fade=BAND_CP_FADE * o.get("cp_falloff", _HULL_WARP_DEFAULTS["cp_falloff"]) * float(np.linalg.norm(np.ptp(seam, axis=0))))
     return dataclasses.replace(work, V=work.V + D, V_hull=H, heights=None)
 
