@@ -140,3 +140,50 @@ def test_band_pull_with_the_callers_seam_distances_is_the_same(seed):
     assert np.abs(want).max() > 0
     with pytest.raises(ValueError):
         band_looseness_pull(V, N, inside, region, seam, depth, radius=0.03, seam_distance=r[:-1])
+
+
+def test_fairing_order_is_a_permutation_of_the_masks_vertices_after_it_factorised():
+    V, F = _mask(3, 7)
+    n = len(V) + 2  # two vertices no face uses: last
+    fa = deform.Fairing(np.vstack([V, np.zeros((2, 3))]), F, 0.004)
+    assert fa.order(n) is None  # not factorised yet
+    fa.apply(np.random.default_rng(7).normal(size=(n, 3)))
+    o = fa.order(n)
+    assert np.array_equal(np.sort(o), np.arange(n))
+    assert list(o[-2:]) == [n - 2, n - 1]
+    # as good an order for the tied solve: the same solution
+    A, free, rhs, ties, g = _system(V, F, 7, 50)
+    want = _coupled(A, free, rhs, V, ties, deform.TIE_WEIGHT)
+    got = tied_solve(A, rhs, free, V, ties, deform.TIE_WEIGHT, order=fa.order(len(V)))
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+
+
+def test_the_hull_warp_hands_the_fairings_order_to_the_tied_solve(monkeypatch):
+    """pyramids_hull_warp with hull_smooth and ties: the tied solve gets the low-pass's order (no graph_order)."""
+    import trimesh as tm
+
+    m = tm.creation.icosahedron()
+    B, bases = np.zeros(3), (np.asarray(m.vertices) * 0.1)[np.asarray(m.faces)]
+    V, F = _mask(3, 8)
+    u = V / np.linalg.norm(V, axis=1, keepdims=True)
+    z = (V[:, 2] - V[:, 2].min()) / np.ptp(V[:, 2])
+    V = u * (0.080 - (0.0005 + 0.0035 * z))[:, None]  # a band within the offset (clamped), the rest deeper (pulled)
+    s = tm.creation.icosphere(5)
+    hV, hF = np.asarray(s.vertices) * 0.080, np.asarray(s.faces, np.int64)
+    t = np.zeros(len(V))
+    rng = np.random.default_rng(8)
+    ties = np.column_stack([rng.choice(len(V), 30), rng.choice(len(V), 30)])
+    ties = ties[ties[:, 0] != ties[:, 1]]
+    seen = []
+    real = deform.tied_solve
+
+    def spy(*a, order=None, **k):
+        seen.append(order)
+        return real(*a, order=order, **k)
+
+    monkeypatch.setattr(deform, "tied_solve", spy)
+    monkeypatch.setattr(deform, "graph_order", lambda g: (_ for _ in ()).throw(AssertionError("graph_order called")))
+    kw = dict(offset=0.001, cp_falloff=0.0, tightness=t, outward=True, outward_ties=ties, hull_smooth=0.004)
+    out = deform.pyramids_hull_warp(V, F, B, bases, B, bases, hV, hF, **kw)
+    assert len(seen) == 1 and seen[0] is not None
+    assert np.abs(out - V).max() > 1e-4

@@ -523,7 +523,7 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         D_out = outward_pull(P, F, S, C, N, tightness, offset, cps, tol=outward_tol, spread=outward_spread,
                              max_pull=outward_max, cp_radius=outward_cp_radius, radius=section_radius,
                              kappa=outward_kappa, looseness=loose, hold=outward_hold, ties=outward_ties,
-                             release=release)
+                             release=release, order=fairing.order(len(P)) if smooth else None)
     if smooth and outward:
         D_out = fade * smooth_field(P, F, D_out, hull_smooth, fairing=fairing)
     if not return_outward:
@@ -583,6 +583,19 @@ class Fairing:
             self._used, self._M = used, M
             self._lu = splu((M - self.length * self.length * L).tocsc())
         return self._used, self._M, self._lu
+
+    def order(self, n: int):
+        """``(n,)`` the vertices ``0..n-1`` in the elimination order of this system's factorisation (SuperLU's
+        column order), those no face uses last; None before the first :meth:`apply` (nothing is factorised here).
+
+        A fill-reducing order of the mask's graph for free (:func:`outward_pull`'s solve, :func:`tied_solve`: the
+        same mask, the biharmonic's two rings instead of the Laplacian's one, as good an order on the demo; one
+        computed for that system alone, :func:`graph_order`, cost as much as factorising it; issue 12)."""
+        if self._lu is None:
+            return None
+        seq = self._used[np.argsort(self._lu.perm_c)]  # perm_c[i]: the position of column i
+        rest = np.setdiff1d(np.arange(n), self._used)
+        return np.concatenate([seq[seq < n], rest]).astype(np.int64)
 
     def apply(self, X):
         """``X`` (n, k) low-passed (:func:`smooth_field`)."""
@@ -936,7 +949,8 @@ def _spread_ratio(A, B) -> float:
 
 
 def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull, cp_radius, radius=None,
-                 kappa=0.0, looseness=None, hold=0.0, ties=None, tie_weight: float = TIE_WEIGHT, release=None):
+                 kappa=0.0, looseness=None, hold=0.0, ties=None, tie_weight: float = TIE_WEIGHT, release=None,
+                 order=None):
     """(n, 3) smooth outward displacement of the mask where the visual hull is tight and the mask deep inside it.
 
     An improvement of ours (not in the paper; issue 9's c020 and issue 11).
@@ -989,6 +1003,9 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
         lip with the chin and leaves the upper lip, so the slit opens: on the demo by up to 2.4 mm
         more than the person's (p90 +2.0 mm, the paper's pyramids +0.7)
 
+    order : (n,) int, optional, a fill-reducing order of the vertices for the tied solve (:func:`tied_solve`;
+        :meth:`Fairing.order` of the same mask); default :func:`graph_order`
+
     Returns
     -------
     D : (n, 3) float
@@ -1034,7 +1051,7 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
     free = np.flatnonzero(~held)
     rhs = (w[:, None] * Tg)[free]
     if ties is not None and len(ties) and tie_weight > 0:  # the coordinates are coupled (at the tied vertices only)
-        D[free] = tied_solve(A, rhs, free, P, ties, tie_weight, order=graph_order(graph))
+        D[free] = tied_solve(A, rhs, free, P, ties, tie_weight, order=graph_order(graph) if order is None else order)
     else:
         D[free] = spd_solve(A[free][:, free], rhs).reshape(len(free), 3)  # one factorisation, three right-hand sides
     m = np.linalg.norm(D, axis=1, keepdims=True)
