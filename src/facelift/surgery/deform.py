@@ -39,7 +39,7 @@ from facelift.surgery.pyramids import transform_points
 
 __all__ = ["DEFORMERS", "SEAMS", "pyramid_warp", "pyramids_hull_warp", "hull_offset_from_cps", "tps_warp", "nricp_warp",
            "seam_pull", "seam_pullable", "seam_pull_radii", "band_looseness_pull", "polyline_closest", "slice_tightness", "outward_pull",
-           "local_looseness", "measured_spare", "fused_move", "smooth_field", "Fairing", "smooth_normals"]
+           "local_looseness", "measured_spare", "tied_solve", "fused_move", "smooth_field", "Fairing", "smooth_normals"]
 
 DEFORMERS = ("pyramids_hull", "pyramids", "tps", "nricp")
 
@@ -523,7 +523,7 @@ def pyramids_hull_warp(V, F, B, bases, B_new, bases_new, body_V, body_F, *, body
         D_out = outward_pull(P, F, S, C, N, tightness, offset, cps, tol=outward_tol, spread=outward_spread,
                              max_pull=outward_max, cp_radius=outward_cp_radius, radius=section_radius,
                              kappa=outward_kappa, looseness=loose, hold=outward_hold, ties=outward_ties,
-                             release=release)
+                             release=release, order=fairing.order(len(P)) if smooth else None)
     if smooth and outward:
         D_out = fade * smooth_field(P, F, D_out, hull_smooth, fairing=fairing)
     if not return_outward:
@@ -583,6 +583,19 @@ class Fairing:
             self._used, self._M = used, M
             self._lu = splu((M - self.length * self.length * L).tocsc())
         return self._used, self._M, self._lu
+
+    def order(self, n: int):
+        """``(n,)`` the vertices ``0..n-1`` in the elimination order of this system's factorisation (SuperLU's
+        column order), those no face uses last; None before the first :meth:`apply` (nothing is factorised here).
+
+        A fill-reducing order of the mask's graph for free (:func:`outward_pull`'s solve, :func:`tied_solve`: the
+        same mask, the biharmonic's two rings instead of the Laplacian's one, as good an order on the demo; one
+        computed for that system alone, :func:`graph_order`, cost as much as factorising it; issue 12)."""
+        if self._lu is None:
+            return None
+        seq = self._used[np.argsort(self._lu.perm_c)]  # perm_c[i]: the position of column i
+        rest = np.setdiff1d(np.arange(n), self._used)
+        return np.concatenate([seq[seq < n], rest]).astype(np.int64)
 
     def apply(self, X):
         """``X`` (n, k) low-passed (:func:`smooth_field`)."""
@@ -772,12 +785,23 @@ def local_looseness(P, anchors, depth, *, width, prior, prior_weight=1.0):
         return np.full(len(P), float(prior))
     if len(P) * len(A) > _DENSE_KERNEL:  # many points and anchors: the kernel cut at 3 widths (e^-9), sparse
         i, j = _pairs_within(P, A, 3.0 * width)
-        k = np.exp(-np.sum((P[i] - A[j]) ** 2, axis=1) / (width * width))
+        k = np.exp(-_pair_sq_dist(P, A, i, j) / (width * width))
         num = np.bincount(i, weights=k * d[j], minlength=len(P))
         den = np.bincount(i, weights=k, minlength=len(P))
         return (prior_weight * prior + num) / (prior_weight + den)
     K = np.exp(-np.sum((P[:, None, :] - A[None]) ** 2, axis=2) / (width * width))
     return (prior_weight * prior + K @ d) / (prior_weight + K.sum(axis=1))
+
+
+def _pair_sq_dist(P, A, i, j):
+    """``(p,)``: ``np.sum((P[i] - A[j]) ** 2, axis=1)`` bit for bit (the same differences, squares and sum
+    ``(x^2 + y^2) + z^2``), a coordinate at a time: one-dimensional gathers, not two of ``(p, 3)`` rows (issue 12:
+    the demo's neck band, 166k pairs, 9 -> 3 ms)."""
+    s = None
+    for c in range(3):
+        x = P[:, c][i] - A[:, c][j]
+        s = x * x if s is None else s + x * x
+    return s
 
 
 #: :func:`local_looseness` computes the whole kernel matrix below this many point-anchor pairs
@@ -925,7 +949,8 @@ def _spread_ratio(A, B) -> float:
 
 
 def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull, cp_radius, radius=None,
-                 kappa=0.0, looseness=None, hold=0.0, ties=None, tie_weight: float = TIE_WEIGHT, release=None):
+                 kappa=0.0, looseness=None, hold=0.0, ties=None, tie_weight: float = TIE_WEIGHT, release=None,
+                 order=None):
     """(n, 3) smooth outward displacement of the mask where the visual hull is tight and the mask deep inside it.
 
     An improvement of ours (not in the paper; issue 9's c020 and issue 11).
@@ -978,6 +1003,9 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
         lip with the chin and leaves the upper lip, so the slit opens: on the demo by up to 2.4 mm
         more than the person's (p90 +2.0 mm, the paper's pyramids +0.7)
 
+    order : (n,) int, optional, a fill-reducing order of the vertices for the tied solve (:func:`tied_solve`;
+        :meth:`Fairing.order` of the same mask); default :func:`graph_order`
+
     Returns
     -------
     D : (n, 3) float
@@ -1022,14 +1050,117 @@ def outward_pull(P, F, S, C, N, tightness, offset, cps, *, tol, spread, max_pull
     A = (sp.diags(w + w_hold + mu) + lam * graph.lap_tl).tocsr()
     free = np.flatnonzero(~held)
     rhs = (w[:, None] * Tg)[free]
-    if ties is not None and len(ties) and tie_weight > 0:  # the coordinates are coupled: one 3n solve
-        A3 = (sp.kron(sp.identity(3), A) + tie_weight * _tie_matrix(P, ties, n)).tocsr()
-        free3 = np.concatenate([free + c * n for c in range(3)])
-        D[free] = spd_solve(A3[free3][:, free3], rhs.T.ravel()).reshape(3, len(free)).T
+    if ties is not None and len(ties) and tie_weight > 0:  # the coordinates are coupled (at the tied vertices only)
+        D[free] = tied_solve(A, rhs, free, P, ties, tie_weight, order=graph_order(graph) if order is None else order)
     else:
         D[free] = spd_solve(A[free][:, free], rhs).reshape(len(free), 3)  # one factorisation, three right-hand sides
     m = np.linalg.norm(D, axis=1, keepdims=True)
     return D * np.minimum(1.0, max_pull / np.maximum(m, 1e-300))
+
+
+def graph_order(graph: MaskGraph) -> np.ndarray:
+    """(n,) a fill-reducing elimination order of the mask's vertices: SuperLU's minimum degree (``MMD_AT_PLUS_A``)
+    of the pattern of ``graph.lap_tl`` (the biharmonic's two rings, :func:`outward_pull`'s system), computed once
+    per graph (the re-read's first pass and the final pass share it; issue 12).  Restricted to a subset of the
+    vertices (keeping their relative order) it orders that subset's system."""
+    with _GRAPHS_LOCK:
+        got = _ORDERS.get(id(graph))
+        if got is not None and got[0] is graph:
+            return got[1]
+    from scipy.sparse.linalg import splu
+
+    M = sp.csr_matrix(graph.lap_tl, copy=True)  # (the graph's arrays are read-only)
+    M = (abs(M) + sp.identity(M.shape[0])).tocsc()  # SPD, with the pattern of the system's
+    lu = splu(M, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    order = _frozen(np.argsort(lu.perm_c).astype(np.int64))  # perm_c[i]: the position of column i
+    with _GRAPHS_LOCK:
+        _ORDERS[id(graph)] = (graph, order)
+        while len(_ORDERS) > _GRAPHS_SIZE:
+            _ORDERS.pop(next(iter(_ORDERS)))
+    return order
+
+
+#: :func:`graph_order`'s memo, by the graph's identity (the graphs themselves are :func:`mask_graph`'s memo)
+_ORDERS: dict = {}
+
+
+def tied_solve(A, rhs, free, P, ties, tie_weight, *, order=None):
+    """``(len(free), 3)``: :func:`outward_pull`'s coupled system solved through one factorisation of ``A`` (n, n).
+
+    The system is ``(I_3 kron A + w T)[free3][:, free3] X = rhs``, coordinate-major, with ``T``
+    :func:`_tie_matrix` of the ``ties`` (the lips' touching pairs) and ``free3`` the free vertices'
+    rows of the three coordinates: only the tied free vertices' coordinates are coupled.  With those
+    (``t``, m of them) ordered last, ``A_ff = A[free][:, free]`` factorises as ``L U`` whose trailing
+    block is the Schur complement ``S = L_tt U_tt`` of the others (block Gaussian elimination; ``S^-1``
+    is the ``t`` block of ``A_ff^-1``).  Per coordinate ``c`` the system reads ``A_ff X_c + E_t g_c =
+    rhs_c`` with ``g = w T_tt X_t``, so with ``X0 = A_ff^-1 rhs``::
+
+        (I_3 kron S + w T_tt) X_t = (I_3 kron S) X0_t          (3m dense unknowns)
+        X_c = A_ff^-1 (rhs_c - E_t g_c)
+
+    The same solution as the coupled ``3 n_free`` factorisation (:func:`spd_solve`) to rounding (about
+    1e-16 m on the demo's mask), at a third of its cost: one factorisation of ``n_free`` unknowns shared by
+    the three coordinates, two three-column solves and a dense ``3m`` one (m = 147 on the demo; issue 12).
+    ``order``: a fill-reducing order of all ``n`` vertices (:func:`graph_order`); default minimum degree of ``A_ff``.
+    """
+    from scipy.sparse.linalg import splu
+
+    A = sp.csr_matrix(A)
+    n = A.shape[0]
+    free = np.asarray(free, dtype=np.int64)
+    nf = len(free)
+    rhs = np.asarray(rhs, dtype=np.float64).reshape(nf, 3)
+    pos = np.full(n, -1, dtype=np.int64)
+    pos[free] = np.arange(nf)
+    i, j = np.asarray(ties, dtype=np.int64).reshape(-1, 2).T
+    keep = (pos[i] >= 0) | (pos[j] >= 0)  # a pair of two held vertices ties nothing
+    i, j = i[keep], j[keep]
+    if nf == 0:
+        return np.zeros((0, 3))
+    tied = np.zeros(nf, bool)
+    tied[pos[i][pos[i] >= 0]] = True
+    tied[pos[j][pos[j] >= 0]] = True
+    t = np.flatnonzero(tied)  # free numbering
+    m = len(t)
+    Aff = A[free][:, free]
+    if order is None:
+        lu0 = splu(Aff.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        seq = np.argsort(lu0.perm_c)  # free numbering, in elimination order
+    else:
+        seq = pos[np.asarray(order, dtype=np.int64)]
+        seq = seq[seq >= 0]
+    q = np.concatenate([seq[~tied[seq]], t])  # the untied free vertices in the fill-reducing order, the tied last
+    Ap = sp.csc_matrix(Aff[q][:, q])
+    try:
+        lu = splu(Ap, permc_spec="NATURAL", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    except RuntimeError:  # not SPD after all: the coupled system, as before
+        lu = None
+    if lu is not None and m == 0:  # no free vertex tied: three independent coordinates
+        X = np.empty((nf, 3))
+        X[q] = lu.solve(np.ascontiguousarray(rhs[q]))
+        return X
+    if lu is None or not (np.array_equal(lu.perm_c[-m:], np.arange(nf - m, nf))
+                                    and np.array_equal(lu.perm_r[-m:], np.arange(nf - m, nf))):
+        A3 = (sp.kron(sp.identity(3), A) + tie_weight * _tie_matrix(P, np.column_stack([i, j]), n)).tocsr()
+        free3 = np.concatenate([free + c * n for c in range(3)])
+        return spd_solve(A3[free3][:, free3], rhs.T.ravel()).reshape(3, nf).T
+    X0 = np.empty((nf, 3))
+    X0[q] = lu.solve(np.ascontiguousarray(rhs[q]))
+    S = lu.L[nf - m:, nf - m:].toarray() @ lu.U[nf - m:, nf - m:].toarray()  # the Schur complement of the untied
+    tv = free[t]  # the tied free vertices, numbering of A
+    T3 = _tie_matrix(P, np.column_stack([i, j]), n)
+    t3 = np.concatenate([tv + c * n for c in range(3)])
+    Ttt = tie_weight * T3[t3][:, t3].toarray()  # (3m, 3m), coordinate-major
+    K = Ttt.copy()
+    for c in range(3):
+        K[c * m:(c + 1) * m, c * m:(c + 1) * m] += S
+    Xt = np.linalg.solve(K, (S @ X0[t]).T.ravel())  # (3m,) coordinate-major
+    g = (Ttt @ Xt).reshape(3, m).T  # (m, 3): the ties' force on the tied vertices
+    b = rhs.copy()
+    b[t] -= g
+    X = np.empty((nf, 3))
+    X[q] = lu.solve(np.ascontiguousarray(b[q]))
+    return X
 
 
 def spd_solve(M, rhs):
@@ -1212,7 +1343,7 @@ def seam_pull_radii(cp_on_body, cp_measured, radius, trusted, *, max_slope: floa
 
 
 def band_looseness_pull(V, N, inside, region, seam, depth, *, radius, below=None, B=None, coherence=None,
-                        cp_fade=0.0):
+                        cp_fade=0.0, seam_distance=None):
     """The body's band beyond the seam held at least ``depth`` inside the visual hull, fading to nothing at ``radius``.
 
     An improvement of ours (not in the paper; issue 11: the neck).  A visual
@@ -1243,6 +1374,8 @@ def band_looseness_pull(V, N, inside, region, seam, depth, *, radius, below=None
     cp_fade : float, >= 0: the weight is also ``S(d / cp_fade)``, ``d`` the distance to the nearest seam CP: the
         mask is held at its CPs (:func:`pyramids_hull_warp`'s ``cp_falloff``), so the body beside them is too
         (without it, a 1.2 mm step across the seam beside a CP on the demo); 0: none
+    seam_distance : (k,) float, optional, ``r`` of the ``region``'s vertices in ascending order (the caller's
+        :func:`polyline_closest` distances to ``seam`` if it has them: each point's is its own, the same numbers)
 
     Returns
     -------
@@ -1256,7 +1389,12 @@ def band_looseness_pull(V, N, inside, region, seam, depth, *, radius, below=None
     idx = np.flatnonzero(np.asarray(region, dtype=bool))
     if len(idx) == 0:
         return D
-    r, _, _ = polyline_closest(V[idx], np.asarray(seam, dtype=np.float64))
+    if seam_distance is None:
+        r, _, _ = polyline_closest(V[idx], np.asarray(seam, dtype=np.float64))
+    else:
+        r = np.asarray(seam_distance, dtype=np.float64)
+        if r.shape != idx.shape:
+            raise ValueError(f"seam_distance {r.shape} must be one per region vertex {idx.shape}")
     w = _smoothstep(1.0 - r / radius)
     if below is not None:
         up, ramp = np.asarray(below[0], float), float(below[1])
@@ -1295,8 +1433,8 @@ def smooth_normals(V, F, points, *, radius):
     # centroids computed only for the faces that may reach the box (a whole body read once, bytes per corner)
     F = F[faces_reaching_box(V, F, lo, hi)]
     c = V[F].mean(axis=1)
-    F = F[np.all((c >= lo) & (c <= hi), axis=1)]
-    c = V[F].mean(axis=1)
+    inside = np.all((c >= lo) & (c <= hi), axis=1)
+    F, c = F[inside], c[inside]  # (each centroid its own face's: the same numbers as computed again)
     An = 0.5 * np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])  # area times unit normal
     a = np.linalg.norm(An, axis=1)
     from facelift.surgery.neighbours import radius_sums
