@@ -112,7 +112,7 @@ def make_photo_view(camera, rgb, box, body_V=None, body_F=None, *, blur_px: floa
 
 
 def visible(view: PhotoView, V, F, N, *, min_cos: float = 0.3, depth_tol: float = 0.0015, margin_px: float = 8.0,
-            Fn=None):
+            Fn=None, only=None):
     """``(n,) bool``: the vertices ``view`` sees front-on: ``n . v >= min_cos``, not hidden by the mask or the body.
 
     ``N`` (n, 3): unit vertex normals; a vertex is hidden when the z-buffer of
@@ -120,6 +120,11 @@ def visible(view: PhotoView, V, F, N, *, min_cos: float = 0.3, depth_tol: float 
     more than ``depth_tol`` at its pixel; vertices within ``margin_px`` of the
     box's edge are not used.  ``Fn`` (m, 3): the faces' unit normals
     (:func:`facelift.geometry.mesh.face_normals` of ``V, F``) if already computed.
+    ``only`` (n,) bool: the vertices asked about (the others are False; every face still hides them).
+
+    The z-buffer is looked up only at the vertices that pass the other tests
+    (front-on, in front of the camera, inside the box: issue 12): the answer is
+    the same, at about half the lookups.
     """
     cam = view.camera
     V = np.asarray(V, dtype=np.float64)
@@ -133,11 +138,17 @@ def visible(view: PhotoView, V, F, N, *, min_cos: float = 0.3, depth_tol: float 
     j = np.rint(uv[:, 0] - x0).astype(np.int64)
     i = np.rint(uv[:, 1] - y0).astype(np.int64)
     on = (i >= 0) & (i < h) & (j >= 0) & (j < w)
-    d_at = np.full(len(V), -np.inf)  # the nearest surface drawn at the vertex's pixel (the mask's faces over the body)
-    d_at[on] = sil.zbuffer_layer(uv, z, F[front], view.box, base=view.body, first=1 << 40).lookup(uv[on])[1]
     inside = ((uv[:, 0] - x0 > margin_px) & (uv[:, 0] - x0 < w - 1 - margin_px)
               & (uv[:, 1] - y0 > margin_px) & (uv[:, 1] - y0 < h - 1 - margin_px))
-    return (cos >= min_cos) & (z > 0) & inside & (d_at >= z - depth_tol)
+    out = (cos >= min_cos) & (z > 0) & inside
+    if only is not None:
+        out &= np.asarray(only, dtype=bool)
+    ask = out & on  # (inside implies on: the lookup's own test kept)
+    # the nearest surface drawn at the vertex's pixel (the mask's faces over the body), where it decides
+    d_at = sil.zbuffer_layer(uv, z, F[front], view.box, base=view.body, first=1 << 40).lookup(uv[ask])[1]
+    out[ask] = d_at >= z[ask] - depth_tol
+    out[~ask] = False
+    return out
 
 
 def texture_level(rgb, box, uv, *, fine=(0.7, 1.5), coarse=(1.5, 4.0), window_px: float = 4.0):
@@ -188,23 +199,42 @@ def tangent_frames(N):
 
 @nb.njit(cache=True, nogil=True)
 def _ncc_kernel(images, origin, U0, J1, J2, seen, grid, min_std, score, textured):  # pragma: no cover - compiled
+    # per point i: each view's patch at every offset j (sampled, then normalised), then the pairs' NCC per offset.
+    # Each number is computed with the same operations in the same order as the per-offset loop of session 14
+    # (tests/test_stereo_fast.py keeps that loop): the patch's tangent steps (grid * J) once per point and view
+    # instead of once per offset, the patches of all offsets kept (issue 12)
     nv, k, nd = U0.shape[0], U0.shape[1], U0.shape[2]
     g = grid.shape[0]
     H, W = images.shape[1], images.shape[2]
-    buf = np.empty((nv, g), np.float32)
-    good = np.zeros(nv, np.bool_)
+    buf = np.empty((nv, nd, g), np.float32)
+    good = np.zeros((nv, nd), np.bool_)
+    ax = np.empty(g)
+    bx = np.empty(g)
+    ay = np.empty(g)
+    by = np.empty(g)
     for i in range(k):
-        for j in range(nd):
-            for v in range(nv):
-                good[v] = False
-                if not seen[v, i]:
-                    continue
+        for v in range(nv):
+            for j in range(nd):
+                good[v, j] = False
+            if not seen[v, i]:
+                continue
+            for q in range(g):
+                ax[q] = grid[q, 0] * J1[v, i, 0]
+                bx[q] = grid[q, 1] * J2[v, i, 0]
+                ay[q] = grid[q, 0] * J1[v, i, 1]
+                by[q] = grid[q, 1] * J2[v, i, 1]
+            o0 = origin[v, 0]
+            o1 = origin[v, 1]
+            for j in range(nd):
+                u0 = U0[v, i, j, 0]
+                u1 = U0[v, i, j, 1]
+                row = buf[v, j]
                 ok = True
                 s1 = 0.0
                 s2 = 0.0
                 for q in range(g):
-                    x = U0[v, i, j, 0] + grid[q, 0] * J1[v, i, 0] + grid[q, 1] * J2[v, i, 0] - origin[v, 0]
-                    y = U0[v, i, j, 1] + grid[q, 0] * J1[v, i, 1] + grid[q, 1] * J2[v, i, 1] - origin[v, 1]
+                    x = u0 + ax[q] + bx[q] - o0
+                    y = u1 + ay[q] + by[q] - o1
                     if not (x >= 0.0 and y >= 0.0 and x < W - 1 and y < H - 1):
                         ok = False
                         break
@@ -214,7 +244,7 @@ def _ncc_kernel(images, origin, U0, J1, J2, seen, grid, min_std, score, textured
                     fy = y - y0
                     val = ((1 - fy) * ((1 - fx) * images[v, y0, x0] + fx * images[v, y0, x0 + 1])
                            + fy * ((1 - fx) * images[v, y0 + 1, x0] + fx * images[v, y0 + 1, x0 + 1]))
-                    buf[v, q] = val
+                    row[q] = val
                     s1 += val
                     s2 += val * val
                 if not ok:
@@ -225,19 +255,22 @@ def _ncc_kernel(images, origin, U0, J1, J2, seen, grid, min_std, score, textured
                 if sd < min_std:
                     continue
                 for q in range(g):
-                    buf[v, q] = (buf[v, q] - m) / sd
-                good[v] = True
+                    row[q] = (row[q] - m) / sd
+                good[v, j] = True
+        for j in range(nd):
             tot = 0.0
             cnt = 0
             for a in range(nv):
-                if not good[a]:
+                if not good[a, j]:
                     continue
+                ra = buf[a, j]
                 for b in range(a + 1, nv):
-                    if not good[b]:
+                    if not good[b, j]:
                         continue
+                    rb = buf[b, j]
                     c = 0.0
                     for q in range(g):
-                        c += buf[a, q] * buf[b, q]
+                        c += ra[q] * rb[q]
                     tot += c / g
                     cnt += 1
             if cnt > 0:
@@ -300,8 +333,22 @@ def ncc_scores(views, C, V, T1, T2, seen, grid, *, min_std: float = 1.0):
         return score, textured
     images, origin = _stack(views)
     U0, J1, J2 = _projections(views, C, V, T1, T2, seen)
-    _ncc_kernel(images, origin, U0, J1, J2, np.ascontiguousarray(seen, dtype=np.bool_),
-                np.ascontiguousarray(grid, dtype=np.float64), float(min_std), score, textured)
+    seen = np.ascontiguousarray(seen, dtype=np.bool_)
+    grid = np.ascontiguousarray(grid, dtype=np.float64)
+    n = min(sil.photo_threads(), max(k // 64, 1))
+    if n <= 1:
+        _ncc_kernel(images, origin, U0, J1, J2, seen, grid, float(min_std), score, textured)
+        return score, textured
+    # the points in n runs on the photographs' threads (the kernel holds no GIL; each point's numbers are its own)
+    cuts = np.linspace(0, k, n + 1).astype(np.int64)
+
+    def run(r):
+        a, b = cuts[r], cuts[r + 1]
+        part = (np.ascontiguousarray(U0[:, a:b]), np.ascontiguousarray(J1[:, a:b]), np.ascontiguousarray(J2[:, a:b]),
+                np.ascontiguousarray(seen[:, a:b]))
+        _ncc_kernel(images, origin, *part, grid, float(min_std), score[a:b], textured[a:b])
+
+    sil.map_photos(run, range(n))
     return score, textured
 
 
@@ -409,7 +456,7 @@ def _smoothness(V, F):
     return LtL, h
 
 
-def thin_vertices(V, F, *, thickness: float = 0.003, opposed: float = -0.5) -> np.ndarray:
+def thin_vertices(V, F, *, thickness: float = 0.003, opposed: float = -0.5, N=None) -> np.ndarray:
     """``(n,) bool``: vertices of thin tissue, another sheet of the mask facing the other way within ``thickness`` behind them.
 
     The eyelids in front of the eye pockets' lining, the lips in front of the mouth pocket, the nose's wings:
@@ -417,13 +464,14 @@ def thin_vertices(V, F, *, thickness: float = 0.003, opposed: float = -0.5) -> n
     ``thickness``) with a normal turned away from it (``n_i . n_j < opposed``).  Moved by the photographs alone,
     the front sheet would pass through the back one (the lids through the lining, folds at the lid margins,
     and a blink rig that crosses itself), so :func:`refine_mask` holds them as it holds the closed lips.
+    ``N``: the vertex normals of ``V, F`` (:func:`facelift.geometry.mesh.vertex_normals`) if already computed.
     """
     V = np.asarray(V, dtype=np.float64)
     n = len(V)
     out = np.zeros(n, bool)
     if n == 0 or len(F) == 0:
         return out
-    N = vertex_normals(V, F)
+    N = vertex_normals(V, F) if N is None else N
     pairs = cKDTree(V).query_pairs(thickness, output_type="ndarray")
     if len(pairs) == 0:
         return out
@@ -484,7 +532,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
                 band_min_ncc: float = 0.85, confidence: str = "score", smooth_length: float = 0.0,
                 smooth_noise: float | None = None, smooth_floor: float = 0.05, thin_free=None, wide=None,
                 wide_search: float = 0.010, wide_max_move: float = 0.010,
-                reach: float | None = None, reach_min_matched: float = 0.6):
+                reach: float | None = None, reach_min_matched: float = 0.6, normals=None, first_seen=None):
     """The mask moved along its normals to where the photographs agree (module docstring, steps 1-3).
 
     Parameters
@@ -530,6 +578,10 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         whose detected CPs put the mask several millimetres off, beyond a search chosen for clicks).  Where fewer
         match (noisy or soft photographs: a far NCC peak is then as likely a wrong one; 0.49-0.55 on an independent
         generator's captures against 0.70-0.85 on ours, benchmarks/results/detect.md 2026-12-17) it is not.
+    normals : optional ``(vertex normals (n, 3), face normals (m, 3))`` of ``V, F``
+        (:func:`facelift.geometry.mesh.vertex_normals`, :func:`~facelift.geometry.mesh.face_normals`) if already
+        computed; first_seen : optional, per view, :func:`visible` of ``V`` with these normals and ``min_cos`` (the
+        first pass's visibility, which :func:`fit_stereo` has computed for the texture gate; issue 12)
 
     Returns
     -------
@@ -546,7 +598,9 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     border = _border(F, n)
     cp = np.zeros(n, bool)
     cp[np.asarray(cp_vertex, dtype=np.int64)] = True
-    thin_held = thin_vertices(V, F, thickness=thin)
+    if normals is None:
+        normals = (vertex_normals(V, F), face_normals(V, F))
+    thin_held = thin_vertices(V, F, thickness=thin, N=normals[0])
     if thin_free is not None:
         thin_free = np.asarray(thin_free, dtype=bool)
         if thin_free.shape != (n,):
@@ -595,10 +649,17 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         return idx, delta, score_k, sharp_k, share
 
     for it in range(iterations):
-        X = V + D
-        N = vertex_normals(X, F)
-        Fn = face_normals(X, F)
-        seen = np.stack(sil.map_photos(lambda v, X=X, N=N, Fn=Fn: visible(v, X, F, N, min_cos=min_cos, Fn=Fn), views))
+        if it == 0:  # D is 0: X is V (+ 0.0), its normals those given
+            X, (N, Fn) = V + D, normals
+        else:
+            X = V + D
+            N = vertex_normals(X, F)
+            Fn = face_normals(X, F)
+        if it == 0 and first_seen is not None:
+            seen = np.stack([np.asarray(s, dtype=bool) for s in first_seen]) & cand
+        else:  # asked only at the candidates (the only vertices ``seen`` is read at)
+            seen = np.stack(sil.map_photos(lambda v, X=X, N=N, Fn=Fn: visible(v, X, F, N, min_cos=min_cos, Fn=Fn,
+                                                                               only=cand), views))
         use = np.flatnonzero(cand & (seen.sum(axis=0) >= 2))
         stats["seen_by_pass"].append(int(len(use)))
         s = search[min(it, len(search) - 1)]
@@ -635,7 +696,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         k = len(idx)
         step_D = sil.spread_moves(X, F, np.arange(k), idx, np.ones(k), delta[:, None] * N[idx], w, held,
                                   spread=sp_it, max_move=cap.max(), smoothness=smooth)
-        step_D = unfold(X, F, step_D)
+        step_D = unfold(X, F, step_D, Fn=Fn)
         D = D + step_D
         m = np.linalg.norm(D, axis=1, keepdims=True)
         D = D * np.minimum(1.0, cap[:, None] / np.maximum(m, 1e-300))
@@ -648,22 +709,22 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         x = np.clip(d_cp / cp_radius, 0.0, 1.0)
         fade = x * x * (3.0 - 2.0 * x)
         D = smooth_displacement(V, F, D, np.where(trust > 0, trust, smooth_floor), border | sheets, length=length)
-        D = unfold(V, F, D * fade[:, None])
+        D = unfold(V, F, D * fade[:, None], Fn=normals[1])
         stats["smooth_length_mm"] = round(1000 * length, 3)
     return D, _summary(stats, D)
 
 
-def unfold(V, F, D, *, min_cos: float = 0.5, tries: int = 8):
+def unfold(V, F, D, *, min_cos: float = 0.5, tries: int = 8, Fn=None):
     """``(n, 3)``: ``D`` halved at the corners of each face whose normal it turns by more than ``acos(min_cos)``.
 
     Local, unlike a global step halving: a fold near a held vertex (a CP, the
     closed lips) does not stop the moves elsewhere.  After ``tries`` halvings
     the corners of faces still folding do not move at all (then none folds:
-    the faces are as they were).
+    the faces are as they were).  ``Fn``: the unit face normals of ``V, F`` if already computed.
     """
     V = np.asarray(V, dtype=np.float64)
     D = np.array(D, dtype=np.float64, copy=True)
-    N0 = face_normals(V, F)
+    N0 = face_normals(V, F) if Fn is None else Fn
     for i in range(tries + 1):
         bad = np.einsum("ij,ij->i", N0, face_normals(V + D, F)) < min_cos
         if not bad.any():
@@ -858,15 +919,17 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
         if level < min_texture or ratio < min_texture_ratio:
             return None, tex, (f"no skin texture to match (fine texture {level:.1f} grey levels, {ratio:.3f} of the "
                                f"coarse; at least {min_texture:g} and {min_texture_ratio:g} needed)")
-        return view, tex, None
+        return (view, facing), tex, None
 
+    first_seen = []  # each used photograph's visibility of the mask: the first pass's (refine_mask's ``first_seen``)
     for cam, (view, tex, why) in zip(cameras, sil.map_photos(one_photo, cameras)):  # each photograph on its own
         if tex is not None:
             texture[cam.name] = tex
         if why is not None:
             skipped[cam.name] = why
             continue
-        views.append(view)
+        views.append(view[0])
+        first_seen.append(view[1])
         used.append(cam.name)
     if warn is not None:
         smooth = [n for n, why in skipped.items() if why.startswith("no skin texture")]
@@ -883,6 +946,8 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
         if len(views) < 2 and any(why != "no photograph" for why in skipped.values()):
             warn(f"stereo: {len(views)} usable {'photograph' if len(views) == 1 else 'photographs'}, two needed; "
                  f"the mask is left as the silhouette fit made it (--no-stereo silences this)")
+    if normals is not None:  # the first pass's normals and visibility: those the texture gate computed
+        opts = {**opts, "normals": normals, "first_seen": first_seen}
     D, stats = refine_mask(V, F, cp_vertex, views, **opts)
     if warn is not None and "disagree" in stats:
         weak = [n for n in used if texture[n]["ratio"] < WEAK_TEXTURE_RATIO]
