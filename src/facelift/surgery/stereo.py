@@ -202,10 +202,13 @@ def _ncc_kernel(images, origin, U0, J1, J2, seen, grid, min_std, score, textured
     # per point i: each view's patch at every offset j (sampled, then normalised), then the pairs' NCC per offset.
     # Each number is computed with the same operations in the same order as the per-offset loop of session 14
     # (tests/test_stereo_fast.py keeps that loop): the patch's tangent steps (grid * J) once per point and view
-    # instead of once per offset, the patches of all offsets kept (issue 12)
+    # instead of once per offset, the patches of all offsets kept, the pixels read by one flat index (issue 12)
     nv, k, nd = U0.shape[0], U0.shape[1], U0.shape[2]
     g = grid.shape[0]
     H, W = images.shape[1], images.shape[2]
+    flat = images.reshape(-1)  # the pixels by one unsigned index (no negative-index wrap to test: x, y >= 0)
+    uW = np.uint64(W)
+    uW1 = np.uint64(W + 1)
     buf = np.empty((nv, nd, g), np.float32)
     good = np.zeros((nv, nd), np.bool_)
     ax = np.empty(g)
@@ -223,6 +226,7 @@ def _ncc_kernel(images, origin, U0, J1, J2, seen, grid, min_std, score, textured
                 bx[q] = grid[q, 1] * J2[v, i, 0]
                 ay[q] = grid[q, 0] * J1[v, i, 1]
                 by[q] = grid[q, 1] * J2[v, i, 1]
+            base = v * H * W
             o0 = origin[v, 0]
             o1 = origin[v, 1]
             for j in range(nd):
@@ -242,8 +246,9 @@ def _ncc_kernel(images, origin, U0, J1, J2, seen, grid, min_std, score, textured
                     y0 = int(y)
                     fx = x - x0
                     fy = y - y0
-                    val = ((1 - fy) * ((1 - fx) * images[v, y0, x0] + fx * images[v, y0, x0 + 1])
-                           + fy * ((1 - fx) * images[v, y0 + 1, x0] + fx * images[v, y0 + 1, x0 + 1]))
+                    p = np.uint64(base + y0 * W + x0)
+                    val = ((1 - fy) * ((1 - fx) * flat[p] + fx * flat[p + np.uint64(1)])
+                           + fy * ((1 - fx) * flat[p + uW] + fx * flat[p + uW1]))
                     row[q] = val
                     s1 += val
                     s2 += val * val
