@@ -218,3 +218,20 @@ def test_fit_stereo_gives_its_first_visibility_to_refine_mask(monkeypatch):
     # 3 for the texture gate (the first pass's), 3 in each later pass; none again for the first
     assert calls.count(False) == 3
     assert calls.count(True) == 3 * (len(rep["matched_by_pass"]) - 1)
+
+
+@pytest.mark.parametrize("box", [(0, 0, 320, 320), (40, 30, 200, 150), (1, 2, 318, 317), (250, 260, 70, 60)])
+def test_one_channel_sum_for_the_view_and_the_texture_gate(box):
+    """make_photo_view and texture_level from one channel sum (cropped) give what each gives from the photograph."""
+    from test_stereo import _photo, _texture
+
+    cam = _camera("c0", 20)
+    rgb = _photo(cam, _texture(3), 1.1)
+    rgb = (rgb.astype(np.int16) + np.random.default_rng(1).integers(0, 9, rgb.shape)).clip(0, 255).astype(np.uint8)
+    sums = S._channel_sums(rgb, box, blur_px=1.0)
+    ref = S.make_photo_view(cam, rgb, box, blur_px=1.0)
+    got = S.make_photo_view(cam, rgb, box, blur_px=1.0, sums=sums)
+    assert np.array_equal(got.image, ref.image)
+    x0, y0, w, h = box
+    uv = np.random.default_rng(2).uniform([x0, y0], [x0 + w - 1, y0 + h - 1], (200, 2))
+    assert S.texture_level(rgb, box, uv, sums=sums) == S.texture_level(rgb, box, uv)

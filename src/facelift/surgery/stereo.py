@@ -96,15 +96,35 @@ def gray(rgb, *, blur_px: float = 1.0) -> np.ndarray:
     return g
 
 
-def make_photo_view(camera, rgb, box, body_V=None, body_F=None, *, blur_px: float = 1.0) -> PhotoView:
-    """A :class:`PhotoView` of a photograph, the body rendered in ``box`` (:func:`.silhouette.view_box`)."""
+def make_photo_view(camera, rgb, box, body_V=None, body_F=None, *, blur_px: float = 1.0, sums=None) -> PhotoView:
+    """A :class:`PhotoView` of a photograph, the body rendered in ``box`` (:func:`.silhouette.view_box`).
+
+    ``sums``: optional, ``(sum, (a0, b0))``: the channel sum of the photograph (``gray(rgb, blur_px=0)``) over a
+    region holding the box and ``3 blur_px + 1`` pixels round it (where the image has them), ``(a0, b0)`` its first
+    column and row (:func:`_channel_sums`; issue 12: the sum made once for the view and :func:`texture_level`).
+    """
     x0, y0, w, h = (int(b) for b in box)
     m = int(np.ceil(3 * blur_px)) + 1  # blurred with the pixels round the box, then cropped to it
     a0, b0 = max(x0 - m, 0), max(y0 - m, 0)
-    g = gray(np.asarray(rgb)[b0:y0 + h + m, a0:x0 + w + m], blur_px=blur_px)
+    if sums is None:
+        g = gray(np.asarray(rgb)[b0:y0 + h + m, a0:x0 + w + m], blur_px=blur_px)
+    else:  # the same pixels summed (cropped from the larger sum), blurred as gray blurs them
+        (g, (c0, r0)) = sums
+        g = np.ascontiguousarray(g[b0 - r0:y0 + h + m - r0, a0 - c0:x0 + w + m - c0])
+        if blur_px > 0:
+            g = cv2.GaussianBlur(g, (0, 0), blur_px)
     g = g[y0 - b0:y0 - b0 + h, x0 - a0:x0 - a0 + w]
     v = sil.make_view(camera, None, (x0, y0, w, h), body_V, body_F)
     return PhotoView(camera, np.ascontiguousarray(g), (x0, y0, w, h), v.body)
+
+
+def _channel_sums(rgb, box, *, blur_px: float = 1.0):
+    """``(sum, (a0, b0))``: :func:`gray` unblurred over ``box`` and the ``3 blur_px + 1`` pixels round it, and the
+    region's first column and row: :func:`make_photo_view`'s and :func:`texture_level`'s ``sums``."""
+    x0, y0, w, h = (int(b) for b in box)
+    m = int(np.ceil(3 * blur_px)) + 1
+    a0, b0 = max(x0 - m, 0), max(y0 - m, 0)
+    return gray(np.asarray(rgb)[b0:y0 + h + m, a0:x0 + w + m], blur_px=0.0), (a0, b0)
 
 
 # --------------------------------------------------------------------------
@@ -151,7 +171,7 @@ def visible(view: PhotoView, V, F, N, *, min_cos: float = 0.3, depth_tol: float 
     return out
 
 
-def texture_level(rgb, box, uv, *, fine=(0.7, 1.5), coarse=(1.5, 4.0), window_px: float = 4.0):
+def texture_level(rgb, box, uv, *, fine=(0.7, 1.5), coarse=(1.5, 4.0), window_px: float = 4.0, sums=None):
     """``(level, ratio)``: the skin's fine texture in a photograph at pixels ``uv`` (k, 2), and its share.
 
     ``level``: the median at ``uv`` of the local rms (a Gaussian window of
@@ -162,12 +182,18 @@ def texture_level(rgb, box, uv, *, fine=(0.7, 1.5), coarse=(1.5, 4.0), window_px
     (ratio 0.57-0.64 on the studio-like captures, level 4-10); smooth shaded
     skin (the bundled demo's first photographs, since replaced) has little fine content for its
     coarse one (ratio 0.25-0.27, level 2.3-2.8), a flat colour nearly none.
-    Measured in ``box`` (``x0, y0, w, h``) only.
+    Measured in ``box`` (``x0, y0, w, h``) only.  ``sums``: the channel sum over a region holding the box
+    (:func:`_channel_sums`) if already made.
     """
     x0, y0, w, h = (int(b) for b in box)
     if len(uv) == 0:
         return 0.0, 0.0
-    g = gray(np.asarray(rgb)[y0:y0 + h, x0:x0 + w], blur_px=0.0)
+    if sums is None:
+        g = gray(np.asarray(rgb)[y0:y0 + h, x0:x0 + w], blur_px=0.0)
+    else:  # the box's pixels of the larger sum (the same sums)
+        (g, (c0, r0)) = sums
+        hh, ww = min(y0 + h, np.asarray(rgb).shape[0]) - y0, min(x0 + w, np.asarray(rgb).shape[1]) - x0
+        g = np.ascontiguousarray(g[y0 - r0:y0 - r0 + hh, x0 - c0:x0 - c0 + ww])
     j = np.clip(np.rint(uv[:, 0] - x0).astype(np.int64), 0, w - 1)
     i = np.clip(np.rint(uv[:, 1] - y0).astype(np.int64), 0, h - 1)
     out = []
@@ -451,14 +477,15 @@ def _distance_to(V, mask):
 
 
 def _smoothness(V, F):
-    """``(L^T L, h)``: the squared uniform Laplacian and the mean edge (for :func:`~.silhouette.spread_moves`)."""
+    """``((L^T L, h), E)``: the squared uniform Laplacian and the mean edge (for :func:`~.silhouette.spread_moves`),
+    and the mesh's edges (:func:`facelift.geometry.topology.unique_edges`, for :func:`depth_noise`)."""
     def build():
         L = uniform_laplacian(F, len(V))
         return unique_edges(F)[0], sp.csr_matrix(L.T @ L)
 
     E, LtL = sil.topology_kept("stereo", F, len(V), build)  # (the mask's connectivity: built once a run)
     h = float(np.mean(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)))
-    return LtL, h
+    return (LtL, h), E
 
 
 def thin_vertices(V, F, *, thickness: float = 0.003, opposed: float = -0.5, N=None) -> np.ndarray:
@@ -491,7 +518,7 @@ def thin_vertices(V, F, *, thickness: float = 0.003, opposed: float = -0.5, N=No
     return out
 
 
-def depth_noise(F, n: int, idx, delta) -> float:
+def depth_noise(F, n: int, idx, delta, *, edges=None) -> float:
     """The matches' depth noise (metres): the robust spread of each match's offset less its matched neighbours' mean.
 
     ``idx`` (k,) the matched vertices of a mesh of ``n`` vertices and faces ``F``, ``delta`` (k,) their
@@ -499,12 +526,12 @@ def depth_noise(F, n: int, idx, delta) -> float:
     (on the tuning captures the error's neighbour correlation is 0.35, the true offsets' 0.65), so
     ``delta_i - mean_j delta_j`` over the 1-ring is mostly noise, ``sqrt(1 + 1/m)`` times it for ``m``
     neighbours; returned as ``1.4826 MAD / sqrt(1 + 1/m)`` (median ``m``).  NaN with fewer than 10 vertices
-    with a matched neighbour.
+    with a matched neighbour.  ``edges``: ``unique_edges(F)[0]`` if already computed.
     """
     idx = np.asarray(idx, dtype=np.int64)
     if len(idx) < 10:
         return float("nan")
-    E, _ = unique_edges(np.asarray(F, dtype=np.int64))
+    E = unique_edges(np.asarray(F, dtype=np.int64))[0] if edges is None else edges
     pos = np.full(n, -1, np.int64)
     pos[idx] = np.arange(len(idx))
     a, b = pos[E[:, 0]], pos[E[:, 1]]
@@ -620,7 +647,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     held = border | cp | sheets
     d_border = _distance_to(V, border)
     d_cp = _distance_to(V, cp)
-    smooth = _smoothness(V, F)
+    smooth, edges = _smoothness(V, F)
     inner = band_margin if band_margin is not None and band_margin < border_margin else border_margin
     cand = ~held & (d_border >= inner)
     in_band = d_border < border_margin
@@ -680,7 +707,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
         if share is not None:
             stats["consistent_share_by_pass"].append(share)
         stats["matched_by_pass"].append(int(len(idx)))
-        stats["noise_mm_by_pass"].append(round(1000 * depth_noise(F, n, idx, delta), 4))
+        stats["noise_mm_by_pass"].append(round(1000 * depth_noise(F, n, idx, delta, edges=edges), 4))
         stats["median_offset_mm_by_pass"].append(round(float(np.median(np.abs(delta))) * 1000, 3) if len(idx) else 0.0)
         if it == 0 and len(use) >= 50 and len(idx) < min_agreement * len(use):
             # the photographs do not agree where they should (0.64-0.86 of the vertices on the tuning and evaluation
@@ -915,10 +942,11 @@ def fit_stereo(cameras, V, F, cp_vertex, body_V=None, body_F=None, *, read_photo
             rgb = read_photo(cam)
         except (FaceliftError, OSError, ValueError) as e:
             return None, None, f"not readable ({e})"
-        view = make_photo_view(cam, rgb, box, body_V, body_F, blur_px=blur_px)
+        sums = _channel_sums(rgb, box, blur_px=blur_px)  # once for the view and the texture gate
+        view = make_photo_view(cam, rgb, box, body_V, body_F, blur_px=blur_px, sums=sums)
         facing = visible(view, Vm, F, normals[0], min_cos=opts["min_cos"], Fn=normals[1])
         uv_facing = cam.project(Vm[facing])
-        level, ratio = texture_level(rgb, box, uv_facing)
+        level, ratio = texture_level(rgb, box, uv_facing, sums=sums)
         span = float((uv_facing.max(axis=0) - uv_facing.min(axis=0)).max()) if len(uv_facing) else 0.0
         tex = {"level": round(level, 2), "ratio": round(ratio, 3), "face_px": round(span)}
         if level < min_texture or ratio < min_texture_ratio:
