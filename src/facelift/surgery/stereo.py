@@ -343,7 +343,7 @@ def _stack(views):
     return out, origin
 
 
-def ncc_scores(views, C, V, T1, T2, seen, grid, *, min_std: float = 1.0):
+def ncc_scores(views, C, V, T1, T2, seen, grid, *, min_std: float = 1.0, stacked=None):
     """``(score (k, d), textured (k,))``: the mean zero-mean NCC over all pairs of views of the patches at ``C``.
 
     ``C`` (k, d, 3): the patch centres (each point ``V`` moved by each offset);
@@ -356,13 +356,14 @@ def ncc_scores(views, C, V, T1, T2, seen, grid, *, min_std: float = 1.0):
     A pair counts where both patches lie in their images and both vary by at
     least ``min_std`` (grey levels); ``score`` is the mean over the pairs that
     count (NaN where none does); ``textured``: some pair counted at some offset.
+    ``stacked``: ``_stack(views)`` if already made (the same for every search with these views).
     """
     k, d = C.shape[:2]
     score = np.full((k, d), np.nan)
     textured = np.zeros(k, bool)
     if k == 0 or len(views) < 2:
         return score, textured
-    images, origin = _stack(views)
+    images, origin = _stack(views) if stacked is None else stacked
     U0, J1, J2 = _projections(views, C, V, T1, T2, seen)
     seen = np.ascontiguousarray(seen, dtype=np.bool_)
     grid = np.ascontiguousarray(grid, dtype=np.float64)
@@ -411,7 +412,8 @@ def search_offsets(views, V, N, seen, *, search: float, step: float, patch_size:
 
 
 def peak_offsets(views, V, N, seen, *, search: float, step: float, patch_size: float = 0.003, patch_points: int = 5,
-                 min_std: float = 1.0, min_ncc: float = 0.6, peak_gap: float = 0.001, peak_margin: float = 0.05):
+                 min_std: float = 1.0, min_ncc: float = 0.6, peak_gap: float = 0.001, peak_margin: float = 0.05,
+                 stacked=None):
     """:func:`search_offsets` and the sharpness of each peak: ``(delta, score, ok, sharpness (k,))``.
 
     ``sharpness``: the score's curvature at the best offset, ``-(s[-1] - 2 s[0] + s[+1]) / step^2`` (per
@@ -419,6 +421,7 @@ def peak_offsets(views, V, N, seen, *, search: float, step: float, patch_size: f
     given noise in the scores moves the peak less where it is sharp: on tuning capture t101 the
     depth's robust spread falls from 0.22 to 0.09 mm from the bluntest quarter of the peaks to the
     sharpest (benchmarks/results/stereo_ripple.md); as a confidence it measured no better than the score.
+    ``stacked``: :func:`ncc_scores`' (the views' images stacked once for every search).
     """
     V = np.asarray(V, dtype=np.float64)
     k = len(V)
@@ -430,7 +433,7 @@ def peak_offsets(views, V, N, seen, *, search: float, step: float, patch_size: f
     a = (np.arange(patch_points) - (patch_points - 1) / 2) * (patch_size / max(patch_points - 1, 1))
     grid = np.stack(np.meshgrid(a, a, indexing="ij"), axis=-1).reshape(-1, 2)
     C = V[:, None, :] + offs[None, :, None] * N[:, None, :]
-    score, textured = ncc_scores(views, C, V, T1, T2, seen, grid, min_std=min_std)
+    score, textured = ncc_scores(views, C, V, T1, T2, seen, grid, min_std=min_std, stacked=stacked)
     filled = np.where(np.isfinite(score), score, -np.inf)
     best = np.argmax(filled, axis=1)
     rk = np.arange(k)
@@ -653,6 +656,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     in_band = d_border < border_margin
     spreads = tuple(np.atleast_1d(np.asarray(spread, dtype=np.float64)))
     trust = np.zeros(n)  # each vertex's confidence in its match (0: never matched), for ``smooth_length``
+    stacked = _stack(views)  # the views' images, once for every search
 
     def matches(X, N, seen, use, s, h, far=None):
         """The consistent matches of the vertices ``use`` searched ``s`` either way (those ``far`` marks, the lids
@@ -665,7 +669,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
             if part.any():
                 r = peak_offsets(views, X[use[part]], N[use[part]], seen[:, use[part]], search=s_part, step=h,
                                  patch_size=patch_size, patch_points=patch_points, min_std=min_std, min_ncc=min_ncc,
-                                 peak_gap=peak_gap, peak_margin=peak_margin)
+                                 peak_gap=peak_gap, peak_margin=peak_margin, stacked=stacked)
                 delta[part], score[part], ok[part], sharp[part] = r
         ok &= ~in_band[use] | (np.nan_to_num(score, nan=-1.0) >= band_min_ncc)
         idx, delta, score_k, sharp_k = use[ok], delta[ok], score[ok], sharp[ok]
