@@ -86,22 +86,22 @@ def _ncc_reference(images, origin, U0, J1, J2, seen, grid, min_std, score, textu
 
 def _kernel_inputs(seed, nv, k, nd):
     rng = np.random.default_rng(seed)
-    H, W = 60, 80
+    H, W = 120, 160
     images = (rng.random((nv, H, W)) * 300).astype(np.float32)
     if nv >= 3:
         images[-1, :, : W // 2] = 100.0  # half a view of a flat colour: no patch there varies enough
-    origin = rng.uniform(0, 20, (nv, 2))
-    # centres round each view's box, some near or past its edge (those patches do not count)
-    U0 = origin[:, None, None, :] + rng.uniform(-4, 84, (nv, k, 1, 2)) + rng.normal(0, 2, (nv, k, nd, 2))
-    J1 = rng.normal(0, 1500, (nv, k, 2))
-    J2 = rng.normal(0, 1500, (nv, k, 2))
+    origin = np.floor(rng.uniform(500, 2500, (nv, 2)))  # boxes in photographs of a few thousand pixels
+    # centres round each view's box, some near or past its edge (those patches do not count); 0.2 mm a pixel
+    U0 = origin[:, None, None, :] + rng.uniform(-4, 164, (nv, k, 1, 2)) + rng.normal(0, 4, (nv, k, nd, 2))
+    J1 = rng.normal(0, 5000, (nv, k, 2))
+    J2 = rng.normal(0, 5000, (nv, k, 2))
     seen = rng.random((nv, k)) < 0.7
     a = (np.arange(5) - 2) * (0.003 / 4)
     grid = np.stack(np.meshgrid(a, a, indexing="ij"), axis=-1).reshape(-1, 2)
     return images, origin, U0, J1, J2, seen, grid
 
 
-@pytest.mark.parametrize("seed,nv,k,nd", [(0, 2, 300, 27), (1, 3, 200, 21), (2, 4, 150, 9), (3, 1, 50, 5)])
+@pytest.mark.parametrize("seed,nv,k,nd", [(0, 2, 1500, 27), (1, 3, 1000, 21), (2, 4, 800, 9), (3, 1, 50, 5)])
 def test_ncc_kernel_gives_the_reference_loop_bit_for_bit(seed, nv, k, nd):
     images, origin, U0, J1, J2, seen, grid = _kernel_inputs(seed, nv, k, nd)
     out = []
