@@ -480,8 +480,13 @@ def _distance_to(V, mask):
 
 
 def _smoothness(V, F):
-    """``((L^T L, h), E)``: the squared uniform Laplacian and the mean edge (for :func:`~.silhouette.spread_moves`),
-    and the mesh's edges (:func:`facelift.geometry.topology.unique_edges`, for :func:`depth_noise`)."""
+    """``(L^T L, h)``: the squared uniform Laplacian and the mean edge (for :func:`~.silhouette.spread_moves`)."""
+    return _smoothness_edges(V, F)[0]
+
+
+def _smoothness_edges(V, F):
+    """``((L^T L, h), E)``: :func:`_smoothness` and the mesh's edges (:func:`facelift.geometry.topology.unique_edges`,
+    for :func:`depth_noise`)."""
     def build():
         L = uniform_laplacian(F, len(V))
         return unique_edges(F)[0], sp.csr_matrix(L.T @ L)
@@ -650,7 +655,7 @@ def refine_mask(V, F, cp_vertex, views, *, iterations: int = 3, search=(0.004, 0
     held = border | cp | sheets
     d_border = _distance_to(V, border)
     d_cp = _distance_to(V, cp)
-    smooth, edges = _smoothness(V, F)
+    smooth, edges = _smoothness_edges(V, F)
     inner = band_margin if band_margin is not None and band_margin < border_margin else border_margin
     cand = ~held & (d_border >= inner)
     in_band = d_border < border_margin
