@@ -107,23 +107,30 @@ class Triangulation:
             return np.sqrt(np.nansum(self.errors ** 2, axis=1) / n)  # NaN for a CP clicked nowhere
 
     def table(self) -> list[dict]:
-        """One JSON-able row per CP."""
-        rows = []
-        for i, n in enumerate(self.names):
-            per = {v: (None if np.isnan(self.errors[i, j]) else float(self.errors[i, j]))
-                   for j, v in enumerate(self.views)}
-            rows.append({"cp": n, "xyz": [float(x) for x in self.X[i]],
-                         "n_views": int(np.sum(~np.isnan(self.errors[i]))),
-                         "rms_px": _num(self.rms_px[i]), "angle_deg": _num(self.angle_deg[i]),
-                         "source": self.source[i], "sigma_mm": _num(self.sigma_mm[i]),
-                         "errors_px": per})
-        return rows
+        """One JSON-able row per CP.
+
+        The columns are converted once each (``tolist``: the same Python floats as ``float`` of each element),
+        not element by element with the RMS recomputed per row (issue 12: 5 tables a ``facelift run``)."""
+        c = len(self.names)
+        errors = np.reshape(np.asarray(self.errors, dtype=np.float64), (c, len(self.views)))
+        err = [[None if e != e else e for e in row] for row in errors.tolist()]  # (NaN != NaN: not clicked)
+        n_views = (~np.isnan(errors)).sum(axis=1).tolist()
+        xyz = np.reshape(np.asarray(self.X, dtype=np.float64), (c, 3)).tolist()
+        rms, ang, sig = (_nums(a, c) for a in (self.rms_px, self.angle_deg, self.sigma_mm))
+        return [{"cp": n, "xyz": xyz[i], "n_views": n_views[i], "rms_px": rms[i], "angle_deg": ang[i],
+                 "source": self.source[i], "sigma_mm": sig[i], "errors_px": dict(zip(self.views, err[i]))}
+                for i, n in enumerate(self.names)]
 
 
 def _num(x):
     """float, or None for NaN (JSON has no NaN)."""
     x = float(x)
     return None if np.isnan(x) else x
+
+
+def _nums(a, n: int) -> list:
+    """:func:`_num` of each of the first ``n`` values of ``a``, as a list."""
+    return [None if x != x else x for x in np.asarray(a, dtype=np.float64).reshape(-1)[:n].tolist()]
 
 
 def _stack(cameras: Sequence[Camera]):
@@ -444,16 +451,38 @@ def inconsistent_cameras(cameras: Mapping[str, Camera], points_2d: Mapping[str, 
     cameras: nothing can be told.
     """
     views = tuple(sorted(v for v in points_2d if v in cameras))
-    N = len(views)
-    if N < 3:
+    if len(views) < 3:
         return {}
+    key = ("leave_camera_out", _clicks_key(cameras, points_2d), float(drop_frac), int(min_cps))
+    got = _memo_get(key)
+    if got is None:
+        got = _memo_put(key, _leave_camera_out(cameras, points_2d, views, drop_frac, min_cps))
+    agree, off, points = got
+    if not off:
+        return {}
+    if len(agree) == 1:
+        return {views[j]: off[j] for j in agree if j in off}
+    if hull is not None:  # which leave-out puts the CPs on the person
+        near = {j: float(np.median(np.abs(_hull_query(hull, points[j])[0][0]))) for j in agree}
+        order = sorted(near, key=near.get)
+        if near[order[0]] < hull_ratio * near[order[1]]:
+            return {views[order[0]]: off[order[0]]} if order[0] in off else {}
+    return {views[j]: v for j, v in off.items()} if len(off) > 1 else {}
+
+
+def _leave_camera_out(cameras, points_2d, views, drop_frac, min_cps):
+    """:func:`inconsistent_cameras`' leave-outs: ``(agree, off, points)``, the cameras whose absence makes the others
+    agree (indices into ``views``), those whose own clicks are then off (index -> ``(median px, n clicks)``) and the
+    CPs triangulated without each agreeing camera (index -> (k, 3)).  Depends on the clicks and cameras alone: asked
+    by :func:`facelift.api.check_case` and again by :func:`facelift.surgery.pipeline.run` (kept, :func:`_memo_get`)."""
+    N = len(views)
     counts: dict[str, int] = {}
     for v in views:
         for n in points_2d[v]:
             counts[n] = counts.get(n, 0) + 1
     names = sorted(n for n, k in counts.items() if k >= 3)
     if len(names) < min_cps:
-        return {}
+        return [], {}, {}
     cams = [cameras[v] for v in views]
     uv, seen, xn, ideal = _click_arrays(cams, views, points_2d, names)
     K, R, t = _stack(cams)
@@ -478,16 +507,54 @@ def inconsistent_cameras(cameras: Mapping[str, Camera], points_2d: Mapping[str, 
             own = float(np.median(e[:, j]))
             if own > 1.0:
                 off[j] = (own * float(limit[j]), int(front.sum()))
-    if not off:
-        return {}
-    if len(agree) == 1:
-        return {views[j]: off[j] for j in agree if j in off}
-    if hull is not None:  # which leave-out puts the CPs on the person
-        near = {j: float(np.median(np.abs(_hull_query(hull, points[j])[0][0]))) for j in agree}
-        order = sorted(near, key=near.get)
-        if near[order[0]] < hull_ratio * near[order[1]]:
-            return {views[order[0]]: off[order[0]]} if order[0] in off else {}
-    return {views[j]: v for j, v in off.items()} if len(off) > 1 else {}
+    for X in points.values():
+        X.setflags(write=False)
+    return agree, off, points
+
+
+#: answers of :func:`inconsistent_cameras`' leave-outs and :func:`swapped_pairs` kept by a digest of every input they
+#: read (:func:`_clicks_key`): ``facelift run`` asks both in :func:`facelift.api.check_case` and again in
+#: :func:`facelift.surgery.pipeline.run`, with the same cameras and clicks (issue 12); the last :data:`_MEMO_SIZE`
+_MEMO: dict = {}
+_MEMO_SIZE = 8
+
+
+def _memo_get(key):
+    return _MEMO.get(key)
+
+
+def _memo_put(key, value):
+    while len(_MEMO) >= _MEMO_SIZE:
+        _MEMO.pop(next(iter(_MEMO)))
+    _MEMO[key] = value
+    return value
+
+
+def _clicks_key(cameras: Mapping[str, Camera], points_2d, *arrays) -> bytes:
+    """A digest of the clicks ``points_2d`` (every view's names and pixels, in order), of the cameras they name (name,
+    ``K``, ``R``, ``t``, ``dist``, size: all a camera's geometry) and of ``arrays`` (bytes, dtype and shape)."""
+    import hashlib
+
+    h = hashlib.blake2b(digest_size=20)
+
+    def put(a):
+        a = np.ascontiguousarray(a)
+        h.update(repr((a.dtype.str, a.shape)).encode())
+        h.update(memoryview(a).cast("B"))
+
+    for v in sorted(points_2d):
+        h.update(repr(("view", v)).encode())
+        cam = cameras.get(v)
+        if cam is not None:
+            h.update(repr((cam.name, int(cam.width), int(cam.height))).encode())
+            for a in (cam.K, cam.R, cam.t, cam.dist):
+                put(np.asarray(a, dtype=np.float64))
+        for n, p in points_2d[v].items():
+            h.update(repr(("cp", n)).encode())
+            put(np.asarray(p, dtype=np.float64))
+    for a in arrays:
+        put(a)
+    return h.digest()
 
 
 def mirror_names(names: Sequence[str]) -> dict:
@@ -520,12 +587,23 @@ def swapped_pairs(cameras: Mapping[str, Camera], points_2d: Mapping[str, Mapping
     told: a horizontal rig's epipolar lines run through both eyes' corners (the whole case mirrored is caught by the
     template fit's handedness: :func:`facelift.api.check_case`).
     """
+    views = tuple(sorted(v for v in points_2d if v in cameras))
+    if len(views) < 3:
+        return {}
+    key = ("swapped_pairs", _clicks_key(cameras, points_2d, np.asarray(template_cps, dtype=np.float64)),
+           tuple(template_names), float(drop_frac), float(agree), float(prior_ratio))
+    got = _memo_get(key)
+    if got is None:
+        got = _memo_put(key, _swapped_pairs(cameras, points_2d, views, template_names, template_cps,
+                                            drop_frac=drop_frac, agree=agree, prior_ratio=prior_ratio))
+    return {v: list(rows) for v, rows in got.items()}  # (rows of numbers and names: the caller's own lists)
+
+
+def _swapped_pairs(cameras, points_2d, views, template_names, template_cps, *, drop_frac, agree, prior_ratio) -> dict:
+    """:func:`swapped_pairs` without its memo."""
     from facelift.surgery.pyramids import similarity_from_points
 
-    views = tuple(sorted(v for v in points_2d if v in cameras))
     N = len(views)
-    if N < 3:
-        return {}
     names = list(template_names)
     row = {n: i for i, n in enumerate(names)}
     template_cps = np.asarray(template_cps, float)
@@ -888,8 +966,6 @@ def fit_template_predictor(template_anchor: np.ndarray, person_anchor: np.ndarra
     with ``rbf``, ``X ~ s R T + t + sum_j w_j exp(-|T - T_j|^2 / h^2)``,
     ``(K + 1e-3 I) w = X_j - (s R T_j + t)``.
     """
-    from facelift.surgery.pyramids import similarity_from_points
-
     if method not in ("similarity", "rbf"):
         raise ValueError(f"unknown predictor {method!r} (similarity or rbf)")
     T = np.asarray(template_anchor, float)
@@ -897,23 +973,51 @@ def fit_template_predictor(template_anchor: np.ndarray, person_anchor: np.ndarra
     if width is None:
         width = _RBF_WIDTH * float(np.sqrt(np.mean(np.sum((T - T.mean(0)) ** 2, axis=1))))
 
-    def fit(Tk, Xk):
-        s, R, t = similarity_from_points(Tk, Xk) if rays is None else similarity_with_rays(Tk, Xk, *rays)
-        if method == "similarity":
-            return lambda Q: s * Q @ R.T + t
-        res = Xk - (s * Tk @ R.T + t)
-        w = np.linalg.solve(_rbf(Tk, Tk, width) + _RBF_RIDGE * np.eye(len(Tk)), res)
-        return lambda Q: s * Q @ R.T + t + _rbf(np.asarray(Q, float), Tk, width) @ w
-
-    predict = fit(T, X)
+    predict = _fitted(T, X, method, width, rays)
     loo = np.zeros_like(X) if leave_one_out else np.full_like(X, np.nan)
-    for i in range(len(T) if leave_one_out else 0):  # k is tens: a loop over anchors, each fit a 3x3 SVD and a k x k solve
+    if leave_one_out:
+        for i, f in enumerate(_refits(T, X, method, width, rays)):
+            # (None: the rest collinear: this anchor is needed, its residual unknown)
+            loo[i] = np.nan if f is None else X[i] - f(T[i:i + 1])[0]
+    return predict, loo
+
+
+def _fitted(Tk, Xk, method, width, rays):
+    """:func:`fit_template_predictor`'s predictor fitted to the anchors ``Tk -> Xk`` (raises FaceliftError when they
+    are degenerate)."""
+    from facelift.surgery.pyramids import similarity_from_points
+
+    s, R, t = similarity_from_points(Tk, Xk) if rays is None else similarity_with_rays(Tk, Xk, *rays)
+    if method == "similarity":
+        return lambda Q: s * Q @ R.T + t
+    res = Xk - (s * Tk @ R.T + t)
+    w = np.linalg.solve(_rbf(Tk, Tk, width) + _RBF_RIDGE * np.eye(len(Tk)), res)
+    return lambda Q: s * Q @ R.T + t + _rbf(np.asarray(Q, float), Tk, width) @ w
+
+
+def _refits(T, X, method, width, rays) -> list:
+    """The predictors :func:`_fitted` to the anchors without each one in turn (None where the rest are degenerate).
+
+    The leave-one-out residuals of :func:`fit_template_predictor` and the jackknife of :func:`prediction_spread` refit
+    the same anchors with the same width (:func:`place_cps` asks both of its anchors): the fits are made once and
+    kept by a digest of their inputs (:data:`_MEMO`; issue 12), each query then evaluated as before."""
+    T = np.asarray(T, float)
+    X = np.asarray(X, float)
+    parts = [T, X, np.asarray(float(width))]
+    if rays is not None:
+        parts += [np.asarray(a, float) for a in rays]
+    key = ("refits", method, rays is None, _clicks_key({}, {}, *parts))
+    got = _memo_get(key)
+    if got is not None:
+        return got
+    fits = []
+    for i in range(len(T)):  # k is tens: a loop over anchors, each fit a 3x3 SVD and a k x k solve
         keep = np.arange(len(T)) != i
         try:
-            loo[i] = X[i] - fit(T[keep], X[keep])(T[i:i + 1])[0]
-        except FaceliftError:  # the rest collinear: this anchor is needed, its residual unknown
-            loo[i] = np.nan
-    return predict, loo
+            fits.append(_fitted(T[keep], X[keep], method, width, rays))
+        except FaceliftError:
+            fits.append(None)
+    return _memo_put(key, fits)
 
 
 def into_hull(points: np.ndarray, hull, *, query=None) -> np.ndarray:
@@ -2009,14 +2113,9 @@ def prediction_spread(template_anchor: np.ndarray, person_anchor: np.ndarray, te
     k = len(T)
     if width is None and k:  # the full fit's RBF width for every refit, as its leave-one-out residuals use
         width = _RBF_WIDTH * float(np.sqrt(np.mean(np.sum((T - T.mean(0)) ** 2, axis=1))))
-    P = []
-    for i in range(k):  # k is tens: each refit a 3x3 SVD and a k x k solve
-        keep = np.arange(k) != i
-        try:
-            P.append(fit_template_predictor(T[keep], X[keep], method=method, width=width, rays=rays,
-                                            leave_one_out=False)[0](Q))
-        except FaceliftError:
-            continue
+    if method not in ("similarity", "rbf"):
+        raise ValueError(f"unknown predictor {method!r} (similarity or rbf)")
+    P = [f(Q) for f in _refits(T, X, method, width, rays) if f is not None] if k else []  # (the leave-one-out's)
     if len(P) < 3 or len(Q) == 0:
         return np.full(len(Q), np.nan)
     P = np.asarray(P)
