@@ -148,3 +148,49 @@ def test_the_refits_are_made_once_for_the_residuals_and_the_spread(demo, method,
     X2[3] += 0.004
     _, loo2 = tr.fit_template_predictor(T, X2, method=method)
     assert loo2.tobytes() == _loo_and_spread_per_fit(T, X2, Q, method)[0].tobytes()
+
+
+@pytest.mark.parametrize("spread", [0.05, 0.4, 1.5])
+def test_rays_of_one_origin_tested_on_the_faces_in_their_cone_cross_the_same_faces(spread):
+    """``_in_cone`` keeps every face a ray can cross: the crossings are the per-ray computations over every face bit
+    for bit, for tight and wide bundles (over 60 degrees: no cone), origins far, near and inside the mesh."""
+    import trimesh
+
+    from test_speed10 import _hits_per_ray
+
+    rng = np.random.default_rng(11)
+    a = trimesh.creation.icosphere(subdivisions=4)
+    b = trimesh.creation.box(extents=(0.6, 0.4, 0.5))
+    b.apply_translation((1.4, -0.3, 0.2))
+    V = np.vstack([a.vertices * (1 + 0.05 * rng.normal(size=(len(a.vertices), 1))), b.vertices])
+    F = np.vstack([a.faces, b.faces + len(a.vertices)])
+    O, D = [], []
+    for c in ([0.0, 0.0, -4.0], [3.0, 0.5, -2.5], [0.2, 0.1, 0.3], [0.0, 0.0, -1.02]):
+        c = np.asarray(c)
+        axis = -c / max(np.linalg.norm(c), 1e-9) if np.linalg.norm(c) > 0.5 else np.array([0.0, 0.0, 1.0])
+        for _ in range(12):
+            d = axis + spread * rng.normal(size=3)
+            O.append(c)
+            D.append(d / np.linalg.norm(d))
+        # a ray through a vertex and one along an edge's line (crossings at shared features)
+        for p in (V[F[5, 0]], 0.5 * (V[F[7, 0]] + V[F[7, 1]])):
+            O.append(c)
+            D.append((p - c) / np.linalg.norm(p - c))
+    O, D = np.array(O), np.array(D)
+    new = tr._ray_mesh_hits(O, D, V, F)
+    old = _hits_per_ray(O, D, V, F)
+    assert sum(len(h) for h in old) > 40
+    assert all(x.shape == y.shape and x.tobytes() == y.tobytes() for x, y in zip(new, old))
+
+
+def test_the_cone_keeps_few_faces_of_a_far_bundle():
+    rng = np.random.default_rng(2)
+    ctr = rng.normal(size=(5000, 3))
+    ctr[:, 2] += 10.0
+    ww = np.einsum("ij,ij->i", ctr, ctr)
+    reach2 = np.full(len(ctr), 0.01 ** 2)
+    D = np.array([[0.0, 0.0, 1.0], [0.01, 0.0, 1.0]])
+    D /= np.linalg.norm(D, axis=1, keepdims=True)
+    sub = tr._in_cone(ctr, ww, reach2, D)
+    assert sub is not None and 0 < len(sub) < 0.05 * len(ctr)
+    assert tr._in_cone(ctr, ww, reach2, np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])) is None

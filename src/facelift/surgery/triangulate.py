@@ -796,7 +796,6 @@ def _ray_mesh_hits(origins, directions, V, F) -> list[np.ndarray]:
     ctr = (A + B + C) / 3.0
     rad = np.sqrt(np.max([np.einsum("ij,ij->i", P - ctr, P - ctr) for P in (A, B, C)], axis=0))
     reach2 = (rad * (1 + 1e-9) + 1e-12) ** 2
-    e1, e2 = B - A, C - A
     size = float(np.ptp(V, axis=0).max()) if len(V) else 1.0
     O = np.reshape(np.asarray(origins, float), (-1, 3))
     Dr = np.reshape(np.asarray(directions, float), (-1, 3))
@@ -807,28 +806,60 @@ def _ray_mesh_hits(origins, directions, V, F) -> list[np.ndarray]:
     for rays in by_origin.values():
         w = ctr - O[rays[0]]
         ww = np.einsum("ij,ij->i", w, w)
+        sub = _in_cone(w, ww, reach2, Dr[rays]) if len(rays) > 1 else None
         for i in rays:
-            out[i] = _crossings(O[i], Dr[i], w, ww, reach2, rad, A, e1, e2, size)
+            out[i] = _crossings(O[i], Dr[i], w, ww, reach2, rad, V, F, size, sub)
     return out
 
 
-def _crossings(o, d, w, ww, reach2, rad, A, e1, e2, size) -> np.ndarray:
+def _in_cone(w, ww, reach2, D) -> np.ndarray | None:
+    """The faces (indices, ascending) whose bounding sphere can meet a ray of one origin along any of ``D`` (k, 3),
+    a superset of those :func:`_crossings`' sphere test keeps; None: all (the rays spread beyond 60 degrees).
+
+    The rays lie within ``theta`` of their mean direction ``a``; a sphere of radius ``r`` whose centre ``w``
+    (from the origin, ``L = |w|``) lies within ``r`` of a ray's line and in front is within ``theta + asin(r / L)`` of
+    ``a``: ``w . a >= L cos(theta + phi)``, ``sin phi = r / L``, with margins far above the rounding (1e-6 rad,
+    1e-9 of ``L``).  A sphere the line meets with its centre behind the origin lies within ``sqrt 2 r`` of it:
+    the faces within ``2 r`` are kept.  The rays are then tested on these faces only, by the same arithmetic
+    (issue 12: two-photograph captures cast 20-25 rays a camera through the whole body)."""
+    a = D.sum(axis=0)
+    a = a / np.linalg.norm(a)
+    theta = float(np.arccos(np.clip(D @ a, -1.0, 1.0)).max()) + 1e-6
+    if not theta < np.pi / 3:
+        return None
+    L = np.sqrt(ww)
+    R = np.sqrt(reach2)
+    s = np.minimum(R / np.maximum(L, 1e-300), 1.0)
+    bound = np.cos(theta) * np.sqrt(1.0 - s * s) - np.sin(theta) * s  # cos(theta + phi), theta + phi < 150 degrees
+    return np.flatnonzero((L <= 2.0 * R) | (w @ a >= L * (bound - 1e-9)))
+
+
+def _crossings(o, d, w, ww, reach2, rad, V, F, size, sub=None) -> np.ndarray:
     """One ray's crossings (:func:`ray_mesh_hits`): ``w`` the face centres less ``o``, ``ww`` their squared lengths,
-    ``reach2`` the bounding spheres' squared radii (widened), ``A, e1, e2`` the faces' first corners and edges."""
-    along = w @ d
-    perp2 = ww - along ** 2
-    cand = np.flatnonzero((perp2 <= reach2) & (along + rad > 0))
+    ``reach2`` the bounding spheres' squared radii (widened), ``(V, F)`` the mesh; ``sub``: the faces to test
+    (:func:`_in_cone`; None: all)."""
+    if sub is None:
+        along = w @ d
+        perp2 = ww - along ** 2
+        cand = np.flatnonzero((perp2 <= reach2) & (along + rad > 0))
+    else:
+        along = w[sub] @ d
+        perp2 = ww[sub] - along ** 2
+        cand = sub[(perp2 <= reach2[sub]) & (along + rad[sub] > 0)]
     if len(cand) == 0:
         return np.zeros(0)
-    p = np.cross(d, e2[cand])
-    det = np.einsum("ij,ij->i", e1[cand], p)
+    Fc = F[cand]
+    A = V[Fc[:, 0]]
+    e1, e2 = V[Fc[:, 1]] - A, V[Fc[:, 2]] - A  # (B - A, C - A: the same differences as of every face)
+    p = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, p)
     ok = np.abs(det) > 1e-300
     inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-    s = o - A[cand]
+    s = o - A
     u = np.einsum("ij,ij->i", s, p) * inv
-    q = np.cross(s, e1[cand])
+    q = np.cross(s, e1)
     v = (q @ d) * inv
-    lam = np.einsum("ij,ij->i", e2[cand], q) * inv
+    lam = np.einsum("ij,ij->i", e2, q) * inv
     eps = 1e-12
     hit = ok & (u >= -eps) & (v >= -eps) & (u + v <= 1 + eps) & (lam > 0)
     lam = np.sort(lam[hit])
