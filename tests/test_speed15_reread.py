@@ -194,3 +194,27 @@ def test_the_cone_keeps_few_faces_of_a_far_bundle():
     sub = tr._in_cone(ctr, ww, reach2, D)
     assert sub is not None and 0 < len(sub) < 0.05 * len(ctr)
     assert tr._in_cone(ctr, ww, reach2, np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])) is None
+
+
+def test_the_first_pass_unties_the_lips_and_moves_the_one_view_cps_by_micrometres(monkeypatch):
+    """``REREAD_PASS["deform_options"]``: the first pass's outward pull solves the mask's three coordinates apart
+    (no lip ties, one factorisation of the mask's size); the re-read CPs stay within 10 um of the tied pass's (measured
+    at most 1.3 um on t101-t104, x02, x04), while the re-read itself moves them by millimetres."""
+    from conftest import demo_one_view
+    from facelift.surgery import deform
+    from facelift.surgery import pipeline as P
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        case, drop = demo_one_view()
+    ties = []
+    pull = deform.outward_pull
+    monkeypatch.setattr(deform, "outward_pull", lambda *a, **k: ties.append(k.get("ties")) or pull(*a, **k))
+    _, cp, untied, _ = P.reread_cps(case)
+    monkeypatch.setattr(P, "REREAD_PASS", {**P.REREAD_PASS, "deform_options": {}})
+    _, cp_t, tied, _ = P.reread_cps(case)
+    assert np.array_equal(cp, cp_t)
+    assert ties[0] is None and ties[-1] is not None and len(ties[-1]) > 0
+    one = [case.template.cp_names.index(n) for n in drop]
+    assert np.linalg.norm(tied[one] - cp[one], axis=1).max() > 1e-3
+    assert np.linalg.norm(untied - tied, axis=1).max() < 1e-5

@@ -1682,13 +1682,19 @@ def _first_pass(case, T, cp, placed: _Placed, ref: _Refined, part, release, *, s
 #: silhouettes once instead of three times (0.01-0.7 mm): the re-read's CPU 0.75-1.00 -> 0.57-0.63 s at load 8-10
 #: (t101, t102, t104, a raw 2-view capture), the face level on 26 choosing captures and once on the evaluation
 #: ones (benchmarks/results/reread_light.md; speed.md, fourteenth pass).  Tried and not taken: the first pass's
-#: outward pull off (``deform_options={"outward": False}``: t15_01 1.046 -> 1.114 mm)
+#: outward pull off (``deform_options={"outward": False}``: t15_01 1.046 -> 1.114 mm).  Since session 15 (issue 12)
+#: the first pass's outward pull does not tie the lips across the mouth's slit (``outward_ties`` None: three
+#: solves of the mask's size with one factorisation instead of one coupled system three times its size, 0.1-0.2 s
+#: of CPU a pass): the ties keep the slit closed in the result, and the first pass is read at the one-view CPs
+#: and round the seam CPs only, where it moves them 1e-9 to 1.3e-6 m (t101-t104, x02, x04)
 REREAD_PASS = {"stereo": True, "silhouette_options": {"iterations": 1},
                "stereo_options": {"iterations": 1, "smooth_length": 0.0},  # no smoothing there: one pass's noise
-               "seam_radius": 0.03, "band_pull": False}  # is not the last pass's (stereo_ripple.md)
+               "seam_radius": 0.03, "band_pull": False,  # is not the last pass's (stereo_ripple.md)
+               "deform_options": {"outward_ties": None}}
 
-#: the first pass of sessions 11-12, over :data:`REREAD_PASS` (the band pulled, three silhouette fits): for comparing
-REREAD_PASS_FULL = {"silhouette_options": {}, "band_pull": True}
+#: the first pass of sessions 11-12, over :data:`REREAD_PASS` (the band pulled, three silhouette fits, the lips tied):
+#: for comparing
+REREAD_PASS_FULL = {"silhouette_options": {}, "band_pull": True, "deform_options": {}}
 
 
 #: whether :func:`run` re-reads the depth of the CPs clicked in one photograph from a first pass of the photo stages
