@@ -1003,10 +1003,34 @@ def box_grid(lo, hi, eps, subset=None):
         mark[cells[subset_arg[face]]] = True
         keep = mark[cells]
         cells, face = cells[keep], face[keep]
-    o = stable_argsort(cells, n_cells - 1)
+    o = _cell_argsort(cells, n_cells)
     order = face[o]
     starts, counts, ijk = _grid_groups(cells[o], order, dims, subset_arg)
     return low_cell, order, starts, counts, ijk
+
+
+@nb.njit(cache=True, nogil=True)
+def _counting_argsort(key, n_keys):  # pragma: no cover - compiled
+    """``np.argsort(key, kind="stable")`` of keys in ``[0, n_keys)`` by counting (one pass to count, one to place)."""
+    start = np.zeros(n_keys + 1, np.int64)
+    for i in range(key.shape[0]):
+        start[key[i] + 1] += 1
+    for c in range(n_keys):
+        start[c + 1] += start[c]
+    out = np.empty(key.shape[0], np.int64)
+    for i in range(key.shape[0]):
+        c = key[i]
+        out[start[c]] = i
+        start[c] += 1
+    return out
+
+
+def _cell_argsort(cells, n_cells) -> np.ndarray:
+    """The stable order of the grid entries by cell key (``stable_argsort``; the same permutation): by counting
+    when the grid has no more cells than 4 entries each (the head's grids: about one entry a cell), else by sorting."""
+    if len(cells) and n_cells <= 4 * len(cells):
+        return _counting_argsort(frozen(np.ascontiguousarray(cells, dtype=np.int64)), int(n_cells))
+    return stable_argsort(cells, n_cells - 1)
 
 
 def _grid_self_intersections(V, F, lo, hi, diag, eps, subset, max_pairs):
@@ -1034,7 +1058,7 @@ def _grid_self_intersections(V, F, lo, hi, diag, eps, subset, max_pairs):
         if keep is None or not keep.any():
             return np.zeros((0, 2), np.int64)
         cells, face = cells[keep], face[keep]  # still face by face: faces stay increasing within a cell
-    o = stable_argsort(cells, int(np.prod(dims)) - 1)  # faces are in increasing order within a cell
+    o = _cell_argsort(cells, int(np.prod(dims)))  # faces are in increasing order within a cell
     order = face[o]
     starts, counts, ijk = _grid_groups(cells[o], order, dims, subset_arg)
     if len(starts) == 0:

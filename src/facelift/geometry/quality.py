@@ -687,11 +687,11 @@ def _sheet_pairs(V, F, N, lo, hi, subset, cos_max, gap):
                 break
             if use_subset and not (subset[f] or subset[g]):
                 continue
+            c = N[f, 0] * N[g, 0] + N[f, 1] * N[g, 1] + N[f, 2] * N[g, 2]
+            if not c < cos_max:  # the normals first: the rarer test (the same tests, in another order)
+                continue
             if (lo[f, 1] > hi[g, 1] + gap or lo[g, 1] > hi[f, 1] + gap
                     or lo[f, 2] > hi[g, 2] + gap or lo[g, 2] > hi[f, 2] + gap):
-                continue
-            c = N[f, 0] * N[g, 0] + N[f, 1] * N[g, 1] + N[f, 2] * N[g, 2]
-            if not c < cos_max:
                 continue
             shared = 0
             for i in range(3):
@@ -734,13 +734,13 @@ def _sheet_pairs_of_rows(V, F, N, lo, hi, rows, in_rows, cos_max, gap, reach):
                 continue
             a, b = min(f, g), max(f, g)
             g += 1
+            c = N[a, 0] * N[b, 0] + N[a, 1] * N[b, 1] + N[a, 2] * N[b, 2]
+            if not c < cos_max:  # the normals first: the rarer test (the same tests, in another order)
+                continue
             if lo[b, 0] > hi[a, 0] + gap:
                 continue
             if (lo[a, 1] > hi[b, 1] + gap or lo[b, 1] > hi[a, 1] + gap
                     or lo[a, 2] > hi[b, 2] + gap or lo[b, 2] > hi[a, 2] + gap):
-                continue
-            c = N[a, 0] * N[b, 0] + N[a, 1] * N[b, 1] + N[a, 2] * N[b, 2]
-            if not c < cos_max:
                 continue
             shared = 0
             for i in range(3):
@@ -781,15 +781,16 @@ def _grid_sheet_pairs(V, F, N, lo, hi, subset, cos_max, gap, low_cell, order, st
                 b = max(order[p], order[q])
                 if use_subset and not (subset[a] or subset[b]):
                     continue
+                # the normals first: most pairs sharing a cell lie on one sheet (the same tests, in another order)
+                cs = N[a, 0] * N[b, 0] + N[a, 1] * N[b, 1] + N[a, 2] * N[b, 2]
+                if not cs < cos_max:
+                    continue
                 if (lo[b, 0] > hi[a, 0] + gap or lo[a, 0] > hi[b, 0] + gap
                         or lo[a, 1] > hi[b, 1] + gap or lo[b, 1] > hi[a, 1] + gap
                         or lo[a, 2] > hi[b, 2] + gap or lo[b, 2] > hi[a, 2] + gap):
                     continue
                 if (max(low_cell[a, 0], low_cell[b, 0]) != ijk[c, 0] or max(low_cell[a, 1], low_cell[b, 1]) != ijk[c, 1]
                         or max(low_cell[a, 2], low_cell[b, 2]) != ijk[c, 2]):
-                    continue
-                cs = N[a, 0] * N[b, 0] + N[a, 1] * N[b, 1] + N[a, 2] * N[b, 2]
-                if not cs < cos_max:
                     continue
                 shared = 0
                 for i in range(3):

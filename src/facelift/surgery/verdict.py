@@ -44,6 +44,7 @@ from facelift.geometry.topology import (
     euler_characteristic,
     faces_touching,
     frozen,
+    stable_argsort,
 )
 from facelift.geometry.topology import connected_components as vertex_components
 from facelift.surgery.kinds import FaceKind
@@ -715,23 +716,29 @@ def fill_patches_in_mask(F, face_kind) -> list:
         return []
     m = len(F)
     e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
-    key = e[:, 0] * np.int64(F.max() + 1) + e[:, 1]
+    nv = np.int64(F.max() + 1)
+    key = e[:, 0] * nv + e[:, 1]
     fid = np.tile(np.arange(m), 3)
-    o = np.argsort(key, kind="stable")
+    o = stable_argsort(key, int(nv) * int(nv))  # np.argsort(key, kind="stable")'s permutation
     same = key[o][1:] == key[o][:-1]
     a, b = fid[o][:-1][same], fid[o][1:][same]
-    A = sp.coo_matrix((np.ones(len(a)), (a, b)), shape=(m, m)).tocsr()
-    A = A + A.T
     is_fill = face_kind == _FILL
-    n, lab = connected_components(A[fill][:, fill], directed=False)
-    out = []
-    for c in range(n):
-        faces = fill[lab == c]
-        nb = np.unique(A[faces].indices)
-        nb = nb[~is_fill[nb]]
-        if len(nb) and np.all(face_kind[nb] == _MASK):
-            out.append(int(len(faces)))
-    return out
+    # the groups: components of the fill faces' own adjacency (labelled in the order of their first face, as
+    # connected_components labels any graph of the same edges); their other neighbours in one pass (issue 12)
+    pos = np.full(m, -1, np.int64)
+    pos[fill] = np.arange(len(fill))
+    both = is_fill[a] & is_fill[b]
+    A = sp.coo_matrix((np.ones(int(both.sum())), (pos[a[both]], pos[b[both]])), shape=(len(fill), len(fill))).tocsr()
+    n, lab = connected_components(A, directed=False)
+    src, dst = np.concatenate([a, b]), np.concatenate([b, a])
+    out_of = is_fill[src] & ~is_fill[dst]  # a fill face and a neighbour of another kind
+    group = lab[pos[src[out_of]]]
+    bordered = np.zeros(n, bool)
+    bordered[group] = True
+    other = np.zeros(n, bool)
+    other[group[face_kind[dst[out_of]] != _MASK]] = True
+    size = np.bincount(lab, minlength=n)
+    return [int(size[c]) for c in range(n) if bordered[c] and not other[c]]
 
 
 def removed_mask_faces(V, F_before, kind_before, F_after) -> dict:
