@@ -138,3 +138,46 @@ def test_fill_patches_in_mask_as_the_loop_gave():
     F2 = np.vstack([F, [[0, 0, 1], [0, 1, 17]]])
     k2 = np.concatenate([kinds[5], [FaceKind.FILL, FaceKind.FILL]]).astype(np.int8)
     assert fill_patches_in_mask(F2, k2) == _fill_patches_in_mask_loop(F2, k2)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_self_intersections_across_are_the_pairs_between_the_set_and_the_rest(seed):
+    """``across=True``: the pairs of ``faces=`` with one face in the set and one out, found without the others."""
+    rng = np.random.default_rng(seed)
+    V, F = _sheets(seed, n=12)
+    V = V + rng.normal(scale=4e-4, size=V.shape)  # crumpled: the sheets cross each other and themselves
+    F = np.vstack([F, F[rng.choice(len(F), 5)]])  # and a few repeated faces
+    for share in (0.05, 0.4, 0.9):
+        sub = rng.random(len(F)) < share
+        every = self_intersections(V, F, faces=sub)
+        want = every[sub[every[:, 0]] != sub[every[:, 1]]]
+        got = self_intersections(V, F, faces=sub, across=True)
+        assert len(want) > 0 and np.array_equal(got, want), share
+        assert np.array_equal(self_intersections(V, F, faces=np.flatnonzero(sub), across=True), want)
+    with pytest.raises(ValueError):
+        self_intersections(V, F, across=True)
+
+
+def test_the_cut_finds_the_body_faces_the_mask_crosses_as_before():
+    """body_crossing_mask (body against mask only) marks the body faces of every crossing body-mask pair."""
+    from facelift.surgery.cut import body_crossing_mask
+
+    rng = np.random.default_rng(7)
+    V, F = _sheets(7, n=12)
+    half = len(F) // 3
+    body_F, mask_F = F[:half], F[half:2 * half] - 144  # the first sheet as the body, the second as the mask
+    MV = V[144:288] + rng.normal(scale=3e-4, size=(144, 3))  # crumpled through the body
+    Vb = V[:144]
+    faces = rng.random(len(body_F)) < 0.6
+    got = body_crossing_mask(Vb, body_F, faces, MV, mask_F)
+    # the definition: the pairs of the stacked mesh with a mask face, one body face in each
+    cand = np.flatnonzero(faces)
+    used = np.unique(body_F[cand])
+    W = np.vstack([Vb[used], MV])
+    G = np.vstack([np.searchsorted(used, body_F[cand]), mask_F + len(used)])
+    is_mask = np.arange(len(G)) >= len(cand)
+    pairs = self_intersections(W, G, faces=is_mask)
+    pairs = pairs[is_mask[pairs[:, 0]] != is_mask[pairs[:, 1]]]
+    want = np.zeros(len(body_F), bool)
+    want[cand[pairs[:, 0]]] = True
+    assert want.sum() > 3 and np.array_equal(got, want)

@@ -585,8 +585,9 @@ def _pair_intersects(V, F, f, g, eps):
 
 
 @nb.njit(cache=True, nogil=True)
-def _grid_pairs(V, F, lo, hi, low_cell, order, starts, counts, cell_ijk, subset, eps, max_out, stop):
-    """Walk the grid cells; test every pair of faces sharing a cell, once.
+def _grid_pairs(V, F, lo, hi, low_cell, order, starts, counts, cell_ijk, subset, eps, max_out, stop, across):
+    """Walk the grid cells; test every pair of faces sharing a cell, once (``across``: only pairs with one face
+    in ``subset`` and one out).
 
     A pair is tested in the cell containing the low corner of the overlap of
     the two face boxes (``low_cell``: the cell of each face box's low corner),
@@ -610,6 +611,8 @@ def _grid_pairs(V, F, lo, hi, low_cell, order, starts, counts, cell_ijk, subset,
             for b in range(a + 1, s + k):
                 g = order[b]
                 if subset.shape[0] > 0 and not (subset[f] or subset[g]):
+                    continue
+                if across and subset[f] == subset[g]:
                     continue
                 # box overlap
                 if (
@@ -826,7 +829,7 @@ def _boxes_meet(lo, hi, blo, bhi):
     return out
 
 
-def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndarray:
+def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None, across: bool = False) -> np.ndarray:
     """Face pairs that really intersect.
 
     Parameters
@@ -842,6 +845,12 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
         Distance below which points count as touching; default ``1e-9`` times
         the bounding-box diagonal, but at least 64 units in the last place of
         the largest coordinate (a mesh far from the origin).
+    across : bool
+        With ``faces``: only the pairs of a face in the set and one out of it
+        (two parts of one mesh against each other, e.g. the body against the
+        mask: the pairs within either part are not tested).  The same pairs as
+        ``faces`` gives, less those within the set (each pair is tested by the
+        same rule whichever faces enter the grid).
 
     Returns
     -------
@@ -882,6 +891,8 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
     V = frozen(np.ascontiguousarray(V, dtype=np.float64))
     F = frozen(np.ascontiguousarray(F, dtype=np.int64))
     m = len(F)
+    if across and faces is None:
+        raise ValueError("self_intersections: across=True needs faces (the set whose pairs with the rest are wanted)")
     if m < 2:
         return np.zeros((0, 2), np.int64)
     if faces is None:
@@ -905,7 +916,7 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
     k = int(near.sum())
     if k >= 0.7 * m:
         lo, hi = _face_boxes(V, F)
-        return _grid_self_intersections(V, F, lo, hi, diag, eps, subset, max_pairs)
+        return _grid_self_intersections(V, F, lo, hi, diag, eps, subset, max_pairs, across)
     if k < 2:
         return np.zeros((0, 2), np.int64)
     idx = np.flatnonzero(near)
@@ -913,7 +924,7 @@ def self_intersections(V, F, *, max_pairs=None, faces=None, eps=None) -> np.ndar
     loi, hii = _face_boxes(V, Fi)
     a, b = _boxes_extent(loi, hii)
     diag_i = float(np.linalg.norm(b - a))
-    sub = _grid_self_intersections(V, Fi, loi, hii, diag_i, float(eps), subset[idx], max_pairs)
+    sub = _grid_self_intersections(V, Fi, loi, hii, diag_i, float(eps), subset[idx], max_pairs, across)
     # idx increases, so the pairs stay ordered (row-wise and lexicographically)
     return idx[sub]
 
@@ -1033,8 +1044,9 @@ def _cell_argsort(cells, n_cells) -> np.ndarray:
     return stable_argsort(cells, n_cells - 1)
 
 
-def _grid_self_intersections(V, F, lo, hi, diag, eps, subset, max_pairs):
-    """The grid broadphase and narrowphase of :func:`self_intersections` on face boxes ``lo, hi`` (m, 3)."""
+def _grid_self_intersections(V, F, lo, hi, diag, eps, subset, max_pairs, across=False):
+    """The grid broadphase and narrowphase of :func:`self_intersections` on face boxes ``lo, hi`` (m, 3)
+    (``across``: only the pairs with one face in ``subset`` and one out)."""
     m = len(F)
     ext = (hi - lo).max(axis=1)
     h = float(np.median(ext))
@@ -1072,13 +1084,13 @@ def _grid_self_intersections(V, F, lo, hi, diag, eps, subset, max_pairs):
         def part(i):
             a, b = bounds[i], bounds[i + 1]
             return _grid_pairs(V, F, lo, hi, low_cell, order, starts[a:b], counts[a:b], ijk[a:b], subset_arg,
-                               float(eps), -1, False)[0]
+                               float(eps), -1, False, across)[0]
 
         with ThreadPoolExecutor(_N_THREADS) as ex:
             out = np.concatenate(list(ex.map(part, range(_N_THREADS))))
     else:
         out, _ = _grid_pairs(V, F, lo, hi, low_cell, order, starts, counts, ijk, subset_arg, float(eps),
-                             -1 if max_pairs is None else int(max_pairs), max_pairs is not None)
+                             -1 if max_pairs is None else int(max_pairs), max_pairs is not None, across)
     if len(out) == 0:
         return np.zeros((0, 2), np.int64)
     pk = np.unique(out[:, 0] * np.int64(m) + out[:, 1])

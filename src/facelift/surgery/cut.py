@@ -504,11 +504,11 @@ def body_crossing_mask(V, F, faces, MV, MF, *, contacts=None) -> np.ndarray:
     W = np.vstack([V[used], np.asarray(MV, dtype=np.float64)])
     G = np.vstack([np.searchsorted(used, F[cand]), MF + len(used)])
     is_mask = np.arange(len(G)) >= len(cand)
-    pairs = self_intersections(W, G, faces=is_mask)
+    # body against mask only (issue 12: the pairs within the mask, its own neighbours, are not looked for)
+    pairs = self_intersections(W, G, faces=is_mask, across=True)
     if len(pairs) == 0:
         return out
-    across = is_mask[pairs[:, 0]] != is_mask[pairs[:, 1]]
-    out[cand[pairs[across, 0]]] = True  # pairs are sorted: the body face (lower row) first
+    out[cand[pairs[:, 0]]] = True  # pairs are sorted: the body face (lower row) first
     return out
 
 
