@@ -181,3 +181,4 @@ def test_the_cut_finds_the_body_faces_the_mask_crosses_as_before():
     want = np.zeros(len(body_F), bool)
     want[cand[pairs[:, 0]]] = True
     assert want.sum() > 3 and np.array_equal(got, want)
+

@@ -228,7 +228,10 @@ def used_diagonal(V, used) -> float:
     if used.shape != (len(V),):
         raise ValueError(f"used: expected shape ({len(V)},), got {used.shape}")
     if not compiled(len(V)):
-        return float(np.linalg.norm(V[used].max(0) - V[used].min(0))) if used.any() else 0.0
+        if not used.any():
+            return 0.0
+        W = V[used]  # gathered once (the same rows, the same float)
+        return float(np.linalg.norm(W.max(0) - W.min(0)))
     lo, hi, seen = _used_bounds(frozen(V), frozen(used))
     return float(np.linalg.norm(hi - lo)) if seen else 0.0
 
@@ -866,11 +869,11 @@ def folded_pairs(V, F, *, faces=None, cos_max=FOLD_COS, gap=FOLD_GAP) -> tuple[n
     local = np.arange(m)
     box_cand = None
     if len(subset):
-        S = V[F[subset]].reshape(-1, 3)
-        box = faces_meeting_box_(V, F, S.min(0) - gap, S.max(0) + gap)
-        box_cand = np.flatnonzero(box)
         touch = np.zeros(len(V), bool)
         touch[F[subset].ravel()] = True
+        S = V[touch]  # the subset's corners, each once: the same box as of every corner row (min and max)
+        box = faces_meeting_box_(V, F, S.min(0) - gap, S.max(0) + gap)
+        box_cand = np.flatnonzero(box)
         local = np.flatnonzero(faces_touching(F, touch) | box)
     # normals, edges and boxes of the local faces only, in arrays of their size (no (m, 3) array of the mesh)
     NL = _unit_normals(V, F[local])
