@@ -182,3 +182,20 @@ def test_the_cut_finds_the_body_faces_the_mask_crosses_as_before():
     want[cand[pairs[:, 0]]] = True
     assert want.sum() > 3 and np.array_equal(got, want)
 
+
+
+def test_put_in_counts_the_closed_pieces_from_the_shore_faces():
+    """put_in's closed pieces: put-in components with no body vertex (read from the body faces at the put-in)."""
+    from facelift.surgery.verdict import put_in
+
+    _, F = _sheets(9, n=8)
+    body = F[: 2 * 7 * 7]
+    n = int(body.max()) + 1
+    tet = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [2, 0, 3]])
+    away = tet + n  # a closed piece of its own
+    touching = tet.copy()
+    touching[touching > 0] += n + 3  # shares vertex 0 with the body
+    for pieces, closed in (([away], 1), ([touching], 0), ([away, touching], 1), ([away, away + 4], 2)):
+        F2 = np.vstack([body, *pieces])
+        kind = np.concatenate([np.full(len(body), FaceKind.BODY), np.full(len(F2) - len(body), FaceKind.MASK)]).astype(np.int8)
+        assert put_in(F2, kind).closed_components == closed, (len(pieces), closed)

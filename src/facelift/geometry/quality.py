@@ -20,8 +20,8 @@ from facelift.geometry.intersections import face_boxes as face_boxes_  # V[F].mi
 from facelift.geometry.intersections import faces_meeting_box as faces_meeting_box_
 from facelift.geometry.intersections import self_intersections as find_self_intersections
 from facelift.geometry.topology import (TopologyCounts, compiled, count_boundary_loops, count_components,
-                                        faces_of_vertices, faces_touching, frozen, topology_counts, topology_facts,
-                                        vertex_faces)
+                                        faces_of_vertices, faces_touching, frozen, stable_argsort, topology_counts,
+                                        topology_facts, vertex_faces)
 
 __all__ = ["triangle_quality", "mesh_checks", "MeshFacts", "mesh_facts", "Change", "match_input",
            "incremental_checks", "FOLD_COS", "FOLD_GAP", "folded_pairs"]
@@ -891,7 +891,7 @@ def folded_pairs(V, F, *, faces=None, cos_max=FOLD_COS, gap=FOLD_GAP) -> tuple[n
     e = np.sort(FL[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
     key = e[:, 0] * np.int64(len(V)) + e[:, 1]
     fid = np.repeat(local, 3)
-    o = np.argsort(key, kind="stable")
+    o = stable_argsort(key, len(V) * len(V))  # np.argsort(key, kind="stable")'s permutation, by a plain sort
     same = key[o][1:] == key[o][:-1]
     a, b = fid[o][:-1][same], fid[o][1:][same]
     keep = np.einsum("ij,ij->i", normals(a), normals(b)) < cos_max

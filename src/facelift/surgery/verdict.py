@@ -476,11 +476,14 @@ def put_in(F, face_kind) -> PutIn:
     n = int(F.max()) + 1
     at_p = np.zeros(n, bool)
     at_p[P.ravel()] = True
-    _, lab = vertex_components(P, n)
-    at_x = np.zeros(n, bool)
-    at_x[F[kind == int(FaceKind.BODY)].ravel()] = True
-    closed = int(len(np.unique(lab[at_p])) - len(np.unique(lab[at_p & at_x])))
     X = F[(kind == int(FaceKind.BODY)) & faces_touching(F, at_p)]  # the body faces at the shore, whole fans
+    # the put-in pieces (their vertices' components, numbered among those vertices only) that meet no body
+    # vertex: a put-in vertex is a body vertex exactly when a face of X has it (issue 12: no pass over the body)
+    verts, Pc = np.unique(P, return_inverse=True)
+    _, lab = vertex_components(Pc.reshape(-1, 3), len(verts))
+    on_x = np.zeros(n, bool)
+    on_x[X.ravel()] = True
+    closed = int(len(np.unique(lab)) - len(np.unique(lab[on_x[verts]])))
 
     def ek(E):  # undirected edge keys
         return np.minimum(E[:, 0], E[:, 1]) * np.int64(n) + np.maximum(E[:, 0], E[:, 1])
