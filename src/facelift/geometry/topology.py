@@ -299,13 +299,14 @@ def faces_with_vertices(F, verts, n_vertices: int) -> np.ndarray:
 # boundaries
 
 
-def boundary_edges(F) -> np.ndarray:
+def boundary_edges(F, groups: EdgeGroups | None = None) -> np.ndarray:
     """Directed boundary half-edges ``(b, 2)``, oriented as in their one face, in row order.
 
     Walking them head-to-tail goes around each hole with the surface on the
     left (counter-clockwise faces give clockwise holes seen from outside).
+    ``groups``: the :func:`edge_groups` of ``F``, if the caller has them.
     """
-    g = edge_groups(F)
+    g = edge_groups(F) if groups is None else groups
     return g.he[g.boundary_rows]
 
 
@@ -529,13 +530,13 @@ def face_components(F) -> tuple[int, np.ndarray]:
     return _csgraph_components(face_adjacency(F), directed=False)
 
 
-def connected_components(F, n_vertices: int) -> tuple[int, np.ndarray]:
+def connected_components(F, n_vertices: int, groups: EdgeGroups | None = None) -> tuple[int, np.ndarray]:
     """Vertex connectivity components: ``(count, label per vertex)``.
 
-    Unreferenced vertices are their own components.
+    Unreferenced vertices are their own components.  ``groups``: the :func:`edge_groups` of ``F``, if known.
     """
     F = _faces(F)
-    E = edge_groups(F).edges
+    E = (edge_groups(F) if groups is None else groups).edges
     A = sp.coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(n_vertices, n_vertices))
     return _csgraph_components(A, directed=False)
 
@@ -563,11 +564,12 @@ def count_components(F, n_vertices: int, used=None) -> int:
     return int(_count_components(F, int(n_vertices), np.asarray(used, bool))) if len(F) else 0
 
 
-def euler_characteristic(F, n_vertices: int | None = None) -> int:
-    """``V - E + F`` counting only vertices referenced by faces (unless ``n_vertices``)."""
+def euler_characteristic(F, n_vertices: int | None = None, groups: EdgeGroups | None = None) -> int:
+    """``V - E + F`` counting only vertices referenced by faces (unless ``n_vertices``); ``groups``: the
+    :func:`edge_groups` of ``F``, if the caller has them."""
     F = _faces(F)
     nv = len(np.unique(F)) if n_vertices is None else n_vertices
-    return int(nv - len(edge_groups(F).start) + len(F))
+    return int(nv - len((edge_groups(F) if groups is None else groups).start) + len(F))
 
 
 # --------------------------------------------------------------------------

@@ -41,6 +41,7 @@ from facelift.geometry.topology import (
     corner_fans,
     count_boundary_loops,
     count_components,
+    edge_groups,
     euler_characteristic,
     faces_touching,
     frozen,
@@ -410,16 +411,18 @@ def removed_region(F, removed) -> RemovedRegion:
     if len(R) == 0:
         return RemovedRegion(0, 0, 0, 0, 0, 0, 0)
     m = len(R)
-    chi = euler_characteristic(R)
-    be = boundary_edges(R)
+    g = edge_groups(R)  # R's edges grouped once: its Euler characteristic, boundary and fans (issue 12)
+    chi = euler_characteristic(R, groups=g)
+    be = boundary_edges(R, groups=g)
     chi_g = int(len(np.unique(be)) - len(be)) if len(be) else 0
-    _, fan = np.unique(corner_fans(R), return_inverse=True)  # a vertex per fan: pinches split
+    _, fan = np.unique(corner_fans(R, g), return_inverse=True)  # a vertex per fan: pinches split
     S = fan.reshape(3, m).T
     n = int(S.max()) + 1
-    chi_s = euler_characteristic(S)
-    bs = boundary_edges(S)
+    gs = edge_groups(S)  # and S's
+    chi_s = euler_characteristic(S, groups=gs)
+    bs = boundary_edges(S, groups=gs)
     loops = count_boundary_loops(bs)
-    _, lab = vertex_components(S, n)
+    _, lab = vertex_components(S, n, groups=gs)
     comps = np.unique(lab)
     bounded = np.unique(lab[bs.ravel()]) if len(bs) else np.zeros(0, np.int64)
     closed = int(len(comps) - len(bounded))
