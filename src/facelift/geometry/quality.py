@@ -20,8 +20,8 @@ from facelift.geometry.intersections import face_boxes as face_boxes_  # V[F].mi
 from facelift.geometry.intersections import faces_meeting_box as faces_meeting_box_
 from facelift.geometry.intersections import self_intersections as find_self_intersections
 from facelift.geometry.topology import (TopologyCounts, compiled, count_boundary_loops, count_components,
-                                        faces_of_vertices, faces_touching, frozen, topology_counts, topology_facts,
-                                        vertex_faces)
+                                        faces_of_vertices, faces_touching, frozen, stable_argsort, topology_counts,
+                                        topology_facts, vertex_faces)
 
 __all__ = ["triangle_quality", "mesh_checks", "MeshFacts", "mesh_facts", "Change", "match_input",
            "incremental_checks", "FOLD_COS", "FOLD_GAP", "folded_pairs"]
@@ -228,7 +228,10 @@ def used_diagonal(V, used) -> float:
     if used.shape != (len(V),):
         raise ValueError(f"used: expected shape ({len(V)},), got {used.shape}")
     if not compiled(len(V)):
-        return float(np.linalg.norm(V[used].max(0) - V[used].min(0))) if used.any() else 0.0
+        if not used.any():
+            return 0.0
+        W = V[used]  # gathered once (the same rows, the same float)
+        return float(np.linalg.norm(W.max(0) - W.min(0)))
     lo, hi, seen = _used_bounds(frozen(V), frozen(used))
     return float(np.linalg.norm(hi - lo)) if seen else 0.0
 
@@ -687,11 +690,11 @@ def _sheet_pairs(V, F, N, lo, hi, subset, cos_max, gap):
                 break
             if use_subset and not (subset[f] or subset[g]):
                 continue
+            c = N[f, 0] * N[g, 0] + N[f, 1] * N[g, 1] + N[f, 2] * N[g, 2]
+            if not c < cos_max:  # the normals first: the rarer test (the same tests, in another order)
+                continue
             if (lo[f, 1] > hi[g, 1] + gap or lo[g, 1] > hi[f, 1] + gap
                     or lo[f, 2] > hi[g, 2] + gap or lo[g, 2] > hi[f, 2] + gap):
-                continue
-            c = N[f, 0] * N[g, 0] + N[f, 1] * N[g, 1] + N[f, 2] * N[g, 2]
-            if not c < cos_max:
                 continue
             shared = 0
             for i in range(3):
@@ -734,13 +737,13 @@ def _sheet_pairs_of_rows(V, F, N, lo, hi, rows, in_rows, cos_max, gap, reach):
                 continue
             a, b = min(f, g), max(f, g)
             g += 1
+            c = N[a, 0] * N[b, 0] + N[a, 1] * N[b, 1] + N[a, 2] * N[b, 2]
+            if not c < cos_max:  # the normals first: the rarer test (the same tests, in another order)
+                continue
             if lo[b, 0] > hi[a, 0] + gap:
                 continue
             if (lo[a, 1] > hi[b, 1] + gap or lo[b, 1] > hi[a, 1] + gap
                     or lo[a, 2] > hi[b, 2] + gap or lo[b, 2] > hi[a, 2] + gap):
-                continue
-            c = N[a, 0] * N[b, 0] + N[a, 1] * N[b, 1] + N[a, 2] * N[b, 2]
-            if not c < cos_max:
                 continue
             shared = 0
             for i in range(3):
@@ -781,15 +784,16 @@ def _grid_sheet_pairs(V, F, N, lo, hi, subset, cos_max, gap, low_cell, order, st
                 b = max(order[p], order[q])
                 if use_subset and not (subset[a] or subset[b]):
                     continue
+                # the normals first: most pairs sharing a cell lie on one sheet (the same tests, in another order)
+                cs = N[a, 0] * N[b, 0] + N[a, 1] * N[b, 1] + N[a, 2] * N[b, 2]
+                if not cs < cos_max:
+                    continue
                 if (lo[b, 0] > hi[a, 0] + gap or lo[a, 0] > hi[b, 0] + gap
                         or lo[a, 1] > hi[b, 1] + gap or lo[b, 1] > hi[a, 1] + gap
                         or lo[a, 2] > hi[b, 2] + gap or lo[b, 2] > hi[a, 2] + gap):
                     continue
                 if (max(low_cell[a, 0], low_cell[b, 0]) != ijk[c, 0] or max(low_cell[a, 1], low_cell[b, 1]) != ijk[c, 1]
                         or max(low_cell[a, 2], low_cell[b, 2]) != ijk[c, 2]):
-                    continue
-                cs = N[a, 0] * N[b, 0] + N[a, 1] * N[b, 1] + N[a, 2] * N[b, 2]
-                if not cs < cos_max:
                     continue
                 shared = 0
                 for i in range(3):
@@ -865,11 +869,11 @@ def folded_pairs(V, F, *, faces=None, cos_max=FOLD_COS, gap=FOLD_GAP) -> tuple[n
     local = np.arange(m)
     box_cand = None
     if len(subset):
-        S = V[F[subset]].reshape(-1, 3)
-        box = faces_meeting_box_(V, F, S.min(0) - gap, S.max(0) + gap)
-        box_cand = np.flatnonzero(box)
         touch = np.zeros(len(V), bool)
         touch[F[subset].ravel()] = True
+        S = V[touch]  # the subset's corners, each once: the same box as of every corner row (min and max)
+        box = faces_meeting_box_(V, F, S.min(0) - gap, S.max(0) + gap)
+        box_cand = np.flatnonzero(box)
         local = np.flatnonzero(faces_touching(F, touch) | box)
     # normals, edges and boxes of the local faces only, in arrays of their size (no (m, 3) array of the mesh)
     NL = _unit_normals(V, F[local])
@@ -887,7 +891,7 @@ def folded_pairs(V, F, *, faces=None, cos_max=FOLD_COS, gap=FOLD_GAP) -> tuple[n
     e = np.sort(FL[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
     key = e[:, 0] * np.int64(len(V)) + e[:, 1]
     fid = np.repeat(local, 3)
-    o = np.argsort(key, kind="stable")
+    o = stable_argsort(key, len(V) * len(V))  # np.argsort(key, kind="stable")'s permutation, by a plain sort
     same = key[o][1:] == key[o][:-1]
     a, b = fid[o][:-1][same], fid[o][1:][same]
     keep = np.einsum("ij,ij->i", normals(a), normals(b)) < cos_max

@@ -41,9 +41,11 @@ from facelift.geometry.topology import (
     corner_fans,
     count_boundary_loops,
     count_components,
+    edge_groups,
     euler_characteristic,
     faces_touching,
     frozen,
+    stable_argsort,
 )
 from facelift.geometry.topology import connected_components as vertex_components
 from facelift.surgery.kinds import FaceKind
@@ -409,16 +411,18 @@ def removed_region(F, removed) -> RemovedRegion:
     if len(R) == 0:
         return RemovedRegion(0, 0, 0, 0, 0, 0, 0)
     m = len(R)
-    chi = euler_characteristic(R)
-    be = boundary_edges(R)
+    g = edge_groups(R)  # R's edges grouped once: its Euler characteristic, boundary and fans (issue 12)
+    chi = euler_characteristic(R, groups=g)
+    be = boundary_edges(R, groups=g)
     chi_g = int(len(np.unique(be)) - len(be)) if len(be) else 0
-    _, fan = np.unique(corner_fans(R), return_inverse=True)  # a vertex per fan: pinches split
+    _, fan = np.unique(corner_fans(R, g), return_inverse=True)  # a vertex per fan: pinches split
     S = fan.reshape(3, m).T
     n = int(S.max()) + 1
-    chi_s = euler_characteristic(S)
-    bs = boundary_edges(S)
+    gs = edge_groups(S)  # and S's
+    chi_s = euler_characteristic(S, groups=gs)
+    bs = boundary_edges(S, groups=gs)
     loops = count_boundary_loops(bs)
-    _, lab = vertex_components(S, n)
+    _, lab = vertex_components(S, n, groups=gs)
     comps = np.unique(lab)
     bounded = np.unique(lab[bs.ravel()]) if len(bs) else np.zeros(0, np.int64)
     closed = int(len(comps) - len(bounded))
@@ -475,11 +479,14 @@ def put_in(F, face_kind) -> PutIn:
     n = int(F.max()) + 1
     at_p = np.zeros(n, bool)
     at_p[P.ravel()] = True
-    _, lab = vertex_components(P, n)
-    at_x = np.zeros(n, bool)
-    at_x[F[kind == int(FaceKind.BODY)].ravel()] = True
-    closed = int(len(np.unique(lab[at_p])) - len(np.unique(lab[at_p & at_x])))
     X = F[(kind == int(FaceKind.BODY)) & faces_touching(F, at_p)]  # the body faces at the shore, whole fans
+    # the put-in pieces (their vertices' components, numbered among those vertices only) that meet no body
+    # vertex: a put-in vertex is a body vertex exactly when a face of X has it (issue 12: no pass over the body)
+    verts, Pc = np.unique(P, return_inverse=True)
+    _, lab = vertex_components(Pc.reshape(-1, 3), len(verts))
+    on_x = np.zeros(n, bool)
+    on_x[X.ravel()] = True
+    closed = int(len(np.unique(lab)) - len(np.unique(lab[on_x[verts]])))
 
     def ek(E):  # undirected edge keys
         return np.minimum(E[:, 0], E[:, 1]) * np.int64(n) + np.maximum(E[:, 0], E[:, 1])
@@ -715,23 +722,29 @@ def fill_patches_in_mask(F, face_kind) -> list:
         return []
     m = len(F)
     e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
-    key = e[:, 0] * np.int64(F.max() + 1) + e[:, 1]
+    nv = np.int64(F.max() + 1)
+    key = e[:, 0] * nv + e[:, 1]
     fid = np.tile(np.arange(m), 3)
-    o = np.argsort(key, kind="stable")
+    o = stable_argsort(key, int(nv) * int(nv))  # np.argsort(key, kind="stable")'s permutation
     same = key[o][1:] == key[o][:-1]
     a, b = fid[o][:-1][same], fid[o][1:][same]
-    A = sp.coo_matrix((np.ones(len(a)), (a, b)), shape=(m, m)).tocsr()
-    A = A + A.T
     is_fill = face_kind == _FILL
-    n, lab = connected_components(A[fill][:, fill], directed=False)
-    out = []
-    for c in range(n):
-        faces = fill[lab == c]
-        nb = np.unique(A[faces].indices)
-        nb = nb[~is_fill[nb]]
-        if len(nb) and np.all(face_kind[nb] == _MASK):
-            out.append(int(len(faces)))
-    return out
+    # the groups: components of the fill faces' own adjacency (labelled in the order of their first face, as
+    # connected_components labels any graph of the same edges); their other neighbours in one pass (issue 12)
+    pos = np.full(m, -1, np.int64)
+    pos[fill] = np.arange(len(fill))
+    both = is_fill[a] & is_fill[b]
+    A = sp.coo_matrix((np.ones(int(both.sum())), (pos[a[both]], pos[b[both]])), shape=(len(fill), len(fill))).tocsr()
+    n, lab = connected_components(A, directed=False)
+    src, dst = np.concatenate([a, b]), np.concatenate([b, a])
+    out_of = is_fill[src] & ~is_fill[dst]  # a fill face and a neighbour of another kind
+    group = lab[pos[src[out_of]]]
+    bordered = np.zeros(n, bool)
+    bordered[group] = True
+    other = np.zeros(n, bool)
+    other[group[face_kind[dst[out_of]] != _MASK]] = True
+    size = np.bincount(lab, minlength=n)
+    return [int(size[c]) for c in range(n) if bordered[c] and not other[c]]
 
 
 def removed_mask_faces(V, F_before, kind_before, F_after) -> dict:
