@@ -1121,14 +1121,25 @@ def _prefetch_photos(case, pool) -> dict:
     """Camera name -> a future of its photograph (:func:`facelift.io.textured.read_photo`), read in ``pool``.
 
     The silhouette and stereo stages' photographs depend on the case alone: decoded beside the stages
-    (Pillow's decoder releases the GIL) rather than in the stage.  Cameras whose case gives a
-    silhouette ``mask`` are not read.
+    (Pillow's decoder releases the GIL) rather than in the stage, and their backdrops measured there
+    (:func:`facelift.surgery.silhouette.backdrop_ahead`: what every keying of the photograph needs first).
+    Cameras whose case gives a silhouette ``mask`` are not read.
     """
+    masks = mask_paths(case)
+    return {cam.name: pool.submit(_read_ahead, cam) for cam in case.cameras.values()
+            if cam.image is not None and cam.name not in masks}
+
+
+def _read_ahead(cam):
+    """:func:`facelift.io.textured.read_photo` of ``cam``, its backdrop measured (:func:`_prefetch_photos`)."""
     from facelift.io.textured import read_photo
 
-    masks = mask_paths(case)
-    return {cam.name: pool.submit(read_photo, cam) for cam in case.cameras.values()
-            if cam.image is not None and cam.name not in masks}
+    rgb = read_photo(cam)
+    try:  # (ahead of the keying only: whatever fails here fails again, and is told, where the photograph is keyed)
+        silhouette_mod.backdrop_ahead(rgb)
+    except Exception:  # noqa: BLE001
+        pass
+    return rgb
 
 
 #: the CPs round the eye openings whose neighbourhood ``stereo_options={"free_lids": radius}`` frees from the

@@ -49,7 +49,7 @@ from scipy.spatial import cKDTree
 from facelift.geometry.mesh import contact_pairs
 from facelift.geometry.topology import boundary_loops, uniform_laplacian, unique_edges
 
-__all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "Layer", "View", "edge_faces", "face_unit_normals", "fit_photographs",
+__all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "Layer", "View", "backdrop_ahead", "edge_faces", "face_unit_normals", "fit_photographs",
            "foreground", "hull_looseness", "make_view", "match_silhouette", "occluding_contour", "outer_contour", "outside_hull", "refine_mask",
            "spread_moves", "used_vertices", "view_box", "zbuffer", "zbuffer_layer", "map_photos", "photo_threads",
            "row_nanmedian", "topology_kept"]
@@ -171,13 +171,16 @@ def _border_yx(H, W, b):
 
 
 def _fill_holes(person):
-    """(h, w) bool: ``person`` with the backdrop regions that do not touch the image border filled."""
-    n, lab = cv2.connectedComponents((~person).astype(np.uint8), connectivity=4)
-    edge = np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
-    hole = np.ones(n, bool)
-    hole[edge] = False
-    hole[0] = False  # label 0 is the person itself
-    return person | hole[lab]
+    """(h, w) bool: ``person`` with the backdrop regions that do not touch the image border filled.
+
+    The backdrop flooded (4-connected) from a one-pixel frame of backdrop round the image: a region touches
+    the border exactly when the flood reaches it; the rest is the person and its holes (the same pixels as
+    labelling the backdrop's regions and keeping those with a border pixel, in a tenth of the time)."""
+    h, w = person.shape
+    out = np.zeros((h + 2, w + 2), np.uint8)
+    out[1:-1, 1:-1] = person
+    cv2.floodFill(out, None, (0, 0), 2, flags=4)
+    return out[1:-1, 1:-1] != 2
 
 
 #: the backdrop's shading model: a polynomial of this degree in the image's normalised coordinates, per channel
@@ -205,23 +208,91 @@ def backdrop_image(coef, box, W, H) -> np.ndarray:
     return _backdrop_planes(coef, box, W, H).transpose(1, 2, 0).astype(np.float32)
 
 
-def _backdrop_planes(coef, box, W, H) -> np.ndarray:
-    """``(3, h, w)`` float64, C-contiguous: :func:`backdrop_image` before its cast to float32, one plane a channel
-    (the product's own layout: :func:`_key` casts each value as it reads it, so the box is not copied twice more)."""
+#: :func:`_backdrop_factors`' contraction: the backdrop's colour at row ``h``, column ``w``, channel ``c``
+_BACKDROP_EXPR = "hj,cji,wi->hwc"
+
+
+def _backdrop_factors(coef, box, W, H):
+    """``(Vp (h, d + 1), M (3, d + 1, d + 1), Up (w, d + 1))``: the backdrop model ``coef`` in ``box`` as separable
+    factors, ``E[h, w, c] = sum_ji Vp[h, j] M[c, j, i] Up[w, i]`` (``M[c, j, i]`` the coefficient of ``u^i v^j``)."""
     x0, y0, w, h = (int(b) for b in box)
     u = 2.0 * np.arange(x0, x0 + w, dtype=np.float64) / max(W - 1, 1) - 1.0
     v = 2.0 * np.arange(y0, y0 + h, dtype=np.float64) / max(H - 1, 1) - 1.0
     degree = int(round((np.sqrt(8 * len(coef) + 1) - 3) / 2))
-    # separable: sum_k coef_k u^i v^j = V M U^T per channel, M[j, i] the coefficient of u^i v^j (two small
-    # matrix products instead of a pass over the box per term: 60 -> 3 ms on a 600 x 700 box)
     M = np.zeros((3, degree + 1, degree + 1))
     for k, (i, j) in enumerate(_monomials(degree)):
         M[:, j, i] = coef[k]
     Vp = v[:, None] ** np.arange(degree + 1)[None, :]
     Up = u[:, None] ** np.arange(degree + 1)[None, :]
-    E = np.einsum("hj,cji,wi->hwc", Vp, M, Up, optimize=True)
-    P = E.transpose(2, 0, 1)  # (the contraction's result is laid out channel by channel: this view is C-ordered)
+    return Vp, M, Up
+
+
+def _backdrop_planes(coef, box, W, H) -> np.ndarray:
+    """``(3, h, w)`` float64, C-contiguous: :func:`backdrop_image` before its cast to float32, one plane a channel."""
+    # separable: sum_k coef_k u^i v^j = V M U^T per channel, M[j, i] the coefficient of u^i v^j (two small
+    # matrix products instead of a pass over the box per term: 60 -> 3 ms on a 600 x 700 box)
+    E = np.einsum(_BACKDROP_EXPR, *_backdrop_factors(coef, box, W, H), optimize=True)
+    P = E.transpose(2, 0, 1)  # (laid out channel by channel on small boxes; not on a photograph's head box)
     return P if P.flags.c_contiguous else np.ascontiguousarray(P)
+
+
+#: :func:`_key_box` keys a box this many rows at a time (the backdrop's float64 colours of one strip, 0.5 MB for
+#: a 700-pixel-wide box, instead of the box's and their C-ordered copy: 16 + 16 MB on the demo's looseness boxes)
+KEY_ROWS = 32
+#: ... the last strip at least this many rows (joined to the one before: one row would be a matrix-vector
+#: product, whose sums are not the matrix product's)
+KEY_MIN_ROWS = 8
+
+
+def _strips(h: int, rows: int | None = None, least: int | None = None) -> list:
+    """``[(r0, r1)]``: ``range(h)`` in strips of ``rows`` rows (:data:`KEY_ROWS`), the last one at least ``least``
+    (:data:`KEY_MIN_ROWS`; joined to the one before otherwise)."""
+    rows = KEY_ROWS if rows is None else rows
+    least = KEY_MIN_ROWS if least is None else least
+    starts = list(range(0, max(h, 1), max(rows, 1)))
+    if len(starts) > 1 and h - starts[-1] < least:
+        starts.pop()
+    return list(zip(starts, starts[1:] + [h]))
+
+
+def _key_box(crop, coef, box, W, H, Q, key, shadow):
+    """``(m, alpha)`` (h, w) float32 of the box ``crop`` (h, w, 3) of a ``W x H`` photograph: :func:`_key` with the
+    backdrop's planes (:func:`_backdrop_planes`), the same bits, a strip of :data:`KEY_ROWS` rows at a time.
+
+    Each strip's backdrop is the box's contraction (``numpy.einsum`` along the path chosen for the whole box:
+    the same products summed in the same order; matrix products of 8 rows or more sum each element as the
+    whole box's does: ``test_photofast``), read and cast to float32 by the key as it comes (no copy)."""
+    if crop.dtype != np.uint8 or crop.ndim != 3 or crop.shape[2] < 3:
+        return _key(crop, None, Q, key, shadow, planes=_backdrop_planes(coef, box, W, H))
+    Vp, M, Up = _backdrop_factors(coef, box, W, H)
+    h, w = crop.shape[:2]
+    m = np.empty((h, w), np.float32)
+    alpha = np.empty((h, w), np.float32)
+    if h == 0 or w == 0:
+        return m, alpha
+    strip = _backdrop_rows(Vp, M, Up)
+    Qf = np.asarray(Q, np.float32)
+    k0, ks, sh = np.float32(key[0]), np.float32(1.0 / (key[1] - key[0])), np.float32(shadow)
+    for r0, r1 in _strips(h):
+        _key_any_kernel(crop[r0:r1], strip(r0, r1), Qf, k0, ks, sh, m[r0:r1], alpha[r0:r1])
+    return m, alpha
+
+
+def _backdrop_rows(Vp, M, Up):
+    """``(r0, r1) -> (r1 - r0, w, 3)`` float64: rows ``r0:r1`` of ``numpy.einsum(_BACKDROP_EXPR, Vp, M, Up,
+    optimize=True)``, the same bits (rows of 8 or more; any layout).
+
+    Along the path einsum chooses for the whole box; where it contracts the columns' factors first (every head
+    box of a photograph: taller than a few rows) that product is made once, and each strip is einsum's second
+    step, its ``tensordot``, alone (half a strip's time: einsum parses and plans on each call)."""
+    path = np.einsum_path(_BACKDROP_EXPR, Vp, M, Up, optimize=True)[0]
+    if list(path) == ["einsum_path", (1, 2), (0, 1)]:
+        UM = np.einsum("wi,cji->cjw", Up, M, optimize=True)  # einsum's first step, as it makes it
+
+        def rows(r0, r1):  # its second: tensordot(cjw, hj) over j, read as hwc
+            return np.tensordot(UM, Vp[r0:r1], axes=((1,), (1,))).transpose(2, 1, 0)
+        return rows
+    return lambda r0, r1: np.einsum(_BACKDROP_EXPR, Vp[r0:r1], M, Up, optimize=path)
 
 
 def _mahalanobis(Q, X):
@@ -310,6 +381,20 @@ def _key_planes_kernel(crop, P, Q, k0, ks, shadow, m, alpha):  # pragma: no cove
             m[i, j], alpha[i, j] = _key_pixel(np.float32(crop[i, j, 0]), np.float32(crop[i, j, 1]),
                                               np.float32(crop[i, j, 2]), np.float32(P[0, i, j]),
                                               np.float32(P[1, i, j]), np.float32(P[2, i, j]),
+                                              q00, q11, q22, q01, q02, q12, k0, ks, shadow)
+
+
+@nb.njit(cache=True, nogil=True)
+def _key_any_kernel(crop, E, Q, k0, ks, shadow, m, alpha):  # pragma: no cover - compiled
+    # _key_planes_kernel with the backdrop (h, w, 3) float64 in whatever layout its contraction gives: each value
+    # cast to float32 as ``astype`` casts it
+    h, w = m.shape
+    q00, q11, q22, q01, q02, q12 = Q[0, 0], Q[1, 1], Q[2, 2], Q[0, 1], Q[0, 2], Q[1, 2]
+    for i in range(h):
+        for j in range(w):
+            m[i, j], alpha[i, j] = _key_pixel(np.float32(crop[i, j, 0]), np.float32(crop[i, j, 1]),
+                                              np.float32(crop[i, j, 2]), np.float32(E[i, j, 0]),
+                                              np.float32(E[i, j, 1]), np.float32(E[i, j, 2]),
                                               q00, q11, q22, q01, q02, q12, k0, ks, shadow)
 
 
@@ -490,18 +575,41 @@ def foreground(rgb, *, box=None, border: int = 6, key=(3.0, 6.0), noise: float =
     return fg
 
 
+def _backdrop_kept(img, kept, border, noise, degree):
+    """:func:`_backdrop` of ``img`` (h, w, 3), taken from or kept in ``kept`` (:func:`_backdrops`; None: not kept)."""
+    sk = (int(border), float(noise), int(degree))
+    if kept is not None and sk in kept:
+        return kept[sk]
+    share, coef, C, sigma, mu = _backdrop(img, border, noise, degree)
+    if kept is not None:
+        mu.flags.writeable = C.flags.writeable = coef.flags.writeable = False  # (shared by the calls' results)
+        kept[sk] = (share, coef, C, sigma, mu)
+    return share, coef, C, sigma, mu
+
+
+def backdrop_ahead(rgb, *, border: int = 6, noise: float = 2.0, degree: int = BACKDROP_DEGREE) -> bool:
+    """Measure the backdrop of a read-only photograph now, for :func:`foreground` with these keywords; whether kept.
+
+    The backdrop's statistics depend on the image border alone (:func:`_backdrops`): the photo stages'
+    photographs are decoded beside the first stages (:func:`facelift.surgery.pipeline._prefetch_photos`) and
+    measured there too (issue 12: 40-60 ms of CPU a photograph, the looseness stage's largest part, off the
+    stages' thread).  The same statistics, bit for bit, as :func:`foreground` measures when it is first asked.
+    """
+    img = np.asarray(rgb)
+    if img.ndim != 3 or img.shape[2] < 3 or min(img.shape[:2]) < 4 * border:
+        return False
+    kept = _backdrops(rgb)
+    if kept is None:
+        return False
+    _backdrop_kept(img[..., :3], kept, border, noise, degree)
+    return True
+
+
 def _foreground(img, kept, box, border, key, noise, min_backdrop_share, max_backdrop_sigma, min_confidence, degree,
                 shadow) -> Foreground:
     """:func:`foreground` of ``img`` (its backdrop's statistics kept in ``kept``, a dict, or None: not kept)."""
     img = img[..., :3]
-    sk = (int(border), float(noise), int(degree))
-    if kept is not None and sk in kept:
-        share, coef, C, sigma, mu = kept[sk]
-    else:
-        share, coef, C, sigma, mu = _backdrop(img, border, noise, degree)
-        if kept is not None:
-            mu.flags.writeable = C.flags.writeable = coef.flags.writeable = False  # (shared by the calls' results)
-            kept[sk] = (share, coef, C, sigma, mu)
+    share, coef, C, sigma, mu = _backdrop_kept(img, kept, border, noise, degree)
     H, W = img.shape[:2]
     x0, y0, bw, bh = (0, 0, W, H) if box is None else (int(v) for v in box)
     x1, y1 = min(x0 + bw, W), min(y0 + bh, H)  # the box clipped to the image (not moved into it)
@@ -516,8 +624,7 @@ def _foreground(img, kept, box, border, key, noise, min_backdrop_share, max_back
         return Foreground(np.zeros((H, W), np.float32), 0.0, f"the backdrop is textured (colour spread {sigma:.0f} "
                                                              f"levels about its smooth shading)", mu)
     Q = np.linalg.inv(C).astype(np.float32)
-    P = _backdrop_planes(coef, (x0, y0, bw, bh), W, H)  # (backdrop_image's values, cast by the kernel)
-    m, alpha = _key(img[y0:y0 + bh, x0:x0 + bw], None, Q, key, shadow, planes=P)
+    m, alpha = _key_box(img[y0:y0 + bh, x0:x0 + bw], coef, (x0, y0, bw, bh), W, H, Q, key, shadow)
     return _person(m, alpha, key, share, mu, (x0, y0, bw, bh), (H, W), whole=box is None, min_confidence=min_confidence)
 
 
@@ -525,7 +632,7 @@ def _person(m, alpha, key, share, mu, box, shape, *, whole, min_confidence) -> F
     """:func:`foreground`'s cleaning of the keyed box ``m``, ``alpha`` (h, w) into the person, and its confidence."""
     x0, y0, bw, bh = box
     H, W = shape
-    hard = (alpha >= 0.5).astype(np.uint8)
+    hard = (alpha >= 0.5).view(np.uint8)
     hard = cv2.morphologyEx(hard, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3)))
     hard = cv2.morphologyEx(hard, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
     n, lab, stats, _ = cv2.connectedComponentsWithStats(hard, connectivity=8)
@@ -538,11 +645,13 @@ def _person(m, alpha, key, share, mu, box, shape, *, whole, min_confidence) -> F
         return Foreground(np.zeros(shape, np.float32), 0.0,
                           f"the person covers {frac:.0%} of the {'photograph' if whole else 'box keyed'}", mu)
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
-    inner = cv2.erode(person.astype(np.uint8), k).astype(bool)
-    outer = cv2.dilate(person.astype(np.uint8), k).astype(bool)
-    alpha = np.where(inner, np.float32(1.0), np.where(outer, alpha, np.float32(0.0)))
+    p8 = person.view(np.uint8)  # (0 / 1: so are its erosion and dilation, read back as bool)
+    inner = cv2.erode(p8, k).view(bool)
+    outer = cv2.dilate(p8, k).view(bool)
     full = np.zeros(shape, np.float32)  # calloc: only the box's pages are touched (zeros_like writes them all)
-    full[y0:y0 + bh, x0:x0 + bw] = alpha
+    soft = full[y0:y0 + bh, x0:x0 + bw]  # 1 inside, alpha within 3 px of the edge, 0 beyond: in place
+    np.copyto(soft, alpha, where=outer)
+    soft[inner] = np.float32(1.0)
     edge = person & ~inner
     clear = float(np.mean(m[edge] >= key[1])) if edge.any() else 0.0
     conf = share * clear
