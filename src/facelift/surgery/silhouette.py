@@ -56,11 +56,13 @@ __all__ = ["FIT_DEFAULTS", "Contour", "Foreground", "Layer", "View", "backdrop_a
 
 
 #: threads the photo stages' per-photograph work runs on (:func:`map_photos`); the environment variable
-#: ``FACELIFT_PHOTO_THREADS`` overrides it.  1 (one photograph after another) by default: with 2 the demo's surgery
-#: peaked 80-85 MB higher (362 -> 440-456 MB: glibc gives the pool's thread its own malloc arena, and
-#: :func:`facelift.allocator.tune_malloc` keeps what each arena freed; 377 MB with ``MALLOC_ARENA_MAX=1``), and at
-#: the machine's load of 8-14 (session 14) no wall time was gained to weigh against it
-PHOTO_THREADS = 1
+#: ``FACELIFT_PHOTO_THREADS`` overrides it (1: one photograph after another).  2 since session 15: the keying no
+#: longer makes box-sized temporaries (:func:`_key_box`), so the pool's thread's own malloc arena (glibc gives it
+#: one, and :func:`facelift.allocator.tune_malloc` keeps what each arena freed) costs the demo's surgery 12 MB of
+#: peak (398 -> 410; t101 444 -> 442), not session 14's 80-85; measured at a load of 14-17, the same code with 1
+#: and 2 alternating: the demo's surgery x0.91 wall (CPU 3.13 -> 3.31 s), t101 x0.92 (4.49 -> 4.40 s), t102 (two
+#: photographs) x1.01 (3.33 -> 3.40 s)
+PHOTO_THREADS = 2
 
 _PHOTO_POOL: list = []  # [threads, ThreadPoolExecutor], made on first use and kept (its threads idle between stages)
 _IN_PHOTO_THREAD = threading.local()
