@@ -201,6 +201,7 @@ def _branch_kernels() -> None:
                                      np.ones(2, bool), -0.9, 0.01, 1.0)
     img = np.zeros((6, 6, 3), np.uint8)
     silhouette._key(img[1:5, 1:5], np.zeros((4, 4, 3), np.float32), np.eye(3, dtype=np.float32), (1.0, 2.0), 0.5)
+    silhouette._key(img[1:5, 1:5], None, np.eye(3, dtype=np.float32), (1.0, 2.0), 0.5, planes=np.zeros((3, 4, 4)))
     uv = np.array([[1.0, 1.0, 1.0], [4.0, 1.0, 1.0], [1.0, 4.0, 1.0]])
     silhouette.zbuffer(uv, np.ones(3), np.array([[0, 1, 2]], np.int64), (0, 0, 6, 6))
 
