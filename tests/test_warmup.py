@@ -44,16 +44,21 @@ def _run(code_or_args, env, *, module=False):
     return subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True, timeout=1800)
 
 
-@pytest.mark.slow
-def test_warm_up_caches_every_kernel(tmp_path):
-    """From an empty numba cache: the warm-up leaves every kernel Python calls with a cache entry, and a later
-    process running a two-photograph capture with every size through the kernels compiles none."""
+def test_check_fails_on_an_empty_cache(tmp_path):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"),
                PYTHONPATH=os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")]))
     check = _run(["facelift.warmup", "--check"], env, module=True)
-    assert check.returncode == 1 and "no cache entry for" in check.stderr  # (the empty cache: the check can fail)
-    r = _run(["facelift.warmup"], env, module=True)
-    assert r.returncode == 0, r.stderr[-2000:]
+    assert check.returncode == 1 and "no cache entry for" in check.stderr
+
+
+@pytest.mark.slow
+def test_setup_cached_every_kernel_and_a_run_compiles_none(tmp_path):
+    """Setup's warm-up (``scripts/setup.sh`` runs it on every install) left every kernel Python calls with a cache
+    entry where this checkout's numba looks, and a fresh process running a two-photograph capture with its report
+    and every size through the kernels compiles none.  (The warm-up from an empty cache is setup's own run: 1-2
+    minutes, too long for the suite; ``--check`` failing on an empty cache is the test above.)"""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")]))
+    env.pop("NUMBA_CACHE_DIR", None)
     check = _run(["facelift.warmup", "--check", "-v"], env, module=True)
     assert check.returncode == 0, check.stderr[-2000:]
     n = len(warmup.entry_kernels())
