@@ -373,23 +373,9 @@ def _key_pixel(i0, i1, i2, e0, e1, e2, q00, q11, q22, q01, q02, q12, k0, ks, sha
 
 
 @nb.njit(cache=True, nogil=True)
-def _key_planes_kernel(crop, P, Q, k0, ks, shadow, m, alpha):  # pragma: no cover - compiled
-    # _key_kernel with the backdrop as :func:`_backdrop_planes` gives it: (3, h, w) float64, each value cast to
-    # float32 as ``astype`` casts it (round to nearest), so the same bits without the box's two copies
-    h, w = m.shape
-    q00, q11, q22, q01, q02, q12 = Q[0, 0], Q[1, 1], Q[2, 2], Q[0, 1], Q[0, 2], Q[1, 2]
-    for i in range(h):
-        for j in range(w):
-            m[i, j], alpha[i, j] = _key_pixel(np.float32(crop[i, j, 0]), np.float32(crop[i, j, 1]),
-                                              np.float32(crop[i, j, 2]), np.float32(P[0, i, j]),
-                                              np.float32(P[1, i, j]), np.float32(P[2, i, j]),
-                                              q00, q11, q22, q01, q02, q12, k0, ks, shadow)
-
-
-@nb.njit(cache=True, nogil=True)
 def _key_any_kernel(crop, E, Q, k0, ks, shadow, m, alpha):  # pragma: no cover - compiled
-    # _key_planes_kernel with the backdrop (h, w, 3) float64 in whatever layout its contraction gives: each value
-    # cast to float32 as ``astype`` casts it
+    # _key_kernel with the backdrop (h, w, 3) float64 in whatever layout it comes (a strip's contraction, the
+    # planes of :func:`_backdrop_planes` seen as (h, w, 3)): each value cast to float32 as ``astype`` casts it
     h, w = m.shape
     q00, q11, q22, q01, q02, q12 = Q[0, 0], Q[1, 1], Q[2, 2], Q[0, 1], Q[0, 2], Q[1, 2]
     for i in range(h):
@@ -426,8 +412,8 @@ def _key(crop, E, Q, key, shadow, *, planes=None):
     alpha = np.empty((h, w), np.float32)
     args = (np.asarray(Q, np.float32), np.float32(key[0]), np.float32(1.0 / (key[1] - key[0])), np.float32(shadow),
             m, alpha)
-    if planes is not None:
-        _key_planes_kernel(crop, np.ascontiguousarray(planes, np.float64), *args)
+    if planes is not None:  # (h, w, 3) view of the planes, read and cast by the kernel as they come
+        _key_any_kernel(crop, np.asarray(planes, np.float64).transpose(1, 2, 0), *args)
     else:
         _key_kernel(crop, np.ascontiguousarray(E, np.float32), *args)
     return m, alpha
